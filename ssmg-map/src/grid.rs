@@ -1,0 +1,561 @@
+//! Grid geometry: [`GridSpec`] maps world points to cells and back; [`Grid`] stores one
+//! value per cell and grows without losing what it holds.
+
+use nalgebra::Point2;
+use serde::{Deserialize, Serialize};
+
+use crate::MapError;
+
+/// Largest number of cells any grid may hold (2^28, e.g. 16384 x 16384): at 5 cm cells
+/// that is an 800 m square, far more than a building. Larger requests are input errors.
+pub const MAX_GRID_CELLS: usize = 1 << 28;
+
+/// A cell of a grid: column `ix` (along +x) and row `iy` (along +y).
+///
+/// A cell is relative to one [`GridSpec`]: when a grid grows at its low sides every
+/// index shifts, so keep world points (or re-look cells up) across updates that may
+/// grow the map.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct Cell {
+    /// Column, growing along world +x.
+    pub ix: usize,
+    /// Row, growing along world +y.
+    pub iy: usize,
+}
+
+impl Cell {
+    /// A cell from its column and row.
+    pub const fn new(ix: usize, iy: usize) -> Self {
+        Self { ix, iy }
+    }
+}
+
+/// An inclusive rectangle of cells, used for dirty regions and crops.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct CellRect {
+    /// Lowest column.
+    pub min_ix: usize,
+    /// Lowest row.
+    pub min_iy: usize,
+    /// Highest column (inclusive).
+    pub max_ix: usize,
+    /// Highest row (inclusive).
+    pub max_iy: usize,
+}
+
+impl CellRect {
+    /// The rectangle holding exactly one cell.
+    pub const fn from_cell(c: Cell) -> Self {
+        Self {
+            min_ix: c.ix,
+            min_iy: c.iy,
+            max_ix: c.ix,
+            max_iy: c.iy,
+        }
+    }
+
+    /// Grows the rectangle to include `c`.
+    pub fn include(&mut self, c: Cell) {
+        self.min_ix = self.min_ix.min(c.ix);
+        self.min_iy = self.min_iy.min(c.iy);
+        self.max_ix = self.max_ix.max(c.ix);
+        self.max_iy = self.max_iy.max(c.iy);
+    }
+
+    /// The smallest rectangle holding both.
+    #[must_use]
+    pub fn union(self, other: Self) -> Self {
+        Self {
+            min_ix: self.min_ix.min(other.min_ix),
+            min_iy: self.min_iy.min(other.min_iy),
+            max_ix: self.max_ix.max(other.max_ix),
+            max_iy: self.max_iy.max(other.max_iy),
+        }
+    }
+
+    /// The rectangle grown by `margin` cells on every side, clipped to `spec`.
+    #[must_use]
+    pub fn expanded(self, margin: usize, spec: &GridSpec) -> Self {
+        Self {
+            min_ix: self.min_ix.saturating_sub(margin),
+            min_iy: self.min_iy.saturating_sub(margin),
+            max_ix: (self.max_ix + margin).min(spec.width() - 1),
+            max_iy: (self.max_iy + margin).min(spec.height() - 1),
+        }
+    }
+
+    /// Whether `c` lies inside.
+    pub const fn contains(&self, c: Cell) -> bool {
+        c.ix >= self.min_ix && c.ix <= self.max_ix && c.iy >= self.min_iy && c.iy <= self.max_iy
+    }
+
+    /// Width in cells.
+    pub const fn width(&self) -> usize {
+        self.max_ix - self.min_ix + 1
+    }
+
+    /// Height in cells.
+    pub const fn height(&self) -> usize {
+        self.max_iy - self.min_iy + 1
+    }
+
+    /// The rectangle moved by a whole number of cells (after a grid grew at its low
+    /// sides, every cell index shifts by the cells added there).
+    #[must_use]
+    pub const fn shifted(self, dx: usize, dy: usize) -> Self {
+        Self {
+            min_ix: self.min_ix + dx,
+            min_iy: self.min_iy + dy,
+            max_ix: self.max_ix + dx,
+            max_iy: self.max_iy + dy,
+        }
+    }
+}
+
+/// The geometry of a regular 2D grid in the world frame.
+///
+/// `origin_xy` is the world position of the lower-left corner of cell (0, 0); cell
+/// (ix, iy) covers `[origin + ix * res, origin + (ix + 1) * res)` along x, likewise y.
+/// Storage is row-major, `iy * width + ix`. Constructed only through [`GridSpec::new`],
+/// which validates, so every `GridSpec` in the program is usable.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "RawGridSpec", into = "RawGridSpec")]
+pub struct GridSpec {
+    resolution_m: f64,
+    origin_xy: [f64; 2],
+    width: usize,
+    height: usize,
+}
+
+#[derive(Serialize, Deserialize)]
+struct RawGridSpec {
+    resolution_m: f64,
+    origin_xy: [f64; 2],
+    width: usize,
+    height: usize,
+}
+
+impl TryFrom<RawGridSpec> for GridSpec {
+    type Error = MapError;
+    fn try_from(r: RawGridSpec) -> Result<Self, MapError> {
+        Self::new(r.resolution_m, r.origin_xy, r.width, r.height)
+    }
+}
+
+impl From<GridSpec> for RawGridSpec {
+    fn from(s: GridSpec) -> Self {
+        Self {
+            resolution_m: s.resolution_m,
+            origin_xy: s.origin_xy,
+            width: s.width,
+            height: s.height,
+        }
+    }
+}
+
+impl GridSpec {
+    /// A grid of `width` x `height` cells of `resolution_m` metres, its cell (0, 0)'s
+    /// lower-left corner at `origin_xy`.
+    ///
+    /// Rejects a non-positive or non-finite resolution, a non-finite origin, zero width
+    /// or height, and more than [`MAX_GRID_CELLS`] cells.
+    pub fn new(
+        resolution_m: f64,
+        origin_xy: [f64; 2],
+        width: usize,
+        height: usize,
+    ) -> Result<Self, MapError> {
+        if !(resolution_m.is_finite() && resolution_m > 0.0) {
+            return Err(MapError::invalid(
+                "resolution_m",
+                format!("{resolution_m} is not a positive finite number"),
+            ));
+        }
+        if !origin_xy.iter().all(|v| v.is_finite()) {
+            return Err(MapError::invalid(
+                "origin_xy",
+                format!("{origin_xy:?} is not finite"),
+            ));
+        }
+        if width == 0 || height == 0 {
+            return Err(MapError::invalid(
+                "grid size",
+                format!("{width} x {height} has no cells"),
+            ));
+        }
+        if width.checked_mul(height).is_none_or(|n| n > MAX_GRID_CELLS) {
+            return Err(MapError::GridTooLarge {
+                width,
+                height,
+                limit: MAX_GRID_CELLS,
+            });
+        }
+        Ok(Self {
+            resolution_m,
+            origin_xy,
+            width,
+            height,
+        })
+    }
+
+    /// A square grid of `size` x `size` cells centred on `center_xy`.
+    pub fn centered(resolution_m: f64, center_xy: [f64; 2], size: usize) -> Result<Self, MapError> {
+        let half = size as f64 * resolution_m / 2.0;
+        Self::new(
+            resolution_m,
+            [center_xy[0] - half, center_xy[1] - half],
+            size,
+            size,
+        )
+    }
+
+    /// Cell edge length in metres.
+    pub const fn resolution_m(&self) -> f64 {
+        self.resolution_m
+    }
+
+    /// World position of the lower-left corner of cell (0, 0).
+    pub const fn origin_xy(&self) -> [f64; 2] {
+        self.origin_xy
+    }
+
+    /// Number of columns.
+    pub const fn width(&self) -> usize {
+        self.width
+    }
+
+    /// Number of rows.
+    pub const fn height(&self) -> usize {
+        self.height
+    }
+
+    /// Number of cells.
+    pub const fn len(&self) -> usize {
+        self.width * self.height
+    }
+
+    /// Always false: a `GridSpec` has at least one cell.
+    pub const fn is_empty(&self) -> bool {
+        false
+    }
+
+    /// The whole grid as a rectangle.
+    pub const fn full_rect(&self) -> CellRect {
+        CellRect {
+            min_ix: 0,
+            min_iy: 0,
+            max_ix: self.width - 1,
+            max_iy: self.height - 1,
+        }
+    }
+
+    /// The cell holding a world point, or `None` outside the grid or for a non-finite
+    /// point.
+    pub fn cell_of(&self, point_in_world: Point2<f64>) -> Option<Cell> {
+        let (ix, iy) = self.signed_cell_of(point_in_world)?;
+        self.cell_from_signed(ix, iy)
+    }
+
+    /// The (possibly negative or out-of-range) cell coordinates of a world point on
+    /// this grid's lattice; `None` for a non-finite point or one absurdly far away.
+    pub fn signed_cell_of(&self, point_in_world: Point2<f64>) -> Option<(i64, i64)> {
+        // 2^40 cells is beyond any map; the bound keeps the casts exact.
+        const LIMIT: f64 = (1u64 << 40) as f64;
+        let fx = ((point_in_world.x - self.origin_xy[0]) / self.resolution_m).floor();
+        let fy = ((point_in_world.y - self.origin_xy[1]) / self.resolution_m).floor();
+        if !(fx.abs() < LIMIT && fy.abs() < LIMIT) {
+            return None;
+        }
+        Some((fx as i64, fy as i64))
+    }
+
+    /// The cell at signed coordinates, if inside the grid.
+    pub fn cell_from_signed(&self, ix: i64, iy: i64) -> Option<Cell> {
+        if ix < 0 || iy < 0 || ix >= self.width as i64 || iy >= self.height as i64 {
+            return None;
+        }
+        Some(Cell::new(ix as usize, iy as usize))
+    }
+
+    /// World position of a cell's centre (defined for any cell coordinates, also
+    /// outside the grid).
+    pub fn cell_center(&self, cell: Cell) -> Point2<f64> {
+        Point2::new(
+            self.origin_xy[0] + (cell.ix as f64 + 0.5) * self.resolution_m,
+            self.origin_xy[1] + (cell.iy as f64 + 0.5) * self.resolution_m,
+        )
+    }
+
+    /// Row-major storage index of a cell, or `None` outside the grid.
+    pub const fn index(&self, cell: Cell) -> Option<usize> {
+        if cell.ix < self.width && cell.iy < self.height {
+            Some(cell.iy * self.width + cell.ix)
+        } else {
+            None
+        }
+    }
+
+    /// The cell at a storage index (the index must be below [`Self::len`]).
+    pub const fn cell_at(&self, index: usize) -> Cell {
+        Cell::new(index % self.width, index / self.width)
+    }
+
+    /// Whether `other` lies on the same lattice: equal resolution, origins a whole
+    /// number of cells apart.
+    pub fn is_aligned_with(&self, other: &Self) -> bool {
+        if (self.resolution_m - other.resolution_m).abs() > 1e-12 * self.resolution_m {
+            return false;
+        }
+        self.offset_to(other).is_some()
+    }
+
+    /// Whole-cell offset of `other`'s cell (0, 0) in this grid's cell coordinates.
+    fn offset_to(&self, other: &Self) -> Option<(i64, i64)> {
+        let dx = (other.origin_xy[0] - self.origin_xy[0]) / self.resolution_m;
+        let dy = (other.origin_xy[1] - self.origin_xy[1]) / self.resolution_m;
+        let (rx, ry) = (dx.round(), dy.round());
+        ((dx - rx).abs() < 1e-6 && (dy - ry).abs() < 1e-6).then_some((rx as i64, ry as i64))
+    }
+
+    /// The grid grown, in steps of at least a quarter of its size, so that the disk of
+    /// `radius_m` around `point_in_world` lies inside. `Ok(None)` when it already does.
+    pub fn grown_to_include(
+        &self,
+        point_in_world: Point2<f64>,
+        radius_m: f64,
+    ) -> Result<Option<Self>, MapError> {
+        let r = Point2::new(radius_m, radius_m).coords;
+        let lo = self.signed_cell_of(point_in_world - r);
+        let hi = self.signed_cell_of(point_in_world + r);
+        let (Some(lo), Some(hi)) = (lo, hi) else {
+            return Err(MapError::invalid(
+                "point_in_world",
+                format!("{point_in_world:?} is not a finite point near the map"),
+            ));
+        };
+        let grow = |len: usize, lo: i64, hi: i64| -> (i64, i64) {
+            let step = (len / 4).max(16) as i64;
+            let below = if lo < 0 { (-lo).max(step) } else { 0 };
+            let above = if hi >= len as i64 {
+                (hi - len as i64 + 1).max(step)
+            } else {
+                0
+            };
+            (below, above)
+        };
+        let (left, right) = grow(self.width, lo.0, hi.0);
+        let (bottom, top) = grow(self.height, lo.1, hi.1);
+        if left == 0 && right == 0 && bottom == 0 && top == 0 {
+            return Ok(None);
+        }
+        let width = usize::try_from(self.width as i64 + left + right).unwrap_or(usize::MAX);
+        let height = usize::try_from(self.height as i64 + bottom + top).unwrap_or(usize::MAX);
+        Self::new(
+            self.resolution_m,
+            [
+                self.origin_xy[0] - left as f64 * self.resolution_m,
+                self.origin_xy[1] - bottom as f64 * self.resolution_m,
+            ],
+            width,
+            height,
+        )
+        .map(Some)
+    }
+}
+
+/// One value of type `T` per cell of a [`GridSpec`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Grid<T> {
+    spec: GridSpec,
+    data: Vec<T>,
+}
+
+impl<T: Clone> Grid<T> {
+    /// A grid with every cell set to `fill`.
+    pub fn new(spec: GridSpec, fill: T) -> Self {
+        Self {
+            spec,
+            data: vec![fill; spec.len()],
+        }
+    }
+
+    /// A grid from row-major data (`iy * width + ix`); the length must match.
+    pub fn from_vec(spec: GridSpec, data: Vec<T>) -> Result<Self, MapError> {
+        if data.len() != spec.len() {
+            return Err(MapError::SizeMismatch {
+                what: "grid data",
+                expected: spec.len().to_string(),
+                got: data.len().to_string(),
+            });
+        }
+        Ok(Self { spec, data })
+    }
+
+    /// The grid's geometry.
+    pub const fn spec(&self) -> &GridSpec {
+        &self.spec
+    }
+
+    /// Row-major cell values.
+    pub fn data(&self) -> &[T] {
+        &self.data
+    }
+
+    /// Row-major cell values, mutable.
+    pub fn data_mut(&mut self) -> &mut [T] {
+        &mut self.data
+    }
+
+    /// Consumes the grid, returning its row-major values.
+    pub fn into_vec(self) -> Vec<T> {
+        self.data
+    }
+
+    /// The value of a cell, `None` outside.
+    pub fn get(&self, cell: Cell) -> Option<&T> {
+        self.spec.index(cell).map(|i| &self.data[i])
+    }
+
+    /// The value of a cell, mutable; `None` outside.
+    pub fn get_mut(&mut self, cell: Cell) -> Option<&mut T> {
+        self.spec.index(cell).map(|i| &mut self.data[i])
+    }
+
+    /// The value at a world point, `None` outside.
+    pub fn at_point(&self, point_in_world: Point2<f64>) -> Option<&T> {
+        self.spec.cell_of(point_in_world).and_then(|c| self.get(c))
+    }
+
+    /// This grid copied onto `spec`, which must be on the same lattice; cells of `spec`
+    /// outside this grid are `fill`, cells of this grid outside `spec` are dropped.
+    pub fn resampled_to(&self, spec: GridSpec, fill: T) -> Result<Self, MapError> {
+        if !spec.is_aligned_with(&self.spec) {
+            return Err(MapError::MisalignedGrids(format!(
+                "{:?} vs {:?}",
+                self.spec, spec
+            )));
+        }
+        let (ox, oy) = spec.offset_to(&self.spec).unwrap_or((0, 0));
+        let mut out = Self::new(spec, fill);
+        let (w, h) = (self.spec.width as i64, self.spec.height as i64);
+        // Copy the overlapping rows slice by slice.
+        let x0 = ox.max(0);
+        let x1 = (ox + w).min(spec.width as i64);
+        if x0 >= x1 {
+            return Ok(out);
+        }
+        for iy in 0..h {
+            let ty = iy + oy;
+            if ty < 0 || ty >= spec.height as i64 {
+                continue;
+            }
+            let src = (iy * w + (x0 - ox)) as usize;
+            let dst = (ty * spec.width as i64 + x0) as usize;
+            let n = (x1 - x0) as usize;
+            out.data[dst..dst + n].clone_from_slice(&self.data[src..src + n]);
+        }
+        Ok(out)
+    }
+}
+
+impl<T> std::ops::Index<Cell> for Grid<T> {
+    type Output = T;
+    /// Panics outside the grid: use [`Grid::get`] for untrusted cells.
+    fn index(&self, cell: Cell) -> &T {
+        &self.data[cell.iy * self.spec.width + cell.ix]
+    }
+}
+
+/// Offset, in cells, of `inner`'s cell (0, 0) inside `outer` (both on one lattice and
+/// `inner` inside `outer`): what a layer grown from `inner` to `outer` shifts by.
+pub(crate) fn growth_offset(outer: &GridSpec, inner: &GridSpec) -> (usize, usize) {
+    let (dx, dy) = outer.offset_to(inner).unwrap_or((0, 0));
+    (dx.max(0) as usize, dy.max(0) as usize)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn spec() -> GridSpec {
+        GridSpec::new(0.05, [-1.0, 2.0], 40, 30).unwrap()
+    }
+
+    #[test]
+    fn cell_of_and_center_round_trip() {
+        let s = spec();
+        let c = s.cell_of(Point2::new(-0.99, 2.01)).unwrap();
+        assert_eq!(c, Cell::new(0, 0));
+        let p = s.cell_center(Cell::new(3, 4));
+        assert!((p.x - (-1.0 + 0.175)).abs() < 1e-12);
+        assert!((p.y - (2.0 + 0.225)).abs() < 1e-12);
+        assert_eq!(s.cell_of(p), Some(Cell::new(3, 4)));
+    }
+
+    #[test]
+    fn out_of_bounds_is_none_not_wrapped() {
+        let s = spec();
+        assert_eq!(s.cell_of(Point2::new(-1.01, 2.5)), None);
+        assert_eq!(s.cell_of(Point2::new(1.0, 2.5)), None); // x = origin + 40 * 0.05
+        assert_eq!(s.cell_of(Point2::new(0.0, 3.5)), None);
+        assert_eq!(s.cell_of(Point2::new(f64::NAN, 2.5)), None);
+        assert_eq!(s.cell_of(Point2::new(f64::INFINITY, 2.5)), None);
+        assert_eq!(s.index(Cell::new(40, 0)), None);
+    }
+
+    #[test]
+    fn constructor_rejects_bad_specs() {
+        assert!(GridSpec::new(0.0, [0.0, 0.0], 1, 1).is_err());
+        assert!(GridSpec::new(f64::NAN, [0.0, 0.0], 1, 1).is_err());
+        assert!(GridSpec::new(0.05, [f64::NAN, 0.0], 1, 1).is_err());
+        assert!(GridSpec::new(0.05, [0.0, 0.0], 0, 5).is_err());
+        assert!(matches!(
+            GridSpec::new(0.05, [0.0, 0.0], usize::MAX, 2),
+            Err(MapError::GridTooLarge { .. })
+        ));
+    }
+
+    #[test]
+    fn growth_keeps_contents_at_their_world_positions() {
+        let s = spec();
+        let mut g = Grid::new(s, 0u16);
+        let p = Point2::new(-0.5, 2.5);
+        *g.get_mut(s.cell_of(p).unwrap()).unwrap() = 7;
+        let grown = s
+            .grown_to_include(Point2::new(-3.0, 0.0), 0.5)
+            .unwrap()
+            .unwrap();
+        assert!(grown.cell_of(Point2::new(-3.4, -0.4)).is_some());
+        let g2 = g.resampled_to(grown, 0).unwrap();
+        assert_eq!(g2.at_point(p), Some(&7));
+        assert_eq!(g2.data().iter().filter(|&&v| v == 7).count(), 1);
+        assert_eq!(
+            s.grown_to_include(Point2::new(0.0, 2.5), 0.1).unwrap(),
+            None
+        );
+    }
+
+    #[test]
+    fn resample_rejects_other_lattices() {
+        let g = Grid::new(spec(), 0u8);
+        let other = GridSpec::new(0.05, [-1.02, 2.0], 10, 10).unwrap();
+        assert!(matches!(
+            g.resampled_to(other, 0),
+            Err(MapError::MisalignedGrids(_))
+        ));
+        let coarse = GridSpec::new(0.1, [-1.0, 2.0], 10, 10).unwrap();
+        assert!(g.resampled_to(coarse, 0).is_err());
+    }
+
+    #[test]
+    fn serde_validates() {
+        let bad = r#"{"resolution_m":-1.0,"origin_xy":[0.0,0.0],"width":3,"height":3}"#;
+        assert!(serde_json_like(bad).is_err());
+    }
+
+    // serde_json is not a dependency of this crate; parse through serde-saphyr (YAML is a
+    // superset of JSON).
+    fn serde_json_like(s: &str) -> Result<GridSpec, serde_saphyr::Error> {
+        serde_saphyr::from_str(s)
+    }
+}

@@ -1,0 +1,220 @@
+//! Operations on boolean cell masks: the exact Euclidean distance transform and
+//! connected regions.
+
+use std::collections::VecDeque;
+
+use crate::{Cell, Grid};
+
+/// For every cell, the Euclidean distance in metres from its centre to the centre of
+/// the nearest `true` cell of `targets` (`f32::INFINITY` when there is none).
+///
+/// Exact, in O(cells), by the separable lower-envelope algorithm of Felzenszwalb and
+/// Huttenlocher ("Distance Transforms of Sampled Functions", Theory of Computing, 2012).
+pub fn distance_transform_m(targets: &Grid<bool>) -> Grid<f32> {
+    let spec = *targets.spec();
+    let (w, h) = (spec.width(), spec.height());
+    // Squared distances in cells; a value larger than any real one stands for infinity.
+    let big = ((w * w + h * h) as f64 + 1.0) as f32;
+    let mut d: Vec<f32> = targets
+        .data()
+        .iter()
+        .map(|&t| if t { 0.0 } else { big })
+        .collect();
+    let mut f = vec![0.0f32; w.max(h)];
+    let mut out = vec![0.0f32; w.max(h)];
+    let mut v = vec![0usize; w.max(h)];
+    let mut z = vec![0.0f32; w.max(h) + 1];
+    // Columns first, then rows.
+    for x in 0..w {
+        for y in 0..h {
+            f[y] = d[y * w + x];
+        }
+        lower_envelope(&f[..h], &mut out[..h], &mut v, &mut z, big);
+        for y in 0..h {
+            d[y * w + x] = out[y];
+        }
+    }
+    for y in 0..h {
+        f[..w].copy_from_slice(&d[y * w..(y + 1) * w]);
+        lower_envelope(&f[..w], &mut out[..w], &mut v, &mut z, big);
+        d[y * w..(y + 1) * w].copy_from_slice(&out[..w]);
+    }
+    let res = spec.resolution_m() as f32;
+    let data = d
+        .into_iter()
+        .map(|s| {
+            if s >= big {
+                f32::INFINITY
+            } else {
+                s.sqrt() * res
+            }
+        })
+        .collect();
+    Grid::from_vec(spec, data).unwrap_or_else(|_| Grid::new(spec, f32::INFINITY))
+}
+
+/// One 1D pass: `out[q] = min_p (q - p)^2 + f[p]`.
+fn lower_envelope(f: &[f32], out: &mut [f32], v: &mut [usize], z: &mut [f32], big: f32) {
+    let n = f.len();
+    if n == 0 {
+        return;
+    }
+    // Skip samples at "infinity": they never form part of the envelope.
+    let mut k: isize = -1;
+    for q in 0..n {
+        if f[q] >= big {
+            continue;
+        }
+        let fq = f[q] + (q * q) as f32;
+        loop {
+            if k < 0 {
+                k = 0;
+                v[0] = q;
+                z[0] = f32::NEG_INFINITY;
+                z[1] = f32::INFINITY;
+                break;
+            }
+            let p = v[k as usize];
+            let s = (fq - (f[p] + (p * p) as f32)) / (2.0 * (q as f32 - p as f32));
+            if s <= z[k as usize] {
+                k -= 1;
+                continue;
+            }
+            k += 1;
+            v[k as usize] = q;
+            z[k as usize] = s;
+            z[k as usize + 1] = f32::INFINITY;
+            break;
+        }
+    }
+    if k < 0 {
+        out.fill(big);
+        return;
+    }
+    let mut j = 0usize;
+    for (q, o) in out.iter_mut().enumerate() {
+        while z[j + 1] < q as f32 {
+            j += 1;
+        }
+        let p = v[j];
+        let dq = q as f32 - p as f32;
+        *o = dq * dq + f[p];
+    }
+}
+
+/// The 8-connected region of `true` cells of `mask` that holds `start` (empty when
+/// `start` is outside or `false`).
+pub fn connected_region(mask: &Grid<bool>, start: Cell) -> Grid<bool> {
+    let spec = *mask.spec();
+    let mut out = Grid::new(spec, false);
+    let Some(si) = spec.index(start) else {
+        return out;
+    };
+    if !mask.data()[si] {
+        return out;
+    }
+    let (w, h) = (spec.width() as i64, spec.height() as i64);
+    let mut queue = VecDeque::from([si]);
+    out.data_mut()[si] = true;
+    while let Some(i) = queue.pop_front() {
+        let (x, y) = ((i % spec.width()) as i64, (i / spec.width()) as i64);
+        for (dx, dy) in NEIGHBOURS_8 {
+            let (nx, ny) = (x + dx, y + dy);
+            if nx < 0 || ny < 0 || nx >= w || ny >= h {
+                continue;
+            }
+            let j = (ny * w + nx) as usize;
+            if mask.data()[j] && !out.data()[j] {
+                out.data_mut()[j] = true;
+                queue.push_back(j);
+            }
+        }
+    }
+    out
+}
+
+/// Offsets of the 8-neighbourhood.
+pub(crate) const NEIGHBOURS_8: [(i64, i64); 8] = [
+    (-1, -1),
+    (0, -1),
+    (1, -1),
+    (-1, 0),
+    (1, 0),
+    (-1, 1),
+    (0, 1),
+    (1, 1),
+];
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::GridSpec;
+
+    fn brute(targets: &Grid<bool>) -> Vec<f32> {
+        let s = targets.spec();
+        (0..s.len())
+            .map(|i| {
+                let a = s.cell_at(i);
+                (0..s.len())
+                    .filter(|&j| targets.data()[j])
+                    .map(|j| {
+                        let b = s.cell_at(j);
+                        let dx = a.ix as f32 - b.ix as f32;
+                        let dy = a.iy as f32 - b.iy as f32;
+                        (dx * dx + dy * dy).sqrt() * s.resolution_m() as f32
+                    })
+                    .fold(f32::INFINITY, f32::min)
+            })
+            .collect()
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn edt_matches_brute_force(w in 1usize..12, h in 1usize..12, bits in proptest::collection::vec(proptest::bool::weighted(0.15), 144)) {
+            let spec = GridSpec::new(0.1, [0.0, 0.0], w, h).unwrap();
+            let g = Grid::from_vec(spec, bits[..w * h].to_vec()).unwrap();
+            let fast = distance_transform_m(&g);
+            for (a, b) in fast.data().iter().zip(brute(&g)) {
+                proptest::prop_assert!((a - b).abs() < 1e-4 || (a.is_infinite() && b.is_infinite()), "{a} vs {b}");
+            }
+        }
+    }
+
+    #[test]
+    fn region_stops_at_gaps_and_crosses_diagonals() {
+        let spec = GridSpec::new(1.0, [0.0, 0.0], 4, 2).unwrap();
+        // Row 0: 1 0 1 1 ; row 1: 0 1 0 0 -> all ones 8-connected.
+        let g = Grid::from_vec(
+            spec,
+            vec![true, false, true, true, false, true, false, false],
+        )
+        .unwrap();
+        let r = connected_region(&g, Cell::new(0, 0));
+        assert_eq!(r.data().iter().filter(|&&b| b).count(), 4);
+        let g2 = Grid::from_vec(
+            spec,
+            vec![true, false, false, true, false, false, false, false],
+        )
+        .unwrap();
+        assert_eq!(
+            connected_region(&g2, Cell::new(0, 0))
+                .data()
+                .iter()
+                .filter(|&&b| b)
+                .count(),
+            1
+        );
+        assert!(
+            connected_region(&g2, Cell::new(1, 0))
+                .data()
+                .iter()
+                .all(|b| !b)
+        );
+        assert!(
+            connected_region(&g2, Cell::new(9, 9))
+                .data()
+                .iter()
+                .all(|b| !b)
+        );
+    }
+}

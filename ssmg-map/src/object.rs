@@ -1,0 +1,1050 @@
+//! The object map: 3D object instances fused from 2D detections and depth.
+//!
+//! A detection's mask is eroded (so depth from the background at the mask's edge does
+//! not leak in), back-projected, voxel-downsampled, and only its largest connected
+//! voxel cluster is kept (outliers from mask errors are usually detached). The
+//! detection then joins every instance of its category that has a member detection
+//! whose box overlaps its own by at least `min_overlap` (intersection volume over the
+//! smaller volume); when it bridges several instances they merge. Because membership is
+//! decided against member boxes, not against a growing union, the instances are the
+//! connected components of the overlap relation: fusing the same detections in any
+//! order gives the same instances.
+
+use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet, VecDeque};
+
+use glam::Vec3;
+use nalgebra::Isometry3;
+use parry3d::bounding_volume::Aabb;
+use serde::{Deserialize, Serialize};
+
+use crate::{DepthFrame, MapError};
+
+/// Stable handle of an object instance. A merged instance's handle keeps resolving to
+/// the instance it merged into ([`ObjectMap::resolve`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
+pub struct ObjectId(pub u32);
+
+impl std::fmt::Display for ObjectId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}", self.0)
+    }
+}
+
+/// A pixel rectangle, `min` inclusive and `max` exclusive.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct PixelBox {
+    /// First column.
+    pub u_min: usize,
+    /// First row.
+    pub v_min: usize,
+    /// One past the last column.
+    pub u_max: usize,
+    /// One past the last row.
+    pub v_max: usize,
+}
+
+/// A per-pixel instance mask of one detection, the size of the depth image.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct InstanceMask {
+    width: usize,
+    height: usize,
+    bits: Vec<bool>,
+}
+
+impl InstanceMask {
+    /// A mask from row-major bits; the length must be `width * height`.
+    pub fn new(width: usize, height: usize, bits: Vec<bool>) -> Result<Self, MapError> {
+        if bits.len() != width.saturating_mul(height) {
+            return Err(MapError::SizeMismatch {
+                what: "instance mask",
+                expected: format!("{width} x {height}"),
+                got: bits.len().to_string(),
+            });
+        }
+        Ok(Self {
+            width,
+            height,
+            bits,
+        })
+    }
+
+    /// A mask filling a box (for detectors that give no mask).
+    pub fn from_box(width: usize, height: usize, b: PixelBox) -> Self {
+        let mut bits = vec![false; width * height];
+        for v in b.v_min..b.v_max.min(height) {
+            for u in b.u_min..b.u_max.min(width) {
+                bits[v * width + u] = true;
+            }
+        }
+        Self {
+            width,
+            height,
+            bits,
+        }
+    }
+
+    /// Width in pixels.
+    pub const fn width(&self) -> usize {
+        self.width
+    }
+    /// Height in pixels.
+    pub const fn height(&self) -> usize {
+        self.height
+    }
+    /// Row-major bits.
+    pub fn bits(&self) -> &[bool] {
+        &self.bits
+    }
+    /// Number of set pixels.
+    pub fn count(&self) -> usize {
+        self.bits.iter().filter(|&&b| b).count()
+    }
+}
+
+/// One 2D detection: box, score, category and instance mask.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Detection {
+    /// Bounding box in pixels.
+    pub bbox: PixelBox,
+    /// Detector confidence, in [0, 1].
+    pub score: f32,
+    /// Category name, e.g. `"towel"`.
+    pub category: String,
+    /// Instance mask, the size of the depth image.
+    pub mask: InstanceMask,
+}
+
+/// One stored view of an object: where the camera was, what was said about it, how
+/// confident the detector was, and optionally the picture.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObjectView {
+    /// The camera pose the object was seen from.
+    pub world_from_camera: Isometry3<f64>,
+    /// A caption of the view.
+    pub caption: String,
+    /// The detection score of this view.
+    pub score: f32,
+    /// The image (PNG bytes), if kept.
+    pub image_png: Option<Vec<u8>>,
+}
+
+impl ObjectView {
+    /// Total order used to keep the best views: higher score first, then a content
+    /// tie-break so the kept set never depends on arrival order.
+    fn rank_cmp(a: &Self, b: &Self) -> std::cmp::Ordering {
+        b.score
+            .total_cmp(&a.score)
+            .then_with(|| a.caption.cmp(&b.caption))
+            .then_with(|| {
+                let ta = a.world_from_camera.translation.vector;
+                let tb = b.world_from_camera.translation.vector;
+                ta.x.total_cmp(&tb.x)
+                    .then(ta.y.total_cmp(&tb.y))
+                    .then(ta.z.total_cmp(&tb.z))
+            })
+            .then_with(|| a.image_png.cmp(&b.image_png))
+    }
+}
+
+/// An axis-aligned box in the world frame, metres.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Aabb3 {
+    /// Lowest corner.
+    pub min: Vec3,
+    /// Highest corner.
+    pub max: Vec3,
+}
+
+impl Aabb3 {
+    fn to_parry(self) -> Aabb {
+        Aabb::new(self.min, self.max)
+    }
+
+    /// Volume in cubic metres.
+    pub fn volume(&self) -> f32 {
+        let e = (self.max - self.min).max(Vec3::ZERO);
+        e.x * e.y * e.z
+    }
+
+    /// Intersection volume over the smaller box's volume, in [0, 1].
+    pub fn overlap(&self, other: &Self) -> f32 {
+        let (a, b) = (self.to_parry(), other.to_parry());
+        let Some(i) = a.intersection(&b) else {
+            return 0.0;
+        };
+        let e = (i.maxs - i.mins).max(Vec3::ZERO);
+        let vi = e.x * e.y * e.z;
+        let smaller = self.volume().min(other.volume());
+        if smaller <= 0.0 {
+            0.0
+        } else {
+            (vi / smaller).min(1.0)
+        }
+    }
+
+    fn merged(self, other: Self) -> Self {
+        Self {
+            min: self.min.min(other.min),
+            max: self.max.max(other.max),
+        }
+    }
+}
+
+/// An oriented box from principal component analysis of an object's points.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct OrientedBox {
+    /// Centre of the box.
+    pub center: Vec3,
+    /// Unit axes, largest spread first.
+    pub axes: [Vec3; 3],
+    /// Half extent along each axis.
+    pub half_extents: Vec3,
+}
+
+/// A fused 3D object instance.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObjectInstance {
+    id: ObjectId,
+    category: String,
+    voxel_m: f32,
+    voxels: BTreeSet<[i32; 3]>,
+    member_boxes: Vec<Aabb3>,
+    views: Vec<ObjectView>,
+    detections: u32,
+    centroid: Vec3,
+    aabb: Aabb3,
+}
+
+impl ObjectInstance {
+    /// The handle.
+    pub const fn id(&self) -> ObjectId {
+        self.id
+    }
+    /// The category.
+    pub fn category(&self) -> &str {
+        &self.category
+    }
+    /// The kept views, best first (at most `max_views`).
+    pub fn views(&self) -> &[ObjectView] {
+        &self.views
+    }
+    /// The highest-score view.
+    pub fn best_view(&self) -> Option<&ObjectView> {
+        self.views.first()
+    }
+    /// How many detections fused into this instance.
+    pub const fn detections(&self) -> u32 {
+        self.detections
+    }
+    /// Mean of the voxel centres.
+    pub const fn centroid(&self) -> Vec3 {
+        self.centroid
+    }
+    /// Axis-aligned bounds of the voxels.
+    pub const fn aabb(&self) -> Aabb3 {
+        self.aabb
+    }
+    /// The boxes of the detections that formed the instance.
+    pub fn member_boxes(&self) -> &[Aabb3] {
+        &self.member_boxes
+    }
+    /// The object's points (voxel centres), in a fixed order.
+    pub fn points(&self) -> impl Iterator<Item = Vec3> + '_ {
+        let s = self.voxel_m;
+        self.voxels
+            .iter()
+            .map(move |k| (Vec3::new(k[0] as f32, k[1] as f32, k[2] as f32) + 0.5) * s)
+    }
+    /// Number of voxels.
+    pub fn voxel_count(&self) -> usize {
+        self.voxels.len()
+    }
+
+    /// The oriented box from PCA of the points (eigenvectors of their covariance, by
+    /// faer). `None` if the eigen-solver fails.
+    pub fn oriented_box(&self) -> Option<OrientedBox> {
+        let n = self.voxels.len().max(1) as f64;
+        let c = self.centroid;
+        let mut cov = [[0f64; 3]; 3];
+        for p in self.points() {
+            let d = [
+                f64::from(p.x - c.x),
+                f64::from(p.y - c.y),
+                f64::from(p.z - c.z),
+            ];
+            for (i, row) in cov.iter_mut().enumerate() {
+                for (j, v) in row.iter_mut().enumerate() {
+                    *v += d[i] * d[j] / n;
+                }
+            }
+        }
+        let m = faer::Mat::<f64>::from_fn(3, 3, |i, j| cov[i][j]);
+        let evd = m.self_adjoint_eigen(faer::Side::Lower).ok()?;
+        let u = evd.U();
+        // Ascending eigenvalues: the largest spread is the last column.
+        let axes = [2usize, 1, 0].map(|j| {
+            Vec3::new(u[(0, j)] as f32, u[(1, j)] as f32, u[(2, j)] as f32).normalize_or_zero()
+        });
+        let mut lo = Vec3::splat(f32::INFINITY);
+        let mut hi = Vec3::splat(f32::NEG_INFINITY);
+        for p in self.points() {
+            let d = p - c;
+            let q = Vec3::new(d.dot(axes[0]), d.dot(axes[1]), d.dot(axes[2]));
+            lo = lo.min(q);
+            hi = hi.max(q);
+        }
+        let half_voxel = Vec3::splat(self.voxel_m / 2.0);
+        let mid = (lo + hi) / 2.0;
+        Some(OrientedBox {
+            center: c + axes[0] * mid.x + axes[1] * mid.y + axes[2] * mid.z,
+            axes,
+            half_extents: (hi - lo) / 2.0 + half_voxel,
+        })
+    }
+
+    fn refresh(&mut self, max_views: usize) {
+        self.views.sort_by(ObjectView::rank_cmp);
+        self.views.truncate(max_views);
+        let mut sum = glam::DVec3::ZERO;
+        let mut lo = [i32::MAX; 3];
+        let mut hi = [i32::MIN; 3];
+        for k in &self.voxels {
+            sum += glam::DVec3::new(f64::from(k[0]), f64::from(k[1]), f64::from(k[2]));
+            for a in 0..3 {
+                lo[a] = lo[a].min(k[a]);
+                hi[a] = hi[a].max(k[a]);
+            }
+        }
+        let n = self.voxels.len().max(1) as f64;
+        let s = f64::from(self.voxel_m);
+        self.centroid = ((sum / n + 0.5) * s).as_vec3();
+        let v = self.voxel_m;
+        let corner = |k: [i32; 3]| Vec3::new(k[0] as f32, k[1] as f32, k[2] as f32) * v;
+        self.aabb = Aabb3 {
+            min: corner(lo),
+            max: corner(hi) + v,
+        };
+    }
+}
+
+/// Parameters of [`ObjectMap`].
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ObjectMapConfig {
+    /// Views kept per instance (K).
+    pub max_views: usize,
+    /// Overlap (intersection over the smaller volume) needed to fuse.
+    pub min_overlap: f32,
+    /// Voxel edge for downsampling and clustering, metres.
+    pub voxel_m: f32,
+    /// Mask erosion radius, pixels.
+    pub mask_erosion_px: usize,
+    /// Detections with fewer valid depth points are skipped.
+    pub min_points: usize,
+    /// At most about this many mask pixels are back-projected: larger masks are
+    /// sampled on an even pixel lattice (a near object has hundreds of pixels per
+    /// voxel, so sampling loses nothing at the voxel size).
+    pub max_points: usize,
+    /// Depth valid range, metres.
+    pub min_depth_m: f32,
+    /// Depth valid range, metres.
+    pub max_depth_m: f32,
+}
+
+impl Default for ObjectMapConfig {
+    fn default() -> Self {
+        Self {
+            max_views: 3,
+            min_overlap: 0.2,
+            voxel_m: 0.05,
+            mask_erosion_px: 2,
+            min_points: 20,
+            max_points: 4096,
+            min_depth_m: 0.5,
+            max_depth_m: 5.0,
+        }
+    }
+}
+
+/// What [`ObjectMap::fuse_detection`] did.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub enum FuseOutcome {
+    /// A new instance.
+    Created(ObjectId),
+    /// Fused into one existing instance.
+    Updated(ObjectId),
+    /// Bridged several instances, which merged into `into`.
+    Merged {
+        /// The surviving instance.
+        into: ObjectId,
+        /// Instances merged away (their ids now resolve to `into`).
+        absorbed: Vec<ObjectId>,
+    },
+    /// Not fused.
+    Skipped(SkipReason),
+}
+
+/// Why a detection was not fused.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum SkipReason {
+    /// The mask has no pixels.
+    EmptyMask,
+    /// Too few mask pixels with valid depth.
+    TooFewPoints {
+        /// Valid points found.
+        points: usize,
+    },
+}
+
+/// The map of object instances.
+///
+/// ```
+/// use ssmg_map::{ObjectMap, ObjectMapConfig, ObjectView, FuseOutcome};
+/// use glam::Vec3;
+/// let mut objects = ObjectMap::new(ObjectMapConfig::default())?;
+/// let cube: Vec<Vec3> = (0..1000).map(|i| Vec3::new((i % 10) as f32, ((i / 10) % 10) as f32, (i / 100) as f32) * 0.03).collect();
+/// let view = ObjectView { world_from_camera: nalgebra::Isometry3::identity(), caption: "a red chair".into(), score: 0.9, image_png: None };
+/// let FuseOutcome::Created(id) = objects.fuse_points("chair", &cube, view.clone())? else { unreachable!() };
+/// assert_eq!(objects.fuse_points("chair", &cube, view)?, FuseOutcome::Updated(id));
+/// assert_eq!(objects.get(id).unwrap().detections(), 2);
+/// # Ok::<(), ssmg_map::MapError>(())
+/// ```
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ObjectMap {
+    config: ObjectMapConfig,
+    objects: BTreeMap<ObjectId, ObjectInstance>,
+    aliases: BTreeMap<ObjectId, ObjectId>,
+    next_id: u32,
+}
+
+impl ObjectMap {
+    /// An empty map.
+    pub fn new(config: ObjectMapConfig) -> Result<Self, MapError> {
+        let ok = config.max_views >= 1
+            && config.min_overlap.is_finite()
+            && (0.0..=1.0).contains(&config.min_overlap)
+            && config.voxel_m.is_finite()
+            && config.voxel_m > 0.0
+            && config.max_points >= config.min_points
+            && config.min_depth_m.is_finite()
+            && config.max_depth_m.is_finite()
+            && config.min_depth_m < config.max_depth_m;
+        if !ok {
+            return Err(MapError::invalid(
+                "object map config",
+                format!("{config:?}"),
+            ));
+        }
+        Ok(Self {
+            config,
+            objects: BTreeMap::new(),
+            aliases: BTreeMap::new(),
+            next_id: 0,
+        })
+    }
+
+    /// The parameters.
+    pub const fn config(&self) -> &ObjectMapConfig {
+        &self.config
+    }
+
+    /// Number of instances.
+    pub fn len(&self) -> usize {
+        self.objects.len()
+    }
+
+    /// Whether there are none.
+    pub fn is_empty(&self) -> bool {
+        self.objects.is_empty()
+    }
+
+    /// Instances in id order.
+    pub fn iter(&self) -> impl Iterator<Item = &ObjectInstance> {
+        self.objects.values()
+    }
+
+    /// Instances of a category.
+    pub fn of_category<'a>(
+        &'a self,
+        category: &'a str,
+    ) -> impl Iterator<Item = &'a ObjectInstance> {
+        self.objects
+            .values()
+            .filter(move |o| o.category == category)
+    }
+
+    /// The live id a handle refers to (itself, or the instance it merged into).
+    pub fn resolve(&self, id: ObjectId) -> Option<ObjectId> {
+        if self.objects.contains_key(&id) {
+            return Some(id);
+        }
+        self.aliases.get(&id).copied()
+    }
+
+    /// The instance a handle refers to.
+    pub fn get(&self, id: ObjectId) -> Option<&ObjectInstance> {
+        self.resolve(id).and_then(|id| self.objects.get(&id))
+    }
+
+    /// Fuses one detection seen in `frame`, keeping `caption` and the optional image
+    /// as a view.
+    pub fn fuse_detection(
+        &mut self,
+        detection: &Detection,
+        frame: &DepthFrame,
+        caption: String,
+        image_png: Option<Vec<u8>>,
+    ) -> Result<FuseOutcome, MapError> {
+        let points = match self.detection_points(detection, frame)? {
+            Ok(points) => points,
+            Err(reason) => return Ok(FuseOutcome::Skipped(reason)),
+        };
+        let view = ObjectView {
+            world_from_camera: *frame.world_from_camera(),
+            caption,
+            score: detection.score,
+            image_png,
+        };
+        self.fuse_points(&detection.category, &points, view)
+    }
+
+    /// The world points of a detection: eroded mask, valid depth only. The inner
+    /// `Err` is a skip reason, the outer one invalid input.
+    pub fn detection_points(
+        &self,
+        detection: &Detection,
+        frame: &DepthFrame,
+    ) -> Result<Result<Vec<Vec3>, SkipReason>, MapError> {
+        let depth = frame.depth();
+        let mask = &detection.mask;
+        if mask.width != depth.width() || mask.height != depth.height() {
+            return Err(MapError::SizeMismatch {
+                what: "mask against depth image",
+                expected: format!("{} x {}", depth.width(), depth.height()),
+                got: format!("{} x {}", mask.width, mask.height),
+            });
+        }
+        if !(detection.score.is_finite() && (0.0..=1.0).contains(&detection.score)) {
+            return Err(MapError::invalid(
+                "detection score",
+                format!("{} is not in [0, 1]", detection.score),
+            ));
+        }
+        let Some(window) = mask_window(mask) else {
+            return Ok(Err(SkipReason::EmptyMask));
+        };
+        let eroded = erode(mask, window, self.config.mask_erosion_px);
+        let set = eroded.iter().filter(|&&b| b).count();
+        let stride = (set as f64 / self.config.max_points.max(1) as f64)
+            .sqrt()
+            .ceil()
+            .max(1.0) as usize;
+        let mut points = self.collect_points(frame, &eroded, window, stride);
+        if points.len() < self.config.min_points {
+            // Thin or distant objects vanish under erosion; their unshrunk mask is
+            // still better than nothing.
+            let whole = erode(mask, window, 0);
+            points = self.collect_points(frame, &whole, window, 1);
+        }
+        if points.len() < self.config.min_points {
+            return Ok(Err(SkipReason::TooFewPoints {
+                points: points.len(),
+            }));
+        }
+        Ok(Ok(points))
+    }
+
+    fn collect_points(
+        &self,
+        frame: &DepthFrame,
+        window_bits: &[bool],
+        window: PixelBox,
+        stride: usize,
+    ) -> Vec<Vec3> {
+        let k = frame.intrinsics();
+        let pose = frame.world_from_camera();
+        let m = pose.rotation.to_rotation_matrix();
+        let m = m.matrix();
+        let col = |j: usize| Vec3::new(m[(0, j)] as f32, m[(1, j)] as f32, m[(2, j)] as f32);
+        let (c0, c1, c2) = (col(0), col(1), col(2));
+        let t = pose.translation.vector;
+        let t = Vec3::new(t.x as f32, t.y as f32, t.z as f32);
+        let depth = frame.depth().data();
+        let w = frame.depth().width();
+        let ww = window.u_max - window.u_min;
+        let mut out = Vec::new();
+        for v in (window.v_min..window.v_max).step_by(stride) {
+            let b = c1 * k.normalized_y(v) + c2;
+            for u in (window.u_min..window.u_max).step_by(stride) {
+                let d = depth[v * w + u];
+                let inside = window_bits[(v - window.v_min) * ww + u - window.u_min];
+                if !(inside && d >= self.config.min_depth_m && d <= self.config.max_depth_m) {
+                    continue;
+                }
+                out.push(t + (b + c0 * k.normalized_x(u)) * d);
+            }
+        }
+        out
+    }
+
+    /// Fuses an object point cloud (world frame) of one detection.
+    pub fn fuse_points(
+        &mut self,
+        category: &str,
+        points: &[Vec3],
+        view: ObjectView,
+    ) -> Result<FuseOutcome, MapError> {
+        if !view.score.is_finite() {
+            return Err(MapError::invalid("view score", "not finite"));
+        }
+        crate::camera::check_pose(&view.world_from_camera)?;
+        let voxels = largest_cluster(points, self.config.voxel_m);
+        if voxels.is_empty() {
+            return Ok(FuseOutcome::Skipped(SkipReason::TooFewPoints { points: 0 }));
+        }
+        let s = self.config.voxel_m;
+        let mut lo = [i32::MAX; 3];
+        let mut hi = [i32::MIN; 3];
+        for k in &voxels {
+            for a in 0..3 {
+                lo[a] = lo[a].min(k[a]);
+                hi[a] = hi[a].max(k[a]);
+            }
+        }
+        let corner = |k: [i32; 3]| Vec3::new(k[0] as f32, k[1] as f32, k[2] as f32) * s;
+        let det_box = Aabb3 {
+            min: corner(lo),
+            max: corner(hi) + s,
+        };
+        let min_overlap = self.config.min_overlap;
+        let matched: Vec<ObjectId> = self
+            .objects
+            .values()
+            .filter(|o| o.category == category && o.aabb.overlap(&det_box) > 0.0)
+            .filter(|o| {
+                o.member_boxes
+                    .iter()
+                    .any(|b| b.overlap(&det_box) >= min_overlap.max(f32::MIN_POSITIVE))
+            })
+            .map(|o| o.id)
+            .collect();
+        let max_views = self.config.max_views;
+        let Some((&into, absorbed)) = matched.split_first() else {
+            let id = ObjectId(self.next_id);
+            self.next_id = self
+                .next_id
+                .checked_add(1)
+                .ok_or_else(|| MapError::invalid("object id", "more than u32::MAX instances"))?;
+            let mut inst = ObjectInstance {
+                id,
+                category: category.to_owned(),
+                voxel_m: s,
+                voxels,
+                member_boxes: vec![det_box],
+                views: vec![view],
+                detections: 1,
+                centroid: Vec3::ZERO,
+                aabb: det_box,
+            };
+            inst.refresh(max_views);
+            self.objects.insert(id, inst);
+            return Ok(FuseOutcome::Created(id));
+        };
+        let mut absorbed_instances = Vec::new();
+        for id in absorbed {
+            if let Some(o) = self.objects.remove(id) {
+                absorbed_instances.push(o);
+            }
+        }
+        let Some(target) = self.objects.get_mut(&into) else {
+            return Err(MapError::invalid("object id", "matched instance vanished"));
+        };
+        for o in absorbed_instances {
+            target.voxels.extend(o.voxels);
+            target.member_boxes.extend(o.member_boxes);
+            target.views.extend(o.views);
+            target.detections += o.detections;
+        }
+        target.voxels.extend(voxels);
+        target.member_boxes.push(det_box);
+        target.views.push(view);
+        target.detections += 1;
+        target.aabb = target.aabb.merged(det_box);
+        target.refresh(max_views);
+        if absorbed.is_empty() {
+            return Ok(FuseOutcome::Updated(into));
+        }
+        for alias in self.aliases.values_mut() {
+            if absorbed.contains(alias) {
+                *alias = into;
+            }
+        }
+        for &id in absorbed {
+            self.aliases.insert(id, into);
+        }
+        Ok(FuseOutcome::Merged {
+            into,
+            absorbed: absorbed.to_vec(),
+        })
+    }
+}
+
+/// The bounding window of a mask's set pixels, `None` if there are none.
+fn mask_window(mask: &InstanceMask) -> Option<PixelBox> {
+    let mut b: Option<PixelBox> = None;
+    for v in 0..mask.height {
+        let row = &mask.bits[v * mask.width..(v + 1) * mask.width];
+        // A branch-free fold vectorises; most rows of a mask are empty.
+        if !row.iter().fold(false, |a, &b| a | b) {
+            continue;
+        }
+        let (Some(first), Some(last)) = (row.iter().position(|&x| x), row.iter().rposition(|&x| x))
+        else {
+            continue;
+        };
+        b = Some(match b {
+            None => PixelBox {
+                u_min: first,
+                v_min: v,
+                u_max: last + 1,
+                v_max: v + 1,
+            },
+            Some(p) => PixelBox {
+                u_min: p.u_min.min(first),
+                v_min: p.v_min,
+                u_max: p.u_max.max(last + 1),
+                v_max: v + 1,
+            },
+        });
+    }
+    b
+}
+
+/// Erosion by a (2r+1)^2 square, separably, inside `window` (pixels outside the mask or
+/// the image count as background). Returns bits for the window only, row-major.
+fn erode(mask: &InstanceMask, window: PixelBox, r: usize) -> Vec<bool> {
+    let (ww, wh) = (window.u_max - window.u_min, window.v_max - window.v_min);
+    let w = mask.width;
+    let at = |u: usize, v: usize| mask.bits[v * w + u];
+    if r == 0 {
+        return (0..ww * wh)
+            .map(|i| at(window.u_min + i % ww, window.v_min + i / ww))
+            .collect();
+    }
+    let mut rows = vec![false; ww * wh];
+    for y in 0..wh {
+        let v = window.v_min + y;
+        for x in 0..ww {
+            let u = window.u_min + x;
+            rows[y * ww + x] = match u.checked_sub(r) {
+                Some(a) if u + r < w => mask.bits[v * w + a..=v * w + u + r].iter().all(|&b| b),
+                _ => false,
+            };
+        }
+    }
+    let mut out = vec![false; ww * wh];
+    for y in 0..wh {
+        let v = window.v_min + y;
+        if v < r || v + r >= mask.height {
+            continue;
+        }
+        for x in 0..ww {
+            // Rows outside the window are background in `rows`' terms only if they
+            // are outside the mask, which the window bounds guarantee.
+            out[y * ww + x] = (v - r..=v + r).all(|vv| {
+                vv >= window.v_min && vv < window.v_max && rows[(vv - window.v_min) * ww + x]
+            });
+        }
+    }
+    out
+}
+
+/// Voxel keys of the largest 26-connected cluster of the points' voxels, weighted by
+/// point count (ties broken by the smallest key, so the result is deterministic).
+fn largest_cluster(points: &[Vec3], voxel_m: f32) -> BTreeSet<[i32; 3]> {
+    let inv = 1.0 / voxel_m;
+    let keys: Vec<[i32; 3]> = points
+        .iter()
+        .filter_map(|p| {
+            let q = (*p * inv).floor();
+            (q.is_finite() && q.abs().max_element() < 1e9)
+                .then_some([q.x as i32, q.y as i32, q.z as i32])
+        })
+        .collect();
+    let Some(first) = keys.first() else {
+        return BTreeSet::new();
+    };
+    let (mut lo, mut hi) = (*first, *first);
+    for k in &keys {
+        for a in 0..3 {
+            lo[a] = lo[a].min(k[a]);
+            hi[a] = hi[a].max(k[a]);
+        }
+    }
+    let dims = [0, 1, 2].map(|a| i64::from(hi[a]) - i64::from(lo[a]) + 1);
+    let volume = dims[0] * dims[1] * dims[2];
+    // Objects span a few metres at most; a dense array over their bounds beats hashing.
+    // A huge bounding box (stray far points) falls back to a sorted sparse set.
+    if volume <= 1 << 22 {
+        dense_largest_cluster(&keys, lo, dims)
+    } else {
+        sparse_largest_cluster(keys)
+    }
+}
+
+fn dense_largest_cluster(keys: &[[i32; 3]], lo: [i32; 3], dims: [i64; 3]) -> BTreeSet<[i32; 3]> {
+    let (nx, ny, nz) = (dims[0] as usize, dims[1] as usize, dims[2] as usize);
+    let index = |k: &[i32; 3]| {
+        ((k[2] - lo[2]) as usize * ny + (k[1] - lo[1]) as usize) * nx + (k[0] - lo[0]) as usize
+    };
+    // Point count per voxel; 0 means empty. Labels: 0 unvisited, else cluster number.
+    let mut count = vec![0u32; nx * ny * nz];
+    for k in keys {
+        count[index(k)] += 1;
+    }
+    let mut label = vec![0u32; count.len()];
+    let mut best = (0u32, 0u32);
+    let mut stack = Vec::new();
+    let mut next = 0u32;
+    // Scanning in index order (z, then y, then x) visits clusters by their smallest
+    // key in that order, which makes the tie-break deterministic.
+    for start in 0..count.len() {
+        if count[start] == 0 || label[start] != 0 {
+            continue;
+        }
+        next += 1;
+        label[start] = next;
+        stack.push(start);
+        let mut weight = 0u32;
+        while let Some(i) = stack.pop() {
+            weight += count[i];
+            let (x, y, z) = (i % nx, (i / nx) % ny, i / (nx * ny));
+            for zz in z.saturating_sub(1)..=(z + 1).min(nz - 1) {
+                for yy in y.saturating_sub(1)..=(y + 1).min(ny - 1) {
+                    for xx in x.saturating_sub(1)..=(x + 1).min(nx - 1) {
+                        let j = (zz * ny + yy) * nx + xx;
+                        if count[j] != 0 && label[j] == 0 {
+                            label[j] = next;
+                            stack.push(j);
+                        }
+                    }
+                }
+            }
+        }
+        if weight > best.0 {
+            best = (weight, next);
+        }
+    }
+    let mut out = BTreeSet::new();
+    for (i, &l) in label.iter().enumerate() {
+        if l == best.1 && l != 0 {
+            let (x, y, z) = (i % nx, (i / nx) % ny, i / (nx * ny));
+            out.insert([lo[0] + x as i32, lo[1] + y as i32, lo[2] + z as i32]);
+        }
+    }
+    out
+}
+
+fn sparse_largest_cluster(mut keys: Vec<[i32; 3]>) -> BTreeSet<[i32; 3]> {
+    keys.sort_unstable_by_key(|k| [k[2], k[1], k[0]]);
+    let mut occupied: HashMap<[i32; 3], u32> = HashMap::new();
+    for k in &keys {
+        *occupied.entry(*k).or_default() += 1;
+    }
+    keys.dedup();
+    let mut seen: HashSet<[i32; 3]> = HashSet::with_capacity(occupied.len());
+    let mut best: (u32, BTreeSet<[i32; 3]>) = (0, BTreeSet::new());
+    for start in keys {
+        if !seen.insert(start) {
+            continue;
+        }
+        let mut cluster = BTreeSet::new();
+        let mut weight = 0u32;
+        let mut queue = VecDeque::from([start]);
+        while let Some(k) = queue.pop_front() {
+            weight += occupied.get(&k).copied().unwrap_or(0);
+            cluster.insert(k);
+            for dz in -1..=1 {
+                for dy in -1..=1 {
+                    for dx in -1..=1 {
+                        let n = [k[0] + dx, k[1] + dy, k[2] + dz];
+                        if occupied.contains_key(&n) && seen.insert(n) {
+                            queue.push_back(n);
+                        }
+                    }
+                }
+            }
+        }
+        if weight > best.0 {
+            best = (weight, cluster);
+        }
+    }
+    best.1
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn cube(at: Vec3, n: usize, step: f32) -> Vec<Vec3> {
+        let mut v = Vec::new();
+        for i in 0..n {
+            for j in 0..n {
+                for k in 0..n {
+                    v.push(at + Vec3::new(i as f32, j as f32, k as f32) * step);
+                }
+            }
+        }
+        v
+    }
+
+    fn view(score: f32, caption: &str) -> ObjectView {
+        ObjectView {
+            world_from_camera: Isometry3::identity(),
+            caption: caption.into(),
+            score,
+            image_png: None,
+        }
+    }
+
+    #[test]
+    fn keeps_three_best_views_lowest_replaced_first() {
+        let mut m = ObjectMap::new(ObjectMapConfig::default()).unwrap();
+        let pts = cube(Vec3::ZERO, 6, 0.04);
+        for (i, s) in [0.5, 0.9, 0.3, 0.7, 0.6].into_iter().enumerate() {
+            m.fuse_points("sofa", &pts, view(s, &format!("v{i}")))
+                .unwrap();
+        }
+        let o = m.iter().next().unwrap();
+        let scores: Vec<f32> = o.views().iter().map(|v| v.score).collect();
+        assert_eq!(scores, vec![0.9, 0.7, 0.6]);
+        assert_eq!(o.detections(), 5);
+    }
+
+    #[test]
+    fn other_category_or_far_box_is_a_new_instance() {
+        let mut m = ObjectMap::new(ObjectMapConfig::default()).unwrap();
+        let pts = cube(Vec3::ZERO, 6, 0.04);
+        assert!(matches!(
+            m.fuse_points("sofa", &pts, view(0.5, "")).unwrap(),
+            FuseOutcome::Created(_)
+        ));
+        assert!(matches!(
+            m.fuse_points("chair", &pts, view(0.5, "")).unwrap(),
+            FuseOutcome::Created(_)
+        ));
+        let far = cube(Vec3::new(3.0, 0.0, 0.0), 6, 0.04);
+        assert!(matches!(
+            m.fuse_points("sofa", &far, view(0.5, "")).unwrap(),
+            FuseOutcome::Created(_)
+        ));
+        assert_eq!(m.len(), 3);
+    }
+
+    #[test]
+    fn bridging_detection_merges_and_aliases_resolve() {
+        let mut m = ObjectMap::new(ObjectMapConfig::default()).unwrap();
+        let a = cube(Vec3::ZERO, 6, 0.04);
+        let b = cube(Vec3::new(0.4, 0.0, 0.0), 6, 0.04);
+        let FuseOutcome::Created(ia) = m.fuse_points("table", &a, view(0.5, "a")).unwrap() else {
+            panic!()
+        };
+        let FuseOutcome::Created(ib) = m.fuse_points("table", &b, view(0.6, "b")).unwrap() else {
+            panic!()
+        };
+        let bridge = cube(Vec3::new(0.12, 0.0, 0.0), 10, 0.04);
+        let out = m.fuse_points("table", &bridge, view(0.7, "c")).unwrap();
+        assert_eq!(
+            out,
+            FuseOutcome::Merged {
+                into: ia,
+                absorbed: vec![ib]
+            }
+        );
+        assert_eq!(m.len(), 1);
+        assert_eq!(m.resolve(ib), Some(ia));
+        assert_eq!(m.get(ib).unwrap().detections(), 3);
+    }
+
+    #[test]
+    fn outlier_points_are_dropped() {
+        let mut pts = cube(Vec3::ZERO, 8, 0.03);
+        pts.push(Vec3::new(2.0, 2.0, 2.0));
+        pts.push(Vec3::new(f32::NAN, 0.0, 0.0));
+        let keep = largest_cluster(&pts, 0.05);
+        assert!(keep.iter().all(|k| k[0] < 10));
+    }
+
+    #[test]
+    fn dense_and_sparse_clustering_agree() {
+        let mut pts = cube(Vec3::ZERO, 8, 0.03);
+        pts.extend(cube(Vec3::new(1.0, 0.0, 0.0), 5, 0.03));
+        pts.push(Vec3::new(0.5, 0.5, 0.5));
+        let keys: Vec<[i32; 3]> = pts
+            .iter()
+            .map(|p| {
+                let q = (*p / 0.05).floor();
+                [q.x as i32, q.y as i32, q.z as i32]
+            })
+            .collect();
+        let dense = largest_cluster(&pts, 0.05);
+        assert_eq!(dense, sparse_largest_cluster(keys));
+        assert!(dense.iter().all(|k| k[0] < 10));
+        // Far stray points force the sparse path; the answer is the same cluster.
+        pts.push(Vec3::new(5000.0, 5000.0, 5000.0));
+        assert_eq!(largest_cluster(&pts, 0.05), dense);
+    }
+
+    #[test]
+    fn oriented_box_follows_the_long_axis() {
+        let mut m = ObjectMap::new(ObjectMapConfig::default()).unwrap();
+        // A 1.0 x 0.2 x 0.2 bar along the diagonal of the xy plane.
+        let dir = Vec3::new(1.0, 1.0, 0.0).normalize();
+        let pts: Vec<Vec3> = (0..400)
+            .flat_map(|i| {
+                let s = i as f32 / 400.0;
+                (0..4).map(move |j| dir * s + Vec3::new(0.0, 0.0, j as f32 * 0.05))
+            })
+            .collect();
+        m.fuse_points("bar", &pts, view(0.5, "")).unwrap();
+        let obb = m.iter().next().unwrap().oriented_box().unwrap();
+        assert!(obb.axes[0].dot(dir).abs() > 0.95, "{obb:?}");
+        assert!(obb.half_extents.x > 0.45);
+    }
+
+    #[test]
+    fn erosion_shrinks_a_box_by_r() {
+        let mask = InstanceMask::from_box(
+            20,
+            20,
+            PixelBox {
+                u_min: 5,
+                v_min: 5,
+                u_max: 15,
+                v_max: 15,
+            },
+        );
+        let w = mask_window(&mask).unwrap();
+        let e = erode(&mask, w, 2);
+        assert_eq!(e.iter().filter(|&&b| b).count(), 36);
+    }
+
+    #[test]
+    fn bad_config_is_rejected() {
+        for c in [
+            ObjectMapConfig {
+                max_views: 0,
+                ..Default::default()
+            },
+            ObjectMapConfig {
+                voxel_m: 0.0,
+                ..Default::default()
+            },
+            ObjectMapConfig {
+                min_overlap: f32::NAN,
+                ..Default::default()
+            },
+        ] {
+            assert!(ObjectMap::new(c).is_err());
+        }
+    }
+}

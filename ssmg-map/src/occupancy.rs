@@ -1,0 +1,722 @@
+//! The 2D occupancy grid built from posed depth frames by ray casting.
+//!
+//! Each cell holds log-odds evidence. A depth point whose height lies inside the
+//! obstacle band is a hit; the cells on the ray from the sensor to the farthest
+//! endpoint of each image column are misses. Misses can overturn earlier hits, so a
+//! phantom obstacle (a person walking by, a depth artefact) clears once the robot sees
+//! through it, which an add-only obstacle map never does.
+//!
+//! Each cell takes at most one update per frame (a hit beats a miss), so the evidence
+//! does not depend on how many pixels happen to cross a cell.
+
+use glam::{Vec2, Vec3};
+use nalgebra::Point2;
+use serde::{Deserialize, Serialize};
+
+use crate::grid::growth_offset;
+use crate::{Cell, CellRect, DepthFrame, Grid, GridSpec, MapError, PinholeIntrinsics};
+
+/// What a cell is believed to be.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum CellState {
+    /// Never observed, or observed with evidence too weak either way.
+    Unknown,
+    /// Observed free.
+    Free,
+    /// Observed occupied.
+    Occupied,
+}
+
+/// What a pixel without a valid return (NaN, infinite, zero, negative, or beyond the
+/// maximum depth) contributes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum NoReturnPolicy {
+    /// Free space along the pixel's ray up to the maximum depth, to the floor if the ray
+    /// meets it first, or to where it rises above the obstacle band (a ray over a wall
+    /// says nothing about the floor behind it). Right for simulators and for sensors
+    /// whose invalid pixels mean "nothing in range".
+    FreeToMaxRange,
+    /// Nothing. Right for sensors that also report 0 for surfaces too close or too dark.
+    Ignore,
+}
+
+/// Parameters of [`OccupancyGrid`]. Defaults are the method's (DESIGN.md).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct OccupancyConfig {
+    /// World z of the floor, metres.
+    pub floor_z_m: f32,
+    /// Points at least this far above the floor are obstacles...
+    pub obstacle_min_height_m: f32,
+    /// ...up to this height (the agent's height: anything higher is passed under).
+    pub obstacle_max_height_m: f32,
+    /// Depth below this is ignored (the sensor's near limit).
+    pub min_depth_m: f32,
+    /// Depth above this is treated as no return.
+    pub max_depth_m: f32,
+    /// What invalid pixels contribute.
+    pub no_return: NoReturnPolicy,
+    /// Log-odds added for a hit.
+    pub log_odds_hit: f32,
+    /// Log-odds added for a miss (negative).
+    pub log_odds_miss: f32,
+    /// Lower clamp of the log-odds.
+    pub log_odds_min: f32,
+    /// Upper clamp of the log-odds.
+    pub log_odds_max: f32,
+    /// An observed cell with log-odds above this is occupied.
+    pub occupied_above: f32,
+    /// An observed cell with log-odds below this is free.
+    pub free_below: f32,
+    /// Radius of the agent's footprint, used to inflate obstacles.
+    pub agent_radius_m: f64,
+    /// Use every n-th pixel of each row and column (1 = all pixels).
+    pub pixel_stride: usize,
+}
+
+impl Default for OccupancyConfig {
+    fn default() -> Self {
+        Self {
+            floor_z_m: 0.0,
+            obstacle_min_height_m: 0.10,
+            obstacle_max_height_m: 1.44,
+            min_depth_m: 0.5,
+            max_depth_m: 5.0,
+            no_return: NoReturnPolicy::FreeToMaxRange,
+            log_odds_hit: 0.85,
+            log_odds_miss: -0.4,
+            log_odds_min: -2.0,
+            log_odds_max: 3.5,
+            occupied_above: 0.5,
+            free_below: -0.2,
+            agent_radius_m: 0.17,
+            pixel_stride: 1,
+        }
+    }
+}
+
+impl OccupancyConfig {
+    /// Checks that every parameter is finite and the ranges are ordered.
+    pub fn validate(&self) -> Result<(), MapError> {
+        let finite = [
+            self.floor_z_m,
+            self.obstacle_min_height_m,
+            self.obstacle_max_height_m,
+            self.min_depth_m,
+            self.max_depth_m,
+            self.log_odds_hit,
+            self.log_odds_miss,
+            self.log_odds_min,
+            self.log_odds_max,
+            self.occupied_above,
+            self.free_below,
+        ]
+        .iter()
+        .all(|v| v.is_finite());
+        let checks = [
+            (
+                finite && self.agent_radius_m.is_finite(),
+                "all parameters must be finite",
+            ),
+            (
+                self.obstacle_min_height_m < self.obstacle_max_height_m,
+                "obstacle band is empty",
+            ),
+            (
+                self.min_depth_m >= 0.0 && self.min_depth_m < self.max_depth_m,
+                "depth range is empty",
+            ),
+            (self.log_odds_hit > 0.0, "log_odds_hit must be positive"),
+            (self.log_odds_miss < 0.0, "log_odds_miss must be negative"),
+            (
+                self.log_odds_min < self.free_below
+                    && self.free_below < self.occupied_above
+                    && self.occupied_above < self.log_odds_max,
+                "need log_odds_min < free_below < occupied_above < log_odds_max",
+            ),
+            (self.agent_radius_m >= 0.0, "agent_radius_m must be >= 0"),
+            (self.pixel_stride >= 1, "pixel_stride must be >= 1"),
+        ];
+        for (ok, reason) in checks {
+            if !ok {
+                return Err(MapError::invalid("occupancy config", reason));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// The cells one frame observed, with each cell's horizontal angle from the optical
+/// axis: the field-of-view cone clipped by obstacles. The value map fuses over it.
+#[derive(Debug, Clone)]
+pub struct FrameFootprint {
+    /// The grid the cells index into.
+    pub spec: GridSpec,
+    /// Observed cells (each once) and their angle from the optical axis, radians.
+    pub cells: Vec<(Cell, f32)>,
+    /// Horizontal field of view of the camera, radians.
+    pub hfov_rad: f32,
+    /// Cells this frame marked as hits.
+    pub hits: usize,
+}
+
+/// Per-intrinsics constants of the inner loop, rebuilt only when the camera changes.
+#[derive(Debug, Clone, Default)]
+struct RayCache {
+    intrinsics: Option<PinholeIntrinsics>,
+    xn: Vec<f32>,
+    yn: Vec<f32>,
+    angle: Vec<f32>,
+    max_dir_norm: f32,
+}
+
+impl RayCache {
+    fn update(&mut self, k: &PinholeIntrinsics) {
+        if self.intrinsics.as_ref() == Some(k) {
+            return;
+        }
+        self.xn = (0..k.width()).map(|u| k.normalized_x(u)).collect();
+        self.yn = (0..k.height()).map(|v| k.normalized_y(v)).collect();
+        self.angle = self.xn.iter().map(|x| x.atan()).collect();
+        let corner = |u, v| Vec3::new(k.normalized_x(u), k.normalized_y(v), 1.0).length();
+        self.max_dir_norm = corner(0, 0)
+            .max(corner(k.width() - 1, 0))
+            .max(corner(0, k.height() - 1))
+            .max(corner(k.width() - 1, k.height() - 1));
+        self.intrinsics = Some(*k);
+    }
+}
+
+/// A growing 2D occupancy grid with log-odds evidence.
+///
+/// ```
+/// use ssmg_map::{GridSpec, OccupancyConfig, OccupancyGrid, CellState};
+/// use nalgebra::Point2;
+/// let spec = GridSpec::centered(0.05, [0.0, 0.0], 200)?;
+/// let grid = OccupancyGrid::new(spec, OccupancyConfig::default())?;
+/// assert_eq!(grid.state_at(Point2::new(1.0, 1.0)), Some(CellState::Unknown));
+/// # Ok::<(), ssmg_map::MapError>(())
+/// ```
+#[derive(Debug, Clone)]
+pub struct OccupancyGrid {
+    config: OccupancyConfig,
+    spec: GridSpec,
+    log_odds: Vec<f32>,
+    observed: Vec<bool>,
+    // Per-cell frame stamp: 2 * frame for a miss this frame, 2 * frame + 1 for a hit.
+    stamp: Vec<u32>,
+    frame: u32,
+    dirty: Option<CellRect>,
+    observed_rect: Option<CellRect>,
+    rays: RayCache,
+}
+
+impl OccupancyGrid {
+    /// An all-unknown grid.
+    pub fn new(spec: GridSpec, config: OccupancyConfig) -> Result<Self, MapError> {
+        config.validate()?;
+        Ok(Self {
+            config,
+            spec,
+            log_odds: vec![0.0; spec.len()],
+            observed: vec![false; spec.len()],
+            stamp: vec![0; spec.len()],
+            frame: 0,
+            dirty: None,
+            observed_rect: None,
+            rays: RayCache::default(),
+        })
+    }
+
+    /// A grid holding the given states (e.g. a loaded map file), with full-strength
+    /// evidence so that a few frames do not overturn them.
+    pub fn from_states(
+        states: &Grid<CellState>,
+        config: OccupancyConfig,
+    ) -> Result<Self, MapError> {
+        let mut grid = Self::new(*states.spec(), config)?;
+        for (i, s) in states.data().iter().enumerate() {
+            grid.set_state_index(i, *s);
+        }
+        grid.dirty = Some(grid.spec.full_rect());
+        Ok(grid)
+    }
+
+    /// The grid's geometry (changes when the grid grows).
+    pub const fn spec(&self) -> &GridSpec {
+        &self.spec
+    }
+
+    /// The parameters.
+    pub const fn config(&self) -> &OccupancyConfig {
+        &self.config
+    }
+
+    /// Number of frames integrated.
+    pub const fn frames(&self) -> u32 {
+        self.frame
+    }
+
+    /// The state of a cell, `None` outside the grid.
+    pub fn state(&self, cell: Cell) -> Option<CellState> {
+        self.spec.index(cell).map(|i| self.state_index(i))
+    }
+
+    /// The state of the cell holding a world point, `None` outside the grid.
+    pub fn state_at(&self, point_in_world: Point2<f64>) -> Option<CellState> {
+        self.spec
+            .cell_of(point_in_world)
+            .and_then(|c| self.state(c))
+    }
+
+    /// The log-odds evidence of a cell, `None` outside.
+    pub fn log_odds(&self, cell: Cell) -> Option<f32> {
+        self.spec.index(cell).map(|i| self.log_odds[i])
+    }
+
+    #[inline]
+    fn state_index(&self, i: usize) -> CellState {
+        if !self.observed[i] {
+            CellState::Unknown
+        } else if self.log_odds[i] > self.config.occupied_above {
+            CellState::Occupied
+        } else if self.log_odds[i] < self.config.free_below {
+            CellState::Free
+        } else {
+            CellState::Unknown
+        }
+    }
+
+    /// Overwrites a cell's state with full-strength evidence (`Unknown` forgets it).
+    pub fn set_state(&mut self, cell: Cell, state: CellState) -> Result<(), MapError> {
+        let i = self
+            .spec
+            .index(cell)
+            .ok_or_else(|| MapError::invalid("cell", format!("{cell:?} is outside the grid")))?;
+        self.set_state_index(i, state);
+        self.mark_dirty(cell);
+        Ok(())
+    }
+
+    fn set_state_index(&mut self, i: usize, state: CellState) {
+        let (lo, obs) = match state {
+            CellState::Unknown => (0.0, false),
+            CellState::Free => (self.config.log_odds_min, true),
+            CellState::Occupied => (self.config.log_odds_max, true),
+        };
+        self.log_odds[i] = lo;
+        self.observed[i] = obs;
+        if obs {
+            let c = self.spec.cell_at(i);
+            include(&mut self.observed_rect, c);
+        }
+    }
+
+    /// Every cell's state.
+    pub fn state_grid(&self) -> Grid<CellState> {
+        let data = (0..self.spec.len()).map(|i| self.state_index(i)).collect();
+        Grid::from_vec(self.spec, data).unwrap_or_else(|_| Grid::new(self.spec, CellState::Unknown))
+    }
+
+    /// Mask of cells in `state`.
+    pub fn mask_of(&self, state: CellState) -> Grid<bool> {
+        let data = (0..self.spec.len())
+            .map(|i| self.state_index(i) == state)
+            .collect();
+        Grid::from_vec(self.spec, data).unwrap_or_else(|_| Grid::new(self.spec, false))
+    }
+
+    /// Mask of cells observed at least once (the explored area).
+    pub fn explored_mask(&self) -> Grid<bool> {
+        Grid::from_vec(self.spec, self.observed.clone())
+            .unwrap_or_else(|_| Grid::new(self.spec, false))
+    }
+
+    /// The smallest rectangle holding every observed cell, `None` before any.
+    pub const fn observed_rect(&self) -> Option<CellRect> {
+        self.observed_rect
+    }
+
+    /// Free cells whose centre is at least the agent radius plus half a cell from the
+    /// centre of every occupied cell: where the agent's disk fits. Unknown cells are not
+    /// navigable and are not inflated.
+    pub fn navigable_mask(&self) -> Grid<bool> {
+        let occupied = self.mask_of(CellState::Occupied);
+        let dist = crate::distance_transform_m(&occupied);
+        let clearance = (self.config.agent_radius_m + self.spec.resolution_m() / 2.0) as f32;
+        let data = (0..self.spec.len())
+            .map(|i| self.state_index(i) == CellState::Free && dist.data()[i] >= clearance)
+            .collect();
+        Grid::from_vec(self.spec, data).unwrap_or_else(|_| Grid::new(self.spec, false))
+    }
+
+    /// The rectangle of cells changed since the last call (growth marks the whole grid),
+    /// and clears it. Consumers that recompute derived data incrementally (the skeleton)
+    /// recompute only this rectangle.
+    pub fn take_dirty(&mut self) -> Option<CellRect> {
+        self.dirty.take()
+    }
+
+    /// The changed rectangle without clearing it.
+    pub const fn dirty(&self) -> Option<CellRect> {
+        self.dirty
+    }
+
+    fn mark_dirty(&mut self, c: Cell) {
+        include(&mut self.dirty, c);
+    }
+
+    /// Grows the grid (keeping its contents) so the disk of `radius_m` around the point
+    /// is inside. Returns whether it grew.
+    pub fn ensure_contains(
+        &mut self,
+        point_in_world: Point2<f64>,
+        radius_m: f64,
+    ) -> Result<bool, MapError> {
+        let Some(spec) = self.spec.grown_to_include(point_in_world, radius_m)? else {
+            return Ok(false);
+        };
+        let old = self.spec;
+        let resample =
+            |v: Vec<f32>, fill| Grid::from_vec(old, v).and_then(|g| g.resampled_to(spec, fill));
+        self.log_odds = resample(std::mem::take(&mut self.log_odds), 0.0)?.into_vec();
+        self.observed = Grid::from_vec(old, std::mem::take(&mut self.observed))?
+            .resampled_to(spec, false)?
+            .into_vec();
+        self.stamp = Grid::from_vec(old, std::mem::take(&mut self.stamp))?
+            .resampled_to(spec, 0)?
+            .into_vec();
+        let (dx, dy) = growth_offset(&spec, &old);
+        self.observed_rect = self.observed_rect.map(|r| r.shifted(dx, dy));
+        self.spec = spec;
+        self.dirty = Some(spec.full_rect());
+        Ok(true)
+    }
+
+    /// Integrates one posed depth frame; returns the cells it observed.
+    ///
+    /// Grows the grid first if the frame reaches past it. Any depth value is accepted:
+    /// invalid ones follow [`OccupancyConfig::no_return`] and never create obstacles.
+    // One hot loop over pixels and one over rays: splitting it would thread a dozen
+    // locals through helper signatures for no gain in clarity.
+    #[allow(clippy::too_many_lines)]
+    pub fn integrate(&mut self, frame: &DepthFrame) -> Result<FrameFootprint, MapError> {
+        self.rays.update(frame.intrinsics());
+        let pose = frame.world_from_camera();
+        let t = pose.translation.vector;
+        let reach = f64::from(self.config.max_depth_m * self.rays.max_dir_norm);
+        self.ensure_contains(Point2::new(t.x, t.y), reach + self.spec.resolution_m())?;
+        self.next_frame();
+
+        let spec = self.spec;
+        let [ox, oy] = spec.origin_xy();
+        let inv_res = (1.0 / spec.resolution_m()) as f32;
+        let r = pose.rotation.to_rotation_matrix();
+        let m = r.matrix();
+        let col = |j: usize| Vec3::new(m[(0, j)] as f32, m[(1, j)] as f32, m[(2, j)] as f32);
+        let (c0, c1, c2) = (col(0), col(1), col(2));
+        // Work in grid-local coordinates so f32 keeps millimetres far from the origin.
+        let sensor = Vec3::new((t.x - ox) as f32, (t.y - oy) as f32, t.z as f32);
+        let cfg = self.config;
+        let (w, h) = (spec.width() as i64, spec.height() as i64);
+        let (wf, hf) = (w as f32, h as f32);
+        // Local coordinates inside the grid are non-negative, so truncation is floor;
+        // `f32::floor` is a libm call on baseline x86-64 and this runs per pixel.
+        let to_cell = |p: Vec2| -> Option<(i64, i64)> {
+            let (fx, fy) = (p.x * inv_res, p.y * inv_res);
+            (fx >= 0.0 && fy >= 0.0 && fx < wf && fy < hf).then_some((fx as i64, fy as i64))
+        };
+
+        let depth = frame.depth();
+        let dw = depth.width();
+        let data = depth.data();
+        let stride = cfg.pixel_stride;
+        let hit_stamp = self.frame * 2 + 1;
+        let miss_stamp = self.frame * 2;
+        let mut footprint = Vec::with_capacity(8192);
+        let mut hits = 0usize;
+        let mut dirty = self.dirty;
+        let mut observed_rect = self.observed_rect;
+        // Pass 1, row-major for the cache: hits, and each column's farthest endpoint.
+        let cols: Vec<usize> = (0..dw).step_by(stride).collect();
+        let col_dir: Vec<Vec3> = cols.iter().map(|&u| c0 * self.rays.xn[u] + c2).collect();
+        let mut far_r2 = vec![-1.0f32; cols.len()];
+        let mut far_xy = vec![Vec2::ZERO; cols.len()];
+        let sensor_xy = sensor.truncate();
+        let top = cfg.floor_z_m + cfg.obstacle_max_height_m;
+        let mut last_hit = usize::MAX;
+        for v in (0..depth.height()).step_by(stride) {
+            let row = &data[v * dw..(v + 1) * dw];
+            let down = c1 * self.rays.yn[v];
+            for (j, &u) in cols.iter().enumerate() {
+                let d = row[u];
+                let dir = col_dir[j] + down;
+                let end = if d > 0.0 && d <= cfg.max_depth_m {
+                    if d < cfg.min_depth_m {
+                        continue;
+                    }
+                    let p = sensor + dir * d;
+                    let height = p.z - cfg.floor_z_m;
+                    if height > cfg.obstacle_max_height_m {
+                        continue;
+                    }
+                    if height >= cfg.obstacle_min_height_m
+                        && let Some((ix, iy)) = to_cell(p.truncate())
+                    {
+                        let i = (iy * w + ix) as usize;
+                        // Neighbouring pixels mostly hit the same cell.
+                        if i != last_hit && self.stamp[i] != hit_stamp {
+                            last_hit = i;
+                            self.stamp[i] = hit_stamp;
+                            self.log_odds[i] =
+                                (self.log_odds[i] + cfg.log_odds_hit).min(cfg.log_odds_max);
+                            self.observed[i] = true;
+                            let c = Cell::new(ix as usize, iy as usize);
+                            include(&mut dirty, c);
+                            include(&mut observed_rect, c);
+                            footprint.push((c, self.rays.angle[u]));
+                            hits += 1;
+                        }
+                    }
+                    p.truncate()
+                } else {
+                    // NaN fails `d > 0`, so every invalid value lands here.
+                    if cfg.no_return == NoReturnPolicy::Ignore {
+                        continue;
+                    }
+                    // The ray proves space free only while it stays inside the band
+                    // the agent occupies: one looking over a wall says nothing about
+                    // the floor behind it.
+                    let mut s = cfg.max_depth_m;
+                    if dir.z < 0.0 {
+                        s = s.min((cfg.floor_z_m - sensor.z) / dir.z);
+                    } else if dir.z > 0.0 {
+                        s = s.min((top - sensor.z) / dir.z);
+                    }
+                    (sensor + dir * s.max(0.0)).truncate()
+                };
+                let r2 = (end - sensor_xy).length_squared();
+                if r2 > far_r2[j] {
+                    far_r2[j] = r2;
+                    far_xy[j] = end;
+                }
+            }
+        }
+        let far_ends = cols
+            .iter()
+            .zip(far_r2.iter().zip(&far_xy))
+            .filter(|(_, (r2, _))| **r2 >= 0.0)
+            .map(|(&u, (_, &xy))| (u, xy));
+        // Pass 2: misses along each column's ray (hit cells of this frame are skipped).
+        if let Some(start) = to_cell(sensor.truncate()) {
+            for (u, end) in far_ends {
+                let end_cell = to_cell(end).unwrap_or(start);
+                let angle = self.rays.angle[u];
+                for (ix, iy) in LineCells::new(start, end_cell) {
+                    let i = (iy * w + ix) as usize;
+                    let s = self.stamp[i];
+                    if s == hit_stamp || s == miss_stamp {
+                        continue;
+                    }
+                    self.stamp[i] = miss_stamp;
+                    self.log_odds[i] = (self.log_odds[i] + cfg.log_odds_miss).max(cfg.log_odds_min);
+                    self.observed[i] = true;
+                    let c = Cell::new(ix as usize, iy as usize);
+                    include(&mut dirty, c);
+                    include(&mut observed_rect, c);
+                    footprint.push((c, angle));
+                }
+            }
+        }
+        self.dirty = dirty;
+        self.observed_rect = observed_rect;
+        Ok(FrameFootprint {
+            spec,
+            cells: footprint,
+            hfov_rad: frame.intrinsics().hfov_rad(),
+            hits,
+        })
+    }
+
+    fn next_frame(&mut self) {
+        if self.frame >= u32::MAX / 2 - 1 {
+            self.stamp.fill(0);
+            self.frame = 0;
+        }
+        self.frame += 1;
+    }
+}
+
+fn include(rect: &mut Option<CellRect>, c: Cell) {
+    match rect {
+        Some(r) => r.include(c),
+        None => *rect = Some(CellRect::from_cell(c)),
+    }
+}
+
+/// The cells of a Bresenham line from `a` to `b`, both included.
+pub(crate) struct LineCells {
+    x: i64,
+    y: i64,
+    x1: i64,
+    y1: i64,
+    dx: i64,
+    dy: i64,
+    sx: i64,
+    sy: i64,
+    err: i64,
+    done: bool,
+}
+
+impl LineCells {
+    pub(crate) fn new(a: (i64, i64), b: (i64, i64)) -> Self {
+        let dx = (b.0 - a.0).abs();
+        let dy = -(b.1 - a.1).abs();
+        Self {
+            x: a.0,
+            y: a.1,
+            x1: b.0,
+            y1: b.1,
+            dx,
+            dy,
+            sx: if a.0 < b.0 { 1 } else { -1 },
+            sy: if a.1 < b.1 { 1 } else { -1 },
+            err: dx + dy,
+            done: false,
+        }
+    }
+}
+
+impl Iterator for LineCells {
+    type Item = (i64, i64);
+    fn next(&mut self) -> Option<(i64, i64)> {
+        if self.done {
+            return None;
+        }
+        let out = (self.x, self.y);
+        if self.x == self.x1 && self.y == self.y1 {
+            self.done = true;
+        } else {
+            let e2 = 2 * self.err;
+            if e2 >= self.dy {
+                self.err += self.dy;
+                self.x += self.sx;
+            }
+            if e2 <= self.dx {
+                self.err += self.dx;
+                self.y += self.sy;
+            }
+        }
+        Some(out)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::{DepthImage, world_from_camera_on_base};
+
+    fn grid() -> OccupancyGrid {
+        OccupancyGrid::new(
+            GridSpec::centered(0.05, [0.0, 0.0], 200).unwrap(),
+            OccupancyConfig::default(),
+        )
+        .unwrap()
+    }
+
+    fn uniform_frame(depth_m: f32, yaw: f64) -> DepthFrame {
+        let k = PinholeIntrinsics::from_hfov(64, 48, 79f32.to_radians()).unwrap();
+        let d = DepthImage::new(64, 48, vec![depth_m; 64 * 48]).unwrap();
+        DepthFrame::new(d, k, world_from_camera_on_base([0.0, 0.0], yaw, 1.31, 0.0)).unwrap()
+    }
+
+    #[test]
+    fn line_cells_cover_endpoints_and_are_connected() {
+        let cells: Vec<_> = LineCells::new((0, 0), (5, -3)).collect();
+        assert_eq!(cells.first(), Some(&(0, 0)));
+        assert_eq!(cells.last(), Some(&(5, -3)));
+        for w in cells.windows(2) {
+            assert!((w[0].0 - w[1].0).abs() <= 1 && (w[0].1 - w[1].1).abs() <= 1);
+        }
+        assert_eq!(LineCells::new((2, 2), (2, 2)).count(), 1);
+    }
+
+    #[test]
+    fn nan_frame_marks_free_never_occupied() {
+        let mut g = grid();
+        let fp = g.integrate(&uniform_frame(f32::NAN, 0.0)).unwrap();
+        assert_eq!(fp.hits, 0);
+        assert!(!fp.cells.is_empty());
+        assert_eq!(g.state_at(Point2::new(2.0, 0.0)), Some(CellState::Free));
+        assert_eq!(g.state_at(Point2::new(-2.0, 0.0)), Some(CellState::Unknown));
+        assert!(g.mask_of(CellState::Occupied).data().iter().all(|o| !o));
+    }
+
+    #[test]
+    fn ignore_policy_adds_nothing_for_invalid_pixels() {
+        let mut g = OccupancyGrid::new(
+            GridSpec::centered(0.05, [0.0, 0.0], 200).unwrap(),
+            OccupancyConfig {
+                no_return: NoReturnPolicy::Ignore,
+                ..OccupancyConfig::default()
+            },
+        )
+        .unwrap();
+        let fp = g.integrate(&uniform_frame(0.0, 0.0)).unwrap();
+        assert!(fp.cells.is_empty());
+        assert_eq!(g.observed_rect(), None);
+    }
+
+    #[test]
+    fn misses_overturn_a_phantom_obstacle() {
+        let mut g = grid();
+        let p = Point2::new(1.0, 0.0);
+        g.set_state(g.spec().cell_of(p).unwrap(), CellState::Occupied)
+            .unwrap();
+        // Full-strength evidence needs many frames of seeing through it. (The grid
+        // grows on the first frame, so cells are looked up by world point.)
+        g.integrate(&uniform_frame(f32::INFINITY, 0.0)).unwrap();
+        assert_eq!(g.state_at(p), Some(CellState::Occupied));
+        for _ in 0..20 {
+            g.integrate(&uniform_frame(f32::INFINITY, 0.0)).unwrap();
+        }
+        assert_eq!(g.state_at(p), Some(CellState::Free));
+    }
+
+    #[test]
+    fn growth_keeps_evidence_in_place() {
+        let mut g = grid();
+        let p = Point2::new(1.0, 0.5);
+        g.set_state(g.spec().cell_of(p).unwrap(), CellState::Occupied)
+            .unwrap();
+        assert!(g.ensure_contains(Point2::new(30.0, -20.0), 1.0).unwrap());
+        assert_eq!(g.state_at(p), Some(CellState::Occupied));
+        assert_eq!(
+            g.state_at(Point2::new(30.0, -20.0)),
+            Some(CellState::Unknown)
+        );
+        assert_eq!(g.take_dirty(), Some(g.spec().full_rect()));
+        assert_eq!(g.take_dirty(), None);
+    }
+
+    #[test]
+    fn config_validation() {
+        let bad = OccupancyConfig {
+            obstacle_min_height_m: 2.0,
+            ..OccupancyConfig::default()
+        };
+        assert!(bad.validate().is_err());
+        let nan = OccupancyConfig {
+            log_odds_hit: f32::NAN,
+            ..OccupancyConfig::default()
+        };
+        assert!(nan.validate().is_err());
+        assert!(
+            OccupancyConfig {
+                pixel_stride: 0,
+                ..OccupancyConfig::default()
+            }
+            .validate()
+            .is_err()
+        );
+    }
+}

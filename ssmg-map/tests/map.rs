@@ -1,0 +1,444 @@
+//! Integration and property tests of `ssmg-map`: rendered scenes, real map files, and
+//! the invariants of every map.
+
+// Helpers outside `#[test]` functions unwrap too: a panic there is a test failure.
+// Exact float comparisons here are on values that are exact (a fraction that counts
+// zero cells, an origin read from a file).
+#![allow(clippy::unwrap_used, clippy::float_cmp)]
+
+use glam::Vec3;
+use nalgebra::Point2;
+use proptest::prelude::*;
+use ssmg_map::testing::{BoxScene, floorplans_dir};
+use ssmg_map::{
+    Cell, CellState, DepthFrame, DepthImage, Detection, FrameFootprint, FuseOutcome, Grid,
+    GridSpec, InstanceMask, MapError, ObjectInstance, ObjectMap, ObjectMapConfig, ObjectView,
+    OccupancyConfig, OccupancyGrid, PinholeIntrinsics, PixelBox, RosMap, RosMapMode, ValueMap,
+    connected_region, frontiers, world_from_camera_on_base,
+};
+
+fn spec() -> GridSpec {
+    GridSpec::centered(0.05, [3.0, 2.5], 200).unwrap()
+}
+
+fn frame(
+    scene: &BoxScene,
+    k: &PinholeIntrinsics,
+    xy: [f64; 2],
+    yaw: f64,
+) -> (DepthFrame, Vec<u32>) {
+    let pose = world_from_camera_on_base(xy, yaw, 1.31, 0.0);
+    let (depth, ids) = scene.render(k, &pose);
+    (DepthFrame::new(depth, *k, pose).unwrap(), ids)
+}
+
+/// Distance between the cell's square and an axis-aligned rectangle, metres.
+fn cell_to_box(spec: &GridSpec, c: Cell, min: Vec3, max: Vec3) -> f64 {
+    let p = spec.cell_center(c);
+    let h = spec.resolution_m() / 2.0;
+    let gap =
+        |lo: f64, hi: f64, a: f32, b: f32| (f64::from(a) - hi).max(lo - f64::from(b)).max(0.0);
+    let gx = gap(p.x - h, p.x + h, min.x, max.x);
+    let gy = gap(p.y - h, p.y + h, min.y, max.y);
+    gx.hypot(gy)
+}
+
+#[test]
+fn rendered_room_walls_and_one_box_instance() {
+    let cabinet_min = Vec3::new(3.5, 2.0, 0.0);
+    let cabinet_max = Vec3::new(4.1, 2.6, 0.8);
+    let scene = BoxScene::room(6.0, 5.0, 2.5, 0.1).with_box(cabinet_min, cabinet_max, 10);
+    let k = PinholeIntrinsics::from_hfov(160, 120, 79f32.to_radians()).unwrap();
+    let mut occ = OccupancyGrid::new(spec(), OccupancyConfig::default()).unwrap();
+    let mut objects = ObjectMap::new(ObjectMapConfig::default()).unwrap();
+    for &xy in &[[1.0, 1.0], [5.0, 4.0], [1.5, 4.0], [5.0, 1.0]] {
+        for step in 0..12 {
+            let yaw = f64::from(step) * 30f64.to_radians();
+            let (f, ids) = frame(&scene, &k, xy, yaw);
+            occ.integrate(&f).unwrap();
+            let mask: Vec<bool> = ids.iter().map(|&i| i == 10).collect();
+            if mask.iter().filter(|&&b| b).count() < 30 {
+                continue;
+            }
+            let det = Detection {
+                bbox: PixelBox {
+                    u_min: 0,
+                    v_min: 0,
+                    u_max: 160,
+                    v_max: 120,
+                },
+                score: 0.8,
+                category: "cabinet".into(),
+                mask: InstanceMask::new(160, 120, mask).unwrap(),
+            };
+            let out = objects
+                .fuse_detection(&det, &f, "a wooden cabinet".into(), None)
+                .unwrap();
+            assert!(!matches!(out, FuseOutcome::Skipped(_)), "{out:?}");
+        }
+    }
+    let s = *occ.spec();
+    let occupied = occ.mask_of(CellState::Occupied);
+    let mut n = 0;
+    for (i, &o) in occupied.data().iter().enumerate() {
+        if !o {
+            continue;
+        }
+        n += 1;
+        let c = s.cell_at(i);
+        let d = scene
+            .boxes
+            .iter()
+            .map(|b| cell_to_box(&s, c, b.min, b.max))
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            d <= s.resolution_m() + 1e-9,
+            "occupied cell {c:?} is {d} m from every wall"
+        );
+    }
+    // The inner wall faces: 2 * (6 + 5) m of perimeter at 5 cm is 440 cells; most are seen.
+    assert!(n > 400, "only {n} occupied cells");
+    // The room's inside is free; outside stays unknown.
+    assert_eq!(occ.state_at(Point2::new(2.5, 2.5)), Some(CellState::Free));
+    assert_eq!(
+        occ.state_at(Point2::new(-1.0, 2.5)),
+        Some(CellState::Unknown)
+    );
+    // The navigable area keeps the agent's radius from the walls.
+    let nav = occ.navigable_mask();
+    assert_eq!(nav.at_point(Point2::new(2.5, 2.5)), Some(&true));
+    assert_eq!(nav.at_point(Point2::new(0.1, 2.5)), Some(&false));
+    // The region reachable from the room's middle does not leak through the walls.
+    let start = s.cell_of(Point2::new(2.5, 2.5)).unwrap();
+    let region = connected_region(&nav, start);
+    assert_eq!(region.at_point(Point2::new(-1.0, 2.5)), Some(&false));
+    assert_eq!(region.at_point(Point2::new(5.5, 0.5)), Some(&true));
+    // The closed room has no frontier left once seen from all corners.
+    let f = frontiers(&occ, 10);
+    assert!(
+        f.len() <= 1,
+        "{:?}",
+        f.iter()
+            .map(|f| (f.size(), f.midpoint_in_world))
+            .collect::<Vec<_>>()
+    );
+
+    assert_eq!(
+        objects.len(),
+        1,
+        "{:#?}",
+        objects.iter().map(ObjectInstance::aabb).collect::<Vec<_>>()
+    );
+    let cab = objects.iter().next().unwrap();
+    assert_eq!(cab.category(), "cabinet");
+    assert_eq!(cab.views().len(), 3);
+    let slack = Vec3::splat(0.06);
+    assert!(
+        cab.aabb().min.cmpge(cabinet_min - slack).all(),
+        "{:?}",
+        cab.aabb()
+    );
+    assert!(
+        cab.aabb().max.cmple(cabinet_max + slack).all(),
+        "{:?}",
+        cab.aabb()
+    );
+    let center = (cabinet_min + cabinet_max) / 2.0;
+    assert!(
+        (cab.centroid() - center).truncate().length() < 0.3,
+        "{:?}",
+        cab.centroid()
+    );
+}
+
+/// Fractions of free / occupied / unknown cells, in percent, as
+/// `../shared/floorplans/README.md` lists them.
+const ROS_MAPS: [(&str, [f64; 3]); 11] = [
+    ("willow_full_0.05", [49.9, 1.2, 48.9]),
+    ("willow_full_0.10", [43.9, 2.3, 53.9]),
+    ("tb3_office_raw", [38.9, 3.1, 58.0]),
+    ("tb3_office_refined", [70.8, 0.2, 29.1]),
+    ("aws_small_house", [25.2, 1.4, 73.4]),
+    ("aws_bookstore", [42.0, 3.4, 54.7]),
+    ("nav2_depot", [96.8, 3.2, 0.0]),
+    ("nav2_warehouse", [84.5, 1.8, 13.7]),
+    ("nav2_tb3_sandbox", [5.4, 0.6, 94.1]),
+    ("lse_arena", [92.8, 7.2, 0.0]),
+    ("ten_by_ten", [78.0, 20.0, 2.0]),
+];
+
+#[test]
+fn every_ros_map_loads_with_its_documented_fractions() {
+    let Some(dir) = floorplans_dir() else { return };
+    for (name, expect) in ROS_MAPS {
+        let map = RosMap::load(dir.join("ros_maps").join(format!("{name}.yaml"))).unwrap();
+        let got = map.fractions().map(|f| f * 100.0);
+        for (g, e) in got.iter().zip(expect) {
+            assert!((g - e).abs() <= 0.051, "{name}: {got:?} vs {expect:?}");
+        }
+    }
+}
+
+#[test]
+fn gray_205_against_real_thresholds() {
+    let Some(dir) = floorplans_dir() else { return };
+    // nav2_depot says free_thresh 0.25: its 205 cells are free, none unknown.
+    let depot = RosMap::load(dir.join("ros_maps/nav2_depot.yaml")).unwrap();
+    assert_eq!(depot.fractions()[2], 0.0);
+    // aws_small_house says 0.196: 205 is just above, unknown.
+    let house = RosMap::load(dir.join("ros_maps/aws_small_house.yaml")).unwrap();
+    assert!(house.fractions()[2] > 0.7);
+    assert_eq!(house.spec().origin_xy(), [-12.5, -12.5]);
+    assert_eq!((house.spec().width(), house.spec().height()), (500, 500));
+}
+
+#[test]
+fn saved_map_loads_back_equal() {
+    let Some(dir) = floorplans_dir() else { return };
+    let tmp = std::env::temp_dir().join(format!("ssmg-map-rt-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).unwrap();
+    for name in ["tb3_office_refined", "ten_by_ten"] {
+        let map = RosMap::load(dir.join(format!("ros_maps/{name}.yaml"))).unwrap();
+        let out = tmp.join(format!("{name}.yaml"));
+        map.save(&out).unwrap();
+        let back = RosMap::load(&out).unwrap();
+        assert_eq!(back.values, map.values, "{name}");
+    }
+    std::fs::remove_dir_all(&tmp).ok();
+}
+
+#[test]
+fn in_between_values_survive_a_save() {
+    let tmp = std::env::temp_dir().join(format!("ssmg-map-raw-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).unwrap();
+    let spec = GridSpec::new(0.1, [1.0, 2.0], 3, 2).unwrap();
+    let mut scaled = RosMap::from_states(&Grid::new(spec, CellState::Free));
+    scaled.values.data_mut()[1] = 42;
+    scaled.values.data_mut()[2] = -1;
+    scaled.save(tmp.join("scaled.yaml")).unwrap();
+    let back = RosMap::load(tmp.join("scaled.yaml")).unwrap();
+    assert_eq!(back.values, scaled.values);
+    assert_eq!(back.meta.mode, RosMapMode::Raw);
+    std::fs::remove_dir_all(&tmp).ok();
+}
+
+#[test]
+fn broken_map_files_give_errors_naming_the_file() {
+    let tmp = std::env::temp_dir().join(format!("ssmg-map-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&tmp).unwrap();
+    let yaml = "image: m.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n";
+    std::fs::write(tmp.join("m.yaml"), yaml).unwrap();
+    // Missing image.
+    let e = RosMap::load(tmp.join("m.yaml")).unwrap_err();
+    assert!(
+        matches!(e, MapError::Io { ref path, .. } if path.ends_with("m.pgm")),
+        "{e}"
+    );
+    // Truncated at every byte of a valid file.
+    let mut good = b"P5\n# c\n4 3\n255\n".to_vec();
+    good.extend([0u8, 254, 205, 0, 254, 254, 254, 254, 0, 0, 0, 205]);
+    for cut in 0..good.len() {
+        std::fs::write(tmp.join("m.pgm"), &good[..cut]).unwrap();
+        let e = RosMap::load(tmp.join("m.yaml")).unwrap_err();
+        assert!(e.to_string().contains("m.pgm"), "{e}");
+    }
+    std::fs::write(tmp.join("m.pgm"), &good).unwrap();
+    assert_eq!(RosMap::load(tmp.join("m.yaml")).unwrap().spec().len(), 12);
+    // Absurd dimensions.
+    std::fs::write(tmp.join("m.pgm"), b"P5\n99999999 99999999\n255\n\x00").unwrap();
+    assert!(
+        RosMap::load(tmp.join("m.yaml"))
+            .unwrap_err()
+            .to_string()
+            .contains("exceeds")
+    );
+    // A truncated YAML.
+    std::fs::write(tmp.join("m.yaml"), &yaml[..30]).unwrap();
+    assert!(matches!(
+        RosMap::load(tmp.join("m.yaml")),
+        Err(MapError::MapFile { .. })
+    ));
+    assert!(matches!(
+        RosMap::load(tmp.join("absent.yaml")),
+        Err(MapError::Io { .. })
+    ));
+    std::fs::remove_dir_all(&tmp).ok();
+}
+
+fn any_depth() -> impl Strategy<Value = f32> {
+    prop_oneof![
+        Just(f32::NAN),
+        Just(f32::INFINITY),
+        Just(f32::NEG_INFINITY),
+        Just(0.0),
+        -10.0f32..0.0,
+        0.0f32..8.0,
+        Just(f32::MAX),
+        Just(f32::MIN_POSITIVE),
+    ]
+}
+
+fn invalid_depth() -> impl Strategy<Value = f32> {
+    prop_oneof![
+        Just(f32::NAN),
+        Just(f32::INFINITY),
+        Just(f32::NEG_INFINITY),
+        Just(0.0),
+        -10.0f32..0.0,
+        5.01f32..1e6,
+    ]
+}
+
+fn small_camera() -> PinholeIntrinsics {
+    PinholeIntrinsics::from_hfov(24, 18, 79f32.to_radians()).unwrap()
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
+
+    #[test]
+    fn world_to_cell_to_world_round_trips(
+        res in 0.01f64..1.0, ox in -100.0f64..100.0, oy in -100.0f64..100.0,
+        w in 1usize..500, h in 1usize..500, fx in 0.0f64..1.0, fy in 0.0f64..1.0,
+    ) {
+        let s = GridSpec::new(res, [ox, oy], w, h).unwrap();
+        let p = Point2::new(ox + fx * w as f64 * res, oy + fy * h as f64 * res);
+        if let Some(c) = s.cell_of(p) {
+            let q = s.cell_center(c);
+            prop_assert!((q.x - p.x).abs() <= res / 2.0 + 1e-9 && (q.y - p.y).abs() <= res / 2.0 + 1e-9);
+            prop_assert_eq!(s.cell_of(q), Some(c));
+            prop_assert_eq!(s.cell_at(s.index(c).unwrap()), c);
+        }
+    }
+
+    #[test]
+    fn no_occupied_cell_between_sensor_and_wall(
+        dist in 0.8f32..4.5, x in 0.5f64..3.0, y in 0.5f64..4.5, yaw_deg in -35.0f64..35.0,
+    ) {
+        // One wall facing the robot at x = x + dist; nothing else in the scene.
+        let wall_x = x as f32 + dist;
+        let scene = BoxScene { boxes: vec![] }.with_box(Vec3::new(wall_x, -20.0, 0.0), Vec3::new(wall_x + 0.2, 25.0, 3.0), 1);
+        let k = small_camera();
+        let (f, _) = frame(&scene, &k, [x, y], yaw_deg.to_radians());
+        let mut occ = OccupancyGrid::new(spec(), OccupancyConfig::default()).unwrap();
+        let fp = occ.integrate(&f).unwrap();
+        prop_assert!(fp.hits > 0);
+        let s = *occ.spec();
+        for (i, &o) in occ.mask_of(CellState::Occupied).data().iter().enumerate() {
+            if o {
+                let c = s.cell_center(s.cell_at(i));
+                prop_assert!(c.x >= f64::from(wall_x) - s.resolution_m(), "occupied {:?} before the wall at {}", c, wall_x);
+            }
+        }
+    }
+
+    #[test]
+    fn any_depth_never_panics(values in proptest::collection::vec(any_depth(), 24 * 18), yaw in -3.2f64..3.2) {
+        let depth = DepthImage::new(24, 18, values).unwrap();
+        let f = DepthFrame::new(depth, small_camera(), world_from_camera_on_base([0.0, 0.0], yaw, 1.31, 0.2)).unwrap();
+        let mut occ = OccupancyGrid::new(spec(), OccupancyConfig::default()).unwrap();
+        let fp = occ.integrate(&f).unwrap();
+        let mut values = ValueMap::new(*occ.spec());
+        values.fuse(&fp, 0.5).unwrap();
+    }
+
+    #[test]
+    fn invalid_depth_never_creates_obstacles(values in proptest::collection::vec(invalid_depth(), 24 * 18), pitch in -0.5f64..0.5) {
+        let depth = DepthImage::new(24, 18, values).unwrap();
+        let f = DepthFrame::new(depth, small_camera(), world_from_camera_on_base([1.0, 1.0], 0.3, 1.31, pitch)).unwrap();
+        let mut occ = OccupancyGrid::new(spec(), OccupancyConfig::default()).unwrap();
+        let fp = occ.integrate(&f).unwrap();
+        prop_assert_eq!(fp.hits, 0);
+        prop_assert!(occ.mask_of(CellState::Occupied).data().iter().all(|o| !o));
+    }
+
+    #[test]
+    fn making_pixels_invalid_only_removes_obstacles(
+        yaw in -3.2f64..3.2, drop in proptest::collection::vec(any::<bool>(), 24 * 18), bad in invalid_depth(),
+    ) {
+        let scene = BoxScene::room(6.0, 5.0, 2.5, 0.1).with_box(Vec3::new(3.5, 2.0, 0.0), Vec3::new(4.1, 2.6, 0.8), 10);
+        let k = small_camera();
+        let (f, _) = frame(&scene, &k, [2.0, 2.0], yaw);
+        let mut full = OccupancyGrid::new(spec(), OccupancyConfig::default()).unwrap();
+        full.integrate(&f).unwrap();
+        let values: Vec<f32> = f.depth().data().iter().zip(&drop).map(|(&d, &x)| if x { bad } else { d }).collect();
+        let g = DepthFrame::new(DepthImage::new(24, 18, values).unwrap(), k, *f.world_from_camera()).unwrap();
+        let mut part = OccupancyGrid::new(spec(), OccupancyConfig::default()).unwrap();
+        part.integrate(&g).unwrap();
+        prop_assert_eq!(full.spec(), part.spec());
+        let a = full.mask_of(CellState::Occupied);
+        for (i, &o) in part.mask_of(CellState::Occupied).data().iter().enumerate() {
+            prop_assert!(!o || a.data()[i]);
+        }
+    }
+
+    #[test]
+    fn value_fusion_stays_in_range(scores in proptest::collection::vec((-5.0f32..5.0, -1.0f32..1.0), 1..30)) {
+        let s = GridSpec::centered(0.1, [0.0, 0.0], 4).unwrap();
+        let mut m = ValueMap::new(s);
+        let lo = scores.iter().map(|x| x.0).fold(f32::INFINITY, f32::min);
+        let hi = scores.iter().map(|x| x.0).fold(f32::NEG_INFINITY, f32::max);
+        for &(score, angle) in &scores {
+            let fp = FrameFootprint { spec: s, cells: vec![(Cell::new(1, 1), angle)], hfov_rad: 1.38, hits: 0 };
+            m.fuse(&fp, score).unwrap();
+        }
+        let v = m.value(Cell::new(1, 1)).unwrap();
+        let c = m.confidences()[Cell::new(1, 1)];
+        prop_assert!(v >= lo - 1e-4 && v <= hi + 1e-4, "{} not in [{}, {}]", v, lo, hi);
+        prop_assert!((0.0..=1.0).contains(&c));
+    }
+
+    #[test]
+    fn detection_order_does_not_change_the_instances(
+        dets in proptest::collection::vec((0u8..2, 0.0f32..1.0, 0.0f32..1.0, 0.1f32..0.5, 0.0f32..1.0), 1..8)
+            .prop_flat_map(|v| { let n = v.len(); (Just(v), Just((0..n).collect::<Vec<_>>()).prop_shuffle()) })
+    ) {
+        let (dets, order) = dets;
+        let fuse = |idx: &mut dyn Iterator<Item = usize>| {
+            let mut m = ObjectMap::new(ObjectMapConfig::default()).unwrap();
+            for i in idx {
+                let (cat, x, y, size, score) = dets[i];
+                let n = (size / 0.03) as usize + 2;
+                let pts: Vec<Vec3> = (0..n * n * n)
+                    .map(|j| Vec3::new(x, y, 0.0) + Vec3::new((j % n) as f32, ((j / n) % n) as f32, (j / (n * n)) as f32) * 0.03)
+                    .collect();
+                let view = ObjectView { world_from_camera: nalgebra::Isometry3::identity(), caption: format!("d{i}"), score, image_png: None };
+                m.fuse_points(["chair", "table"][cat as usize], &pts, view).unwrap();
+            }
+            let mut out: Vec<_> = m.iter().map(|o| {
+                let mut boxes: Vec<[f32; 6]> = o.member_boxes().iter().map(|b| [b.min.x, b.min.y, b.min.z, b.max.x, b.max.y, b.max.z]).collect();
+                boxes.sort_by(|a, b| a.partial_cmp(b).unwrap());
+                let pts: Vec<[f32; 3]> = o.points().map(|p| p.to_array()).collect();
+                (o.category().to_owned(), pts, boxes, o.views().to_vec(), o.detections(), o.centroid().to_array())
+            }).collect();
+            out.sort_by(|a, b| a.0.cmp(&b.0).then(a.1.partial_cmp(&b.1).unwrap()));
+            out
+        };
+        let a = fuse(&mut (0..dets.len()));
+        let b = fuse(&mut order.iter().copied());
+        prop_assert_eq!(a, b);
+    }
+}
+
+#[test]
+fn regression_no_return_rays_over_a_wall_do_not_clear_the_floor_behind_it() {
+    // A 2 m wall without a ceiling: pixels above it see nothing.
+    let scene =
+        BoxScene { boxes: vec![] }.with_box(Vec3::new(2.0, -5.0, 0.0), Vec3::new(2.1, 5.0, 2.0), 1);
+    let k = PinholeIntrinsics::from_hfov(64, 48, 79f32.to_radians()).unwrap();
+    let (f, _) = frame(&scene, &k, [0.0, 0.0], 0.0);
+    let mut occ = OccupancyGrid::new(spec(), OccupancyConfig::default()).unwrap();
+    occ.integrate(&f).unwrap();
+    assert_eq!(occ.state_at(Point2::new(1.5, 0.0)), Some(CellState::Free));
+    assert_eq!(
+        occ.state_at(Point2::new(2.02, 0.0)),
+        Some(CellState::Occupied)
+    );
+    for x in [2.2, 3.0, 4.0] {
+        assert_eq!(
+            occ.state_at(Point2::new(x, 0.0)),
+            Some(CellState::Unknown),
+            "x = {x}"
+        );
+    }
+}
