@@ -289,6 +289,46 @@ impl DepthFrame {
     }
 }
 
+impl DepthFrame {
+    /// Every `stride`-th pixel with a depth in `[min_m, max_m]`, back-projected: points
+    /// in the camera frame (`in_world == false`) or the world frame. The loop runs on
+    /// glam in f32, with the ray directions of each row and column computed once.
+    pub fn points(&self, stride: usize, min_m: f32, max_m: f32, in_world: bool) -> Vec<Vec3> {
+        let k = &self.intrinsics;
+        let (c0, c1, c2, t) = if in_world {
+            let m = self.world_from_camera.rotation.to_rotation_matrix();
+            let m = m.matrix();
+            let col = |j: usize| Vec3::new(m[(0, j)] as f32, m[(1, j)] as f32, m[(2, j)] as f32);
+            let t = self.world_from_camera.translation.vector;
+            (
+                col(0),
+                col(1),
+                col(2),
+                Vec3::new(t.x as f32, t.y as f32, t.z as f32),
+            )
+        } else {
+            (Vec3::X, Vec3::Y, Vec3::Z, Vec3::ZERO)
+        };
+        let stride = stride.max(1);
+        let xs: Vec<Vec3> = (0..k.width)
+            .step_by(stride)
+            .map(|u| c0 * k.normalized_x(u))
+            .collect();
+        let mut out = Vec::with_capacity(xs.len() * k.height.div_ceil(stride));
+        for v in (0..k.height).step_by(stride) {
+            let row = &self.depth.data[v * k.width..(v + 1) * k.width];
+            let base = c1 * k.normalized_y(v) + c2;
+            for (j, u) in (0..k.width).step_by(stride).enumerate() {
+                let d = row[u];
+                if d >= min_m && d <= max_m {
+                    out.push(t + (base + xs[j]) * d);
+                }
+            }
+        }
+        out
+    }
+}
+
 /// Rejects poses with non-finite parts.
 pub(crate) fn check_pose(pose: &Isometry3<f64>) -> Result<(), MapError> {
     let finite = pose.translation.vector.iter().all(|v| v.is_finite())
@@ -378,5 +418,27 @@ mod tests {
         let f = DepthFrame::new(d, k, Isometry3::identity()).unwrap();
         assert!(f.point_in_world(9, 9).is_none());
         assert!(f.point_in_world(1, 1).is_some());
+    }
+
+    #[test]
+    fn bulk_points_match_single_pixel_back_projection() {
+        let k = PinholeIntrinsics::from_hfov(8, 6, 1.2).unwrap();
+        let mut values: Vec<f32> = (0..48).map(|i| 0.5 + i as f32 * 0.1).collect();
+        values[3] = f32::NAN;
+        values[10] = -1.0;
+        let pose = world_from_camera_on_base([1.0, -2.0], 0.7, 1.31, 0.1);
+        let f = DepthFrame::new(DepthImage::new(8, 6, values).unwrap(), k, pose).unwrap();
+        let world = f.points(1, 0.0, 100.0, true);
+        let single: Vec<Vec3> = (0..6)
+            .flat_map(|v| (0..8).map(move |u| (u, v)))
+            .filter_map(|(u, v)| f.point_in_world(u, v))
+            .collect();
+        assert_eq!(world.len(), 46);
+        for (a, b) in world.iter().zip(&single) {
+            assert!((*a - *b).length() < 1e-4, "{a} vs {b}");
+        }
+        let cam = f.points(2, 0.0, 100.0, false);
+        assert_eq!(cam[0], k.backproject(0, 0, 0.5));
+        assert!(f.points(1, 10.0, 20.0, true).is_empty());
     }
 }

@@ -349,6 +349,12 @@ impl OccupancyGrid {
         Grid::from_vec(self.spec, data).unwrap_or_else(|_| Grid::new(self.spec, false))
     }
 
+    /// The 8-connected region of navigable cells holding `cell` (empty if `cell` is not
+    /// navigable): where the agent can get to from there.
+    pub fn free_region(&self, cell: Cell) -> Grid<bool> {
+        crate::connected_region(&self.navigable_mask(), cell)
+    }
+
     /// The rectangle of cells changed since the last call (growth marks the whole grid),
     /// and clears it. Consumers that recompute derived data incrementally (the skeleton)
     /// recompute only this rectangle.

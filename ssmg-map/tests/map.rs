@@ -111,6 +111,7 @@ fn rendered_room_walls_and_one_box_instance() {
     // The region reachable from the room's middle does not leak through the walls.
     let start = s.cell_of(Point2::new(2.5, 2.5)).unwrap();
     let region = connected_region(&nav, start);
+    assert_eq!(occ.free_region(start), region);
     assert_eq!(region.at_point(Point2::new(-1.0, 2.5)), Some(&false));
     assert_eq!(region.at_point(Point2::new(5.5, 0.5)), Some(&true));
     // The closed room has no frontier left once seen from all corners.
