@@ -295,19 +295,10 @@ impl DepthFrame {
     /// glam in f32, with the ray directions of each row and column computed once.
     pub fn points(&self, stride: usize, min_m: f32, max_m: f32, in_world: bool) -> Vec<Vec3> {
         let k = &self.intrinsics;
-        let (c0, c1, c2, t) = if in_world {
-            let m = self.world_from_camera.rotation.to_rotation_matrix();
-            let m = m.matrix();
-            let col = |j: usize| Vec3::new(m[(0, j)] as f32, m[(1, j)] as f32, m[(2, j)] as f32);
-            let t = self.world_from_camera.translation.vector;
-            (
-                col(0),
-                col(1),
-                col(2),
-                Vec3::new(t.x as f32, t.y as f32, t.z as f32),
-            )
+        let [c0, c1, c2, t] = if in_world {
+            pose_columns_f32(&self.world_from_camera)
         } else {
-            (Vec3::X, Vec3::Y, Vec3::Z, Vec3::ZERO)
+            [Vec3::X, Vec3::Y, Vec3::Z, Vec3::ZERO]
         };
         let stride = stride.max(1);
         let xs: Vec<Vec3> = (0..k.width)
@@ -327,6 +318,21 @@ impl DepthFrame {
         }
         out
     }
+}
+
+/// A pose as f32 glam vectors for per-pixel loops: the rotation's columns (the camera
+/// axes in the world) and the translation.
+pub(crate) fn pose_columns_f32(pose: &Isometry3<f64>) -> [Vec3; 4] {
+    let r = pose.rotation.to_rotation_matrix();
+    let m = r.matrix();
+    let col = |j: usize| Vec3::new(m[(0, j)] as f32, m[(1, j)] as f32, m[(2, j)] as f32);
+    let t = pose.translation.vector;
+    [
+        col(0),
+        col(1),
+        col(2),
+        Vec3::new(t.x as f32, t.y as f32, t.z as f32),
+    ]
 }
 
 /// Rejects poses with non-finite parts.

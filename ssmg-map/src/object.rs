@@ -561,13 +561,7 @@ impl ObjectMap {
         stride: usize,
     ) -> Vec<Vec3> {
         let k = frame.intrinsics();
-        let pose = frame.world_from_camera();
-        let m = pose.rotation.to_rotation_matrix();
-        let m = m.matrix();
-        let col = |j: usize| Vec3::new(m[(0, j)] as f32, m[(1, j)] as f32, m[(2, j)] as f32);
-        let (c0, c1, c2) = (col(0), col(1), col(2));
-        let t = pose.translation.vector;
-        let t = Vec3::new(t.x as f32, t.y as f32, t.z as f32);
+        let [c0, c1, c2, t] = crate::camera::pose_columns_f32(frame.world_from_camera());
         let depth = frame.depth().data();
         let w = frame.depth().width();
         let ww = window.u_max - window.u_min;

@@ -416,10 +416,7 @@ impl OccupancyGrid {
         let spec = self.spec;
         let [ox, oy] = spec.origin_xy();
         let inv_res = (1.0 / spec.resolution_m()) as f32;
-        let r = pose.rotation.to_rotation_matrix();
-        let m = r.matrix();
-        let col = |j: usize| Vec3::new(m[(0, j)] as f32, m[(1, j)] as f32, m[(2, j)] as f32);
-        let (c0, c1, c2) = (col(0), col(1), col(2));
+        let [c0, c1, c2, _] = crate::camera::pose_columns_f32(pose);
         // Work in grid-local coordinates so f32 keeps millimetres far from the origin.
         let sensor = Vec3::new((t.x - ox) as f32, (t.y - oy) as f32, t.z as f32);
         let cfg = self.config;

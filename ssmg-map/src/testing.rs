@@ -82,12 +82,7 @@ impl BoxScene {
         world_from_camera: &Isometry3<f64>,
     ) -> (DepthImage, Vec<u32>) {
         let (w, h) = (intrinsics.width(), intrinsics.height());
-        let m = world_from_camera.rotation.to_rotation_matrix();
-        let m = m.matrix();
-        let col = |j: usize| Vec3::new(m[(0, j)] as f32, m[(1, j)] as f32, m[(2, j)] as f32);
-        let (c0, c1, c2) = (col(0), col(1), col(2));
-        let t = world_from_camera.translation.vector;
-        let origin = Vec3::new(t.x as f32, t.y as f32, t.z as f32);
+        let [c0, c1, c2, origin] = crate::camera::pose_columns_f32(world_from_camera);
         let mut depth = vec![f32::INFINITY; w * h];
         let mut ids = vec![u32::MAX; w * h];
         for v in 0..h {
