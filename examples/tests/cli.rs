@@ -1,0 +1,80 @@
+//! The `ssmg` command, run as a user runs it.
+
+// Helpers outside `#[test]` functions unwrap too: a panic there is a test failure.
+#![allow(clippy::unwrap_used)]
+
+use std::process::Command;
+
+fn ssmg(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_ssmg"))
+        .args(args)
+        .output()
+        .unwrap()
+}
+
+#[test]
+fn skeleton_json_has_the_documented_keys() {
+    let Some(dir) = ssmg_map::testing::floorplans_dir() else {
+        return;
+    };
+    let map = dir.join("ros_maps/lse_arena.yaml");
+    let png = std::env::temp_dir().join(format!("ssmg-cli-{}.png", std::process::id()));
+    let out = ssmg(&[
+        "skeleton",
+        "--map",
+        map.to_str().unwrap(),
+        "--out",
+        png.to_str().unwrap(),
+        "--reps",
+        "3",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for key in [
+        "width",
+        "height",
+        "free_cells",
+        "skeleton_px",
+        "junctions",
+        "endpoints",
+        "edges",
+        "median_ms",
+    ] {
+        assert!(v.get(key).is_some(), "missing {key} in {v}");
+    }
+    assert_eq!(
+        (v["width"].as_u64(), v["height"].as_u64()),
+        (Some(80), Some(60))
+    );
+    // 92.8 % of the 4800 cells are free (floorplans README rounds 4455 / 4800).
+    assert_eq!(v["free_cells"].as_u64(), Some(4455));
+    assert!(v["skeleton_px"].as_u64().unwrap() > 0);
+    let img = image::open(&png).unwrap();
+    assert_eq!((img.width(), img.height()), (80, 60));
+    std::fs::remove_file(&png).ok();
+}
+
+#[test]
+fn skeleton_bad_file_exits_2_with_one_line() {
+    let dir = std::env::temp_dir().join(format!("ssmg-cli-bad-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let yaml = dir.join("m.yaml");
+    std::fs::write(&yaml, "image: m.pgm\nresolution: 0.05\norigin: [0, 0, 0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n").unwrap();
+    std::fs::write(dir.join("m.pgm"), b"P5\n4 4\n255\n\x00\x00").unwrap();
+    for args in [
+        vec!["skeleton", "--map", yaml.to_str().unwrap()],
+        vec!["skeleton", "--map", "/nonexistent/x.yaml"],
+    ] {
+        let out = ssmg(&args);
+        assert_eq!(out.status.code(), Some(2));
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+        assert!(err.contains("m.pgm") || err.contains("x.yaml"), "{err}");
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -1,0 +1,390 @@
+//! The stateful extractor: full and incremental extraction with stable node ids.
+
+use std::collections::BTreeMap;
+
+use ssmg_map::{Cell, CellRect, Grid, GridSpec};
+
+use crate::graph::{self, NodeId, RawEdge, RawNode, SkeletonEdge, SkeletonGraph, SkeletonNode};
+use crate::thin::Padded;
+use crate::{NodeKind, SkeletonError};
+
+/// Parameters of [`Skeletonizer`].
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct SkeletonConfig {
+    /// Erode the free mask by a disk of this radius (pixels) before thinning: wall
+    /// noise then grows fewer spurs, at the price of closing gaps narrower than twice
+    /// the radius. 0 disables it.
+    pub erode_px: usize,
+    /// Spurs (endpoint to junction) shorter than this are pruned, repeatedly.
+    pub min_spur_length_m: f64,
+    /// A node of a new extraction within this distance of a node of the previous one
+    /// keeps that node's id.
+    pub id_tolerance_m: f64,
+}
+
+impl Default for SkeletonConfig {
+    fn default() -> Self {
+        Self {
+            erode_px: 0,
+            min_spur_length_m: 0.5,
+            id_tolerance_m: 0.5,
+        }
+    }
+}
+
+/// Extracts the skeleton graph of a free-space mask and keeps it up to date.
+///
+/// ```
+/// use ssmg_map::{Grid, GridSpec, Cell};
+/// use ssmg_skeleton::{Skeletonizer, SkeletonConfig, NodeKind};
+/// // A plus-shaped corridor: one junction, four endpoints.
+/// let spec = GridSpec::new(0.05, [0.0, 0.0], 61, 61)?;
+/// let mut free = Grid::new(spec, false);
+/// for i in 0..61 {
+///     for w in 27..34 {
+///         *free.get_mut(Cell::new(i, w)).unwrap() = true;
+///         *free.get_mut(Cell::new(w, i)).unwrap() = true;
+///     }
+/// }
+/// let mut sk = Skeletonizer::new(SkeletonConfig::default())?;
+/// let graph = sk.extract(&free);
+/// assert_eq!(graph.nodes_of_kind(NodeKind::Junction).count(), 1);
+/// assert_eq!(graph.nodes_of_kind(NodeKind::Endpoint).count(), 4);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+#[derive(Debug, Clone)]
+pub struct Skeletonizer {
+    config: SkeletonConfig,
+    graph: Option<SkeletonGraph>,
+    mask: Option<Grid<bool>>,
+    next_id: u32,
+}
+
+impl Skeletonizer {
+    /// A skeletonizer with no skeleton yet.
+    pub fn new(config: SkeletonConfig) -> Result<Self, SkeletonError> {
+        let ok = config.min_spur_length_m.is_finite()
+            && config.min_spur_length_m >= 0.0
+            && config.id_tolerance_m.is_finite()
+            && config.id_tolerance_m >= 0.0
+            && config.erode_px <= 64;
+        if !ok {
+            return Err(SkeletonError::InvalidConfig(format!("{config:?}")));
+        }
+        Ok(Self {
+            config,
+            graph: None,
+            mask: None,
+            next_id: 0,
+        })
+    }
+
+    /// The parameters.
+    pub const fn config(&self) -> &SkeletonConfig {
+        &self.config
+    }
+
+    /// The last extracted graph.
+    pub const fn graph(&self) -> Option<&SkeletonGraph> {
+        self.graph.as_ref()
+    }
+
+    /// Extracts the whole skeleton of `free` (true = free). Nodes near nodes of the
+    /// previous extraction keep their ids.
+    pub fn extract(&mut self, free: &Grid<bool>) -> &SkeletonGraph {
+        let spec = *free.spec();
+        let mask = erode(free, self.config.erode_px, spec.full_rect());
+        let mut p = Padded::new(spec.width(), spec.height());
+        for (y, row) in mask.data().chunks_exact(spec.width()).enumerate() {
+            let start = p.at(0, y);
+            for (dst, &b) in p.px[start..start + spec.width()].iter_mut().zip(row) {
+                *dst = u8::from(b);
+            }
+        }
+        p.compute_codes();
+        p.thin();
+        let (raw_nodes, raw_edges) =
+            graph::prune(&mut p, 0, 0, &spec, self.config.min_spur_length_m);
+        let mut skeleton = Grid::new(spec, false);
+        for y in 0..spec.height() {
+            for x in 0..spec.width() {
+                if p.px[p.at(x, y)] == 1 {
+                    skeleton.data_mut()[y * spec.width() + x] = true;
+                }
+            }
+        }
+        let old: Vec<SkeletonNode> = self
+            .graph
+            .take()
+            .map(|g| g.nodes.into_values().collect())
+            .unwrap_or_default();
+        let mut g = SkeletonGraph {
+            skeleton,
+            nodes: BTreeMap::new(),
+            edges: Vec::new(),
+        };
+        self.splice(&mut g, raw_nodes, &raw_edges, &old);
+        self.mask = Some(mask);
+        self.graph.insert(g)
+    }
+
+    /// Brings the skeleton up to date after `free` changed inside `dirty` (as reported
+    /// by the occupancy grid), recomputing only the free components the change touches.
+    /// Falls back to [`Self::extract`] when there is no previous skeleton or the grid's
+    /// geometry changed. The result equals a full extraction of `free`.
+    pub fn update(&mut self, free: &Grid<bool>, dirty: Option<CellRect>) -> &SkeletonGraph {
+        let spec = *free.spec();
+        let (Some(old_mask), Some(dirty)) = (self.mask.take(), dirty) else {
+            return self.extract(free);
+        };
+        if old_mask.spec() != &spec || self.graph.as_ref().map(SkeletonGraph::spec) != Some(&spec) {
+            return self.extract(free);
+        }
+        let r = self.config.erode_px;
+        // The eroded mask can change up to r pixels outside the edit.
+        let changed = dirty.expanded(r, &spec);
+        let mut mask = old_mask.clone();
+        let window = erode(free, r, changed);
+        copy_rect(&window, &mut mask, changed);
+        // Components of the old and the new mask that touch the change (one more pixel
+        // of margin: an edit can join components that only touch at its border).
+        let touch = changed.expanded(1, &spec);
+        // When the change touches components spanning most of the map, redoing them is
+        // a full extraction plus bookkeeping: do the full one (same result).
+        let limit = spec.len().div_ceil(2);
+        let Some(new_region) = components_touching(&mask, touch, limit) else {
+            return self.extract(free);
+        };
+        let Some(old_region) = components_touching(&old_mask, touch, limit) else {
+            return self.extract(free);
+        };
+        let Some(bbox) = union_rect(old_region.1, new_region.1) else {
+            self.mask = Some(mask);
+            return self.graph.get_or_insert_with(|| empty_graph(spec));
+        };
+        if bbox.width() * bbox.height() >= limit {
+            return self.extract(free);
+        }
+        let mut g = self.graph.take().unwrap_or_else(|| empty_graph(spec));
+        // Drop what the old components had.
+        for &i in &old_region.0 {
+            g.skeleton.data_mut()[i] = false;
+        }
+        let in_old = |c: &Cell| spec.index(*c).is_some_and(|i| old_region.2[i]);
+        let removed: Vec<SkeletonNode> = g
+            .nodes
+            .values()
+            .filter(|n| n.cells.first().is_some_and(&in_old))
+            .cloned()
+            .collect();
+        for n in &removed {
+            g.nodes.remove(&n.id);
+        }
+        g.edges
+            .retain(|e| g.nodes.contains_key(&e.a) && g.nodes.contains_key(&e.b));
+        // Thin the new components alone, in their bounding box.
+        let (x0, y0) = (bbox.min_ix, bbox.min_iy);
+        let mut p = Padded::new(bbox.width(), bbox.height());
+        for &i in &new_region.0 {
+            let c = spec.cell_at(i);
+            let j = p.at(c.ix - x0, c.iy - y0);
+            p.set(j);
+        }
+        p.thin();
+        let (raw_nodes, raw_edges) =
+            graph::prune(&mut p, x0, y0, &spec, self.config.min_spur_length_m);
+        for y in 0..bbox.height() {
+            for x in 0..bbox.width() {
+                if p.px[p.at(x, y)] == 1 {
+                    g.skeleton.data_mut()[(y + y0) * spec.width() + x + x0] = true;
+                }
+            }
+        }
+        self.splice(&mut g, raw_nodes, &raw_edges, &removed);
+        self.mask = Some(mask);
+        self.graph.insert(g)
+    }
+
+    /// Adds raw nodes and edges to `g`, giving each node the id of the nearest
+    /// `previous` node within the tolerance (one-to-one, nearest pairs first, same kind
+    /// before other kinds), or a fresh id.
+    fn splice(
+        &mut self,
+        g: &mut SkeletonGraph,
+        nodes: Vec<RawNode>,
+        edges: &[RawEdge],
+        previous: &[SkeletonNode],
+    ) {
+        let tol = self.config.id_tolerance_m;
+        let mut pairs = Vec::new();
+        for (k, n) in nodes.iter().enumerate() {
+            for o in previous {
+                let d = (o.position_in_world - n.position).norm();
+                if d <= tol {
+                    pairs.push((u8::from(o.kind != n.kind), d, o.id, k));
+                }
+            }
+        }
+        pairs.sort_by(|a, b| {
+            a.0.cmp(&b.0)
+                .then(a.1.total_cmp(&b.1))
+                .then(a.2.cmp(&b.2))
+                .then(a.3.cmp(&b.3))
+        });
+        let mut ids: Vec<Option<NodeId>> = vec![None; nodes.len()];
+        let mut taken = std::collections::BTreeSet::new();
+        for (_, _, id, k) in pairs {
+            if ids[k].is_none() && !g.nodes.contains_key(&id) && taken.insert(id) {
+                ids[k] = Some(id);
+            }
+        }
+        let ids: Vec<NodeId> = ids
+            .into_iter()
+            .map(|id| {
+                id.unwrap_or_else(|| {
+                    let id = NodeId(self.next_id);
+                    self.next_id = self.next_id.wrapping_add(1);
+                    id
+                })
+            })
+            .collect();
+        let spec = *g.spec();
+        for e in edges {
+            g.edges.push(SkeletonEdge {
+                a: ids[e.a],
+                b: ids[e.b],
+                polyline_in_world: graph::polyline(&nodes[e.a], &e.cells, &nodes[e.b], &spec),
+                cells: e.cells.clone(),
+                length_m: e.length_m,
+            });
+        }
+        for (n, id) in nodes.into_iter().zip(ids) {
+            g.nodes.insert(
+                id,
+                SkeletonNode {
+                    id,
+                    kind: n.kind,
+                    position_in_world: n.position,
+                    cells: n.cells,
+                },
+            );
+        }
+    }
+}
+
+fn empty_graph(spec: GridSpec) -> SkeletonGraph {
+    SkeletonGraph {
+        skeleton: Grid::new(spec, false),
+        nodes: BTreeMap::new(),
+        edges: Vec::new(),
+    }
+}
+
+/// The mask eroded by a disk of radius `r` pixels, computed inside `rect` only (cells
+/// outside `rect` are copied unchanged); cells beyond the grid count as not free.
+fn erode(free: &Grid<bool>, r: usize, rect: CellRect) -> Grid<bool> {
+    if r == 0 {
+        return free.clone();
+    }
+    let spec = free.spec();
+    let ri = r as i64;
+    let disk: Vec<(i64, i64)> = (-ri..=ri)
+        .flat_map(|dy| (-ri..=ri).map(move |dx| (dx, dy)))
+        .filter(|(dx, dy)| dx * dx + dy * dy <= ri * ri)
+        .collect();
+    let mut out = free.clone();
+    for iy in rect.min_iy..=rect.max_iy {
+        for ix in rect.min_ix..=rect.max_ix {
+            let i = iy * spec.width() + ix;
+            if !free.data()[i] {
+                continue;
+            }
+            let keep = disk.iter().all(|(dx, dy)| {
+                spec.cell_from_signed(ix as i64 + dx, iy as i64 + dy)
+                    .is_some_and(|c| free[c])
+            });
+            out.data_mut()[i] = keep;
+        }
+    }
+    out
+}
+
+fn copy_rect(src: &Grid<bool>, dst: &mut Grid<bool>, rect: CellRect) {
+    let w = src.spec().width();
+    for iy in rect.min_iy..=rect.max_iy {
+        let a = iy * w + rect.min_ix;
+        let b = iy * w + rect.max_ix + 1;
+        dst.data_mut()[a..b].copy_from_slice(&src.data()[a..b]);
+    }
+}
+
+/// The cells (indices) of the 8-connected components of `mask` with a cell in `rect`,
+/// their bounding box, and a mask of them.
+type Region = (Vec<usize>, Option<CellRect>, Vec<bool>);
+
+/// The [`Region`] of the components of `mask` touching `rect`; `None` as soon as its
+/// bounding box reaches `max_area` cells.
+fn components_touching(mask: &Grid<bool>, rect: CellRect, max_area: usize) -> Option<Region> {
+    let spec = mask.spec();
+    let (w, h) = (spec.width() as i64, spec.height() as i64);
+    let data = mask.data();
+    let mut seen = vec![false; data.len()];
+    let mut cells = Vec::new();
+    let mut bbox: Option<CellRect> = None;
+    let mut stack: Vec<(u32, u32)> = Vec::new();
+    for iy in rect.min_iy..=rect.max_iy {
+        for ix in rect.min_ix..=rect.max_ix {
+            let start = iy * spec.width() + ix;
+            if !data[start] || seen[start] {
+                continue;
+            }
+            seen[start] = true;
+            stack.push((ix as u32, iy as u32));
+            while let Some((x, y)) = stack.pop() {
+                let c = Cell::new(x as usize, y as usize);
+                cells.push(c.iy * spec.width() + c.ix);
+                match &mut bbox {
+                    Some(b) => b.include(c),
+                    None => bbox = Some(CellRect::from_cell(c)),
+                }
+                if bbox.is_some_and(|b| b.width() * b.height() >= max_area) {
+                    return None;
+                }
+                for (dx, dy) in crate::thin::RING {
+                    let (nx, ny) = (i64::from(x) + dx, i64::from(y) + dy);
+                    if nx < 0 || ny < 0 || nx >= w || ny >= h {
+                        continue;
+                    }
+                    let j = (ny * w + nx) as usize;
+                    if data[j] && !seen[j] {
+                        seen[j] = true;
+                        stack.push((nx as u32, ny as u32));
+                    }
+                }
+            }
+        }
+    }
+    cells.sort_unstable();
+    Some((cells, bbox, seen))
+}
+
+fn union_rect(a: Option<CellRect>, b: Option<CellRect>) -> Option<CellRect> {
+    match (a, b) {
+        (Some(a), Some(b)) => Some(a.union(b)),
+        (a, b) => a.or(b),
+    }
+}
+
+impl NodeKind {
+    /// The degree a node of this kind has in a well-formed skeleton graph: exactly 1
+    /// for an endpoint, 2 for a cycle, 0 for an isolated node, at least 3 for a
+    /// junction.
+    pub const fn degree_matches(self, degree: usize) -> bool {
+        match self {
+            Self::Endpoint => degree == 1,
+            Self::Junction => degree >= 3,
+            Self::Cycle => degree == 2,
+            Self::Isolated => degree == 0,
+        }
+    }
+}
