@@ -78,3 +78,57 @@ fn skeleton_bad_file_exits_2_with_one_line() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+fn plan_input(json: &str) -> std::process::Output {
+    let path = std::env::temp_dir().join(format!(
+        "ssmg-plan-{}-{}.json",
+        std::process::id(),
+        json.len()
+    ));
+    std::fs::write(&path, json).unwrap();
+    let out = ssmg(&["plan", "--input", path.to_str().unwrap(), "--json"]);
+    std::fs::remove_file(&path).ok();
+    out
+}
+
+#[test]
+fn plan_json_orders_the_likely_far_node_by_expected_travel() {
+    let out = plan_input(
+        r#"{"start": 0, "dist": [[0,1,3],[1,0,2],[3,2,0]], "prob": [5, 0.2, 0.8], "solver": "exact"}"#,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["order"], serde_json::json!([0, 1, 2]));
+    assert!((v["expected_cost"].as_f64().unwrap() - 2.6).abs() < 1e-9);
+    assert_eq!(v["solver"], "exact");
+    assert_eq!(v["converged"], true);
+    let out = plan_input(
+        r#"{"start": 1, "dist": [[0,4,1],[4,0,3],[1,3,0]], "belief": [9, 0, 1], "tau": 2}"#,
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["solver"], "auto");
+    assert_eq!(v["order"][0], 1);
+}
+
+#[test]
+fn plan_bad_input_exits_2_with_one_line() {
+    for bad in [
+        r#"{"start": 0, "dist": [[0,1],[2,0]], "prob": [0,1]}"#,
+        r#"{"start": 0, "dist": [[0,1],[1,0]], "prob": [0,-1]}"#,
+        r#"{"start": 0, "dist": [[0,1],[1,0]], "belief": [0,1]}"#,
+        r#"{"start": 0, "dist": [[0,1],[1,0]], "prob": [0,1], "solver": "magic"}"#,
+        r#"{"start": 5, "dist": [[0]], "prob": [0]}"#,
+        r#"{"start": 0, "dist": [[0,1],[1,0]]}"#,
+        r#"{"start": 0, "dist": [[0,1],[1,"#,
+        "",
+    ] {
+        let out = plan_input(bad);
+        assert_eq!(out.status.code(), Some(2), "{bad}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.trim_end().lines().count(), 1, "{bad}: {err}");
+    }
+}

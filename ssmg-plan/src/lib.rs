@@ -1,8 +1,43 @@
-//! Planning: the order of visits that minimises the expected travel until the target
-//! is found, and the paths between them.
+//! Planning for object search: in which order to visit candidate places so that the
+//! expected travel until the target is found is smallest, and how to get between them.
 //!
-//! Not built yet. This crate will own: the expected-travel objective and the softmax of
-//! beliefs; visit-order solvers (nearest-neighbour + 2-opt as in the method, Or-opt,
-//! exact dynamic programming for small N) behind one trait; geodesic distance matrices;
-//! A* on the navigable grid; and path smoothing as a quadratic program. It depends on
-//! `ssmg-map` for grid types.
+//! - [`Problem`]: start, distances, probabilities (or beliefs through [`softmax`]); the
+//!   objective [`Problem::expected_cost`] is `sum_i p(o_i) * (travel to o_i)`.
+//! - [`VisitOrderSolver`]: [`TwoOpt`] (the paper's nearest neighbour + 2-opt),
+//!   [`LongHorizon`] (multi-start Or-opt + 2-opt, the default heuristic), [`Exact`]
+//!   (subset dynamic programming up to 16 candidates), [`Auto`] (exact when small).
+//!   Each takes a [`Budget`] and reports a [`SolveStatus`].
+//! - [`geodesic_matrix`] / [`graph_matrix`]: distances on the navigable grid or along a
+//!   graph (the skeleton), unreachable pairs reported as `None`.
+//! - [`astar`] on the navigable grid, [`nearest_navigable`] for a blocked goal,
+//!   [`lookahead`] along a path, [`smooth_path`] as a clarabel QP that stays navigable.
+//!
+//! ```
+//! use ssmg_plan::{Problem, VisitOrderSolver, Auto};
+//! // Start at 0; node 2 is far but likely, node 1 near but unlikely.
+//! let d = vec![vec![0.0, 1.0, 3.0], vec![1.0, 0.0, 2.0], vec![3.0, 2.0, 0.0]];
+//! let problem = Problem::from_beliefs(0, &d, &[0.0, 1.0, 9.0], 2.0)?;
+//! let plan = Auto::default().solve_default(&problem)?;
+//! assert_eq!(plan.order[0], 0);
+//! assert!((plan.expected_cost - problem.expected_cost(&plan.order).unwrap()).abs() < 1e-12);
+//! # Ok::<(), ssmg_plan::PlanError>(())
+//! ```
+
+mod distance;
+mod error;
+mod grid_search;
+mod problem;
+mod smooth;
+mod solver;
+#[cfg(feature = "testing")]
+pub mod testing;
+
+pub use distance::{DistanceMatrix, euclidean_matrix, geodesic_matrix, graph_matrix};
+pub use error::PlanError;
+pub use grid_search::{GridPath, astar, distance_field_m, lookahead, nearest_navigable};
+pub use problem::{Problem, TOLERANCE, softmax};
+pub use smooth::{SmoothConfig, SmoothStatus, SmoothedPath, smooth_path};
+pub use solver::{
+    Auto, Budget, Exact, LongHorizon, MAX_EXACT_CANDIDATES, Solution, SolveStatus, Tour, TwoOpt,
+    VisitOrderSolver, nearest_neighbour, probability_per_distance, random_order, solver_by_name,
+};

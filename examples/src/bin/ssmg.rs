@@ -18,6 +18,18 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Order visits to candidates to minimise the expected travel until the target is found.
+    #[command(
+        after_help = "Input JSON: {\"start\": 0, \"dist\": [[...], ...], \"prob\": [...]} (one per node; the start's entry is\nignored, the rest renormalised) or \"belief\": [...] with \"tau\": x; optional \"solver\": \"auto\" | \"two-opt\" | \"lhp\" | \"exact\".\n\nExample:\n  ssmg plan --input problem.json --json"
+    )]
+    Plan {
+        /// The problem, as JSON.
+        #[arg(long)]
+        input: PathBuf,
+        /// Print one JSON object instead of text.
+        #[arg(long)]
+        json: bool,
+    },
     /// Extract the skeleton graph of a ROS map's free space and time it.
     #[command(
         after_help = "Example:\n  ssmg skeleton --map ../shared/floorplans/ros_maps/willow_full_0.05.yaml --out willow.png --reps 10 --json"
@@ -44,6 +56,53 @@ enum Command {
     },
 }
 
+/// `ssmg plan` input.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PlanInput {
+    start: usize,
+    dist: Vec<Vec<f64>>,
+    prob: Option<Vec<f64>>,
+    belief: Option<Vec<f64>>,
+    tau: Option<f64>,
+    solver: Option<String>,
+}
+
+fn plan(input: &std::path::Path, json: bool) -> Result<()> {
+    let text = std::fs::read_to_string(input)
+        .with_context(|| format!("{}: cannot read", input.display()))?;
+    let req: PlanInput = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a plan input", input.display()))?;
+    let problem = match (req.prob, req.belief) {
+        (Some(p), None) => ssmg_plan::Problem::with_renormalised(req.start, &req.dist, &p)?,
+        (None, Some(b)) => {
+            let tau = req.tau.context("\"belief\" needs \"tau\"")?;
+            ssmg_plan::Problem::from_beliefs(req.start, &req.dist, &b, tau)?
+        }
+        _ => bail!("give exactly one of \"prob\" and \"belief\""),
+    };
+    let name = req.solver.as_deref().unwrap_or("auto");
+    let solver = ssmg_plan::solver_by_name(name)
+        .with_context(|| format!("unknown solver {name:?} (auto, two-opt, lhp, exact)"))?;
+    let sol = solver.solve_default(&problem)?;
+    let converged = sol.status != ssmg_plan::SolveStatus::BudgetExhausted;
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({"order": sol.order, "expected_cost": sol.expected_cost, "solver": solver.name(), "converged": converged})
+        );
+    } else {
+        println!(
+            "order {:?}, expected travel {:.3} m ({}, {:?})",
+            sol.order,
+            sol.expected_cost,
+            solver.name(),
+            sol.status
+        );
+    }
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -55,6 +114,7 @@ fn main() -> ExitCode {
             erode_px,
             json,
         } => skeleton(&map, out.as_deref(), reps, min_spur_m, erode_px, json),
+        Command::Plan { input, json } => plan(&input, json),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,63 @@
+//! Visit-order solvers, A* and smoothing.
+//!
+//! Run: `cargo bench -p ssmg-plan --bench plan` (the gap report is the example
+//! `plan_quality`).
+
+// A benchmark's setup is not an input path: a panic there is a broken benchmark.
+#![allow(clippy::unwrap_used)]
+
+use criterion::{Criterion, criterion_group, criterion_main};
+use ssmg_map::{Cell, Grid, GridSpec};
+use ssmg_plan::testing::random_instance as instance;
+use ssmg_plan::{
+    Auto, Exact, LongHorizon, Problem, SmoothConfig, TwoOpt, VisitOrderSolver, astar, smooth_path,
+};
+
+fn bench(c: &mut Criterion) {
+    let p200 = instance(200, 7);
+    let p12 = instance(12, 3);
+    let p16 = instance(16, 5);
+    let solvers: [(&str, &dyn VisitOrderSolver, &Problem); 5] = [
+        ("auto_n200", &Auto::default(), &p200),
+        ("two_opt_n200", &TwoOpt, &p200),
+        ("lhp_4_starts_n200", &LongHorizon::default(), &p200),
+        ("exact_n12", &Exact, &p12),
+        ("exact_n16", &Exact, &p16),
+    ];
+    for (name, solver, problem) in solvers {
+        c.bench_function(name, |b| {
+            b.iter(|| solver.solve_default(problem).unwrap().expected_cost);
+        });
+    }
+    // A* across a 20 x 20 m office-like grid with walls and doors.
+    let spec = GridSpec::new(0.05, [0.0, 0.0], 400, 400).unwrap();
+    let mut nav = Grid::new(spec, true);
+    for k in 1..4 {
+        for i in 0..400 {
+            if (i % 100) > 10 {
+                *nav.get_mut(Cell::new(k * 100, i)).unwrap() = false;
+                *nav.get_mut(Cell::new(i, k * 100)).unwrap() = false;
+            }
+        }
+    }
+    let (s, g) = (Cell::new(5, 5), Cell::new(395, 395));
+    c.bench_function("astar_400x400", |b| {
+        b.iter(|| astar(&nav, s, g).unwrap().length_m);
+    });
+    let path = astar(&nav, s, g).unwrap();
+    c.bench_function("smooth_astar_path", |b| {
+        b.iter(|| {
+            smooth_path(&path.points_in_world, &nav, &SmoothConfig::default())
+                .unwrap()
+                .points_in_world
+                .len()
+        });
+    });
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(20).measurement_time(std::time::Duration::from_secs(3));
+    targets = bench
+}
+criterion_main!(benches);

@@ -1,0 +1,227 @@
+//! Distance matrices between the points a plan visits, on the navigable grid or along a
+//! weighted graph (the skeleton, with its edges' polyline lengths). Unreachable pairs
+//! are `None`, never a large number that would dominate the objective.
+
+use nalgebra::Point2;
+use ssmg_map::Grid;
+
+use crate::PlanError;
+
+/// Pairwise distances, `None` where no path exists.
+#[derive(Debug, Clone, PartialEq)]
+pub struct DistanceMatrix {
+    n: usize,
+    d: Vec<Option<f64>>,
+}
+
+impl DistanceMatrix {
+    /// Number of points.
+    pub const fn len(&self) -> usize {
+        self.n
+    }
+
+    /// Whether there are none.
+    pub const fn is_empty(&self) -> bool {
+        self.n == 0
+    }
+
+    /// The distance between two points, `None` if unreachable or out of range.
+    pub fn get(&self, i: usize, j: usize) -> Option<f64> {
+        (i < self.n && j < self.n)
+            .then(|| self.d[i * self.n + j])
+            .flatten()
+    }
+
+    /// The unreachable pairs `(i, j)`, `i < j`.
+    pub fn unreachable_pairs(&self) -> Vec<(usize, usize)> {
+        (0..self.n)
+            .flat_map(|i| (i + 1..self.n).map(move |j| (i, j)))
+            .filter(|&(i, j)| self.get(i, j).is_none())
+            .collect()
+    }
+
+    /// The points reachable from `start` (itself included, if it is on the map).
+    pub fn reachable_from(&self, start: usize) -> Vec<usize> {
+        (0..self.n)
+            .filter(|&j| self.get(start, j).is_some())
+            .collect()
+    }
+
+    /// The dense matrix over `nodes` (in that order), for [`crate::Problem`]; an error
+    /// names the first unreachable pair.
+    pub fn dense(&self, nodes: &[usize]) -> Result<Vec<Vec<f64>>, PlanError> {
+        nodes
+            .iter()
+            .map(|&i| {
+                nodes
+                    .iter()
+                    .map(|&j| {
+                        self.get(i, j).ok_or_else(|| {
+                            PlanError::InvalidDistances(format!(
+                                "points {i} and {j} are not connected"
+                            ))
+                        })
+                    })
+                    .collect()
+            })
+            .collect()
+    }
+
+    fn from_rows(rows: &[Vec<Option<f64>>]) -> Self {
+        let n = rows.len();
+        let mut d = vec![None; n * n];
+        for i in 0..n {
+            for j in 0..n {
+                // Enforce exact symmetry (both directions are searched separately).
+                d[i * n + j] = match (rows[i][j], rows[j][i]) {
+                    (Some(a), Some(b)) => Some(a.min(b)),
+                    (a, b) => a.or(b),
+                };
+            }
+        }
+        Self { n, d }
+    }
+}
+
+/// Straight-line distances between world points: for open spaces, or as an optimistic
+/// bound where no map is known yet.
+pub fn euclidean_matrix(points: &[Point2<f64>]) -> Vec<Vec<f64>> {
+    points
+        .iter()
+        .map(|a| points.iter().map(|b| (a - b).norm()).collect())
+        .collect()
+}
+
+/// Geodesic distances between world points over the navigable cells (one Dijkstra per
+/// point). A point outside the grid or on a blocked cell reaches nothing.
+pub fn geodesic_matrix(navigable: &Grid<bool>, points: &[Point2<f64>]) -> DistanceMatrix {
+    let s = navigable.spec();
+    let cells: Vec<_> = points.iter().map(|p| s.cell_of(*p)).collect();
+    let rows: Vec<Vec<Option<f64>>> = cells
+        .iter()
+        .map(|src| {
+            let field = src.map(|c| crate::grid_search::distance_field_m(navigable, c));
+            cells
+                .iter()
+                .map(|dst| {
+                    let (f, c) = (field.as_ref()?, (*dst)?);
+                    let v = f[s.index(c)?];
+                    v.is_finite().then_some(f64::from(v))
+                })
+                .collect()
+        })
+        .collect();
+    DistanceMatrix::from_rows(&rows)
+}
+
+/// Shortest-path distances between `points` (node indices) of an undirected graph of
+/// `node_count` nodes and weighted `edges` (a, b, length in metres).
+pub fn graph_matrix(
+    node_count: usize,
+    edges: &[(usize, usize, f64)],
+    points: &[usize],
+) -> Result<DistanceMatrix, PlanError> {
+    let mut adj = vec![Vec::new(); node_count];
+    for &(a, b, w) in edges {
+        if a >= node_count || b >= node_count {
+            return Err(PlanError::invalid(
+                "edge",
+                format!("({a}, {b}) names a node beyond {node_count}"),
+            ));
+        }
+        if !(w.is_finite() && w >= 0.0) {
+            return Err(PlanError::InvalidDistances(format!(
+                "edge ({a}, {b}) has length {w}"
+            )));
+        }
+        adj[a].push((b, w));
+        adj[b].push((a, w));
+    }
+    if let Some(p) = points.iter().find(|&&p| p >= node_count) {
+        return Err(PlanError::invalid(
+            "point",
+            format!("node {p} is beyond {node_count}"),
+        ));
+    }
+    let rows: Vec<Vec<Option<f64>>> = points
+        .iter()
+        .map(|&src| {
+            let mut dist = vec![f64::INFINITY; node_count];
+            dist[src] = 0.0;
+            let mut heap =
+                std::collections::BinaryHeap::from([(std::cmp::Reverse(Ordered(0.0)), src)]);
+            while let Some((std::cmp::Reverse(Ordered(d)), i)) = heap.pop() {
+                if d > dist[i] {
+                    continue;
+                }
+                for &(j, w) in &adj[i] {
+                    if d + w < dist[j] {
+                        dist[j] = d + w;
+                        heap.push((std::cmp::Reverse(Ordered(d + w)), j));
+                    }
+                }
+            }
+            points
+                .iter()
+                .map(|&j| dist[j].is_finite().then_some(dist[j]))
+                .collect()
+        })
+        .collect();
+    Ok(DistanceMatrix::from_rows(&rows))
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct Ordered(f64);
+impl Eq for Ordered {}
+impl PartialOrd for Ordered {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+impl Ord for Ordered {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        self.0.total_cmp(&other.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ssmg_map::{Cell, GridSpec};
+
+    #[test]
+    fn a_wall_makes_a_pair_unreachable() {
+        let spec = GridSpec::new(0.1, [0.0, 0.0], 10, 3).unwrap();
+        let mut g = Grid::new(spec, true);
+        for iy in 0..3 {
+            *g.get_mut(Cell::new(5, iy)).unwrap() = false;
+        }
+        let pts = [
+            Point2::new(0.05, 0.15),
+            Point2::new(0.45, 0.15),
+            Point2::new(0.95, 0.15),
+            Point2::new(50.0, 0.0),
+        ];
+        let m = geodesic_matrix(&g, &pts);
+        assert!((m.get(0, 1).unwrap() - 0.4).abs() < 1e-6);
+        assert_eq!(m.get(0, 2), None);
+        assert_eq!(m.get(3, 3), None);
+        assert_eq!(m.reachable_from(0), vec![0, 1]);
+        assert!(m.unreachable_pairs().contains(&(1, 2)));
+        assert!(m.dense(&[0, 1]).is_ok());
+        assert!(matches!(
+            m.dense(&[0, 2]),
+            Err(PlanError::InvalidDistances(_))
+        ));
+    }
+
+    #[test]
+    fn graph_distances_follow_edges() {
+        let edges = [(0, 1, 2.0), (1, 2, 2.0), (0, 2, 5.0), (3, 4, 1.0)];
+        let m = graph_matrix(5, &edges, &[0, 2, 3]).unwrap();
+        assert_eq!(m.get(0, 1), Some(4.0));
+        assert_eq!(m.get(0, 2), None);
+        assert!(graph_matrix(2, &[(0, 5, 1.0)], &[0]).is_err());
+        assert!(graph_matrix(2, &[(0, 1, f64::NAN)], &[0]).is_err());
+    }
+}

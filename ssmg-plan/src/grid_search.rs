@@ -1,0 +1,289 @@
+//! Search on the navigable grid: geodesic distances, A*, the nearest navigable cell,
+//! and lookahead points. Moves are 8-connected with costs of one cell and sqrt(2)
+//! cells; a diagonal move needs both cells beside it free, so paths never cut a
+//! corner of an obstacle.
+
+use std::cmp::Ordering;
+use std::collections::{BinaryHeap, VecDeque};
+
+use nalgebra::Point2;
+use ssmg_map::{Cell, Grid};
+
+use crate::PlanError;
+
+const MOVES: [(i64, i64, f32); 8] = [
+    (1, 0, 1.0),
+    (-1, 0, 1.0),
+    (0, 1, 1.0),
+    (0, -1, 1.0),
+    (1, 1, std::f32::consts::SQRT_2),
+    (1, -1, std::f32::consts::SQRT_2),
+    (-1, 1, std::f32::consts::SQRT_2),
+    (-1, -1, std::f32::consts::SQRT_2),
+];
+
+#[derive(PartialEq)]
+struct Entry(f32, usize);
+impl Eq for Entry {}
+impl Ord for Entry {
+    fn cmp(&self, other: &Self) -> Ordering {
+        // Min-heap on cost, ties by index for determinism.
+        other
+            .0
+            .total_cmp(&self.0)
+            .then_with(|| other.1.cmp(&self.1))
+    }
+}
+impl PartialOrd for Entry {
+    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
+/// The neighbours of cell index `i` reachable in one move, with the move's cost in
+/// cells.
+fn neighbours(nav: &Grid<bool>, i: usize) -> impl Iterator<Item = (usize, f32)> + '_ {
+    let s = nav.spec();
+    let (w, h) = (s.width() as i64, s.height() as i64);
+    let (x, y) = ((i % s.width()) as i64, (i / s.width()) as i64);
+    let free = move |x: i64, y: i64| {
+        x >= 0 && y >= 0 && x < w && y < h && nav.data()[(y * w + x) as usize]
+    };
+    MOVES.iter().filter_map(move |&(dx, dy, c)| {
+        let (nx, ny) = (x + dx, y + dy);
+        let ok = free(nx, ny) && (dx == 0 || dy == 0 || (free(x + dx, y) && free(x, y + dy)));
+        ok.then_some(((ny * w + nx) as usize, c))
+    })
+}
+
+/// Path lengths in metres from `source` to every cell (`f32::INFINITY` where
+/// unreachable; all infinite if `source` is not navigable).
+pub fn distance_field_m(nav: &Grid<bool>, source: Cell) -> Vec<f32> {
+    let s = nav.spec();
+    let mut dist = vec![f32::INFINITY; s.len()];
+    let Some(src) = s.index(source).filter(|&i| nav.data()[i]) else {
+        return dist;
+    };
+    let res = s.resolution_m() as f32;
+    dist[src] = 0.0;
+    let mut heap = BinaryHeap::from([Entry(0.0, src)]);
+    while let Some(Entry(d, i)) = heap.pop() {
+        if d > dist[i] {
+            continue;
+        }
+        for (j, c) in neighbours(nav, i) {
+            let nd = d + c * res;
+            if nd < dist[j] {
+                dist[j] = nd;
+                heap.push(Entry(nd, j));
+            }
+        }
+    }
+    dist
+}
+
+/// A path on the grid.
+#[derive(Debug, Clone, PartialEq)]
+pub struct GridPath {
+    /// Cells from start to goal.
+    pub cells: Vec<Cell>,
+    /// Their centres in the world.
+    pub points_in_world: Vec<Point2<f64>>,
+    /// Length, metres.
+    pub length_m: f64,
+}
+
+/// The shortest 8-connected path from `start` to `goal` over navigable cells, by A*
+/// with the octile heuristic (admissible and consistent for these moves).
+pub fn astar(nav: &Grid<bool>, start: Cell, goal: Cell) -> Result<GridPath, PlanError> {
+    let s = nav.spec();
+    let si = s
+        .index(start)
+        .filter(|&i| nav.data()[i])
+        .ok_or(PlanError::StartBlocked)?;
+    let gi = s
+        .index(goal)
+        .filter(|&i| nav.data()[i])
+        .ok_or(PlanError::GoalBlocked)?;
+    let res = s.resolution_m() as f32;
+    let h = |i: usize| {
+        let c = s.cell_at(i);
+        let dx = c.ix.abs_diff(goal.ix) as f32;
+        let dy = c.iy.abs_diff(goal.iy) as f32;
+        (dx.max(dy) + (std::f32::consts::SQRT_2 - 1.0) * dx.min(dy)) * res
+    };
+    let mut g = vec![f32::INFINITY; s.len()];
+    let mut came = vec![usize::MAX; s.len()];
+    let mut closed = vec![false; s.len()];
+    g[si] = 0.0;
+    let mut open = BinaryHeap::from([Entry(h(si), si)]);
+    while let Some(Entry(_, i)) = open.pop() {
+        if closed[i] {
+            continue;
+        }
+        if i == gi {
+            let mut idx = vec![gi];
+            while let Some(&last) = idx.last() {
+                if last == si {
+                    break;
+                }
+                idx.push(came[last]);
+            }
+            idx.reverse();
+            let cells: Vec<Cell> = idx.iter().map(|&i| s.cell_at(i)).collect();
+            let points_in_world: Vec<Point2<f64>> =
+                cells.iter().map(|c| s.cell_center(*c)).collect();
+            let length_m = points_in_world
+                .windows(2)
+                .map(|w| (w[1] - w[0]).norm())
+                .sum();
+            return Ok(GridPath {
+                cells,
+                points_in_world,
+                length_m,
+            });
+        }
+        closed[i] = true;
+        for (j, c) in neighbours(nav, i) {
+            let ng = g[i] + c * res;
+            if ng < g[j] {
+                g[j] = ng;
+                came[j] = i;
+                open.push(Entry(ng + h(j), j));
+            }
+        }
+    }
+    Err(PlanError::NoPath)
+}
+
+/// The navigable cell nearest `cell` within `max_radius_cells` (breadth first over all
+/// cells, so it also finds cells across walls; ties go to the lower index). For a goal
+/// inside an obstacle: plan to this cell instead.
+pub fn nearest_navigable(nav: &Grid<bool>, cell: Cell, max_radius_cells: usize) -> Option<Cell> {
+    let s = nav.spec();
+    let start = s.index(cell)?;
+    if nav.data()[start] {
+        return Some(cell);
+    }
+    let r = max_radius_cells as i64;
+    let mut best: Option<(i64, usize)> = None;
+    let mut seen = std::collections::HashSet::from([start]);
+    let mut queue = VecDeque::from([start]);
+    while let Some(i) = queue.pop_front() {
+        let c = s.cell_at(i);
+        let (dx, dy) = (c.ix as i64 - cell.ix as i64, c.iy as i64 - cell.iy as i64);
+        let d2 = dx * dx + dy * dy;
+        if best.is_some_and(|(b, _)| d2 > b) && dx.abs().max(dy.abs()) > r {
+            continue;
+        }
+        if nav.data()[i] && best.is_none_or(|(b, bi)| d2 < b || (d2 == b && i < bi)) {
+            best = Some((d2, i));
+        }
+        for (mx, my, _) in MOVES {
+            let (nx, ny) = (c.ix as i64 + mx, c.iy as i64 + my);
+            if (nx - cell.ix as i64).abs() > r || (ny - cell.iy as i64).abs() > r {
+                continue;
+            }
+            if let Some(n) = s.cell_from_signed(nx, ny).and_then(|n| s.index(n))
+                && seen.insert(n)
+            {
+                queue.push_back(n);
+            }
+        }
+    }
+    best.filter(|(d2, _)| *d2 <= r * r)
+        .map(|(_, i)| s.cell_at(i))
+}
+
+/// The point `distance_m` along a polyline from its first point (its last point if the
+/// polyline is shorter; `None` for an empty one).
+pub fn lookahead(polyline: &[Point2<f64>], distance_m: f64) -> Option<Point2<f64>> {
+    let mut left = distance_m.max(0.0);
+    for w in polyline.windows(2) {
+        let seg = (w[1] - w[0]).norm();
+        if seg >= left && seg > 0.0 {
+            return Some(w[0] + (w[1] - w[0]) * (left / seg));
+        }
+        left -= seg;
+    }
+    polyline.last().copied()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use ssmg_map::GridSpec;
+
+    fn grid(rows: &[&str]) -> Grid<bool> {
+        let h = rows.len();
+        let w = rows[0].len();
+        let spec = GridSpec::new(0.1, [0.0, 0.0], w, h).unwrap();
+        let mut g = Grid::new(spec, false);
+        for (r, row) in rows.iter().enumerate() {
+            for (x, ch) in row.chars().enumerate() {
+                *g.get_mut(Cell::new(x, h - 1 - r)).unwrap() = ch == '.';
+            }
+        }
+        g
+    }
+
+    #[test]
+    fn astar_goes_around_a_wall_without_cutting_corners() {
+        let g = grid(&[".....", ".###.", ".#...", ".#.#.", "....."]);
+        let p = astar(&g, Cell::new(2, 2), Cell::new(0, 4)).unwrap();
+        for w in p.cells.windows(2) {
+            let (a, b) = (w[0], w[1]);
+            if a.ix != b.ix && a.iy != b.iy {
+                assert!(
+                    g[Cell::new(b.ix, a.iy)] && g[Cell::new(a.ix, b.iy)],
+                    "cut a corner at {a:?} -> {b:?}"
+                );
+            }
+        }
+        let field = distance_field_m(&g, Cell::new(2, 2));
+        assert!((field[4 * 5] as f64 - p.length_m).abs() < 1e-5);
+    }
+
+    #[test]
+    fn typed_errors() {
+        let g = grid(&["..#..", "..#..", "..#.."]);
+        assert_eq!(
+            astar(&g, Cell::new(2, 0), Cell::new(0, 0)),
+            Err(PlanError::StartBlocked)
+        );
+        assert_eq!(
+            astar(&g, Cell::new(0, 0), Cell::new(2, 1)),
+            Err(PlanError::GoalBlocked)
+        );
+        assert_eq!(
+            astar(&g, Cell::new(0, 0), Cell::new(4, 0)),
+            Err(PlanError::NoPath)
+        );
+        assert_eq!(
+            astar(&g, Cell::new(0, 0), Cell::new(9, 9)),
+            Err(PlanError::GoalBlocked)
+        );
+        assert_eq!(
+            nearest_navigable(&g, Cell::new(2, 1), 3),
+            Some(Cell::new(1, 1))
+        );
+        assert_eq!(nearest_navigable(&g, Cell::new(2, 1), 0), None);
+        assert_eq!(
+            nearest_navigable(&g, Cell::new(0, 0), 0),
+            Some(Cell::new(0, 0))
+        );
+    }
+
+    #[test]
+    fn lookahead_walks_along() {
+        let pl = [
+            Point2::new(0.0, 0.0),
+            Point2::new(1.0, 0.0),
+            Point2::new(1.0, 2.0),
+        ];
+        assert_eq!(lookahead(&pl, 0.5), Some(Point2::new(0.5, 0.0)));
+        assert_eq!(lookahead(&pl, 2.0), Some(Point2::new(1.0, 1.0)));
+        assert_eq!(lookahead(&pl, 9.0), Some(Point2::new(1.0, 2.0)));
+        assert_eq!(lookahead(&[], 1.0), None);
+    }
+}
