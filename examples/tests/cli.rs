@@ -132,3 +132,28 @@ fn plan_bad_input_exits_2_with_one_line() {
         assert_eq!(err.trim_end().lines().count(), 1, "{bad}: {err}");
     }
 }
+
+#[test]
+fn vlm_check_against_a_closed_port_exits_2_with_one_line() {
+    // Bind and drop a listener to find a port nobody serves.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let url = format!("http://127.0.0.1:{port}/v1");
+    let out = ssmg(&[
+        "vlm-check",
+        "--base-url",
+        &url,
+        "--model",
+        "m",
+        "--timeout-s",
+        "2",
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.trim_end().lines().count(), 1, "{err}");
+    let out = ssmg(&["vlm-check", "--base-url", "ftp://x", "--model", "m"]);
+    assert_eq!(out.status.code(), Some(2));
+}

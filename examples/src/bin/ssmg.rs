@@ -18,6 +18,24 @@ struct Cli {
 
 #[derive(Subcommand)]
 enum Command {
+    /// Check that a vision-language model server answers (one short prompt).
+    #[command(
+        after_help = "Examples:\n  ssmg vlm-check --base-url http://127.0.0.1:11434/v1 --model qwen2.5vl\n  ssmg vlm-check --base-url https://api.example.com/v1 --model qwen-vl-plus --api-key-env MY_API_KEY"
+    )]
+    VlmCheck {
+        /// OpenAI-compatible base URL, up to and including /v1.
+        #[arg(long)]
+        base_url: String,
+        /// Model name as the server knows it.
+        #[arg(long)]
+        model: String,
+        /// Name of the environment variable that holds the API key (not the key).
+        #[arg(long)]
+        api_key_env: Option<String>,
+        /// Request timeout, seconds.
+        #[arg(long, default_value_t = 60)]
+        timeout_s: u64,
+    },
     /// Order visits to candidates to minimise the expected travel until the target is found.
     #[command(
         after_help = "Input JSON: {\"start\": 0, \"dist\": [[...], ...], \"prob\": [...]} (one per node; the start's entry is\nignored, the rest renormalised) or \"belief\": [...] with \"tau\": x; optional \"solver\": \"auto\" | \"two-opt\" | \"lhp\" | \"exact\".\n\nExample:\n  ssmg plan --input problem.json --json"
@@ -103,6 +121,46 @@ fn plan(input: &std::path::Path, json: bool) -> Result<()> {
     Ok(())
 }
 
+fn vlm_check(
+    base_url: String,
+    model: String,
+    api_key_env: Option<String>,
+    timeout_s: u64,
+) -> Result<()> {
+    use ssmg_vlm::ChatModel as _;
+    let mut client = ssmg_vlm::OpenAiClient::new(ssmg_vlm::OpenAiConfig {
+        base_url,
+        model,
+        api_key_env,
+        timeout: std::time::Duration::from_secs(timeout_s.max(1)),
+        max_retries: 1,
+        ..ssmg_vlm::OpenAiConfig::default()
+    })?;
+    let request = ssmg_vlm::ChatRequest {
+        messages: vec![ssmg_vlm::Message::text(
+            ssmg_vlm::Role::User,
+            "Reply with only this JSON object: {\"belief\": 5, \"reason\": \"check\"}",
+        )],
+        max_tokens: 64,
+        temperature: 0.0,
+    };
+    let started = Instant::now();
+    let answer = client.complete(&request)?;
+    let readable = ssmg_vlm::parse::parse_belief(&answer.text, &[]).is_ok();
+    println!(
+        "answered in {:.2} s after {} attempt(s); answer {}: {}",
+        started.elapsed().as_secs_f64(),
+        answer.attempts,
+        if readable {
+            "readable"
+        } else {
+            "NOT readable as a belief"
+        },
+        answer.text.trim()
+    );
+    Ok(())
+}
+
 fn main() -> ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
@@ -115,6 +173,12 @@ fn main() -> ExitCode {
             json,
         } => skeleton(&map, out.as_deref(), reps, min_spur_m, erode_px, json),
         Command::Plan { input, json } => plan(&input, json),
+        Command::VlmCheck {
+            base_url,
+            model,
+            api_key_env,
+            timeout_s,
+        } => vlm_check(base_url, model, api_key_env, timeout_s),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,275 @@
+//! Reading model answers: the JSON object is found inside prose or code fences, with
+//! trailing commas, numbers written as strings and booleans written as words
+//! tolerated. Out-of-range values are clamped and flagged; ids the prompt did not
+//! contain are rejected.
+
+use serde_json::Value;
+
+use crate::ParseError;
+
+/// A node belief as read from an answer.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ParsedBelief {
+    /// Belief that the goal is at the node, 0 to 10.
+    pub belief: f64,
+    /// The model's one-sentence reason (may be empty).
+    pub reason: String,
+    /// Objects the model cited.
+    pub object_ids: Vec<u64>,
+    /// Whether the belief was outside 0 to 10 and clamped.
+    pub clamped: bool,
+}
+
+/// A verification as read from an answer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ParsedVerification {
+    /// Whether the candidate is the goal.
+    pub is_target: bool,
+    /// Confidence, 0 to 1.
+    pub confidence: f64,
+    /// Whether the confidence was outside 0 to 1 and clamped.
+    pub clamped: bool,
+}
+
+/// Reads `{"belief": .., "reason": .., "object_ids": [..]}`; `known_ids` are the object
+/// ids the prompt contained.
+pub fn parse_belief(answer: &str, known_ids: &[u64]) -> Result<ParsedBelief, ParseError> {
+    let obj = find_object(answer, "belief")?;
+    let raw = number(obj.get("belief")).ok_or(ParseError::Field {
+        field: "belief",
+        expected: "a number",
+    })?;
+    let belief = raw.clamp(0.0, 10.0);
+    let reason = match obj.get("reason") {
+        Some(Value::String(s)) => s.clone(),
+        Some(v) if !v.is_null() => v.to_string(),
+        _ => String::new(),
+    };
+    let mut object_ids = Vec::new();
+    match obj.get("object_ids") {
+        None | Some(Value::Null) => {}
+        Some(Value::Array(items)) => {
+            for it in items {
+                let id = number(Some(it))
+                    .filter(|v| *v >= 0.0 && v.fract() == 0.0 && *v < 1e15)
+                    .ok_or(ParseError::Field {
+                        field: "object_ids",
+                        expected: "a list of object ids",
+                    })? as u64;
+                if !known_ids.contains(&id) {
+                    return Err(ParseError::UnknownId(id));
+                }
+                object_ids.push(id);
+            }
+        }
+        Some(_) => {
+            return Err(ParseError::Field {
+                field: "object_ids",
+                expected: "a list of object ids",
+            });
+        }
+    }
+    Ok(ParsedBelief {
+        belief,
+        reason,
+        object_ids,
+        clamped: !(0.0..=10.0).contains(&raw),
+    })
+}
+
+/// Reads `{"is_target": bool, "confidence": 0..1}`.
+pub fn parse_verification(answer: &str) -> Result<ParsedVerification, ParseError> {
+    let obj = find_object(answer, "is_target")?;
+    let is_target = boolean(obj.get("is_target")).ok_or(ParseError::Field {
+        field: "is_target",
+        expected: "true or false",
+    })?;
+    let raw = number(obj.get("confidence")).ok_or(ParseError::Field {
+        field: "confidence",
+        expected: "a number",
+    })?;
+    let confidence = raw.clamp(0.0, 1.0);
+    Ok(ParsedVerification {
+        is_target,
+        confidence,
+        clamped: !(0.0..=1.0).contains(&raw),
+    })
+}
+
+/// The last JSON object in the text that has `key` (answers reason first and answer
+/// last); if none has it, the last object at all, so the error names the missing field.
+fn find_object(answer: &str, key: &str) -> Result<serde_json::Map<String, Value>, ParseError> {
+    if answer.trim().is_empty() {
+        return Err(ParseError::Empty);
+    }
+    let mut objects: Vec<serde_json::Map<String, Value>> = spans(answer)
+        .into_iter()
+        .filter_map(parse_lenient)
+        .collect();
+    if let Some(pos) = objects.iter().rposition(|o| o.contains_key(key)) {
+        return Ok(objects.swap_remove(pos));
+    }
+    objects.pop().ok_or(ParseError::NoJson)
+}
+
+/// Balanced `{ ... }` spans, outermost only, skipping braces inside strings.
+fn spans(text: &str) -> Vec<&str> {
+    let bytes = text.as_bytes();
+    let mut out = Vec::new();
+    let (mut depth, mut start, mut in_str, mut esc) = (0usize, 0usize, false, false);
+    for (i, &b) in bytes.iter().enumerate() {
+        if in_str {
+            match (esc, b) {
+                (true, _) => esc = false,
+                (false, b'\\') => esc = true,
+                (false, b'"') => in_str = false,
+                _ => {}
+            }
+            continue;
+        }
+        match b {
+            b'"' if depth > 0 => in_str = true,
+            b'{' => {
+                if depth == 0 {
+                    start = i;
+                }
+                depth += 1;
+            }
+            b'}' if depth > 0 => {
+                depth -= 1;
+                if depth == 0 {
+                    out.push(&text[start..=i]);
+                }
+            }
+            _ => {}
+        }
+    }
+    out
+}
+
+fn parse_lenient(span: &str) -> Option<serde_json::Map<String, Value>> {
+    let parsed = serde_json::from_str::<Value>(span)
+        .ok()
+        .or_else(|| serde_json::from_str::<Value>(&repair(span)).ok())?;
+    match parsed {
+        Value::Object(m) => Some(m),
+        _ => None,
+    }
+}
+
+/// Removes trailing commas before `}` or `]` and turns typographic quotes into plain
+/// ones, outside strings.
+fn repair(span: &str) -> String {
+    let s = span.replace(['\u{201c}', '\u{201d}'], "\"");
+    let chars: Vec<char> = s.chars().collect();
+    let mut out = String::with_capacity(s.len());
+    let (mut in_str, mut esc) = (false, false);
+    for (i, &c) in chars.iter().enumerate() {
+        if in_str {
+            out.push(c);
+            match (esc, c) {
+                (true, _) => esc = false,
+                (false, '\\') => esc = true,
+                (false, '"') => in_str = false,
+                _ => {}
+            }
+            continue;
+        }
+        if c == '"' {
+            in_str = true;
+        }
+        if c == ',' {
+            let next = chars[i + 1..].iter().find(|c| !c.is_whitespace());
+            if matches!(next, Some('}' | ']')) {
+                continue;
+            }
+        }
+        out.push(c);
+    }
+    out
+}
+
+/// A number, also when written as a string (`"7"`, `"7.5/10"`, `" 8 "`).
+fn number(v: Option<&Value>) -> Option<f64> {
+    match v? {
+        Value::Number(n) => n.as_f64().filter(|x| x.is_finite()),
+        Value::String(s) => {
+            let t = s.trim();
+            let end = t
+                .find(|c: char| !(c.is_ascii_digit() || c == '.' || c == '-' || c == '+'))
+                .unwrap_or(t.len());
+            t[..end].parse::<f64>().ok().filter(|x| x.is_finite())
+        }
+        _ => None,
+    }
+}
+
+fn boolean(v: Option<&Value>) -> Option<bool> {
+    match v? {
+        Value::Bool(b) => Some(*b),
+        Value::String(s) => match s.trim().to_ascii_lowercase().as_str() {
+            "true" | "yes" | "1" => Some(true),
+            "false" | "no" | "0" => Some(false),
+            _ => None,
+        },
+        Value::Number(n) => n.as_f64().map(|x| x != 0.0),
+        _ => None,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn answers_as_real_models_write_them() {
+        let prose = "The room has a shower and a towel rail, so a towel is likely.\n```json\n{\"belief\": 8, \"reason\": \"bathroom\", \"object_ids\": [3],}\n```";
+        let b = parse_belief(prose, &[3, 4]).unwrap();
+        assert_eq!(
+            (b.belief, b.object_ids.clone(), b.clamped),
+            (8.0, vec![3], false)
+        );
+        let s = parse_belief(r#"Answer: {"belief": "7.5/10", "reason": "kitchen"}"#, &[]).unwrap();
+        assert!((s.belief - 7.5).abs() < 1e-12);
+        let c = parse_belief(r#"{"belief": 14, "reason": "sure"}"#, &[]).unwrap();
+        assert_eq!((c.belief, c.clamped), (10.0, true));
+        // The last object with the field wins: models sometimes echo the format first.
+        let two = r#"Format: {"belief": <0-10>} ... my answer: {"belief": 2, "reason": "garage"}"#;
+        assert!((parse_belief(two, &[]).unwrap().belief - 2.0).abs() < 1e-12);
+        let v = parse_verification("Yes, it is. {\"is_target\": \"yes\", \"confidence\": \"0.9\"}")
+            .unwrap();
+        assert!(v.is_target && (v.confidence - 0.9).abs() < 1e-12);
+    }
+
+    #[test]
+    fn unreadable_answers_are_typed_errors() {
+        assert_eq!(parse_belief("", &[]), Err(ParseError::Empty));
+        assert_eq!(
+            parse_belief("I think it is likely here.", &[]),
+            Err(ParseError::NoJson)
+        );
+        assert_eq!(
+            parse_belief(r#"{"belief": 7, "reas"#, &[]),
+            Err(ParseError::NoJson)
+        );
+        assert!(matches!(
+            parse_belief(r#"{"score": 7}"#, &[]),
+            Err(ParseError::Field {
+                field: "belief",
+                ..
+            })
+        ));
+        assert_eq!(
+            parse_belief(r#"{"belief": 7, "object_ids": [99]}"#, &[1, 2]),
+            Err(ParseError::UnknownId(99))
+        );
+        assert!(matches!(
+            parse_belief(r#"{"belief": "high"}"#, &[]),
+            Err(ParseError::Field { .. })
+        ));
+        assert!(matches!(
+            parse_verification(r#"{"is_target": "maybe", "confidence": 1}"#),
+            Err(ParseError::Field { .. })
+        ));
+    }
+}

@@ -1,0 +1,167 @@
+//! Every prompt the reasoner sends, in one place. A change to any of them shows in the
+//! snapshot tests (`tests/snapshots/`; regenerate with
+//! `SSMG_UPDATE_SNAPSHOTS=1 cargo test -p ssmg-vlm --test vlm`).
+//!
+//! - Node belief (endpoint): background knowledge (the node's objects as a list, and a
+//!   bird's-eye picture of its subgraph with object ids drawn), step-by-step reasoning,
+//!   then a strict JSON answer `{"belief": 0..10, "reason": "...", "object_ids": [...]}`.
+//! - Node belief (junction): the same, plus each linked endpoint's objects and belief.
+//! - Verification: a candidate object's views (captions, images, scores) against the
+//!   goal, answered `{"is_target": true|false, "confidence": 0..1}`.
+//! - Correction: sent after an unreadable answer, asking for the JSON object only.
+
+use std::fmt::Write as _;
+
+use crate::chat::{Message, Part, Role};
+use crate::goal::{CandidateContext, Goal, NodeContext, NodeKind};
+
+/// The system prompt of every request.
+pub const SYSTEM: &str = "You are the reasoning module of a mobile robot that searches buildings for objects. \
+You are given what the robot has seen at one place of its map. Use common sense about where objects are \
+usually found. Be calibrated: say so when the evidence is weak.";
+
+fn object_lines(out: &mut String, node: &NodeContext, indent: &str) {
+    if node.objects.is_empty() {
+        let _ = writeln!(out, "{indent}(no objects seen here yet)");
+    }
+    for o in &node.objects {
+        let captions = if o.captions.is_empty() {
+            "no caption".to_owned()
+        } else {
+            o.captions.join("; ")
+        };
+        let _ = writeln!(out, "{indent}- [{}] {}: {}", o.id, o.class, captions);
+    }
+}
+
+/// The belief prompt for a node (endpoint, or junction with its endpoints' evidence).
+pub fn node_belief(goal: &Goal, node: &NodeContext) -> Vec<Message> {
+    let mut t = String::new();
+    let _ = writeln!(t, "Goal: find {}.", goal.describe());
+    let place = match node.kind {
+        NodeKind::Endpoint => "a dead end of the map, such as a room or an alcove",
+        NodeKind::Junction => "a junction where corridors or rooms meet",
+    };
+    let _ = writeln!(t, "Place: node {}, {place}.", node.node_id);
+    if node.bev_png.is_some() {
+        let _ = writeln!(
+            t,
+            "The image is a bird's-eye map around this place; the numbers on it are the object ids below."
+        );
+    }
+    let _ = writeln!(t, "Objects at this place (id, class, captions):");
+    object_lines(&mut t, node, "");
+    if node.kind == NodeKind::Junction && !node.endpoints.is_empty() {
+        let _ = writeln!(
+            t,
+            "Places one step away from this junction, with the belief each received:"
+        );
+        for e in &node.endpoints {
+            let belief = e.belief_tenths.map_or("not asked".to_owned(), |b| {
+                format!("{:.1}/10", f64::from(b) / 10.0)
+            });
+            let _ = writeln!(t, "  * node {} (belief {belief}):", e.context.node_id);
+            object_lines(&mut t, &e.context, "    ");
+        }
+    }
+    let _ = writeln!(
+        t,
+        "Think step by step: what kind of area this is, whether the goal is usually found in such an area, \
+and whether any listed object is the goal or usually near it."
+    );
+    let _ = write!(
+        t,
+        "Then end your answer with one JSON object on its own line:\n\
+{{\"belief\": <number from 0 (certainly not here) to 10 (certainly here)>, \"reason\": \"<one sentence>\", \
+\"object_ids\": [<ids of listed objects that support your belief>]}}"
+    );
+    conversation(t, node.bev_png.iter(), goal)
+}
+
+/// The verification prompt for one candidate object.
+pub fn verification(goal: &Goal, candidate: &CandidateContext) -> Vec<Message> {
+    let mut t = String::new();
+    let _ = writeln!(t, "Goal: find {}.", goal.describe());
+    let _ = writeln!(
+        t,
+        "Candidate: object {} of class \"{}\", seen in {} view(s):",
+        candidate.object_id,
+        candidate.class,
+        candidate.views.len()
+    );
+    for (k, v) in candidate.views.iter().enumerate() {
+        let _ = writeln!(
+            t,
+            "- view {} (detector score {:.2}): {}",
+            k + 1,
+            v.score,
+            v.caption
+        );
+    }
+    let _ = write!(
+        t,
+        "Think step by step: compare the candidate's class, attributes and surroundings with the goal. \
+Then end your answer with one JSON object on its own line:\n\
+{{\"is_target\": <true or false>, \"confidence\": <number from 0 to 1>}}"
+    );
+    conversation(
+        t,
+        candidate.views.iter().filter_map(|v| v.image_png.as_ref()),
+        goal,
+    )
+}
+
+/// The system prompt, then the user's text, its pictures and the goal image, if any.
+fn conversation<'a>(
+    text: String,
+    images: impl Iterator<Item = &'a Vec<u8>>,
+    goal: &Goal,
+) -> Vec<Message> {
+    let mut parts = vec![Part::Text(text)];
+    parts.extend(images.map(|png| Part::ImagePng(png.clone())));
+    if let Goal::Image { png, .. } = goal {
+        parts.push(Part::Text("The goal image:".into()));
+        parts.push(Part::ImagePng(png.clone()));
+    }
+    vec![
+        Message::text(Role::System, SYSTEM),
+        Message {
+            role: Role::User,
+            parts,
+        },
+    ]
+}
+
+/// The follow-up after an answer that could not be read.
+pub fn correction(problem: &str) -> Message {
+    Message::text(
+        Role::User,
+        format!(
+            "Your answer could not be read ({problem}). Reply again with only the JSON object, in exactly the format asked for, and nothing else."
+        ),
+    )
+}
+
+/// A conversation as plain text (images as their size), for logs and snapshots.
+pub fn render(messages: &[Message]) -> String {
+    let mut out = String::new();
+    for m in messages {
+        let role = match m.role {
+            Role::System => "system",
+            Role::User => "user",
+            Role::Assistant => "assistant",
+        };
+        let _ = writeln!(out, "### {role}");
+        for p in &m.parts {
+            match p {
+                Part::Text(t) => {
+                    let _ = writeln!(out, "{t}");
+                }
+                Part::ImagePng(b) => {
+                    let _ = writeln!(out, "<image/png, {} bytes>", b.len());
+                }
+            }
+        }
+    }
+    out
+}

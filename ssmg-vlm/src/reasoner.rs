@@ -1,0 +1,302 @@
+//! The reasoner seam and the VLM-backed reasoner.
+
+use std::collections::HashMap;
+use std::time::{Duration, Instant};
+
+use crate::chat::{ChatModel, ChatRequest, Message, Part, Role};
+use crate::goal::{CandidateContext, Goal, GoalId, NodeContext};
+use crate::{VlmError, parse, prompt};
+
+/// Where a belief came from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Source {
+    /// The model answered.
+    Model,
+    /// The same question about an unchanged node was answered before.
+    Cache,
+    /// The model's answers could not be read; the neutral prior was used.
+    Fallback,
+}
+
+/// A node's belief that the goal is there, 0 to 10.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Belief {
+    /// The belief.
+    pub value: f64,
+    /// The model's reason (empty for a fallback).
+    pub reason: String,
+    /// Objects the model cited.
+    pub object_ids: Vec<u64>,
+    /// Where it came from.
+    pub source: Source,
+    /// Whether the model's value was out of range and clamped.
+    pub clamped: bool,
+}
+
+/// A verdict on a candidate object.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Verification {
+    /// Whether it is the goal.
+    pub is_target: bool,
+    /// Confidence, 0 to 1.
+    pub confidence: f64,
+    /// Where it came from.
+    pub source: Source,
+}
+
+/// What the navigator asks about memory. Implement it to bring another reasoning
+/// method (the examples crate has a simulated one); [`VlmReasoner`] asks a chat model.
+pub trait Reasoner {
+    /// The belief that `goal` is at `node`.
+    fn node_belief(&mut self, goal: &Goal, node: &NodeContext) -> Result<Belief, VlmError>;
+
+    /// Whether `candidate` is the goal.
+    fn verify(
+        &mut self,
+        goal: &Goal,
+        candidate: &CandidateContext,
+    ) -> Result<Verification, VlmError>;
+
+    /// Beliefs for several nodes, in order.
+    fn node_beliefs(
+        &mut self,
+        goal: &Goal,
+        nodes: &[NodeContext],
+    ) -> Vec<Result<Belief, VlmError>> {
+        nodes.iter().map(|n| self.node_belief(goal, n)).collect()
+    }
+}
+
+impl<T: Reasoner + ?Sized> Reasoner for &mut T {
+    fn node_belief(&mut self, goal: &Goal, node: &NodeContext) -> Result<Belief, VlmError> {
+        (**self).node_belief(goal, node)
+    }
+    fn verify(
+        &mut self,
+        goal: &Goal,
+        candidate: &CandidateContext,
+    ) -> Result<Verification, VlmError> {
+        (**self).verify(goal, candidate)
+    }
+}
+
+impl<T: Reasoner + ?Sized> Reasoner for Box<T> {
+    fn node_belief(&mut self, goal: &Goal, node: &NodeContext) -> Result<Belief, VlmError> {
+        (**self).node_belief(goal, node)
+    }
+    fn verify(
+        &mut self,
+        goal: &Goal,
+        candidate: &CandidateContext,
+    ) -> Result<Verification, VlmError> {
+        (**self).verify(goal, candidate)
+    }
+}
+
+/// Parameters of [`VlmReasoner`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ReasonerConfig {
+    /// Longest answer, tokens (reasoning comes before the JSON).
+    pub max_tokens: u32,
+    /// Follow-ups with a corrective message after an unreadable answer.
+    pub parse_retries: u32,
+    /// The belief used when no answer can be read: the middle of the scale, so an
+    /// unreadable node is neither preferred nor ruled out.
+    pub neutral_belief: f64,
+    /// The confidence of a fallback verification (its verdict is "not the target").
+    pub neutral_confidence: f64,
+}
+
+impl Default for ReasonerConfig {
+    fn default() -> Self {
+        Self {
+            max_tokens: 768,
+            parse_retries: 2,
+            neutral_belief: 5.0,
+            neutral_confidence: 0.5,
+        }
+    }
+}
+
+/// What a reasoner has done, for logs and the benchmark's "VLM calls per subtask".
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Ledger {
+    /// Completions asked of the model (corrective follow-ups included).
+    pub calls: u64,
+    /// Beliefs answered from the cache.
+    pub cache_hits: u64,
+    /// Corrective follow-ups after unreadable answers.
+    pub parse_retries: u64,
+    /// Questions that ended in the fallback.
+    pub fallbacks: u64,
+    /// Questions that failed in transport (HTTP errors, timeouts) after the client's
+    /// own retries.
+    pub transport_failures: u64,
+    /// Answers whose values were clamped.
+    pub clamped: u64,
+    /// Time spent waiting for the model.
+    pub latency: Duration,
+    /// Prompt tokens the server reported.
+    pub prompt_tokens: u64,
+    /// Completion tokens the server reported.
+    pub completion_tokens: u64,
+}
+
+/// A [`Reasoner`] that asks a [`ChatModel`] with the prompts of [`crate::prompt`],
+/// reads the answers with [`crate::parse`], caches beliefs by (goal, node digest) so an
+/// unchanged node is never asked twice about one goal, and keeps a [`Ledger`].
+#[derive(Debug)]
+pub struct VlmReasoner<C: ChatModel> {
+    model: C,
+    config: ReasonerConfig,
+    cache: HashMap<(GoalId, u64), Belief>,
+    ledger: Ledger,
+}
+
+impl<C: ChatModel> VlmReasoner<C> {
+    /// A reasoner over `model`.
+    pub fn new(model: C, config: ReasonerConfig) -> Result<Self, VlmError> {
+        let ok = config.max_tokens > 0
+            && config.neutral_belief.is_finite()
+            && (0.0..=10.0).contains(&config.neutral_belief)
+            && (0.0..=1.0).contains(&config.neutral_confidence);
+        if !ok {
+            return Err(VlmError::Config(format!("{config:?}")));
+        }
+        Ok(Self {
+            model,
+            config,
+            cache: HashMap::new(),
+            ledger: Ledger::default(),
+        })
+    }
+
+    /// The counters.
+    pub const fn ledger(&self) -> &Ledger {
+        &self.ledger
+    }
+
+    /// The model.
+    pub const fn model(&self) -> &C {
+        &self.model
+    }
+
+    /// Forgets cached beliefs (they stay valid otherwise: keys include the content).
+    pub fn clear_cache(&mut self) {
+        self.cache.clear();
+    }
+
+    /// Asks, re-asking with a correction while the answer cannot be read. `Ok(None)`
+    /// when every answer was unreadable.
+    fn ask<T>(
+        &mut self,
+        messages: Vec<Message>,
+        read: impl Fn(&str) -> Result<T, crate::ParseError>,
+    ) -> Result<Option<T>, VlmError> {
+        let mut messages = messages;
+        for round in 0..=self.config.parse_retries {
+            let request = ChatRequest {
+                messages: messages.clone(),
+                max_tokens: self.config.max_tokens,
+                temperature: 0.0,
+            };
+            self.ledger.calls += 1;
+            let t = Instant::now();
+            let answer = self.model.complete(&request);
+            self.ledger.latency += t.elapsed();
+            let answer = match answer {
+                Ok(a) => a,
+                Err(e) => {
+                    self.ledger.transport_failures += 1;
+                    return Err(e);
+                }
+            };
+            if let Some(u) = answer.usage {
+                self.ledger.prompt_tokens += u.prompt_tokens;
+                self.ledger.completion_tokens += u.completion_tokens;
+            }
+            match read(&answer.text) {
+                Ok(v) => return Ok(Some(v)),
+                Err(problem) => {
+                    if round < self.config.parse_retries {
+                        self.ledger.parse_retries += 1;
+                        messages.push(Message {
+                            role: Role::Assistant,
+                            parts: vec![Part::Text(answer.text)],
+                        });
+                        messages.push(prompt::correction(&problem.to_string()));
+                    }
+                }
+            }
+        }
+        self.ledger.fallbacks += 1;
+        Ok(None)
+    }
+}
+
+impl<C: ChatModel> Reasoner for VlmReasoner<C> {
+    fn node_belief(&mut self, goal: &Goal, node: &NodeContext) -> Result<Belief, VlmError> {
+        let key = (goal.id(), node.digest());
+        if let Some(b) = self.cache.get(&key) {
+            self.ledger.cache_hits += 1;
+            return Ok(Belief {
+                source: Source::Cache,
+                ..b.clone()
+            });
+        }
+        let ids = node.object_ids();
+        let parsed = self.ask(prompt::node_belief(goal, node), |a| {
+            parse::parse_belief(a, &ids)
+        })?;
+        let belief = match parsed {
+            Some(p) => {
+                self.ledger.clamped += u64::from(p.clamped);
+                Belief {
+                    value: p.belief,
+                    reason: p.reason,
+                    object_ids: p.object_ids,
+                    source: Source::Model,
+                    clamped: p.clamped,
+                }
+            }
+            None => Belief {
+                value: self.config.neutral_belief,
+                reason: String::new(),
+                object_ids: Vec::new(),
+                source: Source::Fallback,
+                clamped: false,
+            },
+        };
+        // Fallbacks are not cached: a later question may get a readable answer.
+        if belief.source == Source::Model {
+            self.cache.insert(key, belief.clone());
+        }
+        Ok(belief)
+    }
+
+    fn verify(
+        &mut self,
+        goal: &Goal,
+        candidate: &CandidateContext,
+    ) -> Result<Verification, VlmError> {
+        let parsed = self.ask(
+            prompt::verification(goal, candidate),
+            parse::parse_verification,
+        )?;
+        Ok(match parsed {
+            Some(p) => {
+                self.ledger.clamped += u64::from(p.clamped);
+                Verification {
+                    is_target: p.is_target,
+                    confidence: p.confidence,
+                    source: Source::Model,
+                }
+            }
+            None => Verification {
+                is_target: false,
+                confidence: self.config.neutral_confidence,
+                source: Source::Fallback,
+            },
+        })
+    }
+}

@@ -1,0 +1,522 @@
+//! Integration tests of `ssmg-vlm`: the client over real HTTP against a scripted
+//! server on 127.0.0.1, the reasoner's retries, cache, fallback and ledger, prompt
+//! snapshots, and parser properties.
+
+// Helpers outside `#[test]` functions unwrap too: a panic there is a test failure.
+#![allow(clippy::unwrap_used)]
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::net::{TcpListener, TcpStream};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use proptest::prelude::*;
+use ssmg_vlm::{
+    CandidateContext, CandidateView, ChatModel, ChatRequest, EndpointEvidence, Goal, Message,
+    NodeContext, NodeKind, ObjectEntry, OpenAiClient, OpenAiConfig, Reasoner, ReasonerConfig, Role,
+    Source, VlmError, VlmReasoner, parse, prompt,
+};
+
+/// What the scripted server does with one request.
+#[derive(Clone)]
+enum Reply {
+    /// Status and a chat-completion body whose content is this text.
+    Content(u16, String),
+    /// Status and a raw body.
+    Raw(u16, String),
+    /// Headers promising a long body, half of it, then the connection closes.
+    CloseMidBody,
+    /// Read the request, then say nothing for this long.
+    Hang(Duration),
+}
+
+struct Server {
+    url: String,
+    requests: Arc<Mutex<Vec<(String, String)>>>,
+}
+
+/// A server on an ephemeral port that answers requests with `replies` in order, and
+/// records each request's head and body. It stops after the last reply.
+fn server(replies: Vec<Reply>) -> Server {
+    let listener = TcpListener::bind("127.0.0.1:0").unwrap();
+    let url = format!("http://{}/v1", listener.local_addr().unwrap());
+    let requests = Arc::new(Mutex::new(Vec::new()));
+    let log = Arc::clone(&requests);
+    std::thread::spawn(move || {
+        for reply in replies {
+            let Ok((stream, _)) = listener.accept() else {
+                return;
+            };
+            handle(stream, &reply, &log);
+        }
+    });
+    Server { url, requests }
+}
+
+fn handle(mut stream: TcpStream, reply: &Reply, log: &Mutex<Vec<(String, String)>>) {
+    let mut reader = BufReader::new(stream.try_clone().unwrap());
+    let mut head = String::new();
+    let mut length = 0usize;
+    loop {
+        let mut line = String::new();
+        if reader.read_line(&mut line).unwrap_or(0) == 0 {
+            return;
+        }
+        if let Some(v) = line.to_ascii_lowercase().strip_prefix("content-length:") {
+            length = v.trim().parse().unwrap_or(0);
+        }
+        head.push_str(&line);
+        if line == "\r\n" {
+            break;
+        }
+    }
+    let mut body = vec![0u8; length];
+    reader.read_exact(&mut body).unwrap();
+    log.lock()
+        .unwrap()
+        .push((head, String::from_utf8_lossy(&body).into_owned()));
+    let send = |stream: &mut TcpStream, status: u16, body: &str| {
+        let _ = write!(
+            stream,
+            "HTTP/1.1 {status} X\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{body}",
+            body.len()
+        );
+    };
+    match reply {
+        Reply::Content(status, text) => {
+            let body = serde_json::json!({"choices": [{"message": {"role": "assistant", "content": text}}], "usage": {"prompt_tokens": 120, "completion_tokens": 30}});
+            send(&mut stream, *status, &body.to_string());
+        }
+        Reply::Raw(status, body) => send(&mut stream, *status, body),
+        Reply::CloseMidBody => {
+            let _ = write!(
+                stream,
+                "HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: 500\r\n\r\n{{\"choices\": [{{\"mess"
+            );
+        }
+        Reply::Hang(d) => std::thread::sleep(*d),
+    }
+    let _ = stream.flush();
+}
+
+fn client(url: &str) -> OpenAiClient {
+    OpenAiClient::new(OpenAiConfig {
+        base_url: url.to_owned(),
+        model: "test-vl".into(),
+        api_key_env: None,
+        timeout: Duration::from_millis(800),
+        max_retries: 2,
+        backoff_initial: Duration::from_millis(10),
+        backoff_max: Duration::from_millis(50),
+    })
+    .unwrap()
+}
+
+fn goal() -> Goal {
+    Goal::Object {
+        category: "towel".into(),
+    }
+}
+
+fn bathroom() -> NodeContext {
+    NodeContext {
+        node_id: 7,
+        kind: NodeKind::Endpoint,
+        objects: vec![
+            ObjectEntry {
+                id: 3,
+                class: "shower".into(),
+                captions: vec!["a glass shower cabin".into()],
+            },
+            ObjectEntry {
+                id: 4,
+                class: "sink".into(),
+                captions: vec!["a white sink under a mirror".into(), "a sink".into()],
+            },
+        ],
+        bev_png: Some(vec![0x89, b'P', b'N', b'G', 1, 2, 3]),
+        endpoints: vec![],
+    }
+}
+
+fn request() -> ChatRequest {
+    ChatRequest {
+        messages: prompt::node_belief(&goal(), &bathroom()),
+        max_tokens: 256,
+        temperature: 0.0,
+    }
+}
+
+#[test]
+fn good_answer_and_the_request_on_the_wire() {
+    let s = server(vec![Reply::Content(
+        200,
+        "Bathroom. {\"belief\": 8, \"reason\": \"shower\"}".into(),
+    )]);
+    let mut c = client(&s.url);
+    let r = c.complete(&request()).unwrap();
+    assert!(r.text.contains("\"belief\": 8"));
+    assert_eq!((r.attempts, r.usage.unwrap().prompt_tokens), (1, 120));
+    let (head, body) = s.requests.lock().unwrap()[0].clone();
+    assert!(head.starts_with("POST /v1/chat/completions"), "{head}");
+    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+    assert_eq!(v["model"], "test-vl");
+    assert_eq!(v["temperature"], 0.0);
+    assert_eq!(v["max_tokens"], 256);
+    assert_eq!(v["messages"][0]["role"], "system");
+    assert!(
+        v["messages"][0]["content"].is_string(),
+        "text-only messages go as strings"
+    );
+    let parts = v["messages"][1]["content"].as_array().unwrap();
+    assert_eq!(parts[0]["type"], "text");
+    assert_eq!(parts[1]["type"], "image_url");
+    assert!(
+        parts[1]["image_url"]["url"]
+            .as_str()
+            .unwrap()
+            .starts_with("data:image/png;base64,iVBORw")
+    );
+    assert_eq!(c.stats().requests, 1);
+}
+
+#[test]
+fn retries_429_then_succeeds() {
+    let s = server(vec![
+        Reply::Raw(429, "{\"error\": \"slow down\"}".into()),
+        Reply::Content(200, "{\"belief\": 3}".into()),
+    ]);
+    let mut c = client(&s.url);
+    let r = c.complete(&request()).unwrap();
+    assert_eq!(r.attempts, 2);
+    assert_eq!(
+        (c.stats().requests, c.stats().retries, c.stats().failures),
+        (2, 1, 0)
+    );
+}
+
+#[test]
+fn persistent_500_is_an_http_error_after_the_retries() {
+    let s = server(vec![Reply::Raw(500, "boom".into()); 3]);
+    let mut c = client(&s.url);
+    let e = c.complete(&request()).unwrap_err();
+    assert_eq!(
+        e,
+        VlmError::Http {
+            status: 500,
+            body: "boom".into()
+        }
+    );
+    assert_eq!(
+        (c.stats().requests, c.stats().retries, c.stats().failures),
+        (3, 2, 1)
+    );
+}
+
+#[test]
+fn a_client_error_is_not_retried() {
+    let s = server(vec![Reply::Raw(400, "{\"error\": \"bad model\"}".into())]);
+    let mut c = client(&s.url);
+    assert!(matches!(
+        c.complete(&request()),
+        Err(VlmError::Http { status: 400, .. })
+    ));
+    assert_eq!(c.stats().requests, 1);
+}
+
+#[test]
+fn connection_closed_mid_body_is_retried() {
+    let s = server(vec![
+        Reply::CloseMidBody,
+        Reply::Content(200, "{\"belief\": 6}".into()),
+    ]);
+    let mut c = client(&s.url);
+    let r = c.complete(&request()).unwrap();
+    assert_eq!(r.attempts, 2);
+    assert_eq!(c.stats().retries, 1);
+}
+
+#[test]
+fn a_reply_that_never_comes_times_out() {
+    let s = server(vec![Reply::Hang(Duration::from_secs(3)); 3]);
+    let mut c = client(&s.url);
+    let t = std::time::Instant::now();
+    let e = c.complete(&request()).unwrap_err();
+    assert!(matches!(e, VlmError::Timeout(_)), "{e}");
+    assert!(t.elapsed() < Duration::from_secs(5));
+    assert_eq!(c.stats().failures, 1);
+}
+
+#[test]
+fn malformed_completion_is_a_protocol_error() {
+    let s = server(vec![Reply::Raw(200, "{\"choices\": []}".into())]);
+    assert!(matches!(
+        client(&s.url).complete(&request()),
+        Err(VlmError::Protocol(_))
+    ));
+}
+
+#[test]
+fn reasoner_over_http_retries_garbage_then_caches() {
+    let s = server(vec![
+        Reply::Content(200, "I would say it is fairly likely.".into()),
+        Reply::Content(
+            200,
+            "```json\n{\"belief\": \"9\", \"reason\": \"bathroom\", \"object_ids\": [3],}\n```"
+                .into(),
+        ),
+    ]);
+    let mut r = VlmReasoner::new(client(&s.url), ReasonerConfig::default()).unwrap();
+    let b = r.node_belief(&goal(), &bathroom()).unwrap();
+    assert_eq!(
+        (b.value, b.source, b.object_ids.clone()),
+        (9.0, Source::Model, vec![3])
+    );
+    // The follow-up carried the bad answer and a correction.
+    let (_, body) = s.requests.lock().unwrap()[1].clone();
+    let v: serde_json::Value = serde_json::from_str(&body).unwrap();
+    let msgs = v["messages"].as_array().unwrap();
+    assert_eq!(msgs.len(), 4);
+    assert_eq!(msgs[2]["role"], "assistant");
+    assert!(
+        msgs[3]["content"]
+            .as_str()
+            .unwrap()
+            .contains("could not be read")
+    );
+    let again = r.node_belief(&goal(), &bathroom()).unwrap();
+    assert_eq!(again.source, Source::Cache);
+    let l = r.ledger();
+    assert_eq!(
+        (l.calls, l.parse_retries, l.cache_hits, l.fallbacks),
+        (2, 1, 1, 0)
+    );
+    assert_eq!((l.prompt_tokens, l.completion_tokens), (240, 60));
+    // A changed node is asked again (and the server has no replies left).
+    let mut changed = bathroom();
+    changed.objects[0].captions.push("a towel on a hook".into());
+    assert!(r.node_belief(&goal(), &changed).is_err());
+    assert_eq!(r.ledger().transport_failures, 1);
+}
+
+#[test]
+fn reasoner_falls_back_to_the_neutral_prior_after_garbage() {
+    let s = server(vec![Reply::Content(200, "no idea".into()); 3]);
+    let mut r = VlmReasoner::new(client(&s.url), ReasonerConfig::default()).unwrap();
+    let b = r.node_belief(&goal(), &bathroom()).unwrap();
+    assert_eq!((b.value, b.source), (5.0, Source::Fallback));
+    assert_eq!(
+        (
+            r.ledger().calls,
+            r.ledger().parse_retries,
+            r.ledger().fallbacks
+        ),
+        (3, 2, 1)
+    );
+}
+
+#[test]
+fn verification_over_http() {
+    let s = server(vec![Reply::Content(
+        200,
+        "It matches. {\"is_target\": true, \"confidence\": 1.4}".into(),
+    )]);
+    let mut r = VlmReasoner::new(client(&s.url), ReasonerConfig::default()).unwrap();
+    let cand = CandidateContext {
+        object_id: 3,
+        class: "towel".into(),
+        views: vec![CandidateView {
+            caption: "a blue towel".into(),
+            image_png: None,
+            score: 0.8,
+        }],
+    };
+    let v = r.verify(&goal(), &cand).unwrap();
+    assert!(v.is_target && (v.confidence - 1.0).abs() < 1e-12);
+    assert_eq!(r.ledger().clamped, 1);
+}
+
+#[test]
+fn the_api_key_never_appears_in_errors_or_debug_output() {
+    let secret = "sk-test-0123456789-very-secret";
+    if !in_env(
+        "SSMG_VLM_TEST_KEY",
+        secret,
+        "the_api_key_never_appears_in_errors_or_debug_output",
+    ) {
+        return;
+    }
+    let s = server(vec![Reply::Raw(500, "internal".into()); 3]);
+    let mut c = OpenAiClient::new(OpenAiConfig {
+        base_url: s.url.clone(),
+        model: "m".into(),
+        api_key_env: Some("SSMG_VLM_TEST_KEY".into()),
+        timeout: Duration::from_millis(500),
+        max_retries: 2,
+        backoff_initial: Duration::from_millis(5),
+        backoff_max: Duration::from_millis(5),
+    })
+    .unwrap();
+    let e = c.complete(&request()).unwrap_err();
+    for text in [e.to_string(), format!("{e:?}"), format!("{c:?}")] {
+        assert!(!text.contains(secret), "key leaked: {text}");
+    }
+    // It was sent, though.
+    assert!(
+        s.requests.lock().unwrap()[0]
+            .0
+            .contains(&format!("Bearer {secret}"))
+    );
+    let missing = OpenAiClient::new(OpenAiConfig {
+        api_key_env: Some("SSMG_VLM_TEST_NO_SUCH_KEY".into()),
+        ..OpenAiConfig::default()
+    })
+    .unwrap_err();
+    assert!(missing.to_string().contains("SSMG_VLM_TEST_NO_SUCH_KEY"));
+}
+
+/// Whether this process has `name` set to `value`. If not, runs `test` again in a child
+/// process of this test binary with it set, asserts that the child passed, and returns
+/// false. (`std::env::set_var` is `unsafe` in edition 2024 and this workspace forbids
+/// unsafe code; a child process gets its environment safely.)
+fn in_env(name: &str, value: &str, test: &str) -> bool {
+    if std::env::var(name).as_deref() == Ok(value) {
+        return true;
+    }
+    let out = std::process::Command::new(std::env::current_exe().unwrap())
+        .args(["--exact", test, "--test-threads=1", "--nocapture"])
+        .env(name, value)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "child run failed: {}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    assert!(
+        String::from_utf8_lossy(&out.stdout).contains("1 passed"),
+        "the child did not run the test"
+    );
+    false
+}
+
+fn snapshot(name: &str, messages: &[Message]) {
+    let text = prompt::render(messages);
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("tests/snapshots")
+        .join(format!("{name}.txt"));
+    if std::env::var_os("SSMG_UPDATE_SNAPSHOTS").is_some() {
+        std::fs::write(&path, &text).unwrap();
+        return;
+    }
+    let want = std::fs::read_to_string(&path).unwrap_or_else(|_| {
+        panic!(
+            "missing snapshot {}; run with SSMG_UPDATE_SNAPSHOTS=1",
+            path.display()
+        )
+    });
+    assert_eq!(
+        text, want,
+        "prompt {name} changed; if intended, regenerate with SSMG_UPDATE_SNAPSHOTS=1 cargo test -p ssmg-vlm --test vlm"
+    );
+}
+
+#[test]
+fn prompt_snapshots() {
+    snapshot(
+        "endpoint_belief",
+        &prompt::node_belief(&goal(), &bathroom()),
+    );
+    let junction = NodeContext {
+        node_id: 2,
+        kind: NodeKind::Junction,
+        objects: vec![ObjectEntry {
+            id: 9,
+            class: "door".into(),
+            captions: vec![],
+        }],
+        bev_png: None,
+        endpoints: vec![
+            EndpointEvidence {
+                context: bathroom(),
+                belief_tenths: Some(85),
+            },
+            EndpointEvidence {
+                context: NodeContext {
+                    node_id: 8,
+                    kind: NodeKind::Endpoint,
+                    objects: vec![],
+                    bev_png: None,
+                    endpoints: vec![],
+                },
+                belief_tenths: None,
+            },
+        ],
+    };
+    snapshot(
+        "junction_belief",
+        &prompt::node_belief(
+            &Goal::Description {
+                text: "the bath towel on a hook next to the shower".into(),
+            },
+            &junction,
+        ),
+    );
+    let cand = CandidateContext {
+        object_id: 3,
+        class: "towel".into(),
+        views: vec![
+            CandidateView {
+                caption: "a blue towel on a rail".into(),
+                image_png: Some(vec![1, 2, 3]),
+                score: 0.91,
+            },
+            CandidateView {
+                caption: "a towel".into(),
+                image_png: None,
+                score: 0.55,
+            },
+        ],
+    };
+    snapshot(
+        "verification",
+        &prompt::verification(
+            &Goal::Image {
+                png: vec![9; 10],
+                caption: Some("a striped towel".into()),
+            },
+            &cand,
+        ),
+    );
+    snapshot(
+        "correction",
+        &[prompt::correction("no JSON object in the answer")],
+    );
+    assert_eq!(prompt::correction("x").role, Role::User);
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 512, ..ProptestConfig::default() })]
+
+    #[test]
+    fn any_string_gives_ok_or_a_typed_error(s in ".{0,300}") {
+        let _ = parse::parse_belief(&s, &[1, 2, 3]);
+        let _ = parse::parse_verification(&s);
+    }
+
+    #[test]
+    fn json_inside_prose_is_found(pre in "[a-zA-Z .,:\n]{0,80}", post in "[a-zA-Z .,\n]{0,40}", belief in 0.0f64..10.0, fence in any::<bool>()) {
+        let obj = format!("{{\"belief\": {belief}, \"reason\": \"r\"}}");
+        let body = if fence { format!("```json\n{obj}\n```") } else { obj };
+        let b = parse::parse_belief(&format!("{pre}{body}{post}"), &[]).unwrap();
+        prop_assert!((b.belief - belief).abs() < 1e-9);
+        prop_assert!(!b.clamped);
+    }
+
+    #[test]
+    fn out_of_range_is_clamped_and_flagged(belief in -1e6f64..1e6) {
+        let b = parse::parse_belief(&format!("{{\"belief\": {belief}}}"), &[]).unwrap();
+        prop_assert!((0.0..=10.0).contains(&b.belief));
+        prop_assert_eq!(b.clamped, !(0.0..=10.0).contains(&belief));
+    }
+}
