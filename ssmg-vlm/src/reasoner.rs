@@ -127,6 +127,9 @@ pub struct Ledger {
     pub cache_hits: u64,
     /// Corrective follow-ups after unreadable answers.
     pub parse_retries: u64,
+    /// Transport retries inside completions that succeeded (HTTP 429 / 5xx, timeouts,
+    /// broken connections), as the model reports them.
+    pub transport_retries: u64,
     /// Questions that ended in the fallback.
     pub fallbacks: u64,
     /// Questions that failed in transport (HTTP errors, timeouts) after the client's
@@ -211,6 +214,7 @@ impl<C: ChatModel> VlmReasoner<C> {
                     return Err(e);
                 }
             };
+            self.ledger.transport_retries += u64::from(answer.attempts.saturating_sub(1));
             if let Some(u) = answer.usage {
                 self.ledger.prompt_tokens += u.prompt_tokens;
                 self.ledger.completion_tokens += u.completion_tokens;

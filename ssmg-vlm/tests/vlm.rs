@@ -316,6 +316,25 @@ fn reasoner_falls_back_to_the_neutral_prior_after_garbage() {
 }
 
 #[test]
+fn reasoner_ledger_counts_transport_retries() {
+    let s = server(vec![
+        Reply::Raw(503, "busy".into()),
+        Reply::Content(200, "{\"belief\": 4}".into()),
+    ]);
+    let mut r = VlmReasoner::new(client(&s.url), ReasonerConfig::default()).unwrap();
+    assert!((r.node_belief(&goal(), &bathroom()).unwrap().value - 4.0).abs() < 1e-12);
+    assert_eq!(
+        (
+            r.ledger().calls,
+            r.ledger().transport_retries,
+            r.ledger().transport_failures
+        ),
+        (1, 1, 0)
+    );
+    assert_eq!(r.model().stats().retries, 1);
+}
+
+#[test]
 fn verification_over_http() {
     let s = server(vec![Reply::Content(
         200,
