@@ -25,6 +25,17 @@ pub enum SolveStatus {
     BudgetExhausted,
 }
 
+impl SolveStatus {
+    /// The status of a local search: converged, or stopped by the budget.
+    pub const fn local(converged: bool) -> Self {
+        if converged {
+            Self::Converged
+        } else {
+            Self::BudgetExhausted
+        }
+    }
+}
+
 /// Limits on a solve. The default is generous enough to converge on any instance this
 /// crate is meant for.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -418,11 +429,7 @@ impl VisitOrderSolver for TwoOpt {
         Ok(Solution {
             order,
             expected_cost: cost,
-            status: if converged {
-                SolveStatus::Converged
-            } else {
-                SolveStatus::BudgetExhausted
-            },
+            status: SolveStatus::local(converged),
         })
     }
     fn name(&self) -> &'static str {
@@ -495,11 +502,7 @@ impl VisitOrderSolver for LongHorizon {
         Ok(Solution {
             order,
             expected_cost,
-            status: if all_converged {
-                SolveStatus::Converged
-            } else {
-                SolveStatus::BudgetExhausted
-            },
+            status: SolveStatus::local(all_converged),
         })
     }
     fn name(&self) -> &'static str {
