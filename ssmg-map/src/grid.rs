@@ -429,32 +429,8 @@ impl<T: Clone> Grid<T> {
     /// This grid copied onto `spec`, which must be on the same lattice; cells of `spec`
     /// outside this grid are `fill`, cells of this grid outside `spec` are dropped.
     pub fn resampled_to(&self, spec: GridSpec, fill: T) -> Result<Self, MapError> {
-        if !spec.is_aligned_with(&self.spec) {
-            return Err(MapError::MisalignedGrids(format!(
-                "{:?} vs {:?}",
-                self.spec, spec
-            )));
-        }
-        let (ox, oy) = spec.offset_to(&self.spec).unwrap_or((0, 0));
-        let mut out = Self::new(spec, fill);
-        let (w, h) = (self.spec.width as i64, self.spec.height as i64);
-        // Copy the overlapping rows slice by slice.
-        let x0 = ox.max(0);
-        let x1 = (ox + w).min(spec.width as i64);
-        if x0 >= x1 {
-            return Ok(out);
-        }
-        for iy in 0..h {
-            let ty = iy + oy;
-            if ty < 0 || ty >= spec.height as i64 {
-                continue;
-            }
-            let src = (iy * w + (x0 - ox)) as usize;
-            let dst = (ty * spec.width as i64 + x0) as usize;
-            let n = (x1 - x0) as usize;
-            out.data[dst..dst + n].clone_from_slice(&self.data[src..src + n]);
-        }
-        Ok(out)
+        let data = resample_rows(&self.data, &self.spec, spec, fill)?;
+        Ok(Self { spec, data })
     }
 }
 
@@ -464,6 +440,39 @@ impl<T> std::ops::Index<Cell> for Grid<T> {
     fn index(&self, cell: Cell) -> &T {
         &self.data[cell.iy * self.spec.width + cell.ix]
     }
+}
+
+/// Row-major `data` of grid `from` copied onto `to` (same lattice): cells of `to`
+/// outside `from` are `fill`, cells of `from` outside `to` are dropped.
+pub(crate) fn resample_rows<T: Clone>(
+    data: &[T],
+    from: &GridSpec,
+    to: GridSpec,
+    fill: T,
+) -> Result<Vec<T>, MapError> {
+    if !to.is_aligned_with(from) || data.len() != from.len() {
+        return Err(MapError::MisalignedGrids(format!("{from:?} vs {to:?}")));
+    }
+    let (ox, oy) = to.offset_to(from).unwrap_or((0, 0));
+    let mut out = vec![fill; to.len()];
+    let (w, h) = (from.width as i64, from.height as i64);
+    // Copy the overlapping rows slice by slice.
+    let x0 = ox.max(0);
+    let x1 = (ox + w).min(to.width as i64);
+    if x0 >= x1 {
+        return Ok(out);
+    }
+    for iy in 0..h {
+        let ty = iy + oy;
+        if ty < 0 || ty >= to.height as i64 {
+            continue;
+        }
+        let src = (iy * w + (x0 - ox)) as usize;
+        let dst = (ty * to.width as i64 + x0) as usize;
+        let n = (x1 - x0) as usize;
+        out[dst..dst + n].clone_from_slice(&data[src..src + n]);
+    }
+    Ok(out)
 }
 
 /// Offset, in cells, of `inner`'s cell (0, 0) inside `outer` (both on one lattice and

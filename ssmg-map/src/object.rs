@@ -182,10 +182,21 @@ impl Aabb3 {
         }
     }
 
-    fn merged(self, other: Self) -> Self {
+    /// The box of a set of voxels (keys in units of `voxel_m`), from the lowest
+    /// voxel's corner to the far corner of the highest.
+    fn of_voxels<'a>(voxels: impl IntoIterator<Item = &'a [i32; 3]>, voxel_m: f32) -> Self {
+        let mut lo = [i32::MAX; 3];
+        let mut hi = [i32::MIN; 3];
+        for k in voxels {
+            for a in 0..3 {
+                lo[a] = lo[a].min(k[a]);
+                hi[a] = hi[a].max(k[a]);
+            }
+        }
+        let corner = |k: [i32; 3]| Vec3::new(k[0] as f32, k[1] as f32, k[2] as f32) * voxel_m;
         Self {
-            min: self.min.min(other.min),
-            max: self.max.max(other.max),
+            min: corner(lo),
+            max: corner(hi) + voxel_m,
         }
     }
 }
@@ -305,25 +316,13 @@ impl ObjectInstance {
     fn refresh(&mut self, max_views: usize) {
         self.views.sort_by(ObjectView::rank_cmp);
         self.views.truncate(max_views);
-        let mut sum = glam::DVec3::ZERO;
-        let mut lo = [i32::MAX; 3];
-        let mut hi = [i32::MIN; 3];
-        for k in &self.voxels {
-            sum += glam::DVec3::new(f64::from(k[0]), f64::from(k[1]), f64::from(k[2]));
-            for a in 0..3 {
-                lo[a] = lo[a].min(k[a]);
-                hi[a] = hi[a].max(k[a]);
-            }
-        }
+        let sum = self.voxels.iter().fold(glam::DVec3::ZERO, |acc, k| {
+            acc + glam::DVec3::new(f64::from(k[0]), f64::from(k[1]), f64::from(k[2]))
+        });
         let n = self.voxels.len().max(1) as f64;
         let s = f64::from(self.voxel_m);
         self.centroid = ((sum / n + 0.5) * s).as_vec3();
-        let v = self.voxel_m;
-        let corner = |k: [i32; 3]| Vec3::new(k[0] as f32, k[1] as f32, k[2] as f32) * v;
-        self.aabb = Aabb3 {
-            min: corner(lo),
-            max: corner(hi) + v,
-        };
+        self.aabb = Aabb3::of_voxels(&self.voxels, self.voxel_m);
     }
 }
 
@@ -596,19 +595,7 @@ impl ObjectMap {
             return Ok(FuseOutcome::Skipped(SkipReason::TooFewPoints { points: 0 }));
         }
         let s = self.config.voxel_m;
-        let mut lo = [i32::MAX; 3];
-        let mut hi = [i32::MIN; 3];
-        for k in &voxels {
-            for a in 0..3 {
-                lo[a] = lo[a].min(k[a]);
-                hi[a] = hi[a].max(k[a]);
-            }
-        }
-        let corner = |k: [i32; 3]| Vec3::new(k[0] as f32, k[1] as f32, k[2] as f32) * s;
-        let det_box = Aabb3 {
-            min: corner(lo),
-            max: corner(hi) + s,
-        };
+        let det_box = Aabb3::of_voxels(&voxels, s);
         let min_overlap = self.config.min_overlap;
         let matched: Vec<ObjectId> = self
             .objects
@@ -662,7 +649,7 @@ impl ObjectMap {
         target.member_boxes.push(det_box);
         target.views.push(view);
         target.detections += 1;
-        target.aabb = target.aabb.merged(det_box);
+        // `refresh` recomputes the box from the voxels.
         target.refresh(max_views);
         if absorbed.is_empty() {
             return Ok(FuseOutcome::Updated(into));

@@ -13,7 +13,7 @@ use glam::{Vec2, Vec3};
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 
-use crate::grid::growth_offset;
+use crate::grid::{growth_offset, resample_rows};
 use crate::{Cell, CellRect, DepthFrame, Grid, GridSpec, MapError, PinholeIntrinsics};
 
 /// What a cell is believed to be.
@@ -382,15 +382,14 @@ impl OccupancyGrid {
             return Ok(false);
         };
         let old = self.spec;
-        let resample =
-            |v: Vec<f32>, fill| Grid::from_vec(old, v).and_then(|g| g.resampled_to(spec, fill));
-        self.log_odds = resample(std::mem::take(&mut self.log_odds), 0.0)?.into_vec();
-        self.observed = Grid::from_vec(old, std::mem::take(&mut self.observed))?
-            .resampled_to(spec, false)?
-            .into_vec();
-        self.stamp = Grid::from_vec(old, std::mem::take(&mut self.stamp))?
-            .resampled_to(spec, 0)?
-            .into_vec();
+        // All layers are resampled before any is replaced, so an error leaves the grid
+        // as it was.
+        let log_odds = resample_rows(&self.log_odds, &old, spec, 0.0)?;
+        let observed = resample_rows(&self.observed, &old, spec, false)?;
+        let stamp = resample_rows(&self.stamp, &old, spec, 0)?;
+        self.log_odds = log_odds;
+        self.observed = observed;
+        self.stamp = stamp;
         let (dx, dy) = growth_offset(&spec, &old);
         self.observed_rect = self.observed_rect.map(|r| r.shifted(dx, dy));
         self.spec = spec;
