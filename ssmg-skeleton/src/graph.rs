@@ -407,30 +407,28 @@ pub(crate) fn prune(
             degree[e.a] += 1;
             degree[e.b] += 1;
         }
-        let mut spurs: BTreeMap<usize, Vec<(f64, usize)>> = BTreeMap::new();
+        // Per junction: its spurs as (length, edge, endpoint node).
+        let mut spurs: BTreeMap<usize, Vec<(f64, usize, usize)>> = BTreeMap::new();
         for (k, e) in edges.iter().enumerate() {
             let (ka, kb) = (nodes[e.a].kind, nodes[e.b].kind);
-            let junction = match (ka, kb) {
-                (NodeKind::Endpoint, NodeKind::Junction) => e.b,
-                (NodeKind::Junction, NodeKind::Endpoint) => e.a,
+            let (junction, end) = match (ka, kb) {
+                (NodeKind::Endpoint, NodeKind::Junction) => (e.b, e.a),
+                (NodeKind::Junction, NodeKind::Endpoint) => (e.a, e.b),
                 _ => continue,
             };
             if e.length_m < min_spur_length_m {
-                spurs.entry(junction).or_default().push((e.length_m, k));
+                spurs
+                    .entry(junction)
+                    .or_default()
+                    .push((e.length_m, k, end));
             }
         }
         let mut erase = Vec::new();
         for (j, mut list) in spurs {
             list.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             let allowed = degree[j].saturating_sub(2);
-            for &(_, k) in list.iter().take(allowed) {
-                let e = &edges[k];
-                let end = if nodes[e.a].kind == NodeKind::Endpoint {
-                    e.a
-                } else {
-                    e.b
-                };
-                erase.extend(e.cells.iter().copied());
+            for &(_, k, end) in list.iter().take(allowed) {
+                erase.extend(edges[k].cells.iter().copied());
                 erase.extend(nodes[end].cells.iter().copied());
             }
         }

@@ -106,13 +106,7 @@ impl Skeletonizer {
         let (raw_nodes, raw_edges) =
             graph::prune(&mut p, 0, 0, &spec, self.config.min_spur_length_m);
         let mut skeleton = Grid::new(spec, false);
-        for y in 0..spec.height() {
-            for x in 0..spec.width() {
-                if p.px[p.at(x, y)] == 1 {
-                    skeleton.data_mut()[y * spec.width() + x] = true;
-                }
-            }
-        }
+        paste(&p, &mut skeleton, 0, 0);
         let old: Vec<SkeletonNode> = self
             .graph
             .take()
@@ -193,13 +187,7 @@ impl Skeletonizer {
         p.thin();
         let (raw_nodes, raw_edges) =
             graph::prune(&mut p, x0, y0, &spec, self.config.min_spur_length_m);
-        for y in 0..bbox.height() {
-            for x in 0..bbox.width() {
-                if p.px[p.at(x, y)] == 1 {
-                    g.skeleton.data_mut()[(y + y0) * spec.width() + x + x0] = true;
-                }
-            }
-        }
+        paste(&p, &mut g.skeleton, x0, y0);
         self.splice(&mut g, raw_nodes, &raw_edges, &removed);
         self.mask = Some(mask);
         self.graph.insert(g)
@@ -268,6 +256,19 @@ impl Skeletonizer {
                     cells: n.cells,
                 },
             );
+        }
+    }
+}
+
+/// Sets the cells of `grid` where the thinned crop `p` (its pixel (x, y) being cell
+/// (x + x0, y + y0)) has foreground.
+fn paste(p: &Padded, grid: &mut Grid<bool>, x0: usize, y0: usize) {
+    let w = grid.spec().width();
+    for y in 0..p.height {
+        for x in 0..p.width {
+            if p.px[p.at(x, y)] == 1 {
+                grid.data_mut()[(y + y0) * w + x + x0] = true;
+            }
         }
     }
 }

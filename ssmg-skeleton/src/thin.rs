@@ -208,12 +208,20 @@ impl Padded {
     /// Makes pixel `i` background.
     #[inline]
     pub(crate) fn clear(&mut self, i: usize) {
-        if self.px[i] == 0 {
+        self.px[i] = 0;
+        self.unlink(i);
+    }
+
+    /// Clears pixel `i`'s foreground bit and its bit in each neighbour's code, leaving
+    /// `px` alone (the long thinning run syncs `px` once at the end).
+    #[inline]
+    fn unlink(&mut self, i: usize) {
+        if self.hot[i] & FG == 0 {
             return;
         }
-        self.px[i] = 0;
         self.hot[i] &= !FG;
         for k in 0..8 {
+            // The neighbour in direction k sees this pixel in direction k + 4.
             let j = self.neighbour(i, k);
             self.hot[j] &= !(1 << ((k + 4) % 8));
         }
@@ -394,16 +402,15 @@ impl Padded {
         // neighbourhood changed since they were last tested for that direction. The
         // order within a list does not matter: decisions in a sub-iteration only read
         // the state at its start.
-        const DIRS: [usize; 4] = [0, 4, 2, 6];
         let mut lists: [Vec<u32>; 4] = Default::default();
         for &i in work {
             self.enqueue(i, &mut lists);
         }
         let mut delete: Vec<u32> = Vec::new();
         while lists.iter().any(|l| !l.is_empty()) {
-            for (d, ring) in DIRS.into_iter().enumerate() {
+            for (d, ring) in DIRECTIONS.into_iter().enumerate() {
                 let current = std::mem::take(&mut lists[d]);
-                let listed_bit = 1u16 << (12 + d);
+                let listed_bit = listed(d);
                 let border = 1u16 << ring;
                 delete.clear();
                 delete.resize(current.len(), 0);
@@ -424,10 +431,9 @@ impl Padded {
                     if write_px {
                         self.px[i] = 0;
                     }
-                    self.hot[i] &= !FG;
+                    self.unlink(i);
                     for k in 0..8 {
                         let j = self.neighbour(i, k);
-                        self.hot[j] &= !(1 << ((k + 4) % 8));
                         self.enqueue(j, &mut lists);
                     }
                 }
@@ -442,15 +448,14 @@ impl Padded {
     /// only when that neighbour is deleted, and is queued again then.)
     #[inline]
     fn enqueue(&mut self, j: usize, lists: &mut [Vec<u32>; 4]) {
-        const RINGS: [u16; 4] = [1 << 0, 1 << 4, 1 << 2, 1 << 6];
         let h = self.hot[j];
         if h & FG == 0 {
             return;
         }
         let mut add = 0u16;
         for (e, list) in lists.iter_mut().enumerate() {
-            let bit = 1u16 << (12 + e);
-            if h & RINGS[e] == 0 && h & bit == 0 {
+            let bit = listed(e);
+            if h & (1 << DIRECTIONS[e]) == 0 && h & bit == 0 {
                 list.push(j as u32);
                 add |= bit;
             }
@@ -485,6 +490,15 @@ impl Padded {
 pub(crate) const NODE: u16 = 1 << 9;
 /// Mark: a trace has passed the pixel.
 pub(crate) const VISITED: u16 = 1 << 10;
+
+/// The four sub-iteration directions, as ring positions of the neighbour that must be
+/// background: north, south, east, west.
+const DIRECTIONS: [usize; 4] = [0, 4, 2, 6];
+
+/// Bit of [`Padded::hot`] meaning "on the work list of direction `d`".
+const fn listed(d: usize) -> u16 {
+    1 << (12 + d)
+}
 
 /// Foreground bit of [`Padded::hot`].
 const FG: u16 = 1 << 8;
