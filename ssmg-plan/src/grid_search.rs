@@ -4,7 +4,7 @@
 //! corner of an obstacle.
 
 use std::cmp::Ordering;
-use std::collections::{BinaryHeap, VecDeque};
+use std::collections::BinaryHeap;
 
 use nalgebra::Point2;
 use ssmg_map::{Cell, Grid};
@@ -156,43 +156,27 @@ pub fn astar(nav: &Grid<bool>, start: Cell, goal: Cell) -> Result<GridPath, Plan
     Err(PlanError::NoPath)
 }
 
-/// The navigable cell nearest `cell` within `max_radius_cells` (breadth first over all
-/// cells, so it also finds cells across walls; ties go to the lower index). For a goal
-/// inside an obstacle: plan to this cell instead.
+/// The navigable cell nearest `cell` (by distance between cell centres) within
+/// `max_radius_cells`, ties going to the lower index. Walls do not block the search, so
+/// it also finds cells across them. For a goal inside an obstacle: plan to this cell
+/// instead.
 pub fn nearest_navigable(nav: &Grid<bool>, cell: Cell, max_radius_cells: usize) -> Option<Cell> {
     let s = nav.spec();
-    let start = s.index(cell)?;
-    if nav.data()[start] {
-        return Some(cell);
-    }
+    s.index(cell)?;
     let r = max_radius_cells as i64;
+    let (cx, cy) = (cell.ix as i64, cell.iy as i64);
     let mut best: Option<(i64, usize)> = None;
-    let mut seen = std::collections::HashSet::from([start]);
-    let mut queue = VecDeque::from([start]);
-    while let Some(i) = queue.pop_front() {
-        let c = s.cell_at(i);
-        let (dx, dy) = (c.ix as i64 - cell.ix as i64, c.iy as i64 - cell.iy as i64);
-        let d2 = dx * dx + dy * dy;
-        if best.is_some_and(|(b, _)| d2 > b) && dx.abs().max(dy.abs()) > r {
-            continue;
-        }
-        if nav.data()[i] && best.is_none_or(|(b, bi)| d2 < b || (d2 == b && i < bi)) {
-            best = Some((d2, i));
-        }
-        for (mx, my, _) in MOVES {
-            let (nx, ny) = (c.ix as i64 + mx, c.iy as i64 + my);
-            if (nx - cell.ix as i64).abs() > r || (ny - cell.iy as i64).abs() > r {
-                continue;
-            }
-            if let Some(n) = s.cell_from_signed(nx, ny).and_then(|n| s.index(n))
-                && seen.insert(n)
-            {
-                queue.push_back(n);
+    for y in (cy - r).max(0)..=(cy + r).min(s.height() as i64 - 1) {
+        for x in (cx - r).max(0)..=(cx + r).min(s.width() as i64 - 1) {
+            let i = (y * s.width() as i64 + x) as usize;
+            let d2 = (x - cx).pow(2) + (y - cy).pow(2);
+            // Row-major order visits lower indices first, so `<` keeps the lowest on ties.
+            if d2 <= r * r && nav.data()[i] && best.is_none_or(|(b, _)| d2 < b) {
+                best = Some((d2, i));
             }
         }
     }
-    best.filter(|(d2, _)| *d2 <= r * r)
-        .map(|(_, i)| s.cell_at(i))
+    best.map(|(_, i)| s.cell_at(i))
 }
 
 /// The point `distance_m` along a polyline from its first point (its last point if the

@@ -379,7 +379,8 @@ fn local_search(
     let mut tour = Tour::new(problem, order)?;
     for _ in 0..budget.max_passes {
         if clock.out() {
-            return Ok((tour.order, tour.ppt[problem.len()], false));
+            let cost = tour.cost();
+            return Ok((tour.order, cost, false));
         }
         // 2-opt passes are cheap (N^2 / 2 moves); the Or-opt pass (3 N^2 moves) runs
         // only once 2-opt has nothing left.
