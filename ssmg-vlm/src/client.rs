@@ -233,29 +233,25 @@ impl ChatModel for OpenAiClient {
     fn complete(&mut self, request: &ChatRequest) -> Result<ChatResponse, VlmError> {
         let body = self.body(request);
         let mut backoff = self.config.backoff_initial;
-        for attempt in 0..=self.config.max_retries {
+        let mut attempt = 0;
+        loop {
+            attempt += 1;
             match self.attempt(&body) {
                 Attempt::Done(mut r) => {
-                    r.attempts = attempt + 1;
+                    r.attempts = attempt;
                     return Ok(r);
                 }
-                Attempt::Fail(e) => {
-                    self.stats.failures += 1;
-                    return Err(e);
-                }
-                Attempt::Retry(e, after) => {
-                    if attempt == self.config.max_retries {
-                        self.stats.failures += 1;
-                        return Err(e);
-                    }
+                Attempt::Retry(_, after) if attempt <= self.config.max_retries => {
                     self.stats.retries += 1;
                     std::thread::sleep(after.unwrap_or(backoff).min(self.config.backoff_max));
                     backoff = (backoff * 2).min(self.config.backoff_max);
                 }
+                Attempt::Fail(e) | Attempt::Retry(e, _) => {
+                    self.stats.failures += 1;
+                    return Err(e);
+                }
             }
         }
-        self.stats.failures += 1;
-        Err(VlmError::Config("no attempt was made".into()))
     }
 }
 
