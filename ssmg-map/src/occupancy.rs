@@ -268,6 +268,56 @@ impl OccupancyGrid {
             .and_then(|c| self.state(c))
     }
 
+    /// Every cell's log-odds evidence, row-major (for saving a map to resume from).
+    pub fn log_odds_data(&self) -> &[f32] {
+        &self.log_odds
+    }
+
+    /// Whether each cell was ever observed, row-major (for saving a map).
+    pub fn observed_data(&self) -> &[bool] {
+        &self.observed
+    }
+
+    /// A grid rebuilt from saved evidence ([`Self::log_odds_data`],
+    /// [`Self::observed_data`]). Checks the lengths against `spec` and that every
+    /// log-odds value is finite and within the config's clamp range; the whole grid is
+    /// marked dirty so derived data gets recomputed.
+    pub fn from_evidence(
+        spec: GridSpec,
+        config: OccupancyConfig,
+        log_odds: Vec<f32>,
+        observed: Vec<bool>,
+    ) -> Result<Self, MapError> {
+        let mut grid = Self::new(spec, config)?;
+        if log_odds.len() != spec.len() || observed.len() != spec.len() {
+            return Err(MapError::invalid(
+                "occupancy evidence",
+                format!(
+                    "{} log-odds and {} observed flags for {} cells",
+                    log_odds.len(),
+                    observed.len(),
+                    spec.len()
+                ),
+            ));
+        }
+        let (lo, hi) = (config.log_odds_min, config.log_odds_max);
+        if let Some(bad) = log_odds.iter().find(|v| !(lo..=hi).contains(*v)) {
+            return Err(MapError::invalid(
+                "occupancy evidence",
+                format!("log-odds {bad} outside [{lo}, {hi}]"),
+            ));
+        }
+        for (i, &o) in observed.iter().enumerate() {
+            if o {
+                include(&mut grid.observed_rect, spec.cell_at(i));
+            }
+        }
+        grid.log_odds = log_odds;
+        grid.observed = observed;
+        grid.dirty = Some(spec.full_rect());
+        Ok(grid)
+    }
+
     /// The log-odds evidence of a cell, `None` outside.
     pub fn log_odds(&self, cell: Cell) -> Option<f32> {
         self.spec.index(cell).map(|i| self.log_odds[i])

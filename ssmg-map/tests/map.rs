@@ -443,3 +443,31 @@ fn regression_no_return_rays_over_a_wall_do_not_clear_the_floor_behind_it() {
         );
     }
 }
+
+#[test]
+fn occupancy_evidence_round_trips_and_rejects_bad_saves() {
+    let s = GridSpec::new(0.05, [0.0, 0.0], 8, 4).unwrap();
+    let mut g = OccupancyGrid::new(s, OccupancyConfig::default()).unwrap();
+    g.set_state(Cell::new(1, 1), CellState::Occupied).unwrap();
+    g.set_state(Cell::new(2, 1), CellState::Free).unwrap();
+    let back = OccupancyGrid::from_evidence(
+        s,
+        *g.config(),
+        g.log_odds_data().to_vec(),
+        g.observed_data().to_vec(),
+    )
+    .unwrap();
+    assert_eq!(back.state_grid(), g.state_grid());
+    assert_eq!(back.observed_rect(), g.observed_rect());
+    assert_eq!(back.dirty(), Some(s.full_rect()));
+    let n = s.len();
+    let cfg = OccupancyConfig::default();
+    for (lo, obs) in [
+        (vec![0.0; n - 1], vec![false; n]),
+        (vec![0.0; n], vec![false; n + 1]),
+        (vec![f32::NAN; n], vec![false; n]),
+        (vec![cfg.log_odds_max + 1.0; n], vec![true; n]),
+    ] {
+        assert!(OccupancyGrid::from_evidence(s, cfg, lo, obs).is_err());
+    }
+}

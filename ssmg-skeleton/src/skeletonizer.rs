@@ -79,6 +79,31 @@ impl Skeletonizer {
         })
     }
 
+    /// A skeletonizer that continues from a saved graph: the next extraction matches
+    /// its nodes (so their ids survive a restart), and fresh ids start at `next_id`
+    /// (at least one past the graph's largest id). The first update after resuming is a
+    /// full extraction, since the eroded mask is not saved.
+    pub fn resume(
+        config: SkeletonConfig,
+        graph: SkeletonGraph,
+        next_id: u32,
+    ) -> Result<Self, SkeletonError> {
+        let mut s = Self::new(config)?;
+        let past_max = graph
+            .nodes()
+            .map(|n| n.id.0.saturating_add(1))
+            .max()
+            .unwrap_or(0);
+        s.next_id = next_id.max(past_max);
+        s.graph = Some(graph);
+        Ok(s)
+    }
+
+    /// The id the next new node will get.
+    pub const fn next_id(&self) -> u32 {
+        self.next_id
+    }
+
     /// The parameters.
     pub const fn config(&self) -> &SkeletonConfig {
         &self.config

@@ -519,3 +519,26 @@ fn golden_willow_counts() {
     let (h, c) = (holes(&free), cyclomatic(&g));
     assert!(c <= h && h - c <= h / 100, "{h} holes, {c} graph cycles");
 }
+
+#[test]
+fn resume_keeps_node_ids_and_never_reuses_one() {
+    let spec = GridSpec::new(0.05, [0.0, 0.0], 80, 20).unwrap();
+    let mut free = Grid::new(spec, false);
+    for iy in 2..18 {
+        for ix in 2..78 {
+            *free.get_mut(Cell::new(ix, iy)).unwrap() = true;
+        }
+    }
+    let mut a = Skeletonizer::new(SkeletonConfig::default()).unwrap();
+    let saved = a.extract(&free).clone();
+    let mut b = Skeletonizer::resume(SkeletonConfig::default(), saved.clone(), 0).unwrap();
+    assert!(b.next_id() > saved.nodes().map(|n| n.id.0).max().unwrap());
+    let again = b.extract(&free);
+    let ids = |g: &SkeletonGraph| g.nodes().map(|n| n.id).collect::<Vec<NodeId>>();
+    assert_eq!(ids(again), ids(&saved));
+    let bad = SkeletonConfig {
+        min_spur_length_m: f64::NAN,
+        ..SkeletonConfig::default()
+    };
+    assert!(Skeletonizer::resume(bad, saved, 0).is_err());
+}

@@ -1,0 +1,284 @@
+//! One-file persistence of a [`Memory`].
+//!
+//! Layout (little-endian):
+//!
+//! | bytes | content |
+//! | --- | --- |
+//! | 8 | magic `SSMG-MEM` |
+//! | 4 | format version ([`FORMAT_VERSION`]) |
+//! | 8 | payload length |
+//! | 8 | FNV-1a 64 of the payload |
+//! | payload | 8-byte JSON length, JSON (configs, object map, skeleton, graph), occupancy log-odds as f32 per cell, observed flags as bits (8 cells a byte, row-major, lowest bit first) |
+//!
+//! The JSON part is readable with any JSON tool after skipping the header; the
+//! occupancy layer is binary because it is most of the file.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use ssmg_map::{GridSpec, ObjectMap, OccupancyGrid};
+use ssmg_skeleton::{SkeletonGraph, Skeletonizer};
+
+use crate::memory::{Memory, MemoryConfig};
+use crate::ssmg::Ssmg;
+use crate::{GraphError, digest};
+
+/// The memory-file format version this build writes and reads.
+pub const FORMAT_VERSION: u32 = 1;
+const MAGIC: &[u8; 8] = b"SSMG-MEM";
+const HEADER_LEN: usize = 8 + 4 + 8 + 8;
+
+#[derive(Serialize, Deserialize)]
+struct Saved {
+    config: MemoryConfig,
+    occupancy_spec: GridSpec,
+    cells: u64,
+    needs_refresh: bool,
+    objects: ObjectMap,
+    skeleton: Option<SkeletonGraph>,
+    next_node_id: u32,
+    graph: Ssmg,
+}
+
+fn take<'a>(bytes: &mut &'a [u8], n: usize, what: &str) -> Result<&'a [u8], GraphError> {
+    if bytes.len() < n {
+        return Err(GraphError::Corrupt(format!("{what} runs past the payload")));
+    }
+    let (head, tail) = bytes.split_at(n);
+    *bytes = tail;
+    Ok(head)
+}
+
+fn u64_of(b: &[u8]) -> u64 {
+    let mut a = [0u8; 8];
+    a.copy_from_slice(&b[..8]);
+    u64::from_le_bytes(a)
+}
+
+/// Checks the header (magic, version, length, checksum) and returns the payload.
+fn payload_of(bytes: &[u8]) -> Result<&[u8], GraphError> {
+    if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
+        // A prefix of the magic is a truncated memory file, not a stranger.
+        if bytes.len() < MAGIC.len() && MAGIC.starts_with(bytes) {
+            return Err(GraphError::Truncated {
+                expected: HEADER_LEN as u64,
+                found: bytes.len() as u64,
+            });
+        }
+        return Err(GraphError::NotAMemoryFile);
+    }
+    if bytes.len() < HEADER_LEN {
+        return Err(GraphError::Truncated {
+            expected: HEADER_LEN as u64,
+            found: bytes.len() as u64,
+        });
+    }
+    let mut v = [0u8; 4];
+    v.copy_from_slice(&bytes[8..12]);
+    let version = u32::from_le_bytes(v);
+    if version != FORMAT_VERSION {
+        return Err(GraphError::UnsupportedVersion {
+            found: version,
+            supported: FORMAT_VERSION,
+        });
+    }
+    let len = u64_of(&bytes[12..20]);
+    let sum = u64_of(&bytes[20..28]);
+    let payload = &bytes[HEADER_LEN..];
+    let expected = (HEADER_LEN as u64).saturating_add(len);
+    if (payload.len() as u64) < len {
+        return Err(GraphError::Truncated {
+            expected,
+            found: bytes.len() as u64,
+        });
+    }
+    if payload.len() as u64 > len {
+        return Err(GraphError::Corrupt(format!(
+            "{} bytes after the announced end",
+            payload.len() as u64 - len
+        )));
+    }
+    if digest::fnv1a64(payload) != sum {
+        return Err(GraphError::Corrupt("checksum mismatch".into()));
+    }
+    Ok(payload)
+}
+
+impl Memory {
+    /// The memory as the bytes of a memory file.
+    pub fn to_bytes(&self) -> Result<Vec<u8>, GraphError> {
+        let saved = SavedRef {
+            config: &self.config,
+            occupancy_spec: self.occupancy.spec(),
+            cells: self.occupancy.spec().len() as u64,
+            needs_refresh: self.needs_full || self.occupancy.dirty().is_some(),
+            objects: &self.objects,
+            skeleton: self.skeletonizer.graph(),
+            next_node_id: self.skeletonizer.next_id(),
+            graph: &self.graph,
+        };
+        let json = serde_json::to_vec(&saved)
+            .map_err(|e| GraphError::Corrupt(format!("cannot encode the memory: {e}")))?;
+        let n = self.occupancy.spec().len();
+        let mut payload = Vec::with_capacity(8 + json.len() + 4 * n + n.div_ceil(8));
+        payload.extend_from_slice(&(json.len() as u64).to_le_bytes());
+        payload.extend_from_slice(&json);
+        for v in self.occupancy.log_odds_data() {
+            payload.extend_from_slice(&v.to_le_bytes());
+        }
+        for chunk in self.occupancy.observed_data().chunks(8) {
+            let byte = chunk
+                .iter()
+                .enumerate()
+                .fold(0u8, |b, (k, &o)| b | (u8::from(o) << k));
+            payload.push(byte);
+        }
+        let mut out = Vec::with_capacity(HEADER_LEN + payload.len());
+        out.extend_from_slice(MAGIC);
+        out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
+        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        out.extend_from_slice(&digest::fnv1a64(&payload).to_le_bytes());
+        out.extend_from_slice(&payload);
+        Ok(out)
+    }
+
+    /// A memory from the bytes of a memory file. Every part is checked (header,
+    /// checksum, each layer's own validation, references between layers) before
+    /// anything is returned.
+    pub fn from_bytes(bytes: &[u8]) -> Result<Self, GraphError> {
+        let payload = payload_of(bytes)?;
+        let mut rest = payload;
+        let json_len = u64_of(take(&mut rest, 8, "JSON length")?);
+        let json_len = usize::try_from(json_len)
+            .map_err(|_| GraphError::Corrupt("JSON length overflows".into()))?;
+        let json = take(&mut rest, json_len, "JSON part")?;
+        let saved: Saved = serde_json::from_slice(json)
+            .map_err(|e| GraphError::Corrupt(format!("JSON part: {e}")))?;
+        let n = saved.occupancy_spec.len();
+        if saved.cells != n as u64 {
+            return Err(GraphError::Corrupt(format!(
+                "{} cells recorded for a {} x {} grid",
+                saved.cells,
+                saved.occupancy_spec.width(),
+                saved.occupancy_spec.height()
+            )));
+        }
+        let lo_bytes = take(&mut rest, 4 * n, "occupancy log-odds")?;
+        let log_odds: Vec<f32> = lo_bytes
+            .chunks_exact(4)
+            .map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]]))
+            .collect();
+        let bits = take(&mut rest, n.div_ceil(8), "occupancy observed flags")?;
+        if !rest.is_empty() {
+            return Err(GraphError::Corrupt(format!(
+                "{} unexplained bytes at the end of the payload",
+                rest.len()
+            )));
+        }
+        let observed: Vec<bool> = (0..n).map(|i| bits[i / 8] >> (i % 8) & 1 == 1).collect();
+        let mut occupancy = OccupancyGrid::from_evidence(
+            saved.occupancy_spec,
+            saved.config.occupancy,
+            log_odds,
+            observed,
+        )?;
+        ObjectMap::new(*saved.objects.config())?;
+        if saved.objects.config() != &saved.config.objects {
+            return Err(GraphError::Corrupt(
+                "object map config differs from the memory config".into(),
+            ));
+        }
+        if saved.graph.config() != &saved.config.graph {
+            return Err(GraphError::Corrupt(
+                "graph config differs from the memory config".into(),
+            ));
+        }
+        saved
+            .graph
+            .check_against(saved.skeleton.as_ref(), &saved.objects)
+            .map_err(GraphError::Corrupt)?;
+        let skeletonizer = match saved.skeleton {
+            Some(s) => {
+                if s.spec() != &saved.occupancy_spec {
+                    return Err(GraphError::Corrupt(
+                        "skeleton grid differs from the occupancy grid".into(),
+                    ));
+                }
+                Skeletonizer::resume(saved.config.skeleton, s, saved.next_node_id)?
+            }
+            None => Skeletonizer::new(saved.config.skeleton)?,
+        };
+        // The saved skeleton and graph are those of the saved grid: no refresh is due
+        // unless one was pending at save time.
+        occupancy.take_dirty();
+        let free = occupancy.navigable_mask();
+        Ok(Self {
+            config: saved.config,
+            occupancy,
+            objects: saved.objects,
+            skeletonizer,
+            graph: saved.graph,
+            free,
+            needs_full: saved.needs_refresh,
+        })
+    }
+
+    /// Writes the memory to `path` atomically: to a temporary file in the same folder,
+    /// flushed to disk, then renamed over `path`. A crash at any point leaves either
+    /// the old file or the new one, never a mix.
+    pub fn save(&self, path: impl AsRef<Path>) -> Result<(), GraphError> {
+        let path = path.as_ref();
+        let bytes = self.to_bytes()?;
+        let io = |source| GraphError::Io {
+            path: path.to_path_buf(),
+            source,
+        };
+        let name = path
+            .file_name()
+            .ok_or_else(|| io(std::io::Error::other("not a file path")))?;
+        let mut tmp_name = name.to_os_string();
+        tmp_name.push(format!(".tmp-{}", std::process::id()));
+        let tmp: PathBuf = path.with_file_name(tmp_name);
+        let write = || -> std::io::Result<()> {
+            let mut f = std::fs::File::create(&tmp)?;
+            f.write_all(&bytes)?;
+            f.sync_all()?;
+            drop(f);
+            std::fs::rename(&tmp, path)?;
+            // Make the rename itself durable where the platform allows it.
+            if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty())
+                && let Ok(d) = std::fs::File::open(dir)
+            {
+                let _ = d.sync_all();
+            }
+            Ok(())
+        };
+        write().map_err(|e| {
+            let _ = std::fs::remove_file(&tmp);
+            io(e)
+        })
+    }
+
+    /// Reads a memory written by [`Self::save`].
+    pub fn load(path: impl AsRef<Path>) -> Result<Self, GraphError> {
+        let path = path.as_ref();
+        let bytes = std::fs::read(path).map_err(|source| GraphError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?;
+        Self::from_bytes(&bytes)
+    }
+}
+
+#[derive(Serialize)]
+struct SavedRef<'a> {
+    config: &'a MemoryConfig,
+    occupancy_spec: &'a GridSpec,
+    cells: u64,
+    needs_refresh: bool,
+    objects: &'a ObjectMap,
+    skeleton: Option<&'a SkeletonGraph>,
+    next_node_id: u32,
+    graph: &'a Ssmg,
+}

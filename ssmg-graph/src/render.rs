@@ -1,0 +1,397 @@
+//! Bird's-eye pictures: a crop around one node for a vision-language model, and the
+//! whole map for people.
+
+use image::{ImageFormat, Rgb, RgbImage};
+use nalgebra::Point2;
+use ssmg_map::{CellState, ObjectMap, OccupancyGrid};
+use ssmg_skeleton::{NodeId, SkeletonGraph};
+
+use crate::font;
+use crate::ssmg::{NodeRole, Ssmg};
+use crate::{GraphError, digest};
+
+const UNKNOWN: Rgb<u8> = Rgb([96, 96, 96]);
+const FREE: Rgb<u8> = Rgb([236, 236, 236]);
+const OCCUPIED: Rgb<u8> = Rgb([24, 24, 24]);
+const SKELETON: Rgb<u8> = Rgb([70, 130, 230]);
+const JUNCTION: Rgb<u8> = Rgb([235, 140, 20]);
+const ENDPOINT: Rgb<u8> = Rgb([30, 160, 60]);
+const OBJECT: Rgb<u8> = Rgb([220, 30, 30]);
+const OTHER_OBJECT: Rgb<u8> = Rgb([150, 120, 170]);
+const INK: Rgb<u8> = Rgb([0, 0, 0]);
+const PAPER: Rgb<u8> = Rgb([255, 255, 255]);
+
+/// Size and extent of a node picture.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PictureConfig {
+    /// Side of the square picture in pixels (64 to 4096).
+    pub size_px: u32,
+    /// Half the side of the cropped square, in metres.
+    pub crop_radius_m: f64,
+}
+
+impl Default for PictureConfig {
+    fn default() -> Self {
+        Self {
+            size_px: 512,
+            crop_radius_m: 4.0,
+        }
+    }
+}
+
+impl PictureConfig {
+    /// Checks the parameters.
+    pub fn validate(&self) -> Result<(), GraphError> {
+        let ok = (64..=4096).contains(&self.size_px)
+            && self.crop_radius_m.is_finite()
+            && self.crop_radius_m > 0.0;
+        if ok {
+            Ok(())
+        } else {
+            Err(GraphError::InvalidConfig(format!("{self:?}")))
+        }
+    }
+}
+
+/// The layers a picture is drawn from. [`crate::Memory::scene`] gives one for a
+/// memory; build one by hand to draw maps kept elsewhere.
+#[derive(Debug, Clone, Copy)]
+pub struct Scene<'a> {
+    /// The occupancy grid (background).
+    pub occupancy: &'a OccupancyGrid,
+    /// The skeleton, when there is one.
+    pub skeleton: Option<&'a SkeletonGraph>,
+    /// The memory graph.
+    pub graph: &'a Ssmg,
+    /// The objects the graph refers to.
+    pub objects: &'a ObjectMap,
+}
+
+/// A world-to-pixel mapping: pixel (0, 0) is the top-left corner.
+#[derive(Debug, Clone, Copy)]
+struct View {
+    min: Point2<f64>,
+    max_y: f64,
+    m_per_px: f64,
+}
+
+impl View {
+    fn to_px(self, p: Point2<f64>) -> (f64, f64) {
+        (
+            (p.x - self.min.x) / self.m_per_px,
+            (self.max_y - p.y) / self.m_per_px,
+        )
+    }
+    fn to_world(self, px: u32, py: u32) -> Point2<f64> {
+        Point2::new(
+            self.min.x + (f64::from(px) + 0.5) * self.m_per_px,
+            self.max_y - (f64::from(py) + 0.5) * self.m_per_px,
+        )
+    }
+}
+
+struct Canvas {
+    img: RgbImage,
+}
+
+impl Canvas {
+    fn put(&mut self, x: i64, y: i64, c: Rgb<u8>) {
+        if x >= 0 && y >= 0 && x < i64::from(self.img.width()) && y < i64::from(self.img.height()) {
+            self.img.put_pixel(x as u32, y as u32, c);
+        }
+    }
+
+    fn disc(&mut self, (cx, cy): (f64, f64), r: f64, c: Rgb<u8>) {
+        let ri = r.ceil() as i64;
+        let (x0, y0) = (cx.floor() as i64, cy.floor() as i64);
+        for dy in -ri..=ri {
+            for dx in -ri..=ri {
+                let (x, y) = (x0 + dx, y0 + dy);
+                let (fx, fy) = (x as f64 + 0.5 - cx, y as f64 + 0.5 - cy);
+                if fx * fx + fy * fy <= r * r {
+                    self.put(x, y, c);
+                }
+            }
+        }
+    }
+
+    fn square(&mut self, (cx, cy): (f64, f64), half: f64, c: Rgb<u8>) {
+        let h = half.round() as i64;
+        let (x0, y0) = (cx.floor() as i64, cy.floor() as i64);
+        for dy in -h..=h {
+            for dx in -h..=h {
+                self.put(x0 + dx, y0 + dy, c);
+            }
+        }
+    }
+
+    fn ring(&mut self, (cx, cy): (f64, f64), r: f64, width: f64, c: Rgb<u8>) {
+        let ri = (r + width).ceil() as i64;
+        let (x0, y0) = (cx.floor() as i64, cy.floor() as i64);
+        for dy in -ri..=ri {
+            for dx in -ri..=ri {
+                let (x, y) = (x0 + dx, y0 + dy);
+                let d = ((x as f64 + 0.5 - cx).powi(2) + (y as f64 + 0.5 - cy).powi(2)).sqrt();
+                if (d - r).abs() <= width / 2.0 {
+                    self.put(x, y, c);
+                }
+            }
+        }
+    }
+
+    fn line(&mut self, a: (f64, f64), b: (f64, f64), width: f64, c: Rgb<u8>) {
+        let n = ((b.0 - a.0).abs().max((b.1 - a.1).abs()).ceil() as usize).max(1);
+        for k in 0..=n {
+            let t = k as f64 / n as f64;
+            self.disc(
+                (a.0 + (b.0 - a.0) * t, a.1 + (b.1 - a.1) * t),
+                width / 2.0,
+                c,
+            );
+        }
+    }
+
+    /// A label on white paper with its lower-left corner near `(x, y)`, kept inside the
+    /// picture.
+    fn label(&mut self, (x, y): (f64, f64), text: &str, scale: u32, fg: Rgb<u8>) {
+        let (w, h) = (font::text_width(text) * scale, font::GLYPH_H * scale);
+        let pad = scale as i64;
+        let (iw, ih) = (i64::from(self.img.width()), i64::from(self.img.height()));
+        let left = (x.round() as i64).clamp(pad, (iw - i64::from(w) - pad).max(pad));
+        let top = (y.round() as i64 - i64::from(h)).clamp(pad, (ih - i64::from(h) - pad).max(pad));
+        for py in top - pad..top + i64::from(h) + pad {
+            for px in left - pad..left + i64::from(w) + pad {
+                self.put(px, py, PAPER);
+            }
+        }
+        for (k, ch) in text.chars().enumerate() {
+            let gx = left + (k as u32 * font::ADVANCE * scale) as i64;
+            for fy in 0..font::GLYPH_H {
+                for fx in 0..font::GLYPH_W {
+                    if font::ink(ch, fx, fy) {
+                        for sy in 0..scale {
+                            for sx in 0..scale {
+                                self.put(
+                                    gx + i64::from(fx * scale + sx),
+                                    top + i64::from(fy * scale + sy),
+                                    fg,
+                                );
+                            }
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    fn png(&self) -> Result<Vec<u8>, GraphError> {
+        let mut out = std::io::Cursor::new(Vec::new());
+        self.img
+            .write_to(&mut out, ImageFormat::Png)
+            .map_err(|e| GraphError::Picture(e.to_string()))?;
+        Ok(out.into_inner())
+    }
+}
+
+/// A node's label on pictures: `J` or `E` and its id.
+pub fn node_label(role: NodeRole, id: NodeId) -> String {
+    match role {
+        NodeRole::Junction => format!("J{}", id.0),
+        NodeRole::Endpoint => format!("E{}", id.0),
+    }
+}
+
+impl Scene<'_> {
+    fn background(&self, view: View, w: u32, h: u32) -> Canvas {
+        let spec = *self.occupancy.spec();
+        let img = RgbImage::from_fn(w, h, |px, py| {
+            let p = view.to_world(px, py);
+            let Some(cell) = spec.cell_of(p) else {
+                return UNKNOWN;
+            };
+            if self
+                .skeleton
+                .filter(|s| s.spec() == &spec)
+                .and_then(|s| s.skeleton().get(cell))
+                == Some(&true)
+            {
+                return SKELETON;
+            }
+            match self.occupancy.state(cell) {
+                Some(CellState::Free) => FREE,
+                Some(CellState::Occupied) => OCCUPIED,
+                _ => UNKNOWN,
+            }
+        });
+        Canvas { img }
+    }
+
+    fn draw_node_marker(&self, c: &mut Canvas, view: View, id: NodeId, r_px: f64) {
+        let Some(n) = self.graph.node(id) else { return };
+        let at = view.to_px(n.position_in_world);
+        match n.role() {
+            NodeRole::Junction => {
+                c.square(at, r_px + 1.0, INK);
+                c.square(at, r_px, JUNCTION);
+            }
+            NodeRole::Endpoint => {
+                c.disc(at, r_px + 1.0, INK);
+                c.disc(at, r_px, ENDPOINT);
+            }
+        }
+    }
+
+    /// A square picture centred on a node: map, skeleton, the node (large, with its
+    /// radius as a ring and its links), other nodes (small), the node's objects as red
+    /// dots labelled with their ids, other objects in view as small unlabelled dots.
+    /// Junctions are orange squares, endpoints green discs.
+    pub fn node_png(&self, id: NodeId, config: &PictureConfig) -> Result<Vec<u8>, GraphError> {
+        config.validate()?;
+        let node = self.graph.node(id).ok_or(GraphError::UnknownNode(id))?;
+        let size = config.size_px;
+        let r = config.crop_radius_m;
+        let centre = node.position_in_world;
+        let view = View {
+            min: Point2::new(centre.x - r, centre.y - r),
+            max_y: centre.y + r,
+            m_per_px: 2.0 * r / f64::from(size),
+        };
+        let scale = (size / 256).max(1);
+        let mark = f64::from(3 * scale);
+        let mut c = self.background(view, size, size);
+        let at = view.to_px(centre);
+        let links: Vec<NodeId> = match node.role() {
+            NodeRole::Endpoint => self.graph.linked_junctions(id).to_vec(),
+            NodeRole::Junction => self.graph.linked_endpoints(id),
+        };
+        for l in links {
+            if let Some(n) = self.graph.node(l) {
+                c.line(
+                    at,
+                    view.to_px(n.position_in_world),
+                    f64::from(scale),
+                    JUNCTION,
+                );
+            }
+        }
+        if node.radius_m > 0.0 {
+            c.ring(
+                at,
+                node.radius_m / view.m_per_px,
+                f64::from(scale),
+                JUNCTION,
+            );
+        }
+        let in_view = |p: Point2<f64>| (p - centre).abs().max() <= r;
+        for n in self
+            .graph
+            .nodes()
+            .filter(|n| n.id != id && in_view(n.position_in_world))
+        {
+            self.draw_node_marker(&mut c, view, n.id, mark);
+        }
+        self.draw_node_marker(&mut c, view, id, 2.0 * mark);
+        let own = &node.objects;
+        for o in self.objects.iter() {
+            let p = Point2::new(f64::from(o.centroid().x), f64::from(o.centroid().y));
+            if in_view(p) && !own.contains(&o.id()) {
+                c.disc(view.to_px(p), mark * 0.7, OTHER_OBJECT);
+            }
+        }
+        for &oid in own {
+            let Some(o) = self.objects.get(oid) else {
+                continue;
+            };
+            let p = view.to_px(Point2::new(
+                f64::from(o.centroid().x),
+                f64::from(o.centroid().y),
+            ));
+            c.disc(p, mark + 1.0, INK);
+            c.disc(p, mark, OBJECT);
+            c.label(
+                (p.0 + mark + 2.0, p.1 - mark),
+                &oid.0.to_string(),
+                scale * 2,
+                INK,
+            );
+        }
+        c.label(
+            (
+                at.0 + 2.0 * mark + 2.0,
+                at.1 + 2.0 * mark + f64::from(14 * scale),
+            ),
+            &node_label(node.role(), id),
+            scale * 2,
+            INK,
+        );
+        c.png()
+    }
+
+    /// The whole grid scaled so that its longer side is `max_side_px` pixels, with every
+    /// node labelled (`J3`, `E5`) and every object's id at its centroid. For people.
+    pub fn map_png(&self, max_side_px: u32) -> Result<Vec<u8>, GraphError> {
+        if !(64..=8192).contains(&max_side_px) {
+            return Err(GraphError::InvalidConfig(format!(
+                "map picture side {max_side_px} px outside 64..=8192"
+            )));
+        }
+        let spec = *self.occupancy.spec();
+        let (wm, hm) = (
+            spec.width() as f64 * spec.resolution_m(),
+            spec.height() as f64 * spec.resolution_m(),
+        );
+        let m_per_px = wm.max(hm) / f64::from(max_side_px);
+        let (w, h) = (
+            ((wm / m_per_px).round() as u32).max(1),
+            ((hm / m_per_px).round() as u32).max(1),
+        );
+        let o = spec.origin_xy();
+        let view = View {
+            min: Point2::new(o[0], o[1]),
+            max_y: o[1] + hm,
+            m_per_px,
+        };
+        let scale = (max_side_px / 512).max(1);
+        let mark = f64::from(3 * scale);
+        let mut c = self.background(view, w, h);
+        for n in self.graph.nodes() {
+            self.draw_node_marker(&mut c, view, n.id, mark);
+        }
+        for ob in self.objects.iter() {
+            let p = view.to_px(Point2::new(
+                f64::from(ob.centroid().x),
+                f64::from(ob.centroid().y),
+            ));
+            c.disc(p, mark, OBJECT);
+            c.label(
+                (p.0 + mark + 1.0, p.1 - mark),
+                &ob.id().0.to_string(),
+                scale,
+                INK,
+            );
+        }
+        for n in self.graph.nodes() {
+            let p = view.to_px(n.position_in_world);
+            c.label(
+                (p.0 + mark + 1.0, p.1 + mark + f64::from(8 * scale)),
+                &node_label(n.role(), n.id),
+                scale,
+                INK,
+            );
+        }
+        c.png()
+    }
+}
+
+/// A digest of a PNG's decoded pixels and size (not of its bytes, so that another
+/// encoder version gives the same digest for the same picture). For golden tests.
+pub fn png_pixel_digest(png: &[u8]) -> Result<u64, GraphError> {
+    let img = image::load_from_memory_with_format(png, ImageFormat::Png)
+        .map_err(|e| GraphError::Picture(e.to_string()))?
+        .to_rgb8();
+    let mut bytes = Vec::with_capacity(img.as_raw().len() + 8);
+    bytes.extend_from_slice(&img.width().to_le_bytes());
+    bytes.extend_from_slice(&img.height().to_le_bytes());
+    bytes.extend_from_slice(img.as_raw());
+    Ok(digest::fnv1a64(&bytes))
+}

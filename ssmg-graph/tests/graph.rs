@@ -1,0 +1,617 @@
+//! Integration and property tests of `ssmg-graph`: attachment rules on random maps,
+//! the two-room wall case, queries, digests, pictures and persistence.
+//!
+//! Golden files: `SSMG_BLESS=1 cargo test -p ssmg-graph --test graph golden` rewrites
+//! `tests/golden/two_room_node.{digest,png}` after an intended change to the pictures.
+
+// Helpers outside `#[test]` functions unwrap too: a panic there is a test failure.
+#![allow(clippy::unwrap_used)]
+
+use std::cmp::Reverse;
+use std::collections::{BTreeMap, BinaryHeap};
+
+use glam::Vec3;
+use nalgebra::{Isometry3, Point2};
+use proptest::prelude::*;
+use ssmg_graph::{
+    AttachMethod, DistanceMetric, GraphError, Memory, MemoryConfig, NodeRole, PictureConfig,
+    SsmgConfig, png_pixel_digest,
+};
+use ssmg_map::{
+    Cell, CellState, FuseOutcome, Grid, GridSpec, ObjectId, ObjectMap, ObjectMapConfig, ObjectView,
+    OccupancyGrid,
+};
+use ssmg_skeleton::{NodeId, NodeKind};
+
+const RES: f64 = 0.05;
+
+fn memory_from(
+    w: usize,
+    h: usize,
+    config: MemoryConfig,
+    free: impl Fn(usize, usize) -> bool,
+) -> Memory {
+    let spec = GridSpec::new(RES, [0.0, 0.0], w, h).unwrap();
+    let mut st = Grid::new(spec, CellState::Occupied);
+    for iy in 0..h {
+        for ix in 0..w {
+            if free(ix, iy) {
+                *st.get_mut(Cell::new(ix, iy)).unwrap() = CellState::Free;
+            }
+        }
+    }
+    let occ = OccupancyGrid::from_states(&st, config.occupancy).unwrap();
+    Memory::from_maps(occ, ObjectMap::new(config.objects).unwrap(), config).unwrap()
+}
+
+/// A 0.2 m cube of points with its lower-left corner at (x, y), seen from `anchor`.
+fn add_object(
+    m: &mut Memory,
+    category: &str,
+    (x, y): (f32, f32),
+    anchor: (f64, f64),
+    caption: &str,
+) -> ObjectId {
+    let pts: Vec<Vec3> = (0..125)
+        .map(|i| {
+            Vec3::new(
+                x + (i % 5) as f32 * 0.05,
+                y + ((i / 5) % 5) as f32 * 0.05,
+                0.3 + (i / 25) as f32 * 0.05,
+            )
+        })
+        .collect();
+    let view = ObjectView {
+        world_from_camera: Isometry3::translation(anchor.0, anchor.1, 1.31),
+        caption: caption.into(),
+        score: 0.8,
+        image_png: None,
+    };
+    match m.objects_mut().fuse_points(category, &pts, view).unwrap() {
+        FuseOutcome::Created(id) | FuseOutcome::Updated(id) => id,
+        FuseOutcome::Merged { into, .. } => into,
+        other @ FuseOutcome::Skipped(_) => panic!("object not fused: {other:?}"),
+    }
+}
+
+/// Two rooms: a 5 m x 5 m room on the left, a wall at x = 5 m with a door at the top,
+/// and on the right a 0.9 m wide corridor along the wall that bends into a top room.
+fn two_rooms(metric: DistanceMetric) -> Memory {
+    let config = MemoryConfig {
+        graph: SsmgConfig {
+            metric,
+            ..SsmgConfig::default()
+        },
+        ..MemoryConfig::default()
+    };
+    memory_from(160, 100, config, |ix, iy| {
+        let inside = (2..158).contains(&ix) && (2..98).contains(&iy);
+        let wall = (98..102).contains(&ix) && !(70..90).contains(&iy);
+        let block = (120..158).contains(&ix) && iy < 60;
+        inside && !wall && !block
+    })
+}
+
+/// Independent geodesic distances (8-connected, no corner cutting) from one cell.
+fn distances_from(free: &Grid<bool>, start: Cell) -> Vec<f64> {
+    let spec = free.spec();
+    let (w, h) = (spec.width() as i64, spec.height() as i64);
+    let ok =
+        |x: i64, y: i64| x >= 0 && y >= 0 && x < w && y < h && free.data()[(y * w + x) as usize];
+    let mut dist = vec![f64::INFINITY; spec.len()];
+    let s = spec.index(start).unwrap();
+    dist[s] = 0.0;
+    let mut heap = BinaryHeap::from([Reverse((0u64, s))]);
+    while let Some(Reverse((b, i))) = heap.pop() {
+        let d = f64::from_bits(b);
+        if d > dist[i] {
+            continue;
+        }
+        let (x, y) = (i as i64 % w, i as i64 / w);
+        for dy in -1..=1i64 {
+            for dx in -1..=1i64 {
+                if (dx, dy) == (0, 0) || !ok(x + dx, y + dy) {
+                    continue;
+                }
+                if dx != 0 && dy != 0 && !(ok(x + dx, y) && ok(x, y + dy)) {
+                    continue;
+                }
+                let step = if dx != 0 && dy != 0 {
+                    RES * std::f64::consts::SQRT_2
+                } else {
+                    RES
+                };
+                let j = ((y + dy) * w + x + dx) as usize;
+                if d + step < dist[j] {
+                    dist[j] = d + step;
+                    heap.push(Reverse(((d + step).to_bits(), j)));
+                }
+            }
+        }
+    }
+    dist
+}
+
+/// Geodesic distance from an object's anchor to every node (min over the node's cells).
+fn node_distances(m: &Memory, anchor: Point2<f64>) -> BTreeMap<NodeId, f64> {
+    let free = m.free_mask();
+    let d = distances_from(free, free.spec().cell_of(anchor).unwrap());
+    m.skeleton()
+        .unwrap()
+        .nodes()
+        .map(|n| {
+            let best = n
+                .cells
+                .iter()
+                .map(|c| d[free.spec().index(*c).unwrap()])
+                .fold(f64::INFINITY, f64::min);
+            (n.id, best)
+        })
+        .collect()
+}
+
+#[test]
+fn two_room_object_near_the_dividing_wall_attaches_on_its_own_side() {
+    for metric in [DistanceMetric::Geodesic, DistanceMetric::Euclidean] {
+        let mut m = two_rooms(metric);
+        // A cabinet against the wall in the left room, seen from 0.4 m away.
+        let id = add_object(&mut m, "cabinet", (4.7, 1.0), (4.5, 1.1), "a grey cabinet");
+        m.refresh();
+        let a = m.graph().attachment(id).unwrap();
+        let node = m.graph().node(a.nearest().unwrap()).unwrap();
+        // The right corridor's end is nearer in a straight line: the test only means
+        // something if the metrics disagree.
+        match metric {
+            DistanceMetric::Geodesic => {
+                assert_eq!(a.method, AttachMethod::Geodesic);
+                assert!(
+                    node.position_in_world.x < 5.0,
+                    "attached across the wall to {node:?}"
+                );
+            }
+            _ => assert!(
+                node.position_in_world.x > 5.0,
+                "straight line should cross: {node:?}"
+            ),
+        }
+    }
+}
+
+#[test]
+fn queries_answer_from_the_attachment() {
+    let mut m = two_rooms(DistanceMetric::Geodesic);
+    let cab = add_object(&mut m, "cabinet", (4.7, 1.0), (4.5, 1.1), "a grey cabinet");
+    let bed = add_object(&mut m, "bed", (2.0, 3.0), (2.5, 2.5), "a made bed");
+    let sink = add_object(&mut m, "sink", (5.3, 0.4), (5.5, 0.9), "a white sink");
+    m.refresh();
+    let g = m.graph();
+    for o in [cab, bed, sink] {
+        let nodes = m.nodes_containing(o);
+        assert!(!nodes.is_empty());
+        for n in nodes {
+            assert!(g.objects_of(*n).contains(&o));
+        }
+    }
+    assert_eq!(
+        m.objects_of_category("sink")
+            .map(ssmg_map::ObjectInstance::id)
+            .collect::<Vec<_>>(),
+        vec![sink]
+    );
+    assert_eq!(m.objects_of_category("sofa").count(), 0);
+    // The geodesic nearest node to a point next to the wall on the left is on the left.
+    let near = m.nearest_node(Point2::new(4.6, 1.0)).unwrap();
+    assert!(near.position_in_world.x < 5.0);
+    let far = g.nearest_node_euclidean(Point2::new(4.6, 1.0)).unwrap();
+    assert!(far.position_in_world.x > 5.0);
+    // Subgraphs: an endpoint lists its objects; a junction lists linked endpoints.
+    for n in g.nodes() {
+        let sub = m.subgraph(n.id).unwrap();
+        assert_eq!(sub.objects.len(), n.objects.len());
+        match n.role() {
+            NodeRole::Endpoint => assert!(sub.endpoints.is_empty()),
+            NodeRole::Junction => {
+                for e in &sub.endpoints {
+                    assert!(g.linked_junctions(e.node.id).contains(&n.id));
+                    assert_eq!(e.objects.len(), e.node.objects.len());
+                }
+            }
+        }
+    }
+    assert!(matches!(
+        m.subgraph(NodeId(9999)),
+        Err(GraphError::UnknownNode(_))
+    ));
+}
+
+#[test]
+fn digests_change_only_for_nodes_whose_objects_changed() {
+    let mut m = two_rooms(DistanceMetric::Geodesic);
+    add_object(&mut m, "cabinet", (4.7, 1.0), (4.5, 1.1), "a grey cabinet");
+    let sink = add_object(&mut m, "sink", (5.3, 0.4), (5.5, 0.9), "a white sink");
+    m.refresh();
+    let seen = m.graph().digests();
+    assert!(m.graph().changed_since(&seen).is_empty());
+    // A better view of the sink with a new caption: only the sink's nodes change.
+    let pts: Vec<Vec3> = (0..125)
+        .map(|i| {
+            Vec3::new(
+                5.3 + (i % 5) as f32 * 0.05,
+                0.4 + ((i / 5) % 5) as f32 * 0.05,
+                0.3 + (i / 25) as f32 * 0.05,
+            )
+        })
+        .collect();
+    let view = ObjectView {
+        world_from_camera: Isometry3::translation(5.5, 0.9, 1.31),
+        caption: "a white sink under a mirror".into(),
+        score: 0.95,
+        image_png: None,
+    };
+    m.objects_mut().fuse_points("sink", &pts, view).unwrap();
+    let changes = m.refresh();
+    let changed = m.graph().changed_since(&seen);
+    assert_eq!(changed, changes.changed);
+    assert!(!changed.is_empty());
+    for n in &changed {
+        assert!(m.graph().objects_of(*n).contains(&sink));
+    }
+}
+
+fn golden_memory() -> Memory {
+    let mut m = two_rooms(DistanceMetric::Geodesic);
+    add_object(&mut m, "cabinet", (4.7, 1.0), (4.5, 1.1), "a grey cabinet");
+    add_object(&mut m, "bed", (2.0, 3.0), (2.5, 2.5), "a made bed");
+    add_object(&mut m, "towel", (1.0, 0.5), (1.5, 1.0), "a blue towel");
+    add_object(&mut m, "sink", (5.3, 0.4), (5.5, 0.9), "a white sink");
+    m.refresh();
+    m
+}
+
+#[test]
+fn golden_two_room_node_picture() {
+    let m = golden_memory();
+    let node = m.nearest_node(Point2::new(2.5, 2.5)).unwrap().id;
+    let png = m.node_png(node, &PictureConfig::default()).unwrap();
+    let digest = format!("{:016x}\n", png_pixel_digest(&png).unwrap());
+    let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/golden");
+    if std::env::var_os("SSMG_BLESS").is_some() {
+        std::fs::write(dir.join("two_room_node.digest"), &digest).unwrap();
+        std::fs::write(dir.join("two_room_node.png"), &png).unwrap();
+    }
+    let want = std::fs::read_to_string(dir.join("two_room_node.digest")).unwrap();
+    assert_eq!(
+        digest, want,
+        "picture changed; look at it, then re-bless (see the file header)"
+    );
+    // The map picture decodes and has the requested longer side.
+    let map = image::load_from_memory(&m.map_png(640).unwrap()).unwrap();
+    assert_eq!(map.width(), 640);
+    assert_eq!(map.height(), 400);
+}
+
+#[test]
+fn bad_picture_and_graph_parameters_are_typed_errors() {
+    let m = golden_memory();
+    let node = m.graph().nodes().next().unwrap().id;
+    for cfg in [
+        PictureConfig {
+            size_px: 8,
+            ..PictureConfig::default()
+        },
+        PictureConfig {
+            crop_radius_m: f64::NAN,
+            ..PictureConfig::default()
+        },
+        PictureConfig {
+            crop_radius_m: -1.0,
+            ..PictureConfig::default()
+        },
+    ] {
+        assert!(matches!(
+            m.node_png(node, &cfg),
+            Err(GraphError::InvalidConfig(_))
+        ));
+    }
+    assert!(matches!(
+        m.node_png(NodeId(4242), &PictureConfig::default()),
+        Err(GraphError::UnknownNode(_))
+    ));
+    assert!(m.map_png(1).is_err());
+    let bad = MemoryConfig {
+        graph: SsmgConfig {
+            max_search_m: f64::INFINITY,
+            ..SsmgConfig::default()
+        },
+        ..MemoryConfig::default()
+    };
+    let spec = GridSpec::new(RES, [0.0, 0.0], 10, 10).unwrap();
+    assert!(matches!(
+        Memory::new(spec, bad),
+        Err(GraphError::InvalidConfig(_))
+    ));
+}
+
+#[test]
+fn an_object_seen_from_outside_the_free_space_falls_back_to_straight_line() {
+    let mut m = two_rooms(DistanceMetric::Geodesic);
+    // A view pose inside the solid block on the right, far from any free cell.
+    let id = add_object(&mut m, "crate", (6.5, 1.0), (7.0, 1.5), "a crate");
+    m.refresh();
+    let a = m.graph().attachment(id).unwrap();
+    assert_eq!(a.method, AttachMethod::Fallback);
+    assert_eq!(a.nodes.len(), 1);
+}
+
+#[test]
+fn save_then_load_resumes_with_the_same_memory() {
+    let m = golden_memory();
+    let dir = std::env::temp_dir().join(format!("ssmg-graph-save-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("memory.ssmg");
+    m.save(&path).unwrap();
+    // Saving again over it leaves only the file, no temporary.
+    m.save(&path).unwrap();
+    let names: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .map(|e| e.unwrap().file_name())
+        .collect();
+    assert_eq!(names.len(), 1, "{names:?}");
+    let mut back = Memory::load(&path).unwrap();
+    assert_eq!(back.graph(), m.graph());
+    assert_eq!(back.objects(), m.objects());
+    assert_eq!(back.skeleton(), m.skeleton());
+    assert_eq!(
+        back.occupancy().log_odds_data(),
+        m.occupancy().log_odds_data()
+    );
+    assert_eq!(back.to_bytes().unwrap(), m.to_bytes().unwrap());
+    // Nothing changed, so a refresh after resuming keeps every node and its digest.
+    let before = back.graph().digests();
+    let changes = back.refresh();
+    assert!(changes.is_empty(), "{changes:?}");
+    assert_eq!(back.graph().digests(), before);
+    // Editing a far corner re-extracts; nodes elsewhere keep their ids.
+    back.occupancy_mut()
+        .set_state(Cell::new(10, 90), CellState::Occupied)
+        .unwrap();
+    back.refresh();
+    for id in before.keys() {
+        assert!(
+            back.graph().node(*id).is_some(),
+            "node {id} lost after resume"
+        );
+    }
+    assert!(matches!(
+        Memory::load(dir.join("missing")),
+        Err(GraphError::Io { .. })
+    ));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn truncating_the_file_at_any_byte_is_an_error() {
+    let m = memory_from(40, 30, MemoryConfig::default(), |x, y| {
+        (1..39).contains(&x) && (1..29).contains(&y)
+    });
+    let mut m = m;
+    add_object(&mut m, "chair", (0.8, 0.6), (1.0, 0.8), "a chair");
+    m.refresh();
+    let bytes = m.to_bytes().unwrap();
+    Memory::from_bytes(&bytes).unwrap();
+    for n in 0..bytes.len() {
+        assert!(
+            Memory::from_bytes(&bytes[..n]).is_err(),
+            "prefix of {n} bytes loaded"
+        );
+    }
+    // Any flipped byte is caught too (header fields or the checksum).
+    for i in (0..bytes.len()).step_by(7) {
+        let mut b = bytes.clone();
+        b[i] ^= 0x5a;
+        assert!(Memory::from_bytes(&b).is_err(), "flip at {i} loaded");
+    }
+    let mut longer = bytes.clone();
+    longer.push(0);
+    assert!(matches!(
+        Memory::from_bytes(&longer),
+        Err(GraphError::Corrupt(_))
+    ));
+}
+
+#[test]
+fn other_versions_strangers_and_inconsistent_files_are_told_apart() {
+    let m = golden_memory();
+    let bytes = m.to_bytes().unwrap();
+    let mut v2 = bytes.clone();
+    v2[8..12].copy_from_slice(&2u32.to_le_bytes());
+    assert!(matches!(
+        Memory::from_bytes(&v2),
+        Err(GraphError::UnsupportedVersion {
+            found: 2,
+            supported: 1
+        })
+    ));
+    assert!(matches!(
+        Memory::from_bytes(b"P5\n10 10\n255\n"),
+        Err(GraphError::NotAMemoryFile)
+    ));
+    assert!(matches!(
+        Memory::from_bytes(b"SSMG"),
+        Err(GraphError::Truncated { .. })
+    ));
+    // A well-formed file (valid checksum) whose graph names an object the object map
+    // does not hold: rejected as a whole.
+    let json_len = u64::from_le_bytes(bytes[28..36].try_into().unwrap()) as usize;
+    let mut doc: serde_json::Value = serde_json::from_slice(&bytes[36..36 + json_len]).unwrap();
+    doc["objects"] =
+        serde_json::to_value(ObjectMap::new(ObjectMapConfig::default()).unwrap()).unwrap();
+    let json = serde_json::to_vec(&doc).unwrap();
+    let mut payload = (json.len() as u64).to_le_bytes().to_vec();
+    payload.extend_from_slice(&json);
+    payload.extend_from_slice(&bytes[36 + json_len..]);
+    let mut forged = bytes[..12].to_vec();
+    forged.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    forged.extend_from_slice(&ssmg_graph::fnv1a64(&payload).to_le_bytes());
+    forged.extend_from_slice(&payload);
+    assert!(matches!(
+        Memory::from_bytes(&forged),
+        Err(GraphError::Corrupt(_))
+    ));
+}
+
+/// A random map: rooms carved out of rock, pillars put back, and objects seen from
+/// random free cells.
+#[derive(Debug, Clone)]
+struct Plan {
+    w: usize,
+    h: usize,
+    rooms: Vec<(usize, usize, usize, usize)>,
+    pillars: Vec<(usize, usize, usize, usize)>,
+    objects: Vec<(usize, u8, (i8, i8))>,
+}
+
+fn plan() -> impl Strategy<Value = Plan> {
+    (50usize..110, 50usize..110).prop_flat_map(|(w, h)| {
+        let rect = move |min: usize, max: usize| {
+            (1..w - 2, 1..h - 2, min..max, min..max)
+                .prop_map(move |(x, y, rw, rh)| (x, y, rw.min(w - 1 - x), rh.min(h - 1 - y)))
+        };
+        (
+            Just(w),
+            Just(h),
+            prop::collection::vec(
+                prop_oneof![
+                    rect(14, 40),
+                    rect(3, 6).prop_map(|(x, y, a, _)| (x, y, a * 8, 12))
+                ],
+                1..6,
+            ),
+            prop::collection::vec(rect(2, 6), 0..4),
+            prop::collection::vec((any::<usize>(), 0u8..4, (-6i8..6, -6i8..6)), 1..8),
+        )
+            .prop_map(|(w, h, rooms, pillars, objects)| Plan {
+                w,
+                h,
+                rooms,
+                pillars,
+                objects,
+            })
+    })
+}
+
+fn build(p: &Plan) -> Memory {
+    let inside = |r: &(usize, usize, usize, usize), x: usize, y: usize| {
+        (r.0..r.0 + r.2).contains(&x) && (r.1..r.1 + r.3).contains(&y)
+    };
+    let mut m = memory_from(p.w, p.h, MemoryConfig::default(), |x, y| {
+        x > 0
+            && y > 0
+            && x + 1 < p.w
+            && y + 1 < p.h
+            && p.rooms.iter().any(|r| inside(r, x, y))
+            && !p.pillars.iter().any(|r| inside(r, x, y))
+    });
+    let free: Vec<usize> = (0..m.free_mask().spec().len())
+        .filter(|&i| m.free_mask().data()[i])
+        .collect();
+    if free.is_empty() {
+        return m;
+    }
+    for &(pick, cat, (dx, dy)) in &p.objects {
+        let c = m.free_mask().spec().cell_at(free[pick % free.len()]);
+        let anchor = m.free_mask().spec().cell_center(c);
+        let at = (
+            anchor.x as f32 + f32::from(dx) * 0.1,
+            anchor.y as f32 + f32::from(dy) * 0.1,
+        );
+        add_object(
+            &mut m,
+            ["chair", "plant", "lamp", "bin"][cat as usize],
+            at,
+            (anchor.x, anchor.y),
+            "x",
+        );
+    }
+    m.refresh();
+    m
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 40, ..ProptestConfig::default() })]
+
+    #[test]
+    fn attachment_rules_hold_on_random_maps(p in plan()) {
+        let m = build(&p);
+        let g = m.graph();
+        prop_assume!(g.node_count() > 0);
+        let tol = 1e-7;
+        let mut dist: BTreeMap<ObjectId, BTreeMap<NodeId, f64>> = BTreeMap::new();
+        for o in m.objects().iter() {
+            let a = g.attachment(o.id());
+            // Every object is attached to at least one node.
+            prop_assert!(a.is_some_and(|a| !a.nodes.is_empty()), "object {} unattached", o.id());
+            let a = a.unwrap();
+            prop_assert_eq!(a.method, AttachMethod::Geodesic);
+            let d = node_distances(&m, a.anchor_in_world);
+            // Its first node is its nearest (ties allowed).
+            let min = d.values().copied().fold(f64::INFINITY, f64::min);
+            let first = a.nearest().unwrap();
+            prop_assert!((d[&first] - min).abs() < tol, "first {first} at {} but nearest at {min}", d[&first]);
+            prop_assert!((a.distances_m[0] - min).abs() < tol);
+            dist.insert(o.id(), d);
+        }
+        // Radius rule: the radius is the farthest attached object's distance, and the
+        // node holds exactly the objects within it.
+        for n in g.nodes() {
+            let attached: Vec<f64> = dist.iter()
+                .filter(|(o, _)| g.attachment(**o).unwrap().nearest() == Some(n.id))
+                .map(|(_, d)| d[&n.id]).collect();
+            let r = attached.iter().copied().fold(0.0, f64::max);
+            prop_assert!((n.radius_m - r).abs() < tol, "node {} radius {} vs {}", n.id, n.radius_m, r);
+            for (o, d) in &dist {
+                let held = n.objects.contains(o);
+                if r > 0.0 && d[&n.id] < r - tol { prop_assert!(held, "node {} misses object {o}", n.id); }
+                if d[&n.id] > r + tol { prop_assert!(!held, "node {} holds far object {o}", n.id); }
+            }
+        }
+        // Each endpoint links exactly to its junction neighbours on the skeleton.
+        let sk = m.skeleton().unwrap();
+        for n in g.nodes() {
+            let links = g.linked_junctions(n.id);
+            if n.kind == NodeKind::Endpoint {
+                let want: Vec<NodeId> = sk.neighbours(n.id).into_iter()
+                    .filter(|j| sk.node(*j).unwrap().kind == NodeKind::Junction).collect();
+                prop_assert_eq!(links, want.as_slice());
+            } else {
+                prop_assert!(links.is_empty());
+            }
+        }
+    }
+
+    #[test]
+    fn save_then_load_is_identity_on_random_memories(p in plan()) {
+        let m = build(&p);
+        let bytes = m.to_bytes().unwrap();
+        let back = Memory::from_bytes(&bytes).unwrap();
+        prop_assert_eq!(back.graph(), m.graph());
+        prop_assert_eq!(back.objects(), m.objects());
+        prop_assert_eq!(back.skeleton(), m.skeleton());
+        prop_assert_eq!(back.free_mask(), m.free_mask());
+        prop_assert_eq!(back.to_bytes().unwrap(), bytes);
+    }
+}
+
+#[test]
+fn a_memory_without_a_skeleton_attaches_nothing_and_still_saves() {
+    let spec = GridSpec::new(RES, [0.0, 0.0], 20, 20).unwrap();
+    let mut m = Memory::new(spec, MemoryConfig::default()).unwrap();
+    add_object(&mut m, "chair", (0.3, 0.3), (0.5, 0.5), "a chair");
+    m.refresh();
+    assert_eq!(m.graph().node_count(), 0);
+    let id = m.objects().iter().next().unwrap().id();
+    assert!(m.graph().attachment(id).is_none());
+    assert!(m.nearest_node(Point2::new(0.5, 0.5)).is_none());
+    let back = Memory::from_bytes(&m.to_bytes().unwrap()).unwrap();
+    assert_eq!(back.objects(), m.objects());
+}
