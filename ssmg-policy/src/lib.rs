@@ -1,8 +1,44 @@
-//! The navigator: the state machine that turns maps, memory, plans and beliefs into
-//! actions.
+//! The SSMG-Nav navigator: the state machine that turns maps, memory, plans and
+//! beliefs into actions, and the seams to a robot.
 //!
-//! Not built yet. This crate will own: the `Driver` and `Controller` seams; geometric
-//! controllers; a velocity safety filter; the navigator's four stages (retrieval,
-//! exploring, revisiting, waypoint navigation) and their transitions; the method
-//! variants of the paper's ablation; and recovery behaviours. It uses every library
-//! crate of the workspace.
+//! - [`Driver`] is the robot (observe an RGB-D frame with poses; act on a
+//!   [`Command`]); [`Controller`] turns a lookahead point into a command:
+//!   [`DiscreteController`] for forward / turn / stop, [`PurePursuit`] for velocities.
+//! - [`SafetyFilter`] keeps velocity commands off known obstacles (a control-barrier
+//!   QP solved by clarabel, checked by rolling the command out).
+//! - [`Navigator`] runs the four stages (retrieval, exploring, revisiting, waypoint
+//!   navigation), one [`Navigator::step`] per observation, with a step budget per
+//!   subtask, recovery from unreachable targets, stuck controllers and reasoner errors,
+//!   and [`NavEvent`]s for every transition. [`Variant`] configures the ablation
+//!   (semantic map / value map / SSMG; greedy / LHP without revisiting / LHP) on the
+//!   same navigator.
+//!
+//! ```
+//! use ssmg_policy::{Action, Command, Controller, DiscreteController, Pose2};
+//! use nalgebra::Point2;
+//! let mut c = DiscreteController::default();
+//! let here = Pose2::new(0.0, 0.0, 0.0);
+//! assert_eq!(c.command(&here, Point2::new(2.0, 0.0)), Command::Discrete(Action::Forward));
+//! assert_eq!(c.command(&here, Point2::new(0.0, 2.0)), Command::Discrete(Action::TurnLeft));
+//! ```
+//!
+//! A whole navigator with fakes is in this crate's `testing` module (feature
+//! `testing`) and its integration tests.
+
+mod config;
+mod control;
+mod driver;
+mod error;
+mod navigator;
+mod safety;
+#[cfg(feature = "testing")]
+pub mod testing;
+
+pub use config::{MapVariant, NavigatorConfig, PlannerVariant, Variant};
+pub use control::{Controller, DiscreteController, PurePursuit};
+pub use driver::{Action, Command, Driver, DriverObservation, Pose2, Velocity, wrap_angle};
+pub use error::PolicyError;
+pub use navigator::{
+    Models, NavEvent, NavGoal, Navigator, RecoveryKind, Stage, StepOutcome, SubtaskEnd, Target,
+};
+pub use safety::{FilterStatus, Filtered, SafetyConfig, SafetyFilter};

@@ -1,0 +1,248 @@
+//! Navigator parameters and the method variants of the paper's ablation.
+
+use serde::{Deserialize, Serialize};
+use ssmg_graph::{MemoryConfig, PictureConfig};
+use ssmg_plan::Budget;
+
+use crate::PolicyError;
+
+/// What the robot remembers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum MapVariant {
+    /// Object semantics only (object map and occupancy kept between subtasks), no
+    /// skeleton nodes: retrieval works, revisiting does not.
+    SemanticMap,
+    /// The value map of the current goal only: every new goal starts from empty maps,
+    /// as VLFM does. No reusable memory.
+    ValueMap,
+    /// The Semantic Skeleton Memory Graph: everything.
+    Ssmg,
+}
+
+/// How the next target is chosen.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub enum PlannerVariant {
+    /// The single best target: the highest-value frontier (nearest on ties), the
+    /// highest-belief junction.
+    Greedy,
+    /// The long-horizon planner over frontiers, no revisiting stage.
+    LhpNoRevisit,
+    /// The long-horizon planner over frontiers and over junctions when revisiting.
+    Lhp,
+}
+
+/// A method variant: a map and a planner.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+pub struct Variant {
+    /// The memory.
+    pub map: MapVariant,
+    /// The planner.
+    pub planner: PlannerVariant,
+}
+
+impl Variant {
+    /// The paper's full method: SSMG with the long-horizon planner.
+    pub const FULL: Self = Self {
+        map: MapVariant::Ssmg,
+        planner: PlannerVariant::Lhp,
+    };
+
+    /// The five variants of the ablation, by their command-line names.
+    pub const NAMED: [(&'static str, Self); 5] = [
+        ("ssmg-lhp", Self::FULL),
+        (
+            "ssmg-lhp-norevisit",
+            Self {
+                map: MapVariant::Ssmg,
+                planner: PlannerVariant::LhpNoRevisit,
+            },
+        ),
+        (
+            "ssmg-greedy",
+            Self {
+                map: MapVariant::Ssmg,
+                planner: PlannerVariant::Greedy,
+            },
+        ),
+        (
+            "value-greedy",
+            Self {
+                map: MapVariant::ValueMap,
+                planner: PlannerVariant::Greedy,
+            },
+        ),
+        (
+            "semantic-greedy",
+            Self {
+                map: MapVariant::SemanticMap,
+                planner: PlannerVariant::Greedy,
+            },
+        ),
+    ];
+
+    /// A variant by name (`ssmg-lhp`, `ssmg-lhp-norevisit`, `ssmg-greedy`,
+    /// `value-greedy`, `semantic-greedy`).
+    pub fn by_name(name: &str) -> Option<Self> {
+        Self::NAMED
+            .iter()
+            .find(|(n, _)| *n == name)
+            .map(|(_, v)| *v)
+    }
+
+    /// The variant's name, if it is one of [`Self::NAMED`].
+    pub fn name(&self) -> Option<&'static str> {
+        Self::NAMED.iter().find(|(_, v)| v == self).map(|(n, _)| *n)
+    }
+
+    /// Whether memory survives a new goal.
+    pub const fn keeps_memory(&self) -> bool {
+        !matches!(self.map, MapVariant::ValueMap)
+    }
+
+    /// Whether the skeleton and the memory graph are built.
+    pub const fn uses_graph(&self) -> bool {
+        matches!(self.map, MapVariant::Ssmg)
+    }
+
+    /// Whether the revisiting stage runs when exploration is done.
+    pub const fn revisits(&self) -> bool {
+        self.uses_graph() && !matches!(self.planner, PlannerVariant::LhpNoRevisit)
+    }
+
+    /// Whether visit orders come from the long-horizon planner.
+    pub const fn long_horizon(&self) -> bool {
+        !matches!(self.planner, PlannerVariant::Greedy)
+    }
+}
+
+/// Parameters of [`crate::Navigator`].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct NavigatorConfig {
+    /// The method variant.
+    pub variant: Variant,
+    /// The memory's layers.
+    pub memory: MemoryConfig,
+    /// Steps per subtask, the final stop included.
+    pub step_budget: u32,
+    /// Stop when the base is this close to the target object's box (ground plane) and
+    /// the object is in view.
+    pub stop_distance_m: f64,
+    /// A frontier point or node counts as reached this close.
+    pub reach_distance_m: f64,
+    /// Distance of the lookahead point along the A* path.
+    pub lookahead_m: f64,
+    /// Smallest frontier, cells.
+    pub frontier_min_cells: usize,
+    /// Frontier points handed to the planner each step (the highest-value ones).
+    pub max_frontier_candidates: usize,
+    /// Softmax temperature over value-map scores (0 to 1) of frontier points.
+    pub value_tau: f64,
+    /// Softmax temperature over reasoner beliefs (0 to 10) of junctions.
+    pub belief_tau: f64,
+    /// Turns of a spin in place at a revisited node (12 x 30° = 360°).
+    pub spin_turns: u32,
+    /// Steps without getting `progress_m` closer to a target before it is given up.
+    pub stuck_steps: u32,
+    /// What counts as progress, metres of path length.
+    pub progress_m: f64,
+    /// The memory graph is refreshed every this many steps (and on demand).
+    pub graph_refresh_steps: u32,
+    /// New candidates verified per step while exploring or revisiting.
+    pub max_verifications_per_step: usize,
+    /// Whether object-category goals are verified too (any instance counts, but the
+    /// detector may be wrong).
+    pub verify_object_goals: bool,
+    /// Smallest confidence of a positive verification.
+    pub min_verify_confidence: f64,
+    /// Whether node prompts carry a bird's-eye picture.
+    pub node_pictures: bool,
+    /// The pictures' size and extent.
+    pub picture: PictureConfig,
+    /// Planner limits per solve.
+    pub plan_budget: Budget,
+}
+
+impl Default for NavigatorConfig {
+    fn default() -> Self {
+        Self {
+            variant: Variant::FULL,
+            memory: MemoryConfig::default(),
+            step_budget: 500,
+            stop_distance_m: 0.9,
+            reach_distance_m: 0.35,
+            lookahead_m: 0.75,
+            frontier_min_cells: 8,
+            max_frontier_candidates: 8,
+            value_tau: 0.1,
+            belief_tau: 1.5,
+            spin_turns: 12,
+            stuck_steps: 20,
+            progress_m: 0.2,
+            graph_refresh_steps: 10,
+            max_verifications_per_step: 2,
+            verify_object_goals: true,
+            min_verify_confidence: 0.5,
+            node_pictures: true,
+            picture: PictureConfig::default(),
+            plan_budget: Budget::default(),
+        }
+    }
+}
+
+impl NavigatorConfig {
+    /// Checks the parameters.
+    pub fn validate(&self) -> Result<(), PolicyError> {
+        let pos = |v: f64| v.is_finite() && v > 0.0;
+        let ok = self.step_budget > 0
+            && pos(self.stop_distance_m)
+            && pos(self.reach_distance_m)
+            && pos(self.lookahead_m)
+            && self.max_frontier_candidates > 0
+            && pos(self.value_tau)
+            && pos(self.belief_tau)
+            && self.stuck_steps > 0
+            && pos(self.progress_m)
+            && self.graph_refresh_steps > 0
+            && (0.0..=1.0).contains(&self.min_verify_confidence);
+        if !ok {
+            return Err(PolicyError::InvalidConfig(format!("{self:?}")));
+        }
+        self.picture.validate()?;
+        Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_named_variant_round_trips_and_the_flags_follow_the_ablation() {
+        for (n, v) in Variant::NAMED {
+            assert_eq!(Variant::by_name(n), Some(v));
+            assert_eq!(v.name(), Some(n));
+        }
+        assert_eq!(Variant::by_name("nope"), None);
+        let v = |n| Variant::by_name(n).unwrap();
+        assert!(v("ssmg-lhp").revisits() && v("ssmg-lhp").long_horizon());
+        assert!(!v("ssmg-lhp-norevisit").revisits() && v("ssmg-lhp-norevisit").long_horizon());
+        assert!(v("ssmg-greedy").revisits() && !v("ssmg-greedy").long_horizon());
+        assert!(!v("value-greedy").keeps_memory() && !v("value-greedy").uses_graph());
+        assert!(v("semantic-greedy").keeps_memory() && !v("semantic-greedy").uses_graph());
+    }
+
+    #[test]
+    fn bad_parameters_are_rejected() {
+        assert!(NavigatorConfig::default().validate().is_ok());
+        let bad = NavigatorConfig {
+            value_tau: 0.0,
+            ..NavigatorConfig::default()
+        };
+        assert!(bad.validate().is_err());
+        let bad = NavigatorConfig {
+            step_budget: 0,
+            ..NavigatorConfig::default()
+        };
+        assert!(bad.validate().is_err());
+    }
+}

@@ -1,0 +1,512 @@
+//! Integration tests of `ssmg-policy`: the navigator in box worlds through the real
+//! seams (a fake driver, id-reading models, a scripted reasoner), and the safety
+//! filter's invariant.
+
+// Helpers outside `#[test]` functions unwrap too: a panic there is a test failure.
+#![allow(clippy::unwrap_used)]
+
+use std::collections::BTreeMap;
+
+use glam::Vec3;
+use nalgebra::Point2;
+use proptest::prelude::*;
+use ssmg_map::testing::BoxScene;
+use ssmg_map::{Cell, Grid, GridSpec};
+use ssmg_plan::LongHorizon;
+use ssmg_policy::testing::{BoxWorld, IdCaptioner, IdDetector, IdScorer, ScriptedReasoner, wall};
+use ssmg_policy::{
+    Command, Controller, DiscreteController, Driver, MapVariant, Models, NavEvent, NavGoal,
+    Navigator, NavigatorConfig, PlannerVariant, Pose2, RecoveryKind, SafetyConfig, SafetyFilter,
+    Stage, SubtaskEnd, Variant, Velocity,
+};
+
+const BED: u32 = 20;
+const CHAIR: u32 = 21;
+
+/// Two 5 m x 4 m rooms side by side, a door in the wall between them at y 1.5 to 2.5;
+/// a chair in the left room, a bed in the far corner of the right one.
+fn two_rooms() -> (BoxScene, BTreeMap<u32, String>) {
+    let mut scene = BoxScene::room(10.0, 4.0, 2.5, 0.1);
+    let (a, b) = wall(5.0, 0.0, 5.0, 1.5);
+    scene = scene.with_box(a, b, 5);
+    let (a, b) = wall(5.0, 2.5, 5.0, 4.0);
+    scene = scene.with_box(a, b, 6);
+    scene = scene.with_box(Vec3::new(8.6, 2.9, 0.0), Vec3::new(9.6, 3.8, 0.6), BED);
+    scene = scene.with_box(Vec3::new(0.4, 3.2, 0.0), Vec3::new(0.9, 3.7, 0.9), CHAIR);
+    let cats = BTreeMap::from([(BED, "bed".to_owned()), (CHAIR, "chair".to_owned())]);
+    (scene, cats)
+}
+
+fn models(cats: &BTreeMap<u32, String>, reasoner: ScriptedReasoner) -> Models {
+    Models {
+        detector: Box::new(IdDetector::new(cats.clone())),
+        scorer: Box::new(IdScorer {
+            categories: cats.clone(),
+        }),
+        captioner: Box::new(IdCaptioner {
+            categories: cats.clone(),
+        }),
+        reasoner: Box::new(reasoner),
+    }
+}
+
+fn navigator(
+    config: &NavigatorConfig,
+    cats: &BTreeMap<u32, String>,
+    reasoner: ScriptedReasoner,
+) -> Navigator {
+    let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
+    Navigator::new(
+        *config,
+        spec,
+        models(cats, reasoner),
+        Box::new(DiscreteController::default()),
+        Box::new(LongHorizon::default()),
+    )
+    .unwrap()
+}
+
+/// The two-room world with the robot at its start, and a navigator on it.
+fn start(config: &NavigatorConfig, reasoner: ScriptedReasoner) -> (BoxWorld, Navigator) {
+    let (scene, cats) = two_rooms();
+    let world = BoxWorld::new(scene, cats.clone(), Pose2::new(1.5, 1.0, 0.0)).unwrap();
+    (world, navigator(config, &cats, reasoner))
+}
+
+/// Asserts the robot stopped within the stop distance of the bed.
+fn assert_at_bed(world: &BoxWorld, nav: &Navigator) {
+    let d = world
+        .distance_to_object(BED, world.pose.position())
+        .unwrap();
+    assert!(
+        d <= nav.config().stop_distance_m + 0.05,
+        "stopped {d:.2} m from the bed at {:?}",
+        world.pose
+    );
+}
+
+struct Run {
+    end: SubtaskEnd,
+    steps: u32,
+    events: Vec<NavEvent>,
+}
+
+fn run(nav: &mut Navigator, world: &mut BoxWorld, goal: NavGoal) -> Run {
+    nav.next_goal(goal).unwrap();
+    let mut events = nav.take_events();
+    loop {
+        let obs = world.observe().unwrap();
+        let out = nav.step(&obs).unwrap();
+        events.extend(nav.take_events());
+        world.act(&out.command).unwrap();
+        if let Some(end) = out.end {
+            return Run {
+                end,
+                steps: nav.steps(),
+                events,
+            };
+        }
+        assert!(
+            nav.steps() <= nav.config().step_budget,
+            "budget not enforced"
+        );
+    }
+}
+
+fn stages(events: &[NavEvent]) -> Vec<Stage> {
+    events
+        .iter()
+        .filter_map(|e| match e {
+            NavEvent::Stage { to, .. } => Some(*to),
+            _ => None,
+        })
+        .collect()
+}
+
+fn has_recovery(events: &[NavEvent], kind: RecoveryKind) -> bool {
+    events
+        .iter()
+        .any(|e| matches!(e, NavEvent::Recovery { kind: k, .. } if *k == kind))
+}
+
+#[test]
+fn explores_through_the_door_finds_the_bed_and_stops_next_to_it() {
+    let (mut world, mut nav) = start(&NavigatorConfig::default(), ScriptedReasoner::by_category());
+    let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+    assert_eq!(r.end, SubtaskEnd::Stopped, "{:?}", r.events);
+    let s = stages(&r.events);
+    assert_eq!(s.first(), Some(&Stage::Retrieval));
+    assert!(s.contains(&Stage::Exploring), "{s:?}");
+    assert!(s.ends_with(&[Stage::Waypoint, Stage::Done]), "{s:?}");
+    assert_at_bed(&world, &nav);
+    assert!(
+        world.refused_moves <= 2,
+        "{} refused moves",
+        world.refused_moves
+    );
+    assert!(nav.reasoner_calls() >= 1);
+}
+
+#[test]
+fn memory_from_earlier_subtasks_takes_the_direct_path() {
+    let (mut world, mut nav) = start(&NavigatorConfig::default(), ScriptedReasoner::by_category());
+    let first = run(&mut nav, &mut world, NavGoal::object("bed"));
+    assert_eq!(first.end, SubtaskEnd::Stopped);
+    let chair = run(&mut nav, &mut world, NavGoal::object("chair"));
+    assert_eq!(chair.end, SubtaskEnd::Stopped);
+    let again = run(&mut nav, &mut world, NavGoal::object("bed"));
+    assert_eq!(again.end, SubtaskEnd::Stopped);
+    assert_eq!(
+        stages(&again.events),
+        vec![Stage::Retrieval, Stage::Waypoint, Stage::Done],
+        "{:?}",
+        again.events
+    );
+    assert!(
+        again.steps < first.steps,
+        "from memory {} steps, first time {}",
+        again.steps,
+        first.steps
+    );
+    // The value-map variant forgets: the same sequence explores again.
+    let (scene, cats) = two_rooms();
+    let mut world = BoxWorld::new(scene, cats.clone(), Pose2::new(1.5, 1.0, 0.0)).unwrap();
+    let config = NavigatorConfig {
+        variant: Variant::by_name("value-greedy").unwrap(),
+        ..NavigatorConfig::default()
+    };
+    let mut nav = navigator(&config, &cats, ScriptedReasoner::by_category());
+    run(&mut nav, &mut world, NavGoal::object("bed"));
+    run(&mut nav, &mut world, NavGoal::object("chair"));
+    let again = run(&mut nav, &mut world, NavGoal::object("bed"));
+    assert!(stages(&again.events).contains(&Stage::Exploring));
+}
+
+#[test]
+fn a_target_behind_a_window_is_given_up_and_the_next_one_is_found() {
+    // The left room has a window (a wall up to 0.6 m) onto a closed room holding a bed;
+    // a second bed is in the right room, through the door.
+    let (mut scene, mut cats) = two_rooms();
+    scene.boxes.retain(|b| b.id != 3);
+    scene = scene
+        .with_box(Vec3::new(-0.15, 0.0, 0.0), Vec3::new(-0.05, 4.0, 0.6), 3)
+        .with_box(Vec3::new(-3.1, -0.1, 0.0), Vec3::new(-0.05, 0.0, 2.5), 7)
+        .with_box(Vec3::new(-3.1, 4.0, 0.0), Vec3::new(-0.05, 4.1, 2.5), 8)
+        .with_box(Vec3::new(-3.2, -0.1, 0.0), Vec3::new(-3.1, 4.1, 2.5), 9)
+        .with_box(Vec3::new(-2.5, 1.5, 0.0), Vec3::new(-1.5, 2.5, 0.5), 30);
+    cats.insert(30, "bed".into());
+    let mut world = BoxWorld::new(
+        scene,
+        cats.clone(),
+        Pose2::new(1.5, 2.0, std::f64::consts::PI),
+    )
+    .unwrap();
+    let spec = GridSpec::new(0.05, [-4.0, -1.0], 300, 120).unwrap();
+    let mut nav = Navigator::new(
+        NavigatorConfig::default(),
+        spec,
+        models(&cats, ScriptedReasoner::by_category()),
+        Box::new(DiscreteController::default()),
+        Box::new(LongHorizon::default()),
+    )
+    .unwrap();
+    let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+    assert_eq!(r.end, SubtaskEnd::Stopped, "{:?}", r.events);
+    let given_up: Vec<_> = r
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            NavEvent::Recovery {
+                kind: RecoveryKind::Unreachable | RecoveryKind::Stuck,
+                target: Some(ssmg_policy::Target::Object(id)),
+                ..
+            } => Some(*id),
+            _ => None,
+        })
+        .collect();
+    let behind_window = given_up.iter().any(|id| {
+        let o = nav.memory().objects().get(*id).unwrap();
+        o.category() == "bed" && o.centroid().x < 0.0
+    });
+    assert!(
+        behind_window,
+        "the bed behind the window was never given up: {:?}",
+        r.events
+    );
+    let d = world
+        .distance_to_object(BED, world.pose.position())
+        .unwrap();
+    assert!(
+        d <= nav.config().stop_distance_m + 0.05,
+        "stopped {d:.2} m from the reachable bed at {:?}: {:?}",
+        world.pose,
+        r.events
+    );
+}
+
+#[test]
+fn the_step_budget_ends_a_subtask_for_an_absent_target() {
+    let (scene, cats) = two_rooms();
+    let mut world = BoxWorld::new(scene, cats.clone(), Pose2::new(1.5, 1.0, 0.0)).unwrap();
+    let config = NavigatorConfig {
+        step_budget: 40,
+        ..NavigatorConfig::default()
+    };
+    let mut nav = navigator(&config, &cats, ScriptedReasoner::by_category());
+    let r = run(&mut nav, &mut world, NavGoal::object("piano"));
+    assert_eq!(r.end, SubtaskEnd::BudgetExhausted);
+    assert_eq!(r.steps, 40);
+    // After the end the navigator only stops.
+    let obs = world.observe().unwrap();
+    assert!(nav.step(&obs).unwrap().command.is_stop());
+}
+
+#[test]
+fn an_absent_target_explores_then_revisits_then_gives_up() {
+    let (scene, cats) = two_rooms();
+    let mut world = BoxWorld::new(scene, cats.clone(), Pose2::new(1.5, 1.0, 0.0)).unwrap();
+    let config = NavigatorConfig {
+        step_budget: 2000,
+        ..NavigatorConfig::default()
+    };
+    let mut nav = navigator(&config, &cats, ScriptedReasoner::by_category());
+    let r = run(&mut nav, &mut world, NavGoal::object("piano"));
+    assert_eq!(r.end, SubtaskEnd::Stopped, "{:?}", stages(&r.events));
+    let s = stages(&r.events);
+    assert_eq!(
+        s,
+        vec![
+            Stage::Retrieval,
+            Stage::Exploring,
+            Stage::Revisiting,
+            Stage::Done
+        ],
+        "{:?}",
+        r.events
+    );
+    assert!(
+        r.events
+            .iter()
+            .any(|e| matches!(e, NavEvent::Belief { .. }))
+    );
+    assert!(r.steps < 2000);
+}
+
+#[test]
+fn a_target_missed_while_exploring_is_found_by_revisiting() {
+    // The detector only sees objects within 1.6 m: exploring (which ends as soon as the
+    // rooms are mapped) misses the bed in the corner; revisiting walks the skeleton's
+    // nodes and spins at each.
+    let (scene, cats) = two_rooms();
+    let mut world = BoxWorld::new(scene, cats.clone(), Pose2::new(1.5, 1.0, 0.0)).unwrap();
+    let config = NavigatorConfig {
+        step_budget: 2000,
+        ..NavigatorConfig::default()
+    };
+    let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
+    let mut m = models(&cats, ScriptedReasoner::by_category());
+    m.detector = Box::new(IdDetector {
+        max_range_m: 1.6,
+        ..IdDetector::new(cats.clone())
+    });
+    let mut nav = Navigator::new(
+        config,
+        spec,
+        m,
+        Box::new(DiscreteController::default()),
+        Box::new(LongHorizon::default()),
+    )
+    .unwrap();
+    let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+    let s = stages(&r.events);
+    assert_eq!(r.end, SubtaskEnd::Stopped, "{s:?}");
+    assert!(s.contains(&Stage::Revisiting), "{s:?}");
+    assert!(s.ends_with(&[Stage::Waypoint, Stage::Done]), "{s:?}");
+    assert_at_bed(&world, &nav);
+}
+
+#[test]
+fn reasoner_failures_fall_back_and_never_panic() {
+    let (scene, cats) = two_rooms();
+    let mut world = BoxWorld::new(scene, cats.clone(), Pose2::new(1.5, 1.0, 0.0)).unwrap();
+    let config = NavigatorConfig {
+        step_budget: 1500,
+        ..NavigatorConfig::default()
+    };
+    let mut nav = navigator(&config, &cats, ScriptedReasoner::failing());
+    let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+    assert!(has_recovery(&r.events, RecoveryKind::ReasonerFailed));
+    // Nothing can be verified, so it never claims the bed; it ends by giving up or on
+    // the budget, with value-map beliefs when revisiting.
+    assert!(!stages(&r.events).contains(&Stage::Waypoint));
+    assert!(
+        r.events
+            .iter()
+            .any(|e| matches!(e, NavEvent::Belief { source: None, .. })),
+        "no value-map fallback belief"
+    );
+}
+
+/// A controller that never moves forward.
+struct Spinner;
+
+impl Controller for Spinner {
+    fn command(&mut self, _: &Pose2, _: Point2<f64>) -> Command {
+        Command::Discrete(ssmg_policy::Action::TurnLeft)
+    }
+}
+
+#[test]
+fn a_stuck_controller_makes_the_navigator_give_up_targets_not_loop() {
+    let (scene, cats) = two_rooms();
+    let mut world = BoxWorld::new(scene, cats.clone(), Pose2::new(1.5, 1.0, 0.0)).unwrap();
+    let config = NavigatorConfig {
+        step_budget: 200,
+        stuck_steps: 10,
+        ..NavigatorConfig::default()
+    };
+    let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
+    let mut nav = Navigator::new(
+        config,
+        spec,
+        models(&cats, ScriptedReasoner::by_category()),
+        Box::new(Spinner),
+        Box::new(LongHorizon::default()),
+    )
+    .unwrap();
+    let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+    assert!(
+        has_recovery(&r.events, RecoveryKind::Stuck),
+        "{:?}",
+        r.events
+    );
+    assert!(r.steps <= 200);
+}
+
+#[test]
+fn every_variant_runs_a_lifelong_sequence() {
+    for (name, variant) in Variant::NAMED {
+        let (scene, cats) = two_rooms();
+        let mut world = BoxWorld::new(scene, cats.clone(), Pose2::new(1.5, 1.0, 0.0)).unwrap();
+        let config = NavigatorConfig {
+            variant,
+            step_budget: 400,
+            ..NavigatorConfig::default()
+        };
+        let mut nav = navigator(&config, &cats, ScriptedReasoner::by_category());
+        for goal in ["bed", "chair", "bed"] {
+            let r = run(&mut nav, &mut world, NavGoal::object(goal));
+            assert_eq!(r.end, SubtaskEnd::Stopped, "{name}: {goal}");
+        }
+        if variant.map == MapVariant::SemanticMap || variant.planner == PlannerVariant::Greedy {
+            assert!(nav.visit_order().len() <= 1 || variant.long_horizon());
+        }
+    }
+}
+
+#[test]
+fn a_wheeled_base_with_pure_pursuit_and_the_safety_filter_reaches_the_bed() {
+    let (scene, cats) = two_rooms();
+    let mut world = BoxWorld::new(scene, cats.clone(), Pose2::new(1.5, 1.0, 0.0)).unwrap();
+    let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
+    let config = NavigatorConfig {
+        step_budget: 1500,
+        ..NavigatorConfig::default()
+    };
+    let mut nav = Navigator::new(
+        config,
+        spec,
+        models(&cats, ScriptedReasoner::by_category()),
+        Box::new(ssmg_policy::PurePursuit::default()),
+        Box::new(LongHorizon::default()),
+    )
+    .unwrap()
+    .with_safety(SafetyFilter::new(SafetyConfig::default()).unwrap());
+    let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+    assert_eq!(r.end, SubtaskEnd::Stopped, "{:?}", stages(&r.events));
+    assert_eq!(world.refused_moves, 0);
+    assert_at_bed(&world, &nav);
+}
+
+#[test]
+fn stepping_without_a_goal_or_with_a_nan_pose_is_not_a_panic() {
+    let (mut world, mut nav) = start(&NavigatorConfig::default(), ScriptedReasoner::by_category());
+    let mut obs = world.observe().unwrap();
+    assert!(matches!(
+        nav.step(&obs),
+        Err(ssmg_policy::PolicyError::NoGoal)
+    ));
+    nav.next_goal(NavGoal::object("bed")).unwrap();
+    obs.base_in_world = Pose2::new(f64::NAN, 1.0, 0.0);
+    for _ in 0..5 {
+        nav.step(&obs).unwrap();
+    }
+    assert!(
+        NavigatorConfig {
+            stop_distance_m: f64::NAN,
+            ..NavigatorConfig::default()
+        }
+        .validate()
+        .is_err()
+    );
+}
+
+/// Whether a disc at `p` overlaps an occupied cell.
+fn disc_hits(occ: &Grid<bool>, p: Point2<f64>, r: f64) -> bool {
+    let s = occ.spec();
+    let res = s.resolution_m();
+    (0..s.len()).any(|i| {
+        if !occ.data()[i] {
+            return false;
+        }
+        let c = s.cell_at(i);
+        let (x0, y0) = (
+            s.origin_xy()[0] + c.ix as f64 * res,
+            s.origin_xy()[1] + c.iy as f64 * res,
+        );
+        let q = Point2::new(p.x.clamp(x0, x0 + res), p.y.clamp(y0, y0 + res));
+        (p - q).norm() < r
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
+
+    #[test]
+    fn the_safety_filter_never_drives_into_a_known_obstacle(
+        blocks in prop::collection::vec((0usize..40, 0usize..40, 1usize..6, 1usize..6), 1..8),
+        x in 0.2f64..1.8, y in 0.2f64..1.8, yaw in -3.2f64..3.2,
+        v in -1.0f64..2.0, w in -3.0f64..3.0,
+    ) {
+        let spec = GridSpec::new(0.05, [0.0, 0.0], 40, 40).unwrap();
+        let mut occ = Grid::new(spec, false);
+        for (bx, by, bw, bh) in blocks {
+            for iy in by..(by + bh).min(40) {
+                for ix in bx..(bx + bw).min(40) {
+                    *occ.get_mut(Cell::new(ix, iy)).unwrap() = true;
+                }
+            }
+        }
+        let config = SafetyConfig::default();
+        let start = Pose2::new(x, y, yaw);
+        prop_assume!(!disc_hits(&occ, start.position(), config.agent_radius_m));
+        let f = SafetyFilter::new(config).unwrap();
+        let out = f.filter(&occ, &start, Velocity { v_mps: v, w_radps: w });
+        let vel = out.velocity;
+        prop_assert!(vel.v_mps >= 0.0 && vel.v_mps <= config.max_speed_mps);
+        prop_assert!(vel.w_radps.abs() <= config.max_turn_rate_radps);
+        // Exact arc of the unicycle, finely sampled.
+        let n = 200;
+        for k in 1..=n {
+            let t = config.period_s * f64::from(k) / f64::from(n);
+            let p = if vel.w_radps.abs() < 1e-9 {
+                Point2::new(x + vel.v_mps * t * yaw.cos(), y + vel.v_mps * t * yaw.sin())
+            } else {
+                let r = vel.v_mps / vel.w_radps;
+                let th = yaw + vel.w_radps * t;
+                Point2::new(x + r * (th.sin() - yaw.sin()), y - r * (th.cos() - yaw.cos()))
+            };
+            prop_assert!(!disc_hits(&occ, p, config.agent_radius_m), "{:?} enters an obstacle at t = {t:.3}: {out:?}", vel);
+        }
+    }
+}
