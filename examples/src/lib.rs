@@ -7,3 +7,6 @@
 //! lifelong benchmark harness, MCAP logs for Foxglove, and `ssmg demo`.
 
 pub mod render;
+pub mod rng;
+pub mod sim;
+pub mod world;

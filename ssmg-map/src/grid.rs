@@ -442,6 +442,13 @@ impl<T> std::ops::Index<Cell> for Grid<T> {
     }
 }
 
+impl<T> std::ops::IndexMut<Cell> for Grid<T> {
+    /// Panics outside the grid: use [`Grid::get_mut`] for untrusted cells.
+    fn index_mut(&mut self, cell: Cell) -> &mut T {
+        &mut self.data[cell.iy * self.spec.width + cell.ix]
+    }
+}
+
 /// Row-major `data` of grid `from` copied onto `to` (same lattice): cells of `to`
 /// outside `from` are `fill`, cells of `from` outside `to` are dropped.
 pub(crate) fn resample_rows<T: Clone>(

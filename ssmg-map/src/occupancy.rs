@@ -202,6 +202,10 @@ pub struct OccupancyGrid {
     spec: GridSpec,
     log_odds: Vec<f32>,
     observed: Vec<bool>,
+    // Whether a ray ever reached the cell's column below the band's bottom (or hit in
+    // the band): cells cleared only from close by, where the camera cannot see the
+    // floor, are free but not `seen_low`.
+    seen_low: Vec<bool>,
     // Per-cell frame stamp: 2 * frame for a miss this frame, 2 * frame + 1 for a hit.
     stamp: Vec<u32>,
     frame: u32,
@@ -219,6 +223,7 @@ impl OccupancyGrid {
             spec,
             log_odds: vec![0.0; spec.len()],
             observed: vec![false; spec.len()],
+            seen_low: vec![false; spec.len()],
             stamp: vec![0; spec.len()],
             frame: 0,
             dirty: None,
@@ -268,6 +273,14 @@ impl OccupancyGrid {
             .and_then(|c| self.state(c))
     }
 
+    /// Whether the camera ever saw the cell down to the bottom of the obstacle band (a
+    /// hit in the band, or a ray that reached that low over it). A cell made free only
+    /// by rays from close by (where a level camera cannot see the floor) is free but
+    /// not seen low: a low object there may have gone unseen. `None` outside the grid.
+    pub fn seen_low(&self, cell: Cell) -> Option<bool> {
+        self.spec.index(cell).map(|i| self.seen_low[i])
+    }
+
     /// Every cell's log-odds evidence, row-major (for saving a map to resume from).
     pub fn log_odds_data(&self) -> &[f32] {
         &self.log_odds
@@ -313,6 +326,7 @@ impl OccupancyGrid {
             }
         }
         grid.log_odds = log_odds;
+        grid.seen_low.clone_from(&observed);
         grid.observed = observed;
         grid.dirty = Some(spec.full_rect());
         Ok(grid)
@@ -355,6 +369,7 @@ impl OccupancyGrid {
         };
         self.log_odds[i] = lo;
         self.observed[i] = obs;
+        self.seen_low[i] = obs;
         if obs {
             let c = self.spec.cell_at(i);
             include(&mut self.observed_rect, c);
@@ -436,9 +451,11 @@ impl OccupancyGrid {
         // as it was.
         let log_odds = resample_rows(&self.log_odds, &old, spec, 0.0)?;
         let observed = resample_rows(&self.observed, &old, spec, false)?;
+        let seen_low = resample_rows(&self.seen_low, &old, spec, false)?;
         let stamp = resample_rows(&self.stamp, &old, spec, 0)?;
         self.log_odds = log_odds;
         self.observed = observed;
+        self.seen_low = seen_low;
         self.stamp = stamp;
         let (dx, dy) = growth_offset(&spec, &old);
         self.observed_rect = self.observed_rect.map(|r| r.shifted(dx, dy));
@@ -493,6 +510,23 @@ impl OccupancyGrid {
         let col_dir: Vec<Vec3> = cols.iter().map(|&u| c0 * self.rays.xn[u] + c2).collect();
         let mut far_r2 = vec![-1.0f32; cols.len()];
         let mut far_xy = vec![Vec2::ZERO; cols.len()];
+        // Each column's nearest hit in the obstacle band, and the distance before which
+        // even its lowest ray is above the band's bottom (the blind zone at its feet).
+        let mut near_hit_r2 = vec![f32::INFINITY; cols.len()];
+        let last_row = (depth.height().saturating_sub(1) / stride) * stride;
+        let low = c1 * self.rays.yn[last_row];
+        let band_bottom = cfg.floor_z_m + cfg.obstacle_min_height_m;
+        let blind_r: Vec<f32> = col_dir
+            .iter()
+            .map(|d| {
+                let dir = *d + low;
+                if dir.z < 0.0 {
+                    ((band_bottom - sensor.z) / dir.z).max(0.0) * dir.truncate().length()
+                } else {
+                    f32::INFINITY
+                }
+            })
+            .collect();
         let sensor_xy = sensor.truncate();
         let top = cfg.floor_z_m + cfg.obstacle_max_height_m;
         let mut last_hit = usize::MAX;
@@ -511,6 +545,12 @@ impl OccupancyGrid {
                     if height > cfg.obstacle_max_height_m {
                         continue;
                     }
+                    if height >= cfg.obstacle_min_height_m {
+                        let r2 = (p.truncate() - sensor_xy).length_squared();
+                        if r2 < near_hit_r2[j] {
+                            near_hit_r2[j] = r2;
+                        }
+                    }
                     if height >= cfg.obstacle_min_height_m
                         && let Some((ix, iy)) = to_cell(p.truncate())
                     {
@@ -522,6 +562,7 @@ impl OccupancyGrid {
                             self.log_odds[i] =
                                 (self.log_odds[i] + cfg.log_odds_hit).min(cfg.log_odds_max);
                             self.observed[i] = true;
+                            self.seen_low[i] = true;
                             let c = Cell::new(ix as usize, iy as usize);
                             include(&mut dirty, c);
                             include(&mut observed_rect, c);
@@ -555,23 +596,42 @@ impl OccupancyGrid {
         }
         let far_ends = cols
             .iter()
+            .enumerate()
             .zip(far_r2.iter().zip(&far_xy))
             .filter(|(_, (r2, _))| **r2 >= 0.0)
-            .map(|(&u, (_, &xy))| (u, xy));
+            .map(|((j, &u), (_, &xy))| (j, u, xy));
+        let res = spec.resolution_m() as f32;
         // Pass 2: misses along each column's ray (hit cells of this frame are skipped).
         if let Some(start) = to_cell(sensor.truncate()) {
-            for (u, end) in far_ends {
+            for (j, u, end) in far_ends {
                 let end_cell = to_cell(end).unwrap_or(start);
                 let angle = self.rays.angle[u];
+                let (blind, near_hit) = (blind_r[j], near_hit_r2[j].sqrt());
                 for (ix, iy) in LineCells::new(start, end_cell) {
                     let i = (iy * w + ix) as usize;
                     let s = self.stamp[i];
                     if s == hit_stamp || s == miss_stamp {
                         continue;
                     }
+                    // A cell believed occupied is cleared only where this column's rays
+                    // reach down into the band and before its first obstacle: rays
+                    // passing over a low object (close by, or behind a nearer one) say
+                    // nothing about it.
+                    if self.log_odds[i] > cfg.occupied_above {
+                        let r = ((ix - start.0) as f32).hypot((iy - start.1) as f32) * res;
+                        if r < blind || r > near_hit {
+                            continue;
+                        }
+                    }
                     self.stamp[i] = miss_stamp;
                     self.log_odds[i] = (self.log_odds[i] + cfg.log_odds_miss).max(cfg.log_odds_min);
                     self.observed[i] = true;
+                    if !self.seen_low[i] {
+                        // Between the blind zone and the column's first obstacle the
+                        // column's rays cover the whole band: nothing is there.
+                        let r = ((ix - start.0) as f32).hypot((iy - start.1) as f32) * res;
+                        self.seen_low[i] = r >= blind && r <= near_hit;
+                    }
                     let c = Cell::new(ix as usize, iy as usize);
                     include(&mut dirty, c);
                     include(&mut observed_rect, c);
@@ -721,7 +781,9 @@ mod tests {
     #[test]
     fn misses_overturn_a_phantom_obstacle() {
         let mut g = grid();
-        let p = Point2::new(1.0, 0.0);
+        // Beyond the blind zone at the camera's feet (about 2 m here), where the rays
+        // reach down into the obstacle band.
+        let p = Point2::new(2.3, 0.0);
         g.set_state(g.spec().cell_of(p).unwrap(), CellState::Occupied)
             .unwrap();
         // Full-strength evidence needs many frames of seeing through it. (The grid

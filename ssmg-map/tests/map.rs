@@ -471,3 +471,25 @@ fn occupancy_evidence_round_trips_and_rejects_bad_saves() {
         assert!(OccupancyGrid::from_evidence(s, cfg, lo, obs).is_err());
     }
 }
+
+#[test]
+fn regression_rays_over_a_low_box_at_close_range_keep_it_occupied() {
+    // A 0.5 m box seen from 3 m, then from right in front of it, where the camera's
+    // rays pass over its top (it is in the blind zone at the camera's feet).
+    let scene = BoxScene::room(6.0, 5.0, 2.5, 0.1).with_box(
+        Vec3::new(3.0, 2.0, 0.0),
+        Vec3::new(3.6, 3.0, 0.5),
+        7,
+    );
+    let k = PinholeIntrinsics::from_hfov(160, 120, 79f32.to_radians()).unwrap();
+    let mut occ = OccupancyGrid::new(spec(), OccupancyConfig::default()).unwrap();
+    let (far, _) = frame(&scene, &k, [0.3, 2.5], 0.0);
+    occ.integrate(&far).unwrap();
+    let front_face = Point2::new(3.02, 2.5);
+    assert_eq!(occ.state_at(front_face), Some(CellState::Occupied));
+    let (near, _) = frame(&scene, &k, [2.6, 2.5], 0.0);
+    for _ in 0..20 {
+        occ.integrate(&near).unwrap();
+    }
+    assert_eq!(occ.state_at(front_face), Some(CellState::Occupied));
+}

@@ -91,6 +91,8 @@ pub enum RecoveryKind {
     PerceptionFailed,
     /// Stage transitions did not settle within one step: stopped rather than loop.
     NoDecision,
+    /// A forward step did not move the robot: what it hit is now on the map.
+    Bumped,
 }
 
 /// Something a caller may want to log.
@@ -251,6 +253,9 @@ pub struct Navigator {
     queue: Option<VecDeque<Visit>>,
     pending_turns: u32,
     spun_at: Vec<Point2<f64>>,
+    last_command: Option<Command>,
+    last_pose: Option<Pose2>,
+    bumps: u32,
     progress: Option<Progress>,
     events: Vec<NavEvent>,
     nav: Grid<bool>,
@@ -315,6 +320,9 @@ impl Navigator {
             queue: None,
             pending_turns: 0,
             spun_at: Vec::new(),
+            last_command: None,
+            last_pose: None,
+            bumps: 0,
             progress: None,
             events: Vec::new(),
             nav,
@@ -402,6 +410,8 @@ impl Navigator {
         self.queue = None;
         self.pending_turns = 0;
         self.spun_at.clear();
+        self.last_command = None;
+        self.last_pose = None;
         self.progress = None;
         self.path.clear();
         self.order.clear();
@@ -422,6 +432,7 @@ impl Navigator {
             });
         }
         self.steps += 1;
+        self.note_bump(obs.base_in_world);
         self.pose = obs.base_in_world;
         self.perceive(obs, &goal);
         if self.steps >= self.config.step_budget {
@@ -437,6 +448,8 @@ impl Navigator {
             let occupied = self.memory.occupancy().mask_of(CellState::Occupied);
             command = Command::Velocity(filter.filter(&occupied, &self.pose, v).velocity);
         }
+        self.last_command = Some(command);
+        self.last_pose = Some(self.pose);
         let end = if command.is_stop() {
             if self.stage != Stage::Done {
                 self.transition(Stage::Done, "stop".into());
@@ -473,6 +486,66 @@ impl Navigator {
             target,
             detail,
         });
+    }
+
+    /// A forward step that did not move the robot hit something the map does not
+    /// show (too close or too low to see). The cells the disc would have swept into
+    /// become occupied: those the camera never saw down to the floor, or, after three
+    /// bumps in a row at one place, all of them (a bump at a door frame's corner that
+    /// the map does show is the disc's geometry; marking cells seen free from afar at
+    /// the first bump could close a doorway).
+    fn note_bump(&mut self, now: Pose2) {
+        let (Some(Command::Discrete(Action::Forward)), Some(before)) =
+            (self.last_command, self.last_pose)
+        else {
+            self.bumps = 0;
+            return;
+        };
+        if !(now.is_finite() && before.is_finite())
+            || (now.position() - before.position()).norm() > 0.02
+        {
+            self.bumps = 0;
+            return;
+        }
+        self.bumps += 1;
+        let force = self.bumps >= 3;
+        let occ = self.memory.occupancy_mut();
+        let spec = *occ.spec();
+        let r = occ.config().agent_radius_m;
+        let (s, c) = now.yaw_rad.sin_cos();
+        let here = now.position();
+        let q = Point2::new(now.x_m + c * 0.1, now.y_m + s * 0.1);
+        let n = ((r + 0.1) / spec.resolution_m()).ceil() as i64;
+        let Some((qx, qy)) = spec.signed_cell_of(q) else {
+            return;
+        };
+        let mut marked = 0;
+        for y in qy - n..=qy + n {
+            for x in qx - n..=qx + n {
+                let Some(cell) = spec.cell_from_signed(x, y) else {
+                    continue;
+                };
+                let p = spec.cell_center(cell);
+                let swept = (p - q).norm() <= r + spec.resolution_m() && (p - here).norm() > r;
+                let ahead = (p.x - here.x) * c + (p.y - here.y) * s > 0.0;
+                if swept
+                    && ahead
+                    && (force || occ.seen_low(cell) == Some(false))
+                    && occ.state(cell) != Some(CellState::Occupied)
+                {
+                    let _ = occ.set_state(cell, CellState::Occupied);
+                    marked += 1;
+                }
+            }
+        }
+        self.recovery(
+            RecoveryKind::Bumped,
+            self.target,
+            format!(
+                "forward step blocked ({} in a row); {marked} cells ahead marked occupied",
+                self.bumps
+            ),
+        );
     }
 
     fn perceive(&mut self, obs: &DriverObservation, goal: &NavGoal) {
@@ -867,7 +940,10 @@ impl Navigator {
         let all: Vec<Point2<f64>> = std::iter::once(start)
             .chain(points.iter().copied())
             .collect();
-        let m = geodesic_matrix(&self.nav, &all);
+        // Distances between candidates on a 4x coarser copy of the navigable mask: one
+        // Dijkstra per candidate on the fine grid costs more than the rest of a step.
+        let coarse = coarsen(&self.nav, PLAN_COARSENING);
+        let m = geodesic_matrix(&coarse, &all);
         let reach = m.reachable_from(0);
         if reach.len() <= 1 {
             self.order.clear();
@@ -1207,6 +1283,38 @@ impl Navigator {
         None
     }
 
+    /// The point `lookahead_m` along the path, pulled back to the farthest path point
+    /// the robot can reach in a straight line over navigable cells, so that steering
+    /// toward it does not cut a corner into an obstacle.
+    fn visible_lookahead(&self, points: &[Point2<f64>]) -> Option<Point2<f64>> {
+        let far = lookahead(points, self.config.lookahead_m)?;
+        let here = *points.first()?;
+        let spec = self.nav.spec();
+        let clear = |to: Point2<f64>| {
+            let n = ((to - here).norm() / (spec.resolution_m() / 2.0)).ceil() as usize;
+            (0..=n).all(|k| {
+                let p = here + (to - here) * (k as f64 / n.max(1) as f64);
+                // The robot may stand off the navigable mask; its own surroundings pass.
+                (p - here).norm() < 0.3 || self.nav.at_point(p) == Some(&true)
+            })
+        };
+        if clear(far) {
+            return Some(far);
+        }
+        let mut travelled = 0.0;
+        let mut best = points.get(1).copied();
+        for w in points.windows(2) {
+            travelled += (w[1] - w[0]).norm();
+            if travelled > self.config.lookahead_m {
+                break;
+            }
+            if clear(w[1]) {
+                best = Some(w[1]);
+            }
+        }
+        best
+    }
+
     /// The navigable cell the robot plans from: its own, or the nearest within 0.5 m.
     fn start_cell(&self) -> Option<Cell> {
         let spec = self.nav.spec();
@@ -1275,10 +1383,32 @@ impl Navigator {
         let mut points = path.points_in_world;
         // The path starts at the nearest navigable cell; steer from where the robot is.
         points.insert(0, here);
-        let la = lookahead(&points, self.config.lookahead_m).unwrap_or(goal);
+        let la = self.visible_lookahead(&points).unwrap_or(goal);
         self.path = points;
         Go::Command(self.controller.command(&self.pose, la))
     }
+}
+
+/// Planning distances use cells this many times larger than the map's.
+const PLAN_COARSENING: usize = 4;
+
+/// A grid `factor` times coarser whose cell is navigable when any of its fine cells
+/// is. Navigable cells on two sides of a wall are at least twice the agent radius
+/// apart, more than a coarse cell, so this does not join what a wall separates.
+fn coarsen(nav: &Grid<bool>, factor: usize) -> Grid<bool> {
+    let s = nav.spec();
+    let (w, h) = (s.width().div_ceil(factor), s.height().div_ceil(factor));
+    let Ok(spec) = GridSpec::new(s.resolution_m() * factor as f64, s.origin_xy(), w, h) else {
+        return nav.clone();
+    };
+    let mut g = Grid::new(spec, false);
+    for (i, &b) in nav.data().iter().enumerate() {
+        if b {
+            let c = s.cell_at(i);
+            g[Cell::new(c.ix / factor, c.iy / factor)] = true;
+        }
+    }
+    g
 }
 
 fn best_score(o: &ObjectInstance) -> f32 {

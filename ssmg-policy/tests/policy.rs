@@ -320,8 +320,12 @@ fn a_target_missed_while_exploring_is_found_by_revisiting() {
     let r = run(&mut nav, &mut world, NavGoal::object("bed"));
     let s = stages(&r.events);
     assert_eq!(r.end, SubtaskEnd::Stopped, "{s:?}");
-    assert!(s.contains(&Stage::Revisiting), "{s:?}");
-    assert!(s.ends_with(&[Stage::Waypoint, Stage::Done]), "{s:?}");
+    assert!(s.contains(&Stage::Revisiting), "{s:?} {:?}", r.events);
+    assert!(
+        s.ends_with(&[Stage::Waypoint, Stage::Done]),
+        "{s:?} {:?}",
+        r.events
+    );
     assert_at_bed(&world, &nav);
 }
 

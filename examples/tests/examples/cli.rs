@@ -1,8 +1,5 @@
 //! The `ssmg` command, run as a user runs it.
 
-// Helpers outside `#[test]` functions unwrap too: a panic there is a test failure.
-#![allow(clippy::unwrap_used)]
-
 use std::process::Command;
 
 fn ssmg(args: &[&str]) -> std::process::Output {

@@ -1,0 +1,264 @@
+//! `SimBase`: the policy crate's `Driver` over a world, with Habitat's discrete
+//! actions and a unicycle model for velocity commands.
+
+use std::sync::{Arc, Mutex};
+
+use nalgebra::Point2;
+use ssmg_map::{DepthFrame, Grid, Observation};
+use ssmg_policy::{Action, Command, Driver, DriverObservation, PolicyError, Pose2};
+
+use super::camera::{Camera, Render};
+use crate::rng::Rng;
+use crate::world::{AGENT_RADIUS_M, World};
+
+/// The last frame the base rendered, shared with the simulated models (they read the
+/// instance image of the frame the navigator is looking at, as a detector running on
+/// the robot reads the camera's image).
+#[derive(Debug, Clone, Default)]
+pub struct Tap(Arc<Mutex<Option<Arc<Render>>>>);
+
+impl Tap {
+    /// The latest frame, if any.
+    pub fn latest(&self) -> Option<Arc<Render>> {
+        self.0.lock().ok().and_then(|g| g.clone())
+    }
+
+    fn publish(&self, r: Arc<Render>) {
+        if let Ok(mut g) = self.0.lock() {
+            *g = Some(r);
+        }
+    }
+}
+
+/// Motion and odometry noise (all zero by default).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct BaseNoise {
+    /// Standard deviation of the distance actually moved per forward step, metres.
+    pub forward_std_m: f64,
+    /// Standard deviation of the angle actually turned per turn, radians.
+    pub turn_std_rad: f64,
+    /// Standard deviation of the odometry drift added per step (position), metres.
+    pub odometry_std_m: f64,
+}
+
+/// A simulated wheeled base with an RGB-D camera.
+#[derive(Debug, Clone)]
+pub struct SimBase {
+    world: Arc<World>,
+    obstacles: Grid<bool>,
+    camera: Camera,
+    pose: Pose2,
+    drift: [f64; 2],
+    noise: BaseNoise,
+    rng: Rng,
+    tap: Tap,
+    /// Forward step, metres (0.25).
+    pub forward_m: f64,
+    /// Turn step, radians (30°).
+    pub turn_rad: f64,
+    /// Control period of a velocity command, seconds.
+    pub period_s: f64,
+    travelled_m: f64,
+    refused: u32,
+    trajectory: Vec<Pose2>,
+}
+
+impl SimBase {
+    /// A base at `start` (true pose) in a world.
+    pub fn new(
+        world: Arc<World>,
+        camera: Camera,
+        start: Pose2,
+        noise: BaseNoise,
+        seed: u64,
+    ) -> Self {
+        let obstacles = world.obstacles();
+        Self {
+            world,
+            obstacles,
+            camera,
+            pose: start,
+            drift: [0.0; 2],
+            noise,
+            rng: Rng::stream(seed, "base"),
+            tap: Tap::default(),
+            forward_m: 0.25,
+            turn_rad: 30f64.to_radians(),
+            period_s: 0.25,
+            travelled_m: 0.0,
+            refused: 0,
+            trajectory: vec![start],
+        }
+    }
+
+    /// The handle the simulated models read frames from.
+    pub fn tap(&self) -> Tap {
+        self.tap.clone()
+    }
+
+    /// The true pose.
+    pub const fn pose(&self) -> Pose2 {
+        self.pose
+    }
+
+    /// The world.
+    pub fn world(&self) -> &Arc<World> {
+        &self.world
+    }
+
+    /// Distance actually travelled, metres.
+    pub const fn travelled_m(&self) -> f64 {
+        self.travelled_m
+    }
+
+    /// Moves that did not happen because they would have collided.
+    pub const fn refused_moves(&self) -> u32 {
+        self.refused
+    }
+
+    /// Every true pose so far.
+    pub fn trajectory(&self) -> &[Pose2] {
+        &self.trajectory
+    }
+
+    /// Whether the robot's disc at `p` overlaps an obstacle cell of the true map.
+    pub fn collides(&self, p: Point2<f64>) -> bool {
+        let spec = self.obstacles.spec();
+        let res = spec.resolution_m();
+        let Some((cx, cy)) = spec.signed_cell_of(p) else {
+            return true;
+        };
+        let r = (AGENT_RADIUS_M / res).ceil() as i64 + 1;
+        for y in cy - r..=cy + r {
+            for x in cx - r..=cx + r {
+                let Some(c) = spec.cell_from_signed(x, y) else {
+                    return true;
+                };
+                if self.obstacles[c] {
+                    let o = spec.origin_xy();
+                    let (x0, y0) = (o[0] + c.ix as f64 * res, o[1] + c.iy as f64 * res);
+                    let q = Point2::new(p.x.clamp(x0, x0 + res), p.y.clamp(y0, y0 + res));
+                    if (p - q).norm() < AGENT_RADIUS_M {
+                        return true;
+                    }
+                }
+            }
+        }
+        false
+    }
+
+    /// Moves along a straight segment in small steps, stopping before a collision;
+    /// returns the distance covered.
+    fn slide(&mut self, to: Point2<f64>) -> f64 {
+        let from = self.pose.position();
+        let total = (to - from).norm();
+        let n = ((total / 0.02).ceil() as usize).max(1);
+        let mut last = from;
+        for k in 1..=n {
+            let p = from + (to - from) * (k as f64 / n as f64);
+            if self.collides(p) {
+                self.refused += 1;
+                break;
+            }
+            last = p;
+        }
+        self.pose.x_m = last.x;
+        self.pose.y_m = last.y;
+        (last - from).norm()
+    }
+}
+
+impl Driver for SimBase {
+    fn observe(&mut self) -> Result<DriverObservation, PolicyError> {
+        // The camera sees the true scene; with odometry drift, the pose it reports is off.
+        let render = self
+            .camera
+            .render(
+                &self.world,
+                [self.pose.x_m, self.pose.y_m],
+                self.pose.yaw_rad,
+            )
+            .map_err(|e| PolicyError::Driver(e.to_string()))?;
+        let seen = Pose2::new(
+            self.pose.x_m + self.drift[0],
+            self.pose.y_m + self.drift[1],
+            self.pose.yaw_rad,
+        );
+        let world_from_camera = ssmg_map::world_from_camera_on_base(
+            [seen.x_m, seen.y_m],
+            seen.yaw_rad,
+            self.camera.height_m,
+            0.0,
+        );
+        let frame = DepthFrame::new(
+            render.depth.clone(),
+            self.camera.intrinsics,
+            world_from_camera,
+        )?;
+        let observation = Observation {
+            rgb: render.rgb.clone(),
+            frame,
+        };
+        self.tap.publish(Arc::new(render));
+        Ok(DriverObservation {
+            observation,
+            base_in_world: seen,
+        })
+    }
+
+    fn act(&mut self, command: &Command) -> Result<(), PolicyError> {
+        let before = self.pose.position();
+        match *command {
+            Command::Discrete(Action::Forward) => {
+                let d = self.forward_m + self.noise.forward_std_m * self.rng.normal();
+                let to = before
+                    + nalgebra::Vector2::new(self.pose.yaw_rad.cos(), self.pose.yaw_rad.sin()) * d;
+                // Habitat: a forward step that would collide does not happen.
+                if self.collides(to)
+                    || (1..=10)
+                        .any(|k| self.collides(before + (to - before) * (f64::from(k) / 10.0)))
+                {
+                    self.refused += 1;
+                } else {
+                    self.pose.x_m = to.x;
+                    self.pose.y_m = to.y;
+                }
+            }
+            Command::Discrete(a @ (Action::TurnLeft | Action::TurnRight)) => {
+                let sign = if a == Action::TurnLeft { 1.0 } else { -1.0 };
+                self.pose.yaw_rad = ssmg_policy::wrap_angle(
+                    self.pose.yaw_rad
+                        + sign * self.turn_rad
+                        + self.noise.turn_std_rad * self.rng.normal(),
+                );
+            }
+            Command::Discrete(Action::Stop) => {}
+            Command::Velocity(v) => {
+                if !(v.v_mps.is_finite() && v.w_radps.is_finite()) {
+                    return Err(PolicyError::Driver(format!(
+                        "velocity command {v:?} is not finite"
+                    )));
+                }
+                // Unicycle, integrated in 10 sub-steps with a collision check each.
+                let dt = self.period_s / 10.0;
+                for _ in 0..10 {
+                    let yaw = self.pose.yaw_rad + v.w_radps * dt / 2.0;
+                    let p = self.pose.position();
+                    let to = p + nalgebra::Vector2::new(yaw.cos(), yaw.sin()) * (v.v_mps * dt);
+                    if self.slide(to) + 1e-9 < (to - p).norm() {
+                        break;
+                    }
+                    self.pose.yaw_rad = ssmg_policy::wrap_angle(self.pose.yaw_rad + v.w_radps * dt);
+                }
+            }
+        }
+        let moved = (self.pose.position() - before).norm();
+        self.travelled_m += moved;
+        if self.noise.odometry_std_m > 0.0 && moved > 0.0 {
+            self.drift[0] += self.noise.odometry_std_m * self.rng.normal();
+            self.drift[1] += self.noise.odometry_std_m * self.rng.normal();
+        }
+        self.trajectory.push(self.pose);
+        Ok(())
+    }
+}

@@ -1,0 +1,256 @@
+//! A pinhole RGB-D camera for worlds: per image column one 2D ray through the grid
+//! (walls are extruded from floor to ceiling), exact 3D ray-box tests for the objects
+//! the column passes, analytic floor and ceiling.
+//!
+//! The camera looks level (pitch 0, as in GOAT-Bench): then every pixel of a column
+//! shares the column's ground-plane direction, which is what makes one grid traversal
+//! per column exact.
+
+use glam::Vec3;
+use nalgebra::Isometry3;
+use ssmg_map::{DepthImage, MapError, PinholeIntrinsics, RgbImage, world_from_camera_on_base};
+
+use crate::world::{NO_OBJECT, NO_ROOM, World};
+
+/// What a pixel sees that is not an object.
+pub const ID_WALL: u32 = u32::MAX - 1;
+/// The floor.
+pub const ID_FLOOR: u32 = u32::MAX - 2;
+/// The ceiling, or nothing within range.
+pub const ID_NONE: u32 = u32::MAX;
+
+/// One rendered frame.
+#[derive(Debug, Clone)]
+pub struct Render {
+    /// Depth along the optical axis, metres (infinity where nothing is within range).
+    pub depth: DepthImage,
+    /// Object id per pixel, or [`ID_WALL`], [`ID_FLOOR`], [`ID_NONE`].
+    pub ids: Vec<u32>,
+    /// Room index of the floor seen at each pixel ([`NO_ROOM`] elsewhere).
+    pub rooms: Vec<u16>,
+    /// A colour picture for people and image goals.
+    pub rgb: RgbImage,
+    /// The camera pose used.
+    pub world_from_camera: Isometry3<f64>,
+}
+
+/// The camera: intrinsics, mounting height, range.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Camera {
+    /// Intrinsics (DESIGN.md: 640 x 480, 79° HFOV).
+    pub intrinsics: PinholeIntrinsics,
+    /// Height above the floor, metres (1.31).
+    pub height_m: f64,
+    /// Farthest surface rendered, metres.
+    pub max_range_m: f64,
+}
+
+impl Camera {
+    /// The DESIGN.md camera at a resolution.
+    pub fn new(width: usize, height: usize) -> Result<Self, MapError> {
+        Ok(Self {
+            intrinsics: PinholeIntrinsics::from_hfov(width, height, 79f32.to_radians())?,
+            height_m: 1.31,
+            max_range_m: 12.0,
+        })
+    }
+
+    /// Renders the world from a base pose.
+    // One pass per column with the traversal state in locals; split up, the per-pixel
+    // loop would take a dozen arguments.
+    #[allow(clippy::too_many_lines)]
+    pub fn render(
+        &self,
+        world: &World,
+        base_xy: [f64; 2],
+        yaw_rad: f64,
+    ) -> Result<Render, MapError> {
+        let k = &self.intrinsics;
+        let (w, h) = (k.width(), k.height());
+        let pose = world_from_camera_on_base(base_xy, yaw_rad, self.height_m, 0.0);
+        let mut depth = vec![f32::INFINITY; w * h];
+        let mut ids = vec![ID_NONE; w * h];
+        let mut rooms = vec![NO_ROOM; w * h];
+        let mut rgb = vec![0u8; w * h * 3];
+        let (s, c) = yaw_rad.sin_cos();
+        let forward = [c, s];
+        let right = [s, -c];
+        let spec = *world.spec();
+        let res = spec.resolution_m();
+        let o = spec.origin_xy();
+        let cam_h = self.height_m;
+        let ceiling = world.ceiling_m;
+        let mut candidates: Vec<u32> = Vec::new();
+        for u in 0..w {
+            let xn = f64::from(k.normalized_x(u));
+            let dir = [forward[0] + right[0] * xn, forward[1] + right[1] * xn];
+            let len = dir[0].hypot(dir[1]);
+            let d2 = [dir[0] / len, dir[1] / len];
+            // Grid traversal (Amanatides-Woo) to the first wall, collecting objects.
+            candidates.clear();
+            let (mut cx, mut cy) = (
+                ((base_xy[0] - o[0]) / res).floor() as i64,
+                ((base_xy[1] - o[1]) / res).floor() as i64,
+            );
+            let step_x: i64 = if d2[0] >= 0.0 { 1 } else { -1 };
+            let step_y: i64 = if d2[1] >= 0.0 { 1 } else { -1 };
+            let next_bx = o[0] + (cx + i64::from(step_x > 0)) as f64 * res;
+            let next_by = o[1] + (cy + i64::from(step_y > 0)) as f64 * res;
+            let mut t_max_x = if d2[0].abs() < 1e-12 {
+                f64::INFINITY
+            } else {
+                (next_bx - base_xy[0]) / d2[0]
+            };
+            let mut t_max_y = if d2[1].abs() < 1e-12 {
+                f64::INFINITY
+            } else {
+                (next_by - base_xy[1]) / d2[1]
+            };
+            let t_dx = if d2[0].abs() < 1e-12 {
+                f64::INFINITY
+            } else {
+                res / d2[0].abs()
+            };
+            let t_dy = if d2[1].abs() < 1e-12 {
+                f64::INFINITY
+            } else {
+                res / d2[1].abs()
+            };
+            let mut t = 0.0;
+            let mut wall_d = self.max_range_m;
+            loop {
+                let inside = cx >= 0
+                    && cy >= 0
+                    && (cx as usize) < spec.width()
+                    && (cy as usize) < spec.height();
+                if !inside {
+                    wall_d = wall_d.min(t);
+                    break;
+                }
+                let i = cy as usize * spec.width() + cx as usize;
+                if world.walls.data()[i] {
+                    wall_d = wall_d.min(t);
+                    break;
+                }
+                let id = world.object_of.data()[i];
+                if id != NO_OBJECT && candidates.last() != Some(&id) && !candidates.contains(&id) {
+                    candidates.push(id);
+                    candidates.extend(world.children_of(id).map(|o| o.id));
+                }
+                if t > self.max_range_m {
+                    break;
+                }
+                if t_max_x < t_max_y {
+                    t = t_max_x;
+                    t_max_x += t_dx;
+                    cx += step_x;
+                } else {
+                    t = t_max_y;
+                    t_max_y += t_dy;
+                    cy += step_y;
+                }
+            }
+            for v in 0..h {
+                let yn = f64::from(k.normalized_y(v));
+                // Ray: camera z = s; horizontal distance s * len, height cam_h - s * yn.
+                let mut best_s = wall_d / len;
+                let mut best = ID_WALL;
+                if yn > 1e-9 {
+                    let s_floor = cam_h / yn;
+                    if s_floor < best_s {
+                        best_s = s_floor;
+                        best = ID_FLOOR;
+                    }
+                } else if yn < -1e-9 {
+                    let s_ceil = (ceiling - cam_h) / -yn;
+                    if s_ceil < best_s {
+                        best_s = s_ceil;
+                        best = ID_NONE;
+                    }
+                }
+                let origin = Vec3::new(base_xy[0] as f32, base_xy[1] as f32, cam_h as f32);
+                let ray = Vec3::new((dir[0]) as f32, (dir[1]) as f32, -yn as f32);
+                for &id in &candidates {
+                    let ob = &world.objects[id as usize];
+                    if let Some(s) = slab(origin, ray, ob.min, ob.max)
+                        && f64::from(s) < best_s
+                    {
+                        best_s = f64::from(s);
+                        best = id;
+                    }
+                }
+                let px = v * w + u;
+                if best_s * len > self.max_range_m || (best == ID_NONE && yn >= 0.0) {
+                    continue;
+                }
+                depth[px] = best_s as f32;
+                ids[px] = best;
+                let colour = match best {
+                    ID_WALL => [200, 200, 190],
+                    ID_NONE => [235, 235, 235],
+                    ID_FLOOR => {
+                        let p = [base_xy[0] + dir[0] * best_s, base_xy[1] + dir[1] * best_s];
+                        let r = world
+                            .room_of
+                            .at_point(nalgebra::Point2::new(p[0], p[1]))
+                            .copied()
+                            .unwrap_or(NO_ROOM);
+                        rooms[px] = r;
+                        floor_colour(world, r)
+                    }
+                    id => colour_of(&world.objects[id as usize].color),
+                };
+                // Simple shading by distance so that edges read in the picture.
+                let shade = (1.0 - (best_s * len / self.max_range_m) * 0.5).clamp(0.4, 1.0);
+                for ch in 0..3 {
+                    rgb[3 * px + ch] = (f64::from(colour[ch]) * shade) as u8;
+                }
+            }
+        }
+        Ok(Render {
+            depth: DepthImage::new(w, h, depth)?,
+            ids,
+            rooms,
+            rgb: RgbImage::new(w, h, rgb)?,
+            world_from_camera: pose,
+        })
+    }
+}
+
+/// The ray parameter where `origin + s * dir` first enters the box (s > 0), if it does.
+fn slab(origin: Vec3, dir: Vec3, min: Vec3, max: Vec3) -> Option<f32> {
+    let inv = dir.recip();
+    let t0 = (min - origin) * inv;
+    let t1 = (max - origin) * inv;
+    let near = t0.min(t1).max_element();
+    let far = t0.max(t1).min_element();
+    (near <= far && far > 0.0).then_some(if near > 0.0 { near } else { 0.0 })
+}
+
+fn floor_colour(world: &World, room: u16) -> [u8; 3] {
+    use crate::world::RoomType as R;
+    match world.rooms.get(usize::from(room)).map(|r| r.kind) {
+        Some(R::Kitchen | R::Bathroom | R::Laundry) => [170, 180, 190],
+        Some(R::Corridor) => [160, 150, 140],
+        Some(R::Bedroom | R::LivingRoom | R::DiningRoom) => [150, 120, 90],
+        Some(R::Balcony) => [140, 140, 140],
+        _ => [130, 130, 120],
+    }
+}
+
+/// The RGB of a colour word.
+pub fn colour_of(name: &str) -> [u8; 3] {
+    match name {
+        "red" => [200, 40, 40],
+        "blue" => [40, 70, 200],
+        "green" => [40, 150, 60],
+        "yellow" => [230, 200, 40],
+        "white" => [245, 245, 245],
+        "black" => [30, 30, 30],
+        "grey" => [128, 128, 128],
+        "silver" => [190, 190, 200],
+        "brown" => [120, 80, 40],
+        "beige" => [220, 200, 160],
+        _ => [100, 100, 100],
+    }
+}

@@ -1,0 +1,297 @@
+//! Lifelong episodes: a world, a start pose, a sequence of goals; running a navigator
+//! through them on a `SimBase` with the simulated models, and scoring each subtask as
+//! GOAT-Bench does.
+
+use std::sync::Arc;
+
+use nalgebra::Point2;
+use serde::{Deserialize, Serialize};
+use ssmg_map::{Grid, GridSpec};
+use ssmg_plan::{LongHorizon, distance_field_m, nearest_navigable};
+use ssmg_policy::{
+    DiscreteController, Driver, Models, NavEvent, Navigator, NavigatorConfig, PolicyError, Pose2,
+    StepOutcome, SubtaskEnd,
+};
+use ssmg_vlm::Reasoner;
+
+use super::base::{BaseNoise, SimBase};
+use super::camera::Camera;
+use super::goals::{GoalKind, TaskGoal, description_goal, image_goal, object_goal};
+use super::models::{Labels, SimCaptioner, SimDetector, SimScorer};
+use crate::rng::Rng;
+use crate::world::World;
+
+/// A lifelong episode.
+#[derive(Debug, Clone)]
+pub struct Episode {
+    /// The building.
+    pub world: Arc<World>,
+    /// Where the robot starts.
+    pub start: Pose2,
+    /// The subtasks' goals, in order.
+    pub goals: Vec<TaskGoal>,
+}
+
+/// Builds an episode of `subtasks` goals of the given kinds (cycled in a seeded order)
+/// on distinct instances with reachable viewpoints. `None` if the world has too few
+/// objects.
+pub fn make_episode(
+    world: Arc<World>,
+    seed: u64,
+    subtasks: usize,
+    kinds: &[GoalKind],
+    camera: &Camera,
+) -> Option<Episode> {
+    let mut rng = Rng::stream(seed, "episode");
+    let main = world.main_component();
+    let cells: Vec<usize> = (0..main.spec().len()).filter(|&i| main.data()[i]).collect();
+    let c = main.spec().cell_at(*rng.pick(&cells)?);
+    let p = main.spec().cell_center(c);
+    let start = Pose2::new(
+        p.x,
+        p.y,
+        rng.range(-std::f64::consts::PI, std::f64::consts::PI),
+    );
+    let mut ids: Vec<u32> = world.objects.iter().map(|o| o.id).collect();
+    rng.shuffle(&mut ids);
+    let mut goals = Vec::new();
+    let mut used_categories: Vec<String> = Vec::new();
+    let mut k = 0usize;
+    for id in ids {
+        if goals.len() == subtasks {
+            break;
+        }
+        let o = &world.objects[id as usize];
+        let kind = kinds
+            .get(k % kinds.len().max(1))
+            .copied()
+            .unwrap_or(GoalKind::Object);
+        // Object goals once per category (a second one would be the same subtask).
+        if kind == GoalKind::Object && used_categories.contains(&o.category) {
+            continue;
+        }
+        let goal = match kind {
+            GoalKind::Object => Some(object_goal(&world, &main, &o.category)),
+            GoalKind::Description => description_goal(&world, &main, id),
+            GoalKind::Image => image_goal(&world, &main, id, camera),
+        };
+        if let Some(g) = goal.filter(|g| !g.viewpoints.is_empty()) {
+            used_categories.push(o.category.clone());
+            goals.push(g);
+            k += 1;
+        }
+    }
+    (goals.len() == subtasks).then_some(Episode {
+        world,
+        start,
+        goals,
+    })
+}
+
+/// The simulator's parameters.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SimConfig {
+    /// The camera.
+    pub camera: Camera,
+    /// Motion noise.
+    pub noise: BaseNoise,
+    /// Success radius around the nearest viewpoint, metres (geodesic).
+    pub success_radius_m: f64,
+    /// Detector misses per visible object and frame.
+    pub miss_rate: f64,
+    /// Detector category confusions.
+    pub confusion_rate: f64,
+}
+
+impl SimConfig {
+    /// Defaults at a resolution: no noise, 0.5 m success radius (the paper's), 10 %
+    /// misses, 5 % confusions.
+    pub fn at(width: usize, height: usize) -> Result<Self, ssmg_map::MapError> {
+        Ok(Self {
+            camera: Camera::new(width, height)?,
+            noise: BaseNoise::default(),
+            success_radius_m: 0.5,
+            miss_rate: 0.1,
+            confusion_rate: 0.05,
+        })
+    }
+}
+
+/// One subtask's outcome.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct SubtaskRecord {
+    /// 0-based index in the episode.
+    pub index: usize,
+    /// Modality.
+    pub kind: GoalKind,
+    /// The goal, for people.
+    pub goal: String,
+    /// Whether it succeeded (stopped within the success radius of a viewpoint).
+    pub success: bool,
+    /// Steps taken.
+    pub steps: u32,
+    /// Path length travelled, metres.
+    pub path_m: f64,
+    /// Geodesic shortest path from the subtask's start to the nearest viewpoint.
+    pub shortest_m: f64,
+    /// Success weighted by path length.
+    pub spl: f64,
+    /// Reasoner calls.
+    pub vlm_calls: u32,
+    /// Distance from the stop to the nearest viewpoint (geodesic), metres.
+    pub stop_distance_m: f64,
+    /// How it ended: `stopped` or `budget`.
+    pub end: String,
+}
+
+/// Callbacks while an episode runs (logging, progress).
+pub trait EpisodeObserver {
+    /// A subtask begins.
+    fn subtask_started(
+        &mut self,
+        _index: usize,
+        _goal: &TaskGoal,
+        _nav: &Navigator,
+        _base: &SimBase,
+    ) {
+    }
+    /// A step was taken (the command already applied).
+    fn step(
+        &mut self,
+        _nav: &Navigator,
+        _base: &SimBase,
+        _outcome: &StepOutcome,
+        _events: &[NavEvent],
+    ) {
+    }
+    /// A subtask ended.
+    fn subtask_ended(&mut self, _record: &SubtaskRecord, _nav: &Navigator, _base: &SimBase) {}
+}
+
+/// An observer that does nothing.
+#[derive(Debug, Clone, Copy, Default)]
+pub struct NoObserver;
+impl EpisodeObserver for NoObserver {}
+
+/// The navigator for an episode: simulated perception on the base's frames, the given
+/// reasoner, the discrete controller, the long-horizon solver, a memory grid over the
+/// world's extent plus 2 m.
+pub fn navigator_for(
+    world: &World,
+    base: &SimBase,
+    config: NavigatorConfig,
+    sim: &SimConfig,
+    reasoner: Box<dyn Reasoner>,
+    seed: u64,
+) -> Result<Navigator, PolicyError> {
+    let labels = Labels::of(world);
+    let tap = base.tap();
+    let mut detector = SimDetector::new(tap.clone(), labels.clone(), seed);
+    detector.miss_rate = sim.miss_rate;
+    detector.confusion_rate = sim.confusion_rate;
+    let models = Models {
+        detector: Box::new(detector),
+        scorer: Box::new(SimScorer {
+            tap: tap.clone(),
+            labels: labels.clone(),
+        }),
+        captioner: Box::new(SimCaptioner { tap, labels }),
+        reasoner,
+    };
+    let ws = world.spec();
+    let o = ws.origin_xy();
+    let spec = GridSpec::new(
+        ws.resolution_m(),
+        [o[0] - 2.0, o[1] - 2.0],
+        ws.width() + (4.0 / ws.resolution_m()) as usize,
+        ws.height() + (4.0 / ws.resolution_m()) as usize,
+    )?;
+    Navigator::new(
+        config,
+        spec,
+        models,
+        Box::new(DiscreteController::default()),
+        Box::new(LongHorizon::default()),
+    )
+}
+
+/// Geodesic distance on the true navigable mask from a point to the nearest of
+/// `targets` (infinite if none is reachable).
+pub fn geodesic_to_nearest(nav: &Grid<bool>, from: Point2<f64>, targets: &[Point2<f64>]) -> f64 {
+    let spec = nav.spec();
+    let Some(start) = spec
+        .cell_of(from)
+        .and_then(|c| nearest_navigable(nav, c, (0.5 / spec.resolution_m()).ceil() as usize))
+    else {
+        return f64::INFINITY;
+    };
+    let snap = (spec.cell_center(start) - from).norm();
+    let field = distance_field_m(nav, start);
+    targets
+        .iter()
+        .filter_map(|t| spec.cell_of(*t).and_then(|c| spec.index(c)))
+        .map(|i| f64::from(field[i]))
+        .fold(f64::INFINITY, f64::min)
+        + snap
+}
+
+/// Runs every subtask of an episode with one navigator (memory kept between
+/// subtasks), scoring each.
+pub fn run_episode(
+    episode: &Episode,
+    nav: &mut Navigator,
+    base: &mut SimBase,
+    sim: &SimConfig,
+    observer: &mut dyn EpisodeObserver,
+) -> Result<Vec<SubtaskRecord>, PolicyError> {
+    let truth = episode.world.navigable();
+    let mut out = Vec::new();
+    for (index, goal) in episode.goals.iter().enumerate() {
+        let start = base.pose().position();
+        let shortest_m = geodesic_to_nearest(&truth, start, &goal.viewpoints);
+        let travelled0 = base.travelled_m();
+        nav.next_goal(goal.goal.clone())?;
+        observer.subtask_started(index, goal, nav, base);
+        let end = loop {
+            let obs = base.observe()?;
+            let outcome = nav.step(&obs)?;
+            base.act(&outcome.command)?;
+            let events = nav.take_events();
+            observer.step(nav, base, &outcome, &events);
+            if let Some(end) = outcome.end {
+                break end;
+            }
+        };
+        let stop_distance_m = geodesic_to_nearest(&truth, base.pose().position(), &goal.viewpoints);
+        let success = end == SubtaskEnd::Stopped && stop_distance_m <= sim.success_radius_m;
+        let path_m = base.travelled_m() - travelled0;
+        let spl = if success && shortest_m.is_finite() {
+            shortest_m / shortest_m.max(path_m).max(1e-9)
+        } else {
+            0.0
+        };
+        let record = SubtaskRecord {
+            index,
+            kind: goal.kind,
+            goal: goal.describe(),
+            success,
+            steps: nav.steps(),
+            path_m,
+            shortest_m,
+            spl: if success && shortest_m < 1e-9 {
+                1.0
+            } else {
+                spl
+            },
+            vlm_calls: nav.reasoner_calls(),
+            stop_distance_m,
+            end: match end {
+                SubtaskEnd::Stopped => "stopped".into(),
+                SubtaskEnd::BudgetExhausted => "budget".into(),
+            },
+        };
+        observer.subtask_ended(&record, nav, base);
+        out.push(record);
+    }
+    Ok(out)
+}

@@ -1,0 +1,21 @@
+//! The simulator: the camera, the wheeled base, the simulated models, the goals.
+
+pub mod base;
+pub mod camera;
+pub mod commonsense;
+pub mod episode;
+pub mod goals;
+pub mod models;
+
+pub use base::{BaseNoise, SimBase, Tap};
+pub use camera::{Camera, ID_FLOOR, ID_NONE, ID_WALL, Render};
+pub use episode::{
+    Episode, EpisodeObserver, NoObserver, SimConfig, SubtaskRecord, geodesic_to_nearest,
+    make_episode, navigator_for, run_episode,
+};
+pub use goals::{
+    GoalKind, TaskGoal, VIEWPOINT_RADIUS_M, description_goal, image_goal, object_goal, viewpoints,
+};
+pub use models::{
+    Labels, ReasonerQuality, SimCaptioner, SimDetector, SimReasoner, SimScorer, view_caption,
+};

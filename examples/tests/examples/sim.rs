@@ -1,0 +1,476 @@
+//! Worlds from every floorplan source, the camera against a direct ray march, the
+//! simulated models, goals and the base.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use nalgebra::Point2;
+use proptest::prelude::*;
+use ssmg_examples::sim::{
+    BaseNoise, Camera, GoalKind, ID_FLOOR, ID_NONE, ID_WALL, ReasonerQuality, SimBase, SimReasoner,
+    description_goal, image_goal, make_episode, object_goal,
+};
+use ssmg_examples::world::{
+    AGENT_RADIUS_M, BuildingKind, NO_OBJECT, R2V_DEFAULT_M_PER_PX, World, WorldError, generate,
+    load_floorplan, load_r2v,
+};
+use ssmg_policy::{Action, Command, Driver, Pose2};
+use ssmg_vlm::{
+    CandidateContext, CandidateView, Goal, NodeContext, NodeKind, ObjectEntry, Reasoner,
+};
+
+/// Checks a world's invariants; returns whether its largest navigable component holds
+/// at least half of the navigable cells.
+fn check_world(w: &World, what: &str) -> bool {
+    let nav = w.navigable();
+    let n_nav = nav.data().iter().filter(|&&b| b).count();
+    assert!(n_nav > 0, "{what}: no navigable cell");
+    let main = w.main_component();
+    let n_main = main.data().iter().filter(|&&b| b).count();
+    assert!(!w.rooms.is_empty(), "{what}: no rooms");
+    let area = n_nav as f64 * w.spec().resolution_m().powi(2);
+    if area >= 20.0 {
+        assert!(
+            !w.objects.is_empty(),
+            "{what}: {area:.0} m^2 and no objects"
+        );
+    }
+    for o in &w.objects {
+        assert!(
+            o.min.x < o.max.x && o.min.y < o.max.y && o.min.z < o.max.z,
+            "{what}: degenerate box {o:?}"
+        );
+        if o.on.is_none() {
+            for c in ssmg_examples::world::footprint_cells(w.spec(), o.min, o.max) {
+                assert!(!w.walls[c], "{what}: {} overlaps a wall", o.phrase());
+                assert_eq!(
+                    w.object_of[c],
+                    o.id,
+                    "{what}: {} overlaps another object",
+                    o.phrase()
+                );
+            }
+        }
+    }
+    n_main * 2 >= n_nav
+}
+
+#[test]
+fn generated_houses_and_offices_have_typed_rooms_and_reachable_objects() {
+    for kind in [BuildingKind::House, BuildingKind::Office] {
+        for seed in 0..4 {
+            let w = generate(kind, seed).unwrap();
+            assert!(check_world(&w, &w.source), "{}: free space split", w.source);
+            let kinds: std::collections::BTreeSet<_> = w.rooms.iter().map(|r| r.kind).collect();
+            assert!(kinds.len() >= 3, "{}: room types {kinds:?}", w.source);
+            assert!(
+                w.objects.len() >= 8,
+                "{}: {} objects",
+                w.source,
+                w.objects.len()
+            );
+            let main = w.main_component();
+            for o in &w.objects {
+                assert!(
+                    !ssmg_examples::sim::viewpoints(&w, &main, o.id).is_empty(),
+                    "{}: {} has no viewpoint",
+                    w.source,
+                    o.phrase()
+                );
+            }
+            // The same seed gives the same world.
+            let again = generate(kind, seed).unwrap();
+            assert_eq!(again.objects, w.objects);
+            assert_eq!(again.walls, w.walls);
+        }
+    }
+}
+
+fn every_file(dir: &Path, ext: &[&str]) -> Vec<std::path::PathBuf> {
+    let mut v: Vec<_> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| {
+            p.extension()
+                .and_then(|e| e.to_str())
+                .is_some_and(|e| ext.contains(&e))
+        })
+        .collect();
+    v.sort();
+    v
+}
+
+#[test]
+fn every_shipped_floorplan_loads_into_a_furnished_world() {
+    let Some(dir) = ssmg_map::testing::floorplans_dir() else {
+        return;
+    };
+    let mut counts = [0usize; 3];
+    let mut split = Vec::new();
+    for (k, (sub, ext)) in [
+        ("houseexpo", &["json"][..]),
+        ("r2v_vectors", &["txt"][..]),
+        ("ros_maps", &["yaml"][..]),
+    ]
+    .iter()
+    .enumerate()
+    {
+        for path in every_file(&dir.join(sub), ext) {
+            let w = load_floorplan(&path, 7).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+            if !check_world(&w, &path.display().to_string()) {
+                split.push((k, path.display().to_string()));
+            }
+            counts[k] += 1;
+        }
+    }
+    assert_eq!(counts, [5, 100, 11]);
+    // HouseExpo and ROS maps are connected; a few Raster-to-Vector plans have doors
+    // narrower than the robot at the default scale (docs/decisions.md).
+    assert!(split.iter().all(|(k, _)| *k == 1), "{split:?}");
+    assert!(split.len() <= 3, "{split:?}");
+}
+
+#[test]
+fn raster_to_vector_fixtures_become_objects_and_the_scale_is_a_parameter() {
+    let Some(dir) = ssmg_map::testing::floorplans_dir() else {
+        return;
+    };
+    let path = every_file(&dir.join("r2v_vectors"), &["txt"])
+        .into_iter()
+        .next()
+        .unwrap();
+    let w = load_r2v(&path, R2V_DEFAULT_M_PER_PX, 1).unwrap();
+    let text = std::fs::read_to_string(&path).unwrap();
+    if text.contains("\ttoilet\t") {
+        assert!(
+            w.objects.iter().any(|o| o.category == "toilet"),
+            "toilet fixture lost"
+        );
+    }
+    let big = load_r2v(&path, 2.0 * R2V_DEFAULT_M_PER_PX, 1).unwrap();
+    assert!(big.spec().width() > w.spec().width() * 3 / 2);
+    assert!(matches!(
+        load_r2v(&path, f64::NAN, 1),
+        Err(WorldError::Format { .. })
+    ));
+}
+
+#[test]
+fn bad_floorplan_files_are_typed_errors() {
+    let dir = std::env::temp_dir().join(format!("ssmg-bad-plans-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let cases = [
+        ("cut.json", "{\"verts\": [[0.1, 0.1], [5.0"),
+        ("tiny.json", "{\"verts\": [[0.1, 0.1], [5.0, 0.1]]}"),
+        ("words.txt", "1\t2\tthree\t4\twall\t1\t1\t\n"),
+        ("nowall.txt", "1\t2\t3\t4\tbedroom\t1\t1\t\n"),
+        ("short.txt", "1\t2\t3\n"),
+        ("plan.xyz", "whatever"),
+        (
+            "map.yaml",
+            "image: missing.pgm\nresolution: 0.05\norigin: [0, 0, 0]\n",
+        ),
+    ];
+    for (name, body) in cases {
+        let p = dir.join(name);
+        std::fs::write(&p, body).unwrap();
+        let e = load_floorplan(&p, 0)
+            .err()
+            .unwrap_or_else(|| panic!("{name} loaded"));
+        assert!(
+            matches!(e, WorldError::Format { .. } | WorldError::NoFreeSpace),
+            "{name}: {e}"
+        );
+    }
+    assert!(matches!(
+        load_floorplan(&dir.join("absent.json"), 0),
+        Err(WorldError::Io { .. })
+    ));
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The depth a direct ray march finds for one pixel (1 cm steps): walls as cells from
+/// floor to ceiling, objects as boxes, the floor and the ceiling.
+fn march(w: &World, cam: &Camera, base: [f64; 2], yaw: f64, u: usize, v: usize) -> (f64, u32) {
+    let k = &cam.intrinsics;
+    let (s, c) = yaw.sin_cos();
+    let (xn, yn) = (f64::from(k.normalized_x(u)), f64::from(k.normalized_y(v)));
+    let dir = [c + s * xn, s - c * xn, -yn];
+    let len = dir[0].hypot(dir[1]);
+    let mut t = 0.0;
+    while t * len < cam.max_range_m {
+        t += 0.002;
+        let p = [
+            base[0] + dir[0] * t,
+            base[1] + dir[1] * t,
+            cam.height_m + dir[2] * t,
+        ];
+        if p[2] <= 0.0 {
+            return (t, ID_FLOOR);
+        }
+        if p[2] >= w.ceiling_m {
+            return (t, ID_NONE);
+        }
+        let xy = Point2::new(p[0], p[1]);
+        if w.walls.at_point(xy).is_none_or(|b| *b) {
+            return (t, ID_WALL);
+        }
+        for o in &w.objects {
+            let inside = (f64::from(o.min.x)..=f64::from(o.max.x)).contains(&p[0])
+                && (f64::from(o.min.y)..=f64::from(o.max.y)).contains(&p[1])
+                && (f64::from(o.min.z)..=f64::from(o.max.z)).contains(&p[2]);
+            if inside {
+                return (t, o.id);
+            }
+        }
+    }
+    (f64::INFINITY, ID_NONE)
+}
+
+/// Whether a pixel's ray meets two surfaces within a centimetre (an edge or corner).
+fn edge(w: &World, base: [f64; 2], yaw: f64, u: usize, v: usize, cam: &Camera) -> bool {
+    let (t, id) = march(w, cam, base, yaw, u, v);
+    let near = [
+        (u.saturating_sub(1), v),
+        (u + 1, v),
+        (u, v.saturating_sub(1)),
+        (u, v + 1),
+    ];
+    near.iter().any(|&(a, b)| {
+        let (t2, id2) = march(w, cam, base, yaw, a.min(63), b.min(47));
+        id2 != id && (t2 - t).abs() < 0.05
+    })
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 16, ..ProptestConfig::default() })]
+
+    #[test]
+    fn rendered_depth_agrees_with_a_direct_ray_march(pick in any::<usize>(), yaw in -3.2f64..3.2, pixels in prop::collection::vec((0usize..64, 0usize..48), 30)) {
+        let w = generate(BuildingKind::House, 5).unwrap();
+        let cam = Camera::new(64, 48).unwrap();
+        let main = w.main_component();
+        let cells: Vec<usize> = (0..main.spec().len()).filter(|&i| main.data()[i]).collect();
+        let p = main.spec().cell_center(main.spec().cell_at(cells[pick % cells.len()]));
+        let r = cam.render(&w, [p.x, p.y], yaw).unwrap();
+        let mut agree = 0;
+        for (u, v) in pixels {
+            let (t, id) = march(&w, &cam, [p.x, p.y], yaw, u, v);
+            let d = f64::from(r.depth.data()[v * 64 + u]);
+            let rid = r.ids[v * 64 + u];
+            if t.is_infinite() {
+                prop_assert!(d.is_infinite() || d * 1.6 > cam.max_range_m * 0.95);
+                agree += 1;
+                continue;
+            }
+            // 2 mm march steps: depths agree within a centimetre, and so does what was
+            // hit, except where two surfaces meet within that centimetre.
+            if (d - t).abs() <= 0.01 && (rid == id || (t - d).abs() > 0.002 || edge(&w, [p.x, p.y], yaw, u, v, &cam)) {
+                agree += 1;
+            }
+        }
+        prop_assert!(agree >= 29, "only {agree} of 30 pixels agree");
+    }
+}
+
+#[test]
+fn a_forward_step_into_a_wall_leaves_the_pose_unchanged() {
+    let w = Arc::new(generate(BuildingKind::House, 1).unwrap());
+    let main = w.main_component();
+    // A main-component cell whose neighbour one step east is blocked for the disc.
+    let spec = *main.spec();
+    let mut base = None;
+    for i in 0..spec.len() {
+        let p = spec.cell_center(spec.cell_at(i));
+        if main.data()[i] {
+            let b = SimBase::new(
+                w.clone(),
+                Camera::new(32, 24).unwrap(),
+                Pose2::new(p.x, p.y, 0.0),
+                BaseNoise::default(),
+                0,
+            );
+            if b.collides(Point2::new(p.x + 0.25, p.y)) {
+                base = Some(b);
+                break;
+            }
+        }
+    }
+    let mut base = base.unwrap();
+    let before = base.pose();
+    base.act(&Command::Discrete(Action::Forward)).unwrap();
+    assert_eq!(base.pose(), before);
+    assert_eq!(base.refused_moves(), 1);
+    base.act(&Command::Discrete(Action::TurnLeft)).unwrap();
+    assert!((base.pose().yaw_rad - 30f64.to_radians()).abs() < 1e-12);
+    assert!(
+        base.act(&Command::Velocity(ssmg_policy::Velocity {
+            v_mps: f64::NAN,
+            w_radps: 0.0
+        }))
+        .is_err()
+    );
+    // The disc never overlaps an obstacle, whatever it is told.
+    for k in 0..200 {
+        let cmd = if k % 7 == 0 {
+            Action::TurnRight
+        } else {
+            Action::Forward
+        };
+        base.act(&Command::Discrete(cmd)).unwrap();
+        assert!(!base.collides(base.pose().position()));
+    }
+    let _ = AGENT_RADIUS_M;
+}
+
+fn node(objects: &[(&str, &str)]) -> NodeContext {
+    NodeContext {
+        node_id: 3,
+        kind: NodeKind::Endpoint,
+        objects: objects
+            .iter()
+            .enumerate()
+            .map(|(i, (c, cap))| ObjectEntry {
+                id: i as u64,
+                class: (*c).into(),
+                captions: vec![(*cap).into()],
+            })
+            .collect(),
+        bev_png: None,
+        endpoints: Vec::new(),
+    }
+}
+
+#[test]
+fn the_simulated_reasoner_answers_from_the_prompt_only_and_repeatably() {
+    let mut a = SimReasoner {
+        seed: 9,
+        quality: ReasonerQuality::STRONG,
+    };
+    let mut b = SimReasoner {
+        seed: 9,
+        quality: ReasonerQuality::STRONG,
+    };
+    let goal = Goal::Object {
+        category: "stove".into(),
+    };
+    let kitchen = node(&[
+        ("refrigerator", "a white refrigerator"),
+        ("sink", "a steel sink"),
+    ]);
+    let bedroom = node(&[("bed", "a black bed"), ("wardrobe", "a wardrobe")]);
+    let k1 = a.node_belief(&goal, &kitchen).unwrap().value;
+    assert_eq!(
+        k1,
+        b.node_belief(&goal, &kitchen).unwrap().value,
+        "same prompt, same seed, same answer"
+    );
+    let bd = a.node_belief(&goal, &bedroom).unwrap().value;
+    assert!(k1 > bd + 2.0, "kitchen {k1} vs bedroom {bd}");
+    let here = a
+        .node_belief(&goal, &node(&[("stove", "a silver stove")]))
+        .unwrap()
+        .value;
+    assert!(here > k1);
+    // Descriptions: the attributes decide between instances.
+    let desc = Goal::Description {
+        text: "the red fabric sofa in the living room".into(),
+    };
+    let cand = |cap: &str| CandidateContext {
+        object_id: 1,
+        class: "sofa".into(),
+        views: vec![CandidateView {
+            caption: cap.into(),
+            image_png: None,
+            score: 0.8,
+        }],
+    };
+    let mut oracle = SimReasoner {
+        seed: 1,
+        quality: ReasonerQuality::ORACLE,
+    };
+    assert!(
+        oracle
+            .verify(&desc, &cand("a red fabric sofa in a living room"))
+            .unwrap()
+            .is_target
+    );
+    assert!(
+        !oracle
+            .verify(&desc, &cand("a blue leather sofa in a living room"))
+            .unwrap()
+            .is_target
+    );
+    // A weak model is noisier: over many nodes its beliefs spread more.
+    let mut weak = SimReasoner {
+        seed: 2,
+        quality: ReasonerQuality::WEAK,
+    };
+    let spread = |r: &mut SimReasoner| {
+        let v: Vec<f64> = (0..40)
+            .map(|i| {
+                let mut n = kitchen.clone();
+                n.node_id = i;
+                r.node_belief(&goal, &n).unwrap().value
+            })
+            .collect();
+        let m = v.iter().sum::<f64>() / v.len() as f64;
+        v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64
+    };
+    let mut strong = SimReasoner {
+        seed: 2,
+        quality: ReasonerQuality::STRONG,
+    };
+    assert!(spread(&mut weak) > spread(&mut strong));
+}
+
+#[test]
+fn goals_of_every_kind_have_viewpoints_near_their_targets() {
+    let w = Arc::new(generate(BuildingKind::House, 2).unwrap());
+    let main = w.main_component();
+    let cam = Camera::new(160, 120).unwrap();
+    let o = &w.objects[0];
+    let g = object_goal(&w, &main, &o.category);
+    assert!(g.targets.contains(&o.id));
+    let d = description_goal(&w, &main, o.id).unwrap();
+    let Goal::Description { text } = &d.goal.goal else {
+        panic!()
+    };
+    assert!(
+        text.contains(&o.color)
+            && text.contains(&o.category)
+            && text.contains(w.rooms[o.room].kind.name()),
+        "{text}"
+    );
+    let i = image_goal(&w, &main, o.id, &cam).unwrap();
+    let Goal::Image { png, caption } = &i.goal.goal else {
+        panic!()
+    };
+    assert!(image::load_from_memory(png).is_ok());
+    assert!(caption.as_deref().unwrap().starts_with(&o.phrase()));
+    for g in [&g, &d, &i] {
+        assert!(!g.viewpoints.is_empty());
+        for v in &g.viewpoints {
+            assert!(
+                g.targets
+                    .iter()
+                    .any(|t| w.objects[*t as usize].distance_xy(*v)
+                        <= ssmg_examples::sim::VIEWPOINT_RADIUS_M + 1e-9)
+            );
+            assert!(main.at_point(*v) == Some(&true));
+        }
+    }
+    let ep = make_episode(
+        w.clone(),
+        4,
+        6,
+        &[GoalKind::Object, GoalKind::Description, GoalKind::Image],
+        &cam,
+    )
+    .unwrap();
+    assert_eq!(ep.goals.len(), 6);
+    let kinds: std::collections::BTreeSet<_> = ep.goals.iter().map(|g| g.kind).collect();
+    assert_eq!(kinds.len(), 3);
+    assert!(main.at_point(ep.start.position()) == Some(&true));
+    let _ = NO_OBJECT;
+}
