@@ -1,11 +1,22 @@
 //! Worlds to run the navigator in, and the `ssmg` command.
 //!
-//! Today: [`render`] draws maps and skeletons as PNG pictures, and the `ssmg` binary
-//! has the `skeleton` subcommand (`ssmg skeleton --map FILE.yaml --json`). Planned
-//! here: a synthetic gridworld built from generated houses and real floorplans,
-//! simulated sensors and models behind the real seams, a wheeled-base simulator, the
-//! lifelong benchmark harness, MCAP logs for Foxglove, and `ssmg demo`.
+//! - [`world`]: buildings with typed rooms and furnished objects, from a generator or
+//!   from real floorplans (`HouseExpo`, Raster-to-Vector, ROS maps).
+//! - [`sim`]: the RGB-D camera, the wheeled base (`SimBase`, a `Driver`), simulated
+//!   models behind the real seams, GOAT goals, episodes and their scoring.
+//! - [`log`]: MCAP logs Foxglove opens; [`demo`]: what `ssmg demo` shows and logs.
+//! - [`render`]: pictures of maps, skeletons and episodes; [`rng`]: seeded randomness.
+//!
+//! ```
+//! use ssmg_examples::world::{BuildingKind, generate};
+//! let house = generate(BuildingKind::House, 7)?;
+//! assert!(house.objects.len() > 5);
+//! assert!(house.navigable().data().iter().any(|&b| b));
+//! # Ok::<(), ssmg_examples::world::WorldError>(())
+//! ```
 
+pub mod demo;
+pub mod log;
 pub mod render;
 pub mod rng;
 pub mod sim;

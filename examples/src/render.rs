@@ -47,3 +47,99 @@ pub fn skeleton_png(states: &Grid<CellState>, graph: &SkeletonGraph) -> RgbImage
     }
     img
 }
+
+/// Colours of successive subtasks' trajectories.
+const SUBTASK_COLOURS: [[u8; 3]; 8] = [
+    [230, 25, 75],
+    [60, 180, 75],
+    [0, 130, 200],
+    [245, 130, 48],
+    [145, 30, 180],
+    [70, 240, 240],
+    [240, 50, 230],
+    [128, 128, 0],
+];
+
+/// The episode for people: the true map (walls black, objects red, free light), the
+/// memory graph's nodes (junctions orange squares, endpoints green) and the trajectory
+/// of each subtask in its own colour (a large dot where it stopped). Four pixels per
+/// cell.
+pub fn episode_png(
+    world: &crate::world::World,
+    memory: &ssmg_graph::Memory,
+    trajectories: &[Vec<ssmg_policy::Pose2>],
+) -> RgbImage {
+    let spec = world.spec();
+    let scale = 4u32;
+    let (w, h) = (spec.width() as u32 * scale, spec.height() as u32 * scale);
+    let mut img = RgbImage::from_pixel(w, h, Rgb([236, 236, 236]));
+    let to_px = |p: nalgebra::Point2<f64>| -> Option<(i64, i64)> {
+        let o = spec.origin_xy();
+        let x = ((p.x - o[0]) / spec.resolution_m() * f64::from(scale)) as i64;
+        let y = i64::from(h) - 1 - ((p.y - o[1]) / spec.resolution_m() * f64::from(scale)) as i64;
+        (x >= 0 && y >= 0 && x < i64::from(w) && y < i64::from(h)).then_some((x, y))
+    };
+    for i in 0..spec.len() {
+        let c = spec.cell_at(i);
+        let colour = if world.walls.data()[i] {
+            Some([20, 20, 20])
+        } else if world.object_of.data()[i] != crate::world::NO_OBJECT {
+            Some([215, 120, 120])
+        } else {
+            None
+        };
+        if let Some(col) = colour {
+            for dy in 0..scale {
+                for dx in 0..scale {
+                    img.put_pixel(
+                        c.ix as u32 * scale + dx,
+                        h - 1 - (c.iy as u32 * scale + dy),
+                        Rgb(col),
+                    );
+                }
+            }
+        }
+    }
+    let dot = |img: &mut RgbImage, p: nalgebra::Point2<f64>, r: i64, col: [u8; 3]| {
+        if let Some((x, y)) = to_px(p) {
+            for dy in -r..=r {
+                for dx in -r..=r {
+                    let (px, py) = (x + dx, y + dy);
+                    if px >= 0 && py >= 0 && px < i64::from(w) && py < i64::from(h) {
+                        img.put_pixel(px as u32, py as u32, Rgb(col));
+                    }
+                }
+            }
+        }
+    };
+    if let Some(sk) = memory.skeleton() {
+        for e in sk.edges() {
+            for p in &e.polyline_in_world {
+                dot(&mut img, *p, 0, [120, 160, 235]);
+            }
+        }
+    }
+    for (k, traj) in trajectories.iter().enumerate() {
+        let col = SUBTASK_COLOURS[k % SUBTASK_COLOURS.len()];
+        for pair in traj.windows(2) {
+            let (a, b) = (pair[0].position(), pair[1].position());
+            let n = ((b - a).norm() / 0.01).ceil().max(1.0) as usize;
+            for j in 0..=n {
+                dot(&mut img, a + (b - a) * (j as f64 / n as f64), 1, col);
+            }
+        }
+        if let Some(last) = traj.last() {
+            dot(&mut img, last.position(), 5, col);
+        }
+    }
+    for n in memory.graph().nodes() {
+        let col = if n.role() == ssmg_graph::NodeRole::Junction {
+            [235, 140, 20]
+        } else {
+            [30, 160, 60]
+        };
+        dot(&mut img, n.position_in_world, 4, [0, 0, 0]);
+        dot(&mut img, n.position_in_world, 3, col);
+    }
+    img
+}

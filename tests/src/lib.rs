@@ -1,5 +1,5 @@
-//! Cross-crate integration tests of SSMG-Nav on real floorplans.
+//! Cross-crate end-to-end tests of SSMG-Nav (no library code: see `tests/`).
 //!
-//! The tests live in this package's `tests/` folder; they find the floorplans through
-//! `SSMG_FLOORPLANS` (default `../shared/floorplans` beside the workspace). Crate-level
-//! tests stay in each crate.
+//! `tests/e2e.rs` runs short lifelong episodes through the real seams on one floorplan
+//! of each source (a generated house, a `HouseExpo` house, a Raster-to-Vector apartment,
+//! a ROS map) and reads the MCAP log back.

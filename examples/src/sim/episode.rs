@@ -57,11 +57,17 @@ pub fn make_episode(
     let mut goals = Vec::new();
     let mut used_categories: Vec<String> = Vec::new();
     let mut k = 0usize;
+    // Each target at least 3 m from the previous one (and the first from the start), so
+    // that no subtask is over before it began.
+    let mut last = start.position();
     for id in ids {
         if goals.len() == subtasks {
             break;
         }
         let o = &world.objects[id as usize];
+        if (o.center_xy() - last).norm() < 3.0 {
+            continue;
+        }
         let kind = kinds
             .get(k % kinds.len().max(1))
             .copied()
@@ -75,7 +81,14 @@ pub fn make_episode(
             GoalKind::Description => description_goal(&world, &main, id),
             GoalKind::Image => image_goal(&world, &main, id, camera),
         };
-        if let Some(g) = goal.filter(|g| !g.viewpoints.is_empty()) {
+        // For a category goal every instance counts: all of them must be that far.
+        let far = |g: &TaskGoal| {
+            g.targets
+                .iter()
+                .all(|t| (world.objects[*t as usize].center_xy() - last).norm() >= 3.0)
+        };
+        if let Some(g) = goal.filter(|g| !g.viewpoints.is_empty() && far(g)) {
+            last = o.center_xy();
             used_categories.push(o.category.clone());
             goals.push(g);
             k += 1;

@@ -154,3 +154,82 @@ fn vlm_check_against_a_closed_port_exits_2_with_one_line() {
     let out = ssmg(&["vlm-check", "--base-url", "ftp://x", "--model", "m"]);
     assert_eq!(out.status.code(), Some(2));
 }
+
+#[test]
+fn demo_writes_the_log_and_the_picture_and_reports_each_subtask() {
+    let dir = std::env::temp_dir().join(format!("ssmg-cli-demo-{}", std::process::id()));
+    let out = ssmg(&[
+        "demo",
+        "--seed",
+        "4",
+        "--subtasks",
+        "2",
+        "--camera",
+        "80x60",
+        "--budget",
+        "150",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert_eq!(
+        text.lines().filter(|l| l.starts_with('[')).count(),
+        2,
+        "{text}"
+    );
+    assert!(text.contains("summary:"), "{text}");
+    let mcap = std::fs::read(dir.join("ssmg-demo.mcap")).unwrap();
+    assert!(mcap.starts_with(b"\x89MCAP0\r\n"));
+    assert!(image::open(dir.join("ssmg-demo.png")).is_ok());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn demo_and_bench_bad_arguments_exit_2_with_one_line() {
+    for args in [
+        &["demo", "--camera", "5x5"][..],
+        &["demo", "--camera", "wide"][..],
+        &["demo", "--floorplan", "/nonexistent/plan.json"][..],
+        &["demo", "--reasoner", "oracle"][..],
+        &["demo", "--reasoner", "openai"][..],
+        &["demo", "--subtasks", "0"][..],
+        &["bench", "skeleton"][..],
+        &["bench", "map", "--frames", "0"][..],
+    ] {
+        let out = ssmg(args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn bench_map_prints_frames_and_the_median() {
+    let out = ssmg(&["bench", "map", "--frames", "3", "--json"]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["frames"], 3);
+    assert!(v["median_us_per_frame"].as_f64().unwrap() > 0.0);
+}
+
+#[test]
+fn every_subcommand_has_help_with_an_example() {
+    for cmd in ["demo", "skeleton", "plan", "vlm-check", "bench"] {
+        let out = ssmg(&[cmd, "--help"]);
+        assert!(out.status.success(), "{cmd}");
+        assert!(
+            String::from_utf8_lossy(&out.stdout).contains("Example"),
+            "{cmd} --help has no example"
+        );
+    }
+}

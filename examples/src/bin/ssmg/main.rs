@@ -9,6 +9,8 @@ use clap::{Parser, Subcommand};
 use ssmg_map::{CellState, Grid, RosMap};
 use ssmg_skeleton::{NodeKind, SkeletonConfig, Skeletonizer};
 
+mod demo;
+
 #[derive(Parser)]
 #[command(name = "ssmg", version, about = "SSMG-Nav: lifelong object navigation")]
 struct Cli {
@@ -16,8 +18,59 @@ struct Cli {
     command: Command,
 }
 
+// clap prints these doc comments as help text, where backticks would show literally.
+#[allow(clippy::doc_markdown)]
 #[derive(Subcommand)]
 enum Command {
+    /// One lifelong episode in a generated house (or a floorplan), with simulated models:
+    /// per-subtask results, an MCAP log for Foxglove and a picture.
+    #[command(
+        after_help = "Writes ssmg-demo.mcap and ssmg-demo.png into --out (default: the current folder).\n\nExamples:\n  ssmg demo\n  ssmg demo --seed 3 --out /tmp/run\n  ssmg demo --floorplan ../shared/floorplans/houseexpo/0a1b29dba355df2ab02630133187bfab.json\n  ssmg demo --reasoner openai --base-url http://127.0.0.1:11434/v1 --model qwen2.5vl"
+    )]
+    Demo {
+        /// A floorplan (HouseExpo .json, Raster-to-Vector .txt, ROS .yaml); default: a generated house.
+        #[arg(long)]
+        floorplan: Option<PathBuf>,
+        /// Seed of the world, episode, noise and simulated models.
+        #[arg(long, default_value_t = 7)]
+        seed: u64,
+        /// Output folder.
+        #[arg(long, default_value = ".")]
+        out: PathBuf,
+        /// Subtasks (default: 6 to 8, from the seed).
+        #[arg(long)]
+        subtasks: Option<usize>,
+        /// Camera resolution, WIDTHxHEIGHT.
+        #[arg(long, default_value = "320x240")]
+        camera: String,
+        /// Steps per subtask.
+        #[arg(long, default_value_t = 500)]
+        budget: u32,
+        /// `sim` (the simulated reasoner) or `openai` (an OpenAI-compatible server).
+        #[arg(long, default_value = "sim")]
+        reasoner: String,
+        /// OpenAI-compatible base URL, up to and including /v1 (with --reasoner openai).
+        #[arg(long)]
+        base_url: Option<String>,
+        /// Model name (with --reasoner openai).
+        #[arg(long)]
+        model: Option<String>,
+        /// Environment variable holding the API key (with --reasoner openai).
+        #[arg(long)]
+        api_key_env: Option<String>,
+    },
+    /// Time a hot path on simulated data.
+    #[command(after_help = "Example:\n  ssmg bench map --frames 200 --json")]
+    Bench {
+        /// What to time: `map` (one RGB-D frame into the occupancy, value and object maps).
+        what: String,
+        /// Frames.
+        #[arg(long, default_value_t = 100)]
+        frames: usize,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+    },
     /// Check that a vision-language model server answers (one short prompt).
     #[command(
         after_help = "Examples:\n  ssmg vlm-check --base-url http://127.0.0.1:11434/v1 --model qwen2.5vl\n  ssmg vlm-check --base-url https://api.example.com/v1 --model qwen-vl-plus --api-key-env MY_API_KEY"
@@ -173,6 +226,30 @@ fn main() -> ExitCode {
             json,
         } => skeleton(&map, out.as_deref(), reps, min_spur_m, erode_px, json),
         Command::Plan { input, json } => plan(&input, json),
+        Command::Demo {
+            floorplan,
+            seed,
+            out,
+            subtasks,
+            camera,
+            budget,
+            reasoner,
+            base_url,
+            model,
+            api_key_env,
+        } => demo::run(&demo::Options {
+            floorplan,
+            seed,
+            out,
+            subtasks,
+            camera,
+            budget,
+            reasoner,
+            base_url,
+            model,
+            api_key_env,
+        }),
+        Command::Bench { what, frames, json } => demo::bench(&what, frames, json),
         Command::VlmCheck {
             base_url,
             model,

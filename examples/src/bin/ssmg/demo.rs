@@ -1,0 +1,217 @@
+//! `ssmg demo` and `ssmg bench`.
+
+use std::path::PathBuf;
+use std::sync::Arc;
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use ssmg_examples::demo::DemoObserver;
+use ssmg_examples::log::McapLog;
+use ssmg_examples::sim::{
+    BaseNoise, GoalKind, Labels, ReasonerQuality, SimBase, SimConfig, SimDetector, SimReasoner,
+    SimScorer, make_episode, navigator_for, run_episode,
+};
+use ssmg_examples::world::{BuildingKind, generate, load_floorplan};
+use ssmg_map::{
+    Detector as _, ObjectMap, ObjectMapConfig, OccupancyConfig, OccupancyGrid,
+    RelevanceScorer as _, ValueMap,
+};
+use ssmg_policy::{Driver as _, NavigatorConfig};
+use ssmg_vlm::Reasoner;
+
+/// `ssmg demo` options.
+pub struct Options {
+    pub floorplan: Option<PathBuf>,
+    pub seed: u64,
+    pub out: PathBuf,
+    pub subtasks: Option<usize>,
+    pub camera: String,
+    pub budget: u32,
+    pub reasoner: String,
+    pub base_url: Option<String>,
+    pub model: Option<String>,
+    pub api_key_env: Option<String>,
+}
+
+fn resolution(s: &str) -> Result<(usize, usize)> {
+    let (w, h) = s
+        .split_once('x')
+        .with_context(|| format!("--camera {s:?}: expected WIDTHxHEIGHT, e.g. 320x240"))?;
+    let (w, h): (usize, usize) = (
+        w.parse().context("--camera width")?,
+        h.parse().context("--camera height")?,
+    );
+    if !(16..=4096).contains(&w) || !(12..=4096).contains(&h) {
+        bail!("--camera {s}: each side must be 16 to 4096 pixels");
+    }
+    Ok((w, h))
+}
+
+fn reasoner(o: &Options) -> Result<Box<dyn Reasoner>> {
+    match o.reasoner.as_str() {
+        "sim" => Ok(Box::new(SimReasoner {
+            seed: o.seed,
+            quality: ReasonerQuality::STRONG,
+        })),
+        "openai" => {
+            let base_url = o
+                .base_url
+                .clone()
+                .context("--reasoner openai needs --base-url")?;
+            let model = o.model.clone().context("--reasoner openai needs --model")?;
+            let client = ssmg_vlm::OpenAiClient::new(ssmg_vlm::OpenAiConfig {
+                base_url,
+                model,
+                api_key_env: o.api_key_env.clone(),
+                ..ssmg_vlm::OpenAiConfig::default()
+            })?;
+            Ok(Box::new(ssmg_vlm::VlmReasoner::new(
+                client,
+                ssmg_vlm::ReasonerConfig::default(),
+            )?))
+        }
+        other => bail!("--reasoner {other:?}: expected sim or openai"),
+    }
+}
+
+pub fn run(o: &Options) -> Result<()> {
+    let started = Instant::now();
+    let (w, h) = resolution(&o.camera)?;
+    if o.budget == 0 {
+        bail!("--budget must be at least 1");
+    }
+    let world = match &o.floorplan {
+        Some(p) => load_floorplan(p, o.seed)
+            .with_context(|| format!("{}: cannot build a world", p.display()))?,
+        None => generate(BuildingKind::House, o.seed)?,
+    };
+    let world = Arc::new(world);
+    let n = o.subtasks.unwrap_or(6 + (o.seed % 3) as usize);
+    if n == 0 || n > 50 {
+        bail!("--subtasks {n}: expected 1 to 50");
+    }
+    let sim = SimConfig::at(w, h)?;
+    let kinds = [GoalKind::Object, GoalKind::Description, GoalKind::Image];
+    let episode =
+        make_episode(world.clone(), o.seed, n, &kinds, &sim.camera).with_context(|| {
+            format!(
+                "{}: too few reachable objects for {n} subtasks",
+                world.source
+            )
+        })?;
+    std::fs::create_dir_all(&o.out)
+        .with_context(|| format!("{}: cannot create the output folder", o.out.display()))?;
+    let mcap_path = o.out.join("ssmg-demo.mcap");
+    let png_path = o.out.join("ssmg-demo.png");
+    let mut base = SimBase::new(
+        world.clone(),
+        sim.camera,
+        episode.start,
+        BaseNoise::default(),
+        o.seed,
+    );
+    let config = NavigatorConfig {
+        step_budget: o.budget,
+        ..NavigatorConfig::default()
+    };
+    let mut nav = navigator_for(&world, &base, config, &sim, reasoner(o)?, o.seed)?;
+    let log = McapLog::create(&mcap_path)
+        .with_context(|| format!("{}: cannot write", mcap_path.display()))?;
+    println!(
+        "ssmg demo: {} ({} rooms, {} objects), {n} subtasks, seed {}",
+        world.source,
+        world.rooms.len(),
+        world.objects.len(),
+        o.seed
+    );
+    let mut observer = DemoObserver::new(Some(log), n, true);
+    let records = run_episode(&episode, &mut nav, &mut base, &sim, &mut observer)?;
+    observer.bar.finish_and_clear();
+    let counts = observer
+        .log
+        .take()
+        .map(McapLog::finish)
+        .transpose()?
+        .unwrap_or_default();
+    let picture = ssmg_examples::render::episode_png(&world, nav.memory(), &observer.trajectories);
+    picture
+        .save(&png_path)
+        .with_context(|| format!("{}: cannot write", png_path.display()))?;
+    let done = records.iter().filter(|r| r.success).count();
+    let spl = records.iter().map(|r| r.spl).sum::<f64>() / records.len().max(1) as f64;
+    let steps: u32 = records.iter().map(|r| r.steps).sum();
+    let calls: u32 = records.iter().map(|r| r.vlm_calls).sum();
+    println!(
+        "summary: {done}/{} subtasks succeeded (s-SR {:.2}), SPL {spl:.3}, {steps} steps, {calls} VLM calls, {:.1} s",
+        records.len(),
+        done as f64 / records.len().max(1) as f64,
+        started.elapsed().as_secs_f64()
+    );
+    println!(
+        "wrote {} ({} messages) and {}",
+        mcap_path.display(),
+        counts.values().sum::<u64>(),
+        png_path.display()
+    );
+    Ok(())
+}
+
+/// `ssmg bench map`: integrates simulated 640 x 480 frames along a walk through a
+/// generated house into the occupancy, value and object maps; the median per frame.
+pub fn bench(what: &str, frames: usize, json: bool) -> Result<()> {
+    if what != "map" {
+        bail!("ssmg bench {what:?}: the only benchmark is `map`");
+    }
+    if frames == 0 {
+        bail!("--frames must be at least 1");
+    }
+    let world = Arc::new(generate(BuildingKind::House, 11)?);
+    let sim = SimConfig::at(640, 480)?;
+    let main = world.main_component();
+    let cells: Vec<usize> = (0..main.spec().len()).filter(|&i| main.data()[i]).collect();
+    let mut rng = ssmg_examples::rng::Rng::new(5);
+    let spec = *world.spec();
+    let mut occ = OccupancyGrid::new(spec, OccupancyConfig::default())?;
+    let mut value = ValueMap::new(spec);
+    let mut objects = ObjectMap::new(ObjectMapConfig::default())?;
+    let mut times = Vec::with_capacity(frames);
+    for _ in 0..frames {
+        let c = spec.cell_at(*rng.pick(&cells).context("no free cell")?);
+        let p = spec.cell_center(c);
+        let mut base = SimBase::new(
+            world.clone(),
+            sim.camera,
+            ssmg_policy::Pose2::new(p.x, p.y, rng.range(-3.1, 3.1)),
+            BaseNoise::default(),
+            0,
+        );
+        let obs = base.observe()?;
+        let labels = Labels::of(&world);
+        let mut detector = SimDetector::new(base.tap(), labels.clone(), 0);
+        let mut scorer = SimScorer {
+            tap: base.tap(),
+            labels,
+        };
+        // The models' own time is not the maps': detect and score first.
+        let detections = detector.detect(&obs.observation)?;
+        let score = scorer.score_target(&obs.observation, "chair")?;
+        let t = Instant::now();
+        let footprint = occ.integrate(&obs.observation.frame)?;
+        value.fuse(&footprint, score)?;
+        for d in &detections {
+            objects.fuse_detection(d, &obs.observation.frame, String::new(), None)?;
+        }
+        times.push(t.elapsed().as_secs_f64() * 1e6);
+    }
+    times.sort_by(f64::total_cmp);
+    let median = times[times.len() / 2];
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({ "frames": frames, "median_us_per_frame": median })
+        );
+    } else {
+        println!("{frames} frames of 640 x 480: median {median:.0} us per frame");
+    }
+    Ok(())
+}

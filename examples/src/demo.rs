@@ -1,0 +1,101 @@
+//! What `ssmg demo` and the end-to-end tests share: an observer that logs to MCAP,
+//! keeps each subtask's trajectory, and reports progress.
+
+use indicatif::ProgressBar;
+use ssmg_policy::{NavEvent, Navigator, Pose2, StepOutcome};
+
+use crate::log::McapLog;
+use crate::sim::{EpisodeObserver, SimBase, SubtaskRecord, TaskGoal};
+
+/// Logs an episode to MCAP (when given a log), keeps trajectories, shows progress.
+#[derive(Debug)]
+pub struct DemoObserver {
+    /// The log, if any.
+    pub log: Option<McapLog>,
+    /// One trajectory per subtask.
+    pub trajectories: Vec<Vec<Pose2>>,
+    /// Progress on stderr (hidden when not a terminal).
+    pub bar: ProgressBar,
+    /// Print one line per subtask on stdout.
+    pub print: bool,
+    subtasks: usize,
+    goal: String,
+}
+
+impl DemoObserver {
+    /// An observer for an episode of `subtasks` subtasks.
+    pub fn new(log: Option<McapLog>, subtasks: usize, print: bool) -> Self {
+        let bar = if print {
+            ProgressBar::new_spinner()
+        } else {
+            ProgressBar::hidden()
+        };
+        Self {
+            log,
+            trajectories: Vec::new(),
+            bar,
+            print,
+            subtasks,
+            goal: String::new(),
+        }
+    }
+}
+
+impl EpisodeObserver for DemoObserver {
+    fn subtask_started(&mut self, index: usize, goal: &TaskGoal, nav: &Navigator, base: &SimBase) {
+        self.trajectories.push(vec![base.pose()]);
+        self.goal = goal.describe();
+        if let Some(log) = self.log.as_mut() {
+            log.subtask_started(index, goal, nav, base);
+        }
+    }
+
+    fn step(
+        &mut self,
+        nav: &Navigator,
+        base: &SimBase,
+        outcome: &StepOutcome,
+        events: &[NavEvent],
+    ) {
+        if let Some(t) = self.trajectories.last_mut() {
+            t.push(base.pose());
+        }
+        if nav.steps().is_multiple_of(10) {
+            self.bar.set_message(format!(
+                "subtask {}/{} step {} {:?}: {}",
+                self.trajectories.len(),
+                self.subtasks,
+                nav.steps(),
+                outcome.stage,
+                self.goal
+            ));
+            self.bar.tick();
+        }
+        if let Some(log) = self.log.as_mut() {
+            log.step(nav, base, outcome, events);
+        }
+    }
+
+    fn subtask_ended(&mut self, r: &SubtaskRecord, nav: &Navigator, base: &SimBase) {
+        if let Some(log) = self.log.as_mut() {
+            log.subtask_ended(r, nav, base);
+        }
+        if self.print {
+            self.bar.suspend(|| {
+                println!(
+                    "[{}/{}] {:<11} {} | {} steps, {:.1} m (shortest {:.1} m), SPL {:.2}, {} VLM calls | {}",
+                    r.index + 1,
+                    self.subtasks,
+                    r.kind.name(),
+                    if r.success { "success" } else { "FAILED " },
+                    r.steps,
+                    r.path_m,
+                    r.shortest_m,
+                    r.spl,
+                    r.vlm_calls,
+                    r.goal
+                );
+            });
+        }
+    }
+}
