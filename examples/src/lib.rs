@@ -16,6 +16,7 @@
 //! ```
 
 pub mod demo;
+pub mod eval;
 pub mod log;
 pub mod render;
 pub mod rng;

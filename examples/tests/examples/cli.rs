@@ -200,6 +200,9 @@ fn demo_and_bench_bad_arguments_exit_2_with_one_line() {
         &["demo", "--subtasks", "0"][..],
         &["bench", "skeleton"][..],
         &["bench", "map", "--frames", "0"][..],
+        &["demo", "--no-such-flag"][..],
+        &["demo", "--seed", "seven"][..],
+        &["no-such-command"][..],
     ] {
         let out = ssmg(args);
         assert_eq!(out.status.code(), Some(2), "{args:?}");
@@ -232,4 +235,76 @@ fn every_subcommand_has_help_with_an_example() {
             "{cmd} --help has no example"
         );
     }
+}
+
+#[test]
+fn eval_results_do_not_depend_on_jobs_and_a_frozen_set_reruns_the_same() {
+    let dir = std::env::temp_dir().join(format!("ssmg-cli-eval-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let set = dir.join("set.json");
+    let common = [
+        "--floorplans",
+        "generated:house",
+        "--episodes",
+        "2",
+        "--subtasks",
+        "2..2",
+        "--seed",
+        "3",
+    ];
+    let mut gen_args = vec!["eval", "--generate"];
+    gen_args.extend(common);
+    gen_args.extend(["--out", set.to_str().unwrap()]);
+    let out = ssmg(&gen_args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&set).unwrap()).unwrap();
+    assert_eq!(v["version"], 1);
+    assert_eq!(v["episodes"].as_array().unwrap().len(), 2);
+    let run = |jobs: &str| {
+        let out = ssmg(&[
+            "eval",
+            "--episodes-file",
+            set.to_str().unwrap(),
+            "--method",
+            "ssmg-lhp",
+            "--budget",
+            "80",
+            "--camera",
+            "64x48",
+            "--jobs",
+            jobs,
+            "--json",
+        ]);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        let mut v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+        v.as_object_mut().unwrap().remove("steps_per_second");
+        v
+    };
+    let one = run("1");
+    for key in [
+        "method",
+        "episodes",
+        "subtasks",
+        "s_sr",
+        "e_sr",
+        "spl",
+        "per_modality",
+        "per_index",
+        "vlm_calls_per_subtask",
+    ] {
+        assert!(one.get(key).is_some(), "no {key}");
+    }
+    assert_eq!(one["subtasks"], 4);
+    assert_eq!(one, run("2"));
+    let bad = ssmg(&["eval", "--method", "random-walk"]);
+    assert_eq!(bad.status.code(), Some(2));
+    std::fs::remove_dir_all(&dir).unwrap();
 }

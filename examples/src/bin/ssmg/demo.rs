@@ -33,7 +33,7 @@ pub struct Options {
     pub api_key_env: Option<String>,
 }
 
-fn resolution(s: &str) -> Result<(usize, usize)> {
+pub fn resolution(s: &str) -> Result<(usize, usize)> {
     let (w, h) = s
         .split_once('x')
         .with_context(|| format!("--camera {s:?}: expected WIDTHxHEIGHT, e.g. 320x240"))?;

@@ -10,6 +10,7 @@ use ssmg_map::{CellState, Grid, RosMap};
 use ssmg_skeleton::{NodeKind, SkeletonConfig, Skeletonizer};
 
 mod demo;
+mod eval;
 
 #[derive(Parser)]
 #[command(name = "ssmg", version, about = "SSMG-Nav: lifelong object navigation")]
@@ -58,6 +59,69 @@ enum Command {
         /// Environment variable holding the API key (with --reasoner openai).
         #[arg(long)]
         api_key_env: Option<String>,
+    },
+    /// The lifelong benchmark: run a method over seeded episodes (or write a set with --generate).
+    #[command(
+        after_help = "Floorplans: generated:house, generated:office, files or folders of HouseExpo .json,\nRaster-to-Vector .txt and ROS .yaml. Methods: ssmg-lhp, ssmg-lhp-norevisit, ssmg-greedy,\nvalue-greedy, semantic-greedy.\n\nExamples:\n  ssmg eval --floorplans generated:house --episodes 20 --method ssmg-lhp --json\n  ssmg eval --generate --floorplans ../shared/floorplans/houseexpo --episodes 100 --out set.json\n  ssmg eval --episodes-file set.json --method value-greedy --jobs 2 --out results/value\n  ssmg eval --floorplans generated:house --subtasks 1 --kinds object --episodes 50"
+    )]
+    Eval {
+        /// Write the episode set (to --out, or stdout) instead of running it.
+        #[arg(long)]
+        generate: bool,
+        /// Floorplans: generated:house, generated:office, files or folders.
+        #[arg(long, num_args = 1.., default_values_t = ["generated:house".to_owned()])]
+        floorplans: Vec<String>,
+        /// Episodes to generate.
+        #[arg(long, default_value_t = 10)]
+        episodes: usize,
+        /// Run a frozen episode set (JSON) instead of generating one.
+        #[arg(long)]
+        episodes_file: Option<PathBuf>,
+        /// The method.
+        #[arg(long, default_value = "ssmg-lhp")]
+        method: String,
+        /// Seed of the episodes and models.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Success radius around a viewpoint, metres.
+        #[arg(long, default_value_t = 0.5)]
+        radius: f64,
+        /// Steps per subtask.
+        #[arg(long, default_value_t = 500)]
+        budget: u32,
+        /// `sim` or `openai`.
+        #[arg(long, default_value = "sim")]
+        reasoner: String,
+        /// The simulated reasoner's quality: strong, weak or oracle.
+        #[arg(long, default_value = "strong")]
+        quality: String,
+        /// OpenAI-compatible base URL (with --reasoner openai).
+        #[arg(long)]
+        base_url: Option<String>,
+        /// Model name (with --reasoner openai).
+        #[arg(long)]
+        model: Option<String>,
+        /// Environment variable holding the API key (with --reasoner openai).
+        #[arg(long)]
+        api_key_env: Option<String>,
+        /// Episodes in parallel (0: one per core). Results do not depend on it.
+        #[arg(long, default_value_t = 0)]
+        jobs: usize,
+        /// Print one JSON object.
+        #[arg(long)]
+        json: bool,
+        /// A folder for per-episode records, metrics and a Markdown table (with --generate: the set's file).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Subtasks per episode, MIN..MAX.
+        #[arg(long, default_value = "5..10")]
+        subtasks: String,
+        /// Goal kinds, comma-separated.
+        #[arg(long, default_value = "object,description,image")]
+        kinds: String,
+        /// Camera resolution, WIDTHxHEIGHT.
+        #[arg(long, default_value = "160x120")]
+        camera: String,
     },
     /// Time a hot path on simulated data.
     #[command(after_help = "Example:\n  ssmg bench map --frames 200 --json")]
@@ -214,8 +278,32 @@ fn vlm_check(
     Ok(())
 }
 
+// One arm per subcommand, each only moving its flags into its options.
+#[allow(clippy::too_many_lines)]
 fn main() -> ExitCode {
-    let cli = Cli::parse();
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => {
+            use clap::error::ErrorKind;
+            if matches!(
+                e.kind(),
+                ErrorKind::DisplayHelp
+                    | ErrorKind::DisplayVersion
+                    | ErrorKind::DisplayHelpOnMissingArgumentOrSubcommand
+            ) {
+                e.exit();
+            }
+            // One line, as for every other error: clap's first line names the problem.
+            let text = e.to_string();
+            let first = text
+                .lines()
+                .next()
+                .unwrap_or("invalid arguments")
+                .trim_start_matches("error: ");
+            eprintln!("error: {first} (see ssmg --help)");
+            return ExitCode::from(2);
+        }
+    };
     let result = match cli.command {
         Command::Skeleton {
             map,
@@ -250,6 +338,47 @@ fn main() -> ExitCode {
             api_key_env,
         }),
         Command::Bench { what, frames, json } => demo::bench(&what, frames, json),
+        Command::Eval {
+            generate,
+            floorplans,
+            episodes,
+            episodes_file,
+            method,
+            seed,
+            radius,
+            budget,
+            reasoner,
+            quality,
+            base_url,
+            model,
+            api_key_env,
+            jobs,
+            json,
+            out,
+            subtasks,
+            kinds,
+            camera,
+        } => eval::run(&eval::Options {
+            generate,
+            floorplans,
+            episodes,
+            episodes_file,
+            method,
+            seed,
+            radius,
+            budget,
+            reasoner,
+            quality,
+            base_url,
+            model,
+            api_key_env,
+            jobs,
+            json,
+            out,
+            subtasks,
+            kinds,
+            camera,
+        }),
         Command::VlmCheck {
             base_url,
             model,

@@ -1,0 +1,428 @@
+//! The lifelong benchmark: episode sets as JSON, running a method over them in
+//! parallel, and GOAT-Bench's metrics.
+//!
+//! Episode-set schema (`version` 1):
+//!
+//! ```json
+//! {"version": 1, "episodes": [
+//!   {"id": 0, "floorplan": "generated:house", "world_seed": 12,
+//!    "start": {"x": 1.0, "y": 2.0, "yaw": 0.5},
+//!    "subtasks": [{"kind": "object", "target": 3}, {"kind": "image", "target": 7}]}
+//! ]}
+//! ```
+//!
+//! `floorplan` is `generated:house`, `generated:office` or a file path; the world is
+//! rebuilt from it and `world_seed`; `target` is an object id of that world (for an
+//! object goal, any instance of its category counts). Goals, pictures and viewpoints are
+//! recomputed from the world, so a set is small and reruns exactly.
+
+use std::path::Path;
+use std::sync::Arc;
+
+use serde::{Deserialize, Serialize};
+use ssmg_policy::{NavigatorConfig, Pose2, Variant};
+
+use crate::rng::Rng;
+use crate::sim::{
+    BaseNoise, Camera, Episode, GoalKind, NoObserver, ReasonerQuality, SimBase, SimConfig,
+    SimReasoner, SubtaskRecord, TaskGoal, description_goal, image_goal, make_episode,
+    navigator_for, object_goal, run_episode,
+};
+use crate::world::{BuildingKind, World, WorldError, generate, load_floorplan};
+
+/// Everything that can go wrong in an evaluation.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum EvalError {
+    /// A world could not be built.
+    #[error(transparent)]
+    World(#[from] WorldError),
+    /// An episode file is unreadable or inconsistent with its world.
+    #[error("{0}")]
+    Episodes(String),
+    /// The navigator failed.
+    #[error(transparent)]
+    Policy(#[from] ssmg_policy::PolicyError),
+}
+
+/// A subtask in a set.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub struct SubtaskSpec {
+    /// Modality.
+    pub kind: GoalKind,
+    /// Target object id.
+    pub target: u32,
+}
+
+/// A start pose.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct StartSpec {
+    /// Metres.
+    pub x: f64,
+    /// Metres.
+    pub y: f64,
+    /// Radians.
+    pub yaw: f64,
+}
+
+/// One episode of a set.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeSpec {
+    /// Index in the set.
+    pub id: usize,
+    /// `generated:house`, `generated:office` or a file.
+    pub floorplan: String,
+    /// Seed of the world (generator layout and furnishing).
+    pub world_seed: u64,
+    /// Where the robot starts.
+    pub start: StartSpec,
+    /// The goals.
+    pub subtasks: Vec<SubtaskSpec>,
+}
+
+/// A frozen set of episodes.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeSet {
+    /// Schema version (1).
+    pub version: u32,
+    /// The episodes.
+    pub episodes: Vec<EpisodeSpec>,
+}
+
+/// Builds the world of a floorplan spec.
+pub fn world_of(floorplan: &str, seed: u64) -> Result<World, EvalError> {
+    Ok(match floorplan {
+        "generated:house" => generate(BuildingKind::House, seed)?,
+        "generated:office" => generate(BuildingKind::Office, seed)?,
+        path => load_floorplan(Path::new(path), seed)?,
+    })
+}
+
+/// Generates `n` episodes cycling over `floorplans`, `subtasks` goals each (drawn from
+/// the range per episode), goal kinds cycling over `kinds` from a seeded offset.
+/// Floorplans too small for an episode are skipped for that episode (another seed is
+/// tried, up to 20 times).
+pub fn generate_set(
+    floorplans: &[String],
+    n: usize,
+    seed: u64,
+    subtasks: (usize, usize),
+    kinds: &[GoalKind],
+) -> Result<EpisodeSet, EvalError> {
+    let camera = Camera::new(160, 120).map_err(|e| EvalError::Episodes(e.to_string()))?;
+    let mut rng = Rng::stream(seed, "episodes");
+    let mut episodes = Vec::with_capacity(n);
+    for id in 0..n {
+        let fp = floorplans
+            .get(id % floorplans.len().max(1))
+            .ok_or_else(|| EvalError::Episodes("no floorplans".into()))?;
+        let count = subtasks.0 + rng.below(subtasks.1 - subtasks.0 + 1);
+        let mut kinds_here: Vec<GoalKind> = kinds.to_vec();
+        let off = rng.below(kinds_here.len().max(1));
+        kinds_here.rotate_left(off);
+        let mut made = None;
+        for attempt in 0..20u64 {
+            let world_seed = seed
+                .wrapping_mul(1000)
+                .wrapping_add(id as u64 * 20 + attempt);
+            let world = Arc::new(world_of(fp, world_seed)?);
+            if let Some(ep) = make_episode(world.clone(), world_seed, count, &kinds_here, &camera) {
+                let subtasks = ep
+                    .goals
+                    .iter()
+                    .map(|g| SubtaskSpec {
+                        kind: g.kind,
+                        target: g.targets.first().copied().unwrap_or(0),
+                    })
+                    .collect();
+                made = Some(EpisodeSpec {
+                    id,
+                    floorplan: fp.clone(),
+                    world_seed,
+                    start: StartSpec {
+                        x: ep.start.x_m,
+                        y: ep.start.y_m,
+                        yaw: ep.start.yaw_rad,
+                    },
+                    subtasks,
+                });
+                break;
+            }
+        }
+        episodes.push(made.ok_or_else(|| {
+            EvalError::Episodes(format!("{fp}: no episode of {count} subtasks in 20 seeds"))
+        })?);
+    }
+    Ok(EpisodeSet {
+        version: 1,
+        episodes,
+    })
+}
+
+/// Rebuilds an episode's world and goals.
+pub fn realise(spec: &EpisodeSpec, camera: &Camera) -> Result<Episode, EvalError> {
+    let world = Arc::new(world_of(&spec.floorplan, spec.world_seed)?);
+    let main = world.main_component();
+    let mut goals: Vec<TaskGoal> = Vec::new();
+    for s in &spec.subtasks {
+        let o = world.objects.get(s.target as usize).ok_or_else(|| {
+            EvalError::Episodes(format!(
+                "episode {}: no object {} in {}",
+                spec.id, s.target, spec.floorplan
+            ))
+        })?;
+        let g = match s.kind {
+            GoalKind::Object => Some(object_goal(&world, &main, &o.category)),
+            GoalKind::Description => description_goal(&world, &main, s.target),
+            GoalKind::Image => image_goal(&world, &main, s.target, camera),
+        };
+        goals.push(g.ok_or_else(|| {
+            EvalError::Episodes(format!(
+                "episode {}: no {:?} goal for object {}",
+                spec.id, s.kind, s.target
+            ))
+        })?);
+    }
+    Ok(Episode {
+        world,
+        start: Pose2::new(spec.start.x, spec.start.y, spec.start.yaw),
+        goals,
+    })
+}
+
+/// How to run a method.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RunConfig {
+    /// The method.
+    pub variant: Variant,
+    /// Success radius, metres.
+    pub radius_m: f64,
+    /// Steps per subtask.
+    pub budget: u32,
+    /// Camera resolution.
+    pub camera: (usize, usize),
+    /// The simulated reasoner's quality.
+    pub quality: ReasonerQuality,
+    /// Seed of noise and models.
+    pub seed: u64,
+}
+
+/// One episode's result.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EpisodeResult {
+    /// Index in the set.
+    pub id: usize,
+    /// Its floorplan.
+    pub floorplan: String,
+    /// Per subtask.
+    pub subtasks: Vec<SubtaskRecord>,
+}
+
+/// Makes the reasoner for an episode from its seed.
+pub type ReasonerFactory = dyn Fn(u64) -> Result<Box<dyn ssmg_vlm::Reasoner>, EvalError> + Sync;
+
+/// Runs one episode with a method (the simulated reasoner of `cfg.quality` unless a
+/// factory is given).
+pub fn run_one(
+    spec: &EpisodeSpec,
+    cfg: &RunConfig,
+    factory: Option<&ReasonerFactory>,
+) -> Result<EpisodeResult, EvalError> {
+    let mut sim = SimConfig::at(cfg.camera.0, cfg.camera.1)
+        .map_err(|e| EvalError::Episodes(e.to_string()))?;
+    sim.success_radius_m = cfg.radius_m;
+    let ep = realise(spec, &sim.camera)?;
+    let seed = cfg.seed ^ (spec.id as u64).wrapping_mul(0x9e37_79b9);
+    let mut base = SimBase::new(
+        ep.world.clone(),
+        sim.camera,
+        ep.start,
+        BaseNoise::default(),
+        seed,
+    );
+    let nav_cfg = NavigatorConfig {
+        variant: cfg.variant,
+        step_budget: cfg.budget,
+        ..NavigatorConfig::default()
+    };
+    let reasoner: Box<dyn ssmg_vlm::Reasoner> = match factory {
+        Some(f) => f(seed)?,
+        None => Box::new(SimReasoner {
+            seed,
+            quality: cfg.quality,
+        }),
+    };
+    let mut nav = navigator_for(&ep.world, &base, nav_cfg, &sim, reasoner, seed)?;
+    let subtasks = run_episode(&ep, &mut nav, &mut base, &sim, &mut NoObserver)?;
+    Ok(EpisodeResult {
+        id: spec.id,
+        floorplan: spec.floorplan.clone(),
+        subtasks,
+    })
+}
+
+/// Success rate and SPL of a group of subtasks.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Rates {
+    /// Success rate.
+    pub sr: f64,
+    /// Mean SPL.
+    pub spl: f64,
+    /// Subtasks counted.
+    pub n: usize,
+}
+
+fn rates<'a>(it: impl Iterator<Item = &'a SubtaskRecord>) -> Rates {
+    let (mut n, mut s, mut spl) = (0usize, 0usize, 0.0);
+    for r in it {
+        n += 1;
+        s += usize::from(r.success);
+        spl += r.spl;
+    }
+    let d = n.max(1) as f64;
+    Rates {
+        sr: s as f64 / d,
+        spl: spl / d,
+        n,
+    }
+}
+
+/// GOAT-Bench's metrics over episode results.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Metrics {
+    /// Episodes.
+    pub episodes: usize,
+    /// Subtasks.
+    pub subtasks: usize,
+    /// Subtask success, averaged per episode then over episodes.
+    pub s_sr: f64,
+    /// Episodes whose every subtask succeeded.
+    pub e_sr: f64,
+    /// Mean SPL over subtasks.
+    pub spl: f64,
+    /// By modality.
+    pub per_modality: std::collections::BTreeMap<String, Rates>,
+    /// By subtask index (1-based).
+    pub per_index: Vec<(usize, Rates)>,
+    /// Reasoner calls per subtask.
+    pub vlm_calls_per_subtask: f64,
+    /// Steps in all.
+    pub steps: u64,
+}
+
+/// Computes the metrics.
+pub fn metrics(results: &[EpisodeResult]) -> Metrics {
+    let all: Vec<&SubtaskRecord> = results.iter().flat_map(|e| e.subtasks.iter()).collect();
+    let per_ep: Vec<f64> = results
+        .iter()
+        .map(|e| rates(e.subtasks.iter()).sr)
+        .collect();
+    let e_sr = results
+        .iter()
+        .filter(|e| e.subtasks.iter().all(|r| r.success))
+        .count() as f64
+        / results.len().max(1) as f64;
+    let mut per_modality = std::collections::BTreeMap::new();
+    for k in [GoalKind::Object, GoalKind::Image, GoalKind::Description] {
+        per_modality.insert(
+            k.name().to_owned(),
+            rates(all.iter().copied().filter(|r| r.kind == k)),
+        );
+    }
+    let max_index = all.iter().map(|r| r.index).max().map_or(0, |m| m + 1);
+    let per_index = (0..max_index)
+        .map(|i| (i + 1, rates(all.iter().copied().filter(|r| r.index == i))))
+        .collect();
+    Metrics {
+        episodes: results.len(),
+        subtasks: all.len(),
+        s_sr: per_ep.iter().sum::<f64>() / per_ep.len().max(1) as f64,
+        e_sr,
+        spl: rates(all.iter().copied()).spl,
+        per_modality,
+        per_index,
+        vlm_calls_per_subtask: all.iter().map(|r| f64::from(r.vlm_calls)).sum::<f64>()
+            / all.len().max(1) as f64,
+        steps: all.iter().map(|r| u64::from(r.steps)).sum(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn rec(index: usize, kind: GoalKind, success: bool, spl: f64) -> SubtaskRecord {
+        SubtaskRecord {
+            index,
+            kind,
+            goal: String::new(),
+            success,
+            steps: 10,
+            path_m: 1.0,
+            shortest_m: 1.0,
+            spl,
+            vlm_calls: 2,
+            stop_distance_m: 0.0,
+            end: "stopped".into(),
+        }
+    }
+
+    #[test]
+    fn metrics_follow_the_goat_bench_definitions() {
+        let a = EpisodeResult {
+            id: 0,
+            floorplan: "x".into(),
+            subtasks: vec![
+                rec(0, GoalKind::Object, true, 1.0),
+                rec(1, GoalKind::Image, true, 0.5),
+            ],
+        };
+        let b = EpisodeResult {
+            id: 1,
+            floorplan: "x".into(),
+            subtasks: vec![
+                rec(0, GoalKind::Object, false, 0.0),
+                rec(1, GoalKind::Description, true, 0.5),
+                rec(2, GoalKind::Object, true, 1.0),
+                rec(3, GoalKind::Object, false, 0.0),
+            ],
+        };
+        let m = metrics(&[a, b]);
+        // s-SR per episode, then over episodes: (1 + 0.5) / 2.
+        assert!((m.s_sr - 0.75).abs() < 1e-12);
+        assert!((m.e_sr - 0.5).abs() < 1e-12);
+        assert!((m.spl - 3.0 / 6.0).abs() < 1e-12);
+        assert_eq!(m.subtasks, 6);
+        assert!((m.per_modality["object"].sr - 0.5).abs() < 1e-12);
+        assert_eq!(m.per_index.len(), 4);
+        assert!((m.per_index[0].1.sr - 0.5).abs() < 1e-12);
+        assert!((m.vlm_calls_per_subtask - 2.0).abs() < 1e-12);
+        assert_eq!(metrics(&[]).episodes, 0);
+    }
+
+    #[test]
+    fn an_episode_set_round_trips_through_json_and_names_real_objects() {
+        let set = generate_set(
+            &["generated:house".into()],
+            2,
+            5,
+            (2, 3),
+            &[GoalKind::Object, GoalKind::Image],
+        )
+        .unwrap();
+        let text = serde_json::to_string(&set).unwrap();
+        let back: EpisodeSet = serde_json::from_str(&text).unwrap();
+        assert_eq!(back, set);
+        let cam = Camera::new(64, 48).unwrap();
+        for e in &set.episodes {
+            let ep = realise(e, &cam).unwrap();
+            assert_eq!(ep.goals.len(), e.subtasks.len());
+        }
+        let mut broken = set.episodes[0].clone();
+        broken.subtasks[0].target = 9999;
+        assert!(matches!(
+            realise(&broken, &cam),
+            Err(EvalError::Episodes(_))
+        ));
+    }
+}
