@@ -211,44 +211,6 @@ fn spread_labels(free: &Grid<bool>, room_of: &mut Grid<u16>, fallback: u16) {
     }
 }
 
-/// The largest 4-connected component of a mask.
-fn largest_component(mask: &Grid<bool>) -> Grid<bool> {
-    let spec = *mask.spec();
-    let mut label = vec![u32::MAX; spec.len()];
-    let (mut best, mut best_n, mut next) = (u32::MAX, 0usize, 0u32);
-    for s in 0..spec.len() {
-        if !mask.data()[s] || label[s] != u32::MAX {
-            continue;
-        }
-        let mut n = 0;
-        let mut q = VecDeque::from([s]);
-        label[s] = next;
-        while let Some(i) = q.pop_front() {
-            n += 1;
-            let c = spec.cell_at(i);
-            for (dx, dy) in [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)] {
-                let Some(nc) = spec.cell_from_signed(c.ix as i64 + dx, c.iy as i64 + dy) else {
-                    continue;
-                };
-                let Some(j) = spec.index(nc) else { continue };
-                if mask.data()[j] && label[j] == u32::MAX {
-                    label[j] = next;
-                    q.push_back(j);
-                }
-            }
-        }
-        if n > best_n {
-            (best, best_n) = (next, n);
-        }
-        next += 1;
-    }
-    let data = label
-        .iter()
-        .map(|&l| l == best && best != u32::MAX)
-        .collect();
-    Grid::from_vec(spec, data).unwrap_or_else(|_| mask.clone())
-}
-
 fn r2v_type(name: &str) -> Option<RoomType> {
     Some(match name {
         "living_room" => RoomType::LivingRoom,
@@ -423,7 +385,7 @@ pub fn load_r2v(path: &Path, m_per_px: f64, seed: u64) -> Result<World, WorldErr
             .collect(),
     )?;
     // Some images hold several units (floors drawn side by side): keep the largest.
-    let free = largest_component(&free);
+    let free = super::largest_component(&free, false);
     let mut rooms = Vec::new();
     let mut room_of = Grid::new(spec, NO_ROOM);
     for (v, c) in &items {

@@ -255,46 +255,7 @@ impl World {
     /// The largest 8-connected navigable component: where episodes start and targets
     /// are reachable.
     pub fn main_component(&self) -> Grid<bool> {
-        let nav = self.navigable();
-        let spec = *self.spec();
-        let mut label = vec![u32::MAX; spec.len()];
-        let (mut best, mut best_size) = (u32::MAX, 0usize);
-        let mut next = 0u32;
-        for s in 0..spec.len() {
-            if !nav.data()[s] || label[s] != u32::MAX {
-                continue;
-            }
-            let mut size = 0;
-            let mut q = VecDeque::from([s]);
-            label[s] = next;
-            while let Some(i) = q.pop_front() {
-                size += 1;
-                let c = spec.cell_at(i);
-                for dy in -1..=1i64 {
-                    for dx in -1..=1i64 {
-                        let Some(n) = spec.cell_from_signed(c.ix as i64 + dx, c.iy as i64 + dy)
-                        else {
-                            continue;
-                        };
-                        let Some(j) = spec.index(n) else { continue };
-                        if nav.data()[j] && label[j] == u32::MAX {
-                            label[j] = next;
-                            q.push_back(j);
-                        }
-                    }
-                }
-            }
-            if size > best_size {
-                best = next;
-                best_size = size;
-            }
-            next += 1;
-        }
-        let data = label
-            .iter()
-            .map(|&l| l == best && best != u32::MAX)
-            .collect();
-        Grid::from_vec(spec, data).unwrap_or_else(|_| Grid::new(spec, false))
+        largest_component(&self.navigable(), true)
     }
 
     /// The room at a point, if any.
@@ -362,6 +323,61 @@ impl World {
             self.walls.at_point(p) != Some(&true)
         })
     }
+}
+
+/// The largest connected component of a mask (8-connected if `eight`, else
+/// 4-connected); ties go to the component found first in row-major order.
+pub fn largest_component(mask: &Grid<bool>, eight: bool) -> Grid<bool> {
+    let spec = *mask.spec();
+    let mut label = vec![u32::MAX; spec.len()];
+    let (mut best, mut best_n, mut next) = (u32::MAX, 0usize, 0u32);
+    let steps: &[(i64, i64)] = if eight {
+        &[
+            (1, 0),
+            (-1, 0),
+            (0, 1),
+            (0, -1),
+            (1, 1),
+            (1, -1),
+            (-1, 1),
+            (-1, -1),
+        ]
+    } else {
+        &[(1, 0), (-1, 0), (0, 1), (0, -1)]
+    };
+    for s in 0..spec.len() {
+        if !mask.data()[s] || label[s] != u32::MAX {
+            continue;
+        }
+        let mut n = 0;
+        let mut q = VecDeque::from([s]);
+        label[s] = next;
+        while let Some(i) = q.pop_front() {
+            n += 1;
+            let c = spec.cell_at(i);
+            for (dx, dy) in steps {
+                let Some(j) = spec
+                    .cell_from_signed(c.ix as i64 + dx, c.iy as i64 + dy)
+                    .and_then(|nc| spec.index(nc))
+                else {
+                    continue;
+                };
+                if mask.data()[j] && label[j] == u32::MAX {
+                    label[j] = next;
+                    q.push_back(j);
+                }
+            }
+        }
+        if n > best_n {
+            (best, best_n) = (next, n);
+        }
+        next += 1;
+    }
+    let data = label
+        .iter()
+        .map(|&l| l == best && best != u32::MAX)
+        .collect();
+    Grid::from_vec(spec, data).unwrap_or_else(|_| Grid::new(spec, false))
 }
 
 /// Cells whose centres lie inside a box's footprint (at least the cell of its centre).
