@@ -231,11 +231,39 @@ impl Captioner for SimCaptioner {
             .max_by_key(|(id, n)| (*n, std::cmp::Reverse(*id)))
             .map(|(id, _)| id);
         let room = dominant_room(&frame, &self.labels);
-        Ok(match (main.and_then(|id| self.phrase(id)), room) {
-            (Some(p), Some(r)) => format!("{p} in a {}", r.name()),
-            (Some(p), None) => p,
-            (None, _) => "something".into(),
-        })
+        let Some(phrase) = main.and_then(|id| self.phrase(id)) else {
+            return Ok("something".into());
+        };
+        // The other objects in view, largest first: the context a captioning model
+        // would mention ("... near a whiteboard and a chair").
+        let mut others: BTreeMap<u32, usize> = BTreeMap::new();
+        for &id in &frame.ids {
+            if (id as usize) < self.labels.objects.len() && Some(id) != main {
+                *others.entry(id).or_default() += 1;
+            }
+        }
+        let mut others: Vec<(u32, usize)> = others.into_iter().filter(|(_, n)| *n >= 20).collect();
+        others.sort_by_key(|(id, n)| (std::cmp::Reverse(*n), *id));
+        let near: Vec<String> = others
+            .iter()
+            .filter_map(|(id, _)| {
+                self.labels
+                    .objects
+                    .get(*id as usize)
+                    .map(|(c, _, _)| format!("a {c}"))
+            })
+            .take(3)
+            .collect();
+        let mut out = phrase;
+        if let Some(r) = room {
+            out.push_str(" in a ");
+            out.push_str(r.name());
+        }
+        if !near.is_empty() {
+            out.push_str(", near ");
+            out.push_str(&near.join(" and "));
+        }
+        Ok(out)
     }
 }
 
@@ -366,6 +394,35 @@ pub struct SimReasoner {
 }
 
 /// The target category and the words that single out the instance.
+/// The room names and other object categories a description or image goal mentions
+/// besides its target.
+fn goal_context(goal: &Goal, target: Option<&str>) -> (Vec<String>, Vec<String>) {
+    let text = match goal {
+        Goal::Object { .. } => return (Vec::new(), Vec::new()),
+        Goal::Description { text } => text.to_ascii_lowercase(),
+        Goal::Image { caption, .. } => caption.clone().unwrap_or_default().to_ascii_lowercase(),
+    };
+    let rooms = crate::world::RoomType::ALL
+        .iter()
+        .map(|r| r.name())
+        .filter(|n| *n != "room" && text.contains(&format!(" {n}")))
+        .map(str::to_owned)
+        .take(1)
+        .collect();
+    let mut rest = text.clone();
+    if let Some(t) = target
+        && let Some(at) = rest.find(t)
+    {
+        rest.replace_range(at..at + t.len(), "");
+    }
+    let context = commonsense::known_categories()
+        .into_iter()
+        .filter(|c| Some(*c) != target && rest.contains(c))
+        .map(str::to_owned)
+        .collect();
+    (rooms, context)
+}
+
 fn read_goal(goal: &Goal) -> (Option<&'static str>, Vec<String>) {
     let text = match goal {
         Goal::Object { category } => return (commonsense::category_in(category), Vec::new()),
@@ -504,13 +561,15 @@ impl Reasoner for SimReasoner {
     ) -> Result<Verification, VlmError> {
         let (target, words) = read_goal(goal);
         let class_ok = target.is_some_and(|t| t == candidate.class);
-        let words_ok = words.iter().all(|w| {
-            candidate
-                .views
-                .iter()
-                .any(|v| v.caption.contains(w.as_str()))
-        });
-        let mut verdict = class_ok && words_ok;
+        let said = |w: &str| candidate.views.iter().any(|v| v.caption.contains(w));
+        let words_ok = words.iter().all(|w| said(w));
+        // Context that tells instances apart: the room and the other objects the goal
+        // names. A candidate must show the room and at least one of those objects when
+        // the goal names any (its views may not show all of them).
+        let (rooms, context) = goal_context(goal, target);
+        let room_ok = rooms.iter().all(|r| said(r));
+        let context_ok = context.is_empty() || context.iter().any(|c| said(c));
+        let mut verdict = class_ok && words_ok && room_ok && context_ok;
         let key = format!(
             "verify {:?} {} {}",
             goal.id(),

@@ -474,3 +474,74 @@ fn goals_of_every_kind_have_viewpoints_near_their_targets() {
     assert!(main.at_point(ep.start.position()) == Some(&true));
     let _ = NO_OBJECT;
 }
+
+#[test]
+fn the_simulated_reasoner_tells_instances_apart_by_room_and_neighbours() {
+    let mut r = SimReasoner {
+        seed: 1,
+        quality: ReasonerQuality::ORACLE,
+    };
+    let goal = Goal::Description {
+        text: "the red fabric sofa in the living room, next to the coffee table".into(),
+    };
+    let cand = |cap: &str| CandidateContext {
+        object_id: 1,
+        class: "sofa".into(),
+        views: vec![CandidateView {
+            caption: cap.into(),
+            image_png: None,
+            score: 0.8,
+        }],
+    };
+    assert!(
+        r.verify(
+            &goal,
+            &cand("a red fabric sofa in a living room, near a coffee table")
+        )
+        .unwrap()
+        .is_target
+    );
+    assert!(
+        !r.verify(
+            &goal,
+            &cand("a red fabric sofa in a bedroom, near a coffee table")
+        )
+        .unwrap()
+        .is_target
+    );
+    assert!(
+        !r.verify(
+            &goal,
+            &cand("a red fabric sofa in a living room, near a tv")
+        )
+        .unwrap()
+        .is_target
+    );
+    let image = Goal::Image {
+        png: Vec::new(),
+        caption: Some(
+            "a white wooden desk; the picture shows a office with a white desk and a whiteboard"
+                .into(),
+        ),
+    };
+    let desk = |cap: &str| CandidateContext {
+        class: "desk".into(),
+        ..cand(cap)
+    };
+    assert!(
+        r.verify(
+            &image,
+            &desk("a white wooden desk in a office, near a whiteboard")
+        )
+        .unwrap()
+        .is_target
+    );
+    assert!(
+        !r.verify(
+            &image,
+            &desk("a white wooden desk in a office, near a printer")
+        )
+        .unwrap()
+        .is_target
+    );
+}
