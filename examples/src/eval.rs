@@ -364,6 +364,7 @@ mod tests {
             vlm_calls: 2,
             stop_distance_m: 0.0,
             end: "stopped".into(),
+            end_reason: String::new(),
         }
     }
 

@@ -155,6 +155,9 @@ pub struct SubtaskRecord {
     pub stop_distance_m: f64,
     /// How it ended: `stopped` or `budget`.
     pub end: String,
+    /// The navigator's reason for its last stage change (why it stopped).
+    #[serde(default)]
+    pub end_reason: String,
 }
 
 /// Callbacks while an episode runs (logging, progress).
@@ -265,11 +268,17 @@ pub fn run_episode(
         let travelled0 = base.travelled_m();
         nav.next_goal(goal.goal.clone())?;
         observer.subtask_started(index, goal, nav, base);
+        let mut end_reason = String::new();
         let end = loop {
             let obs = base.observe()?;
             let outcome = nav.step(&obs)?;
             base.act(&outcome.command)?;
             let events = nav.take_events();
+            for e in &events {
+                if let NavEvent::Stage { reason, .. } = e {
+                    end_reason.clone_from(reason);
+                }
+            }
             observer.step(nav, base, &outcome, &events);
             if let Some(end) = outcome.end {
                 break end;
@@ -302,6 +311,7 @@ pub fn run_episode(
                 SubtaskEnd::Stopped => "stopped".into(),
                 SubtaskEnd::BudgetExhausted => "budget".into(),
             },
+            end_reason,
         };
         observer.subtask_ended(&record, nav, base);
         out.push(record);
