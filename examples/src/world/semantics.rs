@@ -6,7 +6,7 @@ use glam::Vec3;
 use nalgebra::Point2;
 use ssmg_map::{Cell, Grid};
 
-use super::{NO_OBJECT, NO_ROOM, RoomType, World, WorldObject, footprint_cells};
+use super::{NO_OBJECT, RoomType, World, WorldObject, footprint_cells};
 use crate::rng::Rng;
 
 /// An object category: its typical size and looks.
@@ -487,23 +487,25 @@ fn is_front(q: Point2<f64>, min: Vec3, max: Vec3, front: (f32, f32)) -> bool {
 /// renumbering the rest.
 fn drop_unreachable(world: &mut World) {
     let main = world.main_component();
-    let spec = *world.spec();
-    let _ = spec;
-    // A viewpoint (see `World::viewpoints`) within 1 m, computed on the world as placed.
-    let snapshot = world.clone();
-    let reachable = |o: &WorldObject| !snapshot.viewpoints(&main, o.id, 1.0).is_empty();
+    // A viewpoint (see `World::viewpoints`) within 1 m, on the world as placed.
+    let reachable: Vec<bool> = world
+        .objects
+        .iter()
+        .map(|o| !world.viewpoints(&main, o.id, 1.0).is_empty())
+        .collect();
     let old = std::mem::take(&mut world.objects);
     world.object_of.data_mut().fill(NO_OBJECT);
     let mut new_id: Vec<Option<u32>> = vec![None; old.len()];
     for o in old {
-        let parent_ok =
-            o.on.is_none_or(|p| new_id.get(p as usize).copied().flatten().is_some());
-        if parent_ok && reachable(&o) {
-            let old_id = o.id as usize;
-            let on = o.on.and_then(|p| new_id.get(p as usize).copied().flatten());
-            let id = world.add_object(WorldObject { on, ..o });
+        let old_id = o.id as usize;
+        let parent = o.on.map(|p| new_id.get(p as usize).copied().flatten());
+        // An object whose parent was dropped goes too.
+        if reachable[old_id] && parent != Some(None) {
+            let id = world.add_object(WorldObject {
+                on: parent.flatten(),
+                ..o
+            });
             new_id[old_id] = Some(id);
         }
     }
-    let _ = NO_ROOM;
 }

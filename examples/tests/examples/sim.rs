@@ -11,8 +11,7 @@ use ssmg_examples::sim::{
     description_goal, image_goal, make_episode, object_goal,
 };
 use ssmg_examples::world::{
-    AGENT_RADIUS_M, BuildingKind, NO_OBJECT, R2V_DEFAULT_M_PER_PX, World, WorldError, generate,
-    load_floorplan, load_r2v,
+    BuildingKind, R2V_DEFAULT_M_PER_PX, World, WorldError, generate, load_floorplan, load_r2v,
 };
 use ssmg_policy::{Action, Command, Driver, Pose2};
 use ssmg_vlm::{
@@ -320,7 +319,6 @@ fn a_forward_step_into_a_wall_leaves_the_pose_unchanged() {
         base.act(&Command::Discrete(cmd)).unwrap();
         assert!(!base.collides(base.pose().position()));
     }
-    let _ = AGENT_RADIUS_M;
 }
 
 fn node(objects: &[(&str, &str)]) -> NodeContext {
@@ -472,7 +470,6 @@ fn goals_of_every_kind_have_viewpoints_near_their_targets() {
     let kinds: std::collections::BTreeSet<_> = ep.goals.iter().map(|g| g.kind).collect();
     assert_eq!(kinds.len(), 3);
     assert!(main.at_point(ep.start.position()) == Some(&true));
-    let _ = NO_OBJECT;
 }
 
 #[test]
