@@ -609,9 +609,12 @@ impl Navigator {
         if self.config.variant.uses_graph()
             && self.steps.is_multiple_of(self.config.graph_refresh_steps)
         {
+            // The refresh computed this step's navigable mask already.
             self.memory.refresh();
+            self.nav = self.memory.free_mask().clone();
+        } else {
+            self.nav = self.memory.occupancy().navigable_mask();
         }
-        self.nav = self.memory.occupancy().navigable_mask();
     }
 
     /// The robot stands on its footprint: unknown cells under it are free (the camera

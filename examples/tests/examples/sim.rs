@@ -321,6 +321,19 @@ fn a_forward_step_into_a_wall_leaves_the_pose_unchanged() {
     }
 }
 
+/// A candidate of a class with one view of the given caption.
+fn candidate(class: &str, caption: &str) -> CandidateContext {
+    CandidateContext {
+        object_id: 1,
+        class: class.into(),
+        views: vec![CandidateView {
+            caption: caption.into(),
+            image_png: None,
+            score: 0.8,
+        }],
+    }
+}
+
 fn node(objects: &[(&str, &str)]) -> NodeContext {
     NodeContext {
         node_id: 3,
@@ -374,15 +387,7 @@ fn the_simulated_reasoner_answers_from_the_prompt_only_and_repeatably() {
     let desc = Goal::Description {
         text: "the red fabric sofa in the living room".into(),
     };
-    let cand = |cap: &str| CandidateContext {
-        object_id: 1,
-        class: "sofa".into(),
-        views: vec![CandidateView {
-            caption: cap.into(),
-            image_png: None,
-            score: 0.8,
-        }],
-    };
+    let cand = |cap: &str| candidate("sofa", cap);
     let mut oracle = SimReasoner {
         seed: 1,
         quality: ReasonerQuality::ORACLE,
@@ -481,15 +486,7 @@ fn the_simulated_reasoner_tells_instances_apart_by_room_and_neighbours() {
     let goal = Goal::Description {
         text: "the red fabric sofa in the living room, next to the coffee table".into(),
     };
-    let cand = |cap: &str| CandidateContext {
-        object_id: 1,
-        class: "sofa".into(),
-        views: vec![CandidateView {
-            caption: cap.into(),
-            image_png: None,
-            score: 0.8,
-        }],
-    };
+    let cand = |cap: &str| candidate("sofa", cap);
     assert!(
         r.verify(
             &goal,
@@ -521,10 +518,7 @@ fn the_simulated_reasoner_tells_instances_apart_by_room_and_neighbours() {
                 .into(),
         ),
     };
-    let desk = |cap: &str| CandidateContext {
-        class: "desk".into(),
-        ..cand(cap)
-    };
+    let desk = |cap: &str| candidate("desk", cap);
     assert!(
         r.verify(
             &image,
