@@ -1,12 +1,14 @@
 //! From a thinned image to a graph: pixel classes, nodes, traced edges, pruning.
 
 use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
+use std::hash::{BuildHasherDefault, Hasher};
+use std::ops::Range;
 
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 use ssmg_map::{Cell, Grid, GridSpec};
 
-use crate::thin::{CROSSING, NODE, Padded, VISITED};
+use crate::thin::{CROSSING, Padded};
 
 /// Stable handle of a skeleton node.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, PartialOrd, Ord, Serialize, Deserialize)]
@@ -110,131 +112,235 @@ const fn class_of_code(code: u8) -> PixelClass {
     }
 }
 
-/// Builds nodes and edges of the thinned image `p` (foreground pixels `fg`, in index
-/// order), whose pixel (x, y) is grid cell (x + x0, y + y0) of `spec`.
-pub(crate) fn build(
-    p: &mut Padded,
-    fg: &[usize],
-    x0: usize,
-    y0: usize,
-    spec: &GridSpec,
-) -> (Vec<RawNode>, Vec<RawEdge>) {
-    let (raw_nodes, raw_edges) = build_marked(p, fg, x0, y0, spec);
-    p.unmark(fg, NODE | VISITED);
-    (raw_nodes, raw_edges)
+/// Nodes and edges of a thinned image by padded pixel index, with node positions and
+/// edge lengths: what pruning decides on. Pixel lists live in two arenas (one
+/// allocation each instead of one per node and edge).
+struct PixelGraph {
+    /// Kind and range into `node_px`.
+    nodes: Vec<(NodeKind, Range<usize>)>,
+    node_px: Vec<usize>,
+    /// Node indices and range into `edge_px`.
+    edges: Vec<(usize, usize, Range<usize>)>,
+    edge_px: Vec<usize>,
+    positions: Vec<Point2<f64>>,
+    lengths_m: Vec<f64>,
 }
 
-fn build_marked(
-    p: &mut Padded,
-    fg: &[usize],
-    x0: usize,
-    y0: usize,
-    spec: &GridSpec,
-) -> (Vec<RawNode>, Vec<RawEdge>) {
-    let cell = |p: &Padded, i: usize| {
-        let (x, y) = p.xy(i);
-        Cell::new(x + x0, y + y0)
+impl PixelGraph {
+    fn node_pixels(&self, n: usize) -> &[usize] {
+        &self.node_px[self.nodes[n].1.clone()]
+    }
+
+    fn edge_pixels(&self, e: usize) -> &[usize] {
+        &self.edge_px[self.edges[e].2.clone()]
+    }
+
+    /// The graph's nodes and edges with grid cells.
+    fn into_raw(self, p: &Padded, x0: usize, y0: usize) -> (Vec<RawNode>, Vec<RawEdge>) {
+        let cells = |px: &[usize]| px.iter().map(|&i| cell_of(p, i, x0, y0)).collect();
+        let raw_nodes = self
+            .nodes
+            .iter()
+            .zip(&self.positions)
+            .map(|((kind, r), &position)| RawNode {
+                kind: *kind,
+                position,
+                cells: cells(&self.node_px[r.clone()]),
+            })
+            .collect();
+        let raw_edges = self
+            .edges
+            .iter()
+            .zip(&self.lengths_m)
+            .map(|((a, b, r), &length_m)| RawEdge {
+                a: *a,
+                b: *b,
+                cells: cells(&self.edge_px[r.clone()]),
+                length_m,
+            })
+            .collect();
+        (raw_nodes, raw_edges)
+    }
+}
+
+/// The grid cell of padded pixel `i` of the crop `p` whose pixel (x, y) is cell
+/// (x + x0, y + y0).
+fn cell_of(p: &Padded, i: usize, x0: usize, y0: usize) -> Cell {
+    let (x, y) = p.xy(i);
+    Cell::new(x + x0, y + y0)
+}
+
+/// One bit per pixel: small enough to stay in cache while a trace jumps between rows.
+struct PixelBits(Vec<u64>);
+
+impl PixelBits {
+    fn new(pixels: usize) -> Self {
+        Self(vec![0; pixels.div_ceil(64)])
+    }
+
+    #[inline]
+    fn get(&self, i: usize) -> bool {
+        self.0[i / 64] & (1 << (i % 64)) != 0
+    }
+
+    #[inline]
+    fn set(&mut self, i: usize) {
+        self.0[i / 64] |= 1 << (i % 64);
+    }
+}
+
+/// The marks of one graph build: node pixels, and connector pixels a trace passed.
+struct Marks {
+    node: PixelBits,
+    visited: PixelBits,
+}
+
+impl Marks {
+    fn new(pixels: usize) -> Self {
+        Self {
+            node: PixelBits::new(pixels),
+            visited: PixelBits::new(pixels),
+        }
+    }
+}
+
+/// Builds nodes and edges of the thinned image `p` (foreground pixels `fg`, in index
+/// order), whose pixel (x, y) is grid cell (x + x0, y + y0) of `spec`.
+fn build(p: &Padded, fg: &[usize], x0: usize, y0: usize, spec: &GridSpec) -> PixelGraph {
+    let mut marks = Marks::new(p.px.len());
+    let mut g = PixelGraph {
+        nodes: Vec::new(),
+        node_px: Vec::new(),
+        edges: Vec::new(),
+        edge_px: Vec::new(),
+        positions: Vec::new(),
+        lengths_m: Vec::new(),
     };
-    let (mut node_of, mut nodes) = find_nodes(p, fg);
-    let mut edges: Vec<(usize, usize, Vec<usize>)> = Vec::new();
+    let mut node_of = find_nodes(p, &mut marks, fg, &mut g);
     let mut touching: BTreeSet<(usize, usize)> = BTreeSet::new();
     let mut n = 0;
     // Connector loops without any node are found by one sweep over `fg`, resumed where
     // it stopped.
     let mut cursor = 0;
     loop {
-        if n == nodes.len() {
-            while cursor < fg.len() && (p.marked(fg[cursor], NODE) || p.marked(fg[cursor], VISITED))
+        if n == g.nodes.len() {
+            while cursor < fg.len() && (marks.node.get(fg[cursor]) || marks.visited.get(fg[cursor]))
             {
                 cursor += 1;
             }
             let Some(&s) = fg.get(cursor) else {
                 break;
             };
-            p.mark(s, NODE);
-            node_of.insert(s, nodes.len());
-            nodes.push((NodeKind::Cycle, vec![s]));
+            marks.node.set(s);
+            node_of.insert(s, g.nodes.len());
+            g.push_node(NodeKind::Cycle, &[s]);
         }
-        for t in 0..nodes[n].1.len() {
-            let i = nodes[n].1[t];
+        for t in g.nodes[n].1.clone() {
+            let i = g.node_px[t];
+            let code = p.code(i);
             for k in ORDER {
-                let j = p.neighbour(i, k);
-                if p.px[j] == 0 {
+                if code & (1 << k) == 0 {
                     continue;
                 }
-                if p.marked(j, NODE) {
+                let j = p.neighbour(i, k);
+                if marks.node.get(j) {
                     let m = node_of.get(&j).copied().unwrap_or(n);
                     if m != n {
                         touching.insert((n.min(m), n.max(m)));
                     }
                     continue;
                 }
-                if p.marked(j, VISITED) {
+                if marks.visited.get(j) {
                     continue;
                 }
-                let (end, mut path) = trace(p, &node_of, j, (k + 4) % 8);
+                let start = g.edge_px.len();
+                let end = trace(p, &mut marks, &node_of, j, (k + 4) % 8, &mut g.edge_px);
                 let m = end.unwrap_or_else(|| {
                     // A chain that stops without reaching a node (not produced by the
                     // thinning, but cheap to survive): its last pixel becomes an end.
-                    let last = path.pop().unwrap_or(j);
-                    p.mark(last, NODE);
-                    node_of.insert(last, nodes.len());
-                    nodes.push((NodeKind::Endpoint, vec![last]));
-                    nodes.len() - 1
+                    let last = if g.edge_px.len() > start {
+                        g.edge_px.pop().unwrap_or(j)
+                    } else {
+                        j
+                    };
+                    marks.node.set(last);
+                    node_of.insert(last, g.nodes.len());
+                    g.push_node(NodeKind::Endpoint, &[last]);
+                    g.nodes.len() - 1
                 });
-                edges.push((n, m, path));
+                g.edges.push((n, m, start..g.edge_px.len()));
             }
         }
         n += 1;
     }
+    let at = g.edge_px.len();
     for (a, b) in touching {
-        edges.push((a, b, Vec::new()));
+        g.edges.push((a, b, at..at));
     }
     let res = spec.resolution_m();
-    let raw_nodes: Vec<RawNode> = nodes
-        .iter()
-        .map(|(kind, pixels)| {
-            let cells: Vec<Cell> = pixels.iter().map(|&i| cell(p, i)).collect();
-            let (sx, sy) = cells.iter().fold((0.0, 0.0), |(a, b), c| {
-                let q = spec.cell_center(*c);
+    g.positions = (0..g.nodes.len())
+        .map(|n| {
+            let pixels = g.node_pixels(n);
+            let (sx, sy) = pixels.iter().fold((0.0, 0.0), |(a, b), &i| {
+                let q = spec.cell_center(cell_of(p, i, x0, y0));
                 (a + q.x, b + q.y)
             });
-            let k = cells.len().max(1) as f64;
-            RawNode {
-                kind: *kind,
-                position: Point2::new(sx / k, sy / k),
-                cells,
-            }
+            let k = pixels.len().max(1) as f64;
+            Point2::new(sx / k, sy / k)
         })
         .collect();
-    let raw_edges = edges
-        .into_iter()
-        .map(|(a, b, path)| {
-            let cells: Vec<Cell> = path.iter().map(|&i| cell(p, i)).collect();
-            let length_m = polyline_length(&raw_nodes[a], &cells, &raw_nodes[b], spec)
-                .max(if cells.is_empty() && a == b { res } else { 0.0 });
-            RawEdge {
-                a,
-                b,
-                cells,
-                length_m,
-            }
+    g.lengths_m = (0..g.edges.len())
+        .map(|e| {
+            let (a, b, _) = g.edges[e];
+            let path = g.edge_pixels(e);
+            let cells = path.iter().map(|&i| cell_of(p, i, x0, y0));
+            polyline_length(g.positions[a], cells, g.positions[b], spec)
+                .max(if path.is_empty() && a == b { res } else { 0.0 })
         })
         .collect();
-    (raw_nodes, raw_edges)
+    g
 }
 
-/// Endpoint, isolated and junction pixels become nodes (touching junction pixels one
-/// node); node pixels get the NODE mark, and the map gives their node's index.
-#[allow(clippy::type_complexity)] // a private helper's two outputs, named at the call
-fn find_nodes(
-    p: &mut Padded,
-    fg: &[usize],
-) -> (HashMap<usize, usize>, Vec<(NodeKind, Vec<usize>)>) {
-    let mut node_of: HashMap<usize, usize> = HashMap::new();
-    let mut nodes: Vec<(NodeKind, Vec<usize>)> = Vec::new();
+impl PixelGraph {
+    fn push_node(&mut self, kind: NodeKind, pixels: &[usize]) {
+        let start = self.node_px.len();
+        self.node_px.extend_from_slice(pixels);
+        self.nodes.push((kind, start..self.node_px.len()));
+    }
+}
+
+/// Node index by pixel index. The keys are small distinct integers that no one else
+/// chooses, so a multiplicative hash suffices.
+type NodeOf = HashMap<usize, usize, BuildHasherDefault<PixelHasher>>;
+
+/// Fibonacci hashing of one integer key.
+#[derive(Default)]
+struct PixelHasher(u64);
+
+impl Hasher for PixelHasher {
+    fn finish(&self) -> u64 {
+        self.0
+    }
+
+    fn write(&mut self, bytes: &[u8]) {
+        for &b in bytes {
+            self.0 = (self.0.rotate_left(8) ^ u64::from(b)).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+        }
+    }
+
+    fn write_usize(&mut self, i: usize) {
+        self.0 = (i as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15);
+    }
+}
+
+/// Endpoint, isolated and junction pixels become nodes of `g` (touching junction
+/// pixels one node); node pixels get the node mark, and the map returned gives their
+/// node's index.
+fn find_nodes(p: &Padded, marks: &mut Marks, fg: &[usize], g: &mut PixelGraph) -> NodeOf {
+    let mut node_of = NodeOf::default();
+    let mut queue = VecDeque::new();
     for &i in fg {
-        if p.marked(i, NODE) {
+        if marks.node.get(i) {
             continue;
         }
         let kind = match class_of(p, i) {
@@ -243,46 +349,52 @@ fn find_nodes(
             PixelClass::Junction => NodeKind::Junction,
             PixelClass::Connector => continue,
         };
-        let id = nodes.len();
-        let mut pixels = vec![i];
-        p.mark(i, NODE);
+        let id = g.nodes.len();
+        let start = g.node_px.len();
+        g.node_px.push(i);
+        marks.node.set(i);
         node_of.insert(i, id);
         if kind == NodeKind::Junction {
             // Touching junction pixels are one junction.
-            let mut queue = VecDeque::from([i]);
+            queue.push_back(i);
             while let Some(j) = queue.pop_front() {
+                let code = p.code(j);
                 for k in 0..8 {
                     let n = p.neighbour(j, k);
-                    if p.px[n] == 1 && !p.marked(n, NODE) && class_of(p, n) == PixelClass::Junction
+                    if code & (1 << k) != 0
+                        && !marks.node.get(n)
+                        && class_of(p, n) == PixelClass::Junction
                     {
-                        p.mark(n, NODE);
+                        marks.node.set(n);
                         node_of.insert(n, id);
-                        pixels.push(n);
+                        g.node_px.push(n);
                         queue.push_back(n);
                     }
                 }
             }
-            pixels.sort_unstable();
+            g.node_px[start..].sort_unstable();
         }
-        nodes.push((kind, pixels));
+        g.nodes.push((kind, start..g.node_px.len()));
     }
-    (node_of, nodes)
+    node_of
 }
 
 /// Ring positions with the edge neighbours first, so a trace does not cut corners.
 const ORDER: [usize; 8] = [0, 2, 4, 6, 1, 3, 5, 7];
 
 /// Follows connectors from `j` (entered from ring position `from`, seen from `j`) to
-/// the node the chain ends at, marking them visited. Returns that node (`None` if the
-/// chain stops short) and the chain's pixels.
+/// the node the chain ends at, marking them visited and appending them to `path`.
+/// Returns that node (`None` if the chain stops short).
 fn trace(
-    p: &mut Padded,
-    node_of: &HashMap<usize, usize>,
+    p: &Padded,
+    marks: &mut Marks,
+    node_of: &NodeOf,
     j: usize,
     from: usize,
-) -> (Option<usize>, Vec<usize>) {
-    let mut path = vec![j];
-    p.mark(j, VISITED);
+    path: &mut Vec<usize>,
+) -> Option<usize> {
+    path.push(j);
+    marks.visited.set(j);
     let (mut cur, mut from) = (j, from);
     loop {
         // A connector has two runs of neighbours around it; leave through the one that
@@ -295,17 +407,15 @@ fn trace(
                 continue;
             }
             let q = p.neighbour(cur, k);
-            if p.marked(q, NODE) {
-                return (node_of.get(&q).copied(), path);
+            if marks.node.get(q) {
+                return node_of.get(&q).copied();
             }
-            if step.is_none() && !p.marked(q, VISITED) {
+            if step.is_none() && !marks.visited.get(q) {
                 step = Some((q, k));
             }
         }
-        let Some((q, k)) = step else {
-            return (None, path);
-        };
-        p.mark(q, VISITED);
+        let (q, k) = step?;
+        marks.visited.set(q);
         path.push(q);
         cur = q;
         from = (k + 4) % 8;
@@ -313,24 +423,26 @@ fn trace(
 }
 
 /// Length of [`polyline`] without building it.
-fn polyline_length(a: &RawNode, cells: &[Cell], b: &RawNode, spec: &GridSpec) -> f64 {
-    let (Some(first), Some(last)) = (cells.first(), cells.last()) else {
-        return (a.position - b.position).norm();
+fn polyline_length(
+    a: Point2<f64>,
+    mut cells: impl Iterator<Item = Cell>,
+    b: Point2<f64>,
+    spec: &GridSpec,
+) -> f64 {
+    let Some(first) = cells.next() else {
+        return (a - b).norm();
     };
     let res = spec.resolution_m();
-    let steps: f64 = cells
-        .windows(2)
-        .map(|w| {
-            if w[0].ix != w[1].ix && w[0].iy != w[1].iy {
-                std::f64::consts::SQRT_2
-            } else {
-                1.0
-            }
-        })
-        .sum();
-    (a.position - spec.cell_center(*first)).norm()
-        + steps * res
-        + (spec.cell_center(*last) - b.position).norm()
+    let (mut steps, mut last) = (0.0, first);
+    for c in cells {
+        steps += if c.ix != last.ix && c.iy != last.iy {
+            std::f64::consts::SQRT_2
+        } else {
+            1.0
+        };
+        last = c;
+    }
+    (a - spec.cell_center(first)).norm() + steps * res + (spec.cell_center(last) - b).norm()
 }
 
 /// For a neighbourhood code and the ring position we arrived from, the neighbours
@@ -391,55 +503,48 @@ pub(crate) fn polyline(
 /// its edges, so a small free blob becomes a segment instead of vanishing.
 pub(crate) fn prune(
     p: &mut Padded,
+    fg: &mut Vec<usize>,
     x0: usize,
     y0: usize,
     spec: &GridSpec,
     min_spur_length_m: f64,
 ) -> (Vec<RawNode>, Vec<RawEdge>) {
-    let mut fg = p.foreground();
     loop {
-        let (nodes, edges) = build(p, &fg, x0, y0, spec);
+        let g = build(p, fg, x0, y0, spec);
         if min_spur_length_m <= 0.0 {
-            return (nodes, edges);
+            return g.into_raw(p, x0, y0);
         }
-        let mut degree = vec![0usize; nodes.len()];
-        for e in &edges {
-            degree[e.a] += 1;
-            degree[e.b] += 1;
+        let mut degree = vec![0usize; g.nodes.len()];
+        for &(a, b, _) in &g.edges {
+            degree[a] += 1;
+            degree[b] += 1;
         }
         // Per junction: its spurs as (length, edge, endpoint node).
         let mut spurs: BTreeMap<usize, Vec<(f64, usize, usize)>> = BTreeMap::new();
-        for (k, e) in edges.iter().enumerate() {
-            let (ka, kb) = (nodes[e.a].kind, nodes[e.b].kind);
-            let (junction, end) = match (ka, kb) {
-                (NodeKind::Endpoint, NodeKind::Junction) => (e.b, e.a),
-                (NodeKind::Junction, NodeKind::Endpoint) => (e.a, e.b),
+        for (k, (&(a, b, _), &length_m)) in g.edges.iter().zip(&g.lengths_m).enumerate() {
+            let (junction, end) = match (g.nodes[a].0, g.nodes[b].0) {
+                (NodeKind::Endpoint, NodeKind::Junction) => (b, a),
+                (NodeKind::Junction, NodeKind::Endpoint) => (a, b),
                 _ => continue,
             };
-            if e.length_m < min_spur_length_m {
-                spurs
-                    .entry(junction)
-                    .or_default()
-                    .push((e.length_m, k, end));
+            if length_m < min_spur_length_m {
+                spurs.entry(junction).or_default().push((length_m, k, end));
             }
         }
-        let mut erase = Vec::new();
+        let mut seeds = Vec::new();
         for (j, mut list) in spurs {
             list.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
             let allowed = degree[j].saturating_sub(2);
             for &(_, k, end) in list.iter().take(allowed) {
-                erase.extend(edges[k].cells.iter().copied());
-                erase.extend(nodes[end].cells.iter().copied());
+                seeds.extend_from_slice(g.edge_pixels(k));
+                seeds.extend_from_slice(g.node_pixels(end));
             }
         }
-        if erase.is_empty() {
-            return (nodes, edges);
+        if seeds.is_empty() {
+            return g.into_raw(p, x0, y0);
         }
-        let mut seeds = Vec::with_capacity(erase.len());
-        for c in erase {
-            let i = p.at(c.ix - x0, c.iy - y0);
+        for &i in &seeds {
             p.clear(i);
-            seeds.push(i);
         }
         p.thin_around(&seeds);
         fg.retain(|&i| p.px[i] == 1);

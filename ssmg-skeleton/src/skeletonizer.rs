@@ -126,12 +126,11 @@ impl Skeletonizer {
                 *dst = u8::from(b);
             }
         }
-        p.compute_codes();
-        p.thin();
+        let mut fg = p.thin();
         let (raw_nodes, raw_edges) =
-            graph::prune(&mut p, 0, 0, &spec, self.config.min_spur_length_m);
+            graph::prune(&mut p, &mut fg, 0, 0, &spec, self.config.min_spur_length_m);
         let mut skeleton = Grid::new(spec, false);
-        paste(&p, &mut skeleton, 0, 0);
+        paste(&p, &fg, &mut skeleton, 0, 0);
         let old: Vec<SkeletonNode> = self
             .graph
             .take()
@@ -142,7 +141,7 @@ impl Skeletonizer {
             nodes: BTreeMap::new(),
             edges: Vec::new(),
         };
-        self.splice(&mut g, raw_nodes, &raw_edges, &old);
+        self.splice(&mut g, raw_nodes, raw_edges, &old);
         self.mask = Some(mask);
         self.graph.insert(g)
     }
@@ -207,13 +206,19 @@ impl Skeletonizer {
         for &i in &new_region.0 {
             let c = spec.cell_at(i);
             let j = p.at(c.ix - x0, c.iy - y0);
-            p.set(j);
+            p.px[j] = 1;
         }
-        p.thin();
-        let (raw_nodes, raw_edges) =
-            graph::prune(&mut p, x0, y0, &spec, self.config.min_spur_length_m);
-        paste(&p, &mut g.skeleton, x0, y0);
-        self.splice(&mut g, raw_nodes, &raw_edges, &removed);
+        let mut fg = p.thin();
+        let (raw_nodes, raw_edges) = graph::prune(
+            &mut p,
+            &mut fg,
+            x0,
+            y0,
+            &spec,
+            self.config.min_spur_length_m,
+        );
+        paste(&p, &fg, &mut g.skeleton, x0, y0);
+        self.splice(&mut g, raw_nodes, raw_edges, &removed);
         self.mask = Some(mask);
         self.graph.insert(g)
     }
@@ -225,7 +230,7 @@ impl Skeletonizer {
         &mut self,
         g: &mut SkeletonGraph,
         nodes: Vec<RawNode>,
-        edges: &[RawEdge],
+        edges: Vec<RawEdge>,
         previous: &[SkeletonNode],
     ) {
         let tol = self.config.id_tolerance_m;
@@ -267,7 +272,7 @@ impl Skeletonizer {
                 a: ids[e.a],
                 b: ids[e.b],
                 polyline_in_world: graph::polyline(&nodes[e.a], &e.cells, &nodes[e.b], &spec),
-                cells: e.cells.clone(),
+                cells: e.cells,
                 length_m: e.length_m,
             });
         }
@@ -285,16 +290,14 @@ impl Skeletonizer {
     }
 }
 
-/// Sets the cells of `grid` where the thinned crop `p` (its pixel (x, y) being cell
-/// (x + x0, y + y0)) has foreground.
-fn paste(p: &Padded, grid: &mut Grid<bool>, x0: usize, y0: usize) {
+/// Sets the cells of `grid` at the foreground pixels `fg` of the thinned crop `p` (its
+/// pixel (x, y) being cell (x + x0, y + y0)).
+fn paste(p: &Padded, fg: &[usize], grid: &mut Grid<bool>, x0: usize, y0: usize) {
     let w = grid.spec().width();
-    for y in 0..p.height {
-        for x in 0..p.width {
-            if p.px[p.at(x, y)] == 1 {
-                grid.data_mut()[(y + y0) * w + x + x0] = true;
-            }
-        }
+    let data = grid.data_mut();
+    for &i in fg {
+        let (x, y) = p.xy(i);
+        data[(y + y0) * w + x + x0] = true;
     }
 }
 

@@ -9,11 +9,16 @@
 //! parallel thinning algorithms", Information and Control 29, 1975), so the skeleton
 //! has one component per free component and one cycle per hole.
 //!
+//! The full thinning runs bit-parallel ([`crate::bits`]); the work-list version here
+//! re-thins around small changes (block fixes, pruned spurs).
+//!
 //! Speed: the neighbourhood is an 8-bit code looked up in tables built at compile time,
 //! the image is padded so there are no bounds checks, and only pixels whose
 //! neighbourhood changed since they were last tested for a direction are tested again.
 //! Because decisions within a sub-iteration use only the state at its start, the
 //! result does not depend on the order pixels are visited.
+
+use crate::bits::Bits;
 
 /// Ring order of the 8-neighbourhood, clockwise from north (y up): N, NE, E, SE, S, SW,
 /// W, NW, as (dx, dy).
@@ -140,10 +145,11 @@ pub(crate) struct Padded {
     /// (width + 2) x (height + 2), row-major, 1 = foreground. Write through
     /// [`Self::set`] and [`Self::clear`], which keep the neighbour codes current.
     pub(crate) px: Vec<u8>,
-    /// Per pixel, packed so the thinning loop touches one place: bits 0..8 the
-    /// neighbourhood code (bit k = ring neighbour k is foreground), bit 8 foreground,
-    /// bits 12..16 "on the list for direction d".
-    hot: Vec<u16>,
+    /// Per pixel, the neighbourhood code: bit k = ring neighbour k is foreground. A
+    /// byte, so a graph build's random walk over it stays in cache.
+    codes: Vec<u8>,
+    /// Per pixel, bit d: on the work list of direction d.
+    listed: Vec<u8>,
     offsets: [isize; 8],
 }
 
@@ -157,28 +163,24 @@ impl Padded {
             height,
             px: vec![0; n],
             allowed: Vec::new(),
-            hot: vec![0; n],
+            codes: vec![0; n],
+            listed: vec![0; n],
             offsets,
         }
     }
 
     /// The foreground pixels in index order (empty 8-pixel words are skipped whole).
+    #[cfg(test)]
     pub(crate) fn foreground(&self) -> Vec<usize> {
         let mut out = Vec::new();
         let chunks = self.px.chunks_exact(8);
         let tail = chunks.remainder();
         for (w, chunk) in chunks.enumerate() {
-            let word = u64::from_ne_bytes(<[u8; 8]>::try_from(chunk).unwrap_or([1; 8]));
-            if word == 0 {
-                continue;
+            let mut m = crate::bits::byte_mask(chunk);
+            while m != 0 {
+                out.push(w * 8 + m.trailing_zeros() as usize);
+                m &= m - 1;
             }
-            out.extend(
-                chunk
-                    .iter()
-                    .enumerate()
-                    .filter(|&(_, &b)| b == 1)
-                    .map(|(k, _)| w * 8 + k),
-            );
         }
         let base = self.px.len() - tail.len();
         out.extend(
@@ -197,33 +199,23 @@ impl Padded {
             return;
         }
         self.px[i] = 1;
-        self.hot[i] |= FG;
         for k in 0..8 {
             // The neighbour in direction k sees this pixel in direction k + 4.
             let j = self.neighbour(i, k);
-            self.hot[j] |= 1 << ((k + 4) % 8);
+            self.codes[j] |= 1 << ((k + 4) % 8);
         }
     }
 
     /// Makes pixel `i` background.
     #[inline]
     pub(crate) fn clear(&mut self, i: usize) {
-        self.px[i] = 0;
-        self.unlink(i);
-    }
-
-    /// Clears pixel `i`'s foreground bit and its bit in each neighbour's code, leaving
-    /// `px` alone (the long thinning run syncs `px` once at the end).
-    #[inline]
-    fn unlink(&mut self, i: usize) {
-        if self.hot[i] & FG == 0 {
+        if self.px[i] == 0 {
             return;
         }
-        self.hot[i] &= !FG;
+        self.px[i] = 0;
         for k in 0..8 {
-            // The neighbour in direction k sees this pixel in direction k + 4.
             let j = self.neighbour(i, k);
-            self.hot[j] &= !(1 << ((k + 4) % 8));
+            self.codes[j] &= !(1 << ((k + 4) % 8));
         }
     }
 
@@ -241,34 +233,7 @@ impl Padded {
 
     #[inline]
     pub(crate) fn code(&self, i: usize) -> u8 {
-        self.hot[i] as u8
-    }
-
-    /// Sets every pixel's neighbourhood code and foreground bit from `px` in one pass
-    /// (after filling `px` directly, cheaper than [`Self::set`] per pixel).
-    pub(crate) fn compute_codes(&mut self) {
-        let w = self.width + 2;
-        self.hot.fill(0);
-        for y in 1..=self.height {
-            let (up, mid, down) = (
-                &self.px[(y + 1) * w..(y + 2) * w],
-                &self.px[y * w..(y + 1) * w],
-                &self.px[(y - 1) * w..y * w],
-            );
-            let out = &mut self.hot[y * w + 1..(y + 1) * w - 1];
-            for (x, o) in out.iter_mut().enumerate() {
-                // x is the padded column minus one; ring: N, NE, E, SE, S, SW, W, NW.
-                let c = up[x + 1]
-                    | up[x + 2] << 1
-                    | mid[x + 2] << 2
-                    | down[x + 2] << 3
-                    | down[x + 1] << 4
-                    | down[x] << 5
-                    | mid[x] << 6
-                    | up[x] << 7;
-                *o = u16::from(c) | (u16::from(mid[x + 1]) << 8);
-            }
-        }
+        self.codes[i]
     }
 
     #[inline]
@@ -276,32 +241,62 @@ impl Padded {
         i.wrapping_add_signed(self.offsets[k])
     }
 
-    /// Thins the foreground in place to a topology-preserving skeleton.
-    pub(crate) fn thin(&mut self) {
-        // Interior pixels are not border pixels in any direction until a neighbour
-        // goes; they are queued then.
-        let mut work = self.foreground();
-        work.retain(|&i| self.code(i) != 0xff);
+    /// Thins the foreground (as `px` has it; the codes need not be current) in place
+    /// to a topology-preserving skeleton, 64 pixels at a time. Returns the skeleton's
+    /// pixels in index order.
+    pub(crate) fn thin(&mut self) -> Vec<usize> {
+        let (w, rows) = (self.width + 2, self.height + 2);
         self.allowed = self.px.clone();
-        self.thin_from(&work, false);
-        // The big run leaves `px` stale for speed; one sequential pass brings it back.
-        for (p, &h) in self.px.iter_mut().zip(&self.hot) {
-            *p = u8::from(h & FG != 0);
+        let mut bits = Bits::pack(&self.px, w, rows);
+        bits.thin();
+        self.px.fill(0);
+        self.codes.fill(0);
+        let mut fg = Vec::new();
+        bits.for_each_set(w, |i| fg.push(i));
+        for &i in &fg {
+            self.set(i);
         }
-        self.finish();
+        self.finish(&mut fg);
+        fg
+    }
+
+    /// The same thinning by work lists alone (the path small re-thinnings take): the
+    /// reference the bit-parallel one is tested against.
+    #[cfg(test)]
+    pub(crate) fn thin_by_lists(&mut self) {
+        self.allowed = self.px.clone();
+        let fg = self.foreground();
+        self.codes.fill(0);
+        self.px.fill(0);
+        for &i in &fg {
+            self.set(i);
+        }
+        let work: Vec<usize> = fg
+            .iter()
+            .copied()
+            .filter(|&i| self.code(i) != 0xff)
+            .collect();
+        self.thin_from(&work);
+        let mut fg = self.foreground();
+        self.finish(&mut fg);
     }
 
     /// Breaks the 2x2 blocks thinning left, thinning around each fix, until none is
     /// left (bounded: a fix keeps the pixel count, and a pass that fixes nothing ends).
-    fn finish(&mut self) {
+    /// `fg`, the foreground in index order, is kept so.
+    fn finish(&mut self, fg: &mut Vec<usize>) {
         let allowed = std::mem::take(&mut self.allowed);
         for _ in 0..16 {
-            let changed = self.break_blocks(&allowed);
+            let changed = self.break_blocks(&allowed, fg);
             if changed.is_empty() {
                 break;
             }
             let work = self.neighbours_of(&changed);
-            self.thin_from(&work, true);
+            self.thin_from(&work);
+            fg.extend(changed);
+            fg.retain(|&i| self.px[i] == 1);
+            fg.sort_unstable();
+            fg.dedup();
         }
         self.allowed = allowed;
     }
@@ -325,12 +320,12 @@ impl Padded {
     /// adding `Q` is the addition of a simple point and deleting `P` afterwards is the
     /// deletion of a simple point: both keep the topology, and the branch that needed
     /// `P` now runs through `Q`. Blocks are visited in index order, so the result is
-    /// deterministic. Returns the pixels it changed (to thin around them again).
-    pub(crate) fn break_blocks(&mut self, allowed: &[u8]) -> Vec<usize> {
+    /// deterministic. `corners`: the foreground in index order. Returns the pixels it
+    /// changed (to thin around them again).
+    pub(crate) fn break_blocks(&mut self, allowed: &[u8], corners: &[usize]) -> Vec<usize> {
         let stride = self.width + 2;
         let mut changed = Vec::new();
-        let corners = self.foreground();
-        for a in corners {
+        for &a in corners {
             // Each block once, by its lowest-index corner; a fix may leave another
             // block at the same corner, so look again until it is gone or stays.
             while self.px[a] == 1 {
@@ -392,12 +387,12 @@ impl Padded {
     pub(crate) fn thin_around(&mut self, removed: &[usize]) {
         // Deleting pixels cannot make a 2x2 block, so no block fix is needed here.
         let work = self.neighbours_of(removed);
-        self.thin_from(&work, true);
+        self.thin_from(&work);
     }
 
-    /// `write_px`: keep `px` current while deleting (small runs); otherwise only the
-    /// foreground bit of `hot` is, and the caller syncs `px`.
-    fn thin_from(&mut self, work: &[usize], write_px: bool) {
+    /// Runs the sub-iterations from the pixels `work` on, testing again only pixels
+    /// whose neighbourhood changed.
+    fn thin_from(&mut self, work: &[usize]) {
         // One list per direction (N, S, E, W) of the pixels to test for it: those whose
         // neighbourhood changed since they were last tested for that direction. The
         // order within a list does not matter: decisions in a sub-iteration only read
@@ -410,17 +405,18 @@ impl Padded {
         while lists.iter().any(|l| !l.is_empty()) {
             for (d, ring) in DIRECTIONS.into_iter().enumerate() {
                 let current = std::mem::take(&mut lists[d]);
-                let listed_bit = listed(d);
-                let border = 1u16 << ring;
+                let listed_bit = 1u8 << d;
+                let border = 1u8 << ring;
                 delete.clear();
                 delete.resize(current.len(), 0);
                 let mut n = 0;
                 for &i in &current {
-                    let h = self.hot[i as usize];
-                    self.hot[i as usize] = h & !listed_bit;
+                    let i = i as usize;
+                    self.listed[i] &= !listed_bit;
+                    let c = self.codes[i];
                     // Branch-free: store always, advance only for a deletable pixel.
-                    let del = h & FG != 0 && h & border == 0 && DELETABLE[usize::from(h as u8)];
-                    delete[n] = i;
+                    let del = self.px[i] != 0 && c & border == 0 && DELETABLE[usize::from(c)];
+                    delete[n] = i as u32;
                     n += usize::from(del);
                 }
                 delete.truncate(n);
@@ -428,10 +424,7 @@ impl Padded {
                 // in this list changes is queued again by that deletion.
                 for &i in &delete {
                     let i = i as usize;
-                    if write_px {
-                        self.px[i] = 0;
-                    }
-                    self.unlink(i);
+                    self.clear(i);
                     for k in 0..8 {
                         let j = self.neighbour(i, k);
                         self.enqueue(j, &mut lists);
@@ -448,64 +441,30 @@ impl Padded {
     /// only when that neighbour is deleted, and is queued again then.)
     #[inline]
     fn enqueue(&mut self, j: usize, lists: &mut [Vec<u32>; 4]) {
-        let h = self.hot[j];
-        if h & FG == 0 {
+        if self.px[j] == 0 {
             return;
         }
-        let mut add = 0u16;
+        let (c, l) = (self.codes[j], self.listed[j]);
+        let mut add = 0u8;
         for (e, list) in lists.iter_mut().enumerate() {
-            let bit = listed(e);
-            if h & (1 << DIRECTIONS[e]) == 0 && h & bit == 0 {
+            let bit = 1u8 << e;
+            if c & (1 << DIRECTIONS[e]) == 0 && l & bit == 0 {
                 list.push(j as u32);
                 add |= bit;
             }
         }
-        self.hot[j] = h | add;
+        self.listed[j] = l | add;
     }
 }
-
-impl Padded {
-    /// Graph-building marks, kept in spare bits of the packed word so a trace reads
-    /// them from the cache lines it already reads the codes from.
-    #[inline]
-    pub(crate) fn mark(&mut self, i: usize, bit: u16) {
-        self.hot[i] |= bit;
-    }
-
-    /// Whether mark `bit` is set on pixel `i`.
-    #[inline]
-    pub(crate) fn marked(&self, i: usize, bit: u16) -> bool {
-        self.hot[i] & bit != 0
-    }
-
-    /// Clears marks `bits` on the pixels `pixels`.
-    pub(crate) fn unmark(&mut self, pixels: &[usize], bits: u16) {
-        for &i in pixels {
-            self.hot[i] &= !bits;
-        }
-    }
-}
-
-/// Mark: the pixel belongs to a graph node.
-pub(crate) const NODE: u16 = 1 << 9;
-/// Mark: a trace has passed the pixel.
-pub(crate) const VISITED: u16 = 1 << 10;
 
 /// The four sub-iteration directions, as ring positions of the neighbour that must be
 /// background: north, south, east, west.
 const DIRECTIONS: [usize; 4] = [0, 4, 2, 6];
 
-/// Bit of [`Padded::hot`] meaning "on the work list of direction `d`".
-const fn listed(d: usize) -> u16 {
-    1 << (12 + d)
-}
-
-/// Foreground bit of [`Padded::hot`].
-const FG: u16 = 1 << 8;
-
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
 
     #[test]
     fn tables_agree_with_simple_cases() {
@@ -533,7 +492,7 @@ mod tests {
                 }
             }
         }
-        p.thin();
+        let _ = p.thin();
         (0..h)
             .map(|r| {
                 (0..w)
@@ -572,6 +531,53 @@ mod tests {
         let n: usize = out.iter().map(|r| r.matches('#').count()).sum();
         // The smallest 8-connected loop around one pixel has 4 pixels; this ring keeps a few more.
         assert!((4..=12).contains(&n), "{out:#?}");
+    }
+
+    /// Random free space: a union of rectangles with speckle (single pixels flipped),
+    /// wider than one 64-pixel word so word boundaries are crossed.
+    fn random_mask() -> impl Strategy<Value = (usize, usize, Vec<u8>)> {
+        (8usize..150, 4usize..50).prop_flat_map(|(w, h)| {
+            let rects = proptest::collection::vec((0..w, 0..h, 1..w, 1..h), 1..8);
+            let flips = proptest::collection::vec((0..w, 0..h), 0..40);
+            (Just(w), Just(h), rects, flips).prop_map(|(w, h, rects, flips)| {
+                let mut m = vec![0u8; w * h];
+                for (x, y, rw, rh) in rects {
+                    for yy in y..(y + rh).min(h) {
+                        for xx in x..(x + rw).min(w) {
+                            m[yy * w + xx] = 1;
+                        }
+                    }
+                }
+                for (x, y) in flips {
+                    m[y * w + x] ^= 1;
+                }
+                (w, h, m)
+            })
+        })
+    }
+
+    fn padded(w: usize, h: usize, m: &[u8]) -> Padded {
+        let mut p = Padded::new(w, h);
+        for y in 0..h {
+            for x in 0..w {
+                let i = p.at(x, y);
+                p.px[i] = m[y * w + x];
+            }
+        }
+        p
+    }
+
+    proptest! {
+        #[test]
+        fn bit_parallel_thinning_equals_the_work_list_thinning((w, h, m) in random_mask()) {
+            let mut bits = padded(w, h, &m);
+            let fg = bits.thin();
+            prop_assert_eq!(fg, bits.foreground());
+            let mut lists = padded(w, h, &m);
+            lists.thin_by_lists();
+            prop_assert_eq!(&bits.px, &lists.px);
+            prop_assert_eq!(&bits.codes, &lists.codes);
+        }
     }
 
     #[test]
