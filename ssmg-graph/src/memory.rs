@@ -171,7 +171,7 @@ impl Memory {
         let dirty = self.occupancy.take_dirty();
         let spec = *self.occupancy.spec();
         if dirty.is_some() || self.needs_full || self.free.spec() != &spec {
-            let nav = self.occupancy.navigable_mask();
+            let nav = self.occupancy.navigable().clone();
             let margin =
                 ((self.config.occupancy.agent_radius_m / spec.resolution_m()).ceil() as usize) + 2;
             let rect = if self.needs_full {

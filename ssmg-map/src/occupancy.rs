@@ -212,6 +212,9 @@ pub struct OccupancyGrid {
     dirty: Option<CellRect>,
     observed_rect: Option<CellRect>,
     rays: RayCache,
+    // The navigable mask as of the last `navigable` call, and what changed since.
+    nav: Option<Grid<bool>>,
+    nav_dirty: Option<CellRect>,
 }
 
 impl OccupancyGrid {
@@ -229,6 +232,8 @@ impl OccupancyGrid {
             dirty: None,
             observed_rect: None,
             rays: RayCache::default(),
+            nav: None,
+            nav_dirty: None,
         })
     }
 
@@ -433,7 +438,69 @@ impl OccupancyGrid {
     }
 
     fn mark_dirty(&mut self, c: Cell) {
-        include(&mut self.dirty, c);
+        self.mark_rect_dirty(CellRect::from_cell(c));
+    }
+
+    /// Marks `rect` changed for both consumers: [`Self::take_dirty`] and the cached
+    /// navigable mask.
+    fn mark_rect_dirty(&mut self, rect: CellRect) {
+        for d in [&mut self.dirty, &mut self.nav_dirty] {
+            *d = Some(d.map_or(rect, |r| r.union(rect)));
+        }
+    }
+
+    /// The navigable mask ([`Self::navigable_mask`]), kept up to date incrementally:
+    /// only cells within the clearance of a cell whose state changed since the last
+    /// call are recomputed. Use it when asking every step; the result equals
+    /// [`Self::navigable_mask`].
+    pub fn navigable(&mut self) -> &Grid<bool> {
+        let stale = self.nav.as_ref().is_none_or(|n| n.spec() != &self.spec);
+        if stale {
+            self.nav = Some(self.navigable_mask());
+            self.nav_dirty = None;
+        } else if let Some(rect) = self.nav_dirty.take()
+            && let Some(mut nav) = self.nav.take()
+        {
+            self.update_navigable(&mut nav, rect);
+            self.nav = Some(nav);
+        }
+        self.nav.get_or_insert_with(|| Grid::new(self.spec, false))
+    }
+
+    /// Recomputes `nav` where a change inside `changed` can reach: cells within the
+    /// clearance of it, from the occupied cells within twice that. Outside the inner
+    /// window neither a cell's state nor any occupied cell near it changed.
+    fn update_navigable(&self, nav: &mut Grid<bool>, changed: CellRect) {
+        let clearance = self.config.agent_radius_m + self.spec.resolution_m() / 2.0;
+        let reach = (clearance / self.spec.resolution_m()).ceil() as usize + 1;
+        let inner = changed.expanded(reach, &self.spec);
+        let outer = changed.expanded(2 * reach, &self.spec);
+        let (ow, oh) = (outer.width(), outer.height());
+        let Ok(window) = GridSpec::new(self.spec.resolution_m(), [0.0, 0.0], ow, oh) else {
+            *nav = self.navigable_mask();
+            return;
+        };
+        let w = self.spec.width();
+        let mut occupied = Vec::with_capacity(ow * oh);
+        for iy in outer.min_iy..=outer.max_iy {
+            occupied.extend(
+                (outer.min_ix..=outer.max_ix)
+                    .map(|ix| self.state_index(iy * w + ix) == CellState::Occupied),
+            );
+        }
+        let Ok(occupied) = Grid::from_vec(window, occupied) else {
+            *nav = self.navigable_mask();
+            return;
+        };
+        let dist = crate::distance_transform_m(&occupied);
+        let clearance = clearance as f32;
+        for iy in inner.min_iy..=inner.max_iy {
+            for ix in inner.min_ix..=inner.max_ix {
+                let i = iy * w + ix;
+                let d = dist.data()[(iy - outer.min_iy) * ow + ix - outer.min_ix];
+                nav.data_mut()[i] = self.state_index(i) == CellState::Free && d >= clearance;
+            }
+        }
     }
 
     /// Grows the grid (keeping its contents) so the disk of `radius_m` around the point
@@ -460,7 +527,7 @@ impl OccupancyGrid {
         let (dx, dy) = growth_offset(&spec, &old);
         self.observed_rect = self.observed_rect.map(|r| r.shifted(dx, dy));
         self.spec = spec;
-        self.dirty = Some(spec.full_rect());
+        self.mark_rect_dirty(spec.full_rect());
         Ok(true)
     }
 
@@ -503,7 +570,9 @@ impl OccupancyGrid {
         let miss_stamp = self.frame * 2;
         let mut footprint = Vec::with_capacity(8192);
         let mut hits = 0usize;
-        let mut dirty = self.dirty;
+        // Cells whose state this frame changes (evidence that keeps a state is not a
+        // change for what is derived from states).
+        let mut dirty: Option<CellRect> = None;
         let mut observed_rect = self.observed_rect;
         // Pass 1, row-major for the cache: hits, and each column's farthest endpoint.
         let cols: Vec<usize> = (0..dw).step_by(stride).collect();
@@ -559,12 +628,15 @@ impl OccupancyGrid {
                         if i != last_hit && self.stamp[i] != hit_stamp {
                             last_hit = i;
                             self.stamp[i] = hit_stamp;
+                            let before = self.state_index(i);
                             self.log_odds[i] =
                                 (self.log_odds[i] + cfg.log_odds_hit).min(cfg.log_odds_max);
                             self.observed[i] = true;
                             self.seen_low[i] = true;
                             let c = Cell::new(ix as usize, iy as usize);
-                            include(&mut dirty, c);
+                            if self.state_index(i) != before {
+                                include(&mut dirty, c);
+                            }
                             include(&mut observed_rect, c);
                             footprint.push((c, self.rays.angle[u]));
                             hits += 1;
@@ -624,6 +696,7 @@ impl OccupancyGrid {
                         }
                     }
                     self.stamp[i] = miss_stamp;
+                    let before = self.state_index(i);
                     self.log_odds[i] = (self.log_odds[i] + cfg.log_odds_miss).max(cfg.log_odds_min);
                     self.observed[i] = true;
                     if !self.seen_low[i] {
@@ -633,13 +706,17 @@ impl OccupancyGrid {
                         self.seen_low[i] = r >= blind && r <= near_hit;
                     }
                     let c = Cell::new(ix as usize, iy as usize);
-                    include(&mut dirty, c);
+                    if self.state_index(i) != before {
+                        include(&mut dirty, c);
+                    }
                     include(&mut observed_rect, c);
                     footprint.push((c, angle));
                 }
             }
         }
-        self.dirty = dirty;
+        if let Some(d) = dirty {
+            self.mark_rect_dirty(d);
+        }
         self.observed_rect = observed_rect;
         Ok(FrameFootprint {
             spec,

@@ -334,6 +334,34 @@ proptest! {
     }
 
     #[test]
+    fn the_incremental_navigable_mask_equals_a_fresh_one(
+        boxes in proptest::collection::vec((0.0f32..6.0, 0.0f32..5.0, 0.1f32..1.2, 0.1f32..1.2), 1..6),
+        poses in proptest::collection::vec((0.5f64..5.5, 0.5f64..4.5, -3.2f64..3.2), 1..8),
+        edits in proptest::collection::vec((0usize..200, 0usize..200, 0u8..3), 0..20),
+    ) {
+        let mut scene = BoxScene { boxes: vec![] };
+        for (k, &(x, y, w, d)) in boxes.iter().enumerate() {
+            scene = scene.with_box(Vec3::new(x, y, 0.0), Vec3::new(x + w, y + d, 1.0), k as u32 + 1);
+        }
+        let k = small_camera();
+        // A small grid so that frames make it grow: growth must recompute everything.
+        let small = GridSpec::centered(0.05, [3.0, 2.5], 60).unwrap();
+        let mut occ = OccupancyGrid::new(small, OccupancyConfig::default()).unwrap();
+        for (step, &(x, y, yaw)) in poses.iter().enumerate() {
+            let (f, _) = frame(&scene, &k, [x, y], yaw);
+            occ.integrate(&f).unwrap();
+            if let Some(&(ix, iy, s)) = edits.get(step) {
+                let spec = *occ.spec();
+                let c = Cell::new(ix % spec.width(), iy % spec.height());
+                let state = [CellState::Free, CellState::Occupied, CellState::Unknown][usize::from(s)];
+                occ.set_state(c, state).unwrap();
+            }
+            let fresh = occ.navigable_mask();
+            prop_assert_eq!(occ.navigable(), &fresh, "after pose {}", step);
+        }
+    }
+
+    #[test]
     fn any_depth_never_panics(values in proptest::collection::vec(any_depth(), 24 * 18), yaw in -3.2f64..3.2) {
         let depth = DepthImage::new(24, 18, values).unwrap();
         let f = DepthFrame::new(depth, small_camera(), world_from_camera_on_base([0.0, 0.0], yaw, 1.31, 0.2)).unwrap();
@@ -469,6 +497,44 @@ fn occupancy_evidence_round_trips_and_rejects_bad_saves() {
         (vec![cfg.log_odds_max + 1.0; n], vec![true; n]),
     ] {
         assert!(OccupancyGrid::from_evidence(s, cfg, lo, obs).is_err());
+    }
+}
+
+#[test]
+fn evidence_that_keeps_every_state_marks_nothing_dirty() {
+    // A wall in front: once its cells and the floor before it have settled, seeing the
+    // same again changes no state, so nothing derived from states needs recomputing.
+    let scene =
+        BoxScene { boxes: vec![] }.with_box(Vec3::new(4.0, -2.0, 0.0), Vec3::new(4.2, 7.0, 2.0), 1);
+    let k = small_camera();
+    let (f, _) = frame(&scene, &k, [1.0, 2.5], 0.0);
+    let mut occ = OccupancyGrid::new(spec(), OccupancyConfig::default()).unwrap();
+    occ.integrate(&f).unwrap();
+    assert!(occ.take_dirty().is_some());
+    for _ in 0..20 {
+        occ.integrate(&f).unwrap();
+    }
+    let _ = occ.take_dirty();
+    occ.integrate(&f).unwrap();
+    assert_eq!(occ.take_dirty(), None);
+    // A new obstacle is a change again.
+    let scene = scene.with_box(Vec3::new(2.5, 2.3, 0.0), Vec3::new(2.8, 2.7, 1.0), 2);
+    let (f, _) = frame(&scene, &k, [1.0, 2.5], 0.0);
+    let before = occ.state_grid();
+    // Settled free cells need a few hits to turn occupied.
+    for _ in 0..10 {
+        occ.integrate(&f).unwrap();
+    }
+    let dirty = occ.take_dirty().unwrap();
+    let after = occ.state_grid();
+    let spec = *occ.spec();
+    let changed: Vec<Cell> = (0..spec.len())
+        .filter(|&i| before.data()[i] != after.data()[i])
+        .map(|i| spec.cell_at(i))
+        .collect();
+    assert!(changed.iter().any(|&c| after[c] == CellState::Occupied));
+    for c in changed {
+        assert!(dirty.contains(c), "{dirty:?} misses {c:?}");
     }
 }
 

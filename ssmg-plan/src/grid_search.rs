@@ -40,20 +40,53 @@ impl PartialOrd for Entry {
     }
 }
 
-/// The neighbours of cell index `i` reachable in one move, with the move's cost in
-/// cells.
-fn neighbours(nav: &Grid<bool>, i: usize) -> impl Iterator<Item = (usize, f32)> + '_ {
+/// Calls `f` with each neighbour of cell index `i` reachable in one move and the
+/// move's cost in cells, in the order of [`MOVES`].
+#[inline]
+fn for_each_neighbour(nav: &Grid<bool>, i: usize, mut f: impl FnMut(usize, f32)) {
     let s = nav.spec();
-    let (w, h) = (s.width() as i64, s.height() as i64);
-    let (x, y) = ((i % s.width()) as i64, (i / s.width()) as i64);
-    let free = move |x: i64, y: i64| {
-        x >= 0 && y >= 0 && x < w && y < h && nav.data()[(y * w + x) as usize]
-    };
-    MOVES.iter().filter_map(move |&(dx, dy, c)| {
-        let (nx, ny) = (x + dx, y + dy);
-        let ok = free(nx, ny) && (dx == 0 || dy == 0 || (free(x + dx, y) && free(x, y + dy)));
-        ok.then_some(((ny * w + nx) as usize, c))
-    })
+    let (w, h) = (s.width(), s.height());
+    let (x, y) = (i % w, i / w);
+    let d = nav.data();
+    if x > 0 && y > 0 && x + 1 < w && y + 1 < h {
+        // Interior cell (almost all of them): no bounds to check.
+        let (e, west, n, south) = (d[i + 1], d[i - 1], d[i + w], d[i - w]);
+        let diag = std::f32::consts::SQRT_2;
+        if e {
+            f(i + 1, 1.0);
+        }
+        if west {
+            f(i - 1, 1.0);
+        }
+        if n {
+            f(i + w, 1.0);
+        }
+        if south {
+            f(i - w, 1.0);
+        }
+        if e && n && d[i + w + 1] {
+            f(i + w + 1, diag);
+        }
+        if e && south && d[i - w + 1] {
+            f(i - w + 1, diag);
+        }
+        if west && n && d[i + w - 1] {
+            f(i + w - 1, diag);
+        }
+        if west && south && d[i - w - 1] {
+            f(i - w - 1, diag);
+        }
+        return;
+    }
+    let (wi, hi) = (w as i64, h as i64);
+    let (xi, yi) = (x as i64, y as i64);
+    let free = |x: i64, y: i64| x >= 0 && y >= 0 && x < wi && y < hi && d[(y * wi + x) as usize];
+    for &(dx, dy, c) in &MOVES {
+        let (nx, ny) = (xi + dx, yi + dy);
+        if free(nx, ny) && (dx == 0 || dy == 0 || (free(xi + dx, yi) && free(xi, yi + dy))) {
+            f((ny * wi + nx) as usize, c);
+        }
+    }
 }
 
 /// Path lengths in metres from `source` to every cell (`f32::INFINITY` where
@@ -71,15 +104,38 @@ pub fn distance_field_m(nav: &Grid<bool>, source: Cell) -> Vec<f32> {
         if d > dist[i] {
             continue;
         }
-        for (j, c) in neighbours(nav, i) {
+        for_each_neighbour(nav, i, |j, c| {
             let nd = d + c * res;
             if nd < dist[j] {
                 dist[j] = nd;
                 heap.push(Entry(nd, j));
             }
-        }
+        });
     }
     dist
+}
+
+/// The cells reachable from `source` by the same moves as [`distance_field_m`] (all
+/// false if `source` is not navigable): the finite cells of that field, by a flood
+/// fill that costs a fraction of it. Use it when only "can the robot get there"
+/// matters.
+pub fn reachable_from(nav: &Grid<bool>, source: Cell) -> Grid<bool> {
+    let s = *nav.spec();
+    let mut seen = Grid::new(s, false);
+    let Some(src) = s.index(source).filter(|&i| nav.data()[i]) else {
+        return seen;
+    };
+    seen.data_mut()[src] = true;
+    let mut stack = vec![src];
+    while let Some(i) = stack.pop() {
+        for_each_neighbour(nav, i, |j, _| {
+            if !seen.data()[j] {
+                seen.data_mut()[j] = true;
+                stack.push(j);
+            }
+        });
+    }
+    seen
 }
 
 /// A path on the grid.
@@ -144,14 +200,15 @@ pub fn astar(nav: &Grid<bool>, start: Cell, goal: Cell) -> Result<GridPath, Plan
             });
         }
         closed[i] = true;
-        for (j, c) in neighbours(nav, i) {
-            let ng = g[i] + c * res;
+        let g_here = g[i];
+        for_each_neighbour(nav, i, |j, c| {
+            let ng = g_here + c * res;
             if ng < g[j] {
                 g[j] = ng;
                 came[j] = i;
                 open.push(Entry(ng + h(j), j));
             }
-        }
+        });
     }
     Err(PlanError::NoPath)
 }

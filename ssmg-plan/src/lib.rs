@@ -9,7 +9,8 @@
 //!   Each takes a [`Budget`] and reports a [`SolveStatus`].
 //! - [`geodesic_matrix`] / [`graph_matrix`]: distances on the navigable grid or along a
 //!   graph (the skeleton), unreachable pairs reported as `None`.
-//! - [`astar`] on the navigable grid, [`nearest_navigable`] for a blocked goal,
+//! - [`astar`] on the navigable grid, [`reachable_from`] for what the robot can get to,
+//!   [`nearest_navigable`] for a blocked goal,
 //!   [`lookahead`] along a path, [`smooth_path`] as a clarabel QP that stays navigable.
 //!
 //! ```
@@ -34,7 +35,9 @@ pub mod testing;
 
 pub use distance::{DistanceMatrix, euclidean_matrix, geodesic_matrix, graph_matrix};
 pub use error::PlanError;
-pub use grid_search::{GridPath, astar, distance_field_m, lookahead, nearest_navigable};
+pub use grid_search::{
+    GridPath, astar, distance_field_m, lookahead, nearest_navigable, reachable_from,
+};
 pub use problem::{Problem, TOLERANCE, softmax};
 pub use smooth::{SmoothConfig, SmoothStatus, SmoothedPath, smooth_path};
 pub use solver::{

@@ -8,7 +8,8 @@ use proptest::prelude::*;
 use ssmg_map::{Cell, Grid, GridSpec};
 use ssmg_plan::{
     Budget, Exact, LongHorizon, Problem, SmoothConfig, Tour, TwoOpt, VisitOrderSolver, astar,
-    euclidean_matrix, nearest_neighbour, probability_per_distance, smooth_path, solver_by_name,
+    distance_field_m, euclidean_matrix, nearest_neighbour, probability_per_distance,
+    reachable_from, smooth_path, solver_by_name,
 };
 
 /// Points in a 30 m square, beliefs in [0, 10], tau = 2 (the quality-report setting).
@@ -118,6 +119,22 @@ proptest! {
                 prop_assert!(path.length_m >= best - 1e-6);
             }
             Err(_) => prop_assert!(!nav[start] || !nav[goal] || brute[spec.index(goal).unwrap()].is_infinite()),
+        }
+    }
+
+    #[test]
+    fn reachable_cells_are_the_finite_distances(
+        w in 3usize..14, h in 3usize..14, bits in prop::collection::vec(prop::bool::weighted(0.6), 196), s in 0usize..196,
+    ) {
+        let spec = GridSpec::new(0.1, [0.0, 0.0], w, h).unwrap();
+        let nav = Grid::from_vec(spec, bits[..w * h].to_vec()).unwrap();
+        let start = spec.cell_at(s % (w * h));
+        let brute = bellman_ford(&nav, start);
+        let reach = reachable_from(&nav, start);
+        let field = distance_field_m(&nav, start);
+        for i in 0..w * h {
+            prop_assert_eq!(reach.data()[i], brute[i].is_finite(), "cell {}", i);
+            prop_assert_eq!(field[i].is_finite(), brute[i].is_finite(), "cell {}", i);
         }
     }
 

@@ -10,8 +10,7 @@ use ssmg_map::{
     RelevanceScorer, ValueMap, frontiers,
 };
 use ssmg_plan::{
-    Problem, VisitOrderSolver, astar, distance_field_m, geodesic_matrix, lookahead,
-    nearest_navigable,
+    Problem, VisitOrderSolver, astar, geodesic_matrix, lookahead, nearest_navigable, reachable_from,
 };
 use ssmg_skeleton::NodeId;
 use ssmg_vlm::{
@@ -613,7 +612,7 @@ impl Navigator {
             self.memory.refresh();
             self.nav = self.memory.free_mask().clone();
         } else {
-            self.nav = self.memory.occupancy().navigable_mask();
+            self.nav.clone_from(self.memory.occupancy_mut().navigable());
         }
     }
 
@@ -794,18 +793,16 @@ impl Navigator {
     }
 
     fn explore(&mut self) -> Result<Option<Command>, PolicyError> {
-        // Frontier points the robot can reach now (one distance field from here).
+        // Frontier points the robot can reach now (one flood fill from here).
         let spec = *self.nav.spec();
-        let field = self.start_cell().map(|c| distance_field_m(&self.nav, c));
+        let reach = self.start_cell().map(|c| reachable_from(&self.nav, c));
         let points: Vec<Point2<f64>> = self
             .frontier_points()
             .into_iter()
             .filter(|p| {
-                field.as_ref().is_some_and(|f| {
-                    spec.cell_of(*p)
-                        .and_then(|c| spec.index(c))
-                        .is_some_and(|i| f[i].is_finite())
-                })
+                reach
+                    .as_ref()
+                    .is_some_and(|r| spec.cell_of(*p).is_some_and(|c| r[c]))
             })
             .collect();
         if points.is_empty() {
