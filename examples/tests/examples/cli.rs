@@ -73,6 +73,10 @@ fn skeleton_bad_file_exits_2_with_one_line() {
         assert_eq!(err.trim_end().lines().count(), 1, "{err}");
         assert!(err.contains("m.pgm") || err.contains("x.yaml"), "{err}");
     }
+    // Each cause once (the operating system's message used to be printed twice).
+    let out = ssmg(&["skeleton", "--map", "/nonexistent/x.yaml"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(err.matches("os error").count(), 1, "{err}");
     std::fs::remove_dir_all(&dir).ok();
 }
 
