@@ -8,8 +8,8 @@ use proptest::prelude::*;
 use ssmg_map::{Cell, Grid, GridSpec};
 use ssmg_plan::{
     Budget, Exact, LongHorizon, Problem, SmoothConfig, Tour, TwoOpt, VisitOrderSolver, astar,
-    distance_field_m, euclidean_matrix, nearest_neighbour, probability_per_distance,
-    reachable_from, smooth_path, solver_by_name,
+    distance_field_m, euclidean_matrix, nearest_navigable, nearest_neighbour,
+    probability_per_distance, reachable_from, smooth_path, solver_by_name,
 };
 
 /// Points in a 30 m square, beliefs in [0, 10], tau = 2 (the quality-report setting).
@@ -249,6 +249,47 @@ fn room_with_boxes(seed: u64) -> (Grid<bool>, Grid<bool>) {
     )
     .unwrap();
     (free, nav)
+}
+
+#[test]
+fn regression_a_target_beside_a_cut_off_pocket_snaps_into_the_robots_region() {
+    // The navigator used to snap a target to its nearest navigable cell, which here is
+    // in a pocket walled off from the robot: A* then failed and the target was given
+    // up, although navigable cells the robot can reach lie almost as close. Snapping
+    // within the robot's reachable region finds those.
+    // Top row is y = 6. The robot's region is at the top; `#` is not navigable (walls
+    // and the inflation band); T is the target object; below it, a cut-off pocket.
+    let rows = [
+        "..........",
+        "..........",
+        "##########",
+        "####T#####",
+        "###...####",
+        "##########",
+    ];
+    let (w, h) = (rows[0].len(), rows.len());
+    let spec = GridSpec::new(0.1, [0.0, 0.0], w, h).unwrap();
+    let mut nav = Grid::new(spec, false);
+    let mut target = Cell::new(0, 0);
+    for (r, row) in rows.iter().enumerate() {
+        for (x, ch) in row.chars().enumerate() {
+            let c = Cell::new(x, h - 1 - r);
+            nav[c] = ch == '.';
+            if ch == 'T' {
+                target = c;
+            }
+        }
+    }
+    let robot = Cell::new(8, 5);
+    let naive = nearest_navigable(&nav, target, 4).unwrap();
+    assert!(
+        astar(&nav, robot, naive).is_err(),
+        "the naive cell should be cut off"
+    );
+    let reach = reachable_from(&nav, robot);
+    let snapped = nearest_navigable(&reach, target, 4).unwrap();
+    assert!(astar(&nav, robot, snapped).is_ok());
+    assert!(nav[snapped]);
 }
 
 #[test]

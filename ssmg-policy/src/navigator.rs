@@ -258,6 +258,9 @@ pub struct Navigator {
     progress: Option<Progress>,
     events: Vec<NavEvent>,
     nav: Grid<bool>,
+    // The cells reachable from the robot over `nav`, computed at most once per step
+    // (`None` until asked for after `nav` changed).
+    reach: std::cell::OnceCell<Option<Grid<bool>>>,
     pose: Pose2,
     hfov_rad: f64,
     path: Vec<Point2<f64>>,
@@ -325,6 +328,7 @@ impl Navigator {
             progress: None,
             events: Vec::new(),
             nav,
+            reach: std::cell::OnceCell::new(),
             pose: Pose2::default(),
             hfov_rad: 79f64.to_radians(),
             path: Vec::new(),
@@ -611,8 +615,10 @@ impl Navigator {
             // The refresh computed this step's navigable mask already.
             self.memory.refresh();
             self.nav = self.memory.free_mask().clone();
+            self.reach = std::cell::OnceCell::new();
         } else {
             self.nav.clone_from(self.memory.occupancy_mut().navigable());
+            self.reach = std::cell::OnceCell::new();
         }
     }
 
@@ -1246,9 +1252,17 @@ impl Navigator {
         }
         let spec = *self.nav.spec();
         let snap = (self.config.stop_distance_m / spec.resolution_m()).ceil() as usize;
+        // A reachable cell within the stop distance of the centre; failing that, one
+        // within twice that, but only for an object with no navigable cell near it at
+        // all (a large one): navigable cells near it that the robot cannot reach mean
+        // it stands where the robot cannot go (behind a window, say).
         let goal_cell = spec.cell_of(centre).and_then(|c| {
-            nearest_navigable(&self.nav, c, snap)
-                .or_else(|| nearest_navigable(&self.nav, c, 2 * snap))
+            self.nearest_reachable(c, snap).or_else(|| {
+                nearest_navigable(&self.nav, c, snap)
+                    .is_none()
+                    .then(|| self.nearest_reachable(c, 2 * snap))
+                    .flatten()
+            })
         });
         let Some(goal_cell) = goal_cell else {
             return self.give_up_object(
@@ -1323,6 +1337,17 @@ impl Navigator {
             .and_then(|c| nearest_navigable(&self.nav, c, r))
     }
 
+    /// The navigable cell nearest `cell` within `radius` cells that the robot can
+    /// reach: a target's nearest navigable cell may lie in a pocket the inflation cut
+    /// off (behind an object, in a corner), which A* would then fail to reach and the
+    /// target be given up although cells around it are reachable.
+    fn nearest_reachable(&self, cell: Cell, radius: usize) -> Option<Cell> {
+        let reach = self
+            .reach
+            .get_or_init(|| self.start_cell().map(|s| reachable_from(&self.nav, s)));
+        nearest_navigable(reach.as_ref()?, cell, radius)
+    }
+
     /// One step of waypoint navigation toward a point.
     fn go_to(&mut self, goal: Point2<f64>) -> Go {
         let here = self.pose.position();
@@ -1339,7 +1364,7 @@ impl Navigator {
         };
         let Some(end) = spec
             .cell_of(goal)
-            .and_then(|c| nearest_navigable(&self.nav, c, snap(0.5)))
+            .and_then(|c| self.nearest_reachable(c, snap(0.5)))
         else {
             return Go::Failed(
                 RecoveryKind::Unreachable,

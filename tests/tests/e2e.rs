@@ -132,6 +132,15 @@ fn episode(world: World, seed: u64, tag: &str) -> (usize, usize) {
     }
     std::fs::remove_file(&path).unwrap();
     let ok = records.iter().filter(|r| r.success).count();
+    // The robot stops only at an object it holds in memory: a success without the
+    // target in the object map would mean the diagnostic is wrong.
+    for r in records.iter().filter(|r| r.success) {
+        assert!(
+            r.target_in_memory,
+            "{tag}: subtask {} succeeded with no target in memory",
+            r.index
+        );
+    }
     eprintln!("{tag}: {ok}/{} subtasks succeeded", records.len());
     (ok, records.len())
 }

@@ -158,6 +158,11 @@ pub struct SubtaskRecord {
     /// The navigator's reason for its last stage change (why it stopped).
     #[serde(default)]
     pub end_reason: String,
+    /// Whether, when the subtask ended, the navigator's object map held an instance of
+    /// the goal's category within 0.5 m (on the floor plane) of a target: it tells a
+    /// failure to perceive the target from a failure to choose it.
+    #[serde(default)]
+    pub target_in_memory: bool,
 }
 
 /// Callbacks while an episode runs (logging, progress).
@@ -251,6 +256,25 @@ pub fn geodesic_to_nearest(nav: &Grid<bool>, from: Point2<f64>, targets: &[Point
         + snap
 }
 
+/// Whether the navigator's object map holds an instance of the goal's category within
+/// 0.5 m, on the floor plane, of one of the goal's targets.
+fn in_memory(world: &World, goal: &TaskGoal, nav: &Navigator) -> bool {
+    let gap = |a: (f32, f32), b: (f32, f32)| (a.0 - b.1).max(b.0 - a.1).max(0.0);
+    goal.targets
+        .iter()
+        .filter_map(|&t| world.objects.get(t as usize))
+        .any(|o| {
+            nav.memory()
+                .objects_of_category(&goal.goal.category)
+                .flat_map(|m| m.member_boxes().iter())
+                .any(|b| {
+                    let dx = gap((b.min.x, b.max.x), (o.min.x, o.max.x));
+                    let dy = gap((b.min.y, b.max.y), (o.min.y, o.max.y));
+                    dx.hypot(dy) <= 0.5
+                })
+        })
+}
+
 /// Runs every subtask of an episode with one navigator (memory kept between
 /// subtasks), scoring each.
 pub fn run_episode(
@@ -285,6 +309,7 @@ pub fn run_episode(
             }
         };
         let stop_distance_m = geodesic_to_nearest(&truth, base.pose().position(), &goal.viewpoints);
+        let target_in_memory = in_memory(&episode.world, goal, nav);
         let success = end == SubtaskEnd::Stopped && stop_distance_m <= sim.success_radius_m;
         let path_m = base.travelled_m() - travelled0;
         let spl = if success && shortest_m.is_finite() {
@@ -312,6 +337,7 @@ pub fn run_episode(
                 SubtaskEnd::BudgetExhausted => "budget".into(),
             },
             end_reason,
+            target_in_memory,
         };
         observer.subtask_ended(&record, nav, base);
         out.push(record);
