@@ -1,13 +1,21 @@
 #!/usr/bin/env python3
 """Markdown tables from `ssmg eval --json` outputs.
 
-Usage: python3 docs/bench/results_table.py RESULT.json [RESULT.json ...]
-Each file is the one JSON object `ssmg eval --json` printed for one method.
+Usage: python3 docs/bench/results_table.py [LABEL=]RESULT.json [[LABEL=]RESULT.json ...]
+Each file is the one JSON object `ssmg eval --json` printed for one method; LABEL, when
+given, names the row instead of the method (for runs of one method with different
+settings).
 """
 import json
 import sys
 
-rows = [json.load(open(p)) for p in sys.argv[1:]]
+rows = []
+for arg in sys.argv[1:]:
+    label, _, path = arg.rpartition("=")
+    r = json.load(open(path))
+    if label:
+        r["method"] = label
+    rows.append(r)
 print("| method | episodes | subtasks | s-SR | e-SR | SPL | object SR / SPL | description SR / SPL | image SR / SPL | VLM calls / subtask |")
 print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
 for r in rows:

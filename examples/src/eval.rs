@@ -100,8 +100,9 @@ pub fn world_of(floorplan: &str, seed: u64) -> Result<World, EvalError> {
 
 /// Generates `n` episodes cycling over `floorplans`, `subtasks` goals each (drawn from
 /// the range per episode), goal kinds cycling over `kinds` from a seeded offset.
-/// Floorplans too small for an episode are skipped for that episode (another seed is
-/// tried, up to 20 times).
+/// A floorplan that cannot host the episode (too few objects far enough apart, in 20
+/// world seeds) passes it to the next floorplan of the cycle; an error only if none
+/// can.
 pub fn generate_set(
     floorplans: &[String],
     n: usize,
@@ -109,48 +110,55 @@ pub fn generate_set(
     subtasks: (usize, usize),
     kinds: &[GoalKind],
 ) -> Result<EpisodeSet, EvalError> {
+    if floorplans.is_empty() {
+        return Err(EvalError::Episodes("no floorplans".into()));
+    }
     let camera = Camera::new(160, 120).map_err(|e| EvalError::Episodes(e.to_string()))?;
     let mut rng = Rng::stream(seed, "episodes");
     let mut episodes = Vec::with_capacity(n);
     for id in 0..n {
-        let fp = floorplans
-            .get(id % floorplans.len().max(1))
-            .ok_or_else(|| EvalError::Episodes("no floorplans".into()))?;
         let count = subtasks.0 + rng.below(subtasks.1 - subtasks.0 + 1);
         let mut kinds_here: Vec<GoalKind> = kinds.to_vec();
         let off = rng.below(kinds_here.len().max(1));
         kinds_here.rotate_left(off);
         let mut made = None;
-        for attempt in 0..20u64 {
-            let world_seed = seed
-                .wrapping_mul(1000)
-                .wrapping_add(id as u64 * 20 + attempt);
-            let world = Arc::new(world_of(fp, world_seed)?);
-            if let Some(ep) = make_episode(world.clone(), world_seed, count, &kinds_here, &camera) {
-                let subtasks = ep
-                    .goals
-                    .iter()
-                    .map(|g| SubtaskSpec {
-                        kind: g.kind,
-                        target: g.targets.first().copied().unwrap_or(0),
-                    })
-                    .collect();
-                made = Some(EpisodeSpec {
-                    id,
-                    floorplan: fp.clone(),
-                    world_seed,
-                    start: StartSpec {
-                        x: ep.start.x_m,
-                        y: ep.start.y_m,
-                        yaw: ep.start.yaw_rad,
-                    },
-                    subtasks,
-                });
-                break;
+        'floorplans: for k in 0..floorplans.len() {
+            let fp = &floorplans[(id + k) % floorplans.len()];
+            for attempt in 0..20u64 {
+                let world_seed = seed
+                    .wrapping_mul(1000)
+                    .wrapping_add(id as u64 * 20 + attempt);
+                let world = Arc::new(world_of(fp, world_seed)?);
+                if let Some(ep) =
+                    make_episode(world.clone(), world_seed, count, &kinds_here, &camera)
+                {
+                    let subtasks = ep
+                        .goals
+                        .iter()
+                        .map(|g| SubtaskSpec {
+                            kind: g.kind,
+                            target: g.targets.first().copied().unwrap_or(0),
+                        })
+                        .collect();
+                    made = Some(EpisodeSpec {
+                        id,
+                        floorplan: fp.clone(),
+                        world_seed,
+                        start: StartSpec {
+                            x: ep.start.x_m,
+                            y: ep.start.y_m,
+                            yaw: ep.start.yaw_rad,
+                        },
+                        subtasks,
+                    });
+                    break 'floorplans;
+                }
             }
         }
         episodes.push(made.ok_or_else(|| {
-            EvalError::Episodes(format!("{fp}: no episode of {count} subtasks in 20 seeds"))
+            EvalError::Episodes(format!(
+                "no floorplan hosts an episode of {count} subtasks in 20 seeds"
+            ))
         })?);
     }
     Ok(EpisodeSet {
@@ -365,6 +373,7 @@ mod tests {
             stop_distance_m: 0.0,
             end: "stopped".into(),
             end_reason: String::new(),
+            target_in_memory: success,
         }
     }
 
@@ -399,6 +408,32 @@ mod tests {
         assert!((m.per_index[0].1.sr - 0.5).abs() < 1e-12);
         assert!((m.vlm_calls_per_subtask - 2.0).abs() < 1e-12);
         assert_eq!(metrics(&[]).episodes, 0);
+    }
+
+    #[test]
+    fn a_floorplan_too_small_for_an_episode_passes_it_on() {
+        let Some(dir) = ssmg_map::testing::floorplans_dir() else {
+            return;
+        };
+        // A 4 x 3 m arena cannot hold five targets 3 m apart.
+        let tiny = dir.join("ros_maps/lse_arena.yaml").display().to_string();
+        let set = generate_set(
+            &[tiny.clone(), "generated:house".into()],
+            2,
+            5,
+            (5, 5),
+            &[GoalKind::Object],
+        )
+        .unwrap();
+        assert!(
+            set.episodes
+                .iter()
+                .all(|e| e.floorplan == "generated:house")
+        );
+        assert!(matches!(
+            generate_set(&[tiny], 1, 5, (5, 5), &[GoalKind::Object]),
+            Err(EvalError::Episodes(_))
+        ));
     }
 
     #[test]

@@ -1,0 +1,36 @@
+#!/usr/bin/env python3
+"""How failed subtasks ended, per run: counts of the navigator's end reasons.
+
+Usage: python3 docs/bench/end_reasons.py RUN_DIR [RUN_DIR ...]
+Each RUN_DIR is an `ssmg eval --out` folder (it reads episodes.jsonl). Numbers in the
+reasons (object ids, distances) are replaced by N so that like reasons count together.
+Where the records have `target_in_memory`, each reason also says in how many of its
+failures the navigator's object map held the target when the subtask ended.
+"""
+import collections
+import json
+import pathlib
+import re
+import sys
+
+for d in sys.argv[1:]:
+    counts = collections.Counter()
+    seen = collections.Counter()
+    failed = total = 0
+    for line in (pathlib.Path(d) / "episodes.jsonl").read_text().splitlines():
+        for s in json.loads(line)["subtasks"]:
+            total += 1
+            if s["success"]:
+                continue
+            failed += 1
+            reason = re.sub(r"\d+(\.\d+)?", "N", s.get("end_reason", "?"))
+            counts[(s["end"], reason)] += 1
+            if s.get("target_in_memory") is not None:
+                seen[(reason, s["target_in_memory"])] += 1
+    print(f"## {pathlib.Path(d).name}: {failed} of {total} subtasks failed")
+    for (end, reason), n in counts.most_common(8):
+        print(f"- {n:4d}  {end}: {reason}")
+        held = seen[(reason, True)]
+        if held or seen[(reason, False)]:
+            print(f"        target in the object map at the end: {held}, not: {seen[(reason, False)]}")
+    print()

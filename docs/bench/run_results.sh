@@ -1,0 +1,40 @@
+#!/usr/bin/env bash
+# Reproduces docs/results.md: the ablation on the frozen generated and real-layout sets,
+# the ObjectNav sets, and the reasoner-quality sweep. From the workspace root:
+#
+#   bash docs/bench/run_results.sh [OUT_DIR]     (default target/results)
+#   SKIP_SWEEP=1 bash docs/bench/run_results.sh  (the ablation and ObjectNav runs only)
+#
+# Each run writes OUT_DIR/<set>_<method>[_<quality>].json (the `--json` object) and a
+# folder of per-episode records. Then:
+#   python3 docs/bench/results_table.py OUT_DIR/gen100_*.json
+#   python3 docs/bench/plot_index.py OUT_DIR docs/results_index.png
+#
+# The frozen sets were made with (F=../shared/floorplans, R2V = the first 15 files of
+# $F/r2v_vectors in name order):
+#   ssmg eval --generate --floorplans generated:house generated:office --episodes 100 --seed 3 --out docs/bench/episodes_generated_100.json
+#   ssmg eval --generate --floorplans $F/houseexpo $R2V $F/ros_maps/{aws_small_house,aws_bookstore,tb3_office_raw,nav2_depot,willow_full_0.05}.yaml --episodes 100 --seed 4 --out docs/bench/episodes_real_100.json
+#   (the same two with --subtasks 1..1 --kinds object and seeds 5 and 6 for the ObjectNav sets)
+set -euo pipefail
+OUT=${1:-target/results}
+mkdir -p "$OUT"
+cargo build --release -q -p ssmg-examples --bin ssmg
+SSMG=target/release/ssmg
+SETS=docs/bench
+METHODS="ssmg-lhp ssmg-lhp-norevisit ssmg-greedy semantic-greedy value-greedy"
+run() { # set-name set-file method [quality]
+  local q=${4:-strong} tag="$1_$3"
+  [ "$q" != strong ] && tag="${tag}_$q"
+  "$SSMG" eval --episodes-file "$2" --method "$3" --quality "$q" --jobs 2 --json \
+    --out "$OUT/$tag" > "$OUT/$tag.json" 2>/dev/null
+  echo "$tag done"
+}
+for m in $METHODS; do run gen100 $SETS/episodes_generated_100.json $m; done
+for m in $METHODS; do run real100 $SETS/episodes_real_100.json $m; done
+for m in $METHODS; do run objnav_gen100 $SETS/episodes_objectnav_generated_100.json $m; done
+for m in $METHODS; do run objnav_real100 $SETS/episodes_objectnav_real_100.json $m; done
+[ "${SKIP_SWEEP:-0}" = 1 ] && exit 0
+for q in weak oracle; do
+  run gen100 $SETS/episodes_generated_100.json ssmg-lhp $q
+  run gen100 $SETS/episodes_generated_100.json ssmg-greedy $q
+done
