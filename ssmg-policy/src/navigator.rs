@@ -799,15 +799,13 @@ impl Navigator {
     }
 
     fn explore(&mut self) -> Result<Option<Command>, PolicyError> {
-        // Frontier points the robot can reach now (one flood fill from here).
+        // Frontier points the robot can reach now.
         let spec = *self.nav.spec();
-        let reach = self.start_cell().map(|c| reachable_from(&self.nav, c));
         let points: Vec<Point2<f64>> = self
             .frontier_points()
             .into_iter()
             .filter(|p| {
-                reach
-                    .as_ref()
+                self.reach()
                     .is_some_and(|r| spec.cell_of(*p).is_some_and(|c| r[c]))
             })
             .collect();
@@ -1342,10 +1340,15 @@ impl Navigator {
     /// off (behind an object, in a corner), which A* would then fail to reach and the
     /// target be given up although cells around it are reachable.
     fn nearest_reachable(&self, cell: Cell, radius: usize) -> Option<Cell> {
-        let reach = self
-            .reach
-            .get_or_init(|| self.start_cell().map(|s| reachable_from(&self.nav, s)));
-        nearest_navigable(reach.as_ref()?, cell, radius)
+        nearest_navigable(self.reach()?, cell, radius)
+    }
+
+    /// The cells the robot can reach over `nav` (one flood fill per step, shared by
+    /// the frontier filter and target snapping); `None` off the navigable mask.
+    fn reach(&self) -> Option<&Grid<bool>> {
+        self.reach
+            .get_or_init(|| self.start_cell().map(|s| reachable_from(&self.nav, s)))
+            .as_ref()
     }
 
     /// One step of waypoint navigation toward a point.

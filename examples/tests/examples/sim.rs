@@ -486,31 +486,26 @@ fn the_simulated_reasoner_tells_instances_apart_by_room_and_neighbours() {
     let goal = Goal::Description {
         text: "the red fabric sofa in the living room, next to the coffee table".into(),
     };
-    let cand = |cap: &str| candidate("sofa", cap);
-    assert!(
-        r.verify(
-            &goal,
-            &cand("a red fabric sofa in a living room, near a coffee table")
-        )
-        .unwrap()
-        .is_target
-    );
-    assert!(
-        !r.verify(
-            &goal,
-            &cand("a red fabric sofa in a bedroom, near a coffee table")
-        )
-        .unwrap()
-        .is_target
-    );
-    assert!(
-        !r.verify(
-            &goal,
-            &cand("a red fabric sofa in a living room, near a tv")
-        )
-        .unwrap()
-        .is_target
-    );
+    let mut accepts = |goal: &Goal, category: &str, caption: &str| {
+        r.verify(goal, &candidate(category, caption))
+            .unwrap()
+            .is_target
+    };
+    assert!(accepts(
+        &goal,
+        "sofa",
+        "a red fabric sofa in a living room, near a coffee table"
+    ));
+    assert!(!accepts(
+        &goal,
+        "sofa",
+        "a red fabric sofa in a bedroom, near a coffee table"
+    ));
+    assert!(!accepts(
+        &goal,
+        "sofa",
+        "a red fabric sofa in a living room, near a tv"
+    ));
     let image = Goal::Image {
         png: Vec::new(),
         caption: Some(
@@ -518,21 +513,14 @@ fn the_simulated_reasoner_tells_instances_apart_by_room_and_neighbours() {
                 .into(),
         ),
     };
-    let desk = |cap: &str| candidate("desk", cap);
-    assert!(
-        r.verify(
-            &image,
-            &desk("a white wooden desk in a office, near a whiteboard")
-        )
-        .unwrap()
-        .is_target
-    );
-    assert!(
-        !r.verify(
-            &image,
-            &desk("a white wooden desk in a office, near a printer")
-        )
-        .unwrap()
-        .is_target
-    );
+    assert!(accepts(
+        &image,
+        "desk",
+        "a white wooden desk in a office, near a whiteboard"
+    ));
+    assert!(!accepts(
+        &image,
+        "desk",
+        "a white wooden desk in a office, near a printer"
+    ));
 }
