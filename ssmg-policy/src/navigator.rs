@@ -92,6 +92,9 @@ pub enum RecoveryKind {
     NoDecision,
     /// A forward step did not move the robot: what it hit is now on the map.
     Bumped,
+    /// The robot stood in a sliver of the navigable map: it plans over cells seen
+    /// free to a larger region.
+    Escaped,
 }
 
 /// Something a caller may want to log.
@@ -248,6 +251,8 @@ pub struct Navigator {
     questions: u32,
     target: Option<Target>,
     blocked: Vec<Target>,
+    given_up: Vec<GivenUp>,
+    collisions: Vec<Collision>,
     judged: BTreeMap<ObjectId, Judgement>,
     queue: Option<VecDeque<Visit>>,
     pending_turns: u32,
@@ -258,9 +263,9 @@ pub struct Navigator {
     progress: Option<Progress>,
     events: Vec<NavEvent>,
     nav: Grid<bool>,
-    // The cells reachable from the robot over `nav`, computed at most once per step
-    // (`None` until asked for after `nav` changed).
-    reach: std::cell::OnceCell<Option<Grid<bool>>>,
+    // The cell the robot plans from and the cells reachable from it over `nav`, once
+    // per step.
+    reach: Option<Reach>,
     pose: Pose2,
     hfov_rad: f64,
     path: Vec<Point2<f64>>,
@@ -318,6 +323,8 @@ impl Navigator {
             questions: 0,
             target: None,
             blocked: Vec::new(),
+            given_up: Vec::new(),
+            collisions: Vec::new(),
             judged: BTreeMap::new(),
             queue: None,
             pending_turns: 0,
@@ -328,7 +335,7 @@ impl Navigator {
             progress: None,
             events: Vec::new(),
             nav,
-            reach: std::cell::OnceCell::new(),
+            reach: None,
             pose: Pose2::default(),
             hfov_rad: 79f64.to_radians(),
             path: Vec::new(),
@@ -351,6 +358,12 @@ impl Navigator {
     /// The memory.
     pub const fn memory(&self) -> &Memory {
         &self.memory
+    }
+
+    /// The memory, to edit (a door known to have opened, a zone to keep out of):
+    /// plans use the edit from the next step.
+    pub const fn memory_mut(&mut self) -> &mut Memory {
+        &mut self.memory
     }
 
     /// The current goal's value map.
@@ -409,6 +422,8 @@ impl Navigator {
         self.questions = 0;
         self.target = None;
         self.blocked.clear();
+        self.given_up.clear();
+        self.collisions.clear();
         self.judged.clear();
         self.queue = None;
         self.pending_turns = 0;
@@ -522,7 +537,7 @@ impl Navigator {
         let Some((qx, qy)) = spec.signed_cell_of(q) else {
             return;
         };
-        let mut marked = 0;
+        let (mut marked, mut held) = (0, 0);
         for y in qy - n..=qy + n {
             for x in qx - n..=qx + n {
                 let Some(cell) = spec.cell_from_signed(x, y) else {
@@ -531,13 +546,18 @@ impl Navigator {
                 let p = spec.cell_center(cell);
                 let swept = (p - q).norm() <= r + spec.resolution_m() && (p - here).norm() > r;
                 let ahead = (p.x - here.x) * c + (p.y - here.y) * s > 0.0;
-                if swept
-                    && ahead
-                    && (force || occ.seen_low(cell) == Some(false))
-                    && occ.state(cell) != Some(CellState::Occupied)
-                {
+                if !(swept && ahead) || occ.state(cell) == Some(CellState::Occupied) {
+                    continue;
+                }
+                if occ.seen_low(cell) == Some(false) {
                     let _ = occ.set_state(cell, CellState::Occupied);
                     marked += 1;
+                } else if force {
+                    self.collisions.push(Collision {
+                        point_in_world: p,
+                        until_step: self.steps + COLLISION_STEPS,
+                    });
+                    held += 1;
                 }
             }
         }
@@ -545,7 +565,8 @@ impl Navigator {
             RecoveryKind::Bumped,
             self.target,
             format!(
-                "forward step blocked ({} in a row); {marked} cells ahead marked occupied",
+                "forward step blocked ({} in a row); {marked} cells ahead marked occupied, \
+                 {held} kept out of plans for {COLLISION_STEPS} steps",
                 self.bumps
             ),
         );
@@ -615,10 +636,40 @@ impl Navigator {
             // The refresh computed this step's navigable mask already.
             self.memory.refresh();
             self.nav = self.memory.free_mask().clone();
-            self.reach = std::cell::OnceCell::new();
         } else {
             self.nav.clone_from(self.memory.occupancy_mut().navigable());
-            self.reach = std::cell::OnceCell::new();
+        }
+        self.keep_out_collisions();
+        self.reach = self.find_reach();
+    }
+
+    /// Cells where the robot kept bumping although the camera saw their floor (a door
+    /// frame's corner clipped by a coarse step, say) leave the planning mask, inflated
+    /// as the map inflates obstacles, for a while and within this subtask only: written
+    /// into the memory, they would narrow doorways for every later subtask.
+    fn keep_out_collisions(&mut self) {
+        let steps = self.steps;
+        self.collisions.retain(|c| c.until_step > steps);
+        if self.collisions.is_empty() {
+            return;
+        }
+        let spec = *self.nav.spec();
+        let clearance_m =
+            self.memory.occupancy().config().agent_radius_m + spec.resolution_m() / 2.0;
+        let n = cells_in(clearance_m, &spec) as i64;
+        for c in &self.collisions {
+            let Some((cx, cy)) = spec.signed_cell_of(c.point_in_world) else {
+                continue;
+            };
+            for y in cy - n..=cy + n {
+                for x in cx - n..=cx + n {
+                    if let Some(cell) = spec.cell_from_signed(x, y)
+                        && (spec.cell_center(cell) - c.point_in_world).norm() <= clearance_m
+                    {
+                        self.nav[cell] = false;
+                    }
+                }
+            }
         }
     }
 
@@ -650,10 +701,14 @@ impl Navigator {
     }
 
     fn decide(&mut self, goal: &NavGoal) -> Result<Command, PolicyError> {
-        if matches!(self.stage, Stage::Exploring | Stage::Revisiting)
-            && let Some(id) = self.verify_candidates(goal, self.config.max_verifications_per_step)
-        {
-            self.start_waypoint(id, "a new detection was verified as the target");
+        if matches!(self.stage, Stage::Exploring | Stage::Revisiting) {
+            if let Some(id) = self.retry_given_up() {
+                self.start_waypoint(id, "a target given up earlier is worth another try");
+            } else if let Some(id) =
+                self.verify_candidates(goal, self.config.max_verifications_per_step)
+            {
+                self.start_waypoint(id, "a new detection was verified as the target");
+            }
         }
         for _ in 0..MAX_TRANSITIONS_PER_STEP {
             if self.pending_turns > 0 && matches!(self.stage, Stage::Exploring | Stage::Revisiting)
@@ -935,12 +990,7 @@ impl Navigator {
         tau: f64,
     ) -> Result<Vec<usize>, PolicyError> {
         let spec = *self.nav.spec();
-        let start = spec
-            .cell_of(here)
-            .and_then(|c| {
-                nearest_navigable(&self.nav, c, (0.5 / spec.resolution_m()).ceil() as usize)
-            })
-            .map_or(here, |c| spec.cell_center(c));
+        let start = self.start_cell().map_or(here, |c| spec.cell_center(c));
         let all: Vec<Point2<f64>> = std::iter::once(start)
             .chain(points.iter().copied())
             .collect();
@@ -1249,20 +1299,7 @@ impl Navigator {
             });
         }
         let spec = *self.nav.spec();
-        let snap = (self.config.stop_distance_m / spec.resolution_m()).ceil() as usize;
-        // A reachable cell within the stop distance of the centre; failing that, one
-        // within twice that, but only for an object with no navigable cell near it at
-        // all (a large one): navigable cells near it that the robot cannot reach mean
-        // it stands where the robot cannot go (behind a window, say).
-        let goal_cell = spec.cell_of(centre).and_then(|c| {
-            self.nearest_reachable(c, snap).or_else(|| {
-                nearest_navigable(&self.nav, c, snap)
-                    .is_none()
-                    .then(|| self.nearest_reachable(c, 2 * snap))
-                    .flatten()
-            })
-        });
-        let Some(goal_cell) = goal_cell else {
+        let Some(goal_cell) = self.object_goal_cell(centre) else {
             return self.give_up_object(
                 id,
                 RecoveryKind::Unreachable,
@@ -1285,9 +1322,67 @@ impl Navigator {
         }
     }
 
+    /// The cell to approach an object at: a reachable cell within the stop distance
+    /// of its centre; failing that, one within twice that, but only for an object
+    /// with no navigable cell near it at all (a large one): navigable cells near it
+    /// that the robot cannot reach mean it stands where the robot cannot go (behind a
+    /// window, say).
+    fn object_goal_cell(&self, centre: Point2<f64>) -> Option<Cell> {
+        let spec = self.nav.spec();
+        let snap = cells_in(self.config.stop_distance_m, spec);
+        spec.cell_of(centre).and_then(|c| {
+            self.nearest_reachable(c, snap).or_else(|| {
+                nearest_navigable(&self.nav, c, snap)
+                    .is_none()
+                    .then(|| self.nearest_reachable(c, 2 * snap))
+                    .flatten()
+            })
+        })
+    }
+
+    /// A target given up in this subtask that is worth another try: one that was
+    /// unreachable and now has a cell to approach it at, or one the robot got stuck on
+    /// and has since moved [`RETRY_MOVED_M`] away from (the map between has changed
+    /// since). Each is tried again at most [`MAX_RETRIES`] times.
+    fn retry_given_up(&mut self) -> Option<ObjectId> {
+        let here = self.pose.position();
+        let k = self.given_up.iter().position(|g| {
+            g.tries < MAX_RETRIES
+                && (g.kind != RecoveryKind::Stuck || (g.at_in_world - here).norm() >= RETRY_MOVED_M)
+                && self
+                    .memory
+                    .objects()
+                    .resolve(g.id)
+                    .and_then(|r| self.memory.objects().get(r))
+                    .is_some_and(|o| {
+                        let c = o.centroid();
+                        self.object_goal_cell(Point2::new(f64::from(c.x), f64::from(c.y)))
+                            .is_some()
+                    })
+        })?;
+        let g = &mut self.given_up[k];
+        g.tries += 1;
+        let id = g.id;
+        self.blocked.retain(|t| *t != Target::Object(id));
+        Some(id)
+    }
+
     fn give_up_object(&mut self, id: ObjectId, kind: RecoveryKind, why: String) -> Option<Command> {
         let t = Target::Object(id);
         self.blocked.push(t);
+        let at_in_world = self.pose.position();
+        match self.given_up.iter_mut().find(|g| g.id == id) {
+            Some(g) => {
+                g.kind = kind;
+                g.at_in_world = at_in_world;
+            }
+            None => self.given_up.push(GivenUp {
+                id,
+                kind,
+                at_in_world,
+                tries: 0,
+            }),
+        }
         self.recovery(kind, Some(t), why);
         self.target = None;
         let back = self.resume;
@@ -1327,12 +1422,9 @@ impl Navigator {
         best
     }
 
-    /// The navigable cell the robot plans from: its own, or the nearest within 0.5 m.
+    /// The navigable cell the robot plans from (see [`Reach`]).
     fn start_cell(&self) -> Option<Cell> {
-        let spec = self.nav.spec();
-        let r = (0.5 / spec.resolution_m()).ceil() as usize;
-        spec.cell_of(self.pose.position())
-            .and_then(|c| nearest_navigable(&self.nav, c, r))
+        self.reach.as_ref().map(|r| r.seed)
     }
 
     /// The navigable cell nearest `cell` within `radius` cells that the robot can
@@ -1346,9 +1438,69 @@ impl Navigator {
     /// The cells the robot can reach over `nav` (one flood fill per step, shared by
     /// the frontier filter and target snapping); `None` off the navigable mask.
     fn reach(&self) -> Option<&Grid<bool>> {
-        self.reach
-            .get_or_init(|| self.start_cell().map(|s| reachable_from(&self.nav, s)))
-            .as_ref()
+        self.reach.as_ref().map(|r| &r.cells)
+    }
+
+    /// The seed and region the robot plans in: the nearest navigable cell within
+    /// [`START_SEARCH_M`] and its region. When that region is smaller than
+    /// [`MIN_REGION_M2`] (a sliver the inflation of nearby obstacles cut off around a
+    /// robot that stopped between objects), planning inside it would give up every
+    /// target at once; instead the shortest way over cells seen free to a larger
+    /// region within [`ESCAPE_M`] joins the planning mask, and the robot plans from
+    /// its own cell. With no such way, the sliver it is.
+    fn find_reach(&mut self) -> Option<Reach> {
+        let spec = *self.nav.spec();
+        let here = spec.cell_of(self.pose.position())?;
+        let enough = (MIN_REGION_M2 / spec.resolution_m().powi(2)).ceil() as usize;
+        let near =
+            nearest_navigable(&self.nav, here, cells_in(START_SEARCH_M, &spec)).map(|seed| Reach {
+                seed,
+                cells: reachable_from(&self.nav, seed),
+            });
+        if near.as_ref().is_some_and(|r| count(&r.cells) >= enough) {
+            return near;
+        }
+        let Some(way) = self.escape(here, enough) else {
+            return near;
+        };
+        for &i in &way {
+            self.nav.data_mut()[i] = true;
+        }
+        self.recovery(
+            RecoveryKind::Escaped,
+            self.target,
+            format!(
+                "the robot stands in a sliver of the navigable map; planning over {} cells \
+                 seen free to a larger region",
+                way.len()
+            ),
+        );
+        let cells = reachable_from(&self.nav, here);
+        Some(Reach { seed: here, cells })
+    }
+
+    /// The cells (indices, robot first) of the shortest way from `from` over navigable
+    /// or seen-free cells within [`ESCAPE_M`] to a navigable cell whose region holds at
+    /// least `enough` cells. The way is 4-connected: the flood fill and A* take no
+    /// diagonal step past a blocked corner.
+    fn escape(&self, from: Cell, enough: usize) -> Option<Vec<usize>> {
+        let occ = self.memory.occupancy();
+        let spec = *self.nav.spec();
+        let kept_out: std::collections::BTreeSet<usize> = self
+            .collisions
+            .iter()
+            .filter_map(|c| spec.cell_of(c.point_in_world).and_then(|c| spec.index(c)))
+            .collect();
+        let seen_free = |i: usize| {
+            occ.state(spec.cell_at(i)) == Some(CellState::Free) && !kept_out.contains(&i)
+        };
+        escape_way(
+            &self.nav,
+            seen_free,
+            from,
+            cells_in(ESCAPE_M, &spec),
+            enough,
+        )
     }
 
     /// One step of waypoint navigation toward a point.
@@ -1417,6 +1569,127 @@ impl Navigator {
     }
 }
 
+/// A matched object given up in this subtask.
+#[derive(Debug, Clone, Copy)]
+struct GivenUp {
+    id: ObjectId,
+    kind: RecoveryKind,
+    at_in_world: Point2<f64>,
+    tries: u32,
+}
+
+/// A cell kept out of plans after repeated bumps.
+#[derive(Debug, Clone, Copy)]
+struct Collision {
+    point_in_world: Point2<f64>,
+    until_step: u32,
+}
+
+/// How many steps a collision keeps its cells out of plans.
+const COLLISION_STEPS: u32 = 100;
+
+/// Further tries of a given-up target per subtask.
+const MAX_RETRIES: u32 = 3;
+
+/// How far the robot moves from where it got stuck on a target before trying it again.
+const RETRY_MOVED_M: f64 = 2.0;
+
+/// How far from the robot its planning seed may be, metres.
+const START_SEARCH_M: f64 = 0.5;
+
+/// A region at least this large, square metres, is taken as the robot's own.
+const MIN_REGION_M2: f64 = 1.0;
+
+/// How far, metres, a way out of a sliver of the navigable map is searched for.
+const ESCAPE_M: f64 = 2.0;
+
+/// The cells (indices, `from` first) of the shortest 4-connected way from `from` over
+/// cells that are navigable or `passable`, within `radius` cells of `from`, to a
+/// navigable cell whose region over `nav` holds at least `enough` cells; `None` when
+/// there is none.
+fn escape_way(
+    nav: &Grid<bool>,
+    passable: impl Fn(usize) -> bool,
+    from: Cell,
+    radius: usize,
+    enough: usize,
+) -> Option<Vec<usize>> {
+    let spec = *nav.spec();
+    let r = radius as i64;
+    let (w, h) = (spec.width() as i64, spec.height() as i64);
+    let (fx, fy) = (from.ix as i64, from.iy as i64);
+    let open = |x: i64, y: i64| {
+        (x - fx).pow(2) + (y - fy).pow(2) <= r * r
+            && (0..w).contains(&x)
+            && (0..h).contains(&y)
+            && {
+                let i = (y * w + x) as usize;
+                nav.data()[i] || passable(i)
+            }
+    };
+    if !open(fx, fy) {
+        return None;
+    }
+    // Breadth-first over the window around `from`; parents as window offsets.
+    let side = 2 * r + 1;
+    let local = |x: i64, y: i64| ((y - fy + r) * side + (x - fx + r)) as usize;
+    let mut parent: Vec<u32> = vec![u32::MAX; (side * side) as usize];
+    // Cells of regions already found too small.
+    let mut small = Grid::new(spec, false);
+    let start = local(fx, fy);
+    parent[start] = start as u32;
+    let mut queue = VecDeque::from([(fx, fy)]);
+    while let Some((x, y)) = queue.pop_front() {
+        let i = (y * w + x) as usize;
+        if nav.data()[i] && !small.data()[i] {
+            let region = reachable_from(nav, spec.cell_at(i));
+            if count(&region) >= enough {
+                let mut way = Vec::new();
+                let (mut lx, mut ly) = (x, y);
+                loop {
+                    way.push((ly * w + lx) as usize);
+                    let k = local(lx, ly);
+                    let p = parent[k] as usize;
+                    if p == k {
+                        break;
+                    }
+                    (lx, ly) = ((p as i64 % side) + fx - r, (p as i64 / side) + fy - r);
+                }
+                way.reverse();
+                return Some(way);
+            }
+            for (c, &b) in small.data_mut().iter_mut().zip(region.data()) {
+                *c |= b;
+            }
+        }
+        for (dx, dy) in [(1, 0), (-1, 0), (0, 1), (0, -1)] {
+            let (nx, ny) = (x + dx, y + dy);
+            if open(nx, ny) && parent[local(nx, ny)] == u32::MAX {
+                parent[local(nx, ny)] = local(x, y) as u32;
+                queue.push_back((nx, ny));
+            }
+        }
+    }
+    None
+}
+
+/// The true cells of a mask.
+fn count(mask: &Grid<bool>) -> usize {
+    mask.data().iter().filter(|&&b| b).count()
+}
+
+/// Whole cells in `m` metres.
+fn cells_in(m: f64, spec: &GridSpec) -> usize {
+    (m / spec.resolution_m()).ceil() as usize
+}
+
+/// Where the robot plans from, and what it can reach from there.
+#[derive(Debug, Clone)]
+struct Reach {
+    seed: Cell,
+    cells: Grid<bool>,
+}
+
 /// Planning distances use cells this many times larger than the map's.
 const PLAN_COARSENING: usize = 4;
 
@@ -1467,5 +1740,118 @@ fn candidate_context(o: &ObjectInstance) -> CandidateContext {
                 score: v.score,
             })
             .collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+
+    use super::*;
+
+    /// A random mask pair (navigable, passable) of `w` x `h` cells from bits: about
+    /// `nav_pct` percent navigable, `pass_pct` percent of the rest passable.
+    fn masks(
+        w: usize,
+        h: usize,
+        bits: &[u8],
+        nav_pct: u8,
+        pass_pct: u8,
+    ) -> (Grid<bool>, Vec<bool>) {
+        let spec = GridSpec::new(0.05, [0.0, 0.0], w, h).unwrap_or_else(|_| unreachable!());
+        let mut nav = Grid::new(spec, false);
+        let mut passable = vec![false; w * h];
+        for i in 0..w * h {
+            let b = bits[(i * 7 + i / 3) % bits.len()] % 100;
+            nav.data_mut()[i] = b < nav_pct;
+            passable[i] = b >= nav_pct && (b - nav_pct) < pass_pct;
+        }
+        (nav, passable)
+    }
+
+    #[test]
+    fn the_way_out_of_a_sliver_crosses_the_passable_gap() {
+        // A 2-cell sliver at x 1..2, a passable gap at x 3..4, a big region beyond.
+        let spec = GridSpec::new(0.05, [0.0, 0.0], 20, 5).unwrap_or_else(|_| unreachable!());
+        let mut nav = Grid::new(spec, false);
+        for x in 5..20 {
+            for y in 0..5 {
+                nav[Cell::new(x, y)] = true;
+            }
+        }
+        nav[Cell::new(1, 2)] = true;
+        nav[Cell::new(2, 2)] = true;
+        let gap = |i: usize| matches!(spec.cell_at(i), Cell { ix: 3 | 4, iy: 2 });
+        let way = escape_way(&nav, gap, Cell::new(1, 2), 10, 50);
+        let cells: Vec<Cell> = way
+            .unwrap_or_default()
+            .iter()
+            .map(|&i| spec.cell_at(i))
+            .collect();
+        assert_eq!(cells, (1..=5).map(|x| Cell::new(x, 2)).collect::<Vec<_>>());
+        // Too far, or not passable: no way.
+        assert!(escape_way(&nav, gap, Cell::new(1, 2), 3, 50).is_none());
+        assert!(escape_way(&nav, |_| false, Cell::new(1, 2), 10, 50).is_none());
+    }
+
+    proptest! {
+        #[test]
+        fn an_escape_way_is_connected_passable_within_reach_and_ends_in_a_large_region(
+            w in 3usize..24, h in 3usize..24,
+            bits in proptest::collection::vec(any::<u8>(), 1..200),
+            nav_pct in 20u8..90, pass_pct in 0u8..60,
+            fx in 0usize..24, fy in 0usize..24,
+            radius in 1usize..12, enough in 1usize..40,
+        ) {
+            let (nav, passable) = masks(w, h, &bits, nav_pct, pass_pct);
+            let from = Cell::new(fx % w, fy % h);
+            let open = |i: usize| nav.data()[i] || passable[i];
+            let spec = *nav.spec();
+            if let Some(way) = escape_way(&nav, |i| passable[i], from, radius, enough) {
+                prop_assert_eq!(way.first().copied(), spec.index(from));
+                let last = *way.last().unwrap_or_else(|| unreachable!());
+                prop_assert!(nav.data()[last]);
+                prop_assert!(count(&reachable_from(&nav, spec.cell_at(last))) >= enough);
+                for pair in way.windows(2) {
+                    let (a, b) = (spec.cell_at(pair[0]), spec.cell_at(pair[1]));
+                    prop_assert_eq!(a.ix.abs_diff(b.ix) + a.iy.abs_diff(b.iy), 1);
+                }
+                for &i in &way {
+                    let c = spec.cell_at(i);
+                    prop_assert!(open(i));
+                    let d2 = c.ix.abs_diff(from.ix).pow(2) + c.iy.abs_diff(from.iy).pow(2);
+                    prop_assert!(d2 <= radius * radius);
+                }
+            } else {
+                // No open cell 4-connected to `from` within reach is navigable in a
+                // large region (a flood fill over the open window checks it).
+                let mut seen = vec![false; w * h];
+                let mut stack = Vec::new();
+                if let Some(i) = spec.index(from).filter(|&i| open(i)) {
+                    seen[i] = true;
+                    stack.push(i);
+                }
+                while let Some(i) = stack.pop() {
+                    let c = spec.cell_at(i);
+                    prop_assert!(
+                        !nav.data()[i] || count(&reachable_from(&nav, c)) < enough,
+                        "a large region at {:?} was within reach", c
+                    );
+                    let near = [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)];
+                    for (dx, dy) in near {
+                        let Some(n) = spec.cell_from_signed(c.ix as i64 + dx, c.iy as i64 + dy)
+                        else {
+                            continue;
+                        };
+                        let j = spec.index(n).unwrap_or_else(|| unreachable!());
+                        let d2 = n.ix.abs_diff(from.ix).pow(2) + n.iy.abs_diff(from.iy).pow(2);
+                        if !seen[j] && open(j) && d2 <= radius * radius {
+                            seen[j] = true;
+                            stack.push(j);
+                        }
+                    }
+                }
+            }
+        }
     }
 }

@@ -514,3 +514,199 @@ proptest! {
         }
     }
 }
+
+/// A navigator over `memory` on the two-room world with the robot at `start`.
+fn navigator_with_memory(
+    config: &NavigatorConfig,
+    memory: ssmg_graph::Memory,
+    cats: &BTreeMap<u32, String>,
+) -> Navigator {
+    Navigator::with_memory(
+        *config,
+        memory,
+        models(cats, ScriptedReasoner::by_category()),
+        Box::new(DiscreteController::default()),
+        Box::new(LongHorizon::default()),
+    )
+    .unwrap()
+}
+
+/// An empty memory over the two-room grid, with every cell in `cells` set to `state`.
+fn memory_with(
+    config: &NavigatorConfig,
+    cells: &[(Cell, ssmg_map::CellState)],
+) -> ssmg_graph::Memory {
+    let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
+    let mut memory = ssmg_graph::Memory::new(spec, config.memory).unwrap();
+    for &(c, s) in cells {
+        memory.occupancy_mut().set_state(c, s).unwrap();
+    }
+    memory
+}
+
+/// The cells whose centres lie within `r_m` of `p`, on the two-room grid.
+fn cells_near(p: Point2<f64>, r_m: f64) -> Vec<Cell> {
+    let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
+    (0..spec.height())
+        .flat_map(|iy| (0..spec.width()).map(move |ix| Cell::new(ix, iy)))
+        .filter(|&c| (spec.cell_center(c) - p).norm() <= r_m)
+        .collect()
+}
+
+#[test]
+fn regression_a_robot_in_a_sliver_of_the_navigable_map_plans_its_way_out() {
+    // Spurious obstacles in the memory ring the robot at 0.45 m, open only by a gap
+    // 0.3 m wide ahead: the disc inside the ring is navigable but a sliver (the gap is
+    // narrower than the inflation lets through), and the cells in the gap are known
+    // free. Planning inside the sliver gave up every target on the first step.
+    let (scene, cats) = two_rooms();
+    let robot = Point2::new(1.5, 1.0);
+    let config = NavigatorConfig::default();
+    let mut cells: Vec<(Cell, ssmg_map::CellState)> = cells_near(robot, 0.6)
+        .into_iter()
+        .map(|c| (c, ssmg_map::CellState::Free))
+        .collect();
+    let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
+    for c in cells_near(robot, 0.5) {
+        let p = spec.cell_center(c);
+        let d = (p - robot).norm();
+        if d >= 0.45 && !(p.x > robot.x && (p.y - robot.y).abs() < 0.13) {
+            cells.push((c, ssmg_map::CellState::Occupied));
+        }
+    }
+    let memory = memory_with(&config, &cells);
+    let mut nav = navigator_with_memory(&config, memory, &cats);
+    let mut world = BoxWorld::new(scene, cats, Pose2::new(robot.x, robot.y, 0.0)).unwrap();
+    let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+    assert!(
+        has_recovery(&r.events, RecoveryKind::Escaped),
+        "{:?}",
+        r.events
+    );
+    assert_eq!(r.end, SubtaskEnd::Stopped, "{:?}", r.events);
+    assert_at_bed(&world, &nav);
+}
+
+#[test]
+fn a_target_given_up_as_unreachable_is_tried_again_once_the_map_opens_a_way() {
+    // Spurious obstacles close the door in the memory; the robot sees the bed through
+    // it at once and gives it up (no way there). Then the map opens the door (as if
+    // cleared by later views) and the bed is worth another try.
+    let (scene, cats) = two_rooms();
+    let config = NavigatorConfig::default();
+    let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
+    let door: Vec<Cell> = (0..spec.height())
+        .flat_map(|iy| (0..spec.width()).map(move |ix| Cell::new(ix, iy)))
+        .filter(|&c| {
+            let p = spec.cell_center(c);
+            (4.9..=5.1).contains(&p.x) && (1.5..=2.5).contains(&p.y)
+        })
+        .collect();
+    // The robot has mapped both rooms before (every cell inside the walls known).
+    let mut known: Vec<_> = (0..spec.height())
+        .flat_map(|iy| (0..spec.width()).map(move |ix| Cell::new(ix, iy)))
+        .filter_map(|c| {
+            let p = spec.cell_center(c);
+            let inside = (-0.1..=10.1).contains(&p.x) && (-0.1..=4.1).contains(&p.y);
+            let solid = scene.boxes.iter().any(|b| {
+                b.max.z > 0.1
+                    && (f64::from(b.min.x)..=f64::from(b.max.x)).contains(&p.x)
+                    && (f64::from(b.min.y)..=f64::from(b.max.y)).contains(&p.y)
+            });
+            inside.then_some((
+                c,
+                if solid {
+                    ssmg_map::CellState::Occupied
+                } else {
+                    ssmg_map::CellState::Free
+                },
+            ))
+        })
+        .collect();
+    known.extend(door.iter().map(|&c| (c, ssmg_map::CellState::Occupied)));
+    let memory = memory_with(&config, &known);
+    let mut nav = navigator_with_memory(&config, memory, &cats);
+    let mut world = BoxWorld::new(scene, cats, Pose2::new(4.3, 2.0, 0.27)).unwrap();
+    nav.next_goal(NavGoal::object("bed")).unwrap();
+    let mut events = nav.take_events();
+    let gave_up = |events: &[NavEvent]| {
+        events.iter().any(|e| {
+            matches!(
+                e,
+                NavEvent::Recovery {
+                    kind: RecoveryKind::Unreachable,
+                    target: Some(ssmg_policy::Target::Object(_)),
+                    ..
+                }
+            )
+        })
+    };
+    let mut opened = false;
+    let end = loop {
+        let obs = world.observe().unwrap();
+        let out = nav.step(&obs).unwrap();
+        events.extend(nav.take_events());
+        world.act(&out.command).unwrap();
+        if let Some(end) = out.end {
+            break end;
+        }
+        if !opened && gave_up(&events) {
+            // The memory grows as it maps: find the cells by their centres.
+            let occ = nav.memory_mut().occupancy_mut();
+            let now = *occ.spec();
+            for &c in &door {
+                let c = now.cell_of(spec.cell_center(c)).unwrap();
+                occ.set_state(c, ssmg_map::CellState::Free).unwrap();
+            }
+            opened = true;
+        }
+    };
+    assert!(opened, "the bed was never given up: {events:?}");
+    assert!(
+        events
+            .iter()
+            .any(|e| matches!(e, NavEvent::Stage { reason, .. }
+            if reason.contains("given up earlier"))),
+        "{events:?}"
+    );
+    assert_eq!(end, SubtaskEnd::Stopped, "{events:?}");
+    assert_at_bed(&world, &nav);
+}
+
+#[test]
+fn repeated_bumps_on_a_floor_the_camera_saw_stay_out_of_the_memory() {
+    // A sill 7 cm high across the door: the base cannot cross it, the camera takes it
+    // for floor. The bumps keep it out of this subtask's plans; the memory, which every
+    // later subtask plans on, keeps the floor.
+    let (mut scene, cats) = two_rooms();
+    scene = scene.with_box(Vec3::new(4.8, 1.5, 0.0), Vec3::new(5.2, 2.5, 0.07), 40);
+    let config = NavigatorConfig {
+        step_budget: 300,
+        ..NavigatorConfig::default()
+    };
+    let mut nav = navigator(&config, &cats, ScriptedReasoner::by_category());
+    let mut world = BoxWorld::new(scene, cats, Pose2::new(1.5, 1.0, 0.0)).unwrap();
+    let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+    let kept_out = r.events.iter().any(|e| {
+        matches!(e, NavEvent::Recovery {
+        kind: RecoveryKind::Bumped, detail, ..
+    } if !detail.contains(" 0 kept out"))
+    });
+    assert!(kept_out, "no bump kept cells out: {:?}", r.events);
+    let occ = nav.memory().occupancy();
+    let spec = *occ.spec();
+    let sill = Point2::new(5.0, 2.0);
+    let occupied: Vec<Cell> = (0..spec.height())
+        .flat_map(|iy| (0..spec.width()).map(move |ix| Cell::new(ix, iy)))
+        .filter(|&c| {
+            let p = spec.cell_center(c);
+            (p.x - sill.x).abs() <= 0.2
+                && (p.y - sill.y).abs() <= 0.45
+                && occ.state(c) == Some(ssmg_map::CellState::Occupied)
+        })
+        .collect();
+    assert!(
+        occupied.is_empty(),
+        "floor cells written as obstacles: {occupied:?}"
+    );
+}
