@@ -598,11 +598,23 @@ impl Navigator {
                 match self.models.detector.detect(&obs.observation) {
                     Ok(detections) => {
                         for d in &detections {
-                            let caption = self
+                            // Without a caption the view still places and counts the
+                            // object; the failure is reported, not hidden.
+                            let caption = match self
                                 .models
                                 .captioner
                                 .caption_region(&obs.observation, &d.bbox)
-                                .unwrap_or_default();
+                            {
+                                Ok(c) => c,
+                                Err(e) => {
+                                    self.recovery(
+                                        RecoveryKind::PerceptionFailed,
+                                        None,
+                                        format!("captioner: {e}; the view is kept uncaptioned"),
+                                    );
+                                    String::new()
+                                }
+                            };
                             if let Err(e) = self
                                 .memory
                                 .objects_mut()

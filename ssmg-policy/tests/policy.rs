@@ -351,6 +351,44 @@ fn reasoner_failures_fall_back_and_never_panic() {
     );
 }
 
+/// A captioner whose every call fails.
+struct BrokenCaptioner;
+
+impl ssmg_map::Captioner for BrokenCaptioner {
+    fn caption(&mut self, _: &ssmg_map::Observation) -> Result<String, ssmg_map::MapError> {
+        Err(ssmg_map::MapError::Perception(Box::new(
+            std::io::Error::other("the model server is down"),
+        )))
+    }
+}
+
+#[test]
+fn captioner_failures_are_reported_and_the_object_goal_is_still_reached() {
+    let (scene, cats) = two_rooms();
+    let mut world = BoxWorld::new(scene, cats.clone(), Pose2::new(1.5, 1.0, 0.0)).unwrap();
+    let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
+    let mut m = models(&cats, ScriptedReasoner::by_category());
+    m.captioner = Box::new(BrokenCaptioner);
+    let mut nav = Navigator::new(
+        NavigatorConfig::default(),
+        spec,
+        m,
+        Box::new(DiscreteController::default()),
+        Box::new(LongHorizon::default()),
+    )
+    .unwrap();
+    let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+    assert!(
+        r.events.iter().any(|e| matches!(e, NavEvent::Recovery {
+            kind: RecoveryKind::PerceptionFailed, detail, ..
+        } if detail.contains("model server is down"))),
+        "{:?}",
+        r.events
+    );
+    assert_eq!(r.end, SubtaskEnd::Stopped);
+    assert_at_bed(&world, &nav);
+}
+
 /// A controller that never moves forward.
 struct Spinner;
 
