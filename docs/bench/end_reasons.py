@@ -2,22 +2,33 @@
 """How failed subtasks ended, per run: counts of the navigator's end reasons.
 
 Usage: python3 docs/bench/end_reasons.py RUN_DIR [RUN_DIR ...]
-Each RUN_DIR is an `ssmg eval --out` folder (it reads episodes.jsonl). Numbers in the
+Each RUN_DIR is an `ssmg eval --out` folder (it reads episodes.jsonl, or the gzipped copy
+kept in docs/bench/results/). Numbers in the
 reasons (object ids, distances) are replaced by N so that like reasons count together.
 Where the records have `target_in_memory`, each reason also says in how many of its
 failures the navigator's object map held the target when the subtask ended.
 """
 import collections
+import gzip
 import json
 import pathlib
 import re
 import sys
 
+
+def records(d):
+    """The text of an `ssmg eval --out` folder's episodes.jsonl, or of the gzipped copy
+    kept in docs/bench/results/."""
+    plain = d / "episodes.jsonl"
+    if plain.exists():
+        return plain.read_text()
+    return gzip.decompress((d / "episodes.jsonl.gz").read_bytes()).decode()
+
 for d in sys.argv[1:]:
     counts = collections.Counter()
     seen = collections.Counter()
     failed = total = 0
-    for line in (pathlib.Path(d) / "episodes.jsonl").read_text().splitlines():
+    for line in records(pathlib.Path(d)).splitlines():
         for s in json.loads(line)["subtasks"]:
             total += 1
             if s["success"]:

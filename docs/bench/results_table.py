@@ -1,21 +1,31 @@
 #!/usr/bin/env python3
 """Markdown tables from `ssmg eval --json` outputs.
 
-Usage: python3 docs/bench/results_table.py [LABEL=]RESULT.json [[LABEL=]RESULT.json ...]
+Usage: python3 docs/bench/results_table.py [--short] [LABEL=]RESULT.json [...]
 Each file is the one JSON object `ssmg eval --json` printed for one method; LABEL, when
 given, names the row instead of the method (for runs of one method with different
-settings).
+settings). --short prints only method, episodes, SR and SPL (the ObjectNav table, where
+each episode is one subtask) and no per-index table.
 """
 import json
 import sys
 
+args = sys.argv[1:]
+short = "--short" in args
+args = [a for a in args if a != "--short"]
 rows = []
-for arg in sys.argv[1:]:
+for arg in args:
     label, _, path = arg.rpartition("=")
     r = json.load(open(path))
     if label:
         r["method"] = label
     rows.append(r)
+if short:
+    print("| method | episodes | SR | SPL |")
+    print("| --- | --- | --- | --- |")
+    for r in rows:
+        print(f"| {r['method']} | {r['episodes']} | {r['s_sr']:.3f} | {r['spl']:.3f} |")
+    sys.exit(0)
 print("| method | episodes | subtasks | s-SR | e-SR | SPL | object SR / SPL | description SR / SPL | image SR / SPL | VLM calls / subtask |")
 print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
 for r in rows:

@@ -9,6 +9,8 @@
 # folder of per-episode records. Then:
 #   python3 docs/bench/results_table.py OUT_DIR/gen100_*.json
 #   python3 docs/bench/plot_index.py OUT_DIR docs/results_index.png
+# docs/bench/results/<commit>/ keeps each published run: the `--json` objects, and each
+# folder's episodes.jsonl gzipped (the analysis scripts read either).
 #
 # The frozen sets were made with (F=../shared/floorplans, R2V = the first 15 files of
 # $F/r2v_vectors in name order):
