@@ -9,27 +9,18 @@ Where the records have `target_in_memory`, each reason also says in how many of 
 failures the navigator's object map held the target when the subtask ended.
 """
 import collections
-import gzip
-import json
 import pathlib
 import re
 import sys
 
-
-def records(d):
-    """The text of an `ssmg eval --out` folder's episodes.jsonl, or of the gzipped copy
-    kept in docs/bench/results/."""
-    plain = d / "episodes.jsonl"
-    if plain.exists():
-        return plain.read_text()
-    return gzip.decompress((d / "episodes.jsonl.gz").read_bytes()).decode()
+from records import episodes
 
 for d in sys.argv[1:]:
     counts = collections.Counter()
     seen = collections.Counter()
     failed = total = 0
-    for line in records(pathlib.Path(d)).splitlines():
-        for s in json.loads(line)["subtasks"]:
+    for e in episodes(pathlib.Path(d)):
+        for s in e["subtasks"]:
             total += 1
             if s["success"]:
                 continue

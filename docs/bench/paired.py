@@ -13,20 +13,11 @@ in docs/results.md include. --by-layout splits by floorplan kind (generated hous
 office, HouseExpo, Raster-to-Vector, ROS map).
 """
 import collections
-import gzip
-import json
 import math
 import pathlib
 import sys
 
-
-def records(d):
-    """The text of an `ssmg eval --out` folder's episodes.jsonl, or of the gzipped copy
-    kept in docs/bench/results/."""
-    plain = d / "episodes.jsonl"
-    if plain.exists():
-        return plain.read_text()
-    return gzip.decompress((d / "episodes.jsonl.gz").read_bytes()).decode()
+from records import episodes
 
 
 def kind(floorplan):
@@ -41,8 +32,7 @@ def kind(floorplan):
 
 def load(d):
     out = {}
-    for line in records(d).splitlines():
-        e = json.loads(line)
+    for e in episodes(d):
         for s in e["subtasks"]:
             out[(e["id"], s["index"])] = (s["success"], s["spl"], kind(e["floorplan"]))
     return out

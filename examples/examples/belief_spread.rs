@@ -18,12 +18,9 @@ use std::collections::BTreeMap;
 use anyhow::{Context, Result};
 use nalgebra::Point2;
 use rayon::prelude::*;
-use ssmg_examples::eval::{EpisodeSet, realise};
-use ssmg_examples::sim::{
-    BaseNoise, EpisodeObserver, ReasonerQuality, SimBase, SimConfig, SimReasoner, TaskGoal,
-    navigator_for, run_episode,
-};
-use ssmg_policy::{NavEvent, Navigator, NavigatorConfig, StepOutcome, Variant};
+use ssmg_examples::eval::{EpisodeSet, RunConfig, run_one_observed};
+use ssmg_examples::sim::{EpisodeObserver, ReasonerQuality, SimBase, TaskGoal};
+use ssmg_policy::{NavEvent, Navigator, StepOutcome, Variant};
 
 /// A node is near a target within this distance, metres.
 const NEAR_M: f64 = 3.0;
@@ -114,28 +111,17 @@ fn main() -> Result<()> {
         .par_iter()
         .take(n)
         .map(|spec| -> Result<_> {
-            let sim = SimConfig::at(160, 120)?;
-            let ep = realise(spec, &sim.camera)?;
-            let seed = (spec.id as u64).wrapping_mul(0x9e37_79b9);
-            let mut base = SimBase::new(
-                ep.world.clone(),
-                sim.camera,
-                ep.start,
-                BaseNoise::default(),
-                seed,
-            );
-            let cfg = NavigatorConfig {
+            // `ssmg eval`'s defaults: --radius 0.5 --budget 500 --camera 160x120 --seed 0.
+            let cfg = RunConfig {
                 variant,
-                step_budget: 500,
-                ..NavigatorConfig::default()
-            };
-            let reasoner = Box::new(SimReasoner {
-                seed,
+                radius_m: 0.5,
+                budget: 500,
+                camera: (160, 120),
                 quality: ReasonerQuality::STRONG,
-            });
-            let mut nav = navigator_for(&ep.world, &base, cfg, &sim, reasoner, seed)?;
+                seed: 0,
+            };
             let mut spread = Spread::default();
-            run_episode(&ep, &mut nav, &mut base, &sim, &mut spread)?;
+            run_one_observed(spec, &cfg, None, &mut spread)?;
             Ok((kind(&spec.floorplan).to_owned(), spread.plans))
         })
         .collect::<Result<_>>()?;

@@ -24,8 +24,8 @@ use ssmg_policy::{NavigatorConfig, Pose2, Variant};
 
 use crate::rng::Rng;
 use crate::sim::{
-    BaseNoise, Camera, Episode, GoalKind, NoObserver, ReasonerQuality, SimBase, SimConfig,
-    SimReasoner, SubtaskRecord, TaskGoal, description_goal, image_goal, make_episode,
+    BaseNoise, Camera, Episode, EpisodeObserver, GoalKind, NoObserver, ReasonerQuality, SimBase,
+    SimConfig, SimReasoner, SubtaskRecord, TaskGoal, description_goal, image_goal, make_episode,
     navigator_for, object_goal, run_episode,
 };
 use crate::world::{BuildingKind, World, WorldError, generate, load_floorplan};
@@ -236,6 +236,17 @@ pub fn run_one(
     cfg: &RunConfig,
     factory: Option<&ReasonerFactory>,
 ) -> Result<EpisodeResult, EvalError> {
+    run_one_observed(spec, cfg, factory, &mut NoObserver)
+}
+
+/// [`run_one`], with an observer of every subtask and step (for analyses of the very
+/// runs `ssmg eval` scores).
+pub fn run_one_observed(
+    spec: &EpisodeSpec,
+    cfg: &RunConfig,
+    factory: Option<&ReasonerFactory>,
+    observer: &mut dyn EpisodeObserver,
+) -> Result<EpisodeResult, EvalError> {
     let mut sim = SimConfig::at(cfg.camera.0, cfg.camera.1)
         .map_err(|e| EvalError::Episodes(e.to_string()))?;
     sim.success_radius_m = cfg.radius_m;
@@ -261,7 +272,7 @@ pub fn run_one(
         }),
     };
     let mut nav = navigator_for(&ep.world, &base, nav_cfg, &sim, reasoner, seed)?;
-    let subtasks = run_episode(&ep, &mut nav, &mut base, &sim, &mut NoObserver)?;
+    let subtasks = run_episode(&ep, &mut nav, &mut base, &sim, observer)?;
     Ok(EpisodeResult {
         id: spec.id,
         floorplan: spec.floorplan.clone(),

@@ -853,7 +853,7 @@ impl Navigator {
     /// Frontier points not given up, each snapped to the navigable mask.
     fn frontier_points(&self) -> Vec<Point2<f64>> {
         let spec = *self.nav.spec();
-        let snap = (1.0 / spec.resolution_m()).ceil() as usize;
+        let snap = cells_in(1.0, &spec);
         frontiers(self.memory.occupancy(), self.config.frontier_min_cells)
             .into_iter()
             .filter_map(|f| {
@@ -1522,7 +1522,6 @@ impl Navigator {
             return Go::Reached;
         }
         let spec = *self.nav.spec();
-        let snap = |r_m: f64| (r_m / spec.resolution_m()).ceil() as usize;
         let Some(start) = self.start_cell() else {
             return Go::Failed(
                 RecoveryKind::Unreachable,
@@ -1531,7 +1530,7 @@ impl Navigator {
         };
         let Some(end) = spec
             .cell_of(goal)
-            .and_then(|c| self.nearest_reachable(c, snap(0.5)))
+            .and_then(|c| self.nearest_reachable(c, cells_in(0.5, &spec)))
         else {
             return Go::Failed(
                 RecoveryKind::Unreachable,

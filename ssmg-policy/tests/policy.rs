@@ -37,6 +37,11 @@ fn two_rooms() -> (BoxScene, BTreeMap<u32, String>) {
     (scene, cats)
 }
 
+/// The grid the two-room tests map on (it grows as the robot maps beyond it).
+fn two_room_spec() -> GridSpec {
+    GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap()
+}
+
 fn models(cats: &BTreeMap<u32, String>, reasoner: ScriptedReasoner) -> Models {
     Models {
         detector: Box::new(IdDetector::new(cats.clone())),
@@ -55,7 +60,7 @@ fn navigator(
     cats: &BTreeMap<u32, String>,
     reasoner: ScriptedReasoner,
 ) -> Navigator {
-    let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
+    let spec = two_room_spec();
     Navigator::new(
         *config,
         spec,
@@ -303,7 +308,7 @@ fn a_target_missed_while_exploring_is_found_by_revisiting() {
         step_budget: 2000,
         ..NavigatorConfig::default()
     };
-    let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
+    let spec = two_room_spec();
     let mut m = models(&cats, ScriptedReasoner::by_category());
     m.detector = Box::new(IdDetector {
         max_range_m: 1.6,
@@ -366,7 +371,7 @@ impl ssmg_map::Captioner for BrokenCaptioner {
 fn captioner_failures_are_reported_and_the_object_goal_is_still_reached() {
     let (scene, cats) = two_rooms();
     let mut world = BoxWorld::new(scene, cats.clone(), Pose2::new(1.5, 1.0, 0.0)).unwrap();
-    let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
+    let spec = two_room_spec();
     let mut m = models(&cats, ScriptedReasoner::by_category());
     m.captioner = Box::new(BrokenCaptioner);
     let mut nav = Navigator::new(
@@ -407,7 +412,7 @@ fn a_stuck_controller_makes_the_navigator_give_up_targets_not_loop() {
         stuck_steps: 10,
         ..NavigatorConfig::default()
     };
-    let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
+    let spec = two_room_spec();
     let mut nav = Navigator::new(
         config,
         spec,
@@ -450,7 +455,7 @@ fn every_variant_runs_a_lifelong_sequence() {
 fn a_wheeled_base_with_pure_pursuit_and_the_safety_filter_reaches_the_bed() {
     let (scene, cats) = two_rooms();
     let mut world = BoxWorld::new(scene, cats.clone(), Pose2::new(1.5, 1.0, 0.0)).unwrap();
-    let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
+    let spec = two_room_spec();
     let config = NavigatorConfig {
         step_budget: 1500,
         ..NavigatorConfig::default()
@@ -574,7 +579,7 @@ fn memory_with(
     config: &NavigatorConfig,
     cells: &[(Cell, ssmg_map::CellState)],
 ) -> ssmg_graph::Memory {
-    let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
+    let spec = two_room_spec();
     let mut memory = ssmg_graph::Memory::new(spec, config.memory).unwrap();
     for &(c, s) in cells {
         memory.occupancy_mut().set_state(c, s).unwrap();
@@ -584,9 +589,9 @@ fn memory_with(
 
 /// The cells whose centres lie within `r_m` of `p`, on the two-room grid.
 fn cells_near(p: Point2<f64>, r_m: f64) -> Vec<Cell> {
-    let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
-    (0..spec.height())
-        .flat_map(|iy| (0..spec.width()).map(move |ix| Cell::new(ix, iy)))
+    let spec = two_room_spec();
+    (0..spec.len())
+        .map(|i| spec.cell_at(i))
         .filter(|&c| (spec.cell_center(c) - p).norm() <= r_m)
         .collect()
 }
@@ -604,7 +609,7 @@ fn regression_a_robot_in_a_sliver_of_the_navigable_map_plans_its_way_out() {
         .into_iter()
         .map(|c| (c, ssmg_map::CellState::Free))
         .collect();
-    let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
+    let spec = two_room_spec();
     for c in cells_near(robot, 0.5) {
         let p = spec.cell_center(c);
         let d = (p - robot).norm();
@@ -632,17 +637,17 @@ fn a_target_given_up_as_unreachable_is_tried_again_once_the_map_opens_a_way() {
     // cleared by later views) and the bed is worth another try.
     let (scene, cats) = two_rooms();
     let config = NavigatorConfig::default();
-    let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
-    let door: Vec<Cell> = (0..spec.height())
-        .flat_map(|iy| (0..spec.width()).map(move |ix| Cell::new(ix, iy)))
+    let spec = two_room_spec();
+    let door: Vec<Cell> = (0..spec.len())
+        .map(|i| spec.cell_at(i))
         .filter(|&c| {
             let p = spec.cell_center(c);
             (4.9..=5.1).contains(&p.x) && (1.5..=2.5).contains(&p.y)
         })
         .collect();
     // The robot has mapped both rooms before (every cell inside the walls known).
-    let mut known: Vec<_> = (0..spec.height())
-        .flat_map(|iy| (0..spec.width()).map(move |ix| Cell::new(ix, iy)))
+    let mut known: Vec<_> = (0..spec.len())
+        .map(|i| spec.cell_at(i))
         .filter_map(|c| {
             let p = spec.cell_center(c);
             let inside = (-0.1..=10.1).contains(&p.x) && (-0.1..=4.1).contains(&p.y);
@@ -734,8 +739,8 @@ fn repeated_bumps_on_a_floor_the_camera_saw_stay_out_of_the_memory() {
     let occ = nav.memory().occupancy();
     let spec = *occ.spec();
     let sill = Point2::new(5.0, 2.0);
-    let occupied: Vec<Cell> = (0..spec.height())
-        .flat_map(|iy| (0..spec.width()).map(move |ix| Cell::new(ix, iy)))
+    let occupied: Vec<Cell> = (0..spec.len())
+        .map(|i| spec.cell_at(i))
         .filter(|&c| {
             let p = spec.cell_center(c);
             (p.x - sill.x).abs() <= 0.2
