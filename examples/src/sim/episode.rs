@@ -256,6 +256,33 @@ pub fn geodesic_to_nearest(nav: &Grid<bool>, from: Point2<f64>, targets: &[Point
         + snap
 }
 
+/// Geodesic distances are sums of `f32` cell steps: ten 5 cm steps come to 0.50000006 m.
+/// A stop that far is on the success radius, not beyond it; 0.1 mm is far below a cell.
+const DISTANCE_TOLERANCE_M: f64 = 1e-4;
+
+/// Success and SPL of one subtask (DESIGN.md): a success is a stop (not the budget)
+/// within `success_radius_m`, geodesic, of a viewpoint; SPL is L / max(L, P) for a
+/// success (L the geodesic shortest path from where the subtask began, P the path
+/// travelled), 1 for a success that began at a viewpoint, 0 for a failure.
+pub fn score_subtask(
+    end: SubtaskEnd,
+    stop_distance_m: f64,
+    success_radius_m: f64,
+    shortest_m: f64,
+    path_m: f64,
+) -> (bool, f64) {
+    let success =
+        end == SubtaskEnd::Stopped && stop_distance_m <= success_radius_m + DISTANCE_TOLERANCE_M;
+    let spl = if !success || !shortest_m.is_finite() {
+        0.0
+    } else if shortest_m < 1e-9 {
+        1.0
+    } else {
+        shortest_m / shortest_m.max(path_m)
+    };
+    (success, spl)
+}
+
 /// Whether the navigator's object map holds an instance of the goal's category within
 /// 0.5 m, on the floor plane, of one of the goal's targets.
 fn in_memory(world: &World, goal: &TaskGoal, nav: &Navigator) -> bool {
@@ -310,13 +337,14 @@ pub fn run_episode(
         };
         let stop_distance_m = geodesic_to_nearest(&truth, base.pose().position(), &goal.viewpoints);
         let target_in_memory = in_memory(&episode.world, goal, nav);
-        let success = end == SubtaskEnd::Stopped && stop_distance_m <= sim.success_radius_m;
         let path_m = base.travelled_m() - travelled0;
-        let spl = if success && shortest_m.is_finite() {
-            shortest_m / shortest_m.max(path_m).max(1e-9)
-        } else {
-            0.0
-        };
+        let (success, spl) = score_subtask(
+            end,
+            stop_distance_m,
+            sim.success_radius_m,
+            shortest_m,
+            path_m,
+        );
         let record = SubtaskRecord {
             index,
             kind: goal.kind,
@@ -325,11 +353,7 @@ pub fn run_episode(
             steps: nav.steps(),
             path_m,
             shortest_m,
-            spl: if success && shortest_m < 1e-9 {
-                1.0
-            } else {
-                spl
-            },
+            spl,
             vlm_calls: nav.reasoner_calls(),
             stop_distance_m,
             end: match end {
@@ -343,4 +367,90 @@ pub fn run_episode(
         out.push(record);
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+    use ssmg_map::GridSpec;
+
+    use super::*;
+
+    /// An open 6 x 3 m floor of 5 cm cells, every cell navigable.
+    fn open_floor() -> Grid<bool> {
+        let spec = GridSpec::new(0.05, [0.0, 0.0], 120, 60).unwrap_or_else(|_| unreachable!());
+        Grid::new(spec, true)
+    }
+
+    /// Length of a polyline, metres.
+    fn length_m(points: &[Point2<f64>]) -> f64 {
+        points.windows(2).map(|w| (w[1] - w[0]).norm()).sum()
+    }
+
+    #[test]
+    fn regression_a_stop_on_the_success_radius_succeeds_despite_f32_distance_sums() {
+        let floor = open_floor();
+        let viewpoint = [Point2::new(4.025, 1.025)];
+        // Stops 10 and 11 cells short of the viewpoint, along a row of cell centres.
+        let on = geodesic_to_nearest(&floor, Point2::new(3.525, 1.025), &viewpoint);
+        let beyond = geodesic_to_nearest(&floor, Point2::new(3.475, 1.025), &viewpoint);
+        assert!((on - 0.5).abs() < 1e-6, "{on}");
+        assert!((beyond - 0.55).abs() < 1e-6, "{beyond}");
+        assert!(
+            score_subtask(SubtaskEnd::Stopped, on, 0.5, 3.0, 3.0).0,
+            "{on}"
+        );
+        assert!(!score_subtask(SubtaskEnd::Stopped, beyond, 0.5, 3.0, 3.0).0);
+        // Within the radius but out of steps is a failure.
+        assert_eq!(
+            score_subtask(SubtaskEnd::BudgetExhausted, 0.0, 0.5, 3.0, 3.0),
+            (false, 0.0)
+        );
+    }
+
+    #[test]
+    fn the_shortest_path_scores_spl_one_and_a_detour_scores_less() {
+        let floor = open_floor();
+        let start = Point2::new(1.025, 1.025);
+        let viewpoint = Point2::new(4.025, 1.025);
+        let shortest = geodesic_to_nearest(&floor, start, &[viewpoint]);
+        assert!((shortest - 3.0).abs() < 1e-5, "{shortest}");
+        let straight = length_m(&[start, viewpoint]);
+        let (ok, spl) = score_subtask(SubtaskEnd::Stopped, 0.0, 0.5, shortest, straight);
+        assert!(ok);
+        assert!((spl - 1.0).abs() < 1e-5, "{spl}");
+        let detour = length_m(&[start, Point2::new(2.525, 2.525), viewpoint]);
+        let (_, spl) = score_subtask(SubtaskEnd::Stopped, 0.0, 0.5, shortest, detour);
+        assert!(
+            (spl - 3.0 / (2.0 * 1.5f64.hypot(1.5))).abs() < 1e-5,
+            "{spl}"
+        );
+        // A subtask that began at a viewpoint: nothing to travel, SPL 1.
+        assert_eq!(
+            score_subtask(SubtaskEnd::Stopped, 0.0, 0.5, 0.0, 0.0),
+            (true, 1.0)
+        );
+        // An unreachable viewpoint (infinite L) scores 0 even when the stop counts.
+        assert_eq!(
+            score_subtask(SubtaskEnd::Stopped, 0.2, 0.5, f64::INFINITY, 4.0),
+            (true, 0.0)
+        );
+    }
+
+    proptest! {
+        #[test]
+        fn spl_is_in_the_unit_interval_and_zero_exactly_for_failures(
+            stop in 0.0f64..3.0, radius in 0.1f64..2.0,
+            shortest in 0.0f64..50.0, extra in 0.0f64..50.0, budget in any::<bool>(),
+        ) {
+            let end = if budget { SubtaskEnd::BudgetExhausted } else { SubtaskEnd::Stopped };
+            let (ok, spl) = score_subtask(end, stop, radius, shortest, shortest + extra);
+            prop_assert_eq!(ok, !budget && stop <= radius + DISTANCE_TOLERANCE_M);
+            prop_assert!((0.0..=1.0).contains(&spl));
+            prop_assert_eq!(spl > 0.0, ok);
+            if ok && extra == 0.0 {
+                prop_assert!((spl - 1.0).abs() < 1e-12);
+            }
+        }
+    }
 }
