@@ -3,8 +3,10 @@
 
 Usage: python3 docs/bench/end_reasons.py RUN_DIR [RUN_DIR ...]
 Each RUN_DIR is an `ssmg eval --out` folder (it reads episodes.jsonl, or the gzipped copy
-kept in docs/bench/results/). Numbers in the
-reasons (object ids, distances) are replaced by N so that like reasons count together.
+kept in docs/bench/results/). Reasons are counted by their tag (`end_tag`, the kind of the
+navigator's last stage-change reason: `gave_up`, `revisited_all`, ...), shown with one
+example of the reason's text. Records written before tags existed (the published runs up
+to 2d576c5) are counted by their text with the numbers replaced by N.
 Where the records have `target_in_memory`, each reason also says in how many of its
 failures the navigator's object map held the target when the subtask ended.
 """
@@ -18,6 +20,7 @@ from records import episodes
 for d in sys.argv[1:]:
     counts = collections.Counter()
     seen = collections.Counter()
+    example = {}
     failed = total = 0
     for e in episodes(pathlib.Path(d)):
         for s in e["subtasks"]:
@@ -25,13 +28,15 @@ for d in sys.argv[1:]:
             if s["success"]:
                 continue
             failed += 1
-            reason = re.sub(r"\d+(\.\d+)?", "N", s.get("end_reason", "?"))
+            reason = s.get("end_tag") or re.sub(r"\d+(\.\d+)?", "N", s.get("end_reason", "?"))
             counts[(s["end"], reason)] += 1
+            example.setdefault(reason, s.get("end_reason", ""))
             if s.get("target_in_memory") is not None:
                 seen[(reason, s["target_in_memory"])] += 1
     print(f"## {pathlib.Path(d).name}: {failed} of {total} subtasks failed")
     for (end, reason), n in counts.most_common(8):
-        print(f"- {n:4d}  {end}: {reason}")
+        text = example.get(reason, "")
+        print(f"- {n:4d}  {end}: {reason}" + (f" (e.g. \"{text}\")" if text and text != reason else ""))
         held = seen[(reason, True)]
         if held or seen[(reason, False)]:
             print(f"        target in the object map at the end: {held}, not: {seen[(reason, False)]}")

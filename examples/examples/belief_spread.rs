@@ -18,9 +18,9 @@ use std::collections::BTreeMap;
 use anyhow::{Context, Result};
 use nalgebra::Point2;
 use rayon::prelude::*;
-use ssmg_examples::eval::{EpisodeSet, RunConfig, run_one_observed};
-use ssmg_examples::sim::{EpisodeObserver, ReasonerQuality, SimBase, TaskGoal};
 use ssmg_policy::{NavEvent, Navigator, StepOutcome, Variant};
+use ssmg_sim::eval::{EpisodeSet, RunConfig, run_one_observed};
+use ssmg_sim::sim::{EpisodeObserver, ReasonerQuality, SimBase, TaskGoal};
 
 /// A node is near a target within this distance, metres.
 const NEAR_M: f64 = 3.0;

@@ -37,7 +37,7 @@ impl Fnv {
 }
 
 /// FNV-1a 64 of a byte string.
-pub fn fnv1a64(data: &[u8]) -> u64 {
+pub(crate) fn fnv1a64(data: &[u8]) -> u64 {
     Fnv::new().bytes(data).finish()
 }
 

@@ -49,7 +49,6 @@ mod persist;
 mod render;
 mod ssmg;
 
-pub use digest::fnv1a64;
 pub use error::GraphError;
 pub use memory::{LinkedEndpoint, Memory, MemoryConfig, Subgraph};
 pub use persist::FORMAT_VERSION;

@@ -42,13 +42,19 @@ impl Default for PictureConfig {
 impl PictureConfig {
     /// Checks the parameters.
     pub fn validate(&self) -> Result<(), GraphError> {
-        let ok = (64..=4096).contains(&self.size_px)
-            && self.crop_radius_m.is_finite()
-            && self.crop_radius_m > 0.0;
-        if ok {
-            Ok(())
-        } else {
-            Err(GraphError::InvalidConfig(format!("{self:?}")))
+        let rules = [
+            ("size_px", (64..=4096).contains(&self.size_px), "64 to 4096"),
+            (
+                "crop_radius_m",
+                self.crop_radius_m.is_finite() && self.crop_radius_m > 0.0,
+                "finite and above 0",
+            ),
+        ];
+        match rules.into_iter().find(|r| !r.1) {
+            Some((field, _, rule)) => Err(GraphError::InvalidConfig(format!(
+                "PictureConfig::{field} must be {rule}"
+            ))),
+            None => Ok(()),
         }
     }
 }
@@ -293,7 +299,7 @@ impl Scene<'_> {
         self.draw_node_marker(&mut c, view, id, 2.0 * mark);
         let own = &node.objects;
         for o in self.objects.iter() {
-            let p = Point2::new(f64::from(o.centroid().x), f64::from(o.centroid().y));
+            let p = o.centroid_xy();
             if in_view(p) && !own.contains(&o.id()) {
                 c.disc(view.to_px(p), mark * 0.7, OTHER_OBJECT);
             }
@@ -302,10 +308,7 @@ impl Scene<'_> {
             let Some(o) = self.objects.get(oid) else {
                 continue;
             };
-            let p = view.to_px(Point2::new(
-                f64::from(o.centroid().x),
-                f64::from(o.centroid().y),
-            ));
+            let p = view.to_px(o.centroid_xy());
             c.disc(p, mark + 1.0, INK);
             c.disc(p, mark, OBJECT);
             c.label(
@@ -358,10 +361,7 @@ impl Scene<'_> {
             self.draw_node_marker(&mut c, view, n.id, mark);
         }
         for ob in self.objects.iter() {
-            let p = view.to_px(Point2::new(
-                f64::from(ob.centroid().x),
-                f64::from(ob.centroid().y),
-            ));
+            let p = view.to_px(ob.centroid_xy());
             c.disc(p, mark, OBJECT);
             c.label(
                 (p.0 + mark + 1.0, p.1 - mark),

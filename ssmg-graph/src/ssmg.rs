@@ -50,14 +50,23 @@ impl Default for SsmgConfig {
 impl SsmgConfig {
     /// Checks the parameters.
     pub fn validate(&self) -> Result<(), GraphError> {
-        let ok = self.snap_radius_m.is_finite()
-            && self.snap_radius_m >= 0.0
-            && self.max_search_m.is_finite()
-            && self.max_search_m > 0.0;
-        if ok {
-            Ok(())
-        } else {
-            Err(GraphError::InvalidConfig(format!("{self:?}")))
+        let rules = [
+            (
+                "snap_radius_m",
+                self.snap_radius_m.is_finite() && self.snap_radius_m >= 0.0,
+                "finite and at least 0",
+            ),
+            (
+                "max_search_m",
+                self.max_search_m.is_finite() && self.max_search_m > 0.0,
+                "finite and above 0",
+            ),
+        ];
+        match rules.into_iter().find(|r| !r.1) {
+            Some((field, _, rule)) => Err(GraphError::InvalidConfig(format!(
+                "SsmgConfig::{field} must be {rule}"
+            ))),
+            None => Ok(()),
         }
     }
 }
@@ -443,10 +452,7 @@ impl Ssmg {
 /// on the ground plane (the centroid's when it has no view).
 pub fn anchor_of(object: &ObjectInstance) -> Point2<f64> {
     object.best_view().map_or_else(
-        || {
-            let c = object.centroid();
-            Point2::new(f64::from(c.x), f64::from(c.y))
-        },
+        || object.centroid_xy(),
         |v| {
             let t = v.world_from_camera.translation.vector;
             Point2::new(t.x, t.y)

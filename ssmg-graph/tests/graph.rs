@@ -452,7 +452,7 @@ fn other_versions_strangers_and_inconsistent_files_are_told_apart() {
     payload.extend_from_slice(&bytes[36 + json_len..]);
     let mut forged = bytes[..12].to_vec();
     forged.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-    forged.extend_from_slice(&ssmg_graph::fnv1a64(&payload).to_le_bytes());
+    forged.extend_from_slice(&fnv1a64(&payload).to_le_bytes());
     forged.extend_from_slice(&payload);
     assert!(matches!(
         Memory::from_bytes(&forged),
@@ -614,4 +614,12 @@ fn a_memory_without_a_skeleton_attaches_nothing_and_still_saves() {
     assert!(m.nearest_node(Point2::new(0.5, 0.5)).is_none());
     let back = Memory::from_bytes(&m.to_bytes().unwrap()).unwrap();
     assert_eq!(back.objects(), m.objects());
+}
+
+/// The snapshot checksum, FNV-1a 64 (offset basis and prime as published by Fowler,
+/// Noll and Vo), written out here so that the test forges files independently.
+fn fnv1a64(data: &[u8]) -> u64 {
+    data.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
+        (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
+    })
 }

@@ -84,6 +84,13 @@ impl CellRect {
         }
     }
 
+    /// The cells inside, row by row from the lowest (the order of storage).
+    pub fn cells(&self) -> impl Iterator<Item = Cell> + use<> {
+        let r = *self;
+        (r.min_iy..=r.max_iy)
+            .flat_map(move |iy| (r.min_ix..=r.max_ix).map(move |ix| Cell::new(ix, iy)))
+    }
+
     /// Whether `c` lies inside.
     pub const fn contains(&self, c: Cell) -> bool {
         c.ix >= self.min_ix && c.ix <= self.max_ix && c.iy >= self.min_iy && c.iy <= self.max_iy
@@ -267,6 +274,53 @@ impl GridSpec {
             return None;
         }
         Some((fx as i64, fy as i64))
+    }
+
+    /// The square of cells `half_cells` on each side of the cell holding a world point
+    /// (a `2 * half_cells + 1` square), clipped to the grid; `None` when the point is
+    /// not finite or the square misses the grid. A clipped window is narrower than the
+    /// square: callers that treat the outside as blocked compare its size.
+    pub fn window_around(
+        &self,
+        point_in_world: Point2<f64>,
+        half_cells: usize,
+    ) -> Option<CellRect> {
+        let (cx, cy) = self.signed_cell_of(point_in_world)?;
+        let h = i64::try_from(half_cells).ok()?;
+        let clip = |c: i64, n: usize| (c - h).max(0)..=(c.saturating_add(h)).min(n as i64 - 1);
+        let (xs, ys) = (clip(cx, self.width), clip(cy, self.height));
+        (xs.start() <= xs.end() && ys.start() <= ys.end()).then(|| CellRect {
+            min_ix: *xs.start() as usize,
+            min_iy: *ys.start() as usize,
+            max_ix: *xs.end() as usize,
+            max_iy: *ys.end() as usize,
+        })
+    }
+
+    /// The grid's cells whose centres lie within `radius_m` of a world point, row by
+    /// row from the lowest (the order of storage). Empty for a non-finite point or a
+    /// negative or non-finite radius. The one disc walk of the workspace: footprints,
+    /// keep-out zones, swept cells, value-map medians.
+    pub fn cells_in_disc(
+        &self,
+        point_in_world: Point2<f64>,
+        radius_m: f64,
+    ) -> impl Iterator<Item = Cell> + use<> {
+        let spec = *self;
+        let window = (radius_m.is_finite() && radius_m >= 0.0)
+            .then(|| {
+                // A cell k > ceil(r / res) cells away has its centre more than r away;
+                // points lie within 2^40 cells, so a larger window clips to the same.
+                let half = (radius_m / spec.resolution_m)
+                    .ceil()
+                    .min((1u64 << 41) as f64);
+                spec.window_around(point_in_world, half as usize)
+            })
+            .flatten();
+        window
+            .into_iter()
+            .flat_map(|w| w.cells())
+            .filter(move |&c| (spec.cell_center(c) - point_in_world).norm() <= radius_m)
     }
 
     /// The cell at signed coordinates, if inside the grid.

@@ -9,11 +9,16 @@
 //! decided against member boxes, not against a growing union, the instances are the
 //! connected components of the overlap relation: fusing the same detections in any
 //! order gives the same instances.
+//!
+//! Why one file of this length: the instance type and the fusion that builds it share
+//! the instance's private invariants (member boxes, voxel set, views best first, the
+//! alias table of merged ids); split apart, those fields would have to become visible
+//! to a sibling module. About a sixth of the file is its tests.
 
 use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet, VecDeque};
 
 use glam::Vec3;
-use nalgebra::Isometry3;
+use nalgebra::{Isometry3, Point2};
 use parry3d::bounding_volume::Aabb;
 use serde::{Deserialize, Serialize};
 
@@ -247,6 +252,23 @@ impl ObjectInstance {
     pub const fn detections(&self) -> u32 {
         self.detections
     }
+    /// The centroid on the floor plane (world x, y), where a robot heads for.
+    pub fn centroid_xy(&self) -> Point2<f64> {
+        let c = self.centroid();
+        Point2::new(f64::from(c.x), f64::from(c.y))
+    }
+    /// A digest of the kept views' captions and scores: it changes when a view is
+    /// added, replaced or re-captioned, so a verdict on the views can be kept until
+    /// then. Stable within one process, not across builds (never persist it).
+    pub fn views_digest(&self) -> u64 {
+        use std::hash::{Hash, Hasher};
+        let mut h = std::hash::DefaultHasher::new();
+        for v in &self.views {
+            v.caption.hash(&mut h);
+            v.score.to_bits().hash(&mut h);
+        }
+        h.finish()
+    }
     /// Mean of the voxel centres.
     pub const fn centroid(&self) -> Vec3 {
         self.centroid
@@ -418,19 +440,36 @@ pub struct ObjectMap {
 impl ObjectMap {
     /// An empty map.
     pub fn new(config: ObjectMapConfig) -> Result<Self, MapError> {
-        let ok = config.max_views >= 1
-            && config.min_overlap.is_finite()
-            && (0.0..=1.0).contains(&config.min_overlap)
-            && config.voxel_m.is_finite()
-            && config.voxel_m > 0.0
-            && config.max_points >= config.min_points
-            && config.min_depth_m.is_finite()
-            && config.max_depth_m.is_finite()
-            && config.min_depth_m < config.max_depth_m;
-        if !ok {
+        let c = &config;
+        let rules = [
+            ("max_views", c.max_views >= 1, "at least 1"),
+            (
+                "min_overlap",
+                (0.0..=1.0).contains(&c.min_overlap),
+                "0 to 1",
+            ),
+            (
+                "voxel_m",
+                c.voxel_m.is_finite() && c.voxel_m > 0.0,
+                "finite and above 0",
+            ),
+            (
+                "max_points",
+                c.max_points >= c.min_points,
+                "at least min_points",
+            ),
+            (
+                "min_depth_m",
+                c.min_depth_m.is_finite()
+                    && c.max_depth_m.is_finite()
+                    && c.min_depth_m < c.max_depth_m,
+                "finite and below a finite max_depth_m",
+            ),
+        ];
+        if let Some((field, _, rule)) = rules.into_iter().find(|r| !r.1) {
             return Err(MapError::invalid(
                 "object map config",
-                format!("{config:?}"),
+                format!("{field} must be {rule}"),
             ));
         }
         Ok(Self {

@@ -8,6 +8,10 @@
 //!
 //! Each cell takes at most one update per frame (a hit beats a miss), so the evidence
 //! does not depend on how many pixels happen to cross a cell.
+//!
+//! Why one file of this length: the grid, its per-frame integration (the hot loop of
+//! every step), the incrementally kept navigable mask and the dirty rectangle share
+//! the log-odds storage and its bookkeeping, which no other module may touch.
 
 use glam::{Vec2, Vec3};
 use nalgebra::Point2;

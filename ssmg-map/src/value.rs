@@ -131,26 +131,14 @@ impl ValueMap {
     /// centres lie within `radius_m` of the point; `None` when there are none.
     pub fn median_in_disk(&self, center_in_world: Point2<f64>, radius_m: f64) -> Option<f32> {
         let spec = self.value.spec();
-        if !(radius_m.is_finite() && radius_m >= 0.0) {
-            return None;
-        }
-        let r = nalgebra::Vector2::new(radius_m, radius_m);
-        let (x0, y0) = spec.signed_cell_of(center_in_world - r)?;
-        let (x1, y1) = spec.signed_cell_of(center_in_world + r)?;
-        let mut vals = Vec::new();
-        for iy in y0.max(0)..=y1.min(spec.height() as i64 - 1) {
-            for ix in x0.max(0)..=x1.min(spec.width() as i64 - 1) {
-                let c = crate::Cell::new(ix as usize, iy as usize);
-                if (spec.cell_center(c) - center_in_world).norm() > radius_m {
-                    continue;
-                }
-                let i = iy as usize * spec.width() + ix as usize;
+        let mut vals: Vec<f32> = spec
+            .cells_in_disc(center_in_world, radius_m)
+            .filter_map(|c| {
+                let i = c.iy * spec.width() + c.ix;
                 let v = self.value.data()[i];
-                if self.confidence.data()[i] > 0.0 && v != 0.0 {
-                    vals.push(v);
-                }
-            }
-        }
+                (self.confidence.data()[i] > 0.0 && v != 0.0).then_some(v)
+            })
+            .collect();
         if vals.is_empty() {
             return None;
         }

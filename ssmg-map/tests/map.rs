@@ -559,3 +559,68 @@ fn regression_rays_over_a_low_box_at_close_range_keep_it_occupied() {
     }
     assert_eq!(occ.state_at(front_face), Some(CellState::Occupied));
 }
+
+proptest! {
+    #[test]
+    fn the_cells_of_a_disc_are_exactly_those_whose_centres_lie_within_it_in_storage_order(
+        w in 1usize..40, h in 1usize..40,
+        ox in -3.0f64..3.0, oy in -3.0f64..3.0,
+        px in -5.0f64..5.0, py in -5.0f64..5.0, r in 0.0f64..1.5,
+    ) {
+        let spec = GridSpec::new(0.1, [ox, oy], w, h).unwrap();
+        let p = Point2::new(px, py);
+        let got: Vec<Cell> = spec.cells_in_disc(p, r).collect();
+        let brute: Vec<Cell> = (0..spec.len())
+            .map(|i| spec.cell_at(i))
+            .filter(|&c| (spec.cell_center(c) - p).norm() <= r)
+            .collect();
+        prop_assert_eq!(got, brute);
+    }
+
+    #[test]
+    fn a_window_is_the_square_around_the_point_clipped_to_the_grid(
+        w in 1usize..30, h in 1usize..30, px in -2.0f64..5.0, py in -2.0f64..5.0,
+        half in 0usize..8,
+    ) {
+        let spec = GridSpec::new(0.1, [0.0, 0.0], w, h).unwrap();
+        let p = Point2::new(px, py);
+        let (cx, cy) = spec.signed_cell_of(p).unwrap();
+        let h = half as i64;
+        let brute: Vec<Cell> = (0..spec.len())
+            .map(|i| spec.cell_at(i))
+            .filter(|c| (c.ix as i64 - cx).abs() <= h && (c.iy as i64 - cy).abs() <= h)
+            .collect();
+        let got: Vec<Cell> = spec
+            .window_around(p, half)
+            .map(|r| r.cells().collect())
+            .unwrap_or_default();
+        prop_assert_eq!(got, brute);
+    }
+}
+
+#[test]
+fn discs_of_bad_points_or_radii_are_empty() {
+    let spec = GridSpec::new(0.05, [0.0, 0.0], 20, 20).unwrap();
+    let inside = Point2::new(0.5, 0.5);
+    assert_eq!(
+        spec.cells_in_disc(inside, 0.0).count(),
+        0,
+        "no centre at the point"
+    );
+    assert_eq!(
+        spec.cells_in_disc(Point2::new(0.525, 0.525), 0.0).count(),
+        1
+    );
+    for (p, r) in [
+        (Point2::new(f64::NAN, 0.5), 1.0),
+        (inside, f64::NAN),
+        (inside, -1.0),
+        (inside, f64::INFINITY),
+        (Point2::new(1e300, 0.0), 1.0),
+        (Point2::new(50.0, 50.0), 1.0),
+    ] {
+        assert_eq!(spec.cells_in_disc(p, r).count(), 0, "{p:?} {r}");
+    }
+    // A huge radius is every cell, without a huge window.
+    assert_eq!(spec.cells_in_disc(inside, 1e12).count(), spec.len());
+}

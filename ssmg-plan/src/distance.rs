@@ -3,7 +3,7 @@
 //! are `None`, never a large number that would dominate the objective.
 
 use nalgebra::Point2;
-use ssmg_map::Grid;
+use ssmg_map::{Cell, Grid, GridSpec};
 
 use crate::PlanError;
 
@@ -184,10 +184,54 @@ impl Ord for Ordered {
     }
 }
 
+/// A grid `factor` times coarser whose cell is navigable when any of its fine cells
+/// is. Navigable cells on two sides of a wall are at least twice the agent radius
+/// apart, more than a coarse cell, so this does not join what a wall separates.
+pub fn coarsen(nav: &Grid<bool>, factor: usize) -> Grid<bool> {
+    let s = nav.spec();
+    let (w, h) = (s.width().div_ceil(factor), s.height().div_ceil(factor));
+    let Ok(spec) = GridSpec::new(s.resolution_m() * factor as f64, s.origin_xy(), w, h) else {
+        return nav.clone();
+    };
+    let mut g = Grid::new(spec, false);
+    for (i, &b) in nav.data().iter().enumerate() {
+        if b {
+            let c = s.cell_at(i);
+            g[Cell::new(c.ix / factor, c.iy / factor)] = true;
+        }
+    }
+    g
+}
+
 #[cfg(test)]
 mod tests {
+    use proptest::prelude::*;
+
     use super::*;
-    use ssmg_map::{Cell, GridSpec};
+
+    proptest! {
+        #[test]
+        fn a_coarse_cell_is_navigable_exactly_when_one_of_its_fine_cells_is(
+            w in 1usize..30, h in 1usize..30, factor in 1usize..6,
+            bits in proptest::collection::vec(any::<bool>(), 900),
+        ) {
+            let spec = GridSpec::new(0.05, [1.0, -2.0], w, h).unwrap();
+            let fine = Grid::from_vec(spec, bits[..w * h].to_vec()).unwrap();
+            let coarse = coarsen(&fine, factor);
+            let cs = *coarse.spec();
+            prop_assert_eq!((cs.width(), cs.height()), (w.div_ceil(factor), h.div_ceil(factor)));
+            let (a, b) = (cs.origin_xy(), spec.origin_xy());
+            prop_assert!((a[0] - b[0]).abs() < 1e-12 && (a[1] - b[1]).abs() < 1e-12);
+            prop_assert!((cs.resolution_m() - 0.05 * factor as f64).abs() < 1e-12);
+            for i in 0..cs.len() {
+                let c = cs.cell_at(i);
+                let any = (0..spec.len()).map(|j| spec.cell_at(j)).any(|f| {
+                    f.ix / factor == c.ix && f.iy / factor == c.iy && fine[f]
+                });
+                prop_assert_eq!(coarse[c], any, "{:?}", c);
+            }
+        }
+    }
 
     #[test]
     fn a_wall_makes_a_pair_unreachable() {

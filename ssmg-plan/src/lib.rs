@@ -10,7 +10,8 @@
 //! - [`geodesic_matrix`] / [`graph_matrix`]: distances on the navigable grid or along a
 //!   graph (the skeleton), unreachable pairs reported as `None`.
 //! - [`astar`] on the navigable grid, [`reachable_from`] for what the robot can get to,
-//!   [`nearest_navigable`] for a blocked goal,
+//!   [`nearest_navigable`] for a blocked goal, [`escape_way`] out of a sliver of the
+//!   navigable mask, [`coarsen`] for cheap distances between many candidates,
 //!   [`lookahead`] along a path, [`smooth_path`] as a clarabel QP that stays navigable.
 //!
 //! ```
@@ -26,6 +27,7 @@
 
 mod distance;
 mod error;
+mod escape;
 mod grid_search;
 mod problem;
 mod smooth;
@@ -33,8 +35,9 @@ mod solver;
 #[cfg(feature = "testing")]
 pub mod testing;
 
-pub use distance::{DistanceMatrix, euclidean_matrix, geodesic_matrix, graph_matrix};
+pub use distance::{DistanceMatrix, coarsen, euclidean_matrix, geodesic_matrix, graph_matrix};
 pub use error::PlanError;
+pub use escape::escape_way;
 pub use grid_search::{
     GridPath, astar, distance_field_m, lookahead, nearest_navigable, reachable_from,
 };

@@ -66,8 +66,17 @@ pub fn smooth_path(
     navigable: &Grid<bool>,
     config: &SmoothConfig,
 ) -> Result<SmoothedPath, PlanError> {
-    if !(config.fidelity.is_finite() && config.fidelity > 0.0) || config.max_points < 3 {
-        return Err(PlanError::invalid("smooth config", format!("{config:?}")));
+    if !(config.fidelity.is_finite() && config.fidelity > 0.0) {
+        return Err(PlanError::invalid(
+            "smooth config",
+            "fidelity must be finite and above 0",
+        ));
+    }
+    if config.max_points < 3 {
+        return Err(PlanError::invalid(
+            "smooth config",
+            "max_points must be at least 3",
+        ));
     }
     if let Some(p) = path.iter().find(|p| !(p.x.is_finite() && p.y.is_finite())) {
         return Err(PlanError::invalid(

@@ -9,6 +9,9 @@
 //! blocks (every Or-opt move is one) changes it by the shifts of the two blocks and of
 //! the tail, each times its probability mass. The paper re-evaluates the whole order per
 //! move, O(N) each; here a pass over all moves is O(N^2).
+//!
+//! Why one file of this length: every solver here moves over one [`Tour`] and its O(1)
+//! move evaluation; apart, the prefix sums would have to be public.
 
 use std::time::{Duration, Instant};
 
@@ -199,7 +202,7 @@ impl<'a> Tour<'a> {
     }
 
     /// Swaps the adjacent blocks `i..=j` and `j+1..=k`.
-    pub fn swap_blocks(&mut self, i: usize, j: usize, k: usize) {
+    pub(crate) fn swap_blocks(&mut self, i: usize, j: usize, k: usize) {
         self.order[i..=k].rotate_left(j - i + 1);
         self.recompute();
     }

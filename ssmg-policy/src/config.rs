@@ -193,19 +193,36 @@ impl NavigatorConfig {
     /// Checks the parameters.
     pub fn validate(&self) -> Result<(), PolicyError> {
         let pos = |v: f64| v.is_finite() && v > 0.0;
-        let ok = self.step_budget > 0
-            && pos(self.stop_distance_m)
-            && pos(self.reach_distance_m)
-            && pos(self.lookahead_m)
-            && self.max_frontier_candidates > 0
-            && pos(self.value_tau)
-            && pos(self.belief_tau)
-            && self.stuck_steps > 0
-            && pos(self.progress_m)
-            && self.graph_refresh_steps > 0
-            && (0.0..=1.0).contains(&self.min_verify_confidence);
-        if !ok {
-            return Err(PolicyError::InvalidConfig(format!("{self:?}")));
+        let (above_zero, at_least_one) = ("finite and above 0", "at least 1");
+        let rules = [
+            ("step_budget", self.step_budget > 0, at_least_one),
+            ("stop_distance_m", pos(self.stop_distance_m), above_zero),
+            ("reach_distance_m", pos(self.reach_distance_m), above_zero),
+            ("lookahead_m", pos(self.lookahead_m), above_zero),
+            (
+                "max_frontier_candidates",
+                self.max_frontier_candidates > 0,
+                at_least_one,
+            ),
+            ("value_tau", pos(self.value_tau), above_zero),
+            ("belief_tau", pos(self.belief_tau), above_zero),
+            ("stuck_steps", self.stuck_steps > 0, at_least_one),
+            ("progress_m", pos(self.progress_m), above_zero),
+            (
+                "graph_refresh_steps",
+                self.graph_refresh_steps > 0,
+                at_least_one,
+            ),
+            (
+                "min_verify_confidence",
+                (0.0..=1.0).contains(&self.min_verify_confidence),
+                "0 to 1",
+            ),
+        ];
+        if let Some((field, _, rule)) = rules.into_iter().find(|r| !r.1) {
+            return Err(PolicyError::InvalidConfig(format!(
+                "NavigatorConfig::{field} must be {rule}"
+            )));
         }
         self.picture.validate()?;
         Ok(())
@@ -238,11 +255,19 @@ mod tests {
             value_tau: 0.0,
             ..NavigatorConfig::default()
         };
-        assert!(bad.validate().is_err());
+        let e = bad
+            .validate()
+            .map_or_else(|e| e.to_string(), |()| String::new());
+        assert!(e.contains("value_tau must be finite and above 0"), "{e}");
+        assert!(!e.contains("NavigatorConfig {"), "no Debug dump: {e}");
         let bad = NavigatorConfig {
             step_budget: 0,
+            min_verify_confidence: f64::NAN,
             ..NavigatorConfig::default()
         };
-        assert!(bad.validate().is_err());
+        let e = bad
+            .validate()
+            .map_or_else(|e| e.to_string(), |()| String::new());
+        assert!(e.contains("step_budget must be at least 1"), "{e}");
     }
 }

@@ -104,24 +104,40 @@ impl SafetyFilter {
     pub fn new(config: SafetyConfig) -> Result<Self, PolicyError> {
         let c = &config;
         let pos = |v: f64| v.is_finite() && v > 0.0;
-        let ok = pos(c.agent_radius_m)
-            && c.margin_m.is_finite()
-            && c.margin_m >= 0.0
-            && c.gamma.is_finite()
-            && c.gamma > 0.0
-            && c.gamma <= 1.0
-            && pos(c.period_s)
-            && pos(c.max_speed_mps)
-            && pos(c.max_turn_rate_radps)
-            && pos(c.turn_weight)
-            && c.sense_radius_m.is_finite()
-            && c.sense_radius_m >= c.agent_radius_m + c.margin_m + c.max_speed_mps * c.period_s;
-        if ok {
-            Ok(Self { config })
-        } else {
-            Err(PolicyError::InvalidConfig(format!(
-                "safety filter {config:?}"
-            )))
+        let above_zero = "finite and above 0";
+        let rules = [
+            ("agent_radius_m", pos(c.agent_radius_m), above_zero),
+            (
+                "margin_m",
+                c.margin_m.is_finite() && c.margin_m >= 0.0,
+                "finite and at least 0",
+            ),
+            (
+                "gamma",
+                c.gamma > 0.0 && c.gamma <= 1.0,
+                "above 0 and at most 1",
+            ),
+            ("period_s", pos(c.period_s), above_zero),
+            ("max_speed_mps", pos(c.max_speed_mps), above_zero),
+            (
+                "max_turn_rate_radps",
+                pos(c.max_turn_rate_radps),
+                above_zero,
+            ),
+            ("turn_weight", pos(c.turn_weight), above_zero),
+            (
+                "sense_radius_m",
+                c.sense_radius_m.is_finite()
+                    && c.sense_radius_m
+                        >= c.agent_radius_m + c.margin_m + c.max_speed_mps * c.period_s,
+                "at least agent_radius_m + margin_m + max_speed_mps * period_s",
+            ),
+        ];
+        match rules.into_iter().find(|r| !r.1) {
+            Some((field, _, rule)) => Err(PolicyError::InvalidConfig(format!(
+                "SafetyConfig::{field} must be {rule}"
+            ))),
+            None => Ok(Self { config }),
         }
     }
 
@@ -282,26 +298,18 @@ fn closest_point(s: &Square, p: Point2<f64>) -> Point2<f64> {
 fn occupied_near(occupied: &Grid<bool>, p: Point2<f64>, radius_m: f64) -> Vec<Square> {
     let spec = occupied.spec();
     let res = spec.resolution_m();
-    let r = (radius_m / res).ceil() as i64 + 1;
-    let Some((cx, cy)) = spec.signed_cell_of(p) else {
-        return Vec::new();
-    };
-    let mut out = Vec::new();
-    for y in cy - r..=cy + r {
-        for x in cx - r..=cx + r {
-            let Some(cell) = spec.cell_from_signed(x, y) else {
-                continue;
-            };
-            if occupied.get(cell) == Some(&true) {
-                let o = spec.origin_xy();
-                out.push(Square {
-                    min: Point2::new(o[0] + cell.ix as f64 * res, o[1] + cell.iy as f64 * res),
-                    side: res,
-                });
-            }
-        }
-    }
-    out
+    let o = spec.origin_xy();
+    // One cell more than the radius: a square overlaps the disc before its centre is in.
+    let half = (radius_m / res).ceil() as usize + 1;
+    spec.window_around(p, half)
+        .into_iter()
+        .flat_map(|w| w.cells())
+        .filter(|&cell| occupied.get(cell) == Some(&true))
+        .map(|cell| Square {
+            min: Point2::new(o[0] + cell.ix as f64 * res, o[1] + cell.iy as f64 * res),
+            side: res,
+        })
+        .collect()
 }
 
 /// Distance from a point to the nearest square (infinite when there is none).

@@ -1,6 +1,9 @@
 //! Integration tests of `ssmg-policy`: the navigator in box worlds through the real
 //! seams (a fake driver, id-reading models, a scripted reasoner), and the safety
 //! filter's invariant.
+//!
+//! One integration test binary per crate (the house style), so this file is long: its
+//! tests share the two-room world and the run helpers at its top.
 
 // Helpers outside `#[test]` functions unwrap too: a panic there is a test failure.
 #![allow(clippy::unwrap_used)]
@@ -16,8 +19,8 @@ use ssmg_plan::LongHorizon;
 use ssmg_policy::testing::{BoxWorld, IdCaptioner, IdDetector, IdScorer, ScriptedReasoner, wall};
 use ssmg_policy::{
     Command, Controller, DiscreteController, Driver, MapVariant, Models, NavEvent, NavGoal,
-    Navigator, NavigatorConfig, PlannerVariant, Pose2, RecoveryKind, SafetyConfig, SafetyFilter,
-    Stage, SubtaskEnd, Variant, Velocity,
+    Navigator, NavigatorConfig, PerceptionPart, PlannerVariant, Pose2, RecoveryDetail,
+    RecoveryKind, SafetyConfig, SafetyFilter, Stage, StageReason, SubtaskEnd, Variant, Velocity,
 };
 
 const BED: u32 = 20;
@@ -386,7 +389,9 @@ fn captioner_failures_are_reported_and_the_object_goal_is_still_reached() {
     assert!(
         r.events.iter().any(|e| matches!(e, NavEvent::Recovery {
             kind: RecoveryKind::PerceptionFailed, detail, ..
-        } if detail.contains("model server is down"))),
+        } if matches!(detail, RecoveryDetail::Perception {
+            part: PerceptionPart::Captioner, error
+        } if error.contains("model server is down")))),
         "{:?}",
         r.events
     );
@@ -709,7 +714,7 @@ fn a_target_given_up_as_unreachable_is_tried_again_once_the_map_opens_a_way() {
         events
             .iter()
             .any(|e| matches!(e, NavEvent::Stage { reason, .. }
-            if reason.contains("given up earlier"))),
+            if matches!(reason, StageReason::RetryGivenUp { .. }))),
         "{events:?}"
     );
     assert_eq!(end, SubtaskEnd::Stopped, "{events:?}");
@@ -733,7 +738,7 @@ fn repeated_bumps_on_a_floor_the_camera_saw_stay_out_of_the_memory() {
     let kept_out = r.events.iter().any(|e| {
         matches!(e, NavEvent::Recovery {
         kind: RecoveryKind::Bumped, detail, ..
-    } if !detail.contains(" 0 kept out"))
+    } if matches!(detail, RecoveryDetail::Bumped { held, .. } if *held > 0))
     });
     assert!(kept_out, "no bump kept cells out: {:?}", r.events);
     let occ = nav.memory().occupancy();

@@ -63,13 +63,24 @@ pub struct Skeletonizer {
 impl Skeletonizer {
     /// A skeletonizer with no skeleton yet.
     pub fn new(config: SkeletonConfig) -> Result<Self, SkeletonError> {
-        let ok = config.min_spur_length_m.is_finite()
-            && config.min_spur_length_m >= 0.0
-            && config.id_tolerance_m.is_finite()
-            && config.id_tolerance_m >= 0.0
-            && config.erode_px <= 64;
-        if !ok {
-            return Err(SkeletonError::InvalidConfig(format!("{config:?}")));
+        let metres = |v: f64| v.is_finite() && v >= 0.0;
+        let rules = [
+            (
+                "min_spur_length_m",
+                metres(config.min_spur_length_m),
+                "finite and at least 0",
+            ),
+            (
+                "id_tolerance_m",
+                metres(config.id_tolerance_m),
+                "finite and at least 0",
+            ),
+            ("erode_px", config.erode_px <= 64, "at most 64"),
+        ];
+        if let Some((field, _, rule)) = rules.into_iter().find(|r| !r.1) {
+            return Err(SkeletonError::InvalidConfig(format!(
+                "SkeletonConfig::{field} must be {rule}"
+            )));
         }
         Ok(Self {
             config,

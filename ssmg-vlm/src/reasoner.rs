@@ -3,12 +3,15 @@
 use std::collections::HashMap;
 use std::time::{Duration, Instant};
 
+use serde::{Deserialize, Serialize};
+
 use crate::chat::{ChatModel, ChatRequest, Message, Part, Role};
 use crate::goal::{CandidateContext, Goal, GoalId, NodeContext};
 use crate::{VlmError, parse, prompt};
 
 /// Where a belief came from.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum Source {
     /// The model answered.
     Model,
@@ -16,6 +19,16 @@ pub enum Source {
     Cache,
     /// The model's answers could not be read; the neutral prior was used.
     Fallback,
+}
+
+impl std::fmt::Display for Source {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Model => "model",
+            Self::Cache => "cache",
+            Self::Fallback => "fallback",
+        })
+    }
 }
 
 /// A node's belief that the goal is there, 0 to 10.
@@ -159,12 +172,23 @@ pub struct VlmReasoner<C: ChatModel> {
 impl<C: ChatModel> VlmReasoner<C> {
     /// A reasoner over `model`.
     pub fn new(model: C, config: ReasonerConfig) -> Result<Self, VlmError> {
-        let ok = config.max_tokens > 0
-            && config.neutral_belief.is_finite()
-            && (0.0..=10.0).contains(&config.neutral_belief)
-            && (0.0..=1.0).contains(&config.neutral_confidence);
-        if !ok {
-            return Err(VlmError::Config(format!("{config:?}")));
+        let rules = [
+            ("max_tokens", config.max_tokens > 0, "at least 1"),
+            (
+                "neutral_belief",
+                (0.0..=10.0).contains(&config.neutral_belief),
+                "0 to 10",
+            ),
+            (
+                "neutral_confidence",
+                (0.0..=1.0).contains(&config.neutral_confidence),
+                "0 to 1",
+            ),
+        ];
+        if let Some((field, _, rule)) = rules.into_iter().find(|r| !r.1) {
+            return Err(VlmError::Config(format!(
+                "ReasonerConfig::{field} must be {rule}"
+            )));
         }
         Ok(Self {
             model,

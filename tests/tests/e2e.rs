@@ -10,14 +10,14 @@ use std::path::Path;
 use std::sync::Arc;
 
 use serde_json::Value;
-use ssmg_examples::demo::DemoObserver;
-use ssmg_examples::log::{CHANNELS, McapLog};
-use ssmg_examples::sim::{
+use ssmg_policy::NavigatorConfig;
+use ssmg_sim::demo::DemoObserver;
+use ssmg_sim::log::{CHANNELS, McapLog};
+use ssmg_sim::sim::{
     BaseNoise, GoalKind, ReasonerQuality, SimBase, SimConfig, SimReasoner, make_episode,
     navigator_for, run_episode,
 };
-use ssmg_examples::world::{BuildingKind, World, generate, load_floorplan};
-use ssmg_policy::NavigatorConfig;
+use ssmg_sim::world::{BuildingKind, World, generate, load_floorplan};
 
 /// Checks Foxglove's JSON-schema rules on a schema node; returns the first violation.
 fn schema_problem(v: &Value, path: &str) -> Option<String> {

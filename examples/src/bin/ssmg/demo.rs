@@ -1,82 +1,41 @@
 //! `ssmg demo` and `ssmg bench`.
 
-use std::path::PathBuf;
 use std::sync::Arc;
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
-use ssmg_examples::demo::DemoObserver;
-use ssmg_examples::log::McapLog;
-use ssmg_examples::sim::{
-    BaseNoise, GoalKind, Labels, ReasonerQuality, SimBase, SimConfig, SimDetector, SimReasoner,
-    SimScorer, make_episode, navigator_for, run_episode,
-};
-use ssmg_examples::world::{BuildingKind, generate, load_floorplan};
+
+use crate::args::{BenchArgs, BenchTarget, DemoArgs, Resolution, vlm_reasoner};
 use ssmg_map::{
     Detector as _, ObjectMap, ObjectMapConfig, OccupancyConfig, OccupancyGrid,
     RelevanceScorer as _, ValueMap,
 };
 use ssmg_policy::{Driver as _, NavigatorConfig};
+use ssmg_sim::demo::DemoObserver;
+use ssmg_sim::log::McapLog;
+use ssmg_sim::sim::{
+    BaseNoise, GoalKind, Labels, ReasonerQuality, SimBase, SimConfig, SimDetector, SimReasoner,
+    SimScorer, make_episode, navigator_for, run_episode,
+};
+use ssmg_sim::world::{BuildingKind, generate, load_floorplan};
 use ssmg_vlm::Reasoner;
 
-/// `ssmg demo` options.
-pub struct Options {
-    pub floorplan: Option<PathBuf>,
-    pub seed: u64,
-    pub out: PathBuf,
-    pub subtasks: Option<usize>,
-    pub camera: String,
-    pub budget: u32,
-    pub reasoner: String,
-    pub base_url: Option<String>,
-    pub model: Option<String>,
-    pub api_key_env: Option<String>,
-}
-
-pub fn resolution(s: &str) -> Result<(usize, usize)> {
-    let (w, h) = s
-        .split_once('x')
-        .with_context(|| format!("--camera {s:?}: expected WIDTHxHEIGHT, e.g. 320x240"))?;
-    let (w, h): (usize, usize) = (
-        w.parse().context("--camera width")?,
-        h.parse().context("--camera height")?,
-    );
-    if !(16..=4096).contains(&w) || !(12..=4096).contains(&h) {
-        bail!("--camera {s}: each side must be 16 to 4096 pixels");
-    }
-    Ok((w, h))
-}
-
-fn reasoner(o: &Options) -> Result<Box<dyn Reasoner>> {
-    match o.reasoner.as_str() {
-        "sim" => Ok(Box::new(SimReasoner {
+fn reasoner(o: &DemoArgs) -> Result<Box<dyn Reasoner>> {
+    Ok(match o.vlm.openai()? {
+        None => Box::new(SimReasoner {
             seed: o.seed,
             quality: ReasonerQuality::STRONG,
-        })),
-        "openai" => {
-            let base_url = o
-                .base_url
-                .clone()
-                .context("--reasoner openai needs --base-url")?;
-            let model = o.model.clone().context("--reasoner openai needs --model")?;
-            let client = ssmg_vlm::OpenAiClient::new(ssmg_vlm::OpenAiConfig {
-                base_url,
-                model,
-                api_key_env: o.api_key_env.clone(),
-                ..ssmg_vlm::OpenAiConfig::default()
-            })?;
-            Ok(Box::new(ssmg_vlm::VlmReasoner::new(
-                client,
-                ssmg_vlm::ReasonerConfig::default(),
-            )?))
-        }
-        other => bail!("--reasoner {other:?}: expected sim or openai"),
-    }
+        }),
+        Some(config) => vlm_reasoner(&config)?,
+    })
 }
 
-pub fn run(o: &Options) -> Result<()> {
+pub fn run(o: &DemoArgs) -> Result<()> {
     let started = Instant::now();
-    let (w, h) = resolution(&o.camera)?;
+    let Resolution {
+        width: w,
+        height: h,
+    } = o.camera;
     if o.budget == 0 {
         bail!("--budget must be at least 1");
     }
@@ -133,7 +92,7 @@ pub fn run(o: &Options) -> Result<()> {
         .map(McapLog::finish)
         .transpose()?
         .unwrap_or_default();
-    let picture = ssmg_examples::render::episode_png(&world, nav.memory(), &observer.trajectories);
+    let picture = ssmg_sim::render::episode_png(&world, nav.memory(), &observer.trajectories);
     picture
         .save(&png_path)
         .with_context(|| format!("{}: cannot write", png_path.display()))?;
@@ -158,10 +117,12 @@ pub fn run(o: &Options) -> Result<()> {
 
 /// `ssmg bench map`: integrates simulated 640 x 480 frames along a walk through a
 /// generated house into the occupancy, value and object maps; the median per frame.
-pub fn bench(what: &str, frames: usize, json: bool) -> Result<()> {
-    if what != "map" {
-        bail!("ssmg bench {what:?}: the only benchmark is `map`");
-    }
+pub fn bench(a: &BenchArgs) -> Result<()> {
+    let BenchArgs {
+        what: BenchTarget::Map,
+        frames,
+        json,
+    } = *a;
     if frames == 0 {
         bail!("--frames must be at least 1");
     }
@@ -169,7 +130,7 @@ pub fn bench(what: &str, frames: usize, json: bool) -> Result<()> {
     let sim = SimConfig::at(640, 480)?;
     let main = world.main_component();
     let cells: Vec<usize> = (0..main.spec().len()).filter(|&i| main.data()[i]).collect();
-    let mut rng = ssmg_examples::rng::Rng::new(5);
+    let mut rng = ssmg_sim::rng::Rng::new(5);
     let spec = *world.spec();
     let mut occ = OccupancyGrid::new(spec, OccupancyConfig::default())?;
     let mut value = ValueMap::new(spec);

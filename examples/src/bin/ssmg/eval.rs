@@ -1,7 +1,7 @@
 //! `ssmg eval`.
 
 use std::fmt::Write as _;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Mutex;
 use std::time::Instant;
 
@@ -9,34 +9,11 @@ use anyhow::{Context, Result, bail};
 use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::json;
-use ssmg_examples::eval::{
+use ssmg_sim::eval::{
     EpisodeResult, EpisodeSet, EvalError, RunConfig, generate_set, metrics, run_one,
 };
-use ssmg_examples::sim::{GoalKind, ReasonerQuality};
-use ssmg_policy::Variant;
 
-/// `ssmg eval` options.
-pub struct Options {
-    pub generate: bool,
-    pub floorplans: Vec<String>,
-    pub episodes: usize,
-    pub episodes_file: Option<PathBuf>,
-    pub method: String,
-    pub seed: u64,
-    pub radius: f64,
-    pub budget: u32,
-    pub reasoner: String,
-    pub quality: String,
-    pub base_url: Option<String>,
-    pub model: Option<String>,
-    pub api_key_env: Option<String>,
-    pub jobs: usize,
-    pub json: bool,
-    pub out: Option<PathBuf>,
-    pub subtasks: String,
-    pub kinds: String,
-    pub camera: String,
-}
+use crate::args::{EvalArgs, vlm_reasoner};
 
 /// Floorplan arguments: `generated:house`, `generated:office`, files, or folders (every
 /// `.json`, `.txt` and `.yaml` in them, sorted).
@@ -76,31 +53,8 @@ fn expand(floorplans: &[String]) -> Result<Vec<String>> {
     Ok(out)
 }
 
-fn range(s: &str) -> Result<(usize, usize)> {
-    let (a, b) = s.split_once("..").unwrap_or((s, s));
-    let (a, b): (usize, usize) = (
-        a.trim().parse().context("--subtasks")?,
-        b.trim().parse().context("--subtasks")?,
-    );
-    if a == 0 || a > b || b > 50 {
-        bail!("--subtasks {s}: expected MIN..MAX with 1 <= MIN <= MAX <= 50");
-    }
-    Ok((a, b))
-}
-
-fn kinds(s: &str) -> Result<Vec<GoalKind>> {
-    s.split(',')
-        .map(|k| match k.trim() {
-            "object" => Ok(GoalKind::Object),
-            "description" => Ok(GoalKind::Description),
-            "image" => Ok(GoalKind::Image),
-            other => bail!("--kinds: unknown kind {other:?} (object, description, image)"),
-        })
-        .collect()
-}
-
 /// The episode set: read from --episodes-file, or generated from the floorplans.
-fn load_set(o: &Options) -> Result<EpisodeSet> {
+fn load_set(o: &EvalArgs) -> Result<EpisodeSet> {
     Ok(if let Some(path) = &o.episodes_file {
         let text = std::fs::read_to_string(path)
             .with_context(|| format!("{}: cannot read", path.display()))?;
@@ -122,26 +76,13 @@ fn load_set(o: &Options) -> Result<EpisodeSet> {
             &expand(&o.floorplans)?,
             o.episodes,
             o.seed,
-            range(&o.subtasks)?,
-            &kinds(&o.kinds)?,
+            (o.subtasks.min, o.subtasks.max),
+            &o.kinds.iter().map(|k| k.goal_kind()).collect::<Vec<_>>(),
         )?
     })
 }
 
-// Parse, run in parallel, report: one sequence; the output formats are at its end.
-#[allow(clippy::too_many_lines)]
-pub fn run(o: &Options) -> Result<()> {
-    let variant = Variant::by_name(&o.method).with_context(|| {
-        format!(
-            "--method {:?}: expected one of {}",
-            o.method,
-            Variant::NAMED
-                .iter()
-                .map(|(n, _)| *n)
-                .collect::<Vec<_>>()
-                .join(", ")
-        )
-    })?;
+pub fn run(o: &EvalArgs) -> Result<()> {
     if !(o.radius.is_finite() && o.radius > 0.0) {
         bail!(
             "--radius {}: expected a positive number of metres",
@@ -151,12 +92,6 @@ pub fn run(o: &Options) -> Result<()> {
     if o.budget == 0 {
         bail!("--budget must be at least 1");
     }
-    let quality = match o.quality.as_str() {
-        "strong" => ReasonerQuality::STRONG,
-        "weak" => ReasonerQuality::WEAK,
-        "oracle" => ReasonerQuality::ORACLE,
-        other => bail!("--quality {other:?}: expected strong, weak or oracle"),
-    };
     let set = load_set(o)?;
     if o.generate {
         let text = serde_json::to_string_pretty(&set)?;
@@ -169,44 +104,65 @@ pub fn run(o: &Options) -> Result<()> {
         }
         return Ok(());
     }
-    let (w, h) = crate::demo::resolution(&o.camera)?;
+    let started = Instant::now();
+    let mut results = run_all(o, &set)?;
+    results.sort_by_key(|r| r.id);
+    let m = metrics(&results);
+    let secs = started.elapsed().as_secs_f64();
+    let summary = json!({
+        "method": o.method.name(),
+        "episodes": m.episodes,
+        "subtasks": m.subtasks,
+        "s_sr": m.s_sr,
+        "e_sr": m.e_sr,
+        "spl": m.spl,
+        "per_modality": m.per_modality.iter().map(|(k, r)| (k.clone(), json!({ "sr": r.sr, "spl": r.spl, "n": r.n }))).collect::<serde_json::Map<_, _>>(),
+        "per_index": m.per_index.iter().map(|(i, r)| json!({ "index": i, "sr": r.sr, "spl": r.spl, "n": r.n })).collect::<Vec<_>>(),
+        "vlm_calls_per_subtask": m.vlm_calls_per_subtask,
+        "steps_per_second": m.steps as f64 / secs.max(1e-9),
+        "radius_m": o.radius,
+        "budget": o.budget,
+        "seed": o.seed,
+    });
+    if let Some(dir) = &o.out {
+        write_outputs(dir, o, &results, &m, &summary)?;
+    }
+    if o.json {
+        println!("{summary}");
+    } else {
+        println!(
+            "{}: {} episodes, {} subtasks: s-SR {:.3}, e-SR {:.3}, SPL {:.3}, {:.2} VLM calls per subtask, {:.0} steps/s",
+            o.method.name(),
+            m.episodes,
+            m.subtasks,
+            m.s_sr,
+            m.e_sr,
+            m.spl,
+            m.vlm_calls_per_subtask,
+            m.steps as f64 / secs.max(1e-9)
+        );
+    }
+    Ok(())
+}
+
+/// Every episode of the set, in parallel over `--jobs` workers, with a progress bar.
+fn run_all(o: &EvalArgs, set: &EpisodeSet) -> Result<Vec<EpisodeResult>> {
     let cfg = RunConfig {
-        variant,
+        variant: o.method.variant(),
         radius_m: o.radius,
         budget: o.budget,
-        camera: (w, h),
-        quality,
+        camera: (o.camera.width, o.camera.height),
+        quality: o.quality.reasoner(),
         seed: o.seed,
     };
-    let openai = match o.reasoner.as_str() {
-        "sim" => None,
-        "openai" => Some((
-            o.base_url
-                .clone()
-                .context("--reasoner openai needs --base-url")?,
-            o.model.clone().context("--reasoner openai needs --model")?,
-            o.api_key_env.clone(),
-        )),
-        other => bail!("--reasoner {other:?}: expected sim or openai"),
-    };
+    let openai = o.vlm.openai()?;
+    let use_factory = openai.is_some();
     let factory = move |_seed: u64| -> Result<Box<dyn ssmg_vlm::Reasoner>, EvalError> {
-        let Some((base_url, model, api_key_env)) = openai.clone() else {
-            return Err(EvalError::Episodes("no reasoner".into()));
-        };
-        let client = ssmg_vlm::OpenAiClient::new(ssmg_vlm::OpenAiConfig {
-            base_url,
-            model,
-            api_key_env,
-            ..ssmg_vlm::OpenAiConfig::default()
-        })
-        .map_err(|e| EvalError::Episodes(e.to_string()))?;
-        Ok(Box::new(
-            ssmg_vlm::VlmReasoner::new(client, ssmg_vlm::ReasonerConfig::default())
-                .map_err(|e| EvalError::Episodes(e.to_string()))?,
-        ))
+        let config = openai
+            .as_ref()
+            .ok_or_else(|| EvalError::Episodes("no reasoner".into()))?;
+        vlm_reasoner(config).map_err(|e| EvalError::Episodes(e.to_string()))
     };
-    let use_factory = o.reasoner == "openai";
-    let started = Instant::now();
     let bar = ProgressBar::new(set.episodes.len() as u64);
     bar.set_style(
         ProgressStyle::with_template("{bar:30} {pos}/{len} episodes {msg}")
@@ -216,14 +172,14 @@ pub fn run(o: &Options) -> Result<()> {
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(o.jobs)
         .build()?;
-    let mut results: Vec<EpisodeResult> = pool.install(|| {
+    let results = pool.install(|| {
         set.episodes
             .par_iter()
             .map(|spec| {
                 let r = run_one(
                     spec,
                     &cfg,
-                    use_factory.then_some(&factory as &ssmg_examples::eval::ReasonerFactory),
+                    use_factory.then_some(&factory as &ssmg_sim::eval::ReasonerFactory),
                 );
                 if let (Ok(r), Ok(mut t)) = (&r, tally.lock()) {
                     t.0 += r.subtasks.iter().filter(|s| s.success).count();
@@ -239,60 +195,41 @@ pub fn run(o: &Options) -> Result<()> {
             .collect::<Result<Vec<_>, EvalError>>()
     })?;
     bar.finish_and_clear();
-    results.sort_by_key(|r| r.id);
-    let m = metrics(&results);
-    let secs = started.elapsed().as_secs_f64();
-    let summary = json!({
-        "method": o.method,
-        "episodes": m.episodes,
-        "subtasks": m.subtasks,
-        "s_sr": m.s_sr,
-        "e_sr": m.e_sr,
-        "spl": m.spl,
-        "per_modality": m.per_modality.iter().map(|(k, r)| (k.clone(), json!({ "sr": r.sr, "spl": r.spl, "n": r.n }))).collect::<serde_json::Map<_, _>>(),
-        "per_index": m.per_index.iter().map(|(i, r)| json!({ "index": i, "sr": r.sr, "spl": r.spl, "n": r.n })).collect::<Vec<_>>(),
-        "vlm_calls_per_subtask": m.vlm_calls_per_subtask,
-        "steps_per_second": m.steps as f64 / secs.max(1e-9),
-        "radius_m": o.radius,
-        "budget": o.budget,
-        "seed": o.seed,
-    });
-    if let Some(dir) = &o.out {
-        std::fs::create_dir_all(dir)
-            .with_context(|| format!("{}: cannot create", dir.display()))?;
-        let lines: Vec<String> = results
-            .iter()
-            .map(serde_json::to_string)
-            .collect::<Result<_, _>>()?;
-        std::fs::write(dir.join("episodes.jsonl"), lines.join("\n") + "\n")?;
-        std::fs::write(
-            dir.join("metrics.json"),
-            serde_json::to_string_pretty(&summary)?,
-        )?;
-        let mut md = format!(
-            "| method | episodes | subtasks | s-SR | e-SR | SPL | VLM calls / subtask |\n| --- | --- | --- | --- | --- | --- | --- |\n| {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.2} |\n",
-            o.method, m.episodes, m.subtasks, m.s_sr, m.e_sr, m.spl, m.vlm_calls_per_subtask
-        );
-        md.push_str("\n| subtask index | SR | SPL | n |\n| --- | --- | --- | --- |\n");
-        for (i, r) in &m.per_index {
-            let _ = writeln!(md, "| {i} | {:.3} | {:.3} | {} |", r.sr, r.spl, r.n);
-        }
-        std::fs::write(dir.join("results.md"), md)?;
+    Ok(results)
+}
+
+/// `--out DIR`: the per-episode records, the metrics and a Markdown table.
+fn write_outputs(
+    dir: &Path,
+    o: &EvalArgs,
+    results: &[EpisodeResult],
+    m: &ssmg_sim::eval::Metrics,
+    summary: &serde_json::Value,
+) -> Result<()> {
+    std::fs::create_dir_all(dir).with_context(|| format!("{}: cannot create", dir.display()))?;
+    let lines: Vec<String> = results
+        .iter()
+        .map(serde_json::to_string)
+        .collect::<Result<_, _>>()?;
+    std::fs::write(dir.join("episodes.jsonl"), lines.join("\n") + "\n")?;
+    std::fs::write(
+        dir.join("metrics.json"),
+        serde_json::to_string_pretty(summary)?,
+    )?;
+    let mut md = format!(
+        "| method | episodes | subtasks | s-SR | e-SR | SPL | VLM calls / subtask |\n| --- | --- | --- | --- | --- | --- | --- |\n| {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.2} |\n",
+        o.method.name(),
+        m.episodes,
+        m.subtasks,
+        m.s_sr,
+        m.e_sr,
+        m.spl,
+        m.vlm_calls_per_subtask
+    );
+    md.push_str("\n| subtask index | SR | SPL | n |\n| --- | --- | --- | --- |\n");
+    for (i, r) in &m.per_index {
+        let _ = writeln!(md, "| {i} | {:.3} | {:.3} | {} |", r.sr, r.spl, r.n);
     }
-    if o.json {
-        println!("{summary}");
-    } else {
-        println!(
-            "{}: {} episodes, {} subtasks: s-SR {:.3}, e-SR {:.3}, SPL {:.3}, {:.2} VLM calls per subtask, {:.0} steps/s",
-            o.method,
-            m.episodes,
-            m.subtasks,
-            m.s_sr,
-            m.e_sr,
-            m.spl,
-            m.vlm_calls_per_subtask,
-            m.steps as f64 / secs.max(1e-9)
-        );
-    }
+    std::fs::write(dir.join("results.md"), md)?;
     Ok(())
 }

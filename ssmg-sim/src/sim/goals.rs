@@ -4,7 +4,7 @@
 use image::ImageEncoder;
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
-use ssmg_map::Grid;
+use ssmg_map::{Cell, Grid};
 use ssmg_policy::NavGoal;
 use ssmg_vlm::Goal;
 
@@ -135,22 +135,24 @@ pub fn image_goal(world: &World, main: &Grid<bool>, id: u32, camera: &Camera) ->
     let centre = o.center_xy();
     let r = (2.5 / spec.resolution_m()).ceil() as i64;
     let (cx, cy) = spec.signed_cell_of(centre)?;
-    // The farthest main-component cell within 2.5 m that sees it (a picture with context).
+    // The farthest main-component cell within 2.5 m that sees it (a picture with
+    // context), over every other cell of the window from its corner.
+    let on_lattice = |c: Cell| (c.ix as i64 - cx + r) % 2 == 0 && (c.iy as i64 - cy + r) % 2 == 0;
     let mut best: Option<(f64, Point2<f64>)> = None;
-    for y in (cy - r..=cy + r).step_by(2) {
-        for x in (cx - r..=cx + r).step_by(2) {
-            let Some(c) = spec.cell_from_signed(x, y) else {
-                continue;
-            };
-            let p = spec.cell_center(c);
-            let d = o.distance_xy(p);
-            if main[c]
-                && (1.0..=2.5).contains(&d)
-                && world.line_of_sight(p, centre)
-                && best.is_none_or(|(bd, _)| d > bd)
-            {
-                best = Some((d, p));
-            }
+    let window = spec.window_around(centre, r as usize);
+    for c in window
+        .into_iter()
+        .flat_map(|w| w.cells())
+        .filter(|&c| on_lattice(c))
+    {
+        let p = spec.cell_center(c);
+        let d = o.distance_xy(p);
+        if main[c]
+            && (1.0..=2.5).contains(&d)
+            && world.line_of_sight(p, centre)
+            && best.is_none_or(|(bd, _)| d > bd)
+        {
+            best = Some((d, p));
         }
     }
     let (_, at) = best?;

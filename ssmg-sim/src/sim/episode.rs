@@ -155,9 +155,13 @@ pub struct SubtaskRecord {
     pub stop_distance_m: f64,
     /// How it ended: `stopped` or `budget`.
     pub end: String,
-    /// The navigator's reason for its last stage change (why it stopped).
+    /// The navigator's reason for its last stage change (why it stopped), for people.
     #[serde(default)]
     pub end_reason: String,
+    /// The kind of that reason ([`ssmg_policy::StageReason::tag`]: `gave_up`,
+    /// `revisited_all`, ...), for scripts that count them.
+    #[serde(default)]
+    pub end_tag: String,
     /// Whether, when the subtask ended, the navigator's object map held an instance of
     /// the goal's category within 0.5 m (on the floor plane) of a target: it tells a
     /// failure to perceive the target from a failure to choose it.
@@ -319,7 +323,7 @@ pub fn run_episode(
         let travelled0 = base.travelled_m();
         nav.next_goal(goal.goal.clone())?;
         observer.subtask_started(index, goal, nav, base);
-        let mut end_reason = String::new();
+        let mut last_reason = None;
         let end = loop {
             let obs = base.observe()?;
             let outcome = nav.step(&obs)?;
@@ -327,7 +331,7 @@ pub fn run_episode(
             let events = nav.take_events();
             for e in &events {
                 if let NavEvent::Stage { reason, .. } = e {
-                    end_reason.clone_from(reason);
+                    last_reason = Some(reason.clone());
                 }
             }
             observer.step(nav, base, &outcome, &events);
@@ -360,7 +364,11 @@ pub fn run_episode(
                 SubtaskEnd::Stopped => "stopped".into(),
                 SubtaskEnd::BudgetExhausted => "budget".into(),
             },
-            end_reason,
+            end_reason: last_reason
+                .as_ref()
+                .map(ToString::to_string)
+                .unwrap_or_default(),
+            end_tag: last_reason.map(|r| r.tag().to_owned()).unwrap_or_default(),
             target_in_memory,
         };
         observer.subtask_ended(&record, nav, base);

@@ -282,7 +282,7 @@ fn dominant_room(frame: &Render, labels: &Labels) -> Option<RoomType> {
 
 /// "a kitchen with a sink, a stove and a red kettle": the room and up to `max` objects
 /// by visible area.
-pub fn view_caption(frame: &Render, labels: &Labels, max: usize) -> String {
+pub(crate) fn view_caption(frame: &Render, labels: &Labels, max: usize) -> String {
     let mut count: BTreeMap<u32, usize> = BTreeMap::new();
     for &id in &frame.ids {
         if (id as usize) < labels.objects.len() {

@@ -239,7 +239,7 @@ fn floor_colour(world: &World, room: u16) -> [u8; 3] {
 }
 
 /// The RGB of a colour word.
-pub fn colour_of(name: &str) -> [u8; 3] {
+pub(crate) fn colour_of(name: &str) -> [u8; 3] {
     match name {
         "red" => [200, 40, 40],
         "blue" => [40, 70, 200],

@@ -384,6 +384,7 @@ mod tests {
             stop_distance_m: 0.0,
             end: "stopped".into(),
             end_reason: String::new(),
+            end_tag: String::new(),
             target_in_memory: success,
         }
     }

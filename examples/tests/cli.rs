@@ -1,4 +1,7 @@
-//! The `ssmg` command, run as a user runs it.
+//! Integration tests of `ssmg-examples`: the `ssmg` command, run as a user runs it.
+
+// Helpers outside `#[test]` functions unwrap too: a panic there is a test failure.
+#![allow(clippy::unwrap_used)]
 
 use std::process::Command;
 

@@ -243,9 +243,6 @@ fn r2v_fixture(name: &str) -> Option<&'static str> {
 /// image holding several units only the largest kept; each free cell joins
 /// the room whose label seed is nearest along the free space; bathtubs, cooking
 /// counters, toilets and basins become objects.
-// Parse, draw, flood, label, fixtures: one sequence over shared grids; the steps are
-// commented where they begin.
-#[allow(clippy::too_many_lines)]
 pub fn load_r2v(path: &Path, m_per_px: f64, seed: u64) -> Result<World, WorldError> {
     if !(m_per_px.is_finite() && m_per_px > 0.0 && m_per_px < 1.0) {
         return Err(format_err(
@@ -253,8 +250,36 @@ pub fn load_r2v(path: &Path, m_per_px: f64, seed: u64) -> Result<World, WorldErr
             format!("scale {m_per_px} m/px out of range"),
         ));
     }
-    let text = read(path)?;
-    let mut items: Vec<([f64; 4], String)> = Vec::new();
+    let items = parse_r2v(path, &read(path)?)?;
+    let plan = R2vFrame::of(&items, m_per_px)
+        .ok_or_else(|| format_err(path, "the plan is larger than 200 m at this scale"))?;
+    let free = r2v_free_space(&plan, &items)?;
+    let (rooms, room_of) = r2v_rooms(&plan, &items, &free);
+    let wall_grid = Grid::from_vec(plan.spec, free.data().iter().map(|f| !f).collect())?;
+    let mut world = World::new(path.display().to_string(), wall_grid, room_of, rooms)?;
+    let mut rng = crate::rng::Rng::stream(seed, "fixtures");
+    for (v, c) in &items {
+        if let Some(cat) = r2v_fixture(c).and_then(semantics::category) {
+            place_fixture(
+                &mut world,
+                cat,
+                plan.to_world(v[0], v[1]),
+                plan.to_world(v[2], v[3]),
+                &mut rng,
+            );
+        }
+    }
+    furnish(&mut world, seed);
+    Ok(world)
+}
+
+/// One line of a Raster-to-Vector file: the segment's or box's two corners (image
+/// pixels) and its class.
+type R2vItem = ([f64; 4], String);
+
+/// The lines of a Raster-to-Vector file: `x1 y1 x2 y2 class ...`, tab-separated.
+fn parse_r2v(path: &Path, text: &str) -> Result<Vec<R2vItem>, WorldError> {
+    let mut items = Vec::new();
     for (n, line) in text.lines().enumerate() {
         if line.trim().is_empty() {
             continue;
@@ -284,63 +309,121 @@ pub fn load_r2v(path: &Path, m_per_px: f64, seed: u64) -> Result<World, WorldErr
     if !items.iter().any(|(_, c)| c == "wall") {
         return Err(format_err(path, "no walls"));
     }
-    let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
-    for (v, _) in &items {
-        lo = [lo[0].min(v[0]).min(v[2]), lo[1].min(v[1]).min(v[3])];
-        hi = [hi[0].max(v[0]).max(v[2]), hi[1].max(v[1]).max(v[3])];
+    Ok(items)
+}
+
+/// A plan's frame: x from its smallest x, y up from its largest (image y grows down),
+/// and the grid over it with half a metre of margin.
+struct R2vFrame {
+    lo_x: f64,
+    hi_y: f64,
+    m_per_px: f64,
+    spec: GridSpec,
+}
+
+impl R2vFrame {
+    /// `None` when the plan is larger than 200 m at this scale.
+    fn of(items: &[R2vItem], m_per_px: f64) -> Option<Self> {
+        let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
+        for (v, _) in items {
+            lo = [lo[0].min(v[0]).min(v[2]), lo[1].min(v[1]).min(v[3])];
+            hi = [hi[0].max(v[0]).max(v[2]), hi[1].max(v[1]).max(v[3])];
+        }
+        let (w_m, h_m) = ((hi[0] - lo[0]) * m_per_px, (hi[1] - lo[1]) * m_per_px);
+        if w_m > 200.0 || h_m > 200.0 {
+            return None;
+        }
+        let spec = GridSpec::new(
+            RES,
+            [-0.5, -0.5],
+            ((w_m + 1.0) / RES) as usize,
+            ((h_m + 1.0) / RES) as usize,
+        )
+        .ok()?;
+        Some(Self {
+            lo_x: lo[0],
+            hi_y: hi[1],
+            m_per_px,
+            spec,
+        })
     }
-    // Image y grows down: world y = (hi_y - y) * scale.
-    let to_world = |x: f64, y: f64| Point2::new((x - lo[0]) * m_per_px, (hi[1] - y) * m_per_px);
-    let (w_m, h_m) = ((hi[0] - lo[0]) * m_per_px, (hi[1] - lo[1]) * m_per_px);
-    if w_m > 200.0 || h_m > 200.0 {
-        return Err(format_err(
-            path,
-            "the plan is larger than 200 m at this scale",
-        ));
+
+    fn to_world(&self, x: f64, y: f64) -> Point2<f64> {
+        Point2::new(
+            (x - self.lo_x) * self.m_per_px,
+            (self.hi_y - y) * self.m_per_px,
+        )
     }
-    let spec = GridSpec::new(
-        RES,
-        [-0.5, -0.5],
-        ((w_m + 1.0) / RES) as usize,
-        ((h_m + 1.0) / RES) as usize,
-    )?;
-    let mut walls = Grid::new(spec, false);
-    let stamp = |g: &mut Grid<bool>, a: Point2<f64>, b: Point2<f64>, half_m: f64, value: bool| {
-        let r = (half_m / RES).ceil() as i64 + 1;
+
+    /// Sets the cells within `half_m` (square) of the segment from `a` to `b`.
+    fn stamp(&self, g: &mut Grid<bool>, a: Point2<f64>, b: Point2<f64>, half_m: f64, value: bool) {
+        let spec = self.spec;
+        let half = (half_m / RES).ceil() as usize + 1;
         let n = ((b - a).norm() / (RES / 2.0)).ceil() as usize;
         for k in 0..=n {
             let p = a + (b - a) * (k as f64 / n.max(1) as f64);
-            let Some((cx, cy)) = spec.signed_cell_of(p) else {
-                continue;
-            };
-            for y in cy - r..=cy + r {
-                for x in cx - r..=cx + r {
-                    let Some(c) = spec.cell_from_signed(x, y) else {
-                        continue;
-                    };
-                    let q = spec.cell_center(c);
-                    if (q - p).abs().max() <= half_m
-                        && let Some(v) = g.get_mut(c)
-                    {
-                        *v = value;
-                    }
+            for c in spec
+                .window_around(p, half)
+                .into_iter()
+                .flat_map(|w| w.cells())
+            {
+                if (spec.cell_center(c) - p).abs().max() <= half_m
+                    && let Some(v) = g.get_mut(c)
+                {
+                    *v = value;
                 }
             }
         }
-    };
-    for (v, c) in &items {
-        if c == "wall" {
-            stamp(
-                &mut walls,
-                to_world(v[0], v[1]),
-                to_world(v[2], v[3]),
-                0.08,
-                true,
-            );
+    }
+
+    /// Stamps every item of class `class`.
+    fn stamp_all(
+        &self,
+        g: &mut Grid<bool>,
+        items: &[R2vItem],
+        class: &str,
+        half_m: f64,
+        value: bool,
+    ) {
+        for (v, c) in items {
+            if c == class {
+                self.stamp(
+                    g,
+                    self.to_world(v[0], v[1]),
+                    self.to_world(v[2], v[3]),
+                    half_m,
+                    value,
+                );
+            }
         }
     }
-    // The outside: non-wall cells connected to the border, with the doors still shut
-    // (the entrance door would let the flood in).
+}
+
+/// The free space: inside the walls, doors cut through them, the largest unit.
+fn r2v_free_space(plan: &R2vFrame, items: &[R2vItem]) -> Result<Grid<bool>, WorldError> {
+    let spec = plan.spec;
+    let mut walls = Grid::new(spec, false);
+    plan.stamp_all(&mut walls, items, "wall", 0.08, true);
+    // The outside is flooded with the doors still shut (the entrance door would let
+    // the flood in); then the doors open.
+    let outside = flood_from_border(&walls);
+    plan.stamp_all(&mut walls, items, "door", 0.12, false);
+    let free = Grid::from_vec(
+        spec,
+        walls
+            .data()
+            .iter()
+            .zip(outside.data())
+            .map(|(&w, &o)| !w && !o)
+            .collect(),
+    )?;
+    // Some images hold several units (floors drawn side by side): keep the largest.
+    Ok(super::largest_component(&free, false))
+}
+
+/// The cells 4-connected to the grid's border without crossing a wall.
+fn flood_from_border(walls: &Grid<bool>) -> Grid<bool> {
+    let spec = *walls.spec();
     let mut outside = Grid::new(spec, false);
     let mut q: VecDeque<Cell> = VecDeque::new();
     for ix in 0..spec.width() {
@@ -364,33 +447,18 @@ pub fn load_r2v(path: &Path, m_per_px: f64, seed: u64) -> Result<World, WorldErr
             }
         }
     }
-    for (v, c) in &items {
-        if c == "door" {
-            stamp(
-                &mut walls,
-                to_world(v[0], v[1]),
-                to_world(v[2], v[3]),
-                0.12,
-                false,
-            );
-        }
-    }
-    let free = Grid::from_vec(
-        spec,
-        walls
-            .data()
-            .iter()
-            .zip(outside.data())
-            .map(|(&w, &o)| !w && !o)
-            .collect(),
-    )?;
-    // Some images hold several units (floors drawn side by side): keep the largest.
-    let free = super::largest_component(&free, false);
+    outside
+}
+
+/// Rooms from the label items (a seed at each label's centre on free space; one
+/// generic room without labels), every free cell joining the nearest seed.
+fn r2v_rooms(plan: &R2vFrame, items: &[R2vItem], free: &Grid<bool>) -> (Vec<Room>, Grid<u16>) {
+    let spec = plan.spec;
     let mut rooms = Vec::new();
     let mut room_of = Grid::new(spec, NO_ROOM);
-    for (v, c) in &items {
+    for (v, c) in items {
         let Some(kind) = r2v_type(c) else { continue };
-        let p = to_world(f64::midpoint(v[0], v[2]), f64::midpoint(v[1], v[3]));
+        let p = plan.to_world(f64::midpoint(v[0], v[2]), f64::midpoint(v[1], v[3]));
         if let Some(cell) = spec.cell_of(p).filter(|c| free[*c]) {
             room_of[cell] = rooms.len() as u16;
             rooms.push(Room {
@@ -405,81 +473,82 @@ pub fn load_r2v(path: &Path, m_per_px: f64, seed: u64) -> Result<World, WorldErr
             label: "room".into(),
         });
     }
-    spread_labels(&free, &mut room_of, 0);
-    let wall_grid = Grid::from_vec(spec, free.data().iter().map(|f| !f).collect())?;
-    let mut world = World::new(path.display().to_string(), wall_grid, room_of, rooms)?;
-    let mut rng = crate::rng::Rng::stream(seed, "fixtures");
-    for (v, c) in &items {
-        let Some(cat) = r2v_fixture(c).and_then(semantics::category) else {
-            continue;
-        };
-        let (a, b) = (to_world(v[0], v[1]), to_world(v[2], v[3]));
-        let mut min = Vec3::new(a.x.min(b.x) as f32, a.y.min(b.y) as f32, 0.0);
-        let mut max = Vec3::new(a.x.max(b.x) as f32, a.y.max(b.y) as f32, cat.size_m[2]);
-        let blocked = |w: &World, c: &Cell| w.walls[*c] || w.object_of[*c] != NO_OBJECT;
-        let cells = super::footprint_cells(world.spec(), min, max);
-        let clear = cells.iter().filter(|c| !blocked(&world, c)).count();
-        // Fixtures drawn into a wall by a pixel or two are fine; ones mostly in walls are not.
-        if clear * 10 < cells.len() * 7 {
-            continue;
-        }
-        // Pull the sides that touch a wall back, a cell at a time.
-        let step = RES as f32;
-        for _ in 0..12 {
-            let fp = super::footprint_cells(world.spec(), min, max);
-            if !fp.iter().any(|c| blocked(&world, c)) {
-                break;
-            }
-            let side = |lo: Vec3, hi: Vec3| {
-                super::footprint_cells(world.spec(), lo, hi)
-                    .iter()
-                    .any(|c| blocked(&world, c))
-            };
-            if side(min, Vec3::new(min.x + step, max.y, max.z)) {
-                min.x += step;
-            }
-            if side(Vec3::new(max.x - step, min.y, 0.0), max) {
-                max.x -= step;
-            }
-            if side(min, Vec3::new(max.x, min.y + step, max.z)) {
-                min.y += step;
-            }
-            if side(Vec3::new(min.x, max.y - step, 0.0), max) {
-                max.y -= step;
-            }
-        }
-        if min.x + 0.1 >= max.x
-            || min.y + 0.1 >= max.y
-            || super::footprint_cells(world.spec(), min, max)
-                .iter()
-                .any(|c| blocked(&world, c))
-        {
-            continue;
-        }
-        let room = world
-            .room_of
-            .at_point(Point2::new(
-                f64::from(min.x + max.x) / 2.0,
-                f64::from(min.y + max.y) / 2.0,
-            ))
-            .copied()
-            .filter(|r| *r != NO_ROOM)
-            .unwrap_or(0);
-        let color = (*rng.pick(cat.colors).unwrap_or(&"white")).to_owned();
-        let material = (*rng.pick(cat.materials).unwrap_or(&"ceramic")).to_owned();
-        world.add_object(WorldObject {
-            id: 0,
-            category: cat.name.to_owned(),
-            color,
-            material,
-            min,
-            max,
-            room: usize::from(room),
-            on: None,
-        });
+    spread_labels(free, &mut room_of, 0);
+    (rooms, room_of)
+}
+
+/// A fixture drawn as the box from `a` to `b` becomes an object, its sides that touch
+/// a wall pulled back a cell at a time; one mostly in walls, or that shrinks to
+/// nothing, is left out.
+fn place_fixture(
+    world: &mut World,
+    cat: &semantics::Category,
+    a: Point2<f64>,
+    b: Point2<f64>,
+    rng: &mut crate::rng::Rng,
+) {
+    let mut min = Vec3::new(a.x.min(b.x) as f32, a.y.min(b.y) as f32, 0.0);
+    let mut max = Vec3::new(a.x.max(b.x) as f32, a.y.max(b.y) as f32, cat.size_m[2]);
+    let blocked = |w: &World, c: &Cell| w.walls[*c] || w.object_of[*c] != NO_OBJECT;
+    let cells = super::footprint_cells(world.spec(), min, max);
+    let clear = cells.iter().filter(|c| !blocked(world, c)).count();
+    // Fixtures drawn into a wall by a pixel or two are fine; ones mostly in walls are not.
+    if clear * 10 < cells.len() * 7 {
+        return;
     }
-    furnish(&mut world, seed);
-    Ok(world)
+    let step = RES as f32;
+    for _ in 0..12 {
+        let fp = super::footprint_cells(world.spec(), min, max);
+        if !fp.iter().any(|c| blocked(world, c)) {
+            break;
+        }
+        let side = |lo: Vec3, hi: Vec3| {
+            super::footprint_cells(world.spec(), lo, hi)
+                .iter()
+                .any(|c| blocked(world, c))
+        };
+        if side(min, Vec3::new(min.x + step, max.y, max.z)) {
+            min.x += step;
+        }
+        if side(Vec3::new(max.x - step, min.y, 0.0), max) {
+            max.x -= step;
+        }
+        if side(min, Vec3::new(max.x, min.y + step, max.z)) {
+            min.y += step;
+        }
+        if side(Vec3::new(min.x, max.y - step, 0.0), max) {
+            max.y -= step;
+        }
+    }
+    if min.x + 0.1 >= max.x
+        || min.y + 0.1 >= max.y
+        || super::footprint_cells(world.spec(), min, max)
+            .iter()
+            .any(|c| blocked(world, c))
+    {
+        return;
+    }
+    let room = world
+        .room_of
+        .at_point(Point2::new(
+            f64::from(min.x + max.x) / 2.0,
+            f64::from(min.y + max.y) / 2.0,
+        ))
+        .copied()
+        .filter(|r| *r != NO_ROOM)
+        .unwrap_or(0);
+    let color = (*rng.pick(cat.colors).unwrap_or(&"white")).to_owned();
+    let material = (*rng.pick(cat.materials).unwrap_or(&"ceramic")).to_owned();
+    world.add_object(WorldObject {
+        id: 0,
+        category: cat.name.to_owned(),
+        color,
+        material,
+        min,
+        max,
+        room: usize::from(room),
+        on: None,
+    });
 }
 
 /// A ROS map: free cells are free, occupied and unknown cells are walls; resampled to

@@ -1,14 +1,14 @@
 //! The simulated camera: one 640 x 480 RGB-D frame (depth, instance ids, colour) in a
 //! generated house, and one 320 x 240 frame.
 //!
-//! Run: `cargo bench -p ssmg-examples --bench render`
+//! Run: `cargo bench -p ssmg-sim --bench render`
 
 // A benchmark's setup is not an input path: a panic there is a broken benchmark.
 #![allow(clippy::unwrap_used)]
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use ssmg_examples::sim::Camera;
-use ssmg_examples::world::{BuildingKind, generate};
+use ssmg_sim::sim::Camera;
+use ssmg_sim::world::{BuildingKind, generate};
 
 fn bench(c: &mut Criterion) {
     let w = generate(BuildingKind::House, 3).unwrap();

@@ -489,7 +489,7 @@ fn event_line(e: &NavEvent) -> (u8, &'static str, String) {
             "vlm",
             format!(
                 "belief node {node}: {value:.2} ({}) {reason}",
-                source.as_deref().unwrap_or("value-map fallback")
+                source.map_or_else(|| "value-map fallback".to_owned(), |s| s.to_string())
             ),
         ),
         NavEvent::Verification {

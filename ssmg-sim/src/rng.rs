@@ -79,7 +79,7 @@ impl Rng {
 
 /// A deterministic hash of a seed and some bytes, for noise that must depend only on
 /// what it is computed from (the simulated reasoner's answer to one prompt).
-pub fn hash64(seed: u64, bytes: &[u8]) -> u64 {
+pub(crate) fn hash64(seed: u64, bytes: &[u8]) -> u64 {
     let mut r = Rng::new(seed);
     let mut h = r.next_u64();
     for chunk in bytes.chunks(8) {

@@ -125,26 +125,22 @@ impl SimBase {
     pub fn collides(&self, p: Point2<f64>) -> bool {
         let spec = self.obstacles.spec();
         let res = spec.resolution_m();
-        let Some((cx, cy)) = spec.signed_cell_of(p) else {
+        let half = (AGENT_RADIUS_M / res).ceil() as usize + 1;
+        // Off the map is a wall: a window clipped by the map's edge collides.
+        let Some(window) = spec
+            .window_around(p, half)
+            .filter(|w| w.width() == 2 * half + 1 && w.height() == 2 * half + 1)
+        else {
             return true;
         };
-        let r = (AGENT_RADIUS_M / res).ceil() as i64 + 1;
-        for y in cy - r..=cy + r {
-            for x in cx - r..=cx + r {
-                let Some(c) = spec.cell_from_signed(x, y) else {
-                    return true;
-                };
-                if self.obstacles[c] {
-                    let o = spec.origin_xy();
-                    let (x0, y0) = (o[0] + c.ix as f64 * res, o[1] + c.iy as f64 * res);
-                    let q = Point2::new(p.x.clamp(x0, x0 + res), p.y.clamp(y0, y0 + res));
-                    if (p - q).norm() < AGENT_RADIUS_M {
-                        return true;
-                    }
-                }
+        let o = spec.origin_xy();
+        window.cells().any(|c| {
+            self.obstacles[c] && {
+                let (x0, y0) = (o[0] + c.ix as f64 * res, o[1] + c.iy as f64 * res);
+                let q = Point2::new(p.x.clamp(x0, x0 + res), p.y.clamp(y0, y0 + res));
+                (p - q).norm() < AGENT_RADIUS_M
             }
-        }
-        false
+        })
     }
 
     /// Moves along a straight segment in small steps, stopping before a collision;

@@ -293,26 +293,19 @@ impl World {
             return Vec::new();
         };
         let spec = self.spec();
-        let r = ((radius_m + 1.5) / spec.resolution_m()).ceil() as i64;
-        let Some((cx, cy)) = spec.signed_cell_of(o.center_xy()) else {
-            return Vec::new();
-        };
-        let mut out = Vec::new();
-        for y in cy - r..=cy + r {
-            for x in cx - r..=cx + r {
-                let Some(c) = spec.cell_from_signed(x, y) else {
-                    continue;
-                };
-                let p = spec.cell_center(c);
-                if main.get(c) == Some(&true)
+        // The radius plus up to 1.5 m of footprint around the object's centre.
+        let half = ((radius_m + 1.5) / spec.resolution_m()).ceil() as usize;
+        spec.window_around(o.center_xy(), half)
+            .into_iter()
+            .flat_map(|w| w.cells())
+            .map(|c| (c, spec.cell_center(c)))
+            .filter(|&(c, p)| {
+                main.get(c) == Some(&true)
                     && o.distance_xy(p) <= radius_m
                     && self.line_of_sight(p, o.center_xy())
-                {
-                    out.push(p);
-                }
-            }
-        }
-        out
+            })
+            .map(|(_, p)| p)
+            .collect()
     }
 
     /// Whether the straight segment between two points crosses a wall cell.
@@ -327,7 +320,7 @@ impl World {
 
 /// The largest connected component of a mask (8-connected if `eight`, else
 /// 4-connected); ties go to the component found first in row-major order.
-pub fn largest_component(mask: &Grid<bool>, eight: bool) -> Grid<bool> {
+pub(crate) fn largest_component(mask: &Grid<bool>, eight: bool) -> Grid<bool> {
     let spec = *mask.spec();
     let mut label = vec![u32::MAX; spec.len()];
     let (mut best, mut best_n, mut next) = (u32::MAX, 0usize, 0u32);

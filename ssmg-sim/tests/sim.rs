@@ -1,19 +1,23 @@
-//! Worlds from every floorplan source, the camera against a direct ray march, the
-//! simulated models, goals and the base.
+//! Integration tests of `ssmg-sim`: worlds from every floorplan source, the camera
+//! against a direct ray march, the simulated models, goals and the base.
+
+// Helpers outside `#[test]` functions unwrap too: a panic there is a test failure.
+// Determinism is asserted bit for bit, so some float comparisons are exact on purpose.
+#![allow(clippy::unwrap_used, clippy::float_cmp)]
 
 use std::path::Path;
 use std::sync::Arc;
 
 use nalgebra::Point2;
 use proptest::prelude::*;
-use ssmg_examples::sim::{
+use ssmg_policy::{Action, Command, Driver, Pose2};
+use ssmg_sim::sim::{
     BaseNoise, Camera, GoalKind, ID_FLOOR, ID_NONE, ID_WALL, ReasonerQuality, SimBase, SimReasoner,
     description_goal, image_goal, make_episode, object_goal,
 };
-use ssmg_examples::world::{
+use ssmg_sim::world::{
     BuildingKind, R2V_DEFAULT_M_PER_PX, World, WorldError, generate, load_floorplan, load_r2v,
 };
-use ssmg_policy::{Action, Command, Driver, Pose2};
 use ssmg_vlm::{
     CandidateContext, CandidateView, Goal, NodeContext, NodeKind, ObjectEntry, Reasoner,
 };
@@ -40,7 +44,7 @@ fn check_world(w: &World, what: &str) -> bool {
             "{what}: degenerate box {o:?}"
         );
         if o.on.is_none() {
-            for c in ssmg_examples::world::footprint_cells(w.spec(), o.min, o.max) {
+            for c in ssmg_sim::world::footprint_cells(w.spec(), o.min, o.max) {
                 assert!(!w.walls[c], "{what}: {} overlaps a wall", o.phrase());
                 assert_eq!(
                     w.object_of[c],
@@ -71,7 +75,7 @@ fn generated_houses_and_offices_have_typed_rooms_and_reachable_objects() {
             let main = w.main_component();
             for o in &w.objects {
                 assert!(
-                    !ssmg_examples::sim::viewpoints(&w, &main, o.id).is_empty(),
+                    !ssmg_sim::sim::viewpoints(&w, &main, o.id).is_empty(),
                     "{}: {} has no viewpoint",
                     w.source,
                     o.phrase()
@@ -226,6 +230,19 @@ fn march(w: &World, cam: &Camera, base: [f64; 2], yaw: f64, u: usize, v: usize) 
     (f64::INFINITY, ID_NONE)
 }
 
+/// Whether the ray of a pixel in column `u` (walls span every row), just past optical depth `depth_m`, is inside a wall cell:
+/// what the camera hit there is a wall the march stepped over.
+fn grazes_wall(w: &World, cam: &Camera, base: [f64; 2], yaw: f64, u: usize, depth_m: f64) -> bool {
+    let k = &cam.intrinsics;
+    let (s, c) = yaw.sin_cos();
+    let xn = f64::from(k.normalized_x(u));
+    // The forward component of the ray's direction is 1: optical depth is its parameter.
+    let dir = [c + s * xn, s - c * xn];
+    let t = depth_m + 1e-5;
+    let p = Point2::new(base[0] + dir[0] * t, base[1] + dir[1] * t);
+    w.walls.at_point(p).is_some_and(|b| *b)
+}
+
 /// Whether a pixel's ray meets two surfaces within a centimetre (an edge or corner).
 fn edge(w: &World, base: [f64; 2], yaw: f64, u: usize, v: usize, cam: &Camera) -> bool {
     let (t, id) = march(w, cam, base, yaw, u, v);
@@ -265,6 +282,10 @@ proptest! {
             // 2 mm march steps: depths agree within a centimetre, and so does what was
             // hit, except where two surfaces meet within that centimetre.
             if (d - t).abs() <= 0.01 && (rid == id || (t - d).abs() > 0.002 || edge(&w, [p.x, p.y], yaw, u, v, &cam)) {
+                agree += 1;
+            } else if d < t && grazes_wall(&w, &cam, [p.x, p.y], yaw, u, d) {
+                // The exact traversal clipped a wall cell's corner between two of the
+                // march's steps (found by proptest: a column 0.27 m from a corner).
                 agree += 1;
             }
         }
@@ -458,7 +479,7 @@ fn goals_of_every_kind_have_viewpoints_near_their_targets() {
                 g.targets
                     .iter()
                     .any(|t| w.objects[*t as usize].distance_xy(*v)
-                        <= ssmg_examples::sim::VIEWPOINT_RADIUS_M + 1e-9)
+                        <= ssmg_sim::sim::VIEWPOINT_RADIUS_M + 1e-9)
             );
             assert!(main.at_point(*v) == Some(&true));
         }

@@ -2,7 +2,7 @@
 
 pub mod base;
 pub mod camera;
-pub mod commonsense;
+pub(crate) mod commonsense;
 pub mod episode;
 pub mod goals;
 pub mod models;
@@ -16,6 +16,4 @@ pub use episode::{
 pub use goals::{
     GoalKind, TaskGoal, VIEWPOINT_RADIUS_M, description_goal, image_goal, object_goal, viewpoints,
 };
-pub use models::{
-    Labels, ReasonerQuality, SimCaptioner, SimDetector, SimReasoner, SimScorer, view_caption,
-};
+pub use models::{Labels, ReasonerQuality, SimCaptioner, SimDetector, SimReasoner, SimScorer};

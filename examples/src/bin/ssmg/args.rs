@@ -1,0 +1,426 @@
+//! The command line: one `Args` struct per subcommand, the shared reasoner flags, and
+//! parsers for the values clap cannot type by itself.
+
+// clap prints the fields' doc comments as help text, where backticks would show literally.
+#![allow(clippy::doc_markdown)]
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use ssmg_policy::Variant;
+use ssmg_sim::sim::{GoalKind, ReasonerQuality};
+use ssmg_skeleton::SkeletonConfig;
+use ssmg_vlm::{OpenAiClient, OpenAiConfig, Reasoner, ReasonerConfig, VlmReasoner};
+
+#[derive(Parser)]
+#[command(name = "ssmg", version, about = "SSMG-Nav: lifelong object navigation")]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand)]
+pub enum Command {
+    /// One lifelong episode in a generated house (or a floorplan), with simulated models:
+    /// per-subtask results, an MCAP log for Foxglove and a picture.
+    #[command(
+        after_help = "Writes ssmg-demo.mcap and ssmg-demo.png into --out (default: the current folder).\n\nExamples:\n  ssmg demo\n  ssmg demo --seed 3 --out /tmp/run\n  ssmg demo --floorplan ../shared/floorplans/houseexpo/0a1b29dba355df2ab02630133187bfab.json\n  ssmg demo --reasoner openai --base-url http://127.0.0.1:11434/v1 --model qwen2.5vl"
+    )]
+    Demo(DemoArgs),
+    /// The lifelong benchmark: run a method over seeded episodes (or write a set with --generate).
+    #[command(
+        after_help = "Floorplans: generated:house, generated:office, files or folders of HouseExpo .json,\nRaster-to-Vector .txt and ROS .yaml. Methods: ssmg-lhp, ssmg-lhp-norevisit, ssmg-greedy,\nvalue-greedy, semantic-greedy.\n\nExamples:\n  ssmg eval --floorplans generated:house --episodes 20 --method ssmg-lhp --json\n  ssmg eval --generate --floorplans ../shared/floorplans/houseexpo --episodes 100 --out set.json\n  ssmg eval --episodes-file set.json --method value-greedy --jobs 2 --out results/value\n  ssmg eval --floorplans generated:house --subtasks 1 --kinds object --episodes 50"
+    )]
+    Eval(EvalArgs),
+    /// Time a hot path on simulated data.
+    #[command(after_help = "Example:\n  ssmg bench map --frames 200 --json")]
+    Bench(BenchArgs),
+    /// Check that a vision-language model server answers (one short prompt).
+    #[command(
+        after_help = "Examples:\n  ssmg vlm-check --base-url http://127.0.0.1:11434/v1 --model qwen2.5vl\n  ssmg vlm-check --base-url https://api.example.com/v1 --model qwen-vl-plus --api-key-env MY_API_KEY"
+    )]
+    VlmCheck(VlmCheckArgs),
+    /// Order visits to candidates to minimise the expected travel until the target is found.
+    #[command(
+        after_help = "Input JSON: {\"start\": 0, \"dist\": [[...], ...], \"prob\": [...]} (one per node; the start's entry is\nignored, the rest renormalised) or \"belief\": [...] with \"tau\": x; optional \"solver\": \"auto\" | \"two-opt\" | \"lhp\" | \"exact\".\n\nExample:\n  ssmg plan --input problem.json --json"
+    )]
+    Plan(PlanArgs),
+    /// Extract the skeleton graph of a ROS map's free space and time it.
+    #[command(
+        after_help = "Example:\n  ssmg skeleton --map ../shared/floorplans/ros_maps/willow_full_0.05.yaml --out willow.png --reps 10 --json"
+    )]
+    Skeleton(SkeletonArgs),
+}
+
+/// Which reasoner answers the navigator's questions.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum ReasonerKind {
+    /// The simulated reasoner (its own commonsense table, seeded noise).
+    Sim,
+    /// An OpenAI-compatible chat server (--base-url, --model).
+    Openai,
+}
+
+/// The reasoner flags `demo` and `eval` share.
+#[derive(Debug, Clone, Args)]
+pub struct VlmArgs {
+    /// `sim` (the simulated reasoner) or `openai` (an OpenAI-compatible server).
+    #[arg(long, value_enum, default_value_t = ReasonerKind::Sim)]
+    pub reasoner: ReasonerKind,
+    /// OpenAI-compatible base URL, up to and including /v1 (with --reasoner openai).
+    #[arg(long)]
+    pub base_url: Option<String>,
+    /// Model name (with --reasoner openai).
+    #[arg(long)]
+    pub model: Option<String>,
+    /// Environment variable holding the API key (with --reasoner openai).
+    #[arg(long)]
+    pub api_key_env: Option<String>,
+}
+
+impl VlmArgs {
+    /// The chat server to ask, with `--reasoner openai`; `None` for the simulated one.
+    pub fn openai(&self) -> Result<Option<OpenAiConfig>> {
+        if self.reasoner == ReasonerKind::Sim {
+            return Ok(None);
+        }
+        Ok(Some(OpenAiConfig {
+            base_url: self
+                .base_url
+                .clone()
+                .context("--reasoner openai needs --base-url")?,
+            model: self
+                .model
+                .clone()
+                .context("--reasoner openai needs --model")?,
+            api_key_env: self.api_key_env.clone(),
+            ..OpenAiConfig::default()
+        }))
+    }
+}
+
+/// A reasoner that asks the chat server `config` names.
+pub fn vlm_reasoner(config: &OpenAiConfig) -> Result<Box<dyn Reasoner>, ssmg_vlm::VlmError> {
+    let client = OpenAiClient::new(config.clone())?;
+    Ok(Box::new(VlmReasoner::new(
+        client,
+        ReasonerConfig::default(),
+    )?))
+}
+
+/// A camera resolution, `WIDTHxHEIGHT`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Resolution {
+    pub width: usize,
+    pub height: usize,
+}
+
+/// Parses `WIDTHxHEIGHT`, each side 16 (height 12) to 4096 pixels.
+pub fn parse_resolution(s: &str) -> Result<Resolution, String> {
+    let (w, h) = s
+        .split_once('x')
+        .ok_or_else(|| "expected WIDTHxHEIGHT, e.g. 320x240".to_owned())?;
+    let side = |v: &str, what: &str| {
+        v.trim()
+            .parse::<usize>()
+            .map_err(|e| format!("{what} {v:?}: {e}"))
+    };
+    let (width, height) = (side(w, "width")?, side(h, "height")?);
+    if !(16..=4096).contains(&width) || !(12..=4096).contains(&height) {
+        return Err("each side must be 16 to 4096 pixels".into());
+    }
+    Ok(Resolution { width, height })
+}
+
+/// Subtasks per episode, `MIN..MAX` (or one number).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct SubtaskRange {
+    pub min: usize,
+    pub max: usize,
+}
+
+/// Parses `MIN..MAX` (or `N`) with 1 <= MIN <= MAX <= 50.
+pub fn parse_subtask_range(s: &str) -> Result<SubtaskRange, String> {
+    let (a, b) = s.split_once("..").unwrap_or((s, s));
+    let number = |v: &str| v.trim().parse::<usize>().map_err(|e| format!("{v:?}: {e}"));
+    let (min, max) = (number(a)?, number(b)?);
+    if min == 0 || min > max || max > 50 {
+        return Err("expected MIN..MAX with 1 <= MIN <= MAX <= 50".into());
+    }
+    Ok(SubtaskRange { min, max })
+}
+
+/// `ssmg demo`.
+#[derive(Debug, Clone, Args)]
+pub struct DemoArgs {
+    /// A floorplan (HouseExpo .json, Raster-to-Vector .txt, ROS .yaml); default: a generated house.
+    #[arg(long)]
+    pub floorplan: Option<PathBuf>,
+    /// Seed of the world, episode, noise and simulated models.
+    #[arg(long, default_value_t = 7)]
+    pub seed: u64,
+    /// Output folder.
+    #[arg(long, default_value = ".")]
+    pub out: PathBuf,
+    /// Subtasks (default: 6 to 8, from the seed).
+    #[arg(long)]
+    pub subtasks: Option<usize>,
+    /// Camera resolution, WIDTHxHEIGHT.
+    #[arg(long, default_value = "320x240", value_parser = parse_resolution)]
+    pub camera: Resolution,
+    /// Steps per subtask.
+    #[arg(long, default_value_t = 500)]
+    pub budget: u32,
+    #[command(flatten)]
+    pub vlm: VlmArgs,
+}
+
+/// The ablation's methods, by their command-line names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Method {
+    /// SSMG with the long-horizon planner (the full method).
+    SsmgLhp,
+    /// SSMG, the long-horizon planner over frontiers, no revisiting.
+    SsmgLhpNorevisit,
+    /// SSMG, the single best target.
+    SsmgGreedy,
+    /// The current goal's value map only, the single best target (VLFM-like).
+    ValueGreedy,
+    /// Object semantics kept, no skeleton, the single best target.
+    SemanticGreedy,
+}
+
+impl Method {
+    /// The name on the command line and in results.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Self::SsmgLhp => "ssmg-lhp",
+            Self::SsmgLhpNorevisit => "ssmg-lhp-norevisit",
+            Self::SsmgGreedy => "ssmg-greedy",
+            Self::ValueGreedy => "value-greedy",
+            Self::SemanticGreedy => "semantic-greedy",
+        }
+    }
+
+    /// The navigator variant (every name is one of [`Variant::NAMED`]; a test checks).
+    pub fn variant(self) -> Variant {
+        Variant::by_name(self.name()).unwrap_or(Variant::FULL)
+    }
+}
+
+/// The simulated reasoner's quality.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Quality {
+    /// A good model (the default).
+    Strong,
+    /// A weaker one.
+    Weak,
+    /// A perfect one.
+    Oracle,
+}
+
+impl Quality {
+    /// The simulated reasoner's noise.
+    pub const fn reasoner(self) -> ReasonerQuality {
+        match self {
+            Self::Strong => ReasonerQuality::STRONG,
+            Self::Weak => ReasonerQuality::WEAK,
+            Self::Oracle => ReasonerQuality::ORACLE,
+        }
+    }
+}
+
+/// A goal modality.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum Kind {
+    /// A category.
+    Object,
+    /// One instance, in words.
+    Description,
+    /// One instance, in a picture.
+    Image,
+}
+
+impl Kind {
+    /// The simulator's goal kind.
+    pub const fn goal_kind(self) -> GoalKind {
+        match self {
+            Self::Object => GoalKind::Object,
+            Self::Description => GoalKind::Description,
+            Self::Image => GoalKind::Image,
+        }
+    }
+}
+
+/// `ssmg eval`.
+#[derive(Debug, Clone, Args)]
+pub struct EvalArgs {
+    /// Write the episode set (to --out, or stdout) instead of running it.
+    #[arg(long)]
+    pub generate: bool,
+    /// Floorplans: generated:house, generated:office, files or folders.
+    #[arg(long, num_args = 1.., default_values_t = ["generated:house".to_owned()])]
+    pub floorplans: Vec<String>,
+    /// Episodes to generate.
+    #[arg(long, default_value_t = 10)]
+    pub episodes: usize,
+    /// Run a frozen episode set (JSON) instead of generating one.
+    #[arg(long)]
+    pub episodes_file: Option<PathBuf>,
+    /// The method.
+    #[arg(long, value_enum, default_value_t = Method::SsmgLhp)]
+    pub method: Method,
+    /// Seed of the episodes and models.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Success radius around a viewpoint, metres.
+    #[arg(long, default_value_t = 0.5)]
+    pub radius: f64,
+    /// Steps per subtask.
+    #[arg(long, default_value_t = 500)]
+    pub budget: u32,
+    #[command(flatten)]
+    pub vlm: VlmArgs,
+    /// The simulated reasoner's quality.
+    #[arg(long, value_enum, default_value_t = Quality::Strong)]
+    pub quality: Quality,
+    /// Episodes in parallel (0: one per core). Results do not depend on it.
+    #[arg(long, default_value_t = 0)]
+    pub jobs: usize,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+    /// A folder for per-episode records, metrics and a Markdown table (with --generate: the set's file).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Subtasks per episode, MIN..MAX.
+    #[arg(long, default_value = "5..10", value_parser = parse_subtask_range)]
+    pub subtasks: SubtaskRange,
+    /// Goal kinds, comma-separated.
+    #[arg(
+        long,
+        value_enum,
+        value_delimiter = ',',
+        default_value = "object,description,image"
+    )]
+    pub kinds: Vec<Kind>,
+    /// Camera resolution, WIDTHxHEIGHT.
+    #[arg(long, default_value = "160x120", value_parser = parse_resolution)]
+    pub camera: Resolution,
+}
+
+/// What `ssmg bench` times.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BenchTarget {
+    /// One RGB-D frame into the occupancy, value and object maps.
+    Map,
+}
+
+/// `ssmg bench`.
+#[derive(Debug, Clone, Args)]
+pub struct BenchArgs {
+    /// What to time: `map` (one RGB-D frame into the occupancy, value and object maps).
+    #[arg(value_enum)]
+    pub what: BenchTarget,
+    /// Frames.
+    #[arg(long, default_value_t = 100)]
+    pub frames: usize,
+    /// Print one JSON object.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `ssmg vlm-check`.
+#[derive(Debug, Clone, Args)]
+pub struct VlmCheckArgs {
+    /// OpenAI-compatible base URL, up to and including /v1.
+    #[arg(long)]
+    pub base_url: String,
+    /// Model name as the server knows it.
+    #[arg(long)]
+    pub model: String,
+    /// Name of the environment variable that holds the API key (not the key).
+    #[arg(long)]
+    pub api_key_env: Option<String>,
+    /// Request timeout, seconds.
+    #[arg(long, default_value_t = 60)]
+    pub timeout_s: u64,
+}
+
+/// `ssmg plan`.
+#[derive(Debug, Clone, Args)]
+pub struct PlanArgs {
+    /// The problem, as JSON.
+    #[arg(long)]
+    pub input: PathBuf,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `ssmg skeleton`.
+#[derive(Debug, Clone, Args)]
+pub struct SkeletonArgs {
+    /// The map's YAML file (ROS `map_server` format).
+    #[arg(long)]
+    pub map: PathBuf,
+    /// Write a PNG of the map, skeleton, junctions (red) and endpoints (green).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// Timed full extractions after one warm-up; the median is reported.
+    #[arg(long, default_value_t = 5)]
+    pub reps: usize,
+    /// Spurs shorter than this are pruned, metres.
+    #[arg(long, default_value_t = SkeletonConfig::default().min_spur_length_m)]
+    pub min_spur_m: f64,
+    /// Erode the free space by this many pixels before thinning.
+    #[arg(long, default_value_t = 0)]
+    pub erode_px: usize,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_method_names_a_navigator_variant_and_every_variant_has_a_method() {
+        let methods: Vec<&str> = Method::value_variants().iter().map(|m| m.name()).collect();
+        for m in Method::value_variants() {
+            assert_eq!(Variant::by_name(m.name()), Some(m.variant()), "{m:?}");
+            let clap_name = m.to_possible_value().map(|v| v.get_name().to_owned());
+            assert_eq!(clap_name.as_deref(), Some(m.name()));
+        }
+        for (name, _) in Variant::NAMED {
+            assert!(methods.contains(&name), "{name} has no --method");
+        }
+    }
+
+    #[test]
+    fn resolutions_and_ranges_parse_and_bad_ones_say_why() {
+        assert_eq!(
+            parse_resolution("320x240"),
+            Ok(Resolution {
+                width: 320,
+                height: 240
+            })
+        );
+        for bad in ["wide", "5x5", "320x", "x240", "99999x240"] {
+            assert!(parse_resolution(bad).is_err(), "{bad}");
+        }
+        assert_eq!(
+            parse_subtask_range("5..10"),
+            Ok(SubtaskRange { min: 5, max: 10 })
+        );
+        assert_eq!(
+            parse_subtask_range("3"),
+            Ok(SubtaskRange { min: 3, max: 3 })
+        );
+        for bad in ["0..3", "4..2", "1..51", "a..b", ""] {
+            assert!(parse_subtask_range(bad).is_err(), "{bad}");
+        }
+    }
+}

@@ -1,0 +1,165 @@
+//! `ssmg plan`, `ssmg skeleton` and `ssmg vlm-check`: the library crates one at a time.
+
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use ssmg_map::{CellState, Grid, RosMap};
+use ssmg_skeleton::{NodeKind, SkeletonConfig, Skeletonizer};
+
+use crate::args::{PlanArgs, SkeletonArgs, VlmCheckArgs};
+
+/// `ssmg plan` input.
+#[derive(serde::Deserialize)]
+#[serde(deny_unknown_fields)]
+struct PlanInput {
+    start: usize,
+    dist: Vec<Vec<f64>>,
+    prob: Option<Vec<f64>>,
+    belief: Option<Vec<f64>>,
+    tau: Option<f64>,
+    solver: Option<String>,
+}
+
+pub fn plan(a: &PlanArgs) -> Result<()> {
+    let (input, json) = (a.input.as_path(), a.json);
+    let text = std::fs::read_to_string(input)
+        .with_context(|| format!("{}: cannot read", input.display()))?;
+    let req: PlanInput = serde_json::from_str(&text)
+        .with_context(|| format!("{}: not a plan input", input.display()))?;
+    let problem = match (req.prob, req.belief) {
+        (Some(p), None) => ssmg_plan::Problem::with_renormalised(req.start, &req.dist, &p)?,
+        (None, Some(b)) => {
+            let tau = req.tau.context("\"belief\" needs \"tau\"")?;
+            ssmg_plan::Problem::from_beliefs(req.start, &req.dist, &b, tau)?
+        }
+        _ => bail!("give exactly one of \"prob\" and \"belief\""),
+    };
+    let name = req.solver.as_deref().unwrap_or("auto");
+    let solver = ssmg_plan::solver_by_name(name)
+        .with_context(|| format!("unknown solver {name:?} (auto, two-opt, lhp, exact)"))?;
+    let sol = solver.solve_default(&problem)?;
+    let converged = sol.status != ssmg_plan::SolveStatus::BudgetExhausted;
+    if json {
+        println!(
+            "{}",
+            serde_json::json!({"order": sol.order, "expected_cost": sol.expected_cost, "solver": solver.name(), "converged": converged})
+        );
+    } else {
+        println!(
+            "order {:?}, expected travel {:.3} m ({}, {:?})",
+            sol.order,
+            sol.expected_cost,
+            solver.name(),
+            sol.status
+        );
+    }
+    Ok(())
+}
+
+pub fn vlm_check(a: &VlmCheckArgs) -> Result<()> {
+    use ssmg_vlm::ChatModel as _;
+    let mut client = ssmg_vlm::OpenAiClient::new(ssmg_vlm::OpenAiConfig {
+        base_url: a.base_url.clone(),
+        model: a.model.clone(),
+        api_key_env: a.api_key_env.clone(),
+        timeout: std::time::Duration::from_secs(a.timeout_s.max(1)),
+        max_retries: 1,
+        ..ssmg_vlm::OpenAiConfig::default()
+    })?;
+    let request = ssmg_vlm::ChatRequest {
+        messages: vec![ssmg_vlm::Message::text(
+            ssmg_vlm::Role::User,
+            "Reply with only this JSON object: {\"belief\": 5, \"reason\": \"check\"}",
+        )],
+        max_tokens: 64,
+        temperature: 0.0,
+    };
+    let started = Instant::now();
+    let answer = client.complete(&request)?;
+    let readable = ssmg_vlm::parse::parse_belief(&answer.text, &[]).is_ok();
+    println!(
+        "answered in {:.2} s after {} attempt(s); answer {}: {}",
+        started.elapsed().as_secs_f64(),
+        answer.attempts,
+        if readable {
+            "readable"
+        } else {
+            "NOT readable as a belief"
+        },
+        answer.text.trim()
+    );
+    Ok(())
+}
+
+pub fn skeleton(a: &SkeletonArgs) -> Result<()> {
+    let (map, out, reps, json) = (a.map.as_path(), a.out.as_deref(), a.reps, a.json);
+    if reps == 0 {
+        bail!("--reps must be at least 1");
+    }
+    let ros = RosMap::load(map)?;
+    let states = ros.states();
+    let free = Grid::from_vec(
+        *states.spec(),
+        states
+            .data()
+            .iter()
+            .map(|s| *s == CellState::Free)
+            .collect(),
+    )?;
+    let config = SkeletonConfig {
+        min_spur_length_m: a.min_spur_m,
+        erode_px: a.erode_px,
+        ..SkeletonConfig::default()
+    };
+    let mut sk = Skeletonizer::new(config)?;
+    sk.extract(&free);
+    let mut times = Vec::with_capacity(reps);
+    for _ in 0..reps {
+        let mut fresh = Skeletonizer::new(config)?;
+        let t = Instant::now();
+        std::hint::black_box(fresh.extract(&free));
+        times.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+    times.sort_by(f64::total_cmp);
+    let median_ms = if reps % 2 == 1 {
+        times[reps / 2]
+    } else {
+        f64::midpoint(times[reps / 2 - 1], times[reps / 2])
+    };
+    let g = sk.graph().context("no skeleton")?;
+    if let Some(out) = out {
+        ssmg_sim::render::skeleton_png(&states, g)
+            .save(out)
+            .with_context(|| format!("{}: cannot write the picture", out.display()))?;
+    }
+    let spec = free.spec();
+    let count = |k| g.nodes_of_kind(k).count();
+    let report = serde_json::json!({
+        "width": spec.width(),
+        "height": spec.height(),
+        "free_cells": free.data().iter().filter(|&&b| b).count(),
+        "skeleton_px": g.pixel_count(),
+        "junctions": count(NodeKind::Junction),
+        "endpoints": count(NodeKind::Endpoint),
+        "cycles": count(NodeKind::Cycle),
+        "isolated": count(NodeKind::Isolated),
+        "edges": g.edges().len(),
+        "median_ms": median_ms,
+    });
+    if json {
+        println!("{report}");
+    } else {
+        println!(
+            "{}: {} x {}, {} skeleton px, {} junctions, {} endpoints, {} edges, median {:.2} ms over {reps}",
+            map.display(),
+            spec.width(),
+            spec.height(),
+            report["skeleton_px"],
+            report["junctions"],
+            report["endpoints"],
+            report["edges"],
+            median_ms
+        );
+    }
+    Ok(())
+}

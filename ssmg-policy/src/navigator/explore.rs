@@ -1,0 +1,227 @@
+//! Exploring: frontier points the robot can reach, scored from the value map, ordered
+//! by the planner (the long-horizon one, or the best-valued first for greedy
+//! variants), replanned every step. The visit-order planning here serves revisiting
+//! too.
+
+use nalgebra::Point2;
+use ssmg_map::{CellState, frontiers};
+use ssmg_plan::{Problem, coarsen, geodesic_matrix, nearest_navigable};
+
+use super::motion::{Go, SAME_POINT_M};
+use super::{
+    Decision, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Target, cells_in,
+};
+use crate::PolicyError;
+use crate::driver::Command;
+
+/// Planning distances use cells this many times larger than the map's.
+const PLAN_COARSENING: usize = 4;
+
+impl Navigator {
+    pub(super) fn explore(&mut self) -> Result<Decision, PolicyError> {
+        // Frontier points the robot can reach now.
+        let spec = *self.nav.spec();
+        let points: Vec<Point2<f64>> = self
+            .frontier_points()
+            .into_iter()
+            .filter(|p| {
+                self.reach()
+                    .is_some_and(|r| spec.cell_of(*p).is_some_and(|c| r[c]))
+            })
+            .collect();
+        if points.is_empty() {
+            self.sub.target = None;
+            return Ok(if self.config.variant.revisits() {
+                Decision::Switch(Stage::Revisiting, StageReason::ExploredNoMatch)
+            } else {
+                Decision::Switch(Stage::Done, StageReason::ExploredNotFound)
+            });
+        }
+        let values: Vec<f64> = points
+            .iter()
+            .map(|p| f64::from(self.sub.value.median_in_disk(*p, 0.5).unwrap_or(0.0)))
+            .collect();
+        let here = self.pose.position();
+        let Some(first) = self.choose_frontier(&points, &values, here)? else {
+            // Only if the planner's distances disagree with the field above.
+            for p in points {
+                self.sub.blocked.push(Target::Frontier(p));
+            }
+            self.recovery(
+                RecoveryKind::Unreachable,
+                None,
+                RecoveryDetail::NoFrontierReached,
+            );
+            return Ok(Decision::Reconsider);
+        };
+        let target = Target::Frontier(first);
+        self.sub.target = Some(target);
+        Ok(match self.go_to(first) {
+            Go::Command(c) => Decision::Act(c),
+            Go::Reached => {
+                // Reached but still a frontier: the camera has not faced it. Look
+                // around once here; a frontier that survives that is given up.
+                self.sub.blocked.push(target);
+                self.spin_here().map_or(Decision::Reconsider, Decision::Act)
+            }
+            Go::Failed(kind, why) => {
+                self.sub.blocked.push(target);
+                self.recovery(kind, Some(target), why);
+                Decision::Reconsider
+            }
+        })
+    }
+
+    fn is_blocked_point(&self, p: Point2<f64>) -> bool {
+        self.sub
+            .blocked
+            .iter()
+            .any(|t| matches!(t, Target::Frontier(q) if (q - p).norm() < SAME_POINT_M))
+    }
+
+    /// Frontier points not given up, each snapped to the navigable mask.
+    pub(super) fn frontier_points(&self) -> Vec<Point2<f64>> {
+        let spec = *self.nav.spec();
+        let snap = cells_in(1.0, &spec);
+        frontiers(self.memory.occupancy(), self.config.frontier_min_cells)
+            .into_iter()
+            .filter_map(|f| {
+                let c = nearest_navigable(&self.nav, f.midpoint, snap)?;
+                let p = spec.cell_center(c);
+                (!self.is_blocked_point(f.midpoint_in_world) && !self.is_blocked_point(p))
+                    .then_some(p)
+            })
+            .collect()
+    }
+
+    /// The fraction of cells within `radius_m` of the robot that are unknown, cells off
+    /// the grid included (a disc of whole-cell offsets around the robot's cell).
+    pub(super) fn unknown_fraction_around(&self, radius_m: f64) -> f64 {
+        let occ = self.memory.occupancy();
+        let spec = occ.spec();
+        let here = self.pose.position();
+        let Some((cx, cy)) = spec.signed_cell_of(here) else {
+            return 1.0;
+        };
+        let n = (radius_m / spec.resolution_m()).ceil() as i64;
+        let (mut unknown, mut all) = (0usize, 0usize);
+        for y in cy - n..=cy + n {
+            for x in cx - n..=cx + n {
+                if ((x - cx).pow(2) + (y - cy).pow(2)) as f64 > (n * n) as f64 {
+                    continue;
+                }
+                all += 1;
+                let known = spec
+                    .cell_from_signed(x, y)
+                    .and_then(|c| occ.state(c))
+                    .is_some_and(|s| s != CellState::Unknown);
+                unknown += usize::from(!known);
+            }
+        }
+        unknown as f64 / all.max(1) as f64
+    }
+
+    /// Starts a spin in place unless one was done within a metre of here.
+    fn spin_here(&mut self) -> Option<Command> {
+        let here = self.pose.position();
+        if !here.x.is_finite() || self.sub.spun_at.iter().any(|p| (p - here).norm() < 1.0) {
+            return None;
+        }
+        self.sub.spun_at.push(here);
+        self.sub.pending_turns = self.config.spin_turns.saturating_sub(1);
+        Some(self.controller.spin_step())
+    }
+
+    /// The frontier point to head for: the best-valued (nearest on ties) for greedy,
+    /// the first of the planned order for the long-horizon planner.
+    fn choose_frontier(
+        &mut self,
+        points: &[Point2<f64>],
+        values: &[f64],
+        here: Point2<f64>,
+    ) -> Result<Option<Point2<f64>>, PolicyError> {
+        let mut idx: Vec<usize> = (0..points.len()).collect();
+        idx.sort_by(|&a, &b| {
+            values[b].total_cmp(&values[a]).then(
+                (points[a] - here)
+                    .norm()
+                    .total_cmp(&(points[b] - here).norm()),
+            )
+        });
+        if !self.config.variant.long_horizon() {
+            self.sub.order = idx.first().map(|&i| points[i]).into_iter().collect();
+            return Ok(idx.first().map(|&i| points[i]));
+        }
+        idx.truncate(self.config.max_frontier_candidates);
+        let chosen: Vec<Point2<f64>> = idx.iter().map(|&i| points[i]).collect();
+        let beliefs: Vec<f64> = std::iter::once(0.0)
+            .chain(idx.iter().map(|&i| values[i]))
+            .collect();
+        Ok(self
+            .plan_order(here, &chosen, &beliefs, self.config.value_tau)?
+            .first()
+            .map(|&k| chosen[k]))
+    }
+
+    /// The planner's order over `points` (indices into it) from `here`, over the
+    /// reachable ones; `beliefs[0]` is the start's.
+    pub(super) fn plan_order(
+        &mut self,
+        here: Point2<f64>,
+        points: &[Point2<f64>],
+        beliefs: &[f64],
+        tau: f64,
+    ) -> Result<Vec<usize>, PolicyError> {
+        let spec = *self.nav.spec();
+        let start = self.start_cell().map_or(here, |c| spec.cell_center(c));
+        let all: Vec<Point2<f64>> = std::iter::once(start)
+            .chain(points.iter().copied())
+            .collect();
+        // Distances between candidates on a 4x coarser copy of the navigable mask: one
+        // Dijkstra per candidate on the fine grid costs more than the rest of a step.
+        let coarse = coarsen(&self.nav, PLAN_COARSENING);
+        let m = geodesic_matrix(&coarse, &all);
+        let reach = m.reachable_from(0);
+        if reach.len() <= 1 {
+            self.sub.order.clear();
+            return Ok(Vec::new());
+        }
+        let mut dense = m.dense(&reach)?;
+        // One Dijkstra per point: the two directions can differ in the last float bits.
+        let n = dense.len();
+        #[allow(clippy::needless_range_loop)] // Both triangles at once: indices are clearer.
+        for i in 0..n {
+            for j in i + 1..n {
+                let d = dense[i][j].min(dense[j][i]);
+                dense[i][j] = d;
+                dense[j][i] = d;
+            }
+        }
+        let b: Vec<f64> = reach.iter().map(|&i| beliefs[i]).collect();
+        let solved = Problem::from_beliefs(0, &dense, &b, tau)
+            .and_then(|problem| self.solver.solve(&problem, &self.config.plan_budget));
+        let order: Vec<usize> = match solved {
+            Ok(solution) => solution
+                .order
+                .iter()
+                .skip(1)
+                .map(|&k| reach[k] - 1)
+                .collect(),
+            Err(e) => {
+                // Beliefs the planner cannot use (NaN from a model, say): best first.
+                self.recovery(
+                    RecoveryKind::NoDecision,
+                    None,
+                    RecoveryDetail::PlannerFailed {
+                        error: e.to_string(),
+                    },
+                );
+                let mut idx: Vec<usize> = reach.iter().skip(1).map(|&i| i - 1).collect();
+                idx.sort_by(|&a, &c| beliefs[c + 1].total_cmp(&beliefs[a + 1]));
+                idx
+            }
+        };
+        self.sub.order = order.iter().map(|&k| points[k]).collect();
+        Ok(order)
+    }
+}

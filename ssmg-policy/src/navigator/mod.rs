@@ -1,0 +1,483 @@
+//! The navigator: one step at a time, four stages.
+//!
+//! This file holds the struct, its constructors, [`Navigator::step`] and the dispatch
+//! over stages. Each stage lives in a file named after it: [`retrieval`] (memory
+//! look-up and verification), [`explore`], [`revisit`] and [`waypoint`] (including
+//! give-up and retry); [`perception`] integrates observations, [`motion`] turns a goal
+//! point into a command, [`region`] finds where the robot can plan from;
+//! [`events`] is what the caller hears. What lives for one subtask is in [`Subtask`],
+//! built afresh by [`Navigator::next_goal`].
+
+use std::collections::{BTreeMap, VecDeque};
+
+use nalgebra::Point2;
+use serde::{Deserialize, Serialize};
+use ssmg_graph::Memory;
+use ssmg_map::{
+    Captioner, CellState, Detector, Grid, GridSpec, ObjectId, RelevanceScorer, ValueMap,
+};
+use ssmg_plan::VisitOrderSolver;
+use ssmg_vlm::{Goal, Reasoner};
+
+use crate::PolicyError;
+use crate::config::NavigatorConfig;
+use crate::control::Controller;
+use crate::driver::{Action, Command, DriverObservation, Pose2};
+use crate::safety::SafetyFilter;
+
+mod events;
+mod explore;
+mod motion;
+mod perception;
+mod region;
+mod retrieval;
+mod revisit;
+mod waypoint;
+
+pub use events::{
+    NavEvent, PerceptionPart, RecoveryDetail, RecoveryKind, Stage, StageReason, Target,
+};
+
+use motion::Progress;
+use perception::Collision;
+use region::Reach;
+use retrieval::Judgement;
+use revisit::Visit;
+use waypoint::GivenUp;
+
+/// A goal with the category it is an instance of (GOAT-Bench gives the category with
+/// every goal; retrieval looks it up in memory, the value map scores it).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct NavGoal {
+    /// What the reasoner is asked about.
+    pub goal: Goal,
+    /// The target's category.
+    pub category: String,
+}
+
+impl NavGoal {
+    /// An object-category goal.
+    pub fn object(category: impl Into<String>) -> Self {
+        let category = category.into();
+        Self {
+            goal: Goal::Object {
+                category: category.clone(),
+            },
+            category,
+        }
+    }
+}
+
+/// How a subtask ended.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum SubtaskEnd {
+    /// The navigator called stop.
+    Stopped,
+    /// The step budget ran out (the last command is a stop).
+    BudgetExhausted,
+}
+
+/// The result of one step.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct StepOutcome {
+    /// The command for the driver.
+    pub command: Command,
+    /// The stage after this step.
+    pub stage: Stage,
+    /// Set on the step that ends the subtask.
+    pub end: Option<SubtaskEnd>,
+}
+
+/// The models the navigator asks.
+pub struct Models {
+    /// Objects in the image.
+    pub detector: Box<dyn Detector>,
+    /// Image-text relevance for the value map.
+    pub scorer: Box<dyn RelevanceScorer>,
+    /// Captions of detected objects.
+    pub captioner: Box<dyn Captioner>,
+    /// Node beliefs and candidate verification.
+    pub reasoner: Box<dyn Reasoner>,
+}
+
+impl std::fmt::Debug for Models {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str("Models { .. }")
+    }
+}
+
+/// What a stage handler decided this step.
+#[derive(Debug, Clone, PartialEq)]
+enum Decision {
+    /// Send this command.
+    Act(Command),
+    /// Enter another stage, for this reason; the step goes on there.
+    Switch(Stage, StageReason),
+    /// The stage's own choices changed (a target given up, a spin already done here):
+    /// decide again in the same stage.
+    Reconsider,
+}
+
+// A transition-only step that does not settle after this many stages is a bug guard.
+const MAX_TRANSITIONS_PER_STEP: usize = 8;
+
+/// Everything that lives for one subtask. [`Navigator::next_goal`] builds it afresh,
+/// so that nothing carries over from the subtask before.
+#[derive(Debug)]
+struct Subtask {
+    goal: Option<NavGoal>,
+    /// The value map of this goal's target.
+    value: ValueMap,
+    steps: u32,
+    questions: u32,
+    target: Option<Target>,
+    /// Targets given up (frontier points, objects, nodes).
+    blocked: Vec<Target>,
+    /// Matched objects given up, with what it takes to try them again.
+    given_up: Vec<GivenUp>,
+    /// Places kept out of plans after repeated bumps.
+    collisions: Vec<Collision>,
+    /// Verdicts on candidates, until their views change.
+    judged: BTreeMap<ObjectId, Judgement>,
+    /// The revisiting stage's plan, once made.
+    queue: Option<VecDeque<Visit>>,
+    pending_turns: u32,
+    spun_at: Vec<Point2<f64>>,
+    last_command: Option<Command>,
+    last_pose: Option<Pose2>,
+    /// Blocked forward steps in a row.
+    bumps: u32,
+    progress: Option<Progress>,
+    path: Vec<Point2<f64>>,
+    order: Vec<Point2<f64>>,
+}
+
+impl Subtask {
+    fn new(goal: Option<NavGoal>, spec: GridSpec) -> Self {
+        Self {
+            goal,
+            value: ValueMap::new(spec),
+            steps: 0,
+            questions: 0,
+            target: None,
+            blocked: Vec::new(),
+            given_up: Vec::new(),
+            collisions: Vec::new(),
+            judged: BTreeMap::new(),
+            queue: None,
+            pending_turns: 0,
+            spun_at: Vec::new(),
+            last_command: None,
+            last_pose: None,
+            bumps: 0,
+            progress: None,
+            path: Vec::new(),
+            order: Vec::new(),
+        }
+    }
+}
+
+/// The SSMG-Nav navigator: feed it one observation per step, send the returned
+/// command to the base.
+///
+/// Stages (DESIGN.md): *retrieval* on a new goal (same-category objects in memory,
+/// verified best first), *exploring* while frontiers remain (frontier points scored
+/// from the value map, ordered by the planner, replanned every step), *revisiting*
+/// when memory holds no match and exploration is done (endpoint beliefs, then junction
+/// beliefs with their endpoints' evidence; junctions in planned order with a spin at
+/// each and their endpoints after), *waypoint navigation* to a verified object (A*,
+/// lookahead point, controller; stop within the stop distance with the object in
+/// view). A verified detection in any stage switches to waypoint navigation.
+/// [`Navigator::next_goal`] starts a subtask and keeps the memory (except for the
+/// value-map variant, which forgets by design). Every transition and fallback is a
+/// [`NavEvent`] ([`Navigator::take_events`]).
+pub struct Navigator {
+    config: NavigatorConfig,
+    initial_spec: GridSpec,
+    memory: Memory,
+    models: Models,
+    controller: Box<dyn Controller>,
+    solver: Box<dyn VisitOrderSolver>,
+    safety: Option<SafetyFilter>,
+    stage: Stage,
+    // The stage a given-up waypoint falls back to: the last of exploring and
+    // revisiting entered. Kept across subtasks for now (see the issue on `resume`).
+    resume: Stage,
+    sub: Subtask,
+    events: Vec<NavEvent>,
+    // Per step: the planning mask (the navigable mask less kept-out cells, plus a way
+    // out of a sliver), where the robot plans from and what it reaches, its pose and
+    // the camera's field of view.
+    nav: Grid<bool>,
+    reach: Option<Reach>,
+    pose: Pose2,
+    hfov_rad: f64,
+}
+
+impl std::fmt::Debug for Navigator {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("Navigator")
+            .field("stage", &self.stage)
+            .field("steps", &self.sub.steps)
+            .field("target", &self.sub.target)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Navigator {
+    /// A navigator with an empty memory over `spec` (it grows as needed).
+    pub fn new(
+        config: NavigatorConfig,
+        spec: GridSpec,
+        models: Models,
+        controller: Box<dyn Controller>,
+        solver: Box<dyn VisitOrderSolver>,
+    ) -> Result<Self, PolicyError> {
+        let memory = Memory::new(spec, config.memory)?;
+        Self::with_memory(config, memory, models, controller, solver)
+    }
+
+    /// A navigator that starts from a memory (a loaded file: a robot resuming in a
+    /// building it knows).
+    pub fn with_memory(
+        config: NavigatorConfig,
+        memory: Memory,
+        models: Models,
+        controller: Box<dyn Controller>,
+        solver: Box<dyn VisitOrderSolver>,
+    ) -> Result<Self, PolicyError> {
+        config.validate()?;
+        let spec = *memory.occupancy().spec();
+        let nav = memory.occupancy().navigable_mask();
+        Ok(Self {
+            config,
+            initial_spec: spec,
+            memory,
+            models,
+            controller,
+            solver,
+            safety: None,
+            stage: Stage::Idle,
+            resume: Stage::Exploring,
+            sub: Subtask::new(None, spec),
+            events: Vec::new(),
+            nav,
+            reach: None,
+            pose: Pose2::default(),
+            hfov_rad: 79f64.to_radians(),
+        })
+    }
+
+    /// Filters velocity commands through a safety filter (wheeled bases).
+    #[must_use]
+    pub fn with_safety(mut self, filter: SafetyFilter) -> Self {
+        self.safety = Some(filter);
+        self
+    }
+
+    /// The parameters.
+    pub const fn config(&self) -> &NavigatorConfig {
+        &self.config
+    }
+
+    /// The memory.
+    pub const fn memory(&self) -> &Memory {
+        &self.memory
+    }
+
+    /// The memory, to edit (a door known to have opened, a zone to keep out of):
+    /// plans use the edit from the next step.
+    pub const fn memory_mut(&mut self) -> &mut Memory {
+        &mut self.memory
+    }
+
+    /// The current goal's value map.
+    pub const fn value_map(&self) -> &ValueMap {
+        &self.sub.value
+    }
+
+    /// The models (to read a reasoner's ledger, say).
+    pub const fn models(&self) -> &Models {
+        &self.models
+    }
+
+    /// The current stage.
+    pub const fn stage(&self) -> Stage {
+        self.stage
+    }
+
+    /// The current target.
+    pub const fn target(&self) -> Option<Target> {
+        self.sub.target
+    }
+
+    /// Steps taken in this subtask.
+    pub const fn steps(&self) -> u32 {
+        self.sub.steps
+    }
+
+    /// Questions asked of the reasoner in this subtask (beliefs and verifications).
+    pub const fn reasoner_calls(&self) -> u32 {
+        self.sub.questions
+    }
+
+    /// The last planned path (A*, world points).
+    pub fn path(&self) -> &[Point2<f64>] {
+        &self.sub.path
+    }
+
+    /// The last planned visit order (frontier points or nodes, world points).
+    pub fn visit_order(&self) -> &[Point2<f64>] {
+        &self.sub.order
+    }
+
+    /// Events since the last call.
+    pub fn take_events(&mut self) -> Vec<NavEvent> {
+        std::mem::take(&mut self.events)
+    }
+
+    /// Starts a subtask. Memory is kept (for the value-map variant it is reset, by
+    /// design); everything else of the subtask before, the value map included, is not.
+    pub fn next_goal(&mut self, goal: NavGoal) -> Result<(), PolicyError> {
+        if !self.config.variant.keeps_memory() {
+            self.memory = Memory::new(self.initial_spec, self.config.memory)?;
+        }
+        let reason = StageReason::NewGoal {
+            goal: goal.goal.describe(),
+        };
+        self.sub = Subtask::new(Some(goal), *self.memory.occupancy().spec());
+        self.transition(Stage::Retrieval, reason);
+        Ok(())
+    }
+
+    /// One step: integrates the observation, decides, returns the command.
+    pub fn step(&mut self, obs: &DriverObservation) -> Result<StepOutcome, PolicyError> {
+        let goal = self.sub.goal.clone().ok_or(PolicyError::NoGoal)?;
+        if self.stage == Stage::Done {
+            return Ok(StepOutcome {
+                command: Command::Discrete(Action::Stop),
+                stage: Stage::Done,
+                end: None,
+            });
+        }
+        self.sub.steps += 1;
+        self.note_bump(obs.base_in_world);
+        self.pose = obs.base_in_world;
+        self.perceive(obs, &goal);
+        if self.sub.steps >= self.config.step_budget {
+            self.transition(Stage::Done, StageReason::BudgetExhausted);
+            return Ok(StepOutcome {
+                command: Command::Discrete(Action::Stop),
+                stage: Stage::Done,
+                end: Some(SubtaskEnd::BudgetExhausted),
+            });
+        }
+        let mut command = self.decide(&goal)?;
+        if let (Some(filter), Command::Velocity(v)) = (&self.safety, command) {
+            let occupied = self.memory.occupancy().mask_of(CellState::Occupied);
+            command = Command::Velocity(filter.filter(&occupied, &self.pose, v).velocity);
+        }
+        self.sub.last_command = Some(command);
+        self.sub.last_pose = Some(self.pose);
+        let end = if command.is_stop() {
+            if self.stage != Stage::Done {
+                self.transition(Stage::Done, StageReason::Stopped);
+            }
+            Some(SubtaskEnd::Stopped)
+        } else {
+            None
+        };
+        Ok(StepOutcome {
+            command,
+            stage: self.stage,
+            end,
+        })
+    }
+
+    fn transition(&mut self, to: Stage, reason: StageReason) {
+        self.events.push(NavEvent::Stage {
+            step: self.sub.steps,
+            from: self.stage,
+            to,
+            reason,
+            target: self.sub.target,
+        });
+        if matches!(to, Stage::Exploring | Stage::Revisiting) {
+            self.resume = to;
+        }
+        self.stage = to;
+    }
+
+    fn recovery(&mut self, kind: RecoveryKind, target: Option<Target>, detail: RecoveryDetail) {
+        self.events.push(NavEvent::Recovery {
+            step: self.sub.steps,
+            kind,
+            target,
+            detail,
+        });
+    }
+
+    /// The stage handlers in turn until one sends a command. Before them, while
+    /// exploring or revisiting, a target given up earlier that is now worth a try, or
+    /// a newly verified detection, switches to waypoint navigation.
+    fn decide(&mut self, goal: &NavGoal) -> Result<Command, PolicyError> {
+        if matches!(self.stage, Stage::Exploring | Stage::Revisiting) {
+            let switch = if let Some(object) = self.retry_given_up() {
+                Some(self.start_waypoint(object, StageReason::RetryGivenUp { object }))
+            } else {
+                self.verify_candidates(goal, self.config.max_verifications_per_step)
+                    .map(|object| {
+                        self.start_waypoint(object, StageReason::DetectionVerified { object })
+                    })
+            };
+            if let Some(decision) = switch {
+                self.apply(decision);
+            }
+        }
+        for _ in 0..MAX_TRANSITIONS_PER_STEP {
+            if self.sub.pending_turns > 0
+                && matches!(self.stage, Stage::Exploring | Stage::Revisiting)
+            {
+                self.sub.pending_turns -= 1;
+                return Ok(self.controller.spin_step());
+            }
+            let decision = match self.stage {
+                Stage::Retrieval => self.retrieval(goal),
+                Stage::Exploring => self.explore()?,
+                Stage::Revisiting => self.revisit(goal)?,
+                Stage::Waypoint => self.waypoint(),
+                Stage::Done | Stage::Idle => Decision::Act(Command::Discrete(Action::Stop)),
+            };
+            if let Decision::Act(command) = self.apply(decision) {
+                return Ok(command);
+            }
+        }
+        self.recovery(
+            RecoveryKind::NoDecision,
+            self.sub.target,
+            RecoveryDetail::Unsettled,
+        );
+        Ok(Command::Discrete(Action::Stop))
+    }
+
+    /// Carries a switch of stage out; hands a command or a reconsideration back. The
+    /// end of a subtask is a stop at once.
+    fn apply(&mut self, decision: Decision) -> Decision {
+        match decision {
+            Decision::Switch(to, reason) => {
+                self.transition(to, reason);
+                if to == Stage::Done {
+                    Decision::Act(Command::Discrete(Action::Stop))
+                } else {
+                    Decision::Reconsider
+                }
+            }
+            other => other,
+        }
+    }
+}
+
+/// Whole cells in `m` metres.
+fn cells_in(m: f64, spec: &GridSpec) -> usize {
+    (m / spec.resolution_m()).ceil() as usize
+}
