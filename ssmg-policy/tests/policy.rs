@@ -758,3 +758,107 @@ fn repeated_bumps_on_a_floor_the_camera_saw_stay_out_of_the_memory() {
         "floor cells written as obstacles: {occupied:?}"
     );
 }
+
+/// The closed-door memory of the retry test: both rooms mapped, the door cells
+/// spuriously occupied.
+fn closed_door_memory(
+    config: &NavigatorConfig,
+    scene: &BoxScene,
+) -> (ssmg_graph::Memory, Vec<Cell>) {
+    let spec = two_room_spec();
+    let door: Vec<Cell> = (0..spec.len())
+        .map(|i| spec.cell_at(i))
+        .filter(|&c| {
+            let p = spec.cell_center(c);
+            (4.9..=5.1).contains(&p.x) && (1.5..=2.5).contains(&p.y)
+        })
+        .collect();
+    let mut known: Vec<_> = (0..spec.len())
+        .map(|i| spec.cell_at(i))
+        .filter_map(|c| {
+            let p = spec.cell_center(c);
+            let inside = (-0.1..=10.1).contains(&p.x) && (-0.1..=4.1).contains(&p.y);
+            let solid = scene.boxes.iter().any(|b| {
+                b.max.z > 0.1
+                    && (f64::from(b.min.x)..=f64::from(b.max.x)).contains(&p.x)
+                    && (f64::from(b.min.y)..=f64::from(b.max.y)).contains(&p.y)
+            });
+            let state = if solid {
+                ssmg_map::CellState::Occupied
+            } else {
+                ssmg_map::CellState::Free
+            };
+            inside.then_some((c, state))
+        })
+        .collect();
+    known.extend(door.iter().map(|&c| (c, ssmg_map::CellState::Occupied)));
+    (memory_with(config, &known), door)
+}
+
+#[test]
+fn regression_a_new_subtask_falls_back_to_its_own_stage_not_the_one_the_last_subtask_ended_in() {
+    // The first subtask (an absent piano) explores nothing (all is mapped) and ends
+    // revisiting; it sees the bed through the door, which the memory has closed. The
+    // second asks for the bed: retrieval matches it, waypoint navigation gives it up
+    // (no way there). That subtask never explored or revisited; its fallback is its own
+    // first choice, exploring (which hands over to revisiting when nothing is left),
+    // not the stage the piano subtask ended in.
+    let (scene, cats) = two_rooms();
+    let config = NavigatorConfig {
+        step_budget: 1500,
+        ..NavigatorConfig::default()
+    };
+    let (memory, door) = closed_door_memory(&config, &scene);
+    let mut nav = navigator_with_memory(&config, memory, &cats);
+    let mut world = BoxWorld::new(scene, cats, Pose2::new(4.3, 2.0, 0.27)).unwrap();
+    let piano = run(&mut nav, &mut world, NavGoal::object("piano"));
+    assert_eq!(
+        stages(&piano.events).last(),
+        Some(&Stage::Done),
+        "{:?}",
+        piano.events
+    );
+    assert!(
+        stages(&piano.events).contains(&Stage::Revisiting),
+        "{:?}",
+        piano.events
+    );
+    assert!(
+        nav.memory().objects_of_category("bed").next().is_some(),
+        "the bed was never seen"
+    );
+    // Keep the door shut whatever the camera saw through it.
+    let occ = nav.memory_mut().occupancy_mut();
+    let now = *occ.spec();
+    for &c in &door {
+        let c = now.cell_of(two_room_spec().cell_center(c)).unwrap();
+        occ.set_state(c, ssmg_map::CellState::Occupied).unwrap();
+    }
+    nav.next_goal(NavGoal::object("bed")).unwrap();
+    let mut events = nav.take_events();
+    for _ in 0..100 {
+        let obs = world.observe().unwrap();
+        let out = nav.step(&obs).unwrap();
+        events.extend(nav.take_events());
+        world.act(&out.command).unwrap();
+        if out.end.is_some() {
+            break;
+        }
+    }
+    let after_give_up = events
+        .iter()
+        .skip_while(|e| {
+            !matches!(
+                e,
+                NavEvent::Stage {
+                    reason: StageReason::GaveUp { .. },
+                    ..
+                }
+            )
+        })
+        .find_map(|e| match e {
+            NavEvent::Stage { to, .. } => Some(*to),
+            _ => None,
+        });
+    assert_eq!(after_give_up, Some(Stage::Exploring), "{events:?}");
+}

@@ -139,6 +139,10 @@ struct Subtask {
     collisions: Vec<Collision>,
     /// Verdicts on candidates, until their views change.
     judged: BTreeMap<ObjectId, Judgement>,
+    /// The stage a given-up waypoint falls back to: the last of exploring and
+    /// revisiting this subtask entered, exploring before either (which hands over to
+    /// revisiting when nothing is left to explore).
+    resume: Stage,
     /// The revisiting stage's plan, once made.
     queue: Option<VecDeque<Visit>>,
     pending_turns: u32,
@@ -164,6 +168,7 @@ impl Subtask {
             given_up: Vec::new(),
             collisions: Vec::new(),
             judged: BTreeMap::new(),
+            resume: Stage::Exploring,
             queue: None,
             pending_turns: 0,
             spun_at: Vec::new(),
@@ -200,9 +205,6 @@ pub struct Navigator {
     solver: Box<dyn VisitOrderSolver>,
     safety: Option<SafetyFilter>,
     stage: Stage,
-    // The stage a given-up waypoint falls back to: the last of exploring and
-    // revisiting entered. Kept across subtasks for now (see the issue on `resume`).
-    resume: Stage,
     sub: Subtask,
     events: Vec<NavEvent>,
     // Per step: the planning mask (the navigable mask less kept-out cells, plus a way
@@ -258,7 +260,6 @@ impl Navigator {
             solver,
             safety: None,
             stage: Stage::Idle,
-            resume: Stage::Exploring,
             sub: Subtask::new(None, spec),
             events: Vec::new(),
             nav,
@@ -403,7 +404,7 @@ impl Navigator {
             target: self.sub.target,
         });
         if matches!(to, Stage::Exploring | Stage::Revisiting) {
-            self.resume = to;
+            self.sub.resume = to;
         }
         self.stage = to;
     }

@@ -36,7 +36,7 @@ impl Navigator {
 
     pub(super) fn waypoint(&mut self) -> Decision {
         let Some(Target::Object(id)) = self.sub.target else {
-            return Decision::Switch(self.resume, StageReason::NoObjectTarget);
+            return Decision::Switch(self.sub.resume, StageReason::NoObjectTarget);
         };
         let Some(obj) = self
             .memory
@@ -45,7 +45,7 @@ impl Navigator {
             .and_then(|r| self.memory.objects().get(r))
         else {
             self.sub.target = None;
-            return Decision::Switch(self.resume, StageReason::ObjectGone { object: id });
+            return Decision::Switch(self.sub.resume, StageReason::ObjectGone { object: id });
         };
         let aabb = obj.aabb();
         let centre = obj.centroid_xy();
@@ -157,6 +157,6 @@ impl Navigator {
         }
         self.recovery(kind, Some(t), why);
         self.sub.target = None;
-        Decision::Switch(self.resume, StageReason::GaveUp { object: id })
+        Decision::Switch(self.sub.resume, StageReason::GaveUp { object: id })
     }
 }
