@@ -315,3 +315,61 @@ fn eval_results_do_not_depend_on_jobs_and_a_frozen_set_reruns_the_same() {
     assert_eq!(bad.status.code(), Some(2));
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+/// Runs `ssmg` with its stdout going to `stdout`.
+fn ssmg_to(args: &[&str], stdout: std::process::Stdio) -> std::process::Child {
+    Command::new(env!("CARGO_BIN_EXE_ssmg"))
+        .args(args)
+        .stdout(stdout)
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+#[test]
+fn regression_a_stdout_closed_by_its_reader_ends_the_command_quietly() {
+    let path = std::env::temp_dir().join(format!("ssmg-pipe-{}.json", std::process::id()));
+    std::fs::write(
+        &path,
+        r#"{"start": 0, "dist": [[0, 1], [1, 0]], "prob": [0, 1]}"#,
+    )
+    .unwrap();
+    for args in [
+        &["eval", "--generate", "--episodes", "3"][..],
+        &["plan", "--input", path.to_str().unwrap(), "--json"][..],
+        &["bench", "map", "--frames", "2", "--json"][..],
+    ] {
+        let mut child = ssmg_to(args, std::process::Stdio::piped());
+        // The reader goes away before the command writes (as `| head -0` would).
+        drop(child.stdout.take());
+        let out = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(0), "{args:?}: {err}");
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+    std::fs::remove_file(&path).ok();
+}
+
+#[test]
+fn regression_a_full_stdout_is_exit_2_with_one_line() {
+    let Ok(full) = std::fs::OpenOptions::new().write(true).open("/dev/full") else {
+        eprintln!("no /dev/full here: the full-disk case is not checked");
+        return;
+    };
+    let path = std::env::temp_dir().join(format!("ssmg-full-{}.json", std::process::id()));
+    std::fs::write(
+        &path,
+        r#"{"start": 0, "dist": [[0, 1], [1, 0]], "prob": [0, 1]}"#,
+    )
+    .unwrap();
+    let child = ssmg_to(
+        &["plan", "--input", path.to_str().unwrap(), "--json"],
+        std::process::Stdio::from(full),
+    );
+    let out = child.wait_with_output().unwrap();
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("stdout"), "{err}");
+    std::fs::remove_file(&path).ok();
+}

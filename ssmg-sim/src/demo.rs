@@ -1,6 +1,8 @@
 //! What `ssmg demo` and the end-to-end tests share: an observer that logs to MCAP,
 //! keeps each subtask's trajectory, and reports progress.
 
+use std::io::Write as _;
+
 use indicatif::ProgressBar;
 use ssmg_policy::{NavEvent, Navigator, Pose2, StepOutcome};
 
@@ -18,6 +20,9 @@ pub struct DemoObserver {
     pub bar: ProgressBar,
     /// Print one line per subtask on stdout.
     pub print: bool,
+    /// The first error writing to stdout (a closed pipe, a full disk): printing
+    /// stops, the episode and its log go on, and the caller reports it at the end.
+    pub stdout_error: Option<std::io::Error>,
     subtasks: usize,
     goal: String,
 }
@@ -35,6 +40,7 @@ impl DemoObserver {
             trajectories: Vec::new(),
             bar,
             print,
+            stdout_error: None,
             subtasks,
             goal: String::new(),
         }
@@ -81,21 +87,27 @@ impl EpisodeObserver for DemoObserver {
             log.subtask_ended(r, nav, base);
         }
         if self.print {
-            self.bar.suspend(|| {
-                println!(
-                    "[{}/{}] {:<11} {} | {} steps, {:.1} m (shortest {:.1} m), SPL {:.2}, {} VLM calls | {}",
-                    r.index + 1,
-                    self.subtasks,
-                    r.kind.name(),
-                    if r.success { "success" } else { "FAILED " },
-                    r.steps,
-                    r.path_m,
-                    r.shortest_m,
-                    r.spl,
-                    r.vlm_calls,
-                    r.goal
-                );
+            let line = format!(
+                "[{}/{}] {:<11} {} | {} steps, {:.1} m (shortest {:.1} m), SPL {:.2}, {} VLM calls | {}",
+                r.index + 1,
+                self.subtasks,
+                r.kind.name(),
+                if r.success { "success" } else { "FAILED " },
+                r.steps,
+                r.path_m,
+                r.shortest_m,
+                r.spl,
+                r.vlm_calls,
+                r.goal
+            );
+            let written = self.bar.suspend(|| {
+                let mut out = std::io::stdout().lock();
+                writeln!(out, "{line}").and_then(|()| out.flush())
             });
+            if let Err(e) = written {
+                self.print = false;
+                self.stdout_error = Some(e);
+            }
         }
     }
 }

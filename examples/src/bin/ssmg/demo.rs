@@ -76,13 +76,13 @@ pub fn run(o: &DemoArgs) -> Result<()> {
     let mut nav = navigator_for(&world, &base, config, &sim, reasoner(o)?, o.seed)?;
     let log = McapLog::create(&mcap_path)
         .with_context(|| format!("{}: cannot write", mcap_path.display()))?;
-    println!(
+    emit!(
         "ssmg demo: {} ({} rooms, {} objects), {n} subtasks, seed {}",
         world.source,
         world.rooms.len(),
         world.objects.len(),
         o.seed
-    );
+    )?;
     let mut observer = DemoObserver::new(Some(log), n, true);
     let records = run_episode(&episode, &mut nav, &mut base, &sim, &mut observer)?;
     observer.bar.finish_and_clear();
@@ -96,22 +96,26 @@ pub fn run(o: &DemoArgs) -> Result<()> {
     picture
         .save(&png_path)
         .with_context(|| format!("{}: cannot write", png_path.display()))?;
+    // The outputs are whole; a stdout that failed mid-episode is reported now.
+    if let Some(e) = observer.stdout_error.take() {
+        return Err(anyhow::Error::new(e).context("stdout"));
+    }
     let done = records.iter().filter(|r| r.success).count();
     let spl = records.iter().map(|r| r.spl).sum::<f64>() / records.len().max(1) as f64;
     let steps: u32 = records.iter().map(|r| r.steps).sum();
     let calls: u32 = records.iter().map(|r| r.vlm_calls).sum();
-    println!(
+    emit!(
         "summary: {done}/{} subtasks succeeded (s-SR {:.2}), SPL {spl:.3}, {steps} steps, {calls} VLM calls, {:.1} s",
         records.len(),
         done as f64 / records.len().max(1) as f64,
         started.elapsed().as_secs_f64()
-    );
-    println!(
+    )?;
+    emit!(
         "wrote {} ({} messages) and {}",
         mcap_path.display(),
         counts.values().sum::<u64>(),
         png_path.display()
-    );
+    )?;
     Ok(())
 }
 
@@ -167,12 +171,12 @@ pub fn bench(a: &BenchArgs) -> Result<()> {
     times.sort_by(f64::total_cmp);
     let median = times[times.len() / 2];
     if json {
-        println!(
+        emit!(
             "{}",
             serde_json::json!({ "frames": frames, "median_us_per_frame": median })
-        );
+        )?;
     } else {
-        println!("{frames} frames of 640 x 480: median {median:.0} us per frame");
+        emit!("{frames} frames of 640 x 480: median {median:.0} us per frame")?;
     }
     Ok(())
 }

@@ -100,7 +100,7 @@ pub fn run(o: &EvalArgs) -> Result<()> {
                 std::fs::write(p, text)
                     .with_context(|| format!("{}: cannot write", p.display()))?;
             }
-            None => println!("{text}"),
+            None => emit!("{text}")?,
         }
         return Ok(());
     }
@@ -128,9 +128,9 @@ pub fn run(o: &EvalArgs) -> Result<()> {
         write_outputs(dir, o, &results, &m, &summary)?;
     }
     if o.json {
-        println!("{summary}");
+        emit!("{summary}")?;
     } else {
-        println!(
+        emit!(
             "{}: {} episodes, {} subtasks: s-SR {:.3}, e-SR {:.3}, SPL {:.3}, {:.2} VLM calls per subtask, {:.0} steps/s",
             o.method.name(),
             m.episodes,
@@ -140,7 +140,7 @@ pub fn run(o: &EvalArgs) -> Result<()> {
             m.spl,
             m.vlm_calls_per_subtask,
             m.steps as f64 / secs.max(1e-9)
-        );
+        )?;
     }
     Ok(())
 }

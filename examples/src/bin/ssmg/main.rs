@@ -4,6 +4,14 @@ use std::process::ExitCode;
 
 use clap::Parser;
 
+/// `println!` that reports a failed write (a closed pipe, a full disk) as an error
+/// instead of panicking: `emit!("{x}")?`.
+macro_rules! emit {
+    ($($arg:tt)*) => {
+        crate::stdout_line(format_args!($($arg)*))
+    };
+}
+
 mod args;
 mod demo;
 mod eval;
@@ -45,11 +53,30 @@ fn main() -> ExitCode {
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,
+        // The reader closed the pipe (`ssmg eval | head -1`): what it wanted it has.
+        Err(e) if is_broken_pipe(&e) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("error: {}", one_line(&e));
             ExitCode::from(2)
         }
     }
+}
+
+/// Writes one line to stdout and flushes it.
+fn stdout_line(args: std::fmt::Arguments<'_>) -> anyhow::Result<()> {
+    use std::io::Write as _;
+    let mut out = std::io::stdout().lock();
+    writeln!(out, "{args}")
+        .and_then(|()| out.flush())
+        .map_err(|e| anyhow::Error::new(e).context("stdout"))
+}
+
+/// Whether an error is a write to a pipe whose reader has gone.
+fn is_broken_pipe(e: &anyhow::Error) -> bool {
+    e.chain().any(|c| {
+        c.downcast_ref::<std::io::Error>()
+            .is_some_and(|io| io.kind() == std::io::ErrorKind::BrokenPipe)
+    })
 }
 
 /// The error and its causes on one line, each cause once: the library errors already

@@ -40,18 +40,18 @@ pub fn plan(a: &PlanArgs) -> Result<()> {
     let sol = solver.solve_default(&problem)?;
     let converged = sol.status != ssmg_plan::SolveStatus::BudgetExhausted;
     if json {
-        println!(
+        emit!(
             "{}",
             serde_json::json!({"order": sol.order, "expected_cost": sol.expected_cost, "solver": solver.name(), "converged": converged})
-        );
+        )?;
     } else {
-        println!(
+        emit!(
             "order {:?}, expected travel {:.3} m ({}, {:?})",
             sol.order,
             sol.expected_cost,
             solver.name(),
             sol.status
-        );
+        )?;
     }
     Ok(())
 }
@@ -77,7 +77,7 @@ pub fn vlm_check(a: &VlmCheckArgs) -> Result<()> {
     let started = Instant::now();
     let answer = client.complete(&request)?;
     let readable = ssmg_vlm::parse::parse_belief(&answer.text, &[]).is_ok();
-    println!(
+    emit!(
         "answered in {:.2} s after {} attempt(s); answer {}: {}",
         started.elapsed().as_secs_f64(),
         answer.attempts,
@@ -87,7 +87,7 @@ pub fn vlm_check(a: &VlmCheckArgs) -> Result<()> {
             "NOT readable as a belief"
         },
         answer.text.trim()
-    );
+    )?;
     Ok(())
 }
 
@@ -147,9 +147,9 @@ pub fn skeleton(a: &SkeletonArgs) -> Result<()> {
         "median_ms": median_ms,
     });
     if json {
-        println!("{report}");
+        emit!("{report}")?;
     } else {
-        println!(
+        emit!(
             "{}: {} x {}, {} skeleton px, {} junctions, {} endpoints, {} edges, median {:.2} ms over {reps}",
             map.display(),
             spec.width(),
@@ -159,7 +159,7 @@ pub fn skeleton(a: &SkeletonArgs) -> Result<()> {
             report["endpoints"],
             report["edges"],
             median_ms
-        );
+        )?;
     }
     Ok(())
 }
