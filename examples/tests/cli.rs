@@ -373,3 +373,142 @@ fn regression_a_full_stdout_is_exit_2_with_one_line() {
     assert!(err.contains("stdout"), "{err}");
     std::fs::remove_file(&path).ok();
 }
+
+/// Writes an episode set (the JSON `text`) to a temporary file.
+fn set_file(name: &str, text: &str) -> std::path::PathBuf {
+    let path = std::env::temp_dir().join(format!("ssmg-set-{}-{name}.json", std::process::id()));
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+/// One generated-house episode with `subtasks` and a start at `(x, y)`.
+fn one_episode(floorplan: &str, x: &str, y: &str, subtasks: &str) -> String {
+    format!(
+        r#"{{"id": 0, "floorplan": "{floorplan}", "world_seed": 1000, "start": {{"x": {x}, "y": {y}, "yaw": 0.0}}, "subtasks": {subtasks}}}"#
+    )
+}
+
+#[test]
+fn regression_episode_sets_that_mean_nothing_are_refused_before_any_step() {
+    let one = r#"[{"kind": "object", "target": 0}]"#;
+    let ok = one_episode("generated:house", "14.225", "9.375", one);
+    let cases = [
+        (
+            "empty",
+            r#"{"version": 1, "episodes": []}"#.to_owned(),
+            "no episodes",
+        ),
+        (
+            "nosubtasks",
+            format!(
+                r#"{{"version": 1, "episodes": [{}]}}"#,
+                one_episode("generated:house", "14.225", "9.375", "[]")
+            ),
+            "no subtasks",
+        ),
+        (
+            "farstart",
+            format!(
+                r#"{{"version": 1, "episodes": [{}]}}"#,
+                one_episode("generated:house", "1e308", "-1e308", one)
+            ),
+            "start",
+        ),
+        (
+            "missing",
+            format!(
+                r#"{{"version": 1, "episodes": [{ok}, {}]}}"#,
+                one_episode("/nonexistent/plan.json", "1.0", "1.0", one)
+            ),
+            "no such file",
+        ),
+        (
+            "inwall",
+            format!(
+                r#"{{"version": 1, "episodes": [{}]}}"#,
+                one_episode("generated:house", "0.01", "0.01", one)
+            ),
+            "navigable",
+        ),
+    ];
+    for (name, text, says) in cases {
+        let path = set_file(name, &text);
+        let started = std::time::Instant::now();
+        // A long budget: had episode 0 run before the check, this would take minutes.
+        let out = ssmg(&[
+            "eval",
+            "--episodes-file",
+            path.to_str().unwrap(),
+            "--budget",
+            "5000",
+            "--camera",
+            "16x12",
+        ]);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{name}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{name}: {err}");
+        assert!(err.contains(says), "{name}: {err}");
+        assert!(
+            started.elapsed().as_secs() < 30,
+            "{name} took {:?}",
+            started.elapsed()
+        );
+        std::fs::remove_file(&path).ok();
+    }
+}
+
+#[test]
+fn regression_arguments_are_checked_before_anything_is_written_or_run() {
+    let dir = std::env::temp_dir().join(format!("ssmg-novalidate-{}", std::process::id()));
+    let out = ssmg(&[
+        "demo",
+        "--reasoner",
+        "openai",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(!dir.exists(), "demo created its folder before failing");
+    let file = std::env::temp_dir().join(format!("ssmg-outfile-{}", std::process::id()));
+    std::fs::write(&file, "not a folder").unwrap();
+    let started = std::time::Instant::now();
+    let out = ssmg(&["eval", "--episodes", "50", "--out", file.to_str().unwrap()]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("not a folder"), "{err}");
+    assert!(
+        started.elapsed().as_secs() < 30,
+        "ran before failing: {:?}",
+        started.elapsed()
+    );
+    std::fs::remove_file(&file).ok();
+}
+
+#[test]
+fn regression_jobs_beyond_the_cores_do_not_spawn_thousands_of_threads() {
+    let started = std::time::Instant::now();
+    let out = ssmg(&[
+        "eval",
+        "--episodes",
+        "1",
+        "--subtasks",
+        "1",
+        "--budget",
+        "5",
+        "--camera",
+        "16x12",
+        "--jobs",
+        "10000",
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    assert!(
+        started.elapsed().as_secs() < 60,
+        "took {:?}",
+        started.elapsed()
+    );
+}

@@ -89,6 +89,50 @@ pub struct EpisodeSet {
     pub episodes: Vec<EpisodeSpec>,
 }
 
+impl EpisodeSet {
+    /// Checks what can be checked without building a world, so that a bad set fails
+    /// before the first step: the version, at least one episode, at least one subtask
+    /// in each, a finite start, and a floorplan that is `generated:house`,
+    /// `generated:office` or a file that exists.
+    pub fn check(&self) -> Result<(), EvalError> {
+        let bad = |m: String| Err(EvalError::Episodes(m));
+        if self.version != 1 {
+            return bad(format!(
+                "episode-set version {}, this build reads 1",
+                self.version
+            ));
+        }
+        if self.episodes.is_empty() {
+            return bad("the set has no episodes".into());
+        }
+        for e in &self.episodes {
+            if e.subtasks.is_empty() {
+                return bad(format!("episode {}: no subtasks", e.id));
+            }
+            let s = e.start;
+            if !(s.x.is_finite() && s.y.is_finite() && s.yaw.is_finite())
+                || s.x.abs().max(s.y.abs()) > MAX_EXTENT_M
+            {
+                return bad(format!(
+                    "episode {}: start ({:.3e}, {:.3e}, yaw {:.3e}) is not a pose in a building",
+                    e.id, s.x, s.y, s.yaw
+                ));
+            }
+            let generated = matches!(e.floorplan.as_str(), "generated:house" | "generated:office");
+            if !generated && !Path::new(&e.floorplan).is_file() {
+                return bad(format!(
+                    "episode {}: floorplan {}: no such file",
+                    e.id, e.floorplan
+                ));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// No building this crate loads is larger: starts beyond it are refused.
+const MAX_EXTENT_M: f64 = 1000.0;
+
 /// Builds the world of a floorplan spec.
 pub fn world_of(floorplan: &str, seed: u64) -> Result<World, EvalError> {
     Ok(match floorplan {
@@ -191,9 +235,16 @@ pub fn realise(spec: &EpisodeSpec, camera: &Camera) -> Result<Episode, EvalError
             ))
         })?);
     }
+    let start = Pose2::new(spec.start.x, spec.start.y, spec.start.yaw);
+    if main.at_point(start.position()) != Some(&true) {
+        return Err(EvalError::Episodes(format!(
+            "episode {}: the start ({:.2}, {:.2}) is not on {}'s navigable space",
+            spec.id, spec.start.x, spec.start.y, spec.floorplan
+        )));
+    }
     Ok(Episode {
         world,
-        start: Pose2::new(spec.start.x, spec.start.y, spec.start.yaw),
+        start,
         goals,
     })
 }

@@ -58,6 +58,8 @@ pub fn run(o: &DemoArgs) -> Result<()> {
                 world.source
             )
         })?;
+    // Every argument is checked before anything is written.
+    let reasoner = reasoner(o)?;
     std::fs::create_dir_all(&o.out)
         .with_context(|| format!("{}: cannot create the output folder", o.out.display()))?;
     let mcap_path = o.out.join("ssmg-demo.mcap");
@@ -73,7 +75,7 @@ pub fn run(o: &DemoArgs) -> Result<()> {
         step_budget: o.budget,
         ..NavigatorConfig::default()
     };
-    let mut nav = navigator_for(&world, &base, config, &sim, reasoner(o)?, o.seed)?;
+    let mut nav = navigator_for(&world, &base, config, &sim, reasoner, o.seed)?;
     let log = McapLog::create(&mcap_path)
         .with_context(|| format!("{}: cannot write", mcap_path.display()))?;
     emit!(

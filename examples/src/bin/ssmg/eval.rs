@@ -60,13 +60,7 @@ fn load_set(o: &EvalArgs) -> Result<EpisodeSet> {
             .with_context(|| format!("{}: cannot read", path.display()))?;
         let set: EpisodeSet = serde_json::from_str(&text)
             .with_context(|| format!("{}: not an episode set", path.display()))?;
-        if set.version != 1 {
-            bail!(
-                "{}: episode-set version {}, this build reads 1",
-                path.display(),
-                set.version
-            );
-        }
+        set.check().with_context(|| format!("{}", path.display()))?;
         set
     } else {
         if o.episodes == 0 {
@@ -91,6 +85,12 @@ pub fn run(o: &EvalArgs) -> Result<()> {
     }
     if o.budget == 0 {
         bail!("--budget must be at least 1");
+    }
+    if let Some(out) = o.out.as_deref().filter(|_| !o.generate)
+        && out.exists()
+        && !out.is_dir()
+    {
+        bail!("--out {}: exists and is not a folder", out.display());
     }
     let set = load_set(o)?;
     if o.generate {
@@ -170,7 +170,7 @@ fn run_all(o: &EvalArgs, set: &EpisodeSet) -> Result<Vec<EpisodeResult>> {
     );
     let tally = Mutex::new((0usize, 0usize));
     let pool = rayon::ThreadPoolBuilder::new()
-        .num_threads(o.jobs)
+        .num_threads(workers(o.jobs, set.episodes.len()))
         .build()?;
     let results = pool.install(|| {
         set.episodes
@@ -232,4 +232,26 @@ fn write_outputs(
     }
     std::fs::write(dir.join("results.md"), md)?;
     Ok(())
+}
+
+/// Worker threads for `--jobs requested` over `episodes`: no more than the cores, nor
+/// than the episodes (0 asks for one per core). More would only wait on each other.
+fn workers(requested: usize, episodes: usize) -> usize {
+    let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
+    let wanted = if requested == 0 { cores } else { requested };
+    wanted.min(cores).min(episodes).max(1)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::workers;
+
+    #[test]
+    fn regression_workers_are_capped_at_the_cores_and_the_episodes() {
+        let cores = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
+        assert_eq!(workers(10_000, 1_000_000), cores);
+        assert_eq!(workers(10_000, 1), 1);
+        assert_eq!(workers(0, 3), cores.min(3));
+        assert_eq!(workers(1, 0), 1);
+    }
 }
