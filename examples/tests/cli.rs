@@ -512,3 +512,121 @@ fn regression_jobs_beyond_the_cores_do_not_spawn_thousands_of_threads() {
         started.elapsed()
     );
 }
+
+/// A chat server on loopback that answers one request with `content`; its URL.
+fn one_answer_server(content: &'static str) -> String {
+    use std::io::{BufRead, Read, Write};
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let url = format!("http://{}/v1", listener.local_addr().unwrap());
+    std::thread::spawn(move || {
+        let Ok((stream, _)) = listener.accept() else {
+            return;
+        };
+        let mut reader = std::io::BufReader::new(stream.try_clone().unwrap());
+        let mut length = 0usize;
+        let mut line = String::new();
+        while reader.read_line(&mut line).unwrap_or(0) > 0 && line != "\r\n" {
+            if let Some(v) = line.to_ascii_lowercase().strip_prefix("content-length:") {
+                length = v.trim().parse().unwrap_or(0);
+            }
+            line.clear();
+        }
+        let mut body = vec![0u8; length];
+        let _ = reader.read_exact(&mut body);
+        let reply = serde_json::json!({"choices": [{"message": {"role": "assistant", "content": content}}]}).to_string();
+        let mut stream = stream;
+        let _ = write!(
+            stream,
+            "HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: {}\r\nConnection: close\r\n\r\n{reply}",
+            reply.len()
+        );
+    });
+    url
+}
+
+#[test]
+fn regression_vlm_check_says_what_is_wrong_and_fails_on_an_unreadable_answer() {
+    let url = one_answer_server("I would rather not say.");
+    let out = ssmg(&[
+        "vlm-check",
+        "--base-url",
+        &url,
+        "--model",
+        "m",
+        "--timeout-s",
+        "5",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("not with a belief"), "{err}");
+    let url = one_answer_server(r#"{"belief": 5, "reason": "check"}"#);
+    let out = ssmg(&[
+        "vlm-check",
+        "--base-url",
+        &url,
+        "--model",
+        "m",
+        "--timeout-s",
+        "5",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    for (args, says) in [
+        (
+            &[
+                "vlm-check",
+                "--base-url",
+                "http://127.0.0.1:99999/v1",
+                "--model",
+                "m",
+            ][..],
+            "invalid port",
+        ),
+        (
+            &[
+                "vlm-check",
+                "--base-url",
+                "http://127.0.0.1:9/v1",
+                "--model",
+                "m",
+                "--timeout-s",
+                "0",
+            ][..],
+            "timeout-s",
+        ),
+    ] {
+        let out = ssmg(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+        assert!(err.contains(says), "{args:?}: {err}");
+    }
+}
+
+#[test]
+fn regression_huge_counts_are_refused_before_anything_is_allocated() {
+    for args in [
+        &["bench", "map", "--frames", "18446744073709551615"][..],
+        &["bench", "map", "--frames", "10000000000"][..],
+        &["eval", "--generate", "--episodes", "1000000000"][..],
+        &[
+            "skeleton",
+            "--map",
+            "x.yaml",
+            "--reps",
+            "18446744073709551615",
+        ][..],
+    ] {
+        let out = ssmg(args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+        assert!(
+            !err.contains("panicked") && !err.contains("memory allocation"),
+            "{args:?}: {err}"
+        );
+    }
+}

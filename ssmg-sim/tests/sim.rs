@@ -545,3 +545,27 @@ fn the_simulated_reasoner_tells_instances_apart_by_room_and_neighbours() {
         "a white wooden desk in a office, near a printer"
     ));
 }
+
+#[test]
+fn regression_a_ros_map_larger_than_any_building_is_refused_on_load() {
+    // 400 x 400 cells of 1 m, all free: resampled to 5 cm it was 1.9 GB of grids.
+    let dir = std::env::temp_dir().join(format!("ssmg-bigmap-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut pgm = b"P5\n400 400\n255\n".to_vec();
+    pgm.extend(std::iter::repeat_n(254u8, 400 * 400));
+    std::fs::write(dir.join("big.pgm"), pgm).unwrap();
+    std::fs::write(
+        dir.join("big.yaml"),
+        "image: big.pgm\nresolution: 1.0\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n",
+    )
+    .unwrap();
+    let e = load_floorplan(&dir.join("big.yaml"), 0)
+        .err()
+        .map(|e| e.to_string());
+    assert!(
+        e.as_deref()
+            .is_some_and(|e| e.contains("larger than 200 m")),
+        "{e:?}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}

@@ -87,15 +87,45 @@ enum Attempt {
     Fail(VlmError),
 }
 
+/// Whether a base URL is one the client can connect to: `http` or `https`, a host, and
+/// a port (if given) from 1 to 65535. The rest is the server's to judge.
+fn check_base_url(url: &str) -> Result<(), String> {
+    let rest = url
+        .strip_prefix("http://")
+        .or_else(|| url.strip_prefix("https://"))
+        .ok_or("not an http(s) URL")?;
+    let authority = rest.split(['/', '?', '#']).next().unwrap_or_default();
+    let host_port = authority.rsplit_once('@').map_or(authority, |(_, h)| h);
+    let (host, port) = match host_port.strip_prefix('[') {
+        // [::1]:8000
+        Some(v6) => {
+            let (host, after) = v6.split_once(']').ok_or("an unclosed [ in the host")?;
+            (host, after.strip_prefix(':'))
+        }
+        None => match host_port.rsplit_once(':') {
+            Some((h, p)) => (h, Some(p)),
+            None => (host_port, None),
+        },
+    };
+    if host.is_empty() {
+        return Err("no host".into());
+    }
+    if let Some(p) = port
+        && !matches!(p.parse::<u32>(), Ok(1..=65535))
+    {
+        return Err(format!("invalid port {p:?} (1 to 65535)"));
+    }
+    Ok(())
+}
+
 impl OpenAiClient {
     /// A client; reads the API key from the named environment variable now (an error
     /// names the variable, never its value).
     pub fn new(config: OpenAiConfig) -> Result<Self, VlmError> {
-        if !(config.base_url.starts_with("http://") || config.base_url.starts_with("https://")) {
-            return Err(VlmError::Config(format!(
-                "base_url {:?} is not an http(s) URL",
-                config.base_url
-            )));
+        check_base_url(&config.base_url)
+            .map_err(|why| VlmError::Config(format!("base_url {:?}: {why}", config.base_url)))?;
+        if config.timeout.is_zero() {
+            return Err(VlmError::Config("timeout must be above 0".into()));
         }
         if config.model.trim().is_empty() {
             return Err(VlmError::Config("model is empty".into()));

@@ -539,3 +539,38 @@ proptest! {
         prop_assert_eq!(b.clamped, !(0.0..=10.0).contains(&belief));
     }
 }
+
+#[test]
+fn regression_a_base_url_with_an_impossible_port_is_refused_by_name() {
+    let config = |base_url: &str| OpenAiConfig {
+        base_url: base_url.to_owned(),
+        model: "m".into(),
+        ..OpenAiConfig::default()
+    };
+    for good in [
+        "http://127.0.0.1:8000/v1",
+        "https://api.example.com/v1",
+        "http://[::1]:11434/v1",
+        "http://localhost/v1",
+    ] {
+        assert!(OpenAiClient::new(config(good)).is_ok(), "{good}");
+    }
+    for (bad, says) in [
+        ("http://127.0.0.1:99999/v1", "invalid port"),
+        ("http://127.0.0.1:0/v1", "invalid port"),
+        ("http://127.0.0.1:x/v1", "invalid port"),
+        ("http:///v1", "no host"),
+        ("ftp://x/v1", "not an http"),
+    ] {
+        let e = OpenAiClient::new(config(bad)).err().map(|e| e.to_string());
+        assert!(
+            e.as_deref().is_some_and(|e| e.contains(says)),
+            "{bad}: {e:?}"
+        );
+    }
+    let zero = OpenAiConfig {
+        timeout: Duration::ZERO,
+        ..config("http://127.0.0.1:8000/v1")
+    };
+    assert!(OpenAiClient::new(zero).is_err());
+}

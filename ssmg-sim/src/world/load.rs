@@ -21,6 +21,10 @@ pub const R2V_DEFAULT_M_PER_PX: f64 = 0.018;
 const RES: f64 = 0.05;
 
 /// Any of the supported files, by extension: `.json` `HouseExpo`, `.txt`/`.tsv`
+/// The largest building side any loader accepts, metres: one limit for every source,
+/// checked before the world's grids are allocated.
+pub const MAX_PLAN_M: f64 = 200.0;
+
 /// Raster-to-Vector (at the default scale), `.yaml` ROS map. Furnished with `seed`.
 pub fn load_floorplan(path: &Path, seed: u64) -> Result<World, WorldError> {
     match path
@@ -94,8 +98,11 @@ pub fn load_houseexpo(path: &Path, seed: u64) -> Result<World, WorldError> {
             hi[k] = hi[k].max(v[k]);
         }
     }
-    if hi[0] - lo[0] > 200.0 || hi[1] - lo[1] > 200.0 {
-        return Err(format_err(path, "the house is larger than 200 m"));
+    if hi[0] - lo[0] > MAX_PLAN_M || hi[1] - lo[1] > MAX_PLAN_M {
+        return Err(format_err(
+            path,
+            format!("the house is larger than {MAX_PLAN_M} m"),
+        ));
     }
     let spec = GridSpec::new(
         RES,
@@ -251,8 +258,12 @@ pub fn load_r2v(path: &Path, m_per_px: f64, seed: u64) -> Result<World, WorldErr
         ));
     }
     let items = parse_r2v(path, &read(path)?)?;
-    let plan = R2vFrame::of(&items, m_per_px)
-        .ok_or_else(|| format_err(path, "the plan is larger than 200 m at this scale"))?;
+    let plan = R2vFrame::of(&items, m_per_px).ok_or_else(|| {
+        format_err(
+            path,
+            format!("the plan is larger than {MAX_PLAN_M} m at this scale"),
+        )
+    })?;
     let free = r2v_free_space(&plan, &items)?;
     let (rooms, room_of) = r2v_rooms(&plan, &items, &free);
     let wall_grid = Grid::from_vec(plan.spec, free.data().iter().map(|f| !f).collect())?;
@@ -322,7 +333,7 @@ struct R2vFrame {
 }
 
 impl R2vFrame {
-    /// `None` when the plan is larger than 200 m at this scale.
+    /// `None` when the plan is larger than [`MAX_PLAN_M`] at this scale.
     fn of(items: &[R2vItem], m_per_px: f64) -> Option<Self> {
         let (mut lo, mut hi) = ([f64::MAX; 2], [f64::MIN; 2]);
         for (v, _) in items {
@@ -330,7 +341,7 @@ impl R2vFrame {
             hi = [hi[0].max(v[0]).max(v[2]), hi[1].max(v[1]).max(v[3])];
         }
         let (w_m, h_m) = ((hi[0] - lo[0]) * m_per_px, (hi[1] - lo[1]) * m_per_px);
-        if w_m > 200.0 || h_m > 200.0 {
+        if w_m > MAX_PLAN_M || h_m > MAX_PLAN_M {
             return None;
         }
         let spec = GridSpec::new(
@@ -565,6 +576,12 @@ pub fn load_rosmap(path: &Path, seed: u64) -> Result<World, WorldError> {
         src.width() as f64 * src.resolution_m(),
         src.height() as f64 * src.resolution_m(),
     );
+    if w_m > MAX_PLAN_M || h_m > MAX_PLAN_M {
+        return Err(format_err(
+            path,
+            format!("the map is {w_m:.0} x {h_m:.0} m, larger than {MAX_PLAN_M} m"),
+        ));
+    }
     let spec = GridSpec::new(
         RES,
         o,

@@ -16,7 +16,9 @@ use serde::{Deserialize, Serialize};
 use ssmg_map::{Cell, Grid, GridSpec, MapError};
 
 pub use generate::{BuildingKind, generate};
-pub use load::{R2V_DEFAULT_M_PER_PX, load_floorplan, load_houseexpo, load_r2v, load_rosmap};
+pub use load::{
+    MAX_PLAN_M, R2V_DEFAULT_M_PER_PX, load_floorplan, load_houseexpo, load_r2v, load_rosmap,
+};
 pub use semantics::{CATEGORIES, Category, PLACEMENT, Placement, category, furnish};
 
 /// Everything that can go wrong building a world.

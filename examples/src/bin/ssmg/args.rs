@@ -109,6 +109,15 @@ pub fn vlm_reasoner(config: &OpenAiConfig) -> Result<Box<dyn Reasoner>, ssmg_vlm
     )?))
 }
 
+/// Most episodes `ssmg eval --generate` writes: a set is held in memory whole.
+pub const MAX_EPISODES: u64 = 100_000;
+
+/// A count from 1 to `max`, refused by clap before anything runs (a count is
+/// allocated for).
+fn counts(max: u64) -> clap::builder::RangedU64ValueParser<usize> {
+    clap::builder::RangedU64ValueParser::<usize>::new().range(1..=max)
+}
+
 /// A camera resolution, `WIDTHxHEIGHT`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct Resolution {
@@ -262,8 +271,8 @@ pub struct EvalArgs {
     /// Floorplans: generated:house, generated:office, files or folders.
     #[arg(long, num_args = 1.., default_values_t = ["generated:house".to_owned()])]
     pub floorplans: Vec<String>,
-    /// Episodes to generate.
-    #[arg(long, default_value_t = 10)]
+    /// Episodes to generate (1 to 100000).
+    #[arg(long, default_value_t = 10, value_parser = counts(MAX_EPISODES))]
     pub episodes: usize,
     /// Run a frozen episode set (JSON) instead of generating one.
     #[arg(long)]
@@ -323,8 +332,8 @@ pub struct BenchArgs {
     /// What to time: `map` (one RGB-D frame into the occupancy, value and object maps).
     #[arg(value_enum)]
     pub what: BenchTarget,
-    /// Frames.
-    #[arg(long, default_value_t = 100)]
+    /// Frames (1 to 100000).
+    #[arg(long, default_value_t = 100, value_parser = counts(100_000))]
     pub frames: usize,
     /// Print one JSON object.
     #[arg(long)]
@@ -343,8 +352,8 @@ pub struct VlmCheckArgs {
     /// Name of the environment variable that holds the API key (not the key).
     #[arg(long)]
     pub api_key_env: Option<String>,
-    /// Request timeout, seconds.
-    #[arg(long, default_value_t = 60)]
+    /// Request timeout, seconds (1 to 600).
+    #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..=600))]
     pub timeout_s: u64,
 }
 
@@ -368,8 +377,8 @@ pub struct SkeletonArgs {
     /// Write a PNG of the map, skeleton, junctions (red) and endpoints (green).
     #[arg(long)]
     pub out: Option<PathBuf>,
-    /// Timed full extractions after one warm-up; the median is reported.
-    #[arg(long, default_value_t = 5)]
+    /// Timed full extractions after one warm-up; the median is reported (1 to 10000).
+    #[arg(long, default_value_t = 5, value_parser = counts(10_000))]
     pub reps: usize,
     /// Spurs shorter than this are pruned, metres.
     #[arg(long, default_value_t = SkeletonConfig::default().min_spur_length_m)]

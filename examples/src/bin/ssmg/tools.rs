@@ -62,8 +62,9 @@ pub fn vlm_check(a: &VlmCheckArgs) -> Result<()> {
         base_url: a.base_url.clone(),
         model: a.model.clone(),
         api_key_env: a.api_key_env.clone(),
-        timeout: std::time::Duration::from_secs(a.timeout_s.max(1)),
-        max_retries: 1,
+        timeout: std::time::Duration::from_secs(a.timeout_s),
+        // One attempt: the check takes at most --timeout-s.
+        max_retries: 0,
         ..ssmg_vlm::OpenAiConfig::default()
     })?;
     let request = ssmg_vlm::ChatRequest {
@@ -88,6 +89,9 @@ pub fn vlm_check(a: &VlmCheckArgs) -> Result<()> {
         },
         answer.text.trim()
     )?;
+    if !readable {
+        bail!("the server answered, but not with a belief the navigator can read");
+    }
     Ok(())
 }
 
