@@ -630,3 +630,62 @@ fn regression_huge_counts_are_refused_before_anything_is_allocated() {
         );
     }
 }
+
+#[test]
+fn regression_inputs_that_never_end_fail_at_their_limit() {
+    let zero = std::path::Path::new("/dev/zero");
+    if !zero.exists() {
+        eprintln!("no /dev/zero here: the endless-input cases are not checked");
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("ssmg-endless-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let link = |name: &str| {
+        let p = dir.join(name);
+        let _ = std::fs::remove_file(&p);
+        std::os::unix::fs::symlink(zero, &p).unwrap();
+        p.to_str().unwrap().to_owned()
+    };
+    let (plan, set, house, yaml) = (
+        link("p.json"),
+        link("s.json"),
+        link("h.json"),
+        link("m.yaml"),
+    );
+    let map = dir.join("zero_image.yaml");
+    std::fs::write(
+        &map,
+        "image: /dev/zero\nresolution: 0.05\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n",
+    )
+    .unwrap();
+    let map = map.to_str().unwrap().to_owned();
+    for args in [
+        vec!["plan", "--input", &plan],
+        vec!["eval", "--episodes-file", &set],
+        vec![
+            "demo",
+            "--floorplan",
+            &house,
+            "--out",
+            dir.to_str().unwrap(),
+        ],
+        vec!["skeleton", "--map", &yaml],
+        vec!["skeleton", "--map", &map],
+    ] {
+        let started = std::time::Instant::now();
+        let out = ssmg(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+        assert!(
+            err.contains("limit") || err.contains("PGM"),
+            "{args:?}: {err}"
+        );
+        assert!(
+            started.elapsed().as_secs() < 20,
+            "{args:?} took {:?}",
+            started.elapsed()
+        );
+    }
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -47,6 +47,7 @@ mod mask;
 mod object;
 mod occupancy;
 mod perception;
+mod read;
 mod rosmap;
 #[cfg(feature = "testing")]
 pub mod testing;
@@ -63,5 +64,6 @@ pub use object::{
 };
 pub use occupancy::{CellState, FrameFootprint, NoReturnPolicy, OccupancyConfig, OccupancyGrid};
 pub use perception::{Captioner, Detector, Observation, RelevanceScorer, value_prompt};
+pub use read::{read_capped, read_text_capped};
 pub use rosmap::{Pgm, RosMap, RosMapMeta, RosMapMode};
 pub use value::ValueMap;

@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
+use crate::read::{read_capped, read_text_capped};
 use crate::{CellState, Grid, GridSpec, MAX_GRID_CELLS, MapError};
 
 /// How pixel values become occupancy values.
@@ -71,15 +72,12 @@ impl RosMap {
     /// Loads a map from its YAML file.
     pub fn load(yaml_path: impl AsRef<Path>) -> Result<Self, MapError> {
         let yaml_path = yaml_path.as_ref();
-        let text = std::fs::read_to_string(yaml_path).map_err(|source| MapError::Io {
-            path: yaml_path.to_path_buf(),
-            source,
-        })?;
+        let text = read_text_capped(yaml_path, MAX_YAML_BYTES)?;
         let meta = parse_yaml(&text, yaml_path)?;
-        let bytes = std::fs::read(&meta.image).map_err(|source| MapError::Io {
-            path: meta.image.clone(),
-            source,
-        })?;
+        // The header says how large the image can be; the read stops there.
+        let head = read_prefix(&meta.image, PGM_HEADER_BYTES)?;
+        let limit = Pgm::byte_limit(&head).map_err(|p| MapError::map_file(&meta.image, p))?;
+        let bytes = read_capped(&meta.image, limit)?;
         let pgm = Pgm::parse(&bytes).map_err(|p| MapError::map_file(&meta.image, p))?;
         Self::from_pgm(meta, &pgm)
     }
@@ -326,9 +324,46 @@ pub struct Pgm {
     pub samples: Vec<u16>,
 }
 
+/// A map's YAML file is a few lines.
+const MAX_YAML_BYTES: u64 = 1 << 20;
+
+/// A PGM header (magic, width, height, maxval, comments) fits in this many bytes.
+const PGM_HEADER_BYTES: u64 = 4096;
+
+/// The first `n` bytes of a file (fewer if it is shorter).
+fn read_prefix(path: &Path, n: u64) -> Result<Vec<u8>, MapError> {
+    use std::io::Read as _;
+    let io = |source| MapError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut head = Vec::new();
+    std::fs::File::open(path)
+        .map_err(io)?
+        .take(n)
+        .read_to_end(&mut head)
+        .map_err(io)?;
+    Ok(head)
+}
+
 impl Pgm {
-    /// Decodes a PGM; the error says what is wrong.
-    pub fn parse(bytes: &[u8]) -> Result<Self, String> {
+    /// The most bytes a PGM whose file begins with `head` can hold: its header, its
+    /// raster (binary: exactly `width x height` samples; plain: up to six characters a
+    /// sample), and [`PGM_HEADER_BYTES`] to spare for trailing whitespace and comments.
+    pub fn byte_limit(head: &[u8]) -> Result<u64, String> {
+        let (binary, width, height, maxval, pos) = Self::header(head)?;
+        let n = width * height;
+        let per_sample: u64 = match (binary, maxval > 255) {
+            (true, false) => 1,
+            (true, true) => 2,
+            (false, _) => 6,
+        };
+        Ok(pos as u64 + n * per_sample + PGM_HEADER_BYTES)
+    }
+
+    /// The header: whether the raster is binary, the width, the height (their product
+    /// within [`MAX_GRID_CELLS`]), the maxval, and where the header's last number ends.
+    fn header(bytes: &[u8]) -> Result<(bool, u64, u64, u64, usize), String> {
         let mut pos = 0usize;
         let magic = bytes.get(0..2).ok_or("file too short for a PGM header")?;
         let binary = match magic {
@@ -351,15 +386,24 @@ impl Pgm {
         if width == 0 || height == 0 {
             return Err(format!("image is {width} x {height}"));
         }
-        let n = width
+        if width
             .checked_mul(height)
-            .filter(|&n| n <= MAX_GRID_CELLS as u64)
-            .ok_or_else(|| {
-                format!("image of {width} x {height} pixels exceeds the limit of {MAX_GRID_CELLS}")
-            })? as usize;
+            .is_none_or(|n| n > MAX_GRID_CELLS as u64)
+        {
+            return Err(format!(
+                "image of {width} x {height} pixels exceeds the limit of {MAX_GRID_CELLS}"
+            ));
+        }
         if maxval == 0 || maxval > 65535 {
             return Err(format!("maxval {maxval} is not in 1..=65535"));
         }
+        Ok((binary, width, height, maxval, pos))
+    }
+
+    /// Decodes a PGM; the error says what is wrong.
+    pub fn parse(bytes: &[u8]) -> Result<Self, String> {
+        let (binary, width, height, maxval, mut pos) = Self::header(bytes)?;
+        let n = (width * height) as usize;
         let mut samples = Vec::with_capacity(n);
         if binary {
             // Exactly one whitespace byte separates the header from the raster.

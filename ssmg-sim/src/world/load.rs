@@ -7,7 +7,7 @@ use std::path::Path;
 use glam::Vec3;
 use nalgebra::Point2;
 use serde::Deserialize;
-use ssmg_map::{Cell, CellState, Grid, GridSpec, RosMap};
+use ssmg_map::{Cell, CellState, Grid, GridSpec, MapError, RosMap};
 
 use super::{
     NO_OBJECT, NO_ROOM, Room, RoomType, World, WorldError, WorldObject, furnish, semantics,
@@ -43,10 +43,14 @@ pub fn load_floorplan(path: &Path, seed: u64) -> Result<World, WorldError> {
     }
 }
 
+/// A floorplan file (`HouseExpo` JSON, Raster-to-Vector TSV) is at most this large: the
+/// largest in the shared sets is under 100 kB.
+pub const MAX_FLOORPLAN_BYTES: u64 = 16 << 20;
+
 fn read(path: &Path) -> Result<String, WorldError> {
-    std::fs::read_to_string(path).map_err(|source| WorldError::Io {
-        path: path.to_path_buf(),
-        source,
+    ssmg_map::read_text_capped(path, MAX_FLOORPLAN_BYTES).map_err(|e| match e {
+        MapError::Io { path, source } => WorldError::Io { path, source },
+        other => format_err(path, other.to_string()),
     })
 }
 

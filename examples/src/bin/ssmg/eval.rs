@@ -53,10 +53,13 @@ fn expand(floorplans: &[String]) -> Result<Vec<String>> {
     Ok(out)
 }
 
+/// An episode set is at most this large (a frozen 100-episode set is about 100 kB).
+const MAX_SET_BYTES: u64 = 64 << 20;
+
 /// The episode set: read from --episodes-file, or generated from the floorplans.
 fn load_set(o: &EvalArgs) -> Result<EpisodeSet> {
     Ok(if let Some(path) = &o.episodes_file {
-        let text = std::fs::read_to_string(path)
+        let text = ssmg_map::read_text_capped(path, MAX_SET_BYTES)
             .with_context(|| format!("{}: cannot read", path.display()))?;
         let set: EpisodeSet = serde_json::from_str(&text)
             .with_context(|| format!("{}: not an episode set", path.display()))?;

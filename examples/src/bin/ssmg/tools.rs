@@ -8,6 +8,9 @@ use ssmg_skeleton::{NodeKind, SkeletonConfig, Skeletonizer};
 
 use crate::args::{PlanArgs, SkeletonArgs, VlmCheckArgs};
 
+/// A plan input is at most this large (a 1,000-candidate distance matrix is ~10 MB).
+const MAX_PLAN_INPUT_BYTES: u64 = 16 << 20;
+
 /// `ssmg plan` input.
 #[derive(serde::Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -22,7 +25,7 @@ struct PlanInput {
 
 pub fn plan(a: &PlanArgs) -> Result<()> {
     let (input, json) = (a.input.as_path(), a.json);
-    let text = std::fs::read_to_string(input)
+    let text = ssmg_map::read_text_capped(input, MAX_PLAN_INPUT_BYTES)
         .with_context(|| format!("{}: cannot read", input.display()))?;
     let req: PlanInput = serde_json::from_str(&text)
         .with_context(|| format!("{}: not a plan input", input.display()))?;
