@@ -689,3 +689,33 @@ fn regression_inputs_that_never_end_fail_at_their_limit() {
     }
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn regression_planner_inputs_that_mean_nothing_are_refused_or_their_fallback_said() {
+    // All zero: the documented uniform fallback, said on stderr and in the JSON.
+    let out =
+        plan_input(r#"{"start": 0, "dist": [[0, 1, 2], [1, 0, 1], [2, 1, 0]], "prob": [0, 0, 0]}"#);
+    assert!(out.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["fallback"], "uniform probabilities");
+    assert!(String::from_utf8_lossy(&out.stderr).contains("uniform"));
+    // Huge but finite probabilities are probabilities (they overflowed to a 0 sum).
+    let out = plan_input(
+        r#"{"start": 0, "dist": [[0, 1, 2, 3], [1, 0, 1, 2], [2, 1, 0, 1], [3, 2, 1, 0]], "prob": [0, 1e308, 1e308, 1e308]}"#,
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(
+        v["expected_cost"].as_f64().is_some_and(f64::is_finite),
+        "{v}"
+    );
+    // Distances whose cost overflows: refused, not an expected cost of null.
+    let out = plan_input(r#"{"start": 0, "dist": [[0, 1e308], [1e308, 0]], "prob": [0, 1]}"#);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("overflow"), "{err}");
+}

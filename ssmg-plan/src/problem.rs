@@ -60,6 +60,14 @@ impl Problem {
                 flat.push(d);
             }
         }
+        // A visit order's cost sums up to n legs, each weighted by a probability: it
+        // must stay a number.
+        let longest = flat.iter().copied().fold(0.0, f64::max);
+        if !(longest * n as f64 * n as f64).is_finite() {
+            return Err(PlanError::InvalidDistances(format!(
+                "distances up to {longest:e} over {n} nodes overflow the expected cost"
+            )));
+        }
         if prob.len() != n {
             return Err(PlanError::InvalidProbabilities(format!(
                 "{} probabilities for {n} nodes",
@@ -94,7 +102,8 @@ impl Problem {
     }
 
     /// A problem whose probabilities are given for every node, the start's entry
-    /// ignored and the rest renormalised to sum to 1 (all-zero becomes uniform).
+    /// ignored and the rest renormalised to sum to 1 (all-zero becomes uniform: see
+    /// [`Self::is_uniform_fallback`] to tell a caller so).
     pub fn with_renormalised(
         start: usize,
         dist: &[Vec<f64>],
@@ -115,7 +124,16 @@ impl Problem {
         }
         let mut p: Vec<f64> = prob.to_vec();
         p[start] = 0.0;
-        let sum: f64 = p.iter().sum();
+        let mut sum: f64 = p.iter().sum();
+        if !sum.is_finite() {
+            // Finite values whose sum overflows: scaled by the largest, they sum to a
+            // number.
+            let max = p.iter().copied().fold(0.0, f64::max);
+            for v in &mut p {
+                *v /= max;
+            }
+            sum = p.iter().sum();
+        }
         let others = p.len() - 1;
         if sum > 0.0 {
             for v in &mut p {
@@ -127,6 +145,16 @@ impl Problem {
                 .for_each(|(i, v)| *v = if i == start { 0.0 } else { 1.0 / others as f64 });
         }
         Self::new(start, dist, &p)
+    }
+
+    /// Whether [`Self::with_renormalised`] would fall back to uniform probabilities for
+    /// `prob` (every entry but the start's is zero).
+    pub fn is_uniform_fallback(start: usize, prob: &[f64]) -> bool {
+        prob.len() > 1
+            && prob
+                .iter()
+                .enumerate()
+                .all(|(i, &p)| i == start || p == 0.0)
     }
 
     /// A problem whose probabilities come from beliefs by a softmax with temperature

@@ -29,8 +29,12 @@ pub fn plan(a: &PlanArgs) -> Result<()> {
         .with_context(|| format!("{}: cannot read", input.display()))?;
     let req: PlanInput = serde_json::from_str(&text)
         .with_context(|| format!("{}: not a plan input", input.display()))?;
+    let mut uniform = false;
     let problem = match (req.prob, req.belief) {
-        (Some(p), None) => ssmg_plan::Problem::with_renormalised(req.start, &req.dist, &p)?,
+        (Some(p), None) => {
+            uniform = ssmg_plan::Problem::is_uniform_fallback(req.start, &p);
+            ssmg_plan::Problem::with_renormalised(req.start, &req.dist, &p)?
+        }
         (None, Some(b)) => {
             let tau = req.tau.context("\"belief\" needs \"tau\"")?;
             ssmg_plan::Problem::from_beliefs(req.start, &req.dist, &b, tau)?
@@ -42,11 +46,16 @@ pub fn plan(a: &PlanArgs) -> Result<()> {
         .with_context(|| format!("unknown solver {name:?} (auto, two-opt, lhp, exact)"))?;
     let sol = solver.solve_default(&problem)?;
     let converged = sol.status != ssmg_plan::SolveStatus::BudgetExhausted;
+    if uniform {
+        // The documented fallback, said where a person reads it.
+        eprintln!("note: every probability but the start's is 0: visiting as if uniform");
+    }
     if json {
-        emit!(
-            "{}",
-            serde_json::json!({"order": sol.order, "expected_cost": sol.expected_cost, "solver": solver.name(), "converged": converged})
-        )?;
+        let mut v = serde_json::json!({"order": sol.order, "expected_cost": sol.expected_cost, "solver": solver.name(), "converged": converged});
+        if uniform {
+            v["fallback"] = "uniform probabilities".into();
+        }
+        emit!("{v}")?;
     } else {
         emit!(
             "order {:?}, expected travel {:.3} m ({}, {:?})",
