@@ -719,3 +719,72 @@ fn regression_planner_inputs_that_mean_nothing_are_refused_or_their_fallback_sai
     assert_eq!(out.status.code(), Some(2), "{err}");
     assert!(err.contains("overflow"), "{err}");
 }
+
+#[test]
+fn regression_an_interrupted_demo_leaves_the_previous_outputs_whole() {
+    let dir = std::env::temp_dir().join(format!("ssmg-sigint-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    std::fs::write(dir.join("ssmg-demo.mcap"), "the previous log").unwrap();
+    let child = Command::new(env!("CARGO_BIN_EXE_ssmg"))
+        .args(["demo", "--subtasks", "8", "--out", dir.to_str().unwrap()])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_secs(3));
+    let killed = Command::new("kill")
+        .args(["-INT", &child.id().to_string()])
+        .status();
+    let out = child.wait_with_output().unwrap();
+    if !killed.is_ok_and(|s| s.success()) {
+        eprintln!("no kill command here: the interrupt case is not checked");
+        return;
+    }
+    let err = String::from_utf8_lossy(&out.stderr);
+    if out.status.success() {
+        // The demo finished within 3 s: nothing was interrupted; its outputs are whole.
+        assert_ne!(
+            std::fs::read(dir.join("ssmg-demo.mcap")).unwrap(),
+            b"the previous log"
+        );
+    } else {
+        assert_eq!(out.status.code(), Some(130), "{err}");
+        assert_eq!(
+            std::fs::read_to_string(dir.join("ssmg-demo.mcap")).unwrap(),
+            "the previous log"
+        );
+    }
+    let left: Vec<_> = std::fs::read_dir(&dir)
+        .unwrap()
+        .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+        .filter(|n| n.contains("partial"))
+        .collect();
+    assert!(left.is_empty(), "left behind: {left:?}");
+    std::fs::remove_dir_all(&dir).ok();
+}
+
+#[test]
+fn regression_eval_out_writes_all_of_its_files_or_none() {
+    let dir = std::env::temp_dir().join(format!("ssmg-evalout-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("metrics.json")).unwrap();
+    let out = ssmg(&[
+        "eval",
+        "--episodes",
+        "1",
+        "--subtasks",
+        "1",
+        "--budget",
+        "5",
+        "--camera",
+        "16x12",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(
+        !dir.join("episodes.jsonl").exists(),
+        "episodes.jsonl left without its metrics"
+    );
+    std::fs::remove_dir_all(&dir).ok();
+}

@@ -6,6 +6,7 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 
 use crate::args::{BenchArgs, BenchTarget, DemoArgs, Resolution, vlm_reasoner};
+use crate::partial::Partial;
 use ssmg_map::{
     Detector as _, ObjectMap, ObjectMapConfig, OccupancyConfig, OccupancyGrid,
     RelevanceScorer as _, ValueMap,
@@ -76,7 +77,10 @@ pub fn run(o: &DemoArgs) -> Result<()> {
         ..NavigatorConfig::default()
     };
     let mut nav = navigator_for(&world, &base, config, &sim, reasoner, o.seed)?;
-    let log = McapLog::create(&mcap_path)
+    // Both outputs are put in place only when whole (an interrupt removes them).
+    let mcap_out = Partial::new(&mcap_path);
+    let png_out = Partial::new(&png_path);
+    let log = McapLog::create(mcap_out.path())
         .with_context(|| format!("{}: cannot write", mcap_path.display()))?;
     emit!(
         "ssmg demo: {} ({} rooms, {} objects), {n} subtasks, seed {}",
@@ -96,8 +100,10 @@ pub fn run(o: &DemoArgs) -> Result<()> {
         .unwrap_or_default();
     let picture = ssmg_sim::render::episode_png(&world, nav.memory(), &observer.trajectories);
     picture
-        .save(&png_path)
+        .save(png_out.path())
         .with_context(|| format!("{}: cannot write", png_path.display()))?;
+    mcap_out.commit()?;
+    png_out.commit()?;
     // The outputs are whole; a stdout that failed mid-episode is reported now.
     if let Some(e) = observer.stdout_error.take() {
         return Err(anyhow::Error::new(e).context("stdout"));

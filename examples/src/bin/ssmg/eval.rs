@@ -14,6 +14,7 @@ use ssmg_sim::eval::{
 };
 
 use crate::args::{EvalArgs, vlm_reasoner};
+use crate::partial::Partial;
 
 /// Floorplan arguments: `generated:house`, `generated:office`, files, or folders (every
 /// `.json`, `.txt` and `.yaml` in them, sorted).
@@ -99,10 +100,7 @@ pub fn run(o: &EvalArgs) -> Result<()> {
     if o.generate {
         let text = serde_json::to_string_pretty(&set)?;
         match &o.out {
-            Some(p) => {
-                std::fs::write(p, text)
-                    .with_context(|| format!("{}: cannot write", p.display()))?;
-            }
+            Some(p) => crate::partial::write(p, text)?,
             None => emit!("{text}")?,
         }
         return Ok(());
@@ -214,11 +212,27 @@ fn write_outputs(
         .iter()
         .map(serde_json::to_string)
         .collect::<Result<_, _>>()?;
-    std::fs::write(dir.join("episodes.jsonl"), lines.join("\n") + "\n")?;
-    std::fs::write(
-        dir.join("metrics.json"),
-        serde_json::to_string_pretty(summary)?,
-    )?;
+    // All three are written before any is put in place: a failure leaves none.
+    let files = [
+        ("episodes.jsonl", lines.join("\n") + "\n"),
+        ("metrics.json", serde_json::to_string_pretty(summary)?),
+        ("results.md", results_table(o, m)),
+    ];
+    if let Some((name, _)) = files.iter().find(|(n, _)| dir.join(n).is_dir()) {
+        anyhow::bail!("{}: is a folder", dir.join(name).display());
+    }
+    let mut partials = Vec::new();
+    for (name, text) in files {
+        let p = Partial::new(&dir.join(name));
+        std::fs::write(p.path(), text)
+            .with_context(|| format!("{}: cannot write", dir.join(name).display()))?;
+        partials.push(p);
+    }
+    partials.into_iter().try_for_each(Partial::commit)
+}
+
+/// The Markdown table of `--out`.
+fn results_table(o: &EvalArgs, m: &ssmg_sim::eval::Metrics) -> String {
     let mut md = format!(
         "| method | episodes | subtasks | s-SR | e-SR | SPL | VLM calls / subtask |\n| --- | --- | --- | --- | --- | --- | --- |\n| {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.2} |\n",
         o.method.name(),
@@ -233,8 +247,7 @@ fn write_outputs(
     for (i, r) in &m.per_index {
         let _ = writeln!(md, "| {i} | {:.3} | {:.3} | {} |", r.sr, r.spl, r.n);
     }
-    std::fs::write(dir.join("results.md"), md)?;
-    Ok(())
+    md
 }
 
 /// Worker threads for `--jobs requested` over `episodes`: no more than the cores, nor

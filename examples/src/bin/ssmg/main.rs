@@ -15,6 +15,7 @@ macro_rules! emit {
 mod args;
 mod demo;
 mod eval;
+mod partial;
 mod tools;
 
 use args::{Cli, Command};
@@ -43,6 +44,7 @@ fn main() -> ExitCode {
             return ExitCode::from(2);
         }
     };
+    partial::remove_on_interrupt();
     let result = match &cli.command {
         Command::Skeleton(a) => tools::skeleton(a),
         Command::Plan(a) => tools::plan(a),

@@ -144,9 +144,11 @@ pub fn skeleton(a: &SkeletonArgs) -> Result<()> {
     };
     let g = sk.graph().context("no skeleton")?;
     if let Some(out) = out {
+        let partial = crate::partial::Partial::new(out);
         ssmg_sim::render::skeleton_png(&states, g)
-            .save(out)
+            .save(partial.path())
             .with_context(|| format!("{}: cannot write the picture", out.display()))?;
+        partial.commit()?;
     }
     let spec = free.spec();
     let count = |k| g.nodes_of_kind(k).count();

@@ -1,0 +1,90 @@
+//! Outputs that appear whole or not at all: each is written to a partial file beside
+//! its destination and renamed into place when complete, so that an interrupted or
+//! failed run leaves the previous output as it was. On SIGINT the partial files are
+//! removed and the command exits 130.
+
+use std::path::{Path, PathBuf};
+use std::sync::Mutex;
+
+use anyhow::{Context, Result};
+
+/// Partial files not yet renamed into place, for the interrupt handler to remove.
+static PENDING: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
+
+/// An output being written: [`Partial::path`] to write to, [`Partial::commit`] to put
+/// it in place. Dropped without a commit, the partial file is removed.
+#[derive(Debug)]
+pub struct Partial {
+    tmp: PathBuf,
+    dest: PathBuf,
+    done: bool,
+}
+
+impl Partial {
+    /// A partial output for `dest`: `NAME.partial.EXT` beside it (the extension kept,
+    /// since some writers choose the format by it).
+    pub fn new(dest: &Path) -> Self {
+        let stem = dest
+            .file_stem()
+            .map_or_else(Default::default, |s| s.to_string_lossy());
+        let name = match dest.extension() {
+            Some(ext) => format!(".{stem}.partial.{}", ext.to_string_lossy()),
+            None => format!(".{stem}.partial"),
+        };
+        let tmp = dest.with_file_name(name);
+        if let Ok(mut p) = PENDING.lock() {
+            p.push(tmp.clone());
+        }
+        Self {
+            tmp,
+            dest: dest.to_path_buf(),
+            done: false,
+        }
+    }
+
+    /// Where to write.
+    pub fn path(&self) -> &Path {
+        &self.tmp
+    }
+
+    /// Renames the partial file into place.
+    pub fn commit(mut self) -> Result<()> {
+        std::fs::rename(&self.tmp, &self.dest)
+            .with_context(|| format!("{}: cannot put in place", self.dest.display()))?;
+        self.done = true;
+        Ok(())
+    }
+}
+
+impl Drop for Partial {
+    fn drop(&mut self) {
+        if !self.done {
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+        if let Ok(mut p) = PENDING.lock() {
+            p.retain(|t| *t != self.tmp);
+        }
+    }
+}
+
+/// Writes `bytes` to `dest` whole or not at all.
+pub fn write(dest: &Path, bytes: impl AsRef<[u8]>) -> Result<()> {
+    let p = Partial::new(dest);
+    std::fs::write(p.path(), bytes).with_context(|| format!("{}: cannot write", dest.display()))?;
+    p.commit()
+}
+
+/// On SIGINT (Ctrl-C): remove every partial file, say so, exit 130.
+pub fn remove_on_interrupt() {
+    let _ = ctrlc::set_handler(|| {
+        let pending = PENDING.lock().map(|p| p.clone()).unwrap_or_default();
+        for p in &pending {
+            let _ = std::fs::remove_file(p);
+        }
+        eprintln!(
+            "interrupted: {} unfinished output(s) removed, earlier ones left as they were",
+            pending.len()
+        );
+        std::process::exit(130);
+    });
+}
