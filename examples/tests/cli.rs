@@ -788,3 +788,51 @@ fn regression_eval_out_writes_all_of_its_files_or_none() {
     );
     std::fs::remove_dir_all(&dir).ok();
 }
+
+#[test]
+fn regression_a_model_server_that_is_not_there_is_found_before_the_episode() {
+    // Nobody listens on a port we bound and dropped.
+    let port = std::net::TcpListener::bind("127.0.0.1:0")
+        .unwrap()
+        .local_addr()
+        .unwrap()
+        .port();
+    let closed = format!("http://127.0.0.1:{port}/v1");
+    // A server that accepts and never answers.
+    let silent = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let hang = format!("http://{}/v1", silent.local_addr().unwrap());
+    std::thread::spawn(move || {
+        let mut held = Vec::new();
+        for s in silent.incoming().take(4) {
+            held.push(s);
+        }
+        std::thread::sleep(std::time::Duration::from_secs(30));
+    });
+    let dir = std::env::temp_dir().join(format!("ssmg-noserver-{}", std::process::id()));
+    for url in [&closed, &hang] {
+        for cmd in ["demo", "eval"] {
+            let started = std::time::Instant::now();
+            let mut args = vec![
+                cmd,
+                "--reasoner",
+                "openai",
+                "--base-url",
+                url,
+                "--model",
+                "m",
+            ];
+            args.extend(["--vlm-timeout-s", "1", "--out", dir.to_str().unwrap()]);
+            let out = ssmg(&args);
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(out.status.code(), Some(2), "{cmd} {url}: {err}");
+            assert_eq!(err.trim().lines().count(), 1, "{cmd} {url}: {err}");
+            assert!(err.contains("does not answer"), "{cmd} {url}: {err}");
+            assert!(
+                started.elapsed().as_secs() < 15,
+                "{cmd} {url}: {:?}",
+                started.elapsed()
+            );
+            assert!(!dir.exists(), "{cmd} {url} wrote before failing");
+        }
+    }
+}

@@ -376,6 +376,8 @@ pub struct Metrics {
     pub per_index: Vec<(usize, Rates)>,
     /// Reasoner calls per subtask.
     pub vlm_calls_per_subtask: f64,
+    /// Reasoner calls that failed, in all.
+    pub vlm_failed: u64,
     /// Steps in all.
     pub steps: u64,
 }
@@ -413,6 +415,7 @@ pub fn metrics(results: &[EpisodeResult]) -> Metrics {
         per_index,
         vlm_calls_per_subtask: all.iter().map(|r| f64::from(r.vlm_calls)).sum::<f64>()
             / all.len().max(1) as f64,
+        vlm_failed: all.iter().map(|r| u64::from(r.vlm_failed)).sum(),
         steps: all.iter().map(|r| u64::from(r.steps)).sum(),
     }
 }
@@ -432,6 +435,7 @@ mod tests {
             shortest_m: 1.0,
             spl,
             vlm_calls: 2,
+            vlm_failed: 0,
             stop_distance_m: 0.0,
             end: "stopped".into(),
             end_reason: String::new(),

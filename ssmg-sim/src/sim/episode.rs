@@ -10,7 +10,7 @@ use ssmg_map::{Grid, GridSpec};
 use ssmg_plan::{LongHorizon, distance_field_m, nearest_navigable};
 use ssmg_policy::{
     DiscreteController, Driver, Models, NavEvent, Navigator, NavigatorConfig, PolicyError, Pose2,
-    StepOutcome, SubtaskEnd,
+    RecoveryKind, StepOutcome, SubtaskEnd,
 };
 use ssmg_vlm::Reasoner;
 
@@ -151,6 +151,10 @@ pub struct SubtaskRecord {
     pub spl: f64,
     /// Reasoner calls.
     pub vlm_calls: u32,
+    /// Of those, the ones that failed (no answer, or none the navigator could use):
+    /// the navigator went on with its fallbacks.
+    #[serde(default)]
+    pub vlm_failed: u32,
     /// Distance from the stop to the nearest viewpoint (geodesic), metres.
     pub stop_distance_m: f64,
     /// How it ended: `stopped` or `budget`.
@@ -324,14 +328,20 @@ pub fn run_episode(
         nav.next_goal(goal.goal.clone())?;
         observer.subtask_started(index, goal, nav, base);
         let mut last_reason = None;
+        let mut vlm_failed = 0u32;
         let end = loop {
             let obs = base.observe()?;
             let outcome = nav.step(&obs)?;
             base.act(&outcome.command)?;
             let events = nav.take_events();
             for e in &events {
-                if let NavEvent::Stage { reason, .. } = e {
-                    last_reason = Some(reason.clone());
+                match e {
+                    NavEvent::Stage { reason, .. } => last_reason = Some(reason.clone()),
+                    NavEvent::Recovery {
+                        kind: RecoveryKind::ReasonerFailed,
+                        ..
+                    } => vlm_failed += 1,
+                    _ => {}
                 }
             }
             observer.step(nav, base, &outcome, &events);
@@ -359,6 +369,7 @@ pub fn run_episode(
             shortest_m,
             spl,
             vlm_calls: nav.reasoner_calls(),
+            vlm_failed,
             stop_distance_m,
             end: match end {
                 SubtaskEnd::Stopped => "stopped".into(),

@@ -77,6 +77,9 @@ pub struct VlmArgs {
     /// Environment variable holding the API key (with --reasoner openai).
     #[arg(long)]
     pub api_key_env: Option<String>,
+    /// Seconds to wait for one answer of the model server (1 to 600; with --reasoner openai).
+    #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..=600))]
+    pub vlm_timeout_s: u64,
 }
 
 impl VlmArgs {
@@ -95,9 +98,34 @@ impl VlmArgs {
                 .clone()
                 .context("--reasoner openai needs --model")?,
             api_key_env: self.api_key_env.clone(),
+            timeout: std::time::Duration::from_secs(self.vlm_timeout_s),
             ..OpenAiConfig::default()
         }))
     }
+}
+
+/// One short request to the model server before any episode starts: a server that is
+/// not there, or does not answer within the timeout (10 s at most here), is exit 2 now
+/// rather than minutes of fallbacks later.
+pub fn check_server(config: &OpenAiConfig) -> Result<()> {
+    use ssmg_vlm::ChatModel as _;
+    let mut client = OpenAiClient::new(OpenAiConfig {
+        timeout: config.timeout.min(std::time::Duration::from_secs(10)),
+        max_retries: 0,
+        ..config.clone()
+    })?;
+    let request = ssmg_vlm::ChatRequest {
+        messages: vec![ssmg_vlm::Message::text(
+            ssmg_vlm::Role::User,
+            "Reply with OK.",
+        )],
+        max_tokens: 8,
+        temperature: 0.0,
+    };
+    client
+        .complete(&request)
+        .with_context(|| format!("the model server at {} does not answer", config.base_url))?;
+    Ok(())
 }
 
 /// A reasoner that asks the chat server `config` names.

@@ -5,7 +5,7 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 
-use crate::args::{BenchArgs, BenchTarget, DemoArgs, Resolution, vlm_reasoner};
+use crate::args::{BenchArgs, BenchTarget, DemoArgs, Resolution, check_server, vlm_reasoner};
 use crate::partial::Partial;
 use ssmg_map::{
     Detector as _, ObjectMap, ObjectMapConfig, OccupancyConfig, OccupancyGrid,
@@ -27,7 +27,10 @@ fn reasoner(o: &DemoArgs) -> Result<Box<dyn Reasoner>> {
             seed: o.seed,
             quality: ReasonerQuality::STRONG,
         }),
-        Some(config) => vlm_reasoner(&config)?,
+        Some(config) => {
+            check_server(&config)?;
+            vlm_reasoner(&config)?
+        }
     })
 }
 
@@ -112,8 +115,14 @@ pub fn run(o: &DemoArgs) -> Result<()> {
     let spl = records.iter().map(|r| r.spl).sum::<f64>() / records.len().max(1) as f64;
     let steps: u32 = records.iter().map(|r| r.steps).sum();
     let calls: u32 = records.iter().map(|r| r.vlm_calls).sum();
+    let failed: u32 = records.iter().map(|r| r.vlm_failed).sum();
+    if failed > 0 {
+        eprintln!(
+            "warning: {failed} of {calls} VLM calls failed; the navigator used its fallbacks"
+        );
+    }
     emit!(
-        "summary: {done}/{} subtasks succeeded (s-SR {:.2}), SPL {spl:.3}, {steps} steps, {calls} VLM calls, {:.1} s",
+        "summary: {done}/{} subtasks succeeded (s-SR {:.2}), SPL {spl:.3}, {steps} steps, {calls} VLM calls ({failed} failed), {:.1} s",
         records.len(),
         done as f64 / records.len().max(1) as f64,
         started.elapsed().as_secs_f64()

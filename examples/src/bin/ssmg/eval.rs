@@ -3,6 +3,7 @@
 use std::fmt::Write as _;
 use std::path::Path;
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
@@ -13,7 +14,7 @@ use ssmg_sim::eval::{
     EpisodeResult, EpisodeSet, EvalError, RunConfig, generate_set, metrics, run_one,
 };
 
-use crate::args::{EvalArgs, vlm_reasoner};
+use crate::args::{EvalArgs, check_server, vlm_reasoner};
 use crate::partial::Partial;
 
 /// Floorplan arguments: `generated:house`, `generated:office`, files, or folders (every
@@ -120,6 +121,7 @@ pub fn run(o: &EvalArgs) -> Result<()> {
         "per_modality": m.per_modality.iter().map(|(k, r)| (k.clone(), json!({ "sr": r.sr, "spl": r.spl, "n": r.n }))).collect::<serde_json::Map<_, _>>(),
         "per_index": m.per_index.iter().map(|(i, r)| json!({ "index": i, "sr": r.sr, "spl": r.spl, "n": r.n })).collect::<Vec<_>>(),
         "vlm_calls_per_subtask": m.vlm_calls_per_subtask,
+        "vlm_failed": m.vlm_failed,
         "steps_per_second": m.steps as f64 / secs.max(1e-9),
         "radius_m": o.radius,
         "budget": o.budget,
@@ -127,6 +129,17 @@ pub fn run(o: &EvalArgs) -> Result<()> {
     });
     if let Some(dir) = &o.out {
         write_outputs(dir, o, &results, &m, &summary)?;
+    }
+    if m.vlm_failed > 0 {
+        eprintln!(
+            "warning: {} of {} VLM calls failed; the navigator used its fallbacks",
+            m.vlm_failed,
+            results
+                .iter()
+                .flat_map(|r| &r.subtasks)
+                .map(|s| u64::from(s.vlm_calls))
+                .sum::<u64>()
+        );
     }
     if o.json {
         emit!("{summary}")?;
@@ -157,6 +170,9 @@ fn run_all(o: &EvalArgs, set: &EpisodeSet) -> Result<Vec<EpisodeResult>> {
         seed: o.seed,
     };
     let openai = o.vlm.openai()?;
+    if let Some(config) = &openai {
+        check_server(config)?;
+    }
     let use_factory = openai.is_some();
     let factory = move |_seed: u64| -> Result<Box<dyn ssmg_vlm::Reasoner>, EvalError> {
         let config = openai
@@ -170,6 +186,7 @@ fn run_all(o: &EvalArgs, set: &EpisodeSet) -> Result<Vec<EpisodeResult>> {
             .unwrap_or_else(|_| ProgressStyle::default_bar()),
     );
     let tally = Mutex::new((0usize, 0usize));
+    let warned = AtomicBool::new(false);
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(workers(o.jobs, set.episodes.len()))
         .build()?;
@@ -185,6 +202,13 @@ fn run_all(o: &EvalArgs, set: &EpisodeSet) -> Result<Vec<EpisodeResult>> {
                 if let (Ok(r), Ok(mut t)) = (&r, tally.lock()) {
                     t.0 += r.subtasks.iter().filter(|s| s.success).count();
                     t.1 += r.subtasks.len();
+                    if r.subtasks.iter().any(|s| s.vlm_failed > 0) && !warned.swap(true, Ordering::Relaxed) {
+                        bar.suspend(|| {
+                            eprintln!(
+                                "warning: VLM calls are failing; the navigator uses its fallbacks (count at the end)"
+                            );
+                        });
+                    }
                     bar.set_message(format!(
                         "running s-SR {:.3}",
                         t.0 as f64 / t.1.max(1) as f64
