@@ -423,6 +423,15 @@ fn regression_episode_sets_that_mean_nothing_are_refused_before_any_step() {
             "no such file",
         ),
         (
+            "hugeyaw",
+            format!(
+                r#"{{"version": 1, "episodes": [{}]}}"#,
+                one_episode("generated:house", "14.225", "9.375", one)
+                    .replace("\"yaw\": 0.0", "\"yaw\": 1e300")
+            ),
+            "1.000e300",
+        ),
+        (
             "inwall",
             format!(
                 r#"{{"version": 1, "episodes": [{}]}}"#,

@@ -93,7 +93,8 @@ impl EpisodeSet {
     /// Checks what can be checked without building a world, so that a bad set fails
     /// before the first step: the version, at least one episode, at least one subtask
     /// in each, a finite start, and a floorplan that is `generated:house`,
-    /// `generated:office` or a file that exists.
+    /// `generated:office` or a file that exists. Numbers in its messages are printed
+    /// short (`1.000e300`), however large.
     pub fn check(&self) -> Result<(), EvalError> {
         let bad = |m: String| Err(EvalError::Episodes(m));
         if self.version != 1 {
@@ -110,8 +111,11 @@ impl EpisodeSet {
                 return bad(format!("episode {}: no subtasks", e.id));
             }
             let s = e.start;
+            // A yaw of more than a few turns is a number that went wrong: its sine
+            // and cosine would have lost their precision.
             if !(s.x.is_finite() && s.y.is_finite() && s.yaw.is_finite())
                 || s.x.abs().max(s.y.abs()) > MAX_EXTENT_M
+                || s.yaw.abs() > 100.0
             {
                 return bad(format!(
                     "episode {}: start ({:.3e}, {:.3e}, yaw {:.3e}) is not a pose in a building",
