@@ -82,6 +82,14 @@ impl RosMap {
         Self::from_pgm(meta, &pgm)
     }
 
+    /// A map from its YAML text and its image's bytes, already read (`yaml_path` names
+    /// the YAML file in errors and anchors a relative `image:`, which is not opened).
+    pub fn from_parts(yaml: &str, yaml_path: &Path, image: &[u8]) -> Result<Self, MapError> {
+        let meta = parse_yaml(yaml, yaml_path)?;
+        let pgm = Pgm::parse(image).map_err(|p| MapError::map_file(&meta.image, p))?;
+        Self::from_pgm(meta, &pgm)
+    }
+
     fn from_pgm(meta: RosMapMeta, pgm: &Pgm) -> Result<Self, MapError> {
         let spec = GridSpec::new(
             meta.resolution_m,

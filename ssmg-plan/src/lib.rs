@@ -30,6 +30,7 @@ mod error;
 mod escape;
 mod grid_search;
 mod problem;
+mod request;
 mod smooth;
 mod solver;
 #[cfg(feature = "testing")]
@@ -42,6 +43,7 @@ pub use grid_search::{
     GridPath, astar, distance_field_m, lookahead, nearest_navigable, reachable_from,
 };
 pub use problem::{Problem, TOLERANCE, softmax};
+pub use request::PlanRequest;
 pub use smooth::{SmoothConfig, SmoothStatus, SmoothedPath, smooth_path};
 pub use solver::{
     Auto, Budget, Exact, LongHorizon, MAX_EXACT_CANDIDATES, Solution, SolveStatus, Tour, TwoOpt,

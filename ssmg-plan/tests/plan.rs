@@ -347,3 +347,48 @@ fn regression_smoothed_point_on_a_box_corner_stays_navigable() {
             .all(|p| nav.at_point(*p) == Some(&true))
     );
 }
+
+#[test]
+fn a_plan_request_says_what_is_missing_or_unknown() {
+    let d = vec![vec![0.0, 1.0], vec![1.0, 0.0]];
+    let req = |prob: Option<Vec<f64>>, belief: Option<Vec<f64>>, tau, solver: Option<&str>| {
+        ssmg_plan::PlanRequest {
+            start: 0,
+            dist: d.clone(),
+            prob,
+            belief,
+            tau,
+            solver: solver.map(str::to_owned),
+        }
+    };
+    let (_, solver, uniform) = req(Some(vec![0.0, 1.0]), None, None, None)
+        .problem()
+        .unwrap();
+    assert_eq!(solver.name(), "auto");
+    assert!(!uniform);
+    assert!(
+        req(Some(vec![0.0, 0.0]), None, None, None)
+            .problem()
+            .unwrap()
+            .2
+    );
+    for (bad, says) in [
+        (req(None, Some(vec![0.0, 1.0]), None, None), "tau"),
+        (
+            req(Some(vec![0.0, 1.0]), Some(vec![0.0, 1.0]), Some(1.0), None),
+            "exactly one",
+        ),
+        (req(None, None, None, None), "exactly one"),
+        (
+            req(Some(vec![0.0, 1.0]), None, None, Some("annealing")),
+            "unknown solver",
+        ),
+    ] {
+        let e = bad
+            .problem()
+            .err()
+            .map(|e| e.to_string())
+            .unwrap_or_default();
+        assert!(e.contains(says), "{e}");
+    }
+}

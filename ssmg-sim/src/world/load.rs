@@ -86,8 +86,12 @@ fn houseexpo_type(name: &str) -> RoomType {
 /// A `HouseExpo` house: the polygon is the free space; room boxes label it (the
 /// smallest box holding a cell wins; unlabelled cells take the nearest label).
 pub fn load_houseexpo(path: &Path, seed: u64) -> Result<World, WorldError> {
-    let text = read(path)?;
-    let h: HouseExpo = serde_json::from_str(&text)
+    houseexpo_from_str(&read(path)?, path, seed)
+}
+
+/// [`load_houseexpo`] of text already read (`path` names it in errors).
+pub fn houseexpo_from_str(text: &str, path: &Path, seed: u64) -> Result<World, WorldError> {
+    let h: HouseExpo = serde_json::from_str(text)
         .map_err(|e| format_err(path, format!("not a HouseExpo JSON: {e}")))?;
     if h.verts.len() < 3 || h.verts.iter().flatten().any(|v| !v.is_finite()) {
         return Err(format_err(
@@ -255,13 +259,23 @@ fn r2v_fixture(name: &str) -> Option<&'static str> {
 /// the room whose label seed is nearest along the free space; bathtubs, cooking
 /// counters, toilets and basins become objects.
 pub fn load_r2v(path: &Path, m_per_px: f64, seed: u64) -> Result<World, WorldError> {
+    r2v_from_str(&read(path)?, path, m_per_px, seed)
+}
+
+/// [`load_r2v`] of text already read (`path` names it in errors).
+pub fn r2v_from_str(
+    text: &str,
+    path: &Path,
+    m_per_px: f64,
+    seed: u64,
+) -> Result<World, WorldError> {
     if !(m_per_px.is_finite() && m_per_px > 0.0 && m_per_px < 1.0) {
         return Err(format_err(
             path,
             format!("scale {m_per_px} m/px out of range"),
         ));
     }
-    let items = parse_r2v(path, &read(path)?)?;
+    let items = parse_r2v(path, text)?;
     let plan = R2vFrame::of(&items, m_per_px).ok_or_else(|| {
         format_err(
             path,

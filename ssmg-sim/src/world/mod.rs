@@ -17,7 +17,8 @@ use ssmg_map::{Cell, Grid, GridSpec, MapError};
 
 pub use generate::{BuildingKind, generate};
 pub use load::{
-    MAX_PLAN_M, R2V_DEFAULT_M_PER_PX, load_floorplan, load_houseexpo, load_r2v, load_rosmap,
+    MAX_FLOORPLAN_BYTES, MAX_PLAN_M, R2V_DEFAULT_M_PER_PX, houseexpo_from_str, load_floorplan,
+    load_houseexpo, load_r2v, load_rosmap, r2v_from_str,
 };
 pub use semantics::{CATEGORIES, Category, PLACEMENT, Placement, category, furnish};
 

@@ -11,39 +11,13 @@ use crate::args::{PlanArgs, SkeletonArgs, VlmCheckArgs};
 /// A plan input is at most this large (a 1,000-candidate distance matrix is ~10 MB).
 const MAX_PLAN_INPUT_BYTES: u64 = 16 << 20;
 
-/// `ssmg plan` input.
-#[derive(serde::Deserialize)]
-#[serde(deny_unknown_fields)]
-struct PlanInput {
-    start: usize,
-    dist: Vec<Vec<f64>>,
-    prob: Option<Vec<f64>>,
-    belief: Option<Vec<f64>>,
-    tau: Option<f64>,
-    solver: Option<String>,
-}
-
 pub fn plan(a: &PlanArgs) -> Result<()> {
     let (input, json) = (a.input.as_path(), a.json);
     let text = ssmg_map::read_text_capped(input, MAX_PLAN_INPUT_BYTES)
         .with_context(|| format!("{}: cannot read", input.display()))?;
-    let req: PlanInput = serde_json::from_str(&text)
+    let req: ssmg_plan::PlanRequest = serde_json::from_str(&text)
         .with_context(|| format!("{}: not a plan input", input.display()))?;
-    let mut uniform = false;
-    let problem = match (req.prob, req.belief) {
-        (Some(p), None) => {
-            uniform = ssmg_plan::Problem::is_uniform_fallback(req.start, &p);
-            ssmg_plan::Problem::with_renormalised(req.start, &req.dist, &p)?
-        }
-        (None, Some(b)) => {
-            let tau = req.tau.context("\"belief\" needs \"tau\"")?;
-            ssmg_plan::Problem::from_beliefs(req.start, &req.dist, &b, tau)?
-        }
-        _ => bail!("give exactly one of \"prob\" and \"belief\""),
-    };
-    let name = req.solver.as_deref().unwrap_or("auto");
-    let solver = ssmg_plan::solver_by_name(name)
-        .with_context(|| format!("unknown solver {name:?} (auto, two-opt, lhp, exact)"))?;
+    let (problem, solver, uniform) = req.problem()?;
     let sol = solver.solve_default(&problem)?;
     let converged = sol.status != ssmg_plan::SolveStatus::BudgetExhausted;
     if uniform {
