@@ -1,5 +1,6 @@
 //! The SSMG-Nav navigator: the state machine that turns maps, memory, plans and
-//! beliefs into actions, and the seams to a robot.
+//! beliefs into actions, and the seams to a robot. It owns the method's decisions;
+//! the maps, memory, planning and reasoning it decides with are the crates below it.
 //!
 //! - [`Driver`] is the robot (observe an RGB-D frame with poses; act on a
 //!   [`Command`]); [`Controller`] turns a lookahead point into a command:
@@ -9,9 +10,10 @@
 //! - [`Navigator`] runs the four stages (retrieval, exploring, revisiting, waypoint
 //!   navigation), one [`Navigator::step`] per observation, with a step budget per
 //!   subtask, recovery from unreachable targets, stuck controllers and reasoner errors,
-//!   and [`NavEvent`]s for every transition. [`Variant`] configures the ablation
-//!   (semantic map / value map / SSMG; greedy / LHP without revisiting / LHP) on the
-//!   same navigator.
+//!   and [`NavEvent`]s for every transition (their reasons typed: [`StageReason`],
+//!   [`RecoveryDetail`]); its source is a module with a file per stage. [`Variant`]
+//!   configures the ablation (semantic map / value map / SSMG; greedy / LHP without
+//!   revisiting / LHP) on the same navigator.
 //!
 //! ```
 //! use ssmg_policy::{Action, Command, Controller, DiscreteController, Pose2};
