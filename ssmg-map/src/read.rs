@@ -9,21 +9,28 @@ use crate::MapError;
 /// The whole file at `path`, or an error naming the limit when it holds more than
 /// `max_bytes` (at most `max_bytes + 1` bytes are read).
 pub fn read_capped(path: &Path, max_bytes: u64) -> Result<Vec<u8>, MapError> {
-    let io = |source| MapError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let file = std::fs::File::open(path).map_err(io)?;
-    let mut bytes = Vec::new();
-    file.take(max_bytes.saturating_add(1))
-        .read_to_end(&mut bytes)
-        .map_err(io)?;
+    let bytes = read_at_most(path, max_bytes.saturating_add(1))?;
     if bytes.len() as u64 > max_bytes {
         return Err(MapError::map_file(
             path,
             format!("larger than the limit of {max_bytes} bytes for this kind of file"),
         ));
     }
+    Ok(bytes)
+}
+
+/// The first `n` bytes of the file at `path` (all of it when shorter).
+pub(crate) fn read_at_most(path: &Path, n: u64) -> Result<Vec<u8>, MapError> {
+    let io = |source| MapError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let mut bytes = Vec::new();
+    std::fs::File::open(path)
+        .map_err(io)?
+        .take(n)
+        .read_to_end(&mut bytes)
+        .map_err(io)?;
     Ok(bytes)
 }
 

@@ -7,7 +7,7 @@ use std::path::{Path, PathBuf};
 
 use serde::Deserialize;
 
-use crate::read::{read_capped, read_text_capped};
+use crate::read::{read_at_most, read_capped, read_text_capped};
 use crate::{CellState, Grid, GridSpec, MAX_GRID_CELLS, MapError};
 
 /// How pixel values become occupancy values.
@@ -75,7 +75,7 @@ impl RosMap {
         let text = read_text_capped(yaml_path, MAX_YAML_BYTES)?;
         let meta = parse_yaml(&text, yaml_path)?;
         // The header says how large the image can be; the read stops there.
-        let head = read_prefix(&meta.image, PGM_HEADER_BYTES)?;
+        let head = read_at_most(&meta.image, PGM_HEADER_BYTES)?;
         let limit = Pgm::byte_limit(&head).map_err(|p| MapError::map_file(&meta.image, p))?;
         let bytes = read_capped(&meta.image, limit)?;
         let pgm = Pgm::parse(&bytes).map_err(|p| MapError::map_file(&meta.image, p))?;
@@ -337,22 +337,6 @@ const MAX_YAML_BYTES: u64 = 1 << 20;
 
 /// A PGM header (magic, width, height, maxval, comments) fits in this many bytes.
 const PGM_HEADER_BYTES: u64 = 4096;
-
-/// The first `n` bytes of a file (fewer if it is shorter).
-fn read_prefix(path: &Path, n: u64) -> Result<Vec<u8>, MapError> {
-    use std::io::Read as _;
-    let io = |source| MapError::Io {
-        path: path.to_path_buf(),
-        source,
-    };
-    let mut head = Vec::new();
-    std::fs::File::open(path)
-        .map_err(io)?
-        .take(n)
-        .read_to_end(&mut head)
-        .map_err(io)?;
-    Ok(head)
-}
 
 impl Pgm {
     /// The most bytes a PGM whose file begins with `head` can hold: its header, its

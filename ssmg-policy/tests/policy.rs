@@ -643,36 +643,8 @@ fn a_target_given_up_as_unreachable_is_tried_again_once_the_map_opens_a_way() {
     let (scene, cats) = two_rooms();
     let config = NavigatorConfig::default();
     let spec = two_room_spec();
-    let door: Vec<Cell> = (0..spec.len())
-        .map(|i| spec.cell_at(i))
-        .filter(|&c| {
-            let p = spec.cell_center(c);
-            (4.9..=5.1).contains(&p.x) && (1.5..=2.5).contains(&p.y)
-        })
-        .collect();
     // The robot has mapped both rooms before (every cell inside the walls known).
-    let mut known: Vec<_> = (0..spec.len())
-        .map(|i| spec.cell_at(i))
-        .filter_map(|c| {
-            let p = spec.cell_center(c);
-            let inside = (-0.1..=10.1).contains(&p.x) && (-0.1..=4.1).contains(&p.y);
-            let solid = scene.boxes.iter().any(|b| {
-                b.max.z > 0.1
-                    && (f64::from(b.min.x)..=f64::from(b.max.x)).contains(&p.x)
-                    && (f64::from(b.min.y)..=f64::from(b.max.y)).contains(&p.y)
-            });
-            inside.then_some((
-                c,
-                if solid {
-                    ssmg_map::CellState::Occupied
-                } else {
-                    ssmg_map::CellState::Free
-                },
-            ))
-        })
-        .collect();
-    known.extend(door.iter().map(|&c| (c, ssmg_map::CellState::Occupied)));
-    let memory = memory_with(&config, &known);
+    let (memory, door) = closed_door_memory(&config, &scene);
     let mut nav = navigator_with_memory(&config, memory, &cats);
     let mut world = BoxWorld::new(scene, cats, Pose2::new(4.3, 2.0, 0.27)).unwrap();
     nav.next_goal(NavGoal::object("bed")).unwrap();
@@ -759,7 +731,7 @@ fn repeated_bumps_on_a_floor_the_camera_saw_stay_out_of_the_memory() {
     );
 }
 
-/// The closed-door memory of the retry test: both rooms mapped, the door cells
+/// Both rooms mapped (every cell inside the walls known), the door cells
 /// spuriously occupied.
 fn closed_door_memory(
     config: &NavigatorConfig,

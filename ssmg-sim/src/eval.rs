@@ -122,8 +122,7 @@ impl EpisodeSet {
                     e.id, s.x, s.y, s.yaw
                 ));
             }
-            let generated = matches!(e.floorplan.as_str(), "generated:house" | "generated:office");
-            if !generated && !Path::new(&e.floorplan).is_file() {
+            if !is_generated(&e.floorplan) && !Path::new(&e.floorplan).is_file() {
                 return bad(format!(
                     "episode {}: floorplan {}: no such file",
                     e.id, e.floorplan
@@ -132,6 +131,12 @@ impl EpisodeSet {
         }
         Ok(())
     }
+}
+
+/// Whether a floorplan name is one of the generator's (`generated:house`,
+/// `generated:office`) rather than a file.
+pub fn is_generated(floorplan: &str) -> bool {
+    matches!(floorplan, "generated:house" | "generated:office")
 }
 
 /// No building this crate loads is larger: starts beyond it are refused.

@@ -595,38 +595,25 @@ fn regression_failed_reasoner_calls_are_counted_apart_from_the_answered_ones() {
     let w = Arc::new(generate(BuildingKind::House, 3).unwrap());
     let sim = ssmg_sim::sim::SimConfig::at(80, 60).unwrap();
     let ep = make_episode(w.clone(), 1, 2, &[GoalKind::Description], &sim.camera).unwrap();
-    let mut base = SimBase::new(w.clone(), sim.camera, ep.start, BaseNoise::default(), 1);
     let config = ssmg_policy::NavigatorConfig {
         step_budget: 200,
         ..ssmg_policy::NavigatorConfig::default()
     };
-    let mut nav = ssmg_sim::sim::navigator_for(&w, &base, config, &sim, Box::new(Gone), 1).unwrap();
-    let records = ssmg_sim::sim::run_episode(
-        &ep,
-        &mut nav,
-        &mut base,
-        &sim,
-        &mut ssmg_sim::sim::NoObserver,
-    )
-    .unwrap();
+    let run = |reasoner: Box<dyn Reasoner>| {
+        let mut base = SimBase::new(w.clone(), sim.camera, ep.start, BaseNoise::default(), 1);
+        let mut nav = ssmg_sim::sim::navigator_for(&w, &base, config, &sim, reasoner, 1).unwrap();
+        let mut observer = ssmg_sim::sim::NoObserver;
+        ssmg_sim::sim::run_episode(&ep, &mut nav, &mut base, &sim, &mut observer).unwrap()
+    };
+    let records = run(Box::new(Gone));
     let calls: u32 = records.iter().map(|r| r.vlm_calls).sum();
     let failed: u32 = records.iter().map(|r| r.vlm_failed).sum();
     assert!(calls > 0, "no question was asked: the test shows nothing");
     assert_eq!(failed, calls, "{records:?}");
     // With a reasoner that answers, none fail.
-    let mut base = SimBase::new(w.clone(), sim.camera, ep.start, BaseNoise::default(), 1);
-    let good = Box::new(SimReasoner {
+    let records = run(Box::new(SimReasoner {
         seed: 1,
         quality: ReasonerQuality::STRONG,
-    });
-    let mut nav = ssmg_sim::sim::navigator_for(&w, &base, config, &sim, good, 1).unwrap();
-    let records = ssmg_sim::sim::run_episode(
-        &ep,
-        &mut nav,
-        &mut base,
-        &sim,
-        &mut ssmg_sim::sim::NoObserver,
-    )
-    .unwrap();
+    }));
     assert!(records.iter().all(|r| r.vlm_failed == 0), "{records:?}");
 }

@@ -108,24 +108,32 @@ impl VlmArgs {
 /// not there, or does not answer within the timeout (10 s at most here), is exit 2 now
 /// rather than minutes of fallbacks later.
 pub fn check_server(config: &OpenAiConfig) -> Result<()> {
+    let config = OpenAiConfig {
+        timeout: config.timeout.min(std::time::Duration::from_secs(10)),
+        ..config.clone()
+    };
+    ask_once(&config, "Reply with OK.", 8)
+        .with_context(|| format!("the model server at {} does not answer", config.base_url))?;
+    Ok(())
+}
+
+/// One text prompt to the chat server `config` names, one attempt (no retry), so that
+/// it takes at most the config's timeout.
+pub fn ask_once(
+    config: &OpenAiConfig,
+    prompt: &str,
+    max_tokens: u32,
+) -> Result<ssmg_vlm::ChatResponse, ssmg_vlm::VlmError> {
     use ssmg_vlm::ChatModel as _;
     let mut client = OpenAiClient::new(OpenAiConfig {
-        timeout: config.timeout.min(std::time::Duration::from_secs(10)),
         max_retries: 0,
         ..config.clone()
     })?;
-    let request = ssmg_vlm::ChatRequest {
-        messages: vec![ssmg_vlm::Message::text(
-            ssmg_vlm::Role::User,
-            "Reply with OK.",
-        )],
-        max_tokens: 8,
+    client.complete(&ssmg_vlm::ChatRequest {
+        messages: vec![ssmg_vlm::Message::text(ssmg_vlm::Role::User, prompt)],
+        max_tokens,
         temperature: 0.0,
-    };
-    client
-        .complete(&request)
-        .with_context(|| format!("the model server at {} does not answer", config.base_url))?;
-    Ok(())
+    })
 }
 
 /// A reasoner that asks the chat server `config` names.

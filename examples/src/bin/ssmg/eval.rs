@@ -23,7 +23,7 @@ fn expand(floorplans: &[String]) -> Result<Vec<String>> {
     let mut out = Vec::new();
     for f in floorplans {
         if f.starts_with("generated:") {
-            if f != "generated:house" && f != "generated:office" {
+            if !ssmg_sim::eval::is_generated(f) {
                 bail!("{f}: expected generated:house or generated:office");
             }
             out.push(f.clone());

@@ -43,26 +43,19 @@ pub fn plan(a: &PlanArgs) -> Result<()> {
 }
 
 pub fn vlm_check(a: &VlmCheckArgs) -> Result<()> {
-    use ssmg_vlm::ChatModel as _;
-    let mut client = ssmg_vlm::OpenAiClient::new(ssmg_vlm::OpenAiConfig {
+    let config = ssmg_vlm::OpenAiConfig {
         base_url: a.base_url.clone(),
         model: a.model.clone(),
         api_key_env: a.api_key_env.clone(),
         timeout: std::time::Duration::from_secs(a.timeout_s),
-        // One attempt: the check takes at most --timeout-s.
-        max_retries: 0,
         ..ssmg_vlm::OpenAiConfig::default()
-    })?;
-    let request = ssmg_vlm::ChatRequest {
-        messages: vec![ssmg_vlm::Message::text(
-            ssmg_vlm::Role::User,
-            "Reply with only this JSON object: {\"belief\": 5, \"reason\": \"check\"}",
-        )],
-        max_tokens: 64,
-        temperature: 0.0,
     };
     let started = Instant::now();
-    let answer = client.complete(&request)?;
+    let answer = crate::args::ask_once(
+        &config,
+        "Reply with only this JSON object: {\"belief\": 5, \"reason\": \"check\"}",
+        64,
+    )?;
     let readable = ssmg_vlm::parse::parse_belief(&answer.text, &[]).is_ok();
     emit!(
         "answered in {:.2} s after {} attempt(s); answer {}: {}",
