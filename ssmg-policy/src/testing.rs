@@ -314,8 +314,8 @@ impl Captioner for IdCaptioner {
     }
 }
 
-type VerifyFn = dyn FnMut(&Goal, &CandidateContext) -> Result<Verification, VlmError>;
-type BeliefFn = dyn FnMut(&Goal, &NodeContext) -> Result<Belief, VlmError>;
+type VerifyFn = dyn FnMut(&Goal, &CandidateContext) -> Result<Verification, VlmError> + Send;
+type BeliefFn = dyn FnMut(&Goal, &NodeContext) -> Result<Belief, VlmError> + Send;
 
 /// A reasoner whose answers come from closures.
 pub struct ScriptedReasoner {

@@ -359,6 +359,56 @@ fn reasoner_failures_fall_back_and_never_panic() {
     );
 }
 
+#[test]
+fn without_a_reasoner_the_detector_decides_and_the_value_map_believes_quietly() {
+    let (scene, cats) = two_rooms();
+    let config = NavigatorConfig {
+        step_budget: 1500,
+        ..NavigatorConfig::default()
+    };
+    let no_reasoner = |cats: &BTreeMap<u32, String>| Models {
+        reasoner: Box::new(ssmg_vlm::NoReasoner),
+        ..models(cats, ScriptedReasoner::failing())
+    };
+    let nav_with = |models| {
+        Navigator::new(
+            config,
+            two_room_spec(),
+            models,
+            Box::new(DiscreteController::default()),
+            Box::new(LongHorizon::default()),
+        )
+        .unwrap()
+    };
+    // A target that is there: reached on the detector's word, nothing asked.
+    let mut world = BoxWorld::new(scene.clone(), cats.clone(), Pose2::new(1.5, 1.0, 0.0)).unwrap();
+    let mut nav = nav_with(no_reasoner(&cats));
+    let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+    assert_eq!(r.end, SubtaskEnd::Stopped);
+    assert_at_bed(&world, &nav);
+    assert!(!has_recovery(&r.events, RecoveryKind::ReasonerFailed));
+    assert_eq!(nav.reasoner_calls(), 0);
+    // A target that is not: the revisit order comes from value-map beliefs, and no
+    // failure is reported, because none happened.
+    let mut world = BoxWorld::new(scene, cats.clone(), Pose2::new(1.5, 1.0, 0.0)).unwrap();
+    let mut nav = nav_with(no_reasoner(&cats));
+    let r = run(&mut nav, &mut world, NavGoal::object("piano"));
+    assert!(!has_recovery(&r.events, RecoveryKind::ReasonerFailed));
+    assert!(
+        r.events
+            .iter()
+            .any(|e| matches!(e, NavEvent::Belief { source: None, .. })),
+        "no value-map belief"
+    );
+    assert_eq!(nav.reasoner_calls(), 0);
+}
+
+#[test]
+fn a_navigator_can_move_to_another_thread() {
+    fn assert_send<T: Send>() {}
+    assert_send::<Navigator>();
+}
+
 /// A captioner whose every call fails.
 struct BrokenCaptioner;
 

@@ -287,7 +287,14 @@ pub struct EpisodeResult {
 }
 
 /// Makes the reasoner for an episode from its seed.
-pub type ReasonerFactory = dyn Fn(u64) -> Result<Box<dyn ssmg_vlm::Reasoner>, EvalError> + Sync;
+pub type ReasonerFactory =
+    dyn Fn(u64) -> Result<Box<dyn ssmg_vlm::Reasoner + Send>, EvalError> + Sync;
+
+/// The seed of the noise and models of episode `id` in a run seeded `run_seed` (what
+/// [`run_one`] uses, for callers that rebuild its base and models).
+pub const fn episode_seed(run_seed: u64, id: usize) -> u64 {
+    run_seed ^ (id as u64).wrapping_mul(0x9e37_79b9)
+}
 
 /// Runs one episode with a method (the simulated reasoner of `cfg.quality` unless a
 /// factory is given).
@@ -311,7 +318,7 @@ pub fn run_one_observed(
         .map_err(|e| EvalError::Episodes(e.to_string()))?;
     sim.success_radius_m = cfg.radius_m;
     let ep = realise(spec, &sim.camera)?;
-    let seed = cfg.seed ^ (spec.id as u64).wrapping_mul(0x9e37_79b9);
+    let seed = episode_seed(cfg.seed, spec.id);
     let mut base = SimBase::new(
         ep.world.clone(),
         sim.camera,
@@ -324,7 +331,7 @@ pub fn run_one_observed(
         step_budget: cfg.budget,
         ..NavigatorConfig::default()
     };
-    let reasoner: Box<dyn ssmg_vlm::Reasoner> = match factory {
+    let reasoner: Box<dyn ssmg_vlm::Reasoner + Send> = match factory {
         Some(f) => f(seed)?,
         None => Box::new(SimReasoner {
             seed,

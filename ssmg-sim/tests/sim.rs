@@ -599,7 +599,7 @@ fn regression_failed_reasoner_calls_are_counted_apart_from_the_answered_ones() {
         step_budget: 200,
         ..ssmg_policy::NavigatorConfig::default()
     };
-    let run = |reasoner: Box<dyn Reasoner>| {
+    let run = |reasoner: Box<dyn Reasoner + Send>| {
         let mut base = SimBase::new(w.clone(), sim.camera, ep.start, BaseNoise::default(), 1);
         let mut nav = ssmg_sim::sim::navigator_for(&w, &base, config, &sim, reasoner, 1).unwrap();
         let mut observer = ssmg_sim::sim::NoObserver;

@@ -25,6 +25,13 @@ pub enum VlmError {
     /// The client or reasoner configuration is invalid.
     #[error("invalid configuration: {0}")]
     Config(String),
+    /// A chat model implemented by the caller failed (a Python model's exception, say).
+    #[error("the model failed: {0}")]
+    Model(String),
+    /// No model is configured ([`crate::NoReasoner`]): the caller uses its own
+    /// fallback, and this is not a failure to report.
+    #[error("no reasoning model is configured")]
+    NoModel,
 }
 
 /// Why an answer could not be parsed.

@@ -44,4 +44,6 @@ pub use goal::{
     CandidateContext, CandidateView, EndpointEvidence, Goal, GoalId, NodeContext, NodeKind,
     ObjectEntry,
 };
-pub use reasoner::{Belief, Ledger, Reasoner, ReasonerConfig, Source, Verification, VlmReasoner};
+pub use reasoner::{
+    Belief, Ledger, NoReasoner, Reasoner, ReasonerConfig, Source, Verification, VlmReasoner,
+};

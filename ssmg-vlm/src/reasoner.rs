@@ -106,6 +106,26 @@ impl<T: Reasoner + ?Sized> Reasoner for Box<T> {
     }
 }
 
+/// The reasoner of a robot that has no reasoning model: every question is answered
+/// with [`VlmError::NoModel`], and the navigator then uses its own fallbacks (value-map
+/// beliefs for nodes, the detector's word for candidates) without reporting a failure.
+/// It makes a frontier-exploring baseline out of the full navigator.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct NoReasoner;
+
+impl Reasoner for NoReasoner {
+    fn node_belief(&mut self, _goal: &Goal, _node: &NodeContext) -> Result<Belief, VlmError> {
+        Err(VlmError::NoModel)
+    }
+    fn verify(
+        &mut self,
+        _goal: &Goal,
+        _candidate: &CandidateContext,
+    ) -> Result<Verification, VlmError> {
+        Err(VlmError::NoModel)
+    }
+}
+
 /// Parameters of [`VlmReasoner`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ReasonerConfig {

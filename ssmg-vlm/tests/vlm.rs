@@ -574,3 +574,22 @@ fn regression_a_base_url_with_an_impossible_port_is_refused_by_name() {
     };
     assert!(OpenAiClient::new(zero).is_err());
 }
+
+#[test]
+fn the_reasoner_of_a_robot_without_a_model_answers_no_model_for_everything() {
+    let mut r = ssmg_vlm::NoReasoner;
+    let goal = Goal::Object {
+        category: "towel".into(),
+    };
+    assert_eq!(r.node_belief(&goal, &bathroom()), Err(VlmError::NoModel));
+    let candidate = CandidateContext {
+        object_id: 1,
+        class: "towel".into(),
+        views: Vec::new(),
+    };
+    assert_eq!(r.verify(&goal, &candidate), Err(VlmError::NoModel));
+    assert_eq!(
+        VlmError::Model("KeyError: 'w'".into()).to_string(),
+        "the model failed: KeyError: 'w'"
+    );
+}

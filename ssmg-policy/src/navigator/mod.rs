@@ -91,13 +91,13 @@ pub struct StepOutcome {
 /// The models the navigator asks.
 pub struct Models {
     /// Objects in the image.
-    pub detector: Box<dyn Detector>,
+    pub detector: Box<dyn Detector + Send>,
     /// Image-text relevance for the value map.
-    pub scorer: Box<dyn RelevanceScorer>,
+    pub scorer: Box<dyn RelevanceScorer + Send>,
     /// Captions of detected objects.
-    pub captioner: Box<dyn Captioner>,
+    pub captioner: Box<dyn Captioner + Send>,
     /// Node beliefs and candidate verification.
-    pub reasoner: Box<dyn Reasoner>,
+    pub reasoner: Box<dyn Reasoner + Send>,
 }
 
 impl std::fmt::Debug for Models {
@@ -201,8 +201,8 @@ pub struct Navigator {
     initial_spec: GridSpec,
     memory: Memory,
     models: Models,
-    controller: Box<dyn Controller>,
-    solver: Box<dyn VisitOrderSolver>,
+    controller: Box<dyn Controller + Send>,
+    solver: Box<dyn VisitOrderSolver + Send>,
     safety: Option<SafetyFilter>,
     stage: Stage,
     sub: Subtask,
@@ -232,8 +232,8 @@ impl Navigator {
         config: NavigatorConfig,
         spec: GridSpec,
         models: Models,
-        controller: Box<dyn Controller>,
-        solver: Box<dyn VisitOrderSolver>,
+        controller: Box<dyn Controller + Send>,
+        solver: Box<dyn VisitOrderSolver + Send>,
     ) -> Result<Self, PolicyError> {
         let memory = Memory::new(spec, config.memory)?;
         Self::with_memory(config, memory, models, controller, solver)
@@ -245,8 +245,8 @@ impl Navigator {
         config: NavigatorConfig,
         memory: Memory,
         models: Models,
-        controller: Box<dyn Controller>,
-        solver: Box<dyn VisitOrderSolver>,
+        controller: Box<dyn Controller + Send>,
+        solver: Box<dyn VisitOrderSolver + Send>,
     ) -> Result<Self, PolicyError> {
         config.validate()?;
         let spec = *memory.occupancy().spec();

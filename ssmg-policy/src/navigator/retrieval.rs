@@ -4,7 +4,7 @@
 //! stages: a new same-category detection is verified as it appears.
 
 use ssmg_map::{ObjectId, ObjectInstance};
-use ssmg_vlm::{CandidateContext, CandidateView, Goal};
+use ssmg_vlm::{CandidateContext, CandidateView, Goal, VlmError};
 
 use super::{
     Decision, NavEvent, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason,
@@ -74,8 +74,9 @@ impl Navigator {
             if skip_verification {
                 return Some(id);
             }
-            self.sub.questions += 1;
-            match self.models.reasoner.verify(&goal.goal, &ctx) {
+            let answer = self.models.reasoner.verify(&goal.goal, &ctx);
+            self.sub.questions += u32::from(answer != Err(VlmError::NoModel));
+            match answer {
                 Ok(v) => {
                     let verdict = v.is_target && v.confidence >= self.config.min_verify_confidence;
                     self.events.push(NavEvent::Verification {
@@ -89,6 +90,8 @@ impl Navigator {
                         return Some(id);
                     }
                 }
+                // Without a reasoning model the detector's category is the verdict.
+                Err(VlmError::NoModel) => return Some(id),
                 Err(e) => {
                     let errors = self.sub.judged.get(&id).map_or(0, |j| j.errors) + 1;
                     self.sub.judged.insert(id, Judgement { views: 0, errors });

@@ -9,7 +9,7 @@ use nalgebra::Point2;
 use ssmg_graph::NodeRole;
 use ssmg_map::ObjectInstance;
 use ssmg_skeleton::NodeId;
-use ssmg_vlm::{EndpointEvidence, NodeContext, NodeKind, ObjectEntry};
+use ssmg_vlm::{EndpointEvidence, NodeContext, NodeKind, ObjectEntry, VlmError};
 
 use super::motion::Go;
 use super::{
@@ -151,8 +151,9 @@ impl Navigator {
         let Some(ctx) = self.node_context(node, known) else {
             return 0.0;
         };
-        self.sub.questions += 1;
-        match self.models.reasoner.node_belief(&goal.goal, &ctx) {
+        let answer = self.models.reasoner.node_belief(&goal.goal, &ctx);
+        self.sub.questions += u32::from(!matches!(answer, Err(VlmError::NoModel)));
+        match answer {
             Ok(b) => {
                 self.events.push(NavEvent::Belief {
                     step: self.sub.steps,
@@ -168,14 +169,18 @@ impl Navigator {
                 let v = p
                     .and_then(|p| self.sub.value.median_in_disk(p, 1.0))
                     .map_or(5.0, |v| 10.0 * f64::from(v).clamp(0.0, 1.0));
-                self.recovery(
-                    RecoveryKind::ReasonerFailed,
-                    Some(Target::Node(node)),
-                    RecoveryDetail::BeliefFailed {
-                        error: e.to_string(),
-                        fallback: v,
-                    },
-                );
+                // A robot without a reasoning model asked nothing: the value map is
+                // its belief by configuration, not a failure to report.
+                if e != VlmError::NoModel {
+                    self.recovery(
+                        RecoveryKind::ReasonerFailed,
+                        Some(Target::Node(node)),
+                        RecoveryDetail::BeliefFailed {
+                            error: e.to_string(),
+                            fallback: v,
+                        },
+                    );
+                }
                 self.events.push(NavEvent::Belief {
                     step: self.sub.steps,
                     node,

@@ -202,6 +202,26 @@ pub trait EpisodeObserver {
 pub struct NoObserver;
 impl EpisodeObserver for NoObserver {}
 
+/// The simulated detector, scorer and captioner of an episode, reading the base's
+/// frames (the detector's error rates from `sim`, its noise from `seed`).
+pub fn perception_for(
+    world: &World,
+    base: &SimBase,
+    sim: &SimConfig,
+    seed: u64,
+) -> (SimDetector, SimScorer, SimCaptioner) {
+    let labels = Labels::of(world);
+    let tap = base.tap();
+    let mut detector = SimDetector::new(tap.clone(), labels.clone(), seed);
+    detector.miss_rate = sim.miss_rate;
+    detector.confusion_rate = sim.confusion_rate;
+    let scorer = SimScorer {
+        tap: tap.clone(),
+        labels: labels.clone(),
+    };
+    (detector, scorer, SimCaptioner { tap, labels })
+}
+
 /// The navigator for an episode: simulated perception on the base's frames, the given
 /// reasoner, the discrete controller, the long-horizon solver, a memory grid over the
 /// world's extent plus 2 m.
@@ -210,21 +230,14 @@ pub fn navigator_for(
     base: &SimBase,
     config: NavigatorConfig,
     sim: &SimConfig,
-    reasoner: Box<dyn Reasoner>,
+    reasoner: Box<dyn Reasoner + Send>,
     seed: u64,
 ) -> Result<Navigator, PolicyError> {
-    let labels = Labels::of(world);
-    let tap = base.tap();
-    let mut detector = SimDetector::new(tap.clone(), labels.clone(), seed);
-    detector.miss_rate = sim.miss_rate;
-    detector.confusion_rate = sim.confusion_rate;
+    let (detector, scorer, captioner) = perception_for(world, base, sim, seed);
     let models = Models {
         detector: Box::new(detector),
-        scorer: Box::new(SimScorer {
-            tap: tap.clone(),
-            labels: labels.clone(),
-        }),
-        captioner: Box::new(SimCaptioner { tap, labels }),
+        scorer: Box::new(scorer),
+        captioner: Box::new(captioner),
         reasoner,
     };
     let ws = world.spec();

@@ -137,7 +137,7 @@ pub fn ask_once(
 }
 
 /// A reasoner that asks the chat server `config` names.
-pub fn vlm_reasoner(config: &OpenAiConfig) -> Result<Box<dyn Reasoner>, ssmg_vlm::VlmError> {
+pub fn vlm_reasoner(config: &OpenAiConfig) -> Result<Box<dyn Reasoner + Send>, ssmg_vlm::VlmError> {
     let client = OpenAiClient::new(config.clone())?;
     Ok(Box::new(VlmReasoner::new(
         client,

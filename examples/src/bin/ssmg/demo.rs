@@ -21,7 +21,7 @@ use ssmg_sim::sim::{
 use ssmg_sim::world::{BuildingKind, generate, load_floorplan};
 use ssmg_vlm::Reasoner;
 
-fn reasoner(o: &DemoArgs) -> Result<Box<dyn Reasoner>> {
+fn reasoner(o: &DemoArgs) -> Result<Box<dyn Reasoner + Send>> {
     Ok(match o.vlm.openai()? {
         None => Box::new(SimReasoner {
             seed: o.seed,

@@ -174,7 +174,7 @@ fn run_all(o: &EvalArgs, set: &EpisodeSet) -> Result<Vec<EpisodeResult>> {
         check_server(config)?;
     }
     let use_factory = openai.is_some();
-    let factory = move |_seed: u64| -> Result<Box<dyn ssmg_vlm::Reasoner>, EvalError> {
+    let factory = move |_seed: u64| -> Result<Box<dyn ssmg_vlm::Reasoner + Send>, EvalError> {
         let config = openai
             .as_ref()
             .ok_or_else(|| EvalError::Episodes("no reasoner".into()))?;
