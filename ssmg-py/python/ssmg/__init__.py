@@ -1,0 +1,57 @@
+"""SSMG-Nav from Python: the navigator, its stages, the gridworld and a Habitat agent.
+
+The work is done in Rust (the ``ssmg`` crates); this package is a thin layer over the
+native module ``ssmg._ssmg``. See ``docs/python.md`` in the repository.
+
+- :class:`Navigator` runs the whole method on numpy RGB-D frames. Models are plain
+  Python objects that follow :mod:`ssmg.protocols` (or native ones, or none).
+- :func:`skeleton`, :func:`plan`, :class:`OccupancyGrid`, :func:`load_ros_map` are
+  single stages.
+- :mod:`ssmg.sim` is the gridworld; :mod:`ssmg.habitat` the Habitat agent.
+"""
+
+from ._ssmg import (
+    Command,
+    Goal,
+    Memory,
+    NativeModel,
+    Navigator,
+    Observation,
+    OccupancyGrid,
+    RosMap,
+    Skeleton,
+    SkeletonEdge,
+    SkeletonNode,
+    load_ros_map,
+    plan,
+    skeleton,
+    vlm_reasoner,
+    world_from_camera_on_base,
+)
+from .protocols import Captioner, ChatModel, Detection, Detector, Scorer
+from . import sim
+
+__all__ = [
+    "Captioner",
+    "ChatModel",
+    "Command",
+    "Detection",
+    "Detector",
+    "Goal",
+    "Memory",
+    "NativeModel",
+    "Navigator",
+    "Observation",
+    "OccupancyGrid",
+    "RosMap",
+    "Scorer",
+    "Skeleton",
+    "SkeletonEdge",
+    "SkeletonNode",
+    "load_ros_map",
+    "plan",
+    "sim",
+    "skeleton",
+    "vlm_reasoner",
+    "world_from_camera_on_base",
+]

@@ -1,0 +1,131 @@
+//! Python bindings of SSMG-Nav: the native module `ssmg._ssmg` behind the Python
+//! package `ssmg` (built by maturin from this crate's `pyproject.toml`).
+//!
+//! What Python gets, and when to use which:
+//! - `ssmg.Navigator`: the whole method. Feed it numpy RGB-D frames and poses; plug in
+//!   models written in Python (any object with `detect`, `score`, `caption`, or a chat
+//!   model's `complete`), native ones (`ssmg.VlmReasoner`, the simulator's), or none (a
+//!   null model: the navigator then explores frontiers and trusts the detector).
+//! - `ssmg.skeleton`, `ssmg.plan`, `ssmg.OccupancyGrid`, `ssmg.load_ros_map`: single
+//!   stages, for callers who want one piece of the method in their own pipeline.
+//! - `ssmg.sim`: the gridworld, its camera, base, simulated models and episodes, and the
+//!   runner `ssmg eval` uses, so that Python code is testable without Habitat.
+//! - `ssmg.habitat.SsmgAgent` (pure Python, in the package): Habitat's agent interface.
+//!
+//! The core crates know nothing of Python: every conversion, check and exception
+//! mapping lives here. Rust work runs with the GIL released; a Python model re-acquires
+//! it for its own call. A wrong array dtype is a `TypeError`, a wrong shape a
+//! `ValueError`, each naming the argument and the expected shape; a Python model's
+//! exception becomes the navigator's `PerceptionFailed` or `ReasonerFailed` event with
+//! the exception's type and message.
+//!
+//! The Rust side can be used on its own to check shapes before calling in:
+//!
+//! ```
+//! use _ssmg::convert::Layout;
+//! assert_eq!(Layout::Depth.size_of(&[480, 640, 1]), Ok((480, 640)));
+//! assert!(Layout::Rgb.size_of(&[480, 640]).is_err());
+//! ```
+
+// pyo3 extracts Python arguments into owned values (`PathBuf`, `Vec<String>`): a
+// pyfunction cannot take them by reference.
+#![allow(clippy::needless_pass_by_value)]
+
+pub mod convert;
+pub mod models;
+pub mod navigator;
+pub mod sim;
+pub mod tools;
+
+use pyo3::prelude::*;
+
+/// The OpenAI-compatible reasoner (vLLM, llama.cpp, Ollama, hosted endpoints), as a
+/// native model for `ssmg.Navigator(reasoner=...)`. The key is read from the
+/// environment variable named `api_key_env`, never passed in.
+#[pyfunction]
+#[pyo3(signature = (base_url, model, *, api_key_env=None, timeout_s=60.0))]
+fn vlm_reasoner(
+    base_url: String,
+    model: String,
+    api_key_env: Option<String>,
+    timeout_s: f64,
+) -> PyResult<models::NativeModel> {
+    use pyo3::exceptions::PyValueError;
+    if !(timeout_s.is_finite() && timeout_s > 0.0 && timeout_s <= 3600.0) {
+        return Err(PyValueError::new_err(format!(
+            "timeout_s {timeout_s} is not above 0 and at most 3600"
+        )));
+    }
+    let config = ssmg_vlm::OpenAiConfig {
+        base_url,
+        model,
+        api_key_env,
+        timeout: std::time::Duration::from_secs_f64(timeout_s),
+        ..ssmg_vlm::OpenAiConfig::default()
+    };
+    let client =
+        ssmg_vlm::OpenAiClient::new(config).map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let reasoner = ssmg_vlm::VlmReasoner::new(client, ssmg_vlm::ReasonerConfig::default())
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    Ok(models::NativeModel::new(models::Native::Reasoner(
+        Box::new(reasoner),
+    )))
+}
+
+/// The pose of a camera's optical frame (z forward, x right, y down) on a ground robot
+/// at `(x_m, y_m)` heading `yaw_rad`, `height_m` up, tilted down by `pitch_rad`: a 4 x 4
+/// array, the `world_from_camera` that `Navigator.step` takes.
+#[pyfunction]
+#[pyo3(signature = (x_m, y_m, yaw_rad, height_m, pitch_rad=0.0))]
+fn world_from_camera_on_base(
+    py: Python<'_>,
+    x_m: f64,
+    y_m: f64,
+    yaw_rad: f64,
+    height_m: f64,
+    pitch_rad: f64,
+) -> PyResult<Bound<'_, PyAny>> {
+    use numpy::{PyArray1, PyArrayMethods};
+    let pose = ssmg_map::world_from_camera_on_base([x_m, y_m], yaw_rad, height_m, pitch_rad);
+    let flat: Vec<f64> = convert::matrix_of(&pose)
+        .iter()
+        .flatten()
+        .copied()
+        .collect();
+    Ok(PyArray1::from_vec(py, flat).reshape([4, 4])?.into_any())
+}
+
+/// The native module.
+#[pymodule]
+fn _ssmg(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<navigator::PyNavigator>()?;
+    m.add_class::<navigator::PyGoal>()?;
+    m.add_class::<navigator::PyCommand>()?;
+    m.add_class::<navigator::PyMemory>()?;
+    m.add_class::<models::PyObservation>()?;
+    m.add_class::<models::NativeModel>()?;
+    m.add_class::<tools::PySkeleton>()?;
+    m.add_class::<tools::PyNode>()?;
+    m.add_class::<tools::PyEdge>()?;
+    m.add_class::<tools::PyOccupancyGrid>()?;
+    m.add_class::<tools::PyRosMap>()?;
+    m.add_function(wrap_pyfunction!(tools::skeleton, m)?)?;
+    m.add_function(wrap_pyfunction!(tools::plan, m)?)?;
+    m.add_function(wrap_pyfunction!(tools::load_ros_map, m)?)?;
+    m.add_function(wrap_pyfunction!(vlm_reasoner, m)?)?;
+    m.add_function(wrap_pyfunction!(world_from_camera_on_base, m)?)?;
+
+    let sim = PyModule::new(m.py(), "sim")?;
+    sim.add_class::<sim::PyWorld>()?;
+    sim.add_class::<sim::PyCamera>()?;
+    sim.add_class::<sim::PyBase>()?;
+    sim.add_class::<sim::PyFrame>()?;
+    sim.add_class::<sim::PyEpisode>()?;
+    sim.add_class::<sim::PyTaskGoal>()?;
+    sim.add_function(wrap_pyfunction!(sim::episode_seed, &sim)?)?;
+    sim.add_function(wrap_pyfunction!(sim::generate_episodes, &sim)?)?;
+    sim.add_function(wrap_pyfunction!(sim::load_episodes, &sim)?)?;
+    sim.add_function(wrap_pyfunction!(sim::run_episode, &sim)?)?;
+    m.add_submodule(&sim)?;
+    Ok(())
+}

@@ -1,0 +1,758 @@
+//! `ssmg.Navigator`, `ssmg.Goal`, `ssmg.Command` and the memory handle.
+
+use std::sync::Mutex;
+
+use pyo3::exceptions::{PyOSError, PyRuntimeError, PyTypeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+use ssmg_graph::Memory;
+use ssmg_map::{GridSpec, Observation, RgbImage};
+use ssmg_plan::LongHorizon;
+use ssmg_policy::{
+    Action, Command, Controller, DiscreteController, DriverObservation, Models, NavEvent, NavGoal,
+    Navigator, NavigatorConfig, PolicyError, PurePursuit, SubtaskEnd, Variant,
+};
+use ssmg_vlm::Goal;
+
+use crate::convert;
+use crate::models;
+
+/// A policy error as the Python exception that fits it.
+pub fn policy_err(e: &PolicyError) -> PyErr {
+    match e {
+        PolicyError::NoGoal => PyRuntimeError::new_err(e.to_string()),
+        PolicyError::Graph(ssmg_graph::GraphError::Io { .. }) => PyOSError::new_err(e.to_string()),
+        _ => PyValueError::new_err(e.to_string()),
+    }
+}
+
+/// What the robot is asked to find: an object category, a description of one instance,
+/// or a picture of one.
+#[pyclass(name = "Goal", module = "ssmg", frozen)]
+#[derive(Clone)]
+pub struct PyGoal {
+    pub(crate) inner: NavGoal,
+}
+
+#[pymethods]
+impl PyGoal {
+    /// Any instance of a category.
+    #[staticmethod]
+    fn object(category: String) -> PyResult<Self> {
+        check_category(&category)?;
+        Ok(Self {
+            inner: NavGoal::object(category),
+        })
+    }
+
+    /// One instance of `category`, described in words.
+    #[staticmethod]
+    fn description(category: String, text: String) -> PyResult<Self> {
+        check_category(&category)?;
+        Ok(Self {
+            inner: NavGoal {
+                goal: Goal::Description { text },
+                category,
+            },
+        })
+    }
+
+    /// One instance of `category`, shown in a picture `(H, W, 3) uint8`.
+    #[staticmethod]
+    #[pyo3(signature = (category, rgb, caption=None))]
+    fn image(category: String, rgb: &Bound<'_, PyAny>, caption: Option<String>) -> PyResult<Self> {
+        check_category(&category)?;
+        let image = convert::rgb(rgb, "rgb")?;
+        Ok(Self {
+            inner: NavGoal {
+                goal: Goal::Image {
+                    png: png_of(&image)?,
+                    caption,
+                },
+                category,
+            },
+        })
+    }
+
+    /// `object`, `description` or `image`.
+    #[getter]
+    fn kind(&self) -> &'static str {
+        match self.inner.goal {
+            Goal::Object { .. } => "object",
+            Goal::Description { .. } => "description",
+            Goal::Image { .. } => "image",
+        }
+    }
+
+    /// The target's category.
+    #[getter]
+    fn category(&self) -> &str {
+        &self.inner.category
+    }
+
+    /// The description of a description goal.
+    #[getter]
+    fn text(&self) -> Option<&str> {
+        match &self.inner.goal {
+            Goal::Description { text } => Some(text),
+            _ => None,
+        }
+    }
+
+    fn __eq__(&self, other: &Self) -> bool {
+        self.inner == other.inner
+    }
+
+    fn __repr__(&self) -> String {
+        match &self.inner.goal {
+            Goal::Object { category } => format!("Goal.object({category:?})"),
+            Goal::Description { text } => {
+                format!("Goal.description({:?}, {text:?})", self.inner.category)
+            }
+            Goal::Image { .. } => format!("Goal.image({:?}, ...)", self.inner.category),
+        }
+    }
+}
+
+fn check_category(category: &str) -> PyResult<()> {
+    if category.trim().is_empty() {
+        Err(PyValueError::new_err("category is empty"))
+    } else {
+        Ok(())
+    }
+}
+
+fn png_of(image: &RgbImage) -> PyResult<Vec<u8>> {
+    use image::ImageEncoder;
+    let mut png = Vec::new();
+    image::codecs::png::PngEncoder::new(&mut png)
+        .write_image(
+            image.data(),
+            image.width() as u32,
+            image.height() as u32,
+            image::ExtendedColorType::Rgb8,
+        )
+        .map_err(|e| PyValueError::new_err(format!("rgb: cannot encode: {e}")))?;
+    Ok(png)
+}
+
+/// A goal from Python: a `Goal`, or a plain string for an object goal.
+pub fn goal_of(obj: &Bound<'_, PyAny>) -> PyResult<NavGoal> {
+    if let Ok(g) = obj.cast::<PyGoal>() {
+        return Ok(g.get().inner.clone());
+    }
+    if let Ok(s) = obj.extract::<String>() {
+        check_category(&s)?;
+        return Ok(NavGoal::object(s));
+    }
+    Err(PyTypeError::new_err(format!(
+        "goal must be an ssmg.Goal or a category string, got {}",
+        obj.get_type().name()?
+    )))
+}
+
+/// The command for the base: `str()` of a discrete one is `stop`, `forward`,
+/// `turn_left` or `turn_right`; a velocity one carries `v_mps` and `w_radps`. `end` is
+/// set on the step that ends the subtask (`stopped` or `budget_exhausted`).
+#[pyclass(name = "Command", module = "ssmg", frozen)]
+#[derive(Clone)]
+pub struct PyCommand {
+    inner: Command,
+    end: Option<SubtaskEnd>,
+}
+
+const fn action_name(a: Action) -> &'static str {
+    match a {
+        Action::Stop => "stop",
+        Action::Forward => "forward",
+        Action::TurnLeft => "turn_left",
+        Action::TurnRight => "turn_right",
+    }
+}
+
+/// A discrete action from its name.
+pub fn action_of(name: &str) -> PyResult<Action> {
+    Ok(match name {
+        "stop" => Action::Stop,
+        "forward" | "move_forward" => Action::Forward,
+        "turn_left" => Action::TurnLeft,
+        "turn_right" => Action::TurnRight,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "unknown action {other:?} (stop, forward, turn_left, turn_right)"
+            )));
+        }
+    })
+}
+
+impl PyCommand {
+    /// The command the Rust side holds.
+    pub const fn command(&self) -> Command {
+        self.inner
+    }
+}
+
+#[pymethods]
+impl PyCommand {
+    /// The discrete action's name, or `None` for a velocity.
+    #[getter]
+    fn action(&self) -> Option<&'static str> {
+        match self.inner {
+            Command::Discrete(a) => Some(action_name(a)),
+            Command::Velocity(_) => None,
+        }
+    }
+
+    /// Habitat's number of the action (stop 0, `move_forward` 1, `turn_left` 2,
+    /// `turn_right` 3), or `None` for a velocity.
+    #[getter]
+    fn habitat_action(&self) -> Option<u8> {
+        match self.inner {
+            Command::Discrete(Action::Stop) => Some(0),
+            Command::Discrete(Action::Forward) => Some(1),
+            Command::Discrete(Action::TurnLeft) => Some(2),
+            Command::Discrete(Action::TurnRight) => Some(3),
+            Command::Velocity(_) => None,
+        }
+    }
+
+    /// Forward speed of a velocity command, m/s (`None` for a discrete one).
+    #[getter]
+    fn v_mps(&self) -> Option<f64> {
+        match self.inner {
+            Command::Velocity(v) => Some(v.v_mps),
+            Command::Discrete(_) => None,
+        }
+    }
+
+    /// Turn rate of a velocity command, rad/s counter-clockwise.
+    #[getter]
+    fn w_radps(&self) -> Option<f64> {
+        match self.inner {
+            Command::Velocity(v) => Some(v.w_radps),
+            Command::Discrete(_) => None,
+        }
+    }
+
+    /// Whether this ends the subtask.
+    #[getter]
+    fn is_stop(&self) -> bool {
+        self.inner.is_stop()
+    }
+
+    /// `stopped` or `budget_exhausted` on the step that ends the subtask, else `None`.
+    #[getter]
+    fn end(&self) -> Option<&'static str> {
+        self.end.map(|e| match e {
+            SubtaskEnd::Stopped => "stopped",
+            SubtaskEnd::BudgetExhausted => "budget_exhausted",
+        })
+    }
+
+    fn __str__(&self) -> String {
+        match self.inner {
+            Command::Discrete(a) => action_name(a).to_owned(),
+            Command::Velocity(v) => format!("velocity({:.3} m/s, {:.3} rad/s)", v.v_mps, v.w_radps),
+        }
+    }
+
+    fn __repr__(&self) -> String {
+        format!("Command({})", self.__str__())
+    }
+
+    fn __eq__(&self, other: &Bound<'_, PyAny>) -> bool {
+        if let Ok(s) = other.extract::<String>() {
+            return self.__str__() == s;
+        }
+        other
+            .cast::<Self>()
+            .is_ok_and(|c| c.get().inner == self.inner)
+    }
+}
+
+/// The navigator's tunables a Python caller may set, with the camera and grid.
+#[derive(Debug, Clone, Copy)]
+pub struct Settings {
+    /// The navigator's parameters.
+    pub config: NavigatorConfig,
+    /// Horizontal field of view for frames given without intrinsics, degrees.
+    pub hfov_deg: f64,
+    /// Map cell size, metres.
+    pub resolution_m: f64,
+    /// Whether commands are velocities (pure pursuit) rather than discrete actions.
+    pub velocity: bool,
+}
+
+/// Reads a config dict: every key must be known and of the right type.
+pub fn settings(config: Option<&Bound<'_, PyDict>>, variant: &str) -> PyResult<Settings> {
+    let variant = Variant::by_name(variant).ok_or_else(|| {
+        let names: Vec<&str> = Variant::NAMED.iter().map(|(n, _)| *n).collect();
+        PyValueError::new_err(format!(
+            "unknown variant {variant:?} ({})",
+            names.join(", ")
+        ))
+    })?;
+    let mut s = Settings {
+        config: NavigatorConfig {
+            variant,
+            ..NavigatorConfig::default()
+        },
+        hfov_deg: 79.0,
+        resolution_m: 0.05,
+        velocity: false,
+    };
+    let Some(config) = config else {
+        return Ok(s);
+    };
+    for (k, v) in config.iter() {
+        let key: String = k.extract()?;
+        let bad = |want: &str| PyTypeError::new_err(format!("config[{key:?}] must be {want}"));
+        let f = || v.extract::<f64>().map_err(|_| bad("a number"));
+        let u = || {
+            v.extract::<u32>()
+                .map_err(|_| bad("a non-negative integer"))
+        };
+        let b = || v.extract::<bool>().map_err(|_| bad("a bool"));
+        let c = &mut s.config;
+        match key.as_str() {
+            "step_budget" => c.step_budget = u()?,
+            "stop_distance_m" => c.stop_distance_m = f()?,
+            "reach_distance_m" => c.reach_distance_m = f()?,
+            "lookahead_m" => c.lookahead_m = f()?,
+            "frontier_min_cells" => c.frontier_min_cells = u()? as usize,
+            "max_frontier_candidates" => c.max_frontier_candidates = u()? as usize,
+            "value_tau" => c.value_tau = f()?,
+            "belief_tau" => c.belief_tau = f()?,
+            "spin_turns" => c.spin_turns = u()?,
+            "stuck_steps" => c.stuck_steps = u()?,
+            "progress_m" => c.progress_m = f()?,
+            "graph_refresh_steps" => c.graph_refresh_steps = u()?,
+            "max_verifications_per_step" => c.max_verifications_per_step = u()? as usize,
+            "verify_object_goals" => c.verify_object_goals = b()?,
+            "min_verify_confidence" => c.min_verify_confidence = f()?,
+            "node_pictures" => c.node_pictures = b()?,
+            "hfov_deg" => s.hfov_deg = f()?,
+            "resolution_m" => s.resolution_m = f()?,
+            "control" => {
+                s.velocity = match v.extract::<String>().map_err(|_| bad("a str"))?.as_str() {
+                    "discrete" => false,
+                    "velocity" => true,
+                    other => {
+                        return Err(PyValueError::new_err(format!(
+                            "config[\"control\"] {other:?}: discrete or velocity"
+                        )));
+                    }
+                };
+            }
+            // Keys the Habitat agent reads; the navigator ignores them.
+            "camera_height_m" | "min_depth_m" | "max_depth_m" | "agent_radius_m"
+            | "normalize_depth" | "bounds" => {}
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "unknown config key {other:?} (see ssmg.Navigator's documentation)"
+                )));
+            }
+        }
+    }
+    if !(s.hfov_deg.is_finite() && s.hfov_deg > 1.0 && s.hfov_deg < 179.0) {
+        return Err(PyValueError::new_err(format!(
+            "config[\"hfov_deg\"] {} is not between 1 and 179",
+            s.hfov_deg
+        )));
+    }
+    if !(s.resolution_m.is_finite() && (0.01..=1.0).contains(&s.resolution_m)) {
+        return Err(PyValueError::new_err(format!(
+            "config[\"resolution_m\"] {} is not between 0.01 and 1",
+            s.resolution_m
+        )));
+    }
+    s.config.validate().map_err(|e| policy_err(&e))?;
+    Ok(s)
+}
+
+/// The memory grid: `bounds` `(x_min, y_min, x_max, y_max)` metres if given (a building
+/// whose size is known), else 50 m square around the origin; it grows as needed.
+pub fn grid_of(bounds: Option<(f64, f64, f64, f64)>, resolution_m: f64) -> PyResult<GridSpec> {
+    let (x0, y0, x1, y1) = bounds.unwrap_or((-25.0, -25.0, 25.0, 25.0));
+    let ok = [x0, y0, x1, y1]
+        .iter()
+        .all(|v| v.is_finite() && v.abs() <= 1000.0);
+    if !ok || x1 <= x0 || y1 <= y0 {
+        return Err(PyValueError::new_err(format!(
+            "bounds ({x0}, {y0}, {x1}, {y1}) is not (x_min, y_min, x_max, y_max) within 1 km"
+        )));
+    }
+    // A whole number of cells up to rounding is that number, not one more.
+    let cells = |a: f64, b: f64| ((b - a) / resolution_m - 1e-6).ceil().max(1.0) as usize;
+    GridSpec::new(resolution_m, [x0, y0], cells(x0, x1), cells(y0, y1))
+        .map_err(|e| PyValueError::new_err(format!("bounds: {e}")))
+}
+
+/// The SSMG-Nav navigator. Give it a goal with `next_goal`, then call `step` with each
+/// RGB-D frame and pose until the command's `end` is set; memory is kept between goals.
+#[pyclass(name = "Navigator", module = "ssmg")]
+pub struct PyNavigator {
+    nav: Mutex<Navigator>,
+    hfov_deg: f64,
+}
+
+/// The models of a navigator from its keyword arguments.
+fn models_of(kwargs: &ModelArgs<'_, '_>) -> PyResult<Models> {
+    Ok(Models {
+        detector: models::detector(kwargs.detector)?,
+        scorer: models::scorer(kwargs.scorer)?,
+        captioner: models::captioner(kwargs.captioner)?,
+        reasoner: models::reasoner(kwargs.reasoner, kwargs.chat_model)?,
+    })
+}
+
+struct ModelArgs<'a, 'py> {
+    detector: Option<&'a Bound<'py, PyAny>>,
+    captioner: Option<&'a Bound<'py, PyAny>>,
+    scorer: Option<&'a Bound<'py, PyAny>>,
+    reasoner: Option<&'a Bound<'py, PyAny>>,
+    chat_model: Option<&'a Bound<'py, PyAny>>,
+}
+
+fn controller(s: &Settings) -> Box<dyn Controller + Send> {
+    if s.velocity {
+        Box::new(PurePursuit::default())
+    } else {
+        Box::new(DiscreteController::default())
+    }
+}
+
+impl PyNavigator {
+    fn build(s: &Settings, memory: Memory, models: &ModelArgs<'_, '_>) -> PyResult<Self> {
+        let nav = Navigator::with_memory(
+            s.config,
+            memory,
+            models_of(models)?,
+            controller(s),
+            Box::new(LongHorizon::default()),
+        )
+        .map_err(|e| policy_err(&e))?;
+        Ok(Self {
+            nav: Mutex::new(nav),
+            hfov_deg: s.hfov_deg,
+        })
+    }
+
+    fn lock(&self) -> PyResult<std::sync::MutexGuard<'_, Navigator>> {
+        self.nav
+            .lock()
+            .map_err(|_| PyRuntimeError::new_err("the navigator failed in an earlier call"))
+    }
+}
+
+#[pymethods]
+impl PyNavigator {
+    #[new]
+    #[pyo3(signature = (config=None, *, variant="ssmg-lhp", detector=None, captioner=None,
+                        scorer=None, reasoner=None, chat_model=None, bounds=None))]
+    #[allow(clippy::too_many_arguments)] // Python keyword arguments, one per model.
+    fn new(
+        config: Option<&Bound<'_, PyDict>>,
+        variant: &str,
+        detector: Option<&Bound<'_, PyAny>>,
+        captioner: Option<&Bound<'_, PyAny>>,
+        scorer: Option<&Bound<'_, PyAny>>,
+        reasoner: Option<&Bound<'_, PyAny>>,
+        chat_model: Option<&Bound<'_, PyAny>>,
+        bounds: Option<(f64, f64, f64, f64)>,
+    ) -> PyResult<Self> {
+        let s = settings(config, variant)?;
+        let memory = Memory::new(grid_of(bounds, s.resolution_m)?, s.config.memory)
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let models = ModelArgs {
+            detector,
+            captioner,
+            scorer,
+            reasoner,
+            chat_model,
+        };
+        Self::build(&s, memory, &models)
+    }
+
+    /// A navigator that starts from a saved memory (`memory.save(path)`).
+    #[staticmethod]
+    #[pyo3(signature = (path, config=None, *, variant="ssmg-lhp", detector=None,
+                        captioner=None, scorer=None, reasoner=None, chat_model=None))]
+    #[allow(clippy::too_many_arguments)] // As `Navigator(...)`, with the path.
+    fn load(
+        py: Python<'_>,
+        path: std::path::PathBuf,
+        config: Option<&Bound<'_, PyDict>>,
+        variant: &str,
+        detector: Option<&Bound<'_, PyAny>>,
+        captioner: Option<&Bound<'_, PyAny>>,
+        scorer: Option<&Bound<'_, PyAny>>,
+        reasoner: Option<&Bound<'_, PyAny>>,
+        chat_model: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let s = settings(config, variant)?;
+        let memory = py.detach(|| Memory::load(&path)).map_err(|e| match e {
+            ssmg_graph::GraphError::Io { .. } => PyOSError::new_err(e.to_string()),
+            _ => PyValueError::new_err(e.to_string()),
+        })?;
+        let models = ModelArgs {
+            detector,
+            captioner,
+            scorer,
+            reasoner,
+            chat_model,
+        };
+        Self::build(&s, memory, &models)
+    }
+
+    /// Forgets everything (a new building, a new episode): an empty memory over `bounds`
+    /// (as at construction). The models and the configuration stay.
+    #[pyo3(signature = (bounds=None))]
+    fn clear_memory(&self, bounds: Option<(f64, f64, f64, f64)>) -> PyResult<()> {
+        let mut nav = self.lock()?;
+        let spec = grid_of(bounds, nav.memory().occupancy().spec().resolution_m())?;
+        let memory = Memory::new(spec, nav.config().memory)
+            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        *nav.memory_mut() = memory;
+        Ok(())
+    }
+
+    /// Starts a subtask: a `Goal`, or a category string for an object goal.
+    fn next_goal(&self, goal: &Bound<'_, PyAny>) -> PyResult<()> {
+        let goal = goal_of(goal)?;
+        self.lock()?.next_goal(goal).map_err(|e| policy_err(&e))
+    }
+
+    /// One step: colour `(H, W, 3) uint8`, depth `(H, W)` or `(H, W, 1) float32` metres,
+    /// `world_from_camera` 4 x 4 (optical frame: z forward, x right, y down), and the
+    /// base pose `(x_m, y_m, yaw_rad)`; `intrinsics` `(fx, fy, cx, cy)` in pixels, or
+    /// the config's field of view. Returns the command.
+    #[pyo3(signature = (rgb, depth, world_from_camera, base_pose, intrinsics=None))]
+    fn step(
+        &self,
+        py: Python<'_>,
+        rgb: &Bound<'_, PyAny>,
+        depth: &Bound<'_, PyAny>,
+        world_from_camera: &Bound<'_, PyAny>,
+        base_pose: &Bound<'_, PyAny>,
+        intrinsics: Option<(f32, f32, f32, f32)>,
+    ) -> PyResult<PyCommand> {
+        let rgb = convert::rgb(rgb, "rgb")?;
+        let frame = convert::depth_frame(depth, world_from_camera, intrinsics, self.hfov_deg)?;
+        let depth = frame.depth();
+        if (rgb.width(), rgb.height()) != (depth.width(), depth.height()) {
+            return Err(PyValueError::new_err(format!(
+                "rgb is {} x {} pixels, depth {} x {}: they must agree",
+                rgb.width(),
+                rgb.height(),
+                depth.width(),
+                depth.height()
+            )));
+        }
+        let base = convert::pose2(base_pose, "base_pose")?;
+        let obs = DriverObservation {
+            observation: Observation { rgb, frame },
+            base_in_world: base,
+        };
+        let mut guard = self.lock()?;
+        let nav = &mut *guard;
+        let out = py
+            .detach(move || nav.step(&obs))
+            .map_err(|e| policy_err(&e))?;
+        Ok(PyCommand {
+            inner: out.command,
+            end: out.end,
+        })
+    }
+
+    /// The events since the last call: dicts with `kind` (`stage`, `recovery`, `belief`,
+    /// `verification`), `step`, a readable `detail`, and the kind's fields.
+    fn events<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
+        let events = self.lock()?.take_events();
+        let out = PyList::empty(py);
+        for e in &events {
+            out.append(event_dict(py, e)?)?;
+        }
+        Ok(out)
+    }
+
+    /// The stage: `idle`, `retrieval`, `exploring`, `revisiting`, `waypoint`, `done`.
+    #[getter]
+    fn stage(&self) -> PyResult<String> {
+        Ok(stage_name(self.lock()?.stage()))
+    }
+
+    /// Steps of the current subtask.
+    #[getter]
+    fn steps(&self) -> PyResult<u32> {
+        Ok(self.lock()?.steps())
+    }
+
+    /// Questions put to the reasoner in the current subtask.
+    #[getter]
+    fn reasoner_calls(&self) -> PyResult<u32> {
+        Ok(self.lock()?.reasoner_calls())
+    }
+
+    /// The memory: maps, skeleton, objects; `save(path)`.
+    #[getter]
+    fn memory(slf: Bound<'_, Self>) -> PyMemory {
+        PyMemory { nav: slf.unbind() }
+    }
+
+    fn __repr__(&self) -> PyResult<String> {
+        let nav = self.lock()?;
+        Ok(format!(
+            "Navigator(stage={}, steps={})",
+            stage_name(nav.stage()),
+            nav.steps()
+        ))
+    }
+}
+
+fn stage_name(stage: ssmg_policy::Stage) -> String {
+    format!("{stage:?}").to_lowercase()
+}
+
+fn event_dict<'py>(py: Python<'py>, e: &NavEvent) -> PyResult<Bound<'py, PyDict>> {
+    let d = PyDict::new(py);
+    match e {
+        NavEvent::Stage {
+            step,
+            from,
+            to,
+            reason,
+            target,
+        } => {
+            d.set_item("kind", "stage")?;
+            d.set_item("step", step)?;
+            d.set_item("from", stage_name(*from))?;
+            d.set_item("to", stage_name(*to))?;
+            d.set_item("reason", reason.tag())?;
+            d.set_item("target", target.map(|t| format!("{t:?}")))?;
+            d.set_item(
+                "detail",
+                format!("{} -> {}: {reason}", stage_name(*from), stage_name(*to)),
+            )?;
+        }
+        NavEvent::Recovery {
+            step,
+            kind,
+            target,
+            detail,
+        } => {
+            d.set_item("kind", "recovery")?;
+            d.set_item("step", step)?;
+            d.set_item("recovery", format!("{kind:?}"))?;
+            d.set_item("target", target.map(|t| format!("{t:?}")))?;
+            d.set_item("detail", detail.to_string())?;
+        }
+        NavEvent::Belief {
+            step,
+            node,
+            value,
+            reason,
+            source,
+        } => {
+            d.set_item("kind", "belief")?;
+            d.set_item("step", step)?;
+            d.set_item("node", node.0)?;
+            d.set_item("value", value)?;
+            let source = source.map_or_else(|| "value_map".to_owned(), |s| s.to_string());
+            d.set_item("source", &source)?;
+            d.set_item(
+                "detail",
+                format!("node {node}: {value:.2} ({source}) {reason}"),
+            )?;
+        }
+        NavEvent::Verification {
+            step,
+            object,
+            is_target,
+            confidence,
+        } => {
+            d.set_item("kind", "verification")?;
+            d.set_item("step", step)?;
+            d.set_item("object", object.0)?;
+            d.set_item("is_target", is_target)?;
+            d.set_item("confidence", confidence)?;
+            let verdict = if *is_target { "is" } else { "is not" };
+            d.set_item(
+                "detail",
+                format!("object {} {verdict} the target ({confidence:.2})", object.0),
+            )?;
+        }
+    }
+    Ok(d)
+}
+
+/// A navigator's memory: the occupancy, skeleton and objects it has built.
+#[pyclass(name = "Memory", module = "ssmg", frozen)]
+pub struct PyMemory {
+    nav: Py<PyNavigator>,
+}
+
+impl PyMemory {
+    fn with<R>(&self, py: Python<'_>, f: impl FnOnce(&Memory) -> R) -> PyResult<R> {
+        let nav = self.nav.bind(py).borrow();
+        let guard = nav.lock()?;
+        Ok(f(guard.memory()))
+    }
+}
+
+#[pymethods]
+impl PyMemory {
+    /// Writes the memory to a file (versioned, checked on load).
+    fn save(&self, py: Python<'_>, path: std::path::PathBuf) -> PyResult<()> {
+        self.with(py, |m| m.save(&path))?
+            .map_err(|e| PyOSError::new_err(e.to_string()))
+    }
+
+    /// Skeleton nodes of the memory graph.
+    #[getter]
+    fn node_count(&self, py: Python<'_>) -> PyResult<usize> {
+        self.with(py, |m| {
+            m.skeleton()
+                .map_or(0, ssmg_skeleton::SkeletonGraph::node_count)
+        })
+    }
+
+    /// Objects in the object map: dicts with `id`, `category`, `x_m`, `y_m`.
+    #[getter]
+    fn objects<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
+        let objects: Vec<(u32, String, f64, f64)> = self.with(py, |m| {
+            m.objects()
+                .iter()
+                .map(|o| {
+                    let c = o.centroid_xy();
+                    (o.id().0, o.category().to_owned(), c.x, c.y)
+                })
+                .collect()
+        })?;
+        let out = PyList::empty(py);
+        for (id, category, x, y) in objects {
+            let d = PyDict::new(py);
+            d.set_item("id", id)?;
+            d.set_item("category", category)?;
+            d.set_item("x_m", x)?;
+            d.set_item("y_m", y)?;
+            out.append(d)?;
+        }
+        Ok(out)
+    }
+
+    /// Cells of the occupancy grid that are free, occupied, unknown.
+    #[getter]
+    fn cell_counts(&self, py: Python<'_>) -> PyResult<(usize, usize, usize)> {
+        use ssmg_map::CellState;
+        self.with(py, |m| {
+            let states = m.occupancy().state_grid();
+            let n = |s| states.data().iter().filter(|&&c| c == s).count();
+            (
+                n(CellState::Free),
+                n(CellState::Occupied),
+                n(CellState::Unknown),
+            )
+        })
+    }
+}
