@@ -234,7 +234,7 @@ fn bench_map_prints_frames_and_the_median() {
 
 #[test]
 fn every_subcommand_has_help_with_an_example() {
-    for cmd in ["demo", "skeleton", "plan", "vlm-check", "bench"] {
+    for cmd in ["demo", "skeleton", "plan", "vlm-check", "bench", "replay"] {
         let out = ssmg(&[cmd, "--help"]);
         assert!(out.status.success(), "{cmd}");
         assert!(
@@ -844,4 +844,59 @@ fn regression_a_model_server_that_is_not_there_is_found_before_the_episode() {
             assert!(!dir.exists(), "{cmd} {url} wrote before failing");
         }
     }
+}
+
+#[test]
+fn replay_of_what_is_not_a_bag_exits_2_with_one_line_and_writes_nothing() {
+    let dir = std::env::temp_dir().join(format!("ssmg-cli-replay-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let not_bag = dir.join("notes.mcap");
+    std::fs::write(&not_bag, b"hello").unwrap();
+    let out_dir = dir.join("out");
+    let bad_config = dir.join("bad.yaml");
+    std::fs::write(&bad_config, "colour: /camera/rgb\n").unwrap();
+    let cases: [(Vec<&str>, &str); 4] = [
+        (vec!["replay", "/nonexistent/bag"], "no such bag"),
+        (
+            vec![
+                "replay",
+                not_bag.to_str().unwrap(),
+                "--out",
+                out_dir.to_str().unwrap(),
+            ],
+            "not an MCAP file",
+        ),
+        (
+            vec![
+                "replay",
+                not_bag.to_str().unwrap(),
+                "--config",
+                bad_config.to_str().unwrap(),
+            ],
+            "not a replay config",
+        ),
+        (
+            vec![
+                "replay",
+                not_bag.to_str().unwrap(),
+                "--out",
+                not_bag.to_str().unwrap(),
+            ],
+            "is a file",
+        ),
+    ];
+    for (args, want) in cases {
+        let out = ssmg(&args);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(want), "{args:?}: {err}");
+        assert_eq!(err.trim_end().lines().count(), 1, "{args:?}: {err}");
+    }
+    // Nothing half-written is left where the outputs go.
+    let left: Vec<_> = std::fs::read_dir(&out_dir)
+        .map(Iterator::count)
+        .into_iter()
+        .collect();
+    assert!(left.iter().all(|&n| n == 0), "{left:?}");
+    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -15,6 +15,7 @@ use std::path::Path;
 use base64::Engine as _;
 use nalgebra::Point2;
 use serde_json::{Value, json};
+use ssmg_graph::Memory;
 use ssmg_map::{CellState, Grid};
 use ssmg_policy::{NavEvent, Navigator, Pose2, StepOutcome};
 
@@ -297,20 +298,16 @@ impl McapLog {
         })
     }
 
+    /// Writes a memory built elsewhere (a replayed bag): its occupancy grid, skeleton,
+    /// nodes and objects, stamped at the log's current step.
+    pub fn write_memory(&mut self, memory: &Memory) {
+        self.occupancy(memory);
+        self.memory(memory);
+    }
+
     fn maps(&mut self, nav: &Navigator) {
+        self.occupancy(nav.memory());
         let occ = nav.memory().occupancy();
-        let states: Grid<CellState> = occ.state_grid();
-        let data: Vec<u8> = states
-            .data()
-            .iter()
-            .map(|s| match s {
-                CellState::Free => 0,
-                CellState::Occupied => 100,
-                CellState::Unknown => 255,
-            })
-            .collect();
-        let msg = self.grid_msg(occ.spec(), "occupancy", 1, 1, data);
-        self.send("/map/occupancy", &msg);
         let spec = *occ.spec();
         let value = nav.value_map();
         let data: Vec<u8> = (0..spec.len())
@@ -325,9 +322,24 @@ impl McapLog {
         self.send("/map/value", &msg);
     }
 
-    fn memory(&mut self, nav: &Navigator) {
+    fn occupancy(&mut self, memory: &Memory) {
+        let occ = memory.occupancy();
+        let states: Grid<CellState> = occ.state_grid();
+        let data: Vec<u8> = states
+            .data()
+            .iter()
+            .map(|s| match s {
+                CellState::Free => 0,
+                CellState::Occupied => 100,
+                CellState::Unknown => 255,
+            })
+            .collect();
+        let msg = self.grid_msg(occ.spec(), "occupancy", 1, 1, data);
+        self.send("/map/occupancy", &msg);
+    }
+
+    fn memory(&mut self, mem: &Memory) {
         let ns = self.step * STEP_NS;
-        let mem = nav.memory();
         let mut segs = Vec::new();
         if let Some(sk) = mem.skeleton() {
             for e in sk.edges() {
@@ -533,14 +545,14 @@ impl EpisodeObserver for McapLog {
         }
         if self.step % self.every == 1 {
             self.maps(nav);
-            self.memory(nav);
+            self.memory(nav.memory());
         }
         self.plan(nav, base.pose().position());
     }
 
     fn subtask_ended(&mut self, r: &SubtaskRecord, nav: &Navigator, _base: &SimBase) {
         self.maps(nav);
-        self.memory(nav);
+        self.memory(nav.memory());
         let line = format!(
             "subtask {} {}: {} steps, {:.1} m, SPL {:.2}, {} VLM calls",
             r.index + 1,

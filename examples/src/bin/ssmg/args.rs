@@ -51,6 +51,12 @@ pub enum Command {
         after_help = "Example:\n  ssmg skeleton --map ../shared/floorplans/ros_maps/willow_full_0.05.yaml --out willow.png --reps 10 --json"
     )]
     Skeleton(SkeletonArgs),
+    /// Build a memory (maps, skeleton, memory graph) from a rosbag2 bag of RGB-D frames and
+    /// transforms.
+    #[command(
+        after_help = "BAG is a rosbag2 folder (metadata.yaml and .mcap files) or one .mcap file. Writes\nssmg-replay.memory, ssmg-replay.png and ssmg-replay.mcap into --out (default: the current folder).\n\nA config file (YAML) may set any of: color, depth, camera_info, tf, tf_static, fixed_frame,\nbase_frame, sync_tolerance_s, tf_tolerance_s. Defaults:\n  color: /camera/color/image_raw\n  depth: /camera/depth/image_raw\n  camera_info: /camera/color/camera_info\n  tf: /tf\n  tf_static: /tf_static\n  fixed_frame: odom\n  base_frame: base_link\n  sync_tolerance_s: 0.05\n  tf_tolerance_s: 0.1\n\nExample:\n  ssmg replay my_run/ --depth /camera/aligned_depth_to_color/image_raw --out mem --json"
+    )]
+    Replay(ReplayArgs),
 }
 
 /// Which reasoner answers the navigator's questions.
@@ -399,6 +405,37 @@ pub struct PlanArgs {
     /// The problem, as JSON.
     #[arg(long)]
     pub input: PathBuf,
+    /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `ssmg replay`.
+#[derive(Debug, Clone, Args)]
+pub struct ReplayArgs {
+    /// The bag: a rosbag2 folder or one .mcap file.
+    pub bag: PathBuf,
+    /// Topics, frames and tolerances (YAML; see below).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// Where the outputs go (a folder).
+    #[arg(long)]
+    pub out: Option<PathBuf>,
+    /// The colour image topic.
+    #[arg(long)]
+    pub color: Option<String>,
+    /// The depth image topic (registered to colour).
+    #[arg(long)]
+    pub depth: Option<String>,
+    /// The colour camera's info topic.
+    #[arg(long)]
+    pub camera_info: Option<String>,
+    /// The frame the map is built in.
+    #[arg(long)]
+    pub fixed_frame: Option<String>,
+    /// The robot's base frame.
+    #[arg(long)]
+    pub base_frame: Option<String>,
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,

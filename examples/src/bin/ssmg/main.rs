@@ -16,6 +16,7 @@ mod args;
 mod demo;
 mod eval;
 mod partial;
+mod replay;
 mod tools;
 
 use args::{Cli, Command};
@@ -52,6 +53,7 @@ fn main() -> ExitCode {
         Command::Bench(a) => demo::bench(a),
         Command::Eval(a) => eval::run(a),
         Command::VlmCheck(a) => tools::vlm_check(a),
+        Command::Replay(a) => replay::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -1,0 +1,250 @@
+//! ROS messages to ssmg's types and back, checked: an encoding ssmg does not read, or a
+//! size that disagrees with the data, is an error that names it, never a panic.
+
+use nalgebra::{Isometry3, Quaternion as NQuaternion, Translation3, UnitQuaternion};
+use ssmg_map::{DepthImage, PinholeIntrinsics, RgbImage};
+
+use crate::msg::{CameraInfo, Image, Quaternion, Transform, Vector3};
+
+/// Checks that an image's rows hold `bytes_per_pixel` per pixel and that its data is
+/// `step * height` bytes; returns `(width, height, step)`.
+fn layout(img: &Image, bytes_per_pixel: usize) -> Result<(usize, usize, usize), String> {
+    let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
+    if w == 0 || h == 0 {
+        return Err(format!("an empty {w} x {h} image"));
+    }
+    if w > 16_384 || h > 16_384 {
+        return Err(format!("{w} x {h} is larger than 16384 on a side"));
+    }
+    if step < w * bytes_per_pixel {
+        return Err(format!(
+            "step {step} is shorter than a row of {w} {} pixels",
+            img.encoding
+        ));
+    }
+    if img.data.0.len() != step * h {
+        return Err(format!(
+            "{} bytes of data, expected step {step} x height {h} = {}",
+            img.data.0.len(),
+            step * h
+        ));
+    }
+    Ok((w, h, step))
+}
+
+/// A colour image from `rgb8`, `bgr8`, `rgba8` or `bgra8`.
+pub fn rgb_of(img: &Image) -> Result<RgbImage, String> {
+    let (bpp, swap) = match img.encoding.as_str() {
+        "rgb8" => (3, false),
+        "bgr8" => (3, true),
+        "rgba8" => (4, false),
+        "bgra8" => (4, true),
+        other => {
+            return Err(format!(
+                "colour encoding {other:?} is not read (rgb8, bgr8, rgba8, bgra8)"
+            ));
+        }
+    };
+    let (w, h, step) = layout(img, bpp)?;
+    let mut out = Vec::with_capacity(w * h * 3);
+    for row in img.data.0.chunks_exact(step) {
+        for px in row[..w * bpp].chunks_exact(bpp) {
+            if swap {
+                out.extend_from_slice(&[px[2], px[1], px[0]]);
+            } else {
+                out.extend_from_slice(&px[..3]);
+            }
+        }
+    }
+    RgbImage::new(w, h, out).map_err(|e| e.to_string())
+}
+
+/// Depth in metres from `16UC1` (millimetres; 0 is no reading) or `32FC1` (metres).
+/// No reading becomes NaN, which the maps skip.
+pub fn depth_of(img: &Image) -> Result<DepthImage, String> {
+    let big = img.is_bigendian != 0;
+    let (w, h, step, data) = match img.encoding.as_str() {
+        "16UC1" | "mono16" => {
+            let (w, h, step) = layout(img, 2)?;
+            let mut out = Vec::with_capacity(w * h);
+            for row in img.data.0.chunks_exact(step) {
+                for px in row[..w * 2].chunks_exact(2) {
+                    let mm = if big {
+                        u16::from_be_bytes([px[0], px[1]])
+                    } else {
+                        u16::from_le_bytes([px[0], px[1]])
+                    };
+                    out.push(if mm == 0 {
+                        f32::NAN
+                    } else {
+                        f32::from(mm) * 1e-3
+                    });
+                }
+            }
+            (w, h, step, out)
+        }
+        "32FC1" => {
+            let (w, h, step) = layout(img, 4)?;
+            let mut out = Vec::with_capacity(w * h);
+            for row in img.data.0.chunks_exact(step) {
+                for px in row[..w * 4].chunks_exact(4) {
+                    let b = [px[0], px[1], px[2], px[3]];
+                    let d = if big {
+                        f32::from_be_bytes(b)
+                    } else {
+                        f32::from_le_bytes(b)
+                    };
+                    out.push(if d > 0.0 { d } else { f32::NAN });
+                }
+            }
+            (w, h, step, out)
+        }
+        other => {
+            return Err(format!(
+                "depth encoding {other:?} is not read (16UC1 millimetres, 32FC1 metres)"
+            ));
+        }
+    };
+    let _ = step;
+    DepthImage::new(w, h, data).map_err(|e| e.to_string())
+}
+
+/// The pinhole model of a camera info (its `k` matrix; distortion is not undone).
+pub fn intrinsics_of(info: &CameraInfo) -> Result<PinholeIntrinsics, String> {
+    let k = &info.k;
+    PinholeIntrinsics::new(
+        k[0] as f32,
+        k[4] as f32,
+        k[2] as f32,
+        k[5] as f32,
+        info.width as usize,
+        info.height as usize,
+    )
+    .map_err(|e| format!("camera info: {e}"))
+}
+
+/// A rigid transform from a ROS transform; its quaternion is normalised, and a
+/// non-finite value or a zero quaternion is an error.
+pub fn isometry_of(t: &Transform) -> Result<Isometry3<f64>, String> {
+    let (v, q) = (&t.translation, &t.rotation);
+    let all = [v.x, v.y, v.z, q.x, q.y, q.z, q.w];
+    if all.iter().any(|x| !x.is_finite()) {
+        return Err("a transform value is not finite".into());
+    }
+    let nq = NQuaternion::new(q.w, q.x, q.y, q.z);
+    if nq.norm() < 1e-9 {
+        return Err("a zero quaternion".into());
+    }
+    Ok(Isometry3::from_parts(
+        Translation3::new(v.x, v.y, v.z),
+        UnitQuaternion::from_quaternion(nq),
+    ))
+}
+
+/// The ROS transform of a rigid transform.
+pub fn transform_of(iso: &Isometry3<f64>) -> Transform {
+    let t = iso.translation.vector;
+    let q = iso.rotation.quaternion();
+    Transform {
+        translation: Vector3 {
+            x: t.x,
+            y: t.y,
+            z: t.z,
+        },
+        rotation: Quaternion {
+            x: q.i,
+            y: q.j,
+            z: q.k,
+            w: q.w,
+        },
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+
+    use super::*;
+    use crate::msg::Bytes;
+
+    fn image(encoding: &str, w: u32, h: u32, step: u32, data: Vec<u8>) -> Image {
+        Image {
+            encoding: encoding.into(),
+            width: w,
+            height: h,
+            step,
+            data: Bytes(data),
+            ..Image::default()
+        }
+    }
+
+    #[test]
+    fn bgr_is_swapped_and_row_padding_skipped() {
+        // 2 x 1 pixels with 2 bytes of padding per row.
+        let img = image("bgr8", 2, 1, 8, vec![1, 2, 3, 4, 5, 6, 0, 0]);
+        assert_eq!(rgb_of(&img).unwrap().data(), &[3, 2, 1, 6, 5, 4]);
+    }
+
+    #[test]
+    fn millimetres_become_metres_and_zero_no_reading() {
+        let img = image("16UC1", 2, 1, 4, vec![0xe8, 0x03, 0, 0]);
+        let d = depth_of(&img).unwrap();
+        assert!((d.data()[0] - 1.0).abs() < 1e-6);
+        assert!(d.data()[1].is_nan());
+        let mut f = 2.5f32.to_le_bytes().to_vec();
+        f.extend(f32::NAN.to_le_bytes());
+        let d = depth_of(&image("32FC1", 2, 1, 8, f)).unwrap();
+        assert!((d.data()[0] - 2.5).abs() < f32::EPSILON);
+        assert!(d.data()[1].is_nan());
+    }
+
+    #[test]
+    fn regression_wrong_encodings_and_sizes_are_named() {
+        let e = rgb_of(&image("yuv422", 2, 1, 4, vec![0; 4])).unwrap_err();
+        assert!(e.contains("\"yuv422\" is not read"), "{e}");
+        let e = rgb_of(&image("rgb8", 2, 2, 6, vec![0; 11])).unwrap_err();
+        assert!(
+            e.contains("11 bytes of data, expected step 6 x height 2 = 12"),
+            "{e}"
+        );
+        let e = depth_of(&image("16UC1", 4, 1, 4, vec![0; 4])).unwrap_err();
+        assert!(e.contains("step 4 is shorter"), "{e}");
+        assert!(
+            depth_of(&image("32FC1", 0, 1, 0, vec![]))
+                .unwrap_err()
+                .contains("empty")
+        );
+        let e = depth_of(&image("rgb8", 1, 1, 3, vec![0; 3])).unwrap_err();
+        assert!(e.contains("depth encoding"), "{e}");
+    }
+
+    #[test]
+    fn a_transform_round_trips_and_garbage_is_refused() {
+        let iso = ssmg_map::world_from_camera_on_base([1.0, 2.0], 0.3, 1.31, 0.1);
+        let back = isometry_of(&transform_of(&iso)).unwrap();
+        assert!((back.to_homogeneous() - iso.to_homogeneous()).abs().max() < 1e-12);
+        let mut t = transform_of(&iso);
+        t.rotation = Quaternion::default();
+        assert!(isometry_of(&t).unwrap_err().contains("zero quaternion"));
+        t.translation.x = f64::NAN;
+        assert!(isometry_of(&t).is_err());
+    }
+
+    proptest! {
+        #[test]
+        fn any_image_header_is_read_or_refused_never_a_panic(
+            w in 0u32..40, h in 0u32..40, step in 0u32..200, len in 0usize..2000,
+            enc in prop::sample::select(vec!["rgb8", "bgr8", "rgba8", "16UC1", "32FC1", "x"]),
+            big in any::<bool>(),
+        ) {
+            let mut img = image(enc, w, h, step, vec![7; len]);
+            img.is_bigendian = u8::from(big);
+            if let Ok(rgb) = rgb_of(&img) {
+                prop_assert_eq!(rgb.data().len(), (w * h * 3) as usize);
+            }
+            if let Ok(d) = depth_of(&img) {
+                prop_assert_eq!(d.data().len(), (w * h) as usize);
+            }
+        }
+    }
+}

@@ -1,0 +1,30 @@
+//! SSMG-Nav on ROS 2, in pure Rust: no ROS installation and no C library.
+//!
+//! - [`msg`]: the ROS 2 messages ssmg reads and writes (images, camera info, TF,
+//!   odometry, maps, paths, markers) with their plain-CDR encoding, byte for byte what
+//!   rosbag2 stores and DDS carries ([`msg::encode`], [`msg::decode`]).
+//! - [`convert`]: images to ssmg's colour and depth images (`rgb8`, `bgr8`, `16UC1`
+//!   millimetres, `32FC1` metres), camera info to intrinsics, TF to poses, checked.
+//! - [`tf`]: a transform buffer (static and timed transforms, chained lookups with a
+//!   loop and a missing link named).
+//! - [`replay`]: builds a memory (maps, skeleton, memory graph) from a rosbag2 MCAP bag,
+//!   colour, depth and pose paired by stamp.
+//!
+//! The live node (DDS topics through `ros2-client`) is not built yet: see
+//! `docs/ros2.md` for what is here and what is not.
+//!
+//! ```
+//! use ssmg_ros2::msg::{self, StringMsg};
+//! let bytes = msg::encode(&StringMsg { data: "chair".into() })?;
+//! assert_eq!(&bytes[..4], &msg::CDR_LE);
+//! assert_eq!(msg::decode::<StringMsg>(&bytes)?.data, "chair");
+//! # Ok::<(), ssmg_ros2::Ros2Error>(())
+//! ```
+
+pub mod convert;
+mod error;
+pub mod msg;
+pub mod replay;
+pub mod tf;
+
+pub use error::Ros2Error;

@@ -1,0 +1,547 @@
+//! Integration tests of `ssmg-ros2` against independent implementations: rosbags (a
+//! pure-Python rosbag reader and writer with its own CDR serialiser) for the wire
+//! format and for bags.
+//!
+//! The Python peers run from the interpreter in `SSMG_PYTHON`, else
+//! `target/py-venv/bin/python` (which `scripts/test` creates and fills); a missing peer
+//! fails the test with one line, it never passes silently.
+
+#![allow(clippy::unwrap_used, clippy::expect_used)]
+
+use std::io::Write;
+use std::path::PathBuf;
+use std::process::{Command, Stdio};
+
+use serde_json::{Value, json};
+use ssmg_ros2::msg::{self, *};
+
+fn workspace() -> PathBuf {
+    std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+/// The Python with the peers installed, or a one-line failure.
+fn python() -> PathBuf {
+    let p = std::env::var_os("SSMG_PYTHON").map_or_else(
+        || workspace().join("target/py-venv/bin/python"),
+        PathBuf::from,
+    );
+    let ok = Command::new(&p)
+        .args(["-c", "import rosbags"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(
+        ok,
+        "peer missing: {} cannot import rosbags (run scripts/test, or set SSMG_PYTHON)",
+        p.display()
+    );
+    p
+}
+
+/// Runs a peer script with JSON on stdin, returns its JSON.
+fn peer(script: &str, input: &Value) -> Value {
+    let mut child = Command::new(python())
+        .arg(workspace().join("ssmg-ros2/tests/peer").join(script))
+        .stdin(Stdio::piped())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap();
+    child
+        .stdin
+        .take()
+        .unwrap()
+        .write_all(input.to_string().as_bytes())
+        .unwrap();
+    let out = child.wait_with_output().unwrap();
+    assert!(
+        out.status.success(),
+        "{script} failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn hex(b: &[u8]) -> String {
+    use std::fmt::Write as _;
+    b.iter().fold(String::new(), |mut s, x| {
+        let _ = write!(s, "{x:02x}");
+        s
+    })
+}
+
+fn unhex(s: &str) -> Vec<u8> {
+    (0..s.len())
+        .step_by(2)
+        .map(|i| u8::from_str_radix(&s[i..i + 2], 16).unwrap())
+        .collect()
+}
+
+fn header(frame: &str) -> Header {
+    Header {
+        stamp: Time {
+            sec: 1_734_000_123,
+            nanosec: 456_789_000,
+        },
+        frame_id: frame.into(),
+    }
+}
+
+fn pose() -> Pose {
+    Pose {
+        position: Point {
+            x: 1.25,
+            y: -3.5,
+            z: 0.125,
+        },
+        orientation: Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: 0.382_683_432_365_089_8,
+            w: 0.923_879_532_511_286_7,
+        },
+    }
+}
+
+fn covariance() -> Covariance {
+    let mut c = [0.0; 36];
+    for (i, v) in c.iter_mut().enumerate() {
+        *v = i as f64 * 0.01;
+    }
+    Covariance(c)
+}
+
+fn transform(parent: &str, child: &str) -> TransformStamped {
+    TransformStamped {
+        header: header(parent),
+        child_frame_id: child.into(),
+        transform: Transform {
+            translation: Vector3 {
+                x: 0.1,
+                y: 0.0,
+                z: 1.31,
+            },
+            rotation: Quaternion {
+                x: -0.5,
+                y: 0.5,
+                z: -0.5,
+                w: 0.5,
+            },
+        },
+    }
+}
+
+fn marker(id: i32) -> Marker {
+    Marker {
+        header: header("map"),
+        ns: "ssmg/nodes".into(),
+        id,
+        kind: 9,
+        action: 0,
+        pose: pose(),
+        scale: Vector3 {
+            x: 0.2,
+            y: 0.2,
+            z: 0.2,
+        },
+        color: ColorRgba {
+            r: 1.0,
+            g: 0.5,
+            b: 0.25,
+            a: 1.0,
+        },
+        lifetime: Duration { sec: 0, nanosec: 5 },
+        frame_locked: true,
+        points: vec![pose().position, Point::default()],
+        colors: vec![ColorRgba {
+            r: 0.0,
+            g: 1.0,
+            b: 0.0,
+            a: 0.5,
+        }],
+        texture_resource: String::new(),
+        texture: CompressedImage {
+            header: header(""),
+            format: "png".into(),
+            data: Bytes(vec![1, 2, 3]),
+        },
+        uv_coordinates: vec![UvCoordinate { u: 0.5, v: 0.25 }],
+        text: "junction 7: chair (2)".into(),
+        mesh_resource: String::new(),
+        mesh_file: MeshFile {
+            filename: "m.stl".into(),
+            data: Bytes(vec![9]),
+        },
+        mesh_use_embedded_materials: false,
+    }
+}
+
+/// One sample of every message type, as (ROS name, bytes, JSON of the value, a
+/// decoder that re-encodes what it read).
+type Sample = (&'static str, Vec<u8>, Value, fn(&[u8]) -> (Vec<u8>, Value));
+
+fn sample<M: RosMessage + serde::Serialize>(m: &M) -> Sample {
+    fn back<M: RosMessage + serde::Serialize>(b: &[u8]) -> (Vec<u8>, Value) {
+        let m: M = msg::decode(b).unwrap();
+        (msg::encode(&m).unwrap(), serde_json::to_value(&m).unwrap())
+    }
+    (
+        M::NAME,
+        msg::encode(m).unwrap(),
+        serde_json::to_value(m).unwrap(),
+        back::<M>,
+    )
+}
+
+// One literal per message type: long, and clearer in one place than split up.
+#[allow(clippy::too_many_lines)]
+fn samples() -> Vec<Sample> {
+    let image = Image {
+        header: header("camera_color_optical_frame"),
+        height: 2,
+        width: 3,
+        encoding: "rgb8".into(),
+        is_bigendian: 0,
+        step: 9,
+        data: Bytes((0..18).collect()),
+    };
+    let info = CameraInfo {
+        header: header("camera_color_optical_frame"),
+        height: 480,
+        width: 640,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.1, -0.2, 0.0, 0.0, 0.05],
+        k: [380.5, 0.0, 320.0, 0.0, 380.5, 240.0, 0.0, 0.0, 1.0],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [
+            380.5, 0.0, 320.0, 0.0, 0.0, 380.5, 240.0, 0.0, 0.0, 0.0, 1.0, 0.0,
+        ],
+        binning_x: 1,
+        binning_y: 2,
+        roi: RegionOfInterest {
+            x_offset: 1,
+            y_offset: 2,
+            height: 3,
+            width: 4,
+            do_rectify: true,
+        },
+    };
+    let odom = Odometry {
+        header: header("odom"),
+        child_frame_id: "base_link".into(),
+        pose: PoseWithCovariance {
+            pose: pose(),
+            covariance: covariance(),
+        },
+        twist: TwistWithCovariance {
+            twist: Twist {
+                linear: Vector3 {
+                    x: 0.25,
+                    y: 0.0,
+                    z: 0.0,
+                },
+                angular: Vector3 {
+                    x: 0.0,
+                    y: 0.0,
+                    z: -0.5,
+                },
+            },
+            covariance: covariance(),
+        },
+    };
+    let grid = OccupancyGrid {
+        header: header("map"),
+        info: MapMetaData {
+            map_load_time: Time { sec: 3, nanosec: 4 },
+            resolution: 0.05,
+            width: 3,
+            height: 2,
+            origin: pose(),
+        },
+        data: vec![-1, 0, 100, 50, -1, 0],
+    };
+    let path = msg::Path {
+        header: header("map"),
+        poses: vec![
+            PoseStamped {
+                header: header("map"),
+                pose: pose(),
+            },
+            PoseStamped::default(),
+        ],
+    };
+    vec![
+        sample(&StringMsg {
+            data: "{\"stage\": \"exploring\"}".into(),
+        }),
+        sample(&header("odom")),
+        sample(&image),
+        sample(&Image {
+            encoding: "32FC1".into(),
+            height: 1,
+            width: 1,
+            step: 4,
+            data: Bytes(1.5f32.to_le_bytes().to_vec()),
+            ..image.clone()
+        }),
+        sample(&info),
+        sample(&odom),
+        sample(&grid),
+        sample(&path),
+        sample(&Twist {
+            linear: Vector3 {
+                x: 0.3,
+                y: 0.0,
+                z: 0.0,
+            },
+            angular: Vector3 {
+                x: 0.0,
+                y: 0.0,
+                z: 0.7,
+            },
+        }),
+        sample(&PoseStamped {
+            header: header("map"),
+            pose: pose(),
+        }),
+        sample(&transform("base_link", "camera_link")),
+        sample(&TfMessage {
+            transforms: vec![transform("odom", "base_link"), transform("a", "b")],
+        }),
+        sample(&marker(7)),
+        sample(&MarkerArray {
+            markers: vec![marker(1), marker(2)],
+        }),
+        sample(&TfMessage { transforms: vec![] }),
+    ]
+}
+
+#[test]
+fn every_message_is_byte_for_byte_what_rosbags_writes_and_reads_both_ways() {
+    let samples = samples();
+    let input: Vec<Value> = samples
+        .iter()
+        .map(|(name, bytes, _, _)| json!({"type": name, "hex": hex(bytes)}))
+        .collect();
+    let answers = peer("cdr_peer.py", &Value::Array(input));
+    let answers = answers.as_array().unwrap();
+    assert_eq!(answers.len(), samples.len());
+    for ((name, ours, value, back), theirs) in samples.iter().zip(answers) {
+        // rosbags read our bytes as our values ...
+        assert_eq!(
+            &theirs["decoded"], value,
+            "{name}: rosbags read other values"
+        );
+        // ... and writes those values as our bytes ...
+        let theirs_bytes = unhex(theirs["hex"].as_str().unwrap());
+        assert_eq!(&theirs_bytes, ours, "{name}: bytes differ");
+        // ... which we read back as the same values.
+        let (again, decoded) = back(&theirs_bytes);
+        assert_eq!(
+            &decoded, value,
+            "{name}: we read rosbags' bytes as other values"
+        );
+        assert_eq!(&again, ours, "{name}");
+    }
+}
+
+// ---------------------------------------------------------------------------------
+// Bags written by rosbags, replayed by ssmg.
+
+use ssmg_graph::{Memory, MemoryConfig};
+use ssmg_map::{DepthFrame, GridSpec};
+use ssmg_policy::{Action, Command as NavCommand, Driver};
+use ssmg_ros2::replay::{ReplayStats, Topics, replay};
+
+/// A fresh folder under the temporary directory.
+fn scratch(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("ssmg-ros2-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+/// A short drive through a generated house: the frames as files, and the memory the
+/// same frames build in process.
+struct Drive {
+    dir: PathBuf,
+    manifest: Value,
+    frames: Vec<DepthFrame>,
+}
+
+fn drive(name: &str, steps: usize) -> Drive {
+    use ssmg_sim::sim::{BaseNoise, Camera, SimBase};
+    use std::sync::Arc;
+    let world =
+        Arc::new(ssmg_sim::world::generate(ssmg_sim::world::BuildingKind::House, 4).unwrap());
+    let camera = Camera::new(160, 120).unwrap();
+    let main = world.main_component();
+    let start = (0..main.spec().len()).find(|&i| main.data()[i]).unwrap();
+    let p = main.spec().cell_center(main.spec().cell_at(start));
+    let mut base = SimBase::new(
+        world,
+        camera,
+        ssmg_policy::Pose2::new(p.x, p.y, 0.0),
+        BaseNoise::default(),
+        1,
+    );
+    let dir = scratch(name);
+    let mut entries = Vec::new();
+    let mut frames = Vec::new();
+    for i in 0..steps {
+        let obs = base.observe().unwrap();
+        let pose = obs.base_in_world;
+        let o = &obs.observation;
+        let rgb = dir.join(format!("{i}.rgb"));
+        let depth = dir.join(format!("{i}.depth"));
+        std::fs::write(&rgb, o.rgb.data()).unwrap();
+        let bytes: Vec<u8> = o
+            .frame
+            .depth()
+            .data()
+            .iter()
+            .flat_map(|d| d.to_le_bytes())
+            .collect();
+        std::fs::write(&depth, bytes).unwrap();
+        let stamp_ns = 1_700_000_000_000_000_000i64 + i as i64 * 66_666_667;
+        entries.push(json!({"stamp_ns": stamp_ns, "rgb": rgb, "depth": depth,
+                            "base": [pose.x_m, pose.y_m, pose.yaw_rad]}));
+        frames.push(o.frame.clone());
+        let action = if i % 4 == 3 {
+            Action::Forward
+        } else {
+            Action::TurnLeft
+        };
+        base.act(&NavCommand::Discrete(action)).unwrap();
+    }
+    let k = camera.intrinsics;
+    let manifest = json!({
+        "out": dir.join("bag"),
+        "frames": entries,
+        "camera": {"width": k.width(), "height": k.height(), "fx": k.fx(), "fy": k.fy(),
+                   "cx": k.cx(), "cy": k.cy(), "height_m": camera.height_m},
+    });
+    Drive {
+        dir,
+        manifest,
+        frames,
+    }
+}
+
+fn spec() -> GridSpec {
+    GridSpec::new(0.05, [-5.0, -5.0], 600, 600).unwrap()
+}
+
+fn write_bag(manifest: &Value) -> PathBuf {
+    peer("write_bag.py", manifest);
+    PathBuf::from(manifest["out"].as_str().unwrap())
+}
+
+fn replayed(
+    bag: &std::path::Path,
+    topics: &Topics,
+) -> Result<(Memory, ReplayStats), ssmg_ros2::Ros2Error> {
+    replay(bag, topics, spec(), MemoryConfig::default(), |_, _| {})
+}
+
+#[test]
+fn a_bag_that_rosbags_wrote_builds_the_memory_the_same_frames_build_in_process() {
+    let d = drive("same", 24);
+    let bag = write_bag(&d.manifest);
+    let (memory, stats) = replayed(&bag, &Topics::default()).unwrap();
+    let mut reference = Memory::new(spec(), MemoryConfig::default()).unwrap();
+    for f in &d.frames {
+        reference.occupancy_mut().integrate(f).unwrap();
+    }
+    reference.refresh();
+    assert_eq!(stats.frames, 24, "{stats:?}");
+    assert_eq!((stats.skipped, stats.undecodable), (0, 0), "{stats:?}");
+    let nodes = reference
+        .skeleton()
+        .map_or(0, ssmg_skeleton::SkeletonGraph::node_count) as u64;
+    assert!(nodes > 0, "the drive mapped nothing worth a skeleton");
+    assert_eq!(stats.skeleton_nodes, nodes);
+    assert_eq!(stats.objects, reference.objects().len() as u64);
+    let free = |m: &Memory| {
+        m.occupancy()
+            .state_grid()
+            .data()
+            .iter()
+            .filter(|&&s| s == ssmg_map::CellState::Free)
+            .count() as u64
+    };
+    assert_eq!(stats.free_cells, free(&reference));
+    assert_eq!(free(&memory), free(&reference));
+    // The one-file form of the bag reads the same.
+    let mcap = bag_file(&bag);
+    let (_, again) = replayed(&mcap, &Topics::default()).unwrap();
+    assert_eq!(again.frames, stats.frames);
+    let _ = std::fs::remove_dir_all(&d.dir);
+}
+
+fn bag_file(bag: &std::path::Path) -> PathBuf {
+    ssmg_ros2::replay::bag_files(bag).unwrap().remove(0)
+}
+
+#[test]
+fn millimetre_depth_replays_too() {
+    let mut d = drive("mm", 8);
+    d.manifest["depth_encoding"] = json!("16UC1");
+    let bag = write_bag(&d.manifest);
+    let (_, stats) = replayed(&bag, &Topics::default()).unwrap();
+    assert_eq!((stats.frames, stats.skipped), (8, 0), "{stats:?}");
+    assert!(stats.free_cells > 1000, "{stats:?}");
+    let _ = std::fs::remove_dir_all(&d.dir);
+}
+
+#[test]
+fn regression_bad_bags_are_one_line_errors_or_counted_skips_never_panics() {
+    let mut d = drive("bad", 6);
+    d.manifest["extra_topic"] = json!({"topic": "/chatter", "type": "std_msgs/msg/String"});
+    let bag = write_bag(&d.manifest);
+    // A configured topic the bag lacks.
+    let topics = Topics {
+        depth: "/camera/aligned_depth/image_raw".into(),
+        ..Topics::default()
+    };
+    let e = replayed(&bag, &topics).unwrap_err().to_string();
+    assert!(
+        e.contains("no messages on /camera/aligned_depth/image_raw"),
+        "{e}"
+    );
+    assert_eq!(e.lines().count(), 1);
+    // A topic of another schema.
+    let topics = Topics {
+        color: "/chatter".into(),
+        ..Topics::default()
+    };
+    let e = replayed(&bag, &topics).unwrap_err().to_string();
+    assert!(
+        e.contains("/chatter: has schema \"std_msgs/msg/String\""),
+        "{e}"
+    );
+    // No transform chain to the fixed frame: every frame is skipped and counted.
+    let topics = Topics {
+        fixed_frame: "map".into(),
+        ..Topics::default()
+    };
+    let (_, stats) = replayed(&bag, &topics).unwrap();
+    assert_eq!((stats.frames, stats.skipped), (0, 6), "{stats:?}");
+    // A truncated file.
+    let mcap = bag_file(&bag);
+    let bytes = std::fs::read(&mcap).unwrap();
+    let cut = d.dir.join("cut.mcap");
+    std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    let e = replayed(&cut, &Topics::default()).unwrap_err().to_string();
+    assert!(
+        e.contains("damaged or truncated") || e.contains("not an MCAP file"),
+        "{e}"
+    );
+    // Not a bag at all.
+    let e = replayed(&d.dir.join("0.rgb"), &Topics::default())
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("not an MCAP file"), "{e}");
+    let _ = std::fs::remove_dir_all(&d.dir);
+}
