@@ -900,3 +900,200 @@ fn replay_of_what_is_not_a_bag_exits_2_with_one_line_and_writes_nothing() {
     assert!(left.iter().all(|&n| n == 0), "{left:?}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+type BagWriter = mcap::Writer<std::io::BufWriter<std::fs::File>>;
+
+fn put(w: &mut BagWriter, channel_id: u16, ns: u64, bytes: &[u8]) {
+    let h = mcap::records::MessageHeader {
+        channel_id,
+        sequence: 0,
+        log_time: ns,
+        publish_time: ns,
+    };
+    w.write_to_known_channel(&h, bytes).unwrap();
+}
+
+fn stamp(ns: u64) -> ssmg_ros2::msg::Time {
+    ssmg_ros2::msg::Time {
+        sec: (ns / 1_000_000_000) as i32,
+        nanosec: (ns % 1_000_000_000) as u32,
+    }
+}
+
+fn tf(
+    parent: &str,
+    child: &str,
+    ns: u64,
+    iso: nalgebra::Isometry3<f64>,
+) -> ssmg_ros2::msg::TransformStamped {
+    ssmg_ros2::msg::TransformStamped {
+        header: ssmg_ros2::msg::Header {
+            stamp: stamp(ns),
+            frame_id: parent.into(),
+        },
+        child_frame_id: child.into(),
+        transform: ssmg_ros2::convert::transform_of(&iso),
+    }
+}
+
+/// A small MCAP bag written with ssmg's own encoder (the wire format itself is checked
+/// against rosbags in ssmg-ros2's tests): `n` frames of a wall 3 m ahead while turning.
+fn write_small_bag(path: &std::path::Path, n: u32) {
+    use ssmg_ros2::msg::{self, *};
+    let file = std::io::BufWriter::new(std::fs::File::create(path).unwrap());
+    let mut w = mcap::WriteOptions::new()
+        .profile("ros2")
+        .create(file)
+        .unwrap();
+    let mut channel = |topic: &str, ty: &str| {
+        let schema = w.add_schema(ty, "ros2msg", b"").unwrap();
+        w.add_channel(schema, topic, "cdr", &std::collections::BTreeMap::new())
+            .unwrap()
+    };
+    let (c_rgb, c_depth, c_info, c_tf, c_static) = (
+        channel("/camera/color/image_raw", Image::NAME),
+        channel("/camera/depth/image_raw", Image::NAME),
+        channel("/camera/color/camera_info", CameraInfo::NAME),
+        channel("/tf", TfMessage::NAME),
+        channel("/tf_static", TfMessage::NAME),
+    );
+    let optical = "camera_color_optical_frame";
+    let t0 = 1_000_000_000u64;
+    let base_from_optical = ssmg_map::world_from_camera_on_base([0.0, 0.0], 0.0, 1.31, 0.0);
+    put(
+        &mut w,
+        c_static,
+        t0,
+        &msg::encode(&TfMessage {
+            transforms: vec![tf("base_link", optical, t0, base_from_optical)],
+        })
+        .unwrap(),
+    );
+    let (width, height) = (80u32, 60u32);
+    let k = ssmg_map::PinholeIntrinsics::from_hfov(80, 60, 79f32.to_radians()).unwrap();
+    let info = CameraInfo {
+        header: Header {
+            stamp: stamp(t0),
+            frame_id: optical.into(),
+        },
+        width,
+        height,
+        k: [
+            f64::from(k.fx()),
+            0.0,
+            f64::from(k.cx()),
+            0.0,
+            f64::from(k.fy()),
+            f64::from(k.cy()),
+            0.0,
+            0.0,
+            1.0,
+        ],
+        ..CameraInfo::default()
+    };
+    put(&mut w, c_info, t0, &msg::encode(&info).unwrap());
+    for i in 0..n {
+        let ns = t0 + u64::from(i) * 66_666_667;
+        let yaw = f64::from(i) * 0.4;
+        let odom_from_base = nalgebra::Isometry3::new(
+            nalgebra::Vector3::zeros(),
+            nalgebra::Vector3::new(0.0, 0.0, yaw),
+        );
+        put(
+            &mut w,
+            c_tf,
+            ns,
+            &msg::encode(&TfMessage {
+                transforms: vec![tf("odom", "base_link", ns, odom_from_base)],
+            })
+            .unwrap(),
+        );
+        let header = Header {
+            stamp: stamp(ns),
+            frame_id: optical.into(),
+        };
+        let rgb = Image {
+            header: header.clone(),
+            width,
+            height,
+            encoding: "rgb8".into(),
+            step: width * 3,
+            data: Bytes(vec![90; (width * height * 3) as usize]),
+            ..Image::default()
+        };
+        put(&mut w, c_rgb, ns, &msg::encode(&rgb).unwrap());
+        let depth: Vec<u8> = (0..width * height)
+            .flat_map(|_| 3.0f32.to_le_bytes())
+            .collect();
+        let d = Image {
+            header,
+            width,
+            height,
+            encoding: "32FC1".into(),
+            step: width * 4,
+            data: Bytes(depth),
+            ..Image::default()
+        };
+        put(&mut w, c_depth, ns, &msg::encode(&d).unwrap());
+    }
+    w.finish().unwrap();
+}
+
+#[test]
+fn replay_writes_memory_picture_and_log_and_reports_the_documented_keys() {
+    let dir = std::env::temp_dir().join(format!("ssmg-cli-replay-ok-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let bag = dir.join("run.mcap");
+    write_small_bag(&bag, 12);
+    let out_dir = dir.join("out");
+    let out = ssmg(&[
+        "replay",
+        bag.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--json",
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for key in [
+        "frames",
+        "skipped",
+        "undecodable",
+        "free_cells",
+        "skeleton_nodes",
+        "objects",
+        "seconds",
+        "bag_seconds",
+    ] {
+        assert!(v.get(key).is_some(), "no {key} in {v}");
+    }
+    assert_eq!(v["frames"], 12, "{v}");
+    assert!(v["free_cells"].as_u64().unwrap() > 500, "{v}");
+    for f in ["ssmg-replay.memory", "ssmg-replay.png", "ssmg-replay.mcap"] {
+        assert!(out_dir.join(f).is_file(), "{f} missing");
+    }
+    // The snapshot loads as a memory.
+    assert!(ssmg_graph::Memory::load(out_dir.join("ssmg-replay.memory")).is_ok());
+    // No chain to the asked frame: every frame is skipped, and said so.
+    let out = ssmg(&[
+        "replay",
+        bag.to_str().unwrap(),
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--fixed-frame",
+        "map",
+        "--json",
+    ]);
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(
+        (v["frames"].as_u64(), v["skipped"].as_u64()),
+        (Some(0), Some(12)),
+        "{v}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}
