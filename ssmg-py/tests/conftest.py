@@ -1,5 +1,6 @@
-"""Shared fixtures: the shared floorplans and the `ssmg` command, each found or the
-test fails with one line saying what is missing (never a silent skip)."""
+"""Shared fixtures. The `ssmg` command is a peer: without it a test fails with one line.
+The shared floorplans are data: as in the Rust tests, without them a test says so in
+one line (a skip, listed by `pytest -rs`) and passes over the data."""
 
 from __future__ import annotations
 
@@ -17,7 +18,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 def floorplans() -> pathlib.Path:
     d = pathlib.Path(os.environ.get("SSMG_FLOORPLANS", ROOT.parent / "shared" / "floorplans"))
     if not (d / "ros_maps").is_dir():
-        pytest.fail(f"no floorplans at {d}: set SSMG_FLOORPLANS", pytrace=False)
+        pytest.skip(f"no floorplans at {d}: set SSMG_FLOORPLANS")
     return d
 
 
