@@ -7,6 +7,7 @@
 //!   millimetres, `32FC1` metres), camera info to intrinsics, TF to poses, checked.
 //! - [`tf`]: a transform buffer (static and timed transforms, chained lookups with a
 //!   loop and a missing link named).
+//! - [`publish`]: the memory as ROS messages (occupancy grid, graph markers, a plan).
 //! - [`replay`]: builds a memory (maps, skeleton, memory graph) from a rosbag2 MCAP bag,
 //!   colour, depth and pose paired by stamp.
 //!
@@ -24,6 +25,7 @@
 pub mod convert;
 mod error;
 pub mod msg;
+pub mod publish;
 pub mod replay;
 pub mod tf;
 

@@ -545,3 +545,55 @@ fn regression_bad_bags_are_one_line_errors_or_counted_skips_never_panics() {
     assert!(e.contains("not an MCAP file"), "{e}");
     let _ = std::fs::remove_dir_all(&d.dir);
 }
+
+#[test]
+fn the_published_memory_is_what_rosbags_reads_and_matches_the_memory() {
+    use ssmg_ros2::publish::{graph_markers, occupancy_msg, path_msg};
+    let d = drive("publish", 16);
+    let mut memory = Memory::new(spec(), MemoryConfig::default()).unwrap();
+    for f in &d.frames {
+        memory.occupancy_mut().integrate(f).unwrap();
+    }
+    memory.refresh();
+    let stamp = Time { sec: 9, nanosec: 1 };
+    let grid = occupancy_msg(&memory, "odom", &stamp);
+    let markers = graph_markers(&memory, "odom", &stamp);
+    let path = path_msg(
+        &[
+            nalgebra::Point2::new(0.5, 1.5),
+            nalgebra::Point2::new(2.0, 1.0),
+        ],
+        "odom",
+        &stamp,
+    );
+    let samples = [sample(&grid), sample(&markers), sample(&path)];
+    let input: Vec<Value> = samples
+        .iter()
+        .map(|(name, bytes, _, _)| json!({"type": name, "hex": hex(bytes)}))
+        .collect();
+    let answers = peer("cdr_peer.py", &Value::Array(input));
+    for ((name, ours, value, _), theirs) in samples.iter().zip(answers.as_array().unwrap()) {
+        assert_eq!(&theirs["decoded"], value, "{name}");
+        assert_eq!(&unhex(theirs["hex"].as_str().unwrap()), ours, "{name}");
+    }
+    // The grid says what the memory says, cell for cell.
+    let states = memory.occupancy().state_grid();
+    assert_eq!(grid.data.len(), states.data().len());
+    let free = states
+        .data()
+        .iter()
+        .filter(|&&s| s == ssmg_map::CellState::Free)
+        .count();
+    assert!(free > 100);
+    assert_eq!(grid.data.iter().filter(|&&v| v == 0).count(), free);
+    // One sphere per junction and endpoint of the graph.
+    let spheres: usize = markers
+        .markers
+        .iter()
+        .filter(|m| m.kind == 7)
+        .map(|m| m.points.len())
+        .sum();
+    assert_eq!(spheres, memory.graph().nodes().count());
+    assert!(spheres > 0);
+    let _ = std::fs::remove_dir_all(&d.dir);
+}

@@ -1,0 +1,234 @@
+//! The memory as ROS 2 messages, for `RViz` and Foxglove: the occupancy grid as
+//! `nav_msgs/OccupancyGrid`, the memory graph as `visualization_msgs/MarkerArray`, a
+//! plan as `nav_msgs/Path`. What the live node publishes on `/ssmg/map`, `/ssmg/graph`
+//! and `/ssmg/plan`; usable today to write a replayed memory into a ROS bag.
+
+use nalgebra::Point2;
+use ssmg_graph::{Memory, NodeRole};
+use ssmg_map::CellState;
+
+use crate::msg::{
+    ColorRgba, Header, MapMetaData, Marker, MarkerArray, OccupancyGrid, Path, Point, Pose,
+    PoseStamped, Quaternion, Time, Vector3,
+};
+
+const fn identity() -> Pose {
+    Pose {
+        position: Point {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+        },
+        orientation: Quaternion {
+            x: 0.0,
+            y: 0.0,
+            z: 0.0,
+            w: 1.0,
+        },
+    }
+}
+
+fn header(frame_id: &str, stamp: &Time) -> Header {
+    Header {
+        stamp: stamp.clone(),
+        frame_id: frame_id.to_owned(),
+    }
+}
+
+/// The occupancy grid: -1 unknown, 0 free, 100 occupied; row 0 at the origin, as
+/// ssmg stores it (no flip).
+pub fn occupancy_msg(memory: &Memory, frame_id: &str, stamp: &Time) -> OccupancyGrid {
+    let states = memory.occupancy().state_grid();
+    let spec = *states.spec();
+    let o = spec.origin_xy();
+    OccupancyGrid {
+        header: header(frame_id, stamp),
+        info: MapMetaData {
+            map_load_time: stamp.clone(),
+            resolution: spec.resolution_m() as f32,
+            width: spec.width() as u32,
+            height: spec.height() as u32,
+            origin: Pose {
+                position: Point {
+                    x: o[0],
+                    y: o[1],
+                    z: 0.0,
+                },
+                ..identity()
+            },
+        },
+        data: states
+            .data()
+            .iter()
+            .map(|s| match s {
+                CellState::Unknown => -1,
+                CellState::Free => 0,
+                CellState::Occupied => 100,
+            })
+            .collect(),
+    }
+}
+
+fn marker(frame_id: &str, stamp: &Time, ns: &str, id: i32, kind: i32) -> Marker {
+    Marker {
+        header: header(frame_id, stamp),
+        ns: ns.to_owned(),
+        id,
+        kind,
+        action: 0,
+        pose: identity(),
+        scale: Vector3 {
+            x: 0.05,
+            y: 0.05,
+            z: 0.05,
+        },
+        color: ColorRgba {
+            r: 1.0,
+            g: 1.0,
+            b: 1.0,
+            a: 1.0,
+        },
+        ..Marker::default()
+    }
+}
+
+fn point(p: Point2<f64>, z: f64) -> Point {
+    Point { x: p.x, y: p.y, z }
+}
+
+/// Marker types (`visualization_msgs/Marker`).
+const LINE_LIST: i32 = 5;
+const SPHERE_LIST: i32 = 7;
+const CUBE: i32 = 1;
+const TEXT: i32 = 9;
+/// A marker that clears the namespace's old ones (`DELETEALL`).
+const DELETE_ALL: i32 = 3;
+
+/// The memory graph: the skeleton's edges (one line list, blue), junctions (orange) and
+/// endpoints (green) as sphere lists, and each object as a red box with a text label
+/// of its id and category. The first marker clears the previous ones.
+pub fn graph_markers(memory: &Memory, frame_id: &str, stamp: &Time) -> MarkerArray {
+    let mut markers = vec![Marker {
+        action: DELETE_ALL,
+        ..marker(frame_id, stamp, "", 0, 0)
+    }];
+    let mut edges = marker(frame_id, stamp, "ssmg/skeleton", 0, LINE_LIST);
+    edges.color = ColorRgba {
+        r: 0.27,
+        g: 0.5,
+        b: 0.9,
+        a: 1.0,
+    };
+    if let Some(sk) = memory.skeleton() {
+        for e in sk.edges() {
+            for w in e.polyline_in_world.windows(2) {
+                edges.points.push(point(w[0], 0.05));
+                edges.points.push(point(w[1], 0.05));
+            }
+        }
+    }
+    markers.push(edges);
+    for (id, role, ns, color) in [
+        (1, NodeRole::Junction, "ssmg/junctions", (0.92, 0.55, 0.08)),
+        (2, NodeRole::Endpoint, "ssmg/endpoints", (0.12, 0.63, 0.24)),
+    ] {
+        let mut m = marker(frame_id, stamp, ns, id, SPHERE_LIST);
+        m.scale = Vector3 {
+            x: 0.25,
+            y: 0.25,
+            z: 0.25,
+        };
+        m.color = ColorRgba {
+            r: color.0,
+            g: color.1,
+            b: color.2,
+            a: 1.0,
+        };
+        m.points = memory
+            .graph()
+            .nodes_of_role(role)
+            .map(|n| point(n.position_in_world, 0.1))
+            .collect();
+        markers.push(m);
+    }
+    for o in memory.objects().iter() {
+        let b = o.aabb();
+        let (c, s) = ((b.min + b.max) / 2.0, b.max - b.min);
+        let id = o.id().0 as i32;
+        let mut cube = marker(frame_id, stamp, "ssmg/objects", id, CUBE);
+        cube.pose.position = Point {
+            x: f64::from(c.x),
+            y: f64::from(c.y),
+            z: f64::from(c.z),
+        };
+        cube.scale = Vector3 {
+            x: f64::from(s.x.max(0.01)),
+            y: f64::from(s.y.max(0.01)),
+            z: f64::from(s.z.max(0.01)),
+        };
+        cube.color = ColorRgba {
+            r: 0.86,
+            g: 0.12,
+            b: 0.12,
+            a: 0.6,
+        };
+        let mut label = marker(frame_id, stamp, "ssmg/labels", id, TEXT);
+        label.pose.position = Point {
+            x: f64::from(c.x),
+            y: f64::from(c.y),
+            z: f64::from(b.max.z) + 0.2,
+        };
+        label.scale.z = 0.2;
+        label.text = format!("{} {}", o.id().0, o.category());
+        markers.push(cube);
+        markers.push(label);
+    }
+    MarkerArray { markers }
+}
+
+/// A plan through world points, as poses without orientation.
+pub fn path_msg(points: &[Point2<f64>], frame_id: &str, stamp: &Time) -> Path {
+    Path {
+        header: header(frame_id, stamp),
+        poses: points
+            .iter()
+            .map(|&p| PoseStamped {
+                header: header(frame_id, stamp),
+                pose: Pose {
+                    position: point(p, 0.0),
+                    ..identity()
+                },
+            })
+            .collect(),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use ssmg_graph::MemoryConfig;
+    use ssmg_map::GridSpec;
+
+    use super::*;
+
+    #[test]
+    fn an_empty_memory_is_an_unknown_grid_and_a_cleared_graph() {
+        let spec = GridSpec::new(0.05, [-1.0, 2.0], 40, 20).unwrap();
+        let memory = Memory::new(spec, MemoryConfig::default()).unwrap();
+        let stamp = Time { sec: 3, nanosec: 0 };
+        let g = occupancy_msg(&memory, "odom", &stamp);
+        assert_eq!((g.info.width, g.info.height), (40, 20));
+        assert_eq!(g.data.len(), 800);
+        assert!(g.data.iter().all(|&v| v == -1));
+        assert!((g.info.origin.position.y - 2.0).abs() < 1e-12);
+        let m = graph_markers(&memory, "odom", &stamp);
+        assert_eq!(m.markers[0].action, DELETE_ALL);
+        assert!(m.markers[1].points.is_empty());
+        let p = path_msg(
+            &[Point2::new(1.0, 2.0), Point2::new(3.0, 4.0)],
+            "odom",
+            &stamp,
+        );
+        assert_eq!(p.poses.len(), 2);
+        assert!((p.poses[1].pose.position.x - 3.0).abs() < 1e-12);
+    }
+}
