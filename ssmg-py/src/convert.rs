@@ -2,7 +2,7 @@
 //! a `ValueError`, each naming the argument and what was expected.
 
 use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion};
-use numpy::{PyArrayDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
+use numpy::{PyArray1, PyArrayDyn, PyArrayMethods, PyUntypedArray, PyUntypedArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use ssmg_map::{DepthFrame, DepthImage, PinholeIntrinsics, RgbImage};
@@ -191,6 +191,26 @@ pub fn pose2(obj: &Bound<'_, PyAny>, name: &str) -> PyResult<ssmg_policy::Pose2>
             "{name} ({x}, {y}, {yaw}) is not finite"
         )))
     }
+}
+
+/// A colour image as an `(H, W, 3) uint8` array (a copy).
+pub fn rgb_array<'py>(py: Python<'py>, image: &RgbImage) -> PyResult<Bound<'py, PyAny>> {
+    Ok(PyArray1::from_slice(py, image.data())
+        .reshape([image.height(), image.width(), 3])?
+        .into_any())
+}
+
+/// A depth image as an `(H, W) float32` array (a copy).
+pub fn depth_array<'py>(py: Python<'py>, depth: &DepthImage) -> PyResult<Bound<'py, PyAny>> {
+    Ok(PyArray1::from_slice(py, depth.data())
+        .reshape([depth.height(), depth.width()])?
+        .into_any())
+}
+
+/// A pose as a 4 x 4 float64 array.
+pub fn pose_array<'py>(py: Python<'py>, pose: &Isometry3<f64>) -> PyResult<Bound<'py, PyAny>> {
+    let flat: Vec<f64> = matrix_of(pose).iter().flatten().copied().collect();
+    Ok(PyArray1::from_vec(py, flat).reshape([4, 4])?.into_any())
 }
 
 /// A 4 x 4 nested list of a pose, for Python.

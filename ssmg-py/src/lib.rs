@@ -85,14 +85,8 @@ fn world_from_camera_on_base(
     height_m: f64,
     pitch_rad: f64,
 ) -> PyResult<Bound<'_, PyAny>> {
-    use numpy::{PyArray1, PyArrayMethods};
     let pose = ssmg_map::world_from_camera_on_base([x_m, y_m], yaw_rad, height_m, pitch_rad);
-    let flat: Vec<f64> = convert::matrix_of(&pose)
-        .iter()
-        .flatten()
-        .copied()
-        .collect();
-    Ok(PyArray1::from_vec(py, flat).reshape([4, 4])?.into_any())
+    convert::pose_array(py, &pose)
 }
 
 /// The native module.

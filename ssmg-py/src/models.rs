@@ -9,7 +9,6 @@
 
 use std::sync::Mutex;
 
-use numpy::{PyArray1, PyArrayMethods};
 use pyo3::exceptions::{PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyList};
@@ -18,7 +17,7 @@ use ssmg_map::{
 };
 use ssmg_vlm::{ChatModel, ChatRequest, ChatResponse, NoReasoner, Part, Reasoner, Role, VlmError};
 
-use crate::convert::matrix_of;
+use crate::convert::{depth_array, pose_array, rgb_array};
 
 /// `ValueError: boom (detector.py, line 12)`: what a Python exception says, where it
 /// was raised.
@@ -78,25 +77,19 @@ impl PyObservation {
     /// The colour image, `(H, W, 3) uint8`.
     #[getter]
     fn rgb<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let (w, h) = (self.inner.rgb.width(), self.inner.rgb.height());
-        let a = PyArray1::from_slice(py, self.inner.rgb.data());
-        Ok(a.reshape([h, w, 3])?.into_any())
+        rgb_array(py, &self.inner.rgb)
     }
 
     /// Depth along the optical axis, metres, `(H, W) float32`.
     #[getter]
     fn depth<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let d = self.inner.frame.depth();
-        let a = PyArray1::from_slice(py, d.data());
-        Ok(a.reshape([d.height(), d.width()])?.into_any())
+        depth_array(py, self.inner.frame.depth())
     }
 
     /// The camera's pose in the world, a 4 x 4 array.
     #[getter]
     fn world_from_camera<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let m = matrix_of(self.inner.frame.world_from_camera());
-        let flat: Vec<f64> = m.iter().flatten().copied().collect();
-        Ok(PyArray1::from_vec(py, flat).reshape([4, 4])?.into_any())
+        pose_array(py, self.inner.frame.world_from_camera())
     }
 
     /// `(fx, fy, cx, cy)` in pixels.
@@ -421,7 +414,7 @@ fn take_native(obj: &Bound<'_, PyAny>, arg: &str) -> PyResult<Option<Native>> {
             "{arg}: this {} is already in use by another navigator",
             native.role
         ))),
-        Some(m) if m.role() == arg || (arg == "reasoner" && m.role() == "reasoner") => Ok(Some(m)),
+        Some(m) if m.role() == arg => Ok(Some(m)),
         Some(m) => {
             let role = m.role();
             *slot = Some(m);

@@ -21,7 +21,7 @@ use crate::models;
 pub fn policy_err(e: &PolicyError) -> PyErr {
     match e {
         PolicyError::NoGoal => PyRuntimeError::new_err(e.to_string()),
-        PolicyError::Graph(ssmg_graph::GraphError::Io { .. }) => PyOSError::new_err(e.to_string()),
+        PolicyError::Graph(g @ ssmg_graph::GraphError::Io { .. }) => graph_err(g),
         _ => PyValueError::new_err(e.to_string()),
     }
 }
@@ -283,15 +283,25 @@ pub struct Settings {
     pub velocity: bool,
 }
 
+/// A method variant by name (`ssmg-lhp`, ...), or a `ValueError` listing the names.
+pub fn variant_of(name: &str) -> PyResult<Variant> {
+    Variant::by_name(name).ok_or_else(|| {
+        let names: Vec<&str> = Variant::NAMED.iter().map(|(n, _)| *n).collect();
+        PyValueError::new_err(format!("unknown variant {name:?} ({})", names.join(", ")))
+    })
+}
+
+/// A memory-file error as the Python exception that fits it.
+fn graph_err(e: &ssmg_graph::GraphError) -> PyErr {
+    match e {
+        ssmg_graph::GraphError::Io { .. } => PyOSError::new_err(e.to_string()),
+        _ => PyValueError::new_err(e.to_string()),
+    }
+}
+
 /// Reads a config dict: every key must be known and of the right type.
 pub fn settings(config: Option<&Bound<'_, PyDict>>, variant: &str) -> PyResult<Settings> {
-    let variant = Variant::by_name(variant).ok_or_else(|| {
-        let names: Vec<&str> = Variant::NAMED.iter().map(|(n, _)| *n).collect();
-        PyValueError::new_err(format!(
-            "unknown variant {variant:?} ({})",
-            names.join(", ")
-        ))
-    })?;
+    let variant = variant_of(variant)?;
     let mut s = Settings {
         config: NavigatorConfig {
             variant,
@@ -491,10 +501,9 @@ impl PyNavigator {
         chat_model: Option<&Bound<'_, PyAny>>,
     ) -> PyResult<Self> {
         let s = settings(config, variant)?;
-        let memory = py.detach(|| Memory::load(&path)).map_err(|e| match e {
-            ssmg_graph::GraphError::Io { .. } => PyOSError::new_err(e.to_string()),
-            _ => PyValueError::new_err(e.to_string()),
-        })?;
+        let memory = py
+            .detach(|| Memory::load(&path))
+            .map_err(|e| graph_err(&e))?;
         let models = ModelArgs {
             detector,
             captioner,

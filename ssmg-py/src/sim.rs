@@ -2,14 +2,12 @@
 //! episodes and the benchmark's runner), so that Python code can be tested without
 //! Habitat.
 
-use std::path::Path;
 use std::sync::{Arc, Mutex};
 
-use numpy::{PyArray1, PyArrayMethods};
 use pyo3::exceptions::{PyOSError, PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
-use ssmg_policy::{Driver, Pose2, Variant};
+use ssmg_policy::{Driver, Pose2};
 use ssmg_sim::eval::{self, EpisodeSet, EpisodeSpec, RunConfig};
 use ssmg_sim::sim::{
     BaseNoise, Camera, GoalKind, ReasonerQuality, SimBase, SimConfig, SimReasoner,
@@ -17,7 +15,7 @@ use ssmg_sim::sim::{
 };
 use ssmg_sim::world::{BuildingKind, World};
 
-use crate::convert::matrix_of;
+use crate::convert::{depth_array, pose_array, rgb_array};
 use crate::models::{Native, NativeModel};
 use crate::navigator::{PyCommand, PyGoal, action_of};
 
@@ -110,10 +108,7 @@ impl PyWorld {
     #[getter]
     fn navigable<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
         let m = self.inner.navigable();
-        let s = *m.spec();
-        Ok(PyArray1::from_vec(py, m.data().to_vec())
-            .reshape([s.height(), s.width()])?
-            .into_any())
+        crate::tools::grid_array(py, m.spec(), m.data().to_vec())
     }
 
     /// The objects: dicts with `id`, `category`, `x_m`, `y_m`.
@@ -269,20 +264,11 @@ impl PyBase {
             .detach(move || b.observe())
             .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
         let o = &obs.observation;
-        let (w, h) = (o.rgb.width(), o.rgb.height());
-        let rgb = PyArray1::from_slice(py, o.rgb.data()).reshape([h, w, 3])?;
-        let depth = PyArray1::from_slice(py, o.frame.depth().data()).reshape([h, w])?;
-        let m: Vec<f64> = matrix_of(o.frame.world_from_camera())
-            .iter()
-            .flatten()
-            .copied()
-            .collect();
-        let pose = PyArray1::from_vec(py, m).reshape([4, 4])?;
         let p = obs.base_in_world;
         Ok(PyFrame {
-            rgb: rgb.into_any().unbind(),
-            depth: depth.into_any().unbind(),
-            world_from_camera: pose.into_any().unbind(),
+            rgb: rgb_array(py, &o.rgb)?.unbind(),
+            depth: depth_array(py, o.frame.depth())?.unbind(),
+            world_from_camera: pose_array(py, o.frame.world_from_camera())?.unbind(),
             base_pose: (p.x_m, p.y_m, p.yaw_rad),
         })
     }
@@ -465,13 +451,15 @@ pub fn generate_episodes(
     }
     let kinds = kinds
         .iter()
-        .map(|k| match k.as_str() {
-            "object" => Ok(GoalKind::Object),
-            "description" => Ok(GoalKind::Description),
-            "image" => Ok(GoalKind::Image),
-            other => Err(PyValueError::new_err(format!(
-                "unknown goal kind {other:?} (object, description, image)"
-            ))),
+        .map(|k| {
+            [GoalKind::Object, GoalKind::Description, GoalKind::Image]
+                .into_iter()
+                .find(|g| g.name() == k)
+                .ok_or_else(|| {
+                    PyValueError::new_err(format!(
+                        "unknown goal kind {k:?} (object, description, image)"
+                    ))
+                })
         })
         .collect::<PyResult<Vec<_>>>()?;
     let set = py
@@ -503,8 +491,7 @@ pub fn run_episode<'py>(
     }
     .check()
     .map_err(|e| world_err(&e))?;
-    let variant = Variant::by_name(variant)
-        .ok_or_else(|| PyValueError::new_err(format!("unknown variant {variant:?}")))?;
+    let variant = crate::navigator::variant_of(variant)?;
     let cfg = RunConfig {
         variant,
         radius_m,
@@ -522,10 +509,12 @@ pub fn run_episode<'py>(
 /// Loads an episode-set file (checked as `ssmg eval` checks it).
 #[pyfunction]
 pub fn load_episodes(py: Python<'_>, path: std::path::PathBuf) -> PyResult<Bound<'_, PyAny>> {
-    let text = ssmg_map::read_text_capped(Path::new(&path), 64 << 20)
-        .map_err(|e| PyOSError::new_err(e.to_string()))?;
-    let set: EpisodeSet = serde_json::from_str(&text)
-        .map_err(|e| PyValueError::new_err(format!("{}: {e}", path.display())))?;
-    set.check().map_err(|e| world_err(&e))?;
+    if !path.is_file() {
+        return Err(PyOSError::new_err(format!(
+            "{}: no such file",
+            path.display()
+        )));
+    }
+    let set = EpisodeSet::load(&path).map_err(|e| world_err(&e))?;
     to_python(py, &set)
 }

@@ -16,7 +16,7 @@ use ssmg_skeleton::{NodeKind, SkeletonConfig, SkeletonGraph, Skeletonizer};
 use crate::convert;
 
 /// A `(H, W)` array from row-major grid data.
-fn grid_array<'py, T: numpy::Element + Copy>(
+pub(crate) fn grid_array<'py, T: numpy::Element + Copy>(
     py: Python<'py>,
     spec: &GridSpec,
     data: Vec<T>,

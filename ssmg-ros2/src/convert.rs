@@ -63,7 +63,7 @@ pub fn rgb_of(img: &Image) -> Result<RgbImage, String> {
 /// No reading becomes NaN, which the maps skip.
 pub fn depth_of(img: &Image) -> Result<DepthImage, String> {
     let big = img.is_bigendian != 0;
-    let (w, h, step, data) = match img.encoding.as_str() {
+    let (w, h, data) = match img.encoding.as_str() {
         "16UC1" | "mono16" => {
             let (w, h, step) = layout(img, 2)?;
             let mut out = Vec::with_capacity(w * h);
@@ -81,7 +81,7 @@ pub fn depth_of(img: &Image) -> Result<DepthImage, String> {
                     });
                 }
             }
-            (w, h, step, out)
+            (w, h, out)
         }
         "32FC1" => {
             let (w, h, step) = layout(img, 4)?;
@@ -97,7 +97,7 @@ pub fn depth_of(img: &Image) -> Result<DepthImage, String> {
                     out.push(if d > 0.0 { d } else { f32::NAN });
                 }
             }
-            (w, h, step, out)
+            (w, h, out)
         }
         other => {
             return Err(format!(
@@ -105,7 +105,6 @@ pub fn depth_of(img: &Image) -> Result<DepthImage, String> {
             ));
         }
     };
-    let _ = step;
     DepthImage::new(w, h, data).map_err(|e| e.to_string())
 }
 

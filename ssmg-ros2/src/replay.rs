@@ -264,7 +264,9 @@ pub fn replay(
         .collect::<Result<_, _>>()?;
     for (path, bytes) in &blobs {
         for_each_message(path, bytes, |r| {
-            index.seen.insert(r.topic.to_owned());
+            if !index.seen.contains(r.topic) {
+                index.seen.insert(r.topic.to_owned());
+            }
             index.first_ns = Some(index.first_ns.map_or(r.log_time, |f| f.min(r.log_time)));
             index.last_ns = index.last_ns.max(r.log_time);
             first_pass(&r, topics, &mut index, &mut stats, &mut depth_total)

@@ -89,7 +89,24 @@ pub struct EpisodeSet {
     pub episodes: Vec<EpisodeSpec>,
 }
 
+/// An episode-set file is at most this large (a frozen 100-episode set is about 100 kB).
+pub const MAX_SET_BYTES: u64 = 64 << 20;
+
 impl EpisodeSet {
+    /// Reads, parses and checks ([`Self::check`]) an episode-set file of at most
+    /// [`MAX_SET_BYTES`]; each failure names the file.
+    pub fn load(path: &Path) -> Result<Self, EvalError> {
+        let at = |what: &str, e: &dyn std::fmt::Display| {
+            EvalError::Episodes(format!("{}: {what}: {e}", path.display()))
+        };
+        let text =
+            ssmg_map::read_text_capped(path, MAX_SET_BYTES).map_err(|e| at("cannot read", &e))?;
+        let set: Self = serde_json::from_str(&text).map_err(|e| at("not an episode set", &e))?;
+        set.check()
+            .map_err(|e| EvalError::Episodes(format!("{}: {e}", path.display())))?;
+        Ok(set)
+    }
+
     /// Checks what can be checked without building a world, so that a bad set fails
     /// before the first step: the version, at least one episode, at least one subtask
     /// in each, a finite start, and a floorplan that is `generated:house`,

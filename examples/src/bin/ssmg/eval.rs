@@ -55,18 +55,10 @@ fn expand(floorplans: &[String]) -> Result<Vec<String>> {
     Ok(out)
 }
 
-/// An episode set is at most this large (a frozen 100-episode set is about 100 kB).
-const MAX_SET_BYTES: u64 = 64 << 20;
-
 /// The episode set: read from --episodes-file, or generated from the floorplans.
 fn load_set(o: &EvalArgs) -> Result<EpisodeSet> {
     Ok(if let Some(path) = &o.episodes_file {
-        let text = ssmg_map::read_text_capped(path, MAX_SET_BYTES)
-            .with_context(|| format!("{}: cannot read", path.display()))?;
-        let set: EpisodeSet = serde_json::from_str(&text)
-            .with_context(|| format!("{}: not an episode set", path.display()))?;
-        set.check().with_context(|| format!("{}", path.display()))?;
-        set
+        EpisodeSet::load(path)?
     } else {
         if o.episodes == 0 {
             bail!("--episodes must be at least 1");

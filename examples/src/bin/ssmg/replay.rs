@@ -74,14 +74,7 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
     png.commit()?;
     mcap.commit()?;
     if a.json {
-        emit!(
-            "{}",
-            serde_json::json!({
-                "frames": stats.frames, "skipped": stats.skipped, "undecodable": stats.undecodable,
-                "free_cells": stats.free_cells, "skeleton_nodes": stats.skeleton_nodes,
-                "objects": stats.objects, "seconds": stats.seconds, "bag_seconds": stats.bag_seconds,
-            })
-        )?;
+        emit!("{}", serde_json::to_value(stats)?)?;
     } else {
         emit!(
             "{}: {} frames ({} skipped, {} undecodable messages), {} free cells, {} skeleton nodes, {:.1} s for {:.1} s of bag",
