@@ -105,7 +105,7 @@ def skeleton_speed(ssmg, reps):
     free = ros.free
     ssmg.skeleton(free, ros.resolution_m)
     skeletonize(free)
-    ours, theirs = [], []
+    ours, read, theirs = [], [], []
     for _ in range(reps):
         t = time.perf_counter()
         ssmg.skeleton(free, ros.resolution_m)
@@ -113,31 +113,49 @@ def skeleton_speed(ssmg, reps):
         t = time.perf_counter()
         skeletonize(free)
         theirs.append(time.perf_counter() - t)
-    return statistics.median(ours) * 1e3, statistics.median(theirs) * 1e3, free.shape
+        # The call again, then every node and edge read once as Python objects.
+        t = time.perf_counter()
+        sk = ssmg.skeleton(free, ros.resolution_m)
+        for n in sk.nodes:
+            n.row
+        for e in sk.edges:
+            e.a
+        read.append(time.perf_counter() - t)
+        del sk
+    ms = lambda v: statistics.median(v) * 1e3
+    return ms(ours), ms(read), ms(theirs), free.shape
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--reps", type=int, default=5)
     ap.add_argument("--episodes", type=int, default=3)
+    ap.add_argument("--skeleton-only", action="store_true",
+                    help="time only ssmg.skeleton against skimage (part 2)")
+    ap.add_argument("--no-install", action="store_true",
+                    help="use the ssmg already installed in target/bench-venv")
     ap.add_argument("--inner", action="store_true", help=argparse.SUPPRESS)
     a = ap.parse_args()
     if not a.inner:
-        py = ensure_venv()
+        py = VENV / "bin" / "python" if a.no_install else ensure_venv()
         os.execv(str(py), [str(py), __file__, "--inner", "--reps", str(a.reps),
-                           "--episodes", str(a.episodes)])
+                           "--episodes", str(a.episodes)]
+                 + (["--skeleton-only"] if a.skeleton_only else []))
     import ssmg
 
-    print("| camera | steps | Rust ms/step | Python ms/step | Python / Rust |")
-    print("| --- | --- | --- | --- | --- |")
-    for size in [(160, 120), (640, 480)]:
-        r, p, n = step_overhead(ssmg, a.reps, a.episodes, size)
-        print(f"| {size[0]}x{size[1]} | {n} | {r:.3f} | {p:.3f} | {p / r:.3f} |")
-    ours, theirs, shape = skeleton_speed(ssmg, a.reps)
+    if not a.skeleton_only:
+        print("| camera | steps | Rust ms/step | Python ms/step | Python / Rust |")
+        print("| --- | --- | --- | --- | --- |")
+        for size in [(160, 120), (640, 480)]:
+            r, p, n = step_overhead(ssmg, a.reps, a.episodes, size)
+            print(f"| {size[0]}x{size[1]} | {n} | {r:.3f} | {p:.3f} | {p / r:.3f} |")
+    ours, read, theirs, shape = skeleton_speed(ssmg, a.reps)
     print()
-    print(f"| mask | ssmg.skeleton ms | skimage skeletonize ms | skimage / ssmg |")
-    print("| --- | --- | --- | --- |")
-    print(f"| willow_full_0.05 {shape[1]}x{shape[0]} | {ours:.1f} | {theirs:.1f} | {theirs / ours:.2f} |")
+    print("| mask | ssmg.skeleton ms | + every node and edge read ms | skimage skeletonize ms "
+          "| skimage / ssmg | skimage / (ssmg + read) |")
+    print("| --- | --- | --- | --- | --- | --- |")
+    print(f"| willow_full_0.05 {shape[1]}x{shape[0]} | {ours:.1f} | {read:.1f} | {theirs:.1f} "
+          f"| {theirs / ours:.2f} | {theirs / read:.2f} |")
 
 
 if __name__ == "__main__":

@@ -101,6 +101,8 @@ fn _ssmg(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<tools::PySkeleton>()?;
     m.add_class::<tools::PyNode>()?;
     m.add_class::<tools::PyEdge>()?;
+    m.add_class::<tools::PyNodes>()?;
+    m.add_class::<tools::PyEdges>()?;
     m.add_class::<tools::PyOccupancyGrid>()?;
     m.add_class::<tools::PyRosMap>()?;
     m.add_function(wrap_pyfunction!(tools::skeleton, m)?)?;

@@ -6,12 +6,16 @@
 //! to [`skeleton`] is taken as it is: its rows are `iy`.
 
 use numpy::{PyArray1, PyArrayMethods};
-use pyo3::exceptions::{PyOSError, PyValueError};
+use std::sync::Arc;
+
+use pyo3::exceptions::{PyIndexError, PyOSError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
-use pyo3::types::{PyDict, PyList};
+use pyo3::pyclass::PyClass;
+use pyo3::pyclass_init::PyClassInitializer;
+use pyo3::types::{PyDict, PyList, PySlice};
 use ssmg_map::{CellState, Grid, GridSpec, OccupancyConfig, RosMap};
 use ssmg_plan::PlanRequest;
-use ssmg_skeleton::{NodeKind, SkeletonConfig, SkeletonGraph, Skeletonizer};
+use ssmg_skeleton::{NodeKind, SkeletonConfig, SkeletonEdge, SkeletonGraph, Skeletonizer};
 
 use crate::convert;
 
@@ -38,6 +42,7 @@ const fn state_code(s: CellState) -> i8 {
 /// A skeleton node: `id`, `kind` (`endpoint`, `junction`, `cycle`, `isolated`), and the
 /// pixel `row`, `col` nearest its centre.
 #[pyclass(name = "SkeletonNode", module = "ssmg", frozen, get_all)]
+#[derive(Clone, Copy)]
 pub struct PyNode {
     id: u32,
     kind: &'static str,
@@ -60,50 +65,219 @@ impl PyNode {
 /// read: a large map has thousands of edges, most of which a caller never draws).
 #[pyclass(name = "SkeletonEdge", module = "ssmg", frozen)]
 pub struct PyEdge {
-    #[pyo3(get)]
-    a: u32,
-    #[pyo3(get)]
-    b: u32,
-    #[pyo3(get)]
-    length_m: f64,
-    polyline_px: Vec<[f64; 2]>,
+    graph: Arc<SkeletonGraph>,
+    index: usize,
+}
+
+impl PyEdge {
+    fn edge(&self) -> &SkeletonEdge {
+        &self.graph.edges()[self.index]
+    }
 }
 
 #[pymethods]
 impl PyEdge {
+    /// One end's node id.
+    #[getter]
+    fn a(&self) -> u32 {
+        self.edge().a.0
+    }
+
+    /// The other end's node id (equal to `a` for a loop).
+    #[getter]
+    fn b(&self) -> u32 {
+        self.edge().b.0
+    }
+
+    /// Length of the polyline, metres.
+    #[getter]
+    fn length_m(&self) -> f64 {
+        self.edge().length_m
+    }
+
     /// The polyline, `(N, 2)` float64 `(row, col)`.
     #[getter]
     fn polyline<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
-        let flat: Vec<f64> = self.polyline_px.iter().flatten().copied().collect();
+        let res = self.graph.spec().resolution_m();
+        let pixel = |v: f64| v / res - 0.5;
+        let line = &self.edge().polyline_in_world;
+        let flat: Vec<f64> = line.iter().flat_map(|p| [pixel(p.y), pixel(p.x)]).collect();
         Ok(PyArray1::from_vec(py, flat)
-            .reshape([self.polyline_px.len(), 2])?
+            .reshape([line.len(), 2])?
             .into_any())
     }
 
     fn __repr__(&self) -> String {
+        let e = self.edge();
         format!(
             "SkeletonEdge(a={}, b={}, length_m={:.3})",
-            self.a, self.b, self.length_m
+            e.a.0, e.b.0, e.length_m
         )
     }
 }
 
-/// The skeleton graph of a mask: `nodes`, `edges`, and `mask` (the skeleton pixels, a
-/// bool array of the input's shape).
+/// The positions a Python index (negative counts from the end) or slice selects in a
+/// sequence of `len` items.
+enum Selection {
+    One(usize),
+    Many(Vec<usize>),
+}
+
+impl Selection {
+    fn of(key: &Bound<'_, PyAny>, len: usize) -> PyResult<Self> {
+        if let Ok(slice) = key.cast::<PySlice>() {
+            let ix = slice.indices(isize::try_from(len).unwrap_or(isize::MAX))?;
+            // `indices` clamps start and step to the sequence, so every pick is in range.
+            let picks = (0..ix.slicelength)
+                .map(|k| ix.start + k as isize * ix.step)
+                .filter_map(|i| usize::try_from(i).ok())
+                .collect();
+            return Ok(Self::Many(picks));
+        }
+        let i: isize = key
+            .extract()
+            .map_err(|_| PyTypeError::new_err("indices must be integers or slices"))?;
+        let k = if i < 0 {
+            i.checked_add_unsigned(len)
+        } else {
+            Some(i)
+        };
+        k.and_then(|k| usize::try_from(k).ok())
+            .filter(|&k| k < len)
+            .map(Self::One)
+            .ok_or_else(|| PyIndexError::new_err(format!("index {i} out of range for {len} items")))
+    }
+
+    /// An item, or a list of items, made by `make`.
+    fn items<T>(self, py: Python<'_>, make: impl Fn(usize) -> T) -> PyResult<Py<PyAny>>
+    where
+        T: Into<PyClassInitializer<T>> + PyClass,
+    {
+        match self {
+            Self::One(k) => Ok(Py::new(py, make(k))?.into_any()),
+            Self::Many(ks) => {
+                let list = PyList::empty(py);
+                for k in ks {
+                    list.append(Py::new(py, make(k))?)?;
+                }
+                Ok(list.into_any().unbind())
+            }
+        }
+    }
+}
+
+/// The nodes of a [`PySkeleton`]: a read-only sequence whose items are made when read,
+/// so that a skeleton of thousands of nodes costs no Python objects until it is used.
+#[pyclass(name = "SkeletonNodes", module = "ssmg", frozen, sequence)]
+pub struct PyNodes(Arc<[PyNode]>);
+
+#[pymethods]
+impl PyNodes {
+    fn __len__(&self) -> usize {
+        self.0.len()
+    }
+
+    fn __getitem__(&self, py: Python<'_>, key: &Bound<'_, PyAny>) -> PyResult<Py<PyAny>> {
+        Selection::of(key, self.0.len())?.items(py, |k| self.0[k])
+    }
+
+    fn __iter__(&self) -> SkeletonIter {
+        SkeletonIter {
+            items: Items::Nodes(self.0.clone()),
+            next: 0,
+        }
+    }
+
+    fn __repr__(&self) -> String {
+        format!("SkeletonNodes({} nodes)", self.0.len())
+    }
+}
+
+/// The edges of a [`PySkeleton`], made when read, as [`PyNodes`].
+#[pyclass(name = "SkeletonEdges", module = "ssmg", frozen, sequence)]
+pub struct PyEdges(Arc<SkeletonGraph>);
+
+#[pymethods]
+impl PyEdges {
+    fn __len__(&self) -> usize {
+        self.0.edges().len()
+    }
+
+    fn __getitem__(&self, py: Python<'_>, key: &Bound<'_, PyAny>) -> PyResult<Py<PyAny>> {
+        Selection::of(key, self.0.edges().len())?.items(py, |index| PyEdge {
+            graph: self.0.clone(),
+            index,
+        })
+    }
+
+    fn __iter__(&self) -> SkeletonIter {
+        SkeletonIter {
+            items: Items::Edges(self.0.clone()),
+            next: 0,
+        }
+    }
+
+    fn __repr__(&self) -> String {
+        format!("SkeletonEdges({} edges)", self.0.edges().len())
+    }
+}
+
+enum Items {
+    Nodes(Arc<[PyNode]>),
+    Edges(Arc<SkeletonGraph>),
+}
+
+/// The iterator of [`PyNodes`] and [`PyEdges`].
+#[pyclass(name = "SkeletonIter", module = "ssmg")]
+pub struct SkeletonIter {
+    items: Items,
+    next: usize,
+}
+
+#[pymethods]
+impl SkeletonIter {
+    const fn __iter__(slf: PyRef<'_, Self>) -> PyRef<'_, Self> {
+        slf
+    }
+
+    fn __next__(&mut self, py: Python<'_>) -> PyResult<Option<Py<PyAny>>> {
+        let k = self.next;
+        let item = match &self.items {
+            Items::Nodes(rows) => match rows.get(k) {
+                Some(n) => Py::new(py, *n)?.into_any(),
+                None => return Ok(None),
+            },
+            Items::Edges(g) if k < g.edges().len() => Py::new(
+                py,
+                PyEdge {
+                    graph: g.clone(),
+                    index: k,
+                },
+            )?
+            .into_any(),
+            Items::Edges(_) => return Ok(None),
+        };
+        self.next += 1;
+        Ok(Some(item))
+    }
+}
+
+/// The skeleton graph of a mask: `nodes` and `edges` (read-only sequences), and
+/// `mask` (the skeleton pixels, a bool array of the input's shape).
 #[pyclass(name = "Skeleton", module = "ssmg", frozen, get_all)]
 pub struct PySkeleton {
-    nodes: Py<PyList>,
-    edges: Py<PyList>,
+    nodes: Py<PyNodes>,
+    edges: Py<PyEdges>,
     mask: Py<PyAny>,
 }
 
 #[pymethods]
 impl PySkeleton {
-    fn __repr__(&self, py: Python<'_>) -> String {
+    fn __repr__(&self) -> String {
         format!(
             "Skeleton({} nodes, {} edges)",
-            self.nodes.bind(py).len(),
-            self.edges.bind(py).len()
+            self.nodes.get().0.len(),
+            self.edges.get().0.edges().len()
         )
     }
 }
@@ -117,37 +291,26 @@ const fn kind_name(k: NodeKind) -> &'static str {
     }
 }
 
-fn skeleton_to_python(py: Python<'_>, g: &SkeletonGraph) -> PyResult<PySkeleton> {
+fn skeleton_to_python(py: Python<'_>, g: SkeletonGraph) -> PyResult<PySkeleton> {
     let spec = *g.spec();
     let res = spec.resolution_m();
     let pixel = |v: f64| v / res - 0.5;
-    let nodes = PyList::empty(py);
-    for n in g.nodes() {
-        let p = n.position_in_world;
-        nodes.append(PyNode {
-            id: n.id.0,
-            kind: kind_name(n.kind),
-            row: pixel(p.y).round().max(0.0) as usize,
-            col: pixel(p.x).round().max(0.0) as usize,
-        })?;
-    }
-    let edges = PyList::empty(py);
-    for e in g.edges() {
-        edges.append(PyEdge {
-            a: e.a.0,
-            b: e.b.0,
-            length_m: e.length_m,
-            polyline_px: e
-                .polyline_in_world
-                .iter()
-                .map(|p| [pixel(p.y), pixel(p.x)])
-                .collect(),
-        })?;
-    }
+    let nodes: Arc<[PyNode]> = g
+        .nodes()
+        .map(|n| {
+            let p = n.position_in_world;
+            PyNode {
+                id: n.id.0,
+                kind: kind_name(n.kind),
+                row: pixel(p.y).round().max(0.0) as usize,
+                col: pixel(p.x).round().max(0.0) as usize,
+            }
+        })
+        .collect();
     let mask = grid_array(py, &spec, g.skeleton().data().to_vec())?.unbind();
     Ok(PySkeleton {
-        nodes: nodes.unbind(),
-        edges: edges.unbind(),
+        nodes: Py::new(py, PyNodes(nodes))?,
+        edges: Py::new(py, PyEdges(Arc::new(g)))?,
         mask,
     })
 }
@@ -177,7 +340,7 @@ pub fn skeleton(
         sk.extract(&grid);
     });
     let graph = sk
-        .graph()
+        .into_graph()
         .ok_or_else(|| PyValueError::new_err("free: no skeleton was built"))?;
     skeleton_to_python(py, graph)
 }

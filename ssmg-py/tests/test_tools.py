@@ -46,6 +46,34 @@ def test_the_skeleton_of_a_plus_is_one_junction_and_four_endpoints():
         ssmg.skeleton(np.zeros((0, 5), bool))
 
 
+def test_skeleton_nodes_and_edges_are_sequences():
+    free = np.zeros((61, 61), bool)
+    free[27:34, :] = True
+    free[:, 27:34] = True
+    sk = ssmg.skeleton(free)
+    import collections.abc
+
+    for seq, n in ((sk.nodes, 5), (sk.edges, 4)):
+        assert isinstance(seq, collections.abc.Sequence)
+        assert len(seq) == n
+        items = list(seq)
+        assert len(items) == n
+        assert [repr(x) for x in seq[1:3]] == [repr(x) for x in items[1:3]]
+        assert [repr(x) for x in seq[::-1]] == [repr(x) for x in reversed(items)]
+        assert repr(seq[-1]) == repr(items[-1]) and repr(seq[0]) == repr(items[0])
+        with pytest.raises(IndexError, match="out of range"):
+            seq[n]
+        with pytest.raises(IndexError, match="out of range"):
+            seq[-n - 1]
+        with pytest.raises(TypeError, match="integers or slices"):
+            seq["a"]
+    # An edge outlives its skeleton and the skeleton's sequences.
+    e = sk.edges[0]
+    ids = {x.id for x in sk.nodes}
+    del sk
+    assert e.a in ids and e.b in ids and e.polyline.shape == (len(e.polyline), 2) and e.length_m > 0
+
+
 def test_plan_orders_by_expected_travel_and_refuses_nonsense():
     d = [[0, 1, 10], [1, 0, 10], [10, 10, 0]]
     r = ssmg.plan(d, prob=[0, 0.1, 0.9])

@@ -125,6 +125,12 @@ impl Skeletonizer {
         self.graph.as_ref()
     }
 
+    /// The last extracted graph, taken out without a copy: for a caller that needs
+    /// only one extraction and wants to keep its result.
+    pub fn into_graph(self) -> Option<SkeletonGraph> {
+        self.graph
+    }
+
     /// Extracts the whole skeleton of `free` (true = free). Nodes near nodes of the
     /// previous extraction keep their ids.
     pub fn extract(&mut self, free: &Grid<bool>) -> &SkeletonGraph {

@@ -542,3 +542,12 @@ fn resume_keeps_node_ids_and_never_reuses_one() {
     };
     assert!(Skeletonizer::resume(bad, saved, 0).is_err());
 }
+
+#[test]
+fn into_graph_hands_over_the_last_extraction() {
+    let free = room_with_corridor();
+    assert!(Skeletonizer::new(config()).unwrap().into_graph().is_none());
+    let mut sk = Skeletonizer::new(config()).unwrap();
+    let kept = sk.extract(&free).clone();
+    assert_eq!(sk.into_graph(), Some(kept));
+}

@@ -10,6 +10,8 @@ native module ``ssmg._ssmg``. See ``docs/python.md`` in the repository.
 - :mod:`ssmg.sim` is the gridworld; :mod:`ssmg.habitat` the Habitat agent.
 """
 
+import collections.abc as _abc
+
 from ._ssmg import (
     Command,
     Goal,
@@ -21,7 +23,9 @@ from ._ssmg import (
     RosMap,
     Skeleton,
     SkeletonEdge,
+    SkeletonEdges,
     SkeletonNode,
+    SkeletonNodes,
     load_ros_map,
     plan,
     skeleton,
@@ -30,6 +34,11 @@ from ._ssmg import (
 )
 from .protocols import Captioner, ChatModel, Detection, Detector, Scorer
 from . import sim
+
+# The native sequences have __len__, __getitem__ (int or slice) and __iter__; registered,
+# isinstance(sk.nodes, collections.abc.Sequence) holds.
+_abc.Sequence.register(SkeletonNodes)
+_abc.Sequence.register(SkeletonEdges)
 
 __all__ = [
     "Captioner",
@@ -47,7 +56,9 @@ __all__ = [
     "Scorer",
     "Skeleton",
     "SkeletonEdge",
+    "SkeletonEdges",
     "SkeletonNode",
+    "SkeletonNodes",
     "load_ros_map",
     "plan",
     "sim",

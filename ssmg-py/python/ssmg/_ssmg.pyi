@@ -1,7 +1,7 @@
 """Type stubs of the native module (see the Rust crate ssmg-py for the documentation)."""
 
 from os import PathLike
-from typing import Any, Literal, Optional, Sequence, Tuple, Union
+from typing import Any, Iterator, Literal, Optional, Sequence, Tuple, Union, overload
 
 import numpy as np
 import numpy.typing as npt
@@ -119,9 +119,25 @@ class SkeletonEdge:
     length_m: float
     polyline: npt.NDArray[np.float64]
 
+class SkeletonNodes(Sequence[SkeletonNode]):
+    def __len__(self) -> int: ...
+    @overload
+    def __getitem__(self, key: int) -> SkeletonNode: ...
+    @overload
+    def __getitem__(self, key: slice) -> list[SkeletonNode]: ...
+    def __iter__(self) -> Iterator[SkeletonNode]: ...
+
+class SkeletonEdges(Sequence[SkeletonEdge]):
+    def __len__(self) -> int: ...
+    @overload
+    def __getitem__(self, key: int) -> SkeletonEdge: ...
+    @overload
+    def __getitem__(self, key: slice) -> list[SkeletonEdge]: ...
+    def __iter__(self) -> Iterator[SkeletonEdge]: ...
+
 class Skeleton:
-    nodes: list[SkeletonNode]
-    edges: list[SkeletonEdge]
+    nodes: SkeletonNodes
+    edges: SkeletonEdges
     mask: npt.NDArray[np.bool_]
 
 def skeleton(
