@@ -1097,3 +1097,96 @@ fn replay_writes_memory_picture_and_log_and_reports_the_documented_keys() {
     );
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `ssmg` with `args` inside a private network namespace with only loopback up (DDS
+/// discovery multicasts on every interface), run by `sh` so that `script` can act on
+/// it: `$SSMG` is the binary.
+fn ssmg_in_private_network(script: &str) -> std::process::Output {
+    let out = Command::new("unshare")
+        .args([
+            "-n",
+            "sh",
+            "-c",
+            &format!("ip link set lo up && ip link set lo multicast on && {script}"),
+        ])
+        .env("SSMG", env!("CARGO_BIN_EXE_ssmg"))
+        .output()
+        .unwrap_or_else(|e| {
+            panic!("cannot run unshare (a private network namespace, as root): {e}")
+        });
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !stderr.contains("unshare failed") && !stderr.contains("Operation not permitted"),
+        "cannot make a private network namespace (unshare -n needs root): {stderr}"
+    );
+    out
+}
+
+#[test]
+fn ros2_with_no_robot_holds_still_and_reports_the_documented_keys() {
+    let out = ssmg_in_private_network("exec \"$SSMG\" ros2 --max-seconds 1 --json");
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    for key in [
+        "frames",
+        "skipped",
+        "undecodable",
+        "free_cells",
+        "skeleton_nodes",
+        "objects",
+        "seconds",
+        "commands",
+    ] {
+        assert!(v.get(key).is_some(), "no {key} in {v}");
+    }
+    assert_eq!(v["frames"], 0, "{v}");
+    // A zero twist when the first publication is due and one at shutdown.
+    assert!(v["commands"].as_u64().unwrap() >= 2, "{v}");
+}
+
+#[test]
+fn ros2_stops_on_ctrl_c_with_its_report() {
+    // SIGINT after a second: the node publishes a zero twist, reports, and exits 0.
+    let out = ssmg_in_private_network(
+        "\"$SSMG\" ros2 --json & pid=$!; sleep 2; kill -INT $pid; wait $pid",
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["seconds"].as_f64().unwrap() >= 1.0, "{v}");
+    assert!(v["commands"].as_u64().unwrap() >= 2, "{v}");
+}
+
+#[test]
+fn ros2_bad_config_and_flags_exit_2_with_one_line() {
+    let dir = std::env::temp_dir().join(format!("ssmg-cli-ros2-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.yaml");
+    std::fs::write(&bad, "topics:\n  colour: /cam\n").unwrap();
+    let slow = dir.join("slow.yaml");
+    std::fs::write(&slow, "publish_period_s: 0\n").unwrap();
+    for args in [
+        vec!["ros2", "--config", bad.to_str().unwrap()],
+        vec!["ros2", "--config", slow.to_str().unwrap()],
+        vec!["ros2", "--domain-id", "300"],
+        vec!["ros2", "--max-seconds", "0"],
+        vec![
+            "ros2",
+            "--config",
+            dir.join("missing.yaml").to_str().unwrap(),
+        ],
+    ] {
+        let out = ssmg(&args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!err.contains("panicked"), "{args:?}: {err}");
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+}

@@ -50,6 +50,9 @@ pub enum Ros2Error {
         /// What is wrong.
         why: String,
     },
+    /// The DDS transport failed (joining the domain, creating an endpoint, sending).
+    #[error("dds: {0}")]
+    Dds(String),
     /// A configuration value out of range.
     #[error("config: {0}")]
     Config(String),

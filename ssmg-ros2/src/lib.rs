@@ -11,8 +11,10 @@
 //! - [`replay`]: builds a memory (maps, skeleton, memory graph) from a rosbag2 MCAP bag,
 //!   colour, depth and pose paired by stamp.
 //!
-//! The live node (DDS topics through `ros2-client`) is not built yet: see
-//! `docs/ros2.md` for what is here and what is not.
+//! - [`node`] (feature `dds`, on by default): the live node on DDS through
+//!   `ros2-client`: RGB-D, camera info and TF in, map, graph, status and a zero twist
+//!   out. It does not take goals yet: see `docs/ros2.md` for what is here and what is
+//!   not.
 //!
 //! ```
 //! use ssmg_ros2::msg::{self, StringMsg};
@@ -25,6 +27,8 @@
 pub mod convert;
 mod error;
 pub mod msg;
+#[cfg(feature = "dds")]
+pub mod node;
 pub mod publish;
 pub mod replay;
 pub mod tf;

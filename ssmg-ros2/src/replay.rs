@@ -374,13 +374,26 @@ fn depth_frame(
     let Ok(img) = msg::decode::<Image>(r.data) else {
         return Ok(None);
     };
+    let near = nearest(&index.color_stamps, img.header.stamp.seconds());
+    let (_, k) = index.info.as_ref().ok_or("no camera info")?;
+    posed_depth(&img, topics, &index.tf, k, near).map(Some)
+}
+
+/// A depth image as a posed frame: paired with the colour stamp `color_near` (nearest
+/// its own), intrinsics `k` scaled to its size, posed by the chain from the fixed frame
+/// to its frame at its stamp. Shared by replay and the live node.
+pub(crate) fn posed_depth(
+    img: &Image,
+    topics: &Topics,
+    tf: &TfBuffer,
+    k: &PinholeIntrinsics,
+    color_near: Option<f64>,
+) -> Result<DepthFrame, String> {
     let stamp = img.header.stamp.seconds();
-    let near = nearest(&index.color_stamps, stamp);
-    if near.is_none_or(|c| (c - stamp).abs() > topics.sync_tolerance_s) {
+    if color_near.is_none_or(|c| (c - stamp).abs() > topics.sync_tolerance_s) {
         return Err("no colour image near its stamp".into());
     }
-    let depth = depth_of(&img)?;
-    let (_, k) = index.info.as_ref().ok_or("no camera info")?;
+    let depth = depth_of(img)?;
     let k = if (k.width(), k.height()) == (depth.width(), depth.height()) {
         *k
     } else {
@@ -399,8 +412,7 @@ fn depth_frame(
         )
         .map_err(|e| e.to_string())?
     };
-    let pose = index
-        .tf
+    let pose = tf
         .lookup(
             &topics.fixed_frame,
             &img.header.frame_id,
@@ -408,12 +420,10 @@ fn depth_frame(
             topics.tf_tolerance_s,
         )
         .map_err(|e| e.to_string())?;
-    DepthFrame::new(depth, k, pose)
-        .map(Some)
-        .map_err(|e| e.to_string())
+    DepthFrame::new(depth, k, pose).map_err(|e| e.to_string())
 }
 
-fn nearest(sorted: &[f64], x: f64) -> Option<f64> {
+pub(crate) fn nearest(sorted: &[f64], x: f64) -> Option<f64> {
     let i = sorted.partition_point(|&v| v < x);
     [i.checked_sub(1), Some(i)]
         .into_iter()

@@ -597,3 +597,116 @@ fn the_published_memory_is_what_rosbags_reads_and_matches_the_memory() {
     assert!(spheres > 0);
     let _ = std::fs::remove_dir_all(&d.dir);
 }
+
+/// Runs the test `name` of this binary again, alone, inside a private network
+/// namespace with only loopback up (DDS discovery multicasts on every interface; here
+/// nothing leaves the machine). Returns `false` in that inner run, which does the work.
+fn rerun_in_private_network(name: &str) -> bool {
+    if std::env::var_os("SSMG_NETNS_INNER").is_some() {
+        return false;
+    }
+    let exe = std::env::current_exe().unwrap();
+    let out = Command::new("unshare")
+        .args([
+            "-n",
+            "sh",
+            "-c",
+            "ip link set lo up && ip link set lo multicast on && exec \"$0\" \"$@\"",
+        ])
+        .arg(&exe)
+        .args([name, "--exact", "--nocapture", "--test-threads=1"])
+        .env("SSMG_NETNS_INNER", "1")
+        .output();
+    let out = match out {
+        Ok(o) => o,
+        Err(e) => panic!("cannot make a private network namespace (unshare -n, as root): {e}"),
+    };
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        !stderr.contains("unshare failed") && !stderr.contains("Operation not permitted"),
+        "cannot make a private network namespace (unshare -n needs root): {stderr}"
+    );
+    assert!(
+        out.status.success(),
+        "{name} failed in its network namespace:\n{}\n{stderr}",
+        String::from_utf8_lossy(&out.stdout)
+    );
+    true
+}
+
+#[test]
+fn a_live_node_maps_what_a_cyclone_dds_robot_publishes() {
+    use ssmg_ros2::node::{NodeConfig, RosNode};
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    if rerun_in_private_network("a_live_node_maps_what_a_cyclone_dds_robot_publishes") {
+        return;
+    }
+    let python = python();
+    let ok = Command::new(&python)
+        .args(["-c", "import cyclonedds"])
+        .status()
+        .is_ok_and(|s| s.success());
+    assert!(
+        ok,
+        "peer missing: {} cannot import cyclonedds (run scripts/test)",
+        python.display()
+    );
+    let frames = 30;
+    let d = drive("live", frames);
+    let config = NodeConfig {
+        publish_period_s: 0.25,
+        stale_after_s: 2.0,
+        ..NodeConfig::default()
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let node = std::thread::spawn({
+        let stop = stop.clone();
+        move || {
+            let mut node = RosNode::new(config, spec(), MemoryConfig::default()).unwrap();
+            let mut events = Vec::new();
+            let stats = node
+                .run(None, &stop, |e| events.push(e.to_string()))
+                .unwrap();
+            (stats, node.memory().clone(), events)
+        }
+    });
+    let mut manifest = d.manifest.clone();
+    manifest["hz"] = json!(15.0);
+    manifest["listen_s"] = json!(2.0);
+    let got = peer("dds_peer.py", &manifest);
+    stop.store(true, Ordering::Relaxed);
+    let (stats, memory, events) = node.join().unwrap();
+    eprintln!("peer: {got}\nnode: {stats:?}\nevents: {events:?}");
+    let mut reference = Memory::new(spec(), MemoryConfig::default()).unwrap();
+    for f in &d.frames {
+        reference.occupancy_mut().integrate(f).unwrap();
+    }
+    reference.refresh();
+    let free = |m: &Memory| {
+        m.occupancy()
+            .state_grid()
+            .data()
+            .iter()
+            .filter(|&&s| s == ssmg_map::CellState::Free)
+            .count() as u64
+    };
+    // Every frame sent at 15 Hz was integrated: none dropped, none skipped.
+    assert_eq!(got["sent"], json!(frames), "{got}");
+    assert_eq!(stats.frames, frames as u64, "{stats:?} {events:?} {got}");
+    assert_eq!((stats.skipped, stats.undecodable), (0, 0), "{events:?}");
+    assert_eq!(free(&memory), free(&reference));
+    assert_eq!(stats.free_cells, free(&reference));
+    // What the peer received is the map of those frames, in the fixed frame.
+    let map = &got["map"];
+    let grid = ssmg_ros2::publish::occupancy_msg(&reference, "odom", &Time::default());
+    assert_eq!(map["frame_id"], json!("odom"), "{got}");
+    assert_eq!(map["width"], json!(grid.info.width), "{got}");
+    assert_eq!(map["height"], json!(grid.info.height), "{got}");
+    assert_eq!(map["free"], json!(free(&reference)), "{got}");
+    // No goal: the robot was held still.
+    assert!(got["twists"].as_u64().unwrap() > 0, "{got}");
+    assert_eq!(got["nonzero_twists"], json!(0), "{got}");
+    assert!(stats.commands > 0);
+    let _ = std::fs::remove_dir_all(&d.dir);
+}

@@ -57,6 +57,12 @@ pub enum Command {
         after_help = "BAG is a rosbag2 folder (metadata.yaml and .mcap files) or one .mcap file. Writes\nssmg-replay.memory, ssmg-replay.png and ssmg-replay.mcap into --out (default: the current folder).\n\nA config file (YAML) may set any of: color, depth, camera_info, tf, tf_static, fixed_frame,\nbase_frame, sync_tolerance_s, tf_tolerance_s. Defaults:\n  color: /camera/color/image_raw\n  depth: /camera/depth/image_raw\n  camera_info: /camera/color/camera_info\n  tf: /tf\n  tf_static: /tf_static\n  fixed_frame: odom\n  base_frame: base_link\n  sync_tolerance_s: 0.05\n  tf_tolerance_s: 0.1\n\nExample:\n  ssmg replay my_run/ --depth /camera/aligned_depth_to_color/image_raw --out mem --json"
     )]
     Replay(ReplayArgs),
+    /// Run as a ROS 2 node: RGB-D, camera info and TF from DDS topics into the memory;
+    /// map, graph and status published; the robot held still (goals are not taken yet).
+    #[command(
+        after_help = "Joins DDS domain --domain-id (pure Rust DDS: no ROS install needed). Stops on Ctrl-C or after\n--max-seconds, publishing a zero twist first.\n\nA config file (YAML) may set any of (defaults shown):\n  topics:\n    color: /camera/color/image_raw\n    depth: /camera/depth/image_raw\n    camera_info: /camera/color/camera_info\n    tf: /tf\n    tf_static: /tf_static\n    fixed_frame: odom\n    base_frame: base_link\n    sync_tolerance_s: 0.05\n    tf_tolerance_s: 0.1\n  domain_id: 0\n  cmd_vel: /cmd_vel\n  map_topic: /ssmg/map\n  graph_topic: /ssmg/graph\n  status_topic: /ssmg/status\n  publish_period_s: 1.0\n  stale_after_s: 1.0\n\nExample:\n  ssmg ros2 --depth /camera/aligned_depth_to_color/image_raw --max-seconds 600 --json"
+    )]
+    Ros2(Ros2Args),
 }
 
 /// Which reasoner answers the navigator's questions.
@@ -437,6 +443,38 @@ pub struct ReplayArgs {
     #[arg(long)]
     pub base_frame: Option<String>,
     /// Print one JSON object instead of text.
+    #[arg(long)]
+    pub json: bool,
+}
+
+/// `ssmg ros2`.
+#[derive(Debug, Clone, Args)]
+pub struct Ros2Args {
+    /// Topics, frames, QoS timing and the domain (YAML; see below).
+    #[arg(long)]
+    pub config: Option<PathBuf>,
+    /// The colour image topic.
+    #[arg(long)]
+    pub color: Option<String>,
+    /// The depth image topic (registered to colour).
+    #[arg(long)]
+    pub depth: Option<String>,
+    /// The colour camera's info topic.
+    #[arg(long)]
+    pub camera_info: Option<String>,
+    /// The frame the map is built in.
+    #[arg(long)]
+    pub fixed_frame: Option<String>,
+    /// The robot's base frame.
+    #[arg(long)]
+    pub base_frame: Option<String>,
+    /// The DDS domain (ROS_DOMAIN_ID), 0 to 232.
+    #[arg(long, value_parser = clap::value_parser!(u16).range(0..=232))]
+    pub domain_id: Option<u16>,
+    /// Stop after this many seconds (1 to 604800).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=604_800))]
+    pub max_seconds: Option<u64>,
+    /// Print one JSON object at the end instead of text.
     #[arg(long)]
     pub json: bool,
 }

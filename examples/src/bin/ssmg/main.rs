@@ -17,6 +17,7 @@ mod demo;
 mod eval;
 mod partial;
 mod replay;
+mod ros2;
 mod tools;
 
 use args::{Cli, Command};
@@ -54,6 +55,7 @@ fn main() -> ExitCode {
         Command::Eval(a) => eval::run(a),
         Command::VlmCheck(a) => tools::vlm_check(a),
         Command::Replay(a) => replay::run(a),
+        Command::Ros2(a) => ros2::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

@@ -74,9 +74,22 @@ pub fn write(dest: &Path, bytes: impl AsRef<[u8]>) -> Result<()> {
     p.commit()
 }
 
-/// On SIGINT (Ctrl-C): remove every partial file, say so, exit 130.
+/// Set by a command that stops on its own when asked (`ssmg ros2`): SIGINT then sets
+/// [`STOP`] instead of exiting, so the command can hold the robot still first.
+pub static GRACEFUL: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// SIGINT arrived while [`GRACEFUL`] was set.
+pub static STOP: std::sync::atomic::AtomicBool = std::sync::atomic::AtomicBool::new(false);
+
+/// On SIGINT (Ctrl-C): remove every partial file, say so, exit 130 (or, for a graceful
+/// command, ask it to stop).
 pub fn remove_on_interrupt() {
     let _ = ctrlc::set_handler(|| {
+        use std::sync::atomic::Ordering;
+        if GRACEFUL.load(Ordering::SeqCst) {
+            STOP.store(true, Ordering::SeqCst);
+            return;
+        }
         let pending = PENDING.lock().map(|p| p.clone()).unwrap_or_default();
         for p in &pending {
             let _ = std::fs::remove_file(p);

@@ -1,0 +1,577 @@
+//! The live node: colour, depth, camera info and TF from DDS topics into the memory
+//! (maps, skeleton, memory graph), and the memory back out for `RViz` and Foxglove.
+//!
+//! Transport is `ros2-client` on `RustDDS`: no ROS installation, no C library. Sensor
+//! streams are read best effort (a reliable reader does not match a best-effort
+//! camera); `/tf_static` and `/ssmg/map` are reliable and transient local, so a late
+//! joiner gets them. A depth image waits up to `stale_after_s` for its colour partner
+//! and its transform, then is skipped and counted; a stream that stops is reported
+//! once as [`NodeEvent::Stale`], never waited on.
+//!
+//! Goals are not taken yet: the node maps and publishes, and holds the robot still
+//! with zero twists on `cmd_vel` (see `docs/ros2.md`).
+
+use std::collections::VecDeque;
+use std::fmt;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::time::{Duration, Instant};
+
+use ros2_client::qos::{Durability, History, WhenFull};
+use ros2_client::{
+    Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
+    QosProfile, Subscription,
+};
+use serde::{Deserialize, Serialize};
+use ssmg_graph::{Memory, MemoryConfig};
+use ssmg_map::{CellState, GridSpec, PinholeIntrinsics};
+
+use crate::Ros2Error;
+use crate::convert::{intrinsics_of, rgb_of};
+use crate::msg::{
+    CameraInfo, Image, MarkerArray, OccupancyGrid, RosMessage, StringMsg, TfMessage, Time, Twist,
+};
+use crate::publish::{graph_markers, occupancy_msg};
+use crate::replay::{Topics, nearest, posed_depth};
+use crate::tf::TfBuffer;
+
+/// What the node reads, publishes and how patient it is. Every field has a default;
+/// a YAML file sets any of them (`ssmg ros2 --help` shows one).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NodeConfig {
+    /// Input topics, frames and pairing tolerances (as for replay).
+    pub topics: Topics,
+    /// The DDS domain (`ROS_DOMAIN_ID`), 0 to 232.
+    pub domain_id: u16,
+    /// Velocity commands (`geometry_msgs/Twist`).
+    pub cmd_vel: String,
+    /// The occupancy grid (transient local).
+    pub map_topic: String,
+    /// The skeleton graph and objects as markers.
+    pub graph_topic: String,
+    /// Status, a JSON string.
+    pub status_topic: String,
+    /// Map, graph and status are published this often, seconds.
+    pub publish_period_s: f64,
+    /// A depth image older than this without partner or pose is skipped, and a stream
+    /// silent for this long is stale, seconds.
+    pub stale_after_s: f64,
+}
+
+impl Default for NodeConfig {
+    fn default() -> Self {
+        Self {
+            topics: Topics::default(),
+            domain_id: 0,
+            cmd_vel: "/cmd_vel".into(),
+            map_topic: "/ssmg/map".into(),
+            graph_topic: "/ssmg/graph".into(),
+            status_topic: "/ssmg/status".into(),
+            publish_period_s: 1.0,
+            stale_after_s: 1.0,
+        }
+    }
+}
+
+impl NodeConfig {
+    /// Checks ranges and names.
+    pub fn validate(&self) -> Result<(), Ros2Error> {
+        self.topics.validate()?;
+        if self.domain_id > 232 {
+            return Err(Ros2Error::Config(format!(
+                "domain_id {} is above 232",
+                self.domain_id
+            )));
+        }
+        for (name, v) in [
+            ("publish_period_s", self.publish_period_s),
+            ("stale_after_s", self.stale_after_s),
+        ] {
+            if !(v.is_finite() && (0.01..=60.0).contains(&v)) {
+                return Err(Ros2Error::Config(format!(
+                    "{name} {v} is not between 0.01 and 60 s"
+                )));
+            }
+        }
+        Ok(())
+    }
+}
+
+/// Something the node noticed that a user should hear about.
+#[derive(Debug, Clone, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum NodeEvent {
+    /// A message on a topic did not decode as its type.
+    Undecodable {
+        /// The topic.
+        topic: String,
+        /// Why.
+        why: String,
+    },
+    /// A depth image was not integrated.
+    Skipped {
+        /// Why.
+        why: String,
+    },
+    /// A stream has been silent for longer than `stale_after_s` (reported once per
+    /// silence); the robot is held still.
+    Stale {
+        /// The topic.
+        topic: String,
+    },
+    /// A transform that is not rigid was dropped.
+    BadTransform {
+        /// Why.
+        why: String,
+    },
+}
+
+impl fmt::Display for NodeEvent {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::Undecodable { topic, why } => write!(f, "{topic}: cannot decode: {why}"),
+            Self::Skipped { why } => write!(f, "depth image skipped: {why}"),
+            Self::Stale { topic } => write!(f, "{topic}: no messages, holding still"),
+            Self::BadTransform { why } => write!(f, "transform dropped: {why}"),
+        }
+    }
+}
+
+/// What a run of the node did: the replay's figures plus the commands sent.
+#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+pub struct NodeStats {
+    /// Frames integrated.
+    pub frames: u64,
+    /// Depth images not integrated.
+    pub skipped: u64,
+    /// Messages that did not decode.
+    pub undecodable: u64,
+    /// Free cells of the map.
+    pub free_cells: u64,
+    /// Skeleton nodes of the memory graph.
+    pub skeleton_nodes: u64,
+    /// Objects in the memory.
+    pub objects: u64,
+    /// Wall time, seconds.
+    pub seconds: f64,
+    /// Twists published on `cmd_vel`.
+    pub commands: u64,
+}
+
+fn dds(e: impl fmt::Display) -> Ros2Error {
+    Ros2Error::Dds(e.to_string())
+}
+
+/// The `pkg`, `Type` of a ROS name `pkg/msg/Type`.
+fn type_name<M: RosMessage>() -> MessageTypeName {
+    let mut parts = M::NAME.split('/');
+    let pkg = parts.next().unwrap_or_default();
+    let ty = parts.nth(1).unwrap_or_default();
+    MessageTypeName::new(pkg, ty)
+}
+
+fn topic_name(topic: &str) -> Result<Name, Ros2Error> {
+    Name::parse(topic).map_err(|e| Ros2Error::Config(format!("topic {topic:?}: {e}")))
+}
+
+const fn sensor_qos() -> QosProfile {
+    QosProfile::subscription_default()
+        .reliability_best_effort()
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 5 })
+}
+
+const fn latched_qos() -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability_reliable(WhenFull::DEFAULT)
+        .durability(Durability::TransientLocal)
+        .history(History::KeepLast { depth: 1 })
+}
+
+const fn reliable_qos(depth: usize) -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability_reliable(WhenFull::DEFAULT)
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth })
+}
+
+/// Per stream: when it last spoke, and whether its silence was reported.
+#[derive(Debug, Default)]
+struct Liveness {
+    last: Option<Instant>,
+    reported: bool,
+}
+
+/// The node. Build it with [`RosNode::new`], then call [`RosNode::spin_once`] in a
+/// loop (or [`RosNode::run`]).
+pub struct RosNode {
+    config: NodeConfig,
+    // The context owns the DDS participant; it must outlive the node's endpoints.
+    _context: Context,
+    _node: Node,
+    color: Subscription<Image>,
+    depth: Subscription<Image>,
+    info: Subscription<CameraInfo>,
+    tf: Subscription<TfMessage>,
+    tf_static: Subscription<TfMessage>,
+    map_pub: Publisher<OccupancyGrid>,
+    graph_pub: Publisher<MarkerArray>,
+    status_pub: Publisher<StringMsg>,
+    cmd_pub: Publisher<Twist>,
+    tf_buffer: TfBuffer,
+    intrinsics: Option<PinholeIntrinsics>,
+    /// Recent colour stamps, sorted, at most [`COLOR_HISTORY`].
+    color_stamps: Vec<f64>,
+    /// Depth images waiting for partner or pose, with their arrival.
+    pending: VecDeque<(Instant, Image)>,
+    live: [Liveness; 3],
+    memory: Memory,
+    stats: NodeStats,
+    events: Vec<NodeEvent>,
+    last_publish: Option<Instant>,
+    since_refresh: u32,
+    started: Instant,
+}
+
+/// Colour stamps kept for pairing.
+const COLOR_HISTORY: usize = 64;
+
+impl RosNode {
+    /// Joins the DDS domain, creates the subscriptions and publishers, and starts an
+    /// empty memory on `spec` (the grid grows as frames need).
+    pub fn new(
+        config: NodeConfig,
+        spec: GridSpec,
+        memory_config: MemoryConfig,
+    ) -> Result<Self, Ros2Error> {
+        config.validate()?;
+        let memory = Memory::new(spec, memory_config)?;
+        let context = Context::with_options(ContextOptions::new().domain_id(config.domain_id))
+            .map_err(dds)?;
+        let mut node = context
+            .new_node(NodeName::new("/", "ssmg").map_err(dds)?, NodeOptions::new())
+            .map_err(dds)?;
+        let t = &config.topics;
+        macro_rules! sub {
+            ($ty:ty, $name:expr, $qos:expr) => {{
+                let topic = node
+                    .create_topic(&topic_name($name)?, type_name::<$ty>(), &$qos)
+                    .map_err(dds)?;
+                node.create_subscription::<$ty>(&topic, None).map_err(dds)?
+            }};
+        }
+        macro_rules! publisher {
+            ($ty:ty, $name:expr, $qos:expr) => {{
+                let topic = node
+                    .create_topic(&topic_name($name)?, type_name::<$ty>(), &$qos)
+                    .map_err(dds)?;
+                node.create_publisher::<$ty>(&topic, None).map_err(dds)?
+            }};
+        }
+        let color = sub!(Image, &t.color, sensor_qos());
+        let depth = sub!(Image, &t.depth, sensor_qos());
+        let info = sub!(CameraInfo, &t.camera_info, sensor_qos());
+        let tf = sub!(TfMessage, &t.tf, sensor_qos());
+        let tf_static = sub!(
+            TfMessage,
+            &t.tf_static,
+            QosProfile::subscription_default()
+                .reliability_reliable(WhenFull::DEFAULT)
+                .durability(Durability::TransientLocal)
+                .history(History::KeepLast { depth: 100 })
+        );
+        let map_pub = publisher!(OccupancyGrid, &config.map_topic, latched_qos());
+        let graph_pub = publisher!(MarkerArray, &config.graph_topic, reliable_qos(1));
+        let status_pub = publisher!(StringMsg, &config.status_topic, reliable_qos(10));
+        let cmd_pub = publisher!(Twist, &config.cmd_vel, reliable_qos(1));
+        Ok(Self {
+            config,
+            _context: context,
+            _node: node,
+            color,
+            depth,
+            info,
+            tf,
+            tf_static,
+            map_pub,
+            graph_pub,
+            status_pub,
+            cmd_pub,
+            tf_buffer: TfBuffer::new(),
+            intrinsics: None,
+            color_stamps: Vec::new(),
+            pending: VecDeque::new(),
+            live: Default::default(),
+            memory,
+            stats: NodeStats::default(),
+            events: Vec::new(),
+            last_publish: None,
+            since_refresh: 0,
+            started: Instant::now(),
+        })
+    }
+
+    /// The memory built so far.
+    pub const fn memory(&self) -> &Memory {
+        &self.memory
+    }
+
+    /// The figures so far.
+    pub fn stats(&self) -> NodeStats {
+        let mut s = self.stats;
+        s.seconds = self.started.elapsed().as_secs_f64();
+        s.free_cells = self
+            .memory
+            .occupancy()
+            .state_grid()
+            .data()
+            .iter()
+            .filter(|&&c| c == CellState::Free)
+            .count() as u64;
+        s.skeleton_nodes = self.memory.skeleton().map_or(0, |g| g.node_count() as u64);
+        s.objects = self.memory.objects().len() as u64;
+        s
+    }
+
+    /// The events since the last call.
+    pub fn drain_events(&mut self) -> Vec<NodeEvent> {
+        std::mem::take(&mut self.events)
+    }
+
+    /// Takes every message that has arrived, integrates the frames that can be posed,
+    /// and publishes map, graph, status and a zero twist when due. Returns the number
+    /// of messages taken. Bad messages become events, never errors; an error is a
+    /// failure of the memory itself.
+    pub fn spin_once(&mut self) -> Result<usize, Ros2Error> {
+        let now = Instant::now();
+        let topics = self.config.topics.clone();
+        let mut taken = self.take_transforms(&topics);
+        loop {
+            match self.info.take() {
+                Ok(Some((m, _))) => {
+                    taken += 1;
+                    self.live[2].last = Some(now);
+                    self.live[2].reported = false;
+                    match intrinsics_of(&m) {
+                        Ok(k) => self.intrinsics = Some(k),
+                        Err(why) => self.events.push(NodeEvent::Undecodable {
+                            topic: topics.camera_info.clone(),
+                            why,
+                        }),
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    taken += 1;
+                    self.undecodable(&topics.camera_info, &e);
+                }
+            }
+        }
+        loop {
+            match self.color.take() {
+                Ok(Some((img, _))) => {
+                    taken += 1;
+                    self.live[0].last = Some(now);
+                    self.live[0].reported = false;
+                    match rgb_of(&img) {
+                        Ok(_) => {
+                            let s = img.header.stamp.seconds();
+                            let at = self.color_stamps.partition_point(|&v| v < s);
+                            self.color_stamps.insert(at, s);
+                            if self.color_stamps.len() > COLOR_HISTORY {
+                                self.color_stamps.remove(0);
+                            }
+                        }
+                        Err(why) => self.events.push(NodeEvent::Undecodable {
+                            topic: topics.color.clone(),
+                            why,
+                        }),
+                    }
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    taken += 1;
+                    self.undecodable(&topics.color, &e);
+                }
+            }
+        }
+        loop {
+            match self.depth.take() {
+                Ok(Some((img, _))) => {
+                    taken += 1;
+                    self.live[1].last = Some(now);
+                    self.live[1].reported = false;
+                    self.pending.push_back((now, img));
+                }
+                Ok(None) => break,
+                Err(e) => {
+                    taken += 1;
+                    self.undecodable(&topics.depth, &e);
+                }
+            }
+        }
+        self.integrate_pending(now)?;
+        self.check_stale(now);
+        let due = self
+            .last_publish
+            .is_none_or(|t| now.duration_since(t).as_secs_f64() >= self.config.publish_period_s);
+        if due {
+            self.publish(now)?;
+        }
+        Ok(taken)
+    }
+
+    /// Takes the waiting `/tf_static` and `/tf` messages into the buffer.
+    fn take_transforms(&mut self, topics: &Topics) -> usize {
+        let mut taken = 0;
+        for (sub, is_static) in [(&self.tf_static, true), (&self.tf, false)] {
+            let topic = if is_static {
+                &topics.tf_static
+            } else {
+                &topics.tf
+            };
+            loop {
+                match sub.take() {
+                    Ok(Some((m, _))) => {
+                        taken += 1;
+                        for t in &m.transforms {
+                            if let Err(e) = self.tf_buffer.insert(t, is_static) {
+                                self.events
+                                    .push(NodeEvent::BadTransform { why: e.to_string() });
+                            }
+                        }
+                    }
+                    Ok(None) => break,
+                    Err(e) => {
+                        taken += 1;
+                        self.stats.undecodable += 1;
+                        self.events.push(NodeEvent::Undecodable {
+                            topic: topic.clone(),
+                            why: e.to_string(),
+                        });
+                    }
+                }
+            }
+        }
+        taken
+    }
+
+    fn undecodable(&mut self, topic: &str, e: &impl fmt::Display) {
+        self.stats.undecodable += 1;
+        self.events.push(NodeEvent::Undecodable {
+            topic: topic.to_owned(),
+            why: e.to_string(),
+        });
+    }
+
+    /// Integrates every pending depth image that can be posed; skips those that waited
+    /// too long.
+    fn integrate_pending(&mut self, now: Instant) -> Result<(), Ros2Error> {
+        let patience = Duration::from_secs_f64(self.config.stale_after_s);
+        let mut keep = VecDeque::new();
+        while let Some((arrived, img)) = self.pending.pop_front() {
+            let near = nearest(&self.color_stamps, img.header.stamp.seconds());
+            let posed = match &self.intrinsics {
+                Some(k) => posed_depth(&img, &self.config.topics, &self.tf_buffer, k, near),
+                None => Err("no camera info".into()),
+            };
+            match posed {
+                Ok(frame) => {
+                    self.memory.occupancy_mut().integrate(&frame)?;
+                    self.stats.frames += 1;
+                    self.since_refresh += 1;
+                }
+                Err(why) if now.duration_since(arrived) >= patience => {
+                    self.stats.skipped += 1;
+                    self.events.push(NodeEvent::Skipped { why });
+                }
+                Err(_) => keep.push_back((arrived, img)),
+            }
+        }
+        self.pending = keep;
+        Ok(())
+    }
+
+    fn check_stale(&mut self, now: Instant) {
+        let names = [
+            &self.config.topics.color,
+            &self.config.topics.depth,
+            &self.config.topics.camera_info,
+        ];
+        let since = self.started;
+        for (live, name) in self.live.iter_mut().zip(names) {
+            let last = live.last.unwrap_or(since);
+            if !live.reported && now.duration_since(last).as_secs_f64() >= self.config.stale_after_s
+            {
+                live.reported = true;
+                self.events.push(NodeEvent::Stale {
+                    topic: name.clone(),
+                });
+            }
+        }
+    }
+
+    /// Refreshes the memory and publishes map, graph, status and a zero twist.
+    pub fn publish(&mut self, now: Instant) -> Result<(), Ros2Error> {
+        self.last_publish = Some(now);
+        if self.since_refresh > 0 {
+            self.memory.refresh();
+            self.since_refresh = 0;
+        }
+        let stamp = Time::from_seconds(
+            std::time::SystemTime::now()
+                .duration_since(std::time::UNIX_EPOCH)
+                .map_or(0.0, |d| d.as_secs_f64()),
+        );
+        let frame = self.config.topics.fixed_frame.clone();
+        self.map_pub
+            .publish(occupancy_msg(&self.memory, &frame, &stamp))
+            .map_err(dds)?;
+        self.graph_pub
+            .publish(graph_markers(&self.memory, &frame, &stamp))
+            .map_err(dds)?;
+        let stats = self.stats();
+        let status = serde_json::json!({
+            "stage": "mapping",
+            "target": null,
+            "frames": stats.frames,
+            "skipped": stats.skipped,
+            "last_event": self.events.last().map(ToString::to_string),
+        });
+        self.status_pub
+            .publish(StringMsg {
+                data: status.to_string(),
+            })
+            .map_err(dds)?;
+        self.hold_still()
+    }
+
+    /// Publishes a zero twist.
+    pub fn hold_still(&mut self) -> Result<(), Ros2Error> {
+        self.cmd_pub.publish(Twist::default()).map_err(dds)?;
+        self.stats.commands += 1;
+        Ok(())
+    }
+
+    /// Spins until `stop` is set or `max` has passed, then integrates what is left,
+    /// publishes once more and sends a zero twist. Sleeps briefly when nothing came.
+    pub fn run(
+        &mut self,
+        max: Option<Duration>,
+        stop: &AtomicBool,
+        mut on_event: impl FnMut(&NodeEvent),
+    ) -> Result<NodeStats, Ros2Error> {
+        let start = Instant::now();
+        while !stop.load(Ordering::Relaxed) && max.is_none_or(|m| start.elapsed() < m) {
+            if self.spin_once()? == 0 {
+                std::thread::sleep(Duration::from_millis(2));
+            }
+            for e in self.drain_events() {
+                on_event(&e);
+            }
+        }
+        self.spin_once()?;
+        self.publish(Instant::now())?;
+        Ok(self.stats())
+    }
+}

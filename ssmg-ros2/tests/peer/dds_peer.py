@@ -1,0 +1,242 @@
+#!/usr/bin/env python3
+"""The independent side of ssmg-ros2's live test: Eclipse Cyclone DDS (its Python
+binding, with its own CDR serialiser and DDS stack) plays a robot's camera and TF.
+
+Reads on stdin the JSON manifest of write_bag.py plus {"hz": publish rate, "listen_s":
+how long to listen after the last frame}. Waits until ssmg's readers have matched,
+publishes /tf_static and camera info, then per frame /tf (odom -> base_link), colour
+(rgb8) and depth (32FC1) under the ROS 2 topic and type names, then listens to
+/ssmg/map and /cmd_vel. Prints one JSON object: what it sent and what it received (the
+last map's header, size and cell counts; the twists).
+
+It runs inside the test's private network namespace (only loopback up).
+"""
+
+import json
+import math
+import pathlib
+import sys
+import time
+from dataclasses import dataclass
+
+from cyclonedds.core import Policy, Qos
+from cyclonedds.domain import DomainParticipant
+from cyclonedds.idl import IdlStruct
+from cyclonedds.idl.types import array, float32, float64, int8, int32, sequence, uint8, uint32
+from cyclonedds.pub import DataWriter
+from cyclonedds.sub import DataReader
+from cyclonedds.topic import Topic
+from cyclonedds.util import duration
+
+
+@dataclass
+class Time(IdlStruct, typename="builtin_interfaces::msg::dds_::Time_"):
+    sec: int32
+    nanosec: uint32
+
+
+@dataclass
+class Header(IdlStruct, typename="std_msgs::msg::dds_::Header_"):
+    stamp: Time
+    frame_id: str
+
+
+@dataclass
+class Image(IdlStruct, typename="sensor_msgs::msg::dds_::Image_"):
+    header: Header
+    height: uint32
+    width: uint32
+    encoding: str
+    is_bigendian: uint8
+    step: uint32
+    data: sequence[uint8]
+
+
+@dataclass
+class RegionOfInterest(IdlStruct, typename="sensor_msgs::msg::dds_::RegionOfInterest_"):
+    x_offset: uint32
+    y_offset: uint32
+    height: uint32
+    width: uint32
+    do_rectify: bool
+
+
+@dataclass
+class CameraInfo(IdlStruct, typename="sensor_msgs::msg::dds_::CameraInfo_"):
+    header: Header
+    height: uint32
+    width: uint32
+    distortion_model: str
+    d: sequence[float64]
+    k: array[float64, 9]
+    r: array[float64, 9]
+    p: array[float64, 12]
+    binning_x: uint32
+    binning_y: uint32
+    roi: RegionOfInterest
+
+
+@dataclass
+class Vector3(IdlStruct, typename="geometry_msgs::msg::dds_::Vector3_"):
+    x: float64
+    y: float64
+    z: float64
+
+
+@dataclass
+class Quaternion(IdlStruct, typename="geometry_msgs::msg::dds_::Quaternion_"):
+    x: float64
+    y: float64
+    z: float64
+    w: float64
+
+
+@dataclass
+class Transform(IdlStruct, typename="geometry_msgs::msg::dds_::Transform_"):
+    translation: Vector3
+    rotation: Quaternion
+
+
+@dataclass
+class TransformStamped(IdlStruct, typename="geometry_msgs::msg::dds_::TransformStamped_"):
+    header: Header
+    child_frame_id: str
+    transform: Transform
+
+
+@dataclass
+class TFMessage(IdlStruct, typename="tf2_msgs::msg::dds_::TFMessage_"):
+    transforms: sequence[TransformStamped]
+
+
+@dataclass
+class Point(IdlStruct, typename="geometry_msgs::msg::dds_::Point_"):
+    x: float64
+    y: float64
+    z: float64
+
+
+@dataclass
+class Pose(IdlStruct, typename="geometry_msgs::msg::dds_::Pose_"):
+    position: Point
+    orientation: Quaternion
+
+
+@dataclass
+class MapMetaData(IdlStruct, typename="nav_msgs::msg::dds_::MapMetaData_"):
+    map_load_time: Time
+    resolution: float32
+    width: uint32
+    height: uint32
+    origin: Pose
+
+
+@dataclass
+class OccupancyGrid(IdlStruct, typename="nav_msgs::msg::dds_::OccupancyGrid_"):
+    header: Header
+    info: MapMetaData
+    data: sequence[int8]
+
+
+@dataclass
+class Twist(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
+    linear: Vector3
+    angular: Vector3
+
+
+OPTICAL = "camera_color_optical_frame"
+SENSOR = Qos(Policy.Reliability.BestEffort, Policy.Durability.Volatile, Policy.History.KeepLast(5))
+LATCHED = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.TransientLocal,
+              Policy.History.KeepLast(1))
+RELIABLE = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.Volatile,
+               Policy.History.KeepLast(10))
+
+
+def stamp(ns):
+    return Time(sec=ns // 1_000_000_000, nanosec=ns % 1_000_000_000)
+
+
+def tfs(parent, child, ns, xyz, q):
+    return TransformStamped(
+        header=Header(stamp=stamp(ns), frame_id=parent), child_frame_id=child,
+        transform=Transform(translation=Vector3(*xyz), rotation=Quaternion(*q)))
+
+
+def main() -> None:
+    m = json.load(sys.stdin)
+    cam = m["camera"]
+    w, h = cam["width"], cam["height"]
+    dp = DomainParticipant(0)
+
+    def writer(name, ty, qos):
+        return DataWriter(dp, Topic(dp, "rt" + name, ty), qos=qos)
+
+    def reader(name, ty, qos):
+        return DataReader(dp, Topic(dp, "rt" + name, ty), qos=qos)
+
+    w_static = writer("/tf_static", TFMessage, LATCHED)
+    w_tf = writer("/tf", TFMessage, SENSOR)
+    w_info = writer("/camera/color/camera_info", CameraInfo, SENSOR)
+    w_rgb = writer("/camera/color/image_raw", Image, SENSOR)
+    w_depth = writer("/camera/depth/image_raw", Image, SENSOR)
+    r_map = reader("/ssmg/map", OccupancyGrid, LATCHED)
+    r_cmd = reader("/cmd_vel", Twist, RELIABLE)
+
+    # Discovery first: a best-effort sample sent before the reader matched is lost.
+    deadline = time.monotonic() + 30
+    writers = [w_static, w_tf, w_info, w_rgb, w_depth]
+    while not all(x.get_matched_subscriptions() for x in writers):
+        if time.monotonic() > deadline:
+            sys.exit("ssmg's readers did not match within 30 s")
+        time.sleep(0.05)
+    matched_after = 30 - (deadline - time.monotonic())
+
+    t0 = m["frames"][0]["stamp_ns"]
+    w_static.write(TFMessage(transforms=[
+        tfs("base_link", OPTICAL, t0, (0.0, 0.0, cam["height_m"]), (-0.5, 0.5, -0.5, 0.5))]))
+    k = [cam["fx"], 0.0, cam["cx"], 0.0, cam["fy"], cam["cy"], 0.0, 0.0, 1.0]
+    info = CameraInfo(
+        header=Header(stamp=stamp(t0), frame_id=OPTICAL), height=h, width=w,
+        distortion_model="plumb_bob", d=[0.0] * 5, k=k, r=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0],
+        p=k[:3] + [0.0] + k[3:6] + [0.0] + k[6:] + [0.0], binning_x=0, binning_y=0,
+        roi=RegionOfInterest(0, 0, 0, 0, False))
+    period = 1.0 / m["hz"]
+    sent = 0
+    next_at = time.monotonic()
+    for f in m["frames"]:
+        ns = f["stamp_ns"]
+        x, y, yaw = f["base"]
+        w_info.write(info)
+        w_tf.write(TFMessage(transforms=[
+            tfs("odom", "base_link", ns, (x, y, 0.0), (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))]))
+        rgb = list(pathlib.Path(f["rgb"]).read_bytes())
+        w_rgb.write(Image(header=Header(stamp=stamp(ns), frame_id=OPTICAL), height=h, width=w,
+                          encoding="rgb8", is_bigendian=0, step=w * 3, data=rgb))
+        depth = list(pathlib.Path(f["depth"]).read_bytes())
+        w_depth.write(Image(header=Header(stamp=stamp(ns), frame_id=OPTICAL), height=h, width=w,
+                            encoding="32FC1", is_bigendian=0, step=w * 4, data=depth))
+        sent += 1
+        next_at += period
+        time.sleep(max(0.0, next_at - time.monotonic()))
+
+    last_map, twists = None, []
+    end = time.monotonic() + m["listen_s"]
+    while time.monotonic() < end:
+        for g in r_map.take(N=10):
+            last_map = g
+        twists += [(t.linear.x, t.linear.y, t.angular.z) for t in r_cmd.take(N=100)]
+        time.sleep(0.02)
+    out = {"sent": sent, "matched_after_s": matched_after, "twists": len(twists),
+           "nonzero_twists": sum(1 for t in twists if any(v != 0.0 for v in t))}
+    if last_map is not None:
+        out["map"] = {
+            "frame_id": last_map.header.frame_id, "width": last_map.info.width,
+            "height": last_map.info.height, "resolution": last_map.info.resolution,
+            "free": sum(1 for v in last_map.data if v == 0),
+            "occupied": sum(1 for v in last_map.data if v == 100),
+        }
+    print(json.dumps(out))
+
+
+if __name__ == "__main__":
+    main()
