@@ -316,6 +316,11 @@ impl RosNode {
         &self.memory
     }
 
+    /// Frames integrated so far (cheap; [`Self::stats`] counts the map's cells too).
+    pub const fn frames(&self) -> u64 {
+        self.stats.frames
+    }
+
     /// The figures so far.
     pub fn stats(&self) -> NodeStats {
         let mut s = self.stats;

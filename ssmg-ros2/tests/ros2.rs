@@ -710,3 +710,57 @@ fn a_live_node_maps_what_a_cyclone_dds_robot_publishes() {
     assert!(stats.commands > 0);
     let _ = std::fs::remove_dir_all(&d.dir);
 }
+
+#[test]
+fn regression_bad_live_messages_are_events_and_the_node_keeps_mapping() {
+    use ssmg_ros2::node::{NodeConfig, RosNode};
+    use std::sync::Arc;
+    use std::sync::atomic::{AtomicBool, Ordering};
+    if rerun_in_private_network(
+        "regression_bad_live_messages_are_events_and_the_node_keeps_mapping",
+    ) {
+        return;
+    }
+    let d = drive("live-bad", 7);
+    let config = NodeConfig {
+        publish_period_s: 0.25,
+        stale_after_s: 0.5,
+        ..NodeConfig::default()
+    };
+    let stop = Arc::new(AtomicBool::new(false));
+    let node = std::thread::spawn({
+        let stop = stop.clone();
+        move || {
+            let mut node = RosNode::new(config, spec(), MemoryConfig::default()).unwrap();
+            let mut events = Vec::new();
+            let stats = node
+                .run(None, &stop, |e| events.push(e.to_string()))
+                .unwrap();
+            (stats, events)
+        }
+    });
+    let mut manifest = d.manifest.clone();
+    manifest["hz"] = json!(15.0);
+    manifest["listen_s"] = json!(0.0);
+    manifest["bad"] = json!(true);
+    peer("dds_peer.py", &manifest);
+    // Let the last good frames be paired and the last bad one run out of patience.
+    std::thread::sleep(std::time::Duration::from_millis(800));
+    stop.store(true, Ordering::Relaxed);
+    let (stats, events) = node.join().unwrap();
+    eprintln!("node: {stats:?}\nevents: {events:#?}");
+    let has = |needle: &str| events.iter().any(|e| e.contains(needle));
+    // The NaN-and-zero frame and the two frames sent out of order are integrated.
+    assert_eq!(stats.frames, 3, "{stats:?} {events:#?}");
+    // The frame whose colour partner was unreadable, the half-size depth image and the
+    // frame in a TF loop are skipped, each with its reason.
+    assert_eq!(stats.skipped, 3, "{stats:?} {events:#?}");
+    assert!(has("/camera/color/image_raw: cannot decode"), "{events:#?}");
+    assert!(has("no colour image near its stamp"), "{events:#?}");
+    assert!(has("bytes of data, expected step"), "{events:#?}");
+    assert!(has("no transform odom <- loop_a"), "{events:#?}");
+    // The Image cut after its header is counted and named.
+    assert_eq!(stats.undecodable, 1, "{stats:?}");
+    assert!(has("/camera/depth/image_raw: cannot decode"), "{events:#?}");
+    let _ = std::fs::remove_dir_all(&d.dir);
+}

@@ -3,7 +3,7 @@
 binding, with its own CDR serialiser and DDS stack) plays a robot's camera and TF.
 
 Reads on stdin the JSON manifest of write_bag.py plus {"hz": publish rate, "listen_s":
-how long to listen after the last frame}. Waits until ssmg's readers have matched,
+how long to listen after the last frame, "bad": optional, send the bad stream below}. Waits until ssmg's readers have matched,
 publishes /tf_static and camera info, then per frame /tf (odom -> base_link), colour
 (rgb8) and depth (32FC1) under the ROS 2 topic and type names, then listens to
 /ssmg/map and /cmd_vel. Prints one JSON object: what it sent and what it received (the
@@ -139,6 +139,12 @@ class OccupancyGrid(IdlStruct, typename="nav_msgs::msg::dds_::OccupancyGrid_"):
 
 
 @dataclass
+class ShortImage(IdlStruct, typename="sensor_msgs::msg::dds_::Image_"):
+    """An Image cut after its header: bytes that do not decode as an Image."""
+    header: Header
+
+
+@dataclass
 class Twist(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
     linear: Vector3
     angular: Vector3
@@ -160,6 +166,69 @@ def tfs(parent, child, ns, xyz, q):
     return TransformStamped(
         header=Header(stamp=stamp(ns), frame_id=parent), child_frame_id=child,
         transform=Transform(translation=Vector3(*xyz), rotation=Quaternion(*q)))
+
+
+def frame_msgs(f, w, h, frame_id=OPTICAL, rgb_enc="rgb8", depth_bytes=None):
+    ns = f["stamp_ns"]
+    rgb = list(pathlib.Path(f["rgb"]).read_bytes())
+    depth = depth_bytes if depth_bytes is not None else pathlib.Path(f["depth"]).read_bytes()
+    color = Image(header=Header(stamp=stamp(ns), frame_id=frame_id), height=h, width=w,
+                  encoding=rgb_enc, is_bigendian=0, step=w * 3, data=rgb)
+    d = Image(header=Header(stamp=stamp(ns), frame_id=frame_id), height=h, width=w,
+              encoding="32FC1", is_bigendian=0, step=w * 4, data=list(depth))
+    return color, d
+
+
+def odom_tf(f):
+    x, y, yaw = f["base"]
+    return TFMessage(transforms=[tfs("odom", "base_link", f["stamp_ns"], (x, y, 0.0),
+                                     (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))])
+
+
+def bad_stream(m, info, w, h, w_static, w_tf, w_info, w_rgb, w_depth, dp):
+    """In order, 0.6 s apart: a colour image in an encoding ssmg does not read (its
+    depth partner is skipped); a depth image whose data is half its size (skipped); an
+    Image cut after its header on the depth topic (undecodable); a frame with NaN and
+    zero depth (integrated: those pixels carry no range); a frame whose camera frame is
+    in a TF loop (skipped); two good frames, the later stamp first (both integrated)."""
+    import struct
+
+    fr = m["frames"]
+    w_short = DataWriter(dp, Topic(dp, "rt/camera/depth/image_raw", ShortImage), qos=SENSOR)
+    # The loop: loop_a -> loop_b -> loop_a, never reaching odom.
+    w_static.write(TFMessage(transforms=[
+        tfs("base_link", OPTICAL, fr[0]["stamp_ns"], (0.0, 0.0, m["camera"]["height_m"]),
+            (-0.5, 0.5, -0.5, 0.5)),
+        tfs("loop_a", "loop_b", fr[0]["stamp_ns"], (1.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0)),
+        tfs("loop_b", "loop_a", fr[0]["stamp_ns"], (1.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))]))
+
+    def send(f, color, depth):
+        w_info.write(info)
+        w_tf.write(odom_tf(f))
+        if color is not None:
+            w_rgb.write(color)
+        if depth is not None:
+            w_depth.write(depth)
+        time.sleep(0.6)
+
+    c, d = frame_msgs(fr[0], w, h, rgb_enc="mono16")
+    send(fr[0], c, d)
+    c, d = frame_msgs(fr[1], w, h)
+    d.data = d.data[: len(d.data) // 2]
+    send(fr[1], c, d)
+    w_short.write(ShortImage(header=Header(stamp=stamp(fr[2]["stamp_ns"]), frame_id=OPTICAL)))
+    time.sleep(0.3)
+    raw = bytearray(pathlib.Path(fr[3]["depth"]).read_bytes())
+    for i in range(0, len(raw) // 4, 7):
+        raw[4 * i: 4 * i + 4] = struct.pack("<f", float("nan") if i % 2 else 0.0)
+    c, d = frame_msgs(fr[3], w, h, depth_bytes=bytes(raw))
+    send(fr[3], c, d)
+    c, d = frame_msgs(fr[4], w, h, frame_id="loop_a")
+    send(fr[4], c, d)
+    later, earlier = frame_msgs(fr[6], w, h), frame_msgs(fr[5], w, h)
+    w_tf.write(odom_tf(fr[5]))
+    send(fr[6], *later)
+    send(fr[5], *earlier)
 
 
 def main() -> None:
@@ -200,6 +269,10 @@ def main() -> None:
         distortion_model="plumb_bob", d=[0.0] * 5, k=k, r=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0],
         p=k[:3] + [0.0] + k[3:6] + [0.0] + k[6:] + [0.0], binning_x=0, binning_y=0,
         roi=RegionOfInterest(0, 0, 0, 0, False))
+    if m.get("bad"):
+        bad_stream(m, info, w, h, w_static, w_tf, w_info, w_rgb, w_depth, dp)
+        print(json.dumps({"sent": "bad"}))
+        return
     period = 1.0 / m["hz"]
     sent = 0
     next_at = time.monotonic()

@@ -1,0 +1,349 @@
+//! What DDS costs the live node: RGB-D frames rendered by the gridworld, published over
+//! DDS on loopback at a fixed rate by a second participant in this process, taken and
+//! integrated by [`RosNode`]; against integrating the same frames in process.
+//!
+//! Run it inside a private network namespace with only loopback up (DDS discovery
+//! multicasts on every interface):
+//!
+//! ```text
+//! cargo build --release -p ssmg-ros2 --example dds_loopback
+//! unshare -n sh -c 'ip link set lo up && ip link set lo multicast on && \
+//!     target/release/examples/dds_loopback --frames 300 --hz 15 --size 640x480'
+//! ```
+//!
+//! Prints one JSON object: frames sent, integrated, skipped; the node's time per frame
+//! (taking colour, depth and TF off DDS, decoding, pairing, posing, integrating) and the
+//! in-process integration of the same frames, medians in milliseconds.
+
+#![allow(clippy::unwrap_used, clippy::expect_used, clippy::print_stdout)]
+
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use ros2_client::qos::{Durability, History, WhenFull};
+use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions, Publisher, QosProfile};
+use ssmg_graph::{Memory, MemoryConfig};
+use ssmg_map::{DepthFrame, GridSpec};
+use ssmg_policy::{Action, Command, Driver, Pose2};
+use ssmg_ros2::msg::{
+    Bytes, CameraInfo, Header, Image, Quaternion, RosMessage, TfMessage, Time, Transform,
+    TransformStamped, Vector3,
+};
+use ssmg_ros2::node::{NodeConfig, RosNode};
+use ssmg_sim::sim::{BaseNoise, Camera, SimBase};
+
+/// The first frame's stamp, seconds.
+const T0: f64 = 1_700_000_000.0;
+
+const OPTICAL: &str = "camera_color_optical_frame";
+
+fn arg(name: &str, default: &str) -> String {
+    let args: Vec<String> = std::env::args().collect();
+    args.iter()
+        .position(|a| a == name)
+        .and_then(|i| args.get(i + 1).cloned())
+        .unwrap_or_else(|| default.to_owned())
+}
+
+fn median(mut v: Vec<f64>) -> f64 {
+    v.sort_by(f64::total_cmp);
+    if v.is_empty() {
+        f64::NAN
+    } else {
+        v[v.len() / 2]
+    }
+}
+
+fn header(stamp: &Time, frame: &str) -> Header {
+    Header {
+        stamp: stamp.clone(),
+        frame_id: frame.into(),
+    }
+}
+
+fn tf(stamp: &Time, parent: &str, child: &str, xyz: [f64; 3], q: [f64; 4]) -> TfMessage {
+    TfMessage {
+        transforms: vec![TransformStamped {
+            header: header(stamp, parent),
+            child_frame_id: child.into(),
+            transform: Transform {
+                translation: Vector3 {
+                    x: xyz[0],
+                    y: xyz[1],
+                    z: xyz[2],
+                },
+                rotation: Quaternion {
+                    x: q[0],
+                    y: q[1],
+                    z: q[2],
+                    w: q[3],
+                },
+            },
+        }],
+    }
+}
+
+fn publisher<M: RosMessage>(
+    node: &mut ros2_client::Node,
+    name: &str,
+    qos: &QosProfile,
+) -> Publisher<M> {
+    let mut parts = M::NAME.split('/');
+    let (pkg, ty) = (parts.next().unwrap(), parts.nth(1).unwrap());
+    let topic = node
+        .create_topic(
+            &Name::parse(name).unwrap(),
+            MessageTypeName::new(pkg, ty),
+            qos,
+        )
+        .unwrap();
+    node.create_publisher::<M>(&topic, None).unwrap()
+}
+
+/// One frame as the messages a camera driver and odometry publish.
+struct Sent {
+    tf: TfMessage,
+    color: Image,
+    depth: Image,
+}
+
+/// A drive through a generated house, rendered up front: the messages of each frame,
+/// and the same frames as ssmg's.
+fn render(camera: Camera, frames: usize, hz: f64) -> (Vec<Sent>, Vec<DepthFrame>) {
+    let world =
+        Arc::new(ssmg_sim::world::generate(ssmg_sim::world::BuildingKind::House, 4).unwrap());
+    let main = world.main_component();
+    let start = (0..main.spec().len()).find(|&i| main.data()[i]).unwrap();
+    let p = main.spec().cell_center(main.spec().cell_at(start));
+    let mut base = SimBase::new(
+        world,
+        camera,
+        Pose2::new(p.x, p.y, 0.0),
+        BaseNoise::default(),
+        1,
+    );
+    let mut sent = Vec::new();
+    let mut local: Vec<DepthFrame> = Vec::new();
+    for i in 0..frames {
+        let obs = base.observe().unwrap();
+        let pose = obs.base_in_world;
+        let o = &obs.observation;
+        let stamp = Time::from_seconds(T0 + i as f64 / hz);
+        let (k_w, k_h) = (o.rgb.width(), o.rgb.height());
+        let depth: Vec<u8> = o
+            .frame
+            .depth()
+            .data()
+            .iter()
+            .flat_map(|d| d.to_le_bytes())
+            .collect();
+        sent.push(Sent {
+            tf: tf(
+                &stamp,
+                "odom",
+                "base_link",
+                [pose.x_m, pose.y_m, 0.0],
+                [
+                    0.0,
+                    0.0,
+                    (pose.yaw_rad / 2.0).sin(),
+                    (pose.yaw_rad / 2.0).cos(),
+                ],
+            ),
+            color: Image {
+                header: header(&stamp, OPTICAL),
+                height: k_h as u32,
+                width: k_w as u32,
+                encoding: "rgb8".into(),
+                is_bigendian: 0,
+                step: k_w as u32 * 3,
+                data: Bytes(o.rgb.data().to_vec()),
+            },
+            depth: Image {
+                header: header(&stamp, OPTICAL),
+                height: k_h as u32,
+                width: k_w as u32,
+                encoding: "32FC1".into(),
+                is_bigendian: 0,
+                step: k_w as u32 * 4,
+                data: Bytes(depth),
+            },
+        });
+        local.push(o.frame.clone());
+        let a = if i % 4 == 3 {
+            Action::Forward
+        } else {
+            Action::TurnLeft
+        };
+        base.act(&Command::Discrete(a)).unwrap();
+    }
+    (sent, local)
+}
+
+fn camera_info(camera: &Camera) -> CameraInfo {
+    let k = camera.intrinsics;
+    CameraInfo {
+        header: header(&Time::from_seconds(T0), OPTICAL),
+        height: k.height() as u32,
+        width: k.width() as u32,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: [
+            f64::from(k.fx()),
+            0.0,
+            f64::from(k.cx()),
+            0.0,
+            f64::from(k.fy()),
+            f64::from(k.cy()),
+            0.0,
+            0.0,
+            1.0,
+        ],
+        ..CameraInfo::default()
+    }
+}
+
+/// A second participant publishes the frames at `hz` while this thread spins `node`.
+/// Returns the node's time per integrated frame (ms) and the publishing time (s).
+fn publish_and_spin(
+    node: &mut RosNode,
+    sent: Vec<Sent>,
+    info: &CameraInfo,
+    camera_height_m: f64,
+    hz: f64,
+) -> (Vec<f64>, f64) {
+    let robot_ctx = Context::new().unwrap();
+    let mut robot = robot_ctx
+        .new_node(NodeName::new("/", "robot").unwrap(), NodeOptions::new())
+        .unwrap();
+    let sensor = QosProfile::publisher_default()
+        .reliability_best_effort()
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 5 });
+    let latched = QosProfile::publisher_default()
+        .reliability_reliable(WhenFull::DEFAULT)
+        .durability(Durability::TransientLocal)
+        .history(History::KeepLast { depth: 1 });
+    let p_static = publisher::<TfMessage>(&mut robot, "/tf_static", &latched);
+    let p_tf = publisher::<TfMessage>(&mut robot, "/tf", &sensor);
+    let p_info = publisher::<CameraInfo>(&mut robot, "/camera/color/camera_info", &sensor);
+    let p_color = publisher::<Image>(&mut robot, "/camera/color/image_raw", &sensor);
+    let p_depth = publisher::<Image>(&mut robot, "/camera/depth/image_raw", &sensor);
+    // Discovery: wait until the robot's participant has seen the node's readers.
+    let deadline = Instant::now() + Duration::from_secs(30);
+    while ["/tf", "/camera/color/image_raw", "/camera/depth/image_raw"]
+        .iter()
+        .any(|t| robot.subscription_count(t) == 0)
+    {
+        assert!(
+            Instant::now() < deadline,
+            "the node's readers were not discovered"
+        );
+        node.spin_once().unwrap();
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    let stamp0 = Time::from_seconds(T0);
+    p_static
+        .publish(tf(
+            &stamp0,
+            "base_link",
+            OPTICAL,
+            [0.0, 0.0, camera_height_m],
+            [-0.5, 0.5, -0.5, 0.5],
+        ))
+        .unwrap();
+    let period = Duration::from_secs_f64(1.0 / hz);
+    let mut node_ms = Vec::new();
+    let started = Instant::now();
+    let mut next = Instant::now();
+    let mut integrated = 0;
+    let mut busy_ms = 0.0;
+    for s in sent {
+        p_info.publish(info.clone()).unwrap();
+        p_tf.publish(s.tf).unwrap();
+        p_color.publish(s.color).unwrap();
+        p_depth.publish(s.depth).unwrap();
+        next += period;
+        // Spin until the period is over. A frame's cost is the time of the spins that
+        // took messages since the frame before it was integrated.
+        while Instant::now() < next {
+            let t = Instant::now();
+            let taken = node.spin_once().unwrap();
+            if taken > 0 {
+                busy_ms += t.elapsed().as_secs_f64() * 1e3;
+            }
+            let frames_now = node.frames();
+            if frames_now > integrated {
+                node_ms.push(busy_ms / (frames_now - integrated) as f64);
+                integrated = frames_now;
+                busy_ms = 0.0;
+            }
+            if taken == 0 {
+                std::thread::sleep(Duration::from_micros(500));
+            }
+        }
+    }
+    (node_ms, started.elapsed().as_secs_f64())
+}
+
+fn main() {
+    let frames: usize = arg("--frames", "300").parse().unwrap();
+    let hz: f64 = arg("--hz", "15").parse().unwrap();
+    let size = arg("--size", "640x480");
+    let (w, h) = size.split_once('x').unwrap();
+    let camera = Camera::new(w.parse().unwrap(), h.parse().unwrap()).unwrap();
+
+    let (sent, local) = render(camera, frames, hz);
+    let info = camera_info(&camera);
+    let spec = GridSpec::new(0.05, [-25.0, -25.0], 1000, 1000).unwrap();
+
+    // In process: the same frames into a memory.
+    let mut reference = Memory::new(spec, MemoryConfig::default()).unwrap();
+    let mut local_ms = Vec::new();
+    for f in &local {
+        let t = Instant::now();
+        reference.occupancy_mut().integrate(f).unwrap();
+        local_ms.push(t.elapsed().as_secs_f64() * 1e3);
+    }
+
+    // Over DDS: the node (publishing rarely, so that its spins are the frames' cost)
+    // and a second participant as the robot.
+    let config = NodeConfig {
+        publish_period_s: 60.0,
+        stale_after_s: 5.0,
+        ..NodeConfig::default()
+    };
+    let mut node = RosNode::new(config, spec, MemoryConfig::default()).unwrap();
+    let (node_ms, publish_seconds) = publish_and_spin(&mut node, sent, &info, camera.height_m, hz);
+    let drain = Instant::now() + Duration::from_secs(2);
+    while Instant::now() < drain {
+        node.spin_once().unwrap();
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let stats = node.stats();
+    let events: Vec<String> = node
+        .drain_events()
+        .iter()
+        .filter(|e| !e.to_string().contains("no messages"))
+        .map(ToString::to_string)
+        .take(5)
+        .collect();
+    let node_median = median(node_ms);
+    let local_median = median(local_ms);
+    println!(
+        "{}",
+        serde_json::json!({
+            "frames_sent": frames,
+            "size": size,
+            "hz": hz,
+            "integrated": stats.frames,
+            "skipped": stats.skipped,
+            "undecodable": stats.undecodable,
+            "publish_seconds": publish_seconds,
+            "node_ms_per_frame_median": node_median,
+            "in_process_ms_per_frame_median": local_median,
+            "dds_overhead_ms": node_median - local_median,
+            "first_events": events,
+        })
+    );
+}
