@@ -634,11 +634,36 @@ fn rerun_in_private_network(name: &str) -> bool {
     true
 }
 
+/// What a node thread returns: its figures, its memory, its events as text.
+type NodeRun = (ssmg_ros2::node::NodeStats, Memory, Vec<String>);
+
+/// A live node on its own thread until the flag returned is set.
+fn spawn_node(
+    config: ssmg_ros2::node::NodeConfig,
+) -> (
+    std::sync::Arc<std::sync::atomic::AtomicBool>,
+    std::thread::JoinHandle<NodeRun>,
+) {
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let handle = std::thread::spawn({
+        let stop = stop.clone();
+        move || {
+            let mut node =
+                ssmg_ros2::node::RosNode::new(config, spec(), MemoryConfig::default()).unwrap();
+            let mut events = Vec::new();
+            let stats = node
+                .run(None, &stop, |e| events.push(e.to_string()))
+                .unwrap();
+            (stats, node.memory().clone(), events)
+        }
+    });
+    (stop, handle)
+}
+
 #[test]
 fn a_live_node_maps_what_a_cyclone_dds_robot_publishes() {
-    use ssmg_ros2::node::{NodeConfig, RosNode};
-    use std::sync::Arc;
-    use std::sync::atomic::{AtomicBool, Ordering};
+    use ssmg_ros2::node::NodeConfig;
+    use std::sync::atomic::Ordering;
     if rerun_in_private_network("a_live_node_maps_what_a_cyclone_dds_robot_publishes") {
         return;
     }
@@ -659,18 +684,7 @@ fn a_live_node_maps_what_a_cyclone_dds_robot_publishes() {
         stale_after_s: 2.0,
         ..NodeConfig::default()
     };
-    let stop = Arc::new(AtomicBool::new(false));
-    let node = std::thread::spawn({
-        let stop = stop.clone();
-        move || {
-            let mut node = RosNode::new(config, spec(), MemoryConfig::default()).unwrap();
-            let mut events = Vec::new();
-            let stats = node
-                .run(None, &stop, |e| events.push(e.to_string()))
-                .unwrap();
-            (stats, node.memory().clone(), events)
-        }
-    });
+    let (stop, node) = spawn_node(config);
     let mut manifest = d.manifest.clone();
     manifest["hz"] = json!(15.0);
     manifest["listen_s"] = json!(2.0);
@@ -713,9 +727,8 @@ fn a_live_node_maps_what_a_cyclone_dds_robot_publishes() {
 
 #[test]
 fn regression_bad_live_messages_are_events_and_the_node_keeps_mapping() {
-    use ssmg_ros2::node::{NodeConfig, RosNode};
-    use std::sync::Arc;
-    use std::sync::atomic::{AtomicBool, Ordering};
+    use ssmg_ros2::node::NodeConfig;
+    use std::sync::atomic::Ordering;
     if rerun_in_private_network(
         "regression_bad_live_messages_are_events_and_the_node_keeps_mapping",
     ) {
@@ -727,18 +740,7 @@ fn regression_bad_live_messages_are_events_and_the_node_keeps_mapping() {
         stale_after_s: 0.5,
         ..NodeConfig::default()
     };
-    let stop = Arc::new(AtomicBool::new(false));
-    let node = std::thread::spawn({
-        let stop = stop.clone();
-        move || {
-            let mut node = RosNode::new(config, spec(), MemoryConfig::default()).unwrap();
-            let mut events = Vec::new();
-            let stats = node
-                .run(None, &stop, |e| events.push(e.to_string()))
-                .unwrap();
-            (stats, events)
-        }
-    });
+    let (stop, node) = spawn_node(config);
     let mut manifest = d.manifest.clone();
     manifest["hz"] = json!(15.0);
     manifest["listen_s"] = json!(0.0);
@@ -747,7 +749,7 @@ fn regression_bad_live_messages_are_events_and_the_node_keeps_mapping() {
     // Let the last good frames be paired and the last bad one run out of patience.
     std::thread::sleep(std::time::Duration::from_millis(800));
     stop.store(true, Ordering::Relaxed);
-    let (stats, events) = node.join().unwrap();
+    let (stats, _, events) = node.join().unwrap();
     eprintln!("node: {stats:?}\nevents: {events:#?}");
     let has = |needle: &str| events.iter().any(|e| e.contains(needle));
     // The NaN-and-zero frame and the two frames sent out of order are integrated.
