@@ -13,8 +13,8 @@
 //!
 //! - [`node`] (feature `dds`, on by default): the live node on DDS through
 //!   `ros2-client`: RGB-D, camera info and TF in, map, graph, status and a zero twist
-//!   out. It does not take goals yet: see `docs/ros2.md` for what is here and what is
-//!   not.
+//!   out; [`driver`] makes it an `ssmg_policy::Driver`, so a navigator drives a ROS 2
+//!   robot. See `docs/ros2.md` for what is here and what is not.
 //!
 //! ```
 //! use ssmg_ros2::msg::{self, StringMsg};
@@ -25,12 +25,16 @@
 //! ```
 
 pub mod convert;
+#[cfg(feature = "dds")]
+pub mod driver;
 mod error;
 pub mod msg;
 #[cfg(feature = "dds")]
 pub mod node;
 pub mod publish;
 pub mod replay;
+#[cfg(feature = "testing")]
+pub mod testing;
 pub mod tf;
 
 pub use error::Ros2Error;

@@ -23,7 +23,8 @@ use ros2_client::{
 };
 use serde::{Deserialize, Serialize};
 use ssmg_graph::{Memory, MemoryConfig};
-use ssmg_map::{CellState, GridSpec, PinholeIntrinsics};
+use ssmg_map::{CellState, GridSpec, Observation, PinholeIntrinsics, RgbImage};
+use ssmg_policy::Pose2;
 
 use crate::Ros2Error;
 use crate::convert::{intrinsics_of, rgb_of};
@@ -195,6 +196,36 @@ const fn reliable_qos(depth: usize) -> QosProfile {
         .history(History::KeepLast { depth })
 }
 
+/// Map, graph and status of `memory` out, stamped now, in `frame`.
+fn send_memory(
+    (map_pub, graph_pub, status_pub): (
+        &Publisher<OccupancyGrid>,
+        &Publisher<MarkerArray>,
+        &Publisher<StringMsg>,
+    ),
+    memory: &Memory,
+    frame: &str,
+    status: &serde_json::Value,
+) -> Result<(), Ros2Error> {
+    let stamp = Time::from_seconds(
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64()),
+    );
+    map_pub
+        .publish(occupancy_msg(memory, frame, &stamp))
+        .map_err(dds)?;
+    graph_pub
+        .publish(graph_markers(memory, frame, &stamp))
+        .map_err(dds)?;
+    status_pub
+        .publish(StringMsg {
+            data: status.to_string(),
+        })
+        .map_err(dds)?;
+    Ok(())
+}
+
 /// Per stream: when it last spoke, and whether its silence was reported.
 #[derive(Debug, Default)]
 struct Liveness {
@@ -220,8 +251,13 @@ pub struct RosNode {
     cmd_pub: Publisher<Twist>,
     tf_buffer: TfBuffer,
     intrinsics: Option<PinholeIntrinsics>,
-    /// Recent colour stamps, sorted, at most [`COLOR_HISTORY`].
+    /// Recent colour stamps, sorted, at most [`COLOR_HISTORY`], with their images.
     color_stamps: Vec<f64>,
+    color_images: Vec<RgbImage>,
+    /// Whether posed frames go into this node's memory (mapping) or to a driver.
+    mode: Mode,
+    /// Posed frames for a driver, oldest first (at most [`READY_FRAMES`]).
+    ready: VecDeque<PosedFrame>,
     /// Depth images waiting for partner or pose, with their arrival.
     pending: VecDeque<(Instant, Image)>,
     live: [Liveness; 3],
@@ -233,8 +269,32 @@ pub struct RosNode {
     started: Instant,
 }
 
-/// Colour stamps kept for pairing.
-const COLOR_HISTORY: usize = 64;
+/// Colour images kept for pairing.
+const COLOR_HISTORY: usize = 16;
+
+/// Posed frames kept for a driver that has not taken them (the newest are kept).
+const READY_FRAMES: usize = 4;
+
+/// Where posed frames go.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Mode {
+    /// Into the node's memory; map, graph, status and a zero twist go out on a timer.
+    Map,
+    /// To a driver ([`RosNode::take_latest`]); the driver's owner publishes.
+    Drive,
+}
+
+/// A depth image paired with its colour partner and posed: what a navigator steps on.
+#[derive(Debug, Clone)]
+pub struct PosedFrame {
+    /// The depth image's stamp, seconds.
+    pub stamp_s: f64,
+    /// Colour and posed depth.
+    pub observation: Observation,
+    /// The base in the fixed frame at the stamp (`None` without a chain to the base
+    /// frame).
+    pub base_in_world: Option<Pose2>,
+}
 
 impl RosNode {
     /// Joins the DDS domain, creates the subscriptions and publishers, and starts an
@@ -300,6 +360,9 @@ impl RosNode {
             tf_buffer: TfBuffer::new(),
             intrinsics: None,
             color_stamps: Vec::new(),
+            color_images: Vec::new(),
+            mode: Mode::Map,
+            ready: VecDeque::new(),
             pending: VecDeque::new(),
             live: Default::default(),
             memory,
@@ -379,12 +442,14 @@ impl RosNode {
                     self.live[0].last = Some(now);
                     self.live[0].reported = false;
                     match rgb_of(&img) {
-                        Ok(_) => {
+                        Ok(rgb) => {
                             let s = img.header.stamp.seconds();
                             let at = self.color_stamps.partition_point(|&v| v < s);
                             self.color_stamps.insert(at, s);
+                            self.color_images.insert(at, rgb);
                             if self.color_stamps.len() > COLOR_HISTORY {
                                 self.color_stamps.remove(0);
+                                self.color_images.remove(0);
                             }
                         }
                         Err(why) => self.events.push(NodeEvent::Undecodable {
@@ -420,7 +485,7 @@ impl RosNode {
         let due = self
             .last_publish
             .is_none_or(|t| now.duration_since(t).as_secs_f64() >= self.config.publish_period_s);
-        if due {
+        if due && self.mode == Mode::Map {
             self.publish(now)?;
         }
         Ok(taken)
@@ -481,10 +546,34 @@ impl RosNode {
                 None => Err("no camera info".into()),
             };
             match posed {
-                Ok(frame) => {
+                Ok(frame) if self.mode == Mode::Map => {
                     self.memory.occupancy_mut().integrate(&frame)?;
                     self.stats.frames += 1;
                     self.since_refresh += 1;
+                }
+                Ok(frame) => {
+                    let stamp_s = img.header.stamp.seconds();
+                    let rgb = near
+                        .and_then(|c| {
+                            self.color_stamps
+                                .iter()
+                                .position(|v| v.to_bits() == c.to_bits())
+                        })
+                        .map(|i| self.color_images[i].clone());
+                    let Some(rgb) = rgb else {
+                        keep.push_back((arrived, img));
+                        continue;
+                    };
+                    let base_in_world = self.base_pose(&img.header.stamp);
+                    self.ready.push_back(PosedFrame {
+                        stamp_s,
+                        observation: Observation { rgb, frame },
+                        base_in_world,
+                    });
+                    if self.ready.len() > READY_FRAMES {
+                        self.ready.pop_front();
+                    }
+                    self.stats.frames += 1;
                 }
                 Err(why) if now.duration_since(arrived) >= patience => {
                     self.stats.skipped += 1;
@@ -495,6 +584,56 @@ impl RosNode {
         }
         self.pending = keep;
         Ok(())
+    }
+
+    /// The base's planar pose in the fixed frame at `stamp`, from TF.
+    fn base_pose(&self, stamp: &Time) -> Option<Pose2> {
+        let t = &self.config.topics;
+        let iso = self
+            .tf_buffer
+            .lookup(&t.fixed_frame, &t.base_frame, stamp, t.tf_tolerance_s)
+            .ok()?;
+        let m = iso.rotation.to_rotation_matrix();
+        let yaw = m[(1, 0)].atan2(m[(0, 0)]);
+        let p = Pose2::new(iso.translation.x, iso.translation.y, yaw);
+        p.is_finite().then_some(p)
+    }
+
+    /// Hands posed frames to the caller instead of integrating them: for a driver
+    /// whose navigator keeps the memory. The node then publishes nothing on its own.
+    pub fn drive(&mut self) {
+        self.mode = Mode::Drive;
+    }
+
+    /// The newest posed frame not yet taken (older ones are dropped), in drive mode.
+    pub fn take_latest(&mut self) -> Option<PosedFrame> {
+        let last = self.ready.pop_back();
+        self.ready.clear();
+        last
+    }
+
+    /// Publishes a twist on `cmd_vel`: forward m/s and turn rad/s (counter-clockwise).
+    pub fn send_twist(&mut self, v_mps: f64, w_radps: f64) -> Result<(), Ros2Error> {
+        let mut t = Twist::default();
+        t.linear.x = v_mps;
+        t.angular.z = w_radps;
+        self.cmd_pub.publish(t).map_err(dds)?;
+        self.stats.commands += 1;
+        Ok(())
+    }
+
+    /// Publishes a memory (a navigator's) as map and graph, and a status.
+    pub fn publish_memory(
+        &self,
+        memory: &Memory,
+        status: &serde_json::Value,
+    ) -> Result<(), Ros2Error> {
+        send_memory(
+            (&self.map_pub, &self.graph_pub, &self.status_pub),
+            memory,
+            &self.config.topics.fixed_frame,
+            status,
+        )
     }
 
     fn check_stale(&mut self, now: Instant) {
@@ -523,18 +662,6 @@ impl RosNode {
             self.memory.refresh();
             self.since_refresh = 0;
         }
-        let stamp = Time::from_seconds(
-            std::time::SystemTime::now()
-                .duration_since(std::time::UNIX_EPOCH)
-                .map_or(0.0, |d| d.as_secs_f64()),
-        );
-        let frame = self.config.topics.fixed_frame.clone();
-        self.map_pub
-            .publish(occupancy_msg(&self.memory, &frame, &stamp))
-            .map_err(dds)?;
-        self.graph_pub
-            .publish(graph_markers(&self.memory, &frame, &stamp))
-            .map_err(dds)?;
         let stats = self.stats();
         let status = serde_json::json!({
             "stage": "mapping",
@@ -543,11 +670,7 @@ impl RosNode {
             "skipped": stats.skipped,
             "last_event": self.events.last().map(ToString::to_string),
         });
-        self.status_pub
-            .publish(StringMsg {
-                data: status.to_string(),
-            })
-            .map_err(dds)?;
+        self.publish_memory(&self.memory, &status)?;
         self.hold_still()
     }
 
@@ -578,5 +701,64 @@ impl RosNode {
         self.spin_once()?;
         self.publish(Instant::now())?;
         Ok(self.stats())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_config_out_of_range_is_named() {
+        assert!(NodeConfig::default().validate().is_ok());
+        let bad = [
+            (
+                NodeConfig {
+                    domain_id: 233,
+                    ..NodeConfig::default()
+                },
+                "domain_id",
+            ),
+            (
+                NodeConfig {
+                    publish_period_s: 0.0,
+                    ..NodeConfig::default()
+                },
+                "publish_period_s",
+            ),
+            (
+                NodeConfig {
+                    stale_after_s: f64::INFINITY,
+                    ..NodeConfig::default()
+                },
+                "stale_after_s",
+            ),
+        ];
+        for (c, field) in bad {
+            let e = c.validate().err().map(|e| e.to_string());
+            assert!(e.as_deref().is_some_and(|e| e.contains(field)), "{e:?}");
+        }
+    }
+
+    #[test]
+    fn events_read_as_sentences() {
+        let e = NodeEvent::Stale {
+            topic: "/camera/depth/image_raw".into(),
+        };
+        assert_eq!(
+            e.to_string(),
+            "/camera/depth/image_raw: no messages, holding still"
+        );
+        let e = NodeEvent::Skipped {
+            why: "no camera info".into(),
+        };
+        assert_eq!(e.to_string(), "depth image skipped: no camera info");
+    }
+
+    #[test]
+    fn type_names_split_the_ros_name() {
+        let t = type_name::<Image>();
+        assert!(format!("{t:?}").contains("sensor_msgs"));
+        assert!(format!("{t:?}").contains("Image"));
     }
 }

@@ -766,3 +766,143 @@ fn regression_bad_live_messages_are_events_and_the_node_keeps_mapping() {
     assert!(has("/camera/depth/image_raw: cannot decode"), "{events:#?}");
     let _ = std::fs::remove_dir_all(&d.dir);
 }
+
+/// Runs `ep` with `nav` stepping on `base` through DDS: the base behind a
+/// [`ssmg_ros2::testing::SimRobot`], the navigator behind a `RosDriver`. Returns each
+/// subtask's end and step count, and the base's trajectory.
+fn over_dds(
+    ep: &ssmg_sim::sim::Episode,
+    nav: &mut ssmg_policy::Navigator,
+    base: ssmg_sim::sim::SimBase,
+    camera: ssmg_sim::sim::Camera,
+) -> (Vec<(ssmg_policy::SubtaskEnd, u32)>, Vec<ssmg_policy::Pose2>) {
+    use ssmg_policy::Driver;
+    use ssmg_ros2::driver::{DriverConfig, RosDriver};
+    use ssmg_ros2::node::{NodeConfig, RosNode};
+    use std::sync::atomic::{AtomicBool, Ordering};
+    use std::sync::{Arc, Mutex};
+    let base = Arc::new(Mutex::new(base));
+    let stop = Arc::new(AtomicBool::new(false));
+    let robot = std::thread::spawn({
+        let (base, stop) = (base.clone(), stop.clone());
+        move || {
+            ssmg_ros2::testing::SimRobot::new(base, camera, 0)
+                .unwrap()
+                .run(&stop)
+                .unwrap();
+        }
+    });
+    let node = RosNode::new(NodeConfig::default(), spec(), MemoryConfig::default()).unwrap();
+    let mut driver = RosDriver::new(
+        node,
+        DriverConfig {
+            frame_timeout_s: 20.0,
+            ..DriverConfig::default()
+        },
+    )
+    .unwrap();
+    let mut remote = Vec::new();
+    for goal in &ep.goals {
+        nav.next_goal(goal.goal.clone()).unwrap();
+        let end = loop {
+            let obs = driver.observe().unwrap();
+            let out = nav.step(&obs).unwrap();
+            driver.act(&out.command).unwrap();
+            if let Some(end) = out.end {
+                break end;
+            }
+        };
+        remote.push((end, nav.steps()));
+    }
+    stop.store(true, Ordering::Relaxed);
+    robot.join().unwrap();
+    let remote_poses = base.lock().unwrap().trajectory().to_vec();
+    (remote, remote_poses)
+}
+
+#[test]
+fn a_navigator_drives_the_gridworld_over_dds_as_it_does_in_process() {
+    use ssmg_policy::{NavigatorConfig, PurePursuit, SubtaskEnd};
+    use ssmg_sim::sim::{
+        BaseNoise, GoalKind, NoObserver, SimBase, SimConfig, SimReasoner, make_episode,
+        navigator_with_controller, run_episode,
+    };
+    use std::sync::Arc;
+    if rerun_in_private_network("a_navigator_drives_the_gridworld_over_dds_as_it_does_in_process") {
+        return;
+    }
+    let world =
+        Arc::new(ssmg_sim::world::generate(ssmg_sim::world::BuildingKind::House, 11).unwrap());
+    let sim = SimConfig::at(160, 120).unwrap();
+    let ep = make_episode(world.clone(), 5, 2, &[GoalKind::Object], &sim.camera).unwrap();
+    let seed = 5;
+    let config = NavigatorConfig {
+        step_budget: 300,
+        ..NavigatorConfig::default()
+    };
+    let navigator = |base: &SimBase| {
+        navigator_with_controller(
+            &world,
+            base,
+            config,
+            &sim,
+            Box::new(SimReasoner {
+                seed,
+                quality: ssmg_sim::sim::ReasonerQuality::STRONG,
+            }),
+            seed,
+            Box::new(PurePursuit::default()),
+        )
+        .unwrap()
+    };
+    // In process.
+    let mut base = SimBase::new(
+        world.clone(),
+        sim.camera,
+        ep.start,
+        BaseNoise::default(),
+        seed,
+    );
+    let mut nav = navigator(&base);
+    let local = run_episode(&ep, &mut nav, &mut base, &sim, &mut NoObserver).unwrap();
+    let local_poses = base.trajectory().to_vec();
+    // Over DDS: the same base behind topics, the same navigator behind a RosDriver.
+    let base = SimBase::new(
+        world.clone(),
+        sim.camera,
+        ep.start,
+        BaseNoise::default(),
+        seed,
+    );
+    let mut nav = navigator(&base);
+    let (remote, remote_poses) = over_dds(&ep, &mut nav, base, sim.camera);
+    let local_ends: Vec<(SubtaskEnd, u32)> = local
+        .iter()
+        .map(|r| {
+            let end = if r.end == "stopped" {
+                SubtaskEnd::Stopped
+            } else {
+                SubtaskEnd::BudgetExhausted
+            };
+            (end, r.steps)
+        })
+        .collect();
+    eprintln!("in process: {local_ends:?}\nover DDS: {remote:?}");
+    assert_eq!(remote, local_ends);
+    // Not a trivial episode: a subtask succeeds.
+    assert!(local.iter().any(|r| r.success), "{local:?}");
+    // The same path, step for step (the DDS run ends on one more zero twist per stop).
+    let moved = |t: &[ssmg_policy::Pose2]| -> Vec<(f64, f64)> {
+        let mut v: Vec<(f64, f64)> = t.iter().map(|p| (p.x_m, p.y_m)).collect();
+        v.dedup();
+        v
+    };
+    let (a, b) = (moved(&local_poses), moved(&remote_poses));
+    assert_eq!(a.len(), b.len());
+    for (p, q) in a.iter().zip(&b) {
+        assert!(
+            (p.0 - q.0).abs() < 1e-9 && (p.1 - q.1).abs() < 1e-9,
+            "{p:?} vs {q:?}"
+        );
+    }
+}

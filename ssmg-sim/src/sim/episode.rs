@@ -233,6 +233,28 @@ pub fn navigator_for(
     reasoner: Box<dyn Reasoner + Send>,
     seed: u64,
 ) -> Result<Navigator, PolicyError> {
+    navigator_with_controller(
+        world,
+        base,
+        config,
+        sim,
+        reasoner,
+        seed,
+        Box::new(DiscreteController::default()),
+    )
+}
+
+/// [`navigator_for`] with another controller (a velocity one, for a base driven by
+/// twists).
+pub fn navigator_with_controller(
+    world: &World,
+    base: &SimBase,
+    config: NavigatorConfig,
+    sim: &SimConfig,
+    reasoner: Box<dyn Reasoner + Send>,
+    seed: u64,
+    controller: Box<dyn ssmg_policy::Controller + Send>,
+) -> Result<Navigator, PolicyError> {
     let (detector, scorer, captioner) = perception_for(world, base, sim, seed);
     let models = Models {
         detector: Box::new(detector),
@@ -252,7 +274,7 @@ pub fn navigator_for(
         config,
         spec,
         models,
-        Box::new(DiscreteController::default()),
+        controller,
         Box::new(LongHorizon::default()),
     )
 }

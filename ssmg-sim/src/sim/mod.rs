@@ -11,7 +11,8 @@ pub use base::{BaseNoise, SimBase, Tap};
 pub use camera::{Camera, ID_FLOOR, ID_NONE, ID_WALL, Render};
 pub use episode::{
     Episode, EpisodeObserver, NoObserver, SimConfig, SubtaskRecord, geodesic_to_nearest,
-    make_episode, navigator_for, perception_for, run_episode, score_subtask,
+    make_episode, navigator_for, navigator_with_controller, perception_for, run_episode,
+    score_subtask,
 };
 pub use goals::{
     GoalKind, TaskGoal, VIEWPOINT_RADIUS_M, description_goal, image_goal, object_goal, viewpoints,

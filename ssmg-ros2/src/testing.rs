@@ -1,0 +1,261 @@
+//! A simulated robot behind ROS 2 topics, for closed-loop tests (feature `testing`).
+//!
+//! [`SimRobot`] puts the gridworld's `SimBase` on DDS as a camera driver and a base
+//! controller would: it publishes a frame (colour `rgb8`, depth `32FC1`, camera info,
+//! `odom -> base_link` on `/tf`, the optical frame on `/tf_static`) at start and after
+//! each twist it receives on `/cmd_vel`, which it applies for one control period.
+//! Stepping on messages, not on a clock, makes a closed loop reproducible: the same
+//! navigator and seed take the same path as in process.
+
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use ros2_client::qos::{Durability, History, WhenFull};
+use ros2_client::{
+    Context, MessageTypeName, Name, NodeName, NodeOptions, Publisher, QosProfile, Subscription,
+};
+use ssmg_policy::{Command, Driver, Velocity};
+use ssmg_sim::sim::{Camera, SimBase};
+
+use crate::Ros2Error;
+use crate::convert::transform_of;
+use crate::msg::{
+    Bytes, CameraInfo, Header, Image, RosMessage, TfMessage, Time, TransformStamped, Twist,
+};
+
+const OPTICAL: &str = "camera_color_optical_frame";
+
+fn dds(e: impl std::fmt::Display) -> Ros2Error {
+    Ros2Error::Dds(e.to_string())
+}
+
+/// The simulated robot. Build it, then [`SimRobot::run`] it on its own thread.
+pub struct SimRobot {
+    base: Arc<Mutex<SimBase>>,
+    camera: Camera,
+    // Owns the participant; it must outlive the endpoints.
+    _context: Context,
+    node: ros2_client::Node,
+    tf_static: Publisher<TfMessage>,
+    tf: Publisher<TfMessage>,
+    info: Publisher<CameraInfo>,
+    color: Publisher<Image>,
+    depth: Publisher<Image>,
+    cmd: Subscription<Twist>,
+    frames: u64,
+}
+
+fn topic<M: RosMessage>(
+    node: &mut ros2_client::Node,
+    name: &str,
+    qos: &QosProfile,
+) -> Result<ros2_client::dds::rustdds::Topic, Ros2Error> {
+    let mut parts = M::NAME.split('/');
+    let pkg = parts.next().unwrap_or_default();
+    let ty = parts.nth(1).unwrap_or_default();
+    let name = Name::parse(name).map_err(dds)?;
+    node.create_topic(&name, MessageTypeName::new(pkg, ty), qos)
+        .map_err(dds)
+}
+
+fn publisher<M: RosMessage>(
+    node: &mut ros2_client::Node,
+    name: &str,
+    qos: &QosProfile,
+) -> Result<Publisher<M>, Ros2Error> {
+    let t = topic::<M>(node, name, qos)?;
+    node.create_publisher::<M>(&t, None).map_err(dds)
+}
+
+/// Frame `n`'s stamp: one control period (0.25 s) per twist.
+fn stamp(n: u64) -> Time {
+    Time::from_seconds(1_700_000_000.0 + n as f64 * 0.25)
+}
+
+fn transform(stamp: &Time, parent: &str, child: &str, iso: &nalgebra::Isometry3<f64>) -> TfMessage {
+    TfMessage {
+        transforms: vec![TransformStamped {
+            header: Header {
+                stamp: stamp.clone(),
+                frame_id: parent.into(),
+            },
+            child_frame_id: child.into(),
+            transform: transform_of(iso),
+        }],
+    }
+}
+
+impl SimRobot {
+    /// Joins DDS domain `domain_id` with the robot's publishers and its `/cmd_vel`
+    /// subscription.
+    pub fn new(
+        base: Arc<Mutex<SimBase>>,
+        camera: Camera,
+        domain_id: u16,
+    ) -> Result<Self, Ros2Error> {
+        let context =
+            Context::with_options(ros2_client::ContextOptions::new().domain_id(domain_id))
+                .map_err(dds)?;
+        let mut node = context
+            .new_node(
+                NodeName::new("/", "sim_robot").map_err(dds)?,
+                NodeOptions::new(),
+            )
+            .map_err(dds)?;
+        // Reliable, so that a lock-stepped loop loses nothing on loopback; a best-effort
+        // reader matches it.
+        let reliable = QosProfile::publisher_default()
+            .reliability_reliable(WhenFull::DEFAULT)
+            .durability(Durability::Volatile)
+            .history(History::KeepLast { depth: 10 });
+        let latched = QosProfile::publisher_default()
+            .reliability_reliable(WhenFull::DEFAULT)
+            .durability(Durability::TransientLocal)
+            .history(History::KeepLast { depth: 1 });
+        let tf_static = publisher(&mut node, "/tf_static", &latched)?;
+        let tf = publisher(&mut node, "/tf", &reliable)?;
+        let info = publisher(&mut node, "/camera/color/camera_info", &reliable)?;
+        let color = publisher(&mut node, "/camera/color/image_raw", &reliable)?;
+        let depth = publisher(&mut node, "/camera/depth/image_raw", &reliable)?;
+        let t = topic::<Twist>(&mut node, "/cmd_vel", &reliable)?;
+        let cmd = node.create_subscription::<Twist>(&t, None).map_err(dds)?;
+        Ok(Self {
+            base,
+            camera,
+            _context: context,
+            node,
+            tf_static,
+            tf,
+            info,
+            color,
+            depth,
+            cmd,
+            frames: 0,
+        })
+    }
+
+    fn camera_info(&self) -> CameraInfo {
+        let k = self.camera.intrinsics;
+        let (fx, fy, cx, cy) = (
+            f64::from(k.fx()),
+            f64::from(k.fy()),
+            f64::from(k.cx()),
+            f64::from(k.cy()),
+        );
+        CameraInfo {
+            header: Header {
+                stamp: stamp(self.frames),
+                frame_id: OPTICAL.into(),
+            },
+            height: k.height() as u32,
+            width: k.width() as u32,
+            distortion_model: "plumb_bob".into(),
+            d: vec![0.0; 5],
+            k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+            p: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+            ..CameraInfo::default()
+        }
+    }
+
+    /// Renders the base's view and publishes it with its pose.
+    fn publish_frame(&mut self) -> Result<(), Ros2Error> {
+        let obs = self
+            .base
+            .lock()
+            .map_err(|_| Ros2Error::Dds("the base's lock is poisoned".into()))?
+            .observe()
+            .map_err(dds)?;
+        let at = stamp(self.frames);
+        let p = obs.base_in_world;
+        let odom_from_base = nalgebra::Isometry3::new(
+            nalgebra::Vector3::new(p.x_m, p.y_m, 0.0),
+            nalgebra::Vector3::z() * p.yaw_rad,
+        );
+        let o = &obs.observation;
+        let (w, h) = (o.rgb.width() as u32, o.rgb.height() as u32);
+        let header = Header {
+            stamp: at.clone(),
+            frame_id: OPTICAL.into(),
+        };
+        let depth: Vec<u8> = o
+            .frame
+            .depth()
+            .data()
+            .iter()
+            .flat_map(|d| d.to_le_bytes())
+            .collect();
+        self.info.publish(self.camera_info()).map_err(dds)?;
+        self.tf
+            .publish(transform(&at, "odom", "base_link", &odom_from_base))
+            .map_err(dds)?;
+        let color = Image {
+            header: header.clone(),
+            height: h,
+            width: w,
+            encoding: "rgb8".into(),
+            is_bigendian: 0,
+            step: w * 3,
+            data: Bytes(o.rgb.data().to_vec()),
+        };
+        self.color.publish(color).map_err(dds)?;
+        let depth = Image {
+            header,
+            height: h,
+            width: w,
+            encoding: "32FC1".into(),
+            is_bigendian: 0,
+            step: w * 4,
+            data: Bytes(depth),
+        };
+        self.depth.publish(depth).map_err(dds)
+    }
+
+    /// Waits for a reader of its depth images, publishes the static transform and the
+    /// first frame, then applies each twist and publishes the frame after it, until
+    /// `stop` is set.
+    pub fn run(mut self, stop: &AtomicBool) -> Result<(), Ros2Error> {
+        while self.node.subscription_count("/camera/depth/image_raw") == 0 {
+            if stop.load(Ordering::Relaxed) {
+                return Ok(());
+            }
+            std::thread::sleep(Duration::from_millis(10));
+        }
+        // The optical frame (z forward, x right, y down) on the base, at camera height.
+        let base_from_optical = nalgebra::Isometry3::from_parts(
+            nalgebra::Translation3::new(0.0, 0.0, self.camera.height_m),
+            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+                0.5, -0.5, 0.5, -0.5,
+            )),
+        );
+        self.tf_static
+            .publish(transform(
+                &stamp(0),
+                "base_link",
+                OPTICAL,
+                &base_from_optical,
+            ))
+            .map_err(dds)?;
+        self.publish_frame()?;
+        while !stop.load(Ordering::Relaxed) {
+            match self.cmd.take() {
+                Ok(Some((t, _))) => {
+                    let v = Velocity {
+                        v_mps: t.linear.x,
+                        w_radps: t.angular.z,
+                    };
+                    self.base
+                        .lock()
+                        .map_err(|_| Ros2Error::Dds("the base's lock is poisoned".into()))?
+                        .act(&Command::Velocity(v))
+                        .map_err(dds)?;
+                    self.frames += 1;
+                    self.publish_frame()?;
+                }
+                Ok(None) => std::thread::sleep(Duration::from_millis(1)),
+                Err(e) => return Err(dds(e)),
+            }
+        }
+        Ok(())
+    }
+}
