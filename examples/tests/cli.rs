@@ -1110,6 +1110,7 @@ fn ssmg_in_private_network(script: &str) -> std::process::Output {
             &format!("ip link set lo up && ip link set lo multicast on && {script}"),
         ])
         .env("SSMG", env!("CARGO_BIN_EXE_ssmg"))
+        .env("TEST_EXE", std::env::current_exe().unwrap())
         .output()
         .unwrap_or_else(|e| {
             panic!("cannot run unshare (a private network namespace, as root): {e}")
@@ -1189,4 +1190,150 @@ fn ros2_bad_config_and_flags_exit_2_with_one_line() {
         assert!(!err.contains("panicked"), "{args:?}: {err}");
     }
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The Python with the Cyclone DDS peer, or a one-line failure.
+fn python_with_cyclonedds() -> std::path::PathBuf {
+    let p = std::env::var_os("SSMG_PYTHON").map_or_else(
+        || std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../target/py-venv/bin/python"),
+        std::path::PathBuf::from,
+    );
+    let ok = Command::new(&p)
+        .args(["-c", "import cyclonedds"])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    assert!(
+        ok,
+        "peer missing: {} cannot import cyclonedds (run scripts/test, or set SSMG_PYTHON)",
+        p.display()
+    );
+    p
+}
+
+/// The gridworld's base behind ROS 2 topics on its own thread, until the flag is set.
+fn sim_robot_thread() -> (
+    std::sync::Arc<std::sync::Mutex<ssmg_sim::sim::SimBase>>,
+    std::sync::Arc<std::sync::atomic::AtomicBool>,
+    std::thread::JoinHandle<()>,
+) {
+    use ssmg_sim::sim::{BaseNoise, Camera, SimBase};
+    use std::sync::atomic::AtomicBool;
+    use std::sync::{Arc, Mutex};
+    let world =
+        Arc::new(ssmg_sim::world::generate(ssmg_sim::world::BuildingKind::House, 4).unwrap());
+    let main = world.main_component();
+    let start = (0..main.spec().len()).find(|&i| main.data()[i]).unwrap();
+    let p = main.spec().cell_center(main.spec().cell_at(start));
+    let camera = Camera::new(160, 120).unwrap();
+    let base = Arc::new(Mutex::new(SimBase::new(
+        world,
+        camera,
+        ssmg_policy::Pose2::new(p.x, p.y, 0.0),
+        BaseNoise::default(),
+        1,
+    )));
+    let stop = Arc::new(AtomicBool::new(false));
+    let robot = std::thread::spawn({
+        let (base, stop) = (base.clone(), stop.clone());
+        move || {
+            ssmg_ros2::testing::SimRobot::new(base, camera, 0)
+                .unwrap()
+                .run(&stop)
+                .unwrap();
+        }
+    });
+    (base, stop, robot)
+}
+
+#[test]
+fn ros2_takes_a_goal_from_dds_drives_the_robot_and_reports_the_result() {
+    use std::io::Write as _;
+    use std::sync::atomic::Ordering;
+    // The test runs again inside a private network namespace (only loopback up), where
+    // the simulated robot, `ssmg ros2` and the Cyclone DDS user share the network.
+    let name = "ros2_takes_a_goal_from_dds_drives_the_robot_and_reports_the_result";
+    if std::env::var_os("SSMG_NETNS_INNER").is_none() {
+        let out = ssmg_in_private_network(&format!(
+            "SSMG_NETNS_INNER=1 exec \"$TEST_EXE\" {name} --exact --nocapture --test-threads=1"
+        ));
+        assert!(
+            out.status.success(),
+            "{}\n{}",
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        );
+        return;
+    }
+    let python = python_with_cyclonedds();
+    let (base, stop, robot) = sim_robot_thread();
+    let mut node = Command::new(env!("CARGO_BIN_EXE_ssmg"))
+        .args(["ros2", "--budget", "40", "--max-seconds", "60", "--json"])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let mut peer = Command::new(python)
+        .arg(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/peer/goal_peer.py"))
+        .stdin(std::process::Stdio::piped())
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    let input = serde_json::json!({
+        "goal": r#"{"kind": "object", "category": "chair"}"#,
+        "timeout_s": 40,
+    });
+    peer.stdin
+        .take()
+        .unwrap()
+        .write_all(input.to_string().as_bytes())
+        .unwrap();
+    let seen = peer.wait_with_output().unwrap();
+    // Ctrl-C for the node: it holds the robot still and reports.
+    let _ = Command::new("kill")
+        .args(["-INT", &node.id().to_string()])
+        .status();
+    let _ = &mut node;
+    let out = node.wait_with_output().unwrap();
+    stop.store(true, Ordering::Relaxed);
+    robot.join().unwrap();
+    assert!(
+        seen.status.success(),
+        "peer: {}",
+        String::from_utf8_lossy(&seen.stderr)
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let seen: serde_json::Value = serde_json::from_slice(&seen.stdout).unwrap();
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    eprintln!("peer: {seen}\nssmg: {report}");
+    // The goal ran: without a detector it explores until its budget.
+    let result = &seen["status"]["last_result"];
+    assert_eq!(result["target"], "chair", "{seen}");
+    assert_eq!(result["end"], "budget", "{seen}");
+    assert_eq!(result["steps"], 40, "{seen}");
+    assert_eq!(report["subtasks"][0], *result, "{report}");
+    // It moved the robot, and the robot is still at the end.
+    assert!(seen["moving_twists"].as_u64().unwrap() > 0, "{seen}");
+    let (moved_m, turned_rad): (f64, f64) = {
+        let b = base.lock().unwrap();
+        let t = b.trajectory();
+        t.windows(2)
+            .map(|w| {
+                (
+                    (w[1].position() - w[0].position()).norm(),
+                    ssmg_policy::wrap_angle(w[1].yaw_rad - w[0].yaw_rad).abs(),
+                )
+            })
+            .fold((0.0, 0.0), |a, b| (a.0 + b.0, a.1 + b.1))
+    };
+    // Exploration starts by looking around: the robot turns more than it drives.
+    assert!(
+        turned_rad > 1.0 || moved_m > 0.5,
+        "the robot moved {moved_m} m and turned {turned_rad} rad"
+    );
+    assert!(report["frames"].as_u64().unwrap() >= 40, "{report}");
 }

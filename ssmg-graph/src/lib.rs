@@ -52,7 +52,7 @@ mod ssmg;
 pub use error::GraphError;
 pub use memory::{LinkedEndpoint, Memory, MemoryConfig, Subgraph};
 pub use persist::FORMAT_VERSION;
-pub use render::{PictureConfig, Scene, node_label, png_pixel_digest};
+pub use render::{PictureConfig, Scene, node_label, png_pixel_digest, rgb_png};
 pub use ssmg::{
     AttachMethod, Attachment, DistanceMetric, GraphChanges, MemoryNode, NodeRole, Ssmg, SsmgConfig,
     anchor_of,

@@ -383,6 +383,20 @@ impl Scene<'_> {
     }
 }
 
+/// A colour image as PNG (an image goal's picture, a saved view).
+pub fn rgb_png(image: &ssmg_map::RgbImage) -> Result<Vec<u8>, GraphError> {
+    use image::ImageEncoder;
+    let mut png = Vec::new();
+    let (w, h) = (
+        u32::try_from(image.width()).map_err(|e| GraphError::Picture(e.to_string()))?,
+        u32::try_from(image.height()).map_err(|e| GraphError::Picture(e.to_string()))?,
+    );
+    image::codecs::png::PngEncoder::new(&mut png)
+        .write_image(image.data(), w, h, image::ExtendedColorType::Rgb8)
+        .map_err(|e| GraphError::Picture(e.to_string()))?;
+    Ok(png)
+}
+
 /// A digest of a PNG's decoded pixels and size (not of its bytes, so that another
 /// encoder version gives the same digest for the same picture). For golden tests.
 pub fn png_pixel_digest(png: &[u8]) -> Result<u64, GraphError> {

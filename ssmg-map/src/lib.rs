@@ -63,7 +63,10 @@ pub use object::{
     ObjectMapConfig, ObjectView, OrientedBox, PixelBox, SkipReason,
 };
 pub use occupancy::{CellState, FrameFootprint, NoReturnPolicy, OccupancyConfig, OccupancyGrid};
-pub use perception::{Captioner, Detector, Observation, RelevanceScorer, value_prompt};
+pub use perception::{
+    Captioner, Detector, NoCaptioner, NoDetector, Observation, RelevanceScorer, UniformScorer,
+    value_prompt,
+};
 pub use read::{read_capped, read_text_capped};
 pub use rosmap::{Pgm, RosMap, RosMapMeta, RosMapMode};
 pub use value::ValueMap;

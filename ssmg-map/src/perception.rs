@@ -71,6 +71,38 @@ pub trait Captioner {
     }
 }
 
+/// The detector of a robot without one: nothing is ever seen. With it the navigator
+/// explores, and object goals end by their step budget.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct NoDetector;
+
+impl Detector for NoDetector {
+    fn detect(&mut self, _: &Observation) -> Result<Vec<Detection>, MapError> {
+        Ok(Vec::new())
+    }
+}
+
+/// The scorer of a robot without one: the same relevance (0.5) everywhere, so the
+/// value map stays flat and frontiers are ordered by distance alone.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct UniformScorer;
+
+impl RelevanceScorer for UniformScorer {
+    fn score(&mut self, _: &Observation, _: &str) -> Result<f32, MapError> {
+        Ok(0.5)
+    }
+}
+
+/// The captioner of a robot without one: every caption is empty.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct NoCaptioner;
+
+impl Captioner for NoCaptioner {
+    fn caption(&mut self, _: &Observation) -> Result<String, MapError> {
+        Ok(String::new())
+    }
+}
+
 impl<T: Detector + ?Sized> Detector for &mut T {
     fn detect(&mut self, observation: &Observation) -> Result<Vec<Detection>, MapError> {
         (**self).detect(observation)

@@ -316,30 +316,6 @@ fn messages_to_python<'py>(py: Python<'py>, request: &ChatRequest) -> PyResult<B
     Ok(out)
 }
 
-/// No detections.
-struct NullDetector;
-impl Detector for NullDetector {
-    fn detect(&mut self, _: &Observation) -> Result<Vec<Detection>, MapError> {
-        Ok(Vec::new())
-    }
-}
-
-/// The same relevance everywhere: the value map stays flat.
-struct NullScorer;
-impl RelevanceScorer for NullScorer {
-    fn score(&mut self, _: &Observation, _: &str) -> Result<f32, MapError> {
-        Ok(0.5)
-    }
-}
-
-/// No captions.
-struct NullCaptioner;
-impl Captioner for NullCaptioner {
-    fn caption(&mut self, _: &Observation) -> Result<String, MapError> {
-        Ok(String::new())
-    }
-}
-
 /// A model built in Rust, held for the navigator that will take it.
 pub enum Native {
     /// A detector.
@@ -439,7 +415,7 @@ fn has_method(obj: &Bound<'_, PyAny>, arg: &str, method: &str) -> PyResult<()> {
 /// The detector for an argument: none, native, or a Python object.
 pub fn detector(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Box<dyn Detector + Send>> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else {
-        return Ok(Box::new(NullDetector));
+        return Ok(Box::new(ssmg_map::NoDetector));
     };
     if let Some(Native::Detector(d)) = take_native(obj, "detector")? {
         return Ok(d);
@@ -451,7 +427,7 @@ pub fn detector(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Box<dyn Detector + S
 /// The scorer for an argument.
 pub fn scorer(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Box<dyn RelevanceScorer + Send>> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else {
-        return Ok(Box::new(NullScorer));
+        return Ok(Box::new(ssmg_map::UniformScorer));
     };
     if let Some(Native::Scorer(s)) = take_native(obj, "scorer")? {
         return Ok(s);
@@ -463,7 +439,7 @@ pub fn scorer(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Box<dyn RelevanceScore
 /// The captioner for an argument.
 pub fn captioner(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Box<dyn Captioner + Send>> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else {
-        return Ok(Box::new(NullCaptioner));
+        return Ok(Box::new(ssmg_map::NoCaptioner));
     };
     if let Some(Native::Captioner(c)) = take_native(obj, "captioner")? {
         return Ok(c);

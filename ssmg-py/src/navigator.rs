@@ -123,17 +123,8 @@ fn check_category(category: &str) -> PyResult<()> {
 }
 
 fn png_of(image: &RgbImage) -> PyResult<Vec<u8>> {
-    use image::ImageEncoder;
-    let mut png = Vec::new();
-    image::codecs::png::PngEncoder::new(&mut png)
-        .write_image(
-            image.data(),
-            image.width() as u32,
-            image.height() as u32,
-            image::ExtendedColorType::Rgb8,
-        )
-        .map_err(|e| PyValueError::new_err(format!("rgb: cannot encode: {e}")))?;
-    Ok(png)
+    ssmg_graph::rgb_png(image)
+        .map_err(|e| PyValueError::new_err(format!("rgb: cannot encode: {e}")))
 }
 
 /// A goal from Python: a `Goal`, or a plain string for an object goal.

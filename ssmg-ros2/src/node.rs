@@ -24,7 +24,8 @@ use ros2_client::{
 use serde::{Deserialize, Serialize};
 use ssmg_graph::{Memory, MemoryConfig};
 use ssmg_map::{CellState, GridSpec, Observation, PinholeIntrinsics, RgbImage};
-use ssmg_policy::Pose2;
+use ssmg_policy::{NavGoal, Pose2};
+use ssmg_vlm::Goal;
 
 use crate::Ros2Error;
 use crate::convert::{intrinsics_of, rgb_of};
@@ -52,11 +53,19 @@ pub struct NodeConfig {
     pub graph_topic: String,
     /// Status, a JSON string.
     pub status_topic: String,
+    /// Goals, a JSON string: `{"kind": "object", "category": "chair"}`,
+    /// `{"kind": "description", "category": ..., "text": ...}` or `{"kind": "image",
+    /// "category": ...}` (the picture is the last one on `goal_image_topic`).
+    pub goal_topic: String,
+    /// The picture of an image goal (`sensor_msgs/Image`, `rgb8` or `bgr8`).
+    pub goal_image_topic: String,
     /// Map, graph and status are published this often, seconds.
     pub publish_period_s: f64,
     /// A depth image older than this without partner or pose is skipped, and a stream
     /// silent for this long is stale, seconds.
     pub stale_after_s: f64,
+    /// How a navigator's commands become twists (when the node drives).
+    pub driver: crate::driver::DriverConfig,
 }
 
 impl Default for NodeConfig {
@@ -68,8 +77,11 @@ impl Default for NodeConfig {
             map_topic: "/ssmg/map".into(),
             graph_topic: "/ssmg/graph".into(),
             status_topic: "/ssmg/status".into(),
+            goal_topic: "/ssmg/goal".into(),
+            goal_image_topic: "/ssmg/goal_image".into(),
             publish_period_s: 1.0,
             stale_after_s: 1.0,
+            driver: crate::driver::DriverConfig::default(),
         }
     }
 }
@@ -78,6 +90,7 @@ impl NodeConfig {
     /// Checks ranges and names.
     pub fn validate(&self) -> Result<(), Ros2Error> {
         self.topics.validate()?;
+        self.driver.validate()?;
         if self.domain_id > 232 {
             return Err(Ros2Error::Config(format!(
                 "domain_id {} is above 232",
@@ -125,6 +138,11 @@ pub enum NodeEvent {
         /// Why.
         why: String,
     },
+    /// A goal message that is not a goal.
+    BadGoal {
+        /// Why.
+        why: String,
+    },
 }
 
 impl fmt::Display for NodeEvent {
@@ -134,6 +152,7 @@ impl fmt::Display for NodeEvent {
             Self::Skipped { why } => write!(f, "depth image skipped: {why}"),
             Self::Stale { topic } => write!(f, "{topic}: no messages, holding still"),
             Self::BadTransform { why } => write!(f, "transform dropped: {why}"),
+            Self::BadGoal { why } => write!(f, "goal refused: {why}"),
         }
     }
 }
@@ -196,6 +215,49 @@ const fn reliable_qos(depth: usize) -> QosProfile {
         .history(History::KeepLast { depth })
 }
 
+/// Longest goal message read, bytes.
+const MAX_GOAL_BYTES: usize = 64 << 10;
+
+/// A goal from its JSON (see [`NodeConfig::goal_topic`]).
+pub fn parse_goal(json: &str, picture: Option<&RgbImage>) -> Result<NavGoal, String> {
+    if json.len() > MAX_GOAL_BYTES {
+        return Err(format!("{} bytes, more than {MAX_GOAL_BYTES}", json.len()));
+    }
+    let v: serde_json::Value = serde_json::from_str(json).map_err(|e| format!("not JSON: {e}"))?;
+    let field = |name: &str| {
+        v.get(name)
+            .and_then(serde_json::Value::as_str)
+            .map(str::trim)
+            .filter(|s| !s.is_empty())
+            .ok_or_else(|| format!("no \"{name}\" string in {v}"))
+    };
+    let category = field("category")?.to_owned();
+    let goal = match field("kind")? {
+        "object" => Goal::Object {
+            category: category.clone(),
+        },
+        "description" => Goal::Description {
+            text: field("text")?.to_owned(),
+        },
+        "image" => {
+            let picture = picture.ok_or("an image goal, but no picture on the goal image topic")?;
+            Goal::Image {
+                png: ssmg_graph::rgb_png(picture).map_err(|e| e.to_string())?,
+                caption: v
+                    .get("caption")
+                    .and_then(serde_json::Value::as_str)
+                    .map(str::to_owned),
+            }
+        }
+        other => {
+            return Err(format!(
+                "kind {other:?} is not object, description or image"
+            ));
+        }
+    };
+    Ok(NavGoal { goal, category })
+}
+
 /// Map, graph and status of `memory` out, stamped now, in `frame`.
 fn send_memory(
     (map_pub, graph_pub, status_pub): (
@@ -249,6 +311,9 @@ pub struct RosNode {
     graph_pub: Publisher<MarkerArray>,
     status_pub: Publisher<StringMsg>,
     cmd_pub: Publisher<Twist>,
+    goal_sub: Subscription<StringMsg>,
+    goal_image_sub: Subscription<Image>,
+    goal_image: Option<RgbImage>,
     tf_buffer: TfBuffer,
     intrinsics: Option<PinholeIntrinsics>,
     /// Recent colour stamps, sorted, at most [`COLOR_HISTORY`], with their images.
@@ -344,6 +409,8 @@ impl RosNode {
         let graph_pub = publisher!(MarkerArray, &config.graph_topic, reliable_qos(1));
         let status_pub = publisher!(StringMsg, &config.status_topic, reliable_qos(10));
         let cmd_pub = publisher!(Twist, &config.cmd_vel, reliable_qos(1));
+        let goal_sub = sub!(StringMsg, &config.goal_topic, reliable_qos(10));
+        let goal_image_sub = sub!(Image, &config.goal_image_topic, reliable_qos(1));
         Ok(Self {
             config,
             _context: context,
@@ -357,6 +424,9 @@ impl RosNode {
             graph_pub,
             status_pub,
             cmd_pub,
+            goal_sub,
+            goal_image_sub,
+            goal_image: None,
             tf_buffer: TfBuffer::new(),
             intrinsics: None,
             color_stamps: Vec::new(),
@@ -612,6 +682,37 @@ impl RosNode {
         last
     }
 
+    /// The goals that arrived since the last call, in order; a message that is not a
+    /// goal becomes a [`NodeEvent::BadGoal`].
+    pub fn take_goals(&mut self) -> Vec<NavGoal> {
+        loop {
+            match self.goal_image_sub.take() {
+                Ok(Some((img, _))) => match rgb_of(&img) {
+                    Ok(rgb) => self.goal_image = Some(rgb),
+                    Err(why) => self.events.push(NodeEvent::BadGoal {
+                        why: format!("goal image: {why}"),
+                    }),
+                },
+                Ok(None) => break,
+                Err(e) => self.events.push(NodeEvent::BadGoal {
+                    why: format!("goal image: {e}"),
+                }),
+            }
+        }
+        let mut goals = Vec::new();
+        loop {
+            match self.goal_sub.take() {
+                Ok(Some((m, _))) => match parse_goal(&m.data, self.goal_image.as_ref()) {
+                    Ok(g) => goals.push(g),
+                    Err(why) => self.events.push(NodeEvent::BadGoal { why }),
+                },
+                Ok(None) => break,
+                Err(e) => self.events.push(NodeEvent::BadGoal { why: e.to_string() }),
+            }
+        }
+        goals
+    }
+
     /// Publishes a twist on `cmd_vel`: forward m/s and turn rad/s (counter-clockwise).
     pub fn send_twist(&mut self, v_mps: f64, w_radps: f64) -> Result<(), Ros2Error> {
         let mut t = Twist::default();
@@ -753,6 +854,43 @@ mod tests {
             why: "no camera info".into(),
         };
         assert_eq!(e.to_string(), "depth image skipped: no camera info");
+    }
+
+    #[test]
+    fn goals_parse_and_bad_ones_say_why() {
+        let g = parse_goal(r#"{"kind": "object", "category": "chair"}"#, None).unwrap();
+        assert_eq!(g, NavGoal::object("chair"));
+        let g = parse_goal(
+            r#"{"kind": "description", "category": "bed", "text": "the bed by the window"}"#,
+            None,
+        )
+        .unwrap();
+        assert_eq!(
+            g.goal,
+            Goal::Description {
+                text: "the bed by the window".into()
+            }
+        );
+        let picture = RgbImage::new(4, 3, vec![7; 36]).unwrap();
+        let g = parse_goal(r#"{"kind": "image", "category": "sofa"}"#, Some(&picture)).unwrap();
+        assert!(matches!(g.goal, Goal::Image { ref png, .. } if png.starts_with(b"\x89PNG")));
+        for (bad, why) in [
+            ("chair", "not JSON"),
+            (r#"{"kind": "object"}"#, "category"),
+            (r#"{"kind": "object", "category": "  "}"#, "category"),
+            (r#"{"kind": "smell", "category": "bread"}"#, "not object"),
+            (r#"{"kind": "description", "category": "bed"}"#, "text"),
+            (r#"{"kind": "image", "category": "sofa"}"#, "no picture"),
+            ("[1, 2]", "category"),
+        ] {
+            let e = parse_goal(bad, None).unwrap_err();
+            assert!(e.contains(why), "{bad}: {e}");
+        }
+        assert!(
+            parse_goal(&" ".repeat(70_000), None)
+                .unwrap_err()
+                .contains("bytes")
+        );
     }
 
     #[test]

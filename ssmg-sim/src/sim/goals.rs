@@ -1,7 +1,6 @@
 //! GOAT-style goals on a world: an object category, a description of one instance,
 //! or a picture of it; and the viewpoints that count as reaching it.
 
-use image::ImageEncoder;
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 use ssmg_map::{Cell, Grid};
@@ -162,16 +161,7 @@ pub fn image_goal(world: &World, main: &Grid<bool>, id: u32, camera: &Camera) ->
     let target_phrase = o.phrase();
     let context = view_caption(&render, &labels, 3);
     let caption = format!("{target_phrase}; the picture shows {context}");
-    let k = render.rgb.width();
-    let mut png = Vec::new();
-    image::codecs::png::PngEncoder::new(&mut png)
-        .write_image(
-            render.rgb.data(),
-            k as u32,
-            render.rgb.height() as u32,
-            image::ExtendedColorType::Rgb8,
-        )
-        .ok()?;
+    let png = ssmg_graph::rgb_png(&render.rgb).ok()?;
     Some(TaskGoal {
         kind: GoalKind::Image,
         goal: NavGoal {

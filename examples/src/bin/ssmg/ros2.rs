@@ -1,12 +1,24 @@
-//! `ssmg ros2`: the live node on DDS.
+//! `ssmg ros2`: the navigator on a ROS 2 robot, over DDS.
+//!
+//! Maps from the first frame. Goals arrive as JSON on `/ssmg/goal` and run one after
+//! another; without one the robot is held still (zero twists) while the memory grows.
+//! The memory, the graph and a status go out every `publish_period_s`.
 
+use std::collections::VecDeque;
 use std::sync::atomic::Ordering;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use ssmg_graph::MemoryConfig;
-use ssmg_map::GridSpec;
-use ssmg_ros2::node::{NodeConfig, RosNode};
+use ssmg_map::{CellState, GridSpec, NoCaptioner, NoDetector, UniformScorer};
+use ssmg_plan::LongHorizon;
+use ssmg_policy::{
+    Action, Command, Driver, Models, NavGoal, Navigator, NavigatorConfig, PurePursuit,
+    SafetyConfig, SafetyFilter, SubtaskEnd,
+};
+use ssmg_ros2::driver::RosDriver;
+use ssmg_ros2::node::{NodeConfig, NodeStats, RosNode};
+use ssmg_vlm::NoReasoner;
 
 use crate::args::Ros2Args;
 use crate::partial::{GRACEFUL, STOP};
@@ -41,31 +53,188 @@ fn config(a: &Ros2Args) -> Result<NodeConfig> {
     Ok(c)
 }
 
-pub fn run(a: &Ros2Args) -> Result<()> {
-    let config = config(a)?;
-    // A 50 m square around the fixed frame's origin; the grid grows as frames need.
-    let spec = GridSpec::new(0.05, [-25.0, -25.0], 1000, 1000)?;
-    GRACEFUL.store(true, Ordering::SeqCst);
-    let mut node = RosNode::new(config, spec, MemoryConfig::default())?;
-    let json = a.json;
-    let stats = node.run(a.max_seconds.map(Duration::from_secs), &STOP, |e| {
-        if !json {
-            eprintln!("{e}");
-        }
-    })?;
+/// What the run is doing, for `/ssmg/status`.
+struct Status {
+    stage: String,
+    target: Option<String>,
+    last_event: Option<String>,
+    results: Vec<serde_json::Value>,
+}
+
+impl Status {
+    fn json(&self, stats: &NodeStats, queued: usize) -> serde_json::Value {
+        serde_json::json!({
+            "stage": self.stage,
+            "target": self.target,
+            "queued_goals": queued,
+            "frames": stats.frames,
+            "skipped": stats.skipped,
+            "last_event": self.last_event,
+            "last_result": self.results.last(),
+        })
+    }
+}
+
+fn target_of(g: &NavGoal) -> String {
+    g.category.clone()
+}
+
+/// The navigator of the command line: no perception models (perception on a robot
+/// comes from the library's seams; docs/ros2.md says how to plug models in), so objects
+/// are never seen and goals end by their budget after exploring; velocity control
+/// through the safety filter.
+fn navigator(spec: GridSpec, budget: u32) -> Result<Navigator> {
+    let nav_config = NavigatorConfig {
+        step_budget: budget,
+        ..NavigatorConfig::default()
+    };
+    let models = Models {
+        detector: Box::new(NoDetector),
+        scorer: Box::new(UniformScorer),
+        captioner: Box::new(NoCaptioner),
+        reasoner: Box::new(NoReasoner),
+    };
+    Ok(Navigator::new(
+        nav_config,
+        spec,
+        models,
+        Box::new(PurePursuit::default()),
+        Box::new(LongHorizon::default()),
+    )?
+    .with_safety(SafetyFilter::new(SafetyConfig::default())?))
+}
+
+/// The closing report: the node's figures, the published memory's, the subtasks.
+fn report(
+    a: &Ros2Args,
+    mut stats: NodeStats,
+    nav: &Navigator,
+    results: Vec<serde_json::Value>,
+    started: Instant,
+) -> Result<()> {
+    // The figures of the memory that was published: the navigator's.
+    let m = nav.memory();
+    stats.free_cells = m
+        .occupancy()
+        .state_grid()
+        .data()
+        .iter()
+        .filter(|&&c| c == CellState::Free)
+        .count() as u64;
+    stats.skeleton_nodes = m.skeleton().map_or(0, |g| g.node_count() as u64);
+    stats.objects = m.objects().len() as u64;
+    stats.seconds = started.elapsed().as_secs_f64();
     if a.json {
-        emit!("{}", serde_json::to_value(stats)?)?;
+        let mut v = serde_json::to_value(stats)?;
+        v["subtasks"] = serde_json::Value::Array(results);
+        emit!("{v}")?;
     } else {
         emit!(
-            "{} frames ({} skipped, {} undecodable messages), {} free cells, {} skeleton nodes, {} commands, {:.1} s",
+            "{} frames ({} skipped, {} undecodable messages), {} free cells, {} skeleton nodes, {} subtasks, {} commands, {:.1} s",
             stats.frames,
             stats.skipped,
             stats.undecodable,
             stats.free_cells,
             stats.skeleton_nodes,
+            results.len(),
             stats.commands,
             stats.seconds
         )?;
     }
     Ok(())
+}
+
+pub fn run(a: &Ros2Args) -> Result<()> {
+    let config = config(a)?;
+    // A 50 m square around the fixed frame's origin; the grid grows as frames need.
+    let spec = GridSpec::new(0.05, [-25.0, -25.0], 1000, 1000)?;
+    GRACEFUL.store(true, Ordering::SeqCst);
+    let publish_period = Duration::from_secs_f64(config.publish_period_s);
+    let mut driver_config = config.driver;
+    // A wait for a frame holds up the loop (goals, Ctrl-C): at most `stale_after_s`.
+    driver_config.frame_timeout_s = driver_config.frame_timeout_s.min(config.stale_after_s);
+    let node = RosNode::new(config, spec, MemoryConfig::default())?;
+    let mut driver = RosDriver::new(node, driver_config)?;
+    let mut nav = navigator(spec, a.budget)?;
+    let mut queue: VecDeque<NavGoal> = VecDeque::new();
+    let mut status = Status {
+        stage: "mapping".into(),
+        target: None,
+        last_event: None,
+        results: Vec::new(),
+    };
+    let mut active = false;
+    let mut since_refresh = 0u32;
+    let started = Instant::now();
+    let mut last_publish: Option<Instant> = None;
+    let max = a.max_seconds.map(Duration::from_secs);
+    let json = a.json;
+    let say = |line: &str| {
+        if !json {
+            eprintln!("{line}");
+        }
+    };
+    while !STOP.load(Ordering::SeqCst) && max.is_none_or(|m| started.elapsed() < m) {
+        queue.extend(driver.node().take_goals());
+        if !active && let Some(goal) = queue.pop_front() {
+            say(&format!("goal: {}", target_of(&goal)));
+            status.target = Some(target_of(&goal));
+            status.stage = "navigating".into();
+            nav.next_goal(goal)?;
+            active = true;
+        }
+        match driver.observe() {
+            Ok(obs) if active => {
+                let out = nav.step(&obs)?;
+                driver.act(&out.command)?;
+                if let Some(end) = out.end {
+                    let result = serde_json::json!({
+                        "target": status.target,
+                        "end": match end {
+                            SubtaskEnd::Stopped => "stopped",
+                            SubtaskEnd::BudgetExhausted => "budget",
+                        },
+                        "steps": nav.steps(),
+                    });
+                    say(&format!("result: {result}"));
+                    status.results.push(result);
+                    status.stage = "mapping".into();
+                    status.target = None;
+                    active = false;
+                }
+            }
+            Ok(obs) => {
+                // No goal: map, hold still.
+                nav.memory_mut()
+                    .occupancy_mut()
+                    .integrate(&obs.observation.frame)?;
+                since_refresh += 1;
+                driver.act(&Command::Discrete(Action::Stop))?;
+            }
+            Err(e) => {
+                status.last_event = Some(e.to_string());
+                driver.act(&Command::Discrete(Action::Stop))?;
+            }
+        }
+        for e in driver.node().drain_events() {
+            say(&e.to_string());
+            status.last_event = Some(e.to_string());
+        }
+        if last_publish.is_none_or(|t| t.elapsed() >= publish_period) {
+            if since_refresh > 0 {
+                nav.memory_mut().refresh();
+                since_refresh = 0;
+            }
+            let stats = driver.node().stats();
+            let s = status.json(&stats, queue.len());
+            driver.node().publish_memory(nav.memory(), &s)?;
+            last_publish = Some(Instant::now());
+        }
+    }
+    driver.act(&Command::Discrete(Action::Stop))?;
+    nav.memory_mut().refresh();
+    let stats = driver.node().stats();
+    let s = status.json(&stats, queue.len());
+    driver.node().publish_memory(nav.memory(), &s)?;
+    report(a, stats, &nav, status.results, started)
 }
