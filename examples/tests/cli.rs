@@ -1150,6 +1150,34 @@ fn ros2_with_no_robot_holds_still_and_reports_the_documented_keys() {
 }
 
 #[test]
+fn ros2_help_shows_a_config_that_loads() {
+    let help = String::from_utf8(ssmg(&["ros2", "--help"]).stdout).unwrap();
+    let yaml: String = help
+        .lines()
+        .skip_while(|l| !l.starts_with("A config file"))
+        .skip(1)
+        .take_while(|l| !l.trim().is_empty())
+        .flat_map(|l| [l, "\n"])
+        .collect();
+    assert!(
+        yaml.contains("topics:") && yaml.contains("driver:"),
+        "{help}"
+    );
+    let path = std::env::temp_dir().join(format!("ssmg-ros2-help-{}.yaml", std::process::id()));
+    std::fs::write(&path, &yaml).unwrap();
+    let out = ssmg_in_private_network(&format!(
+        "exec \"$SSMG\" ros2 --config {} --max-seconds 1 --json",
+        path.display()
+    ));
+    let _ = std::fs::remove_file(&path);
+    assert!(
+        out.status.success(),
+        "{yaml}\n{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+}
+
+#[test]
 fn ros2_stops_on_ctrl_c_with_its_report() {
     // SIGINT after a second: the node publishes a zero twist, reports, and exits 0.
     let out = ssmg_in_private_network(
@@ -1178,6 +1206,18 @@ fn ros2_bad_config_and_flags_exit_2_with_one_line() {
         vec!["ros2", "--config", slow.to_str().unwrap()],
         vec!["ros2", "--domain-id", "300"],
         vec!["ros2", "--max-seconds", "0"],
+        vec!["ros2", "--model", "qwen"],
+        vec!["ros2", "--budget", "0"],
+        // A model server that is not there is found out before the node starts.
+        vec![
+            "ros2",
+            "--base-url",
+            "http://127.0.0.1:9/v1",
+            "--model",
+            "m",
+            "--vlm-timeout-s",
+            "2",
+        ],
         vec![
             "ros2",
             "--config",
@@ -1273,7 +1313,10 @@ fn ros2_takes_a_goal_from_dds_drives_the_robot_and_reports_the_result() {
         .spawn()
         .unwrap();
     let mut peer = Command::new(python)
-        .arg(std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/peer/goal_peer.py"))
+        .arg(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../ssmg-ros2/tests/peer/goal_peer.py"),
+        )
         .stdin(std::process::Stdio::piped())
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
@@ -1336,4 +1379,9 @@ fn ros2_takes_a_goal_from_dds_drives_the_robot_and_reports_the_result() {
         "the robot moved {moved_m} m and turned {turned_rad} rad"
     );
     assert!(report["frames"].as_u64().unwrap() >= 40, "{report}");
+    // While it ran, the value map and the plan went out in the fixed frame.
+    assert_eq!(seen["value"]["frame_id"], "odom", "{seen}");
+    assert!(seen["value"]["seen"].as_u64().unwrap() > 100, "{seen}");
+    assert_eq!(seen["value"]["max"], 100, "{seen}");
+    assert_eq!(seen["plan"]["frame_id"], "odom", "{seen}");
 }

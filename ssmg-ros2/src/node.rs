@@ -16,6 +16,7 @@ use std::fmt;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
+use nalgebra::Point2;
 use ros2_client::qos::{Durability, History, WhenFull};
 use ros2_client::{
     Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
@@ -23,17 +24,18 @@ use ros2_client::{
 };
 use serde::{Deserialize, Serialize};
 use ssmg_graph::{Memory, MemoryConfig};
-use ssmg_map::{CellState, GridSpec, Observation, PinholeIntrinsics, RgbImage};
+use ssmg_map::{CellState, GridSpec, Observation, PinholeIntrinsics, RgbImage, ValueMap};
 use ssmg_policy::{NavGoal, Pose2};
 use ssmg_vlm::Goal;
 
 use crate::Ros2Error;
 use crate::convert::{intrinsics_of, rgb_of};
 use crate::msg::{
-    CameraInfo, Image, MarkerArray, OccupancyGrid, RosMessage, StringMsg, TfMessage, Time, Twist,
+    CameraInfo, Image, MarkerArray, OccupancyGrid, Odometry, Path, RosMessage, StringMsg,
+    TfMessage, Time, Twist,
 };
-use crate::publish::{graph_markers, occupancy_msg};
-use crate::replay::{Topics, nearest, posed_depth};
+use crate::publish::{graph_markers, occupancy_msg, path_msg, value_msg};
+use crate::replay::{Topics, nearest, odometry_transform, posed_depth};
 use crate::tf::TfBuffer;
 
 /// What the node reads, publishes and how patient it is. Every field has a default;
@@ -51,6 +53,10 @@ pub struct NodeConfig {
     pub map_topic: String,
     /// The skeleton graph and objects as markers.
     pub graph_topic: String,
+    /// The current goal's value map (`OccupancyGrid`, 0 to 100, -1 unseen).
+    pub value_topic: String,
+    /// The current plan (`nav_msgs/Path`).
+    pub plan_topic: String,
     /// Status, a JSON string.
     pub status_topic: String,
     /// Goals, a JSON string: `{"kind": "object", "category": "chair"}`,
@@ -76,6 +82,8 @@ impl Default for NodeConfig {
             cmd_vel: "/cmd_vel".into(),
             map_topic: "/ssmg/map".into(),
             graph_topic: "/ssmg/graph".into(),
+            value_topic: "/ssmg/value".into(),
+            plan_topic: "/ssmg/plan".into(),
             status_topic: "/ssmg/status".into(),
             goal_topic: "/ssmg/goal".into(),
             goal_image_topic: "/ssmg/goal_image".into(),
@@ -258,6 +266,15 @@ pub fn parse_goal(json: &str, picture: Option<&RgbImage>) -> Result<NavGoal, Str
     Ok(NavGoal { goal, category })
 }
 
+/// The wall clock as a ROS stamp.
+fn now_stamp() -> Time {
+    Time::from_seconds(
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0.0, |d| d.as_secs_f64()),
+    )
+}
+
 /// Map, graph and status of `memory` out, stamped now, in `frame`.
 fn send_memory(
     (map_pub, graph_pub, status_pub): (
@@ -269,11 +286,7 @@ fn send_memory(
     frame: &str,
     status: &serde_json::Value,
 ) -> Result<(), Ros2Error> {
-    let stamp = Time::from_seconds(
-        std::time::SystemTime::now()
-            .duration_since(std::time::UNIX_EPOCH)
-            .map_or(0.0, |d| d.as_secs_f64()),
-    );
+    let stamp = now_stamp();
     map_pub
         .publish(occupancy_msg(memory, frame, &stamp))
         .map_err(dds)?;
@@ -307,8 +320,11 @@ pub struct RosNode {
     info: Subscription<CameraInfo>,
     tf: Subscription<TfMessage>,
     tf_static: Subscription<TfMessage>,
+    odometry: Option<Subscription<Odometry>>,
     map_pub: Publisher<OccupancyGrid>,
     graph_pub: Publisher<MarkerArray>,
+    value_pub: Publisher<OccupancyGrid>,
+    plan_pub: Publisher<Path>,
     status_pub: Publisher<StringMsg>,
     cmd_pub: Publisher<Twist>,
     goal_sub: Subscription<StringMsg>,
@@ -405,8 +421,15 @@ impl RosNode {
                 .durability(Durability::TransientLocal)
                 .history(History::KeepLast { depth: 100 })
         );
+        let odometry = if t.odometry.is_empty() {
+            None
+        } else {
+            Some(sub!(Odometry, &t.odometry, sensor_qos()))
+        };
         let map_pub = publisher!(OccupancyGrid, &config.map_topic, latched_qos());
         let graph_pub = publisher!(MarkerArray, &config.graph_topic, reliable_qos(1));
+        let value_pub = publisher!(OccupancyGrid, &config.value_topic, reliable_qos(1));
+        let plan_pub = publisher!(Path, &config.plan_topic, reliable_qos(1));
         let status_pub = publisher!(StringMsg, &config.status_topic, reliable_qos(10));
         let cmd_pub = publisher!(Twist, &config.cmd_vel, reliable_qos(1));
         let goal_sub = sub!(StringMsg, &config.goal_topic, reliable_qos(10));
@@ -420,8 +443,11 @@ impl RosNode {
             info,
             tf,
             tf_static,
+            odometry,
             map_pub,
             graph_pub,
+            value_pub,
+            plan_pub,
             status_pub,
             cmd_pub,
             goal_sub,
@@ -593,6 +619,28 @@ impl RosNode {
                 }
             }
         }
+        if let Some(sub) = &self.odometry {
+            loop {
+                match sub.take() {
+                    Ok(Some((m, _))) => {
+                        taken += 1;
+                        if let Err(e) = self.tf_buffer.insert(&odometry_transform(&m), false) {
+                            self.events
+                                .push(NodeEvent::BadTransform { why: e.to_string() });
+                        }
+                    }
+                    Ok(None) => break,
+                    Err(e) => {
+                        taken += 1;
+                        self.stats.undecodable += 1;
+                        self.events.push(NodeEvent::Undecodable {
+                            topic: topics.odometry.clone(),
+                            why: e.to_string(),
+                        });
+                    }
+                }
+            }
+        }
         taken
     }
 
@@ -735,6 +783,23 @@ impl RosNode {
             &self.config.topics.fixed_frame,
             status,
         )
+    }
+
+    /// Publishes a navigator's value map and plan (its path through the memory).
+    pub fn publish_navigation(
+        &self,
+        value: &ValueMap,
+        path: &[Point2<f64>],
+    ) -> Result<(), Ros2Error> {
+        let stamp = now_stamp();
+        let frame = &self.config.topics.fixed_frame;
+        self.value_pub
+            .publish(value_msg(value, frame, &stamp))
+            .map_err(dds)?;
+        self.plan_pub
+            .publish(path_msg(path, frame, &stamp))
+            .map_err(dds)?;
+        Ok(())
     }
 
     fn check_stale(&mut self, now: Instant) {

@@ -5,7 +5,7 @@
 
 use nalgebra::Point2;
 use ssmg_graph::{Memory, NodeRole};
-use ssmg_map::CellState;
+use ssmg_map::{CellState, GridSpec, ValueMap};
 
 use crate::msg::{
     ColorRgba, Header, MapMetaData, Marker, MarkerArray, OccupancyGrid, Path, Point, Pose,
@@ -35,11 +35,8 @@ fn header(frame_id: &str, stamp: &Time) -> Header {
     }
 }
 
-/// The occupancy grid: -1 unknown, 0 free, 100 occupied; row 0 at the origin, as
-/// ssmg stores it (no flip).
-pub fn occupancy_msg(memory: &Memory, frame_id: &str, stamp: &Time) -> OccupancyGrid {
-    let states = memory.occupancy().state_grid();
-    let spec = *states.spec();
+/// An `OccupancyGrid` of `spec` with cell values `data` (row-major, row 0 at the origin).
+fn grid_msg(spec: &GridSpec, data: Vec<i8>, frame_id: &str, stamp: &Time) -> OccupancyGrid {
     let o = spec.origin_xy();
     OccupancyGrid {
         header: header(frame_id, stamp),
@@ -57,16 +54,50 @@ pub fn occupancy_msg(memory: &Memory, frame_id: &str, stamp: &Time) -> Occupancy
                 ..identity()
             },
         },
-        data: states
-            .data()
-            .iter()
-            .map(|s| match s {
-                CellState::Unknown => -1,
-                CellState::Free => 0,
-                CellState::Occupied => 100,
-            })
-            .collect(),
+        data,
     }
+}
+
+/// The occupancy grid: -1 unknown, 0 free, 100 occupied; row 0 at the origin, as
+/// ssmg stores it (no flip).
+pub fn occupancy_msg(memory: &Memory, frame_id: &str, stamp: &Time) -> OccupancyGrid {
+    let states = memory.occupancy().state_grid();
+    let data = states
+        .data()
+        .iter()
+        .map(|s| match s {
+            CellState::Unknown => -1,
+            CellState::Free => 0,
+            CellState::Occupied => 100,
+        })
+        .collect();
+    grid_msg(states.spec(), data, frame_id, stamp)
+}
+
+/// The value map as a grid for `RViz`: each seen cell's value scaled so that the
+/// largest is 100 (0 where every value is 0 or less), -1 where nothing was seen.
+pub fn value_msg(value: &ValueMap, frame_id: &str, stamp: &Time) -> OccupancyGrid {
+    let (v, c) = (value.values().data(), value.confidences().data());
+    let max = v
+        .iter()
+        .zip(c)
+        .filter(|&(x, &k)| k > 0.0 && x.is_finite())
+        .map(|(&x, _)| x)
+        .fold(0.0f32, f32::max);
+    let data = v
+        .iter()
+        .zip(c)
+        .map(|(&x, &k)| {
+            if k <= 0.0 || !x.is_finite() {
+                -1
+            } else if max > 0.0 {
+                (100.0 * x.max(0.0) / max).round().clamp(0.0, 100.0) as i8
+            } else {
+                0
+            }
+        })
+        .collect();
+    grid_msg(value.spec(), data, frame_id, stamp)
 }
 
 fn marker(frame_id: &str, stamp: &Time, ns: &str, id: i32, kind: i32) -> Marker {
@@ -230,5 +261,30 @@ mod tests {
         );
         assert_eq!(p.poses.len(), 2);
         assert!((p.poses[1].pose.position.x - 3.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_value_map_scales_to_100_and_unseen_is_unknown() {
+        let spec = GridSpec::new(0.5, [0.0, 0.0], 4, 1).unwrap();
+        let mut v = ValueMap::new(spec);
+        let stamp = Time::default();
+        assert!(value_msg(&v, "odom", &stamp).data.iter().all(|&x| x == -1));
+        // Two cells seen with values 0.2 and 0.8, at full confidence.
+        let footprint = |cells: &[usize]| ssmg_map::FrameFootprint {
+            spec,
+            cells: cells
+                .iter()
+                .map(|&x| (ssmg_map::Cell::new(x, 0), 0.0))
+                .collect(),
+            hfov_rad: 1.0,
+            hits: 0,
+        };
+        v.fuse(&footprint(&[0, 1]), 0.2).unwrap();
+        v.fuse(&footprint(&[1]), 1.4).unwrap();
+        let g = value_msg(&v, "odom", &stamp);
+        assert_eq!((g.info.width, g.info.height), (4, 1));
+        assert_eq!(g.data[1], 100);
+        assert!(g.data[0] > 0 && g.data[0] < 100, "{:?}", g.data);
+        assert_eq!(&g.data[2..], &[-1, -1]);
     }
 }

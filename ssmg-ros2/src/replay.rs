@@ -19,7 +19,9 @@ use ssmg_map::{DepthFrame, GridSpec, PinholeIntrinsics};
 
 use crate::Ros2Error;
 use crate::convert::{depth_of, intrinsics_of, rgb_of};
-use crate::msg::{self, CameraInfo, Image, RosMessage, TfMessage};
+use crate::msg::{
+    self, CameraInfo, Image, Odometry, RosMessage, TfMessage, Transform, TransformStamped, Vector3,
+};
 use crate::tf::TfBuffer;
 
 /// Topics, frames and tolerances; the defaults follow common `TurtleBot` / Nav2 and
@@ -37,6 +39,10 @@ pub struct Topics {
     pub tf: String,
     /// Static transforms.
     pub tf_static: String,
+    /// Odometry (`nav_msgs/Odometry`) as a pose source: each message is the transform
+    /// from its frame to its child frame (the base), chained with the static camera
+    /// transform. Empty: poses come from TF alone.
+    pub odometry: String,
     /// The frame the map is built in.
     pub fixed_frame: String,
     /// The robot's base frame.
@@ -55,6 +61,7 @@ impl Default for Topics {
             camera_info: "/camera/color/camera_info".into(),
             tf: "/tf".into(),
             tf_static: "/tf_static".into(),
+            odometry: String::new(),
             fixed_frame: "odom".into(),
             base_frame: "base_link".into(),
             sync_tolerance_s: 0.05,
@@ -340,6 +347,14 @@ fn first_pass(
             }
             Err(_) => stats.undecodable += 1,
         }
+    } else if !topics.odometry.is_empty() && r.topic == topics.odometry {
+        expect_schema(r.topic, r.schema, Odometry::NAME)?;
+        match msg::decode::<Odometry>(r.data) {
+            Ok(m) => {
+                let _ = index.tf.insert(&odometry_transform(&m), false);
+            }
+            Err(_) => stats.undecodable += 1,
+        }
     } else if r.topic == topics.camera_info {
         expect_schema(r.topic, r.schema, CameraInfo::NAME)?;
         match msg::decode::<CameraInfo>(r.data) {
@@ -362,6 +377,23 @@ fn first_pass(
         *depth_total += 1;
     }
     Ok(())
+}
+
+/// An odometry message as the transform it reports: its frame to its child (the base).
+pub(crate) fn odometry_transform(m: &Odometry) -> TransformStamped {
+    let p = &m.pose.pose;
+    TransformStamped {
+        header: m.header.clone(),
+        child_frame_id: m.child_frame_id.clone(),
+        transform: Transform {
+            translation: Vector3 {
+                x: p.position.x,
+                y: p.position.y,
+                z: p.position.z,
+            },
+            rotation: p.orientation.clone(),
+        },
+    }
 }
 
 /// The posed depth frame of one depth message: `Ok(None)` if it does not decode,

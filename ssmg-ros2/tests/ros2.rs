@@ -485,6 +485,37 @@ fn bag_file(bag: &std::path::Path) -> PathBuf {
 }
 
 #[test]
+fn odometry_and_a_static_camera_transform_pose_frames_as_tf_does() {
+    let d = drive("odometry", 16);
+    let mut manifest = d.manifest.clone();
+    manifest["odometry"] = json!(true);
+    let bag = write_bag(&manifest);
+    // Without the odometry topic there is no chain to the base: every frame skipped.
+    let (_, none) = replayed(&bag, &Topics::default()).unwrap();
+    assert_eq!((none.frames, none.skipped), (0, 16), "{none:?}");
+    let topics = Topics {
+        odometry: "/odom".into(),
+        ..Topics::default()
+    };
+    let (memory, stats) = replayed(&bag, &topics).unwrap();
+    assert_eq!((stats.frames, stats.skipped), (16, 0), "{stats:?}");
+    let mut reference = Memory::new(spec(), MemoryConfig::default()).unwrap();
+    for f in &d.frames {
+        reference.occupancy_mut().integrate(f).unwrap();
+    }
+    let free = |m: &Memory| {
+        m.occupancy()
+            .state_grid()
+            .data()
+            .iter()
+            .filter(|&&s| s == ssmg_map::CellState::Free)
+            .count()
+    };
+    assert_eq!(free(&memory), free(&reference));
+    let _ = std::fs::remove_dir_all(&d.dir);
+}
+
+#[test]
 fn millimetre_depth_replays_too() {
     let mut d = drive("mm", 8);
     d.manifest["depth_encoding"] = json!("16UC1");

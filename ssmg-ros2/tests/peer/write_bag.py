@@ -4,9 +4,10 @@
 Reads on stdin a JSON manifest: {"out": bag folder, "frames": [{"stamp_ns", "rgb",
 "depth" (raw files: rgb8 bytes, float32 little-endian metres), "base": [x, y, yaw]}],
 "camera": {"width", "height", "fx", "fy", "cx", "cy", "height_m"}, "depth_encoding":
-"32FC1" | "16UC1", "extra_topic": optional {"topic", "type"}}. Writes colour, depth,
-camera info, /tf (odom -> base_link per frame) and /tf_static (base_link -> the
-optical frame) with rosbags' own message classes and CDR serialiser.
+"32FC1" | "16UC1", "extra_topic": optional {"topic", "type"}, "odometry": optional,
+true for /odom (nav_msgs/Odometry) instead of /tf}. Writes colour, depth, camera info,
+/tf (odom -> base_link per frame) and /tf_static (base_link -> the optical frame) with
+rosbags' own message classes and CDR serialiser.
 """
 
 import json
@@ -31,6 +32,12 @@ Transform = T["geometry_msgs/msg/Transform"]
 Vector3 = T["geometry_msgs/msg/Vector3"]
 Quaternion = T["geometry_msgs/msg/Quaternion"]
 String = T["std_msgs/msg/String"]
+Odometry = T["nav_msgs/msg/Odometry"]
+Pose = T["geometry_msgs/msg/Pose"]
+Point = T["geometry_msgs/msg/Point"]
+PoseWithCovariance = T["geometry_msgs/msg/PoseWithCovariance"]
+Twist = T["geometry_msgs/msg/Twist"]
+TwistWithCovariance = T["geometry_msgs/msg/TwistWithCovariance"]
 
 OPTICAL = "camera_color_optical_frame"
 
@@ -59,6 +66,7 @@ def main() -> None:
         c_depth = conn("/camera/depth/image_raw", "sensor_msgs/msg/Image")
         c_info = conn("/camera/color/camera_info", "sensor_msgs/msg/CameraInfo")
         c_tf = conn("/tf", "tf2_msgs/msg/TFMessage")
+        c_odom = conn("/odom", "nav_msgs/msg/Odometry") if m.get("odometry") else None
         c_static = conn("/tf_static", "tf2_msgs/msg/TFMessage")
         extra = m.get("extra_topic")
         c_extra = conn(extra["topic"], extra["type"]) if extra else None
@@ -82,9 +90,20 @@ def main() -> None:
         for f in m["frames"]:
             ns = f["stamp_ns"]
             x, y, yaw = f["base"]
-            put(c_tf, ns, TFMessage(transforms=[
-                tfs("odom", "base_link", ns, (x, y, 0.0), (0.0, 0.0, math.sin(yaw / 2), math.cos(yaw / 2)))]),
-                "tf2_msgs/msg/TFMessage")
+            q = Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
+            if c_odom is not None:
+                zero = Vector3(x=0.0, y=0.0, z=0.0)
+                put(c_odom, ns, Odometry(
+                    header=Header(stamp=stamp(ns), frame_id="odom"), child_frame_id="base_link",
+                    pose=PoseWithCovariance(pose=Pose(position=Point(x=x, y=y, z=0.0), orientation=q),
+                                            covariance=np.zeros(36)),
+                    twist=TwistWithCovariance(twist=Twist(linear=zero, angular=zero),
+                                              covariance=np.zeros(36))),
+                    "nav_msgs/msg/Odometry")
+            else:
+                put(c_tf, ns, TFMessage(transforms=[
+                    tfs("odom", "base_link", ns, (x, y, 0.0), (q.x, q.y, q.z, q.w))]),
+                    "tf2_msgs/msg/TFMessage")
             rgb = np.frombuffer(pathlib.Path(f["rgb"]).read_bytes(), dtype=np.uint8)
             put(c_rgb, ns, Image(header=Header(stamp=stamp(ns), frame_id=OPTICAL), height=h, width=w,
                                  encoding="rgb8", is_bigendian=0, step=w * 3, data=rgb),

@@ -54,13 +54,13 @@ pub enum Command {
     /// Build a memory (maps, skeleton, memory graph) from a rosbag2 bag of RGB-D frames and
     /// transforms.
     #[command(
-        after_help = "BAG is a rosbag2 folder (metadata.yaml and .mcap files) or one .mcap file. Writes\nssmg-replay.memory, ssmg-replay.png and ssmg-replay.mcap into --out (default: the current folder).\n\nA config file (YAML) may set any of: color, depth, camera_info, tf, tf_static, fixed_frame,\nbase_frame, sync_tolerance_s, tf_tolerance_s. Defaults:\n  color: /camera/color/image_raw\n  depth: /camera/depth/image_raw\n  camera_info: /camera/color/camera_info\n  tf: /tf\n  tf_static: /tf_static\n  fixed_frame: odom\n  base_frame: base_link\n  sync_tolerance_s: 0.05\n  tf_tolerance_s: 0.1\n\nExample:\n  ssmg replay my_run/ --depth /camera/aligned_depth_to_color/image_raw --out mem --json"
+        after_help = "BAG is a rosbag2 folder (metadata.yaml and .mcap files) or one .mcap file. Writes\nssmg-replay.memory, ssmg-replay.png and ssmg-replay.mcap into --out (default: the current folder).\n\nA config file (YAML) may set any of: color, depth, camera_info, tf, tf_static, odometry,\nfixed_frame, base_frame, sync_tolerance_s, tf_tolerance_s. Defaults (odometry: a nav_msgs/Odometry\ntopic to pose the base instead of /tf; empty: TF alone):\n  color: /camera/color/image_raw\n  depth: /camera/depth/image_raw\n  camera_info: /camera/color/camera_info\n  tf: /tf\n  tf_static: /tf_static\n  odometry: ''\n  fixed_frame: odom\n  base_frame: base_link\n  sync_tolerance_s: 0.05\n  tf_tolerance_s: 0.1\n\nExample:\n  ssmg replay my_run/ --depth /camera/aligned_depth_to_color/image_raw --out mem --json"
     )]
     Replay(ReplayArgs),
     /// Run as a ROS 2 node: RGB-D, camera info and TF from DDS topics into the memory,
     /// goals from /ssmg/goal driven as twists on /cmd_vel, map, graph and status published.
     #[command(
-        after_help = "Joins DDS domain --domain-id (pure Rust DDS: no ROS install needed). Maps from the first frame;\ngoals on /ssmg/goal (JSON: {\"kind\": \"object\", \"category\": \"chair\"}, \"description\" with \"text\", or \"image\"\nwith the picture on /ssmg/goal_image) run one after another; without one the robot is held still.\nThe command line has no detector (plug one in through the library): goals end by --budget.\nStops on Ctrl-C or after --max-seconds, publishing a zero twist first.\n\nA config file (YAML) may set any of (defaults shown):\n  topics:\n    color: /camera/color/image_raw\n    depth: /camera/depth/image_raw\n    camera_info: /camera/color/camera_info\n    tf: /tf\n    tf_static: /tf_static\n    fixed_frame: odom\n    base_frame: base_link\n    sync_tolerance_s: 0.05\n    tf_tolerance_s: 0.1\n  domain_id: 0\n  cmd_vel: /cmd_vel\n  map_topic: /ssmg/map\n  graph_topic: /ssmg/graph\n  status_topic: /ssmg/status\n  goal_topic: /ssmg/goal\n  goal_image_topic: /ssmg/goal_image\n  publish_period_s: 1.0\n  stale_after_s: 1.0\n  driver:\n    forward_m: 0.25\n    turn_rad: 0.5236\n    forward_speed_mps: 0.25\n    turn_speed_radps: 0.5\n    twist_rate_hz: 10.0\n    frame_timeout_s: 5.0\n\nExample:\n  ssmg ros2 --depth /camera/aligned_depth_to_color/image_raw --max-seconds 600 --json"
+        after_help = "Joins DDS domain --domain-id (pure Rust DDS: no ROS install needed). Maps from the first frame;\ngoals on /ssmg/goal (JSON: {\"kind\": \"object\", \"category\": \"chair\"}, \"description\" with \"text\", or \"image\"\nwith the picture on /ssmg/goal_image) run one after another; without one the robot is held still.\nThe command line has no detector (plug one in through the library): goals end by --budget.\nStops on Ctrl-C or after --max-seconds, publishing a zero twist first.\n\nA config file (YAML) may set any of (defaults shown):\n  topics:\n    color: /camera/color/image_raw\n    depth: /camera/depth/image_raw\n    camera_info: /camera/color/camera_info\n    tf: /tf\n    tf_static: /tf_static\n    odometry: ''  # or a nav_msgs/Odometry topic, e.g. /odom\n    fixed_frame: odom\n    base_frame: base_link\n    sync_tolerance_s: 0.05\n    tf_tolerance_s: 0.1\n  domain_id: 0\n  cmd_vel: /cmd_vel\n  map_topic: /ssmg/map\n  graph_topic: /ssmg/graph\n  value_topic: /ssmg/value\n  plan_topic: /ssmg/plan\n  status_topic: /ssmg/status\n  goal_topic: /ssmg/goal\n  goal_image_topic: /ssmg/goal_image\n  publish_period_s: 1.0\n  stale_after_s: 1.0\n  driver:\n    forward_m: 0.25\n    turn_rad: 0.5236\n    forward_speed_mps: 0.25\n    turn_speed_radps: 0.5\n    twist_rate_hz: 10.0\n    frame_timeout_s: 5.0\n\nExample:\n  ssmg ros2 --depth /camera/aligned_depth_to_color/image_raw --max-seconds 600 --json"
     )]
     Ros2(Ros2Args),
 }
@@ -477,6 +477,19 @@ pub struct Ros2Args {
     /// Steps per goal before it is given up (1 to 100000).
     #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u32).range(1..=100_000))]
     pub budget: u32,
+    /// An OpenAI-compatible chat server that answers the navigator's questions, up to and
+    /// including /v1 (with --model). Without it the navigator has no reasoner.
+    #[arg(long, requires = "model")]
+    pub base_url: Option<String>,
+    /// Model name (with --base-url).
+    #[arg(long, requires = "base_url")]
+    pub model: Option<String>,
+    /// Environment variable holding the API key (with --base-url).
+    #[arg(long, requires = "base_url")]
+    pub api_key_env: Option<String>,
+    /// Seconds to wait for one answer of the model server (1 to 600).
+    #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..=600))]
+    pub vlm_timeout_s: u64,
     /// Print one JSON object at the end instead of text.
     #[arg(long)]
     pub json: bool,

@@ -20,7 +20,7 @@ use ssmg_ros2::driver::RosDriver;
 use ssmg_ros2::node::{NodeConfig, NodeStats, RosNode};
 use ssmg_vlm::NoReasoner;
 
-use crate::args::Ros2Args;
+use crate::args::{ReasonerKind, Ros2Args, VlmArgs, check_server, vlm_reasoner};
 use crate::partial::{GRACEFUL, STOP};
 
 /// The node's config: defaults, then the config file, then the flags.
@@ -81,18 +81,37 @@ fn target_of(g: &NavGoal) -> String {
 
 /// The navigator of the command line: no perception models (perception on a robot
 /// comes from the library's seams; docs/ros2.md says how to plug models in), so objects
-/// are never seen and goals end by their budget after exploring; velocity control
-/// through the safety filter.
-fn navigator(spec: GridSpec, budget: u32) -> Result<Navigator> {
+/// are never seen and goals end by their budget after exploring; the reasoner of
+/// `--base-url` if given (checked before the node starts); velocity control through the
+/// safety filter.
+fn navigator(spec: GridSpec, a: &Ros2Args) -> Result<Navigator> {
     let nav_config = NavigatorConfig {
-        step_budget: budget,
+        step_budget: a.budget,
         ..NavigatorConfig::default()
+    };
+    let vlm = VlmArgs {
+        reasoner: if a.base_url.is_some() {
+            ReasonerKind::Openai
+        } else {
+            ReasonerKind::Sim
+        },
+        base_url: a.base_url.clone(),
+        model: a.model.clone(),
+        api_key_env: a.api_key_env.clone(),
+        vlm_timeout_s: a.vlm_timeout_s,
+    };
+    let reasoner: Box<dyn ssmg_vlm::Reasoner + Send> = match vlm.openai()? {
+        None => Box::new(NoReasoner),
+        Some(config) => {
+            check_server(&config)?;
+            vlm_reasoner(&config)?
+        }
     };
     let models = Models {
         detector: Box::new(NoDetector),
         scorer: Box::new(UniformScorer),
         captioner: Box::new(NoCaptioner),
-        reasoner: Box::new(NoReasoner),
+        reasoner,
     };
     Ok(Navigator::new(
         nav_config,
@@ -153,9 +172,10 @@ pub fn run(a: &Ros2Args) -> Result<()> {
     let mut driver_config = config.driver;
     // A wait for a frame holds up the loop (goals, Ctrl-C): at most `stale_after_s`.
     driver_config.frame_timeout_s = driver_config.frame_timeout_s.min(config.stale_after_s);
+    // The model server is checked before the node joins the domain.
+    let mut nav = navigator(spec, a)?;
     let node = RosNode::new(config, spec, MemoryConfig::default())?;
     let mut driver = RosDriver::new(node, driver_config)?;
-    let mut nav = navigator(spec, a.budget)?;
     let mut queue: VecDeque<NavGoal> = VecDeque::new();
     let mut status = Status {
         stage: "mapping".into(),
@@ -188,6 +208,10 @@ pub fn run(a: &Ros2Args) -> Result<()> {
                 let out = nav.step(&obs)?;
                 driver.act(&out.command)?;
                 if let Some(end) = out.end {
+                    // The goal's last value map and plan, however short it was.
+                    driver
+                        .node()
+                        .publish_navigation(nav.value_map(), nav.path())?;
                     let result = serde_json::json!({
                         "target": status.target,
                         "end": match end {
@@ -228,6 +252,11 @@ pub fn run(a: &Ros2Args) -> Result<()> {
             let stats = driver.node().stats();
             let s = status.json(&stats, queue.len());
             driver.node().publish_memory(nav.memory(), &s)?;
+            if active {
+                driver
+                    .node()
+                    .publish_navigation(nav.value_map(), nav.path())?;
+            }
             last_publish = Some(Instant::now());
         }
     }

@@ -5,8 +5,9 @@ binding) as the user who sends a goal and watches the status.
 Reads on stdin {"goal": the JSON string to send, "timeout_s": how long to wait}. Waits
 for ssmg's goal reader, sends the goal on /ssmg/goal (std_msgs/String), then reads
 /ssmg/status until a status carries a result, and prints one JSON object: the status
-seen with the result, how many statuses came, and how many twists it saw on /cmd_vel
-that were not zero.
+seen with the result, how many statuses came, how many twists it saw on /cmd_vel that
+were not zero, and the last value map (/ssmg/value) and plan (/ssmg/plan) it received.
+The message types are dds_peer.py's.
 """
 
 import json
@@ -14,14 +15,14 @@ import sys
 import time
 from dataclasses import dataclass
 
-from cyclonedds.core import Policy, Qos
 from cyclonedds.domain import DomainParticipant
 from cyclonedds.idl import IdlStruct
-from cyclonedds.idl.types import float64
+from cyclonedds.idl.types import sequence
 from cyclonedds.pub import DataWriter
 from cyclonedds.sub import DataReader
 from cyclonedds.topic import Topic
-from cyclonedds.util import duration
+
+from dds_peer import RELIABLE, Header, OccupancyGrid, Pose, Twist
 
 
 @dataclass
@@ -30,20 +31,15 @@ class String(IdlStruct, typename="std_msgs::msg::dds_::String_"):
 
 
 @dataclass
-class Vector3(IdlStruct, typename="geometry_msgs::msg::dds_::Vector3_"):
-    x: float64
-    y: float64
-    z: float64
+class PoseStamped(IdlStruct, typename="geometry_msgs::msg::dds_::PoseStamped_"):
+    header: Header
+    pose: Pose
 
 
 @dataclass
-class Twist(IdlStruct, typename="geometry_msgs::msg::dds_::Twist_"):
-    linear: Vector3
-    angular: Vector3
-
-
-RELIABLE = Qos(Policy.Reliability.Reliable(duration(seconds=1)), Policy.Durability.Volatile,
-               Policy.History.KeepLast(10))
+class Path(IdlStruct, typename="nav_msgs::msg::dds_::Path_"):
+    header: Header
+    poses: sequence[PoseStamped]
 
 
 def main() -> None:
@@ -52,6 +48,9 @@ def main() -> None:
     goal = DataWriter(dp, Topic(dp, "rt/ssmg/goal", String), qos=RELIABLE)
     status = DataReader(dp, Topic(dp, "rt/ssmg/status", String), qos=RELIABLE)
     cmd = DataReader(dp, Topic(dp, "rt/cmd_vel", Twist), qos=RELIABLE)
+    value = DataReader(dp, Topic(dp, "rt/ssmg/value", OccupancyGrid), qos=RELIABLE)
+    plan = DataReader(dp, Topic(dp, "rt/ssmg/plan", Path), qos=RELIABLE)
+    last_value, last_plan = None, None
     deadline = time.monotonic() + m["timeout_s"]
     while not goal.get_matched_subscriptions():
         if time.monotonic() > deadline:
@@ -66,10 +65,18 @@ def main() -> None:
             if v.get("last_result") is not None:
                 done = v
         moving += sum(1 for t in cmd.take(N=500) if t.linear.x != 0.0 or t.angular.z != 0.0)
+        for g in value.take(N=10):
+            last_value = {"frame_id": g.header.frame_id, "width": g.info.width,
+                          "height": g.info.height,
+                          "seen": sum(1 for v in g.data if v >= 0),
+                          "max": max(g.data) if len(g.data) else None}
+        for p in plan.take(N=10):
+            last_plan = {"frame_id": p.header.frame_id, "poses": len(p.poses)}
         time.sleep(0.02)
     if done is None:
         sys.exit(f"no result on /ssmg/status within {m['timeout_s']} s ({statuses} statuses)")
-    print(json.dumps({"status": done, "statuses": statuses, "moving_twists": moving}))
+    print(json.dumps({"status": done, "statuses": statuses, "moving_twists": moving,
+                      "value": last_value, "plan": last_plan}))
 
 
 if __name__ == "__main__":
