@@ -479,6 +479,48 @@ mod tests {
     }
 
     #[test]
+    fn a_camera_info_of_another_resolution_is_scaled_to_the_depth_image() {
+        let stamp = crate::msg::Time { sec: 5, nanosec: 0 };
+        let mut tf = TfBuffer::new();
+        let t = TransformStamped {
+            header: crate::msg::Header {
+                stamp: stamp.clone(),
+                frame_id: "odom".into(),
+            },
+            child_frame_id: "cam".into(),
+            transform: Transform {
+                rotation: crate::msg::Quaternion {
+                    w: 1.0,
+                    ..Default::default()
+                },
+                ..Default::default()
+            },
+        };
+        tf.insert(&t, true).unwrap();
+        let img = Image {
+            header: crate::msg::Header {
+                stamp,
+                frame_id: "cam".into(),
+            },
+            height: 2,
+            width: 4,
+            encoding: "32FC1".into(),
+            is_bigendian: 0,
+            step: 16,
+            data: crate::msg::Bytes([1.5f32; 8].iter().flat_map(|d| d.to_le_bytes()).collect()),
+        };
+        // Camera info for 8 x 4, the same field of view.
+        let k = PinholeIntrinsics::new(6.0, 6.0, 4.0, 2.0, 8, 4).unwrap();
+        let f = posed_depth(&img, &Topics::default(), &tf, &k, Some(5.0)).unwrap();
+        let scaled = f.intrinsics();
+        assert_eq!((scaled.width(), scaled.height()), (4, 2));
+        assert!((scaled.fx() - 3.0).abs() < 1e-6 && (scaled.cx() - 2.0).abs() < 1e-6);
+        // Without a colour partner near its stamp, the frame is not used.
+        let e = posed_depth(&img, &Topics::default(), &tf, &k, Some(9.0)).unwrap_err();
+        assert!(e.contains("colour"), "{e}");
+    }
+
+    #[test]
     fn a_missing_bag_and_bad_tolerances_are_named() {
         let e = bag_files(Path::new("/nonexistent/bag")).unwrap_err();
         assert!(e.to_string().contains("no such file or folder"), "{e}");
