@@ -190,6 +190,19 @@ fn demo_writes_the_log_and_the_picture_and_reports_each_subtask() {
         "{text}"
     );
     assert!(text.contains("summary:"), "{text}");
+    // The navigator's step time, median and p99 (issue 19).
+    let summary = text.lines().find(|l| l.starts_with("summary:")).unwrap();
+    let ms = |key: &str| -> f64 {
+        let rest = &summary[summary.find(key).unwrap() + key.len()..];
+        rest.trim_start()
+            .split(' ')
+            .next()
+            .unwrap()
+            .parse()
+            .unwrap()
+    };
+    let (median, p99) = (ms("step median"), ms("p99"));
+    assert!(median > 0.0 && p99 >= median, "{summary}");
     let mcap = std::fs::read(dir.join("ssmg-demo.mcap")).unwrap();
     assert!(mcap.starts_with(b"\x89MCAP0\r\n"));
     assert!(image::open(dir.join("ssmg-demo.png")).is_ok());

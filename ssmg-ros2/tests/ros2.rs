@@ -1,6 +1,7 @@
 //! Integration tests of `ssmg-ros2` against independent implementations: rosbags (a
 //! pure-Python rosbag reader and writer with its own CDR serialiser) for the wire
-//! format and for bags.
+//! format and for bags, Foxglove's mcap-ros2-support as a second bag reader, and
+//! Eclipse Cyclone DDS (its Python binding) for live topics.
 //!
 //! The Python peers run from the interpreter in `SSMG_PYTHON`, else
 //! `target/py-venv/bin/python` (which `scripts/test` creates and fills); a missing peer
@@ -26,14 +27,14 @@ fn python() -> PathBuf {
         PathBuf::from,
     );
     let ok = Command::new(&p)
-        .args(["-c", "import rosbags"])
+        .args(["-c", "import rosbags, mcap_ros2"])
         .stdout(Stdio::null())
         .stderr(Stdio::null())
         .status()
         .is_ok_and(|s| s.success());
     assert!(
         ok,
-        "peer missing: {} cannot import rosbags (run scripts/test, or set SSMG_PYTHON)",
+        "peer missing: {} cannot import rosbags and mcap_ros2 (run scripts/test, or set SSMG_PYTHON)",
         p.display()
     );
     p
@@ -936,4 +937,58 @@ fn a_navigator_drives_the_gridworld_over_dds_as_it_does_in_process() {
             "{p:?} vs {q:?}"
         );
     }
+}
+
+#[test]
+fn the_bag_reads_the_same_in_ssmg_as_in_mcap_ros2_support() {
+    // Two readers that share no code: ssmg's (the mcap crate and its own CDR types) and
+    // Foxglove's mcap-ros2-support, which decodes from the schema text in the bag.
+    let d = drive("mcap-ros2", 6);
+    let bag = bag_file(&write_bag(&d.manifest));
+    let theirs = peer("read_bag.py", &json!({ "mcap": bag }));
+    let bytes = std::fs::read(&bag).unwrap();
+    let stamp = |h: &Header| json!([h.stamp.sec, h.stamp.nanosec, h.frame_id]);
+    let join = |a: Value, rest: Value| {
+        let mut v = a.as_array().unwrap().clone();
+        v.extend(rest.as_array().unwrap().iter().cloned());
+        Value::Array(v)
+    };
+    let mut ours = Vec::new();
+    for m in mcap::MessageStream::new(&bytes).unwrap() {
+        let m = m.unwrap();
+        let schema = m.channel.schema.as_ref().unwrap().name.clone();
+        let s = match schema.as_str() {
+            "sensor_msgs/msg/Image" => {
+                let i: Image = msg::decode(&m.data).unwrap();
+                join(
+                    stamp(&i.header),
+                    json!([i.height, i.width, i.encoding, i.step, i.data.0.len()]),
+                )
+            }
+            "sensor_msgs/msg/CameraInfo" => {
+                let c: CameraInfo = msg::decode(&m.data).unwrap();
+                join(stamp(&c.header), json!([c.height, c.width, c.k.to_vec()]))
+            }
+            "tf2_msgs/msg/TFMessage" => {
+                let t: TfMessage = msg::decode(&m.data).unwrap();
+                Value::Array(
+                    t.transforms
+                        .iter()
+                        .map(|t| {
+                            let (p, q) = (&t.transform.translation, &t.transform.rotation);
+                            join(
+                                stamp(&t.header),
+                                json!([t.child_frame_id, [p.x, p.y, p.z], [q.x, q.y, q.z, q.w]]),
+                            )
+                        })
+                        .collect(),
+                )
+            }
+            _ => Value::Null,
+        };
+        ours.push(json!([m.channel.topic, m.log_time, s]));
+    }
+    assert_eq!(ours.len(), 6 * 3 + 2, "{ours:?}");
+    assert_eq!(Value::Array(ours), theirs);
+    let _ = std::fs::remove_dir_all(&d.dir);
 }

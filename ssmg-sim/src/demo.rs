@@ -23,6 +23,8 @@ pub struct DemoObserver {
     /// The first error writing to stdout (a closed pipe, a full disk): printing
     /// stops, the episode and its log go on, and the caller reports it at the end.
     pub stdout_error: Option<std::io::Error>,
+    /// Each navigator step's time, milliseconds.
+    pub step_ms: Vec<f64>,
     subtasks: usize,
     goal: String,
 }
@@ -41,9 +43,24 @@ impl DemoObserver {
             bar,
             print,
             stdout_error: None,
+            step_ms: Vec::new(),
             subtasks,
             goal: String::new(),
         }
+    }
+}
+
+impl DemoObserver {
+    /// The median and 99th percentile of the navigator's step times, milliseconds
+    /// (nearest rank; `None` before the first step).
+    pub fn step_percentiles(&self) -> Option<(f64, f64)> {
+        let mut v = self.step_ms.clone();
+        if v.is_empty() {
+            return None;
+        }
+        v.sort_by(f64::total_cmp);
+        let rank = |q: f64| v[((q * v.len() as f64).ceil() as usize).clamp(1, v.len()) - 1];
+        Some((rank(0.5), rank(0.99)))
     }
 }
 
@@ -82,6 +99,10 @@ impl EpisodeObserver for DemoObserver {
         }
     }
 
+    fn step_time(&mut self, step: std::time::Duration) {
+        self.step_ms.push(step.as_secs_f64() * 1e3);
+    }
+
     fn subtask_ended(&mut self, r: &SubtaskRecord, nav: &Navigator, base: &SimBase) {
         if let Some(log) = self.log.as_mut() {
             log.subtask_ended(r, nav, base);
@@ -109,5 +130,20 @@ impl EpisodeObserver for DemoObserver {
                 self.stdout_error = Some(e);
             }
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn step_percentiles_are_nearest_ranks() {
+        let mut o = DemoObserver::new(None, 1, false);
+        assert_eq!(o.step_percentiles(), None);
+        o.step_ms = (1..=100).rev().map(f64::from).collect();
+        assert_eq!(o.step_percentiles(), Some((50.0, 99.0)));
+        o.step_ms = vec![3.0];
+        assert_eq!(o.step_percentiles(), Some((3.0, 3.0)));
     }
 }

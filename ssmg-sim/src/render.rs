@@ -60,24 +60,37 @@ const SUBTASK_COLOURS: [[u8; 3]; 8] = [
     [128, 128, 0],
 ];
 
+/// The longest side of [`episode_png`]'s picture, pixels.
+pub const EPISODE_PNG_MAX_SIDE: u32 = 4000;
+
 /// The episode for people: the true map (walls black, objects red, free light), the
 /// memory graph's nodes (junctions orange squares, endpoints green) and the trajectory
 /// of each subtask in its own colour (a large dot where it stopped). Four pixels per
-/// cell.
+/// cell, fewer when that would make a side longer than [`EPISODE_PNG_MAX_SIDE`].
 pub fn episode_png(
     world: &crate::world::World,
     memory: &ssmg_graph::Memory,
     trajectories: &[Vec<ssmg_policy::Pose2>],
 ) -> RgbImage {
     let spec = world.spec();
-    let scale = 4u32;
-    let (w, h) = (spec.width() as u32 * scale, spec.height() as u32 * scale);
+    // Four pixels a cell, fewer for large buildings: the long side stays within
+    // EPISODE_PNG_MAX_SIDE (several cells share a pixel past 1000 cells a side).
+    let long = spec.width().max(spec.height()).max(1) as f64;
+    let scale = (f64::from(EPISODE_PNG_MAX_SIDE) / long).min(4.0);
+    let side = |cells: usize| ((cells as f64 * scale).floor() as u32).max(1);
+    let (w, h) = (side(spec.width()), side(spec.height()));
     let mut img = RgbImage::from_pixel(w, h, Rgb([236, 236, 236]));
     let to_px = |p: nalgebra::Point2<f64>| -> Option<(i64, i64)> {
         let o = spec.origin_xy();
-        let x = ((p.x - o[0]) / spec.resolution_m() * f64::from(scale)) as i64;
-        let y = i64::from(h) - 1 - ((p.y - o[1]) / spec.resolution_m() * f64::from(scale)) as i64;
+        let x = ((p.x - o[0]) / spec.resolution_m() * scale) as i64;
+        let y = i64::from(h) - 1 - ((p.y - o[1]) / spec.resolution_m() * scale) as i64;
         (x >= 0 && y >= 0 && x < i64::from(w) && y < i64::from(h)).then_some((x, y))
+    };
+    // The pixels of cell k along an axis: [floor(k s), floor((k + 1) s)), at least one.
+    let span = |k: usize, max: u32| {
+        let a = ((k as f64 * scale).floor() as u32).min(max - 1);
+        let b = (((k + 1) as f64 * scale).floor() as u32).clamp(a + 1, max);
+        a..b
     };
     for i in 0..spec.len() {
         let c = spec.cell_at(i);
@@ -89,13 +102,9 @@ pub fn episode_png(
             None
         };
         if let Some(col) = colour {
-            for dy in 0..scale {
-                for dx in 0..scale {
-                    img.put_pixel(
-                        c.ix as u32 * scale + dx,
-                        h - 1 - (c.iy as u32 * scale + dy),
-                        Rgb(col),
-                    );
+            for py in span(c.iy, h) {
+                for px in span(c.ix, w) {
+                    img.put_pixel(px, h - 1 - py, Rgb(col));
                 }
             }
         }

@@ -617,3 +617,33 @@ fn regression_failed_reasoner_calls_are_counted_apart_from_the_answered_ones() {
     }));
     assert!(records.iter().all(|r| r.vlm_failed == 0), "{records:?}");
 }
+
+#[test]
+fn regression_the_episode_picture_of_a_large_map_stays_within_4000_pixels() {
+    // A 100 m office gave a picture of 8,200 x 9,256 pixels (issue 19).
+    let Some(dir) = ssmg_map::testing::floorplans_dir() else {
+        return;
+    };
+    let spec = ssmg_map::GridSpec::new(0.05, [0.0, 0.0], 100, 100).unwrap();
+    let memory = ssmg_graph::Memory::new(spec, ssmg_graph::MemoryConfig::default()).unwrap();
+    for (name, expect_scaled) in [("nav2_warehouse.yaml", true), ("lse_arena.yaml", false)] {
+        let w = load_floorplan(&dir.join("ros_maps").join(name), 7).unwrap();
+        let (cw, ch) = (w.spec().width() as u32, w.spec().height() as u32);
+        let img = ssmg_sim::render::episode_png(&w, &memory, &[]);
+        let long = img.width().max(img.height());
+        assert!(
+            long <= ssmg_sim::render::EPISODE_PNG_MAX_SIDE,
+            "{name}: {long}"
+        );
+        if expect_scaled {
+            assert!(
+                cw.max(ch) * 4 > 4000 && long >= 3990,
+                "{name}: {cw} x {ch} -> {long}"
+            );
+        } else {
+            assert_eq!((img.width(), img.height()), (cw * 4, ch * 4), "{name}");
+        }
+        // Walls are drawn at any scale.
+        assert!(img.pixels().any(|p| p.0 == [20, 20, 20]), "{name}");
+    }
+}

@@ -193,6 +193,10 @@ pub trait EpisodeObserver {
         _events: &[NavEvent],
     ) {
     }
+    /// How long the navigator's step took (its `Navigator::step` alone, not the
+    /// simulator's rendering or the observer's own work); called before
+    /// [`Self::step`].
+    fn step_time(&mut self, _step: std::time::Duration) {}
     /// A subtask ended.
     fn subtask_ended(&mut self, _record: &SubtaskRecord, _nav: &Navigator, _base: &SimBase) {}
 }
@@ -366,7 +370,9 @@ pub fn run_episode(
         let mut vlm_failed = 0u32;
         let end = loop {
             let obs = base.observe()?;
+            let t = std::time::Instant::now();
             let outcome = nav.step(&obs)?;
+            observer.step_time(t.elapsed());
             base.act(&outcome.command)?;
             let events = nav.take_events();
             for e in &events {

@@ -121,8 +121,9 @@ pub fn run(o: &DemoArgs) -> Result<()> {
             "warning: {failed} of {calls} VLM calls failed; the navigator used its fallbacks"
         );
     }
+    let (median_ms, p99_ms) = observer.step_percentiles().unwrap_or((0.0, 0.0));
     emit!(
-        "summary: {done}/{} subtasks succeeded (s-SR {:.2}), SPL {spl:.3}, {steps} steps, {calls} VLM calls ({failed} failed), {:.1} s",
+        "summary: {done}/{} subtasks succeeded (s-SR {:.2}), SPL {spl:.3}, {steps} steps, {calls} VLM calls ({failed} failed), {:.1} s; navigator step median {median_ms:.1} ms, p99 {p99_ms:.1} ms",
         records.len(),
         done as f64 / records.len().max(1) as f64,
         started.elapsed().as_secs_f64()
