@@ -1214,9 +1214,23 @@ fn ros2_bad_config_and_flags_exit_2_with_one_line() {
     std::fs::write(&bad, "topics:\n  colour: /cam\n").unwrap();
     let slow = dir.join("slow.yaml");
     std::fs::write(&slow, "publish_period_s: 0\n").unwrap();
+    let depth = dir.join("depth.yaml");
+    std::fs::write(&depth, "qos:\n  sensor_depth: 0\n").unwrap();
+    let sometimes = dir.join("sometimes.yaml");
+    std::fs::write(&sometimes, "qos:\n  sensors: sometimes\n").unwrap();
+    let server = dir.join("server.yaml");
+    std::fs::write(
+        &server,
+        "perception:\n  reasoner:\n    base_url: http://127.0.0.1:9/v1\n    model: m\n    timeout_s: 2\n",
+    )
+    .unwrap();
     for args in [
         vec!["ros2", "--config", bad.to_str().unwrap()],
         vec!["ros2", "--config", slow.to_str().unwrap()],
+        vec!["ros2", "--config", depth.to_str().unwrap()],
+        vec!["ros2", "--config", sometimes.to_str().unwrap()],
+        // The config's model server is checked as the flags' is.
+        vec!["ros2", "--config", server.to_str().unwrap()],
         vec!["ros2", "--domain-id", "300"],
         vec!["ros2", "--max-seconds", "0"],
         vec!["ros2", "--model", "qwen"],

@@ -72,6 +72,71 @@ pub struct NodeConfig {
     pub stale_after_s: f64,
     /// How a navigator's commands become twists (when the node drives).
     pub driver: crate::driver::DriverConfig,
+    /// Quality of service of the sensor streams.
+    pub qos: QosConfig,
+    /// The models a navigator on this node asks (the command line reads it).
+    pub perception: PerceptionConfig,
+}
+
+/// How sensor streams are read. Outputs are fixed: the map reliable and transient
+/// local (a late `RViz` gets it), the rest reliable.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct QosConfig {
+    /// `best_effort` (matches every camera driver) or `reliable` (matches only
+    /// reliable writers, and never drops a frame it has matched).
+    pub sensors: SensorReliability,
+    /// Messages kept per sensor stream before the oldest is dropped, 1 to 100.
+    pub sensor_depth: usize,
+}
+
+impl Default for QosConfig {
+    fn default() -> Self {
+        Self {
+            sensors: SensorReliability::BestEffort,
+            sensor_depth: 5,
+        }
+    }
+}
+
+/// Reliability of the sensor readers.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum SensorReliability {
+    /// Best effort.
+    BestEffort,
+    /// Reliable.
+    Reliable,
+}
+
+/// The perception models of a navigator on the node. A detector, scorer and captioner
+/// are Rust trait objects (plug yours in through the library); the reasoner can be an
+/// OpenAI-compatible chat server named here.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct PerceptionConfig {
+    /// The reasoner's server; none: the navigator has no reasoner.
+    pub reasoner: Option<ReasonerServer>,
+}
+
+/// An OpenAI-compatible chat server.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ReasonerServer {
+    /// Base URL, up to and including `/v1`.
+    pub base_url: String,
+    /// Model name.
+    pub model: String,
+    /// Environment variable holding the API key.
+    #[serde(default)]
+    pub api_key_env: Option<String>,
+    /// Seconds to wait for one answer, 1 to 600.
+    #[serde(default = "default_timeout_s")]
+    pub timeout_s: u64,
+}
+
+const fn default_timeout_s() -> u64 {
+    60
 }
 
 impl Default for NodeConfig {
@@ -90,6 +155,8 @@ impl Default for NodeConfig {
             publish_period_s: 1.0,
             stale_after_s: 1.0,
             driver: crate::driver::DriverConfig::default(),
+            qos: QosConfig::default(),
+            perception: PerceptionConfig::default(),
         }
     }
 }
@@ -99,6 +166,25 @@ impl NodeConfig {
     pub fn validate(&self) -> Result<(), Ros2Error> {
         self.topics.validate()?;
         self.driver.validate()?;
+        if !(1..=100).contains(&self.qos.sensor_depth) {
+            return Err(Ros2Error::Config(format!(
+                "qos.sensor_depth {} is not between 1 and 100",
+                self.qos.sensor_depth
+            )));
+        }
+        if let Some(r) = &self.perception.reasoner {
+            if r.base_url.trim().is_empty() || r.model.trim().is_empty() {
+                return Err(Ros2Error::Config(
+                    "perception.reasoner needs base_url and model".into(),
+                ));
+            }
+            if !(1..=600).contains(&r.timeout_s) {
+                return Err(Ros2Error::Config(format!(
+                    "perception.reasoner.timeout_s {} is not between 1 and 600",
+                    r.timeout_s
+                )));
+            }
+        }
         if self.domain_id > 232 {
             return Err(Ros2Error::Config(format!(
                 "domain_id {} is above 232",
@@ -202,11 +288,16 @@ fn topic_name(topic: &str) -> Result<Name, Ros2Error> {
     Name::parse(topic).map_err(|e| Ros2Error::Config(format!("topic {topic:?}: {e}")))
 }
 
-const fn sensor_qos() -> QosProfile {
-    QosProfile::subscription_default()
-        .reliability_best_effort()
+const fn sensor_qos(q: QosConfig) -> QosProfile {
+    let p = QosProfile::subscription_default()
         .durability(Durability::Volatile)
-        .history(History::KeepLast { depth: 5 })
+        .history(History::KeepLast {
+            depth: q.sensor_depth,
+        });
+    match q.sensors {
+        SensorReliability::BestEffort => p.reliability_best_effort(),
+        SensorReliability::Reliable => p.reliability_reliable(WhenFull::DEFAULT),
+    }
 }
 
 const fn latched_qos() -> QosProfile {
@@ -409,10 +500,10 @@ impl RosNode {
                 node.create_publisher::<$ty>(&topic, None).map_err(dds)?
             }};
         }
-        let color = sub!(Image, &t.color, sensor_qos());
-        let depth = sub!(Image, &t.depth, sensor_qos());
-        let info = sub!(CameraInfo, &t.camera_info, sensor_qos());
-        let tf = sub!(TfMessage, &t.tf, sensor_qos());
+        let color = sub!(Image, &t.color, sensor_qos(config.qos));
+        let depth = sub!(Image, &t.depth, sensor_qos(config.qos));
+        let info = sub!(CameraInfo, &t.camera_info, sensor_qos(config.qos));
+        let tf = sub!(TfMessage, &t.tf, sensor_qos(config.qos));
         let tf_static = sub!(
             TfMessage,
             &t.tf_static,
@@ -424,7 +515,7 @@ impl RosNode {
         let odometry = if t.odometry.is_empty() {
             None
         } else {
-            Some(sub!(Odometry, &t.odometry, sensor_qos()))
+            Some(sub!(Odometry, &t.odometry, sensor_qos(config.qos)))
         };
         let map_pub = publisher!(OccupancyGrid, &config.map_topic, latched_qos());
         let graph_pub = publisher!(MarkerArray, &config.graph_topic, reliable_qos(1));
@@ -898,6 +989,30 @@ mod tests {
                     ..NodeConfig::default()
                 },
                 "stale_after_s",
+            ),
+            (
+                NodeConfig {
+                    qos: QosConfig {
+                        sensor_depth: 0,
+                        ..QosConfig::default()
+                    },
+                    ..NodeConfig::default()
+                },
+                "sensor_depth",
+            ),
+            (
+                NodeConfig {
+                    perception: PerceptionConfig {
+                        reasoner: Some(ReasonerServer {
+                            base_url: "http://127.0.0.1:1/v1".into(),
+                            model: String::new(),
+                            api_key_env: None,
+                            timeout_s: 5,
+                        }),
+                    },
+                    ..NodeConfig::default()
+                },
+                "base_url and model",
             ),
         ];
         for (c, field) in bad {

@@ -824,7 +824,15 @@ fn over_dds(
                 .unwrap();
         }
     });
-    let node = RosNode::new(NodeConfig::default(), spec(), MemoryConfig::default()).unwrap();
+    // The robot's writers are reliable: read them so (qos.sensors: reliable).
+    let config = NodeConfig {
+        qos: ssmg_ros2::node::QosConfig {
+            sensors: ssmg_ros2::node::SensorReliability::Reliable,
+            sensor_depth: 10,
+        },
+        ..NodeConfig::default()
+    };
+    let node = RosNode::new(config, spec(), MemoryConfig::default()).unwrap();
     let mut driver = RosDriver::new(
         node,
         DriverConfig {

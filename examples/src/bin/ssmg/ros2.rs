@@ -84,21 +84,32 @@ fn target_of(g: &NavGoal) -> String {
 /// are never seen and goals end by their budget after exploring; the reasoner of
 /// `--base-url` if given (checked before the node starts); velocity control through the
 /// safety filter.
-fn navigator(spec: GridSpec, a: &Ros2Args) -> Result<Navigator> {
+fn navigator(spec: GridSpec, a: &Ros2Args, config: &NodeConfig) -> Result<Navigator> {
     let nav_config = NavigatorConfig {
         step_budget: a.budget,
         ..NavigatorConfig::default()
     };
-    let vlm = VlmArgs {
-        reasoner: if a.base_url.is_some() {
-            ReasonerKind::Openai
-        } else {
-            ReasonerKind::Sim
+    // The flags, else the config file's `perception.reasoner`.
+    let file = config.perception.reasoner.as_ref();
+    let vlm = match (&a.base_url, file) {
+        (Some(_), _) | (None, None) => VlmArgs {
+            reasoner: if a.base_url.is_some() {
+                ReasonerKind::Openai
+            } else {
+                ReasonerKind::Sim
+            },
+            base_url: a.base_url.clone(),
+            model: a.model.clone(),
+            api_key_env: a.api_key_env.clone(),
+            vlm_timeout_s: a.vlm_timeout_s,
         },
-        base_url: a.base_url.clone(),
-        model: a.model.clone(),
-        api_key_env: a.api_key_env.clone(),
-        vlm_timeout_s: a.vlm_timeout_s,
+        (None, Some(r)) => VlmArgs {
+            reasoner: ReasonerKind::Openai,
+            base_url: Some(r.base_url.clone()),
+            model: Some(r.model.clone()),
+            api_key_env: r.api_key_env.clone(),
+            vlm_timeout_s: r.timeout_s,
+        },
     };
     let reasoner: Box<dyn ssmg_vlm::Reasoner + Send> = match vlm.openai()? {
         None => Box::new(NoReasoner),
@@ -173,7 +184,7 @@ pub fn run(a: &Ros2Args) -> Result<()> {
     // A wait for a frame holds up the loop (goals, Ctrl-C): at most `stale_after_s`.
     driver_config.frame_timeout_s = driver_config.frame_timeout_s.min(config.stale_after_s);
     // The model server is checked before the node joins the domain.
-    let mut nav = navigator(spec, a)?;
+    let mut nav = navigator(spec, a, &config)?;
     let node = RosNode::new(config, spec, MemoryConfig::default())?;
     let mut driver = RosDriver::new(node, driver_config)?;
     let mut queue: VecDeque<NavGoal> = VecDeque::new();
