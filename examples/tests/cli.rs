@@ -272,7 +272,7 @@ fn eval_results_do_not_depend_on_jobs_and_a_frozen_set_reruns_the_same() {
         "--seed",
         "3",
     ];
-    let mut gen_args = vec!["eval", "--generate"];
+    let mut gen_args = vec!["eval", "--generate", "--budget", "80"];
     gen_args.extend(common);
     gen_args.extend(["--out", set.to_str().unwrap()]);
     let out = ssmg(&gen_args);
@@ -284,6 +284,21 @@ fn eval_results_do_not_depend_on_jobs_and_a_frozen_set_reruns_the_same() {
     let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&set).unwrap()).unwrap();
     assert_eq!(v["version"], 1);
     assert_eq!(v["episodes"].as_array().unwrap().len(), 2);
+    // The set carries its budget (issue 19), and a run that asks for another is refused.
+    assert_eq!(v["budget"], 80);
+    let other = ssmg(&[
+        "eval",
+        "--episodes-file",
+        set.to_str().unwrap(),
+        "--budget",
+        "81",
+    ]);
+    assert_eq!(other.status.code(), Some(2));
+    assert!(
+        String::from_utf8_lossy(&other.stderr).contains("fixes a budget of 80"),
+        "{}",
+        String::from_utf8_lossy(&other.stderr)
+    );
     let run = |jobs: &str| {
         let out = ssmg(&[
             "eval",
@@ -291,8 +306,6 @@ fn eval_results_do_not_depend_on_jobs_and_a_frozen_set_reruns_the_same() {
             set.to_str().unwrap(),
             "--method",
             "ssmg-lhp",
-            "--budget",
-            "80",
             "--camera",
             "64x48",
             "--jobs",
@@ -323,6 +336,7 @@ fn eval_results_do_not_depend_on_jobs_and_a_frozen_set_reruns_the_same() {
         assert!(one.get(key).is_some(), "no {key}");
     }
     assert_eq!(one["subtasks"], 4);
+    assert_eq!(one["budget"], 80, "the set's own budget is the run's");
     assert_eq!(one, run("2"));
     let bad = ssmg(&["eval", "--method", "random-walk"]);
     assert_eq!(bad.status.code(), Some(2));
@@ -451,6 +465,11 @@ fn regression_episode_sets_that_mean_nothing_are_refused_before_any_step() {
                 one_episode("generated:house", "0.01", "0.01", one)
             ),
             "navigable",
+        ),
+        (
+            "zerobudget",
+            format!(r#"{{"version": 1, "budget": 0, "episodes": [{ok}]}}"#),
+            "budget 0",
         ),
     ];
     for (name, text, says) in cases {

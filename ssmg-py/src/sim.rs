@@ -487,6 +487,7 @@ pub fn run_episode<'py>(
     let spec: EpisodeSpec = from_python(spec, "episode spec")?;
     EpisodeSet {
         version: 1,
+        budget: None,
         episodes: vec![spec.clone()],
     }
     .check()

@@ -85,9 +85,17 @@ pub struct EpisodeSpec {
 pub struct EpisodeSet {
     /// Schema version (1).
     pub version: u32,
+    /// Steps per subtask, when the set fixes it: a set made for a building carries the
+    /// budget its targets were chosen for, so that it reruns the same way. Absent in
+    /// older sets (the runner's budget applies).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub budget: Option<u32>,
     /// The episodes.
     pub episodes: Vec<EpisodeSpec>,
 }
+
+/// The largest step budget a set may fix.
+pub const MAX_SET_BUDGET: u32 = 100_000;
 
 /// An episode-set file is at most this large (a frozen 100-episode set is about 100 kB).
 pub const MAX_SET_BYTES: u64 = 64 << 20;
@@ -122,6 +130,11 @@ impl EpisodeSet {
         }
         if self.episodes.is_empty() {
             return bad("the set has no episodes".into());
+        }
+        if let Some(b) = self.budget.filter(|b| !(1..=MAX_SET_BUDGET).contains(b)) {
+            return bad(format!(
+                "budget {b}: expected 1 to {MAX_SET_BUDGET} steps per subtask"
+            ));
         }
         for e in &self.episodes {
             if e.subtasks.is_empty() {
@@ -233,6 +246,7 @@ pub fn generate_set(
     }
     Ok(EpisodeSet {
         version: 1,
+        budget: None,
         episodes,
     })
 }
@@ -549,6 +563,26 @@ mod tests {
         let text = serde_json::to_string(&set).unwrap();
         let back: EpisodeSet = serde_json::from_str(&text).unwrap();
         assert_eq!(back, set);
+        // A set without a budget writes none (older sets read the same); one with a
+        // budget keeps it, and a budget out of range is refused by the check.
+        assert!(!text.contains("budget"));
+        let fixed = EpisodeSet {
+            budget: Some(750),
+            ..set.clone()
+        };
+        let text = serde_json::to_string(&fixed).unwrap();
+        assert_eq!(
+            serde_json::from_str::<EpisodeSet>(&text).unwrap().budget,
+            Some(750)
+        );
+        assert!(fixed.check().is_ok());
+        for b in [0, MAX_SET_BUDGET + 1] {
+            let bad = EpisodeSet {
+                budget: Some(b),
+                ..set.clone()
+            };
+            assert!(bad.check().unwrap_err().to_string().contains("budget"));
+        }
         let cam = Camera::new(64, 48).unwrap();
         for e in &set.episodes {
             let ep = realise(e, &cam).unwrap();

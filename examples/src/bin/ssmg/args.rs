@@ -334,9 +334,10 @@ pub struct EvalArgs {
     /// Success radius around a viewpoint, metres.
     #[arg(long, default_value_t = 0.5)]
     pub radius: f64,
-    /// Steps per subtask.
-    #[arg(long, default_value_t = 500)]
-    pub budget: u32,
+    /// Steps per subtask (default 500; a set that fixes its own budget uses that one,
+    /// and `--generate` writes this one into the set).
+    #[arg(long)]
+    pub budget: Option<u32>,
     #[command(flatten)]
     pub vlm: VlmArgs,
     /// The simulated reasoner's quality.

@@ -11,7 +11,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::json;
 use ssmg_sim::eval::{
-    EpisodeResult, EpisodeSet, EvalError, RunConfig, generate_set, metrics, run_one,
+    EpisodeResult, EpisodeSet, EvalError, MAX_SET_BUDGET, RunConfig, generate_set, metrics, run_one,
 };
 
 use crate::args::{EvalArgs, check_server, vlm_reasoner};
@@ -73,6 +73,9 @@ fn load_set(o: &EvalArgs) -> Result<EpisodeSet> {
     })
 }
 
+/// Steps per subtask when neither the flag nor the set says.
+const DEFAULT_BUDGET: u32 = 500;
+
 pub fn run(o: &EvalArgs) -> Result<()> {
     if !(o.radius.is_finite() && o.radius > 0.0) {
         bail!(
@@ -80,8 +83,8 @@ pub fn run(o: &EvalArgs) -> Result<()> {
             o.radius
         );
     }
-    if o.budget == 0 {
-        bail!("--budget must be at least 1");
+    if o.budget.is_some_and(|b| !(1..=MAX_SET_BUDGET).contains(&b)) {
+        bail!("--budget must be 1 to {MAX_SET_BUDGET}");
     }
     if let Some(out) = o.out.as_deref().filter(|_| !o.generate)
         && out.exists()
@@ -89,8 +92,16 @@ pub fn run(o: &EvalArgs) -> Result<()> {
     {
         bail!("--out {}: exists and is not a folder", out.display());
     }
-    let set = load_set(o)?;
+    let mut set = load_set(o)?;
+    let budget = match (o.budget, set.budget) {
+        (Some(flag), Some(own)) if flag != own => bail!(
+            "the episode set fixes a budget of {own} steps per subtask; --budget {flag} disagrees (leave it out)"
+        ),
+        (flag, own) => flag.or(own).unwrap_or(DEFAULT_BUDGET),
+    };
     if o.generate {
+        // A generated set records the budget it was made with (given or default).
+        set.budget = Some(budget);
         let text = serde_json::to_string_pretty(&set)?;
         match &o.out {
             Some(p) => crate::partial::write(p, text)?,
@@ -99,7 +110,7 @@ pub fn run(o: &EvalArgs) -> Result<()> {
         return Ok(());
     }
     let started = Instant::now();
-    let mut results = run_all(o, &set)?;
+    let mut results = run_all(o, &set, budget)?;
     results.sort_by_key(|r| r.id);
     let m = metrics(&results);
     let secs = started.elapsed().as_secs_f64();
@@ -116,7 +127,7 @@ pub fn run(o: &EvalArgs) -> Result<()> {
         "vlm_failed": m.vlm_failed,
         "steps_per_second": m.steps as f64 / secs.max(1e-9),
         "radius_m": o.radius,
-        "budget": o.budget,
+        "budget": budget,
         "seed": o.seed,
     });
     if let Some(dir) = &o.out {
@@ -152,11 +163,11 @@ pub fn run(o: &EvalArgs) -> Result<()> {
 }
 
 /// Every episode of the set, in parallel over `--jobs` workers, with a progress bar.
-fn run_all(o: &EvalArgs, set: &EpisodeSet) -> Result<Vec<EpisodeResult>> {
+fn run_all(o: &EvalArgs, set: &EpisodeSet, budget: u32) -> Result<Vec<EpisodeResult>> {
     let cfg = RunConfig {
         variant: o.method.variant(),
         radius_m: o.radius,
-        budget: o.budget,
+        budget,
         camera: (o.camera.width, o.camera.height),
         quality: o.quality.reasoner(),
         seed: o.seed,
