@@ -32,7 +32,7 @@ use crate::Ros2Error;
 use crate::convert::{intrinsics_of, rgb_of};
 use crate::msg::{
     CameraInfo, Image, MarkerArray, OccupancyGrid, Odometry, Path, RosMessage, StringMsg,
-    TfMessage, Time, Twist,
+    TfMessage, Time, TransformStamped, Twist,
 };
 use crate::publish::{graph_markers, occupancy_msg, path_msg, value_msg};
 use crate::replay::{Topics, nearest, odometry_transform, posed_depth};
@@ -399,6 +399,28 @@ struct Liveness {
     reported: bool,
 }
 
+impl Liveness {
+    /// The stream spoke at `now`: a later silence is reported afresh.
+    const fn heard(&mut self, now: Instant) {
+        self.last = Some(now);
+        self.reported = false;
+    }
+}
+
+/// Every message waiting on `sub`, in order; one that does not decode is its reason.
+fn take_all<M: serde::de::DeserializeOwned + 'static>(
+    sub: &Subscription<M>,
+) -> Vec<Result<M, String>> {
+    let mut out = Vec::new();
+    loop {
+        match sub.take() {
+            Ok(Some((m, _))) => out.push(Ok(m)),
+            Ok(None) => return out,
+            Err(e) => out.push(Err(e.to_string())),
+        }
+    }
+}
+
 /// The node. Build it with [`RosNode::new`], then call [`RosNode::spin_once`] in a
 /// loop (or [`RosNode::run`]).
 pub struct RosNode {
@@ -601,70 +623,56 @@ impl RosNode {
         let now = Instant::now();
         let topics = self.config.topics.clone();
         let mut taken = self.take_transforms(&topics);
-        loop {
-            match self.info.take() {
-                Ok(Some((m, _))) => {
-                    taken += 1;
-                    self.live[2].last = Some(now);
-                    self.live[2].reported = false;
-                    match intrinsics_of(&m) {
-                        Ok(k) => self.intrinsics = Some(k),
-                        Err(why) => self.events.push(NodeEvent::Undecodable {
-                            topic: topics.camera_info.clone(),
-                            why,
-                        }),
-                    }
-                }
-                Ok(None) => break,
-                Err(e) => {
-                    taken += 1;
-                    self.undecodable(&topics.camera_info, &e);
-                }
+        let infos = take_all(&self.info);
+        taken += infos.len();
+        for m in infos {
+            self.live[2].heard(now);
+            match m.map(|m| intrinsics_of(&m)) {
+                Ok(Ok(k)) => self.intrinsics = Some(k),
+                // Read but unusable: an event, not counted as undecodable.
+                Ok(Err(why)) => self.events.push(NodeEvent::Undecodable {
+                    topic: topics.camera_info.clone(),
+                    why,
+                }),
+                Err(why) => self.undecodable(&topics.camera_info, why),
             }
         }
-        loop {
-            match self.color.take() {
-                Ok(Some((img, _))) => {
-                    taken += 1;
-                    self.live[0].last = Some(now);
-                    self.live[0].reported = false;
-                    match rgb_of(&img) {
-                        Ok(rgb) => {
-                            let s = img.header.stamp.seconds();
-                            let at = self.color_stamps.partition_point(|&v| v < s);
-                            self.color_stamps.insert(at, s);
-                            self.color_images.insert(at, rgb);
-                            if self.color_stamps.len() > COLOR_HISTORY {
-                                self.color_stamps.remove(0);
-                                self.color_images.remove(0);
-                            }
-                        }
-                        Err(why) => self.events.push(NodeEvent::Undecodable {
-                            topic: topics.color.clone(),
-                            why,
-                        }),
+        let colors = take_all(&self.color);
+        taken += colors.len();
+        for m in colors {
+            self.live[0].heard(now);
+            let img = match m {
+                Ok(img) => img,
+                Err(why) => {
+                    self.undecodable(&topics.color, why);
+                    continue;
+                }
+            };
+            match rgb_of(&img) {
+                Ok(rgb) => {
+                    let s = img.header.stamp.seconds();
+                    let at = self.color_stamps.partition_point(|&v| v < s);
+                    self.color_stamps.insert(at, s);
+                    self.color_images.insert(at, rgb);
+                    if self.color_stamps.len() > COLOR_HISTORY {
+                        self.color_stamps.remove(0);
+                        self.color_images.remove(0);
                     }
                 }
-                Ok(None) => break,
-                Err(e) => {
-                    taken += 1;
-                    self.undecodable(&topics.color, &e);
-                }
+                // Read but unusable: an event, not counted as undecodable.
+                Err(why) => self.events.push(NodeEvent::Undecodable {
+                    topic: topics.color.clone(),
+                    why,
+                }),
             }
         }
-        loop {
-            match self.depth.take() {
-                Ok(Some((img, _))) => {
-                    taken += 1;
-                    self.live[1].last = Some(now);
-                    self.live[1].reported = false;
-                    self.pending.push_back((now, img));
-                }
-                Ok(None) => break,
-                Err(e) => {
-                    taken += 1;
-                    self.undecodable(&topics.depth, &e);
-                }
+        let depths = take_all(&self.depth);
+        taken += depths.len();
+        for m in depths {
+            self.live[1].heard(now);
+            match m {
+                Ok(img) => self.pending.push_back((now, img)),
+                Err(why) => self.undecodable(&topics.depth, why),
             }
         }
         self.integrate_pending(now)?;
@@ -680,66 +688,46 @@ impl RosNode {
 
     /// Takes the waiting `/tf_static` and `/tf` messages into the buffer.
     fn take_transforms(&mut self, topics: &Topics) -> usize {
-        let mut taken = 0;
-        for (sub, is_static) in [(&self.tf_static, true), (&self.tf, false)] {
-            let topic = if is_static {
-                &topics.tf_static
-            } else {
-                &topics.tf
-            };
-            loop {
-                match sub.take() {
-                    Ok(Some((m, _))) => {
-                        taken += 1;
+        let streams = [
+            (take_all(&self.tf_static), true, &topics.tf_static),
+            (take_all(&self.tf), false, &topics.tf),
+        ];
+        let odometry = self.odometry.as_ref().map(take_all).unwrap_or_default();
+        let mut taken = odometry.len();
+        for (msgs, is_static, topic) in streams {
+            taken += msgs.len();
+            for m in msgs {
+                match m {
+                    Ok(m) => {
                         for t in &m.transforms {
-                            if let Err(e) = self.tf_buffer.insert(t, is_static) {
-                                self.events
-                                    .push(NodeEvent::BadTransform { why: e.to_string() });
-                            }
+                            self.insert_transform(t, is_static);
                         }
                     }
-                    Ok(None) => break,
-                    Err(e) => {
-                        taken += 1;
-                        self.stats.undecodable += 1;
-                        self.events.push(NodeEvent::Undecodable {
-                            topic: topic.clone(),
-                            why: e.to_string(),
-                        });
-                    }
+                    Err(why) => self.undecodable(topic, why),
                 }
             }
         }
-        if let Some(sub) = &self.odometry {
-            loop {
-                match sub.take() {
-                    Ok(Some((m, _))) => {
-                        taken += 1;
-                        if let Err(e) = self.tf_buffer.insert(&odometry_transform(&m), false) {
-                            self.events
-                                .push(NodeEvent::BadTransform { why: e.to_string() });
-                        }
-                    }
-                    Ok(None) => break,
-                    Err(e) => {
-                        taken += 1;
-                        self.stats.undecodable += 1;
-                        self.events.push(NodeEvent::Undecodable {
-                            topic: topics.odometry.clone(),
-                            why: e.to_string(),
-                        });
-                    }
-                }
+        for m in odometry {
+            match m {
+                Ok(m) => self.insert_transform(&odometry_transform(&m), false),
+                Err(why) => self.undecodable(&topics.odometry, why),
             }
         }
         taken
     }
 
-    fn undecodable(&mut self, topic: &str, e: &impl fmt::Display) {
+    fn insert_transform(&mut self, t: &TransformStamped, is_static: bool) {
+        if let Err(e) = self.tf_buffer.insert(t, is_static) {
+            self.events
+                .push(NodeEvent::BadTransform { why: e.to_string() });
+        }
+    }
+
+    fn undecodable(&mut self, topic: &str, why: String) {
         self.stats.undecodable += 1;
         self.events.push(NodeEvent::Undecodable {
             topic: topic.to_owned(),
-            why: e.to_string(),
+            why,
         });
     }
 
@@ -824,29 +812,19 @@ impl RosNode {
     /// The goals that arrived since the last call, in order; a message that is not a
     /// goal becomes a [`NodeEvent::BadGoal`].
     pub fn take_goals(&mut self) -> Vec<NavGoal> {
-        loop {
-            match self.goal_image_sub.take() {
-                Ok(Some((img, _))) => match rgb_of(&img) {
-                    Ok(rgb) => self.goal_image = Some(rgb),
-                    Err(why) => self.events.push(NodeEvent::BadGoal {
-                        why: format!("goal image: {why}"),
-                    }),
-                },
-                Ok(None) => break,
-                Err(e) => self.events.push(NodeEvent::BadGoal {
-                    why: format!("goal image: {e}"),
+        for m in take_all(&self.goal_image_sub) {
+            match m.and_then(|img| rgb_of(&img)) {
+                Ok(rgb) => self.goal_image = Some(rgb),
+                Err(why) => self.events.push(NodeEvent::BadGoal {
+                    why: format!("goal image: {why}"),
                 }),
             }
         }
         let mut goals = Vec::new();
-        loop {
-            match self.goal_sub.take() {
-                Ok(Some((m, _))) => match parse_goal(&m.data, self.goal_image.as_ref()) {
-                    Ok(g) => goals.push(g),
-                    Err(why) => self.events.push(NodeEvent::BadGoal { why }),
-                },
-                Ok(None) => break,
-                Err(e) => self.events.push(NodeEvent::BadGoal { why: e.to_string() }),
+        for m in take_all(&self.goal_sub) {
+            match m.and_then(|m| parse_goal(&m.data, self.goal_image.as_ref())) {
+                Ok(g) => goals.push(g),
+                Err(why) => self.events.push(NodeEvent::BadGoal { why }),
             }
         }
         goals
