@@ -24,7 +24,7 @@ use ros2_client::{
 };
 use serde::{Deserialize, Serialize};
 use ssmg_graph::{Memory, MemoryConfig};
-use ssmg_map::{CellState, GridSpec, Observation, PinholeIntrinsics, RgbImage, ValueMap};
+use ssmg_map::{GridSpec, Observation, PinholeIntrinsics, RgbImage, ValueMap};
 use ssmg_policy::{NavGoal, Pose2};
 use ssmg_vlm::Goal;
 
@@ -35,7 +35,7 @@ use crate::msg::{
     TfMessage, Time, TransformStamped, Twist,
 };
 use crate::publish::{graph_markers, occupancy_msg, path_msg, value_msg};
-use crate::replay::{Topics, nearest, odometry_transform, posed_depth};
+use crate::replay::{MemoryFigures, Topics, nearest, odometry_transform, posed_depth};
 use crate::tf::TfBuffer;
 
 /// What the node reads, publishes and how patient it is. Every field has a default;
@@ -260,12 +260,9 @@ pub struct NodeStats {
     pub skipped: u64,
     /// Messages that did not decode.
     pub undecodable: u64,
-    /// Free cells of the map.
-    pub free_cells: u64,
-    /// Skeleton nodes of the memory graph.
-    pub skeleton_nodes: u64,
-    /// Objects in the memory.
-    pub objects: u64,
+    /// What the memory holds (flat in JSON, as for replay).
+    #[serde(flatten)]
+    pub memory: MemoryFigures,
     /// Wall time, seconds.
     pub seconds: f64,
     /// Twists published on `cmd_vel`.
@@ -597,16 +594,7 @@ impl RosNode {
     pub fn stats(&self) -> NodeStats {
         let mut s = self.stats;
         s.seconds = self.started.elapsed().as_secs_f64();
-        s.free_cells = self
-            .memory
-            .occupancy()
-            .state_grid()
-            .data()
-            .iter()
-            .filter(|&&c| c == CellState::Free)
-            .count() as u64;
-        s.skeleton_nodes = self.memory.skeleton().map_or(0, |g| g.node_count() as u64);
-        s.objects = self.memory.objects().len() as u64;
+        s.memory = MemoryFigures::of(&self.memory);
         s
     }
 

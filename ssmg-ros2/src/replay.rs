@@ -107,16 +107,42 @@ pub struct ReplayStats {
     pub skipped: u64,
     /// Messages on the configured topics that did not decode as their type.
     pub undecodable: u64,
+    /// What the memory holds (flat in JSON: `free_cells`, `skeleton_nodes`, `objects`).
+    #[serde(flatten)]
+    pub memory: MemoryFigures,
+    /// Wall time of the replay, seconds.
+    pub seconds: f64,
+    /// The bag's span of log time, seconds.
+    pub bag_seconds: f64,
+}
+
+/// What a memory holds: the figures replay and the live node report.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct MemoryFigures {
     /// Free cells of the map.
     pub free_cells: u64,
     /// Skeleton nodes of the memory graph.
     pub skeleton_nodes: u64,
     /// Objects in the memory (none without a detector).
     pub objects: u64,
-    /// Wall time of the replay, seconds.
-    pub seconds: f64,
-    /// The bag's span of log time, seconds.
-    pub bag_seconds: f64,
+}
+
+impl MemoryFigures {
+    /// The figures of `memory` (counts the map's cells: not for every step).
+    pub fn of(memory: &Memory) -> Self {
+        let free = memory
+            .occupancy()
+            .state_grid()
+            .data()
+            .iter()
+            .filter(|&&s| s == ssmg_map::CellState::Free)
+            .count();
+        Self {
+            free_cells: free as u64,
+            skeleton_nodes: memory.skeleton().map_or(0, |s| s.node_count() as u64),
+            objects: memory.objects().len() as u64,
+        }
+    }
 }
 
 /// Largest bag file read whole into memory.
@@ -312,14 +338,7 @@ pub fn replay(
         })?;
     }
     memory.refresh();
-    let states = memory.occupancy().state_grid();
-    stats.free_cells = states
-        .data()
-        .iter()
-        .filter(|&&s| s == ssmg_map::CellState::Free)
-        .count() as u64;
-    stats.skeleton_nodes = memory.skeleton().map_or(0, |s| s.node_count() as u64);
-    stats.objects = memory.objects().len() as u64;
+    stats.memory = MemoryFigures::of(&memory);
     stats.seconds = started.elapsed().as_secs_f64();
     stats.bag_seconds = index
         .first_ns

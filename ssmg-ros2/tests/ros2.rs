@@ -430,6 +430,11 @@ fn drive(name: &str, steps: usize) -> Drive {
     }
 }
 
+/// Free cells of a memory's map.
+fn free(m: &Memory) -> u64 {
+    ssmg_ros2::replay::MemoryFigures::of(m).free_cells
+}
+
 fn spec() -> GridSpec {
     GridSpec::new(0.05, [-5.0, -5.0], 600, 600).unwrap()
 }
@@ -462,17 +467,9 @@ fn a_bag_that_rosbags_wrote_builds_the_memory_the_same_frames_build_in_process()
         .skeleton()
         .map_or(0, ssmg_skeleton::SkeletonGraph::node_count) as u64;
     assert!(nodes > 0, "the drive mapped nothing worth a skeleton");
-    assert_eq!(stats.skeleton_nodes, nodes);
-    assert_eq!(stats.objects, reference.objects().len() as u64);
-    let free = |m: &Memory| {
-        m.occupancy()
-            .state_grid()
-            .data()
-            .iter()
-            .filter(|&&s| s == ssmg_map::CellState::Free)
-            .count() as u64
-    };
-    assert_eq!(stats.free_cells, free(&reference));
+    assert_eq!(stats.memory.skeleton_nodes, nodes);
+    assert_eq!(stats.memory.objects, reference.objects().len() as u64);
+    assert_eq!(stats.memory.free_cells, free(&reference));
     assert_eq!(free(&memory), free(&reference));
     // The one-file form of the bag reads the same.
     let mcap = bag_file(&bag);
@@ -504,14 +501,6 @@ fn odometry_and_a_static_camera_transform_pose_frames_as_tf_does() {
     for f in &d.frames {
         reference.occupancy_mut().integrate(f).unwrap();
     }
-    let free = |m: &Memory| {
-        m.occupancy()
-            .state_grid()
-            .data()
-            .iter()
-            .filter(|&&s| s == ssmg_map::CellState::Free)
-            .count()
-    };
     assert_eq!(free(&memory), free(&reference));
     let _ = std::fs::remove_dir_all(&d.dir);
 }
@@ -523,7 +512,7 @@ fn millimetre_depth_replays_too() {
     let bag = write_bag(&d.manifest);
     let (_, stats) = replayed(&bag, &Topics::default()).unwrap();
     assert_eq!((stats.frames, stats.skipped), (8, 0), "{stats:?}");
-    assert!(stats.free_cells > 1000, "{stats:?}");
+    assert!(stats.memory.free_cells > 1000, "{stats:?}");
     let _ = std::fs::remove_dir_all(&d.dir);
 }
 
@@ -729,20 +718,12 @@ fn a_live_node_maps_what_a_cyclone_dds_robot_publishes() {
         reference.occupancy_mut().integrate(f).unwrap();
     }
     reference.refresh();
-    let free = |m: &Memory| {
-        m.occupancy()
-            .state_grid()
-            .data()
-            .iter()
-            .filter(|&&s| s == ssmg_map::CellState::Free)
-            .count() as u64
-    };
     // Every frame sent at 15 Hz was integrated: none dropped, none skipped.
     assert_eq!(got["sent"], json!(frames), "{got}");
     assert_eq!(stats.frames, frames as u64, "{stats:?} {events:?} {got}");
     assert_eq!((stats.skipped, stats.undecodable), (0, 0), "{events:?}");
     assert_eq!(free(&memory), free(&reference));
-    assert_eq!(stats.free_cells, free(&reference));
+    assert_eq!(stats.memory.free_cells, free(&reference));
     // What the peer received is the map of those frames, in the fixed frame.
     let map = &got["map"];
     let grid = ssmg_ros2::publish::occupancy_msg(&reference, "odom", &Time::default());

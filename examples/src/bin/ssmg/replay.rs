@@ -82,8 +82,8 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
             stats.frames,
             stats.skipped,
             stats.undecodable,
-            stats.free_cells,
-            stats.skeleton_nodes,
+            stats.memory.free_cells,
+            stats.memory.skeleton_nodes,
             stats.seconds,
             stats.bag_seconds
         )?;

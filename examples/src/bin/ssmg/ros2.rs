@@ -10,7 +10,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use ssmg_graph::MemoryConfig;
-use ssmg_map::{CellState, GridSpec, NoCaptioner, NoDetector, UniformScorer};
+use ssmg_map::{GridSpec, NoCaptioner, NoDetector, UniformScorer};
 use ssmg_plan::LongHorizon;
 use ssmg_policy::{
     Action, Command, Driver, Models, NavGoal, Navigator, NavigatorConfig, PurePursuit,
@@ -18,6 +18,7 @@ use ssmg_policy::{
 };
 use ssmg_ros2::driver::RosDriver;
 use ssmg_ros2::node::{NodeConfig, NodeStats, RosNode};
+use ssmg_ros2::replay::MemoryFigures;
 use ssmg_vlm::NoReasoner;
 
 use crate::args::{ReasonerKind, Ros2Args, VlmArgs, check_server, vlm_reasoner};
@@ -143,16 +144,7 @@ fn report(
     started: Instant,
 ) -> Result<()> {
     // The figures of the memory that was published: the navigator's.
-    let m = nav.memory();
-    stats.free_cells = m
-        .occupancy()
-        .state_grid()
-        .data()
-        .iter()
-        .filter(|&&c| c == CellState::Free)
-        .count() as u64;
-    stats.skeleton_nodes = m.skeleton().map_or(0, |g| g.node_count() as u64);
-    stats.objects = m.objects().len() as u64;
+    stats.memory = MemoryFigures::of(nav.memory());
     stats.seconds = started.elapsed().as_secs_f64();
     if a.json {
         let mut v = serde_json::to_value(stats)?;
@@ -164,8 +156,8 @@ fn report(
             stats.frames,
             stats.skipped,
             stats.undecodable,
-            stats.free_cells,
-            stats.skeleton_nodes,
+            stats.memory.free_cells,
+            stats.memory.skeleton_nodes,
             results.len(),
             stats.commands,
             stats.seconds
