@@ -25,10 +25,8 @@ use ros2_client::{Context, MessageTypeName, Name, NodeName, NodeOptions, Publish
 use ssmg_graph::{Memory, MemoryConfig};
 use ssmg_map::{DepthFrame, GridSpec};
 use ssmg_policy::{Action, Command, Driver, Pose2};
-use ssmg_ros2::msg::{
-    Bytes, CameraInfo, Header, Image, Quaternion, RosMessage, TfMessage, Time, Transform,
-    TransformStamped, Vector3,
-};
+use ssmg_ros2::convert::{base_from_optical, camera_info_of, depth_msg, rgb_msg, tf_message};
+use ssmg_ros2::msg::{CameraInfo, Header, Image, RosMessage, TfMessage, Time};
 use ssmg_ros2::node::{NodeConfig, RosNode};
 use ssmg_sim::sim::{BaseNoise, Camera, SimBase};
 
@@ -58,28 +56,6 @@ fn header(stamp: &Time, frame: &str) -> Header {
     Header {
         stamp: stamp.clone(),
         frame_id: frame.into(),
-    }
-}
-
-fn tf(stamp: &Time, parent: &str, child: &str, xyz: [f64; 3], q: [f64; 4]) -> TfMessage {
-    TfMessage {
-        transforms: vec![TransformStamped {
-            header: header(stamp, parent),
-            child_frame_id: child.into(),
-            transform: Transform {
-                translation: Vector3 {
-                    x: xyz[0],
-                    y: xyz[1],
-                    z: xyz[2],
-                },
-                rotation: Quaternion {
-                    x: q[0],
-                    y: q[1],
-                    z: q[2],
-                    w: q[3],
-                },
-            },
-        }],
     }
 }
 
@@ -129,45 +105,14 @@ fn render(camera: Camera, frames: usize, hz: f64) -> (Vec<Sent>, Vec<DepthFrame>
         let pose = obs.base_in_world;
         let o = &obs.observation;
         let stamp = Time::from_seconds(T0 + i as f64 / hz);
-        let (k_w, k_h) = (o.rgb.width(), o.rgb.height());
-        let depth: Vec<u8> = o
-            .frame
-            .depth()
-            .data()
-            .iter()
-            .flat_map(|d| d.to_le_bytes())
-            .collect();
+        let odom_from_base = nalgebra::Isometry3::new(
+            nalgebra::Vector3::new(pose.x_m, pose.y_m, 0.0),
+            nalgebra::Vector3::z() * pose.yaw_rad,
+        );
         sent.push(Sent {
-            tf: tf(
-                &stamp,
-                "odom",
-                "base_link",
-                [pose.x_m, pose.y_m, 0.0],
-                [
-                    0.0,
-                    0.0,
-                    (pose.yaw_rad / 2.0).sin(),
-                    (pose.yaw_rad / 2.0).cos(),
-                ],
-            ),
-            color: Image {
-                header: header(&stamp, OPTICAL),
-                height: k_h as u32,
-                width: k_w as u32,
-                encoding: "rgb8".into(),
-                is_bigendian: 0,
-                step: k_w as u32 * 3,
-                data: Bytes(o.rgb.data().to_vec()),
-            },
-            depth: Image {
-                header: header(&stamp, OPTICAL),
-                height: k_h as u32,
-                width: k_w as u32,
-                encoding: "32FC1".into(),
-                is_bigendian: 0,
-                step: k_w as u32 * 4,
-                data: Bytes(depth),
-            },
+            tf: tf_message(header(&stamp, "odom"), "base_link", &odom_from_base),
+            color: rgb_msg(&o.rgb, header(&stamp, OPTICAL)),
+            depth: depth_msg(o.frame.depth(), header(&stamp, OPTICAL)),
         });
         local.push(o.frame.clone());
         let a = if i % 4 == 3 {
@@ -178,29 +123,6 @@ fn render(camera: Camera, frames: usize, hz: f64) -> (Vec<Sent>, Vec<DepthFrame>
         base.act(&Command::Discrete(a)).unwrap();
     }
     (sent, local)
-}
-
-fn camera_info(camera: &Camera) -> CameraInfo {
-    let k = camera.intrinsics;
-    CameraInfo {
-        header: header(&Time::from_seconds(T0), OPTICAL),
-        height: k.height() as u32,
-        width: k.width() as u32,
-        distortion_model: "plumb_bob".into(),
-        d: vec![0.0; 5],
-        k: [
-            f64::from(k.fx()),
-            0.0,
-            f64::from(k.cx()),
-            0.0,
-            f64::from(k.fy()),
-            f64::from(k.cy()),
-            0.0,
-            0.0,
-            1.0,
-        ],
-        ..CameraInfo::default()
-    }
 }
 
 /// A second participant publishes the frames at `hz` while this thread spins `node`.
@@ -244,12 +166,10 @@ fn publish_and_spin(
     }
     let stamp0 = Time::from_seconds(T0);
     p_static
-        .publish(tf(
-            &stamp0,
-            "base_link",
+        .publish(tf_message(
+            header(&stamp0, "base_link"),
             OPTICAL,
-            [0.0, 0.0, camera_height_m],
-            [-0.5, 0.5, -0.5, 0.5],
+            &base_from_optical(camera_height_m),
         ))
         .unwrap();
     let period = Duration::from_secs_f64(1.0 / hz);
@@ -294,7 +214,7 @@ fn main() {
     let camera = Camera::new(w.parse().unwrap(), h.parse().unwrap()).unwrap();
 
     let (sent, local) = render(camera, frames, hz);
-    let info = camera_info(&camera);
+    let info = camera_info_of(&camera.intrinsics, header(&Time::from_seconds(T0), OPTICAL));
     let spec = GridSpec::new(0.05, [-25.0, -25.0], 1000, 1000).unwrap();
 
     // In process: the same frames into a memory.

@@ -4,7 +4,9 @@
 use nalgebra::{Isometry3, Quaternion as NQuaternion, Translation3, UnitQuaternion};
 use ssmg_map::{DepthImage, PinholeIntrinsics, RgbImage};
 
-use crate::msg::{CameraInfo, Image, Quaternion, Transform, Vector3};
+use crate::msg::{
+    Bytes, CameraInfo, Header, Image, Quaternion, TfMessage, Transform, TransformStamped, Vector3,
+};
 
 /// Checks that an image's rows hold `bytes_per_pixel` per pixel and that its data is
 /// `step * height` bytes; returns `(width, height, step)`.
@@ -122,6 +124,76 @@ pub fn intrinsics_of(info: &CameraInfo) -> Result<PinholeIntrinsics, String> {
     .map_err(|e| format!("camera info: {e}"))
 }
 
+/// A colour image as an `rgb8` message (what a camera driver publishes).
+pub fn rgb_msg(rgb: &RgbImage, header: Header) -> Image {
+    let w = rgb.width() as u32;
+    Image {
+        header,
+        height: rgb.height() as u32,
+        width: w,
+        encoding: "rgb8".into(),
+        is_bigendian: 0,
+        step: w * 3,
+        data: Bytes(rgb.data().to_vec()),
+    }
+}
+
+/// A depth image as a `32FC1` message (metres, little-endian).
+pub fn depth_msg(depth: &DepthImage, header: Header) -> Image {
+    let w = depth.width() as u32;
+    Image {
+        header,
+        height: depth.height() as u32,
+        width: w,
+        encoding: "32FC1".into(),
+        is_bigendian: 0,
+        step: w * 4,
+        data: Bytes(depth.data().iter().flat_map(|d| d.to_le_bytes()).collect()),
+    }
+}
+
+/// The camera info of a pinhole camera without distortion (`k`, and `p` with no
+/// translation): what [`intrinsics_of`] reads back.
+pub fn camera_info_of(k: &PinholeIntrinsics, header: Header) -> CameraInfo {
+    let (fx, fy, cx, cy) = (
+        f64::from(k.fx()),
+        f64::from(k.fy()),
+        f64::from(k.cx()),
+        f64::from(k.cy()),
+    );
+    CameraInfo {
+        header,
+        height: k.height() as u32,
+        width: k.width() as u32,
+        distortion_model: "plumb_bob".into(),
+        d: vec![0.0; 5],
+        k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
+        r: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0],
+        p: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
+        ..CameraInfo::default()
+    }
+}
+
+/// A level camera's optical frame (z forward, x right, y down) on a base frame (x
+/// forward, z up), `height_m` above it: the static transform a URDF would give.
+pub fn base_from_optical(height_m: f64) -> Isometry3<f64> {
+    Isometry3::from_parts(
+        Translation3::new(0.0, 0.0, height_m),
+        UnitQuaternion::from_quaternion(NQuaternion::new(0.5, -0.5, 0.5, -0.5)),
+    )
+}
+
+/// One transform, `header.frame_id` from `child`, as a `tf2_msgs/TFMessage`.
+pub fn tf_message(header: Header, child: &str, parent_from_child: &Isometry3<f64>) -> TfMessage {
+    TfMessage {
+        transforms: vec![TransformStamped {
+            header,
+            child_frame_id: child.into(),
+            transform: transform_of(parent_from_child),
+        }],
+    }
+}
+
 /// A rigid transform from a ROS transform; its quaternion is normalised, and a
 /// non-finite value or a zero quaternion is an error.
 pub fn isometry_of(t: &Transform) -> Result<Isometry3<f64>, String> {
@@ -164,6 +236,40 @@ mod tests {
     use proptest::prelude::*;
 
     use super::*;
+
+    #[test]
+    fn messages_made_from_images_and_cameras_read_back_the_same() {
+        let rgb = RgbImage::new(3, 2, (0..18).collect()).unwrap();
+        assert_eq!(rgb_of(&rgb_msg(&rgb, Header::default())).unwrap(), rgb);
+        let depth = DepthImage::new(2, 2, vec![0.5, 1.5, 3.0, 7.25]).unwrap();
+        let back = depth_of(&depth_msg(&depth, Header::default())).unwrap();
+        assert_eq!(back.data(), depth.data());
+        let k = PinholeIntrinsics::new(300.0, 310.0, 160.0, 120.0, 320, 240).unwrap();
+        assert_eq!(
+            intrinsics_of(&camera_info_of(&k, Header::default())).unwrap(),
+            k
+        );
+        let iso = Isometry3::new(
+            nalgebra::Vector3::new(1.0, -2.0, 0.5),
+            nalgebra::Vector3::z() * 0.7,
+        );
+        // The optical axis looks along the base's x; image down is the base's -z.
+        let o = base_from_optical(0.9);
+        assert!(
+            (o * nalgebra::Point3::new(0.0, 0.0, 1.0) - nalgebra::Point3::new(1.0, 0.0, 0.9))
+                .norm()
+                < 1e-12
+        );
+        assert!(
+            (o * nalgebra::Point3::new(0.0, 1.0, 0.0) - nalgebra::Point3::new(0.0, 0.0, -0.1))
+                .norm()
+                < 1e-12
+        );
+        let m = tf_message(Header::default(), "base_link", &iso);
+        let got = isometry_of(&m.transforms[0].transform).unwrap();
+        assert!((got.translation.vector - iso.translation.vector).norm() < 1e-12);
+        assert!(got.rotation.angle_to(&iso.rotation) < 1e-12);
+    }
     use crate::msg::Bytes;
 
     fn image(encoding: &str, w: u32, h: u32, step: u32, data: Vec<u8>) -> Image {

@@ -19,10 +19,8 @@ use ssmg_policy::{Command, Driver, Velocity};
 use ssmg_sim::sim::{Camera, SimBase};
 
 use crate::Ros2Error;
-use crate::convert::transform_of;
-use crate::msg::{
-    Bytes, CameraInfo, Header, Image, RosMessage, TfMessage, Time, TransformStamped, Twist,
-};
+use crate::convert::{base_from_optical, camera_info_of, depth_msg, rgb_msg, tf_message};
+use crate::msg::{CameraInfo, Header, Image, RosMessage, TfMessage, Time, Twist};
 
 const OPTICAL: &str = "camera_color_optical_frame";
 
@@ -71,19 +69,6 @@ fn publisher<M: RosMessage>(
 /// Frame `n`'s stamp: one control period (0.25 s) per twist.
 fn stamp(n: u64) -> Time {
     Time::from_seconds(1_700_000_000.0 + n as f64 * 0.25)
-}
-
-fn transform(stamp: &Time, parent: &str, child: &str, iso: &nalgebra::Isometry3<f64>) -> TfMessage {
-    TfMessage {
-        transforms: vec![TransformStamped {
-            header: Header {
-                stamp: stamp.clone(),
-                frame_id: parent.into(),
-            },
-            child_frame_id: child.into(),
-            transform: transform_of(iso),
-        }],
-    }
 }
 
 impl SimRobot {
@@ -135,29 +120,6 @@ impl SimRobot {
         })
     }
 
-    fn camera_info(&self) -> CameraInfo {
-        let k = self.camera.intrinsics;
-        let (fx, fy, cx, cy) = (
-            f64::from(k.fx()),
-            f64::from(k.fy()),
-            f64::from(k.cx()),
-            f64::from(k.cy()),
-        );
-        CameraInfo {
-            header: Header {
-                stamp: stamp(self.frames),
-                frame_id: OPTICAL.into(),
-            },
-            height: k.height() as u32,
-            width: k.width() as u32,
-            distortion_model: "plumb_bob".into(),
-            d: vec![0.0; 5],
-            k: [fx, 0.0, cx, 0.0, fy, cy, 0.0, 0.0, 1.0],
-            p: [fx, 0.0, cx, 0.0, 0.0, fy, cy, 0.0, 0.0, 0.0, 1.0, 0.0],
-            ..CameraInfo::default()
-        }
-    }
-
     /// Renders the base's view and publishes it with its pose.
     fn publish_frame(&mut self) -> Result<(), Ros2Error> {
         let obs = self
@@ -173,42 +135,21 @@ impl SimRobot {
             nalgebra::Vector3::z() * p.yaw_rad,
         );
         let o = &obs.observation;
-        let (w, h) = (o.rgb.width() as u32, o.rgb.height() as u32);
-        let header = Header {
+        let header = |frame: &str| Header {
             stamp: at.clone(),
-            frame_id: OPTICAL.into(),
+            frame_id: frame.into(),
         };
-        let depth: Vec<u8> = o
-            .frame
-            .depth()
-            .data()
-            .iter()
-            .flat_map(|d| d.to_le_bytes())
-            .collect();
-        self.info.publish(self.camera_info()).map_err(dds)?;
+        let info = camera_info_of(&self.camera.intrinsics, header(OPTICAL));
+        self.info.publish(info).map_err(dds)?;
         self.tf
-            .publish(transform(&at, "odom", "base_link", &odom_from_base))
+            .publish(tf_message(header("odom"), "base_link", &odom_from_base))
             .map_err(dds)?;
-        let color = Image {
-            header: header.clone(),
-            height: h,
-            width: w,
-            encoding: "rgb8".into(),
-            is_bigendian: 0,
-            step: w * 3,
-            data: Bytes(o.rgb.data().to_vec()),
-        };
-        self.color.publish(color).map_err(dds)?;
-        let depth = Image {
-            header,
-            height: h,
-            width: w,
-            encoding: "32FC1".into(),
-            is_bigendian: 0,
-            step: w * 4,
-            data: Bytes(depth),
-        };
-        self.depth.publish(depth).map_err(dds)
+        self.color
+            .publish(rgb_msg(&o.rgb, header(OPTICAL)))
+            .map_err(dds)?;
+        self.depth
+            .publish(depth_msg(o.frame.depth(), header(OPTICAL)))
+            .map_err(dds)
     }
 
     /// Waits for a reader of its depth images, publishes the static transform and the
@@ -221,17 +162,13 @@ impl SimRobot {
             }
             std::thread::sleep(Duration::from_millis(10));
         }
-        // The optical frame (z forward, x right, y down) on the base, at camera height.
-        let base_from_optical = nalgebra::Isometry3::from_parts(
-            nalgebra::Translation3::new(0.0, 0.0, self.camera.height_m),
-            nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-                0.5, -0.5, 0.5, -0.5,
-            )),
-        );
+        let base_from_optical = base_from_optical(self.camera.height_m);
         self.tf_static
-            .publish(transform(
-                &stamp(0),
-                "base_link",
+            .publish(tf_message(
+                Header {
+                    stamp: stamp(0),
+                    frame_id: "base_link".into(),
+                },
                 OPTICAL,
                 &base_from_optical,
             ))
