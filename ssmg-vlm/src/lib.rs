@@ -10,7 +10,10 @@
 //!   strings; out-of-range values clamped and flagged; unknown ids rejected.
 //! - [`ChatModel`] and [`OpenAiClient`] (vLLM, llama.cpp, Ollama, hosted endpoints).
 //! - [`Reasoner`] and [`VlmReasoner`]: beliefs and verification with a cache, bounded
-//!   corrective retries, a neutral fallback and a [`Ledger`].
+//!   corrective retries, a neutral fallback and a [`Ledger`]; with
+//!   [`ReasonerConfig::batch_nodes`] above 1, one question scores a batch of nodes
+//!   ([`prompt::node_beliefs`]), and a reply that leaves nodes out is asked again for
+//!   those nodes before they fall back.
 //!
 //! ```
 //! use ssmg_vlm::testing::ScriptedModel;

@@ -34,7 +34,57 @@ pub struct ParsedVerification {
 /// Reads `{"belief": .., "reason": .., "object_ids": [..]}`; `known_ids` are the object
 /// ids the prompt contained.
 pub fn parse_belief(answer: &str, known_ids: &[u64]) -> Result<ParsedBelief, ParseError> {
-    let obj = find_object(answer, "belief")?;
+    belief_in(&find_object(answer, "belief")?, known_ids)
+}
+
+/// Reads a batch answer `{"beliefs": [{"node": id, "belief": .., "reason": ..,
+/// "object_ids": [..]}, ..]}`. `nodes` are the nodes the prompt asked about, each with
+/// the object ids it showed for that node. The readable entries come back in the
+/// order of `nodes`; an entry for a node not asked about, a second entry for a node,
+/// and an entry that would fail [`parse_belief`] are left out, so the caller can ask
+/// again for what is missing. An answer without the list is an error.
+pub fn parse_beliefs(
+    answer: &str,
+    nodes: &[(u64, Vec<u64>)],
+) -> Result<Vec<(u64, ParsedBelief)>, ParseError> {
+    let obj = find_object(answer, "beliefs")?;
+    let Some(Value::Array(entries)) = obj.get("beliefs") else {
+        return Err(ParseError::Field {
+            field: "beliefs",
+            expected: "a list of node entries",
+        });
+    };
+    let mut read: Vec<(u64, ParsedBelief)> = Vec::new();
+    for entry in entries {
+        let Value::Object(entry) = entry else {
+            continue;
+        };
+        let Some(id) = number(entry.get("node")).and_then(whole) else {
+            continue;
+        };
+        let Some((_, known)) = nodes.iter().find(|(n, _)| *n == id) else {
+            continue;
+        };
+        if read.iter().any(|(n, _)| *n == id) {
+            continue;
+        }
+        if let Ok(b) = belief_in(entry, known) {
+            read.push((id, b));
+        }
+    }
+    read.sort_by_key(|(id, _)| nodes.iter().position(|(n, _)| n == id));
+    Ok(read)
+}
+
+/// An id: a whole, non-negative number below 1e15 (exact in an f64).
+fn whole(v: f64) -> Option<u64> {
+    (v >= 0.0 && v.fract() == 0.0 && v < 1e15).then_some(v as u64)
+}
+
+fn belief_in(
+    obj: &serde_json::Map<String, Value>,
+    known_ids: &[u64],
+) -> Result<ParsedBelief, ParseError> {
     let raw = number(obj.get("belief")).ok_or(ParseError::Field {
         field: "belief",
         expected: "a number",
@@ -50,12 +100,10 @@ pub fn parse_belief(answer: &str, known_ids: &[u64]) -> Result<ParsedBelief, Par
         None | Some(Value::Null) => {}
         Some(Value::Array(items)) => {
             for it in items {
-                let id = number(Some(it))
-                    .filter(|v| *v >= 0.0 && v.fract() == 0.0 && *v < 1e15)
-                    .ok_or(ParseError::Field {
-                        field: "object_ids",
-                        expected: "a list of object ids",
-                    })? as u64;
+                let id = number(Some(it)).and_then(whole).ok_or(ParseError::Field {
+                    field: "object_ids",
+                    expected: "a list of object ids",
+                })?;
                 if !known_ids.contains(&id) {
                     return Err(ParseError::UnknownId(id));
                 }

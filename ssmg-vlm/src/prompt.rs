@@ -6,6 +6,10 @@
 //!   bird's-eye picture of its subgraph with object ids drawn), step-by-step reasoning,
 //!   then a strict JSON answer `{"belief": 0..10, "reason": "...", "object_ids": [...]}`.
 //! - Node belief (junction): the same, plus each linked endpoint's objects and belief.
+//! - Node beliefs (batch): several nodes in one prompt, each with its objects (and a
+//!   junction with its endpoints' evidence), their pictures in the order listed,
+//!   answered `{"beliefs": [{"node": id, "belief": 0..10, "reason": "...",
+//!   "object_ids": [...]}, ...]}` with one entry per node.
 //! - Verification: a candidate object's views (captions, images, scores) against the
 //!   goal, answered `{"is_target": true|false, "confidence": 0..1}`.
 //! - Correction: sent after an unreadable answer, asking for the JSON object only.
@@ -38,32 +42,14 @@ fn object_lines(out: &mut String, node: &NodeContext, indent: &str) {
 pub fn node_belief(goal: &Goal, node: &NodeContext) -> Vec<Message> {
     let mut t = String::new();
     let _ = writeln!(t, "Goal: find {}.", goal.describe());
-    let place = match node.kind {
-        NodeKind::Endpoint => "a dead end of the map, such as a room or an alcove",
-        NodeKind::Junction => "a junction where corridors or rooms meet",
-    };
-    let _ = writeln!(t, "Place: node {}, {place}.", node.node_id);
+    place_line(&mut t, node);
     if node.bev_png.is_some() {
         let _ = writeln!(
             t,
             "The image is a bird's-eye map around this place; the numbers on it are the object ids below."
         );
     }
-    let _ = writeln!(t, "Objects at this place (id, class, captions):");
-    object_lines(&mut t, node, "");
-    if node.kind == NodeKind::Junction && !node.endpoints.is_empty() {
-        let _ = writeln!(
-            t,
-            "Places one step away from this junction, with the belief each received:"
-        );
-        for e in &node.endpoints {
-            let belief = e.belief_tenths.map_or("not asked".to_owned(), |b| {
-                format!("{:.1}/10", f64::from(b) / 10.0)
-            });
-            let _ = writeln!(t, "  * node {} (belief {belief}):", e.context.node_id);
-            object_lines(&mut t, &e.context, "    ");
-        }
-    }
+    evidence_lines(&mut t, node);
     let _ = writeln!(
         t,
         "Think step by step: what kind of area this is, whether the goal is usually found in such an area, \
@@ -76,6 +62,102 @@ and whether any listed object is the goal or usually near it."
 \"object_ids\": [<ids of listed objects that support your belief>]}}"
     );
     conversation(t, node.bev_png.iter(), goal)
+}
+
+/// The line that says which node a belief prompt is about, and what kind of place.
+fn place_line(t: &mut String, node: &NodeContext) {
+    let place = match node.kind {
+        NodeKind::Endpoint => "a dead end of the map, such as a room or an alcove",
+        NodeKind::Junction => "a junction where corridors or rooms meet",
+    };
+    let _ = writeln!(t, "Place: node {}, {place}.", node.node_id);
+}
+
+/// A node's evidence in a belief prompt: its objects and, for a junction, its
+/// endpoints with the beliefs they received.
+fn evidence_lines(t: &mut String, node: &NodeContext) {
+    let _ = writeln!(t, "Objects at this place (id, class, captions):");
+    object_lines(t, node, "");
+    if node.kind == NodeKind::Junction && !node.endpoints.is_empty() {
+        let _ = writeln!(
+            t,
+            "Places one step away from this junction, with the belief each received:"
+        );
+        for e in &node.endpoints {
+            let belief = e.belief_tenths.map_or("not asked".to_owned(), |b| {
+                format!("{:.1}/10", f64::from(b) / 10.0)
+            });
+            let _ = writeln!(t, "  * node {} (belief {belief}):", e.context.node_id);
+            object_lines(t, &e.context, "    ");
+        }
+    }
+}
+
+/// The belief prompt for several nodes at once: one answer scores them all. The
+/// pictures follow in the order of the nodes that have one, and the text says which
+/// node each belongs to.
+pub fn node_beliefs(goal: &Goal, nodes: &[NodeContext]) -> Vec<Message> {
+    let mut t = String::new();
+    let _ = writeln!(t, "Goal: find {}.", goal.describe());
+    let _ = writeln!(
+        t,
+        "Below are {} places of the robot's map. Judge each one on its own evidence.",
+        nodes.len()
+    );
+    let pictured: Vec<u64> = nodes
+        .iter()
+        .filter(|n| n.bev_png.is_some())
+        .map(|n| n.node_id)
+        .collect();
+    if !pictured.is_empty() {
+        let list: Vec<String> = pictured.iter().map(u64::to_string).collect();
+        if let [one] = list.as_slice() {
+            let _ = writeln!(
+                t,
+                "The image is a bird's-eye map around node {one}; the numbers on it are object ids."
+            );
+        } else {
+            let _ = writeln!(
+                t,
+                "The images are bird's-eye maps around nodes {}, in that order; the numbers on them are object ids.",
+                list.join(", ")
+            );
+        }
+    }
+    for node in nodes {
+        let _ = writeln!(t);
+        place_line(&mut t, node);
+        evidence_lines(&mut t, node);
+    }
+    let _ = writeln!(t);
+    let _ = writeln!(
+        t,
+        "Think step by step about each place: what kind of area it is, whether the goal is usually found in such an area, \
+and whether any listed object is the goal or usually near it."
+    );
+    let ids: Vec<String> = nodes.iter().map(|n| n.node_id.to_string()).collect();
+    let _ = write!(
+        t,
+        "Then end your answer with one JSON object on its own line, with exactly one entry for each of the nodes {}:\n\
+{{\"beliefs\": [{{\"node\": <node id>, \"belief\": <number from 0 (certainly not here) to 10 (certainly here)>, \
+\"reason\": \"<one sentence>\", \"object_ids\": [<ids of that node's listed objects that support the belief>]}}, ...]}}",
+        ids.join(", ")
+    );
+    conversation(t, nodes.iter().filter_map(|n| n.bev_png.as_ref()), goal)
+}
+
+/// The follow-up after a batch answer that left nodes out or gave unreadable entries
+/// for them: the same format, for those nodes only.
+pub fn batch_correction(missing: &[u64]) -> Message {
+    let ids: Vec<String> = missing.iter().map(u64::to_string).collect();
+    Message::text(
+        Role::User,
+        format!(
+            "Your answer has no readable entry for the nodes {}. Reply again with only the JSON object \
+{{\"beliefs\": [...]}}, with one entry for each of those nodes, and nothing else.",
+            ids.join(", ")
+        ),
+    )
 }
 
 /// The verification prompt for one candidate object.

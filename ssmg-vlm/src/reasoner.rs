@@ -70,13 +70,22 @@ pub trait Reasoner {
         candidate: &CandidateContext,
     ) -> Result<Verification, VlmError>;
 
-    /// Beliefs for several nodes, in order.
+    /// Beliefs for several nodes, in order. The provided method asks one node at a
+    /// time; a reasoner that can score several nodes in one question overrides it and
+    /// [`Reasoner::batch_limit`].
     fn node_beliefs(
         &mut self,
         goal: &Goal,
         nodes: &[NodeContext],
     ) -> Vec<Result<Belief, VlmError>> {
         nodes.iter().map(|n| self.node_belief(goal, n)).collect()
+    }
+
+    /// How many nodes one [`Reasoner::node_beliefs`] question may carry: callers send
+    /// batches of at most this size and count each batch as one question. 1 (the
+    /// provided value) means one question per node.
+    fn batch_limit(&self) -> usize {
+        1
     }
 }
 
@@ -91,6 +100,16 @@ impl<T: Reasoner + ?Sized> Reasoner for &mut T {
     ) -> Result<Verification, VlmError> {
         (**self).verify(goal, candidate)
     }
+    fn node_beliefs(
+        &mut self,
+        goal: &Goal,
+        nodes: &[NodeContext],
+    ) -> Vec<Result<Belief, VlmError>> {
+        (**self).node_beliefs(goal, nodes)
+    }
+    fn batch_limit(&self) -> usize {
+        (**self).batch_limit()
+    }
 }
 
 impl<T: Reasoner + ?Sized> Reasoner for Box<T> {
@@ -103,6 +122,16 @@ impl<T: Reasoner + ?Sized> Reasoner for Box<T> {
         candidate: &CandidateContext,
     ) -> Result<Verification, VlmError> {
         (**self).verify(goal, candidate)
+    }
+    fn node_beliefs(
+        &mut self,
+        goal: &Goal,
+        nodes: &[NodeContext],
+    ) -> Vec<Result<Belief, VlmError>> {
+        (**self).node_beliefs(goal, nodes)
+    }
+    fn batch_limit(&self) -> usize {
+        (**self).batch_limit()
     }
 }
 
@@ -138,6 +167,10 @@ pub struct ReasonerConfig {
     pub neutral_belief: f64,
     /// The confidence of a fallback verification (its verdict is "not the target").
     pub neutral_confidence: f64,
+    /// Nodes scored by one question ([`Reasoner::node_beliefs`] with
+    /// [`prompt::node_beliefs`]); 1 asks one question per node with
+    /// [`prompt::node_belief`].
+    pub batch_nodes: usize,
 }
 
 impl Default for ReasonerConfig {
@@ -147,6 +180,7 @@ impl Default for ReasonerConfig {
             parse_retries: 2,
             neutral_belief: 5.0,
             neutral_confidence: 0.5,
+            batch_nodes: 1,
         }
     }
 }
@@ -204,6 +238,7 @@ impl<C: ChatModel> VlmReasoner<C> {
                 (0.0..=1.0).contains(&config.neutral_confidence),
                 "0 to 1",
             ),
+            ("batch_nodes", config.batch_nodes > 0, "at least 1"),
         ];
         if let Some((field, _, rule)) = rules.into_iter().find(|r| !r.1) {
             return Err(VlmError::Config(format!(
@@ -233,8 +268,28 @@ impl<C: ChatModel> VlmReasoner<C> {
         self.cache.clear();
     }
 
+    /// One completion, with the ledger kept.
+    fn complete(&mut self, messages: &[Message]) -> Result<String, VlmError> {
+        let request = ChatRequest {
+            messages: messages.to_vec(),
+            max_tokens: self.config.max_tokens,
+            temperature: 0.0,
+        };
+        self.ledger.calls += 1;
+        let t = Instant::now();
+        let answer = self.model.complete(&request);
+        self.ledger.latency += t.elapsed();
+        let answer = answer.inspect_err(|_| self.ledger.transport_failures += 1)?;
+        self.ledger.transport_retries += u64::from(answer.attempts.saturating_sub(1));
+        if let Some(u) = answer.usage {
+            self.ledger.prompt_tokens += u.prompt_tokens;
+            self.ledger.completion_tokens += u.completion_tokens;
+        }
+        Ok(answer.text)
+    }
+
     /// Asks, re-asking with a correction while the answer cannot be read. `Ok(None)`
-    /// when every answer was unreadable.
+    /// when every answer was unreadable (the caller counts its fallback).
     fn ask<T>(
         &mut self,
         messages: Vec<Message>,
@@ -242,84 +297,170 @@ impl<C: ChatModel> VlmReasoner<C> {
     ) -> Result<Option<T>, VlmError> {
         let mut messages = messages;
         for round in 0..=self.config.parse_retries {
-            let request = ChatRequest {
-                messages: messages.clone(),
-                max_tokens: self.config.max_tokens,
-                temperature: 0.0,
-            };
-            self.ledger.calls += 1;
-            let t = Instant::now();
-            let answer = self.model.complete(&request);
-            self.ledger.latency += t.elapsed();
-            let answer = match answer {
-                Ok(a) => a,
-                Err(e) => {
-                    self.ledger.transport_failures += 1;
-                    return Err(e);
-                }
-            };
-            self.ledger.transport_retries += u64::from(answer.attempts.saturating_sub(1));
-            if let Some(u) = answer.usage {
-                self.ledger.prompt_tokens += u.prompt_tokens;
-                self.ledger.completion_tokens += u.completion_tokens;
-            }
-            match read(&answer.text) {
+            let text = self.complete(&messages)?;
+            match read(&text) {
                 Ok(v) => return Ok(Some(v)),
                 Err(problem) => {
                     if round < self.config.parse_retries {
                         self.ledger.parse_retries += 1;
                         messages.push(Message {
                             role: Role::Assistant,
-                            parts: vec![Part::Text(answer.text)],
+                            parts: vec![Part::Text(text)],
                         });
                         messages.push(prompt::correction(&problem.to_string()));
                     }
                 }
             }
         }
-        self.ledger.fallbacks += 1;
         Ok(None)
     }
-}
 
-impl<C: ChatModel> Reasoner for VlmReasoner<C> {
-    fn node_belief(&mut self, goal: &Goal, node: &NodeContext) -> Result<Belief, VlmError> {
-        let key = (goal.id(), node.digest());
-        if let Some(b) = self.cache.get(&key) {
-            self.ledger.cache_hits += 1;
-            return Ok(Belief {
-                source: Source::Cache,
-                ..b.clone()
-            });
-        }
-        let ids = node.object_ids();
-        let parsed = self.ask(prompt::node_belief(goal, node), |a| {
-            parse::parse_belief(a, &ids)
-        })?;
-        let belief = match parsed {
-            Some(p) => {
-                self.ledger.clamped += u64::from(p.clamped);
-                Belief {
-                    value: p.belief,
-                    reason: p.reason,
-                    object_ids: p.object_ids,
-                    source: Source::Model,
-                    clamped: p.clamped,
-                }
+    /// Scores `nodes` (distinct ids) with one batch prompt; nodes the answer leaves
+    /// out, or answers unreadably, are asked for again in the same conversation, and
+    /// those still missing after the retries get the neutral fallback.
+    fn ask_batch(&mut self, goal: &Goal, nodes: &[&NodeContext]) -> Result<Vec<Belief>, VlmError> {
+        let asked: Vec<(u64, Vec<u64>)> =
+            nodes.iter().map(|n| (n.node_id, n.object_ids())).collect();
+        let owned: Vec<NodeContext> = nodes.iter().map(|&n| n.clone()).collect();
+        let mut messages = prompt::node_beliefs(goal, &owned);
+        let mut got: HashMap<u64, crate::parse::ParsedBelief> = HashMap::new();
+        for round in 0..=self.config.parse_retries {
+            let missing: Vec<(u64, Vec<u64>)> = asked
+                .iter()
+                .filter(|(id, _)| !got.contains_key(id))
+                .cloned()
+                .collect();
+            let text = self.complete(&messages)?;
+            if let Ok(read) = parse::parse_beliefs(&text, &missing) {
+                got.extend(read);
             }
-            None => Belief {
+            let still: Vec<u64> = missing
+                .iter()
+                .map(|(id, _)| *id)
+                .filter(|id| !got.contains_key(id))
+                .collect();
+            if still.is_empty() {
+                break;
+            }
+            if round < self.config.parse_retries {
+                self.ledger.parse_retries += 1;
+                messages.push(Message {
+                    role: Role::Assistant,
+                    parts: vec![Part::Text(text)],
+                });
+                messages.push(prompt::batch_correction(&still));
+            }
+        }
+        Ok(asked
+            .iter()
+            .map(|(id, _)| self.belief_of(got.remove(id)))
+            .collect())
+    }
+
+    /// A belief from a readable answer, or the neutral fallback (counted).
+    fn belief_of(&mut self, parsed: Option<crate::parse::ParsedBelief>) -> Belief {
+        let Some(p) = parsed else {
+            self.ledger.fallbacks += 1;
+            return Belief {
                 value: self.config.neutral_belief,
                 reason: String::new(),
                 object_ids: Vec::new(),
                 source: Source::Fallback,
                 clamped: false,
-            },
+            };
         };
+        self.ledger.clamped += u64::from(p.clamped);
+        Belief {
+            value: p.belief,
+            reason: p.reason,
+            object_ids: p.object_ids,
+            source: Source::Model,
+            clamped: p.clamped,
+        }
+    }
+
+    fn cached(&mut self, goal: &Goal, node: &NodeContext) -> Option<Belief> {
+        let b = self.cache.get(&(goal.id(), node.digest()))?;
+        self.ledger.cache_hits += 1;
+        Some(Belief {
+            source: Source::Cache,
+            ..b.clone()
+        })
+    }
+
+    fn remember(&mut self, goal: &Goal, node: &NodeContext, belief: &Belief) {
         // Fallbacks are not cached: a later question may get a readable answer.
         if belief.source == Source::Model {
-            self.cache.insert(key, belief.clone());
+            self.cache
+                .insert((goal.id(), node.digest()), belief.clone());
         }
+    }
+}
+
+impl<C: ChatModel> Reasoner for VlmReasoner<C> {
+    fn node_belief(&mut self, goal: &Goal, node: &NodeContext) -> Result<Belief, VlmError> {
+        if let Some(b) = self.cached(goal, node) {
+            return Ok(b);
+        }
+        let ids = node.object_ids();
+        let parsed = self.ask(prompt::node_belief(goal, node), |a| {
+            parse::parse_belief(a, &ids)
+        })?;
+        let belief = self.belief_of(parsed);
+        self.remember(goal, node, &belief);
         Ok(belief)
+    }
+
+    fn node_beliefs(
+        &mut self,
+        goal: &Goal,
+        nodes: &[NodeContext],
+    ) -> Vec<Result<Belief, VlmError>> {
+        let mut out: Vec<Option<Result<Belief, VlmError>>> = vec![None; nodes.len()];
+        let mut batches: Vec<Vec<usize>> = Vec::new();
+        for (i, node) in nodes.iter().enumerate() {
+            if let Some(b) = self.cached(goal, node) {
+                out[i] = Some(Ok(b));
+                continue;
+            }
+            // A batch holds distinct node ids, so that its answer is unambiguous.
+            match batches.last_mut() {
+                Some(b)
+                    if b.len() < self.config.batch_nodes
+                        && b.iter().all(|&k| nodes[k].node_id != node.node_id) =>
+                {
+                    b.push(i);
+                }
+                _ => batches.push(vec![i]),
+            }
+        }
+        for batch in batches {
+            if let [i] = batch[..] {
+                out[i] = Some(self.node_belief(goal, &nodes[i]));
+                continue;
+            }
+            let members: Vec<&NodeContext> = batch.iter().map(|&i| &nodes[i]).collect();
+            match self.ask_batch(goal, &members) {
+                Ok(beliefs) => {
+                    for (&i, b) in batch.iter().zip(beliefs) {
+                        self.remember(goal, &nodes[i], &b);
+                        out[i] = Some(Ok(b));
+                    }
+                }
+                Err(e) => {
+                    for &i in &batch {
+                        out[i] = Some(Err(e.clone()));
+                    }
+                }
+            }
+        }
+        out.into_iter()
+            .map(|b| b.unwrap_or_else(|| Err(VlmError::Protocol("no answer for this node".into()))))
+            .collect()
+    }
+
+    fn batch_limit(&self) -> usize {
+        self.config.batch_nodes
     }
 
     fn verify(
@@ -331,20 +472,19 @@ impl<C: ChatModel> Reasoner for VlmReasoner<C> {
             prompt::verification(goal, candidate),
             parse::parse_verification,
         )?;
-        Ok(match parsed {
-            Some(p) => {
-                self.ledger.clamped += u64::from(p.clamped);
-                Verification {
-                    is_target: p.is_target,
-                    confidence: p.confidence,
-                    source: Source::Model,
-                }
-            }
-            None => Verification {
+        let Some(p) = parsed else {
+            self.ledger.fallbacks += 1;
+            return Ok(Verification {
                 is_target: false,
                 confidence: self.config.neutral_confidence,
                 source: Source::Fallback,
-            },
+            });
+        };
+        self.ledger.clamped += u64::from(p.clamped);
+        Ok(Verification {
+            is_target: p.is_target,
+            confidence: p.confidence,
+            source: Source::Model,
         })
     }
 }

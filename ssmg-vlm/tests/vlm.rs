@@ -12,9 +12,9 @@ use std::time::Duration;
 
 use proptest::prelude::*;
 use ssmg_vlm::{
-    CandidateContext, CandidateView, ChatModel, ChatRequest, EndpointEvidence, Goal, Message,
-    NodeContext, NodeKind, ObjectEntry, OpenAiClient, OpenAiConfig, Reasoner, ReasonerConfig, Role,
-    Source, VlmError, VlmReasoner, parse, prompt,
+    Belief, CandidateContext, CandidateView, ChatModel, ChatRequest, EndpointEvidence, Goal,
+    Message, NodeContext, NodeKind, ObjectEntry, OpenAiClient, OpenAiConfig, Reasoner,
+    ReasonerConfig, Role, Source, VlmError, VlmReasoner, parse, prompt, testing::ScriptedModel,
 };
 
 /// What the scripted server does with one request.
@@ -481,6 +481,10 @@ fn prompt_snapshots() {
             &junction,
         ),
     );
+    let junction = NodeContext {
+        endpoints: junction.endpoints[..1].to_vec(),
+        ..junction
+    };
     let cand = CandidateContext {
         object_id: 3,
         class: "towel".into(),
@@ -511,6 +515,13 @@ fn prompt_snapshots() {
         "correction",
         &[prompt::correction("no JSON object in the answer")],
     );
+    let mut pictured = bathroom();
+    pictured.bev_png = Some(vec![7; 5]);
+    snapshot(
+        "batch_belief",
+        &prompt::node_beliefs(&goal(), &[pictured, junction, room(8, "garage", "car")]),
+    );
+    snapshot("batch_correction", &[prompt::batch_correction(&[2, 8])]);
     assert_eq!(prompt::correction("x").role, Role::User);
 }
 
@@ -592,4 +603,215 @@ fn the_reasoner_of_a_robot_without_a_model_answers_no_model_for_everything() {
         VlmError::Model("KeyError: 'w'".into()).to_string(),
         "the model failed: KeyError: 'w'"
     );
+}
+
+/// An endpoint with one object.
+fn room(node_id: u64, class: &str, caption: &str) -> NodeContext {
+    NodeContext {
+        node_id,
+        kind: NodeKind::Endpoint,
+        objects: vec![ObjectEntry {
+            id: node_id * 100,
+            class: class.into(),
+            captions: vec![caption.into()],
+        }],
+        bev_png: None,
+        endpoints: vec![],
+    }
+}
+
+fn batched(replies: Vec<&str>, batch_nodes: usize) -> VlmReasoner<ScriptedModel> {
+    let model = ScriptedModel::new(replies.into_iter().map(|r| Ok(r.to_owned())));
+    let config = ReasonerConfig {
+        batch_nodes,
+        ..ReasonerConfig::default()
+    };
+    VlmReasoner::new(model, config).unwrap()
+}
+
+#[test]
+fn a_batch_is_one_question_and_its_answers_are_cached_per_node() {
+    let nodes = [
+        room(1, "sink", "a sink"),
+        room(2, "bed", "a bed"),
+        room(3, "car", "a car"),
+    ];
+    let mut r = batched(
+        vec![
+            r#"All three. {"beliefs": [{"node": 2, "belief": 1, "reason": "bedroom"}, {"node": 1, "belief": "8", "reason": "bathroom", "object_ids": [100]}, {"node": 3, "belief": 0}]}"#,
+        ],
+        8,
+    );
+    assert_eq!(r.batch_limit(), 8);
+    let got: Vec<Belief> = r
+        .node_beliefs(&goal(), &nodes)
+        .into_iter()
+        .map(Result::unwrap)
+        .collect();
+    let values: Vec<f64> = got.iter().map(|b| b.value).collect();
+    assert_eq!(values, [8.0, 1.0, 0.0]);
+    assert_eq!(got[0].object_ids, [100]);
+    assert!(got.iter().all(|b| b.source == Source::Model));
+    assert_eq!(r.ledger().calls, 1);
+    let text = prompt::render(&r.model().requests[0].messages);
+    assert!(text.contains("each of the nodes 1, 2, 3"), "{text}");
+    // Asked again, singly or as a batch, the unchanged nodes cost nothing.
+    assert_eq!(
+        r.node_belief(&goal(), &nodes[1]).unwrap().source,
+        Source::Cache
+    );
+    let again = r.node_beliefs(&goal(), &nodes);
+    assert!(
+        again
+            .iter()
+            .all(|b| b.as_ref().unwrap().source == Source::Cache)
+    );
+    assert_eq!((r.ledger().calls, r.ledger().cache_hits), (1, 4));
+}
+
+#[test]
+fn a_batch_answer_that_misses_nodes_is_repaired_then_falls_back() {
+    let nodes = [
+        room(1, "sink", "a sink"),
+        room(2, "bed", "a bed"),
+        room(3, "car", "a car"),
+    ];
+    // The first answer leaves node 3 out and cites an object node 2 does not have;
+    // the repair answers node 2 only; node 3 never comes.
+    let mut r = batched(
+        vec![
+            r#"{"beliefs": [{"node": 1, "belief": 8}, {"node": 2, "belief": 3, "object_ids": [100]}, {"node": 9, "belief": 9}]}"#,
+            r#"{"beliefs": [{"node": 2, "belief": 2}, {"node": 1, "belief": 0}]}"#,
+            "I cannot say.",
+        ],
+        8,
+    );
+    let got: Vec<Belief> = r
+        .node_beliefs(&goal(), &nodes)
+        .into_iter()
+        .map(Result::unwrap)
+        .collect();
+    let seen: Vec<(f64, Source)> = got.iter().map(|b| (b.value, b.source)).collect();
+    // Node 1 keeps its first answer: a repair only fills what is missing.
+    assert_eq!(
+        seen,
+        [
+            (8.0, Source::Model),
+            (2.0, Source::Model),
+            (5.0, Source::Fallback)
+        ]
+    );
+    let l = r.ledger();
+    assert_eq!((l.calls, l.parse_retries, l.fallbacks), (3, 2, 1));
+    let follow_up = prompt::render(&r.model().requests[1].messages);
+    assert!(
+        follow_up.contains("no readable entry for the nodes 2, 3"),
+        "{follow_up}"
+    );
+    let last = prompt::render(&r.model().requests[2].messages);
+    assert!(
+        last.contains("no readable entry for the nodes 3."),
+        "{last}"
+    );
+    // The fallback is not cached: node 3 is asked again, alone, with the single prompt.
+    let mut r2 = batched(vec![r#"{"belief": 4}"#], 8);
+    let b = r2.node_beliefs(&goal(), &nodes[2..]);
+    assert!((b[0].as_ref().unwrap().value - 4.0).abs() < 1e-12);
+    assert!(prompt::render(&r2.model().requests[0].messages).contains("\"belief\": <number"));
+}
+
+#[test]
+fn a_failed_batch_fails_each_of_its_nodes_and_batches_respect_the_limit() {
+    let nodes: Vec<NodeContext> = (1..=5).map(|i| room(i, "sink", "a sink")).collect();
+    let mut r = batched(
+        vec![r#"{"beliefs": [{"node": 1, "belief": 1}, {"node": 2, "belief": 2}]}"#],
+        2,
+    );
+    let got = r.node_beliefs(&goal(), &nodes);
+    let answered: Vec<f64> = got[..2].iter().map(|b| b.as_ref().unwrap().value).collect();
+    assert_eq!(answered, [1.0, 2.0]);
+    // The script ran out: the second batch (3, 4) and the single 5 fail in transport.
+    assert!(
+        got[2..]
+            .iter()
+            .all(|b| matches!(b, Err(VlmError::Transport(_))))
+    );
+    assert_eq!(r.ledger().transport_failures, 2);
+    let second = prompt::render(&r.model().requests[1].messages);
+    assert!(second.contains("each of the nodes 3, 4"), "{second}");
+    // Two contexts with one node id never share a batch.
+    let twice = [room(1, "sink", "a sink"), room(1, "sink", "a sink, wet")];
+    let mut r = batched(vec![r#"{"belief": 1}"#, r#"{"belief": 2}"#], 8);
+    let got: Vec<f64> = r
+        .node_beliefs(&goal(), &twice)
+        .into_iter()
+        .map(|b| b.unwrap().value)
+        .collect();
+    assert_eq!(got, [1.0, 2.0]);
+    assert!(
+        VlmReasoner::new(
+            ScriptedModel::default(),
+            ReasonerConfig {
+                batch_nodes: 0,
+                ..ReasonerConfig::default()
+            }
+        )
+        .is_err()
+    );
+}
+
+#[test]
+fn the_batch_parser_keeps_only_what_was_asked_and_readable() {
+    let asked = [(1, vec![10]), (2, vec![]), (3, vec![])];
+    let got = parse::parse_beliefs(
+        r#"{"beliefs": [{"node": 3, "belief": 20}, "x", {"node": 2.5, "belief": 1}, {"node": 1, "belief": 4, "object_ids": [10]}, {"node": 1, "belief": 9}, {"belief": 2}]}"#,
+        &asked,
+    )
+    .unwrap();
+    let ids: Vec<u64> = got.iter().map(|(id, _)| *id).collect();
+    assert_eq!(ids, [1, 3]);
+    assert_eq!(
+        (got[0].1.belief, got[1].1.belief, got[1].1.clamped),
+        (4.0, 10.0, true)
+    );
+    assert!(matches!(
+        parse::parse_beliefs(r#"{"beliefs": 3}"#, &asked),
+        Err(ssmg_vlm::ParseError::Field {
+            field: "beliefs",
+            ..
+        })
+    ));
+    assert_eq!(
+        parse::parse_beliefs("", &asked),
+        Err(ssmg_vlm::ParseError::Empty)
+    );
+}
+
+proptest! {
+    #[test]
+    fn the_batch_parser_never_panics_and_answers_only_asked_nodes(
+        s in ".{0,300}",
+        entries in proptest::collection::vec((0u64..6, -20.0f64..20.0), 0..8),
+    ) {
+        let asked = [(1, vec![]), (2, vec![]), (4, vec![])];
+        let _ = parse::parse_beliefs(&s, &asked);
+        let body: Vec<String> = entries
+            .iter()
+            .map(|(n, b)| format!("{{\"node\": {n}, \"belief\": {b}}}"))
+            .collect();
+        let got = parse::parse_beliefs(&format!("{{\"beliefs\": [{}]}}", body.join(", ")), &asked).unwrap();
+        let mut expected: Vec<u64> = Vec::new();
+        for (n, _) in &entries {
+            if [1, 2, 4].contains(n) && !expected.contains(n) {
+                expected.push(*n);
+            }
+        }
+        expected.sort_unstable();
+        let ids: Vec<u64> = got.iter().map(|(id, _)| *id).collect();
+        prop_assert_eq!(ids, expected);
+        for (id, b) in &got {
+            let first = entries.iter().find(|(n, _)| n == id).map(|(_, b)| b.clamp(0.0, 10.0));
+            prop_assert!(first.is_some_and(|f| (f - b.belief).abs() < 1e-9));
+        }
+    }
 }
