@@ -119,6 +119,7 @@ fn main() -> Result<()> {
                 camera: (160, 120),
                 quality: ReasonerQuality::STRONG,
                 seed: 0,
+                vlm: ssmg_sim::eval::VlmSettings::default(),
             };
             let mut spread = Spread::default();
             run_one_observed(spec, &cfg, None, &mut spread)?;

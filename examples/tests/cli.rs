@@ -222,6 +222,10 @@ fn demo_and_bench_bad_arguments_exit_2_with_one_line() {
         &["bench", "map", "--frames", "0"][..],
         &["demo", "--no-such-flag"][..],
         &["demo", "--seed", "seven"][..],
+        &["demo", "--vlm-batch", "0"][..],
+        &["demo", "--vlm-batch", "65"][..],
+        &["demo", "--vlm-budget", "-1"][..],
+        &["eval", "--vlm-budget", "many"][..],
         &["no-such-command"][..],
     ] {
         let out = ssmg(args);
@@ -299,8 +303,8 @@ fn eval_results_do_not_depend_on_jobs_and_a_frozen_set_reruns_the_same() {
         "{}",
         String::from_utf8_lossy(&other.stderr)
     );
-    let run = |jobs: &str| {
-        let out = ssmg(&[
+    let run_with = |jobs: &str, ask: &[&str]| {
+        let mut args = vec![
             "eval",
             "--episodes-file",
             set.to_str().unwrap(),
@@ -311,7 +315,9 @@ fn eval_results_do_not_depend_on_jobs_and_a_frozen_set_reruns_the_same() {
             "--jobs",
             jobs,
             "--json",
-        ]);
+        ];
+        args.extend(ask);
+        let out = ssmg(&args);
         assert!(
             out.status.success(),
             "{}",
@@ -321,6 +327,7 @@ fn eval_results_do_not_depend_on_jobs_and_a_frozen_set_reruns_the_same() {
         v.as_object_mut().unwrap().remove("steps_per_second");
         v
     };
+    let run = |jobs: &str| run_with(jobs, &[]);
     let one = run("1");
     for key in [
         "method",
@@ -332,15 +339,44 @@ fn eval_results_do_not_depend_on_jobs_and_a_frozen_set_reruns_the_same() {
         "per_modality",
         "per_index",
         "vlm_calls_per_subtask",
+        "vlm_per_subtask",
+        "vlm_batch",
+        "vlm_budget",
+        "vlm_reuse",
     ] {
         assert!(one.get(key).is_some(), "no {key}");
     }
+    batches_and_budgets_keep_the_run(&one, &run_with);
     assert_eq!(one["subtasks"], 4);
     assert_eq!(one["budget"], 80, "the set's own budget is the run's");
     assert_eq!(one, run("2"));
     let bad = ssmg(&["eval", "--method", "random-walk"]);
     assert_eq!(bad.status.code(), Some(2));
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+/// The `--json` of a run with batches of 16 (the same run in fewer questions: the
+/// simulated reasoner answers a batch node by node) and with no questions at all (the
+/// run goes on, on the value map and the detector), against `one`'s.
+fn batches_and_budgets_keep_the_run(
+    one: &serde_json::Value,
+    run_with: &dyn Fn(&str, &[&str]) -> serde_json::Value,
+) {
+    let by_kind = &one["vlm_per_subtask"];
+    let sum = by_kind["beliefs"].as_f64().unwrap() + by_kind["verifications"].as_f64().unwrap();
+    assert!((sum - one["vlm_calls_per_subtask"].as_f64().unwrap()).abs() < 1e-9);
+    let batched = run_with("1", &["--vlm-batch", "16"]);
+    for key in ["s_sr", "spl", "per_modality", "per_index"] {
+        assert_eq!(batched.get(key), one.get(key), "{key}");
+    }
+    assert!(
+        batched["vlm_calls_per_subtask"].as_f64() <= one["vlm_calls_per_subtask"].as_f64(),
+        "{batched} vs {one}"
+    );
+    assert_eq!(batched["vlm_batch"], 16);
+    let none = run_with("1", &["--vlm-budget", "0"]);
+    assert_eq!(none["vlm_calls_per_subtask"], 0.0);
+    assert_eq!(none["subtasks"], 4);
 }
 
 /// Runs `ssmg` with its stdout going to `stdout`.

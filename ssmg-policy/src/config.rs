@@ -160,6 +160,14 @@ pub struct NavigatorConfig {
     pub picture: PictureConfig,
     /// Planner limits per solve.
     pub plan_budget: Budget,
+    /// Reasoner questions per subtask (a batch of node beliefs is one question);
+    /// `None` for no limit. When they are spent, node beliefs come from the value map
+    /// and candidates are taken on the detector's word: the subtask goes on.
+    pub vlm_budget: Option<u32>,
+    /// Whether a node belief is kept across subtasks and reused when the same goal is
+    /// asked about the node with an unchanged prompt (equal [`ssmg_vlm::GoalId`] and
+    /// [`ssmg_vlm::NodeContext::digest`]), so that it costs no question.
+    pub reuse_beliefs: bool,
 }
 
 impl Default for NavigatorConfig {
@@ -185,6 +193,8 @@ impl Default for NavigatorConfig {
             node_pictures: true,
             picture: PictureConfig::default(),
             plan_budget: Budget::default(),
+            vlm_budget: None,
+            reuse_beliefs: true,
         }
     }
 }

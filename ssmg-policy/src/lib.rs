@@ -41,7 +41,7 @@ pub use control::{Controller, DiscreteController, PurePursuit};
 pub use driver::{Action, Command, Driver, DriverObservation, Pose2, Velocity, wrap_angle};
 pub use error::PolicyError;
 pub use navigator::{
-    Models, NavEvent, NavGoal, Navigator, PerceptionPart, RecoveryDetail, RecoveryKind, Stage,
-    StageReason, StepOutcome, SubtaskEnd, Target,
+    Models, NavEvent, NavGoal, Navigator, PerceptionPart, Questions, RecoveryDetail, RecoveryKind,
+    Stage, StageReason, StepOutcome, SubtaskEnd, Target,
 };
 pub use safety::{FilterStatus, Filtered, SafetyConfig, SafetyFilter};

@@ -884,3 +884,247 @@ fn regression_a_new_subtask_falls_back_to_its_own_stage_not_the_one_the_last_sub
         });
     assert_eq!(after_give_up, Some(Stage::Exploring), "{events:?}");
 }
+
+/// A scripted reasoner that scores nodes in batches of `limit` and records each
+/// batch's size.
+struct Batching {
+    inner: ScriptedReasoner,
+    limit: usize,
+    batches: std::sync::Arc<std::sync::Mutex<Vec<usize>>>,
+}
+
+impl ssmg_vlm::Reasoner for Batching {
+    fn node_belief(
+        &mut self,
+        goal: &ssmg_vlm::Goal,
+        node: &ssmg_vlm::NodeContext,
+    ) -> Result<ssmg_vlm::Belief, ssmg_vlm::VlmError> {
+        self.batches.lock().unwrap().push(1);
+        self.inner.node_belief(goal, node)
+    }
+    fn node_beliefs(
+        &mut self,
+        goal: &ssmg_vlm::Goal,
+        nodes: &[ssmg_vlm::NodeContext],
+    ) -> Vec<Result<ssmg_vlm::Belief, ssmg_vlm::VlmError>> {
+        self.batches.lock().unwrap().push(nodes.len());
+        nodes
+            .iter()
+            .map(|n| self.inner.node_belief(goal, n))
+            .collect()
+    }
+    fn verify(
+        &mut self,
+        goal: &ssmg_vlm::Goal,
+        candidate: &ssmg_vlm::CandidateContext,
+    ) -> Result<ssmg_vlm::Verification, ssmg_vlm::VlmError> {
+        self.inner.verify(goal, candidate)
+    }
+    fn batch_limit(&self) -> usize {
+        self.limit
+    }
+}
+
+/// A navigator on the two-room plan with the long-horizon planner.
+fn two_room_navigator(config: &NavigatorConfig, models: Models) -> Navigator {
+    Navigator::new(
+        *config,
+        two_room_spec(),
+        models,
+        Box::new(DiscreteController::default()),
+        Box::new(LongHorizon::default()),
+    )
+    .unwrap()
+}
+
+/// The (node, value bits) of the belief events whose source passes `keep`.
+fn belief_values(
+    events: &[NavEvent],
+    keep: impl Fn(Option<ssmg_vlm::Source>) -> bool,
+) -> Vec<(u32, u64)> {
+    events
+        .iter()
+        .filter_map(|e| match e {
+            NavEvent::Belief {
+                node,
+                value,
+                source,
+                ..
+            } if keep(*source) => Some((node.0, value.to_bits())),
+            _ => None,
+        })
+        .collect()
+}
+
+/// The absent piano, explored for and revisited, with beliefs in batches of `limit`:
+/// the run's belief events (node, value) and the questions it asked, by kind.
+fn piano_with_batches(limit: usize) -> (Vec<(u32, u64)>, ssmg_policy::Questions, Vec<usize>) {
+    let (scene, cats) = two_rooms();
+    let mut world = BoxWorld::new(scene, cats.clone(), Pose2::new(1.5, 1.0, 0.0)).unwrap();
+    let batches = std::sync::Arc::default();
+    let mut m = models(&cats, ScriptedReasoner::by_category());
+    m.reasoner = Box::new(Batching {
+        inner: ScriptedReasoner::by_category(),
+        limit,
+        batches: std::sync::Arc::clone(&batches),
+    });
+    let config = NavigatorConfig {
+        step_budget: 2000,
+        ..NavigatorConfig::default()
+    };
+    let mut nav = two_room_navigator(&config, m);
+    let r = run(&mut nav, &mut world, NavGoal::object("piano"));
+    assert_eq!(r.end, SubtaskEnd::Stopped);
+    let beliefs = belief_values(&r.events, |_| true);
+    let sizes = batches.lock().unwrap().clone();
+    (beliefs, nav.questions(), sizes)
+}
+
+#[test]
+fn belief_batches_cost_one_question_each_and_give_the_per_node_beliefs() {
+    let (single, q1, sizes1) = piano_with_batches(1);
+    let nodes = single.len();
+    assert!(nodes >= 3, "too few nodes to batch: {single:?}");
+    assert_eq!(q1.beliefs as usize, nodes);
+    assert!(sizes1.iter().all(|&s| s == 1));
+    let (batched, q3, sizes3) = piano_with_batches(3);
+    assert_eq!(batched, single, "batching changed a belief or the run");
+    assert!(sizes3.iter().all(|&s| (1..=3).contains(&s)), "{sizes3:?}");
+    assert_eq!(sizes3.iter().sum::<usize>(), nodes);
+    assert_eq!(q3.beliefs as usize, sizes3.len());
+    assert!(q3.beliefs < q1.beliefs, "{q3:?} vs {q1:?}");
+    assert_eq!(q3.verifications, q1.verifications);
+}
+
+/// A `by_category` reasoner that counts the questions it is asked.
+fn counting_reasoner() -> (
+    ScriptedReasoner,
+    std::sync::Arc<std::sync::atomic::AtomicU32>,
+) {
+    use std::sync::atomic::{AtomicU32, Ordering};
+    let asked = std::sync::Arc::new(AtomicU32::new(0));
+    let mut inner = ScriptedReasoner::by_category();
+    let (a, b) = (std::sync::Arc::clone(&asked), std::sync::Arc::clone(&asked));
+    let mut verify = std::mem::replace(&mut inner.verify, Box::new(|_, _| unreachable!()));
+    let mut belief = std::mem::replace(&mut inner.belief, Box::new(|_, _| unreachable!()));
+    inner.verify = Box::new(move |g, c| {
+        a.fetch_add(1, Ordering::SeqCst);
+        verify(g, c)
+    });
+    inner.belief = Box::new(move |g, n| {
+        b.fetch_add(1, Ordering::SeqCst);
+        belief(g, n)
+    });
+    (inner, asked)
+}
+
+#[test]
+fn a_spent_question_budget_falls_back_to_the_detector_and_the_value_map_and_goes_on() {
+    use std::sync::atomic::Ordering;
+    // No questions at all: the bed is taken on the detector's word and reached.
+    let (reasoner, asked) = counting_reasoner();
+    let config = NavigatorConfig {
+        vlm_budget: Some(0),
+        ..NavigatorConfig::default()
+    };
+    let (mut world, mut nav) = start(&config, reasoner);
+    let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+    assert_eq!(r.end, SubtaskEnd::Stopped);
+    assert_at_bed(&world, &nav);
+    assert_eq!(asked.load(Ordering::SeqCst), 0);
+    assert_eq!(
+        (nav.reasoner_calls(), nav.questions().refused > 0),
+        (0, true)
+    );
+    let spent = r
+        .events
+        .iter()
+        .filter(|e| {
+            matches!(
+                e,
+                NavEvent::Recovery {
+                    kind: RecoveryKind::VlmBudgetSpent,
+                    ..
+                }
+            )
+        })
+        .count();
+    assert_eq!(spent, 1, "reported once per subtask");
+    // Two questions for the absent piano: the rest of the revisit plan comes from the
+    // value map, and the subtask ends by revisiting, not early.
+    let (reasoner, asked) = counting_reasoner();
+    let config = NavigatorConfig {
+        vlm_budget: Some(2),
+        step_budget: 2000,
+        ..NavigatorConfig::default()
+    };
+    let (mut world, mut nav) = start(&config, reasoner);
+    let r = run(&mut nav, &mut world, NavGoal::object("piano"));
+    assert_eq!(r.end, SubtaskEnd::Stopped);
+    assert_eq!(stages(&r.events).last(), Some(&Stage::Done));
+    assert!(r.events.iter().any(|e| matches!(
+        e,
+        NavEvent::Stage {
+            reason: StageReason::RevisitedAll,
+            ..
+        }
+    )));
+    assert_eq!(asked.load(Ordering::SeqCst), 2);
+    assert_eq!(nav.reasoner_calls(), 2);
+    let fallbacks = r
+        .events
+        .iter()
+        .filter(|e| matches!(e, NavEvent::Belief { source: None, .. }))
+        .count();
+    assert!(fallbacks >= 1, "{:?}", r.events);
+    // The next subtask has its own budget.
+    nav.next_goal(NavGoal::object("bed")).unwrap();
+    assert_eq!(nav.reasoner_calls(), 0);
+    assert_eq!(nav.questions(), ssmg_policy::Questions::default());
+}
+
+/// Two searches for the absent piano in a row, by a robot whose detector sees nothing
+/// and whose prompts carry no picture: each node's prompt stays as it was (no objects,
+/// no captions), so the second search may reuse what the first was told.
+fn piano_twice(reuse_beliefs: bool) -> (Run, ssmg_policy::Questions, Run, ssmg_policy::Questions) {
+    let (scene, cats) = two_rooms();
+    let mut world = BoxWorld::new(scene, cats.clone(), Pose2::new(1.5, 1.0, 0.0)).unwrap();
+    let (reasoner, _) = counting_reasoner();
+    let mut m = models(&cats, reasoner);
+    m.detector = Box::new(IdDetector {
+        max_range_m: 0.01,
+        ..IdDetector::new(cats.clone())
+    });
+    let config = NavigatorConfig {
+        step_budget: 2000,
+        node_pictures: false,
+        reuse_beliefs,
+        ..NavigatorConfig::default()
+    };
+    let mut nav = two_room_navigator(&config, m);
+    let first = run(&mut nav, &mut world, NavGoal::object("piano"));
+    let q1 = nav.questions();
+    let second = run(&mut nav, &mut world, NavGoal::object("piano"));
+    (first, q1, second, nav.questions())
+}
+
+#[test]
+fn an_unchanged_node_costs_no_question_when_the_same_goal_comes_again() {
+    let (first, q1, second, q2) = piano_twice(true);
+    assert_eq!(
+        (first.end, second.end),
+        (SubtaskEnd::Stopped, SubtaskEnd::Stopped)
+    );
+    assert!(q1.beliefs > 0 && q1.reused == 0, "{q1:?}");
+    assert!(q2.reused > 0, "nothing reused: {q2:?}");
+    assert!(q2.beliefs < q1.beliefs, "{q2:?} vs {q1:?}");
+    // A reused belief is reported as such, with the value the model gave.
+    let told: BTreeMap<u32, u64> = belief_values(&first.events, |_| true).into_iter().collect();
+    let reused = belief_values(&second.events, |s| s == Some(ssmg_vlm::Source::Cache));
+    assert_eq!(reused.len(), q2.reused as usize);
+    assert!(reused.iter().all(|(n, v)| told.get(n) == Some(v)));
+    // Without reuse the same sequence asks again.
+    let (_, _, _, q2) = piano_twice(false);
+    assert_eq!(q2.reused, 0);
+    assert!(q2.beliefs > 0);
+}

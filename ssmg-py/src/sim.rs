@@ -329,7 +329,7 @@ impl PyBase {
         )?;
         d.set_item(
             "reasoner",
-            NativeModel::new(Native::Reasoner(Box::new(SimReasoner { seed, quality }))),
+            NativeModel::new(Native::Reasoner(Box::new(SimReasoner::new(seed, quality)))),
         )?;
         Ok(d)
     }
@@ -500,6 +500,7 @@ pub fn run_episode<'py>(
         camera,
         quality: quality_of(quality)?,
         seed,
+        vlm: eval::VlmSettings::default(),
     };
     let result = py
         .detach(|| eval::run_one(&spec, &cfg, None))

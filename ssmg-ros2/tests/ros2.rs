@@ -867,10 +867,10 @@ fn a_navigator_drives_the_gridworld_over_dds_as_it_does_in_process() {
             base,
             config,
             &sim,
-            Box::new(SimReasoner {
+            Box::new(SimReasoner::new(
                 seed,
-                quality: ssmg_sim::sim::ReasonerQuality::STRONG,
-            }),
+                ssmg_sim::sim::ReasonerQuality::STRONG,
+            )),
             seed,
             Box::new(PurePursuit::default()),
         )

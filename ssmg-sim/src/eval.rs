@@ -304,6 +304,31 @@ pub struct RunConfig {
     pub quality: ReasonerQuality,
     /// Seed of noise and models.
     pub seed: u64,
+    /// How the navigator asks its reasoner.
+    pub vlm: VlmSettings,
+}
+
+/// How the navigator asks its reasoner: batches, reuse, budget.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct VlmSettings {
+    /// Nodes one belief question carries (the simulated reasoner's
+    /// [`SimReasoner::batch_nodes`]); 1 asks about one node at a time.
+    pub batch_nodes: usize,
+    /// Questions per subtask ([`NavigatorConfig::vlm_budget`]).
+    pub budget: Option<u32>,
+    /// Whether beliefs are reused across subtasks ([`NavigatorConfig::reuse_beliefs`]).
+    pub reuse_beliefs: bool,
+}
+
+impl Default for VlmSettings {
+    fn default() -> Self {
+        let nav = NavigatorConfig::default();
+        Self {
+            batch_nodes: 1,
+            budget: nav.vlm_budget,
+            reuse_beliefs: nav.reuse_beliefs,
+        }
+    }
 }
 
 /// One episode's result.
@@ -360,13 +385,15 @@ pub fn run_one_observed(
     let nav_cfg = NavigatorConfig {
         variant: cfg.variant,
         step_budget: cfg.budget,
+        vlm_budget: cfg.vlm.budget,
+        reuse_beliefs: cfg.vlm.reuse_beliefs,
         ..NavigatorConfig::default()
     };
     let reasoner: Box<dyn ssmg_vlm::Reasoner + Send> = match factory {
         Some(f) => f(seed)?,
         None => Box::new(SimReasoner {
-            seed,
-            quality: cfg.quality,
+            batch_nodes: cfg.vlm.batch_nodes,
+            ..SimReasoner::new(seed, cfg.quality)
         }),
     };
     let mut nav = navigator_for(&ep.world, &base, nav_cfg, &sim, reasoner, seed)?;
@@ -425,8 +452,24 @@ pub struct Metrics {
     pub vlm_calls_per_subtask: f64,
     /// Reasoner calls that failed, in all.
     pub vlm_failed: u64,
+    /// Per subtask, by kind: belief and verification questions, beliefs reused,
+    /// questions a budget refused.
+    pub vlm_per_subtask: QuestionRates,
     /// Steps in all.
     pub steps: u64,
+}
+
+/// [`ssmg_policy::Questions`] averaged over subtasks.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Serialize, Deserialize)]
+pub struct QuestionRates {
+    /// Belief questions (a batch is one).
+    pub beliefs: f64,
+    /// Verification questions.
+    pub verifications: f64,
+    /// Beliefs reused from earlier subtasks.
+    pub reused: f64,
+    /// Questions the budget refused.
+    pub refused: f64,
 }
 
 /// Computes the metrics.
@@ -463,6 +506,17 @@ pub fn metrics(results: &[EpisodeResult]) -> Metrics {
         vlm_calls_per_subtask: all.iter().map(|r| f64::from(r.vlm_calls)).sum::<f64>()
             / all.len().max(1) as f64,
         vlm_failed: all.iter().map(|r| u64::from(r.vlm_failed)).sum(),
+        vlm_per_subtask: {
+            let mean = |f: fn(&ssmg_policy::Questions) -> u32| {
+                all.iter().map(|r| f64::from(f(&r.vlm))).sum::<f64>() / all.len().max(1) as f64
+            };
+            QuestionRates {
+                beliefs: mean(|q| q.beliefs),
+                verifications: mean(|q| q.verifications),
+                reused: mean(|q| q.reused),
+                refused: mean(|q| q.refused),
+            }
+        },
         steps: all.iter().map(|r| u64::from(r.steps)).sum(),
     }
 }
@@ -482,6 +536,7 @@ mod tests {
             shortest_m: 1.0,
             spl,
             vlm_calls: 2,
+            vlm: ssmg_policy::Questions::default(),
             vlm_failed: 0,
             stop_distance_m: 0.0,
             end: "stopped".into(),

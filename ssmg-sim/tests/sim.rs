@@ -375,14 +375,8 @@ fn node(objects: &[(&str, &str)]) -> NodeContext {
 
 #[test]
 fn the_simulated_reasoner_answers_from_the_prompt_only_and_repeatably() {
-    let mut a = SimReasoner {
-        seed: 9,
-        quality: ReasonerQuality::STRONG,
-    };
-    let mut b = SimReasoner {
-        seed: 9,
-        quality: ReasonerQuality::STRONG,
-    };
+    let mut a = SimReasoner::new(9, ReasonerQuality::STRONG);
+    let mut b = SimReasoner::new(9, ReasonerQuality::STRONG);
     let goal = Goal::Object {
         category: "stove".into(),
     };
@@ -409,10 +403,7 @@ fn the_simulated_reasoner_answers_from_the_prompt_only_and_repeatably() {
         text: "the red fabric sofa in the living room".into(),
     };
     let cand = |cap: &str| candidate("sofa", cap);
-    let mut oracle = SimReasoner {
-        seed: 1,
-        quality: ReasonerQuality::ORACLE,
-    };
+    let mut oracle = SimReasoner::new(1, ReasonerQuality::ORACLE);
     assert!(
         oracle
             .verify(&desc, &cand("a red fabric sofa in a living room"))
@@ -426,10 +417,7 @@ fn the_simulated_reasoner_answers_from_the_prompt_only_and_repeatably() {
             .is_target
     );
     // A weak model is noisier: over many nodes its beliefs spread more.
-    let mut weak = SimReasoner {
-        seed: 2,
-        quality: ReasonerQuality::WEAK,
-    };
+    let mut weak = SimReasoner::new(2, ReasonerQuality::WEAK);
     let spread = |r: &mut SimReasoner| {
         let v: Vec<f64> = (0..40)
             .map(|i| {
@@ -441,10 +429,7 @@ fn the_simulated_reasoner_answers_from_the_prompt_only_and_repeatably() {
         let m = v.iter().sum::<f64>() / v.len() as f64;
         v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len() as f64
     };
-    let mut strong = SimReasoner {
-        seed: 2,
-        quality: ReasonerQuality::STRONG,
-    };
+    let mut strong = SimReasoner::new(2, ReasonerQuality::STRONG);
     assert!(spread(&mut weak) > spread(&mut strong));
 }
 
@@ -500,10 +485,7 @@ fn goals_of_every_kind_have_viewpoints_near_their_targets() {
 
 #[test]
 fn the_simulated_reasoner_tells_instances_apart_by_room_and_neighbours() {
-    let mut r = SimReasoner {
-        seed: 1,
-        quality: ReasonerQuality::ORACLE,
-    };
+    let mut r = SimReasoner::new(1, ReasonerQuality::ORACLE);
     let goal = Goal::Description {
         text: "the red fabric sofa in the living room, next to the coffee table".into(),
     };
@@ -611,10 +593,7 @@ fn regression_failed_reasoner_calls_are_counted_apart_from_the_answered_ones() {
     assert!(calls > 0, "no question was asked: the test shows nothing");
     assert_eq!(failed, calls, "{records:?}");
     // With a reasoner that answers, none fail.
-    let records = run(Box::new(SimReasoner {
-        seed: 1,
-        quality: ReasonerQuality::STRONG,
-    }));
+    let records = run(Box::new(SimReasoner::new(1, ReasonerQuality::STRONG)));
     assert!(records.iter().all(|r| r.vlm_failed == 0), "{records:?}");
 }
 

@@ -107,10 +107,7 @@ fn episode(world: World, seed: u64, tag: &str) -> (usize, usize) {
         step_budget: 400,
         ..NavigatorConfig::default()
     };
-    let reasoner = Box::new(SimReasoner {
-        seed,
-        quality: ReasonerQuality::STRONG,
-    });
+    let reasoner = Box::new(SimReasoner::new(seed, ReasonerQuality::STRONG));
     let mut nav = navigator_for(&world, &base, config, &sim, reasoner, seed).unwrap();
     let path = std::env::temp_dir().join(format!("ssmg-e2e-{tag}-{}.mcap", std::process::id()));
     let mut obs = DemoObserver::new(Some(McapLog::create(&path).unwrap()), 3, false);

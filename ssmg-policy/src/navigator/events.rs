@@ -59,6 +59,10 @@ pub enum RecoveryKind {
     /// The robot stood in a sliver of the navigable map: it plans over cells seen
     /// free to a larger region.
     Escaped,
+    /// The subtask's reasoner questions ([`crate::NavigatorConfig::vlm_budget`]) are
+    /// spent: node beliefs come from the value map and candidates are taken on the
+    /// detector's word until the subtask ends.
+    VlmBudgetSpent,
 }
 
 /// Why the navigator changed stage.
@@ -284,6 +288,11 @@ pub enum RecoveryDetail {
         /// Cells of the way out that joined the planning mask.
         way_cells: usize,
     },
+    /// The subtask's reasoner questions are spent.
+    QuestionsSpent {
+        /// Questions asked this subtask (the budget).
+        asked: u32,
+    },
 }
 
 impl fmt::Display for RecoveryDetail {
@@ -326,6 +335,11 @@ impl fmt::Display for RecoveryDetail {
                 f,
                 "forward step blocked ({in_a_row} in a row); {marked} cells ahead marked \
                  occupied, {held} kept out of plans for {for_steps} steps"
+            ),
+            Self::QuestionsSpent { asked } => write!(
+                f,
+                "{asked} reasoner questions asked, the subtask's budget; value-map beliefs \
+                 and the detector's word from now on"
             ),
             Self::Sliver { way_cells } => write!(
                 f,

@@ -25,6 +25,7 @@ use crate::control::Controller;
 use crate::driver::{Action, Command, DriverObservation, Pose2};
 use crate::safety::SafetyFilter;
 
+mod ask;
 mod events;
 mod explore;
 mod motion;
@@ -34,10 +35,12 @@ mod retrieval;
 mod revisit;
 mod waypoint;
 
+pub use ask::Questions;
 pub use events::{
     NavEvent, PerceptionPart, RecoveryDetail, RecoveryKind, Stage, StageReason, Target,
 };
 
+use ask::KeptBeliefs;
 use motion::Progress;
 use perception::Collision;
 use region::Reach;
@@ -129,7 +132,7 @@ struct Subtask {
     /// The value map of this goal's target.
     value: ValueMap,
     steps: u32,
-    questions: u32,
+    asked: Questions,
     target: Option<Target>,
     /// Targets given up (frontier points, objects, nodes).
     blocked: Vec<Target>,
@@ -162,7 +165,7 @@ impl Subtask {
             goal,
             value: ValueMap::new(spec),
             steps: 0,
-            questions: 0,
+            asked: Questions::default(),
             target: None,
             blocked: Vec::new(),
             given_up: Vec::new(),
@@ -207,6 +210,8 @@ pub struct Navigator {
     stage: Stage,
     sub: Subtask,
     events: Vec<NavEvent>,
+    /// Node beliefs kept across subtasks (see [`NavigatorConfig::reuse_beliefs`]).
+    kept: KeptBeliefs,
     // Per step: the planning mask (the navigable mask less kept-out cells, plus a way
     // out of a sliver), where the robot plans from and what it reaches, its pose and
     // the camera's field of view.
@@ -262,6 +267,7 @@ impl Navigator {
             stage: Stage::Idle,
             sub: Subtask::new(None, spec),
             events: Vec::new(),
+            kept: KeptBeliefs::default(),
             nav,
             reach: None,
             pose: Pose2::default(),
@@ -317,9 +323,16 @@ impl Navigator {
         self.sub.steps
     }
 
-    /// Questions asked of the reasoner in this subtask (beliefs and verifications).
+    /// Questions asked of the reasoner in this subtask (beliefs and verifications; a
+    /// batch of node beliefs is one).
     pub const fn reasoner_calls(&self) -> u32 {
-        self.sub.questions
+        self.sub.asked.asked()
+    }
+
+    /// What was asked of the reasoner in this subtask, by kind, with the beliefs
+    /// reused and the questions the budget refused.
+    pub const fn questions(&self) -> Questions {
+        self.sub.asked
     }
 
     /// The last planned path (A*, world points).

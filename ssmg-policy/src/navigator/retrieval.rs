@@ -4,7 +4,7 @@
 //! stages: a new same-category detection is verified as it appears.
 
 use ssmg_map::{ObjectId, ObjectInstance};
-use ssmg_vlm::{CandidateContext, CandidateView, Goal, VlmError};
+use ssmg_vlm::{CandidateContext, CandidateView, Goal, Source, VlmError};
 
 use super::{
     Decision, NavEvent, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason,
@@ -74,8 +74,17 @@ impl Navigator {
             if skip_verification {
                 return Some(id);
             }
-            let answer = self.models.reasoner.verify(&goal.goal, &ctx);
-            self.sub.questions += u32::from(answer != Err(VlmError::NoModel));
+            // With the budget spent, the detector's category is the verdict, as
+            // without a reasoning model.
+            let answer = if self.may_ask() {
+                self.models.reasoner.verify(&goal.goal, &ctx)
+            } else {
+                Err(VlmError::NoModel)
+            };
+            self.sub.asked.verifications += u32::from(
+                matches!(&answer, Ok(v) if v.source != Source::Cache)
+                    || matches!(&answer, Err(e) if *e != VlmError::NoModel),
+            );
             match answer {
                 Ok(v) => {
                     let verdict = v.is_target && v.confidence >= self.config.min_verify_confidence;

@@ -9,13 +9,10 @@ use nalgebra::Point2;
 use ssmg_graph::NodeRole;
 use ssmg_map::ObjectInstance;
 use ssmg_skeleton::NodeId;
-use ssmg_vlm::{EndpointEvidence, NodeContext, NodeKind, ObjectEntry, VlmError};
+use ssmg_vlm::{EndpointEvidence, NodeContext, NodeKind, ObjectEntry};
 
 use super::motion::Go;
-use super::{
-    Decision, NavEvent, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason,
-    Target,
-};
+use super::{Decision, NavGoal, Navigator, Stage, StageReason, Target};
 use crate::PolicyError;
 
 /// One item of the revisiting plan.
@@ -94,15 +91,19 @@ impl Navigator {
             .nodes_of_role(NodeRole::Junction)
             .map(|n| n.id)
             .collect();
-        let mut beliefs: BTreeMap<NodeId, f64> = BTreeMap::new();
-        for &e in &endpoints {
-            let b = self.belief(goal, e, &beliefs);
-            beliefs.insert(e, b);
-        }
-        for &j in &junctions {
-            let b = self.belief(goal, j, &beliefs);
-            beliefs.insert(j, b);
-        }
+        // Endpoints first: a junction's prompt carries its endpoints' beliefs.
+        let none = BTreeMap::new();
+        let contexts = endpoints
+            .iter()
+            .map(|&e| self.node_context(e, &none))
+            .collect();
+        let mut beliefs = self.beliefs_of(goal, &endpoints, contexts);
+        let contexts = junctions
+            .iter()
+            .map(|&j| self.node_context(j, &beliefs))
+            .collect();
+        let junction_beliefs = self.beliefs_of(goal, &junctions, contexts);
+        beliefs.extend(junction_beliefs);
         let candidates = if junctions.is_empty() {
             endpoints.clone()
         } else {
@@ -143,54 +144,6 @@ impl Navigator {
             }
         }
         Ok(queue)
-    }
-
-    /// The reasoner's belief for a node, or the value map's (scaled to 0 to 10) when the
-    /// reasoner fails.
-    fn belief(&mut self, goal: &NavGoal, node: NodeId, known: &BTreeMap<NodeId, f64>) -> f64 {
-        let Some(ctx) = self.node_context(node, known) else {
-            return 0.0;
-        };
-        let answer = self.models.reasoner.node_belief(&goal.goal, &ctx);
-        self.sub.questions += u32::from(!matches!(answer, Err(VlmError::NoModel)));
-        match answer {
-            Ok(b) => {
-                self.events.push(NavEvent::Belief {
-                    step: self.sub.steps,
-                    node,
-                    value: b.value,
-                    reason: b.reason.clone(),
-                    source: Some(b.source),
-                });
-                b.value
-            }
-            Err(e) => {
-                let p = self.memory.graph().node(node).map(|n| n.position_in_world);
-                let v = p
-                    .and_then(|p| self.sub.value.median_in_disk(p, 1.0))
-                    .map_or(5.0, |v| 10.0 * f64::from(v).clamp(0.0, 1.0));
-                // A robot without a reasoning model asked nothing: the value map is
-                // its belief by configuration, not a failure to report.
-                if e != VlmError::NoModel {
-                    self.recovery(
-                        RecoveryKind::ReasonerFailed,
-                        Some(Target::Node(node)),
-                        RecoveryDetail::BeliefFailed {
-                            error: e.to_string(),
-                            fallback: v,
-                        },
-                    );
-                }
-                self.events.push(NavEvent::Belief {
-                    step: self.sub.steps,
-                    node,
-                    value: v,
-                    reason: String::new(),
-                    source: None,
-                });
-                v
-            }
-        }
     }
 
     fn node_context(&self, id: NodeId, known: &BTreeMap<NodeId, f64>) -> Option<NodeContext> {

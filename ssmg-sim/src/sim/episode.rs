@@ -155,6 +155,10 @@ pub struct SubtaskRecord {
     /// the navigator went on with its fallbacks.
     #[serde(default)]
     pub vlm_failed: u32,
+    /// The calls by kind, with the beliefs reused and the questions a budget refused
+    /// (records written before these were kept have zeros).
+    #[serde(default)]
+    pub vlm: ssmg_policy::Questions,
     /// Distance from the stop to the nearest viewpoint (geodesic), metres.
     pub stop_distance_m: f64,
     /// How it ended: `stopped` or `budget`.
@@ -411,6 +415,7 @@ pub fn run_episode(
             spl,
             vlm_calls: nav.reasoner_calls(),
             vlm_failed,
+            vlm: nav.questions(),
             stop_distance_m,
             end: match end {
                 SubtaskEnd::Stopped => "stopped".into(),

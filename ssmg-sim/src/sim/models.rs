@@ -391,6 +391,21 @@ pub struct SimReasoner {
     pub seed: u64,
     /// Quality.
     pub quality: ReasonerQuality,
+    /// Nodes one belief question may carry ([`Reasoner::batch_limit`]). A batch is
+    /// answered node by node, exactly as single questions are: the simulation does
+    /// not model what a long prompt costs a real model in accuracy.
+    pub batch_nodes: usize,
+}
+
+impl SimReasoner {
+    /// A reasoner of this quality and seed that asks about one node at a time.
+    pub const fn new(seed: u64, quality: ReasonerQuality) -> Self {
+        Self {
+            seed,
+            quality,
+            batch_nodes: 1,
+        }
+    }
 }
 
 /// The target category and the words that single out the instance.
@@ -496,6 +511,10 @@ impl SimReasoner {
 }
 
 impl Reasoner for SimReasoner {
+    fn batch_limit(&self) -> usize {
+        self.batch_nodes.max(1)
+    }
+
     fn node_belief(&mut self, goal: &Goal, node: &NodeContext) -> Result<Belief, VlmError> {
         let (target, words) = read_goal(goal);
         let Some(target) = target else {

@@ -8,7 +8,8 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use ssmg_policy::Variant;
+use ssmg_policy::{NavigatorConfig, Variant};
+use ssmg_sim::eval::VlmSettings;
 use ssmg_sim::sim::{GoalKind, ReasonerQuality};
 use ssmg_skeleton::SkeletonConfig;
 use ssmg_vlm::{OpenAiClient, OpenAiConfig, Reasoner, ReasonerConfig, VlmReasoner};
@@ -92,6 +93,49 @@ pub struct VlmArgs {
     /// Seconds to wait for one answer of the model server (1 to 600; with --reasoner openai).
     #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..=600))]
     pub vlm_timeout_s: u64,
+    #[command(flatten)]
+    pub ask: AskArgs,
+}
+
+/// How the navigator asks its reasoner (`demo`, `eval` and `ros2`).
+#[derive(Debug, Clone, Copy, Args)]
+pub struct AskArgs {
+    /// Nodes scored by one belief question (1 to 64; 1 asks about one node at a time).
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
+    pub vlm_batch: u64,
+    /// Reasoner questions per subtask (0 to 100000); when they are spent, node beliefs
+    /// come from the value map and candidates are taken on the detector's word.
+    #[arg(long, value_parser = clap::value_parser!(u32).range(0..=100_000))]
+    pub vlm_budget: Option<u32>,
+    /// Ask again about a node whose prompt is unchanged, instead of reusing the belief an
+    /// earlier subtask got for the same goal.
+    #[arg(long)]
+    pub no_vlm_reuse: bool,
+}
+
+impl AskArgs {
+    /// The navigator's side of the flags, over `config`.
+    pub fn navigator(&self, config: &NavigatorConfig) -> NavigatorConfig {
+        NavigatorConfig {
+            vlm_budget: self.vlm_budget,
+            reuse_beliefs: !self.no_vlm_reuse,
+            ..*config
+        }
+    }
+
+    /// Nodes per belief question.
+    pub fn batch_nodes(&self) -> usize {
+        usize::try_from(self.vlm_batch).unwrap_or(1)
+    }
+
+    /// All of them, for a simulated run.
+    pub fn settings(&self) -> VlmSettings {
+        VlmSettings {
+            batch_nodes: self.batch_nodes(),
+            budget: self.vlm_budget,
+            reuse_beliefs: !self.no_vlm_reuse,
+        }
+    }
 }
 
 impl VlmArgs {
@@ -149,11 +193,17 @@ pub fn ask_once(
 }
 
 /// A reasoner that asks the chat server `config` names.
-pub fn vlm_reasoner(config: &OpenAiConfig) -> Result<Box<dyn Reasoner + Send>, ssmg_vlm::VlmError> {
+pub fn vlm_reasoner(
+    config: &OpenAiConfig,
+    ask: &AskArgs,
+) -> Result<Box<dyn Reasoner + Send>, ssmg_vlm::VlmError> {
     let client = OpenAiClient::new(config.clone())?;
     Ok(Box::new(VlmReasoner::new(
         client,
-        ReasonerConfig::default(),
+        ReasonerConfig {
+            batch_nodes: ask.batch_nodes(),
+            ..ReasonerConfig::default()
+        },
     )?))
 }
 
@@ -491,6 +541,8 @@ pub struct Ros2Args {
     /// Seconds to wait for one answer of the model server (1 to 600).
     #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..=600))]
     pub vlm_timeout_s: u64,
+    #[command(flatten)]
+    pub ask: AskArgs,
     /// Print one JSON object at the end instead of text.
     #[arg(long)]
     pub json: bool,

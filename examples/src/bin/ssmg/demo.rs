@@ -24,12 +24,12 @@ use ssmg_vlm::Reasoner;
 fn reasoner(o: &DemoArgs) -> Result<Box<dyn Reasoner + Send>> {
     Ok(match o.vlm.openai()? {
         None => Box::new(SimReasoner {
-            seed: o.seed,
-            quality: ReasonerQuality::STRONG,
+            batch_nodes: o.vlm.ask.batch_nodes(),
+            ..SimReasoner::new(o.seed, ReasonerQuality::STRONG)
         }),
         Some(config) => {
             check_server(&config)?;
-            vlm_reasoner(&config)?
+            vlm_reasoner(&config, &o.vlm.ask)?
         }
     })
 }
@@ -75,10 +75,10 @@ pub fn run(o: &DemoArgs) -> Result<()> {
         BaseNoise::default(),
         o.seed,
     );
-    let config = NavigatorConfig {
+    let config = o.vlm.ask.navigator(&NavigatorConfig {
         step_budget: o.budget,
         ..NavigatorConfig::default()
-    };
+    });
     let mut nav = navigator_for(&world, &base, config, &sim, reasoner, o.seed)?;
     // Both outputs are put in place only when whole (an interrupt removes them).
     let mcap_out = Partial::new(&mcap_path);

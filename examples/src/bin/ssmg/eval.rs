@@ -125,6 +125,10 @@ pub fn run(o: &EvalArgs) -> Result<()> {
         "per_index": m.per_index.iter().map(|(i, r)| json!({ "index": i, "sr": r.sr, "spl": r.spl, "n": r.n })).collect::<Vec<_>>(),
         "vlm_calls_per_subtask": m.vlm_calls_per_subtask,
         "vlm_failed": m.vlm_failed,
+        "vlm_per_subtask": m.vlm_per_subtask,
+        "vlm_batch": o.vlm.ask.vlm_batch,
+        "vlm_budget": o.vlm.ask.vlm_budget,
+        "vlm_reuse": !o.vlm.ask.no_vlm_reuse,
         "steps_per_second": m.steps as f64 / secs.max(1e-9),
         "radius_m": o.radius,
         "budget": budget,
@@ -171,17 +175,19 @@ fn run_all(o: &EvalArgs, set: &EpisodeSet, budget: u32) -> Result<Vec<EpisodeRes
         camera: (o.camera.width, o.camera.height),
         quality: o.quality.reasoner(),
         seed: o.seed,
+        vlm: o.vlm.ask.settings(),
     };
     let openai = o.vlm.openai()?;
     if let Some(config) = &openai {
         check_server(config)?;
     }
     let use_factory = openai.is_some();
+    let ask = o.vlm.ask;
     let factory = move |_seed: u64| -> Result<Box<dyn ssmg_vlm::Reasoner + Send>, EvalError> {
         let config = openai
             .as_ref()
             .ok_or_else(|| EvalError::Episodes("no reasoner".into()))?;
-        vlm_reasoner(config).map_err(|e| EvalError::Episodes(e.to_string()))
+        vlm_reasoner(config, &ask).map_err(|e| EvalError::Episodes(e.to_string()))
     };
     let bar = ProgressBar::new(set.episodes.len() as u64);
     bar.set_style(

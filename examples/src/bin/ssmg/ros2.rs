@@ -86,10 +86,10 @@ fn target_of(g: &NavGoal) -> String {
 /// `--base-url` if given (checked before the node starts); velocity control through the
 /// safety filter.
 fn navigator(spec: GridSpec, a: &Ros2Args, config: &NodeConfig) -> Result<Navigator> {
-    let nav_config = NavigatorConfig {
+    let nav_config = a.ask.navigator(&NavigatorConfig {
         step_budget: a.budget,
         ..NavigatorConfig::default()
-    };
+    });
     // The flags, else the config file's `perception.reasoner`.
     let file = config.perception.reasoner.as_ref();
     let vlm = match (&a.base_url, file) {
@@ -103,6 +103,7 @@ fn navigator(spec: GridSpec, a: &Ros2Args, config: &NodeConfig) -> Result<Naviga
             model: a.model.clone(),
             api_key_env: a.api_key_env.clone(),
             vlm_timeout_s: a.vlm_timeout_s,
+            ask: a.ask,
         },
         (None, Some(r)) => VlmArgs {
             reasoner: ReasonerKind::Openai,
@@ -110,13 +111,14 @@ fn navigator(spec: GridSpec, a: &Ros2Args, config: &NodeConfig) -> Result<Naviga
             model: Some(r.model.clone()),
             api_key_env: r.api_key_env.clone(),
             vlm_timeout_s: r.timeout_s,
+            ask: a.ask,
         },
     };
     let reasoner: Box<dyn ssmg_vlm::Reasoner + Send> = match vlm.openai()? {
         None => Box::new(NoReasoner),
         Some(config) => {
             check_server(&config)?;
-            vlm_reasoner(&config)?
+            vlm_reasoner(&config, &vlm.ask)?
         }
     };
     let models = Models {

@@ -1,0 +1,180 @@
+//! Questions to the reasoner: node beliefs in batches of the reasoner's size, beliefs
+//! kept across subtasks and reused while their prompt is unchanged, and the
+//! subtask's question budget, after which the value map and the detector answer.
+
+use std::collections::{BTreeMap, HashMap};
+
+use serde::{Deserialize, Serialize};
+use ssmg_skeleton::NodeId;
+use ssmg_vlm::{Belief, GoalId, NodeContext, Source, VlmError};
+
+use super::{NavEvent, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Target};
+
+/// What the navigator asked its reasoner in one subtask.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct Questions {
+    /// Belief questions (a batch of nodes is one).
+    pub beliefs: u32,
+    /// Verification questions.
+    pub verifications: u32,
+    /// Node beliefs answered from beliefs kept from before, at no question.
+    pub reused: u32,
+    /// Questions not asked because the budget was spent (a batch counts once).
+    pub refused: u32,
+}
+
+impl Questions {
+    /// Questions asked: beliefs and verifications.
+    pub const fn asked(&self) -> u32 {
+        self.beliefs + self.verifications
+    }
+}
+
+/// Node beliefs the model gave, by goal and prompt digest, kept across subtasks.
+#[derive(Debug, Default)]
+pub(super) struct KeptBeliefs {
+    by_prompt: HashMap<(GoalId, u64), Belief>,
+}
+
+// Beliefs kept before the store starts afresh: a bound on memory in a long life, far
+// above what one building's nodes and goals fill.
+const MAX_KEPT_BELIEFS: usize = 1 << 16;
+
+impl KeptBeliefs {
+    fn get(&self, goal: GoalId, ctx: &NodeContext) -> Option<&Belief> {
+        self.by_prompt.get(&(goal, ctx.digest()))
+    }
+
+    fn keep(&mut self, goal: GoalId, ctx: &NodeContext, belief: &Belief) {
+        if self.by_prompt.len() >= MAX_KEPT_BELIEFS {
+            self.by_prompt.clear();
+        }
+        self.by_prompt.insert((goal, ctx.digest()), belief.clone());
+    }
+}
+
+impl Navigator {
+    /// Whether one more question fits this subtask's budget. The first refusal is
+    /// reported once, as [`RecoveryKind::VlmBudgetSpent`].
+    pub(super) fn may_ask(&mut self) -> bool {
+        let Some(budget) = self.config.vlm_budget else {
+            return true;
+        };
+        if self.sub.asked.asked() < budget {
+            return true;
+        }
+        if self.sub.asked.refused == 0 {
+            self.recovery(
+                RecoveryKind::VlmBudgetSpent,
+                self.sub.target,
+                RecoveryDetail::QuestionsSpent {
+                    asked: self.sub.asked.asked(),
+                },
+            );
+        }
+        self.sub.asked.refused += 1;
+        false
+    }
+
+    /// Beliefs (0 to 10) for `nodes` with `contexts` (one each; `None` for a node
+    /// without one, which gets 0): kept beliefs first, then the reasoner in batches of
+    /// its [`ssmg_vlm::Reasoner::batch_limit`], and the value map's belief for a node
+    /// the reasoner fails on or that the budget leaves unasked.
+    pub(super) fn beliefs_of(
+        &mut self,
+        goal: &NavGoal,
+        nodes: &[NodeId],
+        contexts: Vec<Option<NodeContext>>,
+    ) -> BTreeMap<NodeId, f64> {
+        let goal_id = goal.goal.id();
+        let mut out = BTreeMap::new();
+        let mut ask: Vec<(NodeId, NodeContext)> = Vec::new();
+        for (&node, ctx) in nodes.iter().zip(contexts) {
+            let Some(ctx) = ctx else {
+                out.insert(node, 0.0);
+                continue;
+            };
+            let kept = self
+                .config
+                .reuse_beliefs
+                .then(|| self.kept.get(goal_id, &ctx).cloned())
+                .flatten();
+            match kept {
+                Some(b) => {
+                    self.sub.asked.reused += 1;
+                    let value = self.heard(node, &b, Source::Cache);
+                    out.insert(node, value);
+                }
+                None => ask.push((node, ctx)),
+            }
+        }
+        let size = self.models.reasoner.batch_limit().max(1);
+        for batch in ask.chunks(size) {
+            let answers = if self.may_ask() {
+                let contexts: Vec<NodeContext> = batch.iter().map(|(_, c)| c.clone()).collect();
+                let answers = self.models.reasoner.node_beliefs(&goal.goal, &contexts);
+                // A batch the reasoner answered from its own cache cost no question.
+                let asked = answers.iter().any(|a| match a {
+                    Ok(b) => b.source != Source::Cache,
+                    Err(e) => *e != VlmError::NoModel,
+                });
+                self.sub.asked.beliefs += u32::from(asked);
+                answers
+            } else {
+                vec![Err(VlmError::NoModel); batch.len()]
+            };
+            for ((node, ctx), answer) in batch.iter().zip(answers) {
+                let value = match answer {
+                    Ok(b) => {
+                        if matches!(b.source, Source::Model | Source::Cache) {
+                            self.kept.keep(goal_id, ctx, &b);
+                        }
+                        self.heard(*node, &b, b.source)
+                    }
+                    Err(e) => self.value_belief(*node, &e),
+                };
+                out.insert(*node, value);
+            }
+        }
+        out
+    }
+
+    fn heard(&mut self, node: NodeId, b: &Belief, source: Source) -> f64 {
+        self.events.push(NavEvent::Belief {
+            step: self.sub.steps,
+            node,
+            value: b.value,
+            reason: b.reason.clone(),
+            source: Some(source),
+        });
+        b.value
+    }
+
+    /// The value map's belief for a node (scaled to 0 to 10) after the reasoner
+    /// failed with `e`; a robot without a reasoning model, or whose budget is spent,
+    /// asked nothing, and that is not a failure to report.
+    fn value_belief(&mut self, node: NodeId, e: &VlmError) -> f64 {
+        let p = self.memory.graph().node(node).map(|n| n.position_in_world);
+        let v = p
+            .and_then(|p| self.sub.value.median_in_disk(p, 1.0))
+            .map_or(5.0, |v| 10.0 * f64::from(v).clamp(0.0, 1.0));
+        if *e != VlmError::NoModel {
+            self.recovery(
+                RecoveryKind::ReasonerFailed,
+                Some(Target::Node(node)),
+                RecoveryDetail::BeliefFailed {
+                    error: e.to_string(),
+                    fallback: v,
+                },
+            );
+        }
+        self.events.push(NavEvent::Belief {
+            step: self.sub.steps,
+            node,
+            value: v,
+            reason: String::new(),
+            source: None,
+        });
+        v
+    }
+}
