@@ -891,6 +891,7 @@ struct Batching {
     inner: ScriptedReasoner,
     limit: usize,
     batches: std::sync::Arc<std::sync::Mutex<Vec<usize>>>,
+    verifications: std::sync::Arc<std::sync::Mutex<Vec<usize>>>,
 }
 
 impl ssmg_vlm::Reasoner for Batching {
@@ -918,7 +919,19 @@ impl ssmg_vlm::Reasoner for Batching {
         goal: &ssmg_vlm::Goal,
         candidate: &ssmg_vlm::CandidateContext,
     ) -> Result<ssmg_vlm::Verification, ssmg_vlm::VlmError> {
+        self.verifications.lock().unwrap().push(1);
         self.inner.verify(goal, candidate)
+    }
+    fn verify_many(
+        &mut self,
+        goal: &ssmg_vlm::Goal,
+        candidates: &[ssmg_vlm::CandidateContext],
+    ) -> Vec<Result<ssmg_vlm::Verification, ssmg_vlm::VlmError>> {
+        self.verifications.lock().unwrap().push(candidates.len());
+        candidates
+            .iter()
+            .map(|c| self.inner.verify(goal, c))
+            .collect()
     }
     fn batch_limit(&self) -> usize {
         self.limit
@@ -967,6 +980,7 @@ fn piano_with_batches(limit: usize) -> (Vec<(u32, u64)>, ssmg_policy::Questions,
         inner: ScriptedReasoner::by_category(),
         limit,
         batches: std::sync::Arc::clone(&batches),
+        verifications: std::sync::Arc::default(),
     });
     let config = NavigatorConfig {
         step_budget: 2000,

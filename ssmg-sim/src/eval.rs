@@ -311,9 +311,9 @@ pub struct RunConfig {
 /// How the navigator asks its reasoner: batches, reuse, budget.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub struct VlmSettings {
-    /// Nodes one belief question carries (the simulated reasoner's
-    /// [`SimReasoner::batch_nodes`]); 1 asks about one node at a time.
-    pub batch_nodes: usize,
+    /// Nodes or candidates one question carries (the simulated reasoner's
+    /// [`SimReasoner::batch_size`]); 1 asks about one at a time.
+    pub batch_size: usize,
     /// Questions per subtask ([`NavigatorConfig::vlm_budget`]).
     pub budget: Option<u32>,
     /// Whether beliefs are reused across subtasks ([`NavigatorConfig::reuse_beliefs`]).
@@ -324,7 +324,7 @@ impl Default for VlmSettings {
     fn default() -> Self {
         let nav = NavigatorConfig::default();
         Self {
-            batch_nodes: 1,
+            batch_size: 1,
             budget: nav.vlm_budget,
             reuse_beliefs: nav.reuse_beliefs,
         }
@@ -392,7 +392,7 @@ pub fn run_one_observed(
     let reasoner: Box<dyn ssmg_vlm::Reasoner + Send> = match factory {
         Some(f) => f(seed)?,
         None => Box::new(SimReasoner {
-            batch_nodes: cfg.vlm.batch_nodes,
+            batch_size: cfg.vlm.batch_size,
             ..SimReasoner::new(seed, cfg.quality)
         }),
     };

@@ -11,7 +11,7 @@
 //! - [`ChatModel`] and [`OpenAiClient`] (vLLM, llama.cpp, Ollama, hosted endpoints).
 //! - [`Reasoner`] and [`VlmReasoner`]: beliefs and verification with a cache, bounded
 //!   corrective retries, a neutral fallback and a [`Ledger`]; with
-//!   [`ReasonerConfig::batch_nodes`] above 1, one question scores a batch of nodes
+//!   [`ReasonerConfig::batch_size`] above 1, one question scores a batch of nodes
 //!   ([`prompt::node_beliefs`]), and a reply that leaves nodes out is asked again for
 //!   those nodes before they fall back.
 //!

@@ -47,33 +47,7 @@ pub fn parse_beliefs(
     answer: &str,
     nodes: &[(u64, Vec<u64>)],
 ) -> Result<Vec<(u64, ParsedBelief)>, ParseError> {
-    let obj = find_object(answer, "beliefs")?;
-    let Some(Value::Array(entries)) = obj.get("beliefs") else {
-        return Err(ParseError::Field {
-            field: "beliefs",
-            expected: "a list of node entries",
-        });
-    };
-    let mut read: Vec<(u64, ParsedBelief)> = Vec::new();
-    for entry in entries {
-        let Value::Object(entry) = entry else {
-            continue;
-        };
-        let Some(id) = number(entry.get("node")).and_then(whole) else {
-            continue;
-        };
-        let Some((_, known)) = nodes.iter().find(|(n, _)| *n == id) else {
-            continue;
-        };
-        if read.iter().any(|(n, _)| *n == id) {
-            continue;
-        }
-        if let Ok(b) = belief_in(entry, known) {
-            read.push((id, b));
-        }
-    }
-    read.sort_by_key(|(id, _)| nodes.iter().position(|(n, _)| n == id));
-    Ok(read)
+    entries(answer, "beliefs", "node", nodes, belief_in)
 }
 
 /// An id: a whole, non-negative number below 1e15 (exact in an f64).
@@ -127,7 +101,61 @@ fn belief_in(
 
 /// Reads `{"is_target": bool, "confidence": 0..1}`.
 pub fn parse_verification(answer: &str) -> Result<ParsedVerification, ParseError> {
-    let obj = find_object(answer, "is_target")?;
+    verification_in(&find_object(answer, "is_target")?)
+}
+
+/// Reads a batch answer `{"verdicts": [{"object": id, "is_target": .., "confidence":
+/// ..}, ..]}` about the candidate objects `ids`, as [`parse_beliefs`] reads beliefs:
+/// readable entries for asked objects, first entry only, in the order of `ids`.
+pub fn parse_verifications(
+    answer: &str,
+    ids: &[u64],
+) -> Result<Vec<(u64, ParsedVerification)>, ParseError> {
+    let asked: Vec<(u64, Vec<u64>)> = ids.iter().map(|&i| (i, Vec::new())).collect();
+    entries(answer, "verdicts", "object", &asked, |e, _| {
+        verification_in(e)
+    })
+}
+
+/// The readable entries of the list `list` whose `id_key` is one of `asked` (with
+/// what each may cite), first entry per id, in the order of `asked`.
+fn entries<T>(
+    answer: &str,
+    list: &'static str,
+    id_key: &str,
+    asked: &[(u64, Vec<u64>)],
+    read_entry: impl Fn(&serde_json::Map<String, Value>, &[u64]) -> Result<T, ParseError>,
+) -> Result<Vec<(u64, T)>, ParseError> {
+    let obj = find_object(answer, list)?;
+    let Some(Value::Array(items)) = obj.get(list) else {
+        return Err(ParseError::Field {
+            field: list,
+            expected: "a list of entries",
+        });
+    };
+    let mut read: Vec<(u64, T)> = Vec::new();
+    for item in items {
+        let Value::Object(item) = item else {
+            continue;
+        };
+        let Some(id) = number(item.get(id_key)).and_then(whole) else {
+            continue;
+        };
+        let Some((_, known)) = asked.iter().find(|(n, _)| *n == id) else {
+            continue;
+        };
+        if read.iter().any(|(n, _)| *n == id) {
+            continue;
+        }
+        if let Ok(v) = read_entry(item, known) {
+            read.push((id, v));
+        }
+    }
+    read.sort_by_key(|(id, _)| asked.iter().position(|(n, _)| n == id));
+    Ok(read)
+}
+
+fn verification_in(obj: &serde_json::Map<String, Value>) -> Result<ParsedVerification, ParseError> {
     let is_target = boolean(obj.get("is_target")).ok_or(ParseError::Field {
         field: "is_target",
         expected: "true or false",

@@ -12,7 +12,10 @@
 //!   "object_ids": [...]}, ...]}` with one entry per node.
 //! - Verification: a candidate object's views (captions, images, scores) against the
 //!   goal, answered `{"is_target": true|false, "confidence": 0..1}`.
-//! - Correction: sent after an unreadable answer, asking for the JSON object only.
+//! - Verification (batch): several candidates, answered `{"verdicts": [{"object": id,
+//!   "is_target": .., "confidence": ..}, ...]}` with one entry per candidate.
+//! - Correction: sent after an unreadable answer, asking for the JSON object only; a
+//!   batch's correction names the nodes or objects it left out.
 
 use std::fmt::Write as _;
 
@@ -149,21 +152,28 @@ and whether any listed object is the goal or usually near it."
 /// The follow-up after a batch answer that left nodes out or gave unreadable entries
 /// for them: the same format, for those nodes only.
 pub fn batch_correction(missing: &[u64]) -> Message {
+    missing_entries("nodes", "beliefs", missing)
+}
+
+/// The follow-up after a batch verification that left candidates out.
+pub fn verdicts_correction(missing: &[u64]) -> Message {
+    missing_entries("objects", "verdicts", missing)
+}
+
+fn missing_entries(noun: &str, list: &str, missing: &[u64]) -> Message {
     let ids: Vec<String> = missing.iter().map(u64::to_string).collect();
     Message::text(
         Role::User,
         format!(
-            "Your answer has no readable entry for the nodes {}. Reply again with only the JSON object \
-{{\"beliefs\": [...]}}, with one entry for each of those nodes, and nothing else.",
+            "Your answer has no readable entry for the {noun} {}. Reply again with only the JSON object \
+{{\"{list}\": [...]}}, with one entry for each of those {noun}, and nothing else.",
             ids.join(", ")
         ),
     )
 }
 
-/// The verification prompt for one candidate object.
-pub fn verification(goal: &Goal, candidate: &CandidateContext) -> Vec<Message> {
-    let mut t = String::new();
-    let _ = writeln!(t, "Goal: find {}.", goal.describe());
+/// The lines about one candidate: its class and each view's score and caption.
+fn candidate_lines(t: &mut String, candidate: &CandidateContext) {
     let _ = writeln!(
         t,
         "Candidate: object {} of class \"{}\", seen in {} view(s):",
@@ -180,6 +190,63 @@ pub fn verification(goal: &Goal, candidate: &CandidateContext) -> Vec<Message> {
             v.caption
         );
     }
+}
+
+/// The verification prompt for several candidates at once, answered with one verdict
+/// each. The views' pictures follow in the order listed, and the text says whose each
+/// one is.
+pub fn verifications(goal: &Goal, candidates: &[CandidateContext]) -> Vec<Message> {
+    let mut t = String::new();
+    let _ = writeln!(t, "Goal: find {}.", goal.describe());
+    let _ = writeln!(
+        t,
+        "Below are {} candidate objects. Judge each one on its own views.",
+        candidates.len()
+    );
+    let pictured: Vec<String> = candidates
+        .iter()
+        .flat_map(|c| {
+            c.views
+                .iter()
+                .enumerate()
+                .filter(|(_, v)| v.image_png.is_some())
+                .map(|(k, _)| format!("object {} view {}", c.object_id, k + 1))
+        })
+        .collect();
+    if !pictured.is_empty() {
+        let _ = writeln!(
+            t,
+            "The images are these views, in this order: {}.",
+            pictured.join(", ")
+        );
+    }
+    for c in candidates {
+        let _ = writeln!(t);
+        candidate_lines(&mut t, c);
+    }
+    let _ = writeln!(t);
+    let ids: Vec<String> = candidates.iter().map(|c| c.object_id.to_string()).collect();
+    let _ = write!(
+        t,
+        "Think step by step: compare each candidate's class, attributes and surroundings with the goal. \
+Then end your answer with one JSON object on its own line, with exactly one entry for each of the objects {}:\n\
+{{\"verdicts\": [{{\"object\": <object id>, \"is_target\": <true or false>, \"confidence\": <number from 0 to 1>}}, ...]}}",
+        ids.join(", ")
+    );
+    conversation(
+        t,
+        candidates
+            .iter()
+            .flat_map(|c| c.views.iter().filter_map(|v| v.image_png.as_ref())),
+        goal,
+    )
+}
+
+/// The verification prompt for one candidate object.
+pub fn verification(goal: &Goal, candidate: &CandidateContext) -> Vec<Message> {
+    let mut t = String::new();
+    let _ = writeln!(t, "Goal: find {}.", goal.describe());
+    candidate_lines(&mut t, candidate);
     let _ = write!(
         t,
         "Think step by step: compare the candidate's class, attributes and surroundings with the goal. \

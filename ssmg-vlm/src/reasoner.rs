@@ -81,9 +81,21 @@ pub trait Reasoner {
         nodes.iter().map(|n| self.node_belief(goal, n)).collect()
     }
 
-    /// How many nodes one [`Reasoner::node_beliefs`] question may carry: callers send
-    /// batches of at most this size and count each batch as one question. 1 (the
-    /// provided value) means one question per node.
+    /// Verdicts on several candidates, in order. The provided method asks about one
+    /// at a time; a reasoner that can judge several in one question overrides it and
+    /// [`Reasoner::batch_limit`].
+    fn verify_many(
+        &mut self,
+        goal: &Goal,
+        candidates: &[CandidateContext],
+    ) -> Vec<Result<Verification, VlmError>> {
+        candidates.iter().map(|c| self.verify(goal, c)).collect()
+    }
+
+    /// How many nodes one [`Reasoner::node_beliefs`] question, or candidates one
+    /// [`Reasoner::verify_many`] question, may carry: callers send batches of at most
+    /// this size and count each batch as one question. 1 (the provided value) means one
+    /// question per node or candidate.
     fn batch_limit(&self) -> usize {
         1
     }
@@ -107,6 +119,13 @@ impl<T: Reasoner + ?Sized> Reasoner for &mut T {
     ) -> Vec<Result<Belief, VlmError>> {
         (**self).node_beliefs(goal, nodes)
     }
+    fn verify_many(
+        &mut self,
+        goal: &Goal,
+        candidates: &[CandidateContext],
+    ) -> Vec<Result<Verification, VlmError>> {
+        (**self).verify_many(goal, candidates)
+    }
     fn batch_limit(&self) -> usize {
         (**self).batch_limit()
     }
@@ -129,6 +148,13 @@ impl<T: Reasoner + ?Sized> Reasoner for Box<T> {
         nodes: &[NodeContext],
     ) -> Vec<Result<Belief, VlmError>> {
         (**self).node_beliefs(goal, nodes)
+    }
+    fn verify_many(
+        &mut self,
+        goal: &Goal,
+        candidates: &[CandidateContext],
+    ) -> Vec<Result<Verification, VlmError>> {
+        (**self).verify_many(goal, candidates)
     }
     fn batch_limit(&self) -> usize {
         (**self).batch_limit()
@@ -167,10 +193,11 @@ pub struct ReasonerConfig {
     pub neutral_belief: f64,
     /// The confidence of a fallback verification (its verdict is "not the target").
     pub neutral_confidence: f64,
-    /// Nodes scored by one question ([`Reasoner::node_beliefs`] with
-    /// [`prompt::node_beliefs`]); 1 asks one question per node with
-    /// [`prompt::node_belief`].
-    pub batch_nodes: usize,
+    /// Nodes scored, or candidates judged, by one question
+    /// ([`Reasoner::node_beliefs`] with [`prompt::node_beliefs`],
+    /// [`Reasoner::verify_many`] with [`prompt::verifications`]); 1 asks one question
+    /// per node or candidate with the single prompts.
+    pub batch_size: usize,
 }
 
 impl Default for ReasonerConfig {
@@ -180,7 +207,7 @@ impl Default for ReasonerConfig {
             parse_retries: 2,
             neutral_belief: 5.0,
             neutral_confidence: 0.5,
-            batch_nodes: 1,
+            batch_size: 1,
         }
     }
 }
@@ -238,7 +265,7 @@ impl<C: ChatModel> VlmReasoner<C> {
                 (0.0..=1.0).contains(&config.neutral_confidence),
                 "0 to 1",
             ),
-            ("batch_nodes", config.batch_nodes > 0, "at least 1"),
+            ("batch_size", config.batch_size > 0, "at least 1"),
         ];
         if let Some((field, _, rule)) = rules.into_iter().find(|r| !r.1) {
             return Err(VlmError::Config(format!(
@@ -315,15 +342,19 @@ impl<C: ChatModel> VlmReasoner<C> {
         Ok(None)
     }
 
-    /// Scores `nodes` (distinct ids) with one batch prompt; nodes the answer leaves
-    /// out, or answers unreadably, are asked for again in the same conversation, and
-    /// those still missing after the retries get the neutral fallback.
-    fn ask_batch(&mut self, goal: &Goal, nodes: &[&NodeContext]) -> Result<Vec<Belief>, VlmError> {
-        let asked: Vec<(u64, Vec<u64>)> =
-            nodes.iter().map(|n| (n.node_id, n.object_ids())).collect();
-        let owned: Vec<NodeContext> = nodes.iter().map(|&n| n.clone()).collect();
-        let mut messages = prompt::node_beliefs(goal, &owned);
-        let mut got: HashMap<u64, crate::parse::ParsedBelief> = HashMap::new();
+    /// Asks one batch question about the items `asked` (distinct ids, each with the
+    /// ids it may cite); the items the answer leaves out, or answers unreadably, are
+    /// asked for again in the same conversation with `correction`, up to the parse
+    /// retries. What was read, by id.
+    fn ask_each<T>(
+        &mut self,
+        messages: Vec<Message>,
+        asked: &[(u64, Vec<u64>)],
+        read: impl Fn(&str, &[(u64, Vec<u64>)]) -> Result<Vec<(u64, T)>, crate::ParseError>,
+        correction: impl Fn(&[u64]) -> Message,
+    ) -> Result<HashMap<u64, T>, VlmError> {
+        let mut messages = messages;
+        let mut got: HashMap<u64, T> = HashMap::new();
         for round in 0..=self.config.parse_retries {
             let missing: Vec<(u64, Vec<u64>)> = asked
                 .iter()
@@ -331,8 +362,8 @@ impl<C: ChatModel> VlmReasoner<C> {
                 .cloned()
                 .collect();
             let text = self.complete(&messages)?;
-            if let Ok(read) = parse::parse_beliefs(&text, &missing) {
-                got.extend(read);
+            if let Ok(entries) = read(&text, &missing) {
+                got.extend(entries);
             }
             let still: Vec<u64> = missing
                 .iter()
@@ -348,13 +379,91 @@ impl<C: ChatModel> VlmReasoner<C> {
                     role: Role::Assistant,
                     parts: vec![Part::Text(text)],
                 });
-                messages.push(prompt::batch_correction(&still));
+                messages.push(correction(&still));
             }
         }
+        Ok(got)
+    }
+
+    /// Scores `nodes` (distinct ids) with one batch prompt; those still missing after
+    /// the retries get the neutral fallback.
+    fn ask_batch(&mut self, goal: &Goal, nodes: &[&NodeContext]) -> Result<Vec<Belief>, VlmError> {
+        let asked: Vec<(u64, Vec<u64>)> =
+            nodes.iter().map(|n| (n.node_id, n.object_ids())).collect();
+        let owned: Vec<NodeContext> = nodes.iter().map(|&n| n.clone()).collect();
+        let mut got = self.ask_each(
+            prompt::node_beliefs(goal, &owned),
+            &asked,
+            parse::parse_beliefs,
+            prompt::batch_correction,
+        )?;
         Ok(asked
             .iter()
             .map(|(id, _)| self.belief_of(got.remove(id)))
             .collect())
+    }
+
+    /// Judges `candidates` (distinct ids) with one batch prompt; those still missing
+    /// after the retries get the fallback verdict.
+    fn verify_batch(
+        &mut self,
+        goal: &Goal,
+        candidates: &[&CandidateContext],
+    ) -> Result<Vec<Verification>, VlmError> {
+        let asked: Vec<(u64, Vec<u64>)> = candidates
+            .iter()
+            .map(|c| (c.object_id, Vec::new()))
+            .collect();
+        let owned: Vec<CandidateContext> = candidates.iter().map(|&c| c.clone()).collect();
+        let mut got = self.ask_each(
+            prompt::verifications(goal, &owned),
+            &asked,
+            |answer, missing| {
+                let ids: Vec<u64> = missing.iter().map(|(id, _)| *id).collect();
+                parse::parse_verifications(answer, &ids)
+            },
+            prompt::verdicts_correction,
+        )?;
+        Ok(asked
+            .iter()
+            .map(|(id, _)| self.verdict_of(got.remove(id)))
+            .collect())
+    }
+
+    /// A verdict from a readable answer, or the fallback "not the target" (counted).
+    fn verdict_of(&mut self, parsed: Option<crate::parse::ParsedVerification>) -> Verification {
+        let Some(p) = parsed else {
+            self.ledger.fallbacks += 1;
+            return Verification {
+                is_target: false,
+                confidence: self.config.neutral_confidence,
+                source: Source::Fallback,
+            };
+        };
+        self.ledger.clamped += u64::from(p.clamped);
+        Verification {
+            is_target: p.is_target,
+            confidence: p.confidence,
+            source: Source::Model,
+        }
+    }
+
+    /// `ids` split into batches of at most the batch size, each of distinct ids (so
+    /// that an answer is unambiguous), in order.
+    fn batches(&self, ids: impl Iterator<Item = (usize, u64)>) -> Vec<Vec<usize>> {
+        let mut batches: Vec<Vec<(usize, u64)>> = Vec::new();
+        for (i, id) in ids {
+            match batches.last_mut() {
+                Some(b) if b.len() < self.config.batch_size && b.iter().all(|(_, k)| *k != id) => {
+                    b.push((i, id));
+                }
+                _ => batches.push(vec![(i, id)]),
+            }
+        }
+        batches
+            .into_iter()
+            .map(|b| b.into_iter().map(|(i, _)| i).collect())
+            .collect()
     }
 
     /// A belief from a readable answer, or the neutral fallback (counted).
@@ -417,23 +526,14 @@ impl<C: ChatModel> Reasoner for VlmReasoner<C> {
         nodes: &[NodeContext],
     ) -> Vec<Result<Belief, VlmError>> {
         let mut out: Vec<Option<Result<Belief, VlmError>>> = vec![None; nodes.len()];
-        let mut batches: Vec<Vec<usize>> = Vec::new();
+        let mut todo: Vec<(usize, u64)> = Vec::new();
         for (i, node) in nodes.iter().enumerate() {
-            if let Some(b) = self.cached(goal, node) {
-                out[i] = Some(Ok(b));
-                continue;
-            }
-            // A batch holds distinct node ids, so that its answer is unambiguous.
-            match batches.last_mut() {
-                Some(b)
-                    if b.len() < self.config.batch_nodes
-                        && b.iter().all(|&k| nodes[k].node_id != node.node_id) =>
-                {
-                    b.push(i);
-                }
-                _ => batches.push(vec![i]),
+            match self.cached(goal, node) {
+                Some(b) => out[i] = Some(Ok(b)),
+                None => todo.push((i, node.node_id)),
             }
         }
+        let batches = self.batches(todo.into_iter());
         for batch in batches {
             if let [i] = batch[..] {
                 out[i] = Some(self.node_belief(goal, &nodes[i]));
@@ -460,7 +560,7 @@ impl<C: ChatModel> Reasoner for VlmReasoner<C> {
     }
 
     fn batch_limit(&self) -> usize {
-        self.config.batch_nodes
+        self.config.batch_size
     }
 
     fn verify(
@@ -472,19 +572,38 @@ impl<C: ChatModel> Reasoner for VlmReasoner<C> {
             prompt::verification(goal, candidate),
             parse::parse_verification,
         )?;
-        let Some(p) = parsed else {
-            self.ledger.fallbacks += 1;
-            return Ok(Verification {
-                is_target: false,
-                confidence: self.config.neutral_confidence,
-                source: Source::Fallback,
-            });
-        };
-        self.ledger.clamped += u64::from(p.clamped);
-        Ok(Verification {
-            is_target: p.is_target,
-            confidence: p.confidence,
-            source: Source::Model,
-        })
+        Ok(self.verdict_of(parsed))
+    }
+
+    fn verify_many(
+        &mut self,
+        goal: &Goal,
+        candidates: &[CandidateContext],
+    ) -> Vec<Result<Verification, VlmError>> {
+        let mut out: Vec<Option<Result<Verification, VlmError>>> = vec![None; candidates.len()];
+        for batch in self.batches(candidates.iter().map(|c| c.object_id).enumerate()) {
+            if let [i] = batch[..] {
+                out[i] = Some(self.verify(goal, &candidates[i]));
+                continue;
+            }
+            let members: Vec<&CandidateContext> = batch.iter().map(|&i| &candidates[i]).collect();
+            match self.verify_batch(goal, &members) {
+                Ok(verdicts) => {
+                    for (&i, v) in batch.iter().zip(verdicts) {
+                        out[i] = Some(Ok(v));
+                    }
+                }
+                Err(e) => {
+                    for &i in &batch {
+                        out[i] = Some(Err(e.clone()));
+                    }
+                }
+            }
+        }
+        out.into_iter()
+            .map(|v| {
+                v.unwrap_or_else(|| Err(VlmError::Protocol("no answer for this candidate".into())))
+            })
+            .collect()
     }
 }

@@ -14,7 +14,8 @@ use proptest::prelude::*;
 use ssmg_vlm::{
     Belief, CandidateContext, CandidateView, ChatModel, ChatRequest, EndpointEvidence, Goal,
     Message, NodeContext, NodeKind, ObjectEntry, OpenAiClient, OpenAiConfig, Reasoner,
-    ReasonerConfig, Role, Source, VlmError, VlmReasoner, parse, prompt, testing::ScriptedModel,
+    ReasonerConfig, Role, Source, Verification, VlmError, VlmReasoner, parse, prompt,
+    testing::ScriptedModel,
 };
 
 /// What the scripted server does with one request.
@@ -522,6 +523,20 @@ fn prompt_snapshots() {
         &prompt::node_beliefs(&goal(), &[pictured, junction, room(8, "garage", "car")]),
     );
     snapshot("batch_correction", &[prompt::batch_correction(&[2, 8])]);
+    let plain = CandidateContext {
+        object_id: 5,
+        class: "towel".into(),
+        views: vec![CandidateView {
+            caption: "a white towel on the floor".into(),
+            image_png: Some(vec![4; 4]),
+            score: 0.7,
+        }],
+    };
+    snapshot(
+        "batch_verification",
+        &prompt::verifications(&goal(), &[cand.clone(), plain]),
+    );
+    snapshot("verdicts_correction", &[prompt::verdicts_correction(&[5])]);
     assert_eq!(prompt::correction("x").role, Role::User);
 }
 
@@ -620,10 +635,10 @@ fn room(node_id: u64, class: &str, caption: &str) -> NodeContext {
     }
 }
 
-fn batched(replies: Vec<&str>, batch_nodes: usize) -> VlmReasoner<ScriptedModel> {
+fn batched(replies: Vec<&str>, batch_size: usize) -> VlmReasoner<ScriptedModel> {
     let model = ScriptedModel::new(replies.into_iter().map(|r| Ok(r.to_owned())));
     let config = ReasonerConfig {
-        batch_nodes,
+        batch_size,
         ..ReasonerConfig::default()
     };
     VlmReasoner::new(model, config).unwrap()
@@ -752,7 +767,7 @@ fn a_failed_batch_fails_each_of_its_nodes_and_batches_respect_the_limit() {
         VlmReasoner::new(
             ScriptedModel::default(),
             ReasonerConfig {
-                batch_nodes: 0,
+                batch_size: 0,
                 ..ReasonerConfig::default()
             }
         )
@@ -814,4 +829,100 @@ proptest! {
             prop_assert!(first.is_some_and(|f| (f - b.belief).abs() < 1e-9));
         }
     }
+}
+
+/// A candidate towel with one captioned view.
+fn towel(object_id: u64, caption: &str) -> CandidateContext {
+    CandidateContext {
+        object_id,
+        class: "towel".into(),
+        views: vec![CandidateView {
+            caption: caption.into(),
+            image_png: None,
+            score: 0.8,
+        }],
+    }
+}
+
+#[test]
+fn a_batch_verification_is_one_question_repaired_then_fallen_back() {
+    let cands = [
+        towel(1, "a blue towel"),
+        towel(2, "a red towel"),
+        towel(3, "a rag"),
+    ];
+    // Candidate 3 is left out twice, and 2's first entry is unreadable.
+    let mut r = batched(
+        vec![
+            r#"{"verdicts": [{"object": 1, "is_target": true, "confidence": 0.9}, {"object": 2, "is_target": "perhaps"}]}"#,
+            r#"{"verdicts": [{"object": 2, "is_target": false, "confidence": 1.5}]}"#,
+            "No idea.",
+        ],
+        8,
+    );
+    let got: Vec<Verification> = r
+        .verify_many(&goal(), &cands)
+        .into_iter()
+        .map(Result::unwrap)
+        .collect();
+    let seen: Vec<(bool, Source)> = got.iter().map(|v| (v.is_target, v.source)).collect();
+    assert_eq!(
+        seen,
+        [
+            (true, Source::Model),
+            (false, Source::Model),
+            (false, Source::Fallback)
+        ]
+    );
+    assert!((got[1].confidence - 1.0).abs() < 1e-12, "clamped");
+    let l = r.ledger();
+    assert_eq!(
+        (l.calls, l.parse_retries, l.fallbacks, l.clamped),
+        (3, 2, 1, 1)
+    );
+    let first = prompt::render(&r.model().requests[0].messages);
+    assert!(first.contains("each of the objects 1, 2, 3"), "{first}");
+    let second = prompt::render(&r.model().requests[1].messages);
+    assert!(
+        second.contains("no readable entry for the objects 2, 3."),
+        "{second}"
+    );
+    // A batch of one is the single prompt.
+    let mut one = batched(vec![r#"{"is_target": true, "confidence": 0.8}"#], 8);
+    assert!(
+        one.verify_many(&goal(), &cands[..1])[0]
+            .as_ref()
+            .unwrap()
+            .is_target
+    );
+    assert!(prompt::render(&one.model().requests[0].messages).contains("\"is_target\": <true"));
+    // Without a batch size the provided method asks one by one.
+    let mut single = batched(
+        vec![
+            r#"{"is_target": true, "confidence": 0.8}"#,
+            r#"{"is_target": false, "confidence": 0.8}"#,
+        ],
+        1,
+    );
+    let v = single.verify_many(&goal(), &cands[..2]);
+    assert_eq!((v.len(), single.ledger().calls), (2, 2));
+}
+
+#[test]
+fn the_verdict_parser_keeps_only_what_was_asked_and_readable() {
+    let got = parse::parse_verifications(
+        r#"{"verdicts": [{"object": 7, "is_target": "yes", "confidence": "0.6"}, {"object": 9, "is_target": true, "confidence": 1}, {"object": 7, "is_target": false, "confidence": 1}]}"#,
+        &[7, 8],
+    )
+    .unwrap();
+    assert_eq!(got.len(), 1);
+    assert!(got[0].0 == 7 && got[0].1.is_target && (got[0].1.confidence - 0.6).abs() < 1e-12);
+    assert!(parse::parse_verifications("{\"verdicts\": {}}", &[7]).is_err());
+    assert_eq!(
+        parse::parse_verifications("{}", &[7]),
+        Err(ssmg_vlm::ParseError::Field {
+            field: "verdicts",
+            expected: "a list of entries"
+        })
+    );
 }

@@ -4,7 +4,7 @@
 //! stages: a new same-category detection is verified as it appears.
 
 use ssmg_map::{ObjectId, ObjectInstance};
-use ssmg_vlm::{CandidateContext, CandidateView, Goal, Source, VlmError};
+use ssmg_vlm::{CandidateContext, CandidateView, Goal, Source, Verification, VlmError};
 
 use super::{
     Decision, NavEvent, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason,
@@ -44,7 +44,7 @@ impl Navigator {
     }
 
     /// Verifies unjudged (or changed) same-category objects, best view first, at most
-    /// `limit` questions; the first verified one.
+    /// `limit` of them, in batches of the reasoner's size; the first verified one.
     pub(super) fn verify_candidates(&mut self, goal: &NavGoal, limit: usize) -> Option<ObjectId> {
         let mut cands: Vec<&ObjectInstance> = self
             .memory
@@ -70,53 +70,73 @@ impl Navigator {
             .collect();
         let skip_verification =
             matches!(goal.goal, Goal::Object { .. }) && !self.config.verify_object_goals;
-        for (id, views, ctx) in cands {
-            if skip_verification {
-                return Some(id);
-            }
+        if skip_verification {
+            return cands.first().map(|(id, _, _)| *id);
+        }
+        let size = self.models.reasoner.batch_limit().max(1);
+        for batch in cands.chunks(size) {
             // With the budget spent, the detector's category is the verdict, as
             // without a reasoning model.
-            let answer = if self.may_ask() {
-                self.models.reasoner.verify(&goal.goal, &ctx)
-            } else {
-                Err(VlmError::NoModel)
-            };
-            self.sub.asked.verifications += u32::from(
-                matches!(&answer, Ok(v) if v.source != Source::Cache)
-                    || matches!(&answer, Err(e) if *e != VlmError::NoModel),
-            );
-            match answer {
-                Ok(v) => {
-                    let verdict = v.is_target && v.confidence >= self.config.min_verify_confidence;
-                    self.events.push(NavEvent::Verification {
-                        step: self.sub.steps,
-                        object: id,
-                        is_target: v.is_target,
-                        confidence: v.confidence,
-                    });
-                    self.sub.judged.insert(id, Judgement { views, errors: 0 });
-                    if verdict {
-                        return Some(id);
+            if !self.may_ask() {
+                return batch.first().map(|(id, _, _)| *id);
+            }
+            let contexts: Vec<CandidateContext> = batch.iter().map(|(_, _, c)| c.clone()).collect();
+            let answers = self.models.reasoner.verify_many(&goal.goal, &contexts);
+            self.sub.asked.verifications += u32::from(answers.iter().any(|a| match a {
+                Ok(v) => v.source != Source::Cache,
+                Err(e) => *e != VlmError::NoModel,
+            }));
+            // The first positive verdict wins. A later positive one is not kept as
+            // judged: were the winner given up, it is asked about again, as it would
+            // have been one question at a time.
+            let mut verified = None;
+            for (&(id, views, _), answer) in batch.iter().zip(answers) {
+                if self.judge(id, views, answer) {
+                    if verified.is_none() {
+                        verified = Some(id);
+                    } else {
+                        self.sub.judged.remove(&id);
                     }
                 }
-                // Without a reasoning model the detector's category is the verdict.
-                Err(VlmError::NoModel) => return Some(id),
-                Err(e) => {
-                    let errors = self.sub.judged.get(&id).map_or(0, |j| j.errors) + 1;
-                    self.sub.judged.insert(id, Judgement { views: 0, errors });
-                    self.recovery(
-                        RecoveryKind::ReasonerFailed,
-                        Some(Target::Object(id)),
-                        RecoveryDetail::VerificationFailed {
-                            errors,
-                            limit: MAX_VERIFY_ERRORS,
-                            error: e.to_string(),
-                        },
-                    );
-                }
+            }
+            if verified.is_some() {
+                return verified;
             }
         }
         None
+    }
+
+    /// Keeps the reasoner's verdict on candidate `id` (its views digest `views`);
+    /// whether it is the target. Without a reasoning model the detector's category is
+    /// the verdict; a failure counts toward giving the candidate up.
+    fn judge(&mut self, id: ObjectId, views: u64, answer: Result<Verification, VlmError>) -> bool {
+        match answer {
+            Ok(v) => {
+                self.events.push(NavEvent::Verification {
+                    step: self.sub.steps,
+                    object: id,
+                    is_target: v.is_target,
+                    confidence: v.confidence,
+                });
+                self.sub.judged.insert(id, Judgement { views, errors: 0 });
+                v.is_target && v.confidence >= self.config.min_verify_confidence
+            }
+            Err(VlmError::NoModel) => true,
+            Err(e) => {
+                let errors = self.sub.judged.get(&id).map_or(0, |j| j.errors) + 1;
+                self.sub.judged.insert(id, Judgement { views: 0, errors });
+                self.recovery(
+                    RecoveryKind::ReasonerFailed,
+                    Some(Target::Object(id)),
+                    RecoveryDetail::VerificationFailed {
+                        errors,
+                        limit: MAX_VERIFY_ERRORS,
+                        error: e.to_string(),
+                    },
+                );
+                false
+            }
+        }
     }
 }
 

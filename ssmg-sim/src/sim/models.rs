@@ -391,10 +391,10 @@ pub struct SimReasoner {
     pub seed: u64,
     /// Quality.
     pub quality: ReasonerQuality,
-    /// Nodes one belief question may carry ([`Reasoner::batch_limit`]). A batch is
-    /// answered node by node, exactly as single questions are: the simulation does
-    /// not model what a long prompt costs a real model in accuracy.
-    pub batch_nodes: usize,
+    /// Nodes or candidates one question may carry ([`Reasoner::batch_limit`]). A
+    /// batch is answered item by item, exactly as single questions are: the simulation
+    /// does not model what a long prompt costs a real model in accuracy.
+    pub batch_size: usize,
 }
 
 impl SimReasoner {
@@ -403,7 +403,7 @@ impl SimReasoner {
         Self {
             seed,
             quality,
-            batch_nodes: 1,
+            batch_size: 1,
         }
     }
 }
@@ -512,7 +512,7 @@ impl SimReasoner {
 
 impl Reasoner for SimReasoner {
     fn batch_limit(&self) -> usize {
-        self.batch_nodes.max(1)
+        self.batch_size.max(1)
     }
 
     fn node_belief(&mut self, goal: &Goal, node: &NodeContext) -> Result<Belief, VlmError> {

@@ -100,7 +100,7 @@ pub struct VlmArgs {
 /// How the navigator asks its reasoner (`demo`, `eval` and `ros2`).
 #[derive(Debug, Clone, Copy, Args)]
 pub struct AskArgs {
-    /// Nodes scored by one belief question (1 to 64; 1 asks about one node at a time).
+    /// Nodes scored, or candidates judged, by one question (1 to 64; 1 asks about one at a time).
     #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
     pub vlm_batch: u64,
     /// Reasoner questions per subtask (0 to 100000); when they are spent, node beliefs
@@ -124,14 +124,14 @@ impl AskArgs {
     }
 
     /// Nodes per belief question.
-    pub fn batch_nodes(&self) -> usize {
+    pub fn batch_size(&self) -> usize {
         usize::try_from(self.vlm_batch).unwrap_or(1)
     }
 
     /// All of them, for a simulated run.
     pub fn settings(&self) -> VlmSettings {
         VlmSettings {
-            batch_nodes: self.batch_nodes(),
+            batch_size: self.batch_size(),
             budget: self.vlm_budget,
             reuse_beliefs: !self.no_vlm_reuse,
         }
@@ -201,7 +201,7 @@ pub fn vlm_reasoner(
     Ok(Box::new(VlmReasoner::new(
         client,
         ReasonerConfig {
-            batch_nodes: ask.batch_nodes(),
+            batch_size: ask.batch_size(),
             ..ReasonerConfig::default()
         },
     )?))

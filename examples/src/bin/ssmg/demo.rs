@@ -24,7 +24,7 @@ use ssmg_vlm::Reasoner;
 fn reasoner(o: &DemoArgs) -> Result<Box<dyn Reasoner + Send>> {
     Ok(match o.vlm.openai()? {
         None => Box::new(SimReasoner {
-            batch_nodes: o.vlm.ask.batch_nodes(),
+            batch_size: o.vlm.ask.batch_size(),
             ..SimReasoner::new(o.seed, ReasonerQuality::STRONG)
         }),
         Some(config) => {
