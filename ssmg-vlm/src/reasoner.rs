@@ -534,29 +534,21 @@ impl<C: ChatModel> Reasoner for VlmReasoner<C> {
             }
         }
         let batches = self.batches(todo.into_iter());
-        for batch in batches {
-            if let [i] = batch[..] {
-                out[i] = Some(self.node_belief(goal, &nodes[i]));
-                continue;
-            }
-            let members: Vec<&NodeContext> = batch.iter().map(|&i| &nodes[i]).collect();
-            match self.ask_batch(goal, &members) {
-                Ok(beliefs) => {
-                    for (&i, b) in batch.iter().zip(beliefs) {
-                        self.remember(goal, &nodes[i], &b);
-                        out[i] = Some(Ok(b));
-                    }
+        in_batches(
+            self,
+            &mut out,
+            batches,
+            |r, i| r.node_belief(goal, &nodes[i]),
+            |r, batch| {
+                let members: Vec<&NodeContext> = batch.iter().map(|&i| &nodes[i]).collect();
+                let beliefs = r.ask_batch(goal, &members)?;
+                for (&i, b) in batch.iter().zip(&beliefs) {
+                    r.remember(goal, &nodes[i], b);
                 }
-                Err(e) => {
-                    for &i in &batch {
-                        out[i] = Some(Err(e.clone()));
-                    }
-                }
-            }
-        }
-        out.into_iter()
-            .map(|b| b.unwrap_or_else(|| Err(VlmError::Protocol("no answer for this node".into()))))
-            .collect()
+                Ok(beliefs)
+            },
+        );
+        filled(out, "node")
     }
 
     fn batch_limit(&self) -> usize {
@@ -581,29 +573,55 @@ impl<C: ChatModel> Reasoner for VlmReasoner<C> {
         candidates: &[CandidateContext],
     ) -> Vec<Result<Verification, VlmError>> {
         let mut out: Vec<Option<Result<Verification, VlmError>>> = vec![None; candidates.len()];
-        for batch in self.batches(candidates.iter().map(|c| c.object_id).enumerate()) {
-            if let [i] = batch[..] {
-                out[i] = Some(self.verify(goal, &candidates[i]));
-                continue;
-            }
-            let members: Vec<&CandidateContext> = batch.iter().map(|&i| &candidates[i]).collect();
-            match self.verify_batch(goal, &members) {
-                Ok(verdicts) => {
-                    for (&i, v) in batch.iter().zip(verdicts) {
-                        out[i] = Some(Ok(v));
-                    }
+        let batches = self.batches(candidates.iter().map(|c| c.object_id).enumerate());
+        in_batches(
+            self,
+            &mut out,
+            batches,
+            |r, i| r.verify(goal, &candidates[i]),
+            |r, batch| {
+                let members: Vec<&CandidateContext> =
+                    batch.iter().map(|&i| &candidates[i]).collect();
+                r.verify_batch(goal, &members)
+            },
+        );
+        filled(out, "candidate")
+    }
+}
+
+/// Answers each batch of indices into `out`: a batch of one by `single`, a larger one
+/// at once by `batch` (whose failure fails each of its items).
+fn in_batches<R, T>(
+    reasoner: &mut R,
+    out: &mut [Option<Result<T, VlmError>>],
+    batches: Vec<Vec<usize>>,
+    single: impl Fn(&mut R, usize) -> Result<T, VlmError>,
+    batch: impl Fn(&mut R, &[usize]) -> Result<Vec<T>, VlmError>,
+) {
+    for members in batches {
+        if let [i] = members[..] {
+            out[i] = Some(single(reasoner, i));
+            continue;
+        }
+        match batch(reasoner, &members) {
+            Ok(answers) => {
+                for (&i, a) in members.iter().zip(answers) {
+                    out[i] = Some(Ok(a));
                 }
-                Err(e) => {
-                    for &i in &batch {
-                        out[i] = Some(Err(e.clone()));
-                    }
+            }
+            Err(e) => {
+                for &i in &members {
+                    out[i] = Some(Err(e.clone()));
                 }
             }
         }
-        out.into_iter()
-            .map(|v| {
-                v.unwrap_or_else(|| Err(VlmError::Protocol("no answer for this candidate".into())))
-            })
-            .collect()
     }
+}
+
+/// Every slot's answer; a slot no batch filled (not reached: each index is in one
+/// batch) is a protocol error rather than a panic.
+fn filled<T>(out: Vec<Option<Result<T, VlmError>>>, item: &str) -> Vec<Result<T, VlmError>> {
+    out.into_iter()
+        .map(|a| a.unwrap_or_else(|| Err(VlmError::Protocol(format!("no answer for this {item}")))))
+        .collect()
 }
