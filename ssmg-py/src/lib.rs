@@ -41,14 +41,16 @@ use pyo3::prelude::*;
 
 /// The OpenAI-compatible reasoner (vLLM, llama.cpp, Ollama, hosted endpoints), as a
 /// native model for `ssmg.Navigator(reasoner=...)`. The key is read from the
-/// environment variable named `api_key_env`, never passed in.
+/// environment variable named `api_key_env`, never passed in. `batch_size` nodes or
+/// candidates share one question (1: one each).
 #[pyfunction]
-#[pyo3(signature = (base_url, model, *, api_key_env=None, timeout_s=60.0))]
+#[pyo3(signature = (base_url, model, *, api_key_env=None, timeout_s=60.0, batch_size=1))]
 fn vlm_reasoner(
     base_url: String,
     model: String,
     api_key_env: Option<String>,
     timeout_s: f64,
+    batch_size: usize,
 ) -> PyResult<models::NativeModel> {
     use pyo3::exceptions::PyValueError;
     if !(timeout_s.is_finite() && timeout_s > 0.0 && timeout_s <= 3600.0) {
@@ -65,8 +67,14 @@ fn vlm_reasoner(
     };
     let client =
         ssmg_vlm::OpenAiClient::new(config).map_err(|e| PyValueError::new_err(e.to_string()))?;
-    let reasoner = ssmg_vlm::VlmReasoner::new(client, ssmg_vlm::ReasonerConfig::default())
-        .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let reasoner = ssmg_vlm::VlmReasoner::new(
+        client,
+        ssmg_vlm::ReasonerConfig {
+            batch_size,
+            ..ssmg_vlm::ReasonerConfig::default()
+        },
+    )
+    .map_err(|e| PyValueError::new_err(e.to_string()))?;
     Ok(models::NativeModel::new(models::Native::Reasoner(
         Box::new(reasoner),
     )))

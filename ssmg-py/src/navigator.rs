@@ -332,6 +332,9 @@ pub fn settings(config: Option<&Bound<'_, PyDict>>, variant: &str) -> PyResult<S
             "verify_object_goals" => c.verify_object_goals = b()?,
             "min_verify_confidence" => c.min_verify_confidence = f()?,
             "node_pictures" => c.node_pictures = b()?,
+            // None (no limit) is the key left out.
+            "vlm_budget" => c.vlm_budget = Some(u()?),
+            "reuse_beliefs" => c.reuse_beliefs = b()?,
             "hfov_deg" => s.hfov_deg = f()?,
             "resolution_m" => s.resolution_m = f()?,
             "control" => {

@@ -59,6 +59,11 @@ def test_config_keys_and_variants_are_checked():
         ssmg.Navigator(reasoner=ssmg.vlm_reasoner("http://127.0.0.1:9/v1", "m"), chat_model=object())
     with pytest.raises(RuntimeError, match="no goal"):
         ssmg.Navigator().step(*frame())
+    with pytest.raises(ValueError, match="batch_size must be at least 1"):
+        ssmg.vlm_reasoner("http://127.0.0.1:9/v1", "m", batch_size=0)
+    with pytest.raises(TypeError, match=r"config\[\"vlm_budget\"\] must be a non-negative integer"):
+        ssmg.Navigator({"vlm_budget": -1})
+    ssmg.Navigator({"vlm_budget": 0, "reuse_beliefs": False})
 
 
 def test_goals_of_the_three_kinds():
