@@ -112,18 +112,19 @@ pub fn node_beliefs(goal: &Goal, nodes: &[NodeContext]) -> Vec<Message> {
         .filter(|n| n.bev_png.is_some())
         .map(|n| n.node_id)
         .collect();
-    if !pictured.is_empty() {
-        let list: Vec<String> = pictured.iter().map(u64::to_string).collect();
-        if let [one] = list.as_slice() {
+    match pictured.as_slice() {
+        [] => {}
+        [one] => {
             let _ = writeln!(
                 t,
                 "The image is a bird's-eye map around node {one}; the numbers on it are object ids."
             );
-        } else {
+        }
+        many => {
             let _ = writeln!(
                 t,
                 "The images are bird's-eye maps around nodes {}, in that order; the numbers on them are object ids.",
-                list.join(", ")
+                id_list(many.iter().copied())
             );
         }
     }
@@ -138,13 +139,12 @@ pub fn node_beliefs(goal: &Goal, nodes: &[NodeContext]) -> Vec<Message> {
         "Think step by step about each place: what kind of area it is, whether the goal is usually found in such an area, \
 and whether any listed object is the goal or usually near it."
     );
-    let ids: Vec<String> = nodes.iter().map(|n| n.node_id.to_string()).collect();
     let _ = write!(
         t,
         "Then end your answer with one JSON object on its own line, with exactly one entry for each of the nodes {}:\n\
 {{\"beliefs\": [{{\"node\": <node id>, \"belief\": <number from 0 (certainly not here) to 10 (certainly here)>, \
 \"reason\": \"<one sentence>\", \"object_ids\": [<ids of that node's listed objects that support the belief>]}}, ...]}}",
-        ids.join(", ")
+        id_list(nodes.iter().map(|n| n.node_id))
     );
     conversation(t, nodes.iter().filter_map(|n| n.bev_png.as_ref()), goal)
 }
@@ -161,15 +161,19 @@ pub fn verdicts_correction(missing: &[u64]) -> Message {
 }
 
 fn missing_entries(noun: &str, list: &str, missing: &[u64]) -> Message {
-    let ids: Vec<String> = missing.iter().map(u64::to_string).collect();
     Message::text(
         Role::User,
         format!(
             "Your answer has no readable entry for the {noun} {}. Reply again with only the JSON object \
 {{\"{list}\": [...]}}, with one entry for each of those {noun}, and nothing else.",
-            ids.join(", ")
+            id_list(missing.iter().copied())
         ),
     )
+}
+
+/// Ids as a prompt lists them: `3, 7, 12`.
+fn id_list(ids: impl Iterator<Item = u64>) -> String {
+    ids.map(|id| id.to_string()).collect::<Vec<_>>().join(", ")
 }
 
 /// The lines about one candidate: its class and each view's score and caption.
@@ -225,13 +229,12 @@ pub fn verifications(goal: &Goal, candidates: &[CandidateContext]) -> Vec<Messag
         candidate_lines(&mut t, c);
     }
     let _ = writeln!(t);
-    let ids: Vec<String> = candidates.iter().map(|c| c.object_id.to_string()).collect();
     let _ = write!(
         t,
         "Think step by step: compare each candidate's class, attributes and surroundings with the goal. \
 Then end your answer with one JSON object on its own line, with exactly one entry for each of the objects {}:\n\
 {{\"verdicts\": [{{\"object\": <object id>, \"is_target\": <true or false>, \"confidence\": <number from 0 to 1>}}, ...]}}",
-        ids.join(", ")
+        id_list(candidates.iter().map(|c| c.object_id))
     );
     conversation(
         t,

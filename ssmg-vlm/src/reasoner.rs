@@ -101,65 +101,43 @@ pub trait Reasoner {
     }
 }
 
-impl<T: Reasoner + ?Sized> Reasoner for &mut T {
-    fn node_belief(&mut self, goal: &Goal, node: &NodeContext) -> Result<Belief, VlmError> {
-        (**self).node_belief(goal, node)
-    }
-    fn verify(
-        &mut self,
-        goal: &Goal,
-        candidate: &CandidateContext,
-    ) -> Result<Verification, VlmError> {
-        (**self).verify(goal, candidate)
-    }
-    fn node_beliefs(
-        &mut self,
-        goal: &Goal,
-        nodes: &[NodeContext],
-    ) -> Vec<Result<Belief, VlmError>> {
-        (**self).node_beliefs(goal, nodes)
-    }
-    fn verify_many(
-        &mut self,
-        goal: &Goal,
-        candidates: &[CandidateContext],
-    ) -> Vec<Result<Verification, VlmError>> {
-        (**self).verify_many(goal, candidates)
-    }
-    fn batch_limit(&self) -> usize {
-        (**self).batch_limit()
-    }
+// `&mut T` and `Box<T>` forward every method, the provided ones too: a batching
+// reasoner behind a box must not fall back to the one-at-a-time defaults.
+macro_rules! forward_reasoner {
+    ($($ty:ty),*) => {$(
+        impl<T: Reasoner + ?Sized> Reasoner for $ty {
+            fn node_belief(&mut self, goal: &Goal, node: &NodeContext) -> Result<Belief, VlmError> {
+                (**self).node_belief(goal, node)
+            }
+            fn verify(
+                &mut self,
+                goal: &Goal,
+                candidate: &CandidateContext,
+            ) -> Result<Verification, VlmError> {
+                (**self).verify(goal, candidate)
+            }
+            fn node_beliefs(
+                &mut self,
+                goal: &Goal,
+                nodes: &[NodeContext],
+            ) -> Vec<Result<Belief, VlmError>> {
+                (**self).node_beliefs(goal, nodes)
+            }
+            fn verify_many(
+                &mut self,
+                goal: &Goal,
+                candidates: &[CandidateContext],
+            ) -> Vec<Result<Verification, VlmError>> {
+                (**self).verify_many(goal, candidates)
+            }
+            fn batch_limit(&self) -> usize {
+                (**self).batch_limit()
+            }
+        }
+    )*};
 }
 
-impl<T: Reasoner + ?Sized> Reasoner for Box<T> {
-    fn node_belief(&mut self, goal: &Goal, node: &NodeContext) -> Result<Belief, VlmError> {
-        (**self).node_belief(goal, node)
-    }
-    fn verify(
-        &mut self,
-        goal: &Goal,
-        candidate: &CandidateContext,
-    ) -> Result<Verification, VlmError> {
-        (**self).verify(goal, candidate)
-    }
-    fn node_beliefs(
-        &mut self,
-        goal: &Goal,
-        nodes: &[NodeContext],
-    ) -> Vec<Result<Belief, VlmError>> {
-        (**self).node_beliefs(goal, nodes)
-    }
-    fn verify_many(
-        &mut self,
-        goal: &Goal,
-        candidates: &[CandidateContext],
-    ) -> Vec<Result<Verification, VlmError>> {
-        (**self).verify_many(goal, candidates)
-    }
-    fn batch_limit(&self) -> usize {
-        (**self).batch_limit()
-    }
-}
+forward_reasoner!(&mut T, Box<T>);
 
 /// The reasoner of a robot that has no reasoning model: every question is answered
 /// with [`VlmError::NoModel`], and the navigator then uses its own fallbacks (value-map
