@@ -53,6 +53,18 @@ impl KeptBeliefs {
     }
 }
 
+/// Whether a batch's answers cost the model a question: not when the reasoner has no
+/// model, nor when it answered the whole batch from its own cache.
+pub(super) fn cost_a_question<T>(
+    answers: &[Result<T, VlmError>],
+    source: impl Fn(&T) -> Source,
+) -> bool {
+    answers.iter().any(|a| match a {
+        Ok(v) => source(v) != Source::Cache,
+        Err(e) => *e != VlmError::NoModel,
+    })
+}
+
 impl Navigator {
     /// Whether one more question fits this subtask's budget. The first refusal is
     /// reported once, as [`RecoveryKind::VlmBudgetSpent`].
@@ -113,12 +125,7 @@ impl Navigator {
             let answers = if self.may_ask() {
                 let contexts: Vec<NodeContext> = batch.iter().map(|(_, c)| c.clone()).collect();
                 let answers = self.models.reasoner.node_beliefs(&goal.goal, &contexts);
-                // A batch the reasoner answered from its own cache cost no question.
-                let asked = answers.iter().any(|a| match a {
-                    Ok(b) => b.source != Source::Cache,
-                    Err(e) => *e != VlmError::NoModel,
-                });
-                self.sub.asked.beliefs += u32::from(asked);
+                self.sub.asked.beliefs += u32::from(cost_a_question(&answers, |b| b.source));
                 answers
             } else {
                 vec![Err(VlmError::NoModel); batch.len()]

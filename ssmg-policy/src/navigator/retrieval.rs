@@ -4,8 +4,9 @@
 //! stages: a new same-category detection is verified as it appears.
 
 use ssmg_map::{ObjectId, ObjectInstance};
-use ssmg_vlm::{CandidateContext, CandidateView, Goal, Source, Verification, VlmError};
+use ssmg_vlm::{CandidateContext, CandidateView, Goal, Verification, VlmError};
 
+use super::ask::cost_a_question;
 use super::{
     Decision, NavEvent, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason,
     Target,
@@ -82,10 +83,7 @@ impl Navigator {
             }
             let contexts: Vec<CandidateContext> = batch.iter().map(|(_, _, c)| c.clone()).collect();
             let answers = self.models.reasoner.verify_many(&goal.goal, &contexts);
-            self.sub.asked.verifications += u32::from(answers.iter().any(|a| match a {
-                Ok(v) => v.source != Source::Cache,
-                Err(e) => *e != VlmError::NoModel,
-            }));
+            self.sub.asked.verifications += u32::from(cost_a_question(&answers, |v| v.source));
             // The first positive verdict wins. A later positive one is not kept as
             // judged: were the winner given up, it is asked about again, as it would
             // have been one question at a time.
