@@ -36,17 +36,18 @@ pub fn frontiers(grid: &OccupancyGrid, min_size_cells: usize) -> Vec<Frontier> {
         return Vec::new();
     };
     let (w, h) = (spec.width() as i64, spec.height() as i64);
-    let states = grid.state_grid();
-    let s = states.data();
+    // States read in place: a copy of the whole grid per call cost more than the scan
+    // of the observed rectangle on a large building.
+    let state = |i: usize| grid.state_index(i);
     let unknown_at = |x: i64, y: i64| {
-        x < 0 || y < 0 || x >= w || y >= h || s[(y * w + x) as usize] == CellState::Unknown
+        x < 0 || y < 0 || x >= w || y >= h || state((y * w + x) as usize) == CellState::Unknown
     };
     let (rw, rh) = (rect.width(), rect.height());
     let mut is_frontier = vec![false; rw * rh];
     for ry in 0..rh {
         for rx in 0..rw {
             let (x, y) = ((rect.min_ix + rx) as i64, (rect.min_iy + ry) as i64);
-            if s[(y * w + x) as usize] == CellState::Free
+            if state((y * w + x) as usize) == CellState::Free
                 && (unknown_at(x - 1, y)
                     || unknown_at(x + 1, y)
                     || unknown_at(x, y - 1)

@@ -347,7 +347,7 @@ impl OccupancyGrid {
     }
 
     #[inline]
-    fn state_index(&self, i: usize) -> CellState {
+    pub(crate) fn state_index(&self, i: usize) -> CellState {
         if !self.observed[i] {
             CellState::Unknown
         } else if self.log_odds[i] > self.config.occupied_above {

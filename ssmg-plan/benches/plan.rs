@@ -10,7 +10,8 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use ssmg_map::{Cell, Grid, GridSpec};
 use ssmg_plan::testing::random_instance as instance;
 use ssmg_plan::{
-    Auto, Exact, LongHorizon, Problem, SmoothConfig, TwoOpt, VisitOrderSolver, astar, smooth_path,
+    Auto, Exact, LongHorizon, Problem, SmoothConfig, TwoOpt, VisitOrderSolver, astar, coarsen,
+    smooth_path,
 };
 
 fn bench(c: &mut Criterion) {
@@ -43,6 +44,16 @@ fn bench(c: &mut Criterion) {
     let (s, g) = (Cell::new(5, 5), Cell::new(395, 395));
     c.bench_function("astar_400x400", |b| {
         b.iter(|| astar(&nav, s, g).unwrap().length_m);
+    });
+    // A short path on a 60 x 60 m map (willow-sized): the cost should follow the
+    // cells searched, not the map.
+    let big = Grid::new(GridSpec::new(0.05, [0.0, 0.0], 1200, 1200).unwrap(), true);
+    let (near_s, near_g) = (Cell::new(600, 600), Cell::new(640, 610));
+    c.bench_function("astar_2m_on_1200x1200", |b| {
+        b.iter(|| astar(&big, near_s, near_g).unwrap().length_m);
+    });
+    c.bench_function("coarsen_4x_1200x1200", |b| {
+        b.iter(|| coarsen(&big, 4).data().len());
     });
     let path = astar(&nav, s, g).unwrap();
     c.bench_function("smooth_astar_path", |b| {

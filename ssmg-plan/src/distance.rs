@@ -3,7 +3,7 @@
 //! are `None`, never a large number that would dominate the objective.
 
 use nalgebra::Point2;
-use ssmg_map::{Cell, Grid, GridSpec};
+use ssmg_map::{Grid, GridSpec};
 
 use crate::PlanError;
 
@@ -193,14 +193,16 @@ pub fn coarsen(nav: &Grid<bool>, factor: usize) -> Grid<bool> {
     let Ok(spec) = GridSpec::new(s.resolution_m() * factor as f64, s.origin_xy(), w, h) else {
         return nav.clone();
     };
-    let mut g = Grid::new(spec, false);
-    for (i, &b) in nav.data().iter().enumerate() {
-        if b {
-            let c = s.cell_at(i);
-            g[Cell::new(c.ix / factor, c.iy / factor)] = true;
+    // Row by row: this runs on the whole map at every plan, and per-cell index
+    // arithmetic through `Cell` was most of its cost.
+    let mut data = vec![false; w * h];
+    for (y, row) in nav.data().chunks_exact(s.width().max(1)).enumerate() {
+        let out = &mut data[(y / factor) * w..(y / factor + 1) * w];
+        for (o, fine) in out.iter_mut().zip(row.chunks(factor)) {
+            *o |= fine.contains(&true);
         }
     }
-    g
+    Grid::from_vec(spec, data).unwrap_or_else(|_| nav.clone())
 }
 
 #[cfg(test)]
@@ -208,6 +210,7 @@ mod tests {
     use proptest::prelude::*;
 
     use super::*;
+    use ssmg_map::Cell;
 
     proptest! {
         #[test]

@@ -168,13 +168,26 @@ pub fn astar(nav: &Grid<bool>, start: Cell, goal: Cell) -> Result<GridPath, Plan
         let dy = c.iy.abs_diff(goal.iy) as f32;
         (dx.max(dy) + (std::f32::consts::SQRT_2 - 1.0) * dx.min(dy)) * res
     };
-    let mut g = vec![f32::INFINITY; s.len()];
-    let mut came = vec![usize::MAX; s.len()];
-    let mut closed = vec![false; s.len()];
-    g[si] = 0.0;
+    SCRATCH.with_borrow_mut(|scratch| {
+        scratch.begin(s.len());
+        astar_on(nav, si, gi, h, scratch)
+    })
+}
+
+/// A* from `si` to `gi` with its per-cell state in `scratch`.
+fn astar_on(
+    nav: &Grid<bool>,
+    si: usize,
+    gi: usize,
+    h: impl Fn(usize) -> f32,
+    scratch: &mut Scratch,
+) -> Result<GridPath, PlanError> {
+    let s = nav.spec();
+    let res = s.resolution_m() as f32;
+    scratch.relax(si, 0.0, si);
     let mut open = BinaryHeap::from([Entry(h(si), si)]);
     while let Some(Entry(_, i)) = open.pop() {
-        if closed[i] {
+        if scratch.is_closed(i) {
             continue;
         }
         if i == gi {
@@ -183,7 +196,7 @@ pub fn astar(nav: &Grid<bool>, start: Cell, goal: Cell) -> Result<GridPath, Plan
                 if last == si {
                     break;
                 }
-                idx.push(came[last]);
+                idx.push(scratch.came[last]);
             }
             idx.reverse();
             let cells: Vec<Cell> = idx.iter().map(|&i| s.cell_at(i)).collect();
@@ -199,18 +212,85 @@ pub fn astar(nav: &Grid<bool>, start: Cell, goal: Cell) -> Result<GridPath, Plan
                 length_m,
             });
         }
-        closed[i] = true;
-        let g_here = g[i];
+        scratch.close(i);
+        let g_here = scratch.g(i);
         for_each_neighbour(nav, i, |j, c| {
             let ng = g_here + c * res;
-            if ng < g[j] {
-                g[j] = ng;
-                came[j] = i;
+            if ng < scratch.g(j) {
+                scratch.relax(j, ng, i);
                 open.push(Entry(ng + h(j), j));
             }
         });
     }
     Err(PlanError::NoPath)
+}
+
+/// A*'s per-cell state, kept between searches on a thread: a search touches a small
+/// part of a large map, and clearing three map-sized arrays per search was most of
+/// its cost there. A cell's entries are valid only when its stamp is the current
+/// search's.
+#[derive(Default)]
+struct Scratch {
+    stamp: Vec<u32>,
+    search: u32,
+    g: Vec<f32>,
+    came: Vec<usize>,
+    closed: Vec<bool>,
+}
+
+thread_local! {
+    static SCRATCH: std::cell::RefCell<Scratch> = std::cell::RefCell::default();
+}
+
+impl Scratch {
+    /// Starts a search over `len` cells.
+    fn begin(&mut self, len: usize) {
+        if self.stamp.len() != len {
+            *self = Self {
+                stamp: vec![0; len],
+                search: 0,
+                g: vec![f32::INFINITY; len],
+                came: vec![usize::MAX; len],
+                closed: vec![false; len],
+            };
+        }
+        self.search = self.search.wrapping_add(1);
+        if self.search == 0 {
+            // Stamps wrapped: old ones could pass for current.
+            self.stamp.fill(0);
+            self.search = 1;
+        }
+    }
+
+    fn touched(&self, i: usize) -> bool {
+        self.stamp[i] == self.search
+    }
+
+    fn g(&self, i: usize) -> f32 {
+        if self.touched(i) {
+            self.g[i]
+        } else {
+            f32::INFINITY
+        }
+    }
+
+    fn is_closed(&self, i: usize) -> bool {
+        self.touched(i) && self.closed[i]
+    }
+
+    fn relax(&mut self, i: usize, g: f32, from: usize) {
+        if !self.touched(i) {
+            self.stamp[i] = self.search;
+            self.closed[i] = false;
+        }
+        self.g[i] = g;
+        self.came[i] = from;
+    }
+
+    fn close(&mut self, i: usize) {
+        // A closed cell was relaxed before it was popped, so it is touched.
+        self.closed[i] = true;
+    }
 }
 
 /// The navigable cell nearest `cell` (by distance between cell centres) within

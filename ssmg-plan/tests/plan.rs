@@ -122,6 +122,29 @@ proptest! {
         }
     }
 
+    /// A* keeps its per-cell state between searches (a stamped scratch per thread):
+    /// searches one after another on one grid, and on grids of other sizes in
+    /// between, must each find what a search of its own would.
+    #[test]
+    fn astar_searches_in_a_row_share_no_state(
+        w in 3usize..10, h in 3usize..10, bits in prop::collection::vec(prop::bool::weighted(0.7), 100), pairs in prop::collection::vec((0usize..100, 0usize..100), 1..8),
+    ) {
+        let spec = GridSpec::new(0.1, [0.0, 0.0], w, h).unwrap();
+        let nav = Grid::from_vec(spec, bits[..w * h].to_vec()).unwrap();
+        let other = Grid::new(GridSpec::new(0.1, [0.0, 0.0], w + 1, h).unwrap(), true);
+        for (k, &(s, g)) in pairs.iter().enumerate() {
+            let (start, goal) = (spec.cell_at(s % (w * h)), spec.cell_at(g % (w * h)));
+            if k % 3 == 2 {
+                let _ = astar(&other, Cell::new(0, 0), Cell::new(w, h - 1));
+            }
+            let best = bellman_ford(&nav, start)[spec.index(goal).unwrap()];
+            match astar(&nav, start, goal) {
+                Ok(path) => prop_assert!((path.length_m - best).abs() <= 1e-6, "search {}: A* {} vs {}", k, path.length_m, best),
+                Err(_) => prop_assert!(!nav[start] || !nav[goal] || best.is_infinite()),
+            }
+        }
+    }
+
     #[test]
     fn reachable_cells_are_the_finite_distances(
         w in 3usize..14, h in 3usize..14, bits in prop::collection::vec(prop::bool::weighted(0.6), 196), s in 0usize..196,
