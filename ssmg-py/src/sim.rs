@@ -427,10 +427,11 @@ pub fn episode_seed(seed: u64, id: usize) -> u64 {
     eval::episode_seed(seed, id)
 }
 
-/// Generates an episode set (the dict `ssmg eval --generate` writes).
+/// Generates an episode set (the dict `ssmg eval --generate` writes), with targets
+/// within reach of `budget` steps per subtask, which the set records.
 #[pyfunction]
 #[pyo3(signature = (floorplans=vec!["generated:house".to_owned()], episodes=3, seed=0,
-                    subtasks=(2, 4), kinds=vec!["object".to_owned()]))]
+                    subtasks=(2, 4), kinds=vec!["object".to_owned()], budget=500))]
 pub fn generate_episodes(
     py: Python<'_>,
     floorplans: Vec<String>,
@@ -438,6 +439,7 @@ pub fn generate_episodes(
     seed: u64,
     subtasks: (usize, usize),
     kinds: Vec<String>,
+    budget: u32,
 ) -> PyResult<Bound<'_, PyAny>> {
     if !(1..=1000).contains(&episodes) {
         return Err(PyValueError::new_err(format!(
@@ -463,7 +465,7 @@ pub fn generate_episodes(
         })
         .collect::<PyResult<Vec<_>>>()?;
     let set = py
-        .detach(|| eval::generate_set(&floorplans, episodes, seed, subtasks, &kinds))
+        .detach(|| eval::generate_set(&floorplans, episodes, seed, subtasks, &kinds, budget))
         .map_err(|e| world_err(&e))?;
     to_python(py, &set)
 }

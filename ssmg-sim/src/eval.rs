@@ -25,8 +25,8 @@ use ssmg_policy::{NavigatorConfig, Pose2, Variant};
 use crate::rng::Rng;
 use crate::sim::{
     BaseNoise, Camera, Episode, EpisodeObserver, GoalKind, NoObserver, ReasonerQuality, SimBase,
-    SimConfig, SimReasoner, SubtaskRecord, TaskGoal, description_goal, image_goal, make_episode,
-    navigator_for, object_goal, run_episode,
+    SimConfig, SimReasoner, SubtaskRecord, TaskGoal, description_goal, image_goal,
+    make_episode_within, navigator_for, object_goal, reach_for_budget, run_episode,
 };
 use crate::world::{BuildingKind, World, WorldError, generate, load_floorplan};
 
@@ -182,17 +182,26 @@ pub fn world_of(floorplan: &str, seed: u64) -> Result<World, EvalError> {
 }
 
 /// Generates `n` episodes cycling over `floorplans`, `subtasks` goals each (drawn from
-/// the range per episode), goal kinds cycling over `kinds` from a seeded offset.
-/// A floorplan that cannot host the episode (too few objects far enough apart, in 20
-/// world seeds) passes it to the next floorplan of the cycle; an error only if none
-/// can.
+/// the range per episode), goal kinds cycling over `kinds` from a seeded offset, for
+/// `budget` steps per subtask: each target lies within [`reach_for_budget`] of where
+/// its subtask begins, and the set records the budget.
+/// A floorplan that cannot host the episode (too few objects far enough apart and
+/// near enough, in 20 world seeds) passes it to the next floorplan of the cycle; an
+/// error only if none can.
 pub fn generate_set(
     floorplans: &[String],
     n: usize,
     seed: u64,
     subtasks: (usize, usize),
     kinds: &[GoalKind],
+    budget: u32,
 ) -> Result<EpisodeSet, EvalError> {
+    if !(1..=MAX_SET_BUDGET).contains(&budget) {
+        return Err(EvalError::Episodes(format!(
+            "budget {budget}: expected 1 to {MAX_SET_BUDGET} steps per subtask"
+        )));
+    }
+    let reach_m = reach_for_budget(budget);
     if floorplans.is_empty() {
         return Err(EvalError::Episodes("no floorplans".into()));
     }
@@ -212,9 +221,14 @@ pub fn generate_set(
                     .wrapping_mul(1000)
                     .wrapping_add(id as u64 * 20 + attempt);
                 let world = Arc::new(world_of(fp, world_seed)?);
-                if let Some(ep) =
-                    make_episode(world.clone(), world_seed, count, &kinds_here, &camera)
-                {
+                if let Some(ep) = make_episode_within(
+                    world.clone(),
+                    world_seed,
+                    count,
+                    &kinds_here,
+                    &camera,
+                    reach_m,
+                ) {
                     let subtasks = ep
                         .goals
                         .iter()
@@ -246,7 +260,7 @@ pub fn generate_set(
     }
     Ok(EpisodeSet {
         version: 1,
-        budget: None,
+        budget: Some(budget),
         episodes,
     })
 }
@@ -592,6 +606,7 @@ mod tests {
             5,
             (5, 5),
             &[GoalKind::Object],
+            500,
         )
         .unwrap();
         assert!(
@@ -600,7 +615,63 @@ mod tests {
                 .all(|e| e.floorplan == "generated:house")
         );
         assert!(matches!(
-            generate_set(&[tiny], 1, 5, (5, 5), &[GoalKind::Object]),
+            generate_set(&[tiny], 1, 5, (5, 5), &[GoalKind::Object], 500),
+            Err(EvalError::Episodes(_))
+        ));
+    }
+
+    #[test]
+    fn targets_lie_within_the_reach_of_the_sets_budget() {
+        // An 80-step budget reaches 6 m: a third of a generated house.
+        let budget = 80;
+        let set = generate_set(
+            &["generated:house".into()],
+            2,
+            11,
+            (2, 2),
+            &[GoalKind::Description],
+            budget,
+        )
+        .unwrap();
+        let cam = Camera::new(64, 48).unwrap();
+        for e in &set.episodes {
+            let ep = realise(e, &cam).unwrap();
+            let nav = ep.world.main_component();
+            let mut from = ep.start.position();
+            for g in &ep.goals {
+                let d = crate::sim::geodesic_to_nearest(&nav, from, &g.viewpoints);
+                // The snap of `from` to the nearest navigable cell is within a cell.
+                assert!(
+                    d <= reach_for_budget(budget) + 0.1,
+                    "episode {}: {d:.1} m",
+                    e.id
+                );
+                // The next subtask begins at this goal's nearest viewpoint.
+                let start = nav.spec().cell_of(from).unwrap();
+                let start = ssmg_plan::nearest_navigable(&nav, start, 10).unwrap();
+                let field = ssmg_plan::distance_field_m(&nav, start);
+                let at = |v: &nalgebra::Point2<f64>| {
+                    nav.spec()
+                        .cell_of(*v)
+                        .and_then(|c| nav.spec().index(c))
+                        .map_or(f32::INFINITY, |i| field[i])
+                };
+                from = *g
+                    .viewpoints
+                    .iter()
+                    .min_by(|a, b| at(a).total_cmp(&at(b)))
+                    .unwrap();
+            }
+        }
+        assert!(matches!(
+            generate_set(
+                &["generated:house".into()],
+                1,
+                1,
+                (1, 1),
+                &[GoalKind::Object],
+                0
+            ),
             Err(EvalError::Episodes(_))
         ));
     }
@@ -613,14 +684,20 @@ mod tests {
             5,
             (2, 3),
             &[GoalKind::Object, GoalKind::Image],
+            500,
         )
         .unwrap();
+        assert_eq!(set.budget, Some(500));
         let text = serde_json::to_string(&set).unwrap();
         let back: EpisodeSet = serde_json::from_str(&text).unwrap();
         assert_eq!(back, set);
         // A set without a budget writes none (older sets read the same); one with a
         // budget keeps it, and a budget out of range is refused by the check.
-        assert!(!text.contains("budget"));
+        let older = EpisodeSet {
+            budget: None,
+            ..set.clone()
+        };
+        assert!(!serde_json::to_string(&older).unwrap().contains("budget"));
         let fixed = EpisodeSet {
             budget: Some(750),
             ..set.clone()

@@ -552,6 +552,60 @@ fn regression_a_ros_map_larger_than_any_building_is_refused_on_load() {
     std::fs::remove_dir_all(&dir).unwrap();
 }
 
+/// Writes a ROS map of `w` x `h` cells of 0.1 m, free inside a one-cell wall, and
+/// returns its YAML's path.
+fn open_hall_map(name: &str, w: usize, h: usize) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("ssmg-hall-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let mut pgm = format!("P5\n{w} {h}\n255\n").into_bytes();
+    for y in 0..h {
+        for x in 0..w {
+            let wall = x == 0 || y == 0 || x + 1 == w || y + 1 == h;
+            pgm.push(if wall { 0 } else { 254 });
+        }
+    }
+    std::fs::write(dir.join("hall.pgm"), pgm).unwrap();
+    std::fs::write(
+        dir.join("hall.yaml"),
+        "image: hall.pgm\nresolution: 0.1\norigin: [0.0, 0.0, 0.0]\nnegate: 0\noccupied_thresh: 0.65\nfree_thresh: 0.196\n",
+    )
+    .unwrap();
+    dir.join("hall.yaml")
+}
+
+#[test]
+fn regression_an_open_hall_was_one_room_with_one_object() {
+    // nav2_warehouse, 1,270 m2 of aisles, was one segment: furnished once, one object.
+    // A 40 x 30 m hall is now zones of about 100 m2, each furnished as a room.
+    let path = open_hall_map("big", 400, 300);
+    let w = load_floorplan(&path, 3).unwrap();
+    let spec = *w.spec();
+    let cell_m2 = spec.resolution_m().powi(2);
+    let mut area = vec![0.0; w.rooms.len()];
+    for i in 0..spec.len() {
+        if let Some(a) = area.get_mut(usize::from(w.room_of.data()[i])) {
+            *a += cell_m2;
+        }
+    }
+    assert!(w.rooms.len() >= 8, "{} rooms", w.rooms.len());
+    assert!(area.iter().all(|&a| a > 30.0 && a < 300.0), "{area:?}");
+    assert!(
+        w.objects.len() >= 2 * w.rooms.len(),
+        "{} objects",
+        w.objects.len()
+    );
+    // Zoning draws nothing from the seeded streams: the same map, the same world.
+    let again = load_floorplan(&path, 3).unwrap();
+    assert_eq!(again.room_of.data(), w.room_of.data());
+    assert_eq!(again.objects.len(), w.objects.len());
+    // A room under the hall size stays one room.
+    let small = load_floorplan(&open_hall_map("small", 100, 100), 3).unwrap();
+    assert_eq!(small.rooms.len(), 1);
+    for p in [path, open_hall_map("small", 100, 100)] {
+        std::fs::remove_dir_all(p.parent().unwrap()).unwrap();
+    }
+}
+
 /// A reasoner whose server has gone away: every question fails.
 struct Gone;
 

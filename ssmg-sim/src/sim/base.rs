@@ -41,6 +41,9 @@ pub struct BaseNoise {
     pub odometry_std_m: f64,
 }
 
+/// A forward step's length, metres (DESIGN.md's action space).
+pub const FORWARD_M: f64 = 0.25;
+
 /// A simulated wheeled base with an RGB-D camera.
 #[derive(Debug, Clone)]
 pub struct SimBase {
@@ -82,7 +85,7 @@ impl SimBase {
             noise,
             rng: Rng::stream(seed, "base"),
             tap: Tap::default(),
-            forward_m: 0.25,
+            forward_m: FORWARD_M,
             turn_rad: 30f64.to_radians(),
             period_s: 0.25,
             travelled_m: 0.0,

@@ -14,7 +14,7 @@ use ssmg_policy::{
 };
 use ssmg_vlm::Reasoner;
 
-use super::base::{BaseNoise, SimBase};
+use super::base::{BaseNoise, FORWARD_M, SimBase};
 use super::camera::Camera;
 use super::goals::{GoalKind, TaskGoal, description_goal, image_goal, object_goal};
 use super::models::{Labels, SimCaptioner, SimDetector, SimScorer};
@@ -42,6 +42,33 @@ pub fn make_episode(
     kinds: &[GoalKind],
     camera: &Camera,
 ) -> Option<Episode> {
+    make_episode_within(world, seed, subtasks, kinds, camera, f64::INFINITY)
+}
+
+/// Of the shortest path to a target, the share of what a step budget could travel
+/// in forward steps: the rest is for searching and turning. With 500 steps of
+/// 0.25 m, targets lie within 37.5 m (geodesic) of where their subtask begins.
+pub const REACH_SHARE: f64 = 0.3;
+
+/// The geodesic reach, metres, of a subtask's target for a step budget
+/// (`budget` x [`FORWARD_M`] x [`REACH_SHARE`]).
+pub fn reach_for_budget(budget: u32) -> f64 {
+    f64::from(budget) * FORWARD_M * REACH_SHARE
+}
+
+/// [`make_episode`] with each target within `reach_m` (geodesic, on the true
+/// navigable space) of where its subtask begins: the start for the first, the
+/// previous target's nearest viewpoint after that. Draws from the seeded streams
+/// exactly as [`make_episode`] does; a target out of reach is passed over like one too
+/// close.
+pub fn make_episode_within(
+    world: Arc<World>,
+    seed: u64,
+    subtasks: usize,
+    kinds: &[GoalKind],
+    camera: &Camera,
+    reach_m: f64,
+) -> Option<Episode> {
     let mut rng = Rng::stream(seed, "episode");
     let main = world.main_component();
     let cells: Vec<usize> = (0..main.spec().len()).filter(|&i| main.data()[i]).collect();
@@ -60,6 +87,29 @@ pub fn make_episode(
     // Each target at least 3 m from the previous one (and the first from the start), so
     // that no subtask is over before it began.
     let mut last = start.position();
+    // Path lengths from where the next subtask begins (only with a finite reach).
+    let field_from = |p: Point2<f64>| {
+        let spec = main.spec();
+        let cell = spec.cell_of(p).and_then(|c| {
+            nearest_navigable(&main, c, (0.5 / spec.resolution_m()).ceil() as usize)
+        })?;
+        Some(distance_field_m(&main, cell))
+    };
+    let mut field = if reach_m.is_finite() {
+        field_from(last)
+    } else {
+        None
+    };
+    // The nearest viewpoint of a goal and its path length, on `field`.
+    let nearest = |field: &[f32], g: &TaskGoal| {
+        g.viewpoints
+            .iter()
+            .filter_map(|v| {
+                let i = main.spec().cell_of(*v).and_then(|c| main.spec().index(c))?;
+                Some((*v, f64::from(field[i])))
+            })
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+    };
     for id in ids {
         if goals.len() == subtasks {
             break;
@@ -87,8 +137,16 @@ pub fn make_episode(
                 .iter()
                 .all(|t| (world.objects[*t as usize].center_xy() - last).norm() >= 3.0)
         };
-        if let Some(g) = goal.filter(|g| !g.viewpoints.is_empty() && far(g)) {
+        let within = |g: &TaskGoal| {
+            field
+                .as_deref()
+                .is_none_or(|f| nearest(f, g).is_some_and(|(_, d)| d <= reach_m))
+        };
+        if let Some(g) = goal.filter(|g| !g.viewpoints.is_empty() && far(g) && within(g)) {
             last = o.center_xy();
+            if let Some(f) = field.as_deref() {
+                field = nearest(f, &g).and_then(|(v, _)| field_from(v));
+            }
             used_categories.push(o.category.clone());
             goals.push(g);
             k += 1;

@@ -7,12 +7,12 @@ pub mod episode;
 pub mod goals;
 pub mod models;
 
-pub use base::{BaseNoise, SimBase, Tap};
+pub use base::{BaseNoise, FORWARD_M, SimBase, Tap};
 pub use camera::{Camera, ID_FLOOR, ID_NONE, ID_WALL, Render};
 pub use episode::{
-    Episode, EpisodeObserver, NoObserver, SimConfig, SubtaskRecord, geodesic_to_nearest,
-    make_episode, navigator_for, navigator_with_controller, perception_for, run_episode,
-    score_subtask,
+    Episode, EpisodeObserver, NoObserver, REACH_SHARE, SimConfig, SubtaskRecord,
+    geodesic_to_nearest, make_episode, make_episode_within, navigator_for,
+    navigator_with_controller, perception_for, reach_for_budget, run_episode, score_subtask,
 };
 pub use goals::{
     GoalKind, TaskGoal, VIEWPOINT_RADIUS_M, description_goal, image_goal, object_goal, viewpoints,

@@ -640,6 +640,103 @@ pub fn load_rosmap(path: &Path, seed: u64) -> Result<World, WorldError> {
     Ok(world)
 }
 
+/// A segment larger than this, square metres, is a hall (a warehouse floor, an open-plan
+/// office, a corridor network): it is split into zones of about [`ZONE_M2`], so that it
+/// is furnished by area rather than once like a room.
+const HALL_M2: f64 = 150.0;
+
+/// The area of a hall's zone, square metres.
+const ZONE_M2: f64 = 100.0;
+
+/// Splits each hall (see [`HALL_M2`]) of the labelled core cells into zones: seeds by
+/// farthest-point sampling over the hall (steps between 4-neighbours), cells to the
+/// nearest seed. The first zone keeps the hall's id, the others are appended; `sizes`
+/// follows (cells, widest clearance). Deterministic: no draw from the seeded stream,
+/// so the rooms of maps without halls are as before.
+fn split_halls(room_of: &mut Grid<u16>, sizes: &mut Vec<(usize, f32)>, dist: &Grid<f32>) {
+    let spec = *room_of.spec();
+    let cell_m2 = spec.resolution_m().powi(2);
+    for r in 0..sizes.len() {
+        let area = sizes[r].0 as f64 * cell_m2;
+        let zones = (area / ZONE_M2).round() as usize;
+        if area <= HALL_M2 || sizes.len() + zones > usize::from(NO_ROOM) - 1 {
+            continue;
+        }
+        let r16 = r as u16;
+        let inside: Vec<usize> = (0..spec.len())
+            .filter(|&i| room_of.data()[i] == r16)
+            .collect();
+        let Some(&first) = inside.first() else {
+            continue;
+        };
+        // Hops from the nearest seed so far, over the hall's cells.
+        let mut hops = vec![u32::MAX; spec.len()];
+        let mut zone_of = vec![0u16; spec.len()];
+        let mut seeds = vec![first];
+        flood(room_of, r16, &mut hops, &mut zone_of, &[(first, 0)]);
+        while seeds.len() < zones {
+            let Some(&far) = inside
+                .iter()
+                .max_by_key(|&&i| (hops[i], std::cmp::Reverse(i)))
+            else {
+                break;
+            };
+            if hops[far] == 0 {
+                break;
+            }
+            let z = seeds.len() as u16;
+            seeds.push(far);
+            flood(room_of, r16, &mut hops, &mut zone_of, &[(far, z)]);
+        }
+        let base = sizes.len();
+        let mut zone_sizes = vec![(0usize, 0f32); seeds.len()];
+        for &i in &inside {
+            let z = usize::from(zone_of[i]);
+            zone_sizes[z].0 += 1;
+            zone_sizes[z].1 = zone_sizes[z].1.max(dist.data()[i]);
+            if z > 0 {
+                room_of.data_mut()[i] = (base + z - 1) as u16;
+            }
+        }
+        sizes[r] = zone_sizes[0];
+        sizes.extend_from_slice(&zone_sizes[1..]);
+    }
+}
+
+/// Breadth-first from `sources` (cell, zone) over the cells of room `r`, lowering each
+/// cell's hop count and taking the zone of the source that lowered it.
+fn flood(
+    room_of: &Grid<u16>,
+    r: u16,
+    hops: &mut [u32],
+    zone_of: &mut [u16],
+    sources: &[(usize, u16)],
+) {
+    let spec = *room_of.spec();
+    let mut q = VecDeque::new();
+    for &(i, z) in sources {
+        hops[i] = 0;
+        zone_of[i] = z;
+        q.push_back(i);
+    }
+    while let Some(i) = q.pop_front() {
+        let c = spec.cell_at(i);
+        for (dx, dy) in [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)] {
+            let Some(j) = spec
+                .cell_from_signed(c.ix as i64 + dx, c.iy as i64 + dy)
+                .and_then(|nc| spec.index(nc))
+            else {
+                continue;
+            };
+            if room_of.data()[j] == r && hops[i] + 1 < hops[j] {
+                hops[j] = hops[i] + 1;
+                zone_of[j] = zone_of[i];
+                q.push_back(j);
+            }
+        }
+    }
+}
+
 fn segment_rooms(free: &Grid<bool>, rng: &mut crate::rng::Rng) -> (Grid<u16>, Vec<Room>) {
     let spec = *free.spec();
     let blocked = Grid::from_vec(spec, free.data().iter().map(|f| !f).collect())
@@ -675,6 +772,7 @@ fn segment_rooms(free: &Grid<bool>, rng: &mut crate::rng::Rng) -> (Grid<u16>, Ve
         }
         sizes.push((n, widest));
     }
+    split_halls(&mut room_of, &mut sizes, &dist);
     spread_labels(free, &mut room_of, 0);
     let free_area = free.data().iter().filter(|&&b| b).count() as f64 * RES * RES;
     let office = free_area > 300.0;

@@ -16,7 +16,7 @@ use ssmg_sim::demo::DemoObserver;
 use ssmg_sim::log::McapLog;
 use ssmg_sim::sim::{
     BaseNoise, GoalKind, Labels, ReasonerQuality, SimBase, SimConfig, SimDetector, SimReasoner,
-    SimScorer, make_episode, navigator_for, run_episode,
+    SimScorer, make_episode_within, navigator_for, reach_for_budget, run_episode,
 };
 use ssmg_sim::world::{BuildingKind, generate, load_floorplan};
 use ssmg_vlm::Reasoner;
@@ -55,11 +55,13 @@ pub fn run(o: &DemoArgs) -> Result<()> {
     }
     let sim = SimConfig::at(w, h)?;
     let kinds = [GoalKind::Object, GoalKind::Description, GoalKind::Image];
-    let episode =
-        make_episode(world.clone(), o.seed, n, &kinds, &sim.camera).with_context(|| {
+    // Targets the budget can reach (DESIGN.md's episode rule, as `ssmg eval` sets).
+    let reach_m = reach_for_budget(o.budget);
+    let episode = make_episode_within(world.clone(), o.seed, n, &kinds, &sim.camera, reach_m)
+        .with_context(|| {
             format!(
-                "{}: too few reachable objects for {n} subtasks",
-                world.source
+                "{}: too few reachable objects for {n} subtasks within {reach_m:.1} m of each other (--budget {})",
+                world.source, o.budget
             )
         })?;
     // Every argument is checked before anything is written.

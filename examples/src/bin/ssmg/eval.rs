@@ -55,7 +55,8 @@ fn expand(floorplans: &[String]) -> Result<Vec<String>> {
     Ok(out)
 }
 
-/// The episode set: read from --episodes-file, or generated from the floorplans.
+/// The episode set: read from --episodes-file, or generated from the floorplans for
+/// the flag's budget (or the default).
 fn load_set(o: &EvalArgs) -> Result<EpisodeSet> {
     Ok(if let Some(path) = &o.episodes_file {
         EpisodeSet::load(path)?
@@ -69,6 +70,7 @@ fn load_set(o: &EvalArgs) -> Result<EpisodeSet> {
             o.seed,
             (o.subtasks.min, o.subtasks.max),
             &o.kinds.iter().map(|k| k.goal_kind()).collect::<Vec<_>>(),
+            o.budget.unwrap_or(DEFAULT_BUDGET),
         )?
     })
 }
