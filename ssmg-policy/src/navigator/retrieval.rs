@@ -12,7 +12,7 @@ use super::{
     Target,
 };
 
-/// A verdict on a candidate, kept until its best view changes.
+/// A verdict on a candidate, kept until its views change.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Judgement {
     views: u64,
@@ -47,17 +47,18 @@ impl Navigator {
     /// Verifies unjudged (or changed) same-category objects, best view first, at most
     /// `limit` of them, in batches of the reasoner's size; the first verified one.
     pub(super) fn verify_candidates(&mut self, goal: &NavGoal, limit: usize) -> Option<ObjectId> {
-        let mut cands: Vec<&ObjectInstance> =
-            self.memory
-                .objects()
-                .of_category(&goal.category)
-                .filter(|o| !self.sub.blocked.contains(&Target::Object(o.id())))
-                .filter(|o| {
-                    self.sub.judged.get(&o.id()).is_none_or(|j| {
-                        j.views != best_view_digest(o) && j.errors < MAX_VERIFY_ERRORS
-                    })
-                })
-                .collect();
+        let mut cands: Vec<&ObjectInstance> = self
+            .memory
+            .objects()
+            .of_category(&goal.category)
+            .filter(|o| !self.sub.blocked.contains(&Target::Object(o.id())))
+            .filter(|o| {
+                self.sub
+                    .judged
+                    .get(&o.id())
+                    .is_none_or(|j| j.views != o.views_digest() && j.errors < MAX_VERIFY_ERRORS)
+            })
+            .collect();
         cands.sort_by(|a, b| {
             best_score(b)
                 .total_cmp(&best_score(a))
@@ -66,7 +67,7 @@ impl Navigator {
         let cands: Vec<(ObjectId, u64, CandidateContext)> = cands
             .into_iter()
             .take(limit)
-            .map(|o| (o.id(), best_view_digest(o), candidate_context(o)))
+            .map(|o| (o.id(), o.views_digest(), candidate_context(o)))
             .collect();
         let skip_verification =
             matches!(goal.goal, Goal::Object { .. }) && !self.config.verify_object_goals;
@@ -142,21 +143,6 @@ fn best_score(o: &ObjectInstance) -> f32 {
 }
 
 /// What the reasoner sees of a candidate: its class and its kept views.
-/// What a verdict is kept until: the candidate's best view (its caption and score).
-/// The lesser views change at almost every frame the object is in (a better-scored
-/// detection replaces the worst of the kept ones), and asking again for each of those
-/// was most of the verification questions in large buildings; a new best view is what
-/// could change the answer.
-fn best_view_digest(o: &ObjectInstance) -> u64 {
-    use std::hash::{Hash, Hasher};
-    let mut h = std::hash::DefaultHasher::new();
-    if let Some(v) = o.best_view() {
-        v.caption.hash(&mut h);
-        v.score.to_bits().hash(&mut h);
-    }
-    h.finish()
-}
-
 fn candidate_context(o: &ObjectInstance) -> CandidateContext {
     CandidateContext {
         object_id: u64::from(o.id().0),
@@ -170,45 +156,5 @@ fn candidate_context(o: &ObjectInstance) -> CandidateContext {
                 score: v.score,
             })
             .collect(),
-    }
-}
-
-#[cfg(test)]
-mod tests {
-    use nalgebra::Isometry3;
-    use ssmg_map::{ObjectMap, ObjectMapConfig, ObjectView};
-
-    use super::best_view_digest;
-
-    fn view(score: f32, caption: &str) -> ObjectView {
-        ObjectView {
-            world_from_camera: Isometry3::identity(),
-            caption: caption.into(),
-            score,
-            image_png: None,
-        }
-    }
-
-    #[test]
-    fn a_verdict_stands_until_the_best_view_changes() {
-        let mut m = ObjectMap::new(ObjectMapConfig::default()).unwrap();
-        let pts: Vec<glam::Vec3> = (0..64)
-            .map(|i| glam::Vec3::new((i % 4) as f32, ((i / 4) % 4) as f32, (i / 16) as f32) * 0.04)
-            .collect();
-        let digest = |m: &ObjectMap| best_view_digest(m.iter().next().unwrap());
-        m.fuse_points("sofa", &pts, view(0.9, "a grey sofa"))
-            .unwrap();
-        let judged = digest(&m);
-        // Lesser views come and go (each changes the views digest): the verdict stands.
-        for (s, c) in [(0.5, "v1"), (0.6, "v2"), (0.7, "v3")] {
-            let before = m.iter().next().unwrap().views_digest();
-            m.fuse_points("sofa", &pts, view(s, c)).unwrap();
-            assert_ne!(m.iter().next().unwrap().views_digest(), before);
-            assert_eq!(digest(&m), judged);
-        }
-        // A better view is asked about again.
-        m.fuse_points("sofa", &pts, view(0.95, "a grey fabric sofa"))
-            .unwrap();
-        assert_ne!(digest(&m), judged);
     }
 }
