@@ -622,10 +622,11 @@ mod tests {
 
     #[test]
     fn targets_lie_within_the_reach_of_the_sets_budget() {
-        // An 80-step budget reaches 6 m: a third of a generated house.
+        // An 80-step budget reaches the smallest reach, 10 m: a fraction of a
+        // generated office.
         let budget = 80;
         let set = generate_set(
-            &["generated:house".into()],
+            &["generated:office".into()],
             2,
             11,
             (2, 2),

@@ -51,10 +51,14 @@ pub fn make_episode(
 pub const REACH_SHARE: f64 = 0.3;
 
 /// The geodesic reach, metres, of a subtask's target for a step budget
-/// (`budget` x [`FORWARD_M`] x [`REACH_SHARE`]).
+/// (`budget` x [`FORWARD_M`] x [`REACH_SHARE`]), never less than [`MIN_REACH_M`].
 pub fn reach_for_budget(budget: u32) -> f64 {
-    f64::from(budget) * FORWARD_M * REACH_SHARE
+    (f64::from(budget) * FORWARD_M * REACH_SHARE).max(MIN_REACH_M)
 }
+
+/// The smallest reach, metres: targets are at least 3 m apart, and a set for a tiny
+/// budget (a smoke test of a few steps) must still be made.
+pub const MIN_REACH_M: f64 = 10.0;
 
 /// [`make_episode`] with each target within `reach_m` (geodesic, on the true
 /// navigable space) of where its subtask begins: the start for the first, the
