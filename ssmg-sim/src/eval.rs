@@ -131,10 +131,8 @@ impl EpisodeSet {
         if self.episodes.is_empty() {
             return bad("the set has no episodes".into());
         }
-        if let Some(b) = self.budget.filter(|b| !(1..=MAX_SET_BUDGET).contains(b)) {
-            return bad(format!(
-                "budget {b}: expected 1 to {MAX_SET_BUDGET} steps per subtask"
-            ));
+        if let Some(e) = self.budget.and_then(budget_error) {
+            return Err(e);
         }
         for e in &self.episodes {
             if e.subtasks.is_empty() {
@@ -161,6 +159,15 @@ impl EpisodeSet {
         }
         Ok(())
     }
+}
+
+/// The error for a step budget a set cannot fix (outside 1 to [`MAX_SET_BUDGET`]).
+fn budget_error(budget: u32) -> Option<EvalError> {
+    (!(1..=MAX_SET_BUDGET).contains(&budget)).then(|| {
+        EvalError::Episodes(format!(
+            "budget {budget}: expected 1 to {MAX_SET_BUDGET} steps per subtask"
+        ))
+    })
 }
 
 /// Whether a floorplan name is one of the generator's (`generated:house`,
@@ -196,10 +203,8 @@ pub fn generate_set(
     kinds: &[GoalKind],
     budget: u32,
 ) -> Result<EpisodeSet, EvalError> {
-    if !(1..=MAX_SET_BUDGET).contains(&budget) {
-        return Err(EvalError::Episodes(format!(
-            "budget {budget}: expected 1 to {MAX_SET_BUDGET} steps per subtask"
-        )));
+    if let Some(e) = budget_error(budget) {
+        return Err(e);
     }
     let reach_m = reach_for_budget(budget);
     if floorplans.is_empty() {

@@ -6,7 +6,7 @@ use std::sync::Arc;
 
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
-use ssmg_map::{Grid, GridSpec};
+use ssmg_map::{Cell, Grid, GridSpec};
 use ssmg_plan::{LongHorizon, distance_field_m, nearest_navigable};
 use ssmg_policy::{
     DiscreteController, Driver, Models, NavEvent, Navigator, NavigatorConfig, PolicyError, Pose2,
@@ -92,13 +92,7 @@ pub fn make_episode_within(
     // that no subtask is over before it began.
     let mut last = start.position();
     // Path lengths from where the next subtask begins (only with a finite reach).
-    let field_from = |p: Point2<f64>| {
-        let spec = main.spec();
-        let cell = spec.cell_of(p).and_then(|c| {
-            nearest_navigable(&main, c, (0.5 / spec.resolution_m()).ceil() as usize)
-        })?;
-        Some(distance_field_m(&main, cell))
-    };
+    let field_from = |p: Point2<f64>| Some(distance_field_m(&main, snap_to_nav(&main, p)?));
     let mut field = if reach_m.is_finite() {
         field_from(last)
     } else {
@@ -353,10 +347,7 @@ pub fn navigator_with_controller(
 /// `targets` (infinite if none is reachable).
 pub fn geodesic_to_nearest(nav: &Grid<bool>, from: Point2<f64>, targets: &[Point2<f64>]) -> f64 {
     let spec = nav.spec();
-    let Some(start) = spec
-        .cell_of(from)
-        .and_then(|c| nearest_navigable(nav, c, (0.5 / spec.resolution_m()).ceil() as usize))
-    else {
+    let Some(start) = snap_to_nav(nav, from) else {
         return f64::INFINITY;
     };
     let snap = (spec.cell_center(start) - from).norm();
@@ -367,6 +358,13 @@ pub fn geodesic_to_nearest(nav: &Grid<bool>, from: Point2<f64>, targets: &[Point
         .map(|i| f64::from(field[i]))
         .fold(f64::INFINITY, f64::min)
         + snap
+}
+
+/// The navigable cell a geodesic from `p` starts at: the nearest within 0.5 m.
+fn snap_to_nav(nav: &Grid<bool>, p: Point2<f64>) -> Option<Cell> {
+    let spec = nav.spec();
+    let c = spec.cell_of(p)?;
+    nearest_navigable(nav, c, (0.5 / spec.resolution_m()).ceil() as usize)
 }
 
 /// Geodesic distances are sums of `f32` cell steps: ten 5 cm steps come to 0.50000006 m.

@@ -672,9 +672,9 @@ fn split_halls(room_of: &mut Grid<u16>, sizes: &mut Vec<(usize, f32)>, dist: &Gr
         // Hops from the nearest seed so far, over the hall's cells.
         let mut hops = vec![u32::MAX; spec.len()];
         let mut zone_of = vec![0u16; spec.len()];
-        let mut seeds = vec![first];
-        flood(room_of, r16, &mut hops, &mut zone_of, &[(first, 0)]);
-        while seeds.len() < zones {
+        flood(room_of, r16, &mut hops, &mut zone_of, first, 0);
+        let mut seeds = 1;
+        while seeds < zones {
             let Some(&far) = inside
                 .iter()
                 .max_by_key(|&&i| (hops[i], std::cmp::Reverse(i)))
@@ -684,12 +684,11 @@ fn split_halls(room_of: &mut Grid<u16>, sizes: &mut Vec<(usize, f32)>, dist: &Gr
             if hops[far] == 0 {
                 break;
             }
-            let z = seeds.len() as u16;
-            seeds.push(far);
-            flood(room_of, r16, &mut hops, &mut zone_of, &[(far, z)]);
+            flood(room_of, r16, &mut hops, &mut zone_of, far, seeds as u16);
+            seeds += 1;
         }
         let base = sizes.len();
-        let mut zone_sizes = vec![(0usize, 0f32); seeds.len()];
+        let mut zone_sizes = vec![(0usize, 0f32); seeds];
         for &i in &inside {
             let z = usize::from(zone_of[i]);
             zone_sizes[z].0 += 1;
@@ -703,22 +702,20 @@ fn split_halls(room_of: &mut Grid<u16>, sizes: &mut Vec<(usize, f32)>, dist: &Gr
     }
 }
 
-/// Breadth-first from `sources` (cell, zone) over the cells of room `r`, lowering each
-/// cell's hop count and taking the zone of the source that lowered it.
+/// Breadth-first from cell `seed` over the cells of room `r`, giving zone `zone` to
+/// every cell it brings closer (in hops) than the seeds before it.
 fn flood(
     room_of: &Grid<u16>,
     r: u16,
     hops: &mut [u32],
     zone_of: &mut [u16],
-    sources: &[(usize, u16)],
+    seed: usize,
+    zone: u16,
 ) {
     let spec = *room_of.spec();
-    let mut q = VecDeque::new();
-    for &(i, z) in sources {
-        hops[i] = 0;
-        zone_of[i] = z;
-        q.push_back(i);
-    }
+    hops[seed] = 0;
+    zone_of[seed] = zone;
+    let mut q = VecDeque::from([seed]);
     while let Some(i) = q.pop_front() {
         let c = spec.cell_at(i);
         for (dx, dy) in [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)] {

@@ -55,7 +55,7 @@ pub fn run(o: &DemoArgs) -> Result<()> {
     }
     let sim = SimConfig::at(w, h)?;
     let kinds = [GoalKind::Object, GoalKind::Description, GoalKind::Image];
-    // Targets the budget can reach (DESIGN.md's episode rule, as `ssmg eval` sets).
+    // Targets the budget can reach, as in generated sets (docs/decisions.md).
     let reach_m = reach_for_budget(o.budget);
     let episode = make_episode_within(world.clone(), o.seed, n, &kinds, &sim.camera, reach_m)
         .with_context(|| {
