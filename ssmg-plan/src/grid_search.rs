@@ -298,6 +298,17 @@ impl Scratch {
 /// it also finds cells across them. For a goal inside an obstacle: plan to this cell
 /// instead.
 pub fn nearest_navigable(nav: &Grid<bool>, cell: Cell, max_radius_cells: usize) -> Option<Cell> {
+    nearest_navigable_where(nav, cell, max_radius_cells, |_| true)
+}
+
+/// [`nearest_navigable`] among the cells `accept` takes: a robot that knows what it
+/// bumped into picks a start it can drive to without crossing it.
+pub fn nearest_navigable_where(
+    nav: &Grid<bool>,
+    cell: Cell,
+    max_radius_cells: usize,
+    mut accept: impl FnMut(Cell) -> bool,
+) -> Option<Cell> {
     let s = nav.spec();
     s.index(cell)?;
     let r = max_radius_cells as i64;
@@ -307,8 +318,13 @@ pub fn nearest_navigable(nav: &Grid<bool>, cell: Cell, max_radius_cells: usize) 
         for x in (cx - r).max(0)..=(cx + r).min(s.width() as i64 - 1) {
             let i = (y * s.width() as i64 + x) as usize;
             let d2 = (x - cx).pow(2) + (y - cy).pow(2);
-            // Row-major order visits lower indices first, so `<` keeps the lowest on ties.
-            if d2 <= r * r && nav.data()[i] && best.is_none_or(|(b, _)| d2 < b) {
+            // Row-major order visits lower indices first, so `<` keeps the lowest on
+            // ties; `accept` runs last, only for a cell that would be the best so far.
+            if d2 <= r * r
+                && nav.data()[i]
+                && best.is_none_or(|(b, _)| d2 < b)
+                && accept(s.cell_at(i))
+            {
                 best = Some((d2, i));
             }
         }

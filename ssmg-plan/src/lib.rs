@@ -40,7 +40,8 @@ pub use distance::{DistanceMatrix, coarsen, euclidean_matrix, geodesic_matrix, g
 pub use error::PlanError;
 pub use escape::escape_way;
 pub use grid_search::{
-    GridPath, astar, distance_field_m, lookahead, nearest_navigable, reachable_from,
+    GridPath, astar, distance_field_m, lookahead, nearest_navigable, nearest_navigable_where,
+    reachable_from,
 };
 pub use problem::{Problem, TOLERANCE, softmax};
 pub use request::PlanRequest;

@@ -8,8 +8,8 @@ use proptest::prelude::*;
 use ssmg_map::{Cell, Grid, GridSpec};
 use ssmg_plan::{
     Budget, Exact, LongHorizon, Problem, SmoothConfig, Tour, TwoOpt, VisitOrderSolver, astar,
-    distance_field_m, euclidean_matrix, nearest_navigable, nearest_neighbour,
-    probability_per_distance, reachable_from, smooth_path, solver_by_name,
+    distance_field_m, euclidean_matrix, nearest_navigable, nearest_navigable_where,
+    nearest_neighbour, probability_per_distance, reachable_from, smooth_path, solver_by_name,
 };
 
 /// Points in a 30 m square, beliefs in [0, 10], tau = 2 (the quality-report setting).
@@ -413,5 +413,36 @@ fn a_plan_request_says_what_is_missing_or_unknown() {
             .map(|e| e.to_string())
             .unwrap_or_default();
         assert!(e.contains(says), "{e}");
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 128, ..ProptestConfig::default() })]
+
+    /// The cell found is navigable, accepted and within the radius, and no navigable
+    /// accepted cell in the radius is nearer; with everything accepted it is
+    /// `nearest_navigable`'s answer.
+    #[test]
+    fn the_nearest_accepted_navigable_cell_is_the_nearest_of_those_accepted(
+        bits in prop::collection::vec(any::<bool>(), 144),
+        rejected in prop::collection::vec(any::<bool>(), 144),
+        cx in 0usize..12, cy in 0usize..12, radius in 0usize..8,
+    ) {
+        let spec = GridSpec::new(0.1, [0.0, 0.0], 12, 12).unwrap();
+        let nav = Grid::from_vec(spec, bits).unwrap();
+        let here = Cell::new(cx, cy);
+        let accept = |c: Cell| !rejected[spec.index(c).unwrap()];
+        let d2 = |c: Cell| (c.ix as i64 - cx as i64).pow(2) + (c.iy as i64 - cy as i64).pow(2);
+        let found = nearest_navigable_where(&nav, here, radius, accept);
+        let best = (0..spec.len())
+            .map(|i| spec.cell_at(i))
+            .filter(|&c| nav[c] && accept(c) && d2(c) <= (radius * radius) as i64)
+            .map(d2)
+            .min();
+        prop_assert_eq!(found.map(d2), best);
+        if let Some(c) = found {
+            prop_assert!(nav[c] && accept(c));
+        }
+        prop_assert_eq!(nearest_navigable_where(&nav, here, radius, |_| true), nearest_navigable(&nav, here, radius));
     }
 }

@@ -1142,3 +1142,68 @@ fn an_unchanged_node_costs_no_question_when_the_same_goal_comes_again() {
     assert_eq!(q2.reused, 0);
     assert!(q2.beliefs > 0);
 }
+
+/// Turns left, then right, then left: a robot that wiggles in place whatever it is
+/// told, as one did on a real map when its lookahead point flipped from side to side.
+struct Wiggle(bool);
+
+impl Controller for Wiggle {
+    fn command(&mut self, _base: &Pose2, _lookahead: Point2<f64>) -> Command {
+        self.0 = !self.0;
+        Command::Discrete(if self.0 {
+            ssmg_policy::Action::TurnLeft
+        } else {
+            ssmg_policy::Action::TurnRight
+        })
+    }
+}
+
+#[test]
+fn regression_a_robot_wiggling_in_place_between_targets_gave_none_up_for_the_whole_budget() {
+    // The per-target progress check is switched off (it restarts whenever the target
+    // changes, which is how a robot turning back and forth between two frontiers kept
+    // all 500 steps of a subtask without moving): the pinned watch alone must fire.
+    let (scene, cats) = two_rooms();
+    let config = NavigatorConfig {
+        stuck_steps: 100_000,
+        step_budget: 300,
+        ..NavigatorConfig::default()
+    };
+    let mut nav = Navigator::new(
+        config,
+        two_room_spec(),
+        models(&cats, ScriptedReasoner::by_category()),
+        Box::new(Wiggle(false)),
+        Box::new(LongHorizon::default()),
+    )
+    .unwrap();
+    let mut world = BoxWorld::new(scene, cats, Pose2::new(1.5, 1.0, 0.0)).unwrap();
+    let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+    let pinned: Vec<u32> = r
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            NavEvent::Recovery {
+                step,
+                kind: RecoveryKind::Stuck,
+                detail: RecoveryDetail::Pinned { steps, .. },
+                ..
+            } => {
+                assert_eq!(*steps, 40, "{e:?}");
+                Some(*step)
+            }
+            _ => None,
+        })
+        .collect();
+    assert!(!pinned.is_empty(), "never found pinned: {:?}", r.events);
+    // Steps toward targets count, not the spin of the first look around.
+    assert!(
+        pinned[0] <= 40 + 12 + 2,
+        "first found pinned at step {}",
+        pinned[0]
+    );
+    assert!(
+        (world.pose.position() - Point2::new(1.5, 1.0)).norm() < 0.01,
+        "the wiggling robot moved"
+    );
+}

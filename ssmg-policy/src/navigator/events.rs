@@ -283,6 +283,14 @@ pub enum RecoveryDetail {
         /// For how many steps they are kept out.
         for_steps: u32,
     },
+    /// The robot has stayed in one place while heading for targets (turning back and
+    /// forth between two of them, or toward a lookahead point that keeps moving).
+    Pinned {
+        /// Steps it has stayed within `within_m` of one point.
+        steps: u32,
+        /// How far it may have moved, metres.
+        within_m: f64,
+    },
     /// The robot stood in a sliver of the navigable map.
     Sliver {
         /// Cells of the way out that joined the planning mask.
@@ -340,6 +348,10 @@ impl fmt::Display for RecoveryDetail {
                 f,
                 "{asked} reasoner questions asked, the subtask's budget; value-map beliefs \
                  and the detector's word from now on"
+            ),
+            Self::Pinned { steps, within_m } => write!(
+                f,
+                "the robot stayed within {within_m:.2} m of one point for {steps} steps"
             ),
             Self::Sliver { way_cells } => write!(
                 f,

@@ -155,6 +155,9 @@ struct Subtask {
     /// Blocked forward steps in a row.
     bumps: u32,
     progress: Option<Progress>,
+    /// Where the robot last moved a step's length away from, and how many steps
+    /// toward targets it has taken since.
+    moved: Option<(Point2<f64>, u32)>,
     path: Vec<Point2<f64>>,
     order: Vec<Point2<f64>>,
 }
@@ -179,6 +182,7 @@ impl Subtask {
             last_pose: None,
             bumps: 0,
             progress: None,
+            moved: None,
             path: Vec::new(),
             order: Vec::new(),
         }

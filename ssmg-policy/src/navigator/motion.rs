@@ -29,12 +29,23 @@ pub(super) enum Go {
 /// Goal points this close count as the same one from step to step.
 pub(super) const SAME_POINT_M: f64 = 0.5;
 
+/// A robot heading for targets that stays within this distance of one point...
+const PINNED_WITHIN_M: f64 = 0.25;
+
+/// ...for this many steps gives its current target up. Twice the 12 turns of a spin
+/// and more: looking around is not being pinned. The per-target progress check does
+/// not see this when the target alternates from step to step.
+const PINNED_STEPS: u32 = 40;
+
 impl Navigator {
     /// One step of waypoint navigation toward a point.
     pub(super) fn go_to(&mut self, goal: Point2<f64>) -> Go {
         let here = self.pose.position();
         if (goal - here).norm() <= self.config.reach_distance_m {
             return Go::Reached;
+        }
+        if let Some(pinned) = self.pinned(here) {
+            return pinned;
         }
         let spec = *self.nav.spec();
         let Some(start) = self.start_cell() else {
@@ -93,6 +104,33 @@ impl Navigator {
         let la = self.visible_lookahead(&points).unwrap_or(goal);
         self.sub.path = points;
         Go::Command(self.controller.command(&self.pose, la))
+    }
+
+    /// Whether the robot has taken [`PINNED_STEPS`] steps toward targets (spins and
+    /// other steps do not count) without leaving one point; the watch starts afresh
+    /// from where it stands when it has moved away, or has just been found pinned.
+    fn pinned(&mut self, here: Point2<f64>) -> Option<Go> {
+        match &mut self.sub.moved {
+            Some((at, steps)) if (here - *at).norm() < PINNED_WITHIN_M => {
+                *steps += 1;
+                let steps = *steps;
+                (steps >= PINNED_STEPS).then(|| {
+                    self.sub.moved = Some((here, 0));
+                    self.sub.progress = None;
+                    Go::Failed(
+                        RecoveryKind::Stuck,
+                        RecoveryDetail::Pinned {
+                            steps,
+                            within_m: PINNED_WITHIN_M,
+                        },
+                    )
+                })
+            }
+            _ => {
+                self.sub.moved = Some((here, 0));
+                None
+            }
+        }
     }
 
     /// The point `lookahead_m` along the path, pulled back to the farthest path point

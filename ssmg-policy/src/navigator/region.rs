@@ -2,8 +2,9 @@
 //! there, once per step; out of a sliver of the navigable map, the way to a larger
 //! region over cells seen free.
 
+use nalgebra::Point2;
 use ssmg_map::{Cell, CellState, Grid};
-use ssmg_plan::{escape_way, nearest_navigable, reachable_from};
+use ssmg_plan::{escape_way, nearest_navigable, nearest_navigable_where, reachable_from};
 
 use super::{Navigator, RecoveryDetail, RecoveryKind, cells_in};
 
@@ -50,12 +51,37 @@ impl Navigator {
     /// target at once; instead the shortest way over cells seen free to a larger
     /// region within [`ESCAPE_M`] joins the planning mask, and the robot plans from
     /// its own cell. With no such way, the sliver it is.
+    ///
+    /// The seed must be one the robot can drive to in a straight line without touching
+    /// a cell it bumped into or an occupied cell (see [`straight_way_is_clear`]).
     pub(super) fn find_reach(&mut self) -> Option<Reach> {
         let spec = *self.nav.spec();
         let here = spec.cell_of(self.pose.position())?;
         let enough = (MIN_REGION_M2 / spec.resolution_m().powi(2)).ceil() as usize;
-        let near =
-            nearest_navigable(&self.nav, here, cells_in(START_SEARCH_M, &spec)).map(|seed| Reach {
+        let from = self.pose.position();
+        let occ = self.memory.occupancy();
+        let held: Vec<Point2<f64>> = self
+            .sub
+            .collisions
+            .iter()
+            .map(|c| c.point_in_world)
+            .collect();
+        // After bumps, the nearest navigable cell may lie beyond what the robot hit
+        // (the kept-out disc covers the robot itself): driving at it would hit it again.
+        let clear = |seed: Cell| {
+            straight_way_is_clear(
+                from,
+                spec.cell_center(seed),
+                occ.config().agent_radius_m,
+                &held,
+                |p| {
+                    spec.cell_of(p)
+                        .is_some_and(|c| occ.state(c) == Some(CellState::Occupied))
+                },
+            )
+        };
+        let near = nearest_navigable_where(&self.nav, here, cells_in(START_SEARCH_M, &spec), clear)
+            .map(|seed| Reach {
                 seed,
                 cells: reachable_from(&self.nav, seed),
             });
@@ -66,7 +92,16 @@ impl Navigator {
             return near;
         }
         let Some(way) = self.escape(here, enough) else {
-            return near;
+            // With no straight way to a start and no way out, plan from the nearest
+            // cell as before: the progress check gives up what cannot be reached.
+            return near.or_else(|| {
+                nearest_navigable(&self.nav, here, cells_in(START_SEARCH_M, &spec)).map(|seed| {
+                    Reach {
+                        seed,
+                        cells: reachable_from(&self.nav, seed),
+                    }
+                })
+            });
         };
         for &i in &way {
             self.nav.data_mut()[i] = true;
@@ -103,5 +138,141 @@ impl Navigator {
             cells_in(ESCAPE_M, &spec),
             enough,
         )
+    }
+}
+
+/// Whether the robot's disc (radius `radius_m`) can slide straight from `from` to `to`
+/// without touching a bumped point of `held` or a cell `occupied` says is occupied.
+/// What the disc overlaps where it stands does not count (a robot touching an obstacle
+/// may still move away from it).
+fn straight_way_is_clear(
+    from: Point2<f64>,
+    to: Point2<f64>,
+    radius_m: f64,
+    held: &[Point2<f64>],
+    occupied: impl Fn(Point2<f64>) -> bool,
+) -> bool {
+    let blocks = |p: Point2<f64>| {
+        (p - from).norm() >= radius_m && distance_to_segment(p, from, to) < radius_m
+    };
+    if held.iter().any(|&p| blocks(p)) {
+        return false;
+    }
+    // Occupied cells near the segment: sample a square around it at a fine pitch.
+    let pitch = radius_m / 4.0;
+    let (lo, hi) = (
+        Point2::new(from.x.min(to.x) - radius_m, from.y.min(to.y) - radius_m),
+        Point2::new(from.x.max(to.x) + radius_m, from.y.max(to.y) + radius_m),
+    );
+    let (nx, ny) = (
+        ((hi.x - lo.x) / pitch).ceil() as usize,
+        ((hi.y - lo.y) / pitch).ceil() as usize,
+    );
+    !(0..=ny).any(|j| {
+        (0..=nx).any(|i| {
+            let p = Point2::new(lo.x + i as f64 * pitch, lo.y + j as f64 * pitch);
+            blocks(p) && occupied(p)
+        })
+    })
+}
+
+/// Distance from `p` to the segment `a`-`b`.
+fn distance_to_segment(p: Point2<f64>, a: Point2<f64>, b: Point2<f64>) -> f64 {
+    let ab = b - a;
+    let len2 = ab.norm_squared();
+    let t = if len2 > 0.0 {
+        ((p - a).dot(&ab) / len2).clamp(0.0, 1.0)
+    } else {
+        0.0
+    };
+    (p - (a + ab * t)).norm()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    const R: f64 = 0.17;
+
+    #[test]
+    fn a_way_through_a_bumped_point_is_not_clear_and_one_away_from_it_is() {
+        let from = Point2::new(0.0, 0.0);
+        let bumped = [Point2::new(0.25, 0.0)];
+        let free = |_| false;
+        assert!(!straight_way_is_clear(
+            from,
+            Point2::new(0.5, 0.0),
+            R,
+            &bumped,
+            free
+        ));
+        assert!(straight_way_is_clear(
+            from,
+            Point2::new(-0.4, 0.0),
+            R,
+            &bumped,
+            free
+        ));
+        assert!(straight_way_is_clear(
+            from,
+            Point2::new(0.0, 0.45),
+            R,
+            &bumped,
+            free
+        ));
+    }
+
+    #[test]
+    fn a_way_across_an_occupied_cell_is_not_clear_but_leaving_one_under_the_robot_is() {
+        let from = Point2::new(0.0, 0.0);
+        // A cell the robot's disc overlaps where it stands, and a wall at x in [0.3, 0.35].
+        let under = |p: Point2<f64>| (-0.1..-0.05).contains(&p.x) && (-0.05..0.0).contains(&p.y);
+        let walled = |p: Point2<f64>| under(p) || (0.3..0.35).contains(&p.x);
+        assert!(!straight_way_is_clear(
+            from,
+            Point2::new(0.5, 0.0),
+            R,
+            &[],
+            walled
+        ));
+        assert!(straight_way_is_clear(
+            from,
+            Point2::new(0.0, 0.4),
+            R,
+            &[],
+            walled
+        ));
+        assert!(straight_way_is_clear(
+            from,
+            Point2::new(0.1, 0.0),
+            R,
+            &[],
+            walled
+        ));
+    }
+
+    proptest! {
+        #[test]
+        fn a_way_is_clear_exactly_when_no_bumped_point_beyond_the_disc_lies_within_a_radius_of_it(
+            tx in -1.0f64..1.0, ty in -1.0f64..1.0,
+            pts in prop::collection::vec((-1.0f64..1.0, -1.0f64..1.0), 0..6),
+        ) {
+            let from = Point2::new(0.0, 0.0);
+            let to = Point2::new(tx, ty);
+            let held: Vec<Point2<f64>> = pts.iter().map(|&(x, y)| Point2::new(x, y)).collect();
+            let clear = straight_way_is_clear(from, to, R, &held, |_| false);
+            // Brute force: the disc at fine steps along the segment.
+            let n = 400;
+            let hit = held.iter().any(|&p| {
+                (p - from).norm() >= R
+                    && (0..=n).any(|k| (p - (from + (to - from) * (f64::from(k) / f64::from(n)))).norm() < R - 1e-3)
+            });
+            let graze = held.iter().any(|&p| ((p - from).norm() - R).abs() < 1e-3
+                || (distance_to_segment(p, from, to) - R).abs() < 1e-3);
+            if !graze {
+                prop_assert_eq!(clear, !hit);
+            }
+        }
     }
 }
