@@ -210,17 +210,35 @@ pub fn node_label(role: NodeRole, id: NodeId) -> String {
 impl Scene<'_> {
     fn background(&self, view: View, w: u32, h: u32) -> Canvas {
         let spec = *self.occupancy.spec();
+        let o = spec.origin_xy();
+        // The view is axis-aligned: a pixel's column fixes its cell column and its row
+        // the cell row, so the world-to-cell conversion runs per column and per row,
+        // not per pixel (this picture is drawn for every node the reasoner is asked
+        // about). Each axis is `GridSpec::cell_of`'s own arithmetic.
+        let cols: Vec<Option<i64>> = (0..w)
+            .map(|px| {
+                let x = view.to_world(px, 0).x;
+                spec.signed_cell_of(Point2::new(x, o[1])).map(|(ix, _)| ix)
+            })
+            .collect();
+        let rows: Vec<Option<i64>> = (0..h)
+            .map(|py| {
+                let y = view.to_world(0, py).y;
+                spec.signed_cell_of(Point2::new(o[0], y)).map(|(_, iy)| iy)
+            })
+            .collect();
+        let skeleton = self
+            .skeleton
+            .filter(|s| s.spec() == &spec)
+            .map(SkeletonGraph::skeleton);
         let img = RgbImage::from_fn(w, h, |px, py| {
-            let p = view.to_world(px, py);
-            let Some(cell) = spec.cell_of(p) else {
+            let Some(cell) = cols[px as usize]
+                .zip(rows[py as usize])
+                .and_then(|(ix, iy)| spec.cell_from_signed(ix, iy))
+            else {
                 return UNKNOWN;
             };
-            if self
-                .skeleton
-                .filter(|s| s.spec() == &spec)
-                .and_then(|s| s.skeleton().get(cell))
-                == Some(&true)
-            {
+            if skeleton.and_then(|s| s.get(cell)) == Some(&true) {
                 return SKELETON;
             }
             match self.occupancy.state(cell) {
