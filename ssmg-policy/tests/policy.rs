@@ -1207,3 +1207,62 @@ fn regression_a_robot_wiggling_in_place_between_targets_gave_none_up_for_the_who
         "the wiggling robot moved"
     );
 }
+
+/// Forward, forward, a turn left and one back, over and over, whatever it is told.
+struct BumpAndLook(usize);
+
+impl Controller for BumpAndLook {
+    fn command(&mut self, _base: &Pose2, _lookahead: Point2<f64>) -> Command {
+        self.0 += 1;
+        Command::Discrete(match self.0 % 4 {
+            1 | 2 => ssmg_policy::Action::Forward,
+            3 => ssmg_policy::Action::TurnLeft,
+            _ => ssmg_policy::Action::TurnRight,
+        })
+    }
+}
+
+#[test]
+fn regression_bumps_with_turns_between_them_never_kept_what_the_robot_hit_out_of_plans() {
+    // A sill 7 cm high across the door, seen from afar (the camera takes it for floor).
+    // The robot drives up to it, bumps twice, turns away and back, bumps twice...: the count of
+    // bumps in a row restarted at every turn, so the third bump, which keeps cells
+    // seen free out of plans, never came.
+    let (mut scene, cats) = two_rooms();
+    scene = scene.with_box(Vec3::new(4.8, 1.5, 0.0), Vec3::new(5.2, 2.5, 0.07), 40);
+    let config = NavigatorConfig {
+        step_budget: 80,
+        ..NavigatorConfig::default()
+    };
+    let mut nav = Navigator::new(
+        config,
+        two_room_spec(),
+        models(&cats, ScriptedReasoner::by_category()),
+        Box::new(BumpAndLook(0)),
+        Box::new(LongHorizon::default()),
+    )
+    .unwrap();
+    let mut world = BoxWorld::new(scene, cats, Pose2::new(1.5, 2.0, 0.0)).unwrap();
+    let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+    let rows: Vec<(u32, usize)> = r
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            NavEvent::Recovery {
+                kind: RecoveryKind::Bumped,
+                detail: RecoveryDetail::Bumped { in_a_row, held, .. },
+                ..
+            } => Some((*in_a_row, *held)),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        rows.iter().any(|&(n, held)| n >= 3 && held > 0),
+        "no bump kept cells out: {rows:?}"
+    );
+    assert!(
+        world.pose.x_m < 4.8,
+        "the robot crossed the sill: {:?}",
+        world.pose
+    );
+}

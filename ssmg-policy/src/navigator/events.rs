@@ -274,7 +274,8 @@ pub enum RecoveryDetail {
     },
     /// A forward step was blocked.
     Bumped {
-        /// Blocked forward steps in a row.
+        /// Blocked forward steps in a row at one place (turns in between do not
+        /// break the row).
         in_a_row: u32,
         /// Cells ahead newly marked occupied (never seen down to the floor).
         marked: usize,

@@ -152,7 +152,7 @@ struct Subtask {
     spun_at: Vec<Point2<f64>>,
     last_command: Option<Command>,
     last_pose: Option<Pose2>,
-    /// Blocked forward steps in a row.
+    /// Blocked forward steps in a row at one place (turns do not break the row).
     bumps: u32,
     progress: Option<Progress>,
     /// Where the robot last moved a step's length away from, and how many steps

@@ -22,13 +22,11 @@ impl Navigator {
     /// A forward step that did not move the robot hit something the map does not
     /// show (too close or too low to see). The cells the disc would have swept into
     /// become occupied: those the camera never saw down to the floor, or, after three
-    /// bumps in a row at one place, all of them (a bump at a door frame's corner that
+    /// bumps at one place (turns in between do not count), all of them (a bump at a door frame's corner that
     /// the map does show is the disc's geometry; marking cells seen free from afar at
     /// the first bump could close a doorway).
     pub(super) fn note_bump(&mut self, now: Pose2) {
-        let (Some(Command::Discrete(Action::Forward)), Some(before)) =
-            (self.sub.last_command, self.sub.last_pose)
-        else {
+        let Some(before) = self.sub.last_pose else {
             self.sub.bumps = 0;
             return;
         };
@@ -36,6 +34,11 @@ impl Navigator {
             || (now.position() - before.position()).norm() > 0.02
         {
             self.sub.bumps = 0;
+            return;
+        }
+        // A turn between bumps keeps the count: the robot is still where it bumped
+        // (bump, bump, turn away and back, bump, bump... never made three in a row).
+        if self.sub.last_command != Some(Command::Discrete(Action::Forward)) {
             return;
         }
         self.sub.bumps += 1;
