@@ -231,13 +231,7 @@ impl Scene<'_> {
             .skeleton
             .filter(|s| s.spec() == &spec)
             .map(SkeletonGraph::skeleton);
-        let img = RgbImage::from_fn(w, h, |px, py| {
-            let Some(cell) = cols[px as usize]
-                .zip(rows[py as usize])
-                .and_then(|(ix, iy)| spec.cell_from_signed(ix, iy))
-            else {
-                return UNKNOWN;
-            };
+        let colour_of = |cell: ssmg_map::Cell| {
             if skeleton.and_then(|s| s.get(cell)) == Some(&true) {
                 return SKELETON;
             }
@@ -245,6 +239,40 @@ impl Scene<'_> {
                 Some(CellState::Free) => FREE,
                 Some(CellState::Occupied) => OCCUPIED,
                 _ => UNKNOWN,
+            }
+        };
+        let inside = |v: &[Option<i64>], n: usize| -> Vec<Option<usize>> {
+            v.iter()
+                .map(|i| i.and_then(|i| usize::try_from(i).ok()).filter(|&i| i < n))
+                .collect()
+        };
+        let (cols, rows) = (inside(&cols, spec.width()), inside(&rows, spec.height()));
+        let span = |v: &[Option<usize>]| {
+            let mut it = v.iter().flatten();
+            let first = it.next().copied()?;
+            Some(it.fold((first, first), |(lo, hi), &i| (lo.min(i), hi.max(i))))
+        };
+        // A node crop covers fewer cells than pixels: each cell's colour once, then a
+        // lookup per pixel. (A whole large map scaled down is the other way round.)
+        let table = span(&cols)
+            .zip(span(&rows))
+            .and_then(|((x0, x1), (y0, y1))| {
+                let (nx, ny) = (x1 - x0 + 1, y1 - y0 + 1);
+                (nx * ny <= (w as usize) * (h as usize)).then(|| {
+                    let colours: Vec<Rgb<u8>> = (y0..=y1)
+                        .flat_map(|iy| (x0..=x1).map(move |ix| ssmg_map::Cell::new(ix, iy)))
+                        .map(colour_of)
+                        .collect();
+                    (x0, y0, nx, colours)
+                })
+            });
+        let img = RgbImage::from_fn(w, h, |px, py| {
+            let (Some(ix), Some(iy)) = (cols[px as usize], rows[py as usize]) else {
+                return UNKNOWN;
+            };
+            match &table {
+                Some((x0, y0, nx, colours)) => colours[(iy - y0) * nx + (ix - x0)],
+                None => colour_of(ssmg_map::Cell::new(ix, iy)),
             }
         });
         Canvas { img }

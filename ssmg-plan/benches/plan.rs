@@ -11,7 +11,7 @@ use ssmg_map::{Cell, Grid, GridSpec};
 use ssmg_plan::testing::random_instance as instance;
 use ssmg_plan::{
     Auto, Exact, LongHorizon, Problem, SmoothConfig, TwoOpt, VisitOrderSolver, astar, coarsen,
-    smooth_path,
+    geodesic_matrix, smooth_path,
 };
 
 fn bench(c: &mut Criterion) {
@@ -54,6 +54,27 @@ fn bench(c: &mut Criterion) {
     });
     c.bench_function("coarsen_4x_1200x1200", |b| {
         b.iter(|| coarsen(&big, 4).data().len());
+    });
+    // The visit-order planner's distances: the robot and 12 frontier points within
+    // 10 m of it, on the 4x coarsened mask of a 60 x 60 m map with walls every 5 m.
+    let mut walled = Grid::new(GridSpec::new(0.2, [0.0, 0.0], 300, 300).unwrap(), true);
+    for k in 1..12 {
+        for i in 0..300 {
+            if (i % 25) > 4 {
+                *walled.get_mut(Cell::new(k * 25, i)).unwrap() = false;
+                *walled.get_mut(Cell::new(i, k * 25)).unwrap() = false;
+            }
+        }
+    }
+    let points: Vec<nalgebra::Point2<f64>> = (0..13)
+        .map(|k| {
+            let a = f64::from(k) * 0.48;
+            let r = 2.0 + f64::from(k % 4) * 2.5;
+            nalgebra::Point2::new(31.1 + r * a.cos(), 31.1 + r * a.sin())
+        })
+        .collect();
+    c.bench_function("geodesic_matrix_13_points_on_300x300", |b| {
+        b.iter(|| geodesic_matrix(&walled, &points).reachable_from(0).len());
     });
     let path = astar(&nav, s, g).unwrap();
     c.bench_function("smooth_astar_path", |b| {

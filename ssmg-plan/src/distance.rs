@@ -97,10 +97,18 @@ pub fn euclidean_matrix(points: &[Point2<f64>]) -> Vec<Vec<f64>> {
 pub fn geodesic_matrix(navigable: &Grid<bool>, points: &[Point2<f64>]) -> DistanceMatrix {
     let s = navigable.spec();
     let cells: Vec<_> = points.iter().map(|p| s.cell_of(*p)).collect();
+    // Each search stops once every point's cell is settled: the rest of the map does
+    // not change these distances.
+    let targets: Vec<usize> = cells
+        .iter()
+        .filter_map(|c| c.and_then(|c| s.index(c)))
+        .filter(|&i| navigable.data()[i])
+        .collect();
     let rows: Vec<Vec<Option<f64>>> = cells
         .iter()
         .map(|src| {
-            let field = src.map(|c| crate::grid_search::distance_field_m(navigable, c));
+            let field =
+                src.map(|c| crate::grid_search::distance_field_until(navigable, c, &targets));
             cells
                 .iter()
                 .map(|dst| {
@@ -232,6 +240,37 @@ mod tests {
                     f.ix / factor == c.ix && f.iy / factor == c.iy && fine[f]
                 });
                 prop_assert_eq!(coarse[c], any, "{:?}", c);
+            }
+        }
+    }
+
+    proptest! {
+        /// Stopping each search once the points are settled changes no distance: the
+        /// matrix equals the one read off full distance fields.
+        #[test]
+        fn geodesic_distances_equal_those_of_full_fields(
+            bits in proptest::collection::vec(prop::bool::weighted(0.8), 400),
+            pts in proptest::collection::vec((0.0f64..2.0, 0.0f64..2.0), 1..6),
+        ) {
+            let spec = GridSpec::new(0.1, [0.0, 0.0], 20, 20).unwrap();
+            let nav = Grid::from_vec(spec, bits).unwrap();
+            let points: Vec<Point2<f64>> = pts.iter().map(|&(x, y)| Point2::new(x, y)).collect();
+            let m = geodesic_matrix(&nav, &points);
+            let cell = |p: &Point2<f64>| spec.index(spec.cell_of(*p).unwrap()).unwrap();
+            let fields: Vec<Vec<f32>> = points
+                .iter()
+                .map(|a| crate::grid_search::distance_field_m(&nav, spec.cell_of(*a).unwrap()))
+                .collect();
+            for (i, a) in points.iter().enumerate() {
+                for (j, b) in points.iter().enumerate() {
+                    let one = |f: &[f32], c: usize| f[c].is_finite().then_some(f64::from(f[c]));
+                    // Both directions are searched; the matrix keeps the smaller.
+                    let want = match (one(&fields[i], cell(b)), one(&fields[j], cell(a))) {
+                        (Some(x), Some(y)) => Some(x.min(y)),
+                        (x, y) => x.or(y),
+                    };
+                    prop_assert_eq!(m.get(i, j), want, "{} -> {}", i, j);
+                }
             }
         }
     }

@@ -92,6 +92,13 @@ fn for_each_neighbour(nav: &Grid<bool>, i: usize, mut f: impl FnMut(usize, f32))
 /// Path lengths in metres from `source` to every cell (`f32::INFINITY` where
 /// unreachable; all infinite if `source` is not navigable).
 pub fn distance_field_m(nav: &Grid<bool>, source: Cell) -> Vec<f32> {
+    distance_field_until(nav, source, &[])
+}
+
+/// [`distance_field_m`], stopped once every cell index in `targets` is settled (an
+/// empty list runs to the end): the targets' distances are exactly the full field's,
+/// other cells may be left larger.
+pub(crate) fn distance_field_until(nav: &Grid<bool>, source: Cell, targets: &[usize]) -> Vec<f32> {
     let s = nav.spec();
     let mut dist = vec![f32::INFINITY; s.len()];
     let Some(src) = s.index(source).filter(|&i| nav.data()[i]) else {
@@ -99,10 +106,21 @@ pub fn distance_field_m(nav: &Grid<bool>, source: Cell) -> Vec<f32> {
     };
     let res = s.resolution_m() as f32;
     dist[src] = 0.0;
+    // Targets not yet settled; a cell is settled when it leaves the heap at its distance.
+    let mut pending: Vec<usize> = targets.to_vec();
+    pending.sort_unstable();
+    pending.dedup();
+    let early = !pending.is_empty();
     let mut heap = BinaryHeap::from([Entry(0.0, src)]);
     while let Some(Entry(d, i)) = heap.pop() {
         if d > dist[i] {
             continue;
+        }
+        if early && let Ok(k) = pending.binary_search(&i) {
+            pending.remove(k);
+            if pending.is_empty() {
+                break;
+            }
         }
         for_each_neighbour(nav, i, |j, c| {
             let nd = d + c * res;
