@@ -1467,3 +1467,78 @@ fn ros2_takes_a_goal_from_dds_drives_the_robot_and_reports_the_result() {
     assert_eq!(seen["value"]["max"], 100, "{seen}");
     assert_eq!(seen["plan"]["frame_id"], "odom", "{seen}");
 }
+
+#[test]
+fn eval_events_are_one_line_per_subtask_from_its_new_goal_to_its_end() {
+    let dir = std::env::temp_dir().join(format!("ssmg-cli-events-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let out = ssmg(&[
+        "eval",
+        "--floorplans",
+        "generated:house",
+        "--episodes",
+        "2",
+        "--subtasks",
+        "2..2",
+        "--budget",
+        "60",
+        "--camera",
+        "64x48",
+        "--events",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let records = std::fs::read_to_string(dir.join("episodes.jsonl")).unwrap();
+    let text = std::fs::read_to_string(dir.join("events.jsonl")).unwrap();
+    let lines: Vec<serde_json::Value> = text
+        .lines()
+        .map(|l| serde_json::from_str(l).unwrap())
+        .collect();
+    let subtasks: Vec<(u64, u64, String)> = records
+        .lines()
+        .flat_map(|l| {
+            let r: serde_json::Value = serde_json::from_str(l).unwrap();
+            let id = r["id"].as_u64().unwrap();
+            r["subtasks"]
+                .as_array()
+                .unwrap()
+                .iter()
+                .map(|s| {
+                    (
+                        id,
+                        s["index"].as_u64().unwrap(),
+                        s["end_tag"].as_str().unwrap().to_owned(),
+                    )
+                })
+                .collect::<Vec<_>>()
+        })
+        .collect();
+    assert_eq!(lines.len(), subtasks.len(), "{text}");
+    for (line, (id, index, end_tag)) in lines.iter().zip(&subtasks) {
+        assert_eq!(
+            (line["episode"].as_u64(), line["subtask"].as_u64()),
+            (Some(*id), Some(*index))
+        );
+        let events = line["events"].as_array().unwrap();
+        let first = &events.first().unwrap()["Stage"];
+        assert!(first["reason"].get("new_goal").is_some(), "{first}");
+        // The last stage change is into Done, for the reason the record names.
+        let last = events.iter().rev().find_map(|e| e.get("Stage")).unwrap();
+        assert_eq!(last["to"], "Done", "{last}");
+        let reason = &last["reason"];
+        let tag = reason.as_str().map_or_else(
+            || reason.as_object().unwrap().keys().next().unwrap().clone(),
+            str::to_owned,
+        );
+        assert_eq!(&tag, end_tag, "{last}");
+    }
+    // Without a folder to write into, the flag is refused.
+    let bare = ssmg(&["eval", "--episodes", "1", "--events"]);
+    assert_eq!(bare.status.code(), Some(2));
+    let _ = std::fs::remove_dir_all(&dir);
+}

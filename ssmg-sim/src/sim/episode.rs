@@ -266,6 +266,38 @@ pub trait EpisodeObserver {
 pub struct NoObserver;
 impl EpisodeObserver for NoObserver {}
 
+/// An observer that keeps every navigator event, subtask by subtask (`ssmg eval
+/// --events`): what the navigator decided, which fallbacks it took and why, for runs
+/// whose records say only how they ended.
+#[derive(Debug, Clone, Default)]
+pub struct EventLog {
+    /// The events of each subtask so far, in order.
+    pub subtasks: Vec<Vec<NavEvent>>,
+}
+
+impl EpisodeObserver for EventLog {
+    fn subtask_started(
+        &mut self,
+        _index: usize,
+        _goal: &TaskGoal,
+        _nav: &Navigator,
+        _base: &SimBase,
+    ) {
+        self.subtasks.push(Vec::new());
+    }
+    fn step(
+        &mut self,
+        _nav: &Navigator,
+        _base: &SimBase,
+        _outcome: &StepOutcome,
+        events: &[NavEvent],
+    ) {
+        if let Some(log) = self.subtasks.last_mut() {
+            log.extend_from_slice(events);
+        }
+    }
+}
+
 /// The simulated detector, scorer and captioner of an episode, reading the base's
 /// frames (the detector's error rates from `sim`, its noise from `seed`).
 pub fn perception_for(

@@ -10,7 +10,7 @@ pub mod models;
 pub use base::{BaseNoise, FORWARD_M, SimBase, Tap};
 pub use camera::{Camera, ID_FLOOR, ID_NONE, ID_WALL, Render};
 pub use episode::{
-    Episode, EpisodeObserver, NoObserver, REACH_SHARE, SimConfig, SubtaskRecord,
+    Episode, EpisodeObserver, EventLog, NoObserver, REACH_SHARE, SimConfig, SubtaskRecord,
     geodesic_to_nearest, make_episode, make_episode_within, navigator_for,
     navigator_with_controller, perception_for, reach_for_budget, run_episode, score_subtask,
 };

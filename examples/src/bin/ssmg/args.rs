@@ -402,6 +402,10 @@ pub struct EvalArgs {
     /// A folder for per-episode records, metrics and a Markdown table (with --generate: the set's file).
     #[arg(long)]
     pub out: Option<PathBuf>,
+    /// Also write every navigator event (stages, fallbacks, beliefs, verifications) to
+    /// events.jsonl in --out, one line per subtask.
+    #[arg(long)]
+    pub events: bool,
     /// Subtasks per episode, MIN..MAX.
     #[arg(long, default_value = "5..10", value_parser = parse_subtask_range)]
     pub subtasks: SubtaskRange,

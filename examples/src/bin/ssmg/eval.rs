@@ -11,8 +11,10 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::json;
 use ssmg_sim::eval::{
-    EpisodeResult, EpisodeSet, EvalError, MAX_SET_BUDGET, RunConfig, generate_set, metrics, run_one,
+    EpisodeResult, EpisodeSet, EvalError, MAX_SET_BUDGET, RunConfig, generate_set, metrics,
+    run_one_observed,
 };
+use ssmg_sim::sim::{EventLog, NoObserver};
 
 use crate::args::{EvalArgs, check_server, vlm_reasoner};
 use crate::partial::Partial;
@@ -88,6 +90,9 @@ pub fn run(o: &EvalArgs) -> Result<()> {
     if o.budget.is_some_and(|b| !(1..=MAX_SET_BUDGET).contains(&b)) {
         bail!("--budget must be 1 to {MAX_SET_BUDGET}");
     }
+    if o.events && (o.out.is_none() || o.generate) {
+        bail!("--events writes events.jsonl into --out: give --out DIR (and no --generate)");
+    }
     if let Some(out) = o.out.as_deref().filter(|_| !o.generate)
         && out.exists()
         && !out.is_dir()
@@ -112,8 +117,9 @@ pub fn run(o: &EvalArgs) -> Result<()> {
         return Ok(());
     }
     let started = Instant::now();
-    let mut results = run_all(o, &set, budget)?;
-    results.sort_by_key(|r| r.id);
+    let mut runs = run_all(o, &set, budget)?;
+    runs.sort_by_key(|(r, _)| r.id);
+    let (results, events): (Vec<EpisodeResult>, Vec<EventLog>) = runs.into_iter().unzip();
     let m = metrics(&results);
     let secs = started.elapsed().as_secs_f64();
     let summary = json!({
@@ -137,7 +143,14 @@ pub fn run(o: &EvalArgs) -> Result<()> {
         "seed": o.seed,
     });
     if let Some(dir) = &o.out {
-        write_outputs(dir, o, &results, &m, &summary)?;
+        write_outputs(
+            dir,
+            o,
+            &results,
+            o.events.then_some(&events[..]),
+            &m,
+            &summary,
+        )?;
     }
     if m.vlm_failed > 0 {
         eprintln!(
@@ -169,7 +182,8 @@ pub fn run(o: &EvalArgs) -> Result<()> {
 }
 
 /// Every episode of the set, in parallel over `--jobs` workers, with a progress bar.
-fn run_all(o: &EvalArgs, set: &EpisodeSet, budget: u32) -> Result<Vec<EpisodeResult>> {
+/// Every episode's result, with its navigator events when `--events` asks for them.
+fn run_all(o: &EvalArgs, set: &EpisodeSet, budget: u32) -> Result<Vec<(EpisodeResult, EventLog)>> {
     let cfg = RunConfig {
         variant: o.method.variant(),
         radius_m: o.radius,
@@ -205,11 +219,13 @@ fn run_all(o: &EvalArgs, set: &EpisodeSet, budget: u32) -> Result<Vec<EpisodeRes
         set.episodes
             .par_iter()
             .map(|spec| {
-                let r = run_one(
-                    spec,
-                    &cfg,
-                    use_factory.then_some(&factory as &ssmg_sim::eval::ReasonerFactory),
-                );
+                let mut log = EventLog::default();
+                let factory = use_factory.then_some(&factory as &ssmg_sim::eval::ReasonerFactory);
+                let r = if o.events {
+                    run_one_observed(spec, &cfg, factory, &mut log)
+                } else {
+                    run_one_observed(spec, &cfg, factory, &mut NoObserver)
+                };
                 if let (Ok(r), Ok(mut t)) = (&r, tally.lock()) {
                     t.0 += r.subtasks.iter().filter(|s| s.success).count();
                     t.1 += r.subtasks.len();
@@ -226,7 +242,7 @@ fn run_all(o: &EvalArgs, set: &EpisodeSet, budget: u32) -> Result<Vec<EpisodeRes
                     ));
                 }
                 bar.inc(1);
-                r
+                r.map(|r| (r, log))
             })
             .collect::<Result<Vec<_>, EvalError>>()
     })?;
@@ -239,6 +255,7 @@ fn write_outputs(
     dir: &Path,
     o: &EvalArgs,
     results: &[EpisodeResult],
+    events: Option<&[EventLog]>,
     m: &ssmg_sim::eval::Metrics,
     summary: &serde_json::Value,
 ) -> Result<()> {
@@ -247,12 +264,22 @@ fn write_outputs(
         .iter()
         .map(serde_json::to_string)
         .collect::<Result<_, _>>()?;
-    // All three are written before any is put in place: a failure leaves none.
-    let files = [
+    // All are written before any is put in place: a failure leaves none.
+    let mut files = vec![
         ("episodes.jsonl", lines.join("\n") + "\n"),
         ("metrics.json", serde_json::to_string_pretty(summary)?),
         ("results.md", results_table(o, m)),
     ];
+    if let Some(events) = events {
+        let mut text = String::new();
+        for (r, log) in results.iter().zip(events) {
+            for (index, subtask) in log.subtasks.iter().enumerate() {
+                let line = json!({ "episode": r.id, "subtask": index, "events": subtask });
+                let _ = writeln!(text, "{line}");
+            }
+        }
+        files.push(("events.jsonl", text));
+    }
     if let Some((name, _)) = files.iter().find(|(n, _)| dir.join(n).is_dir()) {
         anyhow::bail!("{}: is a folder", dir.join(name).display());
     }
