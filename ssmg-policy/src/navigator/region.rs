@@ -60,26 +60,24 @@ impl Navigator {
         let enough = (MIN_REGION_M2 / spec.resolution_m().powi(2)).ceil() as usize;
         let from = self.pose.position();
         let occ = self.memory.occupancy();
-        let held: Vec<Point2<f64>> = self
+        let r = occ.config().agent_radius_m;
+        // What a straight way to the seed must keep clear of: points the robot bumped
+        // into, and the centres of occupied cells near it (centres, as the navigable
+        // mask measures clearance: a disc that touches a cell's corner is not blocked).
+        let mut obstacles: Vec<Point2<f64>> = self
             .sub
             .collisions
             .iter()
             .map(|c| c.point_in_world)
             .collect();
+        for cell in spec.cells_in_disc(from, START_SEARCH_M + r + spec.resolution_m()) {
+            if occ.state(cell) == Some(CellState::Occupied) {
+                obstacles.push(spec.cell_center(cell));
+            }
+        }
         // After bumps, the nearest navigable cell may lie beyond what the robot hit
         // (the kept-out disc covers the robot itself): driving at it would hit it again.
-        let clear = |seed: Cell| {
-            straight_way_is_clear(
-                from,
-                spec.cell_center(seed),
-                occ.config().agent_radius_m,
-                &held,
-                |p| {
-                    spec.cell_of(p)
-                        .is_some_and(|c| occ.state(c) == Some(CellState::Occupied))
-                },
-            )
-        };
+        let clear = |seed: Cell| straight_way_is_clear(from, spec.cell_center(seed), r, &obstacles);
         let near = nearest_navigable_where(&self.nav, here, cells_in(START_SEARCH_M, &spec), clear)
             .map(|seed| Reach {
                 seed,
@@ -142,38 +140,18 @@ impl Navigator {
 }
 
 /// Whether the robot's disc (radius `radius_m`) can slide straight from `from` to `to`
-/// without touching a bumped point of `held` or a cell `occupied` says is occupied.
-/// What the disc overlaps where it stands does not count (a robot touching an obstacle
-/// may still move away from it).
+/// without its centre passing within `radius_m` of a point of `obstacles`. Points
+/// already that close to `from` do not count (a robot touching an obstacle may still
+/// move away from it).
 fn straight_way_is_clear(
     from: Point2<f64>,
     to: Point2<f64>,
     radius_m: f64,
-    held: &[Point2<f64>],
-    occupied: impl Fn(Point2<f64>) -> bool,
+    obstacles: &[Point2<f64>],
 ) -> bool {
-    let blocks = |p: Point2<f64>| {
-        (p - from).norm() >= radius_m && distance_to_segment(p, from, to) < radius_m
-    };
-    if held.iter().any(|&p| blocks(p)) {
-        return false;
-    }
-    // Occupied cells near the segment: sample a square around it at a fine pitch.
-    let pitch = radius_m / 4.0;
-    let (lo, hi) = (
-        Point2::new(from.x.min(to.x) - radius_m, from.y.min(to.y) - radius_m),
-        Point2::new(from.x.max(to.x) + radius_m, from.y.max(to.y) + radius_m),
-    );
-    let (nx, ny) = (
-        ((hi.x - lo.x) / pitch).ceil() as usize,
-        ((hi.y - lo.y) / pitch).ceil() as usize,
-    );
-    !(0..=ny).any(|j| {
-        (0..=nx).any(|i| {
-            let p = Point2::new(lo.x + i as f64 * pitch, lo.y + j as f64 * pitch);
-            blocks(p) && occupied(p)
-        })
-    })
+    !obstacles
+        .iter()
+        .any(|&p| (p - from).norm() >= radius_m && distance_to_segment(p, from, to) < radius_m)
 }
 
 /// Distance from `p` to the segment `a`-`b`.
@@ -199,69 +177,62 @@ mod tests {
     fn a_way_through_a_bumped_point_is_not_clear_and_one_away_from_it_is() {
         let from = Point2::new(0.0, 0.0);
         let bumped = [Point2::new(0.25, 0.0)];
-        let free = |_| false;
         assert!(!straight_way_is_clear(
             from,
             Point2::new(0.5, 0.0),
             R,
-            &bumped,
-            free
+            &bumped
         ));
         assert!(straight_way_is_clear(
             from,
             Point2::new(-0.4, 0.0),
             R,
-            &bumped,
-            free
+            &bumped
         ));
         assert!(straight_way_is_clear(
             from,
             Point2::new(0.0, 0.45),
             R,
-            &bumped,
-            free
+            &bumped
         ));
     }
 
     #[test]
-    fn a_way_across_an_occupied_cell_is_not_clear_but_leaving_one_under_the_robot_is() {
+    fn a_way_past_an_obstacle_under_the_robot_is_clear_and_one_across_a_wall_is_not() {
         let from = Point2::new(0.0, 0.0);
-        // A cell the robot's disc overlaps where it stands, and a wall at x in [0.3, 0.35].
-        let under = |p: Point2<f64>| (-0.1..-0.05).contains(&p.x) && (-0.05..0.0).contains(&p.y);
-        let walled = |p: Point2<f64>| under(p) || (0.3..0.35).contains(&p.x);
+        // A cell centre under the robot's disc, and a wall of cell centres at x = 0.3.
+        let mut obstacles = vec![Point2::new(-0.075, -0.025)];
+        obstacles.extend((-10..=10).map(|k| Point2::new(0.325, f64::from(k) * 0.05)));
         assert!(!straight_way_is_clear(
             from,
             Point2::new(0.5, 0.0),
             R,
-            &[],
-            walled
+            &obstacles
         ));
         assert!(straight_way_is_clear(
             from,
             Point2::new(0.0, 0.4),
             R,
-            &[],
-            walled
+            &obstacles
         ));
         assert!(straight_way_is_clear(
             from,
             Point2::new(0.1, 0.0),
             R,
-            &[],
-            walled
+            &obstacles
         ));
     }
 
     proptest! {
         #[test]
-        fn a_way_is_clear_exactly_when_no_bumped_point_beyond_the_disc_lies_within_a_radius_of_it(
+        fn a_way_is_clear_exactly_when_no_point_beyond_the_disc_lies_within_a_radius_of_it(
             tx in -1.0f64..1.0, ty in -1.0f64..1.0,
             pts in prop::collection::vec((-1.0f64..1.0, -1.0f64..1.0), 0..6),
         ) {
             let from = Point2::new(0.0, 0.0);
             let to = Point2::new(tx, ty);
             let held: Vec<Point2<f64>> = pts.iter().map(|&(x, y)| Point2::new(x, y)).collect();
-            let clear = straight_way_is_clear(from, to, R, &held, |_| false);
+            let clear = straight_way_is_clear(from, to, R, &held);
             // Brute force: the disc at fine steps along the segment.
             let n = 400;
             let hit = held.iter().any(|&p| {
