@@ -43,7 +43,7 @@ impl PartialOrd for Entry {
 /// Calls `f` with each neighbour of cell index `i` reachable in one move and the
 /// move's cost in cells, in the order of [`MOVES`].
 #[inline]
-fn for_each_neighbour(nav: &Grid<bool>, i: usize, mut f: impl FnMut(usize, f32)) {
+pub(crate) fn for_each_neighbour(nav: &Grid<bool>, i: usize, mut f: impl FnMut(usize, f32)) {
     let s = nav.spec();
     let (w, h) = (s.width(), s.height());
     let (x, y) = (i % w, i / w);

@@ -13,6 +13,8 @@
 //!   [`nearest_navigable`] for a blocked goal, [`escape_way`] out of a sliver of the
 //!   navigable mask, [`coarsen`] for cheap distances between many candidates,
 //!   [`lookahead`] along a path, [`smooth_path`] as a clarabel QP that stays navigable.
+//! - [`FloorGraph`]: several floors joined by [`FloorLink`]s (stairs, lifts);
+//!   [`FloorGraph::route`] is the shortest way between [`FloorPoint`]s on any floors.
 //!
 //! ```
 //! use ssmg_plan::{Problem, VisitOrderSolver, Auto};
@@ -28,6 +30,7 @@
 mod distance;
 mod error;
 mod escape;
+mod floors;
 mod grid_search;
 mod problem;
 mod request;
@@ -39,6 +42,7 @@ pub mod testing;
 pub use distance::{DistanceMatrix, coarsen, euclidean_matrix, geodesic_matrix, graph_matrix};
 pub use error::PlanError;
 pub use escape::escape_way;
+pub use floors::{FloorGraph, FloorLink, FloorPoint, FloorRoute};
 pub use grid_search::{
     GridPath, astar, distance_field_m, lookahead, nearest_navigable, nearest_navigable_where,
     reachable_from,
