@@ -10,13 +10,15 @@ use std::sync::Arc;
 
 use nalgebra::Point2;
 use proptest::prelude::*;
+use ssmg_plan::FloorPoint;
 use ssmg_policy::{Action, Command, Driver, Pose2};
 use ssmg_sim::sim::{
     BaseNoise, Camera, GoalKind, ID_FLOOR, ID_NONE, ID_WALL, ReasonerQuality, SimBase, SimReasoner,
     description_goal, image_goal, make_episode, object_goal,
 };
 use ssmg_sim::world::{
-    BuildingKind, R2V_DEFAULT_M_PER_PX, World, WorldError, generate, load_floorplan, load_r2v,
+    Building, BuildingFault, BuildingKind, CONNECTOR_CLEAR_M, ConnectorKind, R2V_DEFAULT_M_PER_PX,
+    World, WorldError, generate, generate_building, load_building, load_floorplan, load_r2v,
 };
 use ssmg_vlm::{
     CandidateContext, CandidateView, Goal, NodeContext, NodeKind, ObjectEntry, Reasoner,
@@ -678,5 +680,330 @@ fn regression_the_episode_picture_of_a_large_map_stays_within_4000_pixels() {
         }
         // Walls are drawn at any scale.
         assert!(img.pixels().any(|p| p.0 == [20, 20, 20]), "{name}");
+    }
+}
+
+/// A directory with two `HouseExpo` floors (a 10 x 6 m hall and an 8 x 8 m hall) and a
+/// building file `body` beside them.
+fn building_dir(name: &str, body: &str) -> std::path::PathBuf {
+    let dir = std::env::temp_dir().join(format!("ssmg-building-{name}-{}", std::process::id()));
+    std::fs::create_dir_all(dir.join("floors")).unwrap();
+    for (file, w, h) in [("ground.json", 10.0, 6.0), ("first.json", 8.0, 8.0)] {
+        std::fs::write(
+            dir.join("floors").join(file),
+            format!(
+                "{{\"verts\": [[0, 0], [{w}, 0], [{w}, {h}], [0, {h}]], \"room_category\": {{\"living_room\": [[0, 0, {w}, {h}]]}}}}"
+            ),
+        )
+        .unwrap();
+    }
+    let path = dir.join(format!("{name}.building.yaml"));
+    std::fs::write(&path, body).unwrap();
+    path
+}
+
+const TWO_FLOORS: &str = "floors:
+  - plan: floors/ground.json
+    elevation_m: 0.0
+  - plan: floors/first.json
+    elevation_m: 3.0
+connectors:
+  - kind: stairs            # or lift
+    steps: 20
+    a: {floor: 0, x_m: 9.0, y_m: 3.0}
+    b: {floor: 1, x_m: 1.0, y_m: 1.0}
+";
+
+#[test]
+fn a_building_file_loads_its_floors_relative_to_itself_and_keeps_connectors_clear() {
+    let path = building_dir("two", TWO_FLOORS);
+    let b = load_building(&path, 5).unwrap();
+    assert_eq!(b.floors().len(), 2);
+    assert_eq!(b.floors()[1].elevation_m, 3.0);
+    let c = b.connectors()[0];
+    assert_eq!((c.kind, c.steps), (ConnectorKind::Stairs, 20));
+    assert_eq!(c.a, FloorPoint::new(0, Point2::new(9.0, 3.0)));
+    // Floor 0 is furnished as its plan alone would be, but for what stood by the stairs.
+    let alone = load_floorplan(&path.parent().unwrap().join("floors/ground.json"), 5).unwrap();
+    let kept = |w: &World| {
+        w.objects
+            .iter()
+            .filter(|o| o.on.is_none())
+            .map(|o| (o.category.clone(), o.center_xy()))
+            .collect::<Vec<_>>()
+    };
+    let near = |p: &Point2<f64>| (p - Point2::new(9.0, 3.0)).norm() < 3.0;
+    let far_alone: Vec<_> = kept(&alone).into_iter().filter(|(_, p)| !near(p)).collect();
+    let far_in_building: Vec<_> = kept(&b.floors()[0].world)
+        .into_iter()
+        .filter(|(_, p)| !near(p))
+        .collect();
+    assert_eq!(far_alone, far_in_building);
+    for (f, end) in [(0, c.a), (1, c.b)] {
+        for o in b.floors()[f]
+            .world
+            .objects
+            .iter()
+            .filter(|o| o.on.is_none())
+        {
+            assert!(
+                o.distance_xy(end.point_in_floor) >= CONNECTOR_CLEAR_M,
+                "{}",
+                o.phrase()
+            );
+        }
+        assert_eq!(
+            b.main_component(f).unwrap().at_point(end.point_in_floor),
+            Some(&true)
+        );
+    }
+    std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+}
+
+#[test]
+fn bad_building_files_name_the_fault_in_one_line() {
+    let floors = "floors:
+  - plan: floors/ground.json
+    elevation_m: 0.0
+  - plan: floors/first.json
+    elevation_m: 3.0
+";
+    let stairs = |a: &str, b: &str, steps: u32| {
+        format!(
+            "{floors}connectors:\n  - kind: stairs\n    steps: {steps}\n    a: {a}\n    b: {b}\n"
+        )
+    };
+    let ok_a = "{floor: 0, x_m: 9.0, y_m: 3.0}";
+    let ok_b = "{floor: 1, x_m: 1.0, y_m: 1.0}";
+    let cases: Vec<(&str, String, &str)> = vec![
+        (
+            "nofloor",
+            stairs(ok_a, "{floor: 2, x_m: 1.0, y_m: 1.0}", 20),
+            "floor 2, and there are 2 floors",
+        ),
+        (
+            "same",
+            stairs(ok_a, "{floor: 0, x_m: 1.0, y_m: 1.0}", 20),
+            "to itself",
+        ),
+        (
+            "wall",
+            stairs("{floor: 0, x_m: 10.2, y_m: 3.0}", ok_b, 20),
+            "end a at (10.20, 3.00) m on floor 0 is outside the free space",
+        ),
+        (
+            "outside",
+            stairs(ok_a, "{floor: 1, x_m: -40.0, y_m: 1.0}", 20),
+            "end b",
+        ),
+        ("zero", stairs(ok_a, ok_b, 0), "takes 0 steps"),
+        (
+            "apart",
+            floors.to_owned(),
+            "no connectors lead from floor 0 to floor 1",
+        ),
+        ("empty", "floors: []\n".to_owned(), "no floors"),
+        (
+            "nested",
+            "floors:\n  - plan: other.building.yaml\n    elevation_m: 0.0\n".to_owned(),
+            "is a building file",
+        ),
+        (
+            "unknown",
+            format!("{floors}lifts: []\n"),
+            "bad building file",
+        ),
+        (
+            "kind",
+            stairs(ok_a, ok_b, 20).replace("stairs", "escalator"),
+            "bad building file",
+        ),
+        (
+            "cut",
+            TWO_FLOORS[..TWO_FLOORS.len() - 30].to_owned(),
+            "bad building file",
+        ),
+        (
+            "nan",
+            floors.replace("3.0", ".nan"),
+            "elevation_m is not a finite number",
+        ),
+        (
+            "missing",
+            "floors:\n  - plan: floors/none.json\n    elevation_m: 0.0\n".to_owned(),
+            "none.json",
+        ),
+    ];
+    for (name, body, expected) in cases {
+        let path = building_dir(name, &body);
+        let e = load_building(&path, 0)
+            .err()
+            .unwrap_or_else(|| panic!("{name} loaded"));
+        let text = e.to_string();
+        assert!(text.contains(expected), "{name}: {text}");
+        assert_eq!(text.lines().count(), 1, "{name}: {text}");
+        if let WorldError::Building { fault, .. } = &e {
+            assert!(
+                !matches!(fault, BuildingFault::NoFloors) || name == "empty",
+                "{name}"
+            );
+        }
+        std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+    }
+}
+
+#[test]
+fn generated_buildings_join_every_floor_by_stairs_in_their_corridors() {
+    let mut lifts = 0;
+    let mut counts = [0usize; 4];
+    for seed in 0..8 {
+        let b = generate_building(seed).unwrap();
+        let n = b.floors().len();
+        counts[n] += 1;
+        assert!(b.floor_graph().is_connected(), "seed {seed}");
+        let stairs = b
+            .connectors()
+            .iter()
+            .filter(|c| c.kind == ConnectorKind::Stairs)
+            .count();
+        assert_eq!(stairs, n - 1, "seed {seed}");
+        lifts += usize::from(b.connectors().iter().any(|c| c.kind == ConnectorKind::Lift));
+        for c in b.connectors() {
+            for end in [c.a, c.b] {
+                let w = &b.floors()[end.floor].world;
+                assert_eq!(
+                    w.room_at(end.point_in_floor).map(|r| r.kind),
+                    Some(ssmg_sim::world::RoomType::Corridor),
+                    "seed {seed}"
+                );
+            }
+        }
+        for (f, floor) in b.floors().iter().enumerate() {
+            assert_eq!(floor.elevation_m, 3.0 * f as f64);
+            assert!(check_world(&floor.world, &b.source) || f > 0);
+        }
+        // The same seed, the same building.
+        let again = generate_building(seed).unwrap();
+        assert_eq!(again.connectors(), b.connectors());
+        assert_eq!(
+            again.floors()[n - 1].world.objects.len(),
+            b.floors()[n - 1].world.objects.len()
+        );
+    }
+    assert!(counts[2] > 0 && counts[3] > 0, "{counts:?}");
+    assert!(lifts > 0 && lifts < 8, "{lifts}");
+}
+
+#[test]
+fn the_ground_truth_geodesic_goes_through_the_cheapest_connector() {
+    let path = building_dir(
+        "geo",
+        &format!(
+            "{TWO_FLOORS}  - kind: lift\n    steps: 100\n    a: {{floor: 0, x_m: 1.0, y_m: 3.0}}\n    b: {{floor: 1, x_m: 7.0, y_m: 7.0}}\n"
+        ),
+    );
+    let b = load_building(&path, 1).unwrap();
+    let main0 = b.main_component(0).unwrap();
+    let here = FloorPoint::new(0, Point2::new(2.0, 3.0));
+    // On one floor, the building's geodesic is the floor's.
+    let same = b.geodesic_to_nearest(here, &[FloorPoint::new(0, Point2::new(8.0, 3.0))]);
+    let floor_only =
+        ssmg_sim::sim::geodesic_to_nearest(main0, here.point_in_floor, &[Point2::new(8.0, 3.0)]);
+    assert!((same - floor_only).abs() < 1e-9, "{same} {floor_only}");
+    // To floor 1: along floor 0 to the stairs (7 m), 20 steps of 0.25 m, then 1 m and
+    // a bit on floor 1; the lift beside the start would cost 25 m alone.
+    let up = FloorPoint::new(1, Point2::new(1.0, 2.0));
+    let d = b.geodesic_to_nearest(here, &[up]);
+    let stairs = b.connectors()[0];
+    let expected =
+        ssmg_sim::sim::geodesic_to_nearest(main0, here.point_in_floor, &[stairs.a.point_in_floor])
+            + stairs.cost_m()
+            + ssmg_sim::sim::geodesic_to_nearest(
+                b.main_component(1).unwrap(),
+                stairs.b.point_in_floor,
+                &[up.point_in_floor],
+            );
+    // The one-floor geodesic also counts the step from the stairs' end to its cell's
+    // centre; the building's leg starts at the cell: they differ by that much at most.
+    let half_diagonal = 0.05 * std::f64::consts::FRAC_1_SQRT_2;
+    assert!(
+        d <= expected && d >= expected - half_diagonal - 1e-6,
+        "{d} {expected}"
+    );
+    assert!(d >= b.floor_graph().straight_line_bound(here, up).unwrap() - 1e-9);
+    // The nearest of several targets; none reachable is infinite.
+    assert_eq!(
+        b.geodesic_to_nearest(here, &[up, FloorPoint::new(0, Point2::new(8.0, 3.0))]),
+        same
+    );
+    assert!(
+        b.geodesic_to_nearest(here, &[FloorPoint::new(1, Point2::new(-5.0, 0.0))])
+            .is_infinite()
+    );
+    std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+}
+
+#[test]
+fn one_world_is_a_building_of_one_floor() {
+    let w = generate(BuildingKind::House, 2).unwrap();
+    let objects = w.objects.len();
+    let b = Building::single(w);
+    assert_eq!(b.floors().len(), 1);
+    assert!(b.connectors().is_empty());
+    assert_eq!(b.floors()[0].world.objects.len(), objects);
+    assert!(b.floor_graph().is_connected());
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+    #[test]
+    fn buildings_keep_connectors_free_and_their_geodesics_above_straight_lines(
+        ends in proptest::collection::vec((-1.0f64..11.0, -1.0f64..9.0, -1.0f64..11.0, -1.0f64..9.0, 1u32..60), 1..3),
+        from in (0.0f64..10.0, 0.0f64..6.0),
+        to in (0.0f64..8.0, 0.0f64..8.0),
+    ) {
+        let path = building_dir("prop", TWO_FLOORS);
+        let dir = path.parent().unwrap();
+        let floors = || {
+            ["ground.json", "first.json"].iter().enumerate().map(|(i, f)| ssmg_sim::world::Floor {
+                world: load_floorplan(&dir.join("floors").join(f), 3).unwrap(),
+                elevation_m: 3.0 * i as f64,
+            }).collect::<Vec<_>>()
+        };
+        let connectors: Vec<ssmg_sim::world::Connector> = ends.iter().map(|&(ax, ay, bx, by, steps)| ssmg_sim::world::Connector {
+            kind: ConnectorKind::Stairs,
+            steps,
+            a: FloorPoint::new(0, Point2::new(ax, ay)),
+            b: FloorPoint::new(1, Point2::new(bx, by)),
+        }).collect();
+        match Building::new("prop".into(), floors(), connectors.clone()) {
+            Err(WorldError::Building { fault: BuildingFault::OutsideFreeSpace { .. }, .. }) => {
+                // Refused only if an end really is off its floor's reachable space
+                // (clearing furniture only adds to it).
+                let fl = floors();
+                let mains: Vec<_> = fl.iter().map(|f| f.world.main_component()).collect();
+                prop_assert!(connectors.iter().any(|c| [c.a, c.b]
+                    .iter()
+                    .any(|e| mains[e.floor].at_point(e.point_in_floor) != Some(&true))));
+            }
+            Err(e) => prop_assert!(false, "{e}"),
+            Ok(b) => {
+                for c in b.connectors() {
+                    for end in [c.a, c.b] {
+                        prop_assert_eq!(b.main_component(end.floor).unwrap().at_point(end.point_in_floor), Some(&true));
+                        for o in b.floors()[end.floor].world.objects.iter().filter(|o| o.on.is_none()) {
+                            prop_assert!(o.distance_xy(end.point_in_floor) >= CONNECTOR_CLEAR_M);
+                        }
+                    }
+                }
+                let (a, z) = (FloorPoint::new(0, Point2::new(from.0, from.1)), FloorPoint::new(1, Point2::new(to.0, to.1)));
+                let d = b.geodesic_to_nearest(a, &[z]);
+                if d.is_finite() {
+                    // The start's snap to its cell may shorten the way by half a cell.
+                    prop_assert!(d >= b.floor_graph().straight_line_bound(a, z).unwrap() - 0.04);
+                }
+            }
+        }
+        std::fs::remove_dir_all(dir).ok();
     }
 }

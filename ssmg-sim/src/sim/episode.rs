@@ -6,8 +6,8 @@ use std::sync::Arc;
 
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
-use ssmg_map::{Cell, Grid, GridSpec};
-use ssmg_plan::{LongHorizon, distance_field_m, nearest_navigable};
+use ssmg_map::{Grid, GridSpec};
+use ssmg_plan::{LongHorizon, distance_field_m};
 use ssmg_policy::{
     DiscreteController, Driver, Models, NavEvent, Navigator, NavigatorConfig, PolicyError, Pose2,
     RecoveryKind, StepOutcome, SubtaskEnd,
@@ -19,7 +19,7 @@ use super::camera::Camera;
 use super::goals::{GoalKind, TaskGoal, description_goal, image_goal, object_goal};
 use super::models::{Labels, SimCaptioner, SimDetector, SimScorer};
 use crate::rng::Rng;
-use crate::world::World;
+use crate::world::{World, snap_to_nav};
 
 /// A lifelong episode.
 #[derive(Debug, Clone)]
@@ -390,13 +390,6 @@ pub fn geodesic_to_nearest(nav: &Grid<bool>, from: Point2<f64>, targets: &[Point
         .map(|i| f64::from(field[i]))
         .fold(f64::INFINITY, f64::min)
         + snap
-}
-
-/// The navigable cell a geodesic from `p` starts at: the nearest within 0.5 m.
-fn snap_to_nav(nav: &Grid<bool>, p: Point2<f64>) -> Option<Cell> {
-    let spec = nav.spec();
-    let c = spec.cell_of(p)?;
-    nearest_navigable(nav, c, (0.5 / spec.resolution_m()).ceil() as usize)
 }
 
 /// Geodesic distances are sums of `f32` cell steps: ten 5 cm steps come to 0.50000006 m.

@@ -4,6 +4,7 @@
 //! Everything here is ground truth: the simulator renders it and scores episodes
 //! against it; nothing of it reaches the navigator except through the sensors.
 
+mod building;
 mod generate;
 mod load;
 mod semantics;
@@ -15,6 +16,11 @@ use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 use ssmg_map::{Cell, Grid, GridSpec, MapError};
 
+pub use building::{
+    Building, BuildingFault, CONNECTOR_CLEAR_M, CONNECTOR_M_PER_STEP, Connector, ConnectorKind,
+    Floor, MAX_CONNECTOR_STEPS, MAX_FLOORS, building_from_str, generate_building, is_building_file,
+    load_building,
+};
 pub use generate::{BuildingKind, generate};
 pub use load::{
     MAX_FLOORPLAN_BYTES, MAX_PLAN_M, R2V_DEFAULT_M_PER_PX, houseexpo_from_str, load_floorplan,
@@ -41,6 +47,14 @@ pub enum WorldError {
         path: std::path::PathBuf,
         /// What is wrong.
         problem: String,
+    },
+    /// A building's floors and connectors do not fit together.
+    #[error("{building}: {fault}")]
+    Building {
+        /// The building file (or the generator's name).
+        building: String,
+        /// What is wrong.
+        fault: BuildingFault,
     },
     /// The plan has no usable free space (nothing the robot fits in).
     #[error("the floorplan has no free space the robot fits in")]
@@ -189,6 +203,14 @@ pub struct World {
     pub object_of: Grid<u32>,
     /// Walls reach from the floor to this height.
     pub ceiling_m: f64,
+}
+
+/// The navigable cell a geodesic from `p` starts at: the nearest within 0.5 m (the
+/// robot's centre may stand off the true mask by the base's noise).
+pub(crate) fn snap_to_nav(nav: &Grid<bool>, p: Point2<f64>) -> Option<Cell> {
+    let spec = nav.spec();
+    let c = spec.cell_of(p)?;
+    ssmg_plan::nearest_navigable(nav, c, (0.5 / spec.resolution_m()).ceil() as usize)
 }
 
 /// The robot's radius (DESIGN.md).

@@ -493,14 +493,19 @@ fn drop_unreachable(world: &mut World) {
         .iter()
         .map(|o| !world.viewpoints(&main, o.id, 1.0).is_empty())
         .collect();
+    retain_objects(world, |o| reachable[o.id as usize]);
+}
+
+/// Keeps the objects `keep` says yes to, renumbered in order; an object whose parent
+/// goes, goes too.
+pub(crate) fn retain_objects(world: &mut World, keep: impl Fn(&WorldObject) -> bool) {
     let old = std::mem::take(&mut world.objects);
     world.object_of.data_mut().fill(NO_OBJECT);
     let mut new_id: Vec<Option<u32>> = vec![None; old.len()];
     for o in old {
         let old_id = o.id as usize;
         let parent = o.on.map(|p| new_id.get(p as usize).copied().flatten());
-        // An object whose parent was dropped goes too.
-        if reachable[old_id] && parent != Some(None) {
+        if keep(&o) && parent != Some(None) {
             let id = world.add_object(WorldObject {
                 on: parent.flatten(),
                 ..o

@@ -1,0 +1,617 @@
+//! Buildings of several floors: a world per floor, joined by stairs and lifts.
+//!
+//! A building comes from a `NAME.building.yaml` file ([`load_building`]), from the
+//! generator ([`generate_building`]), or from one world ([`Building::single`]). Every
+//! way in is validated by [`Building::new`]: the connectors join floors that exist, at
+//! places the robot can stand on in each floor's reachable free space, and every
+//! floor can be got to from every other. Furnishing keeps [`CONNECTOR_CLEAR_M`]
+//! around each connector's ends free of objects.
+
+use std::fmt;
+use std::path::{Path, PathBuf};
+
+use nalgebra::Point2;
+use serde::{Deserialize, Serialize};
+use ssmg_map::Grid;
+use ssmg_plan::{FloorGraph, FloorLink, FloorPoint, distance_field_m};
+
+use super::{BuildingKind, World, WorldError, generate, load_floorplan, semantics};
+use crate::rng::Rng;
+
+/// How far around a connector's end furnishing leaves the floor clear, metres: room
+/// to arrive, turn, and leave.
+pub const CONNECTOR_CLEAR_M: f64 = 1.0;
+
+/// The path length one step of a connector's traversal counts as, metres: a forward
+/// step's, so that SPL weighs a floor change like the walk it takes as long as.
+pub const CONNECTOR_M_PER_STEP: f64 = 0.25;
+
+/// The most floors a building file may have.
+pub const MAX_FLOORS: usize = 16;
+
+/// The longest traversal a connector may take, steps.
+pub const MAX_CONNECTOR_STEPS: u32 = 1_000;
+
+/// Stairs or a lift.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum ConnectorKind {
+    /// Stairs.
+    Stairs,
+    /// A lift.
+    Lift,
+}
+
+impl fmt::Display for ConnectorKind {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(match self {
+            Self::Stairs => "stairs",
+            Self::Lift => "lift",
+        })
+    }
+}
+
+/// A way between two floors.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct Connector {
+    /// Stairs or a lift.
+    pub kind: ConnectorKind,
+    /// How long a traversal takes (either way), steps of the budget.
+    pub steps: u32,
+    /// One end, in its floor's frame.
+    pub a: FloorPoint,
+    /// The other end, on another floor.
+    pub b: FloorPoint,
+}
+
+impl Connector {
+    /// The path length a traversal counts as, metres ([`CONNECTOR_M_PER_STEP`] a step).
+    pub fn cost_m(&self) -> f64 {
+        f64::from(self.steps) * CONNECTOR_M_PER_STEP
+    }
+}
+
+/// One floor: its world and its height.
+#[derive(Debug, Clone)]
+pub struct Floor {
+    /// Walls, rooms and objects of this floor, in its own frame.
+    pub world: World,
+    /// The floor's height above the building's lowest, metres.
+    pub elevation_m: f64,
+}
+
+/// What is wrong with a building.
+#[derive(Debug, Clone, PartialEq)]
+#[non_exhaustive]
+pub enum BuildingFault {
+    /// No floors.
+    NoFloors,
+    /// More floors than [`MAX_FLOORS`].
+    TooManyFloors(usize),
+    /// A floor's elevation is not a finite number.
+    BadElevation {
+        /// The floor.
+        floor: usize,
+    },
+    /// A connector names a floor that does not exist.
+    NoSuchFloor {
+        /// The connector's index.
+        connector: usize,
+        /// The floor it names.
+        floor: usize,
+        /// How many floors there are.
+        floors: usize,
+    },
+    /// A connector joins a floor to itself.
+    SameFloor {
+        /// The connector's index.
+        connector: usize,
+    },
+    /// A connector's traversal takes no steps, or more than [`MAX_CONNECTOR_STEPS`].
+    BadSteps {
+        /// The connector's index.
+        connector: usize,
+        /// Its steps.
+        steps: u32,
+    },
+    /// A connector's end is not in the free space the robot can reach on its floor.
+    OutsideFreeSpace {
+        /// The connector's index.
+        connector: usize,
+        /// `a` or `b`.
+        end: char,
+        /// Where it is.
+        at: FloorPoint,
+    },
+    /// A floor that no chain of connectors reaches from floor 0.
+    Disconnected {
+        /// The floor.
+        floor: usize,
+    },
+    /// A floor's plan is itself a building file.
+    NestedBuilding {
+        /// The floor.
+        floor: usize,
+    },
+}
+
+impl fmt::Display for BuildingFault {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Self::NoFloors => write!(f, "the building has no floors"),
+            Self::TooManyFloors(n) => write!(f, "{n} floors, more than {MAX_FLOORS}"),
+            Self::BadElevation { floor } => {
+                write!(f, "floor {floor}'s elevation_m is not a finite number")
+            }
+            Self::NoSuchFloor {
+                connector,
+                floor,
+                floors,
+            } => write!(
+                f,
+                "connector {connector} joins floor {floor}, and there are {floors} floors (0 to {})",
+                floors.saturating_sub(1)
+            ),
+            Self::SameFloor { connector } => {
+                write!(f, "connector {connector} joins a floor to itself")
+            }
+            Self::BadSteps { connector, steps } => write!(
+                f,
+                "connector {connector} takes {steps} steps (1 to {MAX_CONNECTOR_STEPS})"
+            ),
+            Self::OutsideFreeSpace { connector, end, at } => write!(
+                f,
+                "connector {connector}'s end {end} at ({:.2}, {:.2}) m on floor {} is outside the free space the robot can reach there",
+                at.point_in_floor.x, at.point_in_floor.y, at.floor
+            ),
+            Self::Disconnected { floor } => {
+                write!(f, "no connectors lead from floor 0 to floor {floor}")
+            }
+            Self::NestedBuilding { floor } => {
+                write!(
+                    f,
+                    "floor {floor}'s plan is a building file, not a floorplan"
+                )
+            }
+        }
+    }
+}
+
+/// Floors and the connectors between them, validated.
+///
+/// ```
+/// use ssmg_sim::world::generate_building;
+/// let building = generate_building(3)?;
+/// assert!((2..=3).contains(&building.floors().len()));
+/// // Every floor is joined to the next by stairs.
+/// assert!(building.floor_graph().is_connected());
+/// # Ok::<(), ssmg_sim::world::WorldError>(())
+/// ```
+#[derive(Debug, Clone)]
+pub struct Building {
+    /// Where it came from (a file path, or `generated building seed 7`).
+    pub source: String,
+    floors: Vec<Floor>,
+    connectors: Vec<Connector>,
+    // Per floor, the largest navigable component: where the robot can be.
+    main: Vec<Grid<bool>>,
+}
+
+impl Building {
+    /// A building from its floors and connectors, with objects within
+    /// [`CONNECTOR_CLEAR_M`] of a connector's end removed, validated (see
+    /// [`BuildingFault`]).
+    pub fn new(
+        source: String,
+        mut floors: Vec<Floor>,
+        connectors: Vec<Connector>,
+    ) -> Result<Self, WorldError> {
+        let fault = |fault: BuildingFault| WorldError::Building {
+            building: source.clone(),
+            fault,
+        };
+        if floors.is_empty() {
+            return Err(fault(BuildingFault::NoFloors));
+        }
+        if floors.len() > MAX_FLOORS {
+            return Err(fault(BuildingFault::TooManyFloors(floors.len())));
+        }
+        if let Some(floor) = floors.iter().position(|f| !f.elevation_m.is_finite()) {
+            return Err(fault(BuildingFault::BadElevation { floor }));
+        }
+        let n = floors.len();
+        for (i, c) in connectors.iter().enumerate() {
+            for end in [c.a, c.b] {
+                if end.floor >= n {
+                    return Err(fault(BuildingFault::NoSuchFloor {
+                        connector: i,
+                        floor: end.floor,
+                        floors: n,
+                    }));
+                }
+            }
+            if c.a.floor == c.b.floor {
+                return Err(fault(BuildingFault::SameFloor { connector: i }));
+            }
+            if c.steps == 0 || c.steps > MAX_CONNECTOR_STEPS {
+                return Err(fault(BuildingFault::BadSteps {
+                    connector: i,
+                    steps: c.steps,
+                }));
+            }
+        }
+        for (f, floor) in floors.iter_mut().enumerate() {
+            let ends: Vec<Point2<f64>> = connectors
+                .iter()
+                .flat_map(|c| [c.a, c.b])
+                .filter(|e| e.floor == f)
+                .map(|e| e.point_in_floor)
+                .collect();
+            if !ends.is_empty() {
+                semantics::retain_objects(&mut floor.world, |o| {
+                    o.on.is_some() || ends.iter().all(|&e| o.distance_xy(e) >= CONNECTOR_CLEAR_M)
+                });
+            }
+        }
+        let main: Vec<Grid<bool>> = floors.iter().map(|f| f.world.main_component()).collect();
+        for (i, c) in connectors.iter().enumerate() {
+            for (end, at) in [('a', c.a), ('b', c.b)] {
+                if main[at.floor].at_point(at.point_in_floor) != Some(&true) {
+                    return Err(fault(BuildingFault::OutsideFreeSpace {
+                        connector: i,
+                        end,
+                        at,
+                    }));
+                }
+            }
+        }
+        let reached = links_graph(n, &connectors).floors_from(0);
+        if let Some(floor) = (0..n).find(|f| !reached.contains(f)) {
+            return Err(fault(BuildingFault::Disconnected { floor }));
+        }
+        Ok(Self {
+            source,
+            floors,
+            connectors,
+            main,
+        })
+    }
+
+    /// A building of one floor at elevation 0.
+    pub fn single(world: World) -> Self {
+        let main = vec![world.main_component()];
+        Self {
+            source: world.source.clone(),
+            floors: vec![Floor {
+                world,
+                elevation_m: 0.0,
+            }],
+            connectors: Vec::new(),
+            main,
+        }
+    }
+
+    /// The floors, in index order.
+    pub fn floors(&self) -> &[Floor] {
+        &self.floors
+    }
+
+    /// The connectors.
+    pub fn connectors(&self) -> &[Connector] {
+        &self.connectors
+    }
+
+    /// Floor `floor`'s largest navigable component (see [`World::main_component`]).
+    pub fn main_component(&self, floor: usize) -> Option<&Grid<bool>> {
+        self.main.get(floor)
+    }
+
+    /// The floors and connectors as a [`FloorGraph`], each connector a link of its
+    /// [`Connector::cost_m`].
+    pub fn floor_graph(&self) -> FloorGraph {
+        links_graph(self.floors.len(), &self.connectors)
+    }
+
+    /// The shortest path length from `from` to the nearest of `targets` over the
+    /// floors' main components and the connectors (`f64::INFINITY` when none can be
+    /// reached): the ground truth that success and SPL are scored by.
+    pub fn geodesic_to_nearest(&self, from: FloorPoint, targets: &[FloorPoint]) -> f64 {
+        let graph = self.floor_graph();
+        // The start snaps to its floor's mask as on one floor (see `geodesic_to_nearest`
+        // in `sim`), and the snap counts.
+        let Some(nav) = self.main.get(from.floor) else {
+            return f64::INFINITY;
+        };
+        let Some(start) = super::snap_to_nav(nav, from.point_in_floor) else {
+            return f64::INFINITY;
+        };
+        let start_in_floor = nav.spec().cell_center(start);
+        let snap = (start_in_floor - from.point_in_floor).norm();
+        let from = FloorPoint::new(from.floor, start_in_floor);
+        // One distance field per place a leg starts from, computed when first asked.
+        let mut fields: Vec<((usize, usize), Vec<f32>)> = Vec::new();
+        let mut within = |floor: usize, p: Point2<f64>, q: Point2<f64>| -> Option<f64> {
+            let nav = self.main.get(floor)?;
+            let spec = nav.spec();
+            let (cp, cq) = (spec.cell_of(p)?, spec.cell_of(q)?);
+            let (ip, iq) = (spec.index(cp)?, spec.index(cq)?);
+            // Fields are symmetric: a field from either end answers.
+            for ((f, i), field) in &fields {
+                if *f == floor && (*i == ip || *i == iq) {
+                    let d = field[if *i == ip { iq } else { ip }];
+                    return d.is_finite().then_some(f64::from(d));
+                }
+            }
+            let field = distance_field_m(nav, cp);
+            let d = field[iq];
+            fields.push(((floor, ip), field));
+            d.is_finite().then_some(f64::from(d))
+        };
+        targets
+            .iter()
+            .filter_map(|&t| graph.route(from, t, &mut within).map(|r| r.distance_m))
+            .fold(f64::INFINITY, f64::min)
+            + snap
+    }
+}
+
+/// The floor graph of `floors` floors and `connectors` whose floors exist and costs
+/// are finite (as [`Building::new`] checks first).
+fn links_graph(floors: usize, connectors: &[Connector]) -> FloorGraph {
+    let links = connectors
+        .iter()
+        .map(|c| FloorLink {
+            a: c.a,
+            b: c.b,
+            cost_m: c.cost_m(),
+        })
+        .collect();
+    FloorGraph::new(floors, links).unwrap_or_else(|_| FloorGraph::single())
+}
+
+/// Whether a path names a building file (`*.building.yaml` or `*.building.yml`).
+pub fn is_building_file(path: &Path) -> bool {
+    path.file_name()
+        .and_then(|n| n.to_str())
+        .map(str::to_ascii_lowercase)
+        .is_some_and(|n| n.ends_with(".building.yaml") || n.ends_with(".building.yml"))
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct BuildingFile {
+    floors: Vec<FloorEntry>,
+    #[serde(default)]
+    connectors: Vec<ConnectorEntry>,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct FloorEntry {
+    plan: PathBuf,
+    elevation_m: f64,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ConnectorEntry {
+    kind: ConnectorKind,
+    steps: u32,
+    a: EndEntry,
+    b: EndEntry,
+}
+
+#[derive(Deserialize)]
+#[serde(deny_unknown_fields)]
+struct EndEntry {
+    floor: usize,
+    x_m: f64,
+    y_m: f64,
+}
+
+impl From<&EndEntry> for FloorPoint {
+    fn from(e: &EndEntry) -> Self {
+        FloorPoint::new(e.floor, Point2::new(e.x_m, e.y_m))
+    }
+}
+
+/// A building file's largest size, bytes.
+const MAX_BUILDING_BYTES: u64 = 1 << 20;
+
+/// A building from a `NAME.building.yaml` file: its floors' plans (paths relative to
+/// the file) loaded by [`load_floorplan`] and furnished, floor `i` with a seed derived
+/// from `seed` and `i`, then validated by [`Building::new`].
+pub fn load_building(path: &Path, seed: u64) -> Result<Building, WorldError> {
+    let text = ssmg_map::read_text_capped(path, MAX_BUILDING_BYTES).map_err(|e| match e {
+        ssmg_map::MapError::Io { path, source } => WorldError::Io { path, source },
+        other => WorldError::Format {
+            path: path.to_path_buf(),
+            problem: other.to_string(),
+        },
+    })?;
+    building_from_str(&text, path, seed)
+}
+
+/// [`load_building`] of text already read (`path` names it in errors and is where
+/// the plans' relative paths start).
+pub fn building_from_str(text: &str, path: &Path, seed: u64) -> Result<Building, WorldError> {
+    let file: BuildingFile = serde_saphyr::from_str(text).map_err(|e| WorldError::Format {
+        path: path.to_path_buf(),
+        // One line: the parser's first names the problem, the rest draw the snippet.
+        problem: format!(
+            "bad building file: {}",
+            e.to_string().lines().next().unwrap_or("unreadable")
+        ),
+    })?;
+    let source = path.display().to_string();
+    let fault = |fault: BuildingFault| WorldError::Building {
+        building: source.clone(),
+        fault,
+    };
+    if file.floors.is_empty() {
+        return Err(fault(BuildingFault::NoFloors));
+    }
+    if file.floors.len() > MAX_FLOORS {
+        return Err(fault(BuildingFault::TooManyFloors(file.floors.len())));
+    }
+    let dir = path.parent().unwrap_or(Path::new("."));
+    let mut floors = Vec::with_capacity(file.floors.len());
+    for (i, entry) in file.floors.iter().enumerate() {
+        let plan = dir.join(&entry.plan);
+        if is_building_file(&plan) {
+            return Err(fault(BuildingFault::NestedBuilding { floor: i }));
+        }
+        floors.push(Floor {
+            world: load_floorplan(&plan, floor_seed(seed, i))?,
+            elevation_m: entry.elevation_m,
+        });
+    }
+    let connectors = file
+        .connectors
+        .iter()
+        .map(|c| Connector {
+            kind: c.kind,
+            steps: c.steps,
+            a: (&c.a).into(),
+            b: (&c.b).into(),
+        })
+        .collect();
+    Building::new(source, floors, connectors)
+}
+
+/// Floor 0 takes the building's seed, so that a one-floor building is furnished as its
+/// plan alone would be; the others a mix of both.
+fn floor_seed(seed: u64, floor: usize) -> u64 {
+    if floor == 0 {
+        seed
+    } else {
+        Rng::stream(
+            seed ^ (floor as u64).wrapping_mul(0x9E37_79B9_7F4A_7C15),
+            "floor",
+        )
+        .next_u64()
+    }
+}
+
+/// Stairs take this many steps between generated floors.
+const GENERATED_STAIRS_STEPS: u32 = 20;
+/// A generated lift, waiting included, takes this many.
+const GENERATED_LIFT_STEPS: u32 = 30;
+/// Generated floors are this far apart, metres.
+const GENERATED_STOREY_M: f64 = 3.0;
+
+/// A generated building: 2 or 3 floors, all houses or all offices, each floor its own
+/// layout; stairs join each floor to the next at one end of their corridors, and in
+/// half of the buildings a lift joins them at the other end.
+pub fn generate_building(seed: u64) -> Result<Building, WorldError> {
+    let mut rng = Rng::stream(seed, "building");
+    let floors_n = if rng.chance(0.5) { 2 } else { 3 };
+    let kind = if rng.chance(0.5) {
+        BuildingKind::House
+    } else {
+        BuildingKind::Office
+    };
+    let lift = rng.chance(0.5);
+    let mut floors = Vec::with_capacity(floors_n);
+    for i in 0..floors_n {
+        floors.push(Floor {
+            world: generate(kind, floor_seed(seed, i))?,
+            elevation_m: i as f64 * GENERATED_STOREY_M,
+        });
+    }
+    // Before furnishing is cleared around them, the ends must stand where walls allow.
+    let ends: Vec<[Point2<f64>; 2]> = floors.iter().map(|f| corridor_ends(&f.world)).collect();
+    let mut connectors = Vec::new();
+    for i in 0..floors_n - 1 {
+        connectors.push(Connector {
+            kind: ConnectorKind::Stairs,
+            steps: GENERATED_STAIRS_STEPS,
+            a: FloorPoint::new(i, ends[i][0]),
+            b: FloorPoint::new(i + 1, ends[i + 1][0]),
+        });
+        if lift {
+            connectors.push(Connector {
+                kind: ConnectorKind::Lift,
+                steps: GENERATED_LIFT_STEPS,
+                a: FloorPoint::new(i, ends[i][1]),
+                b: FloorPoint::new(i + 1, ends[i + 1][1]),
+            });
+        }
+    }
+    let source = format!(
+        "generated building seed {seed} ({floors_n} {} floors)",
+        match kind {
+            BuildingKind::House => "house",
+            BuildingKind::Office => "office",
+        }
+    );
+    Building::new(source, floors, connectors)
+}
+
+/// The two ends of a generated floor's corridor: the cells farthest from walls, the
+/// westmost and the eastmost among them (the generator's corridor spans the floor).
+fn corridor_ends(world: &World) -> [Point2<f64>; 2] {
+    let spec = *world.spec();
+    let wall_dist = ssmg_map::distance_transform_m(&world.walls);
+    let corridor = world
+        .rooms
+        .iter()
+        .position(|r| r.kind == super::RoomType::Corridor)
+        .unwrap_or(0) as u16;
+    let cells: Vec<usize> = (0..spec.len())
+        .filter(|&i| world.room_of.data()[i] == corridor && !world.walls.data()[i])
+        .collect();
+    let widest = cells
+        .iter()
+        .map(|&i| wall_dist.data()[i])
+        .fold(0.0f32, f32::max);
+    // The corridor's middle line: cells within half a cell of its widest clearance,
+    // and far enough from its ends to leave the clear disc inside it.
+    let res = spec.resolution_m() as f32;
+    let middle: Vec<usize> = cells
+        .into_iter()
+        .filter(|&i| wall_dist.data()[i] >= widest - res / 2.0 && wall_dist.data()[i] > 0.0)
+        .collect();
+    let x_of = |i: usize| spec.cell_center(spec.cell_at(i)).x;
+    let margin = CONNECTOR_CLEAR_M;
+    let (lo, hi) = middle
+        .iter()
+        .fold((f64::INFINITY, f64::NEG_INFINITY), |(lo, hi), &i| {
+            (lo.min(x_of(i)), hi.max(x_of(i)))
+        });
+    let pick = |target: f64| {
+        middle
+            .iter()
+            .copied()
+            .min_by(|&a, &b| {
+                (x_of(a) - target)
+                    .abs()
+                    .total_cmp(&(x_of(b) - target).abs())
+            })
+            .map_or_else(
+                || spec.cell_center(spec.cell_at(0)),
+                |i| spec.cell_center(spec.cell_at(i)),
+            )
+    };
+    [pick(lo + margin), pick(hi - margin)]
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn building_file_names_are_told_from_ros_map_yaml() {
+        assert!(is_building_file(Path::new("a/b/two.building.yaml")));
+        assert!(is_building_file(Path::new("TWO.Building.YML")));
+        assert!(!is_building_file(Path::new("willow.yaml")));
+        assert!(!is_building_file(Path::new("building.yaml")));
+    }
+
+    #[test]
+    fn the_first_floor_keeps_the_buildings_seed_and_the_others_differ() {
+        assert_eq!(floor_seed(7, 0), 7);
+        assert_ne!(floor_seed(7, 1), floor_seed(7, 2));
+        assert_ne!(floor_seed(7, 1), 7);
+    }
+}
