@@ -3,6 +3,7 @@
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 use ssmg_map::Observation;
+use ssmg_plan::FloorLink;
 
 use crate::PolicyError;
 
@@ -91,8 +92,21 @@ pub fn wrap_angle(a: f64) -> f64 {
 pub struct DriverObservation {
     /// Colour and posed depth.
     pub observation: Observation,
-    /// The base pose in the world frame.
+    /// The base pose in the world frame (the frame of the floor it is on).
     pub base_in_world: Pose2,
+    /// The floor the base is on (0 for a base of one floor).
+    pub floor: usize,
+}
+
+impl DriverObservation {
+    /// An observation on floor 0.
+    pub const fn new(observation: Observation, base_in_world: Pose2) -> Self {
+        Self {
+            observation,
+            base_in_world,
+            floor: 0,
+        }
+    }
 }
 
 /// A robot base with an RGB-D camera: the seam between the navigator and a simulator
@@ -100,13 +114,84 @@ pub struct DriverObservation {
 ///
 /// Implement it for your robot: `observe` returns the latest synchronised RGB-D frame
 /// with its camera pose and the base pose, `act` executes one command (a discrete
-/// action, or a velocity for one control period) and returns when it is done.
+/// action, or a velocity for one control period) and returns when it is done. A base
+/// in a building of several floors also reports its floor (in each observation) and
+/// the links between floors, and takes a link when asked (the provided methods
+/// describe one floor).
 pub trait Driver {
     /// The latest observation.
     fn observe(&mut self) -> Result<DriverObservation, PolicyError>;
 
     /// Executes one command.
     fn act(&mut self, command: &Command) -> Result<(), PolicyError>;
+
+    /// The links (stairs, lifts) between the building's floors as the base knows
+    /// them, ends in each floor's frame, and their traversal in `steps` of the
+    /// budget ([`FloorLink::cost_m`] is the path length that counts as). None by
+    /// default: one floor.
+    fn floor_links(&self) -> Vec<FloorLinkInfo> {
+        Vec::new()
+    }
+
+    /// Takes link `link` (an index into [`Driver::floor_links`]) from its end on the
+    /// base's floor, where the base must stand (within [`LINK_REACH_M`]): the base is
+    /// then at the other end, on the other floor, facing as before. Returns what it
+    /// did; a base of one floor refuses.
+    fn take_link(&mut self, link: usize) -> Result<LinkOutcome, PolicyError> {
+        let _ = link;
+        Ok(LinkOutcome::Refused(LinkRefusal::NoLinks))
+    }
+}
+
+/// How near a link's end a base must stand to take it, metres.
+pub const LINK_REACH_M: f64 = 0.5;
+
+/// A link between floors as a base reports it.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FloorLinkInfo {
+    /// The ends and the path length a traversal counts as.
+    pub link: FloorLink,
+    /// The traversal's time, steps of the budget.
+    pub steps: u32,
+}
+
+/// What taking a link did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+pub enum LinkOutcome {
+    /// The base is on floor `floor`, after `steps` steps.
+    Taken {
+        /// The floor it is on now.
+        floor: usize,
+        /// The steps the traversal took.
+        steps: u32,
+    },
+    /// Nothing happened.
+    Refused(LinkRefusal),
+}
+
+/// Why a base did not take a link.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[non_exhaustive]
+pub enum LinkRefusal {
+    /// The base knows of no links.
+    NoLinks,
+    /// No link has that index.
+    NoSuchLink,
+    /// The link has no end on the base's floor.
+    NotOnThisFloor,
+    /// The base stands farther than [`LINK_REACH_M`] from the link's end.
+    TooFar,
+}
+
+impl std::fmt::Display for LinkRefusal {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::NoLinks => "the base knows of no links between floors",
+            Self::NoSuchLink => "no link has that index",
+            Self::NotOnThisFloor => "the link has no end on the base's floor",
+            Self::TooFar => "the base is not at the link's end",
+        })
+    }
 }
 
 impl<T: Driver + ?Sized> Driver for &mut T {
@@ -116,6 +201,12 @@ impl<T: Driver + ?Sized> Driver for &mut T {
     fn act(&mut self, command: &Command) -> Result<(), PolicyError> {
         (**self).act(command)
     }
+    fn floor_links(&self) -> Vec<FloorLinkInfo> {
+        (**self).floor_links()
+    }
+    fn take_link(&mut self, link: usize) -> Result<LinkOutcome, PolicyError> {
+        (**self).take_link(link)
+    }
 }
 
 impl<T: Driver + ?Sized> Driver for Box<T> {
@@ -124,6 +215,12 @@ impl<T: Driver + ?Sized> Driver for Box<T> {
     }
     fn act(&mut self, command: &Command) -> Result<(), PolicyError> {
         (**self).act(command)
+    }
+    fn floor_links(&self) -> Vec<FloorLinkInfo> {
+        (**self).floor_links()
+    }
+    fn take_link(&mut self, link: usize) -> Result<LinkOutcome, PolicyError> {
+        (**self).take_link(link)
     }
 }
 

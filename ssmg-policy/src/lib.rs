@@ -38,7 +38,10 @@ pub mod testing;
 
 pub use config::{MapVariant, NavigatorConfig, PlannerVariant, Variant};
 pub use control::{Controller, DiscreteController, PurePursuit};
-pub use driver::{Action, Command, Driver, DriverObservation, Pose2, Velocity, wrap_angle};
+pub use driver::{
+    Action, Command, Driver, DriverObservation, FloorLinkInfo, LINK_REACH_M, LinkOutcome,
+    LinkRefusal, Pose2, Velocity, wrap_angle,
+};
 pub use error::PolicyError;
 pub use navigator::{
     Models, NavEvent, NavGoal, Navigator, PerceptionPart, Questions, RecoveryDetail, RecoveryKind,

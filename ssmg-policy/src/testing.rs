@@ -144,10 +144,10 @@ impl Driver for BoxWorld {
         }
         let rgb = RgbImage::new(self.intrinsics.width(), self.intrinsics.height(), rgb)?;
         let frame = DepthFrame::new(depth, self.intrinsics, pose)?;
-        Ok(DriverObservation {
-            observation: Observation { rgb, frame },
-            base_in_world: self.pose,
-        })
+        Ok(DriverObservation::new(
+            Observation { rgb, frame },
+            self.pose,
+        ))
     }
 
     fn act(&mut self, command: &Command) -> Result<(), PolicyError> {

@@ -553,10 +553,7 @@ impl PyNavigator {
             )));
         }
         let base = convert::pose2(base_pose, "base_pose")?;
-        let obs = DriverObservation {
-            observation: Observation { rgb, frame },
-            base_in_world: base,
-        };
+        let obs = DriverObservation::new(Observation { rgb, frame }, base);
         let mut guard = self.lock()?;
         let nav = &mut *guard;
         let out = py

@@ -121,10 +121,7 @@ impl Driver for RosDriver {
                 let newer = self.last_stamp_s.is_none_or(|t| f.stamp_s > t);
                 if let (true, Some(base)) = (newer, f.base_in_world) {
                     self.last_stamp_s = Some(f.stamp_s);
-                    return Ok(DriverObservation {
-                        observation: f.observation,
-                        base_in_world: base,
-                    });
+                    return Ok(DriverObservation::new(f.observation, base));
                 }
             }
             if Instant::now() >= deadline {
