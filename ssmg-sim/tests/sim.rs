@@ -11,7 +11,7 @@ use std::sync::Arc;
 use nalgebra::Point2;
 use proptest::prelude::*;
 use ssmg_plan::FloorPoint;
-use ssmg_policy::{Action, Command, Driver, Pose2};
+use ssmg_policy::{Action, Command, Driver, LinkOutcome, LinkRefusal, Pose2};
 use ssmg_sim::sim::{
     BaseNoise, Camera, GoalKind, ID_FLOOR, ID_NONE, ID_WALL, ReasonerQuality, SimBase, SimReasoner,
     description_goal, image_goal, make_episode, object_goal,
@@ -1006,4 +1006,165 @@ proptest! {
         }
         std::fs::remove_dir_all(dir).ok();
     }
+}
+
+/// Floors ground, first, ground again, joined 0-1 and 1-2 by stairs.
+const THREE_FLOORS: &str = "floors:
+  - plan: floors/ground.json
+    elevation_m: 0.0
+  - plan: floors/first.json
+    elevation_m: 3.0
+  - plan: floors/ground.json
+    elevation_m: 6.0
+connectors:
+  - kind: stairs
+    steps: 20
+    a: {floor: 0, x_m: 9.0, y_m: 3.0}
+    b: {floor: 1, x_m: 1.0, y_m: 1.0}
+  - kind: lift
+    steps: 12
+    a: {floor: 1, x_m: 7.0, y_m: 7.0}
+    b: {floor: 2, x_m: 5.0, y_m: 3.0}
+";
+
+#[test]
+fn merged_floors_keep_each_floors_walls_rooms_and_objects_at_their_offsets() {
+    let path = building_dir("merge", THREE_FLOORS);
+    let b = load_building(&path, 4).unwrap();
+    let m = b.merged().unwrap();
+    let total: usize = b.floors().iter().map(|f| f.world.objects.len()).sum();
+    assert_eq!(m.world.objects.len(), total);
+    for (f, floor) in b.floors().iter().enumerate() {
+        let w = &floor.world;
+        for (k, o) in w.objects.iter().enumerate() {
+            let id = m.first_object[f] + k;
+            let mo = &m.world.objects[id];
+            assert_eq!(m.floor_of_object(id as u32), Some(f));
+            assert_eq!(
+                (mo.category.as_str(), mo.color.as_str()),
+                (o.category.as_str(), o.color.as_str())
+            );
+            let shifted = o.center_xy() + m.offsets[f];
+            assert!((mo.center_xy() - shifted).norm() < 1e-4);
+            assert_eq!(
+                mo.on.map(|p| p as usize),
+                o.on.map(|p| p as usize + m.first_object[f])
+            );
+        }
+        // Every cell of the floor is the same cell of the merged world.
+        for i in (0..w.spec().len()).step_by(37) {
+            let p = w.spec().cell_center(w.spec().cell_at(i));
+            let q = m.to_merged(FloorPoint::new(f, p)).unwrap();
+            assert_eq!(
+                m.world.walls.at_point(q),
+                Some(&w.walls.data()[i]),
+                "floor {f} cell {i}"
+            );
+            assert_eq!(
+                m.world.room_at(q).map(|r| r.kind),
+                w.room_at(p).map(|r| r.kind)
+            );
+        }
+    }
+    assert_eq!(m.floor_of_object(total as u32), None);
+    std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+}
+
+#[test]
+fn a_simulated_base_takes_a_link_from_its_end_and_sees_only_its_new_floor() {
+    let path = building_dir("base", THREE_FLOORS);
+    let b = load_building(&path, 4).unwrap();
+    let m = b.merged().unwrap();
+    let cam = Camera::new(160, 120).unwrap();
+    let start = Pose2::new(2.0, 3.0, 0.0);
+    let mut base = SimBase::in_building(&b, &m, cam, 0, start, BaseNoise::default(), 1).unwrap();
+    let links = base.floor_links();
+    assert_eq!(links.len(), 2);
+    assert_eq!((links[0].steps, links[0].link.cost_m), (20, 5.0));
+    let obs = base.observe().unwrap();
+    assert_eq!(obs.floor, 0);
+    assert!((obs.base_in_world.position() - start.position()).norm() < 1e-12);
+    // Far from the stairs, on the wrong floor for the lift, a link that is not there.
+    assert_eq!(
+        base.take_link(0).unwrap(),
+        LinkOutcome::Refused(LinkRefusal::TooFar)
+    );
+    assert_eq!(
+        base.take_link(1).unwrap(),
+        LinkOutcome::Refused(LinkRefusal::NotOnThisFloor)
+    );
+    assert_eq!(
+        base.take_link(9).unwrap(),
+        LinkOutcome::Refused(LinkRefusal::NoSuchLink)
+    );
+    assert_eq!(base.floor(), 0);
+    // Walk east to the stairs (7 m), then take them.
+    for _ in 0..28 {
+        base.act(&Command::Discrete(Action::Forward)).unwrap();
+    }
+    let at = base.pose_in_floor();
+    assert!(
+        (at.position() - Point2::new(9.0, 3.0)).norm() <= 0.25,
+        "{at:?}"
+    );
+    let walked = base.travelled_m();
+    assert_eq!(
+        base.take_link(0).unwrap(),
+        LinkOutcome::Taken {
+            floor: 1,
+            steps: 20
+        }
+    );
+    assert_eq!(base.floor(), 1);
+    assert_eq!(base.link_steps(), 20);
+    assert!((base.travelled_m() - walked - 5.0).abs() < 1e-12);
+    let obs = base.observe().unwrap();
+    assert_eq!(obs.floor, 1);
+    assert!((obs.base_in_world.position() - Point2::new(1.0, 1.0)).norm() < 1e-12);
+    assert!((obs.base_in_world.yaw_rad - at.yaw_rad).abs() < 1e-12);
+    // Turning round on floor 1, the camera sees floor 1's objects and no other's.
+    let mut seen = std::collections::BTreeSet::new();
+    for _ in 0..12 {
+        base.observe().unwrap();
+        let r = base.tap().latest().unwrap();
+        seen.extend(r.ids.iter().copied().filter(|&id| id < ID_FLOOR));
+        base.act(&Command::Discrete(Action::TurnLeft)).unwrap();
+    }
+    assert!(!seen.is_empty());
+    for id in seen {
+        assert_eq!(m.floor_of_object(id), Some(1), "object {id}");
+    }
+    // Back down the same stairs from where it arrived.
+    assert_eq!(
+        base.take_link(0).unwrap(),
+        LinkOutcome::Taken {
+            floor: 0,
+            steps: 20
+        }
+    );
+    assert!((base.pose_in_floor().position() - Point2::new(9.0, 3.0)).norm() < 1e-12);
+    std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+}
+
+#[test]
+fn a_base_of_one_floor_knows_no_links_and_refuses_to_take_one() {
+    let w = Arc::new(generate(BuildingKind::House, 1).unwrap());
+    let main = w.main_component();
+    let i = main.data().iter().position(|&b| b).unwrap();
+    let p = main.spec().cell_center(main.spec().cell_at(i));
+    let start = Pose2::new(p.x, p.y, 0.0);
+    let mut base = SimBase::new(
+        w,
+        Camera::new(64, 48).unwrap(),
+        start,
+        BaseNoise::default(),
+        1,
+    );
+    assert!(base.floor_links().is_empty());
+    assert_eq!(
+        base.take_link(0).unwrap(),
+        LinkOutcome::Refused(LinkRefusal::NoLinks)
+    );
+    assert_eq!(base.observe().unwrap().floor, 0);
+    assert_eq!(base.floor(), 0);
 }

@@ -5,7 +5,10 @@ use std::sync::{Arc, Mutex};
 
 use nalgebra::Point2;
 use ssmg_map::{DepthFrame, Grid, Observation};
-use ssmg_policy::{Action, Command, Driver, DriverObservation, PolicyError, Pose2};
+use ssmg_policy::{
+    Action, Command, Driver, DriverObservation, FloorLinkInfo, LINK_REACH_M, LinkOutcome,
+    LinkRefusal, PolicyError, Pose2,
+};
 
 use super::camera::{Camera, Render};
 use crate::rng::Rng;
@@ -64,6 +67,17 @@ pub struct SimBase {
     travelled_m: f64,
     refused: u32,
     trajectory: Vec<Pose2>,
+    floors: Option<SimFloors>,
+}
+
+/// A base's building: the floors' offsets in the merged world it moves in, the links,
+/// and its floor.
+#[derive(Debug, Clone)]
+struct SimFloors {
+    offsets: Vec<nalgebra::Vector2<f64>>,
+    links: Vec<FloorLinkInfo>,
+    floor: usize,
+    link_steps: u32,
 }
 
 impl SimBase {
@@ -91,7 +105,74 @@ impl SimBase {
             travelled_m: 0.0,
             refused: 0,
             trajectory: vec![start],
+            floors: None,
         }
+    }
+
+    /// A base in a building of several floors, on `floor` at `start` (true pose, in
+    /// that floor's frame): it moves in the merged world (see
+    /// [`crate::world::Building::merged`]) and reports poses in its floor's frame.
+    pub fn in_building(
+        building: &crate::world::Building,
+        merged: &crate::world::MergedFloors,
+        camera: Camera,
+        floor: usize,
+        start: Pose2,
+        noise: BaseNoise,
+        seed: u64,
+    ) -> Result<Self, PolicyError> {
+        let offset = *merged
+            .offsets
+            .get(floor)
+            .ok_or_else(|| PolicyError::Driver(format!("no floor {floor}")))?;
+        let start_merged = Pose2::new(start.x_m + offset.x, start.y_m + offset.y, start.yaw_rad);
+        let mut base = Self::new(
+            Arc::new(merged.world.clone()),
+            camera,
+            start_merged,
+            noise,
+            seed,
+        );
+        let links = building
+            .floor_graph()
+            .links()
+            .iter()
+            .zip(building.connectors())
+            .map(|(&link, c)| FloorLinkInfo {
+                link,
+                steps: c.steps,
+            })
+            .collect();
+        base.floors = Some(SimFloors {
+            offsets: merged.offsets.clone(),
+            links,
+            floor,
+            link_steps: 0,
+        });
+        Ok(base)
+    }
+
+    /// The floor the base is on (0 outside a building).
+    pub fn floor(&self) -> usize {
+        self.floors.as_ref().map_or(0, |f| f.floor)
+    }
+
+    /// The true pose in the frame of the floor the base is on.
+    pub fn pose_in_floor(&self) -> Pose2 {
+        let o = self.offset();
+        Pose2::new(self.pose.x_m - o.x, self.pose.y_m - o.y, self.pose.yaw_rad)
+    }
+
+    /// Steps the links taken so far took.
+    pub fn link_steps(&self) -> u32 {
+        self.floors.as_ref().map_or(0, |f| f.link_steps)
+    }
+
+    fn offset(&self) -> nalgebra::Vector2<f64> {
+        self.floors
+            .as_ref()
+            .and_then(|f| f.offsets.get(f.floor).copied())
+            .unwrap_or_else(nalgebra::Vector2::zeros)
     }
 
     /// The handle the simulated models read frames from.
@@ -99,7 +180,7 @@ impl SimBase {
         self.tap.clone()
     }
 
-    /// The true pose.
+    /// The true pose (in a building, in the merged world: see [`SimBase::pose_in_floor`]).
     pub const fn pose(&self) -> Pose2 {
         self.pose
     }
@@ -178,10 +259,11 @@ impl Driver for SimBase {
                 self.pose.yaw_rad,
             )
             .map_err(|e| PolicyError::Driver(e.to_string()))?;
+        let here = self.pose_in_floor();
         let seen = Pose2::new(
-            self.pose.x_m + self.drift[0],
-            self.pose.y_m + self.drift[1],
-            self.pose.yaw_rad,
+            here.x_m + self.drift[0],
+            here.y_m + self.drift[1],
+            here.yaw_rad,
         );
         let world_from_camera = ssmg_map::world_from_camera_on_base(
             [seen.x_m, seen.y_m],
@@ -202,6 +284,7 @@ impl Driver for SimBase {
         Ok(DriverObservation {
             observation,
             base_in_world: seen,
+            floor: self.floor(),
         })
     }
 
@@ -259,5 +342,47 @@ impl Driver for SimBase {
         }
         self.trajectory.push(self.pose);
         Ok(())
+    }
+
+    fn floor_links(&self) -> Vec<FloorLinkInfo> {
+        self.floors
+            .as_ref()
+            .map(|f| f.links.clone())
+            .unwrap_or_default()
+    }
+
+    fn take_link(&mut self, link: usize) -> Result<LinkOutcome, PolicyError> {
+        let here = self.pose_in_floor().position();
+        let Some(floors) = self.floors.as_mut() else {
+            return Ok(LinkOutcome::Refused(LinkRefusal::NoLinks));
+        };
+        let Some(info) = floors.links.get(link).copied() else {
+            return Ok(LinkOutcome::Refused(LinkRefusal::NoSuchLink));
+        };
+        let (from, to) = if info.link.a.floor == floors.floor {
+            (info.link.a, info.link.b)
+        } else if info.link.b.floor == floors.floor {
+            (info.link.b, info.link.a)
+        } else {
+            return Ok(LinkOutcome::Refused(LinkRefusal::NotOnThisFloor));
+        };
+        if (here - from.point_in_floor).norm() > LINK_REACH_M {
+            return Ok(LinkOutcome::Refused(LinkRefusal::TooFar));
+        }
+        // The base leaves its floor where it stands and arrives at the far end.
+        let Some(offset) = floors.offsets.get(to.floor).copied() else {
+            return Ok(LinkOutcome::Refused(LinkRefusal::NoSuchLink));
+        };
+        floors.floor = to.floor;
+        floors.link_steps += info.steps;
+        let arrive = to.point_in_floor + offset;
+        self.pose.x_m = arrive.x;
+        self.pose.y_m = arrive.y;
+        self.travelled_m += info.link.cost_m;
+        self.trajectory.push(self.pose);
+        Ok(LinkOutcome::Taken {
+            floor: to.floor,
+            steps: info.steps,
+        })
     }
 }

@@ -355,6 +355,125 @@ impl Building {
     }
 }
 
+/// A building's floors laid side by side in one world (west to east, 1 m of wall
+/// between them), for a simulator that renders and collides in one grid: walls keep
+/// every floor's camera rays on that floor. Floor `f`'s frame is the merged frame
+/// shifted by `offsets[f]`.
+#[derive(Debug, Clone)]
+pub struct MergedFloors {
+    /// All floors in one world; object and room ids run on from floor to floor.
+    pub world: World,
+    /// `point_in_merged = point_in_floor + offsets[floor]`.
+    pub offsets: Vec<nalgebra::Vector2<f64>>,
+    /// Floor `f`'s objects are `world.objects[first_object[f]..first_object[f + 1]]`.
+    pub first_object: Vec<usize>,
+}
+
+impl MergedFloors {
+    /// A floor's point in the merged frame.
+    pub fn to_merged(&self, p: FloorPoint) -> Option<Point2<f64>> {
+        Some(p.point_in_floor + *self.offsets.get(p.floor)?)
+    }
+
+    /// The floor an object of the merged world stands on.
+    pub fn floor_of_object(&self, id: u32) -> Option<usize> {
+        let id = id as usize;
+        (id < self.world.objects.len())
+            .then(|| self.first_object.partition_point(|&first| first <= id) - 1)
+    }
+}
+
+/// Cells of wall between merged floors.
+const MERGE_GAP_CELLS: usize = 20;
+
+impl Building {
+    /// The floors side by side in one world (see [`MergedFloors`]). Floors must share
+    /// one resolution, as every loader and the generator make them.
+    pub fn merged(&self) -> Result<MergedFloors, WorldError> {
+        let res = self.floors[0].world.spec().resolution_m();
+        if self
+            .floors
+            .iter()
+            .any(|f| (f.world.spec().resolution_m() - res).abs() > 1e-12)
+        {
+            return Err(WorldError::Map(ssmg_map::MapError::MisalignedGrids(
+                "floors of different resolutions".into(),
+            )));
+        }
+        let width: usize = self
+            .floors
+            .iter()
+            .map(|f| f.world.spec().width() + MERGE_GAP_CELLS)
+            .sum();
+        let height = self
+            .floors
+            .iter()
+            .map(|f| f.world.spec().height())
+            .max()
+            .unwrap_or(1);
+        let spec = ssmg_map::GridSpec::new(res, [0.0, 0.0], width, height)?;
+        let mut walls = Grid::new(spec, true);
+        let mut room_of = Grid::new(spec, super::NO_ROOM);
+        let mut rooms = Vec::new();
+        let mut offsets = Vec::new();
+        let mut first_object = Vec::new();
+        let mut placed: Vec<(super::WorldObject, Option<u32>)> = Vec::new();
+        let mut x0 = MERGE_GAP_CELLS / 2;
+        for floor in &self.floors {
+            let w = &floor.world;
+            let fs = *w.spec();
+            let o = fs.origin_xy();
+            // Cell (ix, iy) of the floor is cell (x0 + ix, iy) of the merged grid.
+            offsets.push(nalgebra::Vector2::new(x0 as f64 * res - o[0], -o[1]));
+            let room_base = rooms.len() as u16;
+            for i in 0..fs.len() {
+                let c = fs.cell_at(i);
+                let m = ssmg_map::Cell::new(x0 + c.ix, c.iy);
+                walls[m] = w.walls.data()[i];
+                let r = w.room_of.data()[i];
+                room_of[m] = if r == super::NO_ROOM {
+                    r
+                } else {
+                    r + room_base
+                };
+            }
+            rooms.extend(w.rooms.iter().cloned());
+            let object_base = placed.len() as u32;
+            first_object.push(placed.len());
+            let shift = offsets[offsets.len() - 1];
+            let d = glam::Vec3::new(shift.x as f32, shift.y as f32, 0.0);
+            for obj in &w.objects {
+                placed.push((
+                    super::WorldObject {
+                        min: obj.min + d,
+                        max: obj.max + d,
+                        room: obj.room + usize::from(room_base),
+                        on: None,
+                        ..obj.clone()
+                    },
+                    obj.on.map(|p| p + object_base),
+                ));
+            }
+            x0 += fs.width() + MERGE_GAP_CELLS;
+        }
+        first_object.push(placed.len());
+        let mut world = World::new(self.source.clone(), walls, room_of, rooms)?;
+        world.ceiling_m = self
+            .floors
+            .iter()
+            .map(|f| f.world.ceiling_m)
+            .fold(0.0, f64::max);
+        for (obj, on) in placed {
+            world.add_object(super::WorldObject { on, ..obj });
+        }
+        Ok(MergedFloors {
+            world,
+            offsets,
+            first_object,
+        })
+    }
+}
+
 /// The floor graph of `floors` floors and `connectors` whose floors exist and costs
 /// are finite (as [`Building::new`] checks first).
 fn links_graph(floors: usize, connectors: &[Connector]) -> FloorGraph {
