@@ -1,6 +1,7 @@
 //! Memory-graph hot paths on a generated 40 m x 30 m office with 120 objects:
-//! attachment (rebuild of the graph on a fixed skeleton), a node picture, and a save
-//! and load round trip through bytes.
+//! attachment (rebuild of the graph on a fixed skeleton), a node picture, a save
+//! and load round trip through bytes, and three such floors saved to a file and read
+//! back.
 //!
 //! Run: `cargo bench -p ssmg-graph --bench attach`
 
@@ -9,11 +10,12 @@
 
 use criterion::{Criterion, criterion_group, criterion_main};
 use glam::Vec3;
-use nalgebra::Isometry3;
-use ssmg_graph::{Memory, MemoryConfig, PictureConfig, Ssmg};
+use nalgebra::{Isometry3, Point2};
+use ssmg_graph::{FloorMemories, Memory, MemoryConfig, PictureConfig, Ssmg};
 use ssmg_map::{
     Cell, CellState, Grid, GridSpec, ObjectMap, ObjectMapConfig, ObjectView, OccupancyGrid,
 };
+use ssmg_plan::{FloorGraph, FloorLink, FloorPoint};
 
 fn office() -> Memory {
     let spec = GridSpec::new(0.05, [0.0, 0.0], 800, 600).unwrap();
@@ -86,6 +88,31 @@ fn bench(c: &mut Criterion) {
     c.bench_function("persist/to_and_from_bytes", |b| {
         b.iter(|| Memory::from_bytes(&m.to_bytes().unwrap()).unwrap());
     });
+    // Three floors of the office, joined by stairs: a file of several floors saved to
+    // disk and read back (issue 20's bound is 200 ms).
+    let at = |floor: usize| FloorPoint::new(floor, Point2::new(1.0, 1.0));
+    let links = (0..2)
+        .map(|f| FloorLink {
+            a: at(f),
+            b: at(f + 1),
+            cost_m: 5.0,
+        })
+        .collect();
+    let building = FloorMemories::new(
+        vec![m.clone(), m.clone(), m],
+        FloorGraph::new(3, links).unwrap(),
+    )
+    .unwrap();
+    let dir = std::env::temp_dir().join(format!("ssmg-bench-floors-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("building.ssmg");
+    c.bench_function("persist/three_floors_save_and_load", |b| {
+        b.iter(|| {
+            building.save(&path).unwrap();
+            FloorMemories::load(&path).unwrap()
+        });
+    });
+    std::fs::remove_dir_all(&dir).unwrap();
 }
 
 criterion_group!(benches, bench);

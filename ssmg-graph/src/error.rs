@@ -28,13 +28,17 @@ pub enum GraphError {
     #[error("not an ssmg memory file (bad magic bytes)")]
     NotAMemoryFile,
     /// A memory file of a format version this build does not read.
-    #[error("memory file format version {found}, this build reads version {supported}")]
+    #[error("memory file format version {found}, this build reads versions 1 to {supported}")]
     UnsupportedVersion {
         /// The file's version.
         found: u32,
-        /// The version this build reads and writes.
+        /// The newest version this build reads (it writes version 1 for one floor's
+        /// memory, [`crate::FLOORS_FORMAT_VERSION`] for several floors').
         supported: u32,
     },
+    /// A memory file of several floors was read as the memory of one.
+    #[error("the file holds the memories of several floors: read it as FloorMemories")]
+    SeveralFloors,
     /// The file is shorter than its header says (a crash mid-copy, a partial download).
     #[error("memory file truncated: header says {expected} bytes, found {found}")]
     Truncated {

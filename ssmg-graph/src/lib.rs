@@ -16,6 +16,8 @@
 //! - [`Ssmg`] is the graph alone, built from a skeleton and an object map you keep
 //!   yourself.
 //! - [`Scene`] draws bird's-eye pictures of maps kept anywhere.
+//! - [`FloorMemories`] keeps one [`Memory`] per floor of a building with the floor
+//!   graph that joins them, saved in one file.
 //!
 //! ```
 //! use ssmg_graph::{Memory, MemoryConfig, PictureConfig};
@@ -42,6 +44,7 @@
 
 mod digest;
 mod error;
+mod floors;
 mod font;
 mod geodesic;
 mod memory;
@@ -50,6 +53,7 @@ mod render;
 mod ssmg;
 
 pub use error::GraphError;
+pub use floors::{FLOORS_FORMAT_VERSION, FloorMemories};
 pub use memory::{LinkedEndpoint, Memory, MemoryConfig, Subgraph};
 pub use persist::FORMAT_VERSION;
 pub use render::{PictureConfig, Scene, node_label, png_pixel_digest, rgb_png};

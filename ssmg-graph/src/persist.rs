@@ -56,8 +56,15 @@ fn u64_of(b: &[u8]) -> u64 {
     u64::from_le_bytes(a)
 }
 
-/// Checks the header (magic, version, length, checksum) and returns the payload.
-fn payload_of(bytes: &[u8]) -> Result<&[u8], GraphError> {
+/// Checks the header (magic, a version this build reads, length, checksum) and
+/// returns the version and the payload.
+pub(crate) fn versioned_payload(bytes: &[u8]) -> Result<(u32, &[u8]), GraphError> {
+    header_and_payload(bytes, true)
+}
+
+/// [`versioned_payload`], the checksum left unchecked when `verify` is false (a part
+/// of a file whose own checksum covered it).
+fn header_and_payload(bytes: &[u8], verify: bool) -> Result<(u32, &[u8]), GraphError> {
     if bytes.len() < MAGIC.len() || &bytes[..MAGIC.len()] != MAGIC {
         // A prefix of the magic is a truncated memory file, not a stranger.
         if bytes.len() < MAGIC.len() && MAGIC.starts_with(bytes) {
@@ -77,10 +84,10 @@ fn payload_of(bytes: &[u8]) -> Result<&[u8], GraphError> {
     let mut v = [0u8; 4];
     v.copy_from_slice(&bytes[8..12]);
     let version = u32::from_le_bytes(v);
-    if version != FORMAT_VERSION {
+    if version != FORMAT_VERSION && version != crate::floors::FLOORS_FORMAT_VERSION {
         return Err(GraphError::UnsupportedVersion {
             found: version,
-            supported: FORMAT_VERSION,
+            supported: crate::floors::FLOORS_FORMAT_VERSION,
         });
     }
     let len = u64_of(&bytes[12..20]);
@@ -99,10 +106,28 @@ fn payload_of(bytes: &[u8]) -> Result<&[u8], GraphError> {
             payload.len() as u64 - len
         )));
     }
-    if digest::fnv1a64(payload) != sum {
+    if verify && digest::fnv1a64(payload) != sum {
         return Err(GraphError::Corrupt("checksum mismatch".into()));
     }
-    Ok(payload)
+    Ok((version, payload))
+}
+
+/// A file of `version` around `payload`: magic, version, length, checksum.
+pub(crate) fn framed(version: u32, payload: &[u8]) -> Vec<u8> {
+    let mut out = Vec::with_capacity(HEADER_LEN + payload.len());
+    out.extend_from_slice(MAGIC);
+    out.extend_from_slice(&version.to_le_bytes());
+    out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    out.extend_from_slice(&digest::fnv1a64(payload).to_le_bytes());
+    out.extend_from_slice(payload);
+    out
+}
+
+/// The next `n`-byte part of a payload named by its 8-byte little-endian length.
+pub(crate) fn take_sized<'a>(bytes: &mut &'a [u8], what: &str) -> Result<&'a [u8], GraphError> {
+    let n = u64_of(take(bytes, 8, what)?);
+    let n = usize::try_from(n).map_err(|_| GraphError::Corrupt(format!("{what} overflows")))?;
+    take(bytes, n, what)
 }
 
 impl Memory {
@@ -134,25 +159,32 @@ impl Memory {
                 .fold(0u8, |b, (k, &o)| b | (u8::from(o) << k));
             payload.push(byte);
         }
-        let mut out = Vec::with_capacity(HEADER_LEN + payload.len());
-        out.extend_from_slice(MAGIC);
-        out.extend_from_slice(&FORMAT_VERSION.to_le_bytes());
-        out.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-        out.extend_from_slice(&digest::fnv1a64(&payload).to_le_bytes());
-        out.extend_from_slice(&payload);
-        Ok(out)
+        Ok(framed(FORMAT_VERSION, &payload))
     }
 
     /// A memory from the bytes of a memory file. Every part is checked (header,
     /// checksum, each layer's own validation, references between layers) before
     /// anything is returned.
+    ///
+    /// A file of several floors (see [`crate::FloorMemories`]) is refused with
+    /// [`GraphError::SeveralFloors`].
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, GraphError> {
-        let payload = payload_of(bytes)?;
+        Self::from_file_bytes(bytes, true)
+    }
+
+    /// [`Self::from_bytes`] of a memory file inside a file whose checksum covered it
+    /// (a floor of [`crate::FloorMemories`]): its own checksum is not summed again.
+    pub(crate) fn from_covered_bytes(bytes: &[u8]) -> Result<Self, GraphError> {
+        Self::from_file_bytes(bytes, false)
+    }
+
+    fn from_file_bytes(bytes: &[u8], verify: bool) -> Result<Self, GraphError> {
+        let (version, payload) = header_and_payload(bytes, verify)?;
+        if version != FORMAT_VERSION {
+            return Err(GraphError::SeveralFloors);
+        }
         let mut rest = payload;
-        let json_len = u64_of(take(&mut rest, 8, "JSON length")?);
-        let json_len = usize::try_from(json_len)
-            .map_err(|_| GraphError::Corrupt("JSON length overflows".into()))?;
-        let json = take(&mut rest, json_len, "JSON part")?;
+        let json = take_sized(&mut rest, "JSON part")?;
         let saved: Saved = serde_json::from_slice(json)
             .map_err(|e| GraphError::Corrupt(format!("JSON part: {e}")))?;
         let n = saved.occupancy_spec.len();
@@ -228,47 +260,55 @@ impl Memory {
     /// flushed to disk, then renamed over `path`. A crash at any point leaves either
     /// the old file or the new one, never a mix.
     pub fn save(&self, path: impl AsRef<Path>) -> Result<(), GraphError> {
-        let path = path.as_ref();
-        let bytes = self.to_bytes()?;
-        let io = |source| GraphError::Io {
-            path: path.to_path_buf(),
-            source,
-        };
-        let name = path
-            .file_name()
-            .ok_or_else(|| io(std::io::Error::other("not a file path")))?;
-        let mut tmp_name = name.to_os_string();
-        tmp_name.push(format!(".tmp-{}", std::process::id()));
-        let tmp: PathBuf = path.with_file_name(tmp_name);
-        let write = || -> std::io::Result<()> {
-            let mut f = std::fs::File::create(&tmp)?;
-            f.write_all(&bytes)?;
-            f.sync_all()?;
-            drop(f);
-            std::fs::rename(&tmp, path)?;
-            // Make the rename itself durable where the platform allows it.
-            if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty())
-                && let Ok(d) = std::fs::File::open(dir)
-            {
-                let _ = d.sync_all();
-            }
-            Ok(())
-        };
-        write().map_err(|e| {
-            let _ = std::fs::remove_file(&tmp);
-            io(e)
-        })
+        write_atomic(path.as_ref(), &self.to_bytes()?)
     }
 
     /// Reads a memory written by [`Self::save`].
     pub fn load(path: impl AsRef<Path>) -> Result<Self, GraphError> {
-        let path = path.as_ref();
-        let bytes = std::fs::read(path).map_err(|source| GraphError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?;
-        Self::from_bytes(&bytes)
+        Self::from_bytes(&read(path.as_ref())?)
     }
+}
+
+/// A file's bytes, the error naming it.
+pub(crate) fn read(path: &Path) -> Result<Vec<u8>, GraphError> {
+    std::fs::read(path).map_err(|source| GraphError::Io {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+/// Writes `bytes` to `path` atomically: to a temporary file in the same folder,
+/// flushed to disk, then renamed over `path`. A crash at any point leaves either the
+/// old file or the new one, never a mix.
+pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), GraphError> {
+    let io = |source| GraphError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let name = path
+        .file_name()
+        .ok_or_else(|| io(std::io::Error::other("not a file path")))?;
+    let mut tmp_name = name.to_os_string();
+    tmp_name.push(format!(".tmp-{}", std::process::id()));
+    let tmp: PathBuf = path.with_file_name(tmp_name);
+    let write = || -> std::io::Result<()> {
+        let mut f = std::fs::File::create(&tmp)?;
+        f.write_all(bytes)?;
+        f.sync_all()?;
+        drop(f);
+        std::fs::rename(&tmp, path)?;
+        // Make the rename itself durable where the platform allows it.
+        if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty())
+            && let Ok(d) = std::fs::File::open(dir)
+        {
+            let _ = d.sync_all();
+        }
+        Ok(())
+    };
+    write().map_err(|e| {
+        let _ = std::fs::remove_file(&tmp);
+        io(e)
+    })
 }
 
 #[derive(Serialize)]

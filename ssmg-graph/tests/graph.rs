@@ -14,13 +14,14 @@ use glam::Vec3;
 use nalgebra::{Isometry3, Point2};
 use proptest::prelude::*;
 use ssmg_graph::{
-    AttachMethod, DistanceMetric, GraphError, Memory, MemoryConfig, NodeRole, PictureConfig,
-    SsmgConfig, png_pixel_digest,
+    AttachMethod, DistanceMetric, FloorMemories, GraphError, Memory, MemoryConfig, NodeRole,
+    PictureConfig, SsmgConfig, png_pixel_digest,
 };
 use ssmg_map::{
     Cell, CellState, FuseOutcome, Grid, GridSpec, ObjectId, ObjectMap, ObjectMapConfig, ObjectView,
     OccupancyGrid,
 };
+use ssmg_plan::{FloorGraph, FloorLink, FloorPoint};
 use ssmg_skeleton::{NodeId, NodeKind};
 
 const RES: f64 = 0.05;
@@ -423,14 +424,24 @@ fn truncating_the_file_at_any_byte_is_an_error() {
 fn other_versions_strangers_and_inconsistent_files_are_told_apart() {
     let m = golden_memory();
     let bytes = m.to_bytes().unwrap();
-    let mut v2 = bytes.clone();
-    v2[8..12].copy_from_slice(&2u32.to_le_bytes());
+    let mut v3 = bytes.clone();
+    v3[8..12].copy_from_slice(&3u32.to_le_bytes());
     assert!(matches!(
-        Memory::from_bytes(&v2),
+        Memory::from_bytes(&v3),
         Err(GraphError::UnsupportedVersion {
-            found: 2,
-            supported: 1
+            found: 3,
+            supported: 2
         })
+    ));
+    assert!(matches!(
+        FloorMemories::from_bytes(&v3),
+        Err(GraphError::UnsupportedVersion { found: 3, .. })
+    ));
+    // Version 2 is a file of several floors: not one floor's memory.
+    let floors = FloorMemories::single(m.clone()).to_bytes().unwrap();
+    assert!(matches!(
+        Memory::from_bytes(&floors),
+        Err(GraphError::SeveralFloors)
     ));
     assert!(matches!(
         Memory::from_bytes(b"P5\n10 10\n255\n"),
@@ -622,4 +633,118 @@ fn fnv1a64(data: &[u8]) -> u64 {
     data.iter().fold(0xcbf2_9ce4_8422_2325, |h, &b| {
         (h ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3)
     })
+}
+
+/// Three floors: the golden memory, a walled room with a chair, an empty grid.
+fn three_floors() -> FloorMemories {
+    let mut room = memory_from(40, 30, MemoryConfig::default(), |x, y| {
+        (1..39).contains(&x) && (1..29).contains(&y)
+    });
+    add_object(&mut room, "chair", (0.8, 0.6), (1.0, 0.8), "a chair");
+    room.refresh();
+    let empty = Memory::new(
+        GridSpec::new(0.05, [-1.0, 2.0], 30, 20).unwrap(),
+        MemoryConfig::default(),
+    )
+    .unwrap();
+    let at = |floor: usize, x: f64, y: f64| FloorPoint::new(floor, Point2::new(x, y));
+    let graph = FloorGraph::new(
+        3,
+        vec![
+            FloorLink {
+                a: at(0, 1.0, 1.0),
+                b: at(1, 1.0, 1.0),
+                cost_m: 5.0,
+            },
+            FloorLink {
+                a: at(1, 1.5, 1.0),
+                b: at(2, -0.5, 2.5),
+                cost_m: 7.5,
+            },
+        ],
+    )
+    .unwrap();
+    FloorMemories::new(vec![golden_memory(), room, empty], graph).unwrap()
+}
+
+#[test]
+fn the_memories_of_several_floors_save_and_load_as_one_file() {
+    let b = three_floors();
+    let dir = std::env::temp_dir().join(format!("ssmg-graph-floors-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("building.ssmg");
+    b.save(&path).unwrap();
+    let back = FloorMemories::load(&path).unwrap();
+    assert_eq!(back.graph(), b.graph());
+    assert_eq!(back.floors().len(), 3);
+    for (x, y) in back.floors().iter().zip(b.floors()) {
+        assert_eq!(x.to_bytes().unwrap(), y.to_bytes().unwrap());
+        assert_eq!(x.graph(), y.graph());
+    }
+    assert_eq!(back.to_bytes().unwrap(), b.to_bytes().unwrap());
+    // A one-floor memory file is a building of one floor.
+    let one = dir.join("one.ssmg");
+    golden_memory().save(&one).unwrap();
+    let single = FloorMemories::load(&one).unwrap();
+    assert_eq!(single.floors().len(), 1);
+    assert_eq!(single.graph(), &FloorGraph::single());
+    assert_eq!(single.floor(0).unwrap().graph(), golden_memory().graph());
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_damaged_file_of_several_floors_is_an_error_never_a_partial_building() {
+    let bytes = three_floors().to_bytes().unwrap();
+    for n in (0..bytes.len()).step_by(11) {
+        assert!(
+            FloorMemories::from_bytes(&bytes[..n]).is_err(),
+            "prefix of {n} bytes loaded"
+        );
+    }
+    for i in (0..bytes.len()).step_by(13) {
+        let mut b = bytes.clone();
+        b[i] ^= 0x5a;
+        assert!(FloorMemories::from_bytes(&b).is_err(), "flip at {i} loaded");
+    }
+    // Well-formed files (valid checksums) whose index disagrees with the parts, or
+    // whose floor graph is invalid, are refused as a whole.
+    let json_len = u64::from_le_bytes(bytes[28..36].try_into().unwrap()) as usize;
+    let index: serde_json::Value = serde_json::from_slice(&bytes[36..36 + json_len]).unwrap();
+    let forge = |doc: &serde_json::Value| {
+        let json = serde_json::to_vec(doc).unwrap();
+        let mut payload = (json.len() as u64).to_le_bytes().to_vec();
+        payload.extend_from_slice(&json);
+        payload.extend_from_slice(&bytes[36 + json_len..]);
+        let mut f = bytes[..12].to_vec();
+        f.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+        f.extend_from_slice(&fnv1a64(&payload).to_le_bytes());
+        f.extend_from_slice(&payload);
+        f
+    };
+    assert!(FloorMemories::from_bytes(&forge(&index)).is_ok());
+    let mut wrong_len = index.clone();
+    wrong_len["floor_bytes"][1] = serde_json::json!(12);
+    let mut fewer = index.clone();
+    fewer["floor_bytes"].as_array_mut().unwrap().pop();
+    let mut self_link = index.clone();
+    self_link["graph"]["links"][0]["b"]["floor"] = serde_json::json!(0);
+    let mut missing_floor = index.clone();
+    missing_floor["graph"]["links"][1]["b"]["floor"] = serde_json::json!(5);
+    for (what, doc) in [
+        ("length", wrong_len),
+        ("count", fewer),
+        ("self link", self_link),
+        ("missing floor", missing_floor),
+    ] {
+        assert!(
+            matches!(
+                FloorMemories::from_bytes(&forge(&doc)),
+                Err(GraphError::Corrupt(_))
+            ),
+            "{what}"
+        );
+    }
+    // Memories and a graph of different floor counts do not make a building.
+    let (floors, _) = three_floors().into_parts();
+    assert!(FloorMemories::new(floors, FloorGraph::single()).is_err());
 }

@@ -95,9 +95,24 @@ pub struct FloorRoute {
 /// # Ok::<(), ssmg_plan::PlanError>(())
 /// ```
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(try_from = "RawFloorGraph")]
 pub struct FloorGraph {
     floors: usize,
     links: Vec<FloorLink>,
+}
+
+// What a saved floor graph reads as before `FloorGraph::new` validates it.
+#[derive(Deserialize)]
+struct RawFloorGraph {
+    floors: usize,
+    links: Vec<FloorLink>,
+}
+
+impl TryFrom<RawFloorGraph> for FloorGraph {
+    type Error = PlanError;
+    fn try_from(raw: RawFloorGraph) -> Result<Self, PlanError> {
+        Self::new(raw.floors, raw.links)
+    }
 }
 
 impl FloorGraph {
