@@ -115,6 +115,29 @@ impl Variant {
     }
 }
 
+/// How a navigator in a building of several floors picks the floor to search next
+/// when its own is searched out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub enum FloorOrder {
+    /// Through the floor graph: a floor whose memory holds a same-category object
+    /// first (retrieval on every floor), else the floor the shortest way through the
+    /// links reaches.
+    #[default]
+    FloorGraph,
+    /// Floor by floor in index order, memories kept per floor but never looked up
+    /// across floors: the baseline.
+    ByIndex,
+}
+
+impl std::fmt::Display for FloorOrder {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::FloorGraph => "floor-graph",
+            Self::ByIndex => "by-index",
+        })
+    }
+}
+
 /// Parameters of [`crate::Navigator`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NavigatorConfig {
@@ -168,6 +191,8 @@ pub struct NavigatorConfig {
     /// asked about the node with an unchanged prompt (equal [`ssmg_vlm::GoalId`] and
     /// [`ssmg_vlm::NodeContext::digest`]), so that it costs no question.
     pub reuse_beliefs: bool,
+    /// In a building of several floors, how the next floor is chosen.
+    pub floor_order: FloorOrder,
 }
 
 impl Default for NavigatorConfig {
@@ -195,6 +220,7 @@ impl Default for NavigatorConfig {
             plan_budget: Budget::default(),
             vlm_budget: None,
             reuse_beliefs: true,
+            floor_order: FloorOrder::FloorGraph,
         }
     }
 }

@@ -15,11 +15,11 @@ use nalgebra::Point2;
 use proptest::prelude::*;
 use ssmg_map::testing::BoxScene;
 use ssmg_map::{Cell, Grid, GridSpec};
-use ssmg_plan::LongHorizon;
+use ssmg_plan::{FloorLink, FloorPoint, LongHorizon};
 use ssmg_policy::testing::{BoxWorld, IdCaptioner, IdDetector, IdScorer, ScriptedReasoner, wall};
 use ssmg_policy::{
-    Command, Controller, DiscreteController, Driver, MapVariant, Models, NavEvent, NavGoal,
-    Navigator, NavigatorConfig, PerceptionPart, PlannerVariant, Pose2, RecoveryDetail,
+    Command, Controller, DiscreteController, Driver, FloorLinkInfo, MapVariant, Models, NavEvent,
+    NavGoal, Navigator, NavigatorConfig, PerceptionPart, PlannerVariant, Pose2, RecoveryDetail,
     RecoveryKind, SafetyConfig, SafetyFilter, Stage, StageReason, SubtaskEnd, Variant, Velocity,
 };
 
@@ -106,7 +106,12 @@ fn run(nav: &mut Navigator, world: &mut BoxWorld, goal: NavGoal) -> Run {
         let obs = world.observe().unwrap();
         let out = nav.step(&obs).unwrap();
         events.extend(nav.take_events());
-        world.act(&out.command).unwrap();
+        match out.link {
+            Some(link) => {
+                world.take_link(link).unwrap();
+            }
+            None => world.act(&out.command).unwrap(),
+        }
         if let Some(end) = out.end {
             return Run {
                 end,
@@ -1265,4 +1270,84 @@ fn regression_bumps_with_turns_between_them_never_kept_what_the_robot_hit_out_of
         "the robot crossed the sill: {:?}",
         world.pose
     );
+}
+
+fn stairs(a: (usize, f64, f64), b: (usize, f64, f64)) -> FloorLinkInfo {
+    FloorLinkInfo {
+        link: FloorLink {
+            a: FloorPoint::new(a.0, Point2::new(a.1, a.2)),
+            b: FloorPoint::new(b.0, Point2::new(b.1, b.2)),
+            cost_m: 5.0,
+        },
+        steps: 20,
+    }
+}
+
+#[test]
+fn links_between_floors_are_validated_and_every_floor_has_a_memory_to_save() {
+    let (_, mut nav) = start(&NavigatorConfig::default(), ScriptedReasoner::by_category());
+    assert!(
+        nav.set_floor_links(vec![stairs((0, 1.0, 1.0), (0, 2.0, 2.0))])
+            .is_err()
+    );
+    let bad_cost = FloorLinkInfo {
+        link: FloorLink {
+            cost_m: f64::NAN,
+            ..stairs((0, 1.0, 1.0), (1, 2.0, 2.0)).link
+        },
+        steps: 20,
+    };
+    assert!(nav.set_floor_links(vec![bad_cost]).is_err());
+    nav.set_floor_links(vec![stairs((0, 1.0, 1.0), (2, 2.0, 2.0))])
+        .unwrap();
+    assert_eq!(nav.floor(), 0);
+    let floors = nav.floor_memories().unwrap();
+    assert_eq!(floors.floors().len(), 3);
+    assert_eq!(floors.graph().links().len(), 1);
+}
+
+#[test]
+fn a_base_that_will_not_take_the_link_ends_the_subtask_after_three_tries() {
+    // The box world knows of one floor; the navigator is told of stairs in the left
+    // room to a floor 1 it can never reach.
+    let (mut world, mut nav) = start(
+        &NavigatorConfig {
+            step_budget: 2000,
+            ..NavigatorConfig::default()
+        },
+        ScriptedReasoner::by_category(),
+    );
+    nav.set_floor_links(vec![stairs((0, 2.5, 2.0), (1, 1.0, 1.0))])
+        .unwrap();
+    let r = run(&mut nav, &mut world, NavGoal::object("piano"));
+    assert_eq!(r.end, SubtaskEnd::Stopped);
+    let reasons: Vec<&StageReason> = r
+        .events
+        .iter()
+        .filter_map(|e| match e {
+            NavEvent::Stage { reason, .. } => Some(reason),
+            _ => None,
+        })
+        .collect();
+    assert!(
+        reasons.contains(&&StageReason::FloorSearched { floor: 0, next: 1 }),
+        "{reasons:?}"
+    );
+    assert_eq!(
+        reasons.last(),
+        Some(&&StageReason::NoFloorLeft),
+        "{reasons:?}"
+    );
+    assert!(r.events.iter().any(|e| matches!(
+        e,
+        NavEvent::Recovery {
+            detail: RecoveryDetail::LinkRefused { times: 3 },
+            ..
+        }
+    )));
+    // It stood at the stairs when it asked.
+    assert!(
+        (world.pose.position() - Point2::new(2.5, 2.0)).norm() <= ssmg_policy::LINK_REACH_M + 0.3
+    );
+    assert!(r.steps < 2000);
 }

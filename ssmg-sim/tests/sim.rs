@@ -11,7 +11,7 @@ use std::sync::Arc;
 use nalgebra::Point2;
 use proptest::prelude::*;
 use ssmg_plan::FloorPoint;
-use ssmg_policy::{Action, Command, Driver, LinkOutcome, LinkRefusal, Pose2};
+use ssmg_policy::{Action, Command, Driver, LinkOutcome, LinkRefusal, Pose2, StageReason};
 use ssmg_sim::sim::{
     BaseNoise, Camera, GoalKind, ID_FLOOR, ID_NONE, ID_WALL, ReasonerQuality, SimBase, SimReasoner,
     description_goal, image_goal, make_episode, object_goal,
@@ -1167,4 +1167,130 @@ fn a_base_of_one_floor_knows_no_links_and_refuses_to_take_one() {
     );
     assert_eq!(base.observe().unwrap().floor, 0);
     assert_eq!(base.floor(), 0);
+}
+
+/// Runs a navigator on a base in a building until the subtask ends, taking links
+/// when asked; the events of the whole subtask.
+fn run_in_building(
+    nav: &mut ssmg_policy::Navigator,
+    base: &mut SimBase,
+    goal: ssmg_policy::NavGoal,
+) -> (ssmg_policy::SubtaskEnd, Vec<ssmg_policy::NavEvent>) {
+    nav.next_goal(goal).unwrap();
+    let mut events = Vec::new();
+    loop {
+        let obs = base.observe().unwrap();
+        let out = nav.step(&obs).unwrap();
+        match out.link {
+            Some(link) => {
+                base.take_link(link).unwrap();
+            }
+            None => base.act(&out.command).unwrap(),
+        }
+        events.extend(nav.take_events());
+        if let Some(end) = out.end {
+            return (end, events);
+        }
+    }
+}
+
+/// A two-floor building whose floor 1 has a category floor 0 lacks, and that category.
+fn building_with_a_category_upstairs() -> (Building, String) {
+    let path = building_dir("upstairs", TWO_FLOORS);
+    for seed in 0..40 {
+        let b = load_building(&path, seed).unwrap();
+        let on = |f: usize| -> std::collections::BTreeSet<String> {
+            b.floors()[f]
+                .world
+                .objects
+                .iter()
+                .map(|o| o.category.clone())
+                .collect()
+        };
+        if let Some(c) = on(1).difference(&on(0)).next().cloned() {
+            std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+            return (b, c);
+        }
+    }
+    panic!("no seed furnishes floor 1 with a category floor 0 lacks");
+}
+
+#[test]
+fn a_target_on_another_floor_is_reached_through_the_planned_link() {
+    let (b, category) = building_with_a_category_upstairs();
+    let m = b.merged().unwrap();
+    // A detector that neither misses nor confuses: the test is of floors, not of
+    // perception (a confused detection downstairs would end the subtask there).
+    let mut sim = ssmg_sim::sim::SimConfig::at(80, 60).unwrap();
+    sim.miss_rate = 0.0;
+    sim.confusion_rate = 0.0;
+    for order in [
+        ssmg_policy::FloorOrder::FloorGraph,
+        ssmg_policy::FloorOrder::ByIndex,
+    ] {
+        let mut base = SimBase::in_building(
+            &b,
+            &m,
+            sim.camera,
+            0,
+            Pose2::new(2.0, 3.0, 0.0),
+            BaseNoise::default(),
+            1,
+        )
+        .unwrap();
+        let config = ssmg_policy::NavigatorConfig {
+            step_budget: 1500,
+            floor_order: order,
+            ..ssmg_policy::NavigatorConfig::default()
+        };
+        let reasoner = Box::new(SimReasoner::new(1, ReasonerQuality::STRONG));
+        let mut nav =
+            ssmg_sim::sim::navigator_for(&m.world, &base, config, &sim, reasoner, 1).unwrap();
+        nav.set_floor_links(base.floor_links()).unwrap();
+        let (end, events) =
+            run_in_building(&mut nav, &mut base, ssmg_policy::NavGoal::object(&category));
+        let reasons: Vec<&StageReason> = events
+            .iter()
+            .filter_map(|e| match e {
+                ssmg_policy::NavEvent::Stage { reason, .. } => Some(reason),
+                _ => None,
+            })
+            .collect();
+        // Floor 0 searched out first, then up the stairs, then found there.
+        assert!(
+            reasons.contains(&&StageReason::FloorSearched { floor: 0, next: 1 }),
+            "{order}: {reasons:?}"
+        );
+        assert!(
+            reasons.contains(&&StageReason::FloorChanged { from: 0, to: 1 }),
+            "{order}: {reasons:?}"
+        );
+        assert_eq!(base.floor(), 1, "{order}");
+        assert_eq!(nav.floor(), 1, "{order}");
+        assert_eq!(base.link_steps(), 20, "{order}");
+        assert_eq!(
+            end,
+            ssmg_policy::SubtaskEnd::Stopped,
+            "{order}: {reasons:?}"
+        );
+        let here = base.pose_in_floor().position();
+        let nearest = b.floors()[1]
+            .world
+            .objects
+            .iter()
+            .filter(|o| o.category == category)
+            .map(|o| o.distance_xy(here))
+            .fold(f64::INFINITY, f64::min);
+        assert!(
+            nearest < 1.5,
+            "{order}: stopped {nearest:.2} m from the nearest {category}"
+        );
+        // The floor's memory went on a shelf and came back with the robot's snapshot.
+        let floors = nav.floor_memories().unwrap();
+        assert_eq!(floors.floors().len(), 2);
+        assert!(
+            floors.floor(0).unwrap().objects().iter().count() > 0,
+            "{order}"
+        );
+    }
 }

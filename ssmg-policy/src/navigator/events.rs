@@ -24,6 +24,8 @@ pub enum Stage {
     Revisiting,
     /// Going to a verified target object.
     Waypoint,
+    /// Going to another floor: to a link's end, then through it.
+    ChangingFloor,
     /// The subtask is over (stopped).
     Done,
 }
@@ -131,6 +133,27 @@ pub enum StageReason {
         /// The object.
         object: ObjectId,
     },
+    /// The robot is on another floor.
+    FloorChanged {
+        /// The floor it left.
+        from: usize,
+        /// The floor it is on.
+        to: usize,
+    },
+    /// This floor is searched out without finding the target: on to another.
+    FloorSearched {
+        /// The floor searched.
+        floor: usize,
+        /// The floor to search next.
+        next: usize,
+    },
+    /// Memory holds a same-category object on another floor and none on this one.
+    MatchOnFloor {
+        /// The floor.
+        floor: usize,
+    },
+    /// No floor is left to search, or none can be reached.
+    NoFloorLeft,
 }
 
 impl StageReason {
@@ -155,6 +178,10 @@ impl StageReason {
             Self::GaveUp { .. } => "gave_up",
             Self::ReachedInView { .. } => "reached_in_view",
             Self::AsCloseAsMapAllows { .. } => "as_close_as_map_allows",
+            Self::FloorChanged { .. } => "floor_changed",
+            Self::FloorSearched { .. } => "floor_searched",
+            Self::MatchOnFloor { .. } => "match_on_floor",
+            Self::NoFloorLeft => "no_floor_left",
         }
     }
 }
@@ -194,6 +221,18 @@ impl fmt::Display for StageReason {
             Self::AsCloseAsMapAllows { object } => {
                 write!(f, "as close to object {object} as the map allows")
             }
+            Self::FloorChanged { from, to } => write!(f, "from floor {from} to floor {to}"),
+            Self::FloorSearched { floor, next } => {
+                write!(
+                    f,
+                    "floor {floor} searched without a match; on to floor {next}"
+                )
+            }
+            Self::MatchOnFloor { floor } => write!(
+                f,
+                "no same-category object in this floor's memory; floor {floor}'s holds one"
+            ),
+            Self::NoFloorLeft => f.write_str("no floor left to search that a link reaches"),
         }
     }
 }
@@ -302,6 +341,15 @@ pub enum RecoveryDetail {
         /// Questions asked this subtask (the budget).
         asked: u32,
     },
+    /// The base did not take a link when asked, this many times in a row.
+    LinkRefused {
+        /// Refusals.
+        times: u32,
+    },
+    /// The link has no end on the robot's floor.
+    LinkNotOnFloor,
+    /// The link's end cannot be reached on this floor.
+    LinkUnreachable,
 }
 
 impl fmt::Display for RecoveryDetail {
@@ -359,6 +407,11 @@ impl fmt::Display for RecoveryDetail {
                 "the robot stands in a sliver of the navigable map; planning over \
                  {way_cells} cells seen free to a larger region"
             ),
+            Self::LinkRefused { times } => {
+                write!(f, "the base did not take the link, {times} times in a row")
+            }
+            Self::LinkNotOnFloor => f.write_str("the link has no end on this floor"),
+            Self::LinkUnreachable => f.write_str("the link's end cannot be reached"),
         }
     }
 }

@@ -28,6 +28,7 @@ use crate::safety::SafetyFilter;
 mod ask;
 mod events;
 mod explore;
+mod floors;
 mod motion;
 mod perception;
 mod region;
@@ -41,6 +42,7 @@ pub use events::{
 };
 
 use ask::KeptBeliefs;
+use floors::{Floors, Leaving};
 use motion::Progress;
 use perception::Collision;
 use region::Reach;
@@ -83,8 +85,13 @@ pub enum SubtaskEnd {
 /// The result of one step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepOutcome {
-    /// The command for the driver.
+    /// The command for the driver (a zero velocity, which moves no base, when `link`
+    /// is set).
     pub command: Command,
+    /// Set when the robot is to take this link between floors (an index into the
+    /// links given to [`Navigator::set_floor_links`]): call
+    /// [`crate::Driver::take_link`] instead of sending the command.
+    pub link: Option<usize>,
     /// The stage after this step.
     pub stage: Stage,
     /// Set on the step that ends the subtask.
@@ -119,6 +126,15 @@ enum Decision {
     /// The stage's own choices changed (a target given up, a spin already done here):
     /// decide again in the same stage.
     Reconsider,
+    /// Take this link between floors.
+    TakeLink(usize),
+}
+
+/// What a step sends: a command, or a link to take.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Act {
+    Command(Command),
+    Link(usize),
 }
 
 // A transition-only step that does not settle after this many stages is a bug guard.
@@ -160,6 +176,12 @@ struct Subtask {
     moved: Option<(Point2<f64>, u32)>,
     path: Vec<Point2<f64>>,
     order: Vec<Point2<f64>>,
+    /// Floors searched out in this subtask.
+    floors_done: Vec<usize>,
+    /// Links given up in this subtask (unreachable, or refused by the base).
+    links_given_up: Vec<usize>,
+    /// The floor change under way.
+    leaving: Option<Leaving>,
 }
 
 impl Subtask {
@@ -185,6 +207,9 @@ impl Subtask {
             moved: None,
             path: Vec::new(),
             order: Vec::new(),
+            floors_done: Vec::new(),
+            links_given_up: Vec::new(),
+            leaving: None,
         }
     }
 }
@@ -223,6 +248,8 @@ pub struct Navigator {
     reach: Option<Reach>,
     pose: Pose2,
     hfov_rad: f64,
+    /// The floor the robot is on, the links, the other floors' memories.
+    floors: Floors,
 }
 
 impl std::fmt::Debug for Navigator {
@@ -276,6 +303,7 @@ impl Navigator {
             reach: None,
             pose: Pose2::default(),
             hfov_rad: 79f64.to_radians(),
+            floors: Floors::default(),
         })
     }
 
@@ -374,9 +402,13 @@ impl Navigator {
         if self.stage == Stage::Done {
             return Ok(StepOutcome {
                 command: Command::Discrete(Action::Stop),
+                link: None,
                 stage: Stage::Done,
                 end: None,
             });
+        }
+        if obs.floor != self.floors.floor {
+            self.arrive_on(obs.floor)?;
         }
         self.sub.steps += 1;
         self.note_bump(obs.base_in_world);
@@ -386,11 +418,24 @@ impl Navigator {
             self.transition(Stage::Done, StageReason::BudgetExhausted);
             return Ok(StepOutcome {
                 command: Command::Discrete(Action::Stop),
+                link: None,
                 stage: Stage::Done,
                 end: Some(SubtaskEnd::BudgetExhausted),
             });
         }
-        let mut command = self.decide(&goal)?;
+        let mut command = match self.decide(&goal)? {
+            Act::Command(c) => c,
+            Act::Link(link) => {
+                self.sub.last_command = None;
+                self.sub.last_pose = Some(self.pose);
+                return Ok(StepOutcome {
+                    command: Command::Velocity(crate::driver::Velocity::default()),
+                    link: Some(link),
+                    stage: self.stage,
+                    end: None,
+                });
+            }
+        };
         if let (Some(filter), Command::Velocity(v)) = (&self.safety, command) {
             let occupied = self.memory.occupancy().mask_of(CellState::Occupied);
             command = Command::Velocity(filter.filter(&occupied, &self.pose, v).velocity);
@@ -407,6 +452,7 @@ impl Navigator {
         };
         Ok(StepOutcome {
             command,
+            link: None,
             stage: self.stage,
             end,
         })
@@ -438,7 +484,7 @@ impl Navigator {
     /// The stage handlers in turn until one sends a command. Before them, while
     /// exploring or revisiting, a target given up earlier that is now worth a try, or
     /// a newly verified detection, switches to waypoint navigation.
-    fn decide(&mut self, goal: &NavGoal) -> Result<Command, PolicyError> {
+    fn decide(&mut self, goal: &NavGoal) -> Result<Act, PolicyError> {
         if matches!(self.stage, Stage::Exploring | Stage::Revisiting) {
             let switch = if let Some(object) = self.retry_given_up() {
                 Some(self.start_waypoint(object, StageReason::RetryGivenUp { object }))
@@ -457,17 +503,20 @@ impl Navigator {
                 && matches!(self.stage, Stage::Exploring | Stage::Revisiting)
             {
                 self.sub.pending_turns -= 1;
-                return Ok(self.controller.spin_step());
+                return Ok(Act::Command(self.controller.spin_step()));
             }
             let decision = match self.stage {
                 Stage::Retrieval => self.retrieval(goal),
                 Stage::Exploring => self.explore()?,
                 Stage::Revisiting => self.revisit(goal)?,
                 Stage::Waypoint => self.waypoint(),
+                Stage::ChangingFloor => self.change_floor(),
                 Stage::Done | Stage::Idle => Decision::Act(Command::Discrete(Action::Stop)),
             };
-            if let Decision::Act(command) = self.apply(decision) {
-                return Ok(command);
+            match self.apply(decision) {
+                Decision::Act(command) => return Ok(Act::Command(command)),
+                Decision::TakeLink(link) => return Ok(Act::Link(link)),
+                Decision::Switch(..) | Decision::Reconsider => {}
             }
         }
         self.recovery(
@@ -475,22 +524,44 @@ impl Navigator {
             self.sub.target,
             RecoveryDetail::Unsettled,
         );
-        Ok(Command::Discrete(Action::Stop))
+        Ok(Act::Command(Command::Discrete(Action::Stop)))
     }
 
     /// Carries a switch of stage out; hands a command or a reconsideration back. The
     /// end of a subtask is a stop at once.
     fn apply(&mut self, decision: Decision) -> Decision {
         match decision {
-            Decision::Switch(to, reason) => {
-                self.transition(to, reason);
-                if to == Stage::Done {
-                    Decision::Act(Command::Discrete(Action::Stop))
-                } else {
-                    Decision::Reconsider
-                }
+            // A floor searched out: another floor, if there is one to search.
+            Decision::Switch(
+                Stage::Done,
+                reason @ (StageReason::ExploredNotFound | StageReason::RevisitedAll),
+            ) if self.stage != Stage::ChangingFloor && !self.floors_is_single() => {
+                self.floor_searched();
+                let Some(leaving) = self.next_floor() else {
+                    return self.apply_switch(Stage::Done, reason);
+                };
+                self.sub.leaving = Some(leaving);
+                self.sub.target = None;
+                self.transition(
+                    Stage::ChangingFloor,
+                    StageReason::FloorSearched {
+                        floor: self.floors.floor,
+                        next: leaving.to,
+                    },
+                );
+                Decision::Reconsider
             }
+            Decision::Switch(to, reason) => self.apply_switch(to, reason),
             other => other,
+        }
+    }
+
+    fn apply_switch(&mut self, to: Stage, reason: StageReason) -> Decision {
+        self.transition(to, reason);
+        if to == Stage::Done {
+            Decision::Act(Command::Discrete(Action::Stop))
+        } else {
+            Decision::Reconsider
         }
     }
 }

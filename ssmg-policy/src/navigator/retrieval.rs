@@ -29,6 +29,15 @@ impl Navigator {
         {
             return self.start_waypoint(object, StageReason::MemoryMatch { object });
         }
+        if self.config.variant.keeps_memory()
+            && let Some(leaving) = self.floor_with_match(&goal.category)
+        {
+            self.sub.leaving = Some(leaving);
+            return Decision::Switch(
+                Stage::ChangingFloor,
+                StageReason::MatchOnFloor { floor: leaving.to },
+            );
+        }
         if !self.frontier_points().is_empty() {
             // A first look around where most of the robot's surroundings are unknown
             // (a fresh start: the camera has only seen ahead).

@@ -462,7 +462,12 @@ pub fn run_episode(
             let t = std::time::Instant::now();
             let outcome = nav.step(&obs)?;
             observer.step_time(t.elapsed());
-            base.act(&outcome.command)?;
+            match outcome.link {
+                Some(link) => {
+                    base.take_link(link)?;
+                }
+                None => base.act(&outcome.command)?,
+            }
             let events = nav.take_events();
             for e in &events {
                 match e {

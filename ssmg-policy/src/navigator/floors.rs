@@ -1,0 +1,404 @@
+//! Floors: the floor the robot is on, the memories of the others, and changing floors
+//! by plan. The robot searches its own floor first; when that floor is searched out
+//! (or, with [`FloorOrder::FloorGraph`], when memory holds a same-category object on
+//! another floor and none on this one) it heads for the first link of the shortest
+//! way to the chosen floor, takes it, and starts over with retrieval there.
+
+use std::collections::BTreeMap;
+
+use nalgebra::Point2;
+use ssmg_graph::{FloorMemories, Memory};
+use ssmg_plan::{FloorGraph, FloorPoint, distance_field_m};
+
+use super::motion::Go;
+use super::{Decision, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Subtask};
+use crate::PolicyError;
+use crate::config::FloorOrder;
+use crate::driver::{FloorLinkInfo, LINK_REACH_M};
+
+/// The building as the navigator knows it.
+#[derive(Debug, Clone)]
+pub(super) struct Floors {
+    pub(super) floor: usize,
+    links: Vec<FloorLinkInfo>,
+    graph: FloorGraph,
+    /// The memories of the floors the robot is not on.
+    others: BTreeMap<usize, Memory>,
+}
+
+impl Default for Floors {
+    fn default() -> Self {
+        Self {
+            floor: 0,
+            links: Vec::new(),
+            graph: FloorGraph::single(),
+            others: BTreeMap::new(),
+        }
+    }
+}
+
+/// A floor change under way: the floor it is for and the link taken toward it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Leaving {
+    /// Where the robot is going.
+    pub(super) to: usize,
+    /// The link it heads for on this floor (`None`: to be planned from here).
+    pub(super) link: Option<usize>,
+    /// Whether the link was asked for on the last step.
+    pub(super) asked: bool,
+    /// Times the base did not take it when asked.
+    pub(super) refused: u32,
+}
+
+// A link the base refuses this many times in a row is given up for the subtask.
+const MAX_LINK_REFUSALS: u32 = 3;
+
+impl Navigator {
+    /// Tells the navigator the building's links between floors (as
+    /// [`crate::Driver::floor_links`] reports them). Without links it is a navigator of
+    /// one floor.
+    pub fn set_floor_links(&mut self, links: Vec<FloorLinkInfo>) -> Result<(), PolicyError> {
+        let floors = links
+            .iter()
+            .flat_map(|l| [l.link.a.floor, l.link.b.floor])
+            .chain([self.floors.floor])
+            .max()
+            .map_or(1, |m| m + 1);
+        self.floors.graph = FloorGraph::new(floors, links.iter().map(|l| l.link).collect())?;
+        self.floors.links = links;
+        Ok(())
+    }
+
+    /// The floor the robot is on (from the last observation).
+    pub const fn floor(&self) -> usize {
+        self.floors.floor
+    }
+
+    /// Every floor's memory with the floor graph, to save (floors never visited
+    /// have an empty memory).
+    pub fn floor_memories(&self) -> Result<FloorMemories, PolicyError> {
+        let n = self.floors.graph.floors();
+        let mut floors = Vec::with_capacity(n);
+        for f in 0..n {
+            floors.push(if f == self.floors.floor {
+                self.memory.clone()
+            } else if let Some(m) = self.floors.others.get(&f) {
+                m.clone()
+            } else {
+                Memory::new(self.initial_spec, self.config.memory)?
+            });
+        }
+        Ok(FloorMemories::new(floors, self.floors.graph.clone())?)
+    }
+
+    /// The observation says the robot is on `floor`: the memory of the floor it left
+    /// is put aside and that of `floor` taken up; the subtask goes on there from
+    /// retrieval, with its goal, steps (the link's traversal added) and questions.
+    pub(super) fn arrive_on(&mut self, floor: usize) -> Result<(), PolicyError> {
+        let from = self.floors.floor;
+        let next = match self.floors.others.remove(&floor) {
+            Some(m) => m,
+            None => Memory::new(self.initial_spec, self.config.memory)?,
+        };
+        let left = std::mem::replace(&mut self.memory, next);
+        self.floors.others.insert(from, left);
+        self.floors.floor = floor;
+        let leaving = self.sub.leaving;
+        let link_steps = leaving
+            .and_then(|l| l.link)
+            .and_then(|l| self.floors.links.get(l))
+            .map_or(0, |l| l.steps);
+        let old = std::mem::replace(
+            &mut self.sub,
+            Subtask::new(None, *self.memory.occupancy().spec()),
+        );
+        self.sub.goal = old.goal;
+        self.sub.steps = old.steps + link_steps;
+        self.sub.asked = old.asked;
+        self.sub.floors_done = old.floors_done;
+        self.sub.links_given_up = old.links_given_up;
+        // On the way to a floor beyond this one, keep going: the next link is planned
+        // from where the robot arrived, on the next step.
+        self.sub.leaving = leaving.filter(|l| l.to != floor).map(|l| Leaving {
+            link: None,
+            asked: false,
+            refused: 0,
+            ..l
+        });
+        self.nav = self.memory.occupancy().navigable_mask();
+        self.reach = None;
+        let stage = if self.sub.leaving.is_some() {
+            Stage::ChangingFloor
+        } else {
+            Stage::Retrieval
+        };
+        self.transition(stage, StageReason::FloorChanged { from, to: floor });
+        Ok(())
+    }
+
+    /// Whether the navigator knows of no links (one floor).
+    pub(super) fn floors_is_single(&self) -> bool {
+        self.floors.links.is_empty()
+    }
+
+    /// Marks the robot's floor searched out for this subtask.
+    pub(super) fn floor_searched(&mut self) {
+        let here = self.floors.floor;
+        if !self.sub.floors_done.contains(&here) {
+            self.sub.floors_done.push(here);
+        }
+    }
+
+    /// The floor to search next, other than this one and those searched out, and the
+    /// way there.
+    pub(super) fn next_floor(&self) -> Option<Leaving> {
+        if self.floors.links.is_empty() {
+            return None;
+        }
+        let here = self.floors.floor;
+        let left: Vec<usize> = (0..self.floors.graph.floors())
+            .filter(|f| *f != here && !self.sub.floors_done.contains(f))
+            .collect();
+        match self.config.floor_order {
+            FloorOrder::ByIndex => left.into_iter().find_map(|f| self.leave_for(f)),
+            FloorOrder::FloorGraph => left
+                .into_iter()
+                .filter_map(|f| Some((self.route_to_floor(f)?, f)))
+                .min_by(|a, b| a.0.0.total_cmp(&b.0.0))
+                .and_then(|(_, f)| self.leave_for(f)),
+        }
+    }
+
+    /// With [`FloorOrder::FloorGraph`], the floor other than this one whose memory
+    /// holds an object of `category`, the nearest by the floor graph, when this
+    /// floor's memory holds none.
+    pub(super) fn floor_with_match(&mut self, category: &str) -> Option<Leaving> {
+        if self.config.floor_order != FloorOrder::FloorGraph
+            || self.floors.links.is_empty()
+            || self.memory.objects().of_category(category).next().is_some()
+        {
+            return None;
+        }
+        let floors: Vec<usize> = self
+            .floors
+            .others
+            .iter()
+            .filter(|(f, m)| {
+                !self.sub.floors_done.contains(f)
+                    && m.objects().of_category(category).next().is_some()
+            })
+            .map(|(&f, _)| f)
+            .collect();
+        floors
+            .into_iter()
+            .filter_map(|f| Some((self.route_to_floor(f)?.0, f)))
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+            .and_then(|(_, f)| self.leave_for(f))
+    }
+
+    /// The way to `floor`: the first link of the shortest route there.
+    fn leave_for(&self, floor: usize) -> Option<Leaving> {
+        let (_, link) = self.route_to_floor(floor)?;
+        Some(Leaving {
+            to: floor,
+            link: Some(link),
+            asked: false,
+            refused: 0,
+        })
+    }
+
+    /// The length of the shortest way from the robot to any end of a link on `floor`,
+    /// and the first link it takes. On the robot's floor legs are geodesics on the
+    /// planning mask; on others, geodesics on their memory's navigable mask where it
+    /// knows both places, straight lines where it does not (a floor not yet seen is
+    /// taken to be open).
+    fn route_to_floor(&self, floor: usize) -> Option<(f64, usize)> {
+        let here_floor = self.floors.floor;
+        if floor == here_floor {
+            return None;
+        }
+        let spec = *self.nav.spec();
+        let from = self
+            .start_cell()
+            .or_else(|| spec.cell_of(self.pose.position()))?;
+        let field = distance_field_m(&self.nav, from);
+        let given_up = &self.sub.links_given_up;
+        let graph = FloorGraph::new(
+            self.floors.graph.floors(),
+            self.floors
+                .links
+                .iter()
+                .enumerate()
+                .filter(|(i, _)| !given_up.contains(i))
+                .map(|(_, l)| l.link)
+                .collect(),
+        )
+        .ok()?;
+        // Link indices in the filtered graph back to the navigator's.
+        let index: Vec<usize> = (0..self.floors.links.len())
+            .filter(|i| !given_up.contains(i))
+            .collect();
+        let start = FloorPoint::new(here_floor, self.pose.position());
+        let mut fields: Vec<(usize, usize, Vec<f32>)> = Vec::new();
+        let mut within = |f: usize, p: Point2<f64>, q: Point2<f64>| -> Option<f64> {
+            if f == here_floor {
+                // The robot's own place is where the field starts.
+                let lookup = |x: Point2<f64>| {
+                    spec.cell_of(x)
+                        .and_then(|c| spec.index(c))
+                        .map(|i| field[i])
+                        .filter(|d| d.is_finite())
+                        .map(f64::from)
+                };
+                let robot = self.pose.position();
+                if p == robot || q == robot {
+                    let other = if p == robot { q } else { p };
+                    return if knows(&self.memory, other) {
+                        lookup(other)
+                    } else {
+                        Some((other - robot).norm())
+                    };
+                }
+                // A link's end not seen yet: as far as the straight line, at least.
+                if !knows(&self.memory, p) || !knows(&self.memory, q) {
+                    return Some((p - q).norm());
+                }
+                return geodesic_on(&self.nav, p, q, &mut fields, f);
+            }
+            match self.floors.others.get(&f) {
+                Some(m) if knows(m, p) && knows(m, q) => {
+                    geodesic_on(m.free_mask(), p, q, &mut fields, f)
+                }
+                _ => Some((p - q).norm()),
+            }
+        };
+        graph
+            .floors_from(here_floor)
+            .contains(&floor)
+            .then_some(())?;
+        self.floors
+            .links
+            .iter()
+            .filter_map(|l| l.link.end_on(floor))
+            .filter_map(|end| {
+                let r = graph.route(start, end, &mut within)?;
+                let (first, _) = *r.links.first()?;
+                Some((r.distance_m, index[first]))
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0))
+    }
+
+    /// The changing-floors stage: to the link's end on this floor, then take it.
+    pub(super) fn change_floor(&mut self) -> Decision {
+        let Some(mut leaving) = self.sub.leaving else {
+            return Decision::Switch(Stage::Done, StageReason::NoFloorLeft);
+        };
+        if leaving.asked {
+            // Still here: the base did not take the link.
+            leaving.asked = false;
+            leaving.refused += 1;
+            if leaving.refused >= MAX_LINK_REFUSALS {
+                return self.give_up_link(
+                    leaving,
+                    RecoveryDetail::LinkRefused {
+                        times: leaving.refused,
+                    },
+                );
+            }
+        }
+        if leaving.link.is_none() {
+            match self.leave_for(leaving.to) {
+                Some(planned) => leaving = planned,
+                None => return self.no_way_to(leaving.to),
+            }
+        }
+        let Some(link) = leaving.link else {
+            return self.no_way_to(leaving.to);
+        };
+        let Some(end) = self
+            .floors
+            .links
+            .get(link)
+            .and_then(|l| l.link.end_on(self.floors.floor))
+        else {
+            return self.give_up_link(leaving, RecoveryDetail::LinkNotOnFloor);
+        };
+        let at = end.point_in_floor;
+        let decision = if (at - self.pose.position()).norm() <= LINK_REACH_M {
+            leaving.asked = true;
+            Decision::TakeLink(link)
+        } else {
+            match self.go_to(at) {
+                Go::Command(c) => Decision::Act(c),
+                // As close as the map lets it plan, not yet close enough: the last
+                // stretch straight at the end.
+                Go::Reached => Decision::Act(self.controller.command(&self.pose, at)),
+                Go::Failed(kind, why) => {
+                    self.recovery(kind, None, why);
+                    return self.give_up_link(leaving, RecoveryDetail::LinkUnreachable);
+                }
+            }
+        };
+        self.sub.leaving = Some(leaving);
+        decision
+    }
+
+    fn give_up_link(&mut self, leaving: Leaving, why: RecoveryDetail) -> Decision {
+        self.recovery(RecoveryKind::Unreachable, None, why);
+        if let Some(link) = leaving.link {
+            self.sub.links_given_up.push(link);
+        }
+        match self.leave_for(leaving.to) {
+            Some(other) => {
+                self.sub.leaving = Some(other);
+                Decision::Reconsider
+            }
+            None => self.no_way_to(leaving.to),
+        }
+    }
+
+    /// No link left toward `floor`: it counts as searched, and another floor is
+    /// chosen, if any is left.
+    fn no_way_to(&mut self, floor: usize) -> Decision {
+        if !self.sub.floors_done.contains(&floor) {
+            self.sub.floors_done.push(floor);
+        }
+        self.sub.leaving = self.next_floor();
+        if self.sub.leaving.is_some() {
+            Decision::Reconsider
+        } else {
+            Decision::Switch(Stage::Done, StageReason::NoFloorLeft)
+        }
+    }
+}
+
+/// Whether a memory has seen the cell at `p`.
+fn knows(m: &Memory, p: Point2<f64>) -> bool {
+    let occ = m.occupancy();
+    occ.spec().cell_of(p).is_some_and(|c| {
+        occ.state(c)
+            .is_some_and(|s| s != ssmg_map::CellState::Unknown)
+    })
+}
+
+/// The geodesic from `p` to `q` on `nav`, with fields from each start kept per floor.
+fn geodesic_on(
+    nav: &ssmg_map::Grid<bool>,
+    p: Point2<f64>,
+    q: Point2<f64>,
+    fields: &mut Vec<(usize, usize, Vec<f32>)>,
+    floor: usize,
+) -> Option<f64> {
+    let spec = nav.spec();
+    let (cp, cq) = (spec.cell_of(p)?, spec.cell_of(q)?);
+    let (ip, iq) = (spec.index(cp)?, spec.index(cq)?);
+    let k = fields
+        .iter()
+        .position(|(f, i, _)| *f == floor && *i == ip)
+        .unwrap_or_else(|| {
+            fields.push((floor, ip, distance_field_m(nav, cp)));
+            fields.len() - 1
+        });
+    let d = fields[k].2[iq];
+    d.is_finite().then_some(f64::from(d))
+}
