@@ -74,6 +74,15 @@ impl Navigator {
         self.floors.floor
     }
 
+    /// The memory of `floor` (`None` for a floor not visited yet).
+    pub fn floor_memory(&self, floor: usize) -> Option<&Memory> {
+        if floor == self.floors.floor {
+            Some(&self.memory)
+        } else {
+            self.floors.others.get(&floor)
+        }
+    }
+
     /// Every floor's memory with the floor graph, to save (floors never visited
     /// have an empty memory).
     pub fn floor_memories(&self) -> Result<FloorMemories, PolicyError> {
@@ -240,37 +249,32 @@ impl Navigator {
             .collect();
         let start = FloorPoint::new(here_floor, self.pose.position());
         let mut fields: Vec<(usize, usize, Vec<f32>)> = Vec::new();
+        // A leg is measured on the map where the map knows a way; where it does not (a
+        // place not seen yet, or cut off by this subtask's bumps), it is taken to be as
+        // long as the straight line: a route is never refused for what memory lacks,
+        // and a link that cannot be reached is given up when the robot tries it.
         let mut within = |f: usize, p: Point2<f64>, q: Point2<f64>| -> Option<f64> {
-            if f == here_floor {
-                // The robot's own place is where the field starts.
-                let lookup = |x: Point2<f64>| {
-                    spec.cell_of(x)
-                        .and_then(|c| spec.index(c))
-                        .map(|i| field[i])
-                        .filter(|d| d.is_finite())
-                        .map(f64::from)
-                };
+            let straight = (p - q).norm();
+            let measured = if f == here_floor {
                 let robot = self.pose.position();
                 if p == robot || q == robot {
+                    // The robot's own place is where the field starts.
                     let other = if p == robot { q } else { p };
-                    return if knows(&self.memory, other) {
-                        lookup(other)
-                    } else {
-                        Some((other - robot).norm())
-                    };
+                    near_on_field(&field, &spec, other)
+                } else if knows(&self.memory, p) && knows(&self.memory, q) {
+                    geodesic_on(&self.nav, p, q, &mut fields, f)
+                } else {
+                    None
                 }
-                // A link's end not seen yet: as far as the straight line, at least.
-                if !knows(&self.memory, p) || !knows(&self.memory, q) {
-                    return Some((p - q).norm());
+            } else {
+                match self.floors.others.get(&f) {
+                    Some(m) if knows(m, p) && knows(m, q) => {
+                        geodesic_on(m.free_mask(), p, q, &mut fields, f)
+                    }
+                    _ => None,
                 }
-                return geodesic_on(&self.nav, p, q, &mut fields, f);
-            }
-            match self.floors.others.get(&f) {
-                Some(m) if knows(m, p) && knows(m, q) => {
-                    geodesic_on(m.free_mask(), p, q, &mut fields, f)
-                }
-                _ => Some((p - q).norm()),
-            }
+            };
+            Some(measured.map_or(straight, |d| d.max(straight)))
         };
         graph
             .floors_from(here_floor)
@@ -370,6 +374,23 @@ impl Navigator {
             Decision::Switch(Stage::Done, StageReason::NoFloorLeft)
         }
     }
+}
+
+// How far from a link's end the robot's field is looked up when the end's own cell is
+// not reached: as far as `go_to` looks for a cell near its goal.
+const NEAR_END_M: f64 = 0.5;
+
+/// The path length to `p` on `field` (from the robot's cell over `spec`): at `p`'s
+/// cell, or at the best cell within [`NEAR_END_M`] of it plus the rest in a straight
+/// line; `None` if no such cell is reached.
+fn near_on_field(field: &[f32], spec: &ssmg_map::GridSpec, p: Point2<f64>) -> Option<f64> {
+    spec.cells_in_disc(p, NEAR_END_M)
+        .filter_map(|c| {
+            let d = field[spec.index(c)?];
+            d.is_finite()
+                .then(|| f64::from(d) + (spec.cell_center(c) - p).norm())
+        })
+        .min_by(f64::total_cmp)
 }
 
 /// Whether a memory has seen the cell at `p`.

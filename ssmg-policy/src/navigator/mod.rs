@@ -319,7 +319,7 @@ impl Navigator {
         &self.config
     }
 
-    /// The memory.
+    /// The memory (of the floor the robot is on: see [`Navigator::floor_memory`]).
     pub const fn memory(&self) -> &Memory {
         &self.memory
     }
