@@ -120,6 +120,7 @@ fn main() -> Result<()> {
                 quality: ReasonerQuality::STRONG,
                 seed: 0,
                 vlm: ssmg_sim::eval::VlmSettings::default(),
+                floor_order: ssmg_policy::FloorOrder::default(),
             };
             let mut spread = Spread::default();
             run_one_observed(spec, &cfg, None, &mut spread)?;

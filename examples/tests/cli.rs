@@ -210,6 +210,103 @@ fn demo_writes_the_log_and_the_picture_and_reports_each_subtask() {
 }
 
 #[test]
+fn demo_in_a_generated_building_draws_its_floors_side_by_side_and_logs_a_frame_per_floor() {
+    let dir = std::env::temp_dir().join(format!("ssmg-cli-building-{}", std::process::id()));
+    let out = ssmg(&[
+        "demo",
+        "--floorplan",
+        "generated:building",
+        "--seed",
+        "3",
+        "--subtasks",
+        "2",
+        "--camera",
+        "64x48",
+        "--budget",
+        "60",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let text = String::from_utf8_lossy(&out.stdout);
+    let floors = ssmg_sim::world::generate_building(3).unwrap();
+    let n = floors.floors().len();
+    assert!(text.contains(&format!("{n} floors")), "{text}");
+    // The picture is the merged world's: the floors side by side, wider than tall.
+    let merged = floors.merged().unwrap();
+    let png = image::open(dir.join("ssmg-demo.png")).unwrap();
+    let spec = merged.world.spec();
+    let expected = spec.width() as f64 / spec.height() as f64;
+    let got = f64::from(png.width()) / f64::from(png.height());
+    assert!((got - expected).abs() / expected < 0.02, "{got} {expected}");
+    // Every floor has a frame in `world` at its elevation.
+    let mcap = std::fs::read(dir.join("ssmg-demo.mcap")).unwrap();
+    let mut frames = std::collections::BTreeMap::new();
+    let mut robot_frames = std::collections::BTreeSet::new();
+    for m in mcap::MessageStream::new(&mcap).unwrap() {
+        let m = m.unwrap();
+        if m.channel.topic != "/tf" {
+            continue;
+        }
+        let v: serde_json::Value = serde_json::from_slice(&m.data).unwrap();
+        let child = v["child_frame_id"].as_str().unwrap().to_owned();
+        if child == "base_link" {
+            robot_frames.insert(v["parent_frame_id"].as_str().unwrap().to_owned());
+        } else {
+            assert_eq!(v["parent_frame_id"], "world");
+            frames.insert(child, v["translation"]["z"].as_f64().unwrap());
+        }
+    }
+    assert_eq!(frames.len(), n, "{frames:?}");
+    for (k, f) in floors.floors().iter().enumerate() {
+        assert_eq!(frames.get(&format!("floor_{k}")), Some(&f.elevation_m));
+    }
+    assert!(
+        robot_frames.iter().all(|f| f.starts_with("floor_")),
+        "{robot_frames:?}"
+    );
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
+fn a_bad_building_file_exits_2_with_one_line_naming_the_fault() {
+    let dir = std::env::temp_dir().join(format!("ssmg-cli-bad-building-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    // A HouseExpo plan: one 10 x 6 m hall.
+    std::fs::write(
+        dir.join("plan.json"),
+        "{\"verts\": [[0, 0], [10, 0], [10, 6], [0, 6]], \"room_category\": {\"living_room\": [[0, 0, 10, 6]]}}",
+    )
+    .unwrap();
+    let building = dir.join("bad.building.yaml");
+    std::fs::write(
+        &building,
+        "floors:\n  - plan: plan.json\n    elevation_m: 0.0\n  - plan: plan.json\n    elevation_m: 3.0\nconnectors:\n  - kind: stairs\n    steps: 20\n    a: {floor: 0, x_m: 1.0, y_m: 1.0}\n    b: {floor: 5, x_m: 1.0, y_m: 1.0}\n",
+    )
+    .unwrap();
+    let b = building.to_str().unwrap();
+    for args in [
+        &["demo", "--floorplan", b][..],
+        &["eval", "--floorplans", b, "--episodes", "1"][..],
+        &["demo", "--floorplan", "generated:tower"][..],
+        &["eval", "--floorplans", "generated:tower", "--episodes", "1"][..],
+    ] {
+        let out = ssmg(args);
+        assert_eq!(out.status.code(), Some(2), "{args:?}");
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
+        if args.contains(&b) {
+            assert!(err.contains("floor 5"), "{args:?}: {err}");
+        }
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
+}
+
+#[test]
 fn demo_and_bench_bad_arguments_exit_2_with_one_line() {
     for args in [
         &["demo", "--camera", "5x5"][..],

@@ -503,6 +503,7 @@ pub fn run_episode<'py>(
         quality: quality_of(quality)?,
         seed,
         vlm: eval::VlmSettings::default(),
+        floor_order: ssmg_policy::FloorOrder::default(),
     };
     let result = py
         .detach(|| eval::run_one(&spec, &cfg, None))

@@ -11,10 +11,15 @@
 //! ]}
 //! ```
 //!
-//! `floorplan` is `generated:house`, `generated:office` or a file path; the world is
+//! `floorplan` is `generated:house`, `generated:office`, `generated:building` or a file
+//! path (a floorplan, or a `NAME.building.yaml` of several floors); the world is
 //! rebuilt from it and `world_seed`; `target` is an object id of that world (for an
 //! object goal, any instance of its category counts). Goals, pictures and viewpoints are
 //! recomputed from the world, so a set is small and reruns exactly.
+//!
+//! In a building of several floors the start names its floor (`"floor": 1`, in that
+//! floor's frame; absent means floor 0) and object ids run on from floor to floor in
+//! floor order (floor 1's first object follows floor 0's last).
 
 use std::path::Path;
 use std::sync::Arc;
@@ -24,11 +29,15 @@ use ssmg_policy::{NavigatorConfig, Pose2, Variant};
 
 use crate::rng::Rng;
 use crate::sim::{
-    BaseNoise, Camera, Episode, EpisodeObserver, GoalKind, NoObserver, ReasonerQuality, SimBase,
-    SimConfig, SimReasoner, SubtaskRecord, TaskGoal, description_goal, image_goal,
-    make_episode_within, navigator_for, object_goal, reach_for_budget, run_episode,
+    BaseNoise, Camera, Episode, EpisodeFloors, EpisodeObserver, GoalKind, NoObserver,
+    ReasonerQuality, SimConfig, SimReasoner, SubtaskRecord, TaskGoal, base_for, description_goal,
+    image_goal, make_building_episode, make_episode_within, navigator_for_episode, object_goal,
+    reach_for_budget, run_episode,
 };
-use crate::world::{BuildingKind, World, WorldError, generate, load_floorplan};
+use crate::world::{
+    Building, BuildingKind, World, WorldError, generate, generate_building, is_building_file,
+    load_building, load_floorplan,
+};
 
 /// Everything that can go wrong in an evaluation.
 #[derive(Debug, thiserror::Error)]
@@ -63,6 +72,14 @@ pub struct StartSpec {
     pub y: f64,
     /// Radians.
     pub yaw: f64,
+    /// The floor, in a building of several (`x` and `y` are in its frame).
+    #[serde(default, skip_serializing_if = "is_zero")]
+    pub floor: usize,
+}
+
+#[allow(clippy::trivially_copy_pass_by_ref)] // serde's skip_serializing_if passes a reference.
+const fn is_zero(n: &usize) -> bool {
+    *n == 0
 }
 
 /// One episode of a set.
@@ -171,20 +188,63 @@ fn budget_error(budget: u32) -> Option<EvalError> {
 }
 
 /// Whether a floorplan name is one of the generator's (`generated:house`,
-/// `generated:office`) rather than a file.
+/// `generated:office`, `generated:building`) rather than a file.
 pub fn is_generated(floorplan: &str) -> bool {
-    matches!(floorplan, "generated:house" | "generated:office")
+    matches!(
+        floorplan,
+        "generated:house" | "generated:office" | "generated:building"
+    )
+}
+
+/// Whether a floorplan name is a building of several floors (`generated:building`,
+/// or a `NAME.building.yaml` file).
+pub fn is_building(floorplan: &str) -> bool {
+    floorplan == "generated:building" || is_building_file(Path::new(floorplan))
+}
+
+/// Builds the floors of a building spec ([`is_building`]).
+pub fn building_of(floorplan: &str, seed: u64) -> Result<Building, EvalError> {
+    Ok(match floorplan {
+        "generated:building" => generate_building(seed)?,
+        path => load_building(Path::new(path), seed)?,
+    })
 }
 
 /// No building this crate loads is larger: starts beyond it are refused.
 const MAX_EXTENT_M: f64 = 1000.0;
 
-/// Builds the world of a floorplan spec.
+/// Builds the world of a floorplan spec (a building of several floors is refused:
+/// see [`building_of`]).
 pub fn world_of(floorplan: &str, seed: u64) -> Result<World, EvalError> {
+    if is_building(floorplan) {
+        return Err(EvalError::Episodes(format!(
+            "{floorplan}: a building of several floors, not one floorplan"
+        )));
+    }
     Ok(match floorplan {
         "generated:house" => generate(BuildingKind::House, seed)?,
         "generated:office" => generate(BuildingKind::Office, seed)?,
         path => load_floorplan(Path::new(path), seed)?,
+    })
+}
+
+/// An episode of `count` subtasks in a floorplan or building spec (as an episode set
+/// names them), its world built with `world_seed`, if it can host one
+/// ([`make_episode_within`], [`make_building_episode`]).
+pub fn episode_in(
+    floorplan: &str,
+    world_seed: u64,
+    count: usize,
+    kinds: &[GoalKind],
+    camera: &Camera,
+    reach_m: f64,
+) -> Result<Option<Episode>, EvalError> {
+    Ok(if is_building(floorplan) {
+        let floors = Arc::new(EpisodeFloors::new(building_of(floorplan, world_seed)?)?);
+        make_building_episode(floors, world_seed, count, kinds, camera, reach_m)
+    } else {
+        let world = Arc::new(world_of(floorplan, world_seed)?);
+        make_episode_within(world, world_seed, count, kinds, camera, reach_m)
     })
 }
 
@@ -225,15 +285,16 @@ pub fn generate_set(
                 let world_seed = seed
                     .wrapping_mul(1000)
                     .wrapping_add(id as u64 * 20 + attempt);
-                let world = Arc::new(world_of(fp, world_seed)?);
-                if let Some(ep) = make_episode_within(
-                    world.clone(),
-                    world_seed,
-                    count,
-                    &kinds_here,
-                    &camera,
-                    reach_m,
-                ) {
+                if let Some(ep) = episode_in(fp, world_seed, count, &kinds_here, &camera, reach_m)?
+                {
+                    // In a building, the start in its floor's frame.
+                    let (floor, at) = match &ep.floors {
+                        Some(f) => f
+                            .merged
+                            .to_floor(ep.start.position())
+                            .map_or((0, ep.start.position()), |p| (p.floor, p.point_in_floor)),
+                        None => (0, ep.start.position()),
+                    };
                     let subtasks = ep
                         .goals
                         .iter()
@@ -247,9 +308,10 @@ pub fn generate_set(
                         floorplan: fp.clone(),
                         world_seed,
                         start: StartSpec {
-                            x: ep.start.x_m,
-                            y: ep.start.y_m,
+                            x: at.x,
+                            y: at.y,
                             yaw: ep.start.yaw_rad,
+                            floor,
                         },
                         subtasks,
                     });
@@ -272,8 +334,18 @@ pub fn generate_set(
 
 /// Rebuilds an episode's world and goals.
 pub fn realise(spec: &EpisodeSpec, camera: &Camera) -> Result<Episode, EvalError> {
-    let world = Arc::new(world_of(&spec.floorplan, spec.world_seed)?);
-    let main = world.main_component();
+    let (world, floors, main) = if is_building(&spec.floorplan) {
+        let floors = Arc::new(EpisodeFloors::new(building_of(
+            &spec.floorplan,
+            spec.world_seed,
+        )?)?);
+        let main = floors.merged.main.clone();
+        (Arc::new(floors.merged.world.clone()), Some(floors), main)
+    } else {
+        let world = Arc::new(world_of(&spec.floorplan, spec.world_seed)?);
+        let main = world.main_component();
+        (world, None, main)
+    };
     let mut goals: Vec<TaskGoal> = Vec::new();
     for s in &spec.subtasks {
         let o = world.objects.get(s.target as usize).ok_or_else(|| {
@@ -294,7 +366,29 @@ pub fn realise(spec: &EpisodeSpec, camera: &Camera) -> Result<Episode, EvalError
             ))
         })?);
     }
-    let start = Pose2::new(spec.start.x, spec.start.y, spec.start.yaw);
+    let at = nalgebra::Point2::new(spec.start.x, spec.start.y);
+    let start_in_world = match &floors {
+        Some(f) => f
+            .merged
+            .to_merged(ssmg_plan::FloorPoint::new(spec.start.floor, at))
+            .ok_or_else(|| {
+                EvalError::Episodes(format!(
+                    "episode {}: the start is on floor {}, {} has {}",
+                    spec.id,
+                    spec.start.floor,
+                    spec.floorplan,
+                    f.building.floors().len()
+                ))
+            })?,
+        None if spec.start.floor != 0 => {
+            return Err(EvalError::Episodes(format!(
+                "episode {}: the start is on floor {}, {} has one",
+                spec.id, spec.start.floor, spec.floorplan
+            )));
+        }
+        None => at,
+    };
+    let start = Pose2::new(start_in_world.x, start_in_world.y, spec.start.yaw);
     if main.at_point(start.position()) != Some(&true) {
         return Err(EvalError::Episodes(format!(
             "episode {}: the start ({:.2}, {:.2}) is not on {}'s navigable space",
@@ -305,6 +399,7 @@ pub fn realise(spec: &EpisodeSpec, camera: &Camera) -> Result<Episode, EvalError
         world,
         start,
         goals,
+        floors,
     })
 }
 
@@ -325,6 +420,8 @@ pub struct RunConfig {
     pub seed: u64,
     /// How the navigator asks its reasoner.
     pub vlm: VlmSettings,
+    /// How the navigator chooses the next floor in a building of several.
+    pub floor_order: ssmg_policy::FloorOrder,
 }
 
 /// How the navigator asks its reasoner: batches, reuse, budget.
@@ -394,15 +491,10 @@ pub fn run_one_observed(
     sim.success_radius_m = cfg.radius_m;
     let ep = realise(spec, &sim.camera)?;
     let seed = episode_seed(cfg.seed, spec.id);
-    let mut base = SimBase::new(
-        ep.world.clone(),
-        sim.camera,
-        ep.start,
-        BaseNoise::default(),
-        seed,
-    );
+    let mut base = base_for(&ep, sim.camera, BaseNoise::default(), seed)?;
     let nav_cfg = NavigatorConfig {
         variant: cfg.variant,
+        floor_order: cfg.floor_order,
         step_budget: cfg.budget,
         vlm_budget: cfg.vlm.budget,
         reuse_beliefs: cfg.vlm.reuse_beliefs,
@@ -415,7 +507,15 @@ pub fn run_one_observed(
             ..SimReasoner::new(seed, cfg.quality)
         }),
     };
-    let mut nav = navigator_for(&ep.world, &base, nav_cfg, &sim, reasoner, seed)?;
+    let mut nav = navigator_for_episode(
+        &ep,
+        &base,
+        nav_cfg,
+        &sim,
+        reasoner,
+        seed,
+        Box::new(ssmg_policy::DiscreteController::default()),
+    )?;
     let subtasks = run_episode(&ep, &mut nav, &mut base, &sim, observer)?;
     Ok(EpisodeResult {
         id: spec.id,
@@ -476,6 +576,34 @@ pub struct Metrics {
     pub vlm_per_subtask: QuestionRates,
     /// Steps in all.
     pub steps: u64,
+    /// Subtasks whose target was on the robot's floor when they began (in a world of
+    /// one floor, all of them).
+    pub same_floor: FloorRates,
+    /// Subtasks whose target was on another floor.
+    pub cross_floor: FloorRates,
+}
+
+/// Success and SPL of the subtasks of one kind of floor change ([`Metrics::same_floor`],
+/// [`Metrics::cross_floor`]).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct FloorRates {
+    /// Subtasks counted.
+    pub subtasks: usize,
+    /// Their success rate (over subtasks: a group of subtasks drawn from many
+    /// episodes has no per-episode average).
+    pub s_sr: f64,
+    /// Their mean SPL.
+    pub spl: f64,
+}
+
+impl From<Rates> for FloorRates {
+    fn from(r: Rates) -> Self {
+        Self {
+            subtasks: r.n,
+            s_sr: r.sr,
+            spl: r.spl,
+        }
+    }
 }
 
 /// [`ssmg_policy::Questions`] averaged over subtasks.
@@ -537,6 +665,8 @@ pub fn metrics(results: &[EpisodeResult]) -> Metrics {
             }
         },
         steps: all.iter().map(|r| u64::from(r.steps)).sum(),
+        same_floor: rates(all.iter().copied().filter(|r| r.cross_floor != Some(true))).into(),
+        cross_floor: rates(all.iter().copied().filter(|r| r.cross_floor == Some(true))).into(),
     }
 }
 
@@ -562,6 +692,7 @@ mod tests {
             end_reason: String::new(),
             end_tag: String::new(),
             target_in_memory: success,
+            cross_floor: None,
         }
     }
 
@@ -732,5 +863,114 @@ mod tests {
             realise(&broken, &cam),
             Err(EvalError::Episodes(_))
         ));
+    }
+
+    #[test]
+    fn building_sets_start_on_a_floor_and_reach_targets_through_the_connectors() {
+        let budget = 1000;
+        let set = generate_set(
+            &["generated:building".into()],
+            3,
+            4,
+            (4, 4),
+            &[GoalKind::Object, GoalKind::Description],
+            budget,
+        )
+        .unwrap();
+        let text = serde_json::to_string(&set).unwrap();
+        assert_eq!(serde_json::from_str::<EpisodeSet>(&text).unwrap(), set);
+        let cam = Camera::new(64, 48).unwrap();
+        let mut cross = 0;
+        for e in &set.episodes {
+            let ep = realise(e, &cam).unwrap();
+            let f = ep.floors.as_ref().expect("a building has floors");
+            // The start is in its floor's frame in the set, in the merged frame here.
+            let at = f.merged.to_floor(ep.start.position()).unwrap();
+            assert_eq!(at.floor, e.start.floor);
+            assert!((at.point_in_floor.x - e.start.x).abs() < 1e-9);
+            let mut from = ep.start.position();
+            for (i, g) in ep.goals.iter().enumerate() {
+                let d = f.geodesic_to_nearest(from, &g.viewpoints);
+                assert!(
+                    d <= reach_for_budget(budget) + 0.1,
+                    "episode {}: {d:.1} m",
+                    e.id
+                );
+                let here = f.merged.to_floor(from).unwrap().floor;
+                cross += usize::from(ep.is_cross_floor(i, here));
+                // The next subtask begins at this goal's nearest viewpoint.
+                let fp = f.merged.to_floor(from).unwrap();
+                let targets: Vec<_> = g
+                    .viewpoints
+                    .iter()
+                    .map(|&v| f.merged.to_floor(v).unwrap())
+                    .collect();
+                let (k, _) = f.building.nearest_of(fp, &targets).unwrap();
+                from = g.viewpoints[k];
+            }
+        }
+        assert!(cross > 0, "no subtask of the set changes floors");
+        // A start on a floor the building lacks, or on a floor of a one-floor plan.
+        let mut bad = set.episodes[0].clone();
+        bad.start.floor = 7;
+        assert!(
+            realise(&bad, &cam)
+                .unwrap_err()
+                .to_string()
+                .contains("floor 7")
+        );
+        let one = generate_set(
+            &["generated:house".into()],
+            1,
+            4,
+            (1, 1),
+            &[GoalKind::Object],
+            500,
+        )
+        .unwrap();
+        assert!(!serde_json::to_string(&one).unwrap().contains("\"floor\":"));
+        let mut bad = one.episodes[0].clone();
+        bad.start.floor = 1;
+        assert!(
+            realise(&bad, &cam)
+                .unwrap_err()
+                .to_string()
+                .contains("has one")
+        );
+        assert!(world_of("generated:building", 1).is_err());
+    }
+
+    #[test]
+    fn metrics_split_subtasks_by_whether_their_target_was_on_another_floor() {
+        let mut recs = vec![
+            rec(0, GoalKind::Object, true, 1.0),
+            rec(1, GoalKind::Object, false, 0.0),
+            rec(2, GoalKind::Object, true, 0.5),
+        ];
+        let one = metrics(&[EpisodeResult {
+            id: 0,
+            floorplan: "x".into(),
+            subtasks: recs.clone(),
+        }]);
+        // One floor: every subtask is a same-floor one.
+        assert_eq!(one.same_floor.subtasks, 3);
+        assert_eq!(one.cross_floor.subtasks, 0);
+        recs[0].cross_floor = Some(false);
+        recs[1].cross_floor = Some(true);
+        recs[2].cross_floor = Some(true);
+        let m = metrics(&[EpisodeResult {
+            id: 0,
+            floorplan: "x".into(),
+            subtasks: recs,
+        }]);
+        assert_eq!(m.same_floor.subtasks, 1);
+        assert!((m.same_floor.s_sr - 1.0).abs() < 1e-12);
+        assert_eq!(m.cross_floor.subtasks, 2);
+        assert!((m.cross_floor.s_sr - 0.5).abs() < 1e-12);
+        assert!((m.cross_floor.spl - 0.25).abs() < 1e-12);
+        let json = serde_json::to_value(m.cross_floor).unwrap();
+        for key in ["subtasks", "s_sr", "spl"] {
+            assert!(json.get(key).is_some(), "{key}");
+        }
     }
 }

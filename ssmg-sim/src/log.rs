@@ -154,6 +154,10 @@ pub struct McapLog {
     pub every: u64,
     error: Option<LogError>,
     counts: BTreeMap<&'static str, u64>,
+    /// In a building of several floors, each floor's elevation, metres; the floor the
+    /// robot is on.
+    floors: Vec<f64>,
+    floor: usize,
 }
 
 impl std::fmt::Debug for McapLog {
@@ -183,9 +187,9 @@ fn rgba(r: f64, g: f64, b: f64, a: f64) -> Value {
 }
 
 /// A scene entity with every primitive array present (Foxglove requires them).
-fn entity(ns: u64, id: &str, prims: &[(&str, Vec<Value>)]) -> Value {
+fn entity(ns: u64, frame: &str, id: &str, prims: &[(&str, Vec<Value>)]) -> Value {
     let mut e = json!({
-        "timestamp": stamp(ns), "frame_id": "world", "id": id, "lifetime": stamp(0), "frame_locked": false,
+        "timestamp": stamp(ns), "frame_id": frame, "id": id, "lifetime": stamp(0), "frame_locked": false,
         "metadata": [], "arrows": [], "cubes": [], "spheres": [], "cylinders": [], "lines": [], "triangles": [], "texts": [], "models": [],
     });
     for (k, v) in prims {
@@ -242,7 +246,44 @@ impl McapLog {
             every: 10,
             error: None,
             counts: BTreeMap::new(),
+            floors: Vec::new(),
+            floor: 0,
         })
+    }
+
+    /// Logs a building of several floors: each floor gets a frame `floor_N`, placed in
+    /// `world` at its elevation (`elevations_m[N]`) on `/tf`, and maps, memory, plan
+    /// and robot are logged in the frame of the floor the robot is on.
+    pub fn set_floors(&mut self, elevations_m: &[f64]) {
+        self.floors = elevations_m.to_vec();
+        self.floor_frames();
+    }
+
+    /// The frame of the robot's floor: `world` in a building of one floor.
+    fn frame(&self) -> String {
+        if self.floors.is_empty() {
+            "world".to_owned()
+        } else {
+            format!("floor_{}", self.floor)
+        }
+    }
+
+    fn floor_frames(&mut self) {
+        let ns = self.step * STEP_NS;
+        for (k, z) in self.floors.clone().into_iter().enumerate() {
+            let q = pose_json(0.0, 0.0, z, 0.0);
+            self.send("/tf", &json!({ "timestamp": stamp(ns), "parent_frame_id": "world", "child_frame_id": format!("floor_{k}"), "translation": q["position"], "rotation": q["orientation"] }));
+        }
+    }
+
+    /// The robot is on `floor`: a new floor's frame from now on, its trajectory
+    /// started afresh there.
+    fn on_floor(&mut self, floor: usize) {
+        if floor != self.floor && !self.floors.is_empty() {
+            self.floor = floor;
+            self.trajectory.clear();
+            self.floor_frames();
+        }
     }
 
     /// Messages written so far, by topic.
@@ -290,7 +331,7 @@ impl McapLog {
     ) -> Value {
         let o = spec.origin_xy();
         json!({
-            "timestamp": stamp(self.step * STEP_NS), "frame_id": "world", "pose": pose_json(o[0], o[1], 0.0, 0.0),
+            "timestamp": stamp(self.step * STEP_NS), "frame_id": self.frame(), "pose": pose_json(o[0], o[1], 0.0, 0.0),
             "column_count": spec.width(), "cell_size": { "x": spec.resolution_m(), "y": spec.resolution_m() },
             "row_stride": spec.width() * stride, "cell_stride": stride,
             "fields": [ { "name": field, "offset": 0, "type": kind } ],
@@ -340,6 +381,7 @@ impl McapLog {
 
     fn memory(&mut self, mem: &Memory) {
         let ns = self.step * STEP_NS;
+        let frame = self.frame();
         let mut segs = Vec::new();
         if let Some(sk) = mem.skeleton() {
             for e in sk.edges() {
@@ -353,7 +395,7 @@ impl McapLog {
         }
         self.send(
             "/memory/skeleton",
-            &json!({ "deletions": [], "entities": [entity(ns, "skeleton", &[("lines", segs)])] }),
+            &json!({ "deletions": [], "entities": [entity(ns, &frame, "skeleton", &[("lines", segs)])] }),
         );
         let (mut spheres, mut texts) = (Vec::new(), Vec::new());
         for n in mem.graph().nodes() {
@@ -367,7 +409,7 @@ impl McapLog {
             spheres.push(json!({ "pose": pose_json(p.x, p.y, 0.1, 0.0), "size": { "x": 0.25, "y": 0.25, "z": 0.25 }, "color": c }));
             texts.push(json!({ "pose": pose_json(p.x, p.y, 0.4, 0.0), "billboard": true, "font_size": 14.0, "scale_invariant": true, "color": rgba(1.0, 1.0, 1.0, 1.0), "text": ssmg_graph::node_label(n.role(), n.id) }));
         }
-        self.send("/memory/nodes", &json!({ "deletions": [], "entities": [entity(ns, "nodes", &[("spheres", spheres), ("texts", texts)])] }));
+        self.send("/memory/nodes", &json!({ "deletions": [], "entities": [entity(ns, &frame, "nodes", &[("spheres", spheres), ("texts", texts)])] }));
         let (mut cubes, mut labels) = (Vec::new(), Vec::new());
         for o in mem.objects().iter() {
             let b = o.aabb();
@@ -376,11 +418,12 @@ impl McapLog {
             cubes.push(json!({ "pose": pose_json(f64::from(c.x), f64::from(c.y), f64::from(c.z), 0.0), "size": { "x": s.x, "y": s.y, "z": s.z }, "color": rgba(0.86, 0.12, 0.12, 0.6) }));
             labels.push(json!({ "pose": pose_json(f64::from(c.x), f64::from(c.y), f64::from(b.max.z) + 0.2, 0.0), "billboard": true, "font_size": 12.0, "scale_invariant": true, "color": rgba(1.0, 0.9, 0.9, 1.0), "text": format!("{} {}", o.id(), o.category()) }));
         }
-        self.send("/memory/objects", &json!({ "deletions": [], "entities": [entity(ns, "objects", &[("cubes", cubes), ("texts", labels)])] }));
+        self.send("/memory/objects", &json!({ "deletions": [], "entities": [entity(ns, &frame, "objects", &[("cubes", cubes), ("texts", labels)])] }));
     }
 
     fn plan(&mut self, nav: &Navigator, here: Point2<f64>) {
         let ns = self.step * STEP_NS;
+        let frame = self.frame();
         let order: Vec<Point2<f64>> = std::iter::once(here)
             .chain(nav.visit_order().iter().copied())
             .collect();
@@ -391,7 +434,7 @@ impl McapLog {
         };
         self.send(
             "/plan/order",
-            &json!({ "deletions": [], "entities": [entity(ns, "order", &[("lines", order)])] }),
+            &json!({ "deletions": [], "entities": [entity(ns, &frame, "order", &[("lines", order)])] }),
         );
         let path = if nav.path().len() > 1 {
             vec![line_strip(nav.path(), 0.1, rgba(0.1, 0.9, 0.9, 1.0), 0.04)]
@@ -400,14 +443,15 @@ impl McapLog {
         };
         self.send(
             "/plan/path",
-            &json!({ "deletions": [], "entities": [entity(ns, "path", &[("lines", path)])] }),
+            &json!({ "deletions": [], "entities": [entity(ns, &frame, "path", &[("lines", path)])] }),
         );
     }
 
     fn pose(&mut self, p: Pose2) {
         let ns = self.step * STEP_NS;
+        let frame = self.frame();
         let q = pose_json(p.x_m, p.y_m, 0.0, p.yaw_rad);
-        self.send("/tf", &json!({ "timestamp": stamp(ns), "parent_frame_id": "world", "child_frame_id": "base_link", "translation": q["position"], "rotation": q["orientation"] }));
+        self.send("/tf", &json!({ "timestamp": stamp(ns), "parent_frame_id": frame, "child_frame_id": "base_link", "translation": q["position"], "rotation": q["orientation"] }));
         self.trajectory.push(p);
         let poses: Vec<Value> = self
             .trajectory
@@ -416,7 +460,7 @@ impl McapLog {
             .collect();
         self.send(
             "/robot/trajectory",
-            &json!({ "timestamp": stamp(ns), "frame_id": "world", "poses": poses }),
+            &json!({ "timestamp": stamp(ns), "frame_id": frame, "poses": poses }),
         );
     }
 
@@ -524,7 +568,8 @@ impl EpisodeObserver for McapLog {
             "subtask",
             &format!("subtask {}: {}", index + 1, goal.describe()),
         );
-        self.pose(base.pose());
+        self.on_floor(base.floor());
+        self.pose(base.pose_in_floor());
     }
 
     fn step(
@@ -539,7 +584,8 @@ impl EpisodeObserver for McapLog {
             let (level, name, line) = event_line(e);
             self.log(level, name, &line);
         }
-        self.pose(base.pose());
+        self.on_floor(base.floor());
+        self.pose(base.pose_in_floor());
         if self.step % 5 == 1 {
             self.depth(base);
         }
@@ -547,7 +593,7 @@ impl EpisodeObserver for McapLog {
             self.maps(nav);
             self.memory(nav.memory());
         }
-        self.plan(nav, base.pose().position());
+        self.plan(nav, base.pose_in_floor().position());
     }
 
     fn subtask_ended(&mut self, r: &SubtaskRecord, nav: &Navigator, _base: &SimBase) {

@@ -72,6 +72,36 @@ pub fn episode_png(
     memory: &ssmg_graph::Memory,
     trajectories: &[Vec<ssmg_policy::Pose2>],
 ) -> RgbImage {
+    floors_png(world, &[(memory, nalgebra::Vector2::zeros())], trajectories)
+}
+
+/// The picture of an episode as a navigator ran it: [`episode_png`], or in a building
+/// [`floors_png`] with every floor's memory.
+pub fn navigator_png(
+    episode: &crate::sim::Episode,
+    nav: &ssmg_policy::Navigator,
+    trajectories: &[Vec<ssmg_policy::Pose2>],
+) -> RgbImage {
+    match &episode.floors {
+        None => episode_png(&episode.world, nav.memory(), trajectories),
+        Some(f) => {
+            let memories: Vec<_> = (0..f.building.floors().len())
+                .filter_map(|k| Some((nav.floor_memory(k)?, *f.merged.offsets.get(k)?)))
+                .collect();
+            floors_png(&episode.world, &memories, trajectories)
+        }
+    }
+}
+
+/// [`episode_png`] of a building's floors side by side (the merged world of
+/// [`crate::world::Building::merged`]): each floor's memory drawn at its floor's
+/// offset (`point_in_world = point_in_floor + offset`), trajectories in the merged
+/// frame, a floor change (a jump of more than a metre) not drawn as a line.
+pub fn floors_png(
+    world: &crate::world::World,
+    memories: &[(&ssmg_graph::Memory, nalgebra::Vector2<f64>)],
+    trajectories: &[Vec<ssmg_policy::Pose2>],
+) -> RgbImage {
     let spec = world.spec();
     // Four pixels a cell, fewer for large buildings: the long side stays within
     // EPISODE_PNG_MAX_SIDE (several cells share a pixel past 1000 cells a side).
@@ -121,10 +151,12 @@ pub fn episode_png(
             }
         }
     };
-    if let Some(sk) = memory.skeleton() {
-        for e in sk.edges() {
-            for p in &e.polyline_in_world {
-                dot(&mut img, *p, 0, [120, 160, 235]);
+    for (memory, shift) in memories {
+        if let Some(sk) = memory.skeleton() {
+            for e in sk.edges() {
+                for p in &e.polyline_in_world {
+                    dot(&mut img, *p + shift, 0, [120, 160, 235]);
+                }
             }
         }
     }
@@ -132,6 +164,9 @@ pub fn episode_png(
         let col = SUBTASK_COLOURS[k % SUBTASK_COLOURS.len()];
         for pair in traj.windows(2) {
             let (a, b) = (pair[0].position(), pair[1].position());
+            if (b - a).norm() > 1.0 {
+                continue;
+            }
             let n = ((b - a).norm() / 0.01).ceil().max(1.0) as usize;
             for j in 0..=n {
                 dot(&mut img, a + (b - a) * (j as f64 / n as f64), 1, col);
@@ -141,14 +176,16 @@ pub fn episode_png(
             dot(&mut img, last.position(), 5, col);
         }
     }
-    for n in memory.graph().nodes() {
-        let col = if n.role() == ssmg_graph::NodeRole::Junction {
-            [235, 140, 20]
-        } else {
-            [30, 160, 60]
-        };
-        dot(&mut img, n.position_in_world, 4, [0, 0, 0]);
-        dot(&mut img, n.position_in_world, 3, col);
+    for (memory, shift) in memories {
+        for n in memory.graph().nodes() {
+            let col = if n.role() == ssmg_graph::NodeRole::Junction {
+                [235, 140, 20]
+            } else {
+                [30, 160, 60]
+            };
+            dot(&mut img, n.position_in_world + shift, 4, [0, 0, 0]);
+            dot(&mut img, n.position_in_world + shift, 3, col);
+        }
     }
     img
 }

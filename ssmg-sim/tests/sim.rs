@@ -1064,8 +1064,22 @@ fn merged_floors_keep_each_floors_walls_rooms_and_objects_at_their_offsets() {
                 m.world.room_at(q).map(|r| r.kind),
                 w.room_at(p).map(|r| r.kind)
             );
+            // Back to the floor, and the floor's reachable space is the merged one's.
+            let back = m.to_floor(q).unwrap();
+            assert_eq!(back.floor, f);
+            assert!((back.point_in_floor - p).norm() < 1e-9);
+            assert_eq!(
+                m.main.at_point(q),
+                b.main_component(f).unwrap().at_point(p),
+                "floor {f} cell {i}"
+            );
         }
     }
+    // The wall between floors is on none.
+    let o = b.floors()[1].world.spec().origin_xy();
+    let west_edge = FloorPoint::new(1, Point2::new(o[0], o[1] + 1.0));
+    let gap = m.to_merged(west_edge).unwrap() - nalgebra::Vector2::new(0.3, 0.0);
+    assert_eq!(m.to_floor(gap), None);
     assert_eq!(m.floor_of_object(total as u32), None);
     std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
 }

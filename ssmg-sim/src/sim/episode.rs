@@ -19,17 +19,108 @@ use super::camera::Camera;
 use super::goals::{GoalKind, TaskGoal, description_goal, image_goal, object_goal};
 use super::models::{Labels, SimCaptioner, SimDetector, SimScorer};
 use crate::rng::Rng;
-use crate::world::{World, snap_to_nav};
+use crate::world::{Building, BuildingField, MergedFloors, World, snap_to_nav};
 
 /// A lifelong episode.
 #[derive(Debug, Clone)]
 pub struct Episode {
-    /// The building.
+    /// The building (of several floors: all of them side by side, as
+    /// [`EpisodeFloors::merged`]).
     pub world: Arc<World>,
-    /// Where the robot starts.
+    /// Where the robot starts (in `world`'s frame).
     pub start: Pose2,
-    /// The subtasks' goals, in order.
+    /// The subtasks' goals, in order (targets and viewpoints in `world`).
     pub goals: Vec<TaskGoal>,
+    /// The floors, when the building has several.
+    pub floors: Option<Arc<EpisodeFloors>>,
+}
+
+/// A building of several floors for an episode: the floors and connectors, and the
+/// merged world the simulator moves in. Distances are the building's, through its
+/// connectors ([`Building::geodesic_to_nearest`]).
+#[derive(Debug, Clone)]
+pub struct EpisodeFloors {
+    /// The floors and connectors.
+    pub building: Building,
+    /// The floors side by side (the episode's `world` is a copy of its world).
+    pub merged: MergedFloors,
+}
+
+impl EpisodeFloors {
+    /// A building's floors, merged.
+    pub fn new(building: Building) -> Result<Self, crate::world::WorldError> {
+        let merged = building.merged()?;
+        Ok(Self { building, merged })
+    }
+
+    /// The path length from `from` to the nearest of `targets` (all in the merged
+    /// frame), through the connectors.
+    pub fn geodesic_to_nearest(&self, from: Point2<f64>, targets: &[Point2<f64>]) -> f64 {
+        let Some(from) = self.merged.to_floor(from) else {
+            return f64::INFINITY;
+        };
+        let targets: Vec<_> = targets
+            .iter()
+            .filter_map(|&t| self.merged.to_floor(t))
+            .collect();
+        self.building.geodesic_to_nearest(from, &targets)
+    }
+
+    /// The floors' frames together: the extent a navigator's memory must cover, its
+    /// floors' memories all on one grid.
+    pub fn floors_extent(&self) -> Result<GridSpec, ssmg_map::MapError> {
+        let specs: Vec<GridSpec> = self
+            .building
+            .floors()
+            .iter()
+            .map(|f| *f.world.spec())
+            .collect();
+        let res = specs[0].resolution_m();
+        let (mut lo, mut hi) = ([f64::INFINITY; 2], [f64::NEG_INFINITY; 2]);
+        for s in &specs {
+            let o = s.origin_xy();
+            let size = [s.width() as f64 * res, s.height() as f64 * res];
+            for k in 0..2 {
+                lo[k] = lo[k].min(o[k]);
+                hi[k] = hi[k].max(o[k] + size[k]);
+            }
+        }
+        GridSpec::new(
+            res,
+            lo,
+            ((hi[0] - lo[0]) / res).round() as usize,
+            ((hi[1] - lo[1]) / res).round() as usize,
+        )
+    }
+}
+
+impl Episode {
+    /// Whether the goal of subtask `index` has no target on `floor` (always false
+    /// in a building of one floor).
+    pub fn is_cross_floor(&self, index: usize, floor: usize) -> bool {
+        let (Some(f), Some(g)) = (&self.floors, self.goals.get(index)) else {
+            return false;
+        };
+        !g.targets
+            .iter()
+            .any(|&t| f.merged.floor_of_object(t) == Some(floor))
+    }
+
+    /// The ground-truth path length from `from` (in `world`'s frame) to the nearest
+    /// of `targets`: on `truth`, the navigable space of its one floor, or through the
+    /// connectors of its floors (infinite with neither).
+    pub fn geodesic_to_nearest(
+        &self,
+        truth: Option<&Grid<bool>>,
+        from: Point2<f64>,
+        targets: &[Point2<f64>],
+    ) -> f64 {
+        match (&self.floors, truth) {
+            (Some(f), _) => f.geodesic_to_nearest(from, targets),
+            (None, Some(truth)) => geodesic_to_nearest(truth, from, targets),
+            (None, None) => f64::INFINITY,
+        }
+    }
 }
 
 /// Builds an episode of `subtasks` goals of the given kinds (cycled in a seeded order)
@@ -73,8 +164,52 @@ pub fn make_episode_within(
     camera: &Camera,
     reach_m: f64,
 ) -> Option<Episode> {
-    let mut rng = Rng::stream(seed, "episode");
     let main = world.main_component();
+    make_goals(world, None, &main, seed, subtasks, kinds, camera, reach_m)
+}
+
+/// [`make_episode_within`] in a building of several floors: the start on any floor's
+/// reachable space, targets on any floor, reach measured through the connectors.
+pub fn make_building_episode(
+    floors: Arc<EpisodeFloors>,
+    seed: u64,
+    subtasks: usize,
+    kinds: &[GoalKind],
+    camera: &Camera,
+    reach_m: f64,
+) -> Option<Episode> {
+    let world = Arc::new(floors.merged.world.clone());
+    let main = floors.merged.main.clone();
+    make_goals(
+        world,
+        Some(floors),
+        &main,
+        seed,
+        subtasks,
+        kinds,
+        camera,
+        reach_m,
+    )
+}
+
+/// Path lengths from where a subtask begins, on one floor or through a building.
+enum ReachField {
+    Floor(Vec<f32>),
+    Building(Box<BuildingField>),
+}
+
+#[allow(clippy::too_many_arguments)] // The episode's parts, each needed once.
+fn make_goals(
+    world: Arc<World>,
+    floors: Option<Arc<EpisodeFloors>>,
+    main: &Grid<bool>,
+    seed: u64,
+    subtasks: usize,
+    kinds: &[GoalKind],
+    camera: &Camera,
+    reach_m: f64,
+) -> Option<Episode> {
+    let mut rng = Rng::stream(seed, "episode");
     let cells: Vec<usize> = (0..main.spec().len()).filter(|&i| main.data()[i]).collect();
     let c = main.spec().cell_at(*rng.pick(&cells)?);
     let p = main.spec().cell_center(c);
@@ -92,19 +227,34 @@ pub fn make_episode_within(
     // that no subtask is over before it began.
     let mut last = start.position();
     // Path lengths from where the next subtask begins (only with a finite reach).
-    let field_from = |p: Point2<f64>| Some(distance_field_m(&main, snap_to_nav(&main, p)?));
+    let field_from = |p: Point2<f64>| match &floors {
+        None => Some(ReachField::Floor(distance_field_m(
+            main,
+            snap_to_nav(main, p)?,
+        ))),
+        Some(f) => f
+            .building
+            .field_from(f.merged.to_floor(p)?)
+            .map(|b| ReachField::Building(Box::new(b))),
+    };
     let mut field = if reach_m.is_finite() {
         field_from(last)
     } else {
         None
     };
     // The nearest viewpoint of a goal and its path length, on `field`.
-    let nearest = |field: &[f32], g: &TaskGoal| {
+    let nearest = |field: &ReachField, g: &TaskGoal| {
         g.viewpoints
             .iter()
             .filter_map(|v| {
-                let i = main.spec().cell_of(*v).and_then(|c| main.spec().index(c))?;
-                Some((*v, f64::from(field[i])))
+                let d = match field {
+                    ReachField::Floor(field) => {
+                        let i = main.spec().cell_of(*v).and_then(|c| main.spec().index(c))?;
+                        f64::from(field[i])
+                    }
+                    ReachField::Building(b) => b.distance_m(floors.as_ref()?.merged.to_floor(*v)?),
+                };
+                Some((*v, d))
             })
             .min_by(|a, b| a.1.total_cmp(&b.1))
     };
@@ -125,9 +275,9 @@ pub fn make_episode_within(
             continue;
         }
         let goal = match kind {
-            GoalKind::Object => Some(object_goal(&world, &main, &o.category)),
-            GoalKind::Description => description_goal(&world, &main, id),
-            GoalKind::Image => image_goal(&world, &main, id, camera),
+            GoalKind::Object => Some(object_goal(&world, main, &o.category)),
+            GoalKind::Description => description_goal(&world, main, id),
+            GoalKind::Image => image_goal(&world, main, id, camera),
         };
         // For a category goal every instance counts: all of them must be that far.
         let far = |g: &TaskGoal| {
@@ -137,12 +287,12 @@ pub fn make_episode_within(
         };
         let within = |g: &TaskGoal| {
             field
-                .as_deref()
+                .as_ref()
                 .is_none_or(|f| nearest(f, g).is_some_and(|(_, d)| d <= reach_m))
         };
         if let Some(g) = goal.filter(|g| !g.viewpoints.is_empty() && far(g) && within(g)) {
             last = o.center_xy();
-            if let Some(f) = field.as_deref() {
+            if let Some(f) = field.as_ref() {
                 field = nearest(f, &g).and_then(|(v, _)| field_from(v));
             }
             used_categories.push(o.category.clone());
@@ -154,6 +304,7 @@ pub fn make_episode_within(
         world,
         start,
         goals,
+        floors,
     })
 }
 
@@ -231,6 +382,10 @@ pub struct SubtaskRecord {
     /// failure to perceive the target from a failure to choose it.
     #[serde(default)]
     pub target_in_memory: bool,
+    /// In a building of several floors, whether no target was on the robot's floor
+    /// when the subtask began (absent in one-floor worlds).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub cross_floor: Option<bool>,
 }
 
 /// Callbacks while an episode runs (logging, progress).
@@ -351,6 +506,95 @@ pub fn navigator_with_controller(
     seed: u64,
     controller: Box<dyn ssmg_policy::Controller + Send>,
 ) -> Result<Navigator, PolicyError> {
+    navigator_over(
+        world,
+        world.spec(),
+        base,
+        &config,
+        sim,
+        reasoner,
+        seed,
+        controller,
+    )
+}
+
+/// The base for an episode at its start: in a building, on the start's floor.
+pub fn base_for(
+    episode: &Episode,
+    camera: Camera,
+    noise: BaseNoise,
+    seed: u64,
+) -> Result<SimBase, PolicyError> {
+    let Some(f) = &episode.floors else {
+        return Ok(SimBase::new(
+            episode.world.clone(),
+            camera,
+            episode.start,
+            noise,
+            seed,
+        ));
+    };
+    let at = f.merged.to_floor(episode.start.position()).ok_or_else(|| {
+        PolicyError::Driver("the episode's start is on none of its floors".into())
+    })?;
+    SimBase::in_building(
+        &f.building,
+        &f.merged,
+        camera,
+        at.floor,
+        Pose2::new(
+            at.point_in_floor.x,
+            at.point_in_floor.y,
+            episode.start.yaw_rad,
+        ),
+        noise,
+        seed,
+    )
+}
+
+/// The navigator for an episode ([`navigator_with_controller`]): in a building, with
+/// a memory grid over every floor's frame and the base's links between floors.
+pub fn navigator_for_episode(
+    episode: &Episode,
+    base: &SimBase,
+    config: NavigatorConfig,
+    sim: &SimConfig,
+    reasoner: Box<dyn Reasoner + Send>,
+    seed: u64,
+    controller: Box<dyn ssmg_policy::Controller + Send>,
+) -> Result<Navigator, PolicyError> {
+    let extent = match &episode.floors {
+        Some(f) => f.floors_extent()?,
+        None => *episode.world.spec(),
+    };
+    let mut nav = navigator_over(
+        &episode.world,
+        &extent,
+        base,
+        &config,
+        sim,
+        reasoner,
+        seed,
+        controller,
+    )?;
+    if episode.floors.is_some() {
+        nav.set_floor_links(base.floor_links())?;
+    }
+    Ok(nav)
+}
+
+/// A navigator whose memory covers `extent` and 2 m around it.
+#[allow(clippy::too_many_arguments)] // navigator_with_controller's, with the extent.
+fn navigator_over(
+    world: &World,
+    extent: &GridSpec,
+    base: &SimBase,
+    config: &NavigatorConfig,
+    sim: &SimConfig,
+    reasoner: Box<dyn Reasoner + Send>,
+    seed: u64,
+    controller: Box<dyn ssmg_policy::Controller + Send>,
+) -> Result<Navigator, PolicyError> {
     let (detector, scorer, captioner) = perception_for(world, base, sim, seed);
     let models = Models {
         detector: Box::new(detector),
@@ -358,16 +602,15 @@ pub fn navigator_with_controller(
         captioner: Box::new(captioner),
         reasoner,
     };
-    let ws = world.spec();
-    let o = ws.origin_xy();
+    let o = extent.origin_xy();
     let spec = GridSpec::new(
-        ws.resolution_m(),
+        extent.resolution_m(),
         [o[0] - 2.0, o[1] - 2.0],
-        ws.width() + (4.0 / ws.resolution_m()) as usize,
-        ws.height() + (4.0 / ws.resolution_m()) as usize,
+        extent.width() + (4.0 / extent.resolution_m()) as usize,
+        extent.height() + (4.0 / extent.resolution_m()) as usize,
     )?;
     Navigator::new(
-        config,
+        *config,
         spec,
         models,
         controller,
@@ -420,21 +663,36 @@ pub fn score_subtask(
 }
 
 /// Whether the navigator's object map holds an instance of the goal's category within
-/// 0.5 m, on the floor plane, of one of the goal's targets.
-fn in_memory(world: &World, goal: &TaskGoal, nav: &Navigator) -> bool {
+/// 0.5 m, on the floor plane, of one of the goal's targets (in a building, the map of
+/// the target's floor).
+fn in_memory(episode: &Episode, goal: &TaskGoal, nav: &Navigator) -> bool {
     let gap = |a: (f32, f32), b: (f32, f32)| (a.0 - b.1).max(b.0 - a.1).max(0.0);
     goal.targets
         .iter()
-        .filter_map(|&t| world.objects.get(t as usize))
-        .any(|o| {
-            nav.memory()
-                .objects_of_category(&goal.goal.category)
-                .flat_map(|m| m.member_boxes().iter())
-                .any(|b| {
-                    let dx = gap((b.min.x, b.max.x), (o.min.x, o.max.x));
-                    let dy = gap((b.min.y, b.max.y), (o.min.y, o.max.y));
-                    dx.hypot(dy) <= 0.5
-                })
+        .filter_map(|&t| Some((t, episode.world.objects.get(t as usize)?)))
+        .any(|(t, o)| {
+            // The target in the frame of its floor's memory.
+            let (memory, shift) = match &episode.floors {
+                None => (Some(nav.memory()), glam::Vec3::ZERO),
+                Some(f) => {
+                    let floor = f.merged.floor_of_object(t).unwrap_or(0);
+                    let d = f.merged.offsets.get(floor).copied().unwrap_or_default();
+                    (
+                        nav.floor_memory(floor),
+                        glam::Vec3::new(d.x as f32, d.y as f32, 0.0),
+                    )
+                }
+            };
+            let (min, max) = (o.min - shift, o.max - shift);
+            memory.is_some_and(|m| {
+                m.objects_of_category(&goal.goal.category)
+                    .flat_map(|m| m.member_boxes().iter())
+                    .any(|b| {
+                        let dx = gap((b.min.x, b.max.x), (min.x, max.x));
+                        let dy = gap((b.min.y, b.max.y), (min.y, max.y));
+                        dx.hypot(dy) <= 0.5
+                    })
+            })
         })
 }
 
@@ -447,11 +705,16 @@ pub fn run_episode(
     sim: &SimConfig,
     observer: &mut dyn EpisodeObserver,
 ) -> Result<Vec<SubtaskRecord>, PolicyError> {
-    let truth = episode.world.navigable();
+    // In a building, distances go through its connectors instead.
+    let truth = episode.floors.is_none().then(|| episode.world.navigable());
     let mut out = Vec::new();
     for (index, goal) in episode.goals.iter().enumerate() {
         let start = base.pose().position();
-        let shortest_m = geodesic_to_nearest(&truth, start, &goal.viewpoints);
+        let shortest_m = episode.geodesic_to_nearest(truth.as_ref(), start, &goal.viewpoints);
+        let cross_floor = episode
+            .floors
+            .is_some()
+            .then(|| episode.is_cross_floor(index, base.floor()));
         let travelled0 = base.travelled_m();
         nav.next_goal(goal.goal.clone())?;
         observer.subtask_started(index, goal, nav, base);
@@ -484,8 +747,9 @@ pub fn run_episode(
                 break end;
             }
         };
-        let stop_distance_m = geodesic_to_nearest(&truth, base.pose().position(), &goal.viewpoints);
-        let target_in_memory = in_memory(&episode.world, goal, nav);
+        let stop_distance_m =
+            episode.geodesic_to_nearest(truth.as_ref(), base.pose().position(), &goal.viewpoints);
+        let target_in_memory = in_memory(episode, goal, nav);
         let path_m = base.travelled_m() - travelled0;
         let (success, spl) = score_subtask(
             end,
@@ -517,6 +781,7 @@ pub fn run_episode(
                 .unwrap_or_default(),
             end_tag: last_reason.map(|r| r.tag().to_owned()).unwrap_or_default(),
             target_in_memory,
+            cross_floor,
         };
         observer.subtask_ended(&record, nav, base);
         out.push(record);

@@ -195,6 +195,8 @@ pub struct Building {
     connectors: Vec<Connector>,
     // Per floor, the largest navigable component: where the robot can be.
     main: Vec<Grid<bool>>,
+    // Path lengths from each connector end over its floor, when first needed.
+    end_fields: std::sync::OnceLock<Vec<(FloorPoint, Vec<f32>)>>,
 }
 
 impl Building {
@@ -274,6 +276,7 @@ impl Building {
             floors,
             connectors,
             main,
+            end_fields: std::sync::OnceLock::new(),
         })
     }
 
@@ -288,6 +291,7 @@ impl Building {
             }],
             connectors: Vec::new(),
             main,
+            end_fields: std::sync::OnceLock::new(),
         }
     }
 
@@ -316,42 +320,147 @@ impl Building {
     /// floors' main components and the connectors (`f64::INFINITY` when none can be
     /// reached): the ground truth that success and SPL are scored by.
     pub fn geodesic_to_nearest(&self, from: FloorPoint, targets: &[FloorPoint]) -> f64 {
-        let graph = self.floor_graph();
-        // The start snaps to its floor's mask as on one floor (see `geodesic_to_nearest`
-        // in `sim`), and the snap counts.
-        let Some(nav) = self.main.get(from.floor) else {
-            return f64::INFINITY;
-        };
-        let Some(start) = super::snap_to_nav(nav, from.point_in_floor) else {
-            return f64::INFINITY;
-        };
-        let start_in_floor = nav.spec().cell_center(start);
-        let snap = (start_in_floor - from.point_in_floor).norm();
-        let from = FloorPoint::new(from.floor, start_in_floor);
-        // One distance field per place a leg starts from, computed when first asked.
-        let mut fields: Vec<((usize, usize), Vec<f32>)> = Vec::new();
-        let mut within = |floor: usize, p: Point2<f64>, q: Point2<f64>| -> Option<f64> {
-            let nav = self.main.get(floor)?;
-            let spec = nav.spec();
-            let (cp, cq) = (spec.cell_of(p)?, spec.cell_of(q)?);
-            let (ip, iq) = (spec.index(cp)?, spec.index(cq)?);
-            // Fields are symmetric: a field from either end answers.
-            for ((f, i), field) in &fields {
-                if *f == floor && (*i == ip || *i == iq) {
-                    let d = field[if *i == ip { iq } else { ip }];
-                    return d.is_finite().then_some(f64::from(d));
-                }
-            }
-            let field = distance_field_m(nav, cp);
-            let d = field[iq];
-            fields.push(((floor, ip), field));
-            d.is_finite().then_some(f64::from(d))
-        };
+        self.nearest_of(from, targets)
+            .map_or(f64::INFINITY, |(_, d)| d)
+    }
+
+    /// Of `targets`, the index of the nearest to `from` (as
+    /// [`Building::geodesic_to_nearest`] measures) and its distance; `None` when none
+    /// can be reached.
+    pub fn nearest_of(&self, from: FloorPoint, targets: &[FloorPoint]) -> Option<(usize, f64)> {
+        let field = self.field_from(from)?;
         targets
             .iter()
-            .filter_map(|&t| graph.route(from, t, &mut within).map(|r| r.distance_m))
-            .fold(f64::INFINITY, f64::min)
-            + snap
+            .enumerate()
+            .map(|(i, &t)| (i, field.distance_m(t)))
+            .filter(|(_, d)| d.is_finite())
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+    }
+
+    /// Path lengths from `from` to every cell of every floor, through the connectors:
+    /// for many distances from one place (choosing an episode's targets). `None` when
+    /// `from` is on no floor or not within half a metre of its reachable space.
+    pub fn field_from(&self, from: FloorPoint) -> Option<BuildingField> {
+        let nav = self.main.get(from.floor)?;
+        // The start snaps to its floor's mask as on one floor (see `geodesic_to_nearest`
+        // in `sim`), and the snap counts.
+        let start = super::snap_to_nav(nav, from.point_in_floor)?;
+        let snap_m = (nav.spec().cell_center(start) - from.point_in_floor).norm();
+        let start_field = distance_field_m(nav, start);
+        let ends = self.end_fields();
+        // The shortest way to each connector end: a Dijkstra over the ends, legs on a
+        // floor measured by the ends' fields, links by their costs.
+        let n = ends.len();
+        let at = |field: &[f32], p: FloorPoint| -> f64 {
+            let spec = self.main[p.floor].spec();
+            spec.cell_of(p.point_in_floor)
+                .and_then(|c| spec.index(c))
+                .map_or(f64::INFINITY, |i| f64::from(field[i]))
+        };
+        let mut cost: Vec<f64> = ends
+            .iter()
+            .map(|(p, _)| {
+                if p.floor == from.floor {
+                    at(&start_field, *p)
+                } else {
+                    f64::INFINITY
+                }
+            })
+            .collect();
+        let mut done = vec![false; n];
+        while let Some(k) = (0..n)
+            .filter(|&k| !done[k] && cost[k].is_finite())
+            .min_by(|&a, &b| cost[a].total_cmp(&cost[b]))
+        {
+            done[k] = true;
+            let (p, field) = &ends[k];
+            // The other end of its connector (ends are stored a, b, a, b, ...).
+            let other = k ^ 1;
+            let link = cost[k] + self.connectors[k / 2].cost_m();
+            if link < cost[other] {
+                cost[other] = link;
+            }
+            for j in 0..n {
+                if !done[j] && ends[j].0.floor == p.floor {
+                    let d = cost[k] + at(field, ends[j].0);
+                    if d < cost[j] {
+                        cost[j] = d;
+                    }
+                }
+            }
+        }
+        let per_floor = (0..self.floors.len())
+            .map(|f| {
+                let len = self.main[f].spec().len();
+                let mut out = if f == from.floor {
+                    start_field.clone()
+                } else {
+                    vec![f32::INFINITY; len]
+                };
+                for (k, (p, field)) in ends.iter().enumerate() {
+                    if p.floor != f || !cost[k].is_finite() {
+                        continue;
+                    }
+                    let c = cost[k];
+                    for (o, &d) in out.iter_mut().zip(field) {
+                        let via = (c + f64::from(d)) as f32;
+                        if via < *o {
+                            *o = via;
+                        }
+                    }
+                }
+                out
+            })
+            .collect();
+        Some(BuildingField {
+            per_floor,
+            specs: self.main.iter().map(|m| *m.spec()).collect(),
+            snap_m,
+        })
+    }
+
+    /// Each connector end (a, b, a, b, ... in connector order) with the path lengths
+    /// from it over its floor, computed once.
+    fn end_fields(&self) -> &[(FloorPoint, Vec<f32>)] {
+        self.end_fields.get_or_init(|| {
+            self.connectors
+                .iter()
+                .flat_map(|c| [c.a, c.b])
+                .map(|p| {
+                    let nav = &self.main[p.floor];
+                    // Validated: every end stands on its floor's main component.
+                    let field = nav.spec().cell_of(p.point_in_floor).map_or_else(
+                        || vec![f32::INFINITY; nav.spec().len()],
+                        |c| distance_field_m(nav, c),
+                    );
+                    (p, field)
+                })
+                .collect()
+        })
+    }
+}
+
+/// Path lengths from one place to every cell of a building's floors
+/// ([`Building::field_from`]).
+#[derive(Debug, Clone)]
+pub struct BuildingField {
+    per_floor: Vec<Vec<f32>>,
+    specs: Vec<ssmg_map::GridSpec>,
+    snap_m: f64,
+}
+
+impl BuildingField {
+    /// The path length to `to` (`f64::INFINITY` when it cannot be reached, or is on
+    /// no floor).
+    pub fn distance_m(&self, to: FloorPoint) -> f64 {
+        let (Some(spec), Some(field)) = (self.specs.get(to.floor), self.per_floor.get(to.floor))
+        else {
+            return f64::INFINITY;
+        };
+        spec.cell_of(to.point_in_floor)
+            .and_then(|c| spec.index(c))
+            .map_or(f64::INFINITY, |i| f64::from(field[i]))
+            + self.snap_m
     }
 }
 
@@ -367,12 +476,27 @@ pub struct MergedFloors {
     pub offsets: Vec<nalgebra::Vector2<f64>>,
     /// Floor `f`'s objects are `world.objects[first_object[f]..first_object[f + 1]]`.
     pub first_object: Vec<usize>,
+    /// Every floor's largest navigable component, in the merged frame: where the
+    /// robot can be ([`World::main_component`] of the merged world is one floor's).
+    pub main: Grid<bool>,
+    // Per floor, the merged frame's x range it occupies, metres.
+    x_ranges: Vec<(f64, f64)>,
 }
 
 impl MergedFloors {
     /// A floor's point in the merged frame.
     pub fn to_merged(&self, p: FloorPoint) -> Option<Point2<f64>> {
         Some(p.point_in_floor + *self.offsets.get(p.floor)?)
+    }
+
+    /// The floor a point of the merged frame is on, and the point in that floor's
+    /// frame; `None` between floors or off the building.
+    pub fn to_floor(&self, p: Point2<f64>) -> Option<FloorPoint> {
+        let floor = self
+            .x_ranges
+            .iter()
+            .position(|&(lo, hi)| p.x >= lo && p.x < hi)?;
+        Some(FloorPoint::new(floor, p - self.offsets[floor]))
     }
 
     /// The floor an object of the merged world stands on.
@@ -413,15 +537,18 @@ impl Building {
             .unwrap_or(1);
         let spec = ssmg_map::GridSpec::new(res, [0.0, 0.0], width, height)?;
         let mut walls = Grid::new(spec, true);
+        let mut main = Grid::new(spec, false);
+        let mut x_ranges = Vec::new();
         let mut room_of = Grid::new(spec, super::NO_ROOM);
         let mut rooms = Vec::new();
         let mut offsets = Vec::new();
         let mut first_object = Vec::new();
         let mut placed: Vec<(super::WorldObject, Option<u32>)> = Vec::new();
         let mut x0 = MERGE_GAP_CELLS / 2;
-        for floor in &self.floors {
+        for (floor, floor_main) in self.floors.iter().zip(&self.main) {
             let w = &floor.world;
             let fs = *w.spec();
+            x_ranges.push((x0 as f64 * res, (x0 + fs.width()) as f64 * res));
             let o = fs.origin_xy();
             // Cell (ix, iy) of the floor is cell (x0 + ix, iy) of the merged grid.
             offsets.push(nalgebra::Vector2::new(x0 as f64 * res - o[0], -o[1]));
@@ -430,6 +557,7 @@ impl Building {
                 let c = fs.cell_at(i);
                 let m = ssmg_map::Cell::new(x0 + c.ix, c.iy);
                 walls[m] = w.walls.data()[i];
+                main[m] = floor_main.data()[i];
                 let r = w.room_of.data()[i];
                 room_of[m] = if r == super::NO_ROOM {
                     r
@@ -470,6 +598,8 @@ impl Building {
             world,
             offsets,
             first_object,
+            main,
+            x_ranges,
         })
     }
 }

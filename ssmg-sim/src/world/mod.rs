@@ -17,9 +17,9 @@ use serde::{Deserialize, Serialize};
 use ssmg_map::{Cell, Grid, GridSpec, MapError};
 
 pub use building::{
-    Building, BuildingFault, CONNECTOR_CLEAR_M, CONNECTOR_M_PER_STEP, Connector, ConnectorKind,
-    Floor, MAX_CONNECTOR_STEPS, MAX_FLOORS, MergedFloors, building_from_str, generate_building,
-    is_building_file, load_building,
+    Building, BuildingFault, BuildingField, CONNECTOR_CLEAR_M, CONNECTOR_M_PER_STEP, Connector,
+    ConnectorKind, Floor, MAX_CONNECTOR_STEPS, MAX_FLOORS, MergedFloors, building_from_str,
+    generate_building, is_building_file, load_building,
 };
 pub use generate::{BuildingKind, generate};
 pub use load::{

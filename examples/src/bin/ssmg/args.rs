@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use ssmg_policy::{NavigatorConfig, Variant};
+use ssmg_policy::{FloorOrder, NavigatorConfig, Variant};
 use ssmg_sim::eval::VlmSettings;
 use ssmg_sim::sim::{GoalKind, ReasonerQuality};
 use ssmg_skeleton::SkeletonConfig;
@@ -31,7 +31,7 @@ pub enum Command {
     Demo(DemoArgs),
     /// The lifelong benchmark: run a method over seeded episodes (or write a set with --generate).
     #[command(
-        after_help = "Floorplans: generated:house, generated:office, files or folders of HouseExpo .json,\nRaster-to-Vector .txt and ROS .yaml. Methods: ssmg-lhp, ssmg-lhp-norevisit, ssmg-greedy,\nvalue-greedy, semantic-greedy.\n\nExamples:\n  ssmg eval --floorplans generated:house --episodes 20 --method ssmg-lhp --json\n  ssmg eval --generate --floorplans ../shared/floorplans/houseexpo --episodes 100 --out set.json\n  ssmg eval --episodes-file set.json --method value-greedy --jobs 2 --out results/value\n  ssmg eval --floorplans generated:house --subtasks 1 --kinds object --episodes 50"
+        after_help = "Floorplans: generated:house, generated:office, files or folders of HouseExpo .json,\nRaster-to-Vector .txt, ROS .yaml and NAME.building.yaml (several floors), and\ngenerated:building. Methods: ssmg-lhp, ssmg-lhp-norevisit, ssmg-greedy, value-greedy,\nsemantic-greedy, and in buildings ssmg-lhp-floor-by-floor.\n\nExamples:\n  ssmg eval --floorplans generated:house --episodes 20 --method ssmg-lhp --json\n  ssmg eval --generate --floorplans ../shared/floorplans/houseexpo --episodes 100 --out set.json\n  ssmg eval --episodes-file set.json --method value-greedy --jobs 2 --out results/value\n  ssmg eval --floorplans generated:house --subtasks 1 --kinds object --episodes 50"
     )]
     Eval(EvalArgs),
     /// Time a hot path on simulated data.
@@ -261,7 +261,9 @@ pub fn parse_subtask_range(s: &str) -> Result<SubtaskRange, String> {
 /// `ssmg demo`.
 #[derive(Debug, Clone, Args)]
 pub struct DemoArgs {
-    /// A floorplan (HouseExpo .json, Raster-to-Vector .txt, ROS .yaml); default: a generated house.
+    /// A floorplan (HouseExpo .json, Raster-to-Vector .txt, ROS .yaml), a building of several
+    /// floors (NAME.building.yaml), or generated:house, generated:office,
+    /// generated:building; default: a generated house.
     #[arg(long)]
     pub floorplan: Option<PathBuf>,
     /// Seed of the world, episode, noise and simulated models.
@@ -290,6 +292,9 @@ pub enum Method {
     SsmgLhp,
     /// SSMG, the long-horizon planner over frontiers, no revisiting.
     SsmgLhpNorevisit,
+    /// The full method in a building with per-floor memories and no floor graph: it
+    /// searches floors in index order (the multi-floor baseline).
+    SsmgLhpFloorByFloor,
     /// SSMG, the single best target.
     SsmgGreedy,
     /// The current goal's value map only, the single best target (VLFM-like).
@@ -304,15 +309,25 @@ impl Method {
         match self {
             Self::SsmgLhp => "ssmg-lhp",
             Self::SsmgLhpNorevisit => "ssmg-lhp-norevisit",
+            Self::SsmgLhpFloorByFloor => "ssmg-lhp-floor-by-floor",
             Self::SsmgGreedy => "ssmg-greedy",
             Self::ValueGreedy => "value-greedy",
             Self::SemanticGreedy => "semantic-greedy",
         }
     }
 
-    /// The navigator variant (every name is one of [`Variant::NAMED`]; a test checks).
+    /// The navigator variant (every name but the floor-by-floor baseline's, the full
+    /// method's variant, is one of [`Variant::NAMED`]; a test checks).
     pub fn variant(self) -> Variant {
         Variant::by_name(self.name()).unwrap_or(Variant::FULL)
+    }
+
+    /// How the method chooses the next floor of a building.
+    pub const fn floor_order(self) -> FloorOrder {
+        match self {
+            Self::SsmgLhpFloorByFloor => FloorOrder::ByIndex,
+            _ => FloorOrder::FloorGraph,
+        }
     }
 }
 
@@ -366,7 +381,7 @@ pub struct EvalArgs {
     /// Write the episode set (to --out, or stdout) instead of running it.
     #[arg(long)]
     pub generate: bool,
-    /// Floorplans: generated:house, generated:office, files or folders.
+    /// Floorplans: generated:house, generated:office, generated:building, files or folders.
     #[arg(long, num_args = 1.., default_values_t = ["generated:house".to_owned()])]
     pub floorplans: Vec<String>,
     /// Episodes to generate (1 to 100000).
@@ -583,7 +598,14 @@ mod tests {
     fn every_method_names_a_navigator_variant_and_every_variant_has_a_method() {
         let methods: Vec<&str> = Method::value_variants().iter().map(|m| m.name()).collect();
         for m in Method::value_variants() {
-            assert_eq!(Variant::by_name(m.name()), Some(m.variant()), "{m:?}");
+            if *m == Method::SsmgLhpFloorByFloor {
+                // The full method's navigator; only its floor order differs.
+                assert_eq!(m.variant(), Variant::FULL);
+                assert_eq!(m.floor_order(), FloorOrder::ByIndex);
+            } else {
+                assert_eq!(Variant::by_name(m.name()), Some(m.variant()), "{m:?}");
+                assert_eq!(m.floor_order(), FloorOrder::FloorGraph);
+            }
             let clap_name = m.to_possible_value().map(|v| v.get_name().to_owned());
             assert_eq!(clap_name.as_deref(), Some(m.name()));
         }

@@ -11,14 +11,15 @@ use ssmg_map::{
     Detector as _, ObjectMap, ObjectMapConfig, OccupancyConfig, OccupancyGrid,
     RelevanceScorer as _, ValueMap,
 };
-use ssmg_policy::{Driver as _, NavigatorConfig};
+use ssmg_policy::{DiscreteController, Driver as _, NavigatorConfig};
 use ssmg_sim::demo::DemoObserver;
+use ssmg_sim::eval::{episode_in, is_generated};
 use ssmg_sim::log::McapLog;
 use ssmg_sim::sim::{
     BaseNoise, GoalKind, Labels, ReasonerQuality, SimBase, SimConfig, SimDetector, SimReasoner,
-    SimScorer, make_episode_within, navigator_for, reach_for_budget, run_episode,
+    SimScorer, base_for, navigator_for_episode, reach_for_budget, run_episode,
 };
-use ssmg_sim::world::{BuildingKind, generate, load_floorplan};
+use ssmg_sim::world::{BuildingKind, generate};
 use ssmg_vlm::Reasoner;
 
 fn reasoner(o: &DemoArgs) -> Result<Box<dyn Reasoner + Send>> {
@@ -43,55 +44,41 @@ pub fn run(o: &DemoArgs) -> Result<()> {
     if o.budget == 0 {
         bail!("--budget must be at least 1");
     }
-    let world = match &o.floorplan {
-        Some(p) => load_floorplan(p, o.seed)
-            .with_context(|| format!("{}: cannot build a world", p.display()))?,
-        None => generate(BuildingKind::House, o.seed)?,
-    };
-    let world = Arc::new(world);
-    let n = o.subtasks.unwrap_or(6 + (o.seed % 3) as usize);
-    if n == 0 || n > 50 {
-        bail!("--subtasks {n}: expected 1 to 50");
-    }
     let sim = SimConfig::at(w, h)?;
-    let kinds = [GoalKind::Object, GoalKind::Description, GoalKind::Image];
-    // Targets the budget can reach, as in generated sets (docs/decisions.md).
-    let reach_m = reach_for_budget(o.budget);
-    let episode = make_episode_within(world.clone(), o.seed, n, &kinds, &sim.camera, reach_m)
-        .with_context(|| {
-            format!(
-                "{}: too few reachable objects for {n} subtasks within {reach_m:.1} m of each other (--budget {})",
-                world.source, o.budget
-            )
-        })?;
+    let episode = episode(o, &sim)?;
+    let n = episode.goals.len();
     // Every argument is checked before anything is written.
     let reasoner = reasoner(o)?;
     std::fs::create_dir_all(&o.out)
         .with_context(|| format!("{}: cannot create the output folder", o.out.display()))?;
     let mcap_path = o.out.join("ssmg-demo.mcap");
     let png_path = o.out.join("ssmg-demo.png");
-    let mut base = SimBase::new(
-        world.clone(),
-        sim.camera,
-        episode.start,
-        BaseNoise::default(),
-        o.seed,
-    );
+    let mut base = base_for(&episode, sim.camera, BaseNoise::default(), o.seed)?;
     let config = o.vlm.ask.navigator(&NavigatorConfig {
         step_budget: o.budget,
         ..NavigatorConfig::default()
     });
-    let mut nav = navigator_for(&world, &base, config, &sim, reasoner, o.seed)?;
+    let mut nav = navigator_for_episode(
+        &episode,
+        &base,
+        config,
+        &sim,
+        reasoner,
+        o.seed,
+        Box::new(DiscreteController::default()),
+    )?;
     // Both outputs are put in place only when whole (an interrupt removes them).
     let mcap_out = Partial::new(&mcap_path);
     let png_out = Partial::new(&png_path);
-    let log = McapLog::create(mcap_out.path())
+    let mut log = McapLog::create(mcap_out.path())
         .with_context(|| format!("{}: cannot write", mcap_path.display()))?;
+    if let Some(f) = &episode.floors {
+        let elevations: Vec<f64> = f.building.floors().iter().map(|f| f.elevation_m).collect();
+        log.set_floors(&elevations);
+    }
     emit!(
-        "ssmg demo: {} ({} rooms, {} objects), {n} subtasks, seed {}",
-        world.source,
-        world.rooms.len(),
-        world.objects.len(),
+        "ssmg demo: {}, {n} subtasks, seed {}",
+        describe(&episode),
         o.seed
     )?;
     let mut observer = DemoObserver::new(Some(log), n, true);
@@ -103,7 +90,7 @@ pub fn run(o: &DemoArgs) -> Result<()> {
         .map(McapLog::finish)
         .transpose()?
         .unwrap_or_default();
-    let picture = ssmg_sim::render::episode_png(&world, nav.memory(), &observer.trajectories);
+    let picture = ssmg_sim::render::navigator_png(&episode, &nav, &observer.trajectories);
     picture
         .save(png_out.path())
         .with_context(|| format!("{}: cannot write", png_path.display()))?;
@@ -137,6 +124,54 @@ pub fn run(o: &DemoArgs) -> Result<()> {
         png_path.display()
     )?;
     Ok(())
+}
+
+/// The demo's episode: in its floorplan or building, `--subtasks` goals the budget can
+/// reach.
+fn episode(o: &DemoArgs, sim: &SimConfig) -> Result<ssmg_sim::sim::Episode> {
+    let floorplan = o
+        .floorplan
+        .as_ref()
+        .map_or_else(|| "generated:house".to_owned(), |p| p.display().to_string());
+    if floorplan.starts_with("generated:") && !is_generated(&floorplan) {
+        bail!("{floorplan}: expected generated:house, generated:office or generated:building");
+    }
+    let n = o.subtasks.unwrap_or(6 + (o.seed % 3) as usize);
+    if n == 0 || n > 50 {
+        bail!("--subtasks {n}: expected 1 to 50");
+    }
+    let kinds = [GoalKind::Object, GoalKind::Description, GoalKind::Image];
+    // Targets the budget can reach, as in generated sets (docs/decisions.md).
+    let reach_m = reach_for_budget(o.budget);
+    episode_in(&floorplan, o.seed, n, &kinds, &sim.camera, reach_m)
+        .with_context(|| format!("{floorplan}: cannot build a world"))?
+        .with_context(|| {
+            format!(
+                "{floorplan}: too few reachable objects for {n} subtasks within {reach_m:.1} m of each other (--budget {})",
+                o.budget
+            )
+        })
+}
+
+/// The episode's building for people: its source, rooms, objects, floors.
+fn describe(episode: &ssmg_sim::sim::Episode) -> String {
+    let w = &episode.world;
+    match &episode.floors {
+        None => format!(
+            "{} ({} rooms, {} objects)",
+            w.source,
+            w.rooms.len(),
+            w.objects.len()
+        ),
+        Some(f) => format!(
+            "{} ({} rooms, {} objects, {} floors and {} connectors)",
+            f.building.source,
+            w.rooms.len(),
+            w.objects.len(),
+            f.building.floors().len(),
+            f.building.connectors().len()
+        ),
+    }
 }
 
 /// `ssmg bench map`: integrates simulated 640 x 480 frames along a walk through a

@@ -26,7 +26,7 @@ fn expand(floorplans: &[String]) -> Result<Vec<String>> {
     for f in floorplans {
         if f.starts_with("generated:") {
             if !ssmg_sim::eval::is_generated(f) {
-                bail!("{f}: expected generated:house or generated:office");
+                bail!("{f}: expected generated:house, generated:office or generated:building");
             }
             out.push(f.clone());
             continue;
@@ -130,6 +130,8 @@ pub fn run(o: &EvalArgs) -> Result<()> {
         "e_sr": m.e_sr,
         "spl": m.spl,
         "per_modality": m.per_modality.iter().map(|(k, r)| (k.clone(), json!({ "sr": r.sr, "spl": r.spl, "n": r.n }))).collect::<serde_json::Map<_, _>>(),
+        "same_floor": m.same_floor,
+        "cross_floor": m.cross_floor,
         "per_index": m.per_index.iter().map(|(i, r)| json!({ "index": i, "sr": r.sr, "spl": r.spl, "n": r.n })).collect::<Vec<_>>(),
         "vlm_calls_per_subtask": m.vlm_calls_per_subtask,
         "vlm_failed": m.vlm_failed,
@@ -192,6 +194,7 @@ fn run_all(o: &EvalArgs, set: &EpisodeSet, budget: u32) -> Result<Vec<(EpisodeRe
         quality: o.quality.reasoner(),
         seed: o.seed,
         vlm: o.vlm.ask.settings(),
+        floor_order: o.method.floor_order(),
     };
     let openai = o.vlm.openai()?;
     if let Some(config) = &openai {
