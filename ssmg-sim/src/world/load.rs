@@ -20,12 +20,13 @@ pub const R2V_DEFAULT_M_PER_PX: f64 = 0.018;
 
 const RES: f64 = 0.05;
 
-/// Any of the supported files, by extension: `.json` `HouseExpo`, `.txt`/`.tsv`
 /// The largest building side any loader accepts, metres: one limit for every source,
 /// checked before the world's grids are allocated.
 pub const MAX_PLAN_M: f64 = 200.0;
 
+/// Any of the supported files, by extension: `.json` `HouseExpo`, `.txt`/`.tsv`
 /// Raster-to-Vector (at the default scale), `.yaml` ROS map. Furnished with `seed`.
+/// A building of several floors is read by [`super::load_building`].
 pub fn load_floorplan(path: &Path, seed: u64) -> Result<World, WorldError> {
     match path
         .extension()
