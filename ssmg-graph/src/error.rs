@@ -32,8 +32,9 @@ pub enum GraphError {
     UnsupportedVersion {
         /// The file's version.
         found: u32,
-        /// The newest version this build reads (it writes version 1 for one floor's
-        /// memory, [`crate::FLOORS_FORMAT_VERSION`] for several floors').
+        /// The newest version this build reads (it writes [`crate::FORMAT_VERSION`]
+        /// for one floor's memory, [`crate::FLOORS_FORMAT_VERSION`] for several
+        /// floors').
         supported: u32,
     },
     /// A memory file of several floors was read as the memory of one.

@@ -3,7 +3,8 @@
 //! Layout: the header of a memory file (see the `persist` module) with format
 //! version [`FLOORS_FORMAT_VERSION`], then a payload of an 8-byte JSON length, the
 //! JSON (the floor graph and each floor's part length), and each floor's memory as
-//! a whole one-floor memory file (version [`crate::FORMAT_VERSION`]), in floor order.
+//! a whole one-floor memory file (version [`crate::FORMAT_VERSION`], or 1 in files
+//! written before it), in floor order.
 //! A one-floor memory file reads as a building of one floor.
 
 use std::path::Path;
@@ -129,7 +130,7 @@ impl FloorMemories {
     /// a memory, and the parts against the index.
     pub fn from_bytes(bytes: &[u8]) -> Result<Self, GraphError> {
         let (version, payload) = versioned_payload(bytes)?;
-        if version == crate::FORMAT_VERSION {
+        if version != FLOORS_FORMAT_VERSION {
             return Memory::from_bytes(bytes).map(Self::single);
         }
         let mut rest = payload;

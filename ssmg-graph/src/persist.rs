@@ -24,8 +24,12 @@ use crate::memory::{Memory, MemoryConfig};
 use crate::ssmg::Ssmg;
 use crate::{GraphError, digest};
 
-/// The memory-file format version this build writes and reads.
-pub const FORMAT_VERSION: u32 = 1;
+/// The memory-file format version this build writes. It reads this one and version 1,
+/// whose skeleton pixels were a list of booleans rather than run lengths (version 2 is
+/// a file of several floors, [`crate::FLOORS_FORMAT_VERSION`]).
+pub const FORMAT_VERSION: u32 = 3;
+/// The first one-floor format, still read.
+const FIRST_FORMAT_VERSION: u32 = 1;
 const MAGIC: &[u8; 8] = b"SSMG-MEM";
 const HEADER_LEN: usize = 8 + 4 + 8 + 8;
 
@@ -84,10 +88,16 @@ fn header_and_payload(bytes: &[u8], verify: bool) -> Result<(u32, &[u8]), GraphE
     let mut v = [0u8; 4];
     v.copy_from_slice(&bytes[8..12]);
     let version = u32::from_le_bytes(v);
-    if version != FORMAT_VERSION && version != crate::floors::FLOORS_FORMAT_VERSION {
+    if ![
+        FIRST_FORMAT_VERSION,
+        crate::floors::FLOORS_FORMAT_VERSION,
+        FORMAT_VERSION,
+    ]
+    .contains(&version)
+    {
         return Err(GraphError::UnsupportedVersion {
             found: version,
-            supported: crate::floors::FLOORS_FORMAT_VERSION,
+            supported: FORMAT_VERSION,
         });
     }
     let len = u64_of(&bytes[12..20]);
@@ -180,7 +190,7 @@ impl Memory {
 
     fn from_file_bytes(bytes: &[u8], verify: bool) -> Result<Self, GraphError> {
         let (version, payload) = header_and_payload(bytes, verify)?;
-        if version != FORMAT_VERSION {
+        if version == crate::floors::FLOORS_FORMAT_VERSION {
             return Err(GraphError::SeveralFloors);
         }
         let mut rest = payload;

@@ -424,18 +424,18 @@ fn truncating_the_file_at_any_byte_is_an_error() {
 fn other_versions_strangers_and_inconsistent_files_are_told_apart() {
     let m = golden_memory();
     let bytes = m.to_bytes().unwrap();
-    let mut v3 = bytes.clone();
-    v3[8..12].copy_from_slice(&3u32.to_le_bytes());
+    let mut v4 = bytes.clone();
+    v4[8..12].copy_from_slice(&4u32.to_le_bytes());
     assert!(matches!(
-        Memory::from_bytes(&v3),
+        Memory::from_bytes(&v4),
         Err(GraphError::UnsupportedVersion {
-            found: 3,
-            supported: 2
+            found: 4,
+            supported: 3
         })
     ));
     assert!(matches!(
-        FloorMemories::from_bytes(&v3),
-        Err(GraphError::UnsupportedVersion { found: 3, .. })
+        FloorMemories::from_bytes(&v4),
+        Err(GraphError::UnsupportedVersion { found: 4, .. })
     ));
     // Version 2 is a file of several floors: not one floor's memory.
     let floors = FloorMemories::single(m.clone()).to_bytes().unwrap();
@@ -461,10 +461,67 @@ fn other_versions_strangers_and_inconsistent_files_are_told_apart() {
     let mut payload = (json.len() as u64).to_le_bytes().to_vec();
     payload.extend_from_slice(&json);
     payload.extend_from_slice(&bytes[36 + json_len..]);
-    let mut forged = bytes[..12].to_vec();
-    forged.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-    forged.extend_from_slice(&fnv1a64(&payload).to_le_bytes());
-    forged.extend_from_slice(&payload);
+    let forged = memory_file(3, &payload);
+    assert!(matches!(
+        Memory::from_bytes(&forged),
+        Err(GraphError::Corrupt(_))
+    ));
+}
+
+/// `bytes` (a one-floor memory file) as version 1 wrote it: the skeleton's pixels a
+/// list of booleans.
+fn as_version_1(bytes: &[u8]) -> Vec<u8> {
+    let json_len = u64::from_le_bytes(bytes[28..36].try_into().unwrap()) as usize;
+    let mut doc: serde_json::Value = serde_json::from_slice(&bytes[36..36 + json_len]).unwrap();
+    let skeleton = &mut doc["skeleton"]["skeleton"];
+    let runs: Vec<u64> = serde_json::from_value(skeleton["runs"].clone()).unwrap();
+    let mut cells = Vec::new();
+    for (k, n) in runs.iter().enumerate() {
+        cells.extend(std::iter::repeat_n(k % 2 == 1, *n as usize));
+    }
+    skeleton.as_object_mut().unwrap().remove("runs");
+    skeleton["data"] = serde_json::to_value(cells).unwrap();
+    let json = serde_json::to_vec(&doc).unwrap();
+    let mut payload = (json.len() as u64).to_le_bytes().to_vec();
+    payload.extend_from_slice(&json);
+    payload.extend_from_slice(&bytes[36 + json_len..]);
+    memory_file(1, &payload)
+}
+
+/// A memory file of `version` around `payload`, its header and checksum right.
+fn memory_file(version: u32, payload: &[u8]) -> Vec<u8> {
+    let mut f = b"SSMG-MEM".to_vec();
+    f.extend_from_slice(&version.to_le_bytes());
+    f.extend_from_slice(&(payload.len() as u64).to_le_bytes());
+    f.extend_from_slice(&fnv1a64(payload).to_le_bytes());
+    f.extend_from_slice(payload);
+    f
+}
+
+#[test]
+fn a_version_1_file_with_its_skeleton_as_booleans_still_loads() {
+    let m = golden_memory();
+    let bytes = m.to_bytes().unwrap();
+    assert_eq!(&bytes[8..12], &3u32.to_le_bytes());
+    let old = as_version_1(&bytes);
+    assert!(old.len() > bytes.len());
+    let back = Memory::from_bytes(&old).unwrap();
+    assert_eq!(back.skeleton(), m.skeleton());
+    assert_eq!(back.graph(), m.graph());
+    // Saved again, it is today's file.
+    assert_eq!(back.to_bytes().unwrap(), bytes);
+    let single = FloorMemories::from_bytes(&old).unwrap();
+    assert_eq!(single.floor(0).unwrap().skeleton(), m.skeleton());
+    // A skeleton whose runs miss a cell is refused, not padded.
+    let json_len = u64::from_le_bytes(bytes[28..36].try_into().unwrap()) as usize;
+    let text = String::from_utf8(bytes[36..36 + json_len].to_vec()).unwrap();
+    let at = text.find("\"runs\":[").unwrap() + "\"runs\":[".len();
+    let short = format!("{}1{}", &text[..at], &text[at..]);
+    assert_ne!(short, text);
+    let mut payload = (short.len() as u64).to_le_bytes().to_vec();
+    payload.extend_from_slice(short.as_bytes());
+    payload.extend_from_slice(&bytes[36 + json_len..]);
+    let forged = memory_file(3, &payload);
     assert!(matches!(
         Memory::from_bytes(&forged),
         Err(GraphError::Corrupt(_))
@@ -715,11 +772,7 @@ fn a_damaged_file_of_several_floors_is_an_error_never_a_partial_building() {
         let mut payload = (json.len() as u64).to_le_bytes().to_vec();
         payload.extend_from_slice(&json);
         payload.extend_from_slice(&bytes[36 + json_len..]);
-        let mut f = bytes[..12].to_vec();
-        f.extend_from_slice(&(payload.len() as u64).to_le_bytes());
-        f.extend_from_slice(&fnv1a64(&payload).to_le_bytes());
-        f.extend_from_slice(&payload);
-        f
+        memory_file(2, &payload)
     };
     assert!(FloorMemories::from_bytes(&forge(&index)).is_ok());
     let mut wrong_len = index.clone();

@@ -102,6 +102,96 @@ fn lower_envelope(f: &[f32], out: &mut [f32], v: &mut [usize], z: &mut [f32], bi
     }
 }
 
+/// For every cell, whether the centre of every `true` cell of `targets` is at least
+/// `radius_m` from its centre: the same answer as `distance_transform_m(targets)`
+/// compared with `>= radius_m`, cell for cell, without the whole transform.
+///
+/// It looks only `radius_m` around each cell, in O(cells x radius in cells), so it is
+/// the fast way to a clearance mask (where a disc of the robot's radius fits).
+pub fn farther_than_m(targets: &Grid<bool>, radius_m: f32) -> Grid<bool> {
+    let spec = *targets.spec();
+    if radius_m.is_nan() {
+        return Grid::new(spec, false);
+    }
+    if radius_m <= 0.0 {
+        return Grid::new(spec, true);
+    }
+    let (w, h) = (spec.width(), spec.height());
+    let res = spec.resolution_m() as f32;
+    // One cell beyond the radius (in cells): any target farther along either axis is
+    // farther than the radius.
+    let reach = ((radius_m / res).ceil() as usize)
+        .saturating_add(1)
+        .min(w.max(h));
+    let far = reach + 1;
+    // Vertical distance in cells to the nearest target in the column, `far` when none
+    // is within `reach`.
+    let mut vertical = vec![far; w * h];
+    let data = targets.data();
+    for x in 0..w {
+        let mut run = far;
+        for y in 0..h {
+            run = if data[y * w + x] {
+                0
+            } else {
+                (run + 1).min(far)
+            };
+            vertical[y * w + x] = run;
+        }
+        run = far;
+        for y in (0..h).rev() {
+            run = if data[y * w + x] {
+                0
+            } else {
+                (run + 1).min(far)
+            };
+            let v = &mut vertical[y * w + x];
+            *v = (*v).min(run);
+        }
+    }
+    // `clear[s]`: a target `s` squared cells away is not closer than the radius, by
+    // the transform's own arithmetic.
+    let clear: Vec<bool> = (0..=2 * far * far)
+        .map(|s| (s as f32).sqrt() * res >= radius_m)
+        .collect();
+    let mut out = vec![true; w * h];
+    // Per row, the column distance to the nearest column with a target within reach:
+    // a cell farther than `reach` from all of them is clear without looking.
+    let mut near = vec![usize::MAX; w];
+    for y in 0..h {
+        let row = &vertical[y * w..(y + 1) * w];
+        let mut last = None;
+        for x in 0..w {
+            if row[x] < far {
+                last = Some(x);
+            }
+            near[x] = last.map_or(usize::MAX, |l| x - l);
+        }
+        last = None;
+        for x in (0..w).rev() {
+            if row[x] < far {
+                last = Some(x);
+            }
+            if let Some(l) = last {
+                near[x] = near[x].min(l - x);
+            }
+        }
+        for x in 0..w {
+            if near[x] > reach {
+                continue;
+            }
+            let lo = x.saturating_sub(reach);
+            let hi = (x + reach).min(w - 1);
+            out[y * w + x] = (lo..=hi).all(|xx| {
+                let dy = row[xx];
+                let dx = xx.abs_diff(x);
+                dy == far || clear[dx * dx + dy * dy]
+            });
+        }
+    }
+    Grid::from_vec(spec, out).unwrap_or_else(|_| Grid::new(spec, false))
+}
+
 /// The 8-connected region of `true` cells of `mask` that holds `start` (empty when
 /// `start` is outside or `false`).
 pub fn connected_region(mask: &Grid<bool>, start: Cell) -> Grid<bool> {
@@ -178,6 +268,30 @@ mod tests {
                 proptest::prop_assert!((a - b).abs() < 1e-4 || (a.is_infinite() && b.is_infinite()), "{a} vs {b}");
             }
         }
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn farther_than_agrees_with_the_transform(w in 1usize..30, h in 1usize..30, res in 0.02f64..0.2, radius_m in -0.1f32..0.8, on_a_cell in 0u32..60, bits in proptest::collection::vec(proptest::bool::weighted(0.05), 900)) {
+            // Half the cases put the radius exactly on a cell distance, where `>=` and
+            // `>` part.
+            let radius_m = if on_a_cell % 2 == 0 { (on_a_cell as f32).sqrt() * res as f32 } else { radius_m };
+            let spec = GridSpec::new(res, [0.0, 0.0], w, h).unwrap();
+            let g = Grid::from_vec(spec, bits[..w * h].to_vec()).unwrap();
+            let dist = distance_transform_m(&g);
+            let fast = farther_than_m(&g, radius_m);
+            for (i, (&d, &f)) in dist.data().iter().zip(fast.data()).enumerate() {
+                proptest::prop_assert_eq!(d >= radius_m, f, "cell {} at {} m, radius {}", i, d, radius_m);
+            }
+        }
+    }
+
+    #[test]
+    fn farther_than_a_nan_radius_is_nowhere() {
+        let spec = GridSpec::new(0.1, [0.0, 0.0], 3, 3).unwrap();
+        let g = Grid::new(spec, false);
+        assert!(farther_than_m(&g, f32::NAN).data().iter().all(|&b| !b));
+        assert!(farther_than_m(&g, 0.25).data().iter().all(|&b| b));
     }
 
     #[test]

@@ -329,9 +329,12 @@ impl OccupancyGrid {
                 format!("log-odds {bad} outside [{lo}, {hi}]"),
             ));
         }
-        for (i, &o) in observed.iter().enumerate() {
-            if o {
-                include(&mut grid.observed_rect, spec.cell_at(i));
+        // Row by row: the first and last observed cell of each row bound the rectangle.
+        for (iy, row) in observed.chunks_exact(spec.width()).enumerate() {
+            if let (Some(a), Some(b)) = (row.iter().position(|&o| o), row.iter().rposition(|&o| o))
+            {
+                include(&mut grid.observed_rect, Cell::new(a, iy));
+                include(&mut grid.observed_rect, Cell::new(b, iy));
             }
         }
         grid.log_odds = log_odds;
@@ -415,10 +418,10 @@ impl OccupancyGrid {
     /// navigable and are not inflated.
     pub fn navigable_mask(&self) -> Grid<bool> {
         let occupied = self.mask_of(CellState::Occupied);
-        let dist = crate::distance_transform_m(&occupied);
         let clearance = (self.config.agent_radius_m + self.spec.resolution_m() / 2.0) as f32;
+        let clear = crate::farther_than_m(&occupied, clearance);
         let data = (0..self.spec.len())
-            .map(|i| self.state_index(i) == CellState::Free && dist.data()[i] >= clearance)
+            .map(|i| self.state_index(i) == CellState::Free && clear.data()[i])
             .collect();
         Grid::from_vec(self.spec, data).unwrap_or_else(|_| Grid::new(self.spec, false))
     }
@@ -496,13 +499,12 @@ impl OccupancyGrid {
             *nav = self.navigable_mask();
             return;
         };
-        let dist = crate::distance_transform_m(&occupied);
-        let clearance = clearance as f32;
+        let clear = crate::farther_than_m(&occupied, clearance as f32);
         for iy in inner.min_iy..=inner.max_iy {
             for ix in inner.min_ix..=inner.max_ix {
                 let i = iy * w + ix;
-                let d = dist.data()[(iy - outer.min_iy) * ow + ix - outer.min_ix];
-                nav.data_mut()[i] = self.state_index(i) == CellState::Free && d >= clearance;
+                let c = clear.data()[(iy - outer.min_iy) * ow + ix - outer.min_ix];
+                nav.data_mut()[i] = self.state_index(i) == CellState::Free && c;
             }
         }
     }

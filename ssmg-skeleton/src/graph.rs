@@ -557,6 +557,8 @@ pub(crate) fn prune(
 /// [`crate::Skeletonizer`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct SkeletonGraph {
+    // As run lengths: as booleans the pixels were most of a saved memory.
+    #[serde(with = "ssmg_map::runs")]
     pub(crate) skeleton: Grid<bool>,
     pub(crate) nodes: BTreeMap<NodeId, SkeletonNode>,
     pub(crate) edges: Vec<SkeletonEdge>,
