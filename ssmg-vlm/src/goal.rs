@@ -123,16 +123,7 @@ impl NodeContext {
     fn feed(&self, h: &mut Fnv) {
         h.write(&self.node_id.to_le_bytes());
         h.write(&[u8::from(self.kind == NodeKind::Junction)]);
-        for o in &self.objects {
-            h.write(&o.id.to_le_bytes());
-            h.write(o.class.as_bytes());
-            h.write(b"\0");
-            for c in &o.captions {
-                h.write(c.as_bytes());
-                h.write(b"\0");
-            }
-            h.write(b"\x01");
-        }
+        feed_objects(h, &self.objects);
         if let Some(png) = &self.bev_png {
             h.write(png);
         }
@@ -148,6 +139,61 @@ impl NodeContext {
         for e in &self.endpoints {
             ids.extend(e.context.object_ids());
         }
+        ids.sort_unstable();
+        ids.dedup();
+        ids
+    }
+}
+
+/// Objects into a digest: ids, classes and captions, each ended so that no two
+/// lists hash alike by running into each other.
+fn feed_objects(h: &mut Fnv, objects: &[ObjectEntry]) {
+    for o in objects {
+        h.write(&o.id.to_le_bytes());
+        h.write(o.class.as_bytes());
+        h.write(b"\0");
+        for c in &o.captions {
+            h.write(c.as_bytes());
+            h.write(b"\0");
+        }
+        h.write(b"\x01");
+    }
+}
+
+/// What the model is shown about one floor of a building: its digest of what the
+/// robot has seen there and how much of it is left to see.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct FloorContext {
+    /// The floor's index.
+    pub floor: u64,
+    /// Whether the robot is on it.
+    pub here: bool,
+    /// Area seen so far, whole square metres (0: never visited).
+    pub explored_m2: u32,
+    /// Frontiers left to explore (0 on a floor searched out or never visited).
+    pub frontiers: u32,
+    /// Whether this subtask has searched it out already.
+    pub searched: bool,
+    /// The objects seen there (at most as many as the caller chooses to show).
+    pub objects: Vec<ObjectEntry>,
+}
+
+impl FloorContext {
+    /// A digest of everything a prompt about this floor contains: equal digests mean
+    /// an unchanged prompt.
+    pub fn digest(&self) -> u64 {
+        let mut h = Fnv::new();
+        h.write(&self.floor.to_le_bytes());
+        h.write(&[u8::from(self.here), u8::from(self.searched)]);
+        h.write(&self.explored_m2.to_le_bytes());
+        h.write(&self.frontiers.to_le_bytes());
+        feed_objects(&mut h, &self.objects);
+        h.finish()
+    }
+
+    /// The ids of the objects it lists, sorted.
+    pub fn object_ids(&self) -> Vec<u64> {
+        let mut ids: Vec<u64> = self.objects.iter().map(|o| o.id).collect();
         ids.sort_unstable();
         ids.dedup();
         ids
@@ -259,5 +305,37 @@ mod tests {
         n.objects[0].captions[0].push('!');
         assert_ne!(b, n.digest());
         assert_eq!(n.object_ids(), vec![1]);
+    }
+
+    #[test]
+    fn a_floor_digest_changes_with_what_was_seen_and_where_the_robot_is() {
+        let mut f = FloorContext {
+            floor: 1,
+            here: false,
+            explored_m2: 0,
+            frontiers: 0,
+            searched: false,
+            objects: vec![],
+        };
+        let mut seen = vec![f.digest()];
+        f.here = true;
+        seen.push(f.digest());
+        f.explored_m2 = 40;
+        seen.push(f.digest());
+        f.frontiers = 3;
+        seen.push(f.digest());
+        f.objects.push(ObjectEntry {
+            id: 9,
+            class: "printer".into(),
+            captions: vec!["a printer in the office".into()],
+        });
+        seen.push(f.digest());
+        f.searched = true;
+        seen.push(f.digest());
+        let mut distinct = seen.clone();
+        distinct.sort_unstable();
+        distinct.dedup();
+        assert_eq!(distinct.len(), seen.len(), "{seen:?}");
+        assert_eq!(f.object_ids(), vec![9]);
     }
 }

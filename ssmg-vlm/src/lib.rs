@@ -14,6 +14,9 @@
 //!   [`ReasonerConfig::batch_size`] above 1, one question scores a batch of nodes
 //!   ([`prompt::node_beliefs`]), and a reply that leaves nodes out is asked again for
 //!   those nodes before they fall back.
+//! - [`FloorContext`] and [`Reasoner::floor_beliefs`]: in a building of several
+//!   floors, one question scores every floor from its digest of objects seen and area
+//!   left ([`prompt::floor_beliefs`]).
 //!
 //! ```
 //! use ssmg_vlm::testing::ScriptedModel;
@@ -44,8 +47,8 @@ pub use chat::{ChatModel, ChatRequest, ChatResponse, Message, Part, Role, Usage}
 pub use client::{ClientStats, OpenAiClient, OpenAiConfig};
 pub use error::{ParseError, VlmError};
 pub use goal::{
-    CandidateContext, CandidateView, EndpointEvidence, Goal, GoalId, NodeContext, NodeKind,
-    ObjectEntry,
+    CandidateContext, CandidateView, EndpointEvidence, FloorContext, Goal, GoalId, NodeContext,
+    NodeKind, ObjectEntry,
 };
 pub use reasoner::{
     Belief, Ledger, NoReasoner, Reasoner, ReasonerConfig, Source, Verification, VlmReasoner,

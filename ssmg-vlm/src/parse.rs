@@ -50,6 +50,16 @@ pub fn parse_beliefs(
     entries(answer, "beliefs", "node", nodes, belief_in)
 }
 
+/// Reads a floor answer `{"beliefs": [{"floor": index, "belief": .., "reason": ..,
+/// "object_ids": [..]}, ..]}`, as [`parse_beliefs`] reads nodes: `floors` are the
+/// floors asked about, each with the object ids its digest showed.
+pub fn parse_floor_beliefs(
+    answer: &str,
+    floors: &[(u64, Vec<u64>)],
+) -> Result<Vec<(u64, ParsedBelief)>, ParseError> {
+    entries(answer, "beliefs", "floor", floors, belief_in)
+}
+
 /// An id: a whole, non-negative number below 1e15 (exact in an f64).
 fn whole(v: f64) -> Option<u64> {
     (v >= 0.0 && v.fract() == 0.0 && v < 1e15).then_some(v as u64)

@@ -14,13 +14,16 @@
 //!   goal, answered `{"is_target": true|false, "confidence": 0..1}`.
 //! - Verification (batch): several candidates, answered `{"verdicts": [{"object": id,
 //!   "is_target": .., "confidence": ..}, ...]}` with one entry per candidate.
+//! - Floor beliefs: in a building of several floors, each floor's objects seen, area
+//!   seen and frontiers left, answered `{"beliefs": [{"floor": index, "belief":
+//!   0..10, "reason": "...", "object_ids": [...]}, ...]}` with one entry per floor.
 //! - Correction: sent after an unreadable answer, asking for the JSON object only; a
 //!   batch's correction names the nodes or objects it left out.
 
 use std::fmt::Write as _;
 
 use crate::chat::{Message, Part, Role};
-use crate::goal::{CandidateContext, Goal, NodeContext, NodeKind};
+use crate::goal::{CandidateContext, FloorContext, Goal, NodeContext, NodeKind, ObjectEntry};
 
 /// The system prompt of every request.
 pub const SYSTEM: &str = "You are the reasoning module of a mobile robot that searches buildings for objects. \
@@ -28,10 +31,14 @@ You are given what the robot has seen at one place of its map. Use common sense 
 usually found. Be calibrated: say so when the evidence is weak.";
 
 fn object_lines(out: &mut String, node: &NodeContext, indent: &str) {
-    if node.objects.is_empty() {
+    object_list(out, &node.objects, indent);
+}
+
+fn object_list(out: &mut String, objects: &[ObjectEntry], indent: &str) {
+    if objects.is_empty() {
         let _ = writeln!(out, "{indent}(no objects seen here yet)");
     }
-    for o in &node.objects {
+    for o in objects {
         let captions = if o.captions.is_empty() {
             "no caption".to_owned()
         } else {
@@ -147,6 +154,57 @@ and whether any listed object is the goal or usually near it."
         id_list(nodes.iter().map(|n| n.node_id))
     );
     conversation(t, nodes.iter().filter_map(|n| n.bev_png.as_ref()), goal)
+}
+
+/// The floor prompt: which floor of the building the goal is likely on, given each
+/// floor's digest (objects seen, area seen, frontiers left). One answer scores every
+/// floor; it has no pictures.
+pub fn floor_beliefs(goal: &Goal, floors: &[FloorContext]) -> Vec<Message> {
+    let mut t = String::new();
+    let _ = writeln!(t, "Goal: find {}.", goal.describe());
+    let _ = writeln!(
+        t,
+        "The robot is in a building of {} floors. Below is what it has seen on each.",
+        floors.len()
+    );
+    for f in floors {
+        let _ = writeln!(t);
+        let here = if f.here { " (the robot is here)" } else { "" };
+        let state = if f.explored_m2 == 0 {
+            "not visited yet".to_owned()
+        } else if f.searched {
+            format!("{} m2 seen, searched out", f.explored_m2)
+        } else {
+            format!(
+                "{} m2 seen, {} unexplored frontier(s) left",
+                f.explored_m2, f.frontiers
+            )
+        };
+        let _ = writeln!(t, "Floor {}{here}: {state}.", f.floor);
+        if f.explored_m2 > 0 {
+            let _ = writeln!(t, "Objects seen there (id, class, captions):");
+            object_list(&mut t, &f.objects, "");
+        }
+    }
+    let _ = writeln!(t);
+    let _ = writeln!(
+        t,
+        "Think step by step about each floor: which rooms its objects suggest, whether the goal is usually found there, \
+whether any listed object is the goal, and how much of the floor is still unseen."
+    );
+    let _ = write!(
+        t,
+        "Then end your answer with one JSON object on its own line, with exactly one entry for each of the floors {}:\n\
+{{\"beliefs\": [{{\"floor\": <floor>, \"belief\": <number from 0 (certainly not on this floor) to 10 (certainly on it)>, \
+\"reason\": \"<one sentence>\", \"object_ids\": [<ids of that floor's listed objects that support the belief>]}}, ...]}}",
+        id_list(floors.iter().map(|f| f.floor))
+    );
+    conversation(t, std::iter::empty(), goal)
+}
+
+/// The follow-up after a floor answer that left floors out.
+pub fn floors_correction(missing: &[u64]) -> Message {
+    missing_entries("floors", "beliefs", missing)
 }
 
 /// The follow-up after a batch answer that left nodes out or gave unreadable entries

@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 use serde::{Deserialize, Serialize};
 
 use crate::chat::{ChatModel, ChatRequest, Message, Part, Role};
-use crate::goal::{CandidateContext, Goal, GoalId, NodeContext};
+use crate::goal::{CandidateContext, FloorContext, Goal, GoalId, NodeContext};
 use crate::{VlmError, parse, prompt};
 
 /// Where a belief came from.
@@ -92,6 +92,19 @@ pub trait Reasoner {
         candidates.iter().map(|c| self.verify(goal, c)).collect()
     }
 
+    /// In a building of several floors, the belief (0 to 10) that `goal` is on each
+    /// of `floors`, in order, from one question. Implement it when the reasoner can
+    /// judge floors from their digests; the provided method has no answer
+    /// ([`VlmError::NoModel`]), and the navigator then orders floors by distance.
+    fn floor_beliefs(
+        &mut self,
+        goal: &Goal,
+        floors: &[FloorContext],
+    ) -> Result<Vec<Belief>, VlmError> {
+        let _ = (goal, floors);
+        Err(VlmError::NoModel)
+    }
+
     /// How many nodes one [`Reasoner::node_beliefs`] question, or candidates one
     /// [`Reasoner::verify_many`] question, may carry: callers send batches of at most
     /// this size and count each batch as one question. 1 (the provided value) means one
@@ -129,6 +142,13 @@ macro_rules! forward_reasoner {
                 candidates: &[CandidateContext],
             ) -> Vec<Result<Verification, VlmError>> {
                 (**self).verify_many(goal, candidates)
+            }
+            fn floor_beliefs(
+                &mut self,
+                goal: &Goal,
+                floors: &[FloorContext],
+            ) -> Result<Vec<Belief>, VlmError> {
+                (**self).floor_beliefs(goal, floors)
             }
             fn batch_limit(&self) -> usize {
                 (**self).batch_limit()
@@ -225,6 +245,8 @@ pub struct VlmReasoner<C: ChatModel> {
     model: C,
     config: ReasonerConfig,
     cache: HashMap<(GoalId, u64), Belief>,
+    /// Floor answers by (goal, digest of every floor's digest).
+    floor_cache: HashMap<(GoalId, u64), Vec<Belief>>,
     ledger: Ledger,
 }
 
@@ -254,6 +276,7 @@ impl<C: ChatModel> VlmReasoner<C> {
             model,
             config,
             cache: HashMap::new(),
+            floor_cache: HashMap::new(),
             ledger: Ledger::default(),
         })
     }
@@ -271,6 +294,7 @@ impl<C: ChatModel> VlmReasoner<C> {
     /// Forgets cached beliefs (they stay valid otherwise: keys include the content).
     pub fn clear_cache(&mut self) {
         self.cache.clear();
+        self.floor_cache.clear();
     }
 
     /// One completion, with the ledger kept.
@@ -485,6 +509,45 @@ impl<C: ChatModel> VlmReasoner<C> {
 }
 
 impl<C: ChatModel> Reasoner for VlmReasoner<C> {
+    fn floor_beliefs(
+        &mut self,
+        goal: &Goal,
+        floors: &[FloorContext],
+    ) -> Result<Vec<Belief>, VlmError> {
+        let mut h = crate::goal::Fnv::new();
+        for f in floors {
+            h.write(&f.digest().to_le_bytes());
+        }
+        let key = (goal.id(), h.finish());
+        if let Some(kept) = self.floor_cache.get(&key) {
+            self.ledger.cache_hits += 1;
+            return Ok(kept
+                .iter()
+                .map(|b| Belief {
+                    source: Source::Cache,
+                    ..b.clone()
+                })
+                .collect());
+        }
+        let asked: Vec<(u64, Vec<u64>)> =
+            floors.iter().map(|f| (f.floor, f.object_ids())).collect();
+        let mut got = self.ask_each(
+            prompt::floor_beliefs(goal, floors),
+            &asked,
+            parse::parse_floor_beliefs,
+            prompt::floors_correction,
+        )?;
+        let beliefs: Vec<Belief> = asked
+            .iter()
+            .map(|(id, _)| self.belief_of(got.remove(id)))
+            .collect();
+        // Fallbacks are not kept: the same question may be read next time.
+        if beliefs.iter().all(|b| b.source == Source::Model) {
+            self.floor_cache.insert(key, beliefs.clone());
+        }
+        Ok(beliefs)
+    }
+
     fn node_belief(&mut self, goal: &Goal, node: &NodeContext) -> Result<Belief, VlmError> {
         if let Some(b) = self.cached(goal, node) {
             return Ok(b);

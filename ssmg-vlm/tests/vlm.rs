@@ -12,9 +12,9 @@ use std::time::Duration;
 
 use proptest::prelude::*;
 use ssmg_vlm::{
-    Belief, CandidateContext, CandidateView, ChatModel, ChatRequest, EndpointEvidence, Goal,
-    Message, NodeContext, NodeKind, ObjectEntry, OpenAiClient, OpenAiConfig, Reasoner,
-    ReasonerConfig, Role, Source, Verification, VlmError, VlmReasoner, parse, prompt,
+    Belief, CandidateContext, CandidateView, ChatModel, ChatRequest, EndpointEvidence,
+    FloorContext, Goal, Message, NodeContext, NodeKind, ObjectEntry, OpenAiClient, OpenAiConfig,
+    Reasoner, ReasonerConfig, Role, Source, Verification, VlmError, VlmReasoner, parse, prompt,
     testing::ScriptedModel,
 };
 
@@ -537,6 +537,8 @@ fn prompt_snapshots() {
         &prompt::verifications(&goal(), &[cand.clone(), plain]),
     );
     snapshot("verdicts_correction", &[prompt::verdicts_correction(&[5])]);
+    snapshot("floor_beliefs", &prompt::floor_beliefs(&goal(), &floors()));
+    snapshot("floors_correction", &[prompt::floors_correction(&[2])]);
     assert_eq!(prompt::correction("x").role, Role::User);
 }
 
@@ -924,5 +926,96 @@ fn the_verdict_parser_keeps_only_what_was_asked_and_readable() {
             field: "verdicts",
             expected: "a list of entries"
         })
+    );
+}
+
+/// Three floors: the robot's, half explored with a sink; one searched out with a bed;
+/// one never visited.
+fn floors() -> Vec<FloorContext> {
+    let floor = |floor: u64, here, explored_m2, frontiers, searched, objects: Vec<ObjectEntry>| {
+        FloorContext {
+            floor,
+            here,
+            explored_m2,
+            frontiers,
+            searched,
+            objects,
+        }
+    };
+    vec![
+        floor(
+            0,
+            true,
+            120,
+            4,
+            false,
+            room(1, "sink", "a white sink").objects,
+        ),
+        floor(
+            1,
+            false,
+            300,
+            0,
+            true,
+            room(2, "bed", "a double bed").objects,
+        ),
+        floor(2, false, 0, 0, false, Vec::new()),
+    ]
+}
+
+#[test]
+fn floor_beliefs_are_one_question_repaired_for_missing_floors_and_cached() {
+    // The first answer leaves floor 2 out and cites an object of another floor for
+    // floor 1 (that entry is unreadable); the repair answers both.
+    let mut r = batched(
+        vec![
+            r#"{"beliefs": [{"floor": 0, "belief": 6, "object_ids": [100]}, {"floor": 1, "belief": 1, "object_ids": [100]}]}"#,
+            r#"{"beliefs": [{"floor": 1, "belief": 1.5}, {"floor": 2, "belief": 5, "reason": "unseen"}]}"#,
+        ],
+        1,
+    );
+    let got = r.floor_beliefs(&goal(), &floors()).unwrap();
+    let values: Vec<f64> = got.iter().map(|b| b.value).collect();
+    assert_eq!(values, [6.0, 1.5, 5.0]);
+    assert_eq!(got[0].object_ids, [100]);
+    assert!(got.iter().all(|b| b.source == Source::Model));
+    assert_eq!((r.ledger().calls, r.ledger().parse_retries), (2, 1));
+    let text = prompt::render(&r.model().requests[1].messages);
+    assert!(text.contains("the floors 1, 2"), "{text}");
+    // The same floors again: the cache answers.
+    let again = r.floor_beliefs(&goal(), &floors()).unwrap();
+    assert!(again.iter().all(|b| b.source == Source::Cache));
+    assert_eq!(r.ledger().calls, 2);
+    // A floor whose digest changed is a new question.
+    let mut changed = floors();
+    changed[0].explored_m2 += 10;
+    assert!(
+        r.floor_beliefs(&goal(), &changed).is_err(),
+        "the script has run out"
+    );
+}
+
+#[test]
+fn garbage_floor_answers_fall_back_to_the_neutral_belief_and_are_not_cached() {
+    let mut r = batched(
+        vec![
+            "no idea",
+            "none",
+            "still none",
+            r#"{"beliefs": [{"floor": 0, "belief": 9}, {"floor": 1, "belief": 9}, {"floor": 2, "belief": 9}]}"#,
+        ],
+        1,
+    );
+    let got = r.floor_beliefs(&goal(), &floors()).unwrap();
+    assert!(got.iter().all(|b| b.source == Source::Fallback));
+    assert_eq!(got.iter().map(|b| b.value).collect::<Vec<_>>(), [5.0; 3]);
+    assert_eq!(r.ledger().fallbacks, 3);
+    let again = r.floor_beliefs(&goal(), &floors()).unwrap();
+    assert!(again.iter().all(|b| b.source == Source::Model));
+    assert_eq!(again.iter().map(|b| b.value).collect::<Vec<_>>(), [9.0; 3]);
+    // A reasoner without a model has no floor answer either.
+    assert_eq!(
+        ssmg_vlm::NoReasoner.floor_beliefs(&goal(), &floors()),
+        Err(VlmError::NoModel)
     );
 }
