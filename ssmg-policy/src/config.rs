@@ -193,6 +193,16 @@ pub struct NavigatorConfig {
     pub reuse_beliefs: bool,
     /// In a building of several floors, how the next floor is chosen.
     pub floor_order: FloorOrder,
+    /// In a building of several floors, with [`FloorOrder::FloorGraph`]: every how many
+    /// steps on a floor, while exploring or revisiting, the reasoner is asked which
+    /// floor the target is on ([`ssmg_vlm::Reasoner::floor_beliefs`]). Its answer
+    /// chooses the next floor and can send the robot off a floor it has not searched
+    /// out. A question costs one of [`Self::vlm_budget`]; `None` never asks, and
+    /// floors are then chosen by distance alone.
+    pub floor_question_steps: Option<u32>,
+    /// How much higher (on the 0 to 10 scale) another floor's belief must be than the
+    /// robot's own floor's for the robot to leave a floor it has not searched out.
+    pub floor_leave_margin: f64,
 }
 
 impl Default for NavigatorConfig {
@@ -221,6 +231,8 @@ impl Default for NavigatorConfig {
             vlm_budget: None,
             reuse_beliefs: true,
             floor_order: FloorOrder::FloorGraph,
+            floor_question_steps: Some(100),
+            floor_leave_margin: 2.0,
         }
     }
 }
@@ -248,6 +260,16 @@ impl NavigatorConfig {
                 "graph_refresh_steps",
                 self.graph_refresh_steps > 0,
                 at_least_one,
+            ),
+            (
+                "floor_question_steps",
+                self.floor_question_steps != Some(0),
+                "at least 1, or None",
+            ),
+            (
+                "floor_leave_margin",
+                self.floor_leave_margin.is_finite() && self.floor_leave_margin >= 0.0,
+                "finite and at least 0",
             ),
             (
                 "min_verify_confidence",
@@ -305,5 +327,38 @@ mod tests {
             .validate()
             .map_or_else(|e| e.to_string(), |()| String::new());
         assert!(e.contains("step_budget must be at least 1"), "{e}");
+        for (bad, field) in [
+            (
+                NavigatorConfig {
+                    floor_question_steps: Some(0),
+                    ..NavigatorConfig::default()
+                },
+                "floor_question_steps",
+            ),
+            (
+                NavigatorConfig {
+                    floor_leave_margin: f64::NAN,
+                    ..NavigatorConfig::default()
+                },
+                "floor_leave_margin",
+            ),
+            (
+                NavigatorConfig {
+                    floor_leave_margin: -1.0,
+                    ..NavigatorConfig::default()
+                },
+                "floor_leave_margin",
+            ),
+        ] {
+            let e = bad
+                .validate()
+                .map_or_else(|e| e.to_string(), |()| String::new());
+            assert!(e.contains(field), "{field}: {e}");
+        }
+        let never = NavigatorConfig {
+            floor_question_steps: None,
+            ..NavigatorConfig::default()
+        };
+        assert!(never.validate().is_ok());
     }
 }

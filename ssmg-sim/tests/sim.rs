@@ -21,7 +21,8 @@ use ssmg_sim::world::{
     World, WorldError, generate, generate_building, load_building, load_floorplan, load_r2v,
 };
 use ssmg_vlm::{
-    CandidateContext, CandidateView, Goal, NodeContext, NodeKind, ObjectEntry, Reasoner,
+    CandidateContext, CandidateView, FloorContext, Goal, NodeContext, NodeKind, ObjectEntry,
+    Reasoner,
 };
 
 /// Checks a world's invariants; returns whether its largest navigable component holds
@@ -1229,32 +1230,48 @@ fn building_with_a_category_upstairs() -> (Building, String) {
     panic!("no seed furnishes floor 1 with a category floor 0 lacks");
 }
 
+/// A detector that neither misses nor confuses: the floor tests are of floors, not of
+/// perception (a confused detection downstairs would end the subtask there).
+fn perfect_perception() -> ssmg_sim::sim::SimConfig {
+    let mut sim = ssmg_sim::sim::SimConfig::at(80, 60).unwrap();
+    sim.miss_rate = 0.0;
+    sim.confusion_rate = 0.0;
+    sim
+}
+
+/// A base on floor 0 of `b` at (2, 3).
+fn base_downstairs(
+    b: &Building,
+    m: &ssmg_sim::world::MergedFloors,
+    sim: &ssmg_sim::sim::SimConfig,
+) -> SimBase {
+    SimBase::in_building(
+        b,
+        m,
+        sim.camera,
+        0,
+        Pose2::new(2.0, 3.0, 0.0),
+        BaseNoise::default(),
+        1,
+    )
+    .unwrap()
+}
+
 #[test]
 fn a_target_on_another_floor_is_reached_through_the_planned_link() {
     let (b, category) = building_with_a_category_upstairs();
     let m = b.merged().unwrap();
-    // A detector that neither misses nor confuses: the test is of floors, not of
-    // perception (a confused detection downstairs would end the subtask there).
-    let mut sim = ssmg_sim::sim::SimConfig::at(80, 60).unwrap();
-    sim.miss_rate = 0.0;
-    sim.confusion_rate = 0.0;
+    let sim = perfect_perception();
     for order in [
         ssmg_policy::FloorOrder::FloorGraph,
         ssmg_policy::FloorOrder::ByIndex,
     ] {
-        let mut base = SimBase::in_building(
-            &b,
-            &m,
-            sim.camera,
-            0,
-            Pose2::new(2.0, 3.0, 0.0),
-            BaseNoise::default(),
-            1,
-        )
-        .unwrap();
+        let mut base = base_downstairs(&b, &m, &sim);
+        // Without the floor question: floors are searched out one by one.
         let config = ssmg_policy::NavigatorConfig {
             step_budget: 1500,
             floor_order: order,
+            floor_question_steps: None,
             ..ssmg_policy::NavigatorConfig::default()
         };
         let reasoner = Box::new(SimReasoner::new(1, ReasonerQuality::STRONG));
@@ -1307,4 +1324,187 @@ fn a_target_on_another_floor_is_reached_through_the_planned_link() {
             "{order}"
         );
     }
+}
+
+/// A simulated reasoner whose floor answers are given: `floor_beliefs[f]` for floor
+/// `f` (`None`: no answer, as a reasoner without the floor question).
+struct FloorScripted {
+    inner: SimReasoner,
+    floor_beliefs: Option<Vec<f64>>,
+    floor_questions: Arc<std::sync::atomic::AtomicU32>,
+}
+
+impl Reasoner for FloorScripted {
+    fn node_belief(
+        &mut self,
+        goal: &Goal,
+        node: &NodeContext,
+    ) -> Result<ssmg_vlm::Belief, ssmg_vlm::VlmError> {
+        self.inner.node_belief(goal, node)
+    }
+    fn verify(
+        &mut self,
+        goal: &Goal,
+        candidate: &CandidateContext,
+    ) -> Result<ssmg_vlm::Verification, ssmg_vlm::VlmError> {
+        self.inner.verify(goal, candidate)
+    }
+    fn floor_beliefs(
+        &mut self,
+        _goal: &Goal,
+        floors: &[FloorContext],
+    ) -> Result<Vec<ssmg_vlm::Belief>, ssmg_vlm::VlmError> {
+        self.floor_questions
+            .fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let given = self
+            .floor_beliefs
+            .as_ref()
+            .ok_or(ssmg_vlm::VlmError::NoModel)?;
+        Ok(floors
+            .iter()
+            .map(|f| ssmg_vlm::Belief {
+                value: given[f.floor as usize],
+                reason: String::new(),
+                object_ids: Vec::new(),
+                source: ssmg_vlm::Source::Model,
+                clamped: false,
+            })
+            .collect())
+    }
+}
+
+#[test]
+fn the_floor_question_sends_the_robot_upstairs_before_its_floor_is_searched_out() {
+    let (b, category) = building_with_a_category_upstairs();
+    let m = b.merged().unwrap();
+    let sim = perfect_perception();
+    let run = |floor_beliefs: Option<Vec<f64>>| {
+        let mut base = base_downstairs(&b, &m, &sim);
+        let config = ssmg_policy::NavigatorConfig {
+            step_budget: 1500,
+            floor_question_steps: Some(40),
+            ..ssmg_policy::NavigatorConfig::default()
+        };
+        let asked = Arc::new(std::sync::atomic::AtomicU32::new(0));
+        let reasoner = Box::new(FloorScripted {
+            inner: SimReasoner::new(1, ReasonerQuality::STRONG),
+            floor_beliefs,
+            floor_questions: asked.clone(),
+        });
+        let mut nav =
+            ssmg_sim::sim::navigator_for(&m.world, &base, config, &sim, reasoner, 1).unwrap();
+        nav.set_floor_links(base.floor_links()).unwrap();
+        let (end, events) =
+            run_in_building(&mut nav, &mut base, ssmg_policy::NavGoal::object(&category));
+        let reasons: Vec<StageReason> = events
+            .iter()
+            .filter_map(|e| match e {
+                ssmg_policy::NavEvent::Stage { reason, .. } => Some(reason.clone()),
+                _ => None,
+            })
+            .collect();
+        let asked = asked.load(std::sync::atomic::Ordering::Relaxed);
+        (
+            end,
+            reasons,
+            nav.steps(),
+            nav.questions(),
+            asked,
+            base.floor(),
+        )
+    };
+    // Floor 1 far likelier: the robot leaves floor 0 at the first floor question.
+    let (end, reasons, steps, questions, asked, floor) = run(Some(vec![1.0, 9.0]));
+    assert_eq!(end, ssmg_policy::SubtaskEnd::Stopped, "{reasons:?}");
+    assert_eq!(floor, 1);
+    assert!(
+        reasons.contains(&StageReason::FloorUnlikely {
+            floor: 0,
+            next: 1,
+            belief: 1.0,
+            next_belief: 9.0
+        }),
+        "{reasons:?}"
+    );
+    assert!(
+        !reasons
+            .iter()
+            .any(|r| matches!(r, StageReason::FloorSearched { .. })),
+        "{reasons:?}"
+    );
+    assert!(asked >= 1);
+    assert!(
+        questions.beliefs >= asked,
+        "each floor question is counted: {questions:?}"
+    );
+    // Without an answer the robot searches floor 0 out first, and takes longer.
+    let (end_none, reasons_none, steps_none, _, asked_none, floor_none) = run(None);
+    assert_eq!(
+        end_none,
+        ssmg_policy::SubtaskEnd::Stopped,
+        "{reasons_none:?}"
+    );
+    assert_eq!(floor_none, 1);
+    assert!(asked_none >= 1);
+    assert!(
+        reasons_none.contains(&StageReason::FloorSearched { floor: 0, next: 1 }),
+        "{reasons_none:?}"
+    );
+    assert!(
+        steps < steps_none,
+        "{steps} steps with the floor question, {steps_none} without"
+    );
+    // Even beliefs are no reason to leave: the margin is not met.
+    let (_, reasons_even, ..) = run(Some(vec![5.0, 6.0]));
+    assert!(
+        !reasons_even
+            .iter()
+            .any(|r| matches!(r, StageReason::FloorUnlikely { .. })),
+        "{reasons_even:?}"
+    );
+}
+
+#[test]
+fn the_simulated_reasoner_judges_floors_from_their_digests_alone() {
+    let mut r = SimReasoner::new(3, ReasonerQuality::ORACLE);
+    let goal = Goal::Object {
+        category: "towel".into(),
+    };
+    let object = |id: u64, class: &str| ObjectEntry {
+        id,
+        class: class.into(),
+        captions: vec![format!("a {class}")],
+    };
+    let floor =
+        |floor: u64, explored_m2: u32, searched: bool, objects: Vec<ObjectEntry>| FloorContext {
+            floor,
+            here: floor == 0,
+            explored_m2,
+            frontiers: u32::from(!searched),
+            searched,
+            objects,
+        };
+    let floors = [
+        floor(0, 0, false, vec![]),
+        floor(1, 80, false, vec![object(1, "towel")]),
+        floor(2, 50, false, vec![object(2, "stove")]),
+        floor(3, 400, false, vec![object(3, "stove")]),
+        floor(4, 400, true, vec![object(4, "stove")]),
+        floor(5, 400, false, vec![object(5, "shower")]),
+    ];
+    let b: Vec<f64> = r
+        .floor_beliefs(&goal, &floors)
+        .unwrap()
+        .iter()
+        .map(|b| b.value)
+        .collect();
+    assert_eq!(b[0], 5.0, "a floor never visited is even odds");
+    assert!(b[1] >= 9.0, "the category seen: {b:?}");
+    // A kitchen floor is unlikely for a towel, the more so the more of it was seen.
+    assert!(b[3] < b[2] && b[2] < 5.0, "{b:?}");
+    assert_eq!(b[4], 0.5, "searched out without one");
+    // A bathroom seen, its towel not yet: likelier than not.
+    assert!(b[5] > 5.0, "{b:?}");
+    // The same prompt, the same answer; noise comes with a weaker model, not chance.
+    assert_eq!(r.floor_beliefs(&goal, &floors).unwrap()[3].value, b[3]);
 }

@@ -152,6 +152,18 @@ pub enum StageReason {
         /// The floor.
         floor: usize,
     },
+    /// The floor question found another floor enough likelier than this one, which
+    /// is left before it is searched out.
+    FloorUnlikely {
+        /// The floor left.
+        floor: usize,
+        /// The floor to search next.
+        next: usize,
+        /// The belief (0 to 10) that the target is on `floor`.
+        belief: f64,
+        /// The belief that it is on `next`.
+        next_belief: f64,
+    },
     /// No floor is left to search, or none can be reached.
     NoFloorLeft,
 }
@@ -181,6 +193,7 @@ impl StageReason {
             Self::FloorChanged { .. } => "floor_changed",
             Self::FloorSearched { .. } => "floor_searched",
             Self::MatchOnFloor { .. } => "match_on_floor",
+            Self::FloorUnlikely { .. } => "floor_unlikely",
             Self::NoFloorLeft => "no_floor_left",
         }
     }
@@ -231,6 +244,15 @@ impl fmt::Display for StageReason {
             Self::MatchOnFloor { floor } => write!(
                 f,
                 "no same-category object in this floor's memory; floor {floor}'s holds one"
+            ),
+            Self::FloorUnlikely {
+                floor,
+                next,
+                belief,
+                next_belief,
+            } => write!(
+                f,
+                "floor {floor} unlikely ({belief:.1}/10); on to floor {next} ({next_belief:.1}/10)"
             ),
             Self::NoFloorLeft => f.write_str("no floor left to search that a link reaches"),
         }

@@ -10,8 +10,12 @@ use nalgebra::Point2;
 use ssmg_graph::{FloorMemories, Memory};
 use ssmg_plan::{FloorGraph, FloorPoint, distance_field_m};
 
+use ssmg_vlm::{FloorContext, ObjectEntry, Source, VlmError};
+
 use super::motion::Go;
-use super::{Decision, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Subtask};
+use super::{
+    Decision, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Subtask,
+};
 use crate::PolicyError;
 use crate::config::FloorOrder;
 use crate::driver::{FloorLinkInfo, LINK_REACH_M};
@@ -50,8 +54,44 @@ pub(super) struct Leaving {
     pub(super) refused: u32,
 }
 
+impl Leaving {
+    const fn toward(to: usize, link: usize) -> Self {
+        Self {
+            to,
+            link: Some(link),
+            asked: false,
+            refused: 0,
+        }
+    }
+}
+
 // A link the base refuses this many times in a row is given up for the subtask.
 const MAX_LINK_REFUSALS: u32 = 3;
+
+// Floor beliefs this close to the best count as a tie, broken by distance.
+const BELIEF_TIE: f64 = 1.0;
+
+// What the floor digest shows per category: a few captions, from different objects.
+const CAPTIONS_PER_CATEGORY: usize = 5;
+
+/// A floor's objects for the floor question: one entry per category (the id of its
+/// first object), with captions of up to [`CAPTIONS_PER_CATEGORY`] of its objects.
+fn floor_digest(memory: &Memory) -> Vec<ObjectEntry> {
+    let mut by_class: BTreeMap<&str, ObjectEntry> = BTreeMap::new();
+    for o in memory.objects().iter() {
+        let entry = by_class.entry(o.category()).or_insert_with(|| ObjectEntry {
+            id: u64::from(o.id().0),
+            class: o.category().to_owned(),
+            captions: Vec::new(),
+        });
+        if entry.captions.len() < CAPTIONS_PER_CATEGORY
+            && let Some(view) = o.best_view().filter(|v| !v.caption.is_empty())
+        {
+            entry.captions.push(view.caption.clone());
+        }
+    }
+    by_class.into_values().collect()
+}
 
 impl Navigator {
     /// Tells the navigator the building's links between floors (as
@@ -126,6 +166,9 @@ impl Navigator {
         self.sub.asked = old.asked;
         self.sub.floors_done = old.floors_done;
         self.sub.links_given_up = old.links_given_up;
+        self.sub.floor_beliefs = old.floor_beliefs;
+        // A floor just reached is not judged before the robot has looked around it.
+        self.sub.floor_asked_at = self.sub.steps;
         // On the way to a floor beyond this one, keep going: the next link is planned
         // from where the robot arrived, on the next step.
         self.sub.leaving = leaving.filter(|l| l.to != floor).map(|l| Leaving {
@@ -170,12 +213,107 @@ impl Navigator {
             .collect();
         match self.config.floor_order {
             FloorOrder::ByIndex => left.into_iter().find_map(|f| self.leave_for(f)),
-            FloorOrder::FloorGraph => left
-                .into_iter()
-                .filter_map(|f| Some((self.route_to_floor(f)?, f)))
-                .min_by(|a, b| a.0.0.total_cmp(&b.0.0))
-                .and_then(|(_, f)| self.leave_for(f)),
+            FloorOrder::FloorGraph => {
+                let routes: Vec<(usize, f64, usize)> = left
+                    .into_iter()
+                    .filter_map(|f| self.route_to_floor(f).map(|(d, link)| (f, d, link)))
+                    .collect();
+                let belief = |f: usize| {
+                    self.sub
+                        .floor_beliefs
+                        .as_ref()
+                        .and_then(|b| b.get(f).copied())
+                        .unwrap_or(0.0)
+                };
+                // The likeliest floor by the last floor answer; among floors within a
+                // point of it (all of them, without an answer), the nearest.
+                let best = routes
+                    .iter()
+                    .map(|r| belief(r.0))
+                    .fold(f64::NEG_INFINITY, f64::max);
+                routes
+                    .iter()
+                    .filter(|r| belief(r.0) >= best - BELIEF_TIE)
+                    .min_by(|a, b| a.1.total_cmp(&b.1))
+                    .map(|&(to, _, link)| Leaving::toward(to, link))
+            }
         }
+    }
+
+    /// The floor question, when it is due: the reasoner's belief that the target is
+    /// on each floor, from each floor's digest. When another floor not searched out
+    /// is likelier than this one by [`crate::NavigatorConfig::floor_leave_margin`]
+    /// and a link leads there, the way there and the two beliefs.
+    pub(super) fn floor_question(&mut self, goal: &NavGoal) -> Option<(Leaving, f64, f64)> {
+        let every = self.config.floor_question_steps?;
+        if self.floors.links.is_empty()
+            || self.config.floor_order != FloorOrder::FloorGraph
+            || self.sub.steps < self.sub.floor_asked_at.saturating_add(every)
+        {
+            return None;
+        }
+        self.sub.floor_asked_at = self.sub.steps;
+        if !self.may_ask() {
+            return None;
+        }
+        let contexts = self.floor_contexts();
+        let answer = self.models.reasoner.floor_beliefs(&goal.goal, &contexts);
+        let cost = match &answer {
+            Ok(b) => b.iter().any(|b| b.source != Source::Cache),
+            Err(e) => *e != VlmError::NoModel,
+        };
+        self.sub.asked.beliefs += u32::from(cost);
+        let beliefs: Vec<f64> = match answer {
+            Ok(b) if b.len() == contexts.len() => b.iter().map(|b| b.value).collect(),
+            Ok(_) | Err(_) => return None,
+        };
+        let here = self.floors.floor;
+        let own = beliefs.get(here).copied()?;
+        self.sub.floor_beliefs = Some(beliefs.clone());
+        let (to, there) = beliefs
+            .iter()
+            .enumerate()
+            .filter(|(f, _)| *f != here && !self.sub.floors_done.contains(f))
+            .max_by(|a, b| a.1.total_cmp(b.1))
+            .map(|(f, b)| (f, *b))?;
+        if there - own < self.config.floor_leave_margin {
+            return None;
+        }
+        let leaving = self.leave_for(to)?;
+        Some((leaving, own, there))
+    }
+
+    /// What the floor question shows of every floor: objects seen (one entry per
+    /// category, with a few of its captions), area seen, frontiers left, whether it
+    /// is searched out.
+    fn floor_contexts(&self) -> Vec<FloorContext> {
+        (0..self.floors.graph.floors())
+            .map(|f| {
+                let memory = self.floor_memory(f);
+                let explored_m2 = memory.map_or(0, |m| {
+                    let occ = m.occupancy();
+                    let cells = occ.observed_data().iter().filter(|&&o| o).count();
+                    (cells as f64 * occ.spec().resolution_m().powi(2)).round() as u32
+                });
+                let searched = self.sub.floors_done.contains(&f);
+                let frontiers = match memory {
+                    _ if searched => 0,
+                    Some(_) if f == self.floors.floor => self.frontier_points().len(),
+                    Some(m) => {
+                        ssmg_map::frontiers(m.occupancy(), self.config.frontier_min_cells).len()
+                    }
+                    None => 0,
+                };
+                FloorContext {
+                    floor: f as u64,
+                    here: f == self.floors.floor,
+                    explored_m2,
+                    frontiers: u32::try_from(frontiers).unwrap_or(u32::MAX),
+                    searched,
+                    objects: memory.map_or_else(Vec::new, floor_digest),
+                }
+            })
+            .collect()
     }
 
     /// With [`FloorOrder::FloorGraph`], the floor other than this one whose memory
@@ -200,20 +338,15 @@ impl Navigator {
             .collect();
         floors
             .into_iter()
-            .filter_map(|f| Some((self.route_to_floor(f)?.0, f)))
+            .filter_map(|f| self.route_to_floor(f).map(|(d, link)| (d, f, link)))
             .min_by(|a, b| a.0.total_cmp(&b.0))
-            .and_then(|(_, f)| self.leave_for(f))
+            .map(|(_, f, link)| Leaving::toward(f, link))
     }
 
     /// The way to `floor`: the first link of the shortest route there.
     fn leave_for(&self, floor: usize) -> Option<Leaving> {
         let (_, link) = self.route_to_floor(floor)?;
-        Some(Leaving {
-            to: floor,
-            link: Some(link),
-            asked: false,
-            refused: 0,
-        })
+        Some(Leaving::toward(floor, link))
     }
 
     /// The length of the shortest way from the robot to any end of a link on `floor`,
@@ -338,13 +471,43 @@ impl Navigator {
                 // stretch straight at the end.
                 Go::Reached => Decision::Act(self.controller.command(&self.pose, at)),
                 Go::Failed(kind, why) => {
-                    self.recovery(kind, None, why);
-                    return self.give_up_link(leaving, RecoveryDetail::LinkUnreachable);
+                    // The end is beyond what the map has seen: explore toward it.
+                    let Some(command) = self.toward_unseen(at) else {
+                        self.recovery(kind, None, why);
+                        return self.give_up_link(leaving, RecoveryDetail::LinkUnreachable);
+                    };
+                    Decision::Act(command)
                 }
             }
         };
         self.sub.leaving = Some(leaving);
         decision
+    }
+
+    /// Toward a link end `at` that the map cannot plan to yet: the frontier from
+    /// which the way on is shortest (the path to the frontier, then a straight line),
+    /// when the end lies in space this floor's memory has not seen. `None` when the
+    /// end is seen (the map knows it cannot be reached) or no frontier is reachable.
+    fn toward_unseen(&mut self, at: Point2<f64>) -> Option<crate::Command> {
+        if knows(&self.memory, at) {
+            return None;
+        }
+        let spec = *self.nav.spec();
+        let field = distance_field_m(&self.nav, self.start_cell()?);
+        let best = self
+            .frontier_points()
+            .into_iter()
+            .filter_map(|f| {
+                let d = field[spec.index(spec.cell_of(f)?)?];
+                d.is_finite().then(|| (f64::from(d) + (at - f).norm(), f))
+            })
+            .min_by(|a, b| a.0.total_cmp(&b.0))?
+            .1;
+        match self.go_to(best) {
+            Go::Command(c) => Some(c),
+            Go::Reached => Some(self.controller.command(&self.pose, at)),
+            Go::Failed(..) => None,
+        }
     }
 
     fn give_up_link(&mut self, leaving: Leaving, why: RecoveryDetail) -> Decision {

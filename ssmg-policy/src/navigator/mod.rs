@@ -182,6 +182,10 @@ struct Subtask {
     links_given_up: Vec<usize>,
     /// The floor change under way.
     leaving: Option<Leaving>,
+    /// The last answer to the floor question, a belief per floor.
+    floor_beliefs: Option<Vec<f64>>,
+    /// The subtask's step count when the floor question was last due.
+    floor_asked_at: u32,
 }
 
 impl Subtask {
@@ -210,6 +214,8 @@ impl Subtask {
             floors_done: Vec::new(),
             links_given_up: Vec::new(),
             leaving: None,
+            floor_beliefs: None,
+            floor_asked_at: 0,
         }
     }
 }
@@ -497,6 +503,21 @@ impl Navigator {
             if let Some(decision) = switch {
                 self.apply(decision);
             }
+        }
+        if matches!(self.stage, Stage::Exploring | Stage::Revisiting)
+            && let Some((leaving, here, there)) = self.floor_question(goal)
+        {
+            self.sub.leaving = Some(leaving);
+            self.sub.target = None;
+            self.transition(
+                Stage::ChangingFloor,
+                StageReason::FloorUnlikely {
+                    floor: self.floors.floor,
+                    next: leaving.to,
+                    belief: here,
+                    next_belief: there,
+                },
+            );
         }
         for _ in 0..MAX_TRANSITIONS_PER_STEP {
             if self.sub.pending_turns > 0

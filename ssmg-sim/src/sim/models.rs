@@ -8,7 +8,8 @@ use ssmg_map::{
     Captioner, Detection, Detector, InstanceMask, MapError, Observation, PixelBox, RelevanceScorer,
 };
 use ssmg_vlm::{
-    Belief, CandidateContext, Goal, NodeContext, Reasoner, Source, Verification, VlmError,
+    Belief, CandidateContext, FloorContext, Goal, NodeContext, Reasoner, Source, Verification,
+    VlmError,
 };
 
 use super::base::Tap;
@@ -355,6 +356,9 @@ impl RelevanceScorer for SimScorer {
     }
 }
 
+// The area seen at which a floor's evidence counts for half against even odds.
+const FLOOR_HALF_SEEN_M2: f64 = 100.0;
+
 /// How good the simulated reasoner is.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct ReasonerQuality {
@@ -469,6 +473,32 @@ fn read_goal(goal: &Goal) -> (Option<&'static str>, Vec<String>) {
 }
 
 impl SimReasoner {
+    fn floor_evidence(target: &str, words: &[String], floor: &FloorContext) -> f64 {
+        if floor.explored_m2 == 0 {
+            return 5.0;
+        }
+        let own: Vec<(&str, &[String])> = floor
+            .objects
+            .iter()
+            .map(|o| (o.class.as_str(), o.captions.as_slice()))
+            .collect();
+        if own.iter().any(|(c, _)| *c == target) {
+            return Self::evidence(target, words, &own);
+        }
+        if floor.searched {
+            return 0.5;
+        }
+        let best_room = own
+            .iter()
+            .flat_map(|(c, _)| commonsense::rooms_suggested_by(c))
+            .filter(|(_, p)| *p >= 0.5)
+            .map(|(r, _)| commonsense::likelihood(target, r))
+            .fold(0.0, f64::max);
+        let absent = 1.0 + 7.0 * best_room;
+        let seen = f64::from(floor.explored_m2);
+        5.0 + (absent - 5.0) * seen / (seen + FLOOR_HALF_SEEN_M2)
+    }
+
     fn noise(&self, key: &[u8]) -> f64 {
         Rng::new(hash64(self.seed, key)).normal() * self.quality.belief_noise
     }
@@ -513,6 +543,40 @@ impl SimReasoner {
 impl Reasoner for SimReasoner {
     fn batch_limit(&self) -> usize {
         self.batch_size.max(1)
+    }
+
+    /// Per floor, from its digest alone: a floor never visited is even odds (5); one
+    /// whose objects include the target's category scores as a node holding it would
+    /// (7 to 9.5 by how many of the goal's words its captions say); otherwise the
+    /// rooms its objects suggest (1 + 7 x the best room's likelihood of the target,
+    /// by the commonsense table), pulled toward 5 while much of the floor is unseen
+    /// (weight `seen / (seen + 100 m2)`), and 0.5 once the floor is searched out.
+    /// The same seeded noise as node beliefs.
+    fn floor_beliefs(
+        &mut self,
+        goal: &Goal,
+        floors: &[FloorContext],
+    ) -> Result<Vec<Belief>, VlmError> {
+        let (target, words) = read_goal(goal);
+        Ok(floors
+            .iter()
+            .map(|f| {
+                let value = target.map_or(5.0, |t| Self::floor_evidence(t, &words, f));
+                let key = format!("floor {:?} {}", goal.id(), f.digest());
+                let value = value + self.noise(key.as_bytes());
+                Belief {
+                    value: value.clamp(0.0, 10.0),
+                    reason: format!(
+                        "{} kinds of object seen on floor {}",
+                        f.objects.len(),
+                        f.floor
+                    ),
+                    object_ids: Vec::new(),
+                    source: Source::Model,
+                    clamped: !(0.0..=10.0).contains(&value),
+                }
+            })
+            .collect())
     }
 
     fn node_belief(&mut self, goal: &Goal, node: &NodeContext) -> Result<Belief, VlmError> {
