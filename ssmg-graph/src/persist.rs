@@ -43,6 +43,10 @@ struct Saved {
     skeleton: Option<SkeletonGraph>,
     next_node_id: u32,
     graph: Ssmg,
+    /// Whether the object map changed after the graph was last built (files before
+    /// this field had none: `false`).
+    #[serde(default)]
+    graph_stale: bool,
 }
 
 fn take<'a>(bytes: &mut &'a [u8], n: usize, what: &str) -> Result<&'a [u8], GraphError> {
@@ -152,6 +156,13 @@ impl Memory {
             skeleton: self.skeletonizer.graph(),
             next_node_id: self.skeletonizer.next_id(),
             graph: &self.graph,
+            // Objects fused since the last refresh leave the graph's digests behind
+            // them: said in the file, so that the load rebuilds the graph rather
+            // than refusing it.
+            graph_stale: self
+                .graph
+                .check_against(self.skeletonizer.graph(), &self.objects)
+                .is_err(),
         };
         let json = serde_json::to_vec(&saved)
             .map_err(|e| GraphError::Corrupt(format!("cannot encode the memory: {e}")))?;
@@ -236,13 +247,17 @@ impl Memory {
                 "graph config differs from the memory config".into(),
             ));
         }
-        saved
-            .graph
-            .check_against(saved.skeleton.as_ref(), &saved.objects)
-            .map_err(GraphError::Corrupt)?;
+        if !saved.graph_stale {
+            saved
+                .graph
+                .check_against(saved.skeleton.as_ref(), &saved.objects)
+                .map_err(GraphError::Corrupt)?;
+        }
         let skeletonizer = match saved.skeleton {
             Some(s) => {
-                if s.spec() != &saved.occupancy_spec {
+                // The grid grew after the last refresh: the skeleton is of the grid
+                // before, and the file says a refresh is due (which re-extracts it).
+                if s.spec() != &saved.occupancy_spec && !saved.needs_refresh {
                     return Err(GraphError::Corrupt(
                         "skeleton grid differs from the occupancy grid".into(),
                     ));
@@ -255,12 +270,23 @@ impl Memory {
         // unless one was pending at save time.
         occupancy.take_dirty();
         let free = occupancy.navigable_mask();
+        let mut graph = saved.graph;
+        if saved.graph_stale {
+            // Derived data: rebuilt from the checked skeleton and objects, it is what
+            // the saver's next refresh would have made of it.
+            match skeletonizer.graph() {
+                Some(skeleton) => {
+                    graph.rebuild(skeleton, &saved.objects, &free);
+                }
+                None => graph = Ssmg::new(saved.config.graph)?,
+            }
+        }
         Ok(Self {
             config: saved.config,
             occupancy,
             objects: saved.objects,
             skeletonizer,
-            graph: saved.graph,
+            graph,
             free,
             needs_full: saved.needs_refresh,
         })
@@ -331,4 +357,5 @@ struct SavedRef<'a> {
     skeleton: Option<&'a SkeletonGraph>,
     next_node_id: u32,
     graph: &'a Ssmg,
+    graph_stale: bool,
 }

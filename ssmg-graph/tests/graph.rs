@@ -801,3 +801,64 @@ fn a_damaged_file_of_several_floors_is_an_error_never_a_partial_building() {
     let (floors, _) = three_floors().into_parts();
     assert!(FloorMemories::new(floors, FloorGraph::single()).is_err());
 }
+
+#[test]
+fn regression_a_memory_saved_with_objects_fused_after_its_last_refresh_loads() {
+    // A robot saves between refreshes: the graph's digests lag its object map. The
+    // file once loaded as "node digest does not match its content".
+    let mut m = golden_memory();
+    let first = m.objects().iter().next().unwrap();
+    let (category, at) = (first.category().to_owned(), first.centroid_xy());
+    add_object(
+        &mut m,
+        &category,
+        (at.x as f32 - 0.1, at.y as f32 - 0.1),
+        (at.x, at.y),
+        "seen again, closer",
+    );
+    let back = Memory::from_bytes(&m.to_bytes().unwrap()).unwrap();
+    assert_eq!(back.objects(), m.objects());
+    // The loaded graph is the one the saver's next refresh builds.
+    m.refresh();
+    assert_eq!(back.graph(), m.graph());
+    assert_eq!(back.graph().digests(), m.graph().digests());
+    // Up to date, the file says so and loads the graph as saved.
+    assert_eq!(
+        Memory::from_bytes(&m.to_bytes().unwrap()).unwrap().graph(),
+        m.graph()
+    );
+}
+
+#[test]
+fn regression_a_memory_saved_after_its_grid_grew_loads() {
+    // The grid grows as the robot sees beyond it; a save before the next refresh has a
+    // skeleton of the smaller grid. The file once loaded as "skeleton grid differs
+    // from the occupancy grid".
+    let mut m = golden_memory();
+    assert!(
+        m.occupancy_mut()
+            .ensure_contains(Point2::new(12.0, 9.0), 1.0)
+            .unwrap()
+    );
+    let mut back = Memory::from_bytes(&m.to_bytes().unwrap()).unwrap();
+    assert_eq!(back.occupancy().spec(), m.occupancy().spec());
+    assert_eq!(back.objects(), m.objects());
+    back.refresh();
+    m.refresh();
+    assert_eq!(back.skeleton().unwrap().spec(), back.occupancy().spec());
+    assert_eq!(back.graph(), m.graph());
+    // A file that says no refresh is due gets no such leniency.
+    let bytes = m.to_bytes().unwrap();
+    let json_len = u64::from_le_bytes(bytes[28..36].try_into().unwrap()) as usize;
+    let mut doc: serde_json::Value = serde_json::from_slice(&bytes[36..36 + json_len]).unwrap();
+    doc["skeleton"] = serde_json::to_value(golden_memory().skeleton().unwrap()).unwrap();
+    doc["graph"] = serde_json::to_value(golden_memory().graph()).unwrap();
+    let json = serde_json::to_vec(&doc).unwrap();
+    let mut payload = (json.len() as u64).to_le_bytes().to_vec();
+    payload.extend_from_slice(&json);
+    payload.extend_from_slice(&bytes[36 + json_len..]);
+    assert!(matches!(
+        Memory::from_bytes(&memory_file(3, &payload)),
+        Err(GraphError::Corrupt(_))
+    ));
+}
