@@ -1351,3 +1351,77 @@ fn a_base_that_will_not_take_the_link_ends_the_subtask_after_three_tries() {
     );
     assert!(r.steps < 2000);
 }
+
+#[test]
+fn a_navigator_resumes_from_a_file_of_several_floors_and_uses_each_floors_memory() {
+    let config = NavigatorConfig::default();
+    let (mut world, mut nav) = start(&config, ScriptedReasoner::by_category());
+    let found = run(&mut nav, &mut world, NavGoal::object("bed"));
+    assert_eq!(found.end, SubtaskEnd::Stopped);
+    let downstairs = nav.memory().clone();
+    let empty = ssmg_graph::Memory::new(two_room_spec(), config.memory).unwrap();
+    let link = stairs((0, 2.5, 2.0), (1, 1.0, 1.0));
+    let graph = ssmg_plan::FloorGraph::new(3, vec![link.link]).unwrap();
+    let file =
+        ssmg_graph::FloorMemories::new(vec![downstairs.clone(), empty.clone(), empty], graph)
+            .unwrap()
+            .to_bytes()
+            .unwrap();
+    let resume = |floor: usize| {
+        let (_, cats) = two_rooms();
+        Navigator::with_floor_memories(
+            config,
+            ssmg_graph::FloorMemories::from_bytes(&file).unwrap(),
+            floor,
+            models(&cats, ScriptedReasoner::by_category()),
+            Box::new(DiscreteController::default()),
+            Box::new(LongHorizon::default()),
+        )
+    };
+    // On floor 1: floor 0's memory is kept aside, floor 2 (never seen) is not visited.
+    let mut upstairs = resume(1).unwrap();
+    assert_eq!(upstairs.floor(), 1);
+    assert_eq!(
+        upstairs.floor_memory(0).unwrap().objects(),
+        downstairs.objects()
+    );
+    assert!(upstairs.floor_memory(2).is_none());
+    // Links that name only floors 0 and 1 drop no floor of the file.
+    upstairs.set_floor_links(vec![link]).unwrap();
+    let saved = upstairs.floor_memories().unwrap();
+    assert_eq!(saved.floors().len(), 3);
+    let loaded = ssmg_graph::FloorMemories::from_bytes(&file).unwrap();
+    for (a, b) in saved.floors().iter().zip(loaded.floors()) {
+        assert_eq!(a.objects(), b.objects());
+        assert!(a.occupancy().log_odds_data() == b.occupancy().log_odds_data());
+    }
+    assert_eq!(saved.graph(), loaded.graph());
+    // A floor the building does not have is refused by name.
+    let e = resume(3).map_or_else(|e| e.to_string(), |_| String::new());
+    assert!(e.contains("floor 3 of a building of 3 floors"), "{e}");
+    // On floor 0 again: the bed is in memory, and retrieval goes straight to it.
+    let mut again = resume(0).unwrap();
+    again.set_floor_links(vec![link]).unwrap();
+    let (scene, cats) = two_rooms();
+    let mut world = BoxWorld::new(scene, cats, Pose2::new(1.5, 1.0, 0.0)).unwrap();
+    let r = run(&mut again, &mut world, NavGoal::object("bed"));
+    assert_eq!(r.end, SubtaskEnd::Stopped);
+    assert!(
+        r.events.iter().any(|e| matches!(
+            e,
+            NavEvent::Stage {
+                reason: StageReason::MemoryMatch { .. },
+                ..
+            }
+        )),
+        "{:?}",
+        r.events
+    );
+    assert!(
+        r.steps < found.steps,
+        "{} steps resumed, {} at first",
+        r.steps,
+        found.steps
+    );
+    assert_at_bed(&world, &again);
+}

@@ -25,9 +25,9 @@ use crate::driver::{FloorLinkInfo, LINK_REACH_M};
 pub(super) struct Floors {
     pub(super) floor: usize,
     links: Vec<FloorLinkInfo>,
-    graph: FloorGraph,
+    pub(super) graph: FloorGraph,
     /// The memories of the floors the robot is not on.
-    others: BTreeMap<usize, Memory>,
+    pub(super) others: BTreeMap<usize, Memory>,
 }
 
 impl Default for Floors {
@@ -52,6 +52,8 @@ pub(super) struct Leaving {
     pub(super) asked: bool,
     /// Times the base did not take it when asked.
     pub(super) refused: u32,
+    /// Whether the keep-outs after bumps were released to reach this link.
+    pub(super) released: bool,
 }
 
 impl Leaving {
@@ -61,6 +63,7 @@ impl Leaving {
             link: Some(link),
             asked: false,
             refused: 0,
+            released: false,
         }
     }
 }
@@ -98,10 +101,14 @@ impl Navigator {
     /// [`crate::Driver::floor_links`] reports them). Without links it is a navigator of
     /// one floor.
     pub fn set_floor_links(&mut self, links: Vec<FloorLinkInfo>) -> Result<(), PolicyError> {
+        // Every floor the links, the robot or a kept memory names: a memory resumed
+        // from a file is never dropped for links that leave its floor out.
         let floors = links
             .iter()
             .flat_map(|l| [l.link.a.floor, l.link.b.floor])
             .chain([self.floors.floor])
+            .chain(self.floors.others.keys().copied())
+            .chain(self.floors.graph.floors().checked_sub(1))
             .max()
             .map_or(1, |m| m + 1);
         self.floors.graph = FloorGraph::new(floors, links.iter().map(|l| l.link).collect())?;
@@ -175,6 +182,7 @@ impl Navigator {
             link: None,
             asked: false,
             refused: 0,
+            released: false,
             ..l
         });
         self.nav = self.memory.occupancy().navigable_mask();
@@ -472,11 +480,18 @@ impl Navigator {
                 Go::Reached => Decision::Act(self.controller.command(&self.pose, at)),
                 Go::Failed(kind, why) => {
                     // The end is beyond what the map has seen: explore toward it.
-                    let Some(command) = self.toward_unseen(at) else {
+                    if let Some(command) = self.toward_unseen(at) {
+                        Decision::Act(command)
+                    } else if !leaving.released && self.release_keep_outs() {
+                        // Cells kept out after bumps may be what cuts the way: without
+                        // them, once per link, before the link is given up.
+                        leaving.released = true;
+                        self.sub.leaving = Some(leaving);
+                        return Decision::Reconsider;
+                    } else {
                         self.recovery(kind, None, why);
                         return self.give_up_link(leaving, RecoveryDetail::LinkUnreachable);
-                    };
-                    Decision::Act(command)
+                    }
                 }
             }
         };
@@ -508,6 +523,18 @@ impl Navigator {
             Go::Reached => Some(self.controller.command(&self.pose, at)),
             Go::Failed(..) => None,
         }
+    }
+
+    /// Forgets this subtask's keep-outs after bumps and plans again without them;
+    /// whether there were any.
+    fn release_keep_outs(&mut self) -> bool {
+        if self.sub.collisions.is_empty() {
+            return false;
+        }
+        self.sub.collisions.clear();
+        self.nav.clone_from(self.memory.occupancy_mut().navigable());
+        self.reach = self.find_reach();
+        true
     }
 
     fn give_up_link(&mut self, leaving: Leaving, why: RecoveryDetail) -> Decision {
@@ -585,4 +612,110 @@ fn geodesic_on(
         });
     let d = fields[k].2[iq];
     d.is_finite().then_some(f64::from(d))
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeMap;
+
+    use nalgebra::Point2;
+    use ssmg_map::{CellState, GridSpec};
+    use ssmg_plan::{FloorLink, FloorPoint, LongHorizon};
+
+    use super::*;
+    use crate::testing::{IdCaptioner, IdDetector, IdScorer, ScriptedReasoner};
+    use crate::{DiscreteController, Models, NavigatorConfig, Pose2};
+
+    /// A navigator in a corridor 0.3 m wide from x = 0.2 to 4.8 m (all else unseen),
+    /// at its west end, leaving for floor 1 by a link at its east end.
+    fn in_a_corridor() -> Navigator {
+        let cats = BTreeMap::new();
+        let models = Models {
+            detector: Box::new(IdDetector::new(cats.clone())),
+            scorer: Box::new(IdScorer {
+                categories: cats.clone(),
+            }),
+            captioner: Box::new(IdCaptioner { categories: cats }),
+            reasoner: Box::new(ScriptedReasoner::by_category()),
+        };
+        let spec = GridSpec::new(0.05, [0.0, 0.0], 100, 40).unwrap();
+        let mut nav = Navigator::new(
+            NavigatorConfig::default(),
+            spec,
+            models,
+            Box::new(DiscreteController::default()),
+            Box::new(LongHorizon::default()),
+        )
+        .unwrap();
+        for i in 0..spec.len() {
+            let c = spec.cell_at(i);
+            let p = spec.cell_center(c);
+            if (0.2..4.8).contains(&p.x) && (0.85..1.15).contains(&p.y) {
+                nav.memory
+                    .occupancy_mut()
+                    .set_state(c, CellState::Free)
+                    .unwrap();
+            }
+        }
+        nav.set_floor_links(vec![FloorLinkInfo {
+            link: FloorLink {
+                a: FloorPoint::new(0, Point2::new(4.4, 1.0)),
+                b: FloorPoint::new(1, Point2::new(1.0, 1.0)),
+                cost_m: 5.0,
+            },
+            steps: 20,
+        }])
+        .unwrap();
+        nav.pose = Pose2::new(0.6, 1.0, 0.0);
+        nav.nav.clone_from(nav.memory.occupancy_mut().navigable());
+        nav.reach = nav.find_reach();
+        nav.sub.leaving = Some(Leaving::toward(1, 0));
+        nav.stage = Stage::ChangingFloor;
+        nav
+    }
+
+    #[test]
+    fn a_link_cut_off_by_keep_outs_after_bumps_is_tried_again_without_them() {
+        let mut nav = in_a_corridor();
+        nav.sub
+            .collisions
+            .push(super::super::perception::Collision {
+                point_in_world: Point2::new(2.5, 1.0),
+                until_step: 100,
+            });
+        nav.keep_out_collisions();
+        nav.reach = nav.find_reach();
+        let decision = nav.change_floor();
+        assert!(matches!(decision, Decision::Reconsider), "{decision:?}");
+        assert!(nav.sub.collisions.is_empty());
+        assert!(nav.sub.leaving.is_some_and(|l| l.released));
+        assert!(
+            matches!(nav.change_floor(), Decision::Act(_)),
+            "the way is open again"
+        );
+        assert!(nav.sub.links_given_up.is_empty());
+    }
+
+    #[test]
+    fn a_link_behind_a_wall_is_given_up_with_no_keep_out_to_release() {
+        let mut nav = in_a_corridor();
+        let spec = *nav.memory.occupancy().spec();
+        for c in spec.cells_in_disc(Point2::new(2.5, 1.0), 0.3) {
+            nav.memory
+                .occupancy_mut()
+                .set_state(c, CellState::Occupied)
+                .unwrap();
+        }
+        nav.nav.clone_from(nav.memory.occupancy_mut().navigable());
+        nav.reach = nav.find_reach();
+        let decision = nav.change_floor();
+        assert!(
+            matches!(
+                decision,
+                Decision::Switch(Stage::Done, StageReason::NoFloorLeft)
+            ),
+            "{decision:?}"
+        );
+        assert_eq!(nav.sub.links_given_up, vec![0]);
+    }
 }

@@ -313,6 +313,40 @@ impl Navigator {
         })
     }
 
+    /// A navigator that resumes in a building it knows: every floor's memory and the
+    /// floor graph from `memories` (a loaded [`ssmg_graph::FloorMemories`] file), the
+    /// robot on `floor`. Give it the driver's links with
+    /// [`Navigator::set_floor_links`] as for a new building (the file keeps the
+    /// links' geometry, not their traversal steps). A floor whose memory has seen
+    /// nothing counts as not visited yet.
+    pub fn with_floor_memories(
+        config: NavigatorConfig,
+        memories: ssmg_graph::FloorMemories,
+        floor: usize,
+        models: Models,
+        controller: Box<dyn Controller + Send>,
+        solver: Box<dyn VisitOrderSolver + Send>,
+    ) -> Result<Self, PolicyError> {
+        let (mut memories, graph) = memories.into_parts();
+        if floor >= memories.len() {
+            return Err(PolicyError::InvalidConfig(format!(
+                "the robot on floor {floor} of a building of {} floors",
+                memories.len()
+            )));
+        }
+        let memory = memories.remove(floor);
+        let mut nav = Self::with_memory(config, memory, models, controller, solver)?;
+        nav.floors.floor = floor;
+        nav.floors.graph = graph;
+        for (f, m) in memories.into_iter().enumerate() {
+            let f = if f >= floor { f + 1 } else { f };
+            if m.occupancy().observed_rect().is_some() {
+                nav.floors.others.insert(f, m);
+            }
+        }
+        Ok(nav)
+    }
+
     /// Filters velocity commands through a safety filter (wheeled bases).
     #[must_use]
     pub fn with_safety(mut self, filter: SafetyFilter) -> Self {

@@ -170,7 +170,7 @@ impl Navigator {
     /// frame's corner clipped by a coarse step, say) leave the planning mask, inflated
     /// as the map inflates obstacles, for a while and within this subtask only: written
     /// into the memory, they would narrow doorways for every later subtask.
-    fn keep_out_collisions(&mut self) {
+    pub(super) fn keep_out_collisions(&mut self) {
         let steps = self.sub.steps;
         self.sub.collisions.retain(|c| c.until_step > steps);
         if self.sub.collisions.is_empty() {
