@@ -14,9 +14,9 @@ use glam::Vec3;
 use ssmg_map::testing::BoxScene;
 use ssmg_map::{Cell, Grid, GridSpec};
 use ssmg_plan::LongHorizon;
-use ssmg_policy::testing::{BoxWorld, IdCaptioner, IdDetector, IdScorer, ScriptedReasoner, wall};
+use ssmg_policy::testing::{BoxWorld, ScriptedReasoner, id_models, wall};
 use ssmg_policy::{
-    DiscreteController, Driver, Models, NavGoal, Navigator, NavigatorConfig, Pose2, SafetyConfig,
+    DiscreteController, Driver, NavGoal, Navigator, NavigatorConfig, Pose2, SafetyConfig,
     SafetyFilter, Velocity,
 };
 
@@ -29,14 +29,7 @@ fn bench(c: &mut Criterion) {
     scene = scene.with_box(Vec3::new(8.6, 2.9, 0.0), Vec3::new(9.6, 3.8, 0.6), 20);
     let cats = BTreeMap::from([(20, "bed".to_owned())]);
     let mut world = BoxWorld::new(scene, cats.clone(), Pose2::new(1.5, 1.0, 0.0)).unwrap();
-    let models = Models {
-        detector: Box::new(IdDetector::new(cats.clone())),
-        scorer: Box::new(IdScorer {
-            categories: cats.clone(),
-        }),
-        captioner: Box::new(IdCaptioner { categories: cats }),
-        reasoner: Box::new(ScriptedReasoner::by_category()),
-    };
+    let models = id_models(&cats, ScriptedReasoner::by_category());
     let spec = GridSpec::new(0.05, [-1.0, -1.0], 240, 120).unwrap();
     // No budget and no stuck detection: the benchmark repeats one step on one
     // observation, so the robot never moves.

@@ -19,8 +19,8 @@ use ssmg_vlm::{
     Belief, CandidateContext, Goal, NodeContext, Reasoner, Source, Verification, VlmError,
 };
 
-use crate::PolicyError;
 use crate::driver::{Action, Command, Driver, DriverObservation, Pose2};
+use crate::{Models, PolicyError};
 
 /// A world of axis-aligned boxes: walls (any id without a category) and objects (ids
 /// with a category), with a disc-shaped base that does not pass through boxes.
@@ -392,5 +392,23 @@ impl Reasoner for ScriptedReasoner {
         candidate: &CandidateContext,
     ) -> Result<Verification, VlmError> {
         (self.verify)(goal, candidate)
+    }
+}
+
+/// The fakes' models for these categories: a detector, scorer and captioner that read
+/// object ids from the picture, and `reasoner`.
+pub fn id_models(
+    categories: &BTreeMap<u32, String>,
+    reasoner: impl ssmg_vlm::Reasoner + Send + 'static,
+) -> Models {
+    Models {
+        detector: Box::new(IdDetector::new(categories.clone())),
+        scorer: Box::new(IdScorer {
+            categories: categories.clone(),
+        }),
+        captioner: Box::new(IdCaptioner {
+            categories: categories.clone(),
+        }),
+        reasoner: Box::new(reasoner),
     }
 }

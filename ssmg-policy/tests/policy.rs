@@ -16,7 +16,7 @@ use proptest::prelude::*;
 use ssmg_map::testing::BoxScene;
 use ssmg_map::{Cell, Grid, GridSpec};
 use ssmg_plan::{FloorLink, FloorPoint, LongHorizon};
-use ssmg_policy::testing::{BoxWorld, IdCaptioner, IdDetector, IdScorer, ScriptedReasoner, wall};
+use ssmg_policy::testing::{BoxWorld, IdDetector, ScriptedReasoner, wall};
 use ssmg_policy::{
     Command, Controller, DiscreteController, Driver, FloorLinkInfo, MapVariant, Models, NavEvent,
     NavGoal, Navigator, NavigatorConfig, PerceptionPart, PlannerVariant, Pose2, RecoveryDetail,
@@ -46,16 +46,7 @@ fn two_room_spec() -> GridSpec {
 }
 
 fn models(cats: &BTreeMap<u32, String>, reasoner: ScriptedReasoner) -> Models {
-    Models {
-        detector: Box::new(IdDetector::new(cats.clone())),
-        scorer: Box::new(IdScorer {
-            categories: cats.clone(),
-        }),
-        captioner: Box::new(IdCaptioner {
-            categories: cats.clone(),
-        }),
-        reasoner: Box::new(reasoner),
-    }
+    ssmg_policy::testing::id_models(cats, reasoner)
 }
 
 fn navigator(

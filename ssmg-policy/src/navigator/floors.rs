@@ -623,21 +623,13 @@ mod tests {
     use ssmg_plan::{FloorLink, FloorPoint, LongHorizon};
 
     use super::*;
-    use crate::testing::{IdCaptioner, IdDetector, IdScorer, ScriptedReasoner};
-    use crate::{DiscreteController, Models, NavigatorConfig, Pose2};
+    use crate::testing::{ScriptedReasoner, id_models};
+    use crate::{DiscreteController, NavigatorConfig, Pose2};
 
     /// A navigator in a corridor 0.3 m wide from x = 0.2 to 4.8 m (all else unseen),
     /// at its west end, leaving for floor 1 by a link at its east end.
     fn in_a_corridor() -> Navigator {
-        let cats = BTreeMap::new();
-        let models = Models {
-            detector: Box::new(IdDetector::new(cats.clone())),
-            scorer: Box::new(IdScorer {
-                categories: cats.clone(),
-            }),
-            captioner: Box::new(IdCaptioner { categories: cats }),
-            reasoner: Box::new(ScriptedReasoner::by_category()),
-        };
+        let models = id_models(&BTreeMap::new(), ScriptedReasoner::by_category());
         let spec = GridSpec::new(0.05, [0.0, 0.0], 100, 40).unwrap();
         let mut nav = Navigator::new(
             NavigatorConfig::default(),
