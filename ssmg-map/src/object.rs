@@ -18,8 +18,7 @@
 use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet, VecDeque};
 
 use glam::Vec3;
-use nalgebra::{Isometry3, Point2};
-use parry3d::bounding_volume::Aabb;
+use nalgebra::{Isometry3, Matrix3, Point2};
 use serde::{Deserialize, Serialize};
 
 use crate::{DepthFrame, MapError};
@@ -161,10 +160,6 @@ pub struct Aabb3 {
 }
 
 impl Aabb3 {
-    fn to_parry(self) -> Aabb {
-        Aabb::new(self.min, self.max)
-    }
-
     /// Volume in cubic metres.
     pub fn volume(&self) -> f32 {
         let e = (self.max - self.min).max(Vec3::ZERO);
@@ -173,11 +168,7 @@ impl Aabb3 {
 
     /// Intersection volume over the smaller box's volume, in [0, 1].
     pub fn overlap(&self, other: &Self) -> f32 {
-        let (a, b) = (self.to_parry(), other.to_parry());
-        let Some(i) = a.intersection(&b) else {
-            return 0.0;
-        };
-        let e = (i.maxs - i.mins).max(Vec3::ZERO);
+        let e = (self.max.min(other.max) - self.min.max(other.min)).max(Vec3::ZERO);
         let vi = e.x * e.y * e.z;
         let smaller = self.volume().min(other.volume());
         if smaller <= 0.0 {
@@ -293,8 +284,8 @@ impl ObjectInstance {
         self.voxels.len()
     }
 
-    /// The oriented box from PCA of the points (eigenvectors of their covariance, by
-    /// faer). `None` if the eigen-solver fails.
+    /// The oriented box from PCA of the points (eigenvectors of their covariance).
+    /// `None` if the covariance is not finite or the eigen-solver does not converge.
     pub fn oriented_box(&self) -> Option<OrientedBox> {
         let n = self.voxels.len().max(1) as f64;
         let c = self.centroid;
@@ -311,11 +302,16 @@ impl ObjectInstance {
                 }
             }
         }
-        let m = faer::Mat::<f64>::from_fn(3, 3, |i, j| cov[i][j]);
-        let evd = m.self_adjoint_eigen(faer::Side::Lower).ok()?;
-        let u = evd.U();
-        // Ascending eigenvalues: the largest spread is the last column.
-        let axes = [2usize, 1, 0].map(|j| {
+        if cov.iter().flatten().any(|v| !v.is_finite()) {
+            return None;
+        }
+        let m = Matrix3::from_fn(|i, j| cov[i][j]);
+        let evd = m.try_symmetric_eigen(1e-12, 1000)?;
+        let u = evd.eigenvectors;
+        // The eigenvalues come unsorted: the largest spread first.
+        let mut by_spread = [0usize, 1, 2];
+        by_spread.sort_by(|&a, &b| evd.eigenvalues[b].total_cmp(&evd.eigenvalues[a]));
+        let axes = by_spread.map(|j| {
             Vec3::new(u[(0, j)] as f32, u[(1, j)] as f32, u[(2, j)] as f32).normalize_or_zero()
         });
         let mut lo = Vec3::splat(f32::INFINITY);
@@ -1012,6 +1008,67 @@ mod tests {
         // Far stray points force the sparse path; the answer is the same cluster.
         pts.push(Vec3::new(5000.0, 5000.0, 5000.0));
         assert_eq!(largest_cluster(&pts, 0.05), dense);
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn box_overlap_is_the_shared_extent_over_the_smaller_volume(
+            a in proptest::array::uniform6(-3.0f32..3.0),
+            b in proptest::array::uniform6(-3.0f32..3.0),
+        ) {
+            let boxed = |v: [f32; 6]| Aabb3 {
+                min: Vec3::new(v[0].min(v[1]), v[2].min(v[3]), v[4].min(v[5])),
+                max: Vec3::new(v[0].max(v[1]), v[2].max(v[3]), v[4].max(v[5])),
+            };
+            let (p, q) = (boxed(a), boxed(b));
+            // Axis by axis, the overlap of two intervals.
+            let shared: f32 = (0..3)
+                .map(|k| (p.max[k].min(q.max[k]) - p.min[k].max(q.min[k])).max(0.0))
+                .product();
+            let smaller = p.volume().min(q.volume());
+            let expected = if smaller > 0.0 { (shared / smaller).min(1.0) } else { 0.0 };
+            let got = p.overlap(&q);
+            proptest::prop_assert!((got - expected).abs() < 1e-5, "{} {}", got, expected);
+            proptest::prop_assert!((got - q.overlap(&p)).abs() < 1e-6);
+            proptest::prop_assert!((0.0..=1.0).contains(&got));
+            if p.volume() > 1e-6 {
+                proptest::prop_assert!((p.overlap(&p) - 1.0).abs() < 1e-5);
+            }
+        }
+
+        #[test]
+        fn an_oriented_box_has_orthonormal_axes_by_spread_and_holds_every_point(
+            pts in proptest::collection::vec(proptest::array::uniform3(-0.6f32..0.6), 8..80),
+            stretch in proptest::array::uniform3(0.2f32..3.0),
+        ) {
+            let pts: Vec<Vec3> = pts
+                .iter()
+                .map(|p| Vec3::new(p[0] * stretch[0], p[1] * stretch[1], p[2] * stretch[2]))
+                .collect();
+            let mut m = ObjectMap::new(ObjectMapConfig::default()).unwrap();
+            let Ok(_) = m.fuse_points("box", &pts, view(0.5, "")) else {
+                return Ok(());
+            };
+            let Some(o) = m.iter().next() else { return Ok(()) };
+            let obb = o.oriented_box().unwrap();
+            for i in 0..3 {
+                proptest::prop_assert!((obb.axes[i].length() - 1.0).abs() < 1e-3, "{:?}", obb);
+                for j in i + 1..3 {
+                    proptest::prop_assert!(obb.axes[i].dot(obb.axes[j]).abs() < 1e-3, "{:?}", obb);
+                }
+            }
+            let spread = |axis: Vec3| {
+                o.points().map(|p| (p - o.centroid).dot(axis).powi(2)).sum::<f32>()
+            };
+            let (s0, s1, s2) = (spread(obb.axes[0]), spread(obb.axes[1]), spread(obb.axes[2]));
+            proptest::prop_assert!(s0 + 1e-3 >= s1 && s1 + 1e-3 >= s2, "{} {} {}", s0, s1, s2);
+            for p in o.points() {
+                let d = p - obb.center;
+                for k in 0..3 {
+                    proptest::prop_assert!(d.dot(obb.axes[k]).abs() <= obb.half_extents[k] + 1e-3);
+                }
+            }
+        }
     }
 
     #[test]
