@@ -67,7 +67,7 @@ impl DistanceMatrix {
             .collect()
     }
 
-    fn from_rows(rows: &[Vec<Option<f64>>]) -> Self {
+    pub(crate) fn from_rows(rows: &[Vec<Option<f64>>]) -> Self {
         let n = rows.len();
         let mut d = vec![None; n * n];
         for i in 0..n {

@@ -12,7 +12,7 @@ use std::collections::BinaryHeap;
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 
-use crate::PlanError;
+use crate::{DistanceMatrix, PlanError};
 
 /// A place on one floor, in that floor's own frame.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -310,6 +310,118 @@ impl FloorGraph {
         })
     }
 
+    /// Distances between every pair of `points`, anywhere in the building, for a
+    /// visit order over places on several floors: within a floor the caller's
+    /// distances, between floors the legs to and from links' ends plus the links'
+    /// costs, whichever chain is shortest (a way through another floor may beat one
+    /// on the floor itself).
+    ///
+    /// `within(floor, places)` gives the distances on `floor` between `places`: the
+    /// `points` on that floor (in their order) followed by the ends of links there
+    /// (in link order, `a` before `b`); it is called once per floor that has any,
+    /// so a caller runs one batch of searches per floor
+    /// ([`crate::geodesic_matrix`]). A matrix of another size counts as no way on
+    /// that floor. A place whose distance to itself is `None` (off its floor's map)
+    /// and a point on a floor that does not exist reach nothing.
+    ///
+    /// ```
+    /// use nalgebra::Point2;
+    /// use ssmg_plan::{FloorGraph, FloorLink, FloorPoint, euclidean_matrix};
+    /// let stairs = FloorLink {
+    ///     a: FloorPoint::new(0, Point2::new(10.0, 0.0)),
+    ///     b: FloorPoint::new(1, Point2::new(0.0, 0.0)),
+    ///     cost_m: 5.0,
+    /// };
+    /// let building = FloorGraph::new(2, vec![stairs])?;
+    /// let points = [
+    ///     FloorPoint::new(0, Point2::new(0.0, 0.0)),
+    ///     FloorPoint::new(0, Point2::new(4.0, 0.0)),
+    ///     FloorPoint::new(1, Point2::new(0.0, 3.0)),
+    /// ];
+    /// // Straight lines stand in for each floor's geodesics here.
+    /// let m = building.distance_matrix(&points, |_, places| {
+    ///     euclidean_matrix(places)
+    ///         .into_iter()
+    ///         .map(|row| row.into_iter().map(Some).collect())
+    ///         .collect()
+    /// });
+    /// assert_eq!(m.get(0, 1), Some(4.0));
+    /// assert_eq!(m.get(1, 2), Some(6.0 + 5.0 + 3.0));
+    /// # Ok::<(), ssmg_plan::PlanError>(())
+    /// ```
+    pub fn distance_matrix(
+        &self,
+        points: &[FloorPoint],
+        mut within: impl FnMut(usize, &[Point2<f64>]) -> Vec<Vec<Option<f64>>>,
+    ) -> DistanceMatrix {
+        // Nodes: the points, then link i's `a` at p + 2i and `b` at p + 2i + 1.
+        let p = points.len();
+        let mut nodes: Vec<FloorPoint> = points.to_vec();
+        for l in &self.links {
+            nodes.push(l.a);
+            nodes.push(l.b);
+        }
+        let n = nodes.len();
+        let mut edges: Vec<Vec<(usize, f64)>> = vec![Vec::new(); n];
+        for (i, _) in self.links.iter().enumerate() {
+            let (a, b) = (p + 2 * i, p + 2 * i + 1);
+            edges[a].push((b, self.links[i].cost_m));
+            edges[b].push((a, self.links[i].cost_m));
+        }
+        // Whether a node is a place of its floor's map (its own distance is known).
+        let mut on_map = vec![false; n];
+        for floor in 0..self.floors {
+            let on: Vec<usize> = (0..n).filter(|&k| nodes[k].floor == floor).collect();
+            if on.is_empty() {
+                continue;
+            }
+            let places: Vec<Point2<f64>> = on.iter().map(|&k| nodes[k].point_in_floor).collect();
+            let m = within(floor, &places);
+            if m.len() != on.len() || m.iter().any(|row| row.len() != on.len()) {
+                continue;
+            }
+            for (a, row) in on.iter().zip(&m) {
+                for (b, d) in on.iter().zip(row) {
+                    let Some(d) = d.filter(|d| d.is_finite() && *d >= 0.0) else {
+                        continue;
+                    };
+                    if a == b {
+                        on_map[*a] = true;
+                    } else {
+                        edges[*a].push((*b, d));
+                    }
+                }
+            }
+        }
+        let rows: Vec<Vec<Option<f64>>> = (0..p)
+            .map(|s| {
+                let mut dist = vec![f64::INFINITY; n];
+                if on_map[s] {
+                    dist[s] = 0.0;
+                }
+                let mut heap = BinaryHeap::from([Entry(0.0, s)]);
+                let mut done = vec![false; n];
+                while let Some(Entry(d, u)) = heap.pop() {
+                    if done[u] || !dist[u].is_finite() {
+                        continue;
+                    }
+                    done[u] = true;
+                    for &(v, w) in &edges[u] {
+                        if d + w < dist[v] {
+                            dist[v] = d + w;
+                            heap.push(Entry(d + w, v));
+                        }
+                    }
+                }
+                dist[..p]
+                    .iter()
+                    .map(|d| d.is_finite().then_some(*d))
+                    .collect()
+            })
+            .collect();
+        DistanceMatrix::from_rows(&rows)
+    }
+
     /// The lower bound on any way from `from` to `to` that straight lines give: on
     /// one floor the straight line, else the cheapest chain of straight legs and
     /// links. Every [`FloorGraph::route`] whose within-floor distances are at least the
@@ -456,6 +568,58 @@ mod tests {
     }
 
     #[test]
+    fn a_distance_matrix_goes_through_links_and_refuses_bad_floor_answers() {
+        let g = FloorGraph::new(
+            2,
+            vec![FloorLink {
+                a: fp(0, 10.0, 0.0),
+                b: fp(1, 0.0, 0.0),
+                cost_m: 5.0,
+            }],
+        )
+        .unwrap();
+        let points = [
+            fp(0, 0.0, 0.0),
+            fp(1, 0.0, 3.0),
+            fp(1, 4.0, 3.0),
+            fp(7, 0.0, 0.0),
+        ];
+        let lines = |_: usize, places: &[Point2<f64>]| -> Vec<Vec<Option<f64>>> {
+            crate::euclidean_matrix(places)
+                .into_iter()
+                .map(|row| row.into_iter().map(Some).collect())
+                .collect()
+        };
+        let m = g.distance_matrix(&points, lines);
+        assert_eq!(m.get(0, 1), Some(10.0 + 5.0 + 3.0));
+        assert_eq!(m.get(1, 0), m.get(0, 1));
+        assert_eq!(m.get(1, 2), Some(4.0));
+        assert_eq!(m.get(0, 0), Some(0.0));
+        // A floor that does not exist reaches nothing, not even itself.
+        assert!((0..4).all(|j| m.get(3, j).is_none() && m.get(j, 3).is_none()));
+        // A floor whose answer has the wrong size has no ways: floor 1 is cut off.
+        let m = g.distance_matrix(
+            &points,
+            |f, places| {
+                if f == 1 { Vec::new() } else { lines(f, places) }
+            },
+        );
+        assert_eq!(m.get(0, 0), Some(0.0));
+        assert!(m.get(0, 1).is_none() && m.get(1, 2).is_none() && m.get(1, 1).is_none());
+        // Negative and NaN legs are no ways either.
+        let m = g.distance_matrix(&points, |f, places| {
+            let mut d = lines(f, places);
+            for row in &mut d {
+                for v in row.iter_mut().filter(|v| **v != Some(0.0)) {
+                    *v = Some(if f == 0 { -1.0 } else { f64::NAN });
+                }
+            }
+            d
+        });
+        assert!(m.get(0, 1).is_none() && m.get(1, 2).is_none());
+    }
+
+    #[test]
     fn floors_from_go_by_links_taken_and_tell_a_disconnected_building() {
         let l = |a: usize, b: usize| FloorLink {
             a: fp(a, 0.0, 0.0),
@@ -522,6 +686,26 @@ mod tests {
                 })
         }
 
+        /// The centre of cell `i` of `floor`.
+        fn at_cell(spec: &GridSpec, floor: usize, i: usize) -> FloorPoint {
+            FloorPoint::new(floor, spec.cell_center(spec.cell_at(i)))
+        }
+
+        /// The drawn links that join open cells of two different floors.
+        fn links_between_open_cells(grids: &[Grid<bool>], raw: &[RawLink]) -> Vec<FloorLink> {
+            let spec = *grids[0].spec();
+            raw.iter()
+                .filter(|(fa, ia, fb, ib, _)| {
+                    fa != fb && grids[*fa].data()[*ia] && grids[*fb].data()[*ib]
+                })
+                .map(|&(fa, ia, fb, ib, c)| FloorLink {
+                    a: at_cell(&spec, fa, ia),
+                    b: at_cell(&spec, fb, ib),
+                    cost_m: c,
+                })
+                .collect()
+        }
+
         /// One Dijkstra over every cell of every floor, links as edges.
         fn brute(
             grids: &[Grid<bool>],
@@ -576,14 +760,8 @@ mod tests {
             ) {
                 let floors = grids.len();
                 let spec = *grids[0].spec();
-                let at = |f: usize, i: usize| FloorPoint::new(f, spec.cell_center(spec.cell_at(i)));
-                let links: Vec<FloorLink> = raw
-                    .iter()
-                    .filter(|(fa, ia, fb, ib, _)| {
-                        fa != fb && grids[*fa].data()[*ia] && grids[*fb].data()[*ib]
-                    })
-                    .map(|&(fa, ia, fb, ib, c)| FloorLink { a: at(fa, ia), b: at(fb, ib), cost_m: c })
-                    .collect();
+                let at = |f: usize, i: usize| at_cell(&spec, f, i);
+                let links = links_between_open_cells(&grids, &raw);
                 let g = FloorGraph::new(floors, links.clone()).unwrap();
                 let (from, to) = ((from.0 % floors, from.1), (to.0 % floors, to.1));
                 let within = |f: usize, p: Point2<f64>, q: Point2<f64>| {
@@ -599,6 +777,44 @@ mod tests {
                     prop_assert!((r - e).abs() < 1e-3, "{} {}", r, e);
                     let bound = g.straight_line_bound(a, b).unwrap();
                     prop_assert!(r >= bound - 1e-6, "{} below {}", r, bound);
+                }
+            }
+
+            #[test]
+            fn a_building_distance_matrix_equals_one_search_over_every_cell(
+                (grids, raw) in building(),
+                picks in proptest::collection::vec((0usize..3, 0usize..64), 1..6),
+            ) {
+                let floors = grids.len();
+                let spec = *grids[0].spec();
+                let at = |f: usize, i: usize| at_cell(&spec, f, i);
+                let links = links_between_open_cells(&grids, &raw);
+                let g = FloorGraph::new(floors, links.clone()).unwrap();
+                let picks: Vec<(usize, usize)> = picks.iter().map(|&(f, i)| (f % floors, i)).collect();
+                let points: Vec<FloorPoint> = picks.iter().map(|&(f, i)| at(f, i)).collect();
+                let mut asked = Vec::new();
+                let m = g.distance_matrix(&points, |f, places| {
+                    asked.push(f);
+                    let d = crate::geodesic_matrix(&grids[f], places);
+                    (0..places.len())
+                        .map(|i| (0..places.len()).map(|j| d.get(i, j)).collect())
+                        .collect()
+                });
+                // One call per floor that has a point or a link's end.
+                let mut sorted = asked.clone();
+                sorted.dedup();
+                prop_assert_eq!(sorted.len(), asked.len());
+                for (i, &a) in picks.iter().enumerate() {
+                    for (j, &b) in picks.iter().enumerate() {
+                        let expected = brute(&grids, &links, a, b);
+                        let got = m.get(i, j);
+                        prop_assert_eq!(got.is_some(), expected.is_some(), "{} {} {:?} {:?}", i, j, got, expected);
+                        if let (Some(r), Some(e)) = (got, expected) {
+                            prop_assert!((r - e).abs() < 1e-3, "{} {}", r, e);
+                            let bound = g.straight_line_bound(points[i], points[j]).unwrap();
+                            prop_assert!(r >= bound - 1e-6, "{} below {}", r, bound);
+                        }
+                    }
                 }
             }
         }
