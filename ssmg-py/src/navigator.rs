@@ -649,6 +649,7 @@ fn event_dict<'py>(py: Python<'py>, e: &NavEvent) -> PyResult<Bound<'py, PyDict>
         }
         NavEvent::Belief {
             step,
+            floor,
             node,
             value,
             reason,
@@ -656,6 +657,7 @@ fn event_dict<'py>(py: Python<'py>, e: &NavEvent) -> PyResult<Bound<'py, PyDict>
         } => {
             d.set_item("kind", "belief")?;
             d.set_item("step", step)?;
+            d.set_item("floor", floor)?;
             d.set_item("node", node.0)?;
             d.set_item("value", value)?;
             let source = source.map_or_else(|| "value_map".to_owned(), |s| s.to_string());

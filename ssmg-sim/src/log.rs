@@ -535,6 +535,7 @@ fn event_line(e: &NavEvent) -> (u8, &'static str, String) {
             ),
         ),
         NavEvent::Belief {
+            floor,
             node,
             value,
             reason,
@@ -544,7 +545,7 @@ fn event_line(e: &NavEvent) -> (u8, &'static str, String) {
             2,
             "vlm",
             format!(
-                "belief node {node}: {value:.2} ({}) {reason}",
+                "belief node {node} of floor {floor}: {value:.2} ({}) {reason}",
                 source.map_or_else(|| "value-map fallback".to_owned(), |s| s.to_string())
             ),
         ),

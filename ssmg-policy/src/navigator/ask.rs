@@ -88,13 +88,15 @@ impl Navigator {
         false
     }
 
-    /// Beliefs (0 to 10) for `nodes` with `contexts` (one each; `None` for a node
-    /// without one, which gets 0): kept beliefs first, then the reasoner in batches of
-    /// its [`ssmg_vlm::Reasoner::batch_limit`], and the value map's belief for a node
-    /// the reasoner fails on or that the budget leaves unasked.
+    /// Beliefs (0 to 10) for `nodes` of `floor`'s memory with `contexts` (one each;
+    /// `None` for a node without one, which gets 0): kept beliefs first, then the
+    /// reasoner in batches of its [`ssmg_vlm::Reasoner::batch_limit`], and for a node
+    /// the reasoner fails on or that the budget leaves unasked the value map's belief
+    /// (even odds, 5, on another floor: the value map is this floor's).
     pub(super) fn beliefs_of(
         &mut self,
         goal: &NavGoal,
+        floor: usize,
         nodes: &[NodeId],
         contexts: Vec<Option<NodeContext>>,
     ) -> BTreeMap<NodeId, f64> {
@@ -114,7 +116,7 @@ impl Navigator {
             match kept {
                 Some(b) => {
                     self.sub.asked.reused += 1;
-                    let value = self.heard(node, &b, Source::Cache);
+                    let value = self.heard(floor, node, &b, Source::Cache);
                     out.insert(node, value);
                 }
                 None => ask.push((node, ctx)),
@@ -136,9 +138,9 @@ impl Navigator {
                         if matches!(b.source, Source::Model | Source::Cache) {
                             self.kept.keep(goal_id, ctx, &b);
                         }
-                        self.heard(*node, &b, b.source)
+                        self.heard(floor, *node, &b, b.source)
                     }
-                    Err(e) => self.value_belief(*node, &e),
+                    Err(e) => self.value_belief(floor, *node, &e),
                 };
                 out.insert(*node, value);
             }
@@ -146,9 +148,10 @@ impl Navigator {
         out
     }
 
-    fn heard(&mut self, node: NodeId, b: &Belief, source: Source) -> f64 {
+    fn heard(&mut self, floor: usize, node: NodeId, b: &Belief, source: Source) -> f64 {
         self.events.push(NavEvent::Belief {
             step: self.sub.steps,
+            floor,
             node,
             value: b.value,
             reason: b.reason.clone(),
@@ -160,8 +163,10 @@ impl Navigator {
     /// The value map's belief for a node (scaled to 0 to 10) after the reasoner
     /// failed with `e`; a robot without a reasoning model, or whose budget is spent,
     /// asked nothing, and that is not a failure to report.
-    fn value_belief(&mut self, node: NodeId, e: &VlmError) -> f64 {
-        let p = self.memory.graph().node(node).map(|n| n.position_in_world);
+    fn value_belief(&mut self, floor: usize, node: NodeId, e: &VlmError) -> f64 {
+        let p = (floor == self.floors.floor)
+            .then(|| self.memory.graph().node(node).map(|n| n.position_in_world))
+            .flatten();
         let v = p
             .and_then(|p| self.sub.value.median_in_disk(p, 1.0))
             .map_or(5.0, |v| 10.0 * f64::from(v).clamp(0.0, 1.0));
@@ -177,6 +182,7 @@ impl Navigator {
         }
         self.events.push(NavEvent::Belief {
             step: self.sub.steps,
+            floor,
             node,
             value: v,
             reason: String::new(),

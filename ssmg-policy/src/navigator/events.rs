@@ -164,6 +164,21 @@ pub enum StageReason {
         /// The belief that it is on `next`.
         next_belief: f64,
     },
+    /// The visit order across floors goes on at a node of another floor.
+    PlannedOnFloor {
+        /// The floor left.
+        floor: usize,
+        /// The floor of the node.
+        next: usize,
+        /// The node, in `next`'s memory.
+        node: NodeId,
+    },
+    /// No link leads to the floor the robot was leaving for: it counts as searched,
+    /// and the search of this floor, not finished, goes on.
+    FloorOutOfReach {
+        /// The floor out of reach.
+        floor: usize,
+    },
     /// No floor is left to search, or none can be reached.
     NoFloorLeft,
 }
@@ -194,6 +209,8 @@ impl StageReason {
             Self::FloorSearched { .. } => "floor_searched",
             Self::MatchOnFloor { .. } => "match_on_floor",
             Self::FloorUnlikely { .. } => "floor_unlikely",
+            Self::PlannedOnFloor { .. } => "planned_on_floor",
+            Self::FloorOutOfReach { .. } => "floor_out_of_reach",
             Self::NoFloorLeft => "no_floor_left",
         }
     }
@@ -253,6 +270,14 @@ impl fmt::Display for StageReason {
             } => write!(
                 f,
                 "floor {floor} unlikely ({belief:.1}/10); on to floor {next} ({next_belief:.1}/10)"
+            ),
+            Self::PlannedOnFloor { floor, next, node } => write!(
+                f,
+                "the visit order goes on from floor {floor} at node {node} of floor {next}"
+            ),
+            Self::FloorOutOfReach { floor } => write!(
+                f,
+                "no link leads to floor {floor}; the search of this floor goes on"
             ),
             Self::NoFloorLeft => f.write_str("no floor left to search that a link reaches"),
         }
@@ -469,6 +494,9 @@ pub enum NavEvent {
     Belief {
         /// Step of the subtask.
         step: u32,
+        /// The floor whose memory holds the node (0 in a building of one floor).
+        #[serde(default)]
+        floor: usize,
         /// The node.
         node: NodeId,
         /// Belief, 0 to 10.
@@ -505,6 +533,26 @@ mod tests {
         assert_eq!(r.to_string(), "within 0.90 m of object 4 with it in view");
         let json = serde_json::to_value(&r).unwrap_or_default();
         assert!(json.get(r.tag()).is_some(), "{json}");
+        for r in [
+            StageReason::PlannedOnFloor {
+                floor: 0,
+                next: 2,
+                node: NodeId(7),
+            },
+            StageReason::FloorOutOfReach { floor: 1 },
+        ] {
+            let json = serde_json::to_value(&r).unwrap_or_default();
+            assert!(json.get(r.tag()).is_some(), "{json}");
+        }
+        assert_eq!(
+            StageReason::PlannedOnFloor {
+                floor: 0,
+                next: 2,
+                node: NodeId(7)
+            }
+            .to_string(),
+            "the visit order goes on from floor 0 at node 7 of floor 2"
+        );
         for unit in [
             StageReason::RevisitedAll,
             StageReason::BudgetExhausted,

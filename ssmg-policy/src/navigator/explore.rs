@@ -5,7 +5,7 @@
 
 use nalgebra::Point2;
 use ssmg_map::{CellState, frontiers};
-use ssmg_plan::{Problem, coarsen, geodesic_matrix, nearest_navigable};
+use ssmg_plan::{DistanceMatrix, Problem, coarsen, geodesic_matrix, nearest_navigable};
 
 use super::motion::{Go, SAME_POINT_M};
 use super::{
@@ -15,7 +15,7 @@ use crate::PolicyError;
 use crate::driver::Command;
 
 /// Planning distances use cells this many times larger than the map's.
-const PLAN_COARSENING: usize = 4;
+pub(super) const PLAN_COARSENING: usize = 4;
 
 impl Navigator {
     pub(super) fn explore(&mut self) -> Result<Decision, PolicyError> {
@@ -181,9 +181,22 @@ impl Navigator {
         // Dijkstra per candidate on the fine grid costs more than the rest of a step.
         let coarse = coarsen(&self.nav, PLAN_COARSENING);
         let m = geodesic_matrix(&coarse, &all);
+        let order = self.order_over(&m, beliefs, tau)?;
+        self.sub.order = order.iter().map(|&k| points[k]).collect();
+        Ok(order)
+    }
+
+    /// The planner's order from node 0 of `m` over the nodes it reaches, as indices
+    /// into the nodes after it (`beliefs[0]` is the start's); best belief first if
+    /// the planner cannot use the beliefs.
+    pub(super) fn order_over(
+        &mut self,
+        m: &DistanceMatrix,
+        beliefs: &[f64],
+        tau: f64,
+    ) -> Result<Vec<usize>, PolicyError> {
         let reach = m.reachable_from(0);
         if reach.len() <= 1 {
-            self.sub.order.clear();
             return Ok(Vec::new());
         }
         let mut dense = m.dense(&reach)?;
@@ -200,7 +213,7 @@ impl Navigator {
         let b: Vec<f64> = reach.iter().map(|&i| beliefs[i]).collect();
         let solved = Problem::from_beliefs(0, &dense, &b, tau)
             .and_then(|problem| self.solver.solve(&problem, &self.config.plan_budget));
-        let order: Vec<usize> = match solved {
+        Ok(match solved {
             Ok(solution) => solution
                 .order
                 .iter()
@@ -220,8 +233,6 @@ impl Navigator {
                 idx.sort_by(|&a, &c| beliefs[c + 1].total_cmp(&beliefs[a + 1]));
                 idx
             }
-        };
-        self.sub.order = order.iter().map(|&k| points[k]).collect();
-        Ok(order)
+        })
     }
 }

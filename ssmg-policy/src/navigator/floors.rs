@@ -7,11 +7,13 @@
 use std::collections::BTreeMap;
 
 use nalgebra::Point2;
-use ssmg_graph::{FloorMemories, Memory};
-use ssmg_plan::{FloorGraph, FloorPoint, distance_field_m};
+use ssmg_graph::{FloorMemories, Memory, NodeRole};
+use ssmg_plan::{FloorGraph, FloorPoint, coarsen, distance_field_m, geodesic_matrix};
+use ssmg_skeleton::NodeId;
 
 use ssmg_vlm::{FloorContext, ObjectEntry, Source, VlmError};
 
+use super::explore::PLAN_COARSENING;
 use super::motion::Go;
 use super::{
     Decision, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Subtask,
@@ -66,6 +68,19 @@ impl Leaving {
             released: false,
         }
     }
+}
+
+/// A node of another floor's memory that a visit order across floors weighs.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(super) struct Elsewhere {
+    /// Its floor.
+    pub(super) floor: usize,
+    /// The node, in that floor's memory.
+    pub(super) node: NodeId,
+    /// Where it is, in that floor's frame.
+    pub(super) at: Point2<f64>,
+    /// The belief (0 to 10) that the target is there.
+    pub(super) belief: f64,
 }
 
 // A link the base refuses this many times in a row is given up for the subtask.
@@ -174,6 +189,7 @@ impl Navigator {
         self.sub.floors_done = old.floors_done;
         self.sub.links_given_up = old.links_given_up;
         self.sub.floor_beliefs = old.floor_beliefs;
+        self.sub.visited = old.visited;
         // A floor just reached is not judged before the robot has looked around it.
         self.sub.floor_asked_at = self.sub.steps;
         // On the way to a floor beyond this one, keep going: the next link is planned
@@ -357,37 +373,52 @@ impl Navigator {
         Some(Leaving::toward(floor, link))
     }
 
-    /// The length of the shortest way from the robot to any end of a link on `floor`,
-    /// and the first link it takes. On the robot's floor legs are geodesics on the
-    /// planning mask; on others, geodesics on their memory's navigable mask where it
-    /// knows both places, straight lines where it does not (a floor not yet seen is
-    /// taken to be open).
-    fn route_to_floor(&self, floor: usize) -> Option<(f64, usize)> {
-        let here_floor = self.floors.floor;
-        if floor == here_floor {
+    /// The way to a place on another floor: the first link of the shortest route to
+    /// it (which need not be the link nearest its floor's other places).
+    pub(super) fn leave_toward(&self, to: FloorPoint) -> Option<Leaving> {
+        if to.floor == self.floors.floor {
             return None;
         }
+        let (_, link) = self.route_via(&[to])?;
+        Some(Leaving::toward(to.floor, link))
+    }
+
+    /// Starts a floor change: the way is set, the target dropped.
+    pub(super) fn leave_floor(&mut self, leaving: Leaving, reason: StageReason) -> Decision {
+        self.sub.leaving = Some(leaving);
+        self.sub.target = None;
+        self.transition(Stage::ChangingFloor, reason);
+        Decision::Reconsider
+    }
+
+    /// The length of the shortest way from the robot to any end of a link on `floor`,
+    /// and the first link it takes.
+    fn route_to_floor(&self, floor: usize) -> Option<(f64, usize)> {
+        if floor == self.floors.floor {
+            return None;
+        }
+        let ends: Vec<FloorPoint> = self
+            .floors
+            .links
+            .iter()
+            .filter_map(|l| l.link.end_on(floor))
+            .collect();
+        self.route_via(&ends)
+    }
+
+    /// The length of the shortest way from the robot to the nearest of `places` (on
+    /// other floors), and the first link it takes. On the robot's floor legs are
+    /// geodesics on the planning mask; on others, geodesics on their memory's
+    /// navigable mask where it knows both places, straight lines where it does not (a
+    /// floor not yet seen is taken to be open).
+    fn route_via(&self, places: &[FloorPoint]) -> Option<(f64, usize)> {
+        let here_floor = self.floors.floor;
         let spec = *self.nav.spec();
         let from = self
             .start_cell()
             .or_else(|| spec.cell_of(self.pose.position()))?;
         let field = distance_field_m(&self.nav, from);
-        let given_up = &self.sub.links_given_up;
-        let graph = FloorGraph::new(
-            self.floors.graph.floors(),
-            self.floors
-                .links
-                .iter()
-                .enumerate()
-                .filter(|(i, _)| !given_up.contains(i))
-                .map(|(_, l)| l.link)
-                .collect(),
-        )
-        .ok()?;
-        // Link indices in the filtered graph back to the navigator's.
-        let index: Vec<usize> = (0..self.floors.links.len())
-            .filter(|i| !given_up.contains(i))
-            .collect();
+        let (graph, index) = self.usable_floor_graph()?;
         let start = FloorPoint::new(here_floor, self.pose.position());
         let mut fields: Vec<(usize, usize, Vec<f32>)> = Vec::new();
         // A leg is measured on the map where the map knows a way; where it does not (a
@@ -417,20 +448,149 @@ impl Navigator {
             };
             Some(measured.map_or(straight, |d| d.max(straight)))
         };
-        graph
-            .floors_from(here_floor)
-            .contains(&floor)
-            .then_some(())?;
-        self.floors
-            .links
+        let reached = graph.floors_from(here_floor);
+        places
             .iter()
-            .filter_map(|l| l.link.end_on(floor))
-            .filter_map(|end| {
+            .filter(|p| p.floor != here_floor && reached.contains(&p.floor))
+            .filter_map(|&end| {
                 let r = graph.route(start, end, &mut within)?;
                 let (first, _) = *r.links.first()?;
                 Some((r.distance_m, index[first]))
             })
             .min_by(|a, b| a.0.total_cmp(&b.0))
+    }
+
+    /// The floor graph without the links given up in this subtask, and the index of
+    /// each of its links among the navigator's.
+    fn usable_floor_graph(&self) -> Option<(FloorGraph, Vec<usize>)> {
+        let given_up = &self.sub.links_given_up;
+        let index: Vec<usize> = (0..self.floors.links.len())
+            .filter(|i| !given_up.contains(i))
+            .collect();
+        let graph = FloorGraph::new(
+            self.floors.graph.floors(),
+            index.iter().map(|&i| self.floors.links[i].link).collect(),
+        )
+        .ok()?;
+        Some((graph, index))
+    }
+
+    /// With [`FloorOrder::FloorGraph`], the nodes of the other floors' memories that
+    /// a visit order across floors weighs, with their beliefs: the junctions not
+    /// visited in this subtask (the endpoints, where no junction is left) of every
+    /// floor not searched out in it. Beliefs are asked as for this floor's junctions,
+    /// without endpoint evidence, and kept beliefs answer for a memory that has not
+    /// changed since.
+    pub(super) fn other_floor_candidates(&mut self, goal: &NavGoal) -> Vec<Elsewhere> {
+        if self.config.floor_order != FloorOrder::FloorGraph || self.floors.links.is_empty() {
+            return Vec::new();
+        }
+        let floors: Vec<usize> = self
+            .floors
+            .others
+            .keys()
+            .copied()
+            .filter(|f| !self.sub.floors_done.contains(f))
+            .collect();
+        let none = BTreeMap::new();
+        let mut out = Vec::new();
+        for f in floors {
+            let Some(memory) = self.floors.others.get_mut(&f) else {
+                continue;
+            };
+            memory.refresh();
+            let Some(memory) = self.floors.others.get(&f) else {
+                continue;
+            };
+            let graph = memory.graph();
+            let of_role = |role| {
+                graph
+                    .nodes_of_role(role)
+                    .filter(|n| !self.was_visited(f, n.position_in_world))
+                    .map(|n| (n.id, n.position_in_world))
+                    .collect::<Vec<_>>()
+            };
+            let mut nodes = of_role(NodeRole::Junction);
+            if nodes.is_empty() {
+                nodes = of_role(NodeRole::Endpoint);
+            }
+            let contexts = nodes
+                .iter()
+                .map(|&(id, _)| self.node_context_in(memory, id, &none))
+                .collect();
+            let ids: Vec<NodeId> = nodes.iter().map(|n| n.0).collect();
+            let beliefs = self.beliefs_of(goal, f, &ids, contexts);
+            out.extend(nodes.into_iter().map(|(node, at)| Elsewhere {
+                floor: f,
+                node,
+                at,
+                belief: beliefs.get(&node).copied().unwrap_or(0.0),
+            }));
+        }
+        out
+    }
+
+    /// The planner's order over this floor's `points` and the nodes `elsewhere`, from
+    /// the robot, as indices into `points` followed by `elsewhere`; `beliefs` has the
+    /// start's (0) first, then one per point, then one per node elsewhere. Distances
+    /// between floors go through links (legs to and from their ends plus their
+    /// costs); on each floor they are geodesics on a coarse copy of its mask (the
+    /// planning mask here, the free mask of another floor's memory), straight lines
+    /// to a link's end that floor's memory has not seen.
+    pub(super) fn plan_across_floors(
+        &mut self,
+        points: &[Point2<f64>],
+        elsewhere: &[Elsewhere],
+        beliefs: &[f64],
+        tau: f64,
+    ) -> Result<Vec<usize>, PolicyError> {
+        let here = self.floors.floor;
+        let spec = *self.nav.spec();
+        let Some((graph, _)) = self.usable_floor_graph() else {
+            return self.plan_order(self.pose.position(), points, &beliefs[..=points.len()], tau);
+        };
+        let start = self
+            .start_cell()
+            .map_or(self.pose.position(), |c| spec.cell_center(c));
+        let all: Vec<FloorPoint> = std::iter::once(start)
+            .chain(points.iter().copied())
+            .map(|p| FloorPoint::new(here, p))
+            .chain(elsewhere.iter().map(|e| FloorPoint::new(e.floor, e.at)))
+            .collect();
+        let m = graph.distance_matrix(&all, |f, places| {
+            let memory = if f == here {
+                Some(&self.memory)
+            } else {
+                self.floors.others.get(&f)
+            };
+            let Some(memory) = memory else {
+                return Vec::new();
+            };
+            let mask = if f == here {
+                &self.nav
+            } else {
+                memory.free_mask()
+            };
+            let d = geodesic_matrix(&coarsen(mask, PLAN_COARSENING), places);
+            let seen: Vec<bool> = places.iter().map(|p| knows(memory, *p)).collect();
+            (0..places.len())
+                .map(|i| {
+                    (0..places.len())
+                        .map(|j| {
+                            d.get(i, j).or_else(|| {
+                                (!seen[i] || !seen[j]).then(|| (places[i] - places[j]).norm())
+                            })
+                        })
+                        .collect()
+                })
+                .collect()
+        });
+        let order = self.order_over(&m, beliefs, tau)?;
+        self.sub.order = order
+            .iter()
+            .filter_map(|&k| points.get(k).copied())
+            .collect();
+        Ok(order)
     }
 
     /// The changing-floors stage: to the link's end on this floor, then take it.
@@ -551,11 +711,19 @@ impl Navigator {
         }
     }
 
-    /// No link left toward `floor`: it counts as searched, and another floor is
-    /// chosen, if any is left.
+    /// No link left toward `floor`: it counts as searched. The search of this floor
+    /// goes on if it was left before it was searched out (for a likelier floor, a
+    /// match there, or the visit order); else another floor is chosen, if any is
+    /// left.
     fn no_way_to(&mut self, floor: usize) -> Decision {
         if !self.sub.floors_done.contains(&floor) {
             self.sub.floors_done.push(floor);
+        }
+        if !self.sub.floors_done.contains(&self.floors.floor) {
+            self.sub.leaving = None;
+            // The visit order is made again without the floor out of reach.
+            self.sub.queue = None;
+            return Decision::Switch(self.sub.resume, StageReason::FloorOutOfReach { floor });
         }
         self.sub.leaving = self.next_floor();
         if self.sub.leaving.is_some() {
@@ -616,7 +784,7 @@ fn geodesic_on(
 
 #[cfg(test)]
 mod tests {
-    use std::collections::BTreeMap;
+    use std::collections::{BTreeMap, VecDeque};
 
     use nalgebra::Point2;
     use ssmg_map::{CellState, GridSpec};
@@ -688,8 +856,8 @@ mod tests {
         assert!(nav.sub.links_given_up.is_empty());
     }
 
-    #[test]
-    fn a_link_behind_a_wall_is_given_up_with_no_keep_out_to_release() {
+    /// The corridor with a wall across it between the robot and the link.
+    fn walled() -> Navigator {
         let mut nav = in_a_corridor();
         let spec = *nav.memory.occupancy().spec();
         for c in spec.cells_in_disc(Point2::new(2.5, 1.0), 0.3) {
@@ -700,6 +868,25 @@ mod tests {
         }
         nav.nav.clone_from(nav.memory.occupancy_mut().navigable());
         nav.reach = nav.find_reach();
+        nav
+    }
+
+    #[test]
+    fn a_link_behind_a_wall_is_given_up_with_no_keep_out_to_release() {
+        // This floor was left before it was searched out: its search goes on.
+        let mut nav = walled();
+        let decision = nav.change_floor();
+        assert!(
+            matches!(
+                decision,
+                Decision::Switch(Stage::Exploring, StageReason::FloorOutOfReach { floor: 1 })
+            ),
+            "{decision:?}"
+        );
+        assert!(nav.sub.leaving.is_none());
+        // Searched out, with no other floor: the subtask ends.
+        let mut nav = walled();
+        nav.sub.floors_done.push(0);
         let decision = nav.change_floor();
         assert!(
             matches!(
@@ -709,5 +896,138 @@ mod tests {
             "{decision:?}"
         );
         assert_eq!(nav.sub.links_given_up, vec![0]);
+        assert!(nav.sub.floors_done.contains(&1));
+    }
+
+    /// Free cells of `memory` where `free(p)` holds.
+    fn open_where(memory: &mut Memory, free: impl Fn(Point2<f64>) -> bool) {
+        let spec = *memory.occupancy().spec();
+        for i in 0..spec.len() {
+            let c = spec.cell_at(i);
+            if free(spec.cell_center(c)) {
+                memory
+                    .occupancy_mut()
+                    .set_state(c, CellState::Free)
+                    .unwrap();
+            }
+        }
+    }
+
+    /// The corridor navigator with floor 1's memory: a corridor from x = 0.2 to 4.8 m
+    /// whose west end the link reaches, closed by a wall at x = 3.5 to 3.9 m beyond
+    /// which a room is seen but cut off.
+    fn with_floor_above() -> Navigator {
+        let mut nav = in_a_corridor();
+        nav.stage = Stage::Revisiting;
+        nav.sub.leaving = None;
+        let mut above = Memory::new(*nav.memory.occupancy().spec(), nav.config.memory).unwrap();
+        open_where(&mut above, |p| {
+            (0.2..4.8).contains(&p.x) && (0.7..1.3).contains(&p.y) && !(3.5..3.9).contains(&p.x)
+        });
+        above.refresh();
+        nav.floors.others.insert(1, above);
+        nav
+    }
+
+    #[test]
+    fn the_visit_order_crosses_floors_for_a_likelier_node_and_not_for_an_even_one() {
+        let mut nav = with_floor_above();
+        // The robot between a node behind it (2.5 m west) and the link (1.4 m east).
+        nav.pose = Pose2::new(3.0, 1.0, 0.0);
+        nav.reach = nav.find_reach();
+        let here = [Point2::new(0.5, 1.0)];
+        let above = |x: f64| Elsewhere {
+            floor: 1,
+            node: NodeId(3),
+            at: Point2::new(x, 1.0),
+            belief: 0.0,
+        };
+        let tau = nav.config.belief_tau;
+        let order = nav
+            .plan_across_floors(&here, &[above(2.5)], &[0.0, 1.0, 9.0], tau)
+            .unwrap();
+        assert_eq!(order, vec![1, 0], "the likely node upstairs first");
+        assert!(
+            nav.sub.order.iter().all(|p| p.x < 4.9),
+            "this floor's points only"
+        );
+        let order = nav
+            .plan_across_floors(&here, &[above(2.5)], &[0.0, 5.0, 5.0], tau)
+            .unwrap();
+        assert_eq!(order, vec![0, 1], "at even odds the near node first");
+        // A node beyond floor 1's wall is not reached by any way: left out.
+        let order = nav
+            .plan_across_floors(&here, &[above(4.4)], &[0.0, 1.0, 9.0], tau)
+            .unwrap();
+        assert_eq!(order, vec![0]);
+    }
+
+    #[test]
+    fn a_planned_visit_on_another_floor_leaves_by_the_link_toward_it() {
+        let mut nav = with_floor_above();
+        nav.sub.goal = Some(NavGoal::object("lamp"));
+        nav.sub.queue = Some(VecDeque::from([super::super::revisit::Visit::OnFloor {
+            floor: 1,
+            node: NodeId(3),
+            at: Point2::new(2.5, 1.0),
+        }]));
+        let goal = NavGoal::object("lamp");
+        let decision = nav.revisit(&goal).unwrap();
+        assert!(matches!(decision, Decision::Reconsider), "{decision:?}");
+        assert_eq!(nav.stage, Stage::ChangingFloor);
+        assert_eq!(nav.sub.leaving, Some(Leaving::toward(1, 0)));
+        let events = nav.take_events();
+        assert!(
+            events.iter().any(|e| matches!(
+                e,
+                crate::NavEvent::Stage {
+                    reason: StageReason::PlannedOnFloor {
+                        floor: 0,
+                        next: 1,
+                        node: NodeId(3)
+                    },
+                    ..
+                }
+            )),
+            "{events:?}"
+        );
+    }
+
+    #[test]
+    fn other_floors_offer_their_junctions_less_those_visited_and_searched_out() {
+        let mut nav = in_a_corridor();
+        nav.sub.leaving = None;
+        let mut above = Memory::new(*nav.memory.occupancy().spec(), nav.config.memory).unwrap();
+        // A cross: one junction where its arms meet.
+        open_where(&mut above, |p| {
+            ((0.5..4.5).contains(&p.x) && (0.75..1.25).contains(&p.y))
+                || ((2.25..2.75).contains(&p.x) && (0.1..1.9).contains(&p.y))
+        });
+        nav.floors.others.insert(1, above);
+        let goal = NavGoal::object("lamp");
+        let offered = nav.other_floor_candidates(&goal);
+        assert!(!offered.is_empty());
+        assert!(offered.iter().all(|c| c.floor == 1));
+        let graph = nav.floors.others[&1].graph();
+        let junctions = graph.nodes_of_role(NodeRole::Junction).count();
+        let endpoints = graph.nodes_of_role(NodeRole::Endpoint).count();
+        // Junctions, or the endpoints of a floor that has none.
+        let expected = if junctions > 0 { junctions } else { endpoints };
+        assert_eq!(offered.len(), expected, "{offered:?}");
+        // By category: nothing of the goal's there.
+        assert!(offered.iter().all(|c| (c.belief - 2.0).abs() < 1e-9));
+        // A node visited is not offered again (nor is anything within a metre of it).
+        nav.sub.visited.push(FloorPoint::new(1, offered[0].at));
+        let left = nav.other_floor_candidates(&goal);
+        assert!(!left.is_empty(), "the cross's other nodes remain");
+        assert!(
+            left.iter().all(|c| (c.at - offered[0].at).norm() >= 1.0),
+            "{left:?}"
+        );
+        nav.sub.floors_done.push(1);
+        assert!(nav.other_floor_candidates(&goal).is_empty());
+        nav.sub.floors_done.clear();
+        nav.config.floor_order = FloorOrder::ByIndex;
+        assert!(nav.other_floor_candidates(&goal).is_empty());
     }
 }

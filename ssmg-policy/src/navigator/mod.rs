@@ -16,7 +16,7 @@ use ssmg_graph::Memory;
 use ssmg_map::{
     Captioner, CellState, Detector, Grid, GridSpec, ObjectId, RelevanceScorer, ValueMap,
 };
-use ssmg_plan::VisitOrderSolver;
+use ssmg_plan::{FloorPoint, VisitOrderSolver};
 use ssmg_vlm::{Goal, Reasoner};
 
 use crate::PolicyError;
@@ -186,6 +186,9 @@ struct Subtask {
     floor_beliefs: Option<Vec<f64>>,
     /// The subtask's step count when the floor question was last due.
     floor_asked_at: u32,
+    /// Nodes the revisiting stage reached or gave up, by floor (kept across floor
+    /// changes: a visit order made again on coming back leaves them out).
+    visited: Vec<FloorPoint>,
 }
 
 impl Subtask {
@@ -216,6 +219,7 @@ impl Subtask {
             leaving: None,
             floor_beliefs: None,
             floor_asked_at: 0,
+            visited: Vec::new(),
         }
     }
 }
@@ -541,17 +545,13 @@ impl Navigator {
         if matches!(self.stage, Stage::Exploring | Stage::Revisiting)
             && let Some((leaving, here, there)) = self.floor_question(goal)
         {
-            self.sub.leaving = Some(leaving);
-            self.sub.target = None;
-            self.transition(
-                Stage::ChangingFloor,
-                StageReason::FloorUnlikely {
-                    floor: self.floors.floor,
-                    next: leaving.to,
-                    belief: here,
-                    next_belief: there,
-                },
-            );
+            let reason = StageReason::FloorUnlikely {
+                floor: self.floors.floor,
+                next: leaving.to,
+                belief: here,
+                next_belief: there,
+            };
+            self.leave_floor(leaving, reason);
         }
         for _ in 0..MAX_TRANSITIONS_PER_STEP {
             if self.sub.pending_turns > 0
@@ -595,16 +595,11 @@ impl Navigator {
                 let Some(leaving) = self.next_floor() else {
                     return self.apply_switch(Stage::Done, reason);
                 };
-                self.sub.leaving = Some(leaving);
-                self.sub.target = None;
-                self.transition(
-                    Stage::ChangingFloor,
-                    StageReason::FloorSearched {
-                        floor: self.floors.floor,
-                        next: leaving.to,
-                    },
-                );
-                Decision::Reconsider
+                let reason = StageReason::FloorSearched {
+                    floor: self.floors.floor,
+                    next: leaving.to,
+                };
+                self.leave_floor(leaving, reason)
             }
             Decision::Switch(to, reason) => self.apply_switch(to, reason),
             other => other,

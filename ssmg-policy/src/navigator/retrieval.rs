@@ -32,11 +32,7 @@ impl Navigator {
         if self.config.variant.keeps_memory()
             && let Some(leaving) = self.floor_with_match(&goal.category)
         {
-            self.sub.leaving = Some(leaving);
-            return Decision::Switch(
-                Stage::ChangingFloor,
-                StageReason::MatchOnFloor { floor: leaving.to },
-            );
+            return self.leave_floor(leaving, StageReason::MatchOnFloor { floor: leaving.to });
         }
         if !self.frontier_points().is_empty() {
             // A first look around where most of the robot's surroundings are unknown

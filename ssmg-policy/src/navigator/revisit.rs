@@ -1,12 +1,13 @@
 //! Revisiting: once exploration is done and memory holds no match, ask the reasoner
 //! for endpoint beliefs, then junction beliefs with their endpoints' evidence; visit
 //! junctions in planned order (greedy: best first), each followed by a spin and its
-//! endpoints.
+//! endpoints. In a building, the long-horizon order also weighs the junctions of the
+//! other floors' memories; when it goes on at one of them, the robot changes floors.
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
 use nalgebra::Point2;
-use ssmg_graph::NodeRole;
+use ssmg_graph::{Memory, NodeRole};
 use ssmg_map::ObjectInstance;
 use ssmg_skeleton::NodeId;
 use ssmg_vlm::{EndpointEvidence, NodeContext, NodeKind, ObjectEntry};
@@ -14,6 +15,7 @@ use ssmg_vlm::{EndpointEvidence, NodeContext, NodeKind, ObjectEntry};
 use super::motion::Go;
 use super::{Decision, NavGoal, Navigator, Stage, StageReason, Target};
 use crate::PolicyError;
+use ssmg_plan::FloorPoint;
 
 /// One item of the revisiting plan.
 #[derive(Debug, Clone, Copy)]
@@ -22,7 +24,20 @@ pub(super) enum Visit {
     Node(NodeId),
     /// Spin in place where the robot is.
     Spin,
+    /// Go on at a node of another floor's memory (the visit order is made again
+    /// there).
+    OnFloor {
+        /// The floor.
+        floor: usize,
+        /// The node in its memory.
+        node: NodeId,
+        /// Where the node is, in that floor's frame.
+        at: Point2<f64>,
+    },
 }
+
+// Nodes within this distance of a place visited in the subtask are not planned again.
+const VISITED_M: f64 = 1.0;
 
 impl Navigator {
     pub(super) fn revisit(&mut self, goal: &NavGoal) -> Result<Decision, PolicyError> {
@@ -49,14 +64,30 @@ impl Navigator {
                         continue;
                     };
                     self.sub.target = Some(Target::Node(n));
+                    let visited = FloorPoint::new(self.floors.floor, p);
                     match self.go_to(p) {
                         Go::Command(c) => return Ok(Decision::Act(c)),
-                        Go::Reached => self.pop_visit(),
+                        Go::Reached => {
+                            self.pop_visit();
+                            self.sub.visited.push(visited);
+                        }
                         Go::Failed(kind, why) => {
                             self.pop_visit();
                             self.pop_spin();
+                            self.sub.visited.push(visited);
                             self.recovery(kind, Some(Target::Node(n)), why);
                         }
+                    }
+                }
+                Visit::OnFloor { floor, node, at } => {
+                    self.pop_visit();
+                    if let Some(leaving) = self.leave_toward(FloorPoint::new(floor, at)) {
+                        let reason = StageReason::PlannedOnFloor {
+                            floor: self.floors.floor,
+                            next: floor,
+                            node,
+                        };
+                        return Ok(self.leave_floor(leaving, reason));
                     }
                 }
             }
@@ -78,17 +109,29 @@ impl Navigator {
         }
     }
 
+    /// Whether a node at `p` on `floor` is at a place visited in this subtask.
+    pub(super) fn was_visited(&self, floor: usize, p: Point2<f64>) -> bool {
+        self.sub
+            .visited
+            .iter()
+            .any(|v| v.floor == floor && (v.point_in_floor - p).norm() < VISITED_M)
+    }
+
     /// Beliefs for endpoints, then junctions with their endpoints' evidence; the visit
     /// queue: junctions in planned order, each followed by a spin and its endpoints.
+    /// Nodes visited in this subtask (before a floor change) are left out.
     fn plan_revisit(&mut self, goal: &NavGoal) -> Result<VecDeque<Visit>, PolicyError> {
         self.memory.refresh();
+        let here = self.floors.floor;
         let graph = self.memory.graph();
         let endpoints: Vec<NodeId> = graph
             .nodes_of_role(NodeRole::Endpoint)
+            .filter(|n| !self.was_visited(here, n.position_in_world))
             .map(|n| n.id)
             .collect();
         let junctions: Vec<NodeId> = graph
             .nodes_of_role(NodeRole::Junction)
+            .filter(|n| !self.was_visited(here, n.position_in_world))
             .map(|n| n.id)
             .collect();
         // Endpoints first: a junction's prompt carries its endpoints' beliefs.
@@ -97,12 +140,12 @@ impl Navigator {
             .iter()
             .map(|&e| self.node_context(e, &none))
             .collect();
-        let mut beliefs = self.beliefs_of(goal, &endpoints, contexts);
+        let mut beliefs = self.beliefs_of(goal, here, &endpoints, contexts);
         let contexts = junctions
             .iter()
             .map(|&j| self.node_context(j, &beliefs))
             .collect();
-        let junction_beliefs = self.beliefs_of(goal, &junctions, contexts);
+        let junction_beliefs = self.beliefs_of(goal, here, &junctions, contexts);
         beliefs.extend(junction_beliefs);
         let candidates = if junctions.is_empty() {
             endpoints.clone()
@@ -113,11 +156,21 @@ impl Navigator {
             .iter()
             .filter_map(|n| self.memory.graph().node(*n).map(|n| n.position_in_world))
             .collect();
+        let elsewhere = if self.config.variant.long_horizon() {
+            self.other_floor_candidates(goal)
+        } else {
+            Vec::new()
+        };
         let order: Vec<usize> = if self.config.variant.long_horizon() {
             let b: Vec<f64> = std::iter::once(0.0)
                 .chain(candidates.iter().map(|n| beliefs[n]))
+                .chain(elsewhere.iter().map(|c| c.belief))
                 .collect();
-            self.plan_order(self.pose.position(), &points, &b, self.config.belief_tau)?
+            if elsewhere.is_empty() {
+                self.plan_order(self.pose.position(), &points, &b, self.config.belief_tau)?
+            } else {
+                self.plan_across_floors(&points, &elsewhere, &b, self.config.belief_tau)?
+            }
         } else {
             let mut idx: Vec<usize> = (0..candidates.len()).collect();
             idx.sort_by(|&a, &b| beliefs[&candidates[b]].total_cmp(&beliefs[&candidates[a]]));
@@ -125,16 +178,23 @@ impl Navigator {
             idx
         };
         let mut visits: Vec<NodeId> = Vec::new();
+        // Where the order leaves this floor: the rest is planned again over there.
+        let mut away = None;
         for k in order {
-            let n = candidates[k];
+            let Some(&n) = candidates.get(k) else {
+                away = elsewhere.get(k - candidates.len()).copied();
+                break;
+            };
             visits.push(n);
             let mut linked = self.memory.graph().linked_endpoints(n);
             linked.sort_by(|a, b| beliefs[b].total_cmp(&beliefs[a]));
             visits.extend(linked);
         }
-        let mut rest: Vec<NodeId> = endpoints;
-        rest.sort_by(|a, b| beliefs[b].total_cmp(&beliefs[a]));
-        visits.extend(rest);
+        if away.is_none() {
+            let mut rest: Vec<NodeId> = endpoints;
+            rest.sort_by(|a, b| beliefs[b].total_cmp(&beliefs[a]));
+            visits.extend(rest);
+        }
         let mut queue = VecDeque::new();
         let mut seen = BTreeSet::new();
         for n in visits {
@@ -143,11 +203,28 @@ impl Navigator {
                 queue.push_back(Visit::Spin);
             }
         }
+        if let Some(c) = away {
+            queue.push_back(Visit::OnFloor {
+                floor: c.floor,
+                node: c.node,
+                at: c.at,
+            });
+        }
         Ok(queue)
     }
 
     fn node_context(&self, id: NodeId, known: &BTreeMap<NodeId, f64>) -> Option<NodeContext> {
-        let sub = self.memory.subgraph(id).ok()?;
+        self.node_context_in(&self.memory, id, known)
+    }
+
+    /// The prompt's view of node `id` of `memory` (this floor's or another's).
+    pub(super) fn node_context_in(
+        &self,
+        memory: &Memory,
+        id: NodeId,
+        known: &BTreeMap<NodeId, f64>,
+    ) -> Option<NodeContext> {
+        let sub = memory.subgraph(id).ok()?;
         let kind = match sub.node.role() {
             NodeRole::Endpoint => NodeKind::Endpoint,
             NodeRole::Junction => NodeKind::Junction,
@@ -155,7 +232,7 @@ impl Navigator {
         let picture = |n: NodeId| {
             self.config
                 .node_pictures
-                .then(|| self.memory.node_png(n, &self.config.picture).ok())
+                .then(|| memory.node_png(n, &self.config.picture).ok())
                 .flatten()
         };
         Some(NodeContext {
