@@ -8,7 +8,9 @@ navigator's last stage-change reason: `gave_up`, `revisited_all`, ...), shown wi
 example of the reason's text. Records written before tags existed (the published runs up
 to 2d576c5) are counted by their text with the numbers replaced by N.
 Where the records have `target_in_memory`, each reason also says in how many of its
-failures the navigator's object map held the target when the subtask ended.
+failures the navigator's object map held the target when the subtask ended; where they
+have `at_look_alike` (records from b2210ff on), in how many the robot stopped at an
+instance the goal's description fits as well as the target (a look-alike).
 """
 import collections
 import pathlib
@@ -20,6 +22,7 @@ from records import episodes
 for d in sys.argv[1:]:
     counts = collections.Counter()
     seen = collections.Counter()
+    alike = collections.Counter()
     example = {}
     failed = total = 0
     for e in episodes(pathlib.Path(d)):
@@ -33,6 +36,8 @@ for d in sys.argv[1:]:
             example.setdefault(reason, s.get("end_reason", ""))
             if s.get("target_in_memory") is not None:
                 seen[(reason, s["target_in_memory"])] += 1
+            if s.get("at_look_alike"):
+                alike[reason] += 1
     print(f"## {pathlib.Path(d).name}: {failed} of {total} subtasks failed")
     for (end, reason), n in counts.most_common(8):
         text = example.get(reason, "")
@@ -40,4 +45,6 @@ for d in sys.argv[1:]:
         held = seen[(reason, True)]
         if held or seen[(reason, False)]:
             print(f"        target in the object map at the end: {held}, not: {seen[(reason, False)]}")
+        if alike[reason]:
+            print(f"        stopped at a look-alike of the target: {alike[reason]}")
     print()

@@ -693,6 +693,8 @@ mod tests {
             end_tag: String::new(),
             target_in_memory: success,
             cross_floor: None,
+            look_alikes: 0,
+            at_look_alike: false,
         }
     }
 

@@ -1508,3 +1508,97 @@ fn the_simulated_reasoner_judges_floors_from_their_digests_alone() {
     // The same prompt, the same answer; noise comes with a weaker model, not chance.
     assert_eq!(r.floor_beliefs(&goal, &floors).unwrap()[3].value, b[3]);
 }
+
+/// What views that show an object, its room and every object in that room would say.
+fn ideal_views(w: &World, id: u32) -> CandidateContext {
+    let o = &w.objects[id as usize];
+    let room = w.rooms.get(o.room).map_or("room", |r| r.kind.name());
+    let roommates: Vec<String> = w
+        .objects
+        .iter()
+        .filter(|p| p.id != id && p.room == o.room)
+        .map(|p| format!("a {}", p.category))
+        .collect();
+    CandidateContext {
+        object_id: u64::from(id),
+        class: o.category.clone(),
+        views: vec![CandidateView {
+            caption: format!(
+                "a {} {} {}; a {room} with {}",
+                o.color,
+                o.material,
+                o.category,
+                roommates.join(", ")
+            ),
+            image_png: None,
+            score: 0.9,
+        }],
+    }
+}
+
+#[test]
+fn look_alikes_are_the_instances_a_perfect_verifier_cannot_tell_from_the_target() {
+    let mut oracle = SimReasoner::new(3, ReasonerQuality::ORACLE);
+    let cam = Camera::new(64, 48).unwrap();
+    let (mut goals, mut with_look_alikes) = (0, 0);
+    for (kind, seed) in [
+        (BuildingKind::House, 1),
+        (BuildingKind::House, 2),
+        (BuildingKind::Office, 3),
+    ] {
+        let w = generate(kind, seed).unwrap();
+        let main = w.main_component();
+        for id in (0..w.objects.len() as u32).step_by(3) {
+            // A picture's words are what one viewpoint saw: it has none.
+            if let Some(g) = image_goal(&w, &main, id, &cam) {
+                assert!(g.look_alikes.is_empty() && g.look_alike_viewpoints.is_empty());
+            }
+            if let Some(g) = description_goal(&w, &main, id) {
+                goals += 1;
+                with_look_alikes += usize::from(!g.look_alikes.is_empty());
+                assert!(!g.look_alikes.contains(&id));
+                let accepts = |o: &mut SimReasoner, other: u32| {
+                    o.verify(&g.goal.goal, &ideal_views(&w, other))
+                        .unwrap()
+                        .is_target
+                };
+                assert!(
+                    accepts(&mut oracle, id),
+                    "the target itself: {}",
+                    g.describe()
+                );
+                let t = &w.objects[id as usize];
+                for other in w
+                    .objects
+                    .iter()
+                    .filter(|o| o.category == t.category && o.id != id)
+                {
+                    let accepted = accepts(&mut oracle, other.id);
+                    if g.look_alikes.contains(&other.id) {
+                        assert!(accepted, "look-alike {} for {}", other.id, g.describe());
+                    } else if accepted {
+                        // Accepted for a word its caption says of something else (the
+                        // verifier matches substrings: "white" in "whiteboard"), not
+                        // for what it is: its colour or material differs from the
+                        // target's.
+                        assert!(
+                            other.color != t.color || other.material != t.material,
+                            "object {} for {}: {:?}",
+                            other.id,
+                            g.describe(),
+                            ideal_views(&w, other.id).views[0].caption
+                        );
+                    }
+                }
+                assert_eq!(g.look_alike_viewpoints.is_empty(), g.look_alikes.is_empty());
+            }
+        }
+        // A category goal has no look-alikes: every instance is a target.
+        let cat = &w.objects[0].category;
+        assert!(object_goal(&w, &main, cat).look_alikes.is_empty());
+    }
+    assert!(
+        goals > 20 && with_look_alikes > 0,
+        "{goals} goals, {with_look_alikes} with look-alikes"
+    );
+}

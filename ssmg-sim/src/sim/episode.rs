@@ -386,6 +386,14 @@ pub struct SubtaskRecord {
     /// when the subtask began (absent in one-floor worlds).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub cross_floor: Option<bool>,
+    /// For a description, how many other instances its words fit as well as the
+    /// target's ([`crate::sim::TaskGoal::look_alikes`]).
+    #[serde(default)]
+    pub look_alikes: u32,
+    /// Whether a failed subtask stopped within the success radius of a look-alike:
+    /// a stop the goal's words do not tell from a success.
+    #[serde(default)]
+    pub at_look_alike: bool,
 }
 
 /// Callbacks while an episode runs (logging, progress).
@@ -758,6 +766,14 @@ pub fn run_episode(
             shortest_m,
             path_m,
         );
+        let at_look_alike = !success
+            && end == SubtaskEnd::Stopped
+            && !goal.look_alike_viewpoints.is_empty()
+            && episode.geodesic_to_nearest(
+                truth.as_ref(),
+                base.pose().position(),
+                &goal.look_alike_viewpoints,
+            ) <= sim.success_radius_m;
         let record = SubtaskRecord {
             index,
             kind: goal.kind,
@@ -782,6 +798,8 @@ pub fn run_episode(
             end_tag: last_reason.map(|r| r.tag().to_owned()).unwrap_or_default(),
             target_in_memory,
             cross_floor,
+            look_alikes: u32::try_from(goal.look_alikes.len()).unwrap_or(u32::MAX),
+            at_look_alike,
         };
         observer.subtask_ended(&record, nav, base);
         out.push(record);

@@ -8,7 +8,7 @@ use ssmg_policy::NavGoal;
 use ssmg_vlm::Goal;
 
 use super::camera::Camera;
-use super::models::{Labels, view_caption};
+use super::models::{Labels, look_alikes, view_caption};
 use crate::world::World;
 
 /// Which modality.
@@ -46,6 +46,14 @@ pub struct TaskGoal {
     /// Where the robot may stop: navigable cells within `viewpoint_radius_m` of a
     /// target with a line of sight to it.
     pub viewpoints: Vec<Point2<f64>>,
+    /// For a description, the other instances its words fit as well as the target's
+    /// (the simulated verifier's rule, given views of each instance, its room and its
+    /// room's objects): reaching one is not a success, and records say when a stop
+    /// was there ([`crate::sim::SubtaskRecord::at_look_alike`]). Empty for category
+    /// goals and pictures.
+    pub look_alikes: Vec<u32>,
+    /// The viewpoints of the look-alikes.
+    pub look_alike_viewpoints: Vec<Point2<f64>>,
 }
 
 impl TaskGoal {
@@ -87,6 +95,8 @@ pub fn object_goal(world: &World, main: &Grid<bool>, category: &str) -> TaskGoal
         goal: NavGoal::object(category),
         targets,
         viewpoints,
+        look_alikes: Vec::new(),
+        look_alike_viewpoints: Vec::new(),
     }
 }
 
@@ -115,15 +125,22 @@ pub fn description_goal(world: &World, main: &Grid<bool>, id: u32) -> Option<Tas
             o.color, o.material, o.category
         ),
     };
-    Some(TaskGoal {
-        kind: GoalKind::Description,
-        goal: NavGoal {
-            goal: Goal::Description { text },
-            category: o.category.clone(),
+    Some(with_look_alikes(
+        world,
+        main,
+        id,
+        TaskGoal {
+            kind: GoalKind::Description,
+            goal: NavGoal {
+                goal: Goal::Description { text },
+                category: o.category.clone(),
+            },
+            targets: vec![id],
+            viewpoints: viewpoints(world, main, id),
+            look_alikes: Vec::new(),
+            look_alike_viewpoints: Vec::new(),
         },
-        targets: vec![id],
-        viewpoints: viewpoints(world, main, id),
-    })
+    ))
 }
 
 /// One instance by a picture taken from a viewpoint facing it (1 to 2.5 m away), with
@@ -173,5 +190,19 @@ pub fn image_goal(world: &World, main: &Grid<bool>, id: u32, camera: &Camera) ->
         },
         targets: vec![id],
         viewpoints: viewpoints(world, main, id),
+        look_alikes: Vec::new(),
+        look_alike_viewpoints: Vec::new(),
     })
+}
+
+/// `goal` (of instance `id`) with the instances its words fit as well, and their
+/// viewpoints.
+fn with_look_alikes(world: &World, main: &Grid<bool>, id: u32, mut goal: TaskGoal) -> TaskGoal {
+    goal.look_alikes = look_alikes(world, &goal.goal.goal, id);
+    goal.look_alike_viewpoints = goal
+        .look_alikes
+        .iter()
+        .flat_map(|&o| viewpoints(world, main, o))
+        .collect();
+    goal
 }

@@ -472,6 +472,39 @@ fn read_goal(goal: &Goal) -> (Option<&'static str>, Vec<String>) {
     )
 }
 
+/// For a description, the other instances of `world` that the simulated verifier's
+/// rule accepts as readily as `target`, given views that show each instance, its room
+/// and the objects in that room: the goal's category, its colour and material words,
+/// the room it names, and one of the other objects it names in the same room. Empty
+/// for a category goal (every instance is a target) and for a picture, whose room and
+/// objects are what one viewpoint saw, not the target's room.
+pub(crate) fn look_alikes(world: &World, goal: &Goal, target: u32) -> Vec<u32> {
+    if !matches!(goal, Goal::Description { .. }) {
+        return Vec::new();
+    }
+    let (category, words) = read_goal(goal);
+    let Some(category) = category else {
+        return Vec::new();
+    };
+    let (rooms, context) = goal_context(goal, Some(category));
+    let room_kind = |room: usize| world.rooms.get(room).map(|r| r.kind.name());
+    world
+        .objects
+        .iter()
+        .filter(|o| o.id != target && o.category == category)
+        .filter(|o| words.iter().all(|w| *w == o.color || *w == o.material))
+        .filter(|o| rooms.iter().all(|r| room_kind(o.room) == Some(r.as_str())))
+        .filter(|o| {
+            context.is_empty()
+                || world
+                    .objects
+                    .iter()
+                    .any(|p| p.id != o.id && p.room == o.room && context.contains(&p.category))
+        })
+        .map(|o| o.id)
+        .collect()
+}
+
 impl SimReasoner {
     fn floor_evidence(target: &str, words: &[String], floor: &FloorContext) -> f64 {
         if floor.explored_m2 == 0 {
