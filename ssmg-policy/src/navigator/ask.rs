@@ -65,6 +65,18 @@ pub(super) fn cost_a_question<T>(
     })
 }
 
+/// Whether one answer for several items (the floor question) cost the model a
+/// question, by the same rule as [`cost_a_question`].
+pub(super) fn answer_cost_a_question<T>(
+    answer: &Result<Vec<T>, VlmError>,
+    source: impl Fn(&T) -> Source,
+) -> bool {
+    match answer {
+        Ok(items) => items.iter().any(|v| source(v) != Source::Cache),
+        Err(e) => *e != VlmError::NoModel,
+    }
+}
+
 impl Navigator {
     /// Whether one more question fits this subtask's budget. The first refusal is
     /// reported once, as [`RecoveryKind::VlmBudgetSpent`].

@@ -11,8 +11,9 @@ use ssmg_graph::{FloorMemories, Memory, NodeRole};
 use ssmg_plan::{FloorGraph, FloorPoint, coarsen, distance_field_m, geodesic_matrix};
 use ssmg_skeleton::NodeId;
 
-use ssmg_vlm::{FloorContext, ObjectEntry, Source, VlmError};
+use ssmg_vlm::{FloorContext, ObjectEntry};
 
+use super::ask::answer_cost_a_question;
 use super::explore::PLAN_COARSENING;
 use super::motion::Go;
 use super::{
@@ -282,10 +283,7 @@ impl Navigator {
         }
         let contexts = self.floor_contexts();
         let answer = self.models.reasoner.floor_beliefs(&goal.goal, &contexts);
-        let cost = match &answer {
-            Ok(b) => b.iter().any(|b| b.source != Source::Cache),
-            Err(e) => *e != VlmError::NoModel,
-        };
+        let cost = answer_cost_a_question(&answer, |b| b.source);
         self.sub.asked.beliefs += u32::from(cost);
         let beliefs: Vec<f64> = match answer {
             Ok(b) if b.len() == contexts.len() => b.iter().map(|b| b.value).collect(),

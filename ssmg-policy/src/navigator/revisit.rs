@@ -9,13 +9,13 @@ use std::collections::{BTreeMap, BTreeSet, VecDeque};
 use nalgebra::Point2;
 use ssmg_graph::{Memory, NodeRole};
 use ssmg_map::ObjectInstance;
+use ssmg_plan::FloorPoint;
 use ssmg_skeleton::NodeId;
 use ssmg_vlm::{EndpointEvidence, NodeContext, NodeKind, ObjectEntry};
 
 use super::motion::Go;
 use super::{Decision, NavGoal, Navigator, Stage, StageReason, Target};
 use crate::PolicyError;
-use ssmg_plan::FloorPoint;
 
 /// One item of the revisiting plan.
 #[derive(Debug, Clone, Copy)]
