@@ -8,8 +8,9 @@ use proptest::prelude::*;
 use ssmg_map::{Cell, Grid, GridSpec};
 use ssmg_plan::{
     Budget, Exact, LongHorizon, Problem, SmoothConfig, Tour, TwoOpt, VisitOrderSolver, astar,
-    distance_field_m, euclidean_matrix, nearest_navigable, nearest_navigable_where,
-    nearest_neighbour, probability_per_distance, reachable_from, smooth_path, solver_by_name,
+    distance_field_m, euclidean_matrix, geodesic_matrix, nearest_navigable,
+    nearest_navigable_where, nearest_neighbour, probability_per_distance, reachable_from,
+    smooth_path, solver_by_name,
 };
 
 /// Points in a 30 m square, beliefs in [0, 10], tau = 2 (the quality-report setting).
@@ -158,6 +159,31 @@ proptest! {
         for i in 0..w * h {
             prop_assert_eq!(reach.data()[i], brute[i].is_finite(), "cell {}", i);
             prop_assert_eq!(field[i].is_finite(), brute[i].is_finite(), "cell {}", i);
+        }
+    }
+
+    #[test]
+    fn a_geodesic_matrix_is_exactly_symmetric_and_holds_the_shortest_distances(
+        w in 3usize..12, h in 3usize..12, bits in prop::collection::vec(prop::bool::weighted(0.7), 144),
+        picks in prop::collection::vec(0usize..144, 2..6),
+    ) {
+        let spec = GridSpec::new(0.1, [0.0, 0.0], w, h).unwrap();
+        let nav = Grid::from_vec(spec, bits[..w * h].to_vec()).unwrap();
+        let cells: Vec<Cell> = picks.iter().map(|&k| spec.cell_at(k % (w * h))).collect();
+        let points: Vec<Point2<f64>> = cells.iter().map(|&c| spec.cell_center(c)).collect();
+        let m = geodesic_matrix(&nav, &points);
+        for (i, &a) in cells.iter().enumerate() {
+            let brute = bellman_ford(&nav, a);
+            for (j, &b) in cells.iter().enumerate() {
+                // Bit for bit: the planner's problem refuses an asymmetric matrix.
+                prop_assert_eq!(m.get(i, j).map(f64::to_bits), m.get(j, i).map(f64::to_bits));
+                // A blocked point reaches nothing; fields are kept in f32.
+                let want = if nav[a] && nav[b] { brute[spec.index(b).unwrap()] } else { f64::INFINITY };
+                match m.get(i, j) {
+                    Some(d) => prop_assert!((d - want).abs() <= 1e-5 * (1.0 + want), "{} to {}: {} vs {}", i, j, d, want),
+                    None => prop_assert!(!want.is_finite(), "{} to {}: none vs {}", i, j, want),
+                }
+            }
         }
     }
 

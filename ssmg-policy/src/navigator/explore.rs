@@ -199,17 +199,8 @@ impl Navigator {
         if reach.len() <= 1 {
             return Ok(Vec::new());
         }
-        let mut dense = m.dense(&reach)?;
-        // One Dijkstra per point: the two directions can differ in the last float bits.
-        let n = dense.len();
-        #[allow(clippy::needless_range_loop)] // Both triangles at once: indices are clearer.
-        for i in 0..n {
-            for j in i + 1..n {
-                let d = dense[i][j].min(dense[j][i]);
-                dense[i][j] = d;
-                dense[j][i] = d;
-            }
-        }
+        // Symmetric already: every `DistanceMatrix` keeps the shorter direction.
+        let dense = m.dense(&reach)?;
         let b: Vec<f64> = reach.iter().map(|&i| beliefs[i]).collect();
         let solved = Problem::from_beliefs(0, &dense, &b, tau)
             .and_then(|problem| self.solver.solve(&problem, &self.config.plan_budget));
