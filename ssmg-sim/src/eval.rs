@@ -359,12 +359,13 @@ pub fn realise(spec: &EpisodeSpec, camera: &Camera) -> Result<Episode, EvalError
             GoalKind::Description => description_goal(&world, &main, s.target),
             GoalKind::Image => image_goal(&world, &main, s.target, camera),
         };
-        goals.push(g.ok_or_else(|| {
+        let g = g.ok_or_else(|| {
             EvalError::Episodes(format!(
                 "episode {}: no {:?} goal for object {}",
                 spec.id, s.kind, s.target
             ))
-        })?);
+        })?;
+        goals.push(g.with_look_alikes(&world, &main));
     }
     let at = nalgebra::Point2::new(spec.start.x, spec.start.y);
     let start_in_world = match &floors {

@@ -1550,10 +1550,12 @@ fn look_alikes_are_the_instances_a_perfect_verifier_cannot_tell_from_the_target(
         let main = w.main_component();
         for id in (0..w.objects.len() as u32).step_by(3) {
             // A picture's words are what one viewpoint saw: it has none.
-            if let Some(g) = image_goal(&w, &main, id, &cam) {
+            if let Some(g) = image_goal(&w, &main, id, &cam).map(|g| g.with_look_alikes(&w, &main))
+            {
                 assert!(g.look_alikes.is_empty() && g.look_alike_viewpoints.is_empty());
             }
-            if let Some(g) = description_goal(&w, &main, id) {
+            if let Some(g) = description_goal(&w, &main, id).map(|g| g.with_look_alikes(&w, &main))
+            {
                 goals += 1;
                 with_look_alikes += usize::from(!g.look_alikes.is_empty());
                 assert!(!g.look_alikes.contains(&id));
@@ -1595,7 +1597,12 @@ fn look_alikes_are_the_instances_a_perfect_verifier_cannot_tell_from_the_target(
         }
         // A category goal has no look-alikes: every instance is a target.
         let cat = &w.objects[0].category;
-        assert!(object_goal(&w, &main, cat).look_alikes.is_empty());
+        assert!(
+            object_goal(&w, &main, cat)
+                .with_look_alikes(&w, &main)
+                .look_alikes
+                .is_empty()
+        );
     }
     assert!(
         goals > 20 && with_look_alikes > 0,

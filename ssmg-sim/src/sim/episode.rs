@@ -296,7 +296,7 @@ fn make_goals(
                 field = nearest(f, &g).and_then(|(v, _)| field_from(v));
             }
             used_categories.push(o.category.clone());
-            goals.push(g);
+            goals.push(g.with_look_alikes(&world, main));
             k += 1;
         }
     }

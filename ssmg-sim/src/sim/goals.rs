@@ -50,13 +50,30 @@ pub struct TaskGoal {
     /// (the simulated verifier's rule, given views of each instance, its room and its
     /// room's objects): reaching one is not a success, and records say when a stop
     /// was there ([`crate::sim::SubtaskRecord::at_look_alike`]). Empty for category
-    /// goals and pictures.
+    /// goals and pictures, and until [`Self::with_look_alikes`].
     pub look_alikes: Vec<u32>,
     /// The viewpoints of the look-alikes.
     pub look_alike_viewpoints: Vec<Point2<f64>>,
 }
 
 impl TaskGoal {
+    /// The goal with its look-alikes and their viewpoints filled in (descriptions of one
+    /// instance; other goals have none). Done once a goal is chosen: the scan is over
+    /// every pair of the world's objects.
+    #[must_use]
+    pub fn with_look_alikes(mut self, world: &World, main: &Grid<bool>) -> Self {
+        let [id] = self.targets[..] else {
+            return self;
+        };
+        self.look_alikes = look_alikes(world, &self.goal.goal, id);
+        self.look_alike_viewpoints = self
+            .look_alikes
+            .iter()
+            .flat_map(|&o| viewpoints(world, main, o))
+            .collect();
+        self
+    }
+
     /// One line for people.
     pub fn describe(&self) -> String {
         match &self.goal.goal {
@@ -125,22 +142,17 @@ pub fn description_goal(world: &World, main: &Grid<bool>, id: u32) -> Option<Tas
             o.color, o.material, o.category
         ),
     };
-    Some(with_look_alikes(
-        world,
-        main,
-        id,
-        TaskGoal {
-            kind: GoalKind::Description,
-            goal: NavGoal {
-                goal: Goal::Description { text },
-                category: o.category.clone(),
-            },
-            targets: vec![id],
-            viewpoints: viewpoints(world, main, id),
-            look_alikes: Vec::new(),
-            look_alike_viewpoints: Vec::new(),
+    Some(TaskGoal {
+        kind: GoalKind::Description,
+        goal: NavGoal {
+            goal: Goal::Description { text },
+            category: o.category.clone(),
         },
-    ))
+        targets: vec![id],
+        viewpoints: viewpoints(world, main, id),
+        look_alikes: Vec::new(),
+        look_alike_viewpoints: Vec::new(),
+    })
 }
 
 /// One instance by a picture taken from a viewpoint facing it (1 to 2.5 m away), with
@@ -193,16 +205,4 @@ pub fn image_goal(world: &World, main: &Grid<bool>, id: u32, camera: &Camera) ->
         look_alikes: Vec::new(),
         look_alike_viewpoints: Vec::new(),
     })
-}
-
-/// `goal` (of instance `id`) with the instances its words fit as well, and their
-/// viewpoints.
-fn with_look_alikes(world: &World, main: &Grid<bool>, id: u32, mut goal: TaskGoal) -> TaskGoal {
-    goal.look_alikes = look_alikes(world, &goal.goal.goal, id);
-    goal.look_alike_viewpoints = goal
-        .look_alikes
-        .iter()
-        .flat_map(|&o| viewpoints(world, main, o))
-        .collect();
-    goal
 }
