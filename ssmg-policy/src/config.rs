@@ -138,6 +138,28 @@ impl std::fmt::Display for FloorOrder {
     }
 }
 
+/// What a stop at a verified object takes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum StopRule {
+    /// The verdict that made the object the target.
+    FirstYes,
+    /// A second verdict of yes on the object's views by the time the robot is there,
+    /// when they have changed since the first (one more question a stop; a no sends
+    /// the search on).
+    #[default]
+    SecondYes,
+}
+
+impl std::fmt::Display for StopRule {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::FirstYes => "first-yes",
+            Self::SecondYes => "second-yes",
+        })
+    }
+}
+
 /// Parameters of [`crate::Navigator`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct NavigatorConfig {
@@ -177,6 +199,8 @@ pub struct NavigatorConfig {
     pub verify_object_goals: bool,
     /// Smallest confidence of a positive verification.
     pub min_verify_confidence: f64,
+    /// What a stop at a verified object takes.
+    pub stop_rule: StopRule,
     /// Whether node prompts carry a bird's-eye picture.
     pub node_pictures: bool,
     /// The pictures' size and extent.
@@ -225,6 +249,7 @@ impl Default for NavigatorConfig {
             max_verifications_per_step: 2,
             verify_object_goals: true,
             min_verify_confidence: 0.5,
+            stop_rule: StopRule::SecondYes,
             node_pictures: true,
             picture: PictureConfig::default(),
             plan_budget: Budget::default(),

@@ -36,7 +36,7 @@ mod safety;
 #[cfg(feature = "testing")]
 pub mod testing;
 
-pub use config::{FloorOrder, MapVariant, NavigatorConfig, PlannerVariant, Variant};
+pub use config::{FloorOrder, MapVariant, NavigatorConfig, PlannerVariant, StopRule, Variant};
 pub use control::{Controller, DiscreteController, PurePursuit};
 pub use driver::{
     Action, Command, Driver, DriverObservation, FloorLinkInfo, LINK_REACH_M, LinkOutcome,

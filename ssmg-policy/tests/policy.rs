@@ -20,8 +20,10 @@ use ssmg_policy::testing::{BoxWorld, IdDetector, ScriptedReasoner, wall};
 use ssmg_policy::{
     Command, Controller, DiscreteController, Driver, FloorLinkInfo, MapVariant, Models, NavEvent,
     NavGoal, Navigator, NavigatorConfig, PerceptionPart, PlannerVariant, Pose2, RecoveryDetail,
-    RecoveryKind, SafetyConfig, SafetyFilter, Stage, StageReason, SubtaskEnd, Variant, Velocity,
+    RecoveryKind, SafetyConfig, SafetyFilter, Stage, StageReason, StopRule, SubtaskEnd, Variant,
+    Velocity,
 };
+use ssmg_vlm::{Source, Verification, VlmError};
 
 const BED: u32 = 20;
 const CHAIR: u32 = 21;
@@ -1298,9 +1300,11 @@ fn links_between_floors_are_validated_and_every_floor_has_a_memory_to_save() {
 }
 
 #[test]
-fn a_base_that_will_not_take_the_link_ends_the_subtask_after_three_tries() {
+fn a_base_that_will_not_take_the_link_gives_the_floor_up_after_three_tries() {
     // The box world knows of one floor; the navigator is told of stairs in the left
-    // room to a floor 1 it can never reach.
+    // room to a floor 1 it can never reach. Floor 0 explored without a piano, the robot
+    // heads for floor 1 before revisiting; three refusals give that floor up, and the
+    // search of floor 0 goes on to its end.
     let (mut world, mut nav) = start(
         &NavigatorConfig {
             step_budget: 2000,
@@ -1320,13 +1324,17 @@ fn a_base_that_will_not_take_the_link_ends_the_subtask_after_three_tries() {
             _ => None,
         })
         .collect();
+    let at = |want: &StageReason| reasons.iter().position(|r| *r == want);
+    let explored = at(&StageReason::FloorExplored { floor: 0, next: 1 });
+    let out_of_reach = at(&StageReason::FloorOutOfReach { floor: 1 });
+    assert!(explored.is_some() && out_of_reach > explored, "{reasons:?}");
     assert!(
-        reasons.contains(&&StageReason::FloorSearched { floor: 0, next: 1 }),
-        "{reasons:?}"
+        reasons[out_of_reach.unwrap()..].contains(&&StageReason::ExploredNoMatch),
+        "floor 0 is revisited after floor 1 is given up: {reasons:?}"
     );
     assert_eq!(
         reasons.last(),
-        Some(&&StageReason::NoFloorLeft),
+        Some(&&StageReason::RevisitedAll),
         "{reasons:?}"
     );
     assert!(r.events.iter().any(|e| matches!(
@@ -1336,10 +1344,6 @@ fn a_base_that_will_not_take_the_link_ends_the_subtask_after_three_tries() {
             ..
         }
     )));
-    // It stood at the stairs when it asked.
-    assert!(
-        (world.pose.position() - Point2::new(2.5, 2.0)).norm() <= ssmg_policy::LINK_REACH_M + 0.3
-    );
     assert!(r.steps < 2000);
 }
 
@@ -1415,4 +1419,104 @@ fn a_navigator_resumes_from_a_file_of_several_floors_and_uses_each_floors_memory
         found.steps
     );
     assert_at_bed(&world, &again);
+}
+
+const DECOY_BED: u32 = 22;
+
+/// The two rooms with a second bed in the left room, the first the robot sees.
+fn two_rooms_with_a_decoy() -> (BoxWorld, BTreeMap<u32, String>) {
+    let (scene, mut cats) = two_rooms();
+    let scene = scene.with_box(
+        Vec3::new(3.0, 3.0, 0.0),
+        Vec3::new(3.9, 3.8, 0.6),
+        DECOY_BED,
+    );
+    cats.insert(DECOY_BED, "bed".to_owned());
+    let world = BoxWorld::new(scene, cats.clone(), Pose2::new(1.5, 1.0, 0.0)).unwrap();
+    (world, cats)
+}
+
+/// Says yes to every bed, except that the first candidate it is ever asked about gets
+/// `later` after its first verdict (a yes): a verifier's one wrong verdict.
+fn wrong_once(later: fn() -> Result<Verification, VlmError>) -> ScriptedReasoner {
+    let mut first: Option<u64> = None;
+    let mut asked = 0;
+    ScriptedReasoner {
+        verify: Box::new(move |_, c| {
+            let decoy = *first.get_or_insert(c.object_id) == c.object_id;
+            if decoy {
+                asked += 1;
+                if asked > 1 {
+                    return later();
+                }
+            }
+            Ok(Verification {
+                is_target: c.class == "bed",
+                confidence: 0.9,
+                source: Source::Model,
+            })
+        }),
+        ..ScriptedReasoner::by_category()
+    }
+}
+
+// The shape `wrong_once` takes: a verdict or a failure.
+#[allow(clippy::unnecessary_wraps)]
+fn no() -> Result<Verification, VlmError> {
+    Ok(Verification {
+        is_target: false,
+        confidence: 0.9,
+        source: Source::Model,
+    })
+}
+
+fn stop_reasons(events: &[NavEvent]) -> Vec<&'static str> {
+    events
+        .iter()
+        .filter_map(|e| match e {
+            NavEvent::Stage { reason, .. } => Some(reason.tag()),
+            _ => None,
+        })
+        .collect()
+}
+
+#[test]
+fn a_stop_waits_for_a_second_yes_so_one_wrong_verdict_does_not_end_the_subtask() {
+    for stop_rule in [StopRule::FirstYes, StopRule::SecondYes] {
+        let (mut world, cats) = two_rooms_with_a_decoy();
+        let config = NavigatorConfig {
+            stop_rule,
+            step_budget: 1500,
+            ..NavigatorConfig::default()
+        };
+        let mut nav = navigator(&config, &cats, wrong_once(no));
+        let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+        assert_eq!(r.end, SubtaskEnd::Stopped, "{:?}", stop_reasons(&r.events));
+        let reasons = stop_reasons(&r.events);
+        let here = world.pose.position();
+        let at = |id| world.distance_to_object(id, here).unwrap() <= 1.0;
+        if stop_rule == StopRule::SecondYes {
+            assert!(reasons.contains(&"not_confirmed"), "{reasons:?}");
+            assert!(at(BED) && !at(DECOY_BED), "stopped at {here:?}");
+        } else {
+            assert!(!reasons.contains(&"not_confirmed"), "{reasons:?}");
+            assert!(at(DECOY_BED), "stopped at {here:?}");
+        }
+    }
+}
+
+#[test]
+fn a_confirmation_the_reasoner_fails_to_give_leaves_the_first_verdict_standing() {
+    let (mut world, cats) = two_rooms_with_a_decoy();
+    let mut nav = navigator(
+        &NavigatorConfig::default(),
+        &cats,
+        wrong_once(|| Err(VlmError::Transport("down".into()))),
+    );
+    let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+    assert_eq!(r.end, SubtaskEnd::Stopped);
+    assert!(has_recovery(&r.events, RecoveryKind::ReasonerFailed));
+    let here = world.pose.position();
+    assert!(world.distance_to_object(DECOY_BED, here).unwrap() <= 1.0);
+    assert!(!stop_reasons(&r.events).contains(&"not_confirmed"));
 }

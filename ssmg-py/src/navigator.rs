@@ -10,7 +10,7 @@ use ssmg_map::{GridSpec, Observation, RgbImage};
 use ssmg_plan::LongHorizon;
 use ssmg_policy::{
     Action, Command, Controller, DiscreteController, DriverObservation, Models, NavEvent, NavGoal,
-    Navigator, NavigatorConfig, PolicyError, PurePursuit, SubtaskEnd, Variant,
+    Navigator, NavigatorConfig, PolicyError, PurePursuit, StopRule, SubtaskEnd, Variant,
 };
 use ssmg_vlm::Goal;
 
@@ -331,6 +331,17 @@ pub fn settings(config: Option<&Bound<'_, PyDict>>, variant: &str) -> PyResult<S
             "max_verifications_per_step" => c.max_verifications_per_step = u()? as usize,
             "verify_object_goals" => c.verify_object_goals = b()?,
             "min_verify_confidence" => c.min_verify_confidence = f()?,
+            "stop_rule" => {
+                c.stop_rule = match v.extract::<String>().map_err(|_| bad("a str"))?.as_str() {
+                    "first_yes" => StopRule::FirstYes,
+                    "second_yes" => StopRule::SecondYes,
+                    other => {
+                        return Err(PyValueError::new_err(format!(
+                            "config[\"stop_rule\"] {other:?}: first_yes or second_yes"
+                        )));
+                    }
+                };
+            }
             "node_pictures" => c.node_pictures = b()?,
             // None (no limit) is the key left out.
             "vlm_budget" => c.vlm_budget = Some(u()?),

@@ -64,6 +64,11 @@ def test_config_keys_and_variants_are_checked():
     with pytest.raises(TypeError, match=r"config\[\"vlm_budget\"\] must be a non-negative integer"):
         ssmg.Navigator({"vlm_budget": -1})
     ssmg.Navigator({"vlm_budget": 0, "reuse_beliefs": False})
+    with pytest.raises(ValueError, match=r"config\[\"stop_rule\"\] \"maybe\": first_yes or second_yes"):
+        ssmg.Navigator({"stop_rule": "maybe"})
+    with pytest.raises(TypeError, match=r"config\[\"stop_rule\"\] must be a str"):
+        ssmg.Navigator({"stop_rule": True})
+    ssmg.Navigator({"stop_rule": "first_yes"})
 
 
 def test_goals_of_the_three_kinds():

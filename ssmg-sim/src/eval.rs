@@ -435,6 +435,8 @@ pub struct VlmSettings {
     pub budget: Option<u32>,
     /// Whether beliefs are reused across subtasks ([`NavigatorConfig::reuse_beliefs`]).
     pub reuse_beliefs: bool,
+    /// What a stop takes ([`NavigatorConfig::stop_rule`]).
+    pub stop_rule: ssmg_policy::StopRule,
 }
 
 impl Default for VlmSettings {
@@ -444,6 +446,7 @@ impl Default for VlmSettings {
             batch_size: 1,
             budget: nav.vlm_budget,
             reuse_beliefs: nav.reuse_beliefs,
+            stop_rule: nav.stop_rule,
         }
     }
 }
@@ -499,6 +502,7 @@ pub fn run_one_observed(
         step_budget: cfg.budget,
         vlm_budget: cfg.vlm.budget,
         reuse_beliefs: cfg.vlm.reuse_beliefs,
+        stop_rule: cfg.vlm.stop_rule,
         ..NavigatorConfig::default()
     };
     let reasoner: Box<dyn ssmg_vlm::Reasoner + Send> = match factory {

@@ -1184,6 +1184,17 @@ fn a_base_of_one_floor_knows_no_links_and_refuses_to_take_one() {
     assert_eq!(base.floor(), 0);
 }
 
+/// The reasons of a subtask's stage changes, in order.
+fn stage_reasons(events: &[ssmg_policy::NavEvent]) -> Vec<&StageReason> {
+    events
+        .iter()
+        .filter_map(|e| match e {
+            ssmg_policy::NavEvent::Stage { reason, .. } => Some(reason),
+            _ => None,
+        })
+        .collect()
+}
+
 /// Runs a navigator on a base in a building until the subtask ends, taking links
 /// when asked; the events of the whole subtask.
 fn run_in_building(
@@ -1280,18 +1291,14 @@ fn a_target_on_another_floor_is_reached_through_the_planned_link() {
         nav.set_floor_links(base.floor_links()).unwrap();
         let (end, events) =
             run_in_building(&mut nav, &mut base, ssmg_policy::NavGoal::object(&category));
-        let reasons: Vec<&StageReason> = events
-            .iter()
-            .filter_map(|e| match e {
-                ssmg_policy::NavEvent::Stage { reason, .. } => Some(reason),
-                _ => None,
-            })
-            .collect();
-        // Floor 0 searched out first, then up the stairs, then found there.
-        assert!(
-            reasons.contains(&&StageReason::FloorSearched { floor: 0, next: 1 }),
-            "{order}: {reasons:?}"
-        );
+        let reasons = stage_reasons(&events);
+        // Floor 0 explored (and, floor by floor, revisited) first, then up the
+        // stairs, then found there.
+        let left = match order {
+            ssmg_policy::FloorOrder::ByIndex => StageReason::FloorSearched { floor: 0, next: 1 },
+            ssmg_policy::FloorOrder::FloorGraph => StageReason::FloorExplored { floor: 0, next: 1 },
+        };
+        assert!(reasons.contains(&&left), "{order}: {reasons:?}");
         assert!(
             reasons.contains(&&StageReason::FloorChanged { from: 0, to: 1 }),
             "{order}: {reasons:?}"
@@ -1324,6 +1331,71 @@ fn a_target_on_another_floor_is_reached_through_the_planned_link() {
             "{order}"
         );
     }
+}
+
+/// A two-floor building where one instance of a category on floor 1 differs in colour
+/// or material from every instance of it on floor 0, which has some: the building and
+/// that instance's description goal.
+fn building_with_a_described_instance_upstairs() -> (Building, ssmg_policy::NavGoal, u32) {
+    let path = building_dir("described", TWO_FLOORS);
+    for seed in 0..60 {
+        let b = load_building(&path, seed).unwrap();
+        let (down, up) = (&b.floors()[0].world, &b.floors()[1].world);
+        let main = up.main_component();
+        let found = up.objects.iter().find_map(|o| {
+            let same: Vec<_> = down
+                .objects
+                .iter()
+                .filter(|d| d.category == o.category)
+                .collect();
+            let unlike = !same.is_empty()
+                && same
+                    .iter()
+                    .all(|d| d.color != o.color && d.material != o.material);
+            let goal = description_goal(up, &main, o.id).filter(|g| !g.viewpoints.is_empty());
+            unlike.then_some(goal).flatten().map(|g| (g.goal, o.id))
+        });
+        if let Some((goal, id)) = found {
+            std::fs::remove_dir_all(path.parent().unwrap()).unwrap();
+            return (b, goal, id);
+        }
+    }
+    panic!("no seed furnishes such an instance");
+}
+
+#[test]
+fn regression_a_candidate_judged_on_the_floor_below_no_longer_calls_the_robot_back_to_it() {
+    // The robot explored floor 0, judged its instances of the category not the one
+    // described, and went up. Upstairs, before it had seen an instance there, memory
+    // held one below, so it went down to it again, judged it afresh, and came back up:
+    // back and forth until the budget ran out.
+    let (b, goal, target) = building_with_a_described_instance_upstairs();
+    let m = b.merged().unwrap();
+    let sim = perfect_perception();
+    let mut base = base_downstairs(&b, &m, &sim);
+    let config = ssmg_policy::NavigatorConfig {
+        step_budget: 1500,
+        floor_question_steps: None,
+        ..ssmg_policy::NavigatorConfig::default()
+    };
+    let reasoner = Box::new(SimReasoner::new(1, ReasonerQuality::ORACLE));
+    let mut nav = ssmg_sim::sim::navigator_for(&m.world, &base, config, &sim, reasoner, 1).unwrap();
+    nav.set_floor_links(base.floor_links()).unwrap();
+    let (end, events) = run_in_building(&mut nav, &mut base, goal);
+    let reasons = stage_reasons(&events);
+    let changes = reasons
+        .iter()
+        .filter(|r| matches!(r, StageReason::FloorChanged { .. }))
+        .count();
+    assert!(
+        !reasons.contains(&&StageReason::MatchOnFloor { floor: 0 }),
+        "{reasons:?}"
+    );
+    assert_eq!(changes, 1, "{reasons:?}");
+    assert_eq!(end, ssmg_policy::SubtaskEnd::Stopped, "{reasons:?}");
+    let here = base.pose_in_floor().position();
+    let d = b.floors()[1].world.objects[target as usize].distance_xy(here);
+    assert!(d < 1.5, "stopped {d:.2} m from the target");
 }
 
 /// A simulated reasoner whose floor answers are given: `floor_beliefs[f]` for floor
@@ -1437,7 +1509,7 @@ fn the_floor_question_sends_the_robot_upstairs_before_its_floor_is_searched_out(
         questions.beliefs >= asked,
         "each floor question is counted: {questions:?}"
     );
-    // Without an answer the robot searches floor 0 out first, and takes longer.
+    // Without an answer the robot explores floor 0 first, and takes longer.
     let (end_none, reasons_none, steps_none, _, asked_none, floor_none) = run(None);
     assert_eq!(
         end_none,
@@ -1447,7 +1519,7 @@ fn the_floor_question_sends_the_robot_upstairs_before_its_floor_is_searched_out(
     assert_eq!(floor_none, 1);
     assert!(asked_none >= 1);
     assert!(
-        reasons_none.contains(&StageReason::FloorSearched { floor: 0, next: 1 }),
+        reasons_none.contains(&StageReason::FloorExplored { floor: 0, next: 1 }),
         "{reasons_none:?}"
     );
     assert!(

@@ -133,6 +133,12 @@ pub enum StageReason {
         /// The object.
         object: ObjectId,
     },
+    /// At the target, the reasoner, asked again on the views gathered on the way, said
+    /// it is not the target: the search goes on.
+    NotConfirmed {
+        /// The object.
+        object: ObjectId,
+    },
     /// The robot is on another floor.
     FloorChanged {
         /// The floor it left.
@@ -145,6 +151,14 @@ pub enum StageReason {
         /// The floor searched.
         floor: usize,
         /// The floor to search next.
+        next: usize,
+    },
+    /// This floor is explored without a match and another is not yet: on to that
+    /// one, before revisiting any.
+    FloorExplored {
+        /// The floor explored.
+        floor: usize,
+        /// The floor to explore next.
         next: usize,
     },
     /// Memory holds a same-category object on another floor and none on this one.
@@ -205,8 +219,10 @@ impl StageReason {
             Self::GaveUp { .. } => "gave_up",
             Self::ReachedInView { .. } => "reached_in_view",
             Self::AsCloseAsMapAllows { .. } => "as_close_as_map_allows",
+            Self::NotConfirmed { .. } => "not_confirmed",
             Self::FloorChanged { .. } => "floor_changed",
             Self::FloorSearched { .. } => "floor_searched",
+            Self::FloorExplored { .. } => "floor_explored",
             Self::MatchOnFloor { .. } => "match_on_floor",
             Self::FloorUnlikely { .. } => "floor_unlikely",
             Self::PlannedOnFloor { .. } => "planned_on_floor",
@@ -251,6 +267,12 @@ impl fmt::Display for StageReason {
             Self::AsCloseAsMapAllows { object } => {
                 write!(f, "as close to object {object} as the map allows")
             }
+            Self::NotConfirmed { object } => {
+                write!(
+                    f,
+                    "object {object} not confirmed as the target on its new views"
+                )
+            }
             Self::FloorChanged { from, to } => write!(f, "from floor {from} to floor {to}"),
             Self::FloorSearched { floor, next } => {
                 write!(
@@ -258,6 +280,10 @@ impl fmt::Display for StageReason {
                     "floor {floor} searched without a match; on to floor {next}"
                 )
             }
+            Self::FloorExplored { floor, next } => write!(
+                f,
+                "floor {floor} explored without a match; on to floor {next}, not explored yet"
+            ),
             Self::MatchOnFloor { floor } => write!(
                 f,
                 "no same-category object in this floor's memory; floor {floor}'s holds one"
@@ -540,6 +566,10 @@ mod tests {
                 node: NodeId(7),
             },
             StageReason::FloorOutOfReach { floor: 1 },
+            StageReason::NotConfirmed {
+                object: ObjectId(3),
+            },
+            StageReason::FloorExplored { floor: 0, next: 1 },
         ] {
             let json = serde_json::to_value(&r).unwrap_or_default();
             assert!(json.get(r.tag()).is_some(), "{json}");
@@ -552,6 +582,13 @@ mod tests {
             }
             .to_string(),
             "the visit order goes on from floor 0 at node 7 of floor 2"
+        );
+        assert_eq!(
+            StageReason::NotConfirmed {
+                object: ObjectId(3)
+            }
+            .to_string(),
+            "object 3 not confirmed as the target on its new views"
         );
         for unit in [
             StageReason::RevisitedAll,

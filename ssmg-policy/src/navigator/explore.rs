@@ -37,6 +37,7 @@ impl Navigator {
                 Decision::Switch(Stage::Done, StageReason::ExploredNotFound)
             });
         }
+        self.floors.explored.remove(&self.floors.floor);
         let values: Vec<f64> = points
             .iter()
             .map(|p| f64::from(self.sub.value.median_in_disk(*p, 0.5).unwrap_or(0.0)))

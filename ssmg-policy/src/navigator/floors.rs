@@ -4,7 +4,7 @@
 //! another floor and none on this one) it heads for the first link of the shortest
 //! way to the chosen floor, takes it, and starts over with retrieval there.
 
-use std::collections::BTreeMap;
+use std::collections::{BTreeMap, BTreeSet};
 
 use nalgebra::Point2;
 use ssmg_graph::{FloorMemories, Memory, NodeRole};
@@ -16,6 +16,7 @@ use ssmg_vlm::{FloorContext, ObjectEntry};
 use super::ask::answer_cost_a_question;
 use super::explore::PLAN_COARSENING;
 use super::motion::Go;
+use super::retrieval::awaits_verdict;
 use super::{
     Decision, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Subtask,
 };
@@ -31,6 +32,9 @@ pub(super) struct Floors {
     pub(super) graph: FloorGraph,
     /// The memories of the floors the robot is not on.
     pub(super) others: BTreeMap<usize, Memory>,
+    /// Floors whose memory left no frontier the robot could reach when it was last
+    /// there: a fact about the memory, so it outlives the subtask.
+    pub(super) explored: BTreeSet<usize>,
 }
 
 impl Default for Floors {
@@ -40,6 +44,7 @@ impl Default for Floors {
             links: Vec::new(),
             graph: FloorGraph::single(),
             others: BTreeMap::new(),
+            explored: BTreeSet::new(),
         }
     }
 }
@@ -191,6 +196,10 @@ impl Navigator {
         self.sub.links_given_up = old.links_given_up;
         self.sub.floor_beliefs = old.floor_beliefs;
         self.sub.visited = old.visited;
+        // Verdicts stay with their floor: back there, nothing unchanged is asked again.
+        self.sub.judged_on = old.judged_on;
+        self.sub.judged_on.insert(from, old.judged);
+        self.sub.judged = self.sub.judged_on.remove(&floor).unwrap_or_default();
         // A floor just reached is not judged before the robot has looked around it.
         self.sub.floor_asked_at = self.sub.steps;
         // On the way to a floor beyond this one, keep going: the next link is planned
@@ -238,31 +247,59 @@ impl Navigator {
             .collect();
         match self.config.floor_order {
             FloorOrder::ByIndex => left.into_iter().find_map(|f| self.leave_for(f)),
-            FloorOrder::FloorGraph => {
-                let routes: Vec<(usize, f64, usize)> = left
-                    .into_iter()
-                    .filter_map(|f| self.route_to_floor(f).map(|(d, link)| (f, d, link)))
-                    .collect();
-                let belief = |f: usize| {
-                    self.sub
-                        .floor_beliefs
-                        .as_ref()
-                        .and_then(|b| b.get(f).copied())
-                        .unwrap_or(0.0)
-                };
-                // The likeliest floor by the last floor answer; among floors within a
-                // point of it (all of them, without an answer), the nearest.
-                let best = routes
-                    .iter()
-                    .map(|r| belief(r.0))
-                    .fold(f64::NEG_INFINITY, f64::max);
-                routes
-                    .iter()
-                    .filter(|r| belief(r.0) >= best - BELIEF_TIE)
-                    .min_by(|a, b| a.1.total_cmp(&b.1))
-                    .map(|&(to, _, link)| Leaving::toward(to, link))
-            }
+            FloorOrder::FloorGraph => self.likeliest_of(left),
         }
+    }
+
+    /// Of `floors`, the likeliest by the last floor answer that a link leads to; among
+    /// floors within [`BELIEF_TIE`] of it (all of them, without an answer), the
+    /// nearest. The way there.
+    fn likeliest_of(&self, floors: Vec<usize>) -> Option<Leaving> {
+        let routes: Vec<(usize, f64, usize)> = floors
+            .into_iter()
+            .filter_map(|f| self.route_to_floor(f).map(|(d, link)| (f, d, link)))
+            .collect();
+        let belief = |f: usize| {
+            self.sub
+                .floor_beliefs
+                .as_ref()
+                .and_then(|b| b.get(f).copied())
+                .unwrap_or(0.0)
+        };
+        let best = routes
+            .iter()
+            .map(|r| belief(r.0))
+            .fold(f64::NEG_INFINITY, f64::max);
+        routes
+            .iter()
+            .filter(|r| belief(r.0) >= best - BELIEF_TIE)
+            .min_by(|a, b| a.1.total_cmp(&b.1))
+            .map(|&(to, _, link)| Leaving::toward(to, link))
+    }
+
+    /// This floor has no frontier left to reach: it is marked explored, and, with
+    /// [`FloorOrder::FloorGraph`], the floor to explore before revisiting any (one not
+    /// searched out in this subtask whose memory is empty or has frontiers, and was
+    /// not explored to its end), chosen as [`Self::next_floor`] chooses.
+    pub(super) fn unexplored_floor(&mut self) -> Option<Leaving> {
+        let here = self.floors.floor;
+        self.floors.explored.insert(here);
+        if self.config.floor_order != FloorOrder::FloorGraph || self.floors.links.is_empty() {
+            return None;
+        }
+        let min_cells = self.config.frontier_min_cells;
+        let left: Vec<usize> =
+            (0..self.floors.graph.floors())
+                .filter(|f| {
+                    *f != here
+                        && !self.sub.floors_done.contains(f)
+                        && !self.floors.explored.contains(f)
+                        && self.floors.others.get(f).is_none_or(|m| {
+                            !ssmg_map::frontiers(m.occupancy(), min_cells).is_empty()
+                        })
+                })
+                .collect();
+        self.likeliest_of(left)
     }
 
     /// The floor question, when it is due: the reasoner's belief that the target is
@@ -339,8 +376,8 @@ impl Navigator {
     }
 
     /// With [`FloorOrder::FloorGraph`], the floor other than this one whose memory
-    /// holds an object of `category`, the nearest by the floor graph, when this
-    /// floor's memory holds none.
+    /// holds an object of `category` not yet judged as it is now in this subtask, the
+    /// nearest by the floor graph, when this floor's memory holds none.
     pub(super) fn floor_with_match(&mut self, category: &str) -> Option<Leaving> {
         if self.config.floor_order != FloorOrder::FloorGraph
             || self.floors.links.is_empty()
@@ -353,8 +390,11 @@ impl Navigator {
             .others
             .iter()
             .filter(|(f, m)| {
+                let judged = self.sub.judged_on.get(f);
                 !self.sub.floors_done.contains(f)
-                    && m.objects().of_category(category).next().is_some()
+                    && m.objects()
+                        .of_category(category)
+                        .any(|o| judged.is_none_or(|j| awaits_verdict(j, o)))
             })
             .map(|(&f, _)| f)
             .collect();
@@ -852,6 +892,39 @@ mod tests {
             "the way is open again"
         );
         assert!(nav.sub.links_given_up.is_empty());
+    }
+
+    #[test]
+    fn a_floor_explored_without_a_match_hands_over_to_a_floor_not_explored_before_revisiting() {
+        let explored = Decision::Switch(Stage::Revisiting, StageReason::ExploredNoMatch);
+        let revisits =
+            |nav: &Navigator| nav.stage == Stage::Revisiting && nav.sub.leaving.is_none();
+        // Floor 1 never seen: explored first.
+        let mut nav = in_a_corridor();
+        nav.sub.leaving = None;
+        nav.stage = Stage::Exploring;
+        nav.apply(explored.clone());
+        assert_eq!(nav.stage, Stage::ChangingFloor);
+        assert_eq!(nav.sub.leaving.map(|l| l.to), Some(1));
+        assert!(nav.floors.explored.contains(&0));
+        // Floor 1 explored to its end when the robot was there: revisiting here.
+        let mut nav = with_floor_above();
+        nav.stage = Stage::Exploring;
+        nav.floors.explored.insert(1);
+        nav.apply(explored.clone());
+        assert!(revisits(&nav), "{:?}", nav.stage);
+        // Floor 1 seen in part (its corridor's ends unknown), not explored to its end.
+        let mut nav = with_floor_above();
+        nav.stage = Stage::Exploring;
+        nav.apply(explored.clone());
+        assert_eq!(nav.sub.leaving.map(|l| l.to), Some(1));
+        // The floor-by-floor baseline revisits its floor first.
+        let mut nav = in_a_corridor();
+        nav.config.floor_order = FloorOrder::ByIndex;
+        nav.sub.leaving = None;
+        nav.stage = Stage::Exploring;
+        nav.apply(explored);
+        assert!(revisits(&nav), "{:?}", nav.stage);
     }
 
     /// The corridor with a wall across it between the robot and the link.

@@ -158,6 +158,12 @@ struct Subtask {
     collisions: Vec<Collision>,
     /// Verdicts on candidates, until their views change.
     judged: BTreeMap<ObjectId, Judgement>,
+    /// The views each candidate's verdict of yes was given on: a second verdict
+    /// before a stop sees them with those kept since.
+    yes_views: BTreeMap<ObjectId, Vec<ssmg_vlm::CandidateView>>,
+    /// The verdicts on the candidates of the other floors the robot has been on in
+    /// this subtask, by floor (their object ids are their memories').
+    judged_on: BTreeMap<usize, BTreeMap<ObjectId, Judgement>>,
     /// The stage a given-up waypoint falls back to: the last of exploring and
     /// revisiting this subtask entered, exploring before either (which hands over to
     /// revisiting when nothing is left to explore).
@@ -203,6 +209,8 @@ impl Subtask {
             given_up: Vec::new(),
             collisions: Vec::new(),
             judged: BTreeMap::new(),
+            judged_on: BTreeMap::new(),
+            yes_views: BTreeMap::new(),
             resume: Stage::Exploring,
             queue: None,
             pending_turns: 0,
@@ -234,7 +242,8 @@ impl Subtask {
 /// beliefs with their endpoints' evidence; junctions in planned order with a spin at
 /// each and their endpoints after), *waypoint navigation* to a verified object (A*,
 /// lookahead point, controller; stop within the stop distance with the object in
-/// view). A verified detection in any stage switches to waypoint navigation.
+/// view, once a second verdict on the views gathered on the way agrees, by default:
+/// [`crate::StopRule`]). A verified detection in any stage switches to waypoint navigation.
 /// [`Navigator::next_goal`] starts a subtask and keeps the memory (except for the
 /// value-map variant, which forgets by design). Every transition and fallback is a
 /// [`NavEvent`] ([`Navigator::take_events`]).
@@ -431,6 +440,7 @@ impl Navigator {
     pub fn next_goal(&mut self, goal: NavGoal) -> Result<(), PolicyError> {
         if !self.config.variant.keeps_memory() {
             self.memory = Memory::new(self.initial_spec, self.config.memory)?;
+            self.floors.explored.clear();
         }
         let reason = StageReason::NewGoal {
             goal: goal.goal.describe(),
@@ -529,7 +539,12 @@ impl Navigator {
     /// exploring or revisiting, a target given up earlier that is now worth a try, or
     /// a newly verified detection, switches to waypoint navigation.
     fn decide(&mut self, goal: &NavGoal) -> Result<Act, PolicyError> {
-        if matches!(self.stage, Stage::Exploring | Stage::Revisiting) {
+        // On the way to a link too: a candidate seen there and left unjudged would
+        // have the next floor's retrieval send the robot back for it.
+        if matches!(
+            self.stage,
+            Stage::Exploring | Stage::Revisiting | Stage::ChangingFloor
+        ) {
             let switch = if let Some(object) = self.retry_given_up() {
                 Some(self.start_waypoint(object, StageReason::RetryGivenUp { object }))
             } else {
@@ -564,7 +579,7 @@ impl Navigator {
                 Stage::Retrieval => self.retrieval(goal),
                 Stage::Exploring => self.explore()?,
                 Stage::Revisiting => self.revisit(goal)?,
-                Stage::Waypoint => self.waypoint(),
+                Stage::Waypoint => self.waypoint(goal),
                 Stage::ChangingFloor => self.change_floor(),
                 Stage::Done | Stage::Idle => Decision::Act(Command::Discrete(Action::Stop)),
             };
@@ -591,6 +606,9 @@ impl Navigator {
                 Stage::Done,
                 reason @ (StageReason::ExploredNotFound | StageReason::RevisitedAll),
             ) if self.stage != Stage::ChangingFloor && !self.floors_is_single() => {
+                if let Some(found) = self.judge_before_leaving() {
+                    return found;
+                }
                 self.floor_searched();
                 let Some(leaving) = self.next_floor() else {
                     return self.apply_switch(Stage::Done, reason);
@@ -601,9 +619,39 @@ impl Navigator {
                 };
                 self.leave_floor(leaving, reason)
             }
+            // A floor explored without a match: another floor not yet explored comes
+            // before revisiting this one (by the floor graph), or revisiting.
+            Decision::Switch(
+                Stage::Revisiting,
+                reason @ (StageReason::ExploredNoMatch | StageReason::NoMatchNothingToExplore),
+            ) if self.stage != Stage::ChangingFloor && !self.floors_is_single() => {
+                if let Some(found) = self.judge_before_leaving() {
+                    return found;
+                }
+                match self.unexplored_floor() {
+                    Some(leaving) => {
+                        let reason = StageReason::FloorExplored {
+                            floor: self.floors.floor,
+                            next: leaving.to,
+                        };
+                        self.leave_floor(leaving, reason)
+                    }
+                    None => self.apply_switch(Stage::Revisiting, reason),
+                }
+            }
             Decision::Switch(to, reason) => self.apply_switch(to, reason),
             other => other,
         }
+    }
+
+    /// Before a floor searched or explored is left: verdicts on every candidate that
+    /// awaits one (left unjudged, another floor's retrieval would send the robot back
+    /// for it); the way to the first found to be the target.
+    fn judge_before_leaving(&mut self) -> Option<Decision> {
+        let goal = self.sub.goal.clone()?;
+        let object = self.verify_candidates(&goal, usize::MAX)?;
+        let decision = self.start_waypoint(object, StageReason::DetectionVerified { object });
+        Some(self.apply(decision))
     }
 
     fn apply_switch(&mut self, to: Stage, reason: StageReason) -> Decision {

@@ -3,6 +3,8 @@
 //! revisit, when nothing is left to explore). Verification also serves the other
 //! stages: a new same-category detection is verified as it appears.
 
+use std::collections::BTreeMap;
+
 use ssmg_map::{ObjectId, ObjectInstance};
 use ssmg_vlm::{CandidateContext, CandidateView, Goal, Verification, VlmError};
 
@@ -11,6 +13,7 @@ use super::{
     Decision, NavEvent, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason,
     Target,
 };
+use crate::StopRule;
 
 /// A verdict on a candidate, kept until its views change.
 #[derive(Debug, Clone, Copy)]
@@ -21,6 +24,20 @@ pub(super) struct Judgement {
 
 // Verification errors on one object before it is given up.
 const MAX_VERIFY_ERRORS: u32 = 3;
+
+impl Judgement {
+    /// Whether this verdict still answers for `o`: its views are those judged, or its
+    /// questions failed too often.
+    pub(super) fn settles(&self, o: &ObjectInstance) -> bool {
+        self.views == o.views_digest() || self.errors >= MAX_VERIFY_ERRORS
+    }
+}
+
+/// Whether `o` awaits a verdict: none is on record in `judged`, or the one there no
+/// longer answers for it.
+pub(super) fn awaits_verdict(judged: &BTreeMap<ObjectId, Judgement>, o: &ObjectInstance) -> bool {
+    judged.get(&o.id()).is_none_or(|j| !j.settles(o))
+}
 
 impl Navigator {
     pub(super) fn retrieval(&mut self, goal: &NavGoal) -> Decision {
@@ -57,12 +74,7 @@ impl Navigator {
             .objects()
             .of_category(&goal.category)
             .filter(|o| !self.sub.blocked.contains(&Target::Object(o.id())))
-            .filter(|o| {
-                self.sub
-                    .judged
-                    .get(&o.id())
-                    .is_none_or(|j| j.views != o.views_digest() && j.errors < MAX_VERIFY_ERRORS)
-            })
+            .filter(|o| awaits_verdict(&self.sub.judged, o))
             .collect();
         cands.sort_by(|a, b| {
             best_score(b)
@@ -93,10 +105,12 @@ impl Navigator {
             // judged: were the winner given up, it is asked about again, as it would
             // have been one question at a time.
             let mut verified = None;
-            for (&(id, views, _), answer) in batch.iter().zip(answers) {
+            for ((id, views, context), answer) in batch.iter().zip(answers) {
+                let (id, views) = (*id, *views);
                 if self.judge(id, views, answer) {
                     if verified.is_none() {
                         verified = Some(id);
+                        self.sub.yes_views.insert(id, context.views.clone());
                     } else {
                         self.sub.judged.remove(&id);
                     }
@@ -107,6 +121,55 @@ impl Navigator {
             }
         }
         None
+    }
+
+    /// Before a stop at the target object `id`: a second verdict, when its views have
+    /// changed since the one that made it the target, on the views of that verdict
+    /// and those kept since together (the object's kept views are its best-scored,
+    /// and close ones can push out the far ones that showed its room). A verdict's
+    /// error is drawn afresh on other views, and two in a row are seldom both
+    /// wrong. `None` to stop;
+    /// otherwise the decision to go on, the object released (not blocked: asked about
+    /// again when its views change). No verdict on record (the detector's word, a
+    /// spent budget, an object since merged), unchanged views, or a failed question:
+    /// the earlier verdict stands.
+    pub(super) fn confirm_stop(&mut self, goal: &NavGoal, id: ObjectId) -> Option<Decision> {
+        if self.config.stop_rule == StopRule::FirstYes {
+            return None;
+        }
+        let views_then = self.sub.judged.get(&id)?.views;
+        let obj = self
+            .memory
+            .objects()
+            .get(self.memory.objects().resolve(id)?)?;
+        let views = obj.views_digest();
+        if obj.id() != id || views == views_then {
+            return None;
+        }
+        let mut context = candidate_context(obj);
+        for v in self.sub.yes_views.get(&id).into_iter().flatten() {
+            if !context.views.contains(v) {
+                context.views.push(v.clone());
+            }
+        }
+        if !self.may_ask() {
+            return None;
+        }
+        let answers = self
+            .models
+            .reasoner
+            .verify_many(&goal.goal, std::slice::from_ref(&context));
+        self.sub.asked.verifications += u32::from(cost_a_question(&answers, |v| v.source));
+        let answer = answers.into_iter().next()?;
+        let failed = answer.is_err();
+        if self.judge(id, views, answer) || failed {
+            return None;
+        }
+        self.sub.target = None;
+        Some(Decision::Switch(
+            self.sub.resume,
+            StageReason::NotConfirmed { object: id },
+        ))
     }
 
     /// Keeps the reasoner's verdict on candidate `id` (its views digest `views`);

@@ -1,4 +1,5 @@
-//! Waypoint navigation to a verified object: stop when close with it in view; give it
+//! Waypoint navigation to a verified object: stop when close with it in view (and the
+//! verdict confirmed on its views by then, [`Navigator::confirm_stop`]); give it
 //! up when no way leads there, and try it again when the map offers one.
 
 use nalgebra::Point2;
@@ -7,7 +8,8 @@ use ssmg_plan::nearest_navigable;
 
 use super::motion::Go;
 use super::{
-    Decision, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Target, cells_in,
+    Decision, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Target,
+    cells_in,
 };
 
 /// A matched object given up in this subtask.
@@ -28,13 +30,15 @@ const RETRY_MOVED_M: f64 = 2.0;
 impl Navigator {
     /// Heads for an object from now on.
     pub(super) fn start_waypoint(&mut self, object: ObjectId, reason: StageReason) -> Decision {
+        // A floor change under way is called off: the target is on this floor.
+        self.sub.leaving = None;
         self.sub.target = Some(Target::Object(object));
         self.sub.progress = None;
         self.sub.pending_turns = 0;
         Decision::Switch(Stage::Waypoint, reason)
     }
 
-    pub(super) fn waypoint(&mut self) -> Decision {
+    pub(super) fn waypoint(&mut self, goal: &NavGoal) -> Decision {
         let Some(Target::Object(id)) = self.sub.target else {
             return Decision::Switch(self.sub.resume, StageReason::NoObjectTarget);
         };
@@ -60,6 +64,9 @@ impl Navigator {
         let in_view = self.pose.bearing_to(centre).abs() <= self.hfov_rad * 0.4;
         if close {
             return if in_view {
+                if let Some(decision) = self.confirm_stop(goal, id) {
+                    return decision;
+                }
                 Decision::Switch(
                     Stage::Done,
                     StageReason::ReachedInView {
@@ -84,6 +91,9 @@ impl Navigator {
             // As close as the map allows: stop there, facing it.
             Go::Reached => {
                 if in_view {
+                    if let Some(decision) = self.confirm_stop(goal, id) {
+                        return decision;
+                    }
                     Decision::Switch(Stage::Done, StageReason::AsCloseAsMapAllows { object: id })
                 } else {
                     Decision::Act(self.controller.face(&self.pose, centre))

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use ssmg_policy::{FloorOrder, NavigatorConfig, Variant};
+use ssmg_policy::{FloorOrder, NavigatorConfig, StopRule, Variant};
 use ssmg_sim::eval::VlmSettings;
 use ssmg_sim::sim::{GoalKind, ReasonerQuality};
 use ssmg_skeleton::SkeletonConfig;
@@ -111,6 +111,30 @@ pub struct AskArgs {
     /// earlier subtask got for the same goal.
     #[arg(long)]
     pub no_vlm_reuse: bool,
+    /// What a stop at a verified object takes: `second-yes` asks again on the views
+    /// gathered on the way there when they have changed; `first-yes` stops on the
+    /// verdict that made it the target.
+    #[arg(long, value_enum, default_value_t = StopRuleArg::SecondYes)]
+    pub stop_rule: StopRuleArg,
+}
+
+/// [`StopRule`] on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum StopRuleArg {
+    /// [`StopRule::FirstYes`].
+    FirstYes,
+    /// [`StopRule::SecondYes`].
+    SecondYes,
+}
+
+impl StopRuleArg {
+    /// The navigator's rule.
+    pub const fn rule(self) -> StopRule {
+        match self {
+            Self::FirstYes => StopRule::FirstYes,
+            Self::SecondYes => StopRule::SecondYes,
+        }
+    }
 }
 
 impl AskArgs {
@@ -119,6 +143,7 @@ impl AskArgs {
         NavigatorConfig {
             vlm_budget: self.vlm_budget,
             reuse_beliefs: !self.no_vlm_reuse,
+            stop_rule: self.stop_rule.rule(),
             ..*config
         }
     }
@@ -134,6 +159,7 @@ impl AskArgs {
             batch_size: self.batch_size(),
             budget: self.vlm_budget,
             reuse_beliefs: !self.no_vlm_reuse,
+            stop_rule: self.stop_rule.rule(),
         }
     }
 }

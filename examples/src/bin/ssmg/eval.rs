@@ -139,6 +139,7 @@ pub fn run(o: &EvalArgs) -> Result<()> {
         "vlm_batch": o.vlm.ask.vlm_batch,
         "vlm_budget": o.vlm.ask.vlm_budget,
         "vlm_reuse": !o.vlm.ask.no_vlm_reuse,
+        "stop_rule": o.vlm.ask.stop_rule.rule().to_string(),
         "steps_per_second": m.steps as f64 / secs.max(1e-9),
         "radius_m": o.radius,
         "budget": budget,
