@@ -303,9 +303,12 @@ impl Navigator {
     }
 
     /// The floor question, when it is due: the reasoner's belief that the target is
-    /// on each floor, from each floor's digest. When another floor not searched out
-    /// is likelier than this one by [`crate::NavigatorConfig::floor_leave_margin`]
-    /// and a link leads there, the way there and the two beliefs.
+    /// on each floor, from each floor's digest. When another floor neither searched
+    /// out nor explored to its end is likelier than this one by
+    /// [`crate::NavigatorConfig::floor_leave_margin`] and a link leads there, the way
+    /// there and the two beliefs. An explored floor is left to the visit order across
+    /// floors (and its pending candidates to [`Self::floor_with_match`]): sent there
+    /// by its belief, the robot would find nothing to explore and leave again.
     pub(super) fn floor_question(&mut self, goal: &NavGoal) -> Option<(Leaving, f64, f64)> {
         let every = self.config.floor_question_steps?;
         if self.floors.links.is_empty()
@@ -332,7 +335,9 @@ impl Navigator {
         let (to, there) = beliefs
             .iter()
             .enumerate()
-            .filter(|(f, _)| *f != here && !self.sub.floors_done.contains(f))
+            .filter(|(f, _)| {
+                *f != here && !self.sub.floors_done.contains(f) && !self.floors.explored.contains(f)
+            })
             .max_by(|a, b| a.1.total_cmp(b.1))
             .map(|(f, b)| (f, *b))?;
         if there - own < self.config.floor_leave_margin {
@@ -928,6 +933,63 @@ mod tests {
     }
 
     /// The corridor with a wall across it between the robot and the link.
+    /// Answers the floor question with fixed beliefs, one per floor.
+    struct FloorOdds(Vec<f64>);
+
+    impl ssmg_vlm::Reasoner for FloorOdds {
+        fn node_belief(
+            &mut self,
+            _: &ssmg_vlm::Goal,
+            _: &ssmg_vlm::NodeContext,
+        ) -> Result<ssmg_vlm::Belief, ssmg_vlm::VlmError> {
+            Err(ssmg_vlm::VlmError::NoModel)
+        }
+        fn verify(
+            &mut self,
+            _: &ssmg_vlm::Goal,
+            _: &ssmg_vlm::CandidateContext,
+        ) -> Result<ssmg_vlm::Verification, ssmg_vlm::VlmError> {
+            Err(ssmg_vlm::VlmError::NoModel)
+        }
+        fn floor_beliefs(
+            &mut self,
+            _: &ssmg_vlm::Goal,
+            floors: &[ssmg_vlm::FloorContext],
+        ) -> Result<Vec<ssmg_vlm::Belief>, ssmg_vlm::VlmError> {
+            Ok(floors
+                .iter()
+                .zip(&self.0)
+                .map(|(_, &value)| ssmg_vlm::Belief {
+                    value,
+                    reason: String::new(),
+                    object_ids: Vec::new(),
+                    source: ssmg_vlm::Source::Model,
+                    clamped: false,
+                })
+                .collect())
+        }
+    }
+
+    #[test]
+    fn regression_the_floor_question_no_longer_sends_the_robot_to_a_floor_explored_to_its_end() {
+        // Floor 1's objects keep its belief high after it was explored without a
+        // match: the robot went there, found nothing to explore, and came back, again
+        // and again, until its steps ran out.
+        let mut nav = in_a_corridor();
+        nav.stage = Stage::Exploring;
+        nav.sub.leaving = None;
+        nav.models.reasoner = Box::new(FloorOdds(vec![1.0, 10.0]));
+        let goal = NavGoal::object("lamp");
+        let every = nav.config.floor_question_steps.unwrap();
+        nav.sub.steps = every;
+        let (leaving, here, there) = nav.floor_question(&goal).expect("floor 1 is likelier");
+        assert_eq!((leaving.to, here, there), (1, 1.0, 10.0));
+        nav.floors.explored.insert(1);
+        nav.sub.steps = 2 * every;
+        assert!(nav.floor_question(&goal).is_none());
+        assert_eq!(nav.sub.floor_asked_at, 2 * every, "asked, and not followed");
+    }
+
     fn walled() -> Navigator {
         let mut nav = in_a_corridor();
         let spec = *nav.memory.occupancy().spec();
