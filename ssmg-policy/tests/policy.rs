@@ -1520,3 +1520,84 @@ fn a_confirmation_the_reasoner_fails_to_give_leaves_the_first_verdict_standing()
     assert!(world.distance_to_object(DECOY_BED, here).unwrap() <= 1.0);
     assert!(!stop_reasons(&r.events).contains(&"not_confirmed"));
 }
+
+/// A room 12 x 8 m, the robot shut in a pen of low walls (0.45 m, below the camera,
+/// so it sees over them) from (0.5, 3) to (2.5, 5), and sixteen beds in the room
+/// outside: each is seen, verified, and out of reach.
+fn penned_in_among_beds() -> (BoxWorld, BTreeMap<u32, String>) {
+    let mut scene = BoxScene::room(12.0, 8.0, 2.5, 0.1);
+    for (i, (x0, y0, x1, y1)) in [
+        (0.5, 3.0, 2.5, 3.0),
+        (0.5, 5.0, 2.5, 5.0),
+        (0.5, 3.0, 0.5, 5.0),
+        (2.5, 3.0, 2.5, 5.0),
+    ]
+    .into_iter()
+    .enumerate()
+    {
+        let (a, mut b) = wall(x0, y0, x1, y1);
+        b.z = 0.45;
+        scene = scene.with_box(a, b, 10 + u32::try_from(i).unwrap());
+    }
+    let mut cats = BTreeMap::new();
+    for i in 0..16u32 {
+        let (x, y) = (
+            5.0 + 1.2 * f32::from(u8::try_from(i % 4).unwrap()),
+            1.6 + 1.6 * f32::from(u8::try_from(i / 4).unwrap()),
+        );
+        let id = 30 + i;
+        scene = scene.with_box(
+            Vec3::new(x - 0.25, y - 0.25, 0.0),
+            Vec3::new(x + 0.25, y + 0.25, 0.6),
+            id,
+        );
+        cats.insert(id, "bed".to_owned());
+    }
+    let world = BoxWorld::new(scene, cats.clone(), Pose2::new(1.5, 4.0, 0.0)).unwrap();
+    (world, cats)
+}
+
+#[test]
+fn regression_targets_given_up_faster_than_a_step_settles_no_longer_end_the_subtask() {
+    // A robot shut in: its floor explored at once, every bed it had seen was judged
+    // before it would leave for the floor above, each a yes and out of reach. That
+    // took more stage changes than a step allows, and the fallback was a stop: the
+    // subtask ended on its first steps.
+    let (mut world, cats) = penned_in_among_beds();
+    let config = NavigatorConfig {
+        step_budget: 300,
+        ..NavigatorConfig::default()
+    };
+    let mut nav = navigator(&config, &cats, ScriptedReasoner::by_category());
+    nav.set_floor_links(vec![stairs((0, 10.5, 4.0), (1, 1.0, 1.0))])
+        .unwrap();
+    let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+    let step_of = |e: &NavEvent| match e {
+        NavEvent::Stage { step, .. } | NavEvent::Recovery { step, .. } => Some(*step),
+        _ => None,
+    };
+    let unsettled_at = r
+        .events
+        .iter()
+        .find(|e| {
+            matches!(
+                e,
+                NavEvent::Recovery {
+                    detail: RecoveryDetail::Unsettled,
+                    ..
+                }
+            )
+        })
+        .and_then(step_of)
+        .expect("the scene no longer provokes it");
+    // The search goes on from the next step, to its own end.
+    assert!(
+        r.events
+            .iter()
+            .filter_map(step_of)
+            .any(|step| step > unsettled_at),
+        "ended at step {unsettled_at}: {:?}",
+        stop_reasons(&r.events)
+    );
+    assert_ne!(stop_reasons(&r.events).last(), Some(&"stopped"));
+}

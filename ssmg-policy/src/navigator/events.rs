@@ -359,7 +359,8 @@ pub enum RecoveryDetail {
         /// The planner's error.
         error: String,
     },
-    /// Stage transitions did not settle within one step.
+    /// Stage transitions did not settle within one step: the robot turns in place and
+    /// the navigator decides again on the next step.
     Unsettled,
     /// A perception model or map failed on this step's observation.
     Perception {

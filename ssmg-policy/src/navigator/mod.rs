@@ -589,12 +589,14 @@ impl Navigator {
                 Decision::Switch(..) | Decision::Reconsider => {}
             }
         }
+        // A turn in place, not a stop: a stop would end the subtask, and the changes
+        // left (targets given up one by one, say) go on settling from the next step.
         self.recovery(
             RecoveryKind::NoDecision,
             self.sub.target,
             RecoveryDetail::Unsettled,
         );
-        Ok(Act::Command(Command::Discrete(Action::Stop)))
+        Ok(Act::Command(self.controller.spin_step()))
     }
 
     /// Carries a switch of stage out; hands a command or a reconsideration back. The
