@@ -16,7 +16,8 @@ use ssmg_map::{
     PinholeIntrinsics, PixelBox, RelevanceScorer, RgbImage, world_from_camera_on_base,
 };
 use ssmg_vlm::{
-    Belief, CandidateContext, Goal, NodeContext, Reasoner, Source, Verification, VlmError,
+    Belief, CandidateContext, FloorContext, Goal, NodeContext, Reasoner, Source, Verification,
+    VlmError,
 };
 
 use crate::driver::{Action, Command, Driver, DriverObservation, Pose2};
@@ -316,6 +317,7 @@ impl Captioner for IdCaptioner {
 
 type VerifyFn = dyn FnMut(&Goal, &CandidateContext) -> Result<Verification, VlmError> + Send;
 type BeliefFn = dyn FnMut(&Goal, &NodeContext) -> Result<Belief, VlmError> + Send;
+type FloorFn = dyn FnMut(&Goal, &[FloorContext]) -> Result<Vec<Belief>, VlmError> + Send;
 
 /// A reasoner whose answers come from closures.
 pub struct ScriptedReasoner {
@@ -323,6 +325,9 @@ pub struct ScriptedReasoner {
     pub verify: Box<VerifyFn>,
     /// Answers node beliefs.
     pub belief: Box<BeliefFn>,
+    /// Answers the floor question ([`ScriptedReasoner::by_category`] and
+    /// [`ScriptedReasoner::failing`] have no answer: [`VlmError::NoModel`]).
+    pub floor: Box<FloorFn>,
 }
 
 impl std::fmt::Debug for ScriptedReasoner {
@@ -369,6 +374,7 @@ impl ScriptedReasoner {
                     clamped: false,
                 })
             }),
+            floor: Box::new(|_, _| Err(VlmError::NoModel)),
         }
     }
 
@@ -377,6 +383,7 @@ impl ScriptedReasoner {
         Self {
             verify: Box::new(|_, _| Err(VlmError::Transport("scripted failure".into()))),
             belief: Box::new(|_, _| Err(VlmError::Transport("scripted failure".into()))),
+            floor: Box::new(|_, _| Err(VlmError::NoModel)),
         }
     }
 }
@@ -392,6 +399,14 @@ impl Reasoner for ScriptedReasoner {
         candidate: &CandidateContext,
     ) -> Result<Verification, VlmError> {
         (self.verify)(goal, candidate)
+    }
+
+    fn floor_beliefs(
+        &mut self,
+        goal: &Goal,
+        floors: &[FloorContext],
+    ) -> Result<Vec<Belief>, VlmError> {
+        (self.floor)(goal, floors)
     }
 }
 

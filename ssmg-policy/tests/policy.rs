@@ -1540,12 +1540,10 @@ fn penned_in_among_beds() -> (BoxWorld, BTreeMap<u32, String>) {
         scene = scene.with_box(a, b, 10 + u32::try_from(i).unwrap());
     }
     let mut cats = BTreeMap::new();
-    for i in 0..16u32 {
-        let (x, y) = (
-            5.0 + 1.2 * f32::from(u8::try_from(i % 4).unwrap()),
-            1.6 + 1.6 * f32::from(u8::try_from(i / 4).unwrap()),
-        );
-        let id = 30 + i;
+    let beds = [1.6, 3.2, 4.8, 6.4]
+        .into_iter()
+        .flat_map(|y| [5.0, 6.2, 7.4, 8.6].map(|x| (x, y)));
+    for ((x, y), id) in beds.zip(30..) {
         scene = scene.with_box(
             Vec3::new(x - 0.25, y - 0.25, 0.0),
             Vec3::new(x + 0.25, y + 0.25, 0.6),

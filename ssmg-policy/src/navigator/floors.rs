@@ -932,44 +932,6 @@ mod tests {
         assert!(revisits(&nav), "{:?}", nav.stage);
     }
 
-    /// The corridor with a wall across it between the robot and the link.
-    /// Answers the floor question with fixed beliefs, one per floor.
-    struct FloorOdds(Vec<f64>);
-
-    impl ssmg_vlm::Reasoner for FloorOdds {
-        fn node_belief(
-            &mut self,
-            _: &ssmg_vlm::Goal,
-            _: &ssmg_vlm::NodeContext,
-        ) -> Result<ssmg_vlm::Belief, ssmg_vlm::VlmError> {
-            Err(ssmg_vlm::VlmError::NoModel)
-        }
-        fn verify(
-            &mut self,
-            _: &ssmg_vlm::Goal,
-            _: &ssmg_vlm::CandidateContext,
-        ) -> Result<ssmg_vlm::Verification, ssmg_vlm::VlmError> {
-            Err(ssmg_vlm::VlmError::NoModel)
-        }
-        fn floor_beliefs(
-            &mut self,
-            _: &ssmg_vlm::Goal,
-            floors: &[ssmg_vlm::FloorContext],
-        ) -> Result<Vec<ssmg_vlm::Belief>, ssmg_vlm::VlmError> {
-            Ok(floors
-                .iter()
-                .zip(&self.0)
-                .map(|(_, &value)| ssmg_vlm::Belief {
-                    value,
-                    reason: String::new(),
-                    object_ids: Vec::new(),
-                    source: ssmg_vlm::Source::Model,
-                    clamped: false,
-                })
-                .collect())
-        }
-    }
-
     #[test]
     fn regression_the_floor_question_no_longer_sends_the_robot_to_a_floor_explored_to_its_end() {
         // Floor 1's objects keep its belief high after it was explored without a
@@ -978,7 +940,21 @@ mod tests {
         let mut nav = in_a_corridor();
         nav.stage = Stage::Exploring;
         nav.sub.leaving = None;
-        nav.models.reasoner = Box::new(FloorOdds(vec![1.0, 10.0]));
+        nav.models.reasoner = Box::new(ScriptedReasoner {
+            floor: Box::new(|_, floors| {
+                Ok(floors
+                    .iter()
+                    .map(|f| ssmg_vlm::Belief {
+                        value: if f.floor == 1 { 10.0 } else { 1.0 },
+                        reason: String::new(),
+                        object_ids: Vec::new(),
+                        source: ssmg_vlm::Source::Model,
+                        clamped: false,
+                    })
+                    .collect())
+            }),
+            ..ScriptedReasoner::by_category()
+        });
         let goal = NavGoal::object("lamp");
         let every = nav.config.floor_question_steps.unwrap();
         nav.sub.steps = every;
@@ -990,6 +966,7 @@ mod tests {
         assert_eq!(nav.sub.floor_asked_at, 2 * every, "asked, and not followed");
     }
 
+    /// The corridor with a wall across it between the robot and the link.
     fn walled() -> Navigator {
         let mut nav = in_a_corridor();
         let spec = *nav.memory.occupancy().spec();
