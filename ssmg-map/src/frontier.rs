@@ -6,7 +6,7 @@ use std::collections::VecDeque;
 use nalgebra::Point2;
 
 use crate::mask::NEIGHBOURS_8;
-use crate::{Cell, CellState, OccupancyGrid};
+use crate::{Cell, CellRect, CellState, GridSpec, OccupancyGrid};
 
 /// One connected frontier.
 #[derive(Debug, Clone, PartialEq)]
@@ -30,85 +30,132 @@ impl Frontier {
 /// The frontiers of the grid with at least `min_size_cells` cells, in scan order of
 /// their first cell. A frontier cell is free with an unknown 4-neighbour (cells beyond
 /// the grid's edge count as unknown); frontier cells group 8-connected.
+///
+/// When the grid has not changed since its last [`OccupancyGrid::frontier_cells`]
+/// call, this groups the cells kept there; otherwise it scans the observed area. Both
+/// give the same frontiers.
 pub fn frontiers(grid: &OccupancyGrid, min_size_cells: usize) -> Vec<Frontier> {
     let spec = *grid.spec();
     let Some(rect) = grid.observed_rect() else {
         return Vec::new();
     };
-    let (w, h) = (spec.width() as i64, spec.height() as i64);
-    // States read in place: a copy of the whole grid per call cost more than the scan
-    // of the observed rectangle on a large building.
-    let state = |i: usize| grid.state_index(i);
-    let unknown_at = |x: i64, y: i64| {
-        x < 0 || y < 0 || x >= w || y >= h || state((y * w + x) as usize) == CellState::Unknown
-    };
     let (rw, rh) = (rect.width(), rect.height());
+    if let Some(mask) = grid.fresh_frontier_cells() {
+        let first = rect.min_iy * spec.width() + rect.min_ix;
+        return group(
+            mask.data(),
+            spec.width(),
+            first,
+            rect,
+            &spec,
+            min_size_cells,
+        );
+    }
+    // Each cell's state read once into a copy of the observed rectangle with a border
+    // of one cell (cells beyond the grid's edge unknown): the test below looks at a
+    // cell and its four neighbours, and reading each state up to five times was most
+    // of the scan's cost on a large building.
+    let pw = rw + 2;
+    let mut unknown = vec![true; pw * (rh + 2)];
+    let mut free = vec![false; pw * (rh + 2)];
+    for ry in 0..rh {
+        let first = (rect.min_iy + ry) * spec.width() + rect.min_ix;
+        for rx in 0..rw {
+            let k = (ry + 1) * pw + rx + 1;
+            match grid.state_index(first + rx) {
+                CellState::Unknown => {}
+                CellState::Free => (unknown[k], free[k]) = (false, true),
+                CellState::Occupied => unknown[k] = false,
+            }
+        }
+    }
     let mut is_frontier = vec![false; rw * rh];
     for ry in 0..rh {
         for rx in 0..rw {
-            let (x, y) = ((rect.min_ix + rx) as i64, (rect.min_iy + ry) as i64);
-            if state((y * w + x) as usize) == CellState::Free
-                && (unknown_at(x - 1, y)
-                    || unknown_at(x + 1, y)
-                    || unknown_at(x, y - 1)
-                    || unknown_at(x, y + 1))
-            {
-                is_frontier[ry * rw + rx] = true;
-            }
+            let k = (ry + 1) * pw + rx + 1;
+            is_frontier[ry * rw + rx] =
+                free[k] && (unknown[k - 1] || unknown[k + 1] || unknown[k - pw] || unknown[k + pw]);
         }
     }
+    group(&is_frontier, rw, 0, rect, &spec, min_size_cells)
+}
+
+/// Groups the frontier cells of `rect` into 8-connected frontiers: `is_frontier`
+/// holds rows of `stride` cells, the rectangle's first cell at index `first`.
+fn group(
+    is_frontier: &[bool],
+    stride: usize,
+    first: usize,
+    rect: CellRect,
+    spec: &GridSpec,
+    min_size_cells: usize,
+) -> Vec<Frontier> {
+    let (rw, rh) = (rect.width(), rect.height());
+    let at = |rx: usize, ry: usize| is_frontier[first + ry * stride + rx];
     let mut seen = vec![false; rw * rh];
     let mut out = Vec::new();
-    for start in 0..rw * rh {
-        if !is_frontier[start] || seen[start] {
-            continue;
-        }
-        seen[start] = true;
-        let mut queue = VecDeque::from([start]);
-        let mut cells = Vec::new();
-        while let Some(i) = queue.pop_front() {
-            let (rx, ry) = ((i % rw) as i64, (i / rw) as i64);
-            cells.push(Cell::new(
-                rect.min_ix + rx as usize,
-                rect.min_iy + ry as usize,
-            ));
-            for (dx, dy) in NEIGHBOURS_8 {
-                let (nx, ny) = (rx + dx, ry + dy);
-                if nx < 0 || ny < 0 || nx >= rw as i64 || ny >= rh as i64 {
-                    continue;
-                }
-                let j = (ny * rw as i64 + nx) as usize;
-                if is_frontier[j] && !seen[j] {
-                    seen[j] = true;
-                    queue.push_back(j);
+    for sy in 0..rh {
+        let row = &is_frontier[first + sy * stride..first + sy * stride + rw];
+        // Rows are mostly not frontier: find the next frontier cell a slice at a time.
+        let mut sx = 0;
+        while let Some(off) = row[sx..].iter().position(|&f| f) {
+            let start = sy * rw + sx + off;
+            sx += off + 1;
+            if seen[start] {
+                continue;
+            }
+            seen[start] = true;
+            let mut queue = VecDeque::from([start]);
+            let mut cells = Vec::new();
+            while let Some(i) = queue.pop_front() {
+                let (rx, ry) = ((i % rw) as i64, (i / rw) as i64);
+                cells.push(Cell::new(
+                    rect.min_ix + rx as usize,
+                    rect.min_iy + ry as usize,
+                ));
+                for (dx, dy) in NEIGHBOURS_8 {
+                    let (nx, ny) = (rx + dx, ry + dy);
+                    if nx < 0 || ny < 0 || nx >= rw as i64 || ny >= rh as i64 {
+                        continue;
+                    }
+                    let j = (ny * rw as i64 + nx) as usize;
+                    if at(nx as usize, ny as usize) && !seen[j] {
+                        seen[j] = true;
+                        queue.push_back(j);
+                    }
                 }
             }
+            if cells.len() < min_size_cells.max(1) {
+                continue;
+            }
+            out.push(frontier_of(cells, spec));
         }
-        if cells.len() < min_size_cells.max(1) {
-            continue;
-        }
-        cells.sort_unstable_by_key(|c| (c.iy, c.ix));
-        let n = cells.len() as f64;
-        let (sx, sy) = cells
-            .iter()
-            .fold((0.0, 0.0), |(a, b), c| (a + c.ix as f64, b + c.iy as f64));
-        let (mx, my) = (sx / n, sy / n);
-        let midpoint = cells
-            .iter()
-            .copied()
-            .min_by(|a, b| {
-                let da = (a.ix as f64 - mx).powi(2) + (a.iy as f64 - my).powi(2);
-                let db = (b.ix as f64 - mx).powi(2) + (b.iy as f64 - my).powi(2);
-                da.total_cmp(&db)
-            })
-            .unwrap_or(cells[0]);
-        out.push(Frontier {
-            midpoint_in_world: spec.cell_center(midpoint),
-            midpoint,
-            cells,
-        });
     }
     out
+}
+
+/// A frontier of `cells`, sorted into scan order, with its midpoint.
+fn frontier_of(mut cells: Vec<Cell>, spec: &GridSpec) -> Frontier {
+    cells.sort_unstable_by_key(|c| (c.iy, c.ix));
+    let n = cells.len() as f64;
+    let (sx, sy) = cells
+        .iter()
+        .fold((0.0, 0.0), |(a, b), c| (a + c.ix as f64, b + c.iy as f64));
+    let (mx, my) = (sx / n, sy / n);
+    let midpoint = cells
+        .iter()
+        .copied()
+        .min_by(|a, b| {
+            let da = (a.ix as f64 - mx).powi(2) + (a.iy as f64 - my).powi(2);
+            let db = (b.ix as f64 - mx).powi(2) + (b.iy as f64 - my).powi(2);
+            da.total_cmp(&db)
+        })
+        .unwrap_or(cells[0]);
+    Frontier {
+        midpoint_in_world: spec.cell_center(midpoint),
+        midpoint,
+        cells,
+    }
 }
 
 #[cfg(test)]

@@ -219,6 +219,9 @@ pub struct OccupancyGrid {
     // The navigable mask as of the last `navigable` call, and what changed since.
     nav: Option<Grid<bool>>,
     nav_dirty: Option<CellRect>,
+    // The frontier cells as of the last `frontier_cells` call, and what changed since.
+    frontier: Option<Grid<bool>>,
+    frontier_dirty: Option<CellRect>,
 }
 
 impl OccupancyGrid {
@@ -238,6 +241,8 @@ impl OccupancyGrid {
             rays: RayCache::default(),
             nav: None,
             nav_dirty: None,
+            frontier: None,
+            frontier_dirty: None,
         })
     }
 
@@ -448,10 +453,14 @@ impl OccupancyGrid {
         self.mark_rect_dirty(CellRect::from_cell(c));
     }
 
-    /// Marks `rect` changed for both consumers: [`Self::take_dirty`] and the cached
-    /// navigable mask.
+    /// Marks `rect` changed for every consumer: [`Self::take_dirty`], the cached
+    /// navigable mask and the cached frontier cells.
     fn mark_rect_dirty(&mut self, rect: CellRect) {
-        for d in [&mut self.dirty, &mut self.nav_dirty] {
+        for d in [
+            &mut self.dirty,
+            &mut self.nav_dirty,
+            &mut self.frontier_dirty,
+        ] {
             *d = Some(d.map_or(rect, |r| r.union(rect)));
         }
     }
@@ -472,6 +481,66 @@ impl OccupancyGrid {
             self.nav = Some(nav);
         }
         self.nav.get_or_insert_with(|| Grid::new(self.spec, false))
+    }
+
+    /// Whether cell index `i` is a frontier cell: free, with an unknown 4-neighbour
+    /// (cells beyond the grid's edge count as unknown).
+    fn is_frontier_index(&self, i: usize) -> bool {
+        let (w, h) = (self.spec.width(), self.spec.height());
+        let (x, y) = (i % w, i / w);
+        let unknown = |j: usize| self.state_index(j) == CellState::Unknown;
+        self.state_index(i) == CellState::Free
+            && (x == 0
+                || x + 1 == w
+                || y == 0
+                || y + 1 == h
+                || unknown(i - 1)
+                || unknown(i + 1)
+                || unknown(i - w)
+                || unknown(i + w))
+    }
+
+    /// Every frontier cell of the grid (free, with an unknown 4-neighbour; cells beyond
+    /// the grid's edge count as unknown), kept up to date incrementally like
+    /// [`Self::navigable`]: only cells beside a cell whose state changed since the last
+    /// call are recomputed. Once called, [`crate::frontiers`] groups these cells until
+    /// the grid changes again instead of scanning the observed area; call it after the
+    /// changes of a step when frontiers are wanted every step.
+    pub fn frontier_cells(&mut self) -> &Grid<bool> {
+        let stale = self
+            .frontier
+            .as_ref()
+            .is_none_or(|f| f.spec() != &self.spec);
+        let changed = if stale {
+            self.frontier = Some(Grid::new(self.spec, false));
+            self.frontier_dirty = None;
+            self.observed_rect
+        } else {
+            self.frontier_dirty.take()
+        };
+        if let Some(rect) = changed
+            && let Some(mut mask) = self.frontier.take()
+        {
+            let r = rect.expanded(1, &self.spec);
+            let w = self.spec.width();
+            for iy in r.min_iy..=r.max_iy {
+                for ix in r.min_ix..=r.max_ix {
+                    let i = iy * w + ix;
+                    mask.data_mut()[i] = self.is_frontier_index(i);
+                }
+            }
+            self.frontier = Some(mask);
+        }
+        self.frontier
+            .get_or_insert_with(|| Grid::new(self.spec, false))
+    }
+
+    /// The frontier cells kept by the last [`Self::frontier_cells`] call, if the grid
+    /// has not changed since.
+    pub(crate) fn fresh_frontier_cells(&self) -> Option<&Grid<bool>> {
+        self.frontier
+            .as_ref()
+            .filter(|f| self.frontier_dirty.is_none() && f.spec() == &self.spec)
     }
 
     /// Recomputes `nav` where a change inside `changed` can reach: cells within the

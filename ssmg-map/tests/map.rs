@@ -334,7 +334,7 @@ proptest! {
     }
 
     #[test]
-    fn the_incremental_navigable_mask_equals_a_fresh_one(
+    fn the_incremental_navigable_mask_and_frontier_cells_equal_fresh_ones(
         boxes in proptest::collection::vec((0.0f32..6.0, 0.0f32..5.0, 0.1f32..1.2, 0.1f32..1.2), 1..6),
         poses in proptest::collection::vec((0.5f64..5.5, 0.5f64..4.5, -3.2f64..3.2), 1..8),
         edits in proptest::collection::vec((0usize..200, 0usize..200, 0u8..3), 0..20),
@@ -358,7 +358,51 @@ proptest! {
             }
             let fresh = occ.navigable_mask();
             prop_assert_eq!(occ.navigable(), &fresh, "after pose {}", step);
+            // The kept frontier cells, brought up to date on some steps only, group into
+            // the frontiers a grid without them finds by scanning.
+            if step % 2 == 1 || edits.len() % 2 == 0 {
+                occ.frontier_cells();
+            }
+            let scanned = OccupancyGrid::from_evidence(
+                *occ.spec(), *occ.config(), occ.log_odds_data().to_vec(), occ.observed_data().to_vec(),
+            ).unwrap();
+            prop_assert_eq!(frontiers(&occ, 1), frontiers(&scanned, 1), "after pose {}", step);
         }
+    }
+
+    #[test]
+    fn frontier_cells_are_free_cells_beside_unknown_ones(
+        w in 1usize..16, h in 1usize..16,
+        edits in proptest::collection::vec((0usize..16, 0usize..16, 0u8..3), 0..120),
+    ) {
+        let spec = GridSpec::new(0.1, [0.0, 0.0], w, h).unwrap();
+        let mut occ = OccupancyGrid::new(spec, OccupancyConfig::default()).unwrap();
+        for &(ix, iy, s) in &edits {
+            let state = [CellState::Free, CellState::Occupied, CellState::Unknown][usize::from(s)];
+            occ.set_state(Cell::new(ix % w, iy % h), state).unwrap();
+        }
+        // By the definition, over the whole grid: free, with an unknown 4-neighbour or
+        // the grid's edge beside it.
+        let unknown = |x: i64, y: i64| {
+            x < 0 || y < 0 || x >= w as i64 || y >= h as i64
+                || occ.state(Cell::new(x as usize, y as usize)) == Some(CellState::Unknown)
+        };
+        let mut brute = Vec::new();
+        for y in 0..h as i64 {
+            for x in 0..w as i64 {
+                if occ.state(Cell::new(x as usize, y as usize)) == Some(CellState::Free)
+                    && (unknown(x - 1, y) || unknown(x + 1, y) || unknown(x, y - 1) || unknown(x, y + 1))
+                {
+                    brute.push((y as usize, x as usize));
+                }
+            }
+        }
+        let mut found: Vec<(usize, usize)> = frontiers(&occ, 1)
+            .iter()
+            .flat_map(|f| f.cells.iter().map(|c| (c.iy, c.ix)))
+            .collect();
+        found.sort_unstable();
+        prop_assert_eq!(found, brute);
     }
 
     #[test]

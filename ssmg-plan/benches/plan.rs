@@ -11,7 +11,7 @@ use ssmg_map::{Cell, Grid, GridSpec};
 use ssmg_plan::testing::random_instance as instance;
 use ssmg_plan::{
     Auto, Exact, LongHorizon, Problem, SmoothConfig, TwoOpt, VisitOrderSolver, astar, coarsen,
-    geodesic_matrix, smooth_path,
+    geodesic_matrix, reachable_from, smooth_path,
 };
 
 fn bench(c: &mut Criterion) {
@@ -51,6 +51,19 @@ fn bench(c: &mut Criterion) {
     let (near_s, near_g) = (Cell::new(600, 600), Cell::new(640, 610));
     c.bench_function("astar_2m_on_1200x1200", |b| {
         b.iter(|| astar(&big, near_s, near_g).unwrap().length_m);
+    });
+    // The robot's region on a 60 x 60 m map of 5 m rooms with 0.5 m doors.
+    let mut rooms = big.clone();
+    for k in 1..12 {
+        for i in 0..1200 {
+            if (i % 100) > 10 {
+                *rooms.get_mut(Cell::new(k * 100, i)).unwrap() = false;
+                *rooms.get_mut(Cell::new(i, k * 100)).unwrap() = false;
+            }
+        }
+    }
+    c.bench_function("reachable_from_1200x1200_rooms", |b| {
+        b.iter(|| reachable_from(&rooms, near_s).data().len());
     });
     c.bench_function("coarsen_4x_1200x1200", |b| {
         b.iter(|| coarsen(&big, 4).data().len());

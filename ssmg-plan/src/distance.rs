@@ -196,18 +196,27 @@ impl Ord for Ordered {
 /// is. Navigable cells on two sides of a wall are at least twice the agent radius
 /// apart, more than a coarse cell, so this does not join what a wall separates.
 pub fn coarsen(nav: &Grid<bool>, factor: usize) -> Grid<bool> {
+    let factor = factor.max(1);
     let s = nav.spec();
     let (w, h) = (s.width().div_ceil(factor), s.height().div_ceil(factor));
     let Ok(spec) = GridSpec::new(s.resolution_m() * factor as f64, s.origin_xy(), w, h) else {
         return nav.clone();
     };
-    // Row by row: this runs on the whole map at every plan, and per-cell index
-    // arithmetic through `Cell` was most of its cost.
+    // Band by band: the fine rows of a coarse row are first OR-ed into one (a loop the
+    // compiler vectorises), then its cells reduced `factor` at a time. This runs on the
+    // whole map at every plan.
+    let fw = s.width().max(1);
     let mut data = vec![false; w * h];
-    for (y, row) in nav.data().chunks_exact(s.width().max(1)).enumerate() {
-        let out = &mut data[(y / factor) * w..(y / factor + 1) * w];
-        for (o, fine) in out.iter_mut().zip(row.chunks(factor)) {
-            *o |= fine.contains(&true);
+    let mut band = vec![false; fw];
+    for (out, rows) in data.chunks_exact_mut(w).zip(nav.data().chunks(fw * factor)) {
+        band.fill(false);
+        for row in rows.chunks_exact(fw) {
+            for (b, &f) in band.iter_mut().zip(row) {
+                *b |= f;
+            }
+        }
+        for (o, fine) in out.iter_mut().zip(band.chunks(factor)) {
+            *o = fine.contains(&true);
         }
     }
     Grid::from_vec(spec, data).unwrap_or_else(|_| nav.clone())

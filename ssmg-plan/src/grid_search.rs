@@ -3,7 +3,7 @@
 //! cells; a diagonal move needs both cells beside it free, so paths never cut a
 //! corner of an obstacle.
 
-use std::cmp::Ordering;
+use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
 use nalgebra::Point2;
@@ -22,21 +22,29 @@ const MOVES: [(i64, i64, f32); 8] = [
     (-1, -1, std::f32::consts::SQRT_2),
 ];
 
-#[derive(PartialEq)]
-struct Entry(f32, usize);
-impl Eq for Entry {}
-impl Ord for Entry {
-    fn cmp(&self, other: &Self) -> Ordering {
-        // Min-heap on cost, ties by index for determinism.
-        other
-            .0
-            .total_cmp(&self.0)
-            .then_with(|| other.1.cmp(&self.1))
+/// A grid search's heap entry packed into one integer: a cost's bits above the cell
+/// index. The costs here are non-negative and finite, and such floats order as their
+/// bits do, so keys order as `Entry` does (cost, then index) in one comparison; the
+/// heap pops the same cells in the same order, at a fraction of the cost of comparing
+/// pairs. Cell indices fit in 32 bits (`ssmg_map::MAX_GRID_CELLS` is 2^28).
+#[derive(Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+struct Key(Reverse<u64>);
+
+impl Key {
+    #[inline]
+    fn new(cost: f32, i: usize) -> Self {
+        debug_assert!(cost >= 0.0 && i < 1 << 32);
+        Self(Reverse((u64::from(cost.to_bits()) << 32) | i as u64))
     }
-}
-impl PartialOrd for Entry {
-    fn partial_cmp(&self, other: &Self) -> Option<Ordering> {
-        Some(self.cmp(other))
+
+    #[inline]
+    fn cost(self) -> f32 {
+        f32::from_bits((self.0.0 >> 32) as u32)
+    }
+
+    #[inline]
+    fn index(self) -> usize {
+        (self.0.0 & u64::from(u32::MAX)) as usize
     }
 }
 
@@ -111,8 +119,9 @@ pub(crate) fn distance_field_until(nav: &Grid<bool>, source: Cell, targets: &[us
     pending.sort_unstable();
     pending.dedup();
     let early = !pending.is_empty();
-    let mut heap = BinaryHeap::from([Entry(0.0, src)]);
-    while let Some(Entry(d, i)) = heap.pop() {
+    let mut heap = BinaryHeap::from([Key::new(0.0, src)]);
+    while let Some(key) = heap.pop() {
+        let (d, i) = (key.cost(), key.index());
         if d > dist[i] {
             continue;
         }
@@ -126,7 +135,7 @@ pub(crate) fn distance_field_until(nav: &Grid<bool>, source: Cell, targets: &[us
             let nd = d + c * res;
             if nd < dist[j] {
                 dist[j] = nd;
-                heap.push(Entry(nd, j));
+                heap.push(Key::new(nd, j));
             }
         });
     }
@@ -143,15 +152,40 @@ pub fn reachable_from(nav: &Grid<bool>, source: Cell) -> Grid<bool> {
     let Some(src) = s.index(source).filter(|&i| nav.data()[i]) else {
         return seen;
     };
-    seen.data_mut()[src] = true;
+    // A diagonal move needs both cells beside it navigable, and those reach its end in
+    // two straight moves: the 8-move region is the 4-connected one. That is filled a
+    // row span at a time (the cell-by-cell search was a tenth of a step on large maps).
+    let (w, h) = (s.width(), s.height());
+    let d = nav.data();
+    let done = seen.data_mut();
     let mut stack = vec![src];
     while let Some(i) = stack.pop() {
-        for_each_neighbour(nav, i, |j, _| {
-            if !seen.data()[j] {
-                seen.data_mut()[j] = true;
-                stack.push(j);
+        if done[i] {
+            continue;
+        }
+        let (y, row) = (i / w, i / w * w);
+        let (mut l, mut r) = (i, i);
+        while l > row && d[l - 1] && !done[l - 1] {
+            l -= 1;
+        }
+        while r + 1 < row + w && d[r + 1] && !done[r + 1] {
+            r += 1;
+        }
+        done[l..=r].fill(true);
+        // One seed for each run of open cells in the rows above and below the span.
+        for ny in [y.wrapping_sub(1), y + 1] {
+            if ny >= h {
+                continue;
             }
-        });
+            let mut open_before = false;
+            for j in (ny * w + (l - row))..=(ny * w + (r - row)) {
+                let open = d[j] && !done[j];
+                if open && !open_before {
+                    stack.push(j);
+                }
+                open_before = open;
+            }
+        }
     }
     seen
 }
@@ -203,8 +237,9 @@ fn astar_on(
     let s = nav.spec();
     let res = s.resolution_m() as f32;
     scratch.relax(si, 0.0, si);
-    let mut open = BinaryHeap::from([Entry(h(si), si)]);
-    while let Some(Entry(_, i)) = open.pop() {
+    let mut open = BinaryHeap::from([Key::new(h(si), si)]);
+    while let Some(key) = open.pop() {
+        let i = key.index();
         if scratch.is_closed(i) {
             continue;
         }
@@ -236,7 +271,7 @@ fn astar_on(
             let ng = g_here + c * res;
             if ng < scratch.g(j) {
                 scratch.relax(j, ng, i);
-                open.push(Entry(ng + h(j), j));
+                open.push(Key::new(ng + h(j), j));
             }
         });
     }
@@ -367,7 +402,23 @@ pub fn lookahead(polyline: &[Point2<f64>], distance_m: f64) -> Option<Point2<f64
 #[cfg(test)]
 mod tests {
     use super::*;
+    use proptest::prelude::*;
     use ssmg_map::GridSpec;
+
+    proptest! {
+        /// The heap pops the least cost first, ties by the least index: packed keys
+        /// order exactly as those pairs do, and give both back unchanged.
+        #[test]
+        fn packed_keys_order_as_cost_then_index(
+            a in 0.0f32..1e6, b in 0.0f32..1e6, i in 0usize..1 << 28, j in 0usize..1 << 28, same in any::<bool>(),
+        ) {
+            let b = if same { a } else { b };
+            let (ka, kb) = (Key::new(a, i), Key::new(b, j));
+            let pairs = a.total_cmp(&b).then(i.cmp(&j));
+            prop_assert_eq!(kb.cmp(&ka), pairs);
+            prop_assert_eq!((ka.cost().to_bits(), ka.index()), (a.to_bits(), i));
+        }
+    }
 
     fn grid(rows: &[&str]) -> Grid<bool> {
         let h = rows.len();

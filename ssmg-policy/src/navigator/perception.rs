@@ -122,6 +122,9 @@ impl Navigator {
         } else {
             self.nav.clone_from(self.memory.occupancy_mut().navigable());
         }
+        // Kept up to date here, the frontier cells spare exploring a scan of the
+        // whole observed area every step.
+        self.memory.occupancy_mut().frontier_cells();
         self.keep_out_collisions();
         self.reach = self.find_reach();
     }
