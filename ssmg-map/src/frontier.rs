@@ -91,44 +91,50 @@ fn group(
     min_size_cells: usize,
 ) -> Vec<Frontier> {
     let (rw, rh) = (rect.width(), rect.height());
-    let at = |rx: usize, ry: usize| is_frontier[first + ry * stride + rx];
+    let at = |rx: i64, ry: i64| is_frontier[first + ry as usize * stride + rx as usize];
     let mut seen = vec![false; rw * rh];
+    // The cells of the frontier holding `start` (rectangle index), marked seen.
+    let flood = |start: usize, seen: &mut [bool]| {
+        seen[start] = true;
+        let mut queue = VecDeque::from([start]);
+        let mut cells = Vec::new();
+        while let Some(i) = queue.pop_front() {
+            let (rx, ry) = ((i % rw) as i64, (i / rw) as i64);
+            cells.push(Cell::new(
+                rect.min_ix + rx as usize,
+                rect.min_iy + ry as usize,
+            ));
+            for (dx, dy) in NEIGHBOURS_8 {
+                let (nx, ny) = (rx + dx, ry + dy);
+                if nx < 0 || ny < 0 || nx >= rw as i64 || ny >= rh as i64 {
+                    continue;
+                }
+                let j = (ny * rw as i64 + nx) as usize;
+                if at(nx, ny) && !seen[j] {
+                    seen[j] = true;
+                    queue.push_back(j);
+                }
+            }
+        }
+        cells
+    };
     let mut out = Vec::new();
     for sy in 0..rh {
         let row = &is_frontier[first + sy * stride..first + sy * stride + rw];
-        // Rows are mostly not frontier: find the next frontier cell a slice at a time.
-        let mut sx = 0;
-        while let Some(off) = row[sx..].iter().position(|&f| f) {
-            let start = sy * rw + sx + off;
-            sx += off + 1;
-            if seen[start] {
-                continue;
-            }
-            seen[start] = true;
-            let mut queue = VecDeque::from([start]);
-            let mut cells = Vec::new();
-            while let Some(i) = queue.pop_front() {
-                let (rx, ry) = ((i % rw) as i64, (i / rw) as i64);
-                cells.push(Cell::new(
-                    rect.min_ix + rx as usize,
-                    rect.min_iy + ry as usize,
-                ));
-                for (dx, dy) in NEIGHBOURS_8 {
-                    let (nx, ny) = (rx + dx, ry + dy);
-                    if nx < 0 || ny < 0 || nx >= rw as i64 || ny >= rh as i64 {
-                        continue;
-                    }
-                    let j = (ny * rw as i64 + nx) as usize;
-                    if at(nx as usize, ny as usize) && !seen[j] {
-                        seen[j] = true;
-                        queue.push_back(j);
-                    }
+        // Rows are mostly not frontier: skip 64 cells at a time where none is (an OR
+        // the compiler vectorises, where a search for the first goes cell by cell).
+        let chunks = row.chunks(64).enumerate();
+        for (k, chunk) in chunks.filter(|(_, c)| c.iter().fold(false, |a, &f| a | f)) {
+            for (off, _) in chunk.iter().enumerate().filter(|(_, f)| **f) {
+                let start = sy * rw + k * 64 + off;
+                if seen[start] {
+                    continue;
+                }
+                let cells = flood(start, &mut seen);
+                if cells.len() >= min_size_cells.max(1) {
+                    out.push(frontier_of(cells, spec));
                 }
             }
-            if cells.len() < min_size_cells.max(1) {
-                continue;
-            }
-            out.push(frontier_of(cells, spec));
         }
     }
     out

@@ -410,7 +410,8 @@ fn components_touching(mask: &Grid<bool>, rect: CellRect, max_area: usize) -> Op
             }
         }
     }
-    cells.sort_unstable();
+    // In flood order: both uses set or clear each cell, so sorting (a tenth of an
+    // update on a large floor) bought nothing.
     Some((cells, bbox, seen))
 }
 

@@ -4,7 +4,7 @@
 //! too.
 
 use nalgebra::Point2;
-use ssmg_map::{CellState, frontiers};
+use ssmg_map::{CellState, Grid, frontiers};
 use ssmg_plan::{DistanceMatrix, Problem, coarsen, geodesic_matrix, nearest_navigable};
 
 use super::motion::{Go, SAME_POINT_M};
@@ -13,6 +13,15 @@ use super::{
 };
 use crate::PolicyError;
 use crate::driver::Command;
+
+/// The distances of a visit-order plan and what they were computed from: the
+/// coarsened planning mask and the points (the start first).
+#[derive(Debug)]
+pub(super) struct PlanDistances {
+    coarse: Grid<bool>,
+    points: Vec<Point2<f64>>,
+    matrix: DistanceMatrix,
+}
 
 /// Planning distances use cells this many times larger than the map's.
 pub(super) const PLAN_COARSENING: usize = 4;
@@ -181,8 +190,19 @@ impl Navigator {
         // Distances between candidates on a 4x coarser copy of the navigable mask: one
         // Dijkstra per candidate on the fine grid costs more than the rest of a step.
         let coarse = coarsen(&self.nav, PLAN_COARSENING);
-        let m = geodesic_matrix(&coarse, &all);
-        let order = self.order_over(&m, beliefs, tau)?;
+        // The same mask and points as the last plan give the same distances: a
+        // quarter of the plans on large maps, where they are most of a step's cost.
+        let d = match self.sub.plan_distances.take() {
+            Some(d) if d.coarse == coarse && d.points == all => d,
+            _ => PlanDistances {
+                matrix: geodesic_matrix(&coarse, &all),
+                coarse,
+                points: all,
+            },
+        };
+        let order = self.order_over(&d.matrix, beliefs, tau);
+        self.sub.plan_distances = Some(d);
+        let order = order?;
         self.sub.order = order.iter().map(|&k| points[k]).collect();
         Ok(order)
     }

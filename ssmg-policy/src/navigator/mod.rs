@@ -42,6 +42,7 @@ pub use events::{
 };
 
 use ask::KeptBeliefs;
+use explore::PlanDistances;
 use floors::{Floors, Leaving};
 use motion::Progress;
 use perception::Collision;
@@ -195,6 +196,8 @@ struct Subtask {
     /// Nodes the revisiting stage reached or gave up, by floor (kept across floor
     /// changes: a visit order made again on coming back leaves them out).
     visited: Vec<FloorPoint>,
+    /// The last visit-order plan's distances, with what they were computed from.
+    plan_distances: Option<PlanDistances>,
 }
 
 impl Subtask {
@@ -228,6 +231,7 @@ impl Subtask {
             floor_beliefs: None,
             floor_asked_at: 0,
             visited: Vec::new(),
+            plan_distances: None,
         }
     }
 }

@@ -85,7 +85,16 @@ impl Navigator {
             });
         if near
             .as_ref()
-            .is_some_and(|r| r.cells.data().iter().filter(|&&b| b).count() >= enough)
+            // Counting stops at enough: a count over the whole map every step was a
+            // measurable part of a step on a large one.
+            .is_some_and(|r| {
+                r.cells
+                    .data()
+                    .iter()
+                    .filter(|&&b| b)
+                    .nth(enough.saturating_sub(1))
+                    .is_some()
+            })
         {
             return near;
         }
