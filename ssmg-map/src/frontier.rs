@@ -6,7 +6,7 @@ use std::collections::VecDeque;
 use nalgebra::Point2;
 
 use crate::mask::NEIGHBOURS_8;
-use crate::{Cell, CellRect, CellState, GridSpec, OccupancyGrid};
+use crate::{Cell, CellRect, GridSpec, OccupancyGrid};
 
 /// One connected frontier.
 #[derive(Debug, Clone, PartialEq)]
@@ -39,7 +39,6 @@ pub fn frontiers(grid: &OccupancyGrid, min_size_cells: usize) -> Vec<Frontier> {
     let Some(rect) = grid.observed_rect() else {
         return Vec::new();
     };
-    let (rw, rh) = (rect.width(), rect.height());
     if let Some(mask) = grid.fresh_frontier_cells() {
         let first = rect.min_iy * spec.width() + rect.min_ix;
         return group(
@@ -51,33 +50,14 @@ pub fn frontiers(grid: &OccupancyGrid, min_size_cells: usize) -> Vec<Frontier> {
             min_size_cells,
         );
     }
-    // Each cell's state read once into a copy of the observed rectangle with a border
-    // of one cell (cells beyond the grid's edge unknown): the test below looks at a
-    // cell and its four neighbours, and reading each state up to five times was most
-    // of the scan's cost on a large building.
-    let pw = rw + 2;
-    let mut unknown = vec![true; pw * (rh + 2)];
-    let mut free = vec![false; pw * (rh + 2)];
-    for ry in 0..rh {
-        let first = (rect.min_iy + ry) * spec.width() + rect.min_ix;
-        for rx in 0..rw {
-            let k = (ry + 1) * pw + rx + 1;
-            match grid.state_index(first + rx) {
-                CellState::Unknown => {}
-                CellState::Free => (unknown[k], free[k]) = (false, true),
-                CellState::Occupied => unknown[k] = false,
-            }
-        }
-    }
-    let mut is_frontier = vec![false; rw * rh];
-    for ry in 0..rh {
-        for rx in 0..rw {
-            let k = (ry + 1) * pw + rx + 1;
-            is_frontier[ry * rw + rx] =
-                free[k] && (unknown[k - 1] || unknown[k + 1] || unknown[k - pw] || unknown[k + pw]);
-        }
-    }
-    group(&is_frontier, rw, 0, rect, &spec, min_size_cells)
+    group(
+        &grid.frontier_flags(rect),
+        rect.width(),
+        0,
+        rect,
+        &spec,
+        min_size_cells,
+    )
 }
 
 /// Groups the frontier cells of `rect` into 8-connected frontiers: `is_frontier`
@@ -167,7 +147,7 @@ fn frontier_of(mut cells: Vec<Cell>, spec: &GridSpec) -> Frontier {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::{GridSpec, OccupancyConfig};
+    use crate::{CellState, OccupancyConfig};
 
     #[test]
     fn a_free_strip_has_two_frontiers_at_its_open_ends() {

@@ -483,21 +483,39 @@ impl OccupancyGrid {
         self.nav.get_or_insert_with(|| Grid::new(self.spec, false))
     }
 
-    /// Whether cell index `i` is a frontier cell: free, with an unknown 4-neighbour
-    /// (cells beyond the grid's edge count as unknown).
-    fn is_frontier_index(&self, i: usize) -> bool {
+    /// Whether each cell of `rect` is a frontier cell (free, with an unknown
+    /// 4-neighbour; cells beyond the grid's edge count as unknown), row by row: the one
+    /// test behind both the kept frontier cells and [`crate::frontiers`]' scan. Each
+    /// state of the rectangle and its border is read once into a window (reading each
+    /// up to five times, once for each cell beside it, was most of a scan's cost).
+    pub(crate) fn frontier_flags(&self, rect: CellRect) -> Vec<bool> {
+        let (rw, rh) = (rect.width(), rect.height());
+        let pw = rw + 2;
+        let mut unknown = vec![true; pw * (rh + 2)];
+        let mut free = vec![false; pw * (rh + 2)];
+        // The window's column and row 0 lie one cell before the rectangle's first.
         let (w, h) = (self.spec.width(), self.spec.height());
-        let (x, y) = (i % w, i / w);
-        let unknown = |j: usize| self.state_index(j) == CellState::Unknown;
-        self.state_index(i) == CellState::Free
-            && (x == 0
-                || x + 1 == w
-                || y == 0
-                || y + 1 == h
-                || unknown(i - 1)
-                || unknown(i + 1)
-                || unknown(i - w)
-                || unknown(i + w))
+        let xs = rect.min_ix.saturating_sub(1)..(rect.max_ix + 2).min(w);
+        for y in rect.min_iy.saturating_sub(1)..(rect.max_iy + 2).min(h) {
+            let row = (y + 1 - rect.min_iy) * pw;
+            for x in xs.clone() {
+                let k = row + x + 1 - rect.min_ix;
+                match self.state_index(y * w + x) {
+                    CellState::Unknown => {}
+                    CellState::Free => (unknown[k], free[k]) = (false, true),
+                    CellState::Occupied => unknown[k] = false,
+                }
+            }
+        }
+        let mut flags = vec![false; rw * rh];
+        for ry in 0..rh {
+            for rx in 0..rw {
+                let k = (ry + 1) * pw + rx + 1;
+                flags[ry * rw + rx] = free[k]
+                    && (unknown[k - 1] || unknown[k + 1] || unknown[k - pw] || unknown[k + pw]);
+            }
+        }
+        flags
     }
 
     /// Every frontier cell of the grid (free, with an unknown 4-neighbour; cells beyond
@@ -523,11 +541,9 @@ impl OccupancyGrid {
         {
             let r = rect.expanded(1, &self.spec);
             let w = self.spec.width();
-            for iy in r.min_iy..=r.max_iy {
-                for ix in r.min_ix..=r.max_ix {
-                    let i = iy * w + ix;
-                    mask.data_mut()[i] = self.is_frontier_index(i);
-                }
+            let flags = self.frontier_flags(r);
+            for (iy, row) in (r.min_iy..=r.max_iy).zip(flags.chunks_exact(r.width())) {
+                mask.data_mut()[iy * w + r.min_ix..=iy * w + r.max_ix].copy_from_slice(row);
             }
             self.frontier = Some(mask);
         }

@@ -191,7 +191,8 @@ impl Navigator {
         // Dijkstra per candidate on the fine grid costs more than the rest of a step.
         let coarse = coarsen(&self.nav, PLAN_COARSENING);
         // The same mask and points as the last plan give the same distances: a
-        // quarter of the plans on large maps, where they are most of a step's cost.
+        // quarter of the plans on the ROS maps, whose distance searches are a fifth of
+        // a step.
         let d = match self.sub.plan_distances.take() {
             Some(d) if d.coarse == coarse && d.points == all => d,
             _ => PlanDistances {
