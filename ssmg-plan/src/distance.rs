@@ -3,7 +3,7 @@
 //! are `None`, never a large number that would dominate the objective.
 
 use nalgebra::Point2;
-use ssmg_map::{Grid, GridSpec};
+use ssmg_map::{Cell, Grid, GridSpec};
 
 use crate::PlanError;
 
@@ -97,22 +97,32 @@ pub fn euclidean_matrix(points: &[Point2<f64>]) -> Vec<Vec<f64>> {
 pub fn geodesic_matrix(navigable: &Grid<bool>, points: &[Point2<f64>]) -> DistanceMatrix {
     let s = navigable.spec();
     let cells: Vec<_> = points.iter().map(|p| s.cell_of(*p)).collect();
-    // Each search stops once every point's cell is settled: the rest of the map does
-    // not change these distances.
-    let targets: Vec<usize> = cells
-        .iter()
-        .filter_map(|c| c.and_then(|c| s.index(c)))
-        .filter(|&i| navigable.data()[i])
-        .collect();
+    let target_of = |c: &Option<Cell>| c.and_then(|c| s.index(c)).filter(|&i| navigable.data()[i]);
+    // The search from point i stops once the points after it are settled: the pairs
+    // before it were settled by their own searches, and the rest of the map does not
+    // change these distances. The last point needs no search.
     let rows: Vec<Vec<Option<f64>>> = cells
         .iter()
-        .map(|src| {
-            let field =
-                src.map(|c| crate::grid_search::distance_field_until(navigable, c, &targets));
+        .enumerate()
+        .map(|(k, src)| {
+            let targets: Vec<usize> = cells[k + 1..].iter().filter_map(target_of).collect();
+            let field = match (target_of(src), targets.is_empty()) {
+                (Some(i), true) => {
+                    let mut f = vec![f32::INFINITY; s.len()];
+                    f[i] = 0.0;
+                    Some(f)
+                }
+                (Some(_), false) => {
+                    src.map(|c| crate::grid_search::distance_field_until(navigable, c, &targets))
+                }
+                (None, _) => None,
+            };
+            // Only the pairs from here on: an earlier point's cell may be unsettled.
             cells
                 .iter()
-                .map(|dst| {
-                    let (f, c) = (field.as_ref()?, (*dst)?);
+                .enumerate()
+                .map(|(j, dst)| {
+                    let (f, c) = (field.as_ref().filter(|_| j >= k)?, (*dst)?);
                     let v = f[s.index(c)?];
                     v.is_finite().then_some(f64::from(v))
                 })
@@ -254,8 +264,8 @@ mod tests {
     }
 
     proptest! {
-        /// Stopping each search once the points are settled changes no distance: the
-        /// matrix equals the one read off full distance fields.
+        /// Stopping each search once the later points are settled changes no distance:
+        /// the matrix equals the one read off full distance fields.
         #[test]
         fn geodesic_distances_equal_those_of_full_fields(
             bits in proptest::collection::vec(prop::bool::weighted(0.8), 400),
@@ -273,12 +283,17 @@ mod tests {
             for (i, a) in points.iter().enumerate() {
                 for (j, b) in points.iter().enumerate() {
                     let one = |f: &[f32], c: usize| f[c].is_finite().then_some(f64::from(f[c]));
-                    // Both directions are searched; the matrix keeps the smaller.
-                    let want = match (one(&fields[i], cell(b)), one(&fields[j], cell(a))) {
-                        (Some(x), Some(y)) => Some(x.min(y)),
-                        (x, y) => x.or(y),
+                    // Each pair is searched from its earlier point.
+                    let want = if i <= j {
+                        one(&fields[i], cell(b))
+                    } else {
+                        one(&fields[j], cell(a))
                     };
                     prop_assert_eq!(m.get(i, j), want, "{} -> {}", i, j);
+                    // The other direction sums the same steps in another order.
+                    if let (Some(x), Some(y)) = (want, one(&fields[j], cell(a))) {
+                        prop_assert!((x - y).abs() <= 1e-5 * x.max(1.0), "{} -> {}", i, j);
+                    }
                 }
             }
         }
