@@ -764,12 +764,14 @@ fn repeated_bumps_on_a_floor_the_camera_saw_stay_out_of_the_memory() {
     let occ = nav.memory().occupancy();
     let spec = *occ.spec();
     let sill = Point2::new(5.0, 2.0);
+    // The door's cells, less the row against each frame (1.55 and 2.45 m): the
+    // camera's hits on a frame's end may fall there, from where the robot stood.
     let occupied: Vec<Cell> = (0..spec.len())
         .map(|i| spec.cell_at(i))
         .filter(|&c| {
             let p = spec.cell_center(c);
             (p.x - sill.x).abs() <= 0.2
-                && (p.y - sill.y).abs() <= 0.45
+                && (p.y - sill.y).abs() <= 0.4
                 && occ.state(c) == Some(ssmg_map::CellState::Occupied)
         })
         .collect();
@@ -1598,4 +1600,64 @@ fn regression_targets_given_up_faster_than_a_step_settles_no_longer_end_the_subt
         stop_reasons(&r.events)
     );
     assert_ne!(stop_reasons(&r.events).last(), Some(&"stopped"));
+}
+
+/// Steps forward whatever the lookahead: a controller whose steps clip what it passes.
+struct AlwaysForward;
+
+impl Controller for AlwaysForward {
+    fn command(&mut self, _base: &Pose2, _lookahead: Point2<f64>) -> Command {
+        Command::Discrete(ssmg_policy::Action::Forward)
+    }
+}
+
+#[test]
+fn regression_a_forward_step_refused_beside_a_wall_the_map_shows_was_sent_again_and_again() {
+    // A controller that steps forward whatever the lookahead drives the robot into
+    // the wall between the rooms, where the step is refused. The navigator sent the
+    // same step again (three in a row keep the cells beside the robot out of plans;
+    // on a willow map, enough of them closed every way out). A step refused where
+    // the robot stands is now taken a turn away.
+    let (scene, cats) = two_rooms();
+    let config = NavigatorConfig {
+        step_budget: 40,
+        spin_turns: 0,
+        ..NavigatorConfig::default()
+    };
+    let mut nav = Navigator::new(
+        config,
+        two_room_spec(),
+        models(&cats, ScriptedReasoner::by_category()),
+        Box::new(AlwaysForward),
+        Box::new(LongHorizon::default()),
+    )
+    .unwrap();
+    let start = Pose2::new(2.5, 0.5, 0.3);
+    let mut world = BoxWorld::new(scene, cats, start).unwrap();
+    nav.next_goal(NavGoal::object("bed")).unwrap();
+    // (pose before, command, pose after) of every step.
+    let mut sent: Vec<(Pose2, Command, Pose2)> = Vec::new();
+    for _ in 0..20 {
+        let obs = world.observe().unwrap();
+        let out = nav.step(&obs).unwrap();
+        let before = world.pose;
+        world.act(&out.command).unwrap();
+        sent.push((before, out.command, world.pose));
+        if out.end.is_some() {
+            break;
+        }
+    }
+    let forward = Command::Discrete(ssmg_policy::Action::Forward);
+    let repeated = sent.windows(2).any(|w| {
+        let refused = w[0].1 == forward && w[0].0 == w[0].2;
+        refused && w[1].1 == forward && w[1].0 == w[0].0
+    });
+    assert!(!repeated, "a refused step was sent again: {sent:?}");
+    assert!(world.refused_moves >= 1, "no step was refused: {sent:?}");
+    let moved = world
+        .trajectory
+        .iter()
+        .map(|p| (p.position() - start.position()).norm())
+        .fold(0.0, f64::max);
+    assert!(moved > 0.2, "the robot never left the wall: {sent:?}");
 }

@@ -177,6 +177,8 @@ struct Subtask {
     last_pose: Option<Pose2>,
     /// Blocked forward steps in a row at one place (turns do not break the row).
     bumps: u32,
+    /// The headings of those blocked steps, radians.
+    refused_yaws: Vec<f64>,
     progress: Option<Progress>,
     /// Where the robot last moved a step's length away from, and how many steps
     /// toward targets it has taken since.
@@ -221,6 +223,7 @@ impl Subtask {
             last_command: None,
             last_pose: None,
             bumps: 0,
+            refused_yaws: Vec::new(),
             progress: None,
             moved: None,
             path: Vec::new(),

@@ -6,7 +6,7 @@ use nalgebra::Point2;
 use ssmg_plan::{astar, lookahead};
 
 use super::{Navigator, RecoveryDetail, RecoveryKind, cells_in};
-use crate::driver::Command;
+use crate::driver::{Action, Command, wrap_angle};
 
 /// Progress toward one goal point.
 #[derive(Debug, Clone, Copy)]
@@ -25,6 +25,13 @@ pub(super) enum Go {
     /// It cannot get there: give the point up.
     Failed(RecoveryKind, RecoveryDetail),
 }
+
+/// Headings this close count as the same one (turns are tens of degrees).
+const SAME_YAW_RAD: f64 = 0.1;
+
+/// Where the step toward the lookahead was refused, a step this far off its bearing
+/// still makes progress (50°).
+const WIDE_HEADING_RAD: f64 = 0.87;
 
 /// Goal points this close count as the same one from step to step.
 pub(super) const SAME_POINT_M: f64 = 0.5;
@@ -103,7 +110,13 @@ impl Navigator {
         points.insert(0, here);
         let la = self.visible_lookahead(&points).unwrap_or(goal);
         self.sub.path = points;
-        Go::Command(self.controller.command(&self.pose, la))
+        let command = self.controller.command(&self.pose, la);
+        Go::Command(around_refused(
+            command,
+            self.pose.yaw_rad,
+            self.pose.bearing_to(la),
+            &self.sub.refused_yaws,
+        ))
     }
 
     /// Whether the robot has taken [`PINNED_STEPS`] steps toward targets (spins and
@@ -163,5 +176,109 @@ impl Navigator {
             }
         }
         best
+    }
+}
+
+/// `command`, unless it repeats a forward step the base refused where the robot
+/// stands (at a heading of `refused`, radians; `yaw` the robot's, `bearing` the
+/// lookahead's from it): then a turn to the side not tried yet, and at a heading not
+/// refused within [`WIDE_HEADING_RAD`] of the lookahead, the step. The discrete step
+/// is long and its heading coarse, so a step beside a wall the map shows can clip it
+/// where one a turn away passes; repeating it would only count bumps until the cells
+/// beside the robot are kept out of plans. With headings on both sides refused too,
+/// the command stands (the bumps go on to keep cells out).
+fn around_refused(command: Command, yaw: f64, bearing: f64, refused: &[f64]) -> Command {
+    if refused.is_empty() {
+        return command;
+    }
+    let off = |r: f64| wrap_angle(r - yaw);
+    let is_refused = refused.iter().any(|&r| off(r).abs() < SAME_YAW_RAD);
+    match command {
+        Command::Discrete(Action::Forward) if is_refused => {
+            let tried = |side: f64| {
+                refused.iter().any(|&r| {
+                    let d = off(r) * side;
+                    (SAME_YAW_RAD..=WIDE_HEADING_RAD).contains(&d)
+                })
+            };
+            match (tried(1.0), tried(-1.0)) {
+                (true, true) => command,
+                (false, true) => Command::Discrete(Action::TurnLeft),
+                (false, false) if bearing >= 0.0 => Command::Discrete(Action::TurnLeft),
+                (_, false) => Command::Discrete(Action::TurnRight),
+            }
+        }
+        Command::Discrete(Action::TurnLeft | Action::TurnRight)
+            if !is_refused && bearing.abs() <= WIDE_HEADING_RAD =>
+        {
+            Command::Discrete(Action::Forward)
+        }
+        other => other,
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use proptest::prelude::*;
+
+    const FORWARD: Command = Command::Discrete(Action::Forward);
+    const LEFT: Command = Command::Discrete(Action::TurnLeft);
+    const RIGHT: Command = Command::Discrete(Action::TurnRight);
+    const TURN: f64 = std::f64::consts::FRAC_PI_6;
+
+    #[test]
+    fn a_refused_step_is_taken_a_turn_away_and_then_the_other_way() {
+        // Refused at heading 0 with the lookahead 5 degrees to the left: turn left.
+        let b = 5f64.to_radians();
+        assert_eq!(around_refused(FORWARD, 0.0, b, &[0.0]), LEFT);
+        // A turn later the controller would turn back: step instead.
+        assert_eq!(around_refused(RIGHT, TURN, b - TURN, &[0.0]), FORWARD);
+        // That step refused too: back past the first heading, to the right.
+        assert_eq!(around_refused(RIGHT, TURN, b - TURN, &[0.0, TURN]), RIGHT);
+        assert_eq!(around_refused(FORWARD, 0.0, b, &[0.0, TURN]), RIGHT);
+        assert_eq!(around_refused(LEFT, -TURN, b + TURN, &[0.0, TURN]), FORWARD);
+        // Every heading near the lookahead refused: the step stands, to be bumped.
+        assert_eq!(
+            around_refused(FORWARD, 0.0, b, &[0.0, TURN, -TURN]),
+            FORWARD
+        );
+    }
+
+    #[test]
+    fn a_robot_that_was_not_refused_or_faces_away_keeps_its_command() {
+        assert_eq!(around_refused(FORWARD, 0.0, 0.1, &[]), FORWARD);
+        assert_eq!(around_refused(LEFT, 0.0, 0.5, &[]), LEFT);
+        // The lookahead behind the robot: the turn toward it stands.
+        assert_eq!(around_refused(LEFT, TURN, 2.0, &[0.0]), LEFT);
+        // Stops and velocities are not discrete steps.
+        let stop = Command::Discrete(Action::Stop);
+        assert_eq!(around_refused(stop, 0.0, 0.0, &[0.0]), stop);
+    }
+
+    proptest! {
+        /// A forward step at a refused heading is only sent again when headings on
+        /// both sides of it were refused too; nothing changes where none was.
+        #[test]
+        fn a_refused_heading_is_stepped_again_only_when_both_sides_were_refused(
+            yaw in -4.0f64..4.0, bearing in -3.1f64..3.1,
+            refused in prop::collection::vec(-4.0f64..4.0, 0..4),
+            which in 0usize..3,
+        ) {
+            let command = [FORWARD, LEFT, RIGHT][which];
+            let out = around_refused(command, yaw, bearing, &refused);
+            let off: Vec<f64> = refused.iter().map(|&r| wrap_angle(r - yaw)).collect();
+            if refused.is_empty() {
+                prop_assert_eq!(out, command);
+            }
+            let here = off.iter().any(|d| d.abs() < SAME_YAW_RAD);
+            if out == FORWARD && here {
+                let side = |s: f64| off.iter().any(|&d| (SAME_YAW_RAD..=WIDE_HEADING_RAD).contains(&(d * s)));
+                prop_assert!(side(1.0) && side(-1.0), "{:?}", off);
+            }
+            if out != command {
+                prop_assert!(!refused.is_empty());
+            }
+        }
     }
 }

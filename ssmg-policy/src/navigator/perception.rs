@@ -28,12 +28,14 @@ impl Navigator {
     pub(super) fn note_bump(&mut self, now: Pose2) {
         let Some(before) = self.sub.last_pose else {
             self.sub.bumps = 0;
+            self.sub.refused_yaws.clear();
             return;
         };
         if !(now.is_finite() && before.is_finite())
             || (now.position() - before.position()).norm() > 0.02
         {
             self.sub.bumps = 0;
+            self.sub.refused_yaws.clear();
             return;
         }
         // A turn between bumps keeps the count: the robot is still where it bumped
@@ -42,6 +44,7 @@ impl Navigator {
             return;
         }
         self.sub.bumps += 1;
+        self.sub.refused_yaws.push(before.yaw_rad);
         let force = self.sub.bumps >= 3;
         let occ = self.memory.occupancy_mut();
         let spec = *occ.spec();
