@@ -260,6 +260,17 @@ impl ObjectInstance {
         }
         h.finish()
     }
+    /// A digest of the kept views' captions alone, in order: it changes when a
+    /// caption is added, replaced or changed, not when a view of the same caption
+    /// scores better. Stable within one process, not across builds.
+    pub fn captions_digest(&self) -> u64 {
+        use std::hash::{Hash, Hasher};
+        let mut h = std::hash::DefaultHasher::new();
+        for v in &self.views {
+            v.caption.hash(&mut h);
+        }
+        h.finish()
+    }
     /// Mean of the voxel centres.
     pub const fn centroid(&self) -> Vec3 {
         self.centroid
@@ -934,6 +945,28 @@ mod tests {
         let scores: Vec<f32> = o.views().iter().map(|v| v.score).collect();
         assert_eq!(scores, vec![0.9, 0.7, 0.6]);
         assert_eq!(o.detections(), 5);
+    }
+
+    #[test]
+    fn a_better_view_of_the_same_caption_changes_the_views_digest_not_the_captions_one() {
+        let mut m = ObjectMap::new(ObjectMapConfig::default()).unwrap();
+        let pts = cube(Vec3::ZERO, 6, 0.04);
+        for s in [0.5, 0.6, 0.7] {
+            m.fuse_points("sofa", &pts, view(s, "a sofa")).unwrap();
+        }
+        let digests = |m: &ObjectMap| {
+            let o = m.iter().next().unwrap();
+            (o.views_digest(), o.captions_digest())
+        };
+        let before = digests(&m);
+        m.fuse_points("sofa", &pts, view(0.9, "a sofa")).unwrap();
+        let better = digests(&m);
+        assert_ne!(better.0, before.0);
+        assert_eq!(better.1, before.1);
+        m.fuse_points("sofa", &pts, view(0.95, "a red sofa in the lounge"))
+            .unwrap();
+        let recaptioned = digests(&m);
+        assert_ne!(recaptioned.1, better.1);
     }
 
     #[test]

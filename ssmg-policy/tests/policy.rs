@@ -23,7 +23,7 @@ use ssmg_policy::{
     RecoveryKind, SafetyConfig, SafetyFilter, Stage, StageReason, StopRule, SubtaskEnd, Variant,
     Velocity,
 };
-use ssmg_vlm::{Source, Verification, VlmError};
+use ssmg_vlm::{Source, VerdictInput, Verification, VlmError};
 
 const BED: u32 = 20;
 const CHAIR: u32 = 21;
@@ -1660,4 +1660,85 @@ fn regression_a_forward_step_refused_beside_a_wall_the_map_shows_was_sent_again_
         .map(|p| (p.position() - start.position()).norm())
         .fold(0.0, f64::max);
     assert!(moved > 0.2, "the robot never left the wall: {sent:?}");
+}
+
+/// Questions about each candidate, by its captions as asked.
+type AskedOn = std::sync::Arc<std::sync::Mutex<BTreeMap<(u64, String), usize>>>;
+
+/// A reasoner that says no to every candidate, counting the questions, and tells the
+/// navigator what its verdicts read.
+struct SaysNo {
+    input: VerdictInput,
+    asked: AskedOn,
+}
+
+impl ssmg_vlm::Reasoner for SaysNo {
+    fn node_belief(
+        &mut self,
+        _goal: &ssmg_vlm::Goal,
+        _node: &ssmg_vlm::NodeContext,
+    ) -> Result<ssmg_vlm::Belief, VlmError> {
+        Err(VlmError::NoModel)
+    }
+    fn verify(
+        &mut self,
+        _goal: &ssmg_vlm::Goal,
+        c: &ssmg_vlm::CandidateContext,
+    ) -> Result<Verification, VlmError> {
+        let captions: Vec<&str> = c.views.iter().map(|v| v.caption.as_str()).collect();
+        *self
+            .asked
+            .lock()
+            .unwrap()
+            .entry((c.object_id, captions.join("|")))
+            .or_default() += 1;
+        Ok(Verification {
+            is_target: false,
+            confidence: 0.9,
+            source: Source::Model,
+        })
+    }
+    fn verdict_input(&self) -> VerdictInput {
+        self.input
+    }
+}
+
+#[test]
+fn a_reasoner_that_reads_captions_is_asked_again_only_when_a_caption_changes() {
+    // Steps that see the decoy bed keep better-scored views of it, most with the
+    // captions it had: a reasoner that reads the views is asked about it again each
+    // time, one that reads only the captions once per list of captions.
+    let asked = |input: VerdictInput| {
+        let (mut world, cats) = two_rooms_with_a_decoy();
+        let asked = std::sync::Arc::new(std::sync::Mutex::new(BTreeMap::new()));
+        let reasoner = SaysNo {
+            input,
+            asked: asked.clone(),
+        };
+        let config = NavigatorConfig {
+            step_budget: 60,
+            ..NavigatorConfig::default()
+        };
+        let mut nav = Navigator::new(
+            config,
+            two_room_spec(),
+            ssmg_policy::testing::id_models(&cats, reasoner),
+            Box::new(DiscreteController::default()),
+            Box::new(LongHorizon::default()),
+        )
+        .unwrap();
+        run(&mut nav, &mut world, NavGoal::object("bed"));
+        asked.lock().unwrap().clone()
+    };
+    let views = asked(VerdictInput::Views);
+    let captions = asked(VerdictInput::Captions);
+    assert!(!captions.is_empty(), "no candidate was asked about");
+    assert!(
+        captions.values().all(|&n| n == 1),
+        "asked again on the same captions: {captions:?}"
+    );
+    assert!(
+        views.values().any(|&n| n > 1),
+        "a reasoner of views was never asked again on the same captions: {views:?}"
+    );
 }

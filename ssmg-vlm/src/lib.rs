@@ -51,5 +51,6 @@ pub use goal::{
     NodeKind, ObjectEntry,
 };
 pub use reasoner::{
-    Belief, Ledger, NoReasoner, Reasoner, ReasonerConfig, Source, Verification, VlmReasoner,
+    Belief, Ledger, NoReasoner, Reasoner, ReasonerConfig, Source, VerdictInput, Verification,
+    VlmReasoner,
 };

@@ -112,6 +112,35 @@ pub trait Reasoner {
     fn batch_limit(&self) -> usize {
         1
     }
+
+    /// What of a candidate [`Reasoner::verify`]'s verdict depends on. A verdict on the
+    /// same input cannot differ, so callers ask again only when that input changed.
+    /// [`VerdictInput::Views`] (the provided value) is always safe; a reasoner that
+    /// reads only the class and the captions returns [`VerdictInput::Captions`], and is
+    /// then asked again when a caption changes, not at every better-scored view.
+    fn verdict_input(&self) -> VerdictInput {
+        VerdictInput::Views
+    }
+}
+
+/// What a verdict on a candidate is read from ([`Reasoner::verdict_input`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[non_exhaustive]
+pub enum VerdictInput {
+    /// Every kept view: its caption, its score and its picture (a vision-language
+    /// model).
+    Views,
+    /// The class and the views' captions alone (a language model over captions).
+    Captions,
+}
+
+impl std::fmt::Display for VerdictInput {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Views => "views",
+            Self::Captions => "captions",
+        })
+    }
 }
 
 // `&mut T` and `Box<T>` forward every method, the provided ones too: a batching
@@ -152,6 +181,9 @@ macro_rules! forward_reasoner {
             }
             fn batch_limit(&self) -> usize {
                 (**self).batch_limit()
+            }
+            fn verdict_input(&self) -> VerdictInput {
+                (**self).verdict_input()
             }
         }
     )*};

@@ -1019,3 +1019,40 @@ fn garbage_floor_answers_fall_back_to_the_neutral_belief_and_are_not_cached() {
         Err(VlmError::NoModel)
     );
 }
+
+/// Reads only captions: the navigator may keep its verdicts while they are unchanged.
+struct CaptionReader;
+
+impl Reasoner for CaptionReader {
+    fn node_belief(&mut self, _goal: &Goal, _node: &NodeContext) -> Result<Belief, VlmError> {
+        Err(VlmError::NoModel)
+    }
+    fn verify(
+        &mut self,
+        _goal: &Goal,
+        _candidate: &CandidateContext,
+    ) -> Result<Verification, VlmError> {
+        Err(VlmError::NoModel)
+    }
+    fn verdict_input(&self) -> ssmg_vlm::VerdictInput {
+        ssmg_vlm::VerdictInput::Captions
+    }
+}
+
+#[test]
+fn what_a_verdict_reads_is_the_views_unless_the_reasoner_says_otherwise_and_boxes_pass_it_on() {
+    use ssmg_vlm::VerdictInput;
+    fn input_of<R: Reasoner>(r: &R) -> VerdictInput {
+        r.verdict_input()
+    }
+    // The chat-model reasoner shows the model pictures and scores: every view counts.
+    assert_eq!(batched(vec![], 1).verdict_input(), VerdictInput::Views);
+    assert_eq!(ssmg_vlm::NoReasoner.verdict_input(), VerdictInput::Views);
+    // Through the forwarding impls for `&mut T` and `Box<T>`, not the provided value.
+    let mut inner = CaptionReader;
+    assert_eq!(input_of(&&mut inner), VerdictInput::Captions);
+    assert_eq!(input_of(&Box::new(CaptionReader)), VerdictInput::Captions);
+    let boxed: Box<dyn Reasoner> = Box::new(CaptionReader);
+    assert_eq!(input_of(&boxed), VerdictInput::Captions);
+    assert_eq!(VerdictInput::Captions.to_string(), "captions");
+}

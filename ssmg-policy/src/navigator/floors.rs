@@ -390,6 +390,7 @@ impl Navigator {
         {
             return None;
         }
+        let input = self.models.reasoner.verdict_input();
         let floors: Vec<usize> = self
             .floors
             .others
@@ -399,7 +400,7 @@ impl Navigator {
                 !self.sub.floors_done.contains(f)
                     && m.objects()
                         .of_category(category)
-                        .any(|o| judged.is_none_or(|j| awaits_verdict(j, o)))
+                        .any(|o| judged.is_none_or(|j| awaits_verdict(j, o, input)))
             })
             .map(|(&f, _)| f)
             .collect();

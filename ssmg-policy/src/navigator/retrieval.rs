@@ -6,7 +6,7 @@
 use std::collections::BTreeMap;
 
 use ssmg_map::{ObjectId, ObjectInstance};
-use ssmg_vlm::{CandidateContext, CandidateView, Goal, Verification, VlmError};
+use ssmg_vlm::{CandidateContext, CandidateView, Goal, VerdictInput, Verification, VlmError};
 
 use super::ask::cost_a_question;
 use super::{
@@ -15,10 +15,13 @@ use super::{
 };
 use crate::StopRule;
 
-/// A verdict on a candidate, kept until its views change.
+/// A verdict on a candidate, kept until what the reasoner reads of it changes.
 #[derive(Debug, Clone, Copy)]
 pub(super) struct Judgement {
+    /// The candidate's views when judged (a stop's second verdict needs other views).
     views: u64,
+    /// What the verdict was read from ([`read_digest`]).
+    read: u64,
     errors: u32,
 }
 
@@ -26,17 +29,30 @@ pub(super) struct Judgement {
 const MAX_VERIFY_ERRORS: u32 = 3;
 
 impl Judgement {
-    /// Whether this verdict still answers for `o`: its views are those judged, or its
-    /// questions failed too often.
-    pub(super) fn settles(&self, o: &ObjectInstance) -> bool {
-        self.views == o.views_digest() || self.errors >= MAX_VERIFY_ERRORS
+    /// Whether this verdict still answers for `o`, judged from `input`: what it was
+    /// read from is unchanged, or its questions failed too often.
+    pub(super) fn settles(&self, o: &ObjectInstance, input: VerdictInput) -> bool {
+        self.read == read_digest(o, input) || self.errors >= MAX_VERIFY_ERRORS
     }
 }
 
-/// Whether `o` awaits a verdict: none is on record in `judged`, or the one there no
-/// longer answers for it.
-pub(super) fn awaits_verdict(judged: &BTreeMap<ObjectId, Judgement>, o: &ObjectInstance) -> bool {
-    judged.get(&o.id()).is_none_or(|j| !j.settles(o))
+/// A digest of what a verdict on `o` is read from: its views, or their captions
+/// alone for a reasoner that reads nothing else (a verdict on those cannot differ).
+pub(super) fn read_digest(o: &ObjectInstance, input: VerdictInput) -> u64 {
+    match input {
+        VerdictInput::Captions => o.captions_digest(),
+        _ => o.views_digest(),
+    }
+}
+
+/// Whether `o` awaits a verdict read from `input`: none is on record in `judged`, or
+/// the one there no longer answers for it.
+pub(super) fn awaits_verdict(
+    judged: &BTreeMap<ObjectId, Judgement>,
+    o: &ObjectInstance,
+    input: VerdictInput,
+) -> bool {
+    judged.get(&o.id()).is_none_or(|j| !j.settles(o, input))
 }
 
 impl Navigator {
@@ -69,22 +85,26 @@ impl Navigator {
     /// Verifies unjudged (or changed) same-category objects, best view first, at most
     /// `limit` of them, in batches of the reasoner's size; the first verified one.
     pub(super) fn verify_candidates(&mut self, goal: &NavGoal, limit: usize) -> Option<ObjectId> {
+        let input = self.models.reasoner.verdict_input();
         let mut cands: Vec<&ObjectInstance> = self
             .memory
             .objects()
             .of_category(&goal.category)
             .filter(|o| !self.sub.blocked.contains(&Target::Object(o.id())))
-            .filter(|o| awaits_verdict(&self.sub.judged, o))
+            .filter(|o| awaits_verdict(&self.sub.judged, o, input))
             .collect();
         cands.sort_by(|a, b| {
             best_score(b)
                 .total_cmp(&best_score(a))
                 .then(a.id().cmp(&b.id()))
         });
-        let cands: Vec<(ObjectId, u64, CandidateContext)> = cands
+        let cands: Vec<(ObjectId, [u64; 2], CandidateContext)> = cands
             .into_iter()
             .take(limit)
-            .map(|o| (o.id(), o.views_digest(), candidate_context(o)))
+            .map(|o| {
+                let digests = [o.views_digest(), read_digest(o, input)];
+                (o.id(), digests, candidate_context(o))
+            })
             .collect();
         let skip_verification =
             matches!(goal.goal, Goal::Object { .. }) && !self.config.verify_object_goals;
@@ -105,9 +125,9 @@ impl Navigator {
             // judged: were the winner given up, it is asked about again, as it would
             // have been one question at a time.
             let mut verified = None;
-            for ((id, views, context), answer) in batch.iter().zip(answers) {
-                let (id, views) = (*id, *views);
-                if self.judge(id, views, answer) {
+            for ((id, digests, context), answer) in batch.iter().zip(answers) {
+                let (id, digests) = (*id, *digests);
+                if self.judge(id, digests, answer) {
                     if verified.is_none() {
                         verified = Some(id);
                         self.sub.yes_views.insert(id, context.views.clone());
@@ -143,6 +163,7 @@ impl Navigator {
             .objects()
             .get(self.memory.objects().resolve(id)?)?;
         let views = obj.views_digest();
+        let read = read_digest(obj, self.models.reasoner.verdict_input());
         if obj.id() != id || views == views_then {
             return None;
         }
@@ -162,7 +183,7 @@ impl Navigator {
         self.sub.asked.verifications += u32::from(cost_a_question(&answers, |v| v.source));
         let answer = answers.into_iter().next()?;
         let failed = answer.is_err();
-        if self.judge(id, views, answer) || failed {
+        if self.judge(id, [views, read], answer) || failed {
             return None;
         }
         self.sub.target = None;
@@ -172,10 +193,16 @@ impl Navigator {
         ))
     }
 
-    /// Keeps the reasoner's verdict on candidate `id` (its views digest `views`);
-    /// whether it is the target. Without a reasoning model the detector's category is
-    /// the verdict; a failure counts toward giving the candidate up.
-    fn judge(&mut self, id: ObjectId, views: u64, answer: Result<Verification, VlmError>) -> bool {
+    /// Keeps the reasoner's verdict on candidate `id` (its views digest and the digest
+    /// of what the verdict was read from); whether it is the target. Without a
+    /// reasoning model the detector's category is the verdict; a failure counts toward
+    /// giving the candidate up.
+    fn judge(
+        &mut self,
+        id: ObjectId,
+        [views, read]: [u64; 2],
+        answer: Result<Verification, VlmError>,
+    ) -> bool {
         match answer {
             Ok(v) => {
                 self.events.push(NavEvent::Verification {
@@ -184,13 +211,27 @@ impl Navigator {
                     is_target: v.is_target,
                     confidence: v.confidence,
                 });
-                self.sub.judged.insert(id, Judgement { views, errors: 0 });
+                self.sub.judged.insert(
+                    id,
+                    Judgement {
+                        views,
+                        read,
+                        errors: 0,
+                    },
+                );
                 v.is_target && v.confidence >= self.config.min_verify_confidence
             }
             Err(VlmError::NoModel) => true,
             Err(e) => {
                 let errors = self.sub.judged.get(&id).map_or(0, |j| j.errors) + 1;
-                self.sub.judged.insert(id, Judgement { views: 0, errors });
+                self.sub.judged.insert(
+                    id,
+                    Judgement {
+                        views: 0,
+                        read: 0,
+                        errors,
+                    },
+                );
                 self.recovery(
                     RecoveryKind::ReasonerFailed,
                     Some(Target::Object(id)),

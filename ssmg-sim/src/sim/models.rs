@@ -8,8 +8,8 @@ use ssmg_map::{
     Captioner, Detection, Detector, InstanceMask, MapError, Observation, PixelBox, RelevanceScorer,
 };
 use ssmg_vlm::{
-    Belief, CandidateContext, FloorContext, Goal, NodeContext, Reasoner, Source, Verification,
-    VlmError,
+    Belief, CandidateContext, FloorContext, Goal, NodeContext, Reasoner, Source, VerdictInput,
+    Verification, VlmError,
 };
 
 use super::base::Tap;
@@ -576,6 +576,11 @@ impl SimReasoner {
 impl Reasoner for SimReasoner {
     fn batch_limit(&self) -> usize {
         self.batch_size.max(1)
+    }
+
+    /// Its verdict reads the class and the captions (and draws its error from them).
+    fn verdict_input(&self) -> VerdictInput {
+        VerdictInput::Captions
     }
 
     /// Per floor, from its digest alone: a floor never visited is even odds (5); one
