@@ -252,22 +252,22 @@ impl ObjectInstance {
     /// added, replaced or re-captioned, so a verdict on the views can be kept until
     /// then. Stable within one process, not across builds (never persist it).
     pub fn views_digest(&self) -> u64 {
-        use std::hash::{Hash, Hasher};
-        let mut h = std::hash::DefaultHasher::new();
-        for v in &self.views {
-            v.caption.hash(&mut h);
-            v.score.to_bits().hash(&mut h);
-        }
-        h.finish()
+        self.digest_of_views(true)
     }
     /// A digest of the kept views' captions alone, in order: it changes when a
     /// caption is added, replaced or changed, not when a view of the same caption
     /// scores better. Stable within one process, not across builds.
     pub fn captions_digest(&self) -> u64 {
+        self.digest_of_views(false)
+    }
+    fn digest_of_views(&self, with_scores: bool) -> u64 {
         use std::hash::{Hash, Hasher};
         let mut h = std::hash::DefaultHasher::new();
         for v in &self.views {
             v.caption.hash(&mut h);
+            if with_scores {
+                v.score.to_bits().hash(&mut h);
+            }
         }
         h.finish()
     }

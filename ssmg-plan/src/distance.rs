@@ -105,26 +105,24 @@ pub fn geodesic_matrix(navigable: &Grid<bool>, points: &[Point2<f64>]) -> Distan
         .iter()
         .enumerate()
         .map(|(k, src)| {
-            let targets: Vec<usize> = cells[k + 1..].iter().filter_map(target_of).collect();
-            let field = match (target_of(src), targets.is_empty()) {
-                (Some(i), true) => {
-                    let mut f = vec![f32::INFINITY; s.len()];
-                    f[i] = 0.0;
-                    Some(f)
-                }
-                (Some(_), false) => {
-                    src.map(|c| crate::grid_search::distance_field_until(navigable, c, &targets))
-                }
-                (None, _) => None,
+            let Some(from) = target_of(src) else {
+                return vec![None; cells.len()];
             };
+            let later: Vec<usize> = cells[k + 1..].iter().filter_map(target_of).collect();
+            let field = (!later.is_empty()).then(|| {
+                crate::grid_search::distance_field_until(navigable, s.cell_at(from), &later)
+            });
             // Only the pairs from here on: an earlier point's cell may be unsettled.
             cells
                 .iter()
                 .enumerate()
-                .map(|(j, dst)| {
-                    let (f, c) = (field.as_ref().filter(|_| j >= k)?, (*dst)?);
-                    let v = f[s.index(c)?];
-                    v.is_finite().then_some(f64::from(v))
+                .map(|(j, dst)| match j.cmp(&k) {
+                    std::cmp::Ordering::Less => None,
+                    std::cmp::Ordering::Equal => Some(0.0),
+                    std::cmp::Ordering::Greater => {
+                        let v = field.as_ref()?[target_of(dst)?];
+                        v.is_finite().then_some(f64::from(v))
+                    }
                 })
                 .collect()
         })

@@ -175,9 +175,8 @@ struct Subtask {
     spun_at: Vec<Point2<f64>>,
     last_command: Option<Command>,
     last_pose: Option<Pose2>,
-    /// Blocked forward steps in a row at one place (turns do not break the row).
-    bumps: u32,
-    /// The headings of those blocked steps, radians.
+    /// The headings (radians) of the forward steps blocked in a row at one place
+    /// (turns do not break the row); how many is the count of bumps in a row.
     refused_yaws: Vec<f64>,
     progress: Option<Progress>,
     /// Where the robot last moved a step's length away from, and how many steps
@@ -222,7 +221,6 @@ impl Subtask {
             spun_at: Vec::new(),
             last_command: None,
             last_pose: None,
-            bumps: 0,
             refused_yaws: Vec::new(),
             progress: None,
             moved: None,

@@ -27,14 +27,12 @@ impl Navigator {
     /// the first bump could close a doorway).
     pub(super) fn note_bump(&mut self, now: Pose2) {
         let Some(before) = self.sub.last_pose else {
-            self.sub.bumps = 0;
             self.sub.refused_yaws.clear();
             return;
         };
         if !(now.is_finite() && before.is_finite())
             || (now.position() - before.position()).norm() > 0.02
         {
-            self.sub.bumps = 0;
             self.sub.refused_yaws.clear();
             return;
         }
@@ -43,9 +41,9 @@ impl Navigator {
         if self.sub.last_command != Some(Command::Discrete(Action::Forward)) {
             return;
         }
-        self.sub.bumps += 1;
         self.sub.refused_yaws.push(before.yaw_rad);
-        let force = self.sub.bumps >= 3;
+        let in_a_row = u32::try_from(self.sub.refused_yaws.len()).unwrap_or(u32::MAX);
+        let force = in_a_row >= 3;
         let occ = self.memory.occupancy_mut();
         let spec = *occ.spec();
         let r = occ.config().agent_radius_m;
@@ -80,7 +78,7 @@ impl Navigator {
             RecoveryKind::Bumped,
             self.sub.target,
             RecoveryDetail::Bumped {
-                in_a_row: self.sub.bumps,
+                in_a_row,
                 marked,
                 held,
                 for_steps: COLLISION_STEPS,

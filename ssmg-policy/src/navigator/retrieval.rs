@@ -163,10 +163,10 @@ impl Navigator {
             .objects()
             .get(self.memory.objects().resolve(id)?)?;
         let views = obj.views_digest();
-        let read = read_digest(obj, self.models.reasoner.verdict_input());
         if obj.id() != id || views == views_then {
             return None;
         }
+        let read = read_digest(obj, self.models.reasoner.verdict_input());
         let mut context = candidate_context(obj);
         for v in self.sub.yes_views.get(&id).into_iter().flatten() {
             if !context.views.contains(v) {
