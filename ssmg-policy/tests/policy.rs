@@ -56,15 +56,7 @@ fn navigator(
     cats: &BTreeMap<u32, String>,
     reasoner: ScriptedReasoner,
 ) -> Navigator {
-    let spec = two_room_spec();
-    Navigator::new(
-        *config,
-        spec,
-        models(cats, reasoner),
-        Box::new(DiscreteController::default()),
-        Box::new(LongHorizon::default()),
-    )
-    .unwrap()
+    two_room_navigator(config, models(cats, reasoner))
 }
 
 /// The two-room world with the robot at its start, and a navigator on it.
@@ -940,11 +932,20 @@ impl ssmg_vlm::Reasoner for Batching {
 
 /// A navigator on the two-room plan with the long-horizon planner.
 fn two_room_navigator(config: &NavigatorConfig, models: Models) -> Navigator {
+    two_room_navigator_driven_by(config, models, Box::new(DiscreteController::default()))
+}
+
+/// [`two_room_navigator`] with another controller.
+fn two_room_navigator_driven_by(
+    config: &NavigatorConfig,
+    models: Models,
+    controller: Box<dyn Controller + Send>,
+) -> Navigator {
     Navigator::new(
         *config,
         two_room_spec(),
         models,
-        Box::new(DiscreteController::default()),
+        controller,
         Box::new(LongHorizon::default()),
     )
     .unwrap()
@@ -1169,14 +1170,11 @@ fn regression_a_robot_wiggling_in_place_between_targets_gave_none_up_for_the_who
         step_budget: 300,
         ..NavigatorConfig::default()
     };
-    let mut nav = Navigator::new(
-        config,
-        two_room_spec(),
+    let mut nav = two_room_navigator_driven_by(
+        &config,
         models(&cats, ScriptedReasoner::by_category()),
         Box::new(Wiggle(false)),
-        Box::new(LongHorizon::default()),
-    )
-    .unwrap();
+    );
     let mut world = BoxWorld::new(scene, cats, Pose2::new(1.5, 1.0, 0.0)).unwrap();
     let r = run(&mut nav, &mut world, NavGoal::object("bed"));
     let pinned: Vec<u32> = r
@@ -1234,14 +1232,11 @@ fn regression_bumps_with_turns_between_them_never_kept_what_the_robot_hit_out_of
         step_budget: 80,
         ..NavigatorConfig::default()
     };
-    let mut nav = Navigator::new(
-        config,
-        two_room_spec(),
+    let mut nav = two_room_navigator_driven_by(
+        &config,
         models(&cats, ScriptedReasoner::by_category()),
         Box::new(BumpAndLook(0)),
-        Box::new(LongHorizon::default()),
-    )
-    .unwrap();
+    );
     let mut world = BoxWorld::new(scene, cats, Pose2::new(1.5, 2.0, 0.0)).unwrap();
     let r = run(&mut nav, &mut world, NavGoal::object("bed"));
     let rows: Vec<(u32, usize)> = r
@@ -1624,14 +1619,11 @@ fn regression_a_forward_step_refused_beside_a_wall_the_map_shows_was_sent_again_
         spin_turns: 0,
         ..NavigatorConfig::default()
     };
-    let mut nav = Navigator::new(
-        config,
-        two_room_spec(),
+    let mut nav = two_room_navigator_driven_by(
+        &config,
         models(&cats, ScriptedReasoner::by_category()),
         Box::new(AlwaysForward),
-        Box::new(LongHorizon::default()),
-    )
-    .unwrap();
+    );
     let start = Pose2::new(2.5, 0.5, 0.3);
     let mut world = BoxWorld::new(scene, cats, start).unwrap();
     nav.next_goal(NavGoal::object("bed")).unwrap();
@@ -1719,14 +1711,7 @@ fn a_reasoner_that_reads_captions_is_asked_again_only_when_a_caption_changes() {
             step_budget: 60,
             ..NavigatorConfig::default()
         };
-        let mut nav = Navigator::new(
-            config,
-            two_room_spec(),
-            ssmg_policy::testing::id_models(&cats, reasoner),
-            Box::new(DiscreteController::default()),
-            Box::new(LongHorizon::default()),
-        )
-        .unwrap();
+        let mut nav = two_room_navigator(&config, ssmg_policy::testing::id_models(&cats, reasoner));
         run(&mut nav, &mut world, NavGoal::object("bed"));
         asked.lock().unwrap().clone()
     };
