@@ -10,8 +10,8 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use ssmg_map::{Cell, Grid, GridSpec};
 use ssmg_plan::testing::random_instance as instance;
 use ssmg_plan::{
-    Auto, Exact, LongHorizon, Problem, SmoothConfig, TwoOpt, VisitOrderSolver, astar, coarsen,
-    geodesic_matrix, reachable_from, smooth_path,
+    Auto, Exact, GeodesicMatrix, LongHorizon, Problem, SmoothConfig, TwoOpt, VisitOrderSolver,
+    astar, coarsen, geodesic_matrix, reachable_from, smooth_path,
 };
 
 fn bench(c: &mut Criterion) {
@@ -89,6 +89,22 @@ fn bench(c: &mut Criterion) {
     c.bench_function("geodesic_matrix_13_points_on_300x300", |b| {
         b.iter(|| geodesic_matrix(&walled, &points).reachable_from(0).len());
     });
+    // The plan of the next step over the same mask, the robot's point moved: one search.
+    let kept = GeodesicMatrix::new(walled.clone(), points.clone());
+    let mut moved = points.clone();
+    moved[0].x += 0.25;
+    c.bench_function(
+        "geodesic_matrix_update_start_moved_13_points_on_300x300",
+        |b| {
+            b.iter(|| {
+                kept.clone()
+                    .update(walled.clone(), moved.clone())
+                    .matrix()
+                    .reachable_from(0)
+                    .len()
+            });
+        },
+    );
     let path = astar(&nav, s, g).unwrap();
     c.bench_function("smooth_astar_path", |b| {
         b.iter(|| {

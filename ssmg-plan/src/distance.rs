@@ -95,12 +95,104 @@ pub fn euclidean_matrix(points: &[Point2<f64>]) -> Vec<Vec<f64>> {
 /// Geodesic distances between world points over the navigable cells (one Dijkstra per
 /// point). A point outside the grid or on a blocked cell reaches nothing.
 pub fn geodesic_matrix(navigable: &Grid<bool>, points: &[Point2<f64>]) -> DistanceMatrix {
+    matrix_reusing(navigable, points, |_, _| None)
+}
+
+/// A [`geodesic_matrix`] kept with the mask and points it was computed from, so that
+/// the next one over the same mask searches only what it does not know: a plan made
+/// every step sees the same mask on many steps, with the robot's own point moved or a
+/// frontier point added. Use it where distances are asked for again and again over a
+/// mask that changes now and then; [`geodesic_matrix`] for one matrix.
+///
+/// A pair is searched from its earlier point; the distance between two points the last
+/// matrix also held, in the same order, is taken from it, and equals a fresh search
+/// bit for bit (a search's settled distances do not depend on where it stops).
+///
+/// ```
+/// use nalgebra::Point2;
+/// use ssmg_map::{Grid, GridSpec};
+/// use ssmg_plan::{GeodesicMatrix, geodesic_matrix};
+///
+/// let nav = Grid::new(GridSpec::new(0.1, [0.0, 0.0], 40, 10).unwrap(), true);
+/// let a = vec![Point2::new(0.15, 0.5), Point2::new(3.05, 0.5), Point2::new(3.95, 0.5)];
+/// let kept = GeodesicMatrix::new(nav.clone(), a);
+/// // The robot moved: only the search from its new point is made.
+/// let b = vec![Point2::new(0.55, 0.5), Point2::new(3.05, 0.5), Point2::new(3.95, 0.5)];
+/// let kept = kept.update(nav.clone(), b.clone());
+/// assert_eq!(kept.matrix(), &geodesic_matrix(&nav, &b));
+/// ```
+#[derive(Debug, Clone)]
+pub struct GeodesicMatrix {
+    navigable: Grid<bool>,
+    points: Vec<Point2<f64>>,
+    matrix: DistanceMatrix,
+}
+
+impl GeodesicMatrix {
+    /// The distances between `points` over `navigable`.
+    pub fn new(navigable: Grid<bool>, points: Vec<Point2<f64>>) -> Self {
+        let matrix = geodesic_matrix(&navigable, &points);
+        Self {
+            navigable,
+            points,
+            matrix,
+        }
+    }
+
+    /// The distances between `points` over `navigable`, reusing this matrix's pairs
+    /// when the mask is the same: equal to [`Self::new`] on the same arguments.
+    #[must_use]
+    pub fn update(self, navigable: Grid<bool>, points: Vec<Point2<f64>>) -> Self {
+        if navigable != self.navigable {
+            return Self::new(navigable, points);
+        }
+        if points == self.points {
+            return self;
+        }
+        let before: Vec<Option<usize>> = points
+            .iter()
+            .map(|p| self.points.iter().position(|q| q == p))
+            .collect();
+        let matrix = matrix_reusing(&navigable, &points, |k, j| match (before[k], before[j]) {
+            (Some(a), Some(b)) if a < b => Some(self.matrix.get(a, b)),
+            _ => None,
+        });
+        Self {
+            navigable,
+            points,
+            matrix,
+        }
+    }
+
+    /// The distances.
+    pub const fn matrix(&self) -> &DistanceMatrix {
+        &self.matrix
+    }
+
+    /// The mask they were computed on.
+    pub const fn navigable(&self) -> &Grid<bool> {
+        &self.navigable
+    }
+
+    /// The points, in the matrix's order.
+    pub fn points(&self) -> &[Point2<f64>] {
+        &self.points
+    }
+}
+
+/// [`geodesic_matrix`], with the pairs `known(k, j)` answers (`k < j`, the distance
+/// as a search from point `k` would give it) taken from there.
+fn matrix_reusing(
+    navigable: &Grid<bool>,
+    points: &[Point2<f64>],
+    known: impl Fn(usize, usize) -> Option<Option<f64>>,
+) -> DistanceMatrix {
     let s = navigable.spec();
     let cells: Vec<_> = points.iter().map(|p| s.cell_of(*p)).collect();
     let target_of = |c: &Option<Cell>| c.and_then(|c| s.index(c)).filter(|&i| navigable.data()[i]);
-    // The search from point i stops once the points after it are settled: the pairs
-    // before it were settled by their own searches, and the rest of the map does not
-    // change these distances. The last point needs no search.
+    // The search from point i stops once the points after it that are not known are
+    // settled: the pairs before it were settled by their own searches, and the rest of
+    // the map does not change these distances. The last point needs no search.
     let rows: Vec<Vec<Option<f64>>> = cells
         .iter()
         .enumerate()
@@ -108,7 +200,16 @@ pub fn geodesic_matrix(navigable: &Grid<bool>, points: &[Point2<f64>]) -> Distan
             let Some(from) = target_of(src) else {
                 return vec![None; cells.len()];
             };
-            let later: Vec<usize> = cells[k + 1..].iter().filter_map(target_of).collect();
+            let kept: Vec<Option<Option<f64>>> = (0..cells.len())
+                .map(|j| (j > k).then(|| known(k, j)).flatten())
+                .collect();
+            let later: Vec<usize> = cells
+                .iter()
+                .enumerate()
+                .skip(k + 1)
+                .filter(|(j, _)| kept[*j].is_none())
+                .filter_map(|(_, c)| target_of(c))
+                .collect();
             let field = (!later.is_empty()).then(|| {
                 crate::grid_search::distance_field_until(navigable, s.cell_at(from), &later)
             });
@@ -119,10 +220,10 @@ pub fn geodesic_matrix(navigable: &Grid<bool>, points: &[Point2<f64>]) -> Distan
                 .map(|(j, dst)| match j.cmp(&k) {
                     std::cmp::Ordering::Less => None,
                     std::cmp::Ordering::Equal => Some(0.0),
-                    std::cmp::Ordering::Greater => {
+                    std::cmp::Ordering::Greater => kept[j].unwrap_or_else(|| {
                         let v = field.as_ref()?[target_of(dst)?];
                         v.is_finite().then_some(f64::from(v))
-                    }
+                    }),
                 })
                 .collect()
         })
@@ -258,6 +359,48 @@ mod tests {
                 });
                 prop_assert_eq!(coarse[c], any, "{:?}", c);
             }
+        }
+    }
+
+    proptest! {
+        /// A matrix updated from the last one over the same mask (the points moved,
+        /// added, dropped, reordered, repeated) equals one computed afresh, bit for
+        /// bit; over another mask too.
+        #[test]
+        fn an_updated_geodesic_matrix_equals_a_fresh_one(
+            bits in proptest::collection::vec(prop::bool::weighted(0.8), 400),
+            other in proptest::collection::vec(prop::bool::weighted(0.8), 400),
+            first in proptest::collection::vec(0usize..400, 0..7),
+            picks in proptest::collection::vec(0usize..20, 0..9),
+            fresh in proptest::collection::vec(0usize..400, 0..3),
+            same_mask in any::<bool>(),
+        ) {
+            let spec = GridSpec::new(0.1, [0.0, 0.0], 20, 20).unwrap();
+            let nav = Grid::from_vec(spec, bits).unwrap();
+            let at = |i: usize| spec.cell_center(spec.cell_at(i));
+            let a: Vec<Point2<f64>> = first.iter().map(|&i| at(i)).collect();
+            // The next points: some of the first (any order, maybe twice), some new,
+            // one off the grid.
+            let mut b: Vec<Point2<f64>> = picks
+                .iter()
+                .filter_map(|&k| a.get(k % a.len().max(1)).copied())
+                .collect();
+            b.extend(fresh.iter().map(|&i| at(i)));
+            b.push(Point2::new(-5.0, 0.0));
+            let next = if same_mask { nav.clone() } else { Grid::from_vec(spec, other).unwrap() };
+            let kept = GeodesicMatrix::new(nav, a).update(next.clone(), b.clone());
+            let want = geodesic_matrix(&next, &b);
+            for i in 0..b.len() {
+                for j in 0..b.len() {
+                    prop_assert_eq!(
+                        kept.matrix().get(i, j).map(f64::to_bits),
+                        want.get(i, j).map(f64::to_bits),
+                        "{} -> {}", i, j
+                    );
+                }
+            }
+            prop_assert_eq!(kept.points(), &b[..]);
+            prop_assert_eq!(kept.navigable(), &next);
         }
     }
 

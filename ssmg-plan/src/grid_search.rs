@@ -107,10 +107,42 @@ pub fn distance_field_m(nav: &Grid<bool>, source: Cell) -> Vec<f32> {
 /// empty list runs to the end): the targets' distances are exactly the full field's,
 /// other cells may be left larger.
 pub(crate) fn distance_field_until(nav: &Grid<bool>, source: Cell, targets: &[usize]) -> Vec<f32> {
+    search_until(nav, source, targets, Settled::All).0
+}
+
+/// The path length in metres from `source` to the nearest of `targets` (`f32::INFINITY`
+/// if none is reachable): the least of [`distance_field_m`]'s values at them, from a
+/// search that stops at the first target it settles (a search over the whole map per
+/// subtask was a fiftieth of an evaluation on the largest maps).
+pub fn distance_to_nearest_m(nav: &Grid<bool>, source: Cell, targets: &[Cell]) -> f32 {
+    let s = nav.spec();
+    let targets: Vec<usize> = targets.iter().filter_map(|&c| s.index(c)).collect();
+    if targets.is_empty() {
+        return f32::INFINITY;
+    }
+    let (dist, first) = search_until(nav, source, &targets, Settled::First);
+    first.map_or(f32::INFINITY, |i| dist[i])
+}
+
+/// When a search with targets stops.
+#[derive(Clone, Copy, PartialEq)]
+enum Settled {
+    All,
+    First,
+}
+
+/// Dijkstra from `source`, stopped once `targets` are settled as `until` asks (an
+/// empty list runs to the end); the distances, and the first target settled.
+fn search_until(
+    nav: &Grid<bool>,
+    source: Cell,
+    targets: &[usize],
+    until: Settled,
+) -> (Vec<f32>, Option<usize>) {
     let s = nav.spec();
     let mut dist = vec![f32::INFINITY; s.len()];
     let Some(src) = s.index(source).filter(|&i| nav.data()[i]) else {
-        return dist;
+        return (dist, None);
     };
     let res = s.resolution_m() as f32;
     dist[src] = 0.0;
@@ -119,6 +151,7 @@ pub(crate) fn distance_field_until(nav: &Grid<bool>, source: Cell, targets: &[us
     pending.sort_unstable();
     pending.dedup();
     let early = !pending.is_empty();
+    let mut first = None;
     let mut heap = BinaryHeap::from([Key::new(0.0, src)]);
     while let Some(key) = heap.pop() {
         let (d, i) = (key.cost(), key.index());
@@ -127,7 +160,8 @@ pub(crate) fn distance_field_until(nav: &Grid<bool>, source: Cell, targets: &[us
         }
         if early && let Ok(k) = pending.binary_search(&i) {
             pending.remove(k);
-            if pending.is_empty() {
+            first = first.or(Some(i));
+            if pending.is_empty() || until == Settled::First {
                 break;
             }
         }
@@ -139,7 +173,7 @@ pub(crate) fn distance_field_until(nav: &Grid<bool>, source: Cell, targets: &[us
             }
         });
     }
-    dist
+    (dist, first)
 }
 
 /// The cells reachable from `source` by the same moves as [`distance_field_m`] (all
@@ -417,6 +451,30 @@ mod tests {
             let pairs = a.total_cmp(&b).then(i.cmp(&j));
             prop_assert_eq!(kb.cmp(&ka), pairs);
             prop_assert_eq!((ka.cost().to_bits(), ka.index()), (a.to_bits(), i));
+        }
+    }
+
+    proptest! {
+        /// The search that stops at the first target settled gives the least of the
+        /// full field's values at the targets, bit for bit (infinite when none is
+        /// reached, off-grid targets ignored).
+        #[test]
+        fn the_distance_to_the_nearest_target_is_the_least_of_the_full_field(
+            bits in proptest::collection::vec(prop::bool::weighted(0.75), 300),
+            src in 0usize..300,
+            targets in proptest::collection::vec((0usize..22, 0usize..16), 0..5),
+        ) {
+            let spec = GridSpec::new(0.05, [0.0, 0.0], 20, 15).unwrap();
+            let nav = Grid::from_vec(spec, bits).unwrap();
+            let source = spec.cell_at(src);
+            let cells: Vec<Cell> = targets.iter().map(|&(x, y)| Cell::new(x, y)).collect();
+            let field = distance_field_m(&nav, source);
+            let want = cells
+                .iter()
+                .filter_map(|&c| spec.index(c))
+                .map(|i| field[i])
+                .fold(f32::INFINITY, f32::min);
+            prop_assert_eq!(distance_to_nearest_m(&nav, source, &cells).to_bits(), want.to_bits());
         }
     }
 

@@ -8,7 +8,8 @@
 //!   (subset dynamic programming up to 16 candidates), [`Auto`] (exact when small).
 //!   Each takes a [`Budget`] and reports a [`SolveStatus`].
 //! - [`geodesic_matrix`] / [`graph_matrix`]: distances on the navigable grid or along a
-//!   graph (the skeleton), unreachable pairs reported as `None`.
+//!   graph (the skeleton), unreachable pairs reported as `None`; [`GeodesicMatrix`]
+//!   when a plan asks again over the same mask (it searches only the new pairs).
 //! - [`astar`] on the navigable grid, [`reachable_from`] for what the robot can get to,
 //!   [`nearest_navigable`] for a blocked goal, [`escape_way`] out of a sliver of the
 //!   navigable mask, [`coarsen`] for cheap distances between many candidates,
@@ -39,13 +40,15 @@ mod solver;
 #[cfg(feature = "testing")]
 pub mod testing;
 
-pub use distance::{DistanceMatrix, coarsen, euclidean_matrix, geodesic_matrix, graph_matrix};
+pub use distance::{
+    DistanceMatrix, GeodesicMatrix, coarsen, euclidean_matrix, geodesic_matrix, graph_matrix,
+};
 pub use error::PlanError;
 pub use escape::escape_way;
 pub use floors::{FloorGraph, FloorLink, FloorPoint, FloorRoute};
 pub use grid_search::{
-    GridPath, astar, distance_field_m, lookahead, nearest_navigable, nearest_navigable_where,
-    reachable_from,
+    GridPath, astar, distance_field_m, distance_to_nearest_m, lookahead, nearest_navigable,
+    nearest_navigable_where, reachable_from,
 };
 pub use problem::{Problem, TOLERANCE, softmax};
 pub use request::PlanRequest;

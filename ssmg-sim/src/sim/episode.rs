@@ -6,8 +6,8 @@ use std::sync::Arc;
 
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
-use ssmg_map::{Grid, GridSpec};
-use ssmg_plan::{LongHorizon, distance_field_m};
+use ssmg_map::{Cell, Grid, GridSpec};
+use ssmg_plan::{LongHorizon, distance_field_m, distance_to_nearest_m};
 use ssmg_policy::{
     DiscreteController, Driver, Models, NavEvent, Navigator, NavigatorConfig, PolicyError, Pose2,
     RecoveryKind, StepOutcome, SubtaskEnd,
@@ -634,13 +634,8 @@ pub fn geodesic_to_nearest(nav: &Grid<bool>, from: Point2<f64>, targets: &[Point
         return f64::INFINITY;
     };
     let snap = (spec.cell_center(start) - from).norm();
-    let field = distance_field_m(nav, start);
-    targets
-        .iter()
-        .filter_map(|t| spec.cell_of(*t).and_then(|c| spec.index(c)))
-        .map(|i| f64::from(field[i]))
-        .fold(f64::INFINITY, f64::min)
-        + snap
+    let cells: Vec<Cell> = targets.iter().filter_map(|t| spec.cell_of(*t)).collect();
+    f64::from(distance_to_nearest_m(nav, start, &cells)) + snap
 }
 
 /// Geodesic distances are sums of `f32` cell steps: ten 5 cm steps come to 0.50000006 m.
