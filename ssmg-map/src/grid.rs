@@ -418,10 +418,26 @@ impl GridSpec {
 }
 
 /// One value of type `T` per cell of a [`GridSpec`].
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, PartialEq, Serialize, Deserialize)]
 pub struct Grid<T> {
     spec: GridSpec,
     data: Vec<T>,
+}
+
+// By hand for `clone_from`: a derived one allocates anew, and masks are copied into
+// kept buffers every step.
+impl<T: Clone> Clone for Grid<T> {
+    fn clone(&self) -> Self {
+        Self {
+            spec: self.spec,
+            data: self.data.clone(),
+        }
+    }
+
+    fn clone_from(&mut self, source: &Self) {
+        self.spec = source.spec;
+        self.data.clone_from(&source.data);
+    }
 }
 
 impl<T: Clone> Grid<T> {
@@ -549,6 +565,21 @@ mod tests {
 
     fn spec() -> GridSpec {
         GridSpec::new(0.05, [-1.0, 2.0], 40, 30).unwrap()
+    }
+
+    #[test]
+    fn a_grid_cloned_into_one_of_another_size_equals_its_source() {
+        let mut small = Grid::new(GridSpec::new(0.1, [0.0, 0.0], 3, 2).unwrap(), 7u8);
+        let mut big = Grid::new(spec(), 0u8);
+        big[Cell::new(5, 6)] = 9;
+        small.clone_from(&big);
+        assert_eq!(small, big);
+        big.clone_from(&Grid::new(
+            GridSpec::new(0.1, [0.0, 0.0], 3, 2).unwrap(),
+            1u8,
+        ));
+        assert_eq!(big.spec().len(), 6);
+        assert!(big.data().iter().all(|&v| v == 1));
     }
 
     #[test]

@@ -4,8 +4,8 @@
 //! too.
 
 use nalgebra::Point2;
-use ssmg_map::{CellState, Grid, frontiers};
-use ssmg_plan::{DistanceMatrix, Problem, coarsen, geodesic_matrix, nearest_navigable};
+use ssmg_map::{CellState, frontiers};
+use ssmg_plan::{DistanceMatrix, GeodesicMatrix, Problem, coarsen, nearest_navigable};
 
 use super::motion::{Go, SAME_POINT_M};
 use super::{
@@ -13,15 +13,6 @@ use super::{
 };
 use crate::PolicyError;
 use crate::driver::Command;
-
-/// The distances of a visit-order plan and what they were computed from: the
-/// coarsened planning mask and the points (the start first).
-#[derive(Debug)]
-pub(super) struct PlanDistances {
-    coarse: Grid<bool>,
-    points: Vec<Point2<f64>>,
-    matrix: DistanceMatrix,
-}
 
 /// Planning distances use cells this many times larger than the map's.
 pub(super) const PLAN_COARSENING: usize = 4;
@@ -189,19 +180,18 @@ impl Navigator {
             .collect();
         // Distances between candidates on a 4x coarser copy of the navigable mask: one
         // Dijkstra per candidate on the fine grid costs more than the rest of a step.
-        let coarse = coarsen(&self.nav, PLAN_COARSENING);
-        // The same mask and points as the last plan give the same distances: a
-        // quarter of the plans on the ROS maps, whose distance searches are a fifth of
-        // a step.
-        let d = match self.sub.plan_distances.take() {
-            Some(d) if d.coarse == coarse && d.points == all => d,
-            _ => PlanDistances {
-                matrix: geodesic_matrix(&coarse, &all),
-                coarse,
-                points: all,
-            },
+        let coarse = match self.reach.as_mut() {
+            Some(r) => r.coarse(PLAN_COARSENING).clone(),
+            None => coarsen(&self.nav, PLAN_COARSENING),
         };
-        let order = self.order_over(&d.matrix, beliefs, tau);
+        // Over the same mask as the last plan (nearly half the plans on the ROS maps,
+        // whose distance searches are a fifth of a step), only pairs it did not hold
+        // are searched: most often those from the robot's own point.
+        let d = match self.sub.plan_distances.take() {
+            Some(d) => d.update(coarse, all),
+            None => GeodesicMatrix::new(coarse, all),
+        };
+        let order = self.order_over(d.matrix(), beliefs, tau);
         self.sub.plan_distances = Some(d);
         let order = order?;
         self.sub.order = order.iter().map(|&k| points[k]).collect();

@@ -16,7 +16,7 @@ use ssmg_graph::Memory;
 use ssmg_map::{
     Captioner, CellState, Detector, Grid, GridSpec, ObjectId, RelevanceScorer, ValueMap,
 };
-use ssmg_plan::{FloorPoint, VisitOrderSolver};
+use ssmg_plan::{FloorPoint, GeodesicMatrix, VisitOrderSolver};
 use ssmg_vlm::{Goal, Reasoner};
 
 use crate::PolicyError;
@@ -42,7 +42,6 @@ pub use events::{
 };
 
 use ask::KeptBeliefs;
-use explore::PlanDistances;
 use floors::{Floors, Leaving};
 use motion::Progress;
 use perception::Collision;
@@ -198,7 +197,7 @@ struct Subtask {
     /// changes: a visit order made again on coming back leaves them out).
     visited: Vec<FloorPoint>,
     /// The last visit-order plan's distances, with what they were computed from.
-    plan_distances: Option<PlanDistances>,
+    plan_distances: Option<GeodesicMatrix>,
 }
 
 impl Subtask {

@@ -4,7 +4,7 @@
 
 use nalgebra::Point2;
 use ssmg_map::{Cell, CellState, Grid};
-use ssmg_plan::{escape_way, nearest_navigable, nearest_navigable_where, reachable_from};
+use ssmg_plan::{coarsen, escape_way, nearest_navigable, nearest_navigable_where, reachable_from};
 
 use super::{Navigator, RecoveryDetail, RecoveryKind, cells_in};
 
@@ -13,6 +13,55 @@ use super::{Navigator, RecoveryDetail, RecoveryKind, cells_in};
 pub(super) struct Reach {
     seed: Cell,
     cells: Grid<bool>,
+    /// The planning mask `cells` was filled on. A later mask equal to it, with a seed
+    /// inside `cells`, has the same region: the fill is skipped (on many steps the
+    /// robot turns or moves without changing the mask).
+    nav: Grid<bool>,
+    /// Whether `cells` holds at least [`MIN_REGION_M2`].
+    large: bool,
+    /// `nav` coarsened for visit-order distances, once a plan asked for it.
+    coarse: Option<Grid<bool>>,
+}
+
+impl Reach {
+    /// The region of `seed` on `nav`, this one's when it is the same (its buffers
+    /// reused otherwise).
+    fn of(old: Option<Self>, nav: &Grid<bool>, seed: Cell, enough: usize) -> Self {
+        match old {
+            Some(r) if r.nav == *nav && r.cells.get(seed) == Some(&true) => Self { seed, ..r },
+            old => {
+                let copy = match old {
+                    Some(mut r) => {
+                        r.nav.clone_from(nav);
+                        r.nav
+                    }
+                    None => nav.clone(),
+                };
+                let cells = reachable_from(nav, seed);
+                // Counting stops at enough: a count over the whole map every step was a
+                // measurable part of a step on a large one.
+                let large = cells
+                    .data()
+                    .iter()
+                    .filter(|&&b| b)
+                    .nth(enough.saturating_sub(1))
+                    .is_some();
+                Self {
+                    seed,
+                    cells,
+                    nav: copy,
+                    large,
+                    coarse: None,
+                }
+            }
+        }
+    }
+
+    /// The planning mask coarsened by `factor` (computed once per region).
+    pub(super) fn coarse(&mut self, factor: usize) -> &Grid<bool> {
+        self.coarse
+            .get_or_insert_with(|| coarsen(&self.nav, factor))
+    }
 }
 
 /// How far from the robot its planning seed may be, metres.
@@ -78,36 +127,18 @@ impl Navigator {
         // After bumps, the nearest navigable cell may lie beyond what the robot hit
         // (the kept-out disc covers the robot itself): driving at it would hit it again.
         let clear = |seed: Cell| straight_way_is_clear(from, spec.cell_center(seed), r, &obstacles);
+        let old = self.reach.take();
         let near = nearest_navigable_where(&self.nav, here, cells_in(START_SEARCH_M, &spec), clear)
-            .map(|seed| Reach {
-                seed,
-                cells: reachable_from(&self.nav, seed),
-            });
-        if near
-            .as_ref()
-            // Counting stops at enough: a count over the whole map every step was a
-            // measurable part of a step on a large one.
-            .is_some_and(|r| {
-                r.cells
-                    .data()
-                    .iter()
-                    .filter(|&&b| b)
-                    .nth(enough.saturating_sub(1))
-                    .is_some()
-            })
-        {
+            .map(|seed| Reach::of(old, &self.nav, seed, enough));
+        if near.as_ref().is_some_and(|r| r.large) {
             return near;
         }
         let Some(way) = self.escape(here, enough) else {
             // With no straight way to a start and no way out, plan from the nearest
             // cell as before: the progress check gives up what cannot be reached.
             return near.or_else(|| {
-                nearest_navigable(&self.nav, here, cells_in(START_SEARCH_M, &spec)).map(|seed| {
-                    Reach {
-                        seed,
-                        cells: reachable_from(&self.nav, seed),
-                    }
-                })
+                nearest_navigable(&self.nav, here, cells_in(START_SEARCH_M, &spec))
+                    .map(|seed| Reach::of(None, &self.nav, seed, enough))
             });
         };
         for &i in &way {
@@ -120,8 +151,7 @@ impl Navigator {
                 way_cells: way.len(),
             },
         );
-        let cells = reachable_from(&self.nav, here);
-        Some(Reach { seed: here, cells })
+        Some(Reach::of(near, &self.nav, here, enough))
     }
 
     /// The way out of a sliver from `from` (see [`escape_way`]) over navigable cells or
