@@ -323,6 +323,8 @@ fn demo_and_bench_bad_arguments_exit_2_with_one_line() {
         &["demo", "--vlm-batch", "65"][..],
         &["demo", "--vlm-budget", "-1"][..],
         &["eval", "--vlm-budget", "many"][..],
+        &["eval", "--reverify-after", "-3"][..],
+        &["demo", "--reverify-after", "10001"][..],
         &["no-such-command"][..],
     ] {
         let out = ssmg(args);

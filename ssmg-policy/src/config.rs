@@ -194,6 +194,16 @@ pub struct NavigatorConfig {
     pub graph_refresh_steps: u32,
     /// New candidates verified per step while exploring or revisiting.
     pub max_verifications_per_step: usize,
+    /// While exploring or revisiting, a candidate judged already is asked about again
+    /// (its views having changed) only this many steps after its last verdict: an
+    /// object in view gains a view nearly every step, and a question per view was
+    /// most of the questions asked. New candidates, a search of memory on a new goal,
+    /// the candidates judged before a floor is left or a search ends, and a stop's
+    /// second verdict wait for nothing. 0 (the default) asks again at every change;
+    /// 10 asks a quarter fewer verification questions at an SPL within a standard
+    /// error on two of three frozen sets and 0.02 lower on the third
+    /// (docs/decisions.md).
+    pub reverify_after_steps: u32,
     /// Whether object-category goals are verified too (any instance counts, but the
     /// detector may be wrong).
     pub verify_object_goals: bool,
@@ -247,6 +257,7 @@ impl Default for NavigatorConfig {
             progress_m: 0.2,
             graph_refresh_steps: 10,
             max_verifications_per_step: 2,
+            reverify_after_steps: 0,
             verify_object_goals: true,
             min_verify_confidence: 0.5,
             stop_rule: StopRule::SecondYes,

@@ -14,7 +14,7 @@ use glam::Vec3;
 use nalgebra::Point2;
 use proptest::prelude::*;
 use ssmg_map::testing::BoxScene;
-use ssmg_map::{Cell, Grid, GridSpec};
+use ssmg_map::{Cell, Grid, GridSpec, ObjectId};
 use ssmg_plan::{FloorLink, FloorPoint, LongHorizon};
 use ssmg_policy::testing::{BoxWorld, IdDetector, ScriptedReasoner, wall};
 use ssmg_policy::{
@@ -1707,8 +1707,10 @@ fn a_reasoner_that_reads_captions_is_asked_again_only_when_a_caption_changes() {
             input,
             asked: asked.clone(),
         };
+        // Asked again at every change, as this test is about what counts as one.
         let config = NavigatorConfig {
             step_budget: 60,
+            reverify_after_steps: 0,
             ..NavigatorConfig::default()
         };
         let mut nav = two_room_navigator(&config, ssmg_policy::testing::id_models(&cats, reasoner));
@@ -1726,4 +1728,77 @@ fn a_reasoner_that_reads_captions_is_asked_again_only_when_a_caption_changes() {
         views.values().any(|&n| n > 1),
         "a reasoner of views was never asked again on the same captions: {views:?}"
     );
+}
+
+#[test]
+fn a_candidate_judged_while_exploring_is_asked_again_only_after_the_set_steps() {
+    // The decoy bed gains views nearly every step it is in sight, and a reasoner of
+    // views has to be asked again at each: with a wait of ten steps its verdicts
+    // come at least ten steps apart; without one, closer.
+    let gaps = |wait: u32| {
+        let (mut world, cats) = two_rooms_with_a_decoy();
+        let reasoner = SaysNo {
+            input: VerdictInput::Views,
+            asked: std::sync::Arc::new(std::sync::Mutex::new(BTreeMap::new())),
+        };
+        let config = NavigatorConfig {
+            step_budget: 80,
+            reverify_after_steps: wait,
+            ..NavigatorConfig::default()
+        };
+        let mut nav = two_room_navigator(&config, ssmg_policy::testing::id_models(&cats, reasoner));
+        let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+        let mut last: BTreeMap<ObjectId, u32> = BTreeMap::new();
+        let mut gaps = Vec::new();
+        for e in &r.events {
+            if let NavEvent::Verification { step, object, .. } = e
+                && let Some(before) = last.insert(*object, *step)
+            {
+                gaps.push(step - before);
+            }
+        }
+        gaps
+    };
+    let waited = gaps(10);
+    let eager = gaps(0);
+    assert!(
+        eager.iter().any(|&g| g < 10),
+        "without a wait, no verdict came within ten steps of the last: {eager:?}"
+    );
+    assert!(!waited.is_empty(), "the decoy was never judged twice");
+    assert!(
+        waited.iter().all(|&g| g >= 10),
+        "a verdict came sooner than ten steps after the last: {waited:?}"
+    );
+    assert!(waited.len() < eager.len(), "{waited:?} against {eager:?}");
+}
+
+#[test]
+fn regression_a_candidate_whose_second_look_waited_was_never_judged_again_before_the_search_ended()
+{
+    // The first verdict on each object is no, later ones tell the truth; with a wait
+    // longer than the subtask, only the judging before a search ends gives the bed
+    // its second look (before it, the subtask ended with the bed in memory).
+    let mut judged = std::collections::BTreeSet::new();
+    let reasoner = ScriptedReasoner {
+        verify: Box::new(move |_, c| {
+            Ok(Verification {
+                is_target: !judged.insert(c.object_id) && c.class == "bed",
+                confidence: 0.9,
+                source: Source::Model,
+            })
+        }),
+        ..ScriptedReasoner::by_category()
+    };
+    let config = NavigatorConfig {
+        step_budget: 600,
+        reverify_after_steps: 10_000,
+        ..NavigatorConfig::default()
+    };
+    let (mut world, mut nav) = start(&config, reasoner);
+    let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+    let s = stages(&r.events);
+    assert_eq!(r.end, SubtaskEnd::Stopped, "{s:?}");
+    assert!(s.ends_with(&[Stage::Waypoint, Stage::Done]), "{s:?}");
+    assert_at_bed(&world, &nav);
 }

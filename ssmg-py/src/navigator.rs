@@ -329,6 +329,7 @@ pub fn settings(config: Option<&Bound<'_, PyDict>>, variant: &str) -> PyResult<S
             "progress_m" => c.progress_m = f()?,
             "graph_refresh_steps" => c.graph_refresh_steps = u()?,
             "max_verifications_per_step" => c.max_verifications_per_step = u()? as usize,
+            "reverify_after_steps" => c.reverify_after_steps = u()?,
             "verify_object_goals" => c.verify_object_goals = b()?,
             "min_verify_confidence" => c.min_verify_confidence = f()?,
             "stop_rule" => {

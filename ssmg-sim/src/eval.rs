@@ -437,6 +437,9 @@ pub struct VlmSettings {
     pub reuse_beliefs: bool,
     /// What a stop takes ([`NavigatorConfig::stop_rule`]).
     pub stop_rule: ssmg_policy::StopRule,
+    /// Steps before a judged candidate is judged again
+    /// ([`NavigatorConfig::reverify_after_steps`]).
+    pub reverify_after_steps: u32,
 }
 
 impl Default for VlmSettings {
@@ -447,6 +450,7 @@ impl Default for VlmSettings {
             budget: nav.vlm_budget,
             reuse_beliefs: nav.reuse_beliefs,
             stop_rule: nav.stop_rule,
+            reverify_after_steps: nav.reverify_after_steps,
         }
     }
 }
@@ -503,6 +507,7 @@ pub fn run_one_observed(
         vlm_budget: cfg.vlm.budget,
         reuse_beliefs: cfg.vlm.reuse_beliefs,
         stop_rule: cfg.vlm.stop_rule,
+        reverify_after_steps: cfg.vlm.reverify_after_steps,
         ..NavigatorConfig::default()
     };
     let reasoner: Box<dyn ssmg_vlm::Reasoner + Send> = match factory {

@@ -552,10 +552,14 @@ impl Navigator {
             let switch = if let Some(object) = self.retry_given_up() {
                 Some(self.start_waypoint(object, StageReason::RetryGivenUp { object }))
             } else {
-                self.verify_candidates(goal, self.config.max_verifications_per_step)
-                    .map(|object| {
-                        self.start_waypoint(object, StageReason::DetectionVerified { object })
-                    })
+                self.verify_candidates(
+                    goal,
+                    self.config.max_verifications_per_step,
+                    self.config.reverify_after_steps,
+                )
+                .map(|object| {
+                    self.start_waypoint(object, StageReason::DetectionVerified { object })
+                })
             };
             if let Some(decision) = switch {
                 self.apply(decision);
@@ -625,6 +629,18 @@ impl Navigator {
                 };
                 self.leave_floor(leaving, reason)
             }
+            // The search ends without the target: candidates whose second look waited
+            // (`reverify_after_steps`) are judged first, so a wait never ends a
+            // subtask that a verdict on the views gathered would have gone on with.
+            Decision::Switch(
+                Stage::Done,
+                reason @ (StageReason::ExploredNotFound | StageReason::RevisitedAll),
+            ) => {
+                if let Some(found) = self.judge_before_leaving() {
+                    return found;
+                }
+                self.apply_switch(Stage::Done, reason)
+            }
             // A floor explored without a match: another floor not yet explored comes
             // before revisiting this one (by the floor graph), or revisiting.
             Decision::Switch(
@@ -655,7 +671,7 @@ impl Navigator {
     /// for it); the way to the first found to be the target.
     fn judge_before_leaving(&mut self) -> Option<Decision> {
         let goal = self.sub.goal.clone()?;
-        let object = self.verify_candidates(&goal, usize::MAX)?;
+        let object = self.verify_candidates(&goal, usize::MAX, 0)?;
         let decision = self.start_waypoint(object, StageReason::DetectionVerified { object });
         Some(self.apply(decision))
     }

@@ -23,6 +23,8 @@ pub(super) struct Judgement {
     /// What the verdict was read from ([`read_digest`]).
     read: u64,
     errors: u32,
+    /// The subtask's step when it was given.
+    at_step: u32,
 }
 
 // Verification errors on one object before it is given up.
@@ -58,7 +60,7 @@ pub(super) fn awaits_verdict(
 impl Navigator {
     pub(super) fn retrieval(&mut self, goal: &NavGoal) -> Decision {
         if self.config.variant.keeps_memory()
-            && let Some(object) = self.verify_candidates(goal, usize::MAX)
+            && let Some(object) = self.verify_candidates(goal, usize::MAX, 0)
         {
             return self.start_waypoint(object, StageReason::MemoryMatch { object });
         }
@@ -82,16 +84,29 @@ impl Navigator {
         }
     }
 
-    /// Verifies unjudged (or changed) same-category objects, best view first, at most
-    /// `limit` of them, in batches of the reasoner's size; the first verified one.
-    pub(super) fn verify_candidates(&mut self, goal: &NavGoal, limit: usize) -> Option<ObjectId> {
+    /// Verifies unjudged same-category objects, and changed ones judged at least
+    /// `patience` steps ago, best view first, at most `limit` of them, in batches of
+    /// the reasoner's size; the first verified one.
+    pub(super) fn verify_candidates(
+        &mut self,
+        goal: &NavGoal,
+        limit: usize,
+        patience: u32,
+    ) -> Option<ObjectId> {
         let input = self.models.reasoner.verdict_input();
+        let steps = self.sub.steps;
+        let patient = |o: &ObjectInstance| {
+            self.sub
+                .judged
+                .get(&o.id())
+                .is_none_or(|j| steps >= j.at_step.saturating_add(patience))
+        };
         let mut cands: Vec<&ObjectInstance> = self
             .memory
             .objects()
             .of_category(&goal.category)
             .filter(|o| !self.sub.blocked.contains(&Target::Object(o.id())))
-            .filter(|o| awaits_verdict(&self.sub.judged, o, input))
+            .filter(|o| awaits_verdict(&self.sub.judged, o, input) && patient(o))
             .collect();
         cands.sort_by(|a, b| {
             best_score(b)
@@ -217,6 +232,7 @@ impl Navigator {
                         views,
                         read,
                         errors: 0,
+                        at_step: self.sub.steps,
                     },
                 );
                 v.is_target && v.confidence >= self.config.min_verify_confidence
@@ -230,6 +246,7 @@ impl Navigator {
                         views: 0,
                         read: 0,
                         errors,
+                        at_step: self.sub.steps,
                     },
                 );
                 self.recovery(

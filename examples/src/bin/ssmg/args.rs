@@ -116,6 +116,11 @@ pub struct AskArgs {
     /// verdict that made it the target.
     #[arg(long, value_enum, default_value_t = StopRuleArg::SecondYes)]
     pub stop_rule: StopRuleArg,
+    /// Steps after a verdict on a candidate before it is judged again while exploring
+    /// (0 to 10000; 0 asks again whenever its views change).
+    #[arg(long, default_value_t = NavigatorConfig::default().reverify_after_steps,
+          value_parser = clap::value_parser!(u32).range(0..=10_000))]
+    pub reverify_after: u32,
 }
 
 /// [`StopRule`] on the command line.
@@ -144,6 +149,7 @@ impl AskArgs {
             vlm_budget: self.vlm_budget,
             reuse_beliefs: !self.no_vlm_reuse,
             stop_rule: self.stop_rule.rule(),
+            reverify_after_steps: self.reverify_after,
             ..*config
         }
     }
@@ -160,6 +166,7 @@ impl AskArgs {
             budget: self.vlm_budget,
             reuse_beliefs: !self.no_vlm_reuse,
             stop_rule: self.stop_rule.rule(),
+            reverify_after_steps: self.reverify_after,
         }
     }
 }

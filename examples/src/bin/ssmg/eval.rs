@@ -80,7 +80,8 @@ fn load_set(o: &EvalArgs) -> Result<EpisodeSet> {
 /// Steps per subtask when neither the flag nor the set says.
 const DEFAULT_BUDGET: u32 = 500;
 
-pub fn run(o: &EvalArgs) -> Result<()> {
+/// The flags that no episode set can make right.
+fn check_flags(o: &EvalArgs) -> Result<()> {
     if !(o.radius.is_finite() && o.radius > 0.0) {
         bail!(
             "--radius {}: expected a positive number of metres",
@@ -99,6 +100,11 @@ pub fn run(o: &EvalArgs) -> Result<()> {
     {
         bail!("--out {}: exists and is not a folder", out.display());
     }
+    Ok(())
+}
+
+pub fn run(o: &EvalArgs) -> Result<()> {
+    check_flags(o)?;
     let mut set = load_set(o)?;
     let budget = match (o.budget, set.budget) {
         (Some(flag), Some(own)) if flag != own => bail!(
@@ -140,6 +146,7 @@ pub fn run(o: &EvalArgs) -> Result<()> {
         "vlm_budget": o.vlm.ask.vlm_budget,
         "vlm_reuse": !o.vlm.ask.no_vlm_reuse,
         "stop_rule": o.vlm.ask.stop_rule.rule().to_string(),
+        "reverify_after_steps": o.vlm.ask.reverify_after,
         "steps_per_second": m.steps as f64 / secs.max(1e-9),
         "radius_m": o.radius,
         "budget": budget,
