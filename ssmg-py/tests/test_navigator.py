@@ -69,6 +69,9 @@ def test_config_keys_and_variants_are_checked():
     with pytest.raises(TypeError, match=r"config\[\"stop_rule\"\] must be a str"):
         ssmg.Navigator({"stop_rule": True})
     ssmg.Navigator({"stop_rule": "first_yes"})
+    with pytest.raises(TypeError, match=r"config\[\"reverify_after_steps\"\] must be a non-negative integer"):
+        ssmg.Navigator({"reverify_after_steps": -1})
+    ssmg.Navigator({"reverify_after_steps": 10})
 
 
 def test_goals_of_the_three_kinds():
