@@ -681,12 +681,14 @@ fn event_dict<'py>(py: Python<'py>, e: &NavEvent) -> PyResult<Bound<'py, PyDict>
         }
         NavEvent::Verification {
             step,
+            floor,
             object,
             is_target,
             confidence,
         } => {
             d.set_item("kind", "verification")?;
             d.set_item("step", step)?;
+            d.set_item("floor", floor)?;
             d.set_item("object", object.0)?;
             d.set_item("is_target", is_target)?;
             d.set_item("confidence", confidence)?;

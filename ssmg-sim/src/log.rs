@@ -550,6 +550,7 @@ fn event_line(e: &NavEvent) -> (u8, &'static str, String) {
             ),
         ),
         NavEvent::Verification {
+            floor,
             object,
             is_target,
             confidence,
@@ -557,7 +558,7 @@ fn event_line(e: &NavEvent) -> (u8, &'static str, String) {
         } => (
             2,
             "vlm",
-            format!("verify object {object}: {is_target} ({confidence:.2})"),
+            format!("verify object {object} of floor {floor}: {is_target} ({confidence:.2})"),
         ),
     }
 }

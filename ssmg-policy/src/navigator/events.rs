@@ -166,6 +166,14 @@ pub enum StageReason {
         /// The floor.
         floor: usize,
     },
+    /// A candidate in another floor's memory was verified the target from its kept
+    /// views: on to that floor, where it is judged again on arrival.
+    TargetOnFloor {
+        /// The floor whose memory holds it.
+        floor: usize,
+        /// The object, in that floor's memory.
+        object: ObjectId,
+    },
     /// The floor question found another floor enough likelier than this one, which
     /// is left before it is searched out.
     FloorUnlikely {
@@ -224,6 +232,7 @@ impl StageReason {
             Self::FloorSearched { .. } => "floor_searched",
             Self::FloorExplored { .. } => "floor_explored",
             Self::MatchOnFloor { .. } => "match_on_floor",
+            Self::TargetOnFloor { .. } => "target_on_floor",
             Self::FloorUnlikely { .. } => "floor_unlikely",
             Self::PlannedOnFloor { .. } => "planned_on_floor",
             Self::FloorOutOfReach { .. } => "floor_out_of_reach",
@@ -287,6 +296,11 @@ impl fmt::Display for StageReason {
             Self::MatchOnFloor { floor } => write!(
                 f,
                 "no same-category object in this floor's memory; floor {floor}'s holds one"
+            ),
+            Self::TargetOnFloor { floor, object } => write!(
+                f,
+                "object {} in floor {floor}'s memory verified the target; on to floor {floor}",
+                object.0
             ),
             Self::FloorUnlikely {
                 floor,
@@ -538,6 +552,9 @@ pub enum NavEvent {
     Verification {
         /// Step of the subtask.
         step: u32,
+        /// The floor whose memory holds the object (0 in a building of one floor).
+        #[serde(default)]
+        floor: usize,
         /// The object.
         object: ObjectId,
         /// The verdict.

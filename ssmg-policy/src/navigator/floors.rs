@@ -1,22 +1,23 @@
 //! Floors: the floor the robot is on, the memories of the others, and changing floors
 //! by plan. The robot searches its own floor first; when that floor is searched out
-//! (or, with [`FloorOrder::FloorGraph`], when memory holds a same-category object on
-//! another floor and none on this one) it heads for the first link of the shortest
-//! way to the chosen floor, takes it, and starts over with retrieval there.
+//! (or, with [`FloorOrder::FloorGraph`], when a candidate in another floor's memory
+//! is verified the target, or memory holds a same-category object on another floor
+//! and none on this one) it heads for the first link of the shortest way to the
+//! chosen floor, takes it, and starts over with retrieval there.
 
 use std::collections::{BTreeMap, BTreeSet};
 
 use nalgebra::Point2;
 use ssmg_graph::{FloorMemories, Memory, NodeRole};
+use ssmg_map::{ObjectId, ObjectInstance};
 use ssmg_plan::{FloorGraph, FloorPoint, coarsen, distance_field_m, geodesic_matrix};
 use ssmg_skeleton::NodeId;
+use ssmg_vlm::{CandidateContext, FloorContext, Goal, ObjectEntry};
 
-use ssmg_vlm::{FloorContext, ObjectEntry};
-
-use super::ask::answer_cost_a_question;
+use super::ask::{answer_cost_a_question, cost_a_question};
 use super::explore::PLAN_COARSENING;
 use super::motion::Go;
-use super::retrieval::awaits_verdict;
+use super::retrieval::{awaits_verdict, best_score, candidate_context, read_digest};
 use super::{
     Decision, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Subtask,
 };
@@ -193,7 +194,9 @@ impl Navigator {
         self.sub.steps = old.steps + link_steps;
         self.sub.asked = old.asked;
         self.sub.floors_done = old.floors_done;
+        self.sub.unreached = old.unreached;
         self.sub.links_given_up = old.links_given_up;
+        self.sub.links_refused = old.links_refused;
         self.sub.floor_beliefs = old.floor_beliefs;
         self.sub.visited = old.visited;
         // Verdicts stay with their floor: back there, nothing unchanged is asked again.
@@ -279,8 +282,8 @@ impl Navigator {
 
     /// This floor has no frontier left to reach: it is marked explored, and, with
     /// [`FloorOrder::FloorGraph`], the floor to explore before revisiting any (one not
-    /// searched out in this subtask whose memory is empty or has frontiers, and was
-    /// not explored to its end), chosen as [`Self::next_floor`] chooses.
+    /// searched out in this subtask whose memory has seen nothing or has frontiers,
+    /// and was not explored to its end), chosen as [`Self::next_floor`] chooses.
     pub(super) fn unexplored_floor(&mut self) -> Option<Leaving> {
         let here = self.floors.floor;
         self.floors.explored.insert(here);
@@ -288,17 +291,20 @@ impl Navigator {
             return None;
         }
         let min_cells = self.config.frontier_min_cells;
-        let left: Vec<usize> =
-            (0..self.floors.graph.floors())
-                .filter(|f| {
-                    *f != here
-                        && !self.sub.floors_done.contains(f)
-                        && !self.floors.explored.contains(f)
-                        && self.floors.others.get(f).is_none_or(|m| {
-                            !ssmg_map::frontiers(m.occupancy(), min_cells).is_empty()
-                        })
-                })
-                .collect();
+        let left: Vec<usize> = (0..self.floors.graph.floors())
+            .filter(|f| {
+                *f != here
+                    && !self.sub.floors_done.contains(f)
+                    && !self.floors.explored.contains(f)
+                    && self.floors.others.get(f).is_none_or(|m| {
+                        // A memory that has seen nothing has no frontier either: the
+                        // one put aside when the first observation names another
+                        // floor than the navigator was built for.
+                        m.occupancy().observed_rect().is_none()
+                            || !ssmg_map::frontiers(m.occupancy(), min_cells).is_empty()
+                    })
+            })
+            .collect();
         self.likeliest_of(left)
     }
 
@@ -409,6 +415,92 @@ impl Navigator {
             .filter_map(|f| self.route_to_floor(f).map(|(d, link)| (d, f, link)))
             .min_by(|a, b| a.0.total_cmp(&b.0))
             .map(|(_, f, link)| Leaving::toward(f, link))
+    }
+
+    /// With [`FloorOrder::FloorGraph`], retrieval on every floor: the candidates kept
+    /// in other floors' memories (floors not searched out in this subtask that a
+    /// link reaches, nearest first) that await a verdict are judged from their kept
+    /// views, best view first, in batches of the reasoner's size. The way to the
+    /// first verified the target (through the link cheapest for it) and its id in
+    /// that floor's memory. Its verdict is not kept: that floor's retrieval judges it
+    /// again on arrival, on the views it has then. Verdicts of no go to that floor's
+    /// record, so nothing unchanged is asked twice in a subtask. Category goals that
+    /// are not verified, a spent budget, and buildings of one floor judge nothing
+    /// here ([`Self::floor_with_match`] goes on the detector's word).
+    pub(super) fn verify_elsewhere(&mut self, goal: &NavGoal) -> Option<(Leaving, ObjectId)> {
+        let unverified =
+            matches!(goal.goal, Goal::Object { .. }) && !self.config.verify_object_goals;
+        if unverified
+            || self.config.floor_order != FloorOrder::FloorGraph
+            || self.floors.links.is_empty()
+        {
+            return None;
+        }
+        let here = self.floors.floor;
+        let mut floors: Vec<(f64, usize)> = self
+            .floors
+            .others
+            .keys()
+            .copied()
+            .filter(|f| *f != here && !self.sub.floors_done.contains(f))
+            .filter_map(|f| self.route_to_floor(f).map(|(d, _)| (d, f)))
+            .collect();
+        floors.sort_by(|a, b| a.0.total_cmp(&b.0));
+        let input = self.models.reasoner.verdict_input();
+        let size = self.models.reasoner.batch_limit().max(1);
+        for (_, floor) in floors {
+            let Some(memory) = self.floors.others.get(&floor) else {
+                continue;
+            };
+            let judged = self.sub.judged_on.get(&floor);
+            let mut cands: Vec<&ObjectInstance> = memory
+                .objects()
+                .of_category(&goal.category)
+                .filter(|o| judged.is_none_or(|j| awaits_verdict(j, o, input)))
+                .collect();
+            cands.sort_by(|a, b| {
+                best_score(b)
+                    .total_cmp(&best_score(a))
+                    .then(a.id().cmp(&b.id()))
+            });
+            let cands: Vec<(ObjectId, [u64; 2], Point2<f64>, CandidateContext)> = cands
+                .into_iter()
+                .map(|o| {
+                    let digests = [o.views_digest(), read_digest(o, input)];
+                    (o.id(), digests, o.centroid_xy(), candidate_context(o))
+                })
+                .collect();
+            for batch in cands.chunks(size) {
+                if !self.may_ask() {
+                    return None;
+                }
+                let contexts: Vec<CandidateContext> =
+                    batch.iter().map(|(.., c)| c.clone()).collect();
+                let answers = self.models.reasoner.verify_many(&goal.goal, &contexts);
+                self.sub.asked.verifications += u32::from(cost_a_question(&answers, |v| v.source));
+                // `judge` keeps verdicts in the robot's floor's record: that floor's
+                // record stands in for it meanwhile.
+                let mut record = self.sub.judged_on.remove(&floor).unwrap_or_default();
+                std::mem::swap(&mut self.sub.judged, &mut record);
+                let mut verified = None;
+                for ((id, digests, at, _), answer) in batch.iter().zip(answers) {
+                    if self.judge(floor, *id, *digests, answer) {
+                        self.sub.judged.remove(id);
+                        verified = verified.or(Some((*id, *at)));
+                    }
+                }
+                std::mem::swap(&mut self.sub.judged, &mut record);
+                self.sub.judged_on.insert(floor, record);
+                if let Some((id, at)) = verified
+                    && let Some(leaving) = self
+                        .leave_toward(FloorPoint::new(floor, at))
+                        .or_else(|| self.leave_for(floor))
+                {
+                    return Some((leaving, id));
+                }
+            }
+        }
+        None
     }
 
     /// The way to `floor`: the first link of the shortest route there.
@@ -742,9 +834,14 @@ impl Navigator {
     }
 
     fn give_up_link(&mut self, leaving: Leaving, why: RecoveryDetail) -> Decision {
+        // A base that would not take a link will not take it later either.
+        let refused = matches!(why, RecoveryDetail::LinkRefused { .. });
         self.recovery(RecoveryKind::Unreachable, None, why);
         if let Some(link) = leaving.link {
             self.sub.links_given_up.push(link);
+            if refused {
+                self.sub.links_refused.push(link);
+            }
         }
         match self.leave_for(leaving.to) {
             Some(other) => {
@@ -762,6 +859,9 @@ impl Navigator {
     fn no_way_to(&mut self, floor: usize) -> Decision {
         if !self.sub.floors_done.contains(&floor) {
             self.sub.floors_done.push(floor);
+            if self.sub.unreached.iter().all(|(f, _)| *f != floor) {
+                self.sub.unreached.push((floor, Some(self.sub.steps)));
+            }
         }
         if !self.sub.floors_done.contains(&self.floors.floor) {
             self.sub.leaving = None;
@@ -769,12 +869,44 @@ impl Navigator {
             self.sub.queue = None;
             return Decision::Switch(self.sub.resume, StageReason::FloorOutOfReach { floor });
         }
-        self.sub.leaving = self.next_floor();
+        self.sub.leaving = self.next_floor().or_else(|| self.next_floor_again());
         if self.sub.leaving.is_some() {
             Decision::Reconsider
         } else {
             Decision::Switch(Stage::Done, StageReason::NoFloorLeft)
         }
+    }
+
+    /// With no floor left to search: the floors given up for want of a way there at
+    /// an earlier step are searchable again, their links too (the map has grown
+    /// since, and keep-outs after bumps may have lapsed), and the next of them, as
+    /// [`Self::next_floor`] chooses. Each is tried again once in a subtask, and not
+    /// at the step it was given up, so a way that is still missing ends the search.
+    /// Links the base refused stay given up.
+    pub(super) fn next_floor_again(&mut self) -> Option<Leaving> {
+        let now = self.sub.steps;
+        let mut again = Vec::new();
+        for (floor, at) in &mut self.sub.unreached {
+            if at.is_some_and(|at| at < now) {
+                *at = None;
+                again.push(*floor);
+            }
+        }
+        if again.is_empty() {
+            return None;
+        }
+        for floor in again {
+            self.sub.floors_done.retain(|f| *f != floor);
+            let (links, refused) = (&self.floors.links, &self.sub.links_refused);
+            self.sub.links_given_up.retain(|&l| {
+                refused.contains(&l) || links.get(l).is_none_or(|l| l.link.end_on(floor).is_none())
+            });
+            // Only refused links lead there: it stays given up.
+            if self.route_to_floor(floor).is_none() {
+                self.sub.floors_done.push(floor);
+            }
+        }
+        self.next_floor()
     }
 }
 
@@ -934,6 +1066,27 @@ mod tests {
     }
 
     #[test]
+    fn regression_a_floor_never_seen_was_taken_for_one_explored_when_the_robot_began_elsewhere() {
+        // A robot whose first observation says floor 1 puts floor 0's memory aside
+        // before it has seen anything. That memory had no frontiers, so floor 0 passed
+        // for explored to its end: a floor 1 explored without a match was revisited
+        // until the steps ran out, and floor 0 never searched.
+        let mut nav = in_a_corridor();
+        nav.sub.leaving = None;
+        nav.stage = Stage::Exploring;
+        let spec = *nav.memory.occupancy().spec();
+        nav.floors
+            .others
+            .insert(1, Memory::new(spec, nav.config.memory).unwrap());
+        nav.apply(Decision::Switch(
+            Stage::Revisiting,
+            StageReason::ExploredNoMatch,
+        ));
+        assert_eq!(nav.stage, Stage::ChangingFloor);
+        assert_eq!(nav.sub.leaving.map(|l| l.to), Some(1));
+    }
+
+    #[test]
     fn regression_the_floor_question_no_longer_sends_the_robot_to_a_floor_explored_to_its_end() {
         // Floor 1's objects keep its belief high after it was explored without a
         // match: the robot went there, found nothing to explore, and came back, again
@@ -970,16 +1123,18 @@ mod tests {
     /// The corridor with a wall across it between the robot and the link.
     fn walled() -> Navigator {
         let mut nav = in_a_corridor();
+        set_wall(&mut nav, CellState::Occupied);
+        nav
+    }
+
+    /// The cells of the corridor's wall made `state`, and the robot's plans made again.
+    fn set_wall(nav: &mut Navigator, state: CellState) {
         let spec = *nav.memory.occupancy().spec();
         for c in spec.cells_in_disc(Point2::new(2.5, 1.0), 0.3) {
-            nav.memory
-                .occupancy_mut()
-                .set_state(c, CellState::Occupied)
-                .unwrap();
+            nav.memory.occupancy_mut().set_state(c, state).unwrap();
         }
         nav.nav.clone_from(nav.memory.occupancy_mut().navigable());
         nav.reach = nav.find_reach();
-        nav
     }
 
     #[test]
@@ -1008,6 +1163,123 @@ mod tests {
         );
         assert_eq!(nav.sub.links_given_up, vec![0]);
         assert!(nav.sub.floors_done.contains(&1));
+    }
+
+    #[test]
+    fn a_floor_out_of_reach_is_tried_once_more_when_the_search_here_ends() {
+        // Given up at step 0 for a wall across the way, which a later look shows is
+        // not there: the search here ends at step 50 and floor 1 is tried again.
+        let mut nav = walled();
+        let decision = nav.change_floor();
+        nav.apply(decision);
+        assert_eq!(nav.stage, Stage::Exploring);
+        set_wall(&mut nav, CellState::Free);
+        nav.sub.steps = 50;
+        nav.stage = Stage::Revisiting;
+        nav.apply(Decision::Switch(Stage::Done, StageReason::RevisitedAll));
+        assert_eq!(nav.stage, Stage::ChangingFloor);
+        assert_eq!(nav.sub.leaving.map(|l| l.to), Some(1));
+        assert!(nav.sub.links_given_up.is_empty());
+        assert!(!nav.sub.floors_done.contains(&1));
+        assert!(
+            matches!(nav.change_floor(), Decision::Act(_)),
+            "the way is open"
+        );
+        // The wall still there: tried once more, given up, and the search ends; not a
+        // third time.
+        let mut nav = walled();
+        let decision = nav.change_floor();
+        nav.apply(decision);
+        nav.sub.steps = 50;
+        nav.stage = Stage::Revisiting;
+        nav.apply(Decision::Switch(Stage::Done, StageReason::RevisitedAll));
+        assert_eq!(nav.stage, Stage::ChangingFloor);
+        let decision = nav.change_floor();
+        assert!(
+            matches!(
+                decision,
+                Decision::Switch(Stage::Done, StageReason::NoFloorLeft)
+            ),
+            "{decision:?}"
+        );
+        nav.sub.steps = 80;
+        assert!(nav.next_floor_again().is_none());
+    }
+
+    /// Floor 1's memory holds a lamp captioned `caption`, at 1.5 m east; the reasoner
+    /// verifies a candidate whose views say "red".
+    fn with_a_lamp_above(caption: &str) -> Navigator {
+        let mut nav = with_floor_above();
+        nav.stage = Stage::Retrieval;
+        let cube: Vec<glam::Vec3> = (0..1000)
+            .map(|i| {
+                let d = |k: i32| (k % 10) as f32 * 0.03;
+                glam::Vec3::new(1.5 + d(i), 1.0 + d(i / 10), d(i / 100))
+            })
+            .collect();
+        let view = ssmg_map::ObjectView {
+            world_from_camera: nalgebra::Isometry3::identity(),
+            caption: caption.into(),
+            score: 0.9,
+            image_png: None,
+        };
+        nav.floors
+            .others
+            .get_mut(&1)
+            .unwrap()
+            .objects_mut()
+            .fuse_points("lamp", &cube, view)
+            .unwrap();
+        nav.models.reasoner = Box::new(ScriptedReasoner {
+            verify: Box::new(|_, c| {
+                Ok(ssmg_vlm::Verification {
+                    is_target: c.views.iter().any(|v| v.caption.contains("red")),
+                    confidence: 0.9,
+                    source: ssmg_vlm::Source::Model,
+                })
+            }),
+            ..ScriptedReasoner::by_category()
+        });
+        nav
+    }
+
+    #[test]
+    fn retrieval_judges_other_floors_candidates_from_memory_and_leaves_for_the_one_verified() {
+        let goal = NavGoal {
+            goal: Goal::Description {
+                text: "the red lamp".into(),
+            },
+            category: "lamp".into(),
+        };
+        // Verified from its kept view: on to floor 1, its yes not kept (asked again
+        // there, on the views it has then).
+        let mut nav = with_a_lamp_above("a red lamp in the hall");
+        let decision = nav.retrieval(&goal);
+        assert!(matches!(decision, Decision::Reconsider), "{decision:?}");
+        assert_eq!(nav.stage, Stage::ChangingFloor);
+        assert_eq!(nav.sub.leaving.map(|l| l.to), Some(1));
+        assert_eq!(nav.sub.asked.verifications, 1);
+        assert!(nav.sub.judged_on.get(&1).is_none_or(BTreeMap::is_empty));
+        // Judged no: kept in floor 1's record, not asked again, and the robot stays.
+        let mut nav = with_a_lamp_above("a blue lamp in the hall");
+        let decision = nav.retrieval(&goal);
+        assert!(
+            matches!(decision, Decision::Switch(Stage::Exploring, _)),
+            "{decision:?}"
+        );
+        assert_eq!(nav.sub.judged_on.get(&1).map(BTreeMap::len), Some(1));
+        nav.retrieval(&goal);
+        assert_eq!(nav.sub.asked.verifications, 1);
+        // A floor searched out in this subtask, and the floor-by-floor baseline: no
+        // question about it.
+        let mut nav = with_a_lamp_above("a red lamp in the hall");
+        nav.sub.floors_done.push(1);
+        nav.retrieval(&goal);
+        assert_eq!(nav.sub.asked.verifications, 0);
+        let mut nav = with_a_lamp_above("a red lamp in the hall");
+        nav.config.floor_order = FloorOrder::ByIndex;
+        nav.retrieval(&goal);
+        assert_eq!(nav.sub.asked.verifications, 0);
     }
 
     /// Free cells of `memory` where `free(p)` holds.

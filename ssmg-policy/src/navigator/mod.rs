@@ -183,10 +183,16 @@ struct Subtask {
     moved: Option<(Point2<f64>, u32)>,
     path: Vec<Point2<f64>>,
     order: Vec<Point2<f64>>,
-    /// Floors searched out in this subtask.
+    /// Floors searched out in this subtask (or out of reach: see `unreached`).
     floors_done: Vec<usize>,
+    /// Floors given up in this subtask for want of a way there, with the step (`None`
+    /// once tried again): the map grows and bumps' keep-outs lapse, so each is tried
+    /// once more when no other floor is left.
+    unreached: Vec<(usize, Option<u32>)>,
     /// Links given up in this subtask (unreachable, or refused by the base).
     links_given_up: Vec<usize>,
+    /// Those of them the base refused to take.
+    links_refused: Vec<usize>,
     /// The floor change under way.
     leaving: Option<Leaving>,
     /// The last answer to the floor question, a belief per floor.
@@ -226,7 +232,9 @@ impl Subtask {
             path: Vec::new(),
             order: Vec::new(),
             floors_done: Vec::new(),
+            unreached: Vec::new(),
             links_given_up: Vec::new(),
+            links_refused: Vec::new(),
             leaving: None,
             floor_beliefs: None,
             floor_asked_at: 0,
@@ -620,7 +628,7 @@ impl Navigator {
                     return found;
                 }
                 self.floor_searched();
-                let Some(leaving) = self.next_floor() else {
+                let Some(leaving) = self.next_floor().or_else(|| self.next_floor_again()) else {
                     return self.apply_switch(Stage::Done, reason);
                 };
                 let reason = StageReason::FloorSearched {

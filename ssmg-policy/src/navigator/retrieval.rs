@@ -65,6 +65,15 @@ impl Navigator {
             return self.start_waypoint(object, StageReason::MemoryMatch { object });
         }
         if self.config.variant.keeps_memory()
+            && let Some((leaving, object)) = self.verify_elsewhere(goal)
+        {
+            let reason = StageReason::TargetOnFloor {
+                floor: leaving.to,
+                object,
+            };
+            return self.leave_floor(leaving, reason);
+        }
+        if self.config.variant.keeps_memory()
             && let Some(leaving) = self.floor_with_match(&goal.category)
         {
             return self.leave_floor(leaving, StageReason::MatchOnFloor { floor: leaving.to });
@@ -142,7 +151,7 @@ impl Navigator {
             let mut verified = None;
             for ((id, digests, context), answer) in batch.iter().zip(answers) {
                 let (id, digests) = (*id, *digests);
-                if self.judge(id, digests, answer) {
+                if self.judge(self.floors.floor, id, digests, answer) {
                     if verified.is_none() {
                         verified = Some(id);
                         self.sub.yes_views.insert(id, context.views.clone());
@@ -198,7 +207,7 @@ impl Navigator {
         self.sub.asked.verifications += u32::from(cost_a_question(&answers, |v| v.source));
         let answer = answers.into_iter().next()?;
         let failed = answer.is_err();
-        if self.judge(id, [views, read], answer) || failed {
+        if self.judge(self.floors.floor, id, [views, read], answer) || failed {
             return None;
         }
         self.sub.target = None;
@@ -212,8 +221,9 @@ impl Navigator {
     /// of what the verdict was read from); whether it is the target. Without a
     /// reasoning model the detector's category is the verdict; a failure counts toward
     /// giving the candidate up.
-    fn judge(
+    pub(super) fn judge(
         &mut self,
+        floor: usize,
         id: ObjectId,
         [views, read]: [u64; 2],
         answer: Result<Verification, VlmError>,
@@ -222,6 +232,7 @@ impl Navigator {
             Ok(v) => {
                 self.events.push(NavEvent::Verification {
                     step: self.sub.steps,
+                    floor,
                     object: id,
                     is_target: v.is_target,
                     confidence: v.confidence,
@@ -264,12 +275,12 @@ impl Navigator {
     }
 }
 
-fn best_score(o: &ObjectInstance) -> f32 {
+pub(super) fn best_score(o: &ObjectInstance) -> f32 {
     o.best_view().map_or(0.0, |v| v.score)
 }
 
 /// What the reasoner sees of a candidate: its class and its kept views.
-fn candidate_context(o: &ObjectInstance) -> CandidateContext {
+pub(super) fn candidate_context(o: &ObjectInstance) -> CandidateContext {
     CandidateContext {
         object_id: u64::from(o.id().0),
         class: o.category().to_owned(),
