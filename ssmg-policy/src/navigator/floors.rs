@@ -12,12 +12,12 @@ use ssmg_graph::{FloorMemories, Memory, NodeRole};
 use ssmg_map::{ObjectId, ObjectInstance};
 use ssmg_plan::{FloorGraph, FloorPoint, coarsen, distance_field_m, geodesic_matrix};
 use ssmg_skeleton::NodeId;
-use ssmg_vlm::{CandidateContext, FloorContext, Goal, ObjectEntry};
+use ssmg_vlm::{FloorContext, Goal, ObjectEntry};
 
-use super::ask::{answer_cost_a_question, cost_a_question};
+use super::ask::answer_cost_a_question;
 use super::explore::PLAN_COARSENING;
 use super::motion::Go;
-use super::retrieval::{awaits_verdict, best_score, candidate_context, read_digest};
+use super::retrieval::{awaits_verdict, ranked};
 use super::{
     Decision, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Subtask,
 };
@@ -453,47 +453,28 @@ impl Navigator {
                 continue;
             };
             let judged = self.sub.judged_on.get(&floor);
-            let mut cands: Vec<&ObjectInstance> = memory
+            let cands: Vec<&ObjectInstance> = memory
                 .objects()
                 .of_category(&goal.category)
                 .filter(|o| judged.is_none_or(|j| awaits_verdict(j, o, input)))
                 .collect();
-            cands.sort_by(|a, b| {
-                best_score(b)
-                    .total_cmp(&best_score(a))
-                    .then(a.id().cmp(&b.id()))
-            });
-            let cands: Vec<(ObjectId, [u64; 2], Point2<f64>, CandidateContext)> = cands
-                .into_iter()
-                .map(|o| {
-                    let digests = [o.views_digest(), read_digest(o, input)];
-                    (o.id(), digests, o.centroid_xy(), candidate_context(o))
-                })
-                .collect();
+            let cands = ranked(cands, input, usize::MAX);
             for batch in cands.chunks(size) {
                 if !self.may_ask() {
                     return None;
                 }
-                let contexts: Vec<CandidateContext> =
-                    batch.iter().map(|(.., c)| c.clone()).collect();
-                let answers = self.models.reasoner.verify_many(&goal.goal, &contexts);
-                self.sub.asked.verifications += u32::from(cost_a_question(&answers, |v| v.source));
-                // `judge` keeps verdicts in the robot's floor's record: that floor's
-                // record stands in for it meanwhile.
-                let mut record = self.sub.judged_on.remove(&floor).unwrap_or_default();
-                std::mem::swap(&mut self.sub.judged, &mut record);
-                let mut verified = None;
-                for ((id, digests, at, _), answer) in batch.iter().zip(answers) {
-                    if self.judge(floor, *id, *digests, answer) {
-                        self.sub.judged.remove(id);
-                        verified = verified.or(Some((*id, *at)));
-                    }
+                let verified = self.judge_batch(goal, floor, batch);
+                let record = self.verdicts_on(floor);
+                for id in &verified {
+                    record.remove(id);
                 }
-                std::mem::swap(&mut self.sub.judged, &mut record);
-                self.sub.judged_on.insert(floor, record);
-                if let Some((id, at)) = verified
-                    && let Some(leaving) = self
-                        .leave_toward(FloorPoint::new(floor, at))
+                let at = |id: ObjectId| {
+                    let objects = self.floors.others.get(&floor)?.objects();
+                    Some(objects.get(id)?.centroid_xy())
+                };
+                if let Some(&id) = verified.first()
+                    && let Some(leaving) = at(id)
+                        .and_then(|at| self.leave_toward(FloorPoint::new(floor, at)))
                         .or_else(|| self.leave_for(floor))
                 {
                     return Some((leaving, id));
@@ -1120,6 +1101,14 @@ mod tests {
         assert_eq!(nav.sub.floor_asked_at, 2 * every, "asked, and not followed");
     }
 
+    /// Whether `decision` ends the subtask for want of a floor left to search.
+    fn ends_with_no_floor_left(decision: &Decision) -> bool {
+        matches!(
+            decision,
+            Decision::Switch(Stage::Done, StageReason::NoFloorLeft)
+        )
+    }
+
     /// The corridor with a wall across it between the robot and the link.
     fn walled() -> Navigator {
         let mut nav = in_a_corridor();
@@ -1154,13 +1143,7 @@ mod tests {
         let mut nav = walled();
         nav.sub.floors_done.push(0);
         let decision = nav.change_floor();
-        assert!(
-            matches!(
-                decision,
-                Decision::Switch(Stage::Done, StageReason::NoFloorLeft)
-            ),
-            "{decision:?}"
-        );
+        assert!(ends_with_no_floor_left(&decision), "{decision:?}");
         assert_eq!(nav.sub.links_given_up, vec![0]);
         assert!(nav.sub.floors_done.contains(&1));
     }
@@ -1195,13 +1178,7 @@ mod tests {
         nav.apply(Decision::Switch(Stage::Done, StageReason::RevisitedAll));
         assert_eq!(nav.stage, Stage::ChangingFloor);
         let decision = nav.change_floor();
-        assert!(
-            matches!(
-                decision,
-                Decision::Switch(Stage::Done, StageReason::NoFloorLeft)
-            ),
-            "{decision:?}"
-        );
+        assert!(ends_with_no_floor_left(&decision), "{decision:?}");
         nav.sub.steps = 80;
         assert!(nav.next_floor_again().is_none());
     }

@@ -110,61 +110,61 @@ impl Navigator {
                 .get(&o.id())
                 .is_none_or(|j| steps >= j.at_step.saturating_add(patience))
         };
-        let mut cands: Vec<&ObjectInstance> = self
+        let cands: Vec<&ObjectInstance> = self
             .memory
             .objects()
             .of_category(&goal.category)
             .filter(|o| !self.sub.blocked.contains(&Target::Object(o.id())))
             .filter(|o| awaits_verdict(&self.sub.judged, o, input) && patient(o))
             .collect();
-        cands.sort_by(|a, b| {
-            best_score(b)
-                .total_cmp(&best_score(a))
-                .then(a.id().cmp(&b.id()))
-        });
-        let cands: Vec<(ObjectId, [u64; 2], CandidateContext)> = cands
-            .into_iter()
-            .take(limit)
-            .map(|o| {
-                let digests = [o.views_digest(), read_digest(o, input)];
-                (o.id(), digests, candidate_context(o))
-            })
-            .collect();
+        let cands = ranked(cands, input, limit);
         let skip_verification =
             matches!(goal.goal, Goal::Object { .. }) && !self.config.verify_object_goals;
         if skip_verification {
-            return cands.first().map(|(id, _, _)| *id);
+            return cands.first().map(|c| c.id);
         }
+        let here = self.floors.floor;
         let size = self.models.reasoner.batch_limit().max(1);
         for batch in cands.chunks(size) {
             // With the budget spent, the detector's category is the verdict, as
             // without a reasoning model.
             if !self.may_ask() {
-                return batch.first().map(|(id, _, _)| *id);
+                return batch.first().map(|c| c.id);
             }
-            let contexts: Vec<CandidateContext> = batch.iter().map(|(_, _, c)| c.clone()).collect();
-            let answers = self.models.reasoner.verify_many(&goal.goal, &contexts);
-            self.sub.asked.verifications += u32::from(cost_a_question(&answers, |v| v.source));
             // The first positive verdict wins. A later positive one is not kept as
             // judged: were the winner given up, it is asked about again, as it would
             // have been one question at a time.
-            let mut verified = None;
-            for ((id, digests, context), answer) in batch.iter().zip(answers) {
-                let (id, digests) = (*id, *digests);
-                if self.judge(self.floors.floor, id, digests, answer) {
-                    if verified.is_none() {
-                        verified = Some(id);
-                        self.sub.yes_views.insert(id, context.views.clone());
-                    } else {
-                        self.sub.judged.remove(&id);
-                    }
+            let verified = self.judge_batch(goal, here, batch);
+            if let Some((&first, later)) = verified.split_first() {
+                for id in later {
+                    self.sub.judged.remove(id);
                 }
-            }
-            if verified.is_some() {
-                return verified;
+                if let Some(c) = batch.iter().find(|c| c.id == first) {
+                    self.sub.yes_views.insert(first, c.context.views.clone());
+                }
+                return Some(first);
             }
         }
         None
+    }
+
+    /// Asks the reasoner about one batch of candidates of `floor`'s memory (the
+    /// question counted) and keeps each verdict in that floor's record ([`Self::judge`]);
+    /// the candidates verified the target, in the batch's order.
+    pub(super) fn judge_batch(
+        &mut self,
+        goal: &NavGoal,
+        floor: usize,
+        batch: &[Candidate],
+    ) -> Vec<ObjectId> {
+        let contexts: Vec<CandidateContext> = batch.iter().map(|c| c.context.clone()).collect();
+        let answers = self.models.reasoner.verify_many(&goal.goal, &contexts);
+        self.sub.asked.verifications += u32::from(cost_a_question(&answers, |v| v.source));
+        batch
+            .iter()
+            .zip(answers)
+            .filter_map(|(c, answer)| self.judge(floor, c.id, c.digests, answer).then_some(c.id))
+            .collect()
     }
 
     /// Before a stop at the target object `id`: a second verdict, when its views have
@@ -217,10 +217,20 @@ impl Navigator {
         ))
     }
 
-    /// Keeps the reasoner's verdict on candidate `id` (its views digest and the digest
-    /// of what the verdict was read from); whether it is the target. Without a
-    /// reasoning model the detector's category is the verdict; a failure counts toward
-    /// giving the candidate up.
+    /// The verdicts on `floor`'s candidates in this subtask: the robot's floor's, or
+    /// those kept for a floor it has been on or judges from afar.
+    pub(super) fn verdicts_on(&mut self, floor: usize) -> &mut BTreeMap<ObjectId, Judgement> {
+        if floor == self.floors.floor {
+            &mut self.sub.judged
+        } else {
+            self.sub.judged_on.entry(floor).or_default()
+        }
+    }
+
+    /// Keeps the reasoner's verdict on candidate `id` of `floor`'s memory (its views
+    /// digest and the digest of what the verdict was read from) in that floor's record;
+    /// whether it is the target. Without a reasoning model the detector's category is
+    /// the verdict; a failure counts toward giving the candidate up.
     pub(super) fn judge(
         &mut self,
         floor: usize,
@@ -237,27 +247,30 @@ impl Navigator {
                     is_target: v.is_target,
                     confidence: v.confidence,
                 });
-                self.sub.judged.insert(
+                let at_step = self.sub.steps;
+                self.verdicts_on(floor).insert(
                     id,
                     Judgement {
                         views,
                         read,
                         errors: 0,
-                        at_step: self.sub.steps,
+                        at_step,
                     },
                 );
                 v.is_target && v.confidence >= self.config.min_verify_confidence
             }
             Err(VlmError::NoModel) => true,
             Err(e) => {
-                let errors = self.sub.judged.get(&id).map_or(0, |j| j.errors) + 1;
-                self.sub.judged.insert(
+                let at_step = self.sub.steps;
+                let record = self.verdicts_on(floor);
+                let errors = record.get(&id).map_or(0, |j| j.errors) + 1;
+                record.insert(
                     id,
                     Judgement {
                         views: 0,
                         read: 0,
                         errors,
-                        at_step: self.sub.steps,
+                        at_step,
                     },
                 );
                 self.recovery(
@@ -275,12 +288,43 @@ impl Navigator {
     }
 }
 
-pub(super) fn best_score(o: &ObjectInstance) -> f32 {
+fn best_score(o: &ObjectInstance) -> f32 {
     o.best_view().map_or(0.0, |v| v.score)
 }
 
+/// A candidate as it is asked about: its id, the digests its verdict is kept with
+/// ([`Judgement`]), and what the reasoner sees of it.
+pub(super) struct Candidate {
+    pub(super) id: ObjectId,
+    digests: [u64; 2],
+    context: CandidateContext,
+}
+
+/// The first `limit` of `cands` in the order they are asked about: best view first,
+/// then by id.
+pub(super) fn ranked(
+    mut cands: Vec<&ObjectInstance>,
+    input: VerdictInput,
+    limit: usize,
+) -> Vec<Candidate> {
+    cands.sort_by(|a, b| {
+        best_score(b)
+            .total_cmp(&best_score(a))
+            .then(a.id().cmp(&b.id()))
+    });
+    cands
+        .into_iter()
+        .take(limit)
+        .map(|o| Candidate {
+            id: o.id(),
+            digests: [o.views_digest(), read_digest(o, input)],
+            context: candidate_context(o),
+        })
+        .collect()
+}
+
 /// What the reasoner sees of a candidate: its class and its kept views.
-pub(super) fn candidate_context(o: &ObjectInstance) -> CandidateContext {
+fn candidate_context(o: &ObjectInstance) -> CandidateContext {
     CandidateContext {
         object_id: u64::from(o.id().0),
         class: o.category().to_owned(),
