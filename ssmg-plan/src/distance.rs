@@ -325,7 +325,8 @@ pub fn coarsen(nav: &Grid<bool>, factor: usize) -> Grid<bool> {
             }
         }
         for (o, fine) in out.iter_mut().zip(band.chunks(factor)) {
-            *o = fine.contains(&true);
+            // A fold, not `contains`: the early exit kept this from vectorising.
+            *o = fine.iter().fold(false, |a, &f| a | f);
         }
     }
     Grid::from_vec(spec, data).unwrap_or_else(|_| nav.clone())

@@ -7,7 +7,7 @@ use std::collections::VecDeque;
 
 use ssmg_map::{Cell, Grid};
 
-use crate::reachable_from;
+use crate::reachable_counted;
 
 /// The cells (indices, `from` first) of the shortest 4-connected way from `from` over
 /// cells that are navigable or `passable`, within `radius` cells of `from`, to a
@@ -48,8 +48,8 @@ pub fn escape_way(
     while let Some((x, y)) = queue.pop_front() {
         let i = (y * w + x) as usize;
         if nav.data()[i] && !small.data()[i] {
-            let region = reachable_from(nav, spec.cell_at(i));
-            if count(&region) >= enough {
+            let (region, cells) = reachable_counted(nav, spec.cell_at(i));
+            if cells >= enough {
                 let mut way = Vec::new();
                 let (mut lx, mut ly) = (x, y);
                 loop {
@@ -79,11 +79,6 @@ pub fn escape_way(
     None
 }
 
-/// The true cells of a mask.
-fn count(mask: &Grid<bool>) -> usize {
-    mask.data().iter().filter(|&&b| b).count()
-}
-
 #[cfg(test)]
 mod tests {
     use proptest::prelude::*;
@@ -91,6 +86,12 @@ mod tests {
     use ssmg_map::GridSpec;
 
     use super::*;
+    use crate::reachable_from;
+
+    /// The true cells of a mask.
+    fn count(mask: &Grid<bool>) -> usize {
+        mask.data().iter().filter(|&&b| b).count()
+    }
 
     /// A random mask pair (navigable, passable) of `w` x `h` cells from bits: about
     /// `nav_pct` percent navigable, `pass_pct` percent of the rest passable.

@@ -37,7 +37,7 @@ impl Key {
         Self(Reverse((u64::from(cost.to_bits()) << 32) | i as u64))
     }
 
-    #[inline]
+    #[cfg(test)]
     fn cost(self) -> f32 {
         f32::from_bits((self.0.0 >> 32) as u32)
     }
@@ -132,7 +132,15 @@ enum Settled {
 }
 
 /// Dijkstra from `source`, stopped once `targets` are settled as `until` asks (an
-/// empty list runs to the end); the distances, and the first target settled.
+/// empty list runs to the end); the distances, and the nearest target settled (the
+/// lowest index among equally near ones).
+///
+/// The queue is a ring of buckets half a cell wide, not a heap (whose sifting was most
+/// of a visit-order matrix). Every move costs at least a cell, so a cell settled from
+/// a bucket pushes its neighbours at least two buckets on: no cell of a bucket can
+/// improve another of the same bucket, the order within one does not matter, and the
+/// distances are those of a heap's search bit for bit (each is the least of its
+/// neighbours' settled distances plus the move, whatever the order they settled in).
 fn search_until(
     nav: &Grid<bool>,
     source: Cell,
@@ -145,46 +153,98 @@ fn search_until(
         return (dist, None);
     };
     let res = s.resolution_m() as f32;
+    let per_bucket = 2.0 / res;
+    let bucket_of = |d: f32| (d * per_bucket) as u64;
     dist[src] = 0.0;
-    // Targets not yet settled; a cell is settled when it leaves the heap at its distance.
-    let mut pending: Vec<usize> = targets.to_vec();
-    pending.sort_unstable();
-    pending.dedup();
-    let early = !pending.is_empty();
-    let mut first = None;
-    let mut heap = BinaryHeap::from([Key::new(0.0, src)]);
-    while let Some(key) = heap.pop() {
-        let (d, i) = (key.cost(), key.index());
-        if d > dist[i] {
-            continue;
+    // Targets not yet settled, as bits (a lookup per settled cell; a sorted list's
+    // binary search was a fifth of the search); a cell is settled when it leaves its
+    // bucket at its distance.
+    let mut is_target = vec![0u64; s.len().div_ceil(64)];
+    let mut pending = 0usize;
+    for &t in targets.iter().filter(|&&t| t < s.len()) {
+        let (word, bit) = (t / 64, 1u64 << (t % 64));
+        if is_target[word] & bit == 0 {
+            is_target[word] |= bit;
+            pending += 1;
         }
-        if early && let Ok(k) = pending.binary_search(&i) {
-            pending.remove(k);
-            first = first.or(Some(i));
-            if pending.is_empty() || until == Settled::First {
-                break;
-            }
-        }
-        for_each_neighbour(nav, i, |j, c| {
-            let nd = d + c * res;
-            if nd < dist[j] {
-                dist[j] = nd;
-                heap.push(Key::new(nd, j));
-            }
-        });
     }
-    (dist, first)
+    let early = pending > 0;
+    // The nearest target settled: (distance, index).
+    let mut first: Option<(f32, usize)> = None;
+    // A move of sqrt(2) cells lands under three buckets on, rounding one more: a ring
+    // of eight never wraps onto a bucket still in use.
+    let mut ring: [Vec<(u32, f32)>; RING] = Default::default();
+    ring[0].push((src as u32, 0.0));
+    let mut queued = 1usize;
+    let mut current = 0u64;
+    let mut done = false;
+    while queued > 0 && !done {
+        let slot = (current % RING as u64) as usize;
+        let mut bucket = std::mem::take(&mut ring[slot]);
+        queued -= bucket.len();
+        for &(i, d) in &bucket {
+            let i = i as usize;
+            if d > dist[i] {
+                continue;
+            }
+            let (word, bit) = (i / 64, 1u64 << (i % 64));
+            if early && is_target[word] & bit != 0 {
+                is_target[word] &= !bit;
+                pending -= 1;
+                if first.is_none_or(|(fd, fi)| (d, i) < (fd, fi)) {
+                    first = Some((d, i));
+                }
+                if pending == 0 {
+                    done = true;
+                    break;
+                }
+                // The nearest target is in the first bucket that holds one: the rest
+                // of the bucket is looked at before answering, nothing beyond it.
+                done |= until == Settled::First;
+            }
+            if done {
+                continue;
+            }
+            for_each_neighbour(nav, i, |j, c| {
+                let nd = d + c * res;
+                if nd < dist[j] {
+                    dist[j] = nd;
+                    let b = bucket_of(nd).max(current + 1);
+                    debug_assert!(b - current < RING as u64);
+                    ring[(b % RING as u64) as usize].push((j as u32, nd));
+                    queued += 1;
+                }
+            });
+        }
+        bucket.clear();
+        // Keep the allocation for the bucket's next turn round the ring.
+        if ring[slot].is_empty() {
+            ring[slot] = bucket;
+        }
+        current += 1;
+    }
+    (dist, first.map(|(_, i)| i))
 }
+
+/// Buckets in [`search_until`]'s ring.
+const RING: usize = 8;
 
 /// The cells reachable from `source` by the same moves as [`distance_field_m`] (all
 /// false if `source` is not navigable): the finite cells of that field, by a flood
 /// fill that costs a fraction of it. Use it when only "can the robot get there"
 /// matters.
 pub fn reachable_from(nav: &Grid<bool>, source: Cell) -> Grid<bool> {
+    reachable_counted(nav, source).0
+}
+
+/// [`reachable_from`] with the number of cells it holds, counted by the fill (a
+/// count over the whole mask afterwards was a measurable part of a step on a large
+/// map).
+pub fn reachable_counted(nav: &Grid<bool>, source: Cell) -> (Grid<bool>, usize) {
     let s = *nav.spec();
     let mut seen = Grid::new(s, false);
     let Some(src) = s.index(source).filter(|&i| nav.data()[i]) else {
-        return seen;
+        return (seen, 0);
     };
     // A diagonal move needs both cells beside it navigable, and those reach its end in
     // two straight moves: the 8-move region is the 4-connected one. That is filled a
@@ -193,6 +253,7 @@ pub fn reachable_from(nav: &Grid<bool>, source: Cell) -> Grid<bool> {
     let d = nav.data();
     let done = seen.data_mut();
     let mut stack = vec![src];
+    let mut filled = 0;
     while let Some(i) = stack.pop() {
         if done[i] {
             continue;
@@ -206,6 +267,7 @@ pub fn reachable_from(nav: &Grid<bool>, source: Cell) -> Grid<bool> {
             r += 1;
         }
         done[l..=r].fill(true);
+        filled += r - l + 1;
         // One seed for each run of open cells in the rows above and below the span.
         for ny in [y.wrapping_sub(1), y + 1] {
             if ny >= h {
@@ -221,7 +283,7 @@ pub fn reachable_from(nav: &Grid<bool>, source: Cell) -> Grid<bool> {
             }
         }
     }
-    seen
+    (seen, filled)
 }
 
 /// A path on the grid.
@@ -451,6 +513,86 @@ mod tests {
             let pairs = a.total_cmp(&b).then(i.cmp(&j));
             prop_assert_eq!(kb.cmp(&ka), pairs);
             prop_assert_eq!((ka.cost().to_bits(), ka.index()), (a.to_bits(), i));
+        }
+    }
+
+    /// The heap-ordered Dijkstra the bucket ring replaced, kept as the reference: the
+    /// whole field.
+    fn heap_field(nav: &Grid<bool>, source: Cell) -> Vec<f32> {
+        let s = nav.spec();
+        let mut dist = vec![f32::INFINITY; s.len()];
+        let Some(src) = s.index(source).filter(|&i| nav.data()[i]) else {
+            return dist;
+        };
+        let res = s.resolution_m() as f32;
+        dist[src] = 0.0;
+        let mut heap = BinaryHeap::from([Key::new(0.0, src)]);
+        while let Some(key) = heap.pop() {
+            let (d, i) = (key.cost(), key.index());
+            if d > dist[i] {
+                continue;
+            }
+            for_each_neighbour(nav, i, |j, c| {
+                let nd = d + c * res;
+                if nd < dist[j] {
+                    dist[j] = nd;
+                    heap.push(Key::new(nd, j));
+                }
+            });
+        }
+        dist
+    }
+
+    /// Far from the source, where a distance holds hundreds of cells and rounding is
+    /// coarsest, the ring still matches the heap bit for bit.
+    #[test]
+    fn the_bucket_search_matches_the_heap_search_across_a_large_cluttered_grid() {
+        for res in [0.03, 0.05, 0.1, 0.15] {
+            let spec = GridSpec::new(res, [0.0, 0.0], 400, 300).unwrap();
+            let mut state = 0x9e37_79b9_7f4a_7c15_u64;
+            let data: Vec<bool> = (0..spec.len())
+                .map(|_| {
+                    state ^= state << 13;
+                    state ^= state >> 7;
+                    state ^= state << 17;
+                    state % 100 >= 25
+                })
+                .collect();
+            let nav = Grid::from_vec(spec, data).unwrap();
+            let source = (0..spec.len()).find(|&i| nav.data()[i]).unwrap();
+            let heap = heap_field(&nav, spec.cell_at(source));
+            let ring = distance_field_m(&nav, spec.cell_at(source));
+            let reached = heap.iter().filter(|d| d.is_finite()).count();
+            assert!(reached > spec.len() / 2, "{reached} cells reached");
+            for (i, (a, b)) in ring.iter().zip(&heap).enumerate() {
+                assert_eq!(a.to_bits(), b.to_bits(), "cell {i} at {res} m");
+            }
+        }
+    }
+
+    proptest! {
+        /// The bucket ring settles every cell at the heap's distance, bit for bit, at
+        /// any resolution; stopped at targets, theirs are the same.
+        #[test]
+        fn the_bucket_search_gives_the_heap_search_distances_bit_for_bit(
+            bits in proptest::collection::vec(prop::bool::weighted(0.7), 600),
+            w in 2usize..30, src in 0usize..600,
+            res in prop::sample::select(vec![0.03, 0.05, 0.1, 0.2, 0.25, 0.37]),
+            targets in proptest::collection::vec(0usize..600, 0..6),
+        ) {
+            let h = 600 / w;
+            let spec = GridSpec::new(res, [0.0, 0.0], w, h).unwrap();
+            let nav = Grid::from_vec(spec, bits[..w * h].to_vec()).unwrap();
+            let source = spec.cell_at(src % (w * h));
+            let heap = heap_field(&nav, source);
+            let ring = distance_field_m(&nav, source);
+            let bits_of = |v: &[f32]| v.iter().map(|d| d.to_bits()).collect::<Vec<_>>();
+            prop_assert_eq!(bits_of(&ring), bits_of(&heap));
+            let targets: Vec<usize> = targets.iter().map(|t| t % (w * h)).collect();
+            let until = distance_field_until(&nav, source, &targets);
+            for &t in &targets {
+                prop_assert_eq!(until[t].to_bits(), heap[t].to_bits(), "target {}", t);
+            }
         }
     }
 

@@ -48,7 +48,7 @@ pub use escape::escape_way;
 pub use floors::{FloorGraph, FloorLink, FloorPoint, FloorRoute};
 pub use grid_search::{
     GridPath, astar, distance_field_m, distance_to_nearest_m, lookahead, nearest_navigable,
-    nearest_navigable_where, reachable_from,
+    nearest_navigable_where, reachable_counted, reachable_from,
 };
 pub use problem::{Problem, TOLERANCE, softmax};
 pub use request::PlanRequest;

@@ -9,8 +9,8 @@ use ssmg_map::{Cell, Grid, GridSpec};
 use ssmg_plan::{
     Budget, Exact, LongHorizon, Problem, SmoothConfig, Tour, TwoOpt, VisitOrderSolver, astar,
     distance_field_m, euclidean_matrix, geodesic_matrix, nearest_navigable,
-    nearest_navigable_where, nearest_neighbour, probability_per_distance, reachable_from,
-    smooth_path, solver_by_name,
+    nearest_navigable_where, nearest_neighbour, probability_per_distance, reachable_counted,
+    reachable_from, smooth_path, solver_by_name,
 };
 
 /// Points in a 30 m square, beliefs in [0, 10], tau = 2 (the quality-report setting).
@@ -160,6 +160,9 @@ proptest! {
             prop_assert_eq!(reach.data()[i], brute[i].is_finite(), "cell {}", i);
             prop_assert_eq!(field[i].is_finite(), brute[i].is_finite(), "cell {}", i);
         }
+        let (counted, n) = reachable_counted(&nav, start);
+        prop_assert_eq!(&counted, &reach);
+        prop_assert_eq!(n, brute.iter().filter(|d| d.is_finite()).count());
     }
 
     #[test]

@@ -4,7 +4,9 @@
 
 use nalgebra::Point2;
 use ssmg_map::{Cell, CellState, Grid};
-use ssmg_plan::{coarsen, escape_way, nearest_navigable, nearest_navigable_where, reachable_from};
+use ssmg_plan::{
+    coarsen, escape_way, nearest_navigable, nearest_navigable_where, reachable_counted,
+};
 
 use super::{Navigator, RecoveryDetail, RecoveryKind, cells_in};
 
@@ -37,15 +39,8 @@ impl Reach {
                     }
                     None => nav.clone(),
                 };
-                let cells = reachable_from(nav, seed);
-                // Counting stops at enough: a count over the whole map every step was a
-                // measurable part of a step on a large one.
-                let large = cells
-                    .data()
-                    .iter()
-                    .filter(|&&b| b)
-                    .nth(enough.saturating_sub(1))
-                    .is_some();
+                let (cells, count) = reachable_counted(nav, seed);
+                let large = count >= enough;
                 Self {
                     seed,
                     cells,
