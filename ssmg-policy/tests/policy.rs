@@ -1774,6 +1774,102 @@ fn a_candidate_judged_while_exploring_is_asked_again_only_after_the_set_steps() 
 }
 
 #[test]
+fn a_question_after_a_wait_sees_the_views_the_candidate_held_while_it_waited() {
+    // The decoy bed gains and loses kept views as the robot moves. With a wait of ten
+    // steps, the question that ends a wait sees every view the bed held at the steps
+    // of the wait it was waiting at (up to a prompt's worth), not only those it holds
+    // then.
+    type View = (String, Option<Vec<u8>>, u32);
+    let asked = std::sync::Arc::new(std::sync::Mutex::new(Vec::<(u64, Vec<View>)>::new()));
+    let log = asked.clone();
+    let reasoner = ScriptedReasoner {
+        verify: Box::new(move |_, c| {
+            let views = c
+                .views
+                .iter()
+                .map(|v| (v.caption.clone(), v.image_png.clone(), v.score.to_bits()));
+            log.lock().unwrap().push((c.object_id, views.collect()));
+            Ok(Verification {
+                is_target: false,
+                confidence: 0.9,
+                source: Source::Model,
+            })
+        }),
+        ..ScriptedReasoner::by_category()
+    };
+    let (mut world, cats) = two_rooms_with_a_decoy();
+    let config = NavigatorConfig {
+        step_budget: 120,
+        reverify_after_steps: 10,
+        ..NavigatorConfig::default()
+    };
+    let mut nav = two_room_navigator(&config, ssmg_policy::testing::id_models(&cats, reasoner));
+    nav.next_goal(NavGoal::object("bed")).unwrap();
+    let views_of = |nav: &Navigator, id: u64| -> Vec<View> {
+        nav.memory()
+            .objects()
+            .iter()
+            .find(|o| u64::from(o.id().0) == id)
+            .map(|o| {
+                o.views()
+                    .iter()
+                    .map(|v| (v.caption.clone(), v.image_png.clone(), v.score.to_bits()))
+                    .collect()
+            })
+            .unwrap_or_default()
+    };
+    // Per candidate asked about: its own views when last asked, and those it held
+    // since at the exploring steps its views were not those (it was waiting then).
+    let mut last: BTreeMap<u64, Vec<View>> = BTreeMap::new();
+    let mut held: BTreeMap<u64, Vec<View>> = BTreeMap::new();
+    let (mut checked, mut gained) = (0, 0);
+    loop {
+        let before = asked.lock().unwrap().len();
+        let exploring = nav.stage() == Stage::Exploring;
+        let obs = world.observe().unwrap();
+        let out = nav.step(&obs).unwrap();
+        let questions: Vec<(u64, Vec<View>)> = asked.lock().unwrap()[before..].to_vec();
+        for (id, views) in &questions {
+            if let Some(h) = held.get(id)
+                && h.len() <= 8
+            {
+                for v in h {
+                    assert!(
+                        views.contains(v),
+                        "object {id} at step {}: {v:?} held, not asked on",
+                        nav.steps()
+                    );
+                }
+                checked += 1;
+                gained += usize::from(h.iter().any(|v| !views_of(&nav, *id).contains(v)));
+            }
+            held.insert(*id, Vec::new());
+            last.insert(*id, views_of(&nav, *id));
+        }
+        let asked_now: Vec<u64> = questions.iter().map(|q| q.0).collect();
+        if exploring && nav.stage() == Stage::Exploring {
+            for (id, h) in &mut held {
+                let now = views_of(&nav, *id);
+                if asked_now.contains(id) || last.get(id) == Some(&now) {
+                    continue;
+                }
+                for v in now {
+                    if !h.contains(&v) {
+                        h.push(v);
+                    }
+                }
+            }
+        }
+        if out.end.is_some() {
+            break;
+        }
+        world.act(&out.command).unwrap();
+    }
+    assert!(checked > 0, "no question ended a wait");
+    assert!(gained > 0, "no question saw a view its candidate had lost");
+}
+
+#[test]
 fn regression_a_candidate_whose_second_look_waited_was_never_judged_again_before_the_search_ended()
 {
     // The first verdict on each object is no, later ones tell the truth; with a wait

@@ -161,6 +161,11 @@ struct Subtask {
     /// The views each candidate's verdict of yes was given on: a second verdict
     /// before a stop sees them with those kept since.
     yes_views: BTreeMap<ObjectId, Vec<ssmg_vlm::CandidateView>>,
+    /// The views each candidate of a floor held while its second look waited
+    /// (`reverify_after_steps`), oldest first: the question at the end of the wait
+    /// sees them with those it has then, so that a view it held and lost during the
+    /// wait (a far one that showed its room, pushed out by closer ones) still counts.
+    waited_views: BTreeMap<(usize, ObjectId), Vec<ssmg_vlm::CandidateView>>,
     /// The verdicts on the candidates of the other floors the robot has been on in
     /// this subtask, by floor (their object ids are their memories').
     judged_on: BTreeMap<usize, BTreeMap<ObjectId, Judgement>>,
@@ -220,6 +225,7 @@ impl Subtask {
             judged: BTreeMap::new(),
             judged_on: BTreeMap::new(),
             yes_views: BTreeMap::new(),
+            waited_views: BTreeMap::new(),
             resume: Stage::Exploring,
             queue: None,
             pending_turns: 0,

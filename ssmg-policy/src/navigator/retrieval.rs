@@ -30,6 +30,9 @@ pub(super) struct Judgement {
 // Verification errors on one object before it is given up.
 const MAX_VERIFY_ERRORS: u32 = 3;
 
+/// Views kept for a candidate while its second look waits: a prompt's worth.
+const MAX_WAITED_VIEWS: usize = 8;
+
 impl Judgement {
     /// Whether this verdict still answers for `o`, judged from `input`: what it was
     /// read from is unchanged, or its questions failed too often.
@@ -110,20 +113,43 @@ impl Navigator {
                 .get(&o.id())
                 .is_none_or(|j| steps >= j.at_step.saturating_add(patience))
         };
-        let cands: Vec<&ObjectInstance> = self
+        let here = self.floors.floor;
+        let (cands, waiting): (Vec<&ObjectInstance>, Vec<&ObjectInstance>) = self
             .memory
             .objects()
             .of_category(&goal.category)
             .filter(|o| !self.sub.blocked.contains(&Target::Object(o.id())))
-            .filter(|o| awaits_verdict(&self.sub.judged, o, input) && patient(o))
-            .collect();
-        let cands = ranked(cands, input, limit);
+            .filter(|o| awaits_verdict(&self.sub.judged, o, input))
+            .partition(|o| patient(o));
+        for o in waiting {
+            let kept = self.sub.waited_views.entry((here, o.id())).or_default();
+            for v in candidate_context(o).views {
+                if !kept.contains(&v) {
+                    kept.push(v);
+                }
+            }
+            let over = kept.len().saturating_sub(MAX_WAITED_VIEWS);
+            kept.drain(..over);
+        }
+        let mut cands = ranked(cands, input, limit);
+        for c in &mut cands {
+            for v in self
+                .sub
+                .waited_views
+                .remove(&(here, c.id))
+                .into_iter()
+                .flatten()
+            {
+                if !c.context.views.contains(&v) {
+                    c.context.views.push(v);
+                }
+            }
+        }
         let skip_verification =
             matches!(goal.goal, Goal::Object { .. }) && !self.config.verify_object_goals;
         if skip_verification {
             return cands.first().map(|c| c.id);
         }
-        let here = self.floors.floor;
         let size = self.models.reasoner.batch_limit().max(1);
         for batch in cands.chunks(size) {
             // With the budget spent, the detector's category is the verdict, as
