@@ -10,7 +10,8 @@
 //! - [`geodesic_matrix`] / [`graph_matrix`]: distances on the navigable grid or along a
 //!   graph (the skeleton), unreachable pairs reported as `None`; [`GeodesicMatrix`]
 //!   when a plan asks again over the same mask (it searches only the new pairs).
-//! - [`astar`] on the navigable grid, [`reachable_from`] for what the robot can get to,
+//! - [`astar`] on the navigable grid, [`reachable_from`] for what the robot can get to
+//!   ([`reachable_counted`] with its size),
 //!   [`nearest_navigable`] for a blocked goal, [`escape_way`] out of a sliver of the
 //!   navigable mask, [`coarsen`] for cheap distances between many candidates,
 //!   [`lookahead`] along a path, [`smooth_path`] as a clarabel QP that stays navigable.
