@@ -5,7 +5,7 @@
 
 use std::collections::BTreeMap;
 
-use ssmg_map::{ObjectId, ObjectInstance};
+use ssmg_map::{ObjectId, ObjectInstance, ObjectView};
 use ssmg_vlm::{CandidateContext, CandidateView, Goal, VerdictInput, Verification, VlmError};
 
 use super::ask::cost_a_question;
@@ -123,27 +123,14 @@ impl Navigator {
             .partition(|o| patient(o));
         for o in waiting {
             let kept = self.sub.waited_views.entry((here, o.id())).or_default();
-            for v in candidate_context(o).views {
-                if !kept.contains(&v) {
-                    kept.push(v);
-                }
-            }
+            add_views(kept, o.views().iter().map(candidate_view));
             let over = kept.len().saturating_sub(MAX_WAITED_VIEWS);
             kept.drain(..over);
         }
         let mut cands = ranked(cands, input, limit);
         for c in &mut cands {
-            for v in self
-                .sub
-                .waited_views
-                .remove(&(here, c.id))
-                .into_iter()
-                .flatten()
-            {
-                if !c.context.views.contains(&v) {
-                    c.context.views.push(v);
-                }
-            }
+            let waited = self.sub.waited_views.remove(&(here, c.id));
+            add_views(&mut c.context.views, waited.into_iter().flatten());
         }
         let skip_verification =
             matches!(goal.goal, Goal::Object { .. }) && !self.config.verify_object_goals;
@@ -218,11 +205,8 @@ impl Navigator {
         }
         let read = read_digest(obj, self.models.reasoner.verdict_input());
         let mut context = candidate_context(obj);
-        for v in self.sub.yes_views.get(&id).into_iter().flatten() {
-            if !context.views.contains(v) {
-                context.views.push(v.clone());
-            }
-        }
+        let yes_views = self.sub.yes_views.get(&id).into_iter().flatten();
+        add_views(&mut context.views, yes_views.cloned());
         if !self.may_ask() {
             return None;
         }
@@ -354,14 +338,24 @@ fn candidate_context(o: &ObjectInstance) -> CandidateContext {
     CandidateContext {
         object_id: u64::from(o.id().0),
         class: o.category().to_owned(),
-        views: o
-            .views()
-            .iter()
-            .map(|v| CandidateView {
-                caption: v.caption.clone(),
-                image_png: v.image_png.clone(),
-                score: v.score,
-            })
-            .collect(),
+        views: o.views().iter().map(candidate_view).collect(),
+    }
+}
+
+/// A kept view as the reasoner sees it.
+fn candidate_view(v: &ObjectView) -> CandidateView {
+    CandidateView {
+        caption: v.caption.clone(),
+        image_png: v.image_png.clone(),
+        score: v.score,
+    }
+}
+
+/// Adds to `views` those of `more` it does not hold yet, in their order.
+fn add_views(views: &mut Vec<CandidateView>, more: impl IntoIterator<Item = CandidateView>) {
+    for v in more {
+        if !views.contains(&v) {
+            views.push(v);
+        }
     }
 }
