@@ -181,6 +181,57 @@ fn memory_from_earlier_subtasks_takes_the_direct_path() {
 }
 
 #[test]
+fn regression_a_robot_within_the_stop_distance_through_a_wall_stopped_there() {
+    // A cabinet stands against the right side of the wall between the rooms, a chair
+    // against its left side, 0.3 m apart through the wall. The robot sees the cabinet
+    // first, then goes to the chair; asked for the cabinet next, it is within the stop
+    // distance of it and can face it, but only through the wall. It stopped there.
+    const CABINET: u32 = 22;
+    let (mut scene, mut cats) = two_rooms();
+    scene.boxes.retain(|b| b.id != CHAIR);
+    scene = scene
+        .with_box(
+            Vec3::new(5.05, 0.3, 0.0),
+            Vec3::new(5.45, 0.9, 1.0),
+            CABINET,
+        )
+        .with_box(
+            Vec3::new(4.45, 0.35, 0.0),
+            Vec3::new(4.95, 0.85, 0.9),
+            CHAIR,
+        );
+    cats.insert(CABINET, "cabinet".into());
+    let mut world = BoxWorld::new(
+        scene,
+        cats.clone(),
+        Pose2::new(7.0, 1.0, std::f64::consts::PI),
+    )
+    .unwrap();
+    let mut nav = navigator(
+        &NavigatorConfig::default(),
+        &cats,
+        ScriptedReasoner::by_category(),
+    );
+    let chair = run(&mut nav, &mut world, NavGoal::object("chair"));
+    assert_eq!(chair.end, SubtaskEnd::Stopped, "{:?}", chair.events);
+    assert!(world.pose.x_m < 5.0, "at the chair: {:?}", world.pose);
+    let seen = nav.memory().objects().of_category("cabinet").count();
+    assert_eq!(seen, 1, "the cabinet was not mapped before the chair");
+    let cabinet = run(&mut nav, &mut world, NavGoal::object("cabinet"));
+    assert_eq!(cabinet.end, SubtaskEnd::Stopped, "{:?}", cabinet.events);
+    assert!(
+        world.pose.x_m > 5.1,
+        "stopped on the chair's side of the wall at {:?}: {:?}",
+        world.pose,
+        cabinet.events
+    );
+    let d = world
+        .distance_to_object(CABINET, world.pose.position())
+        .unwrap();
+    assert!(d <= nav.config().stop_distance_m + 0.05, "{d:.2} m from it");
+}
+
+#[test]
 fn a_target_behind_a_window_is_given_up_and_the_next_one_is_found() {
     // The left room has a window (a wall up to 0.6 m) onto a closed room holding a bed;
     // a second bed is in the right room, through the door.

@@ -1,10 +1,11 @@
-//! Waypoint navigation to a verified object: stop when close with it in view (and the
-//! verdict confirmed on its views by then, [`Navigator::confirm_stop`]); give it
-//! up when no way leads there, and try it again when the map offers one.
+//! Waypoint navigation to a verified object: stop when close with it in view and no
+//! wall of the map between (and the verdict confirmed on its views by then,
+//! [`Navigator::confirm_stop`]); give it up when no way leads there, and try it
+//! again when the map offers one.
 
 use nalgebra::Point2;
-use ssmg_map::{Cell, ObjectId};
-use ssmg_plan::nearest_navigable;
+use ssmg_map::{Aabb3, Cell, CellState, ObjectId, ObjectInstance};
+use ssmg_plan::{nearest_navigable, nearest_navigable_where};
 
 use super::motion::Go;
 use super::{
@@ -20,6 +21,19 @@ pub(super) struct GivenUp {
     at_in_world: Point2<f64>,
     tries: u32,
 }
+
+/// An object's centre and the boxes a line of sight to it may pass through, as
+/// `[min_x, min_y, max_x, max_y]` in metres ([`Navigator::sight_of`]).
+#[derive(Debug, Clone)]
+pub(super) struct Sight {
+    centre: Point2<f64>,
+    exempt: Vec<[f64; 4]>,
+}
+
+/// How far around an object's box, and those of the objects it touches, a line of
+/// sight may cross occupied cells, metres: the map marks an object's cells a little
+/// beyond the points seen of it.
+const SIGHT_MARGIN_M: f64 = 0.15;
 
 /// Further tries of a given-up target per subtask.
 const MAX_RETRIES: u32 = 3;
@@ -53,6 +67,7 @@ impl Navigator {
         };
         let aabb = obj.aabb();
         let centre = obj.centroid_xy();
+        let sight = self.sight_of(obj);
         let here = self.pose.position();
         let dx = (f64::from(aabb.min.x) - here.x)
             .max(here.x - f64::from(aabb.max.x))
@@ -62,7 +77,8 @@ impl Navigator {
             .max(0.0);
         let close = dx.hypot(dy) <= self.config.stop_distance_m;
         let in_view = self.pose.bearing_to(centre).abs() <= self.hfov_rad * 0.4;
-        if close {
+        // Close through a wall is not close: the stop waits for a line of sight.
+        if close && self.sees(here, &sight) {
             return if in_view {
                 if let Some(decision) = self.confirm_stop(goal, id) {
                     return decision;
@@ -79,7 +95,7 @@ impl Navigator {
             };
         }
         let spec = *self.nav.spec();
-        let Some(goal_cell) = self.object_goal_cell(centre) else {
+        let Some(goal_cell) = self.object_goal_cell(&sight) else {
             return self.give_up_object(
                 id,
                 RecoveryKind::Unreachable,
@@ -103,21 +119,76 @@ impl Navigator {
         }
     }
 
-    /// The cell to approach an object at: a reachable cell within the stop distance
-    /// of its centre; failing that, one within twice that, but only for an object
+    /// The cell to approach an object at: the nearest reachable cell within the stop
+    /// distance of its centre that sees it ([`Self::sees`]), else the nearest
+    /// reachable one; failing that, one within twice that, but only for an object
     /// with no navigable cell near it at all (a large one): navigable cells near it
     /// that the robot cannot reach mean it stands where the robot cannot go (behind a
     /// window, say).
-    fn object_goal_cell(&self, centre: Point2<f64>) -> Option<Cell> {
-        let spec = self.nav.spec();
-        let snap = cells_in(self.config.stop_distance_m, spec);
-        spec.cell_of(centre).and_then(|c| {
-            self.nearest_reachable(c, snap).or_else(|| {
-                nearest_navigable(&self.nav, c, snap)
-                    .is_none()
-                    .then(|| self.nearest_reachable(c, 2 * snap))
-                    .flatten()
-            })
+    fn object_goal_cell(&self, sight: &Sight) -> Option<Cell> {
+        let spec = *self.nav.spec();
+        let snap = cells_in(self.config.stop_distance_m, &spec);
+        let reach = self.reach()?;
+        spec.cell_of(sight.centre).and_then(|c| {
+            nearest_navigable_where(reach, c, snap, |k| self.sees(spec.cell_center(k), sight))
+                .or_else(|| self.nearest_reachable(c, snap))
+                .or_else(|| {
+                    nearest_navigable(&self.nav, c, snap)
+                        .is_none()
+                        .then(|| self.nearest_reachable(c, 2 * snap))
+                        .flatten()
+                })
+        })
+    }
+
+    /// What a line of sight to an object may pass through: its own box and those of
+    /// the objects it touches (the desk a printer stands on), each grown by
+    /// [`SIGHT_MARGIN_M`]. The map is flat: a desk's cells are as occupied as a
+    /// wall's, but a desk is in the object map and a wall is not.
+    fn sight_of(&self, obj: &ObjectInstance) -> Sight {
+        let grow = |b: &Aabb3, m: f64| {
+            [
+                f64::from(b.min.x) - m,
+                f64::from(b.min.y) - m,
+                f64::from(b.max.x) + m,
+                f64::from(b.max.y) + m,
+            ]
+        };
+        let own = grow(&obj.aabb(), SIGHT_MARGIN_M);
+        let overlaps = |a: &[f64; 4], b: &[f64; 4]| {
+            a[0] <= b[2] && b[0] <= a[2] && a[1] <= b[3] && b[1] <= a[3]
+        };
+        let mut exempt = vec![own];
+        exempt.extend(
+            self.memory
+                .objects()
+                .iter()
+                .filter(|o| o.id() != obj.id())
+                .map(|o| grow(&o.aabb(), SIGHT_MARGIN_M))
+                .filter(|b| overlaps(b, &own)),
+        );
+        Sight {
+            centre: obj.centroid_xy(),
+            exempt,
+        }
+    }
+
+    /// Whether the straight line from `from` to the object's centre crosses no cell
+    /// the robot's map holds occupied outside the boxes the sight may pass through:
+    /// from the far side of a wall an object can be within the stop distance and
+    /// straight ahead, yet out of sight.
+    pub(super) fn sees(&self, from: Point2<f64>, sight: &Sight) -> bool {
+        let occ = self.memory.occupancy();
+        let step = occ.spec().resolution_m() / 2.0;
+        let to = sight.centre;
+        let n = ((to - from).norm() / step).ceil() as usize;
+        (0..=n).all(|k| {
+            let p = from + (to - from) * (k as f64 / n.max(1) as f64);
+            sight
+                .exempt
+                .iter()
+                .any(|b| p.x >= b[0] && p.x <= b[2] && p.y >= b[1] && p.y <= b[3])
+                || occ.state_at(p) != Some(CellState::Occupied)
         })
     }
 
@@ -135,7 +206,7 @@ impl Navigator {
                     .objects()
                     .resolve(g.id)
                     .and_then(|r| self.memory.objects().get(r))
-                    .is_some_and(|o| self.object_goal_cell(o.centroid_xy()).is_some())
+                    .is_some_and(|o| self.object_goal_cell(&self.sight_of(o)).is_some())
         })?;
         let g = &mut self.sub.given_up[k];
         g.tries += 1;
