@@ -25,6 +25,8 @@ pub(super) struct Judgement {
     errors: u32,
     /// The subtask's step when it was given.
     at_step: u32,
+    /// Whether it was a yes (a failed question is none).
+    yes: bool,
 }
 
 // Verification errors on one object before it is given up.
@@ -34,6 +36,24 @@ const MAX_VERIFY_ERRORS: u32 = 3;
 const MAX_WAITED_VIEWS: usize = 8;
 
 impl Judgement {
+    /// A verdict of yes or no on no views, for tests of what follows from it.
+    #[cfg(test)]
+    pub(super) const fn for_tests(yes: bool) -> Self {
+        Self {
+            views: 0,
+            read: 0,
+            errors: 0,
+            at_step: 0,
+            yes,
+        }
+    }
+
+    /// Whether the verdict was a no: a target given up before it must not be tried
+    /// again on the strength of the yes that made it one.
+    pub(super) const fn is_no(&self) -> bool {
+        !self.yes && self.errors == 0
+    }
+
     /// Whether this verdict still answers for `o`, judged from `input`: what it was
     /// read from is unchanged, or its questions failed too often.
     pub(super) fn settles(&self, o: &ObjectInstance, input: VerdictInput) -> bool {
@@ -258,6 +278,7 @@ impl Navigator {
                     confidence: v.confidence,
                 });
                 let at_step = self.sub.steps;
+                let yes = v.is_target && v.confidence >= self.config.min_verify_confidence;
                 self.verdicts_on(floor).insert(
                     id,
                     Judgement {
@@ -265,9 +286,10 @@ impl Navigator {
                         read,
                         errors: 0,
                         at_step,
+                        yes,
                     },
                 );
-                v.is_target && v.confidence >= self.config.min_verify_confidence
+                yes
             }
             Err(VlmError::NoModel) => true,
             Err(e) => {
@@ -281,6 +303,7 @@ impl Navigator {
                         read: 0,
                         errors,
                         at_step,
+                        yes: false,
                     },
                 );
                 self.recovery(

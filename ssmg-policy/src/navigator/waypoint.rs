@@ -8,6 +8,7 @@ use ssmg_map::{Aabb3, Cell, CellState, ObjectId, ObjectInstance};
 use ssmg_plan::{nearest_navigable, nearest_navigable_where};
 
 use super::motion::Go;
+use super::retrieval::Judgement;
 use super::{
     Decision, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Target,
     cells_in,
@@ -195,11 +196,14 @@ impl Navigator {
     /// A target given up in this subtask that is worth another try: one that was
     /// unreachable and now has a cell to approach it at, or one the robot got stuck on
     /// and has since moved [`RETRY_MOVED_M`] away from (the map between has changed
-    /// since). Each is tried again at most [`MAX_RETRIES`] times.
+    /// since). Each is tried again at most [`MAX_RETRIES`] times, and none whose last
+    /// verdict since was a no (it comes back as any candidate does, when what the
+    /// reasoner reads of it changes).
     pub(super) fn retry_given_up(&mut self) -> Option<ObjectId> {
         let here = self.pose.position();
         let k = self.sub.given_up.iter().position(|g| {
             g.tries < MAX_RETRIES
+                && !self.sub.judged.get(&g.id).is_some_and(Judgement::is_no)
                 && (g.kind != RecoveryKind::Stuck || (g.at_in_world - here).norm() >= RETRY_MOVED_M)
                 && self
                     .memory
@@ -239,5 +243,90 @@ impl Navigator {
         self.recovery(kind, Some(t), why);
         self.sub.target = None;
         Decision::Switch(self.sub.resume, StageReason::GaveUp { object: id })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeMap;
+
+    use glam::Vec3;
+    use nalgebra::Isometry3;
+    use ssmg_map::{CellState, FuseOutcome, GridSpec, ObjectView};
+    use ssmg_plan::LongHorizon;
+
+    use super::*;
+    use crate::testing::{ScriptedReasoner, id_models};
+    use crate::{DiscreteController, NavigatorConfig, Pose2};
+
+    /// A navigator on a 4 x 2 m floor seen free, with a cabinet mapped at its east end
+    /// and given up as unreachable, the robot at the west end.
+    fn with_a_cabinet_given_up() -> (Navigator, ObjectId) {
+        let models = id_models(&BTreeMap::new(), ScriptedReasoner::by_category());
+        let spec = GridSpec::new(0.05, [0.0, 0.0], 80, 40).unwrap();
+        let mut nav = Navigator::new(
+            NavigatorConfig::default(),
+            spec,
+            models,
+            Box::new(DiscreteController::default()),
+            Box::new(LongHorizon::default()),
+        )
+        .unwrap();
+        for i in 0..spec.len() {
+            let c = spec.cell_at(i);
+            let p = spec.cell_center(c);
+            let inside = (0.1..3.9).contains(&p.x) && (0.1..1.9).contains(&p.y);
+            let state = if inside {
+                CellState::Free
+            } else {
+                CellState::Occupied
+            };
+            nav.memory.occupancy_mut().set_state(c, state).unwrap();
+        }
+        let points: Vec<Vec3> = (0..64)
+            .map(|k| {
+                Vec3::new(
+                    3.5 + (k % 4) as f32 * 0.05,
+                    1.0 + (k / 4 % 4) as f32 * 0.05,
+                    (k / 16) as f32 * 0.1,
+                )
+            })
+            .collect();
+        let view = ObjectView {
+            world_from_camera: Isometry3::identity(),
+            caption: "a cabinet".into(),
+            score: 0.9,
+            image_png: None,
+        };
+        let FuseOutcome::Created(id) = nav
+            .memory
+            .objects_mut()
+            .fuse_points("cabinet", &points, view)
+            .unwrap()
+        else {
+            panic!("the first detection makes an instance")
+        };
+        nav.pose = Pose2::new(0.6, 1.0, 0.0);
+        nav.nav.clone_from(nav.memory.occupancy_mut().navigable());
+        nav.reach = nav.find_reach();
+        nav.sub.given_up.push(GivenUp {
+            id,
+            kind: RecoveryKind::Unreachable,
+            at_in_world: Point2::new(0.6, 1.0),
+            tries: 0,
+        });
+        (nav, id)
+    }
+
+    #[test]
+    fn regression_a_target_given_up_and_since_judged_no_was_tried_again_and_stopped_at() {
+        let (mut nav, id) = with_a_cabinet_given_up();
+        nav.sub.judged.insert(id, Judgement::for_tests(false));
+        assert_eq!(nav.retry_given_up(), None);
+        // A yes since, or no verdict at all (the detector's word), is worth a try.
+        nav.sub.judged.insert(id, Judgement::for_tests(true));
+        assert_eq!(nav.retry_given_up(), Some(id));
+        let (mut nav, id) = with_a_cabinet_given_up();
+        assert_eq!(nav.retry_given_up(), Some(id));
     }
 }
