@@ -530,6 +530,57 @@ impl ObjectMap {
         self.resolve(id).and_then(|id| self.objects.get(&id))
     }
 
+    /// The instance of another category that holds at least `min_shared` (0 to 1) of
+    /// `id`'s voxels and was detected at least `min_ratio` times as often, the most
+    /// detected such one: where a detector now and then confuses two categories, the
+    /// confused label makes an instance of its own on the same voxels (a shelf seen 40
+    /// times as a shelf and twice as a bookshelf), and the votes tell which label the
+    /// object has. `None` when no instance outvotes it (or `id` is unknown).
+    ///
+    /// ```
+    /// use glam::Vec3;
+    /// use nalgebra::Isometry3;
+    /// use ssmg_map::{FuseOutcome, ObjectMap, ObjectMapConfig, ObjectView};
+    ///
+    /// let mut map = ObjectMap::new(ObjectMapConfig::default())?;
+    /// let points: Vec<Vec3> = (0..216)
+    ///     .map(|i| Vec3::new((i % 6) as f32, (i / 6 % 6) as f32, (i / 36) as f32) * 0.04)
+    ///     .collect();
+    /// let view = || ObjectView {
+    ///     world_from_camera: Isometry3::identity(),
+    ///     caption: String::new(),
+    ///     score: 0.5,
+    ///     image_png: None,
+    /// };
+    /// for _ in 0..6 {
+    ///     map.fuse_points("shelf", &points, view())?;
+    /// }
+    /// let FuseOutcome::Created(confused) = map.fuse_points("bookshelf", &points, view())? else {
+    ///     unreachable!()
+    /// };
+    /// let by = map.outvoted_by(confused, 0.5, 3.0).map(|o| o.category());
+    /// assert_eq!(by, Some("shelf"));
+    /// # Ok::<(), ssmg_map::MapError>(())
+    /// ```
+    pub fn outvoted_by(
+        &self,
+        id: ObjectId,
+        min_shared: f32,
+        min_ratio: f32,
+    ) -> Option<&ObjectInstance> {
+        let a = self.get(id)?;
+        let n = a.voxels.len();
+        self.objects
+            .values()
+            .filter(|b| b.category != a.category && b.aabb.overlap(&a.aabb) > 0.0)
+            .filter(|b| b.detections as f32 >= min_ratio * a.detections as f32)
+            .filter(|b| {
+                let shared = a.voxels.iter().filter(|k| b.voxels.contains(*k)).count();
+                n > 0 && shared as f32 >= min_shared * n as f32
+            })
+            .max_by_key(|b| (b.detections, std::cmp::Reverse(b.id)))
+    }
+
     /// Fuses one detection seen in `frame`, keeping `caption` and the optional image
     /// as a view.
     pub fn fuse_detection(
@@ -990,6 +1041,37 @@ mod tests {
     }
 
     #[test]
+    fn a_label_given_now_and_then_on_another_instances_voxels_is_outvoted() {
+        let mut m = ObjectMap::new(ObjectMapConfig::default()).unwrap();
+        let pts = cube(Vec3::ZERO, 6, 0.04);
+        for _ in 0..6 {
+            m.fuse_points("shelf", &pts, view(0.5, "")).unwrap();
+        }
+        let FuseOutcome::Created(confused) =
+            m.fuse_points("bookshelf", &pts, view(0.5, "")).unwrap()
+        else {
+            panic!("a second category is a second instance")
+        };
+        let shelf = m.of_category("shelf").next().unwrap().id();
+        assert_eq!(
+            m.outvoted_by(confused, 0.5, 3.0).map(ObjectInstance::id),
+            Some(shelf)
+        );
+        // The instance that has the votes is not outvoted, nor is one of equal votes.
+        assert!(m.outvoted_by(shelf, 0.5, 3.0).is_none());
+        assert!(m.outvoted_by(confused, 0.5, 7.0).is_none());
+        // Another category on other voxels (a printer on a desk) is not a rival.
+        let on_top = cube(Vec3::new(0.0, 0.0, 0.24), 6, 0.04);
+        let FuseOutcome::Created(printer) =
+            m.fuse_points("printer", &on_top, view(0.5, "")).unwrap()
+        else {
+            panic!("a printer is an instance of its own")
+        };
+        assert!(m.outvoted_by(printer, 0.5, 3.0).is_none());
+        assert!(m.outvoted_by(ObjectId(999), 0.5, 3.0).is_none());
+    }
+
+    #[test]
     fn bridging_detection_merges_and_aliases_resolve() {
         let mut m = ObjectMap::new(ObjectMapConfig::default()).unwrap();
         let a = cube(Vec3::ZERO, 6, 0.04);
@@ -1066,6 +1148,30 @@ mod tests {
             proptest::prop_assert!((0.0..=1.0).contains(&got));
             if p.volume() > 1e-6 {
                 proptest::prop_assert!((p.overlap(&p) - 1.0).abs() < 1e-5);
+            }
+        }
+
+        #[test]
+        fn an_instance_is_outvoted_only_by_another_category_with_the_votes_and_the_voxels(
+            detections in proptest::collection::vec((0usize..3, 0usize..3), 1..24),
+            min_shared in 0.0f32..1.0,
+            min_ratio in 1.1f32..5.0,
+        ) {
+            // Detections of three categories at three overlapping places.
+            let cats = ["shelf", "bookshelf", "desk"];
+            let mut m = ObjectMap::new(ObjectMapConfig::default()).unwrap();
+            for (c, at) in detections {
+                let pts = cube(Vec3::new(at as f32 * 0.12, 0.0, 0.0), 6, 0.04);
+                m.fuse_points(cats[c], &pts, view(0.5, "")).unwrap();
+            }
+            for a in m.iter() {
+                let Some(b) = m.outvoted_by(a.id(), min_shared, min_ratio) else { continue };
+                proptest::prop_assert_ne!(a.category(), b.category());
+                proptest::prop_assert!(b.detections() as f32 >= min_ratio * a.detections() as f32);
+                let shared = a.voxels.iter().filter(|k| b.voxels.contains(*k)).count();
+                proptest::prop_assert!(shared as f32 >= min_shared * a.voxel_count() as f32);
+                // Outvoting is one way: the winner is never outvoted by the one it outvotes.
+                proptest::prop_assert!(m.outvoted_by(b.id(), min_shared, min_ratio).map(ObjectInstance::id) != Some(a.id()));
             }
         }
 

@@ -17,7 +17,7 @@ use ssmg_vlm::{FloorContext, Goal, ObjectEntry};
 use super::ask::answer_cost_a_question;
 use super::explore::PLAN_COARSENING;
 use super::motion::Go;
-use super::retrieval::{awaits_verdict, ranked};
+use super::retrieval::{awaits_verdict, candidates, ranked};
 use super::{
     Decision, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Subtask,
 };
@@ -392,7 +392,7 @@ impl Navigator {
     pub(super) fn floor_with_match(&mut self, category: &str) -> Option<Leaving> {
         if self.config.floor_order != FloorOrder::FloorGraph
             || self.floors.links.is_empty()
-            || self.memory.objects().of_category(category).next().is_some()
+            || candidates(self.memory.objects(), category).next().is_some()
         {
             return None;
         }
@@ -404,8 +404,7 @@ impl Navigator {
             .filter(|(f, m)| {
                 let judged = self.sub.judged_on.get(f);
                 !self.sub.floors_done.contains(f)
-                    && m.objects()
-                        .of_category(category)
+                    && candidates(m.objects(), category)
                         .any(|o| judged.is_none_or(|j| awaits_verdict(j, o, input)))
             })
             .map(|(&f, _)| f)
@@ -453,9 +452,7 @@ impl Navigator {
                 continue;
             };
             let judged = self.sub.judged_on.get(&floor);
-            let cands: Vec<&ObjectInstance> = memory
-                .objects()
-                .of_category(&goal.category)
+            let cands: Vec<&ObjectInstance> = candidates(memory.objects(), &goal.category)
                 .filter(|o| judged.is_none_or(|j| awaits_verdict(j, o, input)))
                 .collect();
             let cands = ranked(cands, input, usize::MAX);

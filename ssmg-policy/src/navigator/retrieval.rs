@@ -5,7 +5,7 @@
 
 use std::collections::BTreeMap;
 
-use ssmg_map::{ObjectId, ObjectInstance, ObjectView};
+use ssmg_map::{ObjectId, ObjectInstance, ObjectMap, ObjectView};
 use ssmg_vlm::{CandidateContext, CandidateView, Goal, VerdictInput, Verification, VlmError};
 
 use super::ask::cost_a_question;
@@ -34,6 +34,29 @@ const MAX_VERIFY_ERRORS: u32 = 3;
 
 /// Views kept for a candidate while its second look waits: a prompt's worth.
 const MAX_WAITED_VIEWS: usize = 8;
+
+/// An instance at least this share of whose voxels another category's holds ...
+const OUTVOTED_SHARE: f32 = 0.5;
+
+/// ... with at least this many times its detections is that other object, labelled
+/// by a detector's occasional confusion ([`ObjectMap::outvoted_by`]).
+const OUTVOTED_RATIO: f32 = 3.0;
+
+/// The instances of `category` in `objects` that may be the goal's: those whose
+/// voxels another category's instance does not hold with far more detections. A
+/// detector that now and then calls a shelf a bookshelf leaves a bookshelf on the
+/// shelf's voxels; a category goal's verifier reads the category it is given, so
+/// only the votes can tell.
+pub(super) fn candidates<'a>(
+    objects: &'a ObjectMap,
+    category: &'a str,
+) -> impl Iterator<Item = &'a ObjectInstance> {
+    objects.of_category(category).filter(|o| {
+        objects
+            .outvoted_by(o.id(), OUTVOTED_SHARE, OUTVOTED_RATIO)
+            .is_none()
+    })
+}
 
 impl Judgement {
     /// A verdict of yes or no on no views, for tests of what follows from it.
@@ -134,13 +157,11 @@ impl Navigator {
                 .is_none_or(|j| steps >= j.at_step.saturating_add(patience))
         };
         let here = self.floors.floor;
-        let (cands, waiting): (Vec<&ObjectInstance>, Vec<&ObjectInstance>) = self
-            .memory
-            .objects()
-            .of_category(&goal.category)
-            .filter(|o| !self.sub.blocked.contains(&Target::Object(o.id())))
-            .filter(|o| awaits_verdict(&self.sub.judged, o, input))
-            .partition(|o| patient(o));
+        let (cands, waiting): (Vec<&ObjectInstance>, Vec<&ObjectInstance>) =
+            candidates(self.memory.objects(), &goal.category)
+                .filter(|o| !self.sub.blocked.contains(&Target::Object(o.id())))
+                .filter(|o| awaits_verdict(&self.sub.judged, o, input))
+                .partition(|o| patient(o));
         for o in waiting {
             let kept = self.sub.waited_views.entry((here, o.id())).or_default();
             add_views(kept, o.views().iter().map(candidate_view));
@@ -380,5 +401,56 @@ fn add_views(views: &mut Vec<CandidateView>, more: impl IntoIterator<Item = Cand
         if !views.contains(&v) {
             views.push(v);
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use glam::Vec3;
+    use nalgebra::Isometry3;
+    use ssmg_map::ObjectMapConfig;
+
+    use super::*;
+
+    fn block(at_x: f32) -> Vec<Vec3> {
+        (0..216)
+            .map(|k| {
+                Vec3::new(
+                    at_x + (k % 6) as f32 * 0.04,
+                    (k / 6 % 6) as f32 * 0.04,
+                    (k / 36) as f32 * 0.04,
+                )
+            })
+            .collect()
+    }
+
+    fn fuse(map: &mut ObjectMap, category: &str, at_x: f32, times: usize) {
+        for _ in 0..times {
+            let view = ObjectView {
+                world_from_camera: Isometry3::identity(),
+                caption: String::new(),
+                score: 0.5,
+                image_png: None,
+            };
+            map.fuse_points(category, &block(at_x), view).unwrap();
+        }
+    }
+
+    #[test]
+    fn a_shelf_called_a_bookshelf_now_and_then_is_no_bookshelf_candidate() {
+        let mut map = ObjectMap::new(ObjectMapConfig::default()).unwrap();
+        fuse(&mut map, "shelf", 0.0, 12);
+        fuse(&mut map, "bookshelf", 0.0, 1);
+        fuse(&mut map, "bookshelf", 3.0, 2);
+        let found: Vec<f32> = candidates(&map, "bookshelf")
+            .map(|o| o.centroid().x)
+            .collect();
+        assert_eq!(found.len(), 1, "{found:?}");
+        assert!(found[0] > 2.0, "{found:?}");
+        // The shelf itself stays a shelf candidate.
+        assert_eq!(candidates(&map, "shelf").count(), 1);
+        // Seen as a bookshelf as often as a shelf, it is a bookshelf candidate too.
+        fuse(&mut map, "bookshelf", 0.0, 11);
+        assert_eq!(candidates(&map, "bookshelf").count(), 2);
     }
 }
