@@ -168,7 +168,25 @@ impl Navigator {
             let over = kept.len().saturating_sub(MAX_WAITED_VIEWS);
             kept.drain(..over);
         }
-        let mut cands = ranked(cands, input, limit);
+        // Any instance is the goal of a category: the nearest is asked about first,
+        // so the first verified is the nearest verified. A description or a picture
+        // names one instance, and the best view tells it best.
+        let mut cands = if matches!(goal.goal, Goal::Object { .. }) && cands.len() > 1 {
+            let mut by_distance: Vec<(f32, &ObjectInstance)> =
+                cands.into_iter().map(|o| (self.path_to_m(o), o)).collect();
+            by_distance.sort_by(|a, b| {
+                a.0.total_cmp(&b.0)
+                    .then(best_score(b.1).total_cmp(&best_score(a.1)))
+                    .then(a.1.id().cmp(&b.1.id()))
+            });
+            by_distance
+                .into_iter()
+                .take(limit)
+                .map(|(_, o)| Candidate::of(o, input))
+                .collect()
+        } else {
+            ranked(cands, input, limit)
+        };
         for c in &mut cands {
             let waited = self.sub.waited_views.remove(&(here, c.id));
             add_views(&mut c.context.views, waited.into_iter().flatten());
@@ -369,12 +387,18 @@ pub(super) fn ranked(
     cands
         .into_iter()
         .take(limit)
-        .map(|o| Candidate {
+        .map(|o| Candidate::of(o, input))
+        .collect()
+}
+
+impl Candidate {
+    fn of(o: &ObjectInstance, input: VerdictInput) -> Self {
+        Self {
             id: o.id(),
             digests: [o.views_digest(), read_digest(o, input)],
             context: candidate_context(o),
-        })
-        .collect()
+        }
+    }
 }
 
 /// What the reasoner sees of a candidate: its class and its kept views.

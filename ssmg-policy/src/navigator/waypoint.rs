@@ -5,7 +5,7 @@
 
 use nalgebra::Point2;
 use ssmg_map::{Aabb3, Cell, CellState, ObjectId, ObjectInstance};
-use ssmg_plan::{nearest_navigable, nearest_navigable_where};
+use ssmg_plan::{distance_to_nearest_m, nearest_navigable, nearest_navigable_where};
 
 use super::motion::Go;
 use super::retrieval::Judgement;
@@ -142,6 +142,18 @@ impl Navigator {
         })
     }
 
+    /// The path length from the robot to the cell it would approach `obj` at
+    /// ([`Self::object_goal_cell`]), metres; infinite when there is none or no way.
+    pub(super) fn path_to_m(&self, obj: &ObjectInstance) -> f32 {
+        match (
+            self.start_cell(),
+            self.object_goal_cell(&self.sight_of(obj)),
+        ) {
+            (Some(from), Some(to)) => distance_to_nearest_m(&self.nav, from, &[to]),
+            _ => f32::INFINITY,
+        }
+    }
+
     /// What a line of sight to an object may pass through: its own box and those of
     /// the objects it touches (the desk a printer stands on), each grown by
     /// [`SIGHT_MARGIN_M`]. The map is flat: a desk's cells are as occupied as a
@@ -259,9 +271,9 @@ mod tests {
     use crate::testing::{ScriptedReasoner, id_models};
     use crate::{DiscreteController, NavigatorConfig, Pose2};
 
-    /// A navigator on a 4 x 2 m floor seen free, with a cabinet mapped at its east end
-    /// and given up as unreachable, the robot at the west end.
-    fn with_a_cabinet_given_up() -> (Navigator, ObjectId) {
+    /// A navigator on a 4 x 2 m floor seen free, the robot at its west end, with a
+    /// cabinet mapped at each `(x, detection score)`.
+    fn with_cabinets(at: &[(f32, f32)]) -> (Navigator, Vec<ObjectId>) {
         let models = id_models(&BTreeMap::new(), ScriptedReasoner::by_category());
         let spec = GridSpec::new(0.05, [0.0, 0.0], 80, 40).unwrap();
         let mut nav = Navigator::new(
@@ -283,32 +295,43 @@ mod tests {
             };
             nav.memory.occupancy_mut().set_state(c, state).unwrap();
         }
-        let points: Vec<Vec3> = (0..64)
-            .map(|k| {
-                Vec3::new(
-                    3.5 + (k % 4) as f32 * 0.05,
-                    1.0 + (k / 4 % 4) as f32 * 0.05,
-                    (k / 16) as f32 * 0.1,
-                )
-            })
-            .collect();
-        let view = ObjectView {
-            world_from_camera: Isometry3::identity(),
-            caption: "a cabinet".into(),
-            score: 0.9,
-            image_png: None,
-        };
-        let FuseOutcome::Created(id) = nav
-            .memory
-            .objects_mut()
-            .fuse_points("cabinet", &points, view)
-            .unwrap()
-        else {
-            panic!("the first detection makes an instance")
-        };
+        let mut ids = Vec::new();
+        for &(x, score) in at {
+            let points: Vec<Vec3> = (0..64)
+                .map(|k| {
+                    Vec3::new(
+                        x + (k % 4) as f32 * 0.05,
+                        1.0 + (k / 4 % 4) as f32 * 0.05,
+                        (k / 16) as f32 * 0.1,
+                    )
+                })
+                .collect();
+            let view = ObjectView {
+                world_from_camera: Isometry3::identity(),
+                caption: "a cabinet".into(),
+                score,
+                image_png: None,
+            };
+            let FuseOutcome::Created(id) = nav
+                .memory
+                .objects_mut()
+                .fuse_points("cabinet", &points, view)
+                .unwrap()
+            else {
+                panic!("each cabinet is an instance of its own")
+            };
+            ids.push(id);
+        }
         nav.pose = Pose2::new(0.6, 1.0, 0.0);
         nav.nav.clone_from(nav.memory.occupancy_mut().navigable());
         nav.reach = nav.find_reach();
+        (nav, ids)
+    }
+
+    /// [`with_cabinets`] with one cabinet at the east end, given up as unreachable.
+    fn with_a_cabinet_given_up() -> (Navigator, ObjectId) {
+        let (mut nav, ids) = with_cabinets(&[(3.5, 0.9)]);
+        let id = ids[0];
         nav.sub.given_up.push(GivenUp {
             id,
             kind: RecoveryKind::Unreachable,
@@ -316,6 +339,25 @@ mod tests {
             tries: 0,
         });
         (nav, id)
+    }
+
+    #[test]
+    fn of_a_category_the_nearest_instance_is_asked_about_first_not_the_best_seen() {
+        // The far cabinet was seen better; any cabinet will do, so the near one is
+        // the target.
+        let (mut nav, ids) = with_cabinets(&[(3.5, 0.9), (1.6, 0.4)]);
+        let goal = NavGoal::object("cabinet");
+        assert_eq!(nav.verify_candidates(&goal, usize::MAX, 0), Some(ids[1]));
+        assert!(nav.path_to_m(nav.memory.objects().get(ids[1]).unwrap()) < 1.5);
+        // A description names one instance: the best seen is asked about first.
+        let (mut nav, ids) = with_cabinets(&[(3.5, 0.9), (1.6, 0.4)]);
+        let goal = NavGoal {
+            goal: ssmg_vlm::Goal::Description {
+                text: "the cabinet".into(),
+            },
+            category: "cabinet".into(),
+        };
+        assert_eq!(nav.verify_candidates(&goal, usize::MAX, 0), Some(ids[0]));
     }
 
     #[test]
