@@ -942,35 +942,20 @@ mod tests {
 
     use nalgebra::Point2;
     use ssmg_map::{CellState, GridSpec};
-    use ssmg_plan::{FloorLink, FloorPoint, LongHorizon};
+    use ssmg_plan::{FloorLink, FloorPoint};
 
     use super::*;
-    use crate::testing::{ScriptedReasoner, id_models};
-    use crate::{DiscreteController, NavigatorConfig, Pose2};
+    use crate::Pose2;
+    use crate::testing::ScriptedReasoner;
 
     /// A navigator in a corridor 0.3 m wide from x = 0.2 to 4.8 m (all else unseen),
     /// at its west end, leaving for floor 1 by a link at its east end.
     fn in_a_corridor() -> Navigator {
-        let models = id_models(&BTreeMap::new(), ScriptedReasoner::by_category());
         let spec = GridSpec::new(0.05, [0.0, 0.0], 100, 40).unwrap();
-        let mut nav = Navigator::new(
-            NavigatorConfig::default(),
-            spec,
-            models,
-            Box::new(DiscreteController::default()),
-            Box::new(LongHorizon::default()),
-        )
-        .unwrap();
-        for i in 0..spec.len() {
-            let c = spec.cell_at(i);
-            let p = spec.cell_center(c);
-            if (0.2..4.8).contains(&p.x) && (0.85..1.15).contains(&p.y) {
-                nav.memory
-                    .occupancy_mut()
-                    .set_state(c, CellState::Free)
-                    .unwrap();
-            }
-        }
+        let corridor = |p: Point2<f64>| {
+            ((0.2..4.8).contains(&p.x) && (0.85..1.15).contains(&p.y)).then_some(CellState::Free)
+        };
+        let mut nav = Navigator::for_tests(spec, corridor, Pose2::new(0.6, 1.0, 0.0));
         nav.set_floor_links(vec![FloorLinkInfo {
             link: FloorLink {
                 a: FloorPoint::new(0, Point2::new(4.4, 1.0)),
@@ -980,9 +965,6 @@ mod tests {
             steps: 20,
         }])
         .unwrap();
-        nav.pose = Pose2::new(0.6, 1.0, 0.0);
-        nav.nav.clone_from(nav.memory.occupancy_mut().navigable());
-        nav.reach = nav.find_reach();
         nav.sub.leaving = Some(Leaving::toward(1, 0));
         nav.stage = Stage::ChangingFloor;
         nav

@@ -704,3 +704,40 @@ impl Navigator {
 fn cells_in(m: f64, spec: &GridSpec) -> usize {
     (m / spec.resolution_m()).ceil() as usize
 }
+
+#[cfg(test)]
+impl Navigator {
+    /// A navigator for unit tests: the default configuration, the id-reading models
+    /// with a reasoner that says yes by category, each cell of `spec` set to what
+    /// `state_at` gives for its centre (`None` leaves it unseen), and the robot at
+    /// `pose` with its planning mask and region made for that map.
+    pub(super) fn for_tests(
+        spec: GridSpec,
+        state_at: impl Fn(Point2<f64>) -> Option<CellState>,
+        pose: Pose2,
+    ) -> Self {
+        use crate::testing::{ScriptedReasoner, id_models};
+        let models = id_models(&BTreeMap::new(), ScriptedReasoner::by_category());
+        let mut nav = Self::new(
+            NavigatorConfig::default(),
+            spec,
+            models,
+            Box::new(crate::DiscreteController::default()),
+            Box::new(ssmg_plan::LongHorizon::default()),
+        )
+        .unwrap_or_else(|e| panic!("a navigator on {spec:?}: {e}"));
+        for i in 0..spec.len() {
+            let c = spec.cell_at(i);
+            if let Some(state) = state_at(spec.cell_center(c)) {
+                nav.memory
+                    .occupancy_mut()
+                    .set_state(c, state)
+                    .unwrap_or_else(|e| panic!("cell {c:?}: {e}"));
+            }
+        }
+        nav.pose = pose;
+        nav.nav.clone_from(nav.memory.occupancy_mut().navigable());
+        nav.reach = nav.find_reach();
+        nav
+    }
+}

@@ -260,41 +260,26 @@ impl Navigator {
 
 #[cfg(test)]
 mod tests {
-    use std::collections::BTreeMap;
-
     use glam::Vec3;
     use nalgebra::Isometry3;
     use ssmg_map::{CellState, FuseOutcome, GridSpec, ObjectView};
-    use ssmg_plan::LongHorizon;
 
     use super::*;
-    use crate::testing::{ScriptedReasoner, id_models};
-    use crate::{DiscreteController, NavigatorConfig, Pose2};
+    use crate::Pose2;
 
     /// A navigator on a 4 x 2 m floor seen free, the robot at its west end, with a
     /// cabinet mapped at each `(x, detection score)`.
     fn with_cabinets(at: &[(f32, f32)]) -> (Navigator, Vec<ObjectId>) {
-        let models = id_models(&BTreeMap::new(), ScriptedReasoner::by_category());
         let spec = GridSpec::new(0.05, [0.0, 0.0], 80, 40).unwrap();
-        let mut nav = Navigator::new(
-            NavigatorConfig::default(),
-            spec,
-            models,
-            Box::new(DiscreteController::default()),
-            Box::new(LongHorizon::default()),
-        )
-        .unwrap();
-        for i in 0..spec.len() {
-            let c = spec.cell_at(i);
-            let p = spec.cell_center(c);
+        let room = |p: Point2<f64>| {
             let inside = (0.1..3.9).contains(&p.x) && (0.1..1.9).contains(&p.y);
-            let state = if inside {
+            Some(if inside {
                 CellState::Free
             } else {
                 CellState::Occupied
-            };
-            nav.memory.occupancy_mut().set_state(c, state).unwrap();
-        }
+            })
+        };
+        let mut nav = Navigator::for_tests(spec, room, Pose2::new(0.6, 1.0, 0.0));
         let mut ids = Vec::new();
         for &(x, score) in at {
             let points: Vec<Vec3> = (0..64)
@@ -322,9 +307,6 @@ mod tests {
             };
             ids.push(id);
         }
-        nav.pose = Pose2::new(0.6, 1.0, 0.0);
-        nav.nav.clone_from(nav.memory.occupancy_mut().navigable());
-        nav.reach = nav.find_reach();
         (nav, ids)
     }
 
