@@ -355,6 +355,7 @@ fn candidate(class: &str, caption: &str) -> CandidateContext {
             image_png: None,
             score: 0.8,
         }],
+        nearby: Vec::new(),
     }
 }
 
@@ -1605,6 +1606,7 @@ fn ideal_views(w: &World, id: u32) -> CandidateContext {
             image_png: None,
             score: 0.9,
         }],
+        nearby: Vec::new(),
     }
 }
 

@@ -220,6 +220,22 @@ pub struct CandidateContext {
     pub class: String,
     /// Its best views.
     pub views: Vec<CandidateView>,
+    /// Other objects the memory holds around it, nearest first (the caller chooses
+    /// how near and how many): the room and the neighbours a description names are
+    /// often out of a close view's frame, and the memory graph knows them. Empty
+    /// when the caller has none to show.
+    #[serde(default)]
+    pub nearby: Vec<ObjectEntry>,
+}
+
+impl CandidateContext {
+    /// A digest of what a prompt shows of the candidate's surroundings (the
+    /// [`Self::nearby`] objects): equal digests mean an unchanged list.
+    pub fn nearby_digest(&self) -> u64 {
+        let mut h = Fnv::new();
+        feed_objects(&mut h, &self.nearby);
+        h.finish()
+    }
 }
 
 /// 64-bit FNV-1a: small, stable across platforms and versions (unlike `DefaultHasher`).
@@ -243,6 +259,34 @@ impl Fnv {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_candidate_without_surroundings_reads_as_before_and_each_neighbour_counts() {
+        // Contexts written before `nearby` existed still read, with none.
+        let old = r#"{"object_id": 3, "class": "towel", "views": []}"#;
+        let c: CandidateContext = serde_json::from_str(old).unwrap_or_else(|e| panic!("{e}"));
+        assert!(c.nearby.is_empty());
+        let with = |class: &str, caption: &str| CandidateContext {
+            nearby: vec![ObjectEntry {
+                id: 4,
+                class: class.into(),
+                captions: vec![caption.into()],
+            }],
+            ..c.clone()
+        };
+        let digests = [
+            c.nearby_digest(),
+            with("shower", "a shower").nearby_digest(),
+            with("shower", "a glass shower").nearby_digest(),
+            with("sink", "a shower").nearby_digest(),
+        ];
+        for (k, a) in digests.iter().enumerate() {
+            for b in &digests[k + 1..] {
+                assert_ne!(a, b);
+            }
+        }
+        assert_eq!(digests[1], with("shower", "a shower").nearby_digest());
+    }
 
     #[test]
     fn ids_are_stable_and_distinct() {

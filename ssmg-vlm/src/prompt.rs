@@ -234,7 +234,8 @@ fn id_list(ids: impl Iterator<Item = u64>) -> String {
     ids.map(|id| id.to_string()).collect::<Vec<_>>().join(", ")
 }
 
-/// The lines about one candidate: its class and each view's score and caption.
+/// The lines about one candidate: its class, each view's score and caption, and the
+/// objects mapped around it.
 fn candidate_lines(t: &mut String, candidate: &CandidateContext) {
     let _ = writeln!(
         t,
@@ -252,6 +253,22 @@ fn candidate_lines(t: &mut String, candidate: &CandidateContext) {
             v.caption
         );
     }
+    if !candidate.nearby.is_empty() {
+        let _ = writeln!(t, "Objects mapped around it, nearest first:");
+        for o in &candidate.nearby {
+            let _ = writeln!(
+                t,
+                "- object {} of class \"{}\": {}",
+                o.id,
+                o.class,
+                if o.captions.is_empty() {
+                    "(no caption)".to_owned()
+                } else {
+                    o.captions.join("; ")
+                }
+            );
+        }
+    }
 }
 
 /// The verification prompt for several candidates at once, answered with one verdict
@@ -262,7 +279,7 @@ pub fn verifications(goal: &Goal, candidates: &[CandidateContext]) -> Vec<Messag
     let _ = writeln!(t, "Goal: find {}.", goal.describe());
     let _ = writeln!(
         t,
-        "Below are {} candidate objects. Judge each one on its own views.",
+        "Below are {} candidate objects. Judge each one on its own views and surroundings.",
         candidates.len()
     );
     let pictured: Vec<String> = candidates

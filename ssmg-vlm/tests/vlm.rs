@@ -350,6 +350,7 @@ fn verification_over_http() {
             image_png: None,
             score: 0.8,
         }],
+        nearby: Vec::new(),
     };
     let v = r.verify(&goal(), &cand).unwrap();
     assert!(v.is_target && (v.confidence - 1.0).abs() < 1e-12);
@@ -441,6 +442,65 @@ fn snapshot(name: &str, messages: &[Message]) {
     );
 }
 
+/// A towel seen twice, once in a picture.
+fn towel_on_a_rail() -> CandidateContext {
+    CandidateContext {
+        object_id: 3,
+        class: "towel".into(),
+        views: vec![
+            CandidateView {
+                caption: "a blue towel on a rail".into(),
+                image_png: Some(vec![1, 2, 3]),
+                score: 0.91,
+            },
+            CandidateView {
+                caption: "a towel".into(),
+                image_png: None,
+                score: 0.55,
+            },
+        ],
+        nearby: Vec::new(),
+    }
+}
+
+/// A towel seen once, with objects mapped around it.
+fn towel_on_the_floor() -> CandidateContext {
+    CandidateContext {
+        object_id: 5,
+        class: "towel".into(),
+        views: vec![CandidateView {
+            caption: "a white towel on the floor".into(),
+            image_png: Some(vec![4; 4]),
+            score: 0.7,
+        }],
+        nearby: vec![
+            ObjectEntry {
+                id: 6,
+                class: "shower".into(),
+                captions: vec!["a glass shower in a bathroom".into()],
+            },
+            ObjectEntry {
+                id: 9,
+                class: "rail".into(),
+                captions: Vec::new(),
+            },
+        ],
+    }
+}
+
+#[test]
+fn verification_prompt_snapshots() {
+    let plain = towel_on_the_floor();
+    snapshot(
+        "batch_verification",
+        &prompt::verifications(&goal(), &[towel_on_a_rail(), plain.clone()]),
+    );
+    snapshot(
+        "verification_nearby",
+        &prompt::verification(&goal(), &plain),
+    );
+}
+
 #[test]
 fn prompt_snapshots() {
     snapshot(
@@ -486,22 +546,7 @@ fn prompt_snapshots() {
         endpoints: junction.endpoints[..1].to_vec(),
         ..junction
     };
-    let cand = CandidateContext {
-        object_id: 3,
-        class: "towel".into(),
-        views: vec![
-            CandidateView {
-                caption: "a blue towel on a rail".into(),
-                image_png: Some(vec![1, 2, 3]),
-                score: 0.91,
-            },
-            CandidateView {
-                caption: "a towel".into(),
-                image_png: None,
-                score: 0.55,
-            },
-        ],
-    };
+    let cand = towel_on_a_rail();
     snapshot(
         "verification",
         &prompt::verification(
@@ -523,19 +568,6 @@ fn prompt_snapshots() {
         &prompt::node_beliefs(&goal(), &[pictured, junction, room(8, "garage", "car")]),
     );
     snapshot("batch_correction", &[prompt::batch_correction(&[2, 8])]);
-    let plain = CandidateContext {
-        object_id: 5,
-        class: "towel".into(),
-        views: vec![CandidateView {
-            caption: "a white towel on the floor".into(),
-            image_png: Some(vec![4; 4]),
-            score: 0.7,
-        }],
-    };
-    snapshot(
-        "batch_verification",
-        &prompt::verifications(&goal(), &[cand.clone(), plain]),
-    );
     snapshot("verdicts_correction", &[prompt::verdicts_correction(&[5])]);
     snapshot("floor_beliefs", &prompt::floor_beliefs(&goal(), &floors()));
     snapshot("floors_correction", &[prompt::floors_correction(&[2])]);
@@ -614,6 +646,7 @@ fn the_reasoner_of_a_robot_without_a_model_answers_no_model_for_everything() {
         object_id: 1,
         class: "towel".into(),
         views: Vec::new(),
+        nearby: Vec::new(),
     };
     assert_eq!(r.verify(&goal, &candidate), Err(VlmError::NoModel));
     assert_eq!(
@@ -843,6 +876,7 @@ fn towel(object_id: u64, caption: &str) -> CandidateContext {
             image_png: None,
             score: 0.8,
         }],
+        nearby: Vec::new(),
     }
 }
 

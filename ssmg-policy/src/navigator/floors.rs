@@ -405,7 +405,7 @@ impl Navigator {
                 let judged = self.sub.judged_on.get(f);
                 !self.sub.floors_done.contains(f)
                     && candidates(m.objects(), category)
-                        .any(|o| judged.is_none_or(|j| awaits_verdict(j, o, input)))
+                        .any(|o| judged.is_none_or(|j| awaits_verdict(j, m, o, input)))
             })
             .map(|(&f, _)| f)
             .collect();
@@ -453,9 +453,9 @@ impl Navigator {
             };
             let judged = self.sub.judged_on.get(&floor);
             let cands: Vec<&ObjectInstance> = candidates(memory.objects(), &goal.category)
-                .filter(|o| judged.is_none_or(|j| awaits_verdict(j, o, input)))
+                .filter(|o| judged.is_none_or(|j| awaits_verdict(j, memory, o, input)))
                 .collect();
-            let cands = ranked(cands, input, usize::MAX);
+            let cands = ranked(memory, cands, input, usize::MAX);
             for batch in cands.chunks(size) {
                 if !self.may_ask() {
                     return None;

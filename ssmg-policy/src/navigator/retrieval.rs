@@ -5,10 +5,14 @@
 
 use std::collections::BTreeMap;
 
+use ssmg_graph::Memory;
 use ssmg_map::{ObjectId, ObjectInstance, ObjectMap, ObjectView};
-use ssmg_vlm::{CandidateContext, CandidateView, Goal, VerdictInput, Verification, VlmError};
+use ssmg_vlm::{
+    CandidateContext, CandidateView, Goal, ObjectEntry, VerdictInput, Verification, VlmError,
+};
 
 use super::ask::cost_a_question;
+use super::waypoint::Sight;
 use super::{
     Decision, NavEvent, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason,
     Target,
@@ -41,6 +45,56 @@ const OUTVOTED_SHARE: f32 = 0.5;
 /// ... with at least this many times its detections is that other object, labelled
 /// by a detector's occasional confusion ([`ObjectMap::outvoted_by`]).
 const OUTVOTED_RATIO: f32 = 3.0;
+
+/// Objects of a candidate's memory whose centres lie within this distance of its
+/// centre, metres, with no wall of that memory's map between, are shown with it: a
+/// description's "next to the sofa" is the room's object nearest the target, most
+/// often within a few metres ...
+const NEARBY_M: f64 = 3.0;
+
+/// ... at most this many, nearest first.
+const MAX_NEARBY: usize = 6;
+
+/// The objects of `memory` around `o` that a verification shows with it
+/// ([`CandidateContext::nearby`]): other categories' instances within [`NEARBY_M`]
+/// that `o` sees past the walls of the memory's map, at most [`MAX_NEARBY`], nearest
+/// first, each with its best view's caption. Instances of `o`'s own category and
+/// those a detector's confusion made ([`candidates`]) say nothing about where `o` is.
+pub(super) fn nearby(memory: &Memory, o: &ObjectInstance) -> Vec<ObjectEntry> {
+    let objects = memory.objects();
+    let centre = o.centroid_xy();
+    let mut near: Vec<(f64, &ObjectInstance)> = objects
+        .iter()
+        .filter(|p| p.id() != o.id() && p.category() != o.category())
+        .map(|p| ((p.centroid_xy() - centre).norm(), p))
+        .filter(|(d, _)| *d <= NEARBY_M)
+        .collect();
+    near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.id().cmp(&b.1.id())));
+    near.into_iter()
+        .map(|(_, p)| p)
+        .filter(|p| {
+            objects
+                .outvoted_by(p.id(), OUTVOTED_SHARE, OUTVOTED_RATIO)
+                .is_none()
+        })
+        .filter(|p| {
+            Sight::of(objects, p)
+                .and_from(o)
+                .seen_from(memory.occupancy(), centre)
+        })
+        .take(MAX_NEARBY)
+        .map(|p| ObjectEntry {
+            id: u64::from(p.id().0),
+            class: p.category().to_owned(),
+            captions: p
+                .best_view()
+                .map(|v| v.caption.clone())
+                .filter(|c| !c.is_empty())
+                .into_iter()
+                .collect(),
+        })
+        .collect()
+}
 
 /// The instances of `category` in `objects` that may be the goal's: those whose
 /// voxels another category's instance does not hold with far more detections. A
@@ -77,30 +131,42 @@ impl Judgement {
         !self.yes && self.errors == 0
     }
 
-    /// Whether this verdict still answers for `o`, judged from `input`: what it was
-    /// read from is unchanged, or its questions failed too often.
-    pub(super) fn settles(&self, o: &ObjectInstance, input: VerdictInput) -> bool {
-        self.read == read_digest(o, input) || self.errors >= MAX_VERIFY_ERRORS
+    /// Whether this verdict still answers for `o` of `memory`, judged from `input`:
+    /// what it was read from is unchanged, or its questions failed too often.
+    pub(super) fn settles(&self, memory: &Memory, o: &ObjectInstance, input: VerdictInput) -> bool {
+        self.errors >= MAX_VERIFY_ERRORS || self.read == read_digest(o, &nearby(memory, o), input)
     }
 }
 
-/// A digest of what a verdict on `o` is read from: its views, or their captions
-/// alone for a reasoner that reads nothing else (a verdict on those cannot differ).
-pub(super) fn read_digest(o: &ObjectInstance, input: VerdictInput) -> u64 {
-    match input {
+/// A digest of what a verdict on `o` is read from: its views (or their captions
+/// alone, for a reasoner that reads nothing else: a verdict on those cannot differ)
+/// and the objects shown around it, `nearby`.
+pub(super) fn read_digest(o: &ObjectInstance, nearby: &[ObjectEntry], input: VerdictInput) -> u64 {
+    let own = match input {
         VerdictInput::Captions => o.captions_digest(),
         _ => o.views_digest(),
+    };
+    let around = CandidateContext {
+        object_id: 0,
+        class: String::new(),
+        views: Vec::new(),
+        nearby: nearby.to_vec(),
     }
+    .nearby_digest();
+    own ^ around.rotate_left(29)
 }
 
-/// Whether `o` awaits a verdict read from `input`: none is on record in `judged`, or
-/// the one there no longer answers for it.
+/// Whether `o` of `memory` awaits a verdict read from `input`: none is on record in
+/// `judged`, or the one there no longer answers for it.
 pub(super) fn awaits_verdict(
     judged: &BTreeMap<ObjectId, Judgement>,
+    memory: &Memory,
     o: &ObjectInstance,
     input: VerdictInput,
 ) -> bool {
-    judged.get(&o.id()).is_none_or(|j| !j.settles(o, input))
+    judged
+        .get(&o.id())
+        .is_none_or(|j| !j.settles(memory, o, input))
 }
 
 impl Navigator {
@@ -160,7 +226,7 @@ impl Navigator {
         let (cands, waiting): (Vec<&ObjectInstance>, Vec<&ObjectInstance>) =
             candidates(self.memory.objects(), &goal.category)
                 .filter(|o| !self.sub.blocked.contains(&Target::Object(o.id())))
-                .filter(|o| awaits_verdict(&self.sub.judged, o, input))
+                .filter(|o| awaits_verdict(&self.sub.judged, &self.memory, o, input))
                 .partition(|o| patient(o));
         for o in waiting {
             let kept = self.sub.waited_views.entry((here, o.id())).or_default();
@@ -182,10 +248,10 @@ impl Navigator {
             by_distance
                 .into_iter()
                 .take(limit)
-                .map(|(_, o)| Candidate::of(o, input))
+                .map(|(_, o)| Candidate::of(&self.memory, o, input))
                 .collect()
         } else {
-            ranked(cands, input, limit)
+            ranked(&self.memory, cands, input, limit)
         };
         for c in &mut cands {
             let waited = self.sub.waited_views.remove(&(here, c.id));
@@ -262,8 +328,8 @@ impl Navigator {
         if obj.id() != id || views == views_then {
             return None;
         }
-        let read = read_digest(obj, self.models.reasoner.verdict_input());
-        let mut context = candidate_context(obj);
+        let mut context = candidate_context(&self.memory, obj);
+        let read = read_digest(obj, &context.nearby, self.models.reasoner.verdict_input());
         let yes_views = self.sub.yes_views.get(&id).into_iter().flatten();
         add_views(&mut context.views, yes_views.cloned());
         if !self.may_ask() {
@@ -372,9 +438,10 @@ pub(super) struct Candidate {
     context: CandidateContext,
 }
 
-/// The first `limit` of `cands` in the order they are asked about: best view first,
-/// then by id.
+/// The first `limit` of `cands` (of `memory`) in the order they are asked about:
+/// best view first, then by id.
 pub(super) fn ranked(
+    memory: &Memory,
     mut cands: Vec<&ObjectInstance>,
     input: VerdictInput,
     limit: usize,
@@ -387,26 +454,29 @@ pub(super) fn ranked(
     cands
         .into_iter()
         .take(limit)
-        .map(|o| Candidate::of(o, input))
+        .map(|o| Candidate::of(memory, o, input))
         .collect()
 }
 
 impl Candidate {
-    fn of(o: &ObjectInstance, input: VerdictInput) -> Self {
+    fn of(memory: &Memory, o: &ObjectInstance, input: VerdictInput) -> Self {
+        let context = candidate_context(memory, o);
         Self {
             id: o.id(),
-            digests: [o.views_digest(), read_digest(o, input)],
-            context: candidate_context(o),
+            digests: [o.views_digest(), read_digest(o, &context.nearby, input)],
+            context,
         }
     }
 }
 
-/// What the reasoner sees of a candidate: its class and its kept views.
-fn candidate_context(o: &ObjectInstance) -> CandidateContext {
+/// What the reasoner sees of a candidate of `memory`: its class, its kept views and
+/// the objects around it ([`nearby`]).
+fn candidate_context(memory: &Memory, o: &ObjectInstance) -> CandidateContext {
     CandidateContext {
         object_id: u64::from(o.id().0),
         class: o.category().to_owned(),
         views: o.views().iter().map(candidate_view).collect(),
+        nearby: nearby(memory, o),
     }
 }
 
@@ -431,10 +501,14 @@ fn add_views(views: &mut Vec<CandidateView>, more: impl IntoIterator<Item = Cand
 #[cfg(test)]
 mod tests {
     use glam::Vec3;
-    use nalgebra::Isometry3;
-    use ssmg_map::ObjectMapConfig;
+    use nalgebra::{Isometry3, Point2};
+    use proptest::prelude::*;
+    use ssmg_map::{CellState, FuseOutcome, GridSpec, ObjectMapConfig};
+    use ssmg_vlm::Source;
 
     use super::*;
+    use crate::Pose2;
+    use crate::testing::ScriptedReasoner;
 
     fn block(at_x: f32) -> Vec<Vec3> {
         (0..216)
@@ -457,6 +531,143 @@ mod tests {
                 image_png: None,
             };
             map.fuse_points(category, &block(at_x), view).unwrap();
+        }
+    }
+
+    /// A navigator on an 8 x 3 m floor seen free, split by a wall at x 3.0 to 3.2 m,
+    /// the robot in the west room.
+    fn two_rooms() -> Navigator {
+        let spec = GridSpec::new(0.05, [0.0, 0.0], 160, 60).unwrap();
+        let state = |p: Point2<f64>| {
+            let inside = (0.1..7.9).contains(&p.x) && (0.1..2.9).contains(&p.y);
+            let wall = (3.0..3.2).contains(&p.x);
+            Some(if inside && !wall {
+                CellState::Free
+            } else {
+                CellState::Occupied
+            })
+        };
+        Navigator::for_tests(spec, state, Pose2::new(0.6, 1.5, 0.0))
+    }
+
+    /// Maps a 0.2 m cube of `category` with its corner at `(x, y)`; its id.
+    fn place(nav: &mut Navigator, category: &str, x: f32, y: f32) -> ObjectId {
+        let points: Vec<Vec3> = (0..125)
+            .map(|k| {
+                Vec3::new(
+                    x + (k % 5) as f32 * 0.05,
+                    y + (k / 5 % 5) as f32 * 0.05,
+                    (k / 25) as f32 * 0.05,
+                )
+            })
+            .collect();
+        let view = ObjectView {
+            world_from_camera: Isometry3::identity(),
+            caption: format!("a {category}"),
+            score: 0.5,
+            image_png: None,
+        };
+        match nav
+            .memory
+            .objects_mut()
+            .fuse_points(category, &points, view)
+        {
+            Ok(FuseOutcome::Created(id) | FuseOutcome::Updated(id)) => id,
+            Ok(FuseOutcome::Merged { into, .. }) => into,
+            other => panic!("{category} at ({x}, {y}): {other:?}"),
+        }
+    }
+
+    #[test]
+    fn a_candidate_is_shown_with_the_objects_around_it_in_its_room_nearest_first() {
+        let mut nav = two_rooms();
+        let washbasin = place(&mut nav, "washbasin", 1.0, 1.5);
+        place(&mut nav, "plant", 0.3, 0.4);
+        place(&mut nav, "toilet", 2.2, 1.5);
+        // Another washbasin says nothing of where this one is; the lamp is behind
+        // the wall; the shelf is too far.
+        place(&mut nav, "washbasin", 1.6, 2.3);
+        place(&mut nav, "lamp", 3.6, 1.5);
+        place(&mut nav, "shelf", 6.5, 1.5);
+        let o = nav.memory.objects().get(washbasin).unwrap();
+        let shown: Vec<(String, Vec<String>)> = nearby(&nav.memory, o)
+            .into_iter()
+            .map(|e| (e.class, e.captions))
+            .collect();
+        assert_eq!(
+            shown,
+            [
+                ("toilet".to_owned(), vec!["a toilet".to_owned()]),
+                ("plant".to_owned(), vec!["a plant".to_owned()]),
+            ]
+        );
+    }
+
+    #[test]
+    fn a_verdict_of_no_is_asked_again_once_the_neighbour_a_description_names_is_mapped() {
+        let mut nav = two_rooms();
+        // The model can tell this washbasin only by the toilet beside it.
+        nav.models.reasoner = Box::new(ScriptedReasoner {
+            verify: Box::new(|_, c| {
+                Ok(Verification {
+                    is_target: c.nearby.iter().any(|o| o.class == "toilet"),
+                    confidence: 0.9,
+                    source: Source::Model,
+                })
+            }),
+            ..ScriptedReasoner::by_category()
+        });
+        let goal = NavGoal {
+            goal: Goal::Description {
+                text: "the washbasin next to the toilet".into(),
+            },
+            category: "washbasin".into(),
+        };
+        let washbasin = place(&mut nav, "washbasin", 1.0, 1.5);
+        assert_eq!(nav.verify_candidates(&goal, usize::MAX, 0), None);
+        assert_eq!(nav.sub.asked.verifications, 1);
+        // Nothing it reads has changed: no new question.
+        assert_eq!(nav.verify_candidates(&goal, usize::MAX, 0), None);
+        place(&mut nav, "lamp", 3.6, 1.5);
+        assert_eq!(nav.verify_candidates(&goal, usize::MAX, 0), None);
+        assert_eq!(nav.sub.asked.verifications, 1, "the lamp is behind a wall");
+        place(&mut nav, "toilet", 2.2, 1.5);
+        assert_eq!(nav.verify_candidates(&goal, usize::MAX, 0), Some(washbasin));
+        assert_eq!(nav.sub.asked.verifications, 2);
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+
+        #[test]
+        fn the_objects_shown_around_a_candidate_are_near_distinct_others_nearest_first(
+            spots in proptest::collection::vec((0.2f32..6.8, 0.2f32..2.6, 0usize..4), 1..14),
+        ) {
+            let mut nav = two_rooms();
+            let kinds = ["washbasin", "toilet", "towel", "mirror"];
+            for &(x, y, k) in &spots {
+                // Clear of the wall (3.0 to 3.2 m) on either side.
+                let x = if x < 2.6 { x } else { x + 0.8 };
+                place(&mut nav, kinds[k], x, y);
+            }
+            for o in nav.memory.objects().iter() {
+                let shown = nearby(&nav.memory, o);
+                prop_assert!(shown.len() <= MAX_NEARBY);
+                let mut last = 0.0;
+                for e in &shown {
+                    let id = ObjectId(u32::try_from(e.id).unwrap());
+                    prop_assert!(id != o.id());
+                    let p = nav.memory.objects().get(id).unwrap();
+                    prop_assert_ne!(p.category(), o.category());
+                    prop_assert_eq!(p.category(), e.class.as_str());
+                    let d = (p.centroid_xy() - o.centroid_xy()).norm();
+                    prop_assert!(d <= NEARBY_M && d >= last, "{} at {}", e.class, d);
+                    // Never across the wall.
+                    let west = |q: Point2<f64>| q.x < 3.1;
+                    prop_assert_eq!(west(p.centroid_xy()), west(o.centroid_xy()));
+                    last = d;
+                }
+            }
         }
     }
 

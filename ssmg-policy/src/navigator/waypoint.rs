@@ -4,7 +4,7 @@
 //! again when the map offers one.
 
 use nalgebra::Point2;
-use ssmg_map::{Aabb3, Cell, CellState, ObjectId, ObjectInstance};
+use ssmg_map::{Aabb3, Cell, CellState, ObjectId, ObjectInstance, ObjectMap, OccupancyGrid};
 use ssmg_plan::{distance_to_nearest_m, nearest_navigable, nearest_navigable_where};
 
 use super::motion::Go;
@@ -24,11 +24,72 @@ pub(super) struct GivenUp {
 }
 
 /// An object's centre and the boxes a line of sight to it may pass through, as
-/// `[min_x, min_y, max_x, max_y]` in metres ([`Navigator::sight_of`]).
+/// `[min_x, min_y, max_x, max_y]` in metres ([`Sight::of`]).
 #[derive(Debug, Clone)]
 pub(super) struct Sight {
     centre: Point2<f64>,
     exempt: Vec<[f64; 4]>,
+}
+
+impl Sight {
+    /// What a line of sight to `obj` may pass through: its own box and those of the
+    /// objects of `objects` it touches (the desk a printer stands on), each grown by
+    /// [`SIGHT_MARGIN_M`]. The map is flat: a desk's cells are as occupied as a
+    /// wall's, but a desk is in the object map and a wall is not.
+    pub(super) fn of(objects: &ObjectMap, obj: &ObjectInstance) -> Self {
+        let own = grown(&obj.aabb());
+        let mut exempt = vec![own];
+        exempt.extend(
+            objects
+                .iter()
+                .filter(|o| o.id() != obj.id())
+                .map(|o| grown(&o.aabb()))
+                .filter(|b| overlaps(b, &own)),
+        );
+        Self {
+            centre: obj.centroid_xy(),
+            exempt,
+        }
+    }
+
+    /// The sight with `obj`'s box passable too: a line from one object to another
+    /// starts inside the first.
+    pub(super) fn and_from(mut self, obj: &ObjectInstance) -> Self {
+        self.exempt.push(grown(&obj.aabb()));
+        self
+    }
+
+    /// Whether the straight line from `from` to the object's centre crosses no cell
+    /// `occupancy` holds occupied outside the boxes the sight may pass through: from
+    /// the far side of a wall an object can be within the stop distance and straight
+    /// ahead, yet out of sight.
+    pub(super) fn seen_from(&self, occupancy: &OccupancyGrid, from: Point2<f64>) -> bool {
+        let step = occupancy.spec().resolution_m() / 2.0;
+        let to = self.centre;
+        let n = ((to - from).norm() / step).ceil() as usize;
+        (0..=n).all(|k| {
+            let p = from + (to - from) * (k as f64 / n.max(1) as f64);
+            self.exempt
+                .iter()
+                .any(|b| p.x >= b[0] && p.x <= b[2] && p.y >= b[1] && p.y <= b[3])
+                || occupancy.state_at(p) != Some(CellState::Occupied)
+        })
+    }
+}
+
+/// A box's footprint grown by [`SIGHT_MARGIN_M`], `[min_x, min_y, max_x, max_y]`.
+fn grown(b: &Aabb3) -> [f64; 4] {
+    let m = SIGHT_MARGIN_M;
+    [
+        f64::from(b.min.x) - m,
+        f64::from(b.min.y) - m,
+        f64::from(b.max.x) + m,
+        f64::from(b.max.y) + m,
+    ]
+}
+
+fn overlaps(a: &[f64; 4], b: &[f64; 4]) -> bool {
+    a[0] <= b[2] && b[0] <= a[2] && a[1] <= b[3] && b[1] <= a[3]
 }
 
 /// How far around an object's box, and those of the objects it touches, a line of
@@ -154,55 +215,15 @@ impl Navigator {
         }
     }
 
-    /// What a line of sight to an object may pass through: its own box and those of
-    /// the objects it touches (the desk a printer stands on), each grown by
-    /// [`SIGHT_MARGIN_M`]. The map is flat: a desk's cells are as occupied as a
-    /// wall's, but a desk is in the object map and a wall is not.
+    /// What a line of sight to an object of the robot's memory may pass through
+    /// ([`Sight::of`]).
     fn sight_of(&self, obj: &ObjectInstance) -> Sight {
-        let grow = |b: &Aabb3, m: f64| {
-            [
-                f64::from(b.min.x) - m,
-                f64::from(b.min.y) - m,
-                f64::from(b.max.x) + m,
-                f64::from(b.max.y) + m,
-            ]
-        };
-        let own = grow(&obj.aabb(), SIGHT_MARGIN_M);
-        let overlaps = |a: &[f64; 4], b: &[f64; 4]| {
-            a[0] <= b[2] && b[0] <= a[2] && a[1] <= b[3] && b[1] <= a[3]
-        };
-        let mut exempt = vec![own];
-        exempt.extend(
-            self.memory
-                .objects()
-                .iter()
-                .filter(|o| o.id() != obj.id())
-                .map(|o| grow(&o.aabb(), SIGHT_MARGIN_M))
-                .filter(|b| overlaps(b, &own)),
-        );
-        Sight {
-            centre: obj.centroid_xy(),
-            exempt,
-        }
+        Sight::of(self.memory.objects(), obj)
     }
 
-    /// Whether the straight line from `from` to the object's centre crosses no cell
-    /// the robot's map holds occupied outside the boxes the sight may pass through:
-    /// from the far side of a wall an object can be within the stop distance and
-    /// straight ahead, yet out of sight.
+    /// Whether the robot's map shows the object from `from` ([`Sight::seen_from`]).
     pub(super) fn sees(&self, from: Point2<f64>, sight: &Sight) -> bool {
-        let occ = self.memory.occupancy();
-        let step = occ.spec().resolution_m() / 2.0;
-        let to = sight.centre;
-        let n = ((to - from).norm() / step).ceil() as usize;
-        (0..=n).all(|k| {
-            let p = from + (to - from) * (k as f64 / n.max(1) as f64);
-            sight
-                .exempt
-                .iter()
-                .any(|b| p.x >= b[0] && p.x <= b[2] && p.y >= b[1] && p.y <= b[3])
-                || occ.state_at(p) != Some(CellState::Occupied)
-        })
+        sight.seen_from(self.memory.occupancy(), from)
     }
 
     /// A target given up in this subtask that is worth another try: one that was
