@@ -530,6 +530,47 @@ fn the_simulated_reasoner_tells_instances_apart_by_room_and_neighbours() {
         "desk",
         "a white wooden desk in a office, near a printer"
     ));
+    // The room and the neighbour a description names may be out of a close view's
+    // frame; the objects mapped around the candidate show them.
+    let desc = Goal::Description {
+        text: "the white ceramic washbasin in the bathroom, next to the toilet".into(),
+    };
+    let close = candidate("washbasin", "a white ceramic washbasin");
+    let around = |class: &str, caption: &str| CandidateContext {
+        nearby: vec![ObjectEntry {
+            id: 7,
+            class: class.into(),
+            captions: vec![caption.into()],
+        }],
+        ..close.clone()
+    };
+    let verdict = |c: &CandidateContext| {
+        SimReasoner::new(1, ReasonerQuality::ORACLE)
+            .verify(&desc, c)
+            .unwrap()
+            .is_target
+    };
+    assert!(!verdict(&close));
+    assert!(verdict(&around(
+        "toilet",
+        "a white ceramic toilet in a bathroom"
+    )));
+    // A toilet whose captions put it in another room, or a neighbour that is only
+    // mentioned in a caption, does not do.
+    assert!(!verdict(&around(
+        "toilet",
+        "a white ceramic toilet in a kitchen"
+    )));
+    assert!(!verdict(&around(
+        "mirror",
+        "a mirror in a bathroom, near a toilet"
+    )));
+    // The object's own looks come from its own views alone.
+    let grey = CandidateContext {
+        views: candidate("washbasin", "a grey ceramic washbasin").views,
+        ..around("toilet", "a white ceramic toilet in a bathroom")
+    };
+    assert!(!verdict(&grey));
 }
 
 #[test]

@@ -675,6 +675,14 @@ impl Reasoner for SimReasoner {
         })
     }
 
+    /// Yes when the candidate's class is the goal's category, its views' captions
+    /// say the colour and material words the goal puts before it, and, for a
+    /// description or a picture, the room the goal names and at least one of the
+    /// other objects it names are evidenced: by the views' captions, or by the
+    /// objects mapped around the candidate ([`CandidateContext::nearby`]: one of
+    /// those classes, or a room its captions name). Captions are read as substrings.
+    /// The verdict is then flipped with probability `verify_error`, drawn from the
+    /// prompt (the same prompt, the same answer).
     fn verify(
         &mut self,
         goal: &Goal,
@@ -686,13 +694,22 @@ impl Reasoner for SimReasoner {
         let words_ok = words.iter().all(|w| said(w));
         // Context that tells instances apart: the room and the other objects the goal
         // names. A candidate must show the room and at least one of those objects when
-        // the goal names any (its views may not show all of them).
+        // the goal names any (its views may not show all of them). The objects mapped
+        // around it count as a model told of them would read them: a neighbour's
+        // class is a neighbour, a room its captions name is the room.
         let (rooms, context) = goal_context(goal, target);
-        let room_ok = rooms.iter().all(|r| said(r));
-        let context_ok = context.is_empty() || context.iter().any(|c| said(c));
+        let room_around = |r: &str| {
+            candidate
+                .nearby
+                .iter()
+                .any(|o| o.captions.iter().any(|c| c.contains(r)))
+        };
+        let next_to = |c: &str| candidate.nearby.iter().any(|o| o.class == c);
+        let room_ok = rooms.iter().all(|r| said(r) || room_around(r));
+        let context_ok = context.is_empty() || context.iter().any(|c| said(c) || next_to(c));
         let mut verdict = class_ok && words_ok && room_ok && context_ok;
         let key = format!(
-            "verify {:?} {} {}",
+            "verify {:?} {} {}{}",
             goal.id(),
             candidate.object_id,
             candidate
@@ -700,7 +717,13 @@ impl Reasoner for SimReasoner {
                 .iter()
                 .map(|v| v.caption.as_str())
                 .collect::<Vec<_>>()
-                .join("|")
+                .join("|"),
+            // Without neighbours, the key of a prompt that had none before.
+            if candidate.nearby.is_empty() {
+                String::new()
+            } else {
+                format!(" around {}", candidate.nearby_digest())
+            }
         );
         if Rng::new(hash64(self.seed, key.as_bytes())).chance(self.quality.verify_error) {
             verdict = !verdict;
