@@ -87,6 +87,16 @@ pub struct ObjectEntry {
     pub captions: Vec<String>,
 }
 
+impl ObjectEntry {
+    /// A digest of a list of objects as a prompt shows them (ids, classes, captions,
+    /// in order): equal digests mean an unchanged list.
+    pub fn digest_of(entries: &[Self]) -> u64 {
+        let mut h = Fnv::new();
+        feed_objects(&mut h, entries);
+        h.finish()
+    }
+}
+
 /// What the model is shown about one node.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct NodeContext {
@@ -232,9 +242,7 @@ impl CandidateContext {
     /// A digest of what a prompt shows of the candidate's surroundings (the
     /// [`Self::nearby`] objects): equal digests mean an unchanged list.
     pub fn nearby_digest(&self) -> u64 {
-        let mut h = Fnv::new();
-        feed_objects(&mut h, &self.nearby);
-        h.finish()
+        ObjectEntry::digest_of(&self.nearby)
     }
 }
 

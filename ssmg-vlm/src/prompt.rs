@@ -254,20 +254,11 @@ fn candidate_lines(t: &mut String, candidate: &CandidateContext) {
         );
     }
     if !candidate.nearby.is_empty() {
-        let _ = writeln!(t, "Objects mapped around it, nearest first:");
-        for o in &candidate.nearby {
-            let _ = writeln!(
-                t,
-                "- object {} of class \"{}\": {}",
-                o.id,
-                o.class,
-                if o.captions.is_empty() {
-                    "(no caption)".to_owned()
-                } else {
-                    o.captions.join("; ")
-                }
-            );
-        }
+        let _ = writeln!(
+            t,
+            "Objects mapped around it, nearest first (id, class, captions):"
+        );
+        object_list(t, &candidate.nearby, "");
     }
 }
 

@@ -9,7 +9,7 @@ use std::collections::{BTreeMap, BTreeSet};
 
 use nalgebra::Point2;
 use ssmg_graph::{FloorMemories, Memory, NodeRole};
-use ssmg_map::{ObjectId, ObjectInstance};
+use ssmg_map::ObjectId;
 use ssmg_plan::{FloorGraph, FloorPoint, coarsen, distance_field_m, geodesic_matrix};
 use ssmg_skeleton::NodeId;
 use ssmg_vlm::{FloorContext, Goal, ObjectEntry};
@@ -17,7 +17,7 @@ use ssmg_vlm::{FloorContext, Goal, ObjectEntry};
 use super::ask::answer_cost_a_question;
 use super::explore::PLAN_COARSENING;
 use super::motion::Go;
-use super::retrieval::{awaits_verdict, candidates, ranked};
+use super::retrieval::{Listed, awaits_verdict, candidates, nearby, ranked};
 use super::{
     Decision, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Subtask,
 };
@@ -405,7 +405,7 @@ impl Navigator {
                 let judged = self.sub.judged_on.get(f);
                 !self.sub.floors_done.contains(f)
                     && candidates(m.objects(), category)
-                        .any(|o| judged.is_none_or(|j| awaits_verdict(j, m, o, input)))
+                        .any(|o| judged.is_none_or(|j| awaits_verdict(j, o, &nearby(m, o), input)))
             })
             .map(|(&f, _)| f)
             .collect();
@@ -452,10 +452,11 @@ impl Navigator {
                 continue;
             };
             let judged = self.sub.judged_on.get(&floor);
-            let cands: Vec<&ObjectInstance> = candidates(memory.objects(), &goal.category)
-                .filter(|o| judged.is_none_or(|j| awaits_verdict(j, memory, o, input)))
+            let cands: Vec<Listed> = candidates(memory.objects(), &goal.category)
+                .map(|o| (o, nearby(memory, o)))
+                .filter(|(o, near)| judged.is_none_or(|j| awaits_verdict(j, o, near, input)))
                 .collect();
-            let cands = ranked(memory, cands, input, usize::MAX);
+            let cands = ranked(cands, input, usize::MAX);
             for batch in cands.chunks(size) {
                 if !self.may_ask() {
                     return None;

@@ -131,10 +131,16 @@ impl Judgement {
         !self.yes && self.errors == 0
     }
 
-    /// Whether this verdict still answers for `o` of `memory`, judged from `input`:
-    /// what it was read from is unchanged, or its questions failed too often.
-    pub(super) fn settles(&self, memory: &Memory, o: &ObjectInstance, input: VerdictInput) -> bool {
-        self.errors >= MAX_VERIFY_ERRORS || self.read == read_digest(o, &nearby(memory, o), input)
+    /// Whether this verdict still answers for `o`, shown with `nearby` and judged
+    /// from `input`: what it was read from is unchanged, or its questions failed too
+    /// often.
+    pub(super) fn settles(
+        &self,
+        o: &ObjectInstance,
+        nearby: &[ObjectEntry],
+        input: VerdictInput,
+    ) -> bool {
+        self.errors >= MAX_VERIFY_ERRORS || self.read == read_digest(o, nearby, input)
     }
 }
 
@@ -146,27 +152,20 @@ pub(super) fn read_digest(o: &ObjectInstance, nearby: &[ObjectEntry], input: Ver
         VerdictInput::Captions => o.captions_digest(),
         _ => o.views_digest(),
     };
-    let around = CandidateContext {
-        object_id: 0,
-        class: String::new(),
-        views: Vec::new(),
-        nearby: nearby.to_vec(),
-    }
-    .nearby_digest();
-    own ^ around.rotate_left(29)
+    own ^ ObjectEntry::digest_of(nearby).rotate_left(29)
 }
 
-/// Whether `o` of `memory` awaits a verdict read from `input`: none is on record in
-/// `judged`, or the one there no longer answers for it.
+/// Whether `o`, shown with `nearby`, awaits a verdict read from `input`: none is on
+/// record in `judged`, or the one there no longer answers for it.
 pub(super) fn awaits_verdict(
     judged: &BTreeMap<ObjectId, Judgement>,
-    memory: &Memory,
     o: &ObjectInstance,
+    nearby: &[ObjectEntry],
     input: VerdictInput,
 ) -> bool {
     judged
         .get(&o.id())
-        .is_none_or(|j| !j.settles(memory, o, input))
+        .is_none_or(|j| !j.settles(o, nearby, input))
 }
 
 impl Navigator {
@@ -223,12 +222,15 @@ impl Navigator {
                 .is_none_or(|j| steps >= j.at_step.saturating_add(patience))
         };
         let here = self.floors.floor;
-        let (cands, waiting): (Vec<&ObjectInstance>, Vec<&ObjectInstance>) =
+        // Each candidate's surroundings are listed once: what decides whether it
+        // awaits a verdict is what it is asked on.
+        let (cands, waiting): (Vec<Listed>, Vec<Listed>) =
             candidates(self.memory.objects(), &goal.category)
                 .filter(|o| !self.sub.blocked.contains(&Target::Object(o.id())))
-                .filter(|o| awaits_verdict(&self.sub.judged, &self.memory, o, input))
-                .partition(|o| patient(o));
-        for o in waiting {
+                .map(|o| (o, nearby(&self.memory, o)))
+                .filter(|(o, near)| awaits_verdict(&self.sub.judged, o, near, input))
+                .partition(|(o, _)| patient(o));
+        for (o, _) in waiting {
             let kept = self.sub.waited_views.entry((here, o.id())).or_default();
             add_views(kept, o.views().iter().map(candidate_view));
             let over = kept.len().saturating_sub(MAX_WAITED_VIEWS);
@@ -238,20 +240,22 @@ impl Navigator {
         // so the first verified is the nearest verified. A description or a picture
         // names one instance, and the best view tells it best.
         let mut cands = if matches!(goal.goal, Goal::Object { .. }) && cands.len() > 1 {
-            let mut by_distance: Vec<(f32, &ObjectInstance)> =
-                cands.into_iter().map(|o| (self.path_to_m(o), o)).collect();
-            by_distance.sort_by(|a, b| {
-                a.0.total_cmp(&b.0)
-                    .then(best_score(b.1).total_cmp(&best_score(a.1)))
-                    .then(a.1.id().cmp(&b.1.id()))
+            let mut by_distance: Vec<(f32, Listed)> = cands
+                .into_iter()
+                .map(|c| (self.path_to_m(c.0), c))
+                .collect();
+            by_distance.sort_by(|(da, (a, _)), (db, (b, _))| {
+                da.total_cmp(db)
+                    .then(best_score(b).total_cmp(&best_score(a)))
+                    .then(a.id().cmp(&b.id()))
             });
             by_distance
                 .into_iter()
                 .take(limit)
-                .map(|(_, o)| Candidate::of(&self.memory, o, input))
+                .map(|(_, c)| Candidate::of(c, input))
                 .collect()
         } else {
-            ranked(&self.memory, cands, input, limit)
+            ranked(cands, input, limit)
         };
         for c in &mut cands {
             let waited = self.sub.waited_views.remove(&(here, c.id));
@@ -328,7 +332,7 @@ impl Navigator {
         if obj.id() != id || views == views_then {
             return None;
         }
-        let mut context = candidate_context(&self.memory, obj);
+        let mut context = candidate_context(obj, nearby(&self.memory, obj));
         let read = read_digest(obj, &context.nearby, self.models.reasoner.verdict_input());
         let yes_views = self.sub.yes_views.get(&id).into_iter().flatten();
         add_views(&mut context.views, yes_views.cloned());
@@ -438,15 +442,13 @@ pub(super) struct Candidate {
     context: CandidateContext,
 }
 
-/// The first `limit` of `cands` (of `memory`) in the order they are asked about:
-/// best view first, then by id.
-pub(super) fn ranked(
-    memory: &Memory,
-    mut cands: Vec<&ObjectInstance>,
-    input: VerdictInput,
-    limit: usize,
-) -> Vec<Candidate> {
-    cands.sort_by(|a, b| {
+/// A candidate instance with the objects shown around it ([`nearby`]).
+pub(super) type Listed<'a> = (&'a ObjectInstance, Vec<ObjectEntry>);
+
+/// The first `limit` of `cands` in the order they are asked about: best view first,
+/// then by id.
+pub(super) fn ranked(mut cands: Vec<Listed>, input: VerdictInput, limit: usize) -> Vec<Candidate> {
+    cands.sort_by(|(a, _), (b, _)| {
         best_score(b)
             .total_cmp(&best_score(a))
             .then(a.id().cmp(&b.id()))
@@ -454,29 +456,29 @@ pub(super) fn ranked(
     cands
         .into_iter()
         .take(limit)
-        .map(|o| Candidate::of(memory, o, input))
+        .map(|c| Candidate::of(c, input))
         .collect()
 }
 
 impl Candidate {
-    fn of(memory: &Memory, o: &ObjectInstance, input: VerdictInput) -> Self {
-        let context = candidate_context(memory, o);
+    fn of((o, nearby): Listed, input: VerdictInput) -> Self {
+        let read = read_digest(o, &nearby, input);
         Self {
             id: o.id(),
-            digests: [o.views_digest(), read_digest(o, &context.nearby, input)],
-            context,
+            digests: [o.views_digest(), read],
+            context: candidate_context(o, nearby),
         }
     }
 }
 
-/// What the reasoner sees of a candidate of `memory`: its class, its kept views and
-/// the objects around it ([`nearby`]).
-fn candidate_context(memory: &Memory, o: &ObjectInstance) -> CandidateContext {
+/// What the reasoner sees of a candidate: its class, its kept views and the objects
+/// around it (`nearby`, [`nearby`]).
+fn candidate_context(o: &ObjectInstance, nearby: Vec<ObjectEntry>) -> CandidateContext {
     CandidateContext {
         object_id: u64::from(o.id().0),
         class: o.category().to_owned(),
         views: o.views().iter().map(candidate_view).collect(),
-        nearby: nearby(memory, o),
+        nearby,
     }
 }
 
