@@ -13,6 +13,8 @@
 //! every step), the incrementally kept navigable mask and the dirty rectangle share
 //! the log-odds storage and its bookkeeping, which no other module may touch.
 
+use std::collections::BTreeMap;
+
 use glam::{Vec2, Vec3};
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
@@ -210,6 +212,11 @@ pub struct OccupancyGrid {
     // the band): cells cleared only from close by, where the camera cannot see the
     // floor, are free but not `seen_low`.
     seen_low: Vec<bool>,
+    // Cells marked occupied by contact (`mark_contact`), by index: the state each had
+    // before and its stamp then. A ray that updates the cell changes its stamp, which
+    // makes the mark sight's evidence (checked when a mark is read, so the ray loops
+    // do no work for it); `set_state` drops the mark. A few hundred at most: bumps.
+    contacts: BTreeMap<usize, ContactMark>,
     // Per-cell frame stamp: 2 * frame for a miss this frame, 2 * frame + 1 for a hit.
     stamp: Vec<u32>,
     frame: u32,
@@ -224,6 +231,13 @@ pub struct OccupancyGrid {
     frontier_dirty: Option<CellRect>,
 }
 
+/// A cell marked occupied by contact: what it was before, and its stamp then.
+#[derive(Debug, Clone, Copy)]
+struct ContactMark {
+    before: CellState,
+    stamp: u32,
+}
+
 impl OccupancyGrid {
     /// An all-unknown grid.
     pub fn new(spec: GridSpec, config: OccupancyConfig) -> Result<Self, MapError> {
@@ -234,6 +248,7 @@ impl OccupancyGrid {
             log_odds: vec![0.0; spec.len()],
             observed: vec![false; spec.len()],
             seen_low: vec![false; spec.len()],
+            contacts: BTreeMap::new(),
             stamp: vec![0; spec.len()],
             frame: 0,
             dirty: None,
@@ -308,7 +323,8 @@ impl OccupancyGrid {
     /// A grid rebuilt from saved evidence ([`Self::log_odds_data`],
     /// [`Self::observed_data`]). Checks the lengths against `spec` and that every
     /// log-odds value is finite and within the config's clamp range; the whole grid is
-    /// marked dirty so derived data gets recomputed.
+    /// marked dirty so derived data gets recomputed. Saved evidence does not say which
+    /// cells a contact marked ([`Self::mark_contact`]): they are read as sight's.
     pub fn from_evidence(
         spec: GridSpec,
         config: OccupancyConfig,
@@ -378,6 +394,68 @@ impl OccupancyGrid {
         Ok(())
     }
 
+    /// Marks a cell occupied by contact: the robot ran into something there that the
+    /// camera did not show (a low object, a corner seen only from too close). The cell
+    /// is occupied at full strength, as [`Self::set_state`] makes it, and remembered
+    /// as contact evidence, which [`Self::clear_contacts_near`] can take back, until a
+    /// ray or `set_state` on the cell says otherwise.
+    pub fn mark_contact(&mut self, cell: Cell) -> Result<(), MapError> {
+        let i = self
+            .spec
+            .index(cell)
+            .ok_or_else(|| MapError::invalid("cell", format!("{cell:?} is outside the grid")))?;
+        let before = self
+            .contact_at(i)
+            .map_or_else(|| self.state_index(i), |m| m.before);
+        let seen_low = self.seen_low[i];
+        self.set_state_index(i, CellState::Occupied);
+        self.seen_low[i] = seen_low;
+        self.contacts.insert(
+            i,
+            ContactMark {
+                before,
+                stamp: self.stamp[i],
+            },
+        );
+        self.mark_dirty(cell);
+        Ok(())
+    }
+
+    /// Whether a cell's occupancy is contact evidence ([`Self::mark_contact`]); `None`
+    /// outside the grid.
+    pub fn is_contact(&self, cell: Cell) -> Option<bool> {
+        self.spec.index(cell).map(|i| self.contact_at(i).is_some())
+    }
+
+    /// Takes back the contact evidence within `radius_m` of `center`: each such cell
+    /// gets the state it had before it was marked (free at full strength, or
+    /// unknown). For a robot whose own bumps have closed every way out of where it
+    /// stands. Returns how many cells were cleared.
+    pub fn clear_contacts_near(&mut self, center: Point2<f64>, radius_m: f64) -> usize {
+        // Marks a ray has overturned since are sight's evidence now: forgotten.
+        let stamp = &self.stamp;
+        self.contacts.retain(|&i, m| stamp[i] == m.stamp);
+        let spec = self.spec;
+        let near: Vec<(usize, CellState)> = self
+            .contacts
+            .iter()
+            .filter(|&(&i, _)| (spec.cell_center(spec.cell_at(i)) - center).norm() <= radius_m)
+            .map(|(&i, m)| (i, m.before))
+            .collect();
+        for &(i, before) in &near {
+            let seen_low = self.seen_low[i];
+            self.set_state_index(i, before);
+            self.seen_low[i] = seen_low;
+            self.mark_dirty(spec.cell_at(i));
+        }
+        near.len()
+    }
+
+    /// The contact mark of cell `i`, unless a ray has updated the cell since.
+    fn contact_at(&self, i: usize) -> Option<&ContactMark> {
+        self.contacts.get(&i).filter(|m| m.stamp == self.stamp[i])
+    }
+
     fn set_state_index(&mut self, i: usize, state: CellState) {
         let (lo, obs) = match state {
             CellState::Unknown => (0.0, false),
@@ -387,6 +465,9 @@ impl OccupancyGrid {
         self.log_odds[i] = lo;
         self.observed[i] = obs;
         self.seen_low[i] = obs;
+        if !self.contacts.is_empty() {
+            self.contacts.remove(&i);
+        }
         if obs {
             let c = self.spec.cell_at(i);
             include(&mut self.observed_rect, c);
@@ -616,6 +697,13 @@ impl OccupancyGrid {
         self.seen_low = seen_low;
         self.stamp = stamp;
         let (dx, dy) = growth_offset(&spec, &old);
+        self.contacts = std::mem::take(&mut self.contacts)
+            .into_iter()
+            .filter_map(|(i, m)| {
+                let c = old.cell_at(i);
+                spec.index(Cell::new(c.ix + dx, c.iy + dy)).map(|j| (j, m))
+            })
+            .collect();
         self.observed_rect = self.observed_rect.map(|r| r.shifted(dx, dy));
         self.spec = spec;
         self.mark_rect_dirty(spec.full_rect());
@@ -821,6 +909,8 @@ impl OccupancyGrid {
         if self.frame >= u32::MAX / 2 - 1 {
             self.stamp.fill(0);
             self.frame = 0;
+            // Stamps no longer tell which marks a ray overturned: they count as sight's.
+            self.contacts.clear();
         }
         self.frame += 1;
     }
@@ -978,6 +1068,67 @@ mod tests {
         );
         assert_eq!(g.take_dirty(), Some(g.spec().full_rect()));
         assert_eq!(g.take_dirty(), None);
+    }
+
+    #[test]
+    fn contact_marks_are_occupied_and_taken_back_to_what_they_were() {
+        let mut g = grid();
+        let spec = *g.spec();
+        let (free, unknown, sensed) = (
+            Cell::new(120, 100),
+            Cell::new(122, 100),
+            Cell::new(124, 100),
+        );
+        let at = spec.cell_center(free);
+        g.set_state(free, CellState::Free).unwrap();
+        g.set_state(sensed, CellState::Occupied).unwrap();
+        g.mark_contact(free).unwrap();
+        g.mark_contact(unknown).unwrap();
+        // Marked twice, it still goes back to what it was before the first mark.
+        g.mark_contact(unknown).unwrap();
+        assert_eq!(g.state(free), Some(CellState::Occupied));
+        assert_eq!(g.state(unknown), Some(CellState::Occupied));
+        assert_eq!(g.is_contact(free), Some(true));
+        assert_eq!(g.is_contact(sensed), Some(false));
+        assert!(g.mark_contact(Cell::new(10_000, 0)).is_err());
+        // Out of the radius, nothing changes.
+        assert_eq!(g.clear_contacts_near(Point2::new(-1.0, 0.0), 0.5), 0);
+        assert_eq!(g.clear_contacts_near(at, 0.3), 2);
+        assert_eq!(g.state(free), Some(CellState::Free));
+        assert_eq!(g.state(unknown), Some(CellState::Unknown));
+        assert_eq!(g.state(sensed), Some(CellState::Occupied));
+        assert_eq!(g.is_contact(free), Some(false));
+        assert_eq!(g.clear_contacts_near(at, 0.3), 0);
+    }
+
+    #[test]
+    fn what_the_camera_or_a_caller_says_of_a_contact_cell_replaces_it() {
+        let mut g = grid();
+        let spec = *g.spec();
+        let set = spec.cell_of(Point2::new(0.0, 1.0)).unwrap();
+        g.mark_contact(set).unwrap();
+        g.set_state(set, CellState::Occupied).unwrap();
+        assert_eq!(g.is_contact(set), Some(false));
+        // A wall 3 m ahead: the frame hits the cells there.
+        let wall = Point2::new(3.0, 0.0);
+        g.mark_contact(spec.cell_of(wall).unwrap()).unwrap();
+        g.integrate(&uniform_frame(3.0, 0.0)).unwrap();
+        let c = g.spec().cell_of(wall).unwrap();
+        assert_eq!(g.is_contact(c), Some(false));
+        assert_eq!(g.clear_contacts_near(wall, 1.0), 0);
+        assert_eq!(g.state(c), Some(CellState::Occupied));
+    }
+
+    #[test]
+    fn growth_keeps_contact_marks_in_place() {
+        let mut g = grid();
+        let p = Point2::new(1.0, 0.5);
+        g.mark_contact(g.spec().cell_of(p).unwrap()).unwrap();
+        assert!(g.ensure_contains(Point2::new(30.0, -20.0), 1.0).unwrap());
+        let c = g.spec().cell_of(p).unwrap();
+        assert_eq!(g.is_contact(c), Some(true));
+        assert_eq!(g.clear_contacts_near(g.spec().cell_center(c), 0.01), 1);
+        assert_eq!(g.state(c), Some(CellState::Unknown));
     }
 
     #[test]

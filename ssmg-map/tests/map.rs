@@ -313,6 +313,52 @@ proptest! {
     }
 
     #[test]
+    fn taking_contact_marks_back_restores_every_cell_as_it_was(
+        states in proptest::collection::vec(0u8..3, 400),
+        marks in proptest::collection::vec((0usize..20, 0usize..20), 0..60),
+        (cx, cy, r) in (0.0f64..1.0, 0.0f64..1.0, 0.0f64..1.5),
+    ) {
+        // A 20 x 20 patch of the grid in random states, some cells marked by contact
+        // (some twice), then the marks within a disc taken back.
+        let mut occ = OccupancyGrid::new(spec(), OccupancyConfig::default()).unwrap();
+        let s = *occ.spec();
+        let o = s.origin_xy();
+        let state = |k: u8| [CellState::Unknown, CellState::Free, CellState::Occupied][usize::from(k)];
+        for (k, &st) in states.iter().enumerate() {
+            occ.set_state(Cell::new(k % 20, k / 20), state(st)).unwrap();
+        }
+        let before: Vec<CellState> = (0..400).map(|k| occ.state(Cell::new(k % 20, k / 20)).unwrap()).collect();
+        for &(x, y) in &marks {
+            occ.mark_contact(Cell::new(x, y)).unwrap();
+            prop_assert_eq!(occ.state(Cell::new(x, y)), Some(CellState::Occupied));
+        }
+        let center = Point2::new(o[0] + cx, o[1] + cy);
+        let cleared = occ.clear_contacts_near(center, r);
+        let mut expect = 0;
+        for (k, &was) in before.iter().enumerate() {
+            let c = Cell::new(k % 20, k / 20);
+            let marked = marks.contains(&(c.ix, c.iy));
+            let inside = (s.cell_center(c) - center).norm() <= r;
+            let now = occ.state(c).unwrap();
+            if marked && inside {
+                expect += 1;
+                prop_assert_eq!(now, was, "cell {:?} taken back", c);
+                prop_assert_eq!(occ.is_contact(c), Some(false));
+            } else if marked {
+                prop_assert_eq!(now, CellState::Occupied);
+                prop_assert_eq!(occ.is_contact(c), Some(true));
+            } else {
+                prop_assert_eq!(now, was);
+                prop_assert_eq!(occ.is_contact(c), Some(false));
+            }
+        }
+        prop_assert_eq!(cleared, expect);
+        // Everything taken back: nothing is left to clear.
+        occ.clear_contacts_near(center, 100.0);
+        prop_assert_eq!(occ.clear_contacts_near(center, 100.0), 0);
+    }
+
+    #[test]
     fn no_occupied_cell_between_sensor_and_wall(
         dist in 0.8f32..4.5, x in 0.5f64..3.0, y in 0.5f64..4.5, yaw_deg in -35.0f64..35.0,
     ) {

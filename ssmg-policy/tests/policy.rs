@@ -726,6 +726,86 @@ fn regression_a_robot_in_a_sliver_of_the_navigable_map_plans_its_way_out() {
     assert_at_bed(&world, &nav);
 }
 
+/// A memory in which the robot at `robot` is ringed, 0.45 to 0.5 m out, by cells
+/// marked occupied: by its own bumps (`contact`) or by the camera. Inside the ring and
+/// under it, the cells were seen free.
+fn ringed_memory(
+    config: &NavigatorConfig,
+    robot: Point2<f64>,
+    contact: bool,
+) -> ssmg_graph::Memory {
+    let free: Vec<(Cell, ssmg_map::CellState)> = cells_near(robot, 0.6)
+        .into_iter()
+        .map(|c| (c, ssmg_map::CellState::Free))
+        .collect();
+    let mut memory = memory_with(config, &free);
+    let spec = two_room_spec();
+    for c in cells_near(robot, 0.5) {
+        if (spec.cell_center(c) - robot).norm() >= 0.45 {
+            let occ = memory.occupancy_mut();
+            if contact {
+                occ.mark_contact(c).unwrap();
+            } else {
+                occ.set_state(c, ssmg_map::CellState::Occupied).unwrap();
+            }
+        }
+    }
+    memory
+}
+
+/// Where the ringed robot starts.
+const RINGED_AT: Point2<f64> = Point2::new(1.5, 1.0);
+
+/// A search for the bed from inside the ring of [`ringed_memory`].
+fn search_from_inside_a_ring(contact: bool) -> (Run, BoxWorld, Navigator) {
+    let (scene, cats) = two_rooms();
+    let config = NavigatorConfig::default();
+    let memory = ringed_memory(&config, RINGED_AT, contact);
+    let mut nav = navigator_with_memory(&config, memory, &cats);
+    let start = Pose2::new(RINGED_AT.x, RINGED_AT.y, 0.0);
+    let mut world = BoxWorld::new(scene, cats, start).unwrap();
+    let r = run(&mut nav, &mut world, NavGoal::object("bed"));
+    (r, world, nav)
+}
+
+#[test]
+fn regression_a_robot_boxed_in_by_its_own_bumps_takes_them_back_and_goes_on() {
+    // The ROS-map set's tb3_office and willow episodes: bumps in clutter marked the
+    // cells ahead occupied until the inflated marks ringed the robot, within the
+    // camera's blind distance of the floor where no frame clears them; every later
+    // subtask of the episode ended on its first steps with nothing in reach. Here
+    // the ring is closed, so the way out of a sliver finds nothing either.
+    let (r, world, nav) = search_from_inside_a_ring(true);
+    assert!(
+        has_recovery(&r.events, RecoveryKind::ClearedContacts),
+        "{:?}",
+        r.events
+    );
+    assert_eq!(r.end, SubtaskEnd::Stopped, "{:?}", r.events);
+    assert_at_bed(&world, &nav);
+}
+
+#[test]
+fn a_ring_the_camera_mapped_is_not_taken_back() {
+    // The same ring as sensed obstacles: only the robot's own contact evidence is
+    // taken back, so the robot stays inside and the search ends.
+    let (r, world, _) = search_from_inside_a_ring(false);
+    assert!(
+        !has_recovery(&r.events, RecoveryKind::ClearedContacts),
+        "{:?}",
+        r.events
+    );
+    assert!(
+        (world.pose.position() - RINGED_AT).norm() < 0.3,
+        "{:?}",
+        world.pose
+    );
+    let d = world
+        .distance_to_object(BED, world.pose.position())
+        .unwrap();
+    assert!(d > 5.0, "{d:.2} m from the bed: {:?}", r.events);
+}
+
 #[test]
 fn a_target_given_up_as_unreachable_is_tried_again_once_the_map_opens_a_way() {
     // Spurious obstacles close the door in the memory; the robot sees the bed through
@@ -1181,7 +1261,13 @@ fn an_unchanged_node_costs_no_question_when_the_same_goal_comes_again() {
         (first.end, second.end),
         (SubtaskEnd::Stopped, SubtaskEnd::Stopped)
     );
-    assert!(q1.beliefs > 0 && q1.reused == 0, "{q1:?}");
+    assert!(q1.beliefs > 0, "{q1:?}");
+    // Within the first subtask a belief is reused only by a plan made again there
+    // (after the robot took its bumps back), on nodes unchanged since.
+    assert!(
+        q1.reused == 0 || has_recovery(&first.events, RecoveryKind::ClearedContacts),
+        "{q1:?}"
+    );
     assert!(q2.reused > 0, "nothing reused: {q2:?}");
     assert!(q2.beliefs < q1.beliefs, "{q2:?} vs {q1:?}");
     // A reused belief is reported as such, with the value the model gave.

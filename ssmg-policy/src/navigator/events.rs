@@ -61,6 +61,9 @@ pub enum RecoveryKind {
     /// The robot stood in a sliver of the navigable map: it plans over cells seen
     /// free to a larger region.
     Escaped,
+    /// Nothing was left to reach while the robot's own bumps lay around it: their
+    /// evidence near it was taken back and the robot planned again.
+    ClearedContacts,
     /// The subtask's reasoner questions ([`crate::NavigatorConfig::vlm_budget`]) are
     /// spent: node beliefs come from the value map and candidates are taken on the
     /// detector's word until the subtask ends.
@@ -424,6 +427,15 @@ pub enum RecoveryDetail {
         /// Cells of the way out that joined the planning mask.
         way_cells: usize,
     },
+    /// The robot's own bumps' evidence near it was taken back.
+    Contacts {
+        /// Cells of the memory marked occupied by bumps, now as they were before.
+        marked: usize,
+        /// This subtask's kept-out bump points dropped.
+        held: usize,
+        /// Within this distance of the robot, metres.
+        within_m: f64,
+    },
     /// The subtask's reasoner questions are spent.
     QuestionsSpent {
         /// Questions asked this subtask (the budget).
@@ -494,6 +506,15 @@ impl fmt::Display for RecoveryDetail {
                 f,
                 "the robot stands in a sliver of the navigable map; planning over \
                  {way_cells} cells seen free to a larger region"
+            ),
+            Self::Contacts {
+                marked,
+                held,
+                within_m,
+            } => write!(
+                f,
+                "nothing left to reach with the robot's own bumps around it: {marked} cells \
+                 they marked and {held} kept-out points within {within_m:.1} m taken back"
             ),
             Self::LinkRefused { times } => {
                 write!(f, "the base did not take the link, {times} times in a row")

@@ -21,8 +21,9 @@ impl Navigator {
     pub(super) fn explore(&mut self) -> Result<Decision, PolicyError> {
         // Frontier points the robot can reach now.
         let spec = *self.nav.spec();
-        let points: Vec<Point2<f64>> = self
-            .frontier_points()
+        let all = self.frontier_points();
+        let left = all.len();
+        let points: Vec<Point2<f64>> = all
             .into_iter()
             .filter(|p| {
                 self.reach()
@@ -30,6 +31,11 @@ impl Navigator {
             })
             .collect();
         if points.is_empty() {
+            // Frontier points are left, out of reach: the robot's own bumps may be
+            // what shuts it in.
+            if left > 0 && self.clear_own_contacts() {
+                return Ok(Decision::Reconsider);
+            }
             self.sub.target = None;
             return Ok(if self.config.variant.revisits() {
                 Decision::Switch(Stage::Revisiting, StageReason::ExploredNoMatch)

@@ -177,6 +177,8 @@ struct Subtask {
     queue: Option<VecDeque<Visit>>,
     pending_turns: u32,
     spun_at: Vec<Point2<f64>>,
+    /// Where the robot's own bumps' evidence was taken back in this subtask.
+    contacts_cleared_at: Vec<Point2<f64>>,
     last_command: Option<Command>,
     last_pose: Option<Pose2>,
     /// The headings (radians) of the forward steps blocked in a row at one place
@@ -207,6 +209,8 @@ struct Subtask {
     /// Nodes the revisiting stage reached or gave up, by floor (kept across floor
     /// changes: a visit order made again on coming back leaves them out).
     visited: Vec<FloorPoint>,
+    /// Those of them given up (out of reach, or no progress) rather than reached.
+    nodes_given_up: Vec<FloorPoint>,
     /// The last visit-order plan's distances, with what they were computed from.
     plan_distances: Option<GeodesicMatrix>,
 }
@@ -230,6 +234,7 @@ impl Subtask {
             queue: None,
             pending_turns: 0,
             spun_at: Vec::new(),
+            contacts_cleared_at: Vec::new(),
             last_command: None,
             last_pose: None,
             refused_yaws: Vec::new(),
@@ -245,6 +250,7 @@ impl Subtask {
             floor_beliefs: None,
             floor_asked_at: 0,
             visited: Vec::new(),
+            nodes_given_up: Vec::new(),
             plan_distances: None,
         }
     }

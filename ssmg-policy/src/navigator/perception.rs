@@ -64,7 +64,7 @@ impl Navigator {
                 continue;
             }
             if occ.seen_low(cell) == Some(false) {
-                let _ = occ.set_state(cell, CellState::Occupied);
+                let _ = occ.mark_contact(cell);
                 marked += 1;
             } else if force {
                 self.sub.collisions.push(Collision {

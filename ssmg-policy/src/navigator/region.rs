@@ -1,6 +1,7 @@
 //! The robot's region: the navigable cell it plans from and what it can reach from
 //! there, once per step; out of a sliver of the navigable map, the way to a larger
-//! region over cells seen free.
+//! region over cells seen free; and, when the robot's own bumps box it in, taking them
+//! back.
 
 use nalgebra::Point2;
 use ssmg_map::{Cell, CellState, Grid};
@@ -67,6 +68,14 @@ const MIN_REGION_M2: f64 = 1.0;
 
 /// How far, metres, a way out of a sliver of the navigable map is searched for.
 const ESCAPE_M: f64 = 2.0;
+
+/// How far from the robot, metres, its own bumps' evidence is taken back when it has
+/// boxed itself in (as far as a way out of a sliver is searched for).
+const CLEAR_CONTACTS_M: f64 = ESCAPE_M;
+
+/// A place where contacts were taken back is not cleared again within this distance,
+/// metres, in one subtask: bumps there once more are evidence the robot keeps.
+const CLEARED_AGAIN_M: f64 = 1.0;
 
 impl Navigator {
     /// The navigable cell the robot plans from (see [`Reach`]).
@@ -170,6 +179,53 @@ impl Navigator {
             cells_in(ESCAPE_M, &spec),
             enough,
         )
+    }
+
+    /// When nothing is left to reach (no frontier point, no node) while the robot's
+    /// own bumps lie around it, they may be what shuts it in: after a few bumps in
+    /// clutter the marked cells, inflated, close every way out, and the camera cannot
+    /// clear them from within its blind distance of the floor. Takes back the contact
+    /// evidence within [`CLEAR_CONTACTS_M`] (marks in the memory, this subtask's
+    /// keep-outs) and builds the planning mask and the region again, once per place
+    /// and subtask (see [`CLEARED_AGAIN_M`]). Returns whether anything was taken back.
+    pub(super) fn clear_own_contacts(&mut self) -> bool {
+        let here = self.pose.position();
+        if !here.x.is_finite()
+            || self
+                .sub
+                .contacts_cleared_at
+                .iter()
+                .any(|p| (p - here).norm() < CLEARED_AGAIN_M)
+        {
+            return false;
+        }
+        let held_before = self.sub.collisions.len();
+        self.sub
+            .collisions
+            .retain(|c| (c.point_in_world - here).norm() > CLEAR_CONTACTS_M);
+        let held = held_before - self.sub.collisions.len();
+        let marked = self
+            .memory
+            .occupancy_mut()
+            .clear_contacts_near(here, CLEAR_CONTACTS_M);
+        if marked + held == 0 {
+            return false;
+        }
+        self.sub.contacts_cleared_at.push(here);
+        self.nav.clone_from(self.memory.occupancy_mut().navigable());
+        self.memory.occupancy_mut().frontier_cells();
+        self.keep_out_collisions();
+        self.reach = self.find_reach();
+        self.recovery(
+            RecoveryKind::ClearedContacts,
+            self.sub.target,
+            RecoveryDetail::Contacts {
+                marked,
+                held,
+                within_m: CLEAR_CONTACTS_M,
+            },
+        );
+        true
     }
 }
 

@@ -47,6 +47,14 @@ impl Navigator {
         }
         loop {
             let Some(next) = self.sub.queue.as_mut().and_then(|q| q.front().copied()) else {
+                // Nodes given up as out of reach may have been shut off by the robot's
+                // own bumps: with those taken back, they are planned again.
+                if !self.sub.nodes_given_up.is_empty() && self.clear_own_contacts() {
+                    let given_up = std::mem::take(&mut self.sub.nodes_given_up);
+                    self.sub.visited.retain(|v| !given_up.contains(v));
+                    self.sub.queue = None;
+                    return Ok(Decision::Reconsider);
+                }
                 self.sub.target = None;
                 return Ok(Decision::Switch(Stage::Done, StageReason::RevisitedAll));
             };
@@ -75,6 +83,7 @@ impl Navigator {
                             self.pop_visit();
                             self.pop_spin();
                             self.sub.visited.push(visited);
+                            self.sub.nodes_given_up.push(visited);
                             self.recovery(kind, Some(Target::Node(n)), why);
                         }
                     }
@@ -187,6 +196,9 @@ impl Navigator {
             };
             visits.push(n);
             let mut linked = self.memory.graph().linked_endpoints(n);
+            // An endpoint visited before this plan was made has no belief: it is not
+            // visited again.
+            linked.retain(|e| beliefs.contains_key(e));
             linked.sort_by(|a, b| beliefs[b].total_cmp(&beliefs[a]));
             visits.extend(linked);
         }
