@@ -195,12 +195,7 @@ impl Navigator {
                 break;
             };
             visits.push(n);
-            let mut linked = self.memory.graph().linked_endpoints(n);
-            // An endpoint visited before this plan was made has no belief: it is not
-            // visited again.
-            linked.retain(|e| beliefs.contains_key(e));
-            linked.sort_by(|a, b| beliefs[b].total_cmp(&beliefs[a]));
-            visits.extend(linked);
+            visits.extend(by_belief(self.memory.graph().linked_endpoints(n), &beliefs));
         }
         if away.is_none() {
             let mut rest: Vec<NodeId> = endpoints;
@@ -287,4 +282,28 @@ fn entries(objects: &[&ObjectInstance]) -> Vec<ObjectEntry> {
                 .collect(),
         })
         .collect()
+}
+
+/// A junction's linked endpoints to visit after it, best belief first. One visited
+/// before the plan was made has no belief and is left out: it is not visited again.
+fn by_belief(mut linked: Vec<NodeId>, beliefs: &BTreeMap<NodeId, f64>) -> Vec<NodeId> {
+    linked.retain(|e| beliefs.contains_key(e));
+    linked.sort_by(|a, b| beliefs[b].total_cmp(&beliefs[a]));
+    linked
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn regression_a_linked_endpoint_visited_before_the_plan_is_left_out_not_a_panic() {
+        // Planned again (after a floor change, or once the robot took its bumps back),
+        // a junction given up before came back with an endpoint reached before: that
+        // endpoint had no belief, and sorting by belief indexed the map by it.
+        let beliefs = BTreeMap::from([(NodeId(1), 2.0), (NodeId(3), 7.5)]);
+        let linked = vec![NodeId(1), NodeId(2), NodeId(3)];
+        assert_eq!(by_belief(linked, &beliefs), vec![NodeId(3), NodeId(1)]);
+        assert!(by_belief(vec![NodeId(9)], &beliefs).is_empty());
+    }
 }
