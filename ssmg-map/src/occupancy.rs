@@ -385,10 +385,7 @@ impl OccupancyGrid {
 
     /// Overwrites a cell's state with full-strength evidence (`Unknown` forgets it).
     pub fn set_state(&mut self, cell: Cell, state: CellState) -> Result<(), MapError> {
-        let i = self
-            .spec
-            .index(cell)
-            .ok_or_else(|| MapError::invalid("cell", format!("{cell:?} is outside the grid")))?;
+        let i = self.index_of(cell)?;
         self.set_state_index(i, state);
         self.mark_dirty(cell);
         Ok(())
@@ -400,16 +397,11 @@ impl OccupancyGrid {
     /// as contact evidence, which [`Self::clear_contacts_near`] can take back, until a
     /// ray or `set_state` on the cell says otherwise.
     pub fn mark_contact(&mut self, cell: Cell) -> Result<(), MapError> {
-        let i = self
-            .spec
-            .index(cell)
-            .ok_or_else(|| MapError::invalid("cell", format!("{cell:?} is outside the grid")))?;
+        let i = self.index_of(cell)?;
         let before = self
             .contact_at(i)
             .map_or_else(|| self.state_index(i), |m| m.before);
-        let seen_low = self.seen_low[i];
-        self.set_state_index(i, CellState::Occupied);
-        self.seen_low[i] = seen_low;
+        self.overwrite_keeping_seen_low(i, CellState::Occupied);
         self.contacts.insert(
             i,
             ContactMark {
@@ -417,7 +409,6 @@ impl OccupancyGrid {
                 stamp: self.stamp[i],
             },
         );
-        self.mark_dirty(cell);
         Ok(())
     }
 
@@ -443,12 +434,25 @@ impl OccupancyGrid {
             .map(|(&i, m)| (i, m.before))
             .collect();
         for &(i, before) in &near {
-            let seen_low = self.seen_low[i];
-            self.set_state_index(i, before);
-            self.seen_low[i] = seen_low;
-            self.mark_dirty(spec.cell_at(i));
+            self.overwrite_keeping_seen_low(i, before);
         }
         near.len()
+    }
+
+    /// The index of a cell, or an error naming it when it is outside the grid.
+    fn index_of(&self, cell: Cell) -> Result<usize, MapError> {
+        self.spec
+            .index(cell)
+            .ok_or_else(|| MapError::invalid("cell", format!("{cell:?} is outside the grid")))
+    }
+
+    /// `set_state` for cell `i`, except that whether the camera saw its floor stays as
+    /// it was: a contact neither sees the floor nor takes back what the camera saw.
+    fn overwrite_keeping_seen_low(&mut self, i: usize, state: CellState) {
+        let seen_low = self.seen_low[i];
+        self.set_state_index(i, state);
+        self.seen_low[i] = seen_low;
+        self.mark_dirty(self.spec.cell_at(i));
     }
 
     /// The contact mark of cell `i`, unless a ray has updated the cell since.

@@ -808,7 +808,7 @@ impl Navigator {
         }
         self.sub.collisions.clear();
         self.nav.clone_from(self.memory.occupancy_mut().navigable());
-        self.reach = self.find_reach();
+        self.plan_on_mask();
         true
     }
 

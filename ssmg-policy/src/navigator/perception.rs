@@ -123,6 +123,12 @@ impl Navigator {
         } else {
             self.nav.clone_from(self.memory.occupancy_mut().navigable());
         }
+        self.plan_on_mask();
+    }
+
+    /// On this step's navigable mask (in `nav`): the frontier cells kept up to date,
+    /// the subtask's kept-out bump points taken out, and the robot's region found.
+    pub(super) fn plan_on_mask(&mut self) {
         // Kept up to date here, the frontier cells spare exploring a scan of the
         // whole observed area every step.
         self.memory.occupancy_mut().frontier_cells();

@@ -213,9 +213,7 @@ impl Navigator {
         }
         self.sub.contacts_cleared_at.push(here);
         self.nav.clone_from(self.memory.occupancy_mut().navigable());
-        self.memory.occupancy_mut().frontier_cells();
-        self.keep_out_collisions();
-        self.reach = self.find_reach();
+        self.plan_on_mask();
         self.recovery(
             RecoveryKind::ClearedContacts,
             self.sub.target,
