@@ -11,7 +11,7 @@ use ssmg_map::{Cell, Grid, GridSpec};
 use ssmg_plan::testing::random_instance as instance;
 use ssmg_plan::{
     Auto, Exact, GeodesicMatrix, LongHorizon, Problem, SmoothConfig, TwoOpt, VisitOrderSolver,
-    astar, coarsen, geodesic_matrix, reachable_from, smooth_path,
+    astar, coarsen, geodesic_matrix, nearest_navigable, reachable_from, smooth_path,
 };
 
 fn bench(c: &mut Criterion) {
@@ -116,9 +116,25 @@ fn bench(c: &mut Criterion) {
     });
 }
 
+/// A frontier's snap to the navigable mask.
+fn snap(c: &mut Criterion) {
+    // 1 m at 5 cm, the nearest navigable cell 4 cells away, as beside an inflated
+    // wall: the search should cost the cells out to that one, not the 1 m square.
+    let mut inflated = Grid::new(GridSpec::new(0.05, [0.0, 0.0], 1200, 1200).unwrap(), true);
+    for iy in 0..1200 {
+        for ix in 490..508 {
+            *inflated.get_mut(Cell::new(ix, iy)).unwrap() = false;
+        }
+    }
+    let beside = Cell::new(504, 550);
+    c.bench_function("nearest_navigable_4_cells_away_radius_20", |b| {
+        b.iter(|| nearest_navigable(&inflated, beside, 20));
+    });
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(20).measurement_time(std::time::Duration::from_secs(3));
-    targets = bench
+    targets = bench, snap
 }
 criterion_main!(benches);

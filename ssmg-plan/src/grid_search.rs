@@ -462,18 +462,27 @@ pub fn nearest_navigable_where(
     s.index(cell)?;
     let r = max_radius_cells as i64;
     let (cx, cy) = (cell.ix as i64, cell.iy as i64);
+    let (w, h) = (s.width() as i64, s.height() as i64);
+    // The lowest (squared distance, index) among accepted navigable cells. Rows are
+    // taken nearest first and a row farther than the best so far ends the search (a
+    // frontier's snap scanned its whole square, a fortieth of a step); `accept` runs
+    // only for a cell that would be the best so far, as in a row-major scan.
     let mut best: Option<(i64, usize)> = None;
-    for y in (cy - r).max(0)..=(cy + r).min(s.height() as i64 - 1) {
-        for x in (cx - r).max(0)..=(cx + r).min(s.width() as i64 - 1) {
-            let i = (y * s.width() as i64 + x) as usize;
-            let d2 = (x - cx).pow(2) + (y - cy).pow(2);
-            // Row-major order visits lower indices first, so `<` keeps the lowest on
-            // ties; `accept` runs last, only for a cell that would be the best so far.
-            if d2 <= r * r
-                && nav.data()[i]
-                && best.is_none_or(|(b, _)| d2 < b)
-                && accept(s.cell_at(i))
-            {
+    for dy in std::iter::once(0).chain((1..=r).flat_map(|k| [k, -k])) {
+        let y = cy + dy;
+        if y < 0 || y >= h {
+            continue;
+        }
+        let limit = best.map_or(r * r, |(b, _)| b.min(r * r));
+        if dy * dy > limit {
+            break;
+        }
+        let reach = (limit - dy * dy).isqrt();
+        let row = (y * w) as usize;
+        for x in (cx - reach).max(0)..=(cx + reach).min(w - 1) {
+            let i = row + x as usize;
+            let d2 = (x - cx).pow(2) + dy * dy;
+            if nav.data()[i] && best.is_none_or(|b| (d2, i) < b) && accept(s.cell_at(i)) {
                 best = Some((d2, i));
             }
         }

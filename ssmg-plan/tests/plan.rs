@@ -469,6 +469,12 @@ proptest! {
             .map(d2)
             .min();
         prop_assert_eq!(found.map(d2), best);
+        // Ties go to the lowest index, as a row-major scan would leave them.
+        let lowest = (0..spec.len())
+            .map(|i| spec.cell_at(i))
+            .filter(|&c| nav[c] && accept(c) && Some(d2(c)) == best)
+            .min_by_key(|c| spec.index(*c));
+        prop_assert_eq!(found, lowest);
         if let Some(c) = found {
             prop_assert!(nav[c] && accept(c));
         }
