@@ -17,7 +17,9 @@ use ssmg_vlm::{FloorContext, Goal, ObjectEntry};
 use super::ask::answer_cost_a_question;
 use super::explore::PLAN_COARSENING;
 use super::motion::Go;
-use super::retrieval::{Listed, awaits_verdict, candidates, nearby, ranked};
+use super::retrieval::{
+    Listed, NEARBY_M, awaits_verdict, candidates, nearby, nearby_radius_m, ranked,
+};
 use super::{
     Decision, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Subtask,
 };
@@ -397,6 +399,11 @@ impl Navigator {
             return None;
         }
         let input = self.models.reasoner.verdict_input();
+        let within_m = self
+            .sub
+            .goal
+            .as_ref()
+            .map_or(NEARBY_M, |g| nearby_radius_m(&g.goal));
         let floors: Vec<usize> = self
             .floors
             .others
@@ -404,8 +411,9 @@ impl Navigator {
             .filter(|(f, m)| {
                 let judged = self.sub.judged_on.get(f);
                 !self.sub.floors_done.contains(f)
-                    && candidates(m.objects(), category)
-                        .any(|o| judged.is_none_or(|j| awaits_verdict(j, o, &nearby(m, o), input)))
+                    && candidates(m.objects(), category).any(|o| {
+                        judged.is_none_or(|j| awaits_verdict(j, o, &nearby(m, o, within_m), input))
+                    })
             })
             .map(|(&f, _)| f)
             .collect();
@@ -446,6 +454,7 @@ impl Navigator {
             .collect();
         floors.sort_by(|a, b| a.0.total_cmp(&b.0));
         let input = self.models.reasoner.verdict_input();
+        let within_m = nearby_radius_m(&goal.goal);
         let size = self.models.reasoner.batch_limit().max(1);
         for (_, floor) in floors {
             let Some(memory) = self.floors.others.get(&floor) else {
@@ -453,7 +462,7 @@ impl Navigator {
             };
             let judged = self.sub.judged_on.get(&floor);
             let cands: Vec<Listed> = candidates(memory.objects(), &goal.category)
-                .map(|o| (o, nearby(memory, o)))
+                .map(|o| (o, nearby(memory, o, within_m)))
                 .filter(|(o, near)| judged.is_none_or(|j| awaits_verdict(j, o, near, input)))
                 .collect();
             let cands = ranked(cands, input, usize::MAX);

@@ -50,24 +50,40 @@ const OUTVOTED_RATIO: f32 = 3.0;
 /// centre, metres, with no wall of that memory's map between, are shown with it: a
 /// description's "next to the sofa" is the room's object nearest the target, most
 /// often within a few metres ...
-const NEARBY_M: f64 = 3.0;
+pub(super) const NEARBY_M: f64 = 3.0;
 
 /// ... at most this many, nearest first.
 const MAX_NEARBY: usize = 6;
 
+/// For a description, whose neighbour is the room's object nearest the target at
+/// whatever distance, this far, metres: in the large rooms of office maps that object
+/// lay 3.5 to 11 m from the target in 11 of 17 failures traced (docs/results.md).
+/// Not for a picture: the objects it names are what one viewpoint saw, and any one of
+/// them around a wrong instance reads as a match.
+const DESCRIBED_NEARBY_M: f64 = 6.0;
+
+/// How far around a candidate the objects shown with it may lie for `goal`, metres.
+pub(super) const fn nearby_radius_m(goal: &Goal) -> f64 {
+    match goal {
+        Goal::Description { .. } => DESCRIBED_NEARBY_M,
+        _ => NEARBY_M,
+    }
+}
+
 /// The objects of `memory` around `o` that a verification shows with it
-/// ([`CandidateContext::nearby`]): other categories' instances within [`NEARBY_M`]
-/// that `o` sees past the walls of the memory's map, at most [`MAX_NEARBY`], nearest
-/// first, each with its best view's caption. Instances of `o`'s own category and
-/// those a detector's confusion made ([`candidates`]) say nothing about where `o` is.
-pub(super) fn nearby(memory: &Memory, o: &ObjectInstance) -> Vec<ObjectEntry> {
+/// ([`CandidateContext::nearby`]): other categories' instances within `within_m`
+/// ([`nearby_radius_m`]) that `o` sees past the walls of the memory's map, at most
+/// [`MAX_NEARBY`], nearest first, each with its best view's caption. Instances of
+/// `o`'s own category and those a detector's confusion made ([`candidates`]) say
+/// nothing about where `o` is.
+pub(super) fn nearby(memory: &Memory, o: &ObjectInstance, within_m: f64) -> Vec<ObjectEntry> {
     let objects = memory.objects();
     let centre = o.centroid_xy();
     let mut near: Vec<(f64, &ObjectInstance)> = objects
         .iter()
         .filter(|p| p.id() != o.id() && p.category() != o.category())
         .map(|p| ((p.centroid_xy() - centre).norm(), p))
-        .filter(|(d, _)| *d <= NEARBY_M)
+        .filter(|(d, _)| *d <= within_m)
         .collect();
     near.sort_by(|a, b| a.0.total_cmp(&b.0).then(a.1.id().cmp(&b.1.id())));
     near.into_iter()
@@ -222,12 +238,13 @@ impl Navigator {
                 .is_none_or(|j| steps >= j.at_step.saturating_add(patience))
         };
         let here = self.floors.floor;
+        let within_m = nearby_radius_m(&goal.goal);
         // Each candidate's surroundings are listed once: what decides whether it
         // awaits a verdict is what it is asked on.
         let (cands, waiting): (Vec<Listed>, Vec<Listed>) =
             candidates(self.memory.objects(), &goal.category)
                 .filter(|o| !self.sub.blocked.contains(&Target::Object(o.id())))
-                .map(|o| (o, nearby(&self.memory, o)))
+                .map(|o| (o, nearby(&self.memory, o, within_m)))
                 .filter(|(o, near)| awaits_verdict(&self.sub.judged, o, near, input))
                 .partition(|(o, _)| patient(o));
         for (o, _) in waiting {
@@ -332,7 +349,8 @@ impl Navigator {
         if obj.id() != id || views == views_then {
             return None;
         }
-        let mut context = candidate_context(obj, nearby(&self.memory, obj));
+        let within_m = nearby_radius_m(&goal.goal);
+        let mut context = candidate_context(obj, nearby(&self.memory, obj, within_m));
         let read = read_digest(obj, &context.nearby, self.models.reasoner.verdict_input());
         let yes_views = self.sub.yes_views.get(&id).into_iter().flatten();
         add_views(&mut context.views, yes_views.cloned());
@@ -592,7 +610,7 @@ mod tests {
         place(&mut nav, "lamp", 3.6, 1.5);
         place(&mut nav, "shelf", 6.5, 1.5);
         let o = nav.memory.objects().get(washbasin).unwrap();
-        let shown: Vec<(String, Vec<String>)> = nearby(&nav.memory, o)
+        let shown: Vec<(String, Vec<String>)> = nearby(&nav.memory, o, NEARBY_M)
             .into_iter()
             .map(|e| (e.class, e.captions))
             .collect();
@@ -602,6 +620,50 @@ mod tests {
                 ("toilet".to_owned(), vec!["a toilet".to_owned()]),
                 ("plant".to_owned(), vec!["a plant".to_owned()]),
             ]
+        );
+    }
+
+    #[test]
+    fn a_description_shows_a_neighbour_across_a_large_room_a_picture_does_not() {
+        let mut nav = two_rooms();
+        // The model can tell this washbasin only by the toilet across the room.
+        nav.models.reasoner = Box::new(ScriptedReasoner {
+            verify: Box::new(|_, c| {
+                Ok(Verification {
+                    is_target: c.nearby.iter().any(|o| o.class == "toilet"),
+                    confidence: 0.9,
+                    source: Source::Model,
+                })
+            }),
+            ..ScriptedReasoner::by_category()
+        });
+        let washbasin = place(&mut nav, "washbasin", 3.4, 1.5);
+        place(&mut nav, "toilet", 7.4, 1.5);
+        let picture = NavGoal {
+            goal: Goal::Image {
+                png: Vec::new(),
+                caption: Some("a bathroom with a washbasin and a toilet".into()),
+            },
+            category: "washbasin".into(),
+        };
+        assert_eq!(nav.verify_candidates(&picture, usize::MAX, 0), None);
+        let described = NavGoal {
+            goal: Goal::Description {
+                text: "the washbasin in the bathroom, next to the toilet".into(),
+            },
+            category: "washbasin".into(),
+        };
+        nav.sub.judged.clear();
+        assert_eq!(
+            nav.verify_candidates(&described, usize::MAX, 0),
+            Some(washbasin)
+        );
+        // 4 m apart: beyond the list of other goals, within a description's.
+        let o = nav.memory.objects().get(washbasin).unwrap();
+        assert!(nearby(&nav.memory, o, NEARBY_M).is_empty());
+        assert_eq!(
+            nearby(&nav.memory, o, nearby_radius_m(&described.goal)).len(),
+            1
         );
     }
 
@@ -653,7 +715,7 @@ mod tests {
                 place(&mut nav, kinds[k], x, y);
             }
             for o in nav.memory.objects().iter() {
-                let shown = nearby(&nav.memory, o);
+                let shown = nearby(&nav.memory, o, NEARBY_M);
                 prop_assert!(shown.len() <= MAX_NEARBY);
                 let mut last = 0.0;
                 for e in &shown {
