@@ -17,9 +17,7 @@ use ssmg_vlm::{FloorContext, Goal, ObjectEntry};
 use super::ask::answer_cost_a_question;
 use super::explore::PLAN_COARSENING;
 use super::motion::Go;
-use super::retrieval::{
-    Listed, NEARBY_M, awaits_verdict, candidates, nearby, nearby_radius_m, ranked,
-};
+use super::retrieval::{Listed, awaits_verdict, candidates, nearby, nearby_radius_m, ranked};
 use super::{
     Decision, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Subtask,
 };
@@ -389,9 +387,10 @@ impl Navigator {
     }
 
     /// With [`FloorOrder::FloorGraph`], the floor other than this one whose memory
-    /// holds an object of `category` not yet judged as it is now in this subtask, the
-    /// nearest by the floor graph, when this floor's memory holds none.
-    pub(super) fn floor_with_match(&mut self, category: &str) -> Option<Leaving> {
+    /// holds an object of the goal's category not yet judged as it is now in this
+    /// subtask, the nearest by the floor graph, when this floor's memory holds none.
+    pub(super) fn floor_with_match(&mut self, goal: &NavGoal) -> Option<Leaving> {
+        let category = goal.category.as_str();
         if self.config.floor_order != FloorOrder::FloorGraph
             || self.floors.links.is_empty()
             || candidates(self.memory.objects(), category).next().is_some()
@@ -399,11 +398,7 @@ impl Navigator {
             return None;
         }
         let input = self.models.reasoner.verdict_input();
-        let within_m = self
-            .sub
-            .goal
-            .as_ref()
-            .map_or(NEARBY_M, |g| nearby_radius_m(&g.goal));
+        let within_m = nearby_radius_m(&goal.goal);
         let floors: Vec<usize> = self
             .floors
             .others
@@ -816,8 +811,7 @@ impl Navigator {
             return false;
         }
         self.sub.collisions.clear();
-        self.nav.clone_from(self.memory.occupancy_mut().navigable());
-        self.plan_on_mask();
+        self.replan_from_memory();
         true
     }
 

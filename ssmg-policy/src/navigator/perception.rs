@@ -126,6 +126,13 @@ impl Navigator {
         self.plan_on_mask();
     }
 
+    /// The planning mask and the region built again from the memory's navigable mask,
+    /// after evidence behind them was taken back (bumps, keep-outs).
+    pub(super) fn replan_from_memory(&mut self) {
+        self.nav.clone_from(self.memory.occupancy_mut().navigable());
+        self.plan_on_mask();
+    }
+
     /// On this step's navigable mask (in `nav`): the frontier cells kept up to date,
     /// the subtask's kept-out bump points taken out, and the robot's region found.
     pub(super) fn plan_on_mask(&mut self) {

@@ -212,8 +212,7 @@ impl Navigator {
             return false;
         }
         self.sub.contacts_cleared_at.push(here);
-        self.nav.clone_from(self.memory.occupancy_mut().navigable());
-        self.plan_on_mask();
+        self.replan_from_memory();
         self.recovery(
             RecoveryKind::ClearedContacts,
             self.sub.target,

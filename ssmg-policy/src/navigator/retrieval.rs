@@ -50,7 +50,7 @@ const OUTVOTED_RATIO: f32 = 3.0;
 /// centre, metres, with no wall of that memory's map between, are shown with it: a
 /// description's "next to the sofa" is the room's object nearest the target, most
 /// often within a few metres ...
-pub(super) const NEARBY_M: f64 = 3.0;
+const NEARBY_M: f64 = 3.0;
 
 /// ... at most this many, nearest first.
 const MAX_NEARBY: usize = 6;
@@ -201,7 +201,7 @@ impl Navigator {
             return self.leave_floor(leaving, reason);
         }
         if self.config.variant.keeps_memory()
-            && let Some(leaving) = self.floor_with_match(&goal.category)
+            && let Some(leaving) = self.floor_with_match(goal)
         {
             return self.leave_floor(leaving, StageReason::MatchOnFloor { floor: leaving.to });
         }
@@ -570,6 +570,20 @@ mod tests {
         Navigator::for_tests(spec, state, Pose2::new(0.6, 1.5, 0.0))
     }
 
+    /// A reasoner that verifies a candidate exactly when a toilet is listed around it.
+    fn told_by_a_toilet_around() -> Box<dyn ssmg_vlm::Reasoner + Send> {
+        Box::new(ScriptedReasoner {
+            verify: Box::new(|_, c| {
+                Ok(Verification {
+                    is_target: c.nearby.iter().any(|o| o.class == "toilet"),
+                    confidence: 0.9,
+                    source: Source::Model,
+                })
+            }),
+            ..ScriptedReasoner::by_category()
+        })
+    }
+
     /// Maps a 0.2 m cube of `category` with its corner at `(x, y)`; its id.
     fn place(nav: &mut Navigator, category: &str, x: f32, y: f32) -> ObjectId {
         let points: Vec<Vec3> = (0..125)
@@ -627,16 +641,7 @@ mod tests {
     fn a_description_shows_a_neighbour_across_a_large_room_a_picture_does_not() {
         let mut nav = two_rooms();
         // The model can tell this washbasin only by the toilet across the room.
-        nav.models.reasoner = Box::new(ScriptedReasoner {
-            verify: Box::new(|_, c| {
-                Ok(Verification {
-                    is_target: c.nearby.iter().any(|o| o.class == "toilet"),
-                    confidence: 0.9,
-                    source: Source::Model,
-                })
-            }),
-            ..ScriptedReasoner::by_category()
-        });
+        nav.models.reasoner = told_by_a_toilet_around();
         let washbasin = place(&mut nav, "washbasin", 3.4, 1.5);
         place(&mut nav, "toilet", 7.4, 1.5);
         let picture = NavGoal {
@@ -671,16 +676,7 @@ mod tests {
     fn a_verdict_of_no_is_asked_again_once_the_neighbour_a_description_names_is_mapped() {
         let mut nav = two_rooms();
         // The model can tell this washbasin only by the toilet beside it.
-        nav.models.reasoner = Box::new(ScriptedReasoner {
-            verify: Box::new(|_, c| {
-                Ok(Verification {
-                    is_target: c.nearby.iter().any(|o| o.class == "toilet"),
-                    confidence: 0.9,
-                    source: Source::Model,
-                })
-            }),
-            ..ScriptedReasoner::by_category()
-        });
+        nav.models.reasoner = told_by_a_toilet_around();
         let goal = NavGoal {
             goal: Goal::Description {
                 text: "the washbasin next to the toilet".into(),
