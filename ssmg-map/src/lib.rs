@@ -58,7 +58,7 @@ pub use camera::{DepthFrame, DepthImage, PinholeIntrinsics, RgbImage, world_from
 pub use error::MapError;
 pub use frontier::{Frontier, frontiers};
 pub use grid::{Cell, CellRect, Grid, GridSpec, MAX_GRID_CELLS};
-pub use mask::{connected_region, distance_transform_m, farther_than_m};
+pub use mask::{Connectivity, connected_region, distance_transform_m, farther_than_m, fill_spans};
 pub use object::{
     Aabb3, Detection, FuseOutcome, InstanceMask, ObjectId, ObjectInstance, ObjectMap,
     ObjectMapConfig, ObjectView, OrientedBox, PixelBox, SkipReason,

@@ -2,6 +2,7 @@
 //! connected regions.
 
 use std::collections::VecDeque;
+use std::ops::ControlFlow;
 
 use crate::{Cell, Grid};
 
@@ -223,6 +224,98 @@ pub fn connected_region(mask: &Grid<bool>, start: Cell) -> Grid<bool> {
     out
 }
 
+/// Which neighbours a [`fill_spans`] joins: those sharing a side, or corners too.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum Connectivity {
+    /// The four cells beside a cell.
+    Four,
+    /// The eight cells around it.
+    Eight,
+}
+
+/// Marks in `done` the `true` cells of `mask` joined to the cells of `stack` through
+/// cells not yet done, a row span at a time, and tells `on_span(row, first_ix,
+/// last_ix)` each span as it is marked; a [`ControlFlow::Break`] from it stops the
+/// fill. Returns how many cells it marked, or `None` if it was stopped or `done` is
+/// not the mask's size. Cells of `stack` that are off the mask, `false` or done mark
+/// nothing.
+///
+/// Use it for a region's cells where a cell-by-cell flood would cost too much: a
+/// span is found by a run along its row, and each run of open cells beside it seeds
+/// the next (a flood over the robot's whole region each step, or over the explored
+/// floor each skeleton update, was a measurable part of a step on large maps).
+///
+/// ```
+/// use std::ops::ControlFlow;
+/// use ssmg_map::{Cell, Connectivity, Grid, GridSpec, fill_spans};
+///
+/// let mut mask = Grid::new(GridSpec::new(0.1, [0.0, 0.0], 4, 4).unwrap(), false);
+/// for c in [Cell::new(0, 0), Cell::new(1, 0), Cell::new(2, 1)] {
+///     *mask.get_mut(c).unwrap() = true;
+/// }
+/// let fill = |connectivity| {
+///     let mut done = vec![false; 16];
+///     fill_spans(&mask, &mut done, vec![0], connectivity, |_, _, _| ControlFlow::Continue(()))
+/// };
+/// assert_eq!(fill(Connectivity::Four), Some(2));
+/// assert_eq!(fill(Connectivity::Eight), Some(3));
+/// ```
+pub fn fill_spans(
+    mask: &Grid<bool>,
+    done: &mut [bool],
+    mut stack: Vec<usize>,
+    connectivity: Connectivity,
+    mut on_span: impl FnMut(usize, usize, usize) -> ControlFlow<()>,
+) -> Option<usize> {
+    let s = mask.spec();
+    let (w, h) = (s.width(), s.height());
+    let d = mask.data();
+    if done.len() != d.len() {
+        return None;
+    }
+    let corners = usize::from(connectivity == Connectivity::Eight);
+    let mut filled = 0;
+    while let Some(i) = stack.pop() {
+        if i >= d.len() || done[i] || !d[i] {
+            continue;
+        }
+        let (y, row) = (i / w, i / w * w);
+        let (mut l, mut r) = (i, i);
+        while l > row && d[l - 1] && !done[l - 1] {
+            l -= 1;
+        }
+        while r + 1 < row + w && d[r + 1] && !done[r + 1] {
+            r += 1;
+        }
+        done[l..=r].fill(true);
+        filled += r - l + 1;
+        if on_span(y, l - row, r - row).is_break() {
+            return None;
+        }
+        // One seed for each run of open cells in the rows above and below the span
+        // (one cell wider on each side when corners join).
+        let (x0, x1) = (
+            (l - row).saturating_sub(corners),
+            (r - row + corners).min(w - 1),
+        );
+        for ny in [y.wrapping_sub(1), y + 1] {
+            if ny >= h {
+                continue;
+            }
+            let mut open_before = false;
+            for j in (ny * w + x0)..=(ny * w + x1) {
+                let open = d[j] && !done[j];
+                if open && !open_before {
+                    stack.push(j);
+                }
+                open_before = open;
+            }
+        }
+    }
+    Some(filled)
+}
+
 /// Offsets of the 8-neighbourhood.
 pub(crate) const NEIGHBOURS_8: [(i64, i64); 8] = [
     (-1, -1),
@@ -256,6 +349,69 @@ mod tests {
                     .fold(f32::INFINITY, f32::min)
             })
             .collect()
+    }
+
+    fn go_on(_: usize, _: usize, _: usize) -> ControlFlow<()> {
+        ControlFlow::Continue(())
+    }
+
+    #[test]
+    fn a_fill_with_a_done_buffer_of_another_size_or_stopped_marks_nothing_more() {
+        let mask = Grid::new(GridSpec::new(0.1, [0.0, 0.0], 5, 3).unwrap(), true);
+        let mut short = vec![false; 14];
+        assert_eq!(
+            fill_spans(&mask, &mut short, vec![0], Connectivity::Four, go_on),
+            None
+        );
+        assert!(short.iter().all(|&d| !d));
+        // Seeds off the mask mark nothing; the fill goes on from the others.
+        let mut done = vec![false; 15];
+        let n = fill_spans(&mask, &mut done, vec![99, 7], Connectivity::Four, go_on);
+        assert_eq!(n, Some(15));
+        // Stopped after the first span: that span is marked, nothing else.
+        let mut done = vec![false; 15];
+        let stop = |_: usize, _: usize, _: usize| ControlFlow::Break(());
+        assert_eq!(
+            fill_spans(&mask, &mut done, vec![7], Connectivity::Eight, stop),
+            None
+        );
+        assert_eq!(done.iter().filter(|&&d| d).count(), 5);
+    }
+
+    proptest::proptest! {
+        /// With corners the fill is `connected_region`'s, and its spans are the marked
+        /// cells, each once; by sides alone it is a subset, closed under side moves.
+        #[test]
+        fn a_span_fill_is_the_connected_region(
+            w in 1usize..20, h in 1usize..20, start in 0usize..400,
+            bits in proptest::collection::vec(proptest::bool::weighted(0.6), 400),
+        ) {
+            let spec = GridSpec::new(0.1, [0.0, 0.0], w, h).unwrap();
+            let mask = Grid::from_vec(spec, bits[..w * h].to_vec()).unwrap();
+            let start = start % (w * h);
+            let want = connected_region(&mask, spec.cell_at(start));
+            let mut done = vec![false; w * h];
+            let mut spans = vec![0usize; w * h];
+            let n = fill_spans(&mask, &mut done, vec![start], Connectivity::Eight, |y, l, r| {
+                for x in l..=r {
+                    spans[y * w + x] += 1;
+                }
+                ControlFlow::Continue(())
+            });
+            proptest::prop_assert_eq!(&done[..], want.data());
+            proptest::prop_assert_eq!(n, Some(want.data().iter().filter(|&&c| c).count()));
+            proptest::prop_assert!(spans.iter().zip(&done).all(|(&k, &d)| k == usize::from(d)));
+            let mut four = vec![false; w * h];
+            fill_spans(&mask, &mut four, vec![start], Connectivity::Four, go_on);
+            for i in 0..w * h {
+                proptest::prop_assert!(!four[i] || done[i]);
+                let (x, y) = (i % w, i / w);
+                let sides = [(x > 0).then(|| i - 1), (x + 1 < w).then(|| i + 1), (y > 0).then(|| i - w), (y + 1 < h).then(|| i + w)];
+                for j in sides.into_iter().flatten() {
+                    proptest::prop_assert!(!(four[i] && mask.data()[j]) || four[j]);
+                }
+            }
+        }
     }
 
     proptest::proptest! {

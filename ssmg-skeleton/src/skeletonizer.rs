@@ -1,8 +1,9 @@
 //! The stateful extractor: full and incremental extraction with stable node ids.
 
 use std::collections::BTreeMap;
+use std::ops::ControlFlow;
 
-use ssmg_map::{Cell, CellRect, Grid, GridSpec};
+use ssmg_map::{Cell, CellRect, Connectivity, Grid, GridSpec, fill_spans};
 
 use crate::graph::{self, NodeId, RawEdge, RawNode, SkeletonEdge, SkeletonGraph, SkeletonNode};
 use crate::thin::Padded;
@@ -369,45 +370,40 @@ fn copy_rect(src: &Grid<bool>, dst: &mut Grid<bool>, rect: CellRect) {
 type Region = (Vec<usize>, Option<CellRect>, Vec<bool>);
 
 /// The [`Region`] of the components of `mask` touching `rect`; `None` as soon as its
-/// bounding box reaches `max_area` cells.
+/// bounding box reaches `max_area` cells. Filled by row spans (a cell-by-cell flood
+/// of the explored floor, twice per update, was a twentieth of a step on large maps).
 fn components_touching(mask: &Grid<bool>, rect: CellRect, max_area: usize) -> Option<Region> {
-    let spec = mask.spec();
-    let (w, h) = (spec.width() as i64, spec.height() as i64);
-    let data = mask.data();
-    let mut seen = vec![false; data.len()];
+    let w = mask.spec().width();
+    let mut seen = vec![false; mask.data().len()];
     let mut cells = Vec::new();
     let mut bbox: Option<CellRect> = None;
-    let mut stack: Vec<(u32, u32)> = Vec::new();
     for iy in rect.min_iy..=rect.max_iy {
         for ix in rect.min_ix..=rect.max_ix {
-            let start = iy * spec.width() + ix;
-            if !data[start] || seen[start] {
+            let start = iy * w + ix;
+            if seen[start] {
                 continue;
             }
-            seen[start] = true;
-            stack.push((ix as u32, iy as u32));
-            while let Some((x, y)) = stack.pop() {
-                let c = Cell::new(x as usize, y as usize);
-                cells.push(c.iy * spec.width() + c.ix);
-                match &mut bbox {
-                    Some(b) => b.include(c),
-                    None => bbox = Some(CellRect::from_cell(c)),
-                }
-                if bbox.is_some_and(|b| b.width() * b.height() >= max_area) {
-                    return None;
-                }
-                for (dx, dy) in crate::thin::RING {
-                    let (nx, ny) = (i64::from(x) + dx, i64::from(y) + dy);
-                    if nx < 0 || ny < 0 || nx >= w || ny >= h {
-                        continue;
+            fill_spans(
+                mask,
+                &mut seen,
+                vec![start],
+                Connectivity::Eight,
+                |y, l, r| {
+                    cells.extend(y * w + l..=y * w + r);
+                    let (a, b) = (Cell::new(l, y), Cell::new(r, y));
+                    let grown = bbox.map_or(CellRect::from_cell(a), |mut bb| {
+                        bb.include(a);
+                        bb
+                    });
+                    let grown = grown.union(CellRect::from_cell(b));
+                    bbox = Some(grown);
+                    if grown.width() * grown.height() >= max_area {
+                        ControlFlow::Break(())
+                    } else {
+                        ControlFlow::Continue(())
                     }
-                    let j = (ny * w + nx) as usize;
-                    if data[j] && !seen[j] {
-                        seen[j] = true;
-                        stack.push((nx as u32, ny as u32));
-                    }
-                }
-            }
+                },
+            )?;
         }
     }
     // In flood order: both uses set or clear each cell, so sorting (a tenth of an
@@ -432,6 +428,97 @@ impl NodeKind {
             Self::Junction => degree >= 3,
             Self::Cycle => degree == 2,
             Self::Isolated => degree == 0,
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeSet;
+
+    use proptest::prelude::*;
+    use ssmg_map::GridSpec;
+
+    use super::*;
+
+    /// The components touching `rect`, by a plain cell-by-cell 8-connected search.
+    fn by_cells(mask: &Grid<bool>, rect: CellRect) -> BTreeSet<usize> {
+        let s = mask.spec();
+        let (w, h) = (s.width() as i64, s.height() as i64);
+        let mut seen = BTreeSet::new();
+        let mut stack: Vec<usize> = rect
+            .cells()
+            .filter_map(|c| s.index(c))
+            .filter(|&i| mask.data()[i])
+            .collect();
+        while let Some(i) = stack.pop() {
+            if !seen.insert(i) {
+                continue;
+            }
+            let (x, y) = ((i % s.width()) as i64, (i / s.width()) as i64);
+            for (dx, dy) in crate::thin::RING {
+                let (nx, ny) = (x + dx, y + dy);
+                if (0..w).contains(&nx) && (0..h).contains(&ny) {
+                    let j = (ny * w + nx) as usize;
+                    if mask.data()[j] {
+                        stack.push(j);
+                    }
+                }
+            }
+        }
+        seen
+    }
+
+    #[test]
+    fn cells_that_touch_only_at_a_corner_are_one_component() {
+        let spec = GridSpec::new(0.05, [0.0, 0.0], 6, 6).unwrap();
+        let mut mask = Grid::new(spec, false);
+        for c in [(0, 0), (1, 1), (2, 2), (3, 1), (5, 5)] {
+            *mask.get_mut(Cell::new(c.0, c.1)).unwrap() = true;
+        }
+        let rect = CellRect::from_cell(Cell::new(0, 0));
+        let (cells, bbox, seen) = components_touching(&mask, rect, usize::MAX).unwrap();
+        let got: BTreeSet<usize> = cells.iter().copied().collect();
+        assert_eq!(got, BTreeSet::from([0, 7, 9, 14]));
+        assert_eq!(
+            bbox,
+            Some(CellRect {
+                min_ix: 0,
+                min_iy: 0,
+                max_ix: 3,
+                max_iy: 2
+            })
+        );
+        assert_eq!(seen.iter().filter(|&&s| s).count(), 4);
+        // A bounding box as large as the limit gives up.
+        assert!(components_touching(&mask, rect, 12).is_none());
+    }
+
+    proptest! {
+        #[test]
+        fn the_span_fill_finds_the_components_a_cell_search_does(
+            bits in proptest::collection::vec(any::<bool>(), 16 * 13),
+            (x0, y0, dx, dy) in (0usize..16, 0usize..13, 0usize..5, 0usize..5),
+        ) {
+            let spec = GridSpec::new(0.05, [0.0, 0.0], 16, 13).unwrap();
+            let mask = Grid::from_vec(spec, bits).unwrap();
+            let rect = CellRect { min_ix: x0, min_iy: y0, max_ix: (x0 + dx).min(15), max_iy: (y0 + dy).min(12) };
+            let (cells, bbox, seen) = components_touching(&mask, rect, usize::MAX).unwrap();
+            let want = by_cells(&mask, rect);
+            let got: BTreeSet<usize> = cells.iter().copied().collect();
+            prop_assert_eq!(got.len(), cells.len(), "a cell listed twice");
+            prop_assert_eq!(&got, &want);
+            let marked: BTreeSet<usize> = (0..seen.len()).filter(|&i| seen[i]).collect();
+            prop_assert_eq!(&marked, &want);
+            let mut want_box: Option<CellRect> = None;
+            for &i in &want {
+                let c = spec.cell_at(i);
+                match &mut want_box {
+                    Some(b) => b.include(c),
+                    None => want_box = Some(CellRect::from_cell(c)),
+                }
+            }
+            prop_assert_eq!(bbox, want_box);
         }
     }
 }
