@@ -10,8 +10,9 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use ssmg_map::{Cell, Grid, GridSpec};
 use ssmg_plan::testing::random_instance as instance;
 use ssmg_plan::{
-    Auto, Exact, GeodesicMatrix, LongHorizon, Problem, SmoothConfig, TwoOpt, VisitOrderSolver,
-    astar, coarsen, geodesic_matrix, nearest_navigable, reachable_from, smooth_path,
+    Auto, Exact, GeodesicMatrix, LongHorizon, Problem, Reachable, SmoothConfig, TwoOpt,
+    VisitOrderSolver, astar, coarsen, geodesic_matrix, nearest_navigable, reachable_from,
+    smooth_path,
 };
 
 fn bench(c: &mut Criterion) {
@@ -51,19 +52,6 @@ fn bench(c: &mut Criterion) {
     let (near_s, near_g) = (Cell::new(600, 600), Cell::new(640, 610));
     c.bench_function("astar_2m_on_1200x1200", |b| {
         b.iter(|| astar(&big, near_s, near_g).unwrap().length_m);
-    });
-    // The robot's region on a 60 x 60 m map of 5 m rooms with 0.5 m doors.
-    let mut rooms = big.clone();
-    for k in 1..12 {
-        for i in 0..1200 {
-            if (i % 100) > 10 {
-                *rooms.get_mut(Cell::new(k * 100, i)).unwrap() = false;
-                *rooms.get_mut(Cell::new(i, k * 100)).unwrap() = false;
-            }
-        }
-    }
-    c.bench_function("reachable_from_1200x1200_rooms", |b| {
-        b.iter(|| reachable_from(&rooms, near_s).data().len());
     });
     c.bench_function("coarsen_4x_1200x1200", |b| {
         b.iter(|| coarsen(&big, 4).data().len());
@@ -116,6 +104,45 @@ fn bench(c: &mut Criterion) {
     });
 }
 
+/// A 60 x 60 m map of 5 m rooms with 0.5 m doors, at 5 cm.
+fn rooms_1200() -> Grid<bool> {
+    let mut rooms = Grid::new(GridSpec::new(0.05, [0.0, 0.0], 1200, 1200).unwrap(), true);
+    for k in 1..12 {
+        for i in 0..1200 {
+            if (i % 100) > 10 {
+                *rooms.get_mut(Cell::new(k * 100, i)).unwrap() = false;
+                *rooms.get_mut(Cell::new(i, k * 100)).unwrap() = false;
+            }
+        }
+    }
+    rooms
+}
+
+/// The robot's region on [`rooms_1200`]: filled, and kept from step to step.
+fn region(c: &mut Criterion) {
+    let rooms = rooms_1200();
+    let near_s = Cell::new(600, 600);
+    c.bench_function("reachable_from_1200x1200_rooms", |b| {
+        b.iter(|| reachable_from(&rooms, near_s).data().len());
+    });
+    // The same region one step later: a 0.5 m patch inside the robot's room blocked
+    // (an object seen), then free again; a pair of updates per iteration.
+    let mut posted = rooms.clone();
+    for iy in 550..560 {
+        for ix in 650..660 {
+            *posted.get_mut(Cell::new(ix, iy)).unwrap() = false;
+        }
+    }
+    let mut kept_region = Reachable::new(&rooms, near_s);
+    c.bench_function("reachable_update_patch_and_back_1200x1200_rooms", |b| {
+        b.iter(|| {
+            kept_region.update(&posted, near_s);
+            kept_region.update(&rooms, near_s);
+            kept_region.count()
+        });
+    });
+}
+
 /// A frontier's snap to the navigable mask.
 fn snap(c: &mut Criterion) {
     // 1 m at 5 cm, the nearest navigable cell 4 cells away, as beside an inflated
@@ -135,6 +162,6 @@ fn snap(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(20).measurement_time(std::time::Duration::from_secs(3));
-    targets = bench, snap
+    targets = bench, region, snap
 }
 criterion_main!(benches);

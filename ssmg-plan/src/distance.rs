@@ -332,6 +332,41 @@ pub fn coarsen(nav: &Grid<bool>, factor: usize) -> Grid<bool> {
     Grid::from_vec(spec, data).unwrap_or_else(|_| nav.clone())
 }
 
+/// [`coarsen`] kept up to date as the mask changes: the coarse cells over the fine
+/// cells `changed` (indices into `nav`) are computed again from `nav`, the rest kept.
+/// Equals `coarsen(nav, factor)` when `coarse` was that of a mask that differs from
+/// `nav` only at `changed`; a `coarse` of another size is computed whole.
+pub fn recoarsen(nav: &Grid<bool>, factor: usize, coarse: &mut Grid<bool>, changed: &[usize]) {
+    let factor = factor.max(1);
+    let s = nav.spec();
+    let (fw, fh) = (s.width(), s.height());
+    let (w, h) = (fw.div_ceil(factor), fh.div_ceil(factor));
+    // The geometry `coarsen` gives.
+    let want = GridSpec::new(s.resolution_m() * factor as f64, s.origin_xy(), w, h);
+    if want.ok().as_ref() != Some(coarse.spec()) {
+        *coarse = coarsen(nav, factor);
+        return;
+    }
+    let fine = nav.data();
+    let mut last = usize::MAX;
+    for &i in changed {
+        let (cx, cy) = (i % fw / factor, i / fw / factor);
+        let k = cy * w + cx;
+        // Changes come in runs along rows: a coarse cell once per run.
+        if k == last {
+            continue;
+        }
+        last = k;
+        let any = (cy * factor..((cy + 1) * factor).min(fh)).any(|y| {
+            let row = &fine[y * fw..(y + 1) * fw];
+            row[cx * factor..((cx + 1) * factor).min(fw)]
+                .iter()
+                .any(|&f| f)
+        });
+        coarse.data_mut()[k] = any;
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use proptest::prelude::*;
@@ -360,6 +395,29 @@ mod tests {
                 });
                 prop_assert_eq!(coarse[c], any, "{:?}", c);
             }
+        }
+
+        #[test]
+        fn a_coarse_mask_kept_up_to_date_equals_a_fresh_one(
+            w in 1usize..30, h in 1usize..30, factor in 1usize..6,
+            bits in proptest::collection::vec(any::<bool>(), 900),
+            flips in proptest::collection::vec(0usize..900, 0..40),
+        ) {
+            let spec = GridSpec::new(0.05, [1.0, -2.0], w, h).unwrap();
+            let mut fine = Grid::from_vec(spec, bits[..w * h].to_vec()).unwrap();
+            let mut coarse = coarsen(&fine, factor);
+            let mut changed: Vec<usize> = flips.iter().map(|&i| i % (w * h)).collect();
+            changed.sort_unstable();
+            changed.dedup();
+            for &i in &changed {
+                fine.data_mut()[i] = !fine.data()[i];
+            }
+            recoarsen(&fine, factor, &mut coarse, &changed);
+            prop_assert_eq!(&coarse, &coarsen(&fine, factor));
+            // One of another size is computed whole.
+            let mut other = coarsen(&fine, factor + 1);
+            recoarsen(&fine, factor, &mut other, &[]);
+            prop_assert_eq!(&other, &coarsen(&fine, factor));
         }
     }
 

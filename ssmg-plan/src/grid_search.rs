@@ -7,7 +7,9 @@ use std::cmp::Reverse;
 use std::collections::BinaryHeap;
 
 use nalgebra::Point2;
-use ssmg_map::{Cell, Grid};
+use std::ops::ControlFlow;
+
+use ssmg_map::{Cell, Connectivity, Grid, fill_spans};
 
 use crate::PlanError;
 
@@ -246,44 +248,19 @@ pub fn reachable_counted(nav: &Grid<bool>, source: Cell) -> (Grid<bool>, usize) 
     let Some(src) = s.index(source).filter(|&i| nav.data()[i]) else {
         return (seen, 0);
     };
-    // A diagonal move needs both cells beside it navigable, and those reach its end in
-    // two straight moves: the 8-move region is the 4-connected one. That is filled a
-    // row span at a time (the cell-by-cell search was a tenth of a step on large maps).
-    let (w, h) = (s.width(), s.height());
-    let d = nav.data();
-    let done = seen.data_mut();
-    let mut stack = vec![src];
-    let mut filled = 0;
-    while let Some(i) = stack.pop() {
-        if done[i] {
-            continue;
-        }
-        let (y, row) = (i / w, i / w * w);
-        let (mut l, mut r) = (i, i);
-        while l > row && d[l - 1] && !done[l - 1] {
-            l -= 1;
-        }
-        while r + 1 < row + w && d[r + 1] && !done[r + 1] {
-            r += 1;
-        }
-        done[l..=r].fill(true);
-        filled += r - l + 1;
-        // One seed for each run of open cells in the rows above and below the span.
-        for ny in [y.wrapping_sub(1), y + 1] {
-            if ny >= h {
-                continue;
-            }
-            let mut open_before = false;
-            for j in (ny * w + (l - row))..=(ny * w + (r - row)) {
-                let open = d[j] && !done[j];
-                if open && !open_before {
-                    stack.push(j);
-                }
-                open_before = open;
-            }
-        }
-    }
+    let filled = span_fill(nav, seen.data_mut(), vec![src]);
     (seen, filled)
+}
+
+/// Marks in `done` the cells of `nav` reachable from `stack`'s cells without crossing
+/// a cell already done; returns how many it marked. A diagonal move needs both cells
+/// beside it navigable, and those reach its end in two straight moves: the 8-move
+/// region is the 4-connected one.
+pub(crate) fn span_fill(nav: &Grid<bool>, done: &mut [bool], stack: Vec<usize>) -> usize {
+    fill_spans(nav, done, stack, Connectivity::Four, |_, _, _| {
+        ControlFlow::Continue(())
+    })
+    .unwrap_or(0)
 }
 
 /// A path on the grid.

@@ -11,9 +11,10 @@
 //!   graph (the skeleton), unreachable pairs reported as `None`; [`GeodesicMatrix`]
 //!   when a plan asks again over the same mask (it searches only the new pairs).
 //! - [`astar`] on the navigable grid, [`reachable_from`] for what the robot can get to
-//!   ([`reachable_counted`] with its size),
+//!   ([`reachable_counted`] with its size, [`Reachable`] kept as the mask changes),
 //!   [`nearest_navigable`] for a blocked goal, [`escape_way`] out of a sliver of the
-//!   navigable mask, [`coarsen`] for cheap distances between many candidates,
+//!   navigable mask, [`coarsen`] for cheap distances between many candidates
+//!   ([`recoarsen`] to keep one up to date),
 //!   [`lookahead`] along a path, [`smooth_path`] as a clarabel QP that stays navigable.
 //! - [`FloorGraph`]: several floors joined by [`FloorLink`]s (stairs, lifts);
 //!   [`FloorGraph::route`] is the shortest way between [`FloorPoint`]s on any floors.
@@ -35,6 +36,7 @@ mod escape;
 mod floors;
 mod grid_search;
 mod problem;
+mod reachable;
 mod request;
 mod smooth;
 mod solver;
@@ -43,6 +45,7 @@ pub mod testing;
 
 pub use distance::{
     DistanceMatrix, GeodesicMatrix, coarsen, euclidean_matrix, geodesic_matrix, graph_matrix,
+    recoarsen,
 };
 pub use error::PlanError;
 pub use escape::escape_way;
@@ -52,6 +55,7 @@ pub use grid_search::{
     nearest_navigable_where, reachable_counted, reachable_from,
 };
 pub use problem::{Problem, TOLERANCE, softmax};
+pub use reachable::{ReachUpdate, Reachable};
 pub use request::PlanRequest;
 pub use smooth::{SmoothConfig, SmoothStatus, SmoothedPath, smooth_path};
 pub use solver::{

@@ -6,7 +6,8 @@
 use nalgebra::Point2;
 use ssmg_map::{Cell, CellState, Grid};
 use ssmg_plan::{
-    coarsen, escape_way, nearest_navigable, nearest_navigable_where, reachable_counted,
+    ReachUpdate, Reachable, coarsen, escape_way, nearest_navigable, nearest_navigable_where,
+    recoarsen,
 };
 
 use super::{Navigator, RecoveryDetail, RecoveryKind, cells_in};
@@ -15,48 +16,51 @@ use super::{Navigator, RecoveryDetail, RecoveryKind, cells_in};
 #[derive(Debug, Clone)]
 pub(super) struct Reach {
     seed: Cell,
-    cells: Grid<bool>,
-    /// The planning mask `cells` was filled on. A later mask equal to it, with a seed
-    /// inside `cells`, has the same region: the fill is skipped (on many steps the
-    /// robot turns or moves without changing the mask).
-    nav: Grid<bool>,
-    /// Whether `cells` holds at least [`MIN_REGION_M2`].
+    /// The region on the planning mask, kept from step to step where the mask
+    /// changed (on many steps the robot turns or moves without changing it at all).
+    region: Reachable,
+    /// Whether the region holds at least [`MIN_REGION_M2`].
     large: bool,
-    /// `nav` coarsened for visit-order distances, once a plan asked for it.
-    coarse: Option<Grid<bool>>,
+    /// The planning mask coarsened for visit-order distances, with its factor, once a
+    /// plan asked for it; kept up to date as the mask changes.
+    coarse: Option<(usize, Grid<bool>)>,
 }
 
 impl Reach {
-    /// The region of `seed` on `nav`, this one's when it is the same (its buffers
-    /// reused otherwise).
+    /// The region of `seed` on `nav`, from this one's (its buffers reused).
     fn of(old: Option<Self>, nav: &Grid<bool>, seed: Cell, enough: usize) -> Self {
-        match old {
-            Some(r) if r.nav == *nav && r.cells.get(seed) == Some(&true) => Self { seed, ..r },
-            old => {
-                let copy = match old {
-                    Some(mut r) => {
-                        r.nav.clone_from(nav);
-                        r.nav
+        let (region, coarse) = match old {
+            Some(Self {
+                mut region,
+                mut coarse,
+                ..
+            }) => {
+                match region.update(nav, seed) {
+                    ReachUpdate::Same => {}
+                    ReachUpdate::Resized => coarse = None,
+                    _ => {
+                        if let Some((factor, c)) = coarse.as_mut() {
+                            recoarsen(nav, *factor, c, region.changed());
+                        }
                     }
-                    None => nav.clone(),
-                };
-                let (cells, count) = reachable_counted(nav, seed);
-                let large = count >= enough;
-                Self {
-                    seed,
-                    cells,
-                    nav: copy,
-                    large,
-                    coarse: None,
                 }
+                (region, coarse)
             }
+            None => (Reachable::new(nav, seed), None),
+        };
+        Self {
+            seed,
+            large: region.count() >= enough,
+            region,
+            coarse,
         }
     }
 
-    /// The planning mask coarsened by `factor` (computed once per region).
+    /// The planning mask coarsened by `factor`.
     pub(super) fn coarse(&mut self, factor: usize) -> &Grid<bool> {
-        self.coarse
-            .get_or_insert_with(|| coarsen(&self.nav, factor))
+        let kept = self.coarse.take().filter(|(f, _)| *f == factor);
+        let kept = kept.unwrap_or_else(|| (factor, coarsen(self.region.navigable(), factor)));
+        &self.coarse.insert(kept).1
     }
 }
 
@@ -94,7 +98,7 @@ impl Navigator {
     /// The cells the robot can reach over `nav` (one flood fill per step, shared by
     /// the frontier filter and target snapping); `None` off the navigable mask.
     pub(super) fn reach(&self) -> Option<&Grid<bool>> {
-        self.reach.as_ref().map(|r| &r.cells)
+        self.reach.as_ref().map(|r| r.region.cells())
     }
 
     /// The seed and region the robot plans in: the nearest navigable cell within
