@@ -1,7 +1,6 @@
 //! Operations on boolean cell masks: the exact Euclidean distance transform and
 //! connected regions.
 
-use std::collections::VecDeque;
 use std::ops::ControlFlow;
 
 use crate::{Cell, Grid};
@@ -198,28 +197,9 @@ pub fn farther_than_m(targets: &Grid<bool>, radius_m: f32) -> Grid<bool> {
 pub fn connected_region(mask: &Grid<bool>, start: Cell) -> Grid<bool> {
     let spec = *mask.spec();
     let mut out = Grid::new(spec, false);
-    let Some(si) = spec.index(start) else {
-        return out;
-    };
-    if !mask.data()[si] {
-        return out;
-    }
-    let (w, h) = (spec.width() as i64, spec.height() as i64);
-    let mut queue = VecDeque::from([si]);
-    out.data_mut()[si] = true;
-    while let Some(i) = queue.pop_front() {
-        let (x, y) = ((i % spec.width()) as i64, (i / spec.width()) as i64);
-        for (dx, dy) in NEIGHBOURS_8 {
-            let (nx, ny) = (x + dx, y + dy);
-            if nx < 0 || ny < 0 || nx >= w || ny >= h {
-                continue;
-            }
-            let j = (ny * w + nx) as usize;
-            if mask.data()[j] && !out.data()[j] {
-                out.data_mut()[j] = true;
-                queue.push_back(j);
-            }
-        }
+    if let Some(si) = spec.index(start) {
+        let go_on = |_, _, _| ControlFlow::Continue(());
+        fill_spans(mask, out.data_mut(), vec![si], Connectivity::Eight, go_on);
     }
     out
 }
@@ -330,6 +310,8 @@ pub(crate) const NEIGHBOURS_8: [(i64, i64); 8] = [
 
 #[cfg(test)]
 mod tests {
+    use std::collections::VecDeque;
+
     use super::*;
     use crate::GridSpec;
 
@@ -349,6 +331,34 @@ mod tests {
                     .fold(f32::INFINITY, f32::min)
             })
             .collect()
+    }
+
+    /// The 8-connected region by a cell-by-cell breadth-first search: the reference
+    /// the span fill is held to.
+    fn by_cells(mask: &Grid<bool>, start: Cell) -> Grid<bool> {
+        let spec = *mask.spec();
+        let mut out = Grid::new(spec, false);
+        let Some(si) = spec.index(start).filter(|&i| mask.data()[i]) else {
+            return out;
+        };
+        let (w, h) = (spec.width() as i64, spec.height() as i64);
+        let mut queue = VecDeque::from([si]);
+        out.data_mut()[si] = true;
+        while let Some(i) = queue.pop_front() {
+            let (x, y) = ((i % spec.width()) as i64, (i / spec.width()) as i64);
+            for (dx, dy) in NEIGHBOURS_8 {
+                let (nx, ny) = (x + dx, y + dy);
+                if nx < 0 || ny < 0 || nx >= w || ny >= h {
+                    continue;
+                }
+                let j = (ny * w + nx) as usize;
+                if mask.data()[j] && !out.data()[j] {
+                    out.data_mut()[j] = true;
+                    queue.push_back(j);
+                }
+            }
+        }
+        out
     }
 
     fn go_on(_: usize, _: usize, _: usize) -> ControlFlow<()> {
@@ -379,8 +389,9 @@ mod tests {
     }
 
     proptest::proptest! {
-        /// With corners the fill is `connected_region`'s, and its spans are the marked
-        /// cells, each once; by sides alone it is a subset, closed under side moves.
+        /// With corners the fill is a cell-by-cell search's (and `connected_region`'s,
+        /// which it serves), and its spans are the marked cells, each once; by sides
+        /// alone it is a subset, closed under side moves.
         #[test]
         fn a_span_fill_is_the_connected_region(
             w in 1usize..20, h in 1usize..20, start in 0usize..400,
@@ -389,7 +400,8 @@ mod tests {
             let spec = GridSpec::new(0.1, [0.0, 0.0], w, h).unwrap();
             let mask = Grid::from_vec(spec, bits[..w * h].to_vec()).unwrap();
             let start = start % (w * h);
-            let want = connected_region(&mask, spec.cell_at(start));
+            let want = by_cells(&mask, spec.cell_at(start));
+            proptest::prop_assert_eq!(&connected_region(&mask, spec.cell_at(start)), &want);
             let mut done = vec![false; w * h];
             let mut spans = vec![0usize; w * h];
             let n = fill_spans(&mask, &mut done, vec![start], Connectivity::Eight, |y, l, r| {

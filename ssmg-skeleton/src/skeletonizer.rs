@@ -390,12 +390,13 @@ fn components_touching(mask: &Grid<bool>, rect: CellRect, max_area: usize) -> Op
                 Connectivity::Eight,
                 |y, l, r| {
                     cells.extend(y * w + l..=y * w + r);
-                    let (a, b) = (Cell::new(l, y), Cell::new(r, y));
-                    let grown = bbox.map_or(CellRect::from_cell(a), |mut bb| {
-                        bb.include(a);
-                        bb
-                    });
-                    let grown = grown.union(CellRect::from_cell(b));
+                    let span = CellRect {
+                        min_ix: l,
+                        min_iy: y,
+                        max_ix: r,
+                        max_iy: y,
+                    };
+                    let grown = bbox.map_or(span, |bb| bb.union(span));
                     bbox = Some(grown);
                     if grown.width() * grown.height() >= max_area {
                         ControlFlow::Break(())
