@@ -7,7 +7,8 @@
 //!   by the agent radius), the explored mask, connected regions and [`frontiers`];
 //! - the [`ValueMap`] (relevance of what was seen to the current target, fused with
 //!   VLFM's confidence weighting over the frame's [`FrameFootprint`]);
-//! - the [`ObjectMap`] (3D instances from 2D [`Detection`]s, each with its best views).
+//! - the [`ObjectMap`] (3D instances from 2D [`Detection`]s, each with its best views,
+//!   one per caption first).
 //!
 //! [`RosMap`] reads and writes ROS `map_server` maps. The models the maps need are seams
 //! the caller implements: [`Detector`], [`RelevanceScorer`], [`Captioner`].

@@ -231,7 +231,8 @@ impl ObjectInstance {
     pub fn category(&self) -> &str {
         &self.category
     }
-    /// The kept views, best first (at most `max_views`).
+    /// The kept views (at most `max_views`): the best view of each distinct caption,
+    /// best first, then repeats of a caption, best first.
     pub fn views(&self) -> &[ObjectView] {
         &self.views
     }
@@ -343,8 +344,7 @@ impl ObjectInstance {
     }
 
     fn refresh(&mut self, max_views: usize) {
-        self.views.sort_by(ObjectView::rank_cmp);
-        self.views.truncate(max_views);
+        keep_views(&mut self.views, max_views);
         let sum = self.voxels.iter().fold(glam::DVec3::ZERO, |acc, k| {
             acc + glam::DVec3::new(f64::from(k[0]), f64::from(k[1]), f64::from(k[2]))
         });
@@ -355,10 +355,29 @@ impl ObjectInstance {
     }
 }
 
+/// Keeps at most `max_views` of `views`: the best view of each distinct caption first,
+/// best first, then the best of the repeats. A repeated caption tells a reasoner that
+/// reads captions nothing new, and close views, which score highest, are the ones
+/// whose captions name neither the room nor the objects around: kept by score alone,
+/// three close views of one caption would crowd out the view from across the room
+/// that says where the object is. The kept set is a function of every view seen,
+/// whatever their order (the proptest `detection_order_does_not_change_the_instances`).
+fn keep_views(views: &mut Vec<ObjectView>, max_views: usize) {
+    views.sort_by(ObjectView::rank_cmp);
+    let repeats: Vec<bool> = (0..views.len())
+        .map(|i| views[..i].iter().any(|v| v.caption == views[i].caption))
+        .collect();
+    let mut tagged: Vec<(bool, ObjectView)> = repeats.into_iter().zip(views.drain(..)).collect();
+    // Stable: each group keeps the rank order.
+    tagged.sort_by_key(|(repeat, _)| *repeat);
+    views.extend(tagged.into_iter().map(|(_, v)| v).take(max_views));
+}
+
 /// Parameters of [`ObjectMap`].
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct ObjectMapConfig {
-    /// Views kept per instance (K).
+    /// Views kept per instance (K): distinct captions first, each by its best view
+    /// ([`ObjectInstance::views`]).
     pub max_views: usize,
     /// Overlap (intersection over the smaller volume) needed to fuse.
     pub min_overlap: f32,
@@ -996,6 +1015,32 @@ mod tests {
         let scores: Vec<f32> = o.views().iter().map(|v| v.score).collect();
         assert_eq!(scores, vec![0.9, 0.7, 0.6]);
         assert_eq!(o.detections(), 5);
+    }
+
+    #[test]
+    fn repeated_close_views_do_not_crowd_out_a_view_that_names_the_room() {
+        let mut m = ObjectMap::new(ObjectMapConfig::default()).unwrap();
+        let pts = cube(Vec3::ZERO, 6, 0.04);
+        let far = "a green plant in a dining room, near a chair";
+        for (s, c) in [
+            (0.9, "a green plant"),
+            (0.5, far),
+            (0.8, "a green plant"),
+            (0.85, "a green plant"),
+        ] {
+            m.fuse_points("potted plant", &pts, view(s, c)).unwrap();
+        }
+        let o = m.iter().next().unwrap();
+        let kept: Vec<(f32, &str)> = o
+            .views()
+            .iter()
+            .map(|v| (v.score, v.caption.as_str()))
+            .collect();
+        assert_eq!(
+            kept,
+            vec![(0.9, "a green plant"), (0.5, far), (0.85, "a green plant")]
+        );
+        assert_eq!(o.best_view().map(|v| v.score), Some(0.9));
     }
 
     #[test]

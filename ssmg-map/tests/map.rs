@@ -508,6 +508,34 @@ proptest! {
     }
 
     #[test]
+    fn kept_views_hold_every_distinct_caption_they_have_room_for(
+        views in proptest::collection::vec((0u8..4, 0u8..10), 1..12),
+        k in 1usize..5,
+    ) {
+        let config = ObjectMapConfig { max_views: k, ..ObjectMapConfig::default() };
+        let mut m = ObjectMap::new(config).unwrap();
+        let pts: Vec<Vec3> = (0..64).map(|j| Vec3::new((j % 4) as f32, ((j / 4) % 4) as f32, (j / 16) as f32) * 0.05).collect();
+        for &(c, s) in &views {
+            let view = ObjectView { world_from_camera: nalgebra::Isometry3::identity(), caption: format!("c{c}"), score: f32::from(s) / 10.0, image_png: None };
+            m.fuse_points("chair", &pts, view).unwrap();
+        }
+        prop_assert_eq!(m.len(), 1);
+        let kept = m.iter().next().unwrap().views().to_vec();
+        let captions: std::collections::BTreeSet<&str> = views.iter().map(|&(c, _)| ["c0", "c1", "c2", "c3"][usize::from(c)]).collect();
+        prop_assert_eq!(kept.len(), views.len().min(k));
+        let distinct: std::collections::BTreeSet<&str> = kept.iter().map(|v| v.caption.as_str()).collect();
+        prop_assert_eq!(distinct.len(), captions.len().min(k));
+        let best = views.iter().map(|&(_, s)| s).max().unwrap();
+        prop_assert_eq!(kept[0].score, f32::from(best) / 10.0);
+        // A caption's first kept view is the best of that caption.
+        for v in &kept {
+            let first = kept.iter().find(|w| w.caption == v.caption).unwrap();
+            let best_of = views.iter().filter(|&&(c, _)| format!("c{c}") == v.caption).map(|&(_, s)| s).max().unwrap();
+            prop_assert_eq!(first.score, f32::from(best_of) / 10.0);
+        }
+    }
+
+    #[test]
     fn detection_order_does_not_change_the_instances(
         dets in proptest::collection::vec((0u8..2, 0.0f32..1.0, 0.0f32..1.0, 0.1f32..0.5, 0.0f32..1.0), 1..8)
             .prop_flat_map(|v| { let n = v.len(); (Just(v), Just((0..n).collect::<Vec<_>>()).prop_shuffle()) })
@@ -521,7 +549,8 @@ proptest! {
                 let pts: Vec<Vec3> = (0..n * n * n)
                     .map(|j| Vec3::new(x, y, 0.0) + Vec3::new((j % n) as f32, ((j / n) % n) as f32, (j / (n * n)) as f32) * 0.03)
                     .collect();
-                let view = ObjectView { world_from_camera: nalgebra::Isometry3::identity(), caption: format!("d{i}"), score, image_png: None };
+                // Captions repeat, so the kept views mix distinct captions and repeats.
+                let view = ObjectView { world_from_camera: nalgebra::Isometry3::identity(), caption: format!("d{}", i % 3), score, image_png: None };
                 m.fuse_points(["chair", "table"][cat as usize], &pts, view).unwrap();
             }
             let mut out: Vec<_> = m.iter().map(|o| {
