@@ -43,6 +43,15 @@ impl Command {
     pub const fn is_stop(&self) -> bool {
         matches!(self, Self::Discrete(Action::Stop))
     }
+
+    /// Whether this turns the base where it stands: a discrete turn, or a velocity
+    /// with a turn rate and no forward speed.
+    pub fn turns_in_place(&self) -> bool {
+        match self {
+            Self::Discrete(a) => matches!(a, Action::TurnLeft | Action::TurnRight),
+            Self::Velocity(v) => v.v_mps.abs() <= f64::EPSILON && v.w_radps.abs() > f64::EPSILON,
+        }
+    }
 }
 
 /// A planar pose of the base in the world frame.
@@ -227,6 +236,24 @@ impl<T: Driver + ?Sized> Driver for Box<T> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn turns_in_place_are_turns_without_forward_motion() {
+        let v = |v_mps, w_radps| Command::Velocity(Velocity { v_mps, w_radps });
+        for (c, turns) in [
+            (Command::Discrete(Action::TurnLeft), true),
+            (Command::Discrete(Action::TurnRight), true),
+            (Command::Discrete(Action::Forward), false),
+            (Command::Discrete(Action::Stop), false),
+            (v(0.0, 1.0), true),
+            (v(0.0, -0.3), true),
+            (v(0.2, 1.0), false),
+            (v(0.0, 0.0), false),
+            (v(f64::NAN, 1.0), false),
+        ] {
+            assert_eq!(c.turns_in_place(), turns, "{c:?}");
+        }
+    }
 
     #[test]
     fn wrap_angle_lands_in_the_half_open_interval() {
