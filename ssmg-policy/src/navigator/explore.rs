@@ -44,15 +44,15 @@ impl Navigator {
             });
         }
         self.floors.explored.remove(&self.floors.floor);
-        let values: Vec<f64> = points
-            .iter()
-            .map(|p| f64::from(self.sub.value.median_in_disk(*p, 0.5).unwrap_or(0.0)))
-            .collect();
-        let here = self.pose.position();
-        let kept = self.frontier_kept_while_turning(&points);
-        let chosen = match kept {
-            Some(p) => Some(p),
-            None => self.choose_frontier(&points, &values, here)?,
+        // Values and a plan only when no target is kept.
+        let chosen = if let Some(p) = self.frontier_kept_while_turning(&points) {
+            Some(p)
+        } else {
+            let values: Vec<f64> = points
+                .iter()
+                .map(|p| f64::from(self.sub.value.median_in_disk(*p, 0.5).unwrap_or(0.0)))
+                .collect();
+            self.choose_frontier(&points, &values, self.pose.position())?
         };
         let Some(first) = chosen else {
             // Only if the planner's distances disagree with the field above.
