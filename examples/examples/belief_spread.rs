@@ -121,6 +121,7 @@ fn main() -> Result<()> {
                 seed: 0,
                 vlm: ssmg_sim::eval::VlmSettings::default(),
                 floor_order: ssmg_policy::FloorOrder::default(),
+                frontier_prior: ssmg_policy::FrontierPrior::default(),
             };
             let mut spread = Spread::default();
             run_one_observed(spec, &cfg, None, &mut spread)?;

@@ -325,6 +325,8 @@ fn demo_and_bench_bad_arguments_exit_2_with_one_line() {
         &["eval", "--vlm-budget", "many"][..],
         &["eval", "--reverify-after", "-3"][..],
         &["demo", "--reverify-after", "10001"][..],
+        &["eval", "--frontier-prior", "size"][..],
+        &["demo", "--frontier-prior", "1"][..],
         &["no-such-command"][..],
     ] {
         let out = ssmg(args);
@@ -449,6 +451,10 @@ fn eval_results_do_not_depend_on_jobs_and_a_frozen_set_reruns_the_same() {
     assert_eq!(one["subtasks"], 4);
     assert_eq!(one["budget"], 80, "the set's own budget is the run's");
     assert_eq!(one, run("2"));
+    assert_eq!(one["frontier_prior"], "value", "the paper's, by default");
+    let weighed = run_with("1", &["--frontier-prior", "value-and-length"]);
+    assert_eq!(weighed["frontier_prior"], "value-and-length");
+    assert_eq!(weighed["subtasks"], 4);
     let bad = ssmg(&["eval", "--method", "random-walk"]);
     assert_eq!(bad.status.code(), Some(2));
     std::fs::remove_dir_all(&dir).unwrap();

@@ -138,6 +138,44 @@ impl std::fmt::Display for FloorOrder {
     }
 }
 
+/// What the long-horizon planner takes as a frontier point's chance of leading to the
+/// target (greedy variants head for the best value and read neither).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum FrontierPrior {
+    /// The value map at the point alone, as the paper: probabilities are the softmax
+    /// of the values.
+    #[default]
+    Value,
+    /// The value map and the frontier's length: probabilities proportional to its
+    /// cells times `exp(value / tau)`. A frontier is the edge of unseen space, and a
+    /// longer edge most often opens more of it than a gap a few cells wide.
+    ValueAndLength,
+}
+
+impl FrontierPrior {
+    /// The belief handed to the planner for a frontier point of `cells` cells whose
+    /// value is `value`, with the softmax's temperature `tau`: `value + tau ln(cells)`
+    /// for [`Self::ValueAndLength`] (a softmax of it is proportional to
+    /// `cells exp(value / tau)`), `value` for [`Self::Value`]. A frontier of no cells
+    /// counts as one.
+    pub fn belief(self, value: f64, cells: usize, tau: f64) -> f64 {
+        match self {
+            Self::Value => value,
+            Self::ValueAndLength => value + tau * (cells.max(1) as f64).ln(),
+        }
+    }
+}
+
+impl std::fmt::Display for FrontierPrior {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Value => "value",
+            Self::ValueAndLength => "value-and-length",
+        })
+    }
+}
+
 /// What a stop at a verified object takes.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -182,6 +220,13 @@ pub struct NavigatorConfig {
     pub max_frontier_candidates: usize,
     /// Softmax temperature over value-map scores (0 to 1) of frontier points.
     pub value_tau: f64,
+    /// What the long-horizon planner reads as a frontier point's chance of leading to
+    /// the target: the value map alone (the default, the paper's), or weighed by the
+    /// frontier's length, which asked a fifth to a third fewer questions on three
+    /// frozen sets at an SPL within a standard error of the default on each, and cost
+    /// a seventh of the steps per second (docs/results.md, "Frontiers weighed by
+    /// their length").
+    pub frontier_prior: FrontierPrior,
     /// Softmax temperature over reasoner beliefs (0 to 10) of junctions.
     pub belief_tau: f64,
     /// Turns of a spin in place at a revisited node (12 x 30° = 360°).
@@ -251,6 +296,7 @@ impl Default for NavigatorConfig {
             frontier_min_cells: 8,
             max_frontier_candidates: 8,
             value_tau: 0.1,
+            frontier_prior: FrontierPrior::Value,
             belief_tau: 1.5,
             spin_turns: 12,
             stuck_steps: 20,

@@ -36,7 +36,9 @@ mod safety;
 #[cfg(feature = "testing")]
 pub mod testing;
 
-pub use config::{FloorOrder, MapVariant, NavigatorConfig, PlannerVariant, StopRule, Variant};
+pub use config::{
+    FloorOrder, FrontierPrior, MapVariant, NavigatorConfig, PlannerVariant, StopRule, Variant,
+};
 pub use control::{Controller, DiscreteController, PurePursuit};
 pub use driver::{
     Action, Command, Driver, DriverObservation, FloorLinkInfo, LINK_REACH_M, LinkOutcome,

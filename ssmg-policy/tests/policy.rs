@@ -18,10 +18,10 @@ use ssmg_map::{Cell, Grid, GridSpec, ObjectId};
 use ssmg_plan::{FloorLink, FloorPoint, LongHorizon};
 use ssmg_policy::testing::{BoxWorld, IdDetector, ScriptedReasoner, wall};
 use ssmg_policy::{
-    Command, Controller, DiscreteController, Driver, FloorLinkInfo, MapVariant, Models, NavEvent,
-    NavGoal, Navigator, NavigatorConfig, PerceptionPart, PlannerVariant, Pose2, RecoveryDetail,
-    RecoveryKind, SafetyConfig, SafetyFilter, Stage, StageReason, StopRule, SubtaskEnd, Variant,
-    Velocity,
+    Command, Controller, DiscreteController, Driver, FloorLinkInfo, FrontierPrior, MapVariant,
+    Models, NavEvent, NavGoal, Navigator, NavigatorConfig, PerceptionPart, PlannerVariant, Pose2,
+    RecoveryDetail, RecoveryKind, SafetyConfig, SafetyFilter, Stage, StageReason, StopRule,
+    SubtaskEnd, Variant, Velocity,
 };
 use ssmg_vlm::{Source, VerdictInput, Verification, VlmError};
 
@@ -614,6 +614,40 @@ fn disc_hits(occ: &Grid<bool>, p: Point2<f64>, r: f64) -> bool {
 
 proptest! {
     #![proptest_config(ProptestConfig { cases: 200, ..ProptestConfig::default() })]
+
+    /// Weighed by length, the planner's probabilities are each frontier's cells times
+    /// `exp(value / tau)`, normalised; by the value alone, the softmax of the values.
+    #[test]
+    fn frontier_probabilities_are_proportional_to_length_times_the_values_softmax(
+        frontiers in prop::collection::vec((0.0f64..1.0, 0usize..5000), 1..10),
+        tau in 0.02f64..2.0,
+    ) {
+        let values: Vec<f64> = frontiers.iter().map(|&(v, _)| v).collect();
+        let by_value: Vec<f64> = frontiers
+            .iter()
+            .map(|&(v, n)| FrontierPrior::Value.belief(v, n, tau))
+            .collect();
+        prop_assert_eq!(&by_value, &values);
+        let weighed: Vec<f64> = frontiers
+            .iter()
+            .map(|&(v, n)| FrontierPrior::ValueAndLength.belief(v, n, tau))
+            .collect();
+        let p = ssmg_plan::softmax(&weighed, tau).unwrap();
+        let w: Vec<f64> = frontiers
+            .iter()
+            .map(|&(v, n)| n.max(1) as f64 * (v / tau).exp())
+            .collect();
+        let total: f64 = w.iter().sum();
+        for (pi, wi) in p.iter().zip(&w) {
+            prop_assert!((pi - wi / total).abs() < 1e-9, "{p:?} {w:?}");
+        }
+        // Longer is never worth less at the same value.
+        for &(v, n) in &frontiers {
+            let b = FrontierPrior::ValueAndLength.belief(v, n, tau);
+            prop_assert!(FrontierPrior::ValueAndLength.belief(v, n + 1, tau) >= b);
+            prop_assert!(b.is_finite());
+        }
+    }
 
     #[test]
     fn the_safety_filter_never_drives_into_a_known_obstacle(

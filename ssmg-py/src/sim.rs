@@ -504,6 +504,7 @@ pub fn run_episode<'py>(
         seed,
         vlm: eval::VlmSettings::default(),
         floor_order: ssmg_policy::FloorOrder::default(),
+        frontier_prior: ssmg_policy::FrontierPrior::default(),
     };
     let result = py
         .detach(|| eval::run_one(&spec, &cfg, None))

@@ -423,6 +423,9 @@ pub struct RunConfig {
     pub vlm: VlmSettings,
     /// How the navigator chooses the next floor in a building of several.
     pub floor_order: ssmg_policy::FloorOrder,
+    /// What the long-horizon planner reads as a frontier's chance of leading to the
+    /// target ([`NavigatorConfig::frontier_prior`]).
+    pub frontier_prior: ssmg_policy::FrontierPrior,
 }
 
 /// How the navigator asks its reasoner: batches, reuse, budget.
@@ -503,6 +506,7 @@ pub fn run_one_observed(
     let nav_cfg = NavigatorConfig {
         variant: cfg.variant,
         floor_order: cfg.floor_order,
+        frontier_prior: cfg.frontier_prior,
         step_budget: cfg.budget,
         vlm_budget: cfg.vlm.budget,
         reuse_beliefs: cfg.vlm.reuse_beliefs,

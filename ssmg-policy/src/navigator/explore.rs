@@ -1,5 +1,6 @@
-//! Exploring: frontier points the robot can reach, scored from the value map, ordered
-//! by the planner (the long-horizon one, or the best-valued first for greedy
+//! Exploring: frontier points the robot can reach, scored from the value map (and, for
+//! the long-horizon planner, by each frontier's length if asked, [`crate::FrontierPrior`]),
+//! ordered by the planner (the long-horizon one, or the best-valued first for greedy
 //! variants), replanned every step. The visit-order planning here serves revisiting
 //! too.
 
@@ -21,15 +22,15 @@ impl Navigator {
     pub(super) fn explore(&mut self) -> Result<Decision, PolicyError> {
         // Frontier points the robot can reach now.
         let spec = *self.nav.spec();
-        let all = self.frontier_points();
+        let all = self.sized_frontier_points();
         let left = all.len();
-        let points: Vec<Point2<f64>> = all
+        let (points, cells): (Vec<Point2<f64>>, Vec<usize>) = all
             .into_iter()
-            .filter(|p| {
+            .filter(|(p, _)| {
                 self.reach()
                     .is_some_and(|r| spec.cell_of(*p).is_some_and(|c| r[c]))
             })
-            .collect();
+            .unzip();
         if points.is_empty() {
             // Frontier points are left, out of reach: the robot's own bumps may be
             // what shuts it in.
@@ -48,9 +49,21 @@ impl Navigator {
         let chosen = if let Some(p) = self.frontier_kept_while_turning(&points) {
             Some(p)
         } else {
+            // The greedy variants head for the best value; the planner reads the
+            // prior over it.
+            let prior = self
+                .config
+                .variant
+                .long_horizon()
+                .then_some(self.config.frontier_prior);
+            let tau = self.config.value_tau;
             let values: Vec<f64> = points
                 .iter()
-                .map(|p| f64::from(self.sub.value.median_in_disk(*p, 0.5).unwrap_or(0.0)))
+                .zip(&cells)
+                .map(|(p, &n)| {
+                    let v = f64::from(self.sub.value.median_in_disk(*p, 0.5).unwrap_or(0.0));
+                    prior.map_or(v, |prior| prior.belief(v, n, tau))
+                })
                 .collect();
             self.choose_frontier(&points, &values, self.pose.position())?
         };
@@ -112,6 +125,14 @@ impl Navigator {
 
     /// Frontier points not given up, each snapped to the navigable mask.
     pub(super) fn frontier_points(&self) -> Vec<Point2<f64>> {
+        self.sized_frontier_points()
+            .into_iter()
+            .map(|(p, _)| p)
+            .collect()
+    }
+
+    /// [`Self::frontier_points`], each with its frontier's number of cells.
+    fn sized_frontier_points(&self) -> Vec<(Point2<f64>, usize)> {
         let spec = *self.nav.spec();
         let snap = cells_in(1.0, &spec);
         frontiers(self.memory.occupancy(), self.config.frontier_min_cells)
@@ -120,7 +141,7 @@ impl Navigator {
                 let c = nearest_navigable(&self.nav, f.midpoint, snap)?;
                 let p = spec.cell_center(c);
                 (!self.is_blocked_point(f.midpoint_in_world) && !self.is_blocked_point(p))
-                    .then_some(p)
+                    .then_some((p, f.size()))
             })
             .collect()
     }
@@ -164,7 +185,8 @@ impl Navigator {
     }
 
     /// The frontier point to head for: the best-valued (nearest on ties) for greedy,
-    /// the first of the planned order for the long-horizon planner.
+    /// the first of the planned order for the long-horizon planner. `values` are the
+    /// value map's for greedy, the planner's beliefs ([`crate::FrontierPrior`]) else.
     fn choose_frontier(
         &mut self,
         points: &[Point2<f64>],
@@ -301,6 +323,50 @@ mod tests {
             Some(Target::Frontier(p)) => Some(p),
             _ => None,
         }
+    }
+
+    /// A room 2 x 2 m at the west end of a corridor 1 m wide, seen free; unknown past
+    /// the room's west and north sides (80 frontier cells) and past the corridor's
+    /// east end (20 cells), the robot in the corridor nearer its east end.
+    fn room_and_corridor(prior: crate::FrontierPrior) -> Navigator {
+        let spec = GridSpec::new(0.05, [0.0, 0.0], 200, 80).unwrap();
+        let state = |p: Point2<f64>| {
+            let room = (0.5..2.5).contains(&p.x) && (0.5..2.5).contains(&p.y);
+            let corridor = (2.5..7.5).contains(&p.x) && (1.0..2.0).contains(&p.y);
+            let past_room = (p.x < 0.5 && (0.5..2.5).contains(&p.y))
+                || (p.y >= 2.5 && (0.5..2.5).contains(&p.x));
+            let past_corridor = p.x >= 7.5 && (1.0..2.0).contains(&p.y);
+            Some(if room || corridor {
+                CellState::Free
+            } else if past_room || past_corridor {
+                CellState::Unknown
+            } else {
+                CellState::Occupied
+            })
+        };
+        let mut nav = Navigator::for_tests(spec, state, Pose2::new(5.5, 1.5, 0.0));
+        nav.config.frontier_prior = prior;
+        nav
+    }
+
+    #[test]
+    fn the_planner_heads_for_the_longer_frontier_where_values_are_equal() {
+        use crate::FrontierPrior;
+        // Equal values (an empty value map): by the value alone, the nearer east end;
+        // weighed by length, the room's edges, four times as long.
+        let mut nav = room_and_corridor(FrontierPrior::Value);
+        nav.explore().unwrap();
+        let east = frontier_target(&nav).unwrap();
+        assert!(east.x > 7.0, "{east:?}");
+        let mut nav = room_and_corridor(FrontierPrior::ValueAndLength);
+        nav.explore().unwrap();
+        let west = frontier_target(&nav).unwrap();
+        assert!(west.x < 3.0, "{west:?}");
+        // Greedy variants read the value alone whatever the prior: the nearest on ties.
+        let mut nav = room_and_corridor(FrontierPrior::ValueAndLength);
+        nav.config.variant = crate::Variant::by_name("value-greedy").unwrap();
+        nav.explore().unwrap();
+        assert!(frontier_target(&nav).is_some_and(|p| p.x > 7.0));
     }
 
     #[test]

@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use ssmg_policy::{FloorOrder, NavigatorConfig, StopRule, Variant};
+use ssmg_policy::{FloorOrder, FrontierPrior, NavigatorConfig, StopRule, Variant};
 use ssmg_sim::eval::VlmSettings;
 use ssmg_sim::sim::{GoalKind, ReasonerQuality};
 use ssmg_skeleton::SkeletonConfig;
@@ -121,6 +121,25 @@ pub struct AskArgs {
     #[arg(long, default_value_t = NavigatorConfig::default().reverify_after_steps,
           value_parser = clap::value_parser!(u32).range(0..=10_000))]
     pub reverify_after: u32,
+}
+
+/// [`FrontierPrior`] on the command line.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum FrontierPriorArg {
+    /// [`FrontierPrior::Value`].
+    Value,
+    /// [`FrontierPrior::ValueAndLength`].
+    ValueAndLength,
+}
+
+impl FrontierPriorArg {
+    /// The navigator's prior.
+    pub const fn prior(self) -> FrontierPrior {
+        match self {
+            Self::Value => FrontierPrior::Value,
+            Self::ValueAndLength => FrontierPrior::ValueAndLength,
+        }
+    }
 }
 
 /// [`StopRule`] on the command line.
@@ -314,6 +333,11 @@ pub struct DemoArgs {
     /// Steps per subtask.
     #[arg(long, default_value_t = 500)]
     pub budget: u32,
+    /// What the long-horizon planner reads as a frontier's chance of leading to the
+    /// target: `value`, the value map alone (the paper's), or `value-and-length`, the
+    /// value weighed by the frontier's length (fewer questions; docs/results.md).
+    #[arg(long, value_enum, default_value_t = FrontierPriorArg::Value)]
+    pub frontier_prior: FrontierPriorArg,
     #[command(flatten)]
     pub vlm: VlmArgs,
 }
@@ -426,6 +450,11 @@ pub struct EvalArgs {
     /// The method.
     #[arg(long, value_enum, default_value_t = Method::SsmgLhp)]
     pub method: Method,
+    /// What the long-horizon planner reads as a frontier's chance of leading to the
+    /// target: `value`, the value map alone (the paper's), or `value-and-length`, the
+    /// value weighed by the frontier's length (fewer questions; docs/results.md).
+    #[arg(long, value_enum, default_value_t = FrontierPriorArg::Value)]
+    pub frontier_prior: FrontierPriorArg,
     /// Seed of the episodes and models.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,

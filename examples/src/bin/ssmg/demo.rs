@@ -56,6 +56,7 @@ pub fn run(o: &DemoArgs) -> Result<()> {
     let mut base = base_for(&episode, sim.camera, BaseNoise::default(), o.seed)?;
     let config = o.vlm.ask.navigator(&NavigatorConfig {
         step_budget: o.budget,
+        frontier_prior: o.frontier_prior.prior(),
         ..NavigatorConfig::default()
     });
     let mut nav = navigator_for_episode(

@@ -147,6 +147,7 @@ pub fn run(o: &EvalArgs) -> Result<()> {
         "vlm_reuse": !o.vlm.ask.no_vlm_reuse,
         "stop_rule": o.vlm.ask.stop_rule.rule().to_string(),
         "reverify_after_steps": o.vlm.ask.reverify_after,
+        "frontier_prior": o.frontier_prior.prior().to_string(),
         "steps_per_second": m.steps as f64 / secs.max(1e-9),
         "radius_m": o.radius,
         "budget": budget,
@@ -203,6 +204,7 @@ fn run_all(o: &EvalArgs, set: &EpisodeSet, budget: u32) -> Result<Vec<(EpisodeRe
         seed: o.seed,
         vlm: o.vlm.ask.settings(),
         floor_order: o.method.floor_order(),
+        frontier_prior: o.frontier_prior.prior(),
     };
     let openai = o.vlm.openai()?;
     if let Some(config) = &openai {
