@@ -223,9 +223,9 @@ pub struct NavigatorConfig {
     /// What the long-horizon planner reads as a frontier point's chance of leading to
     /// the target: the value map alone (the default, the paper's), or weighed by the
     /// frontier's length, which asked a fifth to a third fewer questions on three
-    /// frozen sets at an SPL within a standard error of the default on each, and cost
-    /// a seventh of the steps per second (docs/results.md, "Frontiers weighed by
-    /// their length").
+    /// frozen sets, at an SPL within a standard error of the default on the one-floor
+    /// sets and 1.3 below it on the buildings of several floors, and cost a seventh of
+    /// the steps per second (docs/results.md, "Frontiers weighed by their length").
     pub frontier_prior: FrontierPrior,
     /// Softmax temperature over reasoner beliefs (0 to 10) of junctions.
     pub belief_tau: f64,

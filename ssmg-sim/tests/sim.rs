@@ -1324,7 +1324,6 @@ fn a_target_on_another_floor_is_reached_through_the_planned_link() {
         let config = ssmg_policy::NavigatorConfig {
             step_budget: 1500,
             floor_order: order,
-            frontier_prior: ssmg_policy::FrontierPrior::default(),
             floor_question_steps: None,
             ..ssmg_policy::NavigatorConfig::default()
         };
