@@ -112,6 +112,12 @@ pub enum StageReason {
     ExploredNotFound,
     /// Every planned memory node was revisited without finding the target.
     RevisitedAll,
+    /// Every planned memory node was revisited, and frontiers the robot can reach
+    /// opened on the way (the map grew, bumps' keep-outs lapsed): exploring again.
+    FrontiersReopened {
+        /// How many frontier points are in reach.
+        frontiers: usize,
+    },
     /// Waypoint navigation had no object to go to.
     NoObjectTarget,
     /// The target object left the memory (joined into another, say).
@@ -225,6 +231,7 @@ impl StageReason {
             Self::ExploredNoMatch => "explored_no_match",
             Self::ExploredNotFound => "explored_not_found",
             Self::RevisitedAll => "revisited_all",
+            Self::FrontiersReopened { .. } => "frontiers_reopened",
             Self::NoObjectTarget => "no_object_target",
             Self::ObjectGone { .. } => "object_gone",
             Self::GaveUp { .. } => "gave_up",
@@ -267,6 +274,10 @@ impl fmt::Display for StageReason {
             Self::ExploredNoMatch => f.write_str("exploration complete; no match found"),
             Self::ExploredNotFound => f.write_str("exploration complete; target not found"),
             Self::RevisitedAll => f.write_str("revisited every planned node; target not found"),
+            Self::FrontiersReopened { frontiers } => write!(
+                f,
+                "revisited every planned node; {frontiers} frontier points in reach again"
+            ),
             Self::NoObjectTarget => f.write_str("waypoint without an object target"),
             Self::ObjectGone { object } => write!(f, "object {object} is no longer in memory"),
             Self::GaveUp { object } => write!(f, "object {object} given up"),
@@ -609,6 +620,7 @@ mod tests {
                 object: ObjectId(3),
             },
             StageReason::FloorExplored { floor: 0, next: 1 },
+            StageReason::FrontiersReopened { frontiers: 3 },
         ] {
             let json = serde_json::to_value(&r).unwrap_or_default();
             assert!(json.get(r.tag()).is_some(), "{json}");
@@ -621,6 +633,10 @@ mod tests {
             }
             .to_string(),
             "the visit order goes on from floor 0 at node 7 of floor 2"
+        );
+        assert_eq!(
+            StageReason::FrontiersReopened { frontiers: 3 }.to_string(),
+            "revisited every planned node; 3 frontier points in reach again"
         );
         assert_eq!(
             StageReason::NotConfirmed {

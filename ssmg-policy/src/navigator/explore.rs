@@ -21,16 +21,7 @@ pub(super) const PLAN_COARSENING: usize = 4;
 impl Navigator {
     pub(super) fn explore(&mut self) -> Result<Decision, PolicyError> {
         // Frontier points the robot can reach now.
-        let spec = *self.nav.spec();
-        let all = self.sized_frontier_points();
-        let left = all.len();
-        let (points, cells): (Vec<Point2<f64>>, Vec<usize>) = all
-            .into_iter()
-            .filter(|(p, _)| {
-                self.reach()
-                    .is_some_and(|r| spec.cell_of(*p).is_some_and(|c| r[c]))
-            })
-            .unzip();
+        let (points, cells, left) = self.reachable_frontier_points();
         if points.is_empty() {
             // Frontier points are left, out of reach: the robot's own bumps may be
             // what shuts it in.
@@ -121,6 +112,22 @@ impl Navigator {
             .blocked
             .iter()
             .any(|t| matches!(t, Target::Frontier(q) if (q - p).norm() < SAME_POINT_M))
+    }
+
+    /// The frontier points (with their frontiers' cells) the robot can reach now, and
+    /// how many there are in all, out of reach too.
+    pub(super) fn reachable_frontier_points(&self) -> (Vec<Point2<f64>>, Vec<usize>, usize) {
+        let spec = *self.nav.spec();
+        let all = self.sized_frontier_points();
+        let left = all.len();
+        let (points, cells) = all
+            .into_iter()
+            .filter(|(p, _)| {
+                self.reach()
+                    .is_some_and(|r| spec.cell_of(*p).is_some_and(|c| r[c]))
+            })
+            .unzip();
+        (points, cells, left)
     }
 
     /// Frontier points not given up, each snapped to the navigable mask.

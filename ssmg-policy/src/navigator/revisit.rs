@@ -3,6 +3,8 @@
 //! junctions in planned order (greedy: best first), each followed by a spin and its
 //! endpoints. In a building, the long-horizon order also weighs the junctions of the
 //! other floors' memories; when it goes on at one of them, the robot changes floors.
+//! A plan carried out with frontiers in reach again (the map grew on the way) hands
+//! back to exploring, and a plan made again afterwards leaves the visited nodes out.
 
 use std::collections::{BTreeMap, BTreeSet, VecDeque};
 
@@ -56,6 +58,15 @@ impl Navigator {
                     return Ok(Decision::Reconsider);
                 }
                 self.sub.target = None;
+                // The way round the nodes may have opened frontiers in reach: exploring
+                // takes them, and revisits what it adds after (a plan made again
+                // leaves the nodes visited out).
+                let frontiers = self.reachable_frontier_points().0.len();
+                if frontiers > 0 {
+                    self.sub.queue = None;
+                    let reason = StageReason::FrontiersReopened { frontiers };
+                    return Ok(Decision::Switch(Stage::Exploring, reason));
+                }
                 return Ok(Decision::Switch(Stage::Done, StageReason::RevisitedAll));
             };
             match next {
@@ -294,7 +305,63 @@ fn by_belief(mut linked: Vec<NodeId>, beliefs: &BTreeMap<NodeId, f64>) -> Vec<No
 
 #[cfg(test)]
 mod tests {
+    use ssmg_map::{CellState, GridSpec};
+
     use super::*;
+    use crate::Pose2;
+
+    /// A corridor 1 m wide seen free from x 0.5 to 7.5 m, the robot at x 5 m, its
+    /// ends walled off, or left unknown past the east end if `open_east`; revisiting,
+    /// its plan carried out to the last node.
+    fn revisited_corridor(open_east: bool) -> Navigator {
+        let spec = GridSpec::new(0.05, [0.0, 0.0], 160, 60).unwrap();
+        let state = move |p: Point2<f64>| {
+            let band = (1.0..2.0).contains(&p.y);
+            Some(if band && (0.5..7.5).contains(&p.x) {
+                CellState::Free
+            } else if band && open_east && p.x >= 7.5 {
+                CellState::Unknown
+            } else {
+                CellState::Occupied
+            })
+        };
+        let mut nav = Navigator::for_tests(spec, state, Pose2::new(5.0, 1.5, 0.0));
+        nav.stage = Stage::Revisiting;
+        nav.sub.queue = Some(VecDeque::new());
+        nav
+    }
+
+    #[test]
+    fn revisiting_that_ends_with_frontiers_in_reach_explores_them_instead_of_stopping() {
+        let goal = NavGoal::object("chair");
+        let mut nav = revisited_corridor(true);
+        let reopened = nav.revisit(&goal).unwrap();
+        let Decision::Switch(Stage::Exploring, StageReason::FrontiersReopened { frontiers }) =
+            reopened
+        else {
+            panic!("{reopened:?}");
+        };
+        assert!(frontiers >= 1);
+        // The plan is made again once exploring is done: nodes it adds are visited.
+        assert!(nav.sub.queue.is_none());
+        // Walled off, nothing is left: the subtask ends.
+        let mut nav = revisited_corridor(false);
+        assert_eq!(
+            nav.revisit(&goal).unwrap(),
+            Decision::Switch(Stage::Done, StageReason::RevisitedAll)
+        );
+        // A frontier given up in this subtask does not reopen.
+        let mut nav = revisited_corridor(true);
+        let points = nav.frontier_points();
+        assert!(!points.is_empty());
+        nav.sub
+            .blocked
+            .extend(points.into_iter().map(Target::Frontier));
+        assert_eq!(
+            nav.revisit(&goal).unwrap(),
+            Decision::Switch(Stage::Done, StageReason::RevisitedAll)
+        );
+    }
 
     #[test]
     fn regression_a_linked_endpoint_visited_before_the_plan_is_left_out_not_a_panic() {
