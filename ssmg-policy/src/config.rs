@@ -244,10 +244,13 @@ pub struct NavigatorConfig {
     /// object in view gains a view nearly every step, and a question per view was
     /// most of the questions asked. New candidates, a search of memory on a new goal,
     /// the candidates judged before a floor is left or a search ends, and a stop's
-    /// second verdict wait for nothing. 0 (the default) asks again at every change;
-    /// 10 asks a quarter fewer verification questions at an SPL within a standard
-    /// error on two of three frozen sets and 0.02 lower on the third
-    /// (docs/decisions.md).
+    /// second verdict wait for nothing, nor does a candidate the robot has come
+    /// within 3 m of and to under half its distance at the last verdict (near views
+    /// tell what far ones could not). 0 (the default) asks again at every change;
+    /// 50 with reasoner batches of 64 (`ssmg eval --vlm-batch 64`) asks a quarter of the
+    /// per-node count at an SPL within a standard error of the default on the
+    /// generated, ROS-map and real sets (docs/results.md, "A wait that a near
+    /// candidate does not wait out").
     pub reverify_after_steps: u32,
     /// Whether object-category goals are verified too (any instance counts, but the
     /// detector may be wrong).

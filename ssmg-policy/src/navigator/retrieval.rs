@@ -29,12 +29,25 @@ pub(super) struct Judgement {
     errors: u32,
     /// The subtask's step when it was given.
     at_step: u32,
+    /// How far the robot was from the candidate's centre then, metres (infinite for
+    /// another floor's candidate).
+    from_m: f64,
     /// Whether it was a yes (a failed question is none).
     yes: bool,
 }
 
 // Verification errors on one object before it is given up.
 const MAX_VERIFY_ERRORS: u32 = 3;
+
+/// A candidate waiting for its next verdict (`reverify_after_steps`) is asked at once
+/// when the robot is within this distance of it, metres ...
+const CLOSE_M: f64 = 3.0;
+
+/// ... and at most half as far as at the last verdict: views from near tell what far
+/// ones could not, and a robot that waits for them may have turned away by then.
+fn came_closer(then_m: f64, now_m: f64) -> bool {
+    now_m <= CLOSE_M && now_m < then_m / 2.0
+}
 
 /// Views kept for a candidate while its second look waits: a prompt's worth.
 const MAX_WAITED_VIEWS: usize = 8;
@@ -137,6 +150,7 @@ impl Judgement {
             read: 0,
             errors: 0,
             at_step: 0,
+            from_m: f64::INFINITY,
             yes,
         }
     }
@@ -232,10 +246,10 @@ impl Navigator {
         let input = self.models.reasoner.verdict_input();
         let steps = self.sub.steps;
         let patient = |o: &ObjectInstance| {
-            self.sub
-                .judged
-                .get(&o.id())
-                .is_none_or(|j| steps >= j.at_step.saturating_add(patience))
+            self.sub.judged.get(&o.id()).is_none_or(|j| {
+                steps >= j.at_step.saturating_add(patience)
+                    || came_closer(j.from_m, self.distance_to(o))
+            })
         };
         let here = self.floors.floor;
         let within_m = nearby_radius_m(&goal.goal);
@@ -374,6 +388,21 @@ impl Navigator {
         ))
     }
 
+    /// The robot's distance to the centre of `o` of its floor's memory, metres.
+    fn distance_to(&self, o: &ObjectInstance) -> f64 {
+        (o.centroid_xy() - self.pose.position()).norm()
+    }
+
+    /// [`Self::distance_to`] object `id` of `floor`'s memory: infinite on another
+    /// floor, or for an id the memory no longer holds.
+    fn distance_on(&self, floor: usize, id: ObjectId) -> f64 {
+        let objects = self.memory.objects();
+        (floor == self.floors.floor)
+            .then(|| objects.get(id).map(|o| self.distance_to(o)))
+            .flatten()
+            .unwrap_or(f64::INFINITY)
+    }
+
     /// The verdicts on `floor`'s candidates in this subtask: the robot's floor's, or
     /// those kept for a floor it has been on or judges from afar.
     pub(super) fn verdicts_on(&mut self, floor: usize) -> &mut BTreeMap<ObjectId, Judgement> {
@@ -405,6 +434,7 @@ impl Navigator {
                     confidence: v.confidence,
                 });
                 let at_step = self.sub.steps;
+                let from_m = self.distance_on(floor, id);
                 let yes = v.is_target && v.confidence >= self.config.min_verify_confidence;
                 self.verdicts_on(floor).insert(
                     id,
@@ -413,6 +443,7 @@ impl Navigator {
                         read,
                         errors: 0,
                         at_step,
+                        from_m,
                         yes,
                     },
                 );
@@ -430,6 +461,7 @@ impl Navigator {
                         read: 0,
                         errors,
                         at_step,
+                        from_m: f64::INFINITY,
                         yes: false,
                     },
                 );
@@ -747,5 +779,98 @@ mod tests {
         // Seen as a bookshelf as often as a shelf, it is a bookshelf candidate too.
         fuse(&mut map, "bookshelf", 0.0, 11);
         assert_eq!(candidates(&map, "bookshelf").count(), 2);
+    }
+
+    /// A reasoner that verifies a candidate exactly when a view's caption says it
+    /// was seen up close.
+    fn told_by_a_close_view() -> Box<dyn ssmg_vlm::Reasoner + Send> {
+        Box::new(ScriptedReasoner {
+            verify: Box::new(|_, c| {
+                Ok(Verification {
+                    is_target: c.views.iter().any(|v| v.caption.contains("close")),
+                    confidence: 0.9,
+                    source: Source::Model,
+                })
+            }),
+            ..ScriptedReasoner::by_category()
+        })
+    }
+
+    /// Adds a view captioned `caption` to the cube [`place`] mapped at `(x, y)`.
+    fn see_again(nav: &mut Navigator, category: &str, x: f32, y: f32, caption: &str) {
+        let points: Vec<Vec3> = (0..125)
+            .map(|k| {
+                Vec3::new(
+                    x + (k % 5) as f32 * 0.05,
+                    y + (k / 5 % 5) as f32 * 0.05,
+                    (k / 25) as f32 * 0.05,
+                )
+            })
+            .collect();
+        let view = ObjectView {
+            world_from_camera: Isometry3::identity(),
+            caption: caption.into(),
+            score: 0.9,
+            image_png: None,
+        };
+        let fused = nav
+            .memory
+            .objects_mut()
+            .fuse_points(category, &points, view);
+        assert!(matches!(fused, Ok(FuseOutcome::Updated(_))), "{fused:?}");
+    }
+
+    #[test]
+    fn a_waiting_candidate_is_asked_again_at_once_when_the_robot_comes_close() {
+        let goal = NavGoal::object("washbasin");
+        // Judged no from 6.5 m at step 0, seen up close since; 5 of 35 steps waited.
+        let judged_far_then_seen = |robot_x: f64| {
+            let mut nav = two_rooms();
+            nav.models.reasoner = told_by_a_close_view();
+            let id = place(&mut nav, "washbasin", 7.0, 1.4);
+            assert_eq!(nav.verify_candidates(&goal, usize::MAX, 35), None);
+            assert!(nav.sub.judged.get(&id).is_some_and(Judgement::is_no));
+            see_again(&mut nav, "washbasin", 7.0, 1.4, "a washbasin, close");
+            nav.sub.steps = 5;
+            nav.pose = Pose2::new(robot_x, 1.5, 0.0);
+            (nav.verify_candidates(&goal, usize::MAX, 35), id)
+        };
+        // Within 3 m, under half as far: asked, and found.
+        let (found, id) = judged_far_then_seen(5.2);
+        assert_eq!(found, Some(id));
+        // 3.4 m away: the wait goes on.
+        assert_eq!(judged_far_then_seen(3.7).0, None);
+        // Judged from within 3 m, coming no closer than half that: it waits too.
+        let mut nav = two_rooms();
+        nav.models.reasoner = told_by_a_close_view();
+        nav.pose = Pose2::new(5.0, 1.5, 0.0);
+        let id = place(&mut nav, "washbasin", 7.0, 1.4);
+        assert_eq!(nav.verify_candidates(&goal, usize::MAX, 35), None);
+        see_again(&mut nav, "washbasin", 7.0, 1.4, "a washbasin, close");
+        nav.sub.steps = 5;
+        nav.pose = Pose2::new(6.0, 1.5, 0.0);
+        assert_eq!(nav.verify_candidates(&goal, usize::MAX, 35), None);
+        // Without a wait it is asked at every change, as before.
+        assert_eq!(nav.verify_candidates(&goal, usize::MAX, 0), Some(id));
+    }
+
+    proptest! {
+        #[test]
+        fn coming_closer_means_near_and_much_nearer_and_nearer_still_counts(
+            then_m in 0.0f64..20.0,
+            now_m in 0.0f64..20.0,
+            nearer in 0.0f64..1.0,
+        ) {
+            let closer = came_closer(then_m, now_m);
+            // Never at or beyond the distance of the last verdict, nor far off.
+            prop_assert!(!closer || (now_m < then_m && now_m <= CLOSE_M));
+            // Nearer still, or judged from farther, it still counts.
+            if closer {
+                prop_assert!(came_closer(then_m, now_m * nearer));
+                prop_assert!(came_closer(then_m * 2.0, now_m));
+            }
+            // A candidate judged from another floor counts once the robot is near.
+            prop_assert_eq!(came_closer(f64::INFINITY, now_m), now_m <= CLOSE_M);
+        }
     }
 }

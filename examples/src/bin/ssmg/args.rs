@@ -117,7 +117,8 @@ pub struct AskArgs {
     #[arg(long, value_enum, default_value_t = StopRuleArg::SecondYes)]
     pub stop_rule: StopRuleArg,
     /// Steps after a verdict on a candidate before it is judged again while exploring
-    /// (0 to 10000; 0 asks again whenever its views change).
+    /// (0 to 10000; 0 asks again whenever its views change); one the robot comes
+    /// near is judged at once.
     #[arg(long, default_value_t = NavigatorConfig::default().reverify_after_steps,
           value_parser = clap::value_parser!(u32).range(0..=10_000))]
     pub reverify_after: u32,
