@@ -616,9 +616,9 @@ mod tests {
         })
     }
 
-    /// Maps a 0.2 m cube of `category` with its corner at `(x, y)`; its id.
-    fn place(nav: &mut Navigator, category: &str, x: f32, y: f32) -> ObjectId {
-        let points: Vec<Vec3> = (0..125)
+    /// The points of a 0.2 m cube with its corner at `(x, y)`.
+    fn cube(x: f32, y: f32) -> Vec<Vec3> {
+        (0..125)
             .map(|k| {
                 Vec3::new(
                     x + (k % 5) as f32 * 0.05,
@@ -626,7 +626,12 @@ mod tests {
                     (k / 25) as f32 * 0.05,
                 )
             })
-            .collect();
+            .collect()
+    }
+
+    /// Maps a 0.2 m cube of `category` with its corner at `(x, y)`; its id.
+    fn place(nav: &mut Navigator, category: &str, x: f32, y: f32) -> ObjectId {
+        let points = cube(x, y);
         let view = ObjectView {
             world_from_camera: Isometry3::identity(),
             caption: format!("a {category}"),
@@ -798,15 +803,7 @@ mod tests {
 
     /// Adds a view captioned `caption` to the cube [`place`] mapped at `(x, y)`.
     fn see_again(nav: &mut Navigator, category: &str, x: f32, y: f32, caption: &str) {
-        let points: Vec<Vec3> = (0..125)
-            .map(|k| {
-                Vec3::new(
-                    x + (k % 5) as f32 * 0.05,
-                    y + (k / 5 % 5) as f32 * 0.05,
-                    (k / 25) as f32 * 0.05,
-                )
-            })
-            .collect();
+        let points = cube(x, y);
         let view = ObjectView {
             world_from_camera: Isometry3::identity(),
             caption: caption.into(),
