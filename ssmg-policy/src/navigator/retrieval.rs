@@ -616,9 +616,16 @@ mod tests {
         })
     }
 
-    /// The points of a 0.2 m cube with its corner at `(x, y)`.
-    fn cube(x: f32, y: f32) -> Vec<Vec3> {
-        (0..125)
+    /// Fuses a view captioned `caption` of a 0.2 m cube of `category` with its corner
+    /// at `(x, y)` into the memory.
+    fn fuse_cube(
+        nav: &mut Navigator,
+        category: &str,
+        [x, y]: [f32; 2],
+        caption: String,
+        score: f32,
+    ) -> Result<FuseOutcome, ssmg_map::MapError> {
+        let points: Vec<Vec3> = (0..125)
             .map(|k| {
                 Vec3::new(
                     x + (k % 5) as f32 * 0.05,
@@ -626,23 +633,21 @@ mod tests {
                     (k / 25) as f32 * 0.05,
                 )
             })
-            .collect()
+            .collect();
+        let view = ObjectView {
+            world_from_camera: Isometry3::identity(),
+            caption,
+            score,
+            image_png: None,
+        };
+        nav.memory
+            .objects_mut()
+            .fuse_points(category, &points, view)
     }
 
     /// Maps a 0.2 m cube of `category` with its corner at `(x, y)`; its id.
     fn place(nav: &mut Navigator, category: &str, x: f32, y: f32) -> ObjectId {
-        let points = cube(x, y);
-        let view = ObjectView {
-            world_from_camera: Isometry3::identity(),
-            caption: format!("a {category}"),
-            score: 0.5,
-            image_png: None,
-        };
-        match nav
-            .memory
-            .objects_mut()
-            .fuse_points(category, &points, view)
-        {
+        match fuse_cube(nav, category, [x, y], format!("a {category}"), 0.5) {
             Ok(FuseOutcome::Created(id) | FuseOutcome::Updated(id)) => id,
             Ok(FuseOutcome::Merged { into, .. }) => into,
             other => panic!("{category} at ({x}, {y}): {other:?}"),
@@ -803,49 +808,35 @@ mod tests {
 
     /// Adds a view captioned `caption` to the cube [`place`] mapped at `(x, y)`.
     fn see_again(nav: &mut Navigator, category: &str, x: f32, y: f32, caption: &str) {
-        let points = cube(x, y);
-        let view = ObjectView {
-            world_from_camera: Isometry3::identity(),
-            caption: caption.into(),
-            score: 0.9,
-            image_png: None,
-        };
-        let fused = nav
-            .memory
-            .objects_mut()
-            .fuse_points(category, &points, view);
+        let fused = fuse_cube(nav, category, [x, y], caption.into(), 0.9);
         assert!(matches!(fused, Ok(FuseOutcome::Updated(_))), "{fused:?}");
     }
 
     #[test]
     fn a_waiting_candidate_is_asked_again_at_once_when_the_robot_comes_close() {
         let goal = NavGoal::object("washbasin");
-        // Judged no from 6.5 m at step 0, seen up close since; 5 of 35 steps waited.
-        let judged_far_then_seen = |robot_x: f64| {
+        // Judged no with the robot at `from_x` at step 0, seen up close since, the
+        // robot now at `now_x`; 5 of 35 steps waited.
+        let judged_then_seen = |from_x: f64, now_x: f64| {
             let mut nav = two_rooms();
             nav.models.reasoner = told_by_a_close_view();
+            nav.pose = Pose2::new(from_x, 1.5, 0.0);
             let id = place(&mut nav, "washbasin", 7.0, 1.4);
             assert_eq!(nav.verify_candidates(&goal, usize::MAX, 35), None);
             assert!(nav.sub.judged.get(&id).is_some_and(Judgement::is_no));
             see_again(&mut nav, "washbasin", 7.0, 1.4, "a washbasin, close");
             nav.sub.steps = 5;
-            nav.pose = Pose2::new(robot_x, 1.5, 0.0);
-            (nav.verify_candidates(&goal, usize::MAX, 35), id)
+            nav.pose = Pose2::new(now_x, 1.5, 0.0);
+            (nav, id)
         };
-        // Within 3 m, under half as far: asked, and found.
-        let (found, id) = judged_far_then_seen(5.2);
-        assert_eq!(found, Some(id));
+        // Judged from 6.5 m, now within 3 m and under half as far: asked, and found.
+        let (mut nav, id) = judged_then_seen(0.6, 5.2);
+        assert_eq!(nav.verify_candidates(&goal, usize::MAX, 35), Some(id));
         // 3.4 m away: the wait goes on.
-        assert_eq!(judged_far_then_seen(3.7).0, None);
-        // Judged from within 3 m, coming no closer than half that: it waits too.
-        let mut nav = two_rooms();
-        nav.models.reasoner = told_by_a_close_view();
-        nav.pose = Pose2::new(5.0, 1.5, 0.0);
-        let id = place(&mut nav, "washbasin", 7.0, 1.4);
+        let (mut nav, _) = judged_then_seen(0.6, 3.7);
         assert_eq!(nav.verify_candidates(&goal, usize::MAX, 35), None);
-        see_again(&mut nav, "washbasin", 7.0, 1.4, "a washbasin, close");
-        nav.sub.steps = 5;
-        nav.pose = Pose2::new(6.0, 1.5, 0.0);
+        // Judged from within 3 m, coming no closer than half that: it waits too.
+        let (mut nav, id) = judged_then_seen(5.0, 6.0);
         assert_eq!(nav.verify_candidates(&goal, usize::MAX, 35), None);
         // Without a wait it is asked at every change, as before.
         assert_eq!(nav.verify_candidates(&goal, usize::MAX, 0), Some(id));
