@@ -57,6 +57,17 @@ fn bench(c: &mut Criterion) {
     c.bench_function("occupancy_integrate_640x480", |b| {
         b.iter(|| occ.integrate(&frame).unwrap());
     });
+    // A hand-held camera, rolled and pitched: its columns' rays spread over several
+    // directions, so they are grouped ray by ray.
+    let scene = BoxScene::room(6.0, 5.0, 2.5, 0.1);
+    let k = PinholeIntrinsics::habitat_default();
+    let roll = nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), 0.5);
+    let pose = world_from_camera_on_base([1.0, 1.0], 0.45, 1.4, 0.3) * roll;
+    let (depth, _) = scene.render(&k, &pose);
+    let rolled = DepthFrame::new(depth, k, pose).unwrap();
+    c.bench_function("occupancy_integrate_640x480_handheld", |b| {
+        b.iter(|| occ.integrate(&rolled).unwrap());
+    });
     let fp = occ.integrate(&frame).unwrap();
     c.bench_function("value_fuse_footprint", |b| {
         b.iter(|| values.fuse(&fp, 0.6).unwrap());

@@ -148,8 +148,81 @@ impl PinholeIntrinsics {
     }
 }
 
-/// A depth image in metres, row-major (`v * width + u`). Any value is allowed: NaN,
-/// infinite, zero and negative values mean "no return" to the maps.
+/// What one depth value says, by ROS REP 117, within a sensor's usable range
+/// `[min_m, max_m]`: the one rule every map, the live node, the replay, the Python
+/// package and the simulator follow.
+///
+/// | value | reading |
+/// | --- | --- |
+/// | finite, `min_m <= d <= max_m` | [`DepthReading::Surface`] at `d` |
+/// | `+inf`, or finite above `max_m` | [`DepthReading::NothingWithin`]: free to `max_m` |
+/// | `-inf`, or finite in `(0, min_m)` | [`DepthReading::TooClose`]: nothing |
+/// | NaN, zero, negative | [`DepthReading::NoReading`]: nothing |
+///
+/// A pixel that is too close or has no reading frees nothing and marks nothing: a
+/// sensor's holes (dark, shiny or oblique surfaces, depth edges) say nothing about the
+/// space behind them. A `16UC1` image's 0 is no reading; its values convert to metres
+/// before this rule applies.
+///
+/// ```
+/// use ssmg_map::DepthReading;
+/// assert_eq!(DepthReading::of(2.0, 0.5, 5.0), DepthReading::Surface(2.0));
+/// assert_eq!(DepthReading::of(f32::INFINITY, 0.5, 5.0), DepthReading::NothingWithin);
+/// assert_eq!(DepthReading::of(7.5, 0.5, 5.0), DepthReading::NothingWithin);
+/// assert_eq!(DepthReading::of(f32::NEG_INFINITY, 0.5, 5.0), DepthReading::TooClose);
+/// assert_eq!(DepthReading::of(0.2, 0.5, 5.0), DepthReading::TooClose);
+/// assert_eq!(DepthReading::of(f32::NAN, 0.5, 5.0), DepthReading::NoReading);
+/// assert_eq!(DepthReading::of(0.0, 0.5, 5.0), DepthReading::NoReading);
+/// ```
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DepthReading {
+    /// A surface at this depth (metres along the optical axis), within range.
+    Surface(f32),
+    /// Nothing within the usable range: the ray is free to `max_m`.
+    NothingWithin,
+    /// Something nearer than the sensor can measure: says nothing.
+    TooClose,
+    /// No reading at all: says nothing.
+    NoReading,
+}
+
+impl DepthReading {
+    /// The reading of depth value `d` (metres) for a sensor usable in `[min_m, max_m]`.
+    #[inline]
+    pub fn of(d: f32, min_m: f32, max_m: f32) -> Self {
+        if d > 0.0 && d >= min_m && d <= max_m {
+            Self::Surface(d)
+        } else if d > max_m {
+            Self::NothingWithin
+        } else if d > 0.0 || d == f32::NEG_INFINITY {
+            Self::TooClose
+        } else {
+            // NaN fails every comparison above and lands here with zero and negatives.
+            Self::NoReading
+        }
+    }
+
+    /// Whether the reading says anything about the space along its ray.
+    pub const fn informs(self) -> bool {
+        matches!(self, Self::Surface(_) | Self::NothingWithin)
+    }
+}
+
+impl std::fmt::Display for DepthReading {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::Surface(d) => write!(f, "surface at {d} m"),
+            Self::NothingWithin => f.write_str("nothing within range"),
+            Self::TooClose => f.write_str("too close"),
+            Self::NoReading => f.write_str("no reading"),
+        }
+    }
+}
+
+/// A depth image in metres along the optical axis, row-major (`v * width + u`). Any
+/// value is allowed; what each means is [`DepthReading`]'s rule (REP 117: NaN is no
+/// reading, `+inf` nothing within range, `-inf` too close).
 #[derive(Debug, Clone, PartialEq)]
 pub struct DepthImage {
     width: usize,
@@ -290,7 +363,8 @@ impl DepthFrame {
 }
 
 impl DepthFrame {
-    /// Every `stride`-th pixel with a depth in `[min_m, max_m]`, back-projected: points
+    /// Every `stride`-th pixel that reads a surface in `[min_m, max_m]`
+    /// ([`DepthReading::Surface`]), back-projected: points
     /// in the camera frame (`in_world == false`) or the world frame. The loop runs on
     /// glam in f32, with the ray directions of each row and column computed once.
     pub fn points(&self, stride: usize, min_m: f32, max_m: f32, in_world: bool) -> Vec<Vec3> {
@@ -310,8 +384,7 @@ impl DepthFrame {
             let row = &self.depth.data[v * k.width..(v + 1) * k.width];
             let base = c1 * k.normalized_y(v) + c2;
             for (j, u) in (0..k.width).step_by(stride).enumerate() {
-                let d = row[u];
-                if d >= min_m && d <= max_m {
+                if let DepthReading::Surface(d) = DepthReading::of(row[u], min_m, max_m) {
                     out.push(t + (base + xs[j]) * d);
                 }
             }

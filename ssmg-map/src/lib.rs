@@ -55,7 +55,9 @@ pub mod runs;
 pub mod testing;
 mod value;
 
-pub use camera::{DepthFrame, DepthImage, PinholeIntrinsics, RgbImage, world_from_camera_on_base};
+pub use camera::{
+    DepthFrame, DepthImage, DepthReading, PinholeIntrinsics, RgbImage, world_from_camera_on_base,
+};
 pub use error::MapError;
 pub use frontier::{Frontier, frontiers};
 pub use grid::{Cell, CellRect, Grid, GridSpec, MAX_GRID_CELLS};
@@ -64,7 +66,7 @@ pub use object::{
     Aabb3, Detection, FuseOutcome, InstanceMask, ObjectId, ObjectInstance, ObjectMap,
     ObjectMapConfig, ObjectView, OrientedBox, PixelBox, SkipReason,
 };
-pub use occupancy::{CellState, FrameFootprint, NoReturnPolicy, OccupancyConfig, OccupancyGrid};
+pub use occupancy::{CellState, FrameFootprint, OccupancyConfig, OccupancyGrid};
 pub use perception::{
     Captioner, Detector, NoCaptioner, NoDetector, Observation, RelevanceScorer, UniformScorer,
     value_prompt,

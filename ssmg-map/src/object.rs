@@ -21,7 +21,7 @@ use glam::Vec3;
 use nalgebra::{Isometry3, Matrix3, Point2};
 use serde::{Deserialize, Serialize};
 
-use crate::{DepthFrame, MapError};
+use crate::{DepthFrame, DepthReading, MapError};
 
 /// Stable handle of an object instance. A merged instance's handle keeps resolving to
 /// the instance it merged into ([`ObjectMap::resolve`]).
@@ -684,12 +684,13 @@ impl ObjectMap {
         for v in (window.v_min..window.v_max).step_by(stride) {
             let b = c1 * k.normalized_y(v) + c2;
             for u in (window.u_min..window.u_max).step_by(stride) {
-                let d = depth[v * w + u];
-                let inside = window_bits[(v - window.v_min) * ww + u - window.u_min];
-                if !(inside && d >= self.config.min_depth_m && d <= self.config.max_depth_m) {
+                if !window_bits[(v - window.v_min) * ww + u - window.u_min] {
                     continue;
                 }
-                out.push(t + (b + c0 * k.normalized_x(u)) * d);
+                let (lo, hi) = (self.config.min_depth_m, self.config.max_depth_m);
+                if let DepthReading::Surface(d) = DepthReading::of(depth[v * w + u], lo, hi) {
+                    out.push(t + (b + c0 * k.normalized_x(u)) * d);
+                }
             }
         }
         out

@@ -20,7 +20,9 @@ use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 
 use crate::grid::{growth_offset, resample_rows};
-use crate::{Cell, CellRect, DepthFrame, Grid, GridSpec, MapError, PinholeIntrinsics};
+use crate::{
+    Cell, CellRect, DepthFrame, DepthReading, Grid, GridSpec, MapError, PinholeIntrinsics,
+};
 
 /// What a cell is believed to be.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
@@ -33,19 +35,6 @@ pub enum CellState {
     Occupied,
 }
 
-/// What a pixel without a valid return (NaN, infinite, zero, negative, or beyond the
-/// maximum depth) contributes.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub enum NoReturnPolicy {
-    /// Free space along the pixel's ray up to the maximum depth, to the floor if the ray
-    /// meets it first, or to where it rises above the obstacle band (a ray over a wall
-    /// says nothing about the floor behind it). Right for simulators and for sensors
-    /// whose invalid pixels mean "nothing in range".
-    FreeToMaxRange,
-    /// Nothing. Right for sensors that also report 0 for surfaces too close or too dark.
-    Ignore,
-}
-
 /// Parameters of [`OccupancyGrid`]. Defaults are the method's (DESIGN.md).
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct OccupancyConfig {
@@ -55,12 +44,12 @@ pub struct OccupancyConfig {
     pub obstacle_min_height_m: f32,
     /// ...up to this height (the agent's height: anything higher is passed under).
     pub obstacle_max_height_m: f32,
-    /// Depth below this is ignored (the sensor's near limit).
+    /// The sensor's near limit: a reading below it is too close and says nothing
+    /// ([`crate::DepthReading`]).
     pub min_depth_m: f32,
-    /// Depth above this is treated as no return.
+    /// The sensor's usable range: a reading beyond it, or `+inf`, frees its ray up to
+    /// this distance and marks nothing.
     pub max_depth_m: f32,
-    /// What invalid pixels contribute.
-    pub no_return: NoReturnPolicy,
     /// Log-odds added for a hit.
     pub log_odds_hit: f32,
     /// Log-odds added for a miss (negative).
@@ -87,7 +76,6 @@ impl Default for OccupancyConfig {
             obstacle_max_height_m: 1.44,
             min_depth_m: 0.5,
             max_depth_m: 5.0,
-            no_return: NoReturnPolicy::FreeToMaxRange,
             log_odds_hit: 0.85,
             log_odds_miss: -0.4,
             log_odds_min: -2.0,
@@ -171,18 +159,31 @@ struct RayCache {
     intrinsics: Option<PinholeIntrinsics>,
     xn: Vec<f32>,
     yn: Vec<f32>,
-    angle: Vec<f32>,
     max_dir_norm: f32,
+    /// Bins of horizontal direction per unit of [`diamond_angle`] (which runs over
+    /// [0, 4) for a full turn).
+    bins_per_unit: f32,
+    bins: usize,
 }
 
 impl RayCache {
-    fn update(&mut self, k: &PinholeIntrinsics) {
-        if self.intrinsics.as_ref() == Some(k) {
+    fn update(&mut self, k: &PinholeIntrinsics, resolution_m: f64, max_depth_m: f32) {
+        // Rays are grouped by direction finely enough that two rays of one group end
+        // within half a cell of each other at the sensor's range: a bin is at most
+        // 2 / bins_per_unit radians wide (the diamond angle grows by 1/2 to 1 unit a
+        // radian). Whole bins a unit, so that the four quadrants' edges are bins' edges
+        // and a bin never holds directions of two quadrants.
+        let per_unit = (4.0 * f64::from(max_depth_m) / resolution_m)
+            .ceil()
+            .clamp(16.0, MAX_BINS as f64 / 4.0) as f32;
+        if self.intrinsics.as_ref() == Some(k) && self.bins_per_unit.to_bits() == per_unit.to_bits()
+        {
             return;
         }
+        self.bins_per_unit = per_unit;
+        self.bins = 4 * per_unit as usize;
         self.xn = (0..k.width()).map(|u| k.normalized_x(u)).collect();
         self.yn = (0..k.height()).map(|v| k.normalized_y(v)).collect();
-        self.angle = self.xn.iter().map(|x| x.atan()).collect();
         let corner = |u, v| Vec3::new(k.normalized_x(u), k.normalized_y(v), 1.0).length();
         self.max_dir_norm = corner(0, 0)
             .max(corner(k.width() - 1, 0))
@@ -190,6 +191,190 @@ impl RayCache {
             .max(corner(k.width() - 1, k.height() - 1));
         self.intrinsics = Some(*k);
     }
+
+    /// The bin of a ray's horizontal direction, `None` for a (nearly) vertical ray.
+    #[inline]
+    fn bin(&self, dir: Vec3) -> Option<usize> {
+        let s = dir.x.abs() + dir.y.abs();
+        // A vertical ray ends above or below the sensor: it frees nothing around it.
+        if s <= 1e-6 {
+            return None;
+        }
+        let inv = 1.0 / s;
+        let b = (diamond_angle(dir.x * inv, dir.y * inv) * self.bins_per_unit) as usize;
+        Some(if b >= self.bins { b - self.bins } else { b })
+    }
+}
+
+/// Most bins of horizontal direction a frame is grouped into.
+const MAX_BINS: usize = 1 << 16;
+
+/// A monotonic stand-in for the angle of the unit-L1 direction `(x, y)`
+/// (`|x| + |y| = 1`), in [0, 4) for a full turn counter-clockwise from +x, with the
+/// quadrants' edges at whole numbers: no trigonometry in the per-pixel loop.
+#[inline]
+fn diamond_angle(x: f32, y: f32) -> f32 {
+    if y >= 0.0 { 1.0 - x } else { 3.0 + x }
+}
+
+/// What a group of rays (an image column, or a bin of horizontal direction) proves:
+/// the farthest endpoint, the nearest hit in the band, the lowest ray, and the first
+/// image column among them.
+#[derive(Debug, Clone, Copy)]
+struct RayGroup {
+    /// Squared horizontal distance of the farthest endpoint from the sensor; -1: none.
+    far_r2: f32,
+    far_xy: Vec2,
+    /// Squared horizontal distance of the nearest hit in the band.
+    near_hit_r2: f32,
+    /// The lowest ray: most downward per horizontal length, as `z / (|x| + |y|)`.
+    low_slope: f32,
+    low_dir: Vec3,
+    first_col: u32,
+}
+
+impl RayGroup {
+    const EMPTY: Self = Self {
+        far_r2: -1.0,
+        far_xy: Vec2::ZERO,
+        near_hit_r2: f32::INFINITY,
+        low_slope: f32::INFINITY,
+        low_dir: Vec3::ZERO,
+        first_col: u32::MAX,
+    };
+
+    /// Takes in `other`'s rays; on ties the rays already here win.
+    #[inline]
+    fn merge(&mut self, other: &Self) {
+        if other.far_r2 > self.far_r2 {
+            self.far_r2 = other.far_r2;
+            self.far_xy = other.far_xy;
+        }
+        self.near_hit_r2 = self.near_hit_r2.min(other.near_hit_r2);
+        if other.low_slope < self.low_slope {
+            self.low_slope = other.low_slope;
+            self.low_dir = other.low_dir;
+        }
+        self.first_col = self.first_col.min(other.first_col);
+    }
+}
+
+/// The slope [`RayGroup::low_slope`] compares.
+#[inline]
+fn slope(dir: Vec3) -> f32 {
+    dir.z / (dir.x.abs() + dir.y.abs())
+}
+
+/// One frame's rays grouped by horizontal direction in the world.
+///
+/// The direction of the rays of an image column turns monotonically along it, so a
+/// column whose top and bottom rays fall in one bin has all its rays there: its rays
+/// are gathered per column in pass 1 and join the bin whole, its lowest ray one of
+/// the first and last that reached anything (the case of every upright or pitched
+/// camera, at the per-column cost). The rays of a column spread over several bins (a
+/// rolled camera) go to their bins one by one.
+#[derive(Debug, Clone, Default)]
+struct RayBins {
+    bins: Vec<RayGroup>,
+    /// Bins reached this frame.
+    touched: Vec<u32>,
+    /// The columns whose rays lie in one bin, and those spread over several.
+    whole: Vec<Column>,
+    spread: Vec<Column>,
+}
+
+/// An image column in pass 1.
+#[derive(Debug, Clone, Copy)]
+struct Column {
+    /// Its pixel column, and its index among the columns read.
+    u: usize,
+    j: u32,
+    /// Its ray where the normalised image y is 0 (a row's ray adds `c1` times its y).
+    dir: Vec3,
+    /// The bin of the rays gathered (a spread column's current run of rows), what they
+    /// prove, and the first and last row of a ray that reached anything (`u32::MAX`:
+    /// none).
+    bin: u32,
+    group: RayGroup,
+    first: u32,
+    last: u32,
+    /// For a spread column: whether its runs' ends are found by bisection, and the last
+    /// row of the current run (a run begins at a row after it; `u32::MAX`: none, or
+    /// every ray asked).
+    bisect: bool,
+    run_end: u32,
+}
+
+impl Column {
+    /// The ray of row `v`, ending at `p` (grid-local) at squared horizontal distance
+    /// `r2`, on a surface in the band or not.
+    #[inline]
+    fn take(&mut self, v: u32, p: Vec3, r2: f32, in_band: bool) {
+        if in_band {
+            self.group.near_hit_r2 = self.group.near_hit_r2.min(r2);
+        }
+        if r2 > self.group.far_r2 {
+            self.group.far_r2 = r2;
+            self.group.far_xy = p.truncate();
+        }
+        self.first = self.first.min(v);
+        self.last = v;
+    }
+}
+
+impl RayBins {
+    /// Empties what last frame left and sorts the columns of this one: `bins` bins,
+    /// the columns of `geo`, whose rays run from `c1 * top` to `c1 * bottom` off their
+    /// direction.
+    fn reset(&mut self, rays: &RayCache, geo: &FrameGeometry, top: Vec3, bottom: Vec3) {
+        let rows = geo.rows.max(2);
+        if self.bins.len() == rays.bins {
+            for &b in &self.touched {
+                self.bins[b as usize] = RayGroup::EMPTY;
+            }
+        } else {
+            self.bins = vec![RayGroup::EMPTY; rays.bins];
+        }
+        self.touched.clear();
+        self.whole.clear();
+        self.spread.clear();
+        for (j, (&u, &dir)) in geo.cols.iter().zip(&geo.col_dir).enumerate() {
+            let (a, b) = (dir + top, dir + bottom);
+            let (ends, bin) = match (rays.bin(a), rays.bin(b)) {
+                (Some(x), Some(y)) if x == y => (1, Some(x as u32)),
+                (Some(x), Some(y)) => (x.abs_diff(y).min(rays.bins - x.abs_diff(y)) + 1, None),
+                _ => (usize::MAX, None),
+            };
+            let column = Column {
+                u,
+                j: j as u32,
+                dir,
+                bin: bin.unwrap_or(u32::MAX),
+                group: RayGroup::EMPTY,
+                first: u32::MAX,
+                last: u32::MAX,
+                // A bisection costs about log2(rows) bins a run; asking every ray costs
+                // one a row.
+                bisect: ends.saturating_mul(rows.ilog2() as usize + 1) < rows / 2,
+                run_end: u32::MAX,
+            };
+            if bin.is_some() {
+                self.whole.push(column);
+            } else {
+                self.spread.push(column);
+            }
+        }
+    }
+}
+
+/// Adds a group to bin `b`.
+#[inline]
+fn add_to_bin(bins: &mut [RayGroup], touched: &mut Vec<u32>, b: usize, group: &RayGroup) {
+    let bin = &mut bins[b];
+    if bin.first_col == u32::MAX {
+        touched.push(b as u32);
+    }
+    bin.merge(group);
 }
 
 /// A growing 2D occupancy grid with log-odds evidence.
@@ -223,6 +408,8 @@ pub struct OccupancyGrid {
     dirty: Option<CellRect>,
     observed_rect: Option<CellRect>,
     rays: RayCache,
+    // Scratch of `integrate`, kept so a frame allocates little.
+    ray_bins: RayBins,
     // The navigable mask as of the last `navigable` call, and what changed since.
     nav: Option<Grid<bool>>,
     nav_dirty: Option<CellRect>,
@@ -254,6 +441,7 @@ impl OccupancyGrid {
             dirty: None,
             observed_rect: None,
             rays: RayCache::default(),
+            ray_bins: RayBins::default(),
             nav: None,
             nav_dirty: None,
             frontier: None,
@@ -716,197 +904,295 @@ impl OccupancyGrid {
 
     /// Integrates one posed depth frame; returns the cells it observed.
     ///
-    /// Grows the grid first if the frame reaches past it. Any depth value is accepted:
-    /// invalid ones follow [`OccupancyConfig::no_return`] and never create obstacles.
-    // One hot loop over pixels and one over rays: splitting it would thread a dozen
-    // locals through helper signatures for no gain in clarity.
-    #[allow(clippy::too_many_lines)]
+    /// Grows the grid first if the frame reaches past it. Any depth value is accepted
+    /// and read by [`DepthReading`]'s rule: a surface in the obstacle band is a hit;
+    /// a surface, or nothing within range, proves its ray free; no reading and too
+    /// close say nothing. Everything is derived from the camera pose: the rays are
+    /// grouped by their horizontal direction in the world, not by image column, so a
+    /// camera rolled, pitched or held by hand that sees the same rays builds the same
+    /// map as an upright one.
     pub fn integrate(&mut self, frame: &DepthFrame) -> Result<FrameFootprint, MapError> {
-        self.rays.update(frame.intrinsics());
-        let pose = frame.world_from_camera();
-        let t = pose.translation.vector;
+        self.rays.update(
+            frame.intrinsics(),
+            self.spec.resolution_m(),
+            self.config.max_depth_m,
+        );
+        let t = frame.world_from_camera().translation.vector;
         let reach = f64::from(self.config.max_depth_m * self.rays.max_dir_norm);
         self.ensure_contains(Point2::new(t.x, t.y), reach + self.spec.resolution_m())?;
         self.next_frame();
-
-        let spec = self.spec;
-        let [ox, oy] = spec.origin_xy();
-        let inv_res = (1.0 / spec.resolution_m()) as f32;
-        let [c0, c1, c2, _] = crate::camera::pose_columns_f32(pose);
-        // Work in grid-local coordinates so f32 keeps millimetres far from the origin.
-        let sensor = Vec3::new((t.x - ox) as f32, (t.y - oy) as f32, t.z as f32);
-        let cfg = self.config;
-        let (w, h) = (spec.width() as i64, spec.height() as i64);
-        let (wf, hf) = (w as f32, h as f32);
-        // Local coordinates inside the grid are non-negative, so truncation is floor;
-        // `f32::floor` is a libm call on baseline x86-64 and this runs per pixel.
-        let to_cell = |p: Vec2| -> Option<(i64, i64)> {
-            let (fx, fy) = (p.x * inv_res, p.y * inv_res);
-            (fx >= 0.0 && fy >= 0.0 && fx < wf && fy < hf).then_some((fx as i64, fy as i64))
+        let geo = FrameGeometry::new(&self.spec, frame, &self.rays, self.config.pixel_stride);
+        let mut pass = FramePass {
+            footprint: Vec::with_capacity(8192),
+            hits: 0,
+            dirty: None,
+            observed_rect: self.observed_rect,
         };
-
-        let depth = frame.depth();
-        let dw = depth.width();
-        let data = depth.data();
-        let stride = cfg.pixel_stride;
-        let hit_stamp = self.frame * 2 + 1;
-        let miss_stamp = self.frame * 2;
-        let mut footprint = Vec::with_capacity(8192);
-        let mut hits = 0usize;
-        // Cells whose state this frame changes (evidence that keeps a state is not a
-        // change for what is derived from states).
-        let mut dirty: Option<CellRect> = None;
-        let mut observed_rect = self.observed_rect;
-        // Pass 1, row-major for the cache: hits, and each column's farthest endpoint.
-        let cols: Vec<usize> = (0..dw).step_by(stride).collect();
-        let col_dir: Vec<Vec3> = cols.iter().map(|&u| c0 * self.rays.xn[u] + c2).collect();
-        let mut far_r2 = vec![-1.0f32; cols.len()];
-        let mut far_xy = vec![Vec2::ZERO; cols.len()];
-        // Each column's nearest hit in the obstacle band, and the distance before which
-        // even its lowest ray is above the band's bottom (the blind zone at its feet).
-        let mut near_hit_r2 = vec![f32::INFINITY; cols.len()];
-        let last_row = (depth.height().saturating_sub(1) / stride) * stride;
-        let low = c1 * self.rays.yn[last_row];
-        let band_bottom = cfg.floor_z_m + cfg.obstacle_min_height_m;
-        let blind_r: Vec<f32> = col_dir
-            .iter()
-            .map(|d| {
-                let dir = *d + low;
-                if dir.z < 0.0 {
-                    ((band_bottom - sensor.z) / dir.z).max(0.0) * dir.truncate().length()
-                } else {
-                    f32::INFINITY
-                }
-            })
-            .collect();
-        let sensor_xy = sensor.truncate();
-        let top = cfg.floor_z_m + cfg.obstacle_max_height_m;
-        let mut last_hit = usize::MAX;
-        for v in (0..depth.height()).step_by(stride) {
-            let row = &data[v * dw..(v + 1) * dw];
-            let down = c1 * self.rays.yn[v];
-            for (j, &u) in cols.iter().enumerate() {
-                let d = row[u];
-                let dir = col_dir[j] + down;
-                let end = if d > 0.0 && d <= cfg.max_depth_m {
-                    if d < cfg.min_depth_m {
-                        continue;
-                    }
-                    let p = sensor + dir * d;
-                    let height = p.z - cfg.floor_z_m;
-                    if height > cfg.obstacle_max_height_m {
-                        continue;
-                    }
-                    if height >= cfg.obstacle_min_height_m {
-                        let r2 = (p.truncate() - sensor_xy).length_squared();
-                        if r2 < near_hit_r2[j] {
-                            near_hit_r2[j] = r2;
-                        }
-                    }
-                    if height >= cfg.obstacle_min_height_m
-                        && let Some((ix, iy)) = to_cell(p.truncate())
-                    {
-                        let i = (iy * w + ix) as usize;
-                        // Neighbouring pixels mostly hit the same cell.
-                        if i != last_hit && self.stamp[i] != hit_stamp {
-                            last_hit = i;
-                            self.stamp[i] = hit_stamp;
-                            let before = self.state_index(i);
-                            self.log_odds[i] =
-                                (self.log_odds[i] + cfg.log_odds_hit).min(cfg.log_odds_max);
-                            self.observed[i] = true;
-                            self.seen_low[i] = true;
-                            let c = Cell::new(ix as usize, iy as usize);
-                            if self.state_index(i) != before {
-                                include(&mut dirty, c);
-                            }
-                            include(&mut observed_rect, c);
-                            footprint.push((c, self.rays.angle[u]));
-                            hits += 1;
-                        }
-                    }
-                    p.truncate()
-                } else {
-                    // NaN fails `d > 0`, so every invalid value lands here.
-                    if cfg.no_return == NoReturnPolicy::Ignore {
-                        continue;
-                    }
-                    // The ray proves space free only while it stays inside the band
-                    // the agent occupies: one looking over a wall says nothing about
-                    // the floor behind it.
-                    let mut s = cfg.max_depth_m;
-                    if dir.z < 0.0 {
-                        s = s.min((cfg.floor_z_m - sensor.z) / dir.z);
-                    } else if dir.z > 0.0 {
-                        s = s.min((top - sensor.z) / dir.z);
-                    }
-                    (sensor + dir * s.max(0.0)).truncate()
-                };
-                let r2 = (end - sensor_xy).length_squared();
-                if r2 > far_r2[j] {
-                    far_r2[j] = r2;
-                    far_xy[j] = end;
-                }
-            }
-        }
-        let far_ends = cols
-            .iter()
-            .enumerate()
-            .zip(far_r2.iter().zip(&far_xy))
-            .filter(|(_, (r2, _))| **r2 >= 0.0)
-            .map(|((j, &u), (_, &xy))| (j, u, xy));
-        let res = spec.resolution_m() as f32;
-        // Pass 2: misses along each column's ray (hit cells of this frame are skipped).
-        if let Some(start) = to_cell(sensor.truncate()) {
-            for (j, u, end) in far_ends {
-                let end_cell = to_cell(end).unwrap_or(start);
-                let angle = self.rays.angle[u];
-                let (blind, near_hit) = (blind_r[j], near_hit_r2[j].sqrt());
-                for (ix, iy) in LineCells::new(start, end_cell) {
-                    let i = (iy * w + ix) as usize;
-                    let s = self.stamp[i];
-                    if s == hit_stamp || s == miss_stamp {
-                        continue;
-                    }
-                    // A cell believed occupied is cleared only where this column's rays
-                    // reach down into the band and before its first obstacle: rays
-                    // passing over a low object (close by, or behind a nearer one) say
-                    // nothing about it.
-                    if self.log_odds[i] > cfg.occupied_above {
-                        let r = ((ix - start.0) as f32).hypot((iy - start.1) as f32) * res;
-                        if r < blind || r > near_hit {
-                            continue;
-                        }
-                    }
-                    self.stamp[i] = miss_stamp;
-                    let before = self.state_index(i);
-                    self.log_odds[i] = (self.log_odds[i] + cfg.log_odds_miss).max(cfg.log_odds_min);
-                    self.observed[i] = true;
-                    if !self.seen_low[i] {
-                        // Between the blind zone and the column's first obstacle the
-                        // column's rays cover the whole band: nothing is there.
-                        let r = ((ix - start.0) as f32).hypot((iy - start.1) as f32) * res;
-                        self.seen_low[i] = r >= blind && r <= near_hit;
-                    }
-                    let c = Cell::new(ix as usize, iy as usize);
-                    if self.state_index(i) != before {
-                        include(&mut dirty, c);
-                    }
-                    include(&mut observed_rect, c);
-                    footprint.push((c, angle));
-                }
-            }
-        }
-        if let Some(d) = dirty {
+        let mut bins = std::mem::take(&mut self.ray_bins);
+        let (top, bottom) = (
+            geo.c1 * self.rays.yn[0],
+            geo.c1 * self.rays.yn[geo.last_row],
+        );
+        bins.reset(&self.rays, &geo, top, bottom);
+        self.mark_hits(frame, &geo, &mut bins, &mut pass);
+        self.trace_misses(&geo, &mut bins, &mut pass);
+        self.ray_bins = bins;
+        if let Some(d) = pass.dirty {
             self.mark_rect_dirty(d);
         }
-        self.observed_rect = observed_rect;
+        self.observed_rect = pass.observed_rect;
         Ok(FrameFootprint {
-            spec,
-            cells: footprint,
+            spec: geo.spec,
+            cells: pass.footprint,
             hfov_rad: frame.intrinsics().hfov_rad(),
-            hits,
+            hits: pass.hits,
         })
+    }
+
+    /// Where the ray of direction `dir` reading `d` ends, and whether it ends on a
+    /// surface in the obstacle band: `None` for a ray that says nothing about the band
+    /// (no reading, too close, a surface above the band).
+    #[inline]
+    fn ray_end(&self, sensor: Vec3, dir: Vec3, d: f32) -> Option<(Vec3, bool)> {
+        let cfg = &self.config;
+        match DepthReading::of(d, cfg.min_depth_m, cfg.max_depth_m) {
+            DepthReading::Surface(d) => {
+                let p = sensor + dir * d;
+                let height = p.z - cfg.floor_z_m;
+                (height <= cfg.obstacle_max_height_m)
+                    .then_some((p, height >= cfg.obstacle_min_height_m))
+            }
+            DepthReading::NothingWithin => {
+                // The ray proves space free only while it stays inside the band the
+                // agent occupies: one looking over a wall says nothing about the floor
+                // behind it.
+                let mut s = cfg.max_depth_m;
+                if dir.z < 0.0 {
+                    s = s.min((cfg.floor_z_m - sensor.z) / dir.z);
+                } else if dir.z > 0.0 {
+                    s = s.min((cfg.floor_z_m + cfg.obstacle_max_height_m - sensor.z) / dir.z);
+                }
+                Some((sensor + dir * s.max(0.0), false))
+            }
+            DepthReading::TooClose | DepthReading::NoReading => None,
+        }
+    }
+
+    /// Pass 1, row-major over the pixels for the cache: hit cells, and what each ray
+    /// proves, gathered per column for the columns that lie in one bin and per bin for
+    /// the others.
+    fn mark_hits(
+        &mut self,
+        frame: &DepthFrame,
+        geo: &FrameGeometry,
+        bins: &mut RayBins,
+        pass: &mut FramePass,
+    ) {
+        let depth = frame.depth();
+        let (dw, data) = (depth.width(), depth.data());
+        let sensor_xy = geo.sensor.truncate();
+        let mut last_hit = usize::MAX;
+        let last_row = geo.last_row as u32;
+        let RayBins {
+            bins: by_bin,
+            touched,
+            whole,
+            spread,
+        } = bins;
+        for v in (0..depth.height()).step_by(self.config.pixel_stride) {
+            let row = &data[v * dw..(v + 1) * dw];
+            let down = geo.c1 * self.rays.yn[v];
+            for c in whole.iter_mut() {
+                let dir = c.dir + down;
+                let Some((p, in_band)) = self.ray_end(geo.sensor, dir, row[c.u]) else {
+                    continue;
+                };
+                let r2 = (p.truncate() - sensor_xy).length_squared();
+                if in_band {
+                    self.mark_hit(geo, p, dir, &mut last_hit, pass);
+                }
+                c.take(v as u32, p, r2, in_band);
+            }
+            for c in spread.iter_mut() {
+                let dir = c.dir + down;
+                let Some((p, in_band)) = self.ray_end(geo.sensor, dir, row[c.u]) else {
+                    continue;
+                };
+                let r2 = (p.truncate() - sensor_xy).length_squared();
+                if in_band {
+                    self.mark_hit(geo, p, dir, &mut last_hit, pass);
+                }
+                // A spread column crosses its bins in order, a run of rows each. A
+                // column over few bins finds where its run ends by bisection, once a
+                // run; one over many asks each ray's bin.
+                let v = v as u32;
+                if c.run_end == u32::MAX || v > c.run_end {
+                    let Some(b) = self.rays.bin(dir) else {
+                        continue;
+                    };
+                    if b as u32 != c.bin {
+                        self.flush(geo, c, by_bin, touched);
+                        c.bin = b as u32;
+                    }
+                    if c.bisect {
+                        c.run_end = self.run_end(geo, c, v, last_row);
+                    }
+                }
+                c.take(v, p, r2, in_band);
+            }
+        }
+        for c in spread.iter_mut() {
+            self.flush(geo, c, by_bin, touched);
+        }
+        for c in whole.iter_mut() {
+            self.flush(geo, c, by_bin, touched);
+        }
+    }
+
+    /// The last row at or after `v` (a row read, up to `last_row`) whose ray lies in
+    /// `c.bin`: the rows of a bin are consecutive along a column.
+    fn run_end(&self, geo: &FrameGeometry, c: &Column, v: u32, last_row: u32) -> u32 {
+        let stride = self.config.pixel_stride as u32;
+        let in_bin = |row: u32| {
+            let dir = c.dir + geo.c1 * self.rays.yn[row as usize];
+            self.rays.bin(dir) == Some(c.bin as usize)
+        };
+        // In units of rows read: lo is in the bin, everything after hi is not.
+        let (mut lo, mut hi) = (v / stride, last_row / stride);
+        while lo < hi {
+            let mid = lo + (hi - lo).div_ceil(2);
+            if in_bin(mid * stride) {
+                lo = mid;
+            } else {
+                hi = mid - 1;
+            }
+        }
+        lo * stride
+    }
+
+    /// Puts what a column (or a spread column's run of rows) gathered into its bin, and
+    /// empties it. Its lowest ray is its first or last: the rays of a column in one bin
+    /// drop or rise monotonically along it.
+    fn flush(
+        &self,
+        geo: &FrameGeometry,
+        c: &mut Column,
+        bins: &mut [RayGroup],
+        touched: &mut Vec<u32>,
+    ) {
+        if c.first == u32::MAX {
+            return;
+        }
+        let ray = |v: u32| c.dir + geo.c1 * self.rays.yn[v as usize];
+        let (top, bottom) = (ray(c.first), ray(c.last));
+        let low = if slope(bottom) < slope(top) {
+            bottom
+        } else {
+            top
+        };
+        let group = RayGroup {
+            low_slope: slope(low),
+            low_dir: low,
+            first_col: c.j,
+            ..c.group
+        };
+        add_to_bin(bins, touched, c.bin as usize, &group);
+        c.group = RayGroup::EMPTY;
+        c.first = u32::MAX;
+    }
+
+    /// A hit at `p` (grid-local) by a ray of direction `dir`: evidence of occupancy,
+    /// once per cell a frame.
+    #[inline]
+    fn mark_hit(
+        &mut self,
+        geo: &FrameGeometry,
+        p: Vec3,
+        dir: Vec3,
+        last_hit: &mut usize,
+        pass: &mut FramePass,
+    ) {
+        let Some((ix, iy)) = geo.to_cell(p.truncate()) else {
+            return;
+        };
+        let i = (iy * geo.w + ix) as usize;
+        let hit_stamp = self.frame * 2 + 1;
+        // Neighbouring pixels mostly hit the same cell.
+        if i == *last_hit || self.stamp[i] == hit_stamp {
+            return;
+        }
+        *last_hit = i;
+        self.stamp[i] = hit_stamp;
+        let before = self.state_index(i);
+        self.log_odds[i] =
+            (self.log_odds[i] + self.config.log_odds_hit).min(self.config.log_odds_max);
+        self.observed[i] = true;
+        self.seen_low[i] = true;
+        let c = Cell::new(ix as usize, iy as usize);
+        if self.state_index(i) != before {
+            include(&mut pass.dirty, c);
+        }
+        include(&mut pass.observed_rect, c);
+        pass.footprint.push((c, geo.angle_of(dir)));
+        pass.hits += 1;
+    }
+
+    /// Pass 2: misses along each bin's ray to its farthest endpoint, in the order of
+    /// the first image column of each (hit cells of this frame are skipped; each cell
+    /// takes one update a frame).
+    fn trace_misses(&mut self, geo: &FrameGeometry, bins: &mut RayBins, pass: &mut FramePass) {
+        let Some(start) = geo.to_cell(geo.sensor.truncate()) else {
+            return;
+        };
+        let cfg = self.config;
+        let (hit_stamp, miss_stamp) = (self.frame * 2 + 1, self.frame * 2);
+        let band_bottom = cfg.floor_z_m + cfg.obstacle_min_height_m;
+        let res = geo.spec.resolution_m() as f32;
+        let RayBins { bins, touched, .. } = bins;
+        touched.sort_unstable_by_key(|&b| (bins[b as usize].first_col, b));
+        for &b in touched.iter() {
+            let group = bins[b as usize];
+            let end_cell = geo.to_cell(group.far_xy).unwrap_or(start);
+            let low = group.low_dir;
+            // Before this distance even the bin's lowest ray is above the band's
+            // bottom: the blind zone at the camera's feet.
+            let blind = if low.z < 0.0 {
+                ((band_bottom - geo.sensor.z) / low.z).max(0.0) * low.truncate().length()
+            } else {
+                f32::INFINITY
+            };
+            let near_hit = group.near_hit_r2.sqrt();
+            let angle = geo.angle_of(low);
+            for (ix, iy) in LineCells::new(start, end_cell) {
+                let i = (iy * geo.w + ix) as usize;
+                let s = self.stamp[i];
+                if s == hit_stamp || s == miss_stamp {
+                    continue;
+                }
+                // A cell believed occupied is cleared only where this bin's rays reach
+                // down into the band and before its first obstacle: rays passing over a
+                // low object (close by, or behind a nearer one) say nothing about it.
+                let r = ((ix - start.0) as f32).hypot((iy - start.1) as f32) * res;
+                if self.log_odds[i] > cfg.occupied_above && (r < blind || r > near_hit) {
+                    continue;
+                }
+                self.stamp[i] = miss_stamp;
+                let before = self.state_index(i);
+                self.log_odds[i] = (self.log_odds[i] + cfg.log_odds_miss).max(cfg.log_odds_min);
+                self.observed[i] = true;
+                if !self.seen_low[i] {
+                    // Between the blind zone and the bin's first obstacle its rays cover
+                    // the whole band: nothing is there.
+                    self.seen_low[i] = r >= blind && r <= near_hit;
+                }
+                let c = Cell::new(ix as usize, iy as usize);
+                if self.state_index(i) != before {
+                    include(&mut pass.dirty, c);
+                }
+                include(&mut pass.observed_rect, c);
+                pass.footprint.push((c, angle));
+            }
+        }
     }
 
     fn next_frame(&mut self) {
@@ -918,6 +1204,86 @@ impl OccupancyGrid {
         }
         self.frame += 1;
     }
+}
+
+/// A frame's pose in the grid's local coordinates (f32 keeps millimetres there, far
+/// from the world's origin too).
+struct FrameGeometry {
+    spec: GridSpec,
+    /// The camera's down axis (optical y) in the world.
+    c1: Vec3,
+    /// The sensor, grid-local.
+    sensor: Vec3,
+    /// The horizontal direction the value map's cone is measured from (the optical
+    /// axis's, or the image's up for a camera looking straight down), unit length.
+    axis_xy: Vec2,
+    inv_res: f32,
+    w: i64,
+    wf: f32,
+    hf: f32,
+    /// The image columns read (every `pixel_stride`-th) and the ray of each where the
+    /// normalised image y is 0 (a row's ray adds `c1` times its y).
+    cols: Vec<usize>,
+    col_dir: Vec<Vec3>,
+    /// The rows read, and the last of them.
+    rows: usize,
+    last_row: usize,
+}
+
+impl FrameGeometry {
+    fn new(spec: &GridSpec, frame: &DepthFrame, rays: &RayCache, stride: usize) -> Self {
+        let pose = frame.world_from_camera();
+        let t = pose.translation.vector;
+        let [ox, oy] = spec.origin_xy();
+        let [c0, c1, c2, _] = crate::camera::pose_columns_f32(pose);
+        let axis = if c2.truncate().length() > 1e-3 {
+            c2.truncate()
+        } else {
+            -c1.truncate()
+        };
+        Self {
+            spec: *spec,
+            c1,
+            sensor: Vec3::new((t.x - ox) as f32, (t.y - oy) as f32, t.z as f32),
+            axis_xy: axis.normalize_or_zero(),
+            inv_res: (1.0 / spec.resolution_m()) as f32,
+            w: spec.width() as i64,
+            wf: spec.width() as f32,
+            hf: spec.height() as f32,
+            col_dir: (0..frame.depth().width())
+                .step_by(stride)
+                .map(|u| c0 * rays.xn[u] + c2)
+                .collect(),
+            cols: (0..frame.depth().width()).step_by(stride).collect(),
+            rows: frame.depth().height().div_ceil(stride),
+            last_row: (frame.depth().height() - 1) / stride * stride,
+        }
+    }
+
+    /// The cell of a grid-local point, `None` outside. Local coordinates inside the
+    /// grid are non-negative, so truncation is floor (`f32::floor` is a libm call on
+    /// baseline x86-64, and this runs per pixel).
+    #[inline]
+    fn to_cell(&self, p: Vec2) -> Option<(i64, i64)> {
+        let (fx, fy) = (p.x * self.inv_res, p.y * self.inv_res);
+        (fx >= 0.0 && fy >= 0.0 && fx < self.wf && fy < self.hf).then_some((fx as i64, fy as i64))
+    }
+
+    /// The horizontal angle of a ray from the optical axis, radians.
+    fn angle_of(&self, dir: Vec3) -> f32 {
+        let a = self.axis_xy;
+        (a.x * dir.y - a.y * dir.x).atan2(a.x * dir.x + a.y * dir.y)
+    }
+}
+
+/// What one frame's passes accumulate.
+struct FramePass {
+    footprint: Vec<(Cell, f32)>,
+    hits: usize,
+    // Cells whose state this frame changes (evidence that keeps a state is not a
+    // change for what is derived from states).
+    dirty: Option<CellRect>,
+    observed_rect: Option<CellRect>,
 }
 
 fn include(rect: &mut Option<CellRect>, c: Cell) {
@@ -1015,9 +1381,9 @@ mod tests {
     }
 
     #[test]
-    fn nan_frame_marks_free_never_occupied() {
+    fn nothing_within_range_frees_the_view_and_marks_nothing() {
         let mut g = grid();
-        let fp = g.integrate(&uniform_frame(f32::NAN, 0.0)).unwrap();
+        let fp = g.integrate(&uniform_frame(f32::INFINITY, 0.0)).unwrap();
         assert_eq!(fp.hits, 0);
         assert!(!fp.cells.is_empty());
         assert_eq!(g.state_at(Point2::new(2.0, 0.0)), Some(CellState::Free));
@@ -1026,18 +1392,31 @@ mod tests {
     }
 
     #[test]
-    fn ignore_policy_adds_nothing_for_invalid_pixels() {
+    fn regression_pixels_without_a_reading_free_nothing_and_mark_nothing() {
+        // A real sensor's 0 (converted to NaN), NaN, too close and negative values were
+        // traced as free space to the sensor's range.
+        for bad in [f32::NAN, 0.0, -1.0, f32::NEG_INFINITY, 0.2] {
+            let mut g = grid();
+            let fp = g.integrate(&uniform_frame(bad, 0.0)).unwrap();
+            assert!(fp.cells.is_empty(), "{bad}");
+            assert_eq!(g.observed_rect(), None, "{bad}");
+        }
+    }
+
+    #[test]
+    fn a_reading_beyond_the_usable_range_frees_up_to_it() {
         let mut g = OccupancyGrid::new(
             GridSpec::centered(0.05, [0.0, 0.0], 200).unwrap(),
             OccupancyConfig {
-                no_return: NoReturnPolicy::Ignore,
+                max_depth_m: 3.0,
                 ..OccupancyConfig::default()
             },
         )
         .unwrap();
-        let fp = g.integrate(&uniform_frame(0.0, 0.0)).unwrap();
-        assert!(fp.cells.is_empty());
-        assert_eq!(g.observed_rect(), None);
+        g.integrate(&uniform_frame(4.5, 0.0)).unwrap();
+        assert_eq!(g.state_at(Point2::new(2.5, 0.0)), Some(CellState::Free));
+        assert_eq!(g.state_at(Point2::new(3.4, 0.0)), Some(CellState::Unknown));
+        assert!(g.mask_of(CellState::Occupied).data().iter().all(|o| !o));
     }
 
     #[test]

@@ -743,3 +743,167 @@ fn discs_of_bad_points_or_radii_are_empty() {
     // A huge radius is every cell, without a huge window.
     assert_eq!(spec.cells_in_disc(inside, 1e12).count(), spec.len());
 }
+
+/// A camera pose from its position, heading, pitch (down positive) and roll about the
+/// optical axis (clockwise in the image positive), all in one rotation.
+fn handheld_pose(xyz: [f64; 3], yaw: f64, pitch: f64, roll: f64) -> nalgebra::Isometry3<f64> {
+    let upright = world_from_camera_on_base([xyz[0], xyz[1]], yaw, xyz[2], pitch);
+    upright * nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::z_axis(), roll)
+}
+
+/// A room with furniture of every height the band cares about: a low box (under the
+/// lowest rays at close range), a cabinet, a table top on legs and a tall shelf.
+fn furnished_room() -> BoxScene {
+    BoxScene::room(6.0, 5.0, 2.6, 0.1)
+        .with_box(Vec3::new(1.2, 3.5, 0.0), Vec3::new(1.6, 3.9, 0.25), 10)
+        .with_box(Vec3::new(3.5, 2.0, 0.0), Vec3::new(4.1, 2.6, 0.8), 11)
+        .with_box(Vec3::new(2.0, 0.6, 0.7), Vec3::new(3.0, 1.4, 0.75), 12)
+        .with_box(Vec3::new(2.0, 0.6, 0.0), Vec3::new(2.05, 0.65, 0.7), 13)
+        .with_box(Vec3::new(5.4, 3.0, 0.0), Vec3::new(5.9, 4.8, 1.9), 14)
+}
+
+/// The camera rotated a quarter turn about its optical axis, with the image turned so
+/// that every pixel sees the ray it saw before: `B(u, v) = A(W - 1 - v, u)`.
+fn quarter_turned(
+    k: &PinholeIntrinsics,
+    depth: &DepthImage,
+    pose: &nalgebra::Isometry3<f64>,
+) -> DepthFrame {
+    let (w, h) = (k.width(), k.height());
+    let kb = PinholeIntrinsics::new(k.fy(), k.fx(), h as f32 / 2.0, w as f32 / 2.0, h, w).unwrap();
+    let mut data = Vec::with_capacity(w * h);
+    for vb in 0..w {
+        for ub in 0..h {
+            data.push(depth.get(w - 1 - vb, ub).unwrap());
+        }
+    }
+    let turn = nalgebra::UnitQuaternion::from_axis_angle(
+        &nalgebra::Vector3::z_axis(),
+        std::f64::consts::FRAC_PI_2,
+    );
+    DepthFrame::new(DepthImage::new(h, w, data).unwrap(), kb, pose * turn).unwrap()
+}
+
+/// The camera rotated half a turn about its optical axis, the image upside down.
+fn half_turned(
+    k: &PinholeIntrinsics,
+    depth: &DepthImage,
+    pose: &nalgebra::Isometry3<f64>,
+) -> DepthFrame {
+    let mut data = depth.data().to_vec();
+    data.reverse();
+    let turn = nalgebra::UnitQuaternion::from_axis_angle(
+        &nalgebra::Vector3::z_axis(),
+        std::f64::consts::PI,
+    );
+    DepthFrame::new(
+        DepthImage::new(k.width(), k.height(), data).unwrap(),
+        *k,
+        pose * turn,
+    )
+    .unwrap()
+}
+
+/// Cells whose state differs between two grids of one spec, and the observed cells.
+fn differing_cells(a: &OccupancyGrid, b: &OccupancyGrid) -> (usize, usize) {
+    assert_eq!(a.spec(), b.spec());
+    let (sa, sb) = (a.state_grid(), b.state_grid());
+    let differ = sa
+        .data()
+        .iter()
+        .zip(sb.data())
+        .filter(|(x, y)| x != y)
+        .count();
+    let seen = sa
+        .data()
+        .iter()
+        .filter(|s| **s != CellState::Unknown)
+        .count();
+    (differ, seen)
+}
+
+fn map_of(frames: &[DepthFrame]) -> OccupancyGrid {
+    // Cell edges off the room's walls, so that a wall's face does not lie on one (where
+    // rounding alone decides the cell of each hit).
+    let spec = GridSpec::centered(0.05, [3.013, 2.517], 200).unwrap();
+    let mut occ = OccupancyGrid::new(spec, OccupancyConfig::default()).unwrap();
+    for f in frames {
+        occ.integrate(f).unwrap();
+    }
+    occ
+}
+
+/// Two cameras that see the same rays give the same map. The rays of the turned
+/// camera are computed from other axes, so a ray grazing a cell's corner may land in
+/// its neighbour: a handful of cells in a thousand may differ, never more.
+const SAME_RAYS_TOLERANCE: f64 = 0.004;
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
+
+    #[test]
+    fn a_camera_turned_about_its_axis_that_sees_the_same_rays_builds_the_same_map(
+        path in proptest::collection::vec(
+            (1.0f64..5.0, 1.0f64..4.0, 0.8f64..1.6, -3.2f64..3.2, -0.3f64..0.8, -3.2f64..3.2), 1..4),
+        holes in proptest::collection::vec(any::<bool>(), 40 * 30),
+    ) {
+        // Upright, pitched and hand-held poses alike; a sensor's holes on top.
+        let scene = furnished_room();
+        let k = PinholeIntrinsics::from_hfov(40, 30, 79f32.to_radians()).unwrap();
+        let (mut a, mut half, mut quarter) = (Vec::new(), Vec::new(), Vec::new());
+        for &(x, y, z, yaw, pitch, roll) in &path {
+            let pose = handheld_pose([x, y, z], yaw, pitch, roll);
+            let (depth, _) = scene.render(&k, &pose);
+            let values = depth.data().iter().zip(&holes).map(|(&d, &hole)| if hole && d < 3.0 { f32::NAN } else { d }).collect();
+            let depth = DepthImage::new(40, 30, values).unwrap();
+            half.push(half_turned(&k, &depth, &pose));
+            quarter.push(quarter_turned(&k, &depth, &pose));
+            a.push(DepthFrame::new(depth, k, pose).unwrap());
+        }
+        let base = map_of(&a);
+        for (name, turned) in [("half", &half), ("quarter", &quarter)] {
+            let (differ, seen) = differing_cells(&base, &map_of(turned));
+            prop_assert!(seen > 0);
+            prop_assert!(differ as f64 <= SAME_RAYS_TOLERANCE * seen as f64 + 1.0,
+                "{name} turn: {differ} of {seen} seen cells differ");
+        }
+    }
+}
+
+#[test]
+fn regression_a_camera_mounted_upside_down_builds_the_upright_map() {
+    // The blind zone at the camera's feet came from the image's last row, the lowest
+    // ray only for a camera mounted upright. Upside down, the last row is the highest
+    // ray, so no ray ever counted as reaching the floor: a phantom obstacle (a person
+    // who walked by) stayed in the map however long the camera looked through it.
+    let scene = furnished_room();
+    let k = PinholeIntrinsics::from_hfov(160, 120, 79f32.to_radians()).unwrap();
+    let phantom = Point2::new(3.0, 3.3);
+    let mut maps = Vec::new();
+    for upside_down in [false, true] {
+        let mut occ = map_of(&[]);
+        let c = occ.spec().cell_of(phantom).unwrap();
+        occ.set_state(c, CellState::Occupied).unwrap();
+        for pitch in [0.0, 0.3] {
+            let pose = world_from_camera_on_base([0.8, 3.3], 0.0, 1.31, pitch);
+            let (depth, _) = scene.render(&k, &pose);
+            let f = if upside_down {
+                half_turned(&k, &depth, &pose)
+            } else {
+                DepthFrame::new(depth, k, pose).unwrap()
+            };
+            for _ in 0..10 {
+                occ.integrate(&f).unwrap();
+            }
+        }
+        maps.push(occ);
+    }
+    let (differ, seen) = differing_cells(&maps[0], &maps[1]);
+    assert!(
+        differ as f64 <= SAME_RAYS_TOLERANCE * seen as f64,
+        "{differ} of {seen}"
+    );
+    for m in &maps {
+        assert_eq!(m.state_at(phantom), Some(CellState::Free));
+    }
+}
