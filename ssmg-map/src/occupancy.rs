@@ -222,9 +222,9 @@ fn diamond_angle(x: f32, y: f32) -> f32 {
 /// image column among them.
 #[derive(Debug, Clone, Copy)]
 struct RayGroup {
-    /// Squared horizontal distance of the farthest endpoint from the sensor; -1: none.
-    far_r2: f32,
-    far_xy: Vec2,
+    /// The two farthest endpoints, farthest first: squared horizontal distance from
+    /// the sensor (-1: none) and point.
+    far: [(f32, Vec2); 2],
     /// Squared horizontal distance of the nearest hit in the band.
     near_hit_r2: f32,
     /// The lowest ray: most downward per horizontal length, as `z / (|x| + |y|)`.
@@ -235,21 +235,40 @@ struct RayGroup {
 
 impl RayGroup {
     const EMPTY: Self = Self {
-        far_r2: -1.0,
-        far_xy: Vec2::ZERO,
+        far: [(-1.0, Vec2::ZERO); 2],
         near_hit_r2: f32::INFINITY,
         low_slope: f32::INFINITY,
         low_dir: Vec3::ZERO,
         first_col: u32::MAX,
     };
 
+    /// An endpoint at squared distance `r2`, kept if among the two farthest.
+    #[inline]
+    fn offer(&mut self, r2: f32, xy: Vec2) {
+        if r2 > self.far[0].0 {
+            self.far[1] = self.far[0];
+            self.far[0] = (r2, xy);
+        } else if r2 > self.far[1].0 {
+            self.far[1] = (r2, xy);
+        }
+    }
+
+    /// Where the group's free space ends: its second-farthest endpoint, so that one
+    /// stray reading (a sensor's far outlier, such as a `16UC1` 65535) cannot free a
+    /// line through a wall; the farthest where the group has one ray.
+    fn end(&self) -> Vec2 {
+        if self.far[1].0 >= 0.0 {
+            self.far[1].1
+        } else {
+            self.far[0].1
+        }
+    }
+
     /// Takes in `other`'s rays; on ties the rays already here win.
     #[inline]
     fn merge(&mut self, other: &Self) {
-        if other.far_r2 > self.far_r2 {
-            self.far_r2 = other.far_r2;
-            self.far_xy = other.far_xy;
-        }
+        self.offer(other.far[0].0, other.far[0].1);
+        self.offer(other.far[1].0, other.far[1].1);
         self.near_hit_r2 = self.near_hit_r2.min(other.near_hit_r2);
         if other.low_slope < self.low_slope {
             self.low_slope = other.low_slope;
@@ -313,10 +332,7 @@ impl Column {
         if in_band {
             self.group.near_hit_r2 = self.group.near_hit_r2.min(r2);
         }
-        if r2 > self.group.far_r2 {
-            self.group.far_r2 = r2;
-            self.group.far_xy = p.truncate();
-        }
+        self.group.offer(r2, p.truncate());
         self.first = self.first.min(v);
         self.last = v;
     }
@@ -1137,7 +1153,7 @@ impl OccupancyGrid {
         pass.hits += 1;
     }
 
-    /// Pass 2: misses along each bin's ray to its farthest endpoint, in the order of
+    /// Pass 2: misses along each bin's ray to its end ([`RayGroup::end`]), in the order of
     /// the first image column of each (hit cells of this frame are skipped; each cell
     /// takes one update a frame).
     fn trace_misses(&mut self, geo: &FrameGeometry, bins: &mut RayBins, pass: &mut FramePass) {
@@ -1152,7 +1168,7 @@ impl OccupancyGrid {
         touched.sort_unstable_by_key(|&b| (bins[b as usize].first_col, b));
         for &b in touched.iter() {
             let group = bins[b as usize];
-            let end_cell = geo.to_cell(group.far_xy).unwrap_or(start);
+            let end_cell = geo.to_cell(group.end()).unwrap_or(start);
             let low = group.low_dir;
             // Before this distance even the bin's lowest ray is above the band's
             // bottom: the blind zone at the camera's feet.
@@ -1400,6 +1416,26 @@ mod tests {
             let fp = g.integrate(&uniform_frame(bad, 0.0)).unwrap();
             assert!(fp.cells.is_empty(), "{bad}");
             assert_eq!(g.observed_rect(), None, "{bad}");
+        }
+    }
+
+    #[test]
+    fn regression_one_far_outlier_does_not_free_a_line_through_a_wall() {
+        // A wall 2 m ahead fills the view; one pixel reads 65.535 m, a 16UC1 sensor's
+        // largest value. Its ray alone used to free the cells behind the wall.
+        let k = PinholeIntrinsics::from_hfov(64, 48, 79f32.to_radians()).unwrap();
+        let pose = world_from_camera_on_base([0.0, 0.0], 0.0, 1.31, 0.0);
+        let mut values = vec![2.0f32; 64 * 48];
+        values[26 * 64 + 32] = 65.535;
+        let mut g = grid();
+        let f = DepthFrame::new(DepthImage::new(64, 48, values).unwrap(), k, pose).unwrap();
+        g.integrate(&f).unwrap();
+        // Along the outlier's ray (column 32 looks a little right of the axis).
+        let right = f64::from(k.normalized_x(32));
+        let on_ray = |x: f64| Point2::new(x, -x * right);
+        assert_eq!(g.state_at(on_ray(1.0)), Some(CellState::Free));
+        for x in [2.5, 3.0, 4.0, 4.9] {
+            assert_eq!(g.state_at(on_ray(x)), Some(CellState::Unknown), "x = {x}");
         }
     }
 

@@ -61,8 +61,10 @@ pub fn rgb_of(img: &Image) -> Result<RgbImage, String> {
     RgbImage::new(w, h, out).map_err(|e| e.to_string())
 }
 
-/// Depth in metres from `16UC1` (millimetres; 0 is no reading) or `32FC1` (metres).
-/// No reading becomes NaN, which the maps skip.
+/// Depth in metres from `16UC1` (millimetres; 0 is no reading, which becomes NaN) or
+/// `32FC1` (metres, every value as it is). What each value then means is
+/// [`ssmg_map::DepthReading`]'s rule, REP 117's: NaN no reading, `+inf` nothing
+/// within range, `-inf` too close.
 pub fn depth_of(img: &Image) -> Result<DepthImage, String> {
     let big = img.is_bigendian != 0;
     let (w, h, data) = match img.encoding.as_str() {
@@ -96,7 +98,7 @@ pub fn depth_of(img: &Image) -> Result<DepthImage, String> {
                     } else {
                         f32::from_le_bytes(b)
                     };
-                    out.push(if d > 0.0 { d } else { f32::NAN });
+                    out.push(d);
                 }
             }
             (w, h, out)
@@ -296,11 +298,13 @@ mod tests {
         let d = depth_of(&img).unwrap();
         assert!((d.data()[0] - 1.0).abs() < 1e-6);
         assert!(d.data()[1].is_nan());
-        let mut f = 2.5f32.to_le_bytes().to_vec();
-        f.extend(f32::NAN.to_le_bytes());
-        let d = depth_of(&image("32FC1", 2, 1, 8, f)).unwrap();
+        // Floats pass as they are: REP 117's NaN, +inf and -inf keep their meaning.
+        let values = [2.5f32, f32::NAN, f32::INFINITY, f32::NEG_INFINITY];
+        let f: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let d = depth_of(&image("32FC1", 4, 1, 16, f)).unwrap();
         assert!((d.data()[0] - 2.5).abs() < f32::EPSILON);
         assert!(d.data()[1].is_nan());
+        assert_eq!(&d.data()[2..], &[f32::INFINITY, f32::NEG_INFINITY]);
     }
 
     #[test]

@@ -22,7 +22,9 @@ pub const ID_NONE: u32 = u32::MAX;
 /// One rendered frame.
 #[derive(Debug, Clone)]
 pub struct Render {
-    /// Depth along the optical axis, metres (infinity where nothing is within range).
+    /// Depth along the optical axis, metres; `+inf` where nothing is within range
+    /// (REP 117's "too far", which frees the ray to the sensor's range; a simulated
+    /// sensor always has a reading).
     pub depth: DepthImage,
     /// Object id per pixel, or [`ID_WALL`], [`ID_FLOOR`], [`ID_NONE`].
     pub ids: Vec<u32>,
