@@ -11,6 +11,9 @@ use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vect
 
 use crate::MapError;
 
+/// `tan(85 degrees)`: the farthest a pinhole camera's image edge may lie off its axis.
+const MAX_EDGE_SLOPE: f32 = 11.43;
+
 /// Pinhole camera intrinsics in pixels.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
 pub struct PinholeIntrinsics {
@@ -44,6 +47,21 @@ impl PinholeIntrinsics {
             return Err(MapError::invalid(
                 "image size",
                 format!("{width} x {height} is empty or absurd"),
+            ));
+        }
+        // A pinhole camera sees less than a half-space: a ray at the image's edge more
+        // than 85 degrees off the axis is a focal length in the wrong unit, and its
+        // rays would reach hundreds of metres sideways.
+        let reach = |c: f32, size: usize, f: f32| c.abs().max((size as f32 - c).abs()) / f;
+        let (rx, ry) = (reach(cx, width, fx), reach(cy, height, fy));
+        if rx > MAX_EDGE_SLOPE || ry > MAX_EDGE_SLOPE {
+            return Err(MapError::invalid(
+                "intrinsics",
+                format!(
+                    "a field of view of {:.1} x {:.1} degrees (fx {fx}, fy {fy}) is wider than 170",
+                    2.0 * rx.atan().to_degrees(),
+                    2.0 * ry.atan().to_degrees()
+                ),
             ));
         }
         Ok(Self {
@@ -455,6 +473,10 @@ mod tests {
         assert!(PinholeIntrinsics::from_hfov(640, 480, 0.0).is_err());
         assert!(PinholeIntrinsics::from_hfov(0, 480, 1.0).is_err());
         assert!(PinholeIntrinsics::new(-1.0, 1.0, 0.0, 0.0, 4, 4).is_err());
+        // A camera info with fx = 1e-3 (metres for pixels) once grew a grid past its limit.
+        let e = PinholeIntrinsics::new(1e-3, 1e-3, 320.0, 240.0, 640, 480).unwrap_err();
+        assert!(e.to_string().contains("wider than 170"), "{e}");
+        assert!(PinholeIntrinsics::from_hfov(640, 480, 169f32.to_radians()).is_ok());
     }
 
     #[test]

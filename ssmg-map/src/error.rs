@@ -39,6 +39,23 @@ pub enum MapError {
         /// The limit.
         limit: usize,
     },
+    /// A frame taken outside the extent the grid may grow to
+    /// ([`crate::OccupancyConfig::max_extent_m`] around where the grid began).
+    #[error(
+        "a frame at ({x_m:.1}, {y_m:.1}) m lies outside the map's extent of {extent_m} m around ({center_x_m:.1}, {center_y_m:.1}) m"
+    )]
+    OutsideExtent {
+        /// Where the camera was, metres.
+        x_m: f64,
+        /// Where the camera was, metres.
+        y_m: f64,
+        /// The grid's centre when it began, metres.
+        center_x_m: f64,
+        /// The grid's centre when it began, metres.
+        center_y_m: f64,
+        /// The extent, metres from that centre (half a side).
+        extent_m: f64,
+    },
     /// Two grids that must share a lattice (same resolution, origins a whole number of
     /// cells apart) do not.
     #[error("grids are not aligned: {0}")]

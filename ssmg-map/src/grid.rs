@@ -371,6 +371,29 @@ impl GridSpec {
         ((dx - rx).abs() < 1e-6 && (dy - ry).abs() < 1e-6).then_some((rx as i64, ry as i64))
     }
 
+    /// This grid with the whole cells that lie outside the world rectangle `extent`
+    /// (`[min_x, min_y, max_x, max_y]`) taken off its sides, never cutting into `keep`
+    /// (a grid on the same lattice inside this one).
+    pub fn clipped_to(&self, extent: [f64; 4], keep: &Self) -> Result<Self, MapError> {
+        let (kx, ky) = self
+            .offset_to(keep)
+            .ok_or_else(|| MapError::MisalignedGrids(format!("{self:?} vs {keep:?}")))?;
+        let res = self.resolution_m;
+        let cells = |d: f64| if d > 0.0 { (d / res).floor() as i64 } else { 0 };
+        let [ox, oy] = self.origin_xy;
+        let (w, h) = (self.width as i64, self.height as i64);
+        let left = cells(extent[0] - ox).min(kx.max(0));
+        let bottom = cells(extent[1] - oy).min(ky.max(0));
+        let right = cells(ox + w as f64 * res - extent[2]).min((w - kx - keep.width as i64).max(0));
+        let top = cells(oy + h as f64 * res - extent[3]).min((h - ky - keep.height as i64).max(0));
+        Self::new(
+            res,
+            [ox + left as f64 * res, oy + bottom as f64 * res],
+            (w - left - right).max(1) as usize,
+            (h - bottom - top).max(1) as usize,
+        )
+    }
+
     /// The grid grown, in steps of at least a quarter of its size, so that the disk of
     /// `radius_m` around `point_in_world` lies inside. `Ok(None)` when it already does.
     pub fn grown_to_include(

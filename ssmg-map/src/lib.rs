@@ -66,11 +66,11 @@ pub use object::{
     Aabb3, Detection, FuseOutcome, InstanceMask, ObjectId, ObjectInstance, ObjectMap,
     ObjectMapConfig, ObjectView, OrientedBox, PixelBox, SkipReason,
 };
-pub use occupancy::{CellState, FrameFootprint, OccupancyConfig, OccupancyGrid};
+pub use occupancy::{CellState, FrameFootprint, MAX_EXTENT_M, OccupancyConfig, OccupancyGrid};
 pub use perception::{
     Captioner, Detector, NoCaptioner, NoDetector, Observation, RelevanceScorer, UniformScorer,
     value_prompt,
 };
-pub use read::{read_capped, read_text_capped};
+pub use read::{check_regular_file, read_capped, read_text_capped};
 pub use rosmap::{Pgm, RosMap, RosMapMeta, RosMapMode};
 pub use value::ValueMap;

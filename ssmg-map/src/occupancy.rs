@@ -66,7 +66,22 @@ pub struct OccupancyConfig {
     pub agent_radius_m: f64,
     /// Use every n-th pixel of each row and column (1 = all pixels).
     pub pixel_stride: usize,
+    /// How far the grid may grow from its centre when it was made, metres (half the
+    /// side of the square it stays inside; at least the grid it was made with). A frame
+    /// taken outside is refused ([`MapError::OutsideExtent`]), rays reaching past it
+    /// are cut at its edge: whatever poses arrive, the grid holds at most
+    /// `(2 max_extent_m / resolution)^2` cells (16 million at the defaults).
+    #[serde(default = "default_max_extent_m")]
+    pub max_extent_m: f64,
 }
+
+const fn default_max_extent_m() -> f64 {
+    100.0
+}
+
+/// Largest [`OccupancyConfig::max_extent_m`]: an 800 m square, which at 5 cm cells is
+/// [`crate::MAX_GRID_CELLS`].
+pub const MAX_EXTENT_M: f64 = 400.0;
 
 impl Default for OccupancyConfig {
     fn default() -> Self {
@@ -84,6 +99,7 @@ impl Default for OccupancyConfig {
             free_below: -0.2,
             agent_radius_m: 0.17,
             pixel_stride: 1,
+            max_extent_m: default_max_extent_m(),
         }
     }
 }
@@ -129,6 +145,12 @@ impl OccupancyConfig {
             ),
             (self.agent_radius_m >= 0.0, "agent_radius_m must be >= 0"),
             (self.pixel_stride >= 1, "pixel_stride must be >= 1"),
+            (
+                self.max_extent_m.is_finite()
+                    && self.max_extent_m > 0.0
+                    && self.max_extent_m <= MAX_EXTENT_M,
+                "max_extent_m must be above 0 and at most 400",
+            ),
         ];
         for (ok, reason) in checks {
             if !ok {
@@ -407,6 +429,8 @@ fn add_to_bin(bins: &mut [RayGroup], touched: &mut Vec<u32>, b: usize, group: &R
 pub struct OccupancyGrid {
     config: OccupancyConfig,
     spec: GridSpec,
+    /// The world rectangle the grid may grow inside: `[min_x, min_y, max_x, max_y]`.
+    extent: [f64; 4],
     log_odds: Vec<f32>,
     observed: Vec<bool>,
     // Whether a ray ever reached the cell's column below the band's bottom (or hit in
@@ -448,6 +472,7 @@ impl OccupancyGrid {
         Ok(Self {
             config,
             spec,
+            extent: extent_of(&spec, config.max_extent_m),
             log_odds: vec![0.0; spec.len()],
             observed: vec![false; spec.len()],
             seen_low: vec![false; spec.len()],
@@ -641,6 +666,23 @@ impl OccupancyGrid {
             self.overwrite_keeping_seen_low(i, before);
         }
         near.len()
+    }
+
+    /// The world rectangle the grid may grow inside, `[min_x, min_y, max_x, max_y]`
+    /// metres ([`OccupancyConfig::max_extent_m`] around the centre it began with).
+    pub const fn extent(&self) -> [f64; 4] {
+        self.extent
+    }
+
+    fn outside_extent(&self, p: Point2<f64>) -> MapError {
+        let [x0, y0, x1, y1] = self.extent;
+        MapError::OutsideExtent {
+            x_m: p.x,
+            y_m: p.y,
+            center_x_m: f64::midpoint(x0, x1),
+            center_y_m: f64::midpoint(y0, y1),
+            extent_m: self.config.max_extent_m,
+        }
     }
 
     /// The index of a cell, or an error naming it when it is outside the grid.
@@ -890,9 +932,26 @@ impl OccupancyGrid {
         point_in_world: Point2<f64>,
         radius_m: f64,
     ) -> Result<bool, MapError> {
-        let Some(spec) = self.spec.grown_to_include(point_in_world, radius_m)? else {
+        let [x0, y0, x1, y1] = self.extent;
+        let (x, y) = (point_in_world.x, point_in_world.y);
+        if !(x >= x0 && x <= x1 && y >= y0 && y <= y1) {
+            return Err(self.outside_extent(point_in_world));
+        }
+        // The disc, cut to the extent: the grid never grows past it.
+        let r = radius_m.max(0.0);
+        let (lo_x, hi_x) = ((x - r).max(x0), (x + r).min(x1));
+        let (lo_y, hi_y) = ((y - r).max(y0), (y + r).min(y1));
+        let center = Point2::new(f64::midpoint(lo_x, hi_x), f64::midpoint(lo_y, hi_y));
+        let half = ((hi_x - lo_x) / 2.0).max((hi_y - lo_y) / 2.0);
+        let Some(mut spec) = self.spec.grown_to_include(center, half)? else {
             return Ok(false);
         };
+        // Growth comes in steps of a quarter of the grid: trim what a step took past
+        // the extent.
+        spec = spec.clipped_to(self.extent, &self.spec)?;
+        if spec == self.spec {
+            return Ok(false);
+        }
         let old = self.spec;
         // All layers are resampled before any is replaced, so an error leaves the grid
         // as it was.
@@ -1168,7 +1227,7 @@ impl OccupancyGrid {
         touched.sort_unstable_by_key(|&b| (bins[b as usize].first_col, b));
         for &b in touched.iter() {
             let group = bins[b as usize];
-            let end_cell = geo.to_cell(group.end()).unwrap_or(start);
+            let end_cell = geo.to_cell(geo.clipped(group.end())).unwrap_or(start);
             let low = group.low_dir;
             // Before this distance even the bin's lowest ray is above the band's
             // bottom: the blind zone at the camera's feet.
@@ -1285,6 +1344,28 @@ impl FrameGeometry {
         (fx >= 0.0 && fy >= 0.0 && fx < self.wf && fy < self.hf).then_some((fx as i64, fy as i64))
     }
 
+    /// A ray's end, cut where the ray from the sensor leaves the grid (rays past the
+    /// grid's extent).
+    fn clipped(&self, end: Vec2) -> Vec2 {
+        if self.to_cell(end).is_some() {
+            return end;
+        }
+        let from = self.sensor.truncate();
+        let d = end - from;
+        let size = Vec2::new(self.wf, self.hf) / self.inv_res;
+        let mut t = 1.0f32;
+        for (p, dp, hi) in [(from.x, d.x, size.x), (from.y, d.y, size.y)] {
+            if dp > 0.0 {
+                t = t.min((hi - p) / dp);
+            } else if dp < 0.0 {
+                t = t.min(-p / dp);
+            }
+        }
+        // Just inside the last cell the ray crosses.
+        let cut = from + d * (t.max(0.0) * (1.0 - 1e-5));
+        cut.clamp(Vec2::ZERO, size - Vec2::splat(1e-3 / self.inv_res))
+    }
+
     /// The horizontal angle of a ray from the optical axis, radians.
     fn angle_of(&self, dir: Vec3) -> f32 {
         let a = self.axis_xy;
@@ -1300,6 +1381,22 @@ struct FramePass {
     // change for what is derived from states).
     dirty: Option<CellRect>,
     observed_rect: Option<CellRect>,
+}
+
+/// `max_extent_m` around the centre of `spec`, and at least `spec` itself.
+fn extent_of(spec: &GridSpec, max_extent_m: f64) -> [f64; 4] {
+    let [ox, oy] = spec.origin_xy();
+    let (w, h) = (
+        spec.width() as f64 * spec.resolution_m(),
+        spec.height() as f64 * spec.resolution_m(),
+    );
+    let (cx, cy) = (ox + w / 2.0, oy + h / 2.0);
+    [
+        ox.min(cx - max_extent_m),
+        oy.min(cy - max_extent_m),
+        (ox + w).max(cx + max_extent_m),
+        (oy + h).max(cy + max_extent_m),
+    ]
 }
 
 fn include(rect: &mut Option<CellRect>, c: Cell) {
@@ -1437,6 +1534,42 @@ mod tests {
         for x in [2.5, 3.0, 4.0, 4.9] {
             assert_eq!(g.state_at(on_ray(x)), Some(CellState::Unknown), "x = {x}");
         }
+    }
+
+    #[test]
+    fn rays_past_the_extent_are_cut_at_its_edge() {
+        let config = OccupancyConfig {
+            max_extent_m: 6.0,
+            ..OccupancyConfig::default()
+        };
+        let mut g =
+            OccupancyGrid::new(GridSpec::centered(0.05, [0.0, 0.0], 40).unwrap(), config).unwrap();
+        let extent = g.extent();
+        assert!(
+            extent
+                .iter()
+                .zip([-6.0, -6.0, 6.0, 6.0])
+                .all(|(a, b)| (a - b).abs() < 1e-12)
+        );
+        // 4 m from the centre looking out, 5 m of free space ahead: cut at 6 m.
+        let k = PinholeIntrinsics::from_hfov(64, 48, 79f32.to_radians()).unwrap();
+        let d = DepthImage::new(64, 48, vec![f32::INFINITY; 64 * 48]).unwrap();
+        let f =
+            DepthFrame::new(d, k, world_from_camera_on_base([4.0, 0.0], 0.0, 1.31, 0.0)).unwrap();
+        g.integrate(&f).unwrap();
+        let s = *g.spec();
+        let right_edge = s.origin_xy()[0] + s.width() as f64 * s.resolution_m();
+        assert!((right_edge - 6.0).abs() < 1e-9, "{s:?}");
+        assert_eq!(g.state_at(Point2::new(5.9, 0.0)), Some(CellState::Free));
+        assert_eq!(g.state_at(Point2::new(6.1, 0.0)), None);
+        let back = DepthFrame::new(
+            DepthImage::new(64, 48, vec![1.0; 64 * 48]).unwrap(),
+            k,
+            world_from_camera_on_base([6.5, 0.0], 0.0, 1.31, 0.0),
+        )
+        .unwrap();
+        let e = g.integrate(&back).unwrap_err().to_string();
+        assert!(e.contains("outside the map's extent of 6 m"), "{e}");
     }
 
     #[test]

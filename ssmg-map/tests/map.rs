@@ -907,3 +907,37 @@ fn regression_a_camera_mounted_upside_down_builds_the_upright_map() {
         assert_eq!(m.state_at(phantom), Some(CellState::Free));
     }
 }
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 32, ..ProptestConfig::default() })]
+
+    #[test]
+    fn whatever_poses_arrive_the_grid_stays_inside_its_extent(
+        poses in proptest::collection::vec((-1e4f64..1e4, -1e4f64..1e4, -3.2f64..3.2, 0u8..4), 1..12),
+    ) {
+        // A grid that may grow 20 m from where it began: frames beyond are refused, rays
+        // past the edge are cut there, and the grid never holds more than the square.
+        let config = OccupancyConfig { max_extent_m: 20.0, ..OccupancyConfig::default() };
+        let mut occ = OccupancyGrid::new(GridSpec::centered(0.05, [3.0, 2.5], 200).unwrap(), config).unwrap();
+        let k = small_camera();
+        let bound = (2.0 * 20.0 / 0.05) as usize + 1;
+        for (x, y, yaw, scale) in poses {
+            // Near the start, near the extent's edge, or anywhere.
+            let (x, y) = match scale {
+                0 => (3.0 + x * 1e-3, 2.5 + y * 1e-3),
+                1 => (3.0 + x.signum() * 19.5, 2.5 + y * 1e-3),
+                _ => (x, y),
+            };
+            let depth = DepthImage::new(24, 18, vec![f32::INFINITY; 24 * 18]).unwrap();
+            let f = DepthFrame::new(depth, k, world_from_camera_on_base([x, y], yaw, 1.31, 0.0)).unwrap();
+            let inside = (x - 3.0).abs() <= 20.0 && (y - 2.5).abs() <= 20.0;
+            match occ.integrate(&f) {
+                Ok(_) => prop_assert!(inside, "({x}, {y}) was taken"),
+                Err(MapError::OutsideExtent { .. }) => prop_assert!(!inside, "({x}, {y}) was refused"),
+                Err(e) => prop_assert!(false, "{e}"),
+            }
+            let s = occ.spec();
+            prop_assert!(s.width() <= bound && s.height() <= bound, "{s:?}");
+        }
+    }
+}

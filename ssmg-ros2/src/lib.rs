@@ -24,6 +24,7 @@
 //! # Ok::<(), ssmg_ros2::Ros2Error>(())
 //! ```
 
+pub mod bag;
 pub mod convert;
 #[cfg(feature = "dds")]
 pub mod driver;

@@ -1,10 +1,12 @@
 //! A transform buffer: static transforms (`/tf_static`) and timed ones (`/tf`), looked
 //! up through the tree as chains of parent-from-child transforms.
 //!
-//! A timed link is taken at the stamp nearest the one asked for, within a tolerance
-//! (no interpolation: at the rates bases publish odometry, 20 to 50 Hz, the nearest
-//! stamp is within a few centimetres). A frame with no parent, a chain that loops, or a
-//! link with no transform near the stamp is an error naming the frame.
+//! A timed link between two transforms that bracket the stamp asked for, each within
+//! a tolerance of it, is interpolated (position linearly, rotation by slerp, as tf2
+//! does); otherwise the transform nearest the stamp is taken, within the tolerance. A
+//! frame with no parent, a chain that loops, or a link with no transform near the
+//! stamp is an error naming the frame. [`TfBuffer::settled`] says whether a later
+//! transform could still change a lookup, for a caller that can wait for it.
 
 use std::collections::{BTreeMap, HashMap};
 
@@ -18,6 +20,8 @@ use crate::msg::TransformStamped;
 const MAX_DEPTH: usize = 64;
 /// Timed transforms kept per child frame (the oldest are dropped).
 const HISTORY: usize = 2048;
+/// Most frames the buffer knows: a robot has tens to hundreds.
+pub const MAX_FRAMES: usize = 10_000;
 
 #[derive(Debug, Clone)]
 struct Link {
@@ -59,6 +63,9 @@ impl TfBuffer {
             return Err(bad("a transform needs two different frame names".into()));
         }
         let iso = isometry_of(&t.transform).map_err(bad)?;
+        if !self.links.contains_key(child) && self.links.len() >= MAX_FRAMES {
+            return Err(bad(format!("more than {MAX_FRAMES} frames")));
+        }
         let link = self.links.entry(child.to_owned()).or_insert_with(|| Link {
             parent: parent.to_owned(),
             at: BTreeMap::new(),
@@ -102,6 +109,21 @@ impl TfBuffer {
         }
         let after = link.at.range(stamp_ns..).next();
         let before = link.at.range(..stamp_ns).next_back();
+        let near = |s: i64| (s - stamp_ns).abs() <= tolerance_ns;
+        if let (Some((&ta, a)), Some((&tb, b))) = (after, before)
+            && ta != stamp_ns
+            && near(ta)
+            && near(tb)
+        {
+            // Bracketed: interpolate between the two.
+            let w = (stamp_ns - tb) as f64 / (ta - tb) as f64;
+            let t = b.translation.vector.lerp(&a.translation.vector, w);
+            let r = b
+                .rotation
+                .try_slerp(&a.rotation, w, 1e-9)
+                .unwrap_or(if w < 0.5 { b.rotation } else { a.rotation });
+            return Ok((&link.parent, Isometry3::from_parts(t.into(), r)));
+        }
         let best = [after, before]
             .into_iter()
             .flatten()
@@ -116,6 +138,27 @@ impl TfBuffer {
             ));
         }
         Ok((&link.parent, *best.1))
+    }
+
+    /// Whether a lookup between the two frames at `stamp` is settled: the chains of
+    /// both reach a root, and every timed link on them has a transform at or after the
+    /// stamp, so that transforms still to come (in stamp order) cannot change it.
+    pub fn settled(&self, target: &str, source: &str, stamp: &crate::msg::Time) -> bool {
+        let s = nanos(stamp);
+        let up = |frame: &str| {
+            let mut here = frame.trim_start_matches('/');
+            for _ in 0..=MAX_DEPTH {
+                let Some(link) = self.links.get(here) else {
+                    return Some(here.to_owned());
+                };
+                if !link.is_static && link.at.range(s..).next().is_none() {
+                    return None;
+                }
+                here = &link.parent;
+            }
+            None
+        };
+        matches!((up(source), up(target)), (Some(a), Some(b)) if a == b)
     }
 
     /// The chain from `frame` to its root: `(ancestor, ancestor_from_frame)` pairs.
@@ -236,6 +279,46 @@ mod tests {
             )
             .unwrap_err();
         assert!(e.to_string().contains("s away"), "{e}");
+    }
+
+    #[test]
+    fn a_stamp_between_two_transforms_is_interpolated_and_settled_once_one_follows_it() {
+        let mut tf = TfBuffer::new();
+        tf.insert(&ts("base_link", "camera", 0, at(0.5, 0.0, 0.0)), true)
+            .unwrap();
+        tf.insert(&ts("odom", "base_link", 10, at(1.0, 0.0, 0.0)), false)
+            .unwrap();
+        let mid = Time {
+            sec: 10,
+            nanosec: 250_000_000,
+        };
+        assert!(!tf.settled("odom", "camera", &mid));
+        tf.insert(&ts("odom", "base_link", 11, at(3.0, 0.0, 1.0)), false)
+            .unwrap();
+        assert!(tf.settled("odom", "camera", &mid));
+        assert!(!tf.settled("map", "camera", &mid));
+        let p = tf.lookup("odom", "base_link", &mid, 1.0).unwrap();
+        assert!((p.translation.vector.x - 1.5).abs() < 1e-12);
+        assert!((p.rotation.angle() - 0.25).abs() < 1e-9);
+        // Only one side within the tolerance: the nearest is taken.
+        let p = tf.lookup("odom", "base_link", &mid, 0.3).unwrap();
+        assert!((p.translation.vector.x - 1.0).abs() < 1e-12);
+    }
+
+    #[test]
+    fn regression_a_flood_of_frame_names_is_bounded() {
+        let mut tf = TfBuffer::new();
+        for i in 0..MAX_FRAMES {
+            tf.insert(&ts("odom", &format!("f{i}"), 1, at(0.0, 0.0, 0.0)), false)
+                .unwrap();
+        }
+        let e = tf
+            .insert(&ts("odom", "one_more", 1, at(0.0, 0.0, 0.0)), false)
+            .unwrap_err();
+        assert!(e.to_string().contains("more than 10000 frames"), "{e}");
+        // A frame it knows still takes transforms.
+        tf.insert(&ts("odom", "f7", 2, at(1.0, 0.0, 0.0)), false)
+            .unwrap();
     }
 
     #[test]
