@@ -860,7 +860,7 @@ fn regression_inputs_that_never_end_fail_at_their_limit() {
         assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
         assert_eq!(err.trim().lines().count(), 1, "{args:?}: {err}");
         assert!(
-            err.contains("limit") || err.contains("PGM"),
+            err.contains("limit") || err.contains("PGM") || err.contains("not a regular file"),
             "{args:?}: {err}"
         );
         assert!(
@@ -1262,12 +1262,18 @@ fn replay_writes_memory_picture_and_log_and_reports_the_documented_keys() {
         "map",
         "--json",
     ]);
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
-    assert_eq!(
-        (v["frames"].as_u64(), v["skipped"].as_u64()),
-        (Some(0), Some(12)),
-        "{v}"
+    // A replay that integrated nothing fails and says why (it exited 0 with
+    // `frames: 0` and no reason).
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(
+        err.contains(
+            "no frame integrated (12 depth images skipped: 12 no_pose; first: depth image at"
+        ),
+        "{err}"
     );
+    assert!(err.contains("no transform map <-"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 
@@ -1646,4 +1652,15 @@ fn eval_events_are_one_line_per_subtask_from_its_new_goal_to_its_end() {
     let bare = ssmg(&["eval", "--episodes", "1", "--events"]);
     assert_eq!(bare.status.code(), Some(2));
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn regression_a_missing_argument_is_named() {
+    // `ssmg replay` alone said "the following required arguments were not provided"
+    // and stopped there.
+    let out = ssmg(&["replay"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    assert!(err.contains("were not provided: <BAG>"), "{err}");
 }

@@ -216,6 +216,30 @@ impl GridSpec {
         )
     }
 
+    /// A square grid of `size` x `size` cells around `center_xy` whose cell edges lie
+    /// on whole multiples of the resolution: grids made this way around different
+    /// points share one lattice, so their cells line up (maps of one frame built
+    /// apart can be compared cell for cell).
+    pub fn on_lattice(
+        resolution_m: f64,
+        center_xy: [f64; 2],
+        size: usize,
+    ) -> Result<Self, MapError> {
+        if !(resolution_m.is_finite() && resolution_m > 0.0) {
+            return Err(MapError::invalid(
+                "resolution_m",
+                format!("{resolution_m} is not positive"),
+            ));
+        }
+        let corner = |c: f64| ((c / resolution_m).round() - (size / 2) as f64) * resolution_m;
+        Self::new(
+            resolution_m,
+            [corner(center_xy[0]), corner(center_xy[1])],
+            size,
+            size,
+        )
+    }
+
     /// Cell edge length in metres.
     pub const fn resolution_m(&self) -> f64 {
         self.resolution_m
@@ -588,6 +612,21 @@ mod tests {
 
     fn spec() -> GridSpec {
         GridSpec::new(0.05, [-1.0, 2.0], 40, 30).unwrap()
+    }
+
+    #[test]
+    fn grids_on_the_lattice_line_up_wherever_they_are_made() {
+        let a = GridSpec::on_lattice(0.05, [3.013, -7.49], 100).unwrap();
+        let b = GridSpec::on_lattice(0.05, [-120.7, 44.02], 30).unwrap();
+        assert!(a.is_aligned_with(&b));
+        assert!(a.is_aligned_with(&GridSpec::new(0.05, [0.0, 0.0], 1, 1).unwrap()));
+        let c = a.cell_center(Cell::new(50, 50));
+        assert!(
+            (c.x - 3.025).abs() < 1e-9 && (c.y + 7.475).abs() < 1e-9,
+            "{c:?}"
+        );
+        assert!(GridSpec::on_lattice(f64::NAN, [0.0, 0.0], 4).is_err());
+        assert!(GridSpec::on_lattice(0.05, [f64::INFINITY, 0.0], 4).is_err());
     }
 
     #[test]

@@ -5,48 +5,84 @@ use nalgebra::{Isometry3, Quaternion as NQuaternion, Translation3, UnitQuaternio
 use ssmg_map::{DepthImage, PinholeIntrinsics, RgbImage};
 
 use crate::msg::{
-    Bytes, CameraInfo, Header, Image, Quaternion, TfMessage, Transform, TransformStamped, Vector3,
+    Bytes, CameraInfo, Header, Image, ImageHead, Quaternion, TfMessage, Transform,
+    TransformStamped, Vector3,
 };
 
-/// Checks that an image's rows hold `bytes_per_pixel` per pixel and that its data is
-/// `step * height` bytes; returns `(width, height, step)`.
-fn layout(img: &Image, bytes_per_pixel: usize) -> Result<(usize, usize, usize), String> {
-    let (w, h, step) = (img.width as usize, img.height as usize, img.step as usize);
+/// Most pixels an image may have: 16.8 million (4096 x 4096). A larger one is refused
+/// before its pixels are converted.
+pub const MAX_IMAGE_PIXELS: usize = 1 << 24;
+
+/// Checks that an image of `w` x `h` pixels, rows of `step` bytes, holds
+/// `bytes_per_pixel` per pixel and `data_len = step * height` bytes; returns
+/// `(width, height, step)`.
+fn check_layout(
+    (w, h, step): (u32, u32, u32),
+    data_len: usize,
+    bytes_per_pixel: usize,
+    encoding: &str,
+) -> Result<(usize, usize, usize), String> {
+    let (w, h, step) = (w as usize, h as usize, step as usize);
     if w == 0 || h == 0 {
         return Err(format!("an empty {w} x {h} image"));
     }
-    if w > 16_384 || h > 16_384 {
-        return Err(format!("{w} x {h} is larger than 16384 on a side"));
+    if w.saturating_mul(h) > MAX_IMAGE_PIXELS {
+        return Err(format!(
+            "{w} x {h} is more than the limit of {MAX_IMAGE_PIXELS} pixels"
+        ));
     }
     if step < w * bytes_per_pixel {
         return Err(format!(
-            "step {step} is shorter than a row of {w} {} pixels",
-            img.encoding
+            "step {step} is shorter than a row of {w} {encoding} pixels"
         ));
     }
-    if img.data.0.len() != step * h {
+    if data_len != step.saturating_mul(h) {
         return Err(format!(
-            "{} bytes of data, expected step {step} x height {h} = {}",
-            img.data.0.len(),
-            step * h
+            "{data_len} bytes of data, expected step {step} x height {h} = {}",
+            step.saturating_mul(h)
         ));
     }
     Ok((w, h, step))
 }
 
+fn layout(img: &Image, bytes_per_pixel: usize) -> Result<(usize, usize, usize), String> {
+    check_layout(
+        (img.width, img.height, img.step),
+        img.data.0.len(),
+        bytes_per_pixel,
+        &img.encoding,
+    )
+}
+
+/// Bytes a pixel of a colour encoding holds and whether red and blue are swapped.
+fn colour_encoding(encoding: &str) -> Result<(usize, bool), String> {
+    match encoding {
+        "rgb8" => Ok((3, false)),
+        "bgr8" => Ok((3, true)),
+        "rgba8" => Ok((4, false)),
+        "bgra8" => Ok((4, true)),
+        other => Err(format!(
+            "colour encoding {other:?} is not read (rgb8, bgr8, rgba8, bgra8)"
+        )),
+    }
+}
+
+/// Whether an image read without its pixels ([`ImageHead`]) is a colour image
+/// [`rgb_of`] reads: encoding, sizes and data length.
+pub fn check_rgb(head: &ImageHead) -> Result<(), String> {
+    let (bpp, _) = colour_encoding(&head.encoding)?;
+    check_layout(
+        (head.width, head.height, head.step),
+        head.data.0,
+        bpp,
+        &head.encoding,
+    )
+    .map(|_| ())
+}
+
 /// A colour image from `rgb8`, `bgr8`, `rgba8` or `bgra8`.
 pub fn rgb_of(img: &Image) -> Result<RgbImage, String> {
-    let (bpp, swap) = match img.encoding.as_str() {
-        "rgb8" => (3, false),
-        "bgr8" => (3, true),
-        "rgba8" => (4, false),
-        "bgra8" => (4, true),
-        other => {
-            return Err(format!(
-                "colour encoding {other:?} is not read (rgb8, bgr8, rgba8, bgra8)"
-            ));
-        }
-    };
+    let (bpp, swap) = colour_encoding(&img.encoding)?;
     let (w, h, step) = layout(img, bpp)?;
     let mut out = Vec::with_capacity(w * h * 3);
     for row in img.data.0.chunks_exact(step) {

@@ -118,10 +118,12 @@ impl Driver for RosDriver {
         loop {
             self.node.spin_once().map_err(driver_err)?;
             if let Some(f) = self.node.take_latest() {
-                let newer = self.last_stamp_s.is_none_or(|t| f.stamp_s > t);
-                if let (true, Some(base)) = (newer, f.base_in_world) {
-                    self.last_stamp_s = Some(f.stamp_s);
-                    return Ok(DriverObservation::new(f.observation, base));
+                let newer = self.last_stamp_s.is_none_or(|t| f.stamp_s() > t);
+                if let (true, Some(base), Some(observation)) =
+                    (newer, f.base_in_world, f.observation())
+                {
+                    self.last_stamp_s = Some(f.stamp_s());
+                    return Ok(DriverObservation::new(observation, base));
                 }
             }
             if Instant::now() >= deadline {

@@ -32,6 +32,7 @@ mod error;
 pub mod msg;
 #[cfg(feature = "dds")]
 pub mod node;
+pub mod pair;
 pub mod publish;
 pub mod replay;
 #[cfg(feature = "testing")]

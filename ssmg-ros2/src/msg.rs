@@ -68,9 +68,19 @@ pub fn decode<M: RosMessage>(bytes: &[u8]) -> Result<M, Ros2Error> {
         .map_err(|e| err(e.to_string()))
 }
 
-/// `uint8[]`: one length and a block of bytes (not one element at a time).
+/// `uint8[]`: one length and a block of bytes (not one element at a time). A block
+/// longer than [`MAX_BYTES`] is refused as it is decoded, before it is copied.
 #[derive(Debug, Clone, Default, PartialEq, Eq)]
 pub struct Bytes(pub Vec<u8>);
+
+/// Longest `uint8[]` decoded: 256 MiB (a 4096 x 4096 `32FC1` image is 64 MiB).
+pub const MAX_BYTES: usize = 256 << 20;
+
+fn too_long<E: de::Error>(n: usize) -> E {
+    E::custom(format!(
+        "a byte array of {n} bytes, more than the limit of {MAX_BYTES}"
+    ))
+}
 
 impl Serialize for Bytes {
     fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
@@ -87,17 +97,60 @@ impl<'de> Deserialize<'de> for Bytes {
                 f.write_str("a byte sequence")
             }
             fn visit_bytes<E: de::Error>(self, v: &[u8]) -> Result<Bytes, E> {
+                if v.len() > MAX_BYTES {
+                    return Err(too_long(v.len()));
+                }
                 Ok(Bytes(v.to_vec()))
             }
             fn visit_byte_buf<E: de::Error>(self, v: Vec<u8>) -> Result<Bytes, E> {
+                if v.len() > MAX_BYTES {
+                    return Err(too_long(v.len()));
+                }
                 Ok(Bytes(v))
             }
             fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<Bytes, A::Error> {
                 let mut out = Vec::with_capacity(seq.size_hint().unwrap_or(0).min(1 << 24));
                 while let Some(b) = seq.next_element()? {
+                    if out.len() >= MAX_BYTES {
+                        return Err(too_long(out.len() + 1));
+                    }
                     out.push(b);
                 }
                 Ok(Bytes(out))
+            }
+        }
+        d.deserialize_bytes(V)
+    }
+}
+
+/// The length of a `uint8[]` read without its bytes (for [`ImageHead`]).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ByteCount(pub usize);
+
+impl Serialize for ByteCount {
+    /// As that many zero bytes: a head encodes as an image of blank pixels.
+    fn serialize<S: Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        s.serialize_bytes(&vec![0; self.0.min(MAX_BYTES)])
+    }
+}
+
+impl<'de> Deserialize<'de> for ByteCount {
+    fn deserialize<D: Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        struct V;
+        impl<'de> Visitor<'de> for V {
+            type Value = ByteCount;
+            fn expecting(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+                f.write_str("a byte sequence")
+            }
+            fn visit_bytes<E: de::Error>(self, v: &[u8]) -> Result<ByteCount, E> {
+                Ok(ByteCount(v.len()))
+            }
+            fn visit_seq<A: SeqAccess<'de>>(self, mut seq: A) -> Result<ByteCount, A::Error> {
+                let mut n = 0;
+                while seq.next_element::<u8>()?.is_some() {
+                    n += 1;
+                }
+                Ok(ByteCount(n))
             }
         }
         d.deserialize_bytes(V)
@@ -247,6 +300,27 @@ message!(
         step: u32,
         /// `step * height` bytes.
         data: Bytes,
+    }
+);
+
+message!(
+    /// A `sensor_msgs/Image` read without its pixels: the header, the sizes and how
+    /// many bytes of data there are (to check an image's layout without copying it).
+    ImageHead = "sensor_msgs/msg/Image" {
+        /// Stamp and camera frame.
+        header: Header,
+        /// Rows.
+        height: u32,
+        /// Columns.
+        width: u32,
+        /// `rgb8`, `bgr8`, `16UC1`, `32FC1`, ...
+        encoding: String,
+        /// Byte order of multi-byte pixels.
+        is_bigendian: u8,
+        /// Bytes per row.
+        step: u32,
+        /// How many bytes of data.
+        data: ByteCount,
     }
 );
 

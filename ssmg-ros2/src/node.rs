@@ -4,12 +4,16 @@
 //! Transport is `ros2-client` on `RustDDS`: no ROS installation, no C library. Sensor
 //! streams are read best effort (a reliable reader does not match a best-effort
 //! camera); `/tf_static` and `/ssmg/map` are reliable and transient local, so a late
-//! joiner gets them. A depth image waits up to `stale_after_s` for its colour partner
-//! and its transform, then is skipped and counted; a stream that stops is reported
-//! once as [`NodeEvent::Stale`], never waited on.
+//! joiner gets them. Frames are paired as a replay pairs them
+//! ([`crate::pair::FramePairer`]): a depth image waits up to `topics.wait_s` for its
+//! colour partner, camera info and transform, then is skipped and counted; a stream
+//! that stops is reported once as [`NodeEvent::Stale`], never waited on. No message
+//! stops the node: one that cannot be used, or a frame the map refuses (taken outside
+//! its extent), is an event naming its topic and stamp.
 //!
-//! Goals are not taken yet: the node maps and publishes, and holds the robot still
-//! with zero twists on `cmd_vel` (see `docs/ros2.md`).
+//! In map mode the node maps and publishes, and holds the robot still with zero
+//! twists on `cmd_vel`; [`crate::driver::RosDriver`] puts it in drive mode, where a
+//! navigator takes the frames and goals (see `docs/ros2.md`).
 
 use std::collections::VecDeque;
 use std::fmt;
@@ -24,19 +28,20 @@ use ros2_client::{
 };
 use serde::{Deserialize, Serialize};
 use ssmg_graph::{Memory, MemoryConfig};
-use ssmg_map::{GridSpec, Observation, PinholeIntrinsics, RgbImage, ValueMap};
+use ssmg_map::{GridSpec, RgbImage, ValueMap};
 use ssmg_policy::{NavGoal, Pose2};
 use ssmg_vlm::Goal;
 
 use crate::Ros2Error;
-use crate::convert::{intrinsics_of, rgb_of};
+use crate::convert::{depth_of, rgb_of};
 use crate::msg::{
     CameraInfo, Image, MarkerArray, OccupancyGrid, Odometry, Path, RosMessage, StringMsg,
-    TfMessage, Time, TransformStamped, Twist,
+    TfMessage, Time, Twist,
 };
+pub use crate::pair::PosedFrame;
+use crate::pair::{DepthInput, FramePairer, Paired, Skip, SkipReason};
 use crate::publish::{graph_markers, occupancy_msg, path_msg, value_msg};
-use crate::replay::{MemoryFigures, Topics, nearest, odometry_transform, posed_depth};
-use crate::tf::TfBuffer;
+use crate::replay::{DepthRange, MemoryFigures, Topics};
 
 /// What the node reads, publishes and how patient it is. Every field has a default;
 /// a YAML file sets any of them (`ssmg ros2 --help` shows one).
@@ -45,6 +50,11 @@ use crate::tf::TfBuffer;
 pub struct NodeConfig {
     /// Input topics, frames and pairing tolerances (as for replay).
     pub topics: Topics,
+    /// The depth sensor's usable range.
+    pub depth: DepthRange,
+    /// The map grows only this far from the first frame's camera, metres (half a
+    /// side; at most 400): whatever transforms arrive, the map's memory stays bounded.
+    pub max_extent_m: f64,
     /// The DDS domain (`ROS_DOMAIN_ID`), 0 to 232.
     pub domain_id: u16,
     /// Velocity commands (`geometry_msgs/Twist`).
@@ -143,6 +153,8 @@ impl Default for NodeConfig {
     fn default() -> Self {
         Self {
             topics: Topics::default(),
+            depth: DepthRange::default(),
+            max_extent_m: 100.0,
             domain_id: 0,
             cmd_vel: "/cmd_vel".into(),
             map_topic: "/ssmg/map".into(),
@@ -165,7 +177,18 @@ impl NodeConfig {
     /// Checks ranges and names.
     pub fn validate(&self) -> Result<(), Ros2Error> {
         self.topics.validate()?;
+        self.depth.validate()?;
         self.driver.validate()?;
+        if !(self.max_extent_m.is_finite()
+            && self.max_extent_m > 0.0
+            && self.max_extent_m <= ssmg_map::MAX_EXTENT_M)
+        {
+            return Err(Ros2Error::Config(format!(
+                "max_extent_m {} is not above 0 and at most {}",
+                self.max_extent_m,
+                ssmg_map::MAX_EXTENT_M
+            )));
+        }
         if !(1..=100).contains(&self.qos.sensor_depth) {
             return Err(Ros2Error::Config(format!(
                 "qos.sensor_depth {} is not between 1 and 100",
@@ -206,7 +229,7 @@ impl NodeConfig {
 }
 
 /// Something the node noticed that a user should hear about.
-#[derive(Debug, Clone, PartialEq, Eq)]
+#[derive(Debug, Clone, PartialEq)]
 #[non_exhaustive]
 pub enum NodeEvent {
     /// A message on a topic did not decode as its type.
@@ -218,6 +241,18 @@ pub enum NodeEvent {
     },
     /// A depth image was not integrated.
     Skipped {
+        /// The depth topic.
+        topic: String,
+        /// Its stamp and why.
+        skip: Skip,
+    },
+    /// A message that decodes but cannot be used (a camera info that is not a pinhole
+    /// camera, a colour image of an encoding ssmg does not read).
+    Refused {
+        /// The topic.
+        topic: String,
+        /// Its stamp, seconds.
+        stamp_s: f64,
         /// Why.
         why: String,
     },
@@ -243,7 +278,12 @@ impl fmt::Display for NodeEvent {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         match self {
             Self::Undecodable { topic, why } => write!(f, "{topic}: cannot decode: {why}"),
-            Self::Skipped { why } => write!(f, "depth image skipped: {why}"),
+            Self::Skipped { topic, skip } => write!(f, "{topic}: {skip}"),
+            Self::Refused {
+                topic,
+                stamp_s,
+                why,
+            } => write!(f, "{topic}: the message at {stamp_s:.3} s refused: {why}"),
             Self::Stale { topic } => write!(f, "{topic}: no messages, holding still"),
             Self::BadTransform { why } => write!(f, "transform dropped: {why}"),
             Self::BadGoal { why } => write!(f, "goal refused: {why}"),
@@ -440,28 +480,23 @@ pub struct RosNode {
     goal_sub: Subscription<StringMsg>,
     goal_image_sub: Subscription<Image>,
     goal_image: Option<RgbImage>,
-    tf_buffer: TfBuffer,
-    intrinsics: Option<PinholeIntrinsics>,
-    /// Recent colour stamps, sorted, at most [`COLOR_HISTORY`], with their images.
-    color_stamps: Vec<f64>,
-    color_images: Vec<RgbImage>,
+    pairer: FramePairer,
+    paired: Vec<Paired>,
     /// Whether posed frames go into this node's memory (mapping) or to a driver.
     mode: Mode,
     /// Posed frames for a driver, oldest first (at most [`READY_FRAMES`]).
     ready: VecDeque<PosedFrame>,
-    /// Depth images waiting for partner or pose, with their arrival.
-    pending: VecDeque<(Instant, Image)>,
     live: [Liveness; 3],
     memory: Memory,
+    /// Whether the memory is still the empty one the node began with: the first
+    /// frame's remakes it around its camera, so that the extent is around it.
+    memory_untouched: bool,
     stats: NodeStats,
     events: Vec<NodeEvent>,
     last_publish: Option<Instant>,
     since_refresh: u32,
     started: Instant,
 }
-
-/// Colour images kept for pairing.
-const COLOR_HISTORY: usize = 16;
 
 /// Posed frames kept for a driver that has not taken them (the newest are kept).
 const READY_FRAMES: usize = 4;
@@ -475,18 +510,6 @@ enum Mode {
     Drive,
 }
 
-/// A depth image paired with its colour partner and posed: what a navigator steps on.
-#[derive(Debug, Clone)]
-pub struct PosedFrame {
-    /// The depth image's stamp, seconds.
-    pub stamp_s: f64,
-    /// Colour and posed depth.
-    pub observation: Observation,
-    /// The base in the fixed frame at the stamp (`None` without a chain to the base
-    /// frame).
-    pub base_in_world: Option<Pose2>,
-}
-
 impl RosNode {
     /// Joins the DDS domain, creates the subscriptions and publishers, and starts an
     /// empty memory on `spec` (the grid grows as frames need).
@@ -496,6 +519,8 @@ impl RosNode {
         memory_config: MemoryConfig,
     ) -> Result<Self, Ros2Error> {
         config.validate()?;
+        let mut memory_config = config.depth.apply(memory_config);
+        memory_config.occupancy.max_extent_m = config.max_extent_m;
         let memory = Memory::new(spec, memory_config)?;
         let context = Context::with_options(ContextOptions::new().domain_id(config.domain_id))
             .map_err(dds)?;
@@ -544,6 +569,7 @@ impl RosNode {
         let cmd_pub = publisher!(Twist, &config.cmd_vel, reliable_qos(1));
         let goal_sub = sub!(StringMsg, &config.goal_topic, reliable_qos(10));
         let goal_image_sub = sub!(Image, &config.goal_image_topic, reliable_qos(1));
+        let pairer = FramePairer::new(config.topics.clone(), false);
         Ok(Self {
             config,
             _context: context,
@@ -563,15 +589,13 @@ impl RosNode {
             goal_sub,
             goal_image_sub,
             goal_image: None,
-            tf_buffer: TfBuffer::new(),
-            intrinsics: None,
-            color_stamps: Vec::new(),
-            color_images: Vec::new(),
+            pairer,
+            paired: Vec::new(),
             mode: Mode::Map,
             ready: VecDeque::new(),
-            pending: VecDeque::new(),
             live: Default::default(),
             memory,
+            memory_untouched: true,
             stats: NodeStats::default(),
             events: Vec::new(),
             last_publish: None,
@@ -605,23 +629,23 @@ impl RosNode {
 
     /// Takes every message that has arrived, integrates the frames that can be posed,
     /// and publishes map, graph, status and a zero twist when due. Returns the number
-    /// of messages taken. Bad messages become events, never errors; an error is a
-    /// failure of the memory itself.
+    /// of messages taken. Bad messages and frames the map refuses become events, never
+    /// errors; an error is a failure of the transport itself.
     pub fn spin_once(&mut self) -> Result<usize, Ros2Error> {
         let now = Instant::now();
+        let clock_s = now.duration_since(self.started).as_secs_f64();
         let topics = self.config.topics.clone();
         let mut taken = self.take_transforms(&topics);
         let infos = take_all(&self.info);
         taken += infos.len();
         for m in infos {
             self.live[2].heard(now);
-            match m.map(|m| intrinsics_of(&m)) {
-                Ok(Ok(k)) => self.intrinsics = Some(k),
-                // Read but unusable: an event, not counted as undecodable.
-                Ok(Err(why)) => self.events.push(NodeEvent::Undecodable {
-                    topic: topics.camera_info.clone(),
-                    why,
-                }),
+            match m {
+                Ok(info) => {
+                    if let Err(why) = self.pairer.camera_info(&info) {
+                        self.refused(&topics.camera_info, &info.header.stamp, why);
+                    }
+                }
                 Err(why) => self.undecodable(&topics.camera_info, why),
             }
         }
@@ -629,29 +653,11 @@ impl RosNode {
         taken += colors.len();
         for m in colors {
             self.live[0].heard(now);
-            let img = match m {
-                Ok(img) => img,
-                Err(why) => {
-                    self.undecodable(&topics.color, why);
-                    continue;
-                }
-            };
-            match rgb_of(&img) {
-                Ok(rgb) => {
-                    let s = img.header.stamp.seconds();
-                    let at = self.color_stamps.partition_point(|&v| v < s);
-                    self.color_stamps.insert(at, s);
-                    self.color_images.insert(at, rgb);
-                    if self.color_stamps.len() > COLOR_HISTORY {
-                        self.color_stamps.remove(0);
-                        self.color_images.remove(0);
-                    }
-                }
+            match m.map(|img| (rgb_of(&img), img.header.stamp)) {
+                Ok((Ok(rgb), stamp)) => self.pairer.colour(&stamp, Some(rgb)),
                 // Read but unusable: an event, not counted as undecodable.
-                Err(why) => self.events.push(NodeEvent::Undecodable {
-                    topic: topics.color.clone(),
-                    why,
-                }),
+                Ok((Err(why), stamp)) => self.refused(&topics.color, &stamp, why),
+                Err(why) => self.undecodable(&topics.color, why),
             }
         }
         let depths = take_all(&self.depth);
@@ -659,11 +665,19 @@ impl RosNode {
         for m in depths {
             self.live[1].heard(now);
             match m {
-                Ok(img) => self.pending.push_back((now, img)),
+                Ok(img) => {
+                    let input = DepthInput {
+                        image: depth_of(&img),
+                        header: img.header,
+                    };
+                    if let Some(skip) = self.pairer.depth(input, clock_s) {
+                        self.skipped(skip);
+                    }
+                }
                 Err(why) => self.undecodable(&topics.depth, why),
             }
         }
-        self.integrate_pending(now)?;
+        self.integrate_paired(clock_s)?;
         self.check_stale(now);
         let due = self
             .last_publish
@@ -688,7 +702,9 @@ impl RosNode {
                 match m {
                     Ok(m) => {
                         for t in &m.transforms {
-                            self.insert_transform(t, is_static);
+                            if let Err(e) = self.pairer.transform(t, is_static) {
+                                self.bad_transform(topic, &e);
+                            }
                         }
                     }
                     Err(why) => self.undecodable(topic, why),
@@ -697,18 +713,21 @@ impl RosNode {
         }
         for m in odometry {
             match m {
-                Ok(m) => self.insert_transform(&odometry_transform(&m), false),
+                Ok(m) => {
+                    if let Err(e) = self.pairer.odometry(&m) {
+                        self.bad_transform(&topics.odometry, &e);
+                    }
+                }
                 Err(why) => self.undecodable(&topics.odometry, why),
             }
         }
         taken
     }
 
-    fn insert_transform(&mut self, t: &TransformStamped, is_static: bool) {
-        if let Err(e) = self.tf_buffer.insert(t, is_static) {
-            self.events
-                .push(NodeEvent::BadTransform { why: e.to_string() });
-        }
+    fn bad_transform(&mut self, topic: &str, e: &Ros2Error) {
+        self.events.push(NodeEvent::BadTransform {
+            why: format!("{topic}: {e}"),
+        });
     }
 
     fn undecodable(&mut self, topic: &str, why: String) {
@@ -719,75 +738,77 @@ impl RosNode {
         });
     }
 
-    /// Integrates every pending depth image that can be posed; skips those that waited
-    /// too long.
-    fn integrate_pending(&mut self, now: Instant) -> Result<(), Ros2Error> {
-        let patience = Duration::from_secs_f64(self.config.stale_after_s);
-        let mut keep = VecDeque::new();
-        while let Some((arrived, img)) = self.pending.pop_front() {
-            let near = nearest(&self.color_stamps, img.header.stamp.seconds());
-            let posed = match &self.intrinsics {
-                Some(k) => posed_depth(&img, &self.config.topics, &self.tf_buffer, k, near),
-                None => Err("no camera info".into()),
+    fn refused(&mut self, topic: &str, stamp: &Time, why: String) {
+        self.events.push(NodeEvent::Refused {
+            topic: topic.to_owned(),
+            stamp_s: stamp.seconds(),
+            why,
+        });
+    }
+
+    fn skipped(&mut self, skip: Skip) {
+        self.stats.skipped += 1;
+        self.events.push(NodeEvent::Skipped {
+            topic: self.config.topics.depth.clone(),
+            skip,
+        });
+    }
+
+    /// Integrates (map mode) or hands on (drive mode) what the pairer decided.
+    fn integrate_paired(&mut self, clock_s: f64) -> Result<(), Ros2Error> {
+        let mut paired = std::mem::take(&mut self.paired);
+        self.pairer.poll(clock_s, &mut paired);
+        for p in paired.drain(..) {
+            let frame = match p {
+                Paired::Frame(f) => *f,
+                Paired::Skipped(s) => {
+                    self.skipped(s);
+                    continue;
+                }
             };
-            match posed {
-                Ok(frame) if self.mode == Mode::Map => {
-                    self.memory.occupancy_mut().integrate(&frame)?;
+            if self.mode == Mode::Drive {
+                self.ready.push_back(frame);
+                if self.ready.len() > READY_FRAMES {
+                    self.ready.pop_front();
+                }
+                self.stats.frames += 1;
+                continue;
+            }
+            if self.memory_untouched {
+                // The empty memory the node began with is remade around the first
+                // frame's camera: its extent is measured from there.
+                let c = frame.frame.world_from_camera().translation.vector;
+                let old = self.memory.occupancy().spec();
+                let side = old.width().max(old.height());
+                let spec = GridSpec::on_lattice(old.resolution_m(), [c.x, c.y], side)?;
+                self.memory = Memory::new(spec, *self.memory.config())?;
+                self.memory_untouched = false;
+            }
+            match self.memory.occupancy_mut().integrate(&frame.frame) {
+                Ok(_) => {
                     self.stats.frames += 1;
                     self.since_refresh += 1;
                 }
-                Ok(frame) => {
-                    let stamp_s = img.header.stamp.seconds();
-                    let rgb = near
-                        .and_then(|c| {
-                            self.color_stamps
-                                .iter()
-                                .position(|v| v.to_bits() == c.to_bits())
-                        })
-                        .map(|i| self.color_images[i].clone());
-                    let Some(rgb) = rgb else {
-                        keep.push_back((arrived, img));
-                        continue;
-                    };
-                    let base_in_world = self.base_pose(&img.header.stamp);
-                    self.ready.push_back(PosedFrame {
-                        stamp_s,
-                        observation: Observation { rgb, frame },
-                        base_in_world,
-                    });
-                    if self.ready.len() > READY_FRAMES {
-                        self.ready.pop_front();
-                    }
-                    self.stats.frames += 1;
-                }
-                Err(why) if now.duration_since(arrived) >= patience => {
-                    self.stats.skipped += 1;
-                    self.events.push(NodeEvent::Skipped { why });
-                }
-                Err(_) => keep.push_back((arrived, img)),
+                Err(e) => self.skipped(Skip {
+                    stamp: frame.stamp,
+                    reason: SkipReason::Refused { why: e.to_string() },
+                }),
             }
         }
-        self.pending = keep;
+        self.paired = paired;
         Ok(())
     }
 
     /// The base's planar pose in the fixed frame at `stamp`, from TF.
-    fn base_pose(&self, stamp: &Time) -> Option<Pose2> {
-        let t = &self.config.topics;
-        let iso = self
-            .tf_buffer
-            .lookup(&t.fixed_frame, &t.base_frame, stamp, t.tf_tolerance_s)
-            .ok()?;
-        let m = iso.rotation.to_rotation_matrix();
-        let yaw = m[(1, 0)].atan2(m[(0, 0)]);
-        let p = Pose2::new(iso.translation.x, iso.translation.y, yaw);
-        p.is_finite().then_some(p)
+    pub fn base_pose(&self, stamp: &Time) -> Option<Pose2> {
+        self.pairer.base_pose(stamp)
     }
 
     /// Hands posed frames to the caller instead of integrating them: for a driver
     /// whose navigator keeps the memory. The node then publishes nothing on its own.
     pub fn drive(&mut self) {
         self.mode = Mode::Drive;
+        self.pairer = FramePairer::new(self.config.topics.clone(), true);
     }
 
     /// The newest posed frame not yet taken (older ones are dropped), in drive mode.
@@ -997,9 +1018,19 @@ mod tests {
             "/camera/depth/image_raw: no messages, holding still"
         );
         let e = NodeEvent::Skipped {
-            why: "no camera info".into(),
+            topic: "/camera/depth/image_raw".into(),
+            skip: Skip {
+                stamp: Time {
+                    sec: 12,
+                    nanosec: 5_000_000,
+                },
+                reason: SkipReason::NoCameraInfo,
+            },
         };
-        assert_eq!(e.to_string(), "depth image skipped: no camera info");
+        assert_eq!(
+            e.to_string(),
+            "/camera/depth/image_raw: depth image at 12.005 s skipped: no camera info"
+        );
     }
 
     #[test]

@@ -4,25 +4,31 @@
 //!
 //! A bag is a rosbag2 folder (its `metadata.yaml` names the `.mcap` files) or one
 //! `.mcap` file: profile `ros2`, schemas `ros2msg`, messages `cdr`, chunks compressed
-//! or not. The bag is read twice: first the transforms, camera info and the stamps of
-//! the colour images that decode; then each depth image, paired with the colour image
-//! nearest its stamp (within `sync_tolerance_s`) and posed by the transform chain from
-//! the fixed frame to the image's frame at its stamp. Reading transforms first makes a
-//! pose independent of the order in which the recorder wrote messages.
+//! or not. It is read once, as a stream ([`crate::bag`]), in bounded memory whatever
+//! its size: one thread reads, decompresses and decodes, another pairs and integrates
+//! ([`crate::pair::FramePairer`], as the live node does). A depth image is paired with
+//! the colour image nearest its stamp (within `sync_tolerance_s`), the camera info in
+//! force at its stamp and the transform chain from the fixed frame to its frame at its
+//! stamp, once nothing later in the bag could change them or it has waited `wait_s` of
+//! the bag's log time; a frame that cannot be paired, or that the map refuses, is
+//! skipped and counted by its reason. The map is made around the first frame's camera.
 
-use std::path::{Path, PathBuf};
+use std::collections::{BTreeMap, BTreeSet};
+use std::path::Path;
+use std::sync::mpsc;
 use std::time::Instant;
 
+use nalgebra::Isometry3;
 use serde::{Deserialize, Serialize};
 use ssmg_graph::{Memory, MemoryConfig};
-use ssmg_map::{DepthFrame, GridSpec, PinholeIntrinsics};
+use ssmg_map::GridSpec;
 
 use crate::Ros2Error;
-use crate::convert::{depth_of, intrinsics_of, rgb_of};
-use crate::msg::{
-    self, CameraInfo, Image, Odometry, RosMessage, TfMessage, Transform, TransformStamped, Vector3,
-};
-use crate::tf::TfBuffer;
+pub use crate::bag::bag_files;
+use crate::bag::{BagLimits, BagMessage, read_messages};
+use crate::convert::{check_rgb, depth_of};
+use crate::msg::{self, CameraInfo, Image, ImageHead, Odometry, RosMessage, TfMessage};
+use crate::pair::{DepthInput, FramePairer, Paired, SkipReason};
 
 /// Topics, frames and tolerances; the defaults follow common `TurtleBot` / Nav2 and
 /// `RealSense` names (depth registered to colour, so one camera info serves both).
@@ -51,6 +57,61 @@ pub struct Topics {
     pub sync_tolerance_s: f64,
     /// A timed transform this close to an image's stamp poses it, seconds.
     pub tf_tolerance_s: f64,
+    /// A depth image waits this long for its colour partner, camera info and pose
+    /// to settle (on the stream's clock: a bag's log time, the node's own), then is
+    /// paired with what there is or skipped, seconds.
+    pub wait_s: f64,
+}
+
+/// The range in which a depth sensor's readings are trusted: a reading nearer is too
+/// close, one farther frees its ray up to `max_m` and marks nothing
+/// ([`ssmg_map::DepthReading`]). A `RealSense` D435 is unreliable past about 4 m, a
+/// Kinect v1 past about 4.5 m.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct DepthRange {
+    /// Nearest trusted reading, metres.
+    pub min_m: f32,
+    /// Farthest trusted reading, metres.
+    pub max_m: f32,
+}
+
+impl Default for DepthRange {
+    /// The method's: 0.5 to 5 m.
+    fn default() -> Self {
+        Self {
+            min_m: 0.5,
+            max_m: 5.0,
+        }
+    }
+}
+
+impl DepthRange {
+    /// Checks `0 <= min_m < max_m <= 100`.
+    pub fn validate(&self) -> Result<(), Ros2Error> {
+        let ok = self.min_m.is_finite()
+            && self.max_m.is_finite()
+            && self.min_m >= 0.0
+            && self.min_m < self.max_m
+            && self.max_m <= 100.0;
+        if ok {
+            Ok(())
+        } else {
+            Err(Ros2Error::Config(format!(
+                "depth: min_m {} and max_m {} must satisfy 0 <= min_m < max_m <= 100",
+                self.min_m, self.max_m
+            )))
+        }
+    }
+
+    /// `config` with this range for its occupancy grid and object map.
+    pub fn apply(&self, mut config: MemoryConfig) -> MemoryConfig {
+        config.occupancy.min_depth_m = self.min_m;
+        config.occupancy.max_depth_m = self.max_m;
+        config.objects.min_depth_m = self.min_m;
+        config.objects.max_depth_m = self.max_m;
+        config
+    }
 }
 
 impl Default for Topics {
@@ -66,6 +127,7 @@ impl Default for Topics {
             base_frame: "base_link".into(),
             sync_tolerance_s: 0.05,
             tf_tolerance_s: 0.1,
+            wait_s: 1.0,
         }
     }
 }
@@ -76,6 +138,7 @@ impl Topics {
         for (name, v) in [
             ("sync_tolerance_s", self.sync_tolerance_s),
             ("tf_tolerance_s", self.tf_tolerance_s),
+            ("wait_s", self.wait_s),
         ] {
             if !(v.is_finite() && (0.0..=10.0).contains(&v)) {
                 return Err(Ros2Error::Config(format!(
@@ -97,23 +160,100 @@ impl Topics {
     }
 }
 
+/// What a replay reads and how: the streams, the sensor's range, the map's bounds.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ReplayConfig {
+    /// Topics, frames and tolerances.
+    pub topics: Topics,
+    /// The depth sensor's usable range.
+    pub depth: DepthRange,
+    /// The map grows only this far from the first frame's camera, metres (half a
+    /// side; at most 400): memory stays bounded whatever poses the bag holds.
+    #[serde(default = "default_max_extent_m")]
+    pub max_extent_m: f64,
+}
+
+const fn default_max_extent_m() -> f64 {
+    100.0
+}
+
+impl Default for ReplayConfig {
+    fn default() -> Self {
+        Self {
+            topics: Topics::default(),
+            depth: DepthRange::default(),
+            max_extent_m: default_max_extent_m(),
+        }
+    }
+}
+
+impl ReplayConfig {
+    /// Checks every part.
+    pub fn validate(&self) -> Result<(), Ros2Error> {
+        self.topics.validate()?;
+        self.depth.validate()?;
+        if !(self.max_extent_m.is_finite()
+            && self.max_extent_m > 0.0
+            && self.max_extent_m <= ssmg_map::MAX_EXTENT_M)
+        {
+            return Err(Ros2Error::Config(format!(
+                "max_extent_m {} is not above 0 and at most {}",
+                self.max_extent_m,
+                ssmg_map::MAX_EXTENT_M
+            )));
+        }
+        Ok(())
+    }
+
+    /// `config` with this sensor range and extent.
+    pub fn apply(&self, config: MemoryConfig) -> MemoryConfig {
+        let mut c = self.depth.apply(config);
+        c.occupancy.max_extent_m = self.max_extent_m;
+        c
+    }
+}
+
 /// What a replay did.
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 pub struct ReplayStats {
     /// Frames integrated.
     pub frames: u64,
-    /// Depth images not integrated (no colour partner, no pose, no camera info, an
-    /// encoding or size that cannot be read).
+    /// Depth images not integrated.
     pub skipped: u64,
+    /// The skipped depth images by reason ([`SkipReason::tag`]).
+    pub skipped_by: BTreeMap<String, u64>,
+    /// The first skip of each reason, as a sentence (stamp and why).
+    pub first_skips: Vec<String>,
     /// Messages on the configured topics that did not decode as their type.
     pub undecodable: u64,
+    /// Messages passed over for their size ([`BagLimits::max_message_bytes`]).
+    pub oversized: u64,
+    /// Chunks passed over as damaged, each with where and why.
+    pub damaged_chunks: Vec<String>,
+    /// Files whose reading ended before their footer, each with where and why.
+    pub truncated: Vec<String>,
     /// What the memory holds (flat in JSON: `free_cells`, `skeleton_nodes`, `objects`).
     #[serde(flatten)]
     pub memory: MemoryFigures,
     /// Wall time of the replay, seconds.
     pub seconds: f64,
-    /// The bag's span of log time, seconds.
+    /// The bag's span of log time, seconds (to the millisecond).
     pub bag_seconds: f64,
+}
+
+impl ReplayStats {
+    fn skip(&mut self, skip: &crate::pair::Skip) {
+        self.skipped += 1;
+        let n = self
+            .skipped_by
+            .entry(skip.reason.tag().to_owned())
+            .or_insert(0);
+        if *n == 0 {
+            self.first_skips.push(skip.to_string());
+        }
+        *n += 1;
+    }
 }
 
 /// What a memory holds: the figures replay and the live node report.
@@ -145,113 +285,43 @@ impl MemoryFigures {
     }
 }
 
-/// Largest bag file read whole into memory.
-pub const MAX_BAG_BYTES: u64 = 8 << 30;
-
-/// The `.mcap` files of a bag: the file itself, or those a folder's `metadata.yaml`
-/// lists (else every `.mcap` in the folder, in name order).
-pub fn bag_files(bag: &Path) -> Result<Vec<PathBuf>, Ros2Error> {
-    #[derive(Deserialize)]
-    struct Info {
-        #[serde(default)]
-        relative_file_paths: Vec<String>,
-        #[serde(default)]
-        storage_identifier: String,
-    }
-    #[derive(Deserialize)]
-    struct Metadata {
-        rosbag2_bagfile_information: Info,
-    }
-
-    let bad = |why: String| Ros2Error::Bag {
-        path: bag.to_path_buf(),
-        why,
-    };
-    if bag.is_file() {
-        return Ok(vec![bag.to_path_buf()]);
-    }
-    if !bag.is_dir() {
-        return Err(bad("no such file or folder".into()));
-    }
-    let meta = bag.join("metadata.yaml");
-    if meta.is_file() {
-        let text = ssmg_map::read_text_capped(&meta, 4 << 20).map_err(|e| bad(e.to_string()))?;
-        let m: Metadata =
-            serde_saphyr::from_str(&text).map_err(|e| bad(format!("metadata.yaml: {e}")))?;
-        let info = m.rosbag2_bagfile_information;
-        if !info.storage_identifier.is_empty() && info.storage_identifier != "mcap" {
-            return Err(bad(format!(
-                "storage {:?}: only MCAP bags are read (ros2 bag convert makes one)",
-                info.storage_identifier
-            )));
-        }
-        let files: Vec<PathBuf> = info
-            .relative_file_paths
-            .iter()
-            .map(|f| bag.join(f))
-            .collect();
-        if !files.is_empty() {
-            return Ok(files);
-        }
-    }
-    let mut files: Vec<PathBuf> = std::fs::read_dir(bag)
-        .map_err(|e| bad(e.to_string()))?
-        .filter_map(Result::ok)
-        .map(|e| e.path())
-        .filter(|p| p.extension().is_some_and(|x| x == "mcap"))
-        .collect();
-    files.sort();
-    if files.is_empty() {
-        return Err(bad("no .mcap file in the folder".into()));
-    }
-    Ok(files)
+/// How far a replay has come: bytes of the bag read, of all, and frames integrated.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Progress {
+    /// Bytes read.
+    pub bytes_done: u64,
+    /// Bytes of all the bag's files.
+    pub bytes_total: u64,
+    /// Frames integrated so far.
+    pub frames: u64,
 }
 
-/// One message: topic, schema name, log time (ns), bytes.
-struct Record<'a> {
-    topic: &'a str,
-    schema: &'a str,
-    log_time: u64,
-    data: &'a [u8],
+/// Where the robot was: a frame's log time and the fixed frame's pose of the base (or
+/// of the camera, for a bag without a chain to the base).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct TrajectoryPose {
+    /// The bag's log time of the frame, nanoseconds.
+    pub log_time_ns: u64,
+    /// The frame's stamp, nanoseconds.
+    pub stamp_ns: i64,
+    /// `fixed_from_base`, or `fixed_from_camera`.
+    pub pose: Isometry3<f64>,
 }
 
-/// Every message of a file, in file order; a damaged file ends the stream with an error.
-fn for_each_message(
-    path: &Path,
-    bytes: &[u8],
-    mut f: impl FnMut(Record<'_>) -> Result<(), Ros2Error>,
-) -> Result<(), Ros2Error> {
-    if !bytes.starts_with(b"\x89MCAP0\r\n") {
-        return Err(Ros2Error::Bag {
-            path: path.to_path_buf(),
-            why: "not an MCAP file (no MCAP magic at its start)".into(),
-        });
-    }
-    let stream = mcap::MessageStream::new(bytes).map_err(|e| Ros2Error::Bag {
-        path: path.to_path_buf(),
-        why: format!("not an MCAP file: {e}"),
-    })?;
-    for m in stream {
-        let m = m.map_err(|e| Ros2Error::Bag {
-            path: path.to_path_buf(),
-            why: format!("damaged or truncated: {e}"),
-        })?;
-        let schema = m.channel.schema.as_ref().map_or("", |s| s.name.as_str());
-        f(Record {
-            topic: &m.channel.topic,
-            schema,
-            log_time: m.log_time,
-            data: &m.data,
-        })?;
-    }
-    Ok(())
-}
+/// Most poses a replay keeps of the robot's way: past it, every other one is dropped.
+pub const MAX_TRAJECTORY: usize = 100_000;
 
-fn read_bag_file(path: &Path) -> Result<Vec<u8>, Ros2Error> {
-    ssmg_map::read_capped(path, MAX_BAG_BYTES).map_err(|e| Ros2Error::Bag {
-        path: path.to_path_buf(),
-        why: e.to_string(),
-    })
+/// What a replay built.
+#[derive(Debug, Clone)]
+pub struct Replayed {
+    /// The memory.
+    pub memory: Memory,
+    /// What happened.
+    pub stats: ReplayStats,
+    /// The robot's way, oldest first (at most [`MAX_TRAJECTORY`] poses, evenly thinned).
+    pub trajectory: Vec<TrajectoryPose>,
+    /// The bag's first and last log time, nanoseconds.
+    pub log_span_ns: (u64, u64),
 }
 
 /// The schema a configured topic must have.
@@ -266,221 +336,357 @@ fn expect_schema(topic: &str, schema: &str, want: &str) -> Result<(), Ros2Error>
     }
 }
 
-/// What the first pass learns.
-#[derive(Default)]
-struct Index {
-    tf: TfBuffer,
-    info: Option<(CameraInfo, PinholeIntrinsics)>,
-    color_stamps: Vec<f64>,
-    seen: std::collections::BTreeSet<String>,
-    first_ns: Option<u64>,
-    last_ns: u64,
+/// One message of a configured topic, decoded on the reading thread.
+enum Input {
+    Transforms(TfMessage, bool),
+    Odometry(Box<Odometry>),
+    CameraInfo(Box<CameraInfo>),
+    /// A colour image's stamp, and whether it reads as colour.
+    Colour(crate::msg::Time, bool),
+    Depth(DepthInput),
+    Undecodable,
 }
 
-/// Builds a memory from a bag. `progress(done, total)` is called per depth image.
+/// A message and where the reading stands.
+struct Read {
+    input: Input,
+    log_time_ns: u64,
+    bytes_done: u64,
+}
+
+/// Messages decoded ahead of the pairing thread: enough to keep both threads busy,
+/// few enough to bound memory (a 640 x 480 depth image is 1.2 MB).
+const READ_AHEAD: usize = 8;
+
+fn decode_input(r: &BagMessage<'_>, t: &Topics) -> Result<Input, Ros2Error> {
+    let is_static = r.topic == t.tf_static;
+    Ok(if r.topic == t.tf || is_static {
+        expect_schema(r.topic, r.schema, TfMessage::NAME)?;
+        msg::decode::<TfMessage>(r.data)
+            .map_or(Input::Undecodable, |m| Input::Transforms(m, is_static))
+    } else if !t.odometry.is_empty() && r.topic == t.odometry {
+        expect_schema(r.topic, r.schema, Odometry::NAME)?;
+        msg::decode::<Odometry>(r.data).map_or(Input::Undecodable, |m| Input::Odometry(Box::new(m)))
+    } else if r.topic == t.camera_info {
+        expect_schema(r.topic, r.schema, CameraInfo::NAME)?;
+        msg::decode::<CameraInfo>(r.data)
+            .map_or(Input::Undecodable, |m| Input::CameraInfo(Box::new(m)))
+    } else if r.topic == t.color {
+        expect_schema(r.topic, r.schema, Image::NAME)?;
+        // The colour is only paired by stamp here: its pixels are checked, not copied.
+        msg::decode::<ImageHead>(r.data).map_or(Input::Undecodable, |h| {
+            Input::Colour(h.header.stamp.clone(), check_rgb(&h).is_ok())
+        })
+    } else {
+        expect_schema(r.topic, r.schema, Image::NAME)?;
+        msg::decode::<Image>(r.data).map_or(Input::Undecodable, |img| {
+            Input::Depth(DepthInput {
+                image: depth_of(&img),
+                header: img.header,
+            })
+        })
+    })
+}
+
+/// Builds a memory from a bag: `memory_config` with `config`'s depth range and extent,
+/// on a grid of `grid_size_m` around the first frame's camera (it grows as frames need,
+/// within the extent). `progress` is called as the bag is read.
 pub fn replay(
     bag: &Path,
-    topics: &Topics,
-    spec: GridSpec,
-    config: MemoryConfig,
-    mut progress: impl FnMut(u64, u64),
-) -> Result<(Memory, ReplayStats), Ros2Error> {
-    topics.validate()?;
+    config: &ReplayConfig,
+    grid_size_m: f64,
+    memory_config: MemoryConfig,
+    mut progress: impl FnMut(Progress),
+) -> Result<Replayed, Ros2Error> {
+    config.validate()?;
+    let memory_config = config.apply(memory_config);
     let started = Instant::now();
     let files = bag_files(bag)?;
-    let mut stats = ReplayStats::default();
-    let mut index = Index::default();
-    let mut depth_total = 0u64;
-    let blobs: Vec<(PathBuf, Vec<u8>)> = files
+    let bytes_total = files
         .iter()
-        .map(|f| read_bag_file(f).map(|b| (f.clone(), b)))
-        .collect::<Result<_, _>>()?;
-    for (path, bytes) in &blobs {
-        for_each_message(path, bytes, |r| {
-            if !index.seen.contains(r.topic) {
-                index.seen.insert(r.topic.to_owned());
-            }
-            index.first_ns = Some(index.first_ns.map_or(r.log_time, |f| f.min(r.log_time)));
-            index.last_ns = index.last_ns.max(r.log_time);
-            first_pass(&r, topics, &mut index, &mut stats, &mut depth_total)
-        })?;
-    }
-    for topic in [&topics.color, &topics.depth, &topics.camera_info] {
-        if !index.seen.contains(topic.as_str()) {
-            return Err(Ros2Error::Bag {
-                path: bag.to_path_buf(),
-                why: format!("no messages on {topic} (topics: {:?})", index.seen),
-            });
-        }
-    }
-    index.color_stamps.sort_by(f64::total_cmp);
-    let mut memory = Memory::new(spec, config)?;
-    let mut done = 0u64;
-    for (path, bytes) in &blobs {
-        for_each_message(path, bytes, |r| {
-            if r.topic != topics.depth {
-                return Ok(());
-            }
-            done += 1;
-            progress(done, depth_total);
-            match depth_frame(&r, topics, &index) {
-                Ok(Some(frame)) => {
-                    memory.occupancy_mut().integrate(&frame)?;
-                    stats.frames += 1;
-                    if stats.frames % 10 == 0 {
-                        memory.refresh();
-                    }
-                }
-                Ok(None) => stats.undecodable += 1,
-                Err(_) => stats.skipped += 1,
-            }
-            Ok(())
-        })?;
-    }
-    memory.refresh();
-    stats.memory = MemoryFigures::of(&memory);
-    stats.seconds = started.elapsed().as_secs_f64();
-    stats.bag_seconds = index
-        .first_ns
-        .map_or(0.0, |f| (index.last_ns - f) as f64 * 1e-9);
-    Ok((memory, stats))
-}
-
-fn first_pass(
-    r: &Record<'_>,
-    topics: &Topics,
-    index: &mut Index,
-    stats: &mut ReplayStats,
-    depth_total: &mut u64,
-) -> Result<(), Ros2Error> {
-    let is_static = r.topic == topics.tf_static;
-    if r.topic == topics.tf || is_static {
-        expect_schema(r.topic, r.schema, TfMessage::NAME)?;
-        match msg::decode::<TfMessage>(r.data) {
-            Ok(m) => {
-                for t in &m.transforms {
-                    // A transform that is not rigid is dropped; frames that need it
-                    // are skipped for want of a pose.
-                    let _ = index.tf.insert(t, is_static);
-                }
-            }
-            Err(_) => stats.undecodable += 1,
-        }
-    } else if !topics.odometry.is_empty() && r.topic == topics.odometry {
-        expect_schema(r.topic, r.schema, Odometry::NAME)?;
-        match msg::decode::<Odometry>(r.data) {
-            Ok(m) => {
-                let _ = index.tf.insert(&odometry_transform(&m), false);
-            }
-            Err(_) => stats.undecodable += 1,
-        }
-    } else if r.topic == topics.camera_info {
-        expect_schema(r.topic, r.schema, CameraInfo::NAME)?;
-        match msg::decode::<CameraInfo>(r.data) {
-            Ok(info) => {
-                if let Ok(k) = intrinsics_of(&info) {
-                    index.info = Some((info, k));
-                }
-            }
-            Err(_) => stats.undecodable += 1,
-        }
-    } else if r.topic == topics.color {
-        expect_schema(r.topic, r.schema, Image::NAME)?;
-        match msg::decode::<Image>(r.data) {
-            Ok(img) if rgb_of(&img).is_ok() => index.color_stamps.push(img.header.stamp.seconds()),
-            Ok(_) => {}
-            Err(_) => stats.undecodable += 1,
-        }
-    } else if r.topic == topics.depth {
-        expect_schema(r.topic, r.schema, Image::NAME)?;
-        *depth_total += 1;
-    }
-    Ok(())
-}
-
-/// An odometry message as the transform it reports: its frame to its child (the base).
-pub(crate) fn odometry_transform(m: &Odometry) -> TransformStamped {
-    let p = &m.pose.pose;
-    TransformStamped {
-        header: m.header.clone(),
-        child_frame_id: m.child_frame_id.clone(),
-        transform: Transform {
-            translation: Vector3 {
-                x: p.position.x,
-                y: p.position.y,
-                z: p.position.z,
-            },
-            rotation: p.orientation.clone(),
-        },
-    }
-}
-
-/// The posed depth frame of one depth message: `Ok(None)` if it does not decode,
-/// `Err` if it cannot be used.
-fn depth_frame(
-    r: &Record<'_>,
-    topics: &Topics,
-    index: &Index,
-) -> Result<Option<DepthFrame>, String> {
-    let Ok(img) = msg::decode::<Image>(r.data) else {
-        return Ok(None);
+        .map(|f| std::fs::metadata(f).map_or(0, |m| m.len()))
+        .sum();
+    let topics = &config.topics;
+    let wanted = |topic: &str| {
+        [
+            &topics.color,
+            &topics.depth,
+            &topics.camera_info,
+            &topics.tf,
+            &topics.tf_static,
+        ]
+        .iter()
+        .any(|t| t.as_str() == topic)
+            || (!topics.odometry.is_empty() && topic == topics.odometry)
     };
-    let near = nearest(&index.color_stamps, img.header.stamp.seconds());
-    let (_, k) = index.info.as_ref().ok_or("no camera info")?;
-    posed_depth(&img, topics, &index.tf, k, near).map(Some)
+    let (tx, rx) = mpsc::sync_channel::<Read>(READ_AHEAD);
+    let limits = BagLimits::default();
+    std::thread::scope(|scope| {
+        let reader = scope.spawn(move || read_bag(&files, topics, &limits, wanted, &tx));
+        let mut run = Run::new(config, grid_size_m, memory_config);
+        let mut paired = Vec::new();
+        let mut failed = None;
+        for read in rx {
+            if let Err(e) = run.take(read, &mut paired, &mut progress, bytes_total) {
+                failed = Some(e);
+                break;
+            }
+        }
+        let report = reader.join().map_err(|_| Ros2Error::Bag {
+            path: bag.to_path_buf(),
+            why: "the reading thread panicked".into(),
+        })?;
+        if let Some(e) = failed {
+            return Err(e);
+        }
+        let report = report?;
+        for topic in [&topics.color, &topics.depth, &topics.camera_info] {
+            if !report.seen.contains(topic.as_str()) {
+                let seen: Vec<&String> = report.seen.iter().collect();
+                let ended = if report.truncated.is_empty() {
+                    String::new()
+                } else {
+                    format!("; {}", report.truncated.join("; "))
+                };
+                return Err(Ros2Error::Bag {
+                    path: bag.to_path_buf(),
+                    why: format!("no messages on {topic} (topics read: {seen:?}{ended})"),
+                });
+            }
+        }
+        run.pairer.finish(&mut paired);
+        run.integrate(&mut paired)?;
+        let mut out = run.finish(bag)?;
+        out.stats.oversized = report.oversized;
+        out.stats.damaged_chunks = report.damaged;
+        out.stats.truncated = report.truncated;
+        out.stats.seconds = started.elapsed().as_secs_f64();
+        let first = report.first_ns.unwrap_or(0);
+        out.log_span_ns = (first, report.last_ns.max(first));
+        out.stats.bag_seconds = ((report.last_ns.max(first) - first) as f64 / 1e6).round() / 1e3;
+        Ok(out)
+    })
 }
 
-/// A depth image as a posed frame: paired with the colour stamp `color_near` (nearest
-/// its own), intrinsics `k` scaled to its size, posed by the chain from the fixed frame
-/// to its frame at its stamp. Shared by replay and the live node.
-pub(crate) fn posed_depth(
-    img: &Image,
+/// The reading thread: every message of the configured topics of every file, decoded,
+/// into `tx`.
+fn read_bag(
+    files: &[std::path::PathBuf],
     topics: &Topics,
-    tf: &TfBuffer,
-    k: &PinholeIntrinsics,
-    color_near: Option<f64>,
-) -> Result<DepthFrame, String> {
-    let stamp = img.header.stamp.seconds();
-    if color_near.is_none_or(|c| (c - stamp).abs() > topics.sync_tolerance_s) {
-        return Err("no colour image near its stamp".into());
-    }
-    let depth = depth_of(img)?;
-    let k = if (k.width(), k.height()) == (depth.width(), depth.height()) {
-        *k
-    } else {
-        // A resolution change keeps the field of view: scale the intrinsics.
-        let (sx, sy) = (
-            depth.width() as f32 / k.width() as f32,
-            depth.height() as f32 / k.height() as f32,
+    limits: &BagLimits,
+    mut wanted: impl FnMut(&str) -> bool,
+    tx: &mpsc::SyncSender<Read>,
+) -> Result<ReaderReport, Ros2Error> {
+    let mut report = ReaderReport::default();
+    let mut before = 0u64;
+    for f in files {
+        let r = read_messages(f, limits, &mut wanted, |m| {
+            if !report.seen.contains(m.topic) {
+                report.seen.insert(m.topic.to_owned());
+            }
+            report.first_ns = Some(
+                report
+                    .first_ns
+                    .map_or(m.log_time_ns, |t| t.min(m.log_time_ns)),
+            );
+            report.last_ns = report.last_ns.max(m.log_time_ns);
+            let read = Read {
+                input: decode_input(&m, topics)?,
+                log_time_ns: m.log_time_ns,
+                bytes_done: before + m.file_offset,
+            };
+            // The pairing thread stopped (an error there): stop reading.
+            tx.send(read).map_err(|_| Ros2Error::Bag {
+                path: f.clone(),
+                why: "the replay stopped".into(),
+            })
+        })?;
+        before += r.bytes;
+        if let Some(why) = r.truncated {
+            report.truncated.push(format!("{}: {why}", f.display()));
+        }
+        report.damaged.extend(
+            r.damaged_chunks
+                .iter()
+                .map(|c| format!("{}: {c}", f.display())),
         );
-        PinholeIntrinsics::new(
-            k.fx() * sx,
-            k.fy() * sy,
-            k.cx() * sx,
-            k.cy() * sy,
-            depth.width(),
-            depth.height(),
-        )
-        .map_err(|e| e.to_string())?
-    };
-    let pose = tf
-        .lookup(
-            &topics.fixed_frame,
-            &img.header.frame_id,
-            &img.header.stamp,
-            topics.tf_tolerance_s,
-        )
-        .map_err(|e| e.to_string())?;
-    DepthFrame::new(depth, k, pose).map_err(|e| e.to_string())
+        report.oversized += r.oversized_messages;
+    }
+    Ok(report)
 }
 
-pub(crate) fn nearest(sorted: &[f64], x: f64) -> Option<f64> {
-    let i = sorted.partition_point(|&v| v < x);
-    [i.checked_sub(1), Some(i)]
-        .into_iter()
-        .flatten()
-        .filter_map(|j| sorted.get(j).copied())
-        .min_by(|a, b| (a - x).abs().total_cmp(&(b - x).abs()))
+/// What the reading thread learnt besides the messages.
+#[derive(Default)]
+struct ReaderReport {
+    seen: BTreeSet<String>,
+    first_ns: Option<u64>,
+    last_ns: u64,
+    truncated: Vec<String>,
+    damaged: Vec<String>,
+    oversized: u64,
+}
+
+/// The pairing and integrating side of a replay.
+struct Run {
+    pairer: FramePairer,
+    grid_size_m: f64,
+    memory_config: MemoryConfig,
+    memory: Option<Memory>,
+    stats: ReplayStats,
+    trajectory: Vec<TrajectoryPose>,
+    /// Keep one pose in this many (doubles each time the trajectory fills).
+    thin: usize,
+    seen_frames: usize,
+    last_log_ns: u64,
+}
+
+impl Run {
+    fn new(config: &ReplayConfig, grid_size_m: f64, memory_config: MemoryConfig) -> Self {
+        Self {
+            pairer: FramePairer::new(config.topics.clone(), false),
+            grid_size_m,
+            memory_config,
+            memory: None,
+            stats: ReplayStats::default(),
+            trajectory: Vec::new(),
+            thin: 1,
+            seen_frames: 0,
+            last_log_ns: 0,
+        }
+    }
+
+    fn take(
+        &mut self,
+        read: Read,
+        paired: &mut Vec<Paired>,
+        progress: &mut impl FnMut(Progress),
+        bytes_total: u64,
+    ) -> Result<(), Ros2Error> {
+        let clock_s = read.log_time_ns as f64 * 1e-9;
+        self.last_log_ns = read.log_time_ns;
+        match read.input {
+            Input::Transforms(m, is_static) => {
+                for t in &m.transforms {
+                    // A transform that is not rigid is dropped; frames that need it are
+                    // skipped for want of a pose.
+                    let _ = self.pairer.transform(t, is_static);
+                }
+            }
+            Input::Odometry(m) => {
+                let _ = self.pairer.odometry(&m);
+            }
+            Input::CameraInfo(info) => {
+                let _ = self.pairer.camera_info(&info);
+            }
+            Input::Colour(stamp, ok) => {
+                if ok {
+                    self.pairer.colour(&stamp, None);
+                }
+            }
+            Input::Depth(d) => {
+                if let Some(skip) = self.pairer.depth(d, clock_s) {
+                    self.stats.skip(&skip);
+                }
+            }
+            Input::Undecodable => self.stats.undecodable += 1,
+        }
+        self.pairer.poll(clock_s, paired);
+        self.integrate(paired)?;
+        progress(Progress {
+            bytes_done: read.bytes_done,
+            bytes_total,
+            frames: self.stats.frames,
+        });
+        Ok(())
+    }
+
+    /// Integrates the paired frames (the memory is made around the first).
+    fn integrate(&mut self, paired: &mut Vec<Paired>) -> Result<(), Ros2Error> {
+        for p in paired.drain(..) {
+            let frame = match p {
+                Paired::Frame(f) => f,
+                Paired::Skipped(s) => {
+                    self.stats.skip(&s);
+                    continue;
+                }
+            };
+            let camera = frame.frame.world_from_camera().translation.vector;
+            if self.memory.is_none() {
+                let res = 0.05;
+                let cells = (self.grid_size_m / res).ceil().max(1.0) as usize;
+                let spec = GridSpec::on_lattice(res, [camera.x, camera.y], cells)?;
+                self.memory = Some(Memory::new(spec, self.memory_config)?);
+            }
+            let Some(memory) = self.memory.as_mut() else {
+                continue;
+            };
+            match memory.occupancy_mut().integrate(&frame.frame) {
+                Ok(_) => {}
+                Err(
+                    e @ (ssmg_map::MapError::OutsideExtent { .. }
+                    | ssmg_map::MapError::GridTooLarge { .. }),
+                ) => {
+                    self.stats.skip(&crate::pair::Skip {
+                        stamp: frame.stamp.clone(),
+                        reason: SkipReason::Refused { why: e.to_string() },
+                    });
+                    continue;
+                }
+                Err(e) => return Err(e.into()),
+            }
+            self.stats.frames += 1;
+            self.keep_pose(&frame);
+        }
+        Ok(())
+    }
+
+    fn keep_pose(&mut self, frame: &crate::pair::PosedFrame) {
+        self.seen_frames += 1;
+        if !self.seen_frames.is_multiple_of(self.thin) {
+            return;
+        }
+        let pose = frame
+            .base_in_world
+            .map_or(*frame.frame.world_from_camera(), |b| {
+                Isometry3::new(
+                    nalgebra::Vector3::new(b.x_m, b.y_m, 0.0),
+                    nalgebra::Vector3::new(0.0, 0.0, b.yaw_rad),
+                )
+            });
+        self.trajectory.push(TrajectoryPose {
+            log_time_ns: self.last_log_ns,
+            stamp_ns: i64::from(frame.stamp.sec) * 1_000_000_000 + i64::from(frame.stamp.nanosec),
+            pose,
+        });
+        if self.trajectory.len() >= MAX_TRAJECTORY {
+            let mut i = 0usize;
+            self.trajectory.retain(|_| {
+                i += 1;
+                i.is_multiple_of(2)
+            });
+            self.thin *= 2;
+        }
+    }
+
+    fn finish(self, bag: &Path) -> Result<Replayed, Ros2Error> {
+        let _ = bag;
+        let mut memory = match self.memory {
+            Some(m) => m,
+            None => Memory::new(
+                GridSpec::on_lattice(0.05, [0.0, 0.0], 100)?,
+                self.memory_config,
+            )?,
+        };
+        memory.refresh();
+        let mut stats = self.stats;
+        stats.memory = MemoryFigures::of(&memory);
+        Ok(Replayed {
+            memory,
+            stats,
+            trajectory: self.trajectory,
+            log_span_ns: (0, 0),
+        })
+    }
 }
 
 #[cfg(test)]
@@ -488,70 +694,53 @@ mod tests {
     use super::*;
 
     #[test]
-    fn the_nearest_stamp_is_found_on_either_side() {
-        let s = [1.0, 2.0, 3.0];
-        assert_eq!(nearest(&s, 2.4), Some(2.0));
-        assert_eq!(nearest(&s, 2.6), Some(3.0));
-        assert_eq!(nearest(&s, -5.0), Some(1.0));
-        assert_eq!(nearest(&s, 9.0), Some(3.0));
-        assert_eq!(nearest(&[], 1.0), None);
-    }
-
-    #[test]
-    fn a_camera_info_of_another_resolution_is_scaled_to_the_depth_image() {
-        let stamp = crate::msg::Time { sec: 5, nanosec: 0 };
-        let mut tf = TfBuffer::new();
-        let t = TransformStamped {
-            header: crate::msg::Header {
-                stamp: stamp.clone(),
-                frame_id: "odom".into(),
-            },
-            child_frame_id: "cam".into(),
-            transform: Transform {
-                rotation: crate::msg::Quaternion {
-                    w: 1.0,
-                    ..Default::default()
-                },
-                ..Default::default()
-            },
-        };
-        tf.insert(&t, true).unwrap();
-        let img = Image {
-            header: crate::msg::Header {
-                stamp,
-                frame_id: "cam".into(),
-            },
-            height: 2,
-            width: 4,
-            encoding: "32FC1".into(),
-            is_bigendian: 0,
-            step: 16,
-            data: crate::msg::Bytes([1.5f32; 8].iter().flat_map(|d| d.to_le_bytes()).collect()),
-        };
-        // Camera info for 8 x 4, the same field of view.
-        let k = PinholeIntrinsics::new(6.0, 6.0, 4.0, 2.0, 8, 4).unwrap();
-        let f = posed_depth(&img, &Topics::default(), &tf, &k, Some(5.0)).unwrap();
-        let scaled = f.intrinsics();
-        assert_eq!((scaled.width(), scaled.height()), (4, 2));
-        assert!((scaled.fx() - 3.0).abs() < 1e-6 && (scaled.cx() - 2.0).abs() < 1e-6);
-        // Without a colour partner near its stamp, the frame is not used.
-        let e = posed_depth(&img, &Topics::default(), &tf, &k, Some(9.0)).unwrap_err();
-        assert!(e.contains("colour"), "{e}");
-    }
-
-    #[test]
-    fn a_missing_bag_and_bad_tolerances_are_named() {
+    fn a_missing_bag_and_bad_settings_are_named() {
         let e = bag_files(Path::new("/nonexistent/bag")).unwrap_err();
         assert!(e.to_string().contains("no such file or folder"), "{e}");
-        let t = Topics {
-            sync_tolerance_s: f64::NAN,
-            ..Topics::default()
+        let bad = [
+            (
+                ReplayConfig {
+                    topics: Topics {
+                        sync_tolerance_s: f64::NAN,
+                        ..Topics::default()
+                    },
+                    ..ReplayConfig::default()
+                },
+                "sync_tolerance_s",
+            ),
+            (
+                ReplayConfig {
+                    depth: DepthRange {
+                        min_m: 3.0,
+                        max_m: 2.0,
+                    },
+                    ..ReplayConfig::default()
+                },
+                "min_m 3 and max_m 2",
+            ),
+            (
+                ReplayConfig {
+                    max_extent_m: 1e308,
+                    ..ReplayConfig::default()
+                },
+                "max_extent_m",
+            ),
+        ];
+        for (c, want) in bad {
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains(want), "{e}");
+        }
+        let c = ReplayConfig {
+            depth: DepthRange {
+                min_m: 0.3,
+                max_m: 4.0,
+            },
+            max_extent_m: 30.0,
+            ..ReplayConfig::default()
         };
-        assert!(
-            t.validate()
-                .unwrap_err()
-                .to_string()
-                .contains("sync_tolerance_s")
-        );
+        let m = c.apply(MemoryConfig::default());
+        assert_eq!(m.occupancy.max_depth_m.to_bits(), 4f32.to_bits());
+        assert_eq!(m.objects.min_depth_m.to_bits(), 0.3f32.to_bits());
+        assert_eq!(m.occupancy.max_extent_m.to_bits(), 30f64.to_bits());
     }
 }

@@ -353,7 +353,7 @@ fn every_message_is_byte_for_byte_what_rosbags_writes_and_reads_both_ways() {
 use ssmg_graph::{Memory, MemoryConfig};
 use ssmg_map::{DepthFrame, GridSpec};
 use ssmg_policy::{Action, Command as NavCommand, Driver};
-use ssmg_ros2::replay::{ReplayStats, Topics, replay};
+use ssmg_ros2::replay::{ReplayConfig, ReplayStats, Topics, replay};
 
 /// A fresh folder under the temporary directory.
 fn scratch(name: &str) -> PathBuf {
@@ -448,7 +448,13 @@ fn replayed(
     bag: &std::path::Path,
     topics: &Topics,
 ) -> Result<(Memory, ReplayStats), ssmg_ros2::Ros2Error> {
-    replay(bag, topics, spec(), MemoryConfig::default(), |_, _| {})
+    let config = ReplayConfig {
+        topics: topics.clone(),
+        ..ReplayConfig::default()
+    };
+    // The replay's grid lies on the fixed frame's lattice, as spec()'s does: the same
+    // frames mark the same cells.
+    replay(bag, &config, 30.0, MemoryConfig::default(), |_| {}).map(|r| (r.memory, r.stats))
 }
 
 #[test]
@@ -554,11 +560,11 @@ fn regression_bad_bags_are_one_line_errors_or_counted_skips_never_panics() {
     let bytes = std::fs::read(&mcap).unwrap();
     let cut = d.dir.join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 2 / 3]).unwrap();
+    // A cut file gives what came before the cut; rosbags writes one chunk of all
+    // the messages, so here that is nothing, and the error says where the file ends.
     let e = replayed(&cut, &Topics::default()).unwrap_err().to_string();
-    assert!(
-        e.contains("damaged or truncated") || e.contains("not an MCAP file"),
-        "{e}"
-    );
+    assert!(e.contains("claims") && e.contains("are left"), "{e}");
+    assert_eq!(e.lines().count(), 1);
     // Not a bag at all.
     let e = replayed(&d.dir.join("0.rgb"), &Topics::default())
         .unwrap_err()
@@ -724,9 +730,10 @@ fn a_live_node_maps_what_a_cyclone_dds_robot_publishes() {
     assert_eq!((stats.skipped, stats.undecodable), (0, 0), "{events:?}");
     assert_eq!(free(&memory), free(&reference));
     assert_eq!(stats.memory.free_cells, free(&reference));
-    // What the peer received is the map of those frames, in the fixed frame.
+    // What the peer received is the map of those frames, in the fixed frame (on a
+    // grid of the node's own size around the first frame, on the frame's lattice).
     let map = &got["map"];
-    let grid = ssmg_ros2::publish::occupancy_msg(&reference, "odom", &Time::default());
+    let grid = ssmg_ros2::publish::occupancy_msg(&memory, "odom", &Time::default());
     assert_eq!(map["frame_id"], json!("odom"), "{got}");
     assert_eq!(map["width"], json!(grid.info.width), "{got}");
     assert_eq!(map["height"], json!(grid.info.height), "{got}");
@@ -770,7 +777,10 @@ fn regression_bad_live_messages_are_events_and_the_node_keeps_mapping() {
     // The frame whose colour partner was unreadable, the half-size depth image and the
     // frame in a TF loop are skipped, each with its reason.
     assert_eq!(stats.skipped, 3, "{stats:?} {events:#?}");
-    assert!(has("/camera/color/image_raw: cannot decode"), "{events:#?}");
+    assert!(
+        has("/camera/color/image_raw: the message at 1700000000.000 s refused: colour encoding"),
+        "{events:#?}"
+    );
     assert!(has("no colour image near its stamp"), "{events:#?}");
     assert!(has("bytes of data, expected step"), "{events:#?}");
     assert!(has("no transform odom <- loop_a"), "{events:#?}");

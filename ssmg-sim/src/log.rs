@@ -158,6 +158,9 @@ pub struct McapLog {
     /// robot is on.
     floors: Vec<f64>,
     floor: usize,
+    /// The root frame (`world` unless set), and the log time when set from outside.
+    root: String,
+    time_ns: Option<u64>,
 }
 
 impl std::fmt::Debug for McapLog {
@@ -248,7 +251,53 @@ impl McapLog {
             counts: BTreeMap::new(),
             floors: Vec::new(),
             floor: 0,
+            root: "world".to_owned(),
+            time_ns: None,
         })
+    }
+
+    /// Logs in the frame `frame` instead of `world` (a bag's fixed frame, so that the
+    /// log lies over the recording in Foxglove).
+    pub fn set_frame(&mut self, frame: &str) {
+        frame.clone_into(&mut self.root);
+    }
+
+    /// Stamps what is logged next with this log time, nanoseconds (a bag's, so that
+    /// the log's timeline is the recording's); without it, time counts steps.
+    pub fn set_time_ns(&mut self, ns: u64) {
+        self.time_ns = Some(ns);
+    }
+
+    fn now_ns(&self) -> u64 {
+        self.time_ns.unwrap_or(self.step * STEP_NS)
+    }
+
+    /// Logs a pose of `child` in the root frame now, a transform on `/tf`, and keeps
+    /// it for [`Self::write_trajectory`].
+    pub fn write_pose(&mut self, child: &str, pose: &nalgebra::Isometry3<f64>) {
+        let ns = self.now_ns();
+        let t = pose.translation.vector;
+        let q = pose.rotation.quaternion();
+        let frame = self.frame();
+        self.send("/tf", &json!({ "timestamp": stamp(ns), "parent_frame_id": frame, "child_frame_id": child, "translation": { "x": t.x, "y": t.y, "z": t.z }, "rotation": { "x": q.i, "y": q.j, "z": q.k, "w": q.w } }));
+        let m = pose.rotation.to_rotation_matrix();
+        self.trajectory
+            .push(Pose2::new(t.x, t.y, m[(1, 0)].atan2(m[(0, 0)])));
+    }
+
+    /// Logs the poses kept so far as one path on `/robot/trajectory` (planar: each
+    /// pose's position and heading).
+    pub fn write_trajectory(&mut self) {
+        let (ns, frame) = (self.now_ns(), self.frame());
+        let poses: Vec<Value> = self
+            .trajectory
+            .iter()
+            .map(|p| pose_json(p.x_m, p.y_m, 0.0, p.yaw_rad))
+            .collect();
+        self.send(
+            "/robot/trajectory",
+            &json!({ "timestamp": stamp(ns), "frame_id": frame, "poses": poses }),
+        );
     }
 
     /// Logs a building of several floors: each floor gets a frame `floor_N`, placed in
@@ -262,17 +311,17 @@ impl McapLog {
     /// The frame of the robot's floor: `world` in a building of one floor.
     fn frame(&self) -> String {
         if self.floors.is_empty() {
-            "world".to_owned()
+            self.root.clone()
         } else {
             format!("floor_{}", self.floor)
         }
     }
 
     fn floor_frames(&mut self) {
-        let ns = self.step * STEP_NS;
+        let ns = self.now_ns();
         for (k, z) in self.floors.clone().into_iter().enumerate() {
             let q = pose_json(0.0, 0.0, z, 0.0);
-            self.send("/tf", &json!({ "timestamp": stamp(ns), "parent_frame_id": "world", "child_frame_id": format!("floor_{k}"), "translation": q["position"], "rotation": q["orientation"] }));
+            self.send("/tf", &json!({ "timestamp": stamp(ns), "parent_frame_id": self.root.clone(), "child_frame_id": format!("floor_{k}"), "translation": q["position"], "rotation": q["orientation"] }));
         }
     }
 
@@ -299,7 +348,7 @@ impl McapLog {
             return;
         };
         self.sequence += 1;
-        let ns = self.step * STEP_NS;
+        let ns = self.now_ns();
         let header = mcap::records::MessageHeader {
             channel_id,
             sequence: self.sequence,
@@ -317,7 +366,7 @@ impl McapLog {
 
     /// A log line on `/navigator/log`.
     pub fn log(&mut self, level: u8, name: &str, message: &str) {
-        let msg = json!({ "timestamp": stamp(self.step * STEP_NS), "level": level, "message": message, "name": name, "file": "", "line": 0 });
+        let msg = json!({ "timestamp": stamp(self.now_ns()), "level": level, "message": message, "name": name, "file": "", "line": 0 });
         self.send("/navigator/log", &msg);
     }
 
@@ -331,7 +380,7 @@ impl McapLog {
     ) -> Value {
         let o = spec.origin_xy();
         json!({
-            "timestamp": stamp(self.step * STEP_NS), "frame_id": self.frame(), "pose": pose_json(o[0], o[1], 0.0, 0.0),
+            "timestamp": stamp(self.now_ns()), "frame_id": self.frame(), "pose": pose_json(o[0], o[1], 0.0, 0.0),
             "column_count": spec.width(), "cell_size": { "x": spec.resolution_m(), "y": spec.resolution_m() },
             "row_stride": spec.width() * stride, "cell_stride": stride,
             "fields": [ { "name": field, "offset": 0, "type": kind } ],
@@ -380,7 +429,7 @@ impl McapLog {
     }
 
     fn memory(&mut self, mem: &Memory) {
-        let ns = self.step * STEP_NS;
+        let ns = self.now_ns();
         let frame = self.frame();
         let mut segs = Vec::new();
         if let Some(sk) = mem.skeleton() {
@@ -422,7 +471,7 @@ impl McapLog {
     }
 
     fn plan(&mut self, nav: &Navigator, here: Point2<f64>) {
-        let ns = self.step * STEP_NS;
+        let ns = self.now_ns();
         let frame = self.frame();
         let order: Vec<Point2<f64>> = std::iter::once(here)
             .chain(nav.visit_order().iter().copied())
@@ -448,7 +497,7 @@ impl McapLog {
     }
 
     fn pose(&mut self, p: Pose2) {
-        let ns = self.step * STEP_NS;
+        let ns = self.now_ns();
         let frame = self.frame();
         let q = pose_json(p.x_m, p.y_m, 0.0, p.yaw_rad);
         self.send("/tf", &json!({ "timestamp": stamp(ns), "parent_frame_id": frame, "child_frame_id": "base_link", "translation": q["position"], "rotation": q["orientation"] }));
@@ -489,7 +538,7 @@ impl McapLog {
         if img.write_to(&mut png, image::ImageFormat::Png).is_err() {
             return;
         }
-        let msg = json!({ "timestamp": stamp(self.step * STEP_NS), "frame_id": "camera", "data": base64::engine::general_purpose::STANDARD.encode(png.into_inner()), "format": "png" });
+        let msg = json!({ "timestamp": stamp(self.now_ns()), "frame_id": "camera", "data": base64::engine::general_purpose::STANDARD.encode(png.into_inner()), "format": "png" });
         self.send("/camera/depth", &msg);
     }
 

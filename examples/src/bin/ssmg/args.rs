@@ -55,7 +55,7 @@ pub enum Command {
     /// Build a memory (maps, skeleton, memory graph) from a rosbag2 bag of RGB-D frames and
     /// transforms.
     #[command(
-        after_help = "BAG is a rosbag2 folder (metadata.yaml and .mcap files) or one .mcap file. Writes\nssmg-replay.memory, ssmg-replay.png and ssmg-replay.mcap into --out (default: the current folder).\n\nA config file (YAML) may set any of: color, depth, camera_info, tf, tf_static, odometry,\nfixed_frame, base_frame, sync_tolerance_s, tf_tolerance_s. Defaults (odometry: a nav_msgs/Odometry\ntopic to pose the base instead of /tf; empty: TF alone):\n  color: /camera/color/image_raw\n  depth: /camera/depth/image_raw\n  camera_info: /camera/color/camera_info\n  tf: /tf\n  tf_static: /tf_static\n  odometry: ''\n  fixed_frame: odom\n  base_frame: base_link\n  sync_tolerance_s: 0.05\n  tf_tolerance_s: 0.1\n\nExample:\n  ssmg replay my_run/ --depth /camera/aligned_depth_to_color/image_raw --out mem --json"
+        after_help = "BAG is a rosbag2 folder (metadata.yaml and .mcap files) or one .mcap file, read once as a\nstream in bounded memory. Writes ssmg-replay.memory, ssmg-replay.png and ssmg-replay.mcap (in the bag's\nfixed frame, on the bag's clock, with the robot's transforms) into --out (default: the current folder).\nDepth follows REP 117: 0 (16UC1) and NaN are no reading, +inf nothing within range.\n\nA config file (YAML) may set any of (defaults shown):\n  topics:\n    color: /camera/color/image_raw\n    depth: /camera/depth/image_raw\n    camera_info: /camera/color/camera_info\n    tf: /tf\n    tf_static: /tf_static\n    odometry: ''  # or a nav_msgs/Odometry topic to pose the base instead of /tf\n    fixed_frame: odom\n    base_frame: base_link\n    sync_tolerance_s: 0.05\n    tf_tolerance_s: 0.1\n    wait_s: 1.0\n  depth:  # the sensor's usable range\n    min_m: 0.5\n    max_m: 5.0\n  max_extent_m: 100.0  # the map stays within this of the first frame\n\nExample:\n  ssmg replay my_run/ --depth /camera/aligned_depth_to_color/image_raw --max-depth-m 4 --out mem --json"
     )]
     Replay(ReplayArgs),
     /// Run as a ROS 2 node: RGB-D, camera info and TF from DDS topics into the memory,
@@ -575,6 +575,9 @@ pub struct ReplayArgs {
     /// The robot's base frame.
     #[arg(long)]
     pub base_frame: Option<String>,
+    /// The depth sensor's farthest trusted reading, metres (`depth.max_m`).
+    #[arg(long)]
+    pub max_depth_m: Option<f32>,
     /// Print one JSON object instead of text.
     #[arg(long)]
     pub json: bool,

@@ -35,13 +35,19 @@ fn main() -> ExitCode {
             ) {
                 e.exit();
             }
-            // One line, as for every other error: clap's first line names the problem.
+            // One line, as for every other error: clap's first line names the problem,
+            // and for a missing argument the next line names the argument.
             let text = e.to_string();
-            let first = text
-                .lines()
+            let mut lines = text.lines().map(str::trim).filter(|l| !l.is_empty());
+            let mut first = lines
                 .next()
                 .unwrap_or("invalid arguments")
-                .trim_start_matches("error: ");
+                .trim_start_matches("error: ")
+                .to_owned();
+            if e.kind() == ErrorKind::MissingRequiredArgument {
+                let missing: Vec<&str> = lines.take_while(|l| !l.starts_with("Usage:")).collect();
+                first = format!("{first} {}", missing.join(", "));
+            }
             eprintln!("error: {first} (see ssmg --help)");
             return ExitCode::from(2);
         }

@@ -8,6 +8,9 @@ use std::sync::Mutex;
 
 use anyhow::{Context, Result};
 
+/// Numbers partial files within a process.
+static NEXT_PARTIAL: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+
 /// Partial files not yet renamed into place, for the interrupt handler to remove.
 static PENDING: Mutex<Vec<PathBuf>> = Mutex::new(Vec::new());
 
@@ -27,9 +30,13 @@ impl Partial {
         let stem = dest
             .file_stem()
             .map_or_else(Default::default, |s| s.to_string_lossy());
+        // Unique to this process and output, so that runs writing into one folder at
+        // once do not write into each other's partial files.
+        let n = NEXT_PARTIAL.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let id = format!("{}-{n}", std::process::id());
         let name = match dest.extension() {
-            Some(ext) => format!(".{stem}.partial.{}", ext.to_string_lossy()),
-            None => format!(".{stem}.partial"),
+            Some(ext) => format!(".{stem}.partial-{id}.{}", ext.to_string_lossy()),
+            None => format!(".{stem}.partial-{id}"),
         };
         let tmp = dest.with_file_name(name);
         if let Ok(mut p) = PENDING.lock() {
@@ -65,6 +72,44 @@ impl Drop for Partial {
             p.retain(|t| *t != self.tmp);
         }
     }
+}
+
+/// Puts every partial output in place, or none: what a destination held before is
+/// moved aside first and put back if any rename fails, so that a failure never leaves
+/// new outputs beside old ones.
+pub fn commit_all(parts: Vec<Partial>) -> Result<()> {
+    let mut aside: Vec<(PathBuf, PathBuf)> = Vec::new();
+    let restore = |aside: &[(PathBuf, PathBuf)]| {
+        for (dest, old) in aside {
+            let _ = std::fs::rename(old, dest);
+        }
+    };
+    for p in &parts {
+        if p.dest.exists() {
+            let old = p.tmp.with_extension("old");
+            if let Err(e) = std::fs::rename(&p.dest, &old) {
+                restore(&aside);
+                return Err(e).with_context(|| format!("{}: cannot move aside", p.dest.display()));
+            }
+            aside.push((p.dest.clone(), old));
+        }
+    }
+    let mut placed = Vec::new();
+    for mut p in parts {
+        if let Err(e) = std::fs::rename(&p.tmp, &p.dest) {
+            for dest in &placed {
+                let _ = std::fs::remove_file(dest);
+            }
+            restore(&aside);
+            return Err(e).with_context(|| format!("{}: cannot put in place", p.dest.display()));
+        }
+        p.done = true;
+        placed.push(p.dest.clone());
+    }
+    for (_, old) in aside {
+        let _ = std::fs::remove_file(old);
+    }
+    Ok(())
 }
 
 /// Writes `bytes` to `dest` whole or not at all.
