@@ -122,6 +122,7 @@ fn main() -> Result<()> {
                 vlm: ssmg_sim::eval::VlmSettings::default(),
                 floor_order: ssmg_policy::FloorOrder::default(),
                 frontier_prior: ssmg_policy::FrontierPrior::default(),
+                sensor: ssmg_sim::sim::DepthSensor::Ideal,
             };
             let mut spread = Spread::default();
             run_one_observed(spec, &cfg, None, &mut spread)?;

@@ -505,6 +505,7 @@ pub fn run_episode<'py>(
         vlm: eval::VlmSettings::default(),
         floor_order: ssmg_policy::FloorOrder::default(),
         frontier_prior: ssmg_policy::FrontierPrior::default(),
+        sensor: ssmg_sim::sim::DepthSensor::Ideal,
     };
     let result = py
         .detach(|| eval::run_one(&spec, &cfg, None))

@@ -991,3 +991,219 @@ fn the_bag_reads_the_same_in_ssmg_as_in_mcap_ros2_support() {
     assert_eq!(Value::Array(ours), theirs);
     let _ = std::fs::remove_dir_all(&d.dir);
 }
+
+/// A camera carried by hand through a generated house: the frames as files (colour
+/// and depth as `sensor` gives them; `no_reading` replaces the sensor's no-reading
+/// pixels), and each frame's pose and true depth.
+struct Handheld {
+    dir: PathBuf,
+    manifest: Value,
+    truth: Vec<(nalgebra::Isometry3<f64>, ssmg_map::DepthImage)>,
+    world: ssmg_sim::world::World,
+    intrinsics: ssmg_map::PinholeIntrinsics,
+}
+
+fn handheld(
+    name: &str,
+    frames: usize,
+    sensor: ssmg_sim::sim::DepthSensor,
+    no_reading: f32,
+) -> Handheld {
+    use ssmg_sim::sim::{Camera, DepthNoise, HandheldMotion, handheld_path};
+    let world = ssmg_sim::world::generate(ssmg_sim::world::BuildingKind::House, 4).unwrap();
+    // A Kinect's field of view, 57 degrees across.
+    let camera = Camera {
+        intrinsics: ssmg_map::PinholeIntrinsics::from_hfov(160, 120, 57f32.to_radians()).unwrap(),
+        height_m: 1.35,
+        max_range_m: 12.0,
+    };
+    let path = handheld_path(&world, &HandheldMotion::default(), frames, 5);
+    let noise = DepthNoise::of(sensor, 5);
+    let dir = scratch(name);
+    let (mut entries, mut truth) = (Vec::new(), Vec::new());
+    for (i, pose) in path.iter().enumerate() {
+        let mut render = camera.render_posed(&world, pose).unwrap();
+        truth.push((*pose, render.depth.clone()));
+        if let Some(n) = &noise {
+            n.apply(&mut render, &world);
+        }
+        let rgb = dir.join(format!("{i}.rgb"));
+        let depth = dir.join(format!("{i}.depth"));
+        std::fs::write(&rgb, render.rgb.data()).unwrap();
+        let bytes: Vec<u8> = render
+            .depth
+            .data()
+            .iter()
+            .flat_map(|&d| if d.is_nan() { no_reading } else { d }.to_le_bytes())
+            .collect();
+        std::fs::write(&depth, bytes).unwrap();
+        let (t, q) = (pose.translation.vector, pose.rotation.quaternion());
+        entries.push(
+            json!({"stamp_ns": 1_700_000_000_000_000_000i64 + i as i64 * 33_333_333,
+                            "rgb": rgb, "depth": depth,
+                            "camera_pose": [t.x, t.y, t.z, q.i, q.j, q.k, q.w]}),
+        );
+    }
+    let k = camera.intrinsics;
+    let manifest = json!({
+        "out": dir.join("bag"),
+        "frames": entries,
+        "depth_encoding": if no_reading.is_nan() { "16UC1" } else { "32FC1" },
+        "camera": {"width": k.width(), "height": k.height(), "fx": k.fx(), "fy": k.fy(),
+                   "cx": k.cx(), "cy": k.cy(), "height_m": camera.height_m},
+    });
+    Handheld {
+        dir,
+        manifest,
+        truth,
+        world,
+        intrinsics: k,
+    }
+}
+
+/// What the true rays saw, on `spec`: every cell a ray crossed inside the obstacle
+/// band (up to its surface, or to the 5 m range), and the cells of the surfaces in
+/// the band they ended on.
+fn seen_by(h: &Handheld, spec: &GridSpec) -> (Vec<bool>, Vec<bool>) {
+    let (mut free, mut hit) = (vec![false; spec.len()], vec![false; spec.len()]);
+    let k = &h.intrinsics;
+    for (pose, depth) in &h.truth {
+        for v in (0..k.height()).step_by(3) {
+            for u in (0..k.width()).step_by(3) {
+                let d = depth.get(u, v).unwrap();
+                let end = if d.is_finite() {
+                    f64::from(d).min(5.0)
+                } else {
+                    5.0
+                };
+                let ray = pose.rotation
+                    * nalgebra::Vector3::new(
+                        f64::from(k.normalized_x(u)),
+                        f64::from(k.normalized_y(v)),
+                        1.0,
+                    );
+                let o = pose.translation.vector;
+                let steps = (end * ray.norm() / 0.025).ceil() as usize;
+                for i in 0..=steps {
+                    let p = o + ray * (end * i as f64 / steps.max(1) as f64);
+                    if !(0.0..=1.44).contains(&p.z) {
+                        continue;
+                    }
+                    if let Some(i) = spec
+                        .cell_of(nalgebra::Point2::new(p.x, p.y))
+                        .and_then(|c| spec.index(c))
+                    {
+                        free[i] = true;
+                    }
+                }
+                let p = o + ray * end;
+                if d.is_finite()
+                    && f64::from(d) <= 5.0
+                    && (0.1..=1.44).contains(&p.z)
+                    && let Some(i) = spec
+                        .cell_of(nalgebra::Point2::new(p.x, p.y))
+                        .and_then(|c| spec.index(c))
+                {
+                    hit[i] = true;
+                }
+            }
+        }
+    }
+    (free, hit)
+}
+
+/// The share of the map's free cells outside the seen space grown by 0.3 m, and the
+/// share of seen obstacle cells the map has occupied within a cell.
+fn against_truth(h: &Handheld, memory: &Memory) -> (f64, f64) {
+    let occ = memory.occupancy();
+    let spec = *occ.spec();
+    let (free, hit) = seen_by(h, &spec);
+    let seen: Vec<bool> = free.iter().zip(&hit).map(|(a, b)| *a || *b).collect();
+    let seen = ssmg_map::Grid::from_vec(spec, seen).unwrap();
+    let near = ssmg_map::distance_transform_m(&seen);
+    let states = occ.state_grid();
+    let map_free: Vec<usize> = (0..spec.len())
+        .filter(|&i| states.data()[i] == ssmg_map::CellState::Free)
+        .collect();
+    let outside = map_free.iter().filter(|&&i| near.data()[i] > 0.3).count();
+    let obstacles = h.world.obstacles();
+    let (mut found, mut truth) = (0usize, 0usize);
+    for (i, _) in hit.iter().enumerate().filter(|(_, h)| **h) {
+        let c = spec.cell_at(i);
+        if !obstacles
+            .at_point(spec.cell_center(c))
+            .copied()
+            .unwrap_or(false)
+        {
+            continue;
+        }
+        truth += 1;
+        let occupied_near = (-1i64..=1).any(|dy| {
+            (-1i64..=1).any(|dx| {
+                let (x, y) = (c.ix as i64 + dx, c.iy as i64 + dy);
+                x >= 0
+                    && y >= 0
+                    && occ.state(ssmg_map::Cell::new(x as usize, y as usize))
+                        == Some(ssmg_map::CellState::Occupied)
+            })
+        });
+        found += usize::from(occupied_near);
+    }
+    assert!(
+        map_free.len() > 500 && truth > 100,
+        "{} free, {truth} obstacle cells",
+        map_free.len()
+    );
+    (
+        outside as f64 / map_free.len() as f64,
+        found as f64 / truth as f64,
+    )
+}
+
+#[test]
+fn a_handheld_structured_light_bag_maps_what_the_sensor_saw_and_nothing_else() {
+    // A Kinect's holes (dark and shiny surfaces, depth edges, beyond 4.5 m), noise and
+    // quantisation growing with distance, 65535 outliers and colour off the depth, in
+    // 16UC1 (0: no reading); the camera walked, rolled, pitched and bobbed.
+    let h = handheld(
+        "handheld",
+        150,
+        ssmg_sim::sim::DepthSensor::StructuredLight,
+        f32::NAN,
+    );
+    let bag = write_bag(&h.manifest);
+    let (memory, stats) = replayed(&bag, &Topics::default()).unwrap();
+    assert_eq!((stats.frames, stats.skipped), (150, 0), "{stats:?}");
+    let (outside, found) = against_truth(&h, &memory);
+    eprintln!(
+        "free outside what was seen: {:.2} %, obstacles found: {:.2} %",
+        outside * 100.0,
+        found * 100.0
+    );
+    assert!(
+        outside <= 0.05,
+        "{:.1} % of the free cells lie outside what the sensor saw",
+        outside * 100.0
+    );
+    assert!(
+        found >= 0.95,
+        "{:.1} % of the obstacles found",
+        found * 100.0
+    );
+    // The old rule, no reading read as nothing within range, on the same frames.
+    let old = handheld(
+        "handheld-old",
+        150,
+        ssmg_sim::sim::DepthSensor::StructuredLight,
+        f32::INFINITY,
+    );
+    let (memory, _) = replayed(&write_bag(&old.manifest), &Topics::default()).unwrap();
+    let (outside_old, _) = against_truth(&old, &memory);
+    eprintln!("with no reading as free: {:.2} %", outside_old * 100.0);
+    assert!(
+        outside_old > 2.0 * outside,
+        "{outside_old} against {outside}"
+    );
+    let _ = std::fs::remove_dir_all(&h.dir);
+    let _ = std::fs::remove_dir_all(&old.dir);
+}

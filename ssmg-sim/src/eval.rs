@@ -29,9 +29,9 @@ use ssmg_policy::{NavigatorConfig, Pose2, Variant};
 
 use crate::rng::Rng;
 use crate::sim::{
-    BaseNoise, Camera, Episode, EpisodeFloors, EpisodeObserver, GoalKind, NoObserver,
-    ReasonerQuality, SimConfig, SimReasoner, SubtaskRecord, TaskGoal, base_for, description_goal,
-    image_goal, make_building_episode, make_episode_within, navigator_for_episode, object_goal,
+    Camera, Episode, EpisodeFloors, EpisodeObserver, GoalKind, NoObserver, ReasonerQuality,
+    SimConfig, SimReasoner, SubtaskRecord, TaskGoal, description_goal, image_goal,
+    make_building_episode, make_episode_within, navigator_for_episode, object_goal,
     reach_for_budget, run_episode,
 };
 use crate::world::{
@@ -426,6 +426,8 @@ pub struct RunConfig {
     /// What the long-horizon planner reads as a frontier's chance of leading to the
     /// target ([`NavigatorConfig::frontier_prior`]).
     pub frontier_prior: ssmg_policy::FrontierPrior,
+    /// The camera's depth sensor.
+    pub sensor: crate::sim::DepthSensor,
 }
 
 /// How the navigator asks its reasoner: batches, reuse, budget.
@@ -500,9 +502,10 @@ pub fn run_one_observed(
     let mut sim = SimConfig::at(cfg.camera.0, cfg.camera.1)
         .map_err(|e| EvalError::Episodes(e.to_string()))?;
     sim.success_radius_m = cfg.radius_m;
+    sim.sensor = cfg.sensor;
     let ep = realise(spec, &sim.camera)?;
     let seed = episode_seed(cfg.seed, spec.id);
-    let mut base = base_for(&ep, sim.camera, BaseNoise::default(), seed)?;
+    let mut base = sim.base(&ep, seed)?;
     let nav_cfg = NavigatorConfig {
         variant: cfg.variant,
         floor_order: cfg.floor_order,

@@ -7,7 +7,9 @@ Reads on stdin a JSON manifest: {"out": bag folder, "frames": [{"stamp_ns", "rgb
 "32FC1" | "16UC1", "extra_topic": optional {"topic", "type"}, "odometry": optional,
 true for /odom (nav_msgs/Odometry) instead of /tf}. Writes colour, depth, camera info,
 /tf (odom -> base_link per frame) and /tf_static (base_link -> the optical frame) with
-rosbags' own message classes and CDR serialiser.
+rosbags' own message classes and CDR serialiser. A frame with "camera_pose": [x, y, z,
+qx, qy, qz, qw] instead of "base" (a camera held by hand) puts odom -> the optical
+frame itself on /tf.
 """
 
 import json
@@ -76,9 +78,10 @@ def main() -> None:
 
         t0 = m["frames"][0]["stamp_ns"]
         # The optical frame (z forward, x right, y down) on the base, height_m up.
-        put(c_static, t0, TFMessage(transforms=[
-            tfs("base_link", OPTICAL, t0, (0.0, 0.0, cam["height_m"]), (-0.5, 0.5, -0.5, 0.5))]),
-            "tf2_msgs/msg/TFMessage")
+        if "base" in m["frames"][0]:
+            put(c_static, t0, TFMessage(transforms=[
+                tfs("base_link", OPTICAL, t0, (0.0, 0.0, cam["height_m"]), (-0.5, 0.5, -0.5, 0.5))]),
+                "tf2_msgs/msg/TFMessage")
         k = [cam["fx"], 0.0, cam["cx"], 0.0, cam["fy"], cam["cy"], 0.0, 0.0, 1.0]
         info = CameraInfo(
             header=Header(stamp=stamp(t0), frame_id=OPTICAL), height=h, width=w,
@@ -87,8 +90,7 @@ def main() -> None:
             binning_x=0, binning_y=0,
             roi=RegionOfInterest(x_offset=0, y_offset=0, height=0, width=0, do_rectify=False))
         put(c_info, t0, info, "sensor_msgs/msg/CameraInfo")
-        for f in m["frames"]:
-            ns = f["stamp_ns"]
+        def put_base(f, ns):
             x, y, yaw = f["base"]
             q = Quaternion(x=0.0, y=0.0, z=math.sin(yaw / 2), w=math.cos(yaw / 2))
             if c_odom is not None:
@@ -104,12 +106,15 @@ def main() -> None:
                 put(c_tf, ns, TFMessage(transforms=[
                     tfs("odom", "base_link", ns, (x, y, 0.0), (q.x, q.y, q.z, q.w))]),
                     "tf2_msgs/msg/TFMessage")
+
+        def write_images(f, ns):
             rgb = np.frombuffer(pathlib.Path(f["rgb"]).read_bytes(), dtype=np.uint8)
             put(c_rgb, ns, Image(header=Header(stamp=stamp(ns), frame_id=OPTICAL), height=h, width=w,
                                  encoding="rgb8", is_bigendian=0, step=w * 3, data=rgb),
                 "sensor_msgs/msg/Image")
             d = np.frombuffer(pathlib.Path(f["depth"]).read_bytes(), dtype="<f4")
             if enc == "16UC1":
+                # REP 117: 0 is no reading (NaN, +inf); 65535 mm is the largest value.
                 mm = np.where(np.isfinite(d) & (d > 0), np.clip(np.round(d * 1000), 0, 65535), 0)
                 data, step = mm.astype("<u2").view(np.uint8), w * 2
             else:
@@ -119,6 +124,16 @@ def main() -> None:
                 "sensor_msgs/msg/Image")
             if c_extra is not None:
                 put(c_extra, ns, String(data="hello"), "std_msgs/msg/String")
+
+        for f in m["frames"]:
+            ns = f["stamp_ns"]
+            if "camera_pose" in f:
+                x, y, z, qx, qy, qz, qw = f["camera_pose"]
+                put(c_tf, ns, TFMessage(transforms=[tfs("odom", OPTICAL, ns, (x, y, z), (qx, qy, qz, qw))]),
+                    "tf2_msgs/msg/TFMessage")
+            else:
+                put_base(f, ns)
+            write_images(f, ns)
     print(json.dumps({"ok": True}))
 
 

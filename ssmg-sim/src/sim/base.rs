@@ -68,6 +68,7 @@ pub struct SimBase {
     refused: u32,
     trajectory: Vec<Pose2>,
     floors: Option<SimFloors>,
+    depth_noise: Option<super::DepthNoise>,
 }
 
 /// A base's building: the floors' offsets in the merged world it moves in, the links,
@@ -106,7 +107,14 @@ impl SimBase {
             refused: 0,
             trajectory: vec![start],
             floors: None,
+            depth_noise: None,
         }
+    }
+
+    /// Gives the camera a real sensor's depth flaws ([`super::DepthNoise`]); `None`
+    /// for exact depth (the default).
+    pub fn set_depth_noise(&mut self, noise: Option<super::DepthNoise>) {
+        self.depth_noise = noise;
     }
 
     /// A base in a building of several floors, on `floor` at `start` (true pose, in
@@ -251,7 +259,7 @@ impl SimBase {
 impl Driver for SimBase {
     fn observe(&mut self) -> Result<DriverObservation, PolicyError> {
         // The camera sees the true scene; with odometry drift, the pose it reports is off.
-        let render = self
+        let mut render = self
             .camera
             .render(
                 &self.world,
@@ -259,6 +267,9 @@ impl Driver for SimBase {
                 self.pose.yaw_rad,
             )
             .map_err(|e| PolicyError::Driver(e.to_string()))?;
+        if let Some(noise) = &self.depth_noise {
+            noise.apply(&mut render, &self.world);
+        }
         let here = self.pose_in_floor();
         let seen = Pose2::new(
             here.x_m + self.drift[0],

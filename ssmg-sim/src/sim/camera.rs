@@ -2,9 +2,10 @@
 //! (walls are extruded from floor to ceiling), exact 3D ray-box tests for the objects
 //! the column passes, analytic floor and ceiling.
 //!
-//! The camera looks level (pitch 0, as in GOAT-Bench): then every pixel of a column
-//! shares the column's ground-plane direction, which is what makes one grid traversal
-//! per column exact.
+//! [`Camera::render`] looks level (pitch 0, as in GOAT-Bench): then every pixel of a
+//! column shares the column's ground-plane direction, which is what makes one grid
+//! traversal per column exact. [`Camera::render_posed`] renders any pose (a camera held
+//! by hand), one traversal per pixel.
 
 use glam::Vec3;
 use nalgebra::Isometry3;
@@ -219,6 +220,171 @@ impl Camera {
     }
 }
 
+impl Camera {
+    /// Renders the world from any camera pose (`world_from_camera`: the optical
+    /// frame, z forward, x right, y down, its position above the floor at z = 0): a
+    /// camera held by hand, pitched or rolled. One grid traversal per pixel, so it is
+    /// slower than [`Self::render`], which it equals for a level camera up to
+    /// rounding.
+    pub fn render_posed(
+        &self,
+        world: &World,
+        world_from_camera: &Isometry3<f64>,
+    ) -> Result<Render, MapError> {
+        let k = &self.intrinsics;
+        let (w, h) = (k.width(), k.height());
+        let mut depth = vec![f32::INFINITY; w * h];
+        let mut ids = vec![ID_NONE; w * h];
+        let mut rooms = vec![NO_ROOM; w * h];
+        let mut rgb = vec![0u8; w * h * 3];
+        let r = world_from_camera.rotation.to_rotation_matrix();
+        let m = r.matrix();
+        let col = |j: usize| [m[(0, j)], m[(1, j)], m[(2, j)]];
+        let (c0, c1, c2) = (col(0), col(1), col(2));
+        let o = world_from_camera.translation.vector;
+        let origin = Vec3::new(o.x as f32, o.y as f32, o.z as f32);
+        let mut candidates: Vec<u32> = Vec::new();
+        for v in 0..h {
+            let yn = f64::from(k.normalized_y(v));
+            for u in 0..w {
+                let xn = f64::from(k.normalized_x(u));
+                // With dir = R (xn, yn, 1), the ray parameter is the depth.
+                let dir = [
+                    c0[0] * xn + c1[0] * yn + c2[0],
+                    c0[1] * xn + c1[1] * yn + c2[1],
+                    c0[2] * xn + c1[2] * yn + c2[2],
+                ];
+                let len = dir[0].hypot(dir[1]);
+                // As the level renderer: a ray that meets nothing reads the range.
+                let (mut best_s, mut best) = if len > 1e-12 {
+                    (self.max_range_m / len, ID_WALL)
+                } else {
+                    (f64::INFINITY, ID_NONE)
+                };
+                if dir[2] < 0.0 {
+                    let s = -o.z / dir[2];
+                    if s < best_s {
+                        (best_s, best) = (s, ID_FLOOR);
+                    }
+                } else if dir[2] > 0.0 {
+                    let s = (world.ceiling_m - o.z) / dir[2];
+                    if s < best_s {
+                        (best_s, best) = (s, ID_NONE);
+                    }
+                }
+                candidates.clear();
+                if let Some(s) =
+                    wall_along(world, [o.x, o.y], [dir[0], dir[1]], best_s, &mut candidates)
+                    && s < best_s
+                {
+                    (best_s, best) = (s, ID_WALL);
+                }
+                let ray = Vec3::new(dir[0] as f32, dir[1] as f32, dir[2] as f32);
+                for &id in &candidates {
+                    let ob = &world.objects[id as usize];
+                    if let Some(s) = slab(origin, ray, ob.min, ob.max)
+                        && f64::from(s) < best_s
+                    {
+                        (best_s, best) = (f64::from(s), id);
+                    }
+                }
+                let px = v * w + u;
+                if best_s * len > self.max_range_m
+                    || !best_s.is_finite()
+                    || (best == ID_NONE && dir[2] <= 0.0)
+                {
+                    continue;
+                }
+                depth[px] = best_s as f32;
+                ids[px] = best;
+                let colour = match best {
+                    ID_WALL => [200, 200, 190],
+                    ID_NONE => [235, 235, 235],
+                    ID_FLOOR => {
+                        let p = [o.x + dir[0] * best_s, o.y + dir[1] * best_s];
+                        let room = world
+                            .room_of
+                            .at_point(nalgebra::Point2::new(p[0], p[1]))
+                            .copied()
+                            .unwrap_or(NO_ROOM);
+                        rooms[px] = room;
+                        floor_colour(world, room)
+                    }
+                    id => colour_of(&world.objects[id as usize].color),
+                };
+                let shade = (1.0 - (best_s * len / self.max_range_m) * 0.5).clamp(0.4, 1.0);
+                for ch in 0..3 {
+                    rgb[3 * px + ch] = (f64::from(colour[ch]) * shade) as u8;
+                }
+            }
+        }
+        Ok(Render {
+            depth: DepthImage::new(w, h, depth)?,
+            ids,
+            rooms,
+            rgb: RgbImage::new(w, h, rgb)?,
+            world_from_camera: *world_from_camera,
+        })
+    }
+}
+
+/// The ray parameter at which `origin + s * dir` (horizontal part) first meets a wall
+/// cell, searching up to `max_s`, and the objects on the cells it crosses before.
+fn wall_along(
+    world: &World,
+    origin: [f64; 2],
+    dir: [f64; 2],
+    max_s: f64,
+    candidates: &mut Vec<u32>,
+) -> Option<f64> {
+    let spec = *world.spec();
+    let res = spec.resolution_m();
+    let o = spec.origin_xy();
+    let (mut cx, mut cy) = (
+        ((origin[0] - o[0]) / res).floor() as i64,
+        ((origin[1] - o[1]) / res).floor() as i64,
+    );
+    let axis = |d: f64, p: f64, c: i64, o: f64| -> (i64, f64, f64) {
+        if d.abs() < 1e-12 {
+            return (0, f64::INFINITY, f64::INFINITY);
+        }
+        let step = if d > 0.0 { 1 } else { -1 };
+        let next = o + (c + i64::from(step > 0)) as f64 * res;
+        (step, (next - p) / d, res / d.abs())
+    };
+    let (sx, mut tx, dtx) = axis(dir[0], origin[0], cx, o[0]);
+    let (sy, mut ty, dty) = axis(dir[1], origin[1], cy, o[1]);
+    let mut s = 0.0;
+    loop {
+        let inside =
+            cx >= 0 && cy >= 0 && (cx as usize) < spec.width() && (cy as usize) < spec.height();
+        if !inside {
+            return Some(s);
+        }
+        let i = cy as usize * spec.width() + cx as usize;
+        if world.walls.data()[i] {
+            return Some(s);
+        }
+        let id = world.object_of.data()[i];
+        if id != NO_OBJECT && !candidates.contains(&id) {
+            candidates.push(id);
+            candidates.extend(world.children_of(id).map(|c| c.id));
+        }
+        if s > max_s {
+            return None;
+        }
+        if tx < ty {
+            s = tx;
+            tx += dtx;
+            cx += sx;
+        } else {
+            s = ty;
+            ty += dty;
+            cy += sy;
+        }
+    }
+}
+
 /// The ray parameter where `origin + s * dir` first enters the box (s > 0), if it does.
 fn slab(origin: Vec3, dir: Vec3, min: Vec3, max: Vec3) -> Option<f32> {
     let inv = dir.recip();
@@ -254,5 +420,86 @@ pub(crate) fn colour_of(name: &str) -> [u8; 3] {
         "brown" => [120, 80, 40],
         "beige" => [220, 200, 160],
         _ => [100, 100, 100],
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::{UnitQuaternion, Vector3};
+
+    fn house() -> (World, [f64; 2]) {
+        let world = crate::world::generate(crate::world::BuildingKind::House, 4).unwrap();
+        let main = world.main_component();
+        let start = (0..main.spec().len()).find(|&i| main.data()[i]).unwrap();
+        let p = main.spec().cell_center(main.spec().cell_at(start));
+        (world, [p.x + 0.5, p.y + 0.5])
+    }
+
+    #[test]
+    fn a_posed_level_camera_sees_what_the_level_renderer_sees() {
+        let (world, xy) = house();
+        let cam = Camera::new(64, 48).unwrap();
+        for yaw in [0.0, 1.0, 2.5, -2.0] {
+            let level = cam.render(&world, xy, yaw).unwrap();
+            let pose = world_from_camera_on_base(xy, yaw, cam.height_m, 0.0);
+            let posed = cam.render_posed(&world, &pose).unwrap();
+            let (a, b) = (level.depth.data(), posed.depth.data());
+            let same = a
+                .iter()
+                .zip(b)
+                .filter(|(x, y)| {
+                    (x.is_infinite() && y.is_infinite()) || (*x - *y).abs() <= 1e-3 * x.abs()
+                })
+                .count();
+            let ids = level
+                .ids
+                .iter()
+                .zip(&posed.ids)
+                .filter(|(x, y)| x == y)
+                .count();
+            assert!(
+                same * 1000 >= a.len() * 995,
+                "yaw {yaw}: {same} of {}",
+                a.len()
+            );
+            assert!(
+                ids * 1000 >= a.len() * 995,
+                "yaw {yaw}: {ids} of {}",
+                a.len()
+            );
+        }
+    }
+
+    #[test]
+    fn a_camera_turned_upside_down_sees_the_same_rays_and_a_pitched_one_sees_more_floor() {
+        let (world, xy) = house();
+        let cam = Camera::new(48, 36).unwrap();
+        let pose = world_from_camera_on_base(xy, 0.7, 1.2, 0.2);
+        let upright = cam.render_posed(&world, &pose).unwrap();
+        let turn = UnitQuaternion::from_axis_angle(&Vector3::z_axis(), std::f64::consts::PI);
+        let flipped = cam.render_posed(&world, &(pose * turn)).unwrap();
+        let mut back = flipped.depth.data().to_vec();
+        back.reverse();
+        let close = upright
+            .depth
+            .data()
+            .iter()
+            .zip(&back)
+            .filter(|(x, y)| {
+                (x.is_infinite() && y.is_infinite()) || (*x - *y).abs() <= 1e-3 * x.abs()
+            })
+            .count();
+        assert!(close * 100 >= back.len() * 99, "{close} of {}", back.len());
+        let floor = |r: &Render| r.ids.iter().filter(|&&i| i == ID_FLOOR).count();
+        let down = cam
+            .render_posed(&world, &world_from_camera_on_base(xy, 0.7, 1.2, 0.6))
+            .unwrap();
+        assert!(
+            floor(&down) > floor(&upright),
+            "{} vs {}",
+            floor(&down),
+            floor(&upright)
+        );
     }
 }

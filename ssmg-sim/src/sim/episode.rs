@@ -321,6 +321,8 @@ pub struct SimConfig {
     pub miss_rate: f64,
     /// Detector category confusions.
     pub confusion_rate: f64,
+    /// The camera's depth sensor: exact, or a real sensor's flaws.
+    pub sensor: super::DepthSensor,
 }
 
 impl SimConfig {
@@ -333,7 +335,16 @@ impl SimConfig {
             success_radius_m: 0.5,
             miss_rate: 0.1,
             confusion_rate: 0.05,
+            sensor: super::DepthSensor::Ideal,
         })
+    }
+
+    /// The base for `episode` with this config's camera, motion noise and depth
+    /// sensor.
+    pub fn base(&self, episode: &Episode, seed: u64) -> Result<SimBase, PolicyError> {
+        let mut base = base_for(episode, self.camera, self.noise, seed)?;
+        base.set_depth_noise(super::DepthNoise::of(self.sensor, seed));
+        Ok(base)
     }
 }
 

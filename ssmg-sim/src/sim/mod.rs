@@ -5,7 +5,9 @@ pub mod camera;
 pub(crate) mod commonsense;
 pub mod episode;
 pub mod goals;
+pub mod handheld;
 pub mod models;
+pub mod noise;
 
 pub use base::{BaseNoise, FORWARD_M, SimBase, Tap};
 pub use camera::{Camera, ID_FLOOR, ID_NONE, ID_WALL, Render};
@@ -18,4 +20,6 @@ pub use episode::{
 pub use goals::{
     GoalKind, TaskGoal, VIEWPOINT_RADIUS_M, description_goal, image_goal, object_goal, viewpoints,
 };
+pub use handheld::{HandheldMotion, handheld_path};
 pub use models::{Labels, ReasonerQuality, SimCaptioner, SimDetector, SimReasoner, SimScorer};
+pub use noise::{DepthNoise, DepthSensor, FAR_OUTLIER_M};

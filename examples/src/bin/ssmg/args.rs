@@ -339,6 +339,11 @@ pub struct DemoArgs {
     /// value weighed by the frontier's length (fewer questions; docs/results.md).
     #[arg(long, value_enum, default_value_t = FrontierPriorArg::Value)]
     pub frontier_prior: FrontierPriorArg,
+    /// The camera's depth sensor: `ideal` (exact depth), `structured-light` (a Kinect
+    /// v1's holes, quantisation and outliers, colour not registered) or `stereo` (a
+    /// RealSense D435's); docs/results.md reports the methods with one.
+    #[arg(long, default_value = "ideal")]
+    pub sensor: ssmg_sim::sim::DepthSensor,
     #[command(flatten)]
     pub vlm: VlmArgs,
 }
@@ -456,6 +461,11 @@ pub struct EvalArgs {
     /// value weighed by the frontier's length (fewer questions; docs/results.md).
     #[arg(long, value_enum, default_value_t = FrontierPriorArg::Value)]
     pub frontier_prior: FrontierPriorArg,
+    /// The camera's depth sensor: `ideal` (exact depth), `structured-light` (a Kinect
+    /// v1's holes, quantisation and outliers, colour not registered) or `stereo` (a
+    /// RealSense D435's); docs/results.md reports the methods with one.
+    #[arg(long, default_value = "ideal")]
+    pub sensor: ssmg_sim::sim::DepthSensor,
     /// Seed of the episodes and models.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,

@@ -54,6 +54,7 @@ pub fn run(o: &DemoArgs) -> Result<()> {
     let mcap_path = o.out.join("ssmg-demo.mcap");
     let png_path = o.out.join("ssmg-demo.png");
     let mut base = base_for(&episode, sim.camera, BaseNoise::default(), o.seed)?;
+    base.set_depth_noise(ssmg_sim::sim::DepthNoise::of(o.sensor, o.seed));
     let config = o.vlm.ask.navigator(&NavigatorConfig {
         step_budget: o.budget,
         frontier_prior: o.frontier_prior.prior(),

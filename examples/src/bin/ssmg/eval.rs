@@ -205,6 +205,7 @@ fn run_all(o: &EvalArgs, set: &EpisodeSet, budget: u32) -> Result<Vec<(EpisodeRe
         vlm: o.vlm.ask.settings(),
         floor_order: o.method.floor_order(),
         frontier_prior: o.frontier_prior.prior(),
+        sensor: o.sensor,
     };
     let openai = o.vlm.openai()?;
     if let Some(config) = &openai {
