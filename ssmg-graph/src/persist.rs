@@ -305,13 +305,20 @@ impl Memory {
     }
 }
 
-/// A file's bytes, the error naming it.
+/// Largest memory file read: 2 GiB (the largest grid, 2^28 cells, saves in 1.1 GB).
+pub const MAX_MEMORY_FILE_BYTES: u64 = 2 << 30;
+
+/// A regular file's bytes, at most [`MAX_MEMORY_FILE_BYTES`] (a device, a FIFO or an
+/// endless file is refused, not read until memory runs out), the error naming it.
 pub(crate) fn read(path: &Path) -> Result<Vec<u8>, GraphError> {
-    std::fs::read(path).map_err(|source| GraphError::Io {
-        path: path.to_path_buf(),
-        source,
+    ssmg_map::read_capped(path, MAX_MEMORY_FILE_BYTES).map_err(|e| match e {
+        ssmg_map::MapError::Io { path, source } => GraphError::Io { path, source },
+        other => GraphError::from(other),
     })
 }
+
+/// Numbers temporary files within a process, so that saves at once do not collide.
+static NEXT_TMP: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
 
 /// Writes `bytes` to `path` atomically: to a temporary file in the same folder,
 /// flushed to disk, then renamed over `path`. A crash at any point leaves either the
@@ -324,8 +331,18 @@ pub(crate) fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), GraphError> 
     let name = path
         .file_name()
         .ok_or_else(|| io(std::io::Error::other("not a file path")))?;
+    // Only a regular file is replaced: renaming over a device node or a FIFO would
+    // replace it and report success.
+    if let Ok(meta) = std::fs::metadata(path)
+        && !meta.is_file()
+    {
+        return Err(io(std::io::Error::other(
+            "exists and is not a regular file; not replaced",
+        )));
+    }
+    let n = NEXT_TMP.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
     let mut tmp_name = name.to_os_string();
-    tmp_name.push(format!(".tmp-{}", std::process::id()));
+    tmp_name.push(format!(".tmp-{}-{n}", std::process::id()));
     let tmp: PathBuf = path.with_file_name(tmp_name);
     let write = || -> std::io::Result<()> {
         let mut f = std::fs::File::create(&tmp)?;

@@ -9,6 +9,7 @@
 
 use std::cmp::Reverse;
 use std::collections::{BTreeMap, BinaryHeap};
+use std::os::unix::fs::FileTypeExt as _;
 
 use glam::Vec3;
 use nalgebra::{Isometry3, Point2};
@@ -861,4 +862,48 @@ fn regression_a_memory_saved_after_its_grid_grew_loads() {
         Memory::from_bytes(&memory_file(3, &payload)),
         Err(GraphError::Corrupt(_))
     ));
+}
+
+#[test]
+fn regression_a_memory_is_saved_over_regular_files_only_and_loaded_from_them_only() {
+    // Saving to a device node renamed a regular file over it and said it had worked;
+    // loading /dev/zero read until memory ran out, and a FIFO hung.
+    let memory = Memory::new(
+        GridSpec::new(0.05, [0.0, 0.0], 20, 20).unwrap(),
+        MemoryConfig::default(),
+    )
+    .unwrap();
+    let dir = std::env::temp_dir().join(format!("ssmg-graph-special-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let e = memory.save(&dir).unwrap_err().to_string();
+    assert!(
+        e.contains("not a regular file") || e.contains("not a file path"),
+        "{e}"
+    );
+    let fifo = dir.join("pipe");
+    if std::process::Command::new("mkfifo")
+        .arg(&fifo)
+        .status()
+        .is_ok_and(|s| s.success())
+    {
+        let e = memory.save(&fifo).unwrap_err().to_string();
+        assert!(e.contains("not a regular file"), "{e}");
+        assert!(
+            std::fs::symlink_metadata(&fifo)
+                .unwrap()
+                .file_type()
+                .is_fifo()
+        );
+        let e = Memory::load(&fifo).unwrap_err().to_string();
+        assert!(e.contains("not a regular file"), "{e}");
+    }
+    if std::path::Path::new("/dev/zero").exists() {
+        let e = Memory::load("/dev/zero").unwrap_err().to_string();
+        assert!(e.contains("not a regular file"), "{e}");
+    }
+    let file = dir.join("m.memory");
+    memory.save(&file).unwrap();
+    memory.save(&file).unwrap();
+    assert!(Memory::load(&file).is_ok());
+    let _ = std::fs::remove_dir_all(&dir);
 }

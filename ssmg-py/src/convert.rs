@@ -18,7 +18,23 @@ pub enum Layout {
     Mask,
 }
 
+/// Most pixels an image argument may have: 16.8 million (4096 x 4096), as for images
+/// from ROS. A larger array is refused before anything is copied (a broadcast array
+/// of (60000, 60000, 3) takes no memory until it is copied).
+pub const MAX_IMAGE_PIXELS: usize = 1 << 24;
+
+/// Most cells a mask argument may have (a skeleton's free space): 67 million
+/// (8192 x 8192, a 410 m square at 5 cm).
+pub const MAX_MASK_CELLS: usize = 1 << 26;
+
 impl Layout {
+    const fn limit(self) -> usize {
+        match self {
+            Self::Rgb | Self::Depth => MAX_IMAGE_PIXELS,
+            Self::Mask => MAX_MASK_CELLS,
+        }
+    }
+
     const fn expected(self) -> &'static str {
         match self {
             Self::Rgb => "(H, W, 3)",
@@ -36,6 +52,11 @@ impl Layout {
             _ => None,
         };
         match ok {
+            Some((h, w)) if h.saturating_mul(w) > self.limit() => Err(format!(
+                "shape {} is more than the limit of {} pixels",
+                shape_text(shape),
+                self.limit()
+            )),
             Some((h, w)) if h > 0 && w > 0 => Ok((h, w)),
             Some(_) => Err(format!("an empty image, shape {}", shape_text(shape))),
             None => Err(format!(
@@ -238,6 +259,11 @@ mod tests {
         assert_eq!(Layout::Depth.size_of(&[480, 640, 1]), Ok((480, 640)));
         let e = Layout::Rgb.size_of(&[480, 640]).unwrap_err();
         assert_eq!(e, "shape (480, 640), expected (H, W, 3)");
+        // Checked before any copy: a broadcast (60000, 60000, 3) frame aborted.
+        let e = Layout::Rgb.size_of(&[60_000, 60_000, 3]).unwrap_err();
+        assert!(e.contains("more than the limit of 16777216 pixels"), "{e}");
+        assert!(Layout::Depth.size_of(&[1, 30_000_000]).is_err());
+        assert!(Layout::Mask.size_of(&[8192, 8192]).is_ok());
         let e = Layout::Depth.size_of(&[480, 640, 3]).unwrap_err();
         assert!(e.contains("(H, W) or (H, W, 1)"), "{e}");
         assert!(Layout::Mask.size_of(&[0, 4]).unwrap_err().contains("empty"));

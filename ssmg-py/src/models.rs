@@ -4,12 +4,14 @@
 //! model's `complete(messages)` becomes the Rust trait object; an exception it raises,
 //! or an answer of the wrong kind, becomes the seam's error (the navigator then reports
 //! `PerceptionFailed` or `ReasonerFailed` with the exception's type and message and goes
-//! on). A model left out is a null model. Native models (the simulator's, the
+//! on). `KeyboardInterrupt` and `SystemExit` are not model failures: no model is
+//! called after one, and the navigator's `step` raises it once the step is over. A
+//! model left out is a null model. Native models (the simulator's, the
 //! OpenAI-compatible client) are [`NativeModel`]s, handed over to the navigator whole.
 
-use std::sync::Mutex;
+use std::sync::{Arc, Mutex};
 
-use pyo3::exceptions::{PyTypeError, PyValueError};
+use pyo3::exceptions::{PyKeyboardInterrupt, PySystemExit, PyTypeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyBytes, PyDict, PyList};
 use ssmg_map::{
@@ -18,6 +20,57 @@ use ssmg_map::{
 use ssmg_vlm::{ChatModel, ChatRequest, ChatResponse, NoReasoner, Part, Reasoner, Role, VlmError};
 
 use crate::convert::{depth_array, pose_array, rgb_array};
+
+/// A `KeyboardInterrupt` or `SystemExit` a model raised, waiting for the step that
+/// called it to end (Python delivers them to the main thread, so one slot serves).
+static INTERRUPT: Mutex<Option<PyErr>> = Mutex::new(None);
+
+/// The interrupt a model raised since the last call, if any.
+pub fn take_interrupt() -> Option<PyErr> {
+    INTERRUPT.lock().ok().and_then(|mut slot| slot.take())
+}
+
+fn interrupted() -> bool {
+    INTERRUPT.lock().is_ok_and(|slot| slot.is_some())
+}
+
+/// What a model's exception becomes: its description, and an interrupt kept for the
+/// step's caller.
+fn failure(py: Python<'_>, err: PyErr) -> String {
+    let text = describe(py, &err);
+    if (err.is_instance_of::<PyKeyboardInterrupt>(py) || err.is_instance_of::<PySystemExit>(py))
+        && let Ok(mut slot) = INTERRUPT.lock()
+    {
+        slot.get_or_insert(err);
+    }
+    text
+}
+
+/// What the Python models of one navigator noticed for its events (a detector's list
+/// cut to [`MAX_DETECTIONS`]).
+#[derive(Debug, Clone, Default)]
+pub struct Notes(Arc<Mutex<Vec<String>>>);
+
+impl Notes {
+    fn push(&self, note: String) {
+        if let Ok(mut v) = self.0.lock()
+            && v.len() < 1000
+        {
+            v.push(note);
+        }
+    }
+
+    /// The notes since the last call.
+    pub fn take(&self) -> Vec<String> {
+        self.0
+            .lock()
+            .map(|mut v| std::mem::take(&mut *v))
+            .unwrap_or_default()
+    }
+}
+
+/// Most detections taken from one `detect()` call: the rest are dropped, with a note.
+pub const MAX_DETECTIONS: usize = 256;
 
 /// `ValueError: boom (detector.py, line 12)`: what a Python exception says, where it
 /// was raised.
@@ -116,20 +169,23 @@ fn call_with_observation<'py>(
     observation: &Observation,
     extra: Option<&str>,
 ) -> Result<Bound<'py, PyAny>, MapError> {
+    if interrupted() {
+        return Err(perception("not called: interrupted"));
+    }
     let obs = Py::new(py, PyObservation::new(observation.clone()))
-        .map_err(|e| perception(describe(py, &e)))?;
+        .map_err(|e| perception(failure(py, e)))?;
     let answer = match extra {
         Some(text) => model.call_method1(py, method, (obs, text)),
         None => model.call_method1(py, method, (obs,)),
     };
     answer
         .map(|a| a.into_bound(py))
-        .map_err(|e| perception(describe(py, &e)))
+        .map_err(|e| perception(failure(py, e)))
 }
 
 /// A detector written in Python: `detect(obs) -> list[Detection]` (or dicts with the
-/// same keys).
-pub struct PyDetector(pub Py<PyAny>);
+/// same keys); at most [`MAX_DETECTIONS`] of a list are taken.
+pub struct PyDetector(pub Py<PyAny>, pub Notes);
 
 impl Detector for PyDetector {
     fn detect(&mut self, observation: &Observation) -> Result<Vec<Detection>, MapError> {
@@ -142,7 +198,14 @@ impl Detector for PyDetector {
                     type_name(&answer)
                 ))
             })?;
+            if list.len() > MAX_DETECTIONS {
+                self.1.push(format!(
+                    "detect() returned {} detections; the first {MAX_DETECTIONS} were taken",
+                    list.len()
+                ));
+            }
             list.iter()
+                .take(MAX_DETECTIONS)
                 .enumerate()
                 .map(|(i, item)| {
                     detection(&item, w, h)
@@ -262,12 +325,15 @@ pub struct PyChatModel(pub Py<PyAny>);
 impl ChatModel for PyChatModel {
     fn complete(&mut self, request: &ChatRequest) -> Result<ChatResponse, VlmError> {
         Python::attach(|py| {
+            if interrupted() {
+                return Err(VlmError::Model("not called: interrupted".into()));
+            }
             let messages =
-                messages_to_python(py, request).map_err(|e| VlmError::Model(describe(py, &e)))?;
+                messages_to_python(py, request).map_err(|e| VlmError::Model(failure(py, e)))?;
             let answer = self
                 .0
                 .call_method1(py, "complete", (messages,))
-                .map_err(|e| VlmError::Model(describe(py, &e)))?;
+                .map_err(|e| VlmError::Model(failure(py, e)))?;
             let text: String = answer.extract(py).map_err(|_| {
                 VlmError::Model(format!(
                     "complete() returned {}, not a str",
@@ -413,7 +479,10 @@ fn has_method(obj: &Bound<'_, PyAny>, arg: &str, method: &str) -> PyResult<()> {
 }
 
 /// The detector for an argument: none, native, or a Python object.
-pub fn detector(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Box<dyn Detector + Send>> {
+pub fn detector(
+    obj: Option<&Bound<'_, PyAny>>,
+    notes: &Notes,
+) -> PyResult<Box<dyn Detector + Send>> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else {
         return Ok(Box::new(ssmg_map::NoDetector));
     };
@@ -421,7 +490,7 @@ pub fn detector(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Box<dyn Detector + S
         return Ok(d);
     }
     has_method(obj, "detector", "detect")?;
-    Ok(Box::new(PyDetector(obj.clone().unbind())))
+    Ok(Box::new(PyDetector(obj.clone().unbind(), notes.clone())))
 }
 
 /// The scorer for an argument.

@@ -1,6 +1,7 @@
 //! `ssmg.Navigator`, `ssmg.Goal`, `ssmg.Command` and the memory handle.
 
 use std::sync::Mutex;
+use std::sync::atomic::{AtomicU64, Ordering};
 
 use pyo3::exceptions::{PyOSError, PyRuntimeError, PyTypeError, PyValueError};
 use pyo3::prelude::*;
@@ -360,9 +361,20 @@ pub fn settings(config: Option<&Bound<'_, PyDict>>, variant: &str) -> PyResult<S
                     }
                 };
             }
+            // The depth sensor's usable range, for every map (ssmg_map::DepthReading).
+            "min_depth_m" => {
+                let m = f()? as f32;
+                c.memory.occupancy.min_depth_m = m;
+                c.memory.objects.min_depth_m = m;
+            }
+            "max_depth_m" => {
+                let m = f()? as f32;
+                c.memory.occupancy.max_depth_m = m;
+                c.memory.objects.max_depth_m = m;
+            }
+            "max_extent_m" => c.memory.occupancy.max_extent_m = f()?,
             // Keys the Habitat agent reads; the navigator ignores them.
-            "camera_height_m" | "min_depth_m" | "max_depth_m" | "agent_radius_m"
-            | "normalize_depth" | "bounds" => {}
+            "camera_height_m" | "agent_radius_m" | "normalize_depth" | "bounds" => {}
             other => {
                 return Err(PyValueError::new_err(format!(
                     "unknown config key {other:?} (see ssmg.Navigator's documentation)"
@@ -387,8 +399,14 @@ pub fn settings(config: Option<&Bound<'_, PyDict>>, variant: &str) -> PyResult<S
 }
 
 /// The memory grid: `bounds` `(x_min, y_min, x_max, y_max)` metres if given (a building
-/// whose size is known), else 50 m square around the origin; it grows as needed.
-pub fn grid_of(bounds: Option<(f64, f64, f64, f64)>, resolution_m: f64) -> PyResult<GridSpec> {
+/// whose size is known), else 50 m square around the origin; it grows as needed, within
+/// `max_extent_m` of its centre. Bounds wider than the extent's square are refused:
+/// the grid's memory is what the extent bounds.
+pub fn grid_of(
+    bounds: Option<(f64, f64, f64, f64)>,
+    resolution_m: f64,
+    max_extent_m: f64,
+) -> PyResult<GridSpec> {
     let (x0, y0, x1, y1) = bounds.unwrap_or((-25.0, -25.0, 25.0, 25.0));
     let ok = [x0, y0, x1, y1]
         .iter()
@@ -396,6 +414,13 @@ pub fn grid_of(bounds: Option<(f64, f64, f64, f64)>, resolution_m: f64) -> PyRes
     if !ok || x1 <= x0 || y1 <= y0 {
         return Err(PyValueError::new_err(format!(
             "bounds ({x0}, {y0}, {x1}, {y1}) is not (x_min, y_min, x_max, y_max) within 1 km"
+        )));
+    }
+    let side = 2.0 * max_extent_m;
+    if x1 - x0 > side || y1 - y0 > side {
+        return Err(PyValueError::new_err(format!(
+            "bounds ({x0}, {y0}, {x1}, {y1}) is wider than {side} m, the map's extent \
+             (config[\"max_extent_m\"] {max_extent_m} m around its centre)"
         )));
     }
     // A whole number of cells up to rounding is that number, not one more.
@@ -409,13 +434,53 @@ pub fn grid_of(bounds: Option<(f64, f64, f64, f64)>, resolution_m: f64) -> PyRes
 #[pyclass(name = "Navigator", module = "ssmg")]
 pub struct PyNavigator {
     nav: Mutex<Navigator>,
+    /// The thread holding `nav` (0: none): a call from that thread while it holds it
+    /// is a model calling back into the navigator.
+    owner: AtomicU64,
     hfov_deg: f64,
+    /// What the Python models noticed (a detector's list cut to the limit), for
+    /// [`PyNavigator::events`].
+    notes: models::Notes,
+}
+
+/// This thread's number for [`PyNavigator::owner`] (from 1).
+fn thread_number() -> u64 {
+    static NEXT: AtomicU64 = AtomicU64::new(1);
+    thread_local! {
+        static NUMBER: u64 = NEXT.fetch_add(1, Ordering::Relaxed);
+    }
+    NUMBER.with(|n| *n)
+}
+
+/// The navigator, held: lets go of the owner mark when dropped.
+struct Held<'a> {
+    guard: std::sync::MutexGuard<'a, Navigator>,
+    owner: &'a AtomicU64,
+}
+
+impl std::ops::Deref for Held<'_> {
+    type Target = Navigator;
+    fn deref(&self) -> &Navigator {
+        &self.guard
+    }
+}
+
+impl std::ops::DerefMut for Held<'_> {
+    fn deref_mut(&mut self) -> &mut Navigator {
+        &mut self.guard
+    }
+}
+
+impl Drop for Held<'_> {
+    fn drop(&mut self) {
+        self.owner.store(0, Ordering::Release);
+    }
 }
 
 /// The models of a navigator from its keyword arguments.
-fn models_of(kwargs: &ModelArgs<'_, '_>) -> PyResult<Models> {
+fn models_of(kwargs: &ModelArgs<'_, '_>, notes: &models::Notes) -> PyResult<Models> {
     Ok(Models {
-        detector: models::detector(kwargs.detector)?,
+        detector: models::detector(kwargs.detector, notes)?,
         scorer: models::scorer(kwargs.scorer)?,
         captioner: models::captioner(kwargs.captioner)?,
         reasoner: models::reasoner(kwargs.reasoner, kwargs.chat_model)?,
@@ -440,24 +505,55 @@ fn controller(s: &Settings) -> Box<dyn Controller + Send> {
 
 impl PyNavigator {
     fn build(s: &Settings, memory: Memory, models: &ModelArgs<'_, '_>) -> PyResult<Self> {
+        let notes = models::Notes::default();
         let nav = Navigator::with_memory(
             s.config,
             memory,
-            models_of(models)?,
+            models_of(models, &notes)?,
             controller(s),
             Box::new(LongHorizon::default()),
         )
         .map_err(|e| policy_err(&e))?;
         Ok(Self {
             nav: Mutex::new(nav),
+            owner: AtomicU64::new(0),
             hfov_deg: s.hfov_deg,
+            notes,
         })
     }
 
-    fn lock(&self) -> PyResult<std::sync::MutexGuard<'_, Navigator>> {
-        self.nav
-            .lock()
-            .map_err(|_| PyRuntimeError::new_err("the navigator failed in an earlier call"))
+    /// The navigator, waited for with the interpreter's lock let go (another thread
+    /// stepping may need it for its Python models), never while holding it. A call
+    /// from the thread that holds the navigator, a model calling back into it from
+    /// inside `step`, is a `RuntimeError`, not a hang.
+    fn lock(&self, py: Python<'_>) -> PyResult<Held<'_>> {
+        let me = thread_number();
+        loop {
+            match self.nav.try_lock() {
+                Ok(guard) => {
+                    self.owner.store(me, Ordering::Release);
+                    return Ok(Held {
+                        guard,
+                        owner: &self.owner,
+                    });
+                }
+                Err(std::sync::TryLockError::Poisoned(_)) => {
+                    return Err(PyRuntimeError::new_err(
+                        "the navigator failed in an earlier call",
+                    ));
+                }
+                Err(std::sync::TryLockError::WouldBlock) => {
+                    if self.owner.load(Ordering::Acquire) == me {
+                        return Err(PyRuntimeError::new_err(
+                            "the navigator was called from inside one of its own models (a model's \
+                             detect, score, caption or complete called step, events or another \
+                             navigator method): that call would wait for itself",
+                        ));
+                    }
+                    py.detach(|| std::thread::sleep(std::time::Duration::from_micros(200)));
+                }
+            }
+        }
     }
 }
 
@@ -478,7 +574,8 @@ impl PyNavigator {
         bounds: Option<(f64, f64, f64, f64)>,
     ) -> PyResult<Self> {
         let s = settings(config, variant)?;
-        let memory = Memory::new(grid_of(bounds, s.resolution_m)?, s.config.memory)
+        let extent = s.config.memory.occupancy.max_extent_m;
+        let memory = Memory::new(grid_of(bounds, s.resolution_m, extent)?, s.config.memory)
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
         let models = ModelArgs {
             detector,
@@ -523,9 +620,14 @@ impl PyNavigator {
     /// Forgets everything (a new building, a new episode): an empty memory over `bounds`
     /// (as at construction). The models and the configuration stay.
     #[pyo3(signature = (bounds=None))]
-    fn clear_memory(&self, bounds: Option<(f64, f64, f64, f64)>) -> PyResult<()> {
-        let mut nav = self.lock()?;
-        let spec = grid_of(bounds, nav.memory().occupancy().spec().resolution_m())?;
+    fn clear_memory(&self, py: Python<'_>, bounds: Option<(f64, f64, f64, f64)>) -> PyResult<()> {
+        let mut nav = self.lock(py)?;
+        let extent = nav.memory().occupancy().config().max_extent_m;
+        let spec = grid_of(
+            bounds,
+            nav.memory().occupancy().spec().resolution_m(),
+            extent,
+        )?;
         let memory = Memory::new(spec, nav.config().memory)
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
         *nav.memory_mut() = memory;
@@ -533,9 +635,9 @@ impl PyNavigator {
     }
 
     /// Starts a subtask: a `Goal`, or a category string for an object goal.
-    fn next_goal(&self, goal: &Bound<'_, PyAny>) -> PyResult<()> {
+    fn next_goal(&self, py: Python<'_>, goal: &Bound<'_, PyAny>) -> PyResult<()> {
         let goal = goal_of(goal)?;
-        self.lock()?.next_goal(goal).map_err(|e| policy_err(&e))
+        self.lock(py)?.next_goal(goal).map_err(|e| policy_err(&e))
     }
 
     /// One step: colour `(H, W, 3) uint8`, depth `(H, W)` or `(H, W, 1) float32` metres,
@@ -566,11 +668,15 @@ impl PyNavigator {
         }
         let base = convert::pose2(base_pose, "base_pose")?;
         let obs = DriverObservation::new(Observation { rgb, frame }, base);
-        let mut guard = self.lock()?;
+        let mut guard = self.lock(py)?;
         let nav = &mut *guard;
-        let out = py
-            .detach(move || nav.step(&obs))
-            .map_err(|e| policy_err(&e))?;
+        let out = py.detach(move || nav.step(&obs));
+        drop(guard);
+        // Ctrl-C or sys.exit() inside a model stops the step's caller, as in Python.
+        if let Some(e) = models::take_interrupt() {
+            return Err(e);
+        }
+        let out = out.map_err(|e| policy_err(&e))?;
         Ok(PyCommand {
             inner: out.command,
             end: out.end,
@@ -580,30 +686,36 @@ impl PyNavigator {
     /// The events since the last call: dicts with `kind` (`stage`, `recovery`, `belief`,
     /// `verification`), `step`, a readable `detail`, and the kind's fields.
     fn events<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyList>> {
-        let events = self.lock()?.take_events();
+        let events = self.lock(py)?.take_events();
         let out = PyList::empty(py);
         for e in &events {
             out.append(event_dict(py, e)?)?;
+        }
+        for note in self.notes.take() {
+            let d = PyDict::new(py);
+            d.set_item("kind", "model")?;
+            d.set_item("detail", note)?;
+            out.append(d)?;
         }
         Ok(out)
     }
 
     /// The stage: `idle`, `retrieval`, `exploring`, `revisiting`, `waypoint`, `done`.
     #[getter]
-    fn stage(&self) -> PyResult<String> {
-        Ok(stage_name(self.lock()?.stage()))
+    fn stage(&self, py: Python<'_>) -> PyResult<String> {
+        Ok(stage_name(self.lock(py)?.stage()))
     }
 
     /// Steps of the current subtask.
     #[getter]
-    fn steps(&self) -> PyResult<u32> {
-        Ok(self.lock()?.steps())
+    fn steps(&self, py: Python<'_>) -> PyResult<u32> {
+        Ok(self.lock(py)?.steps())
     }
 
     /// Questions put to the reasoner in the current subtask.
     #[getter]
-    fn reasoner_calls(&self) -> PyResult<u32> {
-        Ok(self.lock()?.reasoner_calls())
+    fn reasoner_calls(&self, py: Python<'_>) -> PyResult<u32> {
+        Ok(self.lock(py)?.reasoner_calls())
     }
 
     /// The memory: maps, skeleton, objects; `save(path)`.
@@ -612,8 +724,8 @@ impl PyNavigator {
         PyMemory { nav: slf.unbind() }
     }
 
-    fn __repr__(&self) -> PyResult<String> {
-        let nav = self.lock()?;
+    fn __repr__(&self, py: Python<'_>) -> PyResult<String> {
+        let nav = self.lock(py)?;
         Ok(format!(
             "Navigator(stage={}, steps={})",
             stage_name(nav.stage()),
@@ -711,7 +823,7 @@ pub struct PyMemory {
 impl PyMemory {
     fn with<R>(&self, py: Python<'_>, f: impl FnOnce(&Memory) -> R) -> PyResult<R> {
         let nav = self.nav.bind(py).borrow();
-        let guard = nav.lock()?;
+        let guard = nav.lock(py)?;
         Ok(f(guard.memory()))
     }
 }

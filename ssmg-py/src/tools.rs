@@ -415,7 +415,8 @@ impl PyOccupancyGrid {
                 "resolution_m {resolution_m} is not between 0.01 and 1"
             )));
         }
-        let spec = crate::navigator::grid_of(bounds, resolution_m)?;
+        let extent = OccupancyConfig::default().max_extent_m;
+        let spec = crate::navigator::grid_of(bounds, resolution_m, extent)?;
         let grid = ssmg_map::OccupancyGrid::new(spec, OccupancyConfig::default())
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
         Ok(Self { grid, hfov_deg })

@@ -49,17 +49,19 @@ impl Default for DriverConfig {
 impl DriverConfig {
     /// Checks that every value is finite and positive, within reason.
     pub fn validate(&self) -> Result<(), Ros2Error> {
-        for (name, v, max) in [
-            ("forward_m", self.forward_m, 5.0),
-            ("turn_rad", self.turn_rad, std::f64::consts::PI),
-            ("forward_speed_mps", self.forward_speed_mps, 5.0),
-            ("turn_speed_radps", self.turn_speed_radps, 10.0),
-            ("twist_rate_hz", self.twist_rate_hz, 1000.0),
-            ("frame_timeout_s", self.frame_timeout_s, 600.0),
+        // Each a range, not just a sign: a rate of 1e-300 Hz is a period no clock holds
+        // (Duration::from_secs_f64 panics on it), and a step at 1e-300 m/s never ends.
+        for (name, v, min, max) in [
+            ("forward_m", self.forward_m, 0.01, 5.0),
+            ("turn_rad", self.turn_rad, 0.01, std::f64::consts::PI),
+            ("forward_speed_mps", self.forward_speed_mps, 0.01, 5.0),
+            ("turn_speed_radps", self.turn_speed_radps, 0.01, 10.0),
+            ("twist_rate_hz", self.twist_rate_hz, 0.1, 1000.0),
+            ("frame_timeout_s", self.frame_timeout_s, 0.1, 600.0),
         ] {
-            if !(v.is_finite() && v > 0.0 && v <= max) {
+            if !(v.is_finite() && (min..=max).contains(&v)) {
                 return Err(Ros2Error::Config(format!(
-                    "{name} {v} is not above 0 and at most {max}"
+                    "{name} {v:?} is not between {min} and {max}"
                 )));
             }
         }
@@ -196,6 +198,21 @@ mod tests {
                     ..DriverConfig::default()
                 },
                 "frame_timeout_s",
+            ),
+            // Accepted once, then a panic in Duration::from_secs_f64 for a library user.
+            (
+                DriverConfig {
+                    twist_rate_hz: 1e-300,
+                    ..DriverConfig::default()
+                },
+                "twist_rate_hz 1e-300 is not between 0.1 and 1000",
+            ),
+            (
+                DriverConfig {
+                    forward_speed_mps: 1e-300,
+                    ..DriverConfig::default()
+                },
+                "forward_speed_mps",
             ),
         ] {
             let e = c.validate().err().map(|e| e.to_string());

@@ -30,6 +30,7 @@ pub mod convert;
 pub mod driver;
 mod error;
 pub mod msg;
+pub mod names;
 #[cfg(feature = "dds")]
 pub mod node;
 pub mod pair;

@@ -184,7 +184,7 @@ impl NodeConfig {
             && self.max_extent_m <= ssmg_map::MAX_EXTENT_M)
         {
             return Err(Ros2Error::Config(format!(
-                "max_extent_m {} is not above 0 and at most {}",
+                "max_extent_m {:?} is not above 0 and at most {}",
                 self.max_extent_m,
                 ssmg_map::MAX_EXTENT_M
             )));
@@ -208,6 +208,21 @@ impl NodeConfig {
                 )));
             }
         }
+        let mut inputs = self.topics.inputs();
+        inputs.push(("goal_topic", &self.goal_topic));
+        inputs.push(("goal_image_topic", &self.goal_image_topic));
+        let outputs = [
+            ("cmd_vel", self.cmd_vel.as_str()),
+            ("map_topic", &self.map_topic),
+            ("graph_topic", &self.graph_topic),
+            ("value_topic", &self.value_topic),
+            ("plan_topic", &self.plan_topic),
+            ("status_topic", &self.status_topic),
+        ];
+        for (what, topic) in inputs.iter().chain(&outputs) {
+            crate::names::check_topic(what, topic)?;
+        }
+        crate::names::check_distinct(&inputs, &outputs)?;
         if self.domain_id > 232 {
             return Err(Ros2Error::Config(format!(
                 "domain_id {} is above 232",
@@ -220,7 +235,7 @@ impl NodeConfig {
         ] {
             if !(v.is_finite() && (0.01..=60.0).contains(&v)) {
                 return Err(Ros2Error::Config(format!(
-                    "{name} {v} is not between 0.01 and 60 s"
+                    "{name} {v:?} is not between 0.01 and 60 s"
                 )));
             }
         }
@@ -1005,6 +1020,67 @@ mod tests {
         for (c, field) in bad {
             let e = c.validate().err().map(|e| e.to_string());
             assert!(e.as_deref().is_some_and(|e| e.contains(field)), "{e:?}");
+        }
+    }
+
+    #[test]
+    fn regression_topics_and_frames_that_are_not_ros_names_or_collide_are_refused() {
+        let color = Topics::default().color;
+        let cases = [
+            // Twists would have gone out on the camera's topic.
+            (
+                NodeConfig {
+                    cmd_vel: color.clone(),
+                    ..NodeConfig::default()
+                },
+                "cmd_vel and color",
+            ),
+            (
+                NodeConfig {
+                    status_topic: "/ssmg/map".into(),
+                    ..NodeConfig::default()
+                },
+                "status_topic and map_topic",
+            ),
+            (
+                NodeConfig {
+                    goal_topic: format!("/{}", "g".repeat(900_000)),
+                    ..NodeConfig::default()
+                },
+                "goal_topic",
+            ),
+            (
+                NodeConfig {
+                    topics: Topics {
+                        base_frame: String::new(),
+                        ..Topics::default()
+                    },
+                    ..NodeConfig::default()
+                },
+                "base_frame",
+            ),
+            (
+                NodeConfig {
+                    topics: Topics {
+                        tf: String::new(),
+                        ..Topics::default()
+                    },
+                    ..NodeConfig::default()
+                },
+                "tf \"\" is not a ROS 2 topic name",
+            ),
+            (
+                NodeConfig {
+                    max_extent_m: 1e308,
+                    ..NodeConfig::default()
+                },
+                "max_extent_m",
+            ),
+        ];
+        for (c, want) in cases {
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains(want), "{e}");
+            assert!(e.len() < 300, "{e}");
         }
     }
 

@@ -142,21 +142,31 @@ impl Topics {
         ] {
             if !(v.is_finite() && (0.0..=10.0).contains(&v)) {
                 return Err(Ros2Error::Config(format!(
-                    "{name} {v} is not between 0 and 10 s"
+                    "{name} {v:?} is not between 0 and 10 s"
                 )));
             }
         }
-        for (name, v) in [
-            ("color", &self.color),
-            ("depth", &self.depth),
-            ("camera_info", &self.camera_info),
-            ("fixed_frame", &self.fixed_frame),
-        ] {
-            if v.trim().is_empty() {
-                return Err(Ros2Error::Config(format!("{name} is empty")));
-            }
+        for (what, topic) in self.inputs() {
+            crate::names::check_topic(what, topic)?;
         }
+        crate::names::check_frame("fixed_frame", &self.fixed_frame)?;
+        crate::names::check_frame("base_frame", &self.base_frame)?;
         Ok(())
+    }
+
+    /// The topics read, each with its setting's name (`odometry` only when set).
+    pub fn inputs(&self) -> Vec<(&'static str, &str)> {
+        let mut v = vec![
+            ("color", self.color.as_str()),
+            ("depth", self.depth.as_str()),
+            ("camera_info", self.camera_info.as_str()),
+            ("tf", self.tf.as_str()),
+            ("tf_static", self.tf_static.as_str()),
+        ];
+        if !self.odometry.is_empty() {
+            v.push(("odometry", self.odometry.as_str()));
+        }
+        v
     }
 }
 
@@ -198,7 +208,7 @@ impl ReplayConfig {
             && self.max_extent_m <= ssmg_map::MAX_EXTENT_M)
         {
             return Err(Ros2Error::Config(format!(
-                "max_extent_m {} is not above 0 and at most {}",
+                "max_extent_m {:?} is not above 0 and at most {}",
                 self.max_extent_m,
                 ssmg_map::MAX_EXTENT_M
             )));
