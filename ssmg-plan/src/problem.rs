@@ -115,10 +115,12 @@ impl Problem {
                 format!("{start} is not a node of {}", prob.len()),
             ));
         }
+        // The start's value is not used, but one that is not a number is a malformed
+        // input all the same, and is named rather than passed over.
         if let Some((i, p)) = prob
             .iter()
             .enumerate()
-            .find(|(i, p)| *i != start && (!p.is_finite() || **p < 0.0))
+            .find(|(_, p)| !p.is_finite() || **p < 0.0)
         {
             return Err(PlanError::InvalidProbabilities(format!("p[{i}] = {p}")));
         }
@@ -170,6 +172,12 @@ impl Problem {
                 "start",
                 format!("{start} is not a node of {}", beliefs.len()),
             ));
+        }
+        if !beliefs[start].is_finite() {
+            return Err(PlanError::InvalidProbabilities(format!(
+                "belief[{start}] (the start's) = {}",
+                beliefs[start]
+            )));
         }
         let candidates: Vec<f64> = beliefs
             .iter()

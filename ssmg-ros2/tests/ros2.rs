@@ -1207,3 +1207,78 @@ fn a_handheld_structured_light_bag_maps_what_the_sensor_saw_and_nothing_else() {
     let _ = std::fs::remove_dir_all(&h.dir);
     let _ = std::fs::remove_dir_all(&old.dir);
 }
+
+#[test]
+fn regression_a_far_transform_in_one_frame_skips_that_frame_with_its_reason() {
+    // A transform at (770, 770) m in frame 3 of 6 stopped the whole replay (exit 2, no
+    // outputs, no topic or stamp named), and before that grew the map to gigabytes.
+    let d = drive("far", 6);
+    let mut manifest = d.manifest.clone();
+    manifest["frames"][3]["base"] = json!([770.0, 770.0, 0.0]);
+    let bag = write_bag(&manifest);
+    let (memory, stats) = replayed(&bag, &Topics::default()).unwrap();
+    assert_eq!((stats.frames, stats.skipped), (5, 1), "{stats:?}");
+    assert_eq!(stats.skipped_by.get("refused"), Some(&1), "{stats:?}");
+    assert!(
+        stats.first_skips[0].contains("depth image at 1700000000.200 s skipped: refused by the map")
+            && stats.first_skips[0].contains("outside the map's extent"),
+        "{stats:?}"
+    );
+    let s = memory.occupancy().spec();
+    assert!(s.width() <= 4001 && s.height() <= 4001, "{s:?}");
+    let _ = std::fs::remove_dir_all(&d.dir);
+}
+
+#[test]
+fn regression_metadata_may_name_only_regular_files_inside_the_bag_each_once() {
+    use ssmg_ros2::bag::bag_files;
+    let d = drive("meta", 4);
+    let bag = write_bag(&d.manifest);
+    let mcap = bag_file(&bag);
+    let name = mcap.file_name().unwrap().to_str().unwrap().to_owned();
+    let meta = |files: &[&str]| {
+        let list: Vec<String> = files.iter().map(|f| format!("    - {f}")).collect();
+        std::fs::write(
+            bag.join("metadata.yaml"),
+            format!(
+                "rosbag2_bagfile_information:\n  storage_identifier: mcap\n  relative_file_paths:\n{}\n",
+                list.join("\n")
+            ),
+        )
+        .unwrap();
+    };
+    std::os::unix::fs::symlink("/dev/zero", bag.join("zero.mcap")).unwrap();
+    std::fs::write(d.dir.join("outside.mcap"), b"x").unwrap();
+    for (files, why) in [
+        (vec!["/dev/zero"], "outside the bag's folder"),
+        (vec!["zero.mcap"], "outside the bag's folder"),
+        (vec!["../outside.mcap"], "outside the bag's folder"),
+        (vec![name.as_str(), name.as_str()], "twice"),
+        (vec!["missing.mcap"], "missing.mcap"),
+    ] {
+        meta(&files);
+        let e = bag_files(&bag).unwrap_err().to_string();
+        assert!(e.contains(why), "{files:?}: {e}");
+        assert_eq!(e.lines().count(), 1);
+    }
+    // A FIFO listed is refused, not opened (opening one waits for a writer).
+    let fifo = bag.join("pipe.mcap");
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    meta(&["pipe.mcap"]);
+    let e = bag_files(&bag).unwrap_err().to_string();
+    assert!(e.contains("not a regular file"), "{e}");
+    // A large file without the magic is refused after 8 bytes.
+    let sparse = bag.join("sparse.mcap");
+    let f = std::fs::File::create(&sparse).unwrap();
+    f.set_len(7 << 30).unwrap();
+    meta(&["sparse.mcap"]);
+    let started = std::time::Instant::now();
+    let e = replayed(&bag, &Topics::default()).unwrap_err().to_string();
+    assert!(e.contains("no MCAP magic"), "{e}");
+    assert!(started.elapsed().as_secs() < 5);
+    std::fs::remove_file(&sparse).unwrap();
+    // Listed once, it reads.
+    meta(&[name.as_str()]);
+    assert_eq!(bag_files(&bag).unwrap().len(), 1);
+    let _ = std::fs::remove_dir_all(&d.dir);
+}
