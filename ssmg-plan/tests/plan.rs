@@ -488,6 +488,9 @@ fn regression_a_start_probability_or_belief_that_is_not_a_number_is_named() {
     let e = Problem::with_renormalised(0, &dist, &[f64::NAN, 1.0]).unwrap_err();
     assert!(e.to_string().contains("p[0] = NaN"), "{e}");
     let e = Problem::from_beliefs(1, &dist, &[2.0, f64::INFINITY], 0.1).unwrap_err();
-    assert!(e.to_string().contains("belief[1] (the start's) = inf"), "{e}");
+    assert!(
+        e.to_string().contains("belief[1] (the start's) = inf"),
+        "{e}"
+    );
     assert!(Problem::with_renormalised(0, &dist, &[0.0, 1.0]).is_ok());
 }

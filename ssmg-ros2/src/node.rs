@@ -322,6 +322,8 @@ pub struct NodeStats {
     pub seconds: f64,
     /// Twists published on `cmd_vel`.
     pub commands: u64,
+    /// Events not kept, past [`MAX_EVENTS`] between two drains.
+    pub events_dropped: u64,
 }
 
 fn dds(e: impl fmt::Display) -> Ros2Error {
@@ -513,6 +515,9 @@ pub struct RosNode {
     started: Instant,
 }
 
+/// Events kept between two drains; more are counted in [`NodeStats::events_dropped`].
+pub const MAX_EVENTS: usize = 1000;
+
 /// Posed frames kept for a driver that has not taken them (the newest are kept).
 const READY_FRAMES: usize = 4;
 
@@ -637,6 +642,16 @@ impl RosNode {
         s
     }
 
+    /// Keeps an event for [`Self::drain_events`], at most [`MAX_EVENTS`] between two
+    /// drains (a flood of bad messages is counted, not kept).
+    fn event(&mut self, e: NodeEvent) {
+        if self.events.len() < MAX_EVENTS {
+            self.events.push(e);
+        } else {
+            self.stats.events_dropped += 1;
+        }
+    }
+
     /// The events since the last call.
     pub fn drain_events(&mut self) -> Vec<NodeEvent> {
         std::mem::take(&mut self.events)
@@ -740,21 +755,21 @@ impl RosNode {
     }
 
     fn bad_transform(&mut self, topic: &str, e: &Ros2Error) {
-        self.events.push(NodeEvent::BadTransform {
+        self.event(NodeEvent::BadTransform {
             why: format!("{topic}: {e}"),
         });
     }
 
     fn undecodable(&mut self, topic: &str, why: String) {
         self.stats.undecodable += 1;
-        self.events.push(NodeEvent::Undecodable {
+        self.event(NodeEvent::Undecodable {
             topic: topic.to_owned(),
             why,
         });
     }
 
     fn refused(&mut self, topic: &str, stamp: &Time, why: String) {
-        self.events.push(NodeEvent::Refused {
+        self.event(NodeEvent::Refused {
             topic: topic.to_owned(),
             stamp_s: stamp.seconds(),
             why,
@@ -763,7 +778,7 @@ impl RosNode {
 
     fn skipped(&mut self, skip: Skip) {
         self.stats.skipped += 1;
-        self.events.push(NodeEvent::Skipped {
+        self.event(NodeEvent::Skipped {
             topic: self.config.topics.depth.clone(),
             skip,
         });
@@ -839,7 +854,7 @@ impl RosNode {
         for m in take_all(&self.goal_image_sub) {
             match m.and_then(|img| rgb_of(&img)) {
                 Ok(rgb) => self.goal_image = Some(rgb),
-                Err(why) => self.events.push(NodeEvent::BadGoal {
+                Err(why) => self.event(NodeEvent::BadGoal {
                     why: format!("goal image: {why}"),
                 }),
             }
@@ -848,7 +863,7 @@ impl RosNode {
         for m in take_all(&self.goal_sub) {
             match m.and_then(|m| parse_goal(&m.data, self.goal_image.as_ref())) {
                 Ok(g) => goals.push(g),
-                Err(why) => self.events.push(NodeEvent::BadGoal { why }),
+                Err(why) => self.event(NodeEvent::BadGoal { why }),
             }
         }
         goals
@@ -902,15 +917,17 @@ impl RosNode {
             &self.config.topics.camera_info,
         ];
         let since = self.started;
+        let mut stale = Vec::new();
         for (live, name) in self.live.iter_mut().zip(names) {
             let last = live.last.unwrap_or(since);
             if !live.reported && now.duration_since(last).as_secs_f64() >= self.config.stale_after_s
             {
                 live.reported = true;
-                self.events.push(NodeEvent::Stale {
-                    topic: name.clone(),
-                });
+                stale.push(name.clone());
             }
+        }
+        for topic in stale {
+            self.event(NodeEvent::Stale { topic });
         }
     }
 

@@ -1220,7 +1220,8 @@ fn regression_a_far_transform_in_one_frame_skips_that_frame_with_its_reason() {
     assert_eq!((stats.frames, stats.skipped), (5, 1), "{stats:?}");
     assert_eq!(stats.skipped_by.get("refused"), Some(&1), "{stats:?}");
     assert!(
-        stats.first_skips[0].contains("depth image at 1700000000.200 s skipped: refused by the map")
+        stats.first_skips[0]
+            .contains("depth image at 1700000000.200 s skipped: refused by the map")
             && stats.first_skips[0].contains("outside the map's extent"),
         "{stats:?}"
     );
@@ -1263,7 +1264,13 @@ fn regression_metadata_may_name_only_regular_files_inside_the_bag_each_once() {
     }
     // A FIFO listed is refused, not opened (opening one waits for a writer).
     let fifo = bag.join("pipe.mcap");
-    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    assert!(
+        Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success()
+    );
     meta(&["pipe.mcap"]);
     let e = bag_files(&bag).unwrap_err().to_string();
     assert!(e.contains("not a regular file"), "{e}");
@@ -1280,5 +1287,79 @@ fn regression_metadata_may_name_only_regular_files_inside_the_bag_each_once() {
     // Listed once, it reads.
     meta(&[name.as_str()]);
     assert_eq!(bag_files(&bag).unwrap().len(), 1);
+    let _ = std::fs::remove_dir_all(&d.dir);
+}
+
+/// The process's peak resident memory, bytes (Linux).
+fn peak_rss_bytes() -> u64 {
+    std::fs::read_to_string("/proc/self/status")
+        .ok()
+        .and_then(|s| {
+            s.lines()
+                .find(|l| l.starts_with("VmHWM:"))
+                .and_then(|l| l.split_whitespace().nth(1)?.parse::<u64>().ok())
+        })
+        .map_or(0, |kb| kb * 1024)
+}
+
+#[test]
+fn a_flood_of_hostile_messages_on_every_topic_never_stops_the_node() {
+    use ssmg_ros2::node::{NodeConfig, RosNode};
+    use std::sync::atomic::Ordering;
+    if rerun_in_private_network("a_flood_of_hostile_messages_on_every_topic_never_stops_the_node") {
+        return;
+    }
+    // 30 s of good frames at 15 Hz with, between them, as many hostile messages as the
+    // peer can send: far and broken transforms, a static loop, camera infos in the
+    // wrong unit, images claiming 60000 x 60000 pixels, wrong encodings and sizes, cut
+    // messages, garbage goals.
+    let d = drive("flood", 45);
+    let config = NodeConfig {
+        publish_period_s: 0.25,
+        stale_after_s: 2.0,
+        ..NodeConfig::default()
+    };
+    let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+    let node = std::thread::spawn({
+        let stop = stop.clone();
+        move || {
+            let mut node = RosNode::new(config, spec(), MemoryConfig::default()).unwrap();
+            let mut kinds = std::collections::BTreeMap::<String, u64>::new();
+            let stats = node
+                .run(None, &stop, |e| {
+                    let s = e.to_string();
+                    let kind = s.split(':').next().unwrap_or_default().to_owned();
+                    *kinds.entry(kind).or_default() += 1;
+                })
+                .unwrap();
+            (stats, kinds)
+        }
+    });
+    let mut manifest = d.manifest.clone();
+    manifest["hz"] = json!(15.0);
+    manifest["listen_s"] = json!(0.0);
+    manifest["flood_s"] = json!(30.0);
+    let got = peer("dds_peer.py", &manifest);
+    stop.store(true, Ordering::Relaxed);
+    let (stats, kinds) = node.join().unwrap();
+    let peak = peak_rss_bytes();
+    eprintln!(
+        "peer: {got}\nnode: {stats:?}\nevents by topic: {kinds:?}\npeak RSS: {} MB",
+        peak >> 20
+    );
+    let sent = got["sent"].as_u64().unwrap();
+    assert!(got["hostile"].as_u64().unwrap() > 10 * sent, "{got}");
+    // Status on its period throughout (0.25 s; the peer reads every few ms).
+    assert!(got["statuses"].as_u64().unwrap() >= 100, "{got}");
+    assert!(got["max_status_gap_s"].as_f64().unwrap() < 1.0, "{got}");
+    // The good frames are integrated.
+    assert!(
+        stats.frames * 10 >= sent * 9,
+        "{} of {sent} frames integrated: {stats:?}",
+        stats.frames
+    );
+    assert!(stats.memory.free_cells > 1000, "{stats:?}");
+    // The map stayed within its extent, and the process within its memory.
+    assert!(peak < 1 << 30, "peak RSS {} MB", peak >> 20);
     let _ = std::fs::remove_dir_all(&d.dir);
 }

@@ -3,7 +3,9 @@
 binding, with its own CDR serialiser and DDS stack) plays a robot's camera and TF.
 
 Reads on stdin the JSON manifest of write_bag.py plus {"hz": publish rate, "listen_s":
-how long to listen after the last frame, "bad": optional, send the bad stream below}. Waits until ssmg's readers have matched,
+how long to listen after the last frame, "bad": optional, send the bad stream below,
+"flood_s": optional, send the good frames in a loop for that long with hostile
+messages on every topic between them (flood below)}. Waits until ssmg's readers have matched,
 publishes /tf_static and camera info, then per frame /tf (odom -> base_link), colour
 (rgb8) and depth (32FC1) under the ROS 2 topic and type names, then listens to
 /ssmg/map and /cmd_vel. Prints one JSON object: what it sent and what it received (the
@@ -231,6 +233,100 @@ def bad_stream(m, info, w, h, w_static, w_tf, w_info, w_rgb, w_depth, dp):
     send(fr[5], *earlier)
 
 
+@dataclass
+class StringMsg(IdlStruct, typename="std_msgs::msg::dds_::String_"):
+    data: str
+
+
+def hostile(i, t0, info, w, h):
+    """The i-th hostile message of a flood, as (topic, message): every kind of bad
+    input a publisher on the robot's network can send."""
+    far = t0 + 10**15  # a stamp no good frame is near
+    k = i % 14
+    if k == 0:  # a transform of an unknown frame far away
+        return "tf", TFMessage(transforms=[tfs("odom", f"evil_{i % 5000}", far, (1e5, 1e5, 0.0), (0, 0, 0, 1))])
+    if k == 1:  # the base far away, at a stamp nowhere near the frames
+        return "tf", TFMessage(transforms=[tfs("odom", "base_link", far, (770.0, 770.0, 0.0), (0, 0, 0, 1))])
+    if k == 2:  # not rigid
+        return "tf", TFMessage(transforms=[tfs("odom", "base_link", far, (float("nan"), 0.0, 0.0), (0, 0, 0, 0))])
+    if k == 3:  # a loop on the static tree
+        return "tf_static", TFMessage(transforms=[tfs("odom", "odom", t0, (0, 0, 0), (0, 0, 0, 1))])
+    if k == 4:  # fx in the wrong unit
+        bad = CameraInfo(**{**info.__dict__, "k": [1e-3, 0, 320.0, 0, 1e-3, 240.0, 0, 0, 1]})
+        return "info", bad
+    if k == 5:
+        bad = CameraInfo(**{**info.__dict__, "width": 0, "height": 0})
+        return "info", bad
+    if k == 6:
+        bad = CameraInfo(**{**info.__dict__, "k": [float("nan")] * 9})
+        return "info", bad
+    if k == 7:  # a colour image claiming 60000 x 60000 pixels
+        return "rgb", Image(header=Header(stamp=stamp(far), frame_id=OPTICAL), height=60000, width=60000,
+                            encoding="rgb8", is_bigendian=0, step=180000, data=[0] * 12)
+    if k == 8:
+        return "rgb", Image(header=Header(stamp=stamp(far), frame_id=OPTICAL), height=h, width=w,
+                            encoding="yuv422", is_bigendian=0, step=w * 2, data=[0] * (w * h * 2))
+    if k == 9:  # depth of the wrong size
+        return "depth", Image(header=Header(stamp=stamp(far), frame_id=OPTICAL), height=h, width=w,
+                              encoding="32FC1", is_bigendian=0, step=w * 4, data=[0] * 17)
+    if k == 10:  # depth claiming 16384 x 16384
+        return "depth", Image(header=Header(stamp=stamp(far), frame_id=OPTICAL), height=16384, width=16384,
+                              encoding="16UC1", is_bigendian=0, step=32768, data=[0] * 64)
+    if k == 11:  # depth cut after its header
+        return "short", ShortImage(header=Header(stamp=stamp(far), frame_id=OPTICAL))
+    if k == 12:  # a goal that is not one
+        return "goal", StringMsg(data=["{", "[1, 2]", '{"kind": "smell", "category": "x"}',
+                                       '{"kind": "image", "category": "sofa"}', "x" * 60000][i % 5])
+    return "goal_image", Image(header=Header(stamp=stamp(far), frame_id="x"), height=2, width=2,
+                               encoding="rgb8", is_bigendian=0, step=6, data=[1] * 5)
+
+
+def flood(m, info, w, h, writers, r_status, r_cmd, dp):
+    """Good frames at m["hz"], in a loop, for m["flood_s"] seconds, with hostile
+    messages sent as fast as possible between them; the status messages' arrival."""
+    w_static, w_tf, w_info, w_rgb, w_depth = writers
+    w_short = DataWriter(dp, Topic(dp, "rt/camera/depth/image_raw", ShortImage), qos=SENSOR)
+    w_goal = DataWriter(dp, Topic(dp, "rt/ssmg/goal", StringMsg), qos=RELIABLE)
+    w_goal_image = DataWriter(dp, Topic(dp, "rt/ssmg/goal_image", Image), qos=RELIABLE)
+    out = {"tf": w_tf, "tf_static": w_static, "info": w_info, "rgb": w_rgb, "depth": w_depth,
+           "short": w_short, "goal": w_goal, "goal_image": w_goal_image}
+    t0 = m["frames"][0]["stamp_ns"]
+    frames = m["frames"]
+    period = 1.0 / m["hz"]
+    start = time.monotonic()
+    next_at, sent, bad, i, loop = start, 0, 0, 0, 0
+    statuses = []
+    while time.monotonic() - start < m["flood_s"]:
+        if time.monotonic() >= next_at:
+            f = dict(frames[sent % len(frames)])
+            loop = sent // len(frames)
+            # Each pass over the frames later in time, so that each is a new frame.
+            f["stamp_ns"] = f["stamp_ns"] + loop * 10**10
+            c, d = frame_msgs(f, w, h)
+            w_info.write(info)
+            w_tf.write(odom_tf(f))
+            w_rgb.write(c)
+            w_depth.write(d)
+            sent += 1
+            next_at += period
+        topic, msg = hostile(i, t0, info, w, h)
+        out[topic].write(msg)
+        bad += 1
+        i += 1
+        for s in r_status.take(N=100):
+            statuses.append(time.monotonic() - start)
+        r_cmd.take(N=100)
+    end = time.monotonic() + 1.0
+    while time.monotonic() < end:
+        for s in r_status.take(N=100):
+            statuses.append(time.monotonic() - start)
+        time.sleep(0.01)
+    gaps = [b - a for a, b in zip(statuses, statuses[1:])]
+    return {"sent": sent, "hostile": bad, "statuses": len(statuses),
+            "first_status_s": statuses[0] if statuses else None,
+            "max_status_gap_s": max(gaps) if gaps else None}
+
+
 def main() -> None:
     m = json.load(sys.stdin)
     cam = m["camera"]
@@ -272,6 +368,11 @@ def main() -> None:
     if m.get("bad"):
         bad_stream(m, info, w, h, w_static, w_tf, w_info, w_rgb, w_depth, dp)
         print(json.dumps({"sent": "bad"}))
+        return
+    if m.get("flood_s"):
+        r_status = reader("/ssmg/status", StringMsg, RELIABLE)
+        got = flood(m, info, w, h, (w_static, w_tf, w_info, w_rgb, w_depth), r_status, r_cmd, dp)
+        print(json.dumps(got))
         return
     period = 1.0 / m["hz"]
     sent = 0
