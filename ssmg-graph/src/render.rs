@@ -157,6 +157,90 @@ impl Canvas {
         }
     }
 
+    /// Where [`Self::label`] puts a label's paper: `(left, top, right, bottom)` pixels.
+    fn label_rect(&self, (x, y): (f64, f64), text: &str, scale: u32) -> (i64, i64, i64, i64) {
+        let (w, h) = (font::text_width(text) * scale, font::GLYPH_H * scale);
+        let pad = scale as i64;
+        let (iw, ih) = (i64::from(self.img.width()), i64::from(self.img.height()));
+        let left = (x.round() as i64).clamp(pad, (iw - i64::from(w) - pad).max(pad));
+        let top = (y.round() as i64 - i64::from(h)).clamp(pad, (ih - i64::from(h) - pad).max(pad));
+        (
+            left - pad,
+            top - pad,
+            left + i64::from(w) + pad,
+            top + i64::from(h) + pad,
+        )
+    }
+
+    /// The legend's entries: name, colour, and a square (0), a disc (1) or a swatch.
+    /// Each legend entry: its name, colour and whether its symbol is a disc.
+    const LEGEND: [(&'static str, Rgb<u8>, bool); 7] = [
+        ("junction", JUNCTION, false),
+        ("endpoint", ENDPOINT, true),
+        ("object", OBJECT, true),
+        ("skeleton", SKELETON, false),
+        ("free", FREE, false),
+        ("occupied", OCCUPIED, false),
+        ("unknown", UNKNOWN, false),
+    ];
+
+    /// Width and height of the legend, pixels.
+    fn legend_size(scale: u32, mark: f64) -> (u32, u32) {
+        let line = (font::GLYPH_H + 4) * scale;
+        let text_w = font::text_width("occupied") * scale;
+        let w = text_w + (3.0 * mark) as u32 + 14 * scale;
+        (w, line * (Self::LEGEND.len() as u32 + 3))
+    }
+
+    /// The legend at `(x0, y0)` (its top-left corner): each symbol and colour named,
+    /// and a scale bar of a round length.
+    fn legend(&mut self, (x0, y0): (i64, i64), scale: u32, mark: f64, m_per_px: f64) {
+        let line = f64::from((font::GLYPH_H + 4) * scale);
+        let (w, _) = Self::legend_size(scale, mark);
+        let (x0, y0) = (
+            x0 as f64 + f64::from(2 * scale),
+            y0 as f64 + f64::from(2 * scale),
+        );
+        for (k, (name, colour, disc)) in Self::LEGEND.iter().enumerate() {
+            let cy = y0 + line * (k as f64 + 0.5);
+            let at = (x0 + mark + f64::from(2 * scale), cy);
+            if *disc {
+                self.disc(at, mark + 1.0, INK);
+                self.disc(at, mark, *colour);
+            } else {
+                self.square(at, mark + 1.0, INK);
+                self.square(at, mark, *colour);
+            }
+            let tx = at.0 + mark + f64::from(4 * scale);
+            self.label(
+                (tx, cy + f64::from(font::GLYPH_H * scale) / 2.0),
+                name,
+                scale,
+                INK,
+            );
+        }
+        // The longest round length that fits the legend's width.
+        let room = f64::from(w) - f64::from(6 * scale);
+        let bar_m = [0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0]
+            .into_iter()
+            .rev()
+            .find(|m| m / m_per_px <= room)
+            .unwrap_or(0.1);
+        let by = y0 + line * (Self::LEGEND.len() as f64 + 0.5);
+        self.line(
+            (x0, by),
+            (x0 + bar_m / m_per_px, by),
+            f64::from(2 * scale),
+            INK,
+        );
+        let text = if bar_m < 1.0 {
+            format!("{} cm", (bar_m * 100.0).round())
+        } else {
+            format!("{bar_m} m")
+        };
+        self.label((x0, by + line), &text, scale, INK);
+    }
+
     /// A label on white paper with its lower-left corner near `(x, y)`, kept inside the
     /// picture.
     fn label(&mut self, (x, y): (f64, f64), text: &str, scale: u32, fg: Rgb<u8>) {
@@ -376,56 +460,138 @@ impl Scene<'_> {
         c.png()
     }
 
-    /// The whole grid scaled so that its longer side is `max_side_px` pixels, with every
-    /// node labelled (`J3`, `E5`) and every object's id at its centroid. For people.
+    /// The map for people: what was seen (the observed cells, nodes and objects, with
+    /// a 1 m margin), at most `max_side_px` pixels on its longer side and at most
+    /// [`MAP_PX_PER_M`] pixels a metre (a small map is not blown up), every node marked
+    /// (`J3`, `E5`) and every object's id at its centroid, symbols and labels sized to
+    /// the map, a label left out where it would cover another, a legend and a scale
+    /// bar in a corner.
     pub fn map_png(&self, max_side_px: u32) -> Result<Vec<u8>, GraphError> {
         if !(64..=8192).contains(&max_side_px) {
             return Err(GraphError::InvalidConfig(format!(
                 "map picture side {max_side_px} px outside 64..=8192"
             )));
         }
-        let spec = *self.occupancy.spec();
-        let (wm, hm) = (
-            spec.width() as f64 * spec.resolution_m(),
-            spec.height() as f64 * spec.resolution_m(),
-        );
-        let m_per_px = wm.max(hm) / f64::from(max_side_px);
+        let (lo, hi) = self.seen_bounds();
+        let (wm, hm) = (hi.x - lo.x, hi.y - lo.y);
+        let m_per_px = (wm.max(hm) / f64::from(max_side_px)).max(1.0 / MAP_PX_PER_M);
         let (w, h) = (
-            ((wm / m_per_px).round() as u32).max(1),
-            ((hm / m_per_px).round() as u32).max(1),
+            ((wm / m_per_px).round() as u32).clamp(1, max_side_px),
+            ((hm / m_per_px).round() as u32).clamp(1, max_side_px),
         );
-        let o = spec.origin_xy();
         let view = View {
-            min: Point2::new(o[0], o[1]),
-            max_y: o[1] + hm,
+            min: lo,
+            max_y: hi.y,
             m_per_px,
         };
-        let scale = (max_side_px / 512).max(1);
-        let mark = f64::from(3 * scale);
-        let mut c = self.background(view, w, h);
+        // Symbols a tenth of a metre across and labels a quarter of a metre tall, as
+        // far as pixels allow.
+        let px_per_m = 1.0 / m_per_px;
+        let mark = (0.12 * px_per_m).clamp(2.0, 10.0);
+        let scale = ((0.25 * px_per_m) / f64::from(font::GLYPH_H))
+            .round()
+            .clamp(1.0, 4.0) as u32;
+        // The legend in a strip to the right of the map, so that it covers none of it.
+        let (lw, lh) = Canvas::legend_size(scale, mark);
+        let map = self.background(view, w, h);
+        let mut c = Canvas {
+            img: RgbImage::from_pixel(w + lw, h.max(lh), PAPER),
+        };
+        image::imageops::replace(&mut c.img, &map.img, 0, 0);
+        c.legend((i64::from(w), 0), scale, mark, m_per_px);
         for n in self.graph.nodes() {
             self.draw_node_marker(&mut c, view, n.id, mark);
         }
         for ob in self.objects.iter() {
+            c.disc(view.to_px(ob.centroid_xy()), mark, OBJECT);
+        }
+        let mut placed = Labels::default();
+        placed
+            .taken
+            .push((i64::from(w), 0, i64::from(w + lw), i64::from(lh)));
+        for ob in self.objects.iter() {
             let p = view.to_px(ob.centroid_xy());
-            c.disc(p, mark, OBJECT);
-            c.label(
+            placed.try_label(
+                &mut c,
                 (p.0 + mark + 1.0, p.1 - mark),
                 &ob.id().0.to_string(),
                 scale,
-                INK,
             );
         }
         for n in self.graph.nodes() {
             let p = view.to_px(n.position_in_world);
-            c.label(
+            placed.try_label(
+                &mut c,
                 (p.0 + mark + 1.0, p.1 + mark + f64::from(8 * scale)),
                 &node_label(n.role(), n.id),
                 scale,
-                INK,
             );
         }
         c.png()
+    }
+
+    /// The world box of what was seen: the observed cells, the nodes and the objects,
+    /// with a 1 m margin, inside the grid (the whole grid when nothing was seen).
+    fn seen_bounds(&self) -> (Point2<f64>, Point2<f64>) {
+        let spec = *self.occupancy.spec();
+        let o = spec.origin_xy();
+        let (gx0, gy0) = (o[0], o[1]);
+        let (gx1, gy1) = (
+            gx0 + spec.width() as f64 * spec.resolution_m(),
+            gy0 + spec.height() as f64 * spec.resolution_m(),
+        );
+        let mut points: Vec<Point2<f64>> = Vec::new();
+        if let Some(r) = self.occupancy.observed_rect() {
+            let res = spec.resolution_m();
+            points.push(Point2::new(
+                gx0 + r.min_ix as f64 * res,
+                gy0 + r.min_iy as f64 * res,
+            ));
+            points.push(Point2::new(
+                gx0 + (r.max_ix + 1) as f64 * res,
+                gy0 + (r.max_iy + 1) as f64 * res,
+            ));
+        }
+        points.extend(self.graph.nodes().map(|n| n.position_in_world));
+        points.extend(self.objects.iter().map(ssmg_map::ObjectInstance::centroid_xy));
+        if points.is_empty() {
+            return (Point2::new(gx0, gy0), Point2::new(gx1, gy1));
+        }
+        let margin = 1.0;
+        let (mut lo, mut hi) = (points[0], points[0]);
+        for p in &points {
+            lo = Point2::new(lo.x.min(p.x), lo.y.min(p.y));
+            hi = Point2::new(hi.x.max(p.x), hi.y.max(p.y));
+        }
+        (
+            Point2::new((lo.x - margin).max(gx0), (lo.y - margin).max(gy0)),
+            Point2::new((hi.x + margin).min(gx1), (hi.y + margin).min(gy1)),
+        )
+    }
+}
+
+/// Most pixels a metre a map picture is drawn at (two a 5 cm cell).
+pub const MAP_PX_PER_M: f64 = 40.0;
+
+/// Rectangles already written on a picture: a label that would overlap one is left out.
+#[derive(Debug, Default)]
+struct Labels {
+    taken: Vec<(i64, i64, i64, i64)>,
+    /// Labels left out.
+    skipped: usize,
+}
+
+impl Labels {
+    fn try_label(&mut self, c: &mut Canvas, at: (f64, f64), text: &str, scale: u32) {
+        let rect = c.label_rect(at, text, scale);
+        let overlaps =
+            |r: &(i64, i64, i64, i64)| rect.0 < r.2 && r.0 < rect.2 && rect.1 < r.3 && r.1 < rect.3;
+        if self.taken.iter().any(overlaps) {
+            self.skipped += 1;
+            return;
+        }
+        c.label(at, text, scale, INK);
+        self.taken.push(rect);
     }
 }
 

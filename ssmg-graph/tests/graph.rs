@@ -286,10 +286,50 @@ fn golden_two_room_node_picture() {
         digest, want,
         "picture changed; look at it, then re-bless (see the file header)"
     );
-    // The map picture decodes and has the requested longer side.
+    // The map picture decodes: an 8 x 5 m map at 40 pixels a metre, not blown up to
+    // the 640 pixels allowed, and a smaller limit scales it down; the legend lies in a
+    // strip to its right.
     let map = image::load_from_memory(&m.map_png(640).unwrap()).unwrap();
-    assert_eq!(map.width(), 640);
-    assert_eq!(map.height(), 400);
+    assert_eq!(map.height(), 200);
+    assert!(map.width() > 320 && map.width() < 480, "{}", map.width());
+    let small = image::load_from_memory(&m.map_png(160).unwrap()).unwrap();
+    assert!(small.width() > 160 && small.height() >= 100);
+}
+
+#[test]
+fn regression_a_small_map_in_a_large_grid_is_drawn_cropped_with_a_legend() {
+    // A 4 x 3 m room seen in the middle of a 50 m grid filled a 4000 px picture's
+    // 1,100 x 600 px; its labels covered it.
+    let spec = GridSpec::new(RES, [-25.0, -25.0], 1000, 1000).unwrap();
+    let mut m = Memory::new(spec, MemoryConfig::default()).unwrap();
+    let room = |x: f64, y: f64| (0.0..4.0).contains(&x) && (0.0..3.0).contains(&y);
+    for iy in 0..1000 {
+        for ix in 0..1000 {
+            let c = Cell::new(ix, iy);
+            let p = spec.cell_center(c);
+            if room(p.x, p.y) {
+                let wall = p.x < 0.1 || p.y < 0.1 || p.x > 3.9 || p.y > 2.9;
+                let state = if wall {
+                    CellState::Occupied
+                } else {
+                    CellState::Free
+                };
+                m.occupancy_mut().set_state(c, state).unwrap();
+            }
+        }
+    }
+    m.refresh();
+    let png = m.map_png(4000).unwrap();
+    let img = image::load_from_memory(&png).unwrap().to_rgb8();
+    // The room and a 1 m margin at 40 px/m, 6 x 5 m, and the legend beside it.
+    assert_eq!(img.height(), 200);
+    assert!(img.width() > 240 && img.width() < 400, "{}", img.width());
+    // The map's corner is the map (unknown space), the legend's paper is beside it.
+    assert_eq!(img.get_pixel(3, 3).0, [96, 96, 96]);
+    assert_eq!(
+        img.get_pixel(img.width() - 2, img.height() - 2).0,
+        [255, 255, 255]
+    );
 }
 
 #[test]

@@ -201,6 +201,36 @@ fn entity(ns: u64, frame: &str, id: &str, prims: &[(&str, Vec<Value>)]) -> Value
     e
 }
 
+/// Heights of the memory's text markers, metres.
+const NODE_LABEL_M: f64 = 0.25;
+const OBJECT_LABEL_M: f64 = 0.2;
+
+/// Text markers already placed, as world rectangles: one that would overlap is left
+/// out (Foxglove draws every text, and on a map zoomed out they cover it).
+#[derive(Debug, Default)]
+struct WorldLabels {
+    taken: Vec<[f64; 4]>,
+}
+
+impl WorldLabels {
+    /// Whether a label of `text`, `height_m` tall, centred on `(x, y)`, is free to go
+    /// there (and takes the place if so).
+    fn place(&mut self, x: f64, y: f64, text: &str, height_m: f64) -> bool {
+        let half_w = 0.3 * height_m * text.chars().count() as f64;
+        let half_h = 0.5 * height_m;
+        let r = [x - half_w, y - half_h, x + half_w, y + half_h];
+        if self
+            .taken
+            .iter()
+            .any(|t| r[0] < t[2] && t[0] < r[2] && r[1] < t[3] && t[1] < r[3])
+        {
+            return false;
+        }
+        self.taken.push(r);
+        true
+    }
+}
+
 fn line_strip(points: &[Point2<f64>], z: f64, colour: Value, thickness: f64) -> Value {
     let mut v = json!({
         "type": 0, "pose": identity(), "thickness": thickness, "scale_invariant": false,
@@ -447,6 +477,9 @@ impl McapLog {
             &json!({ "deletions": [], "entities": [entity(ns, &frame, "skeleton", &[("lines", segs)])] }),
         );
         let (mut spheres, mut texts) = (Vec::new(), Vec::new());
+        // Labels in metres, so that they grow and shrink with the map as it is zoomed,
+        // and one left out where it would cover one already placed.
+        let mut placed = WorldLabels::default();
         for n in mem.graph().nodes() {
             let p = n.position_in_world;
             let junction = n.role() == ssmg_graph::NodeRole::Junction;
@@ -456,7 +489,10 @@ impl McapLog {
                 rgba(0.12, 0.63, 0.24, 1.0)
             };
             spheres.push(json!({ "pose": pose_json(p.x, p.y, 0.1, 0.0), "size": { "x": 0.25, "y": 0.25, "z": 0.25 }, "color": c }));
-            texts.push(json!({ "pose": pose_json(p.x, p.y, 0.4, 0.0), "billboard": true, "font_size": 14.0, "scale_invariant": true, "color": rgba(1.0, 1.0, 1.0, 1.0), "text": ssmg_graph::node_label(n.role(), n.id) }));
+            let text = ssmg_graph::node_label(n.role(), n.id);
+            if placed.place(p.x, p.y, &text, NODE_LABEL_M) {
+                texts.push(json!({ "pose": pose_json(p.x, p.y, 0.4, 0.0), "billboard": true, "font_size": NODE_LABEL_M, "scale_invariant": false, "color": rgba(1.0, 1.0, 1.0, 1.0), "text": text }));
+            }
         }
         self.send("/memory/nodes", &json!({ "deletions": [], "entities": [entity(ns, &frame, "nodes", &[("spheres", spheres), ("texts", texts)])] }));
         let (mut cubes, mut labels) = (Vec::new(), Vec::new());
@@ -465,7 +501,10 @@ impl McapLog {
             let c = (b.min + b.max) / 2.0;
             let s = b.max - b.min;
             cubes.push(json!({ "pose": pose_json(f64::from(c.x), f64::from(c.y), f64::from(c.z), 0.0), "size": { "x": s.x, "y": s.y, "z": s.z }, "color": rgba(0.86, 0.12, 0.12, 0.6) }));
-            labels.push(json!({ "pose": pose_json(f64::from(c.x), f64::from(c.y), f64::from(b.max.z) + 0.2, 0.0), "billboard": true, "font_size": 12.0, "scale_invariant": true, "color": rgba(1.0, 0.9, 0.9, 1.0), "text": format!("{} {}", o.id(), o.category()) }));
+            let text = format!("{} {}", o.id(), o.category());
+            if placed.place(f64::from(c.x), f64::from(c.y), &text, OBJECT_LABEL_M) {
+                labels.push(json!({ "pose": pose_json(f64::from(c.x), f64::from(c.y), f64::from(b.max.z) + 0.2, 0.0), "billboard": true, "font_size": OBJECT_LABEL_M, "scale_invariant": false, "color": rgba(1.0, 0.9, 0.9, 1.0), "text": text }));
+            }
         }
         self.send("/memory/objects", &json!({ "deletions": [], "entities": [entity(ns, &frame, "objects", &[("cubes", cubes), ("texts", labels)])] }));
     }
@@ -660,5 +699,31 @@ impl EpisodeObserver for McapLog {
             r.vlm_calls
         );
         self.log(if r.success { 2 } else { 3 }, "subtask", &line);
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::WorldLabels;
+
+    #[test]
+    fn a_label_that_would_cover_one_already_placed_is_left_out() {
+        let mut placed = WorldLabels::default();
+        assert!(placed.place(0.0, 0.0, "J12", 0.25));
+        // Half a label to the right: the rectangles overlap.
+        assert!(!placed.place(0.1, 0.05, "E3", 0.25));
+        // Clear of it, to the right and above.
+        assert!(placed.place(1.0, 0.0, "E3", 0.25));
+        assert!(placed.place(0.0, 0.3, "O1 chair", 0.2));
+        assert_eq!(placed.taken.len(), 3);
+    }
+
+    #[test]
+    fn labels_are_as_wide_as_their_text() {
+        let mut placed = WorldLabels::default();
+        assert!(placed.place(0.0, 0.0, "O12 refrigerator", 0.2));
+        // 16 characters at 0.2 m: about 1.9 m wide, so 0.8 m right still overlaps.
+        assert!(!placed.place(0.8, 0.0, "J1", 0.25));
+        assert!(placed.place(1.2, 0.0, "J1", 0.25));
     }
 }
