@@ -857,6 +857,56 @@ mod tests {
     }
 
     #[test]
+    fn files_the_mcap_crate_writes_read_the_same_compressed_or_not() {
+        use std::collections::BTreeMap;
+        for compression in [
+            Some(mcap::Compression::Zstd),
+            Some(mcap::Compression::Lz4),
+            None,
+        ] {
+            for chunked in [true, false] {
+                let mut buf = std::io::Cursor::new(Vec::new());
+                {
+                    let mut w = mcap::WriteOptions::new()
+                        .compression(compression)
+                        .use_chunks(chunked)
+                        .chunk_size(Some(200))
+                        .create(&mut buf)
+                        .unwrap();
+                    let s = w
+                        .add_schema("std_msgs/msg/String", "ros2msg", b"string data")
+                        .unwrap();
+                    let c = w
+                        .add_channel(s, "/chatter", "cdr", &BTreeMap::new())
+                        .unwrap();
+                    for i in 0..50u64 {
+                        let header = mcap::records::MessageHeader {
+                            channel_id: c,
+                            sequence: i as u32,
+                            log_time: i * 10,
+                            publish_time: i * 10,
+                        };
+                        w.write_to_known_channel(&header, &vec![i as u8; 100 + i as usize])
+                            .unwrap();
+                    }
+                    w.finish().unwrap();
+                }
+                let (got, report) = read(buf.get_ref()).unwrap();
+                assert_eq!(
+                    got.len(),
+                    50,
+                    "{compression:?} chunked {chunked}: {report:?}"
+                );
+                assert_eq!(report.truncated, None);
+                for (i, (topic, t, data)) in got.iter().enumerate() {
+                    assert_eq!((topic.as_str(), *t), ("/chatter", i as u64 * 10));
+                    assert_eq!(data, &vec![i as u8; 100 + i]);
+                }
+            }
+        }
+    }
+
+    #[test]
     fn a_string_longer_than_its_record_is_refused() {
         let mut c = 1u16.to_le_bytes().to_vec();
         c.extend(u32::MAX.to_le_bytes());

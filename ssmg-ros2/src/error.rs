@@ -53,6 +53,10 @@ pub enum Ros2Error {
     /// The DDS transport failed (joining the domain, creating an endpoint, sending).
     #[error("dds: {0}")]
     Dds(String),
+    /// A goal message that is not a goal (not JSON, a field missing, an unknown kind,
+    /// an image goal with no picture): what is wrong with it.
+    #[error("{0}")]
+    Goal(String),
     /// A configuration value out of range.
     #[error("config: {0}")]
     Config(String),

@@ -8,13 +8,18 @@
 //! - [`tf`]: a transform buffer (static and timed transforms, chained lookups with a
 //!   loop and a missing link named).
 //! - [`publish`]: the memory as ROS messages (occupancy grid, graph markers, a plan).
+//! - [`bag`]: rosbag2 MCAP files read as a stream in bounded memory, every length
+//!   checked before it is read; [`pair`]: RGB-D frames paired by stamp and posed
+//!   (shared by replay and the node); [`goal`]: goals from their JSON; [`names`]: ROS 2
+//!   name rules for configurations.
 //! - [`replay`]: builds a memory (maps, skeleton, memory graph) from a rosbag2 MCAP bag,
 //!   colour, depth and pose paired by stamp.
 //!
 //! - [`node`] (feature `dds`, on by default): the live node on DDS through
-//!   `ros2-client`: RGB-D, camera info and TF in, map, graph, status and a zero twist
-//!   out; [`driver`] makes it an `ssmg_policy::Driver`, so a navigator drives a ROS 2
-//!   robot. See `docs/ros2.md` for what is here and what is not.
+//!   `ros2-client`: RGB-D, camera info, TF and goals in, map, graph, status and twists
+//!   out; no message stops it. [`driver`] makes it an `ssmg_policy::Driver`, so a
+//!   navigator drives a ROS 2 robot. See `docs/ros2.md` for what is here and what is
+//!   not.
 //!
 //! ```
 //! use ssmg_ros2::msg::{self, StringMsg};
@@ -29,6 +34,7 @@ pub mod convert;
 #[cfg(feature = "dds")]
 pub mod driver;
 mod error;
+pub mod goal;
 pub mod msg;
 pub mod names;
 #[cfg(feature = "dds")]

@@ -30,10 +30,10 @@ use serde::{Deserialize, Serialize};
 use ssmg_graph::{Memory, MemoryConfig};
 use ssmg_map::{GridSpec, RgbImage, ValueMap};
 use ssmg_policy::{NavGoal, Pose2};
-use ssmg_vlm::Goal;
 
 use crate::Ros2Error;
 use crate::convert::{depth_of, rgb_of};
+pub use crate::goal::parse_goal;
 use crate::msg::{
     CameraInfo, Image, MarkerArray, OccupancyGrid, Odometry, Path, RosMessage, StringMsg,
     TfMessage, Time, Twist,
@@ -366,49 +366,6 @@ const fn reliable_qos(depth: usize) -> QosProfile {
         .reliability_reliable(WhenFull::DEFAULT)
         .durability(Durability::Volatile)
         .history(History::KeepLast { depth })
-}
-
-/// Longest goal message read, bytes.
-const MAX_GOAL_BYTES: usize = 64 << 10;
-
-/// A goal from its JSON (see [`NodeConfig::goal_topic`]).
-pub fn parse_goal(json: &str, picture: Option<&RgbImage>) -> Result<NavGoal, String> {
-    if json.len() > MAX_GOAL_BYTES {
-        return Err(format!("{} bytes, more than {MAX_GOAL_BYTES}", json.len()));
-    }
-    let v: serde_json::Value = serde_json::from_str(json).map_err(|e| format!("not JSON: {e}"))?;
-    let field = |name: &str| {
-        v.get(name)
-            .and_then(serde_json::Value::as_str)
-            .map(str::trim)
-            .filter(|s| !s.is_empty())
-            .ok_or_else(|| format!("no \"{name}\" string in {v}"))
-    };
-    let category = field("category")?.to_owned();
-    let goal = match field("kind")? {
-        "object" => Goal::Object {
-            category: category.clone(),
-        },
-        "description" => Goal::Description {
-            text: field("text")?.to_owned(),
-        },
-        "image" => {
-            let picture = picture.ok_or("an image goal, but no picture on the goal image topic")?;
-            Goal::Image {
-                png: ssmg_graph::rgb_png(picture).map_err(|e| e.to_string())?,
-                caption: v
-                    .get("caption")
-                    .and_then(serde_json::Value::as_str)
-                    .map(str::to_owned),
-            }
-        }
-        other => {
-            return Err(format!(
-                "kind {other:?} is not object, description or image"
-            ));
-        }
-    };
-    Ok(NavGoal { goal, category })
 }
 
 /// The wall clock as a ROS stamp.
@@ -861,7 +818,9 @@ impl RosNode {
         }
         let mut goals = Vec::new();
         for m in take_all(&self.goal_sub) {
-            match m.and_then(|m| parse_goal(&m.data, self.goal_image.as_ref())) {
+            match m.and_then(|m| {
+                parse_goal(&m.data, self.goal_image.as_ref()).map_err(|e| e.to_string())
+            }) {
                 Ok(g) => goals.push(g),
                 Err(why) => self.event(NodeEvent::BadGoal { why }),
             }
@@ -1123,43 +1082,6 @@ mod tests {
         assert_eq!(
             e.to_string(),
             "/camera/depth/image_raw: depth image at 12.005 s skipped: no camera info"
-        );
-    }
-
-    #[test]
-    fn goals_parse_and_bad_ones_say_why() {
-        let g = parse_goal(r#"{"kind": "object", "category": "chair"}"#, None).unwrap();
-        assert_eq!(g, NavGoal::object("chair"));
-        let g = parse_goal(
-            r#"{"kind": "description", "category": "bed", "text": "the bed by the window"}"#,
-            None,
-        )
-        .unwrap();
-        assert_eq!(
-            g.goal,
-            Goal::Description {
-                text: "the bed by the window".into()
-            }
-        );
-        let picture = RgbImage::new(4, 3, vec![7; 36]).unwrap();
-        let g = parse_goal(r#"{"kind": "image", "category": "sofa"}"#, Some(&picture)).unwrap();
-        assert!(matches!(g.goal, Goal::Image { ref png, .. } if png.starts_with(b"\x89PNG")));
-        for (bad, why) in [
-            ("chair", "not JSON"),
-            (r#"{"kind": "object"}"#, "category"),
-            (r#"{"kind": "object", "category": "  "}"#, "category"),
-            (r#"{"kind": "smell", "category": "bread"}"#, "not object"),
-            (r#"{"kind": "description", "category": "bed"}"#, "text"),
-            (r#"{"kind": "image", "category": "sofa"}"#, "no picture"),
-            ("[1, 2]", "category"),
-        ] {
-            let e = parse_goal(bad, None).unwrap_err();
-            assert!(e.contains(why), "{bad}: {e}");
-        }
-        assert!(
-            parse_goal(&" ".repeat(70_000), None)
-                .unwrap_err()
-                .contains("bytes")
         );
     }
 
