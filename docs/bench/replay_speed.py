@@ -3,18 +3,20 @@
 
 Usage (from the workspace root, after `scripts/test` has made target/py-venv):
 
-    target/py-venv/bin/python docs/bench/replay_speed.py [--frames 300] [--size 640x480] [--reps 3]
+    target/py-venv/bin/python docs/bench/replay_speed.py [--frames 1000] [--rate 30] [--size 640x480] [--reps 3]
 
-It renders --frames RGB-D frames at 15 Hz with the gridworld (`ssmg.sim`: a generated
+It renders --frames RGB-D frames at --rate Hz with the gridworld (`ssmg.sim`: a generated
 house, the base turning and stepping forward), has rosbags write them as a rosbag2
 MCAP bag (ssmg-ros2/tests/peer/write_bag.py: colour rgb8, depth 32FC1, camera info,
 /tf, /tf_static), builds `ssmg` in release mode, and times `ssmg replay --json` --reps
-times. Prints the median wall time against the bag's span.
+times. Prints the median wall time against the bag's span, frames a second, and the
+largest peak resident set of the runs (the kernel's ru_maxrss of each child).
 """
 
 import argparse
 import json
 import math
+import os
 import pathlib
 import statistics
 import subprocess
@@ -30,7 +32,8 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 def main() -> None:
     ap = argparse.ArgumentParser()
-    ap.add_argument("--frames", type=int, default=300)
+    ap.add_argument("--frames", type=int, default=1000)
+    ap.add_argument("--rate", type=float, default=30.0)
     ap.add_argument("--size", default="640x480")
     ap.add_argument("--reps", type=int, default=3)
     a = ap.parse_args()
@@ -47,7 +50,7 @@ def main() -> None:
         f = base.observe()
         (tmp / f"{i}.rgb").write_bytes(np.ascontiguousarray(f.rgb).tobytes())
         (tmp / f"{i}.depth").write_bytes(np.asarray(f.depth, "<f4").tobytes())
-        frames.append({"stamp_ns": 1_700_000_000_000_000_000 + round(i * 1e9 / 15),
+        frames.append({"stamp_ns": 1_700_000_000_000_000_000 + round(i * 1e9 / a.rate),
                        "rgb": str(tmp / f"{i}.rgb"), "depth": str(tmp / f"{i}.depth"),
                        "base": list(f.base_pose)})
         base.act("forward" if i % 4 == 3 else "turn_left")
@@ -60,18 +63,25 @@ def main() -> None:
     subprocess.run(["cargo", "build", "--release", "-q", "-p", "ssmg-examples", "--bin", "ssmg"],
                    cwd=ROOT, check=True)
     exe = ROOT / "target/release/ssmg"
-    runs = []
+    runs, peak_kb = [], 0
     for _ in range(a.reps):
-        out = subprocess.run([str(exe), "replay", str(tmp / "bag"), "--out", str(tmp / "out"), "--json"],
-                             check=True, capture_output=True, text=True).stdout
+        child = subprocess.Popen([str(exe), "replay", str(tmp / "bag"), "--out", str(tmp / "out"), "--json"],
+                                 stdout=subprocess.PIPE, text=True)
+        out = child.stdout.read()
+        _, status, usage = os.wait4(child.pid, 0)
+        child.returncode = os.waitstatus_to_exitcode(status)
+        if child.returncode != 0:
+            sys.exit(f"ssmg replay exited {child.returncode}")
+        peak_kb = max(peak_kb, usage.ru_maxrss)
         runs.append(json.loads(out))
     secs = statistics.median(r["seconds"] for r in runs)
     r = runs[0]
     size_mb = sum(p.stat().st_size for p in (tmp / "bag").glob("*.mcap")) / 1e6
-    print(f"| frames | size | bag MB | bag span s | replay s (median of {a.reps}) | x real time | skeleton nodes |")
-    print("| --- | --- | --- | --- | --- | --- | --- |")
-    print(f"| {r['frames']} | {w}x{h} | {size_mb:.0f} | {r['bag_seconds']:.1f} | {secs:.2f} | "
-          f"{r['bag_seconds'] / secs:.1f} | {r['skeleton_nodes']} |")
+    print(f"| frames | size | rate | bag MB | bag span s | replay s (median of {a.reps}) | frames/s | x real time | peak RSS MB | skeleton nodes |")
+    print("| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |")
+    print(f"| {r['frames']} | {w}x{h} | {a.rate:g} Hz | {size_mb:.0f} | {r['bag_seconds']:.1f} | {secs:.2f} | "
+          f"{r['frames'] / secs:.0f} | {r['bag_seconds'] / secs:.1f} | {peak_kb / 1024:.0f} | {r['skeleton_nodes']} |")
+    print(f"bag: {tmp / 'bag'}")
 
 
 if __name__ == "__main__":

@@ -1664,3 +1664,74 @@ fn regression_a_missing_argument_is_named() {
     assert_eq!(err.trim().lines().count(), 1, "{err}");
     assert!(err.contains("were not provided: <BAG>"), "{err}");
 }
+
+/// The config block a command's `--help` prints, as YAML text.
+fn help_config(command: &str) -> String {
+    let help = String::from_utf8(ssmg(&[command, "--help"]).stdout).unwrap();
+    help.lines()
+        .skip_while(|l| !l.starts_with("A config file"))
+        .skip(1)
+        .take_while(|l| !l.trim().is_empty())
+        .flat_map(|l| [l, "\n"])
+        .collect()
+}
+
+/// Every leaf of a config's defaults as (indented key, value as YAML would print it).
+fn config_leaves(v: &serde_json::Value, depth: usize, out: &mut Vec<(String, String)>) {
+    if let serde_json::Value::Object(m) = v {
+        for (k, v) in m {
+            let key = format!("{}{k}:", "  ".repeat(depth + 1));
+            match v {
+                serde_json::Value::Object(_) => {
+                    out.push((key, String::new()));
+                    config_leaves(v, depth + 1, out);
+                }
+                serde_json::Value::String(s) if s.is_empty() => out.push((key, "''".into())),
+                serde_json::Value::String(s) => out.push((key, s.clone())),
+                serde_json::Value::Null => out.push((key, "null".into())),
+                other => out.push((key, other.to_string())),
+            }
+        }
+    }
+}
+
+#[test]
+fn regression_help_lists_every_config_key_with_its_default() {
+    // `topics.wait_s`, `depth` and `max_extent_m` were config keys the help of
+    // `ssmg ros2` did not show.
+    let cases = [
+        (
+            "ros2",
+            serde_json::to_value(ssmg_ros2::node::NodeConfig::default()).unwrap(),
+        ),
+        (
+            "replay",
+            serde_json::to_value(ssmg_ros2::replay::ReplayConfig::default()).unwrap(),
+        ),
+    ];
+    for (command, defaults) in cases {
+        let help = help_config(command);
+        let mut leaves = Vec::new();
+        config_leaves(&defaults, 0, &mut leaves);
+        assert!(leaves.len() > 10, "{command}: {leaves:?}");
+        for (key, value) in leaves {
+            let line = help
+                .lines()
+                .find(|l| l.starts_with(&key))
+                .unwrap_or_else(|| panic!("ssmg {command} --help lacks {key}\n{help}"));
+            let shown = line[key.len()..].split('#').next().unwrap().trim();
+            // Numbers as YAML reads them (1.0 and 1 are one value), shown to four places
+            // (0.5236 for pi / 6).
+            let same = shown == value
+                || shown
+                    .parse::<f64>()
+                    .ok()
+                    .zip(value.parse::<f64>().ok())
+                    .is_some_and(|(a, b)| (a - b).abs() <= 1e-4 * b.abs().max(1.0));
+            assert!(
+                same,
+                "ssmg {command} --help: {key} {shown}, default {value}"
+            );
+        }
+    }
+}

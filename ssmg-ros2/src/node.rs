@@ -77,8 +77,8 @@ pub struct NodeConfig {
     pub goal_image_topic: String,
     /// Map, graph and status are published this often, seconds.
     pub publish_period_s: f64,
-    /// A depth image older than this without partner or pose is skipped, and a stream
-    /// silent for this long is stale, seconds.
+    /// A stream silent for this long is reported stale (once, as an event), seconds.
+    /// How long a depth image waits for its partner and pose is `topics.wait_s`.
     pub stale_after_s: f64,
     /// How a navigator's commands become twists (when the node drives).
     pub driver: crate::driver::DriverConfig,

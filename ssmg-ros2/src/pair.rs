@@ -184,6 +184,11 @@ impl FramePairer {
         }
     }
 
+    /// The topics and tolerances it pairs by.
+    pub const fn topics(&self) -> &Topics {
+        &self.topics
+    }
+
     /// The transforms known.
     pub const fn tf(&self) -> &TfBuffer {
         &self.tf

@@ -14,6 +14,7 @@
 //! skipped and counted by its reason. The map is made around the first frame's camera.
 
 use std::collections::{BTreeMap, BTreeSet};
+use std::fmt;
 use std::path::Path;
 use std::sync::mpsc;
 use std::time::Instant;
@@ -239,6 +240,12 @@ pub struct ReplayStats {
     pub undecodable: u64,
     /// Messages passed over for their size ([`BagLimits::max_message_bytes`]).
     pub oversized: u64,
+    /// Messages that decode but cannot be used (a transform that is not rigid, a
+    /// camera info whose intrinsics the map refuses): frames that needed them are
+    /// skipped for want of a pose or a camera info.
+    pub unusable: u64,
+    /// The first unusable message of each topic, as a sentence (topic, stamp, why).
+    pub first_unusable: Vec<String>,
     /// Chunks passed over as damaged, each with where and why.
     pub damaged_chunks: Vec<String>,
     /// Files whose reading ended before their footer, each with where and why.
@@ -253,6 +260,21 @@ pub struct ReplayStats {
 }
 
 impl ReplayStats {
+    fn unusable(&mut self, topic: &str, stamp: &crate::msg::Time, why: &dyn fmt::Display) {
+        self.unusable += 1;
+        let seen = self
+            .first_unusable
+            .iter()
+            .any(|f| f.split_once(' ').is_some_and(|(t, _)| t == topic));
+        if !seen && self.first_unusable.len() < 16 {
+            self.first_unusable.push(format!(
+                "{topic} at {}.{:03} s: {why}",
+                stamp.sec,
+                stamp.nanosec / 1_000_000
+            ));
+        }
+    }
+
     fn skip(&mut self, skip: &crate::pair::Skip) {
         self.skipped += 1;
         let n = self
@@ -576,17 +598,32 @@ impl Run {
         self.last_log_ns = read.log_time_ns;
         match read.input {
             Input::Transforms(m, is_static) => {
+                let topics = self.pairer.topics();
+                let topic = if is_static {
+                    &topics.tf_static
+                } else {
+                    &topics.tf
+                }
+                .clone();
                 for t in &m.transforms {
-                    // A transform that is not rigid is dropped; frames that need it are
-                    // skipped for want of a pose.
-                    let _ = self.pairer.transform(t, is_static);
+                    // A transform that is not rigid is dropped (and counted); frames
+                    // that need it are skipped for want of a pose.
+                    if let Err(e) = self.pairer.transform(t, is_static) {
+                        self.stats.unusable(&topic, &t.header.stamp, &e);
+                    }
                 }
             }
             Input::Odometry(m) => {
-                let _ = self.pairer.odometry(&m);
+                if let Err(e) = self.pairer.odometry(&m) {
+                    let topic = self.pairer.topics().odometry.clone();
+                    self.stats.unusable(&topic, &m.header.stamp, &e);
+                }
             }
             Input::CameraInfo(info) => {
-                let _ = self.pairer.camera_info(&info);
+                if let Err(why) = self.pairer.camera_info(&info) {
+                    let topic = self.pairer.topics().camera_info.clone();
+                    self.stats.unusable(&topic, &info.header.stamp, &why);
+                }
             }
             Input::Colour(stamp, ok) => {
                 if ok {

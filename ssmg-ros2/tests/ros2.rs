@@ -1231,6 +1231,29 @@ fn regression_a_far_transform_in_one_frame_skips_that_frame_with_its_reason() {
 }
 
 #[test]
+fn regression_an_unusable_camera_info_is_counted_and_named_not_passed_over() {
+    // A camera info with fx = 1e-3 (wider than 170 degrees) was dropped without a word:
+    // every frame was skipped for want of a camera info and nothing said why.
+    let d = drive("bad-info", 4);
+    let mut manifest = d.manifest.clone();
+    manifest["camera"]["fx"] = json!(1e-3);
+    let (_, stats) = replayed(&write_bag(&manifest), &Topics::default()).unwrap();
+    assert_eq!(stats.frames, 0, "{stats:?}");
+    assert_eq!(
+        stats.skipped_by.get("no_camera_info"),
+        Some(&4),
+        "{stats:?}"
+    );
+    assert_eq!(stats.unusable, 1, "{stats:?}");
+    assert_eq!(stats.first_unusable.len(), 1, "{stats:?}");
+    assert!(
+        stats.first_unusable[0].starts_with("/camera/color/camera_info at 1700000000.000 s"),
+        "{stats:?}"
+    );
+    let _ = std::fs::remove_dir_all(&d.dir);
+}
+
+#[test]
 fn regression_metadata_may_name_only_regular_files_inside_the_bag_each_once() {
     use ssmg_ros2::bag::bag_files;
     let d = drive("meta", 4);

@@ -126,6 +126,9 @@ pub fn run(a: &ReplayArgs) -> Result<()> {
         for s in &stats.first_skips {
             emit!("  skipped: {s}")?;
         }
+        for u in &stats.first_unusable {
+            emit!("  unusable: {u}")?;
+        }
         for w in stats.truncated.iter().chain(&stats.damaged_chunks) {
             emit!("  warning: {w}")?;
         }
