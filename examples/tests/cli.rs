@@ -452,6 +452,7 @@ fn eval_results_do_not_depend_on_jobs_and_a_frozen_set_reruns_the_same() {
     assert_eq!(one["budget"], 80, "the set's own budget is the run's");
     assert_eq!(one, run("2"));
     assert_eq!(one["frontier_prior"], "value", "the paper's, by default");
+    assert_eq!(one["sensor"], "ideal", "exact depth, by default");
     let weighed = run_with("1", &["--frontier-prior", "value-and-length"]);
     assert_eq!(weighed["frontier_prior"], "value-and-length");
     assert_eq!(weighed["subtasks"], 4);

@@ -148,6 +148,7 @@ pub fn run(o: &EvalArgs) -> Result<()> {
         "stop_rule": o.vlm.ask.stop_rule.rule().to_string(),
         "reverify_after_steps": o.vlm.ask.reverify_after,
         "frontier_prior": o.frontier_prior.prior().to_string(),
+        "sensor": o.sensor.to_string(),
         "steps_per_second": m.steps as f64 / secs.max(1e-9),
         "radius_m": o.radius,
         "budget": budget,
