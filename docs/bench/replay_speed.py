@@ -4,12 +4,16 @@
 Usage (from the workspace root, after `scripts/test` has made target/py-venv):
 
     target/py-venv/bin/python docs/bench/replay_speed.py [--frames 1000] [--rate 30] [--size 640x480] [--reps 3]
+        [--handheld SENSOR]
 
 It renders --frames RGB-D frames at --rate Hz with the gridworld (`ssmg.sim`: a generated
 house, the base turning and stepping forward), has rosbags write them as a rosbag2
 MCAP bag (ssmg-ros2/tests/peer/write_bag.py: colour rgb8, depth 32FC1, camera info,
 /tf, /tf_static), builds `ssmg` in release mode, and times `ssmg replay --json` --reps
-times. Prints the median wall time against the bag's span, frames a second, and the
+times. With --handheld (ideal, structured-light or stereo) the frames are instead a
+camera carried by hand with that sensor's flaws, rendered by the
+`ssmg-ros2` example `handheld_frames` (30 Hz, rolled up to 8 degrees; a noisy sensor's
+depth in 16UC1). Prints the median wall time against the bag's span, frames a second, and the
 largest peak resident set of the runs (the kernel's ru_maxrss of each child).
 """
 
@@ -30,15 +34,8 @@ import ssmg
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser()
-    ap.add_argument("--frames", type=int, default=1000)
-    ap.add_argument("--rate", type=float, default=30.0)
-    ap.add_argument("--size", default="640x480")
-    ap.add_argument("--reps", type=int, default=3)
-    a = ap.parse_args()
-    w, h = (int(v) for v in a.size.split("x"))
-    tmp = pathlib.Path(tempfile.mkdtemp(prefix="ssmg-replay-bench-"))
+def base_manifest(a, w: int, h: int, tmp: pathlib.Path) -> dict:
+    """Frames of the gridworld's base turning and stepping forward, at --rate Hz."""
     world = ssmg.sim.World.generate("house", 4)
     cam = ssmg.sim.Camera(w, h)
     spec = ssmg.sim.generate_episodes(episodes=1, seed=2)["episodes"][0]
@@ -55,9 +52,29 @@ def main() -> None:
                        "base": list(f.base_pose)})
         base.act("forward" if i % 4 == 3 else "turn_left")
     fx, fy, cx, cy = cam.intrinsics
-    manifest = {"out": str(tmp / "bag"), "frames": frames,
-                "camera": {"width": w, "height": h, "fx": fx, "fy": fy, "cx": cx, "cy": cy,
-                           "height_m": cam.height_m}}
+    return {"out": str(tmp / "bag"), "frames": frames,
+            "camera": {"width": w, "height": h, "fx": fx, "fy": fy, "cx": cx, "cy": cy,
+                       "height_m": cam.height_m}}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--frames", type=int, default=1000)
+    ap.add_argument("--rate", type=float, default=30.0)
+    ap.add_argument("--size", default="640x480")
+    ap.add_argument("--reps", type=int, default=3)
+    ap.add_argument("--handheld", metavar="SENSOR")
+    a = ap.parse_args()
+    w, h = (int(v) for v in a.size.split("x"))
+    tmp = pathlib.Path(tempfile.mkdtemp(prefix="ssmg-replay-bench-"))
+    if a.handheld:
+        made = subprocess.run(["cargo", "run", "--release", "-q", "-p", "ssmg-ros2", "--example", "handheld_frames",
+                               "--", "--frames", str(a.frames), "--size", a.size, "--sensor", a.handheld,
+                               "--out", str(tmp)], cwd=ROOT, check=True, capture_output=True, text=True).stdout
+        manifest = json.loads(pathlib.Path(made.strip()).read_text())
+        a.rate = 30.0
+    else:
+        manifest = base_manifest(a, w, h, tmp)
     subprocess.run([sys.executable, str(ROOT / "ssmg-ros2/tests/peer/write_bag.py")],
                    input=json.dumps(manifest), text=True, check=True, capture_output=True)
     subprocess.run(["cargo", "build", "--release", "-q", "-p", "ssmg-examples", "--bin", "ssmg"],

@@ -553,7 +553,11 @@ impl Scene<'_> {
             ));
         }
         points.extend(self.graph.nodes().map(|n| n.position_in_world));
-        points.extend(self.objects.iter().map(ssmg_map::ObjectInstance::centroid_xy));
+        points.extend(
+            self.objects
+                .iter()
+                .map(ssmg_map::ObjectInstance::centroid_xy),
+        );
         if points.is_empty() {
             return (Point2::new(gx0, gy0), Point2::new(gx1, gy1));
         }
