@@ -146,3 +146,70 @@ pub fn remove_on_interrupt() {
         std::process::exit(130);
     });
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn scratch(name: &str) -> PathBuf {
+        let d = std::env::temp_dir().join(format!("ssmg-partial-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        std::fs::create_dir_all(&d).unwrap();
+        d
+    }
+
+    #[test]
+    fn regression_partial_names_are_unique_to_the_output_and_the_process() {
+        // Three replays into one folder at once wrote into one fixed partial name.
+        let d = scratch("names");
+        let dest = d.join("ssmg-replay.png");
+        let (a, b) = (Partial::new(&dest), Partial::new(&dest));
+        assert_ne!(a.path(), b.path());
+        for p in [a.path(), b.path()] {
+            let name = p.file_name().unwrap().to_string_lossy().into_owned();
+            assert!(name.starts_with(".ssmg-replay.partial-"), "{name}");
+            assert!(name.contains(&std::process::id().to_string()), "{name}");
+            assert_eq!(
+                p.extension().and_then(|e| e.to_str()),
+                Some("png"),
+                "the extension is kept: {name}"
+            );
+        }
+        std::fs::write(a.path(), b"first").unwrap();
+        std::fs::write(b.path(), b"second").unwrap();
+        a.commit().unwrap();
+        assert_eq!(std::fs::read(&dest).unwrap(), b"first");
+        b.commit().unwrap();
+        assert_eq!(std::fs::read(&dest).unwrap(), b"second");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+
+    #[test]
+    fn regression_a_failed_rename_leaves_every_old_output_and_no_new_one() {
+        // A failed rename left new outputs beside old ones.
+        let d = scratch("all");
+        let (one, two) = (d.join("one.memory"), d.join("two.png"));
+        std::fs::write(&one, b"old one").unwrap();
+        std::fs::write(&two, b"old two").unwrap();
+        let (p1, p2) = (Partial::new(&one), Partial::new(&two));
+        std::fs::write(p1.path(), b"new one").unwrap();
+        // The second partial is never written, so its rename fails.
+        assert!(commit_all(vec![p1, p2]).is_err());
+        assert_eq!(std::fs::read(&one).unwrap(), b"old one");
+        assert_eq!(std::fs::read(&two).unwrap(), b"old two");
+        let left: Vec<String> = std::fs::read_dir(&d)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+            .filter(|n| n.starts_with('.'))
+            .collect();
+        assert!(left.is_empty(), "partial or aside files left: {left:?}");
+        // And when every rename works, all are new.
+        let (p1, p2) = (Partial::new(&one), Partial::new(&two));
+        std::fs::write(p1.path(), b"new one").unwrap();
+        std::fs::write(p2.path(), b"new two").unwrap();
+        commit_all(vec![p1, p2]).unwrap();
+        assert_eq!(std::fs::read(&one).unwrap(), b"new one");
+        assert_eq!(std::fs::read(&two).unwrap(), b"new two");
+        let _ = std::fs::remove_dir_all(&d);
+    }
+}
