@@ -664,7 +664,7 @@ impl RosNode {
                 Err(why) => self.undecodable(&topics.depth, why),
             }
         }
-        self.integrate_paired(clock_s)?;
+        self.integrate_paired(clock_s);
         self.check_stale(now);
         let due = self
             .last_publish
@@ -742,7 +742,8 @@ impl RosNode {
     }
 
     /// Integrates (map mode) or hands on (drive mode) what the pairer decided.
-    fn integrate_paired(&mut self, clock_s: f64) -> Result<(), Ros2Error> {
+    /// Never fails: a frame the map cannot take is skipped with its reason.
+    fn integrate_paired(&mut self, clock_s: f64) {
         let mut paired = std::mem::take(&mut self.paired);
         self.pairer.poll(clock_s, &mut paired);
         for p in paired.drain(..) {
@@ -764,12 +765,28 @@ impl RosNode {
             if self.memory_untouched {
                 // The empty memory the node began with is remade around the first
                 // frame's camera: its extent is measured from there.
+                // A camera so far out that no grid can hold it (1e308 m) is refused
+                // like any frame the map cannot take; the next frame tries again.
                 let c = frame.frame.world_from_camera().translation.vector;
                 let old = self.memory.occupancy().spec();
                 let side = old.width().max(old.height());
-                let spec = GridSpec::on_lattice(old.resolution_m(), [c.x, c.y], side)?;
-                self.memory = Memory::new(spec, *self.memory.config())?;
-                self.memory_untouched = false;
+                let config = *self.memory.config();
+                let made = GridSpec::on_lattice(old.resolution_m(), [c.x, c.y], side)
+                    .map_err(Ros2Error::from)
+                    .and_then(|spec| Memory::new(spec, config).map_err(Ros2Error::from));
+                match made {
+                    Ok(m) => {
+                        self.memory = m;
+                        self.memory_untouched = false;
+                    }
+                    Err(e) => {
+                        self.skipped(Skip {
+                            stamp: frame.stamp,
+                            reason: SkipReason::Refused { why: e.to_string() },
+                        });
+                        continue;
+                    }
+                }
             }
             match self.memory.occupancy_mut().integrate(&frame.frame) {
                 Ok(_) => {
@@ -783,7 +800,6 @@ impl RosNode {
             }
         }
         self.paired = paired;
-        Ok(())
     }
 
     /// The base's planar pose in the fixed frame at `stamp`, from TF.

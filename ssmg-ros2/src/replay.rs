@@ -659,10 +659,24 @@ impl Run {
             };
             let camera = frame.frame.world_from_camera().translation.vector;
             if self.memory.is_none() {
+                // A camera so far out that no grid can hold it (1e308 m) is refused like
+                // any frame the map cannot take; the next frame tries again.
                 let res = 0.05;
                 let cells = (self.grid_size_m / res).ceil().max(1.0) as usize;
-                let spec = GridSpec::on_lattice(res, [camera.x, camera.y], cells)?;
-                self.memory = Some(Memory::new(spec, self.memory_config)?);
+                let config = self.memory_config;
+                let made = GridSpec::on_lattice(res, [camera.x, camera.y], cells)
+                    .map_err(Ros2Error::from)
+                    .and_then(|spec| Memory::new(spec, config).map_err(Ros2Error::from));
+                match made {
+                    Ok(m) => self.memory = Some(m),
+                    Err(e) => {
+                        self.stats.skip(&crate::pair::Skip {
+                            stamp: frame.stamp.clone(),
+                            reason: SkipReason::Refused { why: e.to_string() },
+                        });
+                        continue;
+                    }
+                }
             }
             let Some(memory) = self.memory.as_mut() else {
                 continue;

@@ -1231,6 +1231,25 @@ fn regression_a_far_transform_in_one_frame_skips_that_frame_with_its_reason() {
 }
 
 #[test]
+fn regression_a_first_frame_no_grid_can_hold_is_skipped_and_the_map_starts_at_the_next() {
+    // A first frame posed at 1.7e308 m, finite but past any grid's origin, ended the
+    // replay (and would have stopped the live node, which makes its map the same way).
+    let d = drive("huge-first", 4);
+    let mut manifest = d.manifest.clone();
+    manifest["frames"][0]["base"] = json!([1.7e308, 0.0, 0.0]);
+    let (memory, stats) = replayed(&write_bag(&manifest), &Topics::default()).unwrap();
+    assert_eq!((stats.frames, stats.skipped), (3, 1), "{stats:?}");
+    assert_eq!(stats.skipped_by.get("refused"), Some(&1), "{stats:?}");
+    assert!(stats.memory.free_cells > 0, "{stats:?}");
+    let c = memory.occupancy().spec().origin_xy();
+    assert!(
+        c[0].abs() < 1e3 && c[1].abs() < 1e3,
+        "the map is made at the next frame: {c:?}"
+    );
+    let _ = std::fs::remove_dir_all(&d.dir);
+}
+
+#[test]
 fn regression_an_unusable_camera_info_is_counted_and_named_not_passed_over() {
     // A camera info with fx = 1e-3 (wider than 170 degrees) was dropped without a word:
     // every frame was skipped for want of a camera info and nothing said why.
