@@ -49,6 +49,38 @@ pub struct Camera {
 }
 
 impl Camera {
+    /// Colours one pixel (`out`, three bytes) for what its ray hit: `best` (a wall,
+    /// nothing, the floor at `hit_xy`, or an object) at `range_m`, shaded by distance so
+    /// that edges read in the picture. The room of a floor hit, [`NO_ROOM`] otherwise.
+    fn shade(
+        &self,
+        world: &World,
+        best: u32,
+        hit_xy: [f64; 2],
+        range_m: f64,
+        out: &mut [u8],
+    ) -> u16 {
+        let mut room = NO_ROOM;
+        let colour = match best {
+            ID_WALL => [200, 200, 190],
+            ID_NONE => [235, 235, 235],
+            ID_FLOOR => {
+                room = world
+                    .room_of
+                    .at_point(nalgebra::Point2::new(hit_xy[0], hit_xy[1]))
+                    .copied()
+                    .unwrap_or(NO_ROOM);
+                floor_colour(world, room)
+            }
+            id => colour_of(&world.objects[id as usize].color),
+        };
+        let shade = (1.0 - (range_m / self.max_range_m) * 0.5).clamp(0.4, 1.0);
+        for (o, c) in out.iter_mut().zip(colour) {
+            *o = (f64::from(c) * shade) as u8;
+        }
+        room
+    }
+
     /// The DESIGN.md camera at a resolution.
     pub fn new(width: usize, height: usize) -> Result<Self, MapError> {
         Ok(Self {
@@ -188,26 +220,9 @@ impl Camera {
                 }
                 depth[px] = best_s as f32;
                 ids[px] = best;
-                let colour = match best {
-                    ID_WALL => [200, 200, 190],
-                    ID_NONE => [235, 235, 235],
-                    ID_FLOOR => {
-                        let p = [base_xy[0] + dir[0] * best_s, base_xy[1] + dir[1] * best_s];
-                        let r = world
-                            .room_of
-                            .at_point(nalgebra::Point2::new(p[0], p[1]))
-                            .copied()
-                            .unwrap_or(NO_ROOM);
-                        rooms[px] = r;
-                        floor_colour(world, r)
-                    }
-                    id => colour_of(&world.objects[id as usize].color),
-                };
-                // Simple shading by distance so that edges read in the picture.
-                let shade = (1.0 - (best_s * len / self.max_range_m) * 0.5).clamp(0.4, 1.0);
-                for ch in 0..3 {
-                    rgb[3 * px + ch] = (f64::from(colour[ch]) * shade) as u8;
-                }
+                let hit = [base_xy[0] + dir[0] * best_s, base_xy[1] + dir[1] * best_s];
+                rooms[px] =
+                    self.shade(world, best, hit, best_s * len, &mut rgb[3 * px..3 * px + 3]);
             }
         }
         Ok(Render {
@@ -297,25 +312,9 @@ impl Camera {
                 }
                 depth[px] = best_s as f32;
                 ids[px] = best;
-                let colour = match best {
-                    ID_WALL => [200, 200, 190],
-                    ID_NONE => [235, 235, 235],
-                    ID_FLOOR => {
-                        let p = [o.x + dir[0] * best_s, o.y + dir[1] * best_s];
-                        let room = world
-                            .room_of
-                            .at_point(nalgebra::Point2::new(p[0], p[1]))
-                            .copied()
-                            .unwrap_or(NO_ROOM);
-                        rooms[px] = room;
-                        floor_colour(world, room)
-                    }
-                    id => colour_of(&world.objects[id as usize].color),
-                };
-                let shade = (1.0 - (best_s * len / self.max_range_m) * 0.5).clamp(0.4, 1.0);
-                for ch in 0..3 {
-                    rgb[3 * px + ch] = (f64::from(colour[ch]) * shade) as u8;
-                }
+                let hit = [o.x + dir[0] * best_s, o.y + dir[1] * best_s];
+                rooms[px] =
+                    self.shade(world, best, hit, best_s * len, &mut rgb[3 * px..3 * px + 3]);
             }
         }
         Ok(Render {
