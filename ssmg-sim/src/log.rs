@@ -541,15 +541,7 @@ impl McapLog {
         let q = pose_json(p.x_m, p.y_m, 0.0, p.yaw_rad);
         self.send("/tf", &json!({ "timestamp": stamp(ns), "parent_frame_id": frame, "child_frame_id": "base_link", "translation": q["position"], "rotation": q["orientation"] }));
         self.trajectory.push(p);
-        let poses: Vec<Value> = self
-            .trajectory
-            .iter()
-            .map(|p| pose_json(p.x_m, p.y_m, 0.0, p.yaw_rad))
-            .collect();
-        self.send(
-            "/robot/trajectory",
-            &json!({ "timestamp": stamp(ns), "frame_id": frame, "poses": poses }),
-        );
+        self.write_trajectory();
     }
 
     fn depth(&mut self, base: &SimBase) {
