@@ -742,11 +742,11 @@ mod tests {
     type Got = (String, u64, Vec<u8>);
 
     fn read(bytes: &[u8]) -> Result<(Vec<Got>, ReadReport), Ros2Error> {
-        let path = std::env::temp_dir().join(format!(
-            "ssmg-bag-{}-{}.mcap",
-            std::process::id(),
-            crc32fast::hash(bytes)
-        ));
+        // A name of its own per call: tests run in parallel and read the same bytes
+        // (a name from the content let one remove the file another was reading).
+        static NEXT: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+        let n = NEXT.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        let path = std::env::temp_dir().join(format!("ssmg-bag-{}-{n}.mcap", std::process::id()));
         std::fs::write(&path, bytes).unwrap();
         let mut got = Vec::new();
         let report = read_messages(
