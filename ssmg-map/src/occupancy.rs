@@ -159,6 +159,22 @@ impl OccupancyConfig {
         }
         Ok(())
     }
+
+    /// The largest [`pixel_stride`](Self::pixel_stride), at most 8, whose neighbouring
+    /// rays are still at most half a cell of `resolution_m` apart at the sensor's range
+    /// (`max_depth_m`), in both image directions: the same bound the rays' direction
+    /// groups use, so the pixels left out add no direction the map can tell apart. 1
+    /// for most cameras at 640 px and 90 degrees, 2 for a Kinect's 57 degrees at 640 x
+    /// 480 with 5 cm cells and a 5 m range.
+    pub fn half_cell_pixel_stride(&self, k: &PinholeIntrinsics, resolution_m: f64) -> usize {
+        let focal_px = f64::from(k.fx().min(k.fy()));
+        let stride = resolution_m * focal_px / (2.0 * f64::from(self.max_depth_m));
+        if stride.is_finite() {
+            stride.floor().clamp(1.0, 8.0) as usize
+        } else {
+            1
+        }
+    }
 }
 
 /// The cells one frame observed, with each cell's horizontal angle from the optical
@@ -982,7 +998,8 @@ impl OccupancyGrid {
     /// Grows the grid first if the frame reaches past it. Any depth value is accepted
     /// and read by [`DepthReading`]'s rule: a surface in the obstacle band is a hit;
     /// a surface, or nothing within range, proves its ray free; no reading and too
-    /// close say nothing. Everything is derived from the camera pose: the rays are
+    /// close say nothing. A pixel that reads nothing within range while none of its
+    /// four neighbours does is a speckle and says nothing either. Everything is derived from the camera pose: the rays are
     /// grouped by their horizontal direction in the world, not by image column, so a
     /// camera rolled, pitched or held by hand that sees the same rays builds the same
     /// map as an upright one.
@@ -1074,12 +1091,20 @@ impl OccupancyGrid {
             whole,
             spread,
         } = bins;
-        for v in (0..depth.height()).step_by(self.config.pixel_stride) {
+        let (dh, max_m) = (depth.height(), self.config.max_depth_m);
+        // A reading past the range alone among nearer ones is a speckle, not a view.
+        let speckle =
+            |u: usize, v: usize, d: f32| d > max_m && !far_neighbour(data, dw, dh, u, v, max_m);
+        for v in (0..dh).step_by(self.config.pixel_stride) {
             let row = &data[v * dw..(v + 1) * dw];
             let down = geo.c1 * self.rays.yn[v];
             for c in whole.iter_mut() {
                 let dir = c.dir + down;
-                let Some((p, in_band)) = self.ray_end(geo.sensor, dir, row[c.u]) else {
+                let d = row[c.u];
+                if speckle(c.u, v, d) {
+                    continue;
+                }
+                let Some((p, in_band)) = self.ray_end(geo.sensor, dir, d) else {
                     continue;
                 };
                 let r2 = (p.truncate() - sensor_xy).length_squared();
@@ -1090,7 +1115,11 @@ impl OccupancyGrid {
             }
             for c in spread.iter_mut() {
                 let dir = c.dir + down;
-                let Some((p, in_band)) = self.ray_end(geo.sensor, dir, row[c.u]) else {
+                let d = row[c.u];
+                if speckle(c.u, v, d) {
+                    continue;
+                }
+                let Some((p, in_band)) = self.ray_end(geo.sensor, dir, d) else {
                     continue;
                 };
                 let r2 = (p.truncate() - sensor_xy).length_squared();
@@ -1383,6 +1412,20 @@ struct FramePass {
     observed_rect: Option<CellRect>,
 }
 
+/// Whether a pixel beside `(u, v)` (left, right, above or below) also reads past
+/// `max_m`. Far space is seen by patches of pixels; one far reading among nearer ones
+/// is a sensor's speckle (a structured-light sensor's 65535, a stereo mismatch), and
+/// the line of free cells it would trace through a wall is left out.
+#[inline]
+fn far_neighbour(data: &[f32], w: usize, h: usize, u: usize, v: usize, max_m: f32) -> bool {
+    let far = |i: usize| data[i] > max_m;
+    let i = v * w + u;
+    (u > 0 && far(i - 1))
+        || (u + 1 < w && far(i + 1))
+        || (v > 0 && far(i - w))
+        || (v + 1 < h && far(i + w))
+}
+
 /// `max_extent_m` around the centre of `spec`, and at least `spec` itself.
 fn extent_of(spec: &GridSpec, max_extent_m: f64) -> [f64; 4] {
     let [ox, oy] = spec.origin_xy();
@@ -1467,6 +1510,27 @@ impl Iterator for LineCells {
 mod tests {
     use super::*;
     use crate::{DepthImage, world_from_camera_on_base};
+
+    #[test]
+    fn the_half_cell_stride_reads_fewer_pixels_only_where_rays_are_denser_than_cells() {
+        let cfg = OccupancyConfig::default();
+        let stride = |w, h, hfov_deg: f32| {
+            let k = PinholeIntrinsics::from_hfov(w, h, hfov_deg.to_radians()).unwrap();
+            cfg.half_cell_pixel_stride(&k, 0.05)
+        };
+        // A Kinect at 640 x 480 (fx 589 px): rays 8.5 mm apart at 5 m, every second
+        // pixel still within half a 5 cm cell.
+        assert_eq!(stride(640, 480, 57.0), 2);
+        assert_eq!(stride(640, 480, 90.0), 1);
+        assert_eq!(stride(160, 120, 57.0), 1);
+        assert_eq!(stride(4096, 3072, 20.0), 8);
+        let near = OccupancyConfig {
+            max_depth_m: 1.0,
+            ..cfg
+        };
+        let k = PinholeIntrinsics::from_hfov(640, 480, 57f32.to_radians()).unwrap();
+        assert_eq!(near.half_cell_pixel_stride(&k, 0.05), 8);
+    }
 
     fn grid() -> OccupancyGrid {
         OccupancyGrid::new(

@@ -298,6 +298,22 @@ proptest! {
     #![proptest_config(ProptestConfig { cases: 64, ..ProptestConfig::default() })]
 
     #[test]
+    fn the_half_cell_stride_is_the_largest_whose_rays_stay_within_half_a_cell(
+        width in 16usize..4096,
+        hfov_deg in 10f32..150.0,
+        resolution_m in 0.01f64..0.5,
+        max_depth_m in 0.6f32..30.0,
+    ) {
+        let k = PinholeIntrinsics::from_hfov(width, width * 3 / 4, hfov_deg.to_radians()).unwrap();
+        let cfg = OccupancyConfig { max_depth_m, ..OccupancyConfig::default() };
+        let s = cfg.half_cell_pixel_stride(&k, resolution_m);
+        prop_assert!((1..=8).contains(&s));
+        let gap_m = |s: usize| s as f64 * f64::from(max_depth_m) / f64::from(k.fx().min(k.fy()));
+        prop_assert!(s == 1 || gap_m(s) <= resolution_m / 2.0 + 1e-9);
+        prop_assert!(s == 8 || gap_m(s + 1) > resolution_m / 2.0 - 1e-9);
+    }
+
+    #[test]
     fn world_to_cell_to_world_round_trips(
         res in 0.01f64..1.0, ox in -100.0f64..100.0, oy in -100.0f64..100.0,
         w in 1usize..500, h in 1usize..500, fx in 0.0f64..1.0, fy in 0.0f64..1.0,
@@ -939,5 +955,65 @@ proptest! {
             let s = occ.spec();
             prop_assert!(s.width() <= bound && s.height() <= bound, "{s:?}");
         }
+    }
+}
+
+#[test]
+fn regression_far_speckles_free_no_line_through_a_wall() {
+    // A Kinect's far outliers (16UC1 65535, one pixel in a thousand here) each traced a
+    // line of free cells through the walls to the sensor's range; at 640 x 480 a bin of
+    // directions often holds two, past the second-farthest rule: a fan of free space
+    // outside the room, with skeleton nodes on it.
+    let scene = BoxScene::room(6.0, 5.0, 2.5, 0.1);
+    let k = PinholeIntrinsics::from_hfov(640, 480, 57f32.to_radians()).unwrap();
+    let run = |speckles: bool, stride: usize| {
+        let cfg = OccupancyConfig {
+            pixel_stride: stride,
+            ..OccupancyConfig::default()
+        };
+        let mut occ =
+            OccupancyGrid::new(GridSpec::centered(0.05, [3.0, 2.5], 300).unwrap(), cfg).unwrap();
+        for step in 0..12usize {
+            let yaw = step as f64 * 30f64.to_radians();
+            let pose = world_from_camera_on_base([3.0, 2.5], yaw, 1.31, 0.2);
+            let (depth, _) = scene.render(&k, &pose);
+            let mut data = depth.data().to_vec();
+            if speckles {
+                for (i, d) in data.iter_mut().enumerate() {
+                    if (i * 7919 + step * 13) % 1000 == 0 {
+                        *d = 65.535;
+                    }
+                }
+            }
+            let depth = DepthImage::new(640, 480, data).unwrap();
+            occ.integrate(&DepthFrame::new(depth, k, pose).unwrap())
+                .unwrap();
+        }
+        let spec = *occ.spec();
+        let states = occ.state_grid();
+        let (mut inside, mut outside) = (0usize, 0usize);
+        for (i, s) in states.data().iter().enumerate() {
+            if *s != CellState::Free {
+                continue;
+            }
+            let p = spec.cell_center(spec.cell_at(i));
+            // The walls are 0.1 m thick around [0, 6] x [0, 5].
+            if p.x > -0.1 && p.x < 6.1 && p.y > -0.1 && p.y < 5.1 {
+                inside += 1;
+            } else {
+                outside += 1;
+            }
+        }
+        (inside, outside)
+    };
+    for stride in [1, 2] {
+        let (clean_in, clean_out) = run(false, stride);
+        let (noisy_in, noisy_out) = run(true, stride);
+        assert_eq!(clean_out, 0, "stride {stride}");
+        assert_eq!(noisy_out, 0, "stride {stride}: free cells outside the room");
+        assert!(
+            noisy_in.abs_diff(clean_in) * 100 <= clean_in,
+            "stride {stride}: {noisy_in} against {clean_in}"
+        );
     }
 }
