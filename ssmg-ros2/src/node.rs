@@ -39,7 +39,7 @@ use crate::msg::{
     TfMessage, Time, Twist,
 };
 pub use crate::pair::PosedFrame;
-use crate::pair::{DepthInput, FramePairer, Paired, Skip, SkipReason};
+use crate::pair::{DepthInput, FramePairer, Paired, Skip, SkipReason, memory_around};
 use crate::publish::{graph_markers, occupancy_msg, path_msg, value_msg};
 use crate::replay::{DepthRange, MemoryFigures, Topics};
 
@@ -765,25 +765,16 @@ impl RosNode {
             if self.memory_untouched {
                 // The empty memory the node began with is remade around the first
                 // frame's camera: its extent is measured from there.
-                // A camera so far out that no grid can hold it (1e308 m) is refused
-                // like any frame the map cannot take; the next frame tries again.
-                let c = frame.frame.world_from_camera().translation.vector;
                 let old = self.memory.occupancy().spec();
                 let side = old.width().max(old.height());
                 let config = *self.memory.config();
-                let made = GridSpec::on_lattice(old.resolution_m(), [c.x, c.y], side)
-                    .map_err(Ros2Error::from)
-                    .and_then(|spec| Memory::new(spec, config).map_err(Ros2Error::from));
-                match made {
+                match memory_around(&frame, old.resolution_m(), side, config, &self.config.depth) {
                     Ok(m) => {
                         self.memory = m;
                         self.memory_untouched = false;
                     }
-                    Err(e) => {
-                        self.skipped(Skip {
-                            stamp: frame.stamp,
-                            reason: SkipReason::Refused { why: e.to_string() },
-                        });
+                    Err(skip) => {
+                        self.skipped(skip);
                         continue;
                     }
                 }

@@ -13,13 +13,14 @@ use std::collections::VecDeque;
 use std::fmt;
 
 use serde::{Deserialize, Serialize};
-use ssmg_map::{DepthFrame, DepthImage, Observation, PinholeIntrinsics, RgbImage};
+use ssmg_graph::{Memory, MemoryConfig};
+use ssmg_map::{DepthFrame, DepthImage, GridSpec, Observation, PinholeIntrinsics, RgbImage};
 use ssmg_policy::Pose2;
 
 use crate::Ros2Error;
 use crate::convert::intrinsics_of;
 use crate::msg::{CameraInfo, Header, Odometry, Time, Transform, TransformStamped, Vector3};
-use crate::replay::Topics;
+use crate::replay::{DepthRange, Topics};
 use crate::tf::TfBuffer;
 
 /// Colour images (or their stamps) kept for pairing.
@@ -131,6 +132,30 @@ impl PosedFrame {
             frame: self.frame.clone(),
         })
     }
+}
+
+/// The memory made around a frame's camera, the node's and a replay's alike: a square
+/// of `side` cells of `resolution_m` centred on the camera (its extent is measured
+/// from there), reading every `depth.pixel_stride`-th pixel or the stride the frame's
+/// camera needs ([`DepthRange::pixel_stride_for`]). A camera so far out that no grid
+/// can hold it (1e308 m) is refused like any frame the map cannot take: the caller
+/// skips the frame and tries again at the next.
+pub fn memory_around(
+    frame: &PosedFrame,
+    resolution_m: f64,
+    side: usize,
+    mut config: MemoryConfig,
+    depth: &DepthRange,
+) -> Result<Memory, Skip> {
+    let c = frame.frame.world_from_camera().translation.vector;
+    config.occupancy.pixel_stride = depth.pixel_stride_for(frame.frame.intrinsics(), resolution_m);
+    GridSpec::on_lattice(resolution_m, [c.x, c.y], side)
+        .map_err(Ros2Error::from)
+        .and_then(|spec| Memory::new(spec, config).map_err(Ros2Error::from))
+        .map_err(|e| Skip {
+            stamp: frame.stamp.clone(),
+            reason: SkipReason::Refused { why: e.to_string() },
+        })
 }
 
 /// What [`FramePairer::poll`] decided.

@@ -29,7 +29,7 @@ pub use crate::bag::bag_files;
 use crate::bag::{BagLimits, BagMessage, read_messages};
 use crate::convert::{check_rgb, depth_of};
 use crate::msg::{self, CameraInfo, Image, ImageHead, Odometry, RosMessage, TfMessage};
-use crate::pair::{DepthInput, FramePairer, Paired, SkipReason};
+use crate::pair::{DepthInput, FramePairer, Paired, SkipReason, memory_around};
 
 /// Topics, frames and tolerances; the defaults follow common `TurtleBot` / Nav2 and
 /// `RealSense` names (depth registered to colour, so one camera info serves both).
@@ -75,6 +75,12 @@ pub struct DepthRange {
     pub min_m: f32,
     /// Farthest trusted reading, metres.
     pub max_m: f32,
+    /// Integrate every n-th pixel of each row and column (1 to 16). Absent or `null`:
+    /// chosen from the first frame's camera, the largest stride whose neighbouring rays
+    /// are at most half a map cell apart at `max_m`
+    /// ([`ssmg_map::OccupancyConfig::half_cell_pixel_stride`]): 1 for most cameras, 2
+    /// for a Kinect at 640 x 480.
+    pub pixel_stride: Option<usize>,
 }
 
 impl Default for DepthRange {
@@ -83,26 +89,42 @@ impl Default for DepthRange {
         Self {
             min_m: 0.5,
             max_m: 5.0,
+            pixel_stride: None,
         }
     }
 }
 
 impl DepthRange {
-    /// Checks `0 <= min_m < max_m <= 100`.
+    /// Checks `0 <= min_m < max_m <= 100` and a stride, if given, of 1 to 16.
     pub fn validate(&self) -> Result<(), Ros2Error> {
         let ok = self.min_m.is_finite()
             && self.max_m.is_finite()
             && self.min_m >= 0.0
             && self.min_m < self.max_m
             && self.max_m <= 100.0;
-        if ok {
-            Ok(())
-        } else {
-            Err(Ros2Error::Config(format!(
+        if !ok {
+            return Err(Ros2Error::Config(format!(
                 "depth: min_m {} and max_m {} must satisfy 0 <= min_m < max_m <= 100",
                 self.min_m, self.max_m
-            )))
+            )));
         }
+        match self.pixel_stride {
+            Some(s) if !(1..=16).contains(&s) => Err(Ros2Error::Config(format!(
+                "depth: pixel_stride {s} is not between 1 and 16"
+            ))),
+            _ => Ok(()),
+        }
+    }
+
+    /// The pixel stride for frames of camera `k` on cells of `resolution_m`.
+    pub fn pixel_stride_for(&self, k: &ssmg_map::PinholeIntrinsics, resolution_m: f64) -> usize {
+        self.pixel_stride.unwrap_or_else(|| {
+            ssmg_map::OccupancyConfig {
+                max_depth_m: self.max_m,
+                ..ssmg_map::OccupancyConfig::default()
+            }
+            .half_cell_pixel_stride(k, resolution_m)
+        })
     }
 
     /// `config` with this range for its occupancy grid and object map.
@@ -563,6 +585,7 @@ struct Run {
     pairer: FramePairer,
     grid_size_m: f64,
     memory_config: MemoryConfig,
+    depth: DepthRange,
     memory: Option<Memory>,
     stats: ReplayStats,
     trajectory: Vec<TrajectoryPose>,
@@ -578,6 +601,7 @@ impl Run {
             pairer: FramePairer::new(config.topics.clone(), false),
             grid_size_m,
             memory_config,
+            depth: config.depth,
             memory: None,
             stats: ReplayStats::default(),
             trajectory: Vec::new(),
@@ -657,23 +681,13 @@ impl Run {
                     continue;
                 }
             };
-            let camera = frame.frame.world_from_camera().translation.vector;
             if self.memory.is_none() {
-                // A camera so far out that no grid can hold it (1e308 m) is refused like
-                // any frame the map cannot take; the next frame tries again.
                 let res = 0.05;
                 let cells = (self.grid_size_m / res).ceil().max(1.0) as usize;
-                let config = self.memory_config;
-                let made = GridSpec::on_lattice(res, [camera.x, camera.y], cells)
-                    .map_err(Ros2Error::from)
-                    .and_then(|spec| Memory::new(spec, config).map_err(Ros2Error::from));
-                match made {
+                match memory_around(&frame, res, cells, self.memory_config, &self.depth) {
                     Ok(m) => self.memory = Some(m),
-                    Err(e) => {
-                        self.stats.skip(&crate::pair::Skip {
-                            stamp: frame.stamp.clone(),
-                            reason: SkipReason::Refused { why: e.to_string() },
-                        });
+                    Err(skip) => {
+                        self.stats.skip(&skip);
                         continue;
                     }
                 }
@@ -774,10 +788,21 @@ mod tests {
                     depth: DepthRange {
                         min_m: 3.0,
                         max_m: 2.0,
+                        pixel_stride: None,
                     },
                     ..ReplayConfig::default()
                 },
                 "min_m 3 and max_m 2",
+            ),
+            (
+                ReplayConfig {
+                    depth: DepthRange {
+                        pixel_stride: Some(0),
+                        ..DepthRange::default()
+                    },
+                    ..ReplayConfig::default()
+                },
+                "pixel_stride 0 is not between 1 and 16",
             ),
             (
                 ReplayConfig {
@@ -795,6 +820,7 @@ mod tests {
             depth: DepthRange {
                 min_m: 0.3,
                 max_m: 4.0,
+                pixel_stride: None,
             },
             max_extent_m: 30.0,
             ..ReplayConfig::default()
@@ -803,5 +829,25 @@ mod tests {
         assert_eq!(m.occupancy.max_depth_m.to_bits(), 4f32.to_bits());
         assert_eq!(m.objects.min_depth_m.to_bits(), 0.3f32.to_bits());
         assert_eq!(m.occupancy.max_extent_m.to_bits(), 30f64.to_bits());
+    }
+
+    #[test]
+    fn the_pixel_stride_is_the_given_one_or_the_cameras_half_cell_stride() {
+        let kinect = ssmg_map::PinholeIntrinsics::from_hfov(640, 480, 57f32.to_radians()).unwrap();
+        assert_eq!(DepthRange::default().pixel_stride_for(&kinect, 0.05), 2);
+        let near = DepthRange {
+            max_m: 2.0,
+            ..DepthRange::default()
+        };
+        assert_eq!(near.pixel_stride_for(&kinect, 0.05), 7);
+        let given = DepthRange {
+            pixel_stride: Some(1),
+            ..DepthRange::default()
+        };
+        assert_eq!(given.pixel_stride_for(&kinect, 0.05), 1);
+        let c: ReplayConfig = serde_saphyr::from_str("depth: {pixel_stride: 3}").unwrap();
+        assert_eq!(c.depth.pixel_stride, Some(3));
+        let c: ReplayConfig = serde_saphyr::from_str("depth: {pixel_stride: null}").unwrap();
+        assert_eq!(c.depth.pixel_stride, None);
     }
 }
