@@ -238,10 +238,16 @@ fn demo_in_a_generated_building_draws_its_floors_side_by_side_and_logs_a_frame_p
     assert!(text.contains(&format!("{n} floors")), "{text}");
     // The picture is the merged world's: the floors side by side, wider than tall.
     let merged = floors.merged().unwrap();
-    let png = image::open(dir.join("ssmg-demo.png")).unwrap();
+    // The legend is a strip of white paper right of the map: the map ends at the first
+    // column whose every pixel is paper.
+    let png = image::open(dir.join("ssmg-demo.png")).unwrap().to_rgb8();
+    let map_w = (0..png.width())
+        .find(|&x| (0..png.height()).all(|y| png.get_pixel(x, y).0 == [255; 3]))
+        .unwrap_or(png.width());
+    assert!(png.width() - map_w < 400, "{map_w} of {}", png.width());
     let spec = merged.world.spec();
     let expected = spec.width() as f64 / spec.height() as f64;
-    let got = f64::from(png.width()) / f64::from(png.height());
+    let got = f64::from(map_w) / f64::from(png.height());
     assert!((got - expected).abs() / expected < 0.02, "{got} {expected}");
     // Every floor has a frame in `world` at its elevation.
     let mcap = std::fs::read(dir.join("ssmg-demo.mcap")).unwrap();

@@ -56,7 +56,9 @@ pub use error::GraphError;
 pub use floors::{FLOORS_FORMAT_VERSION, FloorMemories};
 pub use memory::{LinkedEndpoint, Memory, MemoryConfig, Subgraph};
 pub use persist::FORMAT_VERSION;
-pub use render::{PictureConfig, Scene, node_label, png_pixel_digest, rgb_png};
+pub use render::{
+    Legend, LegendEntry, LegendSymbol, PictureConfig, Scene, node_label, png_pixel_digest, rgb_png,
+};
 pub use ssmg::{
     AttachMethod, Attachment, DistanceMetric, GraphChanges, MemoryNode, NodeRole, Ssmg, SsmgConfig,
     anchor_of,

@@ -131,6 +131,17 @@ impl Canvas {
         }
     }
 
+    /// A square (or a disc) in `c` with a pixel of ink around it.
+    fn outlined(&mut self, at: (f64, f64), r: f64, c: Rgb<u8>, square: bool) {
+        if square {
+            self.square(at, r + 1.0, INK);
+            self.square(at, r, c);
+        } else {
+            self.disc(at, r + 1.0, INK);
+            self.disc(at, r, c);
+        }
+    }
+
     fn ring(&mut self, (cx, cy): (f64, f64), r: f64, width: f64, c: Rgb<u8>) {
         let ri = (r + width).ceil() as i64;
         let (x0, y0) = (cx.floor() as i64, cy.floor() as i64);
@@ -172,75 +183,6 @@ impl Canvas {
         )
     }
 
-    /// The legend's entries: name, colour, and a square (0), a disc (1) or a swatch.
-    /// Each legend entry: its name, colour and whether its symbol is a disc.
-    const LEGEND: [(&'static str, Rgb<u8>, bool); 7] = [
-        ("junction", JUNCTION, false),
-        ("endpoint", ENDPOINT, true),
-        ("object", OBJECT, true),
-        ("skeleton", SKELETON, false),
-        ("free", FREE, false),
-        ("occupied", OCCUPIED, false),
-        ("unknown", UNKNOWN, false),
-    ];
-
-    /// Width and height of the legend, pixels.
-    fn legend_size(scale: u32, mark: f64) -> (u32, u32) {
-        let line = (font::GLYPH_H + 4) * scale;
-        let text_w = font::text_width("occupied") * scale;
-        let w = text_w + (3.0 * mark) as u32 + 14 * scale;
-        (w, line * (Self::LEGEND.len() as u32 + 3))
-    }
-
-    /// The legend at `(x0, y0)` (its top-left corner): each symbol and colour named,
-    /// and a scale bar of a round length.
-    fn legend(&mut self, (x0, y0): (i64, i64), scale: u32, mark: f64, m_per_px: f64) {
-        let line = f64::from((font::GLYPH_H + 4) * scale);
-        let (w, _) = Self::legend_size(scale, mark);
-        let (x0, y0) = (
-            x0 as f64 + f64::from(2 * scale),
-            y0 as f64 + f64::from(2 * scale),
-        );
-        for (k, (name, colour, disc)) in Self::LEGEND.iter().enumerate() {
-            let cy = y0 + line * (k as f64 + 0.5);
-            let at = (x0 + mark + f64::from(2 * scale), cy);
-            if *disc {
-                self.disc(at, mark + 1.0, INK);
-                self.disc(at, mark, *colour);
-            } else {
-                self.square(at, mark + 1.0, INK);
-                self.square(at, mark, *colour);
-            }
-            let tx = at.0 + mark + f64::from(4 * scale);
-            self.label(
-                (tx, cy + f64::from(font::GLYPH_H * scale) / 2.0),
-                name,
-                scale,
-                INK,
-            );
-        }
-        // The longest round length that fits the legend's width.
-        let room = f64::from(w) - f64::from(6 * scale);
-        let bar_m = [0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0]
-            .into_iter()
-            .rev()
-            .find(|m| m / m_per_px <= room)
-            .unwrap_or(0.1);
-        let by = y0 + line * (Self::LEGEND.len() as f64 + 0.5);
-        self.line(
-            (x0, by),
-            (x0 + bar_m / m_per_px, by),
-            f64::from(2 * scale),
-            INK,
-        );
-        let text = if bar_m < 1.0 {
-            format!("{} cm", (bar_m * 100.0).round())
-        } else {
-            format!("{bar_m} m")
-        };
-        self.label((x0, by + line), &text, scale, INK);
-    }
-
     /// A label on white paper with its lower-left corner near `(x, y)`, kept inside the
     /// picture.
     fn label(&mut self, (x, y): (f64, f64), text: &str, scale: u32, fg: Rgb<u8>) {
@@ -249,6 +191,14 @@ impl Canvas {
         let (iw, ih) = (i64::from(self.img.width()), i64::from(self.img.height()));
         let left = (x.round() as i64).clamp(pad, (iw - i64::from(w) - pad).max(pad));
         let top = (y.round() as i64 - i64::from(h)).clamp(pad, (ih - i64::from(h) - pad).max(pad));
+        self.text((left, top), text, scale, fg);
+    }
+
+    /// `text` on white paper, its top-left corner at `(left, top)`; what falls outside
+    /// the picture is cut.
+    fn text(&mut self, (left, top): (i64, i64), text: &str, scale: u32, fg: Rgb<u8>) {
+        let (w, h) = (font::text_width(text) * scale, font::GLYPH_H * scale);
+        let pad = scale as i64;
         for py in top - pad..top + i64::from(h) + pad {
             for px in left - pad..left + i64::from(w) + pad {
                 self.put(px, py, PAPER);
@@ -281,6 +231,179 @@ impl Canvas {
             .map_err(|e| GraphError::Picture(e.to_string()))?;
         Ok(out.into_inner())
     }
+}
+
+/// How a [`LegendEntry`] is drawn.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[non_exhaustive]
+pub enum LegendSymbol {
+    /// A square (a node, a map layer's swatch).
+    Square,
+    /// A disc (an endpoint, an object).
+    Disc,
+    /// A short thick line (a trajectory).
+    Line,
+}
+
+/// One entry of a [`Legend`]: a symbol in a colour, and its name.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct LegendEntry {
+    /// The name written beside the symbol (the picture font's characters: ASCII
+    /// letters, digits and a little punctuation).
+    pub name: String,
+    /// The symbol's colour, RGB.
+    pub colour: [u8; 3],
+    /// The symbol's shape.
+    pub symbol: LegendSymbol,
+}
+
+impl LegendEntry {
+    /// An entry named `name`.
+    pub fn new(name: impl Into<String>, colour: [u8; 3], symbol: LegendSymbol) -> Self {
+        Self {
+            name: name.into(),
+            colour,
+            symbol,
+        }
+    }
+}
+
+/// A legend for a map picture: each entry's symbol and name on a line, then a scale
+/// bar of a round length. The map pictures of this crate draw one beside the map; use
+/// it for pictures drawn elsewhere (the simulator's episode pictures do) so that every
+/// picture reads the same way.
+///
+/// ```
+/// use ssmg_graph::{Legend, LegendEntry, LegendSymbol};
+/// let legend = Legend::new(vec![LegendEntry::new("wall", [20, 20, 20], LegendSymbol::Square)], 1, 4.0);
+/// let (w, h) = legend.size_px();
+/// let mut img = image::RgbImage::new(w, h);
+/// legend.draw(&mut img, (0, 0), 0.05);
+/// assert!(img.pixels().any(|p| p.0 == [20, 20, 20]));
+/// ```
+#[derive(Debug, Clone, PartialEq)]
+pub struct Legend {
+    entries: Vec<LegendEntry>,
+    scale: u32,
+    mark: f64,
+}
+
+impl Legend {
+    /// A legend of `entries`, text `scale` times the font's 7-pixel glyphs (1 to 4),
+    /// symbols `mark_px` across half their width (1 to 16), both clamped to those ranges.
+    pub fn new(entries: Vec<LegendEntry>, scale: u32, mark_px: f64) -> Self {
+        let mark = if mark_px.is_finite() {
+            mark_px.clamp(1.0, 16.0)
+        } else {
+            4.0
+        };
+        Self {
+            entries,
+            scale: scale.clamp(1, 4),
+            mark,
+        }
+    }
+
+    /// Width and height of the legend, pixels.
+    pub fn size_px(&self) -> (u32, u32) {
+        let scale = self.scale;
+        let line = (font::GLYPH_H + 4) * scale;
+        let longest = self
+            .entries
+            .iter()
+            .map(|e| font::text_width(&e.name))
+            .chain([font::text_width("occupied")])
+            .max()
+            .unwrap_or(0);
+        let w = longest * scale + (3.0 * self.mark) as u32 + 14 * scale;
+        (w, line * (self.entries.len() as u32 + 3))
+    }
+
+    /// Draws the legend on `img` with its top-left corner at `top_left`, its scale bar
+    /// for a picture of `m_per_px` metres a pixel. What falls outside `img` is cut.
+    pub fn draw(&self, img: &mut RgbImage, top_left: (u32, u32), m_per_px: f64) {
+        let mut c = Canvas {
+            img: std::mem::take(img),
+        };
+        self.draw_on(
+            &mut c,
+            (i64::from(top_left.0), i64::from(top_left.1)),
+            m_per_px,
+        );
+        *img = c.img;
+    }
+
+    fn draw_on(&self, c: &mut Canvas, (x0, y0): (i64, i64), m_per_px: f64) {
+        let (scale, mark) = (self.scale, self.mark);
+        let line = f64::from((font::GLYPH_H + 4) * scale);
+        let (w, _) = self.size_px();
+        let (x0, y0) = (
+            x0 as f64 + f64::from(2 * scale),
+            y0 as f64 + f64::from(2 * scale),
+        );
+        for (k, e) in self.entries.iter().enumerate() {
+            let cy = y0 + line * (k as f64 + 0.5);
+            let at = (x0 + mark + f64::from(2 * scale), cy);
+            let colour = Rgb(e.colour);
+            match e.symbol {
+                LegendSymbol::Disc => c.outlined(at, mark, colour, false),
+                LegendSymbol::Square => c.outlined(at, mark, colour, true),
+                LegendSymbol::Line => {
+                    c.line(
+                        (at.0 - mark, cy),
+                        (at.0 + mark, cy),
+                        (mark / 2.0).max(2.0),
+                        colour,
+                    );
+                }
+            }
+            let tx = at.0 + mark + f64::from(4 * scale);
+            let top =
+                cy + f64::from(font::GLYPH_H * scale) / 2.0 - f64::from(font::GLYPH_H * scale);
+            c.text((tx.round() as i64, top.round() as i64), &e.name, scale, INK);
+        }
+        if !(m_per_px.is_finite() && m_per_px > 0.0) {
+            return;
+        }
+        // The longest round length that fits the legend's width.
+        let room = f64::from(w) - f64::from(6 * scale);
+        let bar_m = [0.1, 0.2, 0.5, 1.0, 2.0, 5.0, 10.0, 20.0, 50.0, 100.0]
+            .into_iter()
+            .rev()
+            .find(|m| m / m_per_px <= room)
+            .unwrap_or(0.1);
+        let by = y0 + line * (self.entries.len() as f64 + 0.5);
+        c.line(
+            (x0, by),
+            (x0 + bar_m / m_per_px, by),
+            f64::from(2 * scale),
+            INK,
+        );
+        let text = if bar_m < 1.0 {
+            format!("{} cm", (bar_m * 100.0).round())
+        } else {
+            format!("{bar_m} m")
+        };
+        let top = by + line - f64::from(font::GLYPH_H * scale);
+        c.text((x0.round() as i64, top.round() as i64), &text, scale, INK);
+    }
+}
+
+/// The entries of this crate's map pictures.
+fn map_legend() -> Vec<LegendEntry> {
+    use LegendSymbol::{Disc, Square};
+    [
+        ("junction", JUNCTION, Square),
+        ("endpoint", ENDPOINT, Disc),
+        ("object", OBJECT, Disc),
+        ("skeleton", SKELETON, Square),
+        ("free", FREE, Square),
+        ("occupied", OCCUPIED, Square),
+        ("unknown", UNKNOWN, Square),
+    ]
+    .into_iter()
+    .map(|(name, colour, symbol)| LegendEntry::new(name, colour.0, symbol))
+    .collect()
 }
 
 /// A node's label on pictures: `J` or `E` and its id.
@@ -366,14 +489,8 @@ impl Scene<'_> {
         let Some(n) = self.graph.node(id) else { return };
         let at = view.to_px(n.position_in_world);
         match n.role() {
-            NodeRole::Junction => {
-                c.square(at, r_px + 1.0, INK);
-                c.square(at, r_px, JUNCTION);
-            }
-            NodeRole::Endpoint => {
-                c.disc(at, r_px + 1.0, INK);
-                c.disc(at, r_px, ENDPOINT);
-            }
+            NodeRole::Junction => c.outlined(at, r_px, JUNCTION, true),
+            NodeRole::Endpoint => c.outlined(at, r_px, ENDPOINT, false),
         }
     }
 
@@ -492,13 +609,14 @@ impl Scene<'_> {
             .round()
             .clamp(1.0, 4.0) as u32;
         // The legend in a strip to the right of the map, so that it covers none of it.
-        let (lw, lh) = Canvas::legend_size(scale, mark);
+        let legend = Legend::new(map_legend(), scale, mark);
+        let (lw, lh) = legend.size_px();
         let map = self.background(view, w, h);
         let mut c = Canvas {
             img: RgbImage::from_pixel(w + lw, h.max(lh), PAPER),
         };
         image::imageops::replace(&mut c.img, &map.img, 0, 0);
-        c.legend((i64::from(w), 0), scale, mark, m_per_px);
+        legend.draw_on(&mut c, (i64::from(w), 0), m_per_px);
         for n in self.graph.nodes() {
             self.draw_node_marker(&mut c, view, n.id, mark);
         }

@@ -947,3 +947,42 @@ fn regression_a_memory_is_saved_over_regular_files_only_and_loaded_from_them_onl
     assert!(Memory::load(&file).is_ok());
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_legend_fits_its_longest_name_and_takes_any_scale() {
+    use ssmg_graph::{Legend, LegendEntry, LegendSymbol};
+    let short = Legend::new(
+        vec![LegendEntry::new("wall", [20, 20, 20], LegendSymbol::Square)],
+        2,
+        5.0,
+    );
+    let long = Legend::new(
+        vec![
+            LegendEntry::new("wall", [20, 20, 20], LegendSymbol::Square),
+            LegendEntry::new("subtask 1 9 17 ..", [230, 25, 75], LegendSymbol::Line),
+        ],
+        2,
+        5.0,
+    );
+    let (sw, sh) = short.size_px();
+    let (lw, lh) = long.size_px();
+    assert!(lw > sw && lh > sh, "{sw}x{sh} {lw}x{lh}");
+    // Drawn whole on a picture of its size: every symbol's colour is there.
+    let mut img = image::RgbImage::from_pixel(lw, lh, image::Rgb([255; 3]));
+    long.draw(&mut img, (0, 0), 0.05);
+    for colour in [[20, 20, 20], [230, 25, 75]] {
+        assert!(img.pixels().any(|p| p.0 == colour), "{colour:?}");
+    }
+    // A scale of no meaning draws no bar, an off-picture corner draws nothing, and
+    // nonsense sizes are clamped: none of it panics.
+    let mut small = image::RgbImage::new(8, 8);
+    Legend::new(Vec::new(), 0, f64::NAN).draw(&mut small, (4, 4), f64::NAN);
+    let before = small.clone();
+    long.draw(&mut small, (1000, 1000), 0.0);
+    assert_eq!(small, before);
+    let clamped = Legend::new(Vec::new(), 99, 1e9);
+    assert_eq!(
+        clamped.size_px(),
+        Legend::new(Vec::new(), 4, 16.0).size_px()
+    );
+}

@@ -707,7 +707,8 @@ fn regression_the_episode_picture_of_a_large_map_stays_within_4000_pixels() {
     for (name, expect_scaled) in [("nav2_warehouse.yaml", true), ("lse_arena.yaml", false)] {
         let w = load_floorplan(&dir.join("ros_maps").join(name), 7).unwrap();
         let (cw, ch) = (w.spec().width() as u32, w.spec().height() as u32);
-        let img = ssmg_sim::render::episode_png(&w, &memory, &[]);
+        let picture = ssmg_sim::render::episode_png(&w, &memory, &[]);
+        let img = &picture.image;
         let long = img.width().max(img.height());
         assert!(
             long <= ssmg_sim::render::EPISODE_PNG_MAX_SIDE,
@@ -719,8 +720,13 @@ fn regression_the_episode_picture_of_a_large_map_stays_within_4000_pixels() {
                 "{name}: {cw} x {ch} -> {long}"
             );
         } else {
-            assert_eq!((img.width(), img.height()), (cw * 4, ch * 4), "{name}");
+            assert_eq!(picture.map_px, (cw * 4, ch * 4), "{name}");
         }
+        // The legend lies beside the map, on paper of its own.
+        let (mw, mh) = picture.map_px;
+        assert!(img.width() > mw && img.width() - mw < 400, "{name}");
+        assert!(img.height() >= mh, "{name}");
+        assert_eq!(img.get_pixel(img.width() - 1, img.height() - 1).0, [255; 3]);
         // Walls are drawn at any scale.
         assert!(img.pixels().any(|p| p.0 == [20, 20, 20]), "{name}");
     }
