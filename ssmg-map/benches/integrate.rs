@@ -1,5 +1,6 @@
 //! Per-frame map update cost: one 640 x 480 depth frame into the occupancy grid and the
-//! value map, plus one detection into the object map, on a 1000 x 1000 grid.
+//! value map, plus one detection into the object map, on a 1000 x 1000 grid; and a
+//! detector's box turned into its mask.
 //!
 //! Run: `cargo bench -p ssmg-map --bench integrate`
 
@@ -10,8 +11,9 @@ use criterion::{Criterion, criterion_group, criterion_main};
 use glam::Vec3;
 use ssmg_map::testing::BoxScene;
 use ssmg_map::{
-    DepthFrame, Detection, GridSpec, InstanceMask, ObjectMap, ObjectMapConfig, OccupancyConfig,
-    OccupancyGrid, PinholeIntrinsics, PixelBox, ValueMap, frontiers, world_from_camera_on_base,
+    BoxMaskConfig, BoxMasker, DepthFrame, Detection, GridSpec, InstanceMask, ObjectMap,
+    ObjectMapConfig, OccupancyConfig, OccupancyGrid, PinholeIntrinsics, PixelBox, ValueMap,
+    frontiers, world_from_camera_on_base,
 };
 
 fn setup() -> (DepthFrame, Detection) {
@@ -37,6 +39,21 @@ fn setup() -> (DepthFrame, Detection) {
         mask: InstanceMask::new(640, 480, mask).unwrap(),
     };
     (DepthFrame::new(depth, k, pose).unwrap(), det)
+}
+
+/// The pixel box around a mask's set pixels.
+fn bbox_of(mask: &InstanceMask) -> PixelBox {
+    let w = mask.width();
+    let set: Vec<(usize, usize)> = (0..mask.bits().len())
+        .filter(|&i| mask.bits()[i])
+        .map(|i| (i % w, i / w))
+        .collect();
+    PixelBox {
+        u_min: set.iter().map(|p| p.0).min().unwrap(),
+        v_min: set.iter().map(|p| p.1).min().unwrap(),
+        u_max: set.iter().map(|p| p.0).max().unwrap() + 1,
+        v_max: set.iter().map(|p| p.1).max().unwrap() + 1,
+    }
 }
 
 fn bench(c: &mut Criterion) {
@@ -78,6 +95,12 @@ fn bench(c: &mut Criterion) {
                 .fuse_detection(&det, &frame, String::new(), None)
                 .unwrap()
         });
+    });
+    // A detector's box over the cabinet: the box to its mask, as for a box-only detector.
+    let bbox = bbox_of(&det.mask);
+    let mut masker = BoxMasker::new(BoxMaskConfig::default()).unwrap();
+    c.bench_function("box_mask_640x480", |b| {
+        b.iter(|| masker.mask(&frame, bbox).unwrap());
     });
     c.bench_function("navigable_mask_1000x1000", |b| {
         b.iter(|| occ.navigable_mask());

@@ -40,6 +40,7 @@
 //! # Ok::<(), MapError>(())
 //! ```
 
+mod boxmask;
 mod camera;
 mod error;
 mod frontier;
@@ -55,6 +56,7 @@ pub mod runs;
 pub mod testing;
 mod value;
 
+pub use boxmask::{BoxMaskConfig, BoxMasker};
 pub use camera::{
     DepthFrame, DepthImage, DepthReading, PinholeIntrinsics, RgbImage, world_from_camera_on_base,
 };

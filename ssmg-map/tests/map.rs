@@ -11,10 +11,10 @@ use nalgebra::Point2;
 use proptest::prelude::*;
 use ssmg_map::testing::{BoxScene, floorplans_dir};
 use ssmg_map::{
-    Cell, CellState, DepthFrame, DepthImage, Detection, FrameFootprint, FuseOutcome, Grid,
-    GridSpec, InstanceMask, MapError, ObjectInstance, ObjectMap, ObjectMapConfig, ObjectView,
-    OccupancyConfig, OccupancyGrid, PinholeIntrinsics, PixelBox, RosMap, RosMapMode, ValueMap,
-    connected_region, frontiers, world_from_camera_on_base,
+    BoxMaskConfig, BoxMasker, Cell, CellState, DepthFrame, DepthImage, Detection, FrameFootprint,
+    FuseOutcome, Grid, GridSpec, InstanceMask, MapError, ObjectInstance, ObjectMap,
+    ObjectMapConfig, ObjectView, OccupancyConfig, OccupancyGrid, PinholeIntrinsics, PixelBox,
+    RosMap, RosMapMode, ValueMap, connected_region, frontiers, world_from_camera_on_base,
 };
 
 fn spec() -> GridSpec {
@@ -1015,5 +1015,200 @@ fn regression_far_speckles_free_no_line_through_a_wall() {
             noisy_in.abs_diff(clean_in) * 100 <= clean_in,
             "stride {stride}: {noisy_in} against {clean_in}"
         );
+    }
+}
+
+/// A chair-sized box 1 m before the back wall of a room, seen from 2.5 m: the
+/// chair's pixel box, grown by a margin as a detector's would be, holds wall and floor.
+fn chair_scene() -> (BoxScene, Vec3, Vec3, DepthFrame, PixelBox) {
+    let (min, max) = (Vec3::new(4.0, 2.2, 0.0), Vec3::new(4.5, 2.8, 0.9));
+    let scene = BoxScene::room(6.0, 5.0, 2.5, 0.1).with_box(min, max, 10);
+    let k = PinholeIntrinsics::from_hfov(320, 240, 60f32.to_radians()).unwrap();
+    let (f, ids) = frame(&scene, &k, [1.5, 2.5], 0.0);
+    let (mut b, mut any) = (
+        PixelBox {
+            u_min: usize::MAX,
+            v_min: usize::MAX,
+            u_max: 0,
+            v_max: 0,
+        },
+        false,
+    );
+    for (i, _) in ids.iter().enumerate().filter(|(_, id)| **id == 10) {
+        let (u, v) = (i % 320, i / 320);
+        b.u_min = b.u_min.min(u);
+        b.v_min = b.v_min.min(v);
+        b.u_max = b.u_max.max(u + 1);
+        b.v_max = b.v_max.max(v + 1);
+        any = true;
+    }
+    assert!(any);
+    let m = 12;
+    let b = PixelBox {
+        u_min: b.u_min.saturating_sub(m),
+        v_min: b.v_min.saturating_sub(m),
+        u_max: (b.u_max + m).min(320),
+        v_max: (b.v_max + m).min(240),
+    };
+    (scene, min, max, f, b)
+}
+
+/// World points of the masked pixels of a frame.
+fn masked_points(f: &DepthFrame, mask: &InstanceMask) -> Vec<nalgebra::Point3<f64>> {
+    let k = f.intrinsics();
+    let w = f.depth().width();
+    mask.bits()
+        .iter()
+        .enumerate()
+        .filter(|(_, b)| **b)
+        .filter_map(|(i, _)| {
+            let (u, v) = (i % w, i / w);
+            let d = f64::from(f.depth().get(u, v)?);
+            let ray = nalgebra::Point3::new(
+                f64::from(k.normalized_x(u)) * d,
+                f64::from(k.normalized_y(v)) * d,
+                d,
+            );
+            Some(f.world_from_camera() * ray)
+        })
+        .collect()
+}
+
+#[test]
+fn a_box_over_a_chair_and_the_wall_behind_masks_the_chair_alone() {
+    let (_, min, max, f, b) = chair_scene();
+    let mut masker = BoxMasker::new(BoxMaskConfig::default()).unwrap();
+    let mask = masker.mask(&f, b).unwrap();
+    let points = masked_points(&f, &mask);
+    assert!(points.len() > 500, "{} points", points.len());
+    let off = |p: &nalgebra::Point3<f64>| {
+        let gap = |x: f64, lo: f32, hi: f32| (f64::from(lo) - x).max(x - f64::from(hi)).max(0.0);
+        gap(p.x, min.x, max.x)
+            .hypot(gap(p.y, min.y, max.y))
+            .hypot(gap(p.z, min.z, max.z))
+    };
+    let worst = points.iter().map(off).fold(0.0, f64::max);
+    assert!(worst <= 0.1, "a masked point {worst:.2} m from the chair");
+    // The whole box would have taken in the wall, a metre behind.
+    let whole = InstanceMask::from_box(320, 240, b);
+    let worst_whole = masked_points(&f, &whole)
+        .iter()
+        .map(off)
+        .fold(0.0, f64::max);
+    assert!(worst_whole > 0.9, "{worst_whole}");
+    // Fused, the object's box is the chair's.
+    let mut objects = ObjectMap::new(ObjectMapConfig::default()).unwrap();
+    let det = Detection {
+        bbox: b,
+        score: 0.9,
+        category: "chair".into(),
+        mask,
+    };
+    let out = objects
+        .fuse_detection(&det, &f, "a chair".into(), None)
+        .unwrap();
+    assert!(matches!(out, FuseOutcome::Created(_)), "{out:?}");
+    let o = objects.iter().next().unwrap();
+    // Its centre is on the chair (the face the camera sees, at x = 4.0).
+    let c = o.centroid_xy();
+    assert!(
+        (3.9..=4.6).contains(&c.x) && (c.y - 2.5).abs() < 0.15,
+        "{c:?}"
+    );
+}
+
+#[test]
+fn a_box_of_holes_floor_or_outside_the_image_gives_no_mask() {
+    let (_, _, _, f, b) = chair_scene();
+    let mut masker = BoxMasker::new(BoxMaskConfig::default()).unwrap();
+    let outside = PixelBox {
+        u_min: 400,
+        v_min: 10,
+        u_max: 500,
+        v_max: 20,
+    };
+    assert!(masker.mask(&f, outside).is_none());
+    let empty = PixelBox {
+        u_max: b.u_min,
+        ..b
+    };
+    assert!(masker.mask(&f, empty).is_none());
+    // Only floor: the bottom left corner of the image looks at the floor, left of the
+    // chair.
+    let floor = PixelBox {
+        u_min: 0,
+        v_min: 225,
+        u_max: 40,
+        v_max: 240,
+    };
+    assert!(masker.mask(&f, floor).is_none());
+    let holes = DepthFrame::new(
+        DepthImage::new(320, 240, vec![f32::NAN; 320 * 240]).unwrap(),
+        *f.intrinsics(),
+        *f.world_from_camera(),
+    )
+    .unwrap();
+    assert!(masker.mask(&holes, b).is_none());
+    for bad in [
+        BoxMaskConfig {
+            bin_m: 0.0,
+            ..BoxMaskConfig::default()
+        },
+        BoxMaskConfig {
+            min_share: f32::NAN,
+            ..BoxMaskConfig::default()
+        },
+        BoxMaskConfig {
+            min_depth_m: 6.0,
+            ..BoxMaskConfig::default()
+        },
+    ] {
+        assert!(BoxMasker::new(bad).is_err(), "{bad:?}");
+    }
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig { cases: 48, ..ProptestConfig::default() })]
+
+    #[test]
+    fn a_box_mask_lies_in_its_box_and_in_one_band_of_depth(
+        depth in prop::collection::vec(
+            prop_oneof![Just(f32::NAN), Just(f32::INFINITY), Just(0.0f32), 0.1f32..8.0],
+            24 * 16,
+        ),
+        u0 in 0usize..30, v0 in 0usize..20, du in 0usize..30, dv in 0usize..20,
+    ) {
+        let k = PinholeIntrinsics::from_hfov(24, 16, 1.0).unwrap();
+        let f = DepthFrame::new(
+            DepthImage::new(24, 16, depth).unwrap(),
+            k,
+            world_from_camera_on_base([0.0, 0.0], 0.0, 1.2, 0.0),
+        ).unwrap();
+        let b = PixelBox { u_min: u0, v_min: v0, u_max: u0 + du, v_max: v0 + dv };
+        let cfg = BoxMaskConfig::default();
+        let mut masker = BoxMasker::new(cfg).unwrap();
+        if let Some(mask) = masker.mask(&f, b) {
+            prop_assert!(mask.count() > 0);
+            let mut band = (f32::INFINITY, f32::NEG_INFINITY);
+            for (i, _) in mask.bits().iter().enumerate().filter(|(_, m)| **m) {
+                let (u, v) = (i % 24, i / 24);
+                prop_assert!(u >= b.u_min && u < b.u_max && v >= b.v_min && v < b.v_max);
+                let d = f.depth().get(u, v).unwrap();
+                prop_assert!(d >= cfg.min_depth_m && d <= cfg.max_depth_m, "{d}");
+                band = (band.0.min(d), band.1.max(d));
+            }
+            // Every reading in the box within the band's depths is in the mask: a band,
+            // not a scatter (floor points aside, which lie below the camera's horizon).
+            for v in b.v_min..b.v_max.min(16) {
+                for u in b.u_min..b.u_max.min(24) {
+                    let d = f.depth().get(u, v).unwrap();
+                    let in_band = d >= band.0 && d <= band.1;
+                    let above_floor = v < 8;
+                    if in_band && above_floor {
+                        prop_assert!(mask.bits()[v * 24 + u], "({u}, {v}) at {d} m");
+                    }
+                }
+            }
+        }
     }
 }

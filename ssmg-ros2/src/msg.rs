@@ -539,6 +539,83 @@ message!(
 );
 
 message!(
+    /// `vision_msgs/Point2D`: a point on an image, pixels.
+    Point2D = "vision_msgs/msg/Point2D" {
+        /// Column, pixels.
+        x: f64,
+        /// Row, pixels.
+        y: f64,
+    }
+);
+
+message!(
+    /// `vision_msgs/Pose2D`: a point on an image and a rotation about it.
+    VisionPose2D = "vision_msgs/msg/Pose2D" {
+        /// The point, pixels.
+        position: Point2D,
+        /// Rotation, radians.
+        theta: f64,
+    }
+);
+
+message!(
+    /// `vision_msgs/BoundingBox2D`: a box on an image, its centre and size in pixels.
+    BoundingBox2D = "vision_msgs/msg/BoundingBox2D" {
+        /// The box's centre (and rotation, which ssmg reads as 0).
+        center: VisionPose2D,
+        /// Width, pixels.
+        size_x: f64,
+        /// Height, pixels.
+        size_y: f64,
+    }
+);
+
+message!(
+    /// `vision_msgs/ObjectHypothesis`: a class and its score.
+    ObjectHypothesis = "vision_msgs/msg/ObjectHypothesis" {
+        /// The class: a name, or an index into the detector's label list.
+        class_id: String,
+        /// The detector's confidence.
+        score: f64,
+    }
+);
+
+message!(
+    /// `vision_msgs/ObjectHypothesisWithPose`.
+    ObjectHypothesisWithPose = "vision_msgs/msg/ObjectHypothesisWithPose" {
+        /// Class and score.
+        hypothesis: ObjectHypothesis,
+        /// A pose some detectors give (not read).
+        pose: PoseWithCovariance,
+    }
+);
+
+message!(
+    /// `vision_msgs/Detection2D`: one object on an image.
+    Detection2D = "vision_msgs/msg/Detection2D" {
+        /// The image's stamp and frame.
+        header: Header,
+        /// Class hypotheses, best first by convention (ssmg takes the best score).
+        results: Vec<ObjectHypothesisWithPose>,
+        /// The box.
+        bbox: BoundingBox2D,
+        /// A tracking id (not read).
+        id: String,
+    }
+);
+
+message!(
+    /// `vision_msgs/Detection2DArray`: a detector's output for one image, stamped
+    /// with that image's stamp.
+    Detection2DArray = "vision_msgs/msg/Detection2DArray" {
+        /// The image's stamp and frame.
+        header: Header,
+        /// The objects.
+        detections: Vec<Detection2D>,
+    }
+);
+
+message!(
     /// `sensor_msgs/CompressedImage`.
     CompressedImage = "sensor_msgs/msg/CompressedImage" {
         /// Stamp and frame.

@@ -315,7 +315,49 @@ fn samples() -> Vec<Sample> {
             markers: vec![marker(1), marker(2)],
         }),
         sample(&TfMessage { transforms: vec![] }),
+        sample(&detections()),
     ]
+}
+
+/// A detector's output: two objects, one with two hypotheses, one with none.
+fn detections() -> Detection2DArray {
+    let object = |class: &str, score: f64| ObjectHypothesisWithPose {
+        hypothesis: ObjectHypothesis {
+            class_id: class.into(),
+            score,
+        },
+        pose: PoseWithCovariance {
+            pose: pose(),
+            covariance: covariance(),
+        },
+    };
+    Detection2DArray {
+        header: header("camera_color_optical_frame"),
+        detections: vec![
+            Detection2D {
+                header: header("camera_color_optical_frame"),
+                results: vec![object("chair", 0.875), object("56", 0.25)],
+                bbox: BoundingBox2D {
+                    center: VisionPose2D {
+                        position: Point2D {
+                            x: 320.5,
+                            y: 240.25,
+                        },
+                        theta: 0.125,
+                    },
+                    size_x: 64.0,
+                    size_y: 48.5,
+                },
+                id: "track-7".into(),
+            },
+            Detection2D {
+                header: header(""),
+                results: vec![],
+                bbox: BoundingBox2D::default(),
+                id: String::new(),
+            },
+        ],
+    }
 }
 
 #[test]
