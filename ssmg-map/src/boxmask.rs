@@ -243,3 +243,35 @@ fn for_each_in(b: PixelBox, mut f: impl FnMut(usize, usize)) {
         }
     }
 }
+
+/// A detector whose masks are made again from its boxes ([`BoxMasker`]): what a
+/// detector that gives boxes only would give. Use it to run a navigator on the boxes
+/// a robot's detector would publish, or over a detector whose masks are poor.
+#[derive(Debug, Clone)]
+pub struct BoxesOnly<D> {
+    detector: D,
+    masker: BoxMasker,
+}
+
+impl<D> BoxesOnly<D> {
+    /// `detector`'s boxes, masked by `masker`.
+    pub const fn new(detector: D, masker: BoxMasker) -> Self {
+        Self { detector, masker }
+    }
+}
+
+impl<D: crate::Detector> crate::Detector for BoxesOnly<D> {
+    fn detect(
+        &mut self,
+        observation: &crate::Observation,
+    ) -> Result<Vec<crate::Detection>, MapError> {
+        let found = self.detector.detect(observation)?;
+        Ok(found
+            .into_iter()
+            .filter_map(|d| {
+                let mask = self.masker.mask(&observation.frame, d.bbox)?;
+                Some(crate::Detection { mask, ..d })
+            })
+            .collect())
+    }
+}

@@ -56,7 +56,7 @@ pub mod runs;
 pub mod testing;
 mod value;
 
-pub use boxmask::{BoxMaskConfig, BoxMasker};
+pub use boxmask::{BoxMaskConfig, BoxMasker, BoxesOnly};
 pub use camera::{
     DepthFrame, DepthImage, DepthReading, PinholeIntrinsics, RgbImage, world_from_camera_on_base,
 };

@@ -13,6 +13,7 @@ use serde::{Deserialize, Serialize};
 use ssmg_policy::{Action, Command, Driver, DriverObservation, PolicyError};
 
 use crate::Ros2Error;
+use crate::detections::{FrameDetections, TopicDetector};
 use crate::node::RosNode;
 
 /// How commands become twists, and how long to wait for a frame.
@@ -75,6 +76,7 @@ pub struct RosDriver {
     node: RosNode,
     config: DriverConfig,
     last_stamp_s: Option<f64>,
+    detector: Option<TopicDetector>,
 }
 
 fn driver_err(e: impl std::fmt::Display) -> PolicyError {
@@ -90,7 +92,16 @@ impl RosDriver {
             node,
             config,
             last_stamp_s: None,
+            detector: None,
         })
+    }
+
+    /// Hands each frame's detections (`perception.detector` in the node's config) to
+    /// `detector`, a clone of the navigator's, as the frame is observed.
+    #[must_use]
+    pub fn with_detector(mut self, detector: TopicDetector) -> Self {
+        self.detector = Some(detector);
+        self
     }
 
     /// The node (to publish a navigator's memory, read events and figures).
@@ -125,6 +136,12 @@ impl Driver for RosDriver {
                     (newer, f.base_in_world, f.observation())
                 {
                     self.last_stamp_s = Some(f.stamp_s());
+                    if let Some(d) = &self.detector {
+                        d.set(match f.detections {
+                            FrameDetections::Boxes(b) => b,
+                            FrameDetections::NotRead | FrameDetections::Missing => Vec::new(),
+                        });
+                    }
                     return Ok(DriverObservation::new(observation, base));
                 }
             }

@@ -10,7 +10,8 @@
 //! - [`publish`]: the memory as ROS messages (occupancy grid, graph markers, a plan).
 //! - [`bag`]: rosbag2 MCAP files read as a stream in bounded memory, every length
 //!   checked before it is read; [`pair`]: RGB-D frames paired by stamp and posed
-//!   (shared by replay and the node); [`goal`]: goals from their JSON; [`names`]: ROS 2
+//!   (shared by replay and the node); [`detections`]: a detector's
+//!   `vision_msgs/Detection2DArray` as boxes, masked from depth; [`goal`]: goals from their JSON; [`names`]: ROS 2
 //!   name rules for configurations.
 //! - [`replay`]: builds a memory (maps, skeleton, memory graph) from a rosbag2 MCAP bag,
 //!   colour, depth and pose paired by stamp.
@@ -31,6 +32,7 @@
 
 pub mod bag;
 pub mod convert;
+pub mod detections;
 #[cfg(feature = "dds")]
 pub mod driver;
 mod error;

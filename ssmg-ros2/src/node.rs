@@ -33,10 +33,11 @@ use ssmg_policy::{NavGoal, Pose2};
 
 use crate::Ros2Error;
 use crate::convert::{depth_of, rgb_of};
+use crate::detections::{DetectionReader, DetectorConfig, FrameDetections};
 pub use crate::goal::parse_goal;
 use crate::msg::{
-    CameraInfo, Image, MarkerArray, OccupancyGrid, Odometry, Path, RosMessage, StringMsg,
-    TfMessage, Time, Twist,
+    CameraInfo, Detection2DArray, Image, MarkerArray, OccupancyGrid, Odometry, Path, RosMessage,
+    StringMsg, TfMessage, Time, Twist,
 };
 pub use crate::pair::PosedFrame;
 use crate::pair::{DepthInput, FramePairer, Paired, Skip, SkipReason, memory_around};
@@ -122,11 +123,14 @@ pub enum SensorReliability {
 /// The perception models of a navigator on the node. A detector, scorer and captioner
 /// are Rust trait objects (plug yours in through the library); the reasoner can be an
 /// OpenAI-compatible chat server named here.
-#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PerceptionConfig {
     /// The reasoner's server; none: the navigator has no reasoner.
     pub reasoner: Option<ReasonerServer>,
+    /// The robot's detector, publishing `vision_msgs/Detection2DArray`; none: nothing
+    /// is detected (object goals end by their budget).
+    pub detector: Option<DetectorConfig>,
 }
 
 /// An OpenAI-compatible chat server.
@@ -195,6 +199,9 @@ impl NodeConfig {
                 self.qos.sensor_depth
             )));
         }
+        if let Some(d) = &self.perception.detector {
+            d.validate()?;
+        }
         if let Some(r) = &self.perception.reasoner {
             if r.base_url.trim().is_empty() || r.model.trim().is_empty() {
                 return Err(Ros2Error::Config(
@@ -209,6 +216,16 @@ impl NodeConfig {
             }
         }
         let mut inputs = self.topics.inputs();
+        if let Some(d) = &self.perception.detector {
+            // Another type on a topic already read: DDS would refuse the second reader.
+            if let Some((other, _)) = inputs.iter().find(|(_, t)| *t == d.topic) {
+                return Err(Ros2Error::Config(format!(
+                    "perception.detector.topic and {other} are both {:?}: detections need a topic of their own",
+                    d.topic
+                )));
+            }
+            inputs.push(("perception.detector.topic", &d.topic));
+        }
         inputs.push(("goal_topic", &self.goal_topic));
         inputs.push(("goal_image_topic", &self.goal_image_topic));
         let outputs = [
@@ -324,6 +341,23 @@ pub struct NodeStats {
     pub commands: u64,
     /// Events not kept, past [`MAX_EVENTS`] between two drains.
     pub events_dropped: u64,
+    /// What came of the detector's arrays (all zero without a detector).
+    pub detections: DetectionStats,
+}
+
+/// What the node did with the detector's arrays.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct DetectionStats {
+    /// Arrays read.
+    pub arrays: u64,
+    /// Detections kept.
+    pub boxes: u64,
+    /// Detections refused (each an event with its reason).
+    pub refused: u64,
+    /// Detections below `min_score`.
+    pub below_score: u64,
+    /// Frames whose array had not arrived within `wait_s`: integrated without objects.
+    pub frames_without: u64,
 }
 
 fn dds(e: impl fmt::Display) -> Ros2Error {
@@ -445,6 +479,7 @@ pub struct RosNode {
     tf: Subscription<TfMessage>,
     tf_static: Subscription<TfMessage>,
     odometry: Option<Subscription<Odometry>>,
+    detections: Option<(Subscription<Detection2DArray>, DetectionReader)>,
     map_pub: Publisher<OccupancyGrid>,
     graph_pub: Publisher<MarkerArray>,
     value_pub: Publisher<OccupancyGrid>,
@@ -470,6 +505,16 @@ pub struct RosNode {
     last_publish: Option<Instant>,
     since_refresh: u32,
     started: Instant,
+}
+
+/// The pairer of a node with `config`: its topics, and its detections when it reads
+/// them; `keep_colour` for a driver's navigator.
+fn pairer_for(config: &NodeConfig, keep_colour: bool) -> FramePairer {
+    let pairer = FramePairer::new(config.topics.clone(), keep_colour);
+    match &config.perception.detector {
+        Some(d) => pairer.with_detections(d.wait_s),
+        None => pairer,
+    }
 }
 
 /// Events kept between two drains; more are counted in [`NodeStats::events_dropped`].
@@ -538,6 +583,15 @@ impl RosNode {
         } else {
             Some(sub!(Odometry, &t.odometry, sensor_qos(config.qos)))
         };
+        // Best effort takes a reliable writer's samples too; a detector node's default
+        // is reliable.
+        let detections = match &config.perception.detector {
+            None => None,
+            Some(d) => Some((
+                sub!(Detection2DArray, &d.topic, sensor_qos(config.qos)),
+                DetectionReader::of(d)?,
+            )),
+        };
         let map_pub = publisher!(OccupancyGrid, &config.map_topic, latched_qos());
         let graph_pub = publisher!(MarkerArray, &config.graph_topic, reliable_qos(1));
         let value_pub = publisher!(OccupancyGrid, &config.value_topic, reliable_qos(1));
@@ -546,7 +600,7 @@ impl RosNode {
         let cmd_pub = publisher!(Twist, &config.cmd_vel, reliable_qos(1));
         let goal_sub = sub!(StringMsg, &config.goal_topic, reliable_qos(10));
         let goal_image_sub = sub!(Image, &config.goal_image_topic, reliable_qos(1));
-        let pairer = FramePairer::new(config.topics.clone(), false);
+        let pairer = pairer_for(&config, false);
         Ok(Self {
             config,
             _context: context,
@@ -557,6 +611,7 @@ impl RosNode {
             tf,
             tf_static,
             odometry,
+            detections,
             map_pub,
             graph_pub,
             value_pub,
@@ -647,6 +702,7 @@ impl RosNode {
                 Err(why) => self.undecodable(&topics.color, why),
             }
         }
+        taken += self.take_detections();
         let depths = take_all(&self.depth);
         taken += depths.len();
         for m in depths {
@@ -711,6 +767,44 @@ impl RosNode {
         taken
     }
 
+    /// Takes the waiting detection arrays into the pairer; refused detections are
+    /// events.
+    fn take_detections(&mut self) -> usize {
+        let Some((sub, reader)) = &self.detections else {
+            return 0;
+        };
+        let msgs = take_all(sub);
+        let taken = msgs.len();
+        let mut read = Vec::with_capacity(taken);
+        for m in msgs {
+            read.push(m.map(|a| (reader.read(&a), a.header.stamp)));
+        }
+        let topic = self
+            .config
+            .perception
+            .detector
+            .as_ref()
+            .map(|d| d.topic.clone())
+            .unwrap_or_default();
+        for r in read {
+            match r {
+                Ok((got, stamp)) => {
+                    let d = &mut self.stats.detections;
+                    d.arrays += 1;
+                    d.boxes += got.boxes.len() as u64;
+                    d.refused += got.refused.len() as u64;
+                    d.below_score += got.below_score as u64;
+                    for why in got.refused {
+                        self.refused(&topic, &stamp, why);
+                    }
+                    self.pairer.detections(&stamp, got.boxes);
+                }
+                Err(why) => self.undecodable(&topic, why),
+            }
+        }
+        taken
+    }
+
     fn bad_transform(&mut self, topic: &str, e: &Ros2Error) {
         self.event(NodeEvent::BadTransform {
             why: format!("{topic}: {e}"),
@@ -754,6 +848,9 @@ impl RosNode {
                     continue;
                 }
             };
+            if frame.detections == FrameDetections::Missing {
+                self.stats.detections.frames_without += 1;
+            }
             if self.mode == Mode::Drive {
                 self.ready.push_back(frame);
                 if self.ready.len() > READY_FRAMES {
@@ -802,7 +899,7 @@ impl RosNode {
     /// whose navigator keeps the memory. The node then publishes nothing on its own.
     pub fn drive(&mut self) {
         self.mode = Mode::Drive;
-        self.pairer = FramePairer::new(self.config.topics.clone(), true);
+        self.pairer = pairer_for(&self.config, true);
     }
 
     /// The newest posed frame not yet taken (older ones are dropped), in drive mode.
@@ -994,10 +1091,24 @@ mod tests {
                             api_key_env: None,
                             timeout_s: 5,
                         }),
+                        detector: None,
                     },
                     ..NodeConfig::default()
                 },
                 "base_url and model",
+            ),
+            (
+                NodeConfig {
+                    perception: PerceptionConfig {
+                        reasoner: None,
+                        detector: Some(crate::detections::DetectorConfig {
+                            topic: "/camera/color/image_raw".into(),
+                            ..crate::detections::DetectorConfig::default()
+                        }),
+                    },
+                    ..NodeConfig::default()
+                },
+                "perception.detector.topic",
             ),
         ];
         for (c, field) in bad {

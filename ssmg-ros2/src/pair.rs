@@ -19,6 +19,7 @@ use ssmg_policy::Pose2;
 
 use crate::Ros2Error;
 use crate::convert::intrinsics_of;
+use crate::detections::{BoxDetection, FrameDetections};
 use crate::msg::{CameraInfo, Header, Odometry, Time, Transform, TransformStamped, Vector3};
 use crate::replay::{DepthRange, Topics};
 use crate::tf::TfBuffer;
@@ -117,6 +118,9 @@ pub struct PosedFrame {
     /// The base in the fixed frame at the stamp (`None` without a chain to the base
     /// frame).
     pub base_in_world: Option<Pose2>,
+    /// The detector's boxes for the stamp, when detections are read
+    /// ([`FramePairer::with_detections`]).
+    pub detections: FrameDetections,
 }
 
 impl PosedFrame {
@@ -192,7 +196,20 @@ pub struct FramePairer {
     newest_colour_s: f64,
     /// Depth images waiting, with when they arrived on the stream's clock.
     pending: VecDeque<(f64, DepthInput)>,
+    /// Detection arrays, when read.
+    detections: Option<DetectionQueue>,
 }
+
+/// Detection arrays by stamp, oldest first, and how long a frame waits for its own.
+#[derive(Debug, Clone)]
+struct DetectionQueue {
+    wait_s: f64,
+    arrays: VecDeque<(f64, Vec<BoxDetection>)>,
+    newest_s: f64,
+}
+
+/// Detection arrays kept for pairing.
+pub const DETECTION_HISTORY: usize = 32;
 
 impl FramePairer {
     /// A pairer for `topics`' frames and tolerances; `keep_colour` keeps the colour
@@ -206,7 +223,36 @@ impl FramePairer {
             colours: VecDeque::new(),
             newest_colour_s: f64::NEG_INFINITY,
             pending: VecDeque::new(),
+            detections: None,
         }
+    }
+
+    /// Pairs each frame with the detection array of its stamp too: a frame waits for
+    /// it at most `wait_s` on the stream's clock (once the rest is settled), then goes
+    /// on without ([`FrameDetections::Missing`]).
+    #[must_use]
+    pub fn with_detections(mut self, wait_s: f64) -> Self {
+        self.detections = Some(DetectionQueue {
+            wait_s,
+            arrays: VecDeque::new(),
+            newest_s: f64::NEG_INFINITY,
+        });
+        self
+    }
+
+    /// A detector's boxes for the image stamped `stamp` (ignored when detections are
+    /// not read).
+    pub fn detections(&mut self, stamp: &Time, boxes: Vec<BoxDetection>) {
+        let Some(q) = self.detections.as_mut() else {
+            return;
+        };
+        let s = stamp.seconds();
+        let at = q.arrays.partition_point(|(t, _)| *t < s);
+        q.arrays.insert(at, (s, boxes));
+        if q.arrays.len() > DETECTION_HISTORY {
+            q.arrays.pop_front();
+        }
+        q.newest_s = q.newest_s.max(s);
     }
 
     /// The topics and tolerances it pairs by.
@@ -284,9 +330,14 @@ impl FramePairer {
     /// `clock_s`, in arrival order, into `out`.
     pub fn poll(&mut self, clock_s: f64, out: &mut Vec<Paired>) {
         let wait = self.topics.wait_s;
+        let detections_wait = self.detections.as_ref().map_or(0.0, |q| q.wait_s);
         let mut keep = VecDeque::with_capacity(self.pending.len());
         while let Some((arrived, d)) = self.pending.pop_front() {
-            if clock_s - arrived >= wait || self.settled(&d.header) {
+            let waited = clock_s - arrived;
+            let base = self.base_settled(&d.header);
+            if waited >= wait
+                || (base && (self.detections_settled(&d.header) || waited >= detections_wait))
+            {
                 out.push(self.decide(d));
             } else {
                 keep.push_back((arrived, d));
@@ -302,8 +353,35 @@ impl FramePairer {
         }
     }
 
-    /// Whether nothing still to come could change the depth image's pairing.
-    fn settled(&self, header: &Header) -> bool {
+    /// Whether no detection array still to come could be the depth image's: its own
+    /// arrived, or a later one did (a detector answers in order).
+    fn detections_settled(&self, header: &Header) -> bool {
+        let Some(q) = &self.detections else {
+            return true;
+        };
+        let s = header.stamp.seconds();
+        let tol = self.topics.sync_tolerance_s;
+        q.newest_s > s + tol || q.arrays.iter().any(|(t, _)| (t - s).abs() <= tol)
+    }
+
+    /// The detections of the image stamped `s`.
+    fn detections_at(&self, s: f64) -> FrameDetections {
+        let Some(q) = &self.detections else {
+            return FrameDetections::NotRead;
+        };
+        let tol = self.topics.sync_tolerance_s;
+        q.arrays
+            .iter()
+            .filter(|(t, _)| (t - s).abs() <= tol)
+            .min_by(|a, b| (a.0 - s).abs().total_cmp(&(b.0 - s).abs()))
+            .map_or(FrameDetections::Missing, |(_, b)| {
+                FrameDetections::Boxes(b.clone())
+            })
+    }
+
+    /// Whether nothing still to come could change the depth image's colour partner,
+    /// camera info and pose.
+    fn base_settled(&self, header: &Header) -> bool {
         let s = header.stamp.seconds();
         let colour = self.newest_colour_s >= s;
         colour
@@ -352,6 +430,7 @@ impl FramePairer {
         let frame = DepthFrame::new(depth, k, pose)
             .map_err(|e| SkipReason::Unreadable { why: e.to_string() })?;
         Ok(PosedFrame {
+            detections: self.detections_at(s),
             base_in_world: self.base_pose(&d.header.stamp),
             stamp: d.header.stamp,
             frame,
@@ -484,6 +563,68 @@ mod tests {
         let x = f.frame.world_from_camera().translation.vector.x;
         assert!((x - 2.0).abs() < 1e-9, "{x}");
         assert_eq!(f.base_in_world.map(|b| b.x_m), Some(2.0));
+    }
+
+    #[test]
+    fn a_frame_takes_the_detections_of_its_stamp_or_goes_on_without_them() {
+        let mut p = pairer().with_detections(0.2);
+        let mut out = Vec::new();
+        let t = |nanosec| Time { sec: 10, nanosec };
+        for k in 0..10 {
+            odom(&mut p, 10, k * 100_000_000, 1.0);
+        }
+        odom(&mut p, 11, 0, 1.0);
+        let cup = BoxDetection {
+            category: "cup".into(),
+            score: 0.9,
+            edges_px: [1.0, 1.0, 4.0, 4.0],
+        };
+        for n in [100_000_000, 300_000_000, 500_000_000] {
+            p.colour(&t(n), None);
+        }
+        // The first frame's array comes after it: the frame waits for it.
+        p.depth(depth(10, 100_000_000), 0.0);
+        p.poll(0.05, &mut out);
+        assert!(out.is_empty(), "{out:?}");
+        p.detections(&t(100_000_000), vec![cup.clone()]);
+        p.poll(0.06, &mut out);
+        // The second's never comes: it goes on without after 0.2 s.
+        p.depth(depth(10, 300_000_000), 0.1);
+        p.poll(0.2, &mut out);
+        assert_eq!(out.len(), 1);
+        p.poll(0.31, &mut out);
+        // The third's is overtaken by a later array: decided at once, without.
+        p.depth(depth(10, 500_000_000), 0.4);
+        p.detections(&t(700_000_000), Vec::new());
+        p.poll(0.41, &mut out);
+        let got: Vec<FrameDetections> = out
+            .iter()
+            .map(|o| match o {
+                Paired::Frame(f) => f.detections.clone(),
+                Paired::Skipped(s) => panic!("{s}"),
+            })
+            .collect();
+        assert_eq!(
+            got,
+            [
+                FrameDetections::Boxes(vec![cup]),
+                FrameDetections::Missing,
+                FrameDetections::Missing
+            ]
+        );
+        // Without a detection stream, frames say so.
+        let mut q = pairer();
+        q.detections(&t(100_000_000), Vec::new());
+        odom(&mut q, 10, 0, 1.0);
+        odom(&mut q, 11, 0, 1.0);
+        q.colour(&t(100_000_000), None);
+        q.depth(depth(10, 100_000_000), 0.0);
+        let mut out = Vec::new();
+        q.poll(0.0, &mut out);
+        let [Paired::Frame(f)] = out.as_slice() else {
+            panic!("{out:?}");
+        };
+        assert_eq!(f.detections, FrameDetections::NotRead);
     }
 
     #[test]

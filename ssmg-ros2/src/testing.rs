@@ -20,7 +20,12 @@ use ssmg_sim::sim::{Camera, SimBase};
 
 use crate::Ros2Error;
 use crate::convert::{base_from_optical, camera_info_of, depth_msg, rgb_msg, tf_message};
-use crate::msg::{CameraInfo, Header, Image, RosMessage, TfMessage, Time, Twist};
+use crate::msg::{
+    BoundingBox2D, CameraInfo, Detection2D, Detection2DArray, Header, Image, ObjectHypothesis,
+    ObjectHypothesisWithPose, Point2D, PoseWithCovariance, RosMessage, TfMessage, Time, Twist,
+    VisionPose2D,
+};
+use ssmg_map::{Detection, Detector};
 
 const OPTICAL: &str = "camera_color_optical_frame";
 
@@ -42,6 +47,7 @@ pub struct SimRobot {
     depth: Publisher<Image>,
     cmd: Subscription<Twist>,
     frames: u64,
+    detections: Option<(Box<dyn Detector + Send>, Publisher<Detection2DArray>)>,
 }
 
 fn topic<M: RosMessage>(
@@ -64,6 +70,39 @@ fn publisher<M: RosMessage>(
 ) -> Result<Publisher<M>, Ros2Error> {
     let t = topic::<M>(node, name, qos)?;
     node.create_publisher::<M>(&t, None).map_err(dds)
+}
+
+/// Detections as a box detector publishes them.
+fn detection_array(found: &[Detection], header: Header) -> Detection2DArray {
+    let detections = found
+        .iter()
+        .map(|d| {
+            let b = d.bbox;
+            Detection2D {
+                header: header.clone(),
+                results: vec![ObjectHypothesisWithPose {
+                    hypothesis: ObjectHypothesis {
+                        class_id: d.category.clone(),
+                        score: f64::from(d.score),
+                    },
+                    pose: PoseWithCovariance::default(),
+                }],
+                bbox: BoundingBox2D {
+                    center: VisionPose2D {
+                        position: Point2D {
+                            x: (b.u_min + b.u_max) as f64 / 2.0,
+                            y: (b.v_min + b.v_max) as f64 / 2.0,
+                        },
+                        theta: 0.0,
+                    },
+                    size_x: (b.u_max - b.u_min) as f64,
+                    size_y: (b.v_max - b.v_min) as f64,
+                },
+                id: String::new(),
+            }
+        })
+        .collect();
+    Detection2DArray { header, detections }
 }
 
 /// Frame `n`'s stamp: one control period (0.25 s) per twist.
@@ -117,7 +156,21 @@ impl SimRobot {
             depth,
             cmd,
             frames: 0,
+            detections: None,
         })
+    }
+
+    /// Publishes `detector`'s boxes on `/detections` for each frame, as a robot's
+    /// detector node would: a `vision_msgs/Detection2DArray` stamped as the frame, the
+    /// category as the class id, no masks.
+    pub fn with_detector(mut self, detector: Box<dyn Detector + Send>) -> Result<Self, Ros2Error> {
+        let reliable = QosProfile::publisher_default()
+            .reliability_reliable(WhenFull::DEFAULT)
+            .durability(Durability::Volatile)
+            .history(History::KeepLast { depth: 10 });
+        let publisher = publisher(&mut self.node, "/detections", &reliable)?;
+        self.detections = Some((detector, publisher));
+        Ok(self)
     }
 
     /// Renders the base's view and publishes it with its pose.
@@ -139,6 +192,12 @@ impl SimRobot {
             stamp: at.clone(),
             frame_id: frame.into(),
         };
+        if let Some((detector, publisher)) = &mut self.detections {
+            let found = detector.detect(o).map_err(dds)?;
+            publisher
+                .publish(detection_array(&found, header(OPTICAL)))
+                .map_err(dds)?;
+        }
         let info = camera_info_of(&self.camera.intrinsics, header(OPTICAL));
         self.info.publish(info).map_err(dds)?;
         self.tf

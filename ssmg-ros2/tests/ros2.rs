@@ -832,15 +832,30 @@ fn regression_bad_live_messages_are_events_and_the_node_keeps_mapping() {
     let _ = std::fs::remove_dir_all(&d.dir);
 }
 
+/// What [`over_dds`] returns: each subtask's end, steps and where the base stopped;
+/// the base's trajectory; the node's figures.
+type OverDds = (
+    Vec<(ssmg_policy::SubtaskEnd, u32, nalgebra::Point2<f64>)>,
+    Vec<ssmg_policy::Pose2>,
+    ssmg_ros2::node::NodeStats,
+);
+
+/// A box detector on the robot's side of DDS and the navigator's reader of its topic.
+struct OverDdsDetections {
+    robot: Box<dyn ssmg_map::Detector + Send>,
+    navigator: ssmg_ros2::detections::TopicDetector,
+}
+
 /// Runs `ep` with `nav` stepping on `base` through DDS: the base behind a
 /// [`ssmg_ros2::testing::SimRobot`], the navigator behind a `RosDriver`. Returns each
-/// subtask's end and step count, and the base's trajectory.
+/// subtask's end, step count and where the base stopped, and the base's trajectory.
 fn over_dds(
     ep: &ssmg_sim::sim::Episode,
     nav: &mut ssmg_policy::Navigator,
     base: ssmg_sim::sim::SimBase,
     camera: ssmg_sim::sim::Camera,
-) -> (Vec<(ssmg_policy::SubtaskEnd, u32)>, Vec<ssmg_policy::Pose2>) {
+    detections: Option<OverDdsDetections>,
+) -> OverDds {
     use ssmg_policy::Driver;
     use ssmg_ros2::driver::{DriverConfig, RosDriver};
     use ssmg_ros2::node::{NodeConfig, RosNode};
@@ -848,23 +863,37 @@ fn over_dds(
     use std::sync::{Arc, Mutex};
     let base = Arc::new(Mutex::new(base));
     let stop = Arc::new(AtomicBool::new(false));
+    let (robot_detector, topic_detector) = match detections {
+        Some(d) => (Some(d.robot), Some(d.navigator)),
+        None => (None, None),
+    };
+    let with_detections = topic_detector.is_some();
     let robot = std::thread::spawn({
         let (base, stop) = (base.clone(), stop.clone());
         move || {
-            ssmg_ros2::testing::SimRobot::new(base, camera, 0)
-                .unwrap()
-                .run(&stop)
-                .unwrap();
+            let mut robot = ssmg_ros2::testing::SimRobot::new(base, camera, 0).unwrap();
+            if let Some(d) = robot_detector {
+                robot = robot.with_detector(d).unwrap();
+            }
+            robot.run(&stop).unwrap();
         }
     });
     // The robot's writers are reliable: read them so (qos.sensors: reliable).
-    let config = NodeConfig {
+    let mut config = NodeConfig {
         qos: ssmg_ros2::node::QosConfig {
             sensors: ssmg_ros2::node::SensorReliability::Reliable,
             sensor_depth: 10,
         },
         ..NodeConfig::default()
     };
+    if with_detections {
+        // A frame waits for its detections as long as for its pose: the loop is
+        // lock-stepped, nothing is late but by the transport.
+        config.perception.detector = Some(ssmg_ros2::detections::DetectorConfig {
+            wait_s: 1.0,
+            ..ssmg_ros2::detections::DetectorConfig::default()
+        });
+    }
     let node = RosNode::new(config, spec(), MemoryConfig::default()).unwrap();
     let mut driver = RosDriver::new(
         node,
@@ -874,6 +903,9 @@ fn over_dds(
         },
     )
     .unwrap();
+    if let Some(d) = topic_detector {
+        driver = driver.with_detector(d);
+    }
     let mut remote = Vec::new();
     for goal in &ep.goals {
         nav.next_goal(goal.goal.clone()).unwrap();
@@ -885,12 +917,13 @@ fn over_dds(
                 break end;
             }
         };
-        remote.push((end, nav.steps()));
+        let at = base.lock().unwrap().pose().position();
+        remote.push((end, nav.steps(), at));
     }
     stop.store(true, Ordering::Relaxed);
     robot.join().unwrap();
     let remote_poses = base.lock().unwrap().trajectory().to_vec();
-    (remote, remote_poses)
+    (remote, remote_poses, driver.node().stats())
 }
 
 #[test]
@@ -948,7 +981,8 @@ fn a_navigator_drives_the_gridworld_over_dds_as_it_does_in_process() {
         seed,
     );
     let mut nav = navigator(&base);
-    let (remote, remote_poses) = over_dds(&ep, &mut nav, base, sim.camera);
+    let (remote, remote_poses, _) = over_dds(&ep, &mut nav, base, sim.camera, None);
+    let remote: Vec<(SubtaskEnd, u32)> = remote.iter().map(|r| (r.0, r.1)).collect();
     let local_ends: Vec<(SubtaskEnd, u32)> = local
         .iter()
         .map(|r| {
@@ -978,6 +1012,143 @@ fn a_navigator_drives_the_gridworld_over_dds_as_it_does_in_process() {
             "{p:?} vs {q:?}"
         );
     }
+}
+
+/// The gridworld's navigator with `detector` in place of the simulated one, the
+/// velocity controller and the safety filter (as `ssmg ros2` drives a robot).
+fn sim_navigator(
+    world: &ssmg_sim::world::World,
+    base: &ssmg_sim::sim::SimBase,
+    sim: &ssmg_sim::sim::SimConfig,
+    seed: u64,
+    config: &ssmg_policy::NavigatorConfig,
+    detector: Box<dyn ssmg_map::Detector + Send>,
+) -> ssmg_policy::Navigator {
+    use ssmg_policy::{Models, Navigator, PurePursuit, SafetyConfig, SafetyFilter};
+    use ssmg_sim::sim::{ReasonerQuality, SimReasoner, perception_for};
+    let (_, scorer, captioner) = perception_for(world, base, sim, seed);
+    let models = Models {
+        detector,
+        scorer: Box::new(scorer),
+        captioner: Box::new(captioner),
+        reasoner: Box::new(SimReasoner::new(seed, ReasonerQuality::STRONG)),
+    };
+    let e = world.spec();
+    let o = e.origin_xy();
+    let spec = GridSpec::new(
+        e.resolution_m(),
+        [o[0] - 2.0, o[1] - 2.0],
+        e.width() + 80,
+        e.height() + 80,
+    )
+    .unwrap();
+    Navigator::new(
+        *config,
+        spec,
+        models,
+        Box::new(PurePursuit::default()),
+        Box::new(ssmg_plan::LongHorizon::default()),
+    )
+    .unwrap()
+    .with_safety(SafetyFilter::new(SafetyConfig::default()).unwrap())
+}
+
+#[test]
+fn object_goals_are_found_over_dds_with_the_robots_box_detections() {
+    // The robot's detector publishes boxes (no masks) as vision_msgs/Detection2DArray;
+    // the node pairs them with the frames and the navigator masks them from depth. Its
+    // successes against the same navigator in process on the same detector's boxes: 2
+    // and 2 of 10 when written (the gridworld's velocity control, which a robot behind
+    // twists needs, finds few of these ten in 300 steps either way).
+    //
+    // Regression: the node's drive mode made a new pairer without the detection
+    // stream, so no frame had detections and nothing was ever found.
+    use ssmg_map::{BoxMaskConfig, BoxMasker, BoxesOnly, Detector};
+    use ssmg_policy::{NavigatorConfig, SubtaskEnd};
+    use ssmg_ros2::detections::TopicDetector;
+    use ssmg_sim::sim::{
+        BaseNoise, GoalKind, NoObserver, SimBase, SimConfig, make_episode, perception_for,
+        run_episode,
+    };
+    use std::sync::Arc;
+    if rerun_in_private_network("object_goals_are_found_over_dds_with_the_robots_box_detections") {
+        return;
+    }
+    let world =
+        Arc::new(ssmg_sim::world::generate(ssmg_sim::world::BuildingKind::House, 11).unwrap());
+    let sim = SimConfig::at(160, 120).unwrap();
+    let ep = make_episode(world.clone(), 7, 10, &[GoalKind::Object], &sim.camera).unwrap();
+    assert_eq!(ep.goals.len(), 10);
+    let seed = 7;
+    let config = NavigatorConfig {
+        step_budget: 300,
+        ..NavigatorConfig::default()
+    };
+    let navigator = |base: &SimBase, detector: Box<dyn Detector + Send>| {
+        sim_navigator(&world, base, &sim, seed, &config, detector)
+    };
+    let masks = BoxMaskConfig::default();
+    let new_base = || {
+        SimBase::new(
+            world.clone(),
+            sim.camera,
+            ep.start,
+            BaseNoise::default(),
+            seed,
+        )
+    };
+    // In process, on the simulated detector's boxes masked from depth.
+    let mut base = new_base();
+    let boxes = BoxesOnly::new(
+        perception_for(&world, &base, &sim, seed).0,
+        BoxMasker::new(masks).unwrap(),
+    );
+    let mut nav = navigator(&base, Box::new(boxes));
+    let local = run_episode(&ep, &mut nav, &mut base, &sim, &mut NoObserver).unwrap();
+    let local_found = local.iter().filter(|r| r.success).count();
+    // Over DDS: the same detector behind the robot's topic.
+    let base = new_base();
+    let robot = Box::new(perception_for(&world, &base, &sim, seed).0);
+    let topic = TopicDetector::new(masks).unwrap();
+    let mut nav = navigator(&base, Box::new(topic.clone()));
+    let (remote, _, stats) = over_dds(
+        &ep,
+        &mut nav,
+        base,
+        sim.camera,
+        Some(OverDdsDetections {
+            robot,
+            navigator: topic,
+        }),
+    );
+    // The robot's boxes became objects in the navigator's memory.
+    assert!(nav.memory().objects().iter().count() > 0);
+    let truth = world.navigable();
+    let remote_found = remote
+        .iter()
+        .zip(&ep.goals)
+        .filter(|((end, _, at), goal)| {
+            *end == SubtaskEnd::Stopped
+                && ep.geodesic_to_nearest(Some(&truth), *at, &goal.viewpoints)
+                    <= sim.success_radius_m + 1e-4
+        })
+        .count();
+    let n = ep.goals.len();
+    eprintln!(
+        "object goals found: {local_found} of {n} in process, {remote_found} of {n} over DDS; {:?}; {remote:?}",
+        stats.detections
+    );
+    // Every frame met its array; the robot's detector saw objects.
+    let d = stats.detections;
+    assert!(
+        d.arrays > 0 && d.boxes > 0 && d.frames_without == 0,
+        "{d:?}"
+    );
+    assert!(local_found >= 1, "{local:?}");
+    assert!(
+        remote_found * 10 >= local_found * 8,
+        "{remote_found} over DDS against {local_found} in process"
+    );
 }
 
 #[test]

@@ -10,12 +10,13 @@ use std::time::{Duration, Instant};
 
 use anyhow::{Context, Result};
 use ssmg_graph::MemoryConfig;
-use ssmg_map::{GridSpec, NoCaptioner, NoDetector, UniformScorer};
+use ssmg_map::{BoxMaskConfig, GridSpec, NoCaptioner, NoDetector, UniformScorer};
 use ssmg_plan::LongHorizon;
 use ssmg_policy::{
     Action, Command, Driver, Models, NavGoal, Navigator, NavigatorConfig, PurePursuit,
     SafetyConfig, SafetyFilter, SubtaskEnd,
 };
+use ssmg_ros2::detections::{DetectorConfig, TopicDetector};
 use ssmg_ros2::driver::RosDriver;
 use ssmg_ros2::node::{NodeConfig, NodeStats, RosNode};
 use ssmg_ros2::replay::MemoryFigures;
@@ -50,6 +51,13 @@ fn config(a: &Ros2Args) -> Result<NodeConfig> {
     if let Some(d) = a.domain_id {
         c.domain_id = d;
     }
+    if let Some(topic) = &a.detections {
+        let d = c
+            .perception
+            .detector
+            .get_or_insert_with(DetectorConfig::default);
+        d.topic.clone_from(topic);
+    }
     c.validate()?;
     Ok(c)
 }
@@ -80,12 +88,18 @@ fn target_of(g: &NavGoal) -> String {
     g.category.clone()
 }
 
-/// The navigator of the command line: no perception models (perception on a robot
-/// comes from the library's seams; docs/ros2.md says how to plug models in), so objects
-/// are never seen and goals end by their budget after exploring; the reasoner of
-/// `--base-url` if given (checked before the node starts); velocity control through the
-/// safety filter.
-fn navigator(spec: GridSpec, a: &Ros2Args, config: &NodeConfig) -> Result<Navigator> {
+/// The navigator of the command line, and its detector's handle: the robot's detector
+/// over its topic when one is configured (the driver feeds the returned clone each
+/// frame's boxes), else none,
+/// so that objects are never seen and goals end by their budget after exploring; no
+/// relevance scorer or captioner; the reasoner of `--base-url` if given (checked before
+/// the node starts); velocity control through the safety filter.
+fn navigator(
+    spec: GridSpec,
+    a: &Ros2Args,
+    config: &NodeConfig,
+) -> Result<(Navigator, Option<TopicDetector>)> {
+    let detector = topic_detector(config)?;
     let nav_config = a.ask.navigator(&NavigatorConfig {
         step_budget: a.budget,
         ..NavigatorConfig::default()
@@ -122,19 +136,23 @@ fn navigator(spec: GridSpec, a: &Ros2Args, config: &NodeConfig) -> Result<Naviga
         }
     };
     let models = Models {
-        detector: Box::new(NoDetector),
+        detector: match &detector {
+            Some(d) => Box::new(d.clone()),
+            None => Box::new(NoDetector),
+        },
         scorer: Box::new(UniformScorer),
         captioner: Box::new(NoCaptioner),
         reasoner,
     };
-    Ok(Navigator::new(
+    let nav = Navigator::new(
         nav_config,
         spec,
         models,
         Box::new(PurePursuit::default()),
         Box::new(LongHorizon::default()),
     )?
-    .with_safety(SafetyFilter::new(SafetyConfig::default())?))
+    .with_safety(SafetyFilter::new(SafetyConfig::default())?);
+    Ok((nav, detector))
 }
 
 /// The closing report: the node's figures, the published memory's, the subtasks.
@@ -168,6 +186,19 @@ fn report(
     Ok(())
 }
 
+/// The navigator's reader of the robot's detections, when the config names a topic:
+/// boxes masked within the depth sensor's range.
+fn topic_detector(config: &NodeConfig) -> Result<Option<TopicDetector>> {
+    if config.perception.detector.is_none() {
+        return Ok(None);
+    }
+    Ok(Some(TopicDetector::new(BoxMaskConfig {
+        min_depth_m: config.depth.min_m,
+        max_depth_m: config.depth.max_m,
+        ..BoxMaskConfig::default()
+    })?))
+}
+
 pub fn run(a: &Ros2Args) -> Result<()> {
     let config = config(a)?;
     // A 50 m square around the fixed frame's origin; the grid grows as frames need.
@@ -178,9 +209,12 @@ pub fn run(a: &Ros2Args) -> Result<()> {
     // A wait for a frame holds up the loop (goals, Ctrl-C): at most `stale_after_s`.
     driver_config.frame_timeout_s = driver_config.frame_timeout_s.min(config.stale_after_s);
     // The model server is checked before the node joins the domain.
-    let mut nav = navigator(spec, a, &config)?;
+    let (mut nav, detector) = navigator(spec, a, &config)?;
     let node = RosNode::new(config, spec, MemoryConfig::default())?;
     let mut driver = RosDriver::new(node, driver_config)?;
+    if let Some(d) = detector {
+        driver = driver.with_detector(d);
+    }
     let mut queue: VecDeque<NavGoal> = VecDeque::new();
     let mut status = Status {
         stage: "mapping".into(),
