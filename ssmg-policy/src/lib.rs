@@ -14,6 +14,8 @@
 //!   [`RecoveryDetail`]); its source is a module with a file per stage. [`Variant`]
 //!   configures the ablation (semantic map / value map / SSMG; greedy / LHP without
 //!   revisiting / LHP) on the same navigator.
+//! - [`vlm_models`]: the map's perception seams on a vision-language model server
+//!   (relevance, captions, open-vocabulary boxes masked from depth), asked on keyframes.
 //!
 //! ```
 //! use ssmg_policy::{Action, Command, Controller, DiscreteController, Pose2};
@@ -35,6 +37,7 @@ mod navigator;
 mod safety;
 #[cfg(feature = "testing")]
 pub mod testing;
+pub mod vlm_models;
 
 pub use config::{
     FloorOrder, FrontierPrior, MapVariant, NavigatorConfig, PlannerVariant, StopRule, Variant,

@@ -14,6 +14,9 @@
 //!   [`ReasonerConfig::batch_size`] above 1, one question scores a batch of nodes
 //!   ([`prompt::node_beliefs`]), and a reply that leaves nodes out is asked again for
 //!   those nodes before they fall back.
+//! - [`perceive`]: captions, a view's relevance to a goal and open-vocabulary boxes
+//!   from the same chat model ([`perceive::VlmPerception`]), boxes read in the
+//!   conventions of Qwen2.5-VL, Qwen2-VL and Gemini ([`perceive::BoxFormat`]).
 //! - [`FloorContext`] and [`Reasoner::floor_beliefs`]: in a building of several
 //!   floors, one question scores every floor from its digest of objects seen and area
 //!   left ([`prompt::floor_beliefs`]).
@@ -38,6 +41,7 @@ mod client;
 mod error;
 mod goal;
 pub mod parse;
+pub mod perceive;
 pub mod prompt;
 mod reasoner;
 #[cfg(feature = "testing")]

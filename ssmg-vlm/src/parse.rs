@@ -198,6 +198,20 @@ fn find_object(answer: &str, key: &str) -> Result<serde_json::Map<String, Value>
     objects.pop().ok_or(ParseError::NoJson)
 }
 
+/// Every JSON object in the text, in order, read leniently (within prose and code
+/// fences, trailing commas and typographic quotes tolerated).
+pub(crate) fn objects(answer: &str) -> Vec<serde_json::Map<String, Value>> {
+    spans(answer)
+        .into_iter()
+        .filter_map(parse_lenient)
+        .collect()
+}
+
+/// A number, also when written as a string (as [`number`]).
+pub(crate) fn number_of(v: Option<&Value>) -> Option<f64> {
+    number(v)
+}
+
 /// Balanced `{ ... }` spans, outermost only, skipping braces inside strings.
 fn spans(text: &str) -> Vec<&str> {
     let bytes = text.as_bytes();

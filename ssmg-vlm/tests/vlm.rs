@@ -1090,3 +1090,31 @@ fn what_a_verdict_reads_is_the_views_unless_the_reasoner_says_otherwise_and_boxe
     assert_eq!(input_of(&boxed), VerdictInput::Captions);
     assert_eq!(VerdictInput::Captions.to_string(), "captions");
 }
+
+proptest! {
+    #[test]
+    fn kept_boxes_lie_inside_the_image_whatever_the_model_writes(
+        v in proptest::array::uniform4(-5000.0f64..5000.0),
+        w in 1u32..2000,
+        h in 1u32..2000,
+        f in 0usize..3,
+        noise in ".{0,40}",
+    ) {
+        use ssmg_vlm::perceive::{BoxFormat, parse_boxes};
+        let format = [BoxFormat::PixelsXyxy, BoxFormat::Norm1000Xyxy, BoxFormat::Norm1000Yxyx][f];
+        let answer = format!(
+            "{noise}[{{\"bbox_2d\": [{}, {}, {}, {}], \"label\": \"cup\"}}]{noise}",
+            v[0], v[1], v[2], v[3]
+        );
+        if let Ok(found) = parse_boxes(&answer, format, w, h, &["cup"]) {
+            for b in &found.boxes {
+                let [l, t, r, bt] = b.edges_px;
+                prop_assert!(0.0 <= l && l < r && r <= f64::from(w), "{:?}", b.edges_px);
+                prop_assert!(0.0 <= t && t < bt && bt <= f64::from(h), "{:?}", b.edges_px);
+            }
+        }
+        // Any text at all: an answer or an error, never a panic.
+        let _ = parse_boxes(&noise, format, w, h, &["cup"]);
+        let _ = ssmg_vlm::perceive::parse_relevance(&noise);
+    }
+}
