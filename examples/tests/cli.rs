@@ -1556,7 +1556,7 @@ fn ros2_takes_a_goal_from_dds_drives_the_robot_and_reports_the_result() {
     // The goal ran: without a detector it explores until its budget.
     let result = &seen["status"]["last_result"];
     assert_eq!(result["target"], "chair", "{seen}");
-    assert_eq!(result["end"], "budget", "{seen}");
+    assert_eq!(result["result"], "budget", "{seen}");
     assert_eq!(result["steps"], 40, "{seen}");
     assert_eq!(report["subtasks"][0], *result, "{report}");
     // It moved the robot, and the robot is still at the end.

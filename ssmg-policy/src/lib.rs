@@ -14,6 +14,8 @@
 //!   [`RecoveryDetail`]); its source is a module with a file per stage. [`Variant`]
 //!   configures the ablation (semantic map / value map / SSMG; greedy / LHP without
 //!   revisiting / LHP) on the same navigator.
+//! - [`SubtaskResult`] says how a subtask ended (`found` with the object, `not_found`
+//!   with why, `budget`, `cancelled`), read from the events by [`ResultTracker`].
 //! - [`vlm_models`]: the map's perception seams on a vision-language model server
 //!   (relevance, captions, open-vocabulary boxes masked from depth), asked on keyframes.
 //!
@@ -34,6 +36,7 @@ mod control;
 mod driver;
 mod error;
 mod navigator;
+mod result;
 mod safety;
 #[cfg(feature = "testing")]
 pub mod testing;
@@ -52,4 +55,5 @@ pub use navigator::{
     Models, NavEvent, NavGoal, Navigator, PerceptionPart, Questions, RecoveryDetail, RecoveryKind,
     Stage, StageReason, StepOutcome, SubtaskEnd, Target,
 };
+pub use result::{NotFoundReason, ResultTracker, SubtaskResult};
 pub use safety::{FilterStatus, Filtered, SafetyConfig, SafetyFilter};

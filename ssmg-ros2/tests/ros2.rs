@@ -838,6 +838,7 @@ type OverDds = (
     Vec<(ssmg_policy::SubtaskEnd, u32, nalgebra::Point2<f64>)>,
     Vec<ssmg_policy::Pose2>,
     ssmg_ros2::node::NodeStats,
+    Vec<ssmg_policy::SubtaskResult>,
 );
 
 /// A box detector on the robot's side of DDS and the navigator's reader of its topic.
@@ -906,24 +907,27 @@ fn over_dds(
     if let Some(d) = topic_detector {
         driver = driver.with_detector(d);
     }
-    let mut remote = Vec::new();
+    let (mut remote, mut results) = (Vec::new(), Vec::new());
     for goal in &ep.goals {
         nav.next_goal(goal.goal.clone()).unwrap();
+        let mut tracker = ssmg_policy::ResultTracker::default();
         let end = loop {
             let obs = driver.observe().unwrap();
             let out = nav.step(&obs).unwrap();
             driver.act(&out.command).unwrap();
+            tracker.observe(&nav.take_events());
             if let Some(end) = out.end {
                 break end;
             }
         };
+        results.push(tracker.result(end, nav.memory()));
         let at = base.lock().unwrap().pose().position();
         remote.push((end, nav.steps(), at));
     }
     stop.store(true, Ordering::Relaxed);
     robot.join().unwrap();
     let remote_poses = base.lock().unwrap().trajectory().to_vec();
-    (remote, remote_poses, driver.node().stats())
+    (remote, remote_poses, driver.node().stats(), results)
 }
 
 #[test]
@@ -981,7 +985,7 @@ fn a_navigator_drives_the_gridworld_over_dds_as_it_does_in_process() {
         seed,
     );
     let mut nav = navigator(&base);
-    let (remote, remote_poses, _) = over_dds(&ep, &mut nav, base, sim.camera, None);
+    let (remote, remote_poses, _, _) = over_dds(&ep, &mut nav, base, sim.camera, None);
     let remote: Vec<(SubtaskEnd, u32)> = remote.iter().map(|r| (r.0, r.1)).collect();
     let local_ends: Vec<(SubtaskEnd, u32)> = local
         .iter()
@@ -1111,7 +1115,7 @@ fn object_goals_are_found_over_dds_with_the_robots_box_detections() {
     let robot = Box::new(perception_for(&world, &base, &sim, seed).0);
     let topic = TopicDetector::new(masks).unwrap();
     let mut nav = navigator(&base, Box::new(topic.clone()));
-    let (remote, _, stats) = over_dds(
+    let (remote, _, stats, results) = over_dds(
         &ep,
         &mut nav,
         base,
@@ -1133,6 +1137,22 @@ fn object_goals_are_found_over_dds_with_the_robots_box_detections() {
                     <= sim.success_radius_m + 1e-4
         })
         .count();
+    // Each success over DDS reports itself found, with the goal's category.
+    for (((end, _, at), goal), r) in remote.iter().zip(&ep.goals).zip(&results) {
+        let success = *end == SubtaskEnd::Stopped
+            && ep.geodesic_to_nearest(Some(&truth), *at, &goal.viewpoints)
+                <= sim.success_radius_m + 1e-4;
+        if success {
+            assert!(
+                matches!(r, ssmg_policy::SubtaskResult::Found { category, .. } if *category == goal.goal.category),
+                "{r:?} for {}",
+                goal.goal.category
+            );
+        }
+        if *end == SubtaskEnd::BudgetExhausted {
+            assert_eq!(*r, ssmg_policy::SubtaskResult::Budget);
+        }
+    }
     let n = ep.goals.len();
     eprintln!(
         "object goals found: {local_found} of {n} in process, {remote_found} of {n} over DDS; {:?}; {remote:?}",

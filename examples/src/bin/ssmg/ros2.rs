@@ -14,7 +14,7 @@ use ssmg_map::{BoxMaskConfig, GridSpec, NoCaptioner, NoDetector, UniformScorer};
 use ssmg_plan::LongHorizon;
 use ssmg_policy::{
     Action, Command, Driver, Models, NavGoal, Navigator, NavigatorConfig, PurePursuit,
-    SafetyConfig, SafetyFilter, SubtaskEnd,
+    ResultTracker, SafetyConfig, SafetyFilter, SubtaskResult,
 };
 use ssmg_ros2::detections::{DetectorConfig, TopicDetector};
 use ssmg_ros2::driver::RosDriver;
@@ -81,6 +81,19 @@ impl Status {
             "last_event": self.last_event,
             "last_result": self.results.last(),
         })
+    }
+}
+
+impl Status {
+    /// The goal's result (as `/ssmg/status`, `--json` and the log give it: the
+    /// result's fields, the target and the steps), back to mapping.
+    fn finish(&mut self, r: &SubtaskResult, steps: u32) {
+        let mut v = serde_json::to_value(r).unwrap_or_default();
+        v["target"] = serde_json::json!(self.target);
+        v["steps"] = serde_json::json!(steps);
+        self.results.push(v);
+        self.stage = "mapping".into();
+        self.target = None;
     }
 }
 
@@ -223,6 +236,7 @@ pub fn run(a: &Ros2Args) -> Result<()> {
         results: Vec::new(),
     };
     let mut active = false;
+    let mut tracker = ResultTracker::default();
     let mut since_refresh = 0u32;
     let started = Instant::now();
     let mut last_publish: Option<Instant> = None;
@@ -240,29 +254,22 @@ pub fn run(a: &Ros2Args) -> Result<()> {
             status.target = Some(target_of(&goal));
             status.stage = "navigating".into();
             nav.next_goal(goal)?;
+            tracker = ResultTracker::default();
             active = true;
         }
         match driver.observe() {
             Ok(obs) if active => {
                 let out = nav.step(&obs)?;
                 driver.act(&out.command)?;
+                tracker.observe(&nav.take_events());
                 if let Some(end) = out.end {
                     // The goal's last value map and plan, however short it was.
                     driver
                         .node()
                         .publish_navigation(nav.value_map(), nav.path())?;
-                    let result = serde_json::json!({
-                        "target": status.target,
-                        "end": match end {
-                            SubtaskEnd::Stopped => "stopped",
-                            SubtaskEnd::BudgetExhausted => "budget",
-                        },
-                        "steps": nav.steps(),
-                    });
-                    say(&format!("result: {result}"));
-                    status.results.push(result);
-                    status.stage = "mapping".into();
-                    status.target = None;
+                    let r = tracker.result(end, nav.memory());
+                    say(&format!("result: {r}"));
+                    status.finish(&r, nav.steps());
                     active = false;
                 }
             }
@@ -300,6 +307,9 @@ pub fn run(a: &Ros2Args) -> Result<()> {
         }
     }
     driver.act(&Command::Discrete(Action::Stop))?;
+    if active {
+        status.finish(&SubtaskResult::Cancelled, nav.steps());
+    }
     nav.memory_mut().refresh();
     let stats = driver.node().stats();
     let s = status.json(&stats, queue.len());
