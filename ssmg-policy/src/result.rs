@@ -98,6 +98,9 @@ impl fmt::Display for SubtaskResult {
     }
 }
 
+/// Acceptances kept (the newest): a target is stopped at soon after it is accepted.
+const MAX_ACCEPTED: usize = 64;
+
 /// Reads a subtask's events as they come and says how it ended. Build one per subtask
 /// ([`Self::default`]) and feed it every step's events.
 #[derive(Debug, Clone, Default)]
@@ -112,16 +115,28 @@ impl ResultTracker {
     pub fn observe(&mut self, events: &[NavEvent]) {
         for e in events {
             if let NavEvent::Stage { reason, .. } = e {
-                match reason {
-                    StageReason::MemoryMatch { object }
-                    | StageReason::DetectionVerified { object }
-                    | StageReason::TargetOnFloor { object, .. } => {
-                        self.accepted.push((*object, reason.clone()));
-                    }
-                    _ => {}
-                }
-                self.last = Some(reason.clone());
+                self.observe_reason(reason);
             }
+        }
+    }
+
+    /// Takes in one stage transition's reason.
+    pub fn observe_reason(&mut self, reason: &StageReason) {
+        match reason {
+            StageReason::MemoryMatch { object }
+            | StageReason::DetectionVerified { object }
+            | StageReason::TargetOnFloor { object, .. } => {
+                self.accepted.push((*object, reason.clone()));
+                if self.accepted.len() > MAX_ACCEPTED {
+                    self.accepted.remove(0);
+                }
+            }
+            _ => {}
+        }
+        // A bare stop after the reason the navigator stopped for (a stop the
+        // controller called) does not hide that reason.
+        if *reason != StageReason::Stopped || self.last.is_none() {
+            self.last = Some(reason.clone());
         }
     }
 
@@ -226,6 +241,7 @@ mod tests {
                 object: chair,
                 within_m: 0.9,
             }),
+            stage(StageReason::Stopped),
         ]);
         let r = t.result(SubtaskEnd::Stopped, &memory);
         let SubtaskResult::Found {

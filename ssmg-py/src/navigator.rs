@@ -145,12 +145,14 @@ pub fn goal_of(obj: &Bound<'_, PyAny>) -> PyResult<NavGoal> {
 
 /// The command for the base: `str()` of a discrete one is `stop`, `forward`,
 /// `turn_left` or `turn_right`; a velocity one carries `v_mps` and `w_radps`. `end` is
-/// set on the step that ends the subtask (`stopped` or `budget_exhausted`).
+/// set on the step that ends the subtask (`stopped` or `budget`), and `result` says
+/// how it ended (`found`, `not_found`, `budget`, as on the ROS status).
 #[pyclass(name = "Command", module = "ssmg", frozen)]
 #[derive(Clone)]
 pub struct PyCommand {
     inner: Command,
     end: Option<SubtaskEnd>,
+    result: Option<ssmg_policy::SubtaskResult>,
 }
 
 const fn action_name(a: Action) -> &'static str {
@@ -232,13 +234,26 @@ impl PyCommand {
         self.inner.is_stop()
     }
 
-    /// `stopped` or `budget_exhausted` on the step that ends the subtask, else `None`.
+    /// `stopped` or `budget` on the step that ends the subtask, else `None`.
     #[getter]
     fn end(&self) -> Option<&'static str> {
         self.end.map(|e| match e {
             SubtaskEnd::Stopped => "stopped",
-            SubtaskEnd::BudgetExhausted => "budget_exhausted",
+            SubtaskEnd::BudgetExhausted => "budget",
         })
+    }
+
+    /// On the step that ends the subtask, how it ended: a dict with `result`
+    /// (`found`, `not_found`, `budget`) and its fields (`found`: `object`, `category`,
+    /// `position_xy` in the memory's frame, `accepted_by`; `not_found`: `reason`);
+    /// else `None`.
+    #[getter]
+    fn result<'py>(&self, py: Python<'py>) -> PyResult<Option<Bound<'py, PyAny>>> {
+        let Some(r) = &self.result else {
+            return Ok(None);
+        };
+        let text = serde_json::to_string(r).map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+        Ok(Some(py.import("json")?.call_method1("loads", (text,))?))
     }
 
     fn __str__(&self) -> String {
@@ -670,16 +685,22 @@ impl PyNavigator {
         let obs = DriverObservation::new(Observation { rgb, frame }, base);
         let mut guard = self.lock(py)?;
         let nav = &mut *guard;
-        let out = py.detach(move || nav.step(&obs));
+        let out = py.detach(move || {
+            nav.step(&obs).map(|o| {
+                let r = o.end.map(|e| nav.result(e));
+                (o, r)
+            })
+        });
         drop(guard);
         // Ctrl-C or sys.exit() inside a model stops the step's caller, as in Python.
         if let Some(e) = models::take_interrupt() {
             return Err(e);
         }
-        let out = out.map_err(|e| policy_err(&e))?;
+        let (out, result) = out.map_err(|e| policy_err(&e))?;
         Ok(PyCommand {
             inner: out.command,
             end: out.end,
+            result,
         })
     }
 

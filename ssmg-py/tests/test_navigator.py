@@ -221,3 +221,33 @@ def test_velocity_control_gives_speeds():
     c = nav.step(*frame())
     assert c.action is None and isinstance(c.v_mps, float) and isinstance(c.w_radps, float)
     assert str(c).startswith("velocity(")
+
+
+def test_a_subtask_ends_with_a_typed_result_named_as_everywhere():
+    # "budget" as on the ROS status (it was "budget_exhausted" here); a stop at the
+    # target is "found" with the object, a search that ends without it "not_found".
+    spec = ssmg.sim.generate_episodes(episodes=1, seed=3)["episodes"][0]
+    cam = ssmg.sim.Camera(80, 60)
+    ep = ssmg.sim.Episode(spec, cam)
+    base = ssmg.sim.Base(ep.world, cam, ep.start)
+    nav = ssmg.Navigator({"step_budget": 150}, **base.models())
+    results = []
+    for goal in ep.goals[:3]:
+        nav.next_goal(goal.goal)
+        for _ in range(200):
+            f = base.observe()
+            c = nav.step(f.rgb, f.depth, f.world_from_camera, f.base_pose, cam.intrinsics)
+            base.act(c)
+            if not c.end:
+                assert c.result is None
+                continue
+            assert c.end in ("stopped", "budget")
+            r = c.result
+            assert r["result"] in ("found", "not_found", "budget"), r
+            assert (r["result"] == "budget") == (c.end == "budget"), (c.end, r)
+            if r["result"] == "found":
+                assert isinstance(r["object"], int) and r["category"] and r["accepted_by"], r
+                assert r["position_xy"] is None or len(r["position_xy"]) == 2, r
+            results.append(r["result"])
+            break
+    assert len(results) == 3, results

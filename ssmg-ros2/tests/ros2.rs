@@ -920,7 +920,10 @@ fn over_dds(
                 break end;
             }
         };
-        results.push(tracker.result(end, nav.memory()));
+        // The navigator's own account and one read from its events agree.
+        let r = nav.result(end);
+        assert_eq!(r, tracker.result(end, nav.memory()));
+        results.push(r);
         let at = base.lock().unwrap().pose().position();
         remote.push((end, nav.steps(), at));
     }

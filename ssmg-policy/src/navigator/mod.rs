@@ -145,6 +145,8 @@ const MAX_TRANSITIONS_PER_STEP: usize = 8;
 #[derive(Debug)]
 struct Subtask {
     goal: Option<NavGoal>,
+    /// How the subtask is ending, from its stage reasons.
+    result: crate::ResultTracker,
     /// The value map of this goal's target.
     value: ValueMap,
     steps: u32,
@@ -219,6 +221,7 @@ impl Subtask {
     fn new(goal: Option<NavGoal>, spec: GridSpec) -> Self {
         Self {
             goal,
+            result: crate::ResultTracker::default(),
             value: ValueMap::new(spec),
             steps: 0,
             asked: Questions::default(),
@@ -432,6 +435,13 @@ impl Navigator {
         self.sub.steps
     }
 
+    /// How the current subtask ended, for the `end` its last step returned: found
+    /// (the object, its category and place in this floor's memory, what accepted it),
+    /// not found and why, or the budget.
+    pub fn result(&self, end: SubtaskEnd) -> crate::SubtaskResult {
+        self.sub.result.result(end, &self.memory)
+    }
+
     /// Questions asked of the reasoner in this subtask (beliefs and verifications; a
     /// batch of node beliefs is one).
     pub const fn reasoner_calls(&self) -> u32 {
@@ -537,6 +547,7 @@ impl Navigator {
     }
 
     fn transition(&mut self, to: Stage, reason: StageReason) {
+        self.sub.result.observe_reason(&reason);
         self.events.push(NavEvent::Stage {
             step: self.sub.steps,
             from: self.stage,

@@ -14,7 +14,7 @@ use ssmg_map::{BoxMaskConfig, GridSpec, NoCaptioner, NoDetector, UniformScorer};
 use ssmg_plan::LongHorizon;
 use ssmg_policy::{
     Action, Command, Driver, Models, NavGoal, Navigator, NavigatorConfig, PurePursuit,
-    ResultTracker, SafetyConfig, SafetyFilter, SubtaskResult,
+    SafetyConfig, SafetyFilter, SubtaskResult,
 };
 use ssmg_ros2::detections::{DetectorConfig, TopicDetector};
 use ssmg_ros2::driver::RosDriver;
@@ -236,7 +236,6 @@ pub fn run(a: &Ros2Args) -> Result<()> {
         results: Vec::new(),
     };
     let mut active = false;
-    let mut tracker = ResultTracker::default();
     let mut since_refresh = 0u32;
     let started = Instant::now();
     let mut last_publish: Option<Instant> = None;
@@ -254,20 +253,20 @@ pub fn run(a: &Ros2Args) -> Result<()> {
             status.target = Some(target_of(&goal));
             status.stage = "navigating".into();
             nav.next_goal(goal)?;
-            tracker = ResultTracker::default();
             active = true;
         }
         match driver.observe() {
             Ok(obs) if active => {
                 let out = nav.step(&obs)?;
                 driver.act(&out.command)?;
-                tracker.observe(&nav.take_events());
+                // Nothing here reads the navigator's events; they are not kept.
+                drop(nav.take_events());
                 if let Some(end) = out.end {
                     // The goal's last value map and plan, however short it was.
                     driver
                         .node()
                         .publish_navigation(nav.value_map(), nav.path())?;
-                    let r = tracker.result(end, nav.memory());
+                    let r = nav.result(end);
                     say(&format!("result: {r}"));
                     status.finish(&r, nav.steps());
                     active = false;
