@@ -1364,6 +1364,24 @@ fn ros2_help_shows_a_config_that_loads() {
 }
 
 #[test]
+fn the_robot_example_config_loads_and_runs() {
+    // examples/config/robot.yaml is what docs/ros2.md tells a robot owner to start from.
+    let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/robot.yaml");
+    let out = ssmg_in_private_network(&format!(
+        "exec \"$SSMG\" ros2 --config {} --max-seconds 1 --json",
+        path.display()
+    ));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    // The report carries the detection stream's figures: the detector was read.
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(v["detections"].is_object(), "{v}");
+}
+
+#[test]
 fn ros2_stops_on_ctrl_c_with_its_report() {
     // SIGINT after a second: the node publishes a zero twist, reports, and exits 0.
     let out = ssmg_in_private_network(
