@@ -510,7 +510,7 @@ pub fn replay(
         }
         run.pairer.finish(&mut paired);
         run.integrate(&mut paired)?;
-        let mut out = run.finish(bag)?;
+        let mut out = run.finish()?;
         out.stats.oversized = report.oversized;
         out.stats.damaged_chunks = report.damaged;
         out.stats.truncated = report.truncated;
@@ -743,8 +743,7 @@ impl Run {
         }
     }
 
-    fn finish(self, bag: &Path) -> Result<Replayed, Ros2Error> {
-        let _ = bag;
+    fn finish(self) -> Result<Replayed, Ros2Error> {
         let mut memory = match self.memory {
             Some(m) => m,
             None => Memory::new(
