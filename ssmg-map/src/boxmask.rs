@@ -170,6 +170,24 @@ impl BoxMasker {
         InstanceMask::new(w, h, bits).ok()
     }
 
+    /// A detection of `category` scored `score` in `bbox`, its mask made by
+    /// [`Self::mask`]; `None` when the box holds nothing to place.
+    pub fn detection(
+        &mut self,
+        frame: &DepthFrame,
+        bbox: PixelBox,
+        score: f32,
+        category: String,
+    ) -> Option<crate::Detection> {
+        let mask = self.mask(frame, bbox)?;
+        Some(crate::Detection {
+            bbox,
+            score,
+            category,
+            mask,
+        })
+    }
+
     /// The bins `[lo, hi]` of the object's band among `n` readings.
     fn band(&self, n: u32) -> (usize, usize) {
         let cfg = self.config;
@@ -269,8 +287,8 @@ impl<D: crate::Detector> crate::Detector for BoxesOnly<D> {
         Ok(found
             .into_iter()
             .filter_map(|d| {
-                let mask = self.masker.mask(&observation.frame, d.bbox)?;
-                Some(crate::Detection { mask, ..d })
+                self.masker
+                    .detection(&observation.frame, d.bbox, d.score, d.category)
             })
             .collect())
     }

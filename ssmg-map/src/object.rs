@@ -47,6 +47,28 @@ pub struct PixelBox {
     pub v_max: usize,
 }
 
+impl PixelBox {
+    /// The box with left, top, right and bottom edges `edges_px` (pixels, as a
+    /// detector gives them) on an image of `width` x `height` pixels: cut to the image,
+    /// its edges rounded outwards; `None` when nothing of it is on the image (or the
+    /// edges are not finite).
+    pub fn from_edges_px(edges_px: [f64; 4], width: usize, height: usize) -> Option<Self> {
+        let [l, t, r, b] = edges_px;
+        if !edges_px.iter().all(|e| e.is_finite()) {
+            return None;
+        }
+        let (w, h) = (width as f64, height as f64);
+        let (l, t) = (l.floor().clamp(0.0, w), t.floor().clamp(0.0, h));
+        let (r, b) = (r.ceil().clamp(0.0, w), b.ceil().clamp(0.0, h));
+        (l < r && t < b).then_some(Self {
+            u_min: l as usize,
+            v_min: t as usize,
+            u_max: r as usize,
+            v_max: b as usize,
+        })
+    }
+}
+
 /// A per-pixel instance mask of one detection, the size of the depth image.
 #[derive(Debug, Clone, PartialEq, Eq)]
 pub struct InstanceMask {

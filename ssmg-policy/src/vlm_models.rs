@@ -313,26 +313,18 @@ impl<M: ChatModel> Detector for VlmDetector<M> {
             depth.width() as f64 / w as f64,
             depth.height() as f64 / h as f64,
         );
-        let mut out = Vec::new();
-        for b in found.boxes {
-            let [l, t, r, bt] = b.edges_px;
-            // Colour and depth are registered; a depth image of another size is scaled.
-            let bbox = PixelBox {
-                u_min: (l * sx).floor() as usize,
-                v_min: (t * sy).floor() as usize,
-                u_max: ((r * sx).ceil() as usize).min(depth.width()),
-                v_max: ((bt * sy).ceil() as usize).min(depth.height()),
-            };
-            if let Some(mask) = self.masker.mask(&observation.frame, bbox) {
-                out.push(Detection {
-                    bbox,
-                    score: b.score,
-                    category: b.label,
-                    mask,
-                });
-            }
-        }
-        Ok(out)
+        // Colour and depth are registered; a depth image of another size is scaled.
+        Ok(found
+            .boxes
+            .into_iter()
+            .filter_map(|b| {
+                let [l, t, r, bt] = b.edges_px;
+                let edges = [l * sx, t * sy, r * sx, bt * sy];
+                let bbox = PixelBox::from_edges_px(edges, depth.width(), depth.height())?;
+                self.masker
+                    .detection(&observation.frame, bbox, b.score, b.label)
+            })
+            .collect())
     }
 }
 

@@ -177,16 +177,7 @@ impl BoxDetection {
     /// The box on an image of `width` x `height` pixels: cut to the image, its edges
     /// rounded outwards; `None` when nothing of it is on the image.
     pub fn on_image(&self, width: usize, height: usize) -> Option<PixelBox> {
-        let [l, t, r, b] = self.edges_px;
-        let (w, h) = (width as f64, height as f64);
-        let (l, t) = (l.floor().clamp(0.0, w), t.floor().clamp(0.0, h));
-        let (r, b) = (r.ceil().clamp(0.0, w), b.ceil().clamp(0.0, h));
-        (l < r && t < b).then_some(PixelBox {
-            u_min: l as usize,
-            v_min: t as usize,
-            u_max: r as usize,
-            v_max: b as usize,
-        })
+        PixelBox::from_edges_px(self.edges_px, width, height)
     }
 }
 
@@ -349,23 +340,16 @@ impl Detector for TopicDetector {
             .unwrap_or_else(PoisonError::into_inner)
             .clone();
         let depth = observation.frame.depth();
-        let mut out = Vec::with_capacity(boxes.len());
-        for b in boxes {
-            let Some(bbox) = b.on_image(depth.width(), depth.height()) else {
-                continue;
-            };
-            // A box with no reading above the floor has nothing to place.
-            let Some(mask) = self.masker.mask(&observation.frame, bbox) else {
-                continue;
-            };
-            out.push(Detection {
-                bbox,
-                score: b.score,
-                category: b.category,
-                mask,
-            });
-        }
-        Ok(out)
+        let (w, h) = (depth.width(), depth.height());
+        // A box off the image, or with no reading above the floor, has nothing to place.
+        Ok(boxes
+            .into_iter()
+            .filter_map(|b| {
+                let bbox = b.on_image(w, h)?;
+                self.masker
+                    .detection(&observation.frame, bbox, b.score, b.category)
+            })
+            .collect())
     }
 }
 
