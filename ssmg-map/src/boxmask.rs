@@ -112,7 +112,13 @@ impl BoxMaskConfig {
 pub struct BoxMasker {
     config: BoxMaskConfig,
     counts: Vec<u32>,
+    /// The bin of each pixel of the box, row by row ([`NOT_USED`] for one that reads
+    /// no surface above the floor): read once, by the histogram and the mask.
+    bin_of_pixel: Vec<u32>,
 }
+
+/// A pixel of the box with no usable reading.
+const NOT_USED: u32 = u32::MAX;
 
 impl BoxMasker {
     /// A masker with `config`.
@@ -121,6 +127,7 @@ impl BoxMasker {
         Ok(Self {
             config,
             counts: Vec::new(),
+            bin_of_pixel: Vec::new(),
         })
     }
 
@@ -150,22 +157,26 @@ impl BoxMasker {
         self.counts.clear();
         self.counts.resize(bins, 0);
         let usable = usable(&cfg, frame);
+        self.bin_of_pixel.clear();
         let mut n = 0u32;
         for_each_in(b, |u, v| {
-            if let Some(d) = usable(u, v) {
-                self.counts[bin_of(d, &cfg)] += 1;
+            let bin = usable(u, v).map_or(NOT_USED, |d| bin_of(d, &cfg) as u32);
+            if bin != NOT_USED {
+                self.counts[bin as usize] += 1;
                 n += 1;
             }
+            self.bin_of_pixel.push(bin);
         });
         if n == 0 {
             return None;
         }
         let (lo, hi) = self.band(n);
+        let (lo, hi) = (lo as u32, hi as u32);
         let mut bits = vec![false; w * h];
+        let mut bins = self.bin_of_pixel.iter();
         for_each_in(b, |u, v| {
-            if let Some(d) = usable(u, v) {
-                bits[v * w + u] = (lo..=hi).contains(&bin_of(d, &cfg));
-            }
+            let bin = bins.next().copied().unwrap_or(NOT_USED);
+            bits[v * w + u] = bin != NOT_USED && (lo..=hi).contains(&bin);
         });
         InstanceMask::new(w, h, bits).ok()
     }

@@ -999,10 +999,10 @@ impl OccupancyGrid {
     /// and read by [`DepthReading`]'s rule: a surface in the obstacle band is a hit;
     /// a surface, or nothing within range, proves its ray free; no reading and too
     /// close say nothing. A pixel that reads nothing within range while none of its
-    /// four neighbours does is a speckle and says nothing either. Everything is derived from the camera pose: the rays are
-    /// grouped by their horizontal direction in the world, not by image column, so a
-    /// camera rolled, pitched or held by hand that sees the same rays builds the same
-    /// map as an upright one.
+    /// four neighbours does is a speckle and says nothing either. Everything is derived
+    /// from the camera pose: the rays are grouped by their horizontal direction in the
+    /// world, not by image column, so a camera rolled, pitched or held by hand that
+    /// sees the same rays builds the same map as an upright one.
     pub fn integrate(&mut self, frame: &DepthFrame) -> Result<FrameFootprint, MapError> {
         self.rays.update(
             frame.intrinsics(),
