@@ -185,13 +185,11 @@ impl Canvas {
 
     /// A label on white paper with its lower-left corner near `(x, y)`, kept inside the
     /// picture.
-    fn label(&mut self, (x, y): (f64, f64), text: &str, scale: u32, fg: Rgb<u8>) {
-        let (w, h) = (font::text_width(text) * scale, font::GLYPH_H * scale);
-        let pad = scale as i64;
-        let (iw, ih) = (i64::from(self.img.width()), i64::from(self.img.height()));
-        let left = (x.round() as i64).clamp(pad, (iw - i64::from(w) - pad).max(pad));
-        let top = (y.round() as i64 - i64::from(h)).clamp(pad, (ih - i64::from(h) - pad).max(pad));
-        self.text((left, top), text, scale, fg);
+    fn label(&mut self, at: (f64, f64), text: &str, scale: u32, fg: Rgb<u8>) {
+        // The paper's rectangle is the text's grown by the pad.
+        let (left, top, _, _) = self.label_rect(at, text, scale);
+        let pad = i64::from(scale);
+        self.text((left + pad, top + pad), text, scale, fg);
     }
 
     /// `text` on white paper, its top-left corner at `(left, top)`; what falls outside
