@@ -143,15 +143,7 @@ impl BoxMasker {
     pub fn mask(&mut self, frame: &DepthFrame, bbox: PixelBox) -> Option<InstanceMask> {
         let depth = frame.depth();
         let (w, h) = (depth.width(), depth.height());
-        let b = PixelBox {
-            u_min: bbox.u_min.min(w),
-            v_min: bbox.v_min.min(h),
-            u_max: bbox.u_max.min(w),
-            v_max: bbox.v_max.min(h),
-        };
-        if b.u_min >= b.u_max || b.v_min >= b.v_max {
-            return None;
-        }
+        let b = bbox.cut_to(w, h)?;
         let cfg = self.config;
         let bins = ((cfg.max_depth_m - cfg.min_depth_m) / cfg.bin_m).ceil() as usize + 1;
         self.counts.clear();

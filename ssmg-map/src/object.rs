@@ -48,6 +48,18 @@ pub struct PixelBox {
 }
 
 impl PixelBox {
+    /// The part of the box on an image of `width` x `height` pixels; `None` when
+    /// nothing of it is.
+    pub fn cut_to(self, width: usize, height: usize) -> Option<Self> {
+        let b = Self {
+            u_min: self.u_min.min(width),
+            v_min: self.v_min.min(height),
+            u_max: self.u_max.min(width),
+            v_max: self.v_max.min(height),
+        };
+        (b.u_min < b.u_max && b.v_min < b.v_max).then_some(b)
+    }
+
     /// The box with left, top, right and bottom edges `edges_px` (pixels, as a
     /// detector gives them) on an image of `width` x `height` pixels: cut to the image,
     /// its edges rounded outwards; `None` when nothing of it is on the image (or the
@@ -1004,6 +1016,31 @@ fn sparse_largest_cluster(mut keys: Vec<[i32; 3]>) -> BTreeSet<[i32; 3]> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn boxes_are_cut_to_the_image_and_edges_rounded_outwards() {
+        let b = |u_min, v_min, u_max, v_max| PixelBox {
+            u_min,
+            v_min,
+            u_max,
+            v_max,
+        };
+        assert_eq!(b(5, 5, 700, 20).cut_to(640, 480), Some(b(5, 5, 640, 20)));
+        assert_eq!(b(650, 5, 700, 20).cut_to(640, 480), None);
+        assert_eq!(b(5, 5, 5, 20).cut_to(640, 480), None);
+        assert_eq!(
+            PixelBox::from_edges_px([-10.5, 5.2, 30.1, 500.0], 640, 480),
+            Some(b(0, 5, 31, 480))
+        );
+        assert_eq!(
+            PixelBox::from_edges_px([700.0, 5.0, 800.0, 10.0], 640, 480),
+            None
+        );
+        assert_eq!(
+            PixelBox::from_edges_px([f64::NAN, 5.0, 8.0, 10.0], 640, 480),
+            None
+        );
+    }
 
     fn cube(at: Vec3, n: usize, step: f32) -> Vec<Vec3> {
         let mut v = Vec::new();

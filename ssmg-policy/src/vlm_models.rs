@@ -113,16 +113,9 @@ fn png_of(rgb: &RgbImage) -> Result<Vec<u8>, MapError> {
 
 /// The part of `rgb` inside `b` (cut to the image).
 fn crop(rgb: &RgbImage, b: &PixelBox) -> Option<RgbImage> {
-    let (w, h) = (rgb.width(), rgb.height());
-    let (u0, v0, u1, v1) = (
-        b.u_min.min(w),
-        b.v_min.min(h),
-        b.u_max.min(w),
-        b.v_max.min(h),
-    );
-    if u0 >= u1 || v0 >= v1 {
-        return None;
-    }
+    let w = rgb.width();
+    let b = b.cut_to(w, rgb.height())?;
+    let (u0, v0, u1, v1) = (b.u_min, b.v_min, b.u_max, b.v_max);
     let mut data = Vec::with_capacity((u1 - u0) * (v1 - v0) * 3);
     for v in v0..v1 {
         data.extend_from_slice(&rgb.data()[(v * w + u0) * 3..(v * w + u1) * 3]);

@@ -105,6 +105,15 @@ fn detection_array(found: &[Detection], header: Header) -> Detection2DArray {
     Detection2DArray { header, detections }
 }
 
+/// The robot's writers: reliable, so that a lock-stepped loop loses nothing on
+/// loopback (a best-effort reader matches them).
+fn reliable() -> QosProfile {
+    QosProfile::publisher_default()
+        .reliability_reliable(WhenFull::DEFAULT)
+        .durability(Durability::Volatile)
+        .history(History::KeepLast { depth: 10 })
+}
+
 /// Frame `n`'s stamp: one control period (0.25 s) per twist.
 fn stamp(n: u64) -> Time {
     Time::from_seconds(1_700_000_000.0 + n as f64 * 0.25)
@@ -127,12 +136,7 @@ impl SimRobot {
                 NodeOptions::new(),
             )
             .map_err(dds)?;
-        // Reliable, so that a lock-stepped loop loses nothing on loopback; a best-effort
-        // reader matches it.
-        let reliable = QosProfile::publisher_default()
-            .reliability_reliable(WhenFull::DEFAULT)
-            .durability(Durability::Volatile)
-            .history(History::KeepLast { depth: 10 });
+        let reliable = reliable();
         let latched = QosProfile::publisher_default()
             .reliability_reliable(WhenFull::DEFAULT)
             .durability(Durability::TransientLocal)
@@ -164,11 +168,7 @@ impl SimRobot {
     /// detector node would: a `vision_msgs/Detection2DArray` stamped as the frame, the
     /// category as the class id, no masks.
     pub fn with_detector(mut self, detector: Box<dyn Detector + Send>) -> Result<Self, Ros2Error> {
-        let reliable = QosProfile::publisher_default()
-            .reliability_reliable(WhenFull::DEFAULT)
-            .durability(Durability::Volatile)
-            .history(History::KeepLast { depth: 10 });
-        let publisher = publisher(&mut self.node, "/detections", &reliable)?;
+        let publisher = publisher(&mut self.node, "/detections", &reliable())?;
         self.detections = Some((detector, publisher));
         Ok(self)
     }

@@ -103,10 +103,10 @@ fn target_of(g: &NavGoal) -> String {
 
 /// The navigator of the command line, and its detector's handle: the robot's detector
 /// over its topic when one is configured (the driver feeds the returned clone each
-/// frame's boxes), else none,
-/// so that objects are never seen and goals end by their budget after exploring; no
-/// relevance scorer or captioner; the reasoner of `--base-url` if given (checked before
-/// the node starts); velocity control through the safety filter.
+/// frame's boxes), else none, so that objects are never seen and goals end by their
+/// budget after exploring; no relevance scorer or captioner; the reasoner of
+/// `--base-url` if given (checked before the node starts); velocity control through
+/// the safety filter.
 fn navigator(
     spec: GridSpec,
     a: &Ros2Args,
