@@ -15,7 +15,7 @@
 //!   configures the ablation (semantic map / value map / SSMG; greedy / LHP without
 //!   revisiting / LHP) on the same navigator.
 //! - [`SubtaskResult`] says how a subtask ended (`found` with the object, `not_found`
-//!   with why, `budget`, `cancelled`), read from the events by [`ResultTracker`].
+//!   with why, `budget`, `cancelled`): [`Navigator::result`].
 //! - [`vlm_models`]: the map's perception seams on a vision-language model server
 //!   (relevance, captions, open-vocabulary boxes masked from depth), asked on keyframes.
 //!
@@ -55,5 +55,5 @@ pub use navigator::{
     Models, NavEvent, NavGoal, Navigator, PerceptionPart, Questions, RecoveryDetail, RecoveryKind,
     Stage, StageReason, StepOutcome, SubtaskEnd, Target,
 };
-pub use result::{NotFoundReason, ResultTracker, SubtaskResult};
+pub use result::{NotFoundReason, SubtaskResult};
 pub use safety::{FilterStatus, Filtered, SafetyConfig, SafetyFilter};

@@ -1,6 +1,6 @@
 //! What came of a subtask, typed, for whoever runs the navigator where nobody scores
-//! it (a robot): [`SubtaskResult`], read from the navigator's events by
-//! [`ResultTracker`].
+//! it (a robot): [`SubtaskResult`] ([`crate::Navigator::result`]), kept from the
+//! subtask's stage reasons as they happen.
 
 use std::fmt;
 
@@ -8,7 +8,7 @@ use serde::{Deserialize, Serialize};
 use ssmg_graph::Memory;
 use ssmg_map::ObjectId;
 
-use crate::{NavEvent, StageReason, SubtaskEnd};
+use crate::{StageReason, SubtaskEnd};
 
 /// Why a search ended without the target.
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
@@ -101,27 +101,18 @@ impl fmt::Display for SubtaskResult {
 /// Acceptances kept (the newest): a target is stopped at soon after it is accepted.
 const MAX_ACCEPTED: usize = 64;
 
-/// Reads a subtask's events as they come and says how it ended. Build one per subtask
-/// ([`Self::default`]) and feed it every step's events.
+/// Takes in a subtask's stage reasons as they happen and says how it ended; the
+/// navigator keeps one per subtask.
 #[derive(Debug, Clone, Default)]
-pub struct ResultTracker {
+pub(crate) struct ResultTracker {
     last: Option<StageReason>,
     /// The reason that made each object the target, newest last.
     accepted: Vec<(ObjectId, StageReason)>,
 }
 
 impl ResultTracker {
-    /// Takes in a step's events.
-    pub fn observe(&mut self, events: &[NavEvent]) {
-        for e in events {
-            if let NavEvent::Stage { reason, .. } = e {
-                self.observe_reason(reason);
-            }
-        }
-    }
-
     /// Takes in one stage transition's reason.
-    pub fn observe_reason(&mut self, reason: &StageReason) {
+    pub(crate) fn observe_reason(&mut self, reason: &StageReason) {
         match reason {
             StageReason::MemoryMatch { object }
             | StageReason::DetectionVerified { object }
@@ -142,7 +133,7 @@ impl ResultTracker {
 
     /// The result of a subtask that ended with `end`, its objects looked up in
     /// `memory`.
-    pub fn result(&self, end: SubtaskEnd, memory: &Memory) -> SubtaskResult {
+    pub(crate) fn result(&self, end: SubtaskEnd, memory: &Memory) -> SubtaskResult {
         if end == SubtaskEnd::BudgetExhausted {
             return SubtaskResult::Budget;
         }
@@ -192,18 +183,15 @@ impl ResultTracker {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Stage;
     use ssmg_graph::MemoryConfig;
     use ssmg_map::{GridSpec, ObjectView};
 
-    fn stage(reason: StageReason) -> NavEvent {
-        NavEvent::Stage {
-            step: 1,
-            from: Stage::Exploring,
-            to: Stage::Waypoint,
-            reason,
-            target: None,
+    fn tracked(reasons: &[StageReason]) -> ResultTracker {
+        let mut t = ResultTracker::default();
+        for r in reasons {
+            t.observe_reason(r);
         }
+        t
     }
 
     fn memory_with_chair() -> (Memory, ObjectId) {
@@ -234,14 +222,13 @@ mod tests {
     #[test]
     fn a_stop_at_a_verified_object_is_found_with_its_place_and_verdict() {
         let (memory, chair) = memory_with_chair();
-        let mut t = ResultTracker::default();
-        t.observe(&[
-            stage(StageReason::DetectionVerified { object: chair }),
-            stage(StageReason::ReachedInView {
+        let t = tracked(&[
+            StageReason::DetectionVerified { object: chair },
+            StageReason::ReachedInView {
                 object: chair,
                 within_m: 0.9,
-            }),
-            stage(StageReason::Stopped),
+            },
+            StageReason::Stopped,
         ]);
         let r = t.result(SubtaskEnd::Stopped, &memory);
         let SubtaskResult::Found {
@@ -268,28 +255,24 @@ mod tests {
     #[test]
     fn searches_that_end_otherwise_say_how() {
         let (memory, chair) = memory_with_chair();
-        let result = |events: &[NavEvent], end| {
-            let mut t = ResultTracker::default();
-            t.observe(events);
-            t.result(end, &memory)
-        };
+        let result = |reasons: &[StageReason], end| tracked(reasons).result(end, &memory);
         assert_eq!(
-            result(&[stage(StageReason::RevisitedAll)], SubtaskEnd::Stopped),
+            result(&[StageReason::RevisitedAll], SubtaskEnd::Stopped),
             SubtaskResult::NotFound {
                 reason: NotFoundReason::SearchedOut
             }
         );
         assert_eq!(
-            result(&[stage(StageReason::NoFloorLeft)], SubtaskEnd::Stopped).tag(),
+            result(&[StageReason::NoFloorLeft], SubtaskEnd::Stopped).tag(),
             "not_found"
         );
         // The budget wins whatever came before.
         assert_eq!(
             result(
-                &[stage(StageReason::ReachedInView {
+                &[StageReason::ReachedInView {
                     object: chair,
                     within_m: 0.9
-                })],
+                }],
                 SubtaskEnd::BudgetExhausted
             ),
             SubtaskResult::Budget
@@ -297,7 +280,7 @@ mod tests {
         // A stop at an object that left the memory is still a find, without a place.
         let gone = ObjectId(9999);
         let r = result(
-            &[stage(StageReason::AsCloseAsMapAllows { object: gone })],
+            &[StageReason::AsCloseAsMapAllows { object: gone }],
             SubtaskEnd::Stopped,
         );
         assert!(

@@ -910,20 +910,15 @@ fn over_dds(
     let (mut remote, mut results) = (Vec::new(), Vec::new());
     for goal in &ep.goals {
         nav.next_goal(goal.goal.clone()).unwrap();
-        let mut tracker = ssmg_policy::ResultTracker::default();
         let end = loop {
             let obs = driver.observe().unwrap();
             let out = nav.step(&obs).unwrap();
             driver.act(&out.command).unwrap();
-            tracker.observe(&nav.take_events());
             if let Some(end) = out.end {
                 break end;
             }
         };
-        // The navigator's own account and one read from its events agree.
-        let r = nav.result(end);
-        assert_eq!(r, tracker.result(end, nav.memory()));
-        results.push(r);
+        results.push(nav.result(end));
         let at = base.lock().unwrap().pose().position();
         remote.push((end, nav.steps(), at));
     }

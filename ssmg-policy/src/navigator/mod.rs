@@ -146,7 +146,7 @@ const MAX_TRANSITIONS_PER_STEP: usize = 8;
 struct Subtask {
     goal: Option<NavGoal>,
     /// How the subtask is ending, from its stage reasons.
-    result: crate::ResultTracker,
+    result: crate::result::ResultTracker,
     /// The value map of this goal's target.
     value: ValueMap,
     steps: u32,
@@ -221,7 +221,7 @@ impl Subtask {
     fn new(goal: Option<NavGoal>, spec: GridSpec) -> Self {
         Self {
             goal,
-            result: crate::ResultTracker::default(),
+            result: crate::result::ResultTracker::default(),
             value: ValueMap::new(spec),
             steps: 0,
             asked: Questions::default(),
