@@ -1426,6 +1426,9 @@ fn ros2_bad_config_and_flags_exit_2_with_one_line() {
         vec!["ros2", "--max-seconds", "0"],
         vec!["ros2", "--model", "qwen"],
         vec!["ros2", "--budget", "0"],
+        // A model choice with no server to ask, or one that is not a choice.
+        vec!["ros2", "--scorer", "vlm", "--max-seconds", "1"],
+        vec!["ros2", "--captioner", "clip"],
         // A model server that is not there is found out before the node starts.
         vec![
             "ros2",
@@ -1503,29 +1506,44 @@ fn sim_robot_thread() -> (
     (base, stop, robot)
 }
 
-#[test]
-fn ros2_takes_a_goal_from_dds_drives_the_robot_and_reports_the_result() {
+/// Reruns the test `name` inside a private network namespace (only loopback up), where
+/// the simulated robot, `ssmg ros2` and the Cyclone DDS user share the network; true
+/// when this is that run.
+fn inside_private_network(name: &str) -> bool {
+    if std::env::var_os("SSMG_NETNS_INNER").is_some() {
+        return true;
+    }
+    let out = ssmg_in_private_network(&format!(
+        "SSMG_NETNS_INNER=1 exec \"$TEST_EXE\" {name} --exact --nocapture --test-threads=1"
+    ));
+    assert!(
+        out.status.success(),
+        "{}\n{}",
+        String::from_utf8_lossy(&out.stdout),
+        String::from_utf8_lossy(&out.stderr)
+    );
+    false
+}
+
+/// One goal over DDS: the gridworld robot on its thread, `ssmg ros2 ARGS`, and the
+/// Cyclone DDS user who sends `goal` and watches the status until a result (or
+/// `timeout_s`); then Ctrl-C for the node. What the user saw, the node's report, and
+/// the robot.
+fn goal_over_dds(
+    args: &[&str],
+    goal: &str,
+    timeout_s: u64,
+) -> (
+    serde_json::Value,
+    serde_json::Value,
+    std::sync::Arc<std::sync::Mutex<ssmg_sim::sim::SimBase>>,
+) {
     use std::io::Write as _;
     use std::sync::atomic::Ordering;
-    // The test runs again inside a private network namespace (only loopback up), where
-    // the simulated robot, `ssmg ros2` and the Cyclone DDS user share the network.
-    let name = "ros2_takes_a_goal_from_dds_drives_the_robot_and_reports_the_result";
-    if std::env::var_os("SSMG_NETNS_INNER").is_none() {
-        let out = ssmg_in_private_network(&format!(
-            "SSMG_NETNS_INNER=1 exec \"$TEST_EXE\" {name} --exact --nocapture --test-threads=1"
-        ));
-        assert!(
-            out.status.success(),
-            "{}\n{}",
-            String::from_utf8_lossy(&out.stdout),
-            String::from_utf8_lossy(&out.stderr)
-        );
-        return;
-    }
     let python = python_with_cyclonedds();
     let (base, stop, robot) = sim_robot_thread();
     let mut node = Command::new(env!("CARGO_BIN_EXE_ssmg"))
-        .args(["ros2", "--budget", "40", "--max-seconds", "60", "--json"])
+        .args(args)
         .stdout(std::process::Stdio::piped())
         .stderr(std::process::Stdio::piped())
         .spawn()
@@ -1540,10 +1558,7 @@ fn ros2_takes_a_goal_from_dds_drives_the_robot_and_reports_the_result() {
         .stderr(std::process::Stdio::piped())
         .spawn()
         .unwrap();
-    let input = serde_json::json!({
-        "goal": r#"{"kind": "object", "category": "chair"}"#,
-        "timeout_s": 40,
-    });
+    let input = serde_json::json!({"goal": goal, "timeout_s": timeout_s});
     peer.stdin
         .take()
         .unwrap()
@@ -1571,6 +1586,20 @@ fn ros2_takes_a_goal_from_dds_drives_the_robot_and_reports_the_result() {
     let seen: serde_json::Value = serde_json::from_slice(&seen.stdout).unwrap();
     let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     eprintln!("peer: {seen}\nssmg: {report}");
+    (seen, report, base)
+}
+
+#[test]
+fn ros2_takes_a_goal_from_dds_drives_the_robot_and_reports_the_result() {
+    if !inside_private_network("ros2_takes_a_goal_from_dds_drives_the_robot_and_reports_the_result")
+    {
+        return;
+    }
+    let (seen, report, base) = goal_over_dds(
+        &["ros2", "--budget", "40", "--max-seconds", "60", "--json"],
+        r#"{"kind": "object", "category": "chair"}"#,
+        40,
+    );
     // The goal ran: without a detector it explores until its budget.
     let result = &seen["status"]["last_result"];
     assert_eq!(result["target"], "chair", "{seen}");
@@ -1602,6 +1631,117 @@ fn ros2_takes_a_goal_from_dds_drives_the_robot_and_reports_the_result() {
     assert!(seen["value"]["seen"].as_u64().unwrap() > 100, "{seen}");
     assert_eq!(seen["value"]["max"], 100, "{seen}");
     assert_eq!(seen["plan"]["frame_id"], "odom", "{seen}");
+}
+
+/// A chat server on loopback that answers every request with `content` after `delay`,
+/// each connection on its own thread; its URL and the count of requests answered.
+fn slow_server(
+    delay: std::time::Duration,
+    content: &'static str,
+) -> (String, std::sync::Arc<std::sync::atomic::AtomicUsize>) {
+    use std::io::{BufRead, Read, Write};
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
+    let url = format!("http://{}/v1", listener.local_addr().unwrap());
+    let answered = std::sync::Arc::new(AtomicUsize::new(0));
+    let count = answered.clone();
+    std::thread::spawn(move || {
+        for stream in listener.incoming().flatten() {
+            let count = count.clone();
+            std::thread::spawn(move || {
+                let mut reader = std::io::BufReader::new(stream.try_clone().unwrap());
+                loop {
+                    // Keep-alive: one request after another on the connection.
+                    let (mut length, mut line, mut any) = (0usize, String::new(), false);
+                    while reader.read_line(&mut line).unwrap_or(0) > 0 && line != "\r\n" {
+                        any = true;
+                        if let Some(v) = line.to_ascii_lowercase().strip_prefix("content-length:") {
+                            length = v.trim().parse().unwrap_or(0);
+                        }
+                        line.clear();
+                    }
+                    if !any {
+                        return;
+                    }
+                    let mut body = vec![0u8; length];
+                    if reader.read_exact(&mut body).is_err() {
+                        return;
+                    }
+                    std::thread::sleep(delay);
+                    let reply = serde_json::json!({"choices": [{"message": {"role": "assistant", "content": content}}]}).to_string();
+                    let mut stream = &stream;
+                    if write!(
+                        stream,
+                        "HTTP/1.1 200 OK\r\nContent-Type: application/json\r\nContent-Length: {}\r\n\r\n{reply}",
+                        reply.len()
+                    )
+                    .is_err()
+                    {
+                        return;
+                    }
+                    count.fetch_add(1, Ordering::SeqCst);
+                }
+            });
+        }
+    });
+    (url, answered)
+}
+
+#[test]
+fn ros2_keeps_its_loop_while_the_model_takes_three_seconds_an_answer() {
+    if !inside_private_network("ros2_keeps_its_loop_while_the_model_takes_three_seconds_an_answer")
+    {
+        return;
+    }
+    let (url, answered) = slow_server(
+        std::time::Duration::from_secs(3),
+        r#"{"relevance": 0.5, "belief": 5, "reason": "slow but sure"}"#,
+    );
+    let (seen, report, _base) = goal_over_dds(
+        &[
+            "ros2",
+            "--base-url",
+            &url,
+            "--model",
+            "slow",
+            "--scorer",
+            "vlm",
+            "--budget",
+            "12",
+            "--max-seconds",
+            "120",
+            "--json",
+        ],
+        r#"{"kind": "object", "category": "chair"}"#,
+        100,
+    );
+    let asked = answered.load(std::sync::atomic::Ordering::SeqCst);
+    // The start's check, then the navigator's questions.
+    assert!(asked >= 2, "the model answered {asked} requests");
+    assert_eq!(seen["status"]["last_result"]["result"], "budget", "{seen}");
+    // The status went out on its period (1 s) throughout, steps of 3 s and more
+    // included, and no stream was reported stale for the node's own wait.
+    assert!(
+        seen["max_step_out_s"].as_f64().unwrap() >= 2.0,
+        "no long step seen: {seen}"
+    );
+    assert!(
+        seen["statuses_while_stepping"].as_u64().unwrap() >= 2,
+        "{seen}"
+    );
+    assert!(seen["max_status_gap_s"].as_f64().unwrap() < 2.0, "{seen}");
+    let events = seen["events_after_a_step_out"].as_array().unwrap();
+    assert!(
+        !events
+            .iter()
+            .any(|e| e.as_str().unwrap().contains("no messages")),
+        "{seen}"
+    );
+    // The frames that came while the model thought were integrated after.
+    assert!(
+        report["late_frames"]["integrated"].as_u64().unwrap() >= 1,
+        "{report}"
+    );
 }
 
 #[test]

@@ -16,6 +16,8 @@
 //!   revisiting / LHP) on the same navigator.
 //! - [`SubtaskResult`] says how a subtask ended (`found` with the object, `not_found`
 //!   with why, `budget`, `cancelled`): [`Navigator::result`].
+//! - [`Stepper`] runs each step on a worker thread, so that a robot's loop (sensors,
+//!   status, a zero twist) goes on while a step waits for a slow model.
 //! - [`vlm_models`]: the map's perception seams on a vision-language model server
 //!   (relevance, captions, open-vocabulary boxes masked from depth), asked on keyframes.
 //!
@@ -38,6 +40,7 @@ mod error;
 mod navigator;
 mod result;
 mod safety;
+mod stepper;
 #[cfg(feature = "testing")]
 pub mod testing;
 pub mod vlm_models;
@@ -57,3 +60,4 @@ pub use navigator::{
 };
 pub use result::{NotFoundReason, SubtaskResult};
 pub use safety::{FilterStatus, Filtered, SafetyConfig, SafetyFilter};
+pub use stepper::Stepper;

@@ -2069,3 +2069,109 @@ fn regression_a_candidate_whose_second_look_waited_was_never_judged_again_before
     assert!(s.ends_with(&[Stage::Waypoint, Stage::Done]), "{s:?}");
     assert_at_bed(&world, &nav);
 }
+
+/// The by-category reasoner, each answer `delay` late.
+fn slow_reasoner(delay: std::time::Duration) -> ScriptedReasoner {
+    let mut r = ScriptedReasoner::by_category();
+    let (mut belief, mut verify) = (r.belief, r.verify);
+    r.belief = Box::new(move |goal, node| {
+        std::thread::sleep(delay);
+        belief(goal, node)
+    });
+    r.verify = Box::new(move |goal, candidate| {
+        std::thread::sleep(delay);
+        verify(goal, candidate)
+    });
+    r
+}
+
+/// The two-room world and a stepper whose navigator is looking for the bed.
+fn bed_stepper(
+    config: &NavigatorConfig,
+    reasoner: ScriptedReasoner,
+) -> (BoxWorld, ssmg_policy::Stepper) {
+    let (world, nav) = start(config, reasoner);
+    let mut stepper = ssmg_policy::Stepper::new(nav);
+    stepper
+        .navigator()
+        .unwrap()
+        .next_goal(NavGoal::object("bed"))
+        .unwrap();
+    (world, stepper)
+}
+
+#[test]
+fn a_stepper_steps_as_the_navigator_does_and_the_loop_runs_while_the_reasoner_thinks() {
+    let delay = std::time::Duration::from_millis(150);
+    let config = NavigatorConfig {
+        step_budget: 60,
+        ..NavigatorConfig::default()
+    };
+    // In place.
+    let (mut world, mut nav) = start(&config, slow_reasoner(std::time::Duration::ZERO));
+    nav.next_goal(NavGoal::object("bed")).unwrap();
+    let mut in_place = Vec::new();
+    for _ in 0..60 {
+        let out = nav.step(&world.observe().unwrap()).unwrap();
+        world.act(&out.command).unwrap();
+        in_place.push(out.command);
+        if out.end.is_some() {
+            break;
+        }
+    }
+    // On the worker, the reasoner slow: the same commands, and the caller's loop turns
+    // while a step is out.
+    let (mut world, mut stepper) = bed_stepper(&config, slow_reasoner(delay));
+    let (mut threaded, mut turns_while_out, mut longest) = (Vec::new(), 0u32, 0.0f64);
+    for _ in 0..in_place.len() {
+        stepper.start(world.observe().unwrap()).unwrap();
+        assert!(
+            stepper.navigator().is_none(),
+            "readable while a step is out"
+        );
+        assert!(
+            stepper.start(world.observe().unwrap()).is_err(),
+            "a second step started while one was out"
+        );
+        let out = loop {
+            if let Some(out) = stepper.poll() {
+                break out.unwrap();
+            }
+            turns_while_out += 1;
+            longest = longest.max(stepper.stepping_for().unwrap().as_secs_f64());
+            std::thread::sleep(std::time::Duration::from_millis(5));
+        };
+        assert!(stepper.stepping_for().is_none());
+        world.act(&out.command).unwrap();
+        threaded.push(out.command);
+    }
+    assert_eq!(threaded, in_place);
+    let nav = stepper.into_navigator().unwrap();
+    assert!(nav.reasoner_calls() >= 1);
+    assert!(longest >= delay.as_secs_f64(), "longest step {longest} s");
+    assert!(turns_while_out >= 10, "{turns_while_out} turns of the loop");
+}
+
+#[test]
+fn regression_a_step_that_panics_is_an_error_not_a_panic_of_the_caller() {
+    let mut r = ScriptedReasoner::by_category();
+    r.belief = Box::new(|_, _| panic!("model adapter bug"));
+    r.verify = Box::new(|_, _| panic!("model adapter bug"));
+    let (mut world, mut stepper) = bed_stepper(&NavigatorConfig::default(), r);
+    let why = loop {
+        assert!(
+            stepper.navigator().unwrap().steps() < 500,
+            "the reasoner was never asked"
+        );
+        stepper.start(world.observe().unwrap()).unwrap();
+        match stepper.wait().unwrap() {
+            Ok(out) => world.act(&out.command).unwrap(),
+            Err(e) => break e.to_string(),
+        }
+    };
+    assert!(why.contains("model adapter bug"), "{why}");
+    assert!(stepper.navigator().is_none());
+    assert!(stepper.start(world.observe().unwrap()).is_err());
+    assert!(stepper.poll().is_none());
+    assert!(stepper.into_navigator().is_err());
+}

@@ -32,6 +32,10 @@ pub struct DriverConfig {
     pub twist_rate_hz: f64,
     /// Longest wait for a new posed frame before `observe` fails, seconds.
     pub frame_timeout_s: f64,
+    /// A navigator step out this long (a model thinking) holds the robot still: zero
+    /// twists at `twist_rate_hz` until its command comes, seconds. A base holds the
+    /// last twist it was sent; without this it would drive on blind.
+    pub hold_after_s: f64,
 }
 
 impl Default for DriverConfig {
@@ -43,6 +47,7 @@ impl Default for DriverConfig {
             turn_speed_radps: 0.5,
             twist_rate_hz: 10.0,
             frame_timeout_s: 5.0,
+            hold_after_s: 0.25,
         }
     }
 }
@@ -59,6 +64,7 @@ impl DriverConfig {
             ("turn_speed_radps", self.turn_speed_radps, 0.01, 10.0),
             ("twist_rate_hz", self.twist_rate_hz, 0.1, 1000.0),
             ("frame_timeout_s", self.frame_timeout_s, 0.1, 600.0),
+            ("hold_after_s", self.hold_after_s, 0.01, 10.0),
         ] {
             if !(v.is_finite() && (min..=max).contains(&v)) {
                 return Err(Ros2Error::Config(format!(
@@ -107,6 +113,11 @@ impl RosDriver {
     /// The node (to publish a navigator's memory, read events and figures).
     pub const fn node(&mut self) -> &mut RosNode {
         &mut self.node
+    }
+
+    /// The driver's config.
+    pub const fn config(&self) -> &DriverConfig {
+        &self.config
     }
 
     /// Repeats a twist for `seconds`, then sends zero.

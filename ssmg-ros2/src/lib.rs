@@ -42,6 +42,7 @@ pub mod names;
 #[cfg(feature = "dds")]
 pub mod node;
 pub mod pair;
+pub mod perception;
 pub mod publish;
 pub mod replay;
 #[cfg(feature = "testing")]

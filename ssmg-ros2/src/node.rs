@@ -33,7 +33,7 @@ use ssmg_policy::{NavGoal, Pose2};
 
 use crate::Ros2Error;
 use crate::convert::{depth_of, rgb_of};
-use crate::detections::{DetectionReader, DetectorConfig, FrameDetections};
+use crate::detections::{DetectionReader, FrameDetections};
 pub use crate::goal::parse_goal;
 use crate::msg::{
     CameraInfo, Detection2DArray, Image, MarkerArray, OccupancyGrid, Odometry, Path, RosMessage,
@@ -41,6 +41,7 @@ use crate::msg::{
 };
 pub use crate::pair::PosedFrame;
 use crate::pair::{DepthInput, FramePairer, Paired, Skip, SkipReason, memory_around};
+pub use crate::perception::{ModelChoice, PerceptionConfig, ReasonerServer, VlmModels};
 use crate::publish::{graph_markers, occupancy_msg, path_msg, value_msg};
 use crate::replay::{DepthRange, MemoryFigures, Topics};
 
@@ -120,39 +121,6 @@ pub enum SensorReliability {
     Reliable,
 }
 
-/// The perception models of a navigator on the node. A detector, scorer and captioner
-/// are Rust trait objects (plug yours in through the library); the reasoner can be an
-/// OpenAI-compatible chat server named here.
-#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct PerceptionConfig {
-    /// The reasoner's server; none: the navigator has no reasoner.
-    pub reasoner: Option<ReasonerServer>,
-    /// The robot's detector, publishing `vision_msgs/Detection2DArray`; none: nothing
-    /// is detected (object goals end by their budget).
-    pub detector: Option<DetectorConfig>,
-}
-
-/// An OpenAI-compatible chat server.
-#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
-pub struct ReasonerServer {
-    /// Base URL, up to and including `/v1`.
-    pub base_url: String,
-    /// Model name.
-    pub model: String,
-    /// Environment variable holding the API key.
-    #[serde(default)]
-    pub api_key_env: Option<String>,
-    /// Seconds to wait for one answer, 1 to 600.
-    #[serde(default = "default_timeout_s")]
-    pub timeout_s: u64,
-}
-
-const fn default_timeout_s() -> u64 {
-    60
-}
-
 impl Default for NodeConfig {
     fn default() -> Self {
         Self {
@@ -202,19 +170,7 @@ impl NodeConfig {
         if let Some(d) = &self.perception.detector {
             d.validate()?;
         }
-        if let Some(r) = &self.perception.reasoner {
-            if r.base_url.trim().is_empty() || r.model.trim().is_empty() {
-                return Err(Ros2Error::Config(
-                    "perception.reasoner needs base_url and model".into(),
-                ));
-            }
-            if !(1..=600).contains(&r.timeout_s) {
-                return Err(Ros2Error::Config(format!(
-                    "perception.reasoner.timeout_s {} is not between 1 and 600",
-                    r.timeout_s
-                )));
-            }
-        }
+        self.perception.validate()?;
         let mut inputs = self.topics.inputs();
         if let Some(d) = &self.perception.detector {
             // Another type on a topic already read: DDS would refuse the second reader.
@@ -343,6 +299,19 @@ pub struct NodeStats {
     pub events_dropped: u64,
     /// What came of the detector's arrays (all zero without a detector).
     pub detections: DetectionStats,
+    /// Frames that came while a navigator's step was out (all zero in map mode).
+    pub late_frames: LateFrameStats,
+}
+
+/// Frames that came while a navigator's step was out (a model thinking): integrated
+/// when it was back, or dropped (only the newest few are kept; the robot was held
+/// still).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+pub struct LateFrameStats {
+    /// Integrated after the step.
+    pub integrated: u64,
+    /// Not integrated: older than the kept ones.
+    pub dropped: u64,
 }
 
 /// What the node did with the detector's arrays.
@@ -956,6 +925,16 @@ impl RosNode {
         )
     }
 
+    /// Publishes a status alone (map and graph stay as last published: they are
+    /// transient local), as while a navigator's step is out.
+    pub fn publish_status(&self, status: &serde_json::Value) -> Result<(), Ros2Error> {
+        self.status_pub
+            .publish(StringMsg {
+                data: status.to_string(),
+            })
+            .map_err(dds)
+    }
+
     /// Publishes a navigator's value map and plan (its path through the memory).
     pub fn publish_navigation(
         &self,
@@ -1091,7 +1070,7 @@ mod tests {
                             api_key_env: None,
                             timeout_s: 5,
                         }),
-                        detector: None,
+                        ..PerceptionConfig::default()
                     },
                     ..NodeConfig::default()
                 },
@@ -1100,11 +1079,11 @@ mod tests {
             (
                 NodeConfig {
                     perception: PerceptionConfig {
-                        reasoner: None,
                         detector: Some(crate::detections::DetectorConfig {
                             topic: "/camera/color/image_raw".into(),
                             ..crate::detections::DetectorConfig::default()
                         }),
+                        ..PerceptionConfig::default()
                     },
                     ..NodeConfig::default()
                 },

@@ -6,7 +6,10 @@ Reads on stdin {"goal": the JSON string to send, "timeout_s": how long to wait}.
 for ssmg's goal reader, sends the goal on /ssmg/goal (std_msgs/String), then reads
 /ssmg/status until a status carries a result, and prints one JSON object: the status
 seen with the result, how many statuses came, how many twists it saw on /cmd_vel that
-were not zero, and the last value map (/ssmg/value) and plan (/ssmg/plan) it received.
+were not zero, the last value map (/ssmg/value) and plan (/ssmg/plan) it received, the
+longest gap between two statuses, how many statuses came while a navigator step was
+out (and the longest such step), the events the statuses named, and those first named
+after a status that came while a step was out.
 The message types are dds_peer.py's.
 """
 
@@ -58,10 +61,27 @@ def main() -> None:
         time.sleep(0.05)
     goal.write(String(data=m["goal"]))
     statuses, moving, done = 0, 0, None
+    # The node's loop: the longest silence between statuses, and what they said while
+    # a navigator step was out.
+    last_at, max_gap, while_out, max_out, events = None, 0.0, 0, 0.0, set()
+    stepped, later_events = False, set()
     while done is None and time.monotonic() < deadline:
         for s in status.take(N=50):
             statuses += 1
+            now = time.monotonic()
+            if last_at is not None:
+                max_gap = max(max_gap, now - last_at)
+            last_at = now
             v = json.loads(s.data)
+            if v.get("step_out_s") is not None:
+                while_out += 1
+                max_out = max(max_out, v["step_out_s"])
+                stepped = True
+            e = v.get("last_event")
+            if e is not None:
+                if stepped and e not in events:
+                    later_events.add(e)
+                events.add(e)
             if v.get("last_result") is not None:
                 done = v
         moving += sum(1 for t in cmd.take(N=500) if t.linear.x != 0.0 or t.angular.z != 0.0)
@@ -76,7 +96,10 @@ def main() -> None:
     if done is None:
         sys.exit(f"no result on /ssmg/status within {m['timeout_s']} s ({statuses} statuses)")
     print(json.dumps({"status": done, "statuses": statuses, "moving_twists": moving,
-                      "value": last_value, "plan": last_plan}))
+                      "value": last_value, "plan": last_plan,
+                      "max_status_gap_s": max_gap, "statuses_while_stepping": while_out,
+                      "max_step_out_s": max_out, "events": sorted(events),
+                      "events_after_a_step_out": sorted(later_events)}))
 
 
 if __name__ == "__main__":

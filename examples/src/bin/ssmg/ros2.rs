@@ -12,18 +12,70 @@ use anyhow::{Context, Result};
 use ssmg_graph::MemoryConfig;
 use ssmg_map::{BoxMaskConfig, GridSpec, NoCaptioner, NoDetector, UniformScorer};
 use ssmg_plan::LongHorizon;
+use ssmg_policy::vlm_models::{VlmCaptioner, VlmScorer};
 use ssmg_policy::{
     Action, Command, Driver, Models, NavGoal, Navigator, NavigatorConfig, PurePursuit,
-    SafetyConfig, SafetyFilter, SubtaskResult,
+    SafetyConfig, SafetyFilter, Stepper, SubtaskResult,
 };
 use ssmg_ros2::detections::{DetectorConfig, TopicDetector};
 use ssmg_ros2::driver::RosDriver;
-use ssmg_ros2::node::{NodeConfig, NodeStats, RosNode};
+use ssmg_ros2::node::{ModelChoice, NodeConfig, NodeStats, ReasonerServer, RosNode};
 use ssmg_ros2::replay::MemoryFigures;
-use ssmg_vlm::NoReasoner;
+use ssmg_vlm::perceive::VlmPerception;
+use ssmg_vlm::{NoReasoner, OpenAiClient, OpenAiConfig};
 
-use crate::args::{ReasonerKind, Ros2Args, VlmArgs, check_server, vlm_reasoner};
+use crate::args::{Ros2Args, check_server, vlm_reasoner};
 use crate::partial::{GRACEFUL, STOP};
+
+/// Frames that came while a step was out: integrated into the navigator's occupancy
+/// when it is back, the newest [`LateFrames::KEPT`] of them (the robot was held still,
+/// so older ones add little); the rest counted.
+#[derive(Default)]
+struct LateFrames {
+    frames: VecDeque<ssmg_map::DepthFrame>,
+    figures: ssmg_ros2::node::LateFrameStats,
+}
+
+impl LateFrames {
+    const KEPT: usize = 8;
+
+    fn hold(&mut self, frame: ssmg_map::DepthFrame) {
+        if self.frames.len() == Self::KEPT {
+            self.frames.pop_front();
+            self.figures.dropped += 1;
+        }
+        self.frames.push_back(frame);
+    }
+
+    /// Integrates the held frames; how many.
+    fn integrate(&mut self, nav: &mut Navigator) -> Result<u32> {
+        let mut n = 0;
+        for f in self.frames.drain(..) {
+            nav.memory_mut().occupancy_mut().integrate(&f)?;
+            n += 1;
+        }
+        self.figures.integrated += u64::from(n);
+        Ok(n)
+    }
+}
+
+/// The navigator of a stepper known to be idle.
+fn idle(stepper: &mut Stepper) -> Result<&mut Navigator> {
+    stepper
+        .navigator()
+        .context("the navigator was lost to a failed step")
+}
+
+/// The client settings of a server the config names.
+fn openai_of(server: &ReasonerServer) -> OpenAiConfig {
+    OpenAiConfig {
+        base_url: server.base_url.clone(),
+        model: server.model.clone(),
+        api_key_env: server.api_key_env.clone(),
+        timeout: Duration::from_secs(server.timeout_s),
+        ..OpenAiConfig::default()
+    }
+}
 
 /// The node's config: defaults, then the config file, then the flags.
 fn config(a: &Ros2Args) -> Result<NodeConfig> {
@@ -51,6 +103,24 @@ fn config(a: &Ros2Args) -> Result<NodeConfig> {
     if let Some(d) = a.domain_id {
         c.domain_id = d;
     }
+    if let (Some(base_url), Some(model)) = (&a.base_url, &a.model) {
+        c.perception.reasoner = Some(ReasonerServer {
+            base_url: base_url.clone(),
+            model: model.clone(),
+            api_key_env: a.api_key_env.clone(),
+            timeout_s: a.vlm_timeout_s,
+        });
+    }
+    for (choice, flag) in [
+        (&mut c.perception.scorer, &a.scorer),
+        (&mut c.perception.captioner, &a.captioner),
+    ] {
+        match flag.as_deref() {
+            Some("vlm") => *choice = ModelChoice::Vlm,
+            Some(_) => *choice = ModelChoice::None,
+            None => {}
+        }
+    }
     if let Some(topic) = &a.detections {
         let d = c
             .perception
@@ -71,7 +141,13 @@ struct Status {
 }
 
 impl Status {
-    fn json(&self, stats: &NodeStats, queued: usize) -> serde_json::Value {
+    /// The status; `step_out` is how long the navigator's step has been out.
+    fn json(
+        &self,
+        stats: &NodeStats,
+        queued: usize,
+        step_out: Option<Duration>,
+    ) -> serde_json::Value {
         serde_json::json!({
             "stage": self.stage,
             "target": self.target,
@@ -80,6 +156,7 @@ impl Status {
             "skipped": stats.skipped,
             "last_event": self.last_event,
             "last_result": self.results.last(),
+            "step_out_s": step_out.map(|d| d.as_secs_f64()),
         })
     }
 }
@@ -104,9 +181,10 @@ fn target_of(g: &NavGoal) -> String {
 /// The navigator of the command line, and its detector's handle: the robot's detector
 /// over its topic when one is configured (the driver feeds the returned clone each
 /// frame's boxes), else none, so that objects are never seen and goals end by their
-/// budget after exploring; no relevance scorer or captioner; the reasoner of
-/// `--base-url` if given (checked before the node starts); velocity control through
-/// the safety filter.
+/// budget after exploring; the relevance scorer and captioner of `perception.scorer`
+/// and `perception.captioner` (a model server's, on keyframes, or none); the reasoner
+/// of `--base-url` or `perception.reasoner` if given (each server checked before the
+/// node starts); velocity control through the safety filter.
 fn navigator(
     spec: GridSpec,
     a: &Ros2Args,
@@ -117,44 +195,53 @@ fn navigator(
         step_budget: a.budget,
         ..NavigatorConfig::default()
     });
-    // The flags, else the config file's `perception.reasoner`.
-    let file = config.perception.reasoner.as_ref();
-    let vlm = match (&a.base_url, file) {
-        (Some(_), _) | (None, None) => VlmArgs {
-            reasoner: if a.base_url.is_some() {
-                ReasonerKind::Openai
-            } else {
-                ReasonerKind::Sim
-            },
-            base_url: a.base_url.clone(),
-            model: a.model.clone(),
-            api_key_env: a.api_key_env.clone(),
-            vlm_timeout_s: a.vlm_timeout_s,
-            ask: a.ask,
-        },
-        (None, Some(r)) => VlmArgs {
-            reasoner: ReasonerKind::Openai,
-            base_url: Some(r.base_url.clone()),
-            model: Some(r.model.clone()),
-            api_key_env: r.api_key_env.clone(),
-            vlm_timeout_s: r.timeout_s,
-            ask: a.ask,
-        },
-    };
-    let reasoner: Box<dyn ssmg_vlm::Reasoner + Send> = match vlm.openai()? {
+    let perception = &config.perception;
+    let reasoner: Box<dyn ssmg_vlm::Reasoner + Send> = match &perception.reasoner {
         None => Box::new(NoReasoner),
-        Some(config) => {
-            check_server(&config)?;
-            vlm_reasoner(&config, &vlm.ask)?
+        Some(server) => {
+            let openai = openai_of(server);
+            check_server(&openai)?;
+            vlm_reasoner(&openai, &a.ask)?
         }
     };
+    // The perception models' server, checked too when it is not the reasoner's.
+    let vlm = match perception.vlm_server() {
+        Some(server) if perception.uses_vlm() => {
+            let openai = openai_of(server);
+            if perception.vlm.server.is_some() {
+                check_server(&openai)?;
+            }
+            Some(openai)
+        }
+        _ => None,
+    };
+    let ask_vlm = |openai: &OpenAiConfig| -> Result<VlmPerception<OpenAiClient>> {
+        Ok(VlmPerception::new(
+            OpenAiClient::new(openai.clone())?,
+            ssmg_vlm::perceive::PerceptionConfig {
+                box_format: perception.vlm.box_format,
+                ..ssmg_vlm::perceive::PerceptionConfig::default()
+            },
+        ))
+    };
+    let keyframes = perception.vlm.keyframes;
     let models = Models {
         detector: match &detector {
             Some(d) => Box::new(d.clone()),
             None => Box::new(NoDetector),
         },
-        scorer: Box::new(UniformScorer),
-        captioner: Box::new(NoCaptioner),
+        scorer: match (&vlm, perception.scorer) {
+            (Some(openai), ModelChoice::Vlm) => {
+                Box::new(VlmScorer::new(ask_vlm(openai)?, keyframes)?)
+            }
+            _ => Box::new(UniformScorer),
+        },
+        captioner: match (&vlm, perception.captioner) {
+            (Some(openai), ModelChoice::Vlm) => {
+                Box::new(VlmCaptioner::new(ask_vlm(openai)?, keyframes)?)
+            }
+            _ => Box::new(NoCaptioner),
+        },
         reasoner,
     };
     let nav = Navigator::new(
@@ -212,6 +299,175 @@ fn topic_detector(config: &NodeConfig) -> Result<Option<TopicDetector>> {
     })?))
 }
 
+/// The node's loop: its goals, the navigator's steps on their worker, the status.
+struct Run {
+    driver: RosDriver,
+    stepper: Stepper,
+    queue: VecDeque<NavGoal>,
+    status: Status,
+    /// Whether a goal is running.
+    active: bool,
+    /// Frames integrated since the memory was last refreshed.
+    since_refresh: u32,
+    late: LateFrames,
+    hold_after: Duration,
+    twist_period: Duration,
+    last_hold: Option<Instant>,
+    publish_period: Duration,
+    last_publish: Option<Instant>,
+    json: bool,
+}
+
+impl Run {
+    fn say(&self, line: &str) {
+        if !self.json {
+            eprintln!("{line}");
+        }
+    }
+
+    /// One turn of the loop.
+    fn turn(&mut self) -> Result<()> {
+        let goals = self.driver.node().take_goals();
+        self.queue.extend(goals);
+        if let Some(out) = self.stepper.poll() {
+            self.step_done(&out?)?;
+        }
+        if let Some(out_for) = self.stepper.stepping_for() {
+            self.while_out(out_for)?;
+        } else {
+            self.between_steps()?;
+        }
+        for e in self.driver.node().drain_events() {
+            self.say(&e.to_string());
+            self.status.last_event = Some(e.to_string());
+        }
+        if self
+            .last_publish
+            .is_none_or(|t| t.elapsed() >= self.publish_period)
+        {
+            self.publish()?;
+            self.last_publish = Some(Instant::now());
+        }
+        Ok(())
+    }
+
+    /// A step is back: the frames of its wait, then its command and its end.
+    fn step_done(&mut self, out: &ssmg_policy::StepOutcome) -> Result<()> {
+        let nav = idle(&mut self.stepper)?;
+        self.since_refresh += self.late.integrate(nav)?;
+        self.last_hold = None;
+        self.driver.act(&out.command)?;
+        // Nothing here reads the navigator's events; they are not kept.
+        drop(nav.take_events());
+        if let Some(end) = out.end {
+            // The goal's last value map and plan, however short it was.
+            self.driver
+                .node()
+                .publish_navigation(nav.value_map(), nav.path())?;
+            let r = nav.result(end);
+            let steps = nav.steps();
+            self.say(&format!("result: {r}"));
+            self.status.finish(&r, steps);
+            self.active = false;
+        }
+        Ok(())
+    }
+
+    /// A step is out: read the streams, keep their frames, hold the robot still.
+    fn while_out(&mut self, out_for: Duration) -> Result<()> {
+        self.driver.node().spin_once()?;
+        if let Some(f) = self.driver.node().take_latest() {
+            self.late.hold(f.frame);
+        }
+        if out_for >= self.hold_after
+            && self
+                .last_hold
+                .is_none_or(|t| t.elapsed() >= self.twist_period)
+        {
+            self.driver.node().hold_still()?;
+            self.last_hold = Some(Instant::now());
+        }
+        std::thread::sleep(Duration::from_millis(1));
+        Ok(())
+    }
+
+    /// Between steps: the next goal, then a step on the next frame (or, without a
+    /// goal, the frame mapped and the robot held still).
+    fn between_steps(&mut self) -> Result<()> {
+        let nav = idle(&mut self.stepper)?;
+        if !self.active
+            && let Some(goal) = self.queue.pop_front()
+        {
+            if !self.json {
+                eprintln!("goal: {}", target_of(&goal));
+            }
+            self.status.target = Some(target_of(&goal));
+            self.status.stage = "navigating".into();
+            nav.next_goal(goal)?;
+            self.active = true;
+        }
+        match self.driver.observe() {
+            Ok(obs) if self.active => self.stepper.start(obs)?,
+            Ok(obs) => {
+                nav.memory_mut()
+                    .occupancy_mut()
+                    .integrate(&obs.observation.frame)?;
+                self.since_refresh += 1;
+                self.driver.act(&Command::Discrete(Action::Stop))?;
+            }
+            Err(e) => {
+                self.status.last_event = Some(e.to_string());
+                self.driver.act(&Command::Discrete(Action::Stop))?;
+            }
+        }
+        Ok(())
+    }
+
+    /// The status; map, graph, value map and plan too between steps.
+    fn publish(&mut self) -> Result<()> {
+        let stats = self.driver.node().stats();
+        let s = self
+            .status
+            .json(&stats, self.queue.len(), self.stepper.stepping_for());
+        if let Some(nav) = self.stepper.navigator() {
+            if self.since_refresh > 0 {
+                nav.memory_mut().refresh();
+                self.since_refresh = 0;
+            }
+            self.driver.node().publish_memory(nav.memory(), &s)?;
+            if self.active {
+                self.driver
+                    .node()
+                    .publish_navigation(nav.value_map(), nav.path())?;
+            }
+        } else {
+            self.driver.node().publish_status(&s)?;
+        }
+        Ok(())
+    }
+
+    /// The robot stopped, the step that is out waited for (its command not sent), the
+    /// last frames integrated, a goal still running cancelled, the last publication.
+    fn finish(mut self) -> Result<(Navigator, NodeStats, Vec<serde_json::Value>)> {
+        self.driver.act(&Command::Discrete(Action::Stop))?;
+        if self.stepper.stepping_for().is_some() {
+            self.say("waiting for the navigator's step (a model's answer) to end");
+            drop(self.stepper.wait());
+        }
+        let mut nav = self.stepper.into_navigator()?;
+        self.late.integrate(&mut nav)?;
+        if self.active {
+            self.status.finish(&SubtaskResult::Cancelled, nav.steps());
+        }
+        nav.memory_mut().refresh();
+        let mut stats = self.driver.node().stats();
+        let s = self.status.json(&stats, self.queue.len(), None);
+        self.driver.node().publish_memory(nav.memory(), &s)?;
+        stats.late_frames = self.late.figures;
+        Ok((nav, stats, self.status.results))
+    }
+}
+
 pub fn run(a: &Ros2Args) -> Result<()> {
     let config = config(a)?;
     // A 50 m square around the fixed frame's origin; the grid grows as frames need.
@@ -222,96 +478,39 @@ pub fn run(a: &Ros2Args) -> Result<()> {
     // A wait for a frame holds up the loop (goals, Ctrl-C): at most `stale_after_s`.
     driver_config.frame_timeout_s = driver_config.frame_timeout_s.min(config.stale_after_s);
     // The model server is checked before the node joins the domain.
-    let (mut nav, detector) = navigator(spec, a, &config)?;
+    let (nav, detector) = navigator(spec, a, &config)?;
     let node = RosNode::new(config, spec, MemoryConfig::default())?;
     let mut driver = RosDriver::new(node, driver_config)?;
     if let Some(d) = detector {
         driver = driver.with_detector(d);
     }
-    let mut queue: VecDeque<NavGoal> = VecDeque::new();
-    let mut status = Status {
-        stage: "mapping".into(),
-        target: None,
-        last_event: None,
-        results: Vec::new(),
-    };
-    let mut active = false;
-    let mut since_refresh = 0u32;
     let started = Instant::now();
-    let mut last_publish: Option<Instant> = None;
     let max = a.max_seconds.map(Duration::from_secs);
-    let json = a.json;
-    let say = |line: &str| {
-        if !json {
-            eprintln!("{line}");
-        }
+    // Each step runs on a worker: while one waits for a model, the loop reads the
+    // sensors, publishes the status and holds the robot still.
+    let mut run = Run {
+        stepper: Stepper::new(nav),
+        queue: VecDeque::new(),
+        status: Status {
+            stage: "mapping".into(),
+            target: None,
+            last_event: None,
+            results: Vec::new(),
+        },
+        active: false,
+        since_refresh: 0,
+        late: LateFrames::default(),
+        hold_after: Duration::from_secs_f64(driver_config.hold_after_s),
+        twist_period: Duration::from_secs_f64(1.0 / driver_config.twist_rate_hz),
+        last_hold: None,
+        publish_period,
+        last_publish: None,
+        json: a.json,
+        driver,
     };
     while !STOP.load(Ordering::SeqCst) && max.is_none_or(|m| started.elapsed() < m) {
-        queue.extend(driver.node().take_goals());
-        if !active && let Some(goal) = queue.pop_front() {
-            say(&format!("goal: {}", target_of(&goal)));
-            status.target = Some(target_of(&goal));
-            status.stage = "navigating".into();
-            nav.next_goal(goal)?;
-            active = true;
-        }
-        match driver.observe() {
-            Ok(obs) if active => {
-                let out = nav.step(&obs)?;
-                driver.act(&out.command)?;
-                // Nothing here reads the navigator's events; they are not kept.
-                drop(nav.take_events());
-                if let Some(end) = out.end {
-                    // The goal's last value map and plan, however short it was.
-                    driver
-                        .node()
-                        .publish_navigation(nav.value_map(), nav.path())?;
-                    let r = nav.result(end);
-                    say(&format!("result: {r}"));
-                    status.finish(&r, nav.steps());
-                    active = false;
-                }
-            }
-            Ok(obs) => {
-                // No goal: map, hold still.
-                nav.memory_mut()
-                    .occupancy_mut()
-                    .integrate(&obs.observation.frame)?;
-                since_refresh += 1;
-                driver.act(&Command::Discrete(Action::Stop))?;
-            }
-            Err(e) => {
-                status.last_event = Some(e.to_string());
-                driver.act(&Command::Discrete(Action::Stop))?;
-            }
-        }
-        for e in driver.node().drain_events() {
-            say(&e.to_string());
-            status.last_event = Some(e.to_string());
-        }
-        if last_publish.is_none_or(|t| t.elapsed() >= publish_period) {
-            if since_refresh > 0 {
-                nav.memory_mut().refresh();
-                since_refresh = 0;
-            }
-            let stats = driver.node().stats();
-            let s = status.json(&stats, queue.len());
-            driver.node().publish_memory(nav.memory(), &s)?;
-            if active {
-                driver
-                    .node()
-                    .publish_navigation(nav.value_map(), nav.path())?;
-            }
-            last_publish = Some(Instant::now());
-        }
+        run.turn()?;
     }
-    driver.act(&Command::Discrete(Action::Stop))?;
-    if active {
-        status.finish(&SubtaskResult::Cancelled, nav.steps());
-    }
-    nav.memory_mut().refresh();
-    let stats = driver.node().stats();
-    let s = status.json(&stats, queue.len());
-    driver.node().publish_memory(nav.memory(), &s)?;
-    report(a, stats, &nav, status.results, started)
+    let (nav, stats, results) = run.finish()?;
+    report(a, stats, &nav, results, started)
 }
