@@ -1258,7 +1258,23 @@ fn replay_writes_memory_picture_and_log_and_reports_the_documented_keys() {
         assert!(out_dir.join(f).is_file(), "{f} missing");
     }
     // The snapshot loads as a memory.
-    assert!(ssmg_graph::Memory::load(out_dir.join("ssmg-replay.memory")).is_ok());
+    let replayed = ssmg_graph::Memory::load(out_dir.join("ssmg-replay.memory")).unwrap();
+    // In the bag's fixed frame, so that `ssmg ros2 --memory` starts from it.
+    assert_eq!(replayed.frame_id(), Some("odom"));
+    let start = dir.join("start.memory");
+    std::fs::copy(out_dir.join("ssmg-replay.memory"), &start).unwrap();
+    let node = ssmg_in_private_network(&format!(
+        "exec \"$SSMG\" ros2 --memory {} --max-seconds 1 --json",
+        start.display()
+    ));
+    assert!(
+        node.status.success(),
+        "{}",
+        String::from_utf8_lossy(&node.stderr)
+    );
+    let node: serde_json::Value = serde_json::from_slice(&node.stdout).unwrap();
+    assert_eq!(node["free_cells"], v["free_cells"], "{node} vs {v}");
+    assert_eq!(node["skeleton_nodes"], v["skeleton_nodes"], "{node} vs {v}");
     // No chain to the asked frame: every frame is skipped, and said so.
     let out = ssmg(&[
         "replay",
@@ -1471,8 +1487,11 @@ fn python_with_cyclonedds() -> std::path::PathBuf {
     p
 }
 
-/// The gridworld's base behind ROS 2 topics on its own thread, until the flag is set.
-fn sim_robot_thread() -> (
+/// The gridworld's base behind ROS 2 topics on its own thread, until the flag is set;
+/// with `detections`, its detector's boxes on `/detections` too.
+fn sim_robot_thread(
+    detections: bool,
+) -> (
     std::sync::Arc<std::sync::Mutex<ssmg_sim::sim::SimBase>>,
     std::sync::Arc<std::sync::atomic::AtomicBool>,
     std::thread::JoinHandle<()>,
@@ -1493,14 +1512,20 @@ fn sim_robot_thread() -> (
         BaseNoise::default(),
         1,
     )));
+    let detector = detections.then(|| {
+        let sim = ssmg_sim::sim::SimConfig::at(160, 120).unwrap();
+        let b = base.lock().unwrap();
+        ssmg_sim::sim::perception_for(b.world(), &b, &sim, 1).0
+    });
     let stop = Arc::new(AtomicBool::new(false));
     let robot = std::thread::spawn({
         let (base, stop) = (base.clone(), stop.clone());
         move || {
-            ssmg_ros2::testing::SimRobot::new(base, camera, 0)
-                .unwrap()
-                .run(&stop)
-                .unwrap();
+            let mut robot = ssmg_ros2::testing::SimRobot::new(base, camera, 0).unwrap();
+            if let Some(d) = detector {
+                robot = robot.with_detector(Box::new(d)).unwrap();
+            }
+            robot.run(&stop).unwrap();
         }
     });
     (base, stop, robot)
@@ -1541,7 +1566,7 @@ fn goal_over_dds(
     use std::io::Write as _;
     use std::sync::atomic::Ordering;
     let python = python_with_cyclonedds();
-    let (base, stop, robot) = sim_robot_thread();
+    let (base, stop, robot) = sim_robot_thread(args.contains(&"--detections"));
     let mut node = Command::new(env!("CARGO_BIN_EXE_ssmg"))
         .args(args)
         .stdout(std::process::Stdio::piped())
@@ -1742,6 +1767,133 @@ fn ros2_keeps_its_loop_while_the_model_takes_three_seconds_an_answer() {
         report["late_frames"]["integrated"].as_u64().unwrap() >= 1,
         "{report}"
     );
+}
+
+/// `ssmg ros2 --memory` with the memory `file` (in `odom`): refused in another frame
+/// and when damaged (the file left as it was); and a node killed hard leaves the memory
+/// of its last save period.
+fn memory_files_that_cannot_be_resumed_are_refused_and_kept(
+    dir: &std::path::Path,
+    file: &std::path::Path,
+) {
+    let path = file.to_str().unwrap();
+    // A memory in another frame is refused with one line.
+    let out = ssmg(&[
+        "ros2",
+        "--memory",
+        path,
+        "--fixed-frame",
+        "map",
+        "--max-seconds",
+        "1",
+    ]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("in frame \"odom\""), "{err}");
+    assert_eq!(err.trim().lines().count(), 1, "{err}");
+    // A damaged one too, and it is left as it was.
+    let mut bytes = std::fs::read(file).unwrap();
+    bytes.truncate(bytes.len() / 2);
+    std::fs::write(file, &bytes).unwrap();
+    let out = ssmg(&["ros2", "--memory", path, "--max-seconds", "1"]);
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert_eq!(out.status.code(), Some(2), "{err}");
+    assert!(err.contains("not a memory to resume"), "{err}");
+    assert_eq!(std::fs::read(file).unwrap(), bytes);
+    // Saved every period too: a node killed hard leaves its last period's memory.
+    let config = dir.join("period.yaml");
+    std::fs::write(&config, "memory:\n  save_period_s: 1\n").unwrap();
+    let fresh = dir.join("fresh.memory");
+    let mut node = Command::new(env!("CARGO_BIN_EXE_ssmg"))
+        .args(["ros2", "--config", config.to_str().unwrap(), "--memory"])
+        .arg(&fresh)
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    std::thread::sleep(std::time::Duration::from_millis(3500));
+    node.kill().unwrap();
+    node.wait().unwrap();
+    let kept = ssmg_graph::Memory::load(&fresh).unwrap();
+    assert_eq!(kept.frame_id(), Some("odom"));
+}
+
+#[test]
+fn ros2_resumes_from_its_saved_memory_and_goes_to_an_object_it_saw_without_exploring() {
+    if !inside_private_network(
+        "ros2_resumes_from_its_saved_memory_and_goes_to_an_object_it_saw_without_exploring",
+    ) {
+        return;
+    }
+    let dir = std::env::temp_dir().join(format!("ssmg-cli-memory-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let file = dir.join("robot.memory");
+    let path = file.to_str().unwrap();
+    let run = |category: &str, budget: &str| {
+        goal_over_dds(
+            &[
+                "ros2",
+                "--detections",
+                "/detections",
+                "--memory",
+                path,
+                "--budget",
+                budget,
+                "--max-seconds",
+                "120",
+                "--json",
+            ],
+            &format!(r#"{{"kind": "object", "category": "{category}"}}"#),
+            100,
+        )
+    };
+    // The first node explores for something the house lacks, maps and sees objects,
+    // and saves its memory when it stops.
+    let (first, _, _) = run("piano", "80");
+    let first = &first["status"]["last_result"];
+    assert!(
+        first["stages"]
+            .as_array()
+            .unwrap()
+            .contains(&serde_json::json!("Exploring")),
+        "{first}"
+    );
+    let saved = ssmg_graph::Memory::load(&file).unwrap();
+    assert_eq!(saved.frame_id(), Some("odom"));
+    // An object the first node saw, the nearest to where the robot starts again.
+    let start = {
+        let (base, stop, robot) = sim_robot_thread(false);
+        stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        robot.join().unwrap();
+        let p = base.lock().unwrap().pose().position();
+        nalgebra::Point2::new(p.x, p.y)
+    };
+    let seen = saved
+        .objects()
+        .iter()
+        .min_by(|a, b| {
+            let d = |o: &ssmg_map::ObjectInstance| (o.centroid_xy() - start).norm();
+            d(a).total_cmp(&d(b))
+        })
+        .map(|o| o.category().to_owned())
+        .expect("the first node saw no object");
+    // The second node starts from that memory: it goes to the object without exploring.
+    let (second, report, base) = run(&seen, "80");
+    let second = &second["status"]["last_result"];
+    let at = base.lock().unwrap().pose().position();
+    let object = &second["position_xy"];
+    let off_m = (at.x - object[0].as_f64().unwrap()).hypot(at.y - object[1].as_f64().unwrap());
+    assert!(off_m < 1.5, "stopped {off_m} m from the {seen}");
+    let stages = second["stages"].as_array().unwrap();
+    assert!(
+        !stages.contains(&serde_json::json!("Exploring")),
+        "{seen}: {second}"
+    );
+    assert_eq!(second["result"], "found", "{seen}: {second}");
+    assert_eq!(second["category"], seen.as_str(), "{second}");
+    assert!(report["objects"].as_u64().unwrap() >= saved.objects().len() as u64);
+    memory_files_that_cannot_be_resumed_are_refused_and_kept(&dir, &file);
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]

@@ -87,6 +87,7 @@ pub struct Memory {
     pub(crate) graph: Ssmg,
     pub(crate) free: Grid<bool>,
     pub(crate) needs_full: bool,
+    pub(crate) frame_id: Option<String>,
 }
 
 impl Memory {
@@ -118,9 +119,22 @@ impl Memory {
             occupancy,
             objects,
             needs_full: true,
+            frame_id: None,
         };
         m.refresh();
         Ok(m)
+    }
+
+    /// The frame the memory's world coordinates are in (a ROS fixed frame such as
+    /// `map`), when it was given one; saved with it. A memory is only meaningful to a
+    /// robot localised in that frame.
+    pub fn frame_id(&self) -> Option<&str> {
+        self.frame_id.as_deref()
+    }
+
+    /// Names the frame the memory is in ([`Self::frame_id`]).
+    pub fn set_frame_id(&mut self, frame_id: impl Into<String>) {
+        self.frame_id = Some(frame_id.into());
     }
 
     /// The parameters.

@@ -47,6 +47,10 @@ struct Saved {
     /// this field had none: `false`).
     #[serde(default)]
     graph_stale: bool,
+    /// The frame the memory is in (files before this field, and memories never given
+    /// one, have none).
+    #[serde(default)]
+    frame_id: Option<String>,
 }
 
 fn take<'a>(bytes: &mut &'a [u8], n: usize, what: &str) -> Result<&'a [u8], GraphError> {
@@ -163,6 +167,7 @@ impl Memory {
                 .graph
                 .check_against(self.skeletonizer.graph(), &self.objects)
                 .is_err(),
+            frame_id: self.frame_id.as_deref(),
         };
         let json = serde_json::to_vec(&saved)
             .map_err(|e| GraphError::Corrupt(format!("cannot encode the memory: {e}")))?;
@@ -289,6 +294,7 @@ impl Memory {
             graph,
             free,
             needs_full: saved.needs_refresh,
+            frame_id: saved.frame_id,
         })
     }
 
@@ -375,4 +381,8 @@ struct SavedRef<'a> {
     next_node_id: u32,
     graph: &'a Ssmg,
     graph_stale: bool,
+    // Left out when none, so that a memory without a frame writes the bytes it did
+    // before the field.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    frame_id: Option<&'a str>,
 }

@@ -540,6 +540,23 @@ fn memory_file(version: u32, payload: &[u8]) -> Vec<u8> {
 }
 
 #[test]
+fn a_memory_keeps_its_frame_across_a_save_and_one_without_writes_what_it_did_before() {
+    let mut m = golden_memory();
+    assert_eq!(m.frame_id(), None);
+    let without = m.to_bytes().unwrap();
+    // No frame, no field: the file is what a build before frames wrote.
+    assert!(
+        !String::from_utf8_lossy(&without).contains("frame_id"),
+        "a frame field in a memory without one"
+    );
+    assert_eq!(Memory::from_bytes(&without).unwrap().frame_id(), None);
+    m.set_frame_id("map");
+    let back = Memory::from_bytes(&m.to_bytes().unwrap()).unwrap();
+    assert_eq!(back.frame_id(), Some("map"));
+    assert_eq!(back.to_bytes().unwrap(), m.to_bytes().unwrap());
+}
+
+#[test]
 fn a_version_1_file_with_its_skeleton_as_booleans_still_loads() {
     let m = golden_memory();
     let bytes = m.to_bytes().unwrap();

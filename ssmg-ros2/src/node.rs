@@ -88,6 +88,31 @@ pub struct NodeConfig {
     pub qos: QosConfig,
     /// The models a navigator on this node asks (the command line reads it).
     pub perception: PerceptionConfig,
+    /// Where the memory is kept across runs (the command line reads it).
+    pub memory: MemoryFileConfig,
+}
+
+/// Where the memory is kept across runs: loaded at start, saved atomically every
+/// `save_period_s` and at the end. The memory is in the fixed frame's coordinates, so
+/// the robot must be localised in that frame run after run (a localiser's `map`, not
+/// `odom`, which starts afresh wherever the robot boots).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct MemoryFileConfig {
+    /// The memory file (a replay's `ssmg-replay.memory` too); none: the memory starts
+    /// empty and is not kept. A file that is not there yet is written.
+    pub file: Option<std::path::PathBuf>,
+    /// Saved this often while the node runs, seconds (1 to 86400).
+    pub save_period_s: f64,
+}
+
+impl Default for MemoryFileConfig {
+    fn default() -> Self {
+        Self {
+            file: None,
+            save_period_s: 60.0,
+        }
+    }
 }
 
 /// How sensor streams are read. Outputs are fixed: the map reliable and transient
@@ -141,6 +166,7 @@ impl Default for NodeConfig {
             driver: crate::driver::DriverConfig::default(),
             qos: QosConfig::default(),
             perception: PerceptionConfig::default(),
+            memory: MemoryFileConfig::default(),
         }
     }
 }
@@ -171,6 +197,12 @@ impl NodeConfig {
             d.validate()?;
         }
         self.perception.validate()?;
+        let period = self.memory.save_period_s;
+        if !(period.is_finite() && (1.0..=86_400.0).contains(&period)) {
+            return Err(Ros2Error::Config(format!(
+                "memory.save_period_s {period:?} is not between 1 and 86400"
+            )));
+        }
         let mut inputs = self.topics.inputs();
         if let Some(d) = &self.perception.detector {
             // Another type on a topic already read: DDS would refuse the second reader.
@@ -834,7 +866,9 @@ impl RosNode {
                 let old = self.memory.occupancy().spec();
                 let side = old.width().max(old.height());
                 let config = *self.memory.config();
-                match memory_around(&frame, old.resolution_m(), side, config, &self.config.depth) {
+                let depth = &self.config.depth;
+                let fixed = &self.config.topics.fixed_frame;
+                match memory_around(&frame, old.resolution_m(), side, config, depth, fixed) {
                     Ok(m) => {
                         self.memory = m;
                         self.memory_untouched = false;

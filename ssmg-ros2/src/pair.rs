@@ -141,7 +141,8 @@ impl PosedFrame {
 /// The memory made around a frame's camera, the node's and a replay's alike: a square
 /// of `side` cells of `resolution_m` centred on the camera (its extent is measured
 /// from there), reading every `depth.pixel_stride`-th pixel or the stride the frame's
-/// camera needs ([`DepthRange::pixel_stride_for`]). A camera so far out that no grid
+/// camera needs ([`DepthRange::pixel_stride_for`]), in `fixed_frame`
+/// ([`Memory::frame_id`]). A camera so far out that no grid
 /// can hold it (1e308 m) is refused like any frame the map cannot take: the caller
 /// skips the frame and tries again at the next.
 pub fn memory_around(
@@ -150,12 +151,17 @@ pub fn memory_around(
     side: usize,
     mut config: MemoryConfig,
     depth: &DepthRange,
+    fixed_frame: &str,
 ) -> Result<Memory, Skip> {
     let c = frame.frame.world_from_camera().translation.vector;
     config.occupancy.pixel_stride = depth.pixel_stride_for(frame.frame.intrinsics(), resolution_m);
     GridSpec::on_lattice(resolution_m, [c.x, c.y], side)
         .map_err(Ros2Error::from)
         .and_then(|spec| Memory::new(spec, config).map_err(Ros2Error::from))
+        .map(|mut m| {
+            m.set_frame_id(fixed_frame);
+            m
+        })
         .map_err(|e| Skip {
             stamp: frame.stamp.clone(),
             reason: SkipReason::Refused { why: e.to_string() },

@@ -684,7 +684,8 @@ impl Run {
             if self.memory.is_none() {
                 let res = 0.05;
                 let cells = (self.grid_size_m / res).ceil().max(1.0) as usize;
-                match memory_around(&frame, res, cells, self.memory_config, &self.depth) {
+                let fixed = self.pairer.topics().fixed_frame.clone();
+                match memory_around(&frame, res, cells, self.memory_config, &self.depth, &fixed) {
                     Ok(m) => self.memory = Some(m),
                     Err(skip) => {
                         self.stats.skip(&skip);

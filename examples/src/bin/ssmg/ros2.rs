@@ -8,8 +8,8 @@ use std::collections::VecDeque;
 use std::sync::atomic::Ordering;
 use std::time::{Duration, Instant};
 
-use anyhow::{Context, Result};
-use ssmg_graph::MemoryConfig;
+use anyhow::{Context, Result, bail};
+use ssmg_graph::{Memory, MemoryConfig};
 use ssmg_map::{BoxMaskConfig, GridSpec, NoCaptioner, NoDetector, UniformScorer};
 use ssmg_plan::LongHorizon;
 use ssmg_policy::vlm_models::{VlmCaptioner, VlmScorer};
@@ -121,6 +121,9 @@ fn config(a: &Ros2Args) -> Result<NodeConfig> {
             None => {}
         }
     }
+    if let Some(file) = &a.memory {
+        c.memory.file = Some(file.clone());
+    }
     if let Some(topic) = &a.detections {
         let d = c
             .perception
@@ -138,6 +141,8 @@ struct Status {
     target: Option<String>,
     last_event: Option<String>,
     results: Vec<serde_json::Value>,
+    /// The stages the running goal went through, in order.
+    stages: Vec<ssmg_policy::Stage>,
 }
 
 impl Status {
@@ -168,6 +173,7 @@ impl Status {
         let mut v = serde_json::to_value(r).unwrap_or_default();
         v["target"] = serde_json::json!(self.target);
         v["steps"] = serde_json::json!(steps);
+        v["stages"] = serde_json::json!(std::mem::take(&mut self.stages));
         self.results.push(v);
         self.stage = "mapping".into();
         self.target = None;
@@ -244,9 +250,10 @@ fn navigator(
         },
         reasoner,
     };
-    let nav = Navigator::new(
+    let memory = start_memory(config, spec, nav_config.memory)?;
+    let nav = Navigator::with_memory(
         nav_config,
-        spec,
+        memory,
         models,
         Box::new(PurePursuit::default()),
         Box::new(LongHorizon::default()),
@@ -286,6 +293,34 @@ fn report(
     Ok(())
 }
 
+/// The memory the node starts from: the memory file's when there is one (its frame
+/// must be the node's fixed frame), else an empty one over `spec`; in the fixed frame.
+fn start_memory(config: &NodeConfig, spec: GridSpec, memory: MemoryConfig) -> Result<Memory> {
+    let fixed = &config.topics.fixed_frame;
+    let mut m = match &config.memory.file {
+        Some(path) if path.exists() => {
+            let m = Memory::load(path).with_context(|| {
+                format!(
+                    "{}: not a memory to resume (move it away to start afresh)",
+                    path.display()
+                )
+            })?;
+            if let Some(frame) = m.frame_id()
+                && frame != fixed
+            {
+                bail!(
+                    "{}: the memory is in frame {frame:?}, the node's fixed frame is {fixed:?}",
+                    path.display()
+                );
+            }
+            m
+        }
+        _ => Memory::new(spec, memory)?,
+    };
+    m.set_frame_id(fixed.clone());
+    Ok(m)
+}
+
 /// The navigator's reader of the robot's detections, when the config names a topic:
 /// boxes masked within the depth sensor's range.
 fn topic_detector(config: &NodeConfig) -> Result<Option<TopicDetector>> {
@@ -315,6 +350,10 @@ struct Run {
     last_hold: Option<Instant>,
     publish_period: Duration,
     last_publish: Option<Instant>,
+    /// The memory file, how often it is saved, and when it last was.
+    memory_file: Option<std::path::PathBuf>,
+    save_period: Duration,
+    last_save: Instant,
     json: bool,
 }
 
@@ -357,8 +396,12 @@ impl Run {
         self.since_refresh += self.late.integrate(nav)?;
         self.last_hold = None;
         self.driver.act(&out.command)?;
-        // Nothing here reads the navigator's events; they are not kept.
-        drop(nav.take_events());
+        // Of the navigator's events, the stages go into the goal's result.
+        for e in nav.take_events() {
+            if let ssmg_policy::NavEvent::Stage { to, .. } = e {
+                self.status.stages.push(to);
+            }
+        }
         if let Some(end) = out.end {
             // The goal's last value map and plan, however short it was.
             self.driver
@@ -440,6 +483,16 @@ impl Run {
                     .node()
                     .publish_navigation(nav.value_map(), nav.path())?;
             }
+            if let Some(path) = &self.memory_file
+                && self.last_save.elapsed() >= self.save_period
+            {
+                // A failed save is said and tried again next period; the one at the
+                // end is an error.
+                if let Err(e) = nav.memory().save(path) {
+                    self.status.last_event = Some(format!("{}: not saved: {e}", path.display()));
+                }
+                self.last_save = Instant::now();
+            }
         } else {
             self.driver.node().publish_status(&s)?;
         }
@@ -463,6 +516,11 @@ impl Run {
         let mut stats = self.driver.node().stats();
         let s = self.status.json(&stats, self.queue.len(), None);
         self.driver.node().publish_memory(nav.memory(), &s)?;
+        if let Some(path) = &self.memory_file {
+            nav.memory()
+                .save(path)
+                .with_context(|| format!("{}: the memory was not saved", path.display()))?;
+        }
         stats.late_frames = self.late.figures;
         Ok((nav, stats, self.status.results))
     }
@@ -479,6 +537,7 @@ pub fn run(a: &Ros2Args) -> Result<()> {
     driver_config.frame_timeout_s = driver_config.frame_timeout_s.min(config.stale_after_s);
     // The model server is checked before the node joins the domain.
     let (nav, detector) = navigator(spec, a, &config)?;
+    let (memory_file, save_period_s) = (config.memory.file.clone(), config.memory.save_period_s);
     let node = RosNode::new(config, spec, MemoryConfig::default())?;
     let mut driver = RosDriver::new(node, driver_config)?;
     if let Some(d) = detector {
@@ -496,6 +555,7 @@ pub fn run(a: &Ros2Args) -> Result<()> {
             target: None,
             last_event: None,
             results: Vec::new(),
+            stages: Vec::new(),
         },
         active: false,
         since_refresh: 0,
@@ -505,6 +565,9 @@ pub fn run(a: &Ros2Args) -> Result<()> {
         last_hold: None,
         publish_period,
         last_publish: None,
+        memory_file: memory_file.clone(),
+        save_period: Duration::from_secs_f64(save_period_s),
+        last_save: Instant::now(),
         json: a.json,
         driver,
     };
