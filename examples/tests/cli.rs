@@ -1550,6 +1550,33 @@ fn inside_private_network(name: &str) -> bool {
     false
 }
 
+/// `ssmg ARGS` and the Python peer `script` (of ssmg-ros2/tests/peer), each with its
+/// output piped (and the peer's input).
+fn node_and_peer(
+    args: &[&str],
+    python: &std::path::Path,
+    script: &str,
+) -> (std::process::Child, std::process::Child) {
+    let piped = std::process::Stdio::piped;
+    let node = Command::new(env!("CARGO_BIN_EXE_ssmg"))
+        .args(args)
+        .stdout(piped())
+        .stderr(piped())
+        .spawn()
+        .unwrap();
+    let peer = Command::new(python)
+        .arg(
+            std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join(format!("../ssmg-ros2/tests/peer/{script}")),
+        )
+        .stdin(piped())
+        .stdout(piped())
+        .stderr(piped())
+        .spawn()
+        .unwrap();
+    (node, peer)
+}
+
 /// One goal over DDS: the gridworld robot on its thread, `ssmg ros2 ARGS`, and the
 /// Cyclone DDS user who sends `goal` and watches the status until a result (or
 /// `timeout_s`); then Ctrl-C for the node. What the user saw, the node's report, and
@@ -1567,22 +1594,7 @@ fn goal_over_dds(
     use std::sync::atomic::Ordering;
     let python = python_with_cyclonedds();
     let (base, stop, robot) = sim_robot_thread(args.contains(&"--detections"));
-    let mut node = Command::new(env!("CARGO_BIN_EXE_ssmg"))
-        .args(args)
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
-    let mut peer = Command::new(python)
-        .arg(
-            std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
-                .join("../ssmg-ros2/tests/peer/goal_peer.py"),
-        )
-        .stdin(std::process::Stdio::piped())
-        .stdout(std::process::Stdio::piped())
-        .stderr(std::process::Stdio::piped())
-        .spawn()
-        .unwrap();
+    let (mut node, mut peer) = node_and_peer(args, &python, "goal_peer.py");
     let input = serde_json::json!({"goal": goal, "timeout_s": timeout_s});
     peer.stdin
         .take()
@@ -1893,6 +1905,200 @@ fn ros2_resumes_from_its_saved_memory_and_goes_to_an_object_it_saw_without_explo
     assert_eq!(second["category"], seen.as_str(), "{second}");
     assert!(report["objects"].as_u64().unwrap() >= saved.objects().len() as u64);
     memory_files_that_cannot_be_resumed_are_refused_and_kept(&dir, &file);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// The Python with real ROS 2 (rclpy on Fast DDS, from `PyPI`) and Cyclone DDS, or a
+/// one-line failure.
+fn python_with_rclpy() -> std::path::PathBuf {
+    let p = python_with_cyclonedds();
+    let ok = Command::new(&p)
+        .args([
+            "-c",
+            "import rclpy, sensor_msgs.msg, nav_msgs.msg, geometry_msgs.msg, std_msgs.msg",
+        ])
+        .output()
+        .is_ok_and(|o| o.status.success());
+    assert!(
+        ok,
+        "peer missing: {} cannot import rclpy with sensor_msgs and nav_msgs (run scripts/test, or pip install ros-rclpy ros-rmw-fastrtps-cpp ros-sensor-msgs ros-nav-msgs ros-geometry-msgs ros-std-msgs)",
+        p.display()
+    );
+    p
+}
+
+/// What the gridworld robot's detector publishes for `found`, as `rclpy_robot.py`
+/// takes it: category, score, and the box's centre and size in pixels.
+fn boxes_json(found: &[ssmg_map::Detection]) -> serde_json::Value {
+    found
+        .iter()
+        .map(|d| {
+            let b = d.bbox;
+            serde_json::json!({
+                "category": d.category,
+                "score": d.score,
+                "cx": (b.u_min + b.u_max) as f64 / 2.0,
+                "cy": (b.v_min + b.v_max) as f64 / 2.0,
+                "w": (b.u_max - b.u_min) as f64,
+                "h": (b.v_max - b.v_min) as f64,
+            })
+        })
+        .collect()
+}
+
+/// The gridworld robot in lock step with `rclpy_robot.py`: a frame (files in `dir`,
+/// the detector's boxes) out, the twist after it back and applied, until the peer's
+/// closing line, which is returned.
+fn lock_step(
+    base: &mut ssmg_sim::sim::SimBase,
+    detector: &mut impl ssmg_map::Detector,
+    dir: &std::path::Path,
+    to_peer: &mut impl std::io::Write,
+    from_peer: &mut impl std::io::BufRead,
+) -> serde_json::Value {
+    let (rgb, depth) = (dir.join("frame.rgb"), dir.join("frame.depth"));
+    let mut end = serde_json::Value::Null;
+    for n in 0u64.. {
+        let obs = ssmg_policy::Driver::observe(base).unwrap();
+        let o = &obs.observation;
+        std::fs::write(&rgb, o.rgb.data()).unwrap();
+        let bytes: Vec<u8> = o
+            .frame
+            .depth()
+            .data()
+            .iter()
+            .flat_map(|d| d.to_le_bytes())
+            .collect();
+        std::fs::write(&depth, bytes).unwrap();
+        let p = obs.base_in_world;
+        let frame = serde_json::json!({
+            "stamp_ns": 1_700_000_000_000_000_000u64 + n * 250_000_000,
+            "rgb": rgb, "depth": depth, "base": [p.x_m, p.y_m, p.yaw_rad],
+            "boxes": boxes_json(&detector.detect(o).unwrap()),
+        });
+        if writeln!(to_peer, "{frame}").is_err() {
+            break;
+        }
+        let mut line = String::new();
+        if from_peer.read_line(&mut line).unwrap_or(0) == 0 {
+            break;
+        }
+        let v: serde_json::Value = serde_json::from_str(&line).unwrap();
+        if let Some(t) = v.get("twist") {
+            let command = ssmg_policy::Command::Velocity(ssmg_policy::Velocity {
+                v_mps: t[0].as_f64().unwrap(),
+                w_radps: t[1].as_f64().unwrap(),
+            });
+            ssmg_policy::Driver::act(base, &command).unwrap();
+        } else {
+            end = v;
+            break;
+        }
+    }
+    if end.is_null() {
+        let mut line = String::new();
+        let _ = from_peer.read_line(&mut line);
+        end = serde_json::from_str(&line).unwrap_or_default();
+    }
+    end
+}
+
+#[test]
+fn ros2_drives_a_real_rclpy_robot_on_fast_dds_to_an_object_its_detector_saw() {
+    use std::io::Write as _;
+    let name = "ros2_drives_a_real_rclpy_robot_on_fast_dds_to_an_object_its_detector_saw";
+    if !inside_private_network(name) {
+        return;
+    }
+    let python = python_with_rclpy();
+    let dir = std::env::temp_dir().join(format!("ssmg-cli-rclpy-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    // The gridworld robot; its camera mount is in the config (no tf2_msgs on PyPI).
+    let (base, stop, robot) = sim_robot_thread(false);
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    robot.join().unwrap();
+    let mut base = std::sync::Arc::try_unwrap(base)
+        .ok()
+        .unwrap()
+        .into_inner()
+        .unwrap();
+    let camera = ssmg_sim::sim::Camera::new(160, 120).unwrap();
+    let sim = ssmg_sim::sim::SimConfig::at(160, 120).unwrap();
+    let mut detector = ssmg_sim::sim::perception_for(base.world(), &base, &sim, 1).0;
+    let config = dir.join("robot.yaml");
+    std::fs::write(
+        &config,
+        format!(
+            "topics:\n  odometry: /odom\n  static_transforms:\n    - {{parent: base_link, child: camera_color_optical_frame, translation_m: [0, 0, {}], rotation_xyzw: [-0.5, 0.5, -0.5, 0.5]}}\n",
+            camera.height_m
+        ),
+    )
+    .unwrap();
+    let (node, mut peer) = node_and_peer(
+        &[
+            "ros2",
+            "--config",
+            config.to_str().unwrap(),
+            "--detections",
+            "/detections",
+            "--budget",
+            "200",
+            "--max-seconds",
+            "150",
+            "--json",
+        ],
+        &python,
+        "rclpy_robot.py",
+    );
+    let mut to_peer = peer.stdin.take().unwrap();
+    let mut from_peer = std::io::BufReader::new(peer.stdout.take().unwrap());
+    let k = camera.intrinsics;
+    let setup = serde_json::json!({
+        "goal": r#"{"kind": "object", "category": "laundry basket"}"#,
+        "timeout_s": 140,
+        "camera": {"width": k.width(), "height": k.height(), "fx": k.fx(), "fy": k.fy(),
+                   "cx": k.cx(), "cy": k.cy()},
+    });
+    writeln!(to_peer, "{setup}").unwrap();
+    let end = lock_step(&mut base, &mut detector, &dir, &mut to_peer, &mut from_peer);
+    drop(to_peer);
+    let peer = peer.wait_with_output().unwrap();
+    let _ = Command::new("kill")
+        .args(["-INT", &node.id().to_string()])
+        .status();
+    let out = node.wait_with_output().unwrap();
+    assert!(
+        peer.status.success(),
+        "peer: {}",
+        String::from_utf8_lossy(&peer.stderr)
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    eprintln!("rclpy: {end}\nssmg: {report}");
+    assert_eq!(end["rmw"], "rmw_fastrtps_cpp", "{end}");
+    // Both ways: the robot's streams were mapped, and the map, status and twists came
+    // back to rclpy.
+    assert!(report["frames"].as_u64().unwrap() >= 20, "{report}");
+    assert!(
+        report["detections"]["arrays"].as_u64().unwrap() >= 20,
+        "{report}"
+    );
+    assert_eq!(end["map"]["frame_id"], "odom", "{end}");
+    assert!(end["map"]["free"].as_u64().unwrap() > 100, "{end}");
+    assert!(end["twists"].as_u64().unwrap() >= 20, "{end}");
+    // The goal, sent from rclpy, reached with the detector's boxes.
+    let result = &end["done"]["last_result"];
+    assert_eq!(result["result"], "found", "{end}");
+    assert_eq!(result["category"], "laundry basket", "{end}");
+    let at = base.pose().position();
+    let object = &result["position_xy"];
+    let off_m = (at.x - object[0].as_f64().unwrap()).hypot(at.y - object[1].as_f64().unwrap());
+    assert!(off_m < 1.5, "stopped {off_m} m from the laundry basket");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -221,10 +221,17 @@ impl FramePairer {
     /// A pairer for `topics`' frames and tolerances; `keep_colour` keeps the colour
     /// images for the frames (a navigator needs them, a map does not).
     pub fn new(topics: Topics, keep_colour: bool) -> Self {
+        let mut tf = TfBuffer::new();
+        for t in &topics.static_transforms {
+            // Checked by `Topics::validate`; one the buffer refuses all the same (a
+            // config never validated) is left out, and the frames it would have posed
+            // are skipped with their reason.
+            let _ = tf.insert(&t.message(), true);
+        }
         Self {
             topics,
             keep_colour,
-            tf: TfBuffer::new(),
+            tf,
             infos: VecDeque::new(),
             colours: VecDeque::new(),
             newest_colour_s: f64::NEG_INFINITY,

@@ -58,24 +58,66 @@ fn grid_msg(spec: &GridSpec, data: Vec<i8>, frame_id: &str, stamp: &Time) -> Occ
     }
 }
 
+/// The smallest window of `spec`'s cells `(x0, y0, width, height)` that holds every
+/// cell `known` says is; one cell at the origin when none is.
+fn known_window(spec: &GridSpec, known: impl Fn(usize) -> bool) -> (usize, usize, usize, usize) {
+    let w = spec.width();
+    let (mut x0, mut y0, mut x1, mut y1) = (usize::MAX, usize::MAX, 0, 0);
+    for i in (0..spec.len()).filter(|&i| known(i)) {
+        let (x, y) = (i % w, i / w);
+        (x0, y0, x1, y1) = (x0.min(x), y0.min(y), x1.max(x), y1.max(y));
+    }
+    if x0 == usize::MAX {
+        (0, 0, 1, 1)
+    } else {
+        (x0, y0, x1 - x0 + 1, y1 - y0 + 1)
+    }
+}
+
+/// The window `(x0, y0, width, height)` of `spec`'s cells as a grid message, each
+/// cell's value `value(index in spec)`.
+fn window_msg(
+    spec: &GridSpec,
+    (x0, y0, w, h): (usize, usize, usize, usize),
+    value: impl Fn(usize) -> i8,
+    frame_id: &str,
+    stamp: &Time,
+) -> OccupancyGrid {
+    let data = (y0..y0 + h)
+        .flat_map(|y| (x0..x0 + w).map(move |x| y * spec.width() + x))
+        .map(value)
+        .collect();
+    let o = spec.origin_xy();
+    let r = spec.resolution_m();
+    let origin = [o[0] + x0 as f64 * r, o[1] + y0 as f64 * r];
+    let mut msg = grid_msg(spec, data, frame_id, stamp);
+    msg.info.width = w as u32;
+    msg.info.height = h as u32;
+    msg.info.origin.position.x = origin[0];
+    msg.info.origin.position.y = origin[1];
+    msg
+}
+
 /// The occupancy grid: -1 unknown, 0 free, 100 occupied; row 0 at the origin, as
-/// ssmg stores it (no flip).
+/// ssmg stores it (no flip). Only the window of the grid that holds every known cell
+/// goes out (the rest is unknown): a 50 m grid of which 5 m are mapped is 1 MB a
+/// message whole, 10 kB cut, and a large reliable message is one that DDS peers
+/// deliver late or not at all.
 pub fn occupancy_msg(memory: &Memory, frame_id: &str, stamp: &Time) -> OccupancyGrid {
     let states = memory.occupancy().state_grid();
-    let data = states
-        .data()
-        .iter()
-        .map(|s| match s {
-            CellState::Unknown => -1,
-            CellState::Free => 0,
-            CellState::Occupied => 100,
-        })
-        .collect();
-    grid_msg(states.spec(), data, frame_id, stamp)
+    let cells = states.data();
+    let window = known_window(states.spec(), |i| cells[i] != CellState::Unknown);
+    let value = |i: usize| match cells[i] {
+        CellState::Unknown => -1,
+        CellState::Free => 0,
+        CellState::Occupied => 100,
+    };
+    window_msg(states.spec(), window, value, frame_id, stamp)
 }
 
 /// The value map as a grid for `RViz`: each seen cell's value scaled so that the
-/// largest is 100 (0 where every value is 0 or less), -1 where nothing was seen.
+/// largest is 100 (0 where every value is 0 or less), -1 where nothing was seen; cut to
+/// the window of the seen cells, as [`occupancy_msg`] is.
 pub fn value_msg(value: &ValueMap, frame_id: &str, stamp: &Time) -> OccupancyGrid {
     let (v, c) = (value.values().data(), value.confidences().data());
     let max = v
@@ -84,20 +126,18 @@ pub fn value_msg(value: &ValueMap, frame_id: &str, stamp: &Time) -> OccupancyGri
         .filter(|&(x, &k)| k > 0.0 && x.is_finite())
         .map(|(&x, _)| x)
         .fold(0.0f32, f32::max);
-    let data = v
-        .iter()
-        .zip(c)
-        .map(|(&x, &k)| {
-            if k <= 0.0 || !x.is_finite() {
-                -1
-            } else if max > 0.0 {
-                (100.0 * x.max(0.0) / max).round().clamp(0.0, 100.0) as i8
-            } else {
-                0
-            }
-        })
-        .collect();
-    grid_msg(value.spec(), data, frame_id, stamp)
+    let cell = |i: usize| {
+        let (x, k) = (v[i], c[i]);
+        if k <= 0.0 || !x.is_finite() {
+            -1
+        } else if max > 0.0 {
+            (100.0 * x.max(0.0) / max).round().clamp(0.0, 100.0) as i8
+        } else {
+            0
+        }
+    };
+    let window = known_window(value.spec(), |i| cell(i) >= 0);
+    window_msg(value.spec(), window, cell, frame_id, stamp)
 }
 
 fn marker(frame_id: &str, stamp: &Time, ns: &str, id: i32, kind: i32) -> Marker {
@@ -246,10 +286,10 @@ mod tests {
         let spec = GridSpec::new(0.05, [-1.0, 2.0], 40, 20).unwrap();
         let memory = Memory::new(spec, MemoryConfig::default()).unwrap();
         let stamp = Time { sec: 3, nanosec: 0 };
+        // Nothing known: one unknown cell at the grid's origin.
         let g = occupancy_msg(&memory, "odom", &stamp);
-        assert_eq!((g.info.width, g.info.height), (40, 20));
-        assert_eq!(g.data.len(), 800);
-        assert!(g.data.iter().all(|&v| v == -1));
+        assert_eq!((g.info.width, g.info.height), (1, 1));
+        assert_eq!(g.data, vec![-1]);
         assert!((g.info.origin.position.y - 2.0).abs() < 1e-12);
         let m = graph_markers(&memory, "odom", &stamp);
         assert_eq!(m.markers[0].action, DELETE_ALL);
@@ -261,6 +301,55 @@ mod tests {
         );
         assert_eq!(p.poses.len(), 2);
         assert!((p.poses[1].pose.position.x - 3.0).abs() < 1e-12);
+    }
+
+    proptest::proptest! {
+        /// The cut grid holds every known cell, each at its place in the world, and
+        /// nothing but unknown cells is left out.
+        #[test]
+        fn the_cut_map_is_the_memory_at_every_known_cell(
+            (w, h, cells) in proptest::strategy::Strategy::prop_flat_map((1usize..24, 1usize..24), |(w, h)| {
+                (proptest::strategy::Just(w), proptest::strategy::Just(h),
+                 proptest::collection::vec(0u8..6, w * h))
+            }),
+        ) {
+            use proptest::prop_assert_eq;
+            let spec = GridSpec::new(0.1, [-1.3, 0.7], w, h).unwrap();
+            let mut memory = Memory::new(spec, MemoryConfig::default()).unwrap();
+            for (i, &c) in cells.iter().enumerate() {
+                // Mostly unknown: known cells are islands, as a robot's map is.
+                let state = match c {
+                    0 => CellState::Free,
+                    1 => CellState::Occupied,
+                    _ => continue,
+                };
+                memory.occupancy_mut().set_state(spec.cell_at(i), state).unwrap();
+            }
+            let g = occupancy_msg(&memory, "odom", &Time::default());
+            let (gw, gh) = (g.info.width as usize, g.info.height as usize);
+            prop_assert_eq!(g.data.len(), gw * gh);
+            let count = |v: i8| g.data.iter().filter(|&&x| x == v).count();
+            let states = memory.occupancy().state_grid();
+            let known = |s: CellState| states.data().iter().filter(|&&x| x == s).count();
+            prop_assert_eq!(count(0), known(CellState::Free));
+            prop_assert_eq!(count(100), known(CellState::Occupied));
+            let r = f64::from(g.info.resolution);
+            for iy in 0..gh {
+                for ix in 0..gw {
+                    let p = Point2::new(
+                        g.info.origin.position.x + (ix as f64 + 0.5) * r,
+                        g.info.origin.position.y + (iy as f64 + 0.5) * r,
+                    );
+                    let cell = spec.cell_of(p).unwrap();
+                    let want = match states.get(cell).unwrap() {
+                        CellState::Unknown => -1,
+                        CellState::Free => 0,
+                        CellState::Occupied => 100,
+                    };
+                    prop_assert_eq!(g.data[iy * gw + ix], want);
+                }
+            }
+        }
     }
 
     #[test]
@@ -281,10 +370,15 @@ mod tests {
         };
         v.fuse(&footprint(&[0, 1]), 0.2).unwrap();
         v.fuse(&footprint(&[1]), 1.4).unwrap();
+        // Cut to the two seen cells.
         let g = value_msg(&v, "odom", &stamp);
-        assert_eq!((g.info.width, g.info.height), (4, 1));
+        assert_eq!((g.info.width, g.info.height), (2, 1));
         assert_eq!(g.data[1], 100);
         assert!(g.data[0] > 0 && g.data[0] < 100, "{:?}", g.data);
-        assert_eq!(&g.data[2..], &[-1, -1]);
+        assert!(g.info.origin.position.x.abs() < 1e-12);
+        v.fuse(&footprint(&[3]), 0.4).unwrap();
+        let g = value_msg(&v, "odom", &stamp);
+        assert_eq!((g.info.width, g.info.height), (4, 1));
+        assert_eq!(g.data[2], -1);
     }
 }

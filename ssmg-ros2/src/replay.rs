@@ -62,6 +62,80 @@ pub struct Topics {
     /// to settle (on the stream's clock: a bag's log time, the node's own), then is
     /// paired with what there is or skipped, seconds.
     pub wait_s: f64,
+    /// Transforms that never change, given here rather than on `tf_static` (a camera
+    /// mount on a robot without a URDF publisher, a bag recorded without
+    /// `/tf_static`). Ones that arrive on `tf_static` for the same child replace them.
+    pub static_transforms: Vec<StaticTransform>,
+}
+
+/// A fixed transform: `parent` from `child`, as `tf2_ros static_transform_publisher`
+/// takes it (`--frame-id parent --child-frame-id child`).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StaticTransform {
+    /// The parent frame (for a camera mount, the base or a link of it).
+    pub parent: String,
+    /// The child frame (the camera's optical frame, as its images' headers name it).
+    pub child: String,
+    /// The child's origin in the parent, metres.
+    pub translation_m: [f64; 3],
+    /// The child's rotation in the parent, a unit quaternion `[x, y, z, w]` (an optical
+    /// frame on a base looking ahead: `[-0.5, 0.5, -0.5, 0.5]`).
+    pub rotation_xyzw: [f64; 4],
+}
+
+impl StaticTransform {
+    /// The transform as a message, stamped at zero (static transforms hold always).
+    #[must_use]
+    pub fn message(&self) -> crate::msg::TransformStamped {
+        let [x, y, z] = self.translation_m;
+        let [qx, qy, qz, qw] = self.rotation_xyzw;
+        crate::msg::TransformStamped {
+            header: crate::msg::Header {
+                stamp: crate::msg::Time::default(),
+                frame_id: self.parent.clone(),
+            },
+            child_frame_id: self.child.clone(),
+            transform: crate::msg::Transform {
+                translation: crate::msg::Vector3 { x, y, z },
+                rotation: crate::msg::Quaternion {
+                    x: qx,
+                    y: qy,
+                    z: qz,
+                    w: qw,
+                },
+            },
+        }
+    }
+
+    fn validate(&self, i: usize) -> Result<(), Ros2Error> {
+        let key = format!("static_transforms[{i}]");
+        crate::names::check_frame(&format!("{key}.parent"), &self.parent)?;
+        crate::names::check_frame(&format!("{key}.child"), &self.child)?;
+        if self.parent.trim_start_matches('/') == self.child.trim_start_matches('/') {
+            return Err(Ros2Error::Config(format!(
+                "{key}: parent and child are both {:?}",
+                self.parent
+            )));
+        }
+        if let Some(v) = self
+            .translation_m
+            .iter()
+            .find(|v| !(v.is_finite() && v.abs() <= 1e3))
+        {
+            return Err(Ros2Error::Config(format!(
+                "{key}.translation_m: {v:?} is not a finite distance within 1 km"
+            )));
+        }
+        let q = self.rotation_xyzw;
+        let norm = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+        if !(norm.is_finite() && (norm - 1.0).abs() <= 1e-3) {
+            return Err(Ros2Error::Config(format!(
+                "{key}.rotation_xyzw: {q:?} is not a unit quaternion (norm {norm:.4})"
+            )));
+        }
+        Ok(())
+    }
 }
 
 /// The range in which a depth sensor's readings are trusted: a reading nearer is too
@@ -151,6 +225,7 @@ impl Default for Topics {
             sync_tolerance_s: 0.05,
             tf_tolerance_s: 0.1,
             wait_s: 1.0,
+            static_transforms: Vec::new(),
         }
     }
 }
@@ -174,6 +249,9 @@ impl Topics {
         }
         crate::names::check_frame("fixed_frame", &self.fixed_frame)?;
         crate::names::check_frame("base_frame", &self.base_frame)?;
+        for (i, t) in self.static_transforms.iter().enumerate() {
+            t.validate(i)?;
+        }
         Ok(())
     }
 
@@ -767,6 +845,98 @@ impl Run {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    fn mount() -> StaticTransform {
+        StaticTransform {
+            parent: "base_link".into(),
+            child: "camera_color_optical_frame".into(),
+            translation_m: [0.1, 0.0, 0.5],
+            rotation_xyzw: [-0.5, 0.5, -0.5, 0.5],
+        }
+    }
+
+    #[test]
+    fn regression_static_transforms_that_are_not_transforms_are_refused_with_their_key() {
+        let with = |t: StaticTransform| Topics {
+            static_transforms: vec![mount(), t],
+            ..Topics::default()
+        };
+        assert!(with(mount()).validate().is_ok());
+        for (t, says) in [
+            (
+                StaticTransform {
+                    rotation_xyzw: [0.0, 0.0, 0.0, 2.0],
+                    ..mount()
+                },
+                "static_transforms[1].rotation_xyzw",
+            ),
+            (
+                StaticTransform {
+                    rotation_xyzw: [0.0, f64::NAN, 0.0, 1.0],
+                    ..mount()
+                },
+                "not a unit quaternion",
+            ),
+            (
+                StaticTransform {
+                    translation_m: [0.0, f64::INFINITY, 0.0],
+                    ..mount()
+                },
+                "static_transforms[1].translation_m",
+            ),
+            (
+                StaticTransform {
+                    child: "base_link".into(),
+                    ..mount()
+                },
+                "parent and child are both",
+            ),
+            (
+                StaticTransform {
+                    parent: String::new(),
+                    ..mount()
+                },
+                "static_transforms[1].parent",
+            ),
+        ] {
+            let e = with(t).validate().unwrap_err().to_string();
+            assert!(e.contains(says), "{e}");
+        }
+        let yaml = "static_transforms:\n  - {parent: base_link, child: cam, translation_m: [0, 0, 1], rotation_xyzw: [0, 0, 0, 1]}\n";
+        let t: Topics = serde_saphyr::from_str(yaml).unwrap();
+        assert!((t.static_transforms[0].translation_m[2] - 1.0).abs() < 1e-12);
+        let bad = "static_transforms:\n  - {parent: base_link, child: cam, translation_m: [0, 0], rotation_xyzw: [0, 0, 0, 1]}\n";
+        assert!(serde_saphyr::from_str::<Topics>(bad).is_err());
+    }
+
+    proptest::proptest! {
+        /// A valid mount poses its child as the buffer's own lookup of the message.
+        #[test]
+        fn a_static_transform_is_the_isometry_its_message_gives(
+            t in proptest::array::uniform3(-5.0f64..5.0),
+            q in proptest::array::uniform4(-1.0f64..1.0),
+        ) {
+            let n = q.iter().map(|v| v * v).sum::<f64>().sqrt();
+            proptest::prop_assume!(n > 0.1);
+            let m = StaticTransform {
+                translation_m: t,
+                rotation_xyzw: q.map(|v| v / n),
+                ..mount()
+            };
+            proptest::prop_assert!(m.validate(0).is_ok());
+            let pairer = crate::pair::FramePairer::new(
+                Topics { static_transforms: vec![m.clone()], ..Topics::default() },
+                false,
+            );
+            let iso = crate::convert::isometry_of(&m.message().transform).unwrap();
+            let got = pairer
+                .tf()
+                .lookup("base_link", "camera_color_optical_frame", &crate::msg::Time::default(), 0.1)
+                .unwrap();
+            proptest::prop_assert!((got.translation.vector - iso.translation.vector).norm() < 1e-9);
+            proptest::prop_assert!(got.rotation.angle_to(&iso.rotation) < 1e-9);
+        }
+    }
 
     #[test]
     fn a_missing_bag_and_bad_settings_are_named() {

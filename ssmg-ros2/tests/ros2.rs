@@ -472,6 +472,15 @@ fn drive(name: &str, steps: usize) -> Drive {
     }
 }
 
+/// The memory `frames` build in process, on the replay's lattice.
+fn in_process(frames: &[ssmg_map::DepthFrame]) -> Memory {
+    let mut m = Memory::new(spec(), MemoryConfig::default()).unwrap();
+    for f in frames {
+        m.occupancy_mut().integrate(f).unwrap();
+    }
+    m
+}
+
 /// Free cells of a memory's map.
 fn free(m: &Memory) -> u64 {
     ssmg_ros2::replay::MemoryFigures::of(m).free_cells
@@ -545,11 +554,39 @@ fn odometry_and_a_static_camera_transform_pose_frames_as_tf_does() {
     };
     let (memory, stats) = replayed(&bag, &topics).unwrap();
     assert_eq!((stats.frames, stats.skipped), (16, 0), "{stats:?}");
-    let mut reference = Memory::new(spec(), MemoryConfig::default()).unwrap();
-    for f in &d.frames {
-        reference.occupancy_mut().integrate(f).unwrap();
-    }
-    assert_eq!(free(&memory), free(&reference));
+    assert_eq!(free(&memory), free(&in_process(&d.frames)));
+    let _ = std::fs::remove_dir_all(&d.dir);
+}
+
+#[test]
+fn a_camera_mount_in_the_config_poses_frames_as_tf_static_does() {
+    // A robot without a URDF publisher, or a bag recorded without /tf_static: the
+    // mount given as `topics.static_transforms` instead.
+    let d = drive("static", 12);
+    let bag = write_bag(&d.manifest);
+    let (_, with_tf) = replayed(&bag, &Topics::default()).unwrap();
+    assert_eq!(with_tf.frames, 12, "{with_tf:?}");
+    // The bag's /tf_static unread: no chain from the base to the camera.
+    let unread = Topics {
+        tf_static: "/not_recorded".into(),
+        ..Topics::default()
+    };
+    let (_, none) = replayed(&bag, &unread).unwrap();
+    assert_eq!((none.frames, none.skipped), (0, 12), "{none:?}");
+    let height_m = d.manifest["camera"]["height_m"].as_f64().unwrap();
+    let mounted = Topics {
+        static_transforms: vec![ssmg_ros2::replay::StaticTransform {
+            parent: "base_link".into(),
+            child: "camera_color_optical_frame".into(),
+            translation_m: [0.0, 0.0, height_m],
+            rotation_xyzw: [-0.5, 0.5, -0.5, 0.5],
+        }],
+        ..unread
+    };
+    mounted.validate().unwrap();
+    let (memory, stats) = replayed(&bag, &mounted).unwrap();
+    assert_eq!((stats.frames, stats.skipped), (12, 0), "{stats:?}");
+    assert_eq!(free(&memory), free(&in_process(&d.frames)));
     let _ = std::fs::remove_dir_all(&d.dir);
 }
 
@@ -645,9 +682,16 @@ fn the_published_memory_is_what_rosbags_reads_and_matches_the_memory() {
         assert_eq!(&theirs["decoded"], value, "{name}");
         assert_eq!(&unhex(theirs["hex"].as_str().unwrap()), ours, "{name}");
     }
-    // The grid says what the memory says, cell for cell.
+    // The grid says what the memory says (cut to the known cells: the unit test has
+    // it cell for cell).
     let states = memory.occupancy().state_grid();
-    assert_eq!(grid.data.len(), states.data().len());
+    assert!(grid.data.len() < states.data().len());
+    let occupied = states
+        .data()
+        .iter()
+        .filter(|&&s| s == ssmg_map::CellState::Occupied)
+        .count();
+    assert_eq!(grid.data.iter().filter(|&&v| v == 100).count(), occupied);
     let free = states
         .data()
         .iter()
