@@ -1670,21 +1670,23 @@ fn ros2_takes_a_goal_from_dds_drives_the_robot_and_reports_the_result() {
     assert_eq!(seen["plan"]["frame_id"], "odom", "{seen}");
 }
 
-/// A chat server on loopback that answers every request with `content` after `delay`,
-/// each connection on its own thread; its URL and the count of requests answered.
-fn slow_server(
+/// A chat server on loopback that answers every request with `answer(request body)`
+/// after `delay`, each connection on its own thread; its URL and the count of requests
+/// answered.
+fn model_server(
     delay: std::time::Duration,
-    content: &'static str,
+    answer: impl Fn(&str) -> String + Send + Sync + 'static,
 ) -> (String, std::sync::Arc<std::sync::atomic::AtomicUsize>) {
     use std::io::{BufRead, Read, Write};
     use std::sync::atomic::{AtomicUsize, Ordering};
+    let answer = std::sync::Arc::new(answer);
     let listener = std::net::TcpListener::bind("127.0.0.1:0").unwrap();
     let url = format!("http://{}/v1", listener.local_addr().unwrap());
     let answered = std::sync::Arc::new(AtomicUsize::new(0));
     let count = answered.clone();
     std::thread::spawn(move || {
         for stream in listener.incoming().flatten() {
-            let count = count.clone();
+            let (count, answer) = (count.clone(), answer.clone());
             std::thread::spawn(move || {
                 let mut reader = std::io::BufReader::new(stream.try_clone().unwrap());
                 loop {
@@ -1705,6 +1707,7 @@ fn slow_server(
                         return;
                     }
                     std::thread::sleep(delay);
+                    let content = answer(&String::from_utf8_lossy(&body));
                     let reply = serde_json::json!({"choices": [{"message": {"role": "assistant", "content": content}}]}).to_string();
                     let mut stream = &stream;
                     if write!(
@@ -1730,10 +1733,9 @@ fn ros2_keeps_its_loop_while_the_model_takes_three_seconds_an_answer() {
     {
         return;
     }
-    let (url, answered) = slow_server(
-        std::time::Duration::from_secs(3),
-        r#"{"relevance": 0.5, "belief": 5, "reason": "slow but sure"}"#,
-    );
+    let (url, answered) = model_server(std::time::Duration::from_secs(3), |_| {
+        r#"{"relevance": 0.5, "belief": 5, "reason": "slow but sure"}"#.to_owned()
+    });
     let (seen, report, _base) = goal_over_dds(
         &[
             "ros2",
@@ -2099,6 +2101,88 @@ fn ros2_drives_a_real_rclpy_robot_on_fast_dds_to_an_object_its_detector_saw() {
     let object = &result["position_xy"];
     let off_m = (at.x - object[0].as_f64().unwrap()).hypot(at.y - object[1].as_f64().unwrap());
     assert!(off_m < 1.5, "stopped {off_m} m from the laundry basket");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn ros2_maps_objects_from_the_model_servers_boxes_and_keeps_going_through_bad_answers() {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+    if !inside_private_network(
+        "ros2_maps_objects_from_the_model_servers_boxes_and_keeps_going_through_bad_answers",
+    ) {
+        return;
+    }
+    // Box questions get, in turn: a chair box, one outside the image, prose, a box of
+    // words, a score of "high"; every other question a belief.
+    let asked = std::sync::Arc::new(AtomicUsize::new(0));
+    let prompts = std::sync::Arc::new(std::sync::Mutex::new(Vec::<String>::new()));
+    let (url, _) = model_server(std::time::Duration::ZERO, {
+        let (asked, prompts) = (asked.clone(), prompts.clone());
+        move |body| {
+            if !body.contains("Find every") {
+                return r#"{"belief": 5, "reason": "maybe"}"#.to_owned();
+            }
+            prompts.lock().unwrap().push(body.to_owned());
+            let answers = [
+                r#"[{"bbox_2d": [40, 40, 120, 110], "label": "chair"}]"#,
+                r#"[{"bbox_2d": [500, 400, 900, 800], "label": "chair"}]"#,
+                "I see a chair, I think.",
+                r#"[{"bbox_2d": ["left", "top", 3, 4], "label": "chair"}]"#,
+                r#"[{"bbox_2d": [40, 40, 120, 110], "label": "chair", "score": "high"}]"#,
+            ];
+            answers[asked.fetch_add(1, Ordering::SeqCst) % answers.len()].to_owned()
+        }
+    });
+    let dir = std::env::temp_dir().join(format!("ssmg-cli-vlm-boxes-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let config = dir.join("vlm.yaml");
+    std::fs::write(
+        &config,
+        "perception:\n  detector: {vlm: {categories: [mug]}}\n  vlm:\n    keyframes: {every_n_frames: 1}\n",
+    )
+    .unwrap();
+    let (seen, report, _) = goal_over_dds(
+        &[
+            "ros2",
+            "--config",
+            config.to_str().unwrap(),
+            "--base-url",
+            &url,
+            "--model",
+            "m",
+            "--budget",
+            "15",
+            "--max-seconds",
+            "90",
+            "--json",
+        ],
+        r#"{"kind": "object", "category": "chair"}"#,
+        80,
+    );
+    let asked = asked.load(Ordering::SeqCst);
+    assert!(asked >= 10, "{asked} box questions");
+    // Asked for the goal's category and the config's.
+    let first = prompts.lock().unwrap()[0].clone();
+    assert!(first.contains("every chair, every mug"), "{first}");
+    // The good boxes became objects; the bad answers were refused, each said on the
+    // status, and the goal ran on.
+    assert!(report["objects"].as_u64().unwrap() >= 1, "{report}");
+    let events: Vec<&str> = seen["events"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .filter_map(|e| e.as_str())
+        .collect();
+    assert!(
+        events.iter().any(|e| e.starts_with("navigator: detector:")),
+        "{events:?}"
+    );
+    let result = &seen["status"]["last_result"];
+    assert!(
+        result["result"] == "budget" || result["result"] == "found",
+        "{seen}"
+    );
     let _ = std::fs::remove_dir_all(&dir);
 }
 

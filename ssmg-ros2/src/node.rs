@@ -41,7 +41,9 @@ use crate::msg::{
 };
 pub use crate::pair::PosedFrame;
 use crate::pair::{DepthInput, FramePairer, Paired, Skip, SkipReason, memory_around};
-pub use crate::perception::{ModelChoice, PerceptionConfig, ReasonerServer, VlmModels};
+pub use crate::perception::{
+    DetectorChoice, ModelChoice, PerceptionConfig, ReasonerServer, VlmDetectorConfig, VlmModels,
+};
 use crate::publish::{graph_markers, occupancy_msg, path_msg, value_msg};
 use crate::replay::{DepthRange, MemoryFigures, Topics};
 
@@ -193,9 +195,6 @@ impl NodeConfig {
                 self.qos.sensor_depth
             )));
         }
-        if let Some(d) = &self.perception.detector {
-            d.validate()?;
-        }
         self.perception.validate()?;
         let period = self.memory.save_period_s;
         if !(period.is_finite() && (1.0..=86_400.0).contains(&period)) {
@@ -204,7 +203,7 @@ impl NodeConfig {
             )));
         }
         let mut inputs = self.topics.inputs();
-        if let Some(d) = &self.perception.detector {
+        if let Some(d) = self.perception.detector_topic() {
             // Another type on a topic already read: DDS would refuse the second reader.
             if let Some((other, _)) = inputs.iter().find(|(_, t)| *t == d.topic) {
                 return Err(Ros2Error::Config(format!(
@@ -512,7 +511,7 @@ pub struct RosNode {
 /// them; `keep_colour` for a driver's navigator.
 fn pairer_for(config: &NodeConfig, keep_colour: bool) -> FramePairer {
     let pairer = FramePairer::new(config.topics.clone(), keep_colour);
-    match &config.perception.detector {
+    match config.perception.detector_topic() {
         Some(d) => pairer.with_detections(d.wait_s),
         None => pairer,
     }
@@ -586,7 +585,7 @@ impl RosNode {
         };
         // Best effort takes a reliable writer's samples too; a detector node's default
         // is reliable.
-        let detections = match &config.perception.detector {
+        let detections = match config.perception.detector_topic() {
             None => None,
             Some(d) => Some((
                 sub!(Detection2DArray, &d.topic, sensor_qos(config.qos)),
@@ -783,8 +782,7 @@ impl RosNode {
         let topic = self
             .config
             .perception
-            .detector
-            .as_ref()
+            .detector_topic()
             .map(|d| d.topic.clone())
             .unwrap_or_default();
         for r in read {
@@ -1113,10 +1111,10 @@ mod tests {
             (
                 NodeConfig {
                     perception: PerceptionConfig {
-                        detector: Some(crate::detections::DetectorConfig {
+                        detector: Some(DetectorChoice::Topic(crate::detections::DetectorConfig {
                             topic: "/camera/color/image_raw".into(),
                             ..crate::detections::DetectorConfig::default()
-                        }),
+                        })),
                         ..PerceptionConfig::default()
                     },
                     ..NodeConfig::default()

@@ -17,9 +17,11 @@ use crate::detections::DetectorConfig;
 pub struct PerceptionConfig {
     /// The reasoner's server; none: the navigator has no reasoner.
     pub reasoner: Option<ReasonerServer>,
-    /// The robot's detector, publishing `vision_msgs/Detection2DArray`; none: nothing
+    /// The detector: the robot's own, publishing `vision_msgs/Detection2DArray`
+    /// (`{topic: /detections, labels, min_score, wait_s}`), or the model server's
+    /// open-vocabulary boxes on keyframes (`{vlm: {categories: [...]}}`); none: nothing
     /// is detected (object goals end by their budget).
-    pub detector: Option<DetectorConfig>,
+    pub detector: Option<DetectorChoice>,
     /// The value map's relevance of a view to the goal: `none` (even everywhere: the
     /// value map then only says what was seen) or `vlm` (the model server, on
     /// keyframes).
@@ -28,6 +30,62 @@ pub struct PerceptionConfig {
     pub captioner: ModelChoice,
     /// The server the `vlm` choices ask, and how.
     pub vlm: VlmModels,
+}
+
+/// Where the navigator's detections come from.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+#[serde(untagged)]
+pub enum DetectorChoice {
+    /// The robot's own detector, over its topic.
+    Topic(DetectorConfig),
+    /// The model server's boxes (`perception.vlm`'s server, box format and keyframes).
+    Vlm {
+        /// What it looks for.
+        vlm: VlmDetectorConfig,
+    },
+}
+
+/// The model server as a detector.
+#[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct VlmDetectorConfig {
+    /// Categories always looked for, besides the goal's and those already in memory.
+    pub categories: Vec<String>,
+}
+
+impl<'de> Deserialize<'de> for DetectorChoice {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        // One map with every key of both forms, so that an unknown key is named (an
+        // untagged enum says only that no form matched).
+        #[derive(Deserialize)]
+        #[serde(deny_unknown_fields)]
+        struct Either {
+            vlm: Option<VlmDetectorConfig>,
+            topic: Option<String>,
+            #[serde(default)]
+            labels: Option<std::path::PathBuf>,
+            min_score: Option<f64>,
+            wait_s: Option<f64>,
+        }
+        let e = Either::deserialize(d)?;
+        let topical =
+            e.topic.is_some() || e.labels.is_some() || e.min_score.is_some() || e.wait_s.is_some();
+        match e.vlm {
+            Some(_) if topical => Err(serde::de::Error::custom(
+                "a detector is either the robot's (topic, labels, min_score, wait_s) or the model server's (vlm), not both",
+            )),
+            Some(vlm) => Ok(Self::Vlm { vlm }),
+            None => {
+                let d = DetectorConfig::default();
+                Ok(Self::Topic(DetectorConfig {
+                    topic: e.topic.unwrap_or(d.topic),
+                    labels: e.labels,
+                    min_score: e.min_score.unwrap_or(d.min_score),
+                    wait_s: e.wait_s.unwrap_or(d.wait_s),
+                }))
+            }
+        }
+    }
 }
 
 /// Whether a model is there, and which.
@@ -98,12 +156,32 @@ impl PerceptionConfig {
     /// Whether any choice asks the `vlm` server.
     #[must_use]
     pub fn uses_vlm(&self) -> bool {
-        self.scorer == ModelChoice::Vlm || self.captioner == ModelChoice::Vlm
+        self.scorer == ModelChoice::Vlm
+            || self.captioner == ModelChoice::Vlm
+            || self.vlm_detector().is_some()
+    }
+
+    /// The robot's detector over its topic, when that is the detector.
+    #[must_use]
+    pub const fn detector_topic(&self) -> Option<&DetectorConfig> {
+        match &self.detector {
+            Some(DetectorChoice::Topic(d)) => Some(d),
+            _ => None,
+        }
+    }
+
+    /// The model server as the detector, when it is.
+    #[must_use]
+    pub const fn vlm_detector(&self) -> Option<&VlmDetectorConfig> {
+        match &self.detector {
+            Some(DetectorChoice::Vlm { vlm }) => Some(vlm),
+            _ => None,
+        }
     }
 
     /// Checks servers, keyframes and the detector; a `vlm` choice needs a server.
     pub fn validate(&self) -> Result<(), Ros2Error> {
-        if let Some(d) = &self.detector {
+        if let Some(d) = self.detector_topic() {
             d.validate()?;
         }
         if let Some(r) = &self.reasoner {
@@ -116,12 +194,23 @@ impl PerceptionConfig {
             .keyframes
             .validate()
             .map_err(|e| Ros2Error::Config(format!("perception.vlm.keyframes: {e}")))?;
-        for (key, choice) in [("scorer", self.scorer), ("captioner", self.captioner)] {
-            if choice == ModelChoice::Vlm && self.vlm_server().is_none() {
+        for (key, vlm) in [
+            ("scorer", self.scorer == ModelChoice::Vlm),
+            ("captioner", self.captioner == ModelChoice::Vlm),
+            ("detector", self.vlm_detector().is_some()),
+        ] {
+            if vlm && self.vlm_server().is_none() {
                 return Err(Ros2Error::Config(format!(
                     "perception.{key} is vlm, but neither perception.vlm.server nor perception.reasoner names a server"
                 )));
             }
+        }
+        if let Some(v) = self.vlm_detector()
+            && v.categories.iter().any(|c| c.trim().is_empty())
+        {
+            return Err(Ros2Error::Config(
+                "perception.detector.vlm.categories has an empty name".into(),
+            ));
         }
         Ok(())
     }

@@ -934,10 +934,12 @@ fn over_dds(
     if with_detections {
         // A frame waits for its detections as long as for its pose: the loop is
         // lock-stepped, nothing is late but by the transport.
-        config.perception.detector = Some(ssmg_ros2::detections::DetectorConfig {
-            wait_s: 1.0,
-            ..ssmg_ros2::detections::DetectorConfig::default()
-        });
+        config.perception.detector = Some(ssmg_ros2::node::DetectorChoice::Topic(
+            ssmg_ros2::detections::DetectorConfig {
+                wait_s: 1.0,
+                ..ssmg_ros2::detections::DetectorConfig::default()
+            },
+        ));
     }
     let node = RosNode::new(config, spec(), MemoryConfig::default()).unwrap();
     let mut driver = RosDriver::new(

@@ -12,14 +12,16 @@ use anyhow::{Context, Result, bail};
 use ssmg_graph::{Memory, MemoryConfig};
 use ssmg_map::{BoxMaskConfig, GridSpec, NoCaptioner, NoDetector, UniformScorer};
 use ssmg_plan::LongHorizon;
-use ssmg_policy::vlm_models::{VlmCaptioner, VlmScorer};
+use ssmg_policy::vlm_models::{Categories, VlmCaptioner, VlmDetector, VlmScorer};
 use ssmg_policy::{
     Action, Command, Driver, Models, NavGoal, Navigator, NavigatorConfig, PurePursuit,
     SafetyConfig, SafetyFilter, Stepper, SubtaskResult,
 };
-use ssmg_ros2::detections::{DetectorConfig, TopicDetector};
+use ssmg_ros2::detections::TopicDetector;
 use ssmg_ros2::driver::RosDriver;
-use ssmg_ros2::node::{ModelChoice, NodeConfig, NodeStats, ReasonerServer, RosNode};
+use ssmg_ros2::node::{
+    DetectorChoice, ModelChoice, NodeConfig, NodeStats, ReasonerServer, RosNode,
+};
 use ssmg_ros2::replay::MemoryFigures;
 use ssmg_vlm::perceive::VlmPerception;
 use ssmg_vlm::{NoReasoner, OpenAiClient, OpenAiConfig};
@@ -125,11 +127,10 @@ fn config(a: &Ros2Args) -> Result<NodeConfig> {
         c.memory.file = Some(file.clone());
     }
     if let Some(topic) = &a.detections {
-        let d = c
-            .perception
-            .detector
-            .get_or_insert_with(DetectorConfig::default);
+        // The flag names the robot's detector: the file's settings for it kept.
+        let mut d = c.perception.detector_topic().cloned().unwrap_or_default();
         d.topic.clone_from(topic);
+        c.perception.detector = Some(DetectorChoice::Topic(d));
     }
     c.validate()?;
     Ok(c)
@@ -191,11 +192,7 @@ fn target_of(g: &NavGoal) -> String {
 /// and `perception.captioner` (a model server's, on keyframes, or none); the reasoner
 /// of `--base-url` or `perception.reasoner` if given (each server checked before the
 /// node starts); velocity control through the safety filter.
-fn navigator(
-    spec: GridSpec,
-    a: &Ros2Args,
-    config: &NodeConfig,
-) -> Result<(Navigator, Option<TopicDetector>)> {
+fn navigator(spec: GridSpec, a: &Ros2Args, config: &NodeConfig) -> Result<Built> {
     let detector = topic_detector(config)?;
     let nav_config = a.ask.navigator(&NavigatorConfig {
         step_budget: a.budget,
@@ -231,10 +228,18 @@ fn navigator(
         ))
     };
     let keyframes = perception.vlm.keyframes;
+    let masks = box_masks(config);
+    let categories = perception.vlm_detector().map(|_| Categories::default());
     let models = Models {
-        detector: match &detector {
-            Some(d) => Box::new(d.clone()),
-            None => Box::new(NoDetector),
+        detector: match (&detector, &vlm, &categories) {
+            (Some(d), _, _) => Box::new(d.clone()),
+            (None, Some(openai), Some(c)) => Box::new(VlmDetector::new(
+                ask_vlm(openai)?,
+                keyframes,
+                c.clone(),
+                masks,
+            )?),
+            _ => Box::new(NoDetector),
         },
         scorer: match (&vlm, perception.scorer) {
             (Some(openai), ModelChoice::Vlm) => {
@@ -259,7 +264,11 @@ fn navigator(
         Box::new(LongHorizon::default()),
     )?
     .with_safety(SafetyFilter::new(SafetyConfig::default())?);
-    Ok((nav, detector))
+    Ok(Built {
+        nav,
+        topic: detector,
+        categories,
+    })
 }
 
 /// The closing report: the node's figures, the published memory's, the subtasks.
@@ -324,14 +333,39 @@ fn start_memory(config: &NodeConfig, spec: GridSpec, memory: MemoryConfig) -> Re
 /// The navigator's reader of the robot's detections, when the config names a topic:
 /// boxes masked within the depth sensor's range.
 fn topic_detector(config: &NodeConfig) -> Result<Option<TopicDetector>> {
-    if config.perception.detector.is_none() {
+    if config.perception.detector_topic().is_none() {
         return Ok(None);
     }
-    Ok(Some(TopicDetector::new(BoxMaskConfig {
+    Ok(Some(TopicDetector::new(box_masks(config))?))
+}
+
+/// Boxes become masks within the depth sensor's range.
+fn box_masks(config: &NodeConfig) -> BoxMaskConfig {
+    BoxMaskConfig {
         min_depth_m: config.depth.min_m,
         max_depth_m: config.depth.max_m,
         ..BoxMaskConfig::default()
-    })?))
+    }
+}
+
+/// The navigator and the handles its detector is fed through.
+struct Built {
+    nav: Navigator,
+    /// The robot's detector's boxes, set by the driver frame by frame.
+    topic: Option<TopicDetector>,
+    /// What the model server's detector looks for, set as goals begin.
+    categories: Option<Categories>,
+}
+
+/// What a model server's detector looks for in a goal: the goal's category, the
+/// config's, and those in memory (so that what moved is seen again).
+fn categories_for(goal: &NavGoal, config: &[String], memory: &Memory) -> Vec<String> {
+    let mut names = vec![goal.category.clone()];
+    names.extend(config.iter().cloned());
+    names.extend(memory.objects().iter().map(|o| o.category().to_owned()));
+    let mut seen = std::collections::BTreeSet::new();
+    names.retain(|n| seen.insert(n.clone()));
+    names
 }
 
 /// The node's loop: its goals, the navigator's steps on their worker, the status.
@@ -350,6 +384,10 @@ struct Run {
     last_hold: Option<Instant>,
     publish_period: Duration,
     last_publish: Option<Instant>,
+    /// What a model server's detector looks for (set as each goal begins), and the
+    /// config's categories for it.
+    categories: Option<Categories>,
+    looked_for: Vec<String>,
     /// The memory file, how often it is saved, and when it last was.
     memory_file: Option<std::path::PathBuf>,
     save_period: Duration,
@@ -396,12 +434,24 @@ impl Run {
         self.since_refresh += self.late.integrate(nav)?;
         self.last_hold = None;
         self.driver.act(&out.command)?;
-        // Of the navigator's events, the stages go into the goal's result.
+        // Of the navigator's events, the stages go into the goal's result and its
+        // recoveries (a model's answer that could not be read, no path) into the
+        // status's last event.
+        let mut said = Vec::new();
         for e in nav.take_events() {
-            if let ssmg_policy::NavEvent::Stage { to, .. } = e {
-                self.status.stages.push(to);
+            match e {
+                ssmg_policy::NavEvent::Stage { to, .. } => self.status.stages.push(to),
+                ssmg_policy::NavEvent::Recovery { detail, .. } => {
+                    said.push(format!("navigator: {detail}"));
+                }
+                _ => {}
             }
         }
+        for line in said {
+            self.say(&line);
+            self.status.last_event = Some(line);
+        }
+        let nav = idle(&mut self.stepper)?;
         if let Some(end) = out.end {
             // The goal's last value map and plan, however short it was.
             self.driver
@@ -446,6 +496,9 @@ impl Run {
             }
             self.status.target = Some(target_of(&goal));
             self.status.stage = "navigating".into();
+            if let Some(c) = &self.categories {
+                c.set(categories_for(&goal, &self.looked_for, nav.memory()));
+            }
             nav.next_goal(goal)?;
             self.active = true;
         }
@@ -536,7 +589,16 @@ pub fn run(a: &Ros2Args) -> Result<()> {
     // A wait for a frame holds up the loop (goals, Ctrl-C): at most `stale_after_s`.
     driver_config.frame_timeout_s = driver_config.frame_timeout_s.min(config.stale_after_s);
     // The model server is checked before the node joins the domain.
-    let (nav, detector) = navigator(spec, a, &config)?;
+    let Built {
+        nav,
+        topic: detector,
+        categories,
+    } = navigator(spec, a, &config)?;
+    let looked_for = config
+        .perception
+        .vlm_detector()
+        .map(|v| v.categories.clone())
+        .unwrap_or_default();
     let (memory_file, save_period_s) = (config.memory.file.clone(), config.memory.save_period_s);
     let node = RosNode::new(config, spec, MemoryConfig::default())?;
     let mut driver = RosDriver::new(node, driver_config)?;
@@ -565,6 +627,8 @@ pub fn run(a: &Ros2Args) -> Result<()> {
         last_hold: None,
         publish_period,
         last_publish: None,
+        categories,
+        looked_for,
         memory_file: memory_file.clone(),
         save_period: Duration::from_secs_f64(save_period_s),
         last_save: Instant::now(),
