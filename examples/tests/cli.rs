@@ -2186,6 +2186,111 @@ fn ros2_maps_objects_from_the_model_servers_boxes_and_keeps_going_through_bad_an
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// A model server for the gridworld: boxes (one in the middle of the picture, labelled
+/// as the first category asked for, every third answer prose), relevance, captions and
+/// beliefs; the counts of box, relevance and caption questions.
+fn perceiving_server() -> (String, std::sync::Arc<std::sync::Mutex<[usize; 3]>>) {
+    let asked = std::sync::Arc::new(std::sync::Mutex::new([0usize; 3]));
+    let (url, _) = model_server(std::time::Duration::ZERO, {
+        let asked = asked.clone();
+        move |body| {
+            let mut a = asked.lock().unwrap();
+            if let Some(at) = body.find("Find every ") {
+                a[0] += 1;
+                if a[0] % 3 == 0 {
+                    return "There is nothing I can box.".to_owned();
+                }
+                let rest = &body[at + "Find every ".len()..];
+                let end = [rest.find(','), rest.find(" in this")]
+                    .into_iter()
+                    .flatten()
+                    .min()
+                    .unwrap_or(rest.len());
+                let category = &rest[..end];
+                return format!(r#"[{{"bbox_2d": [20, 15, 60, 45], "label": "{category}"}}]"#);
+            }
+            if body.contains("relevance") {
+                a[1] += 1;
+                return r#"{"relevance": 0.4}"#.to_owned();
+            }
+            if body.contains("in one short sentence") {
+                a[2] += 1;
+                return "A grey box on the floor.".to_owned();
+            }
+            r#"{"belief": 5, "reason": "plausible"}"#.to_owned()
+        }
+    });
+    (url, asked)
+}
+
+#[test]
+fn demo_and_eval_perceive_through_the_model_server_when_asked() {
+    let (url, asked) = perceiving_server();
+    let dir = std::env::temp_dir().join(format!("ssmg-cli-demo-vlm-{}", std::process::id()));
+    let vlm = [
+        "--detector",
+        "vlm",
+        "--scorer",
+        "vlm",
+        "--captioner",
+        "vlm",
+        "--base-url",
+        &url,
+        "--model",
+        "m",
+    ];
+    let mut args = vec![
+        "demo",
+        "--seed",
+        "4",
+        "--subtasks",
+        "1",
+        "--camera",
+        "80x60",
+    ];
+    args.extend(["--budget", "40", "--out", dir.to_str().unwrap()]);
+    args.extend(vlm);
+    let out = ssmg(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let [boxes, relevance, captions] = *asked.lock().unwrap();
+    // Each part asked (a box of the goal's category wherever the camera looks soon
+    // ends the subtask: a wrong answer, as a real model's can be).
+    assert!(boxes >= 2, "{boxes} box questions");
+    assert!(relevance >= 1, "{relevance} relevance questions");
+    assert!(captions >= 1, "{captions} captions");
+    assert!(String::from_utf8_lossy(&out.stdout).contains("summary:"));
+    // The same choices in eval, said in its summary.
+    let mut args = vec!["eval", "--floorplans", "generated:house", "--episodes", "1"];
+    args.extend([
+        "--subtasks",
+        "1..1",
+        "--budget",
+        "30",
+        "--camera",
+        "64x48",
+        "--json",
+    ]);
+    args.extend(vlm);
+    let out = ssmg(&args);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(v["perception"]["detector"], "vlm", "{v}");
+    assert!(asked.lock().unwrap()[0] > boxes, "eval asked for no boxes");
+    // A vlm part needs a server.
+    let out = ssmg(&["demo", "--detector", "vlm", "--out", dir.to_str().unwrap()]);
+    assert_eq!(out.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&out.stderr).contains("needs --base-url"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
 #[test]
 fn eval_events_are_one_line_per_subtask_from_its_new_goal_to_its_end() {
     let dir = std::env::temp_dir().join(format!("ssmg-cli-events-{}", std::process::id()));

@@ -72,8 +72,9 @@ fn publisher<M: RosMessage>(
     node.create_publisher::<M>(&t, None).map_err(dds)
 }
 
-/// Detections as a box detector publishes them.
-fn detection_array(found: &[Detection], header: Header) -> Detection2DArray {
+/// Detections as a box detector publishes them: the best hypothesis (category,
+/// score) and the box's centre and size in pixels, no masks.
+pub fn detection_array(found: &[Detection], header: Header) -> Detection2DArray {
     let detections = found
         .iter()
         .map(|d| {

@@ -25,6 +25,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use serde::{Deserialize, Serialize};
+use ssmg_policy::vlm_models::Categories;
 use ssmg_policy::{NavigatorConfig, Pose2, Variant};
 
 use crate::rng::Rng;
@@ -475,6 +476,143 @@ pub struct EpisodeResult {
 pub type ReasonerFactory =
     dyn Fn(u64) -> Result<Box<dyn ssmg_vlm::Reasoner + Send>, EvalError> + Sync;
 
+/// Models that replace the simulated ones in an episode (a user's model server, say);
+/// a part left `None` stays simulated.
+#[derive(Default)]
+pub struct ModelParts {
+    /// Node beliefs and verification.
+    pub reasoner: Option<Box<dyn ssmg_vlm::Reasoner + Send>>,
+    /// Objects in the image.
+    pub detector: Option<Box<dyn ssmg_map::Detector + Send>>,
+    /// The value map's relevance.
+    pub scorer: Option<Box<dyn ssmg_map::RelevanceScorer + Send>>,
+    /// Captions of detected objects.
+    pub captioner: Option<Box<dyn ssmg_map::Captioner + Send>>,
+    /// What an open-vocabulary detector among them looks for
+    /// ([`ssmg_policy::vlm_models::VlmDetector`]): set as each subtask begins to its
+    /// goal's category, these fixed ones, and those in memory.
+    pub categories: Option<(Categories, Vec<String>)>,
+}
+
+impl std::fmt::Debug for ModelParts {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("ModelParts")
+            .field("reasoner", &self.reasoner.is_some())
+            .field("detector", &self.detector.is_some())
+            .field("scorer", &self.scorer.is_some())
+            .field("captioner", &self.captioner.is_some())
+            .finish_non_exhaustive()
+    }
+}
+
+impl ModelParts {
+    /// Puts the parts that are there into `nav`'s models; the categories' handle back.
+    pub fn install(self, nav: &mut ssmg_policy::Navigator) -> Option<(Categories, Vec<String>)> {
+        let m = nav.models_mut();
+        if let Some(r) = self.reasoner {
+            m.reasoner = r;
+        }
+        if let Some(d) = self.detector {
+            m.detector = d;
+        }
+        if let Some(s) = self.scorer {
+            m.scorer = s;
+        }
+        if let Some(c) = self.captioner {
+            m.captioner = c;
+        }
+        self.categories
+    }
+
+    /// Installs the parts in `nav` and runs the episode ([`run_episode`]), setting what
+    /// an open-vocabulary detector among them looks for as each subtask begins.
+    pub fn run(
+        self,
+        episode: &crate::sim::Episode,
+        nav: &mut ssmg_policy::Navigator,
+        base: &mut crate::sim::SimBase,
+        sim: &SimConfig,
+        observer: &mut dyn EpisodeObserver,
+    ) -> Result<Vec<SubtaskRecord>, ssmg_policy::PolicyError> {
+        match self.install(nav) {
+            Some((categories, fixed)) => {
+                let mut look = LookFor {
+                    categories,
+                    fixed,
+                    inner: observer,
+                };
+                run_episode(episode, nav, base, sim, &mut look)
+            }
+            None => run_episode(episode, nav, base, sim, observer),
+        }
+    }
+}
+
+/// Makes an episode's models from its seed.
+pub type ModelFactory<'a> = dyn Fn(u64) -> Result<ModelParts, EvalError> + Sync + 'a;
+
+/// An observer that sets what an open-vocabulary detector looks for as each subtask
+/// begins (the goal's category, the fixed ones, those in memory), then tells `inner`.
+pub struct LookFor<'a> {
+    /// The detector's categories.
+    pub categories: Categories,
+    /// Always looked for.
+    pub fixed: Vec<String>,
+    /// The observer told after.
+    pub inner: &'a mut dyn EpisodeObserver,
+}
+
+impl std::fmt::Debug for LookFor<'_> {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("LookFor")
+            .field("fixed", &self.fixed)
+            .finish_non_exhaustive()
+    }
+}
+
+impl EpisodeObserver for LookFor<'_> {
+    fn subtask_started(
+        &mut self,
+        index: usize,
+        goal: &TaskGoal,
+        nav: &ssmg_policy::Navigator,
+        base: &crate::sim::SimBase,
+    ) {
+        let mut names = vec![goal.goal.category.clone()];
+        names.extend(self.fixed.iter().cloned());
+        names.extend(
+            nav.memory()
+                .objects()
+                .iter()
+                .map(|o| o.category().to_owned()),
+        );
+        let mut seen = std::collections::BTreeSet::new();
+        names.retain(|n| seen.insert(n.clone()));
+        self.categories.set(names);
+        self.inner.subtask_started(index, goal, nav, base);
+    }
+    fn step(
+        &mut self,
+        nav: &ssmg_policy::Navigator,
+        base: &crate::sim::SimBase,
+        outcome: &ssmg_policy::StepOutcome,
+        events: &[ssmg_policy::NavEvent],
+    ) {
+        self.inner.step(nav, base, outcome, events);
+    }
+    fn step_time(&mut self, step: std::time::Duration) {
+        self.inner.step_time(step);
+    }
+    fn subtask_ended(
+        &mut self,
+        record: &SubtaskRecord,
+        nav: &ssmg_policy::Navigator,
+        base: &crate::sim::SimBase,
+    ) {
+        self.inner.subtask_ended(record, nav, base);
+    }
+}
+
 /// The seed of the noise and models of episode `id` in a run seeded `run_seed` (what
 /// [`run_one`] uses, for callers that rebuild its base and models).
 pub const fn episode_seed(run_seed: u64, id: usize) -> u64 {
@@ -499,6 +637,28 @@ pub fn run_one_observed(
     factory: Option<&ReasonerFactory>,
     observer: &mut dyn EpisodeObserver,
 ) -> Result<EpisodeResult, EvalError> {
+    match factory {
+        None => run_one_with(spec, cfg, None, observer),
+        Some(f) => {
+            let parts = |seed: u64| {
+                Ok(ModelParts {
+                    reasoner: Some(f(seed)?),
+                    ..ModelParts::default()
+                })
+            };
+            run_one_with(spec, cfg, Some(&parts), observer)
+        }
+    }
+}
+
+/// [`run_one_observed`] with any of the models replaced by `models`' (a model server's
+/// detector, scorer, captioner or reasoner); the rest simulated.
+pub fn run_one_with(
+    spec: &EpisodeSpec,
+    cfg: &RunConfig,
+    models: Option<&ModelFactory<'_>>,
+    observer: &mut dyn EpisodeObserver,
+) -> Result<EpisodeResult, EvalError> {
     let mut sim = SimConfig::at(cfg.camera.0, cfg.camera.1)
         .map_err(|e| EvalError::Episodes(e.to_string()))?;
     sim.success_radius_m = cfg.radius_m;
@@ -517,13 +677,10 @@ pub fn run_one_observed(
         reverify_after_steps: cfg.vlm.reverify_after_steps,
         ..NavigatorConfig::default()
     };
-    let reasoner: Box<dyn ssmg_vlm::Reasoner + Send> = match factory {
-        Some(f) => f(seed)?,
-        None => Box::new(SimReasoner {
-            batch_size: cfg.vlm.batch_size,
-            ..SimReasoner::new(seed, cfg.quality)
-        }),
-    };
+    let reasoner = Box::new(SimReasoner {
+        batch_size: cfg.vlm.batch_size,
+        ..SimReasoner::new(seed, cfg.quality)
+    });
     let mut nav = navigator_for_episode(
         &ep,
         &base,
@@ -533,7 +690,11 @@ pub fn run_one_observed(
         seed,
         Box::new(ssmg_policy::DiscreteController::default()),
     )?;
-    let subtasks = run_episode(&ep, &mut nav, &mut base, &sim, observer)?;
+    let parts = match models {
+        Some(f) => f(seed)?,
+        None => ModelParts::default(),
+    };
+    let subtasks = parts.run(&ep, &mut nav, &mut base, &sim, observer)?;
     Ok(EpisodeResult {
         id: spec.id,
         floorplan: spec.floorplan.clone(),

@@ -420,6 +420,12 @@ impl Navigator {
         &self.models
     }
 
+    /// The models, to replace one (a simulator's detector by a model server's, say).
+    /// What the old one put in memory stays.
+    pub const fn models_mut(&mut self) -> &mut Models {
+        &mut self.models
+    }
+
     /// The current stage.
     pub const fn stage(&self) -> Stage {
         self.stage

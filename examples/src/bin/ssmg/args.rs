@@ -93,8 +93,52 @@ pub struct VlmArgs {
     /// Seconds to wait for one answer of the model server (1 to 600; with --reasoner openai).
     #[arg(long, default_value_t = 60, value_parser = clap::value_parser!(u64).range(1..=600))]
     pub vlm_timeout_s: u64,
+    /// `sim` (the simulator's detector) or `vlm` (the model server's open-vocabulary
+    /// boxes on keyframes, masked from depth; --base-url, --model).
+    #[arg(long, value_enum, default_value_t = PerceptionKind::Sim)]
+    pub detector: PerceptionKind,
+    /// `sim` or `vlm`: the value map's relevance from the model server, on keyframes.
+    #[arg(long, value_enum, default_value_t = PerceptionKind::Sim)]
+    pub scorer: PerceptionKind,
+    /// `sim` or `vlm`: captions of detected objects from the model server.
+    #[arg(long, value_enum, default_value_t = PerceptionKind::Sim)]
+    pub captioner: PerceptionKind,
+    /// How the model server writes boxes (with --detector vlm).
+    #[arg(long, value_enum, default_value_t = BoxFormatArg::PixelsXyxy)]
+    pub box_format: BoxFormatArg,
     #[command(flatten)]
     pub ask: AskArgs,
+}
+
+/// Which model a perception part is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PerceptionKind {
+    /// The simulator's.
+    Sim,
+    /// The model server's (--base-url, --model), on keyframes.
+    Vlm,
+}
+
+/// How a model writes a box.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum BoxFormatArg {
+    /// `[x1, y1, x2, y2]` in pixels (Qwen2.5-VL).
+    PixelsXyxy,
+    /// `[x1, y1, x2, y2]` in 0..1000 (Qwen2-VL).
+    Norm1000Xyxy,
+    /// `[ymin, xmin, ymax, xmax]` in 0..1000 (Gemini).
+    Norm1000Yxyx,
+}
+
+impl BoxFormatArg {
+    const fn format(self) -> ssmg_vlm::perceive::BoxFormat {
+        use ssmg_vlm::perceive::BoxFormat;
+        match self {
+            Self::PixelsXyxy => BoxFormat::PixelsXyxy,
+            Self::Norm1000Xyxy => BoxFormat::Norm1000Xyxy,
+            Self::Norm1000Yxyx => BoxFormat::Norm1000Yxyx,
+        }
+    }
 }
 
 /// How the navigator asks its reasoner (`demo`, `eval` and `ros2`).
@@ -209,6 +253,74 @@ impl VlmArgs {
             api_key_env: self.api_key_env.clone(),
             timeout: std::time::Duration::from_secs(self.vlm_timeout_s),
             ..OpenAiConfig::default()
+        }))
+    }
+}
+
+impl VlmArgs {
+    /// Whether any perception part is the model server's.
+    pub fn perceives_by_vlm(&self) -> bool {
+        [self.detector, self.scorer, self.captioner].contains(&PerceptionKind::Vlm)
+    }
+
+    /// The model server's perception parts (`--detector`, `--scorer`, `--captioner
+    /// vlm`) for an episode, each with its own client; `None` when every part is the
+    /// simulator's. The server is the reasoner's flags' (`--base-url`, `--model`),
+    /// whichever the reasoner is.
+    pub fn perception_parts(
+        &self,
+    ) -> Result<Option<impl Fn() -> Result<ssmg_sim::eval::ModelParts> + Sync + use<>>> {
+        use ssmg_policy::vlm_models::{
+            Categories, KeyframeConfig, VlmCaptioner, VlmDetector, VlmScorer,
+        };
+        if !self.perceives_by_vlm() {
+            return Ok(None);
+        }
+        let server = OpenAiConfig {
+            base_url: self
+                .base_url
+                .clone()
+                .context("--detector, --scorer or --captioner vlm needs --base-url")?,
+            model: self
+                .model
+                .clone()
+                .context("--detector, --scorer or --captioner vlm needs --model")?,
+            api_key_env: self.api_key_env.clone(),
+            timeout: std::time::Duration::from_secs(self.vlm_timeout_s),
+            ..OpenAiConfig::default()
+        };
+        check_server(&server)?;
+        let (detector, scorer, captioner) = (self.detector, self.scorer, self.captioner);
+        let format = self.box_format.format();
+        Ok(Some(move || {
+            let ask = || -> Result<ssmg_vlm::perceive::VlmPerception<OpenAiClient>> {
+                Ok(ssmg_vlm::perceive::VlmPerception::new(
+                    OpenAiClient::new(server.clone())?,
+                    ssmg_vlm::perceive::PerceptionConfig {
+                        box_format: format,
+                        ..ssmg_vlm::perceive::PerceptionConfig::default()
+                    },
+                ))
+            };
+            let keyframes = KeyframeConfig::default();
+            let mut parts = ssmg_sim::eval::ModelParts::default();
+            if detector == PerceptionKind::Vlm {
+                let categories = Categories::default();
+                parts.detector = Some(Box::new(VlmDetector::new(
+                    ask()?,
+                    keyframes,
+                    categories.clone(),
+                    ssmg_map::BoxMaskConfig::default(),
+                )?));
+                parts.categories = Some((categories, Vec::new()));
+            }
+            if scorer == PerceptionKind::Vlm {
+                parts.scorer = Some(Box::new(VlmScorer::new(ask()?, keyframes)?));
+            }
+            if captioner == PerceptionKind::Vlm {
+                parts.captioner = Some(Box::new(VlmCaptioner::new(ask()?, keyframes)?));
+            }
+            Ok(parts)
         }))
     }
 }

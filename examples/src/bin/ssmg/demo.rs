@@ -17,7 +17,7 @@ use ssmg_sim::eval::{episode_in, is_generated};
 use ssmg_sim::log::McapLog;
 use ssmg_sim::sim::{
     BaseNoise, GoalKind, Labels, ReasonerQuality, SimBase, SimConfig, SimDetector, SimReasoner,
-    SimScorer, base_for, navigator_for_episode, reach_for_budget, run_episode,
+    SimScorer, base_for, navigator_for_episode, reach_for_budget,
 };
 use ssmg_sim::world::{BuildingKind, generate};
 use ssmg_vlm::Reasoner;
@@ -49,6 +49,7 @@ pub fn run(o: &DemoArgs) -> Result<()> {
     let n = episode.goals.len();
     // Every argument is checked before anything is written.
     let reasoner = reasoner(o)?;
+    let perception = o.vlm.perception_parts()?;
     std::fs::create_dir_all(&o.out)
         .with_context(|| format!("{}: cannot create the output folder", o.out.display()))?;
     let mcap_path = o.out.join("ssmg-demo.mcap");
@@ -84,7 +85,12 @@ pub fn run(o: &DemoArgs) -> Result<()> {
         o.seed
     )?;
     let mut observer = DemoObserver::new(Some(log), n, true);
-    let records = run_episode(&episode, &mut nav, &mut base, &sim, &mut observer)?;
+    // The model server's perception parts in place of the simulator's, if asked.
+    let parts = perception
+        .map(|make| make())
+        .transpose()?
+        .unwrap_or_default();
+    let records = parts.run(&episode, &mut nav, &mut base, &sim, &mut observer)?;
     observer.bar.finish_and_clear();
     let counts = observer
         .log

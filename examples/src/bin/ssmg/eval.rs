@@ -11,8 +11,8 @@ use indicatif::{ProgressBar, ProgressStyle};
 use rayon::prelude::*;
 use serde_json::json;
 use ssmg_sim::eval::{
-    EpisodeResult, EpisodeSet, EvalError, MAX_SET_BUDGET, RunConfig, generate_set, metrics,
-    run_one_observed,
+    EpisodeResult, EpisodeSet, EvalError, MAX_SET_BUDGET, ModelParts, RunConfig, generate_set,
+    metrics, run_one_with,
 };
 use ssmg_sim::sim::{EventLog, NoObserver};
 
@@ -154,6 +154,16 @@ pub fn run(o: &EvalArgs) -> Result<()> {
         "budget": budget,
         "seed": o.seed,
     });
+    let mut summary = summary;
+    // Said only when a model server perceives, so that the simulator's summaries stay
+    // as they were.
+    if o.vlm.perceives_by_vlm() {
+        summary["perception"] = json!({
+            "detector": format!("{:?}", o.vlm.detector).to_lowercase(),
+            "scorer": format!("{:?}", o.vlm.scorer).to_lowercase(),
+            "captioner": format!("{:?}", o.vlm.captioner).to_lowercase(),
+        });
+    }
     if let Some(dir) = &o.out {
         write_outputs(
             dir,
@@ -212,13 +222,21 @@ fn run_all(o: &EvalArgs, set: &EpisodeSet, budget: u32) -> Result<Vec<(EpisodeRe
     if let Some(config) = &openai {
         check_server(config)?;
     }
-    let use_factory = openai.is_some();
+    let perception = o.vlm.perception_parts()?;
+    let use_factory = openai.is_some() || perception.is_some();
     let ask = o.vlm.ask;
-    let factory = move |_seed: u64| -> Result<Box<dyn ssmg_vlm::Reasoner + Send>, EvalError> {
-        let config = openai
-            .as_ref()
-            .ok_or_else(|| EvalError::Episodes("no reasoner".into()))?;
-        vlm_reasoner(config, &ask).map_err(|e| EvalError::Episodes(e.to_string()))
+    // The model server's parts (the reasoner's, the perception's), the rest simulated.
+    let factory = move |_seed: u64| -> Result<ModelParts, EvalError> {
+        let failed = |e: anyhow::Error| EvalError::Episodes(e.to_string());
+        let mut parts = match &perception {
+            Some(make) => make().map_err(failed)?,
+            None => ModelParts::default(),
+        };
+        if let Some(config) = &openai {
+            parts.reasoner =
+                Some(vlm_reasoner(config, &ask).map_err(|e| EvalError::Episodes(e.to_string()))?);
+        }
+        Ok(parts)
     };
     let bar = ProgressBar::new(set.episodes.len() as u64);
     bar.set_style(
@@ -235,11 +253,11 @@ fn run_all(o: &EvalArgs, set: &EpisodeSet, budget: u32) -> Result<Vec<(EpisodeRe
             .par_iter()
             .map(|spec| {
                 let mut log = EventLog::default();
-                let factory = use_factory.then_some(&factory as &ssmg_sim::eval::ReasonerFactory);
+                let factory = use_factory.then_some(&factory as &ssmg_sim::eval::ModelFactory<'_>);
                 let r = if o.events {
-                    run_one_observed(spec, &cfg, factory, &mut log)
+                    run_one_with(spec, &cfg, factory, &mut log)
                 } else {
-                    run_one_observed(spec, &cfg, factory, &mut NoObserver)
+                    run_one_with(spec, &cfg, factory, &mut NoObserver)
                 };
                 if let (Ok(r), Ok(mut t)) = (&r, tally.lock()) {
                     t.0 += r.subtasks.iter().filter(|s| s.success).count();
