@@ -386,6 +386,13 @@ fn messages_to_python<'py>(py: Python<'py>, request: &ChatRequest) -> PyResult<B
 pub enum Native {
     /// A detector.
     Detector(Box<dyn Detector + Send>),
+    /// An open-vocabulary detector, what it looks for (set as each goal begins) and the
+    /// categories it always looks for.
+    LookingDetector(
+        Box<dyn Detector + Send>,
+        ssmg_policy::vlm_models::Categories,
+        Vec<String>,
+    ),
     /// A scorer.
     Scorer(Box<dyn RelevanceScorer + Send>),
     /// A captioner.
@@ -397,7 +404,7 @@ pub enum Native {
 impl Native {
     const fn role(&self) -> &'static str {
         match self {
-            Self::Detector(_) => "detector",
+            Self::Detector(_) | Self::LookingDetector(..) => "detector",
             Self::Scorer(_) => "scorer",
             Self::Captioner(_) => "captioner",
             Self::Reasoner(_) => "reasoner",
@@ -478,19 +485,28 @@ fn has_method(obj: &Bound<'_, PyAny>, arg: &str, method: &str) -> PyResult<()> {
     }
 }
 
-/// The detector for an argument: none, native, or a Python object.
+/// What an open-vocabulary detector looks for, and the categories it always does.
+pub type LookFor = (ssmg_policy::vlm_models::Categories, Vec<String>);
+
+/// The detector for an argument: none, native, or a Python object; and, for a native
+/// open-vocabulary one, what it looks for.
 pub fn detector(
     obj: Option<&Bound<'_, PyAny>>,
     notes: &Notes,
-) -> PyResult<Box<dyn Detector + Send>> {
+) -> PyResult<(Box<dyn Detector + Send>, Option<LookFor>)> {
     let Some(obj) = obj.filter(|o| !o.is_none()) else {
-        return Ok(Box::new(ssmg_map::NoDetector));
+        return Ok((Box::new(ssmg_map::NoDetector), None));
     };
-    if let Some(Native::Detector(d)) = take_native(obj, "detector")? {
-        return Ok(d);
+    match take_native(obj, "detector")? {
+        Some(Native::Detector(d)) => return Ok((d, None)),
+        Some(Native::LookingDetector(d, c, fixed)) => return Ok((d, Some((c, fixed)))),
+        _ => {}
     }
     has_method(obj, "detector", "detect")?;
-    Ok(Box::new(PyDetector(obj.clone().unbind(), notes.clone())))
+    Ok((
+        Box::new(PyDetector(obj.clone().unbind(), notes.clone())),
+        None,
+    ))
 }
 
 /// The scorer for an argument.

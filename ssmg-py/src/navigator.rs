@@ -456,6 +456,8 @@ pub struct PyNavigator {
     /// What the Python models noticed (a detector's list cut to the limit), for
     /// [`PyNavigator::events`].
     notes: models::Notes,
+    /// What an open-vocabulary detector looks for, set as each goal begins.
+    look_for: Option<models::LookFor>,
 }
 
 /// This thread's number for [`PyNavigator::owner`] (from 1).
@@ -492,14 +494,22 @@ impl Drop for Held<'_> {
     }
 }
 
-/// The models of a navigator from its keyword arguments.
-fn models_of(kwargs: &ModelArgs<'_, '_>, notes: &models::Notes) -> PyResult<Models> {
-    Ok(Models {
-        detector: models::detector(kwargs.detector, notes)?,
-        scorer: models::scorer(kwargs.scorer)?,
-        captioner: models::captioner(kwargs.captioner)?,
-        reasoner: models::reasoner(kwargs.reasoner, kwargs.chat_model)?,
-    })
+/// The models of a navigator from its keyword arguments, and what its detector looks
+/// for when it is an open-vocabulary one.
+fn models_of(
+    kwargs: &ModelArgs<'_, '_>,
+    notes: &models::Notes,
+) -> PyResult<(Models, Option<models::LookFor>)> {
+    let (detector, look_for) = models::detector(kwargs.detector, notes)?;
+    Ok((
+        Models {
+            detector,
+            scorer: models::scorer(kwargs.scorer)?,
+            captioner: models::captioner(kwargs.captioner)?,
+            reasoner: models::reasoner(kwargs.reasoner, kwargs.chat_model)?,
+        },
+        look_for,
+    ))
 }
 
 struct ModelArgs<'a, 'py> {
@@ -521,10 +531,11 @@ fn controller(s: &Settings) -> Box<dyn Controller + Send> {
 impl PyNavigator {
     fn build(s: &Settings, memory: Memory, models: &ModelArgs<'_, '_>) -> PyResult<Self> {
         let notes = models::Notes::default();
+        let (models, look_for) = models_of(models, &notes)?;
         let nav = Navigator::with_memory(
             s.config,
             memory,
-            models_of(models, &notes)?,
+            models,
             controller(s),
             Box::new(LongHorizon::default()),
         )
@@ -534,6 +545,7 @@ impl PyNavigator {
             owner: AtomicU64::new(0),
             hfov_deg: s.hfov_deg,
             notes,
+            look_for,
         })
     }
 
@@ -652,7 +664,23 @@ impl PyNavigator {
     /// Starts a subtask: a `Goal`, or a category string for an object goal.
     fn next_goal(&self, py: Python<'_>, goal: &Bound<'_, PyAny>) -> PyResult<()> {
         let goal = goal_of(goal)?;
-        self.lock(py)?.next_goal(goal).map_err(|e| policy_err(&e))
+        let mut nav = self.lock(py)?;
+        if let Some((categories, fixed)) = &self.look_for {
+            // The goal's category, the fixed ones, and those in memory (so that what
+            // moved is seen again).
+            let mut names = vec![goal.category.clone()];
+            names.extend(fixed.iter().cloned());
+            names.extend(
+                nav.memory()
+                    .objects()
+                    .iter()
+                    .map(|o| o.category().to_owned()),
+            );
+            let mut seen = std::collections::BTreeSet::new();
+            names.retain(|n| seen.insert(n.clone()));
+            categories.set(names);
+        }
+        nav.next_goal(goal).map_err(|e| policy_err(&e))
     }
 
     /// One step: colour `(H, W, 3) uint8`, depth `(H, W)` or `(H, W, 1) float32` metres,

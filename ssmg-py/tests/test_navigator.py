@@ -251,3 +251,86 @@ def test_a_subtask_ends_with_a_typed_result_named_as_everywhere():
             results.append(r["result"])
             break
     assert len(results) == 3, results
+
+
+class _ModelServer:
+    """An OpenAI-compatible server on loopback for the vlm_* models: boxes (a chair box,
+    then prose, in turn), relevance, captions; it keeps the prompts."""
+
+    def __init__(self):
+        import http.server
+        import json
+        import threading
+
+        self.prompts = []
+        server = self
+
+        class Handler(http.server.BaseHTTPRequestHandler):
+            def log_message(self, *args):
+                pass
+
+            def do_POST(self):
+                body = json.loads(self.rfile.read(int(self.headers["Content-Length"])))
+                text = " ".join(p.get("text", "") for m in body["messages"]
+                                for p in (m["content"] if isinstance(m["content"], list)
+                                          else [{"text": m["content"]}]))
+                server.prompts.append(text)
+                boxes = [t for t in server.prompts if "Find every" in t]
+                if "Find every" in text:
+                    answer = ('[{"bbox_2d": [20, 15, 60, 45], "label": "chair"}]'
+                              if len(boxes) % 2 else "No idea, sorry.")
+                elif "relevance" in text:
+                    answer = '{"relevance": 0.7}'
+                elif "one short sentence" in text:
+                    answer = "A chair by the wall."
+                else:
+                    answer = '{"belief": 5, "reason": "maybe"}'
+                out = json.dumps({"choices": [{"message": {"role": "assistant",
+                                                           "content": answer}}]}).encode()
+                self.send_response(200)
+                self.send_header("Content-Type", "application/json")
+                self.send_header("Content-Length", str(len(out)))
+                self.end_headers()
+                self.wfile.write(out)
+
+        self.httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)
+        self.url = f"http://127.0.0.1:{self.httpd.server_address[1]}/v1"
+        threading.Thread(target=self.httpd.serve_forever, daemon=True).start()
+
+
+def test_a_model_server_detects_scores_and_captions_through_the_vlm_models():
+    server = _ModelServer()
+    try:
+        nav = ssmg.Navigator(
+            detector=ssmg.vlm_detector(server.url, "m", categories=["mug"], every_n_frames=1),
+            scorer=ssmg.vlm_scorer(server.url, "m", every_n_frames=1),
+            captioner=ssmg.vlm_captioner(server.url, "m", every_n_frames=1),
+        )
+        nav.next_goal("chair")
+        for _ in range(4):
+            nav.step(*frame())
+    finally:
+        server.httpd.shutdown()
+    boxes = [p for p in server.prompts if "Find every" in p]
+    assert len(boxes) == 4, server.prompts
+    # The goal's category and the fixed one.
+    assert "every chair, every mug" in boxes[0]
+    assert any("relevance" in p for p in server.prompts)
+    assert any("one short sentence" in p for p in server.prompts)
+    # The chair boxes became objects; the prose answers are perception failures.
+    assert any(o["category"] == "chair" for o in nav.memory.objects), nav.memory.objects
+    failed = [e for e in nav.events() if e["kind"] == "recovery" and e["recovery"] == "PerceptionFailed"]
+    assert any("detector" in e["detail"] for e in failed), failed
+
+
+def test_vlm_models_refuse_bad_settings():
+    with pytest.raises(ValueError, match="box_format"):
+        ssmg.vlm_detector("http://127.0.0.1:9/v1", "m", box_format="xywh")
+    with pytest.raises(ValueError, match="keyframes"):
+        ssmg.vlm_scorer("http://127.0.0.1:9/v1", "m", every_n_frames=0)
+    with pytest.raises(ValueError, match="empty name"):
+        ssmg.vlm_detector("http://127.0.0.1:9/v1", "m", categories=[" "])
+    with pytest.raises(ValueError, match="timeout_s"):
+        ssmg.vlm_captioner("http://127.0.0.1:9/v1", "m", timeout_s=0)
+    with pytest.raises(TypeError, match="expected a detector"):
+        ssmg.Navigator(detector=ssmg.vlm_scorer("http://127.0.0.1:9/v1", "m"))

@@ -29,7 +29,10 @@ from ._ssmg import (
     load_ros_map,
     plan,
     skeleton,
+    vlm_captioner,
+    vlm_detector,
     vlm_reasoner,
+    vlm_scorer,
     world_from_camera_on_base,
 )
 from .protocols import Captioner, ChatModel, Detection, Detector, Scorer
@@ -63,6 +66,9 @@ __all__ = [
     "plan",
     "sim",
     "skeleton",
+    "vlm_captioner",
+    "vlm_detector",
     "vlm_reasoner",
+    "vlm_scorer",
     "world_from_camera_on_base",
 ]

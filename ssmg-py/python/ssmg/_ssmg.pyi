@@ -183,6 +183,38 @@ def load_ros_map(path: Path) -> RosMap: ...
 def vlm_reasoner(
     base_url: str, model: str, *, api_key_env: Optional[str] = None, timeout_s: float = 60.0, batch_size: int = 1
 ) -> NativeModel: ...
+def vlm_detector(
+    base_url: str,
+    model: str,
+    *,
+    api_key_env: Optional[str] = None,
+    timeout_s: float = 60.0,
+    box_format: str = "pixels_xyxy",
+    categories: Sequence[str] = (),
+    min_move_m: float = 0.5,
+    min_turn_rad: float = 0.5,
+    every_n_frames: int = 15,
+) -> NativeModel: ...
+def vlm_scorer(
+    base_url: str,
+    model: str,
+    *,
+    api_key_env: Optional[str] = None,
+    timeout_s: float = 60.0,
+    min_move_m: float = 0.5,
+    min_turn_rad: float = 0.5,
+    every_n_frames: int = 15,
+) -> NativeModel: ...
+def vlm_captioner(
+    base_url: str,
+    model: str,
+    *,
+    api_key_env: Optional[str] = None,
+    timeout_s: float = 60.0,
+    min_move_m: float = 0.5,
+    min_turn_rad: float = 0.5,
+    every_n_frames: int = 15,
+) -> NativeModel: ...
 def world_from_camera_on_base(
     x_m: float, y_m: float, yaw_rad: float, height_m: float, pitch_rad: float = 0.0
 ) -> npt.NDArray[np.float64]: ...
