@@ -239,6 +239,18 @@ impl Categories {
         *self.0.lock().unwrap_or_else(PoisonError::into_inner) = names;
     }
 
+    /// Looks for what a goal needs: its category, `fixed`, and the categories already
+    /// in `memory` (so that what moved is seen again), each once, in that order. Call it
+    /// as each goal begins.
+    pub fn set_for_goal(&self, category: &str, fixed: &[String], memory: &ssmg_graph::Memory) {
+        let mut names = vec![category.to_owned()];
+        names.extend(fixed.iter().cloned());
+        names.extend(memory.objects().iter().map(|o| o.category().to_owned()));
+        let mut seen = std::collections::BTreeSet::new();
+        names.retain(|n| seen.insert(n.clone()));
+        self.set(names);
+    }
+
     /// The names looked for.
     pub fn get(&self) -> Vec<String> {
         self.0
@@ -372,6 +384,19 @@ mod tests {
             )
             .unwrap(),
         }
+    }
+
+    #[test]
+    fn a_goal_looks_for_its_category_the_fixed_ones_and_memorys_each_once() {
+        let spec = ssmg_map::GridSpec::new(0.05, [0.0, 0.0], 40, 40).unwrap();
+        let memory = ssmg_graph::Memory::new(spec, ssmg_graph::MemoryConfig::default()).unwrap();
+        let c = Categories::default();
+        let clone = c.clone();
+        c.set_for_goal("chair", &["mug".into(), "chair".into()], &memory);
+        // Clones share: the detector reads what the owner set.
+        assert_eq!(clone.get(), vec!["chair".to_owned(), "mug".to_owned()]);
+        c.set_for_goal("bed", &[], &memory);
+        assert_eq!(clone.get(), vec!["bed".to_owned()]);
     }
 
     #[test]

@@ -578,17 +578,8 @@ impl EpisodeObserver for LookFor<'_> {
         nav: &ssmg_policy::Navigator,
         base: &crate::sim::SimBase,
     ) {
-        let mut names = vec![goal.goal.category.clone()];
-        names.extend(self.fixed.iter().cloned());
-        names.extend(
-            nav.memory()
-                .objects()
-                .iter()
-                .map(|o| o.category().to_owned()),
-        );
-        let mut seen = std::collections::BTreeSet::new();
-        names.retain(|n| seen.insert(n.clone()));
-        self.categories.set(names);
+        self.categories
+            .set_for_goal(&goal.goal.category, &self.fixed, nav.memory());
         self.inner.subtask_started(index, goal, nav, base);
     }
     fn step(

@@ -357,17 +357,6 @@ struct Built {
     categories: Option<Categories>,
 }
 
-/// What a model server's detector looks for in a goal: the goal's category, the
-/// config's, and those in memory (so that what moved is seen again).
-fn categories_for(goal: &NavGoal, config: &[String], memory: &Memory) -> Vec<String> {
-    let mut names = vec![goal.category.clone()];
-    names.extend(config.iter().cloned());
-    names.extend(memory.objects().iter().map(|o| o.category().to_owned()));
-    let mut seen = std::collections::BTreeSet::new();
-    names.retain(|n| seen.insert(n.clone()));
-    names
-}
-
 /// The node's loop: its goals, the navigator's steps on their worker, the status.
 struct Run {
     driver: RosDriver,
@@ -497,7 +486,7 @@ impl Run {
             self.status.target = Some(target_of(&goal));
             self.status.stage = "navigating".into();
             if let Some(c) = &self.categories {
-                c.set(categories_for(&goal, &self.looked_for, nav.memory()));
+                c.set_for_goal(&goal.category, &self.looked_for, nav.memory());
             }
             nav.next_goal(goal)?;
             self.active = true;
