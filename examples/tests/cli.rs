@@ -2061,6 +2061,7 @@ fn ros2_drives_a_real_rclpy_robot_on_fast_dds_to_an_object_its_detector_saw() {
         "timeout_s": 140,
         "camera": {"width": k.width(), "height": k.height(), "fx": k.fx(), "fy": k.fy(),
                    "cx": k.cx(), "cy": k.cy()},
+        "hostile": true,
     });
     writeln!(to_peer, "{setup}").unwrap();
     let end = lock_step(&mut base, &mut detector, &dir, &mut to_peer, &mut from_peer);
@@ -2090,6 +2091,14 @@ fn ros2_drives_a_real_rclpy_robot_on_fast_dds_to_an_object_its_detector_saw() {
         report["detections"]["arrays"].as_u64().unwrap() >= 20,
         "{report}"
     );
+    // The detector's mistakes were refused, each with its reason, and the node went on:
+    // a score of 7 and a NaN box, and an array stamped where there was no frame.
+    assert_eq!(report["detections"]["refused"], 2, "{report}");
+    // The orphan is unmatched; so is any array whose frame best effort lost.
+    let d = &report["detections"];
+    let unmatched = d["unmatched"].as_u64().unwrap();
+    let unframed = d["arrays"].as_u64().unwrap() - report["frames"].as_u64().unwrap();
+    assert!(unmatched >= 1 && unmatched <= unframed, "{report}");
     assert_eq!(end["map"]["frame_id"], "odom", "{end}");
     assert!(end["map"]["free"].as_u64().unwrap() > 100, "{end}");
     assert!(end["twists"].as_u64().unwrap() >= 20, "{end}");

@@ -358,6 +358,8 @@ pub struct DetectionStats {
     pub below_score: u64,
     /// Frames whose array had not arrived within `wait_s`: integrated without objects.
     pub frames_without: u64,
+    /// Arrays no frame took (their stamp matched no depth image; each an event).
+    pub unmatched: u64,
 }
 
 fn dds(e: impl fmt::Display) -> Ros2Error {
@@ -796,7 +798,14 @@ impl RosNode {
                     for why in got.refused {
                         self.refused(&topic, &stamp, why);
                     }
-                    self.pairer.detections(&stamp, got.boxes);
+                    if let Some(old) = self.pairer.detections(&stamp, got.boxes) {
+                        self.stats.detections.unmatched += 1;
+                        self.refused(
+                            &topic,
+                            &old,
+                            "no depth image was paired with this array's stamp (does the detector stamp its arrays with the colour image's stamp?)".into(),
+                        );
+                    }
                 }
                 Err(why) => self.undecodable(&topic, why),
             }

@@ -210,7 +210,8 @@ pub struct FramePairer {
 #[derive(Debug, Clone)]
 struct DetectionQueue {
     wait_s: f64,
-    arrays: VecDeque<(f64, Vec<BoxDetection>)>,
+    /// Stamp, boxes, and whether a frame took them.
+    arrays: VecDeque<(f64, Vec<BoxDetection>, std::cell::Cell<bool>)>,
     newest_s: f64,
 }
 
@@ -254,18 +255,20 @@ impl FramePairer {
     }
 
     /// A detector's boxes for the image stamped `stamp` (ignored when detections are
-    /// not read).
-    pub fn detections(&mut self, stamp: &Time, boxes: Vec<BoxDetection>) {
-        let Some(q) = self.detections.as_mut() else {
-            return;
-        };
+    /// not read). Returns the stamp of an older array this one pushed out of the
+    /// history without any frame having taken it: its stamp matched no depth image (a
+    /// detector stamping with its own clock, or a frame that was skipped).
+    pub fn detections(&mut self, stamp: &Time, boxes: Vec<BoxDetection>) -> Option<Time> {
+        let q = self.detections.as_mut()?;
         let s = stamp.seconds();
-        let at = q.arrays.partition_point(|(t, _)| *t < s);
-        q.arrays.insert(at, (s, boxes));
-        if q.arrays.len() > DETECTION_HISTORY {
-            q.arrays.pop_front();
-        }
+        let at = q.arrays.partition_point(|(t, _, _)| *t < s);
+        q.arrays.insert(at, (s, boxes, std::cell::Cell::new(false)));
         q.newest_s = q.newest_s.max(s);
+        if q.arrays.len() > DETECTION_HISTORY {
+            let (t, _, taken) = q.arrays.pop_front()?;
+            return (!taken.get()).then(|| Time::from_seconds(t));
+        }
+        None
     }
 
     /// The topics and tolerances it pairs by.
@@ -374,7 +377,7 @@ impl FramePairer {
         };
         let s = header.stamp.seconds();
         let tol = self.topics.sync_tolerance_s;
-        q.newest_s > s + tol || q.arrays.iter().any(|(t, _)| (t - s).abs() <= tol)
+        q.newest_s > s + tol || q.arrays.iter().any(|(t, _, _)| (t - s).abs() <= tol)
     }
 
     /// The detections of the image stamped `s`.
@@ -385,9 +388,10 @@ impl FramePairer {
         let tol = self.topics.sync_tolerance_s;
         q.arrays
             .iter()
-            .filter(|(t, _)| (t - s).abs() <= tol)
+            .filter(|(t, _, _)| (t - s).abs() <= tol)
             .min_by(|a, b| (a.0 - s).abs().total_cmp(&(b.0 - s).abs()))
-            .map_or(FrameDetections::Missing, |(_, b)| {
+            .map_or(FrameDetections::Missing, |(_, b, taken)| {
+                taken.set(true);
                 FrameDetections::Boxes(b.clone())
             })
     }
@@ -625,6 +629,21 @@ mod tests {
                 FrameDetections::Missing
             ]
         );
+        // Arrays no frame took are said as they leave the history: the one at 0.7 s,
+        // then none for the first (taken) nor for those that still may be.
+        let mut gone = Vec::new();
+        for k in 0..DETECTION_HISTORY as u32 {
+            gone.extend(p.detections(
+                &Time {
+                    sec: 20,
+                    nanosec: k,
+                },
+                Vec::new(),
+            ));
+        }
+        let s = |t: &Time| t.seconds();
+        assert_eq!(gone.len(), 1, "{gone:?}");
+        assert!((s(&gone[0]) - 10.7).abs() < 1e-6, "{gone:?}");
         // Without a detection stream, frames say so.
         let mut q = pairer();
         q.detections(&t(100_000_000), Vec::new());

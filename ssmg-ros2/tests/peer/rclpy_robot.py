@@ -6,7 +6,9 @@ vision_msgs/Detection2DArray (vision_msgs has no wheel on PyPI).
 
 The test's Rust side renders the gridworld and talks to this script in JSON lines:
 - stdin, first line: {"goal": the JSON string to send on /ssmg/goal, "timeout_s": how
-  long to run, "camera": {"width", "height", "fx", "fy", "cx", "cy"}}.
+  long to run, "camera": {"width", "height", "fx", "fy", "cx", "cy"}, "hostile": with
+  the third frame, a detection of score 7, one of a NaN box, and an array stamped where
+  there is no frame}.
 - stdin, then one line a frame: {"stamp_ns", "rgb": file of rgb8 bytes, "depth": file of
   float32 metres, "base": [x, y, yaw] in odom, "boxes": [{"category", "score", "cx",
   "cy", "w", "h"}]}.
@@ -157,7 +159,7 @@ def main() -> None:
     pub_boxes = DataWriter(dp, Topic(dp, "rt/detections", Detection2DArray), qos=RELIABLE)
     deadline = time.monotonic() + setup["timeout_s"]
     k = [cam["fx"], 0.0, cam["cx"], 0.0, cam["fy"], cam["cy"], 0.0, 0.0, 1.0]
-    goal_sent, seen_twists = False, 0
+    goal_sent, seen_twists, frames = False, 0, 0
     for line in sys.stdin:
         if time.monotonic() > deadline or state["done"] is not None:
             break
@@ -165,6 +167,15 @@ def main() -> None:
         ns = f["stamp_ns"]
         rgb = open(f["rgb"], "rb").read()
         depth = open(f["depth"], "rb").read()
+        frames += 1
+        if setup.get("hostile") and frames == 3:
+            # A detector's mistakes: a score of 7 and a box of NaN in this frame's
+            # array, and an array stamped where there is no frame.
+            bad = [{"category": "chair", "score": 7.0, "cx": 40.0, "cy": 30.0, "w": 10.0, "h": 10.0},
+                   {"category": "chair", "score": 0.9, "cx": float("nan"), "cy": 30.0, "w": 10.0,
+                    "h": 10.0}]
+            pub_boxes.write(detection_array(dict(f, stamp_ns=ns - 123_000_000)))
+            f = dict(f, boxes=f["boxes"] + bad)
         pub_boxes.write(detection_array(f))
         info = CameraInfo(header=ros_header(ns, OPTICAL), height=h, width=w, distortion_model="plumb_bob",
                           d=[0.0] * 5, k=k, r=[1.0, 0, 0, 0, 1.0, 0, 0, 0, 1.0],
