@@ -2177,14 +2177,22 @@ fn ros2_maps_objects_from_the_model_servers_boxes_and_keeps_going_through_bad_an
     // The good boxes became objects; the bad answers were refused, each said on the
     // status, and the goal ran on.
     assert!(report["objects"].as_u64().unwrap() >= 1, "{report}");
+    // The box outside the image, the box of words and the score of "high", one by one.
+    assert!(
+        report["model_boxes_refused"].as_u64().unwrap() >= 3,
+        "{report}"
+    );
     let events: Vec<&str> = seen["events"]
         .as_array()
         .unwrap()
         .iter()
         .filter_map(|e| e.as_str())
         .collect();
+    // The statuses sample the last event once a second: some model-server mistake is
+    // among them (an unreadable answer or a refused box).
     assert!(
-        events.iter().any(|e| e.starts_with("navigator: detector:")),
+        events.iter().any(|e| e.starts_with("navigator: detector:")
+            || e.starts_with("model server: box refused:")),
         "{events:?}"
     );
     let result = &seen["status"]["last_result"];

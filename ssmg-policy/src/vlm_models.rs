@@ -260,6 +260,38 @@ impl Categories {
     }
 }
 
+/// Why a model server's boxes were refused (outside the image, not asked for,
+/// unreadable, no depth to mask them by), newest last; clones share, so that the owner
+/// of the navigator can say them (the ROS node puts them on its status). At most
+/// [`Refusals::KEPT`] reasons wait; all are counted.
+#[derive(Debug, Clone, Default)]
+pub struct Refusals(Arc<Mutex<(std::collections::VecDeque<String>, u64)>>);
+
+impl Refusals {
+    /// Reasons kept until taken.
+    pub const KEPT: usize = 256;
+
+    fn push(&self, why: String) {
+        let mut g = self.0.lock().unwrap_or_else(PoisonError::into_inner);
+        if g.0.len() == Self::KEPT {
+            g.0.pop_front();
+        }
+        g.0.push_back(why);
+        g.1 += 1;
+    }
+
+    /// The reasons since the last call, oldest first.
+    pub fn take(&self) -> Vec<String> {
+        let mut g = self.0.lock().unwrap_or_else(PoisonError::into_inner);
+        g.0.drain(..).collect()
+    }
+
+    /// Boxes refused so far.
+    pub fn count(&self) -> u64 {
+        self.0.lock().unwrap_or_else(PoisonError::into_inner).1
+    }
+}
+
 /// Open-vocabulary detection from a model: boxes of the [`Categories`] on keyframes,
 /// each masked from depth ([`BoxMasker`]); nothing on other frames. Boxes the model
 /// gets wrong (outside the image, not asked for, unreadable) are refused and counted in
@@ -271,6 +303,7 @@ pub struct VlmDetector<M> {
     keyframes: Keyframes,
     categories: Categories,
     masker: BoxMasker,
+    refusals: Refusals,
 }
 
 impl<M: ChatModel> VlmDetector<M> {
@@ -287,12 +320,18 @@ impl<M: ChatModel> VlmDetector<M> {
             keyframes: Keyframes::new(keyframes)?,
             categories,
             masker: BoxMasker::new(masks)?,
+            refusals: Refusals::default(),
         })
     }
 
     /// What was asked so far.
     pub const fn ledger(&self) -> &ssmg_vlm::perceive::PerceptionLedger {
         self.perception.ledger()
+    }
+
+    /// The handle its refused boxes' reasons go to.
+    pub fn refusals(&self) -> Refusals {
+        self.refusals.clone()
     }
 }
 
@@ -318,18 +357,28 @@ impl<M: ChatModel> Detector for VlmDetector<M> {
             depth.width() as f64 / w as f64,
             depth.height() as f64 / h as f64,
         );
+        for why in found.refused {
+            self.refusals.push(why);
+        }
         // Colour and depth are registered; a depth image of another size is scaled.
-        Ok(found
-            .boxes
-            .into_iter()
-            .filter_map(|b| {
-                let [l, t, r, bt] = b.edges_px;
-                let edges = [l * sx, t * sy, r * sx, bt * sy];
-                let bbox = PixelBox::from_edges_px(edges, depth.width(), depth.height())?;
-                self.masker
-                    .detection(&observation.frame, bbox, b.score, b.label)
-            })
-            .collect())
+        let mut kept = Vec::with_capacity(found.boxes.len());
+        for b in found.boxes {
+            let [l, t, r, bt] = b.edges_px;
+            let edges = [l * sx, t * sy, r * sx, bt * sy];
+            let masked =
+                PixelBox::from_edges_px(edges, depth.width(), depth.height()).and_then(|bbox| {
+                    self.masker
+                        .detection(&observation.frame, bbox, b.score, b.label.clone())
+                });
+            match masked {
+                Some(d) => kept.push(d),
+                None => self.refusals.push(format!(
+                    "{} box {:?}: no depth within range to mask it by",
+                    b.label, b.edges_px
+                )),
+            }
+        }
+        Ok(kept)
     }
 }
 
@@ -491,6 +540,11 @@ mod tests {
             assert_eq!(depth.data()[i].to_bits(), 1f32.to_bits());
         }
         assert_eq!(d.ledger().refused_boxes, 1);
+        // The refused box's reason reaches the owner's handle, once.
+        let why = d.refusals().take();
+        assert_eq!(why.len(), 1, "{why:?}");
+        assert_eq!(d.refusals().count(), 1);
+        assert!(d.refusals().take().is_empty());
         // Not a keyframe: nothing, and no question.
         assert!(d.detect(&obs(1.1, 0.0)).unwrap().is_empty());
         assert_eq!(*asked.lock().unwrap(), 1);

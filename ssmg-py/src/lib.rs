@@ -173,10 +173,10 @@ fn vlm_detector(
         ssmg_map::BoxMaskConfig::default(),
     )
     .map_err(|e| PyValueError::new_err(e.to_string()))?;
+    let refusals = detector.refusals();
     Ok(models::NativeModel::new(models::Native::LookingDetector(
         Box::new(detector),
-        looked_for,
-        categories,
+        (looked_for, categories, refusals),
     )))
 }
 

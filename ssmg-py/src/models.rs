@@ -388,11 +388,7 @@ pub enum Native {
     Detector(Box<dyn Detector + Send>),
     /// An open-vocabulary detector, what it looks for (set as each goal begins) and the
     /// categories it always looks for.
-    LookingDetector(
-        Box<dyn Detector + Send>,
-        ssmg_policy::vlm_models::Categories,
-        Vec<String>,
-    ),
+    LookingDetector(Box<dyn Detector + Send>, LookFor),
     /// A scorer.
     Scorer(Box<dyn RelevanceScorer + Send>),
     /// A captioner.
@@ -485,8 +481,13 @@ fn has_method(obj: &Bound<'_, PyAny>, arg: &str, method: &str) -> PyResult<()> {
     }
 }
 
-/// What an open-vocabulary detector looks for, and the categories it always does.
-pub type LookFor = (ssmg_policy::vlm_models::Categories, Vec<String>);
+/// What an open-vocabulary detector looks for, the categories it always does, and
+/// where it says why it refused a box.
+pub type LookFor = (
+    ssmg_policy::vlm_models::Categories,
+    Vec<String>,
+    ssmg_policy::vlm_models::Refusals,
+);
 
 /// The detector for an argument: none, native, or a Python object; and, for a native
 /// open-vocabulary one, what it looks for.
@@ -499,7 +500,7 @@ pub fn detector(
     };
     match take_native(obj, "detector")? {
         Some(Native::Detector(d)) => return Ok((d, None)),
-        Some(Native::LookingDetector(d, c, fixed)) => return Ok((d, Some((c, fixed)))),
+        Some(Native::LookingDetector(d, look)) => return Ok((d, Some(look))),
         _ => {}
     }
     has_method(obj, "detector", "detect")?;

@@ -665,7 +665,7 @@ impl PyNavigator {
     fn next_goal(&self, py: Python<'_>, goal: &Bound<'_, PyAny>) -> PyResult<()> {
         let goal = goal_of(goal)?;
         let mut nav = self.lock(py)?;
-        if let Some((categories, fixed)) = &self.look_for {
+        if let Some((categories, fixed, _)) = &self.look_for {
             // The goal's category, the fixed ones, and those in memory (so that what
             // moved is seen again).
             let mut names = vec![goal.category.clone()];
@@ -740,7 +740,12 @@ impl PyNavigator {
         for e in &events {
             out.append(event_dict(py, e)?)?;
         }
-        for note in self.notes.take() {
+        let refused = self
+            .look_for
+            .iter()
+            .flat_map(|(_, _, r)| r.take())
+            .map(|why| format!("box refused: {why}"));
+        for note in self.notes.take().into_iter().chain(refused) {
             let d = PyDict::new(py);
             d.set_item("kind", "model")?;
             d.set_item("detail", note)?;

@@ -255,7 +255,8 @@ def test_a_subtask_ends_with_a_typed_result_named_as_everywhere():
 
 class _ModelServer:
     """An OpenAI-compatible server on loopback for the vlm_* models: boxes (a chair box,
-    then prose, in turn), relevance, captions; it keeps the prompts."""
+    prose, a box outside the picture, in turn), relevance, captions; it keeps the
+    prompts."""
 
     def __init__(self):
         import http.server
@@ -277,8 +278,9 @@ class _ModelServer:
                 server.prompts.append(text)
                 boxes = [t for t in server.prompts if "Find every" in t]
                 if "Find every" in text:
-                    answer = ('[{"bbox_2d": [20, 15, 60, 45], "label": "chair"}]'
-                              if len(boxes) % 2 else "No idea, sorry.")
+                    answer = ['[{"bbox_2d": [20, 15, 60, 45], "label": "chair"}]',
+                              "No idea, sorry.",
+                              '[{"bbox_2d": [500, 400, 900, 800], "label": "chair"}]'][(len(boxes) - 1) % 3]
                 elif "relevance" in text:
                     answer = '{"relevance": 0.7}'
                 elif "one short sentence" in text:
@@ -319,8 +321,12 @@ def test_a_model_server_detects_scores_and_captions_through_the_vlm_models():
     assert any("one short sentence" in p for p in server.prompts)
     # The chair boxes became objects; the prose answers are perception failures.
     assert any(o["category"] == "chair" for o in nav.memory.objects), nav.memory.objects
-    failed = [e for e in nav.events() if e["kind"] == "recovery" and e["recovery"] == "PerceptionFailed"]
+    events = nav.events()
+    failed = [e for e in events if e["kind"] == "recovery" and e["recovery"] == "PerceptionFailed"]
     assert any("detector" in e["detail"] for e in failed), failed
+    # The box outside the picture, refused with its reason.
+    refused = [e["detail"] for e in events if e["kind"] == "model"]
+    assert any(r.startswith("box refused:") and "outside" in r for r in refused), refused
 
 
 def test_vlm_models_refuse_bad_settings():

@@ -332,6 +332,9 @@ pub struct NodeStats {
     pub detections: DetectionStats,
     /// Frames that came while a navigator's step was out (all zero in map mode).
     pub late_frames: LateFrameStats,
+    /// Boxes a model server's detector gave that were refused (each an event; 0
+    /// without one).
+    pub model_boxes_refused: u64,
 }
 
 /// Frames that came while a navigator's step was out (a model thinking): integrated

@@ -12,7 +12,7 @@ use anyhow::{Context, Result, bail};
 use ssmg_graph::{Memory, MemoryConfig};
 use ssmg_map::{BoxMaskConfig, GridSpec, NoCaptioner, NoDetector, UniformScorer};
 use ssmg_plan::LongHorizon;
-use ssmg_policy::vlm_models::{Categories, VlmCaptioner, VlmDetector, VlmScorer};
+use ssmg_policy::vlm_models::{Categories, Refusals, VlmCaptioner, VlmDetector, VlmScorer};
 use ssmg_policy::{
     Action, Command, Driver, Models, NavGoal, Navigator, NavigatorConfig, PurePursuit,
     SafetyConfig, SafetyFilter, Stepper, SubtaskResult,
@@ -230,15 +230,15 @@ fn navigator(spec: GridSpec, a: &Ros2Args, config: &NodeConfig) -> Result<Built>
     let keyframes = perception.vlm.keyframes;
     let masks = box_masks(config);
     let categories = perception.vlm_detector().map(|_| Categories::default());
+    let mut refusals = None;
     let models = Models {
         detector: match (&detector, &vlm, &categories) {
             (Some(d), _, _) => Box::new(d.clone()),
-            (None, Some(openai), Some(c)) => Box::new(VlmDetector::new(
-                ask_vlm(openai)?,
-                keyframes,
-                c.clone(),
-                masks,
-            )?),
+            (None, Some(openai), Some(c)) => {
+                let d = VlmDetector::new(ask_vlm(openai)?, keyframes, c.clone(), masks)?;
+                refusals = Some(d.refusals());
+                Box::new(d)
+            }
             _ => Box::new(NoDetector),
         },
         scorer: match (&vlm, perception.scorer) {
@@ -268,6 +268,7 @@ fn navigator(spec: GridSpec, a: &Ros2Args, config: &NodeConfig) -> Result<Built>
         nav,
         topic: detector,
         categories,
+        refusals,
     })
 }
 
@@ -355,6 +356,8 @@ struct Built {
     topic: Option<TopicDetector>,
     /// What the model server's detector looks for, set as goals begin.
     categories: Option<Categories>,
+    /// Why the model server's detector refused boxes.
+    refusals: Option<Refusals>,
 }
 
 /// The node's loop: its goals, the navigator's steps on their worker, the status.
@@ -377,6 +380,8 @@ struct Run {
     /// config's categories for it.
     categories: Option<Categories>,
     looked_for: Vec<String>,
+    /// Why the model server's detector refused boxes, said as events.
+    refusals: Option<Refusals>,
     /// The memory file, how often it is saved, and when it last was.
     memory_file: Option<std::path::PathBuf>,
     save_period: Duration,
@@ -435,6 +440,13 @@ impl Run {
                 }
                 _ => {}
             }
+        }
+        if let Some(r) = &self.refusals {
+            said.extend(
+                r.take()
+                    .into_iter()
+                    .map(|why| format!("model server: box refused: {why}")),
+            );
         }
         for line in said {
             self.say(&line);
@@ -564,6 +576,7 @@ impl Run {
                 .with_context(|| format!("{}: the memory was not saved", path.display()))?;
         }
         stats.late_frames = self.late.figures;
+        stats.model_boxes_refused = self.refusals.as_ref().map_or(0, Refusals::count);
         Ok((nav, stats, self.status.results))
     }
 }
@@ -582,6 +595,7 @@ pub fn run(a: &Ros2Args) -> Result<()> {
         nav,
         topic: detector,
         categories,
+        refusals,
     } = navigator(spec, a, &config)?;
     let looked_for = config
         .perception
@@ -618,6 +632,7 @@ pub fn run(a: &Ros2Args) -> Result<()> {
         last_publish: None,
         categories,
         looked_for,
+        refusals,
         memory_file: memory_file.clone(),
         save_period: Duration::from_secs_f64(save_period_s),
         last_save: Instant::now(),
