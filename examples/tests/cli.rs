@@ -2005,6 +2005,24 @@ fn lock_step(
     end
 }
 
+/// The rclpy robot's detector's mistakes (a score of 7, a NaN box, an array stamped
+/// where there was no frame) in `report`: refused, each with its reason, or reported.
+fn assert_the_detectors_mistakes_were_refused_or_reported(report: &serde_json::Value) {
+    // The detector's mistakes were refused, each with its reason, and the node went on:
+    // a score of 7 and a NaN box, and an array stamped where there was no frame.
+    assert_eq!(report["detections"]["refused"], 2, "{report}");
+    // The orphan is unmatched; so is any array whose frame best effort lost, or that
+    // came after its frame had gone on without it.
+    let d = &report["detections"];
+    let count = |v: &serde_json::Value| v.as_u64().unwrap();
+    let unmatched = count(&d["unmatched"]);
+    let paired = count(&report["frames"]) - count(&d["frames_without"]);
+    assert!(
+        unmatched >= 1 && unmatched <= count(&d["arrays"]) - paired,
+        "{report}"
+    );
+}
+
 #[test]
 fn ros2_drives_a_real_rclpy_robot_on_fast_dds_to_an_object_its_detector_saw() {
     use std::io::Write as _;
@@ -2062,6 +2080,8 @@ fn ros2_drives_a_real_rclpy_robot_on_fast_dds_to_an_object_its_detector_saw() {
         "camera": {"width": k.width(), "height": k.height(), "fx": k.fx(), "fy": k.fy(),
                    "cx": k.cx(), "cy": k.cy()},
         "hostile": true,
+        // Past the goal's end: the orphan array leaves the pairing history (32).
+        "min_frames": 60,
     });
     writeln!(to_peer, "{setup}").unwrap();
     let end = lock_step(&mut base, &mut detector, &dir, &mut to_peer, &mut from_peer);
@@ -2091,14 +2111,7 @@ fn ros2_drives_a_real_rclpy_robot_on_fast_dds_to_an_object_its_detector_saw() {
         report["detections"]["arrays"].as_u64().unwrap() >= 20,
         "{report}"
     );
-    // The detector's mistakes were refused, each with its reason, and the node went on:
-    // a score of 7 and a NaN box, and an array stamped where there was no frame.
-    assert_eq!(report["detections"]["refused"], 2, "{report}");
-    // The orphan is unmatched; so is any array whose frame best effort lost.
-    let d = &report["detections"];
-    let unmatched = d["unmatched"].as_u64().unwrap();
-    let unframed = d["arrays"].as_u64().unwrap() - report["frames"].as_u64().unwrap();
-    assert!(unmatched >= 1 && unmatched <= unframed, "{report}");
+    assert_the_detectors_mistakes_were_refused_or_reported(&report);
     assert_eq!(end["map"]["frame_id"], "odom", "{end}");
     assert!(end["map"]["free"].as_u64().unwrap() > 100, "{end}");
     assert!(end["twists"].as_u64().unwrap() >= 20, "{end}");
@@ -2306,6 +2319,42 @@ fn demo_and_eval_perceive_through_the_model_server_when_asked() {
     assert_eq!(out.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&out.stderr).contains("needs --base-url"));
     let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn ros2_without_a_goal_maps_the_objects_its_detector_sees() {
+    if !inside_private_network("ros2_without_a_goal_maps_the_objects_its_detector_sees") {
+        return;
+    }
+    // The robot stands still at its start; the node has no goal, only the detector.
+    let (_base, stop, robot) = sim_robot_thread(true);
+    let out = Command::new(env!("CARGO_BIN_EXE_ssmg"))
+        .args([
+            "ros2",
+            "--detections",
+            "/detections",
+            "--max-seconds",
+            "4",
+            "--json",
+        ])
+        .output()
+        .unwrap();
+    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+    robot.join().unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert!(report["frames"].as_u64().unwrap() >= 10, "{report}");
+    assert!(
+        report["detections"]["boxes"].as_u64().unwrap() >= 1,
+        "{report}"
+    );
+    // What it saw is in the memory (and so in a --memory file) before any goal.
+    assert!(report["objects"].as_u64().unwrap() >= 1, "{report}");
+    assert_eq!(report["subtasks"].as_array().unwrap().len(), 0, "{report}");
 }
 
 #[test]

@@ -95,12 +95,26 @@ impl Stepper {
     /// Starts a step on `observation`. A step already out is an error, as is a
     /// navigator lost to a panic; the observation is dropped.
     pub fn start(&mut self, observation: DriverObservation) -> Result<(), PolicyError> {
+        self.start_with(observation, Navigator::step)
+    }
+
+    /// Starts mapping `observation` without a goal ([`Navigator::map`]: its detector
+    /// may be a slow model too), as [`Self::start`] does a step.
+    pub fn start_mapping(&mut self, observation: DriverObservation) -> Result<(), PolicyError> {
+        self.start_with(observation, Navigator::map)
+    }
+
+    fn start_with(
+        &mut self,
+        observation: DriverObservation,
+        work: fn(&mut Navigator, &DriverObservation) -> Result<StepOutcome, PolicyError>,
+    ) -> Result<(), PolicyError> {
         match std::mem::replace(&mut self.state, State::Lost) {
             State::Idle(mut nav) => {
                 let worker = std::thread::Builder::new()
                     .name("ssmg-navigator-step".into())
                     .spawn(move || {
-                        let out = nav.step(&observation);
+                        let out = work(&mut nav, &observation);
                         (nav, out)
                     })
                     .map_err(|e| PolicyError::Driver(format!("cannot start a step: {e}")))?;

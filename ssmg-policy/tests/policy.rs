@@ -2175,3 +2175,35 @@ fn regression_a_step_that_panics_is_an_error_not_a_panic_of_the_caller() {
     assert!(stepper.poll().is_none());
     assert!(stepper.into_navigator().is_err());
 }
+
+#[test]
+fn without_a_goal_the_navigator_maps_space_and_objects_and_holds_still() {
+    let (mut world, mut nav) = start(&NavigatorConfig::default(), ScriptedReasoner::by_category());
+    // Turning on the spot, mapping only: the chair's room and the chair in memory.
+    for _ in 0..12 {
+        let out = nav.map(&world.observe().unwrap()).unwrap();
+        assert_eq!(out.command, Command::Discrete(ssmg_policy::Action::Stop));
+        assert!(out.end.is_none());
+        world
+            .act(&Command::Discrete(ssmg_policy::Action::TurnLeft))
+            .unwrap();
+    }
+    assert_eq!(nav.steps(), 0, "mapping counted as steps");
+    assert!(
+        nav.memory()
+            .objects()
+            .iter()
+            .any(|o| o.category() == "chair"),
+        "no chair mapped"
+    );
+    nav.memory_mut().refresh();
+    assert!(nav.memory().graph().node_count() > 0);
+    // Asked for the chair next, it goes from memory: no exploring.
+    let r = run(&mut nav, &mut world, NavGoal::object("chair"));
+    assert_eq!(r.end, SubtaskEnd::Stopped, "{:?}", r.events);
+    assert!(
+        !stages(&r.events).contains(&Stage::Exploring),
+        "{:?}",
+        stages(&r.events)
+    );
+}

@@ -490,6 +490,24 @@ impl Navigator {
         Ok(())
     }
 
+    /// Maps an observation without a goal (a robot between goals, or one only mapping):
+    /// occupancy and the detector's objects, captioned, go into the memory; no value
+    /// map, no plan, no step counted. A model that fails is reported as in
+    /// [`Self::step`]; a frame the occupancy map refuses is an error. The command is to
+    /// stop: a robot without a goal is held still.
+    pub fn map(&mut self, obs: &DriverObservation) -> Result<StepOutcome, PolicyError> {
+        self.memory
+            .occupancy_mut()
+            .integrate(&obs.observation.frame)?;
+        self.fuse_detections(obs);
+        Ok(StepOutcome {
+            command: Command::Discrete(Action::Stop),
+            link: None,
+            stage: self.stage,
+            end: None,
+        })
+    }
+
     /// One step: integrates the observation, decides, returns the command.
     pub fn step(&mut self, obs: &DriverObservation) -> Result<StepOutcome, PolicyError> {
         let goal = self.sub.goal.clone().ok_or(PolicyError::NoGoal)?;

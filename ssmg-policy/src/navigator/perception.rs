@@ -143,7 +143,7 @@ impl Navigator {
         self.reach = self.find_reach();
     }
 
-    fn fuse_detections(&mut self, obs: &DriverObservation) {
+    pub(super) fn fuse_detections(&mut self, obs: &DriverObservation) {
         let detections = match self.models.detector.detect(&obs.observation) {
             Ok(d) => d,
             Err(e) => return self.perception_failed(PerceptionPart::Detector, &e),

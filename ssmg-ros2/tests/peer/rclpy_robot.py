@@ -6,7 +6,8 @@ vision_msgs/Detection2DArray (vision_msgs has no wheel on PyPI).
 
 The test's Rust side renders the gridworld and talks to this script in JSON lines:
 - stdin, first line: {"goal": the JSON string to send on /ssmg/goal, "timeout_s": how
-  long to run, "camera": {"width", "height", "fx", "fy", "cx", "cy"}, "hostile": with
+  long to run, "min_frames": frames to send at least, "camera": {"width", "height",
+  "fx", "fy", "cx", "cy"}, "hostile": with
   the third frame, a detection of score 7, one of a NaN box, and an array stamped where
   there is no frame}.
 - stdin, then one line a frame: {"stamp_ns", "rgb": file of rgb8 bytes, "depth": file of
@@ -161,7 +162,8 @@ def main() -> None:
     k = [cam["fx"], 0.0, cam["cx"], 0.0, cam["fy"], cam["cy"], 0.0, 0.0, 1.0]
     goal_sent, seen_twists, frames = False, 0, 0
     for line in sys.stdin:
-        if time.monotonic() > deadline or state["done"] is not None:
+        if time.monotonic() > deadline or (state["done"] is not None
+                                           and frames >= setup.get("min_frames", 0)):
             break
         f = json.loads(line)
         ns = f["stamp_ns"]

@@ -403,21 +403,25 @@ impl Run {
         if let Some(out) = self.stepper.poll() {
             self.step_done(&out?)?;
         }
-        if let Some(out_for) = self.stepper.stepping_for() {
-            self.while_out(out_for)?;
-        } else {
-            self.between_steps()?;
-        }
         for e in self.driver.node().drain_events() {
             self.say(&e.to_string());
             self.status.last_event = Some(e.to_string());
         }
+        // Published between steps, before the next one starts, so that map and graph
+        // go out however busy the worker is; while a long step is out (a model
+        // thinking), the status alone; a short one is waited for.
+        let out_for = self.stepper.stepping_for();
         if self
             .last_publish
             .is_none_or(|t| t.elapsed() >= self.publish_period)
+            && out_for.is_none_or(|d| d >= self.hold_after)
         {
             self.publish()?;
             self.last_publish = Some(Instant::now());
+        }
+        match out_for {
+            Some(d) => self.while_out(d)?,
+            None => self.between_steps()?,
         }
         Ok(())
     }
@@ -506,11 +510,10 @@ impl Run {
         match self.driver.observe() {
             Ok(obs) if self.active => self.stepper.start(obs)?,
             Ok(obs) => {
-                nav.memory_mut()
-                    .occupancy_mut()
-                    .integrate(&obs.observation.frame)?;
+                // No goal: the frame and its objects mapped on the worker (the
+                // detector may be a model), the robot held still (the outcome's stop).
+                self.stepper.start_mapping(obs)?;
                 self.since_refresh += 1;
-                self.driver.act(&Command::Discrete(Action::Stop))?;
             }
             Err(e) => {
                 self.status.last_event = Some(e.to_string());
@@ -602,6 +605,10 @@ pub fn run(a: &Ros2Args) -> Result<()> {
         .vlm_detector()
         .map(|v| v.categories.clone())
         .unwrap_or_default();
+    // Before any goal, the mapping looks for the config's categories.
+    if let Some(c) = &categories {
+        c.set(looked_for.clone());
+    }
     let (memory_file, save_period_s) = (config.memory.file.clone(), config.memory.save_period_s);
     let node = RosNode::new(config, spec, MemoryConfig::default())?;
     let mut driver = RosDriver::new(node, driver_config)?;
