@@ -2184,9 +2184,21 @@ fn ros2_maps_objects_from_the_model_servers_boxes_and_keeps_going_through_bad_an
     );
     let asked = asked.load(Ordering::SeqCst);
     assert!(asked >= 10, "{asked} box questions");
-    // Asked for the goal's category and the config's.
-    let first = prompts.lock().unwrap()[0].clone();
-    assert!(first.contains("every chair, every mug"), "{first}");
+    // Before the goal, mapping, for the config's category; then for the goal's and
+    // the config's.
+    let prompts = prompts.lock().unwrap().clone();
+    assert!(
+        prompts.iter().any(|p| p.contains("every chair, every mug")),
+        "{prompts:?}"
+    );
+    let before = prompts
+        .iter()
+        .take_while(|p| !p.contains("every chair"))
+        .collect::<Vec<_>>();
+    assert!(
+        before.iter().all(|p| p.contains("Find every mug in this")),
+        "{before:?}"
+    );
     // The good boxes became objects; the bad answers were refused, each said on the
     // status, and the goal ran on.
     assert!(report["objects"].as_u64().unwrap() >= 1, "{report}");
