@@ -34,6 +34,7 @@
 pub mod convert;
 pub mod models;
 pub mod navigator;
+#[cfg(feature = "sim")]
 pub mod sim;
 pub mod tools;
 
@@ -275,6 +276,14 @@ fn _ssmg(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(vlm_captioner, m)?)?;
     m.add_function(wrap_pyfunction!(world_from_camera_on_base, m)?)?;
 
+    #[cfg(feature = "sim")]
+    add_sim(m)?;
+    Ok(())
+}
+
+/// `ssmg.sim`, the gridworld.
+#[cfg(feature = "sim")]
+fn add_sim(m: &Bound<'_, PyModule>) -> PyResult<()> {
     let sim = PyModule::new(m.py(), "sim")?;
     sim.add_class::<sim::PyWorld>()?;
     sim.add_class::<sim::PyCamera>()?;

@@ -36,7 +36,10 @@ from ._ssmg import (
     world_from_camera_on_base,
 )
 from .protocols import Captioner, ChatModel, Detection, Detector, Scorer
-from . import sim
+try:
+    from . import sim
+except ImportError:  # built without the gridworld (the crate's `sim` feature off)
+    sim = None  # type: ignore[assignment]
 
 # The native sequences have __len__, __getitem__ (int or slice) and __iter__; registered,
 # isinstance(sk.nodes, collections.abc.Sequence) holds.
