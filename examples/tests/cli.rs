@@ -1577,6 +1577,29 @@ fn node_and_peer(
     (node, peer)
 }
 
+/// Ctrl-C for the node (it holds the robot still and reports), then both processes'
+/// outputs, each asserted to have succeeded: the peer's, and the node's `--json` report.
+fn interrupt_and_read(
+    node: std::process::Child,
+    peer: std::process::Output,
+) -> (std::process::Output, serde_json::Value) {
+    let _ = Command::new("kill")
+        .args(["-INT", &node.id().to_string()])
+        .status();
+    let out = node.wait_with_output().unwrap();
+    assert!(
+        peer.status.success(),
+        "peer: {}",
+        String::from_utf8_lossy(&peer.stderr)
+    );
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    (peer, serde_json::from_slice(&out.stdout).unwrap())
+}
+
 /// One goal over DDS: the gridworld robot on its thread, `ssmg ros2 ARGS`, and the
 /// Cyclone DDS user who sends `goal` and watches the status until a result (or
 /// `timeout_s`); then Ctrl-C for the node. What the user saw, the node's report, and
@@ -1594,7 +1617,7 @@ fn goal_over_dds(
     use std::sync::atomic::Ordering;
     let python = python_with_cyclonedds();
     let (base, stop, robot) = sim_robot_thread(args.contains(&"--detections"));
-    let (mut node, mut peer) = node_and_peer(args, &python, "goal_peer.py");
+    let (node, mut peer) = node_and_peer(args, &python, "goal_peer.py");
     let input = serde_json::json!({"goal": goal, "timeout_s": timeout_s});
     peer.stdin
         .take()
@@ -1602,26 +1625,10 @@ fn goal_over_dds(
         .write_all(input.to_string().as_bytes())
         .unwrap();
     let seen = peer.wait_with_output().unwrap();
-    // Ctrl-C for the node: it holds the robot still and reports.
-    let _ = Command::new("kill")
-        .args(["-INT", &node.id().to_string()])
-        .status();
-    let _ = &mut node;
-    let out = node.wait_with_output().unwrap();
+    let (seen, report) = interrupt_and_read(node, seen);
     stop.store(true, Ordering::Relaxed);
     robot.join().unwrap();
-    assert!(
-        seen.status.success(),
-        "peer: {}",
-        String::from_utf8_lossy(&seen.stderr)
-    );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
     let seen: serde_json::Value = serde_json::from_slice(&seen.stdout).unwrap();
-    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
     eprintln!("peer: {seen}\nssmg: {report}");
     (seen, report, base)
 }
@@ -2087,21 +2094,7 @@ fn ros2_drives_a_real_rclpy_robot_on_fast_dds_to_an_object_its_detector_saw() {
     let end = lock_step(&mut base, &mut detector, &dir, &mut to_peer, &mut from_peer);
     drop(to_peer);
     let peer = peer.wait_with_output().unwrap();
-    let _ = Command::new("kill")
-        .args(["-INT", &node.id().to_string()])
-        .status();
-    let out = node.wait_with_output().unwrap();
-    assert!(
-        peer.status.success(),
-        "peer: {}",
-        String::from_utf8_lossy(&peer.stderr)
-    );
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let report: serde_json::Value = serde_json::from_slice(&out.stdout).unwrap();
+    let (_, report) = interrupt_and_read(node, peer);
     eprintln!("rclpy: {end}\nssmg: {report}");
     assert_eq!(end["rmw"], "rmw_fastrtps_cpp", "{end}");
     // Both ways: the robot's streams were mapped, and the map, status and twists came
