@@ -1730,3 +1730,40 @@ fn look_alikes_are_the_instances_a_perfect_verifier_cannot_tell_from_the_target(
         "{goals} goals, {with_look_alikes} with look-alikes"
     );
 }
+
+/// Found by `rendered_depth_agrees_with_a_direct_ray_march`: a low box against a wall
+/// (object 13 of house 5), seen from above and aslant, was rendered as the floor and wall
+/// behind it where the rays crossed only the rim of the box outside its cells.
+#[test]
+fn regression_a_box_is_rendered_where_it_reaches_past_the_cells_it_owns() {
+    let w = generate(BuildingKind::House, 5).unwrap();
+    let cam = Camera::new(64, 48).unwrap();
+    let main = w.main_component();
+    let cells: Vec<usize> = (0..main.spec().len()).filter(|&i| main.data()[i]).collect();
+    let pick = 17_710_324_185_630_353_404u64 as usize;
+    let yaw = -2.290_544_631_059_191;
+    let p = main
+        .spec()
+        .cell_center(main.spec().cell_at(cells[pick % cells.len()]));
+    let r = cam.render(&w, [p.x, p.y], yaw).unwrap();
+    let mut box_pixels = 0;
+    for v in 0..48 {
+        for u in 0..64 {
+            let (t, id) = march(&w, &cam, [p.x, p.y], yaw, u, v);
+            if id != 13 || edge(&w, [p.x, p.y], yaw, u, v, &cam) {
+                continue;
+            }
+            box_pixels += 1;
+            let d = f64::from(r.depth.data()[v * 64 + u]);
+            assert!(
+                (d - t).abs() <= 0.01,
+                "u {u} v {v}: march {t} m, render {d} m"
+            );
+            assert_eq!(r.ids[v * 64 + u], 13, "u {u} v {v}");
+        }
+    }
+    assert!(
+        box_pixels >= 12,
+        "the pose sees the box ({box_pixels} pixels)"
+    );
+}

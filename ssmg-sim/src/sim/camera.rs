@@ -167,11 +167,7 @@ impl Camera {
                     wall_d = wall_d.min(t);
                     break;
                 }
-                let id = world.object_of.data()[i];
-                if id != NO_OBJECT && candidates.last() != Some(&id) && !candidates.contains(&id) {
-                    candidates.push(id);
-                    candidates.extend(world.children_of(id).map(|o| o.id));
-                }
+                objects_near(world, cx, cy, &mut candidates);
                 if t > self.max_range_m {
                     break;
                 }
@@ -364,11 +360,7 @@ fn wall_along(
         if world.walls.data()[i] {
             return Some(s);
         }
-        let id = world.object_of.data()[i];
-        if id != NO_OBJECT && !candidates.contains(&id) {
-            candidates.push(id);
-            candidates.extend(world.children_of(id).map(|c| c.id));
-        }
+        objects_near(world, cx, cy, candidates);
         if s > max_s {
             return None;
         }
@@ -380,6 +372,27 @@ fn wall_along(
             s = ty;
             ty += dty;
             cy += sy;
+        }
+    }
+}
+
+/// Adds to `candidates` the objects whose box can reach into cell `(cx, cy)`, with
+/// what stands on them.
+///
+/// An object owns the cells whose centre its box covers, so its box reaches up to half
+/// a cell into the cells around those: a ray through only that rim would miss the
+/// object if the cell's own owner were the only one asked (a low box against a wall,
+/// seen from above, showed the floor behind it). The slab test decides the hit.
+fn objects_near(world: &World, cx: i64, cy: i64, candidates: &mut Vec<u32>) {
+    let spec = world.spec();
+    let (w, h) = (spec.width() as i64, spec.height() as i64);
+    for ny in (cy - 1).max(0)..=(cy + 1).min(h - 1) {
+        for nx in (cx - 1).max(0)..=(cx + 1).min(w - 1) {
+            let id = world.object_of.data()[(ny * w + nx) as usize];
+            if id != NO_OBJECT && !candidates.contains(&id) {
+                candidates.push(id);
+                candidates.extend(world.children_of(id).map(|c| c.id));
+            }
         }
     }
 }
