@@ -15,7 +15,9 @@ use crate::render::{PictureConfig, Scene};
 use crate::ssmg::{GraphChanges, MemoryNode, NodeRole, Ssmg, SsmgConfig};
 
 /// Parameters of every layer of a [`Memory`].
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct MemoryConfig {
     /// The occupancy grid.
     pub occupancy: OccupancyConfig,

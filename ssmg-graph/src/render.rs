@@ -22,7 +22,9 @@ const INK: Rgb<u8> = Rgb([0, 0, 0]);
 const PAPER: Rgb<u8> = Rgb([255, 255, 255]);
 
 /// Size and extent of a node picture.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct PictureConfig {
     /// Side of the square picture in pixels (64 to 4096).
     pub size_px: u32,

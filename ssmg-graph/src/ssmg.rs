@@ -13,6 +13,7 @@ use crate::digest::Fnv;
 use crate::geodesic::{Flow, Search};
 
 /// How "nearest" and "within the radius" are measured.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[non_exhaustive]
 pub enum DistanceMetric {
@@ -25,7 +26,9 @@ pub enum DistanceMetric {
 }
 
 /// Parameters of [`Ssmg`].
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct SsmgConfig {
     /// The distance used for attachment and radii.
     pub metric: DistanceMetric,

@@ -408,7 +408,9 @@ fn keep_views(views: &mut Vec<ObjectView>, max_views: usize) {
 }
 
 /// Parameters of [`ObjectMap`].
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct ObjectMapConfig {
     /// Views kept per instance (K): distinct captions first, each by its best view
     /// ([`ObjectInstance::views`]).

@@ -36,7 +36,9 @@ pub enum CellState {
 }
 
 /// Parameters of [`OccupancyGrid`]. Defaults are the method's (DESIGN.md).
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct OccupancyConfig {
     /// World z of the floor, metres.
     pub floor_z_m: f32,

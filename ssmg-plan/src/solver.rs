@@ -41,12 +41,42 @@ impl SolveStatus {
 
 /// Limits on a solve. The default is generous enough to converge on any instance this
 /// crate is meant for.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct Budget {
     /// Improvement passes over all moves, per start.
     pub max_passes: usize,
-    /// Wall-clock limit for the whole solve.
+    /// Wall-clock limit for the whole solve, seconds in a file (`time_limit_s`); none:
+    /// no limit (a solve then gives the same order on every machine).
+    #[serde(rename = "time_limit_s", with = "seconds")]
+    #[cfg_attr(feature = "schema", schemars(with = "Option<f64>"))]
     pub time_limit: Option<Duration>,
+}
+
+/// A time limit as seconds (a number or null) in configuration files.
+mod seconds {
+    use std::time::Duration;
+
+    use serde::{Deserialize, Deserializer, Serializer};
+
+    // serde's `with` hands the field by reference.
+    #[allow(clippy::ref_option)]
+    pub fn serialize<S: Serializer>(d: &Option<Duration>, s: S) -> Result<S::Ok, S::Error> {
+        match d {
+            Some(d) => s.serialize_some(&d.as_secs_f64()),
+            None => s.serialize_none(),
+        }
+    }
+
+    pub fn deserialize<'de, D: Deserializer<'de>>(d: D) -> Result<Option<Duration>, D::Error> {
+        match Option::<f64>::deserialize(d)? {
+            None => Ok(None),
+            Some(s) => Duration::try_from_secs_f64(s).map(Some).map_err(|_| {
+                serde::de::Error::custom(format!("{s} is not a time limit (seconds, at least 0)"))
+            }),
+        }
+    }
 }
 
 impl Default for Budget {

@@ -7,7 +7,9 @@ use ssmg_plan::Budget;
 use crate::PolicyError;
 
 /// What the robot remembers.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum MapVariant {
     /// Object semantics only (object map and occupancy kept between subtasks), no
     /// skeleton nodes: retrieval works, revisiting does not.
@@ -20,7 +22,9 @@ pub enum MapVariant {
 }
 
 /// How the next target is chosen.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum PlannerVariant {
     /// The single best target: the highest-value frontier (nearest on ties), the
     /// highest-belief junction.
@@ -31,8 +35,9 @@ pub enum PlannerVariant {
     Lhp,
 }
 
-/// A method variant: a map and a planner.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+/// A method variant: a map and a planner. In a file, one of the names of
+/// [`Variant::NAMED`] (`ssmg-lhp`), or `{map, planner}` for the combinations without one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub struct Variant {
     /// The memory.
     pub map: MapVariant,
@@ -115,9 +120,66 @@ impl Variant {
     }
 }
 
+/// [`Variant`] in a file: its name, or its parts.
+#[derive(Serialize, Deserialize)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[serde(untagged)]
+enum VariantForm {
+    /// One of [`Variant::NAMED`].
+    Named(String),
+    /// A map and a planner.
+    Parts {
+        /// The memory.
+        map: MapVariant,
+        /// The planner.
+        planner: PlannerVariant,
+    },
+}
+
+impl Serialize for Variant {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        match self.name() {
+            Some(n) => VariantForm::Named(n.to_owned()),
+            None => VariantForm::Parts {
+                map: self.map,
+                planner: self.planner,
+            },
+        }
+        .serialize(s)
+    }
+}
+
+impl<'de> Deserialize<'de> for Variant {
+    fn deserialize<D: serde::Deserializer<'de>>(d: D) -> Result<Self, D::Error> {
+        match VariantForm::deserialize(d)? {
+            VariantForm::Named(n) => Self::by_name(&n).ok_or_else(|| {
+                let names: Vec<&str> = Self::NAMED.iter().map(|(n, _)| *n).collect();
+                serde::de::Error::custom(format!(
+                    "unknown variant {n:?}: one of {}, or {{map, planner}}",
+                    names.join(", ")
+                ))
+            }),
+            VariantForm::Parts { map, planner } => Ok(Self { map, planner }),
+        }
+    }
+}
+
+#[cfg(feature = "schema")]
+impl schemars::JsonSchema for Variant {
+    fn schema_name() -> std::borrow::Cow<'static, str> {
+        "Variant".into()
+    }
+
+    fn json_schema(generator: &mut schemars::SchemaGenerator) -> schemars::Schema {
+        VariantForm::json_schema(generator)
+    }
+}
+
 /// How a navigator in a building of several floors picks the floor to search next
 /// when its own is searched out.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
 pub enum FloorOrder {
     /// Through the floor graph: a floor whose memory holds a same-category object
     /// first (retrieval on every floor), else the floor the shortest way through the
@@ -140,6 +202,7 @@ impl std::fmt::Display for FloorOrder {
 
 /// What the long-horizon planner takes as a frontier point's chance of leading to the
 /// target (greedy variants head for the best value and read neither).
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum FrontierPrior {
@@ -177,6 +240,7 @@ impl std::fmt::Display for FrontierPrior {
 }
 
 /// What a stop at a verified object takes.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum StopRule {
@@ -199,9 +263,12 @@ impl std::fmt::Display for StopRule {
 }
 
 /// Parameters of [`crate::Navigator`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct NavigatorConfig {
-    /// The method variant.
+    /// The method variant, by its name (`ssmg-lhp`, `ssmg-lhp-norevisit`,
+    /// `ssmg-greedy`, `value-greedy`, `semantic-greedy`), or as `{map, planner}`.
     pub variant: Variant,
     /// The memory's layers.
     pub memory: MemoryConfig,
@@ -322,7 +389,37 @@ impl Default for NavigatorConfig {
     }
 }
 
+/// Reads a configuration from a parsed document (a YAML or JSON file's contents, a
+/// Python dict), naming the key where it is wrong: `navigator.floor_leave_margin:
+/// invalid type: string "high", expected f64`. Keys left out take their defaults; an
+/// unknown key is an error naming it.
+pub fn from_document<T: serde::de::DeserializeOwned>(
+    document: serde_json::Value,
+) -> Result<T, PolicyError> {
+    if !document.is_object() {
+        return Err(PolicyError::InvalidConfig(format!(
+            "a configuration is a map of keys, not {document}"
+        )));
+    }
+    serde_path_to_error::deserialize(document).map_err(|e| {
+        let path = e.path().to_string();
+        let inner = e.into_inner();
+        PolicyError::InvalidConfig(if path == "." {
+            inner.to_string()
+        } else {
+            format!("{path}: {inner}")
+        })
+    })
+}
+
 impl NavigatorConfig {
+    /// A configuration from a parsed document ([`from_document`]), checked.
+    pub fn from_document(document: serde_json::Value) -> Result<Self, PolicyError> {
+        let c: Self = from_document(document)?;
+        c.validate()?;
+        Ok(c)
+    }
+
     /// Checks the parameters.
     pub fn validate(&self) -> Result<(), PolicyError> {
         let pos = |v: f64| v.is_finite() && v > 0.0;
@@ -389,6 +486,58 @@ mod tests {
         assert!(v("ssmg-greedy").revisits() && !v("ssmg-greedy").long_horizon());
         assert!(!v("value-greedy").keeps_memory() && !v("value-greedy").uses_graph());
         assert!(v("semantic-greedy").keeps_memory() && !v("semantic-greedy").uses_graph());
+    }
+
+    #[test]
+    fn the_default_configuration_round_trips_through_a_document() {
+        let c = NavigatorConfig::default();
+        let doc = serde_json::to_value(c).unwrap();
+        assert_eq!(doc["variant"], "ssmg-lhp");
+        assert_eq!(doc["floor_order"], "floor_graph");
+        assert_eq!(doc["plan_budget"]["time_limit_s"], serde_json::Value::Null);
+        assert_eq!(NavigatorConfig::from_document(doc).unwrap(), c);
+        // Every part left out takes its default; a combination without a name is its parts.
+        let odd = serde_json::json!({
+            "variant": {"map": "semantic_map", "planner": "lhp"},
+            "memory": {"occupancy": {"max_depth_m": 4.0}},
+            "plan_budget": {"time_limit_s": 0.25},
+        });
+        let c = NavigatorConfig::from_document(odd).unwrap();
+        assert_eq!(c.variant.map, MapVariant::SemanticMap);
+        assert_eq!(c.variant.name(), None);
+        assert!((c.memory.occupancy.max_depth_m - 4.0).abs() < 1e-6);
+        assert_eq!(
+            c.plan_budget.time_limit,
+            Some(std::time::Duration::from_millis(250))
+        );
+        let back = serde_json::to_value(c).unwrap();
+        assert_eq!(NavigatorConfig::from_document(back).unwrap(), c);
+    }
+
+    #[test]
+    fn a_bad_key_is_one_error_naming_it_and_its_place() {
+        let err = |doc: serde_json::Value| {
+            NavigatorConfig::from_document(doc).map_or_else(|e| e.to_string(), |c| format!("{c:?}"))
+        };
+        let e = err(serde_json::json!({"floor_leave_margin": "high"}));
+        assert!(
+            e.contains("floor_leave_margin: invalid type: string \"high\""),
+            "{e}"
+        );
+        let e = err(serde_json::json!({"memory": {"occupancy": {"max_depth": 4.0}}}));
+        assert!(
+            e.contains("memory.occupancy.max_depth: unknown field `max_depth`"),
+            "{e}"
+        );
+        let e = err(serde_json::json!({"variant": "ssmg-best"}));
+        assert!(e.contains("variant") && e.contains("ssmg-lhp"), "{e}");
+        let e = err(serde_json::json!({"plan_budget": {"time_limit_s": -1.0}}));
+        assert!(e.contains("plan_budget.time_limit_s"), "{e}");
+        // Well-typed but out of range: the constructor's check names it.
+        let e = err(serde_json::json!({"value_tau": 0.0}));
+        assert!(e.contains("value_tau must be finite and above 0"), "{e}");
+        let e = err(serde_json::json!(["not", "a", "map"]));
+        assert!(e.contains("a configuration is a map of keys"), "{e}");
     }
 
     #[test]

@@ -47,6 +47,7 @@ pub mod vlm_models;
 
 pub use config::{
     FloorOrder, FrontierPrior, MapVariant, NavigatorConfig, PlannerVariant, StopRule, Variant,
+    from_document,
 };
 pub use control::{Controller, DiscreteController, PurePursuit};
 pub use driver::{

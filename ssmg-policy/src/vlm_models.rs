@@ -22,6 +22,7 @@ use ssmg_vlm::perceive::VlmPerception;
 use std::sync::{Arc, Mutex, PoisonError};
 
 /// When a frame is a keyframe.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct KeyframeConfig {

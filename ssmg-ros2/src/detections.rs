@@ -25,6 +25,7 @@ pub const MAX_DETECTIONS: usize = 256;
 pub const MAX_LABELS: usize = 100_000;
 
 /// Where detections come from and which are kept.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DetectorConfig {

@@ -17,6 +17,7 @@ use crate::detections::{FrameDetections, TopicDetector};
 use crate::node::RosNode;
 
 /// How commands become twists, and how long to wait for a frame.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DriverConfig {

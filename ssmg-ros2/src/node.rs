@@ -49,6 +49,7 @@ use crate::replay::{DepthRange, MemoryFigures, Topics};
 
 /// What the node reads, publishes and how patient it is. Every field has a default;
 /// a YAML file sets any of them (`ssmg ros2 --help` shows one).
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct NodeConfig {
@@ -92,12 +93,20 @@ pub struct NodeConfig {
     pub perception: PerceptionConfig,
     /// Where the memory is kept across runs (the command line reads it).
     pub memory: MemoryFileConfig,
+    /// The navigator's parameters (the command line reads them; `ssmg demo` and `ssmg
+    /// eval` read this section of the same file). On the node, `depth` sets the maps'
+    /// range and `max_extent_m` their extent, whatever `navigator.memory` says.
+    pub navigator: ssmg_policy::NavigatorConfig,
+    /// How the reasoner is asked: answer length, retries, nodes a question (the
+    /// command line reads it).
+    pub questions: ssmg_vlm::ReasonerConfig,
 }
 
 /// Where the memory is kept across runs: loaded at start, saved atomically every
 /// `save_period_s` and at the end. The memory is in the fixed frame's coordinates, so
 /// the robot must be localised in that frame run after run (a localiser's `map`, not
 /// `odom`, which starts afresh wherever the robot boots).
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MemoryFileConfig {
@@ -119,6 +128,7 @@ impl Default for MemoryFileConfig {
 
 /// How sensor streams are read. Outputs are fixed: the map reliable and transient
 /// local (a late `RViz` gets it), the rest reliable.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct QosConfig {
@@ -139,6 +149,7 @@ impl Default for QosConfig {
 }
 
 /// Reliability of the sensor readers.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum SensorReliability {
@@ -169,6 +180,8 @@ impl Default for NodeConfig {
             qos: QosConfig::default(),
             perception: PerceptionConfig::default(),
             memory: MemoryFileConfig::default(),
+            navigator: ssmg_policy::NavigatorConfig::default(),
+            questions: ssmg_vlm::ReasonerConfig::default(),
         }
     }
 }
@@ -196,6 +209,12 @@ impl NodeConfig {
             )));
         }
         self.perception.validate()?;
+        self.navigator.validate().map_err(|e| {
+            Ros2Error::Config(match e {
+                ssmg_policy::PolicyError::InvalidConfig(m) => format!("navigator: {m}"),
+                other => format!("navigator: {other}"),
+            })
+        })?;
         let period = self.memory.save_period_s;
         if !(period.is_finite() && (1.0..=86_400.0).contains(&period)) {
             return Err(Ros2Error::Config(format!(

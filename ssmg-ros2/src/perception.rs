@@ -12,6 +12,7 @@ use crate::detections::DetectorConfig;
 /// can also be Rust trait objects (plug yours in through the library); here the
 /// detector is the robot's own over its topic, and the reasoner, the scorer and the
 /// captioner can be an OpenAI-compatible chat server.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct PerceptionConfig {
@@ -33,6 +34,7 @@ pub struct PerceptionConfig {
 }
 
 /// Where the navigator's detections come from.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize)]
 #[serde(untagged)]
 pub enum DetectorChoice {
@@ -46,6 +48,7 @@ pub enum DetectorChoice {
 }
 
 /// The model server as a detector.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct VlmDetectorConfig {
@@ -89,6 +92,7 @@ impl<'de> Deserialize<'de> for DetectorChoice {
 }
 
 /// Whether a model is there, and which.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 pub enum ModelChoice {
@@ -100,6 +104,7 @@ pub enum ModelChoice {
 }
 
 /// How the `vlm` perception choices ask their server.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct VlmModels {
@@ -112,6 +117,7 @@ pub struct VlmModels {
 }
 
 /// An OpenAI-compatible chat server.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ReasonerServer {

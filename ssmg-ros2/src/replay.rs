@@ -33,6 +33,7 @@ use crate::pair::{DepthInput, FramePairer, Paired, SkipReason, memory_around};
 
 /// Topics, frames and tolerances; the defaults follow common `TurtleBot` / Nav2 and
 /// `RealSense` names (depth registered to colour, so one camera info serves both).
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct Topics {
@@ -70,6 +71,7 @@ pub struct Topics {
 
 /// A fixed transform: `parent` from `child`, as `tf2_ros static_transform_publisher`
 /// takes it (`--frame-id parent --child-frame-id child`).
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct StaticTransform {
@@ -142,6 +144,7 @@ impl StaticTransform {
 /// close, one farther frees its ray up to `max_m` and marks nothing
 /// ([`ssmg_map::DepthReading`]). A `RealSense` D435 is unreliable past about 4 m, a
 /// Kinect v1 past about 4.5 m.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct DepthRange {
@@ -272,6 +275,7 @@ impl Topics {
 }
 
 /// What a replay reads and how: the streams, the sensor's range, the map's bounds.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ReplayConfig {

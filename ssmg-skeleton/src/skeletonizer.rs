@@ -10,7 +10,9 @@ use crate::thin::Padded;
 use crate::{NodeKind, SkeletonError};
 
 /// Parameters of [`Skeletonizer`].
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct SkeletonConfig {
     /// Erode the free mask by a disk of this radius (pixels) before thinning: wall
     /// noise then grows fewer spurs, at the price of closing gaps narrower than twice

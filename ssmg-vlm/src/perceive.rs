@@ -20,6 +20,7 @@ use serde_json::Value;
 use crate::{ChatModel, ChatRequest, Message, ParseError, Part, Role, VlmError};
 
 /// How a model writes a box.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
 #[serde(rename_all = "snake_case")]
 #[non_exhaustive]

@@ -212,7 +212,9 @@ impl Reasoner for NoReasoner {
 }
 
 /// Parameters of [`VlmReasoner`].
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
 pub struct ReasonerConfig {
     /// Longest answer, tokens (reasoning comes before the JSON).
     pub max_tokens: u32,
