@@ -123,6 +123,7 @@ fn main() -> Result<()> {
                 floor_order: ssmg_policy::FloorOrder::default(),
                 frontier_prior: ssmg_policy::FrontierPrior::default(),
                 sensor: ssmg_sim::sim::DepthSensor::Ideal,
+                navigator: ssmg_policy::NavigatorConfig::default(),
             };
             let mut spread = Spread::default();
             run_one_observed(spec, &cfg, None, &mut spread)?;

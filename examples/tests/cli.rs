@@ -1352,21 +1352,11 @@ fn ros2_with_no_robot_holds_still_and_reports_the_documented_keys() {
 }
 
 #[test]
-fn ros2_help_shows_a_config_that_loads() {
-    let help = String::from_utf8(ssmg(&["ros2", "--help"]).stdout).unwrap();
-    let yaml: String = help
-        .lines()
-        .skip_while(|l| !l.starts_with("A config file"))
-        .skip(1)
-        .take_while(|l| !l.trim().is_empty())
-        .flat_map(|l| [l, "\n"])
-        .collect();
-    assert!(
-        yaml.contains("topics:") && yaml.contains("driver:"),
-        "{help}"
-    );
-    let path = std::env::temp_dir().join(format!("ssmg-ros2-help-{}.yaml", std::process::id()));
-    std::fs::write(&path, &yaml).unwrap();
+fn ros2_runs_on_the_printed_default_configuration() {
+    let printed = ssmg(&["config"]);
+    assert!(printed.status.success());
+    let path = std::env::temp_dir().join(format!("ssmg-config-{}.yaml", std::process::id()));
+    std::fs::write(&path, &printed.stdout).unwrap();
     let out = ssmg_in_private_network(&format!(
         "exec \"$SSMG\" ros2 --config {} --max-seconds 1 --json",
         path.display()
@@ -1374,9 +1364,231 @@ fn ros2_help_shows_a_config_that_loads() {
     let _ = std::fs::remove_file(&path);
     assert!(
         out.status.success(),
-        "{yaml}\n{}",
+        "{}",
         String::from_utf8_lossy(&out.stderr)
     );
+    let help = String::from_utf8(ssmg(&["ros2", "--help"]).stdout).unwrap();
+    assert!(help.contains("ssmg config"), "{help}");
+}
+
+#[test]
+fn the_configuration_reference_is_what_ssmg_config_prints() {
+    let out = ssmg(&["config", "--markdown"]);
+    assert!(out.status.success());
+    let page = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/reference/config.md");
+    let want = std::fs::read_to_string(&page).unwrap();
+    let got = String::from_utf8(out.stdout).unwrap();
+    assert!(
+        got.trim_end() == want.trim_end(),
+        "docs/reference/config.md is stale: regenerate it with `cargo run -p ssmg-examples --bin ssmg -- config --markdown > docs/reference/config.md`"
+    );
+}
+
+#[test]
+fn the_demo_reads_its_budget_from_the_config_file_and_the_flag_given_overrides_it() {
+    let dir = std::env::temp_dir().join(format!("ssmg-cli-config-{}", std::process::id()));
+    let file = config_file(&dir);
+    let f = file.to_str().unwrap();
+    // The file whole, its defaults filled in.
+    let checked = ssmg(&["config", "--check", f]);
+    let text = String::from_utf8_lossy(&checked.stdout);
+    assert!(
+        checked.status.success(),
+        "{}",
+        String::from_utf8_lossy(&checked.stderr)
+    );
+    assert!(
+        text.contains("step_budget: 40") && text.contains("lookahead_m: 0.75"),
+        "{text}"
+    );
+    // The demo takes the budget from the file, and the flag's over it.
+    let steps = |args: &[&str]| -> Vec<u32> {
+        let out = ssmg(args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        String::from_utf8_lossy(&out.stdout)
+            .lines()
+            .filter(|l| l.starts_with('['))
+            .map(|l| {
+                let at = l.find(" steps").unwrap();
+                l[..at].rsplit(' ').next().unwrap().parse().unwrap()
+            })
+            .collect()
+    };
+    let out = dir.join("demo");
+    let demo = [
+        "demo",
+        "--seed",
+        "4",
+        "--subtasks",
+        "2",
+        "--camera",
+        "80x60",
+        "--out",
+        out.to_str().unwrap(),
+        "--config",
+        f,
+    ];
+    let by_file = steps(&demo);
+    assert!(
+        by_file.len() == 2 && by_file.iter().all(|&s| s <= 40),
+        "{by_file:?}"
+    );
+    let mut flagged = demo.to_vec();
+    flagged.extend(["--budget", "12"]);
+    let by_flag = steps(&flagged);
+    assert!(by_flag.iter().all(|&s| s <= 12), "{by_flag:?}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+/// A config file setting the budget, the method, the stop rule and the batch.
+fn config_file(dir: &std::path::Path) -> std::path::PathBuf {
+    std::fs::create_dir_all(dir).unwrap();
+    let file = dir.join("ssmg.yaml");
+    std::fs::write(
+        &file,
+        "navigator:\n  step_budget: 40\n  variant: value-greedy\n  stop_rule: first_yes\nquestions:\n  batch_size: 4\n",
+    )
+    .unwrap();
+    file
+}
+
+#[test]
+fn eval_reads_the_method_budget_and_batch_from_the_config_file_and_the_flags_given_override_it() {
+    let dir = std::env::temp_dir().join(format!("ssmg-cli-evalconfig-{}", std::process::id()));
+    let file = config_file(&dir);
+    let f = file.to_str().unwrap();
+    // A generated set records the file's budget; a run reads the method and the batch
+    // from the file, and --method wins over it.
+    let set = dir.join("set.json");
+    let gen_out = ssmg(&[
+        "eval",
+        "--generate",
+        "--floorplans",
+        "generated:house",
+        "--episodes",
+        "1",
+        "--subtasks",
+        "1..1",
+        "--seed",
+        "3",
+        "--config",
+        f,
+        "--out",
+        set.to_str().unwrap(),
+    ]);
+    assert!(
+        gen_out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&gen_out.stderr)
+    );
+    let v: serde_json::Value = serde_json::from_slice(&std::fs::read(&set).unwrap()).unwrap();
+    assert_eq!(v["budget"], 40);
+    let run = |extra: &[&str]| -> serde_json::Value {
+        let mut args = vec![
+            "eval",
+            "--episodes-file",
+            set.to_str().unwrap(),
+            "--camera",
+            "80x60",
+            "--json",
+            "--config",
+            f,
+        ];
+        args.extend(extra);
+        let out = ssmg(&args);
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
+    let v = run(&[]);
+    assert_eq!(v["method"], "value-greedy", "{v}");
+    assert_eq!(v["vlm_batch"], 4, "{v}");
+    assert_eq!(v["stop_rule"], "first-yes", "{v}");
+    assert_eq!(v["budget"], 40, "{v}");
+    let v = run(&[
+        "--method",
+        "ssmg-lhp",
+        "--vlm-batch",
+        "2",
+        "--stop-rule",
+        "second-yes",
+    ]);
+    assert_eq!(
+        (v["method"].as_str(), v["vlm_batch"].as_u64()),
+        (Some("ssmg-lhp"), Some(2)),
+        "{v}"
+    );
+    assert_eq!(v["stop_rule"], "second-yes", "{v}");
+    // A file whose budget the set contradicts is refused, as the flag is.
+    let other = dir.join("other.yaml");
+    std::fs::write(&other, "navigator:\n  step_budget: 41\n").unwrap();
+    let o = ssmg(&[
+        "eval",
+        "--episodes-file",
+        set.to_str().unwrap(),
+        "--config",
+        other.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("navigator.step_budget 41 disagrees"));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_bad_config_key_is_one_line_naming_it_and_its_place_for_every_door() {
+    let dir = std::env::temp_dir().join(format!("ssmg-cli-badconfig-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.yaml");
+    std::fs::write(&bad, "navigator:\n  floor_leave_margin: high\n").unwrap();
+    let typo = dir.join("typo.yaml");
+    std::fs::write(
+        &typo,
+        "navigator:\n  memory:\n    occupancy:\n      max_depth: 4\n",
+    )
+    .unwrap();
+    let range = dir.join("range.yaml");
+    std::fs::write(&range, "navigator:\n  value_tau: 0\n").unwrap();
+    for (file, says) in [
+        (
+            &bad,
+            "navigator.floor_leave_margin: invalid type: string \"high\", expected f64",
+        ),
+        (
+            &typo,
+            "navigator.memory.occupancy.max_depth: unknown field `max_depth`",
+        ),
+        (
+            &range,
+            "navigator: NavigatorConfig::value_tau must be finite and above 0",
+        ),
+    ] {
+        for door in ["demo", "eval", "ros2", "config"] {
+            let p = file.to_str().unwrap();
+            let args: Vec<&str> = match door {
+                "config" => vec!["config", "--check", p],
+                "eval" => vec!["eval", "--floorplans", "generated:house", "--config", p],
+                _ => vec![door, "--config", p],
+            };
+            let out = ssmg(&args);
+            let err = String::from_utf8_lossy(&out.stderr);
+            assert_eq!(
+                out.status.code(),
+                Some(2),
+                "{door} {}: {err}",
+                file.display()
+            );
+            assert_eq!(err.trim_end().lines().count(), 1, "{door}: {err}");
+            assert!(err.contains(says), "{door}: {err}");
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
 }
 
 #[test]
@@ -2481,17 +2693,13 @@ fn config_leaves(v: &serde_json::Value, depth: usize, out: &mut Vec<(String, Str
 #[test]
 fn regression_help_lists_every_config_key_with_its_default() {
     // `topics.wait_s`, `depth` and `max_extent_m` were config keys the help of
-    // `ssmg ros2` did not show.
-    let cases = [
-        (
-            "ros2",
-            serde_json::to_value(ssmg_ros2::node::NodeConfig::default()).unwrap(),
-        ),
-        (
-            "replay",
-            serde_json::to_value(ssmg_ros2::replay::ReplayConfig::default()).unwrap(),
-        ),
-    ];
+    // `ssmg ros2` did not show. Its keys are now printed from their types by `ssmg
+    // config` (the_configuration_reference_is_what_ssmg_config_prints); the replay's
+    // help still lists its own.
+    let cases = [(
+        "replay",
+        serde_json::to_value(ssmg_ros2::replay::ReplayConfig::default()).unwrap(),
+    )];
     for (command, defaults) in cases {
         let help = help_config(command);
         let mut leaves = Vec::new();

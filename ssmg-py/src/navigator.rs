@@ -11,7 +11,7 @@ use ssmg_map::{GridSpec, Observation, RgbImage};
 use ssmg_plan::LongHorizon;
 use ssmg_policy::{
     Action, Command, Controller, DiscreteController, DriverObservation, Models, NavEvent, NavGoal,
-    Navigator, NavigatorConfig, PolicyError, PurePursuit, StopRule, SubtaskEnd, Variant,
+    Navigator, NavigatorConfig, PolicyError, PurePursuit, SubtaskEnd, Variant,
 };
 use ssmg_vlm::Goal;
 
@@ -306,7 +306,65 @@ fn graph_err(e: &ssmg_graph::GraphError) -> PyErr {
     }
 }
 
-/// Reads a config dict: every key must be known and of the right type.
+/// A Python value as a configuration document: dicts, lists and tuples, str, bool,
+/// int, float and None; anything else (or a float that is not finite) is an error
+/// naming where it is.
+fn document(v: &Bound<'_, PyAny>, at: &str) -> PyResult<serde_json::Value> {
+    use serde_json::Value;
+    let bad = |what: &str| PyTypeError::new_err(format!("{at}: {what}"));
+    if v.is_none() {
+        return Ok(Value::Null);
+    }
+    // bool first: a Python bool is an int too.
+    if let Ok(b) = v.cast::<pyo3::types::PyBool>() {
+        return Ok(Value::Bool(b.is_true()));
+    }
+    if v.is_instance_of::<pyo3::types::PyInt>() {
+        return match (v.extract::<i64>(), v.extract::<u64>()) {
+            (Ok(i), _) => Ok(Value::from(i)),
+            (_, Ok(u)) => Ok(Value::from(u)),
+            _ => Err(bad("an integer too large for any key")),
+        };
+    }
+    if v.is_instance_of::<pyo3::types::PyFloat>() {
+        let x: f64 = v.extract()?;
+        return serde_json::Number::from_f64(x)
+            .map(Value::Number)
+            .ok_or_else(|| PyValueError::new_err(format!("{at}: {x} is not a finite number")));
+    }
+    if let Ok(text) = v.extract::<String>() {
+        return Ok(Value::String(text));
+    }
+    if let Ok(d) = v.cast::<PyDict>() {
+        let mut map = serde_json::Map::new();
+        for (k, item) in d.iter() {
+            let key: String = k.extract().map_err(|_| bad("a dict's keys must be str"))?;
+            let inner = document(&item, &format!("{at}.{key}"))?;
+            map.insert(key, inner);
+        }
+        return Ok(Value::Object(map));
+    }
+    if v.is_instance_of::<PyList>() || v.is_instance_of::<pyo3::types::PyTuple>() {
+        let items: Vec<Bound<'_, PyAny>> = v.extract()?;
+        return items
+            .iter()
+            .enumerate()
+            .map(|(i, item)| document(item, &format!("{at}[{i}]")))
+            .collect::<PyResult<Vec<_>>>()
+            .map(Value::Array);
+    }
+    Err(bad(&format!(
+        "a {} is no configuration value",
+        v.get_type().name()?
+    )))
+}
+
+/// Reads a config dict: the navigator's keys (every key of `NavigatorConfig`, nested
+/// ones as dicts: `{"memory": {"occupancy": {"max_depth_m": 4.0}}}`) through the same
+/// reader as a configuration file, so that an unknown or ill-typed key is one
+/// `ValueError` naming it (`config.step_budget: invalid type: ...`); and the keys of
+/// Python's own (`hfov_deg`, `resolution_m`, `control`, the depth range and extent
+/// shortcuts, the Habitat agent's).
 pub fn settings(config: Option<&Bound<'_, PyDict>>, variant: &str) -> PyResult<Settings> {
     let variant = variant_of(variant)?;
     let mut s = Settings {
@@ -321,82 +379,65 @@ pub fn settings(config: Option<&Bound<'_, PyDict>>, variant: &str) -> PyResult<S
     let Some(config) = config else {
         return Ok(s);
     };
+    let mut navigator = serde_json::Map::new();
+    let (mut min_depth, mut max_depth, mut extent) = (None, None, None);
     for (k, v) in config.iter() {
-        let key: String = k.extract()?;
-        let bad = |want: &str| PyTypeError::new_err(format!("config[{key:?}] must be {want}"));
-        let f = || v.extract::<f64>().map_err(|_| bad("a number"));
-        let u = || {
-            v.extract::<u32>()
-                .map_err(|_| bad("a non-negative integer"))
+        let key: String = k
+            .extract()
+            .map_err(|_| PyTypeError::new_err("config's keys must be str"))?;
+        let at = format!("config.{key}");
+        let f = || {
+            v.extract::<f64>()
+                .map_err(|_| PyValueError::new_err(format!("{at}: expected a number")))
         };
-        let b = || v.extract::<bool>().map_err(|_| bad("a bool"));
-        let c = &mut s.config;
         match key.as_str() {
-            "step_budget" => c.step_budget = u()?,
-            "stop_distance_m" => c.stop_distance_m = f()?,
-            "reach_distance_m" => c.reach_distance_m = f()?,
-            "lookahead_m" => c.lookahead_m = f()?,
-            "frontier_min_cells" => c.frontier_min_cells = u()? as usize,
-            "max_frontier_candidates" => c.max_frontier_candidates = u()? as usize,
-            "value_tau" => c.value_tau = f()?,
-            "belief_tau" => c.belief_tau = f()?,
-            "spin_turns" => c.spin_turns = u()?,
-            "stuck_steps" => c.stuck_steps = u()?,
-            "progress_m" => c.progress_m = f()?,
-            "graph_refresh_steps" => c.graph_refresh_steps = u()?,
-            "max_verifications_per_step" => c.max_verifications_per_step = u()? as usize,
-            "reverify_after_steps" => c.reverify_after_steps = u()?,
-            "verify_object_goals" => c.verify_object_goals = b()?,
-            "min_verify_confidence" => c.min_verify_confidence = f()?,
-            "stop_rule" => {
-                c.stop_rule = match v.extract::<String>().map_err(|_| bad("a str"))?.as_str() {
-                    "first_yes" => StopRule::FirstYes,
-                    "second_yes" => StopRule::SecondYes,
-                    other => {
-                        return Err(PyValueError::new_err(format!(
-                            "config[\"stop_rule\"] {other:?}: first_yes or second_yes"
-                        )));
-                    }
-                };
-            }
-            "node_pictures" => c.node_pictures = b()?,
-            // None (no limit) is the key left out.
-            "vlm_budget" => c.vlm_budget = Some(u()?),
-            "reuse_beliefs" => c.reuse_beliefs = b()?,
             "hfov_deg" => s.hfov_deg = f()?,
             "resolution_m" => s.resolution_m = f()?,
             "control" => {
-                s.velocity = match v.extract::<String>().map_err(|_| bad("a str"))?.as_str() {
-                    "discrete" => false,
-                    "velocity" => true,
-                    other => {
+                s.velocity = match v.extract::<String>().ok().as_deref() {
+                    Some("discrete") => false,
+                    Some("velocity") => true,
+                    _ => {
                         return Err(PyValueError::new_err(format!(
-                            "config[\"control\"] {other:?}: discrete or velocity"
+                            "{at}: expected \"discrete\" or \"velocity\""
                         )));
                     }
                 };
             }
             // The depth sensor's usable range, for every map (ssmg_map::DepthReading).
-            "min_depth_m" => {
-                let m = f()? as f32;
-                c.memory.occupancy.min_depth_m = m;
-                c.memory.objects.min_depth_m = m;
-            }
-            "max_depth_m" => {
-                let m = f()? as f32;
-                c.memory.occupancy.max_depth_m = m;
-                c.memory.objects.max_depth_m = m;
-            }
-            "max_extent_m" => c.memory.occupancy.max_extent_m = f()?,
+            "min_depth_m" => min_depth = Some(f()? as f32),
+            "max_depth_m" => max_depth = Some(f()? as f32),
+            "max_extent_m" => extent = Some(f()?),
             // Keys the Habitat agent reads; the navigator ignores them.
             "camera_height_m" | "agent_radius_m" | "normalize_depth" | "bounds" => {}
-            other => {
-                return Err(PyValueError::new_err(format!(
-                    "unknown config key {other:?} (see ssmg.Navigator's documentation)"
-                )));
+            _ => {
+                navigator.insert(key.clone(), document(&v, &at)?);
             }
         }
     }
+    navigator
+        .entry("variant")
+        .or_insert_with(|| serde_json::to_value(variant).unwrap_or_default());
+    let mut c: NavigatorConfig = ssmg_policy::from_document(serde_json::Value::Object(navigator))
+        .map_err(|e| {
+        let text = e.to_string();
+        let bare = text
+            .split_once("config: ")
+            .map_or(text.as_str(), |(_, m)| m);
+        PyValueError::new_err(format!("config.{bare}"))
+    })?;
+    if let Some(m) = min_depth {
+        c.memory.occupancy.min_depth_m = m;
+        c.memory.objects.min_depth_m = m;
+    }
+    if let Some(m) = max_depth {
+        c.memory.occupancy.max_depth_m = m;
+        c.memory.objects.max_depth_m = m;
+    }
+    if let Some(e) = extent {
+        c.memory.occupancy.max_extent_m = e;
+    }
+    s.config = c;
     if !(s.hfov_deg.is_finite() && s.hfov_deg > 1.0 && s.hfov_deg < 179.0) {
         return Err(PyValueError::new_err(format!(
             "config[\"hfov_deg\"] {} is not between 1 and 179",

@@ -506,6 +506,7 @@ pub fn run_episode<'py>(
         floor_order: ssmg_policy::FloorOrder::default(),
         frontier_prior: ssmg_policy::FrontierPrior::default(),
         sensor: ssmg_sim::sim::DepthSensor::Ideal,
+        navigator: ssmg_policy::NavigatorConfig::default(),
     };
     let result = py
         .detach(|| eval::run_one(&spec, &cfg, None))

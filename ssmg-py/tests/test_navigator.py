@@ -43,9 +43,9 @@ def test_wrong_dtypes_and_shapes_name_the_argument_and_the_expected_shape():
 
 
 def test_config_keys_and_variants_are_checked():
-    with pytest.raises(ValueError, match='unknown config key "step_budjet"'):
+    with pytest.raises(ValueError, match="config.step_budjet: unknown field `step_budjet`"):
         ssmg.Navigator({"step_budjet": 3})
-    with pytest.raises(TypeError, match=r"config\[\"step_budget\"\] must be a non-negative integer"):
+    with pytest.raises(ValueError, match=r'config.step_budget: invalid type: string "many"'):
         ssmg.Navigator({"step_budget": "many"})
     with pytest.raises(ValueError, match="step_budget"):
         ssmg.Navigator({"step_budget": 0})
@@ -61,17 +61,35 @@ def test_config_keys_and_variants_are_checked():
         ssmg.Navigator().step(*frame())
     with pytest.raises(ValueError, match="batch_size must be at least 1"):
         ssmg.vlm_reasoner("http://127.0.0.1:9/v1", "m", batch_size=0)
-    with pytest.raises(TypeError, match=r"config\[\"vlm_budget\"\] must be a non-negative integer"):
+    with pytest.raises(ValueError, match=r"config.vlm_budget: invalid value: integer `-1`"):
         ssmg.Navigator({"vlm_budget": -1})
     ssmg.Navigator({"vlm_budget": 0, "reuse_beliefs": False})
-    with pytest.raises(ValueError, match=r"config\[\"stop_rule\"\] \"maybe\": first_yes or second_yes"):
+    with pytest.raises(ValueError, match=r"config.stop_rule: unknown variant `maybe`, expected `first_yes` or `second_yes`"):
         ssmg.Navigator({"stop_rule": "maybe"})
-    with pytest.raises(TypeError, match=r"config\[\"stop_rule\"\] must be a str"):
+    with pytest.raises(ValueError, match=r"config.stop_rule: invalid type: boolean `true`"):
         ssmg.Navigator({"stop_rule": True})
     ssmg.Navigator({"stop_rule": "first_yes"})
-    with pytest.raises(TypeError, match=r"config\[\"reverify_after_steps\"\] must be a non-negative integer"):
+    with pytest.raises(ValueError, match=r"config.reverify_after_steps: invalid value: integer `-1`"):
         ssmg.Navigator({"reverify_after_steps": -1})
     ssmg.Navigator({"reverify_after_steps": 10})
+    # Every key of the configuration file's navigator section, nested ones as dicts.
+    ssmg.Navigator({
+        "frontier_prior": "value_and_length",
+        "floor_order": "by_index",
+        "floor_question_steps": None,
+        "floor_leave_margin": 3.0,
+        "picture": {"size_px": 256},
+        "plan_budget": {"max_passes": 50, "time_limit_s": 0.5},
+        "memory": {"occupancy": {"log_odds_hit": 0.9}, "skeleton": {"erode_px": 1}},
+        "stop_distance_m": 1.0,
+        "lookahead_m": 0.5,
+    })
+    with pytest.raises(ValueError, match=r"config.memory.occupancy.log_odds_hot: unknown field"):
+        ssmg.Navigator({"memory": {"occupancy": {"log_odds_hot": 0.9}}})
+    with pytest.raises(ValueError, match=r"config.floor_leave_margin: NaN is not a finite number"):
+        ssmg.Navigator({"floor_leave_margin": float("nan")})
+    with pytest.raises(TypeError, match=r"config.picture: a object is no configuration value"):
+        ssmg.Navigator({"picture": object()})
 
 
 def test_goals_of_the_three_kinds():

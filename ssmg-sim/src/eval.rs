@@ -429,6 +429,9 @@ pub struct RunConfig {
     pub frontier_prior: ssmg_policy::FrontierPrior,
     /// The camera's depth sensor.
     pub sensor: crate::sim::DepthSensor,
+    /// The navigator's parameters the fields above do not set (what a configuration
+    /// file says; [`NavigatorConfig::default`] otherwise).
+    pub navigator: NavigatorConfig,
 }
 
 /// How the navigator asks its reasoner: batches, reuse, budget.
@@ -666,7 +669,7 @@ pub fn run_one_with(
         reuse_beliefs: cfg.vlm.reuse_beliefs,
         stop_rule: cfg.vlm.stop_rule,
         reverify_after_steps: cfg.vlm.reverify_after_steps,
-        ..NavigatorConfig::default()
+        ..cfg.navigator
     };
     let reasoner = Box::new(SimReasoner {
         batch_size: cfg.vlm.batch_size,

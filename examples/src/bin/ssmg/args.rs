@@ -61,9 +61,25 @@ pub enum Command {
     /// Run as a ROS 2 node: RGB-D, camera info and TF from DDS topics into the memory,
     /// goals from /ssmg/goal driven as twists on /cmd_vel, map, graph and status published.
     #[command(
-        after_help = "Joins DDS domain --domain-id (pure Rust DDS: no ROS install needed). Maps from the first frame;\ngoals on /ssmg/goal (JSON: {\"kind\": \"object\", \"category\": \"chair\"}, \"description\" with \"text\", or \"image\"\nwith the picture on /ssmg/goal_image) run one after another; without one the robot is held still.\nObjects are found by the robot's own detector (--detections TOPIC: vision_msgs/Detection2DArray, each box\nmasked from depth) or a model server's boxes (perception.detector: {vlm: ...}); without either, goals end by --budget.\nEach step runs beside the node's loop: while a model thinks, the robot is held still and the status goes on.\n--memory FILE keeps the memory across runs (its frame must be fixed_frame).\nStops on Ctrl-C or after --max-seconds, publishing a zero twist first.\n\nA config file (YAML) may set any of (defaults shown):\n  topics:\n    color: /camera/color/image_raw\n    depth: /camera/depth/image_raw\n    camera_info: /camera/color/camera_info\n    tf: /tf\n    tf_static: /tf_static\n    odometry: ''  # or a nav_msgs/Odometry topic, e.g. /odom\n    fixed_frame: odom\n    base_frame: base_link\n    sync_tolerance_s: 0.05\n    tf_tolerance_s: 0.1\n    wait_s: 1.0  # a depth image waits this long for colour, camera info and pose\n    static_transforms: []  # fixed transforms without /tf_static, e.g. a camera mount:\n      # [{parent: base_link, child: camera_color_optical_frame, translation_m: [0.1, 0, 0.5], rotation_xyzw: [-0.5, 0.5, -0.5, 0.5]}]\n  depth:  # the sensor's usable range (REP 117: 0 and NaN no reading, +inf nothing within range)\n    min_m: 0.5\n    max_m: 5.0\n    pixel_stride: null  # every n-th pixel (1 to 16); null: rays at max_m within half a cell\n  max_extent_m: 100.0  # the map stays within this of the first frame (at most 400)\n  domain_id: 0\n  cmd_vel: /cmd_vel\n  map_topic: /ssmg/map\n  graph_topic: /ssmg/graph\n  value_topic: /ssmg/value\n  plan_topic: /ssmg/plan\n  status_topic: /ssmg/status\n  goal_topic: /ssmg/goal\n  goal_image_topic: /ssmg/goal_image\n  publish_period_s: 1.0\n  stale_after_s: 1.0  # a silent stream is reported after this\n  driver:\n    forward_m: 0.25\n    turn_rad: 0.5236\n    forward_speed_mps: 0.25\n    turn_speed_radps: 0.5\n    twist_rate_hz: 10.0\n    frame_timeout_s: 5.0\n    hold_after_s: 0.25  # a step out this long (a model thinking) holds the robot still\n  qos:\n    sensors: best_effort  # or reliable\n    sensor_depth: 5\n  perception:\n    reasoner: null  # or {base_url: http://127.0.0.1:11434/v1, model: qwen2.5vl, timeout_s: 60}\n    detector: null  # or {topic: /detections, labels: null, min_score: 0.3, wait_s: 0.2}, or {vlm: {categories: []}} (the model server's boxes)\n    scorer: none  # or vlm: the model server's relevance of each keyframe to the goal\n    captioner: none  # or vlm: captions of the objects detected, on keyframes\n    vlm:  # how the vlm choices ask\n      server: null  # null: the reasoner's; or {base_url: ..., model: ..., timeout_s: 60}\n      box_format: pixels_xyxy  # or norm1000_xyxy (Qwen2-VL), norm1000_yxyx (Gemini)\n      keyframes:\n        min_move_m: 0.5\n        min_turn_rad: 0.5\n        every_n_frames: 15\n  memory:  # kept across runs (--memory FILE); the robot must be localised in fixed_frame\n    file: null\n    save_period_s: 60.0\n\nExample:\n  ssmg ros2 --depth /camera/aligned_depth_to_color/image_raw --detections /detections --max-seconds 600 --json"
+        after_help = "Joins DDS domain --domain-id (pure Rust DDS: no ROS install needed). Maps from the first frame;\ngoals on /ssmg/goal (JSON: {\"kind\": \"object\", \"category\": \"chair\"}, \"description\" with \"text\", or \"image\"\nwith the picture on /ssmg/goal_image) run one after another; without one the robot is held still.\nObjects are found by the robot's own detector (--detections TOPIC: vision_msgs/Detection2DArray, each box\nmasked from depth) or a model server's boxes (perception.detector: {vlm: ...}); without either, goals end by --budget.\nEach step runs beside the node's loop: while a model thinks, the robot is held still and the status goes on.\n--memory FILE keeps the memory across runs (its frame must be fixed_frame).\nStops on Ctrl-C or after --max-seconds, publishing a zero twist first.\n\n--config FILE (YAML) sets any key: topics, frames, QoS, the driver, perception, memory and the\nnavigator's parameters. `ssmg config` prints every key with its default and documentation\n(docs/reference/config.md); flags given override the file.\n\nExample:\n  ssmg ros2 --depth /camera/aligned_depth_to_color/image_raw --detections /detections --max-seconds 600 --json"
     )]
     Ros2(Ros2Args),
+    /// Print the full default configuration, every key with its documentation (YAML):
+    /// the file `--config` reads for `demo`, `eval` and `ros2`.
+    #[command(after_help = "Examples:\n  ssmg config > ssmg.yaml\n  ssmg config --check ssmg.yaml")]
+    Config(ConfigArgs),
+}
+
+/// `ssmg config`.
+#[derive(Debug, Clone, Args)]
+pub struct ConfigArgs {
+    /// Print it as the configuration reference page (docs/reference/config.md).
+    #[arg(long)]
+    pub markdown: bool,
+    /// Check a configuration file instead: read it as `--config` does and print it
+    /// whole, with the defaults it left out.
+    #[arg(long, conflicts_with = "markdown")]
+    pub check: Option<PathBuf>,
 }
 
 /// Which reasoner answers the navigator's questions.
@@ -145,8 +161,9 @@ impl BoxFormatArg {
 #[derive(Debug, Clone, Copy, Args)]
 pub struct AskArgs {
     /// Nodes scored, or candidates judged, by one question (1 to 64; 1 asks about one at a time).
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u64).range(1..=64))]
-    pub vlm_batch: u64,
+    /// (default 1; over the file's `questions.batch_size`).
+    #[arg(long, value_parser = clap::value_parser!(u64).range(1..=64))]
+    pub vlm_batch: Option<u64>,
     /// Reasoner questions per subtask (0 to 100000); when they are spent, node beliefs
     /// come from the value map and candidates are taken on the detector's word.
     #[arg(long, value_parser = clap::value_parser!(u32).range(0..=100_000))]
@@ -158,14 +175,15 @@ pub struct AskArgs {
     /// What a stop at a verified object takes: `second-yes` asks again on the views
     /// gathered on the way there when they have changed; `first-yes` stops on the
     /// verdict that made it the target.
-    #[arg(long, value_enum, default_value_t = StopRuleArg::SecondYes)]
-    pub stop_rule: StopRuleArg,
+    /// (default second-yes).
+    #[arg(long, value_enum)]
+    pub stop_rule: Option<StopRuleArg>,
     /// Steps after a verdict on a candidate before it is judged again while exploring
     /// (0 to 10000; 0 asks again whenever its views change); one the robot comes
     /// near is judged at once.
-    #[arg(long, default_value_t = NavigatorConfig::default().reverify_after_steps,
-          value_parser = clap::value_parser!(u32).range(0..=10_000))]
-    pub reverify_after: u32,
+    /// (default 0).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(0..=10_000))]
+    pub reverify_after: Option<u32>,
 }
 
 /// [`FrontierPrior`] on the command line.
@@ -207,31 +225,45 @@ impl StopRuleArg {
 }
 
 impl AskArgs {
-    /// The navigator's side of the flags, over `config`.
+    /// The navigator's side of the flags given, over `config` (the file's).
     pub fn navigator(&self, config: &NavigatorConfig) -> NavigatorConfig {
-        NavigatorConfig {
-            vlm_budget: self.vlm_budget,
-            reuse_beliefs: !self.no_vlm_reuse,
-            stop_rule: self.stop_rule.rule(),
-            reverify_after_steps: self.reverify_after,
-            ..*config
+        let mut c = *config;
+        if self.vlm_budget.is_some() {
+            c.vlm_budget = self.vlm_budget;
         }
+        if self.no_vlm_reuse {
+            c.reuse_beliefs = false;
+        }
+        if let Some(rule) = self.stop_rule {
+            c.stop_rule = rule.rule();
+        }
+        if let Some(steps) = self.reverify_after {
+            c.reverify_after_steps = steps;
+        }
+        c
     }
 
-    /// Nodes per belief question.
-    pub fn batch_size(&self) -> usize {
-        usize::try_from(self.vlm_batch).unwrap_or(1)
-    }
-
-    /// All of them, for a simulated run.
-    pub fn settings(&self) -> VlmSettings {
-        VlmSettings {
-            batch_size: self.batch_size(),
-            budget: self.vlm_budget,
-            reuse_beliefs: !self.no_vlm_reuse,
-            stop_rule: self.stop_rule.rule(),
-            reverify_after_steps: self.reverify_after,
+    /// How the reasoner is asked: `--vlm-batch` if given, over `questions` (the file's).
+    pub fn questions(&self, questions: &ReasonerConfig) -> ReasonerConfig {
+        ReasonerConfig {
+            batch_size: self
+                .vlm_batch
+                .and_then(|b| usize::try_from(b).ok())
+                .unwrap_or(questions.batch_size),
+            ..*questions
         }
+    }
+}
+
+/// A simulated run's reasoner settings, from the navigator's and the reasoner's
+/// configurations.
+pub const fn vlm_settings(navigator: &NavigatorConfig, questions: &ReasonerConfig) -> VlmSettings {
+    VlmSettings {
+        batch_size: questions.batch_size,
+        budget: navigator.vlm_budget,
+        reuse_beliefs: navigator.reuse_beliefs,
+        stop_rule: navigator.stop_rule,
+        reverify_after_steps: navigator.reverify_after_steps,
     }
 }
 
@@ -360,16 +392,10 @@ pub fn ask_once(
 /// A reasoner that asks the chat server `config` names.
 pub fn vlm_reasoner(
     config: &OpenAiConfig,
-    ask: &AskArgs,
+    questions: ReasonerConfig,
 ) -> Result<Box<dyn Reasoner + Send>, ssmg_vlm::VlmError> {
     let client = OpenAiClient::new(config.clone())?;
-    Ok(Box::new(VlmReasoner::new(
-        client,
-        ReasonerConfig {
-            batch_size: ask.batch_size(),
-            ..ReasonerConfig::default()
-        },
-    )?))
+    Ok(Box::new(VlmReasoner::new(client, questions)?))
 }
 
 /// Most episodes `ssmg eval --generate` writes: a set is held in memory whole.
@@ -443,14 +469,19 @@ pub struct DemoArgs {
     /// Camera resolution, WIDTHxHEIGHT.
     #[arg(long, default_value = "320x240", value_parser = parse_resolution)]
     pub camera: Resolution,
-    /// Steps per subtask.
-    #[arg(long, default_value_t = 500)]
-    pub budget: u32,
+    /// Steps per subtask (default 500, or the file's `navigator.step_budget`).
+    #[arg(long)]
+    pub budget: Option<u32>,
     /// What the long-horizon planner reads as a frontier's chance of leading to the
-    /// target: `value`, the value map alone (the paper's), or `value-and-length`, the
-    /// value weighed by the frontier's length (fewer questions; docs/results.md).
-    #[arg(long, value_enum, default_value_t = FrontierPriorArg::Value)]
-    pub frontier_prior: FrontierPriorArg,
+    /// target: `value`, the value map alone (the paper's, the default), or
+    /// `value-and-length`, the value weighed by the frontier's length (fewer questions;
+    /// docs/results.md).
+    #[arg(long, value_enum)]
+    pub frontier_prior: Option<FrontierPriorArg>,
+    /// A configuration file (YAML; `ssmg config` prints every key): its `navigator` and
+    /// `questions` sections. Flags given override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// The camera's depth sensor: `ideal` (exact depth), `structured-light` (a Kinect
     /// v1's holes, quantisation and outliers, colour not registered) or `stereo` (a
     /// RealSense D435's); docs/results.md reports the methods with one.
@@ -495,6 +526,14 @@ impl Method {
     /// method's variant, is one of [`Variant::NAMED`]; a test checks).
     pub fn variant(self) -> Variant {
         Variant::by_name(self.name()).unwrap_or(Variant::FULL)
+    }
+
+    /// The method of a navigator variant and floor order, if there is one.
+    pub fn of(variant: Variant, floor_order: FloorOrder) -> Option<Self> {
+        Self::value_variants()
+            .iter()
+            .copied()
+            .find(|m| m.variant() == variant && m.floor_order() == floor_order)
     }
 
     /// How the method chooses the next floor of a building.
@@ -566,13 +605,19 @@ pub struct EvalArgs {
     #[arg(long)]
     pub episodes_file: Option<PathBuf>,
     /// The method.
-    #[arg(long, value_enum, default_value_t = Method::SsmgLhp)]
-    pub method: Method,
+    /// (default ssmg-lhp, or the file's `navigator.variant` and `floor_order`).
+    #[arg(long, value_enum)]
+    pub method: Option<Method>,
     /// What the long-horizon planner reads as a frontier's chance of leading to the
-    /// target: `value`, the value map alone (the paper's), or `value-and-length`, the
-    /// value weighed by the frontier's length (fewer questions; docs/results.md).
-    #[arg(long, value_enum, default_value_t = FrontierPriorArg::Value)]
-    pub frontier_prior: FrontierPriorArg,
+    /// target: `value`, the value map alone (the paper's, the default), or
+    /// `value-and-length`, the value weighed by the frontier's length (fewer questions;
+    /// docs/results.md).
+    #[arg(long, value_enum)]
+    pub frontier_prior: Option<FrontierPriorArg>,
+    /// A configuration file (YAML; `ssmg config` prints every key): its `navigator` and
+    /// `questions` sections. Flags given override it.
+    #[arg(long)]
+    pub config: Option<PathBuf>,
     /// The camera's depth sensor: `ideal` (exact depth), `structured-light` (a Kinect
     /// v1's holes, quantisation and outliers, colour not registered) or `stereo` (a
     /// RealSense D435's); docs/results.md reports the methods with one.
@@ -708,7 +753,8 @@ pub struct ReplayArgs {
 /// `ssmg ros2`.
 #[derive(Debug, Clone, Args)]
 pub struct Ros2Args {
-    /// Topics, frames, QoS timing and the domain (YAML; see below).
+    /// A configuration file (YAML; `ssmg config` prints every key): topics, frames, QoS,
+    /// the driver, perception, memory and the navigator's section.
     #[arg(long)]
     pub config: Option<PathBuf>,
     /// The colour image topic.
@@ -749,9 +795,10 @@ pub struct Ros2Args {
     /// Stop after this many seconds (1 to 604800).
     #[arg(long, value_parser = clap::value_parser!(u64).range(1..=604_800))]
     pub max_seconds: Option<u64>,
-    /// Steps per goal before it is given up (1 to 100000).
-    #[arg(long, default_value_t = 500, value_parser = clap::value_parser!(u32).range(1..=100_000))]
-    pub budget: u32,
+    /// Steps per goal before it is given up (1 to 100000; default 500, or the file's
+    /// `navigator.step_budget`).
+    #[arg(long, value_parser = clap::value_parser!(u32).range(1..=100_000))]
+    pub budget: Option<u32>,
     /// An OpenAI-compatible chat server that answers the navigator's questions, up to and
     /// including /v1 (with --model). Without it the navigator has no reasoner.
     #[arg(long, requires = "model")]
@@ -816,6 +863,9 @@ mod tests {
         }
         for (name, _) in Variant::NAMED {
             assert!(methods.contains(&name), "{name} has no --method");
+        }
+        for m in Method::value_variants() {
+            assert_eq!(Method::of(m.variant(), m.floor_order()), Some(*m));
         }
     }
 

@@ -20,19 +20,37 @@ use ssmg_sim::sim::{
     SimScorer, base_for, navigator_for_episode, reach_for_budget,
 };
 use ssmg_sim::world::{BuildingKind, generate};
-use ssmg_vlm::Reasoner;
+use ssmg_vlm::{Reasoner, ReasonerConfig};
 
-fn reasoner(o: &DemoArgs) -> Result<Box<dyn Reasoner + Send>> {
+fn reasoner(o: &DemoArgs, questions: ReasonerConfig) -> Result<Box<dyn Reasoner + Send>> {
     Ok(match o.vlm.openai()? {
         None => Box::new(SimReasoner {
-            batch_size: o.vlm.ask.batch_size(),
+            batch_size: questions.batch_size,
             ..SimReasoner::new(o.seed, ReasonerQuality::STRONG)
         }),
         Some(config) => {
             check_server(&config)?;
-            vlm_reasoner(&config, &o.vlm.ask)?
+            vlm_reasoner(&config, questions)?
         }
     })
+}
+
+/// The navigator's configuration: defaults, then `--config`'s `navigator` section,
+/// then the flags given; and how the reasoner is asked.
+fn navigator_config(o: &DemoArgs) -> Result<(NavigatorConfig, ReasonerConfig)> {
+    let file = crate::config::load(o.config.as_deref())?.config;
+    let mut c = o.vlm.ask.navigator(&file.navigator);
+    if let Some(budget) = o.budget {
+        c.step_budget = budget;
+    }
+    if let Some(prior) = o.frontier_prior {
+        c.frontier_prior = prior.prior();
+    }
+    if c.step_budget == 0 {
+        bail!("--budget must be at least 1");
+    }
+    c.validate()?;
+    Ok((c, o.vlm.ask.questions(&file.questions)))
 }
 
 pub fn run(o: &DemoArgs) -> Result<()> {
@@ -41,14 +59,12 @@ pub fn run(o: &DemoArgs) -> Result<()> {
         width: w,
         height: h,
     } = o.camera;
-    if o.budget == 0 {
-        bail!("--budget must be at least 1");
-    }
+    let (config, questions) = navigator_config(o)?;
     let sim = SimConfig::at(w, h)?;
-    let episode = episode(o, &sim)?;
+    let episode = episode(o, &sim, config.step_budget)?;
     let n = episode.goals.len();
     // Every argument is checked before anything is written.
-    let reasoner = reasoner(o)?;
+    let reasoner = reasoner(o, questions)?;
     let perception = o.vlm.perception_parts()?;
     std::fs::create_dir_all(&o.out)
         .with_context(|| format!("{}: cannot create the output folder", o.out.display()))?;
@@ -56,11 +72,6 @@ pub fn run(o: &DemoArgs) -> Result<()> {
     let png_path = o.out.join("ssmg-demo.png");
     let mut base = base_for(&episode, sim.camera, BaseNoise::default(), o.seed)?;
     base.set_depth_noise(ssmg_sim::sim::DepthNoise::of(o.sensor, o.seed));
-    let config = o.vlm.ask.navigator(&NavigatorConfig {
-        step_budget: o.budget,
-        frontier_prior: o.frontier_prior.prior(),
-        ..NavigatorConfig::default()
-    });
     let mut nav = navigator_for_episode(
         &episode,
         &base,
@@ -136,7 +147,7 @@ pub fn run(o: &DemoArgs) -> Result<()> {
 
 /// The demo's episode: in its floorplan or building, `--subtasks` goals the budget can
 /// reach.
-fn episode(o: &DemoArgs, sim: &SimConfig) -> Result<ssmg_sim::sim::Episode> {
+fn episode(o: &DemoArgs, sim: &SimConfig, budget: u32) -> Result<ssmg_sim::sim::Episode> {
     let floorplan = o
         .floorplan
         .as_ref()
@@ -150,13 +161,12 @@ fn episode(o: &DemoArgs, sim: &SimConfig) -> Result<ssmg_sim::sim::Episode> {
     }
     let kinds = [GoalKind::Object, GoalKind::Description, GoalKind::Image];
     // Targets the budget can reach, as in generated sets (docs/decisions.md).
-    let reach_m = reach_for_budget(o.budget);
+    let reach_m = reach_for_budget(budget);
     episode_in(&floorplan, o.seed, n, &kinds, &sim.camera, reach_m)
         .with_context(|| format!("{floorplan}: cannot build a world"))?
         .with_context(|| {
             format!(
-                "{floorplan}: too few reachable objects for {n} subtasks within {reach_m:.1} m of each other (--budget {})",
-                o.budget
+                "{floorplan}: too few reachable objects for {n} subtasks within {reach_m:.1} m of each other (--budget {budget})"
             )
         })
 }

@@ -16,7 +16,49 @@ use ssmg_sim::eval::{
 };
 use ssmg_sim::sim::{EventLog, NoObserver};
 
-use crate::args::{EvalArgs, check_server, vlm_reasoner};
+use crate::args::{EvalArgs, Method, check_server, vlm_reasoner, vlm_settings};
+use ssmg_policy::NavigatorConfig;
+use ssmg_vlm::ReasonerConfig;
+
+/// What a run is: the method and the navigator's and reasoner's configurations, from
+/// the defaults, `--config` and the flags given, in that order.
+struct Setup {
+    method: Method,
+    navigator: NavigatorConfig,
+    questions: ReasonerConfig,
+    /// The file's `navigator.step_budget`, when it sets one.
+    file_budget: Option<u32>,
+}
+
+fn setup(o: &EvalArgs) -> Result<Setup> {
+    let file = crate::config::load(o.config.as_deref())?;
+    let mut navigator = o.vlm.ask.navigator(&file.config.navigator);
+    if let Some(prior) = o.frontier_prior {
+        navigator.frontier_prior = prior.prior();
+    }
+    let method = match o.method {
+        Some(m) => m,
+        None if file.sets("navigator.variant") || file.sets("navigator.floor_order") => {
+            Method::of(navigator.variant, navigator.floor_order).with_context(|| {
+                format!(
+                    "{}: navigator.variant and floor_order are no method of ssmg eval (--method lists them)",
+                    o.config.as_deref().unwrap_or(Path::new("")).display()
+                )
+            })?
+        }
+        None => Method::SsmgLhp,
+    };
+    navigator.variant = method.variant();
+    navigator.floor_order = method.floor_order();
+    Ok(Setup {
+        method,
+        file_budget: file
+            .sets("navigator.step_budget")
+            .then_some(navigator.step_budget),
+        navigator,
+        questions: o.vlm.ask.questions(&file.config.questions),
+    })
+}
 use crate::partial::Partial;
 
 /// Floorplan arguments: `generated:house`, `generated:office`, files, or folders (every
@@ -59,7 +101,7 @@ fn expand(floorplans: &[String]) -> Result<Vec<String>> {
 
 /// The episode set: read from --episodes-file, or generated from the floorplans for
 /// the flag's budget (or the default).
-fn load_set(o: &EvalArgs) -> Result<EpisodeSet> {
+fn load_set(o: &EvalArgs, file_budget: Option<u32>) -> Result<EpisodeSet> {
     Ok(if let Some(path) = &o.episodes_file {
         EpisodeSet::load(path)?
     } else {
@@ -72,7 +114,7 @@ fn load_set(o: &EvalArgs) -> Result<EpisodeSet> {
             o.seed,
             (o.subtasks.min, o.subtasks.max),
             &o.kinds.iter().map(|k| k.goal_kind()).collect::<Vec<_>>(),
-            o.budget.unwrap_or(DEFAULT_BUDGET),
+            o.budget.or(file_budget).unwrap_or(DEFAULT_BUDGET),
         )?
     })
 }
@@ -105,12 +147,16 @@ fn check_flags(o: &EvalArgs) -> Result<()> {
 
 pub fn run(o: &EvalArgs) -> Result<()> {
     check_flags(o)?;
-    let mut set = load_set(o)?;
-    let budget = match (o.budget, set.budget) {
-        (Some(flag), Some(own)) if flag != own => bail!(
+    let s = setup(o)?;
+    let mut set = load_set(o, s.file_budget)?;
+    let budget = match (o.budget, set.budget, s.file_budget) {
+        (Some(flag), Some(own), _) if flag != own => bail!(
             "the episode set fixes a budget of {own} steps per subtask; --budget {flag} disagrees (leave it out)"
         ),
-        (flag, own) => flag.or(own).unwrap_or(DEFAULT_BUDGET),
+        (None, Some(own), Some(file)) if file != own => bail!(
+            "the episode set fixes a budget of {own} steps per subtask; the file's navigator.step_budget {file} disagrees (leave it out)"
+        ),
+        (flag, own, file) => flag.or(own).or(file).unwrap_or(DEFAULT_BUDGET),
     };
     if o.generate {
         // A generated set records the budget it was made with (given or default).
@@ -123,13 +169,13 @@ pub fn run(o: &EvalArgs) -> Result<()> {
         return Ok(());
     }
     let started = Instant::now();
-    let mut runs = run_all(o, &set, budget)?;
+    let mut runs = run_all(o, &s, &set, budget)?;
     runs.sort_by_key(|(r, _)| r.id);
     let (results, events): (Vec<EpisodeResult>, Vec<EventLog>) = runs.into_iter().unzip();
     let m = metrics(&results);
     let secs = started.elapsed().as_secs_f64();
     let summary = json!({
-        "method": o.method.name(),
+        "method": s.method.name(),
         "episodes": m.episodes,
         "subtasks": m.subtasks,
         "s_sr": m.s_sr,
@@ -142,12 +188,12 @@ pub fn run(o: &EvalArgs) -> Result<()> {
         "vlm_calls_per_subtask": m.vlm_calls_per_subtask,
         "vlm_failed": m.vlm_failed,
         "vlm_per_subtask": m.vlm_per_subtask,
-        "vlm_batch": o.vlm.ask.vlm_batch,
-        "vlm_budget": o.vlm.ask.vlm_budget,
-        "vlm_reuse": !o.vlm.ask.no_vlm_reuse,
-        "stop_rule": o.vlm.ask.stop_rule.rule().to_string(),
-        "reverify_after_steps": o.vlm.ask.reverify_after,
-        "frontier_prior": o.frontier_prior.prior().to_string(),
+        "vlm_batch": s.questions.batch_size,
+        "vlm_budget": s.navigator.vlm_budget,
+        "vlm_reuse": s.navigator.reuse_beliefs,
+        "stop_rule": s.navigator.stop_rule.to_string(),
+        "reverify_after_steps": s.navigator.reverify_after_steps,
+        "frontier_prior": s.navigator.frontier_prior.to_string(),
         "sensor": o.sensor.to_string(),
         "steps_per_second": m.steps as f64 / secs.max(1e-9),
         "radius_m": o.radius,
@@ -167,7 +213,7 @@ pub fn run(o: &EvalArgs) -> Result<()> {
     if let Some(dir) = &o.out {
         write_outputs(
             dir,
-            o,
+            s.method,
             &results,
             o.events.then_some(&events[..]),
             &m,
@@ -190,7 +236,7 @@ pub fn run(o: &EvalArgs) -> Result<()> {
     } else {
         emit!(
             "{}: {} episodes, {} subtasks: s-SR {:.3}, e-SR {:.3}, SPL {:.3}, {:.2} VLM calls per subtask, {:.0} steps/s",
-            o.method.name(),
+            s.method.name(),
             m.episodes,
             m.subtasks,
             m.s_sr,
@@ -205,18 +251,24 @@ pub fn run(o: &EvalArgs) -> Result<()> {
 
 /// Every episode of the set, in parallel over `--jobs` workers, with a progress bar.
 /// Every episode's result, with its navigator events when `--events` asks for them.
-fn run_all(o: &EvalArgs, set: &EpisodeSet, budget: u32) -> Result<Vec<(EpisodeResult, EventLog)>> {
+fn run_all(
+    o: &EvalArgs,
+    s: &Setup,
+    set: &EpisodeSet,
+    budget: u32,
+) -> Result<Vec<(EpisodeResult, EventLog)>> {
     let cfg = RunConfig {
-        variant: o.method.variant(),
+        variant: s.navigator.variant,
         radius_m: o.radius,
         budget,
         camera: (o.camera.width, o.camera.height),
         quality: o.quality.reasoner(),
         seed: o.seed,
-        vlm: o.vlm.ask.settings(),
-        floor_order: o.method.floor_order(),
-        frontier_prior: o.frontier_prior.prior(),
+        vlm: vlm_settings(&s.navigator, &s.questions),
+        floor_order: s.navigator.floor_order,
+        frontier_prior: s.navigator.frontier_prior,
         sensor: o.sensor,
+        navigator: s.navigator,
     };
     let openai = o.vlm.openai()?;
     if let Some(config) = &openai {
@@ -224,7 +276,7 @@ fn run_all(o: &EvalArgs, set: &EpisodeSet, budget: u32) -> Result<Vec<(EpisodeRe
     }
     let perception = o.vlm.perception_parts()?;
     let use_factory = openai.is_some() || perception.is_some();
-    let ask = o.vlm.ask;
+    let questions = s.questions;
     // The model server's parts (the reasoner's, the perception's), the rest simulated.
     let factory = move |_seed: u64| -> Result<ModelParts, EvalError> {
         let failed = |e: anyhow::Error| EvalError::Episodes(e.to_string());
@@ -233,8 +285,9 @@ fn run_all(o: &EvalArgs, set: &EpisodeSet, budget: u32) -> Result<Vec<(EpisodeRe
             None => ModelParts::default(),
         };
         if let Some(config) = &openai {
-            parts.reasoner =
-                Some(vlm_reasoner(config, &ask).map_err(|e| EvalError::Episodes(e.to_string()))?);
+            parts.reasoner = Some(
+                vlm_reasoner(config, questions).map_err(|e| EvalError::Episodes(e.to_string()))?,
+            );
         }
         Ok(parts)
     };
@@ -286,7 +339,7 @@ fn run_all(o: &EvalArgs, set: &EpisodeSet, budget: u32) -> Result<Vec<(EpisodeRe
 /// `--out DIR`: the per-episode records, the metrics and a Markdown table.
 fn write_outputs(
     dir: &Path,
-    o: &EvalArgs,
+    method: Method,
     results: &[EpisodeResult],
     events: Option<&[EventLog]>,
     m: &ssmg_sim::eval::Metrics,
@@ -301,7 +354,7 @@ fn write_outputs(
     let mut files = vec![
         ("episodes.jsonl", lines.join("\n") + "\n"),
         ("metrics.json", serde_json::to_string_pretty(summary)?),
-        ("results.md", results_table(o, m)),
+        ("results.md", results_table(method, m)),
     ];
     if let Some(events) = events {
         let mut text = String::new();
@@ -327,10 +380,10 @@ fn write_outputs(
 }
 
 /// The Markdown table of `--out`.
-fn results_table(o: &EvalArgs, m: &ssmg_sim::eval::Metrics) -> String {
+fn results_table(method: Method, m: &ssmg_sim::eval::Metrics) -> String {
     let mut md = format!(
         "| method | episodes | subtasks | s-SR | e-SR | SPL | VLM calls / subtask |\n| --- | --- | --- | --- | --- | --- | --- |\n| {} | {} | {} | {:.3} | {:.3} | {:.3} | {:.2} |\n",
-        o.method.name(),
+        method.name(),
         m.episodes,
         m.subtasks,
         m.s_sr,

@@ -13,6 +13,7 @@ macro_rules! emit {
 }
 
 mod args;
+mod config;
 mod demo;
 mod eval;
 mod partial;
@@ -62,6 +63,7 @@ fn main() -> ExitCode {
         Command::VlmCheck(a) => tools::vlm_check(a),
         Command::Replay(a) => replay::run(a),
         Command::Ros2(a) => ros2::run(a),
+        Command::Config(a) => config::run(a),
     };
     match result {
         Ok(()) => ExitCode::SUCCESS,

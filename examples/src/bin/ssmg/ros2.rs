@@ -14,8 +14,8 @@ use ssmg_map::{BoxMaskConfig, GridSpec, NoCaptioner, NoDetector, UniformScorer};
 use ssmg_plan::LongHorizon;
 use ssmg_policy::vlm_models::{Categories, Refusals, VlmCaptioner, VlmDetector, VlmScorer};
 use ssmg_policy::{
-    Action, Command, Driver, Models, NavGoal, Navigator, NavigatorConfig, PurePursuit,
-    SafetyConfig, SafetyFilter, Stepper, SubtaskResult,
+    Action, Command, Driver, Models, NavGoal, Navigator, PurePursuit, SafetyConfig, SafetyFilter,
+    Stepper, SubtaskResult,
 };
 use ssmg_ros2::detections::TopicDetector;
 use ssmg_ros2::driver::RosDriver;
@@ -81,15 +81,7 @@ fn openai_of(server: &ReasonerServer) -> OpenAiConfig {
 
 /// The node's config: defaults, then the config file, then the flags.
 fn config(a: &Ros2Args) -> Result<NodeConfig> {
-    let mut c = match &a.config {
-        None => NodeConfig::default(),
-        Some(path) => {
-            let text = ssmg_map::read_text_capped(path, 1 << 20)
-                .with_context(|| format!("{}: cannot read", path.display()))?;
-            serde_saphyr::from_str(&text)
-                .with_context(|| format!("{}: not a ros2 node config", path.display()))?
-        }
-    };
+    let mut c = crate::config::load(a.config.as_deref())?.config;
     let t = &mut c.topics;
     for (field, v) in [
         (&mut t.color, &a.color),
@@ -194,17 +186,18 @@ fn target_of(g: &NavGoal) -> String {
 /// node starts); velocity control through the safety filter.
 fn navigator(spec: GridSpec, a: &Ros2Args, config: &NodeConfig) -> Result<Built> {
     let detector = topic_detector(config)?;
-    let nav_config = a.ask.navigator(&NavigatorConfig {
-        step_budget: a.budget,
-        ..NavigatorConfig::default()
-    });
+    let mut nav_config = a.ask.navigator(&config.navigator);
+    if let Some(budget) = a.budget {
+        nav_config.step_budget = budget;
+    }
+    nav_config.validate()?;
     let perception = &config.perception;
     let reasoner: Box<dyn ssmg_vlm::Reasoner + Send> = match &perception.reasoner {
         None => Box::new(NoReasoner),
         Some(server) => {
             let openai = openai_of(server);
             check_server(&openai)?;
-            vlm_reasoner(&openai, &a.ask)?
+            vlm_reasoner(&openai, a.ask.questions(&config.questions))?
         }
     };
     // The perception models' server, checked too when it is not the reasoner's.
