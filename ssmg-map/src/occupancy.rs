@@ -35,7 +35,7 @@ pub enum CellState {
     Occupied,
 }
 
-/// Parameters of [`OccupancyGrid`]. Defaults are the method's (DESIGN.md).
+/// Parameters of [`OccupancyGrid`]. Defaults are the method's settings.
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]

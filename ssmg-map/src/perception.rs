@@ -1,6 +1,6 @@
 //! The perception seams: what the maps need from models, as traits the caller
 //! implements (a Grounding-DINO + `MobileSAM` service, a BLIP-2 scorer, a captioner, or
-//! the simulated models of `ssmg-examples`).
+//! the simulated models of `ssmg-sim`).
 
 use crate::{DepthFrame, Detection, MapError, PixelBox, RgbImage};
 

@@ -27,7 +27,7 @@ try:  # pragma: no cover - only where Habitat is installed
 except Exception:  # noqa: BLE001 - any failure to import means no Habitat
     _AgentBase = object
 
-#: Defaults: DESIGN.md's ObjectNav settings (camera 1.31 m up, 79 degrees, depth valid
+#: Defaults: the method's ObjectNav settings (camera 1.31 m up, 79 degrees, depth valid
 #: 0.5 to 5.0 m, agent radius 0.17 m).
 DEFAULTS: dict[str, Any] = {
     "camera_height_m": 1.31,

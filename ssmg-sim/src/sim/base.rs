@@ -44,7 +44,7 @@ pub struct BaseNoise {
     pub odometry_std_m: f64,
 }
 
-/// A forward step's length, metres (DESIGN.md's action space).
+/// A forward step's length, metres (Habitat's action space).
 pub const FORWARD_M: f64 = 0.25;
 
 /// A simulated wheeled base with an RGB-D camera.

@@ -40,7 +40,7 @@ pub struct Render {
 /// The camera: intrinsics, mounting height, range.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Camera {
-    /// Intrinsics (DESIGN.md: 640 x 480, 79° HFOV).
+    /// Intrinsics (the method's camera: 640 x 480, 79° HFOV).
     pub intrinsics: PinholeIntrinsics,
     /// Height above the floor, metres (1.31).
     pub height_m: f64,
@@ -81,7 +81,7 @@ impl Camera {
         room
     }
 
-    /// The DESIGN.md camera at a resolution.
+    /// The method's camera at a resolution.
     pub fn new(width: usize, height: usize) -> Result<Self, MapError> {
         Ok(Self {
             intrinsics: PinholeIntrinsics::from_hfov(width, height, 79f32.to_radians())?,

@@ -653,7 +653,7 @@ pub fn geodesic_to_nearest(nav: &Grid<bool>, from: Point2<f64>, targets: &[Point
 /// A stop that far is on the success radius, not beyond it; 0.1 mm is far below a cell.
 const DISTANCE_TOLERANCE_M: f64 = 1e-4;
 
-/// Success and SPL of one subtask (DESIGN.md): a success is a stop (not the budget)
+/// Success and SPL of one subtask (the benchmark's definitions): a success is a stop (not the budget)
 /// within `success_radius_m`, geodesic, of a viewpoint; SPL is L / max(L, P) for a
 /// success (L the geodesic shortest path from where the subtask began, P the path
 /// travelled), 1 for a success that began at a viewpoint, 0 for a failure.

@@ -213,7 +213,7 @@ pub(crate) fn snap_to_nav(nav: &Grid<bool>, p: Point2<f64>) -> Option<Cell> {
     ssmg_plan::nearest_navigable(nav, c, (0.5 / spec.resolution_m()).ceil() as usize)
 }
 
-/// The robot's radius (DESIGN.md).
+/// The robot's radius (the method's, as Habitat's `ObjectNav` agent's).
 pub const AGENT_RADIUS_M: f64 = 0.17;
 
 impl World {
