@@ -77,7 +77,7 @@ def main() -> None:
         manifest = base_manifest(a, w, h, tmp)
     subprocess.run([sys.executable, str(ROOT / "ssmg-ros2/tests/peer/write_bag.py")],
                    input=json.dumps(manifest), text=True, check=True, capture_output=True)
-    subprocess.run(["cargo", "build", "--release", "-q", "-p", "ssmg-examples", "--bin", "ssmg"],
+    subprocess.run(["cargo", "build", "--release", "-q", "-p", "ssmg", "--bin", "ssmg"],
                    cwd=ROOT, check=True)
     exe = ROOT / "target/release/ssmg"
     runs, peak_kb = [], 0

@@ -20,7 +20,7 @@
 set -euo pipefail
 OUT=${1:-target/results}
 mkdir -p "$OUT"
-cargo build --release -q -p ssmg-examples --bin ssmg
+cargo build --release -q -p ssmg --bin ssmg
 SSMG=target/release/ssmg
 SETS=docs/bench
 METHODS="ssmg-lhp ssmg-lhp-norevisit ssmg-greedy semantic-greedy value-greedy"

@@ -114,7 +114,7 @@ def main():
         return
     py = ensure_venv()
     theirs = json.loads(subprocess.check_output([str(py), __file__, "--inner", "--reps", str(args.reps), *paths]))
-    subprocess.check_call(["cargo", "build", "--release", "-q", "-p", "ssmg-examples"], cwd=ROOT)
+    subprocess.check_call(["cargo", "build", "--release", "-q", "-p", "ssmg"], cwd=ROOT)
     ssmg = ROOT / "target" / "release" / "ssmg"
     print("| map | size | free cells | skimage skeletonize | OpenCV Zhang-Suen | OpenCV Guo-Hall | ssmg skeleton (full) | ssmg / skimage |")
     print("| --- | --- | --- | --- | --- | --- | --- | --- |")

@@ -109,6 +109,11 @@ fn unreachable_image() -> DepthImage {
 /// The folder of real floorplans: `$SSMG_FLOORPLANS` if set (a relative value is taken
 /// from the workspace root), else `../shared/floorplans` beside the workspace. `None`,
 /// after one line on stderr, when the folder is absent (a fresh clone without the data).
+///
+/// # Panics
+///
+/// When the folder is absent and `CI` is set: there a test that needs the data and
+/// does not find it has not run, and must not pass as if it had.
 pub fn floorplans_dir() -> Option<std::path::PathBuf> {
     let root = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let dir = match std::env::var_os("SSMG_FLOORPLANS") {
@@ -117,6 +122,11 @@ pub fn floorplans_dir() -> Option<std::path::PathBuf> {
     };
     if dir.is_dir() {
         Some(dir)
+    } else if std::env::var_os("CI").is_some() {
+        panic!(
+            "floorplans not found at {} and CI is set: this test needs them (set SSMG_FLOORPLANS)",
+            dir.display()
+        );
     } else {
         eprintln!(
             "floorplans not found at {}: skipping the tests on real maps (set SSMG_FLOORPLANS)",

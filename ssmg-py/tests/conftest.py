@@ -29,4 +29,4 @@ def ssmg_bin() -> pathlib.Path:
     for c in candidates:
         if c.is_file():
             return c
-    pytest.fail("no ssmg binary: run `cargo build -p ssmg-examples` or set SSMG_BIN", pytrace=False)
+    pytest.fail("no ssmg binary: run `cargo build -p ssmg` or set SSMG_BIN", pytrace=False)

@@ -82,6 +82,16 @@ pub enum SubtaskEnd {
     BudgetExhausted,
 }
 
+impl std::fmt::Display for SubtaskEnd {
+    /// As the records, the ROS status and Python say it: `stopped`, `budget`.
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Self::Stopped => "stopped",
+            Self::BudgetExhausted => "budget",
+        })
+    }
+}
+
 /// The result of one step.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct StepOutcome {
@@ -265,7 +275,7 @@ impl Subtask {
 /// The SSMG-Nav navigator: feed it one observation per step, send the returned
 /// command to the base.
 ///
-/// Stages (DESIGN.md): *retrieval* on a new goal (same-category objects in memory,
+/// Stages (the method's): *retrieval* on a new goal (same-category objects in memory,
 /// verified best first), *exploring* while frontiers remain (frontier points scored
 /// from the value map, ordered by the planner, replanned every step), *revisiting*
 /// when memory holds no match and exploration is done (endpoint beliefs, then junction

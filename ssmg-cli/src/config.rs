@@ -117,7 +117,7 @@ pub fn reference_page() -> Result<String> {
          This page is the output of `ssmg config --markdown`; a test fails when they differ.\n\
          Regenerate it with\n\n\
          ```sh\n\
-         cargo run -p ssmg-examples --bin ssmg -- config --markdown > docs/reference/config.md\n\
+         cargo run -p ssmg --bin ssmg -- config --markdown > docs/reference/config.md\n\
          ```\n\n\
          `ssmg config --check FILE` reads a file as `--config` does and prints it whole.\n\n\
          ```yaml\n{}```\n",

@@ -1,4 +1,4 @@
-//! Integration tests of `ssmg-examples`: the `ssmg` command, run as a user runs it.
+//! Integration tests of the `ssmg` package: the `ssmg` command, run as a user runs it.
 
 // Helpers outside `#[test]` functions unwrap too: a panic there is a test failure.
 #![allow(clippy::unwrap_used)]
@@ -57,6 +57,38 @@ fn skeleton_json_has_the_documented_keys() {
     let img = image::open(&png).unwrap();
     assert_eq!((img.width(), img.height()), (80, 60));
     std::fs::remove_file(&png).ok();
+}
+
+#[test]
+fn a_test_on_the_shared_floorplans_fails_under_ci_when_they_are_absent() {
+    // It ran as passed when the data was missing, wherever it ran.
+    let run = |ci: bool| {
+        let mut c = Command::new(std::env::current_exe().unwrap());
+        c.args([
+            "skeleton_json_has_the_documented_keys",
+            "--exact",
+            "--nocapture",
+        ])
+        .env("SSMG_FLOORPLANS", "/nonexistent/floorplans");
+        if ci {
+            c.env("CI", "1");
+        } else {
+            c.env_remove("CI");
+        }
+        let out = c.output().unwrap();
+        let text = String::from_utf8_lossy(&out.stdout).into_owned()
+            + &String::from_utf8_lossy(&out.stderr);
+        (out.status.success(), text)
+    };
+    let (passed, text) = run(true);
+    assert!(!passed, "{text}");
+    assert!(
+        text.contains("floorplans not found at ") && text.contains("and CI is set"),
+        "{text}"
+    );
+    let (passed, text) = run(false);
+    assert!(passed, "{text}");
+    assert!(text.contains("skipping the tests on real maps"), "{text}");
 }
 
 #[test]
@@ -1380,7 +1412,7 @@ fn the_configuration_reference_is_what_ssmg_config_prints() {
     let got = String::from_utf8(out.stdout).unwrap();
     assert!(
         got.trim_end() == want.trim_end(),
-        "docs/reference/config.md is stale: regenerate it with `cargo run -p ssmg-examples --bin ssmg -- config --markdown > docs/reference/config.md`"
+        "docs/reference/config.md is stale: regenerate it with `cargo run -p ssmg --bin ssmg -- config --markdown > docs/reference/config.md`"
     );
 }
 
@@ -1593,7 +1625,7 @@ fn a_bad_config_key_is_one_line_naming_it_and_its_place_for_every_door() {
 
 #[test]
 fn the_robot_example_config_loads_and_runs() {
-    // examples/config/robot.yaml is what docs/ros2.md tells a robot owner to start from.
+    // ssmg-cli/config/robot.yaml is what docs/ros2.md tells a robot owner to start from.
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/robot.yaml");
     let out = ssmg_in_private_network(&format!(
         "exec \"$SSMG\" ros2 --config {} --max-seconds 1 --json",

@@ -3,7 +3,7 @@
 # publishing vision_msgs/Detection2DArray on /detections. docs/ros2.md ("Put it on
 # your robot") walks through it; `ssmg ros2 --help` lists every key with its default.
 #
-#   ssmg ros2 --config examples/config/robot.yaml --json
+#   ssmg ros2 --config ssmg-cli/config/robot.yaml --json
 topics:
   color: /camera/camera/color/image_raw
   depth: /camera/camera/aligned_depth_to_color/image_raw
