@@ -8,7 +8,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result};
 use clap::{Args, Parser, Subcommand, ValueEnum};
-use ssmg_policy::{FloorOrder, FrontierPrior, NavigatorConfig, StopRule, Variant};
+use ssmg_policy::{FloorOrder, NavigatorConfig, Variant};
 use ssmg_sim::eval::VlmSettings;
 use ssmg_sim::sim::{GoalKind, ReasonerQuality};
 use ssmg_skeleton::SkeletonConfig;
@@ -172,56 +172,12 @@ pub struct AskArgs {
     /// earlier subtask got for the same goal.
     #[arg(long)]
     pub no_vlm_reuse: bool,
-    /// What a stop at a verified object takes: `second-yes` asks again on the views
-    /// gathered on the way there when they have changed; `first-yes` stops on the
-    /// verdict that made it the target.
-    /// (default second-yes).
-    #[arg(long, value_enum)]
-    pub stop_rule: Option<StopRuleArg>,
     /// Steps after a verdict on a candidate before it is judged again while exploring
     /// (0 to 10000; 0 asks again whenever its views change); one the robot comes
     /// near is judged at once.
     /// (default 0).
     #[arg(long, value_parser = clap::value_parser!(u32).range(0..=10_000))]
     pub reverify_after: Option<u32>,
-}
-
-/// [`FrontierPrior`] on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum FrontierPriorArg {
-    /// [`FrontierPrior::Value`].
-    Value,
-    /// [`FrontierPrior::ValueAndLength`].
-    ValueAndLength,
-}
-
-impl FrontierPriorArg {
-    /// The navigator's prior.
-    pub const fn prior(self) -> FrontierPrior {
-        match self {
-            Self::Value => FrontierPrior::Value,
-            Self::ValueAndLength => FrontierPrior::ValueAndLength,
-        }
-    }
-}
-
-/// [`StopRule`] on the command line.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum StopRuleArg {
-    /// [`StopRule::FirstYes`].
-    FirstYes,
-    /// [`StopRule::SecondYes`].
-    SecondYes,
-}
-
-impl StopRuleArg {
-    /// The navigator's rule.
-    pub const fn rule(self) -> StopRule {
-        match self {
-            Self::FirstYes => StopRule::FirstYes,
-            Self::SecondYes => StopRule::SecondYes,
-        }
-    }
 }
 
 impl AskArgs {
@@ -233,9 +189,6 @@ impl AskArgs {
         }
         if self.no_vlm_reuse {
             c.reuse_beliefs = false;
-        }
-        if let Some(rule) = self.stop_rule {
-            c.stop_rule = rule.rule();
         }
         if let Some(steps) = self.reverify_after {
             c.reverify_after_steps = steps;
@@ -262,7 +215,7 @@ pub const fn vlm_settings(navigator: &NavigatorConfig, questions: &ReasonerConfi
         batch_size: questions.batch_size,
         budget: navigator.vlm_budget,
         reuse_beliefs: navigator.reuse_beliefs,
-        stop_rule: navigator.stop_rule,
+        stop_rule: navigator.experimental.stop_rule,
         reverify_after_steps: navigator.reverify_after_steps,
     }
 }
@@ -472,12 +425,6 @@ pub struct DemoArgs {
     /// Steps per subtask (default 500, or the file's `navigator.step_budget`).
     #[arg(long)]
     pub budget: Option<u32>,
-    /// What the long-horizon planner reads as a frontier's chance of leading to the
-    /// target: `value`, the value map alone (the paper's, the default), or
-    /// `value-and-length`, the value weighed by the frontier's length (fewer questions;
-    /// docs/results.md).
-    #[arg(long, value_enum)]
-    pub frontier_prior: Option<FrontierPriorArg>,
     /// A configuration file (YAML; `ssmg config` prints every key): its `navigator` and
     /// `questions` sections. Flags given override it.
     #[arg(long)]
@@ -608,12 +555,6 @@ pub struct EvalArgs {
     /// (default ssmg-lhp, or the file's `navigator.variant` and `floor_order`).
     #[arg(long, value_enum)]
     pub method: Option<Method>,
-    /// What the long-horizon planner reads as a frontier's chance of leading to the
-    /// target: `value`, the value map alone (the paper's, the default), or
-    /// `value-and-length`, the value weighed by the frontier's length (fewer questions;
-    /// docs/results.md).
-    #[arg(long, value_enum)]
-    pub frontier_prior: Option<FrontierPriorArg>,
     /// A configuration file (YAML; `ssmg config` prints every key): its `navigator` and
     /// `questions` sections. Flags given override it.
     #[arg(long)]

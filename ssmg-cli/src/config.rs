@@ -43,8 +43,9 @@ impl Loaded {
 }
 
 /// Reads `path` (or the defaults when none): YAML, every key known and well-typed, an
-/// error naming the first that is not (`navigator.value_tau: invalid type: ...`), then
-/// the node's range checks.
+/// error naming the first that is not (`navigator.value_tau: invalid type: ...`). The
+/// ranges are checked once the flags are in (a flag may supply what the file leaves
+/// out, such as a model server): [`check_navigator`], the node's own check.
 pub fn load(path: Option<&Path>) -> Result<Loaded> {
     let Some(path) = path else {
         return Ok(Loaded::defaults());
@@ -59,10 +60,16 @@ pub fn load(path: Option<&Path>) -> Result<Loaded> {
     };
     let config: NodeConfig = ssmg_policy::from_document(document.clone())
         .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), bare(&e.to_string())))?;
-    config
-        .validate()
-        .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), bare(&e.to_string())))?;
     Ok(Loaded { config, document })
+}
+
+/// The navigator's ranges, as the file and the flags left them; an error says
+/// `navigator: ...` whichever door reads it.
+pub fn check_navigator(config: &ssmg_policy::NavigatorConfig) -> Result<()> {
+    config.validate().map_err(|e| match e {
+        ssmg_policy::PolicyError::InvalidConfig(m) => anyhow::anyhow!("navigator: {m}"),
+        other => anyhow::anyhow!("navigator: {other}"),
+    })
 }
 
 /// An error's message without its crate's prefix ("invalid policy config: ").
@@ -74,6 +81,10 @@ fn bare(message: &str) -> &str {
 pub fn run(a: &ConfigArgs) -> Result<()> {
     if let Some(path) = &a.check {
         let loaded = load(Some(path))?;
+        loaded
+            .config
+            .validate()
+            .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), bare(&e.to_string())))?;
         let text = serde_saphyr::to_string(&loaded.config)?;
         return Ok(emit!("{text}")?);
     }
@@ -113,7 +124,9 @@ pub fn reference_page() -> Result<String> {
          shown. An unknown or ill-typed key is one error naming it and its place\n\
          (`navigator.floor_leave_margin: invalid type: string \"high\", expected f64`).\n\
          Flags override the file. `demo` and `eval` read the `navigator` and `questions`\n\
-         sections (the simulator stands in for the node's topics and models).\n\n\
+         sections (the simulator stands in for the node's topics and models). The keys\n\
+         under `navigator.experimental` are experimental: kept so that the ablations that\n\
+         measured them can be run again, they do not help a robot (docs/decisions.md).\n\n\
          This page is the output of `ssmg config --markdown`; a test fails when they differ.\n\
          Regenerate it with\n\n\
          ```sh\n\

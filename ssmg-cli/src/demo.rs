@@ -43,13 +43,10 @@ fn navigator_config(o: &DemoArgs) -> Result<(NavigatorConfig, ReasonerConfig)> {
     if let Some(budget) = o.budget {
         c.step_budget = budget;
     }
-    if let Some(prior) = o.frontier_prior {
-        c.frontier_prior = prior.prior();
-    }
     if c.step_budget == 0 {
         bail!("--budget must be at least 1");
     }
-    c.validate()?;
+    crate::config::check_navigator(&c)?;
     Ok((c, o.vlm.ask.questions(&file.questions)))
 }
 

@@ -33,9 +33,6 @@ struct Setup {
 fn setup(o: &EvalArgs) -> Result<Setup> {
     let file = crate::config::load(o.config.as_deref())?;
     let mut navigator = o.vlm.ask.navigator(&file.config.navigator);
-    if let Some(prior) = o.frontier_prior {
-        navigator.frontier_prior = prior.prior();
-    }
     let method = match o.method {
         Some(m) => m,
         None if file.sets("navigator.variant") || file.sets("navigator.floor_order") => {
@@ -50,6 +47,7 @@ fn setup(o: &EvalArgs) -> Result<Setup> {
     };
     navigator.variant = method.variant();
     navigator.floor_order = method.floor_order();
+    crate::config::check_navigator(&navigator)?;
     Ok(Setup {
         method,
         file_budget: file
@@ -191,9 +189,9 @@ pub fn run(o: &EvalArgs) -> Result<()> {
         "vlm_batch": s.questions.batch_size,
         "vlm_budget": s.navigator.vlm_budget,
         "vlm_reuse": s.navigator.reuse_beliefs,
-        "stop_rule": s.navigator.stop_rule.to_string(),
+        "stop_rule": s.navigator.experimental.stop_rule.to_string(),
         "reverify_after_steps": s.navigator.reverify_after_steps,
-        "frontier_prior": s.navigator.frontier_prior.to_string(),
+        "frontier_prior": s.navigator.experimental.frontier_prior.to_string(),
         "sensor": o.sensor.to_string(),
         "steps_per_second": m.steps as f64 / secs.max(1e-9),
         "radius_m": o.radius,
@@ -266,7 +264,7 @@ fn run_all(
         seed: o.seed,
         vlm: vlm_settings(&s.navigator, &s.questions),
         floor_order: s.navigator.floor_order,
-        frontier_prior: s.navigator.frontier_prior,
+        frontier_prior: s.navigator.experimental.frontier_prior,
         sensor: o.sensor,
         navigator: s.navigator,
     };

@@ -190,7 +190,7 @@ fn navigator(spec: GridSpec, a: &Ros2Args, config: &NodeConfig) -> Result<Built>
     if let Some(budget) = a.budget {
         nav_config.step_budget = budget;
     }
-    nav_config.validate()?;
+    crate::config::check_navigator(&nav_config)?;
     let perception = &config.perception;
     let reasoner: Box<dyn ssmg_vlm::Reasoner + Send> = match &perception.reasoner {
         None => Box::new(NoReasoner),

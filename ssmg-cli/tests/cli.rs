@@ -363,8 +363,9 @@ fn demo_and_bench_bad_arguments_exit_2_with_one_line() {
         &["eval", "--vlm-budget", "many"][..],
         &["eval", "--reverify-after", "-3"][..],
         &["demo", "--reverify-after", "10001"][..],
-        &["eval", "--frontier-prior", "size"][..],
-        &["demo", "--frontier-prior", "1"][..],
+        // Experiments are keys of a config file's `experimental` section, not flags.
+        &["eval", "--frontier-prior", "value-and-length"][..],
+        &["demo", "--stop-rule", "first-yes"][..],
         &["no-such-command"][..],
     ] {
         let out = ssmg(args);
@@ -491,7 +492,13 @@ fn eval_results_do_not_depend_on_jobs_and_a_frozen_set_reruns_the_same() {
     assert_eq!(one, run("2"));
     assert_eq!(one["frontier_prior"], "value", "the paper's, by default");
     assert_eq!(one["sensor"], "ideal", "exact depth, by default");
-    let weighed = run_with("1", &["--frontier-prior", "value-and-length"]);
+    let experiment = dir.join("experiment.yaml");
+    std::fs::write(
+        &experiment,
+        "navigator:\n  experimental:\n    frontier_prior: value_and_length\n",
+    )
+    .unwrap();
+    let weighed = run_with("1", &["--config", experiment.to_str().unwrap()]);
     assert_eq!(weighed["frontier_prior"], "value-and-length");
     assert_eq!(weighed["subtasks"], 4);
     let bad = ssmg(&["eval", "--method", "random-walk"]);
@@ -1482,7 +1489,7 @@ fn config_file(dir: &std::path::Path) -> std::path::PathBuf {
     let file = dir.join("ssmg.yaml");
     std::fs::write(
         &file,
-        "navigator:\n  step_budget: 40\n  variant: value-greedy\n  stop_rule: first_yes\nquestions:\n  batch_size: 4\n",
+        "navigator:\n  step_budget: 40\n  variant: value-greedy\n  experimental:\n    stop_rule: first_yes\nquestions:\n  batch_size: 4\n",
     )
     .unwrap();
     file
@@ -1544,20 +1551,16 @@ fn eval_reads_the_method_budget_and_batch_from_the_config_file_and_the_flags_giv
     assert_eq!(v["vlm_batch"], 4, "{v}");
     assert_eq!(v["stop_rule"], "first-yes", "{v}");
     assert_eq!(v["budget"], 40, "{v}");
-    let v = run(&[
-        "--method",
-        "ssmg-lhp",
-        "--vlm-batch",
-        "2",
-        "--stop-rule",
-        "second-yes",
-    ]);
+    let v = run(&["--method", "ssmg-lhp", "--vlm-batch", "2"]);
     assert_eq!(
         (v["method"].as_str(), v["vlm_batch"].as_u64()),
         (Some("ssmg-lhp"), Some(2)),
         "{v}"
     );
-    assert_eq!(v["stop_rule"], "second-yes", "{v}");
+    assert_eq!(
+        v["stop_rule"], "first-yes",
+        "the file's, no flag said otherwise: {v}"
+    );
     // A file whose budget the set contradicts is refused, as the flag is.
     let other = dir.join("other.yaml");
     std::fs::write(&other, "navigator:\n  step_budget: 41\n").unwrap();

@@ -287,13 +287,6 @@ pub struct NavigatorConfig {
     pub max_frontier_candidates: usize,
     /// Softmax temperature over value-map scores (0 to 1) of frontier points.
     pub value_tau: f64,
-    /// What the long-horizon planner reads as a frontier point's chance of leading to
-    /// the target: the value map alone (the default, the paper's), or weighed by the
-    /// frontier's length, which asked a fifth to a third fewer questions on three
-    /// frozen sets, at an SPL within a standard error of the default on the one-floor
-    /// sets and 1.3 below it on the buildings of several floors, and cost a seventh of
-    /// the steps per second (docs/results.md, "Frontiers weighed by their length").
-    pub frontier_prior: FrontierPrior,
     /// Softmax temperature over reasoner beliefs (0 to 10) of junctions.
     pub belief_tau: f64,
     /// Turns of a spin in place at a revisited node (12 x 30° = 360°).
@@ -324,8 +317,6 @@ pub struct NavigatorConfig {
     pub verify_object_goals: bool,
     /// Smallest confidence of a positive verification.
     pub min_verify_confidence: f64,
-    /// What a stop at a verified object takes.
-    pub stop_rule: StopRule,
     /// Whether node prompts carry a bird's-eye picture.
     pub node_pictures: bool,
     /// The pictures' size and extent.
@@ -352,6 +343,28 @@ pub struct NavigatorConfig {
     /// How much higher (on the 0 to 10 scale) another floor's belief must be than the
     /// robot's own floor's for the robot to leave a floor it has not searched out.
     pub floor_leave_margin: f64,
+    /// Settings kept for the ablations that measured them, not for a robot: the
+    /// records show they do not help (docs/decisions.md, "Experiments out of the way").
+    pub experimental: Experimental,
+}
+
+/// Settings the records show do not help, kept so that the runs that measured them can
+/// be made again. A robot leaves them at their defaults.
+#[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Experimental {
+    /// Experimental. What the long-horizon planner reads as a frontier point's chance of leading to
+    /// the target: the value map alone (the default, the paper's), or weighed by the
+    /// frontier's length, which asked a fifth to a third fewer questions on three
+    /// frozen sets, at an SPL within a standard error of the default on the one-floor
+    /// sets and 1.3 below it on the buildings of several floors, and cost a seventh of
+    /// the steps per second (docs/results.md, "Frontiers weighed by their length").
+    pub frontier_prior: FrontierPrior,
+    /// Experimental: the ablation of the second verdict. What a stop at a verified object
+    /// takes: a second yes on the views gathered on the way (the default), or the first
+    /// verdict alone (`first_yes`, the earlier rule).
+    pub stop_rule: StopRule,
 }
 
 impl Default for NavigatorConfig {
@@ -366,7 +379,6 @@ impl Default for NavigatorConfig {
             frontier_min_cells: 8,
             max_frontier_candidates: 8,
             value_tau: 0.1,
-            frontier_prior: FrontierPrior::Value,
             belief_tau: 1.5,
             spin_turns: 12,
             stuck_steps: 20,
@@ -376,7 +388,6 @@ impl Default for NavigatorConfig {
             reverify_after_steps: 0,
             verify_object_goals: true,
             min_verify_confidence: 0.5,
-            stop_rule: StopRule::SecondYes,
             node_pictures: true,
             picture: PictureConfig::default(),
             plan_budget: Budget::default(),
@@ -385,6 +396,7 @@ impl Default for NavigatorConfig {
             floor_order: FloorOrder::FloorGraph,
             floor_question_steps: Some(100),
             floor_leave_margin: 2.0,
+            experimental: Experimental::default(),
         }
     }
 }

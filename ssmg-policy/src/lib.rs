@@ -46,8 +46,8 @@ pub mod testing;
 pub mod vlm_models;
 
 pub use config::{
-    FloorOrder, FrontierPrior, MapVariant, NavigatorConfig, PlannerVariant, StopRule, Variant,
-    from_document,
+    Experimental, FloorOrder, FrontierPrior, MapVariant, NavigatorConfig, PlannerVariant, StopRule,
+    Variant, from_document,
 };
 pub use control::{Controller, DiscreteController, PurePursuit};
 pub use driver::{

@@ -1433,60 +1433,6 @@ fn regression_bumps_with_turns_between_them_never_kept_what_the_robot_hit_out_of
     );
 }
 
-#[test]
-fn regression_a_velocity_base_stalled_against_what_it_cannot_see_notes_the_bump() {
-    // The gridworld over ROS 2: a base driven by velocity commands pressed against a
-    // box its camera had not seen; the safety filter, which knows only the map, passed
-    // every command, the base stayed where it was, and only forward steps counted as
-    // bumps, so the robot was pinned for the rest of its subtasks. A sill the camera
-    // takes for floor stands in for that box here.
-    let (mut scene, cats) = two_rooms();
-    scene = scene.with_box(Vec3::new(4.8, 1.5, 0.0), Vec3::new(5.2, 2.5, 0.07), 40);
-    let config = NavigatorConfig {
-        step_budget: 200,
-        ..NavigatorConfig::default()
-    };
-    let mut nav = two_room_navigator_driven_by(
-        &config,
-        models(&cats, ScriptedReasoner::by_category()),
-        Box::new(ssmg_policy::PurePursuit::default()),
-    );
-    let mut world = BoxWorld::new(scene, cats, Pose2::new(1.5, 2.0, 0.0)).unwrap();
-    let r = run(&mut nav, &mut world, NavGoal::object("bed"));
-    let bumps: Vec<(u32, usize, usize)> = r
-        .events
-        .iter()
-        .filter_map(|e| match e {
-            NavEvent::Recovery {
-                kind: RecoveryKind::Bumped,
-                detail:
-                    RecoveryDetail::Bumped {
-                        in_a_row,
-                        marked,
-                        held,
-                        ..
-                    },
-                ..
-            } => Some((*in_a_row, *marked, *held)),
-            _ => None,
-        })
-        .collect();
-    assert!(
-        !bumps.is_empty(),
-        "a stalled base noted no bump: {:?}",
-        r.events
-    );
-    assert!(
-        bumps.iter().any(|&(n, _, held)| n >= 3 && held > 0),
-        "no bump kept the sill out of plans: {bumps:?}"
-    );
-    assert!(
-        world.pose.x_m < 4.8,
-        "the robot crossed the sill: {:?}",
-        world.pose
-    );
-}
-
 fn stairs(a: (usize, f64, f64), b: (usize, f64, f64)) -> FloorLinkInfo {
     FloorLinkInfo {
         link: FloorLink {
@@ -1707,7 +1653,10 @@ fn a_stop_waits_for_a_second_yes_so_one_wrong_verdict_does_not_end_the_subtask()
     for stop_rule in [StopRule::FirstYes, StopRule::SecondYes] {
         let (mut world, cats) = two_rooms_with_a_decoy();
         let config = NavigatorConfig {
-            stop_rule,
+            experimental: ssmg_policy::Experimental {
+                stop_rule,
+                ..ssmg_policy::Experimental::default()
+            },
             step_budget: 1500,
             ..NavigatorConfig::default()
         };

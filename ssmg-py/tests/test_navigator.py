@@ -64,17 +64,20 @@ def test_config_keys_and_variants_are_checked():
     with pytest.raises(ValueError, match=r"config.vlm_budget: invalid value: integer `-1`"):
         ssmg.Navigator({"vlm_budget": -1})
     ssmg.Navigator({"vlm_budget": 0, "reuse_beliefs": False})
-    with pytest.raises(ValueError, match=r"config.stop_rule: unknown variant `maybe`, expected `first_yes` or `second_yes`"):
-        ssmg.Navigator({"stop_rule": "maybe"})
-    with pytest.raises(ValueError, match=r"config.stop_rule: invalid type: boolean `true`"):
-        ssmg.Navigator({"stop_rule": True})
-    ssmg.Navigator({"stop_rule": "first_yes"})
+    with pytest.raises(ValueError, match=r"config.experimental.stop_rule: unknown variant `maybe`, expected `first_yes` or `second_yes`"):
+        ssmg.Navigator({"experimental": {"stop_rule": "maybe"}})
+    with pytest.raises(ValueError, match=r"config.experimental.stop_rule: invalid type: boolean `true`"):
+        ssmg.Navigator({"experimental": {"stop_rule": True}})
+    ssmg.Navigator({"experimental": {"stop_rule": "first_yes"}})
+    # The experiments are out of the navigator's own keys.
+    with pytest.raises(ValueError, match=r"config.stop_rule: unknown field"):
+        ssmg.Navigator({"stop_rule": "first_yes"})
     with pytest.raises(ValueError, match=r"config.reverify_after_steps: invalid value: integer `-1`"):
         ssmg.Navigator({"reverify_after_steps": -1})
     ssmg.Navigator({"reverify_after_steps": 10})
     # Every key of the configuration file's navigator section, nested ones as dicts.
     ssmg.Navigator({
-        "frontier_prior": "value_and_length",
+        "experimental": {"frontier_prior": "value_and_length"},
         "floor_order": "by_index",
         "floor_question_steps": None,
         "floor_leave_margin": 3.0,

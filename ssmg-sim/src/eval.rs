@@ -425,7 +425,7 @@ pub struct RunConfig {
     /// How the navigator chooses the next floor in a building of several.
     pub floor_order: ssmg_policy::FloorOrder,
     /// What the long-horizon planner reads as a frontier's chance of leading to the
-    /// target ([`NavigatorConfig::frontier_prior`]).
+    /// target ([`ssmg_policy::Experimental::frontier_prior`]).
     pub frontier_prior: ssmg_policy::FrontierPrior,
     /// The camera's depth sensor.
     pub sensor: crate::sim::DepthSensor,
@@ -444,7 +444,7 @@ pub struct VlmSettings {
     pub budget: Option<u32>,
     /// Whether beliefs are reused across subtasks ([`NavigatorConfig::reuse_beliefs`]).
     pub reuse_beliefs: bool,
-    /// What a stop takes ([`NavigatorConfig::stop_rule`]).
+    /// What a stop takes ([`ssmg_policy::Experimental::stop_rule`]).
     pub stop_rule: ssmg_policy::StopRule,
     /// Steps before a judged candidate is judged again
     /// ([`NavigatorConfig::reverify_after_steps`]).
@@ -458,7 +458,7 @@ impl Default for VlmSettings {
             batch_size: 1,
             budget: nav.vlm_budget,
             reuse_beliefs: nav.reuse_beliefs,
-            stop_rule: nav.stop_rule,
+            stop_rule: nav.experimental.stop_rule,
             reverify_after_steps: nav.reverify_after_steps,
         }
     }
@@ -663,11 +663,14 @@ pub fn run_one_with(
     let nav_cfg = NavigatorConfig {
         variant: cfg.variant,
         floor_order: cfg.floor_order,
-        frontier_prior: cfg.frontier_prior,
+
         step_budget: cfg.budget,
         vlm_budget: cfg.vlm.budget,
         reuse_beliefs: cfg.vlm.reuse_beliefs,
-        stop_rule: cfg.vlm.stop_rule,
+        experimental: ssmg_policy::Experimental {
+            frontier_prior: cfg.frontier_prior,
+            stop_rule: cfg.vlm.stop_rule,
+        },
         reverify_after_steps: cfg.vlm.reverify_after_steps,
         ..cfg.navigator
     };

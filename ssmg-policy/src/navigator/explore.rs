@@ -46,7 +46,7 @@ impl Navigator {
                 .config
                 .variant
                 .long_horizon()
-                .then_some(self.config.frontier_prior);
+                .then_some(self.config.experimental.frontier_prior);
             let tau = self.config.value_tau;
             let values: Vec<f64> = points
                 .iter()
@@ -352,7 +352,7 @@ mod tests {
             })
         };
         let mut nav = Navigator::for_tests(spec, state, Pose2::new(5.5, 1.5, 0.0));
-        nav.config.frontier_prior = prior;
+        nav.config.experimental.frontier_prior = prior;
         nav
     }
 

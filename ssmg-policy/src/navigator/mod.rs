@@ -196,8 +196,6 @@ struct Subtask {
     /// The headings (radians) of the forward steps blocked in a row at one place
     /// (turns do not break the row); how many is the count of bumps in a row.
     refused_yaws: Vec<f64>,
-    /// Velocity commands in a row that drove forward and did not move the robot.
-    stalled_steps: u32,
     progress: Option<Progress>,
     /// Where the robot last moved a step's length away from, and how many steps
     /// toward targets it has taken since.
@@ -253,7 +251,6 @@ impl Subtask {
             last_command: None,
             last_pose: None,
             refused_yaws: Vec::new(),
-            stalled_steps: 0,
             progress: None,
             moved: None,
             path: Vec::new(),

@@ -18,22 +18,9 @@ pub(super) struct Collision {
 /// How many steps a collision keeps its cells out of plans.
 const COLLISION_STEPS: u32 = 100;
 
-/// A velocity command at least this fast forward that leaves the robot where it was
-/// is a stall, m/s (slower ones may not move a base within one step).
-const STALL_SPEED_MPS: f64 = 0.1;
-
-/// Stalls in a row that make a bump: the navigator does not know how long a command
-/// was applied (a robot's frames come at their own rate), so one still step at speed
-/// is not yet evidence; three are.
-const STALLS_PER_BUMP: u32 = 3;
-
 impl Navigator {
     /// A forward step that did not move the robot hit something the map does not
-    /// show (too close or too low to see); so did velocity commands that drove forward
-    /// at speed for [`STALLS_PER_BUMP`] steps in a row without moving it (found in the
-    /// gridworld: a base pressed against a low box it had not seen, its commands
-    /// passing the safety filter, which knows only the map, pinned for the rest of the
-    /// subtask). The cells the disc would have swept into
+    /// show (too close or too low to see). The cells the disc would have swept into
     /// become occupied: those the camera never saw down to the floor, or, after three
     /// bumps at one place (turns in between do not count), all of them (a bump at a door frame's corner that
     /// the map does show is the disc's geometry; marking cells seen free from afar at
@@ -47,21 +34,12 @@ impl Navigator {
             || (now.position() - before.position()).norm() > 0.02
         {
             self.sub.refused_yaws.clear();
-            self.sub.stalled_steps = 0;
             return;
         }
         // A turn between bumps keeps the count: the robot is still where it bumped
         // (bump, bump, turn away and back, bump, bump... never made three in a row).
-        match self.sub.last_command {
-            Some(Command::Discrete(Action::Forward)) => {}
-            Some(Command::Velocity(v)) if v.v_mps >= STALL_SPEED_MPS => {
-                self.sub.stalled_steps += 1;
-                if self.sub.stalled_steps < STALLS_PER_BUMP {
-                    return;
-                }
-                self.sub.stalled_steps = 0;
-            }
-            _ => return,
+        if self.sub.last_command != Some(Command::Discrete(Action::Forward)) {
+            return;
         }
         self.sub.refused_yaws.push(before.yaw_rad);
         let in_a_row = u32::try_from(self.sub.refused_yaws.len()).unwrap_or(u32::MAX);

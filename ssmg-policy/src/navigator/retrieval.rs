@@ -351,7 +351,7 @@ impl Navigator {
     /// spent budget, an object since merged), unchanged views, or a failed question:
     /// the earlier verdict stands.
     pub(super) fn confirm_stop(&mut self, goal: &NavGoal, id: ObjectId) -> Option<Decision> {
-        if self.config.stop_rule == StopRule::FirstYes {
+        if self.config.experimental.stop_rule == StopRule::FirstYes {
             return None;
         }
         let views_then = self.sub.judged.get(&id)?.views;
