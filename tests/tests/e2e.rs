@@ -187,7 +187,10 @@ fn markdown_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
             ) {
                 markdown_files(&path, out);
             }
-        } else if path.extension().is_some_and(|e| e.eq_ignore_ascii_case("md")) {
+        } else if path
+            .extension()
+            .is_some_and(|e| e.eq_ignore_ascii_case("md"))
+        {
             out.push(path);
         }
     }
