@@ -59,32 +59,34 @@ pub fn load(path: Option<&Path>) -> Result<Loaded> {
             .with_context(|| format!("{}: not YAML a configuration can be", path.display()))?
     };
     let config: NodeConfig = ssmg_policy::from_document(document.clone())
-        .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), bare(&e.to_string())))?;
+        .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), policy_message(e)))?;
     Ok(Loaded { config, document })
 }
 
 /// The navigator's ranges, as the file and the flags left them; an error says
 /// `navigator: ...` whichever door reads it.
 pub fn check_navigator(config: &ssmg_policy::NavigatorConfig) -> Result<()> {
-    config.validate().map_err(|e| match e {
-        ssmg_policy::PolicyError::InvalidConfig(m) => anyhow::anyhow!("navigator: {m}"),
-        other => anyhow::anyhow!("navigator: {other}"),
-    })
+    config
+        .validate()
+        .map_err(|e| anyhow::anyhow!("navigator: {}", policy_message(e)))
 }
 
-/// An error's message without its crate's prefix ("invalid policy config: ").
-fn bare(message: &str) -> &str {
-    message.split_once("config: ").map_or(message, |(_, m)| m)
+/// A configuration error's own words, without its kind's prefix.
+fn policy_message(e: ssmg_policy::PolicyError) -> String {
+    match e {
+        ssmg_policy::PolicyError::InvalidConfig(m) => m,
+        other => other.to_string(),
+    }
 }
 
 /// `ssmg config`.
 pub fn run(a: &ConfigArgs) -> Result<()> {
     if let Some(path) = &a.check {
         let loaded = load(Some(path))?;
-        loaded
-            .config
-            .validate()
-            .map_err(|e| anyhow::anyhow!("{}: {}", path.display(), bare(&e.to_string())))?;
+        loaded.config.validate().map_err(|e| match e {
+            ssmg_ros2::Ros2Error::Config(m) => anyhow::anyhow!("{}: {m}", path.display()),
+            other => anyhow::anyhow!("{}: {other}", path.display()),
+        })?;
         let text = serde_saphyr::to_string(&loaded.config)?;
         return Ok(emit!("{text}")?);
     }

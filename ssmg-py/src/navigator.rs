@@ -419,12 +419,9 @@ pub fn settings(config: Option<&Bound<'_, PyDict>>, variant: &str) -> PyResult<S
         .entry("variant")
         .or_insert_with(|| serde_json::to_value(variant).unwrap_or_default());
     let mut c: NavigatorConfig = ssmg_policy::from_document(serde_json::Value::Object(navigator))
-        .map_err(|e| {
-        let text = e.to_string();
-        let bare = text
-            .split_once("config: ")
-            .map_or(text.as_str(), |(_, m)| m);
-        PyValueError::new_err(format!("config.{bare}"))
+        .map_err(|e| match e {
+        PolicyError::InvalidConfig(m) => PyValueError::new_err(format!("config.{m}")),
+        other => policy_err(&other),
     })?;
     if let Some(m) = min_depth {
         c.memory.occupancy.min_depth_m = m;
