@@ -1,9 +1,12 @@
 #!/usr/bin/env bash
-# Reproduces docs/results.md: the ablation on the frozen generated and real-layout sets,
-# the ObjectNav sets, and the reasoner-quality sweep. From the workspace root:
+# Reproduces docs/results.md and the README's table: the five methods on the frozen
+# generated, real-layout and ROS-map sets (15 runs, 22 minutes on 2 cores). With
+# EXTRA=1, also the ObjectNav sets and the reasoner-quality sweep. From the workspace root:
 #
 #   bash docs/bench/run_results.sh [OUT_DIR]     (default target/results)
-#   SKIP_SWEEP=1 bash docs/bench/run_results.sh  (the ablation and ObjectNav runs only)
+#   EXTRA=1 bash docs/bench/run_results.sh       (and the ObjectNav sets and the sweep)
+#   SSMG_BLESS=1 cargo test -p ssmg-tests --test e2e docs::   (the tables, from the records,
+#                                            once OUT_DIR is copied to docs/bench/results/<commit>)
 #
 # Each run writes OUT_DIR/<set>_<method>[_<quality>].json (the `--json` object) and a
 # folder of per-episode records. Then:
@@ -33,9 +36,10 @@ run() { # set-name set-file method [quality]
 }
 for m in $METHODS; do run gen100 $SETS/episodes_generated_100.json $m; done
 for m in $METHODS; do run real100 $SETS/episodes_real_100.json $m; done
+for m in $METHODS; do run rosmaps60 $SETS/episodes_rosmaps_60.json $m; done
+[ "${EXTRA:-0}" = 1 ] || exit 0
 for m in $METHODS; do run objnav_gen100 $SETS/episodes_objectnav_generated_100.json $m; done
 for m in $METHODS; do run objnav_real100 $SETS/episodes_objectnav_real_100.json $m; done
-[ "${SKIP_SWEEP:-0}" = 1 ] && exit 0
 for q in weak oracle; do
   run gen100 $SETS/episodes_generated_100.json ssmg-lhp $q
   run gen100 $SETS/episodes_generated_100.json ssmg-greedy $q

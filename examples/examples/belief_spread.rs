@@ -11,7 +11,7 @@
 //! Only plans of at least three nodes with one near a target count. A lift of 1 means
 //! the beliefs do not point at the target at all; an entropy of 1 means they are flat.
 //! The runs are those of `ssmg eval --episodes-file SET --method METHOD` (seed 0, the
-//! strong simulated reasoner). Used in docs/results.md.
+//! strong simulated reasoner). Used in docs/research/README.md (the 2d576c5 entry).
 
 use std::collections::BTreeMap;
 

@@ -1,6 +1,6 @@
 # ssmg ros2 on a robot with a RealSense (aligned depth), odometry on /odom, the
 # camera's mount on /tf_static (a URDF's robot_state_publisher), and a detector node
-# publishing vision_msgs/Detection2DArray on /detections. docs/ros2.md ("Put it on
+# publishing vision_msgs/Detection2DArray on /detections. docs/guide/ros2.md ("Put it on
 # your robot") walks through it; `ssmg ros2 --help` lists every key with its default.
 #
 #   ssmg ros2 --config ssmg-cli/config/robot.yaml --json

@@ -431,7 +431,7 @@ pub struct DemoArgs {
     pub config: Option<PathBuf>,
     /// The camera's depth sensor: `ideal` (exact depth), `structured-light` (a Kinect
     /// v1's holes, quantisation and outliers, colour not registered) or `stereo` (a
-    /// RealSense D435's); docs/results.md reports the methods with one.
+    /// RealSense D435's); docs/research/README.md reports the five methods with one.
     #[arg(long, default_value = "ideal")]
     pub sensor: ssmg_sim::sim::DepthSensor,
     #[command(flatten)]
@@ -561,7 +561,7 @@ pub struct EvalArgs {
     pub config: Option<PathBuf>,
     /// The camera's depth sensor: `ideal` (exact depth), `structured-light` (a Kinect
     /// v1's holes, quantisation and outliers, colour not registered) or `stereo` (a
-    /// RealSense D435's); docs/results.md reports the methods with one.
+    /// RealSense D435's); docs/research/README.md reports the five methods with one.
     #[arg(long, default_value = "ideal")]
     pub sensor: ssmg_sim::sim::DepthSensor,
     /// Seed of the episodes and models.

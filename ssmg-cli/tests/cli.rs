@@ -1423,6 +1423,56 @@ fn the_configuration_reference_is_what_ssmg_config_prints() {
     );
 }
 
+/// docs/reference/cli.md from `ssmg --help` and each command's `--help`, in the order
+/// `ssmg --help` lists them.
+fn command_line_reference() -> String {
+    let text = |args: &[&str]| {
+        let out = ssmg(args);
+        assert!(out.status.success(), "ssmg {args:?}");
+        String::from_utf8(out.stdout).unwrap()
+    };
+    let top = text(&["--help"]);
+    let commands: Vec<&str> = top
+        .lines()
+        .skip_while(|l| !l.starts_with("Commands:"))
+        .skip(1)
+        .take_while(|l| l.starts_with("  "))
+        .filter_map(|l| l.split_whitespace().next())
+        .filter(|c| *c != "help")
+        .collect();
+    assert!(commands.len() >= 9, "{top}");
+    let mut page = String::from(
+        "# Command line\n\n\
+         Every command's `--help`, as `ssmg` prints it. Generated: \
+         `SSMG_BLESS=1 cargo test -p ssmg --test cli the_command_line_reference` \
+         rewrites this page, and the test fails when it is stale. The configuration file's \
+         keys are in [config.md](config.md).\n\n",
+    );
+    page.push_str("## ssmg\n\n```text\n");
+    page.push_str(top.trim_end());
+    page.push_str("\n```\n");
+    for c in commands {
+        let _ = std::fmt::Write::write_fmt(&mut page, format_args!("\n## ssmg {c}\n\n```text\n"));
+        page.push_str(text(&[c, "--help"]).trim_end());
+        page.push_str("\n```\n");
+    }
+    page
+}
+
+#[test]
+fn the_command_line_reference_is_what_ssmg_help_prints() {
+    let page = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/reference/cli.md");
+    let got = command_line_reference();
+    if std::env::var_os("SSMG_BLESS").is_some() {
+        std::fs::write(&page, &got).unwrap();
+    }
+    let want = std::fs::read_to_string(&page).unwrap_or_default();
+    assert!(
+        got == want,
+        "docs/reference/cli.md is stale: regenerate it with `SSMG_BLESS=1 cargo test -p ssmg --test cli the_command_line_reference`"
+    );
+}
+
 #[test]
 fn the_demo_reads_its_budget_from_the_config_file_and_the_flag_given_overrides_it() {
     let dir = std::env::temp_dir().join(format!("ssmg-cli-config-{}", std::process::id()));
@@ -1628,7 +1678,7 @@ fn a_bad_config_key_is_one_line_naming_it_and_its_place_for_every_door() {
 
 #[test]
 fn the_robot_example_config_loads_and_runs() {
-    // ssmg-cli/config/robot.yaml is what docs/ros2.md tells a robot owner to start from.
+    // ssmg-cli/config/robot.yaml is what docs/guide/ros2.md tells a robot owner to start from.
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("config/robot.yaml");
     let out = ssmg_in_private_network(&format!(
         "exec \"$SSMG\" ros2 --config {} --max-seconds 1 --json",

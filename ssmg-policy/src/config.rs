@@ -309,7 +309,7 @@ pub struct NavigatorConfig {
     /// tell what far ones could not). 0 (the default) asks again at every change;
     /// 50 with reasoner batches of 64 (`ssmg eval --vlm-batch 64`) asks a quarter of the
     /// per-node count at an SPL within a standard error of the default on the
-    /// generated, ROS-map and real sets (docs/results.md, "A wait that a near
+    /// generated, ROS-map and real sets (docs/research/README.md, "A wait that a near
     /// candidate does not wait out").
     pub reverify_after_steps: u32,
     /// Whether object-category goals are verified too (any instance counts, but the
@@ -359,7 +359,7 @@ pub struct Experimental {
     /// frontier's length, which asked a fifth to a third fewer questions on three
     /// frozen sets, at an SPL within a standard error of the default on the one-floor
     /// sets and 1.3 below it on the buildings of several floors, and cost a seventh of
-    /// the steps per second (docs/results.md, "Frontiers weighed by their length").
+    /// the steps per second (docs/research/README.md, "Frontiers weighed by their length").
     pub frontier_prior: FrontierPrior,
     /// Experimental: the ablation of the second verdict. What a stop at a verified object
     /// takes: a second yes on the views gathered on the way (the default), or the first

@@ -19,7 +19,7 @@
 //! - [`node`] (feature `dds`, on by default): the live node on DDS through
 //!   `ros2-client`: RGB-D, camera info, TF and goals in, map, graph, status and twists
 //!   out; no message stops it. [`driver`] makes it an `ssmg_policy::Driver`, so a
-//!   navigator drives a ROS 2 robot. See `docs/ros2.md` for what is here and what is
+//!   navigator drives a ROS 2 robot. See `docs/guide/ros2.md` for what is here and what is
 //!   not.
 //!
 //! ```

@@ -13,7 +13,7 @@
 //!
 //! In map mode the node maps and publishes, and holds the robot still with zero
 //! twists on `cmd_vel`; [`crate::driver::RosDriver`] puts it in drive mode, where a
-//! navigator takes the frames and goals (see `docs/ros2.md`).
+//! navigator takes the frames and goals (see `docs/guide/ros2.md`).
 
 use std::collections::VecDeque;
 use std::fmt;

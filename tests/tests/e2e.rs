@@ -19,6 +19,8 @@ use ssmg_sim::sim::{
 };
 use ssmg_sim::world::{BuildingKind, World, generate, load_floorplan};
 
+mod docs;
+
 /// Checks Foxglove's JSON-schema rules on a schema node; returns the first violation.
 fn schema_problem(v: &Value, path: &str) -> Option<String> {
     let obj = v.as_object()?;
@@ -172,69 +174,4 @@ fn lifelong_episodes_on_every_floorplan_source() {
     for (tag, (o, _)) in &results {
         assert!(*o >= 1, "{tag}: no subtask succeeded");
     }
-}
-
-/// The Markdown files of the repository a user reads (not the build's, not the
-/// history's patches).
-fn markdown_files(dir: &Path, out: &mut Vec<std::path::PathBuf>) {
-    for entry in std::fs::read_dir(dir).unwrap() {
-        let path = entry.unwrap().path();
-        let name = path.file_name().unwrap().to_string_lossy().into_owned();
-        if path.is_dir() {
-            if !matches!(
-                name.as_str(),
-                "target" | ".git" | "patches" | "node_modules"
-            ) {
-                markdown_files(&path, out);
-            }
-        } else if path
-            .extension()
-            .is_some_and(|e| e.eq_ignore_ascii_case("md"))
-        {
-            out.push(path);
-        }
-    }
-}
-
-#[test]
-fn every_relative_link_in_the_docs_names_a_file_that_is_there() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
-    let mut files = Vec::new();
-    markdown_files(&root, &mut files);
-    assert!(files.len() > 10, "{files:?}");
-    let mut dangling = Vec::new();
-    for file in &files {
-        let text = std::fs::read_to_string(file).unwrap();
-        // `[text](target)`: the target up to `)`, without an anchor; code spans skipped.
-        let mut in_code = false;
-        for line in text.lines() {
-            if line.trim_start().starts_with("```") {
-                in_code = !in_code;
-                continue;
-            }
-            if in_code {
-                continue;
-            }
-            let mut rest = line;
-            while let Some(at) = rest.find("](") {
-                let tail = &rest[at + 2..];
-                let Some(end) = tail.find(')') else { break };
-                let target = tail[..end].split('#').next().unwrap_or("");
-                rest = &tail[end..];
-                let external = target.contains("://") || target.starts_with("mailto:");
-                if target.is_empty() || external || target.contains(' ') {
-                    continue;
-                }
-                let path = file.parent().unwrap().join(target);
-                if !path.exists() {
-                    dangling.push(format!("{}: {target}", file.display()));
-                }
-            }
-        }
-    }
-    assert!(
-        dangling.is_empty(),
-        "dangling links:\n{}",
-        dangling.join("\n")
-    );
 }

@@ -70,7 +70,7 @@ const MAX_NEARBY: usize = 6;
 
 /// For a description, whose neighbour is the room's object nearest the target at
 /// whatever distance, this far, metres: in the large rooms of office maps that object
-/// lay 3.5 to 11 m from the target in 11 of 17 failures traced (docs/results.md).
+/// lay 3.5 to 11 m from the target in 11 of 17 failures traced (docs/research/README.md).
 /// Not for a picture: the objects it names are what one viewpoint saw, and any one of
 /// them around a wrong instance reads as a match.
 const DESCRIBED_NEARBY_M: f64 = 6.0;

@@ -1,7 +1,7 @@
 """SSMG-Nav from Python: the navigator, its stages, the gridworld and a Habitat agent.
 
 The work is done in Rust (the ``ssmg`` crates); this package is a thin layer over the
-native module ``ssmg._ssmg``. See ``docs/python.md`` in the repository.
+native module ``ssmg._ssmg``. See ``docs/guide/python.md`` in the repository.
 
 - :class:`Navigator` runs the whole method on numpy RGB-D frames. Models are plain
   Python objects that follow :mod:`ssmg.protocols` (or native ones, or none).
