@@ -94,7 +94,12 @@ impl Navigator {
     /// first 20 ROS-map episodes, 12 % of all steps were turns undone within the same
     /// run of turns). Once the robot moves, the plan is made again every step.
     fn frontier_kept_while_turning(&self, points: &[Point2<f64>]) -> Option<Point2<f64>> {
-        if !self.sub.last_command.is_some_and(|c| c.turns_in_place()) {
+        if !self
+            .sub
+            .motion
+            .last_command()
+            .is_some_and(|c| c.turns_in_place())
+        {
             return None;
         }
         let Some(Target::Frontier(q)) = self.sub.target else {
@@ -403,18 +408,22 @@ mod tests {
                 w_radps: -0.5,
             }),
         ] {
-            nav.sub.last_command = Some(turn);
+            nav.sub.motion.sent(Some(turn), nav.pose);
             nav.explore().unwrap();
             assert_eq!(frontier_target(&nav), Some(west), "{turn:?}");
         }
         // Once the robot has stepped, planned again.
-        nav.sub.last_command = Some(Command::Discrete(Action::Forward));
+        nav.sub
+            .motion
+            .sent(Some(Command::Discrete(Action::Forward)), nav.pose);
         nav.explore().unwrap();
         assert_eq!(frontier_target(&nav), Some(east));
         // A kept frontier given up is not kept.
         nav.sub.target = Some(Target::Frontier(west));
         nav.sub.blocked.push(Target::Frontier(west));
-        nav.sub.last_command = Some(Command::Discrete(Action::TurnRight));
+        nav.sub
+            .motion
+            .sent(Some(Command::Discrete(Action::TurnRight)), nav.pose);
         nav.explore().unwrap();
         assert_eq!(frontier_target(&nav), Some(east));
     }

@@ -17,7 +17,8 @@ use ssmg_vlm::{FloorContext, Goal, ObjectEntry};
 use super::ask::answer_cost_a_question;
 use super::explore::PLAN_COARSENING;
 use super::motion::Go;
-use super::retrieval::{Listed, awaits_verdict, candidates, nearby, nearby_radius_m, ranked};
+use super::retrieval::{Listed, candidates, nearby, nearby_radius_m, ranked};
+use super::verdicts::awaits_verdict;
 use super::{
     Decision, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Subtask,
 };
@@ -73,6 +74,95 @@ impl Leaving {
             asked: false,
             refused: 0,
             released: false,
+        }
+    }
+}
+
+/// The subtask's search across floors: the floors searched out (or out of reach), the
+/// links given up, the floor change under way and the floor question's last answer.
+/// It goes with the subtask from floor to floor ([`Self::arrived`]).
+#[derive(Debug, Clone, Default)]
+pub(super) struct FloorSearch {
+    /// Floors searched out in this subtask (or out of reach: see `unreached`).
+    floors_done: Vec<usize>,
+    /// Floors given up in this subtask for want of a way there, with the step (`None`
+    /// once tried again): the map grows and bumps' keep-outs lapse, so each is tried
+    /// once more when no other floor is left.
+    unreached: Vec<(usize, Option<u32>)>,
+    /// Links given up in this subtask (unreachable, or refused by the base).
+    links_given_up: Vec<usize>,
+    /// Those of them the base refused to take.
+    links_refused: Vec<usize>,
+    /// The floor change under way.
+    leaving: Option<Leaving>,
+    /// The last answer to the floor question, a belief per floor.
+    floor_beliefs: Option<Vec<f64>>,
+    /// The subtask's step count when the floor question was last due.
+    floor_asked_at: u32,
+}
+
+impl FloorSearch {
+    /// Whether `floor` is searched out (or out of reach) in this subtask.
+    pub(super) fn is_done(&self, floor: usize) -> bool {
+        self.floors_done.contains(&floor)
+    }
+
+    /// Marks `floor` searched out.
+    pub(super) fn mark_done(&mut self, floor: usize) {
+        if !self.floors_done.contains(&floor) {
+            self.floors_done.push(floor);
+        }
+    }
+
+    /// Makes `floor` searchable again.
+    fn reopen(&mut self, floor: usize) {
+        self.floors_done.retain(|f| *f != floor);
+    }
+
+    /// No way leads to `floor` at `step`: it counts as searched, and, the first time,
+    /// it is kept to be tried once more ([`Self::due_again`]).
+    fn out_of_reach(&mut self, floor: usize, step: u32) {
+        if !self.floors_done.contains(&floor) {
+            self.floors_done.push(floor);
+            if self.unreached.iter().all(|(f, _)| *f != floor) {
+                self.unreached.push((floor, Some(step)));
+            }
+        }
+    }
+
+    /// The floors out of reach since a step before `now`, each given once in a
+    /// subtask: they may be tried again.
+    fn due_again(&mut self, now: u32) -> Vec<usize> {
+        let mut again = Vec::new();
+        for (floor, at) in &mut self.unreached {
+            if at.is_some_and(|at| at < now) {
+                *at = None;
+                again.push(*floor);
+            }
+        }
+        again
+    }
+
+    /// Calls off the floor change under way: the target is on this floor.
+    pub(super) const fn call_off(&mut self) {
+        self.leaving = None;
+    }
+
+    /// The search as the robot arrives on `floor` at the subtask's step `steps`: all of
+    /// it goes on, but the floor question waits for the robot to look around it (it was
+    /// last due now), and a change under way goes on only toward a floor beyond this
+    /// one, its next link to be planned from where the robot arrived.
+    fn arrived(self, floor: usize, steps: u32) -> Self {
+        Self {
+            floor_asked_at: steps,
+            leaving: self.leaving.filter(|l| l.to != floor).map(|l| Leaving {
+                link: None,
+                asked: false,
+                refused: 0,
+                released: false,
+                ..l
+            }),
+            ..self
         }
     }
 }
@@ -181,7 +271,7 @@ impl Navigator {
         let left = std::mem::replace(&mut self.memory, next);
         self.floors.others.insert(from, left);
         self.floors.floor = floor;
-        let leaving = self.sub.leaving;
+        let leaving = self.sub.search.leaving;
         let link_steps = leaving
             .and_then(|l| l.link)
             .and_then(|l| self.floors.links.get(l))
@@ -193,30 +283,13 @@ impl Navigator {
         self.sub.goal = old.goal;
         self.sub.steps = old.steps + link_steps;
         self.sub.asked = old.asked;
-        self.sub.floors_done = old.floors_done;
-        self.sub.unreached = old.unreached;
-        self.sub.links_given_up = old.links_given_up;
-        self.sub.links_refused = old.links_refused;
-        self.sub.floor_beliefs = old.floor_beliefs;
-        self.sub.visited = old.visited;
+        self.sub.search = old.search.arrived(floor, self.sub.steps);
+        self.sub.revisit = old.revisit.arrived();
         // Verdicts stay with their floor: back there, nothing unchanged is asked again.
-        self.sub.judged_on = old.judged_on;
-        self.sub.judged_on.insert(from, old.judged);
-        self.sub.judged = self.sub.judged_on.remove(&floor).unwrap_or_default();
-        // A floor just reached is not judged before the robot has looked around it.
-        self.sub.floor_asked_at = self.sub.steps;
-        // On the way to a floor beyond this one, keep going: the next link is planned
-        // from where the robot arrived, on the next step.
-        self.sub.leaving = leaving.filter(|l| l.to != floor).map(|l| Leaving {
-            link: None,
-            asked: false,
-            refused: 0,
-            released: false,
-            ..l
-        });
+        self.sub.verdicts = old.verdicts.moved(from, floor);
         self.nav = self.memory.occupancy().navigable_mask();
         self.reach = None;
-        let stage = if self.sub.leaving.is_some() {
+        let stage = if self.sub.search.leaving.is_some() {
             Stage::ChangingFloor
         } else {
             Stage::Retrieval
@@ -232,10 +305,7 @@ impl Navigator {
 
     /// Marks the robot's floor searched out for this subtask.
     pub(super) fn floor_searched(&mut self) {
-        let here = self.floors.floor;
-        if !self.sub.floors_done.contains(&here) {
-            self.sub.floors_done.push(here);
-        }
+        self.sub.search.mark_done(self.floors.floor);
     }
 
     /// The floor to search next, other than this one and those searched out, and the
@@ -246,7 +316,7 @@ impl Navigator {
         }
         let here = self.floors.floor;
         let left: Vec<usize> = (0..self.floors.graph.floors())
-            .filter(|f| *f != here && !self.sub.floors_done.contains(f))
+            .filter(|f| *f != here && !self.sub.search.is_done(*f))
             .collect();
         match self.config.floor_order {
             FloorOrder::ByIndex => left.into_iter().find_map(|f| self.leave_for(f)),
@@ -264,6 +334,7 @@ impl Navigator {
             .collect();
         let belief = |f: usize| {
             self.sub
+                .search
                 .floor_beliefs
                 .as_ref()
                 .and_then(|b| b.get(f).copied())
@@ -294,7 +365,7 @@ impl Navigator {
         let left: Vec<usize> = (0..self.floors.graph.floors())
             .filter(|f| {
                 *f != here
-                    && !self.sub.floors_done.contains(f)
+                    && !self.sub.search.is_done(*f)
                     && !self.floors.explored.contains(f)
                     && self.floors.others.get(f).is_none_or(|m| {
                         // A memory that has seen nothing has no frontier either: the
@@ -319,11 +390,11 @@ impl Navigator {
         let every = self.config.floor_question_steps?;
         if self.floors.links.is_empty()
             || self.config.floor_order != FloorOrder::FloorGraph
-            || self.sub.steps < self.sub.floor_asked_at.saturating_add(every)
+            || self.sub.steps < self.sub.search.floor_asked_at.saturating_add(every)
         {
             return None;
         }
-        self.sub.floor_asked_at = self.sub.steps;
+        self.sub.search.floor_asked_at = self.sub.steps;
         if !self.may_ask() {
             return None;
         }
@@ -337,12 +408,12 @@ impl Navigator {
         };
         let here = self.floors.floor;
         let own = beliefs.get(here).copied()?;
-        self.sub.floor_beliefs = Some(beliefs.clone());
+        self.sub.search.floor_beliefs = Some(beliefs.clone());
         let (to, there) = beliefs
             .iter()
             .enumerate()
             .filter(|(f, _)| {
-                *f != here && !self.sub.floors_done.contains(f) && !self.floors.explored.contains(f)
+                *f != here && !self.sub.search.is_done(*f) && !self.floors.explored.contains(f)
             })
             .max_by(|a, b| a.1.total_cmp(b.1))
             .map(|(f, b)| (f, *b))?;
@@ -365,7 +436,7 @@ impl Navigator {
                     let cells = occ.observed_data().iter().filter(|&&o| o).count();
                     (cells as f64 * occ.spec().resolution_m().powi(2)).round() as u32
                 });
-                let searched = self.sub.floors_done.contains(&f);
+                let searched = self.sub.search.is_done(f);
                 let frontiers = match memory {
                     _ if searched => 0,
                     Some(_) if f == self.floors.floor => self.frontier_points().len(),
@@ -404,8 +475,8 @@ impl Navigator {
             .others
             .iter()
             .filter(|(f, m)| {
-                let judged = self.sub.judged_on.get(f);
-                !self.sub.floors_done.contains(f)
+                let judged = self.sub.verdicts.elsewhere(**f);
+                !self.sub.search.is_done(**f)
                     && candidates(m.objects(), category).any(|o| {
                         judged.is_none_or(|j| awaits_verdict(j, o, &nearby(m, o, within_m), input))
                     })
@@ -444,7 +515,7 @@ impl Navigator {
             .others
             .keys()
             .copied()
-            .filter(|f| *f != here && !self.sub.floors_done.contains(f))
+            .filter(|f| *f != here && !self.sub.search.is_done(*f))
             .filter_map(|f| self.route_to_floor(f).map(|(d, _)| (d, f)))
             .collect();
         floors.sort_by(|a, b| a.0.total_cmp(&b.0));
@@ -455,7 +526,7 @@ impl Navigator {
             let Some(memory) = self.floors.others.get(&floor) else {
                 continue;
             };
-            let judged = self.sub.judged_on.get(&floor);
+            let judged = self.sub.verdicts.elsewhere(floor);
             let cands: Vec<Listed> = candidates(memory.objects(), &goal.category)
                 .map(|o| (o, nearby(memory, o, within_m)))
                 .filter(|(o, near)| judged.is_none_or(|j| awaits_verdict(j, o, near, input)))
@@ -504,7 +575,7 @@ impl Navigator {
 
     /// Starts a floor change: the way is set, the target dropped.
     pub(super) fn leave_floor(&mut self, leaving: Leaving, reason: StageReason) -> Decision {
-        self.sub.leaving = Some(leaving);
+        self.sub.search.leaving = Some(leaving);
         self.sub.target = None;
         self.transition(Stage::ChangingFloor, reason);
         Decision::Reconsider
@@ -582,7 +653,7 @@ impl Navigator {
     /// The floor graph without the links given up in this subtask, and the index of
     /// each of its links among the navigator's.
     fn usable_floor_graph(&self) -> Option<(FloorGraph, Vec<usize>)> {
-        let given_up = &self.sub.links_given_up;
+        let given_up = &self.sub.search.links_given_up;
         let index: Vec<usize> = (0..self.floors.links.len())
             .filter(|i| !given_up.contains(i))
             .collect();
@@ -609,7 +680,7 @@ impl Navigator {
             .others
             .keys()
             .copied()
-            .filter(|f| !self.sub.floors_done.contains(f))
+            .filter(|f| !self.sub.search.is_done(*f))
             .collect();
         let none = BTreeMap::new();
         let mut out = Vec::new();
@@ -714,7 +785,7 @@ impl Navigator {
 
     /// The changing-floors stage: to the link's end on this floor, then take it.
     pub(super) fn change_floor(&mut self) -> Decision {
-        let Some(mut leaving) = self.sub.leaving else {
+        let Some(mut leaving) = self.sub.search.leaving else {
             return Decision::Switch(Stage::Done, StageReason::NoFloorLeft);
         };
         if leaving.asked {
@@ -765,7 +836,7 @@ impl Navigator {
                         // Cells kept out after bumps may be what cuts the way: without
                         // them, once per link, before the link is given up.
                         leaving.released = true;
-                        self.sub.leaving = Some(leaving);
+                        self.sub.search.leaving = Some(leaving);
                         return Decision::Reconsider;
                     } else {
                         self.recovery(kind, None, why);
@@ -774,7 +845,7 @@ impl Navigator {
                 }
             }
         };
-        self.sub.leaving = Some(leaving);
+        self.sub.search.leaving = Some(leaving);
         decision
     }
 
@@ -820,14 +891,14 @@ impl Navigator {
         let refused = matches!(why, RecoveryDetail::LinkRefused { .. });
         self.recovery(RecoveryKind::Unreachable, None, why);
         if let Some(link) = leaving.link {
-            self.sub.links_given_up.push(link);
+            self.sub.search.links_given_up.push(link);
             if refused {
-                self.sub.links_refused.push(link);
+                self.sub.search.links_refused.push(link);
             }
         }
         match self.leave_for(leaving.to) {
             Some(other) => {
-                self.sub.leaving = Some(other);
+                self.sub.search.leaving = Some(other);
                 Decision::Reconsider
             }
             None => self.no_way_to(leaving.to),
@@ -839,20 +910,15 @@ impl Navigator {
     /// match there, or the visit order); else another floor is chosen, if any is
     /// left.
     fn no_way_to(&mut self, floor: usize) -> Decision {
-        if !self.sub.floors_done.contains(&floor) {
-            self.sub.floors_done.push(floor);
-            if self.sub.unreached.iter().all(|(f, _)| *f != floor) {
-                self.sub.unreached.push((floor, Some(self.sub.steps)));
-            }
-        }
-        if !self.sub.floors_done.contains(&self.floors.floor) {
-            self.sub.leaving = None;
+        self.sub.search.out_of_reach(floor, self.sub.steps);
+        if !self.sub.search.is_done(self.floors.floor) {
+            self.sub.search.leaving = None;
             // The visit order is made again without the floor out of reach.
-            self.sub.queue = None;
+            self.sub.revisit.drop_plan();
             return Decision::Switch(self.sub.resume, StageReason::FloorOutOfReach { floor });
         }
-        self.sub.leaving = self.next_floor().or_else(|| self.next_floor_again());
-        if self.sub.leaving.is_some() {
+        self.sub.search.leaving = self.next_floor().or_else(|| self.next_floor_again());
+        if self.sub.search.leaving.is_some() {
             Decision::Reconsider
         } else {
             Decision::Switch(Stage::Done, StageReason::NoFloorLeft)
@@ -866,26 +932,19 @@ impl Navigator {
     /// at the step it was given up, so a way that is still missing ends the search.
     /// Links the base refused stay given up.
     pub(super) fn next_floor_again(&mut self) -> Option<Leaving> {
-        let now = self.sub.steps;
-        let mut again = Vec::new();
-        for (floor, at) in &mut self.sub.unreached {
-            if at.is_some_and(|at| at < now) {
-                *at = None;
-                again.push(*floor);
-            }
-        }
+        let again = self.sub.search.due_again(self.sub.steps);
         if again.is_empty() {
             return None;
         }
         for floor in again {
-            self.sub.floors_done.retain(|f| *f != floor);
-            let (links, refused) = (&self.floors.links, &self.sub.links_refused);
-            self.sub.links_given_up.retain(|&l| {
+            self.sub.search.reopen(floor);
+            let (links, refused) = (&self.floors.links, &self.sub.search.links_refused);
+            self.sub.search.links_given_up.retain(|&l| {
                 refused.contains(&l) || links.get(l).is_none_or(|l| l.link.end_on(floor).is_none())
             });
             // Only refused links lead there: it stays given up.
             if self.route_to_floor(floor).is_none() {
-                self.sub.floors_done.push(floor);
+                self.sub.search.mark_done(floor);
             }
         }
         self.next_floor()
@@ -952,6 +1011,84 @@ mod tests {
     use crate::Pose2;
     use crate::testing::ScriptedReasoner;
 
+    // The floor search on its own.
+
+    #[test]
+    fn a_floor_out_of_reach_is_tried_again_once_and_not_at_the_step_it_was_given_up() {
+        let mut s = FloorSearch::default();
+        s.out_of_reach(2, 10);
+        assert!(s.is_done(2));
+        assert!(
+            s.due_again(10).is_empty(),
+            "tried again at the step it was given up"
+        );
+        assert_eq!(s.due_again(11), vec![2]);
+        assert!(s.due_again(50).is_empty(), "tried again twice in a subtask");
+        // Out of reach again after its second try: searched, not kept for a third.
+        s.reopen(2);
+        s.out_of_reach(2, 60);
+        assert!(s.is_done(2));
+        assert!(s.due_again(100).is_empty());
+    }
+
+    #[test]
+    fn a_floor_searched_out_is_not_out_of_reach() {
+        let mut s = FloorSearch::default();
+        s.mark_done(1);
+        s.out_of_reach(1, 3);
+        assert!(s.due_again(9).is_empty());
+    }
+
+    #[test]
+    fn arriving_keeps_the_search_and_a_change_only_toward_a_floor_beyond() {
+        let mut s = FloorSearch::default();
+        s.mark_done(0);
+        s.links_refused.push(4);
+        s.floor_beliefs = Some(vec![1.0, 9.0]);
+        s.leaving = Some(Leaving {
+            asked: true,
+            refused: 2,
+            released: true,
+            ..Leaving::toward(2, 3)
+        });
+        let there = s.clone().arrived(2, 40);
+        assert!(there.leaving.is_none(), "arrived where it was going");
+        assert_eq!(there.floor_asked_at, 40);
+        assert!(there.is_done(0));
+        assert_eq!(there.links_refused, vec![4]);
+        assert_eq!(there.floor_beliefs, Some(vec![1.0, 9.0]));
+        let on_the_way = s.arrived(1, 40);
+        assert_eq!(
+            on_the_way.leaving,
+            Some(Leaving {
+                link: None,
+                ..Leaving::toward(2, 0)
+            }),
+            "the next link is planned from where the robot arrived"
+        );
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn a_floor_is_listed_done_once_whatever_marks_it(
+            ops in proptest::collection::vec((0usize..4, 0u32..20, proptest::bool::ANY), 0..40),
+        ) {
+            let mut s = FloorSearch::default();
+            for (floor, step, reach) in ops {
+                if reach {
+                    s.out_of_reach(floor, step);
+                } else {
+                    s.mark_done(floor);
+                }
+                let _ = s.due_again(step);
+            }
+            for f in 0..4 {
+                proptest::prop_assert!(s.floors_done.iter().filter(|d| **d == f).count() <= 1);
+                proptest::prop_assert!(s.unreached.iter().filter(|(d, _)| *d == f).count() <= 1);
+            }
+        }
+    }
+
     /// A navigator in a corridor 0.3 m wide from x = 0.2 to 4.8 m (all else unseen),
     /// at its west end, leaving for floor 1 by a link at its east end.
     fn in_a_corridor() -> Navigator {
@@ -969,7 +1106,7 @@ mod tests {
             steps: 20,
         }])
         .unwrap();
-        nav.sub.leaving = Some(Leaving::toward(1, 0));
+        nav.sub.search.leaving = Some(Leaving::toward(1, 0));
         nav.stage = Stage::ChangingFloor;
         nav
     }
@@ -988,26 +1125,26 @@ mod tests {
         let decision = nav.change_floor();
         assert!(matches!(decision, Decision::Reconsider), "{decision:?}");
         assert!(nav.sub.collisions.is_empty());
-        assert!(nav.sub.leaving.is_some_and(|l| l.released));
+        assert!(nav.sub.search.leaving.is_some_and(|l| l.released));
         assert!(
             matches!(nav.change_floor(), Decision::Act(_)),
             "the way is open again"
         );
-        assert!(nav.sub.links_given_up.is_empty());
+        assert!(nav.sub.search.links_given_up.is_empty());
     }
 
     #[test]
     fn a_floor_explored_without_a_match_hands_over_to_a_floor_not_explored_before_revisiting() {
         let explored = Decision::Switch(Stage::Revisiting, StageReason::ExploredNoMatch);
         let revisits =
-            |nav: &Navigator| nav.stage == Stage::Revisiting && nav.sub.leaving.is_none();
+            |nav: &Navigator| nav.stage == Stage::Revisiting && nav.sub.search.leaving.is_none();
         // Floor 1 never seen: explored first.
         let mut nav = in_a_corridor();
-        nav.sub.leaving = None;
+        nav.sub.search.leaving = None;
         nav.stage = Stage::Exploring;
         nav.apply(explored.clone());
         assert_eq!(nav.stage, Stage::ChangingFloor);
-        assert_eq!(nav.sub.leaving.map(|l| l.to), Some(1));
+        assert_eq!(nav.sub.search.leaving.map(|l| l.to), Some(1));
         assert!(nav.floors.explored.contains(&0));
         // Floor 1 explored to its end when the robot was there: revisiting here.
         let mut nav = with_floor_above();
@@ -1019,11 +1156,11 @@ mod tests {
         let mut nav = with_floor_above();
         nav.stage = Stage::Exploring;
         nav.apply(explored.clone());
-        assert_eq!(nav.sub.leaving.map(|l| l.to), Some(1));
+        assert_eq!(nav.sub.search.leaving.map(|l| l.to), Some(1));
         // The floor-by-floor baseline revisits its floor first.
         let mut nav = in_a_corridor();
         nav.config.floor_order = FloorOrder::ByIndex;
-        nav.sub.leaving = None;
+        nav.sub.search.leaving = None;
         nav.stage = Stage::Exploring;
         nav.apply(explored);
         assert!(revisits(&nav), "{:?}", nav.stage);
@@ -1036,7 +1173,7 @@ mod tests {
         // for explored to its end: a floor 1 explored without a match was revisited
         // until the steps ran out, and floor 0 never searched.
         let mut nav = in_a_corridor();
-        nav.sub.leaving = None;
+        nav.sub.search.leaving = None;
         nav.stage = Stage::Exploring;
         let spec = *nav.memory.occupancy().spec();
         nav.floors
@@ -1047,7 +1184,7 @@ mod tests {
             StageReason::ExploredNoMatch,
         ));
         assert_eq!(nav.stage, Stage::ChangingFloor);
-        assert_eq!(nav.sub.leaving.map(|l| l.to), Some(1));
+        assert_eq!(nav.sub.search.leaving.map(|l| l.to), Some(1));
     }
 
     #[test]
@@ -1057,7 +1194,7 @@ mod tests {
         // and again, until its steps ran out.
         let mut nav = in_a_corridor();
         nav.stage = Stage::Exploring;
-        nav.sub.leaving = None;
+        nav.sub.search.leaving = None;
         nav.models.reasoner = Box::new(ScriptedReasoner {
             floor: Box::new(|_, floors| {
                 Ok(floors
@@ -1081,7 +1218,11 @@ mod tests {
         nav.floors.explored.insert(1);
         nav.sub.steps = 2 * every;
         assert!(nav.floor_question(&goal).is_none());
-        assert_eq!(nav.sub.floor_asked_at, 2 * every, "asked, and not followed");
+        assert_eq!(
+            nav.sub.search.floor_asked_at,
+            2 * every,
+            "asked, and not followed"
+        );
     }
 
     /// Whether `decision` ends the subtask for want of a floor left to search.
@@ -1121,14 +1262,14 @@ mod tests {
             ),
             "{decision:?}"
         );
-        assert!(nav.sub.leaving.is_none());
+        assert!(nav.sub.search.leaving.is_none());
         // Searched out, with no other floor: the subtask ends.
         let mut nav = walled();
-        nav.sub.floors_done.push(0);
+        nav.sub.search.floors_done.push(0);
         let decision = nav.change_floor();
         assert!(ends_with_no_floor_left(&decision), "{decision:?}");
-        assert_eq!(nav.sub.links_given_up, vec![0]);
-        assert!(nav.sub.floors_done.contains(&1));
+        assert_eq!(nav.sub.search.links_given_up, vec![0]);
+        assert!(nav.sub.search.floors_done.contains(&1));
     }
 
     #[test]
@@ -1144,9 +1285,9 @@ mod tests {
         nav.stage = Stage::Revisiting;
         nav.apply(Decision::Switch(Stage::Done, StageReason::RevisitedAll));
         assert_eq!(nav.stage, Stage::ChangingFloor);
-        assert_eq!(nav.sub.leaving.map(|l| l.to), Some(1));
-        assert!(nav.sub.links_given_up.is_empty());
-        assert!(!nav.sub.floors_done.contains(&1));
+        assert_eq!(nav.sub.search.leaving.map(|l| l.to), Some(1));
+        assert!(nav.sub.search.links_given_up.is_empty());
+        assert!(!nav.sub.search.floors_done.contains(&1));
         assert!(
             matches!(nav.change_floor(), Decision::Act(_)),
             "the way is open"
@@ -1217,9 +1358,9 @@ mod tests {
         let decision = nav.retrieval(&goal);
         assert!(matches!(decision, Decision::Reconsider), "{decision:?}");
         assert_eq!(nav.stage, Stage::ChangingFloor);
-        assert_eq!(nav.sub.leaving.map(|l| l.to), Some(1));
+        assert_eq!(nav.sub.search.leaving.map(|l| l.to), Some(1));
         assert_eq!(nav.sub.asked.verifications, 1);
-        assert!(nav.sub.judged_on.get(&1).is_none_or(BTreeMap::is_empty));
+        assert!(nav.sub.verdicts.elsewhere(1).is_none_or(BTreeMap::is_empty));
         // Judged no: kept in floor 1's record, not asked again, and the robot stays.
         let mut nav = with_a_lamp_above("a blue lamp in the hall");
         let decision = nav.retrieval(&goal);
@@ -1227,13 +1368,13 @@ mod tests {
             matches!(decision, Decision::Switch(Stage::Exploring, _)),
             "{decision:?}"
         );
-        assert_eq!(nav.sub.judged_on.get(&1).map(BTreeMap::len), Some(1));
+        assert_eq!(nav.sub.verdicts.elsewhere(1).map(BTreeMap::len), Some(1));
         nav.retrieval(&goal);
         assert_eq!(nav.sub.asked.verifications, 1);
         // A floor searched out in this subtask, and the floor-by-floor baseline: no
         // question about it.
         let mut nav = with_a_lamp_above("a red lamp in the hall");
-        nav.sub.floors_done.push(1);
+        nav.sub.search.floors_done.push(1);
         nav.retrieval(&goal);
         assert_eq!(nav.sub.asked.verifications, 0);
         let mut nav = with_a_lamp_above("a red lamp in the hall");
@@ -1262,7 +1403,7 @@ mod tests {
     fn with_floor_above() -> Navigator {
         let mut nav = in_a_corridor();
         nav.stage = Stage::Revisiting;
-        nav.sub.leaving = None;
+        nav.sub.search.leaving = None;
         let mut above = Memory::new(*nav.memory.occupancy().spec(), nav.config.memory).unwrap();
         open_where(&mut above, |p| {
             (0.2..4.8).contains(&p.x) && (0.7..1.3).contains(&p.y) && !(3.5..3.9).contains(&p.x)
@@ -1309,16 +1450,18 @@ mod tests {
     fn a_planned_visit_on_another_floor_leaves_by_the_link_toward_it() {
         let mut nav = with_floor_above();
         nav.sub.goal = Some(NavGoal::object("lamp"));
-        nav.sub.queue = Some(VecDeque::from([super::super::revisit::Visit::OnFloor {
-            floor: 1,
-            node: NodeId(3),
-            at: Point2::new(2.5, 1.0),
-        }]));
+        nav.sub
+            .revisit
+            .set(VecDeque::from([super::super::revisit::Visit::OnFloor {
+                floor: 1,
+                node: NodeId(3),
+                at: Point2::new(2.5, 1.0),
+            }]));
         let goal = NavGoal::object("lamp");
         let decision = nav.revisit(&goal).unwrap();
         assert!(matches!(decision, Decision::Reconsider), "{decision:?}");
         assert_eq!(nav.stage, Stage::ChangingFloor);
-        assert_eq!(nav.sub.leaving, Some(Leaving::toward(1, 0)));
+        assert_eq!(nav.sub.search.leaving, Some(Leaving::toward(1, 0)));
         let events = nav.take_events();
         assert!(
             events.iter().any(|e| matches!(
@@ -1339,7 +1482,7 @@ mod tests {
     #[test]
     fn other_floors_offer_their_junctions_less_those_visited_and_searched_out() {
         let mut nav = in_a_corridor();
-        nav.sub.leaving = None;
+        nav.sub.search.leaving = None;
         let mut above = Memory::new(*nav.memory.occupancy().spec(), nav.config.memory).unwrap();
         // A cross: one junction where its arms meet.
         open_where(&mut above, |p| {
@@ -1360,16 +1503,16 @@ mod tests {
         // By category: nothing of the goal's there.
         assert!(offered.iter().all(|c| (c.belief - 2.0).abs() < 1e-9));
         // A node visited is not offered again (nor is anything within a metre of it).
-        nav.sub.visited.push(FloorPoint::new(1, offered[0].at));
+        nav.sub.revisit.reached(FloorPoint::new(1, offered[0].at));
         let left = nav.other_floor_candidates(&goal);
         assert!(!left.is_empty(), "the cross's other nodes remain");
         assert!(
             left.iter().all(|c| (c.at - offered[0].at).norm() >= 1.0),
             "{left:?}"
         );
-        nav.sub.floors_done.push(1);
+        nav.sub.search.floors_done.push(1);
         assert!(nav.other_floor_candidates(&goal).is_empty());
-        nav.sub.floors_done.clear();
+        nav.sub.search.floors_done.clear();
         nav.config.floor_order = FloorOrder::ByIndex;
         assert!(nav.other_floor_candidates(&goal).is_empty());
     }

@@ -8,15 +8,11 @@
 //! [`events`] is what the caller hears. What lives for one subtask is in [`Subtask`],
 //! built afresh by [`Navigator::next_goal`].
 
-use std::collections::{BTreeMap, VecDeque};
-
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 use ssmg_graph::Memory;
-use ssmg_map::{
-    Captioner, CellState, Detector, Grid, GridSpec, ObjectId, RelevanceScorer, ValueMap,
-};
-use ssmg_plan::{FloorPoint, GeodesicMatrix, VisitOrderSolver};
+use ssmg_map::{Captioner, CellState, Detector, Grid, GridSpec, RelevanceScorer, ValueMap};
+use ssmg_plan::{GeodesicMatrix, VisitOrderSolver};
 use ssmg_vlm::{Goal, Reasoner};
 
 use crate::PolicyError;
@@ -34,6 +30,8 @@ mod perception;
 mod region;
 mod retrieval;
 mod revisit;
+mod sight;
+mod verdicts;
 mod waypoint;
 
 pub use ask::Questions;
@@ -42,12 +40,12 @@ pub use events::{
 };
 
 use ask::KeptBeliefs;
-use floors::{Floors, Leaving};
-use motion::Progress;
+use floors::{FloorSearch, Floors};
+use motion::MotionHistory;
 use perception::Collision;
 use region::Reach;
-use retrieval::Judgement;
-use revisit::Visit;
+use revisit::RevisitPlan;
+use verdicts::Verdicts;
 use waypoint::GivenUp;
 
 /// A goal with the category it is an instance of (GOAT-Bench gives the category with
@@ -168,61 +166,23 @@ struct Subtask {
     given_up: Vec<GivenUp>,
     /// Places kept out of plans after repeated bumps.
     collisions: Vec<Collision>,
-    /// Verdicts on candidates, until their views change.
-    judged: BTreeMap<ObjectId, Judgement>,
-    /// The views each candidate's verdict of yes was given on: a second verdict
-    /// before a stop sees them with those kept since.
-    yes_views: BTreeMap<ObjectId, Vec<ssmg_vlm::CandidateView>>,
-    /// The views each candidate of a floor held while its second look waited
-    /// (`reverify_after_steps`), oldest first: the question at the end of the wait
-    /// sees them with those it has then, so that a view it held and lost during the
-    /// wait (a far one that showed its room, pushed out by closer ones) still counts.
-    waited_views: BTreeMap<(usize, ObjectId), Vec<ssmg_vlm::CandidateView>>,
-    /// The verdicts on the candidates of the other floors the robot has been on in
-    /// this subtask, by floor (their object ids are their memories').
-    judged_on: BTreeMap<usize, BTreeMap<ObjectId, Judgement>>,
+    /// Verdicts on candidates, until what they were read from changes.
+    verdicts: Verdicts,
     /// The stage a given-up waypoint falls back to: the last of exploring and
     /// revisiting this subtask entered, exploring before either (which hands over to
     /// revisiting when nothing is left to explore).
     resume: Stage,
-    /// The revisiting stage's plan, once made.
-    queue: Option<VecDeque<Visit>>,
+    /// The revisiting stage's plan and the nodes it visited.
+    revisit: RevisitPlan,
     pending_turns: u32,
     spun_at: Vec<Point2<f64>>,
     /// Where the robot's own bumps' evidence was taken back in this subtask.
     contacts_cleared_at: Vec<Point2<f64>>,
-    last_command: Option<Command>,
-    last_pose: Option<Pose2>,
-    /// The headings (radians) of the forward steps blocked in a row at one place
-    /// (turns do not break the row); how many is the count of bumps in a row.
-    refused_yaws: Vec<f64>,
-    progress: Option<Progress>,
-    /// Where the robot last moved a step's length away from, and how many steps
-    /// toward targets it has taken since.
-    moved: Option<(Point2<f64>, u32)>,
-    path: Vec<Point2<f64>>,
+    /// What was sent, the bumps in a row, the progress toward the goal point.
+    motion: MotionHistory,
     order: Vec<Point2<f64>>,
-    /// Floors searched out in this subtask (or out of reach: see `unreached`).
-    floors_done: Vec<usize>,
-    /// Floors given up in this subtask for want of a way there, with the step (`None`
-    /// once tried again): the map grows and bumps' keep-outs lapse, so each is tried
-    /// once more when no other floor is left.
-    unreached: Vec<(usize, Option<u32>)>,
-    /// Links given up in this subtask (unreachable, or refused by the base).
-    links_given_up: Vec<usize>,
-    /// Those of them the base refused to take.
-    links_refused: Vec<usize>,
-    /// The floor change under way.
-    leaving: Option<Leaving>,
-    /// The last answer to the floor question, a belief per floor.
-    floor_beliefs: Option<Vec<f64>>,
-    /// The subtask's step count when the floor question was last due.
-    floor_asked_at: u32,
-    /// Nodes the revisiting stage reached or gave up, by floor (kept across floor
-    /// changes: a visit order made again on coming back leaves them out).
-    visited: Vec<FloorPoint>,
-    /// Those of them given up (out of reach, or no progress) rather than reached.
-    nodes_given_up: Vec<FloorPoint>,
+    /// The search across floors.
+    search: FloorSearch,
     /// The last visit-order plan's distances, with what they were computed from.
     plan_distances: Option<GeodesicMatrix>,
 }
@@ -239,31 +199,15 @@ impl Subtask {
             blocked: Vec::new(),
             given_up: Vec::new(),
             collisions: Vec::new(),
-            judged: BTreeMap::new(),
-            judged_on: BTreeMap::new(),
-            yes_views: BTreeMap::new(),
-            waited_views: BTreeMap::new(),
+            verdicts: Verdicts::default(),
             resume: Stage::Exploring,
-            queue: None,
+            revisit: RevisitPlan::default(),
             pending_turns: 0,
             spun_at: Vec::new(),
             contacts_cleared_at: Vec::new(),
-            last_command: None,
-            last_pose: None,
-            refused_yaws: Vec::new(),
-            progress: None,
-            moved: None,
-            path: Vec::new(),
+            motion: MotionHistory::default(),
             order: Vec::new(),
-            floors_done: Vec::new(),
-            unreached: Vec::new(),
-            links_given_up: Vec::new(),
-            links_refused: Vec::new(),
-            leaving: None,
-            floor_beliefs: None,
-            floor_asked_at: 0,
-            visited: Vec::new(),
-            nodes_given_up: Vec::new(),
+            search: FloorSearch::default(),
             plan_distances: None,
         }
     }
@@ -472,7 +416,7 @@ impl Navigator {
 
     /// The last planned path (A*, world points).
     pub fn path(&self) -> &[Point2<f64>] {
-        &self.sub.path
+        self.sub.motion.path()
     }
 
     /// The last planned visit order (frontier points or nodes, world points).
@@ -548,8 +492,7 @@ impl Navigator {
         let mut command = match self.decide(&goal)? {
             Act::Command(c) => c,
             Act::Link(link) => {
-                self.sub.last_command = None;
-                self.sub.last_pose = Some(self.pose);
+                self.sub.motion.sent(None, self.pose);
                 return Ok(StepOutcome {
                     command: Command::Velocity(crate::driver::Velocity::default()),
                     link: Some(link),
@@ -562,8 +505,7 @@ impl Navigator {
             let occupied = self.memory.occupancy().mask_of(CellState::Occupied);
             command = Command::Velocity(filter.filter(&occupied, &self.pose, v).velocity);
         }
-        self.sub.last_command = Some(command);
-        self.sub.last_pose = Some(self.pose);
+        self.sub.motion.sent(Some(command), self.pose);
         let end = if command.is_stop() {
             if self.stage != Stage::Done {
                 self.transition(Stage::Done, StageReason::Stopped);
@@ -768,7 +710,10 @@ impl Navigator {
         pose: Pose2,
     ) -> Self {
         use crate::testing::{ScriptedReasoner, id_models};
-        let models = id_models(&BTreeMap::new(), ScriptedReasoner::by_category());
+        let models = id_models(
+            &std::collections::BTreeMap::new(),
+            ScriptedReasoner::by_category(),
+        );
         let mut nav = Self::new(
             NavigatorConfig::default(),
             spec,

@@ -6,7 +6,7 @@ use nalgebra::Point2;
 use ssmg_plan::{astar, lookahead};
 
 use super::{Navigator, RecoveryDetail, RecoveryKind, cells_in};
-use crate::driver::{Action, Command, wrap_angle};
+use crate::driver::{Action, Command, Pose2, wrap_angle};
 
 /// Progress toward one goal point.
 #[derive(Debug, Clone, Copy)]
@@ -44,6 +44,128 @@ const PINNED_WITHIN_M: f64 = 0.25;
 /// not see this when the target alternates from step to step.
 const PINNED_STEPS: u32 = 40;
 
+/// The motion history of a subtask: what was last sent from where, the forward steps
+/// refused in a row, the progress toward the current goal point, where the robot last
+/// moved away from, and the path it follows.
+#[derive(Debug, Clone, Default)]
+pub(super) struct MotionHistory {
+    last_command: Option<Command>,
+    last_pose: Option<Pose2>,
+    /// The headings (radians) of the forward steps blocked in a row at one place
+    /// (turns do not break the row); how many is the count of bumps in a row.
+    refused_yaws: Vec<f64>,
+    progress: Option<Progress>,
+    /// Where the robot last moved a step's length away from, and how many steps
+    /// toward targets it has taken since.
+    moved: Option<(Point2<f64>, u32)>,
+    path: Vec<Point2<f64>>,
+}
+
+impl MotionHistory {
+    /// `command` (`None`: a link taken, no command) was sent from `pose`.
+    pub(super) const fn sent(&mut self, command: Option<Command>, pose: Pose2) {
+        self.last_command = command;
+        self.last_pose = Some(pose);
+    }
+
+    /// The last command sent in this subtask.
+    pub(super) const fn last_command(&self) -> Option<Command> {
+        self.last_command
+    }
+
+    /// The robot is at `now` after the last command: whether it was a forward step
+    /// that did not move it (a bump), and if so how many in a row at this place. A
+    /// move (or a pose that is not finite) ends the row; a turn keeps it (bump, turn
+    /// away and back, bump is two in a row).
+    pub(super) fn bumped(&mut self, now: Pose2) -> Option<u32> {
+        let Some(before) = self.last_pose else {
+            self.refused_yaws.clear();
+            return None;
+        };
+        if !(now.is_finite() && before.is_finite())
+            || (now.position() - before.position()).norm() > 0.02
+        {
+            self.refused_yaws.clear();
+            return None;
+        }
+        if self.last_command != Some(Command::Discrete(Action::Forward)) {
+            return None;
+        }
+        self.refused_yaws.push(before.yaw_rad);
+        Some(u32::try_from(self.refused_yaws.len()).unwrap_or(u32::MAX))
+    }
+
+    /// The headings of the forward steps refused in a row here.
+    fn refused_yaws(&self) -> &[f64] {
+        &self.refused_yaws
+    }
+
+    /// Progress toward the goal point is watched afresh.
+    pub(super) const fn forget_progress(&mut self) {
+        self.progress = None;
+    }
+
+    /// A path of `length_m` to `goal` was found: `Err(steps)` when it has not got
+    /// `progress_m` shorter for `stuck_steps` steps (the watch starts afresh), a goal
+    /// point that moved less than [`SAME_POINT_M`] counting as the same.
+    fn progress(
+        &mut self,
+        goal: Point2<f64>,
+        length_m: f64,
+        progress_m: f64,
+        stuck_steps: u32,
+    ) -> Result<(), u32> {
+        let p = match self.progress {
+            Some(mut p) if (p.goal - goal).norm() < SAME_POINT_M => {
+                if length_m < p.best_m - progress_m {
+                    p.best_m = length_m;
+                    p.since = 0;
+                } else {
+                    p.since += 1;
+                }
+                p
+            }
+            _ => Progress {
+                goal,
+                best_m: length_m,
+                since: 0,
+            },
+        };
+        if p.since >= stuck_steps {
+            self.progress = None;
+            return Err(p.since);
+        }
+        self.progress = Some(p);
+        Ok(())
+    }
+
+    /// One step toward targets from `here`: the steps taken within
+    /// [`PINNED_WITHIN_M`] of one point when they reach [`PINNED_STEPS`] (the watch
+    /// and the progress start afresh), else `None`.
+    fn pinned(&mut self, here: Point2<f64>) -> Option<u32> {
+        match &mut self.moved {
+            Some((at, steps)) if (here - *at).norm() < PINNED_WITHIN_M => {
+                *steps += 1;
+                let steps = *steps;
+                (steps >= PINNED_STEPS).then(|| {
+                    self.moved = Some((here, 0));
+                    self.progress = None;
+                    steps
+                })
+            }
+            _ => {
+                self.moved = Some((here, 0));
+                None
+            }
+        }
+    }
+
+    /// The path last followed, world frame.
+    pub(super) fn path(&self) -> &[Point2<f64>] {
+        &self.path
+    }
+}
+
 impl Navigator {
     /// One step of waypoint navigation toward a point.
     pub(super) fn go_to(&mut self, goal: Point2<f64>) -> Go {
@@ -78,44 +200,31 @@ impl Navigator {
                 );
             }
         };
-        let p = match self.sub.progress {
-            Some(mut p) if (p.goal - goal).norm() < SAME_POINT_M => {
-                if path.length_m < p.best_m - self.config.progress_m {
-                    p.best_m = path.length_m;
-                    p.since = 0;
-                } else {
-                    p.since += 1;
-                }
-                p
-            }
-            _ => Progress {
-                goal,
-                best_m: path.length_m,
-                since: 0,
-            },
-        };
-        if p.since >= self.config.stuck_steps {
-            self.sub.progress = None;
+        let (progress_m, stuck_steps) = (self.config.progress_m, self.config.stuck_steps);
+        if let Err(steps) = self
+            .sub
+            .motion
+            .progress(goal, path.length_m, progress_m, stuck_steps)
+        {
             return Go::Failed(
                 RecoveryKind::Stuck,
                 RecoveryDetail::NoProgress {
-                    steps: p.since,
+                    steps,
                     left_m: path.length_m,
                 },
             );
         }
-        self.sub.progress = Some(p);
         let mut points = path.points_in_world;
         // The path starts at the nearest navigable cell; steer from where the robot is.
         points.insert(0, here);
         let la = self.visible_lookahead(&points).unwrap_or(goal);
-        self.sub.path = points;
+        self.sub.motion.path = points;
         let command = self.controller.command(&self.pose, la);
         Go::Command(around_refused(
             command,
             self.pose.yaw_rad,
             self.pose.bearing_to(la),
-            &self.sub.refused_yaws,
+            self.sub.motion.refused_yaws(),
         ))
     }
 
@@ -123,27 +232,15 @@ impl Navigator {
     /// other steps do not count) without leaving one point; the watch starts afresh
     /// from where it stands when it has moved away, or has just been found pinned.
     fn pinned(&mut self, here: Point2<f64>) -> Option<Go> {
-        match &mut self.sub.moved {
-            Some((at, steps)) if (here - *at).norm() < PINNED_WITHIN_M => {
-                *steps += 1;
-                let steps = *steps;
-                (steps >= PINNED_STEPS).then(|| {
-                    self.sub.moved = Some((here, 0));
-                    self.sub.progress = None;
-                    Go::Failed(
-                        RecoveryKind::Stuck,
-                        RecoveryDetail::Pinned {
-                            steps,
-                            within_m: PINNED_WITHIN_M,
-                        },
-                    )
-                })
-            }
-            _ => {
-                self.sub.moved = Some((here, 0));
-                None
-            }
-        }
+        self.sub.motion.pinned(here).map(|steps| {
+            Go::Failed(
+                RecoveryKind::Stuck,
+                RecoveryDetail::Pinned {
+                    steps,
+                    within_m: PINNED_WITHIN_M,
+                },
+            )
+        })
     }
 
     /// The point `lookahead_m` along the path, pulled back to the farthest path point
@@ -226,6 +323,114 @@ mod tests {
     const LEFT: Command = Command::Discrete(Action::TurnLeft);
     const RIGHT: Command = Command::Discrete(Action::TurnRight);
     const TURN: f64 = std::f64::consts::FRAC_PI_6;
+
+    // The motion history on its own.
+
+    fn pose(x_m: f64, yaw_rad: f64) -> Pose2 {
+        Pose2 {
+            x_m,
+            y_m: 0.0,
+            yaw_rad,
+        }
+    }
+
+    #[test]
+    fn bumps_count_in_a_row_through_turns_and_a_move_ends_the_row() {
+        let mut m = MotionHistory::default();
+        assert_eq!(m.bumped(pose(0.0, 0.0)), None, "nothing sent yet");
+        m.sent(Some(FORWARD), pose(0.0, 0.0));
+        assert_eq!(m.bumped(pose(0.0, 0.0)), Some(1));
+        m.sent(Some(LEFT), pose(0.0, 0.0));
+        assert_eq!(m.bumped(pose(0.0, TURN)), None, "a turn is no bump");
+        m.sent(Some(FORWARD), pose(0.0, TURN));
+        assert_eq!(m.bumped(pose(0.0, TURN)), Some(2), "a turn keeps the row");
+        assert_eq!(m.refused_yaws(), &[0.0, TURN]);
+        m.sent(Some(FORWARD), pose(0.0, TURN));
+        assert_eq!(m.bumped(pose(0.25, TURN)), None, "it moved");
+        assert!(m.refused_yaws().is_empty());
+        m.sent(Some(FORWARD), pose(0.25, TURN));
+        assert_eq!(m.bumped(pose(f64::NAN, TURN)), None);
+        assert!(m.refused_yaws().is_empty());
+    }
+
+    #[test]
+    fn progress_is_watched_per_goal_point_and_gives_up_after_stuck_steps() {
+        let mut m = MotionHistory::default();
+        let goal = Point2::new(5.0, 0.0);
+        assert_eq!(m.progress(goal, 5.0, 0.1, 3), Ok(()));
+        assert_eq!(
+            m.progress(goal, 4.95, 0.1, 3),
+            Ok(()),
+            "not 0.1 m closer: 1"
+        );
+        assert_eq!(m.progress(goal, 4.8, 0.1, 3), Ok(()), "closer: afresh");
+        assert_eq!(m.progress(goal, 4.8, 0.1, 3), Ok(()));
+        assert_eq!(m.progress(goal, 4.8, 0.1, 3), Ok(()));
+        assert_eq!(m.progress(goal, 4.8, 0.1, 3), Err(3));
+        assert_eq!(
+            m.progress(goal, 4.8, 0.1, 3),
+            Ok(()),
+            "the watch starts afresh"
+        );
+        // Another goal point is watched afresh; a point moved a little is the same one.
+        let mut m = MotionHistory::default();
+        for _ in 0..3 {
+            assert_eq!(m.progress(goal, 5.0, 0.1, 3), Ok(()));
+        }
+        assert_eq!(m.progress(Point2::new(5.0, 2.0), 5.0, 0.1, 3), Ok(()));
+        assert_eq!(m.progress(Point2::new(5.0, 2.1), 5.0, 0.1, 3), Ok(()));
+        m.forget_progress();
+        assert_eq!(m.progress(Point2::new(5.0, 2.1), 5.0, 0.1, 1), Ok(()));
+    }
+
+    #[test]
+    fn a_robot_is_pinned_after_steps_within_a_small_circle() {
+        let mut m = MotionHistory::default();
+        let here = Point2::new(1.0, 1.0);
+        assert_eq!(m.pinned(here), None);
+        for _ in 1..PINNED_STEPS {
+            assert_eq!(m.pinned(here + nalgebra::Vector2::new(0.1, 0.0)), None);
+        }
+        assert_eq!(m.pinned(here), Some(PINNED_STEPS));
+        assert_eq!(m.pinned(here), None, "the watch starts afresh");
+        assert_eq!(m.pinned(here + nalgebra::Vector2::new(1.0, 0.0)), None);
+    }
+
+    proptest! {
+        #[test]
+        fn the_bump_count_is_the_forward_steps_refused_since_the_robot_last_moved(
+            steps in prop::collection::vec((0u8..3, proptest::bool::ANY), 0..40),
+        ) {
+            let mut m = MotionHistory::default();
+            let mut at = pose(0.0, 0.0);
+            let mut row = 0u32;
+            let mut started = false;
+            for (kind, moves) in steps {
+                let command = [FORWARD, LEFT, RIGHT][usize::from(kind)];
+                m.sent(Some(command), at);
+                let moved = moves && kind == 0;
+                if moved {
+                    at.x_m += 0.25;
+                } else if kind == 1 {
+                    at.yaw_rad += TURN;
+                } else if kind == 2 {
+                    at.yaw_rad -= TURN;
+                }
+                let got = m.bumped(at);
+                if moved {
+                    row = 0;
+                    prop_assert_eq!(got, None);
+                } else if kind == 0 {
+                    row += 1;
+                    prop_assert_eq!(got, Some(row));
+                } else {
+                    prop_assert_eq!(got, None);
+                }
+                started = true;
+            }
+            prop_assert!(!started || m.refused_yaws().len() == row as usize);
+        }
+    }
 
     #[test]
     fn a_refused_step_is_taken_a_turn_away_and_then_the_other_way() {

@@ -6,7 +6,7 @@ use nalgebra::Point2;
 use ssmg_map::CellState;
 
 use super::{NavGoal, Navigator, PerceptionPart, RecoveryDetail, RecoveryKind};
-use crate::driver::{Action, Command, DriverObservation, Pose2};
+use crate::driver::{DriverObservation, Pose2};
 
 /// A cell kept out of plans after repeated bumps.
 #[derive(Debug, Clone, Copy)]
@@ -26,23 +26,11 @@ impl Navigator {
     /// the map does show is the disc's geometry; marking cells seen free from afar at
     /// the first bump could close a doorway).
     pub(super) fn note_bump(&mut self, now: Pose2) {
-        let Some(before) = self.sub.last_pose else {
-            self.sub.refused_yaws.clear();
-            return;
-        };
-        if !(now.is_finite() && before.is_finite())
-            || (now.position() - before.position()).norm() > 0.02
-        {
-            self.sub.refused_yaws.clear();
-            return;
-        }
         // A turn between bumps keeps the count: the robot is still where it bumped
         // (bump, bump, turn away and back, bump, bump... never made three in a row).
-        if self.sub.last_command != Some(Command::Discrete(Action::Forward)) {
+        let Some(in_a_row) = self.sub.motion.bumped(now) else {
             return;
-        }
-        self.sub.refused_yaws.push(before.yaw_rad);
-        let in_a_row = u32::try_from(self.sub.refused_yaws.len()).unwrap_or(u32::MAX);
+        };
         let force = in_a_row >= 3;
         let occ = self.memory.occupancy_mut();
         let spec = *occ.spec();

@@ -12,32 +12,13 @@ use ssmg_vlm::{
 };
 
 use super::ask::cost_a_question;
-use super::waypoint::Sight;
+use super::sight::Sight;
+use super::verdicts::{Judgement, MAX_VERIFY_ERRORS, add_views, read_digest};
 use super::{
     Decision, NavEvent, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason,
     Target,
 };
 use crate::StopRule;
-
-/// A verdict on a candidate, kept until what the reasoner reads of it changes.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct Judgement {
-    /// The candidate's views when judged (a stop's second verdict needs other views).
-    views: u64,
-    /// What the verdict was read from ([`read_digest`]).
-    read: u64,
-    errors: u32,
-    /// The subtask's step when it was given.
-    at_step: u32,
-    /// How far the robot was from the candidate's centre then, metres (infinite for
-    /// another floor's candidate).
-    from_m: f64,
-    /// Whether it was a yes (a failed question is none).
-    yes: bool,
-}
-
-// Verification errors on one object before it is given up.
-const MAX_VERIFY_ERRORS: u32 = 3;
 
 /// A candidate waiting for its next verdict (`reverify_after_steps`) is asked at once
 /// when the robot is within this distance of it, metres ...
@@ -48,9 +29,6 @@ const CLOSE_M: f64 = 3.0;
 fn came_closer(then_m: f64, now_m: f64) -> bool {
     now_m <= CLOSE_M && now_m < then_m / 2.0
 }
-
-/// Views kept for a candidate while its second look waits: a prompt's worth.
-const MAX_WAITED_VIEWS: usize = 8;
 
 /// An instance at least this share of whose voxels another category's holds ...
 const OUTVOTED_SHARE: f32 = 0.5;
@@ -141,63 +119,6 @@ pub(super) fn candidates<'a>(
     })
 }
 
-impl Judgement {
-    /// A verdict of yes or no on no views, for tests of what follows from it.
-    #[cfg(test)]
-    pub(super) const fn for_tests(yes: bool) -> Self {
-        Self {
-            views: 0,
-            read: 0,
-            errors: 0,
-            at_step: 0,
-            from_m: f64::INFINITY,
-            yes,
-        }
-    }
-
-    /// Whether the verdict was a no: a target given up before it must not be tried
-    /// again on the strength of the yes that made it one.
-    pub(super) const fn is_no(&self) -> bool {
-        !self.yes && self.errors == 0
-    }
-
-    /// Whether this verdict still answers for `o`, shown with `nearby` and judged
-    /// from `input`: what it was read from is unchanged, or its questions failed too
-    /// often.
-    pub(super) fn settles(
-        &self,
-        o: &ObjectInstance,
-        nearby: &[ObjectEntry],
-        input: VerdictInput,
-    ) -> bool {
-        self.errors >= MAX_VERIFY_ERRORS || self.read == read_digest(o, nearby, input)
-    }
-}
-
-/// A digest of what a verdict on `o` is read from: its views (or their captions
-/// alone, for a reasoner that reads nothing else: a verdict on those cannot differ)
-/// and the objects shown around it, `nearby`.
-pub(super) fn read_digest(o: &ObjectInstance, nearby: &[ObjectEntry], input: VerdictInput) -> u64 {
-    let own = match input {
-        VerdictInput::Captions => o.captions_digest(),
-        _ => o.views_digest(),
-    };
-    own ^ ObjectEntry::digest_of(nearby).rotate_left(29)
-}
-
-/// Whether `o`, shown with `nearby`, awaits a verdict read from `input`: none is on
-/// record in `judged`, or the one there no longer answers for it.
-pub(super) fn awaits_verdict(
-    judged: &BTreeMap<ObjectId, Judgement>,
-    o: &ObjectInstance,
-    nearby: &[ObjectEntry],
-    input: VerdictInput,
-) -> bool {
-    judged
-        .get(&o.id())
-        .is_none_or(|j| !j.settles(o, nearby, input))
-}
-
 impl Navigator {
     pub(super) fn retrieval(&mut self, goal: &NavGoal) -> Decision {
         if self.config.variant.keeps_memory()
@@ -246,9 +167,9 @@ impl Navigator {
         let input = self.models.reasoner.verdict_input();
         let steps = self.sub.steps;
         let patient = |o: &ObjectInstance| {
-            self.sub.judged.get(&o.id()).is_none_or(|j| {
-                steps >= j.at_step.saturating_add(patience)
-                    || came_closer(j.from_m, self.distance_to(o))
+            self.sub.verdicts.get(o.id()).is_none_or(|j| {
+                steps >= j.at_step().saturating_add(patience)
+                    || came_closer(j.distance_m(), self.distance_to(o))
             })
         };
         let here = self.floors.floor;
@@ -259,13 +180,11 @@ impl Navigator {
             candidates(self.memory.objects(), &goal.category)
                 .filter(|o| !self.sub.blocked.contains(&Target::Object(o.id())))
                 .map(|o| (o, nearby(&self.memory, o, within_m)))
-                .filter(|(o, near)| awaits_verdict(&self.sub.judged, o, near, input))
+                .filter(|(o, near)| self.sub.verdicts.awaits(o, near, input))
                 .partition(|(o, _)| patient(o));
         for (o, _) in waiting {
-            let kept = self.sub.waited_views.entry((here, o.id())).or_default();
-            add_views(kept, o.views().iter().map(candidate_view));
-            let over = kept.len().saturating_sub(MAX_WAITED_VIEWS);
-            kept.drain(..over);
+            let views = o.views().iter().map(candidate_view);
+            self.sub.verdicts.keep_waiting(here, o.id(), views);
         }
         // Any instance is the goal of a category: the nearest is asked about first,
         // so the first verified is the nearest verified. A description or a picture
@@ -289,7 +208,7 @@ impl Navigator {
             ranked(cands, input, limit)
         };
         for c in &mut cands {
-            let waited = self.sub.waited_views.remove(&(here, c.id));
+            let waited = self.sub.verdicts.take_waited(here, c.id);
             add_views(&mut c.context.views, waited.into_iter().flatten());
         }
         let skip_verification =
@@ -310,10 +229,12 @@ impl Navigator {
             let verified = self.judge_batch(goal, here, batch);
             if let Some((&first, later)) = verified.split_first() {
                 for id in later {
-                    self.sub.judged.remove(id);
+                    self.sub.verdicts.forget(*id);
                 }
                 if let Some(c) = batch.iter().find(|c| c.id == first) {
-                    self.sub.yes_views.insert(first, c.context.views.clone());
+                    self.sub
+                        .verdicts
+                        .keep_yes_views(first, c.context.views.clone());
                 }
                 return Some(first);
             }
@@ -354,7 +275,7 @@ impl Navigator {
         if self.config.experimental.stop_rule == StopRule::FirstYes {
             return None;
         }
-        let views_then = self.sub.judged.get(&id)?.views;
+        let views_then = self.sub.verdicts.get(id)?.views_digest();
         let obj = self
             .memory
             .objects()
@@ -366,8 +287,7 @@ impl Navigator {
         let within_m = nearby_radius_m(&goal.goal);
         let mut context = candidate_context(obj, nearby(&self.memory, obj, within_m));
         let read = read_digest(obj, &context.nearby, self.models.reasoner.verdict_input());
-        let yes_views = self.sub.yes_views.get(&id).into_iter().flatten();
-        add_views(&mut context.views, yes_views.cloned());
+        add_views(&mut context.views, self.sub.verdicts.yes_views(id).cloned());
         if !self.may_ask() {
             return None;
         }
@@ -406,11 +326,7 @@ impl Navigator {
     /// The verdicts on `floor`'s candidates in this subtask: the robot's floor's, or
     /// those kept for a floor it has been on or judges from afar.
     pub(super) fn verdicts_on(&mut self, floor: usize) -> &mut BTreeMap<ObjectId, Judgement> {
-        if floor == self.floors.floor {
-            &mut self.sub.judged
-        } else {
-            self.sub.judged_on.entry(floor).or_default()
-        }
+        self.sub.verdicts.record(floor, self.floors.floor)
     }
 
     /// Keeps the reasoner's verdict on candidate `id` of `floor`'s memory (its views
@@ -436,35 +352,16 @@ impl Navigator {
                 let at_step = self.sub.steps;
                 let from_m = self.distance_on(floor, id);
                 let yes = v.is_target && v.confidence >= self.config.min_verify_confidence;
-                self.verdicts_on(floor).insert(
-                    id,
-                    Judgement {
-                        views,
-                        read,
-                        errors: 0,
-                        at_step,
-                        from_m,
-                        yes,
-                    },
-                );
+                self.verdicts_on(floor)
+                    .insert(id, Judgement::answered([views, read], at_step, from_m, yes));
                 yes
             }
             Err(VlmError::NoModel) => true,
             Err(e) => {
                 let at_step = self.sub.steps;
                 let record = self.verdicts_on(floor);
-                let errors = record.get(&id).map_or(0, |j| j.errors) + 1;
-                record.insert(
-                    id,
-                    Judgement {
-                        views: 0,
-                        read: 0,
-                        errors,
-                        at_step,
-                        from_m: f64::INFINITY,
-                        yes: false,
-                    },
-                );
+                let errors = record.get(&id).map_or(0, Judgement::errors) + 1;
+                record.insert(id, Judgement::failed(errors, at_step));
                 self.recovery(
                     RecoveryKind::ReasonerFailed,
                     Some(Target::Object(id)),
@@ -538,15 +435,6 @@ fn candidate_view(v: &ObjectView) -> CandidateView {
         caption: v.caption.clone(),
         image_png: v.image_png.clone(),
         score: v.score,
-    }
-}
-
-/// Adds to `views` those of `more` it does not hold yet, in their order.
-fn add_views(views: &mut Vec<CandidateView>, more: impl IntoIterator<Item = CandidateView>) {
-    for v in more {
-        if !views.contains(&v) {
-            views.push(v);
-        }
     }
 }
 
@@ -700,7 +588,7 @@ mod tests {
             },
             category: "washbasin".into(),
         };
-        nav.sub.judged.clear();
+        nav.sub.verdicts = super::super::verdicts::Verdicts::default();
         assert_eq!(
             nav.verify_candidates(&described, usize::MAX, 0),
             Some(washbasin)
@@ -823,7 +711,7 @@ mod tests {
             nav.pose = Pose2::new(from_x, 1.5, 0.0);
             let id = place(&mut nav, "washbasin", 7.0, 1.4);
             assert_eq!(nav.verify_candidates(&goal, usize::MAX, 35), None);
-            assert!(nav.sub.judged.get(&id).is_some_and(Judgement::is_no));
+            assert!(nav.sub.verdicts.is_no(id));
             see_again(&mut nav, "washbasin", 7.0, 1.4, "a washbasin, close");
             nav.sub.steps = 5;
             nav.pose = Pose2::new(now_x, 1.5, 0.0);

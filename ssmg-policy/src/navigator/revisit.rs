@@ -41,20 +41,110 @@ pub(super) enum Visit {
 // Nodes within this distance of a place visited in the subtask are not planned again.
 const VISITED_M: f64 = 1.0;
 
+/// The revisiting stage's part of a subtask: its plan, once made, and the nodes it
+/// reached or gave up, by floor (kept across floor changes, [`Self::arrived`]: a visit
+/// order made again on coming back leaves them out).
+#[derive(Debug, Clone, Default)]
+pub(super) struct RevisitPlan {
+    /// The visits left, once planned.
+    queue: Option<VecDeque<Visit>>,
+    /// Nodes reached or given up.
+    visited: Vec<FloorPoint>,
+    /// Those of them given up (out of reach, or no progress) rather than reached.
+    nodes_given_up: Vec<FloorPoint>,
+}
+
+impl RevisitPlan {
+    /// Whether a plan is made (and not used up or dropped).
+    pub(super) const fn is_made(&self) -> bool {
+        self.queue.is_some()
+    }
+
+    /// Takes `queue` as the plan.
+    pub(super) fn set(&mut self, queue: VecDeque<Visit>) {
+        self.queue = Some(queue);
+    }
+
+    /// Drops the plan: the next revisiting step plans again.
+    pub(super) fn drop_plan(&mut self) {
+        self.queue = None;
+    }
+
+    /// The next visit of the plan.
+    fn next(&self) -> Option<Visit> {
+        self.queue.as_ref().and_then(|q| q.front().copied())
+    }
+
+    /// The next visit done (or skipped).
+    fn pop(&mut self) {
+        if let Some(q) = self.queue.as_mut() {
+            q.pop_front();
+        }
+    }
+
+    /// The spin after a node skipped with it.
+    fn pop_spin(&mut self) {
+        if let Some(q) = self.queue.as_mut()
+            && matches!(q.front(), Some(Visit::Spin))
+        {
+            q.pop_front();
+        }
+    }
+
+    /// A node at `p` reached.
+    pub(super) fn reached(&mut self, p: FloorPoint) {
+        self.visited.push(p);
+    }
+
+    /// A node at `p` given up: visited, and kept to be planned again if the robot's
+    /// own bumps turn out to have shut it off ([`Self::take_back_given_up`]).
+    fn gave_up(&mut self, p: FloorPoint) {
+        self.visited.push(p);
+        self.nodes_given_up.push(p);
+    }
+
+    /// Whether any node was given up in this plan.
+    fn any_given_up(&self) -> bool {
+        !self.nodes_given_up.is_empty()
+    }
+
+    /// The nodes given up are no longer visited, and the plan is dropped: they are
+    /// planned again.
+    fn take_back_given_up(&mut self) {
+        let given_up = std::mem::take(&mut self.nodes_given_up);
+        self.visited.retain(|v| !given_up.contains(v));
+        self.queue = None;
+    }
+
+    /// Whether a node at `p` on `floor` is at a place visited in this subtask.
+    pub(super) fn was_visited(&self, floor: usize, p: Point2<f64>) -> bool {
+        self.visited
+            .iter()
+            .any(|v| v.floor == floor && (v.point_in_floor - p).norm() < VISITED_M)
+    }
+
+    /// The part as the robot arrives on another floor: the nodes visited stay
+    /// visited; the plan and the nodes given up are of the floor left.
+    pub(super) fn arrived(self) -> Self {
+        Self {
+            visited: self.visited,
+            ..Self::default()
+        }
+    }
+}
+
 impl Navigator {
     pub(super) fn revisit(&mut self, goal: &NavGoal) -> Result<Decision, PolicyError> {
-        if self.sub.queue.is_none() {
+        if !self.sub.revisit.is_made() {
             let queue = self.plan_revisit(goal)?;
-            self.sub.queue = Some(queue);
+            self.sub.revisit.set(queue);
         }
         loop {
-            let Some(next) = self.sub.queue.as_mut().and_then(|q| q.front().copied()) else {
+            let Some(next) = self.sub.revisit.next() else {
                 // Nodes given up as out of reach may have been shut off by the robot's
                 // own bumps: with those taken back, they are planned again.
-                if !self.sub.nodes_given_up.is_empty() && self.clear_own_contacts() {
-                    let given_up = std::mem::take(&mut self.sub.nodes_given_up);
-                    self.sub.visited.retain(|v| !given_up.contains(v));
-                    self.sub.queue = None;
+                if self.sub.revisit.any_given_up() && self.clear_own_contacts() {
+                    self.sub.revisit.take_back_given_up();
                     return Ok(Decision::Reconsider);
                 }
                 self.sub.target = None;
@@ -63,7 +153,7 @@ impl Navigator {
                 // leaves the nodes visited out).
                 let frontiers = self.reachable_frontier_points().0.len();
                 if frontiers > 0 {
-                    self.sub.queue = None;
+                    self.sub.revisit.drop_plan();
                     let reason = StageReason::FrontiersReopened { frontiers };
                     return Ok(Decision::Switch(Stage::Exploring, reason));
                 }
@@ -88,13 +178,12 @@ impl Navigator {
                         Go::Command(c) => return Ok(Decision::Act(c)),
                         Go::Reached => {
                             self.pop_visit();
-                            self.sub.visited.push(visited);
+                            self.sub.revisit.reached(visited);
                         }
                         Go::Failed(kind, why) => {
                             self.pop_visit();
                             self.pop_spin();
-                            self.sub.visited.push(visited);
-                            self.sub.nodes_given_up.push(visited);
+                            self.sub.revisit.gave_up(visited);
                             self.recovery(kind, Some(Target::Node(n)), why);
                         }
                     }
@@ -115,26 +204,17 @@ impl Navigator {
     }
 
     fn pop_visit(&mut self) {
-        if let Some(q) = self.sub.queue.as_mut() {
-            q.pop_front();
-        }
-        self.sub.progress = None;
+        self.sub.revisit.pop();
+        self.sub.motion.forget_progress();
     }
 
     fn pop_spin(&mut self) {
-        if let Some(q) = self.sub.queue.as_mut()
-            && matches!(q.front(), Some(Visit::Spin))
-        {
-            q.pop_front();
-        }
+        self.sub.revisit.pop_spin();
     }
 
     /// Whether a node at `p` on `floor` is at a place visited in this subtask.
     pub(super) fn was_visited(&self, floor: usize, p: Point2<f64>) -> bool {
-        self.sub
-            .visited
-            .iter()
-            .any(|v| v.floor == floor && (v.point_in_floor - p).norm() < VISITED_M)
+        self.sub.revisit.was_visited(floor, p)
     }
 
     /// Beliefs for endpoints, then junctions with their endpoints' evidence; the visit
@@ -310,6 +390,99 @@ mod tests {
     use super::*;
     use crate::Pose2;
 
+    // The revisit plan on its own.
+
+    fn at(floor: usize, x: f64, y: f64) -> FloorPoint {
+        FloorPoint::new(floor, Point2::new(x, y))
+    }
+
+    #[test]
+    fn a_node_visited_on_one_floor_is_not_visited_on_another() {
+        let mut plan = RevisitPlan::default();
+        plan.reached(at(0, 2.0, 3.0));
+        assert!(plan.was_visited(0, Point2::new(2.5, 3.0)));
+        assert!(!plan.was_visited(1, Point2::new(2.0, 3.0)));
+        assert!(!plan.was_visited(0, Point2::new(3.5, 3.0)));
+    }
+
+    #[test]
+    fn nodes_given_up_are_planned_again_when_taken_back_and_reached_ones_are_not() {
+        let mut plan = RevisitPlan::default();
+        plan.set(VecDeque::from([Visit::Spin]));
+        plan.reached(at(0, 0.0, 0.0));
+        plan.gave_up(at(0, 5.0, 0.0));
+        assert!(plan.any_given_up());
+        plan.take_back_given_up();
+        assert!(!plan.is_made(), "the plan is made again");
+        assert!(!plan.any_given_up());
+        assert!(plan.was_visited(0, Point2::new(0.0, 0.0)));
+        assert!(!plan.was_visited(0, Point2::new(5.0, 0.0)));
+    }
+
+    #[test]
+    fn arriving_on_another_floor_keeps_what_was_visited_and_drops_the_plan() {
+        let mut plan = RevisitPlan::default();
+        plan.set(VecDeque::from([Visit::Spin, Visit::Spin]));
+        plan.gave_up(at(1, 4.0, 4.0));
+        let plan = plan.arrived();
+        assert!(!plan.is_made());
+        assert!(!plan.any_given_up());
+        assert!(plan.was_visited(1, Point2::new(4.0, 4.0)));
+    }
+
+    #[test]
+    fn a_node_skipped_takes_its_spin_with_it_and_nothing_else() {
+        let mut plan = RevisitPlan::default();
+        plan.set(VecDeque::from([
+            Visit::Node(NodeId(1)),
+            Visit::Spin,
+            Visit::Node(NodeId(2)),
+        ]));
+        plan.pop();
+        plan.pop_spin();
+        assert!(matches!(plan.next(), Some(Visit::Node(NodeId(2)))));
+        plan.pop_spin();
+        assert!(matches!(plan.next(), Some(Visit::Node(NodeId(2)))));
+        plan.pop();
+        assert!(plan.next().is_none());
+        assert!(plan.is_made(), "used up is not dropped");
+    }
+
+    proptest::proptest! {
+        #[test]
+        fn every_place_reached_or_given_up_is_visited_until_taken_back(
+            places in proptest::collection::vec((0usize..3, -20.0f64..20.0, -20.0f64..20.0, proptest::bool::ANY), 0..30),
+        ) {
+            let mut plan = RevisitPlan::default();
+            for &(f, x, y, reached) in &places {
+                if reached {
+                    plan.reached(at(f, x, y));
+                } else {
+                    plan.gave_up(at(f, x, y));
+                }
+            }
+            for &(f, x, y, _) in &places {
+                proptest::prop_assert!(plan.was_visited(f, Point2::new(x, y)));
+            }
+            plan.take_back_given_up();
+            for &(f, x, y, reached) in &places {
+                if reached {
+                    proptest::prop_assert!(plan.was_visited(f, Point2::new(x, y)));
+                }
+            }
+            let only_given_up = places.iter().filter(|p| !p.3).all(|&(f, x, y, _)| {
+                !places.iter().any(|q| q.3 && q.0 == f && (Point2::new(q.1, q.2) - Point2::new(x, y)).norm() < VISITED_M)
+            });
+            if only_given_up {
+                for &(f, x, y, reached) in &places {
+                    if !reached {
+                        proptest::prop_assert!(!plan.was_visited(f, Point2::new(x, y)));
+                    }
+                }
+            }
+        }
+    }
+
     /// A corridor 1 m wide seen free from x 0.5 to 7.5 m, the robot at x 5 m, its
     /// ends walled off, or left unknown past the east end if `open_east`; revisiting,
     /// its plan carried out to the last node.
@@ -327,7 +500,7 @@ mod tests {
         };
         let mut nav = Navigator::for_tests(spec, state, Pose2::new(5.0, 1.5, 0.0));
         nav.stage = Stage::Revisiting;
-        nav.sub.queue = Some(VecDeque::new());
+        nav.sub.revisit.set(VecDeque::new());
         nav
     }
 
@@ -343,7 +516,7 @@ mod tests {
         };
         assert!(frontiers >= 1);
         // The plan is made again once exploring is done: nodes it adds are visited.
-        assert!(nav.sub.queue.is_none());
+        assert!(!nav.sub.revisit.is_made());
         // Walled off, nothing is left: the subtask ends.
         let mut nav = revisited_corridor(false);
         assert_eq!(

@@ -4,11 +4,11 @@
 //! again when the map offers one.
 
 use nalgebra::Point2;
-use ssmg_map::{Aabb3, Cell, CellState, ObjectId, ObjectInstance, ObjectMap, OccupancyGrid};
+use ssmg_map::{Cell, ObjectId, ObjectInstance};
 use ssmg_plan::{distance_to_nearest_m, nearest_navigable, nearest_navigable_where};
 
 use super::motion::Go;
-use super::retrieval::Judgement;
+use super::sight::Sight;
 use super::{
     Decision, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Target,
     cells_in,
@@ -23,80 +23,6 @@ pub(super) struct GivenUp {
     tries: u32,
 }
 
-/// An object's centre and the boxes a line of sight to it may pass through, as
-/// `[min_x, min_y, max_x, max_y]` in metres ([`Sight::of`]).
-#[derive(Debug, Clone)]
-pub(super) struct Sight {
-    centre: Point2<f64>,
-    exempt: Vec<[f64; 4]>,
-}
-
-impl Sight {
-    /// What a line of sight to `obj` may pass through: its own box and those of the
-    /// objects of `objects` it touches (the desk a printer stands on), each grown by
-    /// [`SIGHT_MARGIN_M`]. The map is flat: a desk's cells are as occupied as a
-    /// wall's, but a desk is in the object map and a wall is not.
-    pub(super) fn of(objects: &ObjectMap, obj: &ObjectInstance) -> Self {
-        let own = grown(&obj.aabb());
-        let mut exempt = vec![own];
-        exempt.extend(
-            objects
-                .iter()
-                .filter(|o| o.id() != obj.id())
-                .map(|o| grown(&o.aabb()))
-                .filter(|b| overlaps(b, &own)),
-        );
-        Self {
-            centre: obj.centroid_xy(),
-            exempt,
-        }
-    }
-
-    /// The sight with `obj`'s box passable too: a line from one object to another
-    /// starts inside the first.
-    pub(super) fn and_from(mut self, obj: &ObjectInstance) -> Self {
-        self.exempt.push(grown(&obj.aabb()));
-        self
-    }
-
-    /// Whether the straight line from `from` to the object's centre crosses no cell
-    /// `occupancy` holds occupied outside the boxes the sight may pass through: from
-    /// the far side of a wall an object can be within the stop distance and straight
-    /// ahead, yet out of sight.
-    pub(super) fn seen_from(&self, occupancy: &OccupancyGrid, from: Point2<f64>) -> bool {
-        let step = occupancy.spec().resolution_m() / 2.0;
-        let to = self.centre;
-        let n = ((to - from).norm() / step).ceil() as usize;
-        (0..=n).all(|k| {
-            let p = from + (to - from) * (k as f64 / n.max(1) as f64);
-            self.exempt
-                .iter()
-                .any(|b| p.x >= b[0] && p.x <= b[2] && p.y >= b[1] && p.y <= b[3])
-                || occupancy.state_at(p) != Some(CellState::Occupied)
-        })
-    }
-}
-
-/// A box's footprint grown by [`SIGHT_MARGIN_M`], `[min_x, min_y, max_x, max_y]`.
-fn grown(b: &Aabb3) -> [f64; 4] {
-    let m = SIGHT_MARGIN_M;
-    [
-        f64::from(b.min.x) - m,
-        f64::from(b.min.y) - m,
-        f64::from(b.max.x) + m,
-        f64::from(b.max.y) + m,
-    ]
-}
-
-fn overlaps(a: &[f64; 4], b: &[f64; 4]) -> bool {
-    a[0] <= b[2] && b[0] <= a[2] && a[1] <= b[3] && b[1] <= a[3]
-}
-
-/// How far around an object's box, and those of the objects it touches, a line of
-/// sight may cross occupied cells, metres: the map marks an object's cells a little
-/// beyond the points seen of it.
-const SIGHT_MARGIN_M: f64 = 0.15;
-
 /// Further tries of a given-up target per subtask.
 const MAX_RETRIES: u32 = 3;
 
@@ -107,9 +33,9 @@ impl Navigator {
     /// Heads for an object from now on.
     pub(super) fn start_waypoint(&mut self, object: ObjectId, reason: StageReason) -> Decision {
         // A floor change under way is called off: the target is on this floor.
-        self.sub.leaving = None;
+        self.sub.search.call_off();
         self.sub.target = Some(Target::Object(object));
-        self.sub.progress = None;
+        self.sub.motion.forget_progress();
         self.sub.pending_turns = 0;
         Decision::Switch(Stage::Waypoint, reason)
     }
@@ -191,7 +117,7 @@ impl Navigator {
         let spec = *self.nav.spec();
         let snap = cells_in(self.config.stop_distance_m, &spec);
         let reach = self.reach()?;
-        spec.cell_of(sight.centre).and_then(|c| {
+        spec.cell_of(sight.centre()).and_then(|c| {
             nearest_navigable_where(reach, c, snap, |k| self.sees(spec.cell_center(k), sight))
                 .or_else(|| self.nearest_reachable(c, snap))
                 .or_else(|| {
@@ -236,7 +162,7 @@ impl Navigator {
         let here = self.pose.position();
         let k = self.sub.given_up.iter().position(|g| {
             g.tries < MAX_RETRIES
-                && !self.sub.judged.get(&g.id).is_some_and(Judgement::is_no)
+                && !self.sub.verdicts.is_no(g.id)
                 && (g.kind != RecoveryKind::Stuck || (g.at_in_world - here).norm() >= RETRY_MOVED_M)
                 && self
                     .memory
@@ -285,6 +211,7 @@ mod tests {
     use nalgebra::Isometry3;
     use ssmg_map::{CellState, FuseOutcome, GridSpec, ObjectView};
 
+    use super::super::verdicts::Judgement;
     use super::*;
     use crate::Pose2;
 
@@ -366,10 +293,16 @@ mod tests {
     #[test]
     fn regression_a_target_given_up_and_since_judged_no_was_tried_again_and_stopped_at() {
         let (mut nav, id) = with_a_cabinet_given_up();
-        nav.sub.judged.insert(id, Judgement::for_tests(false));
+        nav.sub
+            .verdicts
+            .record(0, 0)
+            .insert(id, Judgement::for_tests(false));
         assert_eq!(nav.retry_given_up(), None);
         // A yes since, or no verdict at all (the detector's word), is worth a try.
-        nav.sub.judged.insert(id, Judgement::for_tests(true));
+        nav.sub
+            .verdicts
+            .record(0, 0)
+            .insert(id, Judgement::for_tests(true));
         assert_eq!(nav.retry_given_up(), Some(id));
         let (mut nav, id) = with_a_cabinet_given_up();
         assert_eq!(nav.retry_given_up(), Some(id));
