@@ -11,13 +11,13 @@ use ssmg_map::{
     Detector as _, ObjectMap, ObjectMapConfig, OccupancyConfig, OccupancyGrid,
     RelevanceScorer as _, ValueMap,
 };
-use ssmg_policy::{DiscreteController, Driver as _, NavigatorConfig};
+use ssmg_policy::{Driver as _, NavigatorConfig};
 use ssmg_sim::demo::DemoObserver;
 use ssmg_sim::eval::{episode_in, is_generated};
 use ssmg_sim::log::McapLog;
 use ssmg_sim::sim::{
-    BaseNoise, GoalKind, Labels, ReasonerQuality, SimBase, SimConfig, SimDetector, SimReasoner,
-    SimScorer, base_for, navigator_for_episode, reach_for_budget,
+    BaseNoise, EpisodeNavigator, GoalKind, Labels, ReasonerQuality, SimBase, SimConfig,
+    SimDetector, SimReasoner, SimScorer, base_for, reach_for_budget,
 };
 use ssmg_sim::world::{BuildingKind, generate};
 use ssmg_vlm::{Reasoner, ReasonerConfig};
@@ -69,15 +69,9 @@ pub fn run(o: &DemoArgs) -> Result<()> {
     let png_path = o.out.join("ssmg-demo.png");
     let mut base = base_for(&episode, sim.camera, BaseNoise::default(), o.seed)?;
     base.set_depth_noise(ssmg_sim::sim::DepthNoise::of(o.sensor, o.seed));
-    let mut nav = navigator_for_episode(
-        &episode,
-        &base,
-        config,
-        &sim,
-        reasoner,
-        o.seed,
-        Box::new(DiscreteController::default()),
-    )?;
+    let mut nav = EpisodeNavigator::for_episode(&episode, &base, &sim, reasoner, o.seed)
+        .config(config)
+        .build()?;
     // Both outputs are put in place only when whole (an interrupt removes them).
     let mcap_out = Partial::new(&mcap_path);
     let png_out = Partial::new(&png_path);

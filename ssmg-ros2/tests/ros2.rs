@@ -978,8 +978,8 @@ fn over_dds(
 fn a_navigator_drives_the_gridworld_over_dds_as_it_does_in_process() {
     use ssmg_policy::{NavigatorConfig, PurePursuit, SubtaskEnd};
     use ssmg_sim::sim::{
-        BaseNoise, GoalKind, NoObserver, SimBase, SimConfig, SimReasoner, make_episode,
-        navigator_with_controller, run_episode,
+        BaseNoise, EpisodeNavigator, GoalKind, NoObserver, SimBase, SimConfig, SimReasoner,
+        make_episode, run_episode,
     };
     use std::sync::Arc;
     if rerun_in_private_network("a_navigator_drives_the_gridworld_over_dds_as_it_does_in_process") {
@@ -995,19 +995,15 @@ fn a_navigator_drives_the_gridworld_over_dds_as_it_does_in_process() {
         ..NavigatorConfig::default()
     };
     let navigator = |base: &SimBase| {
-        navigator_with_controller(
-            &world,
-            base,
-            config,
-            &sim,
-            Box::new(SimReasoner::new(
-                seed,
-                ssmg_sim::sim::ReasonerQuality::STRONG,
-            )),
+        let reasoner = Box::new(SimReasoner::new(
             seed,
-            Box::new(PurePursuit::default()),
-        )
-        .unwrap()
+            ssmg_sim::sim::ReasonerQuality::STRONG,
+        ));
+        EpisodeNavigator::new(&world, base, &sim, reasoner, seed)
+            .config(config)
+            .controller(Box::new(PurePursuit::default()))
+            .build()
+            .unwrap()
     };
     // In process.
     let mut base = SimBase::new(

@@ -30,10 +30,9 @@ use ssmg_policy::{NavigatorConfig, Pose2, Variant};
 
 use crate::rng::Rng;
 use crate::sim::{
-    Camera, Episode, EpisodeFloors, EpisodeObserver, GoalKind, NoObserver, ReasonerQuality,
-    SimConfig, SimReasoner, SubtaskRecord, TaskGoal, description_goal, image_goal,
-    make_building_episode, make_episode_within, navigator_for_episode, object_goal,
-    reach_for_budget, run_episode,
+    Camera, Episode, EpisodeFloors, EpisodeNavigator, EpisodeObserver, GoalKind, NoObserver,
+    ReasonerQuality, SimConfig, SimReasoner, SubtaskRecord, TaskGoal, description_goal, image_goal,
+    make_building_episode, make_episode_within, object_goal, reach_for_budget, run_episode,
 };
 use crate::world::{
     Building, BuildingKind, World, WorldError, generate, generate_building, is_building_file,
@@ -678,15 +677,9 @@ pub fn run_one_with(
         batch_size: cfg.vlm.batch_size,
         ..SimReasoner::new(seed, cfg.quality)
     });
-    let mut nav = navigator_for_episode(
-        &ep,
-        &base,
-        nav_cfg,
-        &sim,
-        reasoner,
-        seed,
-        Box::new(ssmg_policy::DiscreteController::default()),
-    )?;
+    let mut nav = EpisodeNavigator::for_episode(&ep, &base, &sim, reasoner, seed)
+        .config(nav_cfg)
+        .build()?;
     let parts = match models {
         Some(f) => f(seed)?,
         None => ModelParts::default(),

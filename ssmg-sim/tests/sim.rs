@@ -682,7 +682,10 @@ fn regression_failed_reasoner_calls_are_counted_apart_from_the_answered_ones() {
     };
     let run = |reasoner: Box<dyn Reasoner + Send>| {
         let mut base = SimBase::new(w.clone(), sim.camera, ep.start, BaseNoise::default(), 1);
-        let mut nav = ssmg_sim::sim::navigator_for(&w, &base, config, &sim, reasoner, 1).unwrap();
+        let mut nav = ssmg_sim::sim::EpisodeNavigator::new(&w, &base, &sim, reasoner, 1)
+            .config(config)
+            .build()
+            .unwrap();
         let mut observer = ssmg_sim::sim::NoObserver;
         ssmg_sim::sim::run_episode(&ep, &mut nav, &mut base, &sim, &mut observer).unwrap()
     };
@@ -1334,8 +1337,10 @@ fn a_target_on_another_floor_is_reached_through_the_planned_link() {
             ..ssmg_policy::NavigatorConfig::default()
         };
         let reasoner = Box::new(SimReasoner::new(1, ReasonerQuality::STRONG));
-        let mut nav =
-            ssmg_sim::sim::navigator_for(&m.world, &base, config, &sim, reasoner, 1).unwrap();
+        let mut nav = ssmg_sim::sim::EpisodeNavigator::new(&m.world, &base, &sim, reasoner, 1)
+            .config(config)
+            .build()
+            .unwrap();
         nav.set_floor_links(base.floor_links()).unwrap();
         let (end, events) =
             run_in_building(&mut nav, &mut base, ssmg_policy::NavGoal::object(&category));
@@ -1427,7 +1432,10 @@ fn regression_a_candidate_judged_on_the_floor_below_no_longer_calls_the_robot_ba
         ..ssmg_policy::NavigatorConfig::default()
     };
     let reasoner = Box::new(SimReasoner::new(1, ReasonerQuality::ORACLE));
-    let mut nav = ssmg_sim::sim::navigator_for(&m.world, &base, config, &sim, reasoner, 1).unwrap();
+    let mut nav = ssmg_sim::sim::EpisodeNavigator::new(&m.world, &base, &sim, reasoner, 1)
+        .config(config)
+        .build()
+        .unwrap();
     nav.set_floor_links(base.floor_links()).unwrap();
     let (end, events) = run_in_building(&mut nav, &mut base, goal);
     let reasons = stage_reasons(&events);
@@ -1511,8 +1519,10 @@ fn the_floor_question_sends_the_robot_upstairs_before_its_floor_is_searched_out(
             floor_beliefs,
             floor_questions: asked.clone(),
         });
-        let mut nav =
-            ssmg_sim::sim::navigator_for(&m.world, &base, config, &sim, reasoner, 1).unwrap();
+        let mut nav = ssmg_sim::sim::EpisodeNavigator::new(&m.world, &base, &sim, reasoner, 1)
+            .config(config)
+            .build()
+            .unwrap();
         nav.set_floor_links(base.floor_links()).unwrap();
         let (end, events) =
             run_in_building(&mut nav, &mut base, ssmg_policy::NavGoal::object(&category));

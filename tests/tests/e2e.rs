@@ -14,8 +14,8 @@ use ssmg_policy::NavigatorConfig;
 use ssmg_sim::demo::DemoObserver;
 use ssmg_sim::log::{CHANNELS, McapLog};
 use ssmg_sim::sim::{
-    BaseNoise, GoalKind, ReasonerQuality, SimBase, SimConfig, SimReasoner, make_episode,
-    navigator_for, run_episode,
+    BaseNoise, EpisodeNavigator, GoalKind, ReasonerQuality, SimBase, SimConfig, SimReasoner,
+    make_episode, run_episode,
 };
 use ssmg_sim::world::{BuildingKind, World, generate, load_floorplan};
 
@@ -110,7 +110,10 @@ fn episode(world: World, seed: u64, tag: &str) -> (usize, usize) {
         ..NavigatorConfig::default()
     };
     let reasoner = Box::new(SimReasoner::new(seed, ReasonerQuality::STRONG));
-    let mut nav = navigator_for(&world, &base, config, &sim, reasoner, seed).unwrap();
+    let mut nav = EpisodeNavigator::new(&world, &base, &sim, reasoner, seed)
+        .config(config)
+        .build()
+        .unwrap();
     let path = std::env::temp_dir().join(format!("ssmg-e2e-{tag}-{}.mcap", std::process::id()));
     let mut obs = DemoObserver::new(Some(McapLog::create(&path).unwrap()), 3, false);
     let records = run_episode(&ep, &mut nav, &mut base, &sim, &mut obs).unwrap();

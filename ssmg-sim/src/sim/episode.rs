@@ -492,49 +492,113 @@ pub fn perception_for(
     (detector, scorer, SimCaptioner { tap, labels })
 }
 
-/// The navigator for an episode: simulated perception on the base's frames, the given
-/// reasoner, the discrete controller, the long-horizon solver, a memory grid over the
-/// world's extent plus 2 m.
-pub fn navigator_for(
-    world: &World,
-    base: &SimBase,
-    config: NavigatorConfig,
-    sim: &SimConfig,
+/// The navigator of a simulated episode: simulated perception on the base's frames
+/// ([`perception_for`]), the given reasoner, the long-horizon solver, and a memory grid
+/// over the world's extent plus 2 m; the default configuration and the discrete
+/// controller unless set. [`Self::for_episode`] builds it for an episode in a building
+/// too: a memory grid over every floor's frame and the base's links between floors.
+///
+/// ```
+/// use ssmg_sim::sim::{
+///     BaseNoise, EpisodeNavigator, GoalKind, ReasonerQuality, SimBase, SimConfig, SimReasoner,
+///     make_episode,
+/// };
+/// use ssmg_sim::world::{BuildingKind, generate};
+/// let world = std::sync::Arc::new(generate(BuildingKind::House, 1)?);
+/// let sim = SimConfig::at(160, 120)?;
+/// let episode = make_episode(world.clone(), 1, 2, &[GoalKind::Object], &sim.camera).ok_or("no episode")?;
+/// let base = SimBase::new(world.clone(), sim.camera, episode.start, BaseNoise::default(), 1);
+/// let reasoner = Box::new(SimReasoner::new(1, ReasonerQuality::STRONG));
+/// let nav = EpisodeNavigator::new(&world, &base, &sim, reasoner, 1)
+///     .config(ssmg_policy::NavigatorConfig { step_budget: 100, ..Default::default() })
+///     .build()?;
+/// assert_eq!(nav.config().step_budget, 100);
+/// # Ok::<(), Box<dyn std::error::Error>>(())
+/// ```
+pub struct EpisodeNavigator<'a> {
+    world: &'a World,
+    base: &'a SimBase,
+    sim: &'a SimConfig,
     reasoner: Box<dyn Reasoner + Send>,
     seed: u64,
-) -> Result<Navigator, PolicyError> {
-    navigator_with_controller(
-        world,
-        base,
-        config,
-        sim,
-        reasoner,
-        seed,
-        Box::new(DiscreteController::default()),
-    )
+    config: NavigatorConfig,
+    controller: Box<dyn ssmg_policy::Controller + Send>,
+    episode: Option<&'a Episode>,
 }
 
-/// [`navigator_for`] with another controller (a velocity one, for a base driven by
-/// twists).
-pub fn navigator_with_controller(
-    world: &World,
-    base: &SimBase,
-    config: NavigatorConfig,
-    sim: &SimConfig,
-    reasoner: Box<dyn Reasoner + Send>,
-    seed: u64,
-    controller: Box<dyn ssmg_policy::Controller + Send>,
-) -> Result<Navigator, PolicyError> {
-    navigator_over(
-        world,
-        world.spec(),
-        base,
-        &config,
-        sim,
-        reasoner,
-        seed,
-        controller,
-    )
+impl<'a> EpisodeNavigator<'a> {
+    /// The navigator of `world`, perceiving `base`'s frames with `sim`'s error rates and
+    /// the noise of `seed`, asking `reasoner`.
+    pub fn new(
+        world: &'a World,
+        base: &'a SimBase,
+        sim: &'a SimConfig,
+        reasoner: Box<dyn Reasoner + Send>,
+        seed: u64,
+    ) -> Self {
+        Self {
+            world,
+            base,
+            sim,
+            reasoner,
+            seed,
+            config: NavigatorConfig::default(),
+            controller: Box::new(DiscreteController::default()),
+            episode: None,
+        }
+    }
+
+    /// The navigator of `episode`'s world, in a building with a memory grid over every
+    /// floor's frame and the base's links between floors.
+    pub fn for_episode(
+        episode: &'a Episode,
+        base: &'a SimBase,
+        sim: &'a SimConfig,
+        reasoner: Box<dyn Reasoner + Send>,
+        seed: u64,
+    ) -> Self {
+        Self {
+            episode: Some(episode),
+            ..Self::new(&episode.world, base, sim, reasoner, seed)
+        }
+    }
+
+    /// Its parameters.
+    #[must_use]
+    pub const fn config(mut self, config: NavigatorConfig) -> Self {
+        self.config = config;
+        self
+    }
+
+    /// Another controller (a velocity one, for a base driven by twists).
+    #[must_use]
+    pub fn controller(mut self, controller: Box<dyn ssmg_policy::Controller + Send>) -> Self {
+        self.controller = controller;
+        self
+    }
+
+    /// The navigator.
+    pub fn build(self) -> Result<Navigator, PolicyError> {
+        let floors = self.episode.and_then(|e| e.floors.as_ref());
+        let extent = match floors {
+            Some(f) => f.floors_extent()?,
+            None => *self.world.spec(),
+        };
+        let mut nav = navigator_over(
+            self.world,
+            &extent,
+            self.base,
+            &self.config,
+            self.sim,
+            self.reasoner,
+            self.seed,
+            self.controller,
+        )?;
+        if floors.is_some() {
+            nav.set_floor_links(self.base.floor_links())?;
+        }
+        Ok(nav)
+    }
 }
 
 /// The base for an episode at its start: in a building, on the start's floor.
@@ -571,39 +635,8 @@ pub fn base_for(
     )
 }
 
-/// The navigator for an episode ([`navigator_with_controller`]): in a building, with
-/// a memory grid over every floor's frame and the base's links between floors.
-pub fn navigator_for_episode(
-    episode: &Episode,
-    base: &SimBase,
-    config: NavigatorConfig,
-    sim: &SimConfig,
-    reasoner: Box<dyn Reasoner + Send>,
-    seed: u64,
-    controller: Box<dyn ssmg_policy::Controller + Send>,
-) -> Result<Navigator, PolicyError> {
-    let extent = match &episode.floors {
-        Some(f) => f.floors_extent()?,
-        None => *episode.world.spec(),
-    };
-    let mut nav = navigator_over(
-        &episode.world,
-        &extent,
-        base,
-        &config,
-        sim,
-        reasoner,
-        seed,
-        controller,
-    )?;
-    if episode.floors.is_some() {
-        nav.set_floor_links(base.floor_links())?;
-    }
-    Ok(nav)
-}
-
 /// A navigator whose memory covers `extent` and 2 m around it.
-#[allow(clippy::too_many_arguments)] // navigator_with_controller's, with the extent.
+#[allow(clippy::too_many_arguments)] // the builder's parts, with the extent.
 fn navigator_over(
     world: &World,
     extent: &GridSpec,

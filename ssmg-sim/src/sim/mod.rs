@@ -12,10 +12,9 @@ pub mod noise;
 pub use base::{BaseNoise, FORWARD_M, SimBase, Tap};
 pub use camera::{Camera, ID_FLOOR, ID_NONE, ID_WALL, Render};
 pub use episode::{
-    Episode, EpisodeFloors, EpisodeObserver, EventLog, NoObserver, REACH_SHARE, SimConfig,
-    SubtaskRecord, base_for, geodesic_to_nearest, make_building_episode, make_episode,
-    make_episode_within, navigator_for, navigator_for_episode, navigator_with_controller,
-    perception_for, reach_for_budget, run_episode, score_subtask,
+    Episode, EpisodeFloors, EpisodeNavigator, EpisodeObserver, EventLog, NoObserver, REACH_SHARE,
+    SimConfig, SubtaskRecord, base_for, geodesic_to_nearest, make_building_episode, make_episode,
+    make_episode_within, perception_for, reach_for_budget, run_episode, score_subtask,
 };
 pub use goals::{
     GoalKind, TaskGoal, VIEWPOINT_RADIUS_M, description_goal, image_goal, object_goal, viewpoints,
