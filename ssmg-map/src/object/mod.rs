@@ -10,18 +10,29 @@
 //! connected components of the overlap relation: fusing the same detections in any
 //! order gives the same instances.
 //!
-//! Why one file of this length: the instance type and the fusion that builds it share
-//! the instance's private invariants (member boxes, voxel set, views best first, the
-//! alias table of merged ids); split apart, those fields would have to become visible
-//! to a sibling module. About a sixth of the file is its tests.
+//! The instance type and the fusion that builds it stay in this file: they share the
+//! instance's private invariants (member boxes, voxel set, views best first, the alias
+//! table of merged ids). The masks ([`mask`]), the clustering of points ([`cluster`]) and
+//! the box geometry ([`geometry`]) are their own files.
 
-use std::collections::{BTreeMap, BTreeSet, HashMap, HashSet, VecDeque};
+use std::collections::{BTreeMap, BTreeSet};
 
 use glam::Vec3;
 use nalgebra::{Isometry3, Matrix3, Point2};
 use serde::{Deserialize, Serialize};
 
 use crate::{DepthFrame, DepthReading, MapError};
+
+mod cluster;
+mod geometry;
+mod mask;
+
+use cluster::largest_cluster;
+#[cfg(test)]
+use cluster::sparse_largest_cluster;
+pub use geometry::{Aabb3, OrientedBox};
+pub use mask::{InstanceMask, PixelBox};
+use mask::{erode, mask_window};
 
 /// Stable handle of an object instance. A merged instance's handle keeps resolving to
 /// the instance it merged into ([`ObjectMap::resolve`]).
@@ -31,111 +42,6 @@ pub struct ObjectId(pub u32);
 impl std::fmt::Display for ObjectId {
     fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
         write!(f, "{}", self.0)
-    }
-}
-
-/// A pixel rectangle, `min` inclusive and `max` exclusive.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-pub struct PixelBox {
-    /// First column.
-    pub u_min: usize,
-    /// First row.
-    pub v_min: usize,
-    /// One past the last column.
-    pub u_max: usize,
-    /// One past the last row.
-    pub v_max: usize,
-}
-
-impl PixelBox {
-    /// The part of the box on an image of `width` x `height` pixels; `None` when
-    /// nothing of it is.
-    pub fn cut_to(self, width: usize, height: usize) -> Option<Self> {
-        let b = Self {
-            u_min: self.u_min.min(width),
-            v_min: self.v_min.min(height),
-            u_max: self.u_max.min(width),
-            v_max: self.v_max.min(height),
-        };
-        (b.u_min < b.u_max && b.v_min < b.v_max).then_some(b)
-    }
-
-    /// The box with left, top, right and bottom edges `edges_px` (pixels, as a
-    /// detector gives them) on an image of `width` x `height` pixels: cut to the image,
-    /// its edges rounded outwards; `None` when nothing of it is on the image (or the
-    /// edges are not finite).
-    pub fn from_edges_px(edges_px: [f64; 4], width: usize, height: usize) -> Option<Self> {
-        let [l, t, r, b] = edges_px;
-        if !edges_px.iter().all(|e| e.is_finite()) {
-            return None;
-        }
-        let (w, h) = (width as f64, height as f64);
-        let (l, t) = (l.floor().clamp(0.0, w), t.floor().clamp(0.0, h));
-        let (r, b) = (r.ceil().clamp(0.0, w), b.ceil().clamp(0.0, h));
-        (l < r && t < b).then_some(Self {
-            u_min: l as usize,
-            v_min: t as usize,
-            u_max: r as usize,
-            v_max: b as usize,
-        })
-    }
-}
-
-/// A per-pixel instance mask of one detection, the size of the depth image.
-#[derive(Debug, Clone, PartialEq, Eq)]
-pub struct InstanceMask {
-    width: usize,
-    height: usize,
-    bits: Vec<bool>,
-}
-
-impl InstanceMask {
-    /// A mask from row-major bits; the length must be `width * height`.
-    pub fn new(width: usize, height: usize, bits: Vec<bool>) -> Result<Self, MapError> {
-        if bits.len() != width.saturating_mul(height) {
-            return Err(MapError::SizeMismatch {
-                what: "instance mask",
-                expected: format!("{width} x {height}"),
-                got: bits.len().to_string(),
-            });
-        }
-        Ok(Self {
-            width,
-            height,
-            bits,
-        })
-    }
-
-    /// A mask filling a box (for detectors that give no mask).
-    pub fn from_box(width: usize, height: usize, b: PixelBox) -> Self {
-        let mut bits = vec![false; width * height];
-        for v in b.v_min..b.v_max.min(height) {
-            for u in b.u_min..b.u_max.min(width) {
-                bits[v * width + u] = true;
-            }
-        }
-        Self {
-            width,
-            height,
-            bits,
-        }
-    }
-
-    /// Width in pixels.
-    pub const fn width(&self) -> usize {
-        self.width
-    }
-    /// Height in pixels.
-    pub const fn height(&self) -> usize {
-        self.height
-    }
-    /// Row-major bits.
-    pub fn bits(&self) -> &[bool] {
-        &self.bits
-    }
-    /// Number of set pixels.
-    pub fn count(&self) -> usize {
-        self.bits.iter().filter(|&&b| b).count()
     }
 }
 
@@ -182,64 +88,6 @@ impl ObjectView {
             })
             .then_with(|| a.image_png.cmp(&b.image_png))
     }
-}
-
-/// An axis-aligned box in the world frame, metres.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
-pub struct Aabb3 {
-    /// Lowest corner.
-    pub min: Vec3,
-    /// Highest corner.
-    pub max: Vec3,
-}
-
-impl Aabb3 {
-    /// Volume in cubic metres.
-    pub fn volume(&self) -> f32 {
-        let e = (self.max - self.min).max(Vec3::ZERO);
-        e.x * e.y * e.z
-    }
-
-    /// Intersection volume over the smaller box's volume, in [0, 1].
-    pub fn overlap(&self, other: &Self) -> f32 {
-        let e = (self.max.min(other.max) - self.min.max(other.min)).max(Vec3::ZERO);
-        let vi = e.x * e.y * e.z;
-        let smaller = self.volume().min(other.volume());
-        if smaller <= 0.0 {
-            0.0
-        } else {
-            (vi / smaller).min(1.0)
-        }
-    }
-
-    /// The box of a set of voxels (keys in units of `voxel_m`), from the lowest
-    /// voxel's corner to the far corner of the highest.
-    fn of_voxels<'a>(voxels: impl IntoIterator<Item = &'a [i32; 3]>, voxel_m: f32) -> Self {
-        let mut lo = [i32::MAX; 3];
-        let mut hi = [i32::MIN; 3];
-        for k in voxels {
-            for a in 0..3 {
-                lo[a] = lo[a].min(k[a]);
-                hi[a] = hi[a].max(k[a]);
-            }
-        }
-        let corner = |k: [i32; 3]| Vec3::new(k[0] as f32, k[1] as f32, k[2] as f32) * voxel_m;
-        Self {
-            min: corner(lo),
-            max: corner(hi) + voxel_m,
-        }
-    }
-}
-
-/// An oriented box from principal component analysis of an object's points.
-#[derive(Debug, Clone, Copy, PartialEq)]
-pub struct OrientedBox {
-    /// Centre of the box.
-    pub center: Vec3,
-    /// Unit axes, largest spread first.
-    pub axes: [Vec3; 3],
-    /// Half extent along each axis.
-    pub half_extents: Vec3,
 }
 
 /// A fused 3D object instance.
@@ -667,11 +515,11 @@ impl ObjectMap {
     ) -> Result<Result<Vec<Vec3>, SkipReason>, MapError> {
         let depth = frame.depth();
         let mask = &detection.mask;
-        if mask.width != depth.width() || mask.height != depth.height() {
+        if mask.width() != depth.width() || mask.height() != depth.height() {
             return Err(MapError::SizeMismatch {
                 what: "mask against depth image",
                 expected: format!("{} x {}", depth.width(), depth.height()),
-                got: format!("{} x {}", mask.width, mask.height),
+                got: format!("{} x {}", mask.width(), mask.height()),
             });
         }
         if !(detection.score.is_finite() && (0.0..=1.0).contains(&detection.score)) {
@@ -822,227 +670,9 @@ impl ObjectMap {
     }
 }
 
-/// The bounding window of a mask's set pixels, `None` if there are none.
-fn mask_window(mask: &InstanceMask) -> Option<PixelBox> {
-    let mut b: Option<PixelBox> = None;
-    for v in 0..mask.height {
-        let row = &mask.bits[v * mask.width..(v + 1) * mask.width];
-        // A branch-free fold vectorises; most rows of a mask are empty.
-        if !row.iter().fold(false, |a, &b| a | b) {
-            continue;
-        }
-        let (Some(first), Some(last)) = (row.iter().position(|&x| x), row.iter().rposition(|&x| x))
-        else {
-            continue;
-        };
-        b = Some(match b {
-            None => PixelBox {
-                u_min: first,
-                v_min: v,
-                u_max: last + 1,
-                v_max: v + 1,
-            },
-            Some(p) => PixelBox {
-                u_min: p.u_min.min(first),
-                v_min: p.v_min,
-                u_max: p.u_max.max(last + 1),
-                v_max: v + 1,
-            },
-        });
-    }
-    b
-}
-
-/// Erosion by a (2r+1)^2 square, separably, inside `window` (pixels outside the mask or
-/// the image count as background). Returns bits for the window only, row-major.
-fn erode(mask: &InstanceMask, window: PixelBox, r: usize) -> Vec<bool> {
-    let (ww, wh) = (window.u_max - window.u_min, window.v_max - window.v_min);
-    let w = mask.width;
-    let at = |u: usize, v: usize| mask.bits[v * w + u];
-    if r == 0 {
-        return (0..ww * wh)
-            .map(|i| at(window.u_min + i % ww, window.v_min + i / ww))
-            .collect();
-    }
-    let mut rows = vec![false; ww * wh];
-    for y in 0..wh {
-        let v = window.v_min + y;
-        for x in 0..ww {
-            let u = window.u_min + x;
-            rows[y * ww + x] = match u.checked_sub(r) {
-                Some(a) if u + r < w => mask.bits[v * w + a..=v * w + u + r].iter().all(|&b| b),
-                _ => false,
-            };
-        }
-    }
-    let mut out = vec![false; ww * wh];
-    for y in 0..wh {
-        let v = window.v_min + y;
-        if v < r || v + r >= mask.height {
-            continue;
-        }
-        for x in 0..ww {
-            // Rows outside the window are background in `rows`' terms only if they
-            // are outside the mask, which the window bounds guarantee.
-            out[y * ww + x] = (v - r..=v + r).all(|vv| {
-                vv >= window.v_min && vv < window.v_max && rows[(vv - window.v_min) * ww + x]
-            });
-        }
-    }
-    out
-}
-
-/// Voxel keys of the largest 26-connected cluster of the points' voxels, weighted by
-/// point count (ties broken by the smallest key, so the result is deterministic).
-fn largest_cluster(points: &[Vec3], voxel_m: f32) -> BTreeSet<[i32; 3]> {
-    let inv = 1.0 / voxel_m;
-    let keys: Vec<[i32; 3]> = points
-        .iter()
-        .filter_map(|p| {
-            let q = (*p * inv).floor();
-            (q.is_finite() && q.abs().max_element() < 1e9)
-                .then_some([q.x as i32, q.y as i32, q.z as i32])
-        })
-        .collect();
-    let Some(first) = keys.first() else {
-        return BTreeSet::new();
-    };
-    let (mut lo, mut hi) = (*first, *first);
-    for k in &keys {
-        for a in 0..3 {
-            lo[a] = lo[a].min(k[a]);
-            hi[a] = hi[a].max(k[a]);
-        }
-    }
-    let dims = [0, 1, 2].map(|a| i64::from(hi[a]) - i64::from(lo[a]) + 1);
-    let volume = dims[0] * dims[1] * dims[2];
-    // Objects span a few metres at most; a dense array over their bounds beats hashing.
-    // A huge bounding box (stray far points) falls back to a sorted sparse set.
-    if volume <= 1 << 22 {
-        dense_largest_cluster(&keys, lo, dims)
-    } else {
-        sparse_largest_cluster(keys)
-    }
-}
-
-fn dense_largest_cluster(keys: &[[i32; 3]], lo: [i32; 3], dims: [i64; 3]) -> BTreeSet<[i32; 3]> {
-    let (nx, ny, nz) = (dims[0] as usize, dims[1] as usize, dims[2] as usize);
-    let index = |k: &[i32; 3]| {
-        ((k[2] - lo[2]) as usize * ny + (k[1] - lo[1]) as usize) * nx + (k[0] - lo[0]) as usize
-    };
-    // Point count per voxel; 0 means empty. Labels: 0 unvisited, else cluster number.
-    let mut count = vec![0u32; nx * ny * nz];
-    for k in keys {
-        count[index(k)] += 1;
-    }
-    let mut label = vec![0u32; count.len()];
-    let mut best = (0u32, 0u32);
-    let mut stack = Vec::new();
-    let mut next = 0u32;
-    // Scanning in index order (z, then y, then x) visits clusters by their smallest
-    // key in that order, which makes the tie-break deterministic.
-    for start in 0..count.len() {
-        if count[start] == 0 || label[start] != 0 {
-            continue;
-        }
-        next += 1;
-        label[start] = next;
-        stack.push(start);
-        let mut weight = 0u32;
-        while let Some(i) = stack.pop() {
-            weight += count[i];
-            let (x, y, z) = (i % nx, (i / nx) % ny, i / (nx * ny));
-            for zz in z.saturating_sub(1)..=(z + 1).min(nz - 1) {
-                for yy in y.saturating_sub(1)..=(y + 1).min(ny - 1) {
-                    for xx in x.saturating_sub(1)..=(x + 1).min(nx - 1) {
-                        let j = (zz * ny + yy) * nx + xx;
-                        if count[j] != 0 && label[j] == 0 {
-                            label[j] = next;
-                            stack.push(j);
-                        }
-                    }
-                }
-            }
-        }
-        if weight > best.0 {
-            best = (weight, next);
-        }
-    }
-    let mut out = BTreeSet::new();
-    for (i, &l) in label.iter().enumerate() {
-        if l == best.1 && l != 0 {
-            let (x, y, z) = (i % nx, (i / nx) % ny, i / (nx * ny));
-            out.insert([lo[0] + x as i32, lo[1] + y as i32, lo[2] + z as i32]);
-        }
-    }
-    out
-}
-
-fn sparse_largest_cluster(mut keys: Vec<[i32; 3]>) -> BTreeSet<[i32; 3]> {
-    keys.sort_unstable_by_key(|k| [k[2], k[1], k[0]]);
-    let mut occupied: HashMap<[i32; 3], u32> = HashMap::new();
-    for k in &keys {
-        *occupied.entry(*k).or_default() += 1;
-    }
-    keys.dedup();
-    let mut seen: HashSet<[i32; 3]> = HashSet::with_capacity(occupied.len());
-    let mut best: (u32, BTreeSet<[i32; 3]>) = (0, BTreeSet::new());
-    for start in keys {
-        if !seen.insert(start) {
-            continue;
-        }
-        let mut cluster = BTreeSet::new();
-        let mut weight = 0u32;
-        let mut queue = VecDeque::from([start]);
-        while let Some(k) = queue.pop_front() {
-            weight += occupied.get(&k).copied().unwrap_or(0);
-            cluster.insert(k);
-            for dz in -1..=1 {
-                for dy in -1..=1 {
-                    for dx in -1..=1 {
-                        let n = [k[0] + dx, k[1] + dy, k[2] + dz];
-                        if occupied.contains_key(&n) && seen.insert(n) {
-                            queue.push_back(n);
-                        }
-                    }
-                }
-            }
-        }
-        if weight > best.0 {
-            best = (weight, cluster);
-        }
-    }
-    best.1
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    #[test]
-    fn boxes_are_cut_to_the_image_and_edges_rounded_outwards() {
-        let b = |u_min, v_min, u_max, v_max| PixelBox {
-            u_min,
-            v_min,
-            u_max,
-            v_max,
-        };
-        assert_eq!(b(5, 5, 700, 20).cut_to(640, 480), Some(b(5, 5, 640, 20)));
-        assert_eq!(b(650, 5, 700, 20).cut_to(640, 480), None);
-        assert_eq!(b(5, 5, 5, 20).cut_to(640, 480), None);
-        assert_eq!(
-            PixelBox::from_edges_px([-10.5, 5.2, 30.1, 500.0], 640, 480),
-            Some(b(0, 5, 31, 480))
-        );
-        assert_eq!(
-            PixelBox::from_edges_px([700.0, 5.0, 800.0, 10.0], 640, 480),
-            None
-        );
-        assert_eq!(
-            PixelBox::from_edges_px([f64::NAN, 5.0, 8.0, 10.0], 640, 480),
-            None
-        );
-    }
 
     fn cube(at: Vec3, n: usize, step: f32) -> Vec<Vec3> {
         let mut v = Vec::new();
@@ -1232,32 +862,24 @@ mod tests {
         assert_eq!(largest_cluster(&pts, 0.05), dense);
     }
 
-    proptest::proptest! {
-        #[test]
-        fn box_overlap_is_the_shared_extent_over_the_smaller_volume(
-            a in proptest::array::uniform6(-3.0f32..3.0),
-            b in proptest::array::uniform6(-3.0f32..3.0),
-        ) {
-            let boxed = |v: [f32; 6]| Aabb3 {
-                min: Vec3::new(v[0].min(v[1]), v[2].min(v[3]), v[4].min(v[5])),
-                max: Vec3::new(v[0].max(v[1]), v[2].max(v[3]), v[4].max(v[5])),
-            };
-            let (p, q) = (boxed(a), boxed(b));
-            // Axis by axis, the overlap of two intervals.
-            let shared: f32 = (0..3)
-                .map(|k| (p.max[k].min(q.max[k]) - p.min[k].max(q.min[k])).max(0.0))
-                .product();
-            let smaller = p.volume().min(q.volume());
-            let expected = if smaller > 0.0 { (shared / smaller).min(1.0) } else { 0.0 };
-            let got = p.overlap(&q);
-            proptest::prop_assert!((got - expected).abs() < 1e-5, "{} {}", got, expected);
-            proptest::prop_assert!((got - q.overlap(&p)).abs() < 1e-6);
-            proptest::prop_assert!((0.0..=1.0).contains(&got));
-            if p.volume() > 1e-6 {
-                proptest::prop_assert!((p.overlap(&p) - 1.0).abs() < 1e-5);
-            }
-        }
+    #[test]
+    fn oriented_box_follows_the_long_axis() {
+        let mut m = ObjectMap::new(ObjectMapConfig::default()).unwrap();
+        // A 1.0 x 0.2 x 0.2 bar along the diagonal of the xy plane.
+        let dir = Vec3::new(1.0, 1.0, 0.0).normalize();
+        let pts: Vec<Vec3> = (0..400)
+            .flat_map(|i| {
+                let s = i as f32 / 400.0;
+                (0..4).map(move |j| dir * s + Vec3::new(0.0, 0.0, j as f32 * 0.05))
+            })
+            .collect();
+        m.fuse_points("bar", &pts, view(0.5, "")).unwrap();
+        let obb = m.iter().next().unwrap().oriented_box().unwrap();
+        assert!(obb.axes[0].dot(dir).abs() > 0.95, "{obb:?}");
+        assert!(obb.half_extents.x > 0.45);
+    }
 
+    proptest::proptest! {
         #[test]
         fn an_instance_is_outvoted_only_by_another_category_with_the_votes_and_the_voxels(
             detections in proptest::collection::vec((0usize..3, 0usize..3), 1..24),
@@ -1315,40 +937,6 @@ mod tests {
                 }
             }
         }
-    }
-
-    #[test]
-    fn oriented_box_follows_the_long_axis() {
-        let mut m = ObjectMap::new(ObjectMapConfig::default()).unwrap();
-        // A 1.0 x 0.2 x 0.2 bar along the diagonal of the xy plane.
-        let dir = Vec3::new(1.0, 1.0, 0.0).normalize();
-        let pts: Vec<Vec3> = (0..400)
-            .flat_map(|i| {
-                let s = i as f32 / 400.0;
-                (0..4).map(move |j| dir * s + Vec3::new(0.0, 0.0, j as f32 * 0.05))
-            })
-            .collect();
-        m.fuse_points("bar", &pts, view(0.5, "")).unwrap();
-        let obb = m.iter().next().unwrap().oriented_box().unwrap();
-        assert!(obb.axes[0].dot(dir).abs() > 0.95, "{obb:?}");
-        assert!(obb.half_extents.x > 0.45);
-    }
-
-    #[test]
-    fn erosion_shrinks_a_box_by_r() {
-        let mask = InstanceMask::from_box(
-            20,
-            20,
-            PixelBox {
-                u_min: 5,
-                v_min: 5,
-                u_max: 15,
-                v_max: 15,
-            },
-        );
-        let w = mask_window(&mask).unwrap();
-        let e = erode(&mask, w, 2);
-        assert_eq!(e.iter().filter(|&&b| b).count(), 36);
     }
 
     #[test]
