@@ -1,30 +1,30 @@
 //! Floors: the floor the robot is on, the memories of the others, and changing floors
 //! by plan. The robot searches its own floor first; when that floor is searched out
-//! (or, with [`FloorOrder::FloorGraph`], when a candidate in another floor's memory
+//! (or, with [`crate::FloorOrder::FloorGraph`], when a candidate in another floor's memory
 //! is verified the target, or memory holds a same-category object on another floor
 //! and none on this one) it heads for the first link of the shortest way to the
 //! chosen floor, takes it, and starts over with retrieval there.
+//!
+//! This file is the building as the navigator knows it (the floors, their memories,
+//! the links and the ways between floors) and the subtask's search across floors
+//! ([`FloorSearch`]); [`choice`] chooses the next floor (the floor question among it),
+//! [`elsewhere`] weighs the candidates and nodes of other floors, and [`change`] takes
+//! the robot there.
 
 use std::collections::{BTreeMap, BTreeSet};
 
 use nalgebra::Point2;
-use ssmg_graph::{FloorMemories, Memory, NodeRole};
-use ssmg_map::ObjectId;
-use ssmg_plan::{FloorGraph, FloorPoint, coarsen, distance_field_m, geodesic_matrix};
+use ssmg_graph::{FloorMemories, Memory};
+use ssmg_plan::{FloorGraph, FloorPoint, distance_field_m};
 use ssmg_skeleton::NodeId;
-use ssmg_vlm::{FloorContext, Goal, ObjectEntry};
 
-use super::ask::answer_cost_a_question;
-use super::explore::PLAN_COARSENING;
-use super::motion::Go;
-use super::retrieval::{Listed, candidates, nearby, nearby_radius_m, ranked};
-use super::verdicts::awaits_verdict;
-use super::{
-    Decision, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Subtask,
-};
+use super::Navigator;
 use crate::PolicyError;
-use crate::config::FloorOrder;
-use crate::driver::{FloorLinkInfo, LINK_REACH_M};
+use crate::driver::FloorLinkInfo;
+
+mod change;
+mod choice;
+mod elsewhere;
 
 /// The building as the navigator knows it.
 #[derive(Debug, Clone)]
@@ -67,7 +67,7 @@ pub(super) struct Leaving {
 }
 
 impl Leaving {
-    const fn toward(to: usize, link: usize) -> Self {
+    pub(super) const fn toward(to: usize, link: usize) -> Self {
         Self {
             to,
             link: Some(link),
@@ -115,13 +115,13 @@ impl FloorSearch {
     }
 
     /// Makes `floor` searchable again.
-    fn reopen(&mut self, floor: usize) {
+    pub(super) fn reopen(&mut self, floor: usize) {
         self.floors_done.retain(|f| *f != floor);
     }
 
     /// No way leads to `floor` at `step`: it counts as searched, and, the first time,
     /// it is kept to be tried once more ([`Self::due_again`]).
-    fn out_of_reach(&mut self, floor: usize, step: u32) {
+    pub(super) fn out_of_reach(&mut self, floor: usize, step: u32) {
         if !self.floors_done.contains(&floor) {
             self.floors_done.push(floor);
             if self.unreached.iter().all(|(f, _)| *f != floor) {
@@ -132,7 +132,7 @@ impl FloorSearch {
 
     /// The floors out of reach since a step before `now`, each given once in a
     /// subtask: they may be tried again.
-    fn due_again(&mut self, now: u32) -> Vec<usize> {
+    pub(super) fn due_again(&mut self, now: u32) -> Vec<usize> {
         let mut again = Vec::new();
         for (floor, at) in &mut self.unreached {
             if at.is_some_and(|at| at < now) {
@@ -152,7 +152,7 @@ impl FloorSearch {
     /// it goes on, but the floor question waits for the robot to look around it (it was
     /// last due now), and a change under way goes on only toward a floor beyond this
     /// one, its next link to be planned from where the robot arrived.
-    fn arrived(self, floor: usize, steps: u32) -> Self {
+    pub(super) fn arrived(self, floor: usize, steps: u32) -> Self {
         Self {
             floor_asked_at: steps,
             leaving: self.leaving.filter(|l| l.to != floor).map(|l| Leaving {
@@ -178,34 +178,6 @@ pub(super) struct Elsewhere {
     pub(super) at: Point2<f64>,
     /// The belief (0 to 10) that the target is there.
     pub(super) belief: f64,
-}
-
-// A link the base refuses this many times in a row is given up for the subtask.
-const MAX_LINK_REFUSALS: u32 = 3;
-
-// Floor beliefs this close to the best count as a tie, broken by distance.
-const BELIEF_TIE: f64 = 1.0;
-
-// What the floor digest shows per category: a few captions, from different objects.
-const CAPTIONS_PER_CATEGORY: usize = 5;
-
-/// A floor's objects for the floor question: one entry per category (the id of its
-/// first object), with captions of up to [`CAPTIONS_PER_CATEGORY`] of its objects.
-fn floor_digest(memory: &Memory) -> Vec<ObjectEntry> {
-    let mut by_class: BTreeMap<&str, ObjectEntry> = BTreeMap::new();
-    for o in memory.objects().iter() {
-        let entry = by_class.entry(o.category()).or_insert_with(|| ObjectEntry {
-            id: u64::from(o.id().0),
-            class: o.category().to_owned(),
-            captions: Vec::new(),
-        });
-        if entry.captions.len() < CAPTIONS_PER_CATEGORY
-            && let Some(view) = o.best_view().filter(|v| !v.caption.is_empty())
-        {
-            entry.captions.push(view.caption.clone());
-        }
-    }
-    by_class.into_values().collect()
 }
 
 impl Navigator {
@@ -259,45 +231,6 @@ impl Navigator {
         Ok(FloorMemories::new(floors, self.floors.graph.clone())?)
     }
 
-    /// The observation says the robot is on `floor`: the memory of the floor it left
-    /// is put aside and that of `floor` taken up; the subtask goes on there from
-    /// retrieval, with its goal, steps (the link's traversal added) and questions.
-    pub(super) fn arrive_on(&mut self, floor: usize) -> Result<(), PolicyError> {
-        let from = self.floors.floor;
-        let next = match self.floors.others.remove(&floor) {
-            Some(m) => m,
-            None => Memory::new(self.initial_spec, self.config.memory)?,
-        };
-        let left = std::mem::replace(&mut self.memory, next);
-        self.floors.others.insert(from, left);
-        self.floors.floor = floor;
-        let leaving = self.sub.search.leaving;
-        let link_steps = leaving
-            .and_then(|l| l.link)
-            .and_then(|l| self.floors.links.get(l))
-            .map_or(0, |l| l.steps);
-        let old = std::mem::replace(
-            &mut self.sub,
-            Subtask::new(None, *self.memory.occupancy().spec()),
-        );
-        self.sub.goal = old.goal;
-        self.sub.steps = old.steps + link_steps;
-        self.sub.asked = old.asked;
-        self.sub.search = old.search.arrived(floor, self.sub.steps);
-        self.sub.revisit = old.revisit.arrived();
-        // Verdicts stay with their floor: back there, nothing unchanged is asked again.
-        self.sub.verdicts = old.verdicts.moved(from, floor);
-        self.nav = self.memory.occupancy().navigable_mask();
-        self.reach = None;
-        let stage = if self.sub.search.leaving.is_some() {
-            Stage::ChangingFloor
-        } else {
-            Stage::Retrieval
-        };
-        self.transition(stage, StageReason::FloorChanged { from, to: floor });
-        Ok(())
-    }
-
     /// Whether the navigator knows of no links (one floor).
     pub(super) fn floors_is_single(&self) -> bool {
         self.floors.links.is_empty()
@@ -306,255 +239,6 @@ impl Navigator {
     /// Marks the robot's floor searched out for this subtask.
     pub(super) fn floor_searched(&mut self) {
         self.sub.search.mark_done(self.floors.floor);
-    }
-
-    /// The floor to search next, other than this one and those searched out, and the
-    /// way there.
-    pub(super) fn next_floor(&self) -> Option<Leaving> {
-        if self.floors.links.is_empty() {
-            return None;
-        }
-        let here = self.floors.floor;
-        let left: Vec<usize> = (0..self.floors.graph.floors())
-            .filter(|f| *f != here && !self.sub.search.is_done(*f))
-            .collect();
-        match self.config.floor_order {
-            FloorOrder::ByIndex => left.into_iter().find_map(|f| self.leave_for(f)),
-            FloorOrder::FloorGraph => self.likeliest_of(left),
-        }
-    }
-
-    /// Of `floors`, the likeliest by the last floor answer that a link leads to; among
-    /// floors within [`BELIEF_TIE`] of it (all of them, without an answer), the
-    /// nearest. The way there.
-    fn likeliest_of(&self, floors: Vec<usize>) -> Option<Leaving> {
-        let routes: Vec<(usize, f64, usize)> = floors
-            .into_iter()
-            .filter_map(|f| self.route_to_floor(f).map(|(d, link)| (f, d, link)))
-            .collect();
-        let belief = |f: usize| {
-            self.sub
-                .search
-                .floor_beliefs
-                .as_ref()
-                .and_then(|b| b.get(f).copied())
-                .unwrap_or(0.0)
-        };
-        let best = routes
-            .iter()
-            .map(|r| belief(r.0))
-            .fold(f64::NEG_INFINITY, f64::max);
-        routes
-            .iter()
-            .filter(|r| belief(r.0) >= best - BELIEF_TIE)
-            .min_by(|a, b| a.1.total_cmp(&b.1))
-            .map(|&(to, _, link)| Leaving::toward(to, link))
-    }
-
-    /// This floor has no frontier left to reach: it is marked explored, and, with
-    /// [`FloorOrder::FloorGraph`], the floor to explore before revisiting any (one not
-    /// searched out in this subtask whose memory has seen nothing or has frontiers,
-    /// and was not explored to its end), chosen as [`Self::next_floor`] chooses.
-    pub(super) fn unexplored_floor(&mut self) -> Option<Leaving> {
-        let here = self.floors.floor;
-        self.floors.explored.insert(here);
-        if self.config.floor_order != FloorOrder::FloorGraph || self.floors.links.is_empty() {
-            return None;
-        }
-        let min_cells = self.config.frontier_min_cells;
-        let left: Vec<usize> = (0..self.floors.graph.floors())
-            .filter(|f| {
-                *f != here
-                    && !self.sub.search.is_done(*f)
-                    && !self.floors.explored.contains(f)
-                    && self.floors.others.get(f).is_none_or(|m| {
-                        // A memory that has seen nothing has no frontier either: the
-                        // one put aside when the first observation names another
-                        // floor than the navigator was built for.
-                        m.occupancy().observed_rect().is_none()
-                            || !ssmg_map::frontiers(m.occupancy(), min_cells).is_empty()
-                    })
-            })
-            .collect();
-        self.likeliest_of(left)
-    }
-
-    /// The floor question, when it is due: the reasoner's belief that the target is
-    /// on each floor, from each floor's digest. When another floor neither searched
-    /// out nor explored to its end is likelier than this one by
-    /// [`crate::NavigatorConfig::floor_leave_margin`] and a link leads there, the way
-    /// there and the two beliefs. An explored floor is left to the visit order across
-    /// floors (and its pending candidates to [`Self::floor_with_match`]): sent there
-    /// by its belief, the robot would find nothing to explore and leave again.
-    pub(super) fn floor_question(&mut self, goal: &NavGoal) -> Option<(Leaving, f64, f64)> {
-        let every = self.config.floor_question_steps?;
-        if self.floors.links.is_empty()
-            || self.config.floor_order != FloorOrder::FloorGraph
-            || self.sub.steps < self.sub.search.floor_asked_at.saturating_add(every)
-        {
-            return None;
-        }
-        self.sub.search.floor_asked_at = self.sub.steps;
-        if !self.may_ask() {
-            return None;
-        }
-        let contexts = self.floor_contexts();
-        let answer = self.models.reasoner.floor_beliefs(&goal.goal, &contexts);
-        let cost = answer_cost_a_question(&answer, |b| b.source);
-        self.sub.asked.beliefs += u32::from(cost);
-        let beliefs: Vec<f64> = match answer {
-            Ok(b) if b.len() == contexts.len() => b.iter().map(|b| b.value).collect(),
-            Ok(_) | Err(_) => return None,
-        };
-        let here = self.floors.floor;
-        let own = beliefs.get(here).copied()?;
-        self.sub.search.floor_beliefs = Some(beliefs.clone());
-        let (to, there) = beliefs
-            .iter()
-            .enumerate()
-            .filter(|(f, _)| {
-                *f != here && !self.sub.search.is_done(*f) && !self.floors.explored.contains(f)
-            })
-            .max_by(|a, b| a.1.total_cmp(b.1))
-            .map(|(f, b)| (f, *b))?;
-        if there - own < self.config.floor_leave_margin {
-            return None;
-        }
-        let leaving = self.leave_for(to)?;
-        Some((leaving, own, there))
-    }
-
-    /// What the floor question shows of every floor: objects seen (one entry per
-    /// category, with a few of its captions), area seen, frontiers left, whether it
-    /// is searched out.
-    fn floor_contexts(&self) -> Vec<FloorContext> {
-        (0..self.floors.graph.floors())
-            .map(|f| {
-                let memory = self.floor_memory(f);
-                let explored_m2 = memory.map_or(0, |m| {
-                    let occ = m.occupancy();
-                    let cells = occ.observed_data().iter().filter(|&&o| o).count();
-                    (cells as f64 * occ.spec().resolution_m().powi(2)).round() as u32
-                });
-                let searched = self.sub.search.is_done(f);
-                let frontiers = match memory {
-                    _ if searched => 0,
-                    Some(_) if f == self.floors.floor => self.frontier_points().len(),
-                    Some(m) => {
-                        ssmg_map::frontiers(m.occupancy(), self.config.frontier_min_cells).len()
-                    }
-                    None => 0,
-                };
-                FloorContext {
-                    floor: f as u64,
-                    here: f == self.floors.floor,
-                    explored_m2,
-                    frontiers: u32::try_from(frontiers).unwrap_or(u32::MAX),
-                    searched,
-                    objects: memory.map_or_else(Vec::new, floor_digest),
-                }
-            })
-            .collect()
-    }
-
-    /// With [`FloorOrder::FloorGraph`], the floor other than this one whose memory
-    /// holds an object of the goal's category not yet judged as it is now in this
-    /// subtask, the nearest by the floor graph, when this floor's memory holds none.
-    pub(super) fn floor_with_match(&mut self, goal: &NavGoal) -> Option<Leaving> {
-        let category = goal.category.as_str();
-        if self.config.floor_order != FloorOrder::FloorGraph
-            || self.floors.links.is_empty()
-            || candidates(self.memory.objects(), category).next().is_some()
-        {
-            return None;
-        }
-        let input = self.models.reasoner.verdict_input();
-        let within_m = nearby_radius_m(&goal.goal);
-        let floors: Vec<usize> = self
-            .floors
-            .others
-            .iter()
-            .filter(|(f, m)| {
-                let judged = self.sub.verdicts.elsewhere(**f);
-                !self.sub.search.is_done(**f)
-                    && candidates(m.objects(), category).any(|o| {
-                        judged.is_none_or(|j| awaits_verdict(j, o, &nearby(m, o, within_m), input))
-                    })
-            })
-            .map(|(&f, _)| f)
-            .collect();
-        floors
-            .into_iter()
-            .filter_map(|f| self.route_to_floor(f).map(|(d, link)| (d, f, link)))
-            .min_by(|a, b| a.0.total_cmp(&b.0))
-            .map(|(_, f, link)| Leaving::toward(f, link))
-    }
-
-    /// With [`FloorOrder::FloorGraph`], retrieval on every floor: the candidates kept
-    /// in other floors' memories (floors not searched out in this subtask that a
-    /// link reaches, nearest first) that await a verdict are judged from their kept
-    /// views, best view first, in batches of the reasoner's size. The way to the
-    /// first verified the target (through the link cheapest for it) and its id in
-    /// that floor's memory. Its verdict is not kept: that floor's retrieval judges it
-    /// again on arrival, on the views it has then. Verdicts of no go to that floor's
-    /// record, so nothing unchanged is asked twice in a subtask. Category goals that
-    /// are not verified, a spent budget, and buildings of one floor judge nothing
-    /// here ([`Self::floor_with_match`] goes on the detector's word).
-    pub(super) fn verify_elsewhere(&mut self, goal: &NavGoal) -> Option<(Leaving, ObjectId)> {
-        let unverified =
-            matches!(goal.goal, Goal::Object { .. }) && !self.config.verify_object_goals;
-        if unverified
-            || self.config.floor_order != FloorOrder::FloorGraph
-            || self.floors.links.is_empty()
-        {
-            return None;
-        }
-        let here = self.floors.floor;
-        let mut floors: Vec<(f64, usize)> = self
-            .floors
-            .others
-            .keys()
-            .copied()
-            .filter(|f| *f != here && !self.sub.search.is_done(*f))
-            .filter_map(|f| self.route_to_floor(f).map(|(d, _)| (d, f)))
-            .collect();
-        floors.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let input = self.models.reasoner.verdict_input();
-        let within_m = nearby_radius_m(&goal.goal);
-        let size = self.models.reasoner.batch_limit().max(1);
-        for (_, floor) in floors {
-            let Some(memory) = self.floors.others.get(&floor) else {
-                continue;
-            };
-            let judged = self.sub.verdicts.elsewhere(floor);
-            let cands: Vec<Listed> = candidates(memory.objects(), &goal.category)
-                .map(|o| (o, nearby(memory, o, within_m)))
-                .filter(|(o, near)| judged.is_none_or(|j| awaits_verdict(j, o, near, input)))
-                .collect();
-            let cands = ranked(cands, input, usize::MAX);
-            for batch in cands.chunks(size) {
-                if !self.may_ask() {
-                    return None;
-                }
-                let verified = self.judge_batch(goal, floor, batch);
-                let record = self.verdicts_on(floor);
-                for id in &verified {
-                    record.remove(id);
-                }
-                let at = |id: ObjectId| {
-                    let objects = self.floors.others.get(&floor)?.objects();
-                    Some(objects.get(id)?.centroid_xy())
-                };
-                if let Some(&id) = verified.first()
-                    && let Some(leaving) = at(id)
-                        .and_then(|at| self.leave_toward(FloorPoint::new(floor, at)))
-                        .or_else(|| self.leave_for(floor))
-                {
-                    return Some((leaving, id));
-                }
-            }
-        }
-        None
     }
 
     /// The way to `floor`: the first link of the shortest route there.
@@ -571,14 +255,6 @@ impl Navigator {
         }
         let (_, link) = self.route_via(&[to])?;
         Some(Leaving::toward(to.floor, link))
-    }
-
-    /// Starts a floor change: the way is set, the target dropped.
-    pub(super) fn leave_floor(&mut self, leaving: Leaving, reason: StageReason) -> Decision {
-        self.sub.search.leaving = Some(leaving);
-        self.sub.target = None;
-        self.transition(Stage::ChangingFloor, reason);
-        Decision::Reconsider
     }
 
     /// The length of the shortest way from the robot to any end of a link on `floor`,
@@ -664,291 +340,6 @@ impl Navigator {
         .ok()?;
         Some((graph, index))
     }
-
-    /// With [`FloorOrder::FloorGraph`], the nodes of the other floors' memories that
-    /// a visit order across floors weighs, with their beliefs: the junctions not
-    /// visited in this subtask (the endpoints, where no junction is left) of every
-    /// floor not searched out in it. Beliefs are asked as for this floor's junctions,
-    /// without endpoint evidence, and kept beliefs answer for a memory that has not
-    /// changed since.
-    pub(super) fn other_floor_candidates(&mut self, goal: &NavGoal) -> Vec<Elsewhere> {
-        if self.config.floor_order != FloorOrder::FloorGraph || self.floors.links.is_empty() {
-            return Vec::new();
-        }
-        let floors: Vec<usize> = self
-            .floors
-            .others
-            .keys()
-            .copied()
-            .filter(|f| !self.sub.search.is_done(*f))
-            .collect();
-        let none = BTreeMap::new();
-        let mut out = Vec::new();
-        for f in floors {
-            let Some(memory) = self.floors.others.get_mut(&f) else {
-                continue;
-            };
-            memory.refresh();
-            let Some(memory) = self.floors.others.get(&f) else {
-                continue;
-            };
-            let graph = memory.graph();
-            let of_role = |role| {
-                graph
-                    .nodes_of_role(role)
-                    .filter(|n| !self.was_visited(f, n.position_in_world))
-                    .map(|n| (n.id, n.position_in_world))
-                    .collect::<Vec<_>>()
-            };
-            let mut nodes = of_role(NodeRole::Junction);
-            if nodes.is_empty() {
-                nodes = of_role(NodeRole::Endpoint);
-            }
-            let contexts = nodes
-                .iter()
-                .map(|&(id, _)| self.node_context_in(memory, id, &none))
-                .collect();
-            let ids: Vec<NodeId> = nodes.iter().map(|n| n.0).collect();
-            let beliefs = self.beliefs_of(goal, f, &ids, contexts);
-            out.extend(nodes.into_iter().map(|(node, at)| Elsewhere {
-                floor: f,
-                node,
-                at,
-                belief: beliefs.get(&node).copied().unwrap_or(0.0),
-            }));
-        }
-        out
-    }
-
-    /// The planner's order over this floor's `points` and the nodes `elsewhere`, from
-    /// the robot, as indices into `points` followed by `elsewhere`; `beliefs` has the
-    /// start's (0) first, then one per point, then one per node elsewhere. Distances
-    /// between floors go through links (legs to and from their ends plus their
-    /// costs); on each floor they are geodesics on a coarse copy of its mask (the
-    /// planning mask here, the free mask of another floor's memory), straight lines
-    /// to a link's end that floor's memory has not seen.
-    pub(super) fn plan_across_floors(
-        &mut self,
-        points: &[Point2<f64>],
-        elsewhere: &[Elsewhere],
-        beliefs: &[f64],
-        tau: f64,
-    ) -> Result<Vec<usize>, PolicyError> {
-        let here = self.floors.floor;
-        let spec = *self.nav.spec();
-        let Some((graph, _)) = self.usable_floor_graph() else {
-            return self.plan_order(self.pose.position(), points, &beliefs[..=points.len()], tau);
-        };
-        let start = self
-            .start_cell()
-            .map_or(self.pose.position(), |c| spec.cell_center(c));
-        let all: Vec<FloorPoint> = std::iter::once(start)
-            .chain(points.iter().copied())
-            .map(|p| FloorPoint::new(here, p))
-            .chain(elsewhere.iter().map(|e| FloorPoint::new(e.floor, e.at)))
-            .collect();
-        let m = graph.distance_matrix(&all, |f, places| {
-            let memory = if f == here {
-                Some(&self.memory)
-            } else {
-                self.floors.others.get(&f)
-            };
-            let Some(memory) = memory else {
-                return Vec::new();
-            };
-            let mask = if f == here {
-                &self.nav
-            } else {
-                memory.free_mask()
-            };
-            let d = geodesic_matrix(&coarsen(mask, PLAN_COARSENING), places);
-            let seen: Vec<bool> = places.iter().map(|p| knows(memory, *p)).collect();
-            (0..places.len())
-                .map(|i| {
-                    (0..places.len())
-                        .map(|j| {
-                            d.get(i, j).or_else(|| {
-                                (!seen[i] || !seen[j]).then(|| (places[i] - places[j]).norm())
-                            })
-                        })
-                        .collect()
-                })
-                .collect()
-        });
-        let order = self.order_over(&m, beliefs, tau)?;
-        self.sub.order = order
-            .iter()
-            .filter_map(|&k| points.get(k).copied())
-            .collect();
-        Ok(order)
-    }
-
-    /// The changing-floors stage: to the link's end on this floor, then take it.
-    pub(super) fn change_floor(&mut self) -> Decision {
-        let Some(mut leaving) = self.sub.search.leaving else {
-            return Decision::Switch(Stage::Done, StageReason::NoFloorLeft);
-        };
-        if leaving.asked {
-            // Still here: the base did not take the link.
-            leaving.asked = false;
-            leaving.refused += 1;
-            if leaving.refused >= MAX_LINK_REFUSALS {
-                return self.give_up_link(
-                    leaving,
-                    RecoveryDetail::LinkRefused {
-                        times: leaving.refused,
-                    },
-                );
-            }
-        }
-        if leaving.link.is_none() {
-            match self.leave_for(leaving.to) {
-                Some(planned) => leaving = planned,
-                None => return self.no_way_to(leaving.to),
-            }
-        }
-        let Some(link) = leaving.link else {
-            return self.no_way_to(leaving.to);
-        };
-        let Some(end) = self
-            .floors
-            .links
-            .get(link)
-            .and_then(|l| l.link.end_on(self.floors.floor))
-        else {
-            return self.give_up_link(leaving, RecoveryDetail::LinkNotOnFloor);
-        };
-        let at = end.point_in_floor;
-        let decision = if (at - self.pose.position()).norm() <= LINK_REACH_M {
-            leaving.asked = true;
-            Decision::TakeLink(link)
-        } else {
-            match self.go_to(at) {
-                Go::Command(c) => Decision::Act(c),
-                // As close as the map lets it plan, not yet close enough: the last
-                // stretch straight at the end.
-                Go::Reached => Decision::Act(self.controller.command(&self.pose, at)),
-                Go::Failed(kind, why) => {
-                    // The end is beyond what the map has seen: explore toward it.
-                    if let Some(command) = self.toward_unseen(at) {
-                        Decision::Act(command)
-                    } else if !leaving.released && self.release_keep_outs() {
-                        // Cells kept out after bumps may be what cuts the way: without
-                        // them, once per link, before the link is given up.
-                        leaving.released = true;
-                        self.sub.search.leaving = Some(leaving);
-                        return Decision::Reconsider;
-                    } else {
-                        self.recovery(kind, None, why);
-                        return self.give_up_link(leaving, RecoveryDetail::LinkUnreachable);
-                    }
-                }
-            }
-        };
-        self.sub.search.leaving = Some(leaving);
-        decision
-    }
-
-    /// Toward a link end `at` that the map cannot plan to yet: the frontier from
-    /// which the way on is shortest (the path to the frontier, then a straight line),
-    /// when the end lies in space this floor's memory has not seen. `None` when the
-    /// end is seen (the map knows it cannot be reached) or no frontier is reachable.
-    fn toward_unseen(&mut self, at: Point2<f64>) -> Option<crate::Command> {
-        if knows(&self.memory, at) {
-            return None;
-        }
-        let spec = *self.nav.spec();
-        let field = distance_field_m(&self.nav, self.start_cell()?);
-        let best = self
-            .frontier_points()
-            .into_iter()
-            .filter_map(|f| {
-                let d = field[spec.index(spec.cell_of(f)?)?];
-                d.is_finite().then(|| (f64::from(d) + (at - f).norm(), f))
-            })
-            .min_by(|a, b| a.0.total_cmp(&b.0))?
-            .1;
-        match self.go_to(best) {
-            Go::Command(c) => Some(c),
-            Go::Reached => Some(self.controller.command(&self.pose, at)),
-            Go::Failed(..) => None,
-        }
-    }
-
-    /// Forgets this subtask's keep-outs after bumps and plans again without them;
-    /// whether there were any.
-    fn release_keep_outs(&mut self) -> bool {
-        if self.sub.collisions.is_empty() {
-            return false;
-        }
-        self.sub.collisions.clear();
-        self.replan_from_memory();
-        true
-    }
-
-    fn give_up_link(&mut self, leaving: Leaving, why: RecoveryDetail) -> Decision {
-        // A base that would not take a link will not take it later either.
-        let refused = matches!(why, RecoveryDetail::LinkRefused { .. });
-        self.recovery(RecoveryKind::Unreachable, None, why);
-        if let Some(link) = leaving.link {
-            self.sub.search.links_given_up.push(link);
-            if refused {
-                self.sub.search.links_refused.push(link);
-            }
-        }
-        match self.leave_for(leaving.to) {
-            Some(other) => {
-                self.sub.search.leaving = Some(other);
-                Decision::Reconsider
-            }
-            None => self.no_way_to(leaving.to),
-        }
-    }
-
-    /// No link left toward `floor`: it counts as searched. The search of this floor
-    /// goes on if it was left before it was searched out (for a likelier floor, a
-    /// match there, or the visit order); else another floor is chosen, if any is
-    /// left.
-    fn no_way_to(&mut self, floor: usize) -> Decision {
-        self.sub.search.out_of_reach(floor, self.sub.steps);
-        if !self.sub.search.is_done(self.floors.floor) {
-            self.sub.search.leaving = None;
-            // The visit order is made again without the floor out of reach.
-            self.sub.revisit.drop_plan();
-            return Decision::Switch(self.sub.resume, StageReason::FloorOutOfReach { floor });
-        }
-        self.sub.search.leaving = self.next_floor().or_else(|| self.next_floor_again());
-        if self.sub.search.leaving.is_some() {
-            Decision::Reconsider
-        } else {
-            Decision::Switch(Stage::Done, StageReason::NoFloorLeft)
-        }
-    }
-
-    /// With no floor left to search: the floors given up for want of a way there at
-    /// an earlier step are searchable again, their links too (the map has grown
-    /// since, and keep-outs after bumps may have lapsed), and the next of them, as
-    /// [`Self::next_floor`] chooses. Each is tried again once in a subtask, and not
-    /// at the step it was given up, so a way that is still missing ends the search.
-    /// Links the base refused stay given up.
-    pub(super) fn next_floor_again(&mut self) -> Option<Leaving> {
-        let again = self.sub.search.due_again(self.sub.steps);
-        if again.is_empty() {
-            return None;
-        }
-        for floor in again {
-            self.sub.search.reopen(floor);
-            let (links, refused) = (&self.floors.links, &self.sub.search.links_refused);
-            self.sub.search.links_given_up.retain(|&l| {
-                refused.contains(&l) || links.get(l).is_none_or(|l| l.link.end_on(floor).is_none())
-            });
-            // Only refused links lead there: it stays given up.
-            if self.route_to_floor(floor).is_none() {
-                self.sub.search.mark_done(floor);
-            }
-        }
-        self.next_floor()
-    }
 }
 
 // How far from a link's end the robot's field is looked up when the end's own cell is
@@ -1007,8 +398,13 @@ mod tests {
     use ssmg_map::{CellState, GridSpec};
     use ssmg_plan::{FloorLink, FloorPoint};
 
+    use ssmg_graph::NodeRole;
+    use ssmg_vlm::Goal;
+
     use super::*;
     use crate::Pose2;
+    use crate::config::FloorOrder;
+    use crate::navigator::{Decision, NavGoal, Stage, StageReason};
     use crate::testing::ScriptedReasoner;
 
     // The floor search on its own.
