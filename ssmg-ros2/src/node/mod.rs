@@ -20,7 +20,6 @@ use std::fmt;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use nalgebra::Point2;
 use ros2_client::qos::{Durability, History, WhenFull};
 use ros2_client::{
     Context, ContextOptions, MessageTypeName, Name, Node, NodeName, NodeOptions, Publisher,
@@ -28,26 +27,28 @@ use ros2_client::{
 };
 use serde::{Deserialize, Serialize};
 use ssmg_graph::{Memory, MemoryConfig};
-use ssmg_map::{GridSpec, RgbImage, ValueMap};
-use ssmg_policy::{NavGoal, Pose2};
+use ssmg_map::{GridSpec, RgbImage};
 
 use crate::Ros2Error;
 use crate::convert::{depth_of, rgb_of};
-use crate::detections::{DetectionReader, FrameDetections};
+use crate::detections::DetectionReader;
 pub use crate::goal::parse_goal;
 use crate::msg::{
     CameraInfo, Detection2DArray, Image, MarkerArray, OccupancyGrid, Odometry, Path, RosMessage,
     StringMsg, TfMessage, Time, Twist,
 };
 pub use crate::pair::PosedFrame;
-use crate::pair::{DepthInput, FramePairer, Paired, Skip, SkipReason, memory_around};
+use crate::pair::{DepthInput, FramePairer, Paired, Skip};
 pub use crate::perception::{
     DetectorChoice, ModelChoice, PerceptionConfig, ReasonerServer, VlmDetectorConfig, VlmModels,
 };
-use crate::publish::{graph_markers, occupancy_msg, path_msg, value_msg};
-use crate::replay::{MemoryFigures, Topics};
+use crate::publish::{graph_markers, occupancy_msg};
+use crate::replay::MemoryFigures;
 
 mod config;
+mod drive;
+mod input;
+mod output;
 
 pub use config::{MemoryFileConfig, NodeConfig, QosConfig, SensorReliability};
 
@@ -540,313 +541,6 @@ impl RosNode {
         Ok(taken)
     }
 
-    /// Takes the waiting `/tf_static` and `/tf` messages into the buffer.
-    fn take_transforms(&mut self, topics: &Topics) -> usize {
-        let streams = [
-            (take_all(&self.tf_static), true, &topics.tf_static),
-            (take_all(&self.tf), false, &topics.tf),
-        ];
-        let odometry = self.odometry.as_ref().map(take_all).unwrap_or_default();
-        let mut taken = odometry.len();
-        for (msgs, is_static, topic) in streams {
-            taken += msgs.len();
-            for m in msgs {
-                match m {
-                    Ok(m) => {
-                        for t in &m.transforms {
-                            if let Err(e) = self.pairer.transform(t, is_static) {
-                                self.bad_transform(topic, &e);
-                            }
-                        }
-                    }
-                    Err(why) => self.undecodable(topic, why),
-                }
-            }
-        }
-        for m in odometry {
-            match m {
-                Ok(m) => {
-                    if let Err(e) = self.pairer.odometry(&m) {
-                        self.bad_transform(&topics.odometry, &e);
-                    }
-                }
-                Err(why) => self.undecodable(&topics.odometry, why),
-            }
-        }
-        taken
-    }
-
-    /// Takes the waiting detection arrays into the pairer; refused detections are
-    /// events.
-    fn take_detections(&mut self) -> usize {
-        let Some((sub, reader)) = &self.detections else {
-            return 0;
-        };
-        let msgs = take_all(sub);
-        let taken = msgs.len();
-        let mut read = Vec::with_capacity(taken);
-        for m in msgs {
-            read.push(m.map(|a| (reader.read(&a), a.header.stamp)));
-        }
-        let topic = self
-            .config
-            .perception
-            .detector_topic()
-            .map(|d| d.topic.clone())
-            .unwrap_or_default();
-        for r in read {
-            match r {
-                Ok((got, stamp)) => {
-                    let d = &mut self.stats.detections;
-                    d.arrays += 1;
-                    d.boxes += got.boxes.len() as u64;
-                    d.refused += got.refused.len() as u64;
-                    d.below_score += got.below_score as u64;
-                    for why in got.refused {
-                        self.refused(&topic, &stamp, why);
-                    }
-                    if let Some(old) = self.pairer.detections(&stamp, got.boxes) {
-                        self.stats.detections.unmatched += 1;
-                        self.refused(
-                            &topic,
-                            &old,
-                            "no depth image was paired with this array's stamp (does the detector stamp its arrays with the colour image's stamp?)".into(),
-                        );
-                    }
-                }
-                Err(why) => self.undecodable(&topic, why),
-            }
-        }
-        taken
-    }
-
-    fn bad_transform(&mut self, topic: &str, e: &Ros2Error) {
-        self.event(NodeEvent::BadTransform {
-            why: format!("{topic}: {e}"),
-        });
-    }
-
-    fn undecodable(&mut self, topic: &str, why: String) {
-        self.stats.undecodable += 1;
-        self.event(NodeEvent::Undecodable {
-            topic: topic.to_owned(),
-            why,
-        });
-    }
-
-    fn refused(&mut self, topic: &str, stamp: &Time, why: String) {
-        self.event(NodeEvent::Refused {
-            topic: topic.to_owned(),
-            stamp_s: stamp.seconds(),
-            why,
-        });
-    }
-
-    fn skipped(&mut self, skip: Skip) {
-        self.stats.skipped += 1;
-        self.event(NodeEvent::Skipped {
-            topic: self.config.topics.depth.clone(),
-            skip,
-        });
-    }
-
-    /// Integrates (map mode) or hands on (drive mode) what the pairer decided.
-    /// Never fails: a frame the map cannot take is skipped with its reason.
-    fn integrate_paired(&mut self, clock_s: f64) {
-        let mut paired = std::mem::take(&mut self.paired);
-        self.pairer.poll(clock_s, &mut paired);
-        for p in paired.drain(..) {
-            let frame = match p {
-                Paired::Frame(f) => *f,
-                Paired::Skipped(s) => {
-                    self.skipped(s);
-                    continue;
-                }
-            };
-            if frame.detections == FrameDetections::Missing {
-                self.stats.detections.frames_without += 1;
-            }
-            if self.mode == Mode::Drive {
-                self.ready.push_back(frame);
-                if self.ready.len() > READY_FRAMES {
-                    self.ready.pop_front();
-                }
-                self.stats.frames += 1;
-                continue;
-            }
-            if self.memory_untouched {
-                // The empty memory the node began with is remade around the first
-                // frame's camera: its extent is measured from there.
-                let old = self.memory.occupancy().spec();
-                let side = old.width().max(old.height());
-                let config = *self.memory.config();
-                let depth = &self.config.depth;
-                let fixed = &self.config.topics.fixed_frame;
-                match memory_around(&frame, old.resolution_m(), side, config, depth, fixed) {
-                    Ok(m) => {
-                        self.memory = m;
-                        self.memory_untouched = false;
-                    }
-                    Err(skip) => {
-                        self.skipped(skip);
-                        continue;
-                    }
-                }
-            }
-            match self.memory.occupancy_mut().integrate(&frame.frame) {
-                Ok(_) => {
-                    self.stats.frames += 1;
-                    self.since_refresh += 1;
-                }
-                Err(e) => self.skipped(Skip {
-                    stamp: frame.stamp,
-                    reason: SkipReason::Refused { why: e.to_string() },
-                }),
-            }
-        }
-        self.paired = paired;
-    }
-
-    /// The base's planar pose in the fixed frame at `stamp`, from TF.
-    pub fn base_pose(&self, stamp: &Time) -> Option<Pose2> {
-        self.pairer.base_pose(stamp)
-    }
-
-    /// Hands posed frames to the caller instead of integrating them: for a driver
-    /// whose navigator keeps the memory. The node then publishes nothing on its own.
-    pub fn drive(&mut self) {
-        self.mode = Mode::Drive;
-        self.pairer = pairer_for(&self.config, true);
-    }
-
-    /// The newest posed frame not yet taken (older ones are dropped), in drive mode.
-    pub fn take_latest(&mut self) -> Option<PosedFrame> {
-        let last = self.ready.pop_back();
-        self.ready.clear();
-        last
-    }
-
-    /// The goals that arrived since the last call, in order; a message that is not a
-    /// goal becomes a [`NodeEvent::BadGoal`].
-    pub fn take_goals(&mut self) -> Vec<NavGoal> {
-        for m in take_all(&self.goal_image_sub) {
-            match m.and_then(|img| rgb_of(&img)) {
-                Ok(rgb) => self.goal_image = Some(rgb),
-                Err(why) => self.event(NodeEvent::BadGoal {
-                    why: format!("goal image: {why}"),
-                }),
-            }
-        }
-        let mut goals = Vec::new();
-        for m in take_all(&self.goal_sub) {
-            match m.and_then(|m| {
-                parse_goal(&m.data, self.goal_image.as_ref()).map_err(|e| e.to_string())
-            }) {
-                Ok(g) => goals.push(g),
-                Err(why) => self.event(NodeEvent::BadGoal { why }),
-            }
-        }
-        goals
-    }
-
-    /// Publishes a twist on `cmd_vel`: forward m/s and turn rad/s (counter-clockwise).
-    pub fn send_twist(&mut self, v_mps: f64, w_radps: f64) -> Result<(), Ros2Error> {
-        let mut t = Twist::default();
-        t.linear.x = v_mps;
-        t.angular.z = w_radps;
-        self.cmd_pub.publish(t).map_err(dds)?;
-        self.stats.commands += 1;
-        Ok(())
-    }
-
-    /// Publishes a memory (a navigator's) as map and graph, and a status.
-    pub fn publish_memory(
-        &self,
-        memory: &Memory,
-        status: &serde_json::Value,
-    ) -> Result<(), Ros2Error> {
-        send_memory(
-            (&self.map_pub, &self.graph_pub, &self.status_pub),
-            memory,
-            &self.config.topics.fixed_frame,
-            status,
-        )
-    }
-
-    /// Publishes a status alone (map and graph stay as last published: they are
-    /// transient local), as while a navigator's step is out.
-    pub fn publish_status(&self, status: &serde_json::Value) -> Result<(), Ros2Error> {
-        self.status_pub
-            .publish(StringMsg {
-                data: status.to_string(),
-            })
-            .map_err(dds)
-    }
-
-    /// Publishes a navigator's value map and plan (its path through the memory).
-    pub fn publish_navigation(
-        &self,
-        value: &ValueMap,
-        path: &[Point2<f64>],
-    ) -> Result<(), Ros2Error> {
-        let stamp = now_stamp();
-        let frame = &self.config.topics.fixed_frame;
-        self.value_pub
-            .publish(value_msg(value, frame, &stamp))
-            .map_err(dds)?;
-        self.plan_pub
-            .publish(path_msg(path, frame, &stamp))
-            .map_err(dds)?;
-        Ok(())
-    }
-
-    fn check_stale(&mut self, now: Instant) {
-        let names = [
-            &self.config.topics.color,
-            &self.config.topics.depth,
-            &self.config.topics.camera_info,
-        ];
-        let since = self.started;
-        let mut stale = Vec::new();
-        for (live, name) in self.live.iter_mut().zip(names) {
-            let last = live.last.unwrap_or(since);
-            if !live.reported && now.duration_since(last).as_secs_f64() >= self.config.stale_after_s
-            {
-                live.reported = true;
-                stale.push(name.clone());
-            }
-        }
-        for topic in stale {
-            self.event(NodeEvent::Stale { topic });
-        }
-    }
-
-    /// Refreshes the memory and publishes map, graph, status and a zero twist.
-    pub fn publish(&mut self, now: Instant) -> Result<(), Ros2Error> {
-        self.last_publish = Some(now);
-        if self.since_refresh > 0 {
-            self.memory.refresh();
-            self.since_refresh = 0;
-        }
-        let stats = self.stats();
-        let status = serde_json::json!({
-            "stage": "mapping",
-            "target": null,
-            "frames": stats.frames,
-            "skipped": stats.skipped,
-            "last_event": self.events.last().map(ToString::to_string),
-        });
-        self.publish_memory(&self.memory, &status)?;
-        self.hold_still()
-    }
-
-    /// Publishes a zero twist.
-    pub fn hold_still(&mut self) -> Result<(), Ros2Error> {
-        self.cmd_pub.publish(Twist::default()).map_err(dds)?;
-        self.stats.commands += 1;
-        Ok(())
-    }
-
     /// Spins until `stop` is set or `max` has passed, then integrates what is left,
     /// publishes once more and sends a zero twist. Sleeps briefly when nothing came.
     pub fn run(
@@ -873,6 +567,8 @@ impl RosNode {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::pair::SkipReason;
+    use crate::replay::Topics;
 
     #[test]
     fn a_config_out_of_range_is_named() {
