@@ -851,8 +851,56 @@ fn map_of(frames: &[DepthFrame]) -> OccupancyGrid {
 
 /// Two cameras that see the same rays give the same map. The rays of the turned
 /// camera are computed from other axes, so a ray grazing a cell's corner may land in
-/// its neighbour: a handful of cells in a thousand may differ, never more.
+/// its neighbour: a handful of cells in a thousand may differ, never more ...
 const SAME_RAYS_TOLERANCE: f64 = 0.004;
+
+/// ... besides whole lines of free cells: a ray on the edge of a direction bin that
+/// rounding moves into the neighbouring bin changes where those two bins' free space
+/// ends (the second-farthest endpoint of each), by up to the sensor's range. Cells that
+/// differ this way lie on a few lines from a sensor, at most this many a frame.
+const FLIPPED_LINES_PER_FRAME: usize = 2;
+
+/// The cells that differ between `a` and `b`, split into those on straight lines from
+/// one of `sensors` (at least 4 cells on one bearing, within one cell of it) and the
+/// others; the number of such lines.
+fn differences_off_lines(
+    a: &OccupancyGrid,
+    b: &OccupancyGrid,
+    sensors: &[Point2<f64>],
+) -> (usize, usize) {
+    let (sa, sb) = (a.state_grid(), b.state_grid());
+    let spec = *sa.spec();
+    let res = spec.resolution_m();
+    let cells: Vec<Point2<f64>> = (0..spec.height())
+        .flat_map(|y| (0..spec.width()).map(move |x| Cell::new(x, y)))
+        .filter(|c| sa.get(*c) != sb.get(*c))
+        .map(|c| spec.cell_center(c))
+        .collect();
+    let mut on_line = vec![false; cells.len()];
+    let mut lines = 0;
+    for s in sensors {
+        let mut left: Vec<usize> = (0..cells.len()).filter(|&i| !on_line[i]).collect();
+        while let Some(&seed) = left.first() {
+            let dir = (cells[seed] - s).normalize();
+            let near: Vec<usize> = left
+                .iter()
+                .copied()
+                .filter(|&i| {
+                    let v = cells[i] - s;
+                    v.dot(&dir) > 0.0 && (v.x * dir.y - v.y * dir.x).abs() <= res
+                })
+                .collect();
+            if near.len() >= 4 {
+                lines += 1;
+                for &i in &near {
+                    on_line[i] = true;
+                }
+            }
+            left.retain(|i| !near.contains(i) && *i != seed);
+        }
+    }
+    (on_line.iter().filter(|l| !**l).count(), lines)
+}
 
 proptest! {
     #![proptest_config(ProptestConfig { cases: 24, ..ProptestConfig::default() })]
@@ -877,11 +925,16 @@ proptest! {
             a.push(DepthFrame::new(depth, k, pose).unwrap());
         }
         let base = map_of(&a);
+        let sensors: Vec<Point2<f64>> = path.iter().map(|p| Point2::new(p.0, p.1)).collect();
         for (name, turned) in [("half", &half), ("quarter", &quarter)] {
-            let (differ, seen) = differing_cells(&base, &map_of(turned));
+            let other = map_of(turned);
+            let (differ, seen) = differing_cells(&base, &other);
             prop_assert!(seen > 0);
-            prop_assert!(differ as f64 <= SAME_RAYS_TOLERANCE * seen as f64 + 1.0,
-                "{name} turn: {differ} of {seen} seen cells differ");
+            let (off_lines, lines) = differences_off_lines(&base, &other, &sensors);
+            prop_assert!(off_lines as f64 <= SAME_RAYS_TOLERANCE * seen as f64 + 1.0,
+                "{name} turn: {differ} of {seen} seen cells differ, {off_lines} off {lines} lines");
+            prop_assert!(lines <= FLIPPED_LINES_PER_FRAME * path.len(),
+                "{name} turn: the differences lie on {lines} lines from the sensors");
         }
     }
 }
