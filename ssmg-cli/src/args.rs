@@ -183,7 +183,7 @@ pub struct AskArgs {
 impl AskArgs {
     /// The navigator's side of the flags given, over `config` (the file's).
     pub fn navigator(&self, config: &NavigatorConfig) -> NavigatorConfig {
-        let mut c = *config;
+        let mut c = config.clone();
         if self.vlm_budget.is_some() {
             c.vlm_budget = self.vlm_budget;
         }
@@ -606,6 +606,23 @@ pub struct EvalArgs {
     /// Camera resolution, WIDTHxHEIGHT.
     #[arg(long, default_value = "160x120", value_parser = parse_resolution)]
     pub camera: Resolution,
+    /// The robot's outline, a convex polygon in Nav2's format, `[[x, y], ...]` metres
+    /// in the base frame (`[[0.25,0.2],[-0.25,0.2],[-0.25,-0.2],[0.25,-0.2]]`: a 0.5 x
+    /// 0.4 m rectangle): the navigator plans for it and the simulated base collides
+    /// with it. Default: the file's `navigator.memory.occupancy.footprint`, else a disc
+    /// of `agent_radius_m`.
+    #[arg(long, value_parser = parse_footprint)]
+    pub footprint: Option<Footprint>,
+}
+
+/// A footprint flag's vertices (checked again as a polygon when the run starts).
+pub type Footprint = Vec<[f64; 2]>;
+
+fn parse_footprint(s: &str) -> Result<Footprint, String> {
+    let v: Footprint =
+        serde_json::from_str(s).map_err(|e| format!("expected [[x, y], ...] in metres: {e}"))?;
+    ssmg_map::Footprint::polygon(&v).map_err(|e| e.to_string())?;
+    Ok(v)
 }
 
 /// What `ssmg bench` times.

@@ -47,6 +47,9 @@ fn setup(o: &EvalArgs) -> Result<Setup> {
     };
     navigator.variant = method.variant();
     navigator.floor_order = method.floor_order();
+    if let Some(footprint) = &o.footprint {
+        navigator.memory.occupancy.footprint.clone_from(footprint);
+    }
     crate::config::check_navigator(&navigator)?;
     Ok(Setup {
         method,
@@ -199,15 +202,7 @@ pub fn run(o: &EvalArgs) -> Result<()> {
         "seed": o.seed,
     });
     let mut summary = summary;
-    // Said only when a model server perceives, so that the simulator's summaries stay
-    // as they were.
-    if o.vlm.perceives_by_vlm() {
-        summary["perception"] = json!({
-            "detector": format!("{:?}", o.vlm.detector).to_lowercase(),
-            "scorer": format!("{:?}", o.vlm.scorer).to_lowercase(),
-            "captioner": format!("{:?}", o.vlm.captioner).to_lowercase(),
-        });
-    }
+    add_optional_keys(o, &s, &mut summary);
     if let Some(dir) = &o.out {
         write_outputs(
             dir,
@@ -247,6 +242,22 @@ pub fn run(o: &EvalArgs) -> Result<()> {
     Ok(())
 }
 
+/// The summary's keys said only when they apply, so that the simulator's summaries
+/// with a disc stay as they were.
+fn add_optional_keys(o: &EvalArgs, s: &Setup, summary: &mut serde_json::Value) {
+    if o.vlm.perceives_by_vlm() {
+        summary["perception"] = json!({
+            "detector": format!("{:?}", o.vlm.detector).to_lowercase(),
+            "scorer": format!("{:?}", o.vlm.scorer).to_lowercase(),
+            "captioner": format!("{:?}", o.vlm.captioner).to_lowercase(),
+        });
+    }
+    let footprint = &s.navigator.memory.occupancy.footprint;
+    if !footprint.is_empty() {
+        summary["footprint"] = json!(footprint);
+    }
+}
+
 /// Every episode of the set, in parallel over `--jobs` workers, with a progress bar.
 /// Every episode's result, with its navigator events when `--events` asks for them.
 fn run_all(
@@ -266,7 +277,7 @@ fn run_all(
         floor_order: s.navigator.floor_order,
         frontier_prior: s.navigator.experimental.frontier_prior,
         sensor: o.sensor,
-        navigator: s.navigator,
+        navigator: s.navigator.clone(),
     };
     let openai = o.vlm.openai()?;
     if let Some(config) = &openai {

@@ -248,7 +248,10 @@ fn navigator(spec: GridSpec, a: &Ros2Args, config: &NodeConfig) -> Result<Built>
         },
         reasoner,
     };
-    let memory = start_memory(config, spec, nav_config.memory)?;
+    // The safety filter keeps the outline the map plans for clear, not a default disc.
+    let footprint = nav_config.memory.occupancy.footprint()?;
+    let safety = SafetyFilter::new(SafetyConfig::default())?.with_footprint(footprint)?;
+    let memory = start_memory(config, spec, nav_config.memory.clone())?;
     let nav = Navigator::with_memory(
         nav_config,
         memory,
@@ -256,7 +259,7 @@ fn navigator(spec: GridSpec, a: &Ros2Args, config: &NodeConfig) -> Result<Built>
         Box::new(PurePursuit::default()),
         Box::new(LongHorizon::default()),
     )?
-    .with_safety(SafetyFilter::new(SafetyConfig::default())?);
+    .with_safety(safety);
     Ok(Built {
         nav,
         topic: detector,

@@ -32,7 +32,7 @@ fn office() -> Memory {
         }
     }
     let config = MemoryConfig::default();
-    let occ = OccupancyGrid::from_states(&st, config.occupancy).unwrap();
+    let occ = OccupancyGrid::from_states(&st, config.occupancy.clone()).unwrap();
     let mut objects = ObjectMap::new(ObjectMapConfig::default()).unwrap();
     let mut k = 0u32;
     for ry in 0..4 {

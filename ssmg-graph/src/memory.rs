@@ -16,7 +16,7 @@ use crate::ssmg::{GraphChanges, MemoryNode, NodeRole, Ssmg, SsmgConfig};
 
 /// Parameters of every layer of a [`Memory`].
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
-#[derive(Debug, Clone, Copy, PartialEq, Default, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Default, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct MemoryConfig {
     /// The occupancy grid.
@@ -95,28 +95,36 @@ pub struct Memory {
 impl Memory {
     /// An empty memory over a grid (which grows as frames reach past it).
     pub fn new(spec: GridSpec, config: MemoryConfig) -> Result<Self, GraphError> {
-        let occupancy = OccupancyGrid::new(spec, config.occupancy)?;
+        let occupancy = OccupancyGrid::new(spec, config.occupancy.clone())?;
         Self::from_maps(occupancy, ObjectMap::new(config.objects)?, config)
     }
 
     /// A memory around existing maps (a loaded map file, maps built elsewhere). The
     /// maps' own configs win over `config.occupancy` and `config.objects`. Refreshes
     /// once.
+    // By value as `Memory::new` takes it: callers hand over a config they built, and
+    // only its map parts (no longer `Copy`, a footprint is a list) go unused.
+    #[allow(clippy::needless_pass_by_value)]
     pub fn from_maps(
         occupancy: OccupancyGrid,
         objects: ObjectMap,
         config: MemoryConfig,
     ) -> Result<Self, GraphError> {
+        // The maps' own parameters are the memory's: the given ones for them yield.
+        let MemoryConfig {
+            skeleton, graph, ..
+        } = config;
         let config = MemoryConfig {
-            occupancy: *occupancy.config(),
+            occupancy: occupancy.config().clone(),
             objects: *objects.config(),
-            ..config
+            skeleton,
+            graph,
         };
         let spec = *occupancy.spec();
         let mut m = Self {
-            config,
             skeletonizer: Skeletonizer::new(config.skeleton)?,
             graph: Ssmg::new(config.graph)?,
+            config,
             free: Grid::new(spec, false),
             occupancy,
             objects,
@@ -188,8 +196,9 @@ impl Memory {
         let spec = *self.occupancy.spec();
         if dirty.is_some() || self.needs_full || self.free.spec() != &spec {
             let nav = self.occupancy.navigable().clone();
-            let margin =
-                ((self.config.occupancy.agent_radius_m / spec.resolution_m()).ceil() as usize) + 2;
+            let margin = ((self.occupancy.footprint().inscribed_radius_m() / spec.resolution_m())
+                .ceil() as usize)
+                + 2;
             let rect = if self.needs_full {
                 None
             } else {

@@ -237,7 +237,7 @@ impl Memory {
         let observed: Vec<bool> = (0..n).map(|i| bits[i / 8] >> (i % 8) & 1 == 1).collect();
         let mut occupancy = OccupancyGrid::from_evidence(
             saved.occupancy_spec,
-            saved.config.occupancy,
+            saved.config.occupancy.clone(),
             log_odds,
             observed,
         )?;

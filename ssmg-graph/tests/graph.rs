@@ -42,7 +42,7 @@ fn memory_from(
             }
         }
     }
-    let occ = OccupancyGrid::from_states(&st, config.occupancy).unwrap();
+    let occ = OccupancyGrid::from_states(&st, config.occupancy.clone()).unwrap();
     Memory::from_maps(occ, ObjectMap::new(config.objects).unwrap(), config).unwrap()
 }
 

@@ -43,6 +43,7 @@
 mod boxmask;
 mod camera;
 mod error;
+mod footprint;
 mod frontier;
 mod grid;
 mod mask;
@@ -61,6 +62,7 @@ pub use camera::{
     DepthFrame, DepthImage, DepthReading, PinholeIntrinsics, RgbImage, world_from_camera_on_base,
 };
 pub use error::MapError;
+pub use footprint::{Footprint, MAX_FOOTPRINT_VERTICES, Square};
 pub use frontier::{Frontier, frontiers};
 pub use grid::{Cell, CellRect, Grid, GridSpec, MAX_GRID_CELLS};
 pub use mask::{Connectivity, connected_region, distance_transform_m, farther_than_m, fill_spans};

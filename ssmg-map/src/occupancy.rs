@@ -21,7 +21,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::grid::{growth_offset, resample_rows};
 use crate::{
-    Cell, CellRect, DepthFrame, DepthReading, Grid, GridSpec, MapError, PinholeIntrinsics,
+    Cell, CellRect, DepthFrame, DepthReading, Footprint, Grid, GridSpec, MapError,
+    PinholeIntrinsics,
 };
 
 /// What a cell is believed to be.
@@ -37,7 +38,7 @@ pub enum CellState {
 
 /// Parameters of [`OccupancyGrid`]. Defaults are the method's settings.
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct OccupancyConfig {
     /// World z of the floor, metres.
@@ -64,8 +65,18 @@ pub struct OccupancyConfig {
     pub occupied_above: f32,
     /// An observed cell with log-odds below this is free.
     pub free_below: f32,
-    /// Radius of the agent's footprint, used to inflate obstacles.
+    /// Radius of the agent's footprint, used to inflate obstacles (a round base; see
+    /// `footprint` for any other).
     pub agent_radius_m: f64,
+    /// The base's outline when it is not a disc: a convex polygon in the base frame
+    /// (x forward, y left, metres, around the point it turns about), Nav2's
+    /// `footprint` format, `[[0.25, 0.2], [-0.25, 0.2], [-0.25, -0.2], [0.25, -0.2]]`.
+    /// Empty: a disc of `agent_radius_m`. When set, obstacles are inflated by its
+    /// inscribed radius and paths check the whole outline where its circumscribed
+    /// disc would touch an obstacle ([`crate::Footprint`]); `agent_radius_m` is then
+    /// unused.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub footprint: Vec<[f64; 2]>,
     /// Use every n-th pixel of each row and column (1 = all pixels).
     pub pixel_stride: usize,
     /// How far the grid may grow from its centre when it was made, metres (half the
@@ -100,6 +111,7 @@ impl Default for OccupancyConfig {
             occupied_above: 0.5,
             free_below: -0.2,
             agent_radius_m: 0.17,
+            footprint: Vec::new(),
             pixel_stride: 1,
             max_extent_m: default_max_extent_m(),
         }
@@ -159,7 +171,27 @@ impl OccupancyConfig {
                 return Err(MapError::invalid("occupancy config", reason));
             }
         }
-        Ok(())
+        self.footprint().map(|_| ())
+    }
+
+    /// The base's outline: the polygon of `footprint`, or a disc of `agent_radius_m`.
+    pub fn footprint(&self) -> Result<Footprint, MapError> {
+        if self.footprint.is_empty() {
+            Footprint::disc(self.agent_radius_m)
+        } else {
+            Footprint::polygon(&self.footprint)
+        }
+    }
+
+    /// The radius obstacles are inflated by: the footprint's inscribed radius
+    /// (`agent_radius_m` for a disc).
+    pub fn inflation_radius_m(&self) -> f64 {
+        if self.footprint.is_empty() {
+            self.agent_radius_m
+        } else {
+            self.footprint()
+                .map_or(self.agent_radius_m, |f| f.inscribed_radius_m())
+        }
     }
 
     /// The largest [`pixel_stride`](Self::pixel_stride), at most 8, whose neighbouring
@@ -446,6 +478,8 @@ fn add_to_bin(bins: &mut [RayGroup], touched: &mut Vec<u32>, b: usize, group: &R
 #[derive(Debug, Clone)]
 pub struct OccupancyGrid {
     config: OccupancyConfig,
+    // The config's footprint, built once.
+    footprint: Footprint,
     spec: GridSpec,
     /// The world rectangle the grid may grow inside: `[min_x, min_y, max_x, max_y]`.
     extent: [f64; 4],
@@ -487,10 +521,12 @@ impl OccupancyGrid {
     /// An all-unknown grid.
     pub fn new(spec: GridSpec, config: OccupancyConfig) -> Result<Self, MapError> {
         config.validate()?;
+        let footprint = config.footprint()?;
         Ok(Self {
-            config,
-            spec,
             extent: extent_of(&spec, config.max_extent_m),
+            config,
+            footprint,
+            spec,
             log_odds: vec![0.0; spec.len()],
             observed: vec![false; spec.len()],
             seen_low: vec![false; spec.len()],
@@ -530,6 +566,11 @@ impl OccupancyGrid {
     /// The parameters.
     pub const fn config(&self) -> &OccupancyConfig {
         &self.config
+    }
+
+    /// The base's outline ([`OccupancyConfig::footprint`]).
+    pub const fn footprint(&self) -> &Footprint {
+        &self.footprint
     }
 
     /// Number of frames integrated.
@@ -578,6 +619,7 @@ impl OccupancyGrid {
         log_odds: Vec<f32>,
         observed: Vec<bool>,
     ) -> Result<Self, MapError> {
+        let (lo, hi) = (config.log_odds_min, config.log_odds_max);
         let mut grid = Self::new(spec, config)?;
         if log_odds.len() != spec.len() || observed.len() != spec.len() {
             return Err(MapError::invalid(
@@ -590,7 +632,6 @@ impl OccupancyGrid {
                 ),
             ));
         }
-        let (lo, hi) = (config.log_odds_min, config.log_odds_max);
         if let Some(bad) = log_odds.iter().find(|v| !(lo..=hi).contains(*v)) {
             return Err(MapError::invalid(
                 "occupancy evidence",
@@ -767,12 +808,14 @@ impl OccupancyGrid {
         self.observed_rect
     }
 
-    /// Free cells whose centre is at least the agent radius plus half a cell from the
-    /// centre of every occupied cell: where the agent's disk fits. Unknown cells are not
+    /// Free cells whose centre is at least the footprint's inscribed radius (a disc's
+    /// radius) plus half a cell from the centre of every occupied cell: where the
+    /// agent's disk fits, or a polygon's narrowest side. Unknown cells are not
     /// navigable and are not inflated.
     pub fn navigable_mask(&self) -> Grid<bool> {
         let occupied = self.mask_of(CellState::Occupied);
-        let clearance = (self.config.agent_radius_m + self.spec.resolution_m() / 2.0) as f32;
+        let clearance =
+            (self.footprint.inscribed_radius_m() + self.spec.resolution_m() / 2.0) as f32;
         let clear = crate::farther_than_m(&occupied, clearance);
         let data = (0..self.spec.len())
             .map(|i| self.state_index(i) == CellState::Free && clear.data()[i])
@@ -912,7 +955,7 @@ impl OccupancyGrid {
     /// clearance of it, from the occupied cells within twice that. Outside the inner
     /// window neither a cell's state nor any occupied cell near it changed.
     fn update_navigable(&self, nav: &mut Grid<bool>, changed: CellRect) {
-        let clearance = self.config.agent_radius_m + self.spec.resolution_m() / 2.0;
+        let clearance = self.footprint.inscribed_radius_m() + self.spec.resolution_m() / 2.0;
         let reach = (clearance / self.spec.resolution_m()).ceil() as usize + 1;
         let inner = changed.expanded(reach, &self.spec);
         let outer = changed.expanded(2 * reach, &self.spec);
@@ -1250,9 +1293,13 @@ impl OccupancyGrid {
         let Some(start) = geo.to_cell(geo.sensor.truncate()) else {
             return;
         };
-        let cfg = self.config;
+        // The few parameters the loop reads, copied out of `self` it writes to.
+        let c = &self.config;
+        let (floor_z_m, obstacle_min_height_m) = (c.floor_z_m, c.obstacle_min_height_m);
+        let (log_odds_min, log_odds_miss, occupied_above) =
+            (c.log_odds_min, c.log_odds_miss, c.occupied_above);
         let (hit_stamp, miss_stamp) = (self.frame * 2 + 1, self.frame * 2);
-        let band_bottom = cfg.floor_z_m + cfg.obstacle_min_height_m;
+        let band_bottom = floor_z_m + obstacle_min_height_m;
         let res = geo.spec.resolution_m() as f32;
         let RayBins { bins, touched, .. } = bins;
         touched.sort_unstable_by_key(|&b| (bins[b as usize].first_col, b));
@@ -1279,12 +1326,12 @@ impl OccupancyGrid {
                 // down into the band and before its first obstacle: rays passing over a
                 // low object (close by, or behind a nearer one) say nothing about it.
                 let r = ((ix - start.0) as f32).hypot((iy - start.1) as f32) * res;
-                if self.log_odds[i] > cfg.occupied_above && (r < blind || r > near_hit) {
+                if self.log_odds[i] > occupied_above && (r < blind || r > near_hit) {
                     continue;
                 }
                 self.stamp[i] = miss_stamp;
                 let before = self.state_index(i);
-                self.log_odds[i] = (self.log_odds[i] + cfg.log_odds_miss).max(cfg.log_odds_min);
+                self.log_odds[i] = (self.log_odds[i] + log_odds_miss).max(log_odds_min);
                 self.observed[i] = true;
                 if !self.seen_low[i] {
                     // Between the blind zone and the bin's first obstacle its rays cover

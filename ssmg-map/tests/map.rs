@@ -426,7 +426,7 @@ proptest! {
                 occ.frontier_cells();
             }
             let scanned = OccupancyGrid::from_evidence(
-                *occ.spec(), *occ.config(), occ.log_odds_data().to_vec(), occ.observed_data().to_vec(),
+                *occ.spec(), occ.config().clone(), occ.log_odds_data().to_vec(), occ.observed_data().to_vec(),
             ).unwrap();
             prop_assert_eq!(frontiers(&occ, 1), frontiers(&scanned, 1), "after pose {}", step);
         }
@@ -615,7 +615,7 @@ fn occupancy_evidence_round_trips_and_rejects_bad_saves() {
     g.set_state(Cell::new(2, 1), CellState::Free).unwrap();
     let back = OccupancyGrid::from_evidence(
         s,
-        *g.config(),
+        g.config().clone(),
         g.log_odds_data().to_vec(),
         g.observed_data().to_vec(),
     )
@@ -631,7 +631,7 @@ fn occupancy_evidence_round_trips_and_rejects_bad_saves() {
         (vec![f32::NAN; n], vec![false; n]),
         (vec![cfg.log_odds_max + 1.0; n], vec![true; n]),
     ] {
-        assert!(OccupancyGrid::from_evidence(s, cfg, lo, obs).is_err());
+        assert!(OccupancyGrid::from_evidence(s, cfg.clone(), lo, obs).is_err());
     }
 }
 

@@ -104,6 +104,85 @@ fn bench(c: &mut Criterion) {
     });
 }
 
+/// Smoothing a path of `n` points 5 cm apart (a gentle wave on an open map), with
+/// each LDL the build has; and the safety filter's QP shape (two variables, 40
+/// barrier rows) on each. `cargo bench -p ssmg-plan --features faer --bench plan ldl`
+/// compares the two.
+fn ldl(c: &mut Criterion) {
+    use ssmg_plan::Ldl;
+    let backends: &[Ldl] = if cfg!(feature = "faer") {
+        &[Ldl::Qdldl, Ldl::Faer]
+    } else {
+        &[Ldl::Qdldl]
+    };
+    for n in [100usize, 1000, 5000] {
+        let w = n + 40;
+        let nav = Grid::new(GridSpec::new(0.05, [0.0, 0.0], w, 80).unwrap(), true);
+        let path: Vec<nalgebra::Point2<f64>> = (0..n)
+            .map(|k| {
+                let x = 1.0 + k as f64 * 0.05;
+                nalgebra::Point2::new(x, 2.0 + 0.5 * (x / 3.0).sin())
+            })
+            .collect();
+        for &ldl in backends {
+            let config = SmoothConfig {
+                max_points: n,
+                ldl,
+                ..SmoothConfig::default()
+            };
+            let out = smooth_path(&path, &nav, &config).unwrap();
+            assert_eq!(out.status, ssmg_plan::SmoothStatus::Solved, "{n} {ldl:?}");
+            c.bench_function(&format!("ldl_smooth_{n}_points_{ldl:?}"), |b| {
+                b.iter(|| {
+                    smooth_path(&path, &nav, &config)
+                        .unwrap()
+                        .points_in_world
+                        .len()
+                });
+            });
+        }
+    }
+    for &ldl in backends {
+        let method = if ldl == Ldl::Faer { "faer" } else { "qdldl" };
+        c.bench_function(&format!("ldl_safety_filter_qp_{ldl:?}"), |b| {
+            b.iter(|| safety_shaped_qp(method));
+        });
+    }
+}
+
+/// The safety filter's QP: x = (v, w), a weighted distance to the command, 40 barrier
+/// rows on both and the four bounds (`ssmg_policy::SafetyFilter`'s shape).
+fn safety_shaped_qp(method: &str) -> f64 {
+    use clarabel::algebra::CscMatrix;
+    use clarabel::solver::{
+        DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SupportedConeT,
+    };
+    let rows = 40;
+    let p = CscMatrix::new(2, 2, vec![0, 1, 2], vec![0, 1], vec![2.0, 0.2]);
+    let q = [-1.0, -0.1];
+    let m = rows + 4;
+    let mut rowval: Vec<usize> = (0..rows).collect();
+    rowval.extend([rows, rows + 1]);
+    let mut nzval: Vec<f64> = (0..rows).map(|i| -0.25 * (i as f64 * 0.16).cos()).collect();
+    nzval.extend([1.0, -1.0]);
+    rowval.extend(0..rows);
+    nzval.extend((0..rows).map(|i| -0.05 * (i as f64 * 0.16).sin()));
+    rowval.extend([rows + 2, rows + 3]);
+    nzval.extend([1.0, -1.0]);
+    let a = CscMatrix::new(m, 2, vec![0, rows + 2, 2 * rows + 4], rowval, nzval);
+    let mut b: Vec<f64> = (0..rows).map(|i| 0.02 + 0.001 * i as f64).collect();
+    b.extend([0.5, 0.0, 1.0, 1.0]);
+    let cones: [SupportedConeT<f64>; 1] = [NonnegativeConeT(m)];
+    let settings = DefaultSettingsBuilder::default()
+        .verbose(false)
+        .direct_solve_method(method.to_owned())
+        .build()
+        .unwrap();
+    let mut solver = DefaultSolver::new(&p, &q, &a, &b, &cones, settings).unwrap();
+    solver.solve();
+    solver.solution.x[0]
+}
+
 /// A 60 x 60 m map of 5 m rooms with 0.5 m doors, at 5 cm.
 fn rooms_1200() -> Grid<bool> {
     let mut rooms = Grid::new(GridSpec::new(0.05, [0.0, 0.0], 1200, 1200).unwrap(), true);
@@ -162,6 +241,6 @@ fn snap(c: &mut Criterion) {
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(20).measurement_time(std::time::Duration::from_secs(3));
-    targets = bench, region, snap
+    targets = bench, region, snap, ldl
 }
 criterion_main!(benches);

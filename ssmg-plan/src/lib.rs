@@ -34,6 +34,7 @@ mod distance;
 mod error;
 mod escape;
 mod floors;
+mod footprint;
 mod grid_search;
 mod problem;
 mod reachable;
@@ -50,6 +51,7 @@ pub use distance::{
 pub use error::PlanError;
 pub use escape::escape_way;
 pub use floors::{FloorGraph, FloorLink, FloorPoint, FloorRoute};
+pub use footprint::{FootprintCells, MAX_LATTICE_STATES, astar_footprint};
 pub use grid_search::{
     GridPath, astar, distance_field_m, distance_to_nearest_m, lookahead, nearest_navigable,
     nearest_navigable_where, reachable_counted, reachable_from,
@@ -57,7 +59,7 @@ pub use grid_search::{
 pub use problem::{Problem, TOLERANCE, softmax};
 pub use reachable::{ReachUpdate, Reachable};
 pub use request::PlanRequest;
-pub use smooth::{SmoothConfig, SmoothStatus, SmoothedPath, smooth_path};
+pub use smooth::{Ldl, SmoothConfig, SmoothStatus, SmoothedPath, smooth_path};
 pub use solver::{
     Auto, Budget, Exact, LongHorizon, MAX_EXACT_CANDIDATES, Solution, SolveStatus, Tour, TwoOpt,
     VisitOrderSolver, nearest_neighbour, probability_per_distance, random_order, solver_by_name,

@@ -26,6 +26,8 @@ pub struct SmoothConfig {
     pub fidelity: f64,
     /// Longer paths are smoothed on every k-th point so at most this many remain.
     pub max_points: usize,
+    /// The sparse LDL factorisation the QP solver uses.
+    pub ldl: Ldl,
 }
 
 impl Default for SmoothConfig {
@@ -33,6 +35,28 @@ impl Default for SmoothConfig {
         Self {
             fidelity: 0.01,
             max_points: 400,
+            ldl: Ldl::Qdldl,
+        }
+    }
+}
+
+/// Which sparse LDL factorisation Clarabel solves the smoothing QP's KKT systems with.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Ldl {
+    /// Clarabel's built-in QDLDL (always available).
+    #[default]
+    Qdldl,
+    /// faer's supernodal LDL (Clarabel's `faer-sparse`; this crate's `faer` feature).
+    /// Without the feature, smoothing with it is an error.
+    Faer,
+}
+
+impl Ldl {
+    /// Clarabel's name of the method.
+    const fn method(self) -> &'static str {
+        match self {
+            Self::Qdldl => "qdldl",
+            Self::Faer => "faer",
         }
     }
 }
@@ -160,8 +184,15 @@ pub fn smooth_path(
     let p_mat = csc(n, n, &p_entries);
     let a_mat = csc(row, n, &a_entries);
     let cones: [SupportedConeT<f64>; 2] = [ZeroConeT(4), NonnegativeConeT(row - 4)];
+    if config.ldl == Ldl::Faer && !cfg!(feature = "faer") {
+        return Err(PlanError::invalid(
+            "ldl",
+            "faer's LDL needs ssmg-plan's `faer` feature",
+        ));
+    }
     let settings = DefaultSettingsBuilder::default()
         .verbose(false)
+        .direct_solve_method(config.ldl.method().to_owned())
         .build()
         .map_err(|e| PlanError::invalid("solver settings", format!("{e:?}")))?;
     let mut solver = match DefaultSolver::new(&p_mat, &q, &a_mat, &b, &cones, settings) {

@@ -494,3 +494,36 @@ fn regression_a_start_probability_or_belief_that_is_not_a_number_is_named() {
     );
     assert!(Problem::with_renormalised(0, &dist, &[0.0, 1.0]).is_ok());
 }
+
+#[test]
+fn faers_ldl_without_the_feature_is_an_error_and_qdldl_is_not() {
+    let nav = Grid::new(
+        ssmg_map::GridSpec::new(0.05, [0.0, 0.0], 60, 20).unwrap(),
+        true,
+    );
+    let path: Vec<nalgebra::Point2<f64>> = (0..40)
+        .map(|k| nalgebra::Point2::new(0.2 + f64::from(k) * 0.05, 0.5))
+        .collect();
+    let with = |ldl| {
+        smooth_path(
+            &path,
+            &nav,
+            &SmoothConfig {
+                ldl,
+                ..SmoothConfig::default()
+            },
+        )
+    };
+    let qdldl = with(ssmg_plan::Ldl::Qdldl).unwrap();
+    assert_eq!(qdldl.status, ssmg_plan::SmoothStatus::Solved);
+    let faer = with(ssmg_plan::Ldl::Faer);
+    if cfg!(feature = "faer") {
+        let faer = faer.unwrap();
+        assert_eq!(faer.status, ssmg_plan::SmoothStatus::Solved);
+        for (a, b) in faer.points_in_world.iter().zip(&qdldl.points_in_world) {
+            assert!((a - b).norm() < 1e-6, "{a} against {b}");
+        }
+    } else {
+        assert!(faer.unwrap_err().to_string().contains("faer"));
+    }
+}

@@ -82,6 +82,25 @@ fn bench(c: &mut Criterion) {
             )
         });
     });
+    let rectangle = SafetyFilter::new(SafetyConfig::default())
+        .unwrap()
+        .with_footprint(
+            ssmg_map::Footprint::polygon(&[[0.25, 0.2], [-0.25, 0.2], [-0.25, -0.2], [0.25, -0.2]])
+                .unwrap(),
+        )
+        .unwrap();
+    c.bench_function("safety/filter_toward_a_wall_rectangle", |b| {
+        b.iter(|| {
+            rectangle.filter(
+                &occupied,
+                &pose,
+                Velocity {
+                    v_mps: 0.5,
+                    w_radps: 0.1,
+                },
+            )
+        });
+    });
 }
 
 criterion_group!(benches, bench);

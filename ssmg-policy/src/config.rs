@@ -264,7 +264,7 @@ impl std::fmt::Display for StopRule {
 
 /// Parameters of [`crate::Navigator`].
 #[cfg_attr(feature = "schema", derive(schemars::JsonSchema))]
-#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct NavigatorConfig {
     /// The method variant, by its name (`ssmg-lhp`, `ssmg-lhp-norevisit`,
@@ -503,7 +503,7 @@ mod tests {
     #[test]
     fn the_default_configuration_round_trips_through_a_document() {
         let c = NavigatorConfig::default();
-        let doc = serde_json::to_value(c).unwrap();
+        let doc = serde_json::to_value(&c).unwrap();
         assert_eq!(doc["variant"], "ssmg-lhp");
         assert_eq!(doc["floor_order"], "floor_graph");
         assert_eq!(doc["plan_budget"]["time_limit_s"], serde_json::Value::Null);
@@ -522,7 +522,7 @@ mod tests {
             c.plan_budget.time_limit,
             Some(std::time::Duration::from_millis(250))
         );
-        let back = serde_json::to_value(c).unwrap();
+        let back = serde_json::to_value(&c).unwrap();
         assert_eq!(NavigatorConfig::from_document(back).unwrap(), c);
     }
 

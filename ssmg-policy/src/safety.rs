@@ -5,7 +5,7 @@ use clarabel::solver::{
     DefaultSettingsBuilder, DefaultSolver, IPSolver, NonnegativeConeT, SolverStatus, SupportedConeT,
 };
 use nalgebra::{Point2, Vector2};
-use ssmg_map::Grid;
+use ssmg_map::{Footprint, Grid, Square};
 
 use crate::PolicyError;
 use crate::driver::{Pose2, Velocity};
@@ -13,7 +13,8 @@ use crate::driver::{Pose2, Velocity};
 /// Parameters of [`SafetyFilter`].
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct SafetyConfig {
-    /// The base's radius (a disc).
+    /// The base's radius (a disc; [`SafetyFilter::with_footprint`] for any other
+    /// outline).
     pub agent_radius_m: f64,
     /// Extra clearance the barrier keeps beyond the radius.
     pub margin_m: f64,
@@ -55,7 +56,8 @@ pub enum FilterStatus {
     /// The QP changed it as little as the barrier allows.
     Adjusted,
     /// No safe forward motion was found (or the solver failed): the base turns in place
-    /// at the commanded rate, which cannot bring a disc closer to anything.
+    /// at the commanded rate, which cannot bring a disc closer to anything (a polygon
+    /// turns only when the turn keeps it clear, else it stands still).
     Stopped,
 }
 
@@ -66,8 +68,9 @@ pub struct Filtered {
     pub velocity: Velocity,
     /// What happened.
     pub status: FilterStatus,
-    /// Clearance between the base's disc and the nearest occupied cell now, metres
-    /// (infinite when none is within the sensing radius).
+    /// Clearance between the base's outline and the nearest occupied cell now, metres
+    /// (infinite when none is within the sensing radius; a disc's may be negative
+    /// when it overlaps one, a polygon's is then 0).
     pub clearance_m: f64,
 }
 
@@ -91,9 +94,11 @@ pub struct Filtered {
 /// assert_ne!(out.status, FilterStatus::Unchanged);
 /// # Ok::<(), Box<dyn std::error::Error>>(())
 /// ```
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct SafetyFilter {
     config: SafetyConfig,
+    // A polygon outline; `None` for the disc of `config.agent_radius_m`.
+    polygon: Option<Footprint>,
 }
 
 const ROLLOUT_SAMPLES: usize = 8;
@@ -137,13 +142,49 @@ impl SafetyFilter {
             Some((field, _, rule)) => Err(PolicyError::InvalidConfig(format!(
                 "SafetyConfig::{field} must be {rule}"
             ))),
-            None => Ok(Self { config }),
+            None => Ok(Self {
+                config,
+                polygon: None,
+            }),
         }
+    }
+
+    /// The filter for a base of `footprint` instead of the disc of
+    /// [`SafetyConfig::agent_radius_m`] (a disc footprint sets that radius). The
+    /// sensing radius must reach past the circumscribed radius, the margin and one
+    /// period's travel.
+    pub fn with_footprint(mut self, footprint: Footprint) -> Result<Self, PolicyError> {
+        let c = &self.config;
+        if c.sense_radius_m
+            < footprint.circumscribed_radius_m() + c.margin_m + c.max_speed_mps * c.period_s
+        {
+            return Err(PolicyError::InvalidConfig(
+                "SafetyConfig::sense_radius_m must be at least the footprint's circumscribed radius + margin_m + max_speed_mps * period_s".into(),
+            ));
+        }
+        if footprint.is_disc() {
+            let radius = footprint.inscribed_radius_m();
+            if radius <= 0.0 {
+                return Err(PolicyError::InvalidConfig(
+                    "SafetyConfig::agent_radius_m must be finite and above 0".into(),
+                ));
+            }
+            self.config.agent_radius_m = radius;
+            self.polygon = None;
+        } else {
+            self.polygon = Some(footprint);
+        }
+        Ok(self)
     }
 
     /// The parameters.
     pub const fn config(&self) -> &SafetyConfig {
         &self.config
+    }
+
+    /// The polygon outline the filter keeps clear, `None` for a disc.
+    pub const fn polygon(&self) -> Option<&Footprint> {
+        self.polygon.as_ref()
     }
 
     /// The filtered command for a base at `base_in_world` on a grid of `occupied`
@@ -174,28 +215,22 @@ impl SafetyFilter {
             return stopped(0.0, f64::NAN);
         }
         let p = base_in_world.position();
-        let cells = occupied_near(occupied, p, c.sense_radius_m);
+        let cells = Square::occupied_near(occupied, p, c.sense_radius_m);
+        if let Some(polygon) = &self.polygon {
+            return self.filter_polygon(polygon, &cells, base_in_world, command);
+        }
         let clearance = clearance_at(&cells, p) - c.agent_radius_m;
-        let want = Velocity {
-            v_mps: if command.v_mps.is_finite() {
-                command.v_mps.clamp(0.0, c.max_speed_mps)
-            } else {
-                0.0
-            },
-            w_radps: clamp_w(command.w_radps),
-        };
+        let want = self.clamped(command);
         // The barrier rows: the nearest occupied point in each direction.
         let mut nearest: [Option<(f64, Vector2<f64>)>; BINS] = [None; BINS];
         for q in &cells {
-            let closest = closest_point(q, p);
+            let closest = q.closest_point(p);
             let d = (p - closest).norm();
             if d < 1e-9 {
                 continue;
             }
             let dir = (p - closest) / d;
-            let bin = ((((-dir.y).atan2(-dir.x) + std::f64::consts::PI) / std::f64::consts::TAU
-                * BINS as f64) as usize)
-                .min(BINS - 1);
+            let bin = direction_bin(dir);
             if nearest[bin].is_none_or(|(bd, _)| d < bd) {
                 nearest[bin] = Some((d, dir));
             }
@@ -220,6 +255,7 @@ impl SafetyFilter {
                 clearance_m: clearance,
             };
         }
+        let rows: Vec<(f64, f64, f64)> = rows.into_iter().map(|(a, b)| (a, 0.0, b)).collect();
         match self.solve(&rows, want) {
             Some(v) if safe(&v) => Filtered {
                 velocity: v,
@@ -230,7 +266,113 @@ impl SafetyFilter {
         }
     }
 
-    fn solve(&self, rows: &[(f64, f64)], want: Velocity) -> Option<Velocity> {
+    /// [`Self::filter`] for a polygon outline: a barrier row per direction from the
+    /// nearest points of the outline and a cell, where turning moves the outline's
+    /// point too; the rollout checks the outline at each sampled pose.
+    fn filter_polygon(
+        &self,
+        polygon: &Footprint,
+        cells: &[Square],
+        base_in_world: &Pose2,
+        command: Velocity,
+    ) -> Filtered {
+        let c = &self.config;
+        let want = self.clamped(command);
+        let (p, yaw) = (base_in_world.position(), base_in_world.yaw_rad);
+        let clearance = polygon.clearance_m(p, yaw, cells);
+        let heading = Vector2::new(yaw.cos(), yaw.sin());
+        // Per direction bin: the gap, and its rate per unit of v and of w.
+        let mut nearest: [Option<(f64, f64, f64)>; BINS] = [None; BINS];
+        for q in cells {
+            let Some((on_base, on_cell)) = polygon.closest_points(p, yaw, q) else {
+                continue;
+            };
+            let gap = on_base - on_cell;
+            let d = gap.norm();
+            if d < 1e-9 {
+                continue;
+            }
+            let n = gap / d;
+            // The outline's point moves at v u + w perp(r), r from the turning centre.
+            let r = on_base - p;
+            let perp = Vector2::new(-r.y, r.x);
+            let bin = direction_bin(n);
+            if nearest[bin].is_none_or(|(bd, _, _)| d < bd) {
+                nearest[bin] = Some((d, n.dot(&heading), n.dot(&perp)));
+            }
+        }
+        let rows: Vec<(f64, f64, f64)> = nearest
+            .iter()
+            .flatten()
+            .map(|&(d, along_v, along_w)| {
+                let h = d - c.margin_m;
+                (-c.period_s * along_v, -c.period_s * along_w, c.gamma * h)
+            })
+            .collect();
+        let satisfies = |vel: &Velocity| {
+            rows.iter()
+                .all(|(a, b, h)| a * vel.v_mps + b * vel.w_radps <= h + 1e-12)
+        };
+        let safe =
+            |vel: &Velocity| polygon_rollout_safe(polygon, cells, base_in_world, vel, c.period_s);
+        if satisfies(&want) && safe(&want) {
+            return Filtered {
+                velocity: want,
+                status: FilterStatus::Unchanged,
+                clearance_m: clearance,
+            };
+        }
+        let velocity = match self.solve(&rows, want) {
+            Some(v) if safe(&v) => {
+                return Filtered {
+                    velocity: v,
+                    status: FilterStatus::Adjusted,
+                    clearance_m: clearance,
+                };
+            }
+            _ => {
+                let turn = Velocity {
+                    v_mps: 0.0,
+                    w_radps: want.w_radps,
+                };
+                if safe(&turn) {
+                    turn
+                } else {
+                    Velocity {
+                        v_mps: 0.0,
+                        w_radps: 0.0,
+                    }
+                }
+            }
+        };
+        Filtered {
+            velocity,
+            status: FilterStatus::Stopped,
+            clearance_m: clearance,
+        }
+    }
+
+    /// The command within the limits: forward only, non-finite parts 0.
+    fn clamped(&self, command: Velocity) -> Velocity {
+        let c = &self.config;
+        Velocity {
+            v_mps: if command.v_mps.is_finite() {
+                command.v_mps.clamp(0.0, c.max_speed_mps)
+            } else {
+                0.0
+            },
+            w_radps: if command.w_radps.is_finite() {
+                command
+                    .w_radps
+                    .clamp(-c.max_turn_rate_radps, c.max_turn_rate_radps)
+            } else {
+                0.0
+            },
+        }
+    }
+
+    /// The least change to `want` that meets the barrier rows `a_v v + a_w w <= b`.
+    fn solve(&self, rows: &[(f64, f64, f64)], want: Velocity) -> Option<Velocity> {
         let c = &self.config;
         // x = (v, w); minimise (v - v_c)^2 + lambda (w - w_c)^2.
         let p = CscMatrix::new(
@@ -241,18 +383,31 @@ impl SafetyFilter {
             vec![2.0, 2.0 * c.turn_weight],
         );
         let q = [-2.0 * want.v_mps, -2.0 * c.turn_weight * want.w_radps];
-        // Rows: barrier (on v), v <= vmax, -v <= 0, w <= wmax, -w <= wmax.
+        // Rows: barrier, v <= vmax, -v <= 0, w <= wmax, -w <= wmax. A disc's rows have
+        // no turn-rate term (turning moves no point of a disc), and none is stored.
         let m = rows.len() + 4;
         let mut v_col: Vec<(usize, f64)> = rows.iter().enumerate().map(|(i, r)| (i, r.0)).collect();
         v_col.push((rows.len(), 1.0));
         v_col.push((rows.len() + 1, -1.0));
-        let w_col = [(rows.len() + 2, 1.0), (rows.len() + 3, -1.0)];
+        let mut w_col: Vec<(usize, f64)> = rows
+            .iter()
+            .enumerate()
+            .filter(|(_, r)| r.1 != 0.0)
+            .map(|(i, r)| (i, r.1))
+            .collect();
+        w_col.extend([(rows.len() + 2, 1.0), (rows.len() + 3, -1.0)]);
         let mut rowval: Vec<usize> = v_col.iter().map(|e| e.0).collect();
         let mut nzval: Vec<f64> = v_col.iter().map(|e| e.1).collect();
         rowval.extend(w_col.iter().map(|e| e.0));
         nzval.extend(w_col.iter().map(|e| e.1));
-        let a = CscMatrix::new(m, 2, vec![0, v_col.len(), v_col.len() + 2], rowval, nzval);
-        let mut b: Vec<f64> = rows.iter().map(|r| r.1).collect();
+        let a = CscMatrix::new(
+            m,
+            2,
+            vec![0, v_col.len(), v_col.len() + w_col.len()],
+            rowval,
+            nzval,
+        );
+        let mut b: Vec<f64> = rows.iter().map(|r| r.2).collect();
         b.extend([
             c.max_speed_mps,
             0.0,
@@ -281,42 +436,69 @@ impl SafetyFilter {
     }
 }
 
-/// An occupied cell as its square: lower-left corner and side.
-#[derive(Debug, Clone, Copy)]
-struct Square {
-    min: Point2<f64>,
-    side: f64,
+/// The barrier's direction bin of a unit vector (from an obstacle toward the base).
+fn direction_bin(dir: Vector2<f64>) -> usize {
+    ((((-dir.y).atan2(-dir.x) + std::f64::consts::PI) / std::f64::consts::TAU * BINS as f64)
+        as usize)
+        .min(BINS - 1)
 }
 
-fn closest_point(s: &Square, p: Point2<f64>) -> Point2<f64> {
-    Point2::new(
-        p.x.clamp(s.min.x, s.min.x + s.side),
-        p.y.clamp(s.min.y, s.min.y + s.side),
-    )
+/// Whether holding `vel` for `period_s` keeps the outline off every square; when it
+/// already touches one, whether it never brings the base's centre closer to any.
+fn polygon_rollout_safe(
+    polygon: &Footprint,
+    cells: &[Square],
+    start: &Pose2,
+    vel: &Velocity,
+    period_s: f64,
+) -> bool {
+    let touching = polygon.clearance_m(start.position(), start.yaw_rad, cells) <= 0.0;
+    let floor = clearance_at(cells, start.position());
+    // No point of the outline moves more than `step` between samples, so one at least
+    // half that clear at every sample is clear in between (a corner's arc is the
+    // longest way any point goes).
+    let travel =
+        (vel.v_mps.abs() + vel.w_radps.abs() * polygon.circumscribed_radius_m()) * period_s;
+    let n = ((travel / 0.01).ceil() as usize).clamp(ROLLOUT_SAMPLES, 64);
+    let step = travel / n as f64;
+    rolls_out(start, vel, period_s, n, |p, th| {
+        if touching {
+            clearance_at(cells, p) >= floor - 1e-9
+        } else {
+            polygon.clearance_m(p, th, cells) > step / 2.0
+        }
+    })
 }
 
-fn occupied_near(occupied: &Grid<bool>, p: Point2<f64>, radius_m: f64) -> Vec<Square> {
-    let spec = occupied.spec();
-    let res = spec.resolution_m();
-    let o = spec.origin_xy();
-    // One cell more than the radius: a square overlaps the disc before its centre is in.
-    let half = (radius_m / res).ceil() as usize + 1;
-    spec.window_around(p, half)
-        .into_iter()
-        .flat_map(|w| w.cells())
-        .filter(|&cell| occupied.get(cell) == Some(&true))
-        .map(|cell| Square {
-            min: Point2::new(o[0] + cell.ix as f64 * res, o[1] + cell.iy as f64 * res),
-            side: res,
-        })
-        .collect()
+/// Whether `ok` holds at each of `n` poses along holding `vel` for `period_s` from
+/// `start` (the unicycle integrated with its midpoint heading: exact enough at these
+/// step sizes, and cheap).
+fn rolls_out(
+    start: &Pose2,
+    vel: &Velocity,
+    period_s: f64,
+    n: usize,
+    mut ok: impl FnMut(Point2<f64>, f64) -> bool,
+) -> bool {
+    let dt = period_s / n as f64;
+    let (mut x, mut y, mut th) = (start.x_m, start.y_m, start.yaw_rad);
+    for _ in 0..n {
+        let mid = th + vel.w_radps * dt / 2.0;
+        x += vel.v_mps * mid.cos() * dt;
+        y += vel.v_mps * mid.sin() * dt;
+        th += vel.w_radps * dt;
+        if !ok(Point2::new(x, y), th) {
+            return false;
+        }
+    }
+    true
 }
 
 /// Distance from a point to the nearest square (infinite when there is none).
 fn clearance_at(cells: &[Square], p: Point2<f64>) -> f64 {
     cells
         .iter()
-        .map(|s| (p - closest_point(s, p)).norm())
+        .map(|s| (p - s.closest_point(p)).norm())
         .fold(f64::INFINITY, f64::min)
 }
 
@@ -330,19 +512,9 @@ fn rollout_safe(
     radius_m: f64,
 ) -> bool {
     let floor = clearance_at(cells, start.position()).min(radius_m);
-    let dt = period_s / ROLLOUT_SAMPLES as f64;
-    let (mut x, mut y, mut th) = (start.x_m, start.y_m, start.yaw_rad);
-    for _ in 0..ROLLOUT_SAMPLES {
-        // Midpoint heading: exact enough at these step sizes, and cheap.
-        let mid = th + vel.w_radps * dt / 2.0;
-        x += vel.v_mps * mid.cos() * dt;
-        y += vel.v_mps * mid.sin() * dt;
-        th += vel.w_radps * dt;
-        if clearance_at(cells, Point2::new(x, y)) < floor - 1e-9 {
-            return false;
-        }
-    }
-    true
+    rolls_out(start, vel, period_s, ROLLOUT_SAMPLES, |p, _| {
+        clearance_at(cells, p) >= floor - 1e-9
+    })
 }
 
 #[cfg(test)]
@@ -385,6 +557,70 @@ mod tests {
         assert!(toward.velocity.v_mps < 0.5 && toward.velocity.v_mps >= 0.0);
         let away = f.filter(&g, &Pose2::new(1.65, 1.5, std::f64::consts::PI), cmd);
         assert_eq!(away.status, FilterStatus::Unchanged);
+    }
+
+    fn rectangle() -> Footprint {
+        Footprint::polygon(&[[0.25, 0.2], [-0.25, 0.2], [-0.25, -0.2], [0.25, -0.2]]).unwrap()
+    }
+
+    #[test]
+    fn a_rectangle_slows_for_a_wall_its_inscribed_disc_is_far_from() {
+        let disc = SafetyFilter::new(SafetyConfig {
+            agent_radius_m: 0.2,
+            ..SafetyConfig::default()
+        })
+        .unwrap();
+        let rect = SafetyFilter::new(SafetyConfig::default())
+            .unwrap()
+            .with_footprint(rectangle())
+            .unwrap();
+        let g = wall_at_x(40);
+        let cmd = Velocity {
+            v_mps: 0.08,
+            w_radps: 0.0,
+        };
+        // The centre 0.3 m from the wall: the disc of the rectangle's half width has
+        // 0.1 m, the rectangle's front 0.05 m, the margin.
+        let at = Pose2::new(1.7, 1.5, 0.0);
+        assert_eq!(disc.filter(&g, &at, cmd).status, FilterStatus::Unchanged);
+        let out = rect.filter(&g, &at, cmd);
+        assert_ne!(out.status, FilterStatus::Unchanged);
+        assert!(out.velocity.v_mps < 0.04, "{out:?}");
+        assert!((out.clearance_m - 0.05).abs() < 1e-3, "{out:?}");
+    }
+
+    #[test]
+    fn a_rectangle_beside_a_wall_turns_less_than_asked_and_a_disc_as_asked() {
+        let rect = SafetyFilter::new(SafetyConfig::default())
+            .unwrap()
+            .with_footprint(rectangle())
+            .unwrap();
+        let g = wall_at_x(40);
+        // Side-on to the wall, 0.03 m from it: a quarter turn swings a corner 0.12 m
+        // closer.
+        let at = Pose2::new(2.0 - 0.23, 1.5, std::f64::consts::FRAC_PI_2);
+        let turn = Velocity {
+            v_mps: 0.0,
+            w_radps: 1.0,
+        };
+        let out = rect.filter(&g, &at, turn);
+        assert_ne!(out.status, FilterStatus::Unchanged);
+        assert!(out.velocity.w_radps < 0.5, "{out:?}");
+        // Away from walls it turns as asked.
+        let free = rect.filter(&g, &Pose2::new(1.0, 1.5, 0.0), turn);
+        assert_eq!(free.status, FilterStatus::Unchanged);
+        // A disc there turns: turning moves no point of a disc.
+        let disc = SafetyFilter::new(SafetyConfig::default()).unwrap();
+        assert!((disc.filter(&g, &at, turn).velocity.w_radps - 1.0).abs() < 1e-12);
+        // A footprint larger than the sensing radius allows is refused.
+        let huge =
+            Footprint::polygon(&[[2.0, 1.0], [-2.0, 1.0], [-2.0, -1.0], [2.0, -1.0]]).unwrap();
+        assert!(
+            SafetyFilter::new(SafetyConfig::default())
+                .unwrap()
+                .with_footprint(huge)
+                .is_err()
+        );
     }
 
     #[test]

@@ -413,7 +413,7 @@ fn without_a_reasoner_the_detector_decides_and_the_value_map_believes_quietly() 
     };
     let nav_with = |models| {
         Navigator::new(
-            config,
+            config.clone(),
             two_room_spec(),
             models,
             Box::new(DiscreteController::default()),
@@ -595,6 +595,36 @@ fn stepping_without_a_goal_or_with_a_nan_pose_is_not_a_panic() {
 }
 
 /// Whether a disc at `p` overlaps an occupied cell.
+/// The unicycle's exact pose `t` seconds into holding `vel` from `start`.
+fn on_arc(start: &Pose2, vel: Velocity, t: f64) -> (Point2<f64>, f64) {
+    let (x, y, yaw) = (start.x_m, start.y_m, start.yaw_rad);
+    let th = yaw + vel.w_radps * t;
+    if vel.w_radps.abs() < 1e-9 {
+        let p = Point2::new(x + vel.v_mps * t * yaw.cos(), y + vel.v_mps * t * yaw.sin());
+        return (p, th);
+    }
+    let r = vel.v_mps / vel.w_radps;
+    let p = Point2::new(
+        x + r * (th.sin() - yaw.sin()),
+        y - r * (th.cos() - yaw.cos()),
+    );
+    (p, th)
+}
+
+/// A 2 m square grid of 5 cm cells with rectangles of occupied cells (corner, size).
+fn blocks_grid(blocks: &[(usize, usize, usize, usize)]) -> Grid<bool> {
+    let spec = GridSpec::new(0.05, [0.0, 0.0], 40, 40).unwrap();
+    let mut occ = Grid::new(spec, false);
+    for &(bx, by, bw, bh) in blocks {
+        for iy in by..(by + bh).min(40) {
+            for ix in bx..(bx + bw).min(40) {
+                *occ.get_mut(Cell::new(ix, iy)).unwrap() = true;
+            }
+        }
+    }
+    occ
+}
+
 fn disc_hits(occ: &Grid<bool>, p: Point2<f64>, r: f64) -> bool {
     let s = occ.spec();
     let res = s.resolution_m();
@@ -655,15 +685,7 @@ proptest! {
         x in 0.2f64..1.8, y in 0.2f64..1.8, yaw in -3.2f64..3.2,
         v in -1.0f64..2.0, w in -3.0f64..3.0,
     ) {
-        let spec = GridSpec::new(0.05, [0.0, 0.0], 40, 40).unwrap();
-        let mut occ = Grid::new(spec, false);
-        for (bx, by, bw, bh) in blocks {
-            for iy in by..(by + bh).min(40) {
-                for ix in bx..(bx + bw).min(40) {
-                    *occ.get_mut(Cell::new(ix, iy)).unwrap() = true;
-                }
-            }
-        }
+        let occ = blocks_grid(&blocks);
         let config = SafetyConfig::default();
         let start = Pose2::new(x, y, yaw);
         prop_assume!(!disc_hits(&occ, start.position(), config.agent_radius_m));
@@ -676,14 +698,40 @@ proptest! {
         let n = 200;
         for k in 1..=n {
             let t = config.period_s * f64::from(k) / f64::from(n);
-            let p = if vel.w_radps.abs() < 1e-9 {
-                Point2::new(x + vel.v_mps * t * yaw.cos(), y + vel.v_mps * t * yaw.sin())
-            } else {
-                let r = vel.v_mps / vel.w_radps;
-                let th = yaw + vel.w_radps * t;
-                Point2::new(x + r * (th.sin() - yaw.sin()), y - r * (th.cos() - yaw.cos()))
-            };
+            let (p, _) = on_arc(&Pose2::new(x, y, yaw), vel, t);
             prop_assert!(!disc_hits(&occ, p, config.agent_radius_m), "{:?} enters an obstacle at t = {t:.3}: {out:?}", vel);
+        }
+    }
+}
+
+proptest! {
+    #[test]
+    fn the_safety_filter_never_turns_or_drives_a_rectangle_into_a_known_obstacle(
+        blocks in prop::collection::vec((0usize..40, 0usize..40, 1usize..6, 1usize..6), 1..8),
+        x in 0.2f64..1.8, y in 0.2f64..1.8, yaw in -3.2f64..3.2,
+        v in -1.0f64..2.0, w in -3.0f64..3.0,
+    ) {
+        let occ = blocks_grid(&blocks);
+        let spec = *occ.spec();
+        let rect = ssmg_map::Footprint::polygon(&[[0.25, 0.2], [-0.25, 0.2], [-0.25, -0.2], [0.25, -0.2]]).unwrap();
+        let squares: Vec<ssmg_map::Square> = (0..spec.len())
+            .filter(|&i| occ.data()[i])
+            .map(|i| ssmg_map::Square::of_cell(&spec, spec.cell_at(i)))
+            .collect();
+        let hits = |p: Point2<f64>, th: f64| squares.iter().any(|s| rect.overlaps(p, th, s));
+        prop_assume!(!hits(Point2::new(x, y), yaw));
+        let config = SafetyConfig::default();
+        let f = SafetyFilter::new(config).unwrap().with_footprint(rect.clone()).unwrap();
+        let out = f.filter(&occ, &Pose2::new(x, y, yaw), Velocity { v_mps: v, w_radps: w });
+        let vel = out.velocity;
+        prop_assert!(vel.v_mps >= 0.0 && vel.v_mps <= config.max_speed_mps);
+        prop_assert!(vel.w_radps.abs() <= config.max_turn_rate_radps);
+        // Exact arc of the unicycle, finely sampled, the outline turned with it.
+        let n = 200;
+        for k in 1..=n {
+            let t = config.period_s * f64::from(k) / f64::from(n);
+            let (p, th) = on_arc(&Pose2::new(x, y, yaw), vel, t);
+            prop_assert!(!hits(p, th), "{:?} enters an obstacle at t = {t:.3}: {out:?}", vel);
         }
     }
 }
@@ -695,7 +743,7 @@ fn navigator_with_memory(
     cats: &BTreeMap<u32, String>,
 ) -> Navigator {
     Navigator::with_memory(
-        *config,
+        config.clone(),
         memory,
         models(cats, ScriptedReasoner::by_category()),
         Box::new(DiscreteController::default()),
@@ -710,7 +758,7 @@ fn memory_with(
     cells: &[(Cell, ssmg_map::CellState)],
 ) -> ssmg_graph::Memory {
     let spec = two_room_spec();
-    let mut memory = ssmg_graph::Memory::new(spec, config.memory).unwrap();
+    let mut memory = ssmg_graph::Memory::new(spec, config.memory.clone()).unwrap();
     for &(c, s) in cells {
         memory.occupancy_mut().set_state(c, s).unwrap();
     }
@@ -1107,7 +1155,7 @@ fn two_room_navigator_driven_by(
     controller: Box<dyn Controller + Send>,
 ) -> Navigator {
     Navigator::new(
-        *config,
+        config.clone(),
         two_room_spec(),
         models,
         controller,
@@ -1522,7 +1570,7 @@ fn a_navigator_resumes_from_a_file_of_several_floors_and_uses_each_floors_memory
     let found = run(&mut nav, &mut world, NavGoal::object("bed"));
     assert_eq!(found.end, SubtaskEnd::Stopped);
     let downstairs = nav.memory().clone();
-    let empty = ssmg_graph::Memory::new(two_room_spec(), config.memory).unwrap();
+    let empty = ssmg_graph::Memory::new(two_room_spec(), config.memory.clone()).unwrap();
     let link = stairs((0, 2.5, 2.0), (1, 1.0, 1.0));
     let graph = ssmg_plan::FloorGraph::new(3, vec![link.link]).unwrap();
     let file =
@@ -1533,7 +1581,7 @@ fn a_navigator_resumes_from_a_file_of_several_floors_and_uses_each_floors_memory
     let resume = |floor: usize| {
         let (_, cats) = two_rooms();
         Navigator::with_floor_memories(
-            config,
+            config.clone(),
             ssmg_graph::FloorMemories::from_bytes(&file).unwrap(),
             floor,
             models(&cats, ScriptedReasoner::by_category()),

@@ -278,7 +278,7 @@ impl PyCommand {
 }
 
 /// The navigator's tunables a Python caller may set, with the camera and grid.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone)]
 pub struct Settings {
     /// The navigator's parameters.
     pub config: NavigatorConfig,
@@ -571,7 +571,7 @@ impl PyNavigator {
         let notes = models::Notes::default();
         let (models, look_for) = models_of(models, &notes)?;
         let nav = Navigator::with_memory(
-            s.config,
+            s.config.clone(),
             memory,
             models,
             controller(s),
@@ -640,8 +640,11 @@ impl PyNavigator {
     ) -> PyResult<Self> {
         let s = settings(config, variant)?;
         let extent = s.config.memory.occupancy.max_extent_m;
-        let memory = Memory::new(grid_of(bounds, s.resolution_m, extent)?, s.config.memory)
-            .map_err(|e| PyValueError::new_err(e.to_string()))?;
+        let memory = Memory::new(
+            grid_of(bounds, s.resolution_m, extent)?,
+            s.config.memory.clone(),
+        )
+        .map_err(|e| PyValueError::new_err(e.to_string()))?;
         let models = ModelArgs {
             detector,
             captioner,
@@ -693,7 +696,7 @@ impl PyNavigator {
             nav.memory().occupancy().spec().resolution_m(),
             extent,
         )?;
-        let memory = Memory::new(spec, nav.config().memory)
+        let memory = Memory::new(spec, nav.config().memory.clone())
             .map_err(|e| PyValueError::new_err(e.to_string()))?;
         *nav.memory_mut() = memory;
         Ok(())

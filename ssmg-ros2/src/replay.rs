@@ -767,7 +767,14 @@ impl Run {
                 let res = 0.05;
                 let cells = (self.grid_size_m / res).ceil().max(1.0) as usize;
                 let fixed = self.pairer.topics().fixed_frame.clone();
-                match memory_around(&frame, res, cells, self.memory_config, &self.depth, &fixed) {
+                match memory_around(
+                    &frame,
+                    res,
+                    cells,
+                    self.memory_config.clone(),
+                    &self.depth,
+                    &fixed,
+                ) {
                     Ok(m) => self.memory = Some(m),
                     Err(skip) => {
                         self.stats.skip(&skip);

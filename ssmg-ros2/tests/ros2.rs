@@ -1000,7 +1000,7 @@ fn a_navigator_drives_the_gridworld_over_dds_as_it_does_in_process() {
             ssmg_sim::sim::ReasonerQuality::STRONG,
         ));
         EpisodeNavigator::new(&world, base, &sim, reasoner, seed)
-            .config(config)
+            .config(config.clone())
             .controller(Box::new(PurePursuit::default()))
             .build()
             .unwrap()
@@ -1087,7 +1087,7 @@ fn sim_navigator(
     )
     .unwrap();
     Navigator::new(
-        *config,
+        config.clone(),
         spec,
         models,
         Box::new(PurePursuit::default()),

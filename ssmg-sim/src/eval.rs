@@ -405,7 +405,7 @@ pub fn realise(spec: &EpisodeSpec, camera: &Camera) -> Result<Episode, EvalError
 }
 
 /// How to run a method.
-#[derive(Debug, Clone, Copy, PartialEq)]
+#[derive(Debug, Clone, PartialEq)]
 pub struct RunConfig {
     /// The method.
     pub variant: Variant,
@@ -659,6 +659,16 @@ pub fn run_one_with(
     let ep = realise(spec, &sim.camera)?;
     let seed = episode_seed(cfg.seed, spec.id);
     let mut base = sim.base(&ep, seed)?;
+    if !cfg.navigator.memory.occupancy.footprint.is_empty() {
+        let footprint = cfg
+            .navigator
+            .memory
+            .occupancy
+            .footprint()
+            .map_err(|e| EvalError::Episodes(e.to_string()))?;
+        base.set_footprint(footprint);
+        base.start_where_it_turns();
+    }
     let nav_cfg = NavigatorConfig {
         variant: cfg.variant,
         floor_order: cfg.floor_order,
@@ -671,7 +681,7 @@ pub fn run_one_with(
             stop_rule: cfg.vlm.stop_rule,
         },
         reverify_after_steps: cfg.vlm.reverify_after_steps,
-        ..cfg.navigator
+        ..cfg.navigator.clone()
     };
     let reasoner = Box::new(SimReasoner {
         batch_size: cfg.vlm.batch_size,

@@ -683,7 +683,7 @@ fn regression_failed_reasoner_calls_are_counted_apart_from_the_answered_ones() {
     let run = |reasoner: Box<dyn Reasoner + Send>| {
         let mut base = SimBase::new(w.clone(), sim.camera, ep.start, BaseNoise::default(), 1);
         let mut nav = ssmg_sim::sim::EpisodeNavigator::new(&w, &base, &sim, reasoner, 1)
-            .config(config)
+            .config(config.clone())
             .build()
             .unwrap();
         let mut observer = ssmg_sim::sim::NoObserver;
@@ -1776,4 +1776,94 @@ fn regression_a_box_is_rendered_where_it_reaches_past_the_cells_it_owns() {
         box_pixels >= 12,
         "the pose sees the box ({box_pixels} pixels)"
     );
+}
+
+/// A 3 m square room split by a wall at x = 1.5 m with a door `door_m` wide (free space
+/// between the wall cells) centred on y = 1.5 m.
+fn door_world(door_m: f64) -> Arc<World> {
+    let spec = ssmg_map::GridSpec::new(0.05, [0.0, 0.0], 60, 60).unwrap();
+    let mut walls = ssmg_map::Grid::new(spec, false);
+    let door = (door_m / 0.05).round() as usize;
+    for k in 0..60 {
+        for c in [
+            ssmg_map::Cell::new(k, 0),
+            ssmg_map::Cell::new(k, 59),
+            ssmg_map::Cell::new(0, k),
+            ssmg_map::Cell::new(59, k),
+        ] {
+            walls[c] = true;
+        }
+        if !(30 - door / 2..30 - door / 2 + door).contains(&k) {
+            walls[ssmg_map::Cell::new(30, k)] = true;
+        }
+    }
+    let rooms = vec![ssmg_sim::world::Room {
+        kind: ssmg_sim::world::RoomType::LivingRoom,
+        label: "room".into(),
+    }];
+    Arc::new(World::new("door".into(), walls, ssmg_map::Grid::new(spec, 0), rooms).unwrap())
+}
+
+/// Forward steps from west of the door straight east; where the base ends.
+fn drive_through(world: Arc<World>, footprint: Option<ssmg_map::Footprint>) -> (f64, u32) {
+    let mut base = SimBase::new(
+        world,
+        Camera::new(32, 24).unwrap(),
+        Pose2::new(0.8, 1.5, 0.0),
+        BaseNoise::default(),
+        0,
+    );
+    if let Some(f) = footprint {
+        base.set_footprint(f);
+    }
+    for _ in 0..6 {
+        base.act(&Command::Discrete(Action::Forward)).unwrap();
+    }
+    (base.pose().x_m, base.refused_moves())
+}
+
+#[test]
+fn a_rectangle_base_passes_a_door_wider_than_itself_and_is_refused_by_a_narrower_one() {
+    let rect = || {
+        ssmg_map::Footprint::polygon(&[[0.25, 0.2], [-0.25, 0.2], [-0.25, -0.2], [0.25, -0.2]])
+            .unwrap()
+    };
+    // 0.5 m of free space: the 0.4 m-wide rectangle passes lengthwise.
+    let (x, refused) = drive_through(door_world(0.5), Some(rect()));
+    assert!(x > 2.0 && refused == 0, "at x = {x}, {refused} refused");
+    // 0.3 m: the rectangle stops before the wall, its front short of the wall's face.
+    let (x, refused) = drive_through(door_world(0.3), Some(rect()));
+    assert!(
+        x + 0.25 <= 1.5 + 1e-9 && refused > 0,
+        "at x = {x}, {refused} refused"
+    );
+    // The disc (0.34 m across) passes 0.4 m.
+    let (x, refused) = drive_through(door_world(0.4), None);
+    assert!(
+        x > 2.0 && refused == 0,
+        "the disc at x = {x}, {refused} refused"
+    );
+    // Turning a quarter beside the door's jamb is refused for the rectangle and not for
+    // the disc.
+    let mut base = SimBase::new(
+        door_world(0.5),
+        Camera::new(32, 24).unwrap(),
+        Pose2::new(1.5, 1.5, 0.0),
+        BaseNoise::default(),
+        0,
+    );
+    base.act(&Command::Discrete(Action::TurnLeft)).unwrap();
+    assert!((base.pose().yaw_rad - 30f64.to_radians()).abs() < 1e-12);
+    let mut base = SimBase::new(
+        door_world(0.5),
+        Camera::new(32, 24).unwrap(),
+        Pose2::new(1.5, 1.5, 0.0),
+        BaseNoise::default(),
+        0,
+    );
+    base.set_footprint(rect());
+    let before = base.pose();
+    base.act(&Command::Discrete(Action::TurnLeft)).unwrap();
+    assert_eq!(base.pose(), before);
+    assert_eq!(base.refused_moves(), 1);
 }

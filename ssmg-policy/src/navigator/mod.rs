@@ -250,6 +250,9 @@ pub struct Navigator {
     hfov_rad: f64,
     /// The floor the robot is on, the links, the other floors' memories.
     floors: Floors,
+    // A polygon footprint's cells per heading, for the map's resolution (built at the
+    // first plan; `None` for a disc, whose inflation is the whole check).
+    footprint_cells: Option<ssmg_plan::FootprintCells>,
 }
 
 impl std::fmt::Debug for Navigator {
@@ -271,7 +274,7 @@ impl Navigator {
         controller: Box<dyn Controller + Send>,
         solver: Box<dyn VisitOrderSolver + Send>,
     ) -> Result<Self, PolicyError> {
-        let memory = Memory::new(spec, config.memory)?;
+        let memory = Memory::new(spec, config.memory.clone())?;
         Self::with_memory(config, memory, models, controller, solver)
     }
 
@@ -304,6 +307,7 @@ impl Navigator {
             pose: Pose2::default(),
             hfov_rad: 79f64.to_radians(),
             floors: Floors::default(),
+            footprint_cells: None,
         })
     }
 
@@ -433,7 +437,7 @@ impl Navigator {
     /// design); everything else of the subtask before, the value map included, is not.
     pub fn next_goal(&mut self, goal: NavGoal) -> Result<(), PolicyError> {
         if !self.config.variant.keeps_memory() {
-            self.memory = Memory::new(self.initial_spec, self.config.memory)?;
+            self.memory = Memory::new(self.initial_spec, self.config.memory.clone())?;
             self.floors.explored.clear();
         }
         let reason = StageReason::NewGoal {

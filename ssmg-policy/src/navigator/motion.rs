@@ -3,7 +3,8 @@
 //! the robot stops getting closer.
 
 use nalgebra::Point2;
-use ssmg_plan::{astar, lookahead};
+use ssmg_map::CellState;
+use ssmg_plan::{FootprintCells, GridPath, PlanError, astar, astar_footprint, lookahead};
 
 use super::{Navigator, RecoveryDetail, RecoveryKind, cells_in};
 use crate::driver::{Action, Command, Pose2, wrap_angle};
@@ -54,6 +55,9 @@ pub(super) struct MotionHistory {
     /// The headings (radians) of the forward steps blocked in a row at one place
     /// (turns do not break the row); how many is the count of bumps in a row.
     refused_yaws: Vec<f64>,
+    /// The turns in place refused where the robot stands (a base that is not a disc
+    /// cannot turn everywhere); a move or a turn done clears them.
+    refused_turns: Vec<Action>,
     progress: Option<Progress>,
     /// Where the robot last moved a step's length away from, and how many steps
     /// toward targets it has taken since.
@@ -80,13 +84,26 @@ impl MotionHistory {
     pub(super) fn bumped(&mut self, now: Pose2) -> Option<u32> {
         let Some(before) = self.last_pose else {
             self.refused_yaws.clear();
+            self.refused_turns.clear();
             return None;
         };
         if !(now.is_finite() && before.is_finite())
             || (now.position() - before.position()).norm() > 0.02
         {
             self.refused_yaws.clear();
+            self.refused_turns.clear();
             return None;
+        }
+        if let Some(Command::Discrete(turn @ (Action::TurnLeft | Action::TurnRight))) =
+            self.last_command
+        {
+            if wrap_angle(now.yaw_rad - before.yaw_rad).abs() < 1e-6 {
+                if !self.refused_turns.contains(&turn) {
+                    self.refused_turns.push(turn);
+                }
+            } else {
+                self.refused_turns.clear();
+            }
         }
         if self.last_command != Some(Command::Discrete(Action::Forward)) {
             return None;
@@ -98,6 +115,28 @@ impl MotionHistory {
     /// The headings of the forward steps refused in a row here.
     fn refused_yaws(&self) -> &[f64] {
         &self.refused_yaws
+    }
+
+    /// `command`, unless it is a turn the base refused here: then the other turn, or
+    /// with both refused a forward step (a base that cannot turn where it stands has
+    /// to move first; a disc never gets here).
+    fn around_refused_turns(&self, command: Command) -> Command {
+        let refused = |a: Action| self.refused_turns.contains(&a);
+        match command {
+            Command::Discrete(turn @ (Action::TurnLeft | Action::TurnRight)) if refused(turn) => {
+                let other = if turn == Action::TurnLeft {
+                    Action::TurnRight
+                } else {
+                    Action::TurnLeft
+                };
+                if refused(other) {
+                    Command::Discrete(Action::Forward)
+                } else {
+                    Command::Discrete(other)
+                }
+            }
+            other => other,
+        }
     }
 
     /// Progress toward the goal point is watched afresh.
@@ -189,7 +228,7 @@ impl Navigator {
         if start == end {
             return Go::Reached;
         }
-        let path = match astar(&self.nav, start, end) {
+        let path = match self.plan_path(start, end) {
             Ok(p) => p,
             Err(e) => {
                 return Go::Failed(
@@ -220,12 +259,41 @@ impl Navigator {
         let la = self.visible_lookahead(&points).unwrap_or(goal);
         self.sub.motion.path = points;
         let command = self.controller.command(&self.pose, la);
-        Go::Command(around_refused(
+        let command = around_refused(
             command,
             self.pose.yaw_rad,
             self.pose.bearing_to(la),
             self.sub.motion.refused_yaws(),
-        ))
+        );
+        Go::Command(self.sub.motion.around_refused_turns(command))
+    }
+
+    /// The shortest path over the planning mask; for a footprint that is not a disc,
+    /// one along which its whole outline, and each turn in place, stays off occupied
+    /// cells ([`astar_footprint`]).
+    fn plan_path(
+        &mut self,
+        start: ssmg_map::Cell,
+        end: ssmg_map::Cell,
+    ) -> Result<GridPath, PlanError> {
+        let occ = self.memory.occupancy();
+        let footprint = occ.footprint();
+        if footprint.is_disc() {
+            return astar(&self.nav, start, end);
+        }
+        let res = occ.spec().resolution_m();
+        if self
+            .footprint_cells
+            .as_ref()
+            .is_none_or(|c| c.resolution_m().to_bits() != res.to_bits())
+        {
+            self.footprint_cells = Some(FootprintCells::new(footprint, res));
+        }
+        let occupied = occ.mask_of(CellState::Occupied);
+        match &self.footprint_cells {
+            Some(cells) => astar_footprint(&self.nav, &occupied, cells, start, end),
+            None => astar(&self.nav, start, end),
+        }
     }
 
     /// Whether the robot has taken [`PINNED_STEPS`] steps toward targets (spins and

@@ -34,7 +34,7 @@ impl Navigator {
         let force = in_a_row >= 3;
         let occ = self.memory.occupancy_mut();
         let spec = *occ.spec();
-        let r = occ.config().agent_radius_m;
+        let r = occ.footprint().inscribed_radius_m();
         let (s, c) = now.yaw_rad.sin_cos();
         let here = now.position();
         // The disc one step ahead (forward steps are longer than this; the first
@@ -183,7 +183,7 @@ impl Navigator {
         }
         let spec = *self.nav.spec();
         let clearance_m =
-            self.memory.occupancy().config().agent_radius_m + spec.resolution_m() / 2.0;
+            self.memory.occupancy().footprint().inscribed_radius_m() + spec.resolution_m() / 2.0;
         for c in &self.sub.collisions {
             for cell in spec.cells_in_disc(c.point_in_world, clearance_m) {
                 self.nav[cell] = false;
@@ -199,8 +199,20 @@ impl Navigator {
         }
         let occ = self.memory.occupancy_mut();
         let spec = *occ.spec();
-        let r = occ.config().agent_radius_m;
-        for c in spec.cells_in_disc(self.pose.position(), r) {
+        let footprint = occ.footprint().clone();
+        let here = self.pose.position();
+        let under = spec
+            .cells_in_disc(here, footprint.circumscribed_radius_m())
+            .filter(|&c| {
+                // A polygon's cells are those whose centre it covers at the robot's yaw.
+                footprint.is_disc()
+                    || footprint.near_point(
+                        self.pose.yaw_rad,
+                        Point2::from(spec.cell_center(c) - here),
+                        0.0,
+                    )
+            });
+        for c in under {
             if occ.state(c) == Some(CellState::Unknown) {
                 let _ = occ.set_state(c, CellState::Free);
             }

@@ -117,7 +117,7 @@ impl Navigator {
         let enough = (MIN_REGION_M2 / spec.resolution_m().powi(2)).ceil() as usize;
         let from = self.pose.position();
         let occ = self.memory.occupancy();
-        let r = occ.config().agent_radius_m;
+        let r = occ.footprint().inscribed_radius_m();
         // What a straight way to the seed must keep clear of: points the robot bumped
         // into, and the centres of occupied cells near it (centres, as the navigable
         // mask measures clearance: a disc that touches a cell's corner is not blocked).

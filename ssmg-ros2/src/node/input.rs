@@ -152,7 +152,7 @@ impl RosNode {
                 // frame's camera: its extent is measured from there.
                 let old = self.memory.occupancy().spec();
                 let side = old.width().max(old.height());
-                let config = *self.memory.config();
+                let config = self.memory.config().clone();
                 let depth = &self.config.depth;
                 let fixed = &self.config.topics.fixed_frame;
                 match memory_around(&frame, old.resolution_m(), side, config, depth, fixed) {

@@ -4,7 +4,7 @@
 use std::sync::{Arc, Mutex};
 
 use nalgebra::Point2;
-use ssmg_map::{DepthFrame, Grid, Observation};
+use ssmg_map::{DepthFrame, Footprint, Grid, Observation, Square};
 use ssmg_policy::{
     Action, Command, Driver, DriverObservation, FloorLinkInfo, LINK_REACH_M, LinkOutcome,
     LinkRefusal, PolicyError, Pose2,
@@ -69,6 +69,8 @@ pub struct SimBase {
     trajectory: Vec<Pose2>,
     floors: Option<SimFloors>,
     depth_noise: Option<super::DepthNoise>,
+    // A polygon outline the base collides with; `None`: the disc of AGENT_RADIUS_M.
+    polygon: Option<Footprint>,
 }
 
 /// A base's building: the floors' offsets in the merged world it moves in, the links,
@@ -108,6 +110,87 @@ impl SimBase {
             trajectory: vec![start],
             floors: None,
             depth_noise: None,
+            polygon: None,
+        }
+    }
+
+    /// Gives the base another outline to collide with (a disc of [`AGENT_RADIUS_M`]
+    /// by default): forward steps, turns in place and velocity commands that would
+    /// bring it onto an obstacle cell do not happen.
+    pub fn set_footprint(&mut self, footprint: Footprint) {
+        self.polygon = (!footprint.is_disc()).then_some(footprint);
+    }
+
+    /// Moves a polygon base that cannot turn in place where it stands (its
+    /// circumscribed disc touches an obstacle) to the nearest place within 0.5 m where
+    /// it can; failing that, if it overlaps an obstacle, to the nearest pose within
+    /// 0.3 m where it does not (the heading nearest its own, in steps of 5 degrees);
+    /// failing that, it stays, and may move only where it overlaps nothing it did not
+    /// already. A set's starts were chosen for the disc, and with Habitat's actions (no
+    /// reverse) a rectangle that cannot turn at its start may never leave it.
+    pub fn start_where_it_turns(&mut self) {
+        let Some(polygon) = self.polygon.clone() else {
+            return;
+        };
+        let spec = *self.obstacles.spec();
+        let res = spec.resolution_m();
+        let half = (polygon.circumscribed_radius_m() / res).ceil() as usize + 1;
+        let overlaps_at = |p: Point2<f64>, yaw: f64| {
+            spec.window_around(p, half).is_none_or(|w| {
+                w.cells().any(|c| {
+                    self.obstacles[c] && polygon.overlaps(p, yaw, &Square::of_cell(&spec, c))
+                })
+            })
+        };
+        let (here, yaw) = (self.pose.position(), self.pose.yaw_rad);
+        // Where it can turn in place: its circumscribed disc clear of every obstacle.
+        let turns_at = |p: Point2<f64>| {
+            let r = polygon.circumscribed_radius_m();
+            spec.window_around(p, half).is_some_and(|w| {
+                !w.cells().any(|c| {
+                    self.obstacles[c] && {
+                        let sq = Square::of_cell(&spec, c);
+                        (p - sq.closest_point(p)).norm() < r
+                    }
+                })
+            })
+        };
+        if turns_at(here) {
+            return;
+        }
+        // The nearest place within 0.5 m where it can turn, else the nearest pose
+        // (within 0.3 m, the heading nearest the set's in steps of 5 degrees) where it
+        // overlaps nothing.
+        let yaws: Vec<f64> = std::iter::once(yaw)
+            .chain((1..=36).flat_map(|k| {
+                [1.0, -1.0].map(|side| yaw + side * f64::from(k) * 5f64.to_radians())
+            }))
+            .collect();
+        let ring = |m: f64| {
+            let n = (m / res).ceil() as i64;
+            let mut offsets: Vec<(i64, i64)> = (-n..=n)
+                .flat_map(|dy| (-n..=n).map(move |dx| (dx, dy)))
+                .filter(|&(dx, dy)| dx * dx + dy * dy <= n * n)
+                .collect();
+            offsets.sort_by_key(|&(dx, dy)| (dx * dx + dy * dy, dy, dx));
+            offsets.into_iter().map(move |(dx, dy)| {
+                here + nalgebra::Vector2::new(dx as f64 * res, dy as f64 * res)
+            })
+        };
+        let found = ring(0.5)
+            .find(|&p| turns_at(p))
+            .map(|p| (p, yaw))
+            .or_else(|| {
+                overlaps_at(here, yaw).then(|| {
+                    ring(0.3)
+                        .find_map(|p| yaws.iter().find(|&&y| !overlaps_at(p, y)).map(|&y| (p, y)))
+                })?
+            });
+        if let Some((p, y)) = found {
+            self.pose = Pose2::new(p.x, p.y, ssmg_policy::wrap_angle(y));
+            if let Some(first) = self.trajectory.first_mut() {
+                *first = self.pose;
+            }
         }
     }
 
@@ -213,11 +296,23 @@ impl SimBase {
         &self.trajectory
     }
 
-    /// Whether the robot's disc at `p` overlaps an obstacle cell of the true map.
+    /// Whether the robot's outline at `p`, at its current heading, overlaps an obstacle
+    /// cell of the true map.
     pub fn collides(&self, p: Point2<f64>) -> bool {
+        self.collides_at(p, self.pose.yaw_rad)
+    }
+
+    /// Whether the robot's outline at `p` and `yaw_rad` overlaps an obstacle cell of
+    /// the true map (a disc's heading does not matter; a polygon's counts only cells
+    /// it does not overlap where it stands).
+    pub fn collides_at(&self, p: Point2<f64>, yaw_rad: f64) -> bool {
         let spec = self.obstacles.spec();
         let res = spec.resolution_m();
-        let half = (AGENT_RADIUS_M / res).ceil() as usize + 1;
+        let reach = self
+            .polygon
+            .as_ref()
+            .map_or(AGENT_RADIUS_M, Footprint::circumscribed_radius_m);
+        let half = (reach / res).ceil() as usize + 1;
         // Off the map is a wall: a window clipped by the map's edge collides.
         let Some(window) = spec
             .window_around(p, half)
@@ -225,6 +320,18 @@ impl SimBase {
         else {
             return true;
         };
+        if let Some(polygon) = &self.polygon {
+            // A base already over a cell (a start chosen for a smaller disc) may move
+            // off it: only cells its outline does not cover now count.
+            let here = self.pose.position();
+            let now = |sq: &Square| polygon.overlaps(here, self.pose.yaw_rad, sq);
+            return window.cells().any(|c| {
+                self.obstacles[c] && {
+                    let sq = Square::of_cell(spec, c);
+                    polygon.overlaps(p, yaw_rad, &sq) && !now(&sq)
+                }
+            });
+        }
         let o = spec.origin_xy();
         window.cells().any(|c| {
             self.obstacles[c] && {
@@ -233,6 +340,20 @@ impl SimBase {
                 (p - q).norm() < AGENT_RADIUS_M
             }
         })
+    }
+
+    /// Whether turning in place from the current heading to `to_rad` sweeps the outline
+    /// over an obstacle cell (never for a disc).
+    fn turn_collides(&self, to_rad: f64) -> bool {
+        let Some(polygon) = &self.polygon else {
+            return false;
+        };
+        let p = self.pose.position();
+        let step = self.obstacles.spec().resolution_m() / 2.0;
+        polygon
+            .turn_yaws(self.pose.yaw_rad, to_rad, step)
+            .into_iter()
+            .any(|yaw| self.collides_at(p, yaw))
     }
 
     /// Moves along a straight segment in small steps, stopping before a collision;
@@ -319,11 +440,17 @@ impl Driver for SimBase {
             }
             Command::Discrete(a @ (Action::TurnLeft | Action::TurnRight)) => {
                 let sign = if a == Action::TurnLeft { 1.0 } else { -1.0 };
-                self.pose.yaw_rad = ssmg_policy::wrap_angle(
+                let to = ssmg_policy::wrap_angle(
                     self.pose.yaw_rad
                         + sign * self.turn_rad
                         + self.noise.turn_std_rad * self.rng.normal(),
                 );
+                // A polygon's corners sweep past walls a disc never touches.
+                if self.turn_collides(to) {
+                    self.refused += 1;
+                } else {
+                    self.pose.yaw_rad = to;
+                }
             }
             Command::Discrete(Action::Stop) => {}
             Command::Velocity(v) => {
@@ -341,7 +468,12 @@ impl Driver for SimBase {
                     if self.slide(to) + 1e-9 < (to - p).norm() {
                         break;
                     }
-                    self.pose.yaw_rad = ssmg_policy::wrap_angle(self.pose.yaw_rad + v.w_radps * dt);
+                    let turned = ssmg_policy::wrap_angle(self.pose.yaw_rad + v.w_radps * dt);
+                    if self.turn_collides(turned) {
+                        self.refused += 1;
+                        break;
+                    }
+                    self.pose.yaw_rad = turned;
                 }
             }
         }

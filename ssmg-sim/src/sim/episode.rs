@@ -565,7 +565,7 @@ impl<'a> EpisodeNavigator<'a> {
 
     /// Its parameters.
     #[must_use]
-    pub const fn config(mut self, config: NavigatorConfig) -> Self {
+    pub fn config(mut self, config: NavigatorConfig) -> Self {
         self.config = config;
         self
     }
@@ -662,7 +662,7 @@ fn navigator_over(
         extent.height() + (4.0 / extent.resolution_m()) as usize,
     )?;
     Navigator::new(
-        *config,
+        config.clone(),
         spec,
         models,
         controller,

@@ -24,7 +24,7 @@ impl Navigator {
         let from = self.floors.floor;
         let next = match self.floors.others.remove(&floor) {
             Some(m) => m,
-            None => Memory::new(self.initial_spec, self.config.memory)?,
+            None => Memory::new(self.initial_spec, self.config.memory.clone())?,
         };
         let left = std::mem::replace(&mut self.memory, next);
         self.floors.others.insert(from, left);

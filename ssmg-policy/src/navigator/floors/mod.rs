@@ -225,7 +225,7 @@ impl Navigator {
             } else if let Some(m) = self.floors.others.get(&f) {
                 m.clone()
             } else {
-                Memory::new(self.initial_spec, self.config.memory)?
+                Memory::new(self.initial_spec, self.config.memory.clone())?
             });
         }
         Ok(FloorMemories::new(floors, self.floors.graph.clone())?)
@@ -574,7 +574,7 @@ mod tests {
         let spec = *nav.memory.occupancy().spec();
         nav.floors
             .others
-            .insert(1, Memory::new(spec, nav.config.memory).unwrap());
+            .insert(1, Memory::new(spec, nav.config.memory.clone()).unwrap());
         nav.apply(Decision::Switch(
             Stage::Revisiting,
             StageReason::ExploredNoMatch,
@@ -800,7 +800,8 @@ mod tests {
         let mut nav = in_a_corridor();
         nav.stage = Stage::Revisiting;
         nav.sub.search.leaving = None;
-        let mut above = Memory::new(*nav.memory.occupancy().spec(), nav.config.memory).unwrap();
+        let mut above =
+            Memory::new(*nav.memory.occupancy().spec(), nav.config.memory.clone()).unwrap();
         open_where(&mut above, |p| {
             (0.2..4.8).contains(&p.x) && (0.7..1.3).contains(&p.y) && !(3.5..3.9).contains(&p.x)
         });
@@ -879,7 +880,8 @@ mod tests {
     fn other_floors_offer_their_junctions_less_those_visited_and_searched_out() {
         let mut nav = in_a_corridor();
         nav.sub.search.leaving = None;
-        let mut above = Memory::new(*nav.memory.occupancy().spec(), nav.config.memory).unwrap();
+        let mut above =
+            Memory::new(*nav.memory.occupancy().spec(), nav.config.memory.clone()).unwrap();
         // A cross: one junction where its arms meet.
         open_where(&mut above, |p| {
             ((0.5..4.5).contains(&p.x) && (0.75..1.25).contains(&p.y))
