@@ -367,6 +367,15 @@ fn demo_and_bench_bad_arguments_exit_2_with_one_line() {
         &["eval", "--frontier-prior", "value-and-length"][..],
         &["demo", "--stop-rule", "first-yes"][..],
         &["no-such-command"][..],
+        // Footprints that are not convex polygons around the base's origin.
+        &[
+            "eval",
+            "--footprint",
+            "[[0.3, 0.0], [-0.2, 0.2], [-0.05, 0.0], [-0.2, -0.2]]",
+        ][..],
+        &["eval", "--footprint", "[[1, 1], [2, 1], [2, 2]]"][..],
+        &["eval", "--footprint", "[[0.2, 0.1], [-0.2, 0.1]]"][..],
+        &["eval", "--footprint", "a rectangle"][..],
     ] {
         let out = ssmg(args);
         assert_eq!(out.status.code(), Some(2), "{args:?}");

@@ -477,6 +477,11 @@ impl NavigatorConfig {
             )));
         }
         self.picture.validate()?;
+        // The outline is checked here, where a file's error can name its key, not only
+        // when a map is built.
+        self.memory.occupancy.footprint().map_err(|e| {
+            PolicyError::InvalidConfig(format!("NavigatorConfig::memory.occupancy.footprint: {e}"))
+        })?;
         Ok(())
     }
 }
@@ -484,6 +489,19 @@ impl NavigatorConfig {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_footprint_that_is_no_convex_polygon_is_a_config_error_naming_it() {
+        let mut c = NavigatorConfig::default();
+        c.memory.occupancy.footprint = vec![[0.3, 0.0], [-0.2, 0.2], [-0.05, 0.0], [-0.2, -0.2]];
+        let e = c.validate().unwrap_err().to_string();
+        assert!(
+            e.contains("memory.occupancy.footprint") && e.contains("convex"),
+            "{e}"
+        );
+        c.memory.occupancy.footprint = vec![[0.25, 0.2], [-0.25, 0.2], [-0.25, -0.2], [0.25, -0.2]];
+        assert!(c.validate().is_ok());
+    }
 
     #[test]
     fn every_named_variant_round_trips_and_the_flags_follow_the_ablation() {

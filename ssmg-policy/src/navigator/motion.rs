@@ -403,6 +403,35 @@ mod tests {
     }
 
     #[test]
+    fn a_turn_refused_here_is_not_asked_again_until_the_robot_moves_or_turns() {
+        let mut m = MotionHistory::default();
+        // Nothing refused: commands pass.
+        assert_eq!(m.around_refused_turns(LEFT), LEFT);
+        // A left turn that left the pose as it was: the right one instead.
+        m.sent(Some(LEFT), pose(0.0, 0.0));
+        assert_eq!(m.bumped(pose(0.0, 0.0)), None, "a refused turn is no bump");
+        assert_eq!(m.around_refused_turns(LEFT), RIGHT);
+        assert_eq!(m.around_refused_turns(RIGHT), RIGHT);
+        assert_eq!(m.around_refused_turns(FORWARD), FORWARD);
+        // Both refused: a forward step.
+        m.sent(Some(RIGHT), pose(0.0, 0.0));
+        m.bumped(pose(0.0, 0.0));
+        assert_eq!(m.around_refused_turns(LEFT), FORWARD);
+        assert_eq!(m.around_refused_turns(RIGHT), FORWARD);
+        // A move forgets them.
+        m.sent(Some(FORWARD), pose(0.0, 0.0));
+        m.bumped(pose(0.25, 0.0));
+        assert_eq!(m.around_refused_turns(LEFT), LEFT);
+        // So does a turn that turned.
+        m.sent(Some(LEFT), pose(0.25, 0.0));
+        m.bumped(pose(0.25, 0.0));
+        assert_eq!(m.around_refused_turns(LEFT), RIGHT);
+        m.sent(Some(RIGHT), pose(0.25, 0.0));
+        m.bumped(pose(0.25, -TURN));
+        assert_eq!(m.around_refused_turns(LEFT), LEFT);
+    }
+
+    #[test]
     fn bumps_count_in_a_row_through_turns_and_a_move_ends_the_row() {
         let mut m = MotionHistory::default();
         assert_eq!(m.bumped(pose(0.0, 0.0)), None, "nothing sent yet");
