@@ -9,7 +9,7 @@ use nalgebra::Point2;
 use ssmg_map::{Cell, Footprint, Grid};
 
 use crate::PlanError;
-use crate::grid_search::GridPath;
+use crate::grid_search::{GridPath, octile_m};
 
 /// The eight headings of grid moves, counter-clockwise from +x: `(dx, dy)`.
 const HEADINGS: [(i64, i64); 8] = [
@@ -246,12 +246,7 @@ fn lattice(
     };
     let res = s.resolution_m() as f32;
     let (w, h) = (s.width() as i64, s.height() as i64);
-    let heur = |i: usize| {
-        let c = s.cell_at(i);
-        let dx = c.ix.abs_diff(goal.ix) as f32;
-        let dy = c.iy.abs_diff(goal.iy) as f32;
-        (dx.max(dy) + (std::f32::consts::SQRT_2 - 1.0) * dx.min(dy)) * res
-    };
+    let heur = |i: usize| octile_m(s.cell_at(i), goal, res);
     // A state is cell * 8 + heading: its cost, its predecessor, whether settled.
     let mut g: HashMap<usize, (f32, usize, bool)> = HashMap::new();
     let mut stands: HashMap<usize, bool> = HashMap::new();
@@ -327,17 +322,7 @@ fn path_of(g: &HashMap<usize, (f32, usize, bool)>, end: usize, s: &ssmg_map::Gri
         }
     }
     states.reverse();
-    let cells: Vec<Cell> = states.iter().map(|&st| s.cell_at(st / 8)).collect();
-    let points_in_world: Vec<Point2<f64>> = cells.iter().map(|c| s.cell_center(*c)).collect();
-    let length_m = points_in_world
-        .windows(2)
-        .map(|w| (w[1] - w[0]).norm())
-        .sum();
-    GridPath {
-        cells,
-        points_in_world,
-        length_m,
-    }
+    GridPath::of_cells(states.iter().map(|&st| s.cell_at(st / 8)).collect(), s)
 }
 
 #[cfg(test)]

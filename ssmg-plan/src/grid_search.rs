@@ -274,6 +274,31 @@ pub struct GridPath {
     pub length_m: f64,
 }
 
+impl GridPath {
+    /// The path through `cells`, with their centres and its length.
+    pub(crate) fn of_cells(cells: Vec<Cell>, spec: &ssmg_map::GridSpec) -> Self {
+        let points_in_world: Vec<Point2<f64>> =
+            cells.iter().map(|c| spec.cell_center(*c)).collect();
+        let length_m = points_in_world
+            .windows(2)
+            .map(|w| (w[1] - w[0]).norm())
+            .sum();
+        Self {
+            cells,
+            points_in_world,
+            length_m,
+        }
+    }
+}
+
+/// The octile distance between two cells in metres (cells of `res_m`): A*'s heuristic
+/// for 8-connected moves, admissible and consistent.
+pub(crate) fn octile_m(c: Cell, goal: Cell, res_m: f32) -> f32 {
+    let dx = c.ix.abs_diff(goal.ix) as f32;
+    let dy = c.iy.abs_diff(goal.iy) as f32;
+    (dx.max(dy) + (std::f32::consts::SQRT_2 - 1.0) * dx.min(dy)) * res_m
+}
+
 /// The shortest 8-connected path from `start` to `goal` over navigable cells, by A*
 /// with the octile heuristic (admissible and consistent for these moves).
 pub fn astar(nav: &Grid<bool>, start: Cell, goal: Cell) -> Result<GridPath, PlanError> {
@@ -287,12 +312,7 @@ pub fn astar(nav: &Grid<bool>, start: Cell, goal: Cell) -> Result<GridPath, Plan
         .filter(|&i| nav.data()[i])
         .ok_or(PlanError::GoalBlocked)?;
     let res = s.resolution_m() as f32;
-    let h = |i: usize| {
-        let c = s.cell_at(i);
-        let dx = c.ix.abs_diff(goal.ix) as f32;
-        let dy = c.iy.abs_diff(goal.iy) as f32;
-        (dx.max(dy) + (std::f32::consts::SQRT_2 - 1.0) * dx.min(dy)) * res
-    };
+    let h = |i: usize| octile_m(s.cell_at(i), goal, res);
     SCRATCH.with_borrow_mut(|scratch| {
         scratch.begin(s.len());
         astar_on(nav, si, gi, h, scratch)
@@ -325,18 +345,10 @@ fn astar_on(
                 idx.push(scratch.came[last]);
             }
             idx.reverse();
-            let cells: Vec<Cell> = idx.iter().map(|&i| s.cell_at(i)).collect();
-            let points_in_world: Vec<Point2<f64>> =
-                cells.iter().map(|c| s.cell_center(*c)).collect();
-            let length_m = points_in_world
-                .windows(2)
-                .map(|w| (w[1] - w[0]).norm())
-                .sum();
-            return Ok(GridPath {
-                cells,
-                points_in_world,
-                length_m,
-            });
+            return Ok(GridPath::of_cells(
+                idx.iter().map(|&i| s.cell_at(i)).collect(),
+                s,
+            ));
         }
         scratch.close(i);
         let g_here = scratch.g(i);
