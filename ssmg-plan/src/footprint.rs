@@ -3,7 +3,7 @@
 //! disc would touch an obstacle.
 
 use std::cmp::Reverse;
-use std::collections::{BinaryHeap, HashMap};
+use std::collections::BinaryHeap;
 
 use nalgebra::Point2;
 use ssmg_map::{Cell, Footprint, Grid};
@@ -51,6 +51,10 @@ pub struct FootprintCells {
     // Farther than this from every occupied cell's centre, no heading or turn of the
     // base touches one; occupied cells this close to a path's start are exempt.
     roomy_m: f64,
+    // The navigable mask's clearance (the inscribed radius and half a cell): where the
+    // inflation cost is highest.
+    inner_m: f64,
+    inflation_weight: f32,
     // The outline at each heading, padded by half a cell (the map's inflation rule).
     at: [Vec<(i64, i64)>; 8],
     // Turning from heading a to b (the shorter way; for a half turn, counter-clockwise
@@ -99,6 +103,8 @@ impl FootprintCells {
         Self {
             resolution_m,
             roomy_m: footprint.circumscribed_radius_m() + pad,
+            inner_m: footprint.inscribed_radius_m() + pad,
+            inflation_weight: DEFAULT_INFLATION_WEIGHT as f32,
             at,
             turn,
             half_cw,
@@ -108,6 +114,48 @@ impl FootprintCells {
     /// The resolution the cells are for, metres.
     pub const fn resolution_m(&self) -> f64 {
         self.resolution_m
+    }
+
+    /// The same cells with another inflation weight (default
+    /// [`DEFAULT_INFLATION_WEIGHT`]): a step into a cell closer than the circumscribed
+    /// radius (and half a cell) to an occupied cell's centre costs its length times
+    /// `1 + weight * t`, `t` falling linearly from 1 at the navigable mask's edge (the
+    /// inscribed radius and half a cell) to 0 at the circumscribed radius. Paths then
+    /// keep to where the base can turn in place when there is room, as Nav2's
+    /// inflation layer keeps them between the two radii; 0 plans the shortest path
+    /// that fits. A disc has no such band and is unaffected.
+    ///
+    /// # Errors
+    /// [`PlanError::InvalidParameter`] when `weight` is negative or not finite.
+    pub fn with_inflation_weight(mut self, weight: f64) -> Result<Self, PlanError> {
+        if !(weight.is_finite() && weight >= 0.0) {
+            return Err(PlanError::invalid(
+                "inflation_weight",
+                format!("must be finite and at least 0, got {weight}"),
+            ));
+        }
+        self.inflation_weight = weight as f32;
+        Ok(self)
+    }
+
+    /// The inflation weight ([`Self::with_inflation_weight`]).
+    pub fn inflation_weight(&self) -> f64 {
+        f64::from(self.inflation_weight)
+    }
+
+    /// The extra cost per metre of entering a cell `clearance_m` from the nearest
+    /// occupied cell's centre (0 where the base can turn, and for a disc).
+    fn inflation(&self, clearance_m: f32) -> f32 {
+        let band = (self.roomy_m - self.inner_m) as f32;
+        if band <= 1e-6 || clearance_m >= self.roomy_m as f32 {
+            return 0.0;
+        }
+        self.inflation_weight * ((self.roomy_m as f32 - clearance_m) / band).clamp(0.0, 1.0)
+    }
+
+    /// Whether a search with these cells needs the map's clearance.
+    fn inflates(&self) -> bool {
+        self.inflation_weight > 0.0 && self.roomy_m - self.inner_m > 1e-6
     }
 
     /// Whether the base standing on `cell` at heading `k` (eighths of a turn from +x)
@@ -140,10 +188,13 @@ impl FootprintCells {
 /// off what it touches where it stands). The base may start at any heading on `start`
 /// and end at any on `goal`; turns cost no distance.
 ///
-/// [`crate::astar`]'s path is tried first and returned when the outline fits along it
-/// (in open space it always does, and the search costs what A* costs); otherwise a
-/// search over cells and the eight headings finds the shortest path that fits, or
-/// [`PlanError::NoPath`] (also after [`MAX_LATTICE_STATES`] settled states).
+/// Steps cost their length, more near obstacles for a base whose circumscribed radius
+/// exceeds its inscribed one ([`FootprintCells::with_inflation_weight`]). The
+/// cheapest path by A* over cells is tried first and returned when the outline fits
+/// along it (in open space it always does, and the search costs what A* costs, with
+/// the inflation a distance transform of the map more); otherwise a search over cells
+/// and the eight headings finds the cheapest path that fits, or [`PlanError::NoPath`]
+/// (also after [`MAX_LATTICE_STATES`] settled states).
 pub fn astar_footprint(
     nav: &Grid<bool>,
     occupied: &Grid<bool>,
@@ -151,6 +202,33 @@ pub fn astar_footprint(
     start: Cell,
     goal: Cell,
 ) -> Result<GridPath, PlanError> {
+    astar_footprint_near(nav, occupied, cells, start, goal, 0.0)
+}
+
+/// [`astar_footprint`] to any cell within `reach_m` of `goal` (between cell centres)
+/// where the outline fits: where a base that is not a disc cannot stand on the goal
+/// itself (a frontier point beside a wall, the cell before an object), it ends as
+/// close as it fits, as a navigator that counts a point reached that close wants.
+/// When A*'s path to `goal` stops fitting within `reach_m` of it, the part that
+/// fits is the path. With `reach_m` 0 it is [`astar_footprint`].
+///
+/// # Errors
+/// [`PlanError::InvalidParameter`] when `reach_m` is negative or not finite, and
+/// those of [`astar_footprint`].
+pub fn astar_footprint_near(
+    nav: &Grid<bool>,
+    occupied: &Grid<bool>,
+    cells: &FootprintCells,
+    start: Cell,
+    goal: Cell,
+    reach_m: f64,
+) -> Result<GridPath, PlanError> {
+    if !(reach_m.is_finite() && reach_m >= 0.0) {
+        return Err(PlanError::invalid(
+            "reach_m",
+            format!("must be finite and at least 0, got {reach_m}"),
+        ));
+    }
     let s = nav.spec();
     if occupied.spec() != s {
         return Err(PlanError::InvalidParameter {
@@ -158,17 +236,34 @@ pub fn astar_footprint(
             reason: "the occupied grid and the navigable grid differ in size".into(),
         });
     }
-    let plain = crate::astar(nav, start, goal)?;
+    let res = s.resolution_m() as f32;
+    let clearance = cells
+        .inflates()
+        .then(|| ssmg_map::distance_transform_m(occupied));
+    let step = |j: usize, c: f32| match &clearance {
+        Some(d) => c * res * (1.0 + cells.inflation(d.data()[j])),
+        None => c * res,
+    };
+    let first = crate::grid_search::astar_with(nav, start, goal, step)?;
     let check = Check {
         occupied,
         cells,
         exempt: s.cell_center(start),
     };
-    if check.fits(&plain.cells) {
-        return Ok(plain);
+    let fit = check.fitting(&first.cells);
+    if fit == first.cells.len() {
+        return Ok(first);
     }
-    lattice(nav, &check, start, goal)
+    let near = |c: Cell| (s.cell_center(c) - s.cell_center(goal)).norm() <= reach_m + 1e-9;
+    if fit > 1 && near(first.cells[fit - 1]) {
+        return Ok(GridPath::of_cells(first.cells[..fit].to_vec(), s));
+    }
+    lattice(nav, &check, start, goal, reach_m, step)
 }
+
+/// The inflation weight [`FootprintCells::new`] starts with: a step beside the
+/// navigable mask's edge costs twice its length.
+pub const DEFAULT_INFLATION_WEIGHT: f64 = 1.0;
 
 /// Most states the search over headings settles before it gives up: eight headings of
 /// a 250 x 250-cell region (a 12.5 m square at 5 cm).
@@ -212,24 +307,25 @@ impl Check<'_> {
         !ccw || ((b + 8 - a) % 8 == 4 && !self.any(cell, &self.cells.half_cw[a]))
     }
 
-    /// Whether the outline fits at each cell of `path` at the heading it enters it in,
-    /// and through each change of heading.
-    fn fits(&self, path: &[Cell]) -> bool {
+    /// How many cells of `path`, from its start, the outline fits along: at each at
+    /// the heading it is entered in, and through each change of heading (all of them
+    /// when it fits along the whole path).
+    fn fitting(&self, path: &[Cell]) -> usize {
         let heading = |a: Cell, b: Cell| {
             let d = (b.ix as i64 - a.ix as i64, b.iy as i64 - a.iy as i64);
             HEADINGS.iter().position(|&h| h == d)
         };
         let mut last: Option<usize> = None;
-        for w in path.windows(2) {
+        for (i, w) in path.windows(2).enumerate() {
             let Some(k) = heading(w[0], w[1]) else {
-                return false;
+                return i + 1;
             };
             if last.is_some_and(|l| !self.turns(w[0], l, k)) || !self.stands(w[1], k) {
-                return false;
+                return i + 1;
             }
             last = Some(k);
         }
-        true
+        path.len()
     }
 }
 
@@ -239,24 +335,47 @@ fn lattice(
     check: &Check<'_>,
     start: Cell,
     goal: Cell,
+    reach_m: f64,
+    step_cost: impl Fn(usize, f32) -> f32,
 ) -> Result<GridPath, PlanError> {
     let s = nav.spec();
-    let (Some(si), Some(gi)) = (s.index(start), s.index(goal)) else {
+    let (Some(si), Some(_)) = (s.index(start), s.index(goal)) else {
         return Err(PlanError::NoPath);
     };
+    // States fit in 32 bits (eight per cell of at most 2^28), as the keys pack them.
+    if s.len() > 1 << 28 {
+        return Err(PlanError::NoPath);
+    }
+    LATTICE.with_borrow_mut(|scratch| {
+        scratch.begin(s.len() * 8);
+        lattice_on(nav, check, si, (goal, reach_m), step_cost, scratch)
+    })
+}
+
+/// The search from cell index `si` to any cell within `reach_m` of `goal`.
+fn lattice_on(
+    nav: &Grid<bool>,
+    check: &Check<'_>,
+    si: usize,
+    (goal, reach_m): (Cell, f64),
+    step_cost: impl Fn(usize, f32) -> f32,
+    sc: &mut LatticeScratch,
+) -> Result<GridPath, PlanError> {
+    let s = nav.spec();
     let res = s.resolution_m() as f32;
     let (w, h) = (s.width() as i64, s.height() as i64);
-    let heur = |i: usize| octile_m(s.cell_at(i), goal, res);
-    // A state is cell * 8 + heading: its cost, its predecessor, whether settled.
-    let mut g: HashMap<usize, (f32, usize, bool)> = HashMap::new();
-    let mut stands: HashMap<usize, bool> = HashMap::new();
+    // Admissible to the nearest cell within reach: an octile distance is at most
+    // 1.0824 times the Euclidean one (sqrt(4 - 2 sqrt 2)).
+    let slack = (reach_m * 1.0824) as f32;
+    let heur = |i: usize| (octile_m(s.cell_at(i), goal, res) - slack).max(0.0);
+    let goal_in_world = s.cell_center(goal);
+    let reached = |i: usize| (s.cell_center(s.cell_at(i)) - goal_in_world).norm() <= reach_m + 1e-9;
     let mut open = BinaryHeap::new();
-    // Cost bits above the state, as the grid search packs its keys (states fit in 32
-    // bits: eight per cell of at most 2^28).
+    // Cost bits above the state, as the grid search packs its keys.
     let key = |cost: f32, state: usize| Reverse((u64::from(cost.to_bits()) << 32) | state as u64);
     for k in 0..8 {
         let st = si * 8 + k;
-        g.insert(st, (0.0, st, false));
+        sc.relax(st, 0.0, st);
         open.push(key(heur(si), st));
     }
     let nd = nav.data();
@@ -264,17 +383,13 @@ fn lattice(
     while let Some(Reverse(top)) = open.pop() {
         let st = (top & u64::from(u32::MAX)) as usize;
         let (i, k) = (st / 8, st % 8);
-        let Some(&(g_here, _, closed)) = g.get(&st) else {
-            continue;
-        };
-        if closed {
+        if sc.is_closed(st) {
             continue;
         }
-        if let Some(e) = g.get_mut(&st) {
-            e.2 = true;
-        }
-        if i == gi {
-            return Ok(path_of(&g, st, s));
+        sc.closed[st] = true;
+        let g_here = sc.g(st);
+        if reached(i) {
+            return Ok(sc.path(st, s));
         }
         settled += 1;
         if settled > MAX_LATTICE_STATES {
@@ -295,34 +410,115 @@ fn lattice(
             } else {
                 1.0
             };
-            let ng = g_here + step * res;
-            if g.get(&nst).is_some_and(|e| e.0 <= ng) {
+            let ng = g_here + step_cost(j, step);
+            if sc.g(nst) <= ng || !check.turns(cell, k, d) {
                 continue;
             }
-            if !check.turns(cell, k, d)
-                || !*stands
-                    .entry(nst)
-                    .or_insert_with(|| check.stands(s.cell_at(j), d))
-            {
-                continue;
+            let stands = sc.stands(nst).unwrap_or_else(|| {
+                let known = check.stands(s.cell_at(j), d);
+                sc.set_stands(nst, known);
+                known
+            });
+            if stands {
+                sc.relax(nst, ng, st);
+                open.push(key(ng + heur(j), nst));
             }
-            g.insert(nst, (ng, st, false));
-            open.push(key(ng + heur(j), nst));
         }
     }
     Err(PlanError::NoPath)
 }
 
-fn path_of(g: &HashMap<usize, (f32, usize, bool)>, end: usize, s: &ssmg_map::GridSpec) -> GridPath {
-    let mut states = vec![end];
-    while let Some(&last) = states.last() {
-        match g.get(&last) {
-            Some(&(_, prev, _)) if prev != last => states.push(prev),
-            _ => break,
+/// The lattice search's per-state arrays, kept between searches on a thread with a
+/// stamp per state (as A*'s [`crate::grid_search`] scratch): a search touches a small
+/// part of eight times the map's cells, and hashing them was half its cost.
+#[derive(Default)]
+struct LatticeScratch {
+    stamp: Vec<u32>,
+    search: u32,
+    g: Vec<f32>,
+    came: Vec<u32>,
+    closed: Vec<bool>,
+    // Whether the outline stands clear in the state: 0 not yet checked, 1 yes, 2 no;
+    // valid under the state's stamp like the rest.
+    stands: Vec<u8>,
+}
+
+thread_local! {
+    static LATTICE: std::cell::RefCell<LatticeScratch> = std::cell::RefCell::default();
+}
+
+impl LatticeScratch {
+    fn begin(&mut self, len: usize) {
+        if self.stamp.len() != len {
+            *self = Self {
+                stamp: vec![0; len],
+                search: 0,
+                g: vec![f32::INFINITY; len],
+                came: vec![0; len],
+                closed: vec![false; len],
+                stands: vec![0; len],
+            };
+        }
+        self.search = self.search.wrapping_add(1);
+        if self.search == 0 {
+            // Stamps wrapped: old ones could pass for current.
+            self.stamp.fill(0);
+            self.search = 1;
         }
     }
-    states.reverse();
-    GridPath::of_cells(states.iter().map(|&st| s.cell_at(st / 8)).collect(), s)
+
+    fn touch(&mut self, st: usize) {
+        if self.stamp[st] != self.search {
+            self.stamp[st] = self.search;
+            self.g[st] = f32::INFINITY;
+            self.came[st] = st as u32;
+            self.closed[st] = false;
+            self.stands[st] = 0;
+        }
+    }
+
+    fn g(&self, st: usize) -> f32 {
+        if self.stamp[st] == self.search {
+            self.g[st]
+        } else {
+            f32::INFINITY
+        }
+    }
+
+    fn is_closed(&self, st: usize) -> bool {
+        self.stamp[st] == self.search && self.closed[st]
+    }
+
+    /// A cheaper way into `st`: it is open again (f32 sums along two paths of one
+    /// length can differ in the last bit).
+    fn relax(&mut self, st: usize, g: f32, from: usize) {
+        self.touch(st);
+        self.g[st] = g;
+        self.came[st] = from as u32;
+        self.closed[st] = false;
+    }
+
+    fn stands(&self, st: usize) -> Option<bool> {
+        (self.stamp[st] == self.search && self.stands[st] != 0).then(|| self.stands[st] == 1)
+    }
+
+    fn set_stands(&mut self, st: usize, known: bool) {
+        self.touch(st);
+        self.stands[st] = if known { 1 } else { 2 };
+    }
+
+    fn path(&self, end: usize, s: &ssmg_map::GridSpec) -> GridPath {
+        let mut states = vec![end];
+        while let Some(&last) = states.last() {
+            let prev = self.came[last] as usize;
+            if prev == last {
+                break;
+            }
+            states.push(prev);
+        }
+        states.reverse();
+        GridPath::of_cells(states.iter().map(|&st| s.cell_at(st / 8)).collect(), s)
+    }
 }
 
 #[cfg(test)]
@@ -410,6 +606,108 @@ mod tests {
     }
 
     #[test]
+    fn the_inflation_keeps_a_rectangles_path_where_it_can_turn_when_there_is_room() {
+        // The start 0.25 m from the south wall (where the base can turn only because it
+        // may move off what it touches), the goal 0.4 m from it.
+        let occ = room();
+        let f = rect();
+        let nav = nav_for(&occ, &f);
+        let (start, goal) = (Cell::new(8, 5), Cell::new(32, 8));
+        let clearance = ssmg_map::distance_transform_m(&occ);
+        let roomy = (f.circumscribed_radius_m() + 0.025) as f32;
+        let shortest = FootprintCells::new(&f, 0.05)
+            .with_inflation_weight(0.0)
+            .unwrap();
+        let flat = astar_footprint(&nav, &occ, &shortest, start, goal).unwrap();
+        // The octile distance: 3 diagonal steps and 21 straight ones.
+        let octile = (3.0 * std::f64::consts::SQRT_2 + 21.0) * 0.05;
+        assert!((flat.length_m - octile).abs() < 1e-6, "{}", flat.length_m);
+        let hugging = |p: &GridPath| {
+            p.cells[3..]
+                .iter()
+                .filter(|&&c| clearance[c] < roomy)
+                .count()
+        };
+        let cells = FootprintCells::new(&f, 0.05);
+        assert!((cells.inflation_weight() - DEFAULT_INFLATION_WEIGHT).abs() < 1e-12);
+        let kept = astar_footprint(&nav, &occ, &cells, start, goal).unwrap();
+        // Off the wall within three cells, and as far from it as the corners reach
+        // from there on: where the rectangle can turn in place.
+        assert_eq!(hugging(&kept), 0, "{:?}", kept.cells);
+        assert!(kept.length_m >= flat.length_m - 1e-9);
+        assert_eq!(kept.cells.first(), Some(&start));
+        assert_eq!(kept.cells.last(), Some(&goal));
+    }
+
+    /// A room 2 m across, walls one cell thick.
+    fn room() -> Grid<bool> {
+        let spec = GridSpec::new(0.05, [0.0, 0.0], 41, 41).unwrap();
+        let mut occ = Grid::new(spec, false);
+        for k in 0..41 {
+            for c in [
+                Cell::new(k, 0),
+                Cell::new(k, 40),
+                Cell::new(0, k),
+                Cell::new(40, k),
+            ] {
+                occ[c] = true;
+            }
+        }
+        occ
+    }
+
+    #[test]
+    fn a_rectangle_ends_as_near_a_corner_as_it_fits() {
+        let (occ, f) = (room(), rect());
+        let nav = nav_for(&occ, &f);
+        let cells = FootprintCells::new(&f, 0.05);
+        // 0.25 m from two walls: navigable for the inscribed disc, no heading of the
+        // rectangle fits there.
+        let (start, corner) = (Cell::new(20, 20), Cell::new(5, 5));
+        assert!(nav[corner]);
+        assert_eq!(
+            astar_footprint(&nav, &occ, &cells, start, corner),
+            Err(PlanError::NoPath)
+        );
+        let reach_m = 0.35;
+        let p = astar_footprint_near(&nav, &occ, &cells, start, corner, reach_m).unwrap();
+        let spec = *occ.spec();
+        let end = *p.cells.last().unwrap();
+        assert!((spec.cell_center(end) - spec.cell_center(corner)).norm() <= reach_m + 1e-9);
+        let check = Check {
+            occupied: &occ,
+            cells: &cells,
+            exempt: spec.cell_center(start),
+        };
+        assert_eq!(check.fitting(&p.cells), p.cells.len(), "{:?}", p.cells);
+        // Reach 0 is the goal itself; a bad reach is an error.
+        let open = Cell::new(25, 20);
+        assert_eq!(
+            astar_footprint_near(&nav, &occ, &cells, start, open, 0.0),
+            astar_footprint(&nav, &occ, &cells, start, open)
+        );
+        for bad in [-0.1, f64::NAN, f64::INFINITY] {
+            assert!(matches!(
+                astar_footprint_near(&nav, &occ, &cells, start, corner, bad),
+                Err(PlanError::InvalidParameter { .. })
+            ));
+        }
+    }
+
+    #[test]
+    fn an_inflation_weight_that_is_negative_or_not_finite_is_refused() {
+        let cells = FootprintCells::new(&rect(), 0.05);
+        for w in [-0.1, f64::NAN, f64::INFINITY] {
+            assert!(matches!(
+                cells.clone().with_inflation_weight(w),
+                Err(PlanError::InvalidParameter { .. })
+            ));
+        }
+        let three = cells.with_inflation_weight(3.0).unwrap();
+        assert!((three.inflation_weight() - 3.0).abs() < 1e-12);
+    }
+
+    #[test]
     fn bad_input_is_an_error() {
         let f = rect();
         let cells = FootprintCells::new(&f, 0.05);
@@ -438,6 +736,7 @@ mod tests {
         fn a_disc_plans_what_astar_plans(
             walls in prop::collection::vec((1usize..29, 1usize..29), 0..40),
             r in 0.05f64..0.2,
+            w in 0.0f64..5.0,
         ) {
             let spec = GridSpec::new(0.05, [0.0, 0.0], 30, 30).unwrap();
             let mut occ = Grid::new(spec, false);
@@ -447,12 +746,40 @@ mod tests {
             let free: Vec<Cell> = (0..spec.len()).filter(|&i| nav.data()[i]).map(|i| spec.cell_at(i)).collect();
             prop_assume!(free.len() >= 2);
             let (a, b) = (free[0], free[free.len() - 1]);
-            let cells = FootprintCells::new(&f, 0.05);
+            // Whatever the inflation weight: a disc has no band to inflate.
+            let cells = FootprintCells::new(&f, 0.05).with_inflation_weight(w).unwrap();
             let lattice = astar_footprint(&nav, &occ, &cells, a, b);
             let plain = astar(&nav, a, b);
             prop_assert_eq!(lattice.is_ok(), plain.is_ok());
             if let (Ok(l), Ok(p)) = (lattice, plain) {
+                prop_assert_eq!(&l.cells, &p.cells);
                 prop_assert!((l.length_m - p.length_m).abs() < 1e-6, "{} against {}", l.length_m, p.length_m);
+            }
+        }
+
+        #[test]
+        fn a_path_near_the_goal_ends_within_reach_and_fits_all_along(
+            walls in prop::collection::vec((1usize..29, 1usize..29), 0..30),
+            reach_m in 0.0f64..0.5,
+        ) {
+            let spec = GridSpec::new(0.05, [0.0, 0.0], 30, 30).unwrap();
+            let mut occ = Grid::new(spec, false);
+            for (x, y) in walls { occ[Cell::new(x, y)] = true; }
+            let f = rect();
+            let nav = nav_for(&occ, &f);
+            let free: Vec<Cell> = (0..spec.len()).filter(|&i| nav.data()[i]).map(|i| spec.cell_at(i)).collect();
+            prop_assume!(free.len() >= 2);
+            let cells = FootprintCells::new(&f, 0.05);
+            let (a, b) = (free[0], free[free.len() - 1]);
+            let exact = astar_footprint(&nav, &occ, &cells, a, b);
+            let near = astar_footprint_near(&nav, &occ, &cells, a, b, reach_m);
+            // Where the goal itself can be reached, so can a cell near it.
+            prop_assert!(exact.is_err() || near.is_ok());
+            if let Ok(p) = near {
+                let end = *p.cells.last().unwrap();
+                prop_assert!((spec.cell_center(end) - spec.cell_center(b)).norm() <= reach_m + 1e-9);
+                let check = Check { occupied: &occ, cells: &cells, exempt: spec.cell_center(a) };
+                prop_assert_eq!(check.fitting(&p.cells), p.cells.len());
             }
         }
 

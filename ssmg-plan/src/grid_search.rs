@@ -302,6 +302,21 @@ pub(crate) fn octile_m(c: Cell, goal: Cell, res_m: f32) -> f32 {
 /// The shortest 8-connected path from `start` to `goal` over navigable cells, by A*
 /// with the octile heuristic (admissible and consistent for these moves).
 pub fn astar(nav: &Grid<bool>, start: Cell, goal: Cell) -> Result<GridPath, PlanError> {
+    let res = nav.spec().resolution_m() as f32;
+    astar_with(nav, start, goal, |_, c| c * res)
+}
+
+/// The cheapest 8-connected path from `start` to `goal` over navigable cells when a
+/// move into cell index `j` of length `c` cells costs `step(j, c)` metres, by A* with
+/// the octile heuristic: `step` must be at least the move's length (`c` times the
+/// resolution) for the path to be the cheapest. The path's `length_m` is its length,
+/// not its cost.
+pub(crate) fn astar_with(
+    nav: &Grid<bool>,
+    start: Cell,
+    goal: Cell,
+    step: impl Fn(usize, f32) -> f32,
+) -> Result<GridPath, PlanError> {
     let s = nav.spec();
     let si = s
         .index(start)
@@ -315,20 +330,21 @@ pub fn astar(nav: &Grid<bool>, start: Cell, goal: Cell) -> Result<GridPath, Plan
     let h = |i: usize| octile_m(s.cell_at(i), goal, res);
     SCRATCH.with_borrow_mut(|scratch| {
         scratch.begin(s.len());
-        astar_on(nav, si, gi, h, scratch)
+        astar_on(nav, si, gi, h, step, scratch)
     })
 }
 
-/// A* from `si` to `gi` with its per-cell state in `scratch`.
+/// A* from `si` to `gi`, a move into `j` of `c` cells costing `step(j, c)`, with its
+/// per-cell state in `scratch`.
 fn astar_on(
     nav: &Grid<bool>,
     si: usize,
     gi: usize,
     h: impl Fn(usize) -> f32,
+    step: impl Fn(usize, f32) -> f32,
     scratch: &mut Scratch,
 ) -> Result<GridPath, PlanError> {
     let s = nav.spec();
-    let res = s.resolution_m() as f32;
     scratch.relax(si, 0.0, si);
     let mut open = BinaryHeap::from([Key::new(h(si), si)]);
     while let Some(key) = open.pop() {
@@ -353,7 +369,7 @@ fn astar_on(
         scratch.close(i);
         let g_here = scratch.g(i);
         for_each_neighbour(nav, i, |j, c| {
-            let ng = g_here + c * res;
+            let ng = g_here + step(j, c);
             if ng < scratch.g(j) {
                 scratch.relax(j, ng, i);
                 open.push(Key::new(ng + h(j), j));

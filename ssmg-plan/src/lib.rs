@@ -51,7 +51,10 @@ pub use distance::{
 pub use error::PlanError;
 pub use escape::escape_way;
 pub use floors::{FloorGraph, FloorLink, FloorPoint, FloorRoute};
-pub use footprint::{FootprintCells, MAX_LATTICE_STATES, astar_footprint};
+pub use footprint::{
+    DEFAULT_INFLATION_WEIGHT, FootprintCells, MAX_LATTICE_STATES, astar_footprint,
+    astar_footprint_near,
+};
 pub use grid_search::{
     GridPath, astar, distance_field_m, distance_to_nearest_m, lookahead, nearest_navigable,
     nearest_navigable_where, reachable_counted, reachable_from,
