@@ -281,6 +281,18 @@ pub struct NavigatorConfig {
     pub reach_distance_m: f64,
     /// Distance of the lookahead point along the A* path.
     pub lookahead_m: f64,
+    /// For a footprint that is not a disc: a step closer to an obstacle than the
+    /// circumscribed radius costs up to `1 + inflation_weight` times its length (most
+    /// at the inscribed radius), so paths keep to where the base can turn in place when
+    /// there is room, as Nav2's inflation layer keeps them. 0 plans the shortest path
+    /// the outline fits along. A disc ignores it.
+    pub inflation_weight: f64,
+    /// For a base that can reverse, m/s: where it can neither turn either way nor step
+    /// forward (a base that is not a disc, wedged by a wall its map did not show), it
+    /// backs up at this speed for one control period (a velocity command, as Nav2's
+    /// `BackUp` recovery). 0: the base cannot reverse (Habitat's discrete actions),
+    /// and a wedged base stays until its target is given up.
+    pub backup_speed_mps: f64,
     /// Smallest frontier, cells.
     pub frontier_min_cells: usize,
     /// Frontier points handed to the planner each step (the highest-value ones).
@@ -376,6 +388,8 @@ impl Default for NavigatorConfig {
             stop_distance_m: 0.9,
             reach_distance_m: 0.35,
             lookahead_m: 0.75,
+            inflation_weight: ssmg_plan::DEFAULT_INFLATION_WEIGHT,
+            backup_speed_mps: 0.0,
             frontier_min_cells: 8,
             max_frontier_candidates: 8,
             value_tau: 0.1,
@@ -441,6 +455,16 @@ impl NavigatorConfig {
             ("stop_distance_m", pos(self.stop_distance_m), above_zero),
             ("reach_distance_m", pos(self.reach_distance_m), above_zero),
             ("lookahead_m", pos(self.lookahead_m), above_zero),
+            (
+                "inflation_weight",
+                self.inflation_weight.is_finite() && self.inflation_weight >= 0.0,
+                "finite and at least 0",
+            ),
+            (
+                "backup_speed_mps",
+                self.backup_speed_mps.is_finite() && self.backup_speed_mps >= 0.0,
+                "finite and at least 0",
+            ),
             (
                 "max_frontier_candidates",
                 self.max_frontier_candidates > 0,
@@ -612,6 +636,34 @@ mod tests {
                     ..NavigatorConfig::default()
                 },
                 "floor_leave_margin",
+            ),
+            (
+                NavigatorConfig {
+                    inflation_weight: -0.5,
+                    ..NavigatorConfig::default()
+                },
+                "inflation_weight",
+            ),
+            (
+                NavigatorConfig {
+                    inflation_weight: f64::INFINITY,
+                    ..NavigatorConfig::default()
+                },
+                "inflation_weight",
+            ),
+            (
+                NavigatorConfig {
+                    backup_speed_mps: f64::NAN,
+                    ..NavigatorConfig::default()
+                },
+                "backup_speed_mps",
+            ),
+            (
+                NavigatorConfig {
+                    backup_speed_mps: -0.2,
+                    ..NavigatorConfig::default()
+                },
+                "backup_speed_mps",
             ),
         ] {
             let e = bad

@@ -505,6 +505,10 @@ impl Navigator {
                 });
             }
         };
+        command = self
+            .sub
+            .motion
+            .the_other_way_if_refused(command, self.pose.yaw_rad);
         if let (Some(filter), Command::Velocity(v)) = (&self.safety, command) {
             let occupied = self.memory.occupancy().mask_of(CellState::Occupied);
             command = Command::Velocity(filter.filter(&occupied, &self.pose, v).velocity);

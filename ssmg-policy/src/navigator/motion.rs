@@ -4,10 +4,10 @@
 
 use nalgebra::Point2;
 use ssmg_map::CellState;
-use ssmg_plan::{FootprintCells, GridPath, PlanError, astar, astar_footprint, lookahead};
+use ssmg_plan::{FootprintCells, GridPath, PlanError, astar, astar_footprint_near, lookahead};
 
 use super::{Navigator, RecoveryDetail, RecoveryKind, cells_in};
-use crate::driver::{Action, Command, Pose2, wrap_angle};
+use crate::driver::{Action, Command, Pose2, Velocity, wrap_angle};
 
 /// Progress toward one goal point.
 #[derive(Debug, Clone, Copy)]
@@ -55,9 +55,13 @@ pub(super) struct MotionHistory {
     /// The headings (radians) of the forward steps blocked in a row at one place
     /// (turns do not break the row); how many is the count of bumps in a row.
     refused_yaws: Vec<f64>,
-    /// The turns in place refused where the robot stands (a base that is not a disc
-    /// cannot turn everywhere); a move or a turn done clears them.
-    refused_turns: Vec<Action>,
+    /// The turns in place refused where the robot stands, with the heading each was
+    /// refused at (a base that is not a disc cannot turn everywhere); a move clears
+    /// them, a turn does not (turning back would ask the same again).
+    refused_turns: Vec<(Action, f64)>,
+    /// The way round the robot turns, since a refused turn, until it moves: turning
+    /// back and forth between a refused heading and the last one would never end.
+    turning_round: Option<Action>,
     progress: Option<Progress>,
     /// Where the robot last moved a step's length away from, and how many steps
     /// toward targets it has taken since.
@@ -83,27 +87,21 @@ impl MotionHistory {
     /// away and back, bump is two in a row).
     pub(super) fn bumped(&mut self, now: Pose2) -> Option<u32> {
         let Some(before) = self.last_pose else {
-            self.refused_yaws.clear();
-            self.refused_turns.clear();
+            self.moved_off();
             return None;
         };
         if !(now.is_finite() && before.is_finite())
             || (now.position() - before.position()).norm() > 0.02
         {
-            self.refused_yaws.clear();
-            self.refused_turns.clear();
+            self.moved_off();
             return None;
         }
         if let Some(Command::Discrete(turn @ (Action::TurnLeft | Action::TurnRight))) =
             self.last_command
+            && wrap_angle(now.yaw_rad - before.yaw_rad).abs() < 1e-6
+            && !self.turn_refused(turn, before.yaw_rad)
         {
-            if wrap_angle(now.yaw_rad - before.yaw_rad).abs() < 1e-6 {
-                if !self.refused_turns.contains(&turn) {
-                    self.refused_turns.push(turn);
-                }
-            } else {
-                self.refused_turns.clear();
-            }
+            self.refused_turns.push((turn, before.yaw_rad));
         }
         if self.last_command != Some(Command::Discrete(Action::Forward)) {
             return None;
@@ -112,30 +110,80 @@ impl MotionHistory {
         Some(u32::try_from(self.refused_yaws.len()).unwrap_or(u32::MAX))
     }
 
+    /// The robot moved away: what was refused where it stood no longer holds.
+    fn moved_off(&mut self) {
+        self.refused_yaws.clear();
+        self.refused_turns.clear();
+        self.turning_round = None;
+    }
+
     /// The headings of the forward steps refused in a row here.
     fn refused_yaws(&self) -> &[f64] {
         &self.refused_yaws
     }
 
-    /// `command`, unless it is a turn the base refused here: then the other turn, or
-    /// with both refused a forward step (a base that cannot turn where it stands has
-    /// to move first; a disc never gets here).
-    fn around_refused_turns(&self, command: Command) -> Command {
-        let refused = |a: Action| self.refused_turns.contains(&a);
+    /// Whether `turn` was refused here at heading `yaw_rad`.
+    fn turn_refused(&self, turn: Action, yaw_rad: f64) -> bool {
+        self.refused_turns
+            .iter()
+            .any(|&(t, y)| t == turn && wrap_angle(y - yaw_rad).abs() < SAME_YAW_RAD)
+    }
+
+    /// Whether the base, at heading `yaw_rad`, was refused a forward step and both
+    /// turns where it stands: only backing up gets it out.
+    fn wedged(&self, yaw_rad: f64) -> bool {
+        self.forward_refused(yaw_rad)
+            && self.turn_refused(Action::TurnLeft, yaw_rad)
+            && self.turn_refused(Action::TurnRight, yaw_rad)
+    }
+
+    /// Whether a forward step was refused here at heading `yaw_rad`.
+    fn forward_refused(&self, yaw_rad: f64) -> bool {
+        self.refused_yaws
+            .iter()
+            .any(|&r| wrap_angle(r - yaw_rad).abs() < SAME_YAW_RAD)
+    }
+
+    /// `command`, or for a turn the base refused here at heading `yaw_rad`, the other
+    /// turn when that was not refused: a spin or a turn to face a point looks around
+    /// either way (a disc never gets here).
+    pub(super) fn the_other_way_if_refused(&self, command: Command, yaw_rad: f64) -> Command {
         match command {
-            Command::Discrete(turn @ (Action::TurnLeft | Action::TurnRight)) if refused(turn) => {
-                let other = if turn == Action::TurnLeft {
-                    Action::TurnRight
-                } else {
-                    Action::TurnLeft
-                };
-                if refused(other) {
-                    Command::Discrete(Action::Forward)
+            Command::Discrete(turn @ (Action::TurnLeft | Action::TurnRight))
+                if self.turn_refused(turn, yaw_rad) =>
+            {
+                let other = opposite(turn);
+                if self.turn_refused(other, yaw_rad) {
+                    command
                 } else {
                     Command::Discrete(other)
                 }
             }
             other => other,
+        }
+    }
+
+    /// `command` for a robot at heading `yaw_rad`, unless it is a turn the base
+    /// refused here at that heading (a base that is not a disc cannot turn
+    /// everywhere; a disc never gets here). Then a forward step, when none was refused
+    /// at this heading (where it can turn may be a step on); else the other turn, kept
+    /// to from then on until the robot moves, so that it turns the long way round
+    /// rather than back to where it was refused; with that refused too, the forward
+    /// step (its bumps keep the cells out of plans).
+    fn around_refused_turns(&mut self, command: Command, yaw_rad: f64) -> Command {
+        let Command::Discrete(turn @ (Action::TurnLeft | Action::TurnRight)) = command else {
+            return command;
+        };
+        let turn = self.turning_round.unwrap_or(turn);
+        if !self.turn_refused(turn, yaw_rad) {
+            return Command::Discrete(turn);
+        }
+        let other = opposite(turn);
+        if self.forward_refused(yaw_rad) && !self.turn_refused(other, yaw_rad) {
+            self.turning_round = Some(other);
+            Command::Discrete(other)
+        } else {
+            Command::Discrete(Action::Forward)
         }
     }
 
@@ -239,6 +287,10 @@ impl Navigator {
                 );
             }
         };
+        if path.cells.len() < 2 {
+            // Where a base that is not a disc stands is as near as it fits.
+            return Go::Reached;
+        }
         let (progress_m, stuck_steps) = (self.config.progress_m, self.config.stuck_steps);
         if let Err(steps) = self
             .sub
@@ -265,12 +317,20 @@ impl Navigator {
             self.pose.bearing_to(la),
             self.sub.motion.refused_yaws(),
         );
-        Go::Command(self.sub.motion.around_refused_turns(command))
+        let yaw = self.pose.yaw_rad;
+        let command = self.sub.motion.around_refused_turns(command, yaw);
+        if self.config.backup_speed_mps > 0.0 && self.sub.motion.wedged(yaw) {
+            return Go::Command(Command::Velocity(Velocity {
+                v_mps: -self.config.backup_speed_mps,
+                w_radps: 0.0,
+            }));
+        }
+        Go::Command(command)
     }
 
     /// The shortest path over the planning mask; for a footprint that is not a disc,
     /// one along which its whole outline, and each turn in place, stays off occupied
-    /// cells ([`astar_footprint`]).
+    /// cells, to the goal or as near it as the outline fits ([`astar_footprint_near`]).
     fn plan_path(
         &mut self,
         start: ssmg_map::Cell,
@@ -287,11 +347,27 @@ impl Navigator {
             .as_ref()
             .is_none_or(|c| c.resolution_m().to_bits() != res.to_bits())
         {
-            self.footprint_cells = Some(FootprintCells::new(footprint, res));
+            // The weight was checked with the configuration; a bad one plans shortest.
+            let cells = FootprintCells::new(footprint, res);
+            self.footprint_cells = Some(
+                cells
+                    .clone()
+                    .with_inflation_weight(self.config.inflation_weight)
+                    .unwrap_or(cells),
+            );
         }
         let occupied = occ.mask_of(CellState::Occupied);
         match &self.footprint_cells {
-            Some(cells) => astar_footprint(&self.nav, &occupied, cells, start, end),
+            // A base that cannot stand on the point may end as near as it fits: the
+            // point counts as reached that close.
+            Some(cells) => astar_footprint_near(
+                &self.nav,
+                &occupied,
+                cells,
+                start,
+                end,
+                self.config.reach_distance_m,
+            ),
             None => astar(&self.nav, start, end),
         }
     }
@@ -341,6 +417,15 @@ impl Navigator {
             }
         }
         best
+    }
+}
+
+/// The turn the other way (any other action as it is).
+const fn opposite(turn: Action) -> Action {
+    match turn {
+        Action::TurnLeft => Action::TurnRight,
+        Action::TurnRight => Action::TurnLeft,
+        other => other,
     }
 }
 
@@ -403,32 +488,128 @@ mod tests {
     }
 
     #[test]
-    fn a_turn_refused_here_is_not_asked_again_until_the_robot_moves_or_turns() {
+    fn a_turn_refused_here_is_not_asked_again_until_the_robot_moves() {
         let mut m = MotionHistory::default();
         // Nothing refused: commands pass.
-        assert_eq!(m.around_refused_turns(LEFT), LEFT);
-        // A left turn that left the pose as it was: the right one instead.
+        assert_eq!(m.around_refused_turns(LEFT, 0.0), LEFT);
+        assert!(!m.wedged(0.0));
+        // A left turn that left the pose as it was: a forward step first (where the
+        // base can turn may be a step on).
         m.sent(Some(LEFT), pose(0.0, 0.0));
         assert_eq!(m.bumped(pose(0.0, 0.0)), None, "a refused turn is no bump");
-        assert_eq!(m.around_refused_turns(LEFT), RIGHT);
-        assert_eq!(m.around_refused_turns(RIGHT), RIGHT);
-        assert_eq!(m.around_refused_turns(FORWARD), FORWARD);
-        // Both refused: a forward step.
-        m.sent(Some(RIGHT), pose(0.0, 0.0));
-        m.bumped(pose(0.0, 0.0));
-        assert_eq!(m.around_refused_turns(LEFT), FORWARD);
-        assert_eq!(m.around_refused_turns(RIGHT), FORWARD);
-        // A move forgets them.
+        assert_eq!(m.around_refused_turns(LEFT, 0.0), FORWARD);
+        assert_eq!(m.around_refused_turns(RIGHT, 0.0), RIGHT);
+        assert_eq!(m.around_refused_turns(FORWARD, 0.0), FORWARD);
+        // At another heading the left turn was not refused.
+        assert_eq!(m.around_refused_turns(LEFT, TURN), LEFT);
+        // The step refused too: the right turn, kept to until the robot moves.
         m.sent(Some(FORWARD), pose(0.0, 0.0));
-        m.bumped(pose(0.25, 0.0));
-        assert_eq!(m.around_refused_turns(LEFT), LEFT);
-        // So does a turn that turned.
-        m.sent(Some(LEFT), pose(0.25, 0.0));
-        m.bumped(pose(0.25, 0.0));
-        assert_eq!(m.around_refused_turns(LEFT), RIGHT);
-        m.sent(Some(RIGHT), pose(0.25, 0.0));
+        assert_eq!(m.bumped(pose(0.0, 0.0)), Some(1));
+        assert_eq!(m.around_refused_turns(LEFT, 0.0), RIGHT);
+        assert!(!m.wedged(0.0));
+        // Right done: at the next heading the controller asks left again (back to where
+        // it was refused); the robot goes on round to the right instead.
+        m.sent(Some(RIGHT), pose(0.0, 0.0));
+        m.bumped(pose(0.0, -TURN));
+        assert_eq!(m.around_refused_turns(LEFT, -TURN), RIGHT);
+        // A spin refused at a heading turns the other way.
+        assert_eq!(m.the_other_way_if_refused(LEFT, 0.0), RIGHT);
+        assert_eq!(m.the_other_way_if_refused(LEFT, -TURN), LEFT);
+        // A move forgets all of it.
+        m.sent(Some(FORWARD), pose(0.0, -TURN));
         m.bumped(pose(0.25, -TURN));
-        assert_eq!(m.around_refused_turns(LEFT), LEFT);
+        assert_eq!(m.around_refused_turns(LEFT, 0.0), LEFT);
+        assert_eq!(m.the_other_way_if_refused(LEFT, 0.0), LEFT);
+    }
+
+    #[test]
+    fn regression_a_rectangle_turned_back_and_forth_between_a_refused_heading_and_the_last() {
+        // Traced in the simulator: refused left at 93 degrees, the navigator turned right
+        // to 63, the controller asked left again (allowed there), and at 93 left was
+        // refused again, until the step budget ran out. The refused turn is kept with
+        // its heading, and a forward step is tried before turning back.
+        let mut m = MotionHistory::default();
+        let (here, there) = (1.62, 1.62 - TURN);
+        m.sent(Some(LEFT), pose(0.0, here));
+        m.bumped(pose(0.0, here));
+        let first = m.around_refused_turns(LEFT, here);
+        assert_eq!(first, FORWARD);
+        // Had it turned right instead, the left turn at `here` would still be known.
+        m.sent(Some(RIGHT), pose(0.0, here));
+        m.bumped(pose(0.0, there));
+        m.sent(Some(LEFT), pose(0.0, there));
+        m.bumped(pose(0.0, here));
+        assert!(m.turn_refused(Action::TurnLeft, here));
+        assert_ne!(m.around_refused_turns(LEFT, here), LEFT);
+    }
+
+    #[test]
+    fn a_base_refused_both_turns_and_the_step_is_wedged_until_it_moves() {
+        let mut m = MotionHistory::default();
+        for c in [LEFT, FORWARD, RIGHT] {
+            assert!(!m.wedged(0.0));
+            m.sent(Some(c), pose(0.0, 0.0));
+            m.bumped(pose(0.0, 0.0));
+        }
+        assert!(m.wedged(0.0));
+        assert!(!m.wedged(TURN), "at another heading it was not refused");
+        // With everything refused the command is the step (its bumps keep cells out).
+        assert_eq!(m.around_refused_turns(LEFT, 0.0), FORWARD);
+        // A back-up moved it: nothing holds any more.
+        m.sent(
+            Some(Command::Velocity(Velocity {
+                v_mps: -0.5,
+                w_radps: 0.0,
+            })),
+            pose(0.0, 0.0),
+        );
+        m.bumped(pose(-0.12, 0.0));
+        assert!(!m.wedged(0.0));
+    }
+
+    /// A corridor 1 m wide and 7 m long seen free, the robot at x = 5 m facing east.
+    fn corridor_navigator(backup_speed_mps: f64) -> Navigator {
+        let spec = ssmg_map::GridSpec::new(0.05, [0.0, 0.0], 160, 60).unwrap();
+        let state = |p: Point2<f64>| {
+            Some(if (1.0..2.0).contains(&p.y) && (0.5..7.5).contains(&p.x) {
+                CellState::Free
+            } else {
+                CellState::Occupied
+            })
+        };
+        let mut nav = Navigator::for_tests(spec, state, Pose2::new(5.0, 1.5, 0.0));
+        nav.config.backup_speed_mps = backup_speed_mps;
+        nav
+    }
+
+    #[test]
+    fn a_wedged_base_backs_up_when_it_can_and_steps_when_it_cannot() {
+        for speed in [0.0, 0.4] {
+            let mut nav = corridor_navigator(speed);
+            let here = nav.pose;
+            // Nothing refused: toward a point ahead, a step.
+            let ahead = Point2::new(6.5, 1.5);
+            assert!(matches!(nav.go_to(ahead), Go::Command(FORWARD)));
+            // Both turns and the step refused where it stands.
+            for c in [LEFT, RIGHT, FORWARD] {
+                nav.sub.motion.sent(Some(c), here);
+                nav.sub.motion.bumped(here);
+            }
+            let Go::Command(command) = nav.go_to(ahead) else {
+                panic!("the point is reachable");
+            };
+            if speed > 0.0 {
+                assert_eq!(
+                    command,
+                    Command::Velocity(Velocity {
+                        v_mps: -speed,
+                        w_radps: 0.0,
+                    })
+                );
+            } else {
+                assert_eq!(command, FORWARD, "a base that cannot reverse keeps trying");
+            }
+        }
     }
 
     #[test]
