@@ -288,10 +288,12 @@ pub struct NavigatorConfig {
     /// the outline fits along. A disc ignores it.
     pub inflation_weight: f64,
     /// For a base that can reverse, m/s: where it can neither turn either way nor step
-    /// forward (a base that is not a disc, wedged by a wall its map did not show), it
-    /// backs up at this speed for one control period (a velocity command, as Nav2's
-    /// `BackUp` recovery). 0: the base cannot reverse (Habitat's discrete actions),
-    /// and a wedged base stays until its target is given up.
+    /// forward (a base that is not a disc, wedged), it backs up at this speed for one
+    /// control period (a velocity command, as Nav2's `BackUp` recovery), and again
+    /// while the turn it wants is refused where it gets to, up to 8 times before it
+    /// turns. 0: the base cannot reverse (Habitat's discrete actions), and a wedged
+    /// base stays until its target is given up. A safety filter passes no reverse
+    /// speed: behind one (`ssmg ros2`) it does nothing.
     pub backup_speed_mps: f64,
     /// Smallest frontier, cells.
     pub frontier_min_cells: usize,

@@ -1823,6 +1823,37 @@ fn drive_through(world: Arc<World>, footprint: Option<ssmg_map::Footprint>) -> (
 }
 
 #[test]
+fn a_rectangle_base_backs_up_by_a_reverse_velocity_and_stops_at_a_wall_behind() {
+    let rect =
+        ssmg_map::Footprint::polygon(&[[0.25, 0.2], [-0.25, 0.2], [-0.25, -0.2], [0.25, -0.2]])
+            .unwrap();
+    // East of the door's wall (its face at x = 1.55 m), facing east, the back 0.5 m
+    // from the face: one period at -1 m/s is 0.25 m back.
+    let mut base = SimBase::new(
+        door_world(0.3),
+        Camera::new(32, 24).unwrap(),
+        Pose2::new(2.3, 0.8, 0.0),
+        BaseNoise::default(),
+        0,
+    );
+    base.set_footprint(rect);
+    let back = Command::Velocity(ssmg_policy::Velocity {
+        v_mps: -1.0,
+        w_radps: 0.0,
+    });
+    base.act(&back).unwrap();
+    assert!((base.pose().x_m - 2.05).abs() < 1e-9, "{:?}", base.pose());
+    assert_eq!(base.refused_moves(), 0);
+    // Three more periods: it stops within a sub-step of where its back meets the face.
+    for _ in 0..3 {
+        base.act(&back).unwrap();
+    }
+    let x = base.pose().x_m;
+    assert!((1.8 - 1e-9..1.85).contains(&x), "at x = {x}");
+    assert!(base.refused_moves() > 0);
+}
+
+#[test]
 fn a_rectangle_base_passes_a_door_wider_than_itself_and_is_refused_by_a_narrower_one() {
     let rect = || {
         ssmg_map::Footprint::polygon(&[[0.25, 0.2], [-0.25, 0.2], [-0.25, -0.2], [0.25, -0.2]])

@@ -34,6 +34,10 @@ const SAME_YAW_RAD: f64 = 0.1;
 /// still makes progress (50°).
 const WIDE_HEADING_RAD: f64 = 0.87;
 
+/// Back-ups in a row (without a turn between) a base that can reverse takes before it
+/// gives backing out up: two metres at a step's length each.
+const MAX_BACKUPS: u32 = 8;
+
 /// Goal points this close count as the same one from step to step.
 pub(super) const SAME_POINT_M: f64 = 0.5;
 
@@ -62,6 +66,9 @@ pub(super) struct MotionHistory {
     /// The way round the robot turns, since a refused turn, until it moves: turning
     /// back and forth between a refused heading and the last one would never end.
     turning_round: Option<Action>,
+    /// Back-ups since the base last turned: one back-up seldom leaves a corridor too
+    /// narrow to turn in, and stepping forward again from there wedges it again.
+    backups: u32,
     progress: Option<Progress>,
     /// Where the robot last moved a step's length away from, and how many steps
     /// toward targets it has taken since.
@@ -98,10 +105,12 @@ impl MotionHistory {
         }
         if let Some(Command::Discrete(turn @ (Action::TurnLeft | Action::TurnRight))) =
             self.last_command
-            && wrap_angle(now.yaw_rad - before.yaw_rad).abs() < 1e-6
-            && !self.turn_refused(turn, before.yaw_rad)
         {
-            self.refused_turns.push((turn, before.yaw_rad));
+            if wrap_angle(now.yaw_rad - before.yaw_rad).abs() >= 1e-6 {
+                self.backups = 0;
+            } else if !self.turn_refused(turn, before.yaw_rad) {
+                self.refused_turns.push((turn, before.yaw_rad));
+            }
         }
         if self.last_command != Some(Command::Discrete(Action::Forward)) {
             return None;
@@ -135,6 +144,23 @@ impl MotionHistory {
         self.forward_refused(yaw_rad)
             && self.turn_refused(Action::TurnLeft, yaw_rad)
             && self.turn_refused(Action::TurnRight, yaw_rad)
+    }
+
+    /// Whether the base should back up (again) rather than send `command` at heading
+    /// `yaw_rad`: it is wedged, or it backed up and has not turned since and
+    /// `command` is a turn refused here. At most [`MAX_BACKUPS`] in a row.
+    fn backs_up(&self, command: Command, yaw_rad: f64) -> bool {
+        let refused_turn = matches!(
+            command,
+            Command::Discrete(turn @ (Action::TurnLeft | Action::TurnRight))
+                if self.turn_refused(turn, yaw_rad)
+        );
+        self.backups < MAX_BACKUPS && (self.wedged(yaw_rad) || (self.backups > 0 && refused_turn))
+    }
+
+    /// A back-up was sent.
+    const fn backed_up(&mut self) {
+        self.backups += 1;
     }
 
     /// Whether a forward step was refused here at heading `yaw_rad`.
@@ -318,14 +344,14 @@ impl Navigator {
             self.sub.motion.refused_yaws(),
         );
         let yaw = self.pose.yaw_rad;
-        let command = self.sub.motion.around_refused_turns(command, yaw);
-        if self.config.backup_speed_mps > 0.0 && self.sub.motion.wedged(yaw) {
+        if self.config.backup_speed_mps > 0.0 && self.sub.motion.backs_up(command, yaw) {
+            self.sub.motion.backed_up();
             return Go::Command(Command::Velocity(Velocity {
                 v_mps: -self.config.backup_speed_mps,
                 w_radps: 0.0,
             }));
         }
-        Go::Command(command)
+        Go::Command(self.sub.motion.around_refused_turns(command, yaw))
     }
 
     /// The shortest path over the planning mask; for a footprint that is not a disc,
@@ -541,6 +567,74 @@ mod tests {
         m.bumped(pose(0.0, here));
         assert!(m.turn_refused(Action::TurnLeft, here));
         assert_ne!(m.around_refused_turns(LEFT, here), LEFT);
+    }
+
+    #[test]
+    fn regression_a_rectangle_backed_up_once_and_stepped_back_into_the_wedge() {
+        // Traced in the simulator: in a corridor too narrow to turn in, the base backed
+        // up a step, was refused its turn there, stepped forward (nothing was refused at
+        // the new place) and was wedged again, for the rest of the budget.
+        let mut m = MotionHistory::default();
+        for c in [LEFT, FORWARD, RIGHT] {
+            m.sent(Some(c), pose(0.0, 0.0));
+            m.bumped(pose(0.0, 0.0));
+        }
+        assert!(m.backs_up(LEFT, 0.0), "wedged");
+        // Backed up: one step back, nothing refused there yet, the turn is tried.
+        let back = Command::Velocity(Velocity {
+            v_mps: -1.0,
+            w_radps: 0.0,
+        });
+        m.backed_up();
+        m.sent(Some(back), pose(0.0, 0.0));
+        m.bumped(pose(-0.25, 0.0));
+        assert!(!m.backs_up(LEFT, 0.0));
+        // The turn refused there too: back up again rather than step forward.
+        m.sent(Some(LEFT), pose(-0.25, 0.0));
+        m.bumped(pose(-0.25, 0.0));
+        assert!(m.backs_up(LEFT, 0.0));
+        assert!(
+            !m.backs_up(FORWARD, 0.0),
+            "only a refused turn backs out further"
+        );
+        // A turn that turns ends the backing out.
+        m.backed_up();
+        m.sent(Some(back), pose(-0.25, 0.0));
+        m.bumped(pose(-0.5, 0.0));
+        m.sent(Some(LEFT), pose(-0.5, 0.0));
+        m.bumped(pose(-0.5, TURN));
+        m.sent(Some(RIGHT), pose(-0.5, TURN));
+        m.bumped(pose(-0.5, TURN));
+        assert!(
+            !m.backs_up(RIGHT, TURN),
+            "it turned since it last backed up"
+        );
+    }
+
+    #[test]
+    fn backing_out_gives_up_after_max_backups_in_a_row() {
+        let mut m = MotionHistory::default();
+        for k in 0..=MAX_BACKUPS {
+            let x = -0.25 * f64::from(k);
+            m.sent(Some(LEFT), pose(x, 0.0));
+            m.bumped(pose(x, 0.0));
+            if k == 0 {
+                for c in [FORWARD, RIGHT] {
+                    m.sent(Some(c), pose(x, 0.0));
+                    m.bumped(pose(x, 0.0));
+                }
+            }
+            assert_eq!(m.backs_up(LEFT, 0.0), k < MAX_BACKUPS, "after {k} back-ups");
+            m.backed_up();
+            m.sent(
+                Some(Command::Velocity(Velocity {
+                    v_mps: -1.0,
+                    w_radps: 0.0,
+                })),
+                pose(x, 0.0),
+            );
+            m.bumped(pose(x - 0.25, 0.0));
+        }
     }
 
     #[test]
