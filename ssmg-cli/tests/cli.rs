@@ -1704,6 +1704,24 @@ fn the_robot_example_config_loads_and_runs() {
 }
 
 #[test]
+fn the_rectangle_of_the_results_is_a_valid_config() {
+    // docs/results.md's rectangular base: `ssmg eval --config docs/bench/rectangle.yaml`.
+    let path =
+        std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/bench/rectangle.yaml");
+    let checked = ssmg(&["config", "--check", path.to_str().unwrap()]);
+    let text = String::from_utf8_lossy(&checked.stdout);
+    assert!(
+        checked.status.success(),
+        "{}",
+        String::from_utf8_lossy(&checked.stderr)
+    );
+    assert!(
+        text.contains("backup_speed_mps: 1.0") && text.contains("- - 0.25"),
+        "{text}"
+    );
+}
+
+#[test]
 fn ros2_stops_on_ctrl_c_with_its_report() {
     // SIGINT after a second: the node publishes a zero twist, reports, and exits 0.
     let out = ssmg_in_private_network(

@@ -7,12 +7,12 @@
 #![allow(clippy::unwrap_used)]
 
 use criterion::{Criterion, criterion_group, criterion_main};
-use ssmg_map::{Cell, Grid, GridSpec};
+use ssmg_map::{Cell, Footprint, Grid, GridSpec};
 use ssmg_plan::testing::random_instance as instance;
 use ssmg_plan::{
-    Auto, Exact, GeodesicMatrix, LongHorizon, Problem, Reachable, SmoothConfig, TwoOpt,
-    VisitOrderSolver, astar, coarsen, geodesic_matrix, nearest_navigable, reachable_from,
-    smooth_path,
+    Auto, Exact, FootprintCells, GeodesicMatrix, LongHorizon, Problem, Reachable, SmoothConfig,
+    TwoOpt, VisitOrderSolver, astar, astar_footprint, coarsen, geodesic_matrix, nearest_navigable,
+    reachable_from, smooth_path,
 };
 
 fn bench(c: &mut Criterion) {
@@ -238,9 +238,69 @@ fn snap(c: &mut Criterion) {
     });
 }
 
+/// Paths for a 0.5 x 0.4 m rectangle across a 15 x 15 m map of 5 m rooms with 0.6 m
+/// doors (the occupied walls and the mask inflated by the inscribed radius), beside
+/// A* for the inscribed disc on the same mask: a path that fits as A*'s does (the
+/// inflation's distance transform on top), and one that must turn through a door
+/// diagonally off A*'s line (the search over headings).
+fn footprint(c: &mut Criterion) {
+    let spec = GridSpec::new(0.05, [0.0, 0.0], 300, 300).unwrap();
+    let mut occupied = Grid::new(spec, false);
+    for k in 0..300 {
+        for c in [
+            Cell::new(k, 0),
+            Cell::new(k, 299),
+            Cell::new(0, k),
+            Cell::new(299, k),
+        ] {
+            occupied[c] = true;
+        }
+        for wall in [100, 200] {
+            if !(44..56).contains(&(k % 100)) {
+                occupied[Cell::new(wall, k)] = true;
+                occupied[Cell::new(k, wall)] = true;
+            }
+        }
+    }
+    let rect =
+        Footprint::polygon(&[[0.25, 0.2], [-0.25, 0.2], [-0.25, -0.2], [0.25, -0.2]]).unwrap();
+    let clear = ssmg_map::farther_than_m(&occupied, 0.225);
+    let nav = Grid::from_vec(
+        spec,
+        (0..spec.len())
+            .map(|i| !occupied.data()[i] && clear.data()[i])
+            .collect(),
+    )
+    .unwrap();
+    let cells = FootprintCells::new(&rect, 0.05);
+    let shortest = cells.clone().with_inflation_weight(0.0).unwrap();
+    for (name, s, g) in [
+        ("across_a_room", Cell::new(120, 150), Cell::new(180, 150)),
+        ("through_two_doors", Cell::new(50, 50), Cell::new(150, 150)),
+    ] {
+        c.bench_function(&format!("footprint_{name}_disc_astar"), |b| {
+            b.iter(|| astar(&nav, s, g).unwrap().length_m);
+        });
+        c.bench_function(&format!("footprint_{name}_rectangle"), |b| {
+            b.iter(|| {
+                astar_footprint(&nav, &occupied, &cells, s, g)
+                    .unwrap()
+                    .length_m
+            });
+        });
+        c.bench_function(&format!("footprint_{name}_rectangle_no_inflation"), |b| {
+            b.iter(|| {
+                astar_footprint(&nav, &occupied, &shortest, s, g)
+                    .unwrap()
+                    .length_m
+            });
+        });
+    }
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(20).measurement_time(std::time::Duration::from_secs(3));
-    targets = bench, region, snap, ldl
+    targets = bench, region, snap, ldl, footprint
 }
 criterion_main!(benches);

@@ -535,17 +535,8 @@ mod tests {
     /// A room of walls with a wall across at x = 20 cells holding a door `door` cells
     /// wide.
     fn door_room(door: usize) -> Grid<bool> {
-        let spec = GridSpec::new(0.05, [0.0, 0.0], 41, 41).unwrap();
-        let mut occ = Grid::new(spec, false);
+        let mut occ = room();
         for k in 0..41 {
-            for c in [
-                Cell::new(k, 0),
-                Cell::new(k, 40),
-                Cell::new(0, k),
-                Cell::new(40, k),
-            ] {
-                occ[c] = true;
-            }
             if !(20 - door / 2..20 - door / 2 + door).contains(&k) {
                 occ[Cell::new(20, k)] = true;
             }
@@ -728,6 +719,22 @@ mod tests {
         ));
     }
 
+    /// A 30 x 30-cell grid with `walls` occupied: it, the mask navigable for `f`, and
+    /// that mask's cells.
+    fn scattered(walls: &[(usize, usize)], f: &Footprint) -> (Grid<bool>, Grid<bool>, Vec<Cell>) {
+        let spec = GridSpec::new(0.05, [0.0, 0.0], 30, 30).unwrap();
+        let mut occ = Grid::new(spec, false);
+        for &(x, y) in walls {
+            occ[Cell::new(x, y)] = true;
+        }
+        let nav = nav_for(&occ, f);
+        let free = (0..spec.len())
+            .filter(|&i| nav.data()[i])
+            .map(|i| spec.cell_at(i))
+            .collect();
+        (occ, nav, free)
+    }
+
     proptest! {
         // A rectangle's case checks every cell of a path against every occupied cell.
         #![proptest_config(ProptestConfig::with_cases(64))]
@@ -762,12 +769,9 @@ mod tests {
             walls in prop::collection::vec((1usize..29, 1usize..29), 0..30),
             reach_m in 0.0f64..0.5,
         ) {
-            let spec = GridSpec::new(0.05, [0.0, 0.0], 30, 30).unwrap();
-            let mut occ = Grid::new(spec, false);
-            for (x, y) in walls { occ[Cell::new(x, y)] = true; }
             let f = rect();
-            let nav = nav_for(&occ, &f);
-            let free: Vec<Cell> = (0..spec.len()).filter(|&i| nav.data()[i]).map(|i| spec.cell_at(i)).collect();
+            let (occ, nav, free) = scattered(&walls, &f);
+            let spec = *occ.spec();
             prop_assume!(free.len() >= 2);
             let cells = FootprintCells::new(&f, 0.05);
             let (a, b) = (free[0], free[free.len() - 1]);
@@ -787,12 +791,9 @@ mod tests {
         fn every_cell_of_a_rectangles_path_holds_its_outline_at_the_heading_it_moves(
             walls in prop::collection::vec((1usize..29, 1usize..29), 0..30),
         ) {
-            let spec = GridSpec::new(0.05, [0.0, 0.0], 30, 30).unwrap();
-            let mut occ = Grid::new(spec, false);
-            for (x, y) in walls { occ[Cell::new(x, y)] = true; }
             let f = rect();
-            let nav = nav_for(&occ, &f);
-            let free: Vec<Cell> = (0..spec.len()).filter(|&i| nav.data()[i]).map(|i| spec.cell_at(i)).collect();
+            let (occ, nav, free) = scattered(&walls, &f);
+            let spec = *occ.spec();
             prop_assume!(free.len() >= 2);
             let cells = FootprintCells::new(&f, 0.05);
             if let Ok(p) = astar_footprint(&nav, &occ, &cells, free[0], free[free.len() - 1]) {
