@@ -5,6 +5,7 @@
 #
 #   bash docs/bench/run_results.sh [OUT_DIR]     (default target/results)
 #   EXTRA=1 bash docs/bench/run_results.sh       (and the ObjectNav sets and the sweep)
+#   FOOTPRINT=1 bash docs/bench/run_results.sh   (and a rectangular base on the real-6 set)
 #   SSMG_BLESS=1 cargo test -p ssmg-tests --test e2e docs::   (the tables, from the records,
 #                                            once OUT_DIR is copied to docs/bench/results/<commit>)
 #
@@ -37,6 +38,19 @@ run() { # set-name set-file method [quality]
 for m in $METHODS; do run gen100 $SETS/episodes_generated_100.json $m; done
 for m in $METHODS; do run real100 $SETS/episodes_real_100.json $m; done
 for m in $METHODS; do run rosmaps60 $SETS/episodes_rosmaps_60.json $m; done
+if [ "${FOOTPRINT:-0}" = 1 ]; then
+  # The five methods with a 0.5 x 0.4 m rectangle that can back up, beside the disc
+  # (the default), on the six real-plan and the 20 generated episodes (20 runs).
+  for pair in real6:episodes_real_6 gen20:episodes_generated_20; do
+    tag=${pair%%:*} file=$SETS/${pair#*:}.json
+    for m in $METHODS; do
+      "$SSMG" eval --episodes-file "$file" --method $m --jobs 2 --json \
+        --config docs/bench/rectangle.yaml --out "$OUT/${tag}rect_$m" > "$OUT/${tag}rect_$m.json" 2>/dev/null
+      echo "${tag}rect_$m done"
+      run "$tag" "$file" $m
+    done
+  done
+fi
 [ "${EXTRA:-0}" = 1 ] || exit 0
 for m in $METHODS; do run objnav_gen100 $SETS/episodes_objectnav_generated_100.json $m; done
 for m in $METHODS; do run objnav_real100 $SETS/episodes_objectnav_real_100.json $m; done
