@@ -9,7 +9,7 @@ use nalgebra::Point2;
 use ssmg_map::{Cell, Footprint, Grid};
 
 use crate::PlanError;
-use crate::grid_search::{GridPath, octile_m};
+use crate::grid_search::{GridPath, Stamps, octile_m};
 
 /// The eight headings of grid moves, counter-clockwise from +x: `(dx, dy)`.
 const HEADINGS: [(i64, i64); 8] = [
@@ -180,7 +180,7 @@ impl FootprintCells {
     }
 }
 
-/// The shortest 8-connected path from `start` to `goal` over navigable cells (`nav`,
+/// The cheapest 8-connected path from `start` to `goal` over navigable cells (`nav`,
 /// obstacles inflated by the footprint's inscribed radius) along which the whole
 /// footprint stays clear of `occupied` cells: at each cell it enters, at the heading
 /// it moves in, and through each turn in place where the heading changes. Occupied
@@ -428,13 +428,12 @@ fn lattice_on(
     Err(PlanError::NoPath)
 }
 
-/// The lattice search's per-state arrays, kept between searches on a thread with a
-/// stamp per state (as A*'s [`crate::grid_search`] scratch): a search touches a small
-/// part of eight times the map's cells, and hashing them was half its cost.
+/// The lattice search's per-state arrays, kept between searches on a thread
+/// ([`Stamps`], as A*'s): a search touches a small part of eight times the map's
+/// cells, and hashing them was half its cost.
 #[derive(Default)]
 struct LatticeScratch {
-    stamp: Vec<u32>,
-    search: u32,
+    stamps: Stamps,
     g: Vec<f32>,
     came: Vec<u32>,
     closed: Vec<bool>,
@@ -449,27 +448,16 @@ thread_local! {
 
 impl LatticeScratch {
     fn begin(&mut self, len: usize) {
-        if self.stamp.len() != len {
-            *self = Self {
-                stamp: vec![0; len],
-                search: 0,
-                g: vec![f32::INFINITY; len],
-                came: vec![0; len],
-                closed: vec![false; len],
-                stands: vec![0; len],
-            };
-        }
-        self.search = self.search.wrapping_add(1);
-        if self.search == 0 {
-            // Stamps wrapped: old ones could pass for current.
-            self.stamp.fill(0);
-            self.search = 1;
+        if self.stamps.begin(len) {
+            self.g = vec![f32::INFINITY; len];
+            self.came = vec![0; len];
+            self.closed = vec![false; len];
+            self.stands = vec![0; len];
         }
     }
 
     fn touch(&mut self, st: usize) {
-        if self.stamp[st] != self.search {
-            self.stamp[st] = self.search;
+        if self.stamps.mark(st) {
             self.g[st] = f32::INFINITY;
             self.came[st] = st as u32;
             self.closed[st] = false;
@@ -478,7 +466,7 @@ impl LatticeScratch {
     }
 
     fn g(&self, st: usize) -> f32 {
-        if self.stamp[st] == self.search {
+        if self.stamps.current(st) {
             self.g[st]
         } else {
             f32::INFINITY
@@ -486,7 +474,7 @@ impl LatticeScratch {
     }
 
     fn is_closed(&self, st: usize) -> bool {
-        self.stamp[st] == self.search && self.closed[st]
+        self.stamps.current(st) && self.closed[st]
     }
 
     /// A cheaper way into `st`: it is open again (f32 sums along two paths of one
@@ -499,7 +487,7 @@ impl LatticeScratch {
     }
 
     fn stands(&self, st: usize) -> Option<bool> {
-        (self.stamp[st] == self.search && self.stands[st] != 0).then(|| self.stands[st] == 1)
+        (self.stamps.current(st) && self.stands[st] != 0).then(|| self.stands[st] == 1)
     }
 
     fn set_stands(&mut self, st: usize, known: bool) {

@@ -379,14 +379,56 @@ fn astar_on(
     Err(PlanError::NoPath)
 }
 
-/// A*'s per-cell state, kept between searches on a thread: a search touches a small
-/// part of a large map, and clearing three map-sized arrays per search was most of
-/// its cost there. A cell's entries are valid only when its stamp is the current
-/// search's.
+/// Which entries of a search's arrays, kept between searches on a thread, belong to
+/// the current search: a search touches a small part of a large map, and clearing
+/// map-sized arrays per search was most of its cost there. An entry is valid only when
+/// its stamp is the current search's. A* and the footprint search over headings keep
+/// their arrays beside one.
 #[derive(Default)]
-struct Scratch {
+pub(crate) struct Stamps {
     stamp: Vec<u32>,
     search: u32,
+}
+
+impl Stamps {
+    /// Starts a search over `len` entries: whether the arrays kept beside the stamps
+    /// must be made afresh for that length (the first search, or another map size).
+    pub(crate) fn begin(&mut self, len: usize) -> bool {
+        let fresh = self.stamp.len() != len;
+        if fresh {
+            *self = Self {
+                stamp: vec![0; len],
+                search: 0,
+            };
+        }
+        self.search = self.search.wrapping_add(1);
+        if self.search == 0 {
+            // Stamps wrapped: old ones could pass for current.
+            self.stamp.fill(0);
+            self.search = 1;
+        }
+        fresh
+    }
+
+    /// Whether entry `i` was written in the current search.
+    #[inline]
+    pub(crate) fn current(&self, i: usize) -> bool {
+        self.stamp[i] == self.search
+    }
+
+    /// Marks entry `i` as the current search's: whether it was not yet.
+    #[inline]
+    pub(crate) fn mark(&mut self, i: usize) -> bool {
+        let new = self.stamp[i] != self.search;
+        self.stamp[i] = self.search;
+        new
+    }
+}
+
+/// A*'s per-cell state, kept between searches on a thread ([`Stamps`]).
+#[derive(Default)]
+struct Scratch {
+    stamps: Stamps,
     g: Vec<f32>,
     came: Vec<usize>,
     closed: Vec<bool>,
@@ -399,29 +441,15 @@ thread_local! {
 impl Scratch {
     /// Starts a search over `len` cells.
     fn begin(&mut self, len: usize) {
-        if self.stamp.len() != len {
-            *self = Self {
-                stamp: vec![0; len],
-                search: 0,
-                g: vec![f32::INFINITY; len],
-                came: vec![usize::MAX; len],
-                closed: vec![false; len],
-            };
+        if self.stamps.begin(len) {
+            self.g = vec![f32::INFINITY; len];
+            self.came = vec![usize::MAX; len];
+            self.closed = vec![false; len];
         }
-        self.search = self.search.wrapping_add(1);
-        if self.search == 0 {
-            // Stamps wrapped: old ones could pass for current.
-            self.stamp.fill(0);
-            self.search = 1;
-        }
-    }
-
-    fn touched(&self, i: usize) -> bool {
-        self.stamp[i] == self.search
     }
 
     fn g(&self, i: usize) -> f32 {
-        if self.touched(i) {
+        if self.stamps.current(i) {
             self.g[i]
         } else {
             f32::INFINITY
@@ -429,12 +457,11 @@ impl Scratch {
     }
 
     fn is_closed(&self, i: usize) -> bool {
-        self.touched(i) && self.closed[i]
+        self.stamps.current(i) && self.closed[i]
     }
 
     fn relax(&mut self, i: usize, g: f32, from: usize) {
-        if !self.touched(i) {
-            self.stamp[i] = self.search;
+        if self.stamps.mark(i) {
             self.closed[i] = false;
         }
         self.g[i] = g;
