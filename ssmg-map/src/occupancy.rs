@@ -183,17 +183,6 @@ impl OccupancyConfig {
         }
     }
 
-    /// The radius obstacles are inflated by: the footprint's inscribed radius
-    /// (`agent_radius_m` for a disc).
-    pub fn inflation_radius_m(&self) -> f64 {
-        if self.footprint.is_empty() {
-            self.agent_radius_m
-        } else {
-            self.footprint()
-                .map_or(self.agent_radius_m, |f| f.inscribed_radius_m())
-        }
-    }
-
     /// The largest [`pixel_stride`](Self::pixel_stride), at most 8, whose neighbouring
     /// rays are still at most half a cell of `resolution_m` apart at the sensor's range
     /// (`max_depth_m`), in both image directions: the same bound the rays' direction

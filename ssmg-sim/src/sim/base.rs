@@ -332,13 +332,9 @@ impl SimBase {
                 }
             });
         }
-        let o = spec.origin_xy();
         window.cells().any(|c| {
-            self.obstacles[c] && {
-                let (x0, y0) = (o[0] + c.ix as f64 * res, o[1] + c.iy as f64 * res);
-                let q = Point2::new(p.x.clamp(x0, x0 + res), p.y.clamp(y0, y0 + res));
-                (p - q).norm() < AGENT_RADIUS_M
-            }
+            self.obstacles[c]
+                && (p - Square::of_cell(spec, c).closest_point(p)).norm() < AGENT_RADIUS_M
         })
     }
 
