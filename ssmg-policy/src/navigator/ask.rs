@@ -5,10 +5,14 @@
 use std::collections::{BTreeMap, HashMap};
 
 use serde::{Deserialize, Serialize};
+use ssmg_map::ValueMap;
 use ssmg_skeleton::NodeId;
-use ssmg_vlm::{Belief, GoalId, NodeContext, Source, VlmError};
+use ssmg_vlm::{Belief, GoalId, NodeContext, Reasoner, Source, VlmError};
 
+use super::events::Events;
+use super::view::View;
 use super::{NavEvent, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Target};
+use crate::config::NavigatorConfig;
 
 /// What the navigator asked its reasoner in one subtask.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
@@ -77,26 +81,36 @@ pub(super) fn answer_cost_a_question<T>(
     }
 }
 
-impl Navigator {
-    /// Whether one more question fits this subtask's budget. The first refusal is
-    /// reported once, as [`RecoveryKind::VlmBudgetSpent`].
-    pub(super) fn may_ask(&mut self) -> bool {
-        let Some(budget) = self.config.vlm_budget else {
+/// The reasoner with the subtask's question ledger (the budget, the beliefs kept
+/// across subtasks) and where its answers are reported: every stage that asks goes
+/// through it.
+pub(super) struct Asking<'a> {
+    pub(super) reasoner: &'a mut (dyn Reasoner + Send),
+    pub(super) asked: &'a mut Questions,
+    pub(super) kept: &'a mut KeptBeliefs,
+    pub(super) events: Events<'a>,
+}
+
+impl Asking<'_> {
+    /// Whether one more question fits this subtask's budget (`config`'s). The first
+    /// refusal is reported once, as [`RecoveryKind::VlmBudgetSpent`], on `target`.
+    pub(super) fn may_ask(&mut self, config: &NavigatorConfig, target: Option<Target>) -> bool {
+        let Some(budget) = config.vlm_budget else {
             return true;
         };
-        if self.sub.asked.asked() < budget {
+        if self.asked.asked() < budget {
             return true;
         }
-        if self.sub.asked.refused == 0 {
-            self.recovery(
+        if self.asked.refused == 0 {
+            self.events.recovery(
                 RecoveryKind::VlmBudgetSpent,
-                self.sub.target,
+                target,
                 RecoveryDetail::QuestionsSpent {
-                    asked: self.sub.asked.asked(),
+                    asked: self.asked.asked(),
                 },
             );
         }
-        self.sub.asked.refused += 1;
+        self.asked.refused += 1;
         false
     }
 
@@ -104,9 +118,13 @@ impl Navigator {
     /// `None` for a node without one, which gets 0): kept beliefs first, then the
     /// reasoner in batches of its [`ssmg_vlm::Reasoner::batch_limit`], and for a node
     /// the reasoner fails on or that the budget leaves unasked the value map's belief
-    /// (even odds, 5, on another floor: the value map is this floor's).
+    /// (`value`; even odds, 5, on another floor: the value map is this floor's).
+    #[allow(clippy::too_many_arguments)] // the asker's inputs, each of its own kind
     pub(super) fn beliefs_of(
         &mut self,
+        view: &View,
+        value: &ValueMap,
+        target: Option<Target>,
         goal: &NavGoal,
         floor: usize,
         nodes: &[NodeId],
@@ -120,26 +138,26 @@ impl Navigator {
                 out.insert(node, 0.0);
                 continue;
             };
-            let kept = self
+            let kept = view
                 .config
                 .reuse_beliefs
                 .then(|| self.kept.get(goal_id, &ctx).cloned())
                 .flatten();
             match kept {
                 Some(b) => {
-                    self.sub.asked.reused += 1;
+                    self.asked.reused += 1;
                     let value = self.heard(floor, node, &b, Source::Cache);
                     out.insert(node, value);
                 }
                 None => ask.push((node, ctx)),
             }
         }
-        let size = self.models.reasoner.batch_limit().max(1);
+        let size = self.reasoner.batch_limit().max(1);
         for batch in ask.chunks(size) {
-            let answers = if self.may_ask() {
+            let answers = if self.may_ask(view.config, target) {
                 let contexts: Vec<NodeContext> = batch.iter().map(|(_, c)| c.clone()).collect();
-                let answers = self.models.reasoner.node_beliefs(&goal.goal, &contexts);
-                self.sub.asked.beliefs += u32::from(cost_a_question(&answers, |b| b.source));
+                let answers = self.reasoner.node_beliefs(&goal.goal, &contexts);
+                self.asked.beliefs += u32::from(cost_a_question(&answers, |b| b.source));
                 answers
             } else {
                 vec![Err(VlmError::NoModel); batch.len()]
@@ -152,7 +170,7 @@ impl Navigator {
                         }
                         self.heard(floor, *node, &b, b.source)
                     }
-                    Err(e) => self.value_belief(floor, *node, &e),
+                    Err(e) => self.value_belief(view, value, floor, *node, &e),
                 };
                 out.insert(*node, value);
             }
@@ -161,8 +179,8 @@ impl Navigator {
     }
 
     fn heard(&mut self, floor: usize, node: NodeId, b: &Belief, source: Source) -> f64 {
-        self.events.push(NavEvent::Belief {
-            step: self.sub.steps,
+        self.events.events.push(NavEvent::Belief {
+            step: self.events.step,
             floor,
             node,
             value: b.value,
@@ -175,15 +193,22 @@ impl Navigator {
     /// The value map's belief for a node (scaled to 0 to 10) after the reasoner
     /// failed with `e`; a robot without a reasoning model, or whose budget is spent,
     /// asked nothing, and that is not a failure to report.
-    fn value_belief(&mut self, floor: usize, node: NodeId, e: &VlmError) -> f64 {
-        let p = (floor == self.floors.floor)
-            .then(|| self.memory.graph().node(node).map(|n| n.position_in_world))
+    fn value_belief(
+        &mut self,
+        view: &View,
+        value: &ValueMap,
+        floor: usize,
+        node: NodeId,
+        e: &VlmError,
+    ) -> f64 {
+        let p = (floor == view.floor)
+            .then(|| view.memory.graph().node(node).map(|n| n.position_in_world))
             .flatten();
         let v = p
-            .and_then(|p| self.sub.value.median_in_disk(p, 1.0))
+            .and_then(|p| value.median_in_disk(p, 1.0))
             .map_or(5.0, |v| 10.0 * f64::from(v).clamp(0.0, 1.0));
         if *e != VlmError::NoModel {
-            self.recovery(
+            self.events.recovery(
                 RecoveryKind::ReasonerFailed,
                 Some(Target::Node(node)),
                 RecoveryDetail::BeliefFailed {
@@ -192,8 +217,8 @@ impl Navigator {
                 },
             );
         }
-        self.events.push(NavEvent::Belief {
-            step: self.sub.steps,
+        self.events.events.push(NavEvent::Belief {
+            step: self.events.step,
             floor,
             node,
             value: v,
@@ -201,5 +226,28 @@ impl Navigator {
             source: None,
         });
         v
+    }
+}
+
+impl Navigator {
+    /// Whether one more question fits this subtask's budget ([`Asking::may_ask`]).
+    pub(super) fn may_ask(&mut self) -> bool {
+        let (view, mut s) = self.split();
+        let target = s.targets.current();
+        s.asking.may_ask(view.config, target)
+    }
+
+    /// Beliefs for `nodes` of `floor`'s memory ([`Asking::beliefs_of`]).
+    pub(super) fn beliefs_of(
+        &mut self,
+        goal: &NavGoal,
+        floor: usize,
+        nodes: &[NodeId],
+        contexts: Vec<Option<NodeContext>>,
+    ) -> BTreeMap<NodeId, f64> {
+        let (view, mut s) = self.split();
+        let target = s.targets.current();
+        s.asking
+            .beliefs_of(&view, s.value, target, goal, floor, nodes, contexts)
     }
 }

@@ -596,6 +596,29 @@ pub enum NavEvent {
     },
 }
 
+/// Where a stage reports its fallbacks: the navigator's events, at the step.
+pub(super) struct Events<'a> {
+    pub(super) events: &'a mut Vec<NavEvent>,
+    pub(super) step: u32,
+}
+
+impl Events<'_> {
+    /// A fallback of `kind` (on `target`, if any), with its detail.
+    pub(super) fn recovery(
+        &mut self,
+        kind: RecoveryKind,
+        target: Option<Target>,
+        detail: RecoveryDetail,
+    ) {
+        self.events.push(NavEvent::Recovery {
+            step: self.step,
+            kind,
+            target,
+            detail,
+        });
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

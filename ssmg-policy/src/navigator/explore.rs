@@ -1,69 +1,83 @@
 //! Exploring: frontier points the robot can reach, scored from the value map (and, for
 //! the long-horizon planner, by each frontier's length if asked, [`crate::FrontierPrior`]),
 //! ordered by the planner (the long-horizon one, or the best-valued first for greedy
-//! variants), replanned every step. The visit-order planning here serves revisiting
-//! too.
+//! variants, [`super::order`]), replanned every step.
+
+use std::collections::BTreeSet;
 
 use nalgebra::Point2;
-use ssmg_map::{CellState, frontiers};
-use ssmg_plan::{DistanceMatrix, GeodesicMatrix, Problem, coarsen, nearest_navigable};
+use ssmg_map::ValueMap;
 
-use super::motion::{Go, SAME_POINT_M};
-use super::{
-    Decision, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Target, cells_in,
-};
+use super::events::Events;
+use super::motion::{Drive, Go};
+use super::order::Planner;
+use super::spins::Spins;
+use super::targets::{SAME_POINT_M, Targets};
+use super::view::View;
+use super::{Decision, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Target};
 use crate::PolicyError;
 use crate::driver::Command;
 
-/// Planning distances use cells this many times larger than the map's.
-pub(super) const PLAN_COARSENING: usize = 4;
+/// The exploring stage's hold on the navigator: the parts it changes and a view of
+/// the rest ([`Navigator::exploring`]).
+pub(super) struct Exploring<'a> {
+    pub(super) view: View<'a>,
+    /// The goal's value map, which scores frontier points.
+    pub(super) value: &'a ValueMap,
+    pub(super) targets: &'a mut Targets,
+    pub(super) spins: &'a mut Spins,
+    pub(super) drive: Drive<'a>,
+    pub(super) planner: Planner<'a>,
+    pub(super) events: Events<'a>,
+    /// Floors explored out: this one is not while it has frontiers in reach.
+    pub(super) explored: &'a mut BTreeSet<usize>,
+}
 
-impl Navigator {
-    pub(super) fn explore(&mut self) -> Result<Decision, PolicyError> {
+impl Exploring<'_> {
+    /// This step's decision: toward the planned frontier point; [`Decision::ShutIn`]
+    /// with frontier points left out of reach only ([`Self::nothing_in_reach`] if
+    /// taking the robot's contacts back does not help).
+    pub(super) fn decide(&mut self) -> Result<Decision, PolicyError> {
+        let view = self.view;
         // Frontier points the robot can reach now.
-        let (points, cells, left) = self.reachable_frontier_points();
+        let (points, cells, left) = view.reachable_frontier_points(self.targets);
         if points.is_empty() {
             // Frontier points are left, out of reach: the robot's own bumps may be
             // what shuts it in.
-            if left > 0 && self.clear_own_contacts() {
-                return Ok(Decision::Reconsider);
+            if left > 0 {
+                return Ok(Decision::ShutIn);
             }
-            self.sub.target = None;
-            return Ok(if self.config.variant.revisits() {
-                Decision::Switch(Stage::Revisiting, StageReason::ExploredNoMatch)
-            } else {
-                Decision::Switch(Stage::Done, StageReason::ExploredNotFound)
-            });
+            return Ok(self.nothing_in_reach());
         }
-        self.floors.explored.remove(&self.floors.floor);
+        self.explored.remove(&view.floor);
         // Values and a plan only when no target is kept.
         let chosen = if let Some(p) = self.frontier_kept_while_turning(&points) {
             Some(p)
         } else {
             // The greedy variants head for the best value; the planner reads the
             // prior over it.
-            let prior = self
+            let prior = view
                 .config
                 .variant
                 .long_horizon()
-                .then_some(self.config.experimental.frontier_prior);
-            let tau = self.config.value_tau;
+                .then_some(view.config.experimental.frontier_prior);
+            let tau = view.config.value_tau;
             let values: Vec<f64> = points
                 .iter()
                 .zip(&cells)
                 .map(|(p, &n)| {
-                    let v = f64::from(self.sub.value.median_in_disk(*p, 0.5).unwrap_or(0.0));
+                    let v = f64::from(self.value.median_in_disk(*p, 0.5).unwrap_or(0.0));
                     prior.map_or(v, |prior| prior.belief(v, n, tau))
                 })
                 .collect();
-            self.choose_frontier(&points, &values, self.pose.position())?
+            self.choose_frontier(&points, &values, view.pose.position())?
         };
         let Some(first) = chosen else {
             // Only if the planner's distances disagree with the field above.
             for p in points {
-                self.sub.blocked.push(Target::Frontier(p));
+                self.targets.block(Target::Frontier(p));
             }
-            self.recovery(
+            self.events.recovery(
                 RecoveryKind::Unreachable,
                 None,
                 RecoveryDetail::NoFrontierReached,
@@ -71,21 +85,32 @@ impl Navigator {
             return Ok(Decision::Reconsider);
         };
         let target = Target::Frontier(first);
-        self.sub.target = Some(target);
-        Ok(match self.go_to(first) {
+        self.targets.head_for(target);
+        Ok(match self.drive.go_to(&view, first) {
             Go::Command(c) => Decision::Act(c),
             Go::Reached => {
                 // Reached but still a frontier: the camera has not faced it. Look
                 // around once here; a frontier that survives that is given up.
-                self.sub.blocked.push(target);
+                self.targets.block(target);
                 self.spin_here().map_or(Decision::Reconsider, Decision::Act)
             }
             Go::Failed(kind, why) => {
-                self.sub.blocked.push(target);
-                self.recovery(kind, Some(target), why);
+                self.targets.block(target);
+                self.events.recovery(kind, Some(target), why);
                 Decision::Reconsider
             }
         })
+    }
+
+    /// No frontier point in reach, and none to take back: revisiting, for the
+    /// variants that revisit, else the end.
+    pub(super) fn nothing_in_reach(&mut self) -> Decision {
+        self.targets.drop_current();
+        if self.view.config.variant.revisits() {
+            Decision::Switch(Stage::Revisiting, StageReason::ExploredNoMatch)
+        } else {
+            Decision::Switch(Stage::Done, StageReason::ExploredNotFound)
+        }
     }
 
     /// The frontier point the robot is turning toward, while it is still one of
@@ -95,14 +120,14 @@ impl Navigator {
     /// run of turns). Once the robot moves, the plan is made again every step.
     fn frontier_kept_while_turning(&self, points: &[Point2<f64>]) -> Option<Point2<f64>> {
         if !self
-            .sub
+            .drive
             .motion
             .last_command()
             .is_some_and(|c| c.turns_in_place())
         {
             return None;
         }
-        let Some(Target::Frontier(q)) = self.sub.target else {
+        let Some(Target::Frontier(q)) = self.targets.current() else {
             return None;
         };
         points
@@ -112,88 +137,11 @@ impl Navigator {
             .min_by(|a, b| (a - q).norm().total_cmp(&(b - q).norm()))
     }
 
-    fn is_blocked_point(&self, p: Point2<f64>) -> bool {
-        self.sub
-            .blocked
-            .iter()
-            .any(|t| matches!(t, Target::Frontier(q) if (q - p).norm() < SAME_POINT_M))
-    }
-
-    /// The frontier points (with their frontiers' cells) the robot can reach now, and
-    /// how many there are in all, out of reach too.
-    pub(super) fn reachable_frontier_points(&self) -> (Vec<Point2<f64>>, Vec<usize>, usize) {
-        let spec = *self.nav.spec();
-        let all = self.sized_frontier_points();
-        let left = all.len();
-        let (points, cells) = all
-            .into_iter()
-            .filter(|(p, _)| {
-                self.reach()
-                    .is_some_and(|r| spec.cell_of(*p).is_some_and(|c| r[c]))
-            })
-            .unzip();
-        (points, cells, left)
-    }
-
-    /// Frontier points not given up, each snapped to the navigable mask.
-    pub(super) fn frontier_points(&self) -> Vec<Point2<f64>> {
-        self.sized_frontier_points()
-            .into_iter()
-            .map(|(p, _)| p)
-            .collect()
-    }
-
-    /// [`Self::frontier_points`], each with its frontier's number of cells.
-    fn sized_frontier_points(&self) -> Vec<(Point2<f64>, usize)> {
-        let spec = *self.nav.spec();
-        let snap = cells_in(1.0, &spec);
-        frontiers(self.memory.occupancy(), self.config.frontier_min_cells)
-            .into_iter()
-            .filter_map(|f| {
-                let c = nearest_navigable(&self.nav, f.midpoint, snap)?;
-                let p = spec.cell_center(c);
-                (!self.is_blocked_point(f.midpoint_in_world) && !self.is_blocked_point(p))
-                    .then_some((p, f.size()))
-            })
-            .collect()
-    }
-
-    /// The fraction of cells within `radius_m` of the robot that are unknown, cells off
-    /// the grid included (a disc of whole-cell offsets around the robot's cell).
-    pub(super) fn unknown_fraction_around(&self, radius_m: f64) -> f64 {
-        let occ = self.memory.occupancy();
-        let spec = occ.spec();
-        let here = self.pose.position();
-        let Some((cx, cy)) = spec.signed_cell_of(here) else {
-            return 1.0;
-        };
-        let n = (radius_m / spec.resolution_m()).ceil() as i64;
-        let (mut unknown, mut all) = (0usize, 0usize);
-        for y in cy - n..=cy + n {
-            for x in cx - n..=cx + n {
-                if ((x - cx).pow(2) + (y - cy).pow(2)) as f64 > (n * n) as f64 {
-                    continue;
-                }
-                all += 1;
-                let known = spec
-                    .cell_from_signed(x, y)
-                    .and_then(|c| occ.state(c))
-                    .is_some_and(|s| s != CellState::Unknown);
-                unknown += usize::from(!known);
-            }
-        }
-        unknown as f64 / all.max(1) as f64
-    }
-
     /// Starts a spin in place unless one was done within a metre of here.
     fn spin_here(&mut self) -> Option<Command> {
-        let here = self.pose.position();
-        if !here.x.is_finite() || self.sub.spun_at.iter().any(|p| (p - here).norm() < 1.0) {
-            return None;
-        }
-        self.sub.spun_at.push(here);
-        self.sub.pending_turns = self.config.spin_turns.saturating_sub(1);
-        Some(self.controller.spin_step())
+        self.spins
+            .begin_unless_near(self.view.pose.position(), self.view.config.spin_turns)
+            .then(|| self.drive.controller.spin_step())
     }
 
     /// The frontier point to head for: the best-valued (nearest on ties) for greedy,
@@ -205,6 +153,7 @@ impl Navigator {
         values: &[f64],
         here: Point2<f64>,
     ) -> Result<Option<Point2<f64>>, PolicyError> {
+        let config = self.view.config;
         let mut idx: Vec<usize> = (0..points.len()).collect();
         idx.sort_by(|&a, &b| {
             values[b].total_cmp(&values[a]).then(
@@ -213,94 +162,43 @@ impl Navigator {
                     .total_cmp(&(points[b] - here).norm()),
             )
         });
-        if !self.config.variant.long_horizon() {
-            self.sub.order = idx.first().map(|&i| points[i]).into_iter().collect();
+        if !config.variant.long_horizon() {
+            self.planner
+                .order
+                .set(idx.first().map(|&i| points[i]).into_iter().collect());
             return Ok(idx.first().map(|&i| points[i]));
         }
-        idx.truncate(self.config.max_frontier_candidates);
+        idx.truncate(config.max_frontier_candidates);
         let chosen: Vec<Point2<f64>> = idx.iter().map(|&i| points[i]).collect();
         let beliefs: Vec<f64> = std::iter::once(0.0)
             .chain(idx.iter().map(|&i| values[i]))
             .collect();
-        Ok(self
-            .plan_order(here, &chosen, &beliefs, self.config.value_tau)?
-            .first()
-            .map(|&k| chosen[k]))
+        let order = self.planner.plan_order(
+            &self.view,
+            &mut self.events,
+            here,
+            &chosen,
+            &beliefs,
+            config.value_tau,
+        )?;
+        Ok(order.first().map(|&k| chosen[k]))
     }
+}
 
-    /// The planner's order over `points` (indices into it) from `here`, over the
-    /// reachable ones; `beliefs[0]` is the start's.
-    pub(super) fn plan_order(
-        &mut self,
-        here: Point2<f64>,
-        points: &[Point2<f64>],
-        beliefs: &[f64],
-        tau: f64,
-    ) -> Result<Vec<usize>, PolicyError> {
-        let spec = *self.nav.spec();
-        let start = self.start_cell().map_or(here, |c| spec.cell_center(c));
-        let all: Vec<Point2<f64>> = std::iter::once(start)
-            .chain(points.iter().copied())
-            .collect();
-        // Distances between candidates on a 4x coarser copy of the navigable mask: one
-        // Dijkstra per candidate on the fine grid costs more than the rest of a step.
-        let coarse = match self.reach.as_mut() {
-            Some(r) => r.coarse(PLAN_COARSENING).clone(),
-            None => coarsen(&self.nav, PLAN_COARSENING),
-        };
-        // Over the same mask as the last plan (nearly half the plans on the ROS maps,
-        // whose distance searches are a fifth of a step), only pairs it did not hold
-        // are searched: most often those from the robot's own point.
-        let d = match self.sub.plan_distances.take() {
-            Some(d) => d.update(coarse, all),
-            None => GeodesicMatrix::new(coarse, all),
-        };
-        let order = self.order_over(d.matrix(), beliefs, tau);
-        self.sub.plan_distances = Some(d);
-        let order = order?;
-        self.sub.order = order.iter().map(|&k| points[k]).collect();
-        Ok(order)
-    }
-
-    /// The planner's order from node 0 of `m` over the nodes it reaches, as indices
-    /// into the nodes after it (`beliefs[0]` is the start's); best belief first if
-    /// the planner cannot use the beliefs.
-    pub(super) fn order_over(
-        &mut self,
-        m: &DistanceMatrix,
-        beliefs: &[f64],
-        tau: f64,
-    ) -> Result<Vec<usize>, PolicyError> {
-        let reach = m.reachable_from(0);
-        if reach.len() <= 1 {
-            return Ok(Vec::new());
+impl Navigator {
+    /// The exploring stage's parts, split off the rest.
+    pub(super) fn exploring(&mut self) -> Exploring<'_> {
+        let (view, s) = self.split();
+        Exploring {
+            view,
+            value: s.value,
+            targets: s.targets,
+            spins: s.spins,
+            drive: s.drive,
+            planner: s.planner,
+            events: s.asking.events,
+            explored: s.explored,
         }
-        // Symmetric already: every `DistanceMatrix` keeps the shorter direction.
-        let dense = m.dense(&reach)?;
-        let b: Vec<f64> = reach.iter().map(|&i| beliefs[i]).collect();
-        let solved = Problem::from_beliefs(0, &dense, &b, tau)
-            .and_then(|problem| self.solver.solve(&problem, &self.config.plan_budget));
-        Ok(match solved {
-            Ok(solution) => solution
-                .order
-                .iter()
-                .skip(1)
-                .map(|&k| reach[k] - 1)
-                .collect(),
-            Err(e) => {
-                // Beliefs the planner cannot use (NaN from a model, say): best first.
-                self.recovery(
-                    RecoveryKind::NoDecision,
-                    None,
-                    RecoveryDetail::PlannerFailed {
-                        error: e.to_string(),
-                    },
-                );
-                let mut idx: Vec<usize> = reach.iter().skip(1).map(|&i| i - 1).collect();
-                idx.sort_by(|&a, &c| beliefs[c + 1].total_cmp(&beliefs[a + 1]));
-                idx
-            }
-        })
     }
 }
 
@@ -331,7 +229,7 @@ mod tests {
     }
 
     fn frontier_target(nav: &Navigator) -> Option<Point2<f64>> {
-        match nav.sub.target {
+        match nav.sub.targets.current() {
             Some(Target::Frontier(p)) => Some(p),
             _ => None,
         }
@@ -367,24 +265,24 @@ mod tests {
         // Equal values (an empty value map): by the value alone, the nearer east end;
         // weighed by length, the room's edges, four times as long.
         let mut nav = room_and_corridor(FrontierPrior::Value);
-        nav.explore().unwrap();
+        nav.exploring().decide().unwrap();
         let east = frontier_target(&nav).unwrap();
         assert!(east.x > 7.0, "{east:?}");
         let mut nav = room_and_corridor(FrontierPrior::ValueAndLength);
-        nav.explore().unwrap();
+        nav.exploring().decide().unwrap();
         let west = frontier_target(&nav).unwrap();
         assert!(west.x < 3.0, "{west:?}");
         // Greedy variants read the value alone whatever the prior: the nearest on ties.
         let mut nav = room_and_corridor(FrontierPrior::ValueAndLength);
         nav.config.variant = crate::Variant::by_name("value-greedy").unwrap();
-        nav.explore().unwrap();
+        nav.exploring().decide().unwrap();
         assert!(frontier_target(&nav).is_some_and(|p| p.x > 7.0));
     }
 
     #[test]
     fn a_frontier_the_robot_is_turning_toward_is_kept_until_it_moves() {
         let mut nav = corridor();
-        let points = nav.frontier_points();
+        let points = nav.view().frontier_points(&nav.sub.targets);
         let west = points
             .iter()
             .copied()
@@ -397,10 +295,10 @@ mod tests {
             .unwrap();
         assert!(west.x < 1.0 && east.x > 7.0, "{points:?}");
         // Planned afresh, the nearer end.
-        nav.explore().unwrap();
+        nav.exploring().decide().unwrap();
         assert_eq!(frontier_target(&nav), Some(east));
         // Turning toward the far end (chosen when it was worth more, say): kept.
-        nav.sub.target = Some(Target::Frontier(west));
+        nav.sub.targets.head_for(Target::Frontier(west));
         for turn in [
             Command::Discrete(Action::TurnLeft),
             Command::Velocity(Velocity {
@@ -409,22 +307,102 @@ mod tests {
             }),
         ] {
             nav.sub.motion.sent(Some(turn), nav.pose);
-            nav.explore().unwrap();
+            nav.exploring().decide().unwrap();
             assert_eq!(frontier_target(&nav), Some(west), "{turn:?}");
         }
         // Once the robot has stepped, planned again.
         nav.sub
             .motion
             .sent(Some(Command::Discrete(Action::Forward)), nav.pose);
-        nav.explore().unwrap();
+        nav.exploring().decide().unwrap();
         assert_eq!(frontier_target(&nav), Some(east));
         // A kept frontier given up is not kept.
-        nav.sub.target = Some(Target::Frontier(west));
-        nav.sub.blocked.push(Target::Frontier(west));
+        nav.sub.targets.head_for(Target::Frontier(west));
+        nav.sub.targets.block(Target::Frontier(west));
         nav.sub
             .motion
             .sent(Some(Command::Discrete(Action::TurnRight)), nav.pose);
-        nav.explore().unwrap();
+        nav.exploring().decide().unwrap();
         assert_eq!(frontier_target(&nav), Some(east));
+    }
+
+    // The stage on its parts alone, no navigator built.
+
+    /// Two rooms seen free, walled apart, the robot in the west one: the east room
+    /// opens onto unknown space when `east_open`, out of the robot's reach.
+    fn two_rooms_parts(east_open: bool) -> super::super::fixture::Parts {
+        let spec = GridSpec::new(0.05, [0.0, 0.0], 200, 60).unwrap();
+        let state = move |p: Point2<f64>| {
+            let band = (0.5..2.5).contains(&p.y);
+            Some(if !band || (3.0..5.0).contains(&p.x) {
+                CellState::Occupied
+            } else if p.x >= 9.0 {
+                if east_open {
+                    CellState::Unknown
+                } else {
+                    CellState::Occupied
+                }
+            } else if p.x < 0.3 {
+                CellState::Occupied
+            } else {
+                CellState::Free
+            })
+        };
+        super::super::fixture::Parts::new(spec, state, Pose2::new(1.5, 1.5, 0.0))
+    }
+
+    #[test]
+    fn frontiers_only_out_of_reach_ask_for_the_contacts_back_and_change_nothing() {
+        let mut parts = two_rooms_parts(true);
+        let kept = Target::Frontier(Point2::new(8.9, 1.5));
+        parts.targets.head_for(kept);
+        parts.explored.insert(0);
+        let decision = parts.exploring().decide().unwrap();
+        assert_eq!(decision, Decision::ShutIn);
+        // The stage leaves the taking back, and what follows it, to the dispatch.
+        assert_eq!(parts.targets.current(), Some(kept));
+        assert!(parts.explored.contains(&0));
+        assert!(parts.events.is_empty());
+        // Nothing taken back: the stage goes on without the frontiers.
+        assert_eq!(
+            parts.exploring().nothing_in_reach(),
+            Decision::Switch(Stage::Revisiting, StageReason::ExploredNoMatch)
+        );
+        assert_eq!(parts.targets.current(), None);
+    }
+
+    #[test]
+    fn no_frontier_at_all_hands_over_at_once() {
+        let mut parts = two_rooms_parts(false);
+        assert_eq!(
+            parts.exploring().decide().unwrap(),
+            Decision::Switch(Stage::Revisiting, StageReason::ExploredNoMatch)
+        );
+        parts.seen.config.variant = crate::Variant::by_name("value-greedy").unwrap();
+        assert_eq!(
+            parts.exploring().decide().unwrap(),
+            Decision::Switch(Stage::Done, StageReason::ExploredNotFound)
+        );
+    }
+
+    #[test]
+    fn a_frontier_in_reach_is_headed_for_and_the_floor_is_no_longer_explored() {
+        let spec = GridSpec::new(0.05, [0.0, 0.0], 160, 60).unwrap();
+        let state = |p: Point2<f64>| {
+            Some(if !(1.0..2.0).contains(&p.y) {
+                CellState::Occupied
+            } else if (0.5..7.5).contains(&p.x) {
+                CellState::Free
+            } else {
+                CellState::Unknown
+            })
+        };
+        let mut parts = super::super::fixture::Parts::new(spec, state, Pose2::new(5.0, 1.5, 0.0));
+        parts.explored.insert(0);
+        let decision = parts.exploring().decide().unwrap();
+        assert!(matches!(decision, Decision::Act(_)), "{decision:?}");
+        assert!(parts.explored.is_empty());
+        assert!(matches!(parts.targets.current(), Some(Target::Frontier(p)) if p.x > 7.0));
+        assert_eq!(parts.order.points().len(), 2, "both ends ordered");
     }
 }

@@ -11,8 +11,10 @@
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
 use ssmg_graph::Memory;
-use ssmg_map::{Captioner, CellState, Detector, Grid, GridSpec, RelevanceScorer, ValueMap};
-use ssmg_plan::{GeodesicMatrix, VisitOrderSolver};
+use ssmg_map::{
+    Captioner, CellState, Detector, Grid, GridSpec, ObjectId, RelevanceScorer, ValueMap,
+};
+use ssmg_plan::VisitOrderSolver;
 use ssmg_vlm::{Goal, Reasoner};
 
 use crate::PolicyError;
@@ -24,14 +26,21 @@ use crate::safety::SafetyFilter;
 mod ask;
 mod events;
 mod explore;
+#[cfg(test)]
+mod fixture;
 mod floors;
+mod keepout;
 mod motion;
+mod order;
 mod perception;
 mod region;
 mod retrieval;
 mod revisit;
 mod sight;
+mod spins;
+mod targets;
 mod verdicts;
+mod view;
 mod waypoint;
 
 pub use ask::Questions;
@@ -39,14 +48,18 @@ pub use events::{
     NavEvent, PerceptionPart, RecoveryDetail, RecoveryKind, Stage, StageReason, Target,
 };
 
-use ask::KeptBeliefs;
+use ask::{Asking, KeptBeliefs};
+use events::Events;
 use floors::{FloorSearch, Floors};
-use motion::MotionHistory;
-use perception::Collision;
+use keepout::KeepOuts;
+use motion::{Drive, MotionHistory};
+use order::{Planner, VisitOrder};
 use region::Reach;
 use revisit::RevisitPlan;
+use spins::Spins;
+use targets::Targets;
 use verdicts::Verdicts;
-use waypoint::GivenUp;
+use view::View;
 
 /// A goal with the category it is an instance of (GOAT-Bench gives the category with
 /// every goal; retrieval looks it up in memory, the value map scores it).
@@ -136,6 +149,59 @@ enum Decision {
     Reconsider,
     /// Take this link between floors.
     TakeLink(usize),
+    /// The planning mask is to be made again from memory (a stage released what it
+    /// kept out): [`Navigator::replan_from_memory`], then decide again.
+    Replan,
+    /// Head for this object from now on, for this reason ([`Navigator::start_waypoint`]).
+    HeadFor(ObjectId, StageReason),
+    /// Leave this floor this way, for this reason ([`Navigator::leave_floor`]).
+    Leave(floors::Leaving, StageReason),
+    /// Stop by this object for this reason, once the verdict is confirmed on the
+    /// views gathered ([`Navigator::confirm_stop`], which may turn it down).
+    StopAt(ObjectId, StageReason),
+    /// Nothing left in reach while places are left out of reach: the robot's own
+    /// bumps may be what shuts it in ([`Navigator::shut_in`]).
+    ShutIn,
+}
+
+/// The parts of the navigator a stage may change, borrowed side by side with a
+/// [`View`] of the rest ([`Navigator::split`]); a stage handler takes those it owns.
+struct Split<'a> {
+    targets: &'a mut Targets,
+    keep_outs: &'a mut KeepOuts,
+    spins: &'a mut Spins,
+    verdicts: &'a mut Verdicts,
+    revisit: &'a mut RevisitPlan,
+    search: &'a mut FloorSearch,
+    floors: &'a Floors,
+    /// The goal's value map (perception changes it; no stage does).
+    value: &'a ValueMap,
+    /// The stage a given-up target falls back to.
+    resume: Stage,
+    drive: Drive<'a>,
+    planner: Planner<'a>,
+    /// The reasoner, the question ledger and the events (stages that do not ask take
+    /// the events alone).
+    asking: Asking<'a>,
+    /// Floors explored out (exploring takes this floor off on finding frontiers).
+    explored: &'a mut std::collections::BTreeSet<usize>,
+}
+
+/// The [`View`] of a navigator `$n` as a literal of its fields, so that it can be
+/// built beside mutable borrows of the others ([`Navigator::split`]).
+macro_rules! view_of {
+    ($n:expr) => {
+        View {
+            config: &$n.config,
+            memory: &$n.memory,
+            nav: &$n.nav,
+            reach: $n.reach.as_ref(),
+            pose: $n.pose,
+            hfov_rad: $n.hfov_rad,
+            floor: $n.floors.floor,
+            step: $n.sub.steps,
+        }
+    };
 }
 
 /// What a step sends: a command, or a link to take.
@@ -159,13 +225,11 @@ struct Subtask {
     value: ValueMap,
     steps: u32,
     asked: Questions,
-    target: Option<Target>,
-    /// Targets given up (frontier points, objects, nodes).
-    blocked: Vec<Target>,
-    /// Matched objects given up, with what it takes to try them again.
-    given_up: Vec<GivenUp>,
-    /// Places kept out of plans after repeated bumps.
-    collisions: Vec<Collision>,
+    /// The target, and the targets given up.
+    targets: Targets,
+    /// Places kept out of plans after repeated bumps, and where contacts were taken
+    /// back.
+    keep_outs: KeepOuts,
     /// Verdicts on candidates, until what they were read from changes.
     verdicts: Verdicts,
     /// The stage a given-up waypoint falls back to: the last of exploring and
@@ -174,17 +238,14 @@ struct Subtask {
     resume: Stage,
     /// The revisiting stage's plan and the nodes it visited.
     revisit: RevisitPlan,
-    pending_turns: u32,
-    spun_at: Vec<Point2<f64>>,
-    /// Where the robot's own bumps' evidence was taken back in this subtask.
-    contacts_cleared_at: Vec<Point2<f64>>,
+    /// The spin under way and where spins were made.
+    spins: Spins,
     /// What was sent, the bumps in a row, the progress toward the goal point.
     motion: MotionHistory,
-    order: Vec<Point2<f64>>,
+    /// The last planned visit order, with the distances it was planned over.
+    order: VisitOrder,
     /// The search across floors.
     search: FloorSearch,
-    /// The last visit-order plan's distances, with what they were computed from.
-    plan_distances: Option<GeodesicMatrix>,
 }
 
 impl Subtask {
@@ -195,20 +256,15 @@ impl Subtask {
             value: ValueMap::new(spec),
             steps: 0,
             asked: Questions::default(),
-            target: None,
-            blocked: Vec::new(),
-            given_up: Vec::new(),
-            collisions: Vec::new(),
+            targets: Targets::default(),
+            keep_outs: KeepOuts::default(),
             verdicts: Verdicts::default(),
             resume: Stage::Exploring,
             revisit: RevisitPlan::default(),
-            pending_turns: 0,
-            spun_at: Vec::new(),
-            contacts_cleared_at: Vec::new(),
+            spins: Spins::default(),
             motion: MotionHistory::default(),
-            order: Vec::new(),
+            order: VisitOrder::default(),
             search: FloorSearch::default(),
-            plan_distances: None,
         }
     }
 }
@@ -250,6 +306,9 @@ pub struct Navigator {
     hfov_rad: f64,
     /// The floor the robot is on, the links, the other floors' memories.
     floors: Floors,
+    /// Floors whose memory left no frontier the robot could reach when it was last
+    /// there: a fact about the memory, so it outlives the subtask.
+    explored: std::collections::BTreeSet<usize>,
     // A polygon footprint's cells per heading, for the map's resolution (built at the
     // first plan; `None` for a disc, whose inflation is the whole check).
     footprint_cells: Option<ssmg_plan::FootprintCells>,
@@ -260,7 +319,7 @@ impl std::fmt::Debug for Navigator {
         f.debug_struct("Navigator")
             .field("stage", &self.stage)
             .field("steps", &self.sub.steps)
-            .field("target", &self.sub.target)
+            .field("target", &self.sub.targets.current())
             .finish_non_exhaustive()
     }
 }
@@ -307,6 +366,7 @@ impl Navigator {
             pose: Pose2::default(),
             hfov_rad: 79f64.to_radians(),
             floors: Floors::default(),
+            explored: std::collections::BTreeSet::new(),
             footprint_cells: None,
         })
     }
@@ -391,7 +451,7 @@ impl Navigator {
 
     /// The current target.
     pub const fn target(&self) -> Option<Target> {
-        self.sub.target
+        self.sub.targets.current()
     }
 
     /// Steps taken in this subtask.
@@ -425,7 +485,7 @@ impl Navigator {
 
     /// The last planned visit order (frontier points or nodes, world points).
     pub fn visit_order(&self) -> &[Point2<f64>] {
-        &self.sub.order
+        self.sub.order.points()
     }
 
     /// Events since the last call.
@@ -438,7 +498,7 @@ impl Navigator {
     pub fn next_goal(&mut self, goal: NavGoal) -> Result<(), PolicyError> {
         if !self.config.variant.keeps_memory() {
             self.memory = Memory::new(self.initial_spec, self.config.memory.clone())?;
-            self.floors.explored.clear();
+            self.explored.clear();
         }
         let reason = StageReason::NewGoal {
             goal: goal.goal.describe(),
@@ -530,6 +590,49 @@ impl Navigator {
         })
     }
 
+    /// The read-only rest, for a stage (see [`View`]).
+    fn view(&self) -> View<'_> {
+        view_of!(self)
+    }
+
+    /// The navigator split along its owners for one decision: the read-only rest, and
+    /// each part a stage may change, borrowed side by side.
+    fn split(&mut self) -> (View<'_>, Split<'_>) {
+        let view = view_of!(self);
+        let sub = &mut self.sub;
+        let split = Split {
+            targets: &mut sub.targets,
+            keep_outs: &mut sub.keep_outs,
+            spins: &mut sub.spins,
+            verdicts: &mut sub.verdicts,
+            revisit: &mut sub.revisit,
+            search: &mut sub.search,
+            floors: &self.floors,
+            value: &sub.value,
+            resume: sub.resume,
+            drive: Drive {
+                motion: &mut sub.motion,
+                controller: self.controller.as_mut(),
+                footprint_cells: &mut self.footprint_cells,
+            },
+            planner: Planner {
+                order: &mut sub.order,
+                solver: self.solver.as_mut(),
+            },
+            asking: Asking {
+                reasoner: self.models.reasoner.as_mut(),
+                asked: &mut sub.asked,
+                kept: &mut self.kept,
+                events: Events {
+                    events: &mut self.events,
+                    step: sub.steps,
+                },
+            },
+            explored: &mut self.explored,
+        };
+        (view, split)
+    }
+
     fn transition(&mut self, to: Stage, reason: StageReason) {
         self.sub.result.observe_reason(&reason);
         self.events.push(NavEvent::Stage {
@@ -537,7 +640,7 @@ impl Navigator {
             from: self.stage,
             to,
             reason,
-            target: self.sub.target,
+            target: self.sub.targets.current(),
         });
         if matches!(to, Stage::Exploring | Stage::Revisiting) {
             self.sub.resume = to;
@@ -546,12 +649,11 @@ impl Navigator {
     }
 
     fn recovery(&mut self, kind: RecoveryKind, target: Option<Target>, detail: RecoveryDetail) {
-        self.events.push(NavEvent::Recovery {
+        Events {
+            events: &mut self.events,
             step: self.sub.steps,
-            kind,
-            target,
-            detail,
-        });
+        }
+        .recovery(kind, target, detail);
     }
 
     /// The stage handlers in turn until one sends a command. Before them, while
@@ -567,14 +669,13 @@ impl Navigator {
             let switch = if let Some(object) = self.retry_given_up() {
                 Some(self.start_waypoint(object, StageReason::RetryGivenUp { object }))
             } else {
-                self.verify_candidates(
-                    goal,
-                    self.config.max_verifications_per_step,
-                    self.config.reverify_after_steps,
-                )
-                .map(|object| {
-                    self.start_waypoint(object, StageReason::DetectionVerified { object })
-                })
+                let limit = self.config.max_verifications_per_step;
+                let patience = self.config.reverify_after_steps;
+                self.verifying()
+                    .verify_candidates(goal, limit, patience)
+                    .map(|object| {
+                        self.start_waypoint(object, StageReason::DetectionVerified { object })
+                    })
             };
             if let Some(decision) = switch {
                 self.apply(decision);
@@ -592,40 +693,86 @@ impl Navigator {
             self.leave_floor(leaving, reason);
         }
         for _ in 0..MAX_TRANSITIONS_PER_STEP {
-            if self.sub.pending_turns > 0
-                && matches!(self.stage, Stage::Exploring | Stage::Revisiting)
+            if matches!(self.stage, Stage::Exploring | Stage::Revisiting)
+                && self.sub.spins.take_turn()
             {
-                self.sub.pending_turns -= 1;
                 return Ok(Act::Command(self.controller.spin_step()));
             }
             let decision = match self.stage {
-                Stage::Retrieval => self.retrieval(goal),
-                Stage::Exploring => self.explore()?,
+                Stage::Retrieval => self.retrieving().decide(goal),
+                Stage::Exploring => self.exploring().decide()?,
                 Stage::Revisiting => self.revisit(goal)?,
-                Stage::Waypoint => self.waypoint(goal),
-                Stage::ChangingFloor => self.change_floor(),
+                Stage::Waypoint => self.heading_for_object().decide(),
+                Stage::ChangingFloor => self.changing_floor().decide(),
                 Stage::Done | Stage::Idle => Decision::Act(Command::Discrete(Action::Stop)),
             };
             match self.apply(decision) {
                 Decision::Act(command) => return Ok(Act::Command(command)),
                 Decision::TakeLink(link) => return Ok(Act::Link(link)),
-                Decision::Switch(..) | Decision::Reconsider => {}
+                Decision::Switch(..)
+                | Decision::Reconsider
+                | Decision::ShutIn
+                | Decision::StopAt(..)
+                | Decision::Leave(..)
+                | Decision::Replan
+                | Decision::HeadFor(..) => {}
             }
         }
         // A turn in place, not a stop: a stop would end the subtask, and the changes
         // left (targets given up one by one, say) go on settling from the next step.
         self.recovery(
             RecoveryKind::NoDecision,
-            self.sub.target,
+            self.sub.targets.current(),
             RecoveryDetail::Unsettled,
         );
         Ok(Act::Command(self.controller.spin_step()))
+    }
+
+    /// A stage found nothing in reach with places left out of reach: the robot's own
+    /// contacts are taken back if that may open a way ([`Self::clear_own_contacts`]),
+    /// and the stage decides again; else the stage goes on without them.
+    fn shut_in(&mut self) -> Decision {
+        if self.clear_own_contacts() {
+            if self.stage == Stage::Revisiting {
+                self.sub.revisit.take_back_given_up();
+            }
+            return Decision::Reconsider;
+        }
+        match self.stage {
+            Stage::Exploring => self.exploring().nothing_in_reach(),
+            Stage::Revisiting => self.revisiting().nothing_left(),
+            _ => Decision::Reconsider,
+        }
     }
 
     /// Carries a switch of stage out; hands a command or a reconsideration back. The
     /// end of a subtask is a stop at once.
     fn apply(&mut self, decision: Decision) -> Decision {
         match decision {
+            Decision::ShutIn => {
+                let decision = self.shut_in();
+                self.apply(decision)
+            }
+            Decision::HeadFor(object, reason) => {
+                let decision = self.start_waypoint(object, reason);
+                self.apply(decision)
+            }
+            Decision::Replan => {
+                self.replan_from_memory();
+                Decision::Reconsider
+            }
+            Decision::Leave(leaving, reason) => {
+                let decision = self.leave_floor(leaving, reason);
+                self.apply(decision)
+            }
+            Decision::StopAt(object, reason) => {
+                let confirmed = match self.sub.goal.clone() {
+                    Some(goal) => self.verifying().confirm_stop(&goal, object),
+                    None => None,
+                };
+                let decision = confirmed.unwrap_or(Decision::Switch(Stage::Done, reason));
+                self.apply(decision)
+            }
             // A floor searched out: another floor, if there is one to search.
             Decision::Switch(
                 Stage::Done,
@@ -635,7 +782,11 @@ impl Navigator {
                     return found;
                 }
                 self.floor_searched();
-                let Some(leaving) = self.next_floor().or_else(|| self.next_floor_again()) else {
+                let Some(leaving) = self
+                    .building()
+                    .next_floor()
+                    .or_else(|| self.next_floor_again())
+                else {
                     return self.apply_switch(Stage::Done, reason);
                 };
                 let reason = StageReason::FloorSearched {
@@ -686,7 +837,7 @@ impl Navigator {
     /// for it); the way to the first found to be the target.
     fn judge_before_leaving(&mut self) -> Option<Decision> {
         let goal = self.sub.goal.clone()?;
-        let object = self.verify_candidates(&goal, usize::MAX, 0)?;
+        let object = self.verifying().verify_candidates(&goal, usize::MAX, 0)?;
         let decision = self.start_waypoint(object, StageReason::DetectionVerified { object });
         Some(self.apply(decision))
     }

@@ -6,7 +6,10 @@ use nalgebra::Point2;
 use ssmg_map::CellState;
 use ssmg_plan::{FootprintCells, GridPath, PlanError, astar, astar_footprint_near, lookahead};
 
-use super::{Navigator, RecoveryDetail, RecoveryKind, cells_in};
+use super::targets::SAME_POINT_M;
+use super::view::View;
+use super::{RecoveryDetail, RecoveryKind, cells_in};
+use crate::control::Controller;
 use crate::driver::{Action, Command, Pose2, Velocity, wrap_angle};
 
 /// Progress toward one goal point.
@@ -37,9 +40,6 @@ const WIDE_HEADING_RAD: f64 = 0.87;
 /// Back-ups in a row (without a turn between) a base that can reverse takes before it
 /// gives backing out up: two metres at a step's length each.
 const MAX_BACKUPS: u32 = 8;
-
-/// Goal points this close count as the same one from step to step.
-pub(super) const SAME_POINT_M: f64 = 0.5;
 
 /// A robot heading for targets that stays within this distance of one point...
 const PINNED_WITHIN_M: f64 = 0.25;
@@ -279,30 +279,40 @@ impl MotionHistory {
     }
 }
 
-impl Navigator {
+/// The means to move: the motion history, the controller, a polygon footprint's
+/// cells per heading. Every stage that heads for a point drives through it
+/// ([`Self::go_to`]), reading the rest from a [`View`].
+pub(super) struct Drive<'a> {
+    pub(super) motion: &'a mut MotionHistory,
+    pub(super) controller: &'a mut (dyn Controller + Send),
+    /// Built at the first plan for a polygon; `None` for a disc.
+    pub(super) footprint_cells: &'a mut Option<FootprintCells>,
+}
+
+impl Drive<'_> {
     /// One step of waypoint navigation toward a point.
-    pub(super) fn go_to(&mut self, goal: Point2<f64>) -> Go {
-        let here = self.pose.position();
-        if (goal - here).norm() <= self.config.reach_distance_m {
+    pub(super) fn go_to(&mut self, view: &View, goal: Point2<f64>) -> Go {
+        let here = view.pose.position();
+        if (goal - here).norm() <= view.config.reach_distance_m {
             return Go::Reached;
         }
         if let Some(pinned) = self.pinned(here) {
             return pinned;
         }
-        let spec = *self.nav.spec();
-        let Some(start) = self.start_cell() else {
+        let spec = *view.nav.spec();
+        let Some(start) = view.start_cell() else {
             return Go::Failed(RecoveryKind::Unreachable, RecoveryDetail::NoCellNearRobot);
         };
         let Some(end) = spec
             .cell_of(goal)
-            .and_then(|c| self.nearest_reachable(c, cells_in(0.5, &spec)))
+            .and_then(|c| view.nearest_reachable(c, cells_in(0.5, &spec)))
         else {
             return Go::Failed(RecoveryKind::Unreachable, RecoveryDetail::NoCellNearTarget);
         };
         if start == end {
             return Go::Reached;
         }
-        let path = match self.plan_path(start, end) {
+        let path = match self.plan_path(view, start, end) {
             Ok(p) => p,
             Err(e) => {
                 return Go::Failed(
@@ -317,9 +327,8 @@ impl Navigator {
             // Where a base that is not a disc stands is as near as it fits.
             return Go::Reached;
         }
-        let (progress_m, stuck_steps) = (self.config.progress_m, self.config.stuck_steps);
+        let (progress_m, stuck_steps) = (view.config.progress_m, view.config.stuck_steps);
         if let Err(steps) = self
-            .sub
             .motion
             .progress(goal, path.length_m, progress_m, stuck_steps)
         {
@@ -334,24 +343,24 @@ impl Navigator {
         let mut points = path.points_in_world;
         // The path starts at the nearest navigable cell; steer from where the robot is.
         points.insert(0, here);
-        let la = self.visible_lookahead(&points).unwrap_or(goal);
-        self.sub.motion.path = points;
-        let command = self.controller.command(&self.pose, la);
+        let la = view.visible_lookahead(&points).unwrap_or(goal);
+        self.motion.path = points;
+        let command = self.controller.command(&view.pose, la);
         let command = around_refused(
             command,
-            self.pose.yaw_rad,
-            self.pose.bearing_to(la),
-            self.sub.motion.refused_yaws(),
+            view.pose.yaw_rad,
+            view.pose.bearing_to(la),
+            self.motion.refused_yaws(),
         );
-        let yaw = self.pose.yaw_rad;
-        if self.config.backup_speed_mps > 0.0 && self.sub.motion.backs_up(command, yaw) {
-            self.sub.motion.backed_up();
+        let yaw = view.pose.yaw_rad;
+        if view.config.backup_speed_mps > 0.0 && self.motion.backs_up(command, yaw) {
+            self.motion.backed_up();
             return Go::Command(Command::Velocity(Velocity {
-                v_mps: -self.config.backup_speed_mps,
+                v_mps: -view.config.backup_speed_mps,
                 w_radps: 0.0,
             }));
         }
-        Go::Command(self.sub.motion.around_refused_turns(command, yaw))
+        Go::Command(self.motion.around_refused_turns(command, yaw))
     }
 
     /// The shortest path over the planning mask; for a footprint that is not a disc,
@@ -359,13 +368,14 @@ impl Navigator {
     /// cells, to the goal or as near it as the outline fits ([`astar_footprint_near`]).
     fn plan_path(
         &mut self,
+        view: &View,
         start: ssmg_map::Cell,
         end: ssmg_map::Cell,
     ) -> Result<GridPath, PlanError> {
-        let occ = self.memory.occupancy();
+        let occ = view.memory.occupancy();
         let footprint = occ.footprint();
         if footprint.is_disc() {
-            return astar(&self.nav, start, end);
+            return astar(view.nav, start, end);
         }
         let res = occ.spec().resolution_m();
         if self
@@ -375,26 +385,26 @@ impl Navigator {
         {
             // The weight was checked with the configuration; a bad one plans shortest.
             let cells = FootprintCells::new(footprint, res);
-            self.footprint_cells = Some(
+            *self.footprint_cells = Some(
                 cells
                     .clone()
-                    .with_inflation_weight(self.config.inflation_weight)
+                    .with_inflation_weight(view.config.inflation_weight)
                     .unwrap_or(cells),
             );
         }
         let occupied = occ.mask_of(CellState::Occupied);
-        match &self.footprint_cells {
+        match self.footprint_cells.as_ref() {
             // A base that cannot stand on the point may end as near as it fits: the
             // point counts as reached that close.
             Some(cells) => astar_footprint_near(
-                &self.nav,
+                view.nav,
                 &occupied,
                 cells,
                 start,
                 end,
-                self.config.reach_distance_m,
+                view.config.reach_distance_m,
             ),
-            None => astar(&self.nav, start, end),
+            None => astar(view.nav, start, end),
         }
     }
 
@@ -402,7 +412,7 @@ impl Navigator {
     /// other steps do not count) without leaving one point; the watch starts afresh
     /// from where it stands when it has moved away, or has just been found pinned.
     fn pinned(&mut self, here: Point2<f64>) -> Option<Go> {
-        self.sub.motion.pinned(here).map(|steps| {
+        self.motion.pinned(here).map(|steps| {
             Go::Failed(
                 RecoveryKind::Stuck,
                 RecoveryDetail::Pinned {
@@ -412,11 +422,13 @@ impl Navigator {
             )
         })
     }
+}
 
+impl View<'_> {
     /// The point `lookahead_m` along the path, pulled back to the farthest path point
     /// the robot can reach in a straight line over navigable cells, so that steering
     /// toward it does not cut a corner into an obstacle.
-    fn visible_lookahead(&self, points: &[Point2<f64>]) -> Option<Point2<f64>> {
+    pub(super) fn visible_lookahead(&self, points: &[Point2<f64>]) -> Option<Point2<f64>> {
         let far = lookahead(points, self.config.lookahead_m)?;
         let here = *points.first()?;
         let spec = self.nav.spec();
@@ -662,7 +674,7 @@ mod tests {
     }
 
     /// A corridor 1 m wide and 7 m long seen free, the robot at x = 5 m facing east.
-    fn corridor_navigator(backup_speed_mps: f64) -> Navigator {
+    fn corridor_navigator(backup_speed_mps: f64) -> super::super::Navigator {
         let spec = ssmg_map::GridSpec::new(0.05, [0.0, 0.0], 160, 60).unwrap();
         let state = |p: Point2<f64>| {
             Some(if (1.0..2.0).contains(&p.y) && (0.5..7.5).contains(&p.x) {
@@ -671,9 +683,15 @@ mod tests {
                 CellState::Occupied
             })
         };
-        let mut nav = Navigator::for_tests(spec, state, Pose2::new(5.0, 1.5, 0.0));
+        let mut nav = super::super::Navigator::for_tests(spec, state, Pose2::new(5.0, 1.5, 0.0));
         nav.config.backup_speed_mps = backup_speed_mps;
         nav
+    }
+
+    /// One step toward `goal`, as a stage drives.
+    fn go_to(nav: &mut super::super::Navigator, goal: Point2<f64>) -> Go {
+        let (view, mut split) = nav.split();
+        split.drive.go_to(&view, goal)
     }
 
     #[test]
@@ -683,13 +701,13 @@ mod tests {
             let here = nav.pose;
             // Nothing refused: toward a point ahead, a step.
             let ahead = Point2::new(6.5, 1.5);
-            assert!(matches!(nav.go_to(ahead), Go::Command(FORWARD)));
+            assert!(matches!(go_to(&mut nav, ahead), Go::Command(FORWARD)));
             // Both turns and the step refused where it stands.
             for c in [LEFT, RIGHT, FORWARD] {
                 nav.sub.motion.sent(Some(c), here);
                 nav.sub.motion.bumped(here);
             }
-            let Go::Command(command) = nav.go_to(ahead) else {
+            let Go::Command(command) = go_to(&mut nav, ahead) else {
                 panic!("the point is reachable");
             };
             if speed > 0.0 {

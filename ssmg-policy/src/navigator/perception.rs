@@ -5,18 +5,9 @@
 use nalgebra::Point2;
 use ssmg_map::CellState;
 
+use super::keepout::COLLISION_STEPS;
 use super::{NavGoal, Navigator, PerceptionPart, RecoveryDetail, RecoveryKind};
 use crate::driver::{DriverObservation, Pose2};
-
-/// A cell kept out of plans after repeated bumps.
-#[derive(Debug, Clone, Copy)]
-pub(super) struct Collision {
-    pub(super) point_in_world: Point2<f64>,
-    pub(super) until_step: u32,
-}
-
-/// How many steps a collision keeps its cells out of plans.
-const COLLISION_STEPS: u32 = 100;
 
 impl Navigator {
     /// A forward step that did not move the robot hit something the map does not
@@ -55,16 +46,13 @@ impl Navigator {
                 let _ = occ.mark_contact(cell);
                 marked += 1;
             } else if force {
-                self.sub.collisions.push(Collision {
-                    point_in_world: p,
-                    until_step: self.sub.steps + COLLISION_STEPS,
-                });
+                self.sub.keep_outs.hold(p, self.sub.steps);
                 held += 1;
             }
         }
         self.recovery(
             RecoveryKind::Bumped,
-            self.sub.target,
+            self.sub.targets.current(),
             RecoveryDetail::Bumped {
                 in_a_row,
                 marked,
@@ -176,16 +164,11 @@ impl Navigator {
     /// as the map inflates obstacles, for a while and within this subtask only: written
     /// into the memory, they would narrow doorways for every later subtask.
     pub(super) fn keep_out_collisions(&mut self) {
-        let steps = self.sub.steps;
-        self.sub.collisions.retain(|c| c.until_step > steps);
-        if self.sub.collisions.is_empty() {
-            return;
-        }
         let spec = *self.nav.spec();
         let clearance_m =
             self.memory.occupancy().footprint().inscribed_radius_m() + spec.resolution_m() / 2.0;
-        for c in &self.sub.collisions {
-            for cell in spec.cells_in_disc(c.point_in_world, clearance_m) {
+        for p in self.sub.keep_outs.held_at(self.sub.steps) {
+            for cell in spec.cells_in_disc(p, clearance_m) {
                 self.nav[cell] = false;
             }
         }

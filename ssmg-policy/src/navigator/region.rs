@@ -3,6 +3,8 @@
 //! region over cells seen free; and, when the robot's own bumps box it in, taking them
 //! back.
 
+use std::cell::RefCell;
+
 use nalgebra::Point2;
 use ssmg_map::{Cell, CellState, Grid};
 use ssmg_plan::{
@@ -22,19 +24,19 @@ pub(super) struct Reach {
     /// Whether the region holds at least [`MIN_REGION_M2`].
     large: bool,
     /// The planning mask coarsened for visit-order distances, with its factor, once a
-    /// plan asked for it; kept up to date as the mask changes.
-    coarse: Option<(usize, Grid<bool>)>,
+    /// plan asked for it; kept up to date as the mask changes (a cache: a plan reads
+    /// the region through a shared view).
+    coarse: RefCell<Option<(usize, Grid<bool>)>>,
 }
 
 impl Reach {
     /// The region of `seed` on `nav`, from this one's (its buffers reused).
-    fn of(old: Option<Self>, nav: &Grid<bool>, seed: Cell, enough: usize) -> Self {
+    pub(super) fn of(old: Option<Self>, nav: &Grid<bool>, seed: Cell, enough: usize) -> Self {
         let (region, coarse) = match old {
             Some(Self {
-                mut region,
-                mut coarse,
-                ..
+                mut region, coarse, ..
             }) => {
+                let mut coarse = coarse.into_inner();
                 match region.update(nav, seed) {
                     ReachUpdate::Same => {}
                     ReachUpdate::Resized => coarse = None,
@@ -52,15 +54,26 @@ impl Reach {
             seed,
             large: region.count() >= enough,
             region,
-            coarse,
+            coarse: RefCell::new(coarse),
         }
     }
 
+    /// The cell the robot plans from.
+    pub(super) const fn seed(&self) -> Cell {
+        self.seed
+    }
+
+    /// The cells the robot reaches.
+    pub(super) fn cells(&self) -> &Grid<bool> {
+        self.region.cells()
+    }
+
     /// The planning mask coarsened by `factor`.
-    pub(super) fn coarse(&mut self, factor: usize) -> &Grid<bool> {
-        let kept = self.coarse.take().filter(|(f, _)| *f == factor);
+    pub(super) fn coarse(&self, factor: usize) -> Grid<bool> {
+        let mut coarse = self.coarse.borrow_mut();
+        let kept = coarse.take().filter(|(f, _)| *f == factor);
         let kept = kept.unwrap_or_else(|| (factor, coarsen(self.region.navigable(), factor)));
-        &self.coarse.insert(kept).1
+        coarse.insert(kept).1.clone()
     }
 }
 
@@ -77,30 +90,7 @@ const ESCAPE_M: f64 = 2.0;
 /// boxed itself in (as far as a way out of a sliver is searched for).
 const CLEAR_CONTACTS_M: f64 = ESCAPE_M;
 
-/// A place where contacts were taken back is not cleared again within this distance,
-/// metres, in one subtask: bumps there once more are evidence the robot keeps.
-const CLEARED_AGAIN_M: f64 = 1.0;
-
 impl Navigator {
-    /// The navigable cell the robot plans from (see [`Reach`]).
-    pub(super) fn start_cell(&self) -> Option<Cell> {
-        self.reach.as_ref().map(|r| r.seed)
-    }
-
-    /// The navigable cell nearest `cell` within `radius` cells that the robot can
-    /// reach: a target's nearest navigable cell may lie in a pocket the inflation cut
-    /// off (behind an object, in a corner), which A* would then fail to reach and the
-    /// target be given up although cells around it are reachable.
-    pub(super) fn nearest_reachable(&self, cell: Cell, radius: usize) -> Option<Cell> {
-        nearest_navigable(self.reach()?, cell, radius)
-    }
-
-    /// The cells the robot can reach over `nav` (one flood fill per step, shared by
-    /// the frontier filter and target snapping); `None` off the navigable mask.
-    pub(super) fn reach(&self) -> Option<&Grid<bool>> {
-        self.reach.as_ref().map(|r| r.region.cells())
-    }
-
     /// The seed and region the robot plans in: the nearest navigable cell within
     /// [`START_SEARCH_M`] and its region. When that region is smaller than
     /// [`MIN_REGION_M2`] (a sliver the inflation of nearby obstacles cut off around a
@@ -121,12 +111,7 @@ impl Navigator {
         // What a straight way to the seed must keep clear of: points the robot bumped
         // into, and the centres of occupied cells near it (centres, as the navigable
         // mask measures clearance: a disc that touches a cell's corner is not blocked).
-        let mut obstacles: Vec<Point2<f64>> = self
-            .sub
-            .collisions
-            .iter()
-            .map(|c| c.point_in_world)
-            .collect();
+        let mut obstacles: Vec<Point2<f64>> = self.sub.keep_outs.points().collect();
         for cell in spec.cells_in_disc(from, START_SEARCH_M + r + spec.resolution_m()) {
             if occ.state(cell) == Some(CellState::Occupied) {
                 obstacles.push(spec.cell_center(cell));
@@ -154,7 +139,7 @@ impl Navigator {
         }
         self.recovery(
             RecoveryKind::Escaped,
-            self.sub.target,
+            self.sub.targets.current(),
             RecoveryDetail::Sliver {
                 way_cells: way.len(),
             },
@@ -169,9 +154,9 @@ impl Navigator {
         let spec = *self.nav.spec();
         let kept_out: std::collections::BTreeSet<usize> = self
             .sub
-            .collisions
-            .iter()
-            .filter_map(|c| spec.cell_of(c.point_in_world).and_then(|c| spec.index(c)))
+            .keep_outs
+            .points()
+            .filter_map(|p| spec.cell_of(p).and_then(|c| spec.index(c)))
             .collect();
         let seen_free = |i: usize| {
             occ.state(spec.cell_at(i)) == Some(CellState::Free) && !kept_out.contains(&i)
@@ -191,23 +176,13 @@ impl Navigator {
     /// clear them from within its blind distance of the floor. Takes back the contact
     /// evidence within [`CLEAR_CONTACTS_M`] (marks in the memory, this subtask's
     /// keep-outs) and builds the planning mask and the region again, once per place
-    /// and subtask (see [`CLEARED_AGAIN_M`]). Returns whether anything was taken back.
+    /// and subtask (see [`super::keepout::CLEARED_AGAIN_M`]). Returns whether anything was taken back.
     pub(super) fn clear_own_contacts(&mut self) -> bool {
         let here = self.pose.position();
-        if !here.x.is_finite()
-            || self
-                .sub
-                .contacts_cleared_at
-                .iter()
-                .any(|p| (p - here).norm() < CLEARED_AGAIN_M)
-        {
+        if !self.sub.keep_outs.may_clear_at(here) {
             return false;
         }
-        let held_before = self.sub.collisions.len();
-        self.sub
-            .collisions
-            .retain(|c| (c.point_in_world - here).norm() > CLEAR_CONTACTS_M);
-        let held = held_before - self.sub.collisions.len();
+        let held = self.sub.keep_outs.release_near(here, CLEAR_CONTACTS_M);
         let marked = self
             .memory
             .occupancy_mut()
@@ -215,11 +190,11 @@ impl Navigator {
         if marked + held == 0 {
             return false;
         }
-        self.sub.contacts_cleared_at.push(here);
+        self.sub.keep_outs.cleared(here);
         self.replan_from_memory();
         self.recovery(
             RecoveryKind::ClearedContacts,
-            self.sub.target,
+            self.sub.targets.current(),
             RecoveryDetail::Contacts {
                 marked,
                 held,

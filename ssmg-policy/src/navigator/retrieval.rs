@@ -11,9 +11,13 @@ use ssmg_vlm::{
     CandidateContext, CandidateView, Goal, ObjectEntry, VerdictInput, Verification, VlmError,
 };
 
-use super::ask::cost_a_question;
+use super::ask::{Asking, cost_a_question};
+use super::floors::Building;
 use super::sight::Sight;
-use super::verdicts::{Judgement, MAX_VERIFY_ERRORS, add_views, read_digest};
+use super::spins::Spins;
+use super::targets::Targets;
+use super::verdicts::{Judgement, MAX_VERIFY_ERRORS, Verdicts, add_views, read_digest};
+use super::view::View;
 use super::{
     Decision, NavEvent, NavGoal, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason,
     Target,
@@ -119,42 +123,100 @@ pub(super) fn candidates<'a>(
     })
 }
 
-impl Navigator {
-    pub(super) fn retrieval(&mut self, goal: &NavGoal) -> Decision {
-        if self.config.variant.keeps_memory()
-            && let Some(object) = self.verify_candidates(goal, usize::MAX, 0)
+/// The retrieval stage's hold on the navigator: verification (on this floor and,
+/// from their kept views, on others), the building it reads for the way to another
+/// floor, and the spins, for a first look around ([`Navigator::retrieving`]).
+pub(super) struct Retrieval<'a> {
+    pub(super) verifying: Verifying<'a>,
+    pub(super) building: Building<'a>,
+    pub(super) spins: &'a mut Spins,
+}
+
+impl Retrieval<'_> {
+    /// This step's decision: the object verified in memory ([`Decision::HeadFor`]),
+    /// another floor's ([`Decision::Leave`]), or exploring (revisiting, when nothing
+    /// is left to explore).
+    pub(super) fn decide(&mut self, goal: &NavGoal) -> Decision {
+        let view = self.verifying.view;
+        let keeps_memory = view.config.variant.keeps_memory();
+        if keeps_memory && let Some(object) = self.verifying.verify_candidates(goal, usize::MAX, 0)
         {
-            return self.start_waypoint(object, StageReason::MemoryMatch { object });
+            return Decision::HeadFor(object, StageReason::MemoryMatch { object });
         }
-        if self.config.variant.keeps_memory()
-            && let Some((leaving, object)) = self.verify_elsewhere(goal)
-        {
+        if keeps_memory && let Some((leaving, object)) = self.verify_elsewhere(goal) {
             let reason = StageReason::TargetOnFloor {
                 floor: leaving.to,
                 object,
             };
-            return self.leave_floor(leaving, reason);
+            return Decision::Leave(leaving, reason);
         }
-        if self.config.variant.keeps_memory()
-            && let Some(leaving) = self.floor_with_match(goal)
-        {
-            return self.leave_floor(leaving, StageReason::MatchOnFloor { floor: leaving.to });
+        if keeps_memory && let Some(leaving) = self.floor_with_match(goal) {
+            return Decision::Leave(leaving, StageReason::MatchOnFloor { floor: leaving.to });
         }
-        if !self.frontier_points().is_empty() {
+        if !view.frontier_points(self.verifying.targets).is_empty() {
             // A first look around where most of the robot's surroundings are unknown
             // (a fresh start: the camera has only seen ahead).
-            if self.unknown_fraction_around(2.0) > 0.5 {
-                self.sub.spun_at.push(self.pose.position());
-                self.sub.pending_turns = self.config.spin_turns;
+            if view.unknown_fraction_around(2.0) > 0.5 {
+                self.spins
+                    .queue(view.pose.position(), view.config.spin_turns);
             }
             Decision::Switch(Stage::Exploring, StageReason::NoMatchFrontiersRemain)
-        } else if self.config.variant.revisits() {
+        } else if view.config.variant.revisits() {
             Decision::Switch(Stage::Revisiting, StageReason::NoMatchNothingToExplore)
         } else {
             Decision::Switch(Stage::Exploring, StageReason::NoMatch)
         }
     }
+}
 
+impl Navigator {
+    /// The retrieval stage's parts, split off the rest.
+    pub(super) fn retrieving(&mut self) -> Retrieval<'_> {
+        let (view, s) = self.split();
+        Retrieval {
+            verifying: Verifying {
+                view,
+                verdicts: s.verdicts,
+                targets: s.targets,
+                asking: s.asking,
+                resume: s.resume,
+            },
+            building: Building {
+                view,
+                floors: s.floors,
+                search: s.search,
+            },
+            spins: s.spins,
+        }
+    }
+
+    /// Verification's parts, split off the rest.
+    pub(super) fn verifying(&mut self) -> Verifying<'_> {
+        let (view, s) = self.split();
+        Verifying {
+            view,
+            verdicts: s.verdicts,
+            targets: s.targets,
+            asking: s.asking,
+            resume: s.resume,
+        }
+    }
+}
+
+/// Verification's hold on the navigator: the verdicts it keeps, the reasoner it
+/// asks, the targets it reads (and drops when a stop is not confirmed), and a view of
+/// the rest ([`Navigator::verifying`]). Retrieval, the other stages' check for a
+/// newly verified detection and the stop's confirmation all verify through it.
+pub(super) struct Verifying<'a> {
+    pub(super) view: View<'a>,
+    pub(super) verdicts: &'a mut Verdicts,
+    pub(super) targets: &'a mut Targets,
+    pub(super) asking: Asking<'a>,
+    /// The stage a stop not confirmed goes back to.
+    pub(super) resume: Stage,
+}
+
+impl Verifying<'_> {
     /// Verifies unjudged same-category objects, and changed ones judged at least
     /// `patience` steps ago, best view first, at most `limit` of them, in batches of
     /// the reasoner's size; the first verified one.
@@ -164,27 +226,27 @@ impl Navigator {
         limit: usize,
         patience: u32,
     ) -> Option<ObjectId> {
-        let input = self.models.reasoner.verdict_input();
-        let steps = self.sub.steps;
+        let input = self.asking.reasoner.verdict_input();
+        let steps = self.view.step;
         let patient = |o: &ObjectInstance| {
-            self.sub.verdicts.get(o.id()).is_none_or(|j| {
+            self.verdicts.get(o.id()).is_none_or(|j| {
                 steps >= j.at_step().saturating_add(patience)
-                    || came_closer(j.distance_m(), self.distance_to(o))
+                    || came_closer(j.distance_m(), self.view.distance_to(o))
             })
         };
-        let here = self.floors.floor;
+        let here = self.view.floor;
         let within_m = nearby_radius_m(&goal.goal);
         // Each candidate's surroundings are listed once: what decides whether it
         // awaits a verdict is what it is asked on.
         let (cands, waiting): (Vec<Listed>, Vec<Listed>) =
-            candidates(self.memory.objects(), &goal.category)
-                .filter(|o| !self.sub.blocked.contains(&Target::Object(o.id())))
-                .map(|o| (o, nearby(&self.memory, o, within_m)))
-                .filter(|(o, near)| self.sub.verdicts.awaits(o, near, input))
+            candidates(self.view.memory.objects(), &goal.category)
+                .filter(|o| !self.targets.is_blocked(Target::Object(o.id())))
+                .map(|o| (o, nearby(self.view.memory, o, within_m)))
+                .filter(|(o, near)| self.verdicts.awaits(o, near, input))
                 .partition(|(o, _)| patient(o));
         for (o, _) in waiting {
             let views = o.views().iter().map(candidate_view);
-            self.sub.verdicts.keep_waiting(here, o.id(), views);
+            self.verdicts.keep_waiting(here, o.id(), views);
         }
         // Any instance is the goal of a category: the nearest is asked about first,
         // so the first verified is the nearest verified. A description or a picture
@@ -192,7 +254,7 @@ impl Navigator {
         let mut cands = if matches!(goal.goal, Goal::Object { .. }) && cands.len() > 1 {
             let mut by_distance: Vec<(f32, Listed)> = cands
                 .into_iter()
-                .map(|c| (self.path_to_m(c.0), c))
+                .map(|c| (self.view.path_to_m(c.0), c))
                 .collect();
             by_distance.sort_by(|(da, (a, _)), (db, (b, _))| {
                 da.total_cmp(db)
@@ -208,19 +270,22 @@ impl Navigator {
             ranked(cands, input, limit)
         };
         for c in &mut cands {
-            let waited = self.sub.verdicts.take_waited(here, c.id);
+            let waited = self.verdicts.take_waited(here, c.id);
             add_views(&mut c.context.views, waited.into_iter().flatten());
         }
         let skip_verification =
-            matches!(goal.goal, Goal::Object { .. }) && !self.config.verify_object_goals;
+            matches!(goal.goal, Goal::Object { .. }) && !self.view.config.verify_object_goals;
         if skip_verification {
             return cands.first().map(|c| c.id);
         }
-        let size = self.models.reasoner.batch_limit().max(1);
+        let size = self.asking.reasoner.batch_limit().max(1);
         for batch in cands.chunks(size) {
             // With the budget spent, the detector's category is the verdict, as
             // without a reasoning model.
-            if !self.may_ask() {
+            if !self
+                .asking
+                .may_ask(self.view.config, self.targets.current())
+            {
                 return batch.first().map(|c| c.id);
             }
             // The first positive verdict wins. A later positive one is not kept as
@@ -229,12 +294,10 @@ impl Navigator {
             let verified = self.judge_batch(goal, here, batch);
             if let Some((&first, later)) = verified.split_first() {
                 for id in later {
-                    self.sub.verdicts.forget(*id);
+                    self.verdicts.forget(*id);
                 }
                 if let Some(c) = batch.iter().find(|c| c.id == first) {
-                    self.sub
-                        .verdicts
-                        .keep_yes_views(first, c.context.views.clone());
+                    self.verdicts.keep_yes_views(first, c.context.views.clone());
                 }
                 return Some(first);
             }
@@ -252,8 +315,8 @@ impl Navigator {
         batch: &[Candidate],
     ) -> Vec<ObjectId> {
         let contexts: Vec<CandidateContext> = batch.iter().map(|c| c.context.clone()).collect();
-        let answers = self.models.reasoner.verify_many(&goal.goal, &contexts);
-        self.sub.asked.verifications += u32::from(cost_a_question(&answers, |v| v.source));
+        let answers = self.asking.reasoner.verify_many(&goal.goal, &contexts);
+        self.asking.asked.verifications += u32::from(cost_a_question(&answers, |v| v.source));
         batch
             .iter()
             .zip(answers)
@@ -272,53 +335,47 @@ impl Navigator {
     /// spent budget, an object since merged), unchanged views, or a failed question:
     /// the earlier verdict stands.
     pub(super) fn confirm_stop(&mut self, goal: &NavGoal, id: ObjectId) -> Option<Decision> {
-        if self.config.experimental.stop_rule == StopRule::FirstYes {
+        if self.view.config.experimental.stop_rule == StopRule::FirstYes {
             return None;
         }
-        let views_then = self.sub.verdicts.get(id)?.views_digest();
-        let obj = self
-            .memory
-            .objects()
-            .get(self.memory.objects().resolve(id)?)?;
+        let views_then = self.verdicts.get(id)?.views_digest();
+        let objects = self.view.memory.objects();
+        let obj = objects.get(objects.resolve(id)?)?;
         let views = obj.views_digest();
         if obj.id() != id || views == views_then {
             return None;
         }
         let within_m = nearby_radius_m(&goal.goal);
-        let mut context = candidate_context(obj, nearby(&self.memory, obj, within_m));
-        let read = read_digest(obj, &context.nearby, self.models.reasoner.verdict_input());
-        add_views(&mut context.views, self.sub.verdicts.yes_views(id).cloned());
-        if !self.may_ask() {
+        let mut context = candidate_context(obj, nearby(self.view.memory, obj, within_m));
+        let read = read_digest(obj, &context.nearby, self.asking.reasoner.verdict_input());
+        add_views(&mut context.views, self.verdicts.yes_views(id).cloned());
+        if !self
+            .asking
+            .may_ask(self.view.config, self.targets.current())
+        {
             return None;
         }
-        let answers = self
-            .models
-            .reasoner
-            .verify_many(&goal.goal, std::slice::from_ref(&context));
-        self.sub.asked.verifications += u32::from(cost_a_question(&answers, |v| v.source));
+        let answers =
+            (self.asking.reasoner).verify_many(&goal.goal, std::slice::from_ref(&context));
+        self.asking.asked.verifications += u32::from(cost_a_question(&answers, |v| v.source));
         let answer = answers.into_iter().next()?;
         let failed = answer.is_err();
-        if self.judge(self.floors.floor, id, [views, read], answer) || failed {
+        if self.judge(self.view.floor, id, [views, read], answer) || failed {
             return None;
         }
-        self.sub.target = None;
+        self.targets.drop_current();
         Some(Decision::Switch(
-            self.sub.resume,
+            self.resume,
             StageReason::NotConfirmed { object: id },
         ))
     }
 
-    /// The robot's distance to the centre of `o` of its floor's memory, metres.
-    fn distance_to(&self, o: &ObjectInstance) -> f64 {
-        (o.centroid_xy() - self.pose.position()).norm()
-    }
-
-    /// [`Self::distance_to`] object `id` of `floor`'s memory: infinite on another
+    /// [`View::distance_to`] object `id` of `floor`'s memory: infinite on another
     /// floor, or for an id the memory no longer holds.
     fn distance_on(&self, floor: usize, id: ObjectId) -> f64 {
-        let objects = self.memory.objects();
-        (floor == self.floors.floor)
-            .then(|| objects.get(id).map(|o| self.distance_to(o)))
+        let objects = self.view.memory.objects();
+        (floor == self.view.floor)
+            .then(|| objects.get(id).map(|o| self.view.distance_to(o)))
             .flatten()
             .unwrap_or(f64::INFINITY)
     }
@@ -326,7 +383,7 @@ impl Navigator {
     /// The verdicts on `floor`'s candidates in this subtask: the robot's floor's, or
     /// those kept for a floor it has been on or judges from afar.
     pub(super) fn verdicts_on(&mut self, floor: usize) -> &mut BTreeMap<ObjectId, Judgement> {
-        self.sub.verdicts.record(floor, self.floors.floor)
+        self.verdicts.record(floor, self.view.floor)
     }
 
     /// Keeps the reasoner's verdict on candidate `id` of `floor`'s memory (its views
@@ -342,27 +399,27 @@ impl Navigator {
     ) -> bool {
         match answer {
             Ok(v) => {
-                self.events.push(NavEvent::Verification {
-                    step: self.sub.steps,
+                self.asking.events.events.push(NavEvent::Verification {
+                    step: self.view.step,
                     floor,
                     object: id,
                     is_target: v.is_target,
                     confidence: v.confidence,
                 });
-                let at_step = self.sub.steps;
+                let at_step = self.view.step;
                 let from_m = self.distance_on(floor, id);
-                let yes = v.is_target && v.confidence >= self.config.min_verify_confidence;
+                let yes = v.is_target && v.confidence >= self.view.config.min_verify_confidence;
                 self.verdicts_on(floor)
                     .insert(id, Judgement::answered([views, read], at_step, from_m, yes));
                 yes
             }
             Err(VlmError::NoModel) => true,
             Err(e) => {
-                let at_step = self.sub.steps;
+                let at_step = self.view.step;
                 let record = self.verdicts_on(floor);
                 let errors = record.get(&id).map_or(0, Judgement::errors) + 1;
                 record.insert(id, Judgement::failed(errors, at_step));
-                self.recovery(
+                self.asking.events.recovery(
                     RecoveryKind::ReasonerFailed,
                     Some(Target::Object(id)),
                     RecoveryDetail::VerificationFailed {
@@ -581,7 +638,10 @@ mod tests {
             },
             category: "washbasin".into(),
         };
-        assert_eq!(nav.verify_candidates(&picture, usize::MAX, 0), None);
+        assert_eq!(
+            nav.verifying().verify_candidates(&picture, usize::MAX, 0),
+            None
+        );
         let described = NavGoal {
             goal: Goal::Description {
                 text: "the washbasin in the bathroom, next to the toilet".into(),
@@ -590,7 +650,7 @@ mod tests {
         };
         nav.sub.verdicts = super::super::verdicts::Verdicts::default();
         assert_eq!(
-            nav.verify_candidates(&described, usize::MAX, 0),
+            nav.verifying().verify_candidates(&described, usize::MAX, 0),
             Some(washbasin)
         );
         // 4 m apart: beyond the list of other goals, within a description's.
@@ -614,15 +674,27 @@ mod tests {
             category: "washbasin".into(),
         };
         let washbasin = place(&mut nav, "washbasin", 1.0, 1.5);
-        assert_eq!(nav.verify_candidates(&goal, usize::MAX, 0), None);
+        assert_eq!(
+            nav.verifying().verify_candidates(&goal, usize::MAX, 0),
+            None
+        );
         assert_eq!(nav.sub.asked.verifications, 1);
         // Nothing it reads has changed: no new question.
-        assert_eq!(nav.verify_candidates(&goal, usize::MAX, 0), None);
+        assert_eq!(
+            nav.verifying().verify_candidates(&goal, usize::MAX, 0),
+            None
+        );
         place(&mut nav, "lamp", 3.6, 1.5);
-        assert_eq!(nav.verify_candidates(&goal, usize::MAX, 0), None);
+        assert_eq!(
+            nav.verifying().verify_candidates(&goal, usize::MAX, 0),
+            None
+        );
         assert_eq!(nav.sub.asked.verifications, 1, "the lamp is behind a wall");
         place(&mut nav, "toilet", 2.2, 1.5);
-        assert_eq!(nav.verify_candidates(&goal, usize::MAX, 0), Some(washbasin));
+        assert_eq!(
+            nav.verifying().verify_candidates(&goal, usize::MAX, 0),
+            Some(washbasin)
+        );
         assert_eq!(nav.sub.asked.verifications, 2);
     }
 
@@ -710,7 +782,10 @@ mod tests {
             nav.models.reasoner = told_by_a_close_view();
             nav.pose = Pose2::new(from_x, 1.5, 0.0);
             let id = place(&mut nav, "washbasin", 7.0, 1.4);
-            assert_eq!(nav.verify_candidates(&goal, usize::MAX, 35), None);
+            assert_eq!(
+                nav.verifying().verify_candidates(&goal, usize::MAX, 35),
+                None
+            );
             assert!(nav.sub.verdicts.is_no(id));
             see_again(&mut nav, "washbasin", 7.0, 1.4, "a washbasin, close");
             nav.sub.steps = 5;
@@ -719,15 +794,27 @@ mod tests {
         };
         // Judged from 6.5 m, now within 3 m and under half as far: asked, and found.
         let (mut nav, id) = judged_then_seen(0.6, 5.2);
-        assert_eq!(nav.verify_candidates(&goal, usize::MAX, 35), Some(id));
+        assert_eq!(
+            nav.verifying().verify_candidates(&goal, usize::MAX, 35),
+            Some(id)
+        );
         // 3.4 m away: the wait goes on.
         let (mut nav, _) = judged_then_seen(0.6, 3.7);
-        assert_eq!(nav.verify_candidates(&goal, usize::MAX, 35), None);
+        assert_eq!(
+            nav.verifying().verify_candidates(&goal, usize::MAX, 35),
+            None
+        );
         // Judged from within 3 m, coming no closer than half that: it waits too.
         let (mut nav, id) = judged_then_seen(5.0, 6.0);
-        assert_eq!(nav.verify_candidates(&goal, usize::MAX, 35), None);
+        assert_eq!(
+            nav.verifying().verify_candidates(&goal, usize::MAX, 35),
+            None
+        );
         // Without a wait it is asked at every change, as before.
-        assert_eq!(nav.verify_candidates(&goal, usize::MAX, 0), Some(id));
+        assert_eq!(
+            nav.verifying().verify_candidates(&goal, usize::MAX, 0),
+            Some(id)
+        );
     }
 
     proptest! {

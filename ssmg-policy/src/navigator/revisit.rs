@@ -15,7 +15,12 @@ use ssmg_plan::FloorPoint;
 use ssmg_skeleton::NodeId;
 use ssmg_vlm::{EndpointEvidence, NodeContext, NodeKind, ObjectEntry};
 
-use super::motion::Go;
+use super::events::Events;
+use super::floors::Building;
+use super::motion::{Drive, Go};
+use super::spins::Spins;
+use super::targets::Targets;
+use super::view::View;
 use super::{Decision, NavGoal, Navigator, Stage, StageReason, Target};
 use crate::PolicyError;
 
@@ -110,7 +115,7 @@ impl RevisitPlan {
 
     /// The nodes given up are no longer visited, and the plan is dropped: they are
     /// planned again.
-    fn take_back_given_up(&mut self) {
+    pub(super) fn take_back_given_up(&mut self) {
         let given_up = std::mem::take(&mut self.nodes_given_up);
         self.visited.retain(|v| !given_up.contains(v));
         self.queue = None;
@@ -133,83 +138,126 @@ impl RevisitPlan {
     }
 }
 
-impl Navigator {
-    pub(super) fn revisit(&mut self, goal: &NavGoal) -> Result<Decision, PolicyError> {
-        if !self.sub.revisit.is_made() {
-            let queue = self.plan_revisit(goal)?;
-            self.sub.revisit.set(queue);
-        }
+/// The revisiting stage's hold on the navigator: the parts it changes and a view of
+/// the rest, the building's floors included ([`Navigator::revisiting`]).
+pub(super) struct Revisiting<'a> {
+    pub(super) view: View<'a>,
+    pub(super) plan: &'a mut RevisitPlan,
+    pub(super) targets: &'a mut Targets,
+    pub(super) spins: &'a mut Spins,
+    pub(super) drive: Drive<'a>,
+    pub(super) events: Events<'a>,
+    /// Where a visit planned on another floor leaves by.
+    pub(super) building: Building<'a>,
+}
+
+impl Revisiting<'_> {
+    /// This step's decision over the plan (made already, [`Navigator::revisit`]): the
+    /// next node, a spin, a floor to leave for ([`Decision::Leave`]), or, with the plan
+    /// carried out, [`Decision::ShutIn`] when nodes were given up (the robot's
+    /// bumps may be what cut them off), else [`Self::nothing_left`].
+    pub(super) fn decide(&mut self) -> Decision {
+        let view = self.view;
         loop {
-            let Some(next) = self.sub.revisit.next() else {
-                // Nodes given up as out of reach may have been shut off by the robot's
-                // own bumps: with those taken back, they are planned again.
-                if self.sub.revisit.any_given_up() && self.clear_own_contacts() {
-                    self.sub.revisit.take_back_given_up();
-                    return Ok(Decision::Reconsider);
+            let Some(next) = self.plan.next() else {
+                if self.plan.any_given_up() {
+                    return Decision::ShutIn;
                 }
-                self.sub.target = None;
-                // The way round the nodes may have opened frontiers in reach: exploring
-                // takes them, and revisits what it adds after (a plan made again
-                // leaves the nodes visited out).
-                let frontiers = self.reachable_frontier_points().0.len();
-                if frontiers > 0 {
-                    self.sub.revisit.drop_plan();
-                    let reason = StageReason::FrontiersReopened { frontiers };
-                    return Ok(Decision::Switch(Stage::Exploring, reason));
-                }
-                return Ok(Decision::Switch(Stage::Done, StageReason::RevisitedAll));
+                return self.nothing_left();
             };
             match next {
                 Visit::Spin => {
                     self.pop_visit();
-                    self.sub.spun_at.push(self.pose.position());
-                    self.sub.pending_turns = self.config.spin_turns.saturating_sub(1);
-                    return Ok(Decision::Act(self.controller.spin_step()));
+                    self.spins
+                        .begin(view.pose.position(), view.config.spin_turns);
+                    return Decision::Act(self.drive.controller.spin_step());
                 }
                 Visit::Node(n) => {
-                    let Some(p) = self.memory.graph().node(n).map(|n| n.position_in_world) else {
+                    let Some(p) = view.memory.graph().node(n).map(|n| n.position_in_world) else {
                         self.pop_visit();
-                        self.pop_spin();
+                        self.plan.pop_spin();
                         continue;
                     };
-                    self.sub.target = Some(Target::Node(n));
-                    let visited = FloorPoint::new(self.floors.floor, p);
-                    match self.go_to(p) {
-                        Go::Command(c) => return Ok(Decision::Act(c)),
+                    self.targets.head_for(Target::Node(n));
+                    let visited = FloorPoint::new(view.floor, p);
+                    match self.drive.go_to(&view, p) {
+                        Go::Command(c) => return Decision::Act(c),
                         Go::Reached => {
                             self.pop_visit();
-                            self.sub.revisit.reached(visited);
+                            self.plan.reached(visited);
                         }
                         Go::Failed(kind, why) => {
                             self.pop_visit();
-                            self.pop_spin();
-                            self.sub.revisit.gave_up(visited);
-                            self.recovery(kind, Some(Target::Node(n)), why);
+                            self.plan.pop_spin();
+                            self.plan.gave_up(visited);
+                            self.events.recovery(kind, Some(Target::Node(n)), why);
                         }
                     }
                 }
                 Visit::OnFloor { floor, node, at } => {
                     self.pop_visit();
-                    if let Some(leaving) = self.leave_toward(FloorPoint::new(floor, at)) {
+                    if let Some(leaving) = self.building.leave_toward(FloorPoint::new(floor, at)) {
                         let reason = StageReason::PlannedOnFloor {
-                            floor: self.floors.floor,
+                            floor: view.floor,
                             next: floor,
                             node,
                         };
-                        return Ok(self.leave_floor(leaving, reason));
+                        return Decision::Leave(leaving, reason);
                     }
                 }
             }
         }
     }
 
-    fn pop_visit(&mut self) {
-        self.sub.revisit.pop();
-        self.sub.motion.forget_progress();
+    /// The plan carried out: exploring again if the way round the nodes opened
+    /// frontiers in reach, else the end.
+    pub(super) fn nothing_left(&mut self) -> Decision {
+        self.targets.drop_current();
+        // The way round the nodes may have opened frontiers in reach: exploring
+        // takes them, and revisits what it adds after (a plan made again leaves the
+        // nodes visited out).
+        let frontiers = self.view.reachable_frontier_points(self.targets).0.len();
+        if frontiers > 0 {
+            self.plan.drop_plan();
+            let reason = StageReason::FrontiersReopened { frontiers };
+            return Decision::Switch(Stage::Exploring, reason);
+        }
+        Decision::Switch(Stage::Done, StageReason::RevisitedAll)
     }
 
-    fn pop_spin(&mut self) {
-        self.sub.revisit.pop_spin();
+    fn pop_visit(&mut self) {
+        self.plan.pop();
+        self.drive.motion.forget_progress();
+    }
+}
+
+impl Navigator {
+    /// The revisiting stage: the plan, made once (it asks the reasoner for beliefs),
+    /// then [`Revisiting::decide`].
+    pub(super) fn revisit(&mut self, goal: &NavGoal) -> Result<Decision, PolicyError> {
+        if !self.sub.revisit.is_made() {
+            let queue = self.plan_revisit(goal)?;
+            self.sub.revisit.set(queue);
+        }
+        Ok(self.revisiting().decide())
+    }
+
+    /// The revisiting stage's parts, split off the rest.
+    pub(super) fn revisiting(&mut self) -> Revisiting<'_> {
+        let (view, s) = self.split();
+        Revisiting {
+            view,
+            plan: s.revisit,
+            targets: s.targets,
+            spins: s.spins,
+            drive: s.drive,
+            events: s.asking.events,
+            building: Building {
+                view,
+                floors: s.floors,
+                search: s.search,
+            },
+        }
     }
 
     /// Whether a node at `p` on `floor` is at a place visited in this subtask.
@@ -267,14 +315,24 @@ impl Navigator {
                 .chain(elsewhere.iter().map(|c| c.belief))
                 .collect();
             if elsewhere.is_empty() {
-                self.plan_order(self.pose.position(), &points, &b, self.config.belief_tau)?
+                let (view, mut split) = self.split();
+                let here = view.pose.position();
+                let tau = view.config.belief_tau;
+                (split.planner).plan_order(
+                    &view,
+                    &mut split.asking.events,
+                    here,
+                    &points,
+                    &b,
+                    tau,
+                )?
             } else {
                 self.plan_across_floors(&points, &elsewhere, &b, self.config.belief_tau)?
             }
         } else {
             let mut idx: Vec<usize> = (0..candidates.len()).collect();
             idx.sort_by(|&a, &b| beliefs[&candidates[b]].total_cmp(&beliefs[&candidates[a]]));
-            self.sub.order = idx.iter().map(|&i| points[i]).collect();
+            self.sub.order.set(idx.iter().map(|&i| points[i]).collect());
             idx
         };
         let mut visits: Vec<NodeId> = Vec::new();
@@ -525,11 +583,11 @@ mod tests {
         );
         // A frontier given up in this subtask does not reopen.
         let mut nav = revisited_corridor(true);
-        let points = nav.frontier_points();
+        let points = nav.view().frontier_points(&nav.sub.targets);
         assert!(!points.is_empty());
-        nav.sub
-            .blocked
-            .extend(points.into_iter().map(Target::Frontier));
+        for p in points {
+            nav.sub.targets.block(Target::Frontier(p));
+        }
         assert_eq!(
             nav.revisit(&goal).unwrap(),
             Decision::Switch(Stage::Done, StageReason::RevisitedAll)

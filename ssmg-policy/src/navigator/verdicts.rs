@@ -120,7 +120,7 @@ pub(super) fn read_digest(o: &ObjectInstance, nearby: &[ObjectEntry], input: Ver
 
 /// Whether `o`, shown with `nearby`, awaits a verdict read from `input`: none is on
 /// record in `judged`, or the one there no longer answers for it.
-pub(super) fn awaits_verdict(
+fn awaits_verdict(
     judged: &BTreeMap<ObjectId, Judgement>,
     o: &ObjectInstance,
     nearby: &[ObjectEntry],
@@ -184,7 +184,24 @@ impl Verdicts {
         awaits_verdict(&self.here, o, nearby, input)
     }
 
-    /// The verdicts kept for `floor`, a floor the robot is not on.
+    /// Whether `o` of `floor`'s memory, a floor the robot is not on, awaits a verdict
+    /// ([`awaits_verdict`] on that floor's record; every candidate of a floor
+    /// without one does).
+    pub(super) fn awaits_on(
+        &self,
+        floor: usize,
+        o: &ObjectInstance,
+        nearby: &[ObjectEntry],
+        input: VerdictInput,
+    ) -> bool {
+        self.elsewhere
+            .get(&floor)
+            .is_none_or(|judged| awaits_verdict(judged, o, nearby, input))
+    }
+
+    /// The verdicts kept for `floor`, a floor the robot is not on (the tests read the
+    /// record; the stages ask [`Self::awaits_on`]).
+    #[cfg(test)]
     pub(super) fn elsewhere(&self, floor: usize) -> Option<&BTreeMap<ObjectId, Judgement>> {
         self.elsewhere.get(&floor)
     }
@@ -283,6 +300,38 @@ mod tests {
         let v = v.moved(1, 0);
         assert!(v.is_no(id), "floor 0's verdict lost on coming back");
         assert!(v.elsewhere(0).is_none_or(BTreeMap::is_empty));
+    }
+
+    #[test]
+    fn a_candidate_elsewhere_awaits_a_verdict_until_its_own_floor_keeps_one() {
+        use ssmg_map::{ObjectMap, ObjectMapConfig, ObjectView};
+        let mut map = ObjectMap::new(ObjectMapConfig::default()).unwrap();
+        let points: Vec<glam::Vec3> = (0..64)
+            .map(|k| glam::Vec3::new((k % 4) as f32 * 0.05, (k / 4 % 4) as f32 * 0.05, 0.5))
+            .collect();
+        let view = ObjectView {
+            world_from_camera: nalgebra::Isometry3::identity(),
+            caption: String::new(),
+            score: 0.5,
+            image_png: None,
+        };
+        map.fuse_points("lamp", &points, view).unwrap();
+        let o = map.iter().next().unwrap();
+        let input = VerdictInput::Views;
+        let mut v = Verdicts::default();
+        assert!(v.awaits_on(2, o, &[], input), "no record on floor 2 yet");
+        // A candidate given up after its errors is settled, whatever it shows.
+        v.record(2, 0)
+            .insert(o.id(), Judgement::failed(MAX_VERIFY_ERRORS, 7));
+        assert!(!v.awaits_on(2, o, &[], input));
+        assert!(
+            v.awaits_on(3, o, &[], input),
+            "floor 2's record read on floor 3"
+        );
+        assert!(
+            v.awaits(o, &[], input),
+            "floor 2's record read on the robot's"
+        );
     }
 
     #[test]

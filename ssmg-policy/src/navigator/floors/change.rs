@@ -5,10 +5,16 @@ use nalgebra::Point2;
 use ssmg_graph::Memory;
 use ssmg_plan::distance_field_m;
 
-use super::{Leaving, knows};
+use super::choice::next_floor_again;
+use super::{Building, FloorSearch, Floors, Leaving, knows};
 use crate::PolicyError;
 use crate::driver::LINK_REACH_M;
-use crate::navigator::motion::Go;
+use crate::navigator::events::Events;
+use crate::navigator::keepout::KeepOuts;
+use crate::navigator::motion::{Drive, Go};
+use crate::navigator::revisit::RevisitPlan;
+use crate::navigator::targets::Targets;
+use crate::navigator::view::View;
 use crate::navigator::{
     Decision, Navigator, RecoveryDetail, RecoveryKind, Stage, StageReason, Subtask,
 };
@@ -63,14 +69,61 @@ impl Navigator {
         reason: StageReason,
     ) -> Decision {
         self.sub.search.leaving = Some(leaving);
-        self.sub.target = None;
+        self.sub.targets.drop_current();
         self.transition(Stage::ChangingFloor, reason);
         Decision::Reconsider
     }
 
-    /// The changing-floors stage: to the link's end on this floor, then take it.
-    pub(in crate::navigator) fn change_floor(&mut self) -> Decision {
-        let Some(mut leaving) = self.sub.search.leaving else {
+    /// The changing-floor stage's parts, split off the rest.
+    pub(in crate::navigator) fn changing_floor(&mut self) -> ChangingFloor<'_> {
+        let (view, s) = self.split();
+        ChangingFloor {
+            view,
+            search: s.search,
+            floors: s.floors,
+            revisit: s.revisit,
+            targets: s.targets,
+            keep_outs: s.keep_outs,
+            drive: s.drive,
+            events: s.asking.events,
+            resume: s.resume,
+        }
+    }
+}
+
+/// The changing-floor stage's hold on the navigator: the floor search it changes
+/// (the way under way, the links given up), the parts it drops or releases, and a
+/// view of the rest ([`Navigator::changing_floor`]).
+pub(in crate::navigator) struct ChangingFloor<'a> {
+    pub(in crate::navigator) view: View<'a>,
+    pub(in crate::navigator) search: &'a mut FloorSearch,
+    pub(in crate::navigator) floors: &'a Floors,
+    /// Dropped when a floor out of reach sends the robot back to its search here.
+    pub(in crate::navigator) revisit: &'a mut RevisitPlan,
+    /// Read for the frontiers toward a link's end not seen yet.
+    pub(in crate::navigator) targets: &'a Targets,
+    /// Released once per link before the link is given up.
+    pub(in crate::navigator) keep_outs: &'a mut KeepOuts,
+    pub(in crate::navigator) drive: Drive<'a>,
+    pub(in crate::navigator) events: Events<'a>,
+    pub(in crate::navigator) resume: Stage,
+}
+
+impl ChangingFloor<'_> {
+    /// The building as it reads now (the links given up so far).
+    fn building(&self) -> Building<'_> {
+        Building {
+            view: self.view,
+            floors: self.floors,
+            search: self.search,
+        }
+    }
+
+    /// To the link's end on this floor, then take it; [`Decision::Replan`] once the
+    /// keep-outs after bumps are released for a link the way to which they cut.
+    pub(in crate::navigator) fn decide(&mut self) -> Decision {
+        let view = self.view;
+        let Some(mut leaving) = self.search.leaving else {
             return Decision::Switch(Stage::Done, StageReason::NoFloorLeft);
         };
         if leaving.asked {
@@ -87,7 +140,7 @@ impl Navigator {
             }
         }
         if leaving.link.is_none() {
-            match self.leave_for(leaving.to) {
+            match self.building().leave_for(leaving.to) {
                 Some(planned) => leaving = planned,
                 None => return self.no_way_to(leaving.to),
             }
@@ -99,38 +152,38 @@ impl Navigator {
             .floors
             .links
             .get(link)
-            .and_then(|l| l.link.end_on(self.floors.floor))
+            .and_then(|l| l.link.end_on(view.floor))
         else {
             return self.give_up_link(leaving, RecoveryDetail::LinkNotOnFloor);
         };
         let at = end.point_in_floor;
-        let decision = if (at - self.pose.position()).norm() <= LINK_REACH_M {
+        let decision = if (at - view.pose.position()).norm() <= LINK_REACH_M {
             leaving.asked = true;
             Decision::TakeLink(link)
         } else {
-            match self.go_to(at) {
+            match self.drive.go_to(&view, at) {
                 Go::Command(c) => Decision::Act(c),
                 // As close as the map lets it plan, not yet close enough: the last
                 // stretch straight at the end.
-                Go::Reached => Decision::Act(self.controller.command(&self.pose, at)),
+                Go::Reached => Decision::Act(self.drive.controller.command(&view.pose, at)),
                 Go::Failed(kind, why) => {
                     // The end is beyond what the map has seen: explore toward it.
                     if let Some(command) = self.toward_unseen(at) {
                         Decision::Act(command)
-                    } else if !leaving.released && self.release_keep_outs() {
+                    } else if !leaving.released && self.keep_outs.release_all() {
                         // Cells kept out after bumps may be what cuts the way: without
                         // them, once per link, before the link is given up.
                         leaving.released = true;
-                        self.sub.search.leaving = Some(leaving);
-                        return Decision::Reconsider;
+                        self.search.leaving = Some(leaving);
+                        return Decision::Replan;
                     } else {
-                        self.recovery(kind, None, why);
+                        self.events.recovery(kind, None, why);
                         return self.give_up_link(leaving, RecoveryDetail::LinkUnreachable);
                     }
                 }
             }
         };
-        self.sub.search.leaving = Some(leaving);
+        self.search.leaving = Some(leaving);
         decision
     }
 
@@ -138,14 +191,15 @@ impl Navigator {
     /// which the way on is shortest (the path to the frontier, then a straight line),
     /// when the end lies in space this floor's memory has not seen. `None` when the
     /// end is seen (the map knows it cannot be reached) or no frontier is reachable.
-    pub(super) fn toward_unseen(&mut self, at: Point2<f64>) -> Option<crate::Command> {
-        if knows(&self.memory, at) {
+    fn toward_unseen(&mut self, at: Point2<f64>) -> Option<crate::Command> {
+        let view = self.view;
+        if knows(view.memory, at) {
             return None;
         }
-        let spec = *self.nav.spec();
-        let field = distance_field_m(&self.nav, self.start_cell()?);
-        let best = self
-            .frontier_points()
+        let spec = *view.nav.spec();
+        let field = distance_field_m(view.nav, view.start_cell()?);
+        let best = view
+            .frontier_points(self.targets)
             .into_iter()
             .filter_map(|f| {
                 let d = field[spec.index(spec.cell_of(f)?)?];
@@ -153,37 +207,26 @@ impl Navigator {
             })
             .min_by(|a, b| a.0.total_cmp(&b.0))?
             .1;
-        match self.go_to(best) {
+        match self.drive.go_to(&view, best) {
             Go::Command(c) => Some(c),
-            Go::Reached => Some(self.controller.command(&self.pose, at)),
+            Go::Reached => Some(self.drive.controller.command(&view.pose, at)),
             Go::Failed(..) => None,
         }
     }
 
-    /// Forgets this subtask's keep-outs after bumps and plans again without them;
-    /// whether there were any.
-    pub(super) fn release_keep_outs(&mut self) -> bool {
-        if self.sub.collisions.is_empty() {
-            return false;
-        }
-        self.sub.collisions.clear();
-        self.replan_from_memory();
-        true
-    }
-
-    pub(super) fn give_up_link(&mut self, leaving: Leaving, why: RecoveryDetail) -> Decision {
+    fn give_up_link(&mut self, leaving: Leaving, why: RecoveryDetail) -> Decision {
         // A base that would not take a link will not take it later either.
         let refused = matches!(why, RecoveryDetail::LinkRefused { .. });
-        self.recovery(RecoveryKind::Unreachable, None, why);
+        self.events.recovery(RecoveryKind::Unreachable, None, why);
         if let Some(link) = leaving.link {
-            self.sub.search.links_given_up.push(link);
+            self.search.links_given_up.push(link);
             if refused {
-                self.sub.search.links_refused.push(link);
+                self.search.links_refused.push(link);
             }
         }
-        match self.leave_for(leaving.to) {
+        match self.building().leave_for(leaving.to) {
             Some(other) => {
-                self.sub.search.leaving = Some(other);
+                self.search.leaving = Some(other);
                 Decision::Reconsider
             }
             None => self.no_way_to(leaving.to),
@@ -194,16 +237,19 @@ impl Navigator {
     /// goes on if it was left before it was searched out (for a likelier floor, a
     /// match there, or the visit order); else another floor is chosen, if any is
     /// left.
-    pub(super) fn no_way_to(&mut self, floor: usize) -> Decision {
-        self.sub.search.out_of_reach(floor, self.sub.steps);
-        if !self.sub.search.is_done(self.floors.floor) {
-            self.sub.search.leaving = None;
+    fn no_way_to(&mut self, floor: usize) -> Decision {
+        self.search.out_of_reach(floor, self.view.step);
+        if !self.search.is_done(self.view.floor) {
+            self.search.leaving = None;
             // The visit order is made again without the floor out of reach.
-            self.sub.revisit.drop_plan();
-            return Decision::Switch(self.sub.resume, StageReason::FloorOutOfReach { floor });
+            self.revisit.drop_plan();
+            return Decision::Switch(self.resume, StageReason::FloorOutOfReach { floor });
         }
-        self.sub.search.leaving = self.next_floor().or_else(|| self.next_floor_again());
-        if self.sub.search.leaving.is_some() {
+        self.search.leaving = self
+            .building()
+            .next_floor()
+            .or_else(|| next_floor_again(self.view, self.floors, self.search));
+        if self.search.leaving.is_some() {
             Decision::Reconsider
         } else {
             Decision::Switch(Stage::Done, StageReason::NoFloorLeft)

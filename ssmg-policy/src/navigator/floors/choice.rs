@@ -7,9 +7,10 @@ use std::collections::BTreeMap;
 use ssmg_graph::Memory;
 use ssmg_vlm::{FloorContext, ObjectEntry};
 
-use super::Leaving;
+use super::{Building, FloorSearch, Floors, Leaving};
 use crate::config::FloorOrder;
 use crate::navigator::ask::answer_cost_a_question;
+use crate::navigator::view::View;
 use crate::navigator::{NavGoal, Navigator};
 
 // Floor beliefs this close to the best count as a tie, broken by distance.
@@ -37,18 +38,18 @@ fn floor_digest(memory: &Memory) -> Vec<ObjectEntry> {
     by_class.into_values().collect()
 }
 
-impl Navigator {
+impl Building<'_> {
     /// The floor to search next, other than this one and those searched out, and the
     /// way there.
     pub(in crate::navigator) fn next_floor(&self) -> Option<Leaving> {
         if self.floors.links.is_empty() {
             return None;
         }
-        let here = self.floors.floor;
+        let here = self.view.floor;
         let left: Vec<usize> = (0..self.floors.graph.floors())
-            .filter(|f| *f != here && !self.sub.search.is_done(*f))
+            .filter(|f| *f != here && !self.search.is_done(*f))
             .collect();
-        match self.config.floor_order {
+        match self.view.config.floor_order {
             FloorOrder::ByIndex => left.into_iter().find_map(|f| self.leave_for(f)),
             FloorOrder::FloorGraph => self.likeliest_of(left),
         }
@@ -63,8 +64,7 @@ impl Navigator {
             .filter_map(|f| self.route_to_floor(f).map(|(d, link)| (f, d, link)))
             .collect();
         let belief = |f: usize| {
-            self.sub
-                .search
+            self.search
                 .floor_beliefs
                 .as_ref()
                 .and_then(|b| b.get(f).copied())
@@ -80,14 +80,16 @@ impl Navigator {
             .min_by(|a, b| a.1.total_cmp(&b.1))
             .map(|&(to, _, link)| Leaving::toward(to, link))
     }
+}
 
+impl Navigator {
     /// This floor has no frontier left to reach: it is marked explored, and, with
     /// [`FloorOrder::FloorGraph`], the floor to explore before revisiting any (one not
     /// searched out in this subtask whose memory has seen nothing or has frontiers,
     /// and was not explored to its end), chosen as [`Self::next_floor`] chooses.
     pub(in crate::navigator) fn unexplored_floor(&mut self) -> Option<Leaving> {
         let here = self.floors.floor;
-        self.floors.explored.insert(here);
+        self.explored.insert(here);
         if self.config.floor_order != FloorOrder::FloorGraph || self.floors.links.is_empty() {
             return None;
         }
@@ -96,7 +98,7 @@ impl Navigator {
             .filter(|f| {
                 *f != here
                     && !self.sub.search.is_done(*f)
-                    && !self.floors.explored.contains(f)
+                    && !self.explored.contains(f)
                     && self.floors.others.get(f).is_none_or(|m| {
                         // A memory that has seen nothing has no frontier either: the
                         // one put aside when the first observation names another
@@ -106,7 +108,7 @@ impl Navigator {
                     })
             })
             .collect();
-        self.likeliest_of(left)
+        self.building().likeliest_of(left)
     }
 
     /// The floor question, when it is due: the reasoner's belief that the target is
@@ -146,14 +148,14 @@ impl Navigator {
             .iter()
             .enumerate()
             .filter(|(f, _)| {
-                *f != here && !self.sub.search.is_done(*f) && !self.floors.explored.contains(f)
+                *f != here && !self.sub.search.is_done(*f) && !self.explored.contains(f)
             })
             .max_by(|a, b| a.1.total_cmp(b.1))
             .map(|(f, b)| (f, *b))?;
         if there - own < self.config.floor_leave_margin {
             return None;
         }
-        let leaving = self.leave_for(to)?;
+        let leaving = self.building().leave_for(to)?;
         Some((leaving, own, there))
     }
 
@@ -172,7 +174,9 @@ impl Navigator {
                 let searched = self.sub.search.is_done(f);
                 let frontiers = match memory {
                     _ if searched => 0,
-                    Some(_) if f == self.floors.floor => self.frontier_points().len(),
+                    Some(_) if f == self.floors.floor => {
+                        self.view().frontier_points(&self.sub.targets).len()
+                    }
                     Some(m) => {
                         ssmg_map::frontiers(m.occupancy(), self.config.frontier_min_cells).len()
                     }
@@ -197,21 +201,42 @@ impl Navigator {
     /// at the step it was given up, so a way that is still missing ends the search.
     /// Links the base refused stay given up.
     pub(in crate::navigator) fn next_floor_again(&mut self) -> Option<Leaving> {
-        let again = self.sub.search.due_again(self.sub.steps);
-        if again.is_empty() {
-            return None;
-        }
-        for floor in again {
-            self.sub.search.reopen(floor);
-            let (links, refused) = (&self.floors.links, &self.sub.search.links_refused);
-            self.sub.search.links_given_up.retain(|&l| {
-                refused.contains(&l) || links.get(l).is_none_or(|l| l.link.end_on(floor).is_none())
-            });
-            // Only refused links lead there: it stays given up.
-            if self.route_to_floor(floor).is_none() {
-                self.sub.search.mark_done(floor);
-            }
-        }
-        self.next_floor()
+        let (view, s) = self.split();
+        next_floor_again(view, s.floors, s.search)
     }
+}
+/// The floors given up as out of reach that are due again (see
+/// [`Navigator::next_floor_again`]) reopened, their links taken back but for those
+/// refused, and the next floor among them as [`Building::next_floor`] chooses.
+pub(in crate::navigator) fn next_floor_again(
+    view: View,
+    floors: &Floors,
+    search: &mut FloorSearch,
+) -> Option<Leaving> {
+    let again = search.due_again(view.step);
+    if again.is_empty() {
+        return None;
+    }
+    for floor in again {
+        search.reopen(floor);
+        let (links, refused) = (&floors.links, &search.links_refused);
+        search.links_given_up.retain(|&l| {
+            refused.contains(&l) || links.get(l).is_none_or(|l| l.link.end_on(floor).is_none())
+        });
+        // Only refused links lead there: it stays given up.
+        let building = Building {
+            view,
+            floors,
+            search,
+        };
+        if building.route_to_floor(floor).is_none() {
+            search.mark_done(floor);
+        }
+    }
+    Building {
+        view,
+        floors,
+        search,
+    }
+    .next_floor()
 }

@@ -14,41 +14,41 @@ use ssmg_vlm::Goal;
 use super::{Elsewhere, Leaving, knows};
 use crate::PolicyError;
 use crate::config::FloorOrder;
-use crate::navigator::explore::PLAN_COARSENING;
+use crate::navigator::order::PLAN_COARSENING;
+use crate::navigator::retrieval::Retrieval;
 use crate::navigator::retrieval::{Listed, candidates, nearby, nearby_radius_m, ranked};
-use crate::navigator::verdicts::awaits_verdict;
 use crate::navigator::{NavGoal, Navigator};
 
-impl Navigator {
+impl Retrieval<'_> {
     /// With [`FloorOrder::FloorGraph`], the floor other than this one whose memory
     /// holds an object of the goal's category not yet judged as it is now in this
     /// subtask, the nearest by the floor graph, when this floor's memory holds none.
     pub(in crate::navigator) fn floor_with_match(&mut self, goal: &NavGoal) -> Option<Leaving> {
+        let (view, building) = (self.verifying.view, self.building);
         let category = goal.category.as_str();
-        if self.config.floor_order != FloorOrder::FloorGraph
-            || self.floors.links.is_empty()
-            || candidates(self.memory.objects(), category).next().is_some()
+        if view.config.floor_order != FloorOrder::FloorGraph
+            || building.floors.links.is_empty()
+            || candidates(view.memory.objects(), category).next().is_some()
         {
             return None;
         }
-        let input = self.models.reasoner.verdict_input();
+        let input = self.verifying.asking.reasoner.verdict_input();
         let within_m = nearby_radius_m(&goal.goal);
-        let floors: Vec<usize> = self
+        let floors: Vec<usize> = building
             .floors
             .others
             .iter()
             .filter(|(f, m)| {
-                let judged = self.sub.verdicts.elsewhere(**f);
-                !self.sub.search.is_done(**f)
-                    && candidates(m.objects(), category).any(|o| {
-                        judged.is_none_or(|j| awaits_verdict(j, o, &nearby(m, o, within_m), input))
-                    })
+                let verdicts = &self.verifying.verdicts;
+                !building.search.is_done(**f)
+                    && candidates(m.objects(), category)
+                        .any(|o| verdicts.awaits_on(**f, o, &nearby(m, o, within_m), input))
             })
             .map(|(&f, _)| f)
             .collect();
         floors
             .into_iter()
-            .filter_map(|f| self.route_to_floor(f).map(|(d, link)| (d, f, link)))
+            .filter_map(|f| building.route_to_floor(f).map(|(d, link)| (d, f, link)))
             .min_by(|a, b| a.0.total_cmp(&b.0))
             .map(|(_, f, link)| Leaving::toward(f, link))
     }
@@ -67,54 +67,57 @@ impl Navigator {
         &mut self,
         goal: &NavGoal,
     ) -> Option<(Leaving, ObjectId)> {
+        let (view, building) = (self.verifying.view, self.building);
         let unverified =
-            matches!(goal.goal, Goal::Object { .. }) && !self.config.verify_object_goals;
+            matches!(goal.goal, Goal::Object { .. }) && !view.config.verify_object_goals;
         if unverified
-            || self.config.floor_order != FloorOrder::FloorGraph
-            || self.floors.links.is_empty()
+            || view.config.floor_order != FloorOrder::FloorGraph
+            || building.floors.links.is_empty()
         {
             return None;
         }
-        let here = self.floors.floor;
-        let mut floors: Vec<(f64, usize)> = self
+        let here = view.floor;
+        let mut floors: Vec<(f64, usize)> = building
             .floors
             .others
             .keys()
             .copied()
-            .filter(|f| *f != here && !self.sub.search.is_done(*f))
-            .filter_map(|f| self.route_to_floor(f).map(|(d, _)| (d, f)))
+            .filter(|f| *f != here && !building.search.is_done(*f))
+            .filter_map(|f| building.route_to_floor(f).map(|(d, _)| (d, f)))
             .collect();
         floors.sort_by(|a, b| a.0.total_cmp(&b.0));
-        let input = self.models.reasoner.verdict_input();
+        let input = self.verifying.asking.reasoner.verdict_input();
         let within_m = nearby_radius_m(&goal.goal);
-        let size = self.models.reasoner.batch_limit().max(1);
+        let size = self.verifying.asking.reasoner.batch_limit().max(1);
         for (_, floor) in floors {
-            let Some(memory) = self.floors.others.get(&floor) else {
+            let Some(memory) = building.floors.others.get(&floor) else {
                 continue;
             };
-            let judged = self.sub.verdicts.elsewhere(floor);
+            let verdicts = &self.verifying.verdicts;
             let cands: Vec<Listed> = candidates(memory.objects(), &goal.category)
                 .map(|o| (o, nearby(memory, o, within_m)))
-                .filter(|(o, near)| judged.is_none_or(|j| awaits_verdict(j, o, near, input)))
+                .filter(|(o, near)| verdicts.awaits_on(floor, o, near, input))
                 .collect();
             let cands = ranked(cands, input, usize::MAX);
             for batch in cands.chunks(size) {
-                if !self.may_ask() {
+                let target = self.verifying.targets.current();
+                if !self.verifying.asking.may_ask(view.config, target) {
                     return None;
                 }
-                let verified = self.judge_batch(goal, floor, batch);
-                let record = self.verdicts_on(floor);
+                let verifying = &mut self.verifying;
+                let verified = verifying.judge_batch(goal, floor, batch);
+                let record = verifying.verdicts_on(floor);
                 for id in &verified {
                     record.remove(id);
                 }
                 let at = |id: ObjectId| {
-                    let objects = self.floors.others.get(&floor)?.objects();
+                    let objects = building.floors.others.get(&floor)?.objects();
                     Some(objects.get(id)?.centroid_xy())
                 };
                 if let Some(&id) = verified.first()
                     && let Some(leaving) = at(id)
-                        .and_then(|at| self.leave_toward(FloorPoint::new(floor, at)))
-                        .or_else(|| self.leave_for(floor))
+                        .and_then(|at| building.leave_toward(FloorPoint::new(floor, at)))
+                        .or_else(|| building.leave_for(floor))
                 {
                     return Some((leaving, id));
                 }
@@ -122,7 +125,9 @@ impl Navigator {
         }
         None
     }
+}
 
+impl Navigator {
     /// With [`FloorOrder::FloorGraph`], the nodes of the other floors' memories that
     /// a visit order across floors weighs, with their beliefs: the junctions not
     /// visited in this subtask (the endpoints, where no junction is left) of every
@@ -197,10 +202,19 @@ impl Navigator {
     ) -> Result<Vec<usize>, PolicyError> {
         let here = self.floors.floor;
         let spec = *self.nav.spec();
-        let Some((graph, _)) = self.usable_floor_graph() else {
-            return self.plan_order(self.pose.position(), points, &beliefs[..=points.len()], tau);
+        let Some((graph, _)) = self.building().usable_floor_graph() else {
+            let (view, mut split) = self.split();
+            return split.planner.plan_order(
+                &view,
+                &mut split.asking.events,
+                view.pose.position(),
+                points,
+                &beliefs[..=points.len()],
+                tau,
+            );
         };
         let start = self
+            .view()
             .start_cell()
             .map_or(self.pose.position(), |c| spec.cell_center(c));
         let all: Vec<FloorPoint> = std::iter::once(start)
@@ -236,11 +250,16 @@ impl Navigator {
                 })
                 .collect()
         });
-        let order = self.order_over(&m, beliefs, tau)?;
-        self.sub.order = order
-            .iter()
-            .filter_map(|&k| points.get(k).copied())
-            .collect();
+        let (view, mut split) = self.split();
+        let order = split
+            .planner
+            .order_over(&view, &mut split.asking.events, &m, beliefs, tau)?;
+        split.planner.order.set(
+            order
+                .iter()
+                .filter_map(|&k| points.get(k).copied())
+                .collect(),
+        );
         Ok(order)
     }
 }

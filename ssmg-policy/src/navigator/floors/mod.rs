@@ -11,7 +11,7 @@
 //! [`elsewhere`] weighs the candidates and nodes of other floors, and [`change`] takes
 //! the robot there.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::BTreeMap;
 
 use nalgebra::Point2;
 use ssmg_graph::{FloorMemories, Memory};
@@ -19,6 +19,7 @@ use ssmg_plan::{FloorGraph, FloorPoint, distance_field_m};
 use ssmg_skeleton::NodeId;
 
 use super::Navigator;
+use super::view::View;
 use crate::PolicyError;
 use crate::driver::FloorLinkInfo;
 
@@ -34,9 +35,6 @@ pub(super) struct Floors {
     pub(super) graph: FloorGraph,
     /// The memories of the floors the robot is not on.
     pub(super) others: BTreeMap<usize, Memory>,
-    /// Floors whose memory left no frontier the robot could reach when it was last
-    /// there: a fact about the memory, so it outlives the subtask.
-    pub(super) explored: BTreeSet<usize>,
 }
 
 impl Default for Floors {
@@ -46,7 +44,6 @@ impl Default for Floors {
             links: Vec::new(),
             graph: FloorGraph::single(),
             others: BTreeMap::new(),
-            explored: BTreeSet::new(),
         }
     }
 }
@@ -231,6 +228,15 @@ impl Navigator {
         Ok(FloorMemories::new(floors, self.floors.graph.clone())?)
     }
 
+    /// The building as the stages read it ([`Building`]).
+    pub(super) fn building(&self) -> Building<'_> {
+        Building {
+            view: self.view(),
+            floors: &self.floors,
+            search: &self.sub.search,
+        }
+    }
+
     /// Whether the navigator knows of no links (one floor).
     pub(super) fn floors_is_single(&self) -> bool {
         self.floors.links.is_empty()
@@ -240,9 +246,21 @@ impl Navigator {
     pub(super) fn floor_searched(&mut self) {
         self.sub.search.mark_done(self.floors.floor);
     }
+}
 
+/// The building as a stage reads it: the floors and their links, the links given up
+/// in this subtask, and the view of the robot's floor. Routes to other floors are
+/// measured here.
+#[derive(Debug, Clone, Copy)]
+pub(super) struct Building<'a> {
+    pub(super) view: View<'a>,
+    pub(super) floors: &'a Floors,
+    pub(super) search: &'a FloorSearch,
+}
+
+impl Building<'_> {
     /// The way to `floor`: the first link of the shortest route there.
-    fn leave_for(&self, floor: usize) -> Option<Leaving> {
+    pub(super) fn leave_for(&self, floor: usize) -> Option<Leaving> {
         let (_, link) = self.route_to_floor(floor)?;
         Some(Leaving::toward(floor, link))
     }
@@ -250,7 +268,7 @@ impl Navigator {
     /// The way to a place on another floor: the first link of the shortest route to
     /// it (which need not be the link nearest its floor's other places).
     pub(super) fn leave_toward(&self, to: FloorPoint) -> Option<Leaving> {
-        if to.floor == self.floors.floor {
+        if to.floor == self.view.floor {
             return None;
         }
         let (_, link) = self.route_via(&[to])?;
@@ -259,8 +277,8 @@ impl Navigator {
 
     /// The length of the shortest way from the robot to any end of a link on `floor`,
     /// and the first link it takes.
-    fn route_to_floor(&self, floor: usize) -> Option<(f64, usize)> {
-        if floor == self.floors.floor {
+    pub(super) fn route_to_floor(&self, floor: usize) -> Option<(f64, usize)> {
+        if floor == self.view.floor {
             return None;
         }
         let ends: Vec<FloorPoint> = self
@@ -277,15 +295,16 @@ impl Navigator {
     /// geodesics on the planning mask; on others, geodesics on their memory's
     /// navigable mask where it knows both places, straight lines where it does not (a
     /// floor not yet seen is taken to be open).
-    fn route_via(&self, places: &[FloorPoint]) -> Option<(f64, usize)> {
-        let here_floor = self.floors.floor;
-        let spec = *self.nav.spec();
+    pub(super) fn route_via(&self, places: &[FloorPoint]) -> Option<(f64, usize)> {
+        let here_floor = self.view.floor;
+        let spec = *self.view.nav.spec();
         let from = self
+            .view
             .start_cell()
-            .or_else(|| spec.cell_of(self.pose.position()))?;
-        let field = distance_field_m(&self.nav, from);
+            .or_else(|| spec.cell_of(self.view.pose.position()))?;
+        let field = distance_field_m(self.view.nav, from);
         let (graph, index) = self.usable_floor_graph()?;
-        let start = FloorPoint::new(here_floor, self.pose.position());
+        let start = FloorPoint::new(here_floor, self.view.pose.position());
         let mut fields: Vec<(usize, usize, Vec<f32>)> = Vec::new();
         // A leg is measured on the map where the map knows a way; where it does not (a
         // place not seen yet, or cut off by this subtask's bumps), it is taken to be as
@@ -294,13 +313,13 @@ impl Navigator {
         let mut within = |f: usize, p: Point2<f64>, q: Point2<f64>| -> Option<f64> {
             let straight = (p - q).norm();
             let measured = if f == here_floor {
-                let robot = self.pose.position();
+                let robot = self.view.pose.position();
                 if p == robot || q == robot {
                     // The robot's own place is where the field starts.
                     let other = if p == robot { q } else { p };
                     near_on_field(&field, &spec, other)
-                } else if knows(&self.memory, p) && knows(&self.memory, q) {
-                    geodesic_on(&self.nav, p, q, &mut fields, f)
+                } else if knows(self.view.memory, p) && knows(self.view.memory, q) {
+                    geodesic_on(self.view.nav, p, q, &mut fields, f)
                 } else {
                     None
                 }
@@ -328,8 +347,8 @@ impl Navigator {
 
     /// The floor graph without the links given up in this subtask, and the index of
     /// each of its links among the navigator's.
-    fn usable_floor_graph(&self) -> Option<(FloorGraph, Vec<usize>)> {
-        let given_up = &self.sub.search.links_given_up;
+    pub(super) fn usable_floor_graph(&self) -> Option<(FloorGraph, Vec<usize>)> {
+        let given_up = &self.search.links_given_up;
         let index: Vec<usize> = (0..self.floors.links.len())
             .filter(|i| !given_up.contains(i))
             .collect();
@@ -510,20 +529,17 @@ mod tests {
     #[test]
     fn a_link_cut_off_by_keep_outs_after_bumps_is_tried_again_without_them() {
         let mut nav = in_a_corridor();
-        nav.sub
-            .collisions
-            .push(super::super::perception::Collision {
-                point_in_world: Point2::new(2.5, 1.0),
-                until_step: 100,
-            });
+        nav.sub.keep_outs.hold(Point2::new(2.5, 1.0), 0);
         nav.keep_out_collisions();
         nav.reach = nav.find_reach();
-        let decision = nav.change_floor();
-        assert!(matches!(decision, Decision::Reconsider), "{decision:?}");
-        assert!(nav.sub.collisions.is_empty());
+        // The stage releases its keep-outs; the dispatch plans again without them.
+        let decision = nav.changing_floor().decide();
+        assert!(matches!(decision, Decision::Replan), "{decision:?}");
+        assert_eq!(nav.sub.keep_outs.points().count(), 0);
         assert!(nav.sub.search.leaving.is_some_and(|l| l.released));
+        assert!(matches!(nav.apply(decision), Decision::Reconsider));
         assert!(
-            matches!(nav.change_floor(), Decision::Act(_)),
+            matches!(nav.changing_floor().decide(), Decision::Act(_)),
             "the way is open again"
         );
         assert!(nav.sub.search.links_given_up.is_empty());
@@ -541,11 +557,11 @@ mod tests {
         nav.apply(explored.clone());
         assert_eq!(nav.stage, Stage::ChangingFloor);
         assert_eq!(nav.sub.search.leaving.map(|l| l.to), Some(1));
-        assert!(nav.floors.explored.contains(&0));
+        assert!(nav.explored.contains(&0));
         // Floor 1 explored to its end when the robot was there: revisiting here.
         let mut nav = with_floor_above();
         nav.stage = Stage::Exploring;
-        nav.floors.explored.insert(1);
+        nav.explored.insert(1);
         nav.apply(explored.clone());
         assert!(revisits(&nav), "{:?}", nav.stage);
         // Floor 1 seen in part (its corridor's ends unknown), not explored to its end.
@@ -611,7 +627,7 @@ mod tests {
         nav.sub.steps = every;
         let (leaving, here, there) = nav.floor_question(&goal).expect("floor 1 is likelier");
         assert_eq!((leaving.to, here, there), (1, 1.0, 10.0));
-        nav.floors.explored.insert(1);
+        nav.explored.insert(1);
         nav.sub.steps = 2 * every;
         assert!(nav.floor_question(&goal).is_none());
         assert_eq!(
@@ -650,7 +666,7 @@ mod tests {
     fn a_link_behind_a_wall_is_given_up_with_no_keep_out_to_release() {
         // This floor was left before it was searched out: its search goes on.
         let mut nav = walled();
-        let decision = nav.change_floor();
+        let decision = nav.changing_floor().decide();
         assert!(
             matches!(
                 decision,
@@ -662,7 +678,7 @@ mod tests {
         // Searched out, with no other floor: the subtask ends.
         let mut nav = walled();
         nav.sub.search.floors_done.push(0);
-        let decision = nav.change_floor();
+        let decision = nav.changing_floor().decide();
         assert!(ends_with_no_floor_left(&decision), "{decision:?}");
         assert_eq!(nav.sub.search.links_given_up, vec![0]);
         assert!(nav.sub.search.floors_done.contains(&1));
@@ -673,7 +689,7 @@ mod tests {
         // Given up at step 0 for a wall across the way, which a later look shows is
         // not there: the search here ends at step 50 and floor 1 is tried again.
         let mut nav = walled();
-        let decision = nav.change_floor();
+        let decision = nav.changing_floor().decide();
         nav.apply(decision);
         assert_eq!(nav.stage, Stage::Exploring);
         set_wall(&mut nav, CellState::Free);
@@ -685,19 +701,19 @@ mod tests {
         assert!(nav.sub.search.links_given_up.is_empty());
         assert!(!nav.sub.search.floors_done.contains(&1));
         assert!(
-            matches!(nav.change_floor(), Decision::Act(_)),
+            matches!(nav.changing_floor().decide(), Decision::Act(_)),
             "the way is open"
         );
         // The wall still there: tried once more, given up, and the search ends; not a
         // third time.
         let mut nav = walled();
-        let decision = nav.change_floor();
+        let decision = nav.changing_floor().decide();
         nav.apply(decision);
         nav.sub.steps = 50;
         nav.stage = Stage::Revisiting;
         nav.apply(Decision::Switch(Stage::Done, StageReason::RevisitedAll));
         assert_eq!(nav.stage, Stage::ChangingFloor);
-        let decision = nav.change_floor();
+        let decision = nav.changing_floor().decide();
         assert!(ends_with_no_floor_left(&decision), "{decision:?}");
         nav.sub.steps = 80;
         assert!(nav.next_floor_again().is_none());
@@ -751,31 +767,35 @@ mod tests {
         // Verified from its kept view: on to floor 1, its yes not kept (asked again
         // there, on the views it has then).
         let mut nav = with_a_lamp_above("a red lamp in the hall");
-        let decision = nav.retrieval(&goal);
-        assert!(matches!(decision, Decision::Reconsider), "{decision:?}");
+        let decision = nav.retrieving().decide(&goal);
+        assert!(
+            matches!(decision, Decision::Leave(l, StageReason::TargetOnFloor { floor: 1, .. }) if l.to == 1),
+            "{decision:?}"
+        );
+        assert!(matches!(nav.apply(decision), Decision::Reconsider));
         assert_eq!(nav.stage, Stage::ChangingFloor);
         assert_eq!(nav.sub.search.leaving.map(|l| l.to), Some(1));
         assert_eq!(nav.sub.asked.verifications, 1);
         assert!(nav.sub.verdicts.elsewhere(1).is_none_or(BTreeMap::is_empty));
         // Judged no: kept in floor 1's record, not asked again, and the robot stays.
         let mut nav = with_a_lamp_above("a blue lamp in the hall");
-        let decision = nav.retrieval(&goal);
+        let decision = nav.retrieving().decide(&goal);
         assert!(
             matches!(decision, Decision::Switch(Stage::Exploring, _)),
             "{decision:?}"
         );
         assert_eq!(nav.sub.verdicts.elsewhere(1).map(BTreeMap::len), Some(1));
-        nav.retrieval(&goal);
+        nav.retrieving().decide(&goal);
         assert_eq!(nav.sub.asked.verifications, 1);
         // A floor searched out in this subtask, and the floor-by-floor baseline: no
         // question about it.
         let mut nav = with_a_lamp_above("a red lamp in the hall");
         nav.sub.search.floors_done.push(1);
-        nav.retrieval(&goal);
+        nav.retrieving().decide(&goal);
         assert_eq!(nav.sub.asked.verifications, 0);
         let mut nav = with_a_lamp_above("a red lamp in the hall");
         nav.config.floor_order = FloorOrder::ByIndex;
-        nav.retrieval(&goal);
+        nav.retrieving().decide(&goal);
         assert_eq!(nav.sub.asked.verifications, 0);
     }
 
@@ -829,7 +849,7 @@ mod tests {
             .unwrap();
         assert_eq!(order, vec![1, 0], "the likely node upstairs first");
         assert!(
-            nav.sub.order.iter().all(|p| p.x < 4.9),
+            nav.sub.order.points().iter().all(|p| p.x < 4.9),
             "this floor's points only"
         );
         let order = nav
@@ -855,7 +875,10 @@ mod tests {
                 at: Point2::new(2.5, 1.0),
             }]));
         let goal = NavGoal::object("lamp");
+        // The stage asks to leave; the dispatch carries it out.
         let decision = nav.revisit(&goal).unwrap();
+        assert!(matches!(decision, Decision::Leave(..)), "{decision:?}");
+        let decision = nav.apply(decision);
         assert!(matches!(decision, Decision::Reconsider), "{decision:?}");
         assert_eq!(nav.stage, Stage::ChangingFloor);
         assert_eq!(nav.sub.search.leaving, Some(Leaving::toward(1, 0)));
