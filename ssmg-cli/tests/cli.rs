@@ -1435,6 +1435,8 @@ fn the_configuration_reference_is_what_ssmg_config_prints() {
 /// docs/reference/cli.md from `ssmg --help` and each command's `--help`, in the order
 /// `ssmg --help` lists them.
 fn command_line_reference() -> String {
+    use std::fmt::Write as _;
+
     let text = |args: &[&str]| {
         let out = ssmg(args);
         assert!(out.status.success(), "ssmg {args:?}");
@@ -1461,7 +1463,7 @@ fn command_line_reference() -> String {
     page.push_str(top.trim_end());
     page.push_str("\n```\n");
     for c in commands {
-        let _ = std::fmt::Write::write_fmt(&mut page, format_args!("\n## ssmg {c}\n\n```text\n"));
+        let _ = write!(page, "\n## ssmg {c}\n\n```text\n");
         page.push_str(text(&[c, "--help"]).trim_end());
         page.push_str("\n```\n");
     }

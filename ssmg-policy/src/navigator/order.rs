@@ -136,3 +136,54 @@ impl Planner<'_> {
         })
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use proptest::prelude::*;
+    use ssmg_map::{Grid, GridSpec};
+
+    use super::*;
+
+    /// A 4 x 2 m room at 0.1 m with a wall across its middle, a gap at the top.
+    fn mask() -> Grid<bool> {
+        let spec = GridSpec::new(0.1, [0.0, 0.0], 40, 20).unwrap();
+        let mut nav = Grid::new(spec, true);
+        for y in 0..16 {
+            nav[ssmg_map::Cell::new(20, y)] = false;
+        }
+        nav
+    }
+
+    #[test]
+    fn the_order_set_is_the_order_read() {
+        let mut order = VisitOrder::default();
+        assert!(order.points().is_empty());
+        order.set(vec![Point2::new(1.0, 1.0), Point2::new(3.0, 1.0)]);
+        assert_eq!(
+            order.points(),
+            [Point2::new(1.0, 1.0), Point2::new(3.0, 1.0)]
+        );
+    }
+
+    proptest! {
+        /// The distances kept from the last plan, brought up to date for other
+        /// places, are those planned afresh.
+        #[test]
+        fn distances_kept_and_updated_are_those_made_afresh(
+            first in prop::collection::vec((0.05f64..3.95, 0.05f64..1.95), 1..5),
+            second in prop::collection::vec((0.05f64..3.95, 0.05f64..1.95), 1..5),
+        ) {
+            let places = |v: &[(f64, f64)]| v.iter().map(|&(x, y)| Point2::new(x, y)).collect::<Vec<_>>();
+            let mut order = VisitOrder::default();
+            let d = order.distances(mask(), places(&first));
+            order.keep_distances(d);
+            let kept = order.distances(mask(), places(&second));
+            let fresh = GeodesicMatrix::new(mask(), places(&second));
+            for i in 0..second.len() {
+                for j in 0..second.len() {
+                    prop_assert_eq!(kept.matrix().get(i, j), fresh.matrix().get(i, j));
+                }
+            }
+        }
+    }
+}
