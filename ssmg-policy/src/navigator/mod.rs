@@ -2,11 +2,15 @@
 //!
 //! This file holds the struct, its constructors, [`Navigator::step`] and the dispatch
 //! over stages. Each stage lives in a file named after it: [`retrieval`] (memory
-//! look-up and verification), [`explore`], [`revisit`] and [`waypoint`] (including
-//! give-up and retry); [`perception`] integrates observations, [`motion`] turns a goal
-//! point into a command, [`region`] finds where the robot can plan from;
-//! [`events`] is what the caller hears. What lives for one subtask is in [`Subtask`],
-//! built afresh by [`Navigator::next_goal`].
+//! look-up and verification), [`explore`], [`revisit`], [`waypoint`] and
+//! [`floors`]' changing floor. A stage is a struct of the parts it changes and a
+//! [`View`] of the rest ([`view`]), split off the navigator for one decision
+//! ([`Navigator::split`]); what would change the memory or the planning mask it
+//! returns as a [`Decision`] for the dispatch to carry out. [`perception`] integrates
+//! observations, [`motion`] turns a goal point into a command, [`order`] plans visit
+//! orders, [`region`] finds where the robot can plan from; [`events`] is what the
+//! caller hears. What lives for one subtask is in [`Subtask`], in parts, built afresh
+//! by [`Navigator::next_goal`].
 
 use nalgebra::Point2;
 use serde::{Deserialize, Serialize};
@@ -157,7 +161,7 @@ enum Decision {
     /// Leave this floor this way, for this reason ([`Navigator::leave_floor`]).
     Leave(floors::Leaving, StageReason),
     /// Stop by this object for this reason, once the verdict is confirmed on the
-    /// views gathered ([`Navigator::confirm_stop`], which may turn it down).
+    /// views gathered ([`Verifying::confirm_stop`](retrieval::Verifying::confirm_stop), which may turn it down).
     StopAt(ObjectId, StageReason),
     /// Nothing left in reach while places are left out of reach: the robot's own
     /// bumps may be what shuts it in ([`Navigator::shut_in`]).

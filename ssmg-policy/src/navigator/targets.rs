@@ -28,7 +28,7 @@ struct GivenUp {
 }
 
 /// The target, the targets given up (frontier points, objects), and the objects given
-/// up with what it takes to try them again ([`Self::retry`]).
+/// up with what it takes to try them again ([`Self::due`], [`Self::retried`]).
 #[derive(Debug, Clone, Default)]
 pub(super) struct Targets {
     current: Option<Target>,
@@ -53,7 +53,7 @@ impl Targets {
     }
 
     /// Gives `target` up for the rest of the subtask (an object may be tried again:
-    /// [`Self::give_up_object`], [`Self::retry`]).
+    /// [`Self::give_up_object`], [`Self::due`]).
     pub(super) fn block(&mut self, target: Target) {
         self.blocked.push(target);
     }

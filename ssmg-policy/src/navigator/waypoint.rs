@@ -1,6 +1,6 @@
 //! Waypoint navigation to a verified object: stop when close with it in view and no
 //! wall of the map between (and the verdict confirmed on its views by then,
-//! [`Navigator::confirm_stop`]); give it up when no way leads there, and try it
+//! [`super::retrieval::Verifying::confirm_stop`]); give it up when no way leads there, and try it
 //! again when the map offers one.
 
 use ssmg_map::ObjectId;

@@ -86,7 +86,7 @@ impl Navigator {
     /// This floor has no frontier left to reach: it is marked explored, and, with
     /// [`FloorOrder::FloorGraph`], the floor to explore before revisiting any (one not
     /// searched out in this subtask whose memory has seen nothing or has frontiers,
-    /// and was not explored to its end), chosen as [`Self::next_floor`] chooses.
+    /// and was not explored to its end), chosen as [`Building::next_floor`] chooses.
     pub(in crate::navigator) fn unexplored_floor(&mut self) -> Option<Leaving> {
         let here = self.floors.floor;
         self.explored.insert(here);
@@ -116,7 +116,7 @@ impl Navigator {
     /// out nor explored to its end is likelier than this one by
     /// [`crate::NavigatorConfig::floor_leave_margin`] and a link leads there, the way
     /// there and the two beliefs. An explored floor is left to the visit order across
-    /// floors (and its pending candidates to [`Self::floor_with_match`]): sent there
+    /// floors (and its pending candidates to [`Retrieval::floor_with_match`](crate::navigator::retrieval::Retrieval)): sent there
     /// by its belief, the robot would find nothing to explore and leave again.
     pub(in crate::navigator) fn floor_question(
         &mut self,
@@ -197,7 +197,7 @@ impl Navigator {
     /// With no floor left to search: the floors given up for want of a way there at
     /// an earlier step are searchable again, their links too (the map has grown
     /// since, and keep-outs after bumps may have lapsed), and the next of them, as
-    /// [`Self::next_floor`] chooses. Each is tried again once in a subtask, and not
+    /// [`Building::next_floor`] chooses. Each is tried again once in a subtask, and not
     /// at the step it was given up, so a way that is still missing ends the search.
     /// Links the base refused stay given up.
     pub(in crate::navigator) fn next_floor_again(&mut self) -> Option<Leaving> {
