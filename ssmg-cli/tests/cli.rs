@@ -1484,19 +1484,25 @@ fn the_command_line_reference_is_what_ssmg_help_prints() {
     );
 }
 
+/// `ssmg config --check FILE`'s output, the file whole with its defaults filled in;
+/// the check must pass.
+fn checked_config(file: &str) -> String {
+    let checked = ssmg(&["config", "--check", file]);
+    assert!(
+        checked.status.success(),
+        "{}",
+        String::from_utf8_lossy(&checked.stderr)
+    );
+    String::from_utf8_lossy(&checked.stdout).into_owned()
+}
+
 #[test]
 fn the_demo_reads_its_budget_from_the_config_file_and_the_flag_given_overrides_it() {
     let dir = std::env::temp_dir().join(format!("ssmg-cli-config-{}", std::process::id()));
     let file = config_file(&dir);
     let f = file.to_str().unwrap();
     // The file whole, its defaults filled in.
-    let checked = ssmg(&["config", "--check", f]);
-    let text = String::from_utf8_lossy(&checked.stdout);
-    assert!(
-        checked.status.success(),
-        "{}",
-        String::from_utf8_lossy(&checked.stderr)
-    );
+    let text = checked_config(f);
     assert!(
         text.contains("step_budget: 40") && text.contains("lookahead_m: 0.75"),
         "{text}"
@@ -1710,13 +1716,7 @@ fn the_rectangle_of_the_results_is_a_valid_config() {
     // docs/results.md's rectangular base: `ssmg eval --config docs/bench/rectangle.yaml`.
     let path =
         std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/bench/rectangle.yaml");
-    let checked = ssmg(&["config", "--check", path.to_str().unwrap()]);
-    let text = String::from_utf8_lossy(&checked.stdout);
-    assert!(
-        checked.status.success(),
-        "{}",
-        String::from_utf8_lossy(&checked.stderr)
-    );
+    let text = checked_config(path.to_str().unwrap());
     assert!(
         text.contains("backup_speed_mps: 1.0") && text.contains("- - 0.25"),
         "{text}"
